@@ -1,0 +1,530 @@
+"""The independent checker and its certificate.
+
+The checker is the arbiter of feasibility.  It evaluates every specification of a problem for a
+design on a dense log-spaced grid (refined around lightly damped poles and zeros, and around the
+worst point of each spec) and on a dense plant sample drawn with its own seed, and it tests
+closed-loop stability of every sampled plant: closed-loop poles for rational members
+(eigenvalues of the state-space loop where the model came as state space), the Nyquist winding
+count for measured or delayed members, and the robust-stability condition for disk families.
+It shares no code with the optimiser's constraint assembly beyond evaluating transfer functions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .design import Design, RationalFunction
+from .errors import InputError
+from .plants import PlantSet, RationalModel
+from .problem import Problem
+from .specs import Spec, excess_lower_db, excess_upper_db, spread_excess_db
+
+__all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
+           "controller_polynomials", "closed_loop_stable", "nyquist_unstable_count"]
+
+CHUNK = 512  # plants per evaluation block: bounds memory at ~CHUNK*n_freq complex per array
+MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
+
+
+@dataclass(frozen=True)
+class SpecResult:
+    """Worst case of one specification over the checked plants and frequencies."""
+
+    kind: str
+    name: str
+    worst_excess_db: float
+    at_omega: float
+    at_plant: str
+    at_plant_index: int
+    applicable: bool = True
+    note: str = ""
+
+    @property
+    def met(self) -> bool:
+        return (not self.applicable) or self.worst_excess_db <= MET_TOL_DB
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "name": self.name,
+                "worst_excess_db": _finite(self.worst_excess_db),
+                "at_omega": _finite(self.at_omega), "at_plant": self.at_plant,
+                "met": self.met, "applicable": self.applicable,
+                **({"note": self.note} if self.note else {})}
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What the checker found: per-spec worst excess and the stability verdict."""
+
+    status: str
+    stable: bool
+    unstable_plants: int
+    plants_checked: int
+    frequencies_checked: int
+    specs: tuple[SpecResult, ...]
+    unstable_examples: tuple[str, ...] = ()
+    stability_method: str = ""
+    omega_range: tuple[float, float] = (0.0, 0.0)
+    seed: int = 0
+    notes: tuple[str, ...] = ()
+    curves: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "pass"
+
+    def to_json(self) -> dict:
+        """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
+        return {
+            "status": self.status, "stable": self.stable,
+            "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
+            "frequencies_checked": self.frequencies_checked,
+            "specs": [{"kind": r.kind, "name": r.name,
+                       "worst_excess_db": _finite(r.worst_excess_db),
+                       "at_omega": _finite(r.at_omega), "at_plant": r.at_plant,
+                       "met": r.met, "applicable": r.applicable} for r in self.specs],
+            "unstable_examples": list(self.unstable_examples),
+            "stability_method": self.stability_method,
+            "omega_range": list(self.omega_range), "seed": self.seed,
+            "notes": list(self.notes),
+        }
+
+
+def _finite(x: float):
+    return float(x) if math.isfinite(x) else (None if math.isnan(x) else
+                                              ("inf" if x > 0 else "-inf"))
+
+
+# -- loop algebra on frequency responses -----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoopResponse:
+    """Closed-loop functions of one design for plants × frequencies (eqs. 3.9, 3.13, 3.15)."""
+
+    P: np.ndarray
+    C_total: np.ndarray
+    S: np.ndarray
+    T: np.ndarray
+    tracking: np.ndarray        # r -> y with the prefilter
+    tracking_no_f: np.ndarray   # r -> y without the prefilter (spread form)
+    eso_sensitivity: np.ndarray | None = None
+    model_matching: np.ndarray | None = None
+
+    def quantity(self, spec: Spec) -> np.ndarray | None:
+        kind = spec.kind
+        if kind == "stability":
+            return self.T
+        if kind == "output_disturbance":
+            return self.S
+        if kind == "input_disturbance":
+            return self.P * self.S
+        if kind == "control_effort":
+            return self.C_total * self.S
+        if kind == "tracking":
+            return self.tracking_no_f if spec.form == "spread" else self.tracking
+        if kind == "eso_sensitivity":
+            return self.eso_sensitivity
+        return self.model_matching
+
+
+def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
+    """H1' = D/(D − l), H2 = l·sⁿ/(b0·D), D = (s+ω0)^(n+1), l = ω0^(n+1) (DESIGN.md §6)."""
+    # (D - l)/D = 1 - (ω0/(s+ω0))^(n+1): evaluated as a ratio, it keeps precision for s ≫ ω0
+    r = (omega0 / (s + omega0)) ** (order + 1)
+    h1p = 1.0 / (1.0 - r)
+    h2 = r * (s / omega0) ** order * omega0 ** order / b0
+    return h1p, h2
+
+
+def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
+    c = design.controller
+    resp = c.frequency_response(omega)
+    if c.is_discrete:
+        # sampled-data loop seen from continuous time: C(e^{jωT}) times ZOH/T (first harmonic)
+        x = 1j * omega * c.dt
+        resp = resp * np.where(np.abs(x) > 1e-12, (1 - np.exp(-x)) / np.where(x == 0, 1, x), 1)
+    return resp
+
+
+def loop_response(design: Design, P: np.ndarray, omega: np.ndarray) -> LoopResponse:
+    """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq)."""
+    w = np.asarray(omega, dtype=float)
+    s = 1j * w
+    C = _controller_response(design, w)[None, :]
+    F = design.prefilter.frequency_response(w)[None, :] if design.prefilter else 1.0
+    with np.errstate(all="ignore"):
+        if design.eso is None:
+            L = P * C
+            S = 1.0 / (1.0 + L)
+            T = L * S
+            return LoopResponse(P=P, C_total=np.broadcast_to(C, P.shape), S=S, T=T,
+                                tracking=F * T, tracking_no_f=T)
+        e = design.eso
+        h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, s)
+        fo = e.feedforward.frequency_response(w)
+        c_tot = h1p * (fo * C + h2)
+        L = P * c_tot
+        S = 1.0 / (1.0 + L)
+        T = L * S
+        r_to_y = P * h1p * fo * C * S
+        eso_loop = P * h1p * h2
+        es = 1.0 / (1.0 + eso_loop)
+        mm = P * h1p * fo * es
+        return LoopResponse(P=P, C_total=np.broadcast_to(c_tot, P.shape), S=S, T=T,
+                            tracking=F * r_to_y, tracking_no_f=r_to_y,
+                            eso_sensitivity=es, model_matching=mm)
+
+
+# -- stability ------------------------------------------------------------------------------
+
+
+def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den) of the whole feedback controller (C_total = H1'·(F_o·C_o + H2) for ESO)."""
+    c = design.controller
+    cn, cd = np.array(c.num), np.array(c.den)
+    if design.eso is None:
+        return cn, cd
+    e = design.eso
+    n = e.order
+    D = np.poly(np.full(n + 1, -e.omega0))
+    ell = e.omega0 ** (n + 1)
+    Dm = D.copy()
+    Dm[-1] -= ell
+    fn, fd = np.array(e.feedforward.num), np.array(e.feedforward.den)
+    nf, df = np.polymul(fn, cn), np.polymul(fd, cd)
+    sn = np.zeros(n + 1)
+    sn[0] = 1.0
+    num = np.polyadd(e.b0 * np.polymul(D, nf), ell * np.polymul(sn, df))
+    den = e.b0 * np.polymul(Dm, df)
+    # H1'·(Fo·C + H2) = (b0·D·Nf + l·sⁿ·Df) / (b0·(D − l)·Df): the factor D cancels exactly
+    return num, den
+
+
+def _scaled_roots(p: np.ndarray) -> np.ndarray:
+    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
+    p = np.trim_zeros(np.asarray(p, dtype=float), "f")
+    if p.size <= 1:
+        return np.zeros(0, dtype=complex)
+    nz = np.flatnonzero(p[::-1])
+    k0 = int(nz[0]) if nz.size else 0  # roots at exactly zero
+    q = p[: p.size - k0] if k0 else p
+    deg = q.size - 1
+    if deg == 0:
+        return np.zeros(k0, dtype=complex)
+    scale = abs(q[-1] / q[0]) ** (1.0 / deg) if q[-1] != 0 else 1.0
+    scale = scale if np.isfinite(scale) and scale > 0 else 1.0
+    qs = q * scale ** np.arange(deg + 1)  # coefficients of q(scale*x) up to a constant
+    qs = qs / qs[0]
+    return np.concatenate([np.roots(qs) * scale, np.zeros(k0, dtype=complex)])
+
+
+def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
+                       dt: float | None = None, tol: float = 1e-9) -> bool:
+    """Whether the unity-feedback loop of ``model`` and controller ``cnum/cden`` is stable.
+
+    Continuous controllers: all closed-loop poles in the open left half-plane.  Discrete
+    controllers (``dt``): the plant is discretised by ZOH and all poles must lie inside the unit
+    circle.  Models with a state-space realisation use its eigenvalues.
+    """
+    import control
+
+    if dt is not None:
+        P = model.ss if model.ss is not None else control.tf(model.num, model.den)
+        Pd = control.sample_system(control.ss(P), dt, method="zoh")
+        if model.delay:
+            k = round(model.delay / dt)
+            if abs(k * dt - model.delay) > 1e-9 * max(1.0, model.delay):
+                raise InputError("a delay that is not a multiple of the controller's sample "
+                                 "time is not supported with a discrete controller")
+            Pd = Pd * control.tf([1], [1] + [0] * k, dt)
+        Cd = control.ss(control.tf(cnum, cden, dt))
+        cl = control.feedback(control.ss(Pd) * Cd, 1)
+        poles = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0)
+        return bool(np.all(np.abs(poles) < 1 - tol))
+    if model.ss is not None:
+        C = control.ss(control.tf(cnum, cden))
+        cl = control.feedback(model.ss * C, 1)
+        poles = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0)
+    else:
+        char = np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum))
+        poles = _scaled_roots(char)
+    scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
+    return bool(np.all(poles.real < -tol * scale))
+
+
+def nyquist_unstable_count(L: np.ndarray, omega: np.ndarray, *, open_rhp: int,
+                           integrators: int) -> float:
+    """Closed-loop RHP poles from the Nyquist winding of ``1 + L`` (Z = P − N).
+
+    ``L`` is sampled on ``omega`` (0 < ω_min … ω_max), where it must already be in its
+    low-frequency asymptote ``K/s^k`` (``k = integrators``) at ω_min and small at ω_max.  The
+    contour is closed by conjugate symmetry and an indentation to the right of ``s = 0``,
+    whose contribution to the winding is ``-k/2`` turns.
+
+    Returns
+    -------
+    float
+        The count ``Z``; a non-integer result means the grid was too coarse to decide.
+    """
+    g = 1.0 + np.asarray(L)
+    ph = np.unwrap(np.angle(g))
+    delta = ph[-1] - ph[0]
+    winding = (2 * delta - integrators * np.pi) / (2 * np.pi)
+    jump = float(np.max(np.abs(np.diff(ph)))) if ph.size > 1 else 0.0
+    if jump > np.pi / 2:
+        return float("nan")
+    return open_rhp - winding
+
+
+def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
+    poles = _scaled_roots(den)
+    scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
+    origin = int(np.sum(np.abs(poles) <= 1e-9 * scale))
+    rhp = int(np.sum((poles.real > 1e-9 * scale) & (np.abs(poles) > 1e-9 * scale)))
+    return rhp, origin
+
+
+# -- the checker ----------------------------------------------------------------------------
+
+
+def _refinement(models: Sequence[RationalModel], cnum, cden, lo: float, hi: float,
+                limit: int = 20000) -> np.ndarray:
+    """Extra frequencies around lightly damped poles/zeros (ζ < 0.3) of plants and controller."""
+    roots = [_scaled_roots(cnum), _scaled_roots(cden)]
+    for m in models:
+        roots.append(_scaled_roots(m.den))
+        roots.append(_scaled_roots(m.num))
+    r = np.concatenate(roots) if roots else np.zeros(0)
+    wn = np.abs(r)
+    keep = (wn > lo) & (wn < hi) & (r.imag > 0)
+    r, wn = r[keep], wn[keep]
+    zeta = -r.real / wn
+    keep = np.abs(zeta) < 0.3
+    wn, zeta = wn[keep], np.maximum(np.abs(zeta[keep]), 1e-6)
+    if wn.size == 0:
+        return np.zeros(0)
+    # cluster near-identical modes so a family of 2000 members does not add 2000 copies
+    key = np.round(np.log(wn) / np.maximum(zeta, 1e-4) / 0.5)
+    _, idx = np.unique(np.stack([key, np.round(np.log10(zeta) * 4)]), axis=1, return_index=True)
+    wn, zeta = wn[idx], zeta[idx]
+    offsets = np.concatenate([np.linspace(-4, 4, 33), [-1, 1]])
+    pts = (wn[:, None] * (1 + zeta[:, None] * offsets[None, :])).ravel()
+    pts = pts[(pts > lo) & (pts < hi)]
+    if pts.size > limit:
+        pts = np.sort(pts)[:: int(math.ceil(pts.size / limit))]
+    return pts
+
+
+def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Excess in dB per (plant, frequency); −inf outside the band."""
+    mask = spec.in_band(omega)
+    out = np.full(q.shape, -np.inf)
+    if not mask.any():
+        return out
+    w = omega[mask]
+    qm = q[:, mask]
+    if spec.kind in ("tracking", "model_matching"):
+        if spec.form == "spread":
+            ex = spread_excess_db(qm, spec.lower.magnitude(w), spec.upper.magnitude(w))
+            out[:, mask] = ex[None, :]
+            return out
+        parts = []
+        if spec.upper is not None:
+            parts.append(excess_upper_db(qm, spec.upper.magnitude(w)[None, :]))
+        if spec.lower is not None:
+            parts.append(excess_lower_db(qm, spec.lower.magnitude(w)[None, :]))
+        out[:, mask] = np.maximum.reduce(parts) if len(parts) > 1 else parts[0]
+        return out
+    out[:, mask] = excess_upper_db(qm, spec.bound.magnitude(w)[None, :])
+    return out
+
+
+def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray):
+    """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
+    n_spec = len(problem_specs)
+    worst = np.full((n_spec, omega.size), -np.inf)
+    arg = np.zeros((n_spec, omega.size), dtype=int)
+    for start in range(0, plants.size, CHUNK):
+        idx = np.arange(start, min(start + CHUNK, plants.size))
+        P = plants.response(omega, idx)
+        lr = loop_response(design, P, omega)
+        for j, spec in enumerate(problem_specs):
+            q = lr.quantity(spec)
+            if q is None:
+                continue
+            ex = _spec_excess(spec, q, omega)
+            ex = np.where(np.isnan(ex), np.inf, ex)
+            m = ex.max(axis=0)
+            a = ex.argmax(axis=0) + start
+            better = m > worst[j]
+            worst[j] = np.where(better, m, worst[j])
+            arg[j] = np.where(better, a, arg[j])
+    return worst, arg
+
+
+def check_design(problem: Problem, design: Design, *, points: int | None = None,
+                 plants: int | None = None, seed: int | None = None,
+                 omega_range: tuple[float, float] | None = None,
+                 refine: bool | None = None) -> Certificate:
+    """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    points, plants, seed, omega_range, refine
+        Override the problem's ``[check]`` settings (denser re-checks use a fresh seed).
+
+    Returns
+    -------
+    Certificate
+        ``status`` is ``"pass"`` only if every applicable spec is met everywhere checked *and*
+        every sampled closed loop is stable.
+    """
+    opts = problem.check
+    lo, hi = omega_range or (opts.omega_min, opts.omega_max)
+    npts = points or opts.points
+    seed = opts.seed if seed is None else seed
+    refine = opts.refine if refine is None else refine
+    notes: list[str] = []
+    c = design.controller
+    if c.is_discrete:
+        nyq = math.pi / c.dt
+        if hi > 0.8 * nyq:
+            notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
+                         f"{0.8 * nyq:.4g} rad/s (sampled-data first-harmonic approximation)")
+            hi = min(hi, 0.8 * nyq)
+            lo = min(lo, hi / 10)
+    omega = np.logspace(math.log10(lo), math.log10(hi), npts)
+    rng = problem.plant.frequency_range
+    if rng is not None:
+        omega = omega[(omega >= rng[0]) & (omega <= rng[1])]
+        if omega.size < npts:
+            notes.append(f"measured data limits the check to {rng[0]:g}..{rng[1]:g} rad/s")
+    sample = problem.plant.resample(random=plants if plants is not None else opts.plants,
+                                    seed=seed)
+    cnum, cden = controller_polynomials(design)
+    models = sample.rational_models() if sample.has_rational_members else []
+    if refine:
+        dm = problem.plant.disk()
+        extra = _refinement(models or ([dm[0]] if dm else []), cnum, cden, omega[0], omega[-1])
+        if extra.size:
+            omega = np.unique(np.concatenate([omega, extra]))
+    specs = [s for s in problem.all_specs]
+    worst, arg = _worst_over(specs, design, sample, omega)
+    # local refinement: between the neighbours of each spec's worst grid point
+    for j in range(len(specs)):
+        if np.all(np.isneginf(worst[j])):
+            continue
+        k = int(np.argmax(worst[j]))
+        a, b = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
+        if b > a:
+            fine = np.linspace(a, b, 41)
+            wf, af = _worst_over([specs[j]], design, sample, fine)
+            if wf[0].max() > worst[j, k]:
+                kk = int(np.argmax(wf[0]))
+                omega_ins = fine[kk]
+                pos = np.searchsorted(omega, omega_ins)
+                if pos >= omega.size or omega[pos] != omega_ins:
+                    omega = np.insert(omega, pos, omega_ins)
+                    worst = np.insert(worst, pos, -np.inf, axis=1)
+                    arg = np.insert(arg, pos, 0, axis=1)
+                    worst[j, pos] = wf[0, kk]
+                    arg[j, pos] = af[0, kk]
+    results = []
+    curves = {}
+    for j, spec in enumerate(specs):
+        label = spec.name or f"{spec.kind}[{j}]"
+        if spec.is_eso and design.eso is None:
+            results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
+                                      applicable=False, note="design has no ESO"))
+            continue
+        if np.all(np.isneginf(worst[j])):
+            results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
+                                      applicable=False, note="band outside the checked range"))
+            continue
+        k = int(np.argmax(worst[j]))
+        pi = int(arg[j, k])
+        plant_label = sample.labels[pi] if spec.form != "spread" else "spread over all plants"
+        results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
+                                  plant_label, pi))
+        curves[label] = (omega.copy(), worst[j].copy())
+    stable, n_unstable, examples, method = _stability(problem, design, sample, models, cnum,
+                                                      cden, omega)
+    ok = stable and all(r.met for r in results)
+    return Certificate(status="pass" if ok else "fail", stable=stable,
+                       unstable_plants=n_unstable, plants_checked=sample.size,
+                       frequencies_checked=int(omega.size), specs=tuple(results),
+                       unstable_examples=tuple(examples), stability_method=method,
+                       omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
+                       notes=tuple(notes), curves=curves)
+
+
+def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,
+               omega: np.ndarray):
+    dt = design.controller.dt
+    unstable: list[int] = []
+    if sample.kind == "disk":
+        p0, wgt, mode = sample.disk()
+        nominal_ok = closed_loop_stable(p0, cnum, cden, dt=dt)
+        w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
+        w = np.unique(np.concatenate([w, omega]))
+        lr = loop_response(design, p0.frequency_response(w)[None, :], w)
+        W = np.abs(wgt.frequency_response(w))
+        rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0])
+        robust = bool(np.max(rs) < 1.0)
+        n_bad = (0 if nominal_ok else 1) + (0 if robust else sample.size - 1)
+        ex = [] if robust else [f"robust stability fails: max |W·{'T0' if mode == 'multiplicative' else 'C·S0'}| = "
+                                f"{np.max(rs):.3g} at ω = {w[int(np.argmax(rs))]:.3g} rad/s"]
+        if not nominal_ok:
+            ex.insert(0, "nominal")
+        return nominal_ok and robust, n_bad, ex, (
+            "nominal closed-loop poles + robust stability |W·T0| < 1 (multiplicative) / "
+            "|W·C·S0| < 1 (additive)")
+    if sample.has_rational_members:
+        method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")
+        for i, m in enumerate(models):
+            if m.delay and dt is None:
+                if not _nyquist_stable(m.frequency_response, m, design, cnum, cden):
+                    unstable.append(i)
+                method = "closed-loop poles; Nyquist winding for delayed members"
+                continue
+            if not closed_loop_stable(m, cnum, cden, dt=dt):
+                unstable.append(i)
+    else:
+        method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
+                  "no right-half-plane poles; integrators estimated from the low-frequency "
+                  "phase)")
+        P = sample.response(omega)
+        lr = loop_response(design, P, omega)
+        c_rhp, c_origin = _rhp_and_origin(cnum, cden)
+        for i in range(sample.size):
+            k_p = int(max(0, round(-np.angle(P[i, 0], deg=True) / 90.0)))
+            z = nyquist_unstable_count(lr.C_total[i] * P[i], omega, open_rhp=c_rhp,
+                                       integrators=c_origin + k_p)
+            if not (np.isfinite(z) and abs(z) < 0.25):
+                unstable.append(i)
+    examples = [sample.labels[i] for i in unstable[:10]]
+    return not unstable, len(unstable), examples, method
+
+
+def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden) -> bool:
+    p_rhp, p_origin = _rhp_and_origin(m.num, m.den)
+    c_rhp, c_origin = _rhp_and_origin(cnum, cden)
+    poles = np.concatenate([_scaled_roots(m.den), _scaled_roots(cden)])
+    nz = np.abs(poles[np.abs(poles) > 1e-9])
+    lo = (nz.min() if nz.size else 1.0) * 1e-4
+    zeros = np.concatenate([_scaled_roots(m.num), _scaled_roots(cnum)])
+    allr = np.abs(np.concatenate([poles, zeros]))
+    allr = allr[allr > 0]
+    hi = max(allr.max() if allr.size else 1.0, 1.0 / max(m.delay, 1e-12) if m.delay else 1.0)
+    hi = hi * 1e4
+    w = np.logspace(math.log10(lo), math.log10(hi), 20000)
+    L = resp_fn(w) * np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
+    # high frequency with delay: |L| must be small where the phase spins
+    z = nyquist_unstable_count(L, w, open_rhp=p_rhp + c_rhp, integrators=p_origin + c_origin)
+    return bool(np.isfinite(z) and abs(z) < 0.25)

@@ -1,0 +1,286 @@
+"""Design files (``qftsynth-design/1``, JSON): controllers, prefilters, ESO settings.
+
+Hand-shaped designs are written by hand in the same format as synthesised ones, so ``check`` and
+``compare`` treat both alike.  Rational functions are ``{"num": [...], "den": [...]}`` in
+descending powers of ``s`` (continuous time), or of ``z`` when ``"dt"`` (the sample time, s) is
+given.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ._io import atomic_write_json
+from .errors import InputError
+
+__all__ = ["RationalFunction", "EsoDesign", "Design", "load_design", "design_from_dict",
+           "save_design", "FORMAT"]
+
+FORMAT = "qftsynth-design/1"
+MAX_DESIGN_BYTES = 5_000_000
+
+
+@dataclass(frozen=True)
+class RationalFunction:
+    """A rational transfer function: continuous (``dt`` None) or discrete (``dt`` > 0)."""
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    dt: float | None = None
+
+    @classmethod
+    def from_arrays(cls, num, den, dt: float | None = None) -> "RationalFunction":
+        n = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+        d = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+        if d.size == 0:
+            raise InputError("denominator is zero", key="den")
+        if n.size == 0:
+            n = np.zeros(1)
+        scale = d[0]
+        return cls(tuple((n / scale).tolist()), tuple((d / scale).tolist()), dt)
+
+    @classmethod
+    def from_control(cls, sys) -> "RationalFunction":
+        import control
+
+        tf = control.tf(sys)
+        dt = None if tf.isctime() else float(tf.dt)
+        return cls.from_arrays(tf.num[0][0], tf.den[0][0], dt)
+
+    @property
+    def is_discrete(self) -> bool:
+        return self.dt is not None
+
+    def frequency_response(self, omega) -> np.ndarray:
+        """Response at ``s = j*omega`` or, when discrete, at ``z = exp(j*omega*dt)``."""
+        w = np.asarray(omega, dtype=float)
+        x = np.exp(1j * w * self.dt) if self.dt else 1j * w
+        return np.polyval(self.num, x) / np.polyval(self.den, x)
+
+    def to_control(self):
+        """A :class:`control.TransferFunction` (discrete when ``dt`` is set)."""
+        import control
+
+        return control.tf(list(self.num), list(self.den), *( [self.dt] if self.dt else []))
+
+    @property
+    def relative_degree(self) -> int:
+        return len(self.den) - len(self.num)
+
+    def hf_gain(self) -> float:
+        """|leading num / leading den| (continuous), the high-frequency gain."""
+        return abs(self.num[0] / self.den[0])
+
+    def to_json(self) -> dict:
+        out: dict = {"num": [float(x) for x in self.num], "den": [float(x) for x in self.den]}
+        if self.dt is not None:
+            out["dt"] = self.dt
+        return out
+
+
+@dataclass(frozen=True)
+class EsoDesign:
+    """ESO settings of a design: model order n, b0, ω0 and the feed-forward F_o (chapter 3)."""
+
+    order: int
+    b0: float
+    omega0: float
+    feedforward: RationalFunction
+
+    def to_json(self) -> dict:
+        return {"order": self.order, "b0": self.b0, "omega0": self.omega0,
+                "feedforward": self.feedforward.to_json()}
+
+
+@dataclass(frozen=True)
+class Design:
+    """A controller design: C (or C_o), optional prefilter F and ESO, parameters, certificate.
+
+    Attributes
+    ----------
+    problem : str
+        Name of the problem it was made for.
+    controller : RationalFunction
+    prefilter : RationalFunction or None
+    eso : EsoDesign or None
+    parameters : dict
+        Named parameter values (structure parameters, synthesis metadata).
+    certificate : dict or None
+        The checker's certificate (JSON form), when certified.
+    status : str
+        ``feasible``, ``infeasible``, ``failed`` or ``unchecked``.
+    """
+
+    problem: str
+    controller: RationalFunction
+    prefilter: RationalFunction | None = None
+    eso: EsoDesign | None = None
+    parameters: Mapping = field(default_factory=dict)
+    certificate: Mapping | None = None
+    status: str = "unchecked"
+    name: str = ""
+
+    def with_certificate(self, certificate: Mapping, status: str) -> "Design":
+        return replace(self, certificate=certificate, status=status)
+
+    def to_json(self) -> dict:
+        out: dict = {"format": FORMAT, "problem": self.problem,
+                     "controller": self.controller.to_json(), "status": self.status}
+        if self.name:
+            out["name"] = self.name
+        if self.prefilter is not None:
+            out["prefilter"] = self.prefilter.to_json()
+        if self.eso is not None:
+            out["eso"] = self.eso.to_json()
+        if self.parameters:
+            out["parameters"] = dict(self.parameters)
+        if self.certificate is not None:
+            out["certificate"] = dict(self.certificate)
+        return out
+
+
+def save_design(design: Design, path: str | Path) -> Path:
+    """Write the design atomically as key-sorted JSON (same design, same bytes)."""
+    return atomic_write_json(path, design.to_json())
+
+
+def load_design(path: str | Path) -> Design:
+    """Read and validate a design file.
+
+    Raises
+    ------
+    InputError
+        ``FILE: key: reason``.
+    """
+    path = Path(path)
+    name = str(path)
+    try:
+        if path.stat().st_size > MAX_DESIGN_BYTES:
+            raise InputError("file too large for a design", file=name)
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("file not found", file=name) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a design file", file=name) from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"invalid JSON: {err}", file=name) from None
+    except RecursionError:
+        raise InputError("invalid JSON: nested too deeply", file=name) from None
+    try:
+        design = design_from_dict(data)
+    except InputError as err:
+        raise err.located(file=name) from None
+    if not design.name:
+        design = replace(design, name=path.stem)
+    return design
+
+
+_KEYS = {"format", "problem", "controller", "prefilter", "eso", "parameters", "certificate",
+         "status", "name", "description"}
+
+
+def design_from_dict(data: object) -> Design:
+    """Validate a design given as a mapping (parsed JSON)."""
+    if not isinstance(data, dict):
+        raise InputError("a design must be a JSON object")
+    for k in data:
+        if k not in _KEYS:
+            raise InputError(f"unknown key (expected one of {', '.join(sorted(_KEYS))})", key=k)
+    if data.get("format") != FORMAT:
+        raise InputError(f"format must be {FORMAT!r}", key="format")
+    problem = data.get("problem", "")
+    if not isinstance(problem, str):
+        raise InputError("must be a string", key="problem")
+    if "controller" not in data:
+        raise InputError("missing required key", key="controller")
+    controller = _rational(data["controller"], "controller")
+    prefilter = _rational(data["prefilter"], "prefilter") if data.get("prefilter") else None
+    if prefilter is not None and prefilter.relative_degree < 0:
+        raise InputError("improper prefilter", key="prefilter")
+    if controller.relative_degree < 0:
+        raise InputError("improper controller (numerator degree above denominator)",
+                         key="controller")
+    eso = _eso(data["eso"]) if data.get("eso") is not None else None
+    if eso is not None and controller.is_discrete:
+        raise InputError("an ESO design's C_o must be continuous", key="controller.dt")
+    params = data.get("parameters", {})
+    if not isinstance(params, dict):
+        raise InputError("must be an object", key="parameters")
+    cert = data.get("certificate")
+    if cert is not None and not isinstance(cert, dict):
+        raise InputError("must be an object", key="certificate")
+    status = data.get("status", "unchecked")
+    if status not in ("feasible", "infeasible", "failed", "unchecked"):
+        raise InputError(f"unknown status {status!r}", key="status")
+    name = data.get("name", "")
+    if not isinstance(name, str):
+        raise InputError("must be a string", key="name")
+    return Design(problem=problem, controller=controller, prefilter=prefilter, eso=eso,
+                  parameters=params, certificate=cert, status=status, name=name)
+
+
+def _coeffs(v: object, key: str) -> list[float]:
+    if not isinstance(v, list) or not v or len(v) > 200:
+        raise InputError("must be a non-empty array of at most 200 numbers", key=key)
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise InputError(f"element {i} is not a finite number", key=key)
+        out.append(float(x))
+    return out
+
+
+def _rational(v: object, key: str) -> RationalFunction:
+    if not isinstance(v, dict):
+        raise InputError("must be an object with num and den", key=key)
+    for k in v:
+        if k not in ("num", "den", "dt"):
+            raise InputError("unknown key (expected num, den, dt)", key=f"{key}.{k}")
+    if "num" not in v or "den" not in v:
+        raise InputError("needs num and den", key=key)
+    num = _coeffs(v["num"], f"{key}.num")
+    den = _coeffs(v["den"], f"{key}.den")
+    if all(x == 0 for x in den):
+        raise InputError("denominator is zero", key=f"{key}.den")
+    if all(x == 0 for x in num):
+        raise InputError("numerator is zero", key=f"{key}.num")
+    dt = v.get("dt")
+    if dt is not None:
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (
+                math.isfinite(dt) and dt > 0):
+            raise InputError("dt must be a positive sample time in seconds", key=f"{key}.dt")
+        dt = float(dt)
+    return RationalFunction.from_arrays(num, den, dt)
+
+
+def _eso(v: object) -> EsoDesign:
+    if not isinstance(v, dict):
+        raise InputError("must be an object", key="eso")
+    for k in v:
+        if k not in ("order", "b0", "omega0", "feedforward"):
+            raise InputError("unknown key (expected order, b0, omega0, feedforward)",
+                             key=f"eso.{k}")
+    order = v.get("order")
+    if not isinstance(order, int) or isinstance(order, bool) or not 1 <= order <= 6:
+        raise InputError("must be an integer from 1 to 6", key="eso.order")
+    vals = {}
+    for k in ("b0", "omega0"):
+        x = v.get(k)
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
+                or x == 0 or (k == "omega0" and x <= 0):
+            raise InputError("must be a finite non-zero number" + (" > 0" if k == "omega0"
+                                                                   else ""), key=f"eso.{k}")
+        vals[k] = float(x)
+    ff = v.get("feedforward", {"num": [1.0], "den": [1.0]})
+    feedforward = _rational(ff, "eso.feedforward")
+    if feedforward.is_discrete:
+        raise InputError("F_o must be continuous", key="eso.feedforward.dt")
+    if feedforward.relative_degree < 0:
+        raise InputError("improper F_o", key="eso.feedforward")
+    return EsoDesign(order=order, b0=vals["b0"], omega0=vals["omega0"], feedforward=feedforward)

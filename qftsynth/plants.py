@@ -1,0 +1,529 @@
+"""Uncertain plant sets and their templates (dissertation chapter 2, eq. 3.8).
+
+A :class:`PlantSet` is a finite, sampled family of plants.  Every kind answers the same
+questions: the frequency response of every member on a grid (the *templates*, an array of shape
+``(n_plants, n_freq)``), the nominal member, a rational model per member where one exists, and a
+denser re-sampling for the independent checker.
+
+Kinds
+-----
+``parametric``
+    An expression with interval parameters, sampled on a grid of ``samples`` points per interval
+    parameter plus every vertex of the box and a seeded random fill.
+``models``
+    A finite list of models (expressions or python-control LTI objects), e.g. one per telescope
+    elevation.
+``frd``
+    Measured frequency-response data (no rational model).
+``disk``
+    A nominal with multiplicative (``P0*(1 + W*Δ)``) or additive (``P0 + W*Δ``) disk uncertainty
+    ``|Δ| <= 1`` (eq. 3.8), represented at each frequency by points on the boundary of the disk.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from .errors import InputError
+from .expr import Expression, parse_expression
+
+__all__ = ["PlantSet", "RationalModel", "Interval", "MAX_MEMBERS"]
+
+MAX_MEMBERS = 200_000
+"""Largest parameter grid accepted (members)."""
+
+Interval = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RationalModel:
+    """A rational model with an optional pure delay: ``num(s)/den(s) * exp(-delay*s)``.
+
+    ``ss`` optionally keeps a state-space realisation the model came from, which the checker
+    prefers for closed-loop poles because expanded coefficients of high-order, lightly damped
+    models lose precision.
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    delay: float = 0.0
+    ss: object | None = field(default=None, compare=False, repr=False)
+
+    def frequency_response(self, omega: np.ndarray) -> np.ndarray:
+        """Response at ``s = j*omega`` (evaluated from coefficients; see ``ss``)."""
+        s = 1j * np.asarray(omega, dtype=float)
+        out = np.polyval(self.num, s) / np.polyval(self.den, s)
+        if self.delay:
+            out = out * np.exp(-s * self.delay)
+        return out
+
+    def transfer_function(self):
+        """The rational part as a :class:`control.TransferFunction`."""
+        import control
+
+        return control.tf(self.num, self.den)
+
+
+def _lti_to_rational(sys) -> tuple[RationalModel, object]:
+    import control
+
+    if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
+        raise InputError(f"expected a python-control LTI model, got {type(sys).__name__}")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise InputError(f"plant models must be SISO, got {sys.noutputs}x{sys.ninputs}")
+    if not sys.isctime():
+        raise InputError("plant models must be continuous-time")
+    tf = control.tf(sys)
+    num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    ss = sys if isinstance(sys, control.StateSpace) else None
+    return RationalModel(num / den[0], den / den[0], 0.0, ss), sys
+
+
+class PlantSet:
+    """A finite sampled family of SISO plants.
+
+    Do not call the constructor; use :meth:`from_expression`, :meth:`from_models`,
+    :meth:`from_frd`, :meth:`from_csv` or :meth:`from_disk`.  Instances are immutable.
+
+    Attributes
+    ----------
+    kind : {"parametric", "models", "frd", "disk"}
+    size : int
+        Number of members.
+    nominal_index : int
+        Index of the nominal member in every response array.
+    labels : tuple of str
+        A human-readable name per member (parameter values, model name, disk angle).
+    """
+
+    kind: str
+
+    def __init__(self, *, kind: str, labels: Sequence[str], nominal_index: int, source: dict):
+        self.kind = kind
+        self.labels = tuple(labels)
+        self.nominal_index = int(nominal_index)
+        self._source = source
+
+    # -- constructors -----------------------------------------------------------------------
+
+    @classmethod
+    def from_expression(cls, expr: str | Expression,
+                        params: Mapping[str, float | Sequence[float]],
+                        nominal: Mapping[str, float] | None = None, *, samples: int = 10,
+                        random: int = 0, seed: int = 0) -> "PlantSet":
+        """Sample an expression whose parameters are numbers or intervals ``[lo, hi]``.
+
+        The sample is the grid of ``samples`` points per interval parameter (which contains
+        every vertex of the box), plus ``random`` seeded uniform points, plus the nominal.
+
+        Parameters
+        ----------
+        expr : str or Expression
+            Rational function of ``s``, e.g. ``"k*a/(s*(s+a))"``.
+        params : mapping
+            Each parameter of ``expr`` as a number (fixed) or ``[lo, hi]`` interval.
+        nominal : mapping, optional
+            Nominal values; default the lower corner of the box.
+        samples : int
+            Grid points per interval parameter (>= 2).
+        random : int
+            Extra uniformly random members (seeded by ``seed``).
+        """
+        e = expr if isinstance(expr, Expression) else parse_expression(expr)
+        fixed, intervals = _split_params(e, params)
+        if samples < 2 and intervals:
+            raise InputError("samples must be >= 2 so that every vertex is included",
+                             key="samples")
+        nom = _nominal(fixed, intervals, nominal)
+        names = list(intervals)
+        n_grid = int(np.prod([samples if lo < hi else 1 for lo, hi in intervals.values()]))
+        if n_grid > MAX_MEMBERS:
+            raise InputError(f"samples={samples} over {len(names)} interval parameters gives "
+                             f"{n_grid} members (limit {MAX_MEMBERS}); lower samples",
+                             key="samples")
+        grids = [np.linspace(lo, hi, samples) if lo < hi else np.array([lo])
+                 for lo, hi in intervals.values()]
+        pts = np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
+        if random and names:
+            rng = np.random.default_rng(seed)
+            lo = np.array([intervals[n][0] for n in names])
+            hi = np.array([intervals[n][1] for n in names])
+            pts = np.vstack([pts, lo + (hi - lo) * rng.random((int(random), len(names)))])
+        nom_row = np.array([[nom[n] for n in names]], dtype=float).reshape(1, len(names))
+        pts = np.vstack([nom_row, pts])
+        return cls._parametric(e, fixed, intervals, names, pts, nom)
+
+    @classmethod
+    def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
+                    pts: np.ndarray, nom: dict) -> "PlantSet":
+        labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
+                  for row in pts]
+        return cls(kind="parametric", labels=labels, nominal_index=0,
+                   source={"expr": e, "fixed": fixed, "intervals": intervals, "names": names,
+                           "points": pts, "nominal": nom})
+
+    @classmethod
+    def from_models(cls, models: Sequence[str | Expression | object], *,
+                    names: Sequence[str] | None = None, nominal: int = 0) -> "PlantSet":
+        """A finite set of models: expressions in ``s`` or python-control SISO LTI objects."""
+        if len(models) == 0:
+            raise InputError("a model list needs at least one model", key="models")
+        rationals: list[RationalModel] = []
+        exprs: list[Expression | None] = []
+        for i, m in enumerate(models):
+            try:
+                if isinstance(m, (str, Expression)):
+                    e = m if isinstance(m, Expression) else parse_expression(m)
+                    if e.parameters:
+                        raise InputError(f"model has free parameters {', '.join(e.parameters)}")
+                    num, den, delay = e.rational()
+                    rationals.append(RationalModel(num, den, delay))
+                    exprs.append(e)
+                else:
+                    rationals.append(_lti_to_rational(m)[0])
+                    exprs.append(None)
+            except InputError as err:
+                raise err.located(key_prefix=f"models[{i}]") from None
+        if not 0 <= nominal < len(models):
+            raise InputError(f"nominal index {nominal} outside 0..{len(models) - 1}",
+                             key="nominal")
+        labels = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
+        if len(labels) != len(models):
+            raise InputError("names and models differ in length", key="names")
+        return cls(kind="models", labels=labels, nominal_index=nominal,
+                   source={"rationals": rationals, "exprs": exprs})
+
+    @classmethod
+    def from_frd(cls, omega: Sequence[float], responses: np.ndarray, *,
+                 names: Sequence[str] | None = None, nominal: int = 0) -> "PlantSet":
+        """Measured frequency responses ``responses[i, k]`` of plant ``i`` at ``omega[k]``.
+
+        Between measured frequencies the response is interpolated linearly in log-magnitude and
+        unwrapped phase against log frequency; outside the measured range it is not defined and
+        evaluation raises.
+        """
+        w = np.asarray(omega, dtype=float)
+        r = np.atleast_2d(np.asarray(responses, dtype=complex))
+        if w.ndim != 1 or w.size < 2:
+            raise InputError("frd needs at least two frequencies", key="frd")
+        if not np.all(np.isfinite(w)) or np.any(w <= 0) or np.any(np.diff(w) <= 0):
+            raise InputError("frd frequencies must be finite, positive and increasing",
+                             key="frd")
+        if r.shape[1] != w.size:
+            raise InputError(f"frd responses have {r.shape[1]} columns for {w.size} "
+                             "frequencies", key="frd")
+        if not np.all(np.isfinite(r)) or np.any(r == 0):
+            raise InputError("frd responses must be finite and non-zero", key="frd")
+        if not 0 <= nominal < r.shape[0]:
+            raise InputError(f"nominal index {nominal} outside 0..{r.shape[0] - 1}",
+                             key="nominal")
+        labels = list(names) if names is not None else [f"measured {i}" for i in range(len(r))]
+        logmag = np.log(np.abs(r))
+        phase = np.unwrap(np.angle(r), axis=1)
+        return cls(kind="frd", labels=labels, nominal_index=nominal,
+                   source={"omega": w, "logmag": logmag, "phase": phase})
+
+    @classmethod
+    def from_csv(cls, path: str | Path, *, nominal: int = 0) -> "PlantSet":
+        """Read measured data: a header row, then ``omega, re_1, im_1, re_2, im_2, ...``.
+
+        Lines starting with ``#`` are comments.  ``omega`` is in rad/s.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputError("file not found", file=str(path)) from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"cannot read: {err}", file=str(path)) from None
+        rows = [row for row in csv.reader(line for line in text.splitlines()
+                                          if line.strip() and not line.lstrip().startswith("#"))]
+        if len(rows) < 3:
+            raise InputError("needs a header row and at least two data rows", file=str(path))
+        header, data = rows[0], rows[1:]
+        width = len(header)
+        if width < 3 or (width - 1) % 2:
+            raise InputError("columns must be omega then real/imag pairs per plant",
+                             file=str(path), key="header")
+        values = np.empty((len(data), width))
+        for i, row in enumerate(data, start=2):
+            if len(row) != width:
+                raise InputError(f"row has {len(row)} columns, header has {width}",
+                                 file=str(path), key=f"line {i}")
+            try:
+                values[i - 2] = [float(x) for x in row]
+            except ValueError:
+                raise InputError("non-numeric value", file=str(path), key=f"line {i}") from None
+        if not np.all(np.isfinite(values)):
+            raise InputError("non-finite value", file=str(path))
+        resp = (values[:, 1::2] + 1j * values[:, 2::2]).T
+        names = [h.strip().removesuffix("_re").removesuffix(".re") or f"measured {j}"
+                 for j, h in enumerate(header[1::2])]
+        try:
+            return cls.from_frd(values[:, 0], resp, names=names, nominal=nominal)
+        except InputError as err:
+            raise err.located(file=str(path)) from None
+
+    @classmethod
+    def from_disk(cls, nominal: str | Expression | object, weight: str | Expression | object,
+                  kind: Literal["multiplicative", "additive"] = "multiplicative", *,
+                  points: int = 24) -> "PlantSet":
+        """Nominal ``P0`` with disk uncertainty ``|Δ| <= 1`` weighted by ``W`` (eq. 3.8).
+
+        Members are ``P0*(1 + W*exp(j*θ_k))`` (multiplicative) or ``P0 + W*exp(j*θ_k)``
+        (additive) for ``points`` angles ``θ_k`` on the disk boundary, plus the nominal.  They are
+        template points, not LTI systems; stability of the whole disk family is the robust
+        stability condition ``|W*T0| < 1`` (multiplicative) or ``|W*C*S0| < 1`` (additive),
+        which the checker tests.
+        """
+        if kind not in ("multiplicative", "additive"):
+            raise InputError(f"unknown uncertainty kind {kind!r}", key="uncertainty.kind")
+        if points < 3:
+            raise InputError("disk needs at least 3 boundary points", key="uncertainty.points")
+        p0 = _as_model(nominal, "expr")
+        w = _as_model(weight, "uncertainty.weight")
+        theta = 2 * np.pi * np.arange(points) / points
+        labels = ["nominal"] + [f"disk θ={np.degrees(t):.0f}°" for t in theta]
+        return cls(kind="disk", labels=labels, nominal_index=0,
+                   source={"p0": p0, "w": w, "mode": kind, "theta": theta})
+
+    # -- queries ----------------------------------------------------------------------------
+
+    @property
+    def size(self) -> int:
+        return len(self.labels)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __repr__(self) -> str:
+        return f"PlantSet(kind={self.kind!r}, size={self.size})"
+
+    @property
+    def has_rational_members(self) -> bool:
+        """Whether every member has a rational model (closed-loop poles can be computed)."""
+        return self.kind in ("parametric", "models")
+
+    @property
+    def frequency_range(self) -> tuple[float, float] | None:
+        """Measured range for ``frd`` sets (responses exist only there), else None."""
+        if self.kind == "frd":
+            w = self._source["omega"]
+            return float(w[0]), float(w[-1])
+        return None
+
+    def response(self, omega: Sequence[float] | np.ndarray,
+                 members: slice | np.ndarray | None = None) -> np.ndarray:
+        """Templates: the response of every member at ``s = j*omega``.
+
+        Returns
+        -------
+        ndarray of complex, shape (n_members, n_freq)
+        """
+        w = np.atleast_1d(np.asarray(omega, dtype=float))
+        sel = slice(None) if members is None else members
+        src = self._source
+        if self.kind == "parametric":
+            pts = src["points"][sel]
+            env = dict(src["fixed"])
+            for j, n in enumerate(src["names"]):
+                env[n] = pts[:, j:j + 1]
+            out = src["expr"].frequency_response(w, env)
+            return np.broadcast_to(out, (pts.shape[0], w.size)).copy()
+        if self.kind == "models":
+            idx = np.arange(self.size)[sel]
+            rows = []
+            for i in idx:
+                e = src["exprs"][i]
+                rows.append(e.frequency_response(w) if e is not None
+                            else _ss_or_tf_response(src["rationals"][i], w))
+            return np.array(rows).reshape(len(idx), w.size)
+        if self.kind == "frd":
+            return self._frd_interp(w)[sel]
+        p0 = _model_response(src["p0"], w)
+        wt = _model_response(src["w"], w)
+        delta = np.concatenate([[0.0], np.exp(1j * src["theta"])])[sel]
+        if src["mode"] == "multiplicative":
+            return p0[None, :] * (1 + wt[None, :] * np.atleast_1d(delta)[:, None])
+        return p0[None, :] + wt[None, :] * np.atleast_1d(delta)[:, None]
+
+    def nominal_response(self, omega) -> np.ndarray:
+        """Response of the nominal member, shape ``(n_freq,)``."""
+        idx = np.array([self.nominal_index])
+        return self.response(omega, idx)[0]
+
+    def rational_models(self) -> list[RationalModel]:
+        """A rational model per member (parametric and model-list sets only)."""
+        src = self._source
+        if self.kind == "models":
+            return list(src["rationals"])
+        if self.kind == "parametric":
+            out = []
+            for row in src["points"]:
+                env = dict(src["fixed"])
+                env.update(zip(src["names"], row.tolist()))
+                num, den, delay = src["expr"].rational(env)
+                out.append(RationalModel(num, den, delay))
+            return out
+        raise InputError(f"a {self.kind} plant set has no rational members")
+
+    def parameter_values(self) -> tuple[tuple[str, ...], np.ndarray] | None:
+        """Names and values (one row per member) of interval parameters, parametric sets."""
+        if self.kind != "parametric":
+            return None
+        return tuple(self._source["names"]), self._source["points"].copy()
+
+    def disk(self):
+        """(nominal, weight, kind) of a disk set, else None."""
+        if self.kind != "disk":
+            return None
+        src = self._source
+        return src["p0"], src["w"], src["mode"]
+
+    def transfer_functions(self) -> list:
+        """python-control transfer functions of the rational members (delays dropped)."""
+        return [m.transfer_function() for m in self.rational_models()]
+
+    def nominal_model(self) -> RationalModel | None:
+        """Rational model of the nominal member, where one exists."""
+        if self.has_rational_members:
+            if self.kind == "parametric":
+                src = self._source
+                env = dict(src["fixed"])
+                env.update(src["nominal"])
+                return RationalModel(*src["expr"].rational(env))
+            return self._source["rationals"][self.nominal_index]
+        if self.kind == "disk":
+            p0 = self._source["p0"]
+            return p0 if isinstance(p0, RationalModel) else None
+        return None
+
+    def resample(self, *, random: int, seed: int, samples: int | None = None,
+                 disk_points: int = 72) -> "PlantSet":
+        """A denser sample of the same family, for the independent checker.
+
+        Parametric sets get every vertex, a grid of ``samples`` points per parameter (default
+        5), and ``random`` uniform members drawn with ``seed`` — points the optimiser has
+        not seen.  Model lists and measured data are returned whole; disks get
+        ``disk_points`` boundary points.
+        """
+        src = self._source
+        if self.kind == "parametric":
+            n_free = sum(1 for lo, hi in src["intervals"].values() if lo < hi)
+            per = samples or 5
+            while per > 2 and per ** n_free > MAX_MEMBERS // 10:
+                per -= 1
+            if 2 ** n_free > MAX_MEMBERS // 10:
+                raise InputError(f"{n_free} interval parameters have too many vertices to "
+                                 "check exhaustively")
+            return PlantSet.from_expression(src["expr"], {**src["fixed"], **src["intervals"]},
+                                            src["nominal"], samples=per,
+                                            random=random, seed=seed)
+        if self.kind == "disk":
+            theta = 2 * np.pi * (np.arange(disk_points) + 0.5) / disk_points
+            labels = ["nominal"] + [f"disk θ={np.degrees(t):.1f}°" for t in theta]
+            return PlantSet(kind="disk", labels=labels, nominal_index=0,
+                            source={**src, "theta": theta})
+        return self
+
+    def _frd_interp(self, w: np.ndarray) -> np.ndarray:
+        src = self._source
+        om = src["omega"]
+        tol = 1e-9 * om[-1]
+        if np.any(w < om[0] * (1 - 1e-9)) or np.any(w > om[-1] + tol):
+            raise InputError(f"measured data covers {om[0]:g}..{om[-1]:g} rad/s only; "
+                             "frequencies outside it were asked for", key="frd")
+        lw, lom = np.log(w), np.log(om)
+        mag = np.array([np.interp(lw, lom, row) for row in src["logmag"]])
+        ph = np.array([np.interp(lw, lom, row) for row in src["phase"]])
+        return np.exp(mag + 1j * ph)
+
+
+# ------------------------------------------------------------------------------------------
+
+
+def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, dict]:
+    fixed: dict[str, float] = {}
+    intervals: dict[str, Interval] = {}
+    unknown = set(params) - set(e.parameters)
+    if unknown:
+        raise InputError(f"parameter {sorted(unknown)[0]!r} does not appear in the expression",
+                         key=f"params.{sorted(unknown)[0]}")
+    for name in e.parameters:
+        if name not in params:
+            raise InputError(f"parameter {name!r} of the expression has no value or interval",
+                             key=f"params.{name}")
+        v = params[name]
+        key = f"params.{name}"
+        if isinstance(v, bool):
+            raise InputError("must be a number or [lo, hi]", key=key)
+        if isinstance(v, (int, float, np.floating, np.integer)):
+            fv = float(v)
+            if not np.isfinite(fv):
+                raise InputError(f"value {fv} is not finite", key=key)
+            fixed[name] = fv
+            continue
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+            raise InputError("must be a number or an interval [lo, hi] of two numbers", key=key)
+        lo, hi = float(v[0]), float(v[1])
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise InputError(f"interval [{lo}, {hi}] is not finite", key=key)
+        if lo > hi:
+            raise InputError(f"interval [{lo:g}, {hi:g}] has lo > hi", key=key)
+        intervals[name] = (lo, hi)
+    return fixed, intervals
+
+
+def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) -> dict:
+    nom = {n: lo for n, (lo, _) in intervals.items()}
+    if nominal:
+        for n, v in nominal.items():
+            if n in fixed:
+                if float(v) != fixed[n]:
+                    raise InputError(f"nominal {n} = {v} differs from its fixed value",
+                                     key=f"nominal.{n}")
+                continue
+            if n not in intervals:
+                raise InputError(f"{n!r} is not an interval parameter", key=f"nominal.{n}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise InputError("must be a finite number", key=f"nominal.{n}")
+            lo, hi = intervals[n]
+            if not lo <= v <= hi:
+                raise InputError(f"nominal {v:g} outside the interval [{lo:g}, {hi:g}]",
+                                 key=f"nominal.{n}")
+            nom[n] = float(v)
+    return nom
+
+
+def _as_model(m, key: str):
+    if isinstance(m, (str, Expression)):
+        e = m if isinstance(m, Expression) else parse_expression(m)
+        if e.parameters:
+            raise InputError(f"has free parameters {', '.join(e.parameters)}", key=key)
+        return RationalModel(*e.rational())
+    if isinstance(m, RationalModel):
+        return m
+    return _lti_to_rational(m)[0]
+
+
+def _model_response(m: RationalModel, w: np.ndarray) -> np.ndarray:
+    return _ss_or_tf_response(m, w)
+
+
+def _ss_or_tf_response(m: RationalModel, w: np.ndarray) -> np.ndarray:
+    if m.ss is not None:
+        import control
+
+        resp = control.frequency_response(m.ss, w)
+        out = np.asarray(resp.complex).reshape(-1)
+        return out * np.exp(-1j * w * m.delay) if m.delay else out
+    return m.frequency_response(w)

@@ -1,0 +1,474 @@
+"""Problem files (``qftsynth-problem/1``, TOML): loading and validation.
+
+Validation runs in two passes: the generic pass checks every key against
+:data:`qftsynth.schema.PROBLEM_SCHEMA` (unknown keys, missing keys, TOML types), the semantic pass
+builds the immutable :class:`Problem` (expressions, intervals, bounds, files).  Any failure
+raises :class:`~qftsynth.errors.InputError` naming the file, the dotted key and the reason,
+before any work is done.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .plants import PlantSet
+from .schema import PROBLEM_SCHEMA, Field, Table
+from .specs import ESO_KINDS, QFT_KINDS, Spec
+from .structures import Structure
+
+__all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
+           "problem_from_dict", "FORMAT", "MAX_FILE_BYTES"]
+
+FORMAT = "qftsynth-problem/1"
+MAX_FILE_BYTES = 2_000_000
+"""Problem files larger than this are refused (a problem is a page of text, not a data file)."""
+
+_NAME = re.compile(r"^[a-z0-9_-]+$")
+OBJECTIVES = ("min_hf_gain", "max_lf_gain", "min_crossover")
+BACKENDS = ("auto", "convex", "nlp")
+DEFAULT_NOTCH = ("(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
+                 {"wn": [0.5, 50.0], "a": [0.005, 1.0], "b": [0.2, 3.0]})
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    backend: str = "auto"
+    seed: int = 0
+    time_limit: float = 120.0
+
+
+@dataclass(frozen=True)
+class CheckOptions:
+    """Checker settings: dense grid and plant sample (see :func:`qftsynth.check.check_design`)."""
+
+    omega_min: float
+    omega_max: float
+    points: int = 2000
+    plants: int = 2000
+    seed: int = 1
+    refine: bool = True
+
+
+@dataclass(frozen=True)
+class EsoSetup:
+    """The ``[eso]`` table: ESO model order, b0 and ω0 (numbers or ranges), F_o, ESO specs."""
+
+    order: int
+    b0: tuple[float, float]
+    omega0: tuple[float, float]
+    feedforward: Structure
+    specs: tuple[Spec, ...]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """An immutable, validated design problem.
+
+    Attributes
+    ----------
+    name, description : str
+    plant : PlantSet
+        The uncertain plant set as sampled for design.
+    design_frequencies : tuple of float
+        rad/s, increasing.
+    specs : tuple of Spec
+        Loop specifications (the outer loop when ``eso`` is set).
+    controller, prefilter : Structure or None
+    objective : str
+    solver : SolverOptions
+    check : CheckOptions
+    eso : EsoSetup or None
+    phase_step : float
+        Degrees, for Nichols bounds.
+    path : Path or None
+        Where the problem was read from.
+    """
+
+    name: str
+    plant: PlantSet
+    design_frequencies: tuple[float, ...]
+    specs: tuple[Spec, ...]
+    check: CheckOptions
+    description: str = ""
+    controller: Structure | None = None
+    prefilter: Structure | None = None
+    objective: str = "min_hf_gain"
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    eso: EsoSetup | None = None
+    phase_step: float = 1.0
+    path: Path | None = None
+    raw: Mapping = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def all_specs(self) -> tuple[Spec, ...]:
+        """Loop specs followed by the ESO specs."""
+        return self.specs + (self.eso.specs if self.eso else ())
+
+    def check_grid(self) -> np.ndarray:
+        """The checker's log-spaced frequency grid (before refinement)."""
+        c = self.check
+        return np.logspace(math.log10(c.omega_min), math.log10(c.omega_max), c.points)
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem file.
+
+    Raises
+    ------
+    InputError
+        ``FILE: key.path: reason`` for anything that is wrong; nothing is computed first.
+    """
+    path = Path(path)
+    name = str(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise InputError("file not found", file=name) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=name) from None
+    if path.is_dir():
+        raise InputError("is a directory, not a problem file", file=name)
+    if size > MAX_FILE_BYTES:
+        raise InputError(f"file is {size} bytes, larger than the {MAX_FILE_BYTES} accepted",
+                         file=name)
+    try:
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", file=name) from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"invalid TOML: {err}", file=name) from None
+    except RecursionError:
+        raise InputError("invalid TOML: nested too deeply", file=name) from None
+    try:
+        return problem_from_dict(data, base=path.parent, path=path)
+    except InputError as err:
+        raise err.located(file=name) from None
+
+
+def problem_from_dict(data: Mapping, *, base: Path | None = None,
+                      path: Path | None = None) -> Problem:
+    """Validate a problem given as a mapping (the parsed TOML) and build it."""
+    _validate(data, PROBLEM_SCHEMA, "")
+    if data["format"] != FORMAT:
+        raise InputError(f"unsupported format {data['format']!r}; expected {FORMAT!r}",
+                         key="format")
+    name = data["name"]
+    if not _NAME.match(name):
+        raise InputError(f"name {name!r} must match [a-z0-9_-]+", key="name")
+    plant = _keyed("plant", _plant, data["plant"], base or Path("."))
+    freqs = data["frequencies"]
+    design = _design_frequencies(freqs["design"])
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS)
+                  for i, s in enumerate(data["spec"]))
+    if not specs:
+        raise InputError("at least one [[spec]] is needed", key="spec")
+    controller = _keyed("controller", _structure, data.get("controller"))
+    prefilter = _keyed("prefilter", _structure, data.get("prefilter"))
+    objective = data.get("objective", {}).get("kind", "min_hf_gain")
+    if objective not in OBJECTIVES:
+        raise InputError(f"unknown objective {objective!r}; expected one of "
+                         f"{', '.join(OBJECTIVES)}", key="objective.kind")
+    solver = _keyed("solver", _solver, data.get("solver", {}))
+    check = _keyed("frequencies", _check_options, freqs.get("check", {}),
+                   data.get("check", {}), design, plant)
+    phase_step = float(freqs.get("phase_step", 1.0))
+    if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
+        raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
+    eso = _keyed("eso", _eso, data.get("eso"))
+    if any(s.kind == "tracking" and s.form == "bounds" for s in specs) and prefilter is None:
+        pass  # a tracking spec without a prefilter is checked with F = 1
+    return Problem(name=name, description=data.get("description", ""), plant=plant,
+                   design_frequencies=design, specs=specs, controller=controller,
+                   prefilter=prefilter, objective=objective, solver=solver, check=check,
+                   eso=eso, phase_step=phase_step, path=path, raw=data)
+
+
+# -- generic pass -------------------------------------------------------------------------
+
+
+def _type_ok(value: object, types: tuple[str, ...]) -> bool:
+    for t in types:
+        if t == "string" and isinstance(value, str):
+            return True
+        if t == "number" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return True
+        if t == "integer" and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if t == "boolean" and isinstance(value, bool):
+            return True
+        if t == "table" and isinstance(value, dict):
+            return True
+        if t == "[lo, hi]" and isinstance(value, list) and len(value) == 2:
+            return True
+        if t == "array of numbers" and isinstance(value, list):
+            return True
+        if t == "array of strings" and isinstance(value, list):
+            return True
+    return False
+
+
+def _validate(data: object, table: Table, prefix: str) -> None:
+    def key(k: str) -> str:
+        return f"{prefix}.{k}" if prefix else k
+
+    if not isinstance(data, dict):
+        raise InputError(f"must be a table, got {_tname(data)}", key=prefix or None)
+    if table.open_keys:
+        for k, v in data.items():
+            if not _type_ok(v, table.value_types):
+                raise InputError(f"must be {' or '.join(table.value_types)}, got {_tname(v)}",
+                                 key=key(k))
+        return
+    for k, v in data.items():
+        if k not in table.fields:
+            raise InputError(f"unknown key (expected one of {', '.join(table.fields)})",
+                             key=key(k))
+        item = table.fields[k]
+        if isinstance(item, Table):
+            if item.array:
+                if not isinstance(v, list):
+                    raise InputError(f"must be an array of tables ([[{key(k)}]]), got "
+                                     f"{_tname(v)}", key=key(k))
+                for i, sub in enumerate(v):
+                    _validate(sub, item, f"{key(k)}[{i}]")
+            else:
+                _validate(v, item, key(k))
+        elif not _type_ok(v, item.types):
+            raise InputError(f"must be {' or '.join(item.types)}, got {_tname(v)}", key=key(k))
+    for k, item in table.fields.items():
+        if item.required and k not in data:
+            raise InputError("missing required key", key=key(k))
+
+
+def _tname(v: object) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, (int, float)):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "a table"
+    return type(v).__name__
+
+
+def _keyed(prefix: str, fn, *args, **kwargs):
+    try:
+        return fn(*args, **kwargs)
+    except InputError as err:
+        raise err.located(key_prefix=prefix) from None
+
+
+# -- semantic pass ------------------------------------------------------------------------
+
+
+def _number(v: object, key: str, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"must be a number, got {_tname(v)}", key=key)
+    f = float(v)
+    if not math.isfinite(f):
+        raise InputError(f"{v} is not finite", key=key)
+    if positive and f <= 0:
+        raise InputError(f"must be positive, got {v}", key=key)
+    return f
+
+
+def _design_frequencies(raw: list) -> tuple[float, ...]:
+    if not raw:
+        raise InputError("needs at least one frequency", key="frequencies.design")
+    values = [_number(v, f"frequencies.design[{i}]", positive=True) for i, v in enumerate(raw)]
+    if len(set(values)) != len(values):
+        raise InputError("repeated frequency", key="frequencies.design")
+    return tuple(sorted(values))
+
+
+def _plant(raw: Mapping, base: Path) -> PlantSet:
+    sources = [k for k in ("expr", "models", "frd") if k in raw]
+    if len(sources) != 1:
+        raise InputError("needs exactly one of expr, models, frd"
+                         + (f" (found {', '.join(sources)})" if sources else ""))
+    src = sources[0]
+    allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty"},
+               "models": {"models", "names", "nominal"},
+               "frd": {"frd", "nominal"}}[src]
+    for k in raw:
+        if k not in allowed:
+            raise InputError(f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})",
+                             key=k)
+    if src == "expr":
+        unc = raw.get("uncertainty")
+        if unc is not None:
+            if raw.get("params"):
+                raise InputError("disk uncertainty needs a fixed nominal expr (no params)",
+                                 key="params")
+            for k in ("nominal", "samples", "random", "seed"):
+                if k in raw:
+                    raise InputError("not used with disk uncertainty", key=k)
+            kind = unc["kind"]
+            points = unc.get("points", 24)
+            weight = unc["weight"]
+            if not isinstance(weight, str):
+                weight = str(_number(weight, "uncertainty.weight", positive=True))
+            return _parsed("expr", lambda: _proper_set(
+                PlantSet.from_disk(raw["expr"], weight, kind, points=points)))
+        nominal = raw.get("nominal")
+        if nominal is not None and not isinstance(nominal, dict):
+            raise InputError("must be a table of parameter values with expr", key="nominal")
+        samples = raw.get("samples", 10)
+        random = raw.get("random", 0)
+        seed = raw.get("seed", 0)
+        if samples < 2 or samples > 1000:
+            raise InputError("must be between 2 and 1000", key="samples")
+        if random < 0 or random > 100_000:
+            raise InputError("must be between 0 and 100000", key="random")
+        if seed < 0:
+            raise InputError("must be >= 0", key="seed")
+        return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
+            raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
+            seed=seed)))
+    nominal = raw.get("nominal", 0)
+    if not isinstance(nominal, int) or isinstance(nominal, bool):
+        raise InputError(f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
+                         key="nominal")
+    if src == "models":
+        models = raw["models"]
+        if not all(isinstance(m, str) for m in models):
+            raise InputError("every model must be an expression string", key="models")
+        names = raw.get("names")
+        if names is not None and (not all(isinstance(n, str) for n in names)
+                                  or len(names) != len(models)):
+            raise InputError("must be one string per model", key="names")
+        return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal))
+    frd = raw["frd"]
+    path = (base / frd) if not Path(frd).is_absolute() else Path(frd)
+    try:
+        return PlantSet.from_csv(path, nominal=nominal)
+    except InputError as err:
+        raise InputError(err.reason if err.file is None else
+                         f"{err.file}: {err.key + ': ' if err.key else ''}{err.reason}",
+                         key="frd") from None
+
+
+def _parsed(key: str, build):
+    try:
+        return build()
+    except InputError as err:
+        if err.key is None:
+            raise err.located(key_prefix=key) from None
+        raise
+
+
+def _proper_set(ps: PlantSet) -> PlantSet:
+    """Refuse improper plants: their responses grow without bound at high frequency."""
+    if ps.kind == "disk":
+        p0, w, _ = ps.disk()
+        if p0.num.size > p0.den.size:
+            raise InputError("improper nominal plant (numerator degree above denominator)",
+                             key="expr")
+        if w.num.size > w.den.size:
+            raise InputError("improper uncertainty weight", key="uncertainty.weight")
+        return ps
+    if ps.kind in ("parametric", "models"):
+        models = ps.rational_models() if ps.kind == "models" else [ps.nominal_model()]
+        for i, m in enumerate(models):
+            nz = np.flatnonzero(m.num)
+            deg_num = m.num.size - 1 - (nz[0] if nz.size else m.num.size - 1)
+            if deg_num > m.den.size - 1:
+                key = "expr" if ps.kind == "parametric" else f"models[{i}]"
+                raise InputError(f"improper plant (numerator degree {deg_num} > denominator "
+                                 f"degree {m.den.size - 1})", key=key)
+            if np.all(m.num == 0):
+                key = "expr" if ps.kind == "parametric" else f"models[{i}]"
+                raise InputError("plant is identically zero", key=key)
+    return ps
+
+
+def _structure(raw: Mapping | None) -> Structure | None:
+    if raw is None:
+        return None
+    return Structure.parse(raw["structure"], raw["params"], raw.get("initial"))
+
+
+def _solver(raw: Mapping) -> SolverOptions:
+    backend = raw.get("backend", "auto")
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}",
+                         key="backend")
+    seed = raw.get("seed", 0)
+    if seed < 0:
+        raise InputError("must be >= 0", key="seed")
+    tl = _number(raw.get("time_limit", 120), "time_limit", positive=True)
+    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl)
+
+
+def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
+                   plant: PlantSet) -> CheckOptions:
+    lo = _number(grid.get("min", design[0] / 10), "check.min", positive=True)
+    hi = _number(grid.get("max", design[-1] * 10), "check.max", positive=True)
+    rng = plant.frequency_range
+    if rng is not None and "min" not in grid and "max" not in grid:
+        lo, hi = max(lo, rng[0]), min(hi, rng[1])
+    if lo >= hi:
+        raise InputError(f"check.min {lo:g} must be below check.max {hi:g}", key="check")
+    if hi / lo > 1e12:
+        raise InputError("check grid spans more than 12 decades", key="check")
+    points = grid.get("points", 2000)
+    if not 10 <= points <= 200_000:
+        raise InputError("must be between 10 and 200000", key="check.points")
+    plants = opts.get("plants", 2000)
+    if not 0 <= plants <= 1_000_000:
+        raise InputError("must be between 0 and 1000000", key="check.plants")
+    seed = opts.get("seed", 1)
+    if seed < 0:
+        raise InputError("must be >= 0", key="check.seed")
+    return CheckOptions(omega_min=lo, omega_max=hi, points=int(points), plants=int(plants),
+                        seed=int(seed), refine=bool(opts.get("refine", True)))
+
+
+def _eso(raw: Mapping | None) -> EsoSetup | None:
+    if raw is None:
+        return None
+    order = raw["order"]
+    if not isinstance(order, int) or isinstance(order, bool) or not 1 <= order <= 6:
+        raise InputError("must be an integer from 1 to 6", key="order")
+    b0 = _pos_range(raw["b0"], "b0", positive=False)
+    if b0[0] <= 0 < b0[1] or b0[0] == 0 or b0[1] == 0:
+        raise InputError("b0 must not be zero or change sign", key="b0")
+    omega0 = _pos_range(raw["omega0"], "omega0", positive=True)
+    ff_raw = raw.get("feedforward")
+    if ff_raw is None:
+        feedforward = Structure.parse(*DEFAULT_NOTCH)
+    else:
+        feedforward = _keyed("feedforward", _structure, ff_raw)
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS)
+                  for i, s in enumerate(raw.get("spec", [])))
+    return EsoSetup(order=order, b0=b0, omega0=omega0, feedforward=feedforward, specs=specs)
+
+
+def _pos_range(v: object, key: str, *, positive: bool) -> tuple[float, float]:
+    if isinstance(v, list):
+        if len(v) != 2:
+            raise InputError("a range must be [lo, hi]", key=key)
+        lo, hi = (_number(x, key, positive=positive) for x in v)
+        if lo > hi:
+            raise InputError(f"range [{lo:g}, {hi:g}] has lo > hi", key=key)
+        return lo, hi
+    x = _number(v, key, positive=positive)
+    return x, x
+
+
+def schema_field_docs() -> list[tuple[str, Field | Table]]:
+    """Every key of the schema (for the generated reference)."""
+    from .schema import iter_fields
+
+    return list(iter_fields())

@@ -1,0 +1,177 @@
+"""The problem-file schema, ``qftsynth-problem/1``, as data.
+
+The validator in :mod:`qftsynth.problem` checks every file against :data:`PROBLEM_SCHEMA` (keys,
+types, required-ness) before any semantic check, and the problem-file reference in the docs is
+generated from the same object, so the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["Field", "Table", "PROBLEM_SCHEMA", "iter_fields"]
+
+
+@dataclass(frozen=True)
+class Field:
+    """A key of a table: its accepted TOML types, whether required, default and meaning."""
+
+    types: tuple[str, ...]
+    doc: str
+    required: bool = False
+    default: object = None
+    example: str = ""
+
+
+@dataclass(frozen=True)
+class Table:
+    """A TOML table (or array of tables when ``array`` is true) and its keys."""
+
+    doc: str
+    fields: dict[str, "Field | Table"] = field(default_factory=dict)
+    required: bool = False
+    array: bool = False
+    open_keys: bool = False  # keys are user names (parameter tables)
+    value_types: tuple[str, ...] = ()
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        return ("array of tables",) if self.array else ("table",)
+
+
+_RANGE = ("number", "[lo, hi]")
+
+_STRUCTURE = {
+    "structure": Field(("string",), "Rational expression in s with free parameters; may use the "
+                       "named blocks gain, integrator, zero, pole, lead, lag, cpair, cpole, notch, "
+                       "pid.", required=True, example='"k*(s/z+1)/(s/p+1)"'),
+    "params": Table("Each free parameter: a range [lo, hi] searched by synthesis, or a number "
+                    "(fixed).", open_keys=True, value_types=_RANGE, required=True),
+    "initial": Table("Optional starting values for synthesis.", open_keys=True,
+                     value_types=("number",)),
+}
+
+_SPEC_FIELDS = {
+    "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
+                  "control_effort | tracking", required=True, example='"stability"'),
+    "bound": Field(("number", "string"), "Upper bound: a positive number or an expression in s "
+                   "(all kinds but tracking).", example="1.2"),
+    "lower": Field(("number", "string"), "Lower bound on |F·T| (tracking).",
+                   example='"120/(s^3+17*s^2+82*s+120)"'),
+    "upper": Field(("number", "string"), "Upper bound on |F·T| (tracking).",
+                   example='"0.6584*(s+30)/(s^2+4*s+19.752)"'),
+    "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
+                  "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
+    "band": Field(("[lo, hi]",), "Frequency band in rad/s where the spec applies (default: all "
+                  "frequencies).", example="[0, 10]"),
+    "name": Field(("string",), "Label used in tables and plots."),
+}
+
+_ESO_SPEC_FIELDS = dict(_SPEC_FIELDS)
+_ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
+                                 example='"eso_sensitivity"')
+_ESO_SPEC_FIELDS["bound"] = Field(("number", "string"), "eso_sensitivity: upper bound W_t on "
+                                  "|1/(1+P·H1'·H2)| (3.13).")
+_ESO_SPEC_FIELDS["lower"] = Field(("number", "string"), "model_matching: lower bound on "
+                                  "|P·H1'·F_o/(1+P·H1'·H2)| (3.15).")
+_ESO_SPEC_FIELDS["upper"] = Field(("number", "string"), "model_matching: upper bound (3.15).")
+_ESO_SPEC_FIELDS["form"] = Field(("string",), "model_matching: 'bounds' (3.15) or 'spread', "
+                                 "the ratio form of (3.16).", default="bounds")
+
+PROBLEM_SCHEMA = Table(
+    "A qftsynth problem: an uncertain plant set, specifications, and the controller structure "
+    "to search.",
+    {
+        "format": Field(("string",), 'Must be "qftsynth-problem/1".', required=True,
+                        example='"qftsynth-problem/1"'),
+        "name": Field(("string",), "Identifier, [a-z0-9_-]+.", required=True,
+                      example='"toolbox-ex2"'),
+        "description": Field(("string",), "Free text."),
+        "plant": Table("The uncertain plant set: exactly one of expr, models, frd.", {
+            "expr": Field(("string",), "Rational expression in s with interval parameters "
+                          "(optionally a delay factor exp(-T*s)).", example='"k*a/(s*(s+a))"'),
+            "params": Table("Each parameter of expr: an interval [lo, hi] or a number.",
+                            open_keys=True, value_types=_RANGE),
+            "nominal": Field(("table", "integer"), "expr: nominal parameter values (default: "
+                             "the box's lower corner); models/frd: index of the nominal member "
+                             "(default 0).", example="{ k = 1, a = 1 }"),
+            "samples": Field(("integer",), "Grid points per interval parameter (≥ 2); the "
+                             "grid contains every vertex.", default=10),
+            "random": Field(("integer",), "Extra seeded uniformly random members.", default=0),
+            "seed": Field(("integer",), "Seed of the random members.", default=0),
+            "uncertainty": Table("Disk uncertainty around a fixed expr (eq. 3.8).", {
+                "kind": Field(("string",), "multiplicative (P0·(1+W·Δ)) or additive "
+                              "(P0+W·Δ), |Δ| ≤ 1.", required=True, example='"multiplicative"'),
+                "weight": Field(("string", "number"), "W(s).", required=True,
+                                example='"(1.59*s+1)/(0.32*s+1)"'),
+                "points": Field(("integer",), "Boundary points of the disk per frequency.",
+                                default=24),
+            }),
+            "models": Field(("array of strings",), "A finite set of model expressions without "
+                            "free parameters (e.g. one per telescope elevation).",
+                            example='["1/(s*(s+1))", "2/(s*(s+2))"]'),
+            "names": Field(("array of strings",), "Names of the models, for tables."),
+            "frd": Field(("string",), "CSV file of measured responses, relative to the problem "
+                         "file: header, then omega (rad/s), real, imag per plant.",
+                         example='"data/measured.csv"'),
+        }, required=True),
+        "frequencies": Table("Frequency grids.", {
+            "design": Field(("array of numbers",), "Design frequencies (rad/s) where synthesis "
+                            "starts and Nichols bounds are drawn.", required=True,
+                            example="[0.1, 0.5, 1, 2, 15, 100]"),
+            "check": Table("Dense grid of the checker (default: a decade below the lowest to a "
+                           "decade above the highest design frequency, 2000 points).", {
+                "min": Field(("number",), "Lowest frequency, rad/s."),
+                "max": Field(("number",), "Highest frequency, rad/s."),
+                "points": Field(("integer",), "Log-spaced points (≥ 10).", default=2000),
+            }),
+            "phase_step": Field(("number",), "Phase grid step of the Nichols bounds, degrees "
+                                "(from 0 to −360).", default=1.0),
+        }, required=True),
+        "spec": Table("A specification; repeat the table for several.", _SPEC_FIELDS,
+                      required=True, array=True),
+        "controller": Table("The controller structure to search (synthesis).", _STRUCTURE),
+        "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
+        "objective": Table("What synthesis optimises.", {
+            "kind": Field(("string",), "min_hf_gain (high-frequency gain of C in dB), "
+                          "max_lf_gain, or min_crossover.", default="min_hf_gain"),
+        }),
+        "solver": Table("Synthesis options.", {
+            "backend": Field(("string",), "auto | convex | nlp.", default="auto"),
+            "seed": Field(("integer",), "Seed of multi-starts and random choices.", default=0),
+            "time_limit": Field(("number",), "Wall-clock limit in seconds.", default=120),
+        }),
+        "check": Table("Options of the independent checker.", {
+            "plants": Field(("integer",), "Random plant members checked beyond the vertices "
+                            "and grid (parametric sets).", default=2000),
+            "seed": Field(("integer",), "Seed of the checker's plant sample (kept apart from "
+                          "the solver's).", default=1),
+            "refine": Field(("boolean",), "Add grid points around lightly damped poles and "
+                            "zeros of the loop.", default=True),
+        }),
+        "eso": Table("Extended state observer (chapter 3). When present, [[spec]], [controller] "
+                     "and [prefilter] apply to the outer loop on F_o·P_e.", {
+            "order": Field(("integer",), "Model order n (y⁽ⁿ⁾ = f + b0·u).", required=True,
+                           example="2"),
+            "b0": Field(("number", "[lo, hi]"), "Input gain of the ESO model; a range frees "
+                        "it in synthesis.", required=True, example="0.02"),
+            "omega0": Field(("number", "[lo, hi]"), "Observer bandwidth ω0 (rad/s); a range "
+                            "lets synthesis choose the smallest that meets eso_sensitivity.",
+                            required=True, example="[0.5, 20]"),
+            "feedforward": Table("Feed-forward filter F_o of the ESO loop (default the notch "
+                                 "(s²+2aω_n s+ω_n²)/(s²+2bω_n s+ω_n²)).", _STRUCTURE),
+            "spec": Table("ESO specification (3.13), (3.15), (3.16); repeat for several.",
+                          _ESO_SPEC_FIELDS, array=True),
+        }),
+    },
+    required=True,
+)
+
+
+def iter_fields(table: Table = PROBLEM_SCHEMA, prefix: str = ""):
+    """Yield ``(dotted_key, Field | Table)`` for every key of the schema, depth first."""
+    for name, item in table.fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        yield key, item
+        if isinstance(item, Table):
+            yield from iter_fields(item, key)

@@ -1,0 +1,266 @@
+"""QFT specifications and their weights (DESIGN.md §4; eqs. 3.13, 3.15, 3.16, 3.18, 3.19).
+
+With ``L = P*C``, ``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop
+magnitude that must hold for every plant of the set, at every frequency of its band:
+
+============================  ====================================================
+kind                          inequality
+============================  ====================================================
+``stability``                 ``|T| <= mu``
+``output_disturbance``        ``|S| <= W``
+``input_disturbance``         ``|P*S| <= W``
+``control_effort``            ``|C*S| <= W``
+``tracking``                  ``T_L <= |F*T| <= T_U`` (form ``bounds``), or
+                              ``max|T| / min|T| <= |T_U|/|T_L|`` (form ``spread``)
+``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
+``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
+                              or the ratio form ``max/min <= upper/lower``     (3.16)
+============================  ====================================================
+
+Results are reported as *excess in dB*: ``20*log10(value/bound)`` for upper bounds and
+``20*log10(bound/value)`` for lower bounds, so ``<= 0`` means met.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .errors import InputError
+from .expr import Expression, parse_expression
+
+__all__ = [
+    "Weight",
+    "Spec",
+    "SPEC_KINDS",
+    "QFT_KINDS",
+    "ESO_KINDS",
+    "excess_upper_db",
+    "excess_lower_db",
+    "spread_excess_db",
+]
+
+QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
+             "tracking")
+ESO_KINDS = ("eso_sensitivity", "model_matching")
+SPEC_KINDS = QFT_KINDS + ESO_KINDS
+
+_TINY = 1e-300
+
+
+@dataclass(frozen=True)
+class Weight:
+    """A bound as a function of frequency: a positive constant or a rational expression in s.
+
+    Parameters
+    ----------
+    value : float or Expression
+        The constant, or an expression without free parameters; its magnitude on ``s = j*omega``
+        is the bound.
+    """
+
+    value: float | Expression
+
+    @classmethod
+    def parse(cls, raw: object, key: str = "bound") -> "Weight":
+        """Build from a TOML value: a positive number or an expression string."""
+        if isinstance(raw, bool):
+            raise InputError("must be a number or an expression in s", key=key)
+        if isinstance(raw, (int, float)):
+            v = float(raw)
+            if not np.isfinite(v) or v <= 0:
+                raise InputError(f"must be a finite positive number, got {raw}", key=key)
+            return cls(v)
+        if isinstance(raw, str):
+            try:
+                e = parse_expression(raw)
+                if e.parameters:
+                    raise InputError(f"weight has free parameters {', '.join(e.parameters)}")
+                if e.has_delay:
+                    raise InputError("a weight cannot contain a delay")
+                num, den, _ = e.rational()
+                if np.all(num == 0):
+                    raise InputError("weight is identically zero")
+            except InputError as err:
+                raise err.located(key_prefix=key) from None
+            return cls(e)
+        raise InputError(f"must be a number or an expression in s, got {type(raw).__name__}",
+                         key=key)
+
+    def magnitude(self, omega: np.ndarray) -> np.ndarray:
+        """``|W(j*omega)|``, shape of ``omega``."""
+        w = np.asarray(omega, dtype=float)
+        if isinstance(self.value, Expression):
+            return np.abs(self.value.frequency_response(w))
+        return np.full(w.shape, self.value)
+
+    def describe(self) -> str:
+        """Text as written in the problem file."""
+        return self.value.text if isinstance(self.value, Expression) else f"{self.value:g}"
+
+    def to_json(self) -> float | str:
+        return self.value.text if isinstance(self.value, Expression) else self.value
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One specification of a problem.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`SPEC_KINDS`.
+    bound : Weight or None
+        Upper bound (all kinds but ``tracking``/``model_matching``).
+    lower, upper : Weight or None
+        Bounds of ``tracking`` and ``model_matching``.
+    form : {"bounds", "spread"}
+        ``tracking``/``model_matching``: check the two bounds on every plant (``bounds``) or the
+        spread over plants against ``|upper|/|lower|`` (``spread``, eq. 3.16's ratio form).
+    band : (float, float) or None
+        Frequency band (rad/s) where the spec applies; None for all frequencies.
+    name : str
+        Label used in tables (defaults to the kind and its index).
+    """
+
+    kind: str
+    bound: Weight | None = None
+    lower: Weight | None = None
+    upper: Weight | None = None
+    form: Literal["bounds", "spread"] = "bounds"
+    band: tuple[float, float] | None = None
+    name: str = ""
+
+    def __post_init__(self):
+        if self.kind not in SPEC_KINDS:
+            raise InputError(f"unknown spec kind {self.kind!r}; expected one of "
+                             f"{', '.join(SPEC_KINDS)}", key="kind")
+        two_sided = self.kind in ("tracking", "model_matching")
+        if two_sided:
+            if self.bound is not None:
+                raise InputError(f"{self.kind} takes lower/upper, not bound", key="bound")
+            if self.lower is None and self.upper is None:
+                raise InputError(f"{self.kind} needs lower and/or upper", key="upper")
+            if self.form == "spread" and (self.lower is None or self.upper is None):
+                raise InputError("the spread form needs both lower and upper", key="form")
+        else:
+            if self.bound is None:
+                raise InputError(f"{self.kind} needs a bound", key="bound")
+            if self.lower is not None or self.upper is not None:
+                raise InputError(f"{self.kind} takes bound, not lower/upper", key="lower")
+            if self.form != "bounds":
+                raise InputError("form applies only to tracking and model_matching", key="form")
+        if self.form not in ("bounds", "spread"):
+            raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
+        if self.band is not None:
+            lo, hi = self.band
+            if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or lo >= hi:
+                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi < inf",
+                                 key="band")
+
+    @property
+    def is_eso(self) -> bool:
+        return self.kind in ESO_KINDS
+
+    @property
+    def label(self) -> str:
+        return self.name or self.kind
+
+    def in_band(self, omega: np.ndarray) -> np.ndarray:
+        """Boolean mask of the frequencies where the spec applies."""
+        w = np.asarray(omega, dtype=float)
+        if self.band is None:
+            return np.ones(w.shape, dtype=bool)
+        return (w >= self.band[0]) & (w <= self.band[1])
+
+    def formula(self) -> str:
+        """The inequality in words, for reports."""
+        quantity = {
+            "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
+            "control_effort": "|C·S|", "tracking": "|F·T|",
+            "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
+        }[self.kind]
+        if self.kind in ("tracking", "model_matching"):
+            lo = self.lower.describe() if self.lower else "0"
+            hi = self.upper.describe() if self.upper else "∞"
+            text = f"|{lo}| ≤ {quantity} ≤ |{hi}|"
+            if self.form == "spread":
+                text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
+        else:
+            text = f"{quantity} ≤ |{self.bound.describe()}|"
+        if self.band is not None:
+            text += f"  for {self.band[0]:g} ≤ ω ≤ {self.band[1]:g} rad/s"
+        return text
+
+    def to_json(self) -> dict:
+        out: dict = {"kind": self.kind}
+        for key in ("bound", "lower", "upper"):
+            w = getattr(self, key)
+            if w is not None:
+                out[key] = w.to_json()
+        if self.form != "bounds":
+            out["form"] = self.form
+        if self.band is not None:
+            out["band"] = list(self.band)
+        if self.name:
+            out["name"] = self.name
+        return out
+
+    @classmethod
+    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS) -> "Spec":
+        """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name)."""
+        known = {"kind", "bound", "lower", "upper", "form", "band", "name"}
+        for key in raw:
+            if key not in known:
+                raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
+                                 key=str(key))
+        kind = raw.get("kind")
+        if not isinstance(kind, str):
+            raise InputError("missing or non-string kind", key="kind")
+        if kind not in allowed_kinds:
+            raise InputError(f"unknown spec kind {kind!r}; expected one of "
+                             f"{', '.join(allowed_kinds)}", key="kind")
+        band = raw.get("band")
+        if band is not None:
+            if (not isinstance(band, list) or len(band) != 2
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                               for x in band)):
+                raise InputError("band must be [lo, hi] in rad/s", key="band")
+            band = (float(band[0]), float(band[1]))
+        form = raw.get("form", "bounds")
+        if not isinstance(form, str):
+            raise InputError("form must be a string", key="form")
+        name = raw.get("name", "")
+        if not isinstance(name, str):
+            raise InputError("name must be a string", key="name")
+        weights = {k: Weight.parse(raw[k], key=k) for k in ("bound", "lower", "upper")
+                   if k in raw}
+        return cls(kind=kind, form=form, band=band, name=name, **weights)
+
+
+def excess_upper_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``20*log10(|value|/bound)``: positive where an upper bound is exceeded."""
+    with np.errstate(divide="ignore"):
+        return 20.0 * (np.log10(np.maximum(np.abs(value), _TINY)) - np.log10(bound))
+
+
+def excess_lower_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``20*log10(bound/|value|)``: positive where a lower bound is not reached."""
+    with np.errstate(divide="ignore"):
+        return 20.0 * (np.log10(bound) - np.log10(np.maximum(np.abs(value), _TINY)))
+
+
+def spread_excess_db(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Excess of the spread ``max_i|v_i| / min_i|v_i|`` (per frequency) over ``upper/lower``.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n_plants, n_freq)
+    lower, upper : ndarray, shape (n_freq,)
+    """
+    mag = np.maximum(np.abs(values), _TINY)
+    spread_db = 20.0 * (np.log10(mag.max(axis=0)) - np.log10(mag.min(axis=0)))
+    return spread_db - 20.0 * (np.log10(upper) - np.log10(lower))
