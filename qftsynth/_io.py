@@ -8,7 +8,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_write_json", "save_figure"]
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_write_json", "save_figure",
+           "OutputFolder"]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -51,3 +52,43 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: int = 110) -> Path:
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+class OutputFolder:
+    """Build a folder of outputs in a temporary sibling; move the files in only on success.
+
+    Use as ``with OutputFolder(out) as tmp: ...write into tmp...``.  On an exception (including
+    Ctrl-C) the temporary folder is removed and ``out`` is left as it was: a report is either
+    complete or absent, never half-written.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".tmp",
+                                         dir=self.path.parent))
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        import shutil
+
+        assert self.tmp is not None
+        try:
+            if exc_type is None:
+                self.path.mkdir(parents=True, exist_ok=True)
+                for item in sorted(self.tmp.iterdir()):
+                    target = self.path / item.name
+                    if target.is_dir() and not item.is_dir():
+                        shutil.rmtree(target)
+                    if item.is_dir():
+                        if target.exists():
+                            shutil.rmtree(target)
+                        shutil.move(str(item), str(target))
+                    else:
+                        os.replace(item, target)
+        finally:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+        return False

@@ -8,7 +8,8 @@ be several intervals (multi-valued bounds).  A bound is stored as the *forbidden
 intervals (dB) per phase.
 
 The tracking spread (``max|T|/min|T| ≤ δ``) is a pairwise condition; it is computed over the pairs
-of template points on the template's hull in the Nichols plane, as in hand QFT practice.
+of points on the template's boundary in the Nichols plane (its hull and envelopes), where the
+extremes of ``|T|`` lie, as in hand QFT practice.
 """
 
 from __future__ import annotations
@@ -86,35 +87,38 @@ def quadratic_forbidden(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarr
 
     def db(x):
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(x > 0, 20 * np.log10(np.where(x > 0, x, 1.0)), -_BIG)
+            return np.where(x > 0, 20 * np.log10(np.abs(x)), -_BIG)
 
     tiny = 1e-12
     pos_a = a_ > tiny
     neg_a = a_ < -tiny
     lin = ~(pos_a | neg_a)
     real = disc > 0
+    lo_db, hi_db = db(r_lo), db(r_hi)
     # a > 0: forbidden outside the roots (all of m > 0 if no real roots)
     all_forb = pos_a & (~real | (r_hi <= 0))
     out[all_forb, 0] = (-_BIG, _BIG)
     two = pos_a & real & (r_hi > 0)
     lo_part = two & (r_lo > 0)
     out[lo_part, 0, 0] = -_BIG
-    out[lo_part, 0, 1] = db(r_lo)[lo_part]
-    out[two, 1, 0] = db(r_hi)[two]
+    out[lo_part, 0, 1] = lo_db[lo_part]
+    out[two, 1, 0] = hi_db[two]
     out[two, 1, 1] = _BIG
     # a < 0: forbidden between the roots
     mid = neg_a & real & (r_hi > 0)
-    out[mid, 0, 0] = np.where(r_lo > 0, db(r_lo), -_BIG)[mid]
-    out[mid, 0, 1] = db(r_hi)[mid]
+    out[mid, 0, 0] = np.where(r_lo > 0, lo_db, -_BIG)[mid]
+    out[mid, 0, 1] = hi_db[mid]
     # a ≈ 0: b·m + c > 0 forbidden
-    with np.errstate(divide="ignore", invalid="ignore"):
-        root = -c_ / b_
-    up = lin & (b_ > 0)
-    out[up, 0, 0] = np.where(root > 0, db(root), -_BIG)[up]
-    out[up, 0, 1] = _BIG
-    down = lin & (b_ < 0) & (root > 0)
-    out[down, 0, 0] = -_BIG
-    out[down, 0, 1] = db(root)[down]
+    if lin.any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = -c_ / b_
+        root_db = db(root)
+        up = lin & (b_ > 0)
+        out[up, 0, 0] = np.where(root > 0, root_db, -_BIG)[up]
+        out[up, 0, 1] = _BIG
+        down = lin & (b_ < 0) & (root > 0)
+        out[down, 0, 0] = -_BIG
+        out[down, 0, 1] = root_db[down]
     const = lin & (b_ == 0) & (c_ > 0)
     out[const, 0] = (-_BIG, _BIG)
     return out
@@ -133,28 +137,38 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
     hi = np.take_along_axis(hi, order, axis=-1)
     run = np.maximum.accumulate(hi, axis=-1)
     prev = np.concatenate([np.full(run.shape[:-1] + (1,), -np.inf), run[..., :-1]], axis=-1)
-    start = (lo > prev) & np.isfinite(lo)
+    valid = np.isfinite(lo)
+    start = (lo > prev) & valid
     shape = lo.shape[:-1]
-    out = np.full(shape + (max_intervals, 2), np.nan)
-    flat_lo = lo.reshape(-1, lo.shape[-1])
-    flat_run = run.reshape(-1, lo.shape[-1])
-    flat_start = start.reshape(-1, lo.shape[-1])
-    flat_out = out.reshape(-1, max_intervals, 2)
-    for r in range(flat_lo.shape[0]):
-        ks = np.flatnonzero(flat_start[r])
-        if ks.size == 0:
-            continue
-        ends = np.append(ks[1:] - 1, np.flatnonzero(np.isfinite(flat_lo[r]))[-1])
-        los = flat_lo[r, ks]
-        his = flat_run[r, ends]
+    n = lo.shape[-1]
+    flo, fhi, fstart, fvalid = (x.reshape(-1, n) for x in (lo, hi, start, valid))
+    ids = np.cumsum(fstart, axis=-1) - 1          # interval number of every sorted entry
+    counts = fstart.sum(axis=-1)
+    width = max(int(counts.max()) if counts.size else 0, 1)
+    frun = run.reshape(-1, n)
+    nxt_valid = np.concatenate([fvalid[:, 1:], np.zeros((flo.shape[0], 1), bool)], axis=1)
+    nxt_start = np.concatenate([fstart[:, 1:], np.zeros((flo.shape[0], 1), bool)], axis=1)
+    fend = fvalid & (nxt_start | ~nxt_valid)      # last sorted entry of each interval
+    out_lo = np.full((flo.shape[0], width), np.inf)
+    out_hi = np.full((flo.shape[0], width), -np.inf)
+    r0, c0 = np.nonzero(fstart)
+    out_lo[r0, ids[r0, c0]] = flo[r0, c0]
+    r1, c1 = np.nonzero(fend)
+    out_hi[r1, ids[r1, c1]] = frun[r1, c1]
+    out = np.full((flo.shape[0], max_intervals, 2), np.nan)
+    for r in np.flatnonzero(counts > max_intervals):
+        los, his = out_lo[r, :counts[r]], out_hi[r, :counts[r]]
         while los.size > max_intervals:
-            gaps = los[1:] - his[:-1]
-            g = int(np.argmin(gaps))
+            g = int(np.argmin(los[1:] - his[:-1]))
             his = np.delete(his, g)
             los = np.delete(los, g + 1)
-        flat_out[r, : los.size, 0] = los
-        flat_out[r, : los.size, 1] = his
-    return out
+        out_lo[r, :max_intervals], out_hi[r, :max_intervals] = los, his
+        out_lo[r, max_intervals:], out_hi[r, max_intervals:] = np.inf, -np.inf
+    k = min(width, max_intervals)
+    keep = np.isfinite(out_lo[:, :k])
+    out[:, :k, 0] = np.where(keep, out_lo[:, :k], np.nan)
+    out[:, :k, 1] = np.where(keep, out_hi[:, :k], np.nan)
+    return out.reshape(shape + (max_intervals, 2))
 
 
 def _coeffs_upper(kind: str, g: np.ndarray, cpsi: np.ndarray, W: float,
@@ -176,16 +190,33 @@ def _coeffs_upper(kind: str, g: np.ndarray, cpsi: np.ndarray, W: float,
     raise ValueError(kind)
 
 
-def _hull_indices(points: np.ndarray, limit: int = 40) -> np.ndarray:
-    """Indices of template points on the hull in (phase°, dB) — enough for pairwise specs."""
+def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> np.ndarray:
+    """Template points on its boundary in the Nichols plane (phase°, dB).
+
+    The extremes of ``|T|`` over a template lie on its boundary (maximum modulus), so pairwise
+    specs need only boundary points: the hull vertices plus the envelopes of the template
+    across ``bins`` phase bins and across ``bins`` magnitude bins.  Small templates are used
+    whole.
+    """
     from scipy.spatial import ConvexHull, QhullError
 
-    if points.shape[0] <= limit:
-        return np.arange(points.shape[0])
+    n = points.shape[0]
+    if n <= limit:
+        return np.arange(n)
     try:
-        idx = ConvexHull(points).vertices
+        hull = ConvexHull(points).vertices
     except (QhullError, ValueError):
-        idx = np.arange(points.shape[0])
+        hull = np.zeros(0, dtype=int)
+    env: list[int] = []
+    for axis in (0, 1):   # envelopes across phase bins and across magnitude bins
+        x, y = points[:, axis], points[:, 1 - axis]
+        edges = np.linspace(x.min(), x.max() + 1e-9, bins + 1)
+        which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+        for b in range(bins):
+            members = np.flatnonzero(which == b)
+            if members.size:
+                env += [int(members[np.argmax(y[members])]), int(members[np.argmin(y[members])])]
+    idx = np.unique(np.concatenate([hull, np.array(env, dtype=int)]))
     if idx.size > limit:
         idx = idx[np.linspace(0, idx.size - 1, limit).astype(int)]
     return idx
@@ -262,7 +293,7 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
 def _pair_forbidden(P: np.ndarray, p0: complex, phi: np.ndarray, delta: float) -> np.ndarray:
     """Forbidden |L0| for ``|T_i|/|T_k| ≤ δ`` over hull pairs (i, k): quadratic per pair."""
     pts = np.column_stack([np.degrees(np.angle(P)), 20 * np.log10(np.abs(P))])
-    idx = _hull_indices(pts)
+    idx = _boundary_indices(pts)
     p = P[idx] / p0
     g = np.abs(p)
     th = np.angle(p)

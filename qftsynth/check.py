@@ -24,7 +24,8 @@ from .problem import Problem
 from .specs import Spec, excess_lower_db, excess_upper_db, spread_excess_db
 
 __all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
-           "controller_polynomials", "closed_loop_stable", "nyquist_unstable_count"]
+           "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
+           "nyquist_unstable_count"]
 
 CHUNK = 512  # plants per evaluation block: bounds memory at ~CHUNK*n_freq complex per array
 MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
@@ -132,12 +133,12 @@ class LoopResponse:
 
 
 def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
-    """H1' = D/(D − l), H2 = l·sⁿ/(b0·D), D = (s+ω0)^(n+1), l = ω0^(n+1) (DESIGN.md §6)."""
-    # (D - l)/D = 1 - (ω0/(s+ω0))^(n+1): evaluated as a ratio, it keeps precision for s ≫ ω0
-    r = (omega0 / (s + omega0)) ** (order + 1)
-    h1p = 1.0 / (1.0 - r)
-    h2 = r * (s / omega0) ** order * omega0 ** order / b0
-    return h1p, h2
+    """H1'(jω) and H2(jω) of the linear ESO (DESIGN.md §6), from :mod:`qftsynth.eso`."""
+    from .eso import ExtendedStateObserver
+
+    eso = ExtendedStateObserver(order=order, b0=b0, omega0=omega0)
+    w = np.imag(s)
+    return eso.h1_prime_response(w), eso.h2_response(w)
 
 
 def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
@@ -188,20 +189,13 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
     cn, cd = np.array(c.num), np.array(c.den)
     if design.eso is None:
         return cn, cd
+    from .eso import ExtendedStateObserver, total_controller
+
     e = design.eso
-    n = e.order
-    D = np.poly(np.full(n + 1, -e.omega0))
-    ell = e.omega0 ** (n + 1)
-    Dm = D.copy()
-    Dm[-1] -= ell
-    fn, fd = np.array(e.feedforward.num), np.array(e.feedforward.den)
-    nf, df = np.polymul(fn, cn), np.polymul(fd, cd)
-    sn = np.zeros(n + 1)
-    sn[0] = 1.0
-    num = np.polyadd(e.b0 * np.polymul(D, nf), ell * np.polymul(sn, df))
-    den = e.b0 * np.polymul(Dm, df)
-    # H1'·(Fo·C + H2) = (b0·D·Nf + l·sⁿ·Df) / (b0·(D − l)·Df): the factor D cancels exactly
-    return num, den
+    tf = total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
+                          c.to_control(), e.feedforward.to_control())
+    return (np.atleast_1d(np.asarray(tf.num[0][0], dtype=float)),
+            np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)))
 
 
 def _scaled_roots(p: np.ndarray) -> np.ndarray:
@@ -222,13 +216,14 @@ def _scaled_roots(p: np.ndarray) -> np.ndarray:
     return np.concatenate([np.roots(qs) * scale, np.zeros(k0, dtype=complex)])
 
 
-def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
-                       dt: float | None = None, tol: float = 1e-9) -> bool:
-    """Whether the unity-feedback loop of ``model`` and controller ``cnum/cden`` is stable.
+def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
+                      dt: float | None = None) -> np.ndarray:
+    """Poles of the unity-feedback loop of ``model`` and the controller ``cnum/cden``.
 
-    Continuous controllers: all closed-loop poles in the open left half-plane.  Discrete
-    controllers (``dt``): the plant is discretised by ZOH and all poles must lie inside the unit
-    circle.  Models with a state-space realisation use its eigenvalues.
+    Continuous controllers give s-plane poles; discrete controllers (``dt``) give z-plane poles
+    of the loop with the plant discretised by ZOH.  Models with a state-space realisation use
+    the eigenvalues of the state-space loop (expanded coefficients of high-order, lightly damped
+    models lose precision); others the roots of ``den_P·den_C + num_P·num_C``.
     """
     import control
 
@@ -241,19 +236,28 @@ def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray,
                 raise InputError("a delay that is not a multiple of the controller's sample "
                                  "time is not supported with a discrete controller")
             Pd = Pd * control.tf([1], [1] + [0] * k, dt)
-        Cd = control.ss(control.tf(cnum, cden, dt))
-        cl = control.feedback(control.ss(Pd) * Cd, 1)
-        poles = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0)
-        return bool(np.all(np.abs(poles) < 1 - tol))
+        cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
     if model.ss is not None:
-        C = control.ss(control.tf(cnum, cden))
-        cl = control.feedback(model.ss * C, 1)
-        poles = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0)
-    else:
-        char = np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum))
-        poles = _scaled_roots(char)
-    scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
+        cl = control.feedback(model.ss * control.ss(control.tf(cnum, cden)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
+    return _scaled_roots(np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum)))
+
+
+def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-9) -> bool:
+    """All poles in the open left half-plane (or inside the unit circle when ``dt``)."""
+    if poles.size == 0:
+        return True
+    if dt is not None:
+        return bool(np.all(np.abs(poles) < 1 - tol))
+    scale = max(1.0, float(np.max(np.abs(poles))))
     return bool(np.all(poles.real < -tol * scale))
+
+
+def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
+                       dt: float | None = None, tol: float = 1e-9) -> bool:
+    """Whether the unity-feedback loop of ``model`` and ``cnum/cden`` is stable."""
+    return poles_stable(closed_loop_poles(model, cnum, cden, dt=dt), dt=dt, tol=tol)
 
 
 def nyquist_unstable_count(L: np.ndarray, omega: np.ndarray, *, open_rhp: int,
@@ -291,14 +295,12 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
 # -- the checker ----------------------------------------------------------------------------
 
 
-def _refinement(models: Sequence[RationalModel], cnum, cden, lo: float, hi: float,
+def _refinement(roots: Sequence[np.ndarray], lo: float, hi: float,
                 limit: int = 20000) -> np.ndarray:
-    """Extra frequencies around lightly damped poles/zeros (ζ < 0.3) of plants and controller."""
-    roots = [_scaled_roots(cnum), _scaled_roots(cden)]
-    for m in models:
-        roots.append(_scaled_roots(m.den))
-        roots.append(_scaled_roots(m.num))
-    r = np.concatenate(roots) if roots else np.zeros(0)
+    """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
+    and zeros, where magnitudes spike between the points of a log grid (DESIGN.md §9)."""
+    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+        else np.zeros(0)
     wn = np.abs(r)
     keep = (wn > lo) & (wn < hi) & (r.imag > 0)
     r, wn = r[keep], wn[keep]
@@ -312,7 +314,9 @@ def _refinement(models: Sequence[RationalModel], cnum, cden, lo: float, hi: floa
     _, idx = np.unique(np.stack([key, np.round(np.log10(zeta) * 4)]), axis=1, return_index=True)
     wn, zeta = wn[idx], zeta[idx]
     offsets = np.concatenate([np.linspace(-4, 4, 33), [-1, 1]])
-    pts = (wn[:, None] * (1 + zeta[:, None] * offsets[None, :])).ravel()
+    pts = (wn[:, None] * np.sqrt(np.maximum(1 - zeta[:, None] ** 2, 0))
+           * (1 + zeta[:, None] * offsets[None, :])).ravel()
+    pts = np.concatenate([pts, wn])
     pts = pts[(pts > lo) & (pts < hi)]
     if pts.size > limit:
         pts = np.sort(pts)[:: int(math.ceil(pts.size / limit))]
@@ -366,6 +370,36 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray):
     return worst, arg
 
 
+def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
+          worst: np.ndarray, arg: np.ndarray, rounds: int = 4):
+    """Zoom into the worst grid point of spec ``j`` (a few rounds of a finer local grid) and
+    insert the worst frequency found, so a peak between grid points is not missed."""
+    if np.all(np.isneginf(worst[j])):
+        return omega, worst, arg
+    k = int(np.argmax(worst[j]))
+    a, b = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
+    best_w, best_v, best_p = omega[k], worst[j, k], arg[j, k]
+    for _ in range(rounds):
+        if not b > a:
+            break
+        fine = np.linspace(a, b, 25)
+        wf, af = _worst_over([spec], design, sample, fine)
+        kk = int(np.argmax(wf[0]))
+        if wf[0, kk] > best_v:
+            best_w, best_v, best_p = fine[kk], wf[0, kk], af[0, kk]
+        a, b = fine[max(kk - 1, 0)], fine[min(kk + 1, fine.size - 1)]
+    if best_w != omega[k]:
+        pos = int(np.searchsorted(omega, best_w))
+        if pos < omega.size and omega[pos] == best_w:
+            worst[j, pos], arg[j, pos] = best_v, best_p
+        else:
+            omega = np.insert(omega, pos, best_w)
+            worst = np.insert(worst, pos, -np.inf, axis=1)
+            arg = np.insert(arg, pos, 0, axis=1)
+            worst[j, pos], arg[j, pos] = best_v, best_p
+    return omega, worst, arg
+
+
 def check_design(problem: Problem, design: Design, *, points: int | None = None,
                  plants: int | None = None, seed: int | None = None,
                  omega_range: tuple[float, float] | None = None,
@@ -409,32 +443,24 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
                                     seed=seed)
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
+    stable, n_unstable, examples, method, cl_poles = _stability(
+        problem, design, sample, models, cnum, cden, omega)
     if refine:
         dm = problem.plant.disk()
-        extra = _refinement(models or ([dm[0]] if dm else []), cnum, cden, omega[0], omega[-1])
+        roots = [_scaled_roots(cnum), _scaled_roots(cden)]
+        for m in models or ([dm[0]] if dm else []):
+            roots += [_scaled_roots(m.den), _scaled_roots(m.num)]
+        dt = design.controller.dt
+        for z in cl_poles:
+            # z-plane poles of a sampled loop map to s = ln(z)/Ts
+            roots.append(np.log(z[np.abs(z) > 0]) / dt if dt else z)
+        extra = _refinement(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
-    specs = [s for s in problem.all_specs]
+    specs = list(problem.all_specs)
     worst, arg = _worst_over(specs, design, sample, omega)
-    # local refinement: between the neighbours of each spec's worst grid point
     for j in range(len(specs)):
-        if np.all(np.isneginf(worst[j])):
-            continue
-        k = int(np.argmax(worst[j]))
-        a, b = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
-        if b > a:
-            fine = np.linspace(a, b, 41)
-            wf, af = _worst_over([specs[j]], design, sample, fine)
-            if wf[0].max() > worst[j, k]:
-                kk = int(np.argmax(wf[0]))
-                omega_ins = fine[kk]
-                pos = np.searchsorted(omega, omega_ins)
-                if pos >= omega.size or omega[pos] != omega_ins:
-                    omega = np.insert(omega, pos, omega_ins)
-                    worst = np.insert(worst, pos, -np.inf, axis=1)
-                    arg = np.insert(arg, pos, 0, axis=1)
-                    worst[j, pos] = wf[0, kk]
-                    arg[j, pos] = af[0, kk]
+        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg)
     results = []
     curves = {}
     for j, spec in enumerate(specs):
@@ -453,8 +479,6 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
                                   plant_label, pi))
         curves[label] = (omega.copy(), worst[j].copy())
-    stable, n_unstable, examples, method = _stability(problem, design, sample, models, cnum,
-                                                      cden, omega)
     ok = stable and all(r.met for r in results)
     return Certificate(status="pass" if ok else "fail", stable=stable,
                        unstable_plants=n_unstable, plants_checked=sample.size,
@@ -466,11 +490,14 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
 
 def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,
                omega: np.ndarray):
+    """Stability verdict: (stable, count, example labels, method, closed-loop pole arrays)."""
     dt = design.controller.dt
     unstable: list[int] = []
+    poles: list[np.ndarray] = []
     if sample.kind == "disk":
         p0, wgt, mode = sample.disk()
-        nominal_ok = closed_loop_stable(p0, cnum, cden, dt=dt)
+        poles.append(closed_loop_poles(p0, cnum, cden, dt=dt))
+        nominal_ok = poles_stable(poles[0], dt=dt)
         w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
         w = np.unique(np.concatenate([w, omega]))
         lr = loop_response(design, p0.frequency_response(w)[None, :], w)
@@ -484,7 +511,7 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             ex.insert(0, "nominal")
         return nominal_ok and robust, n_bad, ex, (
             "nominal closed-loop poles + robust stability |W·T0| < 1 (multiplicative) / "
-            "|W·C·S0| < 1 (additive)")
+            "|W·C·S0| < 1 (additive)"), poles
     if sample.has_rational_members:
         method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")
         for i, m in enumerate(models):
@@ -493,7 +520,9 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
                     unstable.append(i)
                 method = "closed-loop poles; Nyquist winding for delayed members"
                 continue
-            if not closed_loop_stable(m, cnum, cden, dt=dt):
+            pl = closed_loop_poles(m, cnum, cden, dt=dt)
+            poles.append(pl)
+            if not poles_stable(pl, dt=dt):
                 unstable.append(i)
     else:
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
@@ -509,7 +538,7 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             if not (np.isfinite(z) and abs(z) < 0.25):
                 unstable.append(i)
     examples = [sample.labels[i] for i in unstable[:10]]
-    return not unstable, len(unstable), examples, method
+    return not unstable, len(unstable), examples, method, poles
 
 
 def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden) -> bool:

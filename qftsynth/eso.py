@@ -80,6 +80,7 @@ __all__ = [
     "eso_sensitivity",
     "model_matching",
     "model_matching_ratio",
+    "model_matching_error",
     "discrete_eso_controller",
     "UncertaintyReduction",
     "eq38_plant_responses",
@@ -137,7 +138,7 @@ def _siso_tf(sys: Any, key: str) -> control.TransferFunction:
             f"got {type(sys).__name__}", key=key)
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise InputError(f"must be SISO, got {sys.noutputs}x{sys.ninputs}", key=key)
-    if not control.isctime(sys, strict=False) or (sys.dt not in (0, None)):
+    if sys.dt not in (0, None):
         raise InputError("must be a continuous-time system", key=key)
     return control.tf(sys)
 
@@ -147,10 +148,18 @@ def _numden(sys: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
     return np.atleast_1d(np.asarray(num[0][0], float)), np.atleast_1d(np.asarray(den[0][0], float))
 
 
-def _as_response(x: Any, key: str) -> np.ndarray:
+def _as_response(x: Any, key: str, omega: Any = None) -> np.ndarray:
+    """A complex response array; with ``omega``, its last axis must broadcast against it."""
     arr = np.asarray(x, dtype=complex)
     if not np.all(np.isfinite(arr)):
         raise InputError("frequency responses must be finite", key=key)
+    if omega is not None:
+        w = np.asarray(omega)
+        try:
+            np.broadcast_shapes(arr.shape, w.shape)
+        except ValueError:
+            raise InputError(f"shape {arr.shape} does not broadcast against {w.size} "
+                             f"frequencies (last axis must be n_freq)", key=key) from None
     return arr
 
 
@@ -402,21 +411,21 @@ def prefilter_path(eso: ExtendedStateObserver, controller: Any, feedforward: Any
 def eso_loop_response(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> np.ndarray:
     """``L'(jω) = P·H1'·H2`` for plant responses of shape ``(..., n_freq)``."""
     eso = _check_eso(eso)
-    return _as_response(plant_resp, "plant_resp") * eso.h1_prime_h2_response(omega)
+    return _as_response(plant_resp, "plant_resp", omega) * eso.h1_prime_h2_response(omega)
 
 
 def equivalent_plant_response(plant_resp: Any, omega: Any,
                               eso: ExtendedStateObserver) -> np.ndarray:
     """``P_e(jω) = P/(1 + H1 + P·H2)`` (3.9), the pole of H1' at 0 cancelled analytically."""
     eso = _check_eso(eso)
-    P = _as_response(plant_resp, "plant_resp")
+    P = _as_response(plant_resp, "plant_resp", omega)
     return P / (eso.one_plus_h1_response(omega) + P * eso.h2_response(omega))
 
 
 def eso_sensitivity(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> np.ndarray:
     """``|1/(1 + P·H1'·H2)|`` (3.13) = ``|(1 + H1)/(1 + H1 + P·H2)|``; shape of ``plant_resp``."""
     eso = _check_eso(eso)
-    P = _as_response(plant_resp, "plant_resp")
+    P = _as_response(plant_resp, "plant_resp", omega)
     g1 = eso.one_plus_h1_response(omega)
     return np.abs(g1 / (g1 + P * eso.h2_response(omega)))
 
@@ -424,8 +433,17 @@ def eso_sensitivity(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> 
 def model_matching(plant_resp: Any, omega: Any, eso: ExtendedStateObserver,
                    feedforward_resp: Any = 1.0) -> np.ndarray:
     """``|P·H1'·F_o/(1 + P·H1'·H2)| = |P_e·F_o|`` (3.15), to be bounded below and above."""
-    Fo = _as_response(feedforward_resp, "feedforward_resp")
+    Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
     return np.abs(equivalent_plant_response(plant_resp, omega, eso) * Fo)
+
+
+def model_matching_error(plant_resp: Any, omega: Any, eso: ExtendedStateObserver,
+                         feedforward_resp: Any = 1.0) -> np.ndarray:
+    """``|P·H1'·F_o/(1 + P·H1'·H2) − b0/sⁿ|`` — the difference form (3.14) of model matching."""
+    eso = _check_eso(eso)
+    Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
+    model = eso.b0 / (1j * _check_omega(omega)) ** eso.order
+    return np.abs(equivalent_plant_response(plant_resp, omega, eso) * Fo - model)
 
 
 def model_matching_ratio(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> np.ndarray:
@@ -434,7 +452,7 @@ def model_matching_ratio(plant_resp: Any, omega: Any, eso: ExtendedStateObserver
     F_o cancels from the ratio, so it is a property of the ESO loop alone — the QFT tracking
     spread of the equivalent plant.  ``plant_resp`` has shape ``(n_plants, n_freq)``.
     """
-    P = _as_response(plant_resp, "plant_resp")
+    P = _as_response(plant_resp, "plant_resp", omega)
     if P.ndim != 2:
         raise InputError(f"must have shape (n_plants, n_freq), got {P.shape}", key="plant_resp")
     mag = np.abs(equivalent_plant_response(P, omega, eso))
@@ -445,8 +463,8 @@ def total_controller_response(controller_resp: Any, omega: Any, eso: ExtendedSta
                               feedforward_resp: Any = 1.0) -> np.ndarray:
     """``C_total(jω) = F_o·C_o·H1' + H1'·H2``."""
     eso = _check_eso(eso)
-    K = _as_response(controller_resp, "controller_resp") * _as_response(
-        feedforward_resp, "feedforward_resp")
+    K = (_as_response(controller_resp, "controller_resp", omega)
+         * _as_response(feedforward_resp, "feedforward_resp", omega))
     return K / eso.one_plus_h1_response(omega) + eso.h1_prime_h2_response(omega)
 
 
@@ -454,9 +472,9 @@ def prefilter_path_response(controller_resp: Any, omega: Any, eso: ExtendedState
                             feedforward_resp: Any = 1.0, prefilter_resp: Any = 1.0) -> np.ndarray:
     """Reference path ``r → u``: ``H1'·F_o·C_o·F`` at ``jω``."""
     eso = _check_eso(eso)
-    K = (_as_response(controller_resp, "controller_resp")
-         * _as_response(feedforward_resp, "feedforward_resp")
-         * _as_response(prefilter_resp, "prefilter_resp"))
+    K = (_as_response(controller_resp, "controller_resp", omega)
+         * _as_response(feedforward_resp, "feedforward_resp", omega)
+         * _as_response(prefilter_resp, "prefilter_resp", omega))
     return K / eso.one_plus_h1_response(omega)
 
 
@@ -514,7 +532,7 @@ def discrete_eso_controller(eso: ExtendedStateObserver, controller: Any, feedfor
 # --------------------------------------------------------------------------- eq. 3.8 study
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class UncertaintyReduction:
     """Spread of ``|P|`` and ``|P_e|`` over the disk family of (3.8) (Figs 3.1–3.2).
 

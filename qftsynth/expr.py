@@ -469,12 +469,16 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
     n1, d1, t1 = _rat(node.left, env, text)
     n2, d2, t2 = _rat(node.right, env, text)
     if node.op == "+":
-        return np.polyadd(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
-    if node.op == "-":
-        return np.polysub(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
-    if node.op == "*":
-        return np.polymul(n1, n2), np.polymul(d1, d2), t1 + t2
-    return np.polymul(n1, d2), np.polymul(d1, n2), t1 - t2
+        out = np.polyadd(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
+    elif node.op == "-":
+        out = np.polysub(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
+    elif node.op == "*":
+        out = np.polymul(n1, n2), np.polymul(d1, d2), t1 + t2
+    else:
+        out = np.polymul(n1, d2), np.polymul(d1, n2), t1 - t2
+    if out[0].size - 1 > MAX_DEGREE or out[1].size - 1 > MAX_DEGREE:
+        raise OverflowError
+    return out
 
 
 def _poly_pow(p: np.ndarray, k: int) -> np.ndarray:

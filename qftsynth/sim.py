@@ -32,12 +32,13 @@ Track-joint torque disturbance (Fig. 1.2, Fig. 3.13b)
     Fig. 1.2 shows isolated encoder-error events at t = 460 s and 690 s while the azimuth moves
     at 0.04 deg/s: the joints are 230 s ≈ 9.2° of azimuth apart, far longer than any
     closed-loop transient, so one event is simulated on its own.  At 0.04 deg/s a wheel on the
-    GBT's 64 m-diameter azimuth track rolls at ≈ 22 mm/s, so crossing a joint of a few
-    millimetres to centimetres takes of the order of a second.  We model the event as a
-    *smoothed torque step-and-release* at the plant's torque input: a raised-cosine rise over
-    ``rise`` = 0.5 s, a hold of ``hold`` = 0.5 s, a raised-cosine release over ``fall`` = 0.5 s,
-    starting at ``t_start`` = 1 s, amplitude ``amplitude`` (default 1 torque unit; every
-    comparison is relative).  Its jerk is bounded and non-zero only during rise and release —
+    GBT's azimuth track (≈ 64 m diameter — public GBT data, not from the dissertation) rolls at
+    ≈ 22 mm/s, so crossing a joint of a few millimetres to centimetres takes of the order of a
+    second.  Fig. 1.2 gives the event's timing, not its torque; the shape below is our
+    assumption.  We model the event as a *smoothed torque step-and-release* at the plant's
+    torque input: a raised-cosine rise over ``rise`` = 0.5 s, a hold of ``hold`` = 0.5 s, a
+    raised-cosine release over ``fall`` = 0.5 s, starting at ``t_start`` = 1 s, amplitude
+    ``amplitude`` (default 1 torque unit; every comparison is relative).  Its jerk is bounded and non-zero only during rise and release —
     the "track joint jerk" of §3.2.3.  The window is 40 s.  Metrics: peak and RMS encoder
     error (``r − encoder``, r = 0), peak and RMS tip acceleration and controller output.
     See :func:`track_joint_torque`.
@@ -62,6 +63,7 @@ import numpy as np
 
 from qftsynth.errors import InputError, InputTypeError
 from qftsynth.eso import ExtendedStateObserver, discrete_eso_controller
+from qftsynth.eso import _discrete_siso as _sampled_siso  # one sampling rule for every block
 
 __all__ = [
     "TS",
@@ -69,6 +71,7 @@ __all__ = [
     "TwoDofDesign",
     "EsoDesign",
     "pid_backward_euler",
+    "from_design",
     "legacy_pid",
     "controller_block",
     "closed_loop",
@@ -172,25 +175,27 @@ def legacy_pid(axis: str, Ts: float = TS) -> TwoDofDesign:
     return TwoDofDesign(f"legacy PID ({axis})", pid_backward_euler(**_LEGACY[axis], Ts=Ts))
 
 
+def from_design(design: Any, name: str | None = None) -> TwoDofDesign | EsoDesign:
+    """A :class:`qftsynth.design.Design` (design file) as a simulation design.
+
+    ``controller`` is C (or C_o when ``eso`` is present), ``prefilter`` F (1 if absent) and
+    ``eso`` gives order, b0, ω0 and F_o; discrete rational functions (``dt`` set, e.g. the
+    legacy PID) are kept discrete.
+    """
+    for attr in ("controller", "prefilter", "eso"):
+        if not hasattr(design, attr):
+            raise InputTypeError(f"must be a qftsynth.design.Design (no {attr!r})", key="design")
+    label = name or getattr(design, "name", "") or getattr(design, "problem", "") or "design"
+    C = design.controller.to_control()
+    F = design.prefilter.to_control() if design.prefilter is not None else 1.0
+    e = design.eso
+    if e is None:
+        return TwoDofDesign(label, C, F)
+    Fo = e.feedforward.to_control() if e.feedforward is not None else 1.0
+    return EsoDesign(label, ExtendedStateObserver(e.order, e.b0, e.omega0), C, Fo, F)
+
+
 # --------------------------------------------------------------------------- blocks
-
-
-def _sampled_siso(sys: Any, Ts: float, method: str, key: str, name: str) -> control.StateSpace:
-    if isinstance(sys, (int, float, np.integer, np.floating)) and not isinstance(sys, bool):
-        sys = control.tf([float(sys)], [1.0])
-    if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
-        raise InputTypeError(f"must be an LTI system or a number, got {type(sys).__name__}",
-                             key=key)
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise InputError("must be SISO", key=key)
-    if sys.dt in (0, None):
-        sysd = control.sample_system(control.ss(sys), Ts, method=method)
-    elif sys.dt is True or not math.isclose(float(sys.dt), Ts, rel_tol=1e-9):
-        raise InputError(f"discrete block must have dt = {Ts}, got {sys.dt}", key=key)
-    else:
-        sysd = control.ss(sys)
-    return control.ss(sysd.A, sysd.B, sysd.C, sysd.D, Ts, inputs=["in"], outputs=["out"],
-                      name=name)
 
 
 def controller_block(design: TwoDofDesign | EsoDesign, Ts: float = TS,
@@ -355,7 +360,7 @@ def step_metrics(t: Any, y: Any, target: float = 1.0, band: float = 0.02) -> Ste
     return StepMetrics(over, settle)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SimResult:
     """One simulation: the time series and its metrics.
 

@@ -4,17 +4,34 @@ A :class:`Structure` is an expression (which may use the named blocks of
 :data:`qftsynth.expr.BLOCKS`: ``lead``, ``notch``, ``pid``, ...) whose parameters carry ranges.
 Parameters whose range is positive are searched on a log scale (gains, pole/zero frequencies);
 others linearly.
+
+Synthesis (``qftsynth.synth``) sees a structure through three views, all provided here:
+
+* **scaled coordinates** ``z`` (``log θ`` for positive ranges, ``θ`` otherwise), in which both
+  backends take their steps and the box bounds are simple;
+* the **monic coefficient map** ``z -> (num, den)`` and its Jacobian: with the denominator scaled
+  monic, ``C = X/Y`` with ``X = num(jω)``, ``Y = den(jω)``.  When the image of the map over a set
+  of *inner* parameters is an affine subspace of coefficient space (gain, real zeros/poles, complex
+  pairs, PID gains, the notch depths ``a, b``), ``X`` and ``Y`` are exactly affine in a step along
+  the Jacobian — the property the convex backend needs (docs/synthesis.md, eq. (S3));
+  :meth:`Structure.affine_split` finds the smallest set of *outer* parameters (searched on a grid)
+  that makes the rest affine;
+* a **symbolic** coefficient map (generic polynomial arithmetic, used with casadi by the NLP
+  backend for exact derivatives).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+import itertools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import InputError
 from .expr import Expression, parse_expression
+from .expr import _Bin, _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
 
 __all__ = ["Structure"]
 
@@ -123,10 +140,301 @@ class Structure:
         num, den = self.rational(values)
         return float(abs(num[0] / den[0]))
 
+    # -- scaled coordinates ------------------------------------------------------------------
+
+    def to_scaled(self, values: Mapping[str, float]) -> np.ndarray:
+        """Scaled coordinates ``z`` of the free parameters (``log θ`` when log scaled)."""
+        return np.array([math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
+                         for n in self.free_parameters])
+
+    def from_scaled(self, z: Sequence[float], base: Mapping[str, float] | None = None
+                    ) -> dict[str, float]:
+        """Parameter values from scaled coordinates (fixed parameters from their range)."""
+        out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
+        if base:
+            out.update({n: float(v) for n, v in base.items() if n in self.ranges})
+        for n, zi in zip(self.free_parameters, z):
+            out[n] = float(np.exp(zi)) if self.is_log_scaled(n) else float(zi)
+        return out
+
+    def scaled_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Box of the free parameters in scaled coordinates."""
+        lo = [np.log(self.ranges[n][0]) if self.is_log_scaled(n) else self.ranges[n][0]
+              for n in self.free_parameters]
+        hi = [np.log(self.ranges[n][1]) if self.is_log_scaled(n) else self.ranges[n][1]
+              for n in self.free_parameters]
+        return np.array(lo, dtype=float), np.array(hi, dtype=float)
+
+    # -- monic coefficients and derivatives ---------------------------------------------------
+
+    def degrees(self) -> tuple[int, int]:
+        """(numerator, denominator) degree at the representative point (generic degrees)."""
+        return self._generic_degrees
+
+    @functools.cached_property
+    def _generic_degrees(self) -> tuple[int, int]:
+        num, den = self.rational(self.representative())
+        return num.size - 1, den.size - 1
+
+    def coefficients(self, values: Mapping[str, float], size: tuple[int, int] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Monic (num, den) padded on the left to the generic degrees ``size`` (or own)."""
+        num, den = self.rational(values)
+        nn, nd = size if size is not None else (num.size, den.size)
+        return _pad(num, nn), _pad(den, nd)
+
+    @functools.cached_property
+    def _coefficient_function(self):
+        """casadi Function ``z -> (num, den, ∂num/∂z, ∂den/∂z)``, monic, exact derivatives."""
+        import casadi as ca
+
+        free = self.free_parameters
+        z = ca.SX.sym("z", len(free))
+        env: dict[str, object] = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
+        for i, n in enumerate(free):
+            env[n] = ca.exp(z[i]) if self.is_log_scaled(n) else z[i]
+        num, den = self.symbolic_coefficients(env)
+        lead = den[0]
+        numv = ca.vertcat(*[ca.SX(x) / lead for x in num])
+        denv = ca.vertcat(*[ca.SX(x) / lead for x in den])
+        return ca.Function("coefficients", [z], [numv, denv, ca.jacobian(numv, z),
+                                                 ca.jacobian(denv, z)])
+
+    def coefficients_scaled(self, z: Sequence[float]) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray, np.ndarray]:
+        """Monic (num, den) and their Jacobians w.r.t. all scaled coordinates ``z``.
+
+        Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).
+        """
+        n, d, jn, jd = self._coefficient_function(np.asarray(z, dtype=float))
+        return (np.array(n).ravel(), np.array(d).ravel(), np.array(jn).reshape(-1, len(z)),
+                np.array(jd).reshape(-1, len(z)))
+
+    def coefficient_jacobian(self, values: Mapping[str, float], names: Sequence[str] | None = None,
+                             *, step: float | None = None
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Monic coefficients and their derivatives w.r.t. scaled coordinates.
+
+        Exact derivatives (casadi algorithmic differentiation of the coefficient map).
+
+        Returns
+        -------
+        num, den : ndarray
+            Monic coefficients at ``values`` (generic sizes).
+        dnum, dden : ndarray, shape (len(names), len(num)) and (len(names), len(den))
+            Derivatives in the scaled coordinate of each name (``log θ`` or ``θ``).
+        """
+        names = list(self.free_parameters if names is None else names)
+        idx = [self.free_parameters.index(n) for n in names]
+        num, den, jn, jd = self.coefficients_scaled(self.to_scaled(values))
+        return num, den, jn[:, idx].T, jd[:, idx].T
+
+    def response_jacobian(self, omega, values: Mapping[str, float],
+                          names: Sequence[str] | None = None) -> np.ndarray:
+        """``dC(jω)/dz`` for each scaled coordinate, shape (len(names), n_freq).
+
+        From the monic coefficients: ``dC = (dX·Y − X·dY)/Y²`` with ``X = num(jω)``,
+        ``Y = den(jω)``.
+        """
+        s = 1j * np.asarray(omega, dtype=float)
+        num, den, dnum, dden = self.coefficient_jacobian(values, names)
+        X, Y = np.polyval(num, s), np.polyval(den, s)
+        dX = np.array([np.polyval(r, s) for r in dnum]).reshape(len(dnum), s.size)
+        dY = np.array([np.polyval(r, s) for r in dden]).reshape(len(dden), s.size)
+        return (dX * Y - X * dY) / Y ** 2
+
+    def is_affine(self, inner: Sequence[str], values: Mapping[str, float] | None = None, *,
+                  samples: int = 6, seed: int = 0, tol: float = 1e-6) -> bool:
+        """Whether the monic coefficients over ``inner`` (others fixed) span an affine subspace.
+
+        Tested by drawing points around ``values`` (scaled steps up to ±1.5) and checking that
+        every coefficient difference lies in the span of the Jacobian columns, coordinate by
+        coordinate relative to the coefficient's size (eq. (S3) of docs/synthesis.md).
+        """
+        inner = list(inner)
+        if not inner:
+            return True
+        base = dict(values or self.representative())
+        num, den, dnum, dden = self.coefficient_jacobian(base, inner)
+        v0 = np.concatenate([num, den])
+        G = np.hstack([dnum, dden]).T  # (n_coeff, n_inner)
+        lo, hi = self.scaled_bounds()
+        idx = [self.free_parameters.index(n) for n in inner]
+        z0 = self.to_scaled(base)
+        rng = np.random.default_rng(seed)
+        size = (num.size, den.size)
+        for _ in range(samples):
+            z = z0.copy()
+            z[idx] = np.clip(z0[idx] + rng.uniform(-1.5, 1.5, len(idx)),
+                             lo[idx], hi[idx])
+            n1, d1 = self.coefficients(self.from_scaled(z, base), size)
+            v = np.concatenate([n1, d1])
+            scale = np.maximum(np.maximum(np.abs(v), np.abs(v0)), 1e-300)
+            Gw, dv = G / scale[:, None], (v - v0) / scale
+            coef, *_ = np.linalg.lstsq(Gw, dv, rcond=None)
+            if np.max(np.abs(Gw @ coef - dv)) > tol * max(1.0, np.max(np.abs(coef))):
+                return False
+        return True
+
+    def affine_split(self, max_outer: int = 2
+                     ) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+        """(inner, outer): the smallest set of outer parameters leaving the rest affine.
+
+        Returns None if no choice of at most ``max_outer`` outer parameters works (products of
+        independent factors such as ``notch·lead`` are bilinear in their coefficients); the
+        convex backend then takes linearised, verified steps in all parameters.
+        """
+        free = self.free_parameters
+        for k in range(0, min(max_outer, len(free)) + 1):
+            for outer in itertools.combinations(free, k):
+                inner = tuple(n for n in free if n not in outer)
+                if self.is_affine(inner):
+                    return inner, tuple(outer)
+        return None
+
+    def fit_coefficients(self, num: np.ndarray, den: np.ndarray, start: Mapping[str, float],
+                         names: Sequence[str] | None = None, *, max_iter: int = 30
+                         ) -> tuple[dict[str, float], float]:
+        """Parameter values whose monic coefficients best match ``(num, den)``.
+
+        Projected Gauss–Newton in scaled coordinates inside the box, residuals relative to each
+        coefficient's size.  Returns the values and the largest relative residual (≈ 0 when the
+        target lies in the structure's image).
+        """
+        names = list(self.free_parameters if names is None else names)
+        idx = [self.free_parameters.index(n) for n in names]
+        target = np.concatenate([num, den])
+        scale = np.maximum(np.abs(target), 1e-12 * max(1.0, float(np.max(np.abs(target)))))
+        lo, hi = self.scaled_bounds()
+        z = np.clip(self.to_scaled(start), lo, hi)
+        best = (np.inf, z.copy())
+        for _ in range(max_iter):
+            n1, d1, jn, jd = self.coefficients_scaled(z)
+            if n1.size != num.size or d1.size != den.size:
+                break
+            r = (np.concatenate([n1, d1]) - target) / scale
+            err = float(np.max(np.abs(r)))
+            if err < best[0]:
+                best = (err, z.copy())
+            if err < 1e-12:
+                break
+            J = np.vstack([jn, jd])[:, idx] / scale[:, None]
+            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+            z_new = z.copy()
+            z_new[idx] = np.clip(z[idx] + step, lo[idx], hi[idx])
+            if np.max(np.abs(z_new - z)) < 1e-15:
+                break
+            z = z_new
+        return self.from_scaled(best[1], start), best[0]
+
+    # -- symbolic view (casadi) -------------------------------------------------------------
+
+    def symbolic_coefficients(self, env: Mapping[str, object]) -> tuple[list, list]:
+        """(num, den) as lists of expressions (descending powers) for symbolic ``env`` values.
+
+        The arithmetic is generic (``+ - * /`` of the values only), so casadi ``SX``/``MX``
+        symbols give exact derivatives.  Leading coefficients that vanish identically at the
+        representative point are dropped.  Not normalised; ``num/den`` is the structure.
+        """
+        n, d = _sym_rat(self.expression._tree, env)
+        rep = self.representative()
+        nr, dr = _sym_rat(self.expression._tree, rep)
+        return _strip_like(n, nr), _strip_like(d, dr)
+
+    @classmethod
+    def generic(cls, num_degree: int, den_degree: int, *, integrators: int = 0,
+                coefficient_range: tuple[float, float] = (1e-8, 1e12)) -> "Structure":
+        """The generic rational with free (positive) coefficients and a monic denominator.
+
+        ``(b_m s^m + … + b_0) / (s^n + a_{n-1} s^{n-1} + … + a_r s^r)`` with ``r`` integrators.
+        """
+        if not 0 <= num_degree <= den_degree or not 0 <= integrators <= den_degree:
+            raise InputError("need 0 <= num_degree <= den_degree and integrators <= den_degree")
+        num = " + ".join([f"b{i}*s^{i}" if i else "b0" for i in range(num_degree, -1, -1)])
+        den_terms = [f"s^{den_degree}"] + [f"a{i}*s^{i}" if i else "a0"
+                                           for i in range(den_degree - 1, integrators - 1, -1)]
+        text = f"({num})/({' + '.join(den_terms)})"
+        params = {f"b{i}": list(coefficient_range) for i in range(num_degree + 1)}
+        params.update({f"a{i}": list(coefficient_range)
+                       for i in range(integrators, den_degree)})
+        return cls.parse(text, params)
+
     def describe(self) -> str:
         parts = [f"{n} ∈ [{lo:g}, {hi:g}]" if lo < hi else f"{n} = {lo:g}"
                  for n, (lo, hi) in self.ranges.items()]
         return f"{self.expression.text}  ({'; '.join(parts)})"
+
+
+def math_log(x: float) -> float:
+    """Natural log of a positive parameter value."""
+    return float(np.log(float(x)))
+
+
+def _pad(p: np.ndarray, n: int) -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    if p.size >= n:
+        return p[p.size - n:]
+    return np.concatenate([np.zeros(n - p.size), p])
+
+
+def _strip_like(sym: list, num: list) -> list:
+    vals = [float(v) for v in num]
+    big = max((abs(v) for v in vals), default=0.0)
+    k = 0
+    while k < len(vals) - 1 and abs(vals[k]) <= 1e-14 * big:
+        k += 1
+    return sym[k:]
+
+
+def _padd(a: list, b: list) -> list:
+    n = max(len(a), len(b))
+    a = [0.0] * (n - len(a)) + list(a)
+    b = [0.0] * (n - len(b)) + list(b)
+    return [x + y for x, y in zip(a, b)]
+
+
+def _pmul(a: list, b: list) -> list:
+    out: list = [0.0] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            out[i + j] = out[i + j] + x * y
+    return out
+
+
+def _sym_rat(node, env: Mapping[str, object]) -> tuple[list, list]:
+    """(num, den) of a tree with generic arithmetic (no trimming, no division of values)."""
+    if isinstance(node, _Num):
+        return [node.value], [1.0]
+    if isinstance(node, _Name):
+        if node.name == "s":
+            return [1.0, 0.0], [1.0]
+        return [env[node.name]], [1.0]
+    if isinstance(node, _Unary):
+        n, d = _sym_rat(node.arg, env)
+        return ([-x for x in n] if node.op == "-" else n), d
+    if isinstance(node, _Exp):
+        raise InputError("a structure cannot contain a delay")
+    if node.op == "^":
+        e = _const_value(node.right)
+        n, d = _sym_rat(node.left, env)
+        if e is None or e != round(e):
+            raise InputError("symbolic view needs integer powers")
+        k = int(e)
+        if k < 0:
+            n, d, k = d, n, -k
+        pn, pd = [1.0], [1.0]
+        for _ in range(k):
+            pn, pd = _pmul(pn, n), _pmul(pd, d)
+        return pn, pd
+    n1, d1 = _sym_rat(node.left, env)
+    n2, d2 = _sym_rat(node.right, env)
+    if node.op == "+":
+        return _padd(_pmul(n1, d2), _pmul(n2, d1)), _pmul(d1, d2)
+    if node.op == "-":
+        return _padd(_pmul(n1, d2), [-x for x in _pmul(n2, d1)]), _pmul(d1, d2)
+    if node.op == "*":
+        return _pmul(n1, n2), _pmul(d1, d2)
+    return _pmul(n1, d2), _pmul(d1, n2)
 
 
 def _range(v: object, key: str) -> tuple[float, float]:

@@ -17,6 +17,7 @@ from qftsynth.eso import (
     eso_loop_response,
     eso_sensitivity,
     model_matching,
+    model_matching_error,
     model_matching_ratio,
     prefilter_path,
     prefilter_path_response,
@@ -147,6 +148,21 @@ def test_broadcasting_shapes():
     P = np.ones((3, 4, 5), complex)
     assert equivalent_plant_response(P, w, eso).shape == (3, 4, 5)
     assert eso_sensitivity(P[0, 0], w, eso).shape == (5,)
+    assert np.shape(equivalent_plant_response(2.0, 3.0, eso)) == ()
+    with pytest.raises(InputError) as info:
+        equivalent_plant_response(np.ones((3, 4)), w, eso)
+    assert info.value.key == "plant_resp"
+
+
+def test_model_matching_error_difference_form():
+    b0 = 2.0
+    eso = ExtendedStateObserver(2, b0=b0, omega0=10.0)
+    w = np.logspace(-1, 1, 9)
+    exact = b0 / (1j * w) ** 2
+    assert np.max(model_matching_error(exact, w, eso)) < 1e-9 * np.max(np.abs(exact))
+    P = 1.5 * exact
+    pe = equivalent_plant_response(P, w, eso)
+    np.testing.assert_allclose(model_matching_error(P, w, eso), np.abs(pe - exact), rtol=1e-12)
 
 
 @pytest.mark.parametrize("method, tol", [("tustin", 1e-4), ("zoh", 1e-2)])
@@ -208,8 +224,12 @@ def test_bad_frequencies_and_plants():
 
 def test_frozen_and_hashable():
     a = ExtendedStateObserver(np.int64(2), np.float64(1.0), 3)
-    assert a == ExtendedStateObserver(2, 1.0, 3.0) and hash(a) == hash(ExtendedStateObserver(2, 1, 3))
-    with pytest.raises(Exception):
+    assert a == ExtendedStateObserver(2, 1.0, 3.0)
+    assert hash(a) == hash(ExtendedStateObserver(2, 1, 3))
+    assert type(a.order) is int and type(a.omega0) is float
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
         a.omega0 = 5.0  # type: ignore[misc]
 
 

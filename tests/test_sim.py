@@ -15,6 +15,7 @@ from qftsynth.sim import (
     EsoDesign,
     TwoDofDesign,
     closed_loop,
+    from_design,
     comparison_table,
     controller_block,
     format_comparison_table,
@@ -236,3 +237,22 @@ def test_plant_validation():
     bad = TwoDofDesign("bad", control.tf([1], [1, 0.5], 0.01))
     with pytest.raises(InputError):
         closed_loop(standin_plant(), bad)
+
+
+def test_from_design_file_objects():
+    from qftsynth.design import Design, EsoDesign as FileEso, RationalFunction
+
+    P, d = eso_case(2)
+    rf = RationalFunction.from_control
+    file_design = Design(problem="standin", controller=rf(d.controller), prefilter=rf(d.prefilter),
+                         eso=FileEso(2, d.eso.b0, d.eso.omega0, rf(control.tf([1.0], [1.0]))),
+                         name="eso2")
+    sd = from_design(file_design)
+    assert isinstance(sd, EsoDesign) and sd.eso == d.eso and sd.name == "eso2"
+    a, b = simulate_step(P, d, duration=10.0), simulate_step(P, sd, duration=10.0)
+    np.testing.assert_allclose(a.encoder, b.encoder, atol=1e-10)
+    pid = Design(problem="standin", controller=rf(legacy_pid("az").controller))
+    sp = from_design(pid, name="pid")
+    assert isinstance(sp, TwoDofDesign) and sp.controller.dt == TS
+    with pytest.raises(InputError):
+        from_design(object())

@@ -368,7 +368,7 @@ def _thesis(r: _Reader) -> ThesisParams:
                      dither_phase=r.numbers("dither_phase", n=2),  # type: ignore[arg-type]
                      washout=r.number("washout", lo=0.0, lo_open=True),
                      lowpass=r.number("lowpass", lo=0.0, lo_open=True),
-                     demod_phase=r.string("demod_phase", "literal",
+                     demod_phase=r.string("demod_phase", "compensated",
                                           choices=("literal", "compensated")),
                      amplitude_printed=r.number("amplitude_printed", lo=0.0, lo_open=True),
                      amplitude_text=r.number("amplitude_text", lo=0.0, lo_open=True),

@@ -166,12 +166,20 @@ def modal_blocks(sys: control.StateSpace) -> list[tuple[float, float, np.ndarray
 def approximate_hsv(sys: control.StateSpace) -> np.ndarray:
     """Approximate modal Hankel singular values γ_i = ‖B_mi‖₂‖C_mi‖₂/(4ζ_iω_i) (2.9).
 
-    Rigid-body modes (ω_i = 0) get γ_i = ∞, as in Table 2.1.
+    (2.9) holds in Gawronski's modal coordinates (ω_i q_i, q̇_i); the blocks of
+    :func:`modal_state_space` use (q_i, q̇_i), so they are rescaled first: B_mi keeps its
+    velocity row and C_mi becomes [c_pos/ω_i, c_vel].  For a displacement output this gives
+    |b c|/(4ζω²), for a velocity output |b c|/(4ζω).  Rigid-body modes (ω_i = 0) get
+    γ_i = ∞, as in Table 2.1.
     """
     g = []
     for w, z, Bm, Cm in modal_blocks(sys):
-        num = np.linalg.norm(Bm, 2) * np.linalg.norm(Cm, 2)
-        g.append(np.inf if w == 0 or z == 0 else num / (4 * z * w))
+        if w == 0 or z == 0:
+            g.append(np.inf)
+            continue
+        Bs = np.vstack([Bm[0] * w, Bm[1]])
+        Cs = np.column_stack([Cm[:, 0] / w, Cm[:, 1]])
+        g.append(np.linalg.norm(Bs, 2) * np.linalg.norm(Cs, 2) / (4 * z * w))
     return np.asarray(g)
 
 

@@ -170,11 +170,11 @@ def okid_era(u, y, dt: float, *, p: int = 60, order: int = 40, n_markov: int | N
              rows: int | None = None, cols: int | None = None) -> EraResult:
     """Identify a discrete model from data: OKID Markov parameters, then ERA.
 
-    Defaults follow §2.3.1: 60 Markov parameters and order 40.  ``n_markov`` (default p)
-    system Markov parameters are formed by the OKID recursion; going beyond p uses the
-    observer's AR recursion alone, which amplifies noise, so the default stays at p.
+    Defaults follow §2.3.1: 60 (observer) Markov parameters and order 40.  ``n_markov``
+    (default 3p) system Markov parameters are formed by the OKID recursion, so that the
+    Hankel matrix spans several periods of the slowest mode.
     """
-    n_markov = p if n_markov is None else n_markov
+    n_markov = 3 * p if n_markov is None else n_markov
     Y = okid_markov(u, y, p, n_markov)
     return era(Y, order, dt, rows=rows, cols=cols)
 

@@ -1,0 +1,113 @@
+"""Benchmark of the ESC simulator and tuner (issue 5).
+
+Run ``python benchmarks/bench_esc.py [--quick]``.  Reports
+
+- wall time of one 200 s, 2-channel ESC + QD run (compiled recurrence), and per seed in a batch;
+- the same loop written straightforwardly with python-control: every step advances each linear
+  block with ``control.forced_response`` over one step from its current state (run for a short
+  horizon in the same process and scaled per simulated second) — the speed-up is the ratio;
+- tuning time: seconds per objective evaluation (10 training seeds x 200 s) and for a small
+  differential-evolution budget.
+
+Timings are machine-dependent; ratios against the baseline of the same process are not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from qftsynth.esc.design import thesis_design  # noqa: E402
+from qftsynth.esc.scenario import load_scenario  # noqa: E402
+from qftsynth.esc.simulator import realise, simulate, wind_sway  # noqa: E402
+from qftsynth.esc.tuner import objective, tune  # noqa: E402
+
+PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+
+
+def forced_response_loop(sc, d, seed: int, horizon: float) -> np.ndarray:
+    """The straightforward baseline: one ``forced_response`` call per block per step."""
+    dt = sc.evaluation.dt
+    n = int(round(horizon / dt)) + 1
+    sway = wind_sway(sc.wind, [seed], dt, n)[0]
+    A, B, C = realise(sc.plant.num, sc.plant.den)
+    act = ct.ss(A, B, C, 0)
+    yfs = ct.ss([[-d.washout]], [[1.0]], [[1.0]], 0)
+    upd = ct.ss([[-d.lowpass, 0.0], [1.0, 0.0]], [[d.lowpass], [0.0]], [[0.0, 1.0]], 0)
+    P = np.asarray(sc.beam.P)
+    qd = (1 - sc.qd.gain_error) * sway[None, :] + np.asarray(sc.qd.offset)[:, None]
+    xeq = -np.linalg.solve(A, B)[:, 0]
+    xa = [xeq * (qd[p, 0] + d.a[p] * np.sin(d.dither_phase[p])) for p in range(2)]
+    xy = np.array([0.0])
+    xu = [np.zeros(2), np.zeros(2)]
+    f = np.empty(n)
+    tt = np.array([0.0, dt])
+    for i in range(n):
+        t = i * dt
+        e = np.array([float((C @ xa[p])[0]) - sway[i] for p in range(2)])
+        f[i] = np.exp(-e @ P @ e)
+        if i == 0:
+            xy = np.array([f[0] / d.washout])
+        yf = xy[0]
+        for p in range(2):
+            ph = d.omega[p] * t + d.dither_phase[p]
+            xi = d.k[p] * np.sin(ph - d.demod_phase[p]) * yf
+            u = qd[p, i] + d.a[p] * np.sin(ph) + xu[p][1]
+            # hold the input over the step (ZOH), like the compiled recurrence
+            xa[p] = ct.forced_response(act, T=tt, U=[u, u], X0=xa[p], return_x=True).states[:, -1]
+            xu[p] = ct.forced_response(upd, T=tt, U=[xi, xi], X0=xu[p], return_x=True).states[:, -1]
+        xy = ct.forced_response(yfs, T=tt, U=[f[i], f[i]], X0=xy, return_x=True).states[:, -1]
+    return f
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller baseline and tuning budget")
+    args = ap.parse_args(argv)
+    sc = load_scenario(PROBLEM)
+    d = thesis_design(sc, sc.thesis.amplitude_text)
+    simulate(sc, d, [0], "esc+qd", horizon=1.0)      # compile once, outside the timings
+
+    t0 = time.perf_counter()
+    r = simulate(sc, d, [0], "esc+qd")
+    t_one = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    simulate(sc, d, sc.evaluation.train_seeds, "esc+qd", record=False)
+    t_batch = (time.perf_counter() - t0) / len(sc.evaluation.train_seeds)
+    print(f"one 200 s run (recorded)          : {t_one:.3f} s")
+    print(f"per seed, 10-seed batch (lean)    : {t_batch:.3f} s")
+
+    h_base = 0.5 if args.quick else 2.0
+    t0 = time.perf_counter()
+    fb = forced_response_loop(sc, d, 0, h_base)
+    t_base = (time.perf_counter() - t0) * sc.evaluation.horizon / h_base
+    n = len(fb)
+    dev = float(np.max(np.abs(fb - r.f[0, :n])))
+    print(f"forced_response loop, per 200 s   : {t_base:.1f} s (measured on {h_base:g} s, scaled)")
+    print(f"  max |f_baseline - f_fast|       : {dev:.2e}")
+    print(f"speed-up vs forced_response loop  : {t_base / t_one:.0f}x (one run), "
+          f"{t_base / t_batch:.0f}x (batched)")
+
+    t0 = time.perf_counter()
+    objective(sc, d, sc.evaluation.train_seeds, "esc+qd")
+    t_eval = time.perf_counter() - t0
+    print(f"tuner objective (10 seeds x 200 s): {t_eval:.2f} s per evaluation")
+    it, pop = (1, 1) if args.quick else (2, 2)
+    t0 = time.perf_counter()
+    res = tune(sc, "esc+qd", maxiter=it, popsize=pop, polish_maxfev=0)
+    t_tune = time.perf_counter() - t0
+    print(f"tuning, DE maxiter={it} popsize={pop}  : {t_tune:.1f} s, {res.evaluations} evaluations, "
+          f"train mean {res.train_mean:.4f} (full budget in problems/subreflector_esc.toml "
+          f"~ {t_tune / max(res.evaluations, 1) * (sc.tuner.maxiter + 1) * sc.tuner.popsize * 7 / 60:.0f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,121 @@
+"""ESC design parameters in the signal conventions of DESIGN.md §7.
+
+Per channel p:
+
+- command ``c_p = θ_D,p + a_p sin(ω_p t + β_p) + θ̂_p``, output ``θ_p = G_act[c_p]``
+- ``y_f = 1/(s+h) [f]``
+- ``ξ_p = k_p sin(ω_p t + β_p − φ_p) y_f``
+- ``θ̂_p = (1/s)(p_c/(s+p_c)) [ξ_p]``
+
+so a design is ``(k, a, ω, β, φ, h, p_c)``; angles rad, amplitudes rad, frequencies rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from qftsynth.esc.scenario import Plant, Scenario
+
+__all__ = ["ESCDesign", "actuator_response", "compensating_phase", "thesis_design"]
+
+Pair = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ESCDesign:
+    """One extremum-seeking controller (the free parameters of Figs 4.4/4.5, (4.15)).
+
+    Attributes
+    ----------
+    k : (float, float)
+        Demodulation gains k_p.
+    a : (float, float)
+        Commanded dither amplitudes a_p, rad.
+    omega : (float, float)
+        Dither frequencies ω_p, rad/s.
+    dither_phase : (float, float)
+        β_p, rad.
+    demod_phase : (float, float)
+        φ_p, rad (the lag the demodulator compensates).
+    washout : float
+        h of ``y_f = 1/(s+h)[f]``, 1/s.
+    lowpass : float
+        p_c of ``C_i = p_c/(s+p_c)``, 1/s.
+    """
+
+    k: Pair
+    a: Pair
+    omega: Pair
+    dither_phase: Pair
+    demod_phase: Pair
+    washout: float
+    lowpass: float
+
+    def to_json(self) -> dict:
+        """The ``params`` object of ``esc_design.json`` (issue 5 §6)."""
+        return {"k": list(self.k), "a": list(self.a), "omega": list(self.omega),
+                "dither_phase": list(self.dither_phase),
+                "demod_phase": list(self.demod_phase),
+                "washout": self.washout, "lowpass": self.lowpass}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "ESCDesign":
+        """Inverse of :meth:`to_json`."""
+        pair = lambda key: (float(d[key][0]), float(d[key][1]))  # noqa: E731
+        return cls(k=pair("k"), a=pair("a"), omega=pair("omega"),
+                   dither_phase=pair("dither_phase"), demod_phase=pair("demod_phase"),
+                   washout=float(d["washout"]), lowpass=float(d["lowpass"]))
+
+    def with_amplitude(self, a: float | Pair) -> "ESCDesign":
+        """Copy with a new dither amplitude (a scalar sets both channels)."""
+        pair = (float(a), float(a)) if np.isscalar(a) else (float(a[0]), float(a[1]))
+        return replace(self, a=pair)
+
+
+def actuator_response(plant: Plant, omega: float) -> complex:
+    """:math:`G_{act}(jω)` of (2.19)."""
+    s = 1j * omega
+    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s))
+
+
+def compensating_phase(plant: Plant, omega: float, washout: float) -> float:
+    """φ = −∠(G_act(jω)/(jω+h)): the demodulation phase that aligns ξ with the gradient.
+
+    With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω)/(jω+h)} equals its modulus
+    (DESIGN.md §7), i.e. the slow loop (4.2) has no rotation.
+    """
+    return float(-np.angle(actuator_response(plant, omega) / (1j * omega + washout)))
+
+
+def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> ESCDesign:
+    """The dissertation's ESC (4.15) with dither amplitude ``amplitude`` (rad).
+
+    Parameters
+    ----------
+    sc : Scenario
+    amplitude : float
+        a_1 = a_2 in rad (the printed 1e-10, the text's 1", or a calibrated value).
+    demod : {"literal", "compensated"}, optional
+        ``"literal"``: φ_p = ∠F_i(jω_p), exactly as (4.2) prints it — the reading that
+        reproduces the complex slow pair of (4.16).  ``"compensated"``: φ_p of
+        :func:`compensating_phase`.  Defaults to ``sc.thesis.demod_phase``.
+    """
+    th = sc.thesis
+    demod = demod or th.demod_phase
+    if demod == "literal":
+        phi = tuple(float(np.angle(actuator_response(sc.plant, w))) for w in th.omega)
+    elif demod == "compensated":
+        phi = tuple(compensating_phase(sc.plant, w, th.washout) for w in th.omega)
+    else:
+        raise ValueError(f"unknown demodulation reading {demod!r}")
+    return ESCDesign(k=th.k, a=(amplitude, amplitude), omega=th.omega,
+                     dither_phase=th.dither_phase, demod_phase=phi,  # type: ignore[arg-type]
+                     washout=th.washout, lowpass=th.lowpass)
+
+
+def wrap_angle(x: float) -> float:
+    """Wrap an angle to (−π, π]."""
+    return float(math.remainder(x, 2.0 * math.pi))

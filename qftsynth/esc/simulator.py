@@ -1,0 +1,341 @@
+"""Fast, deterministic simulation of the two-channel sinusoidal ESC with QD feed-forward.
+
+Every linear block of Figs 4.4/4.5 is discretised *exactly* for a zero-order-held input at the
+fixed step ``dt`` with :func:`scipy.signal.cont2discrete`; the only non-linearity, the beam
+(4.12), is evaluated once per step.  Per step ``n`` (DESIGN.md §7 conventions)::
+
+    Θ_n − Θ*      = C_act x_n                    (G_act strictly proper: no algebraic loop)
+    f_n           = K exp(−e_nᵀ P_e e_n),  e_n = Θ_n − Θ*(t_n)
+    ξ_p,n         = k_p sin(ω_p t_n + β_p − φ_p) y_f,n
+    c_p,n − Θ*_p  = θ_D,p(t_n) − Θ*_p + a_p sin(ω_p t_n + β_p) + θ̂_p,n
+    x_{n+1}       = A_d x_n + B_d (c_n − Θ*)     (G_act, 2.19)
+    y_f,{n+1}     = e^{−h dt} y_f,n + (1 − e^{−h dt})/h f_n
+    [z, θ̂]_{n+1}  = ZOH of (1/s)·p_c/(s+p_c) driven by ξ_n
+
+The recurrence is a CasADi SX step function accumulated over ``CHUNK`` steps (``mapaccum``),
+just-in-time compiled with the system C compiler when there is one (CasADi's virtual machine
+otherwise), and called in chunks for each wind seed.  The wind sway (4.13)
+is open loop, so it is generated beforehand, exactly, from the 100 Hz zero-order-held noise.
+
+Why a 1 ms step: the fastest signal is the dither (ω ≤ 62.6 rad/s), and a ZOH step adds a lag
+of ω·dt/2 to the sampled beam signal; at 1 ms that is ≤ 0.031 rad at the highest admissible
+dither and 0.005 rad at the thesis's 10 rad/s (cos ≥ 0.9995 on the demodulated gain).  The
+mean signal changes by < 1e-4 from 1 ms to 0.25 ms (``tests/test_esc_sim.py``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import tempfile
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+from scipy.signal import cont2discrete, tf2ss
+
+from qftsynth.esc.design import ESCDesign
+from qftsynth.esc.scenario import Scenario, Wind
+
+__all__ = ["Mode", "MODES", "SimResult", "simulate", "wind_sway", "mean_signal",
+           "realise", "CHUNK"]
+
+Mode = Literal["qd", "esc", "esc+qd"]
+#: The three scenarios of Figs 4.9-4.11.
+MODES: tuple[str, ...] = ("qd", "esc", "esc+qd")
+#: Steps per CasADi call: amortises the Python call and keeps the input block small (0.4 MB).
+CHUNK = 10000
+
+
+def realise(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous state-space (A, B, C) of a strictly proper num/den.
+
+    Modal (diagonal) when the poles are real and distinct — it makes the per-step cost of
+    the recurrence linear in the order — otherwise the controllable canonical form.
+    """
+    num = np.atleast_1d(np.asarray(num, float))
+    den = np.atleast_1d(np.asarray(den, float))
+    poles = np.roots(den)
+    if np.all(np.abs(poles.imag) < 1e-12):
+        p = np.sort(poles.real)
+        if np.min(np.diff(p), initial=np.inf) > 1e-6 * max(1.0, float(np.max(np.abs(p)))):
+            # residues r_i = num(p_i)/den'(p_i) of the partial-fraction expansion
+            r = np.polyval(num, p) / np.polyval(np.polyder(den), p)
+            return np.diag(p), np.ones((len(p), 1)), r[None, :]
+    A, B, C, D = tf2ss(num, den)
+    if np.any(np.abs(D) > 0):
+        raise ValueError("transfer function must be strictly proper")
+    return A, B, C
+
+
+def _zoh(A, B, C, dt):
+    Ad, Bd, Cd, _, _ = cont2discrete((A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt,
+                                     method="zoh")
+    return Ad, Bd, Cd
+
+
+# --------------------------------------------------------------------------- wind (4.13)
+
+
+def _wind_sub_matrices(wind: Wind, dt: float):
+    """ZOH maps of H(s) from the start of a noise interval to each of its m sub-steps."""
+    A, B, C = realise(wind.num, wind.den)
+    m = int(round(wind.noise_sample_time / dt))
+    if m < 1 or abs(m * dt - wind.noise_sample_time) > 1e-9 * wind.noise_sample_time:
+        raise ValueError("wind.noise_sample_time must be a multiple of the simulation step")
+    subs = [_zoh(A, B, C, j * dt)[:2] if j else (np.eye(len(A)), np.zeros_like(B))
+            for j in range(m)]
+    Ad, Bd, _ = _zoh(A, B, C, wind.noise_sample_time)
+    return Ad, Bd, C, np.stack([s[0] for s in subs]), np.stack([s[1] for s in subs]), m
+
+
+def wind_sway(wind: Wind, seeds, dt: float, n_steps: int) -> np.ndarray:
+    """Sway(t_n) of (4.13) for each seed, shape (len(seeds), n_steps), rad (cached copy)."""
+    return _wind_cached(wind, tuple(int(s) for s in seeds), float(dt), int(n_steps)).copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) -> np.ndarray:
+    """Generate the sway; see :func:`wind_sway`.
+
+    White noise, zero-order held every ``noise_sample_time``, through H(s); the noise is
+    scaled so the *stationary* sway RMS equals ``wind.sway_rms`` (the dissertation does not
+    print its noise sample time, so the RMS is the scale).  The initial filter state is drawn
+    from its stationary law when ``stationary_start`` so the window sees stationary wind.
+    Deterministic: seed s always uses ``numpy.random.default_rng(s)``.
+    """
+    Ad, Bd, C, Asub, Bsub, m = _wind_sub_matrices(wind, dt)
+    sigma = sla.solve_discrete_lyapunov(Ad, Bd @ Bd.T)  # state covariance, unit-variance noise
+    sigma = 0.5 * (sigma + sigma.T)
+    scale = wind.sway_rms / math.sqrt(float((C @ sigma @ C.T)[0, 0]))
+    n_int = -(-n_steps // m)
+    chol = np.linalg.cholesky(sigma + 1e-30 * np.eye(len(Ad)))
+    x0s, ws = [], []
+    for s in seeds:
+        rng = np.random.default_rng(int(s))
+        x0 = chol @ rng.standard_normal(len(Ad)) if wind.stationary_start else np.zeros(len(Ad))
+        if wind.distribution == "uniform":
+            w = rng.uniform(-math.sqrt(3.0), math.sqrt(3.0), n_int)  # unit variance
+        else:
+            w = rng.standard_normal(n_int)
+        x0s.append(x0)
+        ws.append(w)
+    W = np.array(ws)                      # (S, K)
+    X = np.empty((n_int, len(seeds), len(Ad)))
+    x = np.array(x0s)
+    for i in range(n_int):                # 20k tiny matvecs for 200 s: ~50 ms, vectorised on seeds
+        X[i] = x
+        x = x @ Ad.T + W[:, i:i + 1] * Bd[:, 0]
+    # y[i*m + j] = C (A_j x_i + B_j w_i)
+    CA = np.einsum("ok,jkl->jl", C, Asub)          # (m, n)
+    CB = np.einsum("ok,jkl->j", C, Bsub)           # (m,)
+    Y = np.einsum("jl,isl->sij", CA, X) + CB[None, None, :] * W[:, :, None]
+    return scale * Y.reshape(len(seeds), n_int * m)[:, :n_steps]
+
+
+# --------------------------------------------------------------------------- compiled recurrence
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_function(act: tuple, beam: tuple, dt: float, lean: bool) -> ca.Function:
+    """CasADi function advancing ``CHUNK`` steps for ``n_seeds`` seeds (see module doc)."""
+    num, den = act
+    P_e, peak = np.array(beam[0]), beam[1]
+    A, B, C = realise(num, den)
+    Ad, Bd, Cd = _zoh(A, B, C, dt)
+    na = len(A)
+    nx = 2 * na + 5
+    x = ca.SX.sym("x", nx)
+    w = ca.SX.sym("w", 5)        # t, Θ*(t)−Θ* (2), θ_D − Θ* (2)
+    p = ca.SX.sym("p", 16)       # k(2) a(2) ω(2) β(2) φ(2) ay by Ac(2x2, only 3 used) ... see _params
+    k, a, om, be, ph = p[0:2], p[2:4], p[4:6], p[6:8], p[8:10]
+    ay, by = p[10], p[11]
+    a11, a21, b1, b2 = p[12], p[13], p[14], p[15]
+    Ads = ca.sparsify(ca.DM(Ad), 1e-15)
+    Bds = ca.DM(Bd)
+    Cds = ca.DM(Cd)
+    xa = [x[0:na], x[na:2 * na]]
+    yf = x[2 * na]
+    z = [x[2 * na + 1], x[2 * na + 3]]
+    th = [x[2 * na + 2], x[2 * na + 4]]
+    theta = ca.vertcat(ca.mtimes(Cds, xa[0]), ca.mtimes(Cds, xa[1]))
+    e = theta - w[1:3]
+    f = peak * ca.exp(-(P_e[0, 0] * e[0] ** 2 + 2 * P_e[0, 1] * e[0] * e[1] + P_e[1, 1] * e[1] ** 2))
+    nxt, u_out = [], []
+    for i in range(2):
+        phase = om[i] * w[0] + be[i]
+        xi = k[i] * ca.sin(phase - ph[i]) * yf
+        u = w[3 + i] + a[i] * ca.sin(phase) + th[i]
+        u_out.append(u)
+        nxt.append((ca.mtimes(Ads, xa[i]) + Bds * u,
+                    a11 * z[i] + b1 * xi,
+                    th[i] + a21 * z[i] + b2 * xi))
+    xn = ca.vertcat(nxt[0][0], nxt[1][0], ay * yf + by * f,
+                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2])
+    out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
+    step = ca.Function("esc_step", [x, w, p], [xn, out])
+    acc = step.mapaccum("esc_acc", CHUNK)
+    X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", 5, CHUNK), ca.MX.sym("p", 16)
+    xs, ys = acc(X0, Wc, Pc)
+    args, res = [X0, Wc, Pc], [xs[:, -1], ys]
+    try:
+        # a C compiler turns the 1000s of VM calls into a tight loop (~3x faster); the VM is
+        # the fallback so a machine without a compiler still runs, only slower.
+        with tempfile.TemporaryDirectory(prefix="qftsynth_esc_") as tmp:
+            fun = ca.Function("esc_chunk", args, res,
+                              {"jit": True, "compiler": "shell", "jit_cleanup": False,
+                               "jit_options": {"flags": ["-O2"], "verbose": False,
+                                               "cleanup": False, "directory": tmp + "/"}})
+            fun(np.zeros(nx), np.zeros((5, CHUNK)), np.zeros(16))  # load before tmp goes
+        return fun
+    except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
+        return ca.Function("esc_chunk", args, res)
+
+
+def _params(d: ESCDesign, dt: float) -> np.ndarray:
+    """Design → parameter vector, with the tunable linear blocks discretised by ZOH."""
+    h, pc = d.washout, d.lowpass
+    ay, by, _ = _zoh(np.array([[-h]]), np.array([[1.0]]), np.array([[1.0]]), dt)
+    # (1/s)·pc/(s+pc) with states [z, θ̂]: z' = −pc z + pc ξ, θ̂' = z
+    Ac, Bc, _ = _zoh(np.array([[-pc, 0.0], [1.0, 0.0]]), np.array([[pc], [0.0]]),
+                     np.array([[0.0, 1.0]]), dt)
+    return np.r_[d.k, d.a, d.omega, d.dither_phase, d.demod_phase, ay[0, 0], by[0, 0],
+                 Ac[0, 0], Ac[1, 0], Bc[0, 0], Bc[1, 0]].astype(float)
+
+
+# --------------------------------------------------------------------------- public API
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Trajectories of one simulation batch (one row per seed).
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Sample times t_n = n·dt, s.
+    f : ndarray (S, N)
+        Normalised signal f(Θ(t_n)) of (4.12).
+    error : ndarray (S, 2, N) or None
+        Θ − Θ*(t) (the negative of the thesis's plotted Θ* − Θ), rad.
+    command : ndarray (S, 2, N) or None
+        c − Θ*: the command to the subreflector servo minus the static pointing, rad.
+    theta_hat : ndarray (S, 2, N) or None
+        The ESC estimate θ̂, rad.
+    sway : ndarray (S, N)
+        Sway(t_n) (before the direction vector), rad.
+    seeds : tuple[int, ...]
+    """
+
+    t: np.ndarray
+    f: np.ndarray
+    error: np.ndarray | None
+    command: np.ndarray | None
+    theta_hat: np.ndarray | None
+    sway: np.ndarray
+    seeds: tuple[int, ...]
+
+    def mean_signal(self, window: tuple[float, float]) -> np.ndarray:
+        """Mean of f over ``window`` (inclusive start, exclusive end) for each seed."""
+        return mean_signal(self.t, self.f, window)
+
+
+def mean_signal(t: np.ndarray, f: np.ndarray, window: tuple[float, float]) -> np.ndarray:
+    """Mean of the samples of ``f`` with ``window[0] ≤ t < window[1]`` along the last axis."""
+    sel = (t >= window[0] - 1e-9) & (t < window[1] - 1e-9)
+    return np.asarray(f)[..., sel].mean(axis=-1)
+
+
+def _null_design(like: ESCDesign | None) -> ESCDesign:
+    return ESCDesign(k=(0.0, 0.0), a=(0.0, 0.0), omega=(10.0, 10.0), dither_phase=(0.0, 0.0),
+                     demod_phase=(0.0, 0.0), washout=like.washout if like else 100.0,
+                     lowpass=like.lowpass if like else 0.5)
+
+
+def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd", *,
+             horizon: float | None = None, dt: float | None = None,
+             theta_hat0: tuple[float, float] = (0.0, 0.0), wind: bool = True,
+             record: bool = True) -> SimResult:
+    """Simulate the subreflector ESC loop of Fig. 4.7 for each wind seed.
+
+    Parameters
+    ----------
+    sc : Scenario
+    design : ESCDesign or None
+        The ESC; ignored (ESC switched off) for ``mode="qd"``.
+    seeds : iterable of int
+        Wind seeds; each gives ``numpy.random.default_rng(seed)`` noise.
+    mode : {"qd", "esc", "esc+qd"}
+        Fig. 4.9 (QD feed-forward only), Fig. 4.10 (ESC only: static pointing Θ_D = Θ*),
+        Fig. 4.11 (ESC + QD feed-forward (4.14)).
+    horizon, dt : float, optional
+        Default to ``sc.evaluation``.
+    theta_hat0 : (float, float)
+        Initial ESC estimate θ̂(0), rad (used for the convergence cross-check).
+    wind : bool
+        False freezes Θ*(t) = Θ* (static extremum).
+    record : bool
+        False returns only ``f`` (faster, used by the tuner).
+
+    Returns
+    -------
+    SimResult
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    seeds = tuple(int(s) for s in seeds)
+    horizon = sc.evaluation.horizon if horizon is None else float(horizon)
+    dt = sc.evaluation.dt if dt is None else float(dt)
+    n = int(round(horizon / dt)) + 1
+    n_chunks = -(-n // CHUNK)
+    n_pad = n_chunks * CHUNK
+    S = len(seeds)
+    sway = wind_sway(sc.wind, seeds, dt, n_pad) if wind else np.zeros((S, n_pad))
+    d_vec = np.asarray(sc.wind.direction, float)
+    star = sway[:, None, :] * d_vec[None, :, None]                 # Θ*(t) − Θ*, (S, 2, N)
+    if mode == "esc":
+        qd = np.zeros_like(star)
+    else:
+        qd = (1.0 - sc.qd.gain_error) * star + np.asarray(sc.qd.offset)[None, :, None]
+    des = design if (mode != "qd" and design is not None) else _null_design(design)
+    if mode != "qd" and design is None:
+        raise ValueError("an ESC design is required for modes 'esc' and 'esc+qd'")
+    P = _params(des, dt)
+    t = np.arange(n_pad) * dt
+
+    A, B, C = realise(sc.plant.num, sc.plant.den)
+    na = len(A)
+    # start at rest: actuator at the DC equilibrium of its first command, y_f at f(0)/h
+    u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + np.asarray(theta_hat0)
+    xeq = -np.linalg.solve(A, B)[:, 0]                               # state per unit input
+    e0 = u0 * float((C @ xeq)[0]) - star[:, :, 0]
+    Pm = np.asarray(sc.beam.P)
+    f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
+    X = np.zeros((2 * na + 5, S))
+    X[:na] = xeq[:, None] * u0[:, 0]
+    X[na:2 * na] = xeq[:, None] * u0[:, 1]
+    X[2 * na] = f0 / des.washout
+    X[2 * na + 2] = theta_hat0[0]
+    X[2 * na + 4] = theta_hat0[1]
+
+    fun = _chunk_function((tuple(sc.plant.num), tuple(sc.plant.den)),
+                          (tuple(map(tuple, Pm)), sc.beam.peak), dt, not record)
+    n_out = 1 if not record else 7
+    out = np.empty((S, n_out, n_pad))
+    for i in range(S):
+        x = X[:, i]
+        W = np.empty((5, n_pad))
+        W[0] = t
+        W[1:3] = star[i]
+        W[3:5] = qd[i]
+        for c in range(n_chunks):
+            sl = slice(c * CHUNK, (c + 1) * CHUNK)
+            x, ys = fun(x, W[:, sl], P)
+            out[i, :, sl] = ys.full()
+    out = out[:, :, :n]
+    return SimResult(t=t[:n], f=out[:, 0], seeds=seeds, sway=sway[:, :n],
+                     error=out[:, 1:3] if record else None,
+                     command=out[:, 3:5] if record else None,
+                     theta_hat=out[:, 5:7] if record else None)

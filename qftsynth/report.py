@@ -1,0 +1,352 @@
+"""Design reports: figures, the certificate table, and a Markdown + self-contained HTML report.
+
+Every writer builds its whole output in a temporary folder and moves the files into place only
+when everything has succeeded (see :class:`qftsynth._io.OutputFolder`), so a failure never
+leaves a half-written report.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import plot
+from ._io import OutputFolder, atomic_write_json, atomic_write_text, save_figure
+from .bounds import NicholsBound, spec_bounds
+from .check import Certificate, controller_polynomials, loop_response
+from .design import Design
+from .problem import Problem
+from .specs import Spec
+
+__all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_table",
+           "design_summary", "Report", "render_report", "step_responses"]
+
+
+# -- data behind the figures -----------------------------------------------------------------
+
+
+def nominal_loop(problem: Problem, design: Design, omega: np.ndarray) -> np.ndarray:
+    """L0(jω) = P0·C_total of the nominal plant."""
+    P0 = problem.plant.nominal_response(omega)[None, :]
+    return loop_response(design, P0, omega).C_total[0] * P0[0]
+
+
+def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None = None,
+                  *, eso_loop: bool = False) -> dict[str, list[NicholsBound]]:
+    """Nichols bounds of the loop specs (or the ESO specs on ``P·H1'·H2``) at design ω.
+
+    Tracking is drawn in its spread form (the classical tracking bound on L0); for ESO designs
+    the outer tracking spec is omitted from the chart because r→y is not a function of L0 alone.
+    """
+    w = np.asarray(problem.design_frequencies, dtype=float)
+    P = problem.plant.response(w)
+    P0 = problem.plant.nominal_response(w)
+    phases = np.arange(0.0, -360.0 - 1e-9, -problem.phase_step)
+    out: dict[str, list[NicholsBound]] = {}
+    chosen = specs if specs is not None else (problem.eso.specs if eso_loop and problem.eso
+                                              else problem.specs)
+    for i, spec in enumerate(chosen):
+        label = spec.name or f"{spec.kind}[{i}]"
+        gain = None
+        if spec.kind == "tracking":
+            if design.eso is not None or spec.lower is None or spec.upper is None:
+                continue
+            spec = Spec(kind="tracking", lower=spec.lower, upper=spec.upper, form="spread",
+                        band=spec.band, name=label)
+        if spec.kind == "model_matching":
+            if design.eso is None:
+                continue
+            from .check import _eso_closed_forms
+
+            _, h2 = _eso_closed_forms(design.eso.order, design.eso.b0, design.eso.omega0,
+                                      1j * w)
+            gain = design.eso.feedforward.frequency_response(w) / h2
+        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain)
+        if bl:
+            out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
+    return out
+
+
+def step_responses(problem: Problem, design: Design, t_final: float | None = None,
+                   max_plants: int = 40):
+    """Step responses r→y of up to ``max_plants`` rational members, and the tracking envelope.
+
+    Returns
+    -------
+    (t, Y, envelope) or None
+        ``Y`` has one row per plant; ``envelope`` is (lower, upper) step responses of the
+        tracking bound models, or None.
+    """
+    import control
+
+    if not problem.plant.has_rational_members:
+        return None
+    track = next((s for s in problem.specs if s.kind == "tracking"
+                  and s.lower is not None and s.upper is not None), None)
+    models = problem.plant.rational_models()
+    idx = np.unique(np.linspace(0, len(models) - 1, min(max_plants, len(models))).astype(int))
+    bound_tf = []
+    if track is not None:
+        for w_ in (track.lower, track.upper):
+            e = w_.value
+            bound_tf.append(e.transfer_function() if hasattr(e, "transfer_function")
+                            else control.tf([float(e)], [1.0]))
+    if t_final is None:
+        t_final = _horizon(bound_tf, problem)
+    c = design.controller
+    cnum, cden = controller_polynomials(design)
+    rows = []
+    if c.is_discrete:
+        t = np.arange(0.0, t_final + c.dt / 2, c.dt)
+    else:
+        t = np.linspace(0.0, t_final, 1500)
+    F = design.prefilter.to_control() if design.prefilter else None
+    for i in idx:
+        m = models[i]
+        if m.delay:
+            continue
+        P = control.ss(m.ss) if m.ss is not None else control.tf(m.num, m.den)
+        if c.is_discrete:
+            Pd = control.sample_system(control.ss(P), c.dt, "zoh")
+            cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
+            if F is not None and F.isdtime():
+                cl = cl * F
+            y = control.forced_response(cl, T=t, U=np.ones_like(t)).outputs
+        else:
+            if design.eso is None:
+                cl = control.feedback(P * control.tf(cnum, cden), 1)
+                if F is not None:
+                    cl = cl * F
+            else:
+                from .eso import ExtendedStateObserver, prefilter_path
+
+                e = design.eso
+                r_to_u = prefilter_path(ExtendedStateObserver(e.order, e.b0, e.omega0),
+                                        c.to_control(), e.feedforward.to_control(),
+                                        F if F is not None else 1.0)
+                cl = control.feedback(P, control.tf(cnum, cden)) * r_to_u
+            y = control.forced_response(control.ss(cl), T=t, U=np.ones_like(t)).outputs
+        rows.append(np.asarray(y).reshape(-1))
+    if not rows:
+        return None
+    env = None
+    if bound_tf:
+        env = tuple(np.asarray(control.forced_response(b, T=t, U=np.ones_like(t)).outputs)
+                    .reshape(-1) for b in bound_tf)
+    return t, np.array(rows), env
+
+
+def _horizon(bound_tf, problem: Problem) -> float:
+    import control
+
+    for b in bound_tf:
+        try:
+            info = control.step_info(b)
+            if math.isfinite(info["SettlingTime"]) and info["SettlingTime"] > 0:
+                return 3.0 * float(info["SettlingTime"])
+        except Exception:  # noqa: BLE001 - a bound model without a step response
+            continue
+    return 20.0 / max(problem.design_frequencies[0], 1e-3)
+
+
+# -- tables ---------------------------------------------------------------------------------
+
+
+def certificate_table(cert: Certificate) -> list[list[str]]:
+    """Rows: spec, worst excess (dB), at ω (rad/s), at plant, verdict."""
+    rows = []
+    for r in cert.specs:
+        if not r.applicable:
+            rows.append([r.name, "n/a", "", "", r.note or "not applicable"])
+            continue
+        rows.append([r.name, f"{r.worst_excess_db:+.3f}", f"{r.at_omega:.4g}", r.at_plant,
+                     "met" if r.met else "VIOLATED"])
+    verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
+    rows.append(["closed-loop stability", "", "", ", ".join(cert.unstable_examples[:3]),
+                 verdict])
+    return rows
+
+
+def design_summary(design: Design) -> list[tuple[str, str]]:
+    """Key facts of a design: the controller, prefilter, ESO, high-frequency gain."""
+    c = design.controller
+    items = [("controller", _poly_text(c.num, c.den, "z" if c.is_discrete else "s")
+              + (f"  (discrete, Ts = {c.dt:g} s)" if c.is_discrete else ""))]
+    if not c.is_discrete:
+        items.append(("high-frequency gain", f"{20 * math.log10(c.hf_gain()):.2f} dB"))
+    if design.prefilter is not None:
+        f = design.prefilter
+        items.append(("prefilter", _poly_text(f.num, f.den, "z" if f.is_discrete else "s")))
+    if design.eso is not None:
+        e = design.eso
+        items.append(("ESO", f"order n = {e.order}, b0 = {e.b0:g}, ω0 = {e.omega0:g} rad/s"))
+        items.append(("feed-forward F_o", _poly_text(e.feedforward.num, e.feedforward.den, "s")))
+    for k, v in design.parameters.items():
+        if isinstance(v, (int, float)):
+            items.append((f"parameter {k}", f"{v:.6g}"))
+    return items
+
+
+def _poly_text(num, den, var: str) -> str:
+    def poly(p):
+        p = list(p)
+        n = len(p) - 1
+        terms = []
+        for i, c in enumerate(p):
+            d = n - i
+            if c == 0:
+                continue
+            mon = "" if d == 0 else (var if d == 1 else f"{var}^{d}")
+            coef = f"{c:.6g}"
+            terms.append(coef if not mon else (mon if coef == "1" else f"{coef}·{mon}"))
+        return " + ".join(terms).replace("+ -", "− ") or "0"
+
+    return f"({poly(num)}) / ({poly(den)})"
+
+
+# -- report rendering -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Report:
+    """A report as data: title, sections of paragraphs, tables and figure files."""
+
+    title: str
+    sections: tuple  # (heading, [("p", text) | ("table", header, rows) | ("fig", file, caption)])
+
+
+def render_report(report: Report, folder: Path) -> None:
+    """Write ``report.md`` and a self-contained ``report.html`` (figures embedded)."""
+    md = [f"# {report.title}", ""]
+    body = [f"<h1>{html.escape(report.title)}</h1>"]
+    for heading, items in report.sections:
+        md += [f"## {heading}", ""]
+        body.append(f"<h2>{html.escape(heading)}</h2>")
+        for item in items:
+            if item[0] == "p":
+                md += [item[1], ""]
+                body.append(f"<p>{html.escape(item[1])}</p>")
+            elif item[0] == "table":
+                header, rows = item[1], item[2]
+                md.append("| " + " | ".join(header) + " |")
+                md.append("|" + "---|" * len(header))
+                md += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+                md.append("")
+                cells = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+                trs = "".join("<tr>" + "".join(
+                    f"<td class='{'bad' if str(c).startswith(('VIOLATED', 'UNSTABLE')) else ''}'>"
+                    f"{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+                body.append(f"<table><tr>{cells}</tr>{trs}</table>")
+            elif item[0] == "fig":
+                fname, caption = item[1], item[2]
+                md += [f"![{caption}]({fname})", ""]
+                data = base64.b64encode((folder / fname).read_bytes()).decode("ascii")
+                body.append(f"<figure><img alt='{html.escape(caption)}' "
+                            f"src='data:image/png;base64,{data}'/>"
+                            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+    atomic_write_text(folder / "report.md", "\n".join(md) + "\n")
+    style = ("body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
+             "padding:4px 8px;font-size:14px}th{background:#eee}td.bad{color:#b00;"
+             "font-weight:bold}img{max-width:100%}figcaption{font-size:13px;color:#555}")
+    atomic_write_text(folder / "report.html",
+                      f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>"
+                      f"{html.escape(report.title)}</title><style>{style}</style></head><body>"
+                      + "\n".join(body) + "</body></html>\n")
+
+
+def problem_section(problem: Problem) -> tuple:
+    ps = problem.plant
+    items = [("p", problem.description or problem.name),
+             ("p", f"Plant set: {ps.kind}, {ps.size} members as sampled for design."),
+             ("table", ["spec", "inequality"],
+              [[s.name or s.kind, s.formula()] for s in problem.all_specs]),
+             ("p", "Design frequencies (rad/s): "
+              + ", ".join(f"{w:g}" for w in problem.design_frequencies))]
+    if problem.controller is not None:
+        items.append(("p", f"Controller structure: {problem.controller.describe()}"))
+    if problem.prefilter is not None:
+        items.append(("p", f"Prefilter structure: {problem.prefilter.describe()}"))
+    return ("Problem", items)
+
+
+def check_figures(folder: Path, problem: Problem, design: Design, cert: Certificate,
+                  prefix: str = "") -> list[tuple]:
+    """Write the checker's figures into ``folder``; return report items for them."""
+    items = []
+    lo, hi = cert.omega_range
+    w = np.logspace(math.log10(lo), math.log10(hi), 1500)
+    if problem.plant.frequency_range is not None:
+        w = np.clip(w, *problem.plant.frequency_range)
+    L0 = nominal_loop(problem, design, w)
+    bounds = design_bounds(problem, design)
+    fig = plot.nichols_chart(L0, w, bounds, problem.design_frequencies,
+                             title=f"{problem.name}: nominal loop L0 = P0·C and bounds")
+    save_figure(fig, folder / f"{prefix}nichols.png")
+    items.append(("fig", f"{prefix}nichols.png", "Nichols chart of the nominal loop with the "
+                  "QFT bounds at the design frequencies (solid/dashed per spec, colour per "
+                  "frequency; the loop's point at each design frequency must lie outside the "
+                  "forbidden side)."))
+    if design.eso is not None and problem.eso is not None and problem.eso.specs:
+        from .check import _eso_closed_forms
+
+        h1p, h2 = _eso_closed_forms(design.eso.order, design.eso.b0, design.eso.omega0, 1j * w)
+        Le = problem.plant.nominal_response(w) * h1p * h2
+        eb = design_bounds(problem, design, eso_loop=True)
+        fig = plot.nichols_chart(Le, w, eb, problem.design_frequencies,
+                                 title=f"{problem.name}: ESO loop P0·H1'·H2 and ESO bounds")
+        save_figure(fig, folder / f"{prefix}nichols_eso.png")
+        items.append(("fig", f"{prefix}nichols_eso.png", "ESO loop on the Nichols chart with "
+                      "the eso_sensitivity and model_matching bounds (3.13), (3.15)."))
+    P = problem.plant.response(w)
+    lr = loop_response(design, P, w)
+    fig = plot.bode_family(w, P * lr.C_total, nominal=L0,
+                           title=f"{problem.name}: open loops L = P·C of the plant set")
+    save_figure(fig, folder / f"{prefix}bode.png")
+    items.append(("fig", f"{prefix}bode.png", "Bode plot of the open loops of the design's "
+                  "plant sample (grey) and the nominal loop (black)."))
+    if cert.curves:
+        fig = plot.spec_curves(cert.curves, title=f"{problem.name}: worst excess per spec")
+        save_figure(fig, folder / f"{prefix}specs.png")
+        items.append(("fig", f"{prefix}specs.png", "Worst excess over the checked plants at "
+                      "every checked frequency (≤ 0 dB: met)."))
+    steps = step_responses(problem, design)
+    if steps is not None:
+        t, Y, env = steps
+        fig = plot.step_family(t, Y, envelope=env, title=f"{problem.name}: step responses")
+        save_figure(fig, folder / f"{prefix}step.png")
+        items.append(("fig", f"{prefix}step.png", "Step responses of sampled closed loops "
+                      "with the step responses of the tracking bound models."))
+    return items
+
+
+def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
+                        cert: Certificate, *, title: str | None = None,
+                        extra_sections: Sequence[tuple] = ()) -> Path:
+    """Write certificate.json, figures and report.md/report.html into ``folder`` atomically."""
+    with OutputFolder(folder) as tmp:
+        atomic_write_json(tmp / "certificate.json", cert.to_json())
+        figs = check_figures(tmp, problem, design, cert)
+        status = "PASS" if cert.passed else "FAIL"
+        sections = [problem_section(problem),
+                    ("Design", [("table", ["item", "value"],
+                                 [list(x) for x in design_summary(design)])]),
+                    ("Certificate", [
+                        ("p", f"Checker verdict: {status}. {cert.plants_checked} plants × "
+                              f"{cert.frequencies_checked} frequencies "
+                              f"({cert.omega_range[0]:.3g}–{cert.omega_range[1]:.3g} rad/s), "
+                              f"seed {cert.seed}; stability by {cert.stability_method}."),
+                        ("table", ["spec", "worst excess (dB)", "at ω (rad/s)", "at plant",
+                                   "verdict"], certificate_table(cert)),
+                        *[("p", n) for n in cert.notes]]),
+                    *extra_sections,
+                    ("Figures", figs)]
+        render_report(Report(title or f"qftsynth check: {problem.name} / "
+                             f"{design.name or 'design'}", tuple(sections)), tmp)
+    return Path(folder)

@@ -1,0 +1,147 @@
+"""Infeasibility diagnosis: which spec binds, where, by how much, and what would fix it.
+
+When the phase-1 problem (minimise the slack of every row, docs/synthesis.md (S6)) cannot
+reach zero, its best point is a certificate of *how close* the structure gets on the design
+set.  At that point every spec's worst excess is known; relaxing each violated spec by its
+own excess makes that very point feasible on the design set — a sufficient relaxation (a
+smaller one may exist: phase 1 is a local method).  The binding spec is the one with the
+largest excess.  Finally one extra zero and pole (the generic rational one order higher) is
+tried on the same design set, which says whether more controller order would help.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..structures import Structure
+from .formulation import excess_db
+
+__all__ = ["Diagnosis", "SpecExcess", "diagnose", "diagnosis_text"]
+
+
+@dataclass(frozen=True)
+class SpecExcess:
+    """Worst excess of one spec at the best point phase 1 reached."""
+
+    name: str
+    kind: str
+    excess_db: float
+    at_omega: float
+    at_plant: str
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "excess_db": self.excess_db,
+                "at_omega": self.at_omega, "at_plant": self.at_plant}
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """Why no design was found (JSON via :meth:`to_json`)."""
+
+    binding: SpecExcess
+    specs: tuple[SpecExcess, ...]
+    smallest_excess_db: float
+    relax: tuple[tuple[str, float], ...]
+    best_parameters: dict
+    higher_order: str
+    backend: str
+
+    def to_json(self) -> dict:
+        return {"binding_spec": self.binding.to_json(),
+                "smallest_excess_db": self.smallest_excess_db,
+                "specs": [s.to_json() for s in self.specs],
+                "relax_db": {n: v for n, v in self.relax},
+                "best_parameters": self.best_parameters,
+                "higher_order": self.higher_order, "backend": self.backend}
+
+
+def _spec_label(problem, j: int) -> str:
+    s = problem.specs[j]
+    return s.name or f"{s.kind}[{j}]"
+
+
+def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
+             try_order: bool = True, budget: float = 8.0) -> Diagnosis:
+    """Diagnosis from the best (phase-1) point of the controller stage."""
+    from .exchange import make_row_builder
+
+    st = problem.controller
+    rows_fn = make_row_builder(problem, ds, margin_db=0.0)
+    num, den = st.coefficients(stage.values)
+    s = 1j * ds.omega
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    ex = excess_db(rows, X, Y)
+    per = []
+    for j in np.unique(rows.spec):
+        m = np.flatnonzero(rows.spec == j)
+        k = m[int(np.argmax(ex[m]))]
+        plant = int(rows.plant[k])
+        label = _plant_label(problem, ds, plant)
+        per.append(SpecExcess(_spec_label(problem, int(j)), problem.specs[int(j)].kind,
+                              float(ex[k]), float(ds.omega[rows.freq[k]]), label))
+    per.sort(key=lambda e: -e.excess_db)
+    binding = per[0]
+    relax = tuple((e.name, round(e.excess_db + margin_db, 4)) for e in per if e.excess_db > 0)
+    higher = _try_higher_order(problem, ds, budget) if try_order else "not tried"
+    return Diagnosis(binding, tuple(per), binding.excess_db, relax,
+                     {k: float(v) for k, v in sorted(stage.values.items())}, higher, backend)
+
+
+def _plant_label(problem, ds, i: int) -> str:
+    n0 = problem.plant.size
+    if i < n0:
+        return problem.plant.labels[i]
+    return ds.sample.labels[ds.extra[i - n0]]
+
+
+def _try_higher_order(problem, ds, budget: float) -> str:
+    """Phase 1 with the generic rational one zero and one pole richer than the structure."""
+    from .convex import ScpSettings, scp
+    from .exchange import heuristic_starts, make_row_builder
+
+    st = problem.controller
+    nd, dd = st.degrees()
+    num0, den0 = st.coefficients(st.representative())
+    integ = int(np.sum(np.cumprod(den0[::-1] == 0)))
+    try:
+        gen = Structure.generic(min(nd + 1, dd + 1), dd + 1, integrators=integ)
+    except Exception as err:  # noqa: BLE001 - a hint only
+        return f"not tried ({err})"
+    rows_fn = make_row_builder(problem, ds, margin_db=0.0)
+    t0 = time.monotonic()
+    starts = heuristic_starts(gen, gen.free_parameters, gen.representative(), ds.omega,
+                              rows_fn, ds.oracle, seed=0, n_random=30, keep=2)
+    best = np.inf
+    for x0 in starts:
+        left = budget - (time.monotonic() - t0)
+        if left <= 0:
+            break
+        res = scp(gen, gen.free_parameters, x0, ds.omega, rows_fn,
+                  lambda n, d: 0.0, ds.oracle, ScpSettings(time_limit=left, max_iter=40))
+        best = min(best, res.max_excess_db)
+        if res.feasible:
+            return (f"the generic rational with one more zero and pole "
+                    f"({gen.expression.text}) meets every spec on the design set "
+                    "(not certified): more controller order helps")
+    return (f"one more zero and pole ({gen.expression.text}) still leaves "
+            f"{best:.3g} dB of excess: the specs conflict, relax them")
+
+
+def diagnosis_text(d) -> str:
+    """Human-readable lines of a :class:`Diagnosis`."""
+    if not isinstance(d, Diagnosis):
+        return str(d)
+    b = d.binding
+    lines = [f"  binding spec: {b.name} ({b.kind}) at ω = {b.at_omega:.4g} rad/s, plant "
+             f"{b.at_plant}: smallest excess reached {b.excess_db:.3f} dB"]
+    for e in d.specs:
+        lines.append(f"    {e.name}: {e.excess_db:+.3f} dB at ω = {e.at_omega:.4g} rad/s")
+    if d.relax:
+        lines.append("  relaxing " + ", ".join(f"{n} by {v:.3g} dB" for n, v in d.relax)
+                     + " makes the best point found feasible on the design set")
+    lines.append(f"  controller order: {d.higher_order}")
+    return "\n".join(lines)

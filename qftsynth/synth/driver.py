@@ -1,0 +1,361 @@
+"""``synthesize``: the whole flow — controller stage, prefilter stage, exchange, certificate."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..check import check_design
+from ..design import Design
+from ..errors import InfeasibleError, InputError, SolverError
+from ..problem import Problem
+from ..progress import progress
+from .convex import ScpResult, ScpSettings, scp
+from .exchange import (DesignSet, ExchangeState, assemble_design, heuristic_starts,
+                       initial_frequencies, make_row_builder, violations)
+from .formulation import excess_db
+from .objectives import merit_function, objective_values
+from .prefilter import band_grid, fit_prefilter, tracking_band
+
+__all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StageResult"]
+
+MARGIN_DB = 0.03
+MAX_ROUNDS = 10
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """Controller stage outcome (either backend)."""
+
+    values: dict
+    feasible: bool
+    max_excess_db: float
+    objective: float
+    iterations: int
+    worst: tuple  # (spec index, plant index, frequency) of the worst row
+    per_spec_excess: dict
+
+
+def _stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
+    st = problem.controller
+    num, den = st.coefficients(res.values)
+    s = 1j * ds.omega
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    ex = excess_db(rows, X, Y)
+    k = int(np.argmax(ex)) if ex.size else -1
+    per = {}
+    for j in np.unique(rows.spec):
+        per[int(j)] = float(np.max(ex[rows.spec == j]))
+    worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
+        else (-1, -1, float("nan"))
+    return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
+                       res.iterations, worst, per)
+
+
+def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
+                  warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
+    st = problem.controller
+    split = st.affine_split()
+    inner, outer = split if split is not None else (st.free_parameters, ())
+    exact = split is not None
+    base = dict(warm or st.representative())
+    outer_grid = [dict()]
+    if outer and warm is None:
+        lo, hi = st.scaled_bounds()
+        axes = []
+        for n in outer:
+            i = st.free_parameters.index(n)
+            axes.append([(n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
+                         for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
+        outer_grid = [dict(c) for c in itertools.product(*axes)]
+    best: ScpResult | None = None
+    for og in outer_grid:
+        b = {**base, **og}
+        if warm is not None:
+            starts = [b]
+        else:
+            starts = heuristic_starts(st, inner, b, ds.omega, rows_fn, ds.oracle, seed=seed,
+                                      keep=1 if outer else 3)
+        for x0 in starts:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle,
+                      ScpSettings(time_limit=left), exact=exact)
+            state.iterations += res.iterations
+            state.solves += 1
+            if best is None or _better(res, best):
+                best = res
+    if best is None:
+        raise SolverError("no time left for the controller stage", tried=["convex"])
+    if warm is not None and not best.feasible:
+        # the previous solution lost feasibility on the enlarged set: restart from heuristics
+        return _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
+                             deadline=deadline, state=state)
+    return _stage_result(best, rows_fn, problem, ds)
+
+
+def _better(a: ScpResult, b: ScpResult) -> bool:
+    if a.feasible != b.feasible:
+        return a.feasible
+    if a.feasible:
+        return a.objective < b.objective - 1e-12
+    return a.max_excess_db < b.max_excess_db
+
+
+def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: int):
+    """Band (S8) over every design plant for each tracking spec, intersected; fit (S9)."""
+    specs = [s for s in problem.specs if s.kind == "tracking" and s.form == "bounds"]
+    if problem.prefilter is None or not specs:
+        return None, None
+    rng = (problem.check.omega_min, problem.check.omega_max)
+    grids = [band_grid(s, rng) for s in specs]
+    w = np.unique(np.concatenate(grids))
+    P = ds._responses(w)
+    C = problem.controller.frequency_response(w, c_values)
+    T = P * C[None, :] / (1 + P * C[None, :])
+    lo = np.full(w.size, 1e-12)
+    hi = np.full(w.size, 1e12)
+    for s in specs:
+        b = tracking_band(s, T, w)
+        m = s.in_band(w)
+        lo = np.where(m, np.maximum(lo, b.lo), lo)
+        hi = np.where(m, np.minimum(hi, b.hi), hi)
+    keep = (lo > 1e-12) | (hi < 1e12)
+    from .prefilter import TrackingBand
+
+    band = TrackingBand(w[keep], lo[keep], hi[keep])
+    fit = fit_prefilter(problem.prefilter, band, seed=seed)
+    return fit, band
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """A certified design with its :class:`~qftsynth.check.Certificate` and run statistics."""
+
+    design: Design
+    certificate: object
+    elapsed: float
+    rounds: int
+    iterations: int
+    solves: int
+    checks: int
+    backend: str
+    log: tuple = ()
+
+
+def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None = None,
+               time_limit: float | None = None) -> Design:
+    """Synthesise a controller (and prefilter) certified by the checker.
+
+    See :func:`run_synthesis`; this returns only its ``design`` (``status == "feasible"``,
+    ``certificate`` set).
+    """
+    return run_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit).design
+
+
+def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
+                  time_limit: float | None = None) -> SynthesisResult:
+    """Synthesise a controller (and prefilter) certified by the checker.
+
+    Parameters
+    ----------
+    problem : Problem
+    backend : {"auto", "convex", "nlp"}, optional
+        Default: the problem's ``[solver] backend``.  ``auto`` runs the convex backend and
+        polishes with the NLP backend when the structure is not affine in its coefficients.
+    seed : int, optional
+        Seed of the multi-starts (default: the problem's); same seed ⇒ same design.
+    time_limit : float, optional
+        Wall-clock budget in seconds.
+
+    Returns
+    -------
+    SynthesisResult
+        ``design.status == "feasible"`` and ``design.certificate`` set (the checker passed).
+
+    Raises
+    ------
+    InfeasibleError
+        With a :class:`~qftsynth.synth.diagnosis.Diagnosis`: binding spec, frequency, excess.
+    SolverError
+        When the solvers fail or time runs out before a certified design.
+    """
+    from . import nlp
+    from .diagnosis import diagnose
+
+    if problem.controller is None:
+        raise InputError("synthesis needs a [controller] structure", key="controller")
+    if problem.eso is not None:
+        raise InputError("ESO problems are synthesised by the ESO pipeline (qftsynth.eso)",
+                         key="eso")
+    backend = backend or problem.solver.backend
+    if backend not in ("auto", "convex", "nlp"):
+        raise InputError(f"unknown backend {backend!r}", key="solver.backend")
+    seed = problem.solver.seed if seed is None else int(seed)
+    budget = problem.solver.time_limit if time_limit is None else float(time_limit)
+    state = ExchangeState()
+    deadline = state.started + budget
+    opts = problem.check
+    sample = problem.plant.resample(random=opts.plants, seed=opts.seed)
+    ds = DesignSet(problem, initial_frequencies(problem), sample)
+    orange = (opts.omega_min, opts.omega_max)
+    merit = merit_function(problem.objective, problem.plant.nominal_response,
+                           min(problem.design_frequencies), orange)
+    margin = MARGIN_DB
+    warm: dict | None = None
+    fixed_F = None
+    f_values = None
+    cert = None
+    design = None
+    used = backend
+    for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc="exchange"):
+        state.rounds = rnd + 1
+        if time.monotonic() > deadline:
+            break
+        F_resp = None
+        if fixed_F is not None:
+            F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
+        elif problem.prefilter is None and any(s.kind == "tracking" and s.form == "bounds"
+                                               for s in problem.specs):
+            F_resp = np.ones(ds.omega.size, complex)
+        rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
+        if backend == "nlp":
+            stage = nlp.nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
+                                  deadline=deadline, state=state)
+        else:
+            stage = _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
+                                  deadline=deadline, state=state)
+            if backend == "auto" and problem.controller.affine_split() is None:
+                stage = nlp.nlp_stage(problem, ds, rows_fn, merit, seed=seed,
+                                      warm=stage.values, deadline=deadline, state=state)
+                used = "convex+nlp"
+        state.log.append({"round": rnd + 1, "rows_freqs": int(ds.omega.size),
+                          "plants": ds.n_plants, "max_excess_db": stage.max_excess_db,
+                          "objective": stage.objective, "feasible": stage.feasible})
+        if not stage.feasible:
+            if fixed_F is not None:
+                fixed_F = None      # alternation failed: back to the spread form
+            raise InfeasibleError(
+                "no controller of the stated structure meets the specifications on the design "
+                "set", diagnose(problem, ds, stage, margin_db=margin, backend=backend))
+        warm = stage.values
+        fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
+        if fit is not None:
+            f_values = fit.values
+            if fit.tau <= 0 and fixed_F is None:
+                # the band is too narrow for the prefilter structure: design C for this F
+                fixed_F = f_values
+        design = assemble_design(problem, stage.values, f_values, {})
+        pre = _precheck(problem, ds, design)
+        if pre.size:
+            # cheap dense pre-check on the design plants first: the checker is the arbiter,
+            # but there is no need to ask it while the design set itself is violated densely
+            state.log[-1]["precheck_added"] = pre.tolist()
+            if not ds.add(pre, []):
+                margin *= 2.0
+            continue
+        cert = check_design(problem, design)
+        state.checks += 1
+        _debug(state, cert)
+        if cert.passed:
+            break
+        freqs, plants = violations(cert)
+        if not cert.stable:
+            plants = plants + _unstable_members(sample, design)
+        if not ds.add(freqs, plants):
+            margin *= 2.0
+    if cert is None or design is None:
+        raise SolverError("time limit reached before a design was checked",
+                          tried=[backend], best=None)
+    objs = objective_values(design.controller.num, design.controller.den,
+                            problem.plant.nominal_response, min(problem.design_frequencies),
+                            orange)
+    meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
+                          "iterations": state.iterations, "solves": state.solves,
+                          "objective": problem.objective,
+                          "objectives": objs.to_json(),
+                          "margin_db": margin,
+                          "constraint_frequencies": int(ds.omega.size),
+                          "constraint_plants": ds.n_plants}}
+    design = assemble_design(problem, warm, f_values, meta)
+    status = "feasible" if cert.passed else "failed"
+    design = design.with_certificate(cert.to_json(), status)
+    if not cert.passed:
+        raise SolverError(f"no certified design after {state.rounds} exchange rounds "
+                          f"({state.elapsed():.1f} s): {_fail_summary(cert)}",
+                          tried=[used], best=design)
+    return SynthesisResult(design, cert, state.elapsed(), state.rounds, state.iterations,
+                           state.solves, state.checks, used, tuple(state.log))
+
+
+def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,
+              threshold_db: float = 0.0) -> np.ndarray:
+    """Frequencies of the dense check grid where the design plants violate a spec (peaks)."""
+    from .formulation import concat_rows, loop_rows, tracking_rows, LOOP_KINDS
+
+    w = problem.check_grid()
+    P = ds._responses(w)
+    F = design.prefilter.frequency_response(w) if design.prefilter else np.ones(w.size, complex)
+    parts = []
+    for j, s in enumerate(problem.specs):
+        if s.kind in LOOP_KINDS:
+            parts.append(loop_rows(s, j, P, w))
+        elif s.kind == "tracking" and s.form == "bounds":
+            parts.append(tracking_rows(s, j, P, w, F))
+    rows = concat_rows(parts)
+    if not rows.size:
+        return np.zeros(0)
+    X = design.controller.frequency_response(w)
+    ex = excess_db(rows, X, np.ones(w.size, complex))
+    out = []
+    for j in np.unique(rows.spec):
+        m = rows.spec == j
+        curve = np.full(w.size, -np.inf)
+        np.maximum.at(curve, rows.freq[m], ex[m])
+        pk = np.flatnonzero((curve > threshold_db)
+                            & (curve >= np.r_[-np.inf, curve[:-1]])
+                            & (curve >= np.r_[curve[1:], -np.inf]))
+        pk = pk[np.argsort(-curve[pk], kind="stable")][:per_spec]
+        out.extend(w[pk].tolist())
+    return np.array(sorted(set(out)))
+
+
+def _debug(state, cert) -> None:
+    import os
+    import sys
+
+    if os.environ.get("QFTSYNTH_DEBUG"):
+        print(f"[synth] round {state.rounds} {state.log[-1]} check "
+              f"{[(r.name[:12], round(r.worst_excess_db, 4), round(r.at_omega, 4), r.at_plant) for r in cert.specs]}"
+              f" stable={cert.stable}", file=sys.stderr)
+
+
+_ORACLES: dict = {}
+
+
+def _unstable_members(sample, design: Design, limit: int = 5) -> list[int]:
+    from .exchange import StabilityOracle
+
+    if not sample.has_rational_members:
+        return []
+    key = id(sample)
+    if key not in _ORACLES:
+        _ORACLES.clear()
+        _ORACLES[key] = (sample, StabilityOracle(sample.rational_models()))
+    oracle = _ORACLES[key][1]
+    bad = oracle.unstable(np.array(design.controller.num), np.array(design.controller.den))
+    return [int(i) for i in bad[:limit]]
+
+
+def _fail_summary(cert) -> str:
+    bad = [f"{r.name} exceeds by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g}"
+           for r in cert.specs if not r.met]
+    if not cert.stable:
+        bad.append(f"{cert.unstable_plants} sampled plants unstable")
+    return "; ".join(bad) or "check failed"

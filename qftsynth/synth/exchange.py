@@ -1,0 +1,332 @@
+"""The exchange loop: solve on a finite constraint set, check densely, add the worst, repeat.
+
+Both backends solve a *sampled* semi-infinite program: the rows (S1) at the constraint
+frequencies × the design plants.  After each solve the independent checker
+(:func:`qftsynth.check.check_design`) evaluates the design on its dense grid and plant sample;
+its worst-violating frequencies (local maxima of each spec's excess curve) and plants join the
+constraint set, and the solve repeats from the previous solution until the check passes
+(docs/synthesis.md, §4).  Only a passing certificate makes a design ``feasible``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..check import Certificate, check_design
+from ..design import Design, RationalFunction
+from ..problem import Problem
+from ..structures import Structure
+from .formulation import (LOOP_KINDS, Rows, concat_rows, excess_db, loop_rows, spread_rows,
+                          tracking_rows)
+
+__all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
+           "violations", "assemble_design", "ExchangeState"]
+
+
+class StabilityOracle:
+    """Closed-loop stability of a fixed list of rational plants for any controller (batched).
+
+    The characteristic polynomials ``den_P·den_C + num_P·num_C`` of all plants are formed at
+    once and their roots computed as eigenvalues of stacked companion matrices.
+    """
+
+    def __init__(self, models: Sequence):
+        self.n = len(models)
+        if not self.n:
+            return
+        dn = max(len(m.num) for m in models)
+        dd = max(len(m.den) for m in models)
+        size = max(dn, dd)
+        self.num = np.zeros((self.n, size))
+        self.den = np.zeros((self.n, size))
+        for i, m in enumerate(models):
+            self.num[i, size - len(m.num):] = m.num
+            self.den[i, size - len(m.den):] = m.den
+
+    def add(self, models: Sequence) -> "StabilityOracle":
+        """A new oracle with ``models`` appended."""
+        from ..plants import RationalModel
+
+        old = [RationalModel(np.trim_zeros(self.num[i], "f") if self.num[i].any()
+                             else np.zeros(1), np.trim_zeros(self.den[i], "f"))
+               for i in range(self.n)] if self.n else []
+        return StabilityOracle(old + list(models))
+
+    def unstable(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
+        """Indices of the plants whose closed loop is not strictly stable."""
+        if not self.n:
+            return np.zeros(0, dtype=int)
+        char = _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
+        lead = np.argmax(np.abs(char) > 1e-300 * 0 + 1e-14 * np.abs(char).max(axis=1,
+                                                                            keepdims=True),
+                         axis=1)
+        bad = []
+        for k in np.unique(lead):
+            rows = np.flatnonzero(lead == k)
+            c = char[rows, k:]
+            deg = c.shape[1] - 1
+            if deg <= 0:
+                continue
+            scale = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / deg)
+            scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+            cs = c * scale[:, None] ** np.arange(deg + 1)[None, :]
+            cs = cs / cs[:, :1]
+            comp = np.zeros((rows.size, deg, deg))
+            comp[:, 0, :] = -cs[:, 1:]
+            if deg > 1:
+                comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+            ev = np.linalg.eigvals(comp)
+            re = ev.real.max(axis=1)
+            bad.extend(rows[re >= -1e-9 * np.abs(ev).max(axis=1)].tolist())
+        return np.array(sorted(bad), dtype=int)
+
+    def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
+        return self.unstable(cnum, cden).size == 0
+
+
+def _batch_polymul(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    b = np.asarray(b, dtype=float)
+    out = np.zeros((A.shape[0], A.shape[1] + b.size - 1))
+    for j, bj in enumerate(b):
+        out[:, j:j + A.shape[1]] += A * bj
+    return out
+
+
+def _batch_polyadd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    n = max(A.shape[1], B.shape[1])
+    out = np.zeros((A.shape[0], n))
+    out[:, n - A.shape[1]:] += A
+    out[:, n - B.shape[1]:] += B
+    return out
+
+
+@dataclass
+class DesignSet:
+    """The current finite constraint set: frequencies × plants (templates) and stability models.
+
+    Plants are the problem's design sample plus members of the checker's sample added by the
+    exchange (``extra``); frequencies are the initial grid plus added ones.
+    """
+
+    problem: Problem
+    omega: np.ndarray
+    sample: object = None
+    extra: list = field(default_factory=list)
+    P: np.ndarray = field(init=False)
+    oracle: StabilityOracle = field(init=False)
+
+    def __post_init__(self):
+        ps = self.problem.plant
+        self.oracle = StabilityOracle(ps.rational_models() if ps.has_rational_members else [])
+        self.P = self._responses(self.omega)
+
+    def _responses(self, omega: np.ndarray) -> np.ndarray:
+        P = self.problem.plant.response(omega)
+        if self.extra:
+            P = np.vstack([P, self.sample.response(omega, np.array(self.extra))])
+        return P
+
+    @property
+    def n_plants(self) -> int:
+        return int(self.P.shape[0])
+
+    def add(self, freqs: np.ndarray, plants: Sequence[int]) -> bool:
+        """Add frequencies (for all plants) and checker-sample plants; True if anything new."""
+        new_w = np.unique(np.concatenate([self.omega, np.asarray(freqs, dtype=float)]))
+        idx = [int(i) for i in plants if int(i) not in self.extra]
+        changed = new_w.size > self.omega.size or bool(idx)
+        if idx:
+            self.extra.extend(idx)
+            if self.sample.has_rational_members:
+                self.oracle = self.oracle.add(_members(self.sample, idx))
+        self.omega = new_w
+        self.P = self._responses(new_w)
+        return changed
+
+
+def _members(sample, idx: Sequence[int]) -> list:
+    """Rational models of some members of a sample (without converting the whole sample)."""
+    from ..plants import RationalModel
+
+    if sample.kind == "parametric":
+        names, pts = sample.parameter_values()
+        src = sample._source
+        out = []
+        for i in idx:
+            env = dict(src["fixed"])
+            env.update(zip(names, pts[i].tolist()))
+            out.append(RationalModel(*src["expr"].rational(env)))
+        return out
+    models = sample.rational_models()
+    return [models[i] for i in idx]
+
+
+def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 100.0
+                        ) -> np.ndarray:
+    """Design frequencies plus a log grid over the checked range and ``above`` times beyond.
+
+    The |T| bound holds at every frequency: sampling past the checked range keeps a high-gain
+    iterate from moving its crossover where no constraint sees it (the checker would then
+    find the family unstable and cost an exchange round).
+    """
+    lo, hi = problem.check.omega_min, problem.check.omega_max * above
+    n = max(8, int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
+    grid = np.logspace(math.log10(lo), math.log10(hi), n)
+    return np.unique(np.concatenate([np.array(problem.design_frequencies), grid]))
+
+
+def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
+                     prefilter: np.ndarray | None = None,
+                     specs=None) -> Callable[[np.ndarray, np.ndarray], Rows]:
+    """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed."""
+    specs = problem.specs if specs is None else specs
+    P, omega = ds.P, ds.omega
+    static, spread = [], []
+    for j, spec in enumerate(specs):
+        if spec.kind in LOOP_KINDS:
+            static.append(loop_rows(spec, j, P, omega, margin_db=margin_db))
+        elif spec.kind == "tracking":
+            if spec.form == "bounds" and prefilter is not None:
+                static.append(tracking_rows(spec, j, P, omega, prefilter, margin_db=margin_db))
+            else:
+                spread.append((j, spec))
+    base = concat_rows(static)
+    if not spread:
+        return lambda X, Y: base
+
+    def build(X: np.ndarray, Y: np.ndarray) -> Rows:
+        with np.errstate(all="ignore"):
+            T = P * X[None, :] / (Y[None, :] + P * X[None, :])
+        parts = [base] + [spread_rows(s, j, P, omega, T, margin_db=margin_db)
+                          for j, s in spread]
+        return concat_rows(parts)
+
+    return build
+
+
+def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0.02
+               ) -> tuple[np.ndarray, list[int]]:
+    """Worst frequencies (local maxima of each spec's excess curve) and plants to add."""
+    freqs, plants = [], []
+    for r in cert.specs:
+        if not r.applicable or r.name not in cert.curves:
+            continue
+        w, e = cert.curves[r.name]
+        if r.worst_excess_db > threshold_db:
+            plants.append(int(r.at_plant_index)) if r.at_plant_index >= 0 else None
+        ok = np.isfinite(e)
+        if not ok.any():
+            continue
+        peaks = np.flatnonzero(ok[1:-1] & (e[1:-1] >= e[:-2]) & (e[1:-1] >= e[2:])) + 1
+        peaks = peaks[e[peaks] > threshold_db]
+        if e[0] > threshold_db:
+            peaks = np.append(peaks, 0)
+        if e[-1] > threshold_db:
+            peaks = np.append(peaks, e.size - 1)
+        peaks = peaks[np.argsort(-e[peaks], kind="stable")][:per_spec]
+        freqs.extend(w[peaks].tolist())
+    return np.array(sorted(set(freqs))), sorted(set(plants))
+
+
+def assemble_design(problem: Problem, c_values: dict, f_values: dict | None,
+                    metadata: dict) -> Design:
+    """A :class:`Design` from structure parameter values (monic coefficients)."""
+    cn, cd = problem.controller.rational(c_values)
+    pre = None
+    if problem.prefilter is not None and f_values is not None:
+        fn, fd = problem.prefilter.rational(f_values)
+        pre = RationalFunction.from_arrays(fn, fd)
+    params = {"controller": {k: float(v) for k, v in sorted(c_values.items())}}
+    if f_values is not None:
+        params["prefilter"] = {k: float(v) for k, v in sorted(f_values.items())}
+    params.update(metadata)
+    return Design(problem=problem.name, controller=RationalFunction.from_arrays(cn, cd),
+                  prefilter=pre, parameters=params, name=f"{problem.name}_synth")
+
+
+@dataclass
+class ExchangeState:
+    """Book-keeping of one synthesis: rounds, times, solver iterations."""
+
+    rounds: int = 0
+    iterations: int = 0
+    solves: int = 0
+    checks: int = 0
+    started: float = field(default_factory=time.monotonic)
+    log: list = field(default_factory=list)
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
+
+
+# -- the controller stage (convex backend) ---------------------------------------------------
+
+
+def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
+    """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any."""
+    base = structure.representative()
+    n0, d0 = structure.coefficients(base)
+    for n in names:
+        if not structure.is_log_scaled(n):
+            continue
+        v = dict(base)
+        v[n] = base[n] * 2.0
+        n1, d1 = structure.coefficients(v, (n0.size, d0.size))
+        if np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9,
+                                                                     atol=0):
+            return n
+    return None
+
+
+def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,
+                     build_rows, oracle: StabilityOracle, *, seed: int, n_random: int = 40,
+                     keep: int = 3) -> list[dict]:
+    """Seeded loop-shaping starts: random shapes, each with its best gain, ranked by excess.
+
+    Every candidate's gain parameter (if the structure has one) is scanned over a log grid so
+    that the shape, not the gain, is what is sampled; candidates are ranked by the largest row
+    excess and the best ``keep`` closed-loop-stable ones returned.
+    """
+    inner = list(inner)
+    lo_all, hi_all = structure.scaled_bounds()
+    idx = [structure.free_parameters.index(n) for n in inner]
+    lo, hi = lo_all[idx], hi_all[idx]
+    z_base = structure.to_scaled(base)
+    rng = np.random.default_rng(seed)
+    pts = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
+    g = gain_parameter(structure, inner)
+    gi = inner.index(g) if g is not None else None
+    s = 1j * omega
+    size = tuple(d + 1 for d in structure.degrees())
+    scored = []
+    for zi in pts:
+        z = z_base.copy()
+        z[idx] = zi
+        vals = structure.from_scaled(z, base)
+        num, den, _, _ = structure.coefficients_scaled(z)
+        X, Y = np.polyval(num, s), np.polyval(den, s)
+        best = (np.inf, 0.0)
+        factors = [0.0] if gi is None else np.linspace(lo[gi] - zi[gi], hi[gi] - zi[gi], 33)
+        for f in factors:
+            Xf = X * math.exp(f)
+            m = float(np.max(excess_db(build_rows(Xf, Y), Xf, Y)))
+            if m < best[0]:
+                best = (m, f)
+        if gi is not None:
+            z[idx[gi]] += best[1]
+            vals = structure.from_scaled(z, base)
+        scored.append((best[0], vals))
+    scored.sort(key=lambda t: t[0])
+    out: list[dict] = []
+    for m, vals in scored:
+        num, den, _, _ = structure.coefficients_scaled(structure.to_scaled(vals))
+        if oracle(num, den):
+            out.append(vals)
+        if len(out) >= keep:
+            break
+    return out or [scored[0][1]]

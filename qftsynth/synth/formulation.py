@@ -1,0 +1,195 @@
+"""Specs × templates × structure → constraints at (plant, frequency) pairs (DESIGN.md §5).
+
+Every constraint of both backends is one *row* of a :class:`Rows` table::
+
+    |N| <= w·|D|   (upper)        or        |N| >= w·|D|   (lower)
+    N = n_x·X + n_y·Y,   D = d_x·X + d_y·Y                                   (S1)
+
+with ``X = num_C(jω)``, ``Y = den_C(jω)`` (monic denominator) and complex per-row coefficients.
+For the plain loop (L = P·C, D = Y + P·X):
+
+=====================  ==============  =========
+spec                   N               w
+=====================  ==============  =========
+|T| <= μ               P·X             μ
+|S| <= W               Y               W
+|P·S| <= W             P·Y             W
+|C·S| <= W             X               W
+T_L <= |F·T| <= T_U    F·P·X           T_U, T_L  (F fixed; upper and lower rows)
+spread |T_i|/|T_j|     D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs, F free)
+=====================  ==============  =========
+
+The same table represents the ESO outer loop, whose closed-loop functions are
+``(n_x·X + n_y·Y)/(d_x·X + d_y·Y)`` with other per-(plant, frequency) coefficients, so the convex
+and nonlinear backends need no change to solve for C_o there (eq. 3.18/3.19).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..specs import Spec
+
+__all__ = ["Rows", "loop_rows", "tracking_rows", "spread_rows", "concat_rows",
+           "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
+
+LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort")
+
+
+@dataclass(frozen=True)
+class Rows:
+    """A table of constraints (S1); all arrays have one entry per row.
+
+    Attributes
+    ----------
+    freq : ndarray of int
+        Index of the row's frequency in the frequency vector it was built on.
+    nx, ny, dx, dy : ndarray of complex
+        Coefficients of N and D.
+    bound : ndarray of float
+        ``w`` (already tightened by the design margin).
+    lower : ndarray of bool
+        True for ``|N| >= w·|D|``.
+    spec : ndarray of int
+        Index of the spec in the problem's list.
+    plant : ndarray of int
+        Plant index (for spread pairs: the plant in D).
+    """
+
+    freq: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    bound: np.ndarray
+    lower: np.ndarray
+    spec: np.ndarray
+    plant: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.freq.size)
+
+    def select(self, mask: np.ndarray) -> "Rows":
+        return Rows(*(getattr(self, f)[mask] for f in _FIELDS))
+
+
+_FIELDS = ("freq", "nx", "ny", "dx", "dy", "bound", "lower", "spec", "plant")
+
+
+def _empty() -> Rows:
+    z = np.zeros(0)
+    return Rows(z.astype(int), z.astype(complex), z.astype(complex), z.astype(complex),
+                z.astype(complex), z, z.astype(bool), z.astype(int), z.astype(int))
+
+
+def concat_rows(parts: Sequence[Rows]) -> Rows:
+    """Stack several row tables (built on the same frequency vector)."""
+    parts = [p for p in parts if p.size]
+    if not parts:
+        return _empty()
+    return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
+
+
+def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
+              margin_db: float = 0.0) -> Rows:
+    """Rows of an upper-bound loop spec (table above) on templates ``P`` (n_plants, n_freq)."""
+    mask = spec.in_band(omega)
+    if not mask.any():
+        return _empty()
+    n_p = P.shape[0]
+    k = np.flatnonzero(mask)
+    Pk = P[:, k]
+    ones = np.ones_like(Pk)
+    zeros = np.zeros_like(Pk)
+    nx, ny = {"stability": (Pk, zeros), "output_disturbance": (zeros, ones),
+              "input_disturbance": (zeros, Pk), "control_effort": (ones, zeros)}[spec.kind]
+    w = np.broadcast_to(spec.bound.magnitude(omega[k])[None, :], Pk.shape)
+    w = w * 10 ** (-margin_db / 20)
+    plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
+    freq = np.broadcast_to(k[None, :], Pk.shape)
+    return Rows(freq.ravel().copy(), nx.ravel().copy(), ny.ravel().copy(), Pk.ravel().copy(),
+                ones.ravel().copy(), w.ravel().copy(), np.zeros(Pk.size, dtype=bool),
+                np.full(Pk.size, spec_index), plant.ravel().copy())
+
+
+def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
+                  F: np.ndarray, *, margin_db: float = 0.0) -> Rows:
+    """Upper and lower tracking rows ``T_L <= |F·P·X/D| <= T_U`` with the prefilter fixed."""
+    mask = spec.in_band(omega)
+    if not mask.any():
+        return _empty()
+    k = np.flatnonzero(mask)
+    Pk = P[:, k]
+    FP = F[None, k] * Pk
+    parts = []
+    for weight, low in ((spec.upper, False), (spec.lower, True)):
+        if weight is None:
+            continue
+        w = np.broadcast_to(weight.magnitude(omega[k])[None, :], Pk.shape)
+        w = w * 10 ** ((margin_db if low else -margin_db) / 20)
+        parts.append(Rows(np.broadcast_to(k[None, :], Pk.shape).ravel().copy(),
+                          FP.ravel().copy(), np.zeros(Pk.size, complex), Pk.ravel().copy(),
+                          np.ones(Pk.size, complex), w.ravel().copy(),
+                          np.full(Pk.size, low), np.full(Pk.size, spec_index),
+                          np.broadcast_to(np.arange(Pk.shape[0])[:, None],
+                                          Pk.shape).ravel().copy()))
+    return concat_rows(parts)
+
+
+def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
+                T_current: np.ndarray, *, extremes: int = 3, margin_db: float = 0.0) -> Rows:
+    """Pair rows ``|T_i| <= R·|T_j|`` for the ``extremes`` largest i and smallest j of |T|.
+
+    ``R = |T_U|/|T_L|``; since ``T = P·X/D``, the pair reads ``|P_i|·|D_j| <= R·|P_j|·|D_i|``,
+    i.e. ``N = D_j`` and ``D = D_i`` with ``w = R·|P_j|/|P_i|`` (X cancels, so the prefilter
+    is free).  The extreme plants are chosen at the current iterate ``T_current``.
+    """
+    mask = spec.in_band(omega)
+    if not mask.any() or spec.lower is None or spec.upper is None:
+        return _empty()
+    k = np.flatnonzero(mask)
+    R = spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k])
+    R = R * 10 ** (-relative_margin_db(R, margin_db) / 20)
+    mag = np.abs(T_current[:, k])
+    e = min(extremes, mag.shape[0])
+    order = np.argsort(mag, axis=0, kind="stable")
+    lo_idx, hi_idx = order[:e], order[-e:]
+    cols = np.arange(k.size)
+    i = np.repeat(hi_idx[:, None, :], e, axis=1).reshape(-1, k.size)  # big |T| plant (in D)
+    j = np.repeat(lo_idx[None, :, :], e, axis=0).reshape(-1, k.size)  # small |T| plant (in N)
+    Pi = P[i, k[cols][None, :]]
+    Pj = P[j, k[cols][None, :]]
+    w = R[None, :] * np.abs(Pj) / np.abs(Pi)
+    n = Pi.size
+    return Rows(np.broadcast_to(k[None, :], Pi.shape).ravel().copy(), Pj.ravel().copy(),
+                np.ones(n, complex), Pi.ravel().copy(), np.ones(n, complex), w.ravel().copy(),
+                np.zeros(n, dtype=bool), np.full(n, spec_index), i.ravel().copy())
+
+
+def relative_margin_db(ratio: np.ndarray, margin_db: float) -> np.ndarray:
+    """Design margin for a band of width ``20·log10(ratio)`` dB: at most a quarter of it.
+
+    Tracking bands close as ω → 0 (both bounds tend to 1); a fixed dB margin would make them
+    infeasible there.
+    """
+    width = 20 * np.log10(np.maximum(ratio, 1.0))
+    return np.minimum(margin_db, 0.25 * width)
+
+
+def evaluate_rows(rows: Rows, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, D) of every row for controller responses ``X``, ``Y`` on the frequency vector."""
+    x, y = X[rows.freq], Y[rows.freq]
+    return rows.nx * x + rows.ny * y, rows.dx * x + rows.dy * y
+
+
+def excess_db(rows: Rows, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Excess of every row in dB (<= 0 met), from (S1)."""
+    N, D = evaluate_rows(rows, X, Y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(rows.bound * np.abs(D) + 1e-300))
+    r = np.where(rows.lower, -r, r)
+    return np.where(np.isfinite(r), r, np.inf)

@@ -1,0 +1,253 @@
+"""Nonlinear backend: the same rows (S1) as smooth inequalities, solved by IPOPT via casadi.
+
+Decision variables are the structure's scaled parameters ``z`` (log gain, log pole/zero
+frequencies, damping — :meth:`~qftsynth.structures.Structure.to_scaled`) inside the box of
+their ranges.  The controller response is built symbolically from the structure's coefficient
+map (exact first and second derivatives by algorithmic differentiation), and each row becomes
+
+    upper:  ln|N(z)|² − ln(w²·|D(z)|²) <= 0,      lower:  ln(w²·|D(z)|²) − ln|N(z)|² <= 0   (S7)
+
+— the log form keeps rows of very different magnitude equally scaled.  Magnitude rows at
+sampled frequencies do not imply closed-loop stability (an optimiser can wind ``D`` around the
+origin between samples), so every design plant's closed-loop characteristic polynomial is also
+constrained to be Hurwitz: the first column of its Routh array, in a frequency-scaled variable,
+must stay positive — smooth, exact conditions (S7').  The objective is the
+merit of :mod:`.objectives` (``ln`` of the high-frequency gain is smooth and exact; the low-
+frequency gain likewise; the crossover uses the smooth surrogate ``ln|L0(jω_c)|`` at the
+start's crossover ω_c).  IPOPT runs from several seeded starts (loop-shaping heuristics and the
+convex backend's result); rows left out of a solve (far from active at its start) are added
+back whenever the solution violates them, and the solve repeats.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import SolverError
+from .convex import ScpResult, active_rows
+from .formulation import Rows, excess_db
+
+__all__ = ["nlp_stage", "solve_nlp"]
+
+
+def _symbolic_response(structure, z, omega: np.ndarray):
+    """(X_re, X_im, Y_re, Y_im, num, den) as casadi SX vectors over ``omega``."""
+    import casadi as ca
+
+    env = {n: lo for n, (lo, hi) in structure.ranges.items() if lo == hi}
+    for i, n in enumerate(structure.free_parameters):
+        env[n] = ca.exp(z[i]) if structure.is_log_scaled(n) else z[i]
+    num, den = structure.symbolic_coefficients(env)
+    lead = den[0]
+    num = [ca.SX(c) / lead for c in num]
+    den = [ca.SX(c) / lead for c in den]
+
+    def poly(coeffs):
+        deg = len(coeffs) - 1
+        re = ca.SX.zeros(omega.size)
+        im = ca.SX.zeros(omega.size)
+        for i, c in enumerate(coeffs):
+            k = deg - i
+            wk = ca.DM(omega ** k)
+            sign = (-1) ** (k // 2)
+            if k % 2 == 0:
+                re = re + sign * c * wk
+            else:
+                im = im + sign * c * wk
+        return re, im
+
+    xr, xi = poly(num)
+    yr, yi = poly(den)
+    return xr, xi, yr, yi, num, den
+
+
+def _routh_first_column(coeffs: list) -> list:
+    """First column of the Routh array of a polynomial (descending, symbolic), normalised by
+    the leading entry; all > 0 ⇔ Hurwitz (no zero pivots assumed)."""
+    r0 = list(coeffs[0::2])
+    r1 = list(coeffs[1::2])
+    col = [r0[0], r1[0]]
+    while len(r1) > 0 and (len(r0) > 1 or len(r1) > 1):
+        r0p = r0 + [0.0] * (len(r1) + 1 - len(r0))
+        r1p = r1 + [0.0] * (len(r0p) - len(r1))
+        new = [(r1p[0] * r0p[j + 1] - r0p[0] * r1p[j + 1]) / r1p[0]
+               for j in range(len(r0p) - 1)]
+        while new and isinstance(new[-1], float) and new[-1] == 0.0:
+            new.pop()
+        if not new:
+            break
+        col.append(new[0])
+        r0, r1 = r1, new
+    return [c / col[0] for c in col[1:]]
+
+
+def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list:
+    """Routh first-column entries (≥ 0 required) of every design plant's closed loop."""
+    out = []
+    if not getattr(oracle, "n", 0):
+        return out
+    for i in range(oracle.n):
+        pn = np.trim_zeros(oracle.num[i], "f")
+        pd = np.trim_zeros(oracle.den[i], "f")
+        a = _poly_mul_sym(list(pd), den)
+        b = _poly_mul_sym(list(pn), num)
+        char = _poly_add_sym(a, b)
+        deg = len(char) - 1
+        scaled = [c * omega_ref ** (deg - k) for k, c in enumerate(char)]
+        out.extend(_routh_first_column(scaled))
+    return out
+
+
+def _poly_mul_sym(a: list, b: list) -> list:
+    out: list = [0.0] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            out[i + j] = out[i + j] + float(x) * y if isinstance(x, (float, np.floating)) \
+                else out[i + j] + x * y
+    return out
+
+
+def _poly_add_sym(a: list, b: list) -> list:
+    n = max(len(a), len(b))
+    a = [0.0] * (n - len(a)) + list(a)
+    b = [0.0] * (n - len(b)) + list(b)
+    return [x + y for x, y in zip(a, b)]
+
+
+def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objective: str,
+              *, omega_lf: float, crossover: tuple | None = None, time_limit: float = 30.0,
+              oracle=None, omega_ref: float = 1.0) -> tuple[np.ndarray, int, str]:
+    """One IPOPT solve of (S7) from ``z0``; returns (z, iterations, status)."""
+    import casadi as ca
+
+    n = len(structure.free_parameters)
+    z = ca.SX.sym("z", n)
+    xr, xi, yr, yi, num, den = _symbolic_response(structure, z, omega)
+    f = rows.freq.tolist()
+    Xr, Xi, Yr, Yi = xr[f], xi[f], yr[f], yi[f]
+
+    def cmul(a: np.ndarray, br, bi):
+        return ca.DM(a.real) * br - ca.DM(a.imag) * bi, ca.DM(a.real) * bi + ca.DM(a.imag) * br
+
+    nr1, ni1 = cmul(rows.nx, Xr, Xi)
+    nr2, ni2 = cmul(rows.ny, Yr, Yi)
+    dr1, di1 = cmul(rows.dx, Xr, Xi)
+    dr2, di2 = cmul(rows.dy, Yr, Yi)
+    N2 = (nr1 + nr2) ** 2 + (ni1 + ni2) ** 2
+    D2 = (dr1 + dr2) ** 2 + (di1 + di2) ** 2
+    g = ca.log(N2) - ca.log(ca.DM(rows.bound ** 2) * D2)
+    sign = ca.DM(np.where(rows.lower, -1.0, 1.0))
+    g = sign * g
+    ubg = np.full(rows.size, -2e-6)
+    hurwitz = _hurwitz_constraints(oracle, num, den, omega_ref) if oracle is not None else []
+    if hurwitz:
+        g = ca.vertcat(g, -ca.vertcat(*hurwitz))
+        ubg = np.concatenate([ubg, np.full(len(hurwitz), -1e-10)])
+    if objective == "min_hf_gain":
+        obj = 0.5 * (ca.log(num[0] ** 2) - ca.log(den[0] ** 2))
+    elif objective == "max_lf_gain":
+        axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([omega_lf]))
+        obj = -0.5 * (ca.log(axr ** 2 + axi ** 2) - ca.log(ayr ** 2 + ayi ** 2))
+    else:
+        wc, p0 = crossover
+        axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([wc]))
+        obj = 0.5 * (ca.log(axr ** 2 + axi ** 2) - ca.log(ayr ** 2 + ayi ** 2)) + math.log(
+            abs(p0))
+    lo, hi = structure.scaled_bounds()
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": 400, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9,
+            "ipopt.max_cpu_time": max(1.0, float(time_limit)),
+            "ipopt.hessian_approximation": "exact"}
+    solver = ca.nlpsol("qft", "ipopt", {"x": z, "f": obj, "g": g}, opts)
+    sol = solver(x0=np.clip(z0, lo, hi), lbx=lo, ubx=hi, lbg=-np.inf, ubg=ubg)
+    stats = solver.stats()
+    return (np.array(sol["x"]).ravel(), int(stats.get("iter_count", 0)),
+            str(stats.get("return_status", "")))
+
+
+def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline: float,
+              passes: int = 4):
+    """IPOPT from one start; rows re-selected until the solution violates none of them."""
+    from ..plants import PlantSet  # noqa: F401  (keeps import graph explicit)
+
+    z = structure.to_scaled(values)
+    s = 1j * ds.omega
+    num, den, _, _ = structure.coefficients_scaled(z)
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    ex = excess_db(rows, X, Y)
+    keep = active_rows(rows, ex, -25.0, 6)
+    iters = 0
+    crossover = None
+    if problem.objective == "min_crossover":
+        from .objectives import crossover_frequency
+
+        w = np.logspace(math.log10(problem.check.omega_min),
+                        math.log10(problem.check.omega_max), 800)
+        p0 = problem.plant.nominal_response(w)
+        wc = crossover_frequency(p0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
+        wc = wc if math.isfinite(wc) else float(w[0])
+        crossover = (wc, complex(problem.plant.nominal_response(np.array([wc]))[0]))
+    for _ in range(passes):
+        left = deadline - time.monotonic()
+        if left <= 0.5:
+            break
+        z, it, status = solve_nlp(structure, rows.select(keep), ds.omega, z, problem.objective,
+                                  omega_lf=min(problem.design_frequencies),
+                                  crossover=crossover, time_limit=left, oracle=ds.oracle,
+                                  omega_ref=_omega_ref(problem))
+        iters += it
+        num, den, _, _ = structure.coefficients_scaled(z)
+        X, Y = np.polyval(num, s), np.polyval(den, s)
+        rows = rows_fn(X, Y)
+        ex = excess_db(rows, X, Y)
+        viol = ex > 1e-6
+        if not viol.any():
+            break
+        keep = np.zeros(rows.size, dtype=bool) if keep.size != rows.size else keep
+        keep |= active_rows(rows, ex, -25.0, 6) | viol
+    vals = structure.from_scaled(z)
+    stable = ds.oracle(num, den)
+    m = float(np.max(ex)) if ex.size else -np.inf
+    return ScpResult(values=vals, feasible=m <= 1e-6 and stable, max_excess_db=m,
+                     objective=merit(num, den), iterations=iters, stable=stable,
+                     worst_row=int(np.argmax(ex)) if ex.size else -1)
+
+
+def _omega_ref(problem) -> float:
+    w = np.array(problem.design_frequencies)
+    return float(np.exp(np.mean(np.log(w))))
+
+
+def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, deadline: float,
+              state, n_starts: int = 3):
+    """Controller stage with IPOPT multi-start (heuristic starts and ``warm``)."""
+    from .driver import _better, _stage_result
+    from .exchange import heuristic_starts
+
+    st = problem.controller
+    starts: list[dict] = []
+    if warm is not None:
+        starts.append(dict(warm))
+    if warm is None or len(starts) < n_starts:
+        starts += heuristic_starts(st, st.free_parameters, st.representative(), ds.omega,
+                                   rows_fn, ds.oracle, seed=seed,
+                                   keep=n_starts - len(starts) if warm is None else 1)
+    best = None
+    for x0 in starts:
+        if time.monotonic() > deadline:
+            break
+        res = _run_from(problem, ds, rows_fn, merit, st, x0, deadline=deadline)
+        state.iterations += res.iterations
+        state.solves += 1
+        if best is None or _better(res, best):
+            best = res
+        if warm is not None and res.feasible:
+            break  # a warm start that stays feasible is the exchange's continuation
+    if best is None:
+        raise SolverError("no time left for the nlp stage", tried=["nlp"])
+    return _stage_result(best, rows_fn, problem, ds)

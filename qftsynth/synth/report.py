@@ -1,0 +1,42 @@
+"""The synthesis section of the report (objectives, run statistics, structure values)."""
+
+from __future__ import annotations
+
+__all__ = ["synthesis_section", "synthesis_markdown"]
+
+
+def _rows(problem, result) -> list[list[str]]:
+    d = result.design
+    syn = d.parameters.get("synthesis", {})
+    o = syn.get("objectives", {})
+    rows = [["objective optimised", problem.objective],
+            ["high-frequency gain of C", f"{o.get('hf_gain_db', float('nan')):.3f} dB"],
+            ["low-frequency gain |C(jω_lf)|",
+             f"{o.get('lf_gain_db', float('nan')):.3f} dB at {o.get('lf_omega_rad_s')} rad/s"],
+            ["crossover of nominal L", f"{o.get('crossover_rad_s') or float('nan'):.4g} rad/s"],
+            ["backend", result.backend],
+            ["time", f"{result.elapsed:.2f} s"],
+            ["exchange rounds / solver iterations / checks",
+             f"{result.rounds} / {result.iterations} / {result.checks}"],
+            ["constraint set", f"{syn.get('constraint_frequencies')} frequencies × "
+                               f"{syn.get('constraint_plants')} plants, margin "
+                               f"{syn.get('margin_db')} dB"]]
+    for name in ("controller", "prefilter"):
+        if name in d.parameters:
+            rows.append([f"{name} parameters", ", ".join(
+                f"{k} = {v:.6g}" for k, v in d.parameters[name].items())])
+    return rows
+
+
+def synthesis_section(problem, result) -> tuple:
+    """A report section (heading, items) for :func:`qftsynth.report.write_check_outputs`."""
+    return ("Synthesis", [("p", "Synthesised by qftsynth; feasible only because the "
+                                "independent checker passed (certificate below)."),
+                          ("table", ["item", "value"], _rows(problem, result))])
+
+
+def synthesis_markdown(problem, result) -> str:
+    """A stand-alone Markdown summary (used when the report writer is unavailable)."""
+    lines = [f"# qftsynth synth: {problem.name}", "", "| item | value |", "|---|---|"]
+    lines += [f"| {a} | {b} |" for a, b in _rows(problem, result)]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,17 @@
+"""Shared fixtures: paths of the repository's problems and designs."""
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def root() -> Path:
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def problems() -> Path:
+    return ROOT / "problems"

@@ -1,0 +1,178 @@
+"""The independent checker: spec excess, closed-loop stability of every member, certificates."""
+
+import json
+import math
+
+import control
+import numpy as np
+import pytest
+
+from qftsynth.check import (check_design, closed_loop_stable, controller_polynomials,
+                            nyquist_unstable_count)
+from qftsynth.cli import main
+from qftsynth.design import Design, EsoDesign, RationalFunction, load_design
+from qftsynth.plants import PlantSet, RationalModel
+from qftsynth.problem import load_problem, problem_from_dict
+
+
+def _problem(plant: dict, specs: list, design=(0.1, 1, 10), **extra):
+    return problem_from_dict({"format": "qftsynth-problem/1", "name": "t", "plant": plant,
+                              "frequencies": {"design": list(design)}, "spec": specs, **extra})
+
+
+def _design(num, den, **kw):
+    return Design(problem="t", controller=RationalFunction.from_arrays(num, den), **kw)
+
+
+def test_partly_unstable_family_is_counted():
+    # k(s+a)/(s^2-2.5) with C = 5.18 is unstable exactly where k*5.18*a <= 2.5
+    p = _problem({"expr": "k*(s+a)/(s^2 - 2.5)", "params": {"k": [1, 10], "a": [0.1, 1]}},
+                 [{"kind": "stability", "bound": 10}])
+    cert = check_design(p, _design([5.18], [1]))
+    names, vals = p.plant.resample(random=p.check.plants, seed=p.check.seed).parameter_values()
+    a, k = vals[:, names.index("a")], vals[:, names.index("k")]
+    expected = int(np.sum(k * 5.18 * a <= 2.5))
+    assert expected > 50
+    assert not cert.stable and cert.unstable_plants == expected
+    assert cert.status == "fail"
+
+
+def test_manual_ex1_violation_matches_python_control(problems):
+    p = load_problem(problems / "toolbox_ex1.toml")
+    d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    cert = check_design(p, d)
+    stab = next(r for r in cert.specs if r.kind == "stability")
+    s = control.tf("s")
+    L = 10 / ((s + 1) * (s + 20)) * 379 * (s / 42 + 1) / (s / 165 + 1)
+    w = np.logspace(1, 3, 40001)
+    tmax = np.max(np.abs(control.feedback(L, 1)(1j * w)))
+    assert stab.worst_excess_db == pytest.approx(20 * math.log10(tmax / 1.2), abs=2e-4)
+    assert "k=10" in stab.at_plant and "a=1," in stab.at_plant
+    assert cert.stable and not cert.passed
+
+
+def test_lightly_damped_mode_between_grid_points_is_found():
+    # a resonance at 3.3 rad/s with zeta = 0.001 lies between the points of a coarse grid
+    p = _problem({"models": ["1/(s^2 + 0.0066*s + 10.89)"]},
+                 [{"kind": "output_disturbance", "bound": 3.0}],
+                 frequencies={"design": [1.0], "check": {"points": 30}})
+    d = _design([0.5], [1])
+    refined = check_design(p, d)
+    coarse = check_design(p, d, refine=False)
+    worst = refined.specs[0].worst_excess_db
+    S = control.feedback(1, control.tf([0.5], [1, 0.0066, 10.89]))
+    w = np.linspace(3.3, 3.45, 300001)
+    exact = 20 * math.log10(np.max(np.abs(S(1j * w))) / 3.0)
+    assert exact > 15
+    assert worst == pytest.approx(exact, abs=0.01)
+    assert refined.specs[0].at_omega == pytest.approx(math.sqrt(10.89 + 0.5), rel=2e-3)
+    assert not refined.passed
+    grid = p.check_grid()   # the plain 30-point grid misses the peak by far
+    on_grid = 20 * math.log10(np.max(np.abs(S(1j * grid))) / 3.0)
+    assert on_grid < exact - 10
+    assert coarse.specs[0].worst_excess_db == pytest.approx(exact, abs=0.01)  # zoom finds it
+
+
+def test_stability_by_poles_agrees_with_python_control():
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        den = np.poly(rng.normal(-1, 2, 3))
+        num = rng.normal(0, 3, 2)
+        cn, cd = rng.normal(1, 2, 2), np.array([1.0, abs(rng.normal(3, 1))])
+        ours = closed_loop_stable(RationalModel(num, den), cn, cd)
+        cl = control.feedback(control.tf(num, den) * control.tf(cn, cd), 1)
+        ref = bool(np.all(np.real(cl.poles()) < 0))
+        assert ours == ref
+
+
+def test_nyquist_count_agrees_with_poles():
+    w = np.logspace(-4, 4, 20000)
+    for k in (0.5, 2.0, 20.0):
+        # open-loop unstable plant k/(s-1): stable in closed loop for k > 1
+        L = k / (1j * w - 1)
+        z = nyquist_unstable_count(L, w, open_rhp=1, integrators=0)
+        assert round(z) == (0 if k > 1 else 1)
+        # integrating plant with lag: k/(s(s+1)(s+2)) unstable for k > 6
+        L = k / (1j * w * (1j * w + 1) * (1j * w + 2))
+        z = nyquist_unstable_count(L, w, open_rhp=0, integrators=1)
+        assert round(z) == (0 if k < 6 else 2)
+
+
+def test_measured_plants_use_the_nyquist_test(tmp_path):
+    w = np.logspace(-3, 3, 600)
+    rows = ["omega," + ",".join(f"p{i}_re,p{i}_im" for i in range(3))]
+    gains = [1.0, 3.0, 9.0]   # 9/(s(s+1)(s+2))·... unstable with the controller below
+    resp = [g / (1j * w * (1j * w + 1) * (1j * w + 2)) for g in gains]
+    for i, om in enumerate(w):
+        rows.append(f"{om}," + ",".join(f"{r[i].real},{r[i].imag}" for r in resp))
+    (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
+    p = problem_from_dict({"format": "qftsynth-problem/1", "name": "frd",
+                           "plant": {"frd": "m.csv"}, "frequencies": {"design": [0.1, 1]},
+                           "spec": [{"kind": "stability", "bound": 100}]}, base=tmp_path)
+    cert = check_design(p, _design([1.0], [1.0]))
+    assert cert.unstable_plants == 1 and "p2" in cert.unstable_examples[0]
+
+
+def test_delayed_members_checked_by_nyquist():
+    # e^{-Ts}·k/(s+1) with C = 1: unstable when k > 1 and the delay is large enough
+    p = _problem({"models": ["exp(-0.1*s)*2/(s+1)", "exp(-2*s)*4/(s+1)"]},
+                 [{"kind": "stability", "bound": 100}])
+    cert = check_design(p, _design([1.0], [1.0]))
+    assert cert.unstable_plants == 1 and cert.unstable_examples == ("model 1",)
+
+
+def test_disk_family_robust_stability():
+    p = _problem({"expr": "1/(s+1)", "uncertainty": {"kind": "multiplicative",
+                                                     "weight": 0.5}},
+                 [{"kind": "stability", "bound": 5}])
+    assert check_design(p, _design([1.0], [1.0])).stable          # |W T0| = 0.5|1/(s+2)|
+    assert check_design(p, _design([30.0], [1.0])).stable         # max |W T0| = 0.5·30/31
+    big = _problem({"expr": "1/(s+1)", "uncertainty": {"kind": "multiplicative",
+                                                       "weight": 1.5}},
+                   [{"kind": "stability", "bound": 5}])
+    assert not check_design(big, _design([30.0], [1.0])).stable   # 1.5·30/31 > 1
+
+
+def test_discrete_controller_poles_of_zoh_loop():
+    p = _problem({"models": ["1/(s*(s+1))"]}, [{"kind": "stability", "bound": 3}])
+    Ts = 0.5
+    for kp, ok in ((0.5, True), (8.0, False)):
+        d = Design(problem="t", controller=RationalFunction((kp,), (1.0,), Ts))
+        cert = check_design(p, d)
+        Pd = control.sample_system(control.tf([1], [1, 1, 0]), Ts, "zoh")
+        ref = bool(np.all(np.abs(control.feedback(Pd * kp, 1).poles()) < 1))
+        assert cert.stable == ref == ok
+
+
+def test_eso_controller_polynomials_match_closed_form():
+    e = EsoDesign(order=2, b0=0.02, omega0=4.0,
+                  feedforward=RationalFunction.from_arrays([1, 2 * .01 * 3.84, 3.84 ** 2],
+                                                           [1, 2 * 3.84, 3.84 ** 2]))
+    d = _design([10 / 0.3, 10], [1 / 4.3, 1], eso=e)
+    num, den = controller_polynomials(d)
+    w = np.logspace(-2, 2, 50)
+    s = 1j * w
+    D = (s + 4) ** 3
+    h1p = D / (D - 64)
+    h2 = 64 * s ** 2 / (0.02 * D)
+    fo = (s ** 2 + 2 * .01 * 3.84 * s + 3.84 ** 2) / (s ** 2 + 2 * 3.84 * s + 3.84 ** 2)
+    co = 10 * (s / 0.3 + 1) / (s / 4.3 + 1)
+    np.testing.assert_allclose(np.polyval(num, s) / np.polyval(den, s),
+                               h1p * (fo * co + h2), rtol=1e-9)
+
+
+def test_check_cli_json_and_report(problems, tmp_path, capsys):
+    out = tmp_path / "c1"
+    code = main(["check", str(problems / "toolbox_ex1.toml"),
+                 str(problems / "designs" / "toolbox_ex1_manual.json"), "--out", str(out),
+                 "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 1 and data["status"] == "fail"
+    assert set(data) >= {"status", "stable", "unstable_plants", "plants_checked",
+                         "frequencies_checked", "specs"}
+    assert data["plants_checked"] >= 2000 and data["frequencies_checked"] >= 2000
+    for s in data["specs"]:
+        assert set(s) >= {"kind", "worst_excess_db", "at_omega", "at_plant"}
+    for f in ("certificate.json", "nichols.png", "bode.png", "report.md", "report.html"):
+        assert (out / f).stat().st_size > 0
+    assert json.loads((out / "certificate.json").read_text())["status"] == "fail"

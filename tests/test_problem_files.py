@@ -1,0 +1,131 @@
+"""Problem-file validation: every malformed file exits 2 naming its key, and writes nothing."""
+
+import json
+import textwrap
+
+import pytest
+
+from qftsynth.cli import main
+from qftsynth.errors import InputError
+from qftsynth.problem import load_problem
+
+GOOD = textwrap.dedent('''
+    format = "qftsynth-problem/1"
+    name = "t1"
+    [plant]
+    expr = "k/(s*(s+a))"
+    params = { k = [1, 10], a = [1, 5] }
+    [frequencies]
+    design = [0.1, 1, 10]
+    [[spec]]
+    kind = "stability"
+    bound = 1.2
+    [controller]
+    structure = "k*(s/z+1)/(s/p+1)"
+    params = { k = [1, 1e4], z = [0.1, 100], p = [1, 1e3] }
+''')
+
+DESIGN = {"format": "qftsynth-design/1", "problem": "t1",
+          "controller": {"num": [10, 10], "den": [0.01, 1]}}
+
+
+def _variant(old: str, new: str) -> str:
+    assert old in GOOD, old
+    return GOOD.replace(old, new, 1)
+
+
+MALFORMED = [
+    ("unknown top-level key", GOOD + "\ncolour = 3\n", "colour"),
+    ("unknown plant key", _variant('samples', 'samples') if False else
+     _variant('expr = "k/(s*(s+a))"', 'expr = "k/(s*(s+a))"\nsampels = 3'), "plant.sampels"),
+    ("wrong format", _variant('qftsynth-problem/1', 'qftsynth-problem/9'), "format"),
+    ("bad name", _variant('name = "t1"', 'name = "T 1!"'), "name"),
+    ("lo > hi", _variant('k = [1, 10]', 'k = [10, 1]'), "plant.params.k"),
+    ("non-finite", _variant('a = [1, 5]', 'a = [1, inf]'), "plant.params.a"),
+    ("nan bound", _variant('bound = 1.2', 'bound = nan'), "spec[0].bound"),
+    ("string param", _variant('k = [1, 10]', 'k = "ten"'), "plant.params.k"),
+    ("unparsable expr", _variant('expr = "k/(s*(s+a))"', 'expr = "k/(s*(s+a)"'), "plant.expr"),
+    ("improper plant", _variant('expr = "k/(s*(s+a))"', 'expr = "k*s^3/(s+a)"'), "plant.expr"),
+    ("missing param", _variant('params = { k = [1, 10], a = [1, 5] }',
+                               'params = { k = [1, 10] }'), "plant.params.a"),
+    ("unknown spec kind", _variant('kind = "stability"', 'kind = "stabilty"'), "spec[0].kind"),
+    ("negative bound", _variant('bound = 1.2', 'bound = -1'), "spec[0].bound"),
+    ("bad band", _variant('bound = 1.2', 'bound = 1.2\nband = [10, 1]'), "spec[0].band"),
+    ("no design frequencies", _variant('design = [0.1, 1, 10]', 'design = []'),
+     "frequencies.design"),
+    ("negative frequency", _variant('design = [0.1, 1, 10]', 'design = [-1, 1]'),
+     "frequencies.design"),
+    ("missing plant", GOOD.replace('[plant]\nexpr = "k/(s*(s+a))"\nparams = { k = [1, 10], '
+                                   'a = [1, 5] }\n', ''), "plant"),
+    ("two plant sources", _variant('expr = "k/(s*(s+a))"',
+                                   'expr = "k/(s*(s+a))"\nmodels = ["1/s"]'), "plant"),
+    ("missing frd file", _variant('expr = "k/(s*(s+a))"\nparams = { k = [1, 10], a = [1, 5] }',
+                                  'frd = "nowhere.csv"'), "plant.frd"),
+    ("improper controller", _variant('structure = "k*(s/z+1)/(s/p+1)"',
+                                     'structure = "k*(s/z+1)^2/(s/p+1)"'),
+     "controller.structure"),
+    ("controller param without range", _variant('z = [0.1, 100], ', ''), "controller.params.z"),
+    ("unknown backend", GOOD + '\n[solver]\nbackend = "magic"\n', "solver.backend"),
+    ("unknown objective", GOOD + '\n[objective]\nkind = "fastest"\n', "objective.kind"),
+    ("tracking without bounds", GOOD + '\n[[spec]]\nkind = "tracking"\n', "spec[1].upper"),
+    ("duplicate key", _variant('name = "t1"', 'name = "t1"\nname = "again"'), "invalid TOML"),
+    ("eval injection", _variant('expr = "k/(s*(s+a))"', 'expr = "__import__(\'os\').system(\'true\')"'),
+     "plant.expr"),
+    ("eso b0 zero", GOOD + '\n[eso]\norder = 2\nb0 = 0\nomega0 = 4\n', "eso.b0"),
+    ("nominal outside interval", _variant('a = [1, 5] }', 'a = [1, 5] }\nnominal = { k = 20 }'),
+     "plant.nominal.k"),
+]
+
+
+@pytest.mark.parametrize("label, text, key", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_problem_exits_2_naming_the_key(tmp_path, capsys, label, text, key):
+    prob = tmp_path / "p.toml"
+    prob.write_text(text)
+    des = tmp_path / "d.json"
+    des.write_text(json.dumps(DESIGN))
+    out = tmp_path / "out"
+    code = main(["check", str(prob), str(des), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert key in err, err
+    assert str(prob) in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_the_good_variant_is_valid(tmp_path):
+    prob = tmp_path / "p.toml"
+    prob.write_text(GOOD)
+    p = load_problem(prob)
+    assert p.name == "t1" and p.plant.size == 100 + 1
+
+
+def test_malformed_design_file(tmp_path, capsys):
+    prob = tmp_path / "p.toml"
+    prob.write_text(GOOD)
+    for bad, key in [({**DESIGN, "controller": {"num": [1, 2, 3], "den": [1]}}, "controller"),
+                     ({**DESIGN, "controler": {}}, "controler"),
+                     ({**DESIGN, "controller": {"num": ["x"], "den": [1]}}, "controller.num"),
+                     ({**DESIGN, "format": "v2"}, "format")]:
+        des = tmp_path / "d.json"
+        des.write_text(json.dumps(bad))
+        assert main(["check", str(prob), str(des)]) == 2
+        assert key in capsys.readouterr().err
+
+
+def test_missing_problem_file(capsys):
+    assert main(["check", "/nonexistent/p.toml", "/nonexistent/d.json"]) == 2
+    assert "file not found" in capsys.readouterr().err
+
+
+def test_bundled_problems_validate(problems):
+    for path in sorted(problems.glob("*.toml")):
+        if "esc" in path.name:
+            continue
+        load_problem(path)
+
+
+def test_input_errors_are_value_errors():
+    with pytest.raises(ValueError):
+        raise InputError("x", key="y")
