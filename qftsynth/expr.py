@@ -481,6 +481,60 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
     return out
 
 
+def _collect_factors(node: _Node, env: Mapping[str, float], text: str, sign: int,
+                     out: list) -> None:
+    """Flatten a product/quotient tree into (num, den) factors (``sign`` -1 inverts)."""
+    if isinstance(node, _Bin) and node.op in ("*", "/"):
+        _collect_factors(node.left, env, text, sign, out)
+        _collect_factors(node.right, env, text, sign if node.op == "*" else -sign, out)
+        return
+    if isinstance(node, _Bin) and node.op == "^" and _has_s(node.left):
+        e = _const_value(node.right)
+        if e is not None and e == round(e) and abs(e) <= MAX_EXPONENT:
+            for _ in range(abs(int(e))):
+                _collect_factors(node.left, env, text, sign if e > 0 else -sign, out)
+            return
+    if isinstance(node, _Unary):
+        _collect_factors(node.arg, env, text, sign, out)
+        if node.op == "-":
+            out.append((np.array([-1.0]), np.array([1.0])))
+        return
+    if isinstance(node, _Exp):
+        return
+    n, d, _ = _rat(node, env, text)
+    out.append((n, d) if sign > 0 else (d, n))
+
+
+def _proper_sections(factors: list) -> list | None:
+    """Regroup factors so that each is proper (degree num <= degree den)."""
+    secs = [[np.asarray(n, float), np.asarray(d, float)] for n, d in factors]
+
+    def rd(sec):
+        return (sec[1].size - 1) - (sec[0].size - 1)
+
+    improper = [s for s in secs if rd(s) < 0]
+    proper = [s for s in secs if rd(s) >= 0]
+    while improper:
+        s = improper.pop()
+        room = [p for p in proper if rd(p) > 0]
+        if not room:
+            if proper:
+                # merge into the section with most room; may stay improper and be re-queued
+                p = max(proper, key=rd)
+            else:
+                return None
+        else:
+            p = max(room, key=rd)
+        p[0] = np.polymul(p[0], s[0])
+        p[1] = np.polymul(p[1], s[1])
+        if rd(p) < 0:
+            proper.remove(p)
+            if not proper:
+                return None
+            improper.append(p)
+    return [(n, d) for n, d in proper]
+
+
 def _poly_pow(p: np.ndarray, k: int) -> np.ndarray:
     out = np.array([1.0])
     for _ in range(k):
@@ -587,6 +641,44 @@ class Expression:
             raise ExpressionError("denominator is identically zero", self.text)
         scale = den[0]
         return num / scale, den / scale, float(delay)
+
+    def factors(self, params: Mapping[str, float] | None = None
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The rational part as a product of the factors written in the text.
+
+        Returns
+        -------
+        list of (num, den)
+            Low-degree factors whose product is the rational part (delay excluded); their roots
+            are far better conditioned than those of the expanded polynomials of a high-order,
+            lightly damped model.
+        """
+        env = self._env(params)
+        values = {k: float(np.asarray(v).item()) for k, v in env.items() if k in self.parameters}
+        out: list[tuple[np.ndarray, np.ndarray]] = []
+        try:
+            with np.errstate(all="ignore"):
+                _collect_factors(self._tree, values, self.text, 1, out)
+        except OverflowError:
+            raise ExpressionError(f"polynomial degree above {MAX_DEGREE}", self.text) from None
+        return [(_trim(n), _trim(d)) for n, d in out]
+
+    def state_space(self, params: Mapping[str, float] | None = None):
+        """A state-space realisation built factor by factor (series of low-order sections).
+
+        Improper factors (bare zeros) are merged into factors with spare relative degree, so
+        every section is proper.  Raises if the whole expression is improper.
+        """
+        import control
+
+        sections = _proper_sections(self.factors(params))
+        if sections is None:
+            raise ExpressionError("improper: no proper state-space realisation", self.text)
+        sys = None
+        for n, d in sections:
+            blk = control.ss(control.tf(n, d))
+            sys = blk if sys is None else control.series(sys, blk)
+        return sys
 
     def degrees(self, params: Mapping[str, float] | None = None) -> tuple[int, int]:
         """(numerator degree, denominator degree) of the rational part."""

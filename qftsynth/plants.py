@@ -184,8 +184,7 @@ class PlantSet:
                     e = m if isinstance(m, Expression) else parse_expression(m)
                     if e.parameters:
                         raise InputError(f"model has free parameters {', '.join(e.parameters)}")
-                    num, den, delay = e.rational()
-                    rationals.append(RationalModel(num, den, delay))
+                    rationals.append(_expression_model(e, {}))
                     exprs.append(e)
                 else:
                     rationals.append(_lti_to_rational(m)[0])
@@ -370,8 +369,7 @@ class PlantSet:
             for row in src["points"]:
                 env = dict(src["fixed"])
                 env.update(zip(src["names"], row.tolist()))
-                num, den, delay = src["expr"].rational(env)
-                out.append(RationalModel(num, den, delay))
+                out.append(_expression_model(src["expr"], env))
             return out
         raise InputError(f"a {self.kind} plant set has no rational members")
 
@@ -448,6 +446,20 @@ class PlantSet:
 
 
 # ------------------------------------------------------------------------------------------
+
+
+SS_DEGREE = 5
+"""Models of this order or more also carry a factor-by-factor state-space realisation."""
+
+
+def _expression_model(e: Expression, env: Mapping[str, float]) -> RationalModel:
+    """Rational model of an expression; high-order ones keep a sectioned state space so that
+    closed-loop poles come from eigenvalues, not from roots of expanded coefficients."""
+    num, den, delay = e.rational(env)
+    ss = None
+    if den.size - 1 >= SS_DEGREE and num.size <= den.size:
+        ss = e.state_space(env)
+    return RationalModel(num, den, delay, ss)
 
 
 def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, dict]:

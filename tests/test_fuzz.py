@@ -1,0 +1,159 @@
+"""Property-based hardening: hostile expressions and problem files never crash or hang.
+
+Every generated input must either load or raise :class:`qftsynth.errors.InputError` (exit 2 in
+the CLI) within the hypothesis deadline; no other exception type is allowed.
+"""
+
+import math
+import string
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qftsynth.errors import InputError
+from qftsynth.expr import parse_expression
+from qftsynth.problem import problem_from_dict
+
+FAST = settings(max_examples=300, deadline=2000,
+                suppress_health_check=[HealthCheck.too_slow])
+
+TOKENS = ["s", "k", "a", "1", "2.5", "1e-3", "1e308", "+", "-", "*", "/", "^", "**", "(", ")",
+          "exp(", "lead(", "notch(", ",", " ", ".", "e", "é", "\u00a0", "nan", "inf", "0"]
+
+
+@FAST
+@given(st.lists(st.sampled_from(TOKENS), max_size=40) | st.text(max_size=60))
+def test_random_token_strings_parse_or_fail_cleanly(parts):
+    text = parts if isinstance(parts, str) else "".join(parts)
+    try:
+        e = parse_expression(text)
+        params = {p: 1.5 for p in e.parameters}
+        e.frequency_response(np.array([0.1, 1.0, 10.0]), params)
+        e.rational(params)
+    except InputError:
+        pass
+
+
+# a tree strategy with its own reference evaluator: checks precedence and associativity
+
+def _leaf():
+    return st.one_of(st.just(("s", None)), st.just(("k", None)),
+                     st.floats(0.1, 9.0).map(lambda v: (repr(round(v, 3)), None)))
+
+
+def _tree():
+    return st.recursive(_leaf(), lambda kids: st.tuples(
+        st.sampled_from(["+", "-", "*", "/", "neg", "pow"]), kids, kids), max_leaves=12)
+
+
+def _text(node):
+    if len(node) == 2:
+        return node[0]
+    op, a, b = node
+    if op == "neg":
+        return f"(-{_text(a)})"
+    if op == "pow":
+        return f"({_text(a)})^2"
+    return f"({_text(a)} {op} {_text(b)})"
+
+
+def _value(node, s, k):
+    if len(node) == 2:
+        return s if node[0] == "s" else k if node[0] == "k" else float(node[0])
+    op, a, b = node
+    if op == "neg":
+        return -_value(a, s, k)
+    if op == "pow":
+        return _value(a, s, k) ** 2
+    x, y = _value(a, s, k), _value(b, s, k)
+    return {"+": x + y, "-": x - y, "*": x * y, "/": x / y if y != 0 else complex("nan")}[op]
+
+
+@FAST
+@given(_tree())
+def test_parser_matches_reference_evaluator(tree):
+    text = _text(tree)
+    s, k = 0.3 + 1.7j, 2.3
+    try:
+        ref = _value(tree, s, k)
+    except (ZeroDivisionError, OverflowError):
+        return
+    e = parse_expression(text)
+    got = e.evaluate(np.array([s]), {"k": k} if "k" in e.parameters else {})[0]
+    if np.isfinite(ref) and abs(ref) < 1e12:
+        assert abs(got - ref) <= 1e-9 * max(1.0, abs(ref))
+
+
+BASE = {"format": "qftsynth-problem/1", "name": "fz",
+        "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+        "frequencies": {"design": [0.1, 1, 10]},
+        "spec": [{"kind": "stability", "bound": 1.2}],
+        "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                       "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+
+JUNK = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12),
+                 st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20),
+                 st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=3),
+                 st.dictionaries(st.text(string.ascii_lowercase, max_size=5),
+                                 st.integers(), max_size=2))
+
+
+def _paths(d, prefix=()):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield prefix + (i,)
+            yield from _paths(v, prefix + (i,))
+
+
+ALL_PATHS = list(_paths(BASE))
+
+
+def _mutate(base, path, value, delete):
+    import copy
+
+    d = copy.deepcopy(base)
+    cur = d
+    for p in path[:-1]:
+        cur = cur[p]
+    if delete and isinstance(cur, dict):
+        cur.pop(path[-1], None)
+    else:
+        cur[path[-1]] = value
+    return d
+
+
+@settings(max_examples=400, deadline=5000, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(ALL_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_problems_load_or_fail_cleanly(mutations):
+    d = BASE
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        problem_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None or str(err)
+
+
+def test_huge_file_is_refused_quickly(tmp_path):
+    import time
+
+    from qftsynth.problem import load_problem
+
+    f = tmp_path / "big.toml"
+    f.write_text("# " + "x" * 10_000_000 + "\n")
+    t = time.perf_counter()
+    try:
+        load_problem(f)
+        raise AssertionError("a 10 MB file was accepted")
+    except InputError as err:
+        assert "larger" in str(err)
+    assert time.perf_counter() - t < 1.0
