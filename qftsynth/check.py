@@ -21,7 +21,8 @@ from .design import Design, RationalFunction
 from .errors import InputError
 from .plants import PlantSet, RationalModel
 from .problem import Problem
-from .specs import Spec, excess_lower_db, excess_upper_db, spread_excess_db
+from .parallel import SERIAL, Executor, chunks, parallel_map
+from .specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
@@ -332,10 +333,6 @@ def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
     w = omega[mask]
     qm = q[:, mask]
     if spec.kind in ("tracking", "model_matching"):
-        if spec.form == "spread":
-            ex = spread_excess_db(qm, spec.lower.magnitude(w), spec.upper.magnitude(w))
-            out[:, mask] = ex[None, :]
-            return out
         parts = []
         if spec.upper is not None:
             parts.append(excess_upper_db(qm, spec.upper.magnitude(w)[None, :]))
@@ -347,31 +344,61 @@ def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return out
 
 
-def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray):
+def _chunk_worst(args):
+    """One block of plants: worst excess per (spec, frequency) and its plant, and for spread
+    specs the largest and smallest magnitude (the spread is combined across blocks later)."""
+    specs, design, plants, omega, start, stop = args
+    idx = np.arange(start, stop)
+    P = plants.response(omega, idx)
+    lr = loop_response(design, P, omega)
+    shape = (len(specs), omega.size)
+    worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
+    for j, spec in enumerate(specs):
+        q = lr.quantity(spec)
+        if q is None:
+            continue
+        if spec.form == "spread":
+            mag = np.abs(q)
+            mag = np.where(np.isfinite(mag), mag, np.inf)
+            hi[j], lo[j] = mag.max(axis=0), mag.min(axis=0)
+            arg[j] = mag.argmax(axis=0) + start
+            continue
+        ex = _spec_excess(spec, q, omega)
+        ex = np.where(np.isnan(ex), np.inf, ex)
+        worst[j] = ex.max(axis=0)
+        arg[j] = ex.argmax(axis=0) + start
+    return worst, arg, hi, lo
+
+
+def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
+                executor: Executor = SERIAL):
     """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
-    n_spec = len(problem_specs)
-    worst = np.full((n_spec, omega.size), -np.inf)
-    arg = np.zeros((n_spec, omega.size), dtype=int)
-    for start in range(0, plants.size, CHUNK):
-        idx = np.arange(start, min(start + CHUNK, plants.size))
-        P = plants.response(omega, idx)
-        lr = loop_response(design, P, omega)
-        for j, spec in enumerate(problem_specs):
-            q = lr.quantity(spec)
-            if q is None:
-                continue
-            ex = _spec_excess(spec, q, omega)
-            ex = np.where(np.isnan(ex), np.inf, ex)
-            m = ex.max(axis=0)
-            a = ex.argmax(axis=0) + start
-            better = m > worst[j]
-            worst[j] = np.where(better, m, worst[j])
-            arg[j] = np.where(better, a, arg[j])
+    shape = (len(problem_specs), omega.size)
+    worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
+    tasks = [(problem_specs, design, plants, omega, r.start, r.stop)
+             for r in chunks(plants.size, CHUNK)]
+    for w_c, a_c, hi_c, lo_c in parallel_map(_chunk_worst, tasks, executor):
+        better = w_c > worst   # first block wins ties, as in a serial scan
+        worst = np.where(better, w_c, worst)
+        higher = hi_c > hi
+        arg = np.where(better | higher, a_c, arg)
+        hi, lo = np.maximum(hi, hi_c), np.minimum(lo, lo_c)
+    for j, spec in enumerate(problem_specs):
+        if spec.form == "spread":
+            mask = spec.in_band(omega)
+            ex = np.full(omega.size, -np.inf)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ex[mask] = (20 * (np.log10(hi[j, mask]) - np.log10(lo[j, mask]))
+                            - 20 * (np.log10(spec.upper.magnitude(omega[mask]))
+                                    - np.log10(spec.lower.magnitude(omega[mask]))))
+            worst[j] = np.where(np.isnan(ex), np.inf, ex)
     return worst, arg
 
 
 def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
-          worst: np.ndarray, arg: np.ndarray, rounds: int = 4):
+          worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4):
     """Zoom into the worst grid point of spec ``j`` (a few rounds of a finer local grid) and
     insert the worst frequency found, so a peak between grid points is not missed."""
     if np.all(np.isneginf(worst[j])):
@@ -383,7 +410,7 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
         if not b > a:
             break
         fine = np.linspace(a, b, 25)
-        wf, af = _worst_over([spec], design, sample, fine)
+        wf, af = _worst_over([spec], design, sample, fine, executor)
         kk = int(np.argmax(wf[0]))
         if wf[0, kk] > best_v:
             best_w, best_v, best_p = fine[kk], wf[0, kk], af[0, kk]
@@ -403,7 +430,7 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
 def check_design(problem: Problem, design: Design, *, points: int | None = None,
                  plants: int | None = None, seed: int | None = None,
                  omega_range: tuple[float, float] | None = None,
-                 refine: bool | None = None) -> Certificate:
+                 refine: bool | None = None, executor: Executor = SERIAL) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
@@ -412,6 +439,9 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     design : Design
     points, plants, seed, omega_range, refine
         Override the problem's ``[check]`` settings (denser re-checks use a fresh seed).
+    executor : Executor
+        Where the plant blocks are evaluated (serial, joblib workers, dask); the certificate
+        is identical whichever is used.
 
     Returns
     -------
@@ -444,7 +474,7 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
     stable, n_unstable, examples, method, cl_poles = _stability(
-        problem, design, sample, models, cnum, cden, omega)
+        problem, design, sample, models, cnum, cden, omega, executor)
     if refine:
         dm = problem.plant.disk()
         roots = [_scaled_roots(cnum), _scaled_roots(cden)]
@@ -458,9 +488,9 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
     specs = list(problem.all_specs)
-    worst, arg = _worst_over(specs, design, sample, omega)
+    worst, arg = _worst_over(specs, design, sample, omega, executor)
     for j in range(len(specs)):
-        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg)
+        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor)
     results = []
     curves = {}
     for j, spec in enumerate(specs):
@@ -488,8 +518,13 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
                        notes=tuple(notes), curves=curves)
 
 
+def _member_poles(args) -> list[np.ndarray]:
+    models, cnum, cden, dt = args
+    return [closed_loop_poles(m, cnum, cden, dt=dt) for m in models]
+
+
 def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,
-               omega: np.ndarray):
+               omega: np.ndarray, executor: Executor = SERIAL):
     """Stability verdict: (stable, count, example labels, method, closed-loop pole arrays)."""
     dt = design.controller.dt
     unstable: list[int] = []
@@ -514,16 +549,21 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             "|W·C·S0| < 1 (additive)"), poles
     if sample.has_rational_members:
         method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")
+        rational = [i for i, m in enumerate(models) if not (m.delay and dt is None)]
+        blocks = [rational[r.start:r.stop] for r in chunks(len(rational), 256)]
+        results = parallel_map(_member_poles, [([models[i] for i in b], cnum, cden, dt)
+                                               for b in blocks], executor)
+        for b, pls in zip(blocks, results):
+            for i, pl in zip(b, pls):
+                poles.append(pl)
+                if not poles_stable(pl, dt=dt):
+                    unstable.append(i)
         for i, m in enumerate(models):
             if m.delay and dt is None:
+                method = "closed-loop poles; Nyquist winding for delayed members"
                 if not _nyquist_stable(m.frequency_response, m, design, cnum, cden):
                     unstable.append(i)
-                method = "closed-loop poles; Nyquist winding for delayed members"
-                continue
-            pl = closed_loop_poles(m, cnum, cden, dt=dt)
-            poles.append(pl)
-            if not poles_stable(pl, dt=dt):
-                unstable.append(i)
+        unstable.sort()
     else:
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
                   "no right-half-plane poles; integrators estimated from the low-frequency "

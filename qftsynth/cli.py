@@ -20,7 +20,8 @@ from . import __version__
 from .errors import InfeasibleError, InputError, QftsynthError, SolverError
 from .progress import set_quiet
 
-__all__ = ["main", "build_parser", "print_table"]
+__all__ = ["main", "build_parser", "print_table", "add_parallel_arguments",
+           "executor_from_args"]
 
 # subcommands contributed by the package's modules, each exposing add_parser(subparsers)
 _PLUGINS = ("qftsynth.synth.cli", "qftsynth.compare", "qftsynth.modeling.cli",
@@ -38,6 +39,20 @@ def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=No
             print("  ".join("-" * w for w in widths), file=file)
 
 
+def add_parallel_arguments(p: argparse.ArgumentParser) -> None:
+    """``--workers N`` and ``--scheduler ADDR``: results are identical to the serial run."""
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel worker processes on this machine (default 1)")
+    p.add_argument("--scheduler", help="dask.distributed scheduler address, tcp://host:port")
+
+
+def executor_from_args(args: argparse.Namespace):
+    from .parallel import Executor
+
+    return Executor(workers=getattr(args, "workers", 1) or 1,
+                    scheduler=getattr(args, "scheduler", None))
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
     from .check import check_design
     from .design import load_design
@@ -50,7 +65,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         print(f"note: design was made for problem {design.problem!r}, checking against "
               f"{problem.name!r}", file=sys.stderr)
     cert = check_design(problem, design, points=args.points, plants=args.plants,
-                        seed=args.seed)
+                        seed=args.seed, executor=executor_from_args(args))
     if args.out:
         write_check_outputs(args.out, problem, design, cert)
     if args.json:
@@ -93,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, help="frequencies of the dense grid")
     p.add_argument("--plants", type=int, help="random plant members checked")
     p.add_argument("--seed", type=int, help="seed of the checker's plant sample")
+    add_parallel_arguments(p)
     p.set_defaults(func=_cmd_check)
     for mod in _PLUGINS:
         try:

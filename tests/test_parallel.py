@@ -1,0 +1,72 @@
+"""Scale-out: parallel and cluster runs give results identical to the serial run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from qftsynth.check import _worst_over, check_design
+from qftsynth.design import load_design
+from qftsynth.parallel import Executor, parallel_map
+from qftsynth.plants import PlantSet
+from qftsynth.problem import load_problem
+from qftsynth.specs import Spec, Weight
+from qftsynth.expr import parse_expression
+from qftsynth.design import Design, RationalFunction
+
+
+def _square(x):
+    return x * x
+
+
+def test_parallel_map_keeps_order():
+    assert parallel_map(_square, range(20), Executor(workers=2)) == [x * x for x in range(20)]
+
+
+def test_spread_is_combined_across_blocks():
+    # more plants than one evaluation block: the spread must still be over all of them
+    ps = PlantSet.from_expression("k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=2,
+                                  random=1500, seed=5)
+    spec = Spec("tracking", lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
+                upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")),
+                form="spread")
+    d = Design(problem="t", controller=RationalFunction.from_arrays([50.0, 100.0], [0.01, 1]))
+    w = np.logspace(-1, 1, 7)
+    worst, _ = _worst_over([spec], d, ps, w)
+    P = ps.response(w)
+    T = np.abs(P * 50 * (1j * w + 2) / (0.01j * w + 1) / (1 + P * 50 * (1j * w + 2)
+                                                        / (0.01j * w + 1)))
+    ref = 20 * np.log10(T.max(0) / T.min(0)) - 20 * np.log10(
+        spec.upper.magnitude(w) / spec.lower.magnitude(w))
+    np.testing.assert_allclose(worst[0], ref, rtol=1e-9)
+
+
+def test_check_with_workers_is_identical(problems):
+    p = load_problem(problems / "toolbox_ex1.toml")
+    d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    serial = check_design(p, d, plants=600)
+    par = check_design(p, d, plants=600, executor=Executor(workers=2))
+    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(),
+                                                                      sort_keys=True)
+
+
+def test_check_on_local_dask_cluster_is_identical(problems):
+    distributed = pytest.importorskip("dask.distributed")
+    p = load_problem(problems / "toolbox_ex1.toml")
+    d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    serial = check_design(p, d, plants=300, points=400)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        par = check_design(p, d, plants=300, points=400,
+                           executor=Executor(scheduler=cluster.scheduler_address))
+    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(),
+                                                                      sort_keys=True)
+
+
+def test_bad_executor_settings():
+    from qftsynth.errors import InputError
+
+    with pytest.raises(InputError):
+        Executor(workers=0)
+    with pytest.raises(InputError):
+        Executor(scheduler="http://nowhere")
