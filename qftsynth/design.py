@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import atomic_write_json
+from ._validate import finite_number, reject_huge_integers
 from .errors import InputError
 
 __all__ = ["RationalFunction", "EsoDesign", "Design", "load_design", "design_from_dict",
@@ -189,6 +190,7 @@ def design_from_dict(data: object) -> Design:
     """Validate a design given as a mapping (parsed JSON)."""
     if not isinstance(data, dict):
         raise InputError("a design must be a JSON object")
+    reject_huge_integers(data)
     for k in data:
         if k not in _KEYS:
             raise InputError(f"unknown key (expected one of {', '.join(sorted(_KEYS))})", key=k)
@@ -230,7 +232,7 @@ def _coeffs(v: object, key: str) -> list[float]:
         raise InputError("must be a non-empty array of at most 200 numbers", key=key)
     out = []
     for i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        if finite_number(x) is None:
             raise InputError(f"element {i} is not a finite number", key=key)
         out.append(float(x))
     return out

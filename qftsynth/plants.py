@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
 
@@ -478,17 +479,17 @@ def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, di
         if isinstance(v, bool):
             raise InputError("must be a number or [lo, hi]", key=key)
         if isinstance(v, (int, float, np.floating, np.integer)):
-            fv = float(v)
-            if not np.isfinite(fv):
+            fv = finite_number(float(v) if isinstance(v, (np.floating, np.integer)) else v)
+            if fv is None:
                 raise InputError(f"value {fv} is not finite", key=key)
             fixed[name] = fv
             continue
         if (not isinstance(v, (list, tuple)) or len(v) != 2
                 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
             raise InputError("must be a number or an interval [lo, hi] of two numbers", key=key)
-        lo, hi = float(v[0]), float(v[1])
-        if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise InputError(f"interval [{lo}, {hi}] is not finite", key=key)
+        lo, hi = finite_number(v[0]), finite_number(v[1])
+        if lo is None or hi is None:
+            raise InputError(f"interval [{v[0]}, {v[1]}] is not finite", key=key)
         if lo > hi:
             raise InputError(f"interval [{lo:g}, {hi:g}] has lo > hi", key=key)
         intervals[name] = (lo, hi)
@@ -506,7 +507,7 @@ def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) 
                 continue
             if n not in intervals:
                 raise InputError(f"{n!r} is not an interval parameter", key=f"nominal.{n}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            if finite_number(v) is None:
                 raise InputError("must be a finite number", key=f"nominal.{n}")
             lo, hi = intervals[n]
             if not lo <= v <= hi:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import reject_huge_integers
 from .errors import InputError
 from .plants import PlantSet
 from .schema import PROBLEM_SCHEMA, Field, Table
@@ -156,6 +157,7 @@ def load_problem(path: str | Path) -> Problem:
 def problem_from_dict(data: Mapping, *, base: Path | None = None,
                       path: Path | None = None) -> Problem:
     """Validate a problem given as a mapping (the parsed TOML) and build it."""
+    reject_huge_integers(data)
     _validate(data, PROBLEM_SCHEMA, "")
     if data["format"] != FORMAT:
         raise InputError(f"unsupported format {data['format']!r}; expected {FORMAT!r}",

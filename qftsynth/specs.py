@@ -29,6 +29,7 @@ from typing import Literal
 
 import numpy as np
 
+from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
 
@@ -70,8 +71,8 @@ class Weight:
         if isinstance(raw, bool):
             raise InputError("must be a number or an expression in s", key=key)
         if isinstance(raw, (int, float)):
-            v = float(raw)
-            if not np.isfinite(v) or v <= 0:
+            v = finite_number(raw)
+            if v is None or v <= 0:
                 raise InputError(f"must be a finite positive number, got {raw}", key=key)
             return cls(v)
         if isinstance(raw, str):

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
 from .expr import _Bin, _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
@@ -81,7 +82,7 @@ class Structure:
             key = f"initial.{name}"
             if name not in ranges:
                 raise InputError(f"{name!r} is not a parameter of the structure", key=key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            if finite_number(v) is None:
                 raise InputError("must be a finite number", key=key)
             lo, hi = ranges[name]
             if not lo <= v <= hi:
@@ -441,13 +442,13 @@ def _range(v: object, key: str) -> tuple[float, float]:
     if isinstance(v, bool):
         raise InputError("must be a number or a range [lo, hi]", key=key)
     if isinstance(v, (int, float)):
-        if not np.isfinite(v):
-            raise InputError(f"value {v} is not finite", key=key)
+        if finite_number(v) is None:
+            raise InputError(f"value {v} is not a finite number", key=key)
         return float(v), float(v)
     if (isinstance(v, (list, tuple)) and len(v) == 2
             and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
-        lo, hi = float(v[0]), float(v[1])
-        if not (np.isfinite(lo) and np.isfinite(hi)):
+        lo, hi = finite_number(v[0]), finite_number(v[1])
+        if lo is None or hi is None:
             raise InputError(f"range [{lo}, {hi}] is not finite", key=key)
         if lo > hi:
             raise InputError(f"range [{lo:g}, {hi:g}] has lo > hi", key=key)

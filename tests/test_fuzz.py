@@ -92,7 +92,7 @@ BASE = {"format": "qftsynth-problem/1", "name": "fz",
         "controller": {"structure": "k*(s/z+1)/(s/p+1)",
                        "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
 
-JUNK = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12),
+JUNK = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-10, 10),
                  st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20),
                  st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=3),
                  st.dictionaries(st.text(string.ascii_lowercase, max_size=5),
