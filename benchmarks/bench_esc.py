@@ -67,45 +67,47 @@ def forced_response_loop(sc, d, seed: int, horizon: float) -> np.ndarray:
     return f
 
 
+def timed(fn, *args, **kw):
+    """(result, wall seconds, CPU seconds of this process): CPU time is robust to a busy machine."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller baseline and tuning budget")
     args = ap.parse_args(argv)
     sc = load_scenario(PROBLEM)
     d = thesis_design(sc, sc.thesis.amplitude_text)
-    simulate(sc, d, [0], "esc+qd", horizon=1.0)      # compile once, outside the timings
-
-    t0 = time.perf_counter()
-    r = simulate(sc, d, [0], "esc+qd")
-    t_one = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    # compile both variants (recorded / lean) and generate the wind once, outside the timings
     simulate(sc, d, sc.evaluation.train_seeds, "esc+qd", record=False)
-    t_batch = (time.perf_counter() - t0) / len(sc.evaluation.train_seeds)
-    print(f"one 200 s run (recorded)          : {t_one:.3f} s")
-    print(f"per seed, 10-seed batch (lean)    : {t_batch:.3f} s")
+    simulate(sc, d, [0], "esc+qd")
+
+    r, w_one, c_one = timed(simulate, sc, d, [0], "esc+qd")
+    _, w_b, c_b = timed(simulate, sc, d, sc.evaluation.train_seeds, "esc+qd", record=False)
+    ns = len(sc.evaluation.train_seeds)
+    print(f"one 200 s run (recorded)          : {w_one:.3f} s wall, {c_one:.3f} s CPU")
+    print(f"per seed, 10-seed batch (lean)    : {w_b / ns:.3f} s wall, {c_b / ns:.3f} s CPU")
 
     h_base = 0.5 if args.quick else 2.0
-    t0 = time.perf_counter()
-    fb = forced_response_loop(sc, d, 0, h_base)
-    t_base = (time.perf_counter() - t0) * sc.evaluation.horizon / h_base
+    fb, w_base, c_base = timed(forced_response_loop, sc, d, 0, h_base)
+    scale = sc.evaluation.horizon / h_base
     n = len(fb)
     dev = float(np.max(np.abs(fb - r.f[0, :n])))
-    print(f"forced_response loop, per 200 s   : {t_base:.1f} s (measured on {h_base:g} s, scaled)")
+    print(f"forced_response loop, per 200 s   : {w_base * scale:.0f} s wall, {c_base * scale:.0f} s CPU "
+          f"(measured on {h_base:g} s, scaled)")
     print(f"  max |f_baseline - f_fast|       : {dev:.2e}")
-    print(f"speed-up vs forced_response loop  : {t_base / t_one:.0f}x (one run), "
-          f"{t_base / t_batch:.0f}x (batched)")
+    print(f"speed-up vs forced_response loop  : {c_base * scale / c_one:.0f}x CPU "
+          f"({w_base * scale / w_one:.0f}x wall) one run; {c_base * scale / (c_b / ns):.0f}x CPU per "
+          f"seed batched")
 
-    t0 = time.perf_counter()
-    objective(sc, d, sc.evaluation.train_seeds, "esc+qd")
-    t_eval = time.perf_counter() - t0
-    print(f"tuner objective (10 seeds x 200 s): {t_eval:.2f} s per evaluation")
+    _, w_ev, c_ev = timed(objective, sc, d, sc.evaluation.train_seeds, "esc+qd")
+    print(f"tuner objective (10 seeds x 200 s): {w_ev:.2f} s wall, {c_ev:.2f} s CPU per evaluation")
     it, pop = (1, 1) if args.quick else (2, 2)
-    t0 = time.perf_counter()
-    res = tune(sc, "esc+qd", maxiter=it, popsize=pop, polish_maxfev=0)
-    t_tune = time.perf_counter() - t0
-    print(f"tuning, DE maxiter={it} popsize={pop}  : {t_tune:.1f} s, {res.evaluations} evaluations, "
-          f"train mean {res.train_mean:.4f} (full budget in problems/subreflector_esc.toml "
-          f"~ {t_tune / max(res.evaluations, 1) * (sc.tuner.maxiter + 1) * sc.tuner.popsize * 7 / 60:.0f} min)")
+    res, w_t, c_t = timed(tune, sc, "esc+qd", maxiter=it, popsize=pop, polish_maxfev=0)
+    print(f"tuning, DE maxiter={it} popsize={pop}  : {w_t:.1f} s wall, {c_t:.1f} s CPU, "
+          f"{res.evaluations} designs, train mean {res.train_mean:.4f}")
     return 0
 
 

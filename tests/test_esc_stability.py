@@ -62,6 +62,9 @@ def test_thesis_formula_reproduces_416_slow_pair(sc):
     assert s.imag == pytest.approx(target.imag, rel=0.01)      # predicted
     lam = thesis_formula_poles(sc, a)
     assert np.all(lam.real < 0)
+    # the low-pass pair of (4.16), -0.4850 ± 0.0191j, is predicted too
+    second = lam[np.argsort(np.abs(lam))][2]
+    assert abs(second - complex(-0.4849954, 0.0190746 * np.sign(second.imag))) < 1e-3
 
 
 def test_floquet_matches_averaged_slow_pole(sc):
