@@ -25,7 +25,7 @@ from .problem import Problem
 from .specs import Spec
 
 __all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_table",
-           "design_summary", "Report", "render_report", "step_responses"]
+           "design_summary", "loop_margins", "Report", "render_report", "step_responses"]
 
 
 # -- data behind the figures -----------------------------------------------------------------
@@ -173,7 +173,26 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
     return rows
 
 
-def design_summary(design: Design) -> list[tuple[str, str]]:
+def loop_margins(L0: np.ndarray, omega: np.ndarray) -> dict[str, float]:
+    """Crossover, phase margin and gain margin of a sampled nominal loop ``L0(jω)``."""
+    mag = np.abs(L0)
+    ph = np.degrees(np.unwrap(np.angle(L0)))
+    out = {"crossover": float("nan"), "phase_margin": float("nan"),
+           "gain_margin_db": float("inf")}
+    down = np.flatnonzero((mag[:-1] >= 1) & (mag[1:] < 1))
+    if down.size:
+        k = down[-1]
+        out["crossover"] = float(np.sqrt(omega[k] * omega[k + 1]))
+        out["phase_margin"] = float(180.0 + ((ph[k] + 180) % 360 - 180))
+    wrapped = ph % 360.0 - 180.0          # phase relative to −180° (mod 360)
+    cross = np.flatnonzero(np.sign(wrapped[:-1]) != np.sign(wrapped[1:]))
+    cross = cross[np.abs(wrapped[cross] - wrapped[cross + 1]) < 180]
+    if cross.size:
+        out["gain_margin_db"] = float(min(-20 * np.log10(max(mag[k], 1e-300)) for k in cross))
+    return out
+
+
+def design_summary(design: Design, margins: dict | None = None) -> list[tuple[str, str]]:
     """Key facts of a design: the controller, prefilter, ESO, high-frequency gain."""
     c = design.controller
     items = [("controller", _poly_text(c.num, c.den, "z" if c.is_discrete else "s")
@@ -187,9 +206,16 @@ def design_summary(design: Design) -> list[tuple[str, str]]:
         e = design.eso
         items.append(("ESO", f"order n = {e.order}, b0 = {e.b0:g}, ω0 = {e.omega0:g} rad/s"))
         items.append(("feed-forward F_o", _poly_text(e.feedforward.num, e.feedforward.den, "s")))
+    if margins:
+        items.append(("nominal crossover", f"{margins['crossover']:.4g} rad/s"))
+        items.append(("nominal phase margin", f"{margins['phase_margin']:.1f}°"))
+        gm = margins["gain_margin_db"]
+        items.append(("nominal gain margin", "∞" if not np.isfinite(gm) else f"{gm:.2f} dB"))
     for k, v in design.parameters.items():
         if isinstance(v, (int, float)):
             items.append((f"parameter {k}", f"{v:.6g}"))
+        elif isinstance(v, dict) and all(isinstance(x, (int, float)) for x in v.values()):
+            items += [(f"{k}.{n}", f"{x:.6g}") for n, x in v.items()]
     return items
 
 
@@ -334,9 +360,14 @@ def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
         atomic_write_json(tmp / "certificate.json", cert.to_json())
         figs = check_figures(tmp, problem, design, cert)
         status = "PASS" if cert.passed else "FAIL"
+        lo, hi = cert.omega_range
+        w = np.logspace(math.log10(lo), math.log10(hi), 4000)
+        if problem.plant.frequency_range is not None:
+            w = np.clip(w, *problem.plant.frequency_range)
+        margins = loop_margins(nominal_loop(problem, design, w), w)
         sections = [problem_section(problem),
                     ("Design", [("table", ["item", "value"],
-                                 [list(x) for x in design_summary(design)])]),
+                                 [list(x) for x in design_summary(design, margins)])]),
                     ("Certificate", [
                         ("p", f"Checker verdict: {status}. {cert.plants_checked} plants × "
                               f"{cert.frequencies_checked} frequencies "

@@ -1,0 +1,53 @@
+"""Reports: margins equal python-control's; HTML is self-contained; writes are atomic."""
+
+import numpy as np
+import pytest
+import control
+
+from qftsynth._io import OutputFolder
+from qftsynth.report import Report, loop_margins, render_report
+
+
+def test_margins_match_python_control():
+    s = control.tf("s")
+    for L in (4 / (s * (s + 1) * (s + 2)), 20 * (s + 1) / (s * (s + 10) * (s / 50 + 1))):
+        w = np.logspace(-3, 3, 40000)
+        m = loop_margins(L(1j * w), w)
+        gm, pm, _, wc = control.margin(L)
+        assert m["phase_margin"] == pytest.approx(pm, abs=0.05)
+        assert m["crossover"] == pytest.approx(wc, rel=1e-3)
+        if np.isfinite(gm):
+            assert m["gain_margin_db"] == pytest.approx(20 * np.log10(gm), abs=0.01)
+
+
+def test_html_is_self_contained(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from qftsynth._io import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    save_figure(fig, tmp_path / "f.png")
+    render_report(Report("t", (("S", [("p", "text <b>"), ("table", ["a"], [["1"]]),
+                                      ("fig", "f.png", "cap")]),)), tmp_path)
+    html = (tmp_path / "report.html").read_text()
+    assert "data:image/png;base64," in html and "src='f.png'" not in html
+    assert "http://" not in html and "https://" not in html
+    assert "text &lt;b&gt;" in html
+    assert "![cap](f.png)" in (tmp_path / "report.md").read_text()
+
+
+def test_output_folder_is_atomic(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError):
+        with OutputFolder(out) as tmp:
+            (tmp / "a.txt").write_text("partial")
+            raise RuntimeError("interrupted")
+    assert not out.exists()
+    assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())
+    with OutputFolder(out) as tmp:
+        (tmp / "a.txt").write_text("whole")
+    assert (out / "a.txt").read_text() == "whole"
