@@ -1,0 +1,93 @@
+"""``qftsynth compare``: same check for every design, GBT simulations, report, JSON."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from qftsynth.cli import main
+from qftsynth.compare import (METRICS, compare_json, problem_axis, reference_design,
+                              run_compare, write_compare_report)
+from qftsynth.design import load_design
+from qftsynth.errors import InputError
+from qftsynth.problem import load_problem
+
+
+@pytest.fixture(scope="module")
+def az(problems):
+    return load_problem(problems / "gbt_az.toml")
+
+
+@pytest.fixture(scope="module")
+def az_designs(problems):
+    return [load_design(problems / "designs" / f"gbt_az_{n}.json")
+            for n in ("synth", "thesis", "legacy_pid")]
+
+
+@pytest.fixture(scope="module")
+def result(az, az_designs):
+    return run_compare(az, az_designs, seed=0, elevations=(5.0, 90.0))
+
+
+def test_axis_from_problem_name(az, problems):
+    assert problem_axis(az) == "az"
+    assert problem_axis(load_problem(problems / "gbt_el.toml")) == "el"
+    with pytest.raises(InputError):
+        problem_axis(load_problem(problems / "toolbox_ex2.toml"))
+
+
+def test_reference_is_legacy_or_last():
+    assert reference_design(["a", "gbt_az_legacy_pid", "b"]) == "gbt_az_legacy_pid"
+    assert reference_design(["a", "b"]) == "b"
+
+
+def test_same_check_for_every_design(result):
+    names = [r.name for r in result.certificates[0].specs]
+    for c in result.certificates:
+        assert [r.name for r in c.specs] == names
+    synth, thesis, legacy = result.certificates
+    assert synth.passed
+    assert not thesis.passed and thesis.stable
+    assert not any(r.applicable for r in legacy.specs if r.kind.startswith(("eso", "model")))
+
+
+def test_table_has_the_requested_metrics(result):
+    seen = {(r.scenario, r.metric) for r in result.table}
+    assert seen == {(s, m) for s, ms in METRICS.items() for m in ms}
+    assert {r.case for r in result.table} == {"az 5 deg", "az 90 deg"}
+    for r in result.table:
+        assert r.change_pct[result.reference] == 0.0
+
+
+def test_synthesised_design_halves_the_legacy_wind_error(result):
+    for r in result.table:
+        if r.scenario == "wind" and r.metric == "rms_encoder_error":
+            assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
+
+
+def test_report_and_json(result, tmp_path):
+    out = write_compare_report(result, tmp_path / "cmp")
+    for f in ("report.md", "report.html", "compare.json", "sim_az_5_deg.png"):
+        assert (out / f).is_file()
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "VIOLATED" in html
+    obj = compare_json(result)
+    json.dumps(obj, allow_nan=False)
+    assert obj["reference"] == "gbt_az_legacy_pid" and len(obj["designs"]) == 3
+
+
+def test_cli_json(problems, capsys):
+    code = main(["compare", str(problems / "gbt_el.toml"),
+                 str(problems / "designs" / "gbt_el_thesis.json"),
+                 str(problems / "designs" / "gbt_el_legacy_pid.json"), "--json"])
+    assert code == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["axis"] == "el" and obj["elevations"] == [5.0, 30.0, 60.0, 90.0]
+    assert obj["designs"][0]["check_status"] == "fail"
+
+
+def test_cli_refuses_non_gbt_problem(problems, capsys):
+    code = main(["compare", str(problems / "toolbox_ex2.toml"),
+                 str(problems / "designs" / "toolbox_ex2_manual.json")])
+    assert code == 2

@@ -1,0 +1,106 @@
+"""Three-stage ESO synthesis (qftsynth.synth.eso_stages) on the GBT problems.
+
+The full az synthesis runs once (module fixture, ~10–60 s); el is checked through its stored
+synthesised design and stages (i)–(ii) only, to keep the suite light.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from qftsynth.check import check_design
+from qftsynth.design import load_design
+from qftsynth.errors import InfeasibleError
+from qftsynth.eso import ExtendedStateObserver, eso_sensitivity
+from qftsynth.problem import load_problem, problem_from_dict
+from qftsynth.synth.eso_stages import (EsoDiagnosis, fit_feedforward, omega0_candidates,
+                                       synthesize_eso)
+
+
+@pytest.fixture(scope="module")
+def az(problems):
+    return load_problem(problems / "gbt_az.toml")
+
+
+@pytest.fixture(scope="module")
+def el(problems):
+    return load_problem(problems / "gbt_el.toml")
+
+
+@pytest.fixture(scope="module")
+def az_design(az):
+    return synthesize_eso(az, seed=0)
+
+
+def _sens_excess(problem, omega0: float) -> float:
+    w = np.logspace(-2.5, 1, 4000)
+    P = problem.plant.response(w)
+    spec = problem.eso.specs[0]
+    q = eso_sensitivity(P, w, ExtendedStateObserver(2, 0.02, omega0))
+    return float(np.max(20 * np.log10(q / spec.bound.magnitude(w))))
+
+
+def test_stage_i_returns_the_feasibility_edge(az):
+    cands, out = omega0_candidates(az)
+    w0 = cands[0][0]
+    assert cands == sorted(cands)
+    assert out.excess_db <= -0.049
+    assert _sens_excess(az, w0 * 1.01) < 0          # feasible just above ...
+    assert _sens_excess(az, w0 * 0.97) > 0          # ... and infeasible just below
+    assert 4.0 < w0 < 8.0
+
+
+def test_stage_i_infeasible_range_raises_with_diagnosis(az):
+    raw = dict(az.raw)
+    raw["eso"] = dict(raw["eso"], omega0=[1.0, 1.5])
+    p = problem_from_dict(raw)
+    with pytest.raises(InfeasibleError) as exc:
+        omega0_candidates(p)
+    d = exc.value.diagnosis
+    assert isinstance(d, EsoDiagnosis) and d.stage.startswith("i")
+    assert d.excess_db > 0 and math.isfinite(d.omega)
+    assert d.to_json()["binding_spec"] == "ESO sensitivity (3.18)"
+
+
+def test_stage_ii_meets_model_matching(el):
+    cands, _ = omega0_candidates(el)
+    # the smallest ω0 for el (≈1.9) cannot meet the DC level of model matching: F_o(0) = 1
+    low = fit_feedforward(el, *cands[0])
+    assert low.excess_db > 0 and low.at_omega < 0.01
+    ok = [c for c in cands if c[0] > 5.0][0]
+    st = fit_feedforward(el, *ok)
+    assert st.excess_db < -0.05
+    assert set(st.values) == {"wn", "a", "b"}
+
+
+def test_az_synthesis_is_certified(az, az_design):
+    d = az_design
+    assert d.status == "feasible" and d.certificate["status"] == "pass"
+    assert d.eso is not None and d.eso.order == 2 and d.eso.b0 == 0.02
+    lo, hi = az.eso.omega0
+    assert lo <= d.eso.omega0 <= hi
+    # recorded stages
+    par = d.parameters
+    for k in ("omega0", "Fo.wn", "Fo.a", "Fo.b", "Co.k", "Co.z", "Co.p", "F.zf", "F.pf"):
+        assert k in par
+    syn = par["synthesis"]
+    assert {"stage_i", "stage_ii", "stage_iii", "seconds"} <= set(syn)
+    # an independent re-check with another seed and a denser grid
+    cert = check_design(az, d, points=5000, seed=7)
+    assert cert.passed and cert.stable, [(r.name, r.worst_excess_db) for r in cert.specs]
+
+
+def test_az_synthesis_is_deterministic(az, az_design):
+    again = synthesize_eso(az, seed=0)
+    assert again.eso.omega0 == pytest.approx(az_design.eso.omega0, rel=1e-9)
+    assert np.allclose(again.controller.num, az_design.controller.num, rtol=1e-6)
+
+
+def test_stored_el_synthesis_passes_a_reduced_check(el, problems):
+    d = load_design(problems / "designs" / "gbt_el_synth.json")
+    cert = check_design(el, d, points=1500, seed=3)
+    assert cert.passed and cert.stable
+    assert d.eso.omega0 >= omega0_candidates(el)[0][0][0]
