@@ -382,7 +382,8 @@ def _check(node: _Node, text: str, *, factor_ok: bool) -> None:
 
 def _eval(node: _Node, s, env: Mapping[str, object]):
     if isinstance(node, _Num):
-        return node.value
+        # numpy scalars: 0/0 and overflow give nan/inf under errstate instead of raising
+        return np.float64(node.value)
     if isinstance(node, _Name):
         if node.name == "s":
             return s
@@ -405,7 +406,7 @@ def _eval(node: _Node, s, env: Mapping[str, object]):
         return a - b
     if node.op == "*":
         return a * b
-    return a / b
+    return np.true_divide(a, b)  # scalar operands too: inf/nan like arrays, never raise
 
 
 def _int_power(a, n: int):
