@@ -96,6 +96,12 @@ def test_never_calls_eval(monkeypatch):
     assert parse_expression("k*(s/z+1)/(s/p+1)").rational({"k": 1, "z": 2, "p": 3})[0].size == 2
 
 
+def test_constant_arithmetic_never_raises():
+    assert np.isnan(parse_expression("0/0").frequency_response([1.0])[0])
+    assert np.isinf(parse_expression("1e308*1e308").frequency_response([1.0])[0])
+    assert np.isinf(parse_expression("2^2000").evaluate(1j))
+
+
 def test_properness_and_degrees():
     assert parse_expression("(s+1)/(s^2+1)").is_proper()
     assert not parse_expression("s^2/(s+1)").is_proper()

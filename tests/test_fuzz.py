@@ -15,7 +15,9 @@ from qftsynth.errors import InputError
 from qftsynth.expr import parse_expression
 from qftsynth.problem import problem_from_dict
 
-FAST = settings(max_examples=300, deadline=2000,
+# derandomized: the same examples every run, so CI is reproducible; the hardening benchmark
+# (benchmarks/hardening.py) explores further with random seeds
+FAST = settings(max_examples=300, deadline=2000, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow])
 
 TOKENS = ["s", "k", "a", "1", "2.5", "1e-3", "1e308", "+", "-", "*", "/", "^", "**", "(", ")",
@@ -127,7 +129,8 @@ def _mutate(base, path, value, delete):
     return d
 
 
-@settings(max_examples=400, deadline=5000, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.sampled_from(ALL_PATHS), JUNK, st.booleans()), min_size=1,
                 max_size=3))
 def test_mutated_problems_load_or_fail_cleanly(mutations):
