@@ -1,0 +1,46 @@
+"""Faults: interrupted or killed runs leave no partial design.json; reruns are byte-identical."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("qftsynth.synth")
+
+
+def _start(args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "qftsynth.cli", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
+    out = tmp_path / "out"
+    proc = _start(["synth", str(problems / "toolbox_ex2.toml"), "--out", str(out)], tmp_path)
+    time.sleep(2.5)   # well inside the synthesis, before any output is due
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("synthesis finished before the signal arrived")
+    assert not (out / "design.json").exists()
+    leftovers = [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130
+        assert "interrupted" in err and "Traceback" not in err
+        assert not leftovers
+    else:
+        assert proc.returncode == -signal.SIGKILL
+
+
+def test_same_seed_gives_byte_identical_design(problems, tmp_path):
+    from qftsynth.cli import main
+
+    paths = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert main(["synth", str(problems / "toolbox_ex1.toml"), "--out", str(out),
+                     "--seed", "3", "--json"]) == 0
+        paths.append(out / "design.json")
+    assert paths[0].read_bytes() == paths[1].read_bytes()
