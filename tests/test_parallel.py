@@ -70,3 +70,40 @@ def test_bad_executor_settings():
         Executor(workers=0)
     with pytest.raises(InputError):
         Executor(scheduler="http://nowhere")
+
+
+def _batch_folder(tmp_path, problems):
+    import shutil
+
+    from qftsynth.starter import starter_text
+
+    folder = tmp_path / "batch"
+    folder.mkdir()
+    shutil.copy(problems / "toolbox_ex1.toml", folder / "a_ex1.toml")
+    (folder / "b_starter.toml").write_text(starter_text("qft"))
+    shutil.copy(problems / "subreflector_esc.toml", folder / "c_esc.toml")  # skipped: not QFT
+    return folder
+
+
+def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems):
+    pytest.importorskip("qftsynth.synth")
+    distributed = pytest.importorskip("dask.distributed")
+    from qftsynth.cli import main
+
+    folder = _batch_folder(tmp_path, problems)
+    runs = {"serial": [], "workers": ["--workers", "2"]}
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        runs["dask"] = ["--scheduler", cluster.scheduler_address]
+        for name, extra in runs.items():
+            assert main(["batch", str(folder), "--out", str(tmp_path / name), "--json",
+                         *extra]) == 0
+    ref = tmp_path / "serial"
+    names = sorted(p.parent.name for p in ref.glob("*/design.json"))
+    assert len(names) == 2
+    for name in ("workers", "dask"):
+        for n in names:
+            assert (tmp_path / name / n / "design.json").read_bytes() == \
+                (ref / n / "design.json").read_bytes()
+        assert (tmp_path / name / "summary.json").read_bytes() == \
+            (ref / "summary.json").read_bytes()
