@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import functools
 import itertools
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +32,7 @@ import numpy as np
 from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
-from .expr import _Bin, _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
+from .expr import _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
 
 __all__ = ["Structure"]
 

@@ -100,6 +100,7 @@ def _summary(problem, result) -> dict:
             "controller": d.controller.to_json(),
             "prefilter": d.prefilter.to_json() if d.prefilter else None,
             "parameters": {k: v for k, v in d.parameters.items() if k != "synthesis"},
+            "at_bounds": syn.get("at_bounds", []),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,
             "iterations": result.iterations, "checks": result.checks,
             "certificate": {k: result.certificate.to_json()[k]
@@ -125,6 +126,9 @@ def _print_summary(s: dict, out) -> None:
     for r in s["specs"]:
         print(f"  {r['name']}: worst excess {r['worst_excess_db']:.4f} dB at "
               f"{r['at_omega']:.4g} rad/s")
+    if s.get("at_bounds"):
+        print(f"  note: at the edge of their ranges (degenerate optimum?): "
+              f"{', '.join(s['at_bounds'])}")
     if out:
         print(f"  wrote {Path(out) / 'design.json'} and the report")
     sys.stdout.flush()

@@ -48,9 +48,10 @@ class Diagnosis:
     best_parameters: dict
     higher_order: str
     backend: str
+    unstable_plants: int = 0
 
     def to_json(self) -> dict:
-        return {"binding_spec": self.binding.to_json(),
+        return {"unstable_design_plants": self.unstable_plants, "binding_spec": self.binding.to_json(),
                 "smallest_excess_db": self.smallest_excess_db,
                 "specs": [s.to_json() for s in self.specs],
                 "relax_db": {n: v for n, v in self.relax},
@@ -87,8 +88,10 @@ def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
     binding = per[0]
     relax = tuple((e.name, round(e.excess_db + margin_db, 4)) for e in per if e.excess_db > 0)
     higher = _try_higher_order(problem, ds, budget) if try_order else "not tried"
+    unstable = int(ds.oracle.unstable(num, den).size)
     return Diagnosis(binding, tuple(per), binding.excess_db, relax,
-                     {k: float(v) for k, v in sorted(stage.values.items())}, higher, backend)
+                     {k: float(v) for k, v in sorted(stage.values.items())}, higher, backend,
+                     unstable)
 
 
 def _plant_label(problem, ds, i: int) -> str:
@@ -143,5 +146,7 @@ def diagnosis_text(d) -> str:
     if d.relax:
         lines.append("  relaxing " + ", ".join(f"{n} by {v:.3g} dB" for n, v in d.relax)
                      + " makes the best point found feasible on the design set")
+    if d.unstable_plants:
+        lines.append(f"  the best point found leaves {d.unstable_plants} design plants unstable")
     lines.append(f"  controller order: {d.higher_order}")
     return "\n".join(lines)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass
 
@@ -79,8 +78,8 @@ def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         if warm is not None:
             starts = [b]
         else:
-            starts = heuristic_starts(st, inner, b, ds.omega, rows_fn, ds.oracle, seed=seed,
-                                      keep=1 if outer else 3)
+            starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
+                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit)
         for x0 in starts:
             left = deadline - time.monotonic()
             if left <= 0:
@@ -98,6 +97,19 @@ def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         return _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
                              deadline=deadline, state=state)
     return _stage_result(best, rows_fn, problem, ds)
+
+
+def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
+    """Row builder on an evenly spaced subset of at most ``limit`` design plants (screening of
+    heuristic starts only; every step of the SCP uses all plants)."""
+    from types import SimpleNamespace
+
+    if ds.n_plants <= limit:
+        return rows_fn
+    sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
+    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega)
+    return make_row_builder(problem, light, margin_db=getattr(rows_fn, "margin_db", MARGIN_DB),
+                            prefilter=getattr(rows_fn, "prefilter", None))
 
 
 def _better(a: ScpResult, b: ScpResult) -> bool:
@@ -160,7 +172,8 @@ def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None
 
 
 def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-                  time_limit: float | None = None) -> SynthesisResult:
+                  time_limit: float | None = None, nlp_convex_start: bool = True
+                  ) -> SynthesisResult:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     Parameters
@@ -173,6 +186,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         Seed of the multi-starts (default: the problem's); same seed ⇒ same design.
     time_limit : float, optional
         Wall-clock budget in seconds.
+    nlp_convex_start : bool
+        Whether the NLP backend's multi-start includes the convex backend's result (default)
+        or only the seeded loop-shaping heuristics.
 
     Returns
     -------
@@ -227,7 +243,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
         if backend == "nlp":
             stage = nlp.nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
-                                  deadline=deadline, state=state)
+                                  deadline=deadline, state=state,
+                                  convex_start=nlp_convex_start)
         else:
             stage = _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
                                   deadline=deadline, state=state)
@@ -239,8 +256,6 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                           "plants": ds.n_plants, "max_excess_db": stage.max_excess_db,
                           "objective": stage.objective, "feasible": stage.feasible})
         if not stage.feasible:
-            if fixed_F is not None:
-                fixed_F = None      # alternation failed: back to the spread form
             raise InfeasibleError(
                 "no controller of the stated structure meets the specifications on the design "
                 "set", diagnose(problem, ds, stage, margin_db=margin, backend=backend))
@@ -252,7 +267,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                 # the band is too narrow for the prefilter structure: design C for this F
                 fixed_F = f_values
         design = assemble_design(problem, stage.values, f_values, {})
-        pre = _precheck(problem, ds, design)
+        pre = _precheck(problem, ds, design, plants=_active_plants(rows_fn, ds, stage.values,
+                                                                   problem))
         if pre.size:
             # cheap dense pre-check on the design plants first: the checker is the arbiter,
             # but there is no need to ask it while the design set itself is violated densely
@@ -282,7 +298,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                           "objectives": objs.to_json(),
                           "margin_db": margin,
                           "constraint_frequencies": int(ds.omega.size),
-                          "constraint_plants": ds.n_plants}}
+                          "constraint_plants": ds.n_plants,
+                          "at_bounds": _at_bounds(problem, warm, f_values)}}
     design = assemble_design(problem, warm, f_values, meta)
     status = "feasible" if cert.passed else "failed"
     design = design.with_certificate(cert.to_json(), status)
@@ -294,30 +311,56 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                            state.solves, state.checks, used, tuple(state.log))
 
 
-def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,
-              threshold_db: float = 0.0) -> np.ndarray:
-    """Frequencies of the dense check grid where the design plants violate a spec (peaks)."""
-    from .formulation import concat_rows, loop_rows, tracking_rows, LOOP_KINDS
-
-    w = problem.check_grid()
-    P = ds._responses(w)
-    F = design.prefilter.frequency_response(w) if design.prefilter else np.ones(w.size, complex)
-    parts = []
-    for j, s in enumerate(problem.specs):
-        if s.kind in LOOP_KINDS:
-            parts.append(loop_rows(s, j, P, w))
-        elif s.kind == "tracking" and s.form == "bounds":
-            parts.append(tracking_rows(s, j, P, w, F))
-    rows = concat_rows(parts)
-    if not rows.size:
-        return np.zeros(0)
-    X = design.controller.frequency_response(w)
-    ex = excess_db(rows, X, np.ones(w.size, complex))
-    out = []
+def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
+                   per_spec: int = 40) -> np.ndarray:
+    """Design plants closest to violating each spec on the constraint set (for the pre-check)."""
+    num, den = problem.controller.coefficients(values)
+    s = 1j * ds.omega
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    ex = excess_db(rows, X, Y)
+    keep = set()
     for j in np.unique(rows.spec):
         m = rows.spec == j
-        curve = np.full(w.size, -np.inf)
-        np.maximum.at(curve, rows.freq[m], ex[m])
+        worst = np.full(ds.n_plants, -np.inf)
+        np.maximum.at(worst, rows.plant[m], ex[m])
+        keep.update(np.argsort(-worst, kind="stable")[:per_spec].tolist())
+    return np.array(sorted(keep), dtype=int)
+
+
+def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,
+              threshold_db: float = 0.0, chunk: int = 256,
+              plants: np.ndarray | None = None) -> np.ndarray:
+    """Frequencies of the dense check grid where design plants violate a spec (peaks).
+
+    Only ``plants`` (default all) are evaluated, in chunks so memory stays bounded; the
+    checker covers every plant anyway.
+    """
+    from .formulation import LOOP_KINDS, concat_rows, loop_rows, tracking_rows
+
+    w = problem.check_grid()
+    F = design.prefilter.frequency_response(w) if design.prefilter else np.ones(w.size, complex)
+    X = design.controller.frequency_response(w)
+    Y = np.ones(w.size, complex)
+    curves = np.full((len(problem.specs), w.size), -np.inf)
+    P_all = ds._responses(w)
+    if plants is not None and plants.size:
+        P_all = P_all[plants]
+    for start in range(0, P_all.shape[0], chunk):
+        P = P_all[start:start + chunk]
+        parts = []
+        for j, s in enumerate(problem.specs):
+            if s.kind in LOOP_KINDS:
+                parts.append(loop_rows(s, j, P, w))
+            elif s.kind == "tracking" and s.form == "bounds":
+                parts.append(tracking_rows(s, j, P, w, F))
+        rows = concat_rows(parts)
+        if not rows.size:
+            continue
+        ex = excess_db(rows, X, Y)
+        np.maximum.at(curves, (rows.spec, rows.freq), ex)
+    out = []
+    for curve in curves:
         pk = np.flatnonzero((curve > threshold_db)
                             & (curve >= np.r_[-np.inf, curve[:-1]])
                             & (curve >= np.r_[curve[1:], -np.inf]))
@@ -337,6 +380,21 @@ def _debug(state, cert) -> None:
 
 
 _ORACLES: dict = {}
+
+
+def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[str]:
+    """Parameters sitting on an edge of their range (degenerate optima are reported, DESIGN §9)."""
+    out = []
+    for prefix, st, vals in (("controller", problem.controller, c_values),
+                             ("prefilter", problem.prefilter, f_values)):
+        if st is None or vals is None:
+            continue
+        lo, hi = st.scaled_bounds()
+        z = st.to_scaled(vals)
+        for n, zi, a, b in zip(st.free_parameters, z, lo, hi):
+            if min(zi - a, b - zi) <= 1e-6 * max(1.0, abs(b - a)):
+                out.append(f"{prefix}.{n}")
+    return out
 
 
 def _unstable_members(sample, design: Design, limit: int = 5) -> list[int]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..check import Certificate, check_design
+from ..check import Certificate
 from ..design import Design, RationalFunction
 from ..problem import Problem
 from ..structures import Structure
@@ -62,9 +62,8 @@ class StabilityOracle:
         if not self.n:
             return np.zeros(0, dtype=int)
         char = _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
-        lead = np.argmax(np.abs(char) > 1e-300 * 0 + 1e-14 * np.abs(char).max(axis=1,
-                                                                            keepdims=True),
-                         axis=1)
+        # leading coefficient: the first one that is not negligible against the largest
+        lead = np.argmax(np.abs(char) > 1e-14 * np.abs(char).max(axis=1, keepdims=True), axis=1)
         bad = []
         for k in np.unique(lead):
             rows = np.flatnonzero(lead == k)
@@ -197,7 +196,11 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
                 spread.append((j, spec))
     base = concat_rows(static)
     if not spread:
-        return lambda X, Y: base
+        def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
+            return base
+
+        build_static.margin_db, build_static.prefilter = margin_db, prefilter
+        return build_static
 
     def build(X: np.ndarray, Y: np.ndarray) -> Rows:
         with np.errstate(all="ignore"):
@@ -206,6 +209,7 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
                           for j, s in spread]
         return concat_rows(parts)
 
+    build.margin_db, build.prefilter = margin_db, prefilter
     return build
 
 
@@ -217,8 +221,8 @@ def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0
         if not r.applicable or r.name not in cert.curves:
             continue
         w, e = cert.curves[r.name]
-        if r.worst_excess_db > threshold_db:
-            plants.append(int(r.at_plant_index)) if r.at_plant_index >= 0 else None
+        if r.worst_excess_db > threshold_db and r.at_plant_index >= 0:
+            plants.append(int(r.at_plant_index))
         ok = np.isfinite(e)
         if not ok.any():
             continue
@@ -285,12 +289,14 @@ def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
 
 def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,
                      build_rows, oracle: StabilityOracle, *, seed: int, n_random: int = 40,
-                     keep: int = 3) -> list[dict]:
-    """Seeded loop-shaping starts: random shapes, each with its best gain, ranked by excess.
+                     keep: int = 3, merit: Callable | None = None) -> list[dict]:
+    """Seeded loop-shaping starts: random shapes, each with its best gain, ranked.
 
     Every candidate's gain parameter (if the structure has one) is scanned over a log grid so
-    that the shape, not the gain, is what is sampled; candidates are ranked by the largest row
-    excess and the best ``keep`` closed-loop-stable ones returned.
+    that the shape, not the gain, is what is sampled: as in hand loop shaping, the gain chosen
+    is the *lowest-cost* one meeting every row, or else the one with the least excess.
+    Candidates are ranked by (excess clipped at 0, objective) and the best ``keep``
+    closed-loop-stable ones returned.
     """
     inner = list(inner)
     lo_all, hi_all = structure.scaled_bounds()
@@ -298,35 +304,37 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
     lo, hi = lo_all[idx], hi_all[idx]
     z_base = structure.to_scaled(base)
     rng = np.random.default_rng(seed)
+    # screening budget: about 5e7 row evaluations whatever the template size
+    n_rows = max(1, build_rows(np.ones(omega.size, complex), np.ones(omega.size, complex)).size)
+    n_gain = 33 if n_rows * 33 * n_random <= 5e7 else 17
+    n_random = int(min(n_random, max(8, 5e7 // (n_rows * n_gain))))
     pts = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
     g = gain_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
     s = 1j * omega
-    size = tuple(d + 1 for d in structure.degrees())
+    merit = merit or (lambda num, den: 0.0)
     scored = []
     for zi in pts:
         z = z_base.copy()
         z[idx] = zi
-        vals = structure.from_scaled(z, base)
         num, den, _, _ = structure.coefficients_scaled(z)
         X, Y = np.polyval(num, s), np.polyval(den, s)
-        best = (np.inf, 0.0)
-        factors = [0.0] if gi is None else np.linspace(lo[gi] - zi[gi], hi[gi] - zi[gi], 33)
+        factors = [0.0] if gi is None else np.linspace(lo[gi] - zi[gi], hi[gi] - zi[gi], n_gain)
+        cands = []
         for f in factors:
             Xf = X * math.exp(f)
             m = float(np.max(excess_db(build_rows(Xf, Y), Xf, Y)))
-            if m < best[0]:
-                best = (m, f)
+            cands.append((max(m, 0.0), merit(num * math.exp(f), den), f))
+        best = min(cands, key=lambda c: (c[0], c[1]))
         if gi is not None:
-            z[idx[gi]] += best[1]
-            vals = structure.from_scaled(z, base)
-        scored.append((best[0], vals))
-    scored.sort(key=lambda t: t[0])
+            z[idx[gi]] += best[2]
+        scored.append((best[0], best[1], structure.from_scaled(z, base)))
+    scored.sort(key=lambda t: (t[0], t[1]))
     out: list[dict] = []
-    for m, vals in scored:
+    for m, _, vals in scored:
         num, den, _, _ = structure.coefficients_scaled(structure.to_scaled(vals))
         if oracle(num, den):
             out.append(vals)
         if len(out) >= keep:
             break
-    return out or [scored[0][1]]
+    return out or [scored[0][2]]

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -68,16 +67,15 @@ def _symbolic_response(structure, z, omega: np.ndarray):
 def _routh_first_column(coeffs: list) -> list:
     """First column of the Routh array of a polynomial (descending, symbolic), normalised by
     the leading entry; all > 0 ⇔ Hurwitz (no zero pivots assumed)."""
+    deg = len(coeffs) - 1
+    if deg < 1:
+        return []
     r0 = list(coeffs[0::2])
     r1 = list(coeffs[1::2])
     col = [r0[0], r1[0]]
-    while len(r1) > 0 and (len(r0) > 1 or len(r1) > 1):
-        r0p = r0 + [0.0] * (len(r1) + 1 - len(r0))
-        r1p = r1 + [0.0] * (len(r0p) - len(r1))
-        new = [(r1p[0] * r0p[j + 1] - r0p[0] * r1p[j + 1]) / r1p[0]
-               for j in range(len(r0p) - 1)]
-        while new and isinstance(new[-1], float) and new[-1] == 0.0:
-            new.pop()
+    for _ in range(deg - 1):
+        r1p = r1 + [0.0] * (len(r0) - len(r1))
+        new = [(r1p[0] * r0[j + 1] - r0[0] * r1p[j + 1]) / r1p[0] for j in range(len(r0) - 1)]
         if not new:
             break
         col.append(new[0])
@@ -86,36 +84,37 @@ def _routh_first_column(coeffs: list) -> list:
 
 
 def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list:
-    """Routh first-column entries (≥ 0 required) of every design plant's closed loop."""
+    """Routh first-column entries (≥ 0 required) of every design plant's closed loop.
+
+    Built with vector operations: for plants of equal degrees the characteristic coefficients
+    are ``A_k·c`` (``c`` the controller's coefficients, ``A_k`` numeric), and the Routh recursion
+    runs element-wise over the plants.
+    """
+    import casadi as ca
+
     out = []
     if not getattr(oracle, "n", 0):
         return out
+    c = ca.vertcat(*[ca.SX(x) for x in num], *[ca.SX(x) for x in den])
+    ln, ld = len(num), len(den)
+    groups: dict = {}
     for i in range(oracle.n):
         pn = np.trim_zeros(oracle.num[i], "f")
         pd = np.trim_zeros(oracle.den[i], "f")
-        a = _poly_mul_sym(list(pd), den)
-        b = _poly_mul_sym(list(pn), num)
-        char = _poly_add_sym(a, b)
-        deg = len(char) - 1
-        scaled = [c * omega_ref ** (deg - k) for k, c in enumerate(char)]
-        out.extend(_routh_first_column(scaled))
+        groups.setdefault((pn.size, pd.size), []).append((pn, pd))
+    for (sn, sd), members in groups.items():
+        deg = max(sd + ld, sn + ln) - 2
+        A = np.zeros((deg + 1, len(members), ln + ld))
+        for m, (pn, pd) in enumerate(members):
+            for a_i, a in enumerate(pd):          # den_P * den_C
+                for b_i in range(ld):
+                    A[deg - ((sd - 1 - a_i) + (ld - 1 - b_i)), m, ln + b_i] += a
+            for a_i, a in enumerate(pn):          # num_P * num_C
+                for b_i in range(ln):
+                    A[deg - ((sn - 1 - a_i) + (ln - 1 - b_i)), m, b_i] += a
+        char = [ca.mtimes(ca.DM(A[k]), c) * omega_ref ** (deg - k) for k in range(deg + 1)]
+        out.extend(_routh_first_column(char))
     return out
-
-
-def _poly_mul_sym(a: list, b: list) -> list:
-    out: list = [0.0] * (len(a) + len(b) - 1)
-    for i, x in enumerate(a):
-        for j, y in enumerate(b):
-            out[i + j] = out[i + j] + float(x) * y if isinstance(x, (float, np.floating)) \
-                else out[i + j] + x * y
-    return out
-
-
-def _poly_add_sym(a: list, b: list) -> list:
-    n = max(len(a), len(b))
-    a = [0.0] * (n - len(a)) + list(a)
-    b = [0.0] * (n - len(b)) + list(b)
-    return [x + y for x, y in zip(a, b)]
 
 
 def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objective: str,
@@ -142,11 +141,15 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
     g = ca.log(N2) - ca.log(ca.DM(rows.bound ** 2) * D2)
     sign = ca.DM(np.where(rows.lower, -1.0, 1.0))
     g = sign * g
-    ubg = np.full(rows.size, -2e-6)
+    ubg = np.zeros(rows.size)
     hurwitz = _hurwitz_constraints(oracle, num, den, omega_ref) if oracle is not None else []
     if hurwitz:
-        g = ca.vertcat(g, -ca.vertcat(*hurwitz))
-        ubg = np.concatenate([ubg, np.full(len(hurwitz), -1e-10)])
+        h = ca.vertcat(*hurwitz)
+        # Routh entries span many decades: scale each by its size at the start
+        h0 = np.abs(np.array(ca.Function("h0", [z], [h])(z0)).ravel())
+        h = h / ca.DM(np.maximum(h0, 1e-12))
+        g = ca.vertcat(g, -h)
+        ubg = np.concatenate([ubg, np.full(h.numel(), -1e-9)])
     if objective == "min_hf_gain":
         obj = 0.5 * (ca.log(num[0] ** 2) - ca.log(den[0] ** 2))
     elif objective == "max_lf_gain":
@@ -161,7 +164,8 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": 400, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9,
             "ipopt.max_cpu_time": max(1.0, float(time_limit)),
-            "ipopt.hessian_approximation": "exact"}
+            "ipopt.hessian_approximation": "exact", "ipopt.mu_init": 1e-4,
+            "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8}
     solver = ca.nlpsol("qft", "ipopt", {"x": z, "f": obj, "g": g}, opts)
     sol = solver(x0=np.clip(z0, lo, hi), lbx=lo, ubx=hi, lbg=-np.inf, ubg=ubg)
     stats = solver.stats()
@@ -172,8 +176,6 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
 def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline: float,
               passes: int = 4):
     """IPOPT from one start; rows re-selected until the solution violates none of them."""
-    from ..plants import PlantSet  # noqa: F401  (keeps import graph explicit)
-
     z = structure.to_scaled(values)
     s = 1j * ds.omega
     num, den, _, _ = structure.coefficients_scaled(z)
@@ -218,36 +220,58 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
                      worst_row=int(np.argmax(ex)) if ex.size else -1)
 
 
+def _debug_start(x0, res) -> None:
+    import os
+    import sys
+
+    if os.environ.get("QFTSYNTH_DEBUG"):
+        print(f"[nlp] start {x0} -> {res.values} feasible={res.feasible} "
+              f"excess={res.max_excess_db:.3g} obj={res.objective:.6g} it={res.iterations}",
+              file=sys.stderr)
+
+
 def _omega_ref(problem) -> float:
     w = np.array(problem.design_frequencies)
     return float(np.exp(np.mean(np.log(w))))
 
 
 def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, deadline: float,
-              state, n_starts: int = 3):
-    """Controller stage with IPOPT multi-start (heuristic starts and ``warm``)."""
-    from .driver import _better, _stage_result
+              state, n_starts: int = 3, convex_start: bool = True):
+    """Controller stage with IPOPT multi-start.
+
+    Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
+    loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.
+    """
+    from .driver import _better, _convex_stage, _stage_result
     from .exchange import heuristic_starts
 
     st = problem.controller
     starts: list[dict] = []
     if warm is not None:
         starts.append(dict(warm))
-    if warm is None or len(starts) < n_starts:
+    elif convex_start and st.affine_split() is not None:
+        starts.append(dict(_convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
+                                         deadline=deadline, state=state).values))
+    if warm is None:
         starts += heuristic_starts(st, st.free_parameters, st.representative(), ds.omega,
-                                   rows_fn, ds.oracle, seed=seed,
-                                   keep=n_starts - len(starts) if warm is None else 1)
+                                   rows_fn, ds.oracle, seed=seed, merit=merit,
+                                   keep=max(1, n_starts - len(starts)))
     best = None
     for x0 in starts:
         if time.monotonic() > deadline:
             break
         res = _run_from(problem, ds, rows_fn, merit, st, x0, deadline=deadline)
+        _debug_start(x0, res)
         state.iterations += res.iterations
         state.solves += 1
         if best is None or _better(res, best):
             best = res
         if warm is not None and res.feasible:
             break  # a warm start that stays feasible is the exchange's continuation
+    if warm is not None and (best is None or not best.feasible):
+        # the previous solution lost feasibility on the enlarged set: restart from heuristics
+        return nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=None, deadline=deadline,
+                         state=state, n_starts=n_starts, convex_start=convex_start)
     if best is None:
         raise SolverError("no time left for the nlp stage", tried=["nlp"])
     return _stage_result(best, rows_fn, problem, ds)

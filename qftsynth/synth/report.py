@@ -21,6 +21,8 @@ def _rows(problem, result) -> list[list[str]]:
             ["constraint set", f"{syn.get('constraint_frequencies')} frequencies × "
                                f"{syn.get('constraint_plants')} plants, margin "
                                f"{syn.get('margin_db')} dB"]]
+    if syn.get("at_bounds"):
+        rows.append(["parameters at a range edge", ", ".join(syn["at_bounds"])])
     for name in ("controller", "prefilter"):
         if name in d.parameters:
             rows.append([f"{name} parameters", ", ".join(

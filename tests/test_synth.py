@@ -1,0 +1,86 @@
+"""Synthesis: certified designs (re-verified by the checker), determinism, infeasibility."""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from qftsynth.check import check_design
+from qftsynth.design import load_design
+from qftsynth.errors import InfeasibleError
+from qftsynth.problem import problem_from_dict
+from qftsynth.synth import synthesize
+
+GA_DB, CRONE_DB = 136.76, 129.75
+
+
+def _light(path, *, plants=400, points=800, **extra):
+    """The bundled problem with a lighter checker (the full check runs in the benchmarks)."""
+    data = tomllib.loads(path.read_text())
+    data.setdefault("check", {})["plants"] = plants
+    data["frequencies"].setdefault("check", {})["points"] = points
+    for k, v in extra.items():
+        data[k] = v
+    return problem_from_dict(data, base=path.parent, path=path)
+
+
+def _reverify(problem, design):
+    """The property under test: 'feasible' ⇒ the checker passes, also on a fresh sample."""
+    assert design.status == "feasible"
+    assert design.certificate["status"] == "pass"
+    assert check_design(problem, design).passed
+    assert check_design(problem, design, seed=12345, plants=300).passed
+
+
+@pytest.fixture(scope="module")
+def ex1(problems):
+    return _light(problems / "toolbox_ex1.toml")
+
+
+@pytest.fixture(scope="module")
+def ex1_design(ex1):
+    return synthesize(ex1, backend="convex", seed=0)
+
+
+def test_ex1_convex_certified_and_reverified(ex1, ex1_design, problems):
+    _reverify(ex1, ex1_design)
+    hf = 20 * np.log10(ex1_design.controller.hf_gain())
+    manual = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    assert not check_design(ex1, manual).passed  # the hand design violates |T| <= 1.2
+    assert 60 < hf < 70
+    params = ex1_design.parameters["controller"]
+    assert set(params) == {"k", "z", "p"}
+
+
+def test_same_seed_same_design(ex1, ex1_design):
+    again = synthesize(ex1, backend="convex", seed=0)
+    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(ex1_design.to_json(),
+                                                                     sort_keys=True)
+
+
+def test_ex2_certified_below_published_automatic_designs(problems):
+    ex2 = _light(problems / "toolbox_ex2.toml")
+    d = synthesize(ex2, backend="convex", seed=0)
+    _reverify(ex2, d)
+    hf = d.parameters["synthesis"]["objectives"]["hf_gain_db"]
+    assert hf < GA_DB
+    assert d.prefilter is not None and d.prefilter.relative_degree == 2
+
+
+def test_nlp_backend_certified(ex1):
+    d = synthesize(ex1, backend="nlp", seed=0)
+    _reverify(ex1, d)
+    assert d.parameters["synthesis"]["backend"] == "nlp"
+
+
+def test_infeasible_problem_is_diagnosed(problems):
+    p = _light(problems / "infeasible_example.toml")
+    with pytest.raises(InfeasibleError) as err:
+        synthesize(p, seed=0)
+    diag = err.value.diagnosis
+    assert diag.binding.name in {s.name for s in p.specs}
+    assert diag.binding.excess_db > 0
+    assert np.isfinite(diag.binding.at_omega)
+    js = diag.to_json()
+    assert js["binding_spec"]["name"] == diag.binding.name

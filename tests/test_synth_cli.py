@@ -1,0 +1,55 @@
+"""``qftsynth synth``: exit codes, design.json with certificate, JSON output."""
+
+import json
+
+from qftsynth.cli import main
+from qftsynth.design import load_design
+
+
+def _light_copy(src, dst):
+    dst.write_text(src.read_text() + "\n[check]\nplants = 300\n")
+    return dst
+
+
+def test_synth_writes_certified_design(problems, tmp_path, capsys):
+    prob = _light_copy(problems / "toolbox_ex1.toml", tmp_path / "ex1.toml")
+    out = tmp_path / "out"
+    rc = main(["synth", str(prob), "--out", str(out), "--json", "--seed", "0"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "feasible"
+    assert set(summary["objectives"]) >= {"hf_gain_db", "lf_gain_db", "crossover_rad_s"}
+    d = load_design(out / "design.json")
+    assert d.status == "feasible" and d.certificate["status"] == "pass"
+    assert (out / "report.md").exists()
+
+
+def test_synth_infeasible_exits_1_with_diagnosis(problems, tmp_path, capsys):
+    prob = _light_copy(problems / "infeasible_example.toml", tmp_path / "inf.toml")
+    rc = main(["synth", str(prob), "--json"])
+    assert rc == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "infeasible"
+    assert out["binding_spec"]["name"]
+    assert out["binding_spec"]["at_omega"] > 0
+
+
+def test_synth_bad_input_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('format = "qftsynth-problem/1"\nname = "x"\n')
+    assert main(["synth", str(bad)]) == 2
+
+
+def test_classic_example_runs_headless(root, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, QFTSYNTH_QUICK="1", MPLBACKEND="Agg")
+    out = tmp_path / "ex"
+    proc = subprocess.run([sys.executable, str(root / "examples" / "classic_qft.py"), str(out)],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "certified" in proc.stdout
+    assert (out / "hf_gain_comparison.png").exists()
+    assert load_design(out / "design.json").status == "feasible"

@@ -1,0 +1,110 @@
+"""Units of the synthesis engine: rows, cone steps, stability oracle, objectives, prefilter."""
+
+import numpy as np
+import pytest
+
+from qftsynth.check import closed_loop_stable
+from qftsynth.plants import RationalModel
+from qftsynth.specs import Spec, Weight
+from qftsynth.structures import Structure
+from qftsynth.synth.convex import solve_cone_step
+from qftsynth.synth.exchange import StabilityOracle
+from qftsynth.synth.formulation import excess_db, loop_rows, spread_rows, tracking_rows
+from qftsynth.synth.objectives import crossover_frequency
+from qftsynth.synth.prefilter import TrackingBand, fit_prefilter
+
+
+def _templates(rng, n=7, m=9):
+    w = np.logspace(-1, 2, m)
+    k = rng.uniform(1, 10, (n, 1))
+    a = rng.uniform(1, 10, (n, 1))
+    s = 1j * w[None, :]
+    return w, k * a / (s * (s + a))
+
+
+def test_loop_rows_equal_closed_loop_functions():
+    rng = np.random.default_rng(0)
+    w, P = _templates(rng)
+    C = 30 * (1j * w / 2 + 1) / (1j * w / 50 + 1)
+    X, Y = C, np.ones_like(C)
+    S = 1 / (1 + P * C)
+    expect = {"stability": P * C * S, "output_disturbance": S, "input_disturbance": P * S,
+              "control_effort": C * S}
+    for kind, q in expect.items():
+        spec = Spec(kind=kind, bound=Weight(0.5))
+        rows = loop_rows(spec, 0, P, w)
+        ex = excess_db(rows, X, Y).reshape(P.shape)
+        np.testing.assert_allclose(ex, 20 * np.log10(np.abs(q) / 0.5), atol=1e-9)
+
+
+def test_spread_and_tracking_rows():
+    rng = np.random.default_rng(1)
+    w, P = _templates(rng)
+    C = 30 * (1j * w / 2 + 1) / (1j * w / 50 + 1)
+    T = P * C / (1 + P * C)
+    spec = Spec.from_mapping({"kind": "tracking", "lower": 0.5, "upper": 2.0})
+    rows = spread_rows(spec, 0, P, w, T, extremes=P.shape[0])
+    ex = excess_db(rows, C, np.ones_like(C))
+    mag = np.abs(T)
+    spread = 20 * np.log10(mag.max(0) / mag.min(0)) - 20 * np.log10(4.0)
+    worst = np.full(w.size, -np.inf)
+    np.maximum.at(worst, rows.freq, ex)
+    np.testing.assert_allclose(worst, spread, atol=1e-9)
+    F = np.full(w.size, 0.9 + 0j)
+    tr = tracking_rows(spec, 0, P, w, F)
+    ex = excess_db(tr, C, np.ones_like(C))
+    up = 20 * np.log10(np.abs(F * T) / 2.0).ravel()
+    lo = 20 * np.log10(0.5 / np.abs(F * T)).ravel()
+    np.testing.assert_allclose(np.sort(ex), np.sort(np.concatenate([up, lo])), atol=1e-9)
+
+
+def test_cone_step_is_an_inner_approximation():
+    """Any step the cone program accepts (t <= 0) satisfies the original rows (S4)."""
+    rng = np.random.default_rng(2)
+    w, P = _templates(rng)
+    st = Structure.parse("k*(s/z+1)/(s/p+1)", {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e4]})
+    v = {"k": 200.0, "z": 3.0, "p": 300.0}
+    spec = Spec(kind="stability", bound=Weight(1.3))
+    rows = loop_rows(spec, 0, P, w)
+    num, den, dnum, dden = st.coefficient_jacobian(v)
+    s = 1j * w
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    dX = np.array([np.polyval(r, s) for r in dnum])
+    dY = np.array([np.polyval(r, s) for r in dden])
+    assert excess_db(rows, X, Y).max() < 0
+    delta, t = solve_cone_step(rows, X, Y, dX, dY, -np.full(3, 0.5), np.full(3, 0.5), phase=2,
+                               gradient=np.array([1.0, -1.0, 1.0]))
+    assert t <= 0
+    # affine structure: the stepped coefficients are an exact member; rows hold there
+    Xn = np.polyval(num + delta @ dnum, s)
+    Yn = np.polyval(den + delta @ dden, s)
+    assert excess_db(rows, Xn, Yn).max() <= 1e-6
+
+
+def test_stability_oracle_agrees_with_checker():
+    rng = np.random.default_rng(4)
+    models = []
+    for _ in range(20):
+        k, a = rng.uniform(1, 10, 2)
+        models.append(RationalModel(np.array([k * a]), np.array([1.0, a, 0.0])))
+    oracle = StabilityOracle(models)
+    for _ in range(10):
+        kc, z, p = 10 ** rng.uniform(-1, 3), 10 ** rng.uniform(-1, 2), 10 ** rng.uniform(0, 3)
+        cn, cd = np.array([kc / z, kc]), np.array([1 / p, 1.0])
+        bad = set(oracle.unstable(cn, cd).tolist())
+        ref = {i for i, m in enumerate(models) if not closed_loop_stable(m, cn, cd)}
+        assert bad == ref
+
+
+def test_crossover_frequency():
+    w = np.logspace(-2, 2, 400)
+    assert crossover_frequency(3.0 / (1j * w), w) == pytest.approx(3.0, rel=1e-3)
+
+
+def test_prefilter_fit_lands_inside_a_band():
+    st = Structure.parse("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.3, 3]})
+    w = np.logspace(-2, 1.2, 120)
+    F0 = np.abs(st.frequency_response(w, {"wf": 4.0, "zf": 0.7}))
+    band = TrackingBand(w, F0 * 10 ** (-0.5 / 20), F0 * 10 ** (0.5 / 20))
+    fit = fit_prefilter(st, band)
+    assert fit.tau > 0.3
