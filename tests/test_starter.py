@@ -97,13 +97,6 @@ def test_eso_starter_is_synthesised(tmp_path, capsys):
     out = tmp_path / "report"
     rc = main(["synth", str(path), "--out", str(out)])
     err = capsys.readouterr().err
-    if rc == 2 and "ESO pipeline" in err:
-        # the synth command does not route ESO problems yet: use the ESO pipeline directly
-        eso_stages = pytest.importorskip("qftsynth.synth.eso_stages")
-        design = eso_stages.synthesize_eso(load_problem(path))
-        assert design.status == "feasible"
-        assert design.certificate["status"] == "pass"
-        return
     assert rc == 0, err
     design = json.loads((out / "design.json").read_text(encoding="utf-8"))
     assert design["status"] == "feasible" and "eso" in design

@@ -122,7 +122,10 @@ def _print_summary(s: dict, out) -> None:
           f"gain {o.get('lf_gain_db', float('nan')):.2f} dB at {o.get('lf_omega_rad_s')} rad/s, "
           f"crossover {o.get('crossover_rad_s') or float('nan'):.4g} rad/s")
     for name, vals in s["parameters"].items():
-        print(f"  {name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in vals.items()))
+        if isinstance(vals, dict):
+            print(f"  {name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in vals.items()))
+        elif isinstance(vals, (int, float)):
+            print(f"  {name} = {vals:.6g}")
     for r in s["specs"]:
         print(f"  {r['name']}: worst excess {r['worst_excess_db']:.4f} dB at "
               f"{r['at_omega']:.4g} rad/s")

@@ -208,8 +208,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     if problem.controller is None:
         raise InputError("synthesis needs a [controller] structure", key="controller")
     if problem.eso is not None:
-        raise InputError("ESO problems are synthesised by the ESO pipeline (qftsynth.eso)",
-                         key="eso")
+        return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit)
     backend = backend or problem.solver.backend
     if backend not in ("auto", "convex", "nlp"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
@@ -326,6 +325,38 @@ def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
         np.maximum.at(worst, rows.plant[m], ex[m])
         keep.update(np.argsort(-worst, kind="stable")[:per_spec].tolist())
     return np.array(sorted(keep), dtype=int)
+
+
+def _run_eso(problem: Problem, *, backend, seed, time_limit) -> SynthesisResult:
+    """ESO problems: the three stages of :mod:`qftsynth.synth.eso_stages` (chapter 3)."""
+    from .eso_stages import run_eso_synthesis
+
+    from dataclasses import replace
+
+    from ..check import loop_response
+    from .objectives import crossover_frequency
+
+    t0 = time.monotonic()
+    design, cert = run_eso_synthesis(problem, backend=backend, seed=seed,
+                                     time_limit=time_limit)
+    # objectives of C_o, and the crossover of the complete nominal loop P0·C_total
+    lo, hi = cert.omega_range
+    w = np.logspace(np.log10(lo), np.log10(hi), 2000)
+    P0 = problem.plant.nominal_response(w)[None, :]
+    L0 = (P0 * loop_response(design, P0, w).C_total)[0]
+    objs = objective_values(design.controller.num, design.controller.den,
+                            problem.plant.nominal_response, min(problem.design_frequencies),
+                            (lo, hi))
+    objs = replace(objs, crossover=crossover_frequency(L0, w))
+    params = dict(design.parameters)
+    params["synthesis"] = {**params.get("synthesis", {}), "objective": problem.objective,
+                           "objectives": objs.to_json()}
+    design = replace(design, parameters=params)
+    stage3 = design.parameters.get("synthesis", {}).get("stage_iii", {})
+    rounds = int(stage3.get("exchange_rounds", 1))
+    return SynthesisResult(design=design, certificate=cert, elapsed=time.monotonic() - t0,
+                           rounds=rounds, iterations=0, solves=0, checks=rounds,
+                           backend="eso three-stage (scipy SLSQP + differential evolution)")
 
 
 def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,

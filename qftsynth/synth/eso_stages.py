@@ -674,6 +674,15 @@ def _fail_text(cert) -> str:
 def synthesize_eso(problem: Problem, *, backend: str | None = None, seed: int | None = None,
                    time_limit: float | None = None, max_candidates: int = 3,
                    de_maxiter: int = 150, n_grid: int = 300) -> Design:
+    """Three-stage ESO synthesis, certified by the checker (see :func:`run_eso_synthesis`)."""
+    return run_eso_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit,
+                             max_candidates=max_candidates, de_maxiter=de_maxiter,
+                             n_grid=n_grid)[0]
+
+
+def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
+                      time_limit: float | None = None, max_candidates: int = 3,
+                      de_maxiter: int = 150, n_grid: int = 300):
     """Three-stage ESO synthesis (module docstring), certified by the checker.
 
     Parameters
@@ -695,9 +704,10 @@ def synthesize_eso(problem: Problem, *, backend: str | None = None, seed: int | 
 
     Returns
     -------
-    Design
-        ``status == "feasible"`` with the checker's certificate; ``parameters`` holds
-        ``omega0, b0``, F_o's, C_o's and F's parameters, per-stage results and timings.
+    (Design, Certificate)
+        The design (``status == "feasible"`` with the checker's certificate; ``parameters``
+        holds ``omega0, b0``, F_o's, C_o's and F's parameters, per-stage results and timings)
+        and the checker's :class:`~qftsynth.check.Certificate` itself.
 
     Raises
     ------
@@ -783,7 +793,7 @@ def synthesize_eso(problem: Problem, *, backend: str | None = None, seed: int | 
             design = _assemble(problem, eso, ov, cv, fv, params)
             cert = check_design(problem, design)
             if cert.passed:
-                return design.with_certificate(cert.to_json(), "feasible")
+                return design.with_certificate(cert.to_json(), "feasible"), cert
             best_fail = design.with_certificate(cert.to_json(), "failed")
             extra = _check_frequencies(cert)
             # the notch of F_o moves between rounds: refine around its current roots too

@@ -17,10 +17,16 @@ def _rows(problem, result) -> list[list[str]]:
             ["backend", result.backend],
             ["time", f"{result.elapsed:.2f} s"],
             ["exchange rounds / solver iterations / checks",
-             f"{result.rounds} / {result.iterations} / {result.checks}"],
-            ["constraint set", f"{syn.get('constraint_frequencies')} frequencies × "
-                               f"{syn.get('constraint_plants')} plants, margin "
-                               f"{syn.get('margin_db')} dB"]]
+             f"{result.rounds} / {result.iterations} / {result.checks}"]]
+    if "constraint_plants" in syn:
+        rows.append(["constraint set", f"{syn.get('constraint_frequencies')} frequencies × "
+                                       f"{syn.get('constraint_plants')} plants, margin "
+                                       f"{syn.get('margin_db')} dB"])
+    for stage in ("stage_i", "stage_ii", "stage_iii"):
+        if stage in syn:
+            vals = {k: v for k, v in syn[stage].items() if isinstance(v, (int, float))}
+            rows.append([f"ESO {stage.replace('_', ' ')}", ", ".join(
+                f"{k} = {v:.4g}" for k, v in vals.items())])
     if syn.get("at_bounds"):
         rows.append(["parameters at a range edge", ", ".join(syn["at_bounds"])])
     for name in ("controller", "prefilter"):
