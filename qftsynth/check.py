@@ -84,10 +84,7 @@ class Certificate:
             "status": self.status, "stable": self.stable,
             "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
             "frequencies_checked": self.frequencies_checked,
-            "specs": [{"kind": r.kind, "name": r.name,
-                       "worst_excess_db": _finite(r.worst_excess_db),
-                       "at_omega": _finite(r.at_omega), "at_plant": r.at_plant,
-                       "met": r.met, "applicable": r.applicable} for r in self.specs],
+            "specs": [r.to_json() for r in self.specs],
             "unstable_examples": list(self.unstable_examples),
             "stability_method": self.stability_method,
             "omega_range": list(self.omega_range), "seed": self.seed,
@@ -371,9 +368,98 @@ def _chunk_worst(args):
     return worst, arg, hi, lo
 
 
+def _mobius(design: Design, spec: Spec, omega: np.ndarray):
+    """Coefficients (a, b, c, d) with the spec's quantity = (a·P + b)/(c·P + d) per frequency.
+
+    Every closed-loop function of one plant is a Möbius map of the plant response P, which
+    maps a disk of plants onto a disk (used for disk families, see :func:`_disk_worst`).
+    """
+    w = np.asarray(omega, dtype=float)
+    one, zero = np.ones(w.size, dtype=complex), np.zeros(w.size, dtype=complex)
+    C = _controller_response(design, w)
+    F = design.prefilter.frequency_response(w) if design.prefilter else one
+    if design.eso is None:
+        c_tot, g, eso_l, eso_g = C, C, None, None
+    else:
+        e = design.eso
+        h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, 1j * w)
+        fo = e.feedforward.frequency_response(w)
+        c_tot, g, eso_l, eso_g = h1p * (fo * C + h2), h1p * fo * C, h1p * h2, h1p * fo
+    kind = spec.kind
+    if kind == "eso_sensitivity":
+        return zero, one, eso_l, one
+    if kind == "model_matching":
+        return eso_g, zero, eso_l, one
+    num = {"stability": (c_tot, zero), "output_disturbance": (zero, one),
+           "input_disturbance": (one, zero), "control_effort": (zero, c_tot),
+           "tracking": ((g if spec.form == "spread" else g * F), zero)}[kind]
+    return num[0], num[1], c_tot, one
+
+
+def _disk_extremes(a, b, c, d, center, radius):
+    """Exact max and min of |(a·P + b)/(c·P + d)| over the disk |P − center| ≤ radius."""
+    with np.errstate(all="ignore"):
+        pole = np.where(c != 0, -d / np.where(c != 0, c, 1), np.inf)
+        zero = np.where(a != 0, -b / np.where(a != 0, a, 1), np.inf)
+        pts = center[None, :] + radius[None, :] * np.exp(2j * np.pi * np.arange(3) / 3)[:, None]
+        q = (a * pts + b) / (c * pts + d)
+        z1, z2, z3 = q
+        wq = (z3 - z1) / (z2 - z1)
+        cen = (z2 - z1) * (wq - np.abs(wq) ** 2) / (2j * wq.imag) + z1
+        rad = np.abs(z1 - cen)
+        degenerate = ~np.isfinite(cen) | ~np.isfinite(rad)
+        cen = np.where(degenerate, z1, cen)          # the disk maps to (almost) a point
+        rad = np.where(degenerate, np.max(np.abs(q - z1), axis=0), rad)
+        hi = np.abs(cen) + rad
+        lo = np.maximum(np.abs(cen) - rad, 0.0)
+    lo = np.where(np.abs(zero - center) <= radius, 0.0, lo)
+    # with the pole inside, the disk maps onto the outside of the image circle
+    inside = np.abs(pole - center) <= radius
+    lo = np.where(inside, np.maximum(rad - np.abs(cen), 0.0), lo)
+    hi = np.where(inside, np.inf, hi)
+    return hi, lo
+
+
+def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
+    """Worst excess over a whole disk family, exactly (not only its boundary samples)."""
+    p0, wgt, mode = plants.disk()
+    P0 = p0.frequency_response(omega)
+    W = wgt.frequency_response(omega)
+    radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)
+    shape = (len(specs), omega.size)
+    worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    for j, spec in enumerate(specs):
+        if spec.is_eso and design.eso is None:
+            continue
+        mask = spec.in_band(omega)
+        if not mask.any():
+            continue
+        a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in _mobius(design, spec,
+                                                                             omega))
+        hi, lo = _disk_extremes(a, b, c, d, P0[mask], radius[mask])
+        wm = omega[mask]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if spec.form == "spread":
+                ex = 20 * (np.log10(hi) - np.log10(lo)) - 20 * (
+                    np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm)))
+            elif spec.kind in ("tracking", "model_matching"):
+                parts = []
+                if spec.upper is not None:
+                    parts.append(20 * (np.log10(hi) - np.log10(spec.upper.magnitude(wm))))
+                if spec.lower is not None:
+                    parts.append(20 * (np.log10(spec.lower.magnitude(wm)) - np.log10(lo)))
+                ex = np.maximum.reduce(parts)
+            else:
+                ex = 20 * (np.log10(hi) - np.log10(spec.bound.magnitude(wm)))
+        worst[j, mask] = np.where(np.isnan(ex), np.inf, ex)
+    return worst, arg
+
+
 def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
                 executor: Executor = SERIAL):
     """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
+    if plants.kind == "disk":
+        return _disk_worst(problem_specs, design, plants, omega)
     shape = (len(problem_specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -451,43 +537,59 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     """
     opts = problem.check
     lo, hi = omega_range or (opts.omega_min, opts.omega_max)
-    npts = points or opts.points
+    npts = opts.points if points is None else points
+    n_random = opts.plants if plants is None else plants
     seed = opts.seed if seed is None else seed
+    _validate_overrides(npts, n_random, seed, lo, hi)
     refine = opts.refine if refine is None else refine
     notes: list[str] = []
+    specs = list(problem.all_specs)
+    # every spec's band is checked where it lies, not only inside the default grid
+    for spec in specs:
+        if spec.band is not None:
+            if spec.band[0] > 0:
+                lo = min(lo, spec.band[0])
+            hi = max(hi, spec.band[1])
     c = design.controller
+    limit = (0.0, math.inf)
     if c.is_discrete:
-        nyq = math.pi / c.dt
-        if hi > 0.8 * nyq:
-            notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
-                         f"{0.8 * nyq:.4g} rad/s (sampled-data first-harmonic approximation)")
-            hi = min(hi, 0.8 * nyq)
-            lo = min(lo, hi / 10)
-    omega = np.logspace(math.log10(lo), math.log10(hi), npts)
+        limit = (0.0, 0.8 * math.pi / c.dt)
+        notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
+                     f"{limit[1]:.4g} rad/s (sampled-data first-harmonic approximation)")
     rng = problem.plant.frequency_range
     if rng is not None:
-        omega = omega[(omega >= rng[0]) & (omega <= rng[1])]
-        if omega.size < npts:
-            notes.append(f"measured data limits the check to {rng[0]:g}..{rng[1]:g} rad/s")
-    sample = problem.plant.resample(random=plants if plants is not None else opts.plants,
-                                    seed=seed)
+        limit = (max(limit[0], rng[0]), min(limit[1], rng[1]))
+        notes.append(f"measured data limits the check to {rng[0]:g}..{rng[1]:g} rad/s")
+    sample = problem.plant.resample(random=n_random, seed=seed)
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
+    dt = c.dt
+    roots = [_to_s_plane(_scaled_roots(cnum), dt), _to_s_plane(_scaled_roots(cden), dt)]
+    dm = problem.plant.disk()
+    for m in models or ([dm[0]] if dm else []):
+        roots += [_scaled_roots(m.den), _scaled_roots(m.num)]
+    if refine:
+        # lightly damped modes outside the grid are brought inside it
+        wn = _damped_frequencies(roots)
+        if wn.size:
+            lo, hi = min(lo, wn.min() / 2), max(hi, wn.max() * 2)
+    lo, hi = max(lo, limit[0]), min(hi, limit[1])
+    if not lo < hi:
+        raise InputError(f"nothing to check: the grid {lo:g}..{hi:g} rad/s is empty after "
+                         "the limits of the data or the controller's sample time", key="check")
+    omega = np.logspace(math.log10(lo), math.log10(hi), npts)
     stable, n_unstable, examples, method, cl_poles = _stability(
         problem, design, sample, models, cnum, cden, omega, executor)
+    f_ok, f_note = _prefilter_stable(design)
+    if not f_ok:
+        stable, n_unstable = False, sample.size
+        examples = [f_note] + list(examples)
     if refine:
-        dm = problem.plant.disk()
-        roots = [_scaled_roots(cnum), _scaled_roots(cden)]
-        for m in models or ([dm[0]] if dm else []):
-            roots += [_scaled_roots(m.den), _scaled_roots(m.num)]
-        dt = design.controller.dt
         for z in cl_poles:
-            # z-plane poles of a sampled loop map to s = ln(z)/Ts
-            roots.append(np.log(z[np.abs(z) > 0]) / dt if dt else z)
+            roots.append(_to_s_plane(z, dt))
         extra = _refinement(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
-    specs = list(problem.all_specs)
     worst, arg = _worst_over(specs, design, sample, omega, executor)
     for j in range(len(specs)):
         omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor)
@@ -497,15 +599,19 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         label = spec.name or f"{spec.kind}[{j}]"
         if spec.is_eso and design.eso is None:
             results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                                      applicable=False, note="design has no ESO"))
+                                      applicable=False, note="not applicable: the design has "
+                                      "no ESO"))
             continue
-        if np.all(np.isneginf(worst[j])):
+        unverified = _unverified_band(spec, omega, limit)
+        if unverified or np.all(np.isneginf(worst[j])):
             results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                                      applicable=False, note="band outside the checked range"))
+                                      note=unverified or "no checked frequency in its band "
+                                      "(not verified)"))
             continue
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
-        plant_label = sample.labels[pi] if spec.form != "spread" else "spread over all plants"
+        plant_label = ("whole disk (exact)" if sample.kind == "disk" else
+                       "spread over all plants" if spec.form == "spread" else sample.labels[pi])
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
                                   plant_label, pi))
         curves[label] = (omega.copy(), worst[j].copy())
@@ -516,6 +622,54 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
                        unstable_examples=tuple(examples), stability_method=method,
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), curves=curves)
+
+
+def _validate_overrides(points, plants, seed, lo, hi) -> None:
+    """The same limits as the problem file's ``[check]``, for API and CLI overrides."""
+    for name, v, ok in (("points", points, lambda v: 10 <= v <= 200_000),
+                        ("plants", plants, lambda v: 0 <= v <= 1_000_000),
+                        ("seed", seed, lambda v: v >= 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not ok(v):
+            raise InputError(f"invalid value {v!r}", key=f"check.{name}")
+    if not (0 < lo < hi and math.isfinite(hi)):
+        raise InputError(f"invalid frequency range {lo!r}..{hi!r}", key="check")
+
+
+def _to_s_plane(roots: np.ndarray, dt: float | None) -> np.ndarray:
+    """z-plane roots of a sampled system as s-plane roots, s = ln(z)/Ts."""
+    if dt is None:
+        return roots
+    z = roots[np.abs(roots) > 0]
+    return np.log(z.astype(complex)) / dt
+
+
+def _damped_frequencies(roots) -> np.ndarray:
+    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+        else np.zeros(0, dtype=complex)
+    r = r[np.isfinite(r) & (r.imag > 0)]
+    wn = np.abs(r)
+    return wn[(wn > 0) & (np.abs(r.real) / np.maximum(wn, 1e-300) < 0.3)]
+
+
+def _unverified_band(spec: Spec, omega: np.ndarray, limit: tuple[float, float]) -> str:
+    """Why part of a spec's band could not be checked (sample time, measured range), or ''."""
+    if spec.band is None:
+        return ""
+    lo, hi = spec.band
+    if hi > omega[-1] * (1 + 1e-9) or (lo > 0 and lo < omega[0] * (1 - 1e-9)):
+        return (f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
+                f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified")
+    return ""
+
+
+def _prefilter_stable(design: Design) -> tuple[bool, str]:
+    """The prefilter sits outside the loop: its own poles must be stable."""
+    f = design.prefilter
+    if f is None:
+        return True, ""
+    poles = _scaled_roots(np.array(f.den))
+    ok = poles_stable(poles, dt=f.dt)
+    return ok, "" if ok else "prefilter F has unstable poles"
 
 
 def _member_poles(args) -> list[np.ndarray]:
@@ -571,14 +725,44 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
         P = sample.response(omega)
         lr = loop_response(design, P, omega)
         c_rhp, c_origin = _rhp_and_origin(cnum, cden)
+        notes_frd: list[str] = []
         for i in range(sample.size):
-            k_p = int(max(0, round(-np.angle(P[i, 0], deg=True) / 90.0)))
-            z = nyquist_unstable_count(lr.C_total[i] * P[i], omega, open_rhp=c_rhp,
-                                       integrators=c_origin + k_p)
+            L = lr.C_total[i] * P[i]
+            k_p = _low_frequency_integrators(P[i], omega)
+            why = _nyquist_undecidable(L, k_p + c_origin)
+            if why:
+                unstable.append(i)
+                notes_frd.append(f"{sample.labels[i]}: Nyquist test undecided ({why})")
+                continue
+            z = nyquist_unstable_count(L, omega, open_rhp=c_rhp, integrators=c_origin + k_p)
             if not (np.isfinite(z) and abs(z) < 0.25):
                 unstable.append(i)
+        if notes_frd:
+            examples = notes_frd[:10]
+            return False, len(unstable), examples, method, poles
     examples = [sample.labels[i] for i in unstable[:10]]
     return not unstable, len(unstable), examples, method, poles
+
+
+def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:
+    """Integrators of a measured response from its low-frequency slope (−20 dB/dec each)."""
+    n = max(2, omega.size // 20)
+    slope = np.polyfit(np.log10(omega[:n]), 20 * np.log10(np.abs(P[:n])), 1)[0]
+    return int(max(0, round(-slope / 20.0)))
+
+
+def _nyquist_undecidable(L: np.ndarray, integrators: int) -> str:
+    """Why the sampled Nyquist plot cannot decide stability, or '' when it can.
+
+    The winding count needs the loop small where the data end (the rest of the plot cannot
+    encircle −1) and, with integrators, large where they begin (the indentation is then a
+    large arc).
+    """
+    if abs(L[-1]) > 0.5:
+        return f"|L| = {abs(L[-1]):.3g} at the highest measured frequency, not ≪ 1"
+    if integrators and abs(L[0]) < 2:
+        return f"|L| = {abs(L[0]):.3g} at the lowest measured frequency, not ≫ 1"
+    return ""
 
 
 def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden) -> bool:

@@ -176,3 +176,79 @@ def test_check_cli_json_and_report(problems, tmp_path, capsys):
     for f in ("certificate.json", "nichols.png", "bode.png", "report.md", "report.html"):
         assert (out / f).stat().st_size > 0
     assert json.loads((out / "certificate.json").read_text())["status"] == "fail"
+
+
+def test_disk_extremes_are_exact_over_the_whole_disk():
+    from qftsynth.check import _disk_extremes
+
+    rng = np.random.default_rng(0)
+    th = np.linspace(0, 2 * np.pi, 400)
+    rr = np.sqrt(np.linspace(0, 1, 300))
+    for _ in range(150):
+        a, b, c, d = rng.normal(size=4) + 1j * rng.normal(size=4)
+        cen, r = rng.normal() + 1j * rng.normal(), abs(rng.normal()) * 0.5
+        hi, lo = _disk_extremes(*(np.array([x]) for x in (a, b, c, d)), np.array([cen]),
+                                np.array([r]))
+        P = cen + r * rr[:, None] * np.exp(1j * th)[None, :]
+        q = np.abs((a * P + b) / (c * P + d))
+        if np.isfinite(hi[0]):
+            assert q.max() == pytest.approx(hi[0], rel=2e-3)
+        else:
+            assert abs(-d / c - cen) <= r           # the pole lies in the disk
+        assert q.min() >= lo[0] - 1e-9
+        if lo[0] == 0 and np.isfinite(hi[0]):
+            assert abs(-b / a - cen) <= r           # the zero lies in the disk
+        elif np.isfinite(hi[0]):
+            assert q.min() == pytest.approx(lo[0], rel=2e-3, abs=2e-3 * hi[0])
+
+
+def test_disk_family_with_zero_inside_fails_lower_bounds():
+    # |W| >= 1 puts P = 0 inside the disk: no loop keeps |T| above a lower bound there
+    p = _problem({"expr": "1/(s+1)", "uncertainty": {"kind": "multiplicative",
+                                                     "weight": 1.5}},
+                 [{"kind": "tracking", "lower": 0.1, "upper": 10, "band": [0, 1]}])
+    cert = check_design(p, _design([5.0], [1.0]))
+    assert cert.specs[0].worst_excess_db == float("inf")
+
+
+def test_unstable_prefilter_fails():
+    p = _problem({"expr": "k/(s+1)", "params": {"k": [1, 2]}},
+                 [{"kind": "stability", "bound": 5}])
+    good = check_design(p, _design([10.0], [1.0], prefilter=RationalFunction.from_arrays(
+        [1.0], [0.01, 1.0])))
+    bad = check_design(p, _design([10.0], [1.0], prefilter=RationalFunction.from_arrays(
+        [1.0], [-0.01, 1.0])))
+    assert good.passed and not bad.passed and not bad.stable
+
+
+def test_band_beyond_the_grid_is_checked_or_failed():
+    p = _problem({"expr": "k/((s+1)*(s+20))", "params": {"k": [1, 10]}},
+                 [{"kind": "control_effort", "bound": 1e-3, "band": [200, 1000]}])
+    cert = check_design(p, _design([379 / 42, 379], [1 / 165, 1]))
+    r = cert.specs[0]
+    assert r.applicable and not r.met and r.at_omega >= 200
+    disc = Design(problem="t", controller=RationalFunction((1.0,), (1.0,), 0.02))
+    cert = check_design(p, disc)           # 0.8·π/Ts = 125.7 rad/s < 200: not verifiable
+    assert not cert.specs[0].met and "not verified" in cert.specs[0].note
+
+
+def test_measured_data_that_cannot_decide_is_not_stable(tmp_path):
+    w = np.linspace(0.01, 0.25, 80)
+    P = 10 / (1j * w + 1) ** 3
+    rows = ["omega,p_re,p_im"] + [f"{a},{b.real},{b.imag}" for a, b in zip(w, P)]
+    (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
+    p = problem_from_dict({"format": "qftsynth-problem/1", "name": "frd",
+                           "plant": {"frd": "m.csv"}, "frequencies": {"design": [0.1]},
+                           "spec": [{"kind": "stability", "bound": 100}]}, base=tmp_path)
+    cert = check_design(p, _design([1.0], [1.0]))
+    assert not cert.stable and "undecided" in cert.unstable_examples[0]
+
+
+def test_check_overrides_are_validated(problems):
+    from qftsynth.errors import InputError
+
+    p = load_problem(problems / "toolbox_ex1.toml")
+    d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    for kw in ({"points": 1}, {"plants": -1}, {"seed": -1}):
+        with pytest.raises(InputError):
+            check_design(p, d, **kw)
