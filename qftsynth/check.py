@@ -225,6 +225,9 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     """
     import control
 
+    if dt is None and _ill_posed(model, cnum, cden):
+        # 1 + L(∞) = 0: the closed loop is improper, an infinite pole
+        return np.array([complex(np.inf, 0.0)])
     if dt is not None:
         P = model.ss if model.ss is not None else control.tf(model.num, model.den)
         Pd = control.sample_system(control.ss(P), dt, method="zoh")
@@ -232,7 +235,8 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
             k = round(model.delay / dt)
             if abs(k * dt - model.delay) > 1e-9 * max(1.0, model.delay):
                 raise InputError("a delay that is not a multiple of the controller's sample "
-                                 "time is not supported with a discrete controller")
+                                 "time is not supported with a discrete controller",
+                                 key="plant")
             Pd = Pd * control.tf([1], [1] + [0] * k, dt)
         cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
         return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
@@ -242,10 +246,24 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     return _scaled_roots(np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum)))
 
 
+def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
+    """lim_{s→∞} num(s)/den(s) of a proper rational function (0 if strictly proper)."""
+    num = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    return float(num[0] / den[0]) if num.size == den.size and num.size else 0.0
+
+
+def _ill_posed(model: RationalModel, cnum: np.ndarray, cden: np.ndarray) -> bool:
+    l_inf = _hf_gain(model.num, model.den) * _hf_gain(cnum, cden)
+    return abs(1.0 + l_inf) < 1e-10 * max(1.0, abs(l_inf))
+
+
 def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-9) -> bool:
     """All poles in the open left half-plane (or inside the unit circle when ``dt``)."""
     if poles.size == 0:
         return True
+    if not np.all(np.isfinite(poles)):
+        return False
     if dt is not None:
         return bool(np.all(np.abs(poles) < 1 - tol))
     scale = max(1.0, float(np.max(np.abs(poles))))

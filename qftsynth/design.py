@@ -44,7 +44,12 @@ class RationalFunction:
         if n.size == 0:
             n = np.zeros(1)
         scale = d[0]
-        return cls(tuple((n / scale).tolist()), tuple((d / scale).tolist()), dt)
+        with np.errstate(all="ignore"):
+            n, d = n / scale, d / scale
+        if not (np.all(np.isfinite(n)) and np.all(np.isfinite(d))):
+            raise InputError("coefficients overflow when the denominator is made monic "
+                             f"(leading coefficient {scale:g})", key="den")
+        return cls(tuple(n.tolist()), tuple(d.tolist()), dt)
 
     @classmethod
     def from_control(cls, sys) -> "RationalFunction":
@@ -257,8 +262,13 @@ def _rational(v: object, key: str) -> RationalFunction:
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (
                 math.isfinite(dt) and dt > 0):
             raise InputError("dt must be a positive sample time in seconds", key=f"{key}.dt")
+        if dt > 1e4:
+            raise InputError(f"dt = {dt:g} s is not a plausible sample time", key=f"{key}.dt")
         dt = float(dt)
-    return RationalFunction.from_arrays(num, den, dt)
+    try:
+        return RationalFunction.from_arrays(num, den, dt)
+    except InputError as err:
+        raise err.located(key_prefix=key) from None
 
 
 def _eso(v: object) -> EsoDesign:
@@ -278,6 +288,8 @@ def _eso(v: object) -> EsoDesign:
                 or x == 0 or (k == "omega0" and x <= 0):
             raise InputError("must be a finite non-zero number" + (" > 0" if k == "omega0"
                                                                    else ""), key=f"eso.{k}")
+        if abs(float(x)) > 1e9:
+            raise InputError(f"|{k}| = {abs(float(x)):g} is beyond 1e9", key=f"eso.{k}")
         vals[k] = float(x)
     ff = v.get("feedforward", {"num": [1.0], "den": [1.0]})
     feedforward = _rational(ff, "eso.feedforward")

@@ -452,8 +452,8 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
             raise ExpressionError("exp(...) argument must be -T*s (a pure delay)", text, node.pos)
         slope = n[0] / d[0] if n.size == 2 else 0.0
         if slope > 0 or not math.isfinite(slope):
-            raise ExpressionError(f"delay exp(-T*s) needs T >= 0, got T = {-slope:g}",
-                                  text, node.pos)
+            raise ExpressionError("exp(...) must be a delay exp(-T*s) with T >= 0 (a "
+                                  "positive exponent would be a prediction)", text, node.pos)
         return np.array([1.0]), np.array([1.0]), -slope
     if node.op == "^":
         e = _const_value(node.right)

@@ -152,24 +152,30 @@ class PlantSet:
                              key="samples")
         grids = [np.linspace(lo, hi, samples) if lo < hi else np.array([lo])
                  for lo, hi in intervals.values()]
-        pts = np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
+        pts = (np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
+               if names else np.zeros((1, 0)))
         if random and names:
             rng = np.random.default_rng(seed)
             lo = np.array([intervals[n][0] for n in names])
             hi = np.array([intervals[n][1] for n in names])
-            pts = np.vstack([pts, lo + (hi - lo) * rng.random((int(random), len(names)))])
+            u = rng.random((int(random), len(names)))
+            # every other member has some coordinates on the box's faces: edges and faces of
+            # the template, where its boundary lies, get samples too (DESIGN.md §9)
+            snap = (rng.random(u.shape) < 0.5) & (np.arange(int(random)) % 2 == 1)[:, None]
+            u = np.where(snap, np.round(rng.random(u.shape)), u)
+            pts = np.vstack([pts, lo + (hi - lo) * u])
         nom_row = np.array([[nom[n] for n in names]], dtype=float).reshape(1, len(names))
         pts = np.vstack([nom_row, pts])
-        return cls._parametric(e, fixed, intervals, names, pts, nom)
+        return cls._parametric(e, fixed, intervals, names, pts, nom, samples)
 
     @classmethod
     def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
-                    pts: np.ndarray, nom: dict) -> "PlantSet":
+                    pts: np.ndarray, nom: dict, samples: int = 5) -> "PlantSet":
         labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
                   for row in pts]
         return cls(kind="parametric", labels=labels, nominal_index=0,
                    source={"expr": e, "fixed": fixed, "intervals": intervals, "names": names,
-                           "points": pts, "nominal": nom})
+                           "points": pts, "nominal": nom, "samples": samples})
 
     @classmethod
     def from_models(cls, models: Sequence[str | Expression | object], *,
@@ -417,7 +423,7 @@ class PlantSet:
         src = self._source
         if self.kind == "parametric":
             n_free = sum(1 for lo, hi in src["intervals"].values() if lo < hi)
-            per = samples or 5
+            per = samples or max(5, src.get("samples", 5))
             while per > 2 and per ** n_free > MAX_MEMBERS // 10:
                 per -= 1
             if 2 ** n_free > MAX_MEMBERS // 10:

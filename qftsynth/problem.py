@@ -185,8 +185,6 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
     eso = _keyed("eso", _eso, data.get("eso"))
-    if any(s.kind == "tracking" and s.form == "bounds" for s in specs) and prefilter is None:
-        pass  # a tracking spec without a prefilter is checked with F = 1
     return Problem(name=name, description=data.get("description", ""), plant=plant,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
@@ -321,6 +319,12 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
             weight = unc["weight"]
             if not isinstance(weight, str):
                 weight = str(_number(weight, "uncertainty.weight", positive=True))
+            try:
+                from .expr import parse_expression
+
+                parse_expression(weight).rational()
+            except InputError as err:
+                raise err.located(key_prefix="uncertainty.weight") from None
             return _parsed("expr", lambda: _proper_set(
                 PlantSet.from_disk(raw["expr"], weight, kind, points=points)))
         nominal = raw.get("nominal")
@@ -418,8 +422,11 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
     lo = _number(grid.get("min", design[0] / 10), "check.min", positive=True)
     hi = _number(grid.get("max", design[-1] * 10), "check.max", positive=True)
     rng = plant.frequency_range
-    if rng is not None and "min" not in grid and "max" not in grid:
+    if rng is not None:
         lo, hi = max(lo, rng[0]), min(hi, rng[1])
+        if lo >= hi:
+            raise InputError(f"the check range lies outside the measured data "
+                             f"({rng[0]:g}..{rng[1]:g} rad/s)", key="check")
     if lo >= hi:
         raise InputError(f"check.min {lo:g} must be below check.max {hi:g}", key="check")
     if hi / lo > 1e12:

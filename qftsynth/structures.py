@@ -97,7 +97,25 @@ class Structure:
             nd, dd = st.expression.degrees(st.representative())
             raise InputError(f"improper structure (numerator degree {nd} > denominator degree "
                              f"{dd}); add poles", key="structure")
+        st._check_range_ends()
         return st
+
+    def _check_range_ends(self) -> None:
+        """Each parameter at either end of its range (others at the middle) must give finite
+        coefficients: ``s/z`` with ``z = [0, 100]`` is undefined at an end of the box."""
+        mid = self.representative()
+        for name, (lo, hi) in self.ranges.items():
+            for end in (lo, hi):
+                try:
+                    with np.errstate(all="ignore"):
+                        num, den, _ = self.expression.rational({**mid, name: end})
+                except InputError:
+                    num = den = np.array([np.nan])
+                if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) \
+                        or np.all(den == 0):
+                    raise InputError(f"the structure is undefined at {name} = {end:g} (an end "
+                                     "of its range); keep the range away from that value",
+                                     key=f"params.{name}")
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -252,3 +252,9 @@ def test_check_overrides_are_validated(problems):
     for kw in ({"points": 1}, {"plants": -1}, {"seed": -1}):
         with pytest.raises(InputError):
             check_design(p, d, **kw)
+
+
+def test_ill_posed_loop_is_not_stable():
+    # P = -(s+3)/(s+2), C = 1: 1 + L(∞) = 0, the closed loop is improper
+    assert not closed_loop_stable(RationalModel(np.array([-1.0, -3.0]), np.array([1.0, 2.0])),
+                                  np.array([1.0]), np.array([1.0]))
