@@ -329,14 +329,11 @@ def legacy_pid(axis: str = "az") -> control.TransferFunction:
 
     C(z) = Kp + Ki·Ts·z/(z−1) + Kd·N/(1 + N·Ts·z/(z−1)).
     """
+    from qftsynth.sim import pid_backward_euler
+
     c = load_data()["controllers"]["legacy_pid"]
     g = c[_check_axis(axis)]
-    Ts = float(c["Ts"])
-    kp, ki, kd, n = g["Kp"], g["Ki"], g["Kd"], g["N"]
-    z = control.tf([1.0, 0.0], [1.0], Ts)
-    zi = z / (z - 1)
-    pid = kp + ki * Ts * zi + kd * n / (1 + n * Ts * zi)
-    return control.minreal(pid, verbose=False)
+    return pid_backward_euler(g["Kp"], g["Ki"], g["Kd"], g["N"], Ts=float(c["Ts"]))
 
 
 def wind_filter() -> control.TransferFunction:
@@ -355,17 +352,15 @@ def hand_eso_controller(axis: str = "az") -> control.TransferFunction:
     w0, b0 = float(e["omega0"]), float(e["b0"])
     if e["order"] != 2:
         raise InputError("only order-2 hand designs are stored", key=f"eso.{axis}.order")
-    s = control.tf("s")
-    D = (s + w0) ** 3
-    h1p = control.tf([1.0, 3 * w0, 3 * w0**2, w0**3], [1.0, 3 * w0, 3 * w0**2, 0.0])  # D/(D − ω0³)
-    h1p_h2 = control.tf([w0**3 / b0, 0.0], [1.0, 3 * w0, 3 * w0**2])  # H1'·H2, exact cancellation
+    from qftsynth.eso import ExtendedStateObserver, total_controller
+
     nt = e["notch"]
     wn, a, b = nt["omega_n"], nt["a"], nt["b"]
     fo = control.tf([1.0, 2 * a * wn, wn**2], [1.0, 2 * b * wn, wn**2])
     co = e["Co"]
     c_o = co["gain"] * control.tf([1 / co["zero"], 1.0], [1 / co["pole"], 1.0])
-    del D
-    return control.minreal(h1p * fo * c_o + h1p_h2, verbose=False)
+    return control.minreal(total_controller(ExtendedStateObserver(2, b0, w0), c_o, fo),
+                           verbose=False)
 
 
 def _peak(sys, omega: np.ndarray) -> float:

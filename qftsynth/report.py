@@ -62,11 +62,11 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
         if spec.kind == "model_matching":
             if design.eso is None:
                 continue
-            from .check import _eso_closed_forms
+            from .eso import ExtendedStateObserver
 
-            _, h2 = _eso_closed_forms(design.eso.order, design.eso.b0, design.eso.omega0,
-                                      1j * w)
-            gain = design.eso.feedforward.frequency_response(w) / h2
+            e = design.eso
+            h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
+            gain = e.feedforward.frequency_response(w) / h2
         bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain)
         if bl:
             out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
@@ -320,10 +320,11 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
                   "frequency; the loop's point at each design frequency must lie outside the "
                   "forbidden side)."))
     if design.eso is not None and problem.eso is not None and problem.eso.specs:
-        from .check import _eso_closed_forms
+        from .eso import ExtendedStateObserver
 
-        h1p, h2 = _eso_closed_forms(design.eso.order, design.eso.b0, design.eso.omega0, 1j * w)
-        Le = problem.plant.nominal_response(w) * h1p * h2
+        e = design.eso
+        Le = (problem.plant.nominal_response(w)
+              * ExtendedStateObserver(e.order, e.b0, e.omega0).h1_prime_h2_response(w))
         eb = design_bounds(problem, design, eso_loop=True)
         fig = plot.nichols_chart(Le, w, eb, problem.design_frequencies,
                                  title=f"{problem.name}: ESO loop P0·H1'·H2 and ESO bounds")

@@ -67,7 +67,6 @@ from qftsynth.eso import _discrete_siso as _sampled_siso  # one sampling rule fo
 
 __all__ = [
     "TS",
-    "WIND_FILTER",
     "TwoDofDesign",
     "EsoDesign",
     "pid_backward_euler",
@@ -94,13 +93,6 @@ __all__ = [
 TS = 0.02
 """Sampling time of the GBT position loop (s)."""
 
-WIND_FILTER = ((1.0, 58.93, -178.5, 8.778), (80.0, 9284.0, 5.755e4, 2.469e4, 2790.0, 93.85))
-"""Numerator and denominator of the wind-torque shaping filter H(s) (3.22)."""
-
-_LEGACY = {
-    "az": dict(Kp=16.33, Ki=4.387, Kd=-3.787, N=4.137),
-    "el": dict(Kp=35.688, Ki=12.3568, Kd=-8.2554, N=4.137),
-}
 
 
 # --------------------------------------------------------------------------- designs
@@ -169,10 +161,15 @@ def pid_backward_euler(Kp: float, Ki: float, Kd: float, N: float,
 
 
 def legacy_pid(axis: str, Ts: float = TS) -> TwoDofDesign:
-    """The GBT legacy position PID (3.17) for ``axis`` ``"az"`` or ``"el"`` (F = 1)."""
-    if axis not in _LEGACY:
+    """The GBT legacy position PID (3.17) for ``axis`` ``"az"`` or ``"el"`` (F = 1); gains from
+    ``problems/gbt/controllers.toml``."""
+    from .gbt import load_data
+
+    if axis not in ("az", "el"):
         raise InputError(f"must be 'az' or 'el', got {axis!r}", key="axis")
-    return TwoDofDesign(f"legacy PID ({axis})", pid_backward_euler(**_LEGACY[axis], Ts=Ts))
+    g = load_data()["controllers"]["legacy_pid"][axis]
+    return TwoDofDesign(f"legacy PID ({axis})",
+                        pid_backward_euler(g["Kp"], g["Ki"], g["Kd"], g["N"], Ts=Ts))
 
 
 def from_design(design: Any, name: str | None = None) -> TwoDofDesign | EsoDesign:
@@ -288,7 +285,9 @@ def wind_torque(n_samples: int, seed: int = 0, Ts: float = TS, scale: float = 1.
             or n_samples < 1:
         raise InputError("must be a positive integer", key="n_samples")
     w = np.random.default_rng(seed).standard_normal(int(n_samples))
-    Hd = control.sample_system(control.tf(*WIND_FILTER), Ts, method="zoh")
+    from .gbt import wind_filter
+
+    Hd = control.sample_system(wind_filter(), Ts, method="zoh")
     t = np.arange(int(n_samples)) * Ts
     return scale * np.asarray(control.forced_response(Hd, t, w).outputs).ravel()
 

@@ -41,7 +41,6 @@ __all__ = [
     "ESO_KINDS",
     "excess_upper_db",
     "excess_lower_db",
-    "spread_excess_db",
 ]
 
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
@@ -252,16 +251,3 @@ def excess_lower_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
     """``20*log10(bound/|value|)``: positive where a lower bound is not reached."""
     with np.errstate(divide="ignore"):
         return 20.0 * (np.log10(bound) - np.log10(np.maximum(np.abs(value), _TINY)))
-
-
-def spread_excess_db(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Excess of the spread ``max_i|v_i| / min_i|v_i|`` (per frequency) over ``upper/lower``.
-
-    Parameters
-    ----------
-    values : ndarray, shape (n_plants, n_freq)
-    lower, upper : ndarray, shape (n_freq,)
-    """
-    mag = np.maximum(np.abs(values), _TINY)
-    spread_db = 20.0 * (np.log10(mag.max(axis=0)) - np.log10(mag.min(axis=0)))
-    return spread_db - 20.0 * (np.log10(upper) - np.log10(lower))

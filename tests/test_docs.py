@@ -39,8 +39,8 @@ def _reference_keys(markdown: str) -> list[str]:
 
 
 def test_docs_build_without_warnings(tmp_path):
-    pytest.importorskip("sphinx")
-    pytest.importorskip("myst_parser")
+    import myst_parser  # noqa: F401 - both are in the test extra: a missing one fails
+    import sphinx  # noqa: F401
     out = tmp_path / "html"
     cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html",
            "-d", str(tmp_path / "doctrees"), str(DOCS), str(out)]

@@ -7,7 +7,6 @@ import time
 
 import pytest
 
-pytest.importorskip("qftsynth.synth")
 
 
 def _start(args, cwd):

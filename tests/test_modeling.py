@@ -219,7 +219,7 @@ def test_fit_error_formula():
 
 
 def test_interval_expression_through_plant_set():
-    plants = pytest.importorskip("qftsynth.plants")
+    import qftsynth.plants as plants
     from qftsynth import gbt
 
     iv = gbt.position_loop_family("az").interval

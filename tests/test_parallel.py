@@ -51,7 +51,7 @@ def test_check_with_workers_is_identical(problems):
 
 
 def test_check_on_local_dask_cluster_is_identical(problems):
-    distributed = pytest.importorskip("dask.distributed")
+    import dask.distributed as distributed
     p = load_problem(problems / "toolbox_ex1.toml")
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     serial = check_design(p, d, plants=300, points=400)
@@ -86,8 +86,7 @@ def _batch_folder(tmp_path, problems):
 
 
 def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems):
-    pytest.importorskip("qftsynth.synth")
-    distributed = pytest.importorskip("dask.distributed")
+    import dask.distributed as distributed
     from qftsynth.cli import main
 
     folder = _batch_folder(tmp_path, problems)
