@@ -18,7 +18,7 @@ from qftsynth.check import check_design
 from qftsynth.errors import InfeasibleError, InputError, SolverError
 from qftsynth.expr import parse_expression
 from qftsynth.problem import problem_from_dict
-from qftsynth.randomproblems import random_problem
+from qftsynth.randomproblems import key_paths, random_problem
 
 HANG_S = 5.0
 TOKENS = ["s", "k", "a", "1", "2.5", "1e-3", "1e308", "+", "-", "*", "/", "^", "**", "(", ")",
@@ -34,20 +34,9 @@ JUNK = [None, True, -1, 0, 1e308, float("nan"), float("inf"), "", "x", "s^s", [1
         [1, float("inf")], {}, {"a": 1}, "é", "1/(s-s)", [0.0, 0.0], 10 ** 30, "k*s^3"]
 
 
-def _paths(d, prefix=()):
-    if isinstance(d, dict):
-        for k, v in d.items():
-            yield prefix + (k,)
-            yield from _paths(v, prefix + (k,))
-    elif isinstance(d, list):
-        for i, v in enumerate(d):
-            yield prefix + (i,)
-            yield from _paths(v, prefix + (i,))
-
-
 def malformed(n: int, seed: int = 0) -> dict:
     rng = random.Random(seed)
-    paths = list(_paths(BASE))
+    paths = list(key_paths(BASE))
     tried = crashes = hangs = 0
     examples = []
     for i in range(n):

@@ -12,7 +12,7 @@ import numpy as np
 
 from .problem import Problem, problem_from_dict
 
-__all__ = ["random_problem"]
+__all__ = ["random_problem", "key_paths"]
 
 _PLANTS = [
     ("k/(s*(s+a))", {"k": (0.5, 20.0), "a": (0.5, 10.0)}),
@@ -51,3 +51,15 @@ def random_problem(seed: int) -> Problem:
         "controller": {"structure": structure, "params": sparams},
         "solver": {"seed": 0, "time_limit": 60},
     })
+
+
+def key_paths(data, prefix: tuple = ()):
+    """Every key path of nested dicts/lists (for mutation-based hardening of file formats)."""
+    if isinstance(data, dict):
+        for k, v in data.items():
+            yield prefix + (k,)
+            yield from key_paths(v, prefix + (k,))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            yield prefix + (i,)
+            yield from key_paths(v, prefix + (i,))

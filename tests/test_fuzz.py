@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from qftsynth.errors import InputError
 from qftsynth.expr import parse_expression
 from qftsynth.problem import problem_from_dict
+from qftsynth.randomproblems import key_paths
 
 # derandomized: the same examples every run, so CI is reproducible; the hardening benchmark
 # (benchmarks/hardening.py) explores further with random seeds
@@ -101,18 +102,7 @@ JUNK = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-10, 10),
                                  st.integers(), max_size=2))
 
 
-def _paths(d, prefix=()):
-    if isinstance(d, dict):
-        for k, v in d.items():
-            yield prefix + (k,)
-            yield from _paths(v, prefix + (k,))
-    elif isinstance(d, list):
-        for i, v in enumerate(d):
-            yield prefix + (i,)
-            yield from _paths(v, prefix + (i,))
-
-
-ALL_PATHS = list(_paths(BASE))
+ALL_PATHS = list(key_paths(BASE))
 
 
 def _mutate(base, path, value, delete):

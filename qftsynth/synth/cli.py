@@ -34,6 +34,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, dest="time_limit",
                    help="wall-clock budget in seconds")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    from ..cli import add_parallel_arguments
+
+    add_parallel_arguments(p)
     p.set_defaults(func=run)
     return p
 
@@ -47,8 +50,10 @@ def run(args: argparse.Namespace) -> int:
 
     problem = load_problem(args.problem)
     try:
+        from ..cli import executor_from_args
+
         result = run_synthesis(problem, backend=args.backend, seed=args.seed,
-                               time_limit=args.time_limit)
+                               time_limit=args.time_limit, executor=executor_from_args(args))
     except InfeasibleError as err:
         diag = err.diagnosis
         data = diag.to_json() if hasattr(diag, "to_json") else {"diagnosis": str(diag)}

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..check import check_design
+from ..parallel import SERIAL, Executor
 from ..design import Design
 from ..errors import InfeasibleError, InputError, SolverError
 from ..problem import Problem
@@ -162,18 +163,19 @@ class SynthesisResult:
 
 
 def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-               time_limit: float | None = None) -> Design:
+               time_limit: float | None = None, executor: Executor = SERIAL) -> Design:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     See :func:`run_synthesis`; this returns only its ``design`` (``status == "feasible"``,
     ``certificate`` set).
     """
-    return run_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit).design
+    return run_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit,
+                         executor=executor).design
 
 
 def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-                  time_limit: float | None = None, nlp_convex_start: bool = True
-                  ) -> SynthesisResult:
+                  time_limit: float | None = None, nlp_convex_start: bool = True,
+                  executor: Executor = SERIAL) -> SynthesisResult:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     Parameters
@@ -189,6 +191,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     nlp_convex_start : bool
         Whether the NLP backend's multi-start includes the convex backend's result (default)
         or only the seeded loop-shaping heuristics.
+    executor : Executor
+        Where the checker's plant blocks run (serial, joblib workers, dask); the design is
+        identical whichever is used.
 
     Returns
     -------
@@ -208,7 +213,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     if problem.controller is None:
         raise InputError("synthesis needs a [controller] structure", key="controller")
     if problem.eso is not None:
-        return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit)
+        return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit,
+                        executor=executor)
     backend = backend or problem.solver.backend
     if backend not in ("auto", "convex", "nlp"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
@@ -275,7 +281,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             if not ds.add(pre, []):
                 margin *= 2.0
             continue
-        cert = check_design(problem, design)
+        cert = check_design(problem, design, executor=executor)
         state.checks += 1
         _debug(state, cert)
         if cert.passed:
@@ -327,7 +333,8 @@ def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
     return np.array(sorted(keep), dtype=int)
 
 
-def _run_eso(problem: Problem, *, backend, seed, time_limit) -> SynthesisResult:
+def _run_eso(problem: Problem, *, backend, seed, time_limit,
+             executor: Executor = SERIAL) -> SynthesisResult:
     """ESO problems: the three stages of :mod:`qftsynth.synth.eso_stages` (chapter 3)."""
     from .eso_stages import run_eso_synthesis
 
@@ -338,7 +345,7 @@ def _run_eso(problem: Problem, *, backend, seed, time_limit) -> SynthesisResult:
 
     t0 = time.monotonic()
     design, cert = run_eso_synthesis(problem, backend=backend, seed=seed,
-                                     time_limit=time_limit)
+                                     time_limit=time_limit, executor=executor)
     # objectives of C_o, and the crossover of the complete nominal loop P0·C_total
     lo, hi = cert.omega_range
     w = np.logspace(np.log10(lo), np.log10(hi), 2000)

@@ -682,7 +682,7 @@ def synthesize_eso(problem: Problem, *, backend: str | None = None, seed: int | 
 
 def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
                       time_limit: float | None = None, max_candidates: int = 3,
-                      de_maxiter: int = 150, n_grid: int = 300):
+                      de_maxiter: int = 150, n_grid: int = 300, executor=None):
     """Three-stage ESO synthesis (module docstring), certified by the checker.
 
     Parameters
@@ -791,7 +791,8 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                                         "constraint_frequencies": int(w.size)},
                           "seconds": time.monotonic() - t_start}}
             design = _assemble(problem, eso, ov, cv, fv, params)
-            cert = check_design(problem, design)
+            cert = check_design(problem, design,
+                                **({"executor": executor} if executor else {}))
             if cert.passed:
                 return design.with_certificate(cert.to_json(), "feasible"), cert
             best_fail = design.with_certificate(cert.to_json(), "failed")
