@@ -51,3 +51,15 @@ def test_output_folder_is_atomic(tmp_path):
     with OutputFolder(out) as tmp:
         (tmp / "a.txt").write_text("whole")
     assert (out / "a.txt").read_text() == "whole"
+
+
+def test_esc_commands_write_a_report(tmp_path, problems):
+    from qftsynth.cli import main
+    from qftsynth.starter import starter_text
+
+    scen = tmp_path / "esc.toml"
+    scen.write_text(starter_text("esc"))
+    out = tmp_path / "esc"
+    assert main(["esc", "simulate", str(scen), "--out", str(out), "--json"]) == 0
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and (out / "report.md").exists()

@@ -37,11 +37,33 @@ def _out(args) -> Path:
 
 def _emit(args, obj: dict, filename: str, summary: str) -> int:
     atomic_write_json(_out(args) / filename, obj)
+    _write_report(_out(args), args.esc_action, obj, summary)
     if args.json:
         sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True) + "\n")
     else:
         sys.stdout.write(summary + "\n")
     return 0
+
+
+def _write_report(out: Path, action: str, obj: dict, summary: str) -> None:
+    """report.md and a self-contained report.html: the summary, the numbers, the figures."""
+    from qftsynth.report import Report, render_report
+
+    rows = []
+    for key, val in obj.items():
+        if isinstance(val, dict):
+            for k2, v2 in val.items():
+                if isinstance(v2, (int, float, str)) or (isinstance(v2, list) and len(v2) <= 4):
+                    rows.append([f"{key}.{k2}", json.dumps(v2)])
+                elif isinstance(v2, dict):
+                    rows.append([f"{key}.{k2}", json.dumps(v2)[:160]])
+        elif isinstance(val, (int, float, str)):
+            rows.append([key, json.dumps(val)])
+    figs = [("fig", p.name, p.stem.replace("_", " ")) for p in sorted(out.glob("esc_*.png"))]
+    render_report(Report(f"qftsynth esc {action}", (
+        ("Summary", [("p", line) for line in summary.splitlines()]),
+        ("Results", [("table", ["quantity", "value"], rows)]),
+        ("Figures", figs))), out)
 
 
 def _thesis(sc, reading: str, demod: str | None = None):

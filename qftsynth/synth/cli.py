@@ -68,6 +68,13 @@ def run(args: argparse.Namespace) -> int:
             print(diagnosis_text(diag))
         return 1
     except SolverError as err:
+        best = err.best
+        if args.out and best is not None and hasattr(best, "to_json"):
+            # the best candidate is kept, clearly marked: status "failed", never design.json
+            from dataclasses import replace
+
+            save_design(replace(best, status="failed"),
+                        Path(args.out) / "failed_candidate.json")
         if args.json:
             print(json.dumps({"status": "failed", "problem": problem.name,
                               "message": str(err), "tried": err.tried}, sort_keys=True))
