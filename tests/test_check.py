@@ -258,3 +258,19 @@ def test_ill_posed_loop_is_not_stable():
     # P = -(s+3)/(s+2), C = 1: 1 + L(∞) = 0, the closed loop is improper
     assert not closed_loop_stable(RationalModel(np.array([-1.0, -3.0]), np.array([1.0, 2.0])),
                                   np.array([1.0]), np.array([1.0]))
+
+
+def test_very_wide_frequency_range_and_integrators():
+    # poles at 1e-3 and 1e4 rad/s, an integrator, checked from 1e-4 to 1e5 rad/s
+    p = _problem({"models": ["1e4*(s+1)/(s*(s+1e-3)*(s+1e4))"]},
+                 [{"kind": "stability", "bound": 1.5}],
+                 frequencies={"design": [1e-3, 1.0, 1e4],
+                              "check": {"min": 1e-4, "max": 1e5, "points": 3000}})
+    d = _design([2.0], [1.0])
+    cert = check_design(p, d)
+    L = control.tf([2e4, 2e4], np.polymul([1, 1e-3, 0], [1, 1e4]))
+    w = np.logspace(-4, 5, 200001)
+    tmax = np.max(np.abs(control.feedback(L, 1)(1j * w)))
+    assert cert.specs[0].worst_excess_db == pytest.approx(20 * math.log10(tmax / 1.5), abs=1e-3)
+    assert cert.stable == bool(np.all(control.feedback(L, 1).poles().real < 0))
+    assert cert.omega_range[0] <= 1e-4 * 1.0001 and cert.omega_range[1] >= 1e5 * 0.9999
