@@ -18,18 +18,13 @@ from qftsynth.check import check_design
 from qftsynth.errors import InfeasibleError, InputError, SolverError
 from qftsynth.expr import parse_expression
 from qftsynth.problem import problem_from_dict
-from qftsynth.randomproblems import key_paths, random_problem
+from qftsynth.randomproblems import BASE_PROBLEM, key_paths, random_problem
 
 HANG_S = 5.0
 TOKENS = ["s", "k", "a", "1", "2.5", "1e-3", "1e308", "+", "-", "*", "/", "^", "**", "(", ")",
           "exp(", "lead(", "notch(", "pid(", ",", " ", ".", "é", "nan", "inf", "0", "((((",
           "))))", "-" * 50, "s^64", "s^65", "exp(-1e9*s)"]
-BASE = {"format": "qftsynth-problem/1", "name": "fz",
-        "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
-        "frequencies": {"design": [0.1, 1, 10]},
-        "spec": [{"kind": "stability", "bound": 1.2}],
-        "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                       "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+BASE = BASE_PROBLEM
 JUNK = [None, True, -1, 0, 1e308, float("nan"), float("inf"), "", "x", "s^s", [1], [2, 1],
         [1, float("inf")], {}, {"a": 1}, "é", "1/(s-s)", [0.0, 0.0], 10 ** 30, "k*s^3"]
 

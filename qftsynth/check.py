@@ -26,7 +26,7 @@ from .specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
-           "nyquist_unstable_count"]
+           "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
 
 CHUNK = 512  # plants per evaluation block: bounds memory at ~CHUNK*n_freq complex per array
 MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
@@ -196,7 +196,7 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
             np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)))
 
 
-def _scaled_roots(p: np.ndarray) -> np.ndarray:
+def scaled_roots(p: np.ndarray) -> np.ndarray:
     """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
     p = np.trim_zeros(np.asarray(p, dtype=float), "f")
     if p.size <= 1:
@@ -243,7 +243,7 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     if model.ss is not None:
         cl = control.feedback(model.ss * control.ss(control.tf(cnum, cden)), 1)
         return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
-    return _scaled_roots(np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum)))
+    return scaled_roots(np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum)))
 
 
 def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
@@ -301,7 +301,7 @@ def nyquist_unstable_count(L: np.ndarray, omega: np.ndarray, *, open_rhp: int,
 
 
 def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
-    poles = _scaled_roots(den)
+    poles = scaled_roots(den)
     scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
     origin = int(np.sum(np.abs(poles) <= 1e-9 * scale))
     rhp = int(np.sum((poles.real > 1e-9 * scale) & (np.abs(poles) > 1e-9 * scale)))
@@ -311,8 +311,8 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
 # -- the checker ----------------------------------------------------------------------------
 
 
-def _refinement(roots: Sequence[np.ndarray], lo: float, hi: float,
-                limit: int = 20000) -> np.ndarray:
+def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
+                           hi: float = math.inf, limit: int = 20000) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
     and zeros, where magnitudes spike between the points of a log grid (DESIGN.md §9)."""
     r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
@@ -582,10 +582,10 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
     dt = c.dt
-    roots = [_to_s_plane(_scaled_roots(cnum), dt), _to_s_plane(_scaled_roots(cden), dt)]
+    roots = [_to_s_plane(scaled_roots(cnum), dt), _to_s_plane(scaled_roots(cden), dt)]
     dm = problem.plant.disk()
     for m in models or ([dm[0]] if dm else []):
-        roots += [_scaled_roots(m.den), _scaled_roots(m.num)]
+        roots += [scaled_roots(m.den), scaled_roots(m.num)]
     if refine:
         # lightly damped modes outside the grid are brought inside it
         wn = _damped_frequencies(roots)
@@ -605,7 +605,7 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     if refine:
         for z in cl_poles:
             roots.append(_to_s_plane(z, dt))
-        extra = _refinement(roots, omega[0], omega[-1])
+        extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
     worst, arg = _worst_over(specs, design, sample, omega, executor)
@@ -685,7 +685,7 @@ def _prefilter_stable(design: Design) -> tuple[bool, str]:
     f = design.prefilter
     if f is None:
         return True, ""
-    poles = _scaled_roots(np.array(f.den))
+    poles = scaled_roots(np.array(f.den))
     ok = poles_stable(poles, dt=f.dt)
     return ok, "" if ok else "prefilter F has unstable poles"
 
@@ -786,10 +786,10 @@ def _nyquist_undecidable(L: np.ndarray, integrators: int) -> str:
 def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden) -> bool:
     p_rhp, p_origin = _rhp_and_origin(m.num, m.den)
     c_rhp, c_origin = _rhp_and_origin(cnum, cden)
-    poles = np.concatenate([_scaled_roots(m.den), _scaled_roots(cden)])
+    poles = np.concatenate([scaled_roots(m.den), scaled_roots(cden)])
     nz = np.abs(poles[np.abs(poles) > 1e-9])
     lo = (nz.min() if nz.size else 1.0) * 1e-4
-    zeros = np.concatenate([_scaled_roots(m.num), _scaled_roots(cnum)])
+    zeros = np.concatenate([scaled_roots(m.num), scaled_roots(cnum)])
     allr = np.abs(np.concatenate([poles, zeros]))
     allr = allr[allr > 0]
     hi = max(allr.max() if allr.size else 1.0, 1.0 / max(m.delay, 1e-12) if m.delay else 1.0)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .problem import Problem, problem_from_dict
 
-__all__ = ["random_problem", "key_paths"]
+__all__ = ["random_problem", "key_paths", "BASE_PROBLEM"]
 
 _PLANTS = [
     ("k/(s*(s+a))", {"k": (0.5, 20.0), "a": (0.5, 10.0)}),
@@ -24,6 +24,16 @@ _STRUCTURES = [
     ("k*(s/z + 1)/(s/p + 1)", {"k": [1e-3, 1e5], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}),
     ("k*(s/z + 1)/(s*(s/p + 1))", {"k": [1e-3, 1e5], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}),
 ]
+
+
+BASE_PROBLEM = {
+    "format": "qftsynth-problem/1", "name": "fz",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": 1.2}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+"""A small valid problem (as parsed TOML) that mutation-based hardening starts from; copy it."""
 
 
 def random_problem(seed: int) -> Problem:

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from qftsynth.errors import InputError
 from qftsynth.expr import parse_expression
 from qftsynth.problem import problem_from_dict
-from qftsynth.randomproblems import key_paths
+from qftsynth.randomproblems import BASE_PROBLEM, key_paths
 
 # derandomized: the same examples every run, so CI is reproducible; the hardening benchmark
 # (benchmarks/hardening.py) explores further with random seeds
@@ -88,12 +88,7 @@ def test_parser_matches_reference_evaluator(tree):
         assert abs(got - ref) <= 1e-9 * max(1.0, abs(ref))
 
 
-BASE = {"format": "qftsynth-problem/1", "name": "fz",
-        "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
-        "frequencies": {"design": [0.1, 1, 10]},
-        "spec": [{"kind": "stability", "bound": 1.2}],
-        "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                       "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+BASE = BASE_PROBLEM
 
 JUNK = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-10, 10),
                  st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20),

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..check import check_design
+from ..check import check_design, closed_loop_poles, refinement_frequencies, scaled_roots
 from ..design import Design, EsoDesign, RationalFunction
 from ..errors import InfeasibleError, InputError, SolverError
 from ..eso import ExtendedStateObserver
@@ -119,43 +119,21 @@ def design_grid(problem: Problem, lo: float, hi: float, n: int = N_GRID) -> np.n
     return g[(g >= lo) & (g <= hi)]
 
 
-def eso_loop_refinement(problem: Problem, eso: ExtendedStateObserver,
-                        zeta_max: float = 0.3) -> np.ndarray:
+def eso_loop_refinement(problem: Problem, eso: ExtendedStateObserver) -> np.ndarray:
     """Points around the lightly damped closed-loop poles of the ESO loop ``P·H1'·H2`` (the
     poles of P_e, 3.9): near the feasibility edge of stage (i) they sit close to the jω axis,
     and model matching and |T| spike there between the points of any fixed grid."""
-    import control
-
-    pts = []
     if not problem.plant.has_rational_members:
         return np.zeros(0)
-    k = control.ss(eso.h1_prime_h2())
-    for m in problem.plant.rational_models():
-        p = m.ss if m.ss is not None else control.ss(control.tf(m.num, m.den))
-        cl = control.feedback(p * k, 1)
-        r = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, complex)
-        r = r[r.imag > 0]
-        wn = np.abs(r)
-        z = np.abs(r.real) / np.maximum(wn, 1e-300)
-        for a, b in zip(wn[z < zeta_max], np.maximum(z[z < zeta_max], 1e-4)):
-            pts.append(a * (1 + b * np.linspace(-4, 4, 17)))
-    return np.concatenate(pts) if pts else np.zeros(0)
+    k = eso.h1_prime_h2()
+    num, den = (np.atleast_1d(np.asarray(x[0][0], float)) for x in (k.num, k.den))
+    return refinement_frequencies([closed_loop_poles(m, num, den)
+                                   for m in problem.plant.rational_models()])
 
 
-def _roots_refinement(polys: Sequence[np.ndarray], zeta_max: float = 0.3) -> np.ndarray:
+def _roots_refinement(polys: Sequence[np.ndarray]) -> np.ndarray:
     """Points around the lightly damped roots of the given polynomials (F_o's notch, C_o)."""
-    pts = []
-    for poly in polys:
-        poly = np.trim_zeros(np.asarray(poly, float), "f")
-        if poly.size < 3:
-            continue
-        r = np.roots(poly)
-        r = r[r.imag > 0]
-        wn = np.abs(r)
-        z = np.abs(r.real) / np.maximum(wn, 1e-300)
-        for a, b in zip(wn[z < zeta_max], np.maximum(z[z < zeta_max], 1e-4)):
-            pts.append(a * (1 + b * np.linspace(-4, 4, 17)))
-    return np.concatenate(pts) if pts else np.zeros(0)
+    return refinement_frequencies([scaled_roots(np.asarray(p, float)) for p in polys])
 
 
 def _band_grid(problem: Problem, spec: Spec, n: int = N_GRID) -> np.ndarray:
