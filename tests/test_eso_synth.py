@@ -7,6 +7,7 @@ synthesised design and stages (i)–(ii) only, to keep the suite light.
 from __future__ import annotations
 
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from qftsynth.design import load_design
 from qftsynth.errors import InfeasibleError
 from qftsynth.eso import ExtendedStateObserver, eso_sensitivity
 from qftsynth.problem import load_problem, problem_from_dict
+from qftsynth.starter import starter_text
 from qftsynth.synth.eso_stages import (EsoDiagnosis, fit_feedforward, omega0_candidates,
                                        synthesize_eso)
 
@@ -104,3 +106,16 @@ def test_stored_el_synthesis_passes_a_reduced_check(el, problems):
     cert = check_design(el, d, points=1500, seed=3)
     assert cert.passed and cert.stable
     assert d.eso.omega0 >= omega0_candidates(el)[0][0][0]
+
+
+def test_b0_range_is_scanned_and_certified():
+    """``[eso] b0 = [lo, hi]``: stage (i) scans log-spaced b0 too; the design keeps b0 inside."""
+    txt = starter_text("eso")
+    assert "\nb0 = 200 " in txt
+    p = problem_from_dict(tomllib.loads(txt.replace("\nb0 = 200 ", "\nb0 = [100, 300] ")))
+    assert p.eso.b0 == (100.0, 300.0)
+    d = synthesize_eso(p, seed=0)
+    assert d.status == "feasible"
+    assert 100 <= d.eso.b0 <= 300 and d.parameters["b0"] == d.eso.b0
+    assert np.min(np.abs(np.geomspace(100, 300, 5) - d.eso.b0)) < 1e-9    # one of the scanned
+    assert check_design(p, d, seed=777).passed

@@ -10,6 +10,7 @@ from qftsynth.check import check_design
 from qftsynth.design import load_design
 from qftsynth.errors import InfeasibleError
 from qftsynth.problem import problem_from_dict
+from qftsynth.starter import starter_text
 from qftsynth.synth import synthesize
 
 GA_DB, CRONE_DB = 136.76, 129.75
@@ -66,6 +67,9 @@ def test_ex2_certified_below_published_automatic_designs(problems):
     hf = d.parameters["synthesis"]["objectives"]["hf_gain_db"]
     assert hf < GA_DB
     assert d.prefilter is not None and d.prefilter.relative_degree == 2
+    # the LP prefilter fit (S10) reproduces the SLSQP fit: same C as before it (129.02 dB on
+    # this light check, 129.08 dB with the full one of `qftsynth synth problems/toolbox_ex2.toml`)
+    assert hf == pytest.approx(129.02, abs=0.02)
 
 
 def test_nlp_backend_certified(ex1):
@@ -84,3 +88,35 @@ def test_infeasible_problem_is_diagnosed(problems):
     assert np.isfinite(diag.binding.at_omega)
     js = diag.to_json()
     assert js["binding_spec"]["name"] == diag.binding.name
+
+
+def _starter_with_controller(structure: str, params: str):
+    """The qft starter problem with another controller structure."""
+    txt = starter_text("qft")
+    old = 'structure = "k*(s/z + 1)/(s/p + 1)"\n' \
+          'params = { k = [0.01, 1e4], z = [0.01, 1e3], p = [0.1, 1e4] }'
+    assert old in txt
+    return problem_from_dict(tomllib.loads(txt.replace(
+        old, f'structure = "{structure}"\nparams = {params}')))
+
+
+@pytest.mark.parametrize("structure,params,outer", [
+    ("k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1))",
+     "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4] }", ("p1",)),
+    ("k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1)*(s/p3 + 1))",
+     "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4], p3 = [0.1, 1e4] }",
+     ("p1", "p2")),
+], ids=["1-D", "2-D"])
+def test_outer_search_over_non_affine_parameters_is_certified(structure, params, outer):
+    """Poles beyond the first enter the coefficients bilinearly: the convex backend searches
+    them on the outer log grid (7 points in 1-D, 5x5 in 2-D) and the rest by SCP."""
+    p = _starter_with_controller(structure, params)
+    split = p.controller.affine_split()
+    assert split is not None and split[1] == outer
+    d = synthesize(p, backend="convex", seed=0)
+    assert d.status == "feasible"
+    assert check_design(p, d, seed=4242).passed
+    # the outer parameters sit on the grid (the SCP moves only the inner ones)
+    grid = np.linspace(np.log(0.1), np.log(1e4), 7 if len(outer) == 1 else 5)
+    for n in outer:
+        assert np.min(np.abs(grid - np.log(d.parameters["controller"][n]))) < 1e-9

@@ -11,7 +11,7 @@ from qftsynth.synth.convex import solve_cone_step
 from qftsynth.synth.exchange import StabilityOracle
 from qftsynth.synth.formulation import excess_db, loop_rows, spread_rows, tracking_rows
 from qftsynth.synth.objectives import crossover_frequency
-from qftsynth.synth.prefilter import TrackingBand, fit_prefilter
+from qftsynth.synth.prefilter import TrackingBand, _allpole_kind, fit_prefilter
 
 
 def _templates(rng, n=7, m=9):
@@ -108,3 +108,64 @@ def test_prefilter_fit_lands_inside_a_band():
     band = TrackingBand(w, F0 * 10 ** (-0.5 / 20), F0 * 10 ** (0.5 / 20))
     fit = fit_prefilter(st, band)
     assert fit.tau > 0.3
+
+
+ALL_POLE = [
+    ("1/(s/p + 1)", {"p": [0.1, 100]}, {"p": 5.0}),
+    ("k/(s/p + 1)", {"k": [0.5, 2], "p": [0.1, 100]}, {"k": 1.2, "p": 5.0}),
+    ("wf^2/(s^2 + 2*zf*wf*s + wf^2)", {"wf": [0.1, 100], "zf": [0.1, 3]},
+     {"wf": 2.0, "zf": 0.4}),
+    ("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.3, 3]},
+     {"wf": 3.0, "zf": 0.7}),
+    ("1/((s/4)^2 + z*s + 1)", {"z": [0.05, 2]}, {"z": 0.35}),
+]
+
+
+def _band_around(st, values, lo_db=-0.5, hi_db=0.5):
+    w = np.logspace(-2, 2, 300)
+    F0 = np.abs(st.frequency_response(w, values))
+    return w, TrackingBand(w, F0 * 10 ** (lo_db / 20), F0 * 10 ** (hi_db / 20))
+
+
+def _inside(st, fit, band):
+    F = np.abs(st.frequency_response(band.omega, fit.values))
+    return bool(np.all((F >= band.lo) & (F <= band.hi)))
+
+
+@pytest.mark.parametrize("expr,params,true", ALL_POLE, ids=[c[0] for c in ALL_POLE])
+def test_prefilter_lp_recovers_a_band_built_from_a_known_f(expr, params, true):
+    st = Structure.parse(expr, params)
+    assert _allpole_kind(st) is not None            # detected from the rational form
+    _, band = _band_around(st, true, -3.5, 2.3)
+    fit = fit_prefilter(st, band, method="lp")
+    assert fit is not None
+    assert all(params[k][0] <= v <= params[k][1] for k, v in fit.values.items())
+    assert _inside(st, fit, band) and fit.tau > 0.2
+    # (S10) is the global optimum of (S9): never below the SLSQP path
+    assert fit.tau >= fit_prefilter(st, band, method="nlp").tau - 1e-6
+    assert fit_prefilter(st, band).values == fit.values        # auto takes the LP path
+
+
+@pytest.mark.parametrize("expr,params", [
+    ("(s/z + 1)/(s/p + 1)", {"z": [0.1, 100], "p": [0.1, 100]}),   # numerator not constant
+    ("1/((s/w)^2 + s/w + 1)", {"w": [0.1, 100]}),                   # image is a curve in c
+])
+def test_prefilter_lp_not_applicable_falls_back(expr, params):
+    st = Structure.parse(expr, params)
+    assert _allpole_kind(st) is None
+    _, band = _band_around(st, st.representative())
+    assert fit_prefilter(st, band, method="lp") is None
+    fit = fit_prefilter(st, band)
+    assert _inside(st, fit, band)
+
+
+def test_prefilter_lp_outside_the_ranges_falls_back():
+    # the band of a lightly damped F (ζ = 0.15) with ζ restricted to [0.3, 3]: the LP optimum
+    # maps outside the range, the SLSQP path returns the best in-range F
+    st = Structure.parse("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.3, 3]})
+    free = Structure.parse("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.01, 3]})
+    _, band = _band_around(free, {"wf": 3.0, "zf": 0.15}, -0.3, 0.3)
+    assert fit_prefilter(free, band, method="lp").values["zf"] < 0.3
+    assert fit_prefilter(st, band, method="lp") is None
+    fit = fit_prefilter(st, band)
+    assert 0.3 <= fit.values["zf"] <= 3 and fit.tau < 0

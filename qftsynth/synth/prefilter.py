@@ -11,9 +11,18 @@ are chosen to maximise the smallest *relative* position of ``ln|F|`` inside the 
 
 (τ = 1/2 is the band's centre line; relative because the band closes as ω → 0).  For all-pole
 prefilters with a fixed numerator ``|F|^{-2} = |den(jω)|²/|num|²`` is *linear* in the
-coefficients of ``den(s)·den(−s)``, so (S9) with τ fixed is a linear feasibility problem; the
-general case is a small smooth program (SLSQP from a seeded grid of starts), which also covers
-the all-pole case to the accuracy the checker needs.
+coefficients of ``den(s)·den(−s)``, so (S9) with τ fixed is a linear feasibility problem.
+For all-pole structures of order ≤ 2 (:func:`_allpole_kind`) that is how it is solved
+(:func:`_fit_allpole_lp`): with ``q(ω) = |F(jω)|^{-2} = c0 + c1·ω² + c2·ω⁴``,
+
+    q(ω) <= lo(ω)^{-2}·exp(−2τ·W(ω)),   q(ω) >= hi(ω)^{-2}·exp(2τ·W(ω)),   W = ln(hi/lo)   (S10)
+
+are linear in ``c`` for fixed τ, so the largest τ of (S9) over all ``c`` is found by bisection on
+τ, one LP (HiGHS) per step; ``c`` is mapped back to the structure's parameters
+(``den = a2·s² + a1·s + a0`` with ``a0 = √c0``, ``a2 = √c2``, ``a1 = √(c1 + 2√(c0·c2))``, real
+and ≥ 0 — ζ ≥ 0) by :meth:`Structure.fit_coefficients` and accepted when it lies in the ranges
+and reproduces τ.  Otherwise — other structures, or an LP optimum outside the structure's image —
+the general path is a small smooth program (SLSQP from a seeded grid of starts).
 """
 
 from __future__ import annotations
@@ -69,21 +78,152 @@ def _tau(structure: Structure, z: np.ndarray, band: TrackingBand) -> np.ndarray:
     return np.minimum(lf - llo, lhi - lf) / width
 
 
+def _q_coefficients(structure: Structure, values) -> np.ndarray | None:
+    """``(c0, c1, c2)`` of ``|F(jω)|^{-2} = c0 + c1·ω² + c2·ω⁴``, or None when F is not all-pole
+    of order ≤ 2 at ``values``."""
+    num, den = structure.rational(values)
+    num = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    if num.size != 1 or num[0] == 0 or np.asarray(den).size > 3:
+        return None
+    a2, a1, a0 = np.concatenate([np.zeros(3 - np.asarray(den).size), den]) / num[0]
+    return np.array([a0 * a0, a1 * a1 - 2 * a0 * a2, a2 * a2])
+
+
+def _allpole_kind(structure: Structure, samples: int = 12, seed: int = 0):
+    """Detect, from the rational form, an all-pole prefilter of order ≤ 2 whose ``q``
+    coefficients are an invertible reparametrisation of its free parameters.
+
+    Returns ``(free_idx, fixed)``: the indices of the coefficients ``c_k`` that vary over the
+    box (as many as free parameters) and the constant values of the others; None otherwise.
+    """
+    lo, hi = structure.scaled_bounds()
+    n = lo.size
+    if n == 0 or n > 3:
+        return None
+    rng = np.random.default_rng(seed)
+    zs = [structure.to_scaled(structure.representative())] + \
+        [lo + (hi - lo) * rng.random(n) for _ in range(samples)]
+    cs = []
+    for z in zs:
+        try:
+            with np.errstate(all="ignore"):
+                c = _q_coefficients(structure, structure.from_scaled(z))
+        except Exception:       # noqa: BLE001 - any evaluation failure: not this kind
+            return None
+        if c is None or not np.all(np.isfinite(c)):
+            return None
+        cs.append(c)
+    cs = np.array(cs)
+    scale = np.max(np.abs(cs), axis=0)
+    const = np.max(np.abs(cs - cs[0]), axis=0) <= 1e-9 * np.maximum(scale, 1e-300)
+    free_idx = np.flatnonzero(~const)
+    if free_idx.size != n:
+        return None
+    return free_idx, {int(k): float(cs[0, k]) for k in np.flatnonzero(const)}
+
+
+def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: int = 24
+                    ) -> PrefilterFit | None:
+    """(S10): the largest τ of (S9) over all ``q = c0 + c1·ω² + c2·ω⁴`` by bisection on τ,
+    one LP per step; mapped back to the structure's parameters (None when that fails)."""
+    from scipy.optimize import linprog
+
+    free_idx, fixed = kind
+    w2 = band.omega ** 2
+    phi = np.stack([np.ones_like(w2), w2, w2 * w2], axis=1)           # q = phi @ c
+    wref = float(np.exp(np.mean(np.log(band.omega))))
+    colscale = wref ** (-2.0 * np.arange(3))                          # c_k = v_k·colscale_k
+    llo, lhi = np.log(band.lo), np.log(band.hi)
+    W = np.maximum(lhi - llo, 1e-12)
+    const = phi[:, list(fixed)] @ np.array(list(fixed.values())) if fixed else np.zeros(w2.size)
+    A = phi[:, free_idx] * colscale[free_idx]
+    # bounds on the coefficients: c0 > 0, c2 >= 0 (|F| finite), c1 of either sign
+    vb = [(0.0, None) if k in (0, 2) else (None, None) for k in free_idx]
+
+    def solve(tau: float):
+        up = np.exp(-2 * llo - 2 * tau * W)           # q <= up
+        dn = np.exp(-2 * lhi + 2 * tau * W)           # q >= dn
+        if np.any(up < dn):
+            return None
+        # rows normalised by their right-hand sides
+        Aub = np.vstack([A / up[:, None], -A / dn[:, None]])
+        bub = np.concatenate([1 - const / up, -1 + const / dn])
+        res = linprog(np.zeros(A.shape[1]), A_ub=Aub, b_ub=bub, bounds=vb, method="highs")
+        return res.x * colscale[free_idx] if res.status == 0 else None
+
+    t_lo, t_hi = -1.0, 0.5
+    best = solve(t_lo)
+    if best is None:
+        return None
+    for _ in range(iters):
+        mid = 0.5 * (t_lo + t_hi)
+        x = solve(mid)
+        if x is None:
+            t_hi = mid
+        else:
+            t_lo, best = mid, x
+    c = np.zeros(3)
+    for k, v in fixed.items():
+        c[k] = v
+    c[free_idx] = best
+    if c[0] <= 0 or c[2] < 0:
+        return None
+    a0, a2 = math.sqrt(c[0]), math.sqrt(c[2])
+    disc = c[1] + 2 * a0 * a2
+    if disc < -1e-12 * max(abs(c[1]), 1e-300):
+        return None                                   # complex a1: ζ not real
+    a1 = math.sqrt(max(disc, 0.0))
+    den = np.trim_zeros(np.array([a2, a1, a0]), "f")
+    rep = structure.representative()
+    num0, den0 = structure.coefficients(rep)
+    if den.size != den0.size or num0.size != 1:
+        return None
+    sign = math.copysign(1.0, num0[0])
+    target_num, target_den = np.array([sign / den[0]]), den / den[0]
+    lo, hi = structure.scaled_bounds()
+    starts = [rep, structure.from_scaled(0.5 * (lo + hi))]
+    for x0 in starts:
+        values, err = structure.fit_coefficients(target_num, target_den, x0, max_iter=60)
+        if err > 1e-7:
+            continue
+        if not all(structure.ranges[k][0] <= v <= structure.ranges[k][1]
+                   for k, v in values.items()):
+            continue
+        tt = _tau(structure, structure.to_scaled(values), band)
+        if float(np.min(tt)) < t_lo - 1e-6:
+            continue
+        k = int(np.argmin(tt))
+        return PrefilterFit(values, float(tt[k]), float(band.omega[k]))
+    return None
+
+
 def fit_prefilter(structure: Structure, band: TrackingBand, *, seed: int = 0,
-                  grid: int = 7) -> PrefilterFit:
+                  grid: int = 7, method: str = "auto") -> PrefilterFit:
     """Fit the prefilter structure into the band by (S9).
 
-    Deterministic for a given ``seed``: starts from a grid of ``grid`` points per parameter in
-    the scaled box (at most 400 evaluated), refines the best three with SLSQP.
+    ``method="auto"`` (default) solves all-pole structures of order ≤ 2 by the LPs (S10) and
+    falls back to the general path when the structure is of another kind or the LP optimum
+    maps outside its ranges; ``"nlp"`` forces the general path; ``"lp"`` returns None unless
+    the LP path succeeds.
+
+    General path, deterministic for a given ``seed``: starts from a grid of ``grid`` points per
+    parameter in the scaled box (at most 400 evaluated), refines the best three with SLSQP.
     """
     from scipy.optimize import minimize
 
+    if method not in ("auto", "lp", "nlp"):
+        raise ValueError(f"unknown method {method!r}")
     lo, hi = structure.scaled_bounds()
     n = lo.size
     if n == 0:
         t = _tau(structure, np.zeros(0), band)
         k = int(np.argmin(t))
         return PrefilterFit(structure.from_scaled([]), float(t[k]), float(band.omega[k]))
+    if method != "nlp":
+        kind = _allpole_kind(structure, seed=seed)
+        fit = _fit_allpole_lp(structure, band, kind) if kind is not None else None
+        if fit is not None or method == "lp":
+            return fit
     axes = [np.linspace(a, b, grid) for a, b in zip(lo, hi)]
     pts = np.array(list(itertools.islice(itertools.product(*axes), 4000)))
     if pts.shape[0] > 400:
