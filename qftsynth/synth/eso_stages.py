@@ -328,10 +328,22 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
         q = Pe * fo[None, :]
         return np.concatenate([_excess(s, q[:, m], w[m]).ravel() for s, m in zip(specs, masks)])
 
-    if not specs or not st.free_parameters:
+    def worst(ex: np.ndarray) -> tuple[float, float]:
+        """The worst excess and its frequency (for the diagnosis)."""
+        if ex.size == 0:
+            return -math.inf, math.nan
+        wk = np.concatenate([np.broadcast_to(w[m], _excess(s, Pe[:, m], w[m]).shape).ravel()
+                             for s, m in zip(specs, masks)])
+        k = int(np.argmax(ex))
+        return float(ex[k]), float(wk[k])
+
+    if not specs:
         vals = st.from_scaled(st.to_scaled(st.representative()))
-        ex = excesses(st.to_scaled(vals)) if specs else np.array([-math.inf])
-        return StageOutcome(vals, float(np.max(ex)), math.nan, time.monotonic() - t0)
+        return StageOutcome(vals, -math.inf, math.nan, time.monotonic() - t0)
+    if not st.free_parameters:
+        vals = st.from_scaled(st.to_scaled(st.representative()))
+        return StageOutcome(vals, *worst(excesses(st.to_scaled(vals))),
+                            time.monotonic() - t0, specs[0].name or "model_matching")
     lo, hi = st.scaled_bounds()
     # minimax in (z, t): min t s.t. t − excess ≥ 0
     fun = lambda x: x[-1]  # noqa: E731
@@ -341,13 +353,8 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
     xs = _multistart(fun, cons, x0s, lo_t, hi_t, deadline=deadline)
     xs += [x for x in x0s]
     best = min(xs, key=lambda x: float(np.max(excesses(x[:-1]))))
-    ex = excesses(best[:-1])
     vals = st.from_scaled(best[:-1])
-    # the frequency of the worst excess, for diagnosis
-    wk = np.concatenate([np.broadcast_to(w[m], _excess(s, Pe[:, m], w[m]).shape).ravel()
-                         for s, m in zip(specs, masks)])
-    k = int(np.argmax(ex))
-    return StageOutcome(vals, float(ex[k]), float(wk[k]), time.monotonic() - t0,
+    return StageOutcome(vals, *worst(excesses(best[:-1])), time.monotonic() - t0,
                         specs[0].name or "model_matching")
 
 
