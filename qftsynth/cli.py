@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import json
 import sys
 import traceback
@@ -111,13 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_parallel_arguments(p)
     p.set_defaults(func=_cmd_check)
     for mod in _PLUGINS:
-        try:
-            if importlib.util.find_spec(mod) is None:
-                continue
-        except ModuleNotFoundError:
-            continue
-        module = importlib.import_module(mod)
-        module.add_parser(sub)
+        importlib.import_module(mod).add_parser(sub)
     return parser
 
 
