@@ -61,9 +61,10 @@ def test_table_has_the_requested_metrics(result):
 
 
 def test_synthesised_design_halves_the_legacy_wind_error(result):
-    for r in result.table:
-        if r.scenario == "wind" and r.metric == "rms_encoder_error":
-            assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
+    rows = [r for r in result.table if r.scenario == "wind" and r.metric == "rms_encoder_error"]
+    assert len(rows) == len({r.case for r in result.table})    # one row per elevation
+    for r in rows:
+        assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
 
 
 def test_report_and_json(result, tmp_path):

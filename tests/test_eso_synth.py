@@ -6,6 +6,8 @@ synthesised design and stages (i)–(ii) only, to keep the suite light.
 
 from __future__ import annotations
 
+import json
+
 import math
 import tomllib
 
@@ -89,7 +91,8 @@ def test_az_synthesis_is_certified(az, az_design):
     for k in ("omega0", "Fo.wn", "Fo.a", "Fo.b", "Co.k", "Co.z", "Co.p", "F.zf", "F.pf"):
         assert k in par
     syn = par["synthesis"]
-    assert {"stage_i", "stage_ii", "stage_iii", "seconds"} <= set(syn)
+    assert {"stage_i", "stage_ii", "stage_iii", "time_limited"} <= set(syn)
+    assert not syn["time_limited"]
     # an independent re-check with another seed and a denser grid
     cert = check_design(az, d, points=5000, seed=7)
     assert cert.passed and cert.stable, [(r.name, r.worst_excess_db) for r in cert.specs]
@@ -97,8 +100,9 @@ def test_az_synthesis_is_certified(az, az_design):
 
 def test_az_synthesis_is_deterministic(az, az_design):
     again = synthesize_eso(az, seed=0)
-    assert again.eso.omega0 == pytest.approx(az_design.eso.omega0, rel=1e-9)
-    assert np.allclose(again.controller.num, az_design.controller.num, rtol=1e-6)
+    # the whole design file, not a few numbers: no wall-clock times may leak into it
+    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(az_design.to_json(),
+                                                                     sort_keys=True)
 
 
 def test_stored_el_synthesis_passes_a_reduced_check(el, problems):

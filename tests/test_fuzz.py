@@ -128,7 +128,7 @@ def test_mutated_problems_load_or_fail_cleanly(mutations):
     try:
         problem_from_dict(d)
     except InputError as err:
-        assert err.key is not None or err.file is not None or str(err)
+        assert err.key is not None or err.file is not None, str(err)
 
 
 def test_huge_file_is_refused_quickly(tmp_path):

@@ -49,7 +49,9 @@ def test_ex1_convex_certified_and_reverified(ex1, ex1_design, problems):
     hf = 20 * np.log10(ex1_design.controller.hf_gain())
     manual = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     assert not check_design(ex1, manual).passed  # the hand design violates |T| <= 1.2
-    assert 60 < hf < 70
+    # at least the manual's HF gain (which fails the check), within 2 dB of it
+    hf_manual = 20 * np.log10(manual.controller.hf_gain())
+    assert hf_manual < hf < hf_manual + 2
     params = ex1_design.parameters["controller"]
     assert set(params) == {"k", "z", "p"}
 
@@ -83,7 +85,9 @@ def test_infeasible_problem_is_diagnosed(problems):
     with pytest.raises(InfeasibleError) as err:
         synthesize(p, seed=0)
     diag = err.value.diagnosis
-    assert diag.binding.name in {s.name for s in p.specs}
+    tight = next(s for s in p.specs if s.kind == "stability")
+    assert tight.bound.magnitude([1.0])[0] <= 1.01       # the deliberately tightened spec...
+    assert diag.binding.name == tight.name                # ...is the one named as binding
     assert diag.binding.excess_db > 0
     assert np.isfinite(diag.binding.at_omega)
     js = diag.to_json()

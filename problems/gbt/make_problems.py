@@ -145,7 +145,7 @@ initial = {{ zf = {zf}, pf = {pf} }}
 kind = "max_lf_gain"
 
 [solver]
-backend = "nlp"
+backend = "auto"   # ESO problems: the three-stage pipeline (SLSQP + differential evolution)
 seed = 0
 time_limit = 300
 '''

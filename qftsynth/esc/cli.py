@@ -172,6 +172,12 @@ def _tune(args) -> int:
     ev = sc.evaluation
     kw = {"maxiter": args.maxiter, "popsize": args.popsize, "seed": args.seed}
     res = {m: tune(sc, m, **kw) for m in ("esc+qd", "esc")}
+    broken = {m: list(r.constraints.violations) for m, r in res.items() if not r.constraints.ok}
+    if broken:
+        from qftsynth.errors import SolverError
+
+        raise SolverError(f"the tuner's best design breaks constraints: {broken}",
+                          tried=["differential evolution + Nelder-Mead"])
     thesis = _thesis(sc, args.reading)
     held = {}
     for name, d in (("tuned", res["esc+qd"].design), ("tuned_esc_only", res["esc"].design),

@@ -261,6 +261,15 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                           "plants": ds.n_plants, "max_excess_db": stage.max_excess_db,
                           "objective": stage.objective, "feasible": stage.feasible})
         if not stage.feasible:
+            if time.monotonic() > deadline:
+                # a stage cut short by the clock proves nothing about feasibility
+                raise SolverError(f"time limit reached in exchange round {rnd + 1} before a "
+                                  "feasible point was found", tried=[used], best=None)
+            if margin > MARGIN_DB:
+                raise SolverError(f"no feasible point with the design margin raised to "
+                                  f"{margin:.3g} dB after the exchange stalled; infeasibility "
+                                  "at the nominal margin is not proven", tried=[used],
+                                  best=None)
             raise InfeasibleError(
                 "no controller of the stated structure meets the specifications on the design "
                 "set", diagnose(problem, ds, stage, margin_db=margin, backend=backend))
@@ -304,7 +313,10 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                           "margin_db": margin,
                           "constraint_frequencies": int(ds.omega.size),
                           "constraint_plants": ds.n_plants,
-                          "at_bounds": _at_bounds(problem, warm, f_values)}}
+                          "at_bounds": _at_bounds(problem, warm, f_values),
+                          # a binding time limit can change the design: same seed, same
+                          # design holds only when this is false
+                          "time_limited": bool(time.monotonic() >= deadline)}}
     design = assemble_design(problem, warm, f_values, meta)
     status = "feasible" if cert.passed else "failed"
     design = design.with_certificate(cert.to_json(), status)

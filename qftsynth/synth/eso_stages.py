@@ -705,7 +705,10 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         raise InputError("synthesize_eso needs an [eso] table", key="eso")
     if problem.controller is None:
         raise InputError("ESO synthesis needs a [controller] structure (C_o)", key="controller")
-    del backend
+    if backend in ("convex", "nlp"):
+        raise InputError("ESO problems are solved by the three-stage pipeline (scipy SLSQP and "
+                         "differential evolution); --backend applies to plain QFT problems",
+                         key="solver.backend")
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
     t_start = time.monotonic()
@@ -744,7 +747,6 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         w = np.unique(np.concatenate([outer_w0, *dense,
                                       ref[(ref > outer_w0[0]) & (ref < outer_w0[-1])]]))
         warm: list[np.ndarray] = []
-        t3 = time.monotonic()
         stc, stf = problem.controller, problem.prefilter
         J = _Joint(problem, eso, w, MARGIN_DB)
         for rnd in range(MAX_EXCHANGE):
@@ -764,17 +766,18 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                       "synthesis": {
                           "method": "three-stage ESO (qftsynth.synth.eso_stages)",
                           "seed": seed, "margin_db": MARGIN_DB,
-                          "stage_i": {"omega0": w0, "b0": b0, "seconds": st1.seconds,
+                          "stage_i": {"omega0": w0, "b0": b0,
                                       "smallest_feasible_omega0": cands[0][0],
                                       "candidates_tried": cands.index((w0, b0)) + 1,
                                       "rejected": list(rejected)},
-                          "stage_ii": {"values": dict(st2.values), "seconds": st2.seconds,
+                          "stage_ii": {"values": dict(st2.values),
                                        "model_matching_excess_db": st2.excess_db},
-                          "stage_iii": {"seconds": time.monotonic() - t3,
-                                        "exchange_rounds": rnd + 1,
+                          "stage_iii": {"exchange_rounds": rnd + 1,
                                         "worst_excess_with_margin_db": worst,
                                         "constraint_frequencies": int(w.size)},
-                          "seconds": time.monotonic() - t_start}}
+                          # wall-clock times stay out of the design file (same seed, same
+                          # bytes); a binding time limit is flagged instead
+                          "time_limited": bool(time.monotonic() >= deadline)}}
             design = _assemble(problem, eso, ov, cv, fv, params)
             cert = check_design(problem, design,
                                 **({"executor": executor} if executor else {}))
@@ -796,10 +799,12 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                                 f"exchange round(s): {_fail_text(cert)}")
                 break
             w = np.unique(np.concatenate([w, extra]))
-    if best_fail is not None and last_diag is None:
-        raise SolverError("no candidate passed the checker", tried=["scipy SLSQP + DE"],
-                          best=best_fail)
-    if last_diag is None:
+    if best_fail is not None:
+        # a candidate was designed but did not pass the checker: not a proof of infeasibility
+        raise SolverError("no candidate passed the checker"
+                          + (f" (last: {last_diag})" if last_diag else ""),
+                          tried=["scipy SLSQP + DE"] + rejected, best=best_fail)
+    if last_diag is None or time.monotonic() > deadline:
         raise SolverError("time limit reached in the ESO synthesis",
-                          tried=["scipy SLSQP + DE"], best=best_fail)
+                          tried=["scipy SLSQP + DE"] + rejected, best=best_fail)
     raise InfeasibleError(f"three-stage ESO synthesis failed: {last_diag}", last_diag)

@@ -83,7 +83,12 @@ def merit_function(kind: str, nominal_response: Callable[[np.ndarray], np.ndarra
     P0 = nominal_response(w)
 
     def crossover(num, den):
-        wc = crossover_frequency(P0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
-        return math.log(wc) if math.isfinite(wc) else math.log(w[0])
+        L0 = P0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+        wc = crossover_frequency(L0, w)
+        if math.isfinite(wc):
+            return math.log(wc)
+        # no crossing in range: |L0| > 1 at the top means the crossover lies beyond it (worst),
+        # |L0| < 1 everywhere means it lies below the range (best)
+        return math.log(w[-1]) + 1.0 if abs(L0[-1]) > 1 else math.log(w[0])
 
     return crossover
