@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,8 +32,10 @@ def main(out: Path) -> int:
 
     quick = os.environ.get("QFTSYNTH_QUICK") == "1"
     problem = load_problem(ROOT / "problems" / "gbt_az.toml")
+    t0 = time.monotonic()
     design = synthesize_eso(problem, seed=0, time_limit=120 if quick else None,
                             de_maxiter=40 if quick else 150)
+    seconds = time.monotonic() - t0
     design = replace(design, name="gbt_az_synth")
     assert design.status == "feasible" and design.certificate["status"] == "pass"
     out.mkdir(parents=True, exist_ok=True)
@@ -41,7 +44,7 @@ def main(out: Path) -> int:
     print(f"certified: omega0 = {p['omega0']:.4g} rad/s, notch wn = {p['Fo.wn']:.4g}, "
           f"a = {p['Fo.a']:.4g}, b = {p['Fo.b']:.4g}; C_o k = {p['Co.k']:.4g}, "
           f"z = {p['Co.z']:.4g}, p = {p['Co.p']:.4g}; F zf = {p['F.zf']:.4g}, "
-          f"pf = {p['F.pf']:.4g}  ({p['synthesis']['seconds']:.1f} s)")
+          f"pf = {p['F.pf']:.4g}  ({seconds:.1f} s)")
     designs = [design] + [load_design(ROOT / "problems" / "designs" / f"gbt_az_{n}.json")
                           for n in ("thesis", "legacy_pid")]
     res = run_compare(problem, designs, seed=0,
