@@ -114,7 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
+           (SolverError, "solver failure"), (QftsynthError, "error"))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; errors become one line on stderr and an exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     try:
@@ -125,27 +130,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         set_quiet(bool(getattr(args, "json", False)))
         return int(args.func(args))
-    except InputError as err:
-        if debug:
-            traceback.print_exc()
-        print(f"qftsynth: error: {err}", file=sys.stderr)
-        return 2
-    except InfeasibleError as err:
-        if debug:
-            traceback.print_exc()
-        print(f"qftsynth: infeasible: {err}", file=sys.stderr)
-        return 1
-    except SolverError as err:
-        if debug:
-            traceback.print_exc()
-        print(f"qftsynth: solver failure: {err}", file=sys.stderr)
-        for t in err.tried:
-            print(f"  tried: {t}", file=sys.stderr)
-        return 3
     except QftsynthError as err:
         if debug:
             traceback.print_exc()
-        print(f"qftsynth: error: {err}", file=sys.stderr)
+        label = next(lab for cls, lab in _LABELS if isinstance(err, cls))
+        print(f"qftsynth: {label}: {err}", file=sys.stderr)
+        for t in getattr(err, "tried", ()):
+            print(f"  tried: {t}", file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
         print("qftsynth: interrupted; partial results were discarded", file=sys.stderr)
