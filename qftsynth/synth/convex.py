@@ -156,6 +156,24 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     return x[:n], float(x[n])
 
 
+@dataclass(frozen=True)
+class _Iterate:
+    """One SCP point: its values, coefficients, responses, rows and how it scores."""
+
+    values: dict
+    num: np.ndarray
+    den: np.ndarray
+    X: np.ndarray
+    Y: np.ndarray
+    dX: np.ndarray
+    dY: np.ndarray
+    rows: Rows
+    ex: np.ndarray
+    merit: float
+    obj: float
+    stable: bool
+
+
 def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarray,
         build_rows: Callable[[np.ndarray, np.ndarray], Rows],
         merit: Callable[[np.ndarray, np.ndarray], float],
@@ -186,13 +204,16 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
     idx = [structure.free_parameters.index(n) for n in inner]
     lo_all, hi_all = structure.scaled_bounds()
     lo, hi = lo_all[idx], hi_all[idx]
-    values = dict(start)
-    num, den, X, Y, dX, dY = _responses(structure, values, omega, inner)
-    rows = build_rows(X, Y)
-    ex = excess_db(rows, X, Y)
-    cur_merit = float(np.max(ex)) if ex.size else -np.inf
-    cur_obj = merit(num, den)
-    cur_stable = stable(num, den)
+
+    def evaluate(vals: dict) -> _Iterate:
+        num, den, X, Y, dX, dY = _responses(structure, vals, omega, inner)
+        rows = build_rows(X, Y)
+        ex = excess_db(rows, X, Y)
+        return _Iterate(vals, num, den, X, Y, dX, dY, rows, ex,
+                        float(np.max(ex)) if ex.size else -np.inf, merit(num, den),
+                        stable(num, den))
+
+    cur = evaluate(dict(start))
     rho = settings.rho0
     history = []
     it = 0
@@ -200,40 +221,35 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
     for it in range(1, settings.max_iter + 1):
         if time.monotonic() - t0 > settings.time_limit:
             break
-        phase = 1 if cur_merit > settings.feas_tol_db else 2
-        z = structure.to_scaled(values)[idx]
+        phase = 1 if cur.merit > settings.feas_tol_db else 2
+        z = structure.to_scaled(cur.values)[idx]
         step_lo = np.maximum(lo - z, -rho)
         step_hi = np.minimum(hi - z, rho)
-        sub = rows.select(active_rows(rows, ex, settings.prune_db, settings.per_group))
+        sub = cur.rows.select(active_rows(cur.rows, cur.ex, settings.prune_db,
+                                          settings.per_group))
         grad = None
         if phase == 2:
-            grad = _merit_gradient(structure, values, inner, merit)
-        out = solve_cone_step(sub, X, Y, dX, dY, step_lo, step_hi, phase=phase, gradient=grad)
+            grad = _merit_gradient(structure, cur.values, inner, merit)
+        out = solve_cone_step(sub, cur.X, cur.Y, cur.dX, cur.dY, step_lo, step_hi, phase=phase,
+                              gradient=grad)
         if out is None:
             rho *= 0.3
-            history.append((it, phase, cur_merit, cur_obj, rho, "solver"))
+            history.append((it, phase, cur.merit, cur.obj, rho, "solver"))
             if rho < settings.rho_min:
                 break
             continue
         delta, t = out
-        cand = _recover(structure, values, inner, z + delta, num, den, dX.shape[0],
-                        delta, exact)
-        cn, cd, cX, cY, cdX, cdY = _responses(structure, cand, omega, inner)
-        crow = build_rows(cX, cY)
-        cex = excess_db(crow, cX, cY)
-        c_merit = float(np.max(cex)) if cex.size else -np.inf
-        c_obj = merit(cn, cd)
-        c_stable = stable(cn, cd)
+        cand = evaluate(_recover(structure, cur.values, inner, z + delta, cur.num, cur.den,
+                                 cur.dX.shape[0], delta, exact))
         if phase == 1:
-            ok = c_merit < cur_merit - 1e-9 and (c_stable or not cur_stable)
+            ok = cand.merit < cur.merit - 1e-9 and (cand.stable or not cur.stable)
         else:
-            ok = (c_merit <= settings.feas_tol_db and c_obj <= cur_obj + 1e-12
-                  and (c_stable or not cur_stable))
-        history.append((it, phase, c_merit, c_obj, rho, "accept" if ok else "reject"))
+            ok = (cand.merit <= settings.feas_tol_db and cand.obj <= cur.obj + 1e-12
+                  and (cand.stable or not cur.stable))
+        history.append((it, phase, cand.merit, cand.obj, rho, "accept" if ok else "reject"))
         if ok:
-            gain = cur_obj - c_obj
-            values, num, den, X, Y, dX, dY = cand, cn, cd, cX, cY, cdX, cdY
-            rows, ex, cur_merit, cur_obj, cur_stable = crow, cex, c_merit, c_obj, c_stable
+            gain = cur.obj - cand.obj
+            cur = cand
             rho = min(rho * 1.8, settings.rho_max)
             if phase == 2 and gain < settings.obj_tol:
                 small += 1
@@ -245,10 +261,10 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
             rho *= 0.3
             if rho < settings.rho_min:
                 break
-    worst = int(np.argmax(ex)) if ex.size else -1
-    return ScpResult(values=values, feasible=cur_merit <= settings.feas_tol_db and cur_stable,
-                     max_excess_db=cur_merit, objective=cur_obj, iterations=it,
-                     stable=cur_stable, worst_row=worst, history=tuple(history))
+    worst = int(np.argmax(cur.ex)) if cur.ex.size else -1
+    return ScpResult(values=cur.values, feasible=cur.merit <= settings.feas_tol_db and cur.stable,
+                     max_excess_db=cur.merit, objective=cur.obj, iterations=it,
+                     stable=cur.stable, worst_row=worst, history=tuple(history))
 
 
 def active_rows(rows: Rows, ex: np.ndarray, prune_db: float, per_group: int) -> np.ndarray:
