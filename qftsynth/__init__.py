@@ -23,7 +23,7 @@ from typing import Any
 from .check import Certificate, SpecResult, check_design
 from .design import Design, EsoDesign, RationalFunction, load_design, save_design
 from .errors import (ExpressionError, InfeasibleError, InputError, InputTypeError,
-                     QftsynthError, SolverError)
+                     NotFoundError, QftsynthError, SolverError)
 from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .problem import Problem, load_problem
@@ -44,7 +44,7 @@ __all__ = [
     "ExtendedStateObserver",
     # errors
     "QftsynthError", "InputError", "InputTypeError", "ExpressionError", "InfeasibleError",
-    "SolverError",
+    "SolverError", "NotFoundError",
 ]
 
 _LAZY = {"synthesize": ("qftsynth.synth", "synthesize"),

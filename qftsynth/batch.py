@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ._io import OutputFolder, atomic_write_json, atomic_write_text
-from .errors import InfeasibleError, InputError, SolverError
+from .errors import InfeasibleError, InputError, NotFoundError, SolverError
 from .parallel import Executor, parallel_map
 from .problem import FORMAT, load_problem
 
@@ -79,7 +79,8 @@ def _solve(args) -> BatchItem:
         return BatchItem(problem.name, str(path), "infeasible", str(err), None)
     except SolverError as err:
         best = err.best.to_json() if hasattr(err.best, "to_json") else None
-        return BatchItem(problem.name, str(path), "failed", str(err), best)
+        status = "not_found" if isinstance(err, NotFoundError) else "failed"
+        return BatchItem(problem.name, str(path), status, str(err), best)
 
 
 def run_batch(folder: str | Path, *, backend: str | None = None, seed: int | None = None,

@@ -1,7 +1,7 @@
 """Error hierarchy shared by every qftsynth entry point.
 
 The CLI maps these to exit codes: :class:`InputError` → 2, :class:`InfeasibleError` → 1,
-:class:`SolverError` → 3.  Input errors subclass :class:`ValueError` (or :class:`TypeError`)
+:class:`SolverError` (and its :class:`NotFoundError`) → 3.  Input errors subclass :class:`ValueError` (or :class:`TypeError`)
 so that callers of the Python API can catch them with the built-in types.
 """
 
@@ -14,6 +14,7 @@ __all__ = [
     "ExpressionError",
     "InfeasibleError",
     "SolverError",
+    "NotFoundError",
 ]
 
 
@@ -122,3 +123,25 @@ class SolverError(QftsynthError):
         self.tried = list(tried or [])
         self.best = best
         super().__init__(message)
+
+
+class NotFoundError(SolverError):
+    """No certified design was found, and infeasibility is not proved either.
+
+    The honest third verdict (``not_found``, exit 3): the search ran, said what it tried and
+    why it stopped, and keeps its best candidate (status ``failed``), but nothing it saw proves
+    that no design exists.
+
+    Attributes
+    ----------
+    reason : str
+        The true reason, e.g. "no controller found that stabilises all 244 design plants".
+    report : dict
+        What was tried: starts, rounds, time, why the search stopped, the closest point.
+    """
+
+    def __init__(self, message: str, *, reason: str = "", tried: list[str] | None = None,
+                 best: object | None = None, report: dict | None = None):
+        self.reason = reason or message
+        self.report = dict(report or {})
+        super().__init__(message, tried=tried, best=best)

@@ -44,6 +44,7 @@ class SolverOptions:
     backend: str = "auto"
     seed: int = 0
     time_limit: float = 120.0
+    starts: int = 2
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,7 @@ class Problem:
     specs : tuple of Spec
         Loop specifications (the outer loop when ``eso`` is set).
     controller, prefilter : Structure or None
+        ``controller`` is None when ``order_search`` is set.
     objective : str
     solver : SolverOptions
     check : CheckOptions
@@ -107,6 +109,7 @@ class Problem:
     phase_step: float = 1.0
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
+    order_search: object | None = None
 
     @property
     def all_specs(self) -> tuple[Spec, ...]:
@@ -172,7 +175,14 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
                   for i, s in enumerate(data["spec"]))
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
-    controller = _keyed("controller", _structure, data.get("controller"))
+    order_search = None
+    if isinstance(data.get("controller"), Mapping) and data["controller"].get("structure") == "auto":
+        from .synth.orders import OrderSearch
+
+        order_search = _keyed("controller", OrderSearch.from_mapping, data["controller"])
+        controller = None
+    else:
+        controller = _keyed("controller", _structure, data.get("controller"))
     prefilter = _keyed("prefilter", _structure, data.get("prefilter"))
     objective = data.get("objective", {}).get("kind", "min_hf_gain")
     if objective not in OBJECTIVES:
@@ -188,7 +198,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     return Problem(name=name, description=data.get("description", ""), plant=plant,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
-                   eso=eso, phase_step=phase_step, path=path, raw=data)
+                   eso=eso, phase_step=phase_step, path=path, raw=data,
+                   order_search=order_search)
 
 
 # -- generic pass -------------------------------------------------------------------------
@@ -402,6 +413,10 @@ def _proper_set(ps: PlantSet) -> PlantSet:
 def _structure(raw: Mapping | None) -> Structure | None:
     if raw is None:
         return None
+    if raw.get("structure") == "auto":
+        raise InputError('"auto" (order search) is for the controller only', key="structure")
+    if "max_order" in raw:
+        raise InputError('max_order applies only to structure = "auto"', key="max_order")
     return Structure.parse(raw["structure"], raw["params"], raw.get("initial"))
 
 
@@ -414,7 +429,10 @@ def _solver(raw: Mapping) -> SolverOptions:
     if seed < 0:
         raise InputError("must be >= 0", key="seed")
     tl = _number(raw.get("time_limit", 120), "time_limit", positive=True)
-    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl)
+    starts = raw.get("starts", 2)
+    if not 1 <= starts <= 64:
+        raise InputError(f"must be between 1 and 64, got {starts}", key="starts")
+    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl, starts=int(starts))
 
 
 def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],

@@ -49,6 +49,9 @@ _STRUCTURE = {
                     "(fixed).", open_keys=True, value_types=_RANGE, required=True),
     "initial": Table("Optional starting values for synthesis.", open_keys=True,
                      value_types=("number",)),
+    "max_order": Field(("integer",), 'With structure = "auto" (controller order search, '
+                       "params gain = [lo, hi] and frequency = [lo, hi]): the highest order "
+                       "tried, 0–3.", default=3),
 }
 
 _SPEC_FIELDS = {
@@ -140,6 +143,10 @@ PROBLEM_SCHEMA = Table(
             "backend": Field(("string",), "auto | convex | nlp.", default="auto"),
             "seed": Field(("integer",), "Seed of multi-starts and random choices.", default=0),
             "time_limit": Field(("number",), "Wall-clock limit in seconds.", default=120),
+            "starts": Field(("integer",), "Certified starts wanted before the search stops "
+                            "(1–64): more starts, more evidence that the best design is the "
+                            "best of its structure; failed starts are retried until the time "
+                            "limit.", default=2),
         }),
         "check": Table("Options of the independent checker.", {
             "plants": Field(("integer",), "Random plant members checked beyond the vertices "

@@ -80,18 +80,34 @@ def test_nlp_backend_certified(ex1):
     assert d.parameters["synthesis"]["backend"] == "nlp"
 
 
-def test_infeasible_problem_is_diagnosed(problems):
-    p = _light(problems / "infeasible_example.toml")
+def test_infeasible_problem_gets_a_verified_proof(problems):
+    from qftsynth.synth.proof import InfeasibilityProof, verify_proof
+
+    p = _light(problems / "infeasible_bounds.toml")
     with pytest.raises(InfeasibleError) as err:
-        synthesize(p, seed=0)
-    diag = err.value.diagnosis
-    tight = next(s for s in p.specs if s.kind == "stability")
-    assert tight.bound.magnitude([1.0])[0] <= 1.01       # the deliberately tightened spec...
-    assert diag.binding.name == tight.name                # ...is the one named as binding
-    assert diag.binding.excess_db > 0
-    assert np.isfinite(diag.binding.at_omega)
-    js = diag.to_json()
-    assert js["binding_spec"]["name"] == diag.binding.name
+        synthesize(p, seed=0, time_limit=30)
+    proof = err.value.diagnosis
+    assert isinstance(proof, InfeasibilityProof)
+    assert all(s.in_band(np.array([proof.omega]))[0] for s in p.specs)
+    # independent re-check: every value of C(jω) on a dense grid violates a spec
+    assert verify_proof(p, proof) == 1.0
+    assert proof.least_excess_db > 0
+    assert proof.to_json()["statement"].startswith("at ω")
+
+
+def test_unproved_failure_is_not_found_with_what_was_tried(problems):
+    from qftsynth.errors import NotFoundError
+
+    p = _light(problems / "infeasible_example.toml")
+    with pytest.raises(NotFoundError) as err:
+        synthesize(p, seed=0, time_limit=8)
+    e = err.value
+    assert e.report["stopped_by"] == "the time limit"
+    assert e.report["attempts"] >= 1
+    names = {s.name for s in p.specs}
+    assert e.report["closest"]["binding_spec"]["name"] in names
+    assert any("proof" in t for t in e.tried)
+    assert e.best is not None
 
 
 def _starter_with_controller(structure: str, params: str):

@@ -24,14 +24,30 @@ def test_synth_writes_certified_design(problems, tmp_path, capsys):
     assert (out / "report.md").exists()
 
 
-def test_synth_infeasible_exits_1_with_diagnosis(problems, tmp_path, capsys):
-    prob = _light_copy(problems / "infeasible_example.toml", tmp_path / "inf.toml")
-    rc = main(["synth", str(prob), "--json"])
+def test_synth_infeasible_exits_1_with_proof(problems, tmp_path, capsys):
+    prob = _light_copy(problems / "infeasible_bounds.toml", tmp_path / "inf.toml")
+    out_dir = tmp_path / "out"
+    rc = main(["synth", str(prob), "--json", "--out", str(out_dir)])
     assert rc == 1
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "infeasible"
-    assert out["binding_spec"]["name"]
-    assert out["binding_spec"]["at_omega"] > 0
+    assert out["proof"]["kind"] == "empty_bound_set"
+    assert 0.5 <= out["proof"]["omega"] <= 2
+    assert json.loads((out_dir / "proof.json").read_text())["omega"] == out["proof"]["omega"]
+    assert not (out_dir / "design.json").exists()
+
+
+def test_synth_not_found_exits_3_and_says_what_was_tried(problems, tmp_path, capsys):
+    prob = _light_copy(problems / "infeasible_example.toml", tmp_path / "nf.toml")
+    out_dir = tmp_path / "out"
+    rc = main(["synth", str(prob), "--json", "--time-limit", "5", "--out", str(out_dir)])
+    assert rc == 3
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "not_found"
+    assert out["stopped_by"] == "the time limit" and out["tried"]
+    assert (out_dir / "not_found.json").exists()
+    assert load_design(out_dir / "failed_candidate.json").status == "failed"
+    assert not (out_dir / "design.json").exists()
 
 
 def test_synth_bad_input_exits_2(tmp_path):

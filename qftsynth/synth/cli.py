@@ -1,7 +1,7 @@
 """``qftsynth synth PROBLEM``: synthesise, certify, and write design.json, figures and a report.
 
 Exit codes (through :func:`qftsynth.cli.main`): 0 feasible (certified), 1 infeasible (with a
-diagnosis), 2 bad input, 3 solver failure.
+proof), 2 bad input, 3 not found or solver failure (with what was tried).
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-from .._io import atomic_write_json
+from .._io import OutputFolder, atomic_write_json
 from ..design import save_design
-from ..errors import InfeasibleError, SolverError
+from ..errors import InfeasibleError, NotFoundError, SolverError
 
 __all__ = ["add_parser", "run"]
 
@@ -24,8 +24,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "synth", help="synthesise a certified controller (and prefilter) for a problem",
         description="Synthesise the controller (and prefilter) of the stated structure that "
                     "meets every spec of PROBLEM and is best by its objective; certify it with "
-                    "the dense checker. Exit 0 feasible, 1 infeasible (with a diagnosis), "
-                    "2 bad input, 3 solver failure.")
+                    "the dense checker. Exit 0 feasible, 1 infeasible (with a proof), "
+                    "2 bad input, 3 not found or solver failure.")
     p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1)")
     p.add_argument("--out", help="write design.json, certificate, figures and report into DIR")
     p.add_argument("--seed", type=int, help="seed of the multi-starts (default: the problem's)")
@@ -33,6 +33,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="optimisation backend (default: the problem's, else auto)")
     p.add_argument("--time-limit", type=float, dest="time_limit",
                    help="wall-clock budget in seconds")
+    p.add_argument("--max-order", type=int, dest="max_order", choices=range(0, 4),
+                   metavar="N", help="search the controller order (0-3) instead of the "
+                   "problem's structure, with its gain and frequency ranges (same as "
+                   "structure = \"auto\")")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     from ..cli import add_parallel_arguments
 
@@ -49,32 +53,40 @@ def run(args: argparse.Namespace) -> int:
     from .report import synthesis_markdown, synthesis_section
 
     problem = load_problem(args.problem)
+    if args.max_order is not None:
+        problem = _with_order_search(problem, args.max_order)
     try:
         from ..cli import executor_from_args
 
         result = run_synthesis(problem, backend=args.backend, seed=args.seed,
                                time_limit=args.time_limit, executor=executor_from_args(args))
     except InfeasibleError as err:
-        diag = err.diagnosis
-        data = diag.to_json() if hasattr(diag, "to_json") else {"diagnosis": str(diag)}
+        proof = err.diagnosis
+        data = proof.to_json() if hasattr(proof, "to_json") else {"diagnosis": str(proof)}
         if args.out:
-            Path(args.out).mkdir(parents=True, exist_ok=True)
-            atomic_write_json(Path(args.out) / "diagnosis.json", data)
+            with OutputFolder(args.out) as tmp:
+                atomic_write_json(tmp / "proof.json", data)
         if args.json:
-            print(json.dumps({"status": "infeasible", "problem": problem.name, **data},
+            print(json.dumps({"status": "infeasible", "problem": problem.name, "proof": data},
                              sort_keys=True))
         else:
-            print(f"problem {problem.name}: INFEASIBLE")
-            print(diagnosis_text(diag))
+            print(f"problem {problem.name}: INFEASIBLE (proved)")
+            print(diagnosis_text(proof))
         return 1
+    except NotFoundError as err:
+        _write_failed(args.out, err.best, {"status": "not_found", "problem": problem.name,
+                                           "message": str(err), "tried": err.tried,
+                                           **err.report})
+        if args.json:
+            print(json.dumps({"status": "not_found", "problem": problem.name,
+                              "message": str(err), "tried": err.tried, **err.report},
+                             sort_keys=True, default=str))
+        else:
+            print(f"problem {problem.name}: NOT FOUND (infeasibility not proved)")
+            print(not_found_text(err))
+        return 3
     except SolverError as err:
-        best = err.best
-        if args.out and best is not None and hasattr(best, "to_json"):
-            # the best candidate is kept, clearly marked: status "failed", never design.json
-            from dataclasses import replace
-
-            save_design(replace(best, status="failed"),
-                        Path(args.out) / "failed_candidate.json")
+        _write_failed(args.out, err.best, None)
         if args.json:
             print(json.dumps({"status": "failed", "problem": problem.name,
                               "message": str(err), "tried": err.tried}, sort_keys=True))
@@ -104,6 +116,64 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _with_order_search(problem, max_order: int):
+    """The problem with its controller replaced by an order search over the ranges of its
+    structure's gain and its other positive parameters (``--max-order``)."""
+    from dataclasses import replace
+
+    from ..errors import InputError
+    from .orders import OrderSearch
+
+    if problem.order_search is not None:
+        return replace(problem, order_search=replace(problem.order_search,
+                                                     max_order=max_order))
+    st = problem.controller
+    if st is None:
+        raise InputError("--max-order needs a [controller] table", key="controller")
+    from .exchange import gain_parameter
+
+    g = gain_parameter(st, st.free_parameters)
+    rest = [st.ranges[n] for n in st.free_parameters if n != g and st.ranges[n][0] > 0]
+    if g is None or not rest:
+        raise InputError("--max-order needs a structure with a gain and positive zero/pole "
+                         "ranges to take the search ranges from", key="controller.structure")
+    freq = (min(r[0] for r in rest), max(r[1] for r in rest))
+    return replace(problem, controller=None,
+                   order_search=OrderSearch(st.ranges[g], freq, max_order))
+
+
+def _write_failed(out, best, report: dict | None) -> None:
+    """The best candidate, clearly marked (status ``failed``, never design.json), and the
+    not-found report."""
+    if not out:
+        return
+    from dataclasses import replace
+
+    with OutputFolder(out) as tmp:
+        if best is not None and hasattr(best, "to_json"):
+            save_design(replace(best, status="failed"), tmp / "failed_candidate.json")
+        if report is not None:
+            atomic_write_json(tmp / "not_found.json", report)
+
+
+def not_found_text(err) -> str:
+    """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
+    r = err.report
+    lines = [f"  reason: {err.reason}",
+             f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
+             f"({r.get('attempts', 0)} attempts, {r.get('rounds', 0)} exchange rounds, "
+             f"{r.get('checks', 0)} checks)"]
+    for t in err.tried:
+        lines.append(f"  tried: {t}")
+    closest = r.get("closest")
+    if closest:
+        b = closest["binding_spec"]
+        lines.append(f"  closest point on the design set: {b['name']} exceeded by "
+                     f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
+                     f"{b['at_plant']})")
+    return "\n".join(lines)
+
+
 def _summary(problem, result) -> dict:
     d = result.design
     syn = d.parameters.get("synthesis", {})
@@ -113,6 +183,8 @@ def _summary(problem, result) -> dict:
             "prefilter": d.prefilter.to_json() if d.prefilter else None,
             "parameters": {k: v for k, v in d.parameters.items() if k != "synthesis"},
             "at_bounds": syn.get("at_bounds", []),
+            "warnings": syn.get("warnings", []), "starts": syn.get("starts", {}),
+            "order_search": syn.get("order_search", []),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,
             "iterations": result.iterations, "checks": result.checks,
             "certificate": {k: result.certificate.to_json()[k]
@@ -141,6 +213,19 @@ def _print_summary(s: dict, out) -> None:
     for r in s["specs"]:
         print(f"  {r['name']}: worst excess {r['worst_excess_db']:.4f} dB at "
               f"{r['at_omega']:.4g} rad/s")
+    if s.get("order_search"):
+        print("  order search (lowest certified order wins):")
+        for r in s["order_search"]:
+            hf = f"{r['hf_gain_db']:.2f} dB" if "hf_gain_db" in r else r.get("reason", "")
+            print(f"    order {r['order']} {r['structure']:<45} {r['status']:<10} "
+                  f"{r['time_s']:6.1f} s  {hf}")
+    for w in s.get("warnings", []):
+        print(f"  warning: {w}")
+    if s.get("starts"):
+        st = s["starts"]
+        if "best" in st:
+            print(f"  starts: {st['certified_starts']} certified of {st['attempts']} "
+                  f"attempts, objective spread {st['spread']:.3g} (natural-log units)")
     if s.get("at_bounds"):
         print(f"  note: at the edge of their ranges (degenerate optimum?): "
               f"{', '.join(s['at_bounds'])}")

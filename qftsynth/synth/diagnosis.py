@@ -1,7 +1,10 @@
-"""Infeasibility diagnosis: which spec binds, where, by how much, and what would fix it.
+"""Closest-point diagnosis: which spec binds, where, by how much, and what would fix it.
+
+A diagnosis describes the best point a (local) search reached; it proves nothing about
+feasibility — proofs come from :mod:`qftsynth.synth.proof`.
 
 When the phase-1 problem (minimise the slack of every row, docs/synthesis.md (S6)) cannot
-reach zero, its best point is a certificate of *how close* the structure gets on the design
+reach zero, its best point says *how close* the structure gets on the design
 set.  At that point every spec's worst excess is known; relaxing each violated spec by its
 own excess makes that very point feasible on the design set — a sufficient relaxation (a
 smaller one may exist: phase 1 is a local method).  The binding spec is the one with the
@@ -131,11 +134,25 @@ def _try_higher_order(problem, ds, budget: float) -> str:
                     f"({gen.expression.text}) meets every spec on the design set "
                     "(not certified): more controller order helps")
     return (f"one more zero and pole ({gen.expression.text}) still leaves "
-            f"{best:.3g} dB of excess: the specs conflict, relax them")
+            f"{best:.3g} dB of excess on the design set from the starts tried (a local "
+            "search: no proof that more order cannot help)")
 
 
 def diagnosis_text(d) -> str:
-    """Human-readable lines of a :class:`Diagnosis`."""
+    """Human-readable lines of a :class:`Diagnosis` or an infeasibility proof."""
+    from .proof import InfeasibilityProof
+
+    if isinstance(d, InfeasibilityProof):
+        return "\n".join([
+            f"  proof: {d.statement()}",
+            f"    specs: {', '.join(d.specs)}",
+            f"    plants ({len(d.plants)}): {', '.join(d.plant_labels[:6])}"
+            + (", ..." if len(d.plants) > 6 else ""),
+            f"    closest controller value C(jω) = {d.best_value.real:.4g}"
+            f"{d.best_value.imag:+.4g}j misses by {d.least_excess_db:.3g} dB: relax the specs "
+            f"at ω = {d.omega:.4g} rad/s by at least that much",
+            "    re-check: qftsynth.synth.proof.verify_proof(problem, proof) evaluates a "
+            "dense grid of C(jω)"])
     if not isinstance(d, Diagnosis):
         return str(d)
     b = d.binding

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from dataclasses import dataclass
 
@@ -11,7 +12,7 @@ import numpy as np
 from ..check import check_design
 from ..parallel import SERIAL, Executor
 from ..design import Design
-from ..errors import InfeasibleError, InputError, SolverError
+from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..problem import Problem
 from ..progress import progress
 from .convex import ScpResult, ScpSettings, scp
@@ -38,6 +39,14 @@ class StageResult:
     iterations: int
     worst: tuple  # (spec index, plant index, frequency) of the worst row
     per_spec_excess: dict
+    stable: bool = True
+    unstable: int = 0
+
+
+def no_stabilising_start(ds: DesignSet) -> StageResult:
+    """The stage outcome when the stabilisation search found no start at all."""
+    return StageResult(None, False, math.inf, math.inf, 0, (-1, -1, math.nan), {}, False,
+                       ds.n_plants)
 
 
 def _stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
@@ -53,8 +62,9 @@ def _stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> S
         per[int(j)] = float(np.max(ex[rows.spec == j]))
     worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
         else (-1, -1, float("nan"))
+    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size)
     return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
-                       res.iterations, worst, per)
+                       res.iterations, worst, per, res.stable, unstable)
 
 
 def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
@@ -80,7 +90,8 @@ def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
             starts = [b]
         else:
             starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
-                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit)
+                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit,
+                                      deadline=deadline)
         for x0 in starts:
             left = deadline - time.monotonic()
             if left <= 0:
@@ -92,7 +103,9 @@ def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
             if best is None or _better(res, best):
                 best = res
     if best is None:
-        raise SolverError("no time left for the controller stage", tried=["convex"])
+        if time.monotonic() > deadline:
+            raise SolverError("no time left for the controller stage", tried=["convex"])
+        return no_stabilising_start(ds)
     if warm is not None and not best.feasible:
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
         return _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
@@ -178,6 +191,21 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                   executor: Executor = SERIAL) -> SynthesisResult:
     """Synthesise a controller (and prefilter) certified by the checker.
 
+    The search has three possible outcomes, each meaning what it says:
+
+    * **feasible** — the returned design passed the independent checker;
+    * **infeasible** (:class:`~qftsynth.errors.InfeasibleError`) — only with a proof that no
+      controller of any structure meets the specs (an empty bound set,
+      :mod:`qftsynth.synth.proof`), which :func:`~qftsynth.synth.proof.verify_proof` re-checks;
+    * **not found** (:class:`~qftsynth.errors.NotFoundError`) — anything else: the reason,
+      what was tried, and the best candidate.
+
+    Every start is stabilising (:mod:`.stabilize`); attempt ``a`` runs the exchange loop from
+    the starts of seed ``seed + a`` on the design set the earlier attempts enlarged, until
+    ``[solver] starts`` attempts have ended certified or the budget is spent.  A certified
+    ``initial`` point, and every certified design met, is kept: the answer is the best
+    certified design seen.
+
     Parameters
     ----------
     problem : Problem
@@ -203,13 +231,17 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     Raises
     ------
     InfeasibleError
-        With a :class:`~qftsynth.synth.diagnosis.Diagnosis`: binding spec, frequency, excess.
-    SolverError
-        When the solvers fail or time runs out before a certified design.
+        With an :class:`~qftsynth.synth.proof.InfeasibilityProof`.
+    NotFoundError
+        No certified design and no proof: reason, what was tried, best candidate.
     """
-    from . import nlp
-    from .diagnosis import diagnose
+    from .proof import prove_infeasible
 
+    if problem.controller is None and getattr(problem, "order_search", None) is not None:
+        from .orders import run_order_search
+
+        return run_order_search(problem, backend=backend, seed=seed, time_limit=time_limit,
+                                executor=executor, nlp_convex_start=nlp_convex_start)
     if problem.controller is None:
         raise InputError("synthesis needs a [controller] structure", key="controller")
     if problem.eso is not None:
@@ -228,17 +260,108 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     orange = (opts.omega_min, opts.omega_max)
     merit = merit_function(problem.objective, problem.plant.nominal_response,
                            min(problem.design_frequencies), orange)
+    run = _Run(problem, ds, sample, merit, backend, deadline, state, executor,
+               nlp_convex_start)
+    incumbent = _certify_initial(run)
+    attempts: list[_Attempt] = []
+    proof_tried = False
+    wanted = problem.solver.starts
+    for a in range(MAX_ATTEMPTS):
+        if time.monotonic() > deadline:
+            break
+        warm = incumbent.values if (incumbent is not None and a == 0) else None
+        att = _exchange(run, seed=seed + a, warm=warm)
+        attempts.append(att)
+        if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
+            incumbent = att
+        if sum(x.certified for x in attempts) >= wanted:
+            break
+        if incumbent is None and not proof_tried:
+            # the first attempt failed: a structure-free proof, if there is one, settles it
+            proof_tried = True
+            proof = prove_infeasible(problem)
+            if proof is not None:
+                raise InfeasibleError(f"infeasible: {proof.statement()}", proof)
+    if incumbent is None:
+        if not proof_tried:
+            proof = prove_infeasible(problem)
+            if proof is not None:
+                raise InfeasibleError(f"infeasible: {proof.statement()}", proof)
+        raise _not_found(run, attempts, budget)
+    return _finish(run, incumbent, attempts, seed)
+
+
+MAX_ATTEMPTS = 64
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every attempt of one synthesis shares (the design set grows across attempts)."""
+
+    problem: Problem
+    ds: DesignSet
+    sample: object
+    merit: object
+    backend: str
+    deadline: float
+    state: ExchangeState
+    executor: Executor
+    nlp_convex_start: bool
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """One exchange run: certified, or the reason it stopped and its best candidate."""
+
+    seed: int
+    certified: bool
+    values: dict | None
+    f_values: dict | None
+    design: Design | None
+    cert: object
+    objective: float
+    reason: str
+    stage: StageResult | None
+    margin: float
+    rounds: int
+    source: str = "search"
+
+
+def _certify_initial(run: _Run) -> _Attempt | None:
+    """The structure's ``initial`` point, certified as given (with a fitted prefilter)."""
+    problem = run.problem
+    st = problem.controller
+    if not st.initial or set(st.free_parameters) - set(st.initial):
+        return None
+    values = st.representative()
+    fit, _ = _prefilter_stage(problem, run.ds, values, seed=problem.solver.seed)
+    f_values = fit.values if fit is not None else None
+    design = assemble_design(problem, values, f_values, {})
+    cert = check_design(problem, design, executor=run.executor)
+    run.state.checks += 1
+    if not cert.passed:
+        return None
+    num, den = st.coefficients(values)
+    return _Attempt(-1, True, values, f_values, design, cert, float(run.merit(num, den)),
+                    "certified as given", None, MARGIN_DB, 0, source="initial")
+
+
+def _exchange(run: _Run, *, seed: int, warm: dict | None) -> _Attempt:
+    """The exchange loop from the starts of ``seed`` (or from ``warm``)."""
+    problem, ds, state = run.problem, run.ds, run.state
     margin = MARGIN_DB
-    warm: dict | None = None
     fixed_F = None
     f_values = None
     cert = None
     design = None
-    used = backend
-    for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc="exchange"):
-        state.rounds = rnd + 1
-        if time.monotonic() > deadline:
-            break
+    stage = None
+    values = None
+    rounds = 0
+    for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
+        if time.monotonic() > run.deadline:
+            return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+        rounds = rnd + 1
+        state.rounds += 1
         F_resp = None
         if fixed_F is not None:
             F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
@@ -246,34 +369,19 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                                                for s in problem.specs):
             F_resp = np.ones(ds.omega.size, complex)
         rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
-        if backend == "nlp":
-            stage = nlp.nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
-                                  deadline=deadline, state=state,
-                                  convex_start=nlp_convex_start)
-        else:
-            stage = _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=warm,
-                                  deadline=deadline, state=state)
-            if backend == "auto" and problem.controller.affine_split() is None:
-                stage = nlp.nlp_stage(problem, ds, rows_fn, merit, seed=seed,
-                                      warm=stage.values, deadline=deadline, state=state)
-                used = "convex+nlp"
-        state.log.append({"round": rnd + 1, "rows_freqs": int(ds.omega.size),
-                          "plants": ds.n_plants, "max_excess_db": stage.max_excess_db,
-                          "objective": stage.objective, "feasible": stage.feasible})
+        try:
+            stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
+        except SolverError:
+            # a stage cut short by the clock: this attempt ends, the run keeps what it has
+            return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+        state.log.append({"round": state.rounds, "seed": seed,
+                          "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
+                          "max_excess_db": stage.max_excess_db, "objective": stage.objective,
+                          "feasible": stage.feasible})
         if not stage.feasible:
-            if time.monotonic() > deadline:
-                # a stage cut short by the clock proves nothing about feasibility
-                raise SolverError(f"time limit reached in exchange round {rnd + 1} before a "
-                                  "feasible point was found", tried=[used], best=None)
-            if margin > MARGIN_DB:
-                raise SolverError(f"no feasible point with the design margin raised to "
-                                  f"{margin:.3g} dB after the exchange stalled; infeasibility "
-                                  "at the nominal margin is not proven", tried=[used],
-                                  best=None)
-            raise InfeasibleError(
-                "no controller of the stated structure meets the specifications on the design "
-                "set", diagnose(problem, ds, stage, margin_db=margin, backend=backend))
-        warm = stage.values
+            return _failed(seed, stage, design, cert, margin, rounds,
+                           _stage_reason(problem, ds, stage))
+        warm = values = stage.values
         fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
         if fit is not None:
             f_values = fit.values
@@ -290,42 +398,166 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             if not ds.add(pre, []):
                 margin *= 2.0
             continue
-        cert = check_design(problem, design, executor=executor)
+        cert = check_design(problem, design, executor=run.executor)
         state.checks += 1
         _debug(state, cert)
         if cert.passed:
-            break
+            return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
+                            "certified", stage, margin, rounds)
         freqs, plants = violations(cert)
         if not cert.stable:
-            plants = plants + _unstable_members(sample, design)
+            plants = plants + _unstable_members(run.sample, design)
         if not ds.add(freqs, plants):
             margin *= 2.0
-    if cert is None or design is None:
-        raise SolverError("time limit reached before a design was checked",
-                          tried=[backend], best=None)
-    objs = objective_values(design.controller.num, design.controller.den,
+    return _failed(seed, stage, design, cert, margin, rounds,
+                   f"not certified after {MAX_ROUNDS} exchange rounds"
+                   + (f": {_fail_summary(cert)}" if cert is not None else ""))
+
+
+def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
+    """One controller stage with the run's backend (``auto``: convex, NLP polish when the
+    structure is not affine in its coefficients)."""
+    from . import nlp
+
+    problem, ds, state = run.problem, run.ds, run.state
+    if run.backend == "nlp":
+        return nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
+                             deadline=run.deadline, state=state,
+                             convex_start=run.nlp_convex_start)
+    stage = _convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
+                          deadline=run.deadline, state=state)
+    if (run.backend == "auto" and problem.controller.affine_split() is None
+            and stage.values is not None):
+        stage = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=stage.values,
+                              deadline=run.deadline, state=state)
+    return stage
+
+
+def _failed(seed, stage, design, cert, margin, rounds, reason: str) -> _Attempt:
+    return _Attempt(seed, False, None if stage is None else stage.values, None, design, cert,
+                    math.inf, reason, stage, margin, rounds)
+
+
+def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
+    """Why a controller stage ended without a feasible point, in a user's words."""
+    if stage.values is None or not stage.stable:
+        if stage.iterations == 0 and stage.values is None:
+            return (f"no controller found that stabilises all {ds.n_plants} design plants")
+        return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
+                "plants unstable")
+    j, _, w = stage.worst
+    name = problem.specs[j].name or f"{problem.specs[j].kind}[{j}]" if j >= 0 else "?"
+    return (f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
+            f"ω = {w:.4g} rad/s on the design set")
+
+
+def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisResult:
+    """The best certified design, with its run statistics and optimality evidence."""
+    problem, state, ds = run.problem, run.state, run.ds
+    opts = problem.check
+    orange = (opts.omega_min, opts.omega_max)
+    objs = objective_values(best.design.controller.num, best.design.controller.den,
                             problem.plant.nominal_response, min(problem.design_frequencies),
                             orange)
+    certified = [a for a in attempts if a.certified]
+    values = [a.objective for a in certified] + ([best.objective] if best.source == "initial"
+                                                  else [])
+    evidence = {"certified_starts": len(certified), "attempts": len(attempts),
+                "from_initial": best.source == "initial"}
+    if values:
+        evidence.update({"best": float(min(values)), "worst": float(max(values)),
+                         "spread": float(max(values) - min(values))})
+    used = run.backend
+    if run.backend == "auto" and problem.controller.affine_split() is None:
+        used = "convex+nlp"
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,
                           "objective": problem.objective,
                           "objectives": objs.to_json(),
-                          "margin_db": margin,
+                          "margin_db": best.margin,
                           "constraint_frequencies": int(ds.omega.size),
                           "constraint_plants": ds.n_plants,
-                          "at_bounds": _at_bounds(problem, warm, f_values),
+                          "at_bounds": _at_bounds(problem, best.values, best.f_values),
+                          "starts": evidence,
+                          "warnings": list(objective_warnings(problem, ds)),
                           # a binding time limit can change the design: same seed, same
                           # design holds only when this is false
-                          "time_limited": bool(time.monotonic() >= deadline)}}
-    design = assemble_design(problem, warm, f_values, meta)
-    status = "feasible" if cert.passed else "failed"
-    design = design.with_certificate(cert.to_json(), status)
-    if not cert.passed:
-        raise SolverError(f"no certified design after {state.rounds} exchange rounds "
-                          f"({state.elapsed():.1f} s): {_fail_summary(cert)}",
-                          tried=[used], best=design)
-    return SynthesisResult(design, cert, state.elapsed(), state.rounds, state.iterations,
+                          "time_limited": bool(time.monotonic() >= run.deadline)}}
+    design = assemble_design(problem, best.values, best.f_values, meta)
+    design = design.with_certificate(best.cert.to_json(), "feasible")
+    return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,
                            state.solves, state.checks, used, tuple(state.log))
+
+
+def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
+    """The honest "not found": the reason, what was tried, the best candidate."""
+    from .diagnosis import diagnose
+
+    problem, state, ds = run.problem, run.state, run.ds
+    stopped = ("the time limit" if time.monotonic() >= run.deadline
+               else f"{len(attempts)} attempts")
+    last = attempts[-1] if attempts else None
+    closest = None
+    withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
+    if withs:
+        pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db))
+        closest = diagnose(problem, ds, pick.stage, margin_db=pick.margin,
+                           backend=run.backend, try_order=False)
+    reasons: dict[str, int] = {}
+    for a in attempts:
+        reasons[a.reason] = reasons.get(a.reason, 0) + 1
+    main = max(reasons, key=reasons.get) if reasons else "no attempt could run"
+    tried = [f"{len(attempts)} exchange attempts (seeds {attempts[0].seed}.."
+             f"{attempts[-1].seed}), backend {run.backend}, {state.rounds} rounds, "
+             f"{state.checks} checks, {state.elapsed():.1f} s of {budget:g} s"] if attempts \
+        else [f"backend {run.backend}, {state.elapsed():.1f} s of {budget:g} s"]
+    tried.append("structure-free infeasibility proof (empty bound set at every checked "
+                 "frequency): none exists, so infeasibility is not proved")
+    report = {"reason": main, "reasons": reasons, "stopped_by": stopped,
+              "attempts": len(attempts), "rounds": state.rounds, "checks": state.checks,
+              "elapsed_s": round(state.elapsed(), 3), "budget_s": budget,
+              "closest": closest.to_json() if closest is not None else None}
+    best = None
+    cand = [a for a in attempts if a.design is not None]
+    if cand:
+        b = cand[-1]
+        best = b.design if b.cert is None else b.design.with_certificate(b.cert.to_json(),
+                                                                         "failed")
+    elif last is not None and last.values is not None:
+        best = assemble_design(problem, last.values, None, {})
+    return NotFoundError(f"no certified design found ({main}); stopped by {stopped} after "
+                         f"{state.elapsed():.1f} s; infeasibility is not proved",
+                         reason=main, tried=tried, best=best, report=report)
+
+
+def objective_warnings(problem: Problem, ds: DesignSet) -> tuple[str, ...]:
+    """Warnings about an objective that no spec bounds inside the parameter box.
+
+    ``min_hf_gain`` is unbounded when the zero controller already meets every spec on the
+    design set with every design plant stable (then only the range floor of the gain stops
+    it, and the "optimum" is degenerate); ``max_lf_gain`` when infinite loop gain meets every
+    magnitude spec (only the ranges and stability stop it).
+    """
+    out = []
+    w = ds.omega
+    rows_fn = make_row_builder(problem, ds, margin_db=0.0,
+                               prefilter=np.ones(w.size, complex))
+    tiny, big = np.full(w.size, 1e-9 + 0j), np.ones(w.size, complex)
+    if problem.objective == "min_hf_gain":
+        rows = rows_fn(tiny, big)
+        ex = excess_db(rows, tiny, big)
+        if (not ex.size or np.max(ex) <= 0) and ds.oracle(np.zeros(1), np.ones(1)):
+            out.append("min_hf_gain is not bounded by the specs: the zero controller meets "
+                       "every spec and leaves every design plant stable, so the gain goes to "
+                       "its range floor (add a disturbance, sensitivity or tracking spec)")
+    elif problem.objective == "max_lf_gain":
+        rows = rows_fn(big, tiny)
+        ex = excess_db(rows, big, tiny)
+        if not ex.size or np.max(ex) <= 0:
+            out.append("max_lf_gain is not bounded by the magnitude specs: infinite loop gain "
+                       "meets every one, so only the parameter ranges and stability limit it "
+                       "(add a control-effort spec)")
+    return tuple(out)
 
 
 def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,

@@ -36,6 +36,7 @@ class StabilityOracle:
     """
 
     def __init__(self, models: Sequence):
+        models = [_rational_for_poles(m) for m in models]
         self.n = len(models)
         if not self.n:
             return
@@ -61,15 +62,30 @@ class StabilityOracle:
         """Indices of the plants whose closed loop is not strictly stable."""
         if not self.n:
             return np.zeros(0, dtype=int)
+        return np.flatnonzero(self.abscissa(cnum, cden) >= -1e-9)
+
+    def abscissa(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
+        """Relative spectral abscissa of every plant's closed loop: ``max Re λ / max |λ|``.
+
+        Negative (down to −1) exactly when the closed loop is strictly stable; scale-free, so
+        plants and controllers of very different bandwidths compare on one footing (the
+        stabilisation stage minimises the largest one, :mod:`.stabilize`).  A characteristic
+        polynomial of degree 0 (no closed-loop poles) scores −1; an identically zero one
+        (ill-posed loop) +1.
+        """
+        out = np.full(self.n, -1.0)
+        if not self.n:
+            return out
         char = _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
+        big = np.abs(char).max(axis=1, keepdims=True)
+        out[big[:, 0] == 0] = 1.0
         # leading coefficient: the first one that is not negligible against the largest
-        lead = np.argmax(np.abs(char) > 1e-14 * np.abs(char).max(axis=1, keepdims=True), axis=1)
-        bad = []
+        lead = np.argmax(np.abs(char) > 1e-14 * big, axis=1)
         for k in np.unique(lead):
-            rows = np.flatnonzero(lead == k)
+            rows = np.flatnonzero((lead == k) & (big[:, 0] > 0))
             c = char[rows, k:]
             deg = c.shape[1] - 1
-            if deg <= 0:
+            if deg <= 0 or not rows.size:
                 continue
             scale = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / deg)
             scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
@@ -79,13 +95,36 @@ class StabilityOracle:
             comp[:, 0, :] = -cs[:, 1:]
             if deg > 1:
                 comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
-            ev = np.linalg.eigvals(comp)
-            re = ev.real.max(axis=1)
-            bad.extend(rows[re >= -1e-9 * np.abs(ev).max(axis=1)].tolist())
-        return np.array(sorted(bad), dtype=int)
+            with np.errstate(all="ignore"):
+                ev = np.linalg.eigvals(comp)
+                rel = ev.real.max(axis=1) / np.maximum(np.abs(ev).max(axis=1), 1e-300)
+            out[rows] = np.where(np.isfinite(rel), rel, 1.0)
+        return out
 
     def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
         return self.unstable(cnum, cden).size == 0
+
+
+PADE_ORDER = 6
+"""Order of the Padé approximant that stands for a delay in closed-loop pole computations."""
+
+
+def _rational_for_poles(model):
+    """The model with a delay ``exp(-T s)`` replaced by its Padé approximant.
+
+    Closed-loop poles of a delayed loop are not the roots of a polynomial; the approximant's
+    are the ones the optimiser can steer.  It is a design-set device only: the checker decides
+    stability of delayed loops by the Nyquist criterion on the exact delay.
+    """
+    delay = float(getattr(model, "delay", 0.0) or 0.0)
+    if delay <= 0:
+        return model
+    import control
+
+    from ..plants import RationalModel
+
+    pn, pd = control.pade(delay, PADE_ORDER)
+    return RationalModel(np.polymul(model.num, pn), np.polymul(model.den, pd))
 
 
 def _batch_polymul(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -289,14 +328,17 @@ def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
 
 def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,
                      build_rows, oracle: StabilityOracle, *, seed: int, n_random: int = 40,
-                     keep: int = 3, merit: Callable | None = None) -> list[dict]:
+                     keep: int = 3, merit: Callable | None = None,
+                     deadline: float | None = None) -> list[dict]:
     """Seeded loop-shaping starts: random shapes, each with its best gain, ranked.
 
     Every candidate's gain parameter (if the structure has one) is scanned over a log grid so
     that the shape, not the gain, is what is sampled: as in hand loop shaping, the gain chosen
     is the *lowest-cost* one meeting every row, or else the one with the least excess.
     Candidates are ranked by (excess clipped at 0, objective) and the best ``keep``
-    closed-loop-stable ones returned.
+    closed-loop-stable ones returned; when fewer are stable, the stabilisation search
+    (:func:`qftsynth.synth.stabilize.stabilising_points`) supplies the rest.  The list is
+    empty only when no stabilising point was found.
     """
     inner = list(inner)
     lo_all, hi_all = structure.scaled_bounds()
@@ -337,4 +379,12 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
             out.append(vals)
         if len(out) >= keep:
             break
-    return out or [scored[0][2]]
+    if len(out) < keep and getattr(oracle, "n", 0):
+        # shaping must start inside the stabilising set: an unstable start can meet every
+        # row and still prove nothing (open-loop unstable, NMP and delayed families)
+        from .stabilize import stabilising_points
+
+        stab = stabilising_points(structure, inner, base, oracle, seed=seed,
+                                  want=keep - len(out), deadline=deadline)
+        out.extend(stab.points if stab.best_abscissa < 0 else ())
+    return out

@@ -242,7 +242,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
     loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.
     """
-    from .driver import _better, _convex_stage, _stage_result
+    from .driver import _better, _convex_stage, _stage_result, no_stabilising_start
     from .exchange import heuristic_starts
 
     st = problem.controller
@@ -250,12 +250,14 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     if warm is not None:
         starts.append(dict(warm))
     elif convex_start and st.affine_split() is not None:
-        starts.append(dict(_convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                                         deadline=deadline, state=state).values))
+        first = _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
+                              deadline=deadline, state=state)
+        if first.values is not None:
+            starts.append(dict(first.values))
     if warm is None:
         starts += heuristic_starts(st, st.free_parameters, st.representative(), ds.omega,
                                    rows_fn, ds.oracle, seed=seed, merit=merit,
-                                   keep=max(1, n_starts - len(starts)))
+                                   keep=max(1, n_starts - len(starts)), deadline=deadline)
     best = None
     for x0 in starts:
         if time.monotonic() > deadline:
@@ -273,5 +275,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
         return nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=None, deadline=deadline,
                          state=state, n_starts=n_starts, convex_start=convex_start)
     if best is None:
-        raise SolverError("no time left for the nlp stage", tried=["nlp"])
+        if time.monotonic() > deadline:
+            raise SolverError("no time left for the nlp stage", tried=["nlp"])
+        return no_stabilising_start(ds)
     return _stage_result(best, rows_fn, problem, ds)

@@ -1,0 +1,191 @@
+"""Stabilisation first: controller parameters that stabilise every design plant.
+
+Magnitude rows (S1) say nothing about closed-loop stability, and for a family with open-loop
+unstable members, right-half-plane zeros or delays most of the parameter box does not
+stabilise every member.  A shaping step started there can meet every row and still leave the
+loop unstable — which is no evidence at all about whether the specs can be met.  So before
+any shaping the controller is moved into the set of parameters that stabilise the whole
+design set, by minimising the largest relative spectral abscissa
+
+    α(θ) = max_i  max_k Re λ_ik(θ) / max_k |λ_ik(θ)|,
+
+over the design plants ``i`` (``λ_ik`` the closed-loop poles; a delay enters through its Padé
+approximant, :func:`qftsynth.synth.exchange._rational_for_poles`).  ``α`` is nonsmooth (a max
+over plants and over poles), so the search is derivative-free: a seeded global sample of the
+scaled box with a scan of the gain parameter, then bounded Nelder–Mead from the best points —
+the same idea as HIFOO's minimisation of the spectral abscissa for fixed-order
+stabilisation (Burke, Henrion, Lewis & Overton 2006), with direct search in place of
+gradient sampling.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..structures import Structure
+
+__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa"]
+
+TARGET = 0.05
+"""Relative abscissa at which the search stops improving a point (``α <= −TARGET``)."""
+
+ACCEPT = -1e-6
+"""A point stabilises the design set when its ``α`` is below this."""
+
+
+@dataclass(frozen=True)
+class Stabilisation:
+    """Outcome of the stabilisation search.
+
+    Attributes
+    ----------
+    points : tuple of dict
+        Stabilising parameter values, most stable first (empty when none was found).
+    best_abscissa : float
+        Smallest ``α`` reached (negative ⇔ stabilising).
+    evaluations : int
+        Number of ``α`` evaluations spent.
+    """
+
+    points: tuple
+    best_abscissa: float
+    evaluations: int
+
+
+def worst_abscissa(structure: Structure, oracle, z: np.ndarray) -> float:
+    """``α`` of the controller at scaled coordinates ``z`` (all free parameters)."""
+    num, den, _, _ = structure.coefficients_scaled(z)
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        return 1.0
+    a = oracle.abscissa(num, den)
+    return float(np.max(a)) if a.size else -1.0
+
+
+def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
+                       seed: int, want: int = 3, n_random: int = 96,
+                       deadline: float | None = None) -> Stabilisation:
+    """Up to ``want`` distinct stabilising points of the ``inner`` parameters.
+
+    Parameters
+    ----------
+    structure : Structure
+    inner : sequence of str
+        Free parameters searched (the others stay at ``base``).
+    base : dict
+        Values of the parameters not searched, and the first candidate.
+    oracle : StabilityOracle
+        Closed-loop poles of the design plants.
+    seed : int
+        Seed of the global sample; same seed, same points.
+    want : int
+        Number of stabilising points wanted.
+    n_random : int
+        Size of the seeded global sample of the box.
+    deadline : float, optional
+        ``time.monotonic()`` value after which the search stops.
+    """
+    from .exchange import gain_parameter
+
+    inner = list(inner)
+    if not getattr(oracle, "n", 0) or not inner:
+        return Stabilisation((dict(base),), -1.0, 0)
+    lo_all, hi_all = structure.scaled_bounds()
+    idx = [structure.free_parameters.index(n) for n in inner]
+    lo, hi = lo_all[idx], hi_all[idx]
+    z_base = structure.to_scaled(base)
+    rng = np.random.default_rng(seed)
+    evals = 0
+
+    def alpha(zi: np.ndarray) -> float:
+        nonlocal evals
+        evals += 1
+        z = z_base.copy()
+        z[idx] = np.clip(zi, lo, hi)
+        return worst_abscissa(structure, oracle, z)
+
+    # global sample; the gain (if the structure has one) is scanned for every shape, because
+    # stabilisability of unstable families is mostly a matter of enough (or little enough) gain
+    g = gain_parameter(structure, inner)
+    gi = inner.index(g) if g is not None else None
+    shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
+    scored = []
+    for zi in shapes:
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        if gi is None:
+            scored.append((alpha(zi), zi))
+            continue
+        best = None
+        for zg in np.linspace(lo[gi], hi[gi], 25):
+            zz = zi.copy()
+            zz[gi] = zg
+            a = alpha(zz)
+            if best is None or a < best[0]:
+                best = (a, zz)
+        scored.append(best)
+    scored.sort(key=lambda t: t[0])
+    found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
+    if len(found) < want:
+        found += _polish(alpha, scored, lo, hi, want - len(found), deadline)
+    found.sort(key=lambda t: t[0])
+    points = _distinct([zi for _, zi in found], lo, hi, want)
+    out = []
+    for zi in points:
+        z = z_base.copy()
+        z[idx] = zi
+        out.append(structure.from_scaled(z, base))
+    best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
+    return Stabilisation(tuple(out), float(best_a), evals)
+
+
+def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
+            starts: int = 6) -> list[tuple[float, np.ndarray]]:
+    """Bounded Nelder–Mead on ``max(α, −TARGET)`` from the best sampled points."""
+    from scipy.optimize import minimize
+
+    out = []
+    for a0, z0 in scored[:starts]:
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        if a0 < ACCEPT:
+            continue
+        res = minimize(lambda z: max(alpha(z), -TARGET), z0, method="Nelder-Mead",
+                       bounds=list(zip(lo, hi)),
+                       options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
+                                "initial_simplex": _simplex(z0, lo, hi)})
+        a = alpha(res.x)
+        if a < ACCEPT:
+            out.append((a, np.clip(res.x, lo, hi)))
+            if len(out) >= want:
+                break
+    return out
+
+
+def _simplex(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """A start simplex a fifth of the box wide, kept inside the box."""
+    n = z0.size
+    step = 0.2 * (hi - lo)
+    pts = [z0]
+    for i in range(n):
+        p = z0.copy()
+        p[i] = p[i] + step[i] if p[i] + step[i] <= hi[i] else p[i] - step[i]
+        pts.append(p)
+    return np.array(pts)
+
+
+def _distinct(points: list, lo: np.ndarray, hi: np.ndarray, want: int,
+              min_dist: float = 0.05) -> list:
+    """The first ``want`` points at least ``min_dist`` (box-relative) from each other."""
+    width = np.where(hi > lo, hi - lo, 1.0)
+    out: list = []
+    for p in points:
+        if all(np.max(np.abs((p - q) / width)) >= min_dist for q in out):
+            out.append(p)
+        if len(out) >= want:
+            break
+    return out

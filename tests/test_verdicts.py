@@ -1,0 +1,269 @@
+"""Three verdicts that mean what they say: stabilisation first, proofs of infeasibility,
+kept certified points, objective warnings and the controller order search."""
+
+import numpy as np
+import pytest
+
+from qftsynth.check import check_design
+from qftsynth.errors import InfeasibleError, InputError, NotFoundError
+from qftsynth.problem import problem_from_dict
+from qftsynth.synth.driver import run_synthesis
+from qftsynth.synth.exchange import StabilityOracle
+from qftsynth.synth.proof import (closed_loop_excess_db, empty_bound_set, prove_infeasible,
+                                  quadratics, verify_proof)
+from qftsynth.synth.stabilize import stabilising_points
+
+
+def _problem(plant: dict, specs: list, controller: dict, *, design=(0.01, 0.1, 1, 10, 100),
+             check=None, solver=None, objective="min_hf_gain"):
+    data = {"format": "qftsynth-problem/1", "name": "t", "plant": plant,
+            "frequencies": {"design": list(design), "check": {"points": 800}},
+            "spec": specs, "controller": controller, "objective": {"kind": objective},
+            "check": {"plants": 300, **(check or {})}}
+    if solver:
+        data["solver"] = solver
+    return problem_from_dict(data)
+
+
+UNSTABLE = {"expr": "k/(s - a)", "params": {"k": [1, 4], "a": [0.5, 2]},
+            "nominal": {"k": 1, "a": 2}}
+
+
+def test_static_gain_stabilisable_unstable_family_is_feasible():
+    # k/(s-a) with a static gain g: stable iff g·k > a, and |T(0)| = gk/(gk - a) <= 1.5 iff
+    # g >= 3a/k; the worst member (k = 1, a = 2) needs g >= 6: the least gain is 6
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    res = run_synthesis(p, seed=0)
+    g = res.design.parameters["controller"]["g"]
+    assert res.certificate.passed and res.certificate.stable
+    assert g >= 6.0 and g == pytest.approx(6.0, rel=0.02)
+    assert check_design(p, res.design, seed=99, plants=500).passed
+
+
+def test_lead_lag_on_unstable_family_certified_not_infeasible():
+    """The case a local search used to call infeasible: most of the box does not stabilise."""
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g*(s/z + 1)/(s/p + 1)",
+                  "params": {"g": [1e-3, 1e4], "z": [1e-2, 1e4], "p": [1e-2, 1e4]}})
+    res = run_synthesis(p, seed=0, time_limit=60)
+    assert res.certificate.passed and res.certificate.stable
+
+
+def test_stabilising_points_stabilise_every_design_plant():
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g*(s/z + 1)/(s/p + 1)",
+                  "params": {"g": [1e-3, 1e4], "z": [1e-2, 1e4], "p": [1e-2, 1e4]}})
+    st = p.controller
+    oracle = StabilityOracle(p.plant.rational_models())
+    res = stabilising_points(st, st.free_parameters, st.representative(), oracle, seed=3)
+    assert res.points and res.best_abscissa < 0
+    for v in res.points:
+        num, den = st.coefficients(v)
+        assert oracle(num, den)
+        # and by the checker's own closed-loop poles (python-control free, independent)
+        for m in p.plant.rational_models():
+            char = np.polyadd(np.polymul(m.den, den), np.polymul(m.num, num))
+            assert np.max(np.roots(char).real) < 0
+
+
+def test_delayed_plant_oracle_uses_pade():
+    """A delay destabilises high gain; the delay-free rational part would not say so."""
+    p = _problem({"expr": "k*exp(-T*s)/(s + 1)", "params": {"k": [1, 2], "T": [0.5, 1]}},
+                 [{"kind": "stability", "bound": 1.3}],
+                 {"structure": "g", "params": {"g": [1e-2, 1e2]}})
+    oracle = StabilityOracle(p.plant.rational_models())
+    assert oracle(np.array([0.5]), np.array([1.0]))          # small gain: stable
+    # g = 20: k·g = 20..40 with T up to 1 s is far past the delay margin (Nyquist)
+    assert not oracle(np.array([20.0]), np.array([1.0]))
+
+
+def test_fopdt_with_pi_is_certified():
+    p = _problem({"expr": "k*exp(-T*s)/(tau*s + 1)",
+                  "params": {"k": [1, 2], "T": [0.2, 0.4], "tau": [1, 2]}},
+                 [{"kind": "stability", "bound": 1.4},
+                  {"kind": "output_disturbance", "bound": "s/(s + 0.1)", "band": [0.001, 0.1]}],
+                 {"structure": "kp*(s/z + 1)/s",
+                  "params": {"kp": [1e-3, 1e2], "z": [1e-2, 1e2]}}, design=(0.01, 0.1, 1, 10))
+    res = run_synthesis(p, seed=0, time_limit=60)
+    assert res.certificate.passed and res.certificate.stable
+
+
+def test_certified_initial_is_kept_when_the_search_has_no_time():
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}, "initial": {"g": 20}})
+    res = run_synthesis(p, seed=0, time_limit=1e-3)
+    assert res.certificate.passed
+    assert res.design.parameters["controller"]["g"] == 20
+    assert res.design.parameters["synthesis"]["starts"]["from_initial"] is True
+
+
+def test_search_result_never_worse_than_certified_initial():
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}, "initial": {"g": 20}})
+    res = run_synthesis(p, seed=0, time_limit=60)
+    assert res.design.parameters["controller"]["g"] <= 20
+
+
+def test_unbounded_objective_warning():
+    stable = {"expr": "k/(s + a)", "params": {"k": [1, 4], "a": [0.5, 2]}}
+    p = _problem(stable, [{"kind": "stability", "bound": 1.3}],
+                 {"structure": "g*(s/z + 1)/(s/p + 1)",
+                  "params": {"g": [1e-3, 1e4], "z": [1e-2, 1e4], "p": [1e-2, 1e4]}})
+    res = run_synthesis(p, seed=0, time_limit=60)
+    warnings = res.design.parameters["synthesis"]["warnings"]
+    assert any("not bounded" in w for w in warnings)
+    assert res.design.parameters["synthesis"]["at_bounds"]     # the gain sits on its floor
+    # an unstable family needs gain: no warning there
+    q = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    assert not run_synthesis(q, seed=0).design.parameters["synthesis"]["warnings"]
+
+
+# -- proofs ------------------------------------------------------------------------------------
+
+
+def _circle_rows(disks):
+    """(α, β, γ) of rows |c − c0| <= r (inside) or >= r (outside)."""
+    al, be, ga = [], [], []
+    for c0, r, inside in disks:
+        sgn = 1.0 if inside else -1.0
+        # |c|² − 2 Re(conj(c0) c) + |c0|² − r² <= 0
+        al.append(sgn)
+        be.append(-sgn * np.conj(c0))
+        ga.append(sgn * (abs(c0) ** 2 - r * r))
+    return np.array(al), np.array(be, complex), np.array(ga)
+
+
+def _grid_feasible(disks, n=801, span=6.0):
+    x = np.linspace(-span, span, n)
+    c = x[:, None] + 1j * x[None, :]
+    ok = np.ones(c.shape, bool)
+    for c0, r, inside in disks:
+        d = np.abs(c - c0)
+        ok &= (d <= r) if inside else (d >= r)
+    return bool(ok.any())
+
+
+@pytest.mark.parametrize("disks,empty", [
+    ([(0, 1, True), (3, 1, True)], True),                      # disjoint disks
+    ([(0, 1, True), (1.5, 1, True)], False),                   # overlapping disks
+    ([(0, 1, True), (0.2, 2, False)], True),                   # disk inside a hole
+    ([(0, 2, True), (0, 1, False)], False),                    # an annulus
+    ([(0, 2, True), (1, 1, False), (-1, 1, False), (1j, 1, False), (-1j, 1, False)], False),
+    ([(0, 1, True), (0.6, 0.75, False), (-0.6, 0.75, False), (0.6j, 0.75, False),
+      (-0.6j, 0.75, False)], True),                            # a disk covered by holes
+])
+def test_empty_bound_set_exact_cases(disks, empty):
+    assert empty_bound_set(*_circle_rows(disks)) is empty
+    assert _grid_feasible(disks) is (not empty)
+
+
+def test_empty_bound_set_never_claims_a_feasible_set_empty():
+    rng = np.random.default_rng(7)
+    claims = 0
+    for _ in range(300):
+        disks = [(complex(*rng.uniform(-2, 2, 2)), float(rng.uniform(0.3, 2.5)),
+                  bool(rng.random() < 0.5)) for _ in range(rng.integers(2, 7))]
+        if empty_bound_set(*_circle_rows(disks)):
+            claims += 1
+            assert not _grid_feasible(disks, n=1201, span=8.0)
+    assert claims > 10                  # the property was exercised
+
+
+def test_proof_on_infeasible_problem_verified_independently(problems):
+    from qftsynth.problem import load_problem
+
+    p = load_problem(problems / "infeasible_bounds.toml")
+    proof = prove_infeasible(p)
+    assert proof is not None
+    assert verify_proof(p, proof) == 1.0
+    # a proof of a problem that a design meets would be a false one: the bundled feasible
+    # problems get none
+    for name in ("toolbox_ex1.toml", "toolbox_ex2.toml"):
+        assert prove_infeasible(load_problem(problems / name)) is None
+    with pytest.raises(InfeasibleError):
+        run_synthesis(p, seed=0, time_limit=30)
+
+
+def test_closed_loop_excess_matches_definition():
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    P = np.array([1 / (1j - 2), 4 / (1j - 0.5)])
+    c = np.array([3.0 + 0j, 10.0 + 0j])
+    T = P[:, None] * c[None, :] / (1 + P[:, None] * c[None, :])
+    want = np.max(20 * np.log10(np.abs(T) / 1.5), axis=0)
+    assert np.allclose(closed_loop_excess_db(p, P, 1.0, c), want)
+
+
+def test_quadratic_form_of_rows_matches_rows():
+    from qftsynth.synth.formulation import excess_db, loop_rows
+
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5},
+                            {"kind": "output_disturbance", "bound": 0.7}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    w = np.array([1.0])
+    P = p.plant.response(w)
+    from qftsynth.synth.formulation import concat_rows
+
+    rows = concat_rows([loop_rows(s, j, P, w) for j, s in enumerate(p.specs)])
+    al, be, ga = quadratics(rows)
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=50) * 5 + 1j * rng.normal(size=50) * 5
+    for ci in c:
+        q = al * abs(ci) ** 2 + 2 * np.real(be * ci) + ga
+        ex = excess_db(rows, np.full(1, ci), np.ones(1, complex))
+        assert np.all((q <= 0) == (ex <= 0))
+
+
+def test_not_found_is_honest_when_no_stabilising_controller_exists():
+    # k/s² with a static gain: s² + gk is never asymptotically stable
+    p = _problem({"expr": "k/s^2", "params": {"k": [1, 4]}},
+                 [{"kind": "stability", "bound": 1.3}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    with pytest.raises(NotFoundError) as err:
+        run_synthesis(p, seed=0, time_limit=4)
+    assert "stabilises" in err.value.reason
+
+
+# -- order search -------------------------------------------------------------------------------
+
+
+def test_order_search_returns_lowest_certified_order():
+    # a double integrator: no static gain stabilises it (order 0 impossible), a lead does
+    data = {"format": "qftsynth-problem/1", "name": "di",
+            "plant": {"expr": "k/s^2", "params": {"k": [1, 4]}},
+            "frequencies": {"design": [0.1, 1, 10, 100], "check": {"points": 800}},
+            "spec": [{"kind": "stability", "bound": 1.3}],
+            "controller": {"structure": "auto",
+                           "params": {"gain": [1e-3, 1e4], "frequency": [1e-2, 1e4]},
+                           "max_order": 1},
+            "check": {"plants": 300}, "solver": {"time_limit": 40}}
+    p = problem_from_dict(data)
+    res = run_synthesis(p, seed=0)
+    table = res.design.parameters["synthesis"]["order_search"]
+    assert table[0]["order"] == 0 and table[0]["status"] != "feasible"
+    best = [r for r in table if r["status"] == "feasible"]
+    assert best and min(r["order"] for r in best) == 1
+    assert res.certificate.passed and res.certificate.stable
+    assert table[-1]["order"] == 1          # stopped at the lowest certified order
+
+
+@pytest.mark.parametrize("controller,key", [
+    ({"structure": "auto", "params": {"gain": [1, 10]}}, "controller.params.frequency"),
+    ({"structure": "auto", "params": {"gain": [1, 10], "frequency": [0, 10]}},
+     "controller.params.frequency"),
+    ({"structure": "auto", "params": {"gain": [1, 10], "frequency": [1, 10], "z": [1, 2]}},
+     "controller.params.z"),
+    ({"structure": "auto", "params": {"gain": [1, 10], "frequency": [1, 10]}, "max_order": 7},
+     "controller.max_order"),
+    ({"structure": "k", "params": {"k": [1, 10]}, "max_order": 1}, "controller.max_order"),
+])
+def test_order_search_bad_input_names_the_key(controller, key):
+    data = {"format": "qftsynth-problem/1", "name": "di",
+            "plant": {"expr": "k/s^2", "params": {"k": [1, 4]}},
+            "frequencies": {"design": [0.1, 1]}, "spec": [{"kind": "stability", "bound": 1.3}],
+            "controller": controller}
+    with pytest.raises(InputError) as err:
+        problem_from_dict(data)
+    assert err.value.key == key
