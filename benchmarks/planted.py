@@ -1,0 +1,108 @@
+"""Planted-solution benchmark: hard random problems that are feasible by construction.
+
+``python benchmarks/planted.py [--count 200] [--seed 0] [--workers 2] [--json FILE]``
+
+Each problem (:func:`qftsynth.randomproblems.planted_problem`) comes with a controller of its
+structure that the checker certifies, so every verdict other than ``feasible`` is a failure
+of the synthesis engine — and an ``infeasible`` would be a false proof.  Reported: verdict
+counts, our high-frequency gain against the planted controller's (median and worst
+difference), and the time per problem (median, max), each synthesis re-checked here with a
+fresh checker seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from qftsynth.check import check_design  # noqa: E402
+from qftsynth.errors import InfeasibleError, NotFoundError, QftsynthError  # noqa: E402
+from qftsynth.problem import problem_from_dict  # noqa: E402
+from qftsynth.randomproblems import planted_problem  # noqa: E402
+from qftsynth.synth.driver import run_synthesis  # noqa: E402
+
+
+def run_one(seed: int, time_limit: float | None = None) -> dict:
+    """Generate planted problem ``seed``, synthesise it, re-check the answer."""
+    data, planted = planted_problem(seed)
+    problem = problem_from_dict(data)
+    row = {"seed": seed, "description": data["description"],
+           "planted_hf_gain_db": planted["hf_gain_db"]}
+    t0 = time.perf_counter()
+    try:
+        res = run_synthesis(problem, seed=0, time_limit=time_limit)
+    except InfeasibleError as err:
+        row.update(status="infeasible", message=str(err))
+    except NotFoundError as err:
+        row.update(status="not_found", message=str(err))
+    except QftsynthError as err:
+        row.update(status="failed", message=f"{type(err).__name__}: {err}")
+    else:
+        hf = res.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
+        recheck = check_design(problem, res.design, seed=777)
+        row.update(status="feasible", hf_gain_db=hf,
+                   hf_vs_planted_db=hf - planted["hf_gain_db"],
+                   recheck="pass" if recheck.passed else "FAIL")
+    row["time_s"] = round(time.perf_counter() - t0, 3)
+    return row
+
+
+def summarise(rows: list[dict]) -> dict:
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    diffs = [r["hf_vs_planted_db"] for r in rows if "hf_vs_planted_db" in r]
+    times = [r["time_s"] for r in rows]
+    return {"problems": len(rows), "counts": counts,
+            "recheck_failures": sum(r.get("recheck") == "FAIL" for r in rows),
+            "hf_vs_planted_median_db": statistics.median(diffs) if diffs else None,
+            "hf_vs_planted_worst_db": max(diffs) if diffs else None,
+            "time_median_s": statistics.median(times) if times else None,
+            "time_max_s": max(times) if times else None}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0, help="first problem seed")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--time-limit", type=float, default=None, dest="time_limit")
+    ap.add_argument("--json", help="write the rows and the summary to FILE")
+    args = ap.parse_args(argv)
+    seeds = range(args.seed, args.seed + args.count)
+    if args.workers > 1:
+        from joblib import Parallel, delayed
+
+        rows = Parallel(n_jobs=args.workers)(delayed(run_one)(s, args.time_limit)
+                                             for s in seeds)
+    else:
+        rows = []
+        for s in seeds:
+            rows.append(run_one(s, args.time_limit))
+            r = rows[-1]
+            print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
+                  f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
+                  flush=True)
+    summary = summarise(rows)
+    print("| problems | feasible | not found | infeasible | failed | re-check failures | "
+          "HF − planted median (dB) | worst (dB) | time median (s) | max (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    c = summary["counts"]
+    print(f"| {summary['problems']} | {c.get('feasible', 0)} | {c.get('not_found', 0)} | "
+          f"{c.get('infeasible', 0)} | {c.get('failed', 0)} | {summary['recheck_failures']} | "
+          f"{summary['hf_vs_planted_median_db']} | {summary['hf_vs_planted_worst_db']} | "
+          f"{summary['time_median_s']} | {summary['time_max_s']} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
