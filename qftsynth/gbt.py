@@ -10,7 +10,8 @@ gains are calibrated so that the dissertation's legacy PID (3.17) and hand-shape
 Elevation dependence enters through the residues of the encoder and tip outputs only (the
 zeros), not the poles, which is the dissertation's finding in §2.1.5.
 
-All numbers live in ``problems/gbt/*.toml``.
+All numbers live in ``qftsynth/data/gbt/*.toml`` (package data, so an installed wheel carries
+them; read with :mod:`importlib.resources`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import math
 import tomllib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from importlib import resources
+from importlib.resources.abc import Traversable
 from typing import Any
 
 import control
@@ -46,7 +48,8 @@ __all__ = [
     "calibration_report",
 ]
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "problems" / "gbt"
+# package data, not a path relative to the source tree: a wheel install has no problems/ folder
+DATA_DIR: Traversable = resources.files("qftsynth") / "data" / "gbt"
 AXES = ("az", "el")
 
 
@@ -54,8 +57,7 @@ AXES = ("az", "el")
 def _load_file(name: str) -> dict[str, Any]:
     path = DATA_DIR / name
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise InputError("GBT data file not found", file=str(path)) from exc
 

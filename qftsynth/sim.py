@@ -162,7 +162,7 @@ def pid_backward_euler(Kp: float, Ki: float, Kd: float, N: float,
 
 def legacy_pid(axis: str, Ts: float = TS) -> TwoDofDesign:
     """The GBT legacy position PID (3.17) for ``axis`` ``"az"`` or ``"el"`` (F = 1); gains from
-    ``problems/gbt/controllers.toml``."""
+    ``qftsynth/data/gbt/controllers.toml``."""
     from .gbt import load_data
 
     if axis not in ("az", "el"):

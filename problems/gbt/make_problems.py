@@ -1,8 +1,9 @@
 """Generate ``problems/gbt_az.toml`` and ``problems/gbt_el.toml`` from the GBT surrogate.
 
-Run ``python problems/gbt/make_problems.py`` after any change to ``problems/gbt/*.toml`` (the
-surrogate's data); ``tests/test_gbt_problems.py`` fails when the problem files drift from the
-surrogate (models compared to 1e-9 relative on a grid).
+Run ``python problems/gbt/make_problems.py`` after any change to ``qftsynth/data/gbt/*.toml``
+(the surrogate's data, package data since a wheel must carry it);
+``tests/test_gbt_problems.py`` fails when the problem files drift from the surrogate (models
+compared to 1e-9 relative on a grid).
 
 Each plant of the family (rate_cmd → encoder of :func:`qftsynth.gbt.siso_position_loop` at 5°,
 30°, 60°, 90° elevation) is written as a *factored* expression
