@@ -11,7 +11,8 @@ The curated public API::
 Submodules: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants` (plant sets),
 :mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.bounds` (Nichols bounds),
 :mod:`qftsynth.check` (checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso`,
-:mod:`qftsynth.esc`, :mod:`qftsynth.modeling`, :mod:`qftsynth.gbt`, :mod:`qftsynth.sim`.
+:mod:`qftsynth.esc`, :mod:`qftsynth.modeling`, :mod:`qftsynth.gbt`, :mod:`qftsynth.sim`,
+:mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``).
 Heavy submodules are imported on first use.
 """
 
@@ -38,6 +39,7 @@ __all__ = [
     "load_problem", "Problem", "PlantSet", "Spec", "Weight", "Structure", "Expression",
     "parse_expression", "Design", "EsoDesign", "RationalFunction", "load_design",
     "save_design",
+    "make_problem",
     # synthesis and certification
     "synthesize", "check_design", "Certificate", "SpecResult",
     # ESO
@@ -48,11 +50,12 @@ __all__ = [
 ]
 
 _LAZY = {"synthesize": ("qftsynth.synth", "synthesize"),
+         "make_problem": ("qftsynth.interop", "make_problem"),
          "ExtendedStateObserver": ("qftsynth.eso", "ExtendedStateObserver")}
 
 
 def __getattr__(name: str) -> Any:
-    # synthesis pulls in cvxpy and casadi: import them only when asked for
+    # synthesis pulls in casadi, interop python-control: import them only when asked for
     if name in _LAZY:
         module, attr = _LAZY[name]
         value = getattr(import_module(module), attr)

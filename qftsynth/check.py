@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .design import Design, RationalFunction
-from .errors import InputError
+from .errors import InputError, InputTypeError
 from .plants import PlantSet, RationalModel
 from .problem import Problem
 from .parallel import SERIAL, Executor, chunks, parallel_map
@@ -531,16 +531,20 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
     return omega, worst, arg
 
 
-def check_design(problem: Problem, design: Design, *, points: int | None = None,
-                 plants: int | None = None, seed: int | None = None,
-                 omega_range: tuple[float, float] | None = None,
+def check_design(problem: Problem, design: Design | object, *, prefilter: object = None,
+                 points: int | None = None, plants: int | None = None,
+                 seed: int | None = None, omega_range: tuple[float, float] | None = None,
                  refine: bool | None = None, executor: Executor = SERIAL) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
     ----------
     problem : Problem
-    design : Design
+    design : Design, control.TransferFunction or control.StateSpace
+        A design, or a controller C given as a python-control SISO model (converted by
+        :func:`qftsynth.interop.as_design`).
+    prefilter : control.TransferFunction or control.StateSpace, optional
+        A prefilter F for a controller given as a model (replaces a Design's prefilter).
     points, plants, seed, omega_range, refine
         Override the problem's ``[check]`` settings (denser re-checks use a fresh seed).
     executor : Executor
@@ -553,6 +557,14 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         ``status`` is ``"pass"`` only if every applicable spec is met everywhere checked *and*
         every sampled closed loop is stable.
     """
+    if not isinstance(problem, Problem):
+        raise InputTypeError(f"must be a Problem, got {type(problem).__name__}", key="problem")
+    if not isinstance(design, Design) or prefilter is not None:
+        # imported here, not at the top: python-control takes seconds to import and a
+        # Design needs none of it
+        from .interop import as_design
+
+        design = as_design(design, prefilter, problem=problem.name)
     opts = problem.check
     lo, hi = omega_range or (opts.omega_min, opts.omega_max)
     npts = opts.points if points is None else points

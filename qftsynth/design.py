@@ -132,6 +132,38 @@ class Design:
     status: str = "unchecked"
     name: str = ""
 
+    def to_control(self):
+        """``(C, F)`` as :class:`control.TransferFunction` objects; ``F`` is None if absent.
+
+        ``C`` is the design's controller: for an ESO design the outer controller C_o (the
+        whole feedback controller is :meth:`c_total`).  A discrete controller keeps its
+        sample time.
+        """
+        f = self.prefilter.to_control() if self.prefilter is not None else None
+        return self.controller.to_control(), f
+
+    def c_total(self):
+        """The whole feedback controller ``u = -C_total·y`` as a :class:`control.TransferFunction`.
+
+        For an ESO design this is ``C_total = H1'·(F_o·C_o + H2)`` of the linear ESO with
+        its bandwidth ω0 and b0 (Ranka 2016, §3.1.3, Figs. 3.3-3.4), built from the closed forms
+        of :func:`qftsynth.eso.total_controller`, the same controller whose loop ``P·C_total``
+        the checker tests; without an ESO it is the controller C itself.
+
+        References
+        ----------
+        .. [1] Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank
+           Telescope*. PhD dissertation, Case Western Reserve University, §3.1.3.
+        """
+        if self.eso is None:
+            return self.controller.to_control()
+        # python-control is imported on first use only (import qftsynth stays light)
+        from .eso import ExtendedStateObserver, total_controller
+
+        e = self.eso
+        return total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
+                                self.controller.to_control(), e.feedforward.to_control())
+
     def with_certificate(self, certificate: Mapping, status: str) -> "Design":
         return replace(self, certificate=certificate, status=status)
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import csv
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -144,28 +144,7 @@ class PlantSet:
             raise InputError("samples must be >= 2 so that every vertex is included",
                              key="samples")
         nom = _nominal(fixed, intervals, nominal)
-        names = list(intervals)
-        n_grid = int(np.prod([samples if lo < hi else 1 for lo, hi in intervals.values()]))
-        if n_grid > MAX_MEMBERS:
-            raise InputError(f"samples={samples} over {len(names)} interval parameters gives "
-                             f"{n_grid} members (limit {MAX_MEMBERS}); lower samples",
-                             key="samples")
-        grids = [np.linspace(lo, hi, samples) if lo < hi else np.array([lo])
-                 for lo, hi in intervals.values()]
-        pts = (np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
-               if names else np.zeros((1, 0)))
-        if random and names:
-            rng = np.random.default_rng(seed)
-            lo = np.array([intervals[n][0] for n in names])
-            hi = np.array([intervals[n][1] for n in names])
-            u = rng.random((int(random), len(names)))
-            # every other member has some coordinates on the box's faces: edges and faces of
-            # the template, where its boundary lies, get samples too (DESIGN.md §9)
-            snap = (rng.random(u.shape) < 0.5) & (np.arange(int(random)) % 2 == 1)[:, None]
-            u = np.where(snap, np.round(rng.random(u.shape)), u)
-            pts = np.vstack([pts, lo + (hi - lo) * u])
-        nom_row = np.array([[nom[n] for n in names]], dtype=float).reshape(1, len(names))
-        pts = np.vstack([nom_row, pts])
+        names, pts = _box_points(intervals, nom, samples, random, seed)
         return cls._parametric(e, fixed, intervals, names, pts, nom, samples)
 
     @classmethod
@@ -206,6 +185,59 @@ class PlantSet:
             raise InputError("names and models differ in length", key="names")
         return cls(kind="models", labels=labels, nominal_index=nominal,
                    source={"rationals": rationals, "exprs": exprs})
+
+    @classmethod
+    def from_family(cls, family: Callable[..., object],
+                    params: Mapping[str, float | Sequence[float]],
+                    nominal: Mapping[str, float] | None = None, *, samples: int = 5,
+                    random: int = 0, seed: int = 0) -> "PlantSet":
+        """A family given as a function of named parameters, e.g. ``lambda k, a: control.tf(...)``.
+
+        The function is sampled like an expression (:meth:`from_expression`): the nominal,
+        the grid of ``samples`` points per interval parameter (every vertex of the box among
+        them) and ``random`` seeded points.  Each call must return a model accepted by
+        :meth:`from_models` (a python-control SISO LTI object or an expression string).
+        The checker's :meth:`resample` calls the function again on its own, denser sample.
+
+        Parameters
+        ----------
+        family : callable
+            Called with the parameters as keyword arguments.
+        params : mapping
+            Each parameter as a number (fixed) or an interval ``[lo, hi]``.
+        nominal : mapping, optional
+            Nominal values; default the lower corner of the box.
+        """
+        if not callable(family):
+            raise InputError(f"must be callable, got {type(family).__name__}", key="family")
+        if not params:
+            raise InputError("a family needs at least one parameter", key="params")
+        # names sorted as an expression's parameters are: the same family written either way
+        # gets the same members in the same order
+        fixed, intervals = _split_named(sorted(params), params)
+        if samples < 2 and intervals:
+            raise InputError("samples must be >= 2 so that every vertex is included",
+                             key="samples")
+        nom = _nominal(fixed, intervals, nominal)
+        names, pts = _box_points(intervals, nom, samples, random, seed)
+        rationals: list[RationalModel] = []
+        labels: list[str] = []
+        for row in pts:
+            values = {**fixed, **dict(zip(names, row.tolist()))}
+            label = ", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
+            try:
+                model = family(**values)
+            except Exception as exc:  # a user function: report where it failed, not a trace
+                raise InputError(f"the family raised {type(exc).__name__}: {exc} at {label}",
+                                 key="family") from exc
+            try:
+                rationals.append(_as_member(model))
+            except InputError as err:
+                raise err.located(key_prefix=f"family({label})") from None
+            labels.append(label)
+        return cls(kind="models", labels=labels, nominal_index=0,
+                   source={"rationals": rationals, "exprs": [None] * len(rationals),
+                           "family": (family, fixed, intervals, nom, samples)})
 
     @classmethod
     def from_frd(cls, omega: Sequence[float], responses: np.ndarray, *,
@@ -417,8 +449,8 @@ class PlantSet:
 
         Parametric sets get every vertex, a grid of ``samples`` points per parameter (default
         5), and ``random`` uniform members drawn with ``seed`` — points the optimiser has
-        not seen.  Model lists and measured data are returned whole; disks get
-        ``disk_points`` boundary points.
+        not seen; so do families given as a function (:meth:`from_family`).  Model lists and
+        measured data are returned whole; disks get ``disk_points`` boundary points.
         """
         src = self._source
         if self.kind == "parametric":
@@ -437,6 +469,16 @@ class PlantSet:
             labels = ["nominal"] + [f"disk θ={np.degrees(t):.1f}°" for t in theta]
             return PlantSet(kind="disk", labels=labels, nominal_index=0,
                             source={**src, "theta": theta})
+        if "family" in src:
+            # a callable family is re-drawn like a parametric set: the checker sees points
+            # the optimiser has not seen
+            family, fixed, intervals, nom, n = src["family"]
+            n_free = sum(1 for lo, hi in intervals.values() if lo < hi)
+            per = samples or max(5, n)
+            while per > 2 and per ** n_free > MAX_MEMBERS // 100:
+                per -= 1  # every member is a call of user code: keep the grid moderate
+            return PlantSet.from_family(family, {**fixed, **intervals}, nom,
+                                        samples=per, random=random, seed=seed)
         return self
 
     def _frd_interp(self, w: np.ndarray) -> np.ndarray:
@@ -469,14 +511,48 @@ def _expression_model(e: Expression, env: Mapping[str, float]) -> RationalModel:
     return RationalModel(num, den, delay, ss)
 
 
+def _box_points(intervals: Mapping[str, Interval], nom: Mapping[str, float], samples: int,
+               random: int, seed: int) -> tuple[list[str], np.ndarray]:
+    """Sample points of a parameter box: the nominal first, then the grid of ``samples`` points
+    per interval (every vertex among them), then ``random`` seeded points."""
+    names = list(intervals)
+    n_grid = int(np.prod([samples if lo < hi else 1 for lo, hi in intervals.values()]))
+    if n_grid > MAX_MEMBERS:
+        raise InputError(f"samples={samples} over {len(names)} interval parameters gives "
+                         f"{n_grid} members (limit {MAX_MEMBERS}); lower samples",
+                         key="samples")
+    grids = [np.linspace(lo, hi, samples) if lo < hi else np.array([lo])
+             for lo, hi in intervals.values()]
+    pts = (np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
+           if names else np.zeros((1, 0)))
+    if random and names:
+        rng = np.random.default_rng(seed)
+        lo = np.array([intervals[n][0] for n in names])
+        hi = np.array([intervals[n][1] for n in names])
+        u = rng.random((int(random), len(names)))
+        # every other member has some coordinates on the box's faces: edges and faces of
+        # the template, where its boundary lies, get samples too (DESIGN.md §9)
+        snap = (rng.random(u.shape) < 0.5) & (np.arange(int(random)) % 2 == 1)[:, None]
+        u = np.where(snap, np.round(rng.random(u.shape)), u)
+        pts = np.vstack([pts, lo + (hi - lo) * u])
+    nom_row = np.array([[nom[n] for n in names]], dtype=float).reshape(1, len(names))
+    pts = np.vstack([nom_row, pts])
+    return names, pts
+
+
 def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, dict]:
-    fixed: dict[str, float] = {}
-    intervals: dict[str, Interval] = {}
     unknown = set(params) - set(e.parameters)
     if unknown:
         raise InputError(f"parameter {sorted(unknown)[0]!r} does not appear in the expression",
                          key=f"params.{sorted(unknown)[0]}")
-    for name in e.parameters:
+    return _split_named(e.parameters, params)
+
+
+def _split_named(parameters: Sequence[str], params: Mapping[str, object]) -> tuple[dict, dict]:
+    """Fixed values and intervals of the named parameters, validated."""
+    fixed: dict[str, float] = {}
+    intervals: dict[str, Interval] = {}
+    for name in parameters:
         if name not in params:
             raise InputError(f"parameter {name!r} of the expression has no value or interval",
                              key=f"params.{name}")
@@ -521,6 +597,16 @@ def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) 
                                  key=f"nominal.{n}")
             nom[n] = float(v)
     return nom
+
+
+def _as_member(m) -> RationalModel:
+    """One member of a model list: an expression without parameters or an LTI object."""
+    if isinstance(m, (str, Expression)):
+        e = m if isinstance(m, Expression) else parse_expression(m)
+        if e.parameters:
+            raise InputError(f"model has free parameters {', '.join(e.parameters)}")
+        return _expression_model(e, {})
+    return _lti_to_rational(m)[0]
 
 
 def _as_model(m, key: str):

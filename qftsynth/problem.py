@@ -41,9 +41,20 @@ DEFAULT_NOTCH = ("(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
 
 @dataclass(frozen=True)
 class SolverOptions:
+    """The ``[solver]`` table: backend, seed and time limit (s) of the synthesis."""
+
     backend: str = "auto"
     seed: int = 0
     time_limit: float = 120.0
+
+    def __post_init__(self) -> None:
+        # the TOML path validates before building; this guards objects built in Python
+        if self.backend not in BACKENDS:
+            raise InputError(f"unknown backend {self.backend!r}; expected one of "
+                             f"{', '.join(BACKENDS)}", key="solver.backend")
+        if not _is_int(self.seed) or self.seed < 0:
+            raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="solver.seed")
+        _number(self.time_limit, "solver.time_limit", positive=True)
 
 
 @dataclass(frozen=True)
@@ -56,6 +67,19 @@ class CheckOptions:
     plants: int = 2000
     seed: int = 1
     refine: bool = True
+
+    def __post_init__(self) -> None:
+        lo = _number(self.omega_min, "check.omega_min", positive=True)
+        hi = _number(self.omega_max, "check.omega_max", positive=True)
+        if lo >= hi:
+            raise InputError(f"omega_min {lo:g} must be below omega_max {hi:g}", key="check")
+        for name, value, low, high in (("points", self.points, 10, 200_000),
+                                       ("plants", self.plants, 0, 1_000_000)):
+            if not _is_int(value) or not low <= value <= high:
+                raise InputError(f"must be an integer between {low} and {high}, got {value!r}",
+                                 key=f"check.{name}")
+        if not _is_int(self.seed) or self.seed < 0:
+            raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="check.seed")
 
 
 @dataclass(frozen=True)
@@ -107,6 +131,51 @@ class Problem:
     phase_step: float = 1.0
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # load_problem validates the file first; this makes a Problem built in Python (see
+        # qftsynth.interop.make_problem) just as trustworthy, naming the field at fault
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            raise InputError(f"name {self.name!r} must match [a-z0-9_-]+", key="name")
+        if not isinstance(self.plant, PlantSet):
+            raise InputError(f"must be a PlantSet, got {type(self.plant).__name__}",
+                             key="plant")
+        freqs = self.design_frequencies
+        if isinstance(freqs, (str, bytes)) or not isinstance(freqs, (tuple, list, np.ndarray)):
+            raise InputError("must be a sequence of frequencies in rad/s",
+                             key="design_frequencies")
+        values = [_number(v, f"design_frequencies[{i}]", positive=True)
+                  for i, v in enumerate(freqs)]
+        if not values:
+            raise InputError("needs at least one frequency", key="design_frequencies")
+        if any(b <= a for a, b in zip(values, values[1:])):
+            raise InputError("must be strictly increasing (no repeats)",
+                             key="design_frequencies")
+        object.__setattr__(self, "design_frequencies", tuple(values))
+        if isinstance(self.specs, Spec) or not isinstance(self.specs, (tuple, list)):
+            raise InputError("must be a sequence of Spec", key="specs")
+        if not self.specs:
+            raise InputError("at least one spec is needed", key="specs")
+        for i, s in enumerate(self.specs):
+            if not isinstance(s, Spec):
+                raise InputError(f"must be a Spec, got {type(s).__name__}", key=f"specs[{i}]")
+            if s.kind not in QFT_KINDS:
+                raise InputError(f"{s.kind} is an ESO spec; it belongs in eso.specs",
+                                 key=f"specs[{i}].kind")
+        object.__setattr__(self, "specs", tuple(self.specs))
+        for key, value, kind in (("check", self.check, CheckOptions),
+                                 ("solver", self.solver, SolverOptions),
+                                 ("controller", self.controller, (Structure, type(None))),
+                                 ("prefilter", self.prefilter, (Structure, type(None))),
+                                 ("eso", self.eso, (EsoSetup, type(None)))):
+            if not isinstance(value, kind):
+                raise InputError(f"wrong type {type(value).__name__}", key=key)
+        if self.objective not in OBJECTIVES:
+            raise InputError(f"unknown objective {self.objective!r}; expected one of "
+                             f"{', '.join(OBJECTIVES)}", key="objective")
+        step = _number(self.phase_step, "phase_step", positive=True)
+        if step > 45:
+            raise InputError("phase_step must be in (0, 45] degrees", key="phase_step")
 
     @property
     def all_specs(self) -> tuple[Spec, ...]:
@@ -281,6 +350,10 @@ def _number(v: object, key: str, *, positive: bool = False) -> float:
     if positive and f <= 0:
         raise InputError(f"must be positive, got {v}", key=key)
     return f
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 def _design_frequencies(raw: list) -> tuple[float, ...]:
