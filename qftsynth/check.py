@@ -24,7 +24,7 @@ from .problem import Problem
 from .parallel import SERIAL, Executor, chunks, parallel_map
 from .specs import Spec, excess_lower_db, excess_upper_db
 
-__all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
+__all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse", "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
            "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
 
@@ -58,6 +58,53 @@ class SpecResult:
 
 
 @dataclass(frozen=True)
+class RealisabilityResult:
+    """Can *some* prefilter F bring a controller-only design's tracking inside its bounds?
+
+    A two-degree-of-freedom tracking spec ``T_L <= |F·T| <= T_U`` constrains the controller
+    only through the spread of ``|T|`` over the plant family: a prefilter of magnitude
+    ``|F(jω)|`` multiplies every member alike, so it exists at ω exactly when
+
+        max_P |T(jω)| / min_P |T(jω)|  <=  |T_U(jω)| / |T_L(jω)|,
+
+    the QFT tracking condition from which the controller's tracking bounds are computed
+    (Horowitz 1963; the ratio form (3.16) of Ranka 2016 for the ESO's model matching).  The
+    ideal magnitude ``|F| = sqrt(|T_U|·|T_L| / (max|T|·min|T|))`` centres the band and leaves
+    the same margin on both bounds: half the spread slack.  A rational F of limited order
+    approaches that margin, it need not reach it.
+
+    Attributes
+    ----------
+    name : str
+        The tracking spec's label.
+    spread_excess_db : float
+        Worst over the band of ``20·log10(max|T|/min|T|) − 20·log10(|T_U|/|T_L|)``; ``<= 0``
+        means a prefilter exists.  ``-inf`` for a one-sided bound (a gain meets it).
+    at_omega : float
+        Where the spread excess is worst (rad/s).
+    best_margin_db : float
+        Margin on both tracking bounds with the ideal ``|F(jω)|``: ``-spread_excess_db/2``
+        (negative: the bounds are exceeded by that much even with the best prefilter).
+    note : str
+    """
+
+    name: str
+    spread_excess_db: float
+    at_omega: float
+    best_margin_db: float
+    note: str = ""
+
+    @property
+    def realisable(self) -> bool:
+        return self.spread_excess_db <= MET_TOL_DB
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "spread_excess_db": _finite(self.spread_excess_db),
+                "at_omega": _finite(self.at_omega), "best_margin_db": _finite(self.best_margin_db),
+                "realisable": self.realisable, **({"note": self.note} if self.note else {})}
+
+
+@dataclass(frozen=True)
 class Certificate:
     """What the checker found: per-spec worst excess and the stability verdict."""
 
@@ -72,6 +119,10 @@ class Certificate:
     omega_range: tuple[float, float] = (0.0, 0.0)
     seed: int = 0
     notes: tuple[str, ...] = ()
+    prefilter_realisability: tuple[RealisabilityResult, ...] = ()
+    """For a design without a prefilter checked against tracking bounds: whether a prefilter
+    exists (:class:`RealisabilityResult`).  Informational; ``status`` is that of the design as
+    given, tracking evaluated with F = 1."""
     curves: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -80,7 +131,11 @@ class Certificate:
 
     def to_json(self) -> dict:
         """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
-        return {
+        # the key appears only when there is something in it: certificates of designs with a
+        # prefilter (every bundled design file) keep their exact bytes
+        extra = ({"prefilter_realisability": [r.to_json() for r in self.prefilter_realisability]}
+                 if self.prefilter_realisability else {})
+        return extra | {
             "status": self.status, "stable": self.stable,
             "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
             "frequencies_checked": self.frequencies_checked,
@@ -642,16 +697,58 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         pi = int(arg[j, k])
         plant_label = ("whole disk (exact)" if sample.kind == "disk" else
                        "spread over all plants" if spec.form == "spread" else sample.labels[pi])
+        f_one = (spec.kind == "tracking" and spec.form == "bounds"
+                  and design.prefilter is None)
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
-                                  plant_label, pi))
+                                  plant_label, pi, note="with F = 1" if f_one else ""))
         curves[label] = (omega.copy(), worst[j].copy())
+    realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
     ok = stable and all(r.met for r in results)
     return Certificate(status="pass" if ok else "fail", stable=stable,
                        unstable_plants=n_unstable, plants_checked=sample.size,
                        frequencies_checked=int(omega.size), specs=tuple(results),
                        unstable_examples=tuple(examples), stability_method=method,
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
-                       notes=tuple(notes), curves=curves)
+                       notes=tuple(notes), prefilter_realisability=realisability,
+                       curves=curves)
+
+
+def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,
+                             omega: np.ndarray, limit: tuple[float, float],
+                             executor: Executor) -> tuple[RealisabilityResult, ...]:
+    """The spread condition of every tracking-bounds spec, for a design without a prefilter.
+
+    Evaluated on the checker's own plant sample and grid (with the same zoom into the worst
+    frequency) as the spread form of the same spec; see :class:`RealisabilityResult`.
+    """
+    if design.prefilter is not None:
+        return ()
+    out = []
+    for j, spec in enumerate(specs):
+        if spec.kind != "tracking" or spec.form != "bounds":
+            continue
+        label = spec.name or f"{spec.kind}[{j}]"
+        if spec.lower is None or spec.upper is None:
+            out.append(RealisabilityResult(label, -math.inf, math.nan, math.inf,
+                                           note="one-sided bound: a prefilter gain meets it"))
+            continue
+        unverified = _unverified_band(spec, omega, limit)
+        if unverified:
+            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
+                                           note=unverified))
+            continue
+        spread = Spec("tracking", lower=spec.lower, upper=spec.upper, form="spread",
+                      band=spec.band, name=label)
+        worst, arg = _worst_over([spread], design, sample, omega, executor)
+        w, worst, arg = _zoom(0, spread, design, sample, omega, worst, arg, executor)
+        if np.all(np.isneginf(worst[0])):
+            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
+                                           note="no checked frequency in its band"))
+            continue
+        k = int(np.argmax(worst[0]))
+        ex = float(worst[0, k])
+        out.append(RealisabilityResult(label, ex, float(w[k]), -ex / 2))
+    return tuple(out)
 
 
 def _validate_overrides(points, plants, seed, lo, hi) -> None:

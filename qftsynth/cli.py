@@ -56,7 +56,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from .check import check_design
     from .design import load_design
     from .problem import load_problem
-    from .report import certificate_table, write_check_outputs
+    from .report import (REALISABILITY_HEADER, REALISABILITY_TITLE, certificate_table,
+                         realisability_table, write_check_outputs)
 
     problem = load_problem(args.problem)
     design = load_design(args.design)
@@ -74,13 +75,19 @@ def _cmd_check(args: argparse.Namespace) -> int:
                          | {"specs": [{k: s[k] for k in ("kind", "worst_excess_db",
                                                           "at_omega", "at_plant")}
                                       | {"name": s["name"], "met": s["met"]}
-                                      for s in out["specs"]]}))
+                                      | ({"note": s["note"]} if "note" in s else {})
+                                      for s in out["specs"]]}
+                         | ({"prefilter_realisability": out["prefilter_realisability"]}
+                            if "prefilter_realisability" in out else {})))
     else:
         print(f"problem {problem.name}  design {design.name or args.design}")
         print(f"checked {cert.plants_checked} plants x {cert.frequencies_checked} frequencies "
               f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})")
         print_table(["spec", "worst excess dB", "at omega rad/s", "at plant", "verdict"],
                     certificate_table(cert))
+        if cert.prefilter_realisability:
+            print(REALISABILITY_TITLE)
+            print_table(REALISABILITY_HEADER, realisability_table(cert))
         for n in cert.notes:
             print(f"note: {n}")
         print(f"status: {cert.status.upper()}" + (f"  (report in {args.out})" if args.out

@@ -191,7 +191,10 @@ def compare_json(res: CompareResult) -> dict:
             "specs": [{"name": r.name, "kind": r.kind, "applicable": r.applicable,
                        "worst_excess_db": _num(r.worst_excess_db) if r.applicable else None,
                        "at_omega": _num(r.at_omega) if r.applicable else None,
-                       "at_plant": r.at_plant, "met": r.met} for r in c.specs]})
+                       "at_plant": r.at_plant, "met": r.met,
+                       **({"note": r.note} if r.note else {})} for r in c.specs],
+            **({"prefilter_realisability": [r.to_json() for r in c.prefilter_realisability]}
+               if c.prefilter_realisability else {})})
     table = [{"case": r.case, "scenario": r.scenario, "metric": r.metric,
               "values": {k: _num(v) for k, v in r.values.items()},
               "change_pct": {k: _num(v) for k, v in r.change_pct.items()}} for r in res.table]
@@ -213,7 +216,21 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
                 row.append("n/a")
             else:
                 row.append(("VIOLATED " if not r.met else "") +
-                           f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s")
+                           f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s"
+                           + (f" ({r.note})" if r.note else ""))
+        rows.append(row)
+    # designs without a prefilter: tracking above is with F = 1; can a prefilter fix it?
+    tracked = [r.name for c in res.certificates for r in c.prefilter_realisability]
+    for name in dict.fromkeys(tracked):
+        row = [f"{name}: a prefilter exists? (spread, best margin)"]
+        for c in res.certificates:
+            r = next((x for x in c.prefilter_realisability if x.name == name), None)
+            if r is None:
+                row.append("has a prefilter")
+            elif not math.isfinite(r.spread_excess_db):
+                row.append(r.note or "n/a")
+            else:
+                row.append(("yes" if r.realisable else "NO") + f", {r.best_margin_db:+.3f} dB")
         rows.append(row)
     rows.append(["closed loops stable"] + [
         ("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates])

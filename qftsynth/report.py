@@ -166,10 +166,33 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
             rows.append([r.name, "n/a", "", "", r.note or "not applicable"])
             continue
         rows.append([r.name, f"{r.worst_excess_db:+.3f}", f"{r.at_omega:.4g}", r.at_plant,
-                     "met" if r.met else "VIOLATED"])
+                     ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
     verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
     rows.append(["closed-loop stability", "", "", ", ".join(cert.unstable_examples[:3]),
                  verdict])
+    return rows
+
+
+REALISABILITY_TITLE = ("Prefilter realisability (the design has no prefilter; tracking above "
+                       "is with F = 1): does a prefilter F exist, max|T|/min|T| <= "
+                       "|T_U|/|T_L| over the family?")
+REALISABILITY_HEADER = ["tracking spec", "spread excess dB", "at omega rad/s",
+                        "best margin dB (ideal |F|)", "verdict"]
+
+
+def realisability_table(cert: Certificate) -> list[list[str]]:
+    """Rows of :attr:`Certificate.prefilter_realisability` (empty when there is none)."""
+    rows = []
+    for r in cert.prefilter_realisability:
+        if math.isnan(r.spread_excess_db):
+            rows.append([r.name, "n/a", "", "", r.note or "not verified"])
+            continue
+        if math.isinf(r.spread_excess_db):
+            rows.append([r.name, "", "", "unbounded", r.note or "a prefilter exists"])
+            continue
+        rows.append([r.name, f"{r.spread_excess_db:+.3f}", f"{r.at_omega:.4g}",
+                     f"{r.best_margin_db:+.3f}",
+                     "a prefilter exists" if r.realisable else "NO prefilter can meet it"])
     return rows
 
 
@@ -376,6 +399,9 @@ def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
                               f"seed {cert.seed}; stability by {cert.stability_method}."),
                         ("table", ["spec", "worst excess (dB)", "at ω (rad/s)", "at plant",
                                    "verdict"], certificate_table(cert)),
+                        *([("p", REALISABILITY_TITLE),
+                           ("table", REALISABILITY_HEADER, realisability_table(cert))]
+                          if cert.prefilter_realisability else []),
                         *[("p", n) for n in cert.notes]]),
                     *extra_sections,
                     ("Figures", figs)]
