@@ -10,6 +10,15 @@ intervals (dB) per phase.
 The tracking spread (``max|T|/min|T| ≤ δ``) is a pairwise condition; it is computed over the pairs
 of points on the template's boundary in the Nichols plane (its hull and envelopes), where the
 extremes of ``|T|`` lie, as in hand QFT practice.
+
+References
+----------
+- Chait, Y. and Yaniv, O. (1993). Multi-input/single-output computer-aided control design
+  using the quantitative feedback theory. *Int. J. Robust Nonlinear Control* 3(1), 47-54.
+- Borghesani, C., Chait, Y. and Yaniv, O. (2003). *The QFT Frequency Domain Control Design
+  Toolbox for use with MATLAB, User's Guide*. Terasoft.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 3 (Nichols-chart design of the ESO loop).
 """
 
 from __future__ import annotations

@@ -7,6 +7,16 @@ closed-loop stability of every sampled plant: closed-loop poles for rational mem
 (eigenvalues of the state-space loop where the model came as state space), the Nyquist winding
 count for measured or delayed members, and the robust-stability condition for disk families.
 It shares no code with the optimiser's constraint assembly beyond evaluating transfer functions.
+
+A design without a prefilter checked against tracking bounds also gets the spread condition
+of 2-DOF QFT (:class:`RealisabilityResult`): whether any prefilter can meet them.
+
+References
+----------
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 3 (the complete ESO loop, Fig. 3.4).
 """
 
 from __future__ import annotations
@@ -186,7 +196,10 @@ class LoopResponse:
 
 
 def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
-    """H1'(jω) and H2(jω) of the linear ESO (DESIGN.md §6), from :mod:`qftsynth.eso`."""
+    """H1'(jω) and H2(jω) of the linear ESO, from :mod:`qftsynth.eso`.
+
+    See docs/architecture.md#the-linear-eso.
+    """
     from .eso import ExtendedStateObserver
 
     eso = ExtendedStateObserver(order=order, b0=b0, omega0=omega0)
@@ -369,7 +382,8 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
 def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
                            hi: float = math.inf, limit: int = 20000) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
-    and zeros, where magnitudes spike between the points of a log grid (DESIGN.md §9)."""
+    and zeros, where magnitudes spike between the points of a log grid
+    (docs/architecture.md#known-pitfalls)."""
     r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
         else np.zeros(0)
     wn = np.abs(r)

@@ -2,7 +2,8 @@
 
 For every design the *same* checker run (:func:`qftsynth.check.check_design`, same problem,
 same grid and plant sample) gives the worst excess per specification, so a hand-shaped design
-and a synthesised one are judged on the same bound set (DESIGN.md §9).  Then every design is
+and a synthesised one are judged on the same bound set (docs/architecture.md#known-pitfalls).
+Then every design is
 simulated in discrete time (Ts = 0.02 s, :mod:`qftsynth.sim`) on the *full* two-input surrogate
 ``qftsynth.gbt.position_loop(axis, elevation)`` at 5°, 30°, 60° and 90° (dissertation §3.2.3):
 

@@ -152,8 +152,8 @@ class Design:
 
         References
         ----------
-        .. [1] Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank
-           Telescope*. PhD dissertation, Case Western Reserve University, §3.1.3.
+        - Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank
+          Telescope*. PhD dissertation, Case Western Reserve University, §3.1.3.
         """
         if self.eso is None:
             return self.controller.to_control()

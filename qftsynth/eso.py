@@ -8,7 +8,7 @@ polynomial ``D(s) = (s + ω0)^(n+1)``.  Its estimate is
     f̂ = l_{n+1}·(sⁿ·y − b0·u) / D(s),
 
 and the control law ``u = u0 − f̂/b0`` reads, in the thesis's notation ``u = u0 − H1·u − H2·y``
-(DESIGN.md §6, Fig. 3.3):
+(docs/architecture.md#the-linear-eso, Fig. 3.3):
 
     H1  = −l_{n+1} / D                          (transfer function of (A_o, B_o1, C_o)/b0)
     H2  =  l_{n+1}·sⁿ / (b0·D)                  (transfer function of (A_o, B_o2, C_o)/b0)
@@ -54,6 +54,13 @@ observer — as one block with inputs ``[r, y]`` and output ``u``.  Default meth
 every block (it preserves stability and the frequency response up to a warp of
 ``(ωTs)²/12``; ZOH of the observer is exact only for its ``u`` input, which *is* held, but
 treats the sampled ``y`` as held too, which costs about half a sample of phase).
+
+References
+----------
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, §3.1 (eqs. 3.1-3.16, Figs. 3.3-3.4).
+- Gao, Z. (2003). Scaling and bandwidth-parameterization based controller tuning.
+  *Proc. American Control Conference*, 4989-4996.
 """
 
 from __future__ import annotations
@@ -250,7 +257,7 @@ class ExtendedStateObserver:
     def h1_prime_h2(self) -> control.TransferFunction:
         """``H1'·H2 = l_{n+1}·s^(n−1)/(b0·Q(s))`` with the common factor s cancelled exactly.
 
-        For n = 2: ``ω0³·s/(b0·(s² + 3ω0·s + 3ω0²))`` (DESIGN.md §6).
+        For n = 2: ``ω0³·s/(b0·(s² + 3ω0·s + 3ω0²))`` (docs/architecture.md#the-linear-eso).
         """
         num = np.zeros(self.order)
         num[0] = self.gains[-1] / self.b0
@@ -382,7 +389,9 @@ def equivalent_plant(plant: Any, eso: ExtendedStateObserver) -> control.Transfer
 
 def total_controller(eso: ExtendedStateObserver, controller: Any,
                      feedforward: Any = 1.0) -> control.TransferFunction:
-    """Total feedback controller ``C_total = H1'·(F_o·C_o + H2)`` (DESIGN.md §6).
+    """Total feedback controller ``C_total = H1'·(F_o·C_o + H2)`` (Ranka 2016, Fig. 3.4).
+
+    See docs/architecture.md#the-linear-eso.
 
     ``u = H1'·F_o·C_o·F·r − C_total·y``; the checker tests the closed loop ``P·C_total``.
     """

@@ -12,6 +12,11 @@ zeros), not the poles, which is the dissertation's finding in §2.1.5.
 
 All numbers live in ``qftsynth/data/gbt/*.toml`` (package data, so an installed wheel carries
 them; read with :mod:`importlib.resources`).
+
+References
+----------
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 2 (Table 2.1, Figs. 2.2 and 2.14) and chapter 3.
 """
 
 from __future__ import annotations
@@ -347,7 +352,8 @@ def wind_filter() -> control.TransferFunction:
 def hand_eso_controller(axis: str = "az") -> control.TransferFunction:
     """Feedback part C_total = H1'·(F_o·C_o + H2) of the hand-shaped ESO design of §3.2.
 
-    Only used to calibrate and check the surrogate (DESIGN.md §6); ``qftsynth.eso`` is
+    Only used to calibrate and check the surrogate (docs/architecture.md#the-linear-eso);
+    ``qftsynth.eso`` is
     the library implementation.
     """
     e = load_data()["controllers"]["eso"][_check_axis(axis)]

@@ -28,11 +28,11 @@ Examples
 
 References
 ----------
-.. [1] Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*.
-   PhD dissertation, Case Western Reserve University.
-   Chapter 3: the ESO loop and the total controller.
-.. [2] Borghesani, C., Chait, Y. and Yaniv, O. (2003). *The QFT Frequency Domain Control
-   Design Toolbox for use with MATLAB, User's Guide*.  Terasoft.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*.
+  PhD dissertation, Case Western Reserve University.
+  Chapter 3: the ESO loop and the total controller.
+- Borghesani, C., Chait, Y. and Yaniv, O. (2003). *The QFT Frequency Domain Control
+  Design Toolbox for use with MATLAB, User's Guide*.  Terasoft.
 """
 
 from __future__ import annotations

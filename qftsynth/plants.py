@@ -531,7 +531,8 @@ def _box_points(intervals: Mapping[str, Interval], nom: Mapping[str, float], sam
         hi = np.array([intervals[n][1] for n in names])
         u = rng.random((int(random), len(names)))
         # every other member has some coordinates on the box's faces: edges and faces of
-        # the template, where its boundary lies, get samples too (DESIGN.md §9)
+        # the template, where its boundary lies, get samples too
+        # (docs/architecture.md#known-pitfalls)
         snap = (rng.random(u.shape) < 0.5) & (np.arange(int(random)) % 2 == 1)[:, None]
         u = np.where(snap, np.round(rng.random(u.shape)), u)
         pts = np.vstack([pts, lo + (hi - lo) * u])

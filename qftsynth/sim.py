@@ -119,7 +119,7 @@ class TwoDofDesign:
 
 @dataclass(frozen=True)
 class EsoDesign:
-    """ESO design: ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)`` (DESIGN.md §6).
+    """ESO design: ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)`` (docs/architecture.md#the-linear-eso).
 
     Parameters
     ----------

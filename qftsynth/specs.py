@@ -1,4 +1,6 @@
-"""QFT specifications and their weights (DESIGN.md §4; eqs. 3.13, 3.15, 3.16, 3.18, 3.19).
+"""QFT specifications and their weights (eqs. 3.13, 3.15, 3.16, 3.18, 3.19).
+
+See docs/architecture.md#specifications for the table of kinds in context.
 
 With ``L = P*C``, ``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop
 magnitude that must hold for every plant of the set, at every frequency of its band:
@@ -19,6 +21,13 @@ kind                          inequality
 
 Results are reported as *excess in dB*: ``20*log10(value/bound)`` for upper bounds and
 ``20*log10(bound/value)`` for lower bounds, so ``<= 0`` means met.
+
+References
+----------
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, eqs. (3.13)-(3.19).
 """
 
 from __future__ import annotations

@@ -47,7 +47,8 @@ def test_closed_forms_equal_state_space(n, omega0):
     eso = ExtendedStateObserver(n, b0=0.02, omega0=omega0)
     omega = np.logspace(-2, 2, 201) * omega0
     fr = _ss_response(eso.state_space(), omega)
-    # f̂ = −b0·H1·u + b0·H2·y  ⇔  u = u0 − f̂/b0 = u0 − H1·u − H2·y  (DESIGN.md §6)
+    # f̂ = −b0·H1·u + b0·H2·y  ⇔  u = u0 − f̂/b0 = u0 − H1·u − H2·y
+    # (docs/architecture.md#the-linear-eso)
     h1_ss, h2_ss = fr[0] / eso.b0, fr[1] / eso.b0
     assert _relerr(eso.h1_response(omega), h1_ss) < 1e-9
     assert _relerr(eso.h2_response(omega), h2_ss) < 1e-9
@@ -68,7 +69,7 @@ def test_gains_and_state_space_structure():
     assert ss.input_labels == ["u", "y"] and ss.output_labels == ["f_hat"]
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(ss.A)), [-2, -2, -2], atol=1e-4)
     np.testing.assert_array_equal(np.asarray(ss.B)[:, 0], [0, 3.0, 0])
-    # n = 2 closed form of H1'·H2 from DESIGN.md §6
+    # n = 2 closed form of H1'·H2 from docs/architecture.md#the-linear-eso
     w = np.logspace(-1, 1, 7)
     ref = 8.0 * 1j * w / (3.0 * ((1j * w) ** 2 + 6 * 1j * w + 12))
     assert _relerr(eso.h1_prime_h2_response(w), ref) < 1e-12

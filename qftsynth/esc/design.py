@@ -1,4 +1,6 @@
-"""ESC design parameters in the signal conventions of DESIGN.md §7.
+"""ESC design parameters in the documented signal conventions.
+
+The conventions are in docs/architecture.md#extremum-seeking-signal-conventions.
 
 Per channel p:
 
@@ -85,7 +87,8 @@ def compensating_phase(plant: Plant, omega: float, washout: float) -> float:
     """φ = −∠(G_act(jω)/(jω+h)): the demodulation phase that aligns ξ with the gradient.
 
     With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω)/(jω+h)} equals its modulus
-    (DESIGN.md §7), i.e. the slow loop (4.2) has no rotation.
+    (docs/architecture.md#extremum-seeking-signal-conventions), i.e. the slow loop (4.2) has no
+    rotation.
     """
     return float(-np.angle(actuator_response(plant, omega) / (1j * omega + washout)))
 

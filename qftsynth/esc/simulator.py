@@ -2,7 +2,8 @@
 
 Every linear block of Figs 4.4/4.5 is discretised *exactly* for a zero-order-held input at the
 fixed step ``dt`` with :func:`scipy.signal.cont2discrete`; the only non-linearity, the beam
-(4.12), is evaluated once per step.  Per step ``n`` (DESIGN.md §7 conventions)::
+(4.12), is evaluated once per step.  Per step ``n`` (conventions of
+docs/architecture.md#extremum-seeking-signal-conventions)::
 
     Θ_n − Θ*      = C_act x_n                    (G_act strictly proper: no algebraic loop)
     f_n           = K exp(−e_nᵀ P_e e_n),  e_n = Θ_n − Θ*(t_n)

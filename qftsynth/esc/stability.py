@@ -10,7 +10,8 @@ Averaged test (§4.1.3, (4.2))
 
     ``T(s) = G_act(s)/(s+h)`` and ``A_r`` the *effective* complex dither of channel r: the
     commanded ``a_r`` plus the ripple that the DC part of ``y_f`` (≈ K/h, since the output
-    path 1/(s+h) of DESIGN.md §7 does not wash the DC out) leaves on θ̂ after demodulation:
+    path 1/(s+h) of docs/architecture.md#extremum-seeking-signal-conventions does not wash the DC
+    out) leaves on θ̂ after demodulation:
     ``A_r = a_r + (k_r K/h) C_i(jω_r)/(jω_r) e^{−jφ_r}``.  This is (4.2) with
     ``X(s) = H_i(s) M`` (``H_i = C_i Γ_θ F_i``); the loop is stable iff 1/det(I + X(s)) is.
     The self-dither term is why the printed a = 1e-10 still works (§4.2.4's ±1″ command ripple).

@@ -2,7 +2,7 @@
 
 The dissertation shapes all three stages by hand on Nichols charts; here each is a small,
 exactly evaluated optimisation and the result is certified by the independent checker on the
-*complete* two-degree-of-freedom loop (DESIGN.md §6):
+*complete* two-degree-of-freedom loop (docs/architecture.md#the-linear-eso):
 
 (i) **ESO bandwidth.**  The smallest ω0 of ``[eso] omega0`` for which the ESO sensitivity
     ``|1/(1 + P·H1'·H2)| ≤ W_t`` (3.13) holds for every plant on a dense, mode-refined grid of
@@ -386,7 +386,7 @@ def _outer_excess(problem: Problem, d: _Outer, c_vals: Mapping, f_vals: Mapping 
     """Excess (dB) plus design margin of every outer spec on the complete loop (≤ 0: met).
 
     ``L = P·H1'·(F_o·C_o + H2)``, ``T = L/(1 + L)``, tracking ``P·H1'·F_o·C_o·F/(1 + L)``
-    (3.19 on the complete loop, DESIGN.md §6); one flat array per spec.
+    (3.19 on the complete loop, docs/architecture.md#the-linear-eso); one flat array per spec.
     """
     C = problem.controller.frequency_response(d.w, c_vals)
     F = problem.prefilter.frequency_response(d.w, f_vals) if problem.prefilter is not None \

@@ -1,4 +1,6 @@
-"""Specs × templates × structure → constraints at (plant, frequency) pairs (DESIGN.md §5).
+"""Specs × templates × structure → constraints at (plant, frequency) pairs.
+
+See docs/architecture.md#from-specifications-to-constraints.
 
 Every constraint of both backends is one *row* of a :class:`Rows` table::
 

@@ -1,4 +1,6 @@
-"""Design objectives (DESIGN.md §5): high-frequency gain, low-frequency gain, crossover.
+"""Design objectives: high-frequency gain, low-frequency gain, crossover.
+
+See docs/architecture.md#from-specifications-to-constraints.
 
 All three are reported for every design; the problem's ``[objective]`` picks the one optimised.
 Each is also given as a *minimised merit* ``f`` in natural-log units, used by both backends:
