@@ -1,0 +1,36 @@
+"""Every declared runtime dependency is imported by the package (none is dead weight).
+
+cvxpy was once declared although no module imported it: the convex backend assembles its cone
+program directly for clarabel.  This test fails when a dependency is declared but unused, so a
+wheel install does not pull in heavy packages for nothing.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# distribution name -> import name, for distributions whose names differ (none today)
+IMPORT_NAME: dict[str, str] = {}
+
+
+def _declared() -> list[str]:
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    return [re.split(r"[<>=!~\[ ;]", d, maxsplit=1)[0] for d in data["project"]["dependencies"]]
+
+
+def test_every_runtime_dependency_is_imported_by_the_package():
+    source = "\n".join(p.read_text(encoding="utf-8")
+                       for p in (ROOT / "qftsynth").rglob("*.py"))
+    unused = []
+    for dist in _declared():
+        mod = IMPORT_NAME.get(dist, dist).replace("-", "_")
+        if not re.search(rf"^\s*(import|from)\s+{re.escape(mod)}\b", source, flags=re.MULTILINE):
+            unused.append(dist)
+    assert not unused, f"declared but never imported: {unused}"
+
+
+def test_cvxpy_is_not_a_dependency():
+    assert "cvxpy" not in _declared()
