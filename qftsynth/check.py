@@ -34,7 +34,8 @@ from .problem import Problem
 from .parallel import SERIAL, Executor, chunks, parallel_map
 from .specs import Spec, excess_lower_db, excess_upper_db
 
-__all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse", "loop_response",
+__all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
+           "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
            "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
 

@@ -13,12 +13,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ._io import atomic_write_json
 from ._validate import finite_number, reject_huge_integers
 from .errors import InputError
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["RationalFunction", "EsoDesign", "Design", "load_design", "design_from_dict",
            "save_design", "FORMAT"]
@@ -132,7 +136,7 @@ class Design:
     status: str = "unchecked"
     name: str = ""
 
-    def to_control(self):
+    def to_control(self) -> tuple[control.TransferFunction, control.TransferFunction | None]:
         """``(C, F)`` as :class:`control.TransferFunction` objects; ``F`` is None if absent.
 
         ``C`` is the design's controller: for an ESO design the outer controller C_o (the
@@ -142,7 +146,7 @@ class Design:
         f = self.prefilter.to_control() if self.prefilter is not None else None
         return self.controller.to_control(), f
 
-    def c_total(self):
+    def c_total(self) -> control.TransferFunction:
         """The whole feedback controller ``u = -C_total·y`` as a :class:`control.TransferFunction`.
 
         For an ESO design this is ``C_total = H1'·(F_o·C_o + H2)`` of the linear ESO with

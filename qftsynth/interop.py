@@ -8,9 +8,9 @@ Everything it builds goes through the same validators as a problem file, so a mi
 
 The way out is on the design itself: :meth:`qftsynth.design.Design.to_control` gives the
 controller and prefilter, :meth:`qftsynth.design.Design.c_total` the whole feedback controller
-of an ESO design, ``C_total = H1'·(F_o·C_o + H2)`` (Ranka 2016, §3.1.3, Fig. 3.4; the closed forms of
-:func:`qftsynth.eso.total_controller`).  :func:`to_control` and :func:`c_total` here are the
-same calls as functions.
+of an ESO design, ``C_total = H1'·(F_o·C_o + H2)`` (Ranka 2016, §3.1.3, Fig. 3.4), built from
+the closed forms of :func:`qftsynth.eso.total_controller`.  :func:`to_control` and
+:func:`c_total` here are the same calls as functions.
 
 Examples
 --------
