@@ -165,6 +165,8 @@ def _frd_set(plants: Sequence, names: Sequence[str] | None, nominal: int) -> Pla
             raise InputError("every FrequencyResponseData must share one frequency grid "
                              f"(plants[0] has {omega.size} points)", key=key)
         rows.append(data.reshape(-1))
+    if names is not None and len(names) != len(rows):
+        raise InputError(f"{len(names)} names for {len(rows)} members", key="names")
     return PlantSet.from_frd(omega, np.array(rows), names=names, nominal=nominal)
 
 

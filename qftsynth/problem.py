@@ -342,6 +342,8 @@ def _keyed(prefix: str, fn, *args, **kwargs):
 
 
 def _number(v: object, key: str, *, positive: bool = False) -> float:
+    if isinstance(v, (np.integer, np.floating)):
+        v = float(v)  # numpy scalars come with problems built in Python
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise InputError(f"must be a number, got {_tname(v)}", key=key)
     f = float(v)

@@ -182,6 +182,27 @@ def test_raw_check_options_are_validated(kwargs, key):
 def test_raw_problem_that_is_valid_is_normalised():
     p = Problem(**_problem_kwargs(design_frequencies=[0.1, 1]))
     assert p.design_frequencies == (0.1, 1.0)
+    q = Problem(**_problem_kwargs(design_frequencies=np.array([1, 10])))
+    assert q.design_frequencies == (1.0, 10.0)
+
+
+def test_frd_names_must_match_the_members():
+    w = np.logspace(-1, 1, 5)
+    with pytest.raises(InputError) as err:
+        interop.plant_set([control.frd(1 / (s + 1), w)], names=["a", "b"])
+    assert err.value.key == "names"
+
+
+def test_the_howto_session_runs_as_written():
+    # the code block of docs/howto/python-api.md "From python-control objects", verbatim
+    text = (ROOT / "docs" / "howto" / "python-api.md").read_text(encoding="utf-8")
+    section = text.split("## From python-control objects", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    scope: dict = {}
+    exec(compile(code, "python-api.md", "exec"), scope)  # noqa: S102 - our own docs
+    assert scope["design"].status == "feasible"
+    assert scope["cert"].status == "fail"
+    assert isinstance(scope["C"], control.TransferFunction) and scope["F"] is None
 
 
 MIMO = control.ss(-np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2)))
