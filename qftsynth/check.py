@@ -7,6 +7,16 @@ closed-loop stability of every sampled plant: closed-loop poles for rational mem
 (eigenvalues of the state-space loop where the model came as state space), the Nyquist winding
 count for measured or delayed members, and the robust-stability condition for disk families.
 It shares no code with the optimiser's constraint assembly beyond evaluating transfer functions.
+
+A design without a prefilter checked against tracking bounds also gets the spread condition
+of 2-DOF QFT (:class:`RealisabilityResult`): whether any prefilter can meet them.
+
+References
+----------
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 3 (the complete ESO loop, Fig. 3.4).
 """
 
 from __future__ import annotations
@@ -18,13 +28,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .design import Design, RationalFunction
-from .errors import InputError
+from .errors import InputError, InputTypeError
 from .plants import PlantSet, RationalModel
 from .problem import Problem
 from .parallel import SERIAL, Executor, chunks, parallel_map
 from .specs import Spec, excess_lower_db, excess_upper_db
 
-__all__ = ["SpecResult", "Certificate", "check_design", "LoopResponse", "loop_response",
+__all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
+           "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
            "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
 
@@ -58,6 +69,53 @@ class SpecResult:
 
 
 @dataclass(frozen=True)
+class RealisabilityResult:
+    """Can *some* prefilter F bring a controller-only design's tracking inside its bounds?
+
+    A two-degree-of-freedom tracking spec ``T_L <= |F·T| <= T_U`` constrains the controller
+    only through the spread of ``|T|`` over the plant family: a prefilter of magnitude
+    ``|F(jω)|`` multiplies every member alike, so it exists at ω exactly when
+
+        max_P |T(jω)| / min_P |T(jω)|  <=  |T_U(jω)| / |T_L(jω)|,
+
+    the QFT tracking condition from which the controller's tracking bounds are computed
+    (Horowitz 1963; the ratio form (3.16) of Ranka 2016 for the ESO's model matching).  The
+    ideal magnitude ``|F| = sqrt(|T_U|·|T_L| / (max|T|·min|T|))`` centres the band and leaves
+    the same margin on both bounds: half the spread slack.  A rational F of limited order
+    approaches that margin, it need not reach it.
+
+    Attributes
+    ----------
+    name : str
+        The tracking spec's label.
+    spread_excess_db : float
+        Worst over the band of ``20·log10(max|T|/min|T|) − 20·log10(|T_U|/|T_L|)``; ``<= 0``
+        means a prefilter exists.  ``-inf`` for a one-sided bound (a gain meets it).
+    at_omega : float
+        Where the spread excess is worst (rad/s).
+    best_margin_db : float
+        Margin on both tracking bounds with the ideal ``|F(jω)|``: ``-spread_excess_db/2``
+        (negative: the bounds are exceeded by that much even with the best prefilter).
+    note : str
+    """
+
+    name: str
+    spread_excess_db: float
+    at_omega: float
+    best_margin_db: float
+    note: str = ""
+
+    @property
+    def realisable(self) -> bool:
+        return self.spread_excess_db <= MET_TOL_DB
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "spread_excess_db": _finite(self.spread_excess_db),
+                "at_omega": _finite(self.at_omega), "best_margin_db": _finite(self.best_margin_db),
+                "realisable": self.realisable, **({"note": self.note} if self.note else {})}
+
+
+@dataclass(frozen=True)
 class Certificate:
     """What the checker found: per-spec worst excess and the stability verdict."""
 
@@ -72,6 +130,10 @@ class Certificate:
     omega_range: tuple[float, float] = (0.0, 0.0)
     seed: int = 0
     notes: tuple[str, ...] = ()
+    prefilter_realisability: tuple[RealisabilityResult, ...] = ()
+    """For a design without a prefilter checked against tracking bounds: whether a prefilter
+    exists (:class:`RealisabilityResult`).  Informational; ``status`` is that of the design as
+    given, tracking evaluated with F = 1."""
     curves: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -80,7 +142,11 @@ class Certificate:
 
     def to_json(self) -> dict:
         """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
-        return {
+        # the key appears only when there is something in it: certificates of designs with a
+        # prefilter (every bundled design file) keep their exact bytes
+        extra = ({"prefilter_realisability": [r.to_json() for r in self.prefilter_realisability]}
+                 if self.prefilter_realisability else {})
+        return extra | {
             "status": self.status, "stable": self.stable,
             "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
             "frequencies_checked": self.frequencies_checked,
@@ -131,7 +197,10 @@ class LoopResponse:
 
 
 def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
-    """H1'(jω) and H2(jω) of the linear ESO (DESIGN.md §6), from :mod:`qftsynth.eso`."""
+    """H1'(jω) and H2(jω) of the linear ESO, from :mod:`qftsynth.eso`.
+
+    See docs/architecture.md#the-linear-eso.
+    """
     from .eso import ExtendedStateObserver
 
     eso = ExtendedStateObserver(order=order, b0=b0, omega0=omega0)
@@ -314,7 +383,8 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
 def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
                            hi: float = math.inf, limit: int = 20000) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
-    and zeros, where magnitudes spike between the points of a log grid (DESIGN.md §9)."""
+    and zeros, where magnitudes spike between the points of a log grid
+    (docs/architecture.md#known-pitfalls)."""
     r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
         else np.zeros(0)
     wn = np.abs(r)
@@ -531,16 +601,20 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
     return omega, worst, arg
 
 
-def check_design(problem: Problem, design: Design, *, points: int | None = None,
-                 plants: int | None = None, seed: int | None = None,
-                 omega_range: tuple[float, float] | None = None,
+def check_design(problem: Problem, design: Design | object, *, prefilter: object = None,
+                 points: int | None = None, plants: int | None = None,
+                 seed: int | None = None, omega_range: tuple[float, float] | None = None,
                  refine: bool | None = None, executor: Executor = SERIAL) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
     ----------
     problem : Problem
-    design : Design
+    design : Design, control.TransferFunction or control.StateSpace
+        A design, or a controller C given as a python-control SISO model (converted by
+        :func:`qftsynth.interop.as_design`).
+    prefilter : control.TransferFunction or control.StateSpace, optional
+        A prefilter F for a controller given as a model (replaces a Design's prefilter).
     points, plants, seed, omega_range, refine
         Override the problem's ``[check]`` settings (denser re-checks use a fresh seed).
     executor : Executor
@@ -553,6 +627,14 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         ``status`` is ``"pass"`` only if every applicable spec is met everywhere checked *and*
         every sampled closed loop is stable.
     """
+    if not isinstance(problem, Problem):
+        raise InputTypeError(f"must be a Problem, got {type(problem).__name__}", key="problem")
+    if not isinstance(design, Design) or prefilter is not None:
+        # imported here, not at the top: python-control takes seconds to import and a
+        # Design needs none of it
+        from .interop import as_design
+
+        design = as_design(design, prefilter, problem=problem.name)
     opts = problem.check
     lo, hi = omega_range or (opts.omega_min, opts.omega_max)
     npts = opts.points if points is None else points
@@ -630,16 +712,58 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         pi = int(arg[j, k])
         plant_label = ("whole disk (exact)" if sample.kind == "disk" else
                        "spread over all plants" if spec.form == "spread" else sample.labels[pi])
+        f_one = (spec.kind == "tracking" and spec.form == "bounds"
+                  and design.prefilter is None)
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
-                                  plant_label, pi))
+                                  plant_label, pi, note="with F = 1" if f_one else ""))
         curves[label] = (omega.copy(), worst[j].copy())
+    realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
     ok = stable and all(r.met for r in results)
     return Certificate(status="pass" if ok else "fail", stable=stable,
                        unstable_plants=n_unstable, plants_checked=sample.size,
                        frequencies_checked=int(omega.size), specs=tuple(results),
                        unstable_examples=tuple(examples), stability_method=method,
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
-                       notes=tuple(notes), curves=curves)
+                       notes=tuple(notes), prefilter_realisability=realisability,
+                       curves=curves)
+
+
+def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,
+                             omega: np.ndarray, limit: tuple[float, float],
+                             executor: Executor) -> tuple[RealisabilityResult, ...]:
+    """The spread condition of every tracking-bounds spec, for a design without a prefilter.
+
+    Evaluated on the checker's own plant sample and grid (with the same zoom into the worst
+    frequency) as the spread form of the same spec; see :class:`RealisabilityResult`.
+    """
+    if design.prefilter is not None:
+        return ()
+    out = []
+    for j, spec in enumerate(specs):
+        if spec.kind != "tracking" or spec.form != "bounds":
+            continue
+        label = spec.name or f"{spec.kind}[{j}]"
+        if spec.lower is None or spec.upper is None:
+            out.append(RealisabilityResult(label, -math.inf, math.nan, math.inf,
+                                           note="one-sided bound: a prefilter gain meets it"))
+            continue
+        unverified = _unverified_band(spec, omega, limit)
+        if unverified:
+            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
+                                           note=unverified))
+            continue
+        spread = Spec("tracking", lower=spec.lower, upper=spec.upper, form="spread",
+                      band=spec.band, name=label)
+        worst, arg = _worst_over([spread], design, sample, omega, executor)
+        w, worst, arg = _zoom(0, spread, design, sample, omega, worst, arg, executor)
+        if np.all(np.isneginf(worst[0])):
+            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
+                                           note="no checked frequency in its band"))
+            continue
+        k = int(np.argmax(worst[0]))
+        ex = float(worst[0, k])
+        out.append(RealisabilityResult(label, ex, float(w[k]), -ex / 2))
+    return tuple(out)
 
 
 def _validate_overrides(points, plants, seed, lo, hi) -> None:

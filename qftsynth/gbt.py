@@ -10,7 +10,13 @@ gains are calibrated so that the dissertation's legacy PID (3.17) and hand-shape
 Elevation dependence enters through the residues of the encoder and tip outputs only (the
 zeros), not the poles, which is the dissertation's finding in §2.1.5.
 
-All numbers live in ``problems/gbt/*.toml``.
+All numbers live in ``qftsynth/data/gbt/*.toml`` (package data, so an installed wheel carries
+them; read with :mod:`importlib.resources`).
+
+References
+----------
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 2 (Table 2.1, Figs. 2.2 and 2.14) and chapter 3.
 """
 
 from __future__ import annotations
@@ -20,7 +26,8 @@ import math
 import tomllib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from importlib import resources
+from importlib.resources.abc import Traversable
 from typing import Any
 
 import control
@@ -46,7 +53,8 @@ __all__ = [
     "calibration_report",
 ]
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "problems" / "gbt"
+# package data, not a path relative to the source tree: a wheel install has no problems/ folder
+DATA_DIR: Traversable = resources.files("qftsynth") / "data" / "gbt"
 AXES = ("az", "el")
 
 
@@ -54,8 +62,7 @@ AXES = ("az", "el")
 def _load_file(name: str) -> dict[str, Any]:
     path = DATA_DIR / name
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise InputError("GBT data file not found", file=str(path)) from exc
 
@@ -345,7 +352,8 @@ def wind_filter() -> control.TransferFunction:
 def hand_eso_controller(axis: str = "az") -> control.TransferFunction:
     """Feedback part C_total = H1'·(F_o·C_o + H2) of the hand-shaped ESO design of §3.2.
 
-    Only used to calibrate and check the surrogate (DESIGN.md §6); ``qftsynth.eso`` is
+    Only used to calibrate and check the surrogate (docs/architecture.md#the-linear-eso);
+    ``qftsynth.eso`` is
     the library implementation.
     """
     e = load_data()["controllers"]["eso"][_check_axis(axis)]
