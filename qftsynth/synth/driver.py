@@ -665,7 +665,7 @@ _ORACLES: dict = {}
 
 
 def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[str]:
-    """Parameters sitting on an edge of their range (degenerate optima are reported, DESIGN §9)."""
+    """Parameters sitting on an edge of their range (degenerate optima are reported: docs/architecture.md, "Known pitfalls")."""
     out = []
     for prefix, st, vals in (("controller", problem.controller, c_values),
                              ("prefilter", problem.prefilter, f_values)):
