@@ -86,6 +86,9 @@ def main(argv=None) -> int:
         rows = []
         for s in seeds:
             rows.append(run_one(s, args.time_limit))
+            if args.json:   # partial results survive an interrupted run
+                Path(args.json).write_text(json.dumps({"summary": summarise(rows),
+                                                       "rows": rows}, indent=1))
             r = rows[-1]
             print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
                   f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",

@@ -854,11 +854,12 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
                 poles.append(pl)
                 if not poles_stable(pl, dt=dt):
                     unstable.append(i)
-        for i, m in enumerate(models):
-            if m.delay and dt is None:
-                method = "closed-loop poles; Nyquist winding for delayed members"
-                if not _nyquist_stable(m.frequency_response, m, design, cnum, cden):
-                    unstable.append(i)
+        delayed = [i for i, m in enumerate(models) if m.delay and dt is None]
+        if delayed:
+            method = "closed-loop poles; Nyquist winding for delayed members"
+            ctl = _ControllerRoots.of(cnum, cden)
+            unstable.extend(_nyquist_unstable_members(sample, models, delayed, cnum, cden,
+                                                      ctl))
         unstable.sort()
     else:
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
@@ -907,19 +908,78 @@ def _nyquist_undecidable(L: np.ndarray, integrators: int) -> str:
     return ""
 
 
-def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden) -> bool:
+@dataclass(frozen=True)
+class _ControllerRoots:
+    """The controller's poles, zeros and their RHP/origin counts (one design, many plants)."""
+
+    poles: np.ndarray
+    zeros: np.ndarray
+    rhp: int
+    origin: int
+
+    @classmethod
+    def of(cls, cnum: np.ndarray, cden: np.ndarray) -> "_ControllerRoots":
+        rhp, origin = _rhp_and_origin(cnum, cden)
+        return cls(scaled_roots(cden), scaled_roots(cnum), rhp, origin)
+
+
+NYQUIST_POINTS = 20000
+"""Points of a member's own Nyquist grid (log-spaced over its span, :func:`_nyquist_span`)."""
+
+
+def _nyquist_span(m: RationalModel, ctl: _ControllerRoots) -> tuple[float, float, int, int]:
+    """(ω_lo, ω_hi, open-loop RHP poles, integrators) of the loop of member ``m``: four
+    decades below the slowest pole and above the fastest root or 1/delay."""
     p_rhp, p_origin = _rhp_and_origin(m.num, m.den)
-    c_rhp, c_origin = _rhp_and_origin(cnum, cden)
-    poles = np.concatenate([scaled_roots(m.den), scaled_roots(cden)])
+    poles = np.concatenate([scaled_roots(m.den), ctl.poles])
     nz = np.abs(poles[np.abs(poles) > 1e-9])
     lo = (nz.min() if nz.size else 1.0) * 1e-4
-    zeros = np.concatenate([scaled_roots(m.num), scaled_roots(cnum)])
+    zeros = np.concatenate([scaled_roots(m.num), ctl.zeros])
     allr = np.abs(np.concatenate([poles, zeros]))
     allr = allr[allr > 0]
     hi = max(allr.max() if allr.size else 1.0, 1.0 / max(m.delay, 1e-12) if m.delay else 1.0)
-    hi = hi * 1e4
-    w = np.logspace(math.log10(lo), math.log10(hi), 20000)
+    return lo, hi * 1e4, p_rhp + ctl.rhp, p_origin + ctl.origin
+
+
+def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden,
+                    ctl: _ControllerRoots | None = None) -> bool:
+    ctl = ctl or _ControllerRoots.of(cnum, cden)
+    lo, hi, rhp, integ = _nyquist_span(m, ctl)
+    w = np.logspace(math.log10(lo), math.log10(hi), NYQUIST_POINTS)
     L = resp_fn(w) * np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
     # high frequency with delay: |L| must be small where the phase spins
-    z = nyquist_unstable_count(L, w, open_rhp=p_rhp + c_rhp, integrators=p_origin + c_origin)
+    z = nyquist_unstable_count(L, w, open_rhp=rhp, integrators=integ)
     return bool(np.isfinite(z) and abs(z) < 0.25)
+
+
+def _nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum, cden,
+                              ctl: _ControllerRoots, block: int = 128) -> list[int]:
+    """Members (of ``members``) whose delayed loop is unstable by the Nyquist winding.
+
+    Members are evaluated in blocks on one grid covering all their spans, at least as dense
+    per decade as each member's own grid, so the whole block is one vectorised evaluation of
+    the sample instead of a loop over members (same test as :func:`_nyquist_stable`).
+    """
+    spans = [_nyquist_span(models[i], ctl) for i in members]
+    lo = min(s[0] for s in spans)
+    hi = max(s[1] for s in spans)
+    per_decade = max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans)
+    w = np.logspace(math.log10(lo), math.log10(hi),
+                    int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
+    with np.errstate(all="ignore"):
+        C = np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
+    bad = []
+    for start in range(0, len(members), block):
+        idx = members[start:start + block]
+        P = sample.response(w, np.array(idx))
+        g = 1.0 + P * C[None, :]
+        for row, i in enumerate(idx):
+            s_lo, s_hi, rhp, integ = spans[start + row]
+            # each member's test on its own span of the common grid
+            k0 = max(int(np.searchsorted(w, s_lo, side="right")) - 1, 0)
+            k1 = min(int(np.searchsorted(w, s_hi, side="left")) + 1, w.size)
+            z = nyquist_unstable_count(g[row, k0:k1] - 1.0, w[k0:k1], open_rhp=rhp,
+                                       integrators=integ)
+            if not (np.isfinite(z) and abs(z) < 0.25):
+                bad.append(i)
+    return bad

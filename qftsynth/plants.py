@@ -112,6 +112,9 @@ class PlantSet:
         self.labels = tuple(labels)
         self.nominal_index = int(nominal_index)
         self._source = source
+        # a plant set never changes, so derived members are computed once: the checker asks
+        # for the same sample and its rational models at every exchange round
+        self._memo: dict = {}
 
     # -- constructors -----------------------------------------------------------------------
 
@@ -400,6 +403,11 @@ class PlantSet:
 
     def rational_models(self) -> list[RationalModel]:
         """A rational model per member (parametric and model-list sets only)."""
+        if "rational" not in self._memo:
+            self._memo["rational"] = tuple(self._rational_models())
+        return list(self._memo["rational"])
+
+    def _rational_models(self) -> list[RationalModel]:
         src = self._source
         if self.kind == "models":
             return list(src["rationals"])
@@ -452,6 +460,14 @@ class PlantSet:
         not seen; so do families given as a function (:meth:`from_family`).  Model lists and
         measured data are returned whole; disks get ``disk_points`` boundary points.
         """
+        key = ("resample", int(random), int(seed), samples, int(disk_points))
+        if key not in self._memo:
+            self._memo[key] = self._resample(random=random, seed=seed, samples=samples,
+                                             disk_points=disk_points)
+        return self._memo[key]
+
+    def _resample(self, *, random: int, seed: int, samples: int | None,
+                  disk_points: int) -> "PlantSet":
         src = self._source
         if self.kind == "parametric":
             n_free = sum(1 for lo, hi in src["intervals"].values() if lo < hi)

@@ -63,8 +63,13 @@ class Diagnosis:
 
 
 def _spec_label(problem, j: int) -> str:
-    s = problem.specs[j]
-    return s.name or f"{s.kind}[{j}]"
+    from .exchange import spec_label
+
+    return spec_label(problem, j)
+
+
+def _spec_kind(problem, j: int) -> str:
+    return problem.specs[j].kind if j < len(problem.specs) else "disk_robust_stability"
 
 
 def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
@@ -85,7 +90,7 @@ def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
         k = m[int(np.argmax(ex[m]))]
         plant = int(rows.plant[k])
         label = _plant_label(problem, ds, plant)
-        per.append(SpecExcess(_spec_label(problem, int(j)), problem.specs[int(j)].kind,
+        per.append(SpecExcess(_spec_label(problem, int(j)), _spec_kind(problem, int(j)),
                               float(ex[k]), float(ds.omega[rows.freq[k]]), label))
     per.sort(key=lambda e: -e.excess_db)
     binding = per[0]

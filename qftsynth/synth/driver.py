@@ -16,8 +16,9 @@ from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..problem import Problem
 from ..progress import progress
 from .convex import ScpResult, ScpSettings, scp
-from .exchange import (DesignSet, ExchangeState, assemble_design, heuristic_starts,
-                       initial_frequencies, make_row_builder, violations)
+from .exchange import (DesignSet, ExchangeState, assemble_design, disk_robustness_peaks,
+                       heuristic_starts, initial_frequencies, make_row_builder, spec_label,
+                       violations)
 from .formulation import excess_db
 from .objectives import merit_function, objective_values
 from .prefilter import band_grid, fit_prefilter, tracking_band
@@ -407,6 +408,9 @@ def _exchange(run: _Run, *, seed: int, warm: dict | None) -> _Attempt:
         freqs, plants = violations(cert)
         if not cert.stable:
             plants = plants + _unstable_members(run.sample, design)
+            if problem.plant.kind == "disk":
+                freqs = np.union1d(freqs, disk_robustness_peaks(problem, design,
+                                                                problem.check_grid()))
         if not ds.add(freqs, plants):
             margin *= 2.0
     return _failed(seed, stage, design, cert, margin, rounds,
@@ -446,7 +450,7 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
         return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
                 "plants unstable")
     j, _, w = stage.worst
-    name = problem.specs[j].name or f"{problem.specs[j].kind}[{j}]" if j >= 0 else "?"
+    name = spec_label(problem, j)
     return (f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
             f"ω = {w:.4g} rad/s on the design set")
 

@@ -159,8 +159,7 @@ class DesignSet:
     oracle: StabilityOracle = field(init=False)
 
     def __post_init__(self):
-        ps = self.problem.plant
-        self.oracle = StabilityOracle(ps.rational_models() if ps.has_rational_members else [])
+        self.oracle = StabilityOracle(stability_models(self.problem.plant))
         self.P = self._responses(self.omega)
 
     def _responses(self, omega: np.ndarray) -> np.ndarray:
@@ -185,6 +184,69 @@ class DesignSet:
         self.omega = new_w
         self.P = self._responses(new_w)
         return changed
+
+
+def stability_models(plants) -> list:
+    """The rational models whose closed loops the design set keeps stable: every member of
+    a parametric or model-list set; the nominal of a disk set (its robust stability is the
+    magnitude condition of :func:`disk_robustness_rows`)."""
+    if plants.has_rational_members:
+        return plants.rational_models()
+    disk = plants.disk()
+    if disk is not None and hasattr(disk[0], "num"):
+        return [disk[0]]
+    return []
+
+
+def disk_robustness_rows(problem: Problem, omega: np.ndarray, *, margin_db: float) -> Rows:
+    """Robust stability of a disk set as rows on the nominal plant ``P0`` (index 0).
+
+    A controller that stabilises ``P0`` stabilises every member of the disk
+    ``P0·(1 + W·Δ)`` (``|Δ| <= 1``) exactly when ``|W·T0| < 1`` at every frequency, and of
+    ``P0 + W·Δ`` when ``|W·C·S0| < 1`` — the small-gain condition the checker verifies.  As
+    rows (S1): ``|P0·X| <= |Y + P0·X|/|W|`` resp. ``|X| <= |Y + P0·X|/|W|``.  The spec index
+    of these rows is ``len(problem.specs)`` (see :func:`spec_label`).
+    """
+    disk = problem.plant.disk()
+    if disk is None:
+        return concat_rows([])
+    p0, weight, mode = disk
+    s = 1j * omega
+    P0 = problem.plant.response(omega, np.array([0]))[0]
+    W = np.abs(np.polyval(weight.num, s) / np.polyval(weight.den, s))
+    n = omega.size
+    ones, zeros = np.ones(n, complex), np.zeros(n, complex)
+    nx = P0 if mode == "multiplicative" else ones
+    with np.errstate(divide="ignore"):
+        bound = np.where(W > 0, 1.0 / W, 1e300) * 10 ** (-margin_db / 20)
+    return Rows(np.arange(n), nx.copy(), zeros, P0.copy(), ones, bound, np.zeros(n, bool),
+                np.full(n, len(problem.specs)), np.zeros(n, int))
+
+
+def spec_label(problem: Problem, j: int) -> str:
+    """Name of spec ``j`` of the synthesis rows (``len(specs)``: a disk's robust stability)."""
+    if j == len(problem.specs):
+        mode = problem.plant.disk()[2] if problem.plant.disk() else "multiplicative"
+        return ("robust stability of the disk |W·T0| < 1" if mode == "multiplicative"
+                else "robust stability of the disk |W·C·S0| < 1")
+    if 0 <= j < len(problem.specs):
+        s = problem.specs[j]
+        return s.name or f"{s.kind}[{j}]"
+    return "?"
+
+
+def disk_robustness_peaks(problem: Problem, design: Design, omega: np.ndarray,
+                          count: int = 4) -> np.ndarray:
+    """Frequencies of the largest local maxima of ``|W·T0|`` (or ``|W·C·S0|``) on ``omega``
+    where they reach 1 − 0.5 dB: where the exchange must add rows."""
+    rows = disk_robustness_rows(problem, omega, margin_db=0.0)
+    if not rows.size:
+        return np.zeros(0)
+    X = design.controller.frequency_response(omega)
+    e = excess_db(rows, X, np.ones(omega.size, complex))
+    peaks = np.flatnonzero((e >= np.r_[-np.inf, e[:-1]]) & (e >= np.r_[e[1:], -np.inf])
+                           & (e > -0.5))
+    return omega[peaks[np.argsort(-e[peaks], kind="stable")][:count]]
 
 
 def _members(sample, idx: Sequence[int]) -> list:
@@ -233,6 +295,8 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
                 static.append(tracking_rows(spec, j, P, omega, prefilter, margin_db=margin_db))
             else:
                 spread.append((j, spec))
+    if specs is problem.specs and problem.plant.kind == "disk":
+        static.append(disk_robustness_rows(problem, omega, margin_db=margin_db))
     base = concat_rows(static)
     if not spread:
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
