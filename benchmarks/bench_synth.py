@@ -88,8 +88,8 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
     """
     from scipy.optimize import differential_evolution
 
-    import qftsynth.synth.driver as drv
     from qftsynth.synth.convex import ScpResult
+    from qftsynth.synth.stages import stage_result
 
     problem = load_problem(ROOT / "problems" / f"{name}.toml")
     st = problem.controller
@@ -118,18 +118,15 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
         stable = ds.oracle(num, den)
         r = ScpResult(values, ex <= 1e-6 and stable, ex, merit(num, den), int(res.nit), stable,
                       -1)
-        return drv._stage_result(r, rows_fn, problem, ds)
+        return stage_result(r, rows_fn, problem, ds)
 
-    original = drv._convex_stage
-    drv._convex_stage = de_stage
+    de_stage.name = "differential_evolution"
     t0 = time.perf_counter()
     try:
-        r = run_synthesis(problem, backend="convex", seed=seed)
+        r = run_synthesis(problem, backend=de_stage, seed=seed)
         status, hf = r.design.status, r.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
     except QftsynthError as err:
         status, hf = type(err).__name__, float("nan")
-    finally:
-        drv._convex_stage = original
     return {"problem": name, "time_s": time.perf_counter() - t0, "nfev": counter["nfev"],
             "hf_gain_db": hf, "certified": status == "feasible"}
 

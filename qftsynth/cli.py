@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
-from .errors import InfeasibleError, InputError, QftsynthError, SolverError
+from .errors import InfeasibleError, InputError, NotFoundError, QftsynthError, SolverError
 from .progress import set_quiet
 
 __all__ = ["main", "build_parser", "print_table", "add_parallel_arguments",
@@ -101,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Automatic synthesis and certification of QFT controllers.")
     parser.add_argument("--version", action="version", version=f"qftsynth {__version__}")
     parser.add_argument("--debug", action="store_true",
-                        help="show tracebacks of errors")
+                        help="show tracebacks of errors and the synthesis log (logging at "
+                             "DEBUG level on standard error)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("check", help="certify a design against a problem on a dense check",
                        description="Check DESIGN against every spec of PROBLEM on a dense "
@@ -122,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
-           (SolverError, "solver failure"), (QftsynthError, "error"))
+           (NotFoundError, "not found"), (SolverError, "solver failure"),
+           (QftsynthError, "error"))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -136,6 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_help()
             return 2
         set_quiet(bool(getattr(args, "json", False)))
+        if debug:
+            import logging
+
+            logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
         return int(args.func(args))
     except QftsynthError as err:
         if debug:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import itertools
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -15,9 +15,9 @@ from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..problem import Problem
 from ..progress import progress
-from .convex import ScpResult, ScpSettings, scp
+from .stages import MARGIN_DB, StageResult, convex_stage
 from .exchange import (DesignSet, ExchangeState, assemble_design, disk_robustness_peaks,
-                       heuristic_starts, initial_frequencies, make_row_builder, spec_label,
+                       initial_frequencies, make_row_builder, spec_label,
                        violations)
 from .formulation import excess_db
 from .objectives import merit_function, objective_values
@@ -25,114 +25,9 @@ from .prefilter import band_grid, fit_prefilter, tracking_band
 
 __all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StageResult"]
 
-MARGIN_DB = 0.03
+log = logging.getLogger(__name__)
+
 MAX_ROUNDS = 10
-
-
-@dataclass(frozen=True)
-class StageResult:
-    """Controller stage outcome (either backend)."""
-
-    values: dict
-    feasible: bool
-    max_excess_db: float
-    objective: float
-    iterations: int
-    worst: tuple  # (spec index, plant index, frequency) of the worst row
-    per_spec_excess: dict
-    stable: bool = True
-    unstable: int = 0
-
-
-def no_stabilising_start(ds: DesignSet) -> StageResult:
-    """The stage outcome when the stabilisation search found no start at all."""
-    return StageResult(None, False, math.inf, math.inf, 0, (-1, -1, math.nan), {}, False,
-                       ds.n_plants)
-
-
-def _stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
-    st = problem.controller
-    num, den = st.coefficients(res.values)
-    s = 1j * ds.omega
-    X, Y = np.polyval(num, s), np.polyval(den, s)
-    rows = rows_fn(X, Y)
-    ex = excess_db(rows, X, Y)
-    k = int(np.argmax(ex)) if ex.size else -1
-    per = {}
-    for j in np.unique(rows.spec):
-        per[int(j)] = float(np.max(ex[rows.spec == j]))
-    worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
-        else (-1, -1, float("nan"))
-    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size)
-    return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
-                       res.iterations, worst, per, res.stable, unstable)
-
-
-def _convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
-                  warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
-    st = problem.controller
-    split = st.affine_split()
-    inner, outer = split if split is not None else (st.free_parameters, ())
-    exact = split is not None
-    base = dict(warm or st.representative())
-    outer_grid = [dict()]
-    if outer and warm is None:
-        lo, hi = st.scaled_bounds()
-        axes = []
-        for n in outer:
-            i = st.free_parameters.index(n)
-            axes.append([(n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
-                         for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
-        outer_grid = [dict(c) for c in itertools.product(*axes)]
-    best: ScpResult | None = None
-    for og in outer_grid:
-        b = {**base, **og}
-        if warm is not None:
-            starts = [b]
-        else:
-            starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
-                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit,
-                                      deadline=deadline)
-        for x0 in starts:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle,
-                      ScpSettings(time_limit=left), exact=exact)
-            state.iterations += res.iterations
-            state.solves += 1
-            if best is None or _better(res, best):
-                best = res
-    if best is None:
-        if time.monotonic() > deadline:
-            raise SolverError("no time left for the controller stage", tried=["convex"])
-        return no_stabilising_start(ds)
-    if warm is not None and not best.feasible:
-        # the previous solution lost feasibility on the enlarged set: restart from heuristics
-        return _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                             deadline=deadline, state=state)
-    return _stage_result(best, rows_fn, problem, ds)
-
-
-def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
-    """Row builder on an evenly spaced subset of at most ``limit`` design plants (screening of
-    heuristic starts only; every step of the SCP uses all plants)."""
-    from types import SimpleNamespace
-
-    if ds.n_plants <= limit:
-        return rows_fn
-    sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
-    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega)
-    return make_row_builder(problem, light, margin_db=getattr(rows_fn, "margin_db", MARGIN_DB),
-                            prefilter=getattr(rows_fn, "prefilter", None))
-
-
-def _better(a: ScpResult, b: ScpResult) -> bool:
-    if a.feasible != b.feasible:
-        return a.feasible
-    if a.feasible:
-        return a.objective < b.objective - 1e-12
-    return a.max_excess_db < b.max_excess_db
 
 
 def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: int):
@@ -210,9 +105,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     Parameters
     ----------
     problem : Problem
-    backend : {"auto", "convex", "nlp"}, optional
+    backend : {"auto", "convex", "nlp"} or Backend, optional
         Default: the problem's ``[solver] backend``.  ``auto`` runs the convex backend and
-        polishes with the NLP backend when the structure is not affine in its coefficients.
+        polishes with the NLP backend when the structure is not affine in its coefficients;
+        any :class:`~qftsynth.synth.stages.Backend` (e.g. a benchmark's global optimiser)
+        replaces the controller stage.
     seed : int, optional
         Seed of the multi-starts (default: the problem's); same seed ⇒ same design.
     time_limit : float, optional
@@ -249,7 +146,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit,
                         executor=executor)
     backend = backend or problem.solver.backend
-    if backend not in ("auto", "convex", "nlp"):
+    if isinstance(backend, str) and backend not in ("auto", "convex", "nlp"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
@@ -424,11 +321,14 @@ def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> St
     from . import nlp
 
     problem, ds, state = run.problem, run.ds, run.state
+    if not isinstance(run.backend, str):
+        return run.backend(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
+                           deadline=run.deadline, state=state)
     if run.backend == "nlp":
         return nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                              deadline=run.deadline, state=state,
                              convex_start=run.nlp_convex_start)
-    stage = _convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
+    stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                           deadline=run.deadline, state=state)
     if (run.backend == "auto" and problem.controller.affine_split() is None
             and stage.values is not None):
@@ -471,7 +371,8 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
     if values:
         evidence.update({"best": float(min(values)), "worst": float(max(values)),
                          "spread": float(max(values) - min(values))})
-    used = run.backend
+    used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
+                                                                     "custom")
     if run.backend == "auto" and problem.controller.affine_split() is None:
         used = "convex+nlp"
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
@@ -506,15 +407,17 @@ def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
     if withs:
         pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db))
         closest = diagnose(problem, ds, pick.stage, margin_db=pick.margin,
-                           backend=run.backend, try_order=False)
+                           backend=str(getattr(run.backend, "name", run.backend)),
+                           try_order=False)
     reasons: dict[str, int] = {}
     for a in attempts:
         reasons[a.reason] = reasons.get(a.reason, 0) + 1
     main = max(reasons, key=reasons.get) if reasons else "no attempt could run"
+    name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
     tried = [f"{len(attempts)} exchange attempts (seeds {attempts[0].seed}.."
-             f"{attempts[-1].seed}), backend {run.backend}, {state.rounds} rounds, "
+             f"{attempts[-1].seed}), backend {name}, {state.rounds} rounds, "
              f"{state.checks} checks, {state.elapsed():.1f} s of {budget:g} s"] if attempts \
-        else [f"backend {run.backend}, {state.elapsed():.1f} s of {budget:g} s"]
+        else [f"backend {name}, {state.elapsed():.1f} s of {budget:g} s"]
     tried.append("structure-free infeasibility proof (empty bound set at every checked "
                  "frequency): none exists, so infeasibility is not proved")
     report = {"reason": main, "reasons": reasons, "stopped_by": stopped,
@@ -656,13 +559,10 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
 
 
 def _debug(state, cert) -> None:
-    import os
-    import sys
-
-    if os.environ.get("QFTSYNTH_DEBUG"):
-        print(f"[synth] round {state.rounds} {state.log[-1]} check "
-              f"{[(r.name[:12], round(r.worst_excess_db, 4), round(r.at_omega, 4), r.at_plant) for r in cert.specs]}"
-              f" stable={cert.stable}", file=sys.stderr)
+    if log.isEnabledFor(logging.DEBUG):
+        log.debug("round %d %s check %s stable=%s", state.rounds, state.log[-1],
+                  [(r.name[:12], round(r.worst_excess_db, 4), round(r.at_omega, 4), r.at_plant)
+                   for r in cert.specs], cert.stable)
 
 
 _ORACLES: dict = {}

@@ -21,6 +21,7 @@ back whenever the solution violates them, and the solve repeats.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 
@@ -31,6 +32,8 @@ from .convex import ScpResult, active_rows
 from .formulation import Rows, excess_db
 
 __all__ = ["nlp_stage", "solve_nlp"]
+
+log = logging.getLogger(__name__)
 
 
 def _symbolic_response(structure, z, omega: np.ndarray):
@@ -221,13 +224,8 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
 
 
 def _debug_start(x0, res) -> None:
-    import os
-    import sys
-
-    if os.environ.get("QFTSYNTH_DEBUG"):
-        print(f"[nlp] start {x0} -> {res.values} feasible={res.feasible} "
-              f"excess={res.max_excess_db:.3g} obj={res.objective:.6g} it={res.iterations}",
-              file=sys.stderr)
+    log.debug("start %s -> %s feasible=%s excess=%.3g obj=%.6g it=%d", x0, res.values,
+              res.feasible, res.max_excess_db, res.objective, res.iterations)
 
 
 def _omega_ref(problem) -> float:
@@ -242,7 +240,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
     loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.
     """
-    from .driver import _better, _convex_stage, _stage_result, no_stabilising_start
+    from .stages import better, convex_stage, no_stabilising_start, stage_result
     from .exchange import heuristic_starts
 
     st = problem.controller
@@ -250,7 +248,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     if warm is not None:
         starts.append(dict(warm))
     elif convex_start and st.affine_split() is not None:
-        first = _convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
+        first = convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
                               deadline=deadline, state=state)
         if first.values is not None:
             starts.append(dict(first.values))
@@ -266,7 +264,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
         _debug_start(x0, res)
         state.iterations += res.iterations
         state.solves += 1
-        if best is None or _better(res, best):
+        if best is None or better(res, best):
             best = res
         if warm is not None and res.feasible:
             break  # a warm start that stays feasible is the exchange's continuation
@@ -278,4 +276,4 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
         if time.monotonic() > deadline:
             raise SolverError("no time left for the nlp stage", tried=["nlp"])
         return no_stabilising_start(ds)
-    return _stage_result(best, rows_fn, problem, ds)
+    return stage_result(best, rows_fn, problem, ds)

@@ -29,6 +29,20 @@ def _rows(problem, result) -> list[list[str]]:
                 f"{k} = {v:.4g}" for k, v in vals.items())])
     if syn.get("at_bounds"):
         rows.append(["parameters at a range edge", ", ".join(syn["at_bounds"])])
+    starts = syn.get("starts", {})
+    if "best" in starts:
+        rows.append(["certified starts (optimality evidence)",
+                     f"{starts['certified_starts']} of {starts['attempts']} attempts; best "
+                     f"{starts['best']:.6g}, spread {starts['spread']:.3g} (natural-log units "
+                     "of the objective)" + ("; the problem's initial point was certified"
+                                            if starts.get("from_initial") else "")])
+    for w in syn.get("warnings", []):
+        rows.append(["warning", w])
+    for r in syn.get("order_search", []):
+        rows.append([f"order {r['order']}: {r['structure']}",
+                     f"{r['status']}, {r['time_s']:.1f} s"
+                     + (f", HF gain {r['hf_gain_db']:.2f} dB" if "hf_gain_db" in r
+                        else f" ({r.get('reason', '')})")])
     for name in ("controller", "prefilter"):
         if name in d.parameters:
             rows.append([f"{name} parameters", ", ".join(

@@ -1,0 +1,151 @@
+"""The controller stage: one solve of the rows on the design set, by either backend.
+
+A stage starts from stabilising points only (:mod:`.stabilize`) and returns a
+:class:`StageResult` — the neutral type both backends (:mod:`.convex` here, :mod:`.nlp`) and
+the exchange loop (:mod:`.driver`) share.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..errors import SolverError
+from ..problem import Problem
+from .convex import ScpResult, ScpSettings, scp
+from .exchange import DesignSet, ExchangeState, heuristic_starts, make_row_builder
+from .formulation import excess_db
+
+__all__ = ["Backend", "StageResult", "stage_result", "convex_stage", "better",
+           "no_stabilising_start", "MARGIN_DB"]
+
+MARGIN_DB = 0.03
+"""Design margin (dB) every row is tightened by; doubled when the exchange stalls."""
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """Controller stage outcome (either backend)."""
+
+    values: dict
+    feasible: bool
+    max_excess_db: float
+    objective: float
+    iterations: int
+    worst: tuple  # (spec index, plant index, frequency) of the worst row
+    per_spec_excess: dict
+    stable: bool = True
+    unstable: int = 0
+
+
+def no_stabilising_start(ds: DesignSet) -> StageResult:
+    """The stage outcome when the stabilisation search found no start at all."""
+    return StageResult(None, False, math.inf, math.inf, 0, (-1, -1, math.nan), {}, False,
+                       ds.n_plants)
+
+
+def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
+    st = problem.controller
+    num, den = st.coefficients(res.values)
+    s = 1j * ds.omega
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    ex = excess_db(rows, X, Y)
+    k = int(np.argmax(ex)) if ex.size else -1
+    per = {}
+    for j in np.unique(rows.spec):
+        per[int(j)] = float(np.max(ex[rows.spec == j]))
+    worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
+        else (-1, -1, float("nan"))
+    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size)
+    return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
+                       res.iterations, worst, per, res.stable, unstable)
+
+
+def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
+                  warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
+    st = problem.controller
+    split = st.affine_split()
+    inner, outer = split if split is not None else (st.free_parameters, ())
+    exact = split is not None
+    base = dict(warm or st.representative())
+    outer_grid = [dict()]
+    if outer and warm is None:
+        lo, hi = st.scaled_bounds()
+        axes = []
+        for n in outer:
+            i = st.free_parameters.index(n)
+            axes.append([(n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
+                         for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
+        outer_grid = [dict(c) for c in itertools.product(*axes)]
+    best: ScpResult | None = None
+    for og in outer_grid:
+        b = {**base, **og}
+        if warm is not None:
+            starts = [b]
+        else:
+            starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
+                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit,
+                                      deadline=deadline)
+        for x0 in starts:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle,
+                      ScpSettings(time_limit=left), exact=exact)
+            state.iterations += res.iterations
+            state.solves += 1
+            if best is None or better(res, best):
+                best = res
+    if best is None:
+        if time.monotonic() > deadline:
+            raise SolverError("no time left for the controller stage", tried=["convex"])
+        return no_stabilising_start(ds)
+    if warm is not None and not best.feasible:
+        # the previous solution lost feasibility on the enlarged set: restart from heuristics
+        return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
+                             deadline=deadline, state=state)
+    return stage_result(best, rows_fn, problem, ds)
+
+
+def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
+    """Row builder on an evenly spaced subset of at most ``limit`` design plants (screening of
+    heuristic starts only; every step of the SCP uses all plants)."""
+    from types import SimpleNamespace
+
+    if ds.n_plants <= limit:
+        return rows_fn
+    sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
+    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega)
+    return make_row_builder(problem, light, margin_db=getattr(rows_fn, "margin_db", MARGIN_DB),
+                            prefilter=getattr(rows_fn, "prefilter", None))
+
+
+def better(a: ScpResult, b: ScpResult) -> bool:
+    if a.feasible != b.feasible:
+        return a.feasible
+    if a.feasible:
+        return a.objective < b.objective - 1e-12
+    return a.max_excess_db < b.max_excess_db
+
+
+class Backend(Protocol):
+    """A controller-stage solver: what ``run_synthesis(problem, backend=...)`` accepts
+    besides the names ``"auto"``, ``"convex"`` and ``"nlp"``.
+
+    It is called once per exchange round with the design set and its row builder and returns
+    a :class:`StageResult` (values of the structure's parameters, feasible on the rows or
+    not); the exchange loop, the prefilter fit and the checker stay qftsynth's, so a design
+    from any backend is certified the same way.  ``name`` is recorded in the design.
+    """
+
+    name: str
+
+    def __call__(self, problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
+                 warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
+        ...
