@@ -399,10 +399,26 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     key = np.round(np.log(wn) / np.maximum(zeta, 1e-4) / 0.5)
     _, idx = np.unique(np.stack([key, np.round(np.log10(zeta) * 4)]), axis=1, return_index=True)
     wn, zeta = wn[idx], zeta[idx]
-    offsets = np.concatenate([np.linspace(-4, 4, 33), [-1, 1]])
-    pts = (wn[:, None] * np.sqrt(np.maximum(1 - zeta[:, None] ** 2, 0))
-           * (1 + zeta[:, None] * offsets[None, :])).ravel()
-    pts = np.concatenate([pts, wn])
+    peak = wn * np.sqrt(np.maximum(1 - zeta ** 2, 0))
+    # every mode gets ±4ζ around its damped frequency at a relative spacing of ζ/8 (the
+    # half-power width 2ζ holds 16 points) and its peak and ±ζ points exactly.  Modes of a
+    # family overlap: their windows are merged and sampled once, at the finest spacing of the
+    # modes in the window, instead of once per mode
+    pts = [peak, peak * (1 - zeta), peak * (1 + zeta), wn]
+    a, b = np.log(peak * np.maximum(1 - 4 * zeta, 0.1)), np.log(peak * (1 + 4 * zeta))
+    order = np.argsort(a, kind="stable")
+    a, b, step = a[order], b[order], np.log1p(zeta[order] / 8)
+    start = 0
+    while start < a.size:
+        end, right, fine = start + 1, b[start], step[start]
+        while end < a.size and a[end] <= right:
+            right, fine = max(right, b[end]), min(fine, step[end])
+            end += 1
+        left = a[start]
+        n = int(math.ceil((right - left) / fine)) + 1
+        pts.append(np.exp(np.linspace(left, right, n)))
+        start = end
+    pts = np.concatenate(pts)
     pts = pts[(pts > lo) & (pts < hi)]
     if pts.size > limit:
         pts = np.sort(pts)[:: int(math.ceil(pts.size / limit))]
