@@ -567,7 +567,8 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         if spec.band is not None:
             if spec.band[0] > 0:
                 lo = min(lo, spec.band[0])
-            hi = max(hi, spec.band[1])
+            # an open band is checked over at least its first decade
+            hi = max(hi, 10 * spec.band[0] if spec.open_band else spec.band[1])
     c = design.controller
     limit = (0.0, math.inf)
     if c.is_discrete:
@@ -626,12 +627,17 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
                                       note=unverified or "no checked frequency in its band "
                                       "(not verified)"))
             continue
+        if spec.open_band:
+            # an open band has no end to reach: say where the verification stopped
+            open_note = (f"open band ω ≥ {spec.band[0]:g} rad/s: checked up to the grid end "
+                         f"{omega[-1]:.4g} rad/s")
+            notes.append(f"{label}: {open_note}")
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
         plant_label = ("whole disk (exact)" if sample.kind == "disk" else
                        "spread over all plants" if spec.form == "spread" else sample.labels[pi])
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
-                                  plant_label, pi))
+                                  plant_label, pi, note=open_note if spec.open_band else ""))
         curves[label] = (omega.copy(), worst[j].copy())
     ok = stable and all(r.met for r in results)
     return Certificate(status="pass" if ok else "fail", stable=stable,
@@ -674,6 +680,9 @@ def _unverified_band(spec: Spec, omega: np.ndarray, limit: tuple[float, float]) 
     if spec.band is None:
         return ""
     lo, hi = spec.band
+    if spec.open_band and lo < omega[-1]:
+        # checked from lo to the grid end, which the certificate states (see check_design)
+        hi = omega[-1]
     if hi > omega[-1] * (1 + 1e-9) or (lo > 0 and lo < omega[0] * (1 - 1e-9)):
         return (f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
                 f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified")

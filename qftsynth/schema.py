@@ -63,7 +63,9 @@ _SPEC_FIELDS = {
     "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
                   "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
     "band": Field(("[lo, hi]",), "Frequency band in rad/s where the spec applies (default: all "
-                  "frequencies).", example="[0, 10]"),
+                  "frequencies). hi may be inf (TOML float) or \"inf\": an open band ω ≥ lo, "
+                  "verified up to the end of the checker's grid (at least a decade above lo), "
+                  "which the certificate states.", example='[0, 10] or [100, inf]'),
     "name": Field(("string",), "Label used in tables and plots."),
 }
 

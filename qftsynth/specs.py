@@ -23,6 +23,7 @@ Results are reported as *excess in dB*: ``20*log10(value/bound)`` for upper boun
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -39,6 +40,7 @@ __all__ = [
     "SPEC_KINDS",
     "QFT_KINDS",
     "ESO_KINDS",
+    "parse_band",
     "excess_upper_db",
     "excess_lower_db",
 ]
@@ -157,13 +159,19 @@ class Spec:
             raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
         if self.band is not None:
             lo, hi = self.band
-            if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or lo >= hi:
-                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi < inf",
-                                 key="band")
+            # hi = inf is an open band "ω >= lo": the checker verifies it up to its grid end
+            if not np.isfinite(lo) or np.isnan(hi) or hi == -np.inf or lo < 0 or lo >= hi:
+                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
+                                 "(hi may be inf)", key="band")
 
     @property
     def is_eso(self) -> bool:
         return self.kind in ESO_KINDS
+
+    @property
+    def open_band(self) -> bool:
+        """Whether the band has no upper end (``band = [lo, inf]``)."""
+        return self.band is not None and math.isinf(self.band[1])
 
     @property
     def label(self) -> str:
@@ -191,7 +199,9 @@ class Spec:
                 text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
         else:
             text = f"{quantity} ≤ |{self.bound.describe()}|"
-        if self.band is not None:
+        if self.open_band:
+            text += f"  for ω ≥ {self.band[0]:g} rad/s"
+        elif self.band is not None:
             text += f"  for {self.band[0]:g} ≤ ω ≤ {self.band[1]:g} rad/s"
         return text
 
@@ -204,7 +214,8 @@ class Spec:
         if self.form != "bounds":
             out["form"] = self.form
         if self.band is not None:
-            out["band"] = list(self.band)
+            # JSON has no infinity: an open end is written as in the problem file
+            out["band"] = [self.band[0], "inf" if self.open_band else self.band[1]]
         if self.name:
             out["name"] = self.name
         return out
@@ -225,11 +236,7 @@ class Spec:
                              f"{', '.join(allowed_kinds)}", key="kind")
         band = raw.get("band")
         if band is not None:
-            if (not isinstance(band, list) or len(band) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in band)):
-                raise InputError("band must be [lo, hi] in rad/s", key="band")
-            band = (float(band[0]), float(band[1]))
+            band = parse_band(band)
         form = raw.get("form", "bounds")
         if not isinstance(form, str):
             raise InputError("form must be a string", key="form")
@@ -239,6 +246,32 @@ class Spec:
         weights = {k: Weight.parse(raw[k], key=k) for k in ("bound", "lower", "upper")
                    if k in raw}
         return cls(kind=kind, form=form, band=band, name=name, **weights)
+
+
+def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
+    """``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band).
+
+    Raises
+    ------
+    InputError
+        For anything else (other strings, booleans, a wrong length); the ordering and sign
+        checks are made by :class:`Spec`.
+    """
+    def number(x: object) -> float:
+        if isinstance(x, str) and x.strip().lower() in ("inf", "+inf"):
+            return math.inf
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise InputError(f"band must be [lo, hi] in rad/s (hi may be \"inf\"), got "
+                             f"{x!r}", key=key)
+        return float(x)
+
+    if not isinstance(raw, list) or len(raw) != 2:
+        raise InputError("band must be [lo, hi] in rad/s (hi may be \"inf\")", key=key)
+    lo, hi = number(raw[0]), number(raw[1])
+    if math.isinf(lo):
+        raise InputError("the lower end of a band must be finite (use 0 for no lower end)",
+                         key=key)
+    return lo, hi
 
 
 def excess_upper_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:

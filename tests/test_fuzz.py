@@ -145,3 +145,32 @@ def test_huge_file_is_refused_quickly(tmp_path):
     except InputError as err:
         assert "larger" in str(err)
     assert time.perf_counter() - t < 1.0
+
+
+# the format's later keys, each present once, so mutations reach them too
+EXTENDED = {
+    "format": "qftsynth-problem/1", "name": "fz-ext",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": 1.2},
+             {"kind": "stability", "bound": 0.5, "band": [20, "inf"]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+EXTENDED_PATHS = list(key_paths(EXTENDED))
+
+
+@settings(max_examples=300, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(EXTENDED_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_extended_problems_load_or_fail_cleanly(mutations):
+    d = EXTENDED
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        problem_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None, str(err)
