@@ -13,7 +13,7 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -168,7 +168,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     plant = _keyed("plant", _plant, data["plant"], base or Path("."))
     freqs = data["frequencies"]
     design = _design_frequencies(freqs["design"])
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS)
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS,
+                         base=base)
                   for i, s in enumerate(data["spec"]))
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
@@ -184,7 +185,12 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     phase_step = float(freqs.get("phase_step", 1.0))
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
-    eso = _keyed("eso", _eso, data.get("eso"))
+    eso = _keyed("eso", _eso, data.get("eso"), base)
+    specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
+                  for i, s in enumerate(specs))
+    if eso is not None:
+        eso = replace(eso, specs=tuple(_keyed(f"eso.spec[{i}]", _table_band, s, check, design)
+                                       for i, s in enumerate(eso.specs)))
     return Problem(name=name, description=data.get("description", ""), plant=plant,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
@@ -444,7 +450,39 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
                         seed=int(seed), refine=bool(opts.get("refine", True)))
 
 
-def _eso(raw: Mapping | None) -> EsoSetup | None:
+def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> Spec:
+    """A spec with a tabulated weight applies only where its table is defined.
+
+    Its band must lie inside the table's range; without a band, the checked range and the
+    design frequencies must, and the band becomes the table's range (so grid points the checker
+    adds beyond the check range, around lightly damped modes, are outside the spec, not
+    extrapolated).
+    """
+    rng = spec.table_range()
+    if rng is None:
+        return spec
+    lo, hi = rng
+    key = next(k for k, w in spec.weights.items() if w.table_range is not None)
+    if lo >= hi:
+        raise InputError(f"the tables of this spec share no frequency ({lo:g} > {hi:g} rad/s)",
+                         key=key)
+    tol = 1e-9
+    if spec.band is not None:
+        b0, b1 = spec.band
+        if b0 < lo * (1 - tol) or b1 > hi * (1 + tol):
+            raise InputError(f"band {b0:g}..{b1:g} rad/s leaves the table's range {lo:g}.."
+                             f"{hi:g} rad/s (no extrapolation): narrow the band or extend the "
+                             "table", key=key)
+        return spec
+    c0, c1 = min(check.omega_min, design[0]), max(check.omega_max, design[-1])
+    if c0 < lo * (1 - tol) or c1 > hi * (1 + tol):
+        raise InputError(f"the checked and design range {c0:g}..{c1:g} rad/s leaves the table's "
+                         f"range {lo:g}..{hi:g} rad/s (no extrapolation): give the spec a band "
+                         "inside the table or extend the table", key=key)
+    return replace(spec, band=(lo, hi))
+
+
+def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:
     if raw is None:
         return None
     order = raw["order"]
@@ -459,7 +497,8 @@ def _eso(raw: Mapping | None) -> EsoSetup | None:
         feedforward = Structure.parse(*DEFAULT_NOTCH)
     else:
         feedforward = _keyed("feedforward", _structure, ff_raw)
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS)
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS,
+                         base=base)
                   for i, s in enumerate(raw.get("spec", [])))
     return EsoSetup(order=order, b0=b0, omega0=omega0, feedforward=feedforward, specs=specs)
 

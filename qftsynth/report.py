@@ -87,8 +87,10 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
 
     if not problem.plant.has_rational_members:
         return None
+    # tabulated bounds have no step response to draw
     track = next((s for s in problem.specs if s.kind == "tracking"
-                  and s.lower is not None and s.upper is not None), None)
+                  and s.lower is not None and s.upper is not None
+                  and s.table_range() is None), None)
     models = problem.plant.rational_models()
     idx = np.unique(np.linspace(0, len(models) - 1, min(max_plants, len(models))).astype(int))
     bound_tf = []

@@ -51,14 +51,22 @@ _STRUCTURE = {
                      value_types=("number",)),
 }
 
+_TABLE_DOC = (" Or a tabulated weight { table = \"file.csv\", unit = \"abs\" | \"db\" }: a CSV "
+              "file (path relative to the problem file) with a header row, then omega (rad/s), "
+              "magnitude rows, interpolated log-log; the spec's band must lie inside the "
+              "table's range (without a band, the checked and design range must, and the band "
+              "becomes the table's range); nothing is extrapolated.")
+_WEIGHT = ("number", "string", "table")
+
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
                   "control_effort | tracking", required=True, example='"stability"'),
-    "bound": Field(("number", "string"), "Upper bound: a positive number or an expression in s "
-                   "(all kinds but tracking).", example="1.2"),
-    "lower": Field(("number", "string"), "Lower bound on |F·T| (tracking).",
+    "bound": Field(_WEIGHT, "Upper bound: a positive number or an expression in s "
+                   "(all kinds but tracking)." + _TABLE_DOC,
+                   example='1.2 or { table = "ws.csv" }'),
+    "lower": Field(_WEIGHT, "Lower bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"120/(s^3+17*s^2+82*s+120)"'),
-    "upper": Field(("number", "string"), "Upper bound on |F·T| (tracking).",
+    "upper": Field(_WEIGHT, "Upper bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"0.6584*(s+30)/(s^2+4*s+19.752)"'),
     "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
                   "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
@@ -72,11 +80,11 @@ _SPEC_FIELDS = {
 _ESO_SPEC_FIELDS = dict(_SPEC_FIELDS)
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
-_ESO_SPEC_FIELDS["bound"] = Field(("number", "string"), "eso_sensitivity: upper bound W_t on "
-                                  "|1/(1+P·H1'·H2)| (3.13).")
-_ESO_SPEC_FIELDS["lower"] = Field(("number", "string"), "model_matching: lower bound on "
-                                  "|P·H1'·F_o/(1+P·H1'·H2)| (3.15).")
-_ESO_SPEC_FIELDS["upper"] = Field(("number", "string"), "model_matching: upper bound (3.15).")
+_ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
+                                  "|1/(1+P·H1'·H2)| (3.13)." + _TABLE_DOC)
+_ESO_SPEC_FIELDS["lower"] = Field(_WEIGHT, "model_matching: lower bound on "
+                                  "|P·H1'·F_o/(1+P·H1'·H2)| (3.15)." + _TABLE_DOC)
+_ESO_SPEC_FIELDS["upper"] = Field(_WEIGHT, "model_matching: upper bound (3.15)." + _TABLE_DOC)
 _ESO_SPEC_FIELDS["form"] = Field(("string",), "model_matching: 'bounds' (3.15) or 'spread', "
                                  "the ratio form of (3.16).", default="bounds")
 

@@ -23,9 +23,11 @@ Results are reported as *excess in dB*: ``20*log10(value/bound)`` for upper boun
 
 from __future__ import annotations
 
+import csv
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -36,6 +38,7 @@ from .expr import Expression, parse_expression
 
 __all__ = [
     "Weight",
+    "Tabulated",
     "Spec",
     "SPEC_KINDS",
     "QFT_KINDS",
@@ -54,21 +57,107 @@ _TINY = 1e-300
 
 
 @dataclass(frozen=True)
+class Tabulated:
+    """A bound sampled at frequencies, e.g. from measured data: ``(ω_k, |W_k|)`` points.
+
+    Between points the magnitude is interpolated linearly in log-magnitude against log-frequency
+    (straight lines on a Bode plot); outside ``[ω_0, ω_last]`` it is not defined, and asking for
+    it raises instead of extrapolating.
+
+    Attributes
+    ----------
+    omega, magnitude : tuple of float
+        Increasing positive frequencies (rad/s) and positive absolute magnitudes.
+    source : str
+        The file as written in the problem file (for messages and reports).
+    """
+
+    omega: tuple[float, ...]
+    magnitude: tuple[float, ...]
+    source: str = ""
+
+    @property
+    def range(self) -> tuple[float, float]:
+        return self.omega[0], self.omega[-1]
+
+    @classmethod
+    def read_csv(cls, path: Path, source: str, *, unit: str = "abs") -> "Tabulated":
+        """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
+
+        ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).
+        """
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputError(f"weight table {source!r} not found") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"cannot read weight table {source!r}: {err}") from None
+        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        rows = list(csv.reader(lines))
+        if len(rows) < 3:
+            raise InputError(f"weight table {source!r} needs a header row and at least two "
+                             "(omega, magnitude) rows")
+        values = []
+        for i, row in enumerate(rows[1:], start=2):
+            if len(row) != 2:
+                raise InputError(f"weight table {source!r}, data row {i - 1}: expected 2 "
+                                 f"columns (omega, magnitude), got {len(row)}")
+            try:
+                values.append((float(row[0]), float(row[1])))
+            except ValueError:
+                raise InputError(f"weight table {source!r}, data row {i - 1}: non-numeric "
+                                 "value") from None
+        w, m = np.array(values).T
+        if unit == "db":
+            m = 10 ** (m / 20)
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(m))):
+            raise InputError(f"weight table {source!r} has a non-finite value")
+        if np.any(w <= 0) or np.any(np.diff(w) <= 0):
+            raise InputError(f"weight table {source!r}: frequencies must be positive and "
+                             "strictly increasing")
+        if np.any(m <= 0):
+            raise InputError(f"weight table {source!r}: magnitudes must be positive")
+        return cls(tuple(w.tolist()), tuple(m.tolist()), source)
+
+    def __call__(self, omega: np.ndarray) -> np.ndarray:
+        w = np.asarray(omega, dtype=float)
+        lo, hi = self.range
+        if w.size and (np.min(w) < lo * (1 - 1e-9) or np.max(w) > hi * (1 + 1e-9)):
+            raise InputError(f"weight table {self.source!r} covers {lo:g}..{hi:g} rad/s; "
+                             f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)")
+        return np.exp(np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega),
+                                np.log(self.magnitude)))
+
+
+def _outside(w: np.ndarray, lo: float, hi: float) -> float:
+    return float(np.min(w)) if np.min(w) < lo * (1 - 1e-9) else float(np.max(w))
+
+
+@dataclass(frozen=True)
 class Weight:
-    """A bound as a function of frequency: a positive constant or a rational expression in s.
+    """A bound as a function of frequency: a positive constant, a rational expression in s, or
+    a table of (ω, magnitude) points.
 
     Parameters
     ----------
-    value : float or Expression
-        The constant, or an expression without free parameters; its magnitude on ``s = j*omega``
-        is the bound.
+    value : float, Expression or Tabulated
+        The constant, an expression without free parameters (its magnitude on ``s = j*omega``
+        is the bound), or a table interpolated log-log.
     """
 
-    value: float | Expression
+    value: float | Expression | Tabulated
+
+    @property
+    def table_range(self) -> tuple[float, float] | None:
+        """Frequency range of a tabulated weight, else None."""
+        return self.value.range if isinstance(self.value, Tabulated) else None
 
     @classmethod
-    def parse(cls, raw: object, key: str = "bound") -> "Weight":
-        """Build from a TOML value: a positive number or an expression string."""
+    def parse(cls, raw: object, key: str = "bound", base: Path | None = None) -> "Weight":
+        """Build from a TOML value: a positive number, an expression string, or a table
+        ``{ table = "file.csv", unit = "abs" | "db" }`` (path relative to ``base``)."""
+        if isinstance(raw, dict):
+            return cls(_parse_table(raw, key, base))
         if isinstance(raw, bool):
             raise InputError("must be a number or an expression in s", key=key)
         if isinstance(raw, (int, float)):
@@ -89,22 +178,52 @@ class Weight:
             except InputError as err:
                 raise err.located(key_prefix=key) from None
             return cls(e)
-        raise InputError(f"must be a number or an expression in s, got {type(raw).__name__}",
-                         key=key)
+        raise InputError(f"must be a number, an expression in s or {{ table = \"file.csv\" }}, "
+                         f"got {type(raw).__name__}", key=key)
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
         """``|W(j*omega)|``, shape of ``omega``."""
         w = np.asarray(omega, dtype=float)
         if isinstance(self.value, Expression):
             return np.abs(self.value.frequency_response(w))
+        if isinstance(self.value, Tabulated):
+            return self.value(w).reshape(w.shape)
         return np.full(w.shape, self.value)
 
     def describe(self) -> str:
         """Text as written in the problem file."""
-        return self.value.text if isinstance(self.value, Expression) else f"{self.value:g}"
+        if isinstance(self.value, Expression):
+            return self.value.text
+        if isinstance(self.value, Tabulated):
+            return f"table {self.value.source}"
+        return f"{self.value:g}"
 
-    def to_json(self) -> float | str:
-        return self.value.text if isinstance(self.value, Expression) else self.value
+    def to_json(self) -> float | str | dict:
+        if isinstance(self.value, Expression):
+            return self.value.text
+        if isinstance(self.value, Tabulated):
+            return {"table": self.value.source}
+        return self.value
+
+
+def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
+    for k in raw:
+        if k not in ("table", "unit"):
+            raise InputError("unknown key (expected table, unit)", key=f"{key}.{k}")
+    src = raw.get("table")
+    if not isinstance(src, str) or not src.strip():
+        raise InputError("must be the path of a CSV file (omega, magnitude), relative to the "
+                         "problem file", key=f"{key}.table")
+    unit = raw.get("unit", "abs")
+    if unit not in ("abs", "db"):
+        raise InputError(f"must be \"abs\" or \"db\", got {unit!r}", key=f"{key}.unit")
+    path = Path(src)
+    if not path.is_absolute():
+        path = (base or Path(".")) / path
+    try:
+        return Tabulated.read_csv(path, src, unit=unit)
+    except InputError as err:
+        raise err.located(key_prefix=f"{key}.table") from None
 
 
 @dataclass(frozen=True)
@@ -184,6 +303,19 @@ class Spec:
             return np.ones(w.shape, dtype=bool)
         return (w >= self.band[0]) & (w <= self.band[1])
 
+    @property
+    def weights(self) -> dict[str, "Weight"]:
+        """The spec's bounds by key (bound, lower, upper), those present."""
+        return {k: w for k in ("bound", "lower", "upper")
+                if (w := getattr(self, k)) is not None}
+
+    def table_range(self) -> tuple[float, float] | None:
+        """Frequencies where every tabulated weight of the spec is defined, or None."""
+        ranges = [w.table_range for w in self.weights.values() if w.table_range is not None]
+        if not ranges:
+            return None
+        return max(r[0] for r in ranges), min(r[1] for r in ranges)
+
     def formula(self) -> str:
         """The inequality in words, for reports."""
         quantity = {
@@ -221,8 +353,12 @@ class Spec:
         return out
 
     @classmethod
-    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS) -> "Spec":
-        """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name)."""
+    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
+                     base: Path | None = None) -> "Spec":
+        """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name).
+
+        ``base`` is the directory that table paths (tabulated weights) are relative to.
+        """
         known = {"kind", "bound", "lower", "upper", "form", "band", "name"}
         for key in raw:
             if key not in known:
@@ -243,7 +379,7 @@ class Spec:
         name = raw.get("name", "")
         if not isinstance(name, str):
             raise InputError("name must be a string", key="name")
-        weights = {k: Weight.parse(raw[k], key=k) for k in ("bound", "lower", "upper")
+        weights = {k: Weight.parse(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
                    if k in raw}
         return cls(kind=kind, form=form, band=band, name=name, **weights)
 

@@ -69,3 +69,85 @@ def test_malformed_open_bands_name_the_key(band):
     with pytest.raises(InputError) as err:
         _problem(spec=[{"kind": "stability", "bound": 1.2, "band": band}])
     assert err.value.key == "spec[0].band"
+
+
+# -- tabulated weights -----------------------------------------------------------------------
+
+
+def _table(tmp_path, name, rows, header="omega,magnitude"):
+    f = tmp_path / name
+    f.write_text(header + "\n" + "\n".join(f"{w!r},{m!r}" for w, m in rows) + "\n")
+    return f
+
+
+def _from_dict(d, tmp_path):
+    return problem_from_dict(d, base=tmp_path)
+
+
+def test_tabulated_weight_interpolates_log_log(tmp_path):
+    w = np.logspace(-2, 3, 11)
+    mag = 0.5 * w ** 0.7   # a power law is a straight line in log-log: exact between points
+    _table(tmp_path, "w.csv", zip(w.tolist(), mag.tolist()))
+    d = copy.deepcopy(BASE)
+    d["spec"] = [{"kind": "output_disturbance", "bound": {"table": "w.csv"}}]
+    p = _from_dict(d, tmp_path)
+    spec = p.specs[0]
+    assert spec.band == (0.01, 1000.0)     # the table's range
+    q = np.logspace(-2, 3, 137)
+    np.testing.assert_allclose(spec.bound.magnitude(q), 0.5 * q ** 0.7, rtol=1e-12)
+    # a kink between two points: the log-log chord, not a linear one
+    _table(tmp_path, "k.csv", [(1.0, 1.0), (100.0, 100.0 ** 2)])
+    d["spec"] = [{"kind": "output_disturbance", "bound": {"table": "k.csv"}, "band": [1, 100]}]
+    d["frequencies"] = {"design": [1, 10, 100], "check": {"min": 1, "max": 100}}
+    k = _from_dict(d, tmp_path).specs[0].bound
+    assert k.magnitude(np.array([10.0]))[0] == pytest.approx(100.0)
+    with pytest.raises(InputError, match="covers 1..100 rad/s"):
+        k.magnitude(np.array([200.0]))
+
+
+def test_tabulated_weight_in_db_is_checked_like_its_expression(tmp_path):
+    # the same bound as an expression and as a dense dB table: the same certificate
+    expr = "2*s/(s + 2)"
+    w = np.logspace(-3, 3, 600)
+    from qftsynth.expr import parse_expression
+
+    db = 20 * np.log10(np.abs(parse_expression(expr).frequency_response(w)))
+    _table(tmp_path, "ws.csv", zip(w.tolist(), db.tolist()), header="omega,dB")
+    d = copy.deepcopy(BASE)
+    d["spec"] = [{"kind": "output_disturbance", "bound": expr, "band": [0.01, 10]}]
+    a = check_design(_from_dict(d, tmp_path), LEAD).specs[0]
+    d["spec"][0]["bound"] = {"table": "ws.csv", "unit": "db"}
+    b = check_design(_from_dict(d, tmp_path), LEAD).specs[0]
+    assert b.worst_excess_db == pytest.approx(a.worst_excess_db, abs=0.01)
+
+
+@pytest.mark.parametrize("bound, band, reason", [
+    ({"table": "w.csv"}, [0, 10], "leaves the table's range"),
+    ({"table": "w.csv"}, [1, "inf"], "leaves the table's range"),
+    ({"table": "short.csv"}, None, "checked and design range"),
+    ({"table": "nowhere.csv"}, None, "not found"),
+    ({"table": "w.csv", "unit": "percent"}, None, "abs"),
+    ({"table": "w.csv", "units": "db"}, None, "unknown key"),
+    ({"table": 3}, None, "path of a CSV"),
+    ({"file": "w.csv"}, None, "unknown key"),
+    ({"table": "bad_order.csv"}, None, "strictly increasing"),
+    ({"table": "bad_mag.csv"}, None, "positive"),
+    ({"table": "bad_cols.csv"}, None, "2 columns"),
+    ({"table": "bad_num.csv"}, None, "non-numeric"),
+    ({"table": "one_row.csv"}, None, "at least two"),
+])
+def test_malformed_tabulated_weights_name_the_key(tmp_path, bound, band, reason):
+    _table(tmp_path, "w.csv", [(1e-3, 1.0), (1e3, 2.0)])
+    _table(tmp_path, "short.csv", [(0.1, 1.0), (10.0, 2.0)])
+    _table(tmp_path, "bad_order.csv", [(1e-3, 1.0), (1e-4, 2.0)])
+    _table(tmp_path, "bad_mag.csv", [(1e-3, 1.0), (1e3, -2.0)])
+    (tmp_path / "bad_cols.csv").write_text("w,m\n0.001,1,3\n1000,2,3\n")
+    (tmp_path / "bad_num.csv").write_text("w,m\n0.001,one\n1000,2\n")
+    (tmp_path / "one_row.csv").write_text("w,m\n0.001,1\n")
+    d = copy.deepcopy(BASE)
+    d["spec"] = [{"kind": "stability", "bound": bound}]
+    if band is not None:
+        d["spec"][0]["band"] = band
+    with pytest.raises(InputError, match=reason) as err:
+        _from_dict(d, tmp_path)
+    assert err.value.key.startswith("spec[0].bound"), err.value.key
