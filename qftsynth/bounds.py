@@ -224,7 +224,8 @@ def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> n
 
 def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: np.ndarray, *,
                 phases_deg: np.ndarray = DEFAULT_PHASES,
-                gain: np.ndarray | None = None) -> list[NicholsBound]:
+                gain: np.ndarray | None = None,
+                members: np.ndarray | None = None) -> list[NicholsBound]:
     """Nichols bounds of one spec at each frequency.
 
     Parameters
@@ -243,6 +244,9 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
     gain : ndarray, shape (n_freq,), optional
         Known factor multiplying ``T`` in the spec: the prefilter ``F`` for tracking bounds
         (default 1), ``F_o/H2`` for model matching.
+    members : ndarray of int, optional
+        The model of every template row, for per-member bounds (default: row ``i`` is
+        model ``i``).
 
     Returns
     -------
@@ -276,7 +280,10 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
                 parts.append(quadratic_forbidden(*_coeffs_upper(
                     "T_lower", g, cpsi, spec.lower.magnitude(wv)[0] / gk, None, 0)))
         else:
-            W = spec.bound.magnitude(wv)[0]
+            rows = np.arange(P.size) if members is None else members
+            W = spec.bound.magnitude_for(wv, rows)[:, :1]   # one bound per template point
+            if W.shape[0] == 1:
+                W = W[0, 0]
             qkind = {"stability": "T_upper", "output_disturbance": "S_upper",
                      "eso_sensitivity": "S_upper", "input_disturbance": "PS_upper",
                      "control_effort": "CS_upper"}[kind]

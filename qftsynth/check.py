@@ -339,8 +339,12 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     return pts
 
 
-def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Excess in dB per (plant, frequency); −inf outside the band."""
+def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray,
+                 members: np.ndarray | None = None) -> np.ndarray:
+    """Excess in dB per (plant, frequency); −inf outside the band.
+
+    ``members`` maps each row of ``q`` to its model, for per-member bounds.
+    """
     mask = spec.in_band(omega)
     out = np.full(q.shape, -np.inf)
     if not mask.any():
@@ -355,7 +359,7 @@ def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
             parts.append(excess_lower_db(qm, spec.lower.magnitude(w)[None, :]))
         out[:, mask] = np.maximum.reduce(parts) if len(parts) > 1 else parts[0]
         return out
-    out[:, mask] = excess_upper_db(qm, spec.bound.magnitude(w)[None, :])
+    out[:, mask] = excess_upper_db(qm, spec.bound.magnitude_for(w, members))
     return out
 
 
@@ -379,7 +383,7 @@ def _chunk_worst(args):
             hi[j], lo[j] = mag.max(axis=0), mag.min(axis=0)
             arg[j] = mag.argmax(axis=0) + start
             continue
-        ex = _spec_excess(spec, q, omega)
+        ex = _spec_excess(spec, q, omega, plants.member_index[idx])
         ex = np.where(np.isnan(ex), np.inf, ex)
         worst[j] = ex.max(axis=0)
         arg[j] = ex.argmax(axis=0) + start

@@ -326,6 +326,23 @@ class PlantSet:
             return float(w[0]), float(w[-1])
         return None
 
+    @property
+    def member_index(self) -> np.ndarray:
+        """For every response row, the index of the model it belongs to (per-member bounds).
+
+        A model list answers ``0..n-1``; a disk around each model repeats the model's index
+        for every point of its disk.  Other kinds have one member per row.
+        """
+        idx = self._source.get("member_index")
+        return np.arange(self.size) if idx is None else np.asarray(idx).copy()
+
+    @property
+    def model_count(self) -> int | None:
+        """Number of models of a model list (with or without disks around them), else None."""
+        if self.kind == "models":
+            return len(self._source["rationals"])
+        return None
+
     def response(self, omega: Sequence[float] | np.ndarray,
                  members: slice | np.ndarray | None = None) -> np.ndarray:
         """Templates: the response of every member at ``s = j*omega``.

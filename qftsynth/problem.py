@@ -188,6 +188,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     eso = _keyed("eso", _eso, data.get("eso"), base)
     specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
                   for i, s in enumerate(specs))
+    for i, s in enumerate(specs):
+        _keyed(f"spec[{i}]", _per_member_fits, s, plant)
     if eso is not None:
         eso = replace(eso, specs=tuple(_keyed(f"eso.spec[{i}]", _table_band, s, check, design)
                                        for i, s in enumerate(eso.specs)))
@@ -217,6 +219,8 @@ def _type_ok(value: object, types: tuple[str, ...]) -> bool:
         if t == "array of numbers" and isinstance(value, list):
             return True
         if t == "array of strings" and isinstance(value, list):
+            return True
+        if t == "array" and isinstance(value, list):
             return True
     return False
 
@@ -480,6 +484,19 @@ def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> S
                          f"range {lo:g}..{hi:g} rad/s (no extrapolation): give the spec a band "
                          "inside the table or extend the table", key=key)
     return replace(spec, band=(lo, hi))
+
+
+def _per_member_fits(spec: Spec, plant: PlantSet) -> None:
+    """A list of bounds must have one bound per model of a model-list plant."""
+    if not getattr(spec.bound, "per_member", False):
+        return
+    n = plant.model_count
+    if n is None:
+        raise InputError("a list of bounds (one per member) needs a model-list plant "
+                         "([plant] models)", key="bound")
+    if len(spec.bound.weights) != n:
+        raise InputError(f"has {len(spec.bound.weights)} bounds for {n} models (one per model, "
+                         "in the order of [plant] models)", key="bound")
 
 
 def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:

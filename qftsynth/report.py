@@ -67,7 +67,8 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
             e = design.eso
             h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
             gain = e.feedforward.frequency_response(w) / h2
-        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain)
+        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain,
+                         members=problem.plant.member_index)
         if bl:
             out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
     return out

@@ -61,9 +61,12 @@ _WEIGHT = ("number", "string", "table")
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
                   "control_effort | tracking", required=True, example='"stability"'),
-    "bound": Field(_WEIGHT, "Upper bound: a positive number or an expression in s "
-                   "(all kinds but tracking)." + _TABLE_DOC,
-                   example='1.2 or { table = "ws.csv" }'),
+    "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
+                   "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
+                   "also an array of such bounds, one per model in the order of [plant] "
+                   "models: each member is checked and synthesised against its own bound "
+                   "(a disk around a model uses that model's bound).",
+                   example='1.2 or { table = "ws.csv" } or [1.2, 1.4, 1.3]'),
     "lower": Field(_WEIGHT, "Lower bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"120/(s^3+17*s^2+82*s+120)"'),
     "upper": Field(_WEIGHT, "Upper bound on |F·T| (tracking)." + _TABLE_DOC,

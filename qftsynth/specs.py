@@ -39,6 +39,8 @@ from .expr import Expression, parse_expression
 __all__ = [
     "Weight",
     "Tabulated",
+    "MemberWeights",
+    "parse_weight",
     "Spec",
     "SPEC_KINDS",
     "QFT_KINDS",
@@ -190,6 +192,13 @@ class Weight:
             return self.value(w).reshape(w.shape)
         return np.full(w.shape, self.value)
 
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None
+                      ) -> np.ndarray:
+        """``|W(j*omega)|`` as a row, shape ``(1, n_freq)``: the same for every member."""
+        return self.magnitude(np.asarray(omega, dtype=float).ravel())[None, :]
+
+    per_member = False
+
     def describe(self) -> str:
         """Text as written in the problem file."""
         if isinstance(self.value, Expression):
@@ -204,6 +213,55 @@ class Weight:
         if isinstance(self.value, Tabulated):
             return {"table": self.value.source}
         return self.value
+
+
+@dataclass(frozen=True)
+class MemberWeights:
+    """One bound per member of a model list (``bound = [w_0, w_1, ...]``, aligned with
+    ``[plant] models``): the spec holds for member ``i`` with its own bound ``w_i``.
+
+    Template rows are mapped to members by :attr:`qftsynth.plants.PlantSet.member_index`
+    (a disk around model ``i`` uses ``w_i`` for every point of its disk).
+    """
+
+    weights: tuple[Weight, ...]
+    per_member = True
+
+    @property
+    def table_range(self) -> tuple[float, float] | None:
+        ranges = [w.table_range for w in self.weights if w.table_range is not None]
+        if not ranges:
+            return None
+        return max(r[0] for r in ranges), min(r[1] for r in ranges)
+
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None) -> np.ndarray:
+        """Bounds of the given members, shape ``(len(members), n_freq)``."""
+        if members is None:
+            raise ValueError("a per-member bound needs the member index of every template row")
+        w = np.asarray(omega, dtype=float).ravel()
+        table = np.array([x.magnitude(w) for x in self.weights]).reshape(len(self.weights),
+                                                                          w.size)
+        return table[np.asarray(members, dtype=int)]
+
+    def magnitude(self, omega: np.ndarray) -> np.ndarray:
+        """Not defined without members: a per-member bound has no single value."""
+        raise ValueError("a per-member bound has one value per member; use magnitude_for")
+
+    def describe(self) -> str:
+        return "per member [" + ", ".join(w.describe() for w in self.weights) + "]"
+
+    def to_json(self) -> list:
+        return [w.to_json() for w in self.weights]
+
+
+def parse_weight(raw: object, key: str, base: Path | None = None) -> "Weight | MemberWeights":
+    """A weight (number, expression, table) or a list of them, one per model (per member)."""
+    if isinstance(raw, list):
+        if not raw:
+            raise InputError("a per-member bound list needs one bound per model", key=key)
+        return MemberWeights(tuple(Weight.parse(x, key=f"{key}[{i}]", base=base)
+                                   for i, x in enumerate(raw)))
+    return Weight.parse(raw, key=key, base=base)
 
 
 def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
@@ -234,8 +292,9 @@ class Spec:
     ----------
     kind : str
         One of :data:`SPEC_KINDS`.
-    bound : Weight or None
-        Upper bound (all kinds but ``tracking``/``model_matching``).
+    bound : Weight, MemberWeights or None
+        Upper bound (all kinds but ``tracking``/``model_matching``); a
+        :class:`MemberWeights` holds one per member of a model list.
     lower, upper : Weight or None
         Bounds of ``tracking`` and ``model_matching``.
     form : {"bounds", "spread"}
@@ -248,7 +307,7 @@ class Spec:
     """
 
     kind: str
-    bound: Weight | None = None
+    bound: "Weight | MemberWeights | None" = None
     lower: Weight | None = None
     upper: Weight | None = None
     form: Literal["bounds", "spread"] = "bounds"
@@ -274,6 +333,14 @@ class Spec:
                 raise InputError(f"{self.kind} takes bound, not lower/upper", key="lower")
             if self.form != "bounds":
                 raise InputError("form applies only to tracking and model_matching", key="form")
+        for k in ("lower", "upper"):
+            if getattr(getattr(self, k), "per_member", False):
+                # the prefilter stage and the spread form compare members with one another
+                raise InputError("per-member bounds (a list) are supported for bound, not for "
+                                 "lower/upper", key=k)
+        if getattr(self.bound, "per_member", False) and self.kind in ESO_KINDS:
+            raise InputError("per-member bounds (a list) are not supported for ESO specs",
+                             key="bound")
         if self.form not in ("bounds", "spread"):
             raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
         if self.band is not None:
@@ -379,7 +446,7 @@ class Spec:
         name = raw.get("name", "")
         if not isinstance(name, str):
             raise InputError("name must be a string", key="name")
-        weights = {k: Weight.parse(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
+        weights = {k: parse_weight(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
                    if k in raw}
         return cls(kind=kind, form=form, band=band, name=name, **weights)
 

@@ -151,3 +151,87 @@ def test_malformed_tabulated_weights_name_the_key(tmp_path, bound, band, reason)
     with pytest.raises(InputError, match=reason) as err:
         _from_dict(d, tmp_path)
     assert err.value.key.startswith("spec[0].bound"), err.value.key
+
+
+# -- per-member bounds -----------------------------------------------------------------------
+
+MODELS = {"models": ["1/((s + 1)*(s + 25))", "10/((s + 1)*(s + 25))", "10/((s + 5)*(s + 25))"]}
+
+
+def _models_problem(spec_bound, **extra):
+    d = copy.deepcopy(BASE)
+    d["plant"] = dict(MODELS)
+    d["spec"] = [{"kind": "stability", "bound": spec_bound, **extra}]
+    return problem_from_dict(d)
+
+
+def _T(p, design, w):
+    L = p.plant.response(w) * design.controller.frequency_response(w)[None, :]
+    return L / (1 + L)
+
+
+def test_per_member_bounds_are_checked_member_by_member():
+    bounds = [1.1, 1.6, 1.3]
+    p = _models_problem(bounds)
+    d = Design(problem="fg", controller=RationalFunction.from_arrays([300 / 40, 300.0],
+                                                                    [1 / 150, 1.0]))
+    cert = check_design(p, d)
+    w = np.logspace(-3, 4, 40000)
+    excess = 20 * np.log10(np.abs(_T(p, d, w)).max(axis=1) / np.array(bounds))
+    r = cert.specs[0]
+    assert r.worst_excess_db == pytest.approx(excess.max(), abs=0.01)
+    assert r.at_plant == p.plant.labels[int(np.argmax(excess))]
+    # one common bound (the strictest) gives a different, larger excess
+    strict = check_design(_models_problem(1.1), d).specs[0]
+    assert strict.worst_excess_db > r.worst_excess_db + 0.5
+
+
+def test_synthesis_meets_each_members_own_bound():
+    from qftsynth.synth import synthesize
+
+    d = copy.deepcopy(BASE)
+    d["plant"] = dict(MODELS)
+    d["frequencies"] = {"design": [0.1, 5, 10, 100]}
+    d["spec"] = [{"kind": "stability", "bound": [1.2, 1.5, 1.4]},
+                 {"kind": "output_disturbance", "band": [0, 10],
+                  "bound": ["0.04*(s^3 + 64*s^2 + 748*s + 2400)/(s^2 + 14.4*s + 169)",
+                            "0.02*(s^3 + 64*s^2 + 748*s + 2400)/(s^2 + 14.4*s + 169)",
+                            "0.02*(s^3 + 64*s^2 + 748*s + 2400)/(s^2 + 14.4*s + 169)"]}]
+    d["controller"] = {"structure": "k*(s/z + 1)/(s/p + 1)",
+                       "params": {"k": [1, 1e5], "z": [0.1, 1e3], "p": [1, 1e4]}}
+    p = problem_from_dict(d)
+    design = synthesize(p, backend="convex", seed=0)
+    assert design.status == "feasible"
+    assert check_design(p, design, seed=7, points=4000).passed
+    w = np.logspace(-3, 4, 20000)
+    T = np.abs(_T(p, design, w))
+    assert np.all(T.max(axis=1) <= np.array([1.2, 1.5, 1.4]) * (1 + 1e-6))
+    # the per-member relaxation is used: the high-gain member exceeds the strictest bound
+    assert T[1].max() > 1.2 or T[2].max() > 1.2
+
+
+@pytest.mark.parametrize("bound, plant, key, reason", [
+    ([1.2, 1.3], MODELS, "spec[0].bound", "2 bounds for 3 models"),
+    ([1.2, 1.3, 1.4], None, "spec[0].bound", "model-list plant"),
+    ([1.2, -1, 1.4], MODELS, "spec[0].bound[1]", "positive"),
+    ([1.2, "1/(s", 1.4], MODELS, "spec[0].bound[1]", None),
+    ([], MODELS, "spec[0].bound", "one bound per model"),
+    ([1.2, [1.3], 1.4], MODELS, "spec[0].bound[1]", None),
+])
+def test_malformed_per_member_bounds_name_the_key(bound, plant, key, reason):
+    d = copy.deepcopy(BASE)
+    if plant is not None:
+        d["plant"] = dict(plant)
+    d["spec"] = [{"kind": "stability", "bound": bound}]
+    with pytest.raises(InputError, match=reason) as err:
+        problem_from_dict(d)
+    assert err.value.key == key
+
+
+def test_per_member_lower_upper_are_refused():
+    d = copy.deepcopy(BASE)
+    d["plant"] = dict(MODELS)
+    d["spec"] = [{"kind": "tracking", "lower": [0.5, 0.5, 0.5], "upper": 2}]
+    with pytest.raises(InputError, match="got an array") as err:
+        problem_from_dict(d)
+    assert err.value.key == "spec[0].lower"

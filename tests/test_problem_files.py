@@ -88,6 +88,10 @@ MALFORMED = [
      "spec[0].bound.tabel"),
     ("weight table path type", _variant('bound = 1.2', 'bound = { table = [1, 2] }'),
      "spec[0].bound.table"),
+    ("per-member bounds without models", _variant('bound = 1.2', 'bound = [1.2, 1.3]'),
+     "spec[0].bound"),
+    ("per-member bound element", _variant('bound = 1.2', 'bound = [1.2, "s+"]'),
+     "spec[0].bound[1]"),
     ("nominal outside interval", _variant('a = [1, 5] }', 'a = [1, 5] }\nnominal = { k = 20 }'),
      "plant.nominal.k"),
 ]

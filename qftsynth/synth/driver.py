@@ -394,14 +394,17 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
     Y = np.ones(w.size, complex)
     curves = np.full((len(problem.specs), w.size), -np.inf)
     P_all = ds._responses(w)
+    members_all = ds.members
     if plants is not None and plants.size:
         P_all = P_all[plants]
+        members_all = members_all[plants]
     for start in range(0, P_all.shape[0], chunk):
         P = P_all[start:start + chunk]
         parts = []
         for j, s in enumerate(problem.specs):
             if s.kind in LOOP_KINDS:
-                parts.append(loop_rows(s, j, P, w))
+                parts.append(loop_rows(s, j, P, w,
+                                       members=members_all[start:start + chunk]))
             elif s.kind == "tracking" and s.form == "bounds":
                 parts.append(tracking_rows(s, j, P, w, F))
         rows = concat_rows(parts)

@@ -131,6 +131,14 @@ class DesignSet:
         return P
 
     @property
+    def members(self) -> np.ndarray:
+        """The model of every row of ``P`` (for per-member bounds)."""
+        idx = self.problem.plant.member_index
+        if self.extra:
+            idx = np.concatenate([idx, self.sample.member_index[np.array(self.extra)]])
+        return idx
+
+    @property
     def n_plants(self) -> int:
         return int(self.P.shape[0])
 
@@ -188,7 +196,8 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     static, spread = [], []
     for j, spec in enumerate(specs):
         if spec.kind in LOOP_KINDS:
-            static.append(loop_rows(spec, j, P, omega, margin_db=margin_db))
+            static.append(loop_rows(spec, j, P, omega, margin_db=margin_db,
+                                    members=ds.members))
         elif spec.kind == "tracking":
             if spec.form == "bounds" and prefilter is not None:
                 static.append(tracking_rows(spec, j, P, omega, prefilter, margin_db=margin_db))

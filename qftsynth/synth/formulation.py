@@ -95,8 +95,12 @@ def concat_rows(parts: Sequence[Rows]) -> Rows:
 
 
 def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-              margin_db: float = 0.0) -> Rows:
-    """Rows of an upper-bound loop spec (table above) on templates ``P`` (n_plants, n_freq)."""
+              margin_db: float = 0.0, members: np.ndarray | None = None) -> Rows:
+    """Rows of an upper-bound loop spec (table above) on templates ``P`` (n_plants, n_freq).
+
+    ``members`` gives the model of every template row; it is needed (only) for per-member
+    bounds, where row ``i`` is bounded by its own model's weight.
+    """
     mask = spec.in_band(omega)
     if not mask.any():
         return _empty()
@@ -107,7 +111,7 @@ def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     zeros = np.zeros_like(Pk)
     nx, ny = {"stability": (Pk, zeros), "output_disturbance": (zeros, ones),
               "input_disturbance": (zeros, Pk), "control_effort": (ones, zeros)}[spec.kind]
-    w = np.broadcast_to(spec.bound.magnitude(omega[k])[None, :], Pk.shape)
+    w = np.broadcast_to(spec.bound.magnitude_for(omega[k], members), Pk.shape)
     w = w * 10 ** (-margin_db / 20)
     plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
     freq = np.broadcast_to(k[None, :], Pk.shape)
