@@ -419,11 +419,17 @@ def _mobius(design: Design, spec: Spec, omega: np.ndarray):
 
 
 def _disk_extremes(a, b, c, d, center, radius):
-    """Exact max and min of |(a·P + b)/(c·P + d)| over the disk |P − center| ≤ radius."""
+    """Exact max and min of |(a·P + b)/(c·P + d)| over the disk |P − center| ≤ radius.
+
+    ``a, b, c, d`` have the frequency axis last; ``center`` and ``radius`` may carry a leading
+    member axis (one disk per member and frequency), the results have their shape.
+    """
+    center, radius = np.asarray(center), np.asarray(radius)
     with np.errstate(all="ignore"):
         pole = np.where(c != 0, -d / np.where(c != 0, c, 1), np.inf)
         zero = np.where(a != 0, -b / np.where(a != 0, a, 1), np.inf)
-        pts = center[None, :] + radius[None, :] * np.exp(2j * np.pi * np.arange(3) / 3)[:, None]
+        turns = np.exp(2j * np.pi * np.arange(3) / 3).reshape((3,) + (1,) * center.ndim)
+        pts = center[None] + radius[None] * turns
         q = (a * pts + b) / (c * pts + d)
         z1, z2, z3 = q
         wq = (z3 - z1) / (z2 - z1)
@@ -443,13 +449,62 @@ def _disk_extremes(a, b, c, d, center, radius):
 
 
 def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
-    """Worst excess over a whole disk family, exactly (not only its boundary samples)."""
-    p0, wgt, mode = plants.disk()
-    P0 = p0.frequency_response(omega)
-    W = wgt.frequency_response(omega)
-    radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)
+    """Worst excess over disk families, exactly (not only on boundary samples).
+
+    Either the single disk of a ``disk`` set, or a disk around every member of a family with
+    :attr:`~qftsynth.plants.PlantSet.member_disk`; in the second case ``arg`` is the member
+    whose disk is worst.
+    """
+    if plants.kind == "disk":
+        p0, wgt, mode = plants.disk()
+        P0 = p0.frequency_response(omega)[None, :]
+        W = wgt.frequency_response(omega)
+        radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)[None, :]
+        return _disks_worst(specs, design, P0, radius, omega, None)
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi_all, lo_all = np.full(shape, -np.inf), np.full(shape, np.inf)
+    members = plants.member_index
+    for r in chunks(plants.size, CHUNK):
+        idx = np.arange(r.start, r.stop)
+        P = plants.response(omega, idx)
+        w_c, a_c, hi_c, lo_c = _disks_worst(specs, design, P, plants.disk_radius(omega, P),
+                                            omega, members[idx], spread_parts=True)
+        better = w_c > worst
+        worst = np.where(better, w_c, worst)
+        arg = np.where(better, a_c + r.start, arg)
+        hi_all, lo_all = np.maximum(hi_all, hi_c), np.minimum(lo_all, lo_c)
+    for j, spec in enumerate(specs):
+        if spec.form == "spread":
+            worst[j] = _spread_excess(spec, hi_all[j], lo_all[j], omega)
+    return worst, arg
+
+
+def _spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray
+                   ) -> np.ndarray:
+    """Spread excess in dB from the largest and smallest magnitude over the set, per ω."""
+    mask = spec.in_band(omega)
+    ex = np.full(omega.size, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ex[mask] = (20 * (np.log10(hi[mask]) - np.log10(lo[mask]))
+                    - 20 * (np.log10(spec.upper.magnitude(omega[mask]))
+                            - np.log10(spec.lower.magnitude(omega[mask]))))
+    return np.where(np.isnan(ex), np.inf, ex)
+
+
+def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
+                 omega: np.ndarray, members: np.ndarray | None, *, spread_parts: bool = False):
+    """Worst excess over the disks ``|P − centers[i]| ≤ radius[i]`` (members × frequencies).
+
+    Every closed-loop map is a Möbius map of P (:func:`_mobius`), so each disk's image is a
+    disk and its extreme magnitudes are exact (:func:`_disk_extremes`).  Returns the worst
+    excess per (spec, frequency) and the member row where it occurs; with ``spread_parts``
+    also the largest/smallest magnitude per (spec, frequency) over these disks (spread specs
+    are then combined over all members by the caller).
+    """
+    shape = (len(specs), omega.size)
+    worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
     for j, spec in enumerate(specs):
         if spec.is_eso and design.eso is None:
             continue
@@ -458,10 +513,14 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
             continue
         a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in _mobius(design, spec,
                                                                              omega))
-        hi, lo = _disk_extremes(a, b, c, d, P0[mask], radius[mask])
+        hi, lo = _disk_extremes(a, b, c, d, centers[:, mask], radius[:, mask])
         wm = omega[mask]
         with np.errstate(divide="ignore", invalid="ignore"):
             if spec.form == "spread":
+                if spread_parts:
+                    hi_s[j, mask] = np.where(np.isnan(hi), np.inf, hi).max(axis=0)
+                    lo_s[j, mask] = np.where(np.isnan(lo), 0.0, lo).min(axis=0)
+                    continue
                 ex = 20 * (np.log10(hi) - np.log10(lo)) - 20 * (
                     np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm)))
             elif spec.kind in ("tracking", "model_matching"):
@@ -472,15 +531,20 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
                     parts.append(20 * (np.log10(spec.lower.magnitude(wm)) - np.log10(lo)))
                 ex = np.maximum.reduce(parts)
             else:
-                ex = 20 * (np.log10(hi) - np.log10(spec.bound.magnitude(wm)))
-        worst[j, mask] = np.where(np.isnan(ex), np.inf, ex)
+                bound = spec.bound.magnitude_for(wm, members)
+                ex = 20 * (np.log10(hi) - np.log10(bound))
+        ex = np.where(np.isnan(ex), np.inf, ex)
+        worst[j, mask] = ex.max(axis=0)
+        arg[j, mask] = ex.argmax(axis=0)
+    if spread_parts:
+        return worst, arg, hi_s, lo_s
     return worst, arg
 
 
 def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
                 executor: Executor = SERIAL):
     """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
-    if plants.kind == "disk":
+    if plants.kind == "disk" or plants.member_disk is not None:
         return _disk_worst(problem_specs, design, plants, omega)
     shape = (len(problem_specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
@@ -639,7 +703,9 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
         plant_label = ("whole disk (exact)" if sample.kind == "disk" else
-                       "spread over all plants" if spec.form == "spread" else sample.labels[pi])
+                       "spread over all plants" if spec.form == "spread" else
+                       f"disk around {sample.labels[pi]} (exact)"
+                       if sample.member_disk is not None else sample.labels[pi])
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
                                   plant_label, pi, note=open_note if spec.open_band else ""))
         curves[label] = (omega.copy(), worst[j].copy())
@@ -748,6 +814,14 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
                 method = "closed-loop poles; Nyquist winding for delayed members"
                 if not _nyquist_stable(m.frequency_response, m, design, cnum, cden):
                     unstable.append(i)
+        if sample.member_disk is not None:
+            bad, peaks = _member_disks_robust(design, sample, omega)
+            method += (" + robust stability of the disk around every member, |W·T_i| < 1 "
+                       "(multiplicative) / |W·C·S_i| < 1 (additive)")
+            unstable = sorted(set(unstable) | set(bad))
+            examples = [f"{sample.labels[i]}: robust stability of its disk fails ({peaks[i]})"
+                        if i in peaks else sample.labels[i] for i in unstable[:10]]
+            return not unstable, len(unstable), examples, method, poles
         unstable.sort()
     else:
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
@@ -773,6 +847,35 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             return False, len(unstable), examples, method, poles
     examples = [sample.labels[i] for i in unstable[:10]]
     return not unstable, len(unstable), examples, method, poles
+
+
+def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray):
+    """Members whose whole disk is not stabilised: the small-gain condition around each.
+
+    With member ``i``'s own loop stable, every plant of its disk gives a stable loop iff
+    ``|W·T_i| < 1`` (multiplicative) or ``|W·C·S_i| < 1`` (additive) at every frequency; it is
+    tested on a grid two decades wider than the checked one on each side.
+    """
+    wgt, mode = sample.member_disk
+    w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
+    w = np.unique(np.concatenate([w, omega]))
+    W = np.abs(wgt.frequency_response(w))
+    bad: list[int] = []
+    peaks: dict[int, str] = {}
+    for r in chunks(sample.size, 256):
+        idx = np.arange(r.start, r.stop)
+        lr = loop_response(design, sample.response(w, idx), w)
+        q = lr.T if mode == "multiplicative" else lr.C_total * lr.S
+        with np.errstate(invalid="ignore"):
+            rs = W[None, :] * np.abs(q)
+        rs = np.where(np.isnan(rs), np.inf, rs)
+        for i, row in zip(idx, rs):
+            k = int(np.argmax(row))
+            if not row[k] < 1.0:
+                bad.append(int(i))
+                peaks[int(i)] = (f"max |W·{'T' if mode == 'multiplicative' else 'C·S'}| = "
+                                 f"{row[k]:.3g} at ω = {w[k]:.3g} rad/s")
+    return bad, peaks
 
 
 def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:

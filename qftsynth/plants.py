@@ -18,6 +18,10 @@ Kinds
 ``disk``
     A nominal with multiplicative (``P0*(1 + W*Δ)``) or additive (``P0 + W*Δ``) disk uncertainty
     ``|Δ| <= 1`` (eq. 3.8), represented at each frequency by points on the boundary of the disk.
+
+A parametric family or a model list may also carry a disk around *every* member
+(:meth:`PlantSet.with_member_disks`): its responses are the members' (the disks' centres) and
+consumers take the worst case over each disk from its centre and radius.
 """
 
 from __future__ import annotations
@@ -301,6 +305,40 @@ class PlantSet:
         return cls(kind="disk", labels=labels, nominal_index=0,
                    source={"p0": p0, "w": w, "mode": kind, "theta": theta})
 
+    def with_member_disks(self, weight: str | Expression | object,
+                          kind: Literal["multiplicative", "additive"] = "multiplicative"
+                          ) -> "PlantSet":
+        """The same family with a disk ``|Δ| <= 1`` around every member (eq. 3.8 per member).
+
+        Member ``P_i`` becomes the set ``P_i*(1 + W*Δ)`` (multiplicative) or ``P_i + W*Δ``
+        (additive).  Responses stay those of the members (the disks' centres); the checker
+        and synthesis take the worst case over each disk exactly, from its centre and radius
+        (:meth:`disk_radius`), and stability of every disk is the robust-stability condition
+        around each member.  Parametric families and model lists only.
+        """
+        if self.kind not in ("parametric", "models"):
+            raise InputError("disks around members need a parametric family or a model list",
+                             key="uncertainty")
+        if kind not in ("multiplicative", "additive"):
+            raise InputError(f"unknown uncertainty kind {kind!r}", key="uncertainty.kind")
+        w = _as_model(weight, "uncertainty.weight")
+        return PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
+                        source={**self._source, "member_disk": (w, kind)})
+
+    @property
+    def member_disk(self) -> tuple[RationalModel, str] | None:
+        """``(W, kind)`` of the disks around every member (:meth:`with_member_disks`), else
+        None."""
+        return self._source.get("member_disk")
+
+    def disk_radius(self, omega: np.ndarray, centers: np.ndarray) -> np.ndarray:
+        """Radius of each member's disk at ``omega`` for member responses ``centers``
+        (n_rows, n_freq): ``|P_i·W|`` (multiplicative) or ``|W|`` (additive)."""
+        w, mode = self.member_disk
+        W = np.abs(_model_response(w, np.asarray(omega, dtype=float)))
+        return np.abs(centers) * W[None, :] if mode == "multiplicative" else \
+            np.broadcast_to(W[None, :], np.shape(centers)).copy()
+
     # -- queries ----------------------------------------------------------------------------
 
     @property
@@ -446,9 +484,14 @@ class PlantSet:
             if 2 ** n_free > MAX_MEMBERS // 10:
                 raise InputError(f"{n_free} interval parameters have too many vertices to "
                                  "check exhaustively")
-            return PlantSet.from_expression(src["expr"], {**src["fixed"], **src["intervals"]},
-                                            src["nominal"], samples=per,
-                                            random=random, seed=seed)
+            out = PlantSet.from_expression(src["expr"], {**src["fixed"], **src["intervals"]},
+                                           src["nominal"], samples=per,
+                                           random=random, seed=seed)
+            if self.member_disk is not None:
+                out = PlantSet(kind=out.kind, labels=out.labels,
+                               nominal_index=out.nominal_index,
+                               source={**out._source, "member_disk": self.member_disk})
+            return out
         if self.kind == "disk":
             theta = 2 * np.pi * (np.arange(disk_points) + 0.5) / disk_points
             labels = ["nominal"] + [f"disk θ={np.degrees(t):.1f}°" for t in theta]

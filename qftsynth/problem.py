@@ -309,18 +309,16 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
                          + (f" (found {', '.join(sources)})" if sources else ""))
     src = sources[0]
     allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty"},
-               "models": {"models", "names", "nominal"},
+               "models": {"models", "names", "nominal", "uncertainty"},
                "frd": {"frd", "nominal"}}[src]
     for k in raw:
         if k not in allowed:
             raise InputError(f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})",
                              key=k)
+    unc = raw.get("uncertainty")
     if src == "expr":
-        unc = raw.get("uncertainty")
-        if unc is not None:
-            if raw.get("params"):
-                raise InputError("disk uncertainty needs a fixed nominal expr (no params)",
-                                 key="params")
+        if unc is not None and not raw.get("params"):
+            # a fixed expression: the classic single disk (its boundary is the template)
             for k in ("nominal", "samples", "random", "seed"):
                 if k in raw:
                     raise InputError("not used with disk uncertainty", key=k)
@@ -349,9 +347,10 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
             raise InputError("must be between 0 and 100000", key="random")
         if seed < 0:
             raise InputError("must be >= 0", key="seed")
-        return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
+        family = _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
             raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
             seed=seed)))
+        return _member_disks(family, unc)
     nominal = raw.get("nominal", 0)
     if not isinstance(nominal, int) or isinstance(nominal, bool):
         raise InputError(f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
@@ -364,7 +363,8 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         if names is not None and (not all(isinstance(n, str) for n in names)
                                   or len(names) != len(models)):
             raise InputError("must be one string per model", key="names")
-        return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal))
+        return _member_disks(_proper_set(PlantSet.from_models(models, names=names,
+                                                              nominal=nominal)), unc)
     frd = raw["frd"]
     path = (base / frd) if not Path(frd).is_absolute() else Path(frd)
     try:
@@ -373,6 +373,33 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         raise InputError(err.reason if err.file is None else
                          f"{err.file}: {err.key + ': ' if err.key else ''}{err.reason}",
                          key="frd") from None
+
+
+def _member_disks(ps: PlantSet, unc: Mapping | None) -> PlantSet:
+    """A disk around every member of a family or model list (``[plant.uncertainty]``)."""
+    if unc is None:
+        return ps
+    if "points" in unc:
+        # the worst case over each disk is exact, not taken on boundary points
+        raise InputError("points applies to the disk around a fixed expr only; disks around "
+                         "members are evaluated exactly", key="uncertainty.points")
+    weight = unc["weight"]
+    if not isinstance(weight, str):
+        weight = str(_number(weight, "uncertainty.weight", positive=True))
+    try:
+        from .expr import parse_expression
+
+        e = parse_expression(weight)
+        if e.parameters:
+            raise InputError(f"has free parameters {', '.join(e.parameters)}")
+        if e.has_delay:
+            raise InputError("a disk weight cannot contain a delay")
+        num, den, _ = e.rational()
+        if np.trim_zeros(num, "f").size > np.trim_zeros(den, "f").size:
+            raise InputError("improper uncertainty weight")
+    except InputError as err:
+        raise err.located(key_prefix="uncertainty.weight") from None
+    return ps.with_member_disks(weight, unc["kind"])
 
 
 def _parsed(key: str, build):

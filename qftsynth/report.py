@@ -46,6 +46,14 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     """
     w = np.asarray(problem.design_frequencies, dtype=float)
     P = problem.plant.response(w)
+    members = problem.plant.member_index
+    if problem.plant.member_disk is not None:
+        # the template of a disk around every member: the members and their disks' boundaries
+        ring = np.exp(2j * np.pi * np.arange(24) / 24)
+        r = problem.plant.disk_radius(w, P)
+        P = np.vstack([P, (P[:, None, :] + r[:, None, :] * ring[None, :, None])
+                       .reshape(-1, w.size)])
+        members = np.concatenate([members, np.repeat(members, ring.size)])
     P0 = problem.plant.nominal_response(w)
     phases = np.arange(0.0, -360.0 - 1e-9, -problem.phase_step)
     out: dict[str, list[NicholsBound]] = {}
@@ -67,8 +75,7 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
             e = design.eso
             h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
             gain = e.feedforward.frequency_response(w) / h2
-        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain,
-                         members=problem.plant.member_index)
+        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain, members=members)
         if bl:
             out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
     return out

@@ -112,12 +112,19 @@ PROBLEM_SCHEMA = Table(
                              "grid contains every vertex.", default=10),
             "random": Field(("integer",), "Extra seeded uniformly random members.", default=0),
             "seed": Field(("integer",), "Seed of the random members.", default=0),
-            "uncertainty": Table("Disk uncertainty around a fixed expr (eq. 3.8).", {
+            "uncertainty": Table("Disk uncertainty (eq. 3.8): around a fixed expr (no params), "
+                                 "or around every member of a parametric family (expr with "
+                                 "params) or of a model list (models). The checker and "
+                                 "synthesis take the exact worst case over every disk; "
+                                 "stability of each disk is the robust-stability condition "
+                                 "|W·T_i| < 1 (multiplicative) or |W·C·S_i| < 1 (additive) "
+                                 "around each member.", {
                 "kind": Field(("string",), "multiplicative (P0·(1+W·Δ)) or additive "
                               "(P0+W·Δ), |Δ| ≤ 1.", required=True, example='"multiplicative"'),
                 "weight": Field(("string", "number"), "W(s).", required=True,
                                 example='"(1.59*s+1)/(0.32*s+1)"'),
-                "points": Field(("integer",), "Boundary points of the disk per frequency.",
+                "points": Field(("integer",), "Boundary points of the disk per frequency "
+                                "(fixed expr only: its template for synthesis and charts).",
                                 default=24),
             }),
             "models": Field(("array of strings",), "A finite set of model expressions without "

@@ -9,7 +9,7 @@ import copy
 import numpy as np
 import pytest
 
-from qftsynth.check import check_design
+from qftsynth.check import check_design, loop_response
 from qftsynth.design import Design, RationalFunction
 from qftsynth.errors import InputError
 from qftsynth.problem import problem_from_dict
@@ -235,3 +235,171 @@ def test_per_member_lower_upper_are_refused():
     with pytest.raises(InputError, match="got an array") as err:
         problem_from_dict(d)
     assert err.value.key == "spec[0].lower"
+
+
+# -- disks around every member ---------------------------------------------------------------
+
+# relative (multiplicative) and absolute (additive) disk radii, small enough that no disk
+# contains a closed-loop pole of the test controller (the exact worst case is then +inf)
+WEIGHTS = {"multiplicative": (0.1, "0.1*(s/10 + 1)/(s/200 + 1)"),
+           "additive": (0.002, "0.002/(s/5 + 1)")}
+
+
+def _weight(kind, w):
+    k, text = WEIGHTS[kind]
+    s = 1j * w
+    return k * (s / 10 + 1) / (s / 200 + 1) if kind == "multiplicative" else k / (s / 5 + 1)
+
+
+def _disk_problem(plant, kind="multiplicative", specs=None):
+    d = copy.deepcopy(BASE)
+    d["plant"] = {**plant, "uncertainty": {"kind": kind, "weight": WEIGHTS[kind][1]}}
+    d["spec"] = specs or [
+        {"kind": "stability", "bound": 1.2},
+        {"kind": "output_disturbance", "bound": "0.5*s/(s + 1)", "band": [0, 10]},
+        {"kind": "input_disturbance", "bound": 0.01},
+        {"kind": "control_effort", "bound": 1000},
+        {"kind": "tracking", "lower": "0.5/(s + 0.5)", "upper": "2/(s/5 + 1)",
+         "band": [0, 20]},
+        {"kind": "tracking", "lower": "0.5/(s + 0.5)", "upper": "2/(s/5 + 1)",
+         "form": "spread", "band": [0, 20]},
+    ]
+    return problem_from_dict(d)
+
+
+SOFT = Design(problem="fg", controller=RationalFunction.from_arrays([100 / 40, 100.0],
+                                                                    [1 / 150, 1.0]))
+
+
+@pytest.mark.parametrize("plant", [MODELS, {"expr": "k/((s + a)*(s + 25))",
+                                            "params": {"k": [1, 10], "a": [1, 5]},
+                                            "samples": 3}], ids=["models", "family"])
+@pytest.mark.parametrize("kind", ["multiplicative", "additive"])
+def test_exact_disk_worst_case_matches_dense_boundary_sampling(plant, kind):
+    """The checker's closed-form worst case over each member's disk equals the worst of 3600
+    points on every disk boundary (the extremes of |Möbius(P)| over a disk lie on its
+    boundary, except a zero inside, where the minimum is 0) within 0.01 dB."""
+    from qftsynth.check import _disk_worst
+
+    p = _disk_problem(plant, kind)
+    sample = p.plant.resample(random=0, seed=1)
+    w = np.logspace(-2, 2, 60)
+    exact, _ = _disk_worst(list(p.specs), SOFT, sample, w)
+    P = sample.response(w)
+    W = np.abs(_weight(kind, w))
+    r = np.abs(P) * W if kind == "multiplicative" else np.broadcast_to(W, P.shape)
+    theta = np.exp(2j * np.pi * np.arange(3600) / 3600)
+    sampled = np.full_like(exact, -np.inf)
+    hi = np.full_like(exact, -np.inf)
+    lo = np.full_like(exact, np.inf)
+    for i in range(P.shape[0]):
+        pts = P[i][None, :] + r[i][None, :] * theta[:, None]
+        lr = loop_response(SOFT, pts, w)
+        for j, spec in enumerate(p.specs):
+            q = np.abs(lr.quantity(spec))
+            m = spec.in_band(w)
+            if spec.form == "spread":
+                hi[j] = np.maximum(hi[j], q.max(axis=0))
+                lo[j] = np.minimum(lo[j], q.min(axis=0))
+                continue
+            if spec.kind == "tracking":
+                ex = np.maximum(20 * np.log10(q.max(axis=0) / spec.upper.magnitude(w)),
+                                20 * np.log10(spec.lower.magnitude(w) / q.min(axis=0)))
+            else:
+                ex = 20 * np.log10(q.max(axis=0) / spec.bound.magnitude(w))
+            sampled[j, m] = np.maximum(sampled[j, m], ex[m])
+    j = 5
+    m = p.specs[j].in_band(w)
+    sampled[j, m] = (20 * np.log10(hi[j, m] / lo[j, m])
+                     - 20 * np.log10(p.specs[j].upper.magnitude(w[m])
+                                     / p.specs[j].lower.magnitude(w[m])))
+    finite = np.isfinite(sampled)
+    assert finite.sum() > 200
+    np.testing.assert_array_equal(np.isfinite(exact), finite)
+    assert np.max(np.abs(exact[finite] - sampled[finite])) < 0.01
+    assert np.all(exact[finite] >= sampled[finite] - 1e-9)   # the sampled disk is inside
+
+
+def test_worst_disk_point_of_a_row_is_exact():
+    from qftsynth.synth.formulation import worst_disk_direction
+
+    rng = np.random.default_rng(3)
+    n = 500
+    A, B, C, E = (rng.normal(size=n) + 1j * rng.normal(size=n) for _ in range(4))
+    E = 3 * E
+    ok = np.abs(C) < 0.9 * np.abs(E)
+    theta = np.exp(2j * np.pi * np.arange(20000) / 20000)
+    q = np.abs((A[:, None] * theta + B[:, None]) / (C[:, None] * theta + E[:, None]))
+    for lower in (False, True):
+        u = worst_disk_direction(B, A, E, C, np.full(n, lower))
+        assert np.all(np.abs(u) <= 1 + 1e-12)
+        got = np.abs((A * u + B) / (C * u + E))
+        if lower:
+            inside = np.abs(B / A) < 1   # the zero lies in the disk: the minimum is 0
+            assert np.all(got[ok & inside] < 1e-9)
+            ref = q.min(axis=1)
+            sel = ok & ~inside
+        else:
+            ref, sel = q.max(axis=1), ok
+        db = 20 * np.log10(got[sel] / ref[sel])
+        assert np.max(np.abs(db)) < 0.01
+        # sampling can only miss the extreme: it over-estimates a minimum, under-estimates a max
+        assert np.all(db <= 1e-9) if lower else np.all(db >= -1e-9)
+
+
+def test_synthesis_with_disks_around_models_meets_every_disk():
+    from qftsynth.synth import synthesize
+
+    d = copy.deepcopy(BASE)
+    d["plant"] = {**MODELS, "uncertainty": {"kind": "multiplicative",
+                                            "weight": "0.05*(s/20 + 1)/(s/400 + 1)"}}
+    d["frequencies"] = {"design": [0.1, 5, 10, 100]}
+    d["spec"] = [{"kind": "stability", "bound": [1.2, 1.3, 1.2]},
+                 {"kind": "output_disturbance", "band": [0, 10],
+                  "bound": "0.02*(s^3 + 64*s^2 + 748*s + 2400)/(s^2 + 14.4*s + 169)"}]
+    d["controller"] = {"structure": "k*(s/z + 1)/(s/p + 1)",
+                       "params": {"k": [1, 1e5], "z": [0.1, 1e3], "p": [1, 1e4]}}
+    p = problem_from_dict(d)
+    design = synthesize(p, backend="convex", seed=0)
+    assert design.status == "feasible"
+    # every disk, sampled densely, meets its member's bound
+    w = np.logspace(-2, 3, 3000)
+    P = p.plant.response(w)
+    W = 0.05 * (1j * w / 20 + 1) / (1j * w / 400 + 1)
+    C = design.controller.frequency_response(w)
+    for i, bound in enumerate([1.2, 1.3, 1.2]):
+        pts = P[i][None, :] * (1 + W[None, :] * np.exp(2j * np.pi * np.arange(90) / 90)[:, None])
+        L = pts * C[None, :]
+        assert np.max(np.abs(L / (1 + L))) <= bound * (1 + 1e-4)
+
+
+def test_a_member_disk_that_is_not_stabilised_is_unstable():
+    d = copy.deepcopy(BASE)
+    d["plant"] = {**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "2"}}
+    cert = check_design(problem_from_dict(d), SOFT)
+    assert not cert.stable and not cert.passed
+    assert any("robust stability of its disk fails" in e for e in cert.unstable_examples)
+
+
+@pytest.mark.parametrize("plant, key, reason", [
+    ({**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "0.1", "points": 12}},
+     "plant.uncertainty.points", "exactly"),
+    ({**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "k*0.1"}},
+     "plant.uncertainty.weight", "free parameters"),
+    ({**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "s^2/(s+1)"}},
+     "plant.uncertainty.weight", "improper"),
+    ({**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "exp(-s)"}},
+     "plant.uncertainty.weight", "delay"),
+    ({**MODELS, "uncertainty": {"kind": "multiplicative", "weight": -1}},
+     "plant.uncertainty.weight", "positive"),
+    ({**MODELS, "uncertainty": {"kind": "divisive", "weight": "0.1"}},
+     "plant.uncertainty.kind", "unknown"),
+    ({"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]},
+      "uncertainty": {"kind": "additive"}}, "plant.uncertainty.weight", "missing"),
+])
+def test_malformed_member_disks_name_the_key(plant, key, reason):
+    d = copy.deepcopy(BASE)
+    d["plant"] = plant
+    with pytest.raises(InputError, match=reason) as err:
+        problem_from_dict(d)
+    assert err.value.key == key

@@ -174,3 +174,32 @@ def test_mutated_extended_problems_load_or_fail_cleanly(mutations):
         problem_from_dict(d)
     except InputError as err:
         assert err.key is not None or err.file is not None, str(err)
+
+
+MODEL_LIST = {
+    "format": "qftsynth-problem/1", "name": "fz-models",
+    "plant": {"models": ["1/(s*(s+1))", "2/(s*(s+2))"], "names": ["a", "b"],
+              "uncertainty": {"kind": "multiplicative", "weight": "0.1*(s+1)/(s/100+1)"}},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": [1.2, 1.4]},
+             {"kind": "output_disturbance", "bound": ["s/(s+1)", 0.5], "band": [0, 1]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+MODEL_LIST_PATHS = list(key_paths(MODEL_LIST))
+
+
+@settings(max_examples=300, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(MODEL_LIST_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_model_list_problems_load_or_fail_cleanly(mutations):
+    d = MODEL_LIST
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        problem_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None, str(err)

@@ -92,6 +92,15 @@ MALFORMED = [
      "spec[0].bound"),
     ("per-member bound element", _variant('bound = 1.2', 'bound = [1.2, "s+"]'),
      "spec[0].bound[1]"),
+    ("member disk points", _variant('a = [1, 5] }', 'a = [1, 5] }\nuncertainty = { kind = '
+                                    '"multiplicative", weight = "0.1", points = 12 }'),
+     "plant.uncertainty.points"),
+    ("member disk weight", _variant('a = [1, 5] }', 'a = [1, 5] }\nuncertainty = { kind = '
+                                    '"additive", weight = "a/(s+1)" }'),
+     "plant.uncertainty.weight"),
+    ("member disk kind", _variant('a = [1, 5] }', 'a = [1, 5] }\nuncertainty = { kind = '
+                                  '"relative", weight = "0.1" }'),
+     "plant.uncertainty.kind"),
     ("nominal outside interval", _variant('a = [1, 5] }', 'a = [1, 5] }\nnominal = { k = 20 }'),
      "plant.nominal.k"),
 ]

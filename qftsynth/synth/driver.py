@@ -108,7 +108,7 @@ def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
     if ds.n_plants <= limit:
         return rows_fn
     sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
-    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega)
+    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega, members=ds.members[sub])
     return make_row_builder(problem, light, margin_db=getattr(rows_fn, "margin_db", MARGIN_DB),
                             prefilter=getattr(rows_fn, "prefilter", None))
 

@@ -21,8 +21,8 @@ from ..check import Certificate
 from ..design import Design, RationalFunction
 from ..problem import Problem
 from ..structures import Structure
-from .formulation import (LOOP_KINDS, Rows, concat_rows, excess_db, loop_rows, spread_rows,
-                          tracking_rows)
+from .formulation import (LOOP_KINDS, Rows, concat_rows, excess_db, loop_rows,
+                          member_disk_rows, spread_rows, tracking_rows)
 
 __all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
            "violations", "assemble_design", "ExchangeState"]
@@ -197,14 +197,15 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     for j, spec in enumerate(specs):
         if spec.kind in LOOP_KINDS:
             static.append(loop_rows(spec, j, P, omega, margin_db=margin_db,
-                                    members=ds.members))
+                                    members=getattr(ds, "members", None)))
         elif spec.kind == "tracking":
             if spec.form == "bounds" and prefilter is not None:
                 static.append(tracking_rows(spec, j, P, omega, prefilter, margin_db=margin_db))
             else:
                 spread.append((j, spec))
     base = concat_rows(static)
-    if not spread:
+    disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter)
+    if not spread and disks is None:
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
             return base
 
@@ -216,10 +217,39 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
             T = P * X[None, :] / (Y[None, :] + P * X[None, :])
         parts = [base] + [spread_rows(s, j, P, omega, T, margin_db=margin_db)
                           for j, s in spread]
+        if disks is not None:
+            parts.append(disks(X, Y))
         return concat_rows(parts)
 
     build.margin_db, build.prefilter = margin_db, prefilter
     return build
+
+
+def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
+                         prefilter: np.ndarray | None):
+    """Rows at the worst plant of each member's disk (a disk around every member), or None.
+
+    The rows of the loop specs and of tracking with the prefilter fixed are rebuilt on the
+    templates 0 and 1 to read off their affine dependence on P (see
+    :func:`~qftsynth.synth.formulation.member_disk_rows`); the spread form keeps its rows on
+    the members and is left to the checker's exact disk worst case and the exchange.
+    """
+    if getattr(problem.plant, "member_disk", None) is None:
+        return None
+    P, omega = ds.P, ds.omega
+    zeros, ones = np.zeros_like(P), np.ones_like(P)
+    members = getattr(ds, "members", None)
+    pairs = []
+    for j, spec in enumerate(specs):
+        if spec.kind in LOOP_KINDS:
+            pairs.append(tuple(loop_rows(spec, j, t, omega, margin_db=margin_db,
+                                         members=members) for t in (zeros, ones)))
+        elif spec.kind == "tracking" and spec.form == "bounds" and prefilter is not None:
+            pairs.append(tuple(tracking_rows(spec, j, t, omega, prefilter, margin_db=margin_db)
+                               for t in (zeros, ones)))
+    if not pairs:
+        return None
+    return member_disk_rows(pairs, P, problem.plant.disk_radius(omega, P))
 
 
 def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0.02

@@ -26,7 +26,7 @@ and nonlinear backends need no change to solve for C_o there (eq. 3.18/3.19).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +34,7 @@ import numpy as np
 from ..specs import Spec
 
 __all__ = ["Rows", "loop_rows", "tracking_rows", "spread_rows", "concat_rows",
+           "member_disk_rows", "worst_disk_direction",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
 LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort")
@@ -172,6 +173,67 @@ def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     return Rows(np.broadcast_to(k[None, :], Pi.shape).ravel().copy(), Pj.ravel().copy(),
                 np.ones(n, complex), Pi.ravel().copy(), np.ones(n, complex), w.ravel().copy(),
                 np.zeros(n, dtype=bool), np.full(n, spec_index), i.ravel().copy())
+
+
+def member_disk_rows(parts: Sequence[tuple[Rows, Rows]], centers: np.ndarray,
+                     radius: np.ndarray) -> Callable[[np.ndarray, np.ndarray], Rows]:
+    """Rows at the worst plant of every member's disk, for the current controller.
+
+    Every row coefficient is affine in the plant response P, so a row table built on the
+    templates ``P = 0`` and ``P = 1`` (the pairs in ``parts``, same specs, same order) gives
+    ``N(P) = N0 + N1·P`` and ``D(P) = D0 + D1·P`` for each row.  The ratio ``N/D`` is a Möbius
+    map of P: the disk ``|P − c| ≤ r`` of the row's member maps onto a disk, whose point of
+    largest modulus (upper rows) or smallest (lower rows) is known in closed form.  Its
+    preimage ``P*`` is the worst plant of the disk; the returned builder gives, for controller
+    responses ``(X, Y)``, the rows written at ``P*``, which hold iff the row holds on the whole
+    disk.  ``centers``/``radius`` are (n_plants, n_freq) on the frequency vector of the rows.
+    """
+    zero = concat_rows([a for a, _ in parts])
+    one = concat_rows([b for _, b in parts])
+    if not zero.size:
+        return lambda X, Y: zero
+    c = centers[zero.plant, zero.freq]
+    r = radius[zero.plant, zero.freq]
+    d_nx, d_ny = one.nx - zero.nx, one.ny - zero.ny
+    d_dx, d_dy = one.dx - zero.dx, one.dy - zero.dy
+
+    def build(X: np.ndarray, Y: np.ndarray) -> Rows:
+        x, y = X[zero.freq], Y[zero.freq]
+        n0, n1 = zero.nx * x + zero.ny * y, d_nx * x + d_ny * y
+        d0, d1 = zero.dx * x + zero.dy * y, d_dx * x + d_dy * y
+        u = worst_disk_direction(n0 + n1 * c, n1 * r, d0 + d1 * c, d1 * r, zero.lower)
+        P = c + r * u
+        return Rows(zero.freq, zero.nx + d_nx * P, zero.ny + d_ny * P, zero.dx + d_dx * P,
+                    zero.dy + d_dy * P, zero.bound, zero.lower, zero.spec, zero.plant)
+
+    return build
+
+
+def worst_disk_direction(B: np.ndarray, A: np.ndarray, E: np.ndarray, C: np.ndarray,
+                         lower: np.ndarray) -> np.ndarray:
+    """The ``u`` (``|u| <= 1``) of largest (or, where ``lower``, smallest) ``|(A·u + B)/(C·u + E)|``.
+
+    With ``|E| > |C|`` the unit disk maps onto the disk of centre
+    ``(B·Ē − A·C̄)/(|E|² − |C|²)`` and radius ``|A·E − B·C|/(|E|² − |C|²)``; its extreme point
+    along the centre's direction is mapped back by ``u = (B − q·E)/(q·C − A)``.  Otherwise
+    the pole lies in the disk (the ratio is unbounded there): the boundary point nearest the
+    pole is returned, where the row is most violated.
+    """
+    with np.errstate(all="ignore"):
+        den = np.abs(E) ** 2 - np.abs(C) ** 2
+        cen = (B * np.conj(E) - A * np.conj(C)) / den
+        rad = np.abs(A * E - B * C) / den
+        mod = np.abs(cen)
+        unit = np.where(mod > 0, cen / np.where(mod > 0, mod, 1), 1.0)
+        q = np.where(lower, np.where(mod > rad, cen - rad * unit, 0.0), cen + rad * unit)
+        u = (B - q * E) / (q * C - A)
+        pole = np.where(C != 0, -E / np.where(C != 0, C, 1), 1.0)
+        toward = pole / np.where(np.abs(pole) > 0, np.abs(pole), 1.0)
+        u = np.where(den > 0, u, toward)
+        # a map constant in P (A = C = 0 up to round-off): any point will do
+        u = np.where(np.isfinite(u), u, 1.0)
+        mag = np.abs(u)
+        return np.where(mag > 1, u / np.where(mag > 0, mag, 1), u)
 
 
 def relative_margin_db(ratio: np.ndarray, margin_db: float) -> np.ndarray:
