@@ -225,7 +225,8 @@ def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> n
 def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: np.ndarray, *,
                 phases_deg: np.ndarray = DEFAULT_PHASES,
                 gain: np.ndarray | None = None,
-                members: np.ndarray | None = None) -> list[NicholsBound]:
+                members: np.ndarray | None = None,
+                sensor: np.ndarray | None = None) -> list[NicholsBound]:
     """Nichols bounds of one spec at each frequency.
 
     Parameters
@@ -247,6 +248,10 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
     members : ndarray of int, optional
         The model of every template row, for per-member bounds (default: row ``i`` is
         model ``i``).
+    sensor : ndarray, shape (n_freq,), optional
+        H(jω) of a feedback-path sensor; ``templates`` and ``nominal`` are then of the loop
+        plant ``P·H`` (the plant alone is recovered for ``|P·S|``).  ``reference_effort``
+        takes the prefilter F as ``gain`` (drawn as ``|C·S| <= W/|F|``).
 
     Returns
     -------
@@ -286,9 +291,12 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
                 W = W[0, 0]
             qkind = {"stability": "T_upper", "output_disturbance": "S_upper",
                      "eso_sensitivity": "S_upper", "input_disturbance": "PS_upper",
-                     "control_effort": "CS_upper"}[kind]
+                     "control_effort": "CS_upper", "reference_effort": "CS_upper"}[kind]
+            if kind == "reference_effort":
+                W = W / gk
+            pmag = np.abs(P)[:, None] / (1.0 if sensor is None else abs(sensor[k]))
             parts.append(quadratic_forbidden(*_coeffs_upper(
-                qkind, g, cpsi, W, np.abs(P)[:, None], abs(nominal[k]))))
+                qkind, g, cpsi, W, pmag, abs(nominal[k]))))
         # (n_plants, n_phase, 2, 2) → (n_phase, n_plants*2, 2)
         iv = np.concatenate([x.transpose(1, 0, 2, 3).reshape(phases.size, -1, 2)
                              for x in parts], axis=1)

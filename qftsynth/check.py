@@ -112,9 +112,19 @@ class LoopResponse:
     tracking_no_f: np.ndarray   # r -> y without the prefilter (spread form)
     eso_sensitivity: np.ndarray | None = None
     model_matching: np.ndarray | None = None
+    reference_effort: np.ndarray | None = None   # r -> u through the prefilter, F·C·S
+    omega: np.ndarray | None = None
+    C: np.ndarray | None = None                  # the controller alone (general maps)
+    H: np.ndarray | None = None                  # the sensor, None for H = 1
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
+        if kind == "reference_effort":
+            return self.reference_effort
+        if kind == "general":
+            a, b, c, d = spec.general_coefficients(self.P, self.H, self.omega)
+            with np.errstate(all="ignore"):
+                return (a + b * self.C) / (c + d * self.C)
         if kind == "stability":
             return self.T
         if kind == "output_disturbance":
@@ -149,19 +159,29 @@ def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
     return resp
 
 
-def loop_response(design: Design, P: np.ndarray, omega: np.ndarray) -> LoopResponse:
-    """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq)."""
+def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
+                  sensor: np.ndarray | None = None) -> LoopResponse:
+    """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq).
+
+    ``sensor`` is the feedback-path response ``H(jω)`` (None: H = 1); the loop is then
+    ``L = P·C·H``, ``S = 1/(1+L)``, ``T = L/(1+L)`` and the reference reaches the output as
+    ``F·P·C·S`` and the actuator as ``F·C·S``.
+    """
     w = np.asarray(omega, dtype=float)
     s = 1j * w
     C = _controller_response(design, w)[None, :]
     F = design.prefilter.frequency_response(w)[None, :] if design.prefilter else 1.0
+    H = None if sensor is None else np.asarray(sensor)[None, :]
     with np.errstate(all="ignore"):
         if design.eso is None:
-            L = P * C
+            L = P * C if H is None else P * C * H
             S = 1.0 / (1.0 + L)
             T = L * S
+            r_to_y = T if H is None else P * C * S
             return LoopResponse(P=P, C_total=np.broadcast_to(C, P.shape), S=S, T=T,
-                                tracking=F * T, tracking_no_f=T)
+                                tracking=F * r_to_y, tracking_no_f=r_to_y,
+                                reference_effort=F * C * S, omega=w, C=C,
+                                H=None if H is None else H[0])
         e = design.eso
         h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, s)
         fo = e.feedforward.frequency_response(w)
@@ -363,13 +383,18 @@ def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray,
     return out
 
 
+def _sensor_at(sensor, omega: np.ndarray) -> np.ndarray | None:
+    """H(jω) of the problem's sensor (an Expression), None without one."""
+    return None if sensor is None else sensor.frequency_response(np.asarray(omega, float))
+
+
 def _chunk_worst(args):
     """One block of plants: worst excess per (spec, frequency) and its plant, and for spread
     specs the largest and smallest magnitude (the spread is combined across blocks later)."""
-    specs, design, plants, omega, start, stop = args
+    specs, design, plants, omega, start, stop, sensor = args
     idx = np.arange(start, stop)
     P = plants.response(omega, idx)
-    lr = loop_response(design, P, omega)
+    lr = loop_response(design, P, omega, _sensor_at(sensor, omega))
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -390,16 +415,26 @@ def _chunk_worst(args):
     return worst, arg, hi, lo
 
 
-def _mobius(design: Design, spec: Spec, omega: np.ndarray):
+def _mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | None = None):
     """Coefficients (a, b, c, d) with the spec's quantity = (a·P + b)/(c·P + d) per frequency.
 
     Every closed-loop function of one plant is a Möbius map of the plant response P, which
     maps a disk of plants onto a disk (used for disk families, see :func:`_disk_worst`).
+    ``sensor`` is H(jω) of a feedback-path sensor (None: H = 1).
     """
     w = np.asarray(omega, dtype=float)
     one, zero = np.ones(w.size, dtype=complex), np.zeros(w.size, dtype=complex)
     C = _controller_response(design, w)
     F = design.prefilter.frequency_response(w) if design.prefilter else one
+    H = one if sensor is None else np.asarray(sensor, dtype=complex)
+    if spec.kind == "general":
+        # the user's coefficients are affine in P: read them off at P = 0 and P = 1
+        k0 = spec.general_coefficients(zero[None, :], H, w)
+        k1 = spec.general_coefficients(one[None, :], H, w)
+        (a0, b0, c0, d0), (a1, b1, c1, d1) = ([x[0] for x in k0], [x[0] for x in k1])
+        return (a1 - a0) + (b1 - b0) * C, a0 + b0 * C, (c1 - c0) + (d1 - d0) * C, c0 + d0 * C
+    if spec.kind == "reference_effort":
+        return zero, F * C, C * H, one
     if design.eso is None:
         c_tot, g, eso_l, eso_g = C, C, None, None
     else:
@@ -412,10 +447,10 @@ def _mobius(design: Design, spec: Spec, omega: np.ndarray):
         return zero, one, eso_l, one
     if kind == "model_matching":
         return eso_g, zero, eso_l, one
-    num = {"stability": (c_tot, zero), "output_disturbance": (zero, one),
+    num = {"stability": (c_tot * H, zero), "output_disturbance": (zero, one),
            "input_disturbance": (one, zero), "control_effort": (zero, c_tot),
            "tracking": ((g if spec.form == "spread" else g * F), zero)}[kind]
-    return num[0], num[1], c_tot, one
+    return num[0], num[1], c_tot * H, one
 
 
 def _disk_extremes(a, b, c, d, center, radius):
@@ -448,7 +483,7 @@ def _disk_extremes(a, b, c, d, center, radius):
     return hi, lo
 
 
-def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
+def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray, sensor=None):
     """Worst excess over disk families, exactly (not only on boundary samples).
 
     Either the single disk of a ``disk`` set, or a disk around every member of a family with
@@ -460,7 +495,7 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
         P0 = p0.frequency_response(omega)[None, :]
         W = wgt.frequency_response(omega)
         radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)[None, :]
-        return _disks_worst(specs, design, P0, radius, omega, None)
+        return _disks_worst(specs, design, P0, radius, omega, None, sensor=sensor)
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi_all, lo_all = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -469,7 +504,8 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
         idx = np.arange(r.start, r.stop)
         P = plants.response(omega, idx)
         w_c, a_c, hi_c, lo_c = _disks_worst(specs, design, P, plants.disk_radius(omega, P),
-                                            omega, members[idx], spread_parts=True)
+                                            omega, members[idx], spread_parts=True,
+                                            sensor=sensor)
         better = w_c > worst
         worst = np.where(better, w_c, worst)
         arg = np.where(better, a_c + r.start, arg)
@@ -493,7 +529,8 @@ def _spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray
 
 
 def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
-                 omega: np.ndarray, members: np.ndarray | None, *, spread_parts: bool = False):
+                 omega: np.ndarray, members: np.ndarray | None, *, spread_parts: bool = False,
+                 sensor=None):
     """Worst excess over the disks ``|P − centers[i]| ≤ radius[i]`` (members × frequencies).
 
     Every closed-loop map is a Möbius map of P (:func:`_mobius`), so each disk's image is a
@@ -505,6 +542,7 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
+    H = _sensor_at(sensor, omega)
     for j, spec in enumerate(specs):
         if spec.is_eso and design.eso is None:
             continue
@@ -512,7 +550,7 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
         if not mask.any():
             continue
         a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in _mobius(design, spec,
-                                                                             omega))
+                                                                             omega, H))
         hi, lo = _disk_extremes(a, b, c, d, centers[:, mask], radius[:, mask])
         wm = omega[mask]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -542,14 +580,17 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
 
 
 def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
-                executor: Executor = SERIAL):
-    """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
+                executor: Executor = SERIAL, sensor=None):
+    """Per spec: worst excess per frequency (max over plants) and the argmax plant.
+
+    ``sensor`` is the problem's feedback-path Expression H (None: H = 1).
+    """
     if plants.kind == "disk" or plants.member_disk is not None:
-        return _disk_worst(problem_specs, design, plants, omega)
+        return _disk_worst(problem_specs, design, plants, omega, sensor)
     shape = (len(problem_specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
-    tasks = [(problem_specs, design, plants, omega, r.start, r.stop)
+    tasks = [(problem_specs, design, plants, omega, r.start, r.stop, sensor)
              for r in chunks(plants.size, CHUNK)]
     for w_c, a_c, hi_c, lo_c in parallel_map(_chunk_worst, tasks, executor):
         better = w_c > worst   # first block wins ties, as in a serial scan
@@ -570,7 +611,8 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
 
 
 def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
-          worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4):
+          worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4,
+          sensor=None):
     """Zoom into the worst grid point of spec ``j`` (a few rounds of a finer local grid) and
     insert the worst frequency found, so a peak between grid points is not missed."""
     if np.all(np.isneginf(worst[j])):
@@ -582,7 +624,7 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
         if not b > a:
             break
         fine = np.linspace(a, b, 25)
-        wf, af = _worst_over([spec], design, sample, fine, executor)
+        wf, af = _worst_over([spec], design, sample, fine, executor, sensor)
         kk = int(np.argmax(wf[0]))
         if wf[0, kk] > best_v:
             best_w, best_v, best_p = fine[kk], wf[0, kk], af[0, kk]
@@ -650,6 +692,9 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
     sample = problem.plant.resample(random=n_random, seed=seed)
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
+    if problem.sensor is not None:
+        # the loop is P·C·H: closed-loop poles are those of the plant P·H in unity feedback
+        models = [_with_sensor(m, problem.sensor) for m in models]
     dt = c.dt
     roots = [_to_s_plane(scaled_roots(cnum), dt), _to_s_plane(scaled_roots(cden), dt)]
     dm = problem.plant.disk()
@@ -677,9 +722,10 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
         extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
-    worst, arg = _worst_over(specs, design, sample, omega, executor)
+    worst, arg = _worst_over(specs, design, sample, omega, executor, problem.sensor)
     for j in range(len(specs)):
-        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor)
+        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor,
+                                  sensor=problem.sensor)
     results = []
     curves = {}
     for j, spec in enumerate(specs):
@@ -716,6 +762,17 @@ def check_design(problem: Problem, design: Design, *, points: int | None = None,
                        unstable_examples=tuple(examples), stability_method=method,
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), curves=curves)
+
+
+def _with_sensor(m: RationalModel, sensor) -> RationalModel:
+    """The loop plant ``P·H`` of a member and the sensor (delays add)."""
+    hn, hd, hdelay = sensor.rational()
+    ss = None
+    if m.ss is not None:
+        import control
+
+        ss = m.ss * control.ss(control.tf(hn, hd))
+    return RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay, ss)
 
 
 def _validate_overrides(points, plants, seed, lo, hi) -> None:
@@ -782,13 +839,16 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
     poles: list[np.ndarray] = []
     if sample.kind == "disk":
         p0, wgt, mode = sample.disk()
-        poles.append(closed_loop_poles(p0, cnum, cden, dt=dt))
+        loop_p0 = p0 if problem.sensor is None else _with_sensor(p0, problem.sensor)
+        poles.append(closed_loop_poles(loop_p0, cnum, cden, dt=dt))
         nominal_ok = poles_stable(poles[0], dt=dt)
         w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
         w = np.unique(np.concatenate([w, omega]))
-        lr = loop_response(design, p0.frequency_response(w)[None, :], w)
+        H = _sensor_at(problem.sensor, w)
+        lr = loop_response(design, p0.frequency_response(w)[None, :], w, H)
         W = np.abs(wgt.frequency_response(w))
-        rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0])
+        h = 1.0 if H is None else np.abs(H)
+        rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0] * h)
         robust = bool(np.max(rs) < 1.0)
         n_bad = (0 if nominal_ok else 1) + (0 if robust else sample.size - 1)
         ex = [] if robust else [f"robust stability fails: max |W·{'T0' if mode == 'multiplicative' else 'C·S0'}| = "
@@ -815,7 +875,7 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
                 if not _nyquist_stable(m.frequency_response, m, design, cnum, cden):
                     unstable.append(i)
         if sample.member_disk is not None:
-            bad, peaks = _member_disks_robust(design, sample, omega)
+            bad, peaks = _member_disks_robust(design, sample, omega, problem.sensor)
             method += (" + robust stability of the disk around every member, |W·T_i| < 1 "
                        "(multiplicative) / |W·C·S_i| < 1 (additive)")
             unstable = sorted(set(unstable) | set(bad))
@@ -828,11 +888,12 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
                   "no right-half-plane poles; integrators estimated from the low-frequency "
                   "phase)")
         P = sample.response(omega)
-        lr = loop_response(design, P, omega)
+        H = _sensor_at(problem.sensor, omega)
+        lr = loop_response(design, P, omega, H)
         c_rhp, c_origin = _rhp_and_origin(cnum, cden)
         notes_frd: list[str] = []
         for i in range(sample.size):
-            L = lr.C_total[i] * P[i]
+            L = lr.C_total[i] * P[i] * (1.0 if H is None else H)
             k_p = _low_frequency_integrators(P[i], omega)
             why = _nyquist_undecidable(L, k_p + c_origin)
             if why:
@@ -849,7 +910,7 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
     return not unstable, len(unstable), examples, method, poles
 
 
-def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray):
+def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, sensor=None):
     """Members whose whole disk is not stabilised: the small-gain condition around each.
 
     With member ``i``'s own loop stable, every plant of its disk gives a stable loop iff
@@ -860,12 +921,14 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray):
     w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
     w = np.unique(np.concatenate([w, omega]))
     W = np.abs(wgt.frequency_response(w))
+    H = _sensor_at(sensor, w)
     bad: list[int] = []
     peaks: dict[int, str] = {}
     for r in chunks(sample.size, 256):
         idx = np.arange(r.start, r.stop)
-        lr = loop_response(design, sample.response(w, idx), w)
-        q = lr.T if mode == "multiplicative" else lr.C_total * lr.S
+        lr = loop_response(design, sample.response(w, idx), w, H)
+        # an additive ΔP enters the loop through C and H: |W·C·H·S| < 1
+        q = lr.T if mode == "multiplicative" else lr.C_total * lr.S * (1.0 if H is None else H)
         with np.errstate(invalid="ignore"):
             rs = W[None, :] * np.abs(q)
         rs = np.where(np.isnan(rs), np.inf, rs)

@@ -20,6 +20,7 @@ import numpy as np
 
 from ._validate import reject_huge_integers
 from .errors import InputError
+from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import ESO_KINDS, QFT_KINDS, Spec
@@ -87,6 +88,8 @@ class Problem:
     solver : SolverOptions
     check : CheckOptions
     eso : EsoSetup or None
+    sensor : Expression or None
+        Feedback-path transfer function H (``[sensor]``): the loop is ``L = P·C·H``.
     phase_step : float
         Degrees, for Nichols bounds.
     path : Path or None
@@ -104,6 +107,7 @@ class Problem:
     objective: str = "min_hf_gain"
     solver: SolverOptions = field(default_factory=SolverOptions)
     eso: EsoSetup | None = None
+    sensor: Expression | None = None
     phase_step: float = 1.0
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
@@ -112,6 +116,12 @@ class Problem:
     def all_specs(self) -> tuple[Spec, ...]:
         """Loop specs followed by the ESO specs."""
         return self.specs + (self.eso.specs if self.eso else ())
+
+    def sensor_response(self, omega: np.ndarray) -> np.ndarray | None:
+        """``H(jω)`` of the ``[sensor]``, or None without one (H = 1)."""
+        if self.sensor is None:
+            return None
+        return self.sensor.frequency_response(np.asarray(omega, dtype=float))
 
     def check_grid(self) -> np.ndarray:
         """The checker's log-spaced frequency grid (before refinement)."""
@@ -186,6 +196,14 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
     eso = _keyed("eso", _eso, data.get("eso"), base)
+    sensor = _keyed("sensor", _sensor, data.get("sensor"))
+    for i, spec in enumerate(specs):
+        if eso is not None and spec.kind in ("reference_effort", "general"):
+            raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
+                             "own reference and effort paths)", key=f"spec[{i}].kind")
+    if sensor is not None and eso is not None:
+        raise InputError("a [sensor] in the feedback path is not supported with [eso]",
+                         key="sensor")
     specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
                   for i, s in enumerate(specs))
     for i, s in enumerate(specs):
@@ -196,7 +214,7 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     return Problem(name=name, description=data.get("description", ""), plant=plant,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
-                   eso=eso, phase_step=phase_step, path=path, raw=data)
+                   eso=eso, sensor=sensor, phase_step=phase_step, path=path, raw=data)
 
 
 # -- generic pass -------------------------------------------------------------------------
@@ -479,6 +497,25 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
         raise InputError("must be >= 0", key="check.seed")
     return CheckOptions(omega_min=lo, omega_max=hi, points=int(points), plants=int(plants),
                         seed=int(seed), refine=bool(opts.get("refine", True)))
+
+
+def _sensor(raw: Mapping | None) -> Expression | None:
+    """The feedback-path transfer function H: no parameters, proper, not identically zero."""
+    if raw is None:
+        return None
+    try:
+        e = parse_expression(raw["expr"])
+        if e.parameters:
+            raise InputError(f"has free parameters {', '.join(e.parameters)}")
+        num, den, _ = e.rational()
+        num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
+        if num.size == 0:
+            raise InputError("the sensor is identically zero")
+        if num.size > den.size:
+            raise InputError("improper sensor (numerator degree above denominator)")
+    except InputError as err:
+        raise err.located(key_prefix="expr") from None
+    return e
 
 
 def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> Spec:

@@ -31,10 +31,25 @@ __all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_
 # -- data behind the figures -----------------------------------------------------------------
 
 
+def _sensor_lti(problem: Problem):
+    """The sensor as an LTI system for step responses (a delay by a 5th-order Padé), or 1."""
+    if problem.sensor is None:
+        return 1
+    import control
+
+    num, den, delay = problem.sensor.rational()
+    H = control.tf(num, den)
+    if delay:
+        H = H * control.tf(*control.pade(delay, 5))
+    return H
+
+
 def nominal_loop(problem: Problem, design: Design, omega: np.ndarray) -> np.ndarray:
-    """L0(jω) = P0·C_total of the nominal plant."""
+    """L0(jω) = P0·C_total·H of the nominal plant (H the sensor, 1 without one)."""
     P0 = problem.plant.nominal_response(omega)[None, :]
-    return loop_response(design, P0, omega).C_total[0] * P0[0]
+    H = problem.sensor_response(omega)
+    L0 = loop_response(design, P0, omega).C_total[0] * P0[0]
+    return L0 if H is None else L0 * H
 
 
 def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None = None,
@@ -55,6 +70,10 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
                        .reshape(-1, w.size)])
         members = np.concatenate([members, np.repeat(members, ring.size)])
     P0 = problem.plant.nominal_response(w)
+    H = problem.sensor_response(w)
+    if H is not None:
+        # the chart is of L0 = P0·C·H: templates of the loop plant P·H
+        P, P0 = P * H[None, :], P0 * H
     phases = np.arange(0.0, -360.0 - 1e-9, -problem.phase_step)
     out: dict[str, list[NicholsBound]] = {}
     chosen = specs if specs is not None else (problem.eso.specs if eso_loop and problem.eso
@@ -62,6 +81,11 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
+        if spec.kind == "general":
+            continue      # a user map has no classic Nichols-bound form to draw
+        if spec.kind == "reference_effort":
+            gain = (design.prefilter.frequency_response(w) if design.prefilter is not None
+                    else np.ones(w.size, complex))
         if spec.kind == "tracking":
             if design.eso is not None or spec.lower is None or spec.upper is None:
                 continue
@@ -75,7 +99,8 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
             e = design.eso
             h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
             gain = e.feedforward.frequency_response(w) / h2
-        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain, members=members)
+        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain, members=members,
+                         sensor=H)
         if bl:
             out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
     return out
@@ -130,7 +155,7 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
             y = control.forced_response(cl, T=t, U=np.ones_like(t)).outputs
         else:
             if design.eso is None:
-                cl = control.feedback(P * control.tf(cnum, cden), 1)
+                cl = control.feedback(P * control.tf(cnum, cden), _sensor_lti(problem))
                 if F is not None:
                     cl = cl * F
             else:

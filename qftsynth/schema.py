@@ -60,7 +60,10 @@ _WEIGHT = ("number", "string", "table")
 
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
-                  "control_effort | tracking", required=True, example='"stability"'),
+                  "control_effort | tracking | reference_effort | general. reference_effort is "
+                  "|F·C·S| (control from the reference through the prefilter); general is "
+                  "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below. With a "
+                  "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
     "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
                    "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
@@ -78,9 +81,16 @@ _SPEC_FIELDS = {
                   "verified up to the end of the checker's grid (at least a decade above lo), "
                   "which the certificate states.", example='[0, 10] or [100, inf]'),
     "name": Field(("string",), "Label used in tables and plots."),
+    **{k: Field(("string", "number"), f"general only, required: the coefficient {k} of the "
+                "closed-loop map (a + b·C)/(c + d·C) of the controller C, an expression in s, "
+                "P (the plant member's response; affine in P, as every closed-loop map is a "
+                "Möbius map of P) and H (the sensor, 1 without one). E.g. |T| is a = 0, b = "
+                "P*H, c = 1, d = P*H.", example={"a": '"0"', "b": '"P*H"', "c": '"1"',
+                                                 "d": '"P*H"'}[k])
+       for k in ("a", "b", "c", "d")},
 }
 
-_ESO_SPEC_FIELDS = dict(_SPEC_FIELDS)
+_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items() if k not in ("a", "b", "c", "d")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
@@ -150,6 +160,13 @@ PROBLEM_SCHEMA = Table(
         }, required=True),
         "spec": Table("A specification; repeat the table for several.", _SPEC_FIELDS,
                       required=True, array=True),
+        "sensor": Table("Sensor (feedback-path) dynamics H: the loop is L = P·C·H in every "
+                        "map (S = 1/(1+L), T = L/(1+L), y/r = F·P·C·S, u/r = F·C·S), closed-"
+                        "loop stability is that of P·C·H. Not with [eso].", {
+            "expr": Field(("string",), "H(s): a proper expression in s without parameters "
+                          "(a delay factor exp(-T*s) is allowed).", required=True,
+                          example='"1/(s/200 + 1)"'),
+        }),
         "controller": Table("The controller structure to search (synthesis).", _STRUCTURE),
         "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
         "objective": Table("What synthesis optimises.", {

@@ -1,7 +1,8 @@
 """QFT specifications and their weights (DESIGN.md §4; eqs. 3.13, 3.15, 3.16, 3.18, 3.19).
 
-With ``L = P*C``, ``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop
-magnitude that must hold for every plant of the set, at every frequency of its band:
+With ``L = P*C*H`` (``H`` the ``[sensor]`` in the feedback path, 1 without one),
+``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop magnitude that
+must hold for every plant of the set, at every frequency of its band:
 
 ============================  ====================================================
 kind                          inequality
@@ -10,8 +11,11 @@ kind                          inequality
 ``output_disturbance``        ``|S| <= W``
 ``input_disturbance``         ``|P*S| <= W``
 ``control_effort``            ``|C*S| <= W``
-``tracking``                  ``T_L <= |F*T| <= T_U`` (form ``bounds``), or
-                              ``max|T| / min|T| <= |T_U|/|T_L|`` (form ``spread``)
+``reference_effort``          ``|F*C*S| <= W`` (control from the reference)
+``tracking``                  ``T_L <= |F*P*C*S| <= T_U`` (form ``bounds``), or
+                              ``max|P*C*S| / min|P*C*S| <= |T_U|/|T_L|`` (``spread``)
+``general``                   ``|(a + b*C)/(c + d*C)| <= W`` with user coefficients in
+                              ``s``, ``P`` (affine) and ``H``
 ``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
 ``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
                               or the ratio form ``max/min <= upper/lower``     (3.16)
@@ -51,7 +55,9 @@ __all__ = [
 ]
 
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking")
+             "tracking", "reference_effort", "general")
+GENERAL_KEYS = ("a", "b", "c", "d")
+"""Coefficients of the ``general`` kind: the map ``(a + b*C)/(c + d*C)``."""
 ESO_KINDS = ("eso_sensitivity", "model_matching")
 SPEC_KINDS = QFT_KINDS + ESO_KINDS
 
@@ -304,6 +310,9 @@ class Spec:
         Frequency band (rad/s) where the spec applies; None for all frequencies.
     name : str
         Label used in tables (defaults to the kind and its index).
+    coefficients : tuple of Expression or None
+        ``general`` only: ``(a, b, c, d)`` of the map ``(a + b*C)/(c + d*C)``, expressions in
+        ``s``, the plant member's response ``P`` (affine in it) and the sensor ``H``.
     """
 
     kind: str
@@ -313,6 +322,7 @@ class Spec:
     form: Literal["bounds", "spread"] = "bounds"
     band: tuple[float, float] | None = None
     name: str = ""
+    coefficients: tuple[Expression, Expression, Expression, Expression] | None = None
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
@@ -333,6 +343,9 @@ class Spec:
                 raise InputError(f"{self.kind} takes bound, not lower/upper", key="lower")
             if self.form != "bounds":
                 raise InputError("form applies only to tracking and model_matching", key="form")
+        if (self.kind == "general") != (self.coefficients is not None):
+            raise InputError("the coefficients a, b, c, d belong to (and are needed by) kind "
+                             "general", key="a")
         for k in ("lower", "upper"):
             if getattr(getattr(self, k), "per_member", False):
                 # the prefilter stage and the spread form compare members with one another
@@ -387,7 +400,10 @@ class Spec:
         """The inequality in words, for reports."""
         quantity = {
             "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
-            "control_effort": "|C·S|", "tracking": "|F·T|",
+            "control_effort": "|C·S|", "tracking": "|F·P·C·S|",
+            "reference_effort": "|F·C·S|",
+            "general": "|(a + b·C)/(c + d·C)|" if self.coefficients is None else
+            "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
             "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
@@ -417,7 +433,20 @@ class Spec:
             out["band"] = [self.band[0], "inf" if self.open_band else self.band[1]]
         if self.name:
             out["name"] = self.name
+        if self.coefficients is not None:
+            out.update(zip(GENERAL_KEYS, (e.text for e in self.coefficients)))
         return out
+
+    def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
+                             ) -> tuple[np.ndarray, ...]:
+        """``(a, b, c, d)`` of a ``general`` spec for plant responses ``P`` (n_plants, n_freq),
+        sensor response ``H`` (n_freq,) or None (H = 1), on ``omega``; each (n_plants, n_freq).
+        """
+        P = np.asarray(P, dtype=complex)
+        env = {"P": P, "H": np.ones(P.shape[-1]) if H is None else np.asarray(H)}
+        return tuple(np.broadcast_to(e.frequency_response(omega, {n: env[n]
+                                                                  for n in e.parameters}),
+                                     P.shape) for e in self.coefficients)
 
     @classmethod
     def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
@@ -426,7 +455,7 @@ class Spec:
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
         """
-        known = {"kind", "bound", "lower", "upper", "form", "band", "name"}
+        known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS}
         for key in raw:
             if key not in known:
                 raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
@@ -448,7 +477,72 @@ class Spec:
             raise InputError("name must be a string", key="name")
         weights = {k: parse_weight(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
                    if k in raw}
-        return cls(kind=kind, form=form, band=band, name=name, **weights)
+        coefficients = None
+        if kind == "general":
+            for k in ("lower", "upper"):
+                if k in raw:
+                    raise InputError("general takes an upper bound (bound), not lower/upper",
+                                     key=k)
+            coefficients = tuple(_coefficient(raw, k) for k in GENERAL_KEYS)
+            if _identically_zero(coefficients[2]) and _identically_zero(coefficients[3]):
+                raise InputError("the denominator c + d·C is identically zero", key="c")
+        else:
+            for k in GENERAL_KEYS:
+                if k in raw:
+                    raise InputError("coefficients a, b, c, d apply only to kind general",
+                                     key=k)
+        return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
+                   **weights)
+
+
+_PROBE_S = np.array([0.37j, 2.9j, 41.0j])
+_PROBE_P = np.array([0.0, 1.0, 2.0 - 1.5j, -0.4 + 3.0j])
+
+
+def _coefficient(raw: Mapping, key: str) -> Expression:
+    """One coefficient of a general map: an expression in s, P and H, affine in P.
+
+    Every closed-loop map of a SISO loop is a Möbius map of P, i.e. its coefficients are affine
+    in P; the exact worst case over a disk of plants (checker and synthesis) relies on it.
+    """
+    if key not in raw:
+        raise InputError("missing: kind general needs a, b, c and d of (a + b·C)/(c + d·C)",
+                         key=key)
+    text = raw[key]
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        v = finite_number(text)
+        if v is None:
+            raise InputError(f"must be finite, got {text}", key=key)
+        text = repr(float(v))
+    if not isinstance(text, str):
+        raise InputError("must be an expression in s, P and H (or a number)", key=key)
+    try:
+        e = parse_expression(text)
+    except InputError as err:
+        raise err.located(key_prefix=key) from None
+    extra = [p for p in e.parameters if p not in ("P", "H")]
+    if extra:
+        raise InputError(f"unknown symbol {extra[0]!r}: a coefficient may use s, P (the plant) "
+                         "and H (the sensor) only", key=key)
+    env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
+    with np.errstate(all="ignore"):
+        v = np.broadcast_to(e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters}),
+                            (_PROBE_P.size, _PROBE_S.size))
+    if not np.all(np.isfinite(v)):
+        raise InputError("is not finite at test points (a pole on the imaginary axis or a "
+                         "division by P?)", key=key)
+    affine = v[0] + _PROBE_P[:, None] * (v[1] - v[0])
+    if np.max(np.abs(v - affine)) > 1e-9 * max(1.0, float(np.max(np.abs(v)))):
+        raise InputError("must be affine in P (of the form x + y·P): every closed-loop map is a "
+                         "Möbius map of the plant", key=key)
+    return e
+
+
+def _identically_zero(e: Expression) -> bool:
+    env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
+    with np.errstate(all="ignore"):
+        v = e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters})
+    return bool(np.all(v == 0))
 
 
 def parse_band(raw: object, key: str = "band") -> tuple[float, float]:

@@ -403,3 +403,198 @@ def test_malformed_member_disks_name_the_key(plant, key, reason):
     with pytest.raises(InputError, match=reason) as err:
         problem_from_dict(d)
     assert err.value.key == key
+
+
+# -- new closed-loop maps: reference effort, sensor, general ---------------------------------
+
+SENSOR = "1/(s/30 + 1)"
+PRE = Design(problem="fg", controller=LEAD.controller,
+             prefilter=RationalFunction.from_arrays([4.0], [1.0, 3.0, 4.0]))
+
+
+def _maps_problem(specs, sensor=SENSOR, plant=None):
+    d = copy.deepcopy(BASE)
+    if sensor is not None:
+        d["sensor"] = {"expr": sensor}
+    if plant is not None:
+        d["plant"] = plant
+    d["spec"] = specs
+    return problem_from_dict(d)
+
+
+def _direct(p, design, w, H):
+    """Closed-loop functions written out: L = P·C·H, S = 1/(1+L)."""
+    P = p.plant.resample(random=20, seed=1).response(w)
+    C = design.controller.frequency_response(w)[None, :]
+    F = design.prefilter.frequency_response(w)[None, :] if design.prefilter else 1.0
+    L = P * C * H[None, :]
+    S = 1 / (1 + L)
+    return {"T": L * S, "S": S, "PS": P * S, "CS": C * S, "FCS": F * C * S,
+            "FPCS": F * P * C * S, "PHS": P * H[None, :] * S}
+
+
+@pytest.mark.parametrize("sensor", [None, SENSOR])
+def test_every_map_with_a_sensor_equals_its_direct_evaluation(sensor):
+    specs = [{"kind": "stability", "bound": 1.2},
+             {"kind": "output_disturbance", "bound": 0.5},
+             {"kind": "input_disturbance", "bound": 0.05},
+             {"kind": "control_effort", "bound": 10},
+             {"kind": "reference_effort", "bound": 10},
+             {"kind": "tracking", "upper": 1.1},
+             {"kind": "general", "bound": 0.05, "a": "P*H", "b": "0", "c": "1", "d": "P*H"}]
+    p = _maps_problem(specs, sensor)
+    cert = check_design(p, PRE, points=3000)
+    w = np.logspace(np.log10(cert.omega_range[0]), np.log10(cert.omega_range[1]), 20000)
+    H = np.ones(w.size) if sensor is None else 1 / (1j * w / 30 + 1)
+    q = _direct(p, PRE, w, H)
+    for r, key, bound in zip(cert.specs, ["T", "S", "PS", "CS", "FCS", "FPCS", "PHS"],
+                             [1.2, 0.5, 0.05, 10, 10, 1.1, 0.05]):
+        direct = 20 * np.log10(np.abs(q[key]).max() / bound)
+        assert r.worst_excess_db == pytest.approx(direct, abs=0.01), (r.name, key)
+
+
+def test_general_map_reproduces_the_classic_kinds():
+    # |T| and |C·S| written as general maps give the classic kinds' certificate, disks included
+    specs = [{"kind": "stability", "bound": 1.2},
+             {"kind": "general", "bound": 1.2, "a": 0, "b": "P*H", "c": 1, "d": "P*H"},
+             {"kind": "control_effort", "bound": 10},
+             {"kind": "general", "bound": 10, "a": "0", "b": "1", "c": "1", "d": "H*P"}]
+    plant = {**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "0.1"}}
+    for pl in (None, plant):
+        cert = check_design(_maps_problem(specs, plant=pl), LEAD)
+        assert cert.specs[1].worst_excess_db == pytest.approx(cert.specs[0].worst_excess_db,
+                                                              abs=1e-6)
+        assert cert.specs[3].worst_excess_db == pytest.approx(cert.specs[2].worst_excess_db,
+                                                              abs=1e-6)
+
+
+def test_synthesis_rows_equal_the_closed_loop_maps():
+    """(S1) rows of the new kinds, |N|/(w·|D|), equal the closed-loop magnitudes over bounds."""
+    from qftsynth.synth.formulation import excess_db, spec_rows, tracking_rows
+
+    p = _maps_problem([{"kind": "reference_effort", "bound": 10},
+                       {"kind": "general", "bound": 0.05, "a": "P*H", "b": "0", "c": "1",
+                        "d": "P*H"},
+                       {"kind": "stability", "bound": 1.2},
+                       {"kind": "tracking", "upper": 1.1}])
+    w = np.logspace(-2, 3, 50)
+    P = p.plant.response(w)
+    H = p.sensor_response(w)
+    F = PRE.prefilter.frequency_response(w)
+    X = np.polyval(PRE.controller.num, 1j * w)
+    Y = np.polyval(PRE.controller.den, 1j * w)
+    C = X / Y
+    L = P * C * H
+    direct = [np.abs(F * C / (1 + L)) / 10, np.abs(P * H / (1 + L)) / 0.05,
+              np.abs(L / (1 + L)) / 1.2, np.abs(F * P * C / (1 + L)) / 1.1]
+    for j, spec in enumerate(p.specs):
+        rows = (tracking_rows(spec, j, P, w, F, sensor=H) if spec.kind == "tracking" else
+                spec_rows(spec, j, P, w, sensor=H, prefilter=F))
+        got = excess_db(rows, X, Y).reshape(P.shape)
+        np.testing.assert_allclose(got, 20 * np.log10(direct[j]), atol=1e-9)
+    # reference effort has no static rows while the prefilter is free
+    assert spec_rows(p.specs[0], 0, P, w, sensor=H, prefilter=None) is None
+
+
+def test_sensor_enters_closed_loop_stability():
+    # a loop stable with H = 1 but not with a slow sensor: only the sensor's phase lag differs
+    hot = Design(problem="fg", controller=RationalFunction.from_arrays([60.0 / 2, 60.0],
+                                                                      [1 / 50, 1.0]))
+    assert check_design(_maps_problem([{"kind": "stability", "bound": 100}], None), hot).stable
+    cert = check_design(_maps_problem([{"kind": "stability", "bound": 100}], "1/(s/3 + 1)"),
+                        hot)
+    assert not cert.stable
+
+
+def test_synthesis_with_sensor_and_reference_effort_is_certified():
+    from qftsynth.synth import synthesize
+
+    d = copy.deepcopy(BASE)
+    d["plant"] = {"expr": "k*a/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 10]},
+                  "samples": 4}
+    d["frequencies"] = {"design": [0.1, 0.5, 1, 2, 15, 100]}
+    d["sensor"] = {"expr": "1/(s/300 + 1)"}
+    d["check"] = {"plants": 400}   # |P·H·S| peaks inside the box, not at a vertex
+    d["spec"] = [{"kind": "stability", "bound": 1.2},
+                 {"kind": "general", "bound": 0.5, "band": [0, 5], "a": "P*H", "b": "0",
+                  "c": "1", "d": "P*H"},
+                 {"kind": "reference_effort", "bound": 70}]
+    d["controller"] = {"structure": "k*(s/z + 1)/(s/p + 1)",
+                       "params": {"k": [1e-2, 1e5], "z": [0.01, 1e3], "p": [1, 1e4]}}
+    p = problem_from_dict(d)
+    design = synthesize(p, backend="convex", seed=0)
+    assert check_design(p, design, seed=5, points=4000).passed
+    w = np.logspace(-3, 4, 20000)
+    q = _direct(p, design, w, 1 / (1j * w / 300 + 1))
+    assert np.abs(q["T"]).max() <= 1.2 * (1 + 1e-6)
+    assert np.abs(q["FCS"]).max() <= 70 * (1 + 1e-6)
+    assert np.abs(q["PHS"][:, w <= 5]).max() <= 0.5 * (1 + 1e-6)
+
+
+def test_oracle_keeps_the_leading_coefficient_of_a_high_gain_loop():
+    from qftsynth.synth.exchange import StabilityOracle
+    from qftsynth.plants import RationalModel
+
+    # C = 2.3e14(s + 0.012)/(s^2 + 2611 s + 3.7e6) around 2000/(s(s+1)(s+2000)): RHP poles
+    # near 1.7e4 ± 1.8e4j, which a threshold against the raw largest coefficient lost
+    cn = np.array([230687930540425.47, 2764540639763.3047])
+    cd = np.array([1.0, 2611.4127938965003, 3682683.690667379])
+    m = RationalModel(np.array([2000.0]), np.polymul([1, 1, 0], [1, 2000]))
+    assert StabilityOracle([m]).unstable(cn, cd).tolist() == [0]
+    assert StabilityOracle([m])(np.array([1.0]), np.array([1.0, 1.0]))
+
+
+@pytest.mark.parametrize("spec, key, reason", [
+    ({"kind": "general", "bound": 1, "a": "0", "b": "P", "c": "1"}, "spec[0].d", "missing"),
+    ({"kind": "general", "bound": 1, "a": "0", "b": "P^2", "c": "1", "d": "P"}, "spec[0].b",
+     "affine in P"),
+    ({"kind": "general", "bound": 1, "a": "0", "b": "K*P", "c": "1", "d": "P"}, "spec[0].b",
+     "unknown symbol"),
+    ({"kind": "general", "bound": 1, "a": "0", "b": "P", "c": "1", "d": "1/P"}, "spec[0].d",
+     None),
+    ({"kind": "general", "bound": 1, "a": "0", "b": "P", "c": "0", "d": "0"}, "spec[0].c",
+     "identically zero"),
+    ({"kind": "general", "bound": 1, "a": "0", "b": "P", "c": "1", "d": "P(", }, "spec[0].d",
+     None),
+    ({"kind": "general", "bound": 1, "a": True, "b": "P", "c": "1", "d": "P"}, "spec[0].a",
+     None),
+    ({"kind": "general", "upper": 1, "a": "0", "b": "P", "c": "1", "d": "P"}, "spec[0].upper",
+     None),
+    ({"kind": "stability", "bound": 1, "a": "0"}, "spec[0].a", "only to kind general"),
+    ({"kind": "reference_effort"}, "spec[0].bound", "needs a bound"),
+])
+def test_malformed_general_maps_name_the_key(spec, key, reason):
+    with pytest.raises(InputError, match=reason) as err:
+        _maps_problem([spec])
+    assert err.value.key == key
+
+
+@pytest.mark.parametrize("sensor, key, reason", [
+    ({"expr": "k/(s+1)"}, "sensor.expr", "free parameters"),
+    ({"expr": "s^2/(s+1)"}, "sensor.expr", "improper"),
+    ({"expr": "0"}, "sensor.expr", "zero"),
+    ({"expr": "1/(s+"}, "sensor.expr", None),
+    ({"expr": 3}, "sensor.expr", "string"),
+    ({"exp": "1/(s+1)"}, "sensor.exp", "unknown key"),
+    ({}, "sensor.expr", "missing"),
+])
+def test_malformed_sensors_name_the_key(sensor, key, reason):
+    d = copy.deepcopy(BASE)
+    d["sensor"] = sensor
+    with pytest.raises(InputError, match=reason) as err:
+        problem_from_dict(d)
+    assert err.value.key == key
+
+
+def test_sensor_and_new_maps_are_refused_with_eso():
+    d = copy.deepcopy(BASE)
+    d["eso"] = {"order": 2, "b0": 1.0, "omega0": 4.0}
+    d["sensor"] = {"expr": "1/(s/100 + 1)"}
+    with pytest.raises(InputError) as err:
+        problem_from_dict(d)
+    assert err.value.key == "sensor"
+    del d["sensor"]
+    d["spec"] = [{"kind": "reference_effort", "bound": 10}]
+    with pytest.raises(InputError) as err:
+        problem_from_dict(d)
+    assert err.value.key == "spec[0].kind"

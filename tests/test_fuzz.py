@@ -6,6 +6,8 @@ the CLI) within the hypothesis deadline; no other exception type is allowed.
 
 import math
 import string
+import tempfile
+from pathlib import Path
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -147,13 +149,20 @@ def test_huge_file_is_refused_quickly(tmp_path):
     assert time.perf_counter() - t < 1.0
 
 
-# the format's later keys, each present once, so mutations reach them too
+# the format's later keys, each present once, so mutations reach them too; the weight table
+# is written once at import, outside the repository
+_TABLE = Path(tempfile.mkdtemp(prefix="qftsynth-fuzz-")) / "w.csv"
+_TABLE.write_text("omega,db\n0.001,-40\n1,0\n10000,6\n")
 EXTENDED = {
     "format": "qftsynth-problem/1", "name": "fz-ext",
     "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
     "frequencies": {"design": [0.1, 1, 10]},
+    "sensor": {"expr": "1/(s/100+1)"},
     "spec": [{"kind": "stability", "bound": 1.2},
-             {"kind": "stability", "bound": 0.5, "band": [20, "inf"]}],
+             {"kind": "stability", "bound": 0.5, "band": [20, "inf"]},
+             {"kind": "reference_effort", "bound": 10, "band": [0, 100]},
+             {"kind": "general", "bound": 2, "a": "0", "b": "P", "c": "1", "d": "P*H"},
+             {"kind": "output_disturbance", "bound": {"table": str(_TABLE), "unit": "db"}}],
     "controller": {"structure": "k*(s/z+1)/(s/p+1)",
                    "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
 EXTENDED_PATHS = list(key_paths(EXTENDED))

@@ -101,6 +101,16 @@ MALFORMED = [
     ("member disk kind", _variant('a = [1, 5] }', 'a = [1, 5] }\nuncertainty = { kind = '
                                   '"relative", weight = "0.1" }'),
      "plant.uncertainty.kind"),
+    ("sensor with parameters", GOOD + '\n[sensor]\nexpr = "k/(s+1)"\n', "sensor.expr"),
+    ("sensor unknown key", GOOD + '\n[sensor]\nexpr = "1/(s+1)"\ngain = 2\n', "sensor.gain"),
+    ("general without d", _variant('kind = "stability"\nbound = 1.2',
+                                   'kind = "general"\nbound = 1.2\na = "0"\nb = "P"\nc = "1"'),
+     "spec[0].d"),
+    ("general not affine", _variant('kind = "stability"\nbound = 1.2',
+                                    'kind = "general"\nbound = 1.2\na = "0"\nb = "P*P"\n'
+                                    'c = "1"\nd = "P"'), "spec[0].b"),
+    ("coefficient on a classic kind", _variant('bound = 1.2', 'bound = 1.2\nd = "P"'),
+     "spec[0].d"),
     ("nominal outside interval", _variant('a = [1, 5] }', 'a = [1, 5] }\nnominal = { k = 20 }'),
      "plant.nominal.k"),
 ]

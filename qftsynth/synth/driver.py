@@ -124,14 +124,17 @@ def _better(a: ScpResult, b: ScpResult) -> bool:
 def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: int):
     """Band (S8) over every design plant for each tracking spec, intersected; fit (S9)."""
     specs = [s for s in problem.specs if s.kind == "tracking" and s.form == "bounds"]
-    if problem.prefilter is None or not specs:
+    efforts = [s for s in problem.specs if s.kind == "reference_effort"]
+    if problem.prefilter is None or not (specs or efforts):
         return None, None
     rng = (problem.check.omega_min, problem.check.omega_max)
-    grids = [band_grid(s, rng) for s in specs]
+    grids = [band_grid(s, rng) for s in specs + efforts]
     w = np.unique(np.concatenate(grids))
     P = ds._responses(w)
     C = problem.controller.frequency_response(w, c_values)
-    T = P * C[None, :] / (1 + P * C[None, :])
+    H = problem.sensor_response(w)
+    L = P * C[None, :] * (1 if H is None else H[None, :])
+    T = P * C[None, :] / (1 + L)
     lo = np.full(w.size, 1e-12)
     hi = np.full(w.size, 1e12)
     for s in specs:
@@ -139,6 +142,13 @@ def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: i
         m = s.in_band(w)
         lo = np.where(m, np.maximum(lo, b.lo), lo)
         hi = np.where(m, np.minimum(hi, b.hi), hi)
+    members = ds.members
+    for s in efforts:
+        # |F·C·S_i| <= W_i for every plant: |F| <= min_i W_i/|C·S_i|
+        cs = np.abs(C[None, :] / (1 + L))
+        W = np.broadcast_to(s.bound.magnitude_for(w, members), cs.shape)
+        m = s.in_band(w)
+        hi = np.where(m, np.minimum(hi, np.min(W / np.maximum(cs, 1e-300), axis=0)), hi)
     keep = (lo > 1e-12) | (hi < 1e12)
     from .prefilter import TrackingBand
 
@@ -297,7 +307,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             break
         freqs, plants = violations(cert)
         if not cert.stable:
-            plants = plants + _unstable_members(sample, design)
+            plants = plants + _unstable_members(sample, design, problem=problem)
         if not ds.add(freqs, plants):
             margin *= 2.0
     if cert is None or design is None:
@@ -386,9 +396,10 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
     Only ``plants`` (default all) are evaluated, in chunks so memory stays bounded; the
     checker covers every plant anyway.
     """
-    from .formulation import LOOP_KINDS, concat_rows, loop_rows, tracking_rows
+    from .formulation import concat_rows, spec_rows
 
     w = problem.check_grid()
+    H = problem.sensor_response(w)
     F = design.prefilter.frequency_response(w) if design.prefilter else np.ones(w.size, complex)
     X = design.controller.frequency_response(w)
     Y = np.ones(w.size, complex)
@@ -402,11 +413,10 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
         P = P_all[start:start + chunk]
         parts = []
         for j, s in enumerate(problem.specs):
-            if s.kind in LOOP_KINDS:
-                parts.append(loop_rows(s, j, P, w,
-                                       members=members_all[start:start + chunk]))
-            elif s.kind == "tracking" and s.form == "bounds":
-                parts.append(tracking_rows(s, j, P, w, F))
+            rows = spec_rows(s, j, P, w, members=members_all[start:start + chunk], sensor=H,
+                             prefilter=F)
+            if rows is not None:
+                parts.append(rows)
         rows = concat_rows(parts)
         if not rows.size:
             continue
@@ -450,15 +460,17 @@ def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[
     return out
 
 
-def _unstable_members(sample, design: Design, limit: int = 5) -> list[int]:
-    from .exchange import StabilityOracle
+def _unstable_members(sample, design: Design, limit: int = 5, problem=None) -> list[int]:
+    from .exchange import StabilityOracle, loop_models
 
     if not sample.has_rational_members:
         return []
     key = id(sample)
     if key not in _ORACLES:
         _ORACLES.clear()
-        _ORACLES[key] = (sample, StabilityOracle(sample.rational_models()))
+        models = sample.rational_models()
+        _ORACLES[key] = (sample, StabilityOracle(models if problem is None
+                                                 else loop_models(problem, models)))
     oracle = _ORACLES[key][1]
     bad = oracle.unstable(np.array(design.controller.num), np.array(design.controller.den))
     return [int(i) for i in bad[:limit]]

@@ -21,8 +21,8 @@ from ..check import Certificate
 from ..design import Design, RationalFunction
 from ..problem import Problem
 from ..structures import Structure
-from .formulation import (LOOP_KINDS, Rows, concat_rows, excess_db, loop_rows,
-                          member_disk_rows, spread_rows, tracking_rows)
+from .formulation import (Rows, concat_rows, excess_db, member_disk_rows, spec_rows,
+                          spread_rows)
 
 __all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
            "violations", "assemble_design", "ExchangeState"]
@@ -64,6 +64,10 @@ class StabilityOracle:
         char = _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
         # leading coefficient: the first one that is not negligible against the largest
         lead = np.argmax(np.abs(char) > 1e-14 * np.abs(char).max(axis=1, keepdims=True), axis=1)
+        # ... once s is rescaled so that the coefficients are balanced: against the raw largest
+        # one, a high-gain controller (constant term ~1e17) makes an exact leading 1 look
+        # negligible and drops real poles (those far out in the right half-plane among them)
+        lead = np.minimum(lead, _balanced_lead(char))
         bad = []
         for k in np.unique(lead):
             rows = np.flatnonzero(lead == k)
@@ -86,6 +90,25 @@ class StabilityOracle:
 
     def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
         return self.unstable(cnum, cden).size == 0
+
+
+def _balanced_lead(char: np.ndarray) -> np.ndarray:
+    """Index of the leading coefficient of each row after the scaling ``s -> σ·s`` that makes
+    its first and last non-zero coefficients equal (negligible: below 1e-14 of the largest)."""
+    n = char.shape[1] - 1
+    nz = np.abs(char) > 0
+    first = np.argmax(nz, axis=1)
+    last = n - np.argmax(nz[:, ::-1], axis=1)
+    rows = np.arange(char.shape[0])
+    deg = np.maximum(last - first, 1)
+    with np.errstate(all="ignore"):
+        log_sigma = (np.log(np.abs(char[rows, last]) + 1e-300)
+                     - np.log(np.abs(char[rows, first]) + 1e-300)) / deg
+        # coefficient k multiplies s^(n-k): after scaling it is c_k·σ^(n-k)
+        logc = np.log(np.abs(char) + 1e-300) + log_sigma[:, None] * (n - np.arange(n + 1))[None, :]
+    logc = np.where(nz, logc, -np.inf)
+    big = logc.max(axis=1, keepdims=True)
+    return np.argmax(logc > big + np.log(1e-14), axis=1)
 
 
 def _batch_polymul(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -121,7 +144,8 @@ class DesignSet:
 
     def __post_init__(self):
         ps = self.problem.plant
-        self.oracle = StabilityOracle(ps.rational_models() if ps.has_rational_members else [])
+        self.oracle = StabilityOracle(loop_models(self.problem, ps.rational_models())
+                                      if ps.has_rational_members else [])
         self.P = self._responses(self.omega)
 
     def _responses(self, omega: np.ndarray) -> np.ndarray:
@@ -150,10 +174,23 @@ class DesignSet:
         if idx:
             self.extra.extend(idx)
             if self.sample.has_rational_members:
-                self.oracle = self.oracle.add(_members(self.sample, idx))
+                self.oracle = self.oracle.add(loop_models(self.problem,
+                                                          _members(self.sample, idx)))
         self.omega = new_w
         self.P = self._responses(new_w)
         return changed
+
+
+def loop_models(problem: Problem, models: Sequence) -> list:
+    """The plants the controller sees in its loop: ``P·H`` with a ``[sensor]``, else ``P``
+    (closed-loop poles of the loop P·C·H are those of P·H under unity feedback)."""
+    if getattr(problem, "sensor", None) is None:
+        return list(models)
+    from ..plants import RationalModel
+
+    hn, hd, hdelay = problem.sensor.rational()
+    return [RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay)
+            for m in models]
 
 
 def _members(sample, idx: Sequence[int]) -> list:
@@ -193,18 +230,22 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed."""
     specs = problem.specs if specs is None else specs
     P, omega = ds.P, ds.omega
+    H = problem.sensor_response(omega) if getattr(problem, "sensor", None) is not None else None
+    # F as far as it is known: the fixed prefilter, 1 without one, None while it is free
+    F_known = prefilter if prefilter is not None or problem.prefilter is not None else \
+        np.ones(omega.size, complex)
     static, spread = [], []
     for j, spec in enumerate(specs):
-        if spec.kind in LOOP_KINDS:
-            static.append(loop_rows(spec, j, P, omega, margin_db=margin_db,
-                                    members=getattr(ds, "members", None)))
+        rows = spec_rows(spec, j, P, omega, margin_db=margin_db,
+                         members=getattr(ds, "members", None), sensor=H,
+                         prefilter=prefilter if spec.kind == "tracking" else F_known)
+        if rows is not None:
+            static.append(rows)
         elif spec.kind == "tracking":
-            if spec.form == "bounds" and prefilter is not None:
-                static.append(tracking_rows(spec, j, P, omega, prefilter, margin_db=margin_db))
-            else:
-                spread.append((j, spec))
+            spread.append((j, spec))
     base = concat_rows(static)
-    disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter)
+    disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter,
+                                 F_known=F_known, sensor=H)
     if not spread and disks is None:
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
             return base
@@ -212,10 +253,12 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         build_static.margin_db, build_static.prefilter = margin_db, prefilter
         return build_static
 
+    PH = P if H is None else P * H[None, :]
+
     def build(X: np.ndarray, Y: np.ndarray) -> Rows:
         with np.errstate(all="ignore"):
-            T = P * X[None, :] / (Y[None, :] + P * X[None, :])
-        parts = [base] + [spread_rows(s, j, P, omega, T, margin_db=margin_db)
+            T = P * X[None, :] / (Y[None, :] + PH * X[None, :])
+        parts = [base] + [spread_rows(s, j, P, omega, T, margin_db=margin_db, sensor=H)
                           for j, s in spread]
         if disks is not None:
             parts.append(disks(X, Y))
@@ -226,7 +269,8 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
 
 
 def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
-                         prefilter: np.ndarray | None):
+                         prefilter: np.ndarray | None, F_known: np.ndarray | None = None,
+                         sensor: np.ndarray | None = None):
     """Rows at the worst plant of each member's disk (a disk around every member), or None.
 
     The rows of the loop specs and of tracking with the prefilter fixed are rebuilt on the
@@ -241,12 +285,12 @@ def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
     members = getattr(ds, "members", None)
     pairs = []
     for j, spec in enumerate(specs):
-        if spec.kind in LOOP_KINDS:
-            pairs.append(tuple(loop_rows(spec, j, t, omega, margin_db=margin_db,
-                                         members=members) for t in (zeros, ones)))
-        elif spec.kind == "tracking" and spec.form == "bounds" and prefilter is not None:
-            pairs.append(tuple(tracking_rows(spec, j, t, omega, prefilter, margin_db=margin_db)
-                               for t in (zeros, ones)))
+        probe = [spec_rows(spec, j, t, omega, margin_db=margin_db, members=members,
+                           sensor=sensor,
+                           prefilter=prefilter if spec.kind == "tracking" else F_known)
+                 for t in (zeros, ones)]
+        if probe[0] is not None:
+            pairs.append(tuple(probe))
     if not pairs:
         return None
     return member_disk_rows(pairs, P, problem.plant.disk_radius(omega, P))

@@ -6,18 +6,20 @@ Every constraint of both backends is one *row* of a :class:`Rows` table::
     N = n_x·X + n_y·Y,   D = d_x·X + d_y·Y                                   (S1)
 
 with ``X = num_C(jω)``, ``Y = den_C(jω)`` (monic denominator) and complex per-row coefficients.
-For the plain loop (L = P·C, D = Y + P·X):
+For the loop L = P·C·H (H the sensor in the feedback path, 1 without one; D = Y + P·H·X):
 
-=====================  ==============  =========
-spec                   N               w
-=====================  ==============  =========
-|T| <= μ               P·X             μ
-|S| <= W               Y               W
-|P·S| <= W             P·Y             W
-|C·S| <= W             X               W
-T_L <= |F·T| <= T_U    F·P·X           T_U, T_L  (F fixed; upper and lower rows)
-spread |T_i|/|T_j|     D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs, F free)
-=====================  ==============  =========
+=========================  ==============  =========
+spec                       N               w
+=========================  ==============  =========
+|T| <= μ                   P·H·X           μ
+|S| <= W                   Y               W
+|P·S| <= W                 P·Y             W
+|C·S| <= W                 X               W
+|F·C·S| <= W               F·X             W         (reference_effort; F fixed or 1)
+|(a + b·C)/(c + d·C)| <= W b·X + a·Y       W         (general; D = d·X + c·Y)
+T_L <= |F·P·C·S| <= T_U    F·P·X           T_U, T_L  (F fixed; upper and lower rows)
+spread |T_i|/|T_j|         D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs, F free)
+=========================  ==============  =========
 
 The same table represents the ESO outer loop, whose closed-loop functions are
 ``(n_x·X + n_y·Y)/(d_x·X + d_y·Y)`` with other per-(plant, frequency) coefficients, so the convex
@@ -33,11 +35,13 @@ import numpy as np
 
 from ..specs import Spec
 
-__all__ = ["Rows", "loop_rows", "tracking_rows", "spread_rows", "concat_rows",
+__all__ = ["Rows", "loop_rows", "spec_rows", "tracking_rows", "spread_rows", "concat_rows",
            "member_disk_rows", "worst_disk_direction",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
-LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort")
+LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
+              "reference_effort", "general")
+"""Upper-bound kinds built by :func:`loop_rows` (``reference_effort`` needs the prefilter)."""
 
 
 @dataclass(frozen=True)
@@ -96,11 +100,13 @@ def concat_rows(parts: Sequence[Rows]) -> Rows:
 
 
 def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-              margin_db: float = 0.0, members: np.ndarray | None = None) -> Rows:
+              margin_db: float = 0.0, members: np.ndarray | None = None,
+              sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None) -> Rows:
     """Rows of an upper-bound loop spec (table above) on templates ``P`` (n_plants, n_freq).
 
     ``members`` gives the model of every template row; it is needed (only) for per-member
-    bounds, where row ``i`` is bounded by its own model's weight.
+    bounds, where row ``i`` is bounded by its own model's weight.  ``sensor`` is H(jω) on
+    ``omega`` (None: H = 1); ``prefilter`` is F(jω), needed by ``reference_effort``.
     """
     mask = spec.in_band(omega)
     if not mask.any():
@@ -110,26 +116,63 @@ def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     Pk = P[:, k]
     ones = np.ones_like(Pk)
     zeros = np.zeros_like(Pk)
-    nx, ny = {"stability": (Pk, zeros), "output_disturbance": (zeros, ones),
-              "input_disturbance": (zeros, Pk), "control_effort": (ones, zeros)}[spec.kind]
+    PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
+    dx, dy = PH, ones
+    if spec.kind == "general":
+        a, b, c, d = spec.general_coefficients(Pk, None if sensor is None
+                                               else np.asarray(sensor)[k], omega[k])
+        nx, ny, dx, dy = b, a, d, c
+    elif spec.kind == "reference_effort":
+        if prefilter is None:
+            raise ValueError("reference_effort rows need the prefilter response")
+        nx, ny = np.broadcast_to(np.asarray(prefilter)[None, k], Pk.shape), zeros
+    else:
+        nx, ny = {"stability": (PH, zeros), "output_disturbance": (zeros, ones),
+                  "input_disturbance": (zeros, Pk), "control_effort": (ones, zeros)}[spec.kind]
     w = np.broadcast_to(spec.bound.magnitude_for(omega[k], members), Pk.shape)
     w = w * 10 ** (-margin_db / 20)
     plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
     freq = np.broadcast_to(k[None, :], Pk.shape)
-    return Rows(freq.ravel().copy(), nx.ravel().copy(), ny.ravel().copy(), Pk.ravel().copy(),
-                ones.ravel().copy(), w.ravel().copy(), np.zeros(Pk.size, dtype=bool),
-                np.full(Pk.size, spec_index), plant.ravel().copy())
+    return Rows(freq.ravel().copy(), np.asarray(nx, complex).ravel().copy(),
+                np.asarray(ny, complex).ravel().copy(), np.asarray(dx, complex).ravel().copy(),
+                np.asarray(dy, complex).ravel().copy(), w.ravel().copy(),
+                np.zeros(Pk.size, dtype=bool), np.full(Pk.size, spec_index),
+                plant.ravel().copy())
+
+
+def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
+              margin_db: float = 0.0, members: np.ndarray | None = None,
+              sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None
+              ) -> Rows | None:
+    """The rows of one spec that do not depend on the iterate, or None where there are none.
+
+    ``prefilter`` is F(jω) when it is known (fixed, or 1 for a problem without one) and None
+    while synthesis leaves it free: tracking then takes the spread form (:func:`spread_rows`,
+    built per iterate) and ``reference_effort`` bounds |F| in the prefilter stage instead.
+    """
+    if spec.kind == "reference_effort" and prefilter is None:
+        return None
+    if spec.kind in LOOP_KINDS:
+        return loop_rows(spec, spec_index, P, omega, margin_db=margin_db, members=members,
+                         sensor=sensor, prefilter=prefilter)
+    if spec.kind == "tracking" and spec.form == "bounds" and prefilter is not None:
+        return tracking_rows(spec, spec_index, P, omega, prefilter, margin_db=margin_db,
+                             sensor=sensor)
+    return None
 
 
 def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                  F: np.ndarray, *, margin_db: float = 0.0) -> Rows:
-    """Upper and lower tracking rows ``T_L <= |F·P·X/D| <= T_U`` with the prefilter fixed."""
+                  F: np.ndarray, *, margin_db: float = 0.0,
+                  sensor: np.ndarray | None = None) -> Rows:
+    """Upper and lower tracking rows ``T_L <= |F·P·X/D| <= T_U`` with the prefilter fixed
+    (``D = Y + P·H·X``, ``sensor`` = H(jω) or None)."""
     mask = spec.in_band(omega)
     if not mask.any():
         return _empty()
     k = np.flatnonzero(mask)
     Pk = P[:, k]
     FP = F[None, k] * Pk
+    PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
     parts = []
     for weight, low in ((spec.upper, False), (spec.lower, True)):
         if weight is None:
@@ -137,7 +180,7 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
         w = np.broadcast_to(weight.magnitude(omega[k])[None, :], Pk.shape)
         w = w * 10 ** ((margin_db if low else -margin_db) / 20)
         parts.append(Rows(np.broadcast_to(k[None, :], Pk.shape).ravel().copy(),
-                          FP.ravel().copy(), np.zeros(Pk.size, complex), Pk.ravel().copy(),
+                          FP.ravel().copy(), np.zeros(Pk.size, complex), PH.ravel().copy(),
                           np.ones(Pk.size, complex), w.ravel().copy(),
                           np.full(Pk.size, low), np.full(Pk.size, spec_index),
                           np.broadcast_to(np.arange(Pk.shape[0])[:, None],
@@ -146,12 +189,14 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
 
 
 def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                T_current: np.ndarray, *, extremes: int = 3, margin_db: float = 0.0) -> Rows:
+                T_current: np.ndarray, *, extremes: int = 3, margin_db: float = 0.0,
+                sensor: np.ndarray | None = None) -> Rows:
     """Pair rows ``|T_i| <= R·|T_j|`` for the ``extremes`` largest i and smallest j of |T|.
 
     ``R = |T_U|/|T_L|``; since ``T = P·X/D``, the pair reads ``|P_i|·|D_j| <= R·|P_j|·|D_i|``,
     i.e. ``N = D_j`` and ``D = D_i`` with ``w = R·|P_j|/|P_i|`` (X cancels, so the prefilter
-    is free).  The extreme plants are chosen at the current iterate ``T_current``.
+    is free).  The extreme plants are chosen at the current iterate ``T_current``.  With a
+    sensor (``sensor`` = H(jω)), ``T = P·X/(Y + P·H·X)`` and the D coefficients are ``P·H``.
     """
     mask = spec.in_band(omega)
     if not mask.any() or spec.lower is None or spec.upper is None:
@@ -170,8 +215,10 @@ def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     Pj = P[j, k[cols][None, :]]
     w = R[None, :] * np.abs(Pj) / np.abs(Pi)
     n = Pi.size
-    return Rows(np.broadcast_to(k[None, :], Pi.shape).ravel().copy(), Pj.ravel().copy(),
-                np.ones(n, complex), Pi.ravel().copy(), np.ones(n, complex), w.ravel().copy(),
+    h = 1.0 if sensor is None else np.asarray(sensor)[None, k]
+    return Rows(np.broadcast_to(k[None, :], Pi.shape).ravel().copy(), (Pj * h).ravel().copy(),
+                np.ones(n, complex), (Pi * h).ravel().copy(), np.ones(n, complex),
+                w.ravel().copy(),
                 np.zeros(n, dtype=bool), np.full(n, spec_index), i.ravel().copy())
 
 
