@@ -236,7 +236,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     sample = problem.plant.resample(random=opts.plants, seed=opts.seed)
     ds = DesignSet(problem, initial_frequencies(problem), sample)
     orange = (opts.omega_min, opts.omega_max)
-    merit = merit_function(problem.objective, problem.plant.nominal_response,
+    merit = merit_function(problem.objective, _nominal_loop_plant(problem),
                            min(problem.design_frequencies), orange)
     margin = MARGIN_DB
     warm: dict | None = None
@@ -314,7 +314,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         raise SolverError("time limit reached before a design was checked",
                           tried=[backend], best=None)
     objs = objective_values(design.controller.num, design.controller.den,
-                            problem.plant.nominal_response, min(problem.design_frequencies),
+                            _nominal_loop_plant(problem), min(problem.design_frequencies),
                             orange)
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,
@@ -458,6 +458,13 @@ def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[
             if min(zi - a, b - zi) <= 1e-6 * max(1.0, abs(b - a)):
                 out.append(f"{prefix}.{n}")
     return out
+
+
+def _nominal_loop_plant(problem: Problem):
+    """ω ↦ P0(jω)·H(jω): what the controller sees in the nominal loop (crossover objectives)."""
+    if problem.sensor is None:
+        return problem.plant.nominal_response
+    return lambda w: problem.plant.nominal_response(w) * problem.sensor_response(w)
 
 
 def _unstable_members(sample, design: Design, limit: int = 5, problem=None) -> list[int]:
