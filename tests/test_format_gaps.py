@@ -598,3 +598,22 @@ def test_sensor_and_new_maps_are_refused_with_eso():
     with pytest.raises(InputError) as err:
         problem_from_dict(d)
     assert err.value.key == "spec[0].kind"
+
+
+def test_nichols_bounds_of_the_new_forms():
+    """Report charts: reference effort without a prefilter is the control-effort bound; a
+    general map is not drawn; per-member bounds and member disks give bounds per point."""
+    from qftsynth.report import design_bounds
+
+    d = copy.deepcopy(BASE)
+    d["plant"] = {**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "0.1"}}
+    d["sensor"] = {"expr": SENSOR}
+    d["spec"] = [{"kind": "control_effort", "bound": 10, "name": "cs"},
+                 {"kind": "reference_effort", "bound": 10, "name": "fcs"},
+                 {"kind": "general", "bound": 1, "a": "0", "b": "P", "c": "1", "d": "P*H",
+                  "name": "g"},
+                 {"kind": "stability", "bound": [1.2, 1.3, 1.4], "name": "t"}]
+    b = design_bounds(problem_from_dict(d), LEAD)
+    assert set(b) == {"cs", "fcs", "t"}
+    for x, y in zip(b["cs"], b["fcs"]):
+        np.testing.assert_array_equal(x.forbidden, y.forbidden)
