@@ -178,9 +178,19 @@ class LoopResponse:
     tracking_no_f: np.ndarray   # r -> y without the prefilter (spread form)
     eso_sensitivity: np.ndarray | None = None
     model_matching: np.ndarray | None = None
+    reference_effort: np.ndarray | None = None   # r -> u through the prefilter, F·C·S
+    omega: np.ndarray | None = None
+    C: np.ndarray | None = None                  # the controller alone (general maps)
+    H: np.ndarray | None = None                  # the sensor, None for H = 1
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
+        if kind == "reference_effort":
+            return self.reference_effort
+        if kind == "general":
+            a, b, c, d = spec.general_coefficients(self.P, self.H, self.omega)
+            with np.errstate(all="ignore"):
+                return (a + b * self.C) / (c + d * self.C)
         if kind == "stability":
             return self.T
         if kind == "output_disturbance":
@@ -218,19 +228,29 @@ def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
     return resp
 
 
-def loop_response(design: Design, P: np.ndarray, omega: np.ndarray) -> LoopResponse:
-    """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq)."""
+def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
+                  sensor: np.ndarray | None = None) -> LoopResponse:
+    """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq).
+
+    ``sensor`` is the feedback-path response ``H(jω)`` (None: H = 1); the loop is then
+    ``L = P·C·H``, ``S = 1/(1+L)``, ``T = L/(1+L)`` and the reference reaches the output as
+    ``F·P·C·S`` and the actuator as ``F·C·S``.
+    """
     w = np.asarray(omega, dtype=float)
     s = 1j * w
     C = _controller_response(design, w)[None, :]
     F = design.prefilter.frequency_response(w)[None, :] if design.prefilter else 1.0
+    H = None if sensor is None else np.asarray(sensor)[None, :]
     with np.errstate(all="ignore"):
         if design.eso is None:
-            L = P * C
+            L = P * C if H is None else P * C * H
             S = 1.0 / (1.0 + L)
             T = L * S
+            r_to_y = T if H is None else P * C * S
             return LoopResponse(P=P, C_total=np.broadcast_to(C, P.shape), S=S, T=T,
-                                tracking=F * T, tracking_no_f=T)
+                                tracking=F * r_to_y, tracking_no_f=r_to_y,
+                                reference_effort=F * C * S, omega=w, C=C,
+                                H=None if H is None else H[0])
         e = design.eso
         h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, s)
         fo = e.feedforward.frequency_response(w)
@@ -425,8 +445,12 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     return pts
 
 
-def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Excess in dB per (plant, frequency); −inf outside the band."""
+def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray,
+                 members: np.ndarray | None = None) -> np.ndarray:
+    """Excess in dB per (plant, frequency); −inf outside the band.
+
+    ``members`` maps each row of ``q`` to its model, for per-member bounds.
+    """
     mask = spec.in_band(omega)
     out = np.full(q.shape, -np.inf)
     if not mask.any():
@@ -441,17 +465,22 @@ def _spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray) -> np.ndarray:
             parts.append(excess_lower_db(qm, spec.lower.magnitude(w)[None, :]))
         out[:, mask] = np.maximum.reduce(parts) if len(parts) > 1 else parts[0]
         return out
-    out[:, mask] = excess_upper_db(qm, spec.bound.magnitude(w)[None, :])
+    out[:, mask] = excess_upper_db(qm, spec.bound.magnitude_for(w, members))
     return out
+
+
+def _sensor_at(sensor, omega: np.ndarray) -> np.ndarray | None:
+    """H(jω) of the problem's sensor (an Expression), None without one."""
+    return None if sensor is None else sensor.frequency_response(np.asarray(omega, float))
 
 
 def _chunk_worst(args):
     """One block of plants: worst excess per (spec, frequency) and its plant, and for spread
     specs the largest and smallest magnitude (the spread is combined across blocks later)."""
-    specs, design, plants, omega, start, stop = args
+    specs, design, plants, omega, start, stop, sensor = args
     idx = np.arange(start, stop)
     P = plants.response(omega, idx)
-    lr = loop_response(design, P, omega)
+    lr = loop_response(design, P, omega, _sensor_at(sensor, omega))
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -465,23 +494,33 @@ def _chunk_worst(args):
             hi[j], lo[j] = mag.max(axis=0), mag.min(axis=0)
             arg[j] = mag.argmax(axis=0) + start
             continue
-        ex = _spec_excess(spec, q, omega)
+        ex = _spec_excess(spec, q, omega, plants.member_index[idx])
         ex = np.where(np.isnan(ex), np.inf, ex)
         worst[j] = ex.max(axis=0)
         arg[j] = ex.argmax(axis=0) + start
     return worst, arg, hi, lo
 
 
-def _mobius(design: Design, spec: Spec, omega: np.ndarray):
+def _mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | None = None):
     """Coefficients (a, b, c, d) with the spec's quantity = (a·P + b)/(c·P + d) per frequency.
 
     Every closed-loop function of one plant is a Möbius map of the plant response P, which
     maps a disk of plants onto a disk (used for disk families, see :func:`_disk_worst`).
+    ``sensor`` is H(jω) of a feedback-path sensor (None: H = 1).
     """
     w = np.asarray(omega, dtype=float)
     one, zero = np.ones(w.size, dtype=complex), np.zeros(w.size, dtype=complex)
     C = _controller_response(design, w)
     F = design.prefilter.frequency_response(w) if design.prefilter else one
+    H = one if sensor is None else np.asarray(sensor, dtype=complex)
+    if spec.kind == "general":
+        # the user's coefficients are affine in P: read them off at P = 0 and P = 1
+        k0 = spec.general_coefficients(zero[None, :], H, w)
+        k1 = spec.general_coefficients(one[None, :], H, w)
+        (a0, b0, c0, d0), (a1, b1, c1, d1) = ([x[0] for x in k0], [x[0] for x in k1])
+        return (a1 - a0) + (b1 - b0) * C, a0 + b0 * C, (c1 - c0) + (d1 - d0) * C, c0 + d0 * C
+    if spec.kind == "reference_effort":
+        return zero, F * C, C * H, one
     if design.eso is None:
         c_tot, g, eso_l, eso_g = C, C, None, None
     else:
@@ -494,18 +533,24 @@ def _mobius(design: Design, spec: Spec, omega: np.ndarray):
         return zero, one, eso_l, one
     if kind == "model_matching":
         return eso_g, zero, eso_l, one
-    num = {"stability": (c_tot, zero), "output_disturbance": (zero, one),
+    num = {"stability": (c_tot * H, zero), "output_disturbance": (zero, one),
            "input_disturbance": (one, zero), "control_effort": (zero, c_tot),
            "tracking": ((g if spec.form == "spread" else g * F), zero)}[kind]
-    return num[0], num[1], c_tot, one
+    return num[0], num[1], c_tot * H, one
 
 
 def _disk_extremes(a, b, c, d, center, radius):
-    """Exact max and min of |(a·P + b)/(c·P + d)| over the disk |P − center| ≤ radius."""
+    """Exact max and min of |(a·P + b)/(c·P + d)| over the disk |P − center| ≤ radius.
+
+    ``a, b, c, d`` have the frequency axis last; ``center`` and ``radius`` may carry a leading
+    member axis (one disk per member and frequency), the results have their shape.
+    """
+    center, radius = np.asarray(center), np.asarray(radius)
     with np.errstate(all="ignore"):
         pole = np.where(c != 0, -d / np.where(c != 0, c, 1), np.inf)
         zero = np.where(a != 0, -b / np.where(a != 0, a, 1), np.inf)
-        pts = center[None, :] + radius[None, :] * np.exp(2j * np.pi * np.arange(3) / 3)[:, None]
+        turns = np.exp(2j * np.pi * np.arange(3) / 3).reshape((3,) + (1,) * center.ndim)
+        pts = center[None] + radius[None] * turns
         q = (a * pts + b) / (c * pts + d)
         z1, z2, z3 = q
         wq = (z3 - z1) / (z2 - z1)
@@ -524,14 +569,66 @@ def _disk_extremes(a, b, c, d, center, radius):
     return hi, lo
 
 
-def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
-    """Worst excess over a whole disk family, exactly (not only its boundary samples)."""
-    p0, wgt, mode = plants.disk()
-    P0 = p0.frequency_response(omega)
-    W = wgt.frequency_response(omega)
-    radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)
+def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray, sensor=None):
+    """Worst excess over disk families, exactly (not only on boundary samples).
+
+    Either the single disk of a ``disk`` set, or a disk around every member of a family with
+    :attr:`~qftsynth.plants.PlantSet.member_disk`; in the second case ``arg`` is the member
+    whose disk is worst.
+    """
+    if plants.kind == "disk":
+        p0, wgt, mode = plants.disk()
+        P0 = p0.frequency_response(omega)[None, :]
+        W = wgt.frequency_response(omega)
+        radius = np.abs(P0 * W) if mode == "multiplicative" else np.abs(W)[None, :]
+        return _disks_worst(specs, design, P0, radius, omega, None, sensor=sensor)
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi_all, lo_all = np.full(shape, -np.inf), np.full(shape, np.inf)
+    members = plants.member_index
+    for r in chunks(plants.size, CHUNK):
+        idx = np.arange(r.start, r.stop)
+        P = plants.response(omega, idx)
+        w_c, a_c, hi_c, lo_c = _disks_worst(specs, design, P, plants.disk_radius(omega, P),
+                                            omega, members[idx], spread_parts=True,
+                                            sensor=sensor)
+        better = w_c > worst
+        worst = np.where(better, w_c, worst)
+        arg = np.where(better, a_c + r.start, arg)
+        hi_all, lo_all = np.maximum(hi_all, hi_c), np.minimum(lo_all, lo_c)
+    for j, spec in enumerate(specs):
+        if spec.form == "spread":
+            worst[j] = _spread_excess(spec, hi_all[j], lo_all[j], omega)
+    return worst, arg
+
+
+def _spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray
+                   ) -> np.ndarray:
+    """Spread excess in dB from the largest and smallest magnitude over the set, per ω."""
+    mask = spec.in_band(omega)
+    ex = np.full(omega.size, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ex[mask] = (20 * (np.log10(hi[mask]) - np.log10(lo[mask]))
+                    - 20 * (np.log10(spec.upper.magnitude(omega[mask]))
+                            - np.log10(spec.lower.magnitude(omega[mask]))))
+    return np.where(np.isnan(ex), np.inf, ex)
+
+
+def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
+                 omega: np.ndarray, members: np.ndarray | None, *, spread_parts: bool = False,
+                 sensor=None):
+    """Worst excess over the disks ``|P − centers[i]| ≤ radius[i]`` (members × frequencies).
+
+    Every closed-loop map is a Möbius map of P (:func:`_mobius`), so each disk's image is a
+    disk and its extreme magnitudes are exact (:func:`_disk_extremes`).  Returns the worst
+    excess per (spec, frequency) and the member row where it occurs; with ``spread_parts``
+    also the largest/smallest magnitude per (spec, frequency) over these disks (spread specs
+    are then combined over all members by the caller).
+    """
+    shape = (len(specs), omega.size)
+    worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
+    hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
+    H = _sensor_at(sensor, omega)
     for j, spec in enumerate(specs):
         if spec.is_eso and design.eso is None:
             continue
@@ -539,11 +636,15 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
         if not mask.any():
             continue
         a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in _mobius(design, spec,
-                                                                             omega))
-        hi, lo = _disk_extremes(a, b, c, d, P0[mask], radius[mask])
+                                                                             omega, H))
+        hi, lo = _disk_extremes(a, b, c, d, centers[:, mask], radius[:, mask])
         wm = omega[mask]
         with np.errstate(divide="ignore", invalid="ignore"):
             if spec.form == "spread":
+                if spread_parts:
+                    hi_s[j, mask] = np.where(np.isnan(hi), np.inf, hi).max(axis=0)
+                    lo_s[j, mask] = np.where(np.isnan(lo), 0.0, lo).min(axis=0)
+                    continue
                 ex = 20 * (np.log10(hi) - np.log10(lo)) - 20 * (
                     np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm)))
             elif spec.kind in ("tracking", "model_matching"):
@@ -554,20 +655,28 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray):
                     parts.append(20 * (np.log10(spec.lower.magnitude(wm)) - np.log10(lo)))
                 ex = np.maximum.reduce(parts)
             else:
-                ex = 20 * (np.log10(hi) - np.log10(spec.bound.magnitude(wm)))
-        worst[j, mask] = np.where(np.isnan(ex), np.inf, ex)
+                bound = spec.bound.magnitude_for(wm, members)
+                ex = 20 * (np.log10(hi) - np.log10(bound))
+        ex = np.where(np.isnan(ex), np.inf, ex)
+        worst[j, mask] = ex.max(axis=0)
+        arg[j, mask] = ex.argmax(axis=0)
+    if spread_parts:
+        return worst, arg, hi_s, lo_s
     return worst, arg
 
 
 def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
-                executor: Executor = SERIAL):
-    """Per spec: worst excess per frequency (max over plants) and the argmax plant."""
-    if plants.kind == "disk":
-        return _disk_worst(problem_specs, design, plants, omega)
+                executor: Executor = SERIAL, sensor=None):
+    """Per spec: worst excess per frequency (max over plants) and the argmax plant.
+
+    ``sensor`` is the problem's feedback-path Expression H (None: H = 1).
+    """
+    if plants.kind == "disk" or plants.member_disk is not None:
+        return _disk_worst(problem_specs, design, plants, omega, sensor)
     shape = (len(problem_specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
-    tasks = [(problem_specs, design, plants, omega, r.start, r.stop)
+    tasks = [(problem_specs, design, plants, omega, r.start, r.stop, sensor)
              for r in chunks(plants.size, CHUNK)]
     for w_c, a_c, hi_c, lo_c in parallel_map(_chunk_worst, tasks, executor):
         better = w_c > worst   # first block wins ties, as in a serial scan
@@ -588,7 +697,8 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
 
 
 def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
-          worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4):
+          worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4,
+          sensor=None):
     """Zoom into the worst grid point of spec ``j`` (a few rounds of a finer local grid) and
     insert the worst frequency found, so a peak between grid points is not missed."""
     if np.all(np.isneginf(worst[j])):
@@ -600,7 +710,7 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
         if not b > a:
             break
         fine = np.linspace(a, b, 25)
-        wf, af = _worst_over([spec], design, sample, fine, executor)
+        wf, af = _worst_over([spec], design, sample, fine, executor, sensor)
         kk = int(np.argmax(wf[0]))
         if wf[0, kk] > best_v:
             best_w, best_v, best_p = fine[kk], wf[0, kk], af[0, kk]
@@ -665,7 +775,8 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         if spec.band is not None:
             if spec.band[0] > 0:
                 lo = min(lo, spec.band[0])
-            hi = max(hi, spec.band[1])
+            # an open band is checked over at least its first decade
+            hi = max(hi, 10 * spec.band[0] if spec.open_band else spec.band[1])
     c = design.controller
     limit = (0.0, math.inf)
     if c.is_discrete:
@@ -679,6 +790,9 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     sample = problem.plant.resample(random=n_random, seed=seed)
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
+    if problem.sensor is not None:
+        # the loop is P·C·H: closed-loop poles are those of the plant P·H in unity feedback
+        models = [_with_sensor(m, problem.sensor) for m in models]
     dt = c.dt
     roots = [_to_s_plane(scaled_roots(cnum), dt), _to_s_plane(scaled_roots(cden), dt)]
     dm = problem.plant.disk()
@@ -706,9 +820,10 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
-    worst, arg = _worst_over(specs, design, sample, omega, executor)
+    worst, arg = _worst_over(specs, design, sample, omega, executor, problem.sensor)
     for j in range(len(specs)):
-        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor)
+        omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor,
+                                  sensor=problem.sensor)
     results = []
     curves = {}
     for j, spec in enumerate(specs):
@@ -724,14 +839,23 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                                       note=unverified or "no checked frequency in its band "
                                       "(not verified)"))
             continue
+        if spec.open_band:
+            # an open band has no end to reach: say where the verification stopped
+            open_note = (f"open band ω ≥ {spec.band[0]:g} rad/s: checked up to the grid end "
+                         f"{omega[-1]:.4g} rad/s")
+            notes.append(f"{label}: {open_note}")
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
         plant_label = ("whole disk (exact)" if sample.kind == "disk" else
-                       "spread over all plants" if spec.form == "spread" else sample.labels[pi])
+                       "spread over all plants" if spec.form == "spread" else
+                       f"disk around {sample.labels[pi]} (exact)"
+                       if sample.member_disk is not None else sample.labels[pi])
         f_one = (spec.kind == "tracking" and spec.form == "bounds"
                   and design.prefilter is None)
+        note = "; ".join(n for n in ("with F = 1" if f_one else "",
+                                     open_note if spec.open_band else "") if n)
         results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
-                                  plant_label, pi, note="with F = 1" if f_one else ""))
+                                  plant_label, pi, note=note))
         curves[label] = (omega.copy(), worst[j].copy())
     realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
     ok = stable and all(r.met for r in results)
@@ -782,6 +906,17 @@ def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: Plan
     return tuple(out)
 
 
+def _with_sensor(m: RationalModel, sensor) -> RationalModel:
+    """The loop plant ``P·H`` of a member and the sensor (delays add)."""
+    hn, hd, hdelay = sensor.rational()
+    ss = None
+    if m.ss is not None:
+        import control
+
+        ss = m.ss * control.ss(control.tf(hn, hd))
+    return RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay, ss)
+
+
 def _validate_overrides(points, plants, seed, lo, hi) -> None:
     """The same limits as the problem file's ``[check]``, for API and CLI overrides."""
     for name, v, ok in (("points", points, lambda v: 10 <= v <= 200_000),
@@ -814,6 +949,9 @@ def _unverified_band(spec: Spec, omega: np.ndarray, limit: tuple[float, float]) 
     if spec.band is None:
         return ""
     lo, hi = spec.band
+    if spec.open_band and lo < omega[-1]:
+        # checked from lo to the grid end, which the certificate states (see check_design)
+        hi = omega[-1]
     if hi > omega[-1] * (1 + 1e-9) or (lo > 0 and lo < omega[0] * (1 - 1e-9)):
         return (f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
                 f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified")
@@ -843,13 +981,16 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
     poles: list[np.ndarray] = []
     if sample.kind == "disk":
         p0, wgt, mode = sample.disk()
-        poles.append(closed_loop_poles(p0, cnum, cden, dt=dt))
+        loop_p0 = p0 if problem.sensor is None else _with_sensor(p0, problem.sensor)
+        poles.append(closed_loop_poles(loop_p0, cnum, cden, dt=dt))
         nominal_ok = poles_stable(poles[0], dt=dt)
         w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
         w = np.unique(np.concatenate([w, omega]))
-        lr = loop_response(design, p0.frequency_response(w)[None, :], w)
+        H = _sensor_at(problem.sensor, w)
+        lr = loop_response(design, p0.frequency_response(w)[None, :], w, H)
         W = np.abs(wgt.frequency_response(w))
-        rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0])
+        h = 1.0 if H is None else np.abs(H)
+        rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0] * h)
         robust = bool(np.max(rs) < 1.0)
         n_bad = (0 if nominal_ok else 1) + (0 if robust else sample.size - 1)
         ex = [] if robust else [f"robust stability fails: max |W·{'T0' if mode == 'multiplicative' else 'C·S0'}| = "
@@ -875,18 +1016,27 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             method = "closed-loop poles; Nyquist winding for delayed members"
             ctl = _ControllerRoots.of(cnum, cden)
             unstable.extend(_nyquist_unstable_members(sample, models, delayed, cnum, cden,
-                                                      ctl))
+                                                      ctl, problem.sensor))
+        if sample.member_disk is not None:
+            bad, peaks = _member_disks_robust(design, sample, omega, problem.sensor)
+            method += (" + robust stability of the disk around every member, |W·T_i| < 1 "
+                       "(multiplicative) / |W·C·S_i| < 1 (additive)")
+            unstable = sorted(set(unstable) | set(bad))
+            examples = [f"{sample.labels[i]}: robust stability of its disk fails ({peaks[i]})"
+                        if i in peaks else sample.labels[i] for i in unstable[:10]]
+            return not unstable, len(unstable), examples, method, poles
         unstable.sort()
     else:
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
                   "no right-half-plane poles; integrators estimated from the low-frequency "
                   "phase)")
         P = sample.response(omega)
-        lr = loop_response(design, P, omega)
+        H = _sensor_at(problem.sensor, omega)
+        lr = loop_response(design, P, omega, H)
         c_rhp, c_origin = _rhp_and_origin(cnum, cden)
         notes_frd: list[str] = []
         for i in range(sample.size):
-            L = lr.C_total[i] * P[i]
+            L = lr.C_total[i] * P[i] * (1.0 if H is None else H)
             k_p = _low_frequency_integrators(P[i], omega)
             why = _nyquist_undecidable(L, k_p + c_origin)
             if why:
@@ -901,6 +1051,37 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             return False, len(unstable), examples, method, poles
     examples = [sample.labels[i] for i in unstable[:10]]
     return not unstable, len(unstable), examples, method, poles
+
+
+def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, sensor=None):
+    """Members whose whole disk is not stabilised: the small-gain condition around each.
+
+    With member ``i``'s own loop stable, every plant of its disk gives a stable loop iff
+    ``|W·T_i| < 1`` (multiplicative) or ``|W·C·S_i| < 1`` (additive) at every frequency; it is
+    tested on a grid two decades wider than the checked one on each side.
+    """
+    wgt, mode = sample.member_disk
+    w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
+    w = np.unique(np.concatenate([w, omega]))
+    W = np.abs(wgt.frequency_response(w))
+    H = _sensor_at(sensor, w)
+    bad: list[int] = []
+    peaks: dict[int, str] = {}
+    for r in chunks(sample.size, 256):
+        idx = np.arange(r.start, r.stop)
+        lr = loop_response(design, sample.response(w, idx), w, H)
+        # an additive ΔP enters the loop through C and H: |W·C·H·S| < 1
+        q = lr.T if mode == "multiplicative" else lr.C_total * lr.S * (1.0 if H is None else H)
+        with np.errstate(invalid="ignore"):
+            rs = W[None, :] * np.abs(q)
+        rs = np.where(np.isnan(rs), np.inf, rs)
+        for i, row in zip(idx, rs):
+            k = int(np.argmax(row))
+            if not row[k] < 1.0:
+                bad.append(int(i))
+                peaks[int(i)] = (f"max |W·{'T' if mode == 'multiplicative' else 'C·S'}| = "
+                                 f"{row[k]:.3g} at ω = {w[k]:.3g} rad/s")
+    return bad, peaks
 
 
 def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:
@@ -969,7 +1150,8 @@ def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden,
 
 
 def _nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum, cden,
-                              ctl: _ControllerRoots, block: int = 128) -> list[int]:
+                              ctl: _ControllerRoots, sensor=None,
+                              block: int = 128) -> list[int]:
     """Members (of ``members``) whose delayed loop is unstable by the Nyquist winding.
 
     Members are evaluated in blocks on one grid covering all their spans, at least as dense
@@ -984,6 +1166,9 @@ def _nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum
                     int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
     with np.errstate(all="ignore"):
         C = np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
+    H = _sensor_at(sensor, w)
+    if H is not None:
+        C = C * H              # the loop is P·C·H; the models' spans include H's roots
     bad = []
     for start in range(0, len(members), block):
         idx = members[start:start + block]

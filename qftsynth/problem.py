@@ -13,13 +13,14 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ._validate import reject_huge_integers
 from .errors import InputError
+from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import ESO_KINDS, QFT_KINDS, Spec
@@ -113,6 +114,8 @@ class Problem:
     solver : SolverOptions
     check : CheckOptions
     eso : EsoSetup or None
+    sensor : Expression or None
+        Feedback-path transfer function H (``[sensor]``): the loop is ``L = P·C·H``.
     phase_step : float
         Degrees, for Nichols bounds.
     path : Path or None
@@ -130,6 +133,7 @@ class Problem:
     objective: str = "min_hf_gain"
     solver: SolverOptions = field(default_factory=SolverOptions)
     eso: EsoSetup | None = None
+    sensor: Expression | None = None
     phase_step: float = 1.0
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
@@ -184,6 +188,12 @@ class Problem:
     def all_specs(self) -> tuple[Spec, ...]:
         """Loop specs followed by the ESO specs."""
         return self.specs + (self.eso.specs if self.eso else ())
+
+    def sensor_response(self, omega: np.ndarray) -> np.ndarray | None:
+        """``H(jω)`` of the ``[sensor]``, or None without one (H = 1)."""
+        if self.sensor is None:
+            return None
+        return self.sensor.frequency_response(np.asarray(omega, dtype=float))
 
     def check_grid(self) -> np.ndarray:
         """The checker's log-spaced frequency grid (before refinement)."""
@@ -240,7 +250,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     plant = _keyed("plant", _plant, data["plant"], base or Path("."))
     freqs = data["frequencies"]
     design = _design_frequencies(freqs["design"])
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS)
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS,
+                         base=base)
                   for i, s in enumerate(data["spec"]))
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
@@ -263,11 +274,26 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     phase_step = float(freqs.get("phase_step", 1.0))
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
-    eso = _keyed("eso", _eso, data.get("eso"))
+    eso = _keyed("eso", _eso, data.get("eso"), base)
+    sensor = _keyed("sensor", _sensor, data.get("sensor"))
+    for i, spec in enumerate(specs):
+        if eso is not None and spec.kind in ("reference_effort", "general"):
+            raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
+                             "own reference and effort paths)", key=f"spec[{i}].kind")
+    if sensor is not None and eso is not None:
+        raise InputError("a [sensor] in the feedback path is not supported with [eso]",
+                         key="sensor")
+    specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
+                  for i, s in enumerate(specs))
+    for i, s in enumerate(specs):
+        _keyed(f"spec[{i}]", _per_member_fits, s, plant)
+    if eso is not None:
+        eso = replace(eso, specs=tuple(_keyed(f"eso.spec[{i}]", _table_band, s, check, design)
+                                       for i, s in enumerate(eso.specs)))
     return Problem(name=name, description=data.get("description", ""), plant=plant,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
-                   eso=eso, phase_step=phase_step, path=path, raw=data,
+                   eso=eso, sensor=sensor, phase_step=phase_step, path=path, raw=data,
                    order_search=order_search)
 
 
@@ -291,6 +317,8 @@ def _type_ok(value: object, types: tuple[str, ...]) -> bool:
         if t == "array of numbers" and isinstance(value, list):
             return True
         if t == "array of strings" and isinstance(value, list):
+            return True
+        if t == "array" and isinstance(value, list):
             return True
     return False
 
@@ -385,18 +413,16 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
                          + (f" (found {', '.join(sources)})" if sources else ""))
     src = sources[0]
     allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty"},
-               "models": {"models", "names", "nominal"},
+               "models": {"models", "names", "nominal", "uncertainty"},
                "frd": {"frd", "nominal"}}[src]
     for k in raw:
         if k not in allowed:
             raise InputError(f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})",
                              key=k)
+    unc = raw.get("uncertainty")
     if src == "expr":
-        unc = raw.get("uncertainty")
-        if unc is not None:
-            if raw.get("params"):
-                raise InputError("disk uncertainty needs a fixed nominal expr (no params)",
-                                 key="params")
+        if unc is not None and not raw.get("params"):
+            # a fixed expression: the classic single disk (its boundary is the template)
             for k in ("nominal", "samples", "random", "seed"):
                 if k in raw:
                     raise InputError("not used with disk uncertainty", key=k)
@@ -425,9 +451,10 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
             raise InputError("must be between 0 and 100000", key="random")
         if seed < 0:
             raise InputError("must be >= 0", key="seed")
-        return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
+        family = _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
             raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
             seed=seed)))
+        return _member_disks(family, unc)
     nominal = raw.get("nominal", 0)
     if not isinstance(nominal, int) or isinstance(nominal, bool):
         raise InputError(f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
@@ -440,7 +467,8 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         if names is not None and (not all(isinstance(n, str) for n in names)
                                   or len(names) != len(models)):
             raise InputError("must be one string per model", key="names")
-        return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal))
+        return _member_disks(_proper_set(PlantSet.from_models(models, names=names,
+                                                              nominal=nominal)), unc)
     frd = raw["frd"]
     path = (base / frd) if not Path(frd).is_absolute() else Path(frd)
     try:
@@ -449,6 +477,33 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         raise InputError(err.reason if err.file is None else
                          f"{err.file}: {err.key + ': ' if err.key else ''}{err.reason}",
                          key="frd") from None
+
+
+def _member_disks(ps: PlantSet, unc: Mapping | None) -> PlantSet:
+    """A disk around every member of a family or model list (``[plant.uncertainty]``)."""
+    if unc is None:
+        return ps
+    if "points" in unc:
+        # the worst case over each disk is exact, not taken on boundary points
+        raise InputError("points applies to the disk around a fixed expr only; disks around "
+                         "members are evaluated exactly", key="uncertainty.points")
+    weight = unc["weight"]
+    if not isinstance(weight, str):
+        weight = str(_number(weight, "uncertainty.weight", positive=True))
+    try:
+        from .expr import parse_expression
+
+        e = parse_expression(weight)
+        if e.parameters:
+            raise InputError(f"has free parameters {', '.join(e.parameters)}")
+        if e.has_delay:
+            raise InputError("a disk weight cannot contain a delay")
+        num, den, _ = e.rational()
+        if np.trim_zeros(num, "f").size > np.trim_zeros(den, "f").size:
+            raise InputError("improper uncertainty weight")
+    except InputError as err:
+        raise err.located(key_prefix="uncertainty.weight") from None
+    return ps.with_member_disks(weight, unc["kind"])
 
 
 def _parsed(key: str, build):
@@ -537,7 +592,71 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
                         seed=int(seed), refine=bool(opts.get("refine", True)))
 
 
-def _eso(raw: Mapping | None) -> EsoSetup | None:
+def _sensor(raw: Mapping | None) -> Expression | None:
+    """The feedback-path transfer function H: no parameters, proper, not identically zero."""
+    if raw is None:
+        return None
+    try:
+        e = parse_expression(raw["expr"])
+        if e.parameters:
+            raise InputError(f"has free parameters {', '.join(e.parameters)}")
+        num, den, _ = e.rational()
+        num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
+        if num.size == 0:
+            raise InputError("the sensor is identically zero")
+        if num.size > den.size:
+            raise InputError("improper sensor (numerator degree above denominator)")
+    except InputError as err:
+        raise err.located(key_prefix="expr") from None
+    return e
+
+
+def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> Spec:
+    """A spec with a tabulated weight applies only where its table is defined.
+
+    Its band must lie inside the table's range; without a band, the checked range and the
+    design frequencies must, and the band becomes the table's range (so grid points the checker
+    adds beyond the check range, around lightly damped modes, are outside the spec, not
+    extrapolated).
+    """
+    rng = spec.table_range()
+    if rng is None:
+        return spec
+    lo, hi = rng
+    key = next(k for k, w in spec.weights.items() if w.table_range is not None)
+    if lo >= hi:
+        raise InputError(f"the tables of this spec share no frequency ({lo:g} > {hi:g} rad/s)",
+                         key=key)
+    tol = 1e-9
+    if spec.band is not None:
+        b0, b1 = spec.band
+        if b0 < lo * (1 - tol) or b1 > hi * (1 + tol):
+            raise InputError(f"band {b0:g}..{b1:g} rad/s leaves the table's range {lo:g}.."
+                             f"{hi:g} rad/s (no extrapolation): narrow the band or extend the "
+                             "table", key=key)
+        return spec
+    c0, c1 = min(check.omega_min, design[0]), max(check.omega_max, design[-1])
+    if c0 < lo * (1 - tol) or c1 > hi * (1 + tol):
+        raise InputError(f"the checked and design range {c0:g}..{c1:g} rad/s leaves the table's "
+                         f"range {lo:g}..{hi:g} rad/s (no extrapolation): give the spec a band "
+                         "inside the table or extend the table", key=key)
+    return replace(spec, band=(lo, hi))
+
+
+def _per_member_fits(spec: Spec, plant: PlantSet) -> None:
+    """A list of bounds must have one bound per model of a model-list plant."""
+    if not getattr(spec.bound, "per_member", False):
+        return
+    n = plant.model_count
+    if n is None:
+        raise InputError("a list of bounds (one per member) needs a model-list plant "
+                         "([plant] models)", key="bound")
+    if len(spec.bound.weights) != n:
+        raise InputError(f"has {len(spec.bound.weights)} bounds for {n} models (one per model, "
+                         "in the order of [plant] models)", key="bound")
+
+
+def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:
     if raw is None:
         return None
     order = raw["order"]
@@ -552,7 +671,8 @@ def _eso(raw: Mapping | None) -> EsoSetup | None:
         feedforward = Structure.parse(*DEFAULT_NOTCH)
     else:
         feedforward = _keyed("feedforward", _structure, ff_raw)
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS)
+    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS,
+                         base=base)
                   for i, s in enumerate(raw.get("spec", [])))
     return EsoSetup(order=order, b0=b0, omega0=omega0, feedforward=feedforward, specs=specs)
 

@@ -54,30 +54,53 @@ _STRUCTURE = {
                        "tried, 0–3.", default=3),
 }
 
+_TABLE_DOC = (" Or a tabulated weight { table = \"file.csv\", unit = \"abs\" | \"db\" }: a CSV "
+              "file (path relative to the problem file) with a header row, then omega (rad/s), "
+              "magnitude rows, interpolated log-log; the spec's band must lie inside the "
+              "table's range (without a band, the checked and design range must, and the band "
+              "becomes the table's range); nothing is extrapolated.")
+_WEIGHT = ("number", "string", "table")
+
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
-                  "control_effort | tracking", required=True, example='"stability"'),
-    "bound": Field(("number", "string"), "Upper bound: a positive number or an expression in s "
-                   "(all kinds but tracking).", example="1.2"),
-    "lower": Field(("number", "string"), "Lower bound on |F·T| (tracking).",
+                  "control_effort | tracking | reference_effort | general. reference_effort is "
+                  "|F·C·S| (control from the reference through the prefilter); general is "
+                  "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below. With a "
+                  "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
+    "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
+                   "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
+                   "also an array of such bounds, one per model in the order of [plant] "
+                   "models: each member is checked and synthesised against its own bound "
+                   "(a disk around a model uses that model's bound).",
+                   example='1.2 or { table = "ws.csv" } or [1.2, 1.4, 1.3]'),
+    "lower": Field(_WEIGHT, "Lower bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"120/(s^3+17*s^2+82*s+120)"'),
-    "upper": Field(("number", "string"), "Upper bound on |F·T| (tracking).",
+    "upper": Field(_WEIGHT, "Upper bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"0.6584*(s+30)/(s^2+4*s+19.752)"'),
     "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
                   "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
     "band": Field(("[lo, hi]",), "Frequency band in rad/s where the spec applies (default: all "
-                  "frequencies).", example="[0, 10]"),
+                  "frequencies). hi may be inf (TOML float) or \"inf\": an open band ω ≥ lo, "
+                  "verified up to the end of the checker's grid (at least a decade above lo), "
+                  "which the certificate states.", example='[0, 10] or [100, inf]'),
     "name": Field(("string",), "Label used in tables and plots."),
+    **{k: Field(("string", "number"), f"general only, required: the coefficient {k} of the "
+                "closed-loop map (a + b·C)/(c + d·C) of the controller C, an expression in s, "
+                "P (the plant member's response; affine in P, as every closed-loop map is a "
+                "Möbius map of P) and H (the sensor, 1 without one). E.g. |T| is a = 0, b = "
+                "P*H, c = 1, d = P*H.", example={"a": '"0"', "b": '"P*H"', "c": '"1"',
+                                                 "d": '"P*H"'}[k])
+       for k in ("a", "b", "c", "d")},
 }
 
-_ESO_SPEC_FIELDS = dict(_SPEC_FIELDS)
+_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items() if k not in ("a", "b", "c", "d")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
-_ESO_SPEC_FIELDS["bound"] = Field(("number", "string"), "eso_sensitivity: upper bound W_t on "
-                                  "|1/(1+P·H1'·H2)| (3.13).")
-_ESO_SPEC_FIELDS["lower"] = Field(("number", "string"), "model_matching: lower bound on "
-                                  "|P·H1'·F_o/(1+P·H1'·H2)| (3.15).")
-_ESO_SPEC_FIELDS["upper"] = Field(("number", "string"), "model_matching: upper bound (3.15).")
+_ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
+                                  "|1/(1+P·H1'·H2)| (3.13)." + _TABLE_DOC)
+_ESO_SPEC_FIELDS["lower"] = Field(_WEIGHT, "model_matching: lower bound on "
+                                  "|P·H1'·F_o/(1+P·H1'·H2)| (3.15)." + _TABLE_DOC)
+_ESO_SPEC_FIELDS["upper"] = Field(_WEIGHT, "model_matching: upper bound (3.15)." + _TABLE_DOC)
 _ESO_SPEC_FIELDS["form"] = Field(("string",), "model_matching: 'bounds' (3.15) or 'spread', "
                                  "the ratio form of (3.16).", default="bounds")
 
@@ -102,12 +125,19 @@ PROBLEM_SCHEMA = Table(
                              "grid contains every vertex.", default=10),
             "random": Field(("integer",), "Extra seeded uniformly random members.", default=0),
             "seed": Field(("integer",), "Seed of the random members.", default=0),
-            "uncertainty": Table("Disk uncertainty around a fixed expr (eq. 3.8).", {
+            "uncertainty": Table("Disk uncertainty (eq. 3.8): around a fixed expr (no params), "
+                                 "or around every member of a parametric family (expr with "
+                                 "params) or of a model list (models). The checker and "
+                                 "synthesis take the exact worst case over every disk; "
+                                 "stability of each disk is the robust-stability condition "
+                                 "|W·T_i| < 1 (multiplicative) or |W·C·S_i| < 1 (additive) "
+                                 "around each member.", {
                 "kind": Field(("string",), "multiplicative (P0·(1+W·Δ)) or additive "
                               "(P0+W·Δ), |Δ| ≤ 1.", required=True, example='"multiplicative"'),
                 "weight": Field(("string", "number"), "W(s).", required=True,
                                 example='"(1.59*s+1)/(0.32*s+1)"'),
-                "points": Field(("integer",), "Boundary points of the disk per frequency.",
+                "points": Field(("integer",), "Boundary points of the disk per frequency "
+                                "(fixed expr only: its template for synthesis and charts).",
                                 default=24),
             }),
             "models": Field(("array of strings",), "A finite set of model expressions without "
@@ -133,6 +163,13 @@ PROBLEM_SCHEMA = Table(
         }, required=True),
         "spec": Table("A specification; repeat the table for several.", _SPEC_FIELDS,
                       required=True, array=True),
+        "sensor": Table("Sensor (feedback-path) dynamics H: the loop is L = P·C·H in every "
+                        "map (S = 1/(1+L), T = L/(1+L), y/r = F·P·C·S, u/r = F·C·S), closed-"
+                        "loop stability is that of P·C·H. Not with [eso].", {
+            "expr": Field(("string",), "H(s): a proper expression in s without parameters "
+                          "(a delay factor exp(-T*s) is allowed).", required=True,
+                          example='"1/(s/200 + 1)"'),
+        }),
         "controller": Table("The controller structure to search (synthesis).", _STRUCTURE),
         "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
         "objective": Table("What synthesis optimises.", {

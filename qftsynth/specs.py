@@ -2,8 +2,9 @@
 
 See docs/architecture.md#specifications for the table of kinds in context.
 
-With ``L = P*C``, ``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop
-magnitude that must hold for every plant of the set, at every frequency of its band:
+With ``L = P*C*H`` (``H`` the ``[sensor]`` in the feedback path, 1 without one),
+``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop magnitude that
+must hold for every plant of the set, at every frequency of its band:
 
 ============================  ====================================================
 kind                          inequality
@@ -12,8 +13,11 @@ kind                          inequality
 ``output_disturbance``        ``|S| <= W``
 ``input_disturbance``         ``|P*S| <= W``
 ``control_effort``            ``|C*S| <= W``
-``tracking``                  ``T_L <= |F*T| <= T_U`` (form ``bounds``), or
-                              ``max|T| / min|T| <= |T_U|/|T_L|`` (form ``spread``)
+``reference_effort``          ``|F*C*S| <= W`` (control from the reference)
+``tracking``                  ``T_L <= |F*P*C*S| <= T_U`` (form ``bounds``), or
+                              ``max|P*C*S| / min|P*C*S| <= |T_U|/|T_L|`` (``spread``)
+``general``                   ``|(a + b*C)/(c + d*C)| <= W`` with user coefficients in
+                              ``s``, ``P`` (affine) and ``H``
 ``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
 ``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
                               or the ratio form ``max/min <= upper/lower``     (3.16)
@@ -32,8 +36,11 @@ References
 
 from __future__ import annotations
 
+import csv
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -44,16 +51,22 @@ from .expr import Expression, parse_expression
 
 __all__ = [
     "Weight",
+    "Tabulated",
+    "MemberWeights",
+    "parse_weight",
     "Spec",
     "SPEC_KINDS",
     "QFT_KINDS",
     "ESO_KINDS",
+    "parse_band",
     "excess_upper_db",
     "excess_lower_db",
 ]
 
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking")
+             "tracking", "reference_effort", "general")
+GENERAL_KEYS = ("a", "b", "c", "d")
+"""Coefficients of the ``general`` kind: the map ``(a + b*C)/(c + d*C)``."""
 ESO_KINDS = ("eso_sensitivity", "model_matching")
 SPEC_KINDS = QFT_KINDS + ESO_KINDS
 
@@ -61,21 +74,107 @@ _TINY = 1e-300
 
 
 @dataclass(frozen=True)
+class Tabulated:
+    """A bound sampled at frequencies, e.g. from measured data: ``(ω_k, |W_k|)`` points.
+
+    Between points the magnitude is interpolated linearly in log-magnitude against log-frequency
+    (straight lines on a Bode plot); outside ``[ω_0, ω_last]`` it is not defined, and asking for
+    it raises instead of extrapolating.
+
+    Attributes
+    ----------
+    omega, magnitude : tuple of float
+        Increasing positive frequencies (rad/s) and positive absolute magnitudes.
+    source : str
+        The file as written in the problem file (for messages and reports).
+    """
+
+    omega: tuple[float, ...]
+    magnitude: tuple[float, ...]
+    source: str = ""
+
+    @property
+    def range(self) -> tuple[float, float]:
+        return self.omega[0], self.omega[-1]
+
+    @classmethod
+    def read_csv(cls, path: Path, source: str, *, unit: str = "abs") -> "Tabulated":
+        """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
+
+        ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).
+        """
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputError(f"weight table {source!r} not found") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"cannot read weight table {source!r}: {err}") from None
+        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        rows = list(csv.reader(lines))
+        if len(rows) < 3:
+            raise InputError(f"weight table {source!r} needs a header row and at least two "
+                             "(omega, magnitude) rows")
+        values = []
+        for i, row in enumerate(rows[1:], start=2):
+            if len(row) != 2:
+                raise InputError(f"weight table {source!r}, data row {i - 1}: expected 2 "
+                                 f"columns (omega, magnitude), got {len(row)}")
+            try:
+                values.append((float(row[0]), float(row[1])))
+            except ValueError:
+                raise InputError(f"weight table {source!r}, data row {i - 1}: non-numeric "
+                                 "value") from None
+        w, m = np.array(values).T
+        if unit == "db":
+            m = 10 ** (m / 20)
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(m))):
+            raise InputError(f"weight table {source!r} has a non-finite value")
+        if np.any(w <= 0) or np.any(np.diff(w) <= 0):
+            raise InputError(f"weight table {source!r}: frequencies must be positive and "
+                             "strictly increasing")
+        if np.any(m <= 0):
+            raise InputError(f"weight table {source!r}: magnitudes must be positive")
+        return cls(tuple(w.tolist()), tuple(m.tolist()), source)
+
+    def __call__(self, omega: np.ndarray) -> np.ndarray:
+        w = np.asarray(omega, dtype=float)
+        lo, hi = self.range
+        if w.size and (np.min(w) < lo * (1 - 1e-9) or np.max(w) > hi * (1 + 1e-9)):
+            raise InputError(f"weight table {self.source!r} covers {lo:g}..{hi:g} rad/s; "
+                             f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)")
+        return np.exp(np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega),
+                                np.log(self.magnitude)))
+
+
+def _outside(w: np.ndarray, lo: float, hi: float) -> float:
+    return float(np.min(w)) if np.min(w) < lo * (1 - 1e-9) else float(np.max(w))
+
+
+@dataclass(frozen=True)
 class Weight:
-    """A bound as a function of frequency: a positive constant or a rational expression in s.
+    """A bound as a function of frequency: a positive constant, a rational expression in s, or
+    a table of (ω, magnitude) points.
 
     Parameters
     ----------
-    value : float or Expression
-        The constant, or an expression without free parameters; its magnitude on ``s = j*omega``
-        is the bound.
+    value : float, Expression or Tabulated
+        The constant, an expression without free parameters (its magnitude on ``s = j*omega``
+        is the bound), or a table interpolated log-log.
     """
 
-    value: float | Expression
+    value: float | Expression | Tabulated
+
+    @property
+    def table_range(self) -> tuple[float, float] | None:
+        """Frequency range of a tabulated weight, else None."""
+        return self.value.range if isinstance(self.value, Tabulated) else None
 
     @classmethod
-    def parse(cls, raw: object, key: str = "bound") -> "Weight":
-        """Build from a TOML value: a positive number or an expression string."""
+    def parse(cls, raw: object, key: str = "bound", base: Path | None = None) -> "Weight":
+        """Build from a TOML value: a positive number, an expression string, or a table
+        ``{ table = "file.csv", unit = "abs" | "db" }`` (path relative to ``base``)."""
+        if isinstance(raw, dict):
+            return cls(_parse_table(raw, key, base))
         if isinstance(raw, bool):
             raise InputError("must be a number or an expression in s", key=key)
         if isinstance(raw, (int, float)):
@@ -96,22 +195,108 @@ class Weight:
             except InputError as err:
                 raise err.located(key_prefix=key) from None
             return cls(e)
-        raise InputError(f"must be a number or an expression in s, got {type(raw).__name__}",
-                         key=key)
+        raise InputError(f"must be a number, an expression in s or {{ table = \"file.csv\" }}, "
+                         f"got {type(raw).__name__}", key=key)
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
         """``|W(j*omega)|``, shape of ``omega``."""
         w = np.asarray(omega, dtype=float)
         if isinstance(self.value, Expression):
             return np.abs(self.value.frequency_response(w))
+        if isinstance(self.value, Tabulated):
+            return self.value(w).reshape(w.shape)
         return np.full(w.shape, self.value)
+
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None
+                      ) -> np.ndarray:
+        """``|W(j*omega)|`` as a row, shape ``(1, n_freq)``: the same for every member."""
+        return self.magnitude(np.asarray(omega, dtype=float).ravel())[None, :]
+
+    per_member = False
 
     def describe(self) -> str:
         """Text as written in the problem file."""
-        return self.value.text if isinstance(self.value, Expression) else f"{self.value:g}"
+        if isinstance(self.value, Expression):
+            return self.value.text
+        if isinstance(self.value, Tabulated):
+            return f"table {self.value.source}"
+        return f"{self.value:g}"
 
-    def to_json(self) -> float | str:
-        return self.value.text if isinstance(self.value, Expression) else self.value
+    def to_json(self) -> float | str | dict:
+        if isinstance(self.value, Expression):
+            return self.value.text
+        if isinstance(self.value, Tabulated):
+            return {"table": self.value.source}
+        return self.value
+
+
+@dataclass(frozen=True)
+class MemberWeights:
+    """One bound per member of a model list (``bound = [w_0, w_1, ...]``, aligned with
+    ``[plant] models``): the spec holds for member ``i`` with its own bound ``w_i``.
+
+    Template rows are mapped to members by :attr:`qftsynth.plants.PlantSet.member_index`
+    (a disk around model ``i`` uses ``w_i`` for every point of its disk).
+    """
+
+    weights: tuple[Weight, ...]
+    per_member = True
+
+    @property
+    def table_range(self) -> tuple[float, float] | None:
+        ranges = [w.table_range for w in self.weights if w.table_range is not None]
+        if not ranges:
+            return None
+        return max(r[0] for r in ranges), min(r[1] for r in ranges)
+
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None) -> np.ndarray:
+        """Bounds of the given members, shape ``(len(members), n_freq)``."""
+        if members is None:
+            raise ValueError("a per-member bound needs the member index of every template row")
+        w = np.asarray(omega, dtype=float).ravel()
+        table = np.array([x.magnitude(w) for x in self.weights]).reshape(len(self.weights),
+                                                                          w.size)
+        return table[np.asarray(members, dtype=int)]
+
+    def magnitude(self, omega: np.ndarray) -> np.ndarray:
+        """Not defined without members: a per-member bound has no single value."""
+        raise ValueError("a per-member bound has one value per member; use magnitude_for")
+
+    def describe(self) -> str:
+        return "per member [" + ", ".join(w.describe() for w in self.weights) + "]"
+
+    def to_json(self) -> list:
+        return [w.to_json() for w in self.weights]
+
+
+def parse_weight(raw: object, key: str, base: Path | None = None) -> "Weight | MemberWeights":
+    """A weight (number, expression, table) or a list of them, one per model (per member)."""
+    if isinstance(raw, list):
+        if not raw:
+            raise InputError("a per-member bound list needs one bound per model", key=key)
+        return MemberWeights(tuple(Weight.parse(x, key=f"{key}[{i}]", base=base)
+                                   for i, x in enumerate(raw)))
+    return Weight.parse(raw, key=key, base=base)
+
+
+def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
+    for k in raw:
+        if k not in ("table", "unit"):
+            raise InputError("unknown key (expected table, unit)", key=f"{key}.{k}")
+    src = raw.get("table")
+    if not isinstance(src, str) or not src.strip():
+        raise InputError("must be the path of a CSV file (omega, magnitude), relative to the "
+                         "problem file", key=f"{key}.table")
+    unit = raw.get("unit", "abs")
+    if unit not in ("abs", "db"):
+        raise InputError(f"must be \"abs\" or \"db\", got {unit!r}", key=f"{key}.unit")
+    path = Path(src)
+    if not path.is_absolute():
+        path = (base or Path(".")) / path
+    try:
+        return Tabulated.read_csv(path, src, unit=unit)
+    except InputError as err:
+        raise err.located(key_prefix=f"{key}.table") from None
 
 
 @dataclass(frozen=True)
@@ -122,8 +307,9 @@ class Spec:
     ----------
     kind : str
         One of :data:`SPEC_KINDS`.
-    bound : Weight or None
-        Upper bound (all kinds but ``tracking``/``model_matching``).
+    bound : Weight, MemberWeights or None
+        Upper bound (all kinds but ``tracking``/``model_matching``); a
+        :class:`MemberWeights` holds one per member of a model list.
     lower, upper : Weight or None
         Bounds of ``tracking`` and ``model_matching``.
     form : {"bounds", "spread"}
@@ -133,15 +319,19 @@ class Spec:
         Frequency band (rad/s) where the spec applies; None for all frequencies.
     name : str
         Label used in tables (defaults to the kind and its index).
+    coefficients : tuple of Expression or None
+        ``general`` only: ``(a, b, c, d)`` of the map ``(a + b*C)/(c + d*C)``, expressions in
+        ``s``, the plant member's response ``P`` (affine in it) and the sensor ``H``.
     """
 
     kind: str
-    bound: Weight | None = None
+    bound: "Weight | MemberWeights | None" = None
     lower: Weight | None = None
     upper: Weight | None = None
     form: Literal["bounds", "spread"] = "bounds"
     band: tuple[float, float] | None = None
     name: str = ""
+    coefficients: tuple[Expression, Expression, Expression, Expression] | None = None
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
@@ -162,17 +352,34 @@ class Spec:
                 raise InputError(f"{self.kind} takes bound, not lower/upper", key="lower")
             if self.form != "bounds":
                 raise InputError("form applies only to tracking and model_matching", key="form")
+        if (self.kind == "general") != (self.coefficients is not None):
+            raise InputError("the coefficients a, b, c, d belong to (and are needed by) kind "
+                             "general", key="a")
+        for k in ("lower", "upper"):
+            if getattr(getattr(self, k), "per_member", False):
+                # the prefilter stage and the spread form compare members with one another
+                raise InputError("per-member bounds (a list) are supported for bound, not for "
+                                 "lower/upper", key=k)
+        if getattr(self.bound, "per_member", False) and self.kind in ESO_KINDS:
+            raise InputError("per-member bounds (a list) are not supported for ESO specs",
+                             key="bound")
         if self.form not in ("bounds", "spread"):
             raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
         if self.band is not None:
             lo, hi = self.band
-            if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or lo >= hi:
-                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi < inf",
-                                 key="band")
+            # hi = inf is an open band "ω >= lo": the checker verifies it up to its grid end
+            if not np.isfinite(lo) or np.isnan(hi) or hi == -np.inf or lo < 0 or lo >= hi:
+                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
+                                 "(hi may be inf)", key="band")
 
     @property
     def is_eso(self) -> bool:
         return self.kind in ESO_KINDS
+
+    @property
+    def open_band(self) -> bool:
+        """Whether the band has no upper end (``band = [lo, inf]``)."""
+        return self.band is not None and math.isinf(self.band[1])
 
     @property
     def label(self) -> str:
@@ -185,11 +392,27 @@ class Spec:
             return np.ones(w.shape, dtype=bool)
         return (w >= self.band[0]) & (w <= self.band[1])
 
+    @property
+    def weights(self) -> dict[str, "Weight"]:
+        """The spec's bounds by key (bound, lower, upper), those present."""
+        return {k: w for k in ("bound", "lower", "upper")
+                if (w := getattr(self, k)) is not None}
+
+    def table_range(self) -> tuple[float, float] | None:
+        """Frequencies where every tabulated weight of the spec is defined, or None."""
+        ranges = [w.table_range for w in self.weights.values() if w.table_range is not None]
+        if not ranges:
+            return None
+        return max(r[0] for r in ranges), min(r[1] for r in ranges)
+
     def formula(self) -> str:
         """The inequality in words, for reports."""
         quantity = {
             "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
-            "control_effort": "|C·S|", "tracking": "|F·T|",
+            "control_effort": "|C·S|", "tracking": "|F·P·C·S|",
+            "reference_effort": "|F·C·S|",
+            "general": "|(a + b·C)/(c + d·C)|" if self.coefficients is None else
+            "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
             "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
@@ -200,7 +423,9 @@ class Spec:
                 text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
         else:
             text = f"{quantity} ≤ |{self.bound.describe()}|"
-        if self.band is not None:
+        if self.open_band:
+            text += f"  for ω ≥ {self.band[0]:g} rad/s"
+        elif self.band is not None:
             text += f"  for {self.band[0]:g} ≤ ω ≤ {self.band[1]:g} rad/s"
         return text
 
@@ -213,15 +438,33 @@ class Spec:
         if self.form != "bounds":
             out["form"] = self.form
         if self.band is not None:
-            out["band"] = list(self.band)
+            # JSON has no infinity: an open end is written as in the problem file
+            out["band"] = [self.band[0], "inf" if self.open_band else self.band[1]]
         if self.name:
             out["name"] = self.name
+        if self.coefficients is not None:
+            out.update(zip(GENERAL_KEYS, (e.text for e in self.coefficients)))
         return out
 
+    def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
+                             ) -> tuple[np.ndarray, ...]:
+        """``(a, b, c, d)`` of a ``general`` spec for plant responses ``P`` (n_plants, n_freq),
+        sensor response ``H`` (n_freq,) or None (H = 1), on ``omega``; each (n_plants, n_freq).
+        """
+        P = np.asarray(P, dtype=complex)
+        env = {"P": P, "H": np.ones(P.shape[-1]) if H is None else np.asarray(H)}
+        return tuple(np.broadcast_to(e.frequency_response(omega, {n: env[n]
+                                                                  for n in e.parameters}),
+                                     P.shape) for e in self.coefficients)
+
     @classmethod
-    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS) -> "Spec":
-        """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name)."""
-        known = {"kind", "bound", "lower", "upper", "form", "band", "name"}
+    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
+                     base: Path | None = None) -> "Spec":
+        """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name).
+
+        ``base`` is the directory that table paths (tabulated weights) are relative to.
+        """
+        known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS}
         for key in raw:
             if key not in known:
                 raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
@@ -234,20 +477,107 @@ class Spec:
                              f"{', '.join(allowed_kinds)}", key="kind")
         band = raw.get("band")
         if band is not None:
-            if (not isinstance(band, list) or len(band) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in band)):
-                raise InputError("band must be [lo, hi] in rad/s", key="band")
-            band = (float(band[0]), float(band[1]))
+            band = parse_band(band)
         form = raw.get("form", "bounds")
         if not isinstance(form, str):
             raise InputError("form must be a string", key="form")
         name = raw.get("name", "")
         if not isinstance(name, str):
             raise InputError("name must be a string", key="name")
-        weights = {k: Weight.parse(raw[k], key=k) for k in ("bound", "lower", "upper")
+        weights = {k: parse_weight(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
                    if k in raw}
-        return cls(kind=kind, form=form, band=band, name=name, **weights)
+        coefficients = None
+        if kind == "general":
+            for k in ("lower", "upper"):
+                if k in raw:
+                    raise InputError("general takes an upper bound (bound), not lower/upper",
+                                     key=k)
+            coefficients = tuple(_coefficient(raw, k) for k in GENERAL_KEYS)
+            if _identically_zero(coefficients[2]) and _identically_zero(coefficients[3]):
+                raise InputError("the denominator c + d·C is identically zero", key="c")
+        else:
+            for k in GENERAL_KEYS:
+                if k in raw:
+                    raise InputError("coefficients a, b, c, d apply only to kind general",
+                                     key=k)
+        return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
+                   **weights)
+
+
+_PROBE_S = np.array([0.37j, 2.9j, 41.0j])
+_PROBE_P = np.array([0.0, 1.0, 2.0 - 1.5j, -0.4 + 3.0j])
+
+
+def _coefficient(raw: Mapping, key: str) -> Expression:
+    """One coefficient of a general map: an expression in s, P and H, affine in P.
+
+    Every closed-loop map of a SISO loop is a Möbius map of P, i.e. its coefficients are affine
+    in P; the exact worst case over a disk of plants (checker and synthesis) relies on it.
+    """
+    if key not in raw:
+        raise InputError("missing: kind general needs a, b, c and d of (a + b·C)/(c + d·C)",
+                         key=key)
+    text = raw[key]
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        v = finite_number(text)
+        if v is None:
+            raise InputError(f"must be finite, got {text}", key=key)
+        text = repr(float(v))
+    if not isinstance(text, str):
+        raise InputError("must be an expression in s, P and H (or a number)", key=key)
+    try:
+        e = parse_expression(text)
+    except InputError as err:
+        raise err.located(key_prefix=key) from None
+    extra = [p for p in e.parameters if p not in ("P", "H")]
+    if extra:
+        raise InputError(f"unknown symbol {extra[0]!r}: a coefficient may use s, P (the plant) "
+                         "and H (the sensor) only", key=key)
+    env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
+    with np.errstate(all="ignore"):
+        v = np.broadcast_to(e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters}),
+                            (_PROBE_P.size, _PROBE_S.size))
+    if not np.all(np.isfinite(v)):
+        raise InputError("is not finite at test points (a pole on the imaginary axis or a "
+                         "division by P?)", key=key)
+    affine = v[0] + _PROBE_P[:, None] * (v[1] - v[0])
+    if np.max(np.abs(v - affine)) > 1e-9 * max(1.0, float(np.max(np.abs(v)))):
+        raise InputError("must be affine in P (of the form x + y·P): every closed-loop map is a "
+                         "Möbius map of the plant", key=key)
+    return e
+
+
+def _identically_zero(e: Expression) -> bool:
+    env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
+    with np.errstate(all="ignore"):
+        v = e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters})
+    return bool(np.all(v == 0))
+
+
+def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
+    """``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band).
+
+    Raises
+    ------
+    InputError
+        For anything else (other strings, booleans, a wrong length); the ordering and sign
+        checks are made by :class:`Spec`.
+    """
+    def number(x: object) -> float:
+        if isinstance(x, str) and x.strip().lower() in ("inf", "+inf"):
+            return math.inf
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise InputError(f"band must be [lo, hi] in rad/s (hi may be \"inf\"), got "
+                             f"{x!r}", key=key)
+        return float(x)
+
+    if not isinstance(raw, list) or len(raw) != 2:
+        raise InputError("band must be [lo, hi] in rad/s (hi may be \"inf\")", key=key)
+    lo, hi = number(raw[0]), number(raw[1])
+    if math.isinf(lo):
+        raise InputError("the lower end of a band must be finite (use 0 for no lower end)",
+                         key=key)
+    return lo, hi
 
 
 def excess_upper_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:

@@ -6,6 +6,8 @@ the CLI) within the hypothesis deadline; no other exception type is allowed.
 
 import math
 import string
+import tempfile
+from pathlib import Path
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -145,3 +147,68 @@ def test_huge_file_is_refused_quickly(tmp_path):
     except InputError as err:
         assert "larger" in str(err)
     assert time.perf_counter() - t < 1.0
+
+
+# the format's later keys, each present once, so mutations reach them too; the weight table
+# is written once at import, outside the repository
+_TABLE = Path(tempfile.mkdtemp(prefix="qftsynth-fuzz-")) / "w.csv"
+_TABLE.write_text("omega,db\n0.001,-40\n1,0\n10000,6\n")
+EXTENDED = {
+    "format": "qftsynth-problem/1", "name": "fz-ext",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "sensor": {"expr": "1/(s/100+1)"},
+    "spec": [{"kind": "stability", "bound": 1.2},
+             {"kind": "stability", "bound": 0.5, "band": [20, "inf"]},
+             {"kind": "reference_effort", "bound": 10, "band": [0, 100]},
+             {"kind": "general", "bound": 2, "a": "0", "b": "P", "c": "1", "d": "P*H"},
+             {"kind": "output_disturbance", "bound": {"table": str(_TABLE), "unit": "db"}}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+EXTENDED_PATHS = list(key_paths(EXTENDED))
+
+
+@settings(max_examples=300, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(EXTENDED_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_extended_problems_load_or_fail_cleanly(mutations):
+    d = EXTENDED
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        problem_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None, str(err)
+
+
+MODEL_LIST = {
+    "format": "qftsynth-problem/1", "name": "fz-models",
+    "plant": {"models": ["1/(s*(s+1))", "2/(s*(s+2))"], "names": ["a", "b"],
+              "uncertainty": {"kind": "multiplicative", "weight": "0.1*(s+1)/(s/100+1)"}},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": [1.2, 1.4]},
+             {"kind": "output_disturbance", "bound": ["s/(s+1)", 0.5], "band": [0, 1]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+MODEL_LIST_PATHS = list(key_paths(MODEL_LIST))
+
+
+@settings(max_examples=300, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(MODEL_LIST_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_model_list_problems_load_or_fail_cleanly(mutations):
+    d = MODEL_LIST
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        problem_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None, str(err)
