@@ -6,8 +6,9 @@ Each problem (:func:`qftsynth.randomproblems.planted_problem`) comes with a cont
 structure that the checker certifies, so every verdict other than ``feasible`` is a failure
 of the synthesis engine — and an ``infeasible`` would be a false proof.  Reported: verdict
 counts, our high-frequency gain against the planted controller's (median and worst
-difference), and the time per problem (median, max), each synthesis re-checked here with a
-fresh checker seed.
+difference), and the synthesis time per problem (wall clock and process CPU time, median and
+max; CPU time is the figure to compare on a shared machine), each synthesis re-checked here
+with a fresh checker seed.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def run_one(seed: int, time_limit: float | None = None) -> dict:
     problem = problem_from_dict(data)
     row = {"seed": seed, "description": data["description"],
            "planted_hf_gain_db": planted["hf_gain_db"]}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         res = run_synthesis(problem, seed=0, time_limit=time_limit)
     except InfeasibleError as err:
@@ -45,12 +46,15 @@ def run_one(seed: int, time_limit: float | None = None) -> dict:
     except QftsynthError as err:
         row.update(status="failed", message=f"{type(err).__name__}: {err}")
     else:
+        row["_t"], row["_c"] = time.perf_counter() - t0, time.process_time() - c0
         hf = res.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
         recheck = check_design(problem, res.design, seed=777)
         row.update(status="feasible", hf_gain_db=hf,
                    hf_vs_planted_db=hf - planted["hf_gain_db"],
                    recheck="pass" if recheck.passed else "FAIL")
-    row["time_s"] = round(time.perf_counter() - t0, 3)
+    # the re-check is not part of the synthesis time
+    row["time_s"] = round(row.pop("_t", time.perf_counter() - t0), 3)
+    row["cpu_s"] = round(row.pop("_c", time.process_time() - c0), 3)
     return row
 
 
@@ -60,7 +64,10 @@ def summarise(rows: list[dict]) -> dict:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     diffs = [r["hf_vs_planted_db"] for r in rows if "hf_vs_planted_db" in r]
     times = [r["time_s"] for r in rows]
+    cpu = [r["cpu_s"] for r in rows]
     return {"problems": len(rows), "counts": counts,
+            "cpu_median_s": statistics.median(cpu) if cpu else None,
+            "cpu_max_s": max(cpu) if cpu else None,
             "recheck_failures": sum(r.get("recheck") == "FAIL" for r in rows),
             "hf_vs_planted_median_db": statistics.median(diffs) if diffs else None,
             "hf_vs_planted_worst_db": max(diffs) if diffs else None,
@@ -91,17 +98,20 @@ def main(argv=None) -> int:
                                                        "rows": rows}, indent=1))
             r = rows[-1]
             print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
+                  f"(cpu {r['cpu_s']:6.1f} s) "
                   f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
                   flush=True)
     summary = summarise(rows)
     print("| problems | feasible | not found | infeasible | failed | re-check failures | "
-          "HF − planted median (dB) | worst (dB) | time median (s) | max (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "HF − planted median (dB) | worst (dB) | time median (s) | max (s) | "
+          "CPU median (s) | max (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     c = summary["counts"]
     print(f"| {summary['problems']} | {c.get('feasible', 0)} | {c.get('not_found', 0)} | "
           f"{c.get('infeasible', 0)} | {c.get('failed', 0)} | {summary['recheck_failures']} | "
           f"{summary['hf_vs_planted_median_db']} | {summary['hf_vs_planted_worst_db']} | "
-          f"{summary['time_median_s']} | {summary['time_max_s']} |")
+          f"{summary['time_median_s']} | {summary['time_max_s']} | "
+          f"{summary['cpu_median_s']} | {summary['cpu_max_s']} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
     return 0

@@ -138,10 +138,16 @@ class NotFoundError(SolverError):
         The true reason, e.g. "no controller found that stabilises all 244 design plants".
     report : dict
         What was tried: starts, rounds, time, why the search stopped, the closest point.
+    diagnosis : object
+        The closest point's description (e.g. an ESO stage diagnosis), if any.
     """
 
     def __init__(self, message: str, *, reason: str = "", tried: list[str] | None = None,
-                 best: object | None = None, report: dict | None = None):
+                 best: object | None = None, report: dict | None = None,
+                 diagnosis: object | None = None):
         self.reason = reason or message
         self.report = dict(report or {})
+        self.diagnosis = diagnosis
+        if diagnosis is not None and hasattr(diagnosis, "to_json"):
+            self.report.setdefault("diagnosis", diagnosis.to_json())
         super().__init__(message, tried=tried, best=best)

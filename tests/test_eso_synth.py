@@ -16,7 +16,7 @@ import pytest
 
 from qftsynth.check import check_design
 from qftsynth.design import load_design
-from qftsynth.errors import InfeasibleError
+from qftsynth.errors import NotFoundError
 from qftsynth.eso import ExtendedStateObserver, eso_sensitivity
 from qftsynth.problem import load_problem, problem_from_dict
 from qftsynth.starter import starter_text
@@ -57,12 +57,13 @@ def test_stage_i_returns_the_feasibility_edge(az):
     assert 4.0 < w0 < 8.0
 
 
-def test_stage_i_infeasible_range_raises_with_diagnosis(az):
+def test_stage_i_range_without_omega0_is_not_found_with_diagnosis(az):
     raw = dict(az.raw)
     raw["eso"] = dict(raw["eso"], omega0=[1.0, 1.5])
     p = problem_from_dict(raw)
-    with pytest.raises(InfeasibleError) as exc:
+    with pytest.raises(NotFoundError) as exc:     # a scan is not a proof of infeasibility
         omega0_candidates(p)
+    assert exc.value.report["diagnosis"]["stage"].startswith("i")
     d = exc.value.diagnosis
     assert isinstance(d, EsoDiagnosis) and d.stage.startswith("i")
     assert d.excess_db > 0 and math.isfinite(d.omega)

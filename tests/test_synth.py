@@ -100,7 +100,7 @@ def test_unproved_failure_is_not_found_with_what_was_tried(problems):
 
     p = _light(problems / "infeasible_example.toml")
     with pytest.raises(NotFoundError) as err:
-        synthesize(p, seed=0, time_limit=8)
+        synthesize(p, seed=0, time_limit=12)
     e = err.value
     assert e.report["stopped_by"] == "the time limit"
     assert e.report["attempts"] >= 1

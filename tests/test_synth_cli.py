@@ -40,7 +40,7 @@ def test_synth_infeasible_exits_1_with_proof(problems, tmp_path, capsys):
 def test_synth_not_found_exits_3_and_says_what_was_tried(problems, tmp_path, capsys):
     prob = _light_copy(problems / "infeasible_example.toml", tmp_path / "nf.toml")
     out_dir = tmp_path / "out"
-    rc = main(["synth", str(prob), "--json", "--time-limit", "5", "--out", str(out_dir)])
+    rc = main(["synth", str(prob), "--json", "--time-limit", "12", "--out", str(out_dir)])
     assert rc == 3
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "not_found"

@@ -165,12 +165,21 @@ def not_found_text(err) -> str:
              f"{r.get('checks', 0)} checks)"]
     for t in err.tried:
         lines.append(f"  tried: {t}")
+    diag = r.get("diagnosis")
+    if diag:
+        lines.append(f"  closest point: {err.diagnosis}")
     closest = r.get("closest")
     if closest:
         b = closest["binding_spec"]
-        lines.append(f"  closest point on the design set: {b['name']} exceeded by "
-                     f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
-                     f"{b['at_plant']})")
+        if b["excess_db"] > 0:
+            lines.append(f"  closest point on the design set: {b['name']} exceeded by "
+                         f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
+                         f"{b['at_plant']})")
+        else:
+            # magnitudes met: what failed is stability or the dense check, not a spec
+            lines.append("  the closest point meets every spec on the design set "
+                         f"({closest.get('unstable_design_plants', 0)} design plants "
+                         "unstable); it failed as said above")
     return "\n".join(lines)
 
 

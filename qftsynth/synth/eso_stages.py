@@ -43,7 +43,7 @@ import numpy as np
 
 from ..check import check_design, closed_loop_poles, refinement_frequencies, scaled_roots
 from ..design import Design, EsoDesign, RationalFunction
-from ..errors import InfeasibleError, InputError, SolverError
+from ..errors import InputError, NotFoundError, SolverError
 from ..eso import ExtendedStateObserver
 from ..problem import Problem
 from ..progress import progress
@@ -204,8 +204,8 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160, margin_db: float =
 
     Raises
     ------
-    InfeasibleError
-        No ω0 of the range meets the eso_sensitivity specs.
+    NotFoundError
+        No ω0 of the scanned range meets the eso_sensitivity specs (a scan, not a proof).
     """
     t0 = time.monotonic()
     e = problem.eso
@@ -249,10 +249,16 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160, margin_db: float =
             else:
                 prev_bad = w0
     if not cands:
-        raise InfeasibleError(
-            "stage (i): no ESO bandwidth in the omega0 range meets the ESO sensitivity bound",
-            EsoDiagnosis("i (omega0)", specs[0].name or "eso_sensitivity", best[1], best[0],
-                         f"best omega0 = {best[2]:.4g} rad/s", {"omega0": best[2]}))
+        # a scan of the range, not a proof: the verdict is "not found"
+        diag = EsoDiagnosis("i (omega0)", specs[0].name or "eso_sensitivity", best[1],
+                            best[0], f"best omega0 = {best[2]:.4g} rad/s", {"omega0": best[2]})
+        raise NotFoundError(
+            "stage (i): no ESO bandwidth of the scanned omega0 range meets the ESO "
+            f"sensitivity bound ({diag})", reason="no omega0 of the scan meets the ESO "
+            "sensitivity bound", tried=[f"{n_scan}-point log scan of omega0 with bisection "
+                                        "at every feasibility edge"], diagnosis=diag,
+            report={"stopped_by": "the scan", "attempts": 1, "rounds": 0, "checks": 0,
+                    "elapsed_s": 0.0})
     cands.sort()
     # keep the bisected edges and a sparse set of later scan points as fallbacks
     out: list[tuple[float, float]] = []
@@ -696,8 +702,9 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
 
     Raises
     ------
-    InfeasibleError
-        With an :class:`EsoDiagnosis` naming the stage, spec, frequency and excess.
+    NotFoundError
+        With an :class:`EsoDiagnosis` naming the stage, spec, frequency and excess (the
+        staged search proves nothing about infeasibility).
     SolverError
         Out of time, or no candidate passed the checker.
     """
@@ -807,4 +814,8 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     if last_diag is None or time.monotonic() > deadline:
         raise SolverError("time limit reached in the ESO synthesis",
                           tried=["scipy SLSQP + DE"] + rejected, best=best_fail)
-    raise InfeasibleError(f"three-stage ESO synthesis failed: {last_diag}", last_diag)
+    raise NotFoundError(f"three-stage ESO synthesis found no design: {last_diag}",
+                        reason=str(last_diag), tried=["scipy SLSQP + DE"] + rejected,
+                        diagnosis=last_diag,
+                        report={"stopped_by": "all omega0 candidates", "attempts": 1,
+                                "rounds": 0, "checks": 0, "elapsed_s": 0.0})
