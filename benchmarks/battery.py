@@ -56,6 +56,8 @@ META = {
     "zn_third_order_pid": ("Ziegler & Nichols 1942 on 1/(s+1)^3", "third-order lag, filtered PID"),
     "sp_unstable_nmp": ("Skogestad & Postlethwaite 2005, ch. 5 (stand-in C)",
                         "RHP pole + RHP zero, PI"),
+    "pendulum2_resonance_delay": ("inverted-pendulum class (stand-in)",
+                                  "2 unstable poles + light mode + delay, lead+notch"),
     "servo_tracking_2dof": ("Horowitz & Sidi 1972 class (stand-in)",
                             "2-DOF tracking bounds, lead + prefilter"),
 }

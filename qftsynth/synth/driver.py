@@ -143,8 +143,6 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     NotFoundError
         No certified design and no proof: reason, what was tried, best candidate.
     """
-    from .proof import prove_infeasible
-
     if problem.controller is None and getattr(problem, "order_search", None) is not None:
         from .orders import run_order_search
 
@@ -187,16 +185,21 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if incumbent is None and not proof_tried:
             # the first attempt failed: a structure-free proof, if there is one, settles it
             proof_tried = True
-            proof = prove_infeasible(problem)
-            if proof is not None:
-                raise InfeasibleError(f"infeasible: {proof.statement()}", proof)
+            _raise_if_proved(problem)
     if incumbent is None:
         if not proof_tried:
-            proof = prove_infeasible(problem)
-            if proof is not None:
-                raise InfeasibleError(f"infeasible: {proof.statement()}", proof)
+            _raise_if_proved(problem)
         raise _not_found(run, attempts, budget)
     return _finish(run, incumbent, attempts, seed)
+
+
+def _raise_if_proved(problem: Problem) -> None:
+    """Raise :class:`InfeasibleError` with a proof when the bound set is empty somewhere."""
+    from .proof import prove_infeasible
+
+    proof = prove_infeasible(problem)
+    if proof is not None:
+        raise InfeasibleError(f"infeasible: {proof.statement()}", proof)
 
 
 MAX_ATTEMPTS = 64

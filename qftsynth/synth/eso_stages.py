@@ -754,7 +754,6 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         w = np.unique(np.concatenate([outer_w0, *dense,
                                       ref[(ref > outer_w0[0]) & (ref < outer_w0[-1])]]))
         warm: list[np.ndarray] = []
-        stc, stf = problem.controller, problem.prefilter
         J = _Joint(problem, eso, w, MARGIN_DB)
         for rnd in range(MAX_EXCHANGE):
             cv, fv, ov, worst, at, name = design_outer(
