@@ -267,3 +267,23 @@ def test_order_search_bad_input_names_the_key(controller, key):
     with pytest.raises(InputError) as err:
         problem_from_dict(data)
     assert err.value.key == key
+
+
+# -- planted-solution problems (feasible by construction) ------------------------------------
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_planted_problem_is_certified_and_rechecked(seed):
+    from qftsynth.randomproblems import planted_problem
+
+    data, planted = planted_problem(seed)
+    p = problem_from_dict(data)
+    res = run_synthesis(p, seed=0)
+    assert res.certificate.passed
+    assert check_design(p, res.design, seed=4242).passed          # a fresh plant sample
+    # the planted controller is certified too: the generator's promise
+    from qftsynth.design import Design, RationalFunction
+
+    num, den = p.controller.rational(planted["values"])
+    assert check_design(p, Design(problem=p.name,
+                                  controller=RationalFunction.from_arrays(num, den))).passed
