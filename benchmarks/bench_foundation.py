@@ -14,7 +14,7 @@ import control
 import numpy as np
 
 from qftsynth.bounds import spec_bounds
-from qftsynth.check import _worst_over
+from qftsynth.check.checker import _worst_over
 from qftsynth.design import Design, RationalFunction
 from qftsynth.plants import PlantSet
 from qftsynth.specs import Spec, Weight

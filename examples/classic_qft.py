@@ -63,7 +63,7 @@ def main(out: Path) -> None:
     assert check_design(problem, design).passed  # re-verified independently
     out.mkdir(parents=True, exist_ok=True)
     try:
-        from qftsynth.report import write_check_outputs
+        from qftsynth.viz.report import write_check_outputs
 
         write_check_outputs(out, problem, design, result.certificate,
                             title="classic QFT benchmark, synthesised")

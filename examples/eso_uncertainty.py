@@ -18,8 +18,8 @@ import matplotlib
 matplotlib.use("Agg")
 
 from qftsynth._io import atomic_write_text, save_figure  # noqa: E402
-from qftsynth.eso import uncertainty_reduction  # noqa: E402
-from qftsynth.sim_plots import uncertainty_reduction_figure  # noqa: E402
+from qftsynth.gbt.plots import uncertainty_reduction_figure  # noqa: E402
+from qftsynth.gbt.thesis import uncertainty_reduction  # noqa: E402
 
 
 def main(argv: list[str]) -> int:

@@ -25,8 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(out: Path) -> int:
-    from qftsynth.compare import ELEVATIONS, run_compare, write_compare_report
+    from qftsynth.compare import run_compare, write_compare_report
     from qftsynth.design import load_design, save_design
+    from qftsynth.gbt.compare import ELEVATIONS, GbtSimulations
     from qftsynth.problem import load_problem
     from qftsynth.synth.eso_stages import synthesize_eso
 
@@ -47,10 +48,10 @@ def main(out: Path) -> int:
           f"pf = {p['F.pf']:.4g}  ({seconds:.1f} s)")
     designs = [design] + [load_design(ROOT / "problems" / "designs" / f"gbt_az_{n}.json")
                           for n in ("thesis", "legacy_pid")]
-    res = run_compare(problem, designs, seed=0,
-                      elevations=(5.0, 90.0) if quick else ELEVATIONS)
+    sims = GbtSimulations(elevations=(5.0, 90.0) if quick else ELEVATIONS)
+    res = run_compare(problem, designs, seed=0, addons=[sims])
     write_compare_report(res, out / "compare")
-    for r in res.table:
+    for r in res.extras[0].table:
         if r.scenario == "wind" and r.metric == "rms_encoder_error":
             ours, legacy = r.values["gbt_az_synth"], r.values[res.reference]
             print(f"{r.case}: wind RMS encoder error {ours:.4g} vs legacy {legacy:.4g} "

@@ -8,11 +8,15 @@ The curated public API::
     cert = qftsynth.check_design(problem, design)  # re-check on demand
     qftsynth.save_design(design, "design.json")
 
-Submodules: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants` (plant sets),
-:mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.bounds` (Nichols bounds),
-:mod:`qftsynth.check` (checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso`,
-:mod:`qftsynth.esc`, :mod:`qftsynth.modeling`, :mod:`qftsynth.gbt`, :mod:`qftsynth.sim`,
-:mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``).
+The general QFT library: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants`
+(plant sets), :mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.problem`,
+:mod:`qftsynth.design`, :mod:`qftsynth.bounds` (Nichols bounds), :mod:`qftsynth.check` (the
+independent checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso` (the extended state
+observer), :mod:`qftsynth.compare` (designs side by side), :mod:`qftsynth.modeling`,
+:mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``),
+:mod:`qftsynth.viz` (figures and reports) and :mod:`qftsynth.cli` (the ``qftsynth`` command).
+The telescope application: :mod:`qftsynth.gbt` (surrogate model, simulations, thesis
+reproductions) and :mod:`qftsynth.esc` (extremum seeking control of the subreflector).
 Heavy submodules are imported on first use.
 """
 

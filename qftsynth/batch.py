@@ -108,7 +108,7 @@ def _write(out: Path, items: list[BatchItem]) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from .cli import executor_from_args, print_table
+    from .cli.common import executor_from_args, print_table
 
     items = run_batch(args.folder, backend=args.backend, seed=args.seed,
                       time_limit=args.time_limit, executor=executor_from_args(args))
@@ -126,7 +126,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from .cli import add_parallel_arguments
+    from .cli.common import add_parallel_arguments
 
     p = subparsers.add_parser("batch", help="synthesise every problem of a folder",
                               description="Synthesise every qftsynth-problem/1 file of FOLDER "

@@ -1,79 +1,78 @@
-"""``qftsynth compare``: designs side by side on one problem — checker and GBT simulations.
+"""Designs side by side on one problem: the same checker run for every design, plus add-ons.
 
 For every design the *same* checker run (:func:`qftsynth.check.check_design`, same problem,
 same grid and plant sample) gives the worst excess per specification, so a hand-shaped design
 and a synthesised one are judged on the same bound set (docs/architecture.md#known-pitfalls).
-Then every design is
-simulated in discrete time (Ts = 0.02 s, :mod:`qftsynth.sim`) on the *full* two-input surrogate
-``qftsynth.gbt.position_loop(axis, elevation)`` at 5°, 30°, 60° and 90° (dissertation §3.2.3):
+This works for any problem.
 
-* position step — overshoot (%) and 2 % settling time (s);
-* track-joint torque disturbance (:func:`qftsynth.sim.track_joint_torque`, Fig. 1.2) — peak
-  and RMS encoder error;
-* wind torque, white noise through H(s) of (3.22), seeded (the same wind for every design) —
-  RMS encoder error, RMS feed-arm tip acceleration, RMS and peak controller output.
+Add-ons contribute more evidence for the problems they recognise (:class:`CompareAddon`): the
+default one, :class:`qftsynth.gbt.compare.GbtSimulations`, simulates every design of a GBT
+problem (``gbt_az…``/``gbt_el…``) on the telescope surrogate (step, track-joint torque, wind).
 
 Conventions
 -----------
-Axis
-    The problem's axis is read from its name: ``gbt_az…`` → ``"az"``, ``gbt_el…`` → ``"el"``
-    (:func:`problem_axis`); no problem-schema key is involved.  Other problems are refused.
 Reference
-    Percentage changes ``100·(value − ref)/|ref|`` are taken against the first design whose
-    name contains ``"legacy"``, else the last design given (:func:`reference_design`).
+    Percentage changes ``100·(value − ref)/|ref|`` (of the add-ons) are taken against the first
+    design whose name contains ``"legacy"``, else the last design given
+    (:func:`reference_design`).
 
-The report (``--out DIR``) holds ``report.md``, a self-contained ``report.html``, one figure
-per elevation in the style of Figs 3.13–3.15 and ``compare.json`` (the ``--json`` object); it
-is written atomically (:class:`qftsynth._io.OutputFolder`).
+The report (:func:`write_compare_report`) holds ``report.md``, a self-contained ``report.html``,
+the add-ons' figures and ``compare.json`` (the ``--json`` object); it is written atomically
+(:class:`qftsynth._io.OutputFolder`).  The command is :mod:`qftsynth.cli.compare`.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import re
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from .check import Certificate, check_design
-from .design import Design, load_design
+from .design import Design
 from .errors import InputError
-from .problem import Problem, load_problem
+from .problem import Problem
 from .progress import progress
 
-__all__ = ["ELEVATIONS", "METRICS", "CompareResult", "problem_axis", "reference_design",
-           "run_compare", "compare_json", "write_compare_report", "add_parser"]
-
-ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
-"""Elevations (degrees) of the simulations, those of the surrogate family."""
-
-METRICS = {
-    "step": ("overshoot_pct", "settling_time_s"),
-    "track_joint": ("peak_encoder_error", "rms_encoder_error"),
-    "wind": ("rms_encoder_error", "rms_tip_accel", "rms_u", "peak_u"),
-}
-"""The metrics of the comparison table per scenario (issue 6, item 5)."""
-
-_AXIS = re.compile(r"^gbt[_-](az|el)(?![a-z])")
+__all__ = ["CompareAddon", "CompareExtra", "CompareResult", "default_addons", "reference_design",
+           "run_compare", "compare_json", "excess_rows", "write_compare_report"]
 
 
-def problem_axis(problem: Problem) -> str:
-    """The GBT axis of a problem from its name (``gbt_az…`` / ``gbt_el…``).
+class CompareExtra(Protocol):
+    """What an add-on adds to a comparison: JSON keys, a text table and report sections."""
 
-    Raises
-    ------
-    InputError
-        If the name does not start with ``gbt_az`` or ``gbt_el``.
-    """
-    m = _AXIS.match(problem.name)
-    if m is None:
-        raise InputError(f"problem {problem.name!r} is not a GBT position-loop problem: compare "
-                         "simulates the GBT surrogate and reads the axis from a name starting "
-                         "with gbt_az or gbt_el", key="name")
-    return m.group(1)
+    title: str
+
+    def summary(self) -> str:
+        """One line for the text output."""
+
+    def to_json(self) -> dict:
+        """Keys merged into the ``compare --json`` object."""
+
+    def table_rows(self) -> tuple[list[str], list[list[str]]]:
+        """Header and rows of the add-on's text table."""
+
+    def report_sections(self, folder: Path) -> list:
+        """Report sections (:class:`qftsynth.viz.report.Report` blocks); figures go to folder."""
+
+
+class CompareAddon(Protocol):
+    """An extra comparison run for the problems it recognises."""
+
+    def applies(self, problem: Problem) -> bool:
+        """Whether the add-on has something to say about ``problem``."""
+
+    def run(self, problem: Problem, designs: Sequence[Design], names: Sequence[str],
+            reference: str, *, seed: int = 0) -> CompareExtra:
+        """Compare ``designs`` (display ``names``) against the ``reference`` name."""
+
+
+def default_addons() -> tuple[CompareAddon, ...]:
+    """The add-ons :func:`run_compare` uses by default: the GBT simulations."""
+    from .gbt.compare import GbtSimulations
+
+    return (GbtSimulations(),)
 
 
 def reference_design(names: Sequence[str]) -> str:
@@ -93,30 +92,25 @@ class CompareResult:
     Attributes
     ----------
     problem : Problem
-    axis : str
     designs : tuple of Design
     names : tuple of str
         Unique display names, in the order given.
     certificates : tuple of Certificate
         The checker's verdict per design (same problem, same check).
-    simulations : tuple of SimResult
-        Every scenario × elevation × design.
-    table : tuple of ComparisonRow
-        Metrics of :data:`METRICS` with the % change against ``reference``.
     reference : str
     seed : int
-        Seed of the wind noise.
+        Seed passed to the add-ons.
+    extras : tuple of CompareExtra
+        What the applicable add-ons found (e.g. the GBT simulations).
     """
 
     problem: Problem
-    axis: str
-    designs: tuple
-    names: tuple
-    certificates: tuple
-    simulations: tuple
-    table: tuple
+    designs: tuple[Design, ...]
+    names: tuple[str, ...]
+    certificates: tuple[Certificate, ...]
     reference: str
     seed: int
+    extras: tuple = ()
 
 
 def _unique_names(designs: Sequence[Design]) -> tuple[str, ...]:
@@ -131,50 +125,28 @@ def _unique_names(designs: Sequence[Design]) -> tuple[str, ...]:
 
 
 def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
-                elevations: Sequence[float] = ELEVATIONS) -> CompareResult:
-    """Check and simulate every design (module docstring).
+                addons: Sequence[CompareAddon] | None = None) -> CompareResult:
+    """Check every design against ``problem``; run the add-ons that apply to it.
 
     Parameters
     ----------
     problem : Problem
-        A GBT problem (``gbt_az…``/``gbt_el…``); its specs are checked for every design.
+        Its specs are checked for every design.
     designs : sequence of Design
     seed : int
-        Seed of the wind noise (same wind for every design and elevation).
-    elevations : sequence of float
-        Degrees; default 5, 30, 60, 90.
+        Seed of the add-ons (the GBT wind noise: same wind for every design and elevation).
+    addons : sequence of CompareAddon, optional
+        Default :func:`default_addons`; ``()`` for the checker comparison only.
     """
-    from . import gbt, sim
-
-    axis = problem_axis(problem)
     designs = tuple(designs)
     names = _unique_names(designs)
     certs = tuple(check_design(problem, d)
                   for d in progress(designs, total=len(designs), desc="check"))
-    sims = tuple(sim.from_design(d, n) for d, n in zip(designs, names))
-    results = []
-    for el in progress(list(elevations), total=len(elevations), desc="simulate"):
-        plant = gbt.position_loop(axis, float(el))
-        results += sim.simulate_all(plant, sims, seed=seed, case=_case(axis, el))
     ref = reference_design(names)
-    rows = tuple(r for r in sim.comparison_table(results, ref)
-                 if r.metric in METRICS.get(r.scenario, ()))
-    order = {(s, m): i for i, (s, m) in enumerate((s, m) for s, ms in METRICS.items()
-                                                  for m in ms)}
-    rows = tuple(sorted(rows, key=lambda r: (_case_key(r.case), order[(r.scenario, r.metric)])))
-    return CompareResult(problem, axis, designs, names, certs, tuple(results), rows, ref,
-                         int(seed))
-
-
-def _case(axis: str, el: float) -> str:
-    return f"{axis} {el:g} deg"
-
-
-def _case_key(case: str) -> float:
-    try:
-        return float(case.split()[1])
-    except (IndexError, ValueError):
-        return math.inf
+    addons = default_addons() if addons is None else tuple(addons)
+    extras = tuple(a.run(problem, designs, names, ref, seed=seed) for a in addons
+                   if a.applies(problem))
+    return CompareResult(problem, designs, names, certs, ref, int(seed), extras)
 
 
 def _num(x: float):
@@ -182,7 +154,7 @@ def _num(x: float):
 
 
 def compare_json(res: CompareResult) -> dict:
-    """The ``--json`` object: checker verdicts per design and the simulation table."""
+    """The ``--json`` object: checker verdicts per design and the add-ons' keys."""
     designs = []
     for name, d, c in zip(res.names, res.designs, res.certificates):
         designs.append({
@@ -196,12 +168,11 @@ def compare_json(res: CompareResult) -> dict:
                        **({"note": r.note} if r.note else {})} for r in c.specs],
             **({"prefilter_realisability": [r.to_json() for r in c.prefilter_realisability]}
                if c.prefilter_realisability else {})})
-    table = [{"case": r.case, "scenario": r.scenario, "metric": r.metric,
-              "values": {k: _num(v) for k, v in r.values.items()},
-              "change_pct": {k: _num(v) for k, v in r.change_pct.items()}} for r in res.table]
-    return {"problem": res.problem.name, "axis": res.axis, "reference": res.reference,
-            "seed": res.seed, "elevations": sorted({_case_key(r.case) for r in res.table}),
-            "designs": designs, "simulations": table}
+    out = {"problem": res.problem.name, "reference": res.reference, "seed": res.seed,
+           "designs": designs}
+    for extra in res.extras:
+        out |= extra.to_json()
+    return out
 
 
 def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
@@ -239,40 +210,16 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
-def table_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
-    """The simulation table: ``value (±x %)`` per design."""
-    header = ["case", "scenario", "metric"] + list(res.names)
-    rows = []
-    for r in res.table:
-        cells = []
-        for n in res.names:
-            v, p = r.values.get(n, math.nan), r.change_pct.get(n, math.nan)
-            cells.append(f"{v:.4g}" + ("" if n == res.reference or not math.isfinite(p)
-                                       else f" ({p:+.1f} %)"))
-        rows.append([r.case, r.scenario, r.metric] + cells)
-    return header, rows
-
-
 def write_compare_report(res: CompareResult, out: str | Path) -> Path:
-    """Write report.md/report.html, figures and compare.json into ``out`` atomically."""
-    from ._io import OutputFolder, atomic_write_json, save_figure
-    from .report import Report, render_report
-    from .sim_plots import comparison_figure
+    """Write report.md/report.html, the add-ons' figures and compare.json into ``out``."""
+    from ._io import OutputFolder, atomic_write_json
+    from .viz.report import Report, render_report
 
     with OutputFolder(out) as tmp:
         atomic_write_json(tmp / "compare.json", compare_json(res))
-        figs = []
-        for case in dict.fromkeys(r.case for r in res.simulations):
-            runs = [r for r in res.simulations if r.case == case]
-            fig = comparison_figure(runs, title=f"GBT {case} elevation (surrogate)")
-            fname = f"sim_{case.replace(' ', '_')}.png"
-            save_figure(fig, tmp / fname)
-            figs.append(("fig", fname, f"{case}: step, track-joint torque and wind torque "
-                         "responses (style of Figs 3.13-3.15)."))
         eh, er = excess_rows(res)
-        th, tr = table_rows(res)
-        sections = (
-            ("Designs", [("p", f"Problem {res.problem.name} (axis {res.axis}); designs: "
+        sections = [
+            ("Designs", [("p", f"Problem {res.problem.name}; designs: "
                           + ", ".join(res.names) + f". Reference of the % changes: "
                           f"{res.reference}.")]),
             ("Checker: worst excess per spec", [
@@ -280,60 +227,8 @@ def write_compare_report(res: CompareResult, out: str | Path) -> Path:
                       "met. Discrete designs are checked with the sampled-data first-harmonic "
                       "approximation (see the certificate notes)."),
                 ("table", eh, er)]),
-            ("Simulations on the surrogate", [
-                ("p", f"Discrete time, Ts = 0.02 s, full two-input surrogate at "
-                      f"{', '.join(f'{e:g}' for e in sorted({_case_key(r.case) for r in res.table}))}"
-                      f" deg elevation; wind seed {res.seed}."),
-                ("table", th, tr)]),
-            ("Figures", figs),
-        )
-        render_report(Report(f"qftsynth compare: {res.problem.name}", sections), tmp)
+        ]
+        for extra in res.extras:
+            sections += extra.report_sections(tmp)
+        render_report(Report(f"qftsynth compare: {res.problem.name}", tuple(sections)), tmp)
     return Path(out)
-
-
-# --------------------------------------------------------------------------- command line
-
-
-def _cmd_compare(args: argparse.Namespace) -> int:
-    from .cli import print_table
-
-    problem = load_problem(args.problem)
-    designs = [load_design(p) for p in args.designs]
-    res = run_compare(problem, designs, seed=args.seed)
-    if args.out:
-        write_compare_report(res, args.out)
-    if args.json:
-        print(json.dumps(compare_json(res)))
-        return 0
-    print(f"problem {problem.name} (axis {res.axis}); reference {res.reference}")
-    h, r = excess_rows(res)
-    print_table(h, r)
-    print()
-    h, r = table_rows(res)
-    print_table(h, r)
-    if args.out:
-        print(f"report in {args.out}")
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``qftsynth compare PROBLEM DESIGN... [--out DIR] [--json] [--seed N]``."""
-    p = subparsers.add_parser(
-        "compare", help="compare designs: checker excess per spec and GBT simulations",
-        description="Check every DESIGN against PROBLEM (same dense check) and simulate it on "
-                    "the GBT surrogate at 5/30/60/90 deg elevation: step, track-joint torque "
-                    "and wind torque (3.22). Percentage changes are against the design whose "
-                    "name contains 'legacy' (else the last one). The axis comes from the "
-                    "problem name (gbt_az / gbt_el).")
-    p.add_argument("problem", help="problem file (TOML)")
-    p.add_argument("designs", nargs="+", metavar="DESIGN", help="design files (JSON)")
-    p.add_argument("--out", help="write report.md, report.html, figures and compare.json")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=0, help="seed of the wind noise (default 0)")
-    p.set_defaults(func=_cmd_compare)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from .cli import main
-
-    sys.exit(main(["compare", *sys.argv[1:]]))

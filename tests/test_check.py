@@ -179,7 +179,7 @@ def test_check_cli_json_and_report(problems, tmp_path, capsys):
 
 
 def test_disk_extremes_are_exact_over_the_whole_disk():
-    from qftsynth.check import _disk_extremes
+    from qftsynth.check.checker import _disk_extremes
 
     rng = np.random.default_rng(0)
     th = np.linspace(0, 2 * np.pi, 400)

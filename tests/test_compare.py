@@ -1,4 +1,4 @@
-"""``qftsynth compare``: same check for every design, GBT simulations, report, JSON."""
+"""``qftsynth compare``: same check for every design, the GBT simulations add-on, report, JSON."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import json
 import pytest
 
 from qftsynth.cli import main
-from qftsynth.compare import (METRICS, compare_json, problem_axis, reference_design,
-                              run_compare, write_compare_report)
+from qftsynth.compare import compare_json, reference_design, run_compare, write_compare_report
 from qftsynth.design import load_design
 from qftsynth.errors import InputError
+from qftsynth.gbt.compare import METRICS, GbtSimulations, problem_axis
 from qftsynth.problem import load_problem
 
 
@@ -27,7 +27,7 @@ def az_designs(problems):
 
 @pytest.fixture(scope="module")
 def result(az, az_designs):
-    return run_compare(az, az_designs, seed=0, elevations=(5.0, 90.0))
+    return run_compare(az, az_designs, seed=0, addons=[GbtSimulations(elevations=(5.0, 90.0))])
 
 
 def test_axis_from_problem_name(az, problems):
@@ -53,16 +53,18 @@ def test_same_check_for_every_design(result):
 
 
 def test_table_has_the_requested_metrics(result):
-    seen = {(r.scenario, r.metric) for r in result.table}
+    (gbt,) = result.extras
+    seen = {(r.scenario, r.metric) for r in gbt.table}
     assert seen == {(s, m) for s, ms in METRICS.items() for m in ms}
-    assert {r.case for r in result.table} == {"az 5 deg", "az 90 deg"}
-    for r in result.table:
+    assert {r.case for r in gbt.table} == {"az 5 deg", "az 90 deg"}
+    for r in gbt.table:
         assert r.change_pct[result.reference] == 0.0
 
 
 def test_synthesised_design_halves_the_legacy_wind_error(result):
-    rows = [r for r in result.table if r.scenario == "wind" and r.metric == "rms_encoder_error"]
-    assert len(rows) == len({r.case for r in result.table})    # one row per elevation
+    table = result.extras[0].table
+    rows = [r for r in table if r.scenario == "wind" and r.metric == "rms_encoder_error"]
+    assert len(rows) == len({r.case for r in table})    # one row per elevation
     for r in rows:
         assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
 
@@ -88,7 +90,24 @@ def test_cli_json(problems, capsys):
     assert obj["designs"][0]["check_status"] == "fail"
 
 
-def test_cli_refuses_non_gbt_problem(problems, capsys):
+def test_non_gbt_problem_gets_the_checker_comparison_only(problems, capsys):
     code = main(["compare", str(problems / "toolbox_ex2.toml"),
-                 str(problems / "designs" / "toolbox_ex2_manual.json")])
-    assert code == 2
+                 str(problems / "designs" / "toolbox_ex2_manual.json"),
+                 str(problems / "designs" / "toolbox_ex2_synth.json"), "--json"])
+    assert code == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert "simulations" not in obj and "axis" not in obj
+    assert [d["name"] for d in obj["designs"]] == ["toolbox_ex2_manual", "toolbox_ex2_synth"]
+    assert obj["reference"] == "toolbox_ex2_synth"
+
+
+def test_gbt_simulations_apply_to_gbt_problems_only(az, problems):
+    assert GbtSimulations().applies(az)
+    assert not GbtSimulations().applies(load_problem(problems / "toolbox_ex2.toml"))
+
+
+def test_checker_only_report(az, az_designs, tmp_path):
+    res = run_compare(az, az_designs[:2], addons=())
+    assert res.extras == ()
+    out = write_compare_report(res, tmp_path / "cmp")
+    assert (out / "report.html").is_file() and not list(out.glob("sim_*.png"))

@@ -55,7 +55,7 @@ def test_swept_sine_is_periodic():
 
 
 def test_cli_model_gbt(tmp_path, capsys):
-    from qftsynth.modeling.cli import add_parser
+    from qftsynth.gbt.cli import add_parser
 
     ap = argparse.ArgumentParser(prog="qftsynth")
     add_parser(ap.add_subparsers(dest="cmd"))

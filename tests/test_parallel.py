@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from qftsynth.check import _worst_over, check_design
+from qftsynth.check import check_design
+from qftsynth.check.checker import _worst_over
 from qftsynth.design import load_design
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.plants import PlantSet

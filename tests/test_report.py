@@ -5,7 +5,7 @@ import pytest
 import control
 
 from qftsynth._io import OutputFolder
-from qftsynth.report import Report, loop_margins, render_report
+from qftsynth.viz.report import Report, loop_margins, render_report
 
 
 def test_margins_match_python_control():

@@ -1,4 +1,4 @@
-"""Tests of qftsynth.sim on a stand-in for the GBT position loop."""
+"""Tests of qftsynth.gbt.sim on a stand-in for the GBT position loop."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import pytest
 
 from qftsynth.errors import InputError
 from qftsynth.eso import ExtendedStateObserver
-from qftsynth.sim import (
+from qftsynth.gbt.model import pid_backward_euler
+from qftsynth.gbt.sim import (
     TS,
     EsoDesign,
     TwoDofDesign,
@@ -20,7 +21,6 @@ from qftsynth.sim import (
     controller_block,
     format_comparison_table,
     legacy_pid,
-    pid_backward_euler,
     simulate_all,
     simulate_step,
     simulate_track_joint,

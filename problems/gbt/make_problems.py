@@ -1,6 +1,6 @@
 """Generate ``problems/gbt_az.toml`` and ``problems/gbt_el.toml`` from the GBT surrogate.
 
-Run ``python problems/gbt/make_problems.py`` after any change to ``qftsynth/data/gbt/*.toml``
+Run ``python problems/gbt/make_problems.py`` after any change to ``qftsynth/gbt/data/*.toml``
 (the surrogate's data, package data since a wheel must carry it);
 ``tests/test_gbt_problems.py`` fails when the problem files drift from the surrogate (models
 compared to 1e-9 relative on a grid).

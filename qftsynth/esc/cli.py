@@ -47,7 +47,7 @@ def _emit(args, obj: dict, filename: str, summary: str) -> int:
 
 def _write_report(out: Path, action: str, obj: dict, summary: str) -> None:
     """report.md and a self-contained report.html: the summary, the numbers, the figures."""
-    from qftsynth.report import Report, render_report
+    from qftsynth.viz.report import Report, render_report
 
     rows = []
     for key, val in obj.items():

@@ -38,7 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "problem's structure, with its gain and frequency ranges (same as "
                    "structure = \"auto\")")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    from ..cli import add_parallel_arguments
+    from ..cli.common import add_parallel_arguments
 
     add_parallel_arguments(p)
     p.set_defaults(func=run)
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_order is not None:
         problem = _with_order_search(problem, args.max_order)
     try:
-        from ..cli import executor_from_args
+        from ..cli.common import executor_from_args
 
         result = run_synthesis(problem, backend=args.backend, seed=args.seed,
                                time_limit=args.time_limit, executor=executor_from_args(args))
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
         try:
-            from ..report import write_check_outputs
+            from ..viz.report import write_check_outputs
         except ImportError:  # the report writer is optional for synthesis
             write_check_outputs = None
         if write_check_outputs is not None:

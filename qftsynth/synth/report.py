@@ -37,7 +37,7 @@ def _rows(problem, result) -> list[list[str]]:
 
 
 def synthesis_section(problem, result) -> tuple:
-    """A report section (heading, items) for :func:`qftsynth.report.write_check_outputs`."""
+    """A report section (heading, items) for :func:`qftsynth.viz.report.write_check_outputs`."""
     return ("Synthesis", [("p", "Synthesised by qftsynth; feasible only because the "
                                 "independent checker passed (certificate below)."),
                           ("table", ["item", "value"], _rows(problem, result))])

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from . import plot
-from ._io import OutputFolder, atomic_write_json, atomic_write_text, save_figure
-from .bounds import NicholsBound, spec_bounds
-from .check import Certificate, controller_polynomials, loop_response
-from .design import Design
-from .problem import Problem
-from .specs import Spec
+from .._io import OutputFolder, atomic_write_json, atomic_write_text, save_figure
+from ..bounds import NicholsBound, spec_bounds
+from ..check import Certificate, controller_polynomials, loop_response
+from ..design import Design
+from ..problem import Problem
+from ..specs import Spec
 
 __all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_table",
            "design_summary", "loop_margins", "Report", "render_report", "step_responses"]
@@ -62,7 +62,7 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
         if spec.kind == "model_matching":
             if design.eso is None:
                 continue
-            from .eso import ExtendedStateObserver
+            from ..eso import ExtendedStateObserver
 
             e = design.eso
             h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
@@ -124,7 +124,7 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
                 if F is not None:
                     cl = cl * F
             else:
-                from .eso import ExtendedStateObserver, prefilter_path
+                from ..eso import ExtendedStateObserver, prefilter_path
 
                 e = design.eso
                 r_to_u = prefilter_path(ExtendedStateObserver(e.order, e.b0, e.omega0),
@@ -343,7 +343,7 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
                   "frequency; the loop's point at each design frequency must lie outside the "
                   "forbidden side)."))
     if design.eso is not None and problem.eso is not None and problem.eso.specs:
-        from .eso import ExtendedStateObserver
+        from ..eso import ExtendedStateObserver
 
         e = design.eso
         Le = (problem.plant.nominal_response(w)

@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import Design, RationalFunction
-from .errors import InputError, InputTypeError
-from .plants import PlantSet, RationalModel
-from .problem import Problem
-from .parallel import SERIAL, Executor, chunks, parallel_map
-from .specs import Spec, excess_lower_db, excess_upper_db
+from ..design import Design, RationalFunction
+from ..errors import InputError, InputTypeError
+from ..plants import PlantSet, RationalModel
+from ..problem import Problem
+from ..parallel import SERIAL, Executor, chunks, parallel_map
+from ..specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response",
@@ -201,7 +201,7 @@ def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
 
     See docs/architecture.md#the-linear-eso.
     """
-    from .eso import ExtendedStateObserver
+    from ..eso import ExtendedStateObserver
 
     eso = ExtendedStateObserver(order=order, b0=b0, omega0=omega0)
     w = np.imag(s)
@@ -256,7 +256,7 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
     cn, cd = np.array(c.num), np.array(c.den)
     if design.eso is None:
         return cn, cd
-    from .eso import ExtendedStateObserver, total_controller
+    from ..eso import ExtendedStateObserver, total_controller
 
     e = design.eso
     tf = total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
@@ -632,7 +632,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if not isinstance(design, Design) or prefilter is not None:
         # imported here, not at the top: python-control takes seconds to import and a
         # Design needs none of it
-        from .interop import as_design
+        from ..interop import as_design
 
         design = as_design(design, prefilter, problem=problem.name)
     opts = problem.check

@@ -1,4 +1,4 @@
-"""Figures for :mod:`qftsynth.sim` (style of Figs 3.13–3.15) and the ESO study (Figs 3.1–3.2).
+"""Figures for :mod:`qftsynth.gbt.sim` (style of Figs 3.13–3.15) and the ESO study (Figs 3.1–3.2).
 
 Every function returns a matplotlib Figure built on the Agg backend; save it with
 :func:`qftsynth._io.save_figure`.  Nothing here shows a window.
@@ -10,8 +10,8 @@ from typing import Sequence
 
 import numpy as np
 
-from qftsynth.eso import UncertaintyReduction
-from qftsynth.sim import SimResult
+from .sim import SimResult
+from .thesis import UncertaintyReduction
 
 __all__ = ["comparison_figure", "uncertainty_reduction_figure"]
 

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .bounds import NicholsBound  # noqa: E402
+from ..bounds import NicholsBound  # noqa: E402
 
 __all__ = ["nichols_chart", "bode_family", "spec_curves", "step_family", "wrap_phase"]
 

@@ -10,7 +10,7 @@ gains are calibrated so that the dissertation's legacy PID (3.17) and hand-shape
 Elevation dependence enters through the residues of the encoder and tip outputs only (the
 zeros), not the poles, which is the dissertation's finding in §2.1.5.
 
-All numbers live in ``qftsynth/data/gbt/*.toml`` (package data, so an installed wheel carries
+All numbers live in ``qftsynth/gbt/data/*.toml`` (package data, so an installed wheel carries
 them; read with :mod:`importlib.resources`).
 
 References
@@ -39,6 +39,7 @@ from qftsynth.modeling.modal import modal_state_space
 __all__ = [
     "DATA_DIR",
     "AXES",
+    "TS",
     "GbtFamily",
     "load_data",
     "mode_table",
@@ -48,14 +49,17 @@ __all__ = [
     "position_loop",
     "position_loop_family",
     "legacy_pid",
+    "pid_backward_euler",
     "wind_filter",
     "hand_eso_controller",
     "calibration_report",
 ]
 
 # package data, not a path relative to the source tree: a wheel install has no problems/ folder
-DATA_DIR: Traversable = resources.files("qftsynth") / "data" / "gbt"
+DATA_DIR: Traversable = resources.files("qftsynth.gbt") / "data"
 AXES = ("az", "el")
+TS = 0.02
+"""Sampling time of the GBT position loop (s)."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -331,13 +335,29 @@ def position_loop_family(axis: str = "az", elevations: Sequence[float] | None = 
     return GbtFamily(axis=axis, elevations=els, plants=plants, transfer_functions=tfs, interval=interval)
 
 
+def pid_backward_euler(Kp: float, Ki: float, Kd: float, N: float,
+                       Ts: float = TS) -> control.TransferFunction:
+    """Parallel PID with filtered derivative, backward Euler (3.17).
+
+    ``C(z) = Kp + Ki·Ts·z/(z − 1) + Kd·N/(1 + N·Ts·z/(z − 1))``, i.e. ``1/s → Ts·z/(z − 1)``
+    in ``Kp + Ki/s + Kd·N/(1 + N/s)``.
+    """
+    for key, v in dict(Kp=Kp, Ki=Ki, Kd=Kd, N=N, Ts=Ts).items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(v):
+            raise InputError("must be a finite number", key=key)
+    if Ts <= 0:
+        raise InputError("must be > 0", key="Ts")
+    z = control.tf([1.0, 0.0], [1.0], Ts)
+    integ = Ts * z / (z - 1)
+    return control.minreal(Kp + Ki * integ + Kd * N / (1 + N * integ), verbose=False)
+
+
 def legacy_pid(axis: str = "az") -> control.TransferFunction:
     """Legacy GBT position PID (3.17), discrete with Ts = 0.02 s, backward Euler.
 
     C(z) = Kp + Ki·Ts·z/(z−1) + Kd·N/(1 + N·Ts·z/(z−1)).
     """
-    from qftsynth.sim import pid_backward_euler
-
     c = load_data()["controllers"]["legacy_pid"]
     g = c[_check_axis(axis)]
     return pid_backward_euler(g["Kp"], g["Ki"], g["Kd"], g["N"], Ts=float(c["Ts"]))

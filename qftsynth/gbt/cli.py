@@ -25,13 +25,14 @@ import control  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from qftsynth import gbt  # noqa: E402
 from qftsynth._io import atomic_write_json, atomic_write_text, save_figure  # noqa: E402
 from qftsynth.errors import InputError  # noqa: E402
 from qftsynth.modeling.experiment import ExperimentSettings, frf_correction, identify  # noqa: E402
 from qftsynth.modeling.interval import interval_model  # noqa: E402
 from qftsynth.modeling.modal import approximate_hsv, exact_hsv  # noqa: E402
 from qftsynth.progress import progress  # noqa: E402
+
+from . import model as gbt  # noqa: E402
 
 __all__ = ["add_parser", "run_gbt", "settings_for"]
 

@@ -63,13 +63,14 @@ import numpy as np
 
 from qftsynth.errors import InputError, InputTypeError
 from qftsynth.eso import ExtendedStateObserver, discrete_eso_controller
-from qftsynth.eso import _discrete_siso as _sampled_siso  # one sampling rule for every block
+from qftsynth.eso.observer import _discrete_siso as _sampled_siso  # one sampling rule for every block
+
+from .model import TS, load_data, pid_backward_euler, wind_filter
 
 __all__ = [
     "TS",
     "TwoDofDesign",
     "EsoDesign",
-    "pid_backward_euler",
     "from_design",
     "legacy_pid",
     "controller_block",
@@ -89,10 +90,6 @@ __all__ = [
     "comparison_table",
     "format_comparison_table",
 ]
-
-TS = 0.02
-"""Sampling time of the GBT position loop (s)."""
-
 
 
 # --------------------------------------------------------------------------- designs
@@ -142,29 +139,9 @@ class EsoDesign:
     prefilter: Any = 1.0
 
 
-def pid_backward_euler(Kp: float, Ki: float, Kd: float, N: float,
-                       Ts: float = TS) -> control.TransferFunction:
-    """Parallel PID with filtered derivative, backward Euler (3.17).
-
-    ``C(z) = Kp + Ki·Ts·z/(z − 1) + Kd·N/(1 + N·Ts·z/(z − 1))``, i.e. ``1/s → Ts·z/(z − 1)``
-    in ``Kp + Ki/s + Kd·N/(1 + N/s)``.
-    """
-    for key, v in dict(Kp=Kp, Ki=Ki, Kd=Kd, N=N, Ts=Ts).items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(v):
-            raise InputError("must be a finite number", key=key)
-    if Ts <= 0:
-        raise InputError("must be > 0", key="Ts")
-    z = control.tf([1.0, 0.0], [1.0], Ts)
-    integ = Ts * z / (z - 1)
-    return control.minreal(Kp + Ki * integ + Kd * N / (1 + N * integ), verbose=False)
-
-
 def legacy_pid(axis: str, Ts: float = TS) -> TwoDofDesign:
     """The GBT legacy position PID (3.17) for ``axis`` ``"az"`` or ``"el"`` (F = 1); gains from
-    ``qftsynth/data/gbt/controllers.toml``."""
-    from .gbt import load_data
-
+    ``qftsynth/gbt/data/controllers.toml``."""
     if axis not in ("az", "el"):
         raise InputError(f"must be 'az' or 'el', got {axis!r}", key="axis")
     g = load_data()["controllers"]["legacy_pid"][axis]
@@ -285,8 +262,6 @@ def wind_torque(n_samples: int, seed: int = 0, Ts: float = TS, scale: float = 1.
             or n_samples < 1:
         raise InputError("must be a positive integer", key="n_samples")
     w = np.random.default_rng(seed).standard_normal(int(n_samples))
-    from .gbt import wind_filter
-
     Hd = control.sample_system(wind_filter(), Ts, method="zoh")
     t = np.arange(int(n_samples)) * Ts
     return scale * np.asarray(control.forced_response(Hd, t, w).outputs).ravel()

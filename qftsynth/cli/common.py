@@ -1,0 +1,39 @@
+"""Helpers shared by the command modules: tables, parallel options.
+
+Every command module (``qftsynth.cli.check``, ``qftsynth.synth.cli``, ``qftsynth.gbt.cli`` …)
+imports from here, never from :mod:`qftsynth.cli.main`, which imports the command modules: the
+dependency runs one way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+__all__ = ["print_table", "add_parallel_arguments", "executor_from_args"]
+
+
+def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=None) -> None:
+    """Print an aligned plain-text table."""
+    file = file or sys.stdout
+    cells = [[str(c) for c in header]] + [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    for k, r in enumerate(cells):
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip(), file=file)
+        if k == 0:
+            print("  ".join("-" * w for w in widths), file=file)
+
+
+def add_parallel_arguments(p: argparse.ArgumentParser) -> None:
+    """``--workers N`` and ``--scheduler ADDR``: results are identical to the serial run."""
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel worker processes on this machine (default 1)")
+    p.add_argument("--scheduler", help="dask.distributed scheduler address, tcp://host:port")
+
+
+def executor_from_args(args: argparse.Namespace):
+    from ..parallel import Executor
+
+    return Executor(workers=getattr(args, "workers", 1) or 1,
+                    scheduler=getattr(args, "scheduler", None))

@@ -1,0 +1,89 @@
+"""The ``qftsynth`` command: the parser of every subcommand and the error-to-exit-code rule.
+
+Exit codes: 0 success (design feasible / check passed), 1 infeasible or check failed (with a
+diagnosis), 2 bad input (one line naming the file, key and reason; ``--debug`` for a traceback),
+3 solver failure, 130 interrupted (partial results discarded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Sequence
+
+from .. import __version__
+from ..errors import InfeasibleError, InputError, QftsynthError, SolverError
+from ..progress import set_quiet
+
+__all__ = ["main", "build_parser"]
+
+
+def _command_modules() -> tuple:
+    """The modules contributing a subcommand, each exposing ``add_parser(subparsers)``.
+
+    Imported when the parser is built, not with this module, and never the other way round:
+    a command module takes its helpers from :mod:`qftsynth.cli.common`.
+    """
+    from .. import batch, starter
+    from ..esc import cli as esc_cli
+    from ..gbt import cli as gbt_cli
+    from ..synth import cli as synth_cli
+    from . import check, compare
+
+    return (check, synth_cli, compare, gbt_cli, esc_cli, starter, batch)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``qftsynth`` with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="qftsynth",
+        description="Automatic synthesis and certification of QFT controllers.")
+    parser.add_argument("--version", action="version", version=f"qftsynth {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for mod in _command_modules():
+        mod.add_parser(sub)
+    return parser
+
+
+_LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
+           (SolverError, "solver failure"), (QftsynthError, "error"))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; errors become one line on stderr and an exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        set_quiet(bool(getattr(args, "json", False)))
+        return int(args.func(args))
+    except QftsynthError as err:
+        if debug:
+            traceback.print_exc()
+        label = next(lab for cls, lab in _LABELS if isinstance(err, cls))
+        print(f"qftsynth: {label}: {err}", file=sys.stderr)
+        for t in getattr(err, "tried", ()):
+            print(f"  tried: {t}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("qftsynth: interrupted; partial results were discarded", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as err:  # noqa: BLE001 - last resort: a one-line report, not a traceback
+        if debug:
+            traceback.print_exc()
+        print(f"qftsynth: internal error: {type(err).__name__}: {err} "
+              "(run with --debug for the traceback)", file=sys.stderr)
+        return 4
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

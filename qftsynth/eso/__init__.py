@@ -1,0 +1,32 @@
+"""The linear extended state observer (ESO) with bandwidth parameterisation.
+
+Closed forms of the observer loop of Ranka (2016) §3.1 — H1, H2, H1', the equivalent plant
+P_e, the total controller C_total, the ESO specifications and the discrete-time controller
+block — live in :mod:`qftsynth.eso.observer`; the ESO synthesis stages are in
+:mod:`qftsynth.synth`.
+"""
+
+from __future__ import annotations
+
+from .observer import (ExtendedStateObserver, discrete_eso_controller, eso_loop,
+                       eso_loop_response, eso_sensitivity, equivalent_plant,
+                       equivalent_plant_response, model_matching, model_matching_error,
+                       model_matching_ratio, prefilter_path, prefilter_path_response,
+                       total_controller, total_controller_response)
+
+__all__ = [
+    "ExtendedStateObserver",
+    "equivalent_plant",
+    "eso_loop",
+    "total_controller",
+    "prefilter_path",
+    "eso_loop_response",
+    "equivalent_plant_response",
+    "total_controller_response",
+    "prefilter_path_response",
+    "eso_sensitivity",
+    "model_matching",
+    "model_matching_ratio",
+    "model_matching_error",
+    "discrete_eso_controller",
+]

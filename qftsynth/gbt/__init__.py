@@ -1,0 +1,33 @@
+"""The Green Bank Telescope (GBT) application of qftsynth.
+
+Everything specific to the telescope of Ranka (2016) lives here, on top of the general QFT
+library:
+
+- :mod:`qftsynth.gbt.model` — the documented surrogate of the azimuth and elevation servo
+  plants (data in ``qftsynth/gbt/data/*.toml``, package data); its names are re-exported here
+  (``qftsynth.gbt.position_loop(...)``);
+- :mod:`qftsynth.gbt.sim` — discrete-time step, track-joint and wind simulations (§3.2.3);
+- :mod:`qftsynth.gbt.compare` — those simulations as the add-on of ``qftsynth compare``;
+- :mod:`qftsynth.gbt.plots` — their figures (style of Figs 3.13–3.15) and Figs 3.1–3.2;
+- :mod:`qftsynth.gbt.thesis` — reproductions of the dissertation's studies (eq. 3.8);
+- :mod:`qftsynth.gbt.cli` — ``qftsynth model gbt``.
+
+The ESC subreflector application is still :mod:`qftsynth.esc` (it moves here later).
+
+References
+----------
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University.
+"""
+
+from __future__ import annotations
+
+from .model import (AXES, DATA_DIR, TS, GbtFamily, calibration_report, hand_eso_controller,
+                    identification_model, legacy_pid, load_data, mode_table, pid_backward_euler,
+                    position_loop, position_loop_family, siso_position_loop, structure,
+                    velocity_controller, wind_filter)
+
+__all__ = ["DATA_DIR", "AXES", "TS", "GbtFamily", "load_data", "mode_table", "structure",
+           "velocity_controller", "identification_model", "position_loop", "siso_position_loop",
+           "position_loop_family", "legacy_pid", "pid_backward_euler", "wind_filter",
+           "hand_eso_controller", "calibration_report"]
