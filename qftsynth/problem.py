@@ -23,7 +23,7 @@ from .errors import InputError
 from .plants import PlantSet
 from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import ESO_KINDS, QFT_KINDS, Spec
-from .structures import Structure
+from .structures import OrderSearch, Structure
 
 __all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
            "problem_from_dict", "FORMAT", "MAX_FILE_BYTES"]
@@ -133,7 +133,7 @@ class Problem:
     phase_step: float = 1.0
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
-    order_search: object | None = None
+    order_search: OrderSearch | None = None
 
     def __post_init__(self) -> None:
         # load_problem validates the file first; this makes a Problem built in Python (see
@@ -246,8 +246,6 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
         raise InputError("at least one [[spec]] is needed", key="spec")
     order_search = None
     if isinstance(data.get("controller"), Mapping) and data["controller"].get("structure") == "auto":
-        from .synth.orders import OrderSearch
-
         order_search = _keyed("controller", OrderSearch.from_mapping, data["controller"])
         controller = None
     else:

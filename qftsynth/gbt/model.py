@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 # package data, not a path relative to the source tree: a wheel install has no problems/ folder
-DATA_DIR: Traversable = resources.files("qftsynth.gbt") / "data"
+DATA_DIR: Traversable = resources.files("qftsynth") / "gbt" / "data"
 AXES = ("az", "el")
 TS = 0.02
 """Sampling time of the GBT position loop (s)."""

@@ -1,0 +1,206 @@
+"""The package's import graph has no cycles.
+
+Every ``import``/``from … import`` statement of ``qftsynth/**/*.py`` is read with :mod:`ast`,
+at module level *and* inside functions (a function-level import hides a cycle from Python's
+import machinery but not from a reader: the two modules still depend on each other).  Imports
+under ``if TYPE_CHECKING:`` are left out, they never run.  An edge goes to the most specific
+module named (``from qftsynth.gbt import model`` → ``qftsynth.gbt.model``); the implicit import
+of a parent package's ``__init__`` is not an edge, otherwise every re-exporting ``__init__``
+would close a cycle with its own submodules.  A string constant that names a module of the
+package (``import_module("qftsynth.synth")`` in a lazy ``__getattr__``) is an edge too.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "qftsynth"
+
+# Cycles inside qftsynth/synth/ are tolerated for now: the synthesis engine is being rewritten
+# (issue 15, item 2) and the rewrite removes them.  Each entry is the set of modules of one
+# strongly connected component; a cycle that leaves synth/ is never allowed.
+ALLOWED_SYNTH_CYCLES: list[frozenset[str]] = [
+    # driver ↔ nlp: nlp reuses the driver's private _better, _convex_stage and _stage_result;
+    # driver ↔ orders: the order search runs the driver per candidate structure and the driver
+    # dispatches structure = "auto" to the order search
+    frozenset({"qftsynth.synth.driver", "qftsynth.synth.nlp", "qftsynth.synth.orders"}),
+    # exchange ↔ stabilize: the exchange asks the stabiliser for stabilising points, which uses
+    # the exchange's gain_parameter
+    frozenset({"qftsynth.synth.exchange", "qftsynth.synth.stabilize"}),
+]
+
+
+def module_name(path: Path) -> str:
+    """Dotted module name of a file of the package."""
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST):
+    """Import nodes of a module, skipping ``if TYPE_CHECKING:`` bodies."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child.test):
+                stack.extend(child.orelse)
+                continue
+            if isinstance(child, (ast.Import, ast.ImportFrom)):
+                yield child
+            stack.append(child)
+
+
+def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
+    """``{module: {imported qftsynth modules}}`` over every ``.py`` file of ``package``."""
+    files = {module_name(p): p for p in sorted(package.rglob("*.py"))}
+    modules = set(files)
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in files.items():
+        is_pkg = path.name == "__init__.py"
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in _imports(tree):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                if node.level:
+                    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                    base = base[:len(base) - (node.level - 1)]
+                    prefix = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    prefix = node.module or ""
+                # ``from pkg import sub`` imports the submodule ``pkg.sub`` if there is one
+                targets = [f"{prefix}.{a.name}" if f"{prefix}.{a.name}" in modules else prefix
+                           for a in node.names]
+            for t in targets:
+                _add_edge(graph, modules, mod, t)
+        # dynamic imports by name: a string constant (not a docstring) naming a module
+        docs = _docstrings(tree)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                    and node.value in modules and node.value not in docs):
+                _add_edge(graph, modules, mod, node.value)
+    return graph
+
+
+def _docstrings(tree: ast.AST) -> set[str]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            doc = ast.get_docstring(node, clean=False)
+            if doc is not None:
+                out.add(doc)
+    return out
+
+
+def _add_edge(graph: dict[str, set[str]], modules: set[str], mod: str, target: str) -> None:
+    """``mod → target``, the target shortened to the most specific module of the package."""
+    while target and target not in modules:
+        target = target.rpartition(".")[0]
+    if target and target != mod:
+        graph[mod].add(target)
+
+
+def strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    out: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(frozenset(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def elementary_cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """Every elementary cycle, each listed once from its smallest module (small graphs only)."""
+    cycles = []
+    for start in sorted(graph):
+        path = [start]
+
+        def walk(v: str) -> None:
+            for w in sorted(graph[v]):
+                if w == start:
+                    cycles.append(tuple(path))
+                elif w > start and w not in path:
+                    path.append(w)
+                    walk(w)
+                    path.pop()
+
+        walk(start)
+    return cycles
+
+
+def test_graph_sees_function_level_and_dynamic_imports():
+    graph = import_graph()
+    # function-level: compare runs the GBT simulations add-on only when asked for
+    assert "qftsynth.gbt.compare" in graph["qftsynth.compare"]
+    # by name: the lazy attributes of the top level
+    assert "qftsynth.synth" in graph["qftsynth"]
+    # relative ``from . import x`` of a submodule
+    assert "qftsynth.gbt.model" in graph["qftsynth.gbt.cli"]
+
+
+def test_cycle_finder_on_a_toy_graph():
+    g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert strongly_connected(g) == [frozenset("abc")]
+    assert elementary_cycles(g) == [("a", "b", "c")]
+
+
+def _allowed(component: frozenset[str]) -> bool:
+    # a subset of an allowed component: removing some of the synth cycles never fails the test
+    return any(component <= allowed for allowed in ALLOWED_SYNTH_CYCLES)
+
+
+def test_no_import_cycles_outside_synth():
+    graph = import_graph()
+    bad = [sorted(c) for c in strongly_connected(graph) if not _allowed(c)]
+    assert not bad, f"import cycles: {bad}"
+
+
+def test_allowed_cycles_stay_inside_synth():
+    for comp in ALLOWED_SYNTH_CYCLES:
+        assert all(m.startswith("qftsynth.synth.") for m in comp), sorted(comp)
+
+
+if __name__ == "__main__":  # pragma: no cover - a report for humans
+    g = import_graph()
+    comps = strongly_connected(g)
+    cyc = elementary_cycles(g)
+    print(f"{len(g)} modules, {sum(map(len, g.values()))} edges, "
+          f"{len(comps)} cyclic components, {len(cyc)} elementary cycles")
+    for c in comps:
+        print("  component:", " ".join(sorted(c)))
+    for c in cyc:
+        print("  cycle:", " -> ".join(c + (c[0],)))
