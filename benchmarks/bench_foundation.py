@@ -16,9 +16,9 @@ import numpy as np
 from qftsynth.bounds import spec_bounds
 from qftsynth.check.checker import _worst_over
 from qftsynth.design import Design, RationalFunction
+from qftsynth.expr import parse_expression
 from qftsynth.plants import PlantSet
 from qftsynth.specs import Spec, Weight
-from qftsynth.expr import parse_expression
 
 EXPR = "k/((s+a)*(s+b))"
 PARAMS = {"k": [1, 10], "a": [1, 5], "b": [20, 30]}

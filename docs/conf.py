@@ -21,9 +21,9 @@ ROOT = DOCS.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(DOCS))
 
-import qftsynth  # noqa: E402
-
 import _gen_reference  # noqa: E402
+
+import qftsynth  # noqa: E402
 
 # regenerated at every build so the reference cannot drift from the validator's schema
 _gen_reference.write()

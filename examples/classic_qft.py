@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from qftsynth._io import save_figure  # noqa: E402
 from qftsynth.check import check_design  # noqa: E402
-from qftsynth.design import RationalFunction, Design, save_design  # noqa: E402
+from qftsynth.design import Design, RationalFunction, save_design  # noqa: E402
 from qftsynth.problem import problem_from_dict  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 

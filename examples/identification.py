@@ -39,7 +39,8 @@ def main(out: Path) -> int:
 
     # --- FRF and coherence (2.24), averaged over the steady-state sweeps ---------------
     n1 = u_d.size // (s.n_sweeps + 1)
-    est = estimate_frf(u_d[n1:], y_d[n1:], s.fs_out, n_sweeps=s.n_sweeps, detrend=False).band(s.f0, s.f1)
+    est = estimate_frf(u_d[n1:], y_d[n1:], s.fs_out, n_sweeps=s.n_sweeps, detrend=False)
+    est = est.band(s.f0, s.f1)
     frf = est.frf / frf_correction(est.freq_hz, s.fs, s.fs_out)
 
     # --- OKID/ERA: 60 observer Markov parameters, order 40 ------------------------------

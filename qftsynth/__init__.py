@@ -22,13 +22,21 @@ Heavy submodules are imported on first use.
 
 from __future__ import annotations
 
+import logging
 from importlib import import_module
 from typing import Any
 
 from .check import Certificate, SpecResult, check_design
 from .design import Design, EsoDesign, RationalFunction, load_design, save_design
-from .errors import (ExpressionError, InfeasibleError, InputError, InputTypeError,
-                     NotFoundError, QftsynthError, SolverError)
+from .errors import (
+    ExpressionError,
+    InfeasibleError,
+    InputError,
+    InputTypeError,
+    NotFoundError,
+    QftsynthError,
+    SolverError,
+)
 from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .problem import Problem, load_problem
@@ -36,6 +44,9 @@ from .specs import Spec, Weight
 from .structures import Structure
 
 __version__ = "0.1.0"
+
+# a library logs and leaves the output to the application (the qftsynth command sets a handler)
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "__version__",

@@ -43,14 +43,17 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def save_figure(fig, path: str | os.PathLike, *, dpi: int = 110) -> Path:
-    """Save a matplotlib figure atomically as PNG and close it."""
+    """Save a matplotlib figure atomically as PNG; close it if pyplot manages it."""
     import io
-
-    import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    if getattr(fig.canvas, "manager", None) is not None:
+        # made by pyplot (e.g. in a user's script): release it from pyplot's registry.  Figures
+        # of qftsynth.viz.figure have no manager and need no pyplot import here.
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 
 

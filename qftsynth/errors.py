@@ -1,8 +1,9 @@
 """Error hierarchy shared by every qftsynth entry point.
 
 The CLI maps these to exit codes: :class:`InputError` → 2, :class:`InfeasibleError` → 1,
-:class:`SolverError` (and its :class:`NotFoundError`) → 3.  Input errors subclass :class:`ValueError` (or :class:`TypeError`)
-so that callers of the Python API can catch them with the built-in types.
+:class:`SolverError` (and its :class:`NotFoundError`) → 3.  Input errors subclass
+:class:`ValueError` (or :class:`TypeError`) so that callers of the Python API can catch them with
+the built-in types.
 """
 
 from __future__ import annotations

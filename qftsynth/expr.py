@@ -101,6 +101,7 @@ def _tokenize(text: str) -> list[tuple[str, str, int]]:
         if m is None or m.end() == pos:
             raise ExpressionError(f"unexpected character {text[pos]!r}", text, pos)
         kind = m.lastgroup
+        assert kind is not None  # every alternative of _TOKEN is a named group
         start = m.start(kind)
         tokens.append((kind, m.group(kind), start))
         pos = m.end()

@@ -48,9 +48,16 @@ import numpy as np
 from .design import Design, RationalFunction
 from .errors import InputError, InputTypeError
 from .plants import PlantSet
-# the file path's own validators, so that a problem built here is held to the same rules
-from .problem import (CheckOptions, EsoSetup, Problem, SolverOptions, _check_options, _eso,
-                      _proper_set, _solver)
+from .problem import (  # the file path's own validators: a problem built here meets its rules
+    CheckOptions,
+    EsoSetup,
+    Problem,
+    SolverOptions,
+    _check_options,
+    _eso,
+    _proper_set,
+    _solver,
+)
 from .specs import Spec, Weight
 from .structures import Structure
 

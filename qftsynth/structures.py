@@ -31,8 +31,9 @@ import numpy as np
 
 from ._validate import finite_number
 from .errors import InputError
-from .expr import Expression, parse_expression
-from .expr import _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
+
+# the private node classes too: simplification walks the expression tree
+from .expr import Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
 
 __all__ = ["Structure", "OrderSearch"]
 
@@ -166,8 +167,8 @@ class Structure:
         return np.array([math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
                          for n in self.free_parameters])
 
-    def from_scaled(self, z: Sequence[float], base: Mapping[str, float] | None = None
-                    ) -> dict[str, float]:
+    def from_scaled(self, z: Sequence[float] | np.ndarray,
+                    base: Mapping[str, float] | None = None) -> dict[str, float]:
         """Parameter values from scaled coordinates (fixed parameters from their range)."""
         out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
         if base:
@@ -219,8 +220,8 @@ class Structure:
         return ca.Function("coefficients", [z], [numv, denv, ca.jacobian(numv, z),
                                                  ca.jacobian(denv, z)])
 
-    def coefficients_scaled(self, z: Sequence[float]) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray, np.ndarray]:
+    def coefficients_scaled(self, z: Sequence[float] | np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Monic (num, den) and their Jacobians w.r.t. all scaled coordinates ``z``.
 
         Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from qftsynth.bounds import merge_forbidden, quadratic_forbidden, spec_bounds
+from qftsynth.expr import parse_expression
 from qftsynth.plants import PlantSet
 from qftsynth.specs import Spec, Weight
-from qftsynth.expr import parse_expression
 
 TOL_DB = 0.05  # points this close to the bound (in worst excess) are not compared
 # Pairwise (tracking spread) bounds are exact for templates of up to 100 points; larger templates
@@ -39,6 +39,7 @@ SPECS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec", SPECS, ids=[s.kind for s in SPECS])
 def test_bound_side_agrees_with_per_plant_check(spec):
     ps = PlantSet.from_expression("k/((s+a)*(s+b))", {"k": [1, 10], "a": [1, 5], "b": [20, 30]},

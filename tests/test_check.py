@@ -7,11 +7,15 @@ import control
 import numpy as np
 import pytest
 
-from qftsynth.check import (check_design, closed_loop_stable, controller_polynomials,
-                            nyquist_unstable_count)
+from qftsynth.check import (
+    check_design,
+    closed_loop_stable,
+    controller_polynomials,
+    nyquist_unstable_count,
+)
 from qftsynth.cli import main
 from qftsynth.design import Design, EsoDesign, RationalFunction, load_design
-from qftsynth.plants import PlantSet, RationalModel
+from qftsynth.plants import RationalModel
 from qftsynth.problem import load_problem, problem_from_dict
 
 
@@ -24,6 +28,7 @@ def _design(num, den, **kw):
     return Design(problem="t", controller=RationalFunction.from_arrays(num, den), **kw)
 
 
+@pytest.mark.slow
 def test_partly_unstable_family_is_counted():
     # k(s+a)/(s^2-2.5) with C = 5.18 is unstable exactly where k*5.18*a <= 2.5
     p = _problem({"expr": "k*(s+a)/(s^2 - 2.5)", "params": {"k": [1, 10], "a": [0.1, 1]}},
@@ -161,6 +166,7 @@ def test_eso_controller_polynomials_match_closed_form():
                                h1p * (fo * co + h2), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_check_cli_json_and_report(problems, tmp_path, capsys):
     out = tmp_path / "c1"
     code = main(["check", str(problems / "toolbox_ex1.toml"),
@@ -211,6 +217,7 @@ def test_disk_family_with_zero_inside_fails_lower_bounds():
     assert cert.specs[0].worst_excess_db == float("inf")
 
 
+@pytest.mark.slow
 def test_unstable_prefilter_fails():
     p = _problem({"expr": "k/(s+1)", "params": {"k": [1, 2]}},
                  [{"kind": "stability", "bound": 5}])
@@ -221,6 +228,7 @@ def test_unstable_prefilter_fails():
     assert good.passed and not bad.passed and not bad.stable
 
 
+@pytest.mark.slow
 def test_band_beyond_the_grid_is_checked_or_failed():
     p = _problem({"expr": "k/((s+1)*(s+20))", "params": {"k": [1, 10]}},
                  [{"kind": "control_effort", "bound": 1e-3, "band": [200, 1000]}])

@@ -42,6 +42,7 @@ def test_reference_is_legacy_or_last():
     assert reference_design(["a", "b"]) == "b"
 
 
+@pytest.mark.slow
 def test_same_check_for_every_design(result):
     names = [r.name for r in result.certificates[0].specs]
     for c in result.certificates:
@@ -69,6 +70,7 @@ def test_synthesised_design_halves_the_legacy_wind_error(result):
         assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
 
 
+@pytest.mark.slow
 def test_report_and_json(result, tmp_path):
     out = write_compare_report(result, tmp_path / "cmp")
     for f in ("report.md", "report.html", "compare.json", "sim_az_5_deg.png"):
@@ -80,6 +82,7 @@ def test_report_and_json(result, tmp_path):
     assert obj["reference"] == "gbt_az_legacy_pid" and len(obj["designs"]) == 3
 
 
+@pytest.mark.slow
 def test_cli_json(problems, capsys):
     code = main(["compare", str(problems / "gbt_el.toml"),
                  str(problems / "designs" / "gbt_el_thesis.json"),
@@ -90,6 +93,7 @@ def test_cli_json(problems, capsys):
     assert obj["designs"][0]["check_status"] == "fail"
 
 
+@pytest.mark.slow
 def test_non_gbt_problem_gets_the_checker_comparison_only(problems, capsys):
     code = main(["compare", str(problems / "toolbox_ex2.toml"),
                  str(problems / "designs" / "toolbox_ex2_manual.json"),

@@ -38,6 +38,7 @@ def _reference_keys(markdown: str) -> list[str]:
     return [k.removesuffix("[]") for k in keys]
 
 
+@pytest.mark.slow
 def test_docs_build_without_warnings(tmp_path):
     import myst_parser  # noqa: F401 - both are in the test extra: a missing one fails
     import sphinx  # noqa: F401

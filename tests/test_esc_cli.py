@@ -45,6 +45,7 @@ def test_input_error_exit_code(tmp_path, capsys):
     assert "beam.sigma" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_tune_json_schema(tmp_path, capsys):
     prob = _small_problem(tmp_path)
     out = tmp_path / "out"
@@ -69,6 +70,7 @@ def test_tune_json_schema(tmp_path, capsys):
         assert (out / png).stat().st_size > 1000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("action", ["simulate", "stability"])
 def test_simulate_and_stability_write_json(tmp_path, capsys, action):
     prob = _small_problem(tmp_path)

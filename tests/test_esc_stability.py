@@ -67,6 +67,7 @@ def test_thesis_formula_reproduces_416_slow_pair(sc):
     assert abs(second - complex(-0.4849954, 0.0190746 * np.sign(second.imag))) < 1e-3
 
 
+@pytest.mark.slow
 def test_floquet_matches_averaged_slow_pole(sc):
     d = thesis_design(sc, sc.thesis.amplitude_text)
     mu = floquet_multipliers(sc, d)

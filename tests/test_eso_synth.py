@@ -7,7 +7,6 @@ synthesised design and stages (i)–(ii) only, to keep the suite light.
 from __future__ import annotations
 
 import json
-
 import math
 import tomllib
 
@@ -20,8 +19,12 @@ from qftsynth.errors import InfeasibleError
 from qftsynth.eso import ExtendedStateObserver, eso_sensitivity
 from qftsynth.problem import load_problem, problem_from_dict
 from qftsynth.starter import starter_text
-from qftsynth.synth.eso_stages import (EsoDiagnosis, fit_feedforward, omega0_candidates,
-                                       synthesize_eso)
+from qftsynth.synth.eso_stages import (
+    EsoDiagnosis,
+    fit_feedforward,
+    omega0_candidates,
+    synthesize_eso,
+)
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +72,7 @@ def test_stage_i_infeasible_range_raises_with_diagnosis(az):
     assert d.to_json()["binding_spec"] == "ESO sensitivity (3.18)"
 
 
+@pytest.mark.slow
 def test_stage_ii_meets_model_matching(el):
     cands, _ = omega0_candidates(el)
     # the smallest ω0 for el (≈1.9) cannot meet the DC level of model matching: F_o(0) = 1
@@ -80,6 +84,7 @@ def test_stage_ii_meets_model_matching(el):
     assert set(st.values) == {"wn", "a", "b"}
 
 
+@pytest.mark.slow
 def test_az_synthesis_is_certified(az, az_design):
     d = az_design
     assert d.status == "feasible" and d.certificate["status"] == "pass"
@@ -98,6 +103,7 @@ def test_az_synthesis_is_certified(az, az_design):
     assert cert.passed and cert.stable, [(r.name, r.worst_excess_db) for r in cert.specs]
 
 
+@pytest.mark.slow
 def test_az_synthesis_is_deterministic(az, az_design):
     again = synthesize_eso(az, seed=0)
     # the whole design file, not a few numbers: no wall-clock times may leak into it
@@ -112,6 +118,7 @@ def test_stored_el_synthesis_passes_a_reduced_check(el, problems):
     assert d.eso.omega0 >= omega0_candidates(el)[0][0][0]
 
 
+@pytest.mark.slow
 def test_b0_range_is_scanned_and_certified():
     """``[eso] b0 = [lo, hi]``: stage (i) scans log-spaced b0 too; the design keeps b0 inside."""
     txt = starter_text("eso")

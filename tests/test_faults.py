@@ -8,12 +8,12 @@ import time
 import pytest
 
 
-
 def _start(args, cwd):
     return subprocess.Popen([sys.executable, "-m", "qftsynth.cli", *args], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
     out = tmp_path / "out"
@@ -33,6 +33,7 @@ def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
         assert proc.returncode == -signal.SIGKILL
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_design(problems, tmp_path):
     from qftsynth.cli import main
 

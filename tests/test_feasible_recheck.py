@@ -1,11 +1,14 @@
 """Property: whenever synthesis says feasible, an independent denser re-check passes."""
 
+import pytest
+
 from qftsynth.check import check_design
 from qftsynth.errors import InfeasibleError, SolverError
 from qftsynth.randomproblems import random_problem
 from qftsynth.synth import synthesize
 
 
+@pytest.mark.slow
 def test_feasible_claims_survive_a_fresh_denser_check():
     feasible = 0
     for seed in range(4):

@@ -4,7 +4,6 @@ Every generated input must either load or raise :class:`qftsynth.errors.InputErr
 the CLI) within the hypothesis deadline; no other exception type is allowed.
 """
 
-import math
 import string
 
 import numpy as np

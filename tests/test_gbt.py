@@ -40,6 +40,7 @@ def test_poles_do_not_depend_on_elevation(axis):
         np.testing.assert_array_equal(m, a[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("axis", ["az", "el"])
 def test_legacy_pid_calibration(axis):
     rep = gbt.calibration_report(axis)

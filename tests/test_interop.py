@@ -74,6 +74,7 @@ def test_family_members_and_checker_sample_equal_the_expression_family(ex1_toml)
     np.testing.assert_allclose(a.response(W), b.response(W), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_tf_built_problem_gives_the_toml_certificate(ex1_toml, ex1_design):
     prob = ex1_from_control()
     a = qftsynth.check_design(ex1_toml, ex1_design, plants=300).to_json()
@@ -87,6 +88,7 @@ def test_tf_built_problem_gives_the_toml_certificate(ex1_toml, ex1_design):
         assert x["at_omega"] == pytest.approx(y["at_omega"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_synthesis_on_a_tf_built_problem_is_certified_on_the_toml_problem(ex1_toml):
     prob = ex1_from_control(plants=200)
     design = qftsynth.synthesize(prob, seed=0)
@@ -193,6 +195,7 @@ def test_frd_names_must_match_the_members():
     assert err.value.key == "names"
 
 
+@pytest.mark.slow
 def test_the_howto_session_runs_as_written():
     # the code block of docs/howto/python-api.md "From python-control objects", verbatim
     text = (ROOT / "docs" / "howto" / "python-api.md").read_text(encoding="utf-8")

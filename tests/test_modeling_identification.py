@@ -19,6 +19,7 @@ def az_result():
     return identify(truth, model, ExperimentSettings(seed=3))
 
 
+@pytest.mark.slow
 def test_okid_recovers_lowest_az_modes(az_result):
     m = az_result.era.modes()
     lightly = (m["zeta"] > 0) & (m["zeta"] < 0.05)
@@ -54,16 +55,20 @@ def test_swept_sine_is_periodic():
     assert u.max() == pytest.approx(0.65, abs=1e-3) and u.min() == pytest.approx(0.35, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_cli_model_gbt(tmp_path, capsys):
     from qftsynth.gbt.cli import add_parser
 
     ap = argparse.ArgumentParser(prog="qftsynth")
     add_parser(ap.add_subparsers(dest="cmd"))
-    args = ap.parse_args(["model", "gbt", "--axis", "el", "--out", str(tmp_path), "--json", "--quick"])
+    args = ap.parse_args(["model", "gbt", "--axis", "el", "--out", str(tmp_path), "--json",
+                          "--quick"])
     assert args.func(args) == 0
     summary = json.loads(capsys.readouterr().out)
     for name in ("family_bode.png", "full_vs_reduced.png", "ident_encoder.png", "ident_tach.png",
-                 "ident_tip.png", "coherence.png", "fit_errors.md", "fit_errors.json", "summary.json"):
+                 "ident_tip.png", "coherence.png", "fit_errors.md", "fit_errors.json",
+                 "summary.json"):
         assert (tmp_path / name).stat().st_size > 0, name
-    assert summary["interval"]["contains_all_sources"] and summary["interval"]["envelope_covers_sources"]
+    interval = summary["interval"]
+    assert interval["contains_all_sources"] and interval["envelope_covers_sources"]
     assert "Ident. model" in (tmp_path / "fit_errors.md").read_text()

@@ -7,13 +7,12 @@ import pytest
 
 from qftsynth.check import check_design
 from qftsynth.check.checker import _worst_over
-from qftsynth.design import load_design
+from qftsynth.design import Design, RationalFunction, load_design
+from qftsynth.expr import parse_expression
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.plants import PlantSet
 from qftsynth.problem import load_problem
 from qftsynth.specs import Spec, Weight
-from qftsynth.expr import parse_expression
-from qftsynth.design import Design, RationalFunction
 
 
 def _square(x):
@@ -42,6 +41,7 @@ def test_spread_is_combined_across_blocks():
     np.testing.assert_allclose(worst[0], ref, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_check_with_workers_is_identical(problems):
     p = load_problem(problems / "toolbox_ex1.toml")
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
@@ -51,6 +51,7 @@ def test_check_with_workers_is_identical(problems):
                                                                       sort_keys=True)
 
 
+@pytest.mark.slow
 def test_check_on_local_dask_cluster_is_identical(problems):
     import dask.distributed as distributed
     p = load_problem(problems / "toolbox_ex1.toml")
@@ -86,8 +87,10 @@ def _batch_folder(tmp_path, problems):
     return folder
 
 
+@pytest.mark.slow
 def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems):
     import dask.distributed as distributed
+
     from qftsynth.cli import main
 
     folder = _batch_folder(tmp_path, problems)

@@ -122,6 +122,7 @@ def test_one_sided_tracking_bound_is_met_by_a_gain(manual_c_only):
     assert "gain" in real.note
 
 
+@pytest.mark.slow
 def test_cli_reports_f1_and_realisability_labelled(tmp_path, manual_c_only):
     design = tmp_path / "c_only.json"
     qftsynth.save_design(manual_c_only, design)

@@ -1,8 +1,8 @@
 """Reports: margins equal python-control's; HTML is self-contained; writes are atomic."""
 
+import control
 import numpy as np
 import pytest
-import control
 
 from qftsynth._io import OutputFolder
 from qftsynth.viz.report import Report, loop_margins, render_report

@@ -16,10 +16,10 @@ from qftsynth.gbt.sim import (
     EsoDesign,
     TwoDofDesign,
     closed_loop,
-    from_design,
     comparison_table,
     controller_block,
     format_comparison_table,
+    from_design,
     legacy_pid,
     simulate_all,
     simulate_step,
@@ -240,7 +240,8 @@ def test_plant_validation():
 
 
 def test_from_design_file_objects():
-    from qftsynth.design import Design, EsoDesign as FileEso, RationalFunction
+    from qftsynth.design import Design, RationalFunction
+    from qftsynth.design import EsoDesign as FileEso
 
     P, d = eso_case(2)
     rf = RationalFunction.from_control

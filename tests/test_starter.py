@@ -71,6 +71,7 @@ def test_esc_starter_validates(tmp_path):
     assert sc.evaluation.window[1] <= sc.evaluation.horizon
 
 
+@pytest.mark.slow
 def test_qft_starter_is_certified_by_synth(tmp_path, capsys):
     path = write_starter("qft", tmp_path / "qft.toml")
     out = tmp_path / "report"
@@ -81,6 +82,7 @@ def test_qft_starter_is_certified_by_synth(tmp_path, capsys):
     assert main(["check", str(path), str(out / "design.json")]) == 0
 
 
+@pytest.mark.slow
 def test_eso_starter_is_solvable_by_a_hand_design(tmp_path):
     # an ESO design the starter's comments describe: omega0 = 30, C_o = 0.002(s/0.3+1)/(s/10+1)
     problem = load_problem(write_starter("eso", tmp_path / "eso.toml"))
@@ -92,6 +94,7 @@ def test_eso_starter_is_solvable_by_a_hand_design(tmp_path):
     assert cert.passed, [(r.name, r.worst_excess_db) for r in cert.specs]
 
 
+@pytest.mark.slow
 def test_eso_starter_is_synthesised(tmp_path, capsys):
     path = write_starter("eso", tmp_path / "eso.toml")
     out = tmp_path / "report"

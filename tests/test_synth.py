@@ -44,6 +44,7 @@ def ex1_design(ex1):
     return synthesize(ex1, backend="convex", seed=0)
 
 
+@pytest.mark.slow
 def test_ex1_convex_certified_and_reverified(ex1, ex1_design, problems):
     _reverify(ex1, ex1_design)
     hf = 20 * np.log10(ex1_design.controller.hf_gain())
@@ -56,12 +57,14 @@ def test_ex1_convex_certified_and_reverified(ex1, ex1_design, problems):
     assert set(params) == {"k", "z", "p"}
 
 
+@pytest.mark.slow
 def test_same_seed_same_design(ex1, ex1_design):
     again = synthesize(ex1, backend="convex", seed=0)
     assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(ex1_design.to_json(),
                                                                      sort_keys=True)
 
 
+@pytest.mark.slow
 def test_ex2_certified_below_published_automatic_designs(problems):
     ex2 = _light(problems / "toolbox_ex2.toml")
     d = synthesize(ex2, backend="convex", seed=0)
@@ -74,12 +77,14 @@ def test_ex2_certified_below_published_automatic_designs(problems):
     assert hf == pytest.approx(129.02, abs=0.02)
 
 
+@pytest.mark.slow
 def test_nlp_backend_certified(ex1):
     d = synthesize(ex1, backend="nlp", seed=0)
     _reverify(ex1, d)
     assert d.parameters["synthesis"]["backend"] == "nlp"
 
 
+@pytest.mark.slow
 def test_infeasible_problem_gets_a_verified_proof(problems):
     from qftsynth.synth.proof import InfeasibilityProof, verify_proof
 
@@ -95,6 +100,7 @@ def test_infeasible_problem_gets_a_verified_proof(problems):
     assert proof.to_json()["statement"].startswith("at ω")
 
 
+@pytest.mark.slow
 def test_unproved_failure_is_not_found_with_what_was_tried(problems):
     from qftsynth.errors import NotFoundError
 
@@ -127,6 +133,7 @@ def _starter_with_controller(structure: str, params: str):
      "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4], p3 = [0.1, 1e4] }",
      ("p1", "p2")),
 ], ids=["1-D", "2-D"])
+@pytest.mark.slow
 def test_outer_search_over_non_affine_parameters_is_certified(structure, params, outer):
     """Poles beyond the first enter the coefficients bilinearly: the convex backend searches
     them on the outer log grid (7 points in 1-D, 5x5 in 2-D) and the rest by SCP."""

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from qftsynth.cli import main
 from qftsynth.design import load_design
 
@@ -11,6 +13,7 @@ def _light_copy(src, dst):
     return dst
 
 
+@pytest.mark.slow
 def test_synth_writes_certified_design(problems, tmp_path, capsys):
     prob = _light_copy(problems / "toolbox_ex1.toml", tmp_path / "ex1.toml")
     out = tmp_path / "out"
@@ -37,6 +40,7 @@ def test_synth_infeasible_exits_1_with_proof(problems, tmp_path, capsys):
     assert not (out_dir / "design.json").exists()
 
 
+@pytest.mark.slow
 def test_synth_not_found_exits_3_and_says_what_was_tried(problems, tmp_path, capsys):
     prob = _light_copy(problems / "infeasible_example.toml", tmp_path / "nf.toml")
     out_dir = tmp_path / "out"
@@ -56,6 +60,7 @@ def test_synth_bad_input_exits_2(tmp_path):
     assert main(["synth", str(bad)]) == 2
 
 
+@pytest.mark.slow
 def test_classic_example_runs_headless(root, tmp_path):
     import os
     import subprocess

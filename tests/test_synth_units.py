@@ -132,6 +132,7 @@ def _inside(st, fit, band):
     return bool(np.all((F >= band.lo) & (F <= band.hi)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("expr,params,true", ALL_POLE, ids=[c[0] for c in ALL_POLE])
 def test_prefilter_lp_recovers_a_band_built_from_a_known_f(expr, params, true):
     st = Structure.parse(expr, params)

@@ -9,8 +9,13 @@ from qftsynth.errors import InfeasibleError, InputError, NotFoundError
 from qftsynth.problem import problem_from_dict
 from qftsynth.synth.driver import run_synthesis
 from qftsynth.synth.exchange import StabilityOracle
-from qftsynth.synth.proof import (closed_loop_excess_db, empty_bound_set, prove_infeasible,
-                                  quadratics, verify_proof)
+from qftsynth.synth.proof import (
+    closed_loop_excess_db,
+    empty_bound_set,
+    prove_infeasible,
+    quadratics,
+    verify_proof,
+)
 from qftsynth.synth.stabilize import stabilising_points
 
 
@@ -29,6 +34,7 @@ UNSTABLE = {"expr": "k/(s - a)", "params": {"k": [1, 4], "a": [0.5, 2]},
             "nominal": {"k": 1, "a": 2}}
 
 
+@pytest.mark.slow
 def test_static_gain_stabilisable_unstable_family_is_feasible():
     # k/(s-a) with a static gain g: stable iff g·k > a, and |T(0)| = gk/(gk - a) <= 1.5 iff
     # g >= 3a/k; the worst member (k = 1, a = 2) needs g >= 6: the least gain is 6
@@ -41,6 +47,7 @@ def test_static_gain_stabilisable_unstable_family_is_feasible():
     assert check_design(p, res.design, seed=99, plants=500).passed
 
 
+@pytest.mark.slow
 def test_lead_lag_on_unstable_family_certified_not_infeasible():
     """The case a local search used to call infeasible: most of the box does not stabilise."""
     p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
@@ -78,6 +85,7 @@ def test_delayed_plant_oracle_uses_pade():
     assert not oracle(np.array([20.0]), np.array([1.0]))
 
 
+@pytest.mark.slow
 def test_fopdt_with_pi_is_certified():
     p = _problem({"expr": "k*exp(-T*s)/(tau*s + 1)",
                   "params": {"k": [1, 2], "T": [0.2, 0.4], "tau": [1, 2]}},
@@ -105,6 +113,7 @@ def test_search_result_never_worse_than_certified_initial():
     assert res.design.parameters["controller"]["g"] <= 20
 
 
+@pytest.mark.slow
 def test_unbounded_objective_warning():
     stable = {"expr": "k/(s + a)", "params": {"k": [1, 4], "a": [0.5, 2]}}
     p = _problem(stable, [{"kind": "stability", "bound": 1.3}],
@@ -159,6 +168,7 @@ def test_empty_bound_set_exact_cases(disks, empty):
     assert _grid_feasible(disks) is (not empty)
 
 
+@pytest.mark.slow
 def test_empty_bound_set_never_claims_a_feasible_set_empty():
     rng = np.random.default_rng(7)
     claims = 0
@@ -171,6 +181,7 @@ def test_empty_bound_set_never_claims_a_feasible_set_empty():
     assert claims > 10                  # the property was exercised
 
 
+@pytest.mark.slow
 def test_proof_on_infeasible_problem_verified_independently(problems):
     from qftsynth.problem import load_problem
 
@@ -216,6 +227,7 @@ def test_quadratic_form_of_rows_matches_rows():
         assert np.all((q <= 0) == (ex <= 0))
 
 
+@pytest.mark.slow
 def test_not_found_is_honest_when_no_stabilising_controller_exists():
     # k/s² with a static gain: s² + gk is never asymptotically stable
     p = _problem({"expr": "k/s^2", "params": {"k": [1, 4]}},
@@ -229,6 +241,7 @@ def test_not_found_is_honest_when_no_stabilising_controller_exists():
 # -- order search -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_order_search_returns_lowest_certified_order():
     # a double integrator: no static gain stabilises it (order 0 impossible), a lead does
     data = {"format": "qftsynth-problem/1", "name": "di",

@@ -8,10 +8,21 @@ assembly beyond evaluating transfer functions.
 
 from __future__ import annotations
 
-from .checker import (Certificate, LoopResponse, RealisabilityResult, SpecResult, check_design,
-                      closed_loop_poles, closed_loop_stable, controller_polynomials,
-                      loop_response, nyquist_unstable_count, poles_stable,
-                      refinement_frequencies, scaled_roots)
+from .checker import (
+                      Certificate,
+                      LoopResponse,
+                      RealisabilityResult,
+                      SpecResult,
+                      check_design,
+                      closed_loop_poles,
+                      closed_loop_stable,
+                      controller_polynomials,
+                      loop_response,
+                      nyquist_unstable_count,
+                      poles_stable,
+                      refinement_frequencies,
+                      scaled_roots,
+)
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response", "controller_polynomials", "closed_loop_poles", "closed_loop_stable",

@@ -27,11 +27,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..design import Design, RationalFunction
+from ..design import Design
 from ..errors import InputError, InputTypeError
+from ..parallel import SERIAL, Executor, chunks, parallel_map
 from ..plants import PlantSet, RationalModel
 from ..problem import Problem
-from ..parallel import SERIAL, Executor, chunks, parallel_map
 from ..specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",

@@ -15,8 +15,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from ..check import check_design
     from ..design import load_design
     from ..problem import load_problem
-    from ..viz.report import (REALISABILITY_HEADER, REALISABILITY_TITLE, certificate_table,
-                              realisability_table, write_check_outputs)
+    from ..viz.report import (
+        REALISABILITY_HEADER,
+        REALISABILITY_TITLE,
+        certificate_table,
+        realisability_table,
+        write_check_outputs,
+    )
 
     problem = load_problem(args.problem)
     design = load_design(args.design)

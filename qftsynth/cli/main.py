@@ -3,11 +3,16 @@
 Exit codes: 0 success (design feasible / check passed), 1 infeasible or check failed (with a
 diagnosis), 2 bad input (one line naming the file, key and reason; ``--debug`` for a traceback),
 3 solver failure, 130 interrupted (partial results discarded).
+
+Diagnostics of the library go through :mod:`logging` (loggers ``qftsynth.*``): warnings are
+shown on stderr; ``--debug`` (or ``QFTSYNTH_DEBUG=1``) shows debug messages and tracebacks.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -16,7 +21,7 @@ from .. import __version__
 from ..errors import InfeasibleError, InputError, QftsynthError, SolverError
 from ..progress import set_quiet
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "configure_logging"]
 
 
 def _command_modules() -> tuple:
@@ -41,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Automatic synthesis and certification of QFT controllers.")
     parser.add_argument("--version", action="version", version=f"qftsynth {__version__}")
     parser.add_argument("--debug", action="store_true",
-                        help="show tracebacks of errors")
+                        help="show debug messages and tracebacks of errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _command_modules():
         mod.add_parser(sub)
@@ -52,10 +57,42 @@ _LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
            (SolverError, "solver failure"), (QftsynthError, "error"))
 
 
+class _StderrHandler(logging.StreamHandler):
+    """A handler on whatever ``sys.stderr`` is at the time of the message.
+
+    ``main`` may run many times in one process (tests, notebooks) with ``sys.stderr`` replaced
+    in between; a handler holding the first stream would write into a closed one.
+    """
+
+    _qftsynth_cli = True
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+def configure_logging(debug: bool = False) -> None:
+    """Send the ``qftsynth`` loggers to stderr: debug messages with ``debug``, else warnings."""
+    logger = logging.getLogger("qftsynth")
+    if not any(isinstance(h, _StderrHandler) for h in logger.handlers):
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("qftsynth: %(levelname)s: %(name)s: %(message)s"))
+        logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if debug else logging.WARNING)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; errors become one line on stderr and an exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv
+    debug = "--debug" in argv or bool(os.environ.get("QFTSYNTH_DEBUG"))
+    configure_logging(debug)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

@@ -8,25 +8,25 @@ block — live in :mod:`qftsynth.eso.observer`; the ESO synthesis stages are in
 
 from __future__ import annotations
 
-from .observer import (ExtendedStateObserver, discrete_eso_controller, eso_loop,
-                       eso_loop_response, eso_sensitivity, equivalent_plant,
-                       equivalent_plant_response, model_matching, model_matching_error,
-                       model_matching_ratio, prefilter_path, prefilter_path_response,
-                       total_controller, total_controller_response)
+from .observer import (
+                       ExtendedStateObserver,
+                       discrete_eso_controller,
+                       equivalent_plant,
+                       equivalent_plant_response,
+                       eso_loop,
+                       eso_loop_response,
+                       eso_sensitivity,
+                       model_matching,
+                       model_matching_error,
+                       model_matching_ratio,
+                       prefilter_path,
+                       prefilter_path_response,
+                       total_controller,
+                       total_controller_response,
+)
 
-__all__ = [
-    "ExtendedStateObserver",
-    "equivalent_plant",
-    "eso_loop",
-    "total_controller",
-    "prefilter_path",
-    "eso_loop_response",
-    "equivalent_plant_response",
-    "total_controller_response",
-    "prefilter_path_response",
-    "eso_sensitivity",
-    "model_matching",
-    "model_matching_ratio",
-    "model_matching_error",
-    "discrete_eso_controller",
-]
+__all__ = ["ExtendedStateObserver", "equivalent_plant", "eso_loop", "total_controller",
+           "prefilter_path", "eso_loop_response", "equivalent_plant_response",
+           "total_controller_response", "prefilter_path_response", "eso_sensitivity",
+           "model_matching", "model_matching_ratio", "model_matching_error",
+           "discrete_eso_controller"]

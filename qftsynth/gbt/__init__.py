@@ -22,10 +22,25 @@ References
 
 from __future__ import annotations
 
-from .model import (AXES, DATA_DIR, TS, GbtFamily, calibration_report, hand_eso_controller,
-                    identification_model, legacy_pid, load_data, mode_table, pid_backward_euler,
-                    position_loop, position_loop_family, siso_position_loop, structure,
-                    velocity_controller, wind_filter)
+from .model import (
+                    AXES,
+                    DATA_DIR,
+                    TS,
+                    GbtFamily,
+                    calibration_report,
+                    hand_eso_controller,
+                    identification_model,
+                    legacy_pid,
+                    load_data,
+                    mode_table,
+                    pid_backward_euler,
+                    position_loop,
+                    position_loop_family,
+                    siso_position_loop,
+                    structure,
+                    velocity_controller,
+                    wind_filter,
+)
 
 __all__ = ["DATA_DIR", "AXES", "TS", "GbtFamily", "load_data", "mode_table", "structure",
            "velocity_controller", "identification_model", "position_loop", "siso_position_loop",

@@ -18,21 +18,18 @@ import os
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import control
+import numpy as np
 
-matplotlib.use("Agg")
-import control  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from qftsynth._io import atomic_write_json, atomic_write_text, save_figure
+from qftsynth.errors import InputError
+from qftsynth.modeling.experiment import ExperimentSettings, frf_correction, identify
+from qftsynth.modeling.interval import interval_model
+from qftsynth.modeling.modal import approximate_hsv, exact_hsv
+from qftsynth.progress import progress
 
-from qftsynth._io import atomic_write_json, atomic_write_text, save_figure  # noqa: E402
-from qftsynth.errors import InputError  # noqa: E402
-from qftsynth.modeling.experiment import ExperimentSettings, frf_correction, identify  # noqa: E402
-from qftsynth.modeling.interval import interval_model  # noqa: E402
-from qftsynth.modeling.modal import approximate_hsv, exact_hsv  # noqa: E402
-from qftsynth.progress import progress  # noqa: E402
-
-from . import model as gbt  # noqa: E402
+from ..viz.figure import subplots
+from . import model as gbt
 
 __all__ = ["add_parser", "run_gbt", "settings_for"]
 
@@ -41,7 +38,9 @@ OUTPUT_LABELS = {"encoder": "Encoder", "tach": "Tach", "tip_accel": "Tip accel."
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``model`` (with sub-command ``gbt``) on the main CLI's subparsers."""
-    p = subparsers.add_parser("model", help="modelling toolkit: GBT surrogate figures and identification")
+    p = subparsers.add_parser(
+        "model", help="modelling toolkit: GBT surrogate figures and identification"
+    )
     sub = p.add_subparsers(dest="model_cmd", metavar="MODEL")
     sub.required = True
     g = sub.add_parser("gbt", help="GBT surrogate: family Bode, reduction, OKID identification")
@@ -76,7 +75,7 @@ def settings_for(axis: str, seed: int = 0, quick: bool = False) -> ExperimentSet
 
 
 def _bode_axes(title: str):
-    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    fig, (am, ap) = subplots(2, 1, figsize=(8, 6.5), sharex=True)
     am.set_title(title)
     am.set_ylabel("magnitude (dB)")
     ap.set_ylabel("phase (deg)")
@@ -93,12 +92,18 @@ def _db(x):
 def _family_figure(axis: str, fam, iv, f_hz):
     w = 2 * np.pi * f_hz
     env = iv.envelope(w)
-    fig, (am, ap, az) = plt.subplots(3, 1, figsize=(8, 9.5))
+    fig, (am, ap, az) = subplots(3, 1, figsize=(8, 9.5))
     am.set_title(f"{axis} open position loop over elevation (surrogate) with the interval envelope")
     zoom = (f_hz >= 0.4) & (f_hz <= 2.6)
     for a, m in ((am, slice(None)), (az, zoom)):
-        a.fill_between(f_hz[m], _db(env["mag_lo"][m]), _db(env["mag_hi"][m]), color="0.6", alpha=0.45,
-                       label="interval model (numerator only)")
+        a.fill_between(
+            f_hz[m],
+            _db(env["mag_lo"][m]),
+            _db(env["mag_hi"][m]),
+            color="0.6",
+            alpha=0.45,
+            label="interval model (numerator only)",
+        )
     lo, hi = np.degrees(env["phase_lo"]), np.degrees(env["phase_hi"])
     ok = np.isfinite(lo) & np.isfinite(hi)
     ap.fill_between(f_hz[ok], lo[ok], hi[ok], color="0.6", alpha=0.45)
@@ -120,7 +125,9 @@ def _family_figure(axis: str, fam, iv, f_hz):
 
 def _full_vs_reduced_figure(axis: str, f_hz):
     w = 2 * np.pi * f_hz
-    fig, am, ap = _bode_axes(f"{axis} open velocity loop (torque → tach): all tabulated modes vs reduced")
+    fig, am, ap = _bode_axes(
+        f"{axis} open velocity loop (torque → tach): all tabulated modes vs reduced"
+    )
     for model, style in (("full", "-"), ("reduced", "--")):
         s = gbt.structure(axis, 60.0, model)
         g = np.asarray(s(1j * w))[0, 0]
@@ -138,9 +145,13 @@ def _ident_figure(name, label, j, res, truth_siso, model_siso, s: ExperimentSett
     z = np.exp(1j * 2 * np.pi * f / s.fs_out)
     ident = np.array([np.asarray(res.era.sys(zi))[j, 0] for zi in z]) / corr
     model = np.asarray(model_siso(1j * 2 * np.pi * f))[j, 0]
-    fig, axs = plt.subplots(3, 1, figsize=(8, 9))
+    fig, axs = subplots(3, 1, figsize=(8, 9))
     axs[0].set_title(f"{label}: measured (simulated), identified (OKID/ERA), model")
-    for g, lab, st in ((meas, "measured", "-"), (ident, "identified", "--"), (model, "model (reduced)", ":")):
+    for g, lab, st in (
+        (meas, "measured", "-"),
+        (ident, "identified", "--"),
+        (model, "model (reduced)", ":"),
+    ):
         axs[0].semilogx(f, _db(g), st, lw=1, label=lab)
         axs[1].semilogx(f, np.degrees(np.unwrap(np.angle(g))), st, lw=1)
     axs[0].set_ylabel("magnitude (dB)")
@@ -164,7 +175,7 @@ def _ident_figure(name, label, j, res, truth_siso, model_siso, s: ExperimentSett
 
 def _coherence_figure(res, s: ExperimentSettings):
     frf = res.frf.band(s.f0, s.f1)
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = subplots(figsize=(8, 3.5))
     for j, name in enumerate(s.outputs):
         ax.semilogx(frf.freq_hz, frf.coherence[j], lw=1, label=OUTPUT_LABELS[name])
     ax.set_ylim(0, 1.05)
@@ -185,7 +196,12 @@ def fit_table_markdown(axis: str, fit: dict, outputs) -> str:
         for key, lab in (("ident", "Ident. model"), ("model", "Reduced model"))
         if key in fit
     ]
-    return "\n".join([f"Modelling error e% (2.30), {axis} axis, surrogate data", "", head, rule, *rows]) + "\n"
+    return (
+        "\n".join(
+            [f"Modelling error e% (2.30), {axis} axis, surrogate data", "", head, rule, *rows]
+        )
+        + "\n"
+    )
 
 
 def _mode_match(table_hz, modes, tol=0.02):
@@ -195,12 +211,20 @@ def _mode_match(table_hz, modes, tol=0.02):
         fr = modes["freq_hz"][ok]
         k = int(np.argmin(np.abs(fr - ft))) if fr.size else None
         fi = float(fr[k]) if k is not None else float("nan")
-        out.append(dict(table_hz=ft, identified_hz=fi, rel_error=abs(fi - ft) / ft,
-                        zeta=float(modes["zeta"][ok][k]) if k is not None else float("nan")))
+        out.append(
+            dict(
+                table_hz=ft,
+                identified_hz=fi,
+                rel_error=abs(fi - ft) / ft,
+                zeta=float(modes["zeta"][ok][k]) if k is not None else float("nan"),
+            )
+        )
     return out
 
 
-def run_gbt(axis: str, out: str | os.PathLike, *, seed: int = 0, quick: bool = False) -> dict[str, Any]:
+def run_gbt(
+    axis: str, out: str | os.PathLike, *, seed: int = 0, quick: bool = False
+) -> dict[str, Any]:
     """Produce every figure and table of ``qftsynth model gbt`` in folder ``out``.
 
     Returns
@@ -222,22 +246,30 @@ def run_gbt(axis: str, out: str | os.PathLike, *, seed: int = 0, quick: bool = F
     for step in progress(steps, total=len(steps), desc=f"model gbt {axis}"):
         if step == "family":
             fam = gbt.position_loop_family(axis)
-            iv = fam.interval or interval_model(list(fam.transfer_functions), nominal=2, variant="numerator")
+            iv = fam.interval or interval_model(
+                list(fam.transfer_functions), nominal=2, variant="numerator"
+            )
             fig, env = _family_figure(axis, fam, iv, f_hz)
             files.append(str(save_figure(fig, out / "family_bode.png")))
             w = 2 * np.pi * f_hz
             covered = all(
-                bool(np.all(np.abs(np.squeeze(p(1j * w))) <= env["mag_hi"] * (1 + 1e-6))
-                     and np.all(np.abs(np.squeeze(p(1j * w))) >= env["mag_lo"] * (1 - 1e-6)))
+                bool(
+                    np.all(np.abs(np.squeeze(p(1j * w))) <= env["mag_hi"] * (1 + 1e-6))
+                    and np.all(np.abs(np.squeeze(p(1j * w))) >= env["mag_lo"] * (1 - 1e-6))
+                )
                 for p in fam.plants
             )
             summary["interval"] = dict(
-                variant=iv.variant, intervals={k: list(v) for k, v in iv.intervals().items()},
+                variant=iv.variant,
+                intervals={k: list(v) for k, v in iv.intervals().items()},
                 contains_all_sources=all(iv.contains(g) for g in fam.transfer_functions),
-                envelope_covers_sources=covered, expression_length=len(iv.expression()),
+                envelope_covers_sources=covered,
+                expression_length=len(iv.expression()),
             )
         elif step == "reduction":
-            files.append(str(save_figure(_full_vs_reduced_figure(axis, f_hz), out / "full_vs_reduced.png")))
+            files.append(
+                str(save_figure(_full_vs_reduced_figure(axis, f_hz), out / "full_vs_reduced.png"))
+            )
             st = gbt.structure(axis, 60.0, "full")
             flex = control.ss(st.A[2:, 2:], st.B[2:], st.C[:, 2:], st.D)  # drop the rigid body
             approx = approximate_hsv(flex)
@@ -256,9 +288,23 @@ def run_gbt(axis: str, out: str | os.PathLike, *, seed: int = 0, quick: bool = F
             summary["identified_modes"] = _mode_match([f for f in selected if f < s.f1], modes)
             summary["fit_errors"] = res.fit
             summary["noise_std"] = [float(x) for x in res.noise_std]
-            summary["experiment"] = {k: getattr(s, k) for k in ("f0", "f1", "period", "n_sweeps", "fs", "fs_out",
-                                                               "amplitude", "offset", "noise", "markov", "order",
-                                                               "n_markov")}
+            summary["experiment"] = {
+                k: getattr(s, k)
+                for k in (
+                    "f0",
+                    "f1",
+                    "period",
+                    "n_sweeps",
+                    "fs",
+                    "fs_out",
+                    "amplitude",
+                    "offset",
+                    "noise",
+                    "markov",
+                    "order",
+                    "n_markov",
+                )
+            }
             table = fit_table_markdown(axis, res.fit, s.outputs)
             files.append(str(atomic_write_text(out / "fit_errors.md", table)))
             files.append(str(atomic_write_json(out / "fit_errors.json", {"axis": axis, **res.fit})))

@@ -12,8 +12,8 @@ surrogate ``qftsynth.gbt.position_loop(axis, elevation)`` at 5°, 30°, 60° and
 * wind torque, white noise through H(s) of (3.22), seeded (the same wind for every design) —
   RMS encoder error, RMS feed-arm tip acceleration, RMS and peak controller output.
 
-Conventions
------------
+Axis and reference
+------------------
 Axis
     The problem's axis is read from its name: ``gbt_az…`` → ``"az"``, ``gbt_el…`` → ``"el"``
     (:func:`problem_axis`); no problem-schema key is involved.  Other problems get no
@@ -96,9 +96,9 @@ class SimulationComparison:
     Attributes
     ----------
     axis : str
-    simulations : tuple of SimResult
+    simulations : tuple of qftsynth.gbt.sim.SimResult
         Every scenario × elevation × design.
-    table : tuple of ComparisonRow
+    table : tuple of qftsynth.gbt.sim.ComparisonRow
         Metrics of :data:`METRICS` with the % change against ``reference``.
     names : tuple of str
         Design names, in the order given.

@@ -16,7 +16,8 @@ them; read with :mod:`importlib.resources`).
 References
 ----------
 - Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
-  dissertation, Case Western Reserve University, chapter 2 (Table 2.1, Figs. 2.2 and 2.14) and chapter 3.
+  dissertation, Case Western Reserve University, chapter 2 (Table 2.1, Figs. 2.2 and 2.14) and
+  chapter 3.
 """
 
 from __future__ import annotations
@@ -85,7 +86,9 @@ def _check_axis(axis: str) -> str:
 def _check_elevation(elevation: float) -> float:
     el = float(elevation)
     if not (-1.0 <= el <= 95.0) or not math.isfinite(el):
-        raise InputError(f"elevation must be in [0, 95] degrees, got {elevation!r}", key="elevation")
+        raise InputError(
+            f"elevation must be in [0, 95] degrees, got {elevation!r}", key="elevation"
+        )
     return el
 
 
@@ -123,7 +126,13 @@ def mode_table(axis: str, model: str = "reduced") -> list[dict[str, float]]:
         else:
             fac = {n: float(cal["other"][n]) for n in ("tach", "enc", "enc_el", "tip", "tip_el")}
         rows.append(
-            dict(freq_hz=float(f), hsv=float(g), motor=f in modes["motor_gearbox"], selected=chosen, **fac)
+            dict(
+                freq_hz=float(f),
+                hsv=float(g),
+                motor=f in modes["motor_gearbox"],
+                selected=chosen,
+                **fac,
+            )
         )
     return sorted(rows, key=lambda r: r["freq_hz"])
 
@@ -133,7 +142,9 @@ def _elevation_shift(elevation: float) -> float:
     return math.sin(math.radians(elevation)) - math.sin(math.radians(nominal))
 
 
-def structure(axis: str = "az", elevation: float = 60.0, model: str = "reduced") -> control.StateSpace:
+def structure(
+    axis: str = "az", elevation: float = 60.0, model: str = "reduced"
+) -> control.StateSpace:
     """Open-velocity-loop structure: motor torque to tach, encoder and feed-arm tip acceleration.
 
     Modal form (2.8) with a rigid-body mode (1/(J s²)) and the flexible modes of
@@ -157,7 +168,11 @@ def structure(axis: str = "az", elevation: float = 60.0, model: str = "reduced")
     J = float(cal["inertia"])
     freqs = [0.0] + [r["freq_hz"] for r in rows]
     b = [1.0 / math.sqrt(J)]
-    c_tach, c_enc, c_tip = [1.0 / math.sqrt(J)], [1.0 / math.sqrt(J)], [cal["tip_rigid"] / math.sqrt(J)]
+    c_tach, c_enc, c_tip = (
+        [1.0 / math.sqrt(J)],
+        [1.0 / math.sqrt(J)],
+        [cal["tip_rigid"] / math.sqrt(J)],
+    )
     for r in rows:
         kappa = cal["motor_hsv_scale"] if r["motor"] else cal["hsv_scale"]
         w = 2 * math.pi * r["freq_hz"]
@@ -189,7 +204,9 @@ def velocity_controller(axis: str = "az") -> control.TransferFunction:
     return control.tf([kc * wf, kc * wf * wi], [1.0, wf, 0.0])
 
 
-def identification_model(axis: str = "az", elevation: float = 60.0, model: str = "reduced") -> control.StateSpace:
+def identification_model(
+    axis: str = "az", elevation: float = 60.0, model: str = "reduced"
+) -> control.StateSpace:
     """Closed-velocity-loop, open-position-loop model of the identification set-up (Fig. 2.14).
 
     The velocity loop compares ``rate_gain·rate_cmd`` with the motor tach; ``torque`` is a
@@ -202,12 +219,22 @@ def identification_model(axis: str = "az", elevation: float = 60.0, model: str =
     """
     cal = load_data()["calibration"][_check_axis(axis)]
     g = structure(axis, elevation, model)
-    g = control.ss(g.A, g.B, g.C, g.D, inputs=["tau"], outputs=["tach", "encoder", "tip_accel"], name="structure")
+    g = control.ss(
+        g.A,
+        g.B,
+        g.C,
+        g.D,
+        inputs=["tau"],
+        outputs=["tach", "encoder", "tip_accel"],
+        name="structure",
+    )
     cv = control.ss(velocity_controller(axis))
     cv = control.ss(cv.A, cv.B, cv.C, cv.D, inputs=["verr"], outputs=["tau_c"], name="velocity_pi")
     verr = control.summing_junction(inputs=["vref", "-tach"], output="verr", name="sum_v")
     tau = control.summing_junction(inputs=["tau_c", "torque"], output="tau", name="sum_t")
-    kref = control.ss([], [], [], [[cal["rate_gain"]]], inputs=["rate_cmd"], outputs=["vref"], name="kref")
+    kref = control.ss(
+        [], [], [], [[cal["rate_gain"]]], inputs=["rate_cmd"], outputs=["vref"], name="kref"
+    )
     sys = control.interconnect(
         [g, cv, verr, tau, kref],
         inplist=["rate_cmd", "torque"],
@@ -215,7 +242,14 @@ def identification_model(axis: str = "az", elevation: float = 60.0, model: str =
         inputs=["rate_cmd", "torque"],
         outputs=["encoder", "tach", "tip_accel"],
     )
-    return control.ss(sys.A, sys.B, sys.C, sys.D, inputs=["rate_cmd", "torque"], outputs=["encoder", "tach", "tip_accel"])
+    return control.ss(
+        sys.A,
+        sys.B,
+        sys.C,
+        sys.D,
+        inputs=["rate_cmd", "torque"],
+        outputs=["encoder", "tach", "tip_accel"],
+    )
 
 
 def position_loop(axis: str = "az", elevation: float = 60.0) -> control.StateSpace:
@@ -236,14 +270,21 @@ def position_loop(axis: str = "az", elevation: float = 60.0) -> control.StateSpa
     sys = identification_model(axis, elevation, "reduced")
     keep = [0, 2]
     return control.ss(
-        sys.A, sys.B, sys.C[keep], sys.D[keep], inputs=["rate_cmd", "torque"], outputs=["encoder", "tip_accel"]
+        sys.A,
+        sys.B,
+        sys.C[keep],
+        sys.D[keep],
+        inputs=["rate_cmd", "torque"],
+        outputs=["encoder", "tip_accel"],
     )
 
 
 def siso_position_loop(axis: str = "az", elevation: float = 60.0) -> control.StateSpace:
     """The rate_cmd → encoder channel of :func:`position_loop`."""
     sys = position_loop(axis, elevation)
-    return control.ss(sys.A, sys.B[:, :1], sys.C[:1], sys.D[:1, :1], inputs=["rate_cmd"], outputs=["encoder"])
+    return control.ss(
+        sys.A, sys.B[:, :1], sys.C[:1], sys.D[:1, :1], inputs=["rate_cmd"], outputs=["encoder"]
+    )
 
 
 @dataclass(frozen=True)
@@ -332,19 +373,25 @@ def position_loop_family(axis: str = "az", elevations: Sequence[float] | None = 
         from qftsynth.modeling.interval import interval_model
 
         interval = interval_model(list(tfs), nominal=els.index(nom), variant="numerator")
-    return GbtFamily(axis=axis, elevations=els, plants=plants, transfer_functions=tfs, interval=interval)
+    return GbtFamily(
+        axis=axis, elevations=els, plants=plants, transfer_functions=tfs, interval=interval
+    )
 
 
-def pid_backward_euler(Kp: float, Ki: float, Kd: float, N: float,
-                       Ts: float = TS) -> control.TransferFunction:
+def pid_backward_euler(
+    Kp: float, Ki: float, Kd: float, N: float, Ts: float = TS
+) -> control.TransferFunction:
     """Parallel PID with filtered derivative, backward Euler (3.17).
 
     ``C(z) = Kp + Ki·Ts·z/(z − 1) + Kd·N/(1 + N·Ts·z/(z − 1))``, i.e. ``1/s → Ts·z/(z − 1)``
     in ``Kp + Ki/s + Kd·N/(1 + N/s)``.
     """
     for key, v in dict(Kp=Kp, Ki=Ki, Kd=Kd, N=N, Ts=Ts).items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(v):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float, np.integer, np.floating))
+            or not math.isfinite(v)
+        ):
             raise InputError("must be a finite number", key=key)
     if Ts <= 0:
         raise InputError("must be > 0", key="Ts")
@@ -387,15 +434,18 @@ def hand_eso_controller(axis: str = "az") -> control.TransferFunction:
     fo = control.tf([1.0, 2 * a * wn, wn**2], [1.0, 2 * b * wn, wn**2])
     co = e["Co"]
     c_o = co["gain"] * control.tf([1 / co["zero"], 1.0], [1 / co["pole"], 1.0])
-    return control.minreal(total_controller(ExtendedStateObserver(2, b0, w0), c_o, fo),
-                           verbose=False)
+    return control.minreal(
+        total_controller(ExtendedStateObserver(2, b0, w0), c_o, fo), verbose=False
+    )
 
 
 def _peak(sys, omega: np.ndarray) -> float:
     return float(np.max(np.abs(sys(1j * omega))))
 
 
-def calibration_report(axis: str = "az", elevations: Sequence[float] | None = None) -> dict[str, Any]:
+def calibration_report(
+    axis: str = "az", elevations: Sequence[float] | None = None
+) -> dict[str, Any]:
     """The calibration figures of merit of the surrogate at each elevation.
 
     For the legacy PID: the discrete loop with the plant discretised by ZOH at Ts, its

@@ -1,6 +1,7 @@
 """Figures for :mod:`qftsynth.gbt.sim` (style of Figs 3.13–3.15) and the ESO study (Figs 3.1–3.2).
 
-Every function returns a matplotlib Figure built on the Agg backend; save it with
+Every function returns a :class:`matplotlib.figure.Figure` made without pyplot (no display
+backend involved, :func:`qftsynth.viz.figure.subplots`); save it with
 :func:`qftsynth._io.save_figure`.  Nothing here shows a window.
 """
 
@@ -10,6 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..viz.figure import subplots
 from .sim import SimResult
 from .thesis import UncertaintyReduction
 
@@ -27,15 +29,6 @@ _PANELS = {
 _TITLES = {"step": "position step", "track_joint": "track-joint torque", "wind": "wind torque"}
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _series(res: SimResult, attr: str) -> np.ndarray:
     return res.r - res.encoder if attr == "encoder_error" else getattr(res, attr)
 
@@ -46,17 +39,16 @@ def comparison_figure(results: Sequence[SimResult], scenarios: Sequence[str] | N
 
     Parameters
     ----------
-    results : sequence of SimResult
+    results : sequence of qftsynth.gbt.sim.SimResult
         Results of one case (plant); every design present is overlaid.
     scenarios : sequence of str, optional
         Columns, default those present in ``results`` in the order step, track_joint, wind.
     title : str
         Figure title (e.g. ``"az axis, 5 deg elevation"``).
     """
-    plt = _pyplot()
     present = [s for s in ("step", "track_joint", "wind") if any(r.scenario == s for r in results)]
     cols = list(scenarios) if scenarios is not None else present
-    fig, axes = plt.subplots(3, len(cols), figsize=(4.2 * len(cols), 7.5), squeeze=False,
+    fig, axes = subplots(3, len(cols), figsize=(4.2 * len(cols), 7.5), squeeze=False,
                              sharex="col")
     for j, scen in enumerate(cols):
         runs = [r for r in results if r.scenario == scen]
@@ -86,9 +78,8 @@ def uncertainty_reduction_figure(res: UncertaintyReduction):
     Each panel draws the envelope (min/max over the family) shaded and the nominal member as a
     line; the last row shows the spreads in dB against frequency.
     """
-    plt = _pyplot()
     k = len(res.omega0)
-    fig, axes = plt.subplots(2, k + 1, figsize=(3.6 * (k + 1), 6.2), squeeze=False)
+    fig, axes = subplots(2, k + 1, figsize=(3.6 * (k + 1), 6.2), squeeze=False)
     w = res.omega
 
     def envelope(ax, mag_db, label):

@@ -38,9 +38,10 @@ Track-joint torque disturbance (Fig. 1.2, Fig. 3.13b)
     assumption.  We model the event as a *smoothed torque step-and-release* at the plant's
     torque input: a raised-cosine rise over ``rise`` = 0.5 s, a hold of ``hold`` = 0.5 s, a
     raised-cosine release over ``fall`` = 0.5 s, starting at ``t_start`` = 1 s, amplitude
-    ``amplitude`` (default 1 torque unit; every comparison is relative).  Its jerk is bounded and non-zero only during rise and release —
-    the "track joint jerk" of §3.2.3.  The window is 40 s.  Metrics: peak and RMS encoder
-    error (``r − encoder``, r = 0), peak and RMS tip acceleration and controller output.
+    ``amplitude`` (default 1 torque unit; every comparison is relative).  Its jerk is bounded
+    and non-zero only during rise and release — the "track joint jerk" of §3.2.3.  The window
+    is 40 s.  Metrics: peak and RMS encoder error (``r − encoder``, r = 0), peak and RMS tip
+    acceleration and controller output.
     See :func:`track_joint_torque`.
 Wind torque (3.22)
     Unit-variance white noise (``numpy.random.default_rng(seed).standard_normal``), one sample
@@ -63,7 +64,9 @@ import numpy as np
 
 from qftsynth.errors import InputError, InputTypeError
 from qftsynth.eso import ExtendedStateObserver, discrete_eso_controller
-from qftsynth.eso.observer import _discrete_siso as _sampled_siso  # one sampling rule for every block
+
+# one sampling rule for every block: the observer's own
+from qftsynth.eso.observer import _discrete_siso as _sampled_siso
 
 from .model import TS, load_data, pid_backward_euler, wind_filter
 

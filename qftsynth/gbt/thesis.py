@@ -20,8 +20,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..eso.observer import (ExtendedStateObserver, _check_omega, _check_real,
-                            equivalent_plant_response)
+from ..eso.observer import (
+    ExtendedStateObserver,
+    _check_omega,
+    _check_real,
+    equivalent_plant_response,
+)
 
 __all__ = ["UncertaintyReduction", "eq38_plant_responses", "uncertainty_reduction"]
 

@@ -1,7 +1,8 @@
 """Figures engineers expect: Nichols charts with bounds, Bode plots, spec curves, step responses.
 
 Conventions: phase in degrees from −360 to 0 on Nichols charts, magnitudes in dB, log frequency
-axes in rad/s, labelled units.  Every function returns a matplotlib Figure (headless backend);
+axes in rad/s, labelled units.  Every function returns a :class:`matplotlib.figure.Figure` made
+without pyplot (no display backend involved, :mod:`qftsynth.viz.figure`);
 :func:`qftsynth._io.save_figure` writes it.
 """
 
@@ -11,16 +12,15 @@ import math
 from collections.abc import Sequence
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..bounds import NicholsBound  # noqa: E402
+from ..bounds import NicholsBound
+from .figure import subplots
 
 __all__ = ["nichols_chart", "bode_family", "spec_curves", "step_family", "wrap_phase"]
 
-_COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+_COLORS = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
 def wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
@@ -45,7 +45,7 @@ def _nichols_grid(ax) -> None:
 
 
 def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[NicholsBound]],
-                  design_omega: Sequence[float], *, title: str = "") -> plt.Figure:
+                  design_omega: Sequence[float], *, title: str = "") -> Figure:
     """Nominal open loop ``L0(jω)`` on a Nichols chart with the bounds at the design frequencies.
 
     Parameters
@@ -56,7 +56,7 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
     design_omega : sequence of float
         Frequencies whose bounds are drawn and whose L0 points are marked.
     """
-    fig, ax = plt.subplots(figsize=(8.5, 6.5))
+    fig, ax = subplots(figsize=(8.5, 6.5))
     _nichols_grid(ax)
     ph = wrap_phase(np.degrees(np.unwrap(np.angle(L0))))
     mag = 20 * np.log10(np.maximum(np.abs(L0), 1e-300))
@@ -95,9 +95,9 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
 
 def bode_family(omega: np.ndarray, family: np.ndarray, *, nominal: np.ndarray | None = None,
                 extra: dict[str, np.ndarray] | None = None, title: str = "",
-                ylabel: str = "magnitude (dB)") -> plt.Figure:
+                ylabel: str = "magnitude (dB)") -> Figure:
     """Bode plot of a family of responses (grey), the nominal (black) and extra curves."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8.5, 6.5), sharex=True)
+    fig, (a1, a2) = subplots(2, 1, figsize=(8.5, 6.5), sharex=True)
     step = max(1, family.shape[0] // 200)
     fam = family[::step]
     with np.errstate(divide="ignore"):
@@ -123,9 +123,9 @@ def bode_family(omega: np.ndarray, family: np.ndarray, *, nominal: np.ndarray | 
 
 
 def spec_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], *,
-                title: str = "") -> plt.Figure:
+                title: str = "") -> Figure:
     """Worst excess (dB) over the plant set against frequency, one curve per spec."""
-    fig, ax = plt.subplots(figsize=(8.5, 4.5))
+    fig, ax = subplots(figsize=(8.5, 4.5))
     for j, (label, (w, ex)) in enumerate(curves.items()):
         y = np.where(np.isfinite(ex), ex, np.nan)
         ax.semilogx(w, y, color=_COLORS[j % len(_COLORS)], lw=1.2, label=label)
@@ -140,9 +140,9 @@ def spec_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], *,
 
 
 def step_family(t: np.ndarray, responses: np.ndarray, *, envelope: tuple | None = None,
-                title: str = "", ylabel: str = "output") -> plt.Figure:
+                title: str = "", ylabel: str = "output") -> Figure:
     """Step responses of sampled closed loops with the tracking envelope (bound models)."""
-    fig, ax = plt.subplots(figsize=(8.5, 4.5))
+    fig, ax = subplots(figsize=(8.5, 4.5))
     ax.plot(t, responses.T, color="0.55", lw=0.7)
     ax.plot([], [], color="0.55", label=f"closed loops ({responses.shape[0]} plants)")
     if envelope is not None:

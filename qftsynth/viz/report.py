@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plot
 from .._io import OutputFolder, atomic_write_json, atomic_write_text, save_figure
 from ..bounds import NicholsBound, spec_bounds
 from ..check import Certificate, controller_polynomials, loop_response
 from ..design import Design
 from ..problem import Problem
 from ..specs import Spec
+from . import plot
 
 __all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_table",
            "design_summary", "loop_margins", "Report", "render_report", "step_responses"]
