@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from qftsynth._io import save_figure  # noqa: E402
 from qftsynth.check import check_design  # noqa: E402
-from qftsynth.design import RationalFunction, Design, save_design  # noqa: E402
+from qftsynth.design import Design, RationalFunction, save_design  # noqa: E402
 from qftsynth.problem import problem_from_dict  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
@@ -63,7 +63,7 @@ def main(out: Path) -> None:
     assert check_design(problem, design).passed  # re-verified independently
     out.mkdir(parents=True, exist_ok=True)
     try:
-        from qftsynth.report import write_check_outputs
+        from qftsynth.viz.report import write_check_outputs
 
         write_check_outputs(out, problem, design, result.certificate,
                             title="classic QFT benchmark, synthesised")

@@ -8,23 +8,35 @@ The curated public API::
     cert = qftsynth.check_design(problem, design)  # re-check on demand
     qftsynth.save_design(design, "design.json")
 
-Submodules: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants` (plant sets),
-:mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.bounds` (Nichols bounds),
-:mod:`qftsynth.check` (checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso`,
-:mod:`qftsynth.esc`, :mod:`qftsynth.modeling`, :mod:`qftsynth.gbt`, :mod:`qftsynth.sim`,
-:mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``).
+The general QFT library: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants`
+(plant sets), :mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.problem`,
+:mod:`qftsynth.design`, :mod:`qftsynth.bounds` (Nichols bounds), :mod:`qftsynth.check` (the
+independent checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso` (the extended state
+observer), :mod:`qftsynth.compare` (designs side by side), :mod:`qftsynth.modeling`,
+:mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``),
+:mod:`qftsynth.viz` (figures and reports) and :mod:`qftsynth.cli` (the ``qftsynth`` command).
+The telescope application: :mod:`qftsynth.gbt` (surrogate model, simulations, thesis
+reproductions) and :mod:`qftsynth.esc` (extremum seeking control of the subreflector).
 Heavy submodules are imported on first use.
 """
 
 from __future__ import annotations
 
+import logging
 from importlib import import_module
 from typing import Any
 
 from .check import Certificate, SpecResult, check_design
 from .design import Design, EsoDesign, RationalFunction, load_design, save_design
-from .errors import (ExpressionError, InfeasibleError, InputError, InputTypeError,
-                     NotFoundError, QftsynthError, SolverError)
+from .errors import (
+    ExpressionError,
+    InfeasibleError,
+    InputError,
+    InputTypeError,
+    NotFoundError,
+    QftsynthError,
+    SolverError,
+)
 from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .problem import Problem, load_problem
@@ -32,6 +44,9 @@ from .specs import Spec, Weight
 from .structures import Structure
 
 __version__ = "0.1.0"
+
+# a library logs and leaves the output to the application (the qftsynth command sets a handler)
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "__version__",

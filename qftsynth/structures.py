@@ -31,10 +31,11 @@ import numpy as np
 
 from ._validate import finite_number
 from .errors import InputError
-from .expr import Expression, parse_expression
-from .expr import _Exp, _Name, _Num, _Unary, _const_value  # noqa: PLC2701 (tree walk)
 
-__all__ = ["Structure"]
+# the private node classes too: simplification walks the expression tree
+from .expr import Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
+
+__all__ = ["Structure", "OrderSearch"]
 
 
 @dataclass(frozen=True)
@@ -166,8 +167,8 @@ class Structure:
         return np.array([math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
                          for n in self.free_parameters])
 
-    def from_scaled(self, z: Sequence[float], base: Mapping[str, float] | None = None
-                    ) -> dict[str, float]:
+    def from_scaled(self, z: Sequence[float] | np.ndarray,
+                    base: Mapping[str, float] | None = None) -> dict[str, float]:
         """Parameter values from scaled coordinates (fixed parameters from their range)."""
         out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
         if base:
@@ -219,8 +220,8 @@ class Structure:
         return ca.Function("coefficients", [z], [numv, denv, ca.jacobian(numv, z),
                                                  ca.jacobian(denv, z)])
 
-    def coefficients_scaled(self, z: Sequence[float]) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray, np.ndarray]:
+    def coefficients_scaled(self, z: Sequence[float] | np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Monic (num, den) and their Jacobians w.r.t. all scaled coordinates ``z``.
 
         Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).
@@ -472,3 +473,49 @@ def _range(v: object, key: str) -> tuple[float, float]:
             raise InputError(f"range [{lo:g}, {hi:g}] has lo > hi", key=key)
         return lo, hi
     raise InputError("must be a number or a range [lo, hi] of two numbers", key=key)
+
+
+@dataclass(frozen=True)
+class OrderSearch:
+    """``structure = "auto"``: the ranges every candidate structure uses.
+
+    Attributes
+    ----------
+    gain : (float, float)
+        Range of the gain ``k``.
+    frequency : (float, float)
+        Range of every zero and pole frequency (rad/s).
+    max_order : int
+        Highest order (number of controller poles) tried.
+    """
+
+    gain: tuple[float, float]
+    frequency: tuple[float, float]
+    max_order: int = 3
+
+    @classmethod
+    def from_mapping(cls, raw) -> "OrderSearch":
+        params = dict(raw.get("params", {}))
+        unknown = set(params) - {"gain", "frequency"}
+        if unknown:
+            raise InputError(f"structure \"auto\" takes params gain and frequency, not "
+                             f"{', '.join(sorted(unknown))}", key=f"params.{sorted(unknown)[0]}")
+        out = {}
+        for name in ("gain", "frequency"):
+            v = params.get(name)
+            if (not isinstance(v, list) or len(v) != 2
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                               for x in v)):
+                raise InputError("needs a range [lo, hi] of positive numbers",
+                                 key=f"params.{name}")
+            lo, hi = float(v[0]), float(v[1])
+            if not 0 < lo < hi < float("inf"):
+                raise InputError(f"needs 0 < lo < hi, got [{lo:g}, {hi:g}]",
+                                 key=f"params.{name}")
+            out[name] = (lo, hi)
+        if raw.get("initial"):
+            raise InputError("structure \"auto\" takes no initial values", key="initial")
+        mo = raw.get("max_order", 3)
+        if isinstance(mo, bool) or not isinstance(mo, int) or not 0 <= mo <= 3:
+            raise InputError(f"must be an integer from 0 to 3, got {mo!r}", key="max_order")
+        return cls(out["gain"], out["frequency"], int(mo))

@@ -1,4 +1,4 @@
-"""Tests of qftsynth.sim on a stand-in for the GBT position loop."""
+"""Tests of qftsynth.gbt.sim on a stand-in for the GBT position loop."""
 
 from __future__ import annotations
 
@@ -10,17 +10,17 @@ import pytest
 
 from qftsynth.errors import InputError
 from qftsynth.eso import ExtendedStateObserver
-from qftsynth.sim import (
+from qftsynth.gbt.model import pid_backward_euler
+from qftsynth.gbt.sim import (
     TS,
     EsoDesign,
     TwoDofDesign,
     closed_loop,
-    from_design,
     comparison_table,
     controller_block,
     format_comparison_table,
+    from_design,
     legacy_pid,
-    pid_backward_euler,
     simulate_all,
     simulate_step,
     simulate_track_joint,
@@ -240,7 +240,8 @@ def test_plant_validation():
 
 
 def test_from_design_file_objects():
-    from qftsynth.design import Design, EsoDesign as FileEso, RationalFunction
+    from qftsynth.design import Design, RationalFunction
+    from qftsynth.design import EsoDesign as FileEso
 
     P, d = eso_case(2)
     rf = RationalFunction.from_control
