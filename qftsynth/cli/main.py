@@ -1,8 +1,8 @@
 """The ``qftsynth`` command: the parser of every subcommand and the error-to-exit-code rule.
 
-Exit codes: 0 success (design feasible / check passed), 1 infeasible or check failed (with a
-diagnosis), 2 bad input (one line naming the file, key and reason; ``--debug`` for a traceback),
-3 solver failure, 130 interrupted (partial results discarded).
+Exit codes: 0 success (design feasible / check passed), 1 infeasible (with a proof) or check
+failed (with a diagnosis), 2 bad input (one line naming the file, key and reason; ``--debug``
+for a traceback), 3 not found or solver failure, 130 interrupted (partial results discarded).
 
 Diagnostics of the library go through :mod:`logging` (loggers ``qftsynth.*``): warnings are
 shown on stderr; ``--debug`` (or ``QFTSYNTH_DEBUG=1``) shows debug messages and tracebacks.
@@ -18,7 +18,7 @@ import traceback
 from collections.abc import Sequence
 
 from .. import __version__
-from ..errors import InfeasibleError, InputError, QftsynthError, SolverError
+from ..errors import InfeasibleError, InputError, NotFoundError, QftsynthError, SolverError
 from ..progress import set_quiet
 
 __all__ = ["main", "build_parser", "configure_logging"]
@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
-           (SolverError, "solver failure"), (QftsynthError, "error"))
+           (NotFoundError, "not found"), (SolverError, "solver failure"),
+           (QftsynthError, "error"))
 
 
 class _StderrHandler(logging.StreamHandler):

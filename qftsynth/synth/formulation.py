@@ -260,7 +260,8 @@ def member_disk_rows(parts: Sequence[tuple[Rows, Rows]], centers: np.ndarray,
 
 def worst_disk_direction(B: np.ndarray, A: np.ndarray, E: np.ndarray, C: np.ndarray,
                          lower: np.ndarray) -> np.ndarray:
-    """The ``u`` (``|u| <= 1``) of largest (or, where ``lower``, smallest) ``|(A·u + B)/(C·u + E)|``.
+    """The ``u`` (``|u| <= 1``) of largest (or, where ``lower``, smallest)
+    ``|(A·u + B)/(C·u + E)|``.
 
     With ``|E| > |C|`` the unit disk maps onto the disk of centre
     ``(B·Ē − A·C̄)/(|E|² − |C|²)`` and radius ``|A·E − B·C|/(|E|² − |C|²)``; its extreme point

@@ -240,8 +240,8 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
     loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.
     """
-    from .stages import better, convex_stage, no_stabilising_start, stage_result
     from .exchange import heuristic_starts
+    from .stages import better, convex_stage, no_stabilising_start, stage_result
 
     st = problem.controller
     starts: list[dict] = []
