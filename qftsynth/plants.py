@@ -369,6 +369,7 @@ class PlantSet:
     def disk_radius(self, omega: np.ndarray, centers: np.ndarray) -> np.ndarray:
         """Radius of each member's disk at ``omega`` for member responses ``centers``
         (n_rows, n_freq): ``|P_i·W|`` (multiplicative) or ``|W|`` (additive)."""
+        assert self.member_disk is not None, "disk_radius needs disks around the members"
         w, mode = self.member_disk
         W = np.abs(_model_response(w, np.asarray(omega, dtype=float)))
         return np.abs(centers) * W[None, :] if mode == "multiplicative" else \

@@ -423,7 +423,7 @@ class Spec:
                 text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
         else:
             text = f"{quantity} ≤ |{self.bound.describe()}|"
-        if self.open_band:
+        if self.open_band and self.band is not None:
             text += f"  for ω ≥ {self.band[0]:g} rad/s"
         elif self.band is not None:
             text += f"  for {self.band[0]:g} ≤ ω ≤ {self.band[1]:g} rad/s"
@@ -535,13 +535,14 @@ def _coefficient(raw: Mapping, key: str) -> Expression:
                          "and H (the sensor) only", key=key)
     env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
     with np.errstate(all="ignore"):
-        v = np.broadcast_to(e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters}),
-                            (_PROBE_P.size, _PROBE_S.size))
-    if not np.all(np.isfinite(v)):
+        vals = np.broadcast_to(e.evaluate(_PROBE_S[None, :],
+                                          {n: env[n] for n in e.parameters}),
+                               (_PROBE_P.size, _PROBE_S.size))
+    if not np.all(np.isfinite(vals)):
         raise InputError("is not finite at test points (a pole on the imaginary axis or a "
                          "division by P?)", key=key)
-    affine = v[0] + _PROBE_P[:, None] * (v[1] - v[0])
-    if np.max(np.abs(v - affine)) > 1e-9 * max(1.0, float(np.max(np.abs(v)))):
+    affine = vals[0] + _PROBE_P[:, None] * (vals[1] - vals[0])
+    if np.max(np.abs(vals - affine)) > 1e-9 * max(1.0, float(np.max(np.abs(vals)))):
         raise InputError("must be affine in P (of the form x + y·P): every closed-loop map is a "
                          "Möbius map of the plant", key=key)
     return e

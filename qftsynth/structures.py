@@ -35,7 +35,7 @@ from .errors import InputError
 # the private node classes too: simplification walks the expression tree
 from .expr import Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
 
-__all__ = ["Structure", "OrderSearch"]
+__all__ = ["Structure", "OrderSearch", "gain_parameter"]
 
 
 @dataclass(frozen=True)
@@ -519,3 +519,19 @@ class OrderSearch:
         if isinstance(mo, bool) or not isinstance(mo, int) or not 0 <= mo <= 3:
             raise InputError(f"must be an integer from 0 to 3, got {mo!r}", key="max_order")
         return cls(out["gain"], out["frequency"], int(mo))
+
+
+def gain_parameter(structure: "Structure", names: Sequence[str]) -> str | None:
+    """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any."""
+    base = structure.representative()
+    n0, d0 = structure.coefficients(base)
+    for n in names:
+        if not structure.is_log_scaled(n):
+            continue
+        v = dict(base)
+        v[n] = base[n] * 2.0
+        n1, d1 = structure.coefficients(v, (n0.size, d0.size))
+        if np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9,
+                                                                     atol=0):
+            return n
+    return None

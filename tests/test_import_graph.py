@@ -17,18 +17,9 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "qftsynth"
 
-# Cycles inside qftsynth/synth/ are tolerated for now: the synthesis engine is being rewritten
-# (issue 15, item 2) and the rewrite removes them.  Each entry is the set of modules of one
-# strongly connected component; a cycle that leaves synth/ is never allowed.
-ALLOWED_SYNTH_CYCLES: list[frozenset[str]] = [
-    # driver ↔ nlp: nlp reuses the driver's private _better, _convex_stage and _stage_result;
-    # driver ↔ orders: the order search runs the driver per candidate structure and the driver
-    # dispatches structure = "auto" to the order search
-    frozenset({"qftsynth.synth.driver", "qftsynth.synth.nlp", "qftsynth.synth.orders"}),
-    # exchange ↔ stabilize: the exchange asks the stabiliser for stabilising points, which uses
-    # the exchange's gain_parameter
-    frozenset({"qftsynth.synth.exchange", "qftsynth.synth.stabilize"}),
-]
+# No cycle is tolerated, inside synth/ either.  The list stays (empty) so that a cycle that is
+# ever accepted has to be named here with its reason.
+ALLOWED_SYNTH_CYCLES: list[frozenset[str]] = []
 
 
 def module_name(path: Path) -> str:

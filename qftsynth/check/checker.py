@@ -424,7 +424,7 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     # half-power width 2ζ holds 16 points) and its peak and ±ζ points exactly.  Modes of a
     # family overlap: their windows are merged and sampled once, at the finest spacing of the
     # modes in the window, instead of once per mode
-    pts = [peak, peak * (1 - zeta), peak * (1 + zeta), wn]
+    parts = [peak, peak * (1 - zeta), peak * (1 + zeta), wn]
     a, b = np.log(peak * np.maximum(1 - 4 * zeta, 0.1)), np.log(peak * (1 + 4 * zeta))
     order = np.argsort(a, kind="stable")
     a, b, step = a[order], b[order], np.log1p(zeta[order] / 8)
@@ -436,9 +436,9 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
             end += 1
         left = a[start]
         n = int(math.ceil((right - left) / fine)) + 1
-        pts.append(np.exp(np.linspace(left, right, n)))
+        parts.append(np.exp(np.linspace(left, right, n)))
         start = end
-    pts = np.concatenate(pts)
+    pts = np.concatenate(parts)
     pts = pts[(pts > lo) & (pts < hi)]
     if pts.size > limit:
         pts = np.sort(pts)[:: int(math.ceil(pts.size / limit))]
@@ -839,7 +839,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                                       note=unverified or "no checked frequency in its band "
                                       "(not verified)"))
             continue
-        if spec.open_band:
+        if spec.open_band and spec.band is not None:
             # an open band has no end to reach: say where the verification stopped
             open_note = (f"open band ω ≥ {spec.band[0]:g} rad/s: checked up to the grid end "
                          f"{omega[-1]:.4g} rad/s")
@@ -1060,6 +1060,7 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, se
     ``|W·T_i| < 1`` (multiplicative) or ``|W·C·S_i| < 1`` (additive) at every frequency; it is
     tested on a grid two decades wider than the checked one on each side.
     """
+    assert sample.member_disk is not None
     wgt, mode = sample.member_disk
     w = np.logspace(math.log10(omega[0]) - 2, math.log10(omega[-1]) + 2, 4000)
     w = np.unique(np.concatenate([w, omega]))

@@ -130,7 +130,7 @@ def _with_order_search(problem, max_order: int):
     st = problem.controller
     if st is None:
         raise InputError("--max-order needs a [controller] table", key="controller")
-    from .exchange import gain_parameter
+    from ..structures import gain_parameter
 
     g = gain_parameter(st, st.free_parameters)
     rest = [st.ranges[n] for n in st.free_parameters if n != g and st.ranges[n][0] > 0]

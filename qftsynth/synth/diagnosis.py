@@ -54,7 +54,8 @@ class Diagnosis:
     unstable_plants: int = 0
 
     def to_json(self) -> dict:
-        return {"unstable_design_plants": self.unstable_plants, "binding_spec": self.binding.to_json(),
+        return {"unstable_design_plants": self.unstable_plants,
+                "binding_spec": self.binding.to_json(),
                 "smallest_excess_db": self.smallest_excess_db,
                 "specs": [s.to_json() for s in self.specs],
                 "relax_db": {n: v for n, v in self.relax},

@@ -10,18 +10,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..check import check_design
-from ..parallel import SERIAL, Executor
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
+from ..parallel import SERIAL, Executor
 from ..problem import Problem
 from ..progress import progress
-from .stages import MARGIN_DB, StageResult, convex_stage
-from .exchange import (DesignSet, ExchangeState, assemble_design, disk_robustness_peaks,
-                       initial_frequencies, make_row_builder, spec_label,
-                       violations)
+from .exchange import (
+    DesignSet,
+    ExchangeState,
+    assemble_design,
+    disk_robustness_peaks,
+    initial_frequencies,
+    make_row_builder,
+    spec_label,
+    violations,
+)
 from .formulation import excess_db
 from .objectives import merit_function, objective_values
 from .prefilter import band_grid, fit_prefilter, tracking_band
+from .stages import MARGIN_DB, StageResult, convex_stage
 
 __all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StageResult"]
 
@@ -146,8 +153,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     if problem.controller is None and getattr(problem, "order_search", None) is not None:
         from .orders import run_order_search
 
-        return run_order_search(problem, backend=backend, seed=seed, time_limit=time_limit,
-                                executor=executor, nlp_convex_start=nlp_convex_start)
+        return run_order_search(problem, run_synthesis, backend=backend, seed=seed,
+                                time_limit=time_limit, executor=executor,
+                                nlp_convex_start=nlp_convex_start)
     if problem.controller is None:
         raise InputError("synthesis needs a [controller] structure", key="controller")
     if problem.eso is not None:
@@ -500,11 +508,10 @@ def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
 def _run_eso(problem: Problem, *, backend, seed, time_limit,
              executor: Executor = SERIAL) -> SynthesisResult:
     """ESO problems: the three stages of :mod:`qftsynth.synth.eso_stages` (chapter 3)."""
-    from .eso_stages import run_eso_synthesis
-
     from dataclasses import replace
 
     from ..check import loop_response
+    from .eso_stages import run_eso_synthesis
     from .objectives import crossover_frequency
 
     t0 = time.monotonic()
@@ -585,7 +592,8 @@ _ORACLES: dict = {}
 
 
 def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[str]:
-    """Parameters sitting on an edge of their range (degenerate optima are reported: docs/architecture.md, "Known pitfalls")."""
+    """Parameters sitting on an edge of their range: a degenerate optimum is reported, never
+    hidden (docs/architecture.md, "Known pitfalls")."""
     out = []
     for prefix, st, vals in (("controller", problem.controller, c_values),
                              ("prefilter", problem.prefilter, f_values)):

@@ -20,9 +20,8 @@ import numpy as np
 from ..check import Certificate
 from ..design import Design, RationalFunction
 from ..problem import Problem
-from ..structures import Structure
-from .formulation import (Rows, concat_rows, excess_db, member_disk_rows, spec_rows,
-                          spread_rows)
+from ..structures import Structure, gain_parameter
+from .formulation import Rows, concat_rows, excess_db, member_disk_rows, spec_rows, spread_rows
 
 __all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
            "violations", "assemble_design", "ExchangeState"]
@@ -451,22 +450,6 @@ class ExchangeState:
 
 
 # -- the controller stage (convex backend) ---------------------------------------------------
-
-
-def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
-    """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any."""
-    base = structure.representative()
-    n0, d0 = structure.coefficients(base)
-    for n in names:
-        if not structure.is_log_scaled(n):
-            continue
-        v = dict(base)
-        v[n] = base[n] * 2.0
-        n1, d1 = structure.coefficients(v, (n0.size, d0.size))
-        if np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9,
-                                                                     atol=0):
-            return n
-    return None
 
 
 def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,

@@ -62,14 +62,16 @@ def _names(text: str) -> list[str]:
     return list(parse_expression(text).parameters)
 
 
-def run_order_search(problem, *, backend=None, seed=None, time_limit=None, executor=None,
-                     **kw):
+def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit=None,
+                     executor=None, **kw):
     """Synthesise with the candidates of ``problem.order_search`` in order of increasing
-    order; see the module docstring.  Returns the best certified design of the lowest
-    certified order (a :class:`~qftsynth.synth.driver.SynthesisResult`) with the candidate
-    table in ``design.parameters["synthesis"]["order_search"]``."""
-    from .driver import run_synthesis
+    order; see the module docstring.
 
+    ``synthesise`` is the synthesis of one structure
+    (:func:`qftsynth.synth.driver.run_synthesis`, passed in by it).  Returns the best
+    certified design of the lowest certified order (a
+    :class:`~qftsynth.synth.driver.SynthesisResult`) with the candidate table in
+    ``design.parameters["synthesis"]["order_search"]``."""
     search = problem.order_search
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
     t0 = time.monotonic()
@@ -90,7 +92,7 @@ def run_order_search(problem, *, backend=None, seed=None, time_limit=None, execu
         t1 = time.monotonic()
         row = {"order": order, "structure": label, "expression": st.expression.text}
         try:
-            res = run_synthesis(sub, backend=backend, seed=seed, time_limit=share, **extra,
+            res = synthesise(sub, backend=backend, seed=seed, time_limit=share, **extra,
                                 **kw)
         except InfeasibleError:
             raise                           # structure-free: no order can help

@@ -89,7 +89,7 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     deadline : float, optional
         ``time.monotonic()`` value after which the search stops.
     """
-    from .exchange import gain_parameter
+    from ..structures import gain_parameter
 
     inner = list(inner)
     if not getattr(oracle, "n", 0) or not inner:
