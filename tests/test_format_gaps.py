@@ -279,7 +279,7 @@ def test_exact_disk_worst_case_matches_dense_boundary_sampling(plant, kind):
     """The checker's closed-form worst case over each member's disk equals the worst of 3600
     points on every disk boundary (the extremes of |Möbius(P)| over a disk lie on its
     boundary, except a zero inside, where the minimum is 0) within 0.01 dB."""
-    from qftsynth.check import _disk_worst
+    from qftsynth.check.checker import _disk_worst
 
     p = _disk_problem(plant, kind)
     sample = p.plant.resample(random=0, seed=1)
@@ -603,7 +603,7 @@ def test_sensor_and_new_maps_are_refused_with_eso():
 def test_nichols_bounds_of_the_new_forms():
     """Report charts: reference effort without a prefilter is the control-effort bound; a
     general map is not drawn; per-member bounds and member disks give bounds per point."""
-    from qftsynth.report import design_bounds
+    from qftsynth.viz.report import design_bounds
 
     d = copy.deepcopy(BASE)
     d["plant"] = {**MODELS, "uncertainty": {"kind": "multiplicative", "weight": "0.1"}}
