@@ -73,6 +73,30 @@ def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: i
     return fit, band
 
 
+def _prefilter_for_bounds(problem: Problem) -> dict | None:
+    """The prefilter structure fitted (S9) into the tracking bounds ``T_L <= |F| <= T_U``
+    themselves — the prefilter of a loop with ``T = 1`` in the tracking band — or None for
+    problems without a prefilter structure or tracking bounds."""
+    from .prefilter import TrackingBand
+
+    specs = [s for s in problem.specs if s.kind == "tracking" and s.form == "bounds"
+             and s.lower is not None and s.upper is not None]
+    if problem.prefilter is None or not specs:
+        return None
+    rng = (problem.check.omega_min, problem.check.omega_max)
+    w = np.unique(np.concatenate([band_grid(s, rng) for s in specs]))
+    lo, hi = np.zeros(w.size), np.full(w.size, np.inf)
+    for s in specs:
+        m = s.in_band(w)
+        lo = np.where(m, np.maximum(lo, s.lower.magnitude(w)), lo)
+        hi = np.where(m, np.minimum(hi, s.upper.magnitude(w)), hi)
+    keep = (lo > 0) & np.isfinite(hi) & (hi > lo)
+    if not keep.any():
+        return None
+    return fit_prefilter(problem.prefilter, TrackingBand(w[keep], lo[keep], hi[keep]),
+                         seed=problem.solver.seed).values
+
+
 @dataclass(frozen=True)
 class SynthesisResult:
     """A certified design with its :class:`~qftsynth.check.Certificate` and run statistics."""
@@ -184,7 +208,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if time.monotonic() > deadline:
             break
         warm = incumbent.values if (incumbent is not None and a == 0) else None
-        att = _exchange(run, seed=seed + a, warm=warm)
+        # two-degree-of-freedom problems: every other attempt designs C for a prefilter fitted
+        # to the tracking bounds themselves, so that C keeps the room the prefilter structure
+        # needs (fitting F after the cheapest C can leave it none)
+        att = _exchange(run, seed=seed + a, warm=warm,
+                        fixed_F=_prefilter_for_bounds(problem) if a % 2 else None)
         attempts.append(att)
         if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
             incumbent = att
@@ -265,11 +293,12 @@ def _certify_initial(run: _Run) -> _Attempt | None:
                     "certified as given", None, MARGIN_DB, 0, source="initial")
 
 
-def _exchange(run: _Run, *, seed: int, warm: dict | None) -> _Attempt:
-    """The exchange loop from the starts of ``seed`` (or from ``warm``)."""
+def _exchange(run: _Run, *, seed: int, warm: dict | None,
+              fixed_F: dict | None = None) -> _Attempt:
+    """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
+    controller is designed for that prefilter from the first round."""
     problem, ds, state = run.problem, run.ds, run.state
     margin = MARGIN_DB
-    fixed_F = None
     f_values = None
     cert = None
     design = None
@@ -416,24 +445,29 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
 
 
 def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
-    """The honest "not found": the reason, what was tried, the best candidate."""
+    """The honest "not found": the reason, what was tried, the best candidate.
+
+    One attempt — the closest (stable first, then least excess on its design set) — is the
+    subject of everything reported: its reason, its closest-point diagnosis on the final
+    design set, and its candidate design.
+    """
     from .diagnosis import diagnose
 
     problem, state, ds = run.problem, run.state, run.ds
     stopped = ("the time limit" if time.monotonic() >= run.deadline
                else f"{len(attempts)} attempts")
-    last = attempts[-1] if attempts else None
-    closest = None
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
-    if withs:
-        pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db))
-        closest = diagnose(problem, ds, pick.stage, margin_db=pick.margin,
+    pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db)) \
+        if withs else (attempts[-1] if attempts else None)
+    closest = None
+    if pick is not None and pick.stage is not None and pick.stage.values is not None:
+        closest = diagnose(problem, ds, pick.stage, margin_db=0.0,
                            backend=str(getattr(run.backend, "name", run.backend)),
                            try_order=False)
     reasons: dict[str, int] = {}
     for a in attempts:
         reasons[a.reason] = reasons.get(a.reason, 0) + 1
-    main = max(reasons, key=reasons.get) if reasons else "no attempt could run"
+    main = pick.reason if pick is not None else "no attempt could run"
     name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
     tried = [f"{len(attempts)} exchange attempts (seeds {attempts[0].seed}.."
              f"{attempts[-1].seed}), backend {name}, {state.rounds} rounds, "
@@ -446,15 +480,13 @@ def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
               "elapsed_s": round(state.elapsed(), 3), "budget_s": budget,
               "closest": closest.to_json() if closest is not None else None}
     best = None
-    cand = [a for a in attempts if a.design is not None]
-    if cand:
-        b = cand[-1]
-        best = b.design if b.cert is None else b.design.with_certificate(b.cert.to_json(),
-                                                                         "failed")
-    elif last is not None and last.values is not None:
-        best = assemble_design(problem, last.values, None, {})
-    return NotFoundError(f"no certified design found ({main}); stopped by {stopped} after "
-                         f"{state.elapsed():.1f} s; infeasibility is not proved",
+    if pick is not None and pick.design is not None:
+        best = pick.design if pick.cert is None else pick.design.with_certificate(
+            pick.cert.to_json(), "failed")
+    elif pick is not None and pick.values is not None:
+        best = assemble_design(problem, pick.values, None, {})
+    return NotFoundError(f"no certified design found (closest attempt: {main}); stopped by "
+                         f"{stopped} after {state.elapsed():.1f} s; infeasibility is not proved",
                          reason=main, tried=tried, best=best, report=report)
 
 
