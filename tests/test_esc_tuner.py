@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from qftsynth.esc.scenario import load_scenario
 from qftsynth.esc.stability import averaged_poles
-from qftsynth.esc.tuner import _bounds, check_constraints, decode, tune
+from qftsynth.esc.tuner import Fidelity, _bounds, check_constraints, decode, tune
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 SC = load_scenario(PROBLEM)
@@ -36,28 +36,85 @@ def test_decode_meets_the_box_constraints(u):
     _assert_limits(SC, decode(SC, x))
 
 
-def test_tuned_design_meets_every_constraint():
-    r = tune(SC, "esc+qd", seeds=[0, 1], maxiter=2, popsize=2, horizon=30.0, window=(10.0, 30.0),
-             polish_maxfev=5)
+def _small_family():
+    """Nominal + cold start + slow/fast actuator + offsets, on short horizons (test budget)."""
+    from dataclasses import replace
+
+    keep = {"pointed", "cold start", "actuator x0.8", "actuator x1.2", 'offset 10"'}
+    sc = replace(SC, cases=tuple(c for c in SC.cases if c.name in keep))
+    screen = Fidelity(horizon=12.0, window=(6.0, 12.0), dt=0.002, seeds=(0,))
+    full = Fidelity(horizon=20.0, window=(10.0, 20.0), dt=0.001, seeds=(0, 1))
+    return sc, screen, full
+
+
+def test_robust_tuned_design_meets_every_constraint():
+    from qftsynth.esc.cases import actuator_models, cases_for
+    from qftsynth.esc.design import thesis_design
+    from qftsynth.esc.tuner import case_scores, robust_score
+
+    sc, screen, full = _small_family()
+    r = tune(sc, "esc+qd", maxiter=1, popsize=1, n_jobs=1, screen=screen, full=full,
+             finalists=2)
     d = r.design
-    _assert_limits(SC, d)
+    _assert_limits(sc, d)
     # independent re-check of the non-box constraints
     w = d.omega
     res = min(abs(w[p] + w[q] - w[r_]) for p in range(2) for q in range(2) for r_ in range(2))
-    assert res >= SC.limits.resonance_margin
+    assert res >= sc.limits.resonance_margin
     if w[0] != w[1]:
-        assert abs(w[0] - w[1]) >= SC.limits.separation_min
+        assert abs(w[0] - w[1]) >= sc.limits.separation_min
     else:
         assert abs(math.remainder(d.dither_phase[1] - d.dither_phase[0], math.pi)) == pytest.approx(math.pi / 2)
-    assert np.max(averaged_poles(SC, d).real) <= -SC.limits.stability_margin
-    assert r.constraints.ok
-    assert 0.0 < r.train_mean <= 1.0
-    assert r.train_mean == pytest.approx(np.mean(r.train_per_seed))
-    # the tuner's objective is honest: it equals an independent simulation
-    from qftsynth.esc.simulator import simulate
+    # averaged-stability certificate for every actuator model of the family, recomputed
+    models = actuator_models(sc, "esc+qd")
+    assert len(models) == 3                       # nominal, x0.8, x1.2
+    for _, v in models:
+        assert np.max(averaged_poles(v, d).real) <= -sc.limits.stability_margin
+    assert r.constraints.ok and max(r.margins.values()) <= -sc.limits.stability_margin
+    # the reported score is an independent re-simulation's, on every scenario x seed
+    again = case_scores(sc, d, "esc+qd", full)
+    assert [len(v) for v in again] == [len(v) for v in r.train_per_case.values()]
+    assert len(again[[c.name for c in cases_for(sc, "esc+qd")].index('offset 10"')]) == 4
+    for v, (name, got) in zip(again, r.train_per_case.items()):
+        np.testing.assert_allclose(v, got, rtol=1e-12, err_msg=name)
+    assert r.score == pytest.approx(robust_score(again, sc.tuner.cvar_alpha, sc.tuner.cvar_weight))
+    assert 0.0 < r.score <= r.train_mean <= 1.0
+    # the thesis warm start is infeasible here (its averaged test fails at x1.2): reported as such
+    th = thesis_design(sc, sc.thesis.amplitude_text)
+    assert np.max(averaged_poles(models[2][1], th).real) > 0
+    assert math.isnan(r.warm_start_scores[0])
 
-    f = simulate(SC, d, [0, 1], "esc+qd", horizon=30.0, record=False).mean_signal((10.0, 30.0))
-    np.testing.assert_allclose(f, r.train_per_seed, rtol=1e-12)
+
+def test_feasible_warm_start_is_never_beaten_by_a_worse_finalist():
+    """A feasible warm start is always a finalist, so the result scores at least as well."""
+    sc, screen, full = _small_family()
+    first = tune(sc, "esc+qd", maxiter=0, popsize=1, n_jobs=1, screen=screen, full=full,
+                 finalists=1)
+    again = tune(sc, "esc+qd", maxiter=0, popsize=1, n_jobs=1, screen=screen, full=full,
+                 finalists=1, warm_starts=[first.design], seed=7)
+    assert again.warm_start_scores[1] == pytest.approx(first.score, rel=1e-12)
+    assert again.score >= first.score - 1e-12
+
+
+def test_robust_score_is_mean_plus_cvar():
+    from qftsynth.esc.tuner import robust_score
+
+    m = [np.array([1.0, 0.9, 0.8]), np.array([0.0, 0.5])]
+    # worst ceil(0.4 * 5) = 2 runs: 0.0, 0.5
+    assert robust_score(m, 0.4, 0.5) == pytest.approx(0.5 * 3.2 / 5 + 0.5 * 0.25)
+    assert robust_score(m, 0.4, 0.0) == pytest.approx(3.2 / 5)
+    assert robust_score(m, 1.0, 1.0) == pytest.approx(3.2 / 5)
+
+
+def test_encode_inverts_decode():
+    from qftsynth.esc.tuner import encode
+
+    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0)])
+    d = decode(SC, x)
+    d2 = decode(SC, encode(SC, d))
+    for f in ("k", "a", "omega", "demod_phase"):
+        np.testing.assert_allclose(getattr(d2, f), getattr(d, f), rtol=1e-9)
+    assert d2.washout == pytest.approx(d.washout) and d2.lowpass == pytest.approx(d.lowpass)
 
 
 def test_constraint_checker_flags_violations():

@@ -1,7 +1,7 @@
 """Extremum seeking control of the GBT subreflector (dissertation chapter 4).
 
 Simulator of the two-channel sinusoidal ESC with QD feed-forward in the signal conventions of
-DESIGN.md §7, the averaged (4.2) and Floquet (4.11) stability tests, the reproduction of
+``docs/esc.md``, the averaged (4.2) and Floquet (4.11) stability tests, the reproduction of
 Figs 4.9-4.11 and a simulation-based tuner.  See ``docs/esc.md`` and ``docs/esc-format.md``.
 """
 

@@ -1,5 +1,9 @@
 """``qftsynth esc simulate|stability|tune PROBLEM [--out DIR] [--json] [--seed N]``.
 
+``simulate`` takes the scenario options (``--scenario NAME``, ``--start cold``,
+``--offset-arcsec EL XEL``, ``--actuator-speed``, ...); ``tune`` runs the robust tuner over the
+file's scenario family and reports every scenario, the basin of attraction and the certificates.
+
 The lead's ``qftsynth/cli.py`` calls :func:`add_parser`; each action returns an exit code and
 lets :class:`qftsynth.errors.InputError` propagate (the top-level CLI maps it to exit 2).
 """
@@ -87,27 +91,82 @@ def _read_design(path: str):
 # --------------------------------------------------------------------------- actions
 
 
+#: ``esc simulate`` options that set a scenario-family entry: option → (key, to file units).
+_CASE_OPTIONS = {
+    "start": ("start", None),
+    "offset_arcsec": ("initial_offsets", lambda v: [[v[0] * _ARCSEC, v[1] * _ARCSEC]]),
+    "actuator_speed": ("actuator_speed", None),
+    "actuator_gain": ("actuator_gain", None),
+    "actuator_delay": ("actuator_delay", None),
+    "beam_scale": ("beam_width_scale", None),
+    "wind_scale": ("wind_scale", None),
+    "gust_arcsec": ("gust_step", lambda v: v * _ARCSEC),
+    "gust_time": ("gust_time", None),
+    "qd_gain_error": ("qd_gain_error", None),
+}
+_ARCSEC = 4.84813681109536e-06
+
+
+def _case_from_args(sc, args):
+    """The scenario-family member the ``simulate`` options describe (validated like the file)."""
+    from dataclasses import asdict
+
+    from qftsynth.esc.scenario import parse_case
+
+    table: dict = {"name": "nominal"}
+    if args.scenario is not None:
+        named = [c for c in sc.cases if c.name == args.scenario]
+        if not named:
+            choices = ", ".join(repr(c.name) for c in sc.cases) or "none in the file"
+            raise InputError(f"no scenario {args.scenario!r} in the file ({choices})",
+                             key="--scenario")
+        table = {k: v for k, v in asdict(named[0]).items() if v is not None}
+        if "initial_offsets" in table:
+            table["initial_offsets"] = [list(o) for o in table["initial_offsets"]]
+        table["modes"] = list(table["modes"])
+    for opt, (key, conv) in _CASE_OPTIONS.items():
+        v = getattr(args, opt)
+        if v is not None:
+            table[key] = conv(v) if conv else v
+            table["name"] = table["name"] if args.scenario else "command line"
+    try:
+        return parse_case(table, sc, file=args.problem, key="scenario")
+    except InputError as exc:
+        opt = next((o for o, (k, _) in _CASE_OPTIONS.items()
+                    if exc.key and exc.key.split(".")[-1].split("[")[0] == k), None)
+        if opt is None:
+            raise
+        raise InputError(exc.reason, key="--" + opt.replace("_", "-")) from None
+
+
 def _simulate(args) -> int:
+    from qftsynth.esc.cases import apply_case, simulate_case
     from qftsynth.esc.plots import plot_command, plot_run
-    from qftsynth.esc.simulator import MODES, simulate
+    from qftsynth.esc.simulator import MODES
 
     sc = _load(args)
+    case = _case_from_args(sc, args)
     seed = sc.evaluation.train_seeds[0] if args.seed is None else args.seed
     d = _read_design(args.design) if args.design else _thesis(sc, args.reading)
     label = "design " + Path(args.design).name if args.design else f"thesis ({args.reading} a)"
     out = _out(args)
     means, figs = {}, []
     for mode in MODES:
-        r = simulate(sc, d, [seed], mode)
+        r = simulate_case(sc, d, case, [seed], mode)
         means[mode] = float(r.mean_signal(sc.evaluation.window)[0])
         name = {"qd": "qd_only", "esc": "esc_only", "esc+qd": "esc_qd"}[mode]
-        figs.append(str(plot_run(sc, r, f"{mode}: {label}, seed {seed}", out / f"esc_{name}.png")))
+        figs.append(str(plot_run(apply_case(sc, case), r, f"{mode}: {label}, seed {seed}, "
+                                 f"{case.name}", out / f"esc_{name}.png")))
         if mode == "esc+qd":
             figs.append(str(plot_command(sc, r, f"command, {label}, seed {seed}",
                                          out / "esc_command.png")))
+    from dataclasses import asdict
+
     obj = {"seed": seed, "design": d.to_json(), "mean_signal": means,
+           "scenario": {k: (list(v) if isinstance(v, tuple) else v)
+                        for k, v in asdict(case).items()},
            "figures": [Path(f).name for f in figs]}
-    summary = "\n".join([f"seed {seed}, {label}"] +
+    summary = "\n".join([f"seed {seed}, {label}, scenario {case.name!r}"] +
                         [f"  {m:7s} mean signal {v:.4f}" for m, v in means.items()])
     return _emit(args, obj, "esc_simulate.json", summary)
 
@@ -161,77 +220,198 @@ def fast_dither_design(sc):
     return replace(d, omega=(w, w), demod_phase=(phi, phi), a=(4.0 * 4.848137e-6,) * 2)
 
 
-def _tune(args) -> int:
-    from qftsynth.esc.plots import plot_comparison, plot_run
-    from qftsynth.esc.simulator import simulate
-    from qftsynth.esc.stability import averaged_poles, floquet_multipliers
-    from qftsynth.esc.tuner import objective, tune
+def _warm_starts(args) -> tuple[list, list[str]]:
+    """Designs to seed the tuner with: ``--warm-start`` files, else the last run's in --out."""
+    paths = list(args.warm_start or [])
+    if not paths and not args.no_warm_start:
+        paths = [str(p) for p in (_out(args) / "esc_design.json",
+                                  _out(args) / "esc_design_esc_only.json") if p.exists()]
+    return [_read_design(p) for p in paths], paths
 
+
+def _heldout_job(args):
+    from qftsynth.esc.tuner import case_scores
+
+    sc, d, mode, fid, case = args
+    return case_scores(sc, d, mode, fid, (case,))[0]
+
+
+def _basin_job(args):
+    from qftsynth.esc.basin import basin
+
+    sc, d, mode = args
+    return basin(sc, d, mode)
+
+
+def _tune(args) -> int:
+    import time
+
+    from qftsynth.esc.basin import basin  # noqa: F401  (imported here: fail early if broken)
+    from qftsynth.esc.cases import cases_for, simulate_case
+    from qftsynth.esc.plots import (plot_basin, plot_comparison, plot_run, plot_scenarios,
+                                    plot_trajectories)
+    from qftsynth.esc.scenario import ARCSEC
+    from qftsynth.esc.stability import averaged_poles, family_margins, floquet_multipliers
+    from qftsynth.esc.tuner import case_seeds, full_fidelity, tune
+    from qftsynth.parallel import Executor, parallel_map
+
+    t_start = time.perf_counter()
     sc = _load(args)
     out = _out(args)
     ev = sc.evaluation
-    kw = {"maxiter": args.maxiter, "popsize": args.popsize, "seed": args.seed}
-    res = {m: tune(sc, m, **kw) for m in ("esc+qd", "esc")}
-    broken = {m: list(r.constraints.violations) for m, r in res.items() if not r.constraints.ok}
-    if broken:
+    n_jobs = sc.tuner.n_jobs if args.jobs is None else args.jobs
+    kw = {"maxiter": args.maxiter, "popsize": args.popsize, "seed": args.seed, "n_jobs": n_jobs}
+    warm, warm_paths = _warm_starts(args)
+    # ESC alone first: its design is a warm start for ESC + QD (a loop that locks without the
+    # feed-forward is a robust starting point for the one with it)
+    res = {"esc": tune(sc, "esc", warm_starts=warm, **kw)}
+    res["esc+qd"] = tune(sc, "esc+qd", warm_starts=[*warm, res["esc"].design], **kw)
+    t_tuned = time.perf_counter()
+    bad = {}
+    for m, r in res.items():
+        worst = max(r.margins.values())
+        if not r.constraints.ok or worst > -sc.limits.stability_margin:
+            bad[m] = list(r.constraints.violations) + (
+                [f"averaged max Re {worst:.4f} > -{sc.limits.stability_margin}"]
+                if worst > -sc.limits.stability_margin else [])
+    if bad:
         from qftsynth.errors import SolverError
 
-        raise SolverError(f"the tuner's best design breaks constraints: {broken}",
-                          tried=["differential evolution + Nelder-Mead"])
+        raise SolverError(f"the tuner's best design breaks constraints: {bad}",
+                          tried=["differential evolution + full-fidelity finalists"])
     thesis = _thesis(sc, args.reading)
-    held = {}
-    for name, d in (("tuned", res["esc+qd"].design), ("tuned_esc_only", res["esc"].design),
-                    ("thesis", thesis)):
-        held[name] = {m: objective(sc, d, ev.heldout_seeds, m) for m in ("esc+qd", "esc")}
-    th_train = objective(sc, thesis, ev.train_seeds, "esc+qd")
+    designs = {"tuned": (res["esc+qd"].design, "esc+qd"),
+               "tuned_esc_only": (res["esc"].design, "esc"),
+               "thesis": (thesis, "esc+qd"), "thesis_esc_only": (thesis, "esc")}
+    held_fid = full_fidelity(sc, ev.heldout_seeds)
+    jobs, index = [], []
+    for name, (d, mode) in designs.items():
+        for c in cases_for(sc, mode):
+            jobs.append((sc, d, mode, held_fid, c))
+            index.append((name, c.name))
+    ex = Executor(workers=max(1, n_jobs))
+    vals = parallel_map(_heldout_job, jobs, ex)
+    held: dict[str, dict[str, list[float]]] = {n: {} for n in designs}
+    for (name, cname), v in zip(index, vals):
+        held[name][cname] = [float(x) for x in v]
+    basins = dict(zip(designs, parallel_map(_basin_job, [(sc, d, m) for d, m in designs.values()],
+                                            ex)))
+    t_eval = time.perf_counter()
+    margins = {name: family_margins(sc, d, mode) for name, (d, mode) in designs.items()}
+    margins_beam = {name: family_margins(sc, d, mode, include_beam=True)
+                    for name, (d, mode) in designs.items()}
     tuned = res["esc+qd"].design
     lam = averaged_poles(sc, tuned)
     mu = floquet_multipliers(sc, tuned)
+    mu_esc = floquet_multipliers(sc, res["esc"].design)
+
+    def stats(v):
+        return {"mean": float(np.mean(v)), "worst": float(np.min(v))}
+
+    scen = {}
+    for mode, (tn, thn) in (("esc+qd", ("tuned", "thesis")), ("esc", ("tuned_esc_only",
+                                                                     "thesis_esc_only"))):
+        for c in cases_for(sc, mode):
+            t_v, h_v = np.array(held[tn][c.name]), np.array(held[thn][c.name])
+            scen.setdefault(c.name, {})[mode] = {
+                "tuned": stats(t_v), "thesis": stats(h_v),
+                "beats_thesis_on_every_seed": bool(np.all(t_v > h_v)),
+                "seeds": list(case_seeds(c, ev.heldout_seeds))}
+    nominal = cases_for(sc, "esc+qd")[0].name
+    mean_all = {n: float(np.mean(np.concatenate([np.asarray(v) for v in held[n].values()])))
+                for n in designs}
     obj = {"thesis": {"params": thesis.to_json(),
-                      "mean_signal": {"train": float(np.mean(th_train)),
-                                      "heldout": float(np.mean(held["thesis"]["esc+qd"])),
-                                      "heldout_esc_only": float(np.mean(held["thesis"]["esc"]))}},
+                      "mean_signal": {"train": None,
+                                      "heldout": float(np.mean(held["thesis"][nominal])),
+                                      "heldout_esc_only":
+                                          float(np.mean(held["thesis_esc_only"][nominal]))}},
            "tuned": {"params": tuned.to_json(),
                      "mean_signal": {"train": res["esc+qd"].train_mean,
-                                     "heldout": float(np.mean(held["tuned"]["esc+qd"])),
+                                     "heldout": float(np.mean(held["tuned"][nominal])),
                                      "heldout_esc_only":
-                                         float(np.mean(held["tuned_esc_only"]["esc"]))}},
+                                         float(np.mean(held["tuned_esc_only"][nominal]))}},
+           "scenarios": scen,
+           "basin": {n: {"radius": b.radius, "radius_arcsec": b.radius / ARCSEC,
+                         "radius_per_direction": [float(x) for x in b.radius_per_direction],
+                         "angles": [float(x) for x in b.angles], "mode": b.mode}
+                     for n, b in basins.items()},
            "stability": {"averaged_poles": [_cpx(z) for z in lam],
-                         "floquet_multipliers": [_cpx(z) for z in mu]}}
+                         "floquet_multipliers": [_cpx(z) for z in mu],
+                         "floquet_multipliers_esc_only": [_cpx(z) for z in mu_esc],
+                         "family_max_real_pole": margins,
+                         "family_max_real_pole_with_beam": margins_beam,
+                         "margin": sc.limits.stability_margin},
+           "seconds": {"tuning": t_tuned - t_start, "heldout_and_basin": t_eval - t_tuned,
+                       "total": None}}
+    obj["thesis"]["mean_signal"]["train"] = float(np.mean(
+        _heldout_job((sc, thesis, "esc+qd", full_fidelity(sc), cases_for(sc, "esc+qd")[0]))))
     atomic_write_json(out / "esc_design_esc_only.json",
                       {"params": res["esc"].design.to_json(),
                        "mean_signal": {"train": res["esc"].train_mean,
-                                       "heldout": float(np.mean(held["tuned_esc_only"]["esc"]))}})
-    beats = {m: bool(np.all(held[n][m] > held["thesis"][m]))
-             for n, m in (("tuned", "esc+qd"), ("tuned_esc_only", "esc"))}
-    report = {"per_seed_heldout": {n: {m: [float(v) for v in vals] for m, vals in h.items()}
-                                   for n, h in held.items()},
-              "heldout_seeds": list(ev.heldout_seeds),
-              "beats_thesis_on_every_heldout_seed": beats,
-              "constraints": {m: {"ok": r.constraints.ok, "violations": list(r.constraints.violations),
+                                       "heldout": float(np.mean(held["tuned_esc_only"][nominal]))}})
+    report = {"per_seed_heldout": held, "heldout_seeds": list(ev.heldout_seeds),
+              "warm_starts": warm_paths,
+              "constraints": {m: {"ok": r.constraints.ok,
+                                  "violations": list(r.constraints.violations),
                                   "max_real_pole": r.constraints.max_real_pole,
+                                  "family_max_real_pole": r.margins,
                                   "accel_ratio": list(r.constraints.accel)}
                               for m, r in res.items()},
+              "train": {m: {"robust_score": r.score, "mean": r.train_mean,
+                            "per_scenario": {k: list(v) for k, v in r.train_per_case.items()},
+                            "warm_start_scores": list(r.warm_start_scores)}
+                        for m, r in res.items()},
               "evaluations": {m: r.evaluations for m, r in res.items()},
-              "seconds": {m: r.seconds for m, r in res.items()}}
-    atomic_write_json(out / "esc_tune_report.json", report)
-    plot_comparison({"thesis": list(held["thesis"]["esc+qd"]),
-                     "tuned": list(held["tuned"]["esc+qd"])}, ev.heldout_seeds,
-                    "ESC + QD, held-out seeds", out / "esc_heldout_esc_qd.png")
-    plot_comparison({"thesis": list(held["thesis"]["esc"]),
-                     "tuned (ESC alone)": list(held["tuned_esc_only"]["esc"])}, ev.heldout_seeds,
-                    "ESC only, held-out seeds", out / "esc_heldout_esc_only.png")
+              "seconds": {m: r.seconds for m, r in res.items()},
+              "basin": {n: {"offsets": [float(x) for x in b.offsets],
+                            "lock_signal": b.lock_signal.tolist()} for n, b in basins.items()}}
+    plot_scenarios({"thesis": held["thesis"], "tuned": held["tuned"]}, out / "esc_scenarios_esc_qd.png",
+                   "ESC + QD, held-out seeds, per scenario")
+    plot_scenarios({"thesis": held["thesis_esc_only"], "tuned": held["tuned_esc_only"]},
+                   out / "esc_scenarios_esc_only.png", "ESC alone, held-out seeds, per scenario")
+    plot_basin({"thesis ESC + QD": basins["thesis"], "tuned ESC + QD": basins["tuned"],
+                "thesis ESC alone": basins["thesis_esc_only"],
+                "tuned ESC alone": basins["tuned_esc_only"]}, out / "esc_basin.png")
+    plot_comparison({"thesis": held["thesis"][nominal], "tuned": held["tuned"][nominal]},
+                    ev.heldout_seeds, f"ESC + QD, held-out seeds ({nominal})",
+                    out / "esc_heldout_esc_qd.png")
+    plot_comparison({"thesis": held["thesis_esc_only"][nominal],
+                     "tuned (ESC alone)": held["tuned_esc_only"][nominal]}, ev.heldout_seeds,
+                    f"ESC alone, held-out seeds ({nominal})", out / "esc_heldout_esc_only.png")
     s0 = ev.heldout_seeds[0]
-    plot_run(sc, simulate(sc, tuned, [s0], "esc+qd"), f"tuned ESC + QD, seed {s0}",
-             out / "esc_tuned_esc_qd.png")
-    plot_run(sc, simulate(sc, res["esc"].design, [s0], "esc"), f"tuned ESC only, seed {s0}",
-             out / "esc_tuned_esc_only.png")
-    ms = obj["tuned"]["mean_signal"]
-    summary = (f"tuned ESC+QD: train {ms['train']:.4f}, held-out {ms['heldout']:.4f} "
-               f"(thesis {obj['thesis']['mean_signal']['heldout']:.4f}); "
-               f"tuned ESC alone held-out {ms['heldout_esc_only']:.4f}; "
-               f"beats thesis on every held-out seed: {beats}")
-    return _emit(args, obj, "esc_design.json", summary)
+    cold = [c for c in sc.cases if c.start == "cold"]
+    if cold:
+        runs = {f"{lab}, {c_mode}": simulate_case(sc, d, cold[0], [s0], c_mode)
+                for lab, (d, c_mode) in (("thesis", (thesis, "esc+qd")),
+                                         ("tuned", (tuned, "esc+qd")),
+                                         ("thesis", (thesis, "esc")),
+                                         ("tuned alone", (res["esc"].design, "esc")))}
+        plot_trajectories(sc, runs, out / "esc_cold_start.png",
+                          f"{cold[0].name}: Θ* − Θ on the beam contour, seed {s0}")
+    plot_run(sc, simulate_case(sc, tuned, cases_for(sc, "esc+qd")[0], [s0], "esc+qd"),
+             f"tuned ESC + QD, seed {s0}", out / "esc_tuned_esc_qd.png")
+    obj["seconds"]["total"] = time.perf_counter() - t_start
+    report["seconds"]["total"] = obj["seconds"]["total"]
+    atomic_write_json(out / "esc_tune_report.json", report)
+    lines = [f"{'scenario':26s} {'ESC+QD tuned':>13s} {'thesis':>13s} {'ESC tuned':>13s} "
+             f"{'thesis':>13s}   (held-out mean / worst seed)"]
+    for name, row in scen.items():
+        cells = []
+        for mode in ("esc+qd", "esc"):
+            if mode in row:
+                cells += [f"{row[mode]['tuned']['mean']:.4f}/{row[mode]['tuned']['worst']:.4f}",
+                          f"{row[mode]['thesis']['mean']:.4f}/{row[mode]['thesis']['worst']:.4f}"]
+            else:
+                cells += ["-", "-"]
+        lines.append(f"{name[:26]:26s} " + " ".join(f"{c:>13s}" for c in cells))
+    lines.append("basin radius (arcsec): " + ", ".join(
+        f"{n} {b.radius / ARCSEC:.0f}" for n, b in basins.items()))
+    lines.append("averaged max Re over the family: " + ", ".join(
+        f"{n} {max(m.values()):.4f}" for n, m in margins.items()))
+    lines.append(f"Floquet max |mu| tuned: {abs(mu[0]):.4f} (ESC+QD), {abs(mu_esc[0]):.4f} "
+                 f"(ESC alone); wall time {obj['seconds']['total']:.0f} s "
+                 f"(tuning {obj['seconds']['tuning']:.0f} s)")
+    return _emit(args, obj, "esc_design.json", "\n".join(lines))
 
 
 # --------------------------------------------------------------------------- wiring
@@ -262,9 +442,40 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="thesis dither amplitude reading (default: text, 1 arcsec)")
         if action == "simulate":
             a.add_argument("--design", default=None, help="esc_design.json to simulate instead")
+            g = a.add_argument_group("scenario (a member of the scenario family, "
+                                     "docs/esc-format.md; options override --scenario)")
+            g.add_argument("--scenario", default=None, metavar="NAME",
+                           help="start from the [[scenarios]] entry of this name")
+            g.add_argument("--start", choices=("pointed", "cold"), default=None,
+                           help="pointed, or cold: actuator at rest, first command a 1' step")
+            g.add_argument("--offset-arcsec", type=float, nargs=2, default=None,
+                           metavar=("EL", "XEL"), help="initial pointing error, arcsec")
+            g.add_argument("--actuator-speed", type=float, default=None, metavar="K",
+                           help="actuator G_act(s/K) (0.8 = 20%% slower)")
+            g.add_argument("--actuator-gain", type=float, default=None, metavar="G",
+                           help="actuator DC gain (0.95 = -5%%)")
+            g.add_argument("--actuator-delay", type=float, default=None, metavar="S",
+                           help="extra actuator delay, s (a multiple of the step)")
+            g.add_argument("--beam-scale", type=float, default=None, metavar="X",
+                           help="beam width x X")
+            g.add_argument("--wind-scale", type=float, default=None, metavar="X",
+                           help="sway RMS x X")
+            g.add_argument("--gust-arcsec", type=float, default=None, metavar="STEP",
+                           help="gust step added to the sway, arcsec")
+            g.add_argument("--gust-time", type=float, default=None, metavar="T",
+                           help="time of the gust step, s")
+            g.add_argument("--qd-gain-error", type=float, default=None, metavar="E",
+                           help="QD gain error (0.3 = 30%%)")
         if action == "tune":
             a.add_argument("--maxiter", type=int, default=None, help="DE generations")
             a.add_argument("--popsize", type=int, default=None, help="DE population factor")
+            a.add_argument("--jobs", type=int, default=None,
+                           help="worker processes (default tuner.n_jobs)")
+            a.add_argument("--warm-start", action="append", default=None, metavar="FILE",
+                           help="esc_design.json to seed the tuner with (repeatable; default: "
+                                "the designs of the last run in --out)")
+            a.add_argument("--no-warm-start", action="store_true",
+                           help="ignore the last run's designs in --out")
         a.set_defaults(func=_run)
     return p
 

@@ -1,4 +1,4 @@
-"""ESC design parameters in the signal conventions of DESIGN.md §7.
+"""ESC design parameters in the signal conventions of ``docs/esc.md``.
 
 Per channel p:
 
@@ -76,16 +76,17 @@ class ESCDesign:
 
 
 def actuator_response(plant: Plant, omega: float) -> complex:
-    """:math:`G_{act}(jω)` of (2.19)."""
+    """:math:`G_{act}(jω)e^{-jωτ}` of (2.19), τ = ``plant.delay`` (exact, no Padé)."""
     s = 1j * omega
-    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s))
+    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s)
+                   * np.exp(-s * plant.delay))
 
 
 def compensating_phase(plant: Plant, omega: float, washout: float) -> float:
     """φ = −∠(G_act(jω)/(jω+h)): the demodulation phase that aligns ξ with the gradient.
 
     With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω)/(jω+h)} equals its modulus
-    (DESIGN.md §7), i.e. the slow loop (4.2) has no rotation.
+    (``docs/esc.md``), i.e. the slow loop (4.2) has no rotation.
     """
     return float(-np.angle(actuator_response(plant, omega) / (1j * omega + washout)))
 

@@ -14,7 +14,8 @@ from qftsynth._io import save_figure  # noqa: E402
 from qftsynth.esc.scenario import ARCSEC, Scenario  # noqa: E402
 from qftsynth.esc.simulator import SimResult  # noqa: E402
 
-__all__ = ["plot_run", "plot_command", "plot_comparison"]
+__all__ = ["plot_run", "plot_command", "plot_comparison", "plot_basin", "plot_trajectories",
+           "plot_scenarios"]
 
 
 def _contour(ax, sc: Scenario, lim: float) -> None:
@@ -83,6 +84,82 @@ def plot_comparison(per_seed: dict[str, list[float]], seeds, title: str,
     ax.set_xticks(x, [str(s) for s in seeds], fontsize=7)
     ax.set_xlabel("held-out wind seed")
     ax.set_ylabel("mean signal 20-200 s")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def plot_basin(results: dict, path: str | Path, title: str = "basin of attraction") -> Path:
+    """Locked (●) / lost (×) initial offsets and the basin radius per design.
+
+    ``results`` maps a design label to a :class:`qftsynth.esc.basin.BasinResult`.
+    """
+    n = len(results)
+    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
+    for ax, (label, b) in zip(axes[0], results.items()):
+        r = b.offsets / ARCSEC
+        for i, psi in enumerate(b.angles):
+            x, y = r * np.cos(psi), r * np.sin(psi)
+            ok = b.locked[i]
+            ax.plot(x[ok], y[ok], "o", ms=3, color="tab:green")
+            ax.plot(x[~ok], y[~ok], "x", ms=4, color="tab:red")
+        rp = np.r_[b.radius_per_direction, b.radius_per_direction[:1]] / ARCSEC
+        ap = np.r_[b.angles, b.angles[:1]]
+        ax.plot(rp * np.cos(ap), rp * np.sin(ap), "-", color="tab:green", lw=1)
+        circ = np.linspace(0, 2 * np.pi, 200)
+        ax.plot(b.radius / ARCSEC * np.cos(circ), b.radius / ARCSEC * np.sin(circ), "--",
+                color="k", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_xlabel("initial pointing error, el, arcsec")
+        ax.set_ylabel("initial pointing error, x-el, arcsec")
+        ax.set_title(f"{label}: radius {b.radius / ARCSEC:.0f}″ ({b.mode})", fontsize=9)
+    fig.suptitle(f"{title}: locked (o) within {b.settings.lock_time:g} s or not (x)")
+    return save_figure(fig, path)
+
+
+def plot_trajectories(sc: Scenario, runs: dict, path: str | Path, title: str,
+                      seed_index: int = 0, t_max: float = 20.0) -> Path:
+    """Θ*(t) − Θ(t) of several runs on the beam contour over the first ``t_max`` s.
+
+    ``runs`` maps a label to a recorded :class:`SimResult` (a cold start: it enters from 1′).
+    """
+    fig, axes = plt.subplots(1, len(runs), figsize=(5.2 * len(runs), 4.6), squeeze=False)
+    for ax, (label, r) in zip(axes[0], runs.items()):
+        sel = r.t <= t_max
+        dev = -r.error[seed_index][:, sel] / ARCSEC
+        _contour(ax, sc, 15.0)
+        ax.plot(dev[0][::5], dev[1][::5], lw=0.6, color="k")
+        ax.plot(dev[0, -1], dev[1, -1], "o", color="tab:red", ms=4)
+        ax.set_xlim(-15, 15)
+        ax.set_ylim(-15, 15)
+        ax.set_aspect("equal")
+        ax.set_xlabel("θ* − θ (el), arcsec")
+        ax.set_ylabel("φ* − φ (x-el), arcsec")
+        m = float(r.f[seed_index, (r.t >= sc.evaluation.window[0])].mean())
+        ax.set_title(f"{label}\nfirst {t_max:g} s; mean signal {m:.3f}", fontsize=9)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_scenarios(table: dict, path: str | Path, title: str) -> Path:
+    """Per-scenario mean (bar) and worst seed (marker) of several designs.
+
+    ``table`` maps a design label to ``{scenario: per-seed values}``.
+    """
+    labels = list(table)
+    names = list(next(iter(table.values())))
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.9 * len(names)), 4.2))
+    x = np.arange(len(names))
+    wdt = 0.8 / len(labels)
+    for j, lab in enumerate(labels):
+        mean = [float(np.mean(table[lab][n])) for n in names]
+        worst = [float(np.min(table[lab][n])) for n in names]
+        ax.bar(x + (j - (len(labels) - 1) / 2) * wdt, mean, wdt, label=f"{lab} mean")
+        ax.plot(x + (j - (len(labels) - 1) / 2) * wdt, worst, "kv", ms=4)
+    ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+    lo = min(min(np.min(v) for v in t.values()) for t in table.values())
+    ax.set_ylim(max(0.0, min(0.8, lo - 0.02)), 1.0)
+    ax.set_ylabel("mean signal (▼ worst seed)")
     ax.legend(fontsize=8)
     ax.set_title(title)
     return save_figure(fig, path)

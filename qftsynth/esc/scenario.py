@@ -31,9 +31,13 @@ __all__ = [
     "Evaluation",
     "ThesisParams",
     "TunerSettings",
+    "BasinSettings",
+    "Case",
+    "CASE_MODES",
     "Scenario",
     "load_scenario",
     "parse_scenario",
+    "parse_case",
 ]
 
 FORMAT = "qftsynth-esc/1"
@@ -63,10 +67,14 @@ class Beam:
 
 @dataclass(frozen=True)
 class Plant:
-    """Input dynamics: the hexapod servo :math:`G_{act}` of (2.19) on each channel."""
+    """Input dynamics: the hexapod servo :math:`G_{act}` of (2.19) on each channel.
+
+    ``delay`` is an input (transport) delay in s, ``G_act(s) e^{-s·delay}``; 0 in (2.19).
+    """
 
     num: tuple[float, ...]
     den: tuple[float, ...]
+    delay: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -132,7 +140,14 @@ class ThesisParams:
 
 @dataclass(frozen=True)
 class TunerSettings:
-    """Search box and budget of the derivative-free tuner (see ``qftsynth.esc.tuner``)."""
+    """Search box and budget of the derivative-free tuner (see ``qftsynth.esc.tuner``).
+
+    Robust objective: ``(1 − cvar_weight)·mean + cvar_weight·CVaR_{cvar_alpha}`` of the mean
+    signals over scenarios × seeds.  Multi-fidelity: candidates are screened on
+    ``screen_seeds`` training seeds over ``screen_horizon`` s at step ``screen_dt``; the best
+    ``finalists`` are re-scored on every training seed at the evaluation settings.
+    ``n_jobs`` parallel worker processes (joblib).
+    """
 
     k_range: tuple[float, float]
     washout_range: tuple[float, float]
@@ -142,6 +157,81 @@ class TunerSettings:
     maxiter: int
     popsize: int
     seed: int
+    cvar_alpha: float = 0.2
+    cvar_weight: float = 0.5
+    screen_horizon: float = 60.0
+    screen_window: tuple[float, float] = (20.0, 60.0)
+    screen_dt: float = 0.002
+    screen_seeds: int = 2
+    finalists: int = 4
+    n_jobs: int = 2
+
+
+#: Modes a member of the scenario family can apply to (QD-only runs need no family).
+CASE_MODES: tuple[str, ...] = ("esc+qd", "esc")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One member of the scenario family (a ``[[scenarios]]`` entry): operating conditions
+    the tuned ESC must keep lock in, applied on top of the nominal file by
+    :func:`qftsynth.esc.cases.apply_case`.
+
+    Attributes
+    ----------
+    name : str
+    start : {"pointed", "cold"}
+        ``pointed``: the subreflector already at the first command when ESC switches on.
+        ``cold``: the actuator output at rest (absolute 0), so the first command is a step of
+        Θ* (1′ per axis).
+    initial_offsets : tuple of (float, float)
+        Initial pointing error, rad: the command (without dither) starts this far from the
+        optimum Θ*(0) (θ̂(0) absorbs the QD's static error and the sway at t = 0).  Run j of
+        a seed list uses entry ``j mod n``; the tuner runs at least n runs so every offset is
+        scored.  None (default): θ̂(0) = 0, the subreflector starts at the command, with the
+        QD's own static error.
+    actuator_speed : float
+        κ of the perturbed actuator ``G_act(s/κ)`` (0.8: 20 % slower; unit DC gain kept).
+    actuator_gain : float
+        DC gain of the perturbed actuator (1.05: a 5 % gain error).
+    actuator_delay : float
+        Extra input delay, s (a multiple of the simulation steps).
+    beam_width_scale : float
+        ``beam.sigma`` × this (0.85 … 1.15 for ±15 %), i.e. P_e of (4.14) / scale².
+    wind_scale : float
+        ``wind.sway_rms`` × this.
+    gust_step, gust_time : float
+        A step of ``gust_step`` rad added to the sway (4.13) at ``gust_time`` s.
+    qd_gain_error : float or None
+        Replaces ``qd.gain_error`` of (4.14) (None: the file's).
+    modes : tuple of str
+        The ESC modes this scenario is part of (``"esc+qd"``, ``"esc"``).
+    """
+
+    name: str
+    start: str = "pointed"
+    initial_offsets: tuple[tuple[float, float], ...] | None = None
+    actuator_speed: float = 1.0
+    actuator_gain: float = 1.0
+    actuator_delay: float = 0.0
+    beam_width_scale: float = 1.0
+    wind_scale: float = 1.0
+    gust_step: float = 0.0
+    gust_time: float = 0.0
+    qd_gain_error: float | None = None
+    modes: tuple[str, ...] = CASE_MODES
+
+
+@dataclass(frozen=True)
+class BasinSettings:
+    """Basin-of-attraction measurement (see :mod:`qftsynth.esc.basin`)."""
+
+    lock_time: float
+    lock_window: float
+    lock_level: float
+    max_offset: float
+    step: float
+    directions: int
 
 
 @dataclass(frozen=True)
@@ -157,6 +247,8 @@ class Scenario:
     evaluation: Evaluation
     thesis: ThesisParams
     tuner: TunerSettings
+    cases: tuple[Case, ...] = ()
+    basin: BasinSettings | None = None
     source: str | None = None
 
 
@@ -302,7 +394,8 @@ def _beam(r: _Reader) -> Beam:
 
 
 def _plant(r: _Reader) -> Plant:
-    p = Plant(num=_polynomial(r, "num"), den=_polynomial(r, "den"))
+    p = Plant(num=_polynomial(r, "num"), den=_polynomial(r, "den"),
+              delay=r.number("delay", 0.0, lo=0.0, hi=0.1))
     _check_stable(r, p.num, p.den, "G_act")
     r.done()
     return p
@@ -388,9 +481,118 @@ def _tuner(r: _Reader) -> TunerSettings:
                       omega_grid=r.number("omega_grid", 0.5, lo=0.0, lo_open=True),
                       maxiter=r.integer("maxiter", 20, lo=0),
                       popsize=r.integer("popsize", 8, lo=1),
-                      seed=r.integer("seed", 0))
+                      seed=r.integer("seed", 0),
+                      cvar_alpha=r.number("cvar_alpha", 0.2, lo=0.0, hi=1.0, lo_open=True),
+                      cvar_weight=r.number("cvar_weight", 0.5, lo=0.0, hi=1.0),
+                      screen_horizon=r.number("screen_horizon", 60.0, lo=0.0, lo_open=True),
+                      screen_window=_interval(r, "screen_window", [20.0, 60.0], lo=0.0),
+                      screen_dt=r.number("screen_dt", 0.002, lo=0.0, lo_open=True, hi=0.01),
+                      screen_seeds=r.integer("screen_seeds", 2, lo=1),
+                      finalists=r.integer("finalists", 4, lo=1),
+                      n_jobs=r.integer("n_jobs", 2, lo=1))
+    if t.screen_window[1] > t.screen_horizon + 1e-12:
+        raise r.err("screen_window", "must end within screen_horizon")
+    if t.screen_window[1] - t.screen_window[0] < t.screen_dt:
+        raise r.err("screen_window", "must span at least one step")
     r.done()
     return t
+
+
+def _basin(r: _Reader, ev: Evaluation) -> BasinSettings:
+    b = BasinSettings(lock_time=r.number("lock_time", 20.0, lo=0.0, lo_open=True),
+                      lock_window=r.number("lock_window", 5.0, lo=0.0, lo_open=True),
+                      lock_level=r.number("lock_level", 0.9, lo=0.0, hi=1.0, lo_open=True),
+                      max_offset=r.number("max_offset", 20.0 * ARCSEC, lo=0.0, lo_open=True),
+                      step=r.number("step", 1.0 * ARCSEC, lo=0.0, lo_open=True),
+                      directions=r.integer("directions", 8, lo=1))
+    if b.step > b.max_offset:
+        raise r.err("step", "must not exceed max_offset")
+    if b.max_offset / b.step > 200:
+        raise r.err("step", "at most 200 offsets per direction (max_offset / step)")
+    r.done()
+    return b
+
+
+def _multiple_of(tau: float, dt: float) -> bool:
+    return abs(tau / dt - round(tau / dt)) <= 1e-6
+
+
+def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
+    name = r.string("name")
+    if not name.strip():
+        raise r.err("name", "must not be empty")
+    start = r.string("start", "pointed", choices=("pointed", "cold"))
+    offs = r._pop("initial_offsets", None)
+    if offs is not None and (not isinstance(offs, list) or not offs):
+        raise r.err("initial_offsets", "must be a non-empty array of [el, x-el] pairs", True)
+    pairs = []
+    for j, o in enumerate(offs or []):
+        if not isinstance(o, list) or len(o) != 2:
+            raise r.err(f"initial_offsets[{j}]", "must be a pair [el, x-el] in rad", True)
+        pair = tuple(r._check_number(f"initial_offsets[{j}][{q}]", v, None, None, False)
+                     for q, v in enumerate(o))
+        if max(abs(v) for v in pair) > 1e-3:
+            raise r.err(f"initial_offsets[{j}]", "must be within 1e-3 rad (3.4′) per axis")
+        pairs.append(pair)
+    speed = r.number("actuator_speed", 1.0, lo=0.2, hi=5.0)
+    gain = r.number("actuator_gain", 1.0, lo=0.2, hi=5.0)
+    delay = r.number("actuator_delay", 0.0, lo=0.0, hi=0.1)
+    for name_dt, dt in (("evaluation.dt", ev.dt), ("tuner.screen_dt", tu.screen_dt)):
+        if not _multiple_of(plant.delay + delay, dt):
+            raise r.err("actuator_delay",
+                        f"plant.delay + actuator_delay must be a multiple of {name_dt} = {dt}")
+    beam = r.number("beam_width_scale", 1.0, lo=0.2, hi=5.0)
+    wind = r.number("wind_scale", 1.0, lo=0.0, hi=10.0)
+    gstep = r.number("gust_step", 0.0)
+    if abs(gstep) > 1e-3:
+        raise r.err("gust_step", "must be within 1e-3 rad (3.4′)")
+    gtime = r.number("gust_time", 0.0, lo=0.0)
+    if gtime > ev.horizon:
+        raise r.err("gust_time", "must lie within evaluation.horizon")
+    qd = r._pop("qd_gain_error", None)
+    if qd is not None:
+        qd = r._check_number("qd_gain_error", qd, -1.0, 1.0, False)
+    modes = r._pop("modes", list(CASE_MODES))
+    if not isinstance(modes, list) or not modes:
+        raise r.err("modes", "must be a non-empty array of strings", True)
+    for j, m in enumerate(modes):
+        if m not in CASE_MODES:
+            raise r.err(f"modes[{j}]", f"must be one of {', '.join(CASE_MODES)}; got {m!r}")
+    r.done()
+    return Case(name=name, start=start,  # type: ignore[arg-type]
+                initial_offsets=tuple(pairs) if offs is not None else None,
+                actuator_speed=speed, actuator_gain=gain, actuator_delay=delay,
+                beam_width_scale=beam, wind_scale=wind, gust_step=gstep, gust_time=gtime,
+                qd_gain_error=qd, modes=tuple(modes))
+
+
+def _cases(items: Any, file: str | None, ev: Evaluation, tu: TunerSettings,
+           plant: Plant) -> tuple[Case, ...]:
+    if not isinstance(items, list):
+        raise InputTypeError("must be an array of tables ([[scenarios]])", file=file,
+                             key="scenarios")
+    out, names = [], set()
+    for i, item in enumerate(items):
+        c = _case(_Reader(item, f"scenarios[{i}]", file), ev, tu, plant)
+        if c.name in names:
+            raise InputError(f"duplicate scenario name {c.name!r}", file=file,
+                             key=f"scenarios[{i}].name")
+        names.add(c.name)
+        out.append(c)
+    return tuple(out)
+
+
+def parse_case(table: dict[str, Any], sc: "Scenario", *, file: str | None = None,
+               key: str = "scenario") -> Case:
+    """Validate one scenario-family table (the keys of a ``[[scenarios]]`` entry) against
+    ``sc`` (its steps and horizon), e.g. built from command-line options.
+
+    Raises
+    ------
+    InputError
+        With ``key`` = ``"{key}.{entry}"``.
+    """
+    return _case(_Reader(table, key, file), sc.evaluation, sc.tuner, sc.plant)
 
 
 def parse_scenario(data: dict[str, Any], *, file: str | None = None) -> Scenario:
@@ -405,11 +607,22 @@ def parse_scenario(data: dict[str, Any], *, file: str | None = None) -> Scenario
     fmt = r.string("format")
     if fmt != FORMAT:
         raise r.err("format", f"must be {FORMAT!r}, got {fmt!r}")
-    sc = Scenario(name=r.string("name", "esc scenario"),
-                  beam=_beam(r.sub("beam")), plant=_plant(r.sub("plant")),
-                  wind=_wind(r.sub("wind")), qd=_qd(r.sub("qd")),
-                  limits=_limits(r.sub("limits")), evaluation=_evaluation(r.sub("evaluation")),
-                  thesis=_thesis(r.sub("thesis")), tuner=_tuner(r.sub("tuner")),
+    name = r.string("name", "esc scenario")
+    beam, plant = _beam(r.sub("beam")), _plant(r.sub("plant"))
+    wind, qd = _wind(r.sub("wind")), _qd(r.sub("qd"))
+    limits, ev = _limits(r.sub("limits")), _evaluation(r.sub("evaluation"))
+    thesis, tuner = _thesis(r.sub("thesis")), _tuner(r.sub("tuner"))
+    for name_dt, dt in (("evaluation.dt", ev.dt), ("tuner.screen_dt", tuner.screen_dt)):
+        if not _multiple_of(plant.delay, dt):
+            raise InputError(f"must be a multiple of {name_dt} = {dt}", file=file,
+                             key="plant.delay")
+        if not _multiple_of(wind.noise_sample_time, dt):
+            raise InputError(f"must be a multiple of {name_dt} = {dt}", file=file,
+                             key="wind.noise_sample_time")
+    cases = _cases(r._pop("scenarios", []), file, ev, tuner, plant)
+    basin = _basin(r.sub("basin", required=False), ev)
+    sc = Scenario(name=name, beam=beam, plant=plant, wind=wind, qd=qd, limits=limits,
+                  evaluation=ev, thesis=thesis, tuner=tuner, cases=cases, basin=basin,
                   source=file)
     r.done()
     if sc.tuner.k_range[0] <= 0.0:

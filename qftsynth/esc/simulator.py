@@ -2,7 +2,7 @@
 
 Every linear block of Figs 4.4/4.5 is discretised *exactly* for a zero-order-held input at the
 fixed step ``dt`` with :func:`scipy.signal.cont2discrete`; the only non-linearity, the beam
-(4.12), is evaluated once per step.  Per step ``n`` (DESIGN.md §7 conventions)::
+(4.12), is evaluated once per step.  Per step ``n`` (conventions of ``docs/esc.md``, Model)::
 
     Θ_n − Θ*      = C_act x_n                    (G_act strictly proper: no algebraic loop)
     f_n           = K exp(−e_nᵀ P_e e_n),  e_n = Θ_n − Θ*(t_n)
@@ -28,7 +28,7 @@ from __future__ import annotations
 import functools
 import math
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import casadi as ca
@@ -92,11 +92,18 @@ def _wind_sub_matrices(wind: Wind, dt: float):
 
 
 def wind_sway(wind: Wind, seeds, dt: float, n_steps: int) -> np.ndarray:
-    """Sway(t_n) of (4.13) for each seed, shape (len(seeds), n_steps), rad (cached copy)."""
-    return _wind_cached(wind, tuple(int(s) for s in seeds), float(dt), int(n_steps)).copy()
+    """Sway(t_n) of (4.13) for each seed, shape (len(seeds), n_steps), rad.
+
+    Generated for a unit RMS and scaled, so scenarios that only change ``sway_rms`` (wind × 1.5)
+    share the cached realisations; each seed is cached on its own.
+    """
+    unit = replace(wind, sway_rms=1.0)
+    rows = [_wind_cached(unit, (int(s),), float(dt), int(n_steps))[0] for s in seeds]
+    out = np.array(rows).reshape(len(rows), int(n_steps))
+    return wind.sway_rms * out
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=96)
 def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) -> np.ndarray:
     """Generate the sway; see :func:`wind_sway`.
 
@@ -138,46 +145,95 @@ def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) ->
 # --------------------------------------------------------------------------- compiled recurrence
 
 
-@functools.lru_cache(maxsize=16)
-def _chunk_function(act: tuple, beam: tuple, dt: float, lean: bool) -> ca.Function:
-    """CasADi function advancing ``CHUNK`` steps for ``n_seeds`` seeds (see module doc)."""
-    num, den = act
-    P_e, peak = np.array(beam[0]), beam[1]
-    A, B, C = realise(num, den)
+def _plant_vector(plant, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """ZOH plant data passed to the compiled step at run time, with DC-equilibrium state.
+
+    Returns (vector, state per unit DC input, delay steps, modal?).  Passing the matrices as run-time
+    parameters (rather than constants of the compiled code) lets every actuator model of a
+    scenario family (time scale, gain error) share one compiled function.
+    """
+    A, B, C = realise(plant.num, plant.den)
     Ad, Bd, Cd = _zoh(A, B, C, dt)
-    na = len(A)
-    nx = 2 * na + 5
+    modal = np.count_nonzero(A - np.diag(np.diag(A))) == 0
+    head = np.diag(Ad) if modal else Ad.ravel()
+    xeq = -np.linalg.solve(A, B)[:, 0]
+    m = delay_steps(plant, dt)
+    return np.r_[head, Bd[:, 0], Cd[0]], xeq, m, bool(modal)
+
+
+def dc_gain(plant) -> float:
+    """G_act(0) (1 for the nominal (2.19); 1 + gain error for a perturbed model)."""
+    return float(plant.num[-1] / plant.den[-1])
+
+
+def delay_steps(plant, dt: float) -> int:
+    """The plant's input delay as an integer number of simulation steps (exact, no Padé)."""
+    tau = float(getattr(plant, "delay", 0.0))
+    m = int(round(tau / dt))
+    if abs(m * dt - tau) > 1e-9 * max(1.0, tau):
+        raise ValueError(f"actuator delay {tau} s is not a multiple of the step {dt} s")
+    return m
+
+
+#: Number of entries of the run-time parameter vector before the plant block.
+_N_DESIGN = 16
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Function:
+    """CasADi function advancing ``CHUNK`` steps of the loop (see module doc).
+
+    Structure only (plant order, modal or dense, delay length, recorded outputs) is compiled
+    in; the design, the ZOH plant matrices and the beam matrix are run-time parameters.
+    """
+    n_plant = (na if modal else na * na) + 2 * na
+    nx = 2 * na + 5 + 2 * n_delay
     x = ca.SX.sym("x", nx)
     w = ca.SX.sym("w", 5)        # t, Θ*(t)−Θ* (2), θ_D − Θ* (2)
-    p = ca.SX.sym("p", 16)       # k(2) a(2) ω(2) β(2) φ(2) ay by Ac(2x2, only 3 used) ... see _params
+    npar = _N_DESIGN + n_plant + 4
+    p = ca.SX.sym("p", npar)     # design (see _params), plant (see _plant_vector), P_e, K
     k, a, om, be, ph = p[0:2], p[2:4], p[4:6], p[6:8], p[8:10]
     ay, by = p[10], p[11]
     a11, a21, b1, b2 = p[12], p[13], p[14], p[15]
-    Ads = ca.sparsify(ca.DM(Ad), 1e-15)
-    Bds = ca.DM(Bd)
-    Cds = ca.DM(Cd)
+    q = _N_DESIGN
+    if modal:
+        Ad = ca.diag(p[q:q + na])
+        q += na
+    else:
+        Ad = ca.reshape(p[q:q + na * na], na, na).T     # row-major ravel on the numpy side
+        q += na * na
+    Bd, Cd = p[q:q + na], p[q + na:q + 2 * na].T
+    q += 2 * na
+    P11, P12, P22, peak = p[q], p[q + 1], p[q + 2], p[q + 3]
     xa = [x[0:na], x[na:2 * na]]
     yf = x[2 * na]
     z = [x[2 * na + 1], x[2 * na + 3]]
     th = [x[2 * na + 2], x[2 * na + 4]]
-    theta = ca.vertcat(ca.mtimes(Cds, xa[0]), ca.mtimes(Cds, xa[1]))
+    base = 2 * na + 5
+    buf = [x[base:base + n_delay], x[base + n_delay:base + 2 * n_delay]]
+    theta = ca.vertcat(ca.mtimes(Cd, xa[0]), ca.mtimes(Cd, xa[1]))
     e = theta - w[1:3]
-    f = peak * ca.exp(-(P_e[0, 0] * e[0] ** 2 + 2 * P_e[0, 1] * e[0] * e[1] + P_e[1, 1] * e[1] ** 2))
-    nxt, u_out = [], []
+    f = peak * ca.exp(-(P11 * e[0] ** 2 + 2 * P12 * e[0] * e[1] + P22 * e[1] ** 2))
+    nxt, u_out, nbuf = [], [], []
     for i in range(2):
         phase = om[i] * w[0] + be[i]
         xi = k[i] * ca.sin(phase - ph[i]) * yf
         u = w[3 + i] + a[i] * ca.sin(phase) + th[i]
         u_out.append(u)
-        nxt.append((ca.mtimes(Ads, xa[i]) + Bds * u,
+        # an input delay of n_delay steps is a shift register of past commands: exact for a
+        # delay that is a multiple of dt, and it keeps the actuator model rational
+        u_act = buf[i][n_delay - 1] if n_delay else u
+        if n_delay:
+            nbuf.append(ca.vertcat(u, buf[i][0:n_delay - 1]))
+        nxt.append((ca.mtimes(Ad, xa[i]) + Bd * u_act,
                     a11 * z[i] + b1 * xi,
                     th[i] + a21 * z[i] + b2 * xi))
     xn = ca.vertcat(nxt[0][0], nxt[1][0], ay * yf + by * f,
-                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2])
+                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf)
     out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
     step = ca.Function("esc_step", [x, w, p], [xn, out])
     acc = step.mapaccum("esc_acc", CHUNK)
-    X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", 5, CHUNK), ca.MX.sym("p", 16)
+    X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", 5, CHUNK), ca.MX.sym("p", npar)
     xs, ys = acc(X0, Wc, Pc)
     args, res = [X0, Wc, Pc], [xs[:, -1], ys]
     try:
@@ -188,7 +244,7 @@ def _chunk_function(act: tuple, beam: tuple, dt: float, lean: bool) -> ca.Functi
                               {"jit": True, "compiler": "shell", "jit_cleanup": False,
                                "jit_options": {"flags": ["-O2"], "verbose": False,
                                                "cleanup": False, "directory": tmp + "/"}})
-            fun(np.zeros(nx), np.zeros((5, CHUNK)), np.zeros(16))  # load before tmp goes
+            fun(np.zeros(nx), np.zeros((5, CHUNK)), np.zeros(npar))  # load before tmp goes
         return fun
     except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
         return ca.Function("esc_chunk", args, res)
@@ -256,13 +312,16 @@ def _null_design(like: ESCDesign | None) -> ESCDesign:
 
 def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd", *,
              horizon: float | None = None, dt: float | None = None,
-             theta_hat0: tuple[float, float] = (0.0, 0.0), wind: bool = True,
-             record: bool = True) -> SimResult:
+             theta_hat0=(0.0, 0.0), wind: bool = True, record: bool = True,
+             initial_error=None, cold_start: bool = False,
+             gust: tuple[float, float] | None = None) -> SimResult:
     """Simulate the subreflector ESC loop of Fig. 4.7 for each wind seed.
 
     Parameters
     ----------
     sc : Scenario
+        Beam, actuator (``sc.plant``, including its input delay), wind and QD errors; a member
+        of a scenario family is applied first with :func:`qftsynth.esc.cases.apply_case`.
     design : ESCDesign or None
         The ESC; ignored (ESC switched off) for ``mode="qd"``.
     seeds : iterable of int
@@ -272,12 +331,25 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
         Fig. 4.11 (ESC + QD feed-forward (4.14)).
     horizon, dt : float, optional
         Default to ``sc.evaluation``.
-    theta_hat0 : (float, float)
-        Initial ESC estimate θ̂(0), rad (used for the convergence cross-check).
+    theta_hat0 : (float, float) or array (S, 2)
+        Initial ESC estimate θ̂(0), rad, for all seeds or one row per seed: the command
+        starts this far from the pointing (an initial offset after a slew).
+    initial_error : (float, float) or array (S, 2), optional
+        Initial pointing error, rad: θ̂(0) is set so that the command without its dither
+        starts this far from the instantaneous optimum Θ*(0), whatever the QD's static error
+        and the sway at t = 0 (overrides ``theta_hat0``).  Used for initial offsets after a
+        slew and for the basin of attraction.
     wind : bool
         False freezes Θ*(t) = Θ* (static extremum).
     record : bool
         False returns only ``f`` (faster, used by the tuner).
+    cold_start : bool
+        False: every filter starts at the DC equilibrium of the first command (the
+        subreflector already pointed).  True: the actuator output is at rest at 0 (absolute),
+        so the first command is a step of Θ* (1′ per axis); the output filter starts at the
+        equilibrium of the signal received at rest.
+    gust : (float, float), optional
+        ``(time, step)``: a step of ``step`` rad added to the sway at ``time`` s.
 
     Returns
     -------
@@ -292,7 +364,10 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     n_chunks = -(-n // CHUNK)
     n_pad = n_chunks * CHUNK
     S = len(seeds)
+    t = np.arange(n_pad) * dt
     sway = wind_sway(sc.wind, seeds, dt, n_pad) if wind else np.zeros((S, n_pad))
+    if gust is not None:
+        sway = sway + np.where(t >= gust[0] - 1e-12, gust[1], 0.0)[None, :]
     d_vec = np.asarray(sc.wind.direction, float)
     star = sway[:, None, :] * d_vec[None, :, None]                 # Θ*(t) − Θ*, (S, 2, N)
     if mode == "esc":
@@ -302,26 +377,37 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     des = design if (mode != "qd" and design is not None) else _null_design(design)
     if mode != "qd" and design is None:
         raise ValueError("an ESC design is required for modes 'esc' and 'esc+qd'")
-    P = _params(des, dt)
-    t = np.arange(n_pad) * dt
-
-    A, B, C = realise(sc.plant.num, sc.plant.den)
-    na = len(A)
-    # start at rest: actuator at the DC equilibrium of its first command, y_f at f(0)/h
-    u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + np.asarray(theta_hat0)
-    xeq = -np.linalg.solve(A, B)[:, 0]                               # state per unit input
-    e0 = u0 * float((C @ xeq)[0]) - star[:, :, 0]
+    th0 = np.broadcast_to(np.asarray(theta_hat0, float), (S, 2)).copy()
+    if initial_error is not None:
+        # command − Θ*(0) = qd(0) + θ̂(0) = star(0) + offset
+        th0 = (np.broadcast_to(np.asarray(initial_error, float), (S, 2))
+               + star[:, :, 0] - qd[:, :, 0])
+    if mode == "qd":
+        th0[:] = 0.0                                                 # no ESC, no estimate
+    plant_vec, xeq, m, modal = _plant_vector(sc.plant, dt)
+    P = np.r_[_params(des, dt), plant_vec,
+              sc.beam.P[0][0], sc.beam.P[0][1], sc.beam.P[1][1], sc.beam.peak]
+    na = len(xeq)
     Pm = np.asarray(sc.beam.P)
+    u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0   # first command
+    # actuator input history: the first command (pointed) or rest at absolute 0 (cold)
+    if cold_start:
+        u_hist = np.tile(-np.asarray(sc.beam.optimum) / dc_gain(sc.plant), (S, 1))
+    else:
+        u_hist = u0
+    e0 = u_hist * dc_gain(sc.plant) - star[:, :, 0]
     f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
-    X = np.zeros((2 * na + 5, S))
-    X[:na] = xeq[:, None] * u0[:, 0]
-    X[na:2 * na] = xeq[:, None] * u0[:, 1]
+    X = np.zeros((2 * na + 5 + 2 * m, S))
+    X[:na] = xeq[:, None] * u_hist[:, 0]
+    X[na:2 * na] = xeq[:, None] * u_hist[:, 1]
     X[2 * na] = f0 / des.washout
-    X[2 * na + 2] = theta_hat0[0]
-    X[2 * na + 4] = theta_hat0[1]
+    X[2 * na + 2] = th0[:, 0]
+    X[2 * na + 4] = th0[:, 1]
+    base = 2 * na + 5
+    X[base:base + m] = u_hist[:, 0]
+    X[base + m:base + 2 * m] = u_hist[:, 1]
 
-    fun = _chunk_function((tuple(sc.plant.num), tuple(sc.plant.den)),
-                          (tuple(map(tuple, Pm)), sc.beam.peak), dt, not record)
+    fun = _chunk_function(na, modal, m, not record)
     n_out = 1 if not record else 7
     out = np.empty((S, n_out, n_pad))
     for i in range(S):

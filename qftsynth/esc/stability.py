@@ -10,7 +10,7 @@ Averaged test (§4.1.3, (4.2))
 
     ``T(s) = G_act(s)/(s+h)`` and ``A_r`` the *effective* complex dither of channel r: the
     commanded ``a_r`` plus the ripple that the DC part of ``y_f`` (≈ K/h, since the output
-    path 1/(s+h) of DESIGN.md §7 does not wash the DC out) leaves on θ̂ after demodulation:
+    path 1/(s+h) of the model in ``docs/esc.md`` does not wash the DC out) leaves on θ̂ after demodulation:
     ``A_r = a_r + (k_r K/h) C_i(jω_r)/(jω_r) e^{−jφ_r}``.  This is (4.2) with
     ``X(s) = H_i(s) M`` (``H_i = C_i Γ_θ F_i``); the loop is stable iff 1/det(I + X(s)) is.
     The self-dither term is why the printed a = 1e-10 still works (§4.2.4's ±1″ command ripple).
@@ -28,6 +28,7 @@ Floquet (4.11)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -50,6 +51,8 @@ __all__ = [
     "ConvergenceCheck",
     "convergence_check",
     "same_frequency",
+    "rational_plant",
+    "family_margins",
 ]
 
 _SAME_TOL = 1e-9
@@ -96,14 +99,39 @@ def _closed_loop_poles(num_h: np.ndarray, den_h: np.ndarray, M: np.ndarray) -> n
     return r[np.lexsort((r.imag, r.real))]
 
 
+#: Order of the Padé approximant of an actuator delay in the certificates.  The simulator
+#: delays exactly; at τ = 10 ms and ω ≤ 62.6 rad/s a [3/3] approximant's phase error is
+#: below 1e-6 rad, far below any margin here.
+PADE_ORDER = 3
+
+
+def rational_plant(plant) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den) of ``G_act(s) e^{−sτ}``, the delay by its [3/3] Padé approximant."""
+    num = np.asarray(plant.num, float)
+    den = np.asarray(plant.den, float)
+    if plant.delay > 0.0:
+        import control as ct
+
+        pn, pd = ct.pade(plant.delay, PADE_ORDER)
+        num, den = np.polymul(num, pn), np.polymul(den, pd)
+    return num, den
+
+
+@functools.lru_cache(maxsize=64)
+def _rational_cached(plant):
+    return rational_plant(plant)
+
+
 def averaged_poles(sc: Scenario, d: ESCDesign) -> np.ndarray:
     """Poles of 1/det(I + X(s)) of the averaged multi-parameter test (4.2), sorted.
 
-    ``H_i(s) = C_i(s) Γ_θ(s) F_i(s) = p_c/(s+p_c) · 1/s · G_act(s)`` on each channel.  The
-    C_o condition (stable washout) is ``h > 0``, which the scenario enforces.
+    ``H_i(s) = C_i(s) Γ_θ(s) F_i(s) = p_c/(s+p_c) · 1/s · G_act(s)`` on each channel (an
+    actuator delay by its Padé approximant, :func:`rational_plant`).  The C_o condition
+    (stable washout) is ``h > 0``, which the scenario enforces.
     """
-    num = d.lowpass * np.asarray(sc.plant.num, float)
-    den = np.polymul([1.0, d.lowpass, 0.0], np.asarray(sc.plant.den, float))
+    pnum, pden = _rational_cached(sc.plant)
+    num = d.lowpass * pnum
+    den = np.polymul([1.0, d.lowpass, 0.0], pden)
     return _closed_loop_poles(num, den, averaged_matrix(sc, d))
 
 
@@ -153,7 +181,7 @@ def common_period(omegas, grid: float = 0.5) -> float:
 
 def _periodic_system(sc: Scenario, d: ESCDesign):
     """A(t) of (4.11): the loop linearised about Θ = Θ* + d(t) (effective dither at the beam)."""
-    Aa, Ba, Ca = realise(sc.plant.num, sc.plant.den)
+    Aa, Ba, Ca = realise(*rational_plant(sc.plant))
     na = len(Aa)
     n = 2 * na + 5
     A_eff = effective_dither(sc, d)
@@ -252,3 +280,23 @@ def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *
     return ConvergenceCheck(measured_rate=measured, predicted_rate=predicted,
                             relative_error=abs(measured - predicted) / predicted,
                             design=d, offset=offset)
+
+
+def family_margins(sc: Scenario, d: ESCDesign, mode: str | None = None, *,
+                   include_beam: bool = False) -> dict[str, float]:
+    """Largest real part of the averaged poles (4.2) for every actuator model of the family
+    (:func:`qftsynth.esc.cases.actuator_models`; ``include_beam`` adds the beam-width
+    members), keyed by the name of the first scenario with that model.
+
+    The design (its demodulation phases in particular) is fixed; only the loop changes.
+    """
+    return {name: float(np.max(averaged_poles(v, d).real))
+            for name, v in _models(sc, mode, include_beam)}
+
+
+@functools.lru_cache(maxsize=16)
+def _models(sc: Scenario, mode: str | None, include_beam: bool):
+    # the tuner asks for the same family thousands of times: build its models once
+    from qftsynth.esc.cases import actuator_models
+
+    return tuple(actuator_models(sc, mode, include_beam=include_beam))

@@ -32,16 +32,21 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import differential_evolution, minimize
+from scipy.optimize import differential_evolution
 
+from qftsynth.esc.cases import NOMINAL, cases_for, simulate_case
 from qftsynth.esc.design import ESCDesign, compensating_phase
 from qftsynth.esc.scenario import Scenario
-from qftsynth.esc.simulator import simulate
-from qftsynth.esc.stability import averaged_poles, same_frequency
+from qftsynth.esc.stability import averaged_poles, family_margins, same_frequency
+from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
-__all__ = ["TuneResult", "Constraints", "check_constraints", "decode", "tune", "objective"]
+__all__ = ["TuneResult", "Constraints", "Fidelity", "check_constraints", "decode", "encode",
+           "tune", "objective", "case_scores", "robust_score", "score_designs", "feasibility",
+           "full_fidelity", "screen_fidelity", "default_start"]
 
+#: Candidates drawn per population member before the feasibility filter (see :func:`tune`).
+PREFILTER = 10
 #: Largest commanded dither searched: a few beam widths of command would lose lock anyway.
 A_MAX = 20.0 * math.pi / (180.0 * 3600.0)
 
@@ -132,122 +137,298 @@ def _bounds(sc: Scenario) -> list[tuple[float, float]]:
             (math.log10(t.lowpass_range[0]), math.log10(t.lowpass_range[1]))]
 
 
+# --------------------------------------------------------------------------- robust objective
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """How a design is scored: horizon, averaging window, step and wind seeds."""
+
+    horizon: float
+    window: tuple[float, float]
+    dt: float
+    seeds: tuple[int, ...]
+
+
+def full_fidelity(sc: Scenario, seeds=None) -> Fidelity:
+    """The scenario's evaluation settings on ``seeds`` (default the training seeds)."""
+    ev = sc.evaluation
+    return Fidelity(ev.horizon, ev.window, ev.dt,
+                    tuple(ev.train_seeds if seeds is None else seeds))
+
+
+def screen_fidelity(sc: Scenario) -> Fidelity:
+    """The short-horizon screening settings of ``[tuner]`` (first ``screen_seeds`` seeds).
+
+    When ``screen_horizon`` is not shorter than ``evaluation.horizon`` the screening runs use
+    the evaluation horizon and window (at ``screen_dt``).
+    """
+    t, ev = sc.tuner, sc.evaluation
+    if t.screen_horizon >= ev.horizon:
+        # a scenario shorter than the screening horizon is screened over its own window
+        return Fidelity(ev.horizon, ev.window, t.screen_dt, tuple(ev.train_seeds[:t.screen_seeds]))
+    return Fidelity(t.screen_horizon, t.screen_window, t.screen_dt,
+                    tuple(ev.train_seeds[:t.screen_seeds]))
+
+
+def case_seeds(case, seeds) -> tuple[int, ...]:
+    """Seeds of the runs of ``case``: the seed list, cycled to cover every initial offset."""
+    n = max(len(seeds), len(case.initial_offsets or ()))
+    return tuple(seeds[j % len(seeds)] for j in range(n))
+
+
+def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
+                ) -> list[np.ndarray]:
+    """Mean signal over ``fid.window`` of every run, one array per scenario of the family.
+
+    A scenario with more initial offsets than seeds runs once per offset (seeds cycled, see
+    :func:`case_seeds`).  Lost lock or a diverged run scores 0 (a non-finite signal cannot be
+    averaged).
+    """
+    cases = cases_for(sc, mode) if cases is None else cases
+    out = []
+    for c in cases:
+        r = simulate_case(sc, d, c, case_seeds(c, fid.seeds), mode, horizon=fid.horizon,
+                          dt=fid.dt, record=False)
+        f = r.mean_signal(fid.window)
+        out.append(np.where(np.isfinite(f), f, 0.0))
+    return out
+
+
 def objective(sc: Scenario, d: ESCDesign, seeds, mode: str, *, horizon: float | None = None,
               window: tuple[float, float] | None = None) -> np.ndarray:
-    """Mean signal over the evaluation window for each seed (the tuner's objective terms)."""
-    window = window or sc.evaluation.window
-    r = simulate(sc, d, seeds, mode, horizon=horizon, record=False)
-    f = r.mean_signal(window)
-    return np.where(np.isfinite(f), f, 0.0)
+    """Mean signal over the window for each seed in the nominal loop (pointed start)."""
+    ev = sc.evaluation
+    fid = Fidelity(ev.horizon if horizon is None else horizon, window or ev.window, ev.dt,
+                   tuple(seeds))
+    return case_scores(sc, d, mode, fid, (NOMINAL,))[0]
+
+
+def robust_score(m, alpha: float, weight: float) -> float:
+    """``(1 − weight)·mean(m) + weight·CVaR_alpha(m)``, CVaR = mean of the worst ⌈α·N⌉ values.
+
+    The CVaR term puts a floor under the worst scenarios and seeds (a design that loses lock
+    in one scenario cannot buy it back with a slightly higher signal everywhere else), the
+    mean keeps the typical performance in view.
+    """
+    v = np.sort(np.concatenate([np.ravel(np.asarray(x, float)) for x in m]))
+    n_tail = max(1, math.ceil(alpha * v.size))
+    return float((1.0 - weight) * v.mean() + weight * v[:n_tail].mean())
+
+
+def feasibility(sc: Scenario, d: ESCDesign, mode: str) -> tuple[Constraints, dict[str, float]]:
+    """Constraints of the nominal design plus the averaged-stability margin (max Re of (4.2))
+    of every actuator/beam model of ``mode``'s family."""
+    return check_constraints(sc, d), family_margins(sc, d, mode)
+
+
+def _is_feasible(sc: Scenario, c: Constraints, margins: dict[str, float]) -> bool:
+    return c.ok and max(margins.values()) <= -sc.limits.stability_margin
+
+
+def _score_job(args) -> list[np.ndarray]:
+    sc, d, mode, fid = args
+    return case_scores(sc, d, mode, fid)
+
+
+def score_designs(sc: Scenario, designs, mode: str, fid: Fidelity, n_jobs: int = 1
+                  ) -> list[list[np.ndarray]]:
+    """:func:`case_scores` of several designs, in parallel worker processes (order kept)."""
+    return parallel_map(_score_job, [(sc, d, mode, fid) for d in designs],
+                        Executor(workers=max(1, min(n_jobs, len(designs)))))
 
 
 @dataclass(frozen=True)
 class TuneResult:
-    """Outcome of :func:`tune`."""
+    """Outcome of :func:`tune`.
+
+    Attributes
+    ----------
+    design : ESCDesign
+    mode : str
+    score : float
+        Robust score (:func:`robust_score`) over the training scenarios × seeds, full fidelity.
+    train_mean : float
+        Plain mean over the same scenarios × seeds.
+    train_per_case : dict
+        Scenario name → per-seed mean signals (training seeds, full fidelity).
+    constraints : Constraints
+    margins : dict
+        Max real part of the averaged poles for every actuator/beam model (≤ −margin).
+    evaluations : dict
+        ``{"screen": n, "full": n}`` distinct designs simulated at each fidelity.
+    seconds : float
+    history : tuple of float
+        Screening robust score of every feasible design in evaluation order.
+    warm_start_scores : tuple of float
+        Full-fidelity robust score of each (feasible) warm start, NaN if infeasible.
+    """
 
     design: ESCDesign
     mode: str
+    score: float
     train_mean: float
-    train_per_seed: tuple[float, ...]
+    train_per_case: dict
     constraints: Constraints
-    evaluations: int
+    margins: dict
+    evaluations: dict
     seconds: float
     history: tuple[float, ...]
+    warm_start_scores: tuple[float, ...]
 
 
-def tune(sc: Scenario, mode: str = "esc+qd", *, seeds=None, maxiter: int | None = None,
-         popsize: int | None = None, polish_maxfev: int = 40, horizon: float | None = None,
-         window: tuple[float, float] | None = None, seed: int | None = None,
-         x0=None) -> TuneResult:
-    """Maximise the mean training signal of ``mode`` under the constraints (module doc).
+def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
+    """Design → decision vector (approximate inverse of :func:`decode`, for warm starts).
+
+    Shared entries (k, amplitude fraction, phase offset) are taken from channel 1.
+    """
+    lim = sc.limits
+    w = d.omega[0]
+    amax = min(lim.accel_max[0] / w**2, A_MAX)
+    ua = (d.a[0] - lim.amplitude_min) / max(amax - lim.amplitude_min, 1e-30)
+    dphi = math.remainder(d.demod_phase[0] - compensating_phase(sc.plant, w, d.washout),
+                          2 * math.pi)
+    x = np.array([math.log10(d.k[0]), ua, d.omega[0], d.omega[1], dphi,
+                  math.log10(d.washout), math.log10(d.lowpass)])
+    b = _bounds(sc)
+    return np.clip(x, [v[0] for v in b], [v[1] for v in b])
+
+
+def default_start(sc: Scenario) -> np.ndarray:
+    """The thesis gains (4.15) with a 1″ dither and compensated phase, as a decision vector."""
+    from qftsynth.esc.design import thesis_design
+
+    return encode(sc, thesis_design(sc, sc.thesis.amplitude_text, "compensated"))
+
+
+def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
+         popsize: int | None = None, seed: int | None = None, n_jobs: int | None = None,
+         warm_starts=(), screen: Fidelity | None = None, full: Fidelity | None = None,
+         finalists: int | None = None) -> TuneResult:
+    """Robust tuning over the scenario family (module doc): screen, then score finalists.
 
     Parameters
     ----------
     sc : Scenario
     mode : {"esc+qd", "esc"}
-    seeds : iterable of int, optional
-        Training seeds (default ``sc.evaluation.train_seeds``).
-    maxiter, popsize : int, optional
-        Differential-evolution budget (default ``sc.tuner``); tests pass small values.
-    polish_maxfev : int
-        Nelder–Mead evaluations after the global stage (0 = none).
-    horizon, window : optional
-        Shorter runs for tests; default the scenario's evaluation settings.
-    seed : int, optional
-        Seed of the optimiser's own random numbers (default ``sc.tuner.seed``).
-    x0 : array, optional
-        Initial decision vector put in the population.
+    maxiter, popsize, seed, n_jobs, finalists : int, optional
+        Default to ``sc.tuner``.
+    warm_starts : iterable of ESCDesign
+        Designs put in the initial population and always re-scored at full fidelity (the
+        thesis gains are always added), e.g. the last tuned design.
+    screen, full : Fidelity, optional
+        Screening and final scoring settings (defaults :func:`screen_fidelity`,
+        :func:`full_fidelity`); tests pass short ones.
     """
-    seeds = tuple(sc.evaluation.train_seeds if seeds is None else seeds)
-    maxiter = sc.tuner.maxiter if maxiter is None else maxiter
-    popsize = sc.tuner.popsize if popsize is None else popsize
-    seed = sc.tuner.seed if seed is None else seed
+    t = sc.tuner
+    maxiter = t.maxiter if maxiter is None else maxiter
+    popsize = t.popsize if popsize is None else popsize
+    seed = t.seed if seed is None else seed
+    n_jobs = t.n_jobs if n_jobs is None else n_jobs
+    finalists = t.finalists if finalists is None else finalists
+    screen = screen_fidelity(sc) if screen is None else screen
+    full = full_fidelity(sc) if full is None else full
     bounds = _bounds(sc)
-    cache: dict[tuple, float] = {}
-    history: list[float] = []
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     t0 = time.perf_counter()
+    alpha, weight = t.cvar_alpha, t.cvar_weight
+    cache: dict[tuple, float] = {}          # design key -> screening cost
+    designs: dict[tuple, ESCDesign] = {}
+    history: list[float] = []
 
-    def cost(x) -> float:
-        d = decode(sc, x)
-        key = (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass)
-        if key in cache:
-            return cache[key]
-        c = check_constraints(sc, d)
-        if not c.ok:
-            # infeasible: 1 + a measure of the violation, always worse than any signal
-            val = 1.0 + len(c.violations) + max(0.0, c.max_real_pole + sc.limits.stability_margin)
-        else:
-            val = -float(np.mean(objective(sc, d, seeds, mode, horizon=horizon, window=window)))
-        cache[key] = val
-        history.append(-val if val <= 0 else float("nan"))
-        return val
+    def key(d: ESCDesign) -> tuple:
+        return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass)
 
-    if x0 is None:
-        x0 = default_start(sc)
-    x0 = np.clip(np.asarray(x0, float), [b[0] for b in bounds], [b[1] for b in bounds])
-    n_gen = [0]
+    def penalty(c: Constraints, margins: dict[str, float]) -> float:
+        # infeasible: 1 + a measure of the violation, always worse than any signal (≤ 0)
+        worst = max(margins.values()) + sc.limits.stability_margin
+        return 1.0 + len(c.violations) + max(0.0, worst)
+
+    def costs(X: np.ndarray) -> np.ndarray:
+        """Vectorised DE objective: X has one candidate per column."""
+        X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
+        out = np.empty(len(X))
+        todo: list[tuple[int, ESCDesign]] = []
+        for i, x in enumerate(X):
+            d = decode(sc, x)
+            kd = key(d)
+            if kd in cache:
+                out[i] = cache[kd]
+                continue
+            c, margins = feasibility(sc, d, mode)
+            if not _is_feasible(sc, c, margins):
+                out[i] = cache[kd] = penalty(c, margins)
+                continue
+            if all(kd != key(dd) for _, dd in todo):
+                todo.append((i, d))
+        if todo:
+            scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs)
+            for (_, d), m in zip(todo, scores):
+                cache[key(d)] = -robust_score(m, alpha, weight)
+                designs[key(d)] = d
+                history.append(robust_score(m, alpha, weight))
+        for i, x in enumerate(X):
+            out[i] = cache[key(decode(sc, x))]
+        return out
+
+    from qftsynth.esc.design import thesis_design
+
+    starts = [thesis_design(sc, sc.thesis.amplitude_text, "compensated"), *warm_starts]
+    x_starts = np.array([encode(sc, d) for d in starts])
+    rng = np.random.default_rng(seed)
+    n_pop = max(5, popsize * len(bounds))
+    # The rest of the population: a Latin hypercube (stratified cover of the box) of
+    # PREFILTER × n_pop points filtered by the cheap checks (limits and every averaged-stability
+    # margin, ~ms each), so that the simulations are spent on designs that can win.
+    n_lhs = PREFILTER * n_pop
+    u = (rng.permuted(np.tile(np.arange(n_lhs), (len(bounds), 1)), axis=1).T
+         + rng.random((n_lhs, len(bounds)))) / n_lhs
+    cand = lo + u * (hi - lo)
+    ok = np.array([_is_feasible(sc, *feasibility(sc, decode(sc, x), mode)) for x in cand])
+    chosen = np.r_[np.flatnonzero(ok), np.flatnonzero(~ok)][:n_pop]
+    init = np.vstack([x_starts, cand[np.sort(chosen)]])
     bar = iter(progress(range(max(maxiter, 1)), total=max(maxiter, 1), desc=f"tune {mode}"))
 
     def _cb(*_args, **_kw):
-        n_gen[0] += 1
         next(bar, None)
         return False
 
-    res = differential_evolution(cost, bounds, maxiter=maxiter, popsize=popsize, seed=seed,
-                                 init="sobol", x0=x0, polish=False, tol=1e-6, mutation=(0.5, 1.0),
-                                 recombination=0.7, callback=_cb, updating="immediate")
-    best_x, best_f = res.x, res.fun
-    if polish_maxfev > 0 and best_f < 0:
-        nm = minimize(cost, best_x, method="Nelder-Mead",
-                      options={"maxfev": polish_maxfev, "xatol": 1e-3, "fatol": 1e-5,
-                               "initial_simplex": _simplex(best_x, bounds)})
-        if nm.fun < best_f:
-            best_x, best_f = nm.x, nm.fun
-    d = decode(sc, best_x)
-    per_seed = objective(sc, d, seeds, mode, horizon=horizon, window=window)
-    return TuneResult(design=d, mode=mode, train_mean=float(np.mean(per_seed)),
-                      train_per_seed=tuple(float(v) for v in per_seed),
-                      constraints=check_constraints(sc, d), evaluations=len(cache),
-                      seconds=time.perf_counter() - t0, history=tuple(history))
+    if maxiter > 0:
+        differential_evolution(costs, bounds, maxiter=maxiter, seed=seed, init=init,
+                               polish=False, tol=1e-6, mutation=(0.5, 1.0), recombination=0.7,
+                               callback=_cb, vectorized=True, updating="deferred")
+    else:
+        costs(init.T)
+    n_screen = len(designs)
+    # finalists: best screened designs plus every feasible warm start, at full fidelity
+    ranked = sorted(designs, key=lambda kd: cache[kd])[:finalists]
+    pool = [designs[kd] for kd in ranked]
+    ws_feasible = []
+    for d in starts:
+        c, margins = feasibility(sc, d, mode)
+        ws_feasible.append(_is_feasible(sc, c, margins))
+        if ws_feasible[-1] and all(key(d) != key(p) for p in pool):
+            pool.append(d)
+    if not pool:
+        from qftsynth.errors import SolverError
 
-
-def _simplex(x, bounds):
-    x = np.asarray(x, float)
-    steps = np.array([0.05 * (b[1] - b[0]) for b in bounds])
-    pts = [x]
-    for i in range(len(x)):
-        y = x.copy()
-        y[i] = y[i] + steps[i] if y[i] + steps[i] <= bounds[i][1] else y[i] - steps[i]
-        pts.append(y)
-    return np.array(pts)
-
-
-def default_start(sc: Scenario) -> np.ndarray:
-    """The thesis gains with a 1″ dither and compensated phase, as a decision vector."""
-    th = sc.thesis
-    lim = sc.limits
-    w = th.omega[0]
-    amax = min(lim.accel_max[0] / w**2, A_MAX)
-    ua = (th.amplitude_text - lim.amplitude_min) / max(amax - lim.amplitude_min, 1e-30)
-    return np.array([math.log10(th.k[0]), ua, th.omega[0], th.omega[1], 0.0,
-                     math.log10(th.washout), math.log10(th.lowpass)])
+        raise SolverError(f"no design met the constraints and every averaged-stability margin "
+                          f"({n_screen} screened)", tried=["differential evolution (screening)"])
+    full_scores = score_designs(sc, pool, mode, full, n_jobs)
+    rs = [robust_score(m, alpha, weight) for m in full_scores]
+    best = int(np.argmax(rs))
+    d = pool[best]
+    cases = cases_for(sc, mode)
+    ws_scores = []
+    for d0, ok in zip(starts, ws_feasible):
+        idx = [i for i, p in enumerate(pool) if key(p) == key(d0)]
+        ws_scores.append(rs[idx[0]] if ok and idx else float("nan"))
+    c, margins = feasibility(sc, d, mode)
+    return TuneResult(design=d, mode=mode, score=rs[best],
+                      train_mean=float(np.mean(np.concatenate(full_scores[best]))),
+                      train_per_case={cs.name: tuple(float(v) for v in row)
+                                      for cs, row in zip(cases, full_scores[best])},
+                      constraints=c, margins=margins,
+                      evaluations={"screen": n_screen, "full": len(pool)},
+                      seconds=time.perf_counter() - t0, history=tuple(history),
+                      warm_start_scores=tuple(ws_scores))
