@@ -15,17 +15,26 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.t
 
 
 def _small_problem(tmp_path: Path) -> Path:
+    """The GBT scenario on short horizons with three members of the family (test budget)."""
     text = PROBLEM.read_text()
-    d = tomllib.loads(text)
     repl = {"horizon = 200.0": "horizon = 30.0", "window = [20.0, 200.0]": "window = [10.0, 30.0]",
-            "train_seeds = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]": "train_seeds = [0, 1]"}
+            "train_seeds = [0, 1, 2, 3]": "train_seeds = [0, 1]",
+            "screen_horizon = 60.0": "screen_horizon = 12.0",
+            "screen_window = [20.0, 60.0]": "screen_window = [6.0, 12.0]",
+            "screen_seeds = 2": "screen_seeds = 1", "finalists = 4": "finalists = 1",
+            "lock_time = 20.0": "lock_time = 8.0", "lock_window = 5.0": "lock_window = 2.0",
+            "max_offset = 9.696274e-5": "max_offset = 9.696274e-6",
+            "step = 4.848137e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
     for a, b in repl.items():
-        assert a in text
+        assert a in text, a
         text = text.replace(a, b)
     start = text.index("heldout_seeds = [")
     end = text.index("]", start) + 1
     text = text[:start] + "heldout_seeds = [100, 101]" + text[end:]
-    assert d["format"] == "qftsynth-esc/1"
+    # keep the first three members of the family: pointed, cold start, offsets
+    cut = [i for i in range(len(text)) if text.startswith("[[scenarios]]", i)][3]
+    text = text[:cut]
+    assert tomllib.loads(text)["format"] == "qftsynth-esc/1"
     p = tmp_path / "small.toml"
     p.write_text(text)
     return p
@@ -49,24 +58,78 @@ def test_tune_json_schema(tmp_path, capsys):
     prob = _small_problem(tmp_path)
     out = tmp_path / "out"
     rc = main(["esc", "tune", str(prob), "--out", str(out), "--json", "--maxiter", "1",
-               "--popsize", "1"])
+               "--popsize", "1", "--jobs", "1"])
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed == json.loads((out / "esc_design.json").read_text())
-    assert set(printed) == {"thesis", "tuned", "stability"}
+    assert set(printed) == {"thesis", "tuned", "stability", "scenarios", "basin", "seconds"}
     params = printed["tuned"]["params"]
     assert set(params) == {"k", "a", "omega", "dither_phase", "demod_phase", "washout", "lowpass"}
     for key in ("k", "a", "omega", "dither_phase", "demod_phase"):
         assert len(params[key]) == 2 and all(isinstance(v, float) for v in params[key])
     assert set(printed["tuned"]["mean_signal"]) == {"train", "heldout", "heldout_esc_only"}
     st = printed["stability"]
-    assert set(st) == {"averaged_poles", "floquet_multipliers"}
     assert all(len(z) == 2 for z in st["averaged_poles"] + st["floquet_multipliers"])
     assert all(z[0] < 0 for z in st["averaged_poles"])
     assert all(abs(complex(*z)) < 1 for z in st["floquet_multipliers"])
+    for name in ("tuned", "tuned_esc_only"):
+        assert max(st["family_max_real_pole"][name].values()) <= -st["margin"]
     assert params["a"][0] < 1e-3          # radians, not arcseconds
-    for png in ("esc_tuned_esc_qd.png", "esc_heldout_esc_qd.png"):
+    # one row per scenario and mode, with the tuned and thesis mean / worst held-out run
+    assert set(printed["scenarios"]) == {"pointed", "cold start", 'offset 10"'}
+    row = printed["scenarios"]['offset 10"']["esc+qd"]
+    assert len(row["seeds"]) == 4                               # every offset is run
+    assert row["tuned"]["worst"] <= row["tuned"]["mean"] <= 1.0
+    rep = json.loads((out / "esc_tune_report.json").read_text())
+    held = rep["per_seed_heldout"]["tuned"]['offset 10"']
+    assert row["tuned"]["mean"] == pytest.approx(sum(held) / len(held))
+    b = printed["basin"]["tuned"]
+    assert b["radius"] in (0.0, 4.848137e-6, 9.696274e-6) and len(b["radius_per_direction"]) == 2
+    for png in ("esc_tuned_esc_qd.png", "esc_heldout_esc_qd.png", "esc_basin.png",
+                "esc_cold_start.png", "esc_scenarios_esc_qd.png", "esc_scenarios_esc_only.png"):
         assert (out / png).stat().st_size > 1000
+    # a second run starts from the first one's designs (warm start) and reports them
+    rc = main(["esc", "tune", str(prob), "--out", str(out), "--json", "--maxiter", "0",
+               "--popsize", "1", "--jobs", "1"])
+    assert rc == 0
+    capsys.readouterr()
+    rep2 = json.loads((out / "esc_tune_report.json").read_text())
+    assert [Path(p).name for p in rep2["warm_starts"]] == ["esc_design.json",
+                                                           "esc_design_esc_only.json"]
+    assert rep2["train"]["esc+qd"]["robust_score"] >= rep["train"]["esc+qd"]["robust_score"] - 1e-12
+
+
+def test_simulate_takes_scenario_options(tmp_path, capsys):
+    prob = _small_problem(tmp_path)
+    rc = main(["esc", "simulate", str(prob), "--out", str(tmp_path), "--json", "--seed", "0",
+               "--scenario", "cold start", "--actuator-speed", "0.8", "--offset-arcsec", "5", "0"])
+    assert rc == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["scenario"]["start"] == "cold" and got["scenario"]["actuator_speed"] == 0.8
+    assert got["scenario"]["initial_offsets"] == [[pytest.approx(5 * 4.848137e-6), 0.0]]
+    # the same run through the library
+    from qftsynth.esc.cases import simulate_case
+    from qftsynth.esc.design import thesis_design
+    from qftsynth.esc.scenario import Case, load_scenario
+
+    sc = load_scenario(prob)
+    case = Case(name="x", start="cold", actuator_speed=0.8,
+                initial_offsets=((5 * 4.84813681109536e-06, 0.0),))
+    r = simulate_case(sc, thesis_design(sc, sc.thesis.amplitude_text), case, [0], "esc+qd",
+                      record=False)
+    assert got["mean_signal"]["esc+qd"] == pytest.approx(float(r.mean_signal(sc.evaluation.window)[0]))
+
+
+@pytest.mark.parametrize("argv, key", [(["--actuator-speed", "0"], "--actuator-speed"),
+                                       (["--scenario", "nope"], "--scenario"),
+                                       (["--qd-gain-error", "3"], "--qd-gain-error")])
+def test_simulate_rejects_bad_scenario_options(tmp_path, capsys, argv, key):
+    prob = _small_problem(tmp_path)
+    from qftsynth.cli import main as top_main
+
+    assert top_main(["esc", "simulate", str(prob), "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0]
 
 
 @pytest.mark.parametrize("action", ["simulate", "stability"])

@@ -1,7 +1,8 @@
 """Fast, deterministic simulation of the two-channel sinusoidal ESC with QD feed-forward.
 
 Every linear block of Figs 4.4/4.5 is discretised *exactly* for a zero-order-held input at the
-fixed step ``dt`` with :func:`scipy.signal.cont2discrete`; the only non-linearity, the beam
+fixed step ``dt`` (the matrix exponential of :func:`scipy.linalg.expm`, as in
+:func:`scipy.signal.cont2discrete`); the only non-linearity, the beam
 (4.12), is evaluated once per step.  Per step ``n`` (conventions of ``docs/esc.md``, Model)::
 
     Θ_n − Θ*      = C_act x_n                    (G_act strictly proper: no algebraic loop)
@@ -34,7 +35,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import cont2discrete, tf2ss
+from scipy.signal import tf2ss
 
 from qftsynth.esc.design import ESCDesign
 from qftsynth.esc.scenario import Scenario, Wind
@@ -71,9 +72,18 @@ def realise(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _zoh(A, B, C, dt):
-    Ad, Bd, Cd, _, _ = cont2discrete((A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt,
-                                     method="zoh")
-    return Ad, Bd, Cd
+    """Exact zero-order-hold discretisation: exp([[A, B], [0, 0]]·dt) = [[A_d, B_d], [0, I]].
+
+    The same map as ``scipy.signal.cont2discrete(..., method="zoh")``, computed with one
+    :func:`scipy.linalg.expm` because cont2discrete's overhead (~10 ms a call in SciPy 1.17)
+    dominated short simulations, which build several of these per run.
+    """
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:], np.asarray(C, float)
 
 
 # --------------------------------------------------------------------------- wind (4.13)

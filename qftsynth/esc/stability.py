@@ -211,7 +211,26 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
             A[iz, iy] = pc * d.k[p] * math.sin(ph[p] - d.demod_phase[p])
         return A
 
-    return A_of_t, n
+    row = [slice(p * na, (p + 1) * na) for p in range(2)]
+    izs = [2 * na + 1 + 2 * p for p in range(2)]
+    cA = Ca[0]
+    Ag = np.asarray(A_eff) * np.asarray(Gw)
+    om, be = np.asarray(d.omega), np.asarray(d.dither_phase)
+    kpc = pc * np.asarray(d.k)
+    phi = np.asarray(d.demod_phase)
+
+    def apply(t: float, Y: np.ndarray) -> np.ndarray:
+        """A(t) @ Y without forming A(t): A(t) = A0 + (one row) + (two entries), see A_of_t."""
+        ph = om * t + be
+        g = -2.0 * K * (P @ np.imag(Ag * np.exp(1j * ph)))
+        out = A0 @ Y
+        out[iy] += (g[0] * cA) @ Y[row[0]] + (g[1] * cA) @ Y[row[1]]
+        c = kpc * np.sin(ph - phi)
+        out[izs[0]] += c[0] * Y[iy]
+        out[izs[1]] += c[1] * Y[iy]
+        return out
+
+    return A_of_t, n, apply
 
 
 def floquet_multipliers(sc: Scenario, d: ESCDesign, *, grid: float | None = None,
@@ -223,10 +242,10 @@ def floquet_multipliers(sc: Scenario, d: ESCDesign, *, grid: float | None = None
     """
     grid = sc.tuner.omega_grid if grid is None else grid
     T = common_period(d.omega, grid)
-    A_of_t, n = _periodic_system(sc, d)
+    _, n, apply = _periodic_system(sc, d)
 
     def rhs(t, y):
-        return (A_of_t(t) @ y.reshape(n, n)).ravel()
+        return apply(t, y.reshape(n, n)).ravel()
 
     # LSODA: the washout pole (−h) makes the matrix ODE mildly stiff next to the dither
     sol = solve_ivp(rhs, (0.0, T), np.eye(n).ravel(), method="LSODA", rtol=rtol, atol=atol)
