@@ -6,8 +6,13 @@ Run ``python benchmarks/bench_esc.py [--quick]``.  Reports
 - the same loop written straightforwardly with python-control: every step advances each linear
   block with ``control.forced_response`` over one step from its current state (run for a short
   horizon in the same process and scaled per simulated second) — the speed-up is the ratio;
-- tuning time: seconds per objective evaluation (10 training seeds x 200 s) and for a small
-  differential-evolution budget.
+- tuning time: seconds per objective evaluation (the training seeds x 200 s) and for a small
+  differential-evolution budget;
+- ``--tune``: wall and CPU time (this process and its worker processes) of the whole
+  ``qftsynth esc tune problems/subreflector_esc.toml`` (robust tuning over the scenario family,
+  held-out evaluation per scenario, basin, certificates, figures), from a cold start (thesis warm
+  start only) and again warm-started from the first run's designs; ``--old PATH`` times the same
+  command of another checkout (e.g. the tuner before the scenario families) for comparison.
 
 Timings are machine-dependent; ratios against the baseline of the same process are not.
 """
@@ -27,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from qftsynth.esc.design import thesis_design  # noqa: E402
 from qftsynth.esc.scenario import load_scenario  # noqa: E402
 from qftsynth.esc.simulator import realise, simulate, wind_sway  # noqa: E402
-from qftsynth.esc.tuner import objective, tune  # noqa: E402
+from qftsynth.esc.tuner import (case_scores, full_fidelity, objective,  # noqa: E402
+                                screen_fidelity, tune)
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -74,10 +80,53 @@ def timed(fn, *args, **kw):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
+def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
+    """(wall s, CPU s incl. worker processes) of ``qftsynth esc tune`` from checkout ``root``."""
+    import os
+    import resource
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    cmd = [sys.executable, "-c", "import sys; from qftsynth.cli import main; sys.exit(main())",
+           "esc", "tune", str(root / "problems" / "subreflector_esc.toml"), "--out", str(out),
+           *extra]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+    w = time.perf_counter() - w0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def bench_tune(old: str | None) -> None:
+    import os
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        w, c = time_tune_command(root, Path(tmp), ["--no-warm-start"])
+        print(f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU")
+        w, c = time_tune_command(root, Path(tmp))
+        print(f"qftsynth esc tune (warm start from the last design)  : {w:.0f} s wall, {c:.0f} s CPU")
+    if old:
+        with tempfile.TemporaryDirectory() as tmp:
+            w, c = time_tune_command(Path(old), Path(tmp))
+            print(f"qftsynth esc tune of {old}: {w:.0f} s wall, {c:.0f} s CPU")
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller baseline and tuning budget")
+    ap.add_argument("--tune", action="store_true",
+                    help="time the whole `qftsynth esc tune` command (minutes)")
+    ap.add_argument("--old", default=None, metavar="PATH",
+                    help="with --tune: also time the command of the checkout at PATH")
     args = ap.parse_args(argv)
+    if args.tune:
+        bench_tune(args.old)
+        return 0
     sc = load_scenario(PROBLEM)
     d = thesis_design(sc, sc.thesis.amplitude_text)
     # compile both variants (recorded / lean) and generate the wind once, outside the timings
@@ -103,11 +152,17 @@ def main(argv=None) -> int:
           f"seed batched")
 
     _, w_ev, c_ev = timed(objective, sc, d, sc.evaluation.train_seeds, "esc+qd")
-    print(f"tuner objective (10 seeds x 200 s): {w_ev:.2f} s wall, {c_ev:.2f} s CPU per evaluation")
-    it, pop = (1, 1) if args.quick else (2, 2)
-    res, w_t, c_t = timed(tune, sc, "esc+qd", maxiter=it, popsize=pop, polish_maxfev=0)
-    print(f"tuning, DE maxiter={it} popsize={pop}  : {w_t:.1f} s wall, {c_t:.1f} s CPU, "
-          f"{res.evaluations} designs, train mean {res.train_mean:.4f}")
+    print(f"nominal objective ({ns} seeds x 200 s) : {w_ev:.2f} s wall, {c_ev:.2f} s CPU per evaluation")
+    fs = screen_fidelity(sc)
+    case_scores(sc, d, "esc+qd", fs)
+    _, w_s, c_s = timed(case_scores, sc, d, "esc+qd", fs)
+    _, w_f, c_f = timed(case_scores, sc, d, "esc+qd", full_fidelity(sc))
+    print(f"robust score, {len(sc.cases)} scenarios: screening {w_s:.2f} s wall, {c_s:.2f} s CPU; "
+          f"full {w_f:.2f} s wall, {c_f:.2f} s CPU per design")
+    it, pop = (0, 1) if args.quick else (1, 1)
+    res, w_t, c_t = timed(tune, sc, "esc+qd", maxiter=it, popsize=pop, n_jobs=1)
+    print(f"tuning, DE maxiter={it} popsize={pop}, 1 job: {w_t:.1f} s wall, {c_t:.1f} s CPU, "
+          f"{res.evaluations} designs, robust score {res.score:.4f}")
     return 0
 
 

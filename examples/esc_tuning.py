@@ -1,8 +1,11 @@
-"""Tune the subreflector ESC (dissertation ch. 4) and compare it with the thesis's gains.
+"""Tune the subreflector ESC (dissertation ch. 4) robustly and compare it with the thesis's gains.
 
 Usage: ``python examples/esc_tuning.py [OUT_DIR]`` (default ``./out``).  Headless: writes PNG
-figures and ``esc_example.json`` to OUT_DIR.  ``QFTSYNTH_QUICK=1`` uses 2 seeds, a 60 s horizon
-and a tiny optimiser budget (seconds instead of ~15 minutes).
+figures and ``esc_example.json`` to OUT_DIR.  The tuner scores every design on the scenario
+family of ``problems/subreflector_esc.toml`` (cold start, initial offsets, actuator model
+errors, ...) and certifies it for every actuator model.  ``QFTSYNTH_QUICK=1`` keeps three
+members of the family, short horizons, 2 seeds and a tiny optimiser budget (seconds instead of
+a few minutes).
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from qftsynth._io import atomic_write_json
-from qftsynth.esc import (averaged_poles, check_constraints, load_scenario, simulate,
-                          thesis_design, tune)
-from qftsynth.esc.plots import plot_command, plot_run
+from qftsynth.esc import averaged_poles, load_scenario, thesis_design, tune
+from qftsynth.esc.basin import basin
+from qftsynth.esc.cases import actuator_models, cases_for, simulate_case
+from qftsynth.esc.plots import plot_basin, plot_trajectories
+from qftsynth.esc.tuner import Fidelity, case_scores, full_fidelity
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,36 +30,47 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(out: Path) -> int:
     sc = load_scenario(ROOT / "problems" / "subreflector_esc.toml")
     quick = os.environ.get("QFTSYNTH_QUICK") == "1"
+    kw = {}
     if quick:
-        ev = replace(sc.evaluation, horizon=60.0, window=(15.0, 60.0), train_seeds=(0, 1),
+        keep = {"pointed", "cold start", "actuator x1.2"}
+        ev = replace(sc.evaluation, horizon=30.0, window=(10.0, 30.0), train_seeds=(0, 1),
                      heldout_seeds=(100, 101))
-        sc = replace(sc, evaluation=ev)
-    budget = dict(maxiter=1, popsize=1, polish_maxfev=5) if quick else {}
+        sc = replace(sc, evaluation=ev, cases=tuple(c for c in sc.cases if c.name in keep),
+                     basin=replace(sc.basin, lock_time=8.0, lock_window=2.0, directions=2,
+                                   max_offset=4 * sc.basin.step, step=2 * sc.basin.step))
+        kw = dict(maxiter=1, popsize=1, n_jobs=1,
+                  screen=Fidelity(12.0, (6.0, 12.0), 0.002, (0,)))
     ev = sc.evaluation
 
     thesis = thesis_design(sc, sc.thesis.amplitude_text)       # (4.15) with a 1" dither
     assert np.all(averaged_poles(sc, thesis).real < 0), "thesis ESC must pass the averaged test"
-    r = simulate(sc, thesis, [ev.train_seeds[0]], "esc+qd")
-    plot_run(sc, r, "thesis ESC + QD (a = 1\")", out / "thesis_esc_qd.png")
-    plot_command(sc, r, "thesis command (Figs 4.12-4.13)", out / "thesis_command.png")
-
-    res = tune(sc, "esc+qd", **budget)
+    res = tune(sc, "esc+qd", **kw)
+    # the certificate holds for every actuator model of the family
+    for name, v in actuator_models(sc, "esc+qd"):
+        assert averaged_poles(v, res.design).real.max() <= -sc.limits.stability_margin, name
     assert res.constraints.ok, res.constraints.violations
-    th_train = simulate(sc, thesis, ev.train_seeds, "esc+qd", record=False).mean_signal(ev.window)
-    # the thesis design is in the initial population: the tuner can only improve on it
-    assert res.train_mean >= float(np.mean(th_train)) - 1e-12
-    held_t = simulate(sc, res.design, ev.heldout_seeds, "esc+qd", record=False).mean_signal(ev.window)
-    held_h = simulate(sc, thesis, ev.heldout_seeds, "esc+qd", record=False).mean_signal(ev.window)
-    r2 = simulate(sc, res.design, [ev.heldout_seeds[0]], "esc+qd")
-    plot_run(sc, r2, "tuned ESC + QD", out / "tuned_esc_qd.png")
-    summary = {"thesis": {"train": float(np.mean(th_train)), "heldout": float(np.mean(held_h))},
-               "tuned": {"params": res.design.to_json(), "train": res.train_mean,
-                         "heldout": float(np.mean(held_t)),
-                         "beats_thesis_on_every_heldout_seed": bool(np.all(held_t > held_h))},
-               "constraints_ok": check_constraints(sc, res.design).ok, "quick": quick}
+
+    held = full_fidelity(sc, ev.heldout_seeds)
+    cases = cases_for(sc, "esc+qd")
+    tuned_h = case_scores(sc, res.design, "esc+qd", held)
+    thesis_h = case_scores(sc, thesis, "esc+qd", held)
+    table = {c.name: {"tuned": {"mean": float(np.mean(a)), "worst": float(np.min(a))},
+                      "thesis": {"mean": float(np.mean(b)), "worst": float(np.min(b))}}
+             for c, a, b in zip(cases, tuned_h, thesis_h)}
+    cold = next(c for c in cases if c.start == "cold")
+    runs = {"thesis": simulate_case(sc, thesis, cold, [ev.heldout_seeds[0]], "esc+qd"),
+            "tuned": simulate_case(sc, res.design, cold, [ev.heldout_seeds[0]], "esc+qd")}
+    plot_trajectories(sc, runs, out / "cold_start.png", "cold start, ESC + QD")
+    b_t, b_h = basin(sc, res.design, "esc+qd"), basin(sc, thesis, "esc+qd")
+    plot_basin({"thesis": b_h, "tuned": b_t}, out / "basin.png")
+    summary = {"tuned": {"params": res.design.to_json(), "robust_score": res.score,
+                         "train_mean": res.train_mean, "margins": res.margins},
+               "heldout_per_scenario": table,
+               "basin_radius": {"tuned": b_t.radius, "thesis": b_h.radius}, "quick": quick}
     atomic_write_json(out / "esc_example.json", summary)
-    print(f"thesis train {summary['thesis']['train']:.4f} held-out {summary['thesis']['heldout']:.4f}")
-    print(f"tuned  train {res.train_mean:.4f} held-out {summary['tuned']['heldout']:.4f}")
+    for name, row in table.items():
+        print(f"{name:24s} tuned {row['tuned']['mean']:.4f} (worst {row['tuned']['worst']:.4f})"
+              f"  thesis {row['thesis']['mean']:.4f} (worst {row['thesis']['worst']:.4f})")
     return 0
 
 
