@@ -98,17 +98,24 @@ def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
     return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def bench_tune(old: str | None) -> None:
+def bench_tune(old: str | None, out: str | None) -> None:
     import os
     import tempfile
 
     root = Path(__file__).resolve().parents[1]
-    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        w, c = time_tune_command(root, Path(tmp), ["--no-warm-start"])
-        print(f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU")
-        w, c = time_tune_command(root, Path(tmp))
-        print(f"qftsynth esc tune (warm start from the last design)  : {w:.0f} s wall, {c:.0f} s CPU")
+        first = Path(out) / "cold" if out else Path(tmp) / "cold"
+        w, c = time_tune_command(root, first, ["--no-warm-start"])
+        print(f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU",
+              flush=True)
+        second = Path(out) / "warm" if out else Path(tmp) / "warm"
+        second.mkdir(parents=True, exist_ok=True)
+        for name in ("esc_design.json", "esc_design_esc_only.json"):
+            (second / name).write_bytes((first / name).read_bytes())
+        w, c = time_tune_command(root, second)
+        print(f"qftsynth esc tune (warm start from the last design)  : {w:.0f} s wall, {c:.0f} s CPU",
+              flush=True)
     if old:
         with tempfile.TemporaryDirectory() as tmp:
             w, c = time_tune_command(Path(old), Path(tmp))
@@ -123,9 +130,11 @@ def main(argv=None) -> int:
                     help="time the whole `qftsynth esc tune` command (minutes)")
     ap.add_argument("--old", default=None, metavar="PATH",
                     help="with --tune: also time the command of the checkout at PATH")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="with --tune: keep the reports in DIR/cold and DIR/warm")
     args = ap.parse_args(argv)
     if args.tune:
-        bench_tune(args.old)
+        bench_tune(args.old, args.out)
         return 0
     sc = load_scenario(PROBLEM)
     d = thesis_design(sc, sc.thesis.amplitude_text)

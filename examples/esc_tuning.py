@@ -37,7 +37,7 @@ def main(out: Path) -> int:
                      heldout_seeds=(100, 101))
         sc = replace(sc, evaluation=ev, cases=tuple(c for c in sc.cases if c.name in keep),
                      basin=replace(sc.basin, lock_time=8.0, lock_window=2.0, directions=2,
-                                   max_offset=4 * sc.basin.step, step=2 * sc.basin.step))
+                                   max_offset=2 * sc.basin.step, step=sc.basin.step))
         kw = dict(maxiter=1, popsize=1, n_jobs=1,
                   screen=Fidelity(12.0, (6.0, 12.0), 0.002, (0,)))
     ev = sc.evaluation

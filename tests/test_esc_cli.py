@@ -21,10 +21,10 @@ def _small_problem(tmp_path: Path) -> Path:
             "train_seeds = [0, 1, 2, 3]": "train_seeds = [0, 1]",
             "screen_horizon = 60.0": "screen_horizon = 12.0",
             "screen_window = [20.0, 60.0]": "screen_window = [6.0, 12.0]",
-            "screen_seeds = 2": "screen_seeds = 1", "finalists = 4": "finalists = 1",
+            "finalists = 4": "finalists = 1",
             "lock_time = 20.0": "lock_time = 8.0", "lock_window = 5.0": "lock_window = 2.0",
             "max_offset = 9.696274e-5": "max_offset = 9.696274e-6",
-            "step = 4.848137e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
+            "step = 9.696274e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
     for a, b in repl.items():
         assert a in text, a
         text = text.replace(a, b)

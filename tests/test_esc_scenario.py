@@ -73,16 +73,16 @@ def test_problem_file_loads_with_documented_values():
      "scenarios[2].initial_offsets[0][1]"),
     (lambda d: d["scenarios"][2].__setitem__("initial_offsets", [[1e-2, 0.0]]),
      "scenarios[2].initial_offsets[0]"),
-    (lambda d: d["scenarios"][3].__setitem__("actuator_speed", 0.0), "scenarios[3].actuator_speed"),
-    (lambda d: d["scenarios"][3].__setitem__("actuator_gain", math.nan), "scenarios[3].actuator_gain"),
-    (lambda d: d["scenarios"][6].__setitem__("actuator_delay", 0.0015),
-     "scenarios[6].actuator_delay"),
-    (lambda d: d["scenarios"][7].__setitem__("beam_width_scale", -1.0),
-     "scenarios[7].beam_width_scale"),
-    (lambda d: d["scenarios"][9].__setitem__("gust_time", 1e4), "scenarios[9].gust_time"),
-    (lambda d: d["scenarios"][9].__setitem__("wind_scale", True), "scenarios[9].wind_scale"),
-    (lambda d: d["scenarios"][10].__setitem__("qd_gain_error", 2.0), "scenarios[10].qd_gain_error"),
-    (lambda d: d["scenarios"][10].__setitem__("modes", ["qd"]), "scenarios[10].modes[0]"),
+    (lambda d: d["scenarios"][4].__setitem__("actuator_speed", 0.0), "scenarios[4].actuator_speed"),
+    (lambda d: d["scenarios"][4].__setitem__("actuator_gain", math.nan), "scenarios[4].actuator_gain"),
+    (lambda d: d["scenarios"][7].__setitem__("actuator_delay", 0.0015),
+     "scenarios[7].actuator_delay"),
+    (lambda d: d["scenarios"][8].__setitem__("beam_width_scale", -1.0),
+     "scenarios[8].beam_width_scale"),
+    (lambda d: d["scenarios"][10].__setitem__("gust_time", 1e4), "scenarios[10].gust_time"),
+    (lambda d: d["scenarios"][10].__setitem__("wind_scale", True), "scenarios[10].wind_scale"),
+    (lambda d: d["scenarios"][11].__setitem__("qd_gain_error", 2.0), "scenarios[11].qd_gain_error"),
+    (lambda d: d["scenarios"][11].__setitem__("modes", ["qd"]), "scenarios[11].modes[0]"),
 ])
 def test_validation_error_names_the_key(mutate, key):
     d = _data()
@@ -135,4 +135,4 @@ def test_cli_reports_scenario_errors_on_one_line(tmp_path):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr
-    assert f"{bad}: scenarios[3].actuator_speed: must be a number" in lines[0]
+    assert f"{bad}: scenarios[4].actuator_speed: must be a number" in lines[0]

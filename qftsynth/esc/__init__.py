@@ -2,35 +2,45 @@
 
 Simulator of the two-channel sinusoidal ESC with QD feed-forward in the signal conventions of
 ``docs/esc.md``, the averaged (4.2) and Floquet (4.11) stability tests, the reproduction of
-Figs 4.9-4.11 and a simulation-based tuner.  See ``docs/esc.md`` and ``docs/esc-format.md``.
+Figs 4.9-4.11, scenario families (start-up, actuator model error, beam, wind, QD), a robust
+simulation-based tuner over the family and the basin of attraction.  See ``docs/esc.md`` and
+``docs/esc-format.md``.
 """
 
+from qftsynth.esc.basin import BasinResult, basin
+from qftsynth.esc.cases import apply_case, simulate_case
 from qftsynth.esc.design import ESCDesign, compensating_phase, thesis_design
 from qftsynth.esc.reproduce import calibrated_amplitude, reproduction_table
-from qftsynth.esc.scenario import ARCSEC, FORMAT, Scenario, load_scenario, parse_scenario
+from qftsynth.esc.scenario import ARCSEC, FORMAT, Case, Scenario, load_scenario, parse_scenario
 from qftsynth.esc.simulator import MODES, SimResult, simulate, wind_sway
-from qftsynth.esc.stability import (averaged_poles, convergence_check, floquet_multipliers,
-                                    thesis_formula_poles)
+from qftsynth.esc.stability import (averaged_poles, convergence_check, family_margins,
+                                    floquet_multipliers, thesis_formula_poles)
 from qftsynth.esc.tuner import TuneResult, check_constraints, tune
 
 __all__ = [
     "ARCSEC",
+    "BasinResult",
+    "Case",
     "FORMAT",
     "MODES",
     "ESCDesign",
     "Scenario",
     "SimResult",
     "TuneResult",
+    "apply_case",
     "averaged_poles",
+    "basin",
     "calibrated_amplitude",
     "check_constraints",
     "compensating_phase",
     "convergence_check",
+    "family_margins",
     "floquet_multipliers",
     "load_scenario",
     "parse_scenario",
     "reproduction_table",
     "simulate",
+    "simulate_case",
     "thesis_design",
     "thesis_formula_poles",
     "tune",

@@ -1,28 +1,45 @@
-"""Tuning the ESC by a nonlinear program whose objective is the simulated mean signal.
+"""Robust tuning of the ESC: a nonlinear program whose objective is simulated over a family.
 
-Problem (issue 5 §5)::
+Problem::
 
-    maximise   mean over training seeds of mean_{t∈window} f(t)
+    maximise   (1 − w)·mean + w·CVaR_α  of the mean signal mean_{t∈window} f(t) over
+               every scenario of the family (``[[scenarios]]``) × wind seed
     over       k, a_p, ω_p, φ_p, h, p_c
-    subject to a_p ω_p² ≤ accel_max[p],  a_p ≥ amplitude_min,  ω_min ≤ ω_p,
+    subject to a_p ω_p² ≤ accel_max[p],  a_p ≥ amplitude_min,  ω_min ≤ ω_p     (hexapod, §4.2.4)
                ω_p + ω_q ≠ ω_r (with a margin), distinct ω_p separated (or equal, quadrature),
-               max Re(averaged poles of (4.2)) ≤ −stability_margin.
+               max Re(averaged poles of (4.2)) ≤ −stability_margin for EVERY actuator model
+               of the family (nominal, time-scaled, gain error, delay).
 
-Why derivative-free (scipy ``differential_evolution``, then Nelder–Mead polish) rather than
-CasADi + IPOPT through the simulation: the objective is a 200 s simulation of a loop with a
-sharp non-linearity that loses lock (f → 0) outside a basin, so its gradient is uninformative
-or explosive across most of the box and the seed average is only piecewise smooth; the
-stability constraint is an eigenvalue condition (non-smooth at multiple poles).  A global
-population method over a 7-dimensional box copes with both, and every evaluation is one
-compiled simulation (~0.1 s per seed).
+CVaR_α is the mean of the worst ⌈α·N⌉ of the N scenario × seed runs: the floor on the worst
+scenario (a design that loses lock from a cold start, or with a slower actuator, scores low
+however well it does when already pointed — the failure of a nominal-only tuner).
+
+Why derivative-free (scipy ``differential_evolution``) rather than CasADi + IPOPT through the
+simulation: the objective is a long simulation of a loop with a sharp non-linearity that loses
+lock (f → 0) outside a basin, so its gradient is uninformative or explosive across most of the
+box and the seed average is only piecewise smooth; the stability constraint is an eigenvalue
+condition (non-smooth at multiple poles).
+
+Speed (issue 14: minutes, not ten)
+    *Multi-fidelity*: the population is scored on a short horizon (``tuner.screen_horizon``,
+    ``screen_dt``, ``screen_seeds`` seeds; every initial offset still runs), and only the best
+    ``finalists`` (plus the feasible warm starts) are re-scored on every training seed over the
+    full horizon — the result is the best finalist at full fidelity.  *Parallel*: each design's
+    scenario × seed runs go to one of ``n_jobs`` joblib worker processes
+    (:func:`qftsynth.parallel.parallel_map`), a generation at a time (vectorised DE).
+    *Feasible start*: the constraints cost milliseconds, so the Latin-hypercube population is
+    drawn from ``PREFILTER`` × its size candidates filtered by them.  *Warm starts*: the thesis
+    gains (4.15) and any given designs (the last run's, the ESC-alone design for ESC + QD) are
+    in the initial population and among the finalists.
 
 Parameterisation (constraints hold by construction where possible)
     x = [log10 k, u_a, ω_1, ω_2, δφ, log10 h, log10 p_c]; both channels share k and δφ (the beam
     and sway are symmetric in el/x-el), ``a_p = a_min + u_a (min(accel_max[p]/ω_p², a_max) −
     a_min)`` so the acceleration and amplitude limits always hold, ω_p is snapped to the
     ``omega_grid`` (commensurate dithers ⇒ a common period for the Floquet test), and
-    ``φ_p = −∠(G_act(jω_p)/(jω_p + h)) + δφ``.  Resonance, separation and stability are
-    penalised (an infeasible point scores above every feasible one).
+    ``φ_p = −∠(G_act(jω_p)/(jω_p + h)) + δφ`` (nominal actuator).  Resonance, separation and the
+    family's stability margins are penalised (an infeasible point scores above every feasible
+    one and is never simulated).
 """
 
 from __future__ import annotations
