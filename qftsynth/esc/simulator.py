@@ -72,18 +72,44 @@ def realise(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _zoh(A, B, C, dt):
-    """Exact zero-order-hold discretisation: exp([[A, B], [0, 0]]·dt) = [[A_d, B_d], [0, I]].
+    """Exact zero-order-hold discretisation (A_d, B_d, C) of (A, B, C) at step ``dt``.
 
-    The same map as ``scipy.signal.cont2discrete(..., method="zoh")``, computed with one
-    :func:`scipy.linalg.expm` because cont2discrete's overhead (~10 ms a call in SciPy 1.17)
-    dominated short simulations, which build several of these per run.
+    A diagonal A (the modal realisation of :func:`realise`) has the closed form
+    A_d = diag(e^{p dt}), B_d = (e^{p dt} − 1)/p · B (``expm1`` keeps it exact for small p dt);
+    otherwise one :func:`scipy.linalg.expm` of [[A, B], [0, 0]]·dt, the map of
+    ``scipy.signal.cont2discrete(..., method="zoh")``.  Why not cont2discrete/expm always: in
+    SciPy 1.17 both take 10–20 ms on these small, small-norm blocks, and a run builds several.
     """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    if A.shape[0] and np.count_nonzero(A - np.diag(np.diag(A))) == 0 \
+            and np.all(np.diag(A) != 0.0):
+        p = np.diag(A)
+        return np.diag(np.exp(p * dt)), (np.expm1(p * dt) / p)[:, None] * B, np.asarray(C, float)
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
     E = sla.expm(M * dt)
     return E[:n, :n], E[:n, n:], np.asarray(C, float)
+
+
+def _integrator_lowpass_zoh(pc: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form ZOH of (1/s)·p_c/(s+p_c) with states [z, θ̂]: z' = −p_c z + p_c ξ, θ̂' = z.
+
+    A_d = [[e, 0], [(1 − e)/p_c, 1]], B_d = [1 − e, dt − (1 − e)/p_c], e = e^{−p_c dt}; the
+    last entry by its series when p_c dt is small (it is a difference of nearly equal terms).
+    """
+    x = pc * dt
+    one_m_e = -math.expm1(-x)
+    if x < 1e-2:
+        # x − (1 − e^{−x}) = x²/2 − x³/6 + x⁴/24 − x⁵/120 + x⁶/720 − …
+        rest = x * x * (0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0 + x**4 / 720.0)
+    else:
+        rest = x - one_m_e
+    Ad = np.array([[1.0 - one_m_e, 0.0], [one_m_e / pc, 1.0]])
+    Bd = np.array([[one_m_e], [rest / pc]])
+    return Ad, Bd
 
 
 # --------------------------------------------------------------------------- wind (4.13)
@@ -265,8 +291,7 @@ def _params(d: ESCDesign, dt: float) -> np.ndarray:
     h, pc = d.washout, d.lowpass
     ay, by, _ = _zoh(np.array([[-h]]), np.array([[1.0]]), np.array([[1.0]]), dt)
     # (1/s)·pc/(s+pc) with states [z, θ̂]: z' = −pc z + pc ξ, θ̂' = z
-    Ac, Bc, _ = _zoh(np.array([[-pc, 0.0], [1.0, 0.0]]), np.array([[pc], [0.0]]),
-                     np.array([[0.0, 1.0]]), dt)
+    Ac, Bc = _integrator_lowpass_zoh(pc, dt)
     return np.r_[d.k, d.a, d.omega, d.dither_phase, d.demod_phase, ay[0, 0], by[0, 0],
                  Ac[0, 0], Ac[1, 0], Bc[0, 0], Bc[1, 0]].astype(float)
 
