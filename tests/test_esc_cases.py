@@ -147,3 +147,16 @@ def test_nominal_case_is_the_plain_simulation(sc):
     a = simulate(sc, d, [1], "esc+qd", horizon=5.0, record=False)
     b = simulate_case(sc, d, NOMINAL, [1], "esc+qd", horizon=5.0, record=False)
     np.testing.assert_array_equal(a.f, b.f)
+
+
+def test_case_window_is_the_scored_window(sc):
+    from qftsynth.esc.tuner import Fidelity, case_scores
+
+    d = thesis_design(sc, sc.thesis.amplitude_text)
+    case = Case(name="w", initial_offsets=((4 * ARCSEC, 0.0),), wind_scale=0.0, window=(5.0, 6.0))
+    fid = Fidelity(horizon=8.0, window=(2.0, 8.0), dt=0.001, seeds=(0,))
+    got = case_scores(sc, d, "esc", fid, (case,))[0]
+    r = simulate(sc, d, [0], "esc", horizon=8.0, initial_error=(4 * ARCSEC, 0.0), wind=False,
+                 record=False)
+    assert got[0] == pytest.approx(r.mean_signal((5.0, 6.0))[0], rel=1e-12)
+    assert got[0] != pytest.approx(r.mean_signal((2.0, 8.0))[0], rel=1e-6)

@@ -73,6 +73,8 @@ def test_problem_file_loads_with_documented_values():
      "scenarios[2].initial_offsets[0][1]"),
     (lambda d: d["scenarios"][2].__setitem__("initial_offsets", [[1e-2, 0.0]]),
      "scenarios[2].initial_offsets[0]"),
+    (lambda d: d["scenarios"][3].__setitem__("window", [20.0, 90.0]), "scenarios[3].window"),
+    (lambda d: d["scenarios"][3].__setitem__("window", [25.0, 20.0]), "scenarios[3].window"),
     (lambda d: d["scenarios"][4].__setitem__("actuator_speed", 0.0), "scenarios[4].actuator_speed"),
     (lambda d: d["scenarios"][4].__setitem__("actuator_gain", math.nan), "scenarios[4].actuator_gain"),
     (lambda d: d["scenarios"][7].__setitem__("actuator_delay", 0.0015),

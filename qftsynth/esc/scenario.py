@@ -206,6 +206,9 @@ class Case:
         Replaces ``qd.gain_error`` of (4.14) (None: the file's).
     modes : tuple of str
         The ESC modes this scenario is part of (``"esc+qd"``, ``"esc"``).
+    window : (float, float) or None
+        Averaging window of this scenario's mean signal, s (None: the evaluation's, or the
+        screening window when screening); e.g. [20, 25] scores "locked within 20 s".
     """
 
     name: str
@@ -220,6 +223,7 @@ class Case:
     gust_time: float = 0.0
     qd_gain_error: float | None = None
     modes: tuple[str, ...] = CASE_MODES
+    window: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -558,8 +562,15 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     for j, m in enumerate(modes):
         if m not in CASE_MODES:
             raise r.err(f"modes[{j}]", f"must be one of {', '.join(CASE_MODES)}; got {m!r}")
+    window = None
+    if "window" in r.table:
+        window = _interval(r, "window", lo=0.0)
+        if window[1] > min(ev.horizon, tu.screen_horizon) + 1e-12:
+            raise r.err("window", "must end within evaluation.horizon and tuner.screen_horizon")
+        if window[1] - window[0] < max(ev.dt, tu.screen_dt):
+            raise r.err("window", "must span at least one step")
     r.done()
-    return Case(name=name, start=start,  # type: ignore[arg-type]
+    return Case(name=name, start=start, window=window,  # type: ignore[arg-type]
                 initial_offsets=tuple(pairs) if offs is not None else None,
                 actuator_speed=speed, actuator_gain=gain, actuator_delay=delay,
                 beam_width_scale=beam, wind_scale=wind, gust_step=gstep, gust_time=gtime,

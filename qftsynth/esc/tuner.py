@@ -196,7 +196,8 @@ def case_seeds(case, seeds) -> tuple[int, ...]:
 
 def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
                 ) -> list[np.ndarray]:
-    """Mean signal over ``fid.window`` of every run, one array per scenario of the family.
+    """Mean signal over ``fid.window`` (or the scenario's own ``window``) of every run, one
+    array per scenario of the family.
 
     A scenario with more initial offsets than seeds runs once per offset (seeds cycled, see
     :func:`case_seeds`).  Lost lock or a diverged run scores 0 (a non-finite signal cannot be
@@ -207,7 +208,7 @@ def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
     for c in cases:
         r = simulate_case(sc, d, c, case_seeds(c, fid.seeds), mode, horizon=fid.horizon,
                           dt=fid.dt, record=False)
-        f = r.mean_signal(fid.window)
+        f = r.mean_signal(c.window or fid.window)
         out.append(np.where(np.isfinite(f), f, 0.0))
     return out
 
