@@ -206,7 +206,9 @@ def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
     cases = cases_for(sc, mode) if cases is None else cases
     out = []
     for c in cases:
-        r = simulate_case(sc, d, c, case_seeds(c, fid.seeds), mode, horizon=fid.horizon,
+        # a scenario with its own window ends there: nothing later is scored
+        horizon = min(fid.horizon, c.window[1]) if c.window else fid.horizon
+        r = simulate_case(sc, d, c, case_seeds(c, fid.seeds), mode, horizon=horizon,
                           dt=fid.dt, record=False)
         f = r.mean_signal(c.window or fid.window)
         out.append(np.where(np.isfinite(f), f, 0.0))
