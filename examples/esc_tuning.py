@@ -38,8 +38,8 @@ def main(out: Path) -> int:
         sc = replace(sc, evaluation=ev, cases=tuple(c for c in sc.cases if c.name in keep),
                      basin=replace(sc.basin, lock_time=8.0, lock_window=2.0, directions=2,
                                    max_offset=2 * sc.basin.step, step=sc.basin.step))
-        kw = dict(maxiter=1, popsize=1, n_jobs=1,
-                  screen=Fidelity(12.0, (6.0, 12.0), 0.002, (0,)))
+        kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1,
+              "screen": Fidelity(12.0, (6.0, 12.0), 0.002, (0,))}
     ev = sc.evaluation
 
     thesis = thesis_design(sc, sc.thesis.amplitude_text)       # (4.15) with a 1" dither

@@ -318,8 +318,6 @@ def _tune(args) -> int:
                 "beats_thesis_on_every_seed": bool(np.all(t_v > h_v)),
                 "seeds": list(case_seeds(c, ev.heldout_seeds))}
     nominal = cases_for(sc, "esc+qd")[0].name
-    mean_all = {n: float(np.mean(np.concatenate([np.asarray(v) for v in held[n].values()])))
-                for n in designs}
     obj = {"thesis": {"params": thesis.to_json(),
                       "mean_signal": {"train": None,
                                       "heldout": float(np.mean(held["thesis"][nominal])),
