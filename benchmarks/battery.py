@@ -201,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     fails = [r for r in rows if r["rule"].startswith("FAIL")]
     passed = sum(r["published_check"] == "pass" for r in rows)
     print(f"\n{len(rows)} problems; {passed} published designs pass our checker; "
-          f"acceptance rule failed on {len(fails)}: {', '.join(r['problem'] for r in fails) or '—'}")
+          f"acceptance rule failed on {len(fails)}: "
+          f"{', '.join(r['problem'] for r in fails) or '—'}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 1 if fails else 0

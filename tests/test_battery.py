@@ -21,7 +21,8 @@ NAMES = sorted(p.stem for p in BATTERY.glob("*.toml"))
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("battery_bench", ROOT / "benchmarks" / "battery.py")
+    spec = importlib.util.spec_from_file_location("battery_bench",
+                                                  ROOT / "benchmarks" / "battery.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -78,9 +78,10 @@ class ESCDesign:
 
 
 def actuator_response(plant: Plant, omega: float) -> complex:
-    """:math:`G_{act}(jω)` of (2.19)."""
+    """:math:`G_{act}(jω)e^{-jωτ}` of (2.19), τ = ``plant.delay`` (exact, no Padé)."""
     s = 1j * omega
-    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s))
+    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s)
+                   * np.exp(-s * plant.delay))
 
 
 def compensating_phase(plant: Plant, omega: float, washout: float) -> float:

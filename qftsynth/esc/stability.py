@@ -29,6 +29,7 @@ Floquet (4.11)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -51,6 +52,8 @@ __all__ = [
     "ConvergenceCheck",
     "convergence_check",
     "same_frequency",
+    "rational_plant",
+    "family_margins",
 ]
 
 _SAME_TOL = 1e-9
@@ -97,14 +100,39 @@ def _closed_loop_poles(num_h: np.ndarray, den_h: np.ndarray, M: np.ndarray) -> n
     return r[np.lexsort((r.imag, r.real))]
 
 
+#: Order of the Padé approximant of an actuator delay in the certificates.  The simulator
+#: delays exactly; at τ = 10 ms and ω ≤ 62.6 rad/s a [3/3] approximant's phase error is
+#: below 1e-6 rad, far below any margin here.
+PADE_ORDER = 3
+
+
+def rational_plant(plant) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den) of ``G_act(s) e^{−sτ}``, the delay by its [3/3] Padé approximant."""
+    num = np.asarray(plant.num, float)
+    den = np.asarray(plant.den, float)
+    if plant.delay > 0.0:
+        import control as ct
+
+        pn, pd = ct.pade(plant.delay, PADE_ORDER)
+        num, den = np.polymul(num, pn), np.polymul(den, pd)
+    return num, den
+
+
+@functools.lru_cache(maxsize=64)
+def _rational_cached(plant):
+    return rational_plant(plant)
+
+
 def averaged_poles(sc: Scenario, d: ESCDesign) -> np.ndarray:
     """Poles of 1/det(I + X(s)) of the averaged multi-parameter test (4.2), sorted.
 
-    ``H_i(s) = C_i(s) Γ_θ(s) F_i(s) = p_c/(s+p_c) · 1/s · G_act(s)`` on each channel.  The
-    C_o condition (stable washout) is ``h > 0``, which the scenario enforces.
+    ``H_i(s) = C_i(s) Γ_θ(s) F_i(s) = p_c/(s+p_c) · 1/s · G_act(s)`` on each channel (an
+    actuator delay by its Padé approximant, :func:`rational_plant`).  The C_o condition
+    (stable washout) is ``h > 0``, which the scenario enforces.
     """
-    num = d.lowpass * np.asarray(sc.plant.num, float)
-    den = np.polymul([1.0, d.lowpass, 0.0], np.asarray(sc.plant.den, float))
+    pnum, pden = _rational_cached(sc.plant)
+    num = d.lowpass * pnum
+    den = np.polymul([1.0, d.lowpass, 0.0], pden)
     return _closed_loop_poles(num, den, averaged_matrix(sc, d))
 
 
@@ -142,7 +170,8 @@ def slow_pair(poles: np.ndarray) -> complex:
 
 def common_period(omegas, grid: float = 0.5) -> float:
     """Common period 2π/gcd(ω) of dithers on a rational grid (the period of A(t) in (4.11))."""
-    fr = [Fraction(w).limit_denominator(int(round(1.0 / grid)) * 8) for w in omegas]
+    # a grid coarser than 1 rad/s still has integer frequencies: denominators stay >= 1
+    fr = [Fraction(w).limit_denominator(max(1, int(round(1.0 / grid))) * 8) for w in omegas]
     if any(abs(float(f) - w) > 1e-9 * max(1.0, w) for f, w in zip(fr, omegas)):
         raise ValueError("dither frequencies are not commensurate on the grid; no common period")
     g = fr[0]
@@ -154,7 +183,7 @@ def common_period(omegas, grid: float = 0.5) -> float:
 
 def _periodic_system(sc: Scenario, d: ESCDesign):
     """A(t) of (4.11): the loop linearised about Θ = Θ* + d(t) (effective dither at the beam)."""
-    Aa, Ba, Ca = realise(sc.plant.num, sc.plant.den)
+    Aa, Ba, Ca = realise(*rational_plant(sc.plant))
     na = len(Aa)
     n = 2 * na + 5
     A_eff = effective_dither(sc, d)
@@ -184,7 +213,26 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
             A[iz, iy] = pc * d.k[p] * math.sin(ph[p] - d.demod_phase[p])
         return A
 
-    return A_of_t, n
+    row = [slice(p * na, (p + 1) * na) for p in range(2)]
+    izs = [2 * na + 1 + 2 * p for p in range(2)]
+    cA = Ca[0]
+    Ag = np.asarray(A_eff) * np.asarray(Gw)
+    om, be = np.asarray(d.omega), np.asarray(d.dither_phase)
+    kpc = pc * np.asarray(d.k)
+    phi = np.asarray(d.demod_phase)
+
+    def apply(t: float, Y: np.ndarray) -> np.ndarray:
+        """A(t) @ Y without forming A(t): A(t) = A0 + (one row) + (two entries), see A_of_t."""
+        ph = om * t + be
+        g = -2.0 * K * (P @ np.imag(Ag * np.exp(1j * ph)))
+        out = A0 @ Y
+        out[iy] += (g[0] * cA) @ Y[row[0]] + (g[1] * cA) @ Y[row[1]]
+        c = kpc * np.sin(ph - phi)
+        out[izs[0]] += c[0] * Y[iy]
+        out[izs[1]] += c[1] * Y[iy]
+        return out
+
+    return A_of_t, n, apply
 
 
 def floquet_multipliers(sc: Scenario, d: ESCDesign, *, grid: float | None = None,
@@ -196,10 +244,10 @@ def floquet_multipliers(sc: Scenario, d: ESCDesign, *, grid: float | None = None
     """
     grid = sc.tuner.omega_grid if grid is None else grid
     T = common_period(d.omega, grid)
-    A_of_t, n = _periodic_system(sc, d)
+    _, n, apply = _periodic_system(sc, d)
 
     def rhs(t, y):
-        return (A_of_t(t) @ y.reshape(n, n)).ravel()
+        return apply(t, y.reshape(n, n)).ravel()
 
     # LSODA: the washout pole (−h) makes the matrix ODE mildly stiff next to the dither
     sol = solve_ivp(rhs, (0.0, T), np.eye(n).ravel(), method="LSODA", rtol=rtol, atol=atol)
@@ -253,3 +301,23 @@ def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *
     return ConvergenceCheck(measured_rate=measured, predicted_rate=predicted,
                             relative_error=abs(measured - predicted) / predicted,
                             design=d, offset=offset)
+
+
+def family_margins(sc: Scenario, d: ESCDesign, mode: str | None = None, *,
+                   include_beam: bool = False) -> dict[str, float]:
+    """Largest real part of the averaged poles (4.2) for every actuator model of the family
+    (:func:`qftsynth.esc.cases.actuator_models`; ``include_beam`` adds the beam-width
+    members), keyed by the name of the first scenario with that model.
+
+    The design (its demodulation phases in particular) is fixed; only the loop changes.
+    """
+    return {name: float(np.max(averaged_poles(v, d).real))
+            for name, v in _models(sc, mode, include_beam)}
+
+
+@functools.lru_cache(maxsize=16)
+def _models(sc: Scenario, mode: str | None, include_beam: bool):
+    # the tuner asks for the same family thousands of times: build its models once
+    from qftsynth.esc.cases import actuator_models
+
+    return tuple(actuator_models(sc, mode, include_beam=include_beam))
