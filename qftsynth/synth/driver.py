@@ -457,8 +457,10 @@ def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
     stopped = ("the time limit" if time.monotonic() >= run.deadline
                else f"{len(attempts)} attempts")
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
+    # an attempt cut by the clock says least: prefer one that ended for a reason of its own
+    ended = [a for a in attempts if a.reason != "time limit reached"] or attempts
     pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db)) \
-        if withs else (attempts[-1] if attempts else None)
+        if withs else (ended[-1] if ended else None)
     closest = None
     if pick is not None and pick.stage is not None and pick.stage.values is not None:
         closest = diagnose(problem, ds, pick.stage, margin_db=0.0,
