@@ -98,6 +98,7 @@ def test_infeasible_problem_gets_a_verified_proof(problems):
     assert verify_proof(p, proof) == 1.0
     assert proof.least_excess_db > 0
     assert proof.to_json()["statement"].startswith("at ω")
+    assert verify_proof(p, json.loads(json.dumps(proof.to_json()))) == 1.0   # from proof.json
 
 
 @pytest.mark.slow

@@ -152,13 +152,13 @@ def diagnosis_text(d) -> str:
         return "\n".join([
             f"  proof: {d.statement()}",
             f"    specs: {', '.join(d.specs)}",
-            f"    plants ({len(d.plants)}): {', '.join(d.plant_labels[:6])}"
-            + (", ..." if len(d.plants) > 6 else ""),
-            f"    closest controller value C(jω) = {d.best_value.real:.4g}"
-            f"{d.best_value.imag:+.4g}j misses by {d.least_excess_db:.3g} dB: relax the specs "
-            f"at ω = {d.omega:.4g} rad/s by at least that much",
-            "    re-check: qftsynth.synth.proof.verify_proof(problem, proof) evaluates a "
-            "dense grid of C(jω)"])
+            f"    plants ({len(d.plants)}): {'; '.join(d.plant_labels[:6])}"
+            + ("; ..." if len(d.plants) > 6 else ""),
+            f"    best controller value found, C(jω) = {d.best_value.real:.4g}"
+            f"{d.best_value.imag:+.4g}j, misses by {d.least_excess_db:.3g} dB: relaxing the "
+            f"specs at ω = {d.omega:.4g} rad/s by that much makes it meet them",
+            "    re-check: qftsynth.synth.proof.verify_proof(problem, json.load(open("
+            "'proof.json'))) evaluates a dense grid of C(jω)"])
     if not isinstance(d, Diagnosis):
         return str(d)
     b = d.binding

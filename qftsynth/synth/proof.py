@@ -58,10 +58,11 @@ class InfeasibilityProof:
     rows : int
         Number of rows (circles) intersected.
     least_excess_db : float
-        Smallest worst excess over a dense grid of controller values at ω (how far the specs
-        are from being met there; an estimate from the grid, the emptiness itself is exact).
+        Smallest worst excess found over controller values at ω (a dense grid polished by
+        Nelder–Mead): relaxing the specs at ω by this much makes that value meet them; the
+        least relaxation may be a little smaller (the emptiness itself is exact).
     best_value : complex
-        The grid value of ``C(jω)`` reaching it.
+        The value of ``C(jω)`` reaching it.
     """
 
     omega: float
@@ -71,6 +72,15 @@ class InfeasibilityProof:
     rows: int
     least_excess_db: float
     best_value: complex
+
+    @classmethod
+    def from_json(cls, data: dict) -> "InfeasibilityProof":
+        """The proof from its JSON form (``proof.json``), e.g. to re-check it."""
+        re_, im = data["best_value"]
+        return cls(float(data["omega"]), tuple(data["specs"]), tuple(int(i) for i in
+                                                                    data["plants"]),
+                   tuple(data["plant_labels"]), int(data["rows"]),
+                   float(data["least_excess_db"]), complex(re_, im))
 
     def to_json(self) -> dict:
         return {"kind": "empty_bound_set", "omega": self.omega, "specs": list(self.specs),
@@ -82,8 +92,8 @@ class InfeasibilityProof:
     def statement(self) -> str:
         return (f"at ω = {self.omega:.6g} rad/s no controller value C(jω) meets "
                 f"{', '.join(self.specs)} for the {len(self.plants)} plants listed (the bound "
-                f"set is empty); the closest value misses by {self.least_excess_db:.3g} dB, "
-                "so no controller of any structure meets the specs")
+                f"set is empty), so no controller of any structure meets the specs; the best "
+                f"value found misses by {self.least_excess_db:.3g} dB")
 
 
 # -- rows → quadratics in c ---------------------------------------------------------------
@@ -266,7 +276,9 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
             continue
         if not empty_bound_set(*quadratics(rows)):
             continue
-        used = sel
+        # members with the same response (the nominal repeated as a vertex) count once
+        _, first = np.unique(np.round(P_all[sel, f], 12), return_index=True)
+        used = sel[np.sort(first)]
         least, at = _least_excess(problem, P_all[used, f], float(w))
         names = tuple(dict.fromkeys(problem.specs[int(j)].name or
                                     f"{problem.specs[int(j)].kind}[{int(j)}]"
@@ -323,17 +335,34 @@ def _nichols_grid(n_mag: int = 481, n_phase: int = 720, decades: float = 8.0) ->
 
 
 def _least_excess(problem: Problem, P: np.ndarray, omega: float) -> tuple[float, complex]:
+    """The controller value of least worst excess: a grid, then Nelder–Mead in
+    (ln|c|, arg c) from its best point."""
+    from scipy.optimize import minimize
+
     c = _nichols_grid(241, 360)
     ex = closed_loop_excess_db(problem, P, omega, c)
     k = int(np.argmin(ex))
+
+    def f(x):
+        return float(closed_loop_excess_db(problem, P, omega,
+                                           np.array([np.exp(x[0] + 1j * x[1])]))[0])
+
+    x0 = np.array([np.log(abs(c[k])), np.angle(c[k])])
+    res = minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10,
+                                                         "maxfev": 2000})
+    if res.fun < ex[k]:
+        return float(res.fun), complex(np.exp(res.x[0] + 1j * res.x[1]))
     return float(ex[k]), complex(c[k])
 
 
-def verify_proof(problem: Problem, proof: InfeasibilityProof, *, n_mag: int = 481,
+def verify_proof(problem: Problem, proof: InfeasibilityProof | dict, *, n_mag: int = 481,
                  n_phase: int = 720) -> float:
     """Fraction of a dense grid of controller values ``C(jω)`` (|C| over 16 decades around
     1, every 0.5° of phase) at which some listed plant violates some spec, by direct
-    closed-loop evaluation; 1.0 confirms the proof on the grid."""
+    closed-loop evaluation; 1.0 confirms the proof on the grid.  ``proof`` may be the
+    :class:`InfeasibilityProof` or its JSON form (the content of ``proof.json``)."""
+    if isinstance(proof, dict):
+        proof = InfeasibilityProof.from_json(proof)
     P = problem.plant.response(np.array([proof.omega]), np.array(proof.plants))[:, 0]
     c = _nichols_grid(n_mag, n_phase)
     ex = closed_loop_excess_db(problem, P, proof.omega, c)
