@@ -115,12 +115,10 @@ def _mutate(base, path, value, delete):
     return d
 
 
-@settings(max_examples=400, deadline=5000, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(ALL_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
-def test_mutated_problems_load_or_fail_cleanly(mutations):
-    d = BASE
+def _loads_or_fails_cleanly(base, mutations) -> None:
+    """Apply the mutations to ``base``; the result must load or fail with a located
+    InputError (a key or a file), never anything else."""
+    d = base
     for path, value, delete in mutations:
         try:
             d = _mutate(d, path, value, delete)
@@ -130,6 +128,14 @@ def test_mutated_problems_load_or_fail_cleanly(mutations):
         problem_from_dict(d)
     except InputError as err:
         assert err.key is not None or err.file is not None, str(err)
+
+
+@settings(max_examples=400, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(ALL_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_problems_load_or_fail_cleanly(mutations):
+    _loads_or_fails_cleanly(BASE, mutations)
 
 
 def test_huge_file_is_refused_quickly(tmp_path):
@@ -172,16 +178,7 @@ EXTENDED_PATHS = list(key_paths(EXTENDED))
 @given(st.lists(st.tuples(st.sampled_from(EXTENDED_PATHS), JUNK, st.booleans()), min_size=1,
                 max_size=3))
 def test_mutated_extended_problems_load_or_fail_cleanly(mutations):
-    d = EXTENDED
-    for path, value, delete in mutations:
-        try:
-            d = _mutate(d, path, value, delete)
-        except (KeyError, IndexError, TypeError):
-            continue
-    try:
-        problem_from_dict(d)
-    except InputError as err:
-        assert err.key is not None or err.file is not None, str(err)
+    _loads_or_fails_cleanly(EXTENDED, mutations)
 
 
 MODEL_LIST = {
@@ -201,13 +198,4 @@ MODEL_LIST_PATHS = list(key_paths(MODEL_LIST))
 @given(st.lists(st.tuples(st.sampled_from(MODEL_LIST_PATHS), JUNK, st.booleans()), min_size=1,
                 max_size=3))
 def test_mutated_model_list_problems_load_or_fail_cleanly(mutations):
-    d = MODEL_LIST
-    for path, value, delete in mutations:
-        try:
-            d = _mutate(d, path, value, delete)
-        except (KeyError, IndexError, TypeError):
-            continue
-    try:
-        problem_from_dict(d)
-    except InputError as err:
-        assert err.key is not None or err.file is not None, str(err)
+    _loads_or_fails_cleanly(MODEL_LIST, mutations)
