@@ -204,6 +204,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     attempts: list[_Attempt] = []
     proof_tried = False
     wanted = problem.solver.starts
+    bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
     for a in range(MAX_ATTEMPTS):
         if time.monotonic() > deadline:
             break
@@ -211,8 +212,10 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # two-degree-of-freedom problems: every other attempt designs C for a prefilter fitted
         # to the tracking bounds themselves, so that C keeps the room the prefilter structure
         # needs (fitting F after the cheapest C can leave it none)
+        if a % 2 and not bounds_F:
+            bounds_F.append(_prefilter_for_bounds(problem))
         att = _exchange(run, seed=seed + a, warm=warm,
-                        fixed_F=_prefilter_for_bounds(problem) if a % 2 else None)
+                        fixed_F=bounds_F[0] if a % 2 else None)
         attempts.append(att)
         if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
             incumbent = att
