@@ -87,20 +87,20 @@ def main(argv=None) -> int:
     if args.workers > 1:
         from joblib import Parallel, delayed
 
-        rows = Parallel(n_jobs=args.workers)(delayed(run_one)(s, args.time_limit)
-                                             for s in seeds)
+        results = Parallel(n_jobs=args.workers, return_as="generator")(
+            delayed(run_one)(s, args.time_limit) for s in seeds)
     else:
-        rows = []
-        for s in seeds:
-            rows.append(run_one(s, args.time_limit))
-            if args.json:   # partial results survive an interrupted run
-                Path(args.json).write_text(json.dumps({"summary": summarise(rows),
-                                                       "rows": rows}, indent=1))
-            r = rows[-1]
-            print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
-                  f"(cpu {r['cpu_s']:6.1f} s) "
-                  f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
-                  flush=True)
+        results = (run_one(s, args.time_limit) for s in seeds)
+    rows = []
+    for r in results:
+        rows.append(r)
+        if args.json:   # partial results survive an interrupted run
+            Path(args.json).write_text(json.dumps({"summary": summarise(rows),
+                                                   "rows": rows}, indent=1))
+        print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
+              f"(cpu {r['cpu_s']:6.1f} s) "
+              f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
+              flush=True)
     summary = summarise(rows)
     print("| problems | feasible | not found | infeasible | failed | re-check failures | "
           "HF − planted median (dB) | worst (dB) | time median (s) | max (s) | "

@@ -132,6 +132,7 @@ def planted_problem(seed: int) -> tuple[dict, dict]:
 
 def _try_planted(rng, seed: int):
     from .check import check_design
+    from .check.checker import asymptotic_tails
     from .design import Design, RationalFunction
     from .synth.exchange import StabilityOracle
 
@@ -200,9 +201,14 @@ def _try_planted(rng, seed: int):
         L = problem.plant.response(w0) * st.frequency_response(w0, values)[None, :]
         if not np.all(np.abs(L / (1 + L)) <= 10):
             return None
-    # the planted controller's own worst cases on the checker's grid and sample
+    # the planted controller's own worst cases on the checker's grid and sample, with the
+    # tails past the loop's poles and zeros where the checker verifies the specs without band
     w = problem.check_grid()
     sample = problem.plant.resample(random=problem.check.plants, seed=problem.check.seed)
+    roots = [np.roots(num), np.roots(den)]
+    for m in (sample.rational_models() if sample.has_rational_members else []):
+        roots += [np.roots(m.num), np.roots(m.den)]
+    w = np.union1d(w, asymptotic_tails(roots, w[0], w[-1]))
     P = sample.response(w)
     C = st.frequency_response(w, values)
     with np.errstate(all="ignore"):

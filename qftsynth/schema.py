@@ -155,7 +155,10 @@ PROBLEM_SCHEMA = Table(
             "check": Table("Dense grid of the checker (default: a decade below the lowest to a "
                            "decade above the highest design frequency, 2000 points).", {
                 "min": Field(("number",), "Lowest frequency, rad/s."),
-                "max": Field(("number",), "Highest frequency, rad/s."),
+                "max": Field(("number",), "Highest frequency, rad/s. Specs without a band "
+                             "(or with an open one) hold for every ω and are also checked "
+                             "past min and max, out to 30× beyond the slowest and fastest pole "
+                             "or zero of the loop."),
                 "points": Field(("integer",), "Log-spaced points (≥ 10).", default=2000),
             }),
             "phase_step": Field(("number",), "Phase grid step of the Nichols bounds, degrees "

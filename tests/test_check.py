@@ -282,3 +282,26 @@ def test_very_wide_frequency_range_and_integrators():
     assert cert.specs[0].worst_excess_db == pytest.approx(20 * math.log10(tmax / 1.5), abs=1e-3)
     assert cert.stable == bool(np.all(control.feedback(L, 1).poles().real < 0))
     assert cert.omega_range[0] <= 1e-4 * 1.0001 and cert.omega_range[1] >= 1e5 * 0.9999
+
+
+def test_peak_beyond_the_check_range_is_found():
+    # |T| <= 1.2 holds for every ω (no band): a loop whose closed-loop resonance lies far above
+    # [check] omega_max must fail there, not pass on a grid that ends below it
+    p = _problem({"expr": "k/(s + 1)", "params": {"k": [1, 2]}},
+                 [{"kind": "stability", "bound": 1.2},
+                  {"kind": "output_disturbance", "bound": 2.0, "band": [0.01, 10]}],
+                 design=(0.1, 1, 10))
+    d = _design([1e5], [1e-4, 1])                  # 1e5/(s/1e4 + 1): ω_n ≈ 3e4 rad/s, ζ ≈ 0.16
+    s = control.tf("s")
+    w = np.logspace(3, 6, 20001)
+    peak = max(np.max(np.abs(control.feedback(k / (s + 1) * 1e5 / (s / 1e4 + 1), 1)(1j * w)))
+               for k in (1, 2))
+    assert peak > 2.5
+    cert = check_design(p, d)
+    stab = next(r for r in cert.specs if r.kind == "stability")
+    assert not cert.passed and stab.at_omega > 1e4
+    assert stab.worst_excess_db == pytest.approx(20 * math.log10(peak / 1.2), abs=0.05)
+    assert any("without a band" in n for n in cert.notes)
+    # a banded spec is checked only in its band: its verdict does not depend on the tails
+    dist = next(r for r in cert.specs if r.kind == "output_disturbance")
+    assert dist.met and dist.at_omega <= 10

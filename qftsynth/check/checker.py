@@ -400,6 +400,41 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
 # -- the checker ----------------------------------------------------------------------------
 
 
+#: how far past the fastest (slowest) pole or zero of the loop a spec without a band is checked
+TAIL_FACTOR = 30.0
+
+
+def asymptotic_tails(roots: Sequence[np.ndarray], lo: float, hi: float,
+                     limit: tuple[float, float] = (0.0, math.inf),
+                     per_decade: int = 40) -> np.ndarray:
+    """Frequencies below ``lo`` and above ``hi`` out to :data:`TAIL_FACTOR` times past the
+    slowest and fastest nonzero root (controller, plant members, closed loops), within
+    ``limit``.
+
+    A spec without a band holds for every ω: a loop whose crossover or closed-loop peak lies
+    outside the configured check range (a pole pushed past its top, a mode below its bottom)
+    would otherwise be certified on a grid that never sees the violation.  Past every root of
+    a rational loop each map is a monotone power law, so the tails end there.
+    """
+    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+        else np.zeros(0)
+    wn = np.abs(r[np.isfinite(r)])
+    wn = wn[wn > 1e-9]              # integrators computed as tiny roots are not corners
+    if wn.size == 0:
+        return np.zeros(0)
+    parts = []
+    # at most four decades each way: what lies further out is a modelling question
+    top = min(float(wn.max()) * TAIL_FACTOR, limit[1], hi * 1e4)
+    if top > hi * (1 + 1e-9):
+        n = max(2, int(math.ceil(per_decade * math.log10(top / hi))) + 1)
+        parts.append(np.logspace(math.log10(hi), math.log10(top), n)[1:])
+    bottom = max(float(wn.min()) / TAIL_FACTOR, limit[0], lo * 1e-4)
+    if 0 < bottom < lo * (1 - 1e-9):
+        n = max(2, int(math.ceil(per_decade * math.log10(lo / bottom))) + 1)
+        parts.append(np.logspace(math.log10(bottom), math.log10(lo), n)[:-1])
+    return np.sort(np.concatenate(parts)) if parts else np.zeros(0)
+
+
 def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
                            hi: float = math.inf, limit: int = 20000) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
@@ -814,9 +849,17 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if not f_ok:
         stable, n_unstable = False, sample.size
         examples = [f_note] + list(examples)
+    for z in cl_poles:
+        roots.append(_to_s_plane(z, dt))
+    if any(spec.band is None or spec.open_band for spec in specs):
+        tails = asymptotic_tails(roots, omega[0], omega[-1], limit)
+        if tails.size:
+            notes.append(f"specs without a band (or with an open one) checked from "
+                         f"{min(omega[0], tails[0]):.4g} to {max(omega[-1], tails[-1]):.4g} "
+                         f"rad/s: {TAIL_FACTOR:g}× beyond every pole and zero of the loop, "
+                         "where the responses are monotone")
+            omega = np.unique(np.concatenate([omega, tails]))
     if refine:
-        for z in cl_poles:
-            roots.append(_to_s_plane(z, dt))
         extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from .exchange import (
 from .formulation import excess_db
 from .objectives import merit_function, objective_values
 from .prefilter import band_grid, fit_prefilter, tracking_band
-from .stages import MARGIN_DB, StageResult, convex_stage
+from .stages import MARGIN_DB, StageResult, better, convex_stage
 
 __all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StageResult"]
 
@@ -205,10 +205,17 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     proof_tried = False
     wanted = problem.solver.starts
     bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
+    escapes: list[dict] = []       # starts moved off the range limits of certified points
     for a in range(MAX_ATTEMPTS):
         if time.monotonic() > deadline:
             break
         warm = incumbent.values if (incumbent is not None and a == 0) else None
+        if sum(x.certified for x in attempts) >= wanted:
+            # the quota of certified attempts is met; a best point on a range limit is often a
+            # degenerate basin (a pole pushed out of the band): one more attempt from inside
+            warm = _escape_start(run, incumbent, escapes, seed=seed + a)
+            if warm is None:
+                break
         # two-degree-of-freedom problems: every other attempt designs C for a prefilter fitted
         # to the tracking bounds themselves, so that C keeps the room the prefilter structure
         # needs (fitting F after the cheapest C can leave it none)
@@ -216,11 +223,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             bounds_F.append(_prefilter_for_bounds(problem))
         att = _exchange(run, seed=seed + a, warm=warm,
                         fixed_F=bounds_F[0] if a % 2 else None)
+        if escapes and warm is escapes[-1]:
+            att = replace(att, source="escape")
         attempts.append(att)
         if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
             incumbent = att
-        if sum(x.certified for x in attempts) >= wanted:
-            break
         if incumbent is None and not proof_tried:
             # the first attempt failed: a structure-free proof, if there is one, settles it
             proof_tried = True
@@ -230,6 +237,37 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             _raise_if_proved(problem)
         raise _not_found(run, attempts, budget)
     return _finish(run, incumbent, attempts, seed)
+
+
+#: attempts started off a range limit of the incumbent (after the certified quota is met)
+MAX_ESCAPES = 2
+
+
+def _escape_start(run: _Run, incumbent: "_Attempt | None", escapes: list, *,
+                  seed: int) -> dict | None:
+    """A start with the incumbent's range-limited parameters moved a third of their (scaled)
+    range inward, its gain re-scanned; None when there is nothing (more) to try."""
+    from .exchange import heuristic_starts
+
+    if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
+        return None
+    st = run.problem.controller
+    lo, hi = st.scaled_bounds()
+    z = st.to_scaled(incumbent.values)
+    tol = 1e-3 * np.maximum(1.0, hi - lo)
+    at_lo, at_hi = z - lo <= tol, hi - z <= tol
+    if not (at_lo | at_hi).any():
+        return None
+    # successive escapes from the same point go further in
+    z = np.where(at_lo, lo + (hi - lo) * (len(escapes) + 1) / 3, z)
+    z = np.where(at_hi, hi - (hi - lo) * (len(escapes) + 1) / 3, z)
+    base = st.from_scaled(z, incumbent.values)
+    rows_fn = make_row_builder(run.problem, run.ds, margin_db=MARGIN_DB)
+    starts = heuristic_starts(st, st.free_parameters, base, run.ds.omega, rows_fn,
+                              run.ds.oracle, seed=seed, n_random=0, keep=1, merit=run.merit,
+                              deadline=run.deadline)
+    escapes.append(starts[0] if starts else base)
+    return escapes[-1]
 
 
 def _raise_if_proved(problem: Problem) -> None:
@@ -383,10 +421,18 @@ def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> St
                              convex_start=run.nlp_convex_start)
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                           deadline=run.deadline, state=state)
-    if (run.backend == "auto" and problem.controller.affine_split() is None
-            and stage.values is not None):
-        stage = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=stage.values,
-                              deadline=run.deadline, state=state)
+    split = problem.controller.affine_split()
+    # the cone steps move only the parameters the coefficients are affine in; the others
+    # (poles and zeros of a product form) sit on a grid: IPOPT moves all of them
+    if (run.backend == "auto" and (split is None or split[1]) and stage.values is not None
+            and time.monotonic() < run.deadline):
+        try:
+            polished = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed,
+                                     warm=stage.values, deadline=run.deadline, state=state)
+        except SolverError:
+            return stage
+        if better(polished, stage):
+            stage = polished
     return stage
 
 
@@ -420,13 +466,15 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
     values = [a.objective for a in certified] + ([best.objective] if best.source == "initial"
                                                   else [])
     evidence = {"certified_starts": len(certified), "attempts": len(attempts),
-                "from_initial": best.source == "initial"}
+                "escape_attempts": sum(a.source == "escape" for a in attempts),
+                "from_initial": best.source == "initial", "best_from": best.source}
     if values:
         evidence.update({"best": float(min(values)), "worst": float(max(values)),
                          "spread": float(max(values) - min(values))})
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
-    if run.backend == "auto" and problem.controller.affine_split() is None:
+    split = problem.controller.affine_split()
+    if run.backend == "auto" and (split is None or split[1]):
         used = "convex+nlp"
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,

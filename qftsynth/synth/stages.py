@@ -25,6 +25,8 @@ __all__ = ["Backend", "StageResult", "stage_result", "convex_stage", "better",
            "no_stabilising_start", "MARGIN_DB"]
 
 MARGIN_DB = 0.03
+#: random loop shapes screened per convex stage (split over the grid of non-affine parameters)
+SCREEN_SHAPES = 40
 """Design margin (dB) every row is tightened by; doubled when the exchange stalls."""
 
 
@@ -89,9 +91,11 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         if warm is not None:
             starts = [b]
         else:
+            # the screening budget (random shapes) is shared by the outer grid points
             starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
                                       ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit,
-                                      deadline=deadline)
+                                      deadline=deadline,
+                                      n_random=max(8, -(-SCREEN_SHAPES // len(outer_grid))))
         for x0 in starts:
             left = deadline - time.monotonic()
             if left <= 0:
