@@ -300,3 +300,20 @@ def test_planted_problem_is_certified_and_rechecked(seed):
     num, den = p.controller.rational(planted["values"])
     assert check_design(p, Design(problem=p.name,
                                   controller=RationalFunction.from_arrays(num, den))).passed
+
+
+def test_escape_start_moves_only_the_range_limited_parameters():
+    from qftsynth.synth.driver import moved_off_limits
+
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 2}],
+                 {"structure": "k*(s/z + 1)/(s/q + 1)",
+                  "params": {"k": [0.1, 1000], "z": [0.01, 100], "q": [1, 1e4]}})
+    st = p.controller
+    inside = {"k": 3.0, "z": 0.5, "q": 50.0}
+    assert moved_off_limits(st, inside, 1 / 3) is None
+    moved = moved_off_limits(st, {"k": 3.0, "z": 0.5, "q": 1e4}, 1 / 3)
+    assert moved["k"] == pytest.approx(3.0) and moved["z"] == pytest.approx(0.5)
+    # a third of the four decades of q inward, on the log scale
+    assert moved["q"] == pytest.approx(1e4 / 10 ** (4 / 3), rel=1e-9)
+    low = moved_off_limits(st, {"k": 0.1, "z": 0.5, "q": 50.0}, 2 / 3)
+    assert low["k"] == pytest.approx(0.1 * 10 ** (4 * 2 / 3), rel=1e-9) and low["q"] == pytest.approx(50.0)

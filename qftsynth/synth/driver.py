@@ -252,22 +252,31 @@ def _escape_start(run: _Run, incumbent: "_Attempt | None", escapes: list, *,
     if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
         return None
     st = run.problem.controller
-    lo, hi = st.scaled_bounds()
-    z = st.to_scaled(incumbent.values)
-    tol = 1e-3 * np.maximum(1.0, hi - lo)
-    at_lo, at_hi = z - lo <= tol, hi - z <= tol
-    if not (at_lo | at_hi).any():
-        return None
     # successive escapes from the same point go further in
-    z = np.where(at_lo, lo + (hi - lo) * (len(escapes) + 1) / 3, z)
-    z = np.where(at_hi, hi - (hi - lo) * (len(escapes) + 1) / 3, z)
-    base = st.from_scaled(z, incumbent.values)
+    base = moved_off_limits(st, incumbent.values, (len(escapes) + 1) / 3)
+    if base is None:
+        return None
     rows_fn = make_row_builder(run.problem, run.ds, margin_db=MARGIN_DB)
     starts = heuristic_starts(st, st.free_parameters, base, run.ds.omega, rows_fn,
                               run.ds.oracle, seed=seed, n_random=0, keep=1, merit=run.merit,
                               deadline=run.deadline)
     escapes.append(starts[0] if starts else base)
     return escapes[-1]
+
+
+def moved_off_limits(structure, values: dict, fraction: float) -> dict | None:
+    """``values`` with every free parameter that sits on a limit of its range moved
+    ``fraction`` of the (scaled: logarithmic for positive ranges) range inward; None when no
+    parameter is on a limit."""
+    lo, hi = structure.scaled_bounds()
+    z = structure.to_scaled(values)
+    tol = 1e-3 * np.maximum(1.0, hi - lo)
+    at_lo, at_hi = z - lo <= tol, hi - z <= tol
+    if not (at_lo | at_hi).any():
+        return None
+    z = np.where(at_lo, lo + (hi - lo) * fraction, z)
+    z = np.where(at_hi, hi - (hi - lo) * fraction, z)
+    return structure.from_scaled(z, values)
 
 
 def _raise_if_proved(problem: Problem) -> None:
