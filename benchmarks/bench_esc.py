@@ -29,10 +29,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from qftsynth.esc.design import thesis_design  # noqa: E402
-from qftsynth.esc.scenario import load_scenario  # noqa: E402
-from qftsynth.esc.simulator import realise, simulate, wind_sway  # noqa: E402
-from qftsynth.esc.tuner import case_scores, full_fidelity, objective, screen_fidelity, tune  # noqa: E402
+from qftsynth.gbt.esc.design import thesis_design  # noqa: E402
+from qftsynth.gbt.esc.scenario import load_scenario  # noqa: E402
+from qftsynth.gbt.esc.simulator import realise, simulate, wind_sway  # noqa: E402
+from qftsynth.gbt.esc.tuner import case_scores, full_fidelity, objective, screen_fidelity, tune  # noqa: E402
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 

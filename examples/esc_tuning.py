@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from qftsynth._io import atomic_write_json
-from qftsynth.esc import averaged_poles, load_scenario, thesis_design, tune
-from qftsynth.esc.basin import basin
-from qftsynth.esc.cases import actuator_models, cases_for, simulate_case
-from qftsynth.esc.plots import plot_basin, plot_trajectories
-from qftsynth.esc.tuner import Fidelity, case_scores, full_fidelity
+from qftsynth.gbt.esc import averaged_poles, load_scenario, thesis_design, tune
+from qftsynth.gbt.esc.basin import basin
+from qftsynth.gbt.esc.cases import actuator_models, cases_for, simulate_case
+from qftsynth.gbt.esc.plots import plot_basin, plot_trajectories
+from qftsynth.gbt.esc.tuner import Fidelity, case_scores, full_fidelity
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -16,7 +16,7 @@ observer), :mod:`qftsynth.compare` (designs side by side), :mod:`qftsynth.modeli
 :mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``),
 :mod:`qftsynth.viz` (figures and reports) and :mod:`qftsynth.cli` (the ``qftsynth`` command).
 The telescope application: :mod:`qftsynth.gbt` (surrogate model, simulations, thesis
-reproductions) and :mod:`qftsynth.esc` (extremum seeking control of the subreflector).
+reproductions) and :mod:`qftsynth.gbt.esc` (extremum seeking control of the subreflector).
 Heavy submodules are imported on first use.
 """
 

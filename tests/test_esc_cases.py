@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qftsynth.esc.basin import basin
-from qftsynth.esc.cases import (
+from qftsynth.gbt.esc.basin import basin
+from qftsynth.gbt.esc.cases import (
     NOMINAL,
     actuator_models,
     apply_case,
@@ -18,10 +18,10 @@ from qftsynth.esc.cases import (
     scaled_plant,
     simulate_case,
 )
-from qftsynth.esc.design import actuator_response, thesis_design
-from qftsynth.esc.scenario import ARCSEC, BasinSettings, Case, load_scenario
-from qftsynth.esc.simulator import simulate
-from qftsynth.esc.stability import averaged_poles, family_margins, rational_plant
+from qftsynth.gbt.esc.design import actuator_response, thesis_design
+from qftsynth.gbt.esc.scenario import ARCSEC, BasinSettings, Case, load_scenario
+from qftsynth.gbt.esc.simulator import simulate
+from qftsynth.gbt.esc.stability import averaged_poles, family_margins, rational_plant
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -157,7 +157,7 @@ def test_nominal_case_is_the_plain_simulation(sc):
 
 
 def test_case_window_is_the_scored_window(sc):
-    from qftsynth.esc.tuner import Fidelity, case_scores
+    from qftsynth.gbt.esc.tuner import Fidelity, case_scores
 
     d = thesis_design(sc, sc.thesis.amplitude_text)
     case = Case(name="w", initial_offsets=((4 * ARCSEC, 0.0),), wind_scale=0.0, window=(5.0, 6.0))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from qftsynth.esc.cli import add_parser, main
+from qftsynth.gbt.esc.cli import add_parser, main
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -111,9 +111,9 @@ def test_simulate_takes_scenario_options(tmp_path, capsys):
     assert got["scenario"]["start"] == "cold" and got["scenario"]["actuator_speed"] == 0.8
     assert got["scenario"]["initial_offsets"] == [[pytest.approx(5 * 4.848137e-6), 0.0]]
     # the same run through the library
-    from qftsynth.esc.cases import simulate_case
-    from qftsynth.esc.design import thesis_design
-    from qftsynth.esc.scenario import Case, load_scenario
+    from qftsynth.gbt.esc.cases import simulate_case
+    from qftsynth.gbt.esc.design import thesis_design
+    from qftsynth.gbt.esc.scenario import Case, load_scenario
 
     sc = load_scenario(prob)
     case = Case(name="x", start="cold", actuator_speed=0.8,

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from qftsynth.errors import InputError
-from qftsynth.esc.scenario import ARCSEC, load_scenario, parse_scenario
+from qftsynth.gbt.esc.scenario import ARCSEC, load_scenario, parse_scenario
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -112,7 +112,7 @@ def test_scenario_keys_are_documented():
     doc = (PROBLEM.parents[1] / "docs" / "esc-format.md").read_text()
     from dataclasses import fields
 
-    from qftsynth.esc.scenario import BasinSettings, Case, TunerSettings
+    from qftsynth.gbt.esc.scenario import BasinSettings, Case, TunerSettings
 
     for cls in (Case, BasinSettings, TunerSettings):
         for f in fields(cls):

@@ -9,9 +9,9 @@ import control as ct
 import numpy as np
 import pytest
 
-from qftsynth.esc.design import compensating_phase, thesis_design
-from qftsynth.esc.scenario import ARCSEC, load_scenario
-from qftsynth.esc.simulator import realise, simulate, wind_sway
+from qftsynth.gbt.esc.design import compensating_phase, thesis_design
+from qftsynth.gbt.esc.scenario import ARCSEC, load_scenario
+from qftsynth.gbt.esc.simulator import realise, simulate, wind_sway
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 

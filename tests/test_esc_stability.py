@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from qftsynth.esc.cli import fast_dither_design
-from qftsynth.esc.design import thesis_design
-from qftsynth.esc.reproduce import calibrated_amplitude
-from qftsynth.esc.scenario import load_scenario
-from qftsynth.esc.stability import (averaged_matrix, averaged_poles, convergence_check,
+from qftsynth.gbt.esc.cli import fast_dither_design
+from qftsynth.gbt.esc.design import thesis_design
+from qftsynth.gbt.esc.reproduce import calibrated_amplitude
+from qftsynth.gbt.esc.scenario import load_scenario
+from qftsynth.gbt.esc.stability import (averaged_matrix, averaged_poles, convergence_check,
                                     floquet_multipliers, slow_pair, thesis_formula_poles)
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qftsynth.esc.scenario import load_scenario
-from qftsynth.esc.stability import averaged_poles
-from qftsynth.esc.tuner import Fidelity, _bounds, check_constraints, decode, tune
+from qftsynth.gbt.esc.scenario import load_scenario
+from qftsynth.gbt.esc.stability import averaged_poles
+from qftsynth.gbt.esc.tuner import Fidelity, _bounds, check_constraints, decode, tune
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 SC = load_scenario(PROBLEM)
@@ -48,9 +48,9 @@ def _small_family():
 
 
 def test_robust_tuned_design_meets_every_constraint():
-    from qftsynth.esc.cases import actuator_models, cases_for
-    from qftsynth.esc.design import thesis_design
-    from qftsynth.esc.tuner import case_scores, robust_score
+    from qftsynth.gbt.esc.cases import actuator_models, cases_for
+    from qftsynth.gbt.esc.design import thesis_design
+    from qftsynth.gbt.esc.tuner import case_scores, robust_score
 
     sc, screen, full = _small_family()
     r = tune(sc, "esc+qd", maxiter=1, popsize=1, n_jobs=1, screen=screen, full=full,
@@ -97,7 +97,7 @@ def test_feasible_warm_start_is_never_beaten_by_a_worse_finalist():
 
 
 def test_robust_score_is_mean_plus_cvar():
-    from qftsynth.esc.tuner import robust_score
+    from qftsynth.gbt.esc.tuner import robust_score
 
     m = [np.array([1.0, 0.9, 0.8]), np.array([0.0, 0.5])]
     # worst ceil(0.4 * 5) = 2 runs: 0.0, 0.5
@@ -107,7 +107,7 @@ def test_robust_score_is_mean_plus_cvar():
 
 
 def test_encode_inverts_decode():
-    from qftsynth.esc.tuner import encode
+    from qftsynth.gbt.esc.tuner import encode
 
     x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0)])
     d = decode(SC, x)
@@ -120,7 +120,7 @@ def test_encode_inverts_decode():
 def test_constraint_checker_flags_violations():
     from dataclasses import replace
 
-    from qftsynth.esc.design import thesis_design
+    from qftsynth.gbt.esc.design import thesis_design
 
     d = thesis_design(SC, SC.thesis.amplitude_text)
     assert check_constraints(SC, d).ok

@@ -161,6 +161,36 @@ def test_graph_sees_function_level_and_dynamic_imports():
     assert "qftsynth.synth" in graph["qftsynth"]
     # relative ``from . import x`` of a submodule
     assert "qftsynth.gbt.model" in graph["qftsynth.gbt.cli"]
+    # the ESC plug-in of the command line, from its place in the telescope application
+    assert "qftsynth.gbt.esc.cli" in graph["qftsynth.cli.main"]
+
+
+def test_esc_lives_in_the_telescope_application():
+    graph = import_graph()
+    assert "qftsynth.gbt.esc" in graph and not any(m.startswith("qftsynth.esc") for m in graph)
+    # the general library does not depend on the ESC; only the command line registers it
+    users = {m for m, deps in graph.items() if any(d.startswith("qftsynth.gbt.esc") for d in deps)}
+    assert {m for m in users if not m.startswith("qftsynth.gbt.")} == {"qftsynth.cli.main"}
+
+
+def test_no_display_backend_is_chosen_on_import():
+    """No module calls ``matplotlib.use`` or imports pyplot at module level (the backend is the
+    caller's choice, e.g. ``MPLBACKEND=Agg`` in CI)."""
+    bad = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == "use" and isinstance(node.func.value, ast.Name)
+                    and node.func.value.id == "matplotlib"):
+                bad.append(f"{module_name(path)}:{node.lineno} matplotlib.use")
+        for node in tree.body:
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [f"{node.module}.{a.name}" for a in node.names]
+                     if isinstance(node, ast.ImportFrom) else [])
+            if any(n.startswith("matplotlib.pyplot") for n in names):
+                bad.append(f"{module_name(path)}:{node.lineno} module-level pyplot import")
+    assert not bad, bad
 
 
 def test_cycle_finder_on_a_toy_graph():

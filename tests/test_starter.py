@@ -10,7 +10,7 @@ from qftsynth.check import check_design
 from qftsynth.cli import main
 from qftsynth.design import Design, EsoDesign, RationalFunction
 from qftsynth.errors import InputError
-from qftsynth.esc.scenario import load_scenario
+from qftsynth.gbt.esc.scenario import load_scenario
 from qftsynth.problem import load_problem
 from qftsynth.starter import KINDS, starter_text, write_starter
 

@@ -4,7 +4,7 @@
 :mod:`qftsynth.cli.common` holds the helpers every command module uses, and
 :mod:`qftsynth.cli.check` / :mod:`qftsynth.cli.compare` are the check-side commands; the other
 commands live next to what they run (``qftsynth.synth.cli``, ``qftsynth.gbt.cli``,
-``qftsynth.esc.cli``, ``qftsynth.starter``, ``qftsynth.batch``).
+``qftsynth.gbt.esc.cli``, ``qftsynth.starter``, ``qftsynth.batch``).
 """
 
 from __future__ import annotations

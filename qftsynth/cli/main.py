@@ -31,8 +31,8 @@ def _command_modules() -> tuple:
     a command module takes its helpers from :mod:`qftsynth.cli.common`.
     """
     from .. import batch, starter
-    from ..esc import cli as esc_cli
     from ..gbt import cli as gbt_cli
+    from ..gbt.esc import cli as esc_cli
     from ..synth import cli as synth_cli
     from . import check, compare
 

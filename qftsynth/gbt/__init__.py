@@ -10,9 +10,11 @@ library:
 - :mod:`qftsynth.gbt.compare` — those simulations as the add-on of ``qftsynth compare``;
 - :mod:`qftsynth.gbt.plots` — their figures (style of Figs 3.13–3.15) and Figs 3.1–3.2;
 - :mod:`qftsynth.gbt.thesis` — reproductions of the dissertation's studies (eq. 3.8);
-- :mod:`qftsynth.gbt.cli` — ``qftsynth model gbt``.
-
-The ESC subreflector application is still :mod:`qftsynth.esc` (it moves here later).
+- :mod:`qftsynth.gbt.cli` — ``qftsynth model gbt``;
+- :mod:`qftsynth.gbt.esc` — extremum seeking control of the subreflector (chapter 4):
+  scenario files and families, simulator, stability tests, robust tuner, basin of attraction,
+  ``qftsynth esc``.  It is imported on its own (``from qftsynth.gbt.esc import ...``), not
+  re-exported here.
 
 References
 ----------

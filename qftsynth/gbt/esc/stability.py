@@ -37,9 +37,9 @@ from fractions import Fraction
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from qftsynth.esc.design import ESCDesign, actuator_response
-from qftsynth.esc.scenario import Scenario
-from qftsynth.esc.simulator import realise, simulate
+from qftsynth.gbt.esc.design import ESCDesign, actuator_response
+from qftsynth.gbt.esc.scenario import Scenario
+from qftsynth.gbt.esc.simulator import realise, simulate
 
 __all__ = [
     "effective_dither",
@@ -306,7 +306,7 @@ def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *
 def family_margins(sc: Scenario, d: ESCDesign, mode: str | None = None, *,
                    include_beam: bool = False) -> dict[str, float]:
     """Largest real part of the averaged poles (4.2) for every actuator model of the family
-    (:func:`qftsynth.esc.cases.actuator_models`; ``include_beam`` adds the beam-width
+    (:func:`qftsynth.gbt.esc.cases.actuator_models`; ``include_beam`` adds the beam-width
     members), keyed by the name of the first scenario with that model.
 
     The design (its demodulation phases in particular) is fixed; only the loop changes.
@@ -318,6 +318,6 @@ def family_margins(sc: Scenario, d: ESCDesign, mode: str | None = None, *,
 @functools.lru_cache(maxsize=16)
 def _models(sc: Scenario, mode: str | None, include_beam: bool):
     # the tuner asks for the same family thousands of times: build its models once
-    from qftsynth.esc.cases import actuator_models
+    from qftsynth.gbt.esc.cases import actuator_models
 
     return tuple(actuator_models(sc, mode, include_beam=include_beam))

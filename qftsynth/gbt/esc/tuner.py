@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from qftsynth.esc.cases import NOMINAL, cases_for, simulate_case
-from qftsynth.esc.design import ESCDesign, compensating_phase
-from qftsynth.esc.scenario import Scenario
-from qftsynth.esc.stability import averaged_poles, family_margins, same_frequency
+from qftsynth.gbt.esc.cases import NOMINAL, cases_for, simulate_case
+from qftsynth.gbt.esc.design import ESCDesign, compensating_phase
+from qftsynth.gbt.esc.scenario import Scenario
+from qftsynth.gbt.esc.stability import averaged_poles, family_margins, same_frequency
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
@@ -316,7 +316,7 @@ def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
 
 def default_start(sc: Scenario) -> np.ndarray:
     """The thesis gains (4.15) with a 1″ dither and compensated phase, as a decision vector."""
-    from qftsynth.esc.design import thesis_design
+    from qftsynth.gbt.esc.design import thesis_design
 
     return encode(sc, thesis_design(sc, sc.thesis.amplitude_text, "compensated"))
 
@@ -391,7 +391,7 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
             out[i] = cache[key(decode(sc, x))]
         return out
 
-    from qftsynth.esc.design import thesis_design
+    from qftsynth.gbt.esc.design import thesis_design
 
     starts = [thesis_design(sc, sc.thesis.amplitude_text, "compensated"), *warm_starts]
     x_starts = np.array([encode(sc, d) for d in starts])

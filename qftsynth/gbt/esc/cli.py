@@ -30,7 +30,7 @@ def _cpx(z) -> list[float]:
 
 
 def _load(args):
-    from qftsynth.esc.scenario import load_scenario
+    from qftsynth.gbt.esc.scenario import load_scenario
 
     return load_scenario(args.problem)
 
@@ -71,14 +71,14 @@ def _write_report(out: Path, action: str, obj: dict, summary: str) -> None:
 
 
 def _thesis(sc, reading: str, demod: str | None = None):
-    from qftsynth.esc.design import thesis_design
-    from qftsynth.esc.reproduce import readings
+    from qftsynth.gbt.esc.design import thesis_design
+    from qftsynth.gbt.esc.reproduce import readings
 
     return thesis_design(sc, readings(sc)[reading], demod)
 
 
 def _read_design(path: str):
-    from qftsynth.esc.design import ESCDesign
+    from qftsynth.gbt.esc.design import ESCDesign
 
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -111,7 +111,7 @@ def _case_from_args(sc, args):
     """The scenario-family member the ``simulate`` options describe (validated like the file)."""
     from dataclasses import asdict
 
-    from qftsynth.esc.scenario import parse_case
+    from qftsynth.gbt.esc.scenario import parse_case
 
     table: dict = {"name": "nominal"}
     if args.scenario is not None:
@@ -140,9 +140,9 @@ def _case_from_args(sc, args):
 
 
 def _simulate(args) -> int:
-    from qftsynth.esc.cases import apply_case, simulate_case
-    from qftsynth.esc.plots import plot_command, plot_run
-    from qftsynth.esc.simulator import MODES
+    from qftsynth.gbt.esc.cases import apply_case, simulate_case
+    from qftsynth.gbt.esc.plots import plot_command, plot_run
+    from qftsynth.gbt.esc.simulator import MODES
 
     sc = _load(args)
     case = _case_from_args(sc, args)
@@ -172,8 +172,8 @@ def _simulate(args) -> int:
 
 
 def _stability(args) -> int:
-    from qftsynth.esc.reproduce import calibrated_amplitude
-    from qftsynth.esc.stability import (averaged_poles, convergence_check,
+    from qftsynth.gbt.esc.reproduce import calibrated_amplitude
+    from qftsynth.gbt.esc.stability import (averaged_poles, convergence_check,
                                         floquet_multipliers, slow_pair, thesis_formula_poles)
 
     sc = _load(args)
@@ -212,7 +212,7 @@ def fast_dither_design(sc):
     """Thesis gains (compensated phase) with a fast 40 rad/s dither: the cross-check design."""
     from dataclasses import replace
 
-    from qftsynth.esc.design import compensating_phase
+    from qftsynth.gbt.esc.design import compensating_phase
 
     d = _thesis(sc, "text", "compensated")
     w = 40.0
@@ -230,14 +230,14 @@ def _warm_starts(args) -> tuple[list, list[str]]:
 
 
 def _heldout_job(args):
-    from qftsynth.esc.tuner import case_scores
+    from qftsynth.gbt.esc.tuner import case_scores
 
     sc, d, mode, fid, case = args
     return case_scores(sc, d, mode, fid, (case,))[0]
 
 
 def _basin_job(args):
-    from qftsynth.esc.basin import basin
+    from qftsynth.gbt.esc.basin import basin
 
     sc, d, mode = args
     return basin(sc, d, mode)
@@ -246,13 +246,13 @@ def _basin_job(args):
 def _tune(args) -> int:
     import time
 
-    from qftsynth.esc.basin import basin  # noqa: F401  (imported here: fail early if broken)
-    from qftsynth.esc.cases import cases_for, simulate_case
-    from qftsynth.esc.plots import (plot_basin, plot_comparison, plot_run, plot_scenarios,
+    from qftsynth.gbt.esc.basin import basin  # noqa: F401  (imported here: fail early if broken)
+    from qftsynth.gbt.esc.cases import cases_for, simulate_case
+    from qftsynth.gbt.esc.plots import (plot_basin, plot_comparison, plot_run, plot_scenarios,
                                     plot_trajectories)
-    from qftsynth.esc.scenario import ARCSEC
-    from qftsynth.esc.stability import averaged_poles, family_margins, floquet_multipliers
-    from qftsynth.esc.tuner import case_seeds, full_fidelity, tune
+    from qftsynth.gbt.esc.scenario import ARCSEC
+    from qftsynth.gbt.esc.stability import averaged_poles, family_margins, floquet_multipliers
+    from qftsynth.gbt.esc.tuner import case_seeds, full_fidelity, tune
     from qftsynth.parallel import Executor, parallel_map
 
     t_start = time.perf_counter()
@@ -479,7 +479,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry point (``python -m qftsynth.esc.cli``), same mapping as the main CLI."""
+    """Stand-alone entry point (``python -m qftsynth.gbt.esc.cli``), same mapping as the main CLI."""
     parser = argparse.ArgumentParser(prog="qftsynth")
     add_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from qftsynth.esc.scenario import Plant, Scenario
+from qftsynth.gbt.esc.scenario import Plant, Scenario
 
 __all__ = ["ESCDesign", "actuator_response", "compensating_phase", "thesis_design"]
 

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from qftsynth.esc.design import thesis_design
-from qftsynth.esc.scenario import Scenario
-from qftsynth.esc.simulator import MODES, simulate
-from qftsynth.esc.stability import averaged_poles, slow_pair, thesis_formula_poles
+from qftsynth.gbt.esc.design import thesis_design
+from qftsynth.gbt.esc.scenario import Scenario
+from qftsynth.gbt.esc.simulator import MODES, simulate
+from qftsynth.gbt.esc.stability import averaged_poles, slow_pair, thesis_formula_poles
 
 __all__ = ["ReproRow", "calibrated_amplitude", "readings", "reproduction_table",
            "format_table"]

@@ -1,6 +1,6 @@
 """Scenario families: the operating conditions a tuned ESC must keep lock in.
 
-A member of the family (:class:`qftsynth.esc.scenario.Case`, a ``[[scenarios]]`` entry of the
+A member of the family (:class:`qftsynth.gbt.esc.scenario.Case`, a ``[[scenarios]]`` entry of the
 scenario file) changes the nominal loop of Fig. 4.7 in one or more ways:
 
 - start-up: subreflector already pointed, or a cold start with the actuator at rest (the first
@@ -14,7 +14,7 @@ scenario file) changes the nominal loop of Fig. 4.7 in one or more ways:
 :func:`apply_case` folds the model changes into a copy of the :class:`Scenario`, so the
 simulator, the averaged test (4.2) and the Floquet test (4.11) see the perturbed loop; the
 start-up settings are returned by :func:`run_options` as keyword arguments of
-:func:`qftsynth.esc.simulator.simulate`.
+:func:`qftsynth.gbt.esc.simulator.simulate`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from qftsynth.esc.scenario import Case, Plant, Scenario
+from qftsynth.gbt.esc.scenario import Case, Plant, Scenario
 
 __all__ = ["NOMINAL", "apply_case", "scaled_plant", "run_options", "simulate_case",
            "cases_for", "actuator_models"]
@@ -72,7 +72,7 @@ def run_options(case: Case, n_seeds: int) -> dict:
 
 def simulate_case(sc: Scenario, design, case: Case, seeds, mode: str = "esc+qd", **kw):
     """:func:`simulate` of ``design`` in scenario ``case`` (``kw``: horizon, dt, record, wind)."""
-    from qftsynth.esc.simulator import simulate
+    from qftsynth.gbt.esc.simulator import simulate
 
     seeds = tuple(int(s) for s in seeds)
     return simulate(apply_case(sc, case), design, seeds, mode, **run_options(case, len(seeds)),

@@ -1,18 +1,20 @@
-"""Figures in the style of Figs 4.9-4.13: Θ*−Θ on the beam contour, the signal, the command."""
+"""Figures in the style of Figs 4.9-4.13: Θ*−Θ on the beam contour, the signal, the command.
+
+The figures are made without pyplot (:func:`qftsynth.viz.figure.subplots`): importing this
+module neither chooses nor switches a display backend — that is the caller's (or
+``MPLBACKEND``'s) choice — and only PNG files are written.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from qftsynth._io import save_figure  # noqa: E402
-from qftsynth.esc.scenario import ARCSEC, Scenario  # noqa: E402
-from qftsynth.esc.simulator import SimResult  # noqa: E402
+from qftsynth._io import save_figure
+from qftsynth.gbt.esc.scenario import ARCSEC, Scenario
+from qftsynth.gbt.esc.simulator import SimResult
+from qftsynth.viz.figure import subplots
 
 __all__ = ["plot_run", "plot_command", "plot_comparison", "plot_basin", "plot_trajectories",
            "plot_scenarios"]
@@ -35,7 +37,7 @@ def plot_run(sc: Scenario, r: SimResult, title: str, path: str | Path, seed_inde
     sel = (t >= window[0]) & (t <= window[1])
     dev = -r.error[seed_index] / ARCSEC            # Θ* − Θ in arcsec
     lim = max(10.0, float(np.percentile(np.abs(dev[:, sel]), 99.5)) * 1.2)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (a1, a2) = subplots(1, 2, figsize=(11, 4.2))
     _contour(a1, sc, lim)
     a1.plot(dev[0, sel][::20], dev[1, sel][::20], lw=0.5, color="k", alpha=0.7)
     a1.set_xlabel("θ* − θ (el), arcsec")
@@ -60,7 +62,7 @@ def plot_command(sc: Scenario, r: SimResult, title: str, path: str | Path,
     """The command to the subreflector servo, full and zoomed (Figs 4.12, 4.13)."""
     c = r.command[seed_index] / ARCSEC
     t = r.t
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
+    fig, (a1, a2) = subplots(1, 2, figsize=(11, 3.8))
     for p, lab in enumerate(("θ (el)", "φ (x-el)")):
         a1.plot(t, c[p], lw=0.5, label=lab)
         z = (t >= zoom[0]) & (t <= zoom[1])
@@ -77,7 +79,7 @@ def plot_command(sc: Scenario, r: SimResult, title: str, path: str | Path,
 def plot_comparison(per_seed: dict[str, list[float]], seeds, title: str,
                     path: str | Path) -> Path:
     """Per-seed mean signal of several designs (held-out comparison)."""
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = subplots(figsize=(8, 3.8))
     x = np.arange(len(seeds))
     for name, vals in per_seed.items():
         ax.plot(x, vals, "o-", ms=3, label=f"{name} (mean {np.mean(vals):.4f})")
@@ -92,10 +94,10 @@ def plot_comparison(per_seed: dict[str, list[float]], seeds, title: str,
 def plot_basin(results: dict, path: str | Path, title: str = "basin of attraction") -> Path:
     """Locked (●) / lost (×) initial offsets and the basin radius per design.
 
-    ``results`` maps a design label to a :class:`qftsynth.esc.basin.BasinResult`.
+    ``results`` maps a design label to a :class:`qftsynth.gbt.esc.basin.BasinResult`.
     """
     n = len(results)
-    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
+    fig, axes = subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
     for ax, (label, b) in zip(axes[0], results.items()):
         r = b.offsets / ARCSEC
         for i, psi in enumerate(b.angles):
@@ -123,7 +125,7 @@ def plot_trajectories(sc: Scenario, runs: dict, path: str | Path, title: str,
 
     ``runs`` maps a label to a recorded :class:`SimResult` (a cold start: it enters from 1′).
     """
-    fig, axes = plt.subplots(1, len(runs), figsize=(5.2 * len(runs), 4.6), squeeze=False)
+    fig, axes = subplots(1, len(runs), figsize=(5.2 * len(runs), 4.6), squeeze=False)
     for ax, (label, r) in zip(axes[0], runs.items()):
         sel = r.t <= t_max
         dev = -r.error[seed_index][:, sel] / ARCSEC
@@ -148,7 +150,7 @@ def plot_scenarios(table: dict, path: str | Path, title: str) -> Path:
     """
     labels = list(table)
     names = list(next(iter(table.values())))
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.9 * len(names)), 4.2))
+    fig, ax = subplots(figsize=(max(8.0, 0.9 * len(names)), 4.2))
     x = np.arange(len(names))
     wdt = 0.8 / len(labels)
     for j, lab in enumerate(labels):

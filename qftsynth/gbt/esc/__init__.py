@@ -7,15 +7,15 @@ error, beam, wind, QD), a robust simulation-based tuner over the family and the 
 attraction.  See ``docs/esc.md`` and ``docs/esc-format.md``.
 """
 
-from qftsynth.esc.basin import BasinResult, basin
-from qftsynth.esc.cases import apply_case, simulate_case
-from qftsynth.esc.design import ESCDesign, compensating_phase, thesis_design
-from qftsynth.esc.reproduce import calibrated_amplitude, reproduction_table
-from qftsynth.esc.scenario import ARCSEC, FORMAT, Case, Scenario, load_scenario, parse_scenario
-from qftsynth.esc.simulator import MODES, SimResult, simulate, wind_sway
-from qftsynth.esc.stability import (averaged_poles, convergence_check, family_margins,
+from qftsynth.gbt.esc.basin import BasinResult, basin
+from qftsynth.gbt.esc.cases import apply_case, simulate_case
+from qftsynth.gbt.esc.design import ESCDesign, compensating_phase, thesis_design
+from qftsynth.gbt.esc.reproduce import calibrated_amplitude, reproduction_table
+from qftsynth.gbt.esc.scenario import ARCSEC, FORMAT, Case, Scenario, load_scenario, parse_scenario
+from qftsynth.gbt.esc.simulator import MODES, SimResult, simulate, wind_sway
+from qftsynth.gbt.esc.stability import (averaged_poles, convergence_check, family_margins,
                                     floquet_multipliers, thesis_formula_poles)
-from qftsynth.esc.tuner import TuneResult, check_constraints, tune
+from qftsynth.gbt.esc.tuner import TuneResult, check_constraints, tune
 
 __all__ = [
     "ARCSEC",

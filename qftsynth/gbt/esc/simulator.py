@@ -38,8 +38,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import tf2ss
 
-from qftsynth.esc.design import ESCDesign
-from qftsynth.esc.scenario import Scenario, Wind
+from qftsynth.gbt.esc.design import ESCDesign
+from qftsynth.gbt.esc.scenario import Scenario, Wind
 
 __all__ = ["Mode", "MODES", "SimResult", "simulate", "wind_sway", "mean_signal",
            "realise", "CHUNK"]
@@ -357,7 +357,7 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     ----------
     sc : Scenario
         Beam, actuator (``sc.plant``, including its input delay), wind and QD errors; a member
-        of a scenario family is applied first with :func:`qftsynth.esc.cases.apply_case`.
+        of a scenario family is applied first with :func:`qftsynth.gbt.esc.cases.apply_case`.
     design : ESCDesign or None
         The ESC; ignored (ESC switched off) for ``mode="qd"``.
     seeds : iterable of int

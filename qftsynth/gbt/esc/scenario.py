@@ -140,7 +140,7 @@ class ThesisParams:
 
 @dataclass(frozen=True)
 class TunerSettings:
-    """Search box and budget of the derivative-free tuner (see ``qftsynth.esc.tuner``).
+    """Search box and budget of the derivative-free tuner (see ``qftsynth.gbt.esc.tuner``).
 
     Robust objective: ``(1 − cvar_weight)·mean + cvar_weight·CVaR_{cvar_alpha}`` of the mean
     signals over scenarios × seeds.  Multi-fidelity: candidates are screened on
@@ -175,7 +175,7 @@ CASE_MODES: tuple[str, ...] = ("esc+qd", "esc")
 class Case:
     """One member of the scenario family (a ``[[scenarios]]`` entry): operating conditions
     the tuned ESC must keep lock in, applied on top of the nominal file by
-    :func:`qftsynth.esc.cases.apply_case`.
+    :func:`qftsynth.gbt.esc.cases.apply_case`.
 
     Attributes
     ----------
@@ -228,7 +228,7 @@ class Case:
 
 @dataclass(frozen=True)
 class BasinSettings:
-    """Basin-of-attraction measurement (see :mod:`qftsynth.esc.basin`)."""
+    """Basin-of-attraction measurement (see :mod:`qftsynth.gbt.esc.basin`)."""
 
     lock_time: float
     lock_window: float

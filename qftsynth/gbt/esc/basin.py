@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qftsynth.esc.design import ESCDesign
-from qftsynth.esc.scenario import BasinSettings, Scenario
+from qftsynth.gbt.esc.design import ESCDesign
+from qftsynth.gbt.esc.scenario import BasinSettings, Scenario
 from qftsynth.parallel import Executor, parallel_map
 
 __all__ = ["BasinResult", "basin", "default_settings"]
@@ -65,7 +65,7 @@ class BasinResult:
 
 
 def _direction_job(args) -> np.ndarray:
-    from qftsynth.esc.simulator import simulate
+    from qftsynth.gbt.esc.simulator import simulate
 
     sc, d, mode, psi, offsets, st = args
     th0 = np.outer(offsets, [math.cos(psi), math.sin(psi)])
@@ -82,7 +82,7 @@ def basin(sc: Scenario, d: ESCDesign, mode: str = "esc+qd", *,
     ----------
     sc : Scenario
         Its ``basin`` table (or :func:`default_settings`) fixes the grid and the lock test.
-        Apply a scenario-family member first (:func:`qftsynth.esc.cases.apply_case`) to
+        Apply a scenario-family member first (:func:`qftsynth.gbt.esc.cases.apply_case`) to
         measure the basin of a perturbed loop.
     d : ESCDesign
     mode : {"esc+qd", "esc"}
