@@ -94,6 +94,13 @@ def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
     w = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # getrusage counts the worker processes once they are reaped; the command's own accounting
+    # (this process + the CPU its workers measured) is printed alongside when it has one
+    import json
+
+    own = json.loads((out / "esc_design.json").read_text())["seconds"].get("cpu_total")
+    if own is not None:
+        print(f"  (the command's own CPU accounting: {own:.0f} s)", flush=True)
     return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 

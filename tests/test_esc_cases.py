@@ -167,3 +167,25 @@ def test_case_window_is_the_scored_window(sc):
                  record=False)
     assert got[0] == pytest.approx(r.mean_signal((5.0, 6.0))[0], rel=1e-12)
     assert got[0] != pytest.approx(r.mean_signal((2.0, 8.0))[0], rel=1e-6)
+
+
+def test_basin_stops_a_direction_after_its_first_failure(sc, monkeypatch):
+    import importlib
+
+    # the package re-exports the function ``basin``, which hides the submodule's name
+    basin_mod = importlib.import_module("qftsynth.gbt.esc.basin")
+
+    d = thesis_design(sc, sc.thesis.amplitude_text)
+    st = BasinSettings(lock_time=10.0, lock_window=2.0, lock_level=0.9, max_offset=16 * ARCSEC,
+                       step=4 * ARCSEC, directions=2)
+    monkeypatch.setattr(basin_mod, "BLOCK", 100)        # the whole grid at once
+    full = basin(sc, d, "esc", settings=st)
+    monkeypatch.setattr(basin_mod, "BLOCK", 1)          # one offset at a time
+    lazy = basin(sc, d, "esc", settings=st)
+    assert not full.locked[:, -1].all()                 # some direction fails inside the grid
+    np.testing.assert_array_equal(lazy.radius_per_direction, full.radius_per_direction)
+    run = np.isfinite(lazy.lock_signal)
+    np.testing.assert_allclose(lazy.lock_signal[run], full.lock_signal[run], rtol=0, atol=1e-12)
+    for i in range(2):
+        first_fail = int(np.argmin(full.locked[i])) if not full.locked[i].all() else 4
+        assert run[i, :first_fail + 1].all() and not run[i, first_fail + 1:].any()

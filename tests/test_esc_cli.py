@@ -25,8 +25,8 @@ def _small_problem(tmp_path: Path) -> Path:
             # a coarse dither grid keeps the Floquet period (2π/gcd ω) short in the test
             "omega_grid = 0.5": "omega_grid = 2.0",
             "lock_time = 20.0": "lock_time = 8.0", "lock_window = 5.0": "lock_window = 2.0",
-            "max_offset = 9.696274e-5": "max_offset = 9.696274e-6",
-            "step = 9.696274e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
+            "max_offset = 6.302578e-5": "max_offset = 9.696274e-6",
+            "step = 2.424068e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
     for a, b in repl.items():
         assert a in text, a
         text = text.replace(a, b)

@@ -28,7 +28,8 @@ def test_problem_file_loads_with_documented_values():
     assert sc.evaluation.train_seeds == tuple(range(4))
     assert sc.evaluation.heldout_seeds == tuple(range(100, 110))
     assert sc.plant.delay == 0.0
-    assert sc.basin.lock_time == 20.0 and sc.basin.max_offset / ARCSEC == pytest.approx(20.0)
+    assert sc.basin.lock_time == 20.0 and sc.basin.max_offset / ARCSEC == pytest.approx(13.0)
+    assert sc.basin.step / ARCSEC == pytest.approx(0.5, rel=1e-6)
     # G_act (2.19) has unit DC gain
     assert sc.plant.num[-1] / sc.plant.den[-1] == pytest.approx(1.0)
     assert sc.beam.P[0][1] == pytest.approx(0.1 * sc.beam.P[0][0])

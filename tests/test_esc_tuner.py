@@ -94,6 +94,16 @@ def test_feasible_warm_start_is_never_beaten_by_a_worse_finalist():
                  finalists=1, warm_starts=[first.design], seed=7)
     assert again.warm_start_scores[1] == pytest.approx(first.score, rel=1e-12)
     assert again.score >= first.score - 1e-12
+    # serial: all CPU time is this process's, none is counted twice as a worker's
+    assert first.worker_cpu_seconds == 0.0 and first.cpu_seconds > 0.0
+
+
+def test_finalists_run_the_evaluation_window_at_the_screening_step():
+    from qftsynth.gbt.esc.tuner import final_fidelity, full_fidelity
+
+    fin, full = final_fidelity(SC), full_fidelity(SC)
+    assert (fin.horizon, fin.window, fin.seeds) == (full.horizon, full.window, full.seeds)
+    assert fin.dt == SC.tuner.screen_dt and full.dt == SC.evaluation.dt
 
 
 def test_robust_score_is_mean_plus_cvar():

@@ -11,6 +11,11 @@ signal over
 ``[lock_time, lock_time + lock_window]`` is at least ``lock_level``.  The basin radius in a
 direction is the largest r such that every grid offset up to r locks; the basin radius of the
 design is the smallest over the directions.
+
+The offsets of a direction are simulated in ascending blocks of :data:`BLOCK`, and a direction
+stops after the first block with a failure: offsets beyond the first failure cannot change the
+radius, and a fine grid (0.5″) out to a generous ``max_offset`` then costs little more than
+the offsets inside the basin.  Offsets not simulated have a NaN lock signal.
 """
 
 from __future__ import annotations
@@ -24,7 +29,10 @@ from qftsynth.gbt.esc.design import ESCDesign
 from qftsynth.gbt.esc.scenario import BasinSettings, Scenario
 from qftsynth.parallel import Executor, parallel_map
 
-__all__ = ["BasinResult", "basin", "default_settings"]
+__all__ = ["BasinResult", "basin", "default_settings", "BLOCK"]
+
+#: Offsets simulated together along a direction before the first-failure test.
+BLOCK = 6
 
 
 def default_settings() -> BasinSettings:
@@ -44,8 +52,10 @@ class BasinResult:
     offsets : ndarray (n_r,)
         Offset magnitudes r, rad.
     lock_signal : ndarray (n_dir, n_r)
-        Mean signal over the lock window for each run.
+        Mean signal over the lock window for each run (NaN: not simulated, beyond the first
+        failure of its direction).
     locked : ndarray of bool (n_dir, n_r)
+        False also where not simulated.
     radius_per_direction : ndarray (n_dir,)
         Largest r with every grid offset up to r locked (0 if the first fails), rad.
     radius : float
@@ -68,10 +78,16 @@ def _direction_job(args) -> np.ndarray:
     from qftsynth.gbt.esc.simulator import simulate
 
     sc, d, mode, psi, offsets, st = args
-    th0 = np.outer(offsets, [math.cos(psi), math.sin(psi)])
-    r = simulate(sc, d, [0] * len(offsets), mode, horizon=st.lock_time + st.lock_window,
-                 initial_error=th0, wind=False, record=False)
-    return r.mean_signal((st.lock_time, st.lock_time + st.lock_window))
+    out = np.full(len(offsets), np.nan)
+    for i in range(0, len(offsets), BLOCK):
+        block = offsets[i:i + BLOCK]
+        th0 = np.outer(block, [math.cos(psi), math.sin(psi)])
+        r = simulate(sc, d, [0] * len(block), mode, horizon=st.lock_time + st.lock_window,
+                     initial_error=th0, wind=False, record=False)
+        out[i:i + len(block)] = r.mean_signal((st.lock_time, st.lock_time + st.lock_window))
+        if np.any(out[i:i + len(block)] < st.lock_level):
+            break
+    return out
 
 
 def basin(sc: Scenario, d: ESCDesign, mode: str = "esc+qd", *,
@@ -97,7 +113,8 @@ def basin(sc: Scenario, d: ESCDesign, mode: str = "esc+qd", *,
     sig = np.array(parallel_map(_direction_job,
                                 [(sc, d, mode, float(psi), offsets, st) for psi in angles],
                                 Executor(workers=max(1, min(n_jobs, len(angles))))))
-    locked = sig >= st.lock_level
+    with np.errstate(invalid="ignore"):
+        locked = sig >= st.lock_level
     # first failure along each ray ends the basin there (later locks are luck, not a basin)
     first_fail = np.where(locked.all(axis=1), n_r, np.argmin(locked, axis=1))
     rad = np.where(first_fail > 0, offsets[np.maximum(first_fail - 1, 0)], 0.0)

@@ -230,17 +230,27 @@ def _warm_starts(args) -> tuple[list, list[str]]:
 
 
 def _heldout_job(args):
+    """(mean signal per run, CPU seconds) of one design in one scenario."""
+    import time
+
     from qftsynth.gbt.esc.tuner import case_scores
 
     sc, d, mode, fid, case = args
-    return case_scores(sc, d, mode, fid, (case,))[0]
+    c0 = time.process_time()
+    v = case_scores(sc, d, mode, fid, (case,))[0]
+    return v, time.process_time() - c0
 
 
 def _basin_job(args):
+    """(basin, CPU seconds) of one design."""
+    import time
+
     from qftsynth.gbt.esc.basin import basin
 
     sc, d, mode = args
-    return basin(sc, d, mode)
+    c0 = time.process_time()
+    b = basin(sc, d, mode)
+    return b, time.process_time() - c0
 
 
 def _tune(args) -> int:
@@ -255,7 +265,7 @@ def _tune(args) -> int:
     from qftsynth.gbt.esc.tuner import case_seeds, full_fidelity, tune
     from qftsynth.parallel import Executor, parallel_map
 
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     sc = _load(args)
     out = _out(args)
     ev = sc.evaluation
@@ -292,10 +302,14 @@ def _tune(args) -> int:
     ex = Executor(workers=max(1, n_jobs))
     vals = parallel_map(_heldout_job, jobs, ex)
     held: dict[str, dict[str, list[float]]] = {n: {} for n in designs}
-    for (name, cname), v in zip(index, vals):
+    for (name, cname), (v, _) in zip(index, vals):
         held[name][cname] = [float(x) for x in v]
-    basins = dict(zip(designs, parallel_map(_basin_job, [(sc, d, m) for d, m in designs.values()],
-                                            ex)))
+    b_runs = parallel_map(_basin_job, [(sc, d, m) for d, m in designs.values()], ex)
+    basins = dict(zip(designs, (b for b, _ in b_runs)))
+    # CPU of the worker processes (their time is not in this process's process_time)
+    worker_cpu = sum(r.worker_cpu_seconds for r in res.values())
+    if not ex.is_serial:
+        worker_cpu += sum(c for _, c in vals) + sum(c for _, c in b_runs)
     t_eval = time.perf_counter()
     margins = {name: family_margins(sc, d, mode) for name, (d, mode) in designs.items()}
     margins_beam = {name: family_margins(sc, d, mode, include_beam=True)
@@ -342,7 +356,7 @@ def _tune(args) -> int:
            "seconds": {"tuning": t_tuned - t_start, "heldout_and_basin": t_eval - t_tuned,
                        "total": None}}
     obj["thesis"]["mean_signal"]["train"] = float(np.mean(
-        _heldout_job((sc, thesis, "esc+qd", full_fidelity(sc), cases_for(sc, "esc+qd")[0]))))
+        _heldout_job((sc, thesis, "esc+qd", full_fidelity(sc), cases_for(sc, "esc+qd")[0]))[0]))
     atomic_write_json(out / "esc_design_esc_only.json",
                       {"params": res["esc"].design.to_json(),
                        "mean_signal": {"train": res["esc"].train_mean,
@@ -362,7 +376,10 @@ def _tune(args) -> int:
               "evaluations": {m: r.evaluations for m, r in res.items()},
               "seconds": {m: r.seconds for m, r in res.items()},
               "basin": {n: {"offsets": [float(x) for x in b.offsets],
-                            "lock_signal": b.lock_signal.tolist()} for n, b in basins.items()}}
+                            # null: not simulated (beyond the first failure of its direction)
+                            "lock_signal": [[float(v) if np.isfinite(v) else None for v in row]
+                                            for row in b.lock_signal]}
+                        for n, b in basins.items()}}
     plot_scenarios({"thesis": held["thesis"], "tuned": held["tuned"]}, out / "esc_scenarios_esc_qd.png",
                    "ESC + QD, held-out seeds, per scenario")
     plot_scenarios({"thesis": held["thesis_esc_only"], "tuned": held["tuned_esc_only"]},
@@ -389,7 +406,10 @@ def _tune(args) -> int:
     plot_run(sc, simulate_case(sc, tuned, cases_for(sc, "esc+qd")[0], [s0], "esc+qd"),
              f"tuned ESC + QD, seed {s0}", out / "esc_tuned_esc_qd.png")
     obj["seconds"]["total"] = time.perf_counter() - t_start
+    obj["seconds"]["cpu_total"] = time.process_time() - c_start + worker_cpu
     report["seconds"]["total"] = obj["seconds"]["total"]
+    report["seconds"]["cpu_total"] = obj["seconds"]["cpu_total"]
+    report["cpu_seconds"] = {m: r.cpu_seconds for m, r in res.items()}
     atomic_write_json(out / "esc_tune_report.json", report)
     lines = [f"{'scenario':26s} {'ESC+QD tuned':>13s} {'thesis':>13s} {'ESC tuned':>13s} "
              f"{'thesis':>13s}   (held-out mean / worst seed)"]
@@ -403,12 +423,13 @@ def _tune(args) -> int:
                 cells += ["-", "-"]
         lines.append(f"{name[:26]:26s} " + " ".join(f"{c:>13s}" for c in cells))
     lines.append("basin radius (arcsec): " + ", ".join(
-        f"{n} {b.radius / ARCSEC:.0f}" for n, b in basins.items()))
+        f"{n} {b.radius / ARCSEC:.1f}" for n, b in basins.items()))
     lines.append("averaged max Re over the family: " + ", ".join(
         f"{n} {max(m.values()):.4f}" for n, m in margins.items()))
     lines.append(f"Floquet max |mu| tuned: {abs(mu[0]):.4f} (ESC+QD), {abs(mu_esc[0]):.4f} "
                  f"(ESC alone); wall time {obj['seconds']['total']:.0f} s "
-                 f"(tuning {obj['seconds']['tuning']:.0f} s)")
+                 f"(tuning {obj['seconds']['tuning']:.0f} s), CPU {obj['seconds']['cpu_total']:.0f} s "
+                 f"(incl. workers)")
     return _emit(args, obj, "esc_design.json", "\n".join(lines))
 
 

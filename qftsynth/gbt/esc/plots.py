@@ -102,9 +102,9 @@ def plot_basin(results: dict, path: str | Path, title: str = "basin of attractio
         r = b.offsets / ARCSEC
         for i, psi in enumerate(b.angles):
             x, y = r * np.cos(psi), r * np.sin(psi)
-            ok = b.locked[i]
+            ok, run = b.locked[i], np.isfinite(b.lock_signal[i])   # beyond a failure: not run
             ax.plot(x[ok], y[ok], "o", ms=3, color="tab:green")
-            ax.plot(x[~ok], y[~ok], "x", ms=4, color="tab:red")
+            ax.plot(x[run & ~ok], y[run & ~ok], "x", ms=4, color="tab:red")
         rp = np.r_[b.radius_per_direction, b.radius_per_direction[:1]] / ARCSEC
         ap = np.r_[b.angles, b.angles[:1]]
         ax.plot(rp * np.cos(ap), rp * np.sin(ap), "-", color="tab:green", lw=1)
@@ -114,7 +114,7 @@ def plot_basin(results: dict, path: str | Path, title: str = "basin of attractio
         ax.set_aspect("equal")
         ax.set_xlabel("initial pointing error, el, arcsec")
         ax.set_ylabel("initial pointing error, x-el, arcsec")
-        ax.set_title(f"{label}: radius {b.radius / ARCSEC:.0f}″ ({b.mode})", fontsize=9)
+        ax.set_title(f"{label}: radius {b.radius / ARCSEC:.1f}″ ({b.mode})", fontsize=9)
     fig.suptitle(f"{title}: locked (o) within {b.settings.lock_time:g} s or not (x)")
     return save_figure(fig, path)
 

@@ -18,6 +18,11 @@ The recurrence is a CasADi SX step function accumulated over ``CHUNK`` steps (``
 just-in-time compiled with the system C compiler when there is one (CasADi's virtual machine
 otherwise), and called in chunks for each wind seed.  The wind sway (4.13)
 is open loop, so it is generated beforehand, exactly, from the 100 Hz zero-order-held noise.
+It is the recurrence's only per-step input: Θ*(t_n), θ_D(t_n) and t_n = n·dt are rebuilt inside
+the compiled step from the sway, the direction, the QD gain and offset and a step counter (the
+same floating-point operations as the NumPy expressions, so the same numbers); converting the
+inputs into CasADi matrices had cost more than the step itself (0.6 of 0.85 µs per step with
+five input rows, 0.07 µs with one row passed as a list).
 
 Why a 1 ms step: the fastest signal is the dither (ω ≤ 62.6 rad/s), and a ZOH step adds a lag
 of ω·dt/2 to the sampled beam signal; at 1 ms that is ≤ 0.031 rad at the highest admissible
@@ -214,6 +219,8 @@ def delay_steps(plant, dt: float) -> int:
 
 #: Number of entries of the run-time parameter vector before the plant block.
 _N_DESIGN = 16
+#: Entries of the input map at its end: dt, direction (2), QD gain, QD offset (2).
+_N_INPUT = 6
 
 
 @functools.lru_cache(maxsize=16)
@@ -224,11 +231,12 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
     in; the design, the ZOH plant matrices and the beam matrix are run-time parameters.
     """
     n_plant = (na if modal else na * na) + 2 * na
-    nx = 2 * na + 5 + 2 * n_delay
-    x = ca.SX.sym("x", nx)
-    w = ca.SX.sym("w", 5)        # t, Θ*(t)−Θ* (2), θ_D − Θ* (2)
-    npar = _N_DESIGN + n_plant + 4
-    p = ca.SX.sym("p", npar)     # design (see _params), plant (see _plant_vector), P_e, K
+    nx = 2 * na + 5 + 2 * n_delay + 1
+    x = ca.SX.sym("x", nx)       # ..., step counter n (t_n = n·dt, exact in a double)
+    w = ca.SX.sym("w", 1)        # sway(t_n) (gust included)
+    npar = _N_DESIGN + n_plant + 4 + _N_INPUT
+    # design (see _params), plant (see _plant_vector), P_e, K, input map (see _input_map)
+    p = ca.SX.sym("p", npar)
     k, a, om, be, ph = p[0:2], p[2:4], p[4:6], p[6:8], p[8:10]
     ay, by = p[10], p[11]
     a11, a21, b1, b2 = p[12], p[13], p[14], p[15]
@@ -242,6 +250,13 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
     Bd, Cd = p[q:q + na], p[q + na:q + 2 * na].T
     q += 2 * na
     P11, P12, P22, peak = p[q], p[q + 1], p[q + 2], p[q + 3]
+    q += 4
+    dt, dvec, g_qd, off_qd = p[q], p[q + 1:q + 3], p[q + 3], p[q + 4:q + 6]
+    # the open-loop inputs from the one sway sample, as simulate() defines them:
+    # Θ*(t) − Θ* = sway·d, θ_D − Θ* = (1 − QD gain error)·(Θ*(t) − Θ*) + offset (0 for ESC alone)
+    t = x[nx - 1] * dt
+    star = ca.vertcat(dvec[0] * w[0], dvec[1] * w[0])
+    qd = ca.vertcat(g_qd * star[0] + off_qd[0], g_qd * star[1] + off_qd[1])
     xa = [x[0:na], x[na:2 * na]]
     yf = x[2 * na]
     z = [x[2 * na + 1], x[2 * na + 3]]
@@ -249,13 +264,13 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
     base = 2 * na + 5
     buf = [x[base:base + n_delay], x[base + n_delay:base + 2 * n_delay]]
     theta = ca.vertcat(ca.mtimes(Cd, xa[0]), ca.mtimes(Cd, xa[1]))
-    e = theta - w[1:3]
+    e = theta - star
     f = peak * ca.exp(-(P11 * e[0] ** 2 + 2 * P12 * e[0] * e[1] + P22 * e[1] ** 2))
     nxt, u_out, nbuf = [], [], []
     for i in range(2):
-        phase = om[i] * w[0] + be[i]
+        phase = om[i] * t + be[i]
         xi = k[i] * ca.sin(phase - ph[i]) * yf
-        u = w[3 + i] + a[i] * ca.sin(phase) + th[i]
+        u = qd[i] + a[i] * ca.sin(phase) + th[i]
         u_out.append(u)
         # an input delay of n_delay steps is a shift register of past commands: exact for a
         # delay that is a multiple of dt, and it keeps the actuator model rational
@@ -266,12 +281,13 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
                     a11 * z[i] + b1 * xi,
                     th[i] + a21 * z[i] + b2 * xi))
     xn = ca.vertcat(nxt[0][0], nxt[1][0], ay * yf + by * f,
-                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf)
+                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf, x[nx - 1] + 1.0)
     out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
     step = ca.Function("esc_step", [x, w, p], [xn, out])
     acc = step.mapaccum("esc_acc", CHUNK)
-    X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", 5, CHUNK), ca.MX.sym("p", npar)
-    xs, ys = acc(X0, Wc, Pc)
+    # the sway comes in as a column: a Python list becomes a DM column twice as fast as an array
+    X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", CHUNK, 1), ca.MX.sym("p", npar)
+    xs, ys = acc(X0, Wc.T, Pc)
     args, res = [X0, Wc, Pc], [xs[:, -1], ys]
     try:
         # a C compiler turns the 1000s of VM calls into a tight loop (~3x faster); the VM is
@@ -281,7 +297,7 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
                               {"jit": True, "compiler": "shell", "jit_cleanup": False,
                                "jit_options": {"flags": ["-O2"], "verbose": False,
                                                "cleanup": False, "directory": tmp + "/"}})
-            fun(np.zeros(nx), np.zeros((5, CHUNK)), np.zeros(npar))  # load before tmp goes
+            fun(np.zeros(nx), np.zeros((CHUNK, 1)), np.zeros(npar))  # load before tmp goes
         return fun
     except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
         return ca.Function("esc_chunk", args, res)
@@ -421,8 +437,13 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     if mode == "qd":
         th0[:] = 0.0                                                 # no ESC, no estimate
     plant_vec, xeq, m, modal = _plant_vector(sc.plant, dt)
+    # the compiled step rebuilds star and qd from the sway with these (the same products and
+    # sums as above, so the same numbers): one input row per step instead of five — moving
+    # the inputs into CasADi costs more than the step itself
+    g_qd, off_qd = (0.0, (0.0, 0.0)) if mode == "esc" else (1.0 - sc.qd.gain_error, sc.qd.offset)
     P = np.r_[_params(des, dt), plant_vec,
-              sc.beam.P[0][0], sc.beam.P[0][1], sc.beam.P[1][1], sc.beam.peak]
+              sc.beam.P[0][0], sc.beam.P[0][1], sc.beam.P[1][1], sc.beam.peak,
+              dt, d_vec, g_qd, off_qd]
     na = len(xeq)
     Pm = np.asarray(sc.beam.P)
     u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0   # first command
@@ -433,7 +454,7 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
         u_hist = u0
     e0 = u_hist * dc_gain(sc.plant) - star[:, :, 0]
     f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
-    X = np.zeros((2 * na + 5 + 2 * m, S))
+    X = np.zeros((2 * na + 5 + 2 * m + 1, S))          # last row: step counter, from 0
     X[:na] = xeq[:, None] * u_hist[:, 0]
     X[na:2 * na] = xeq[:, None] * u_hist[:, 1]
     X[2 * na] = f0 / des.washout
@@ -448,13 +469,9 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     out = np.empty((S, n_out, n_pad))
     for i in range(S):
         x = X[:, i]
-        W = np.empty((5, n_pad))
-        W[0] = t
-        W[1:3] = star[i]
-        W[3:5] = qd[i]
         for c in range(n_chunks):
             sl = slice(c * CHUNK, (c + 1) * CHUNK)
-            x, ys = fun(x, W[:, sl], P)
+            x, ys = fun(x, ca.DM(sway[i, sl].tolist()), P)
             out[i, :, sl] = ys.full()
     out = out[:, :, :n]
     return SimResult(t=t[:n], f=out[:, 0], seeds=seeds, sway=sway[:, :n],

@@ -24,7 +24,8 @@ Speed (issue 14: minutes, not ten)
     *Multi-fidelity*: the population is scored on a short horizon (``tuner.screen_horizon``,
     ``screen_dt``, ``screen_seeds`` seeds; every initial offset still runs), and only the best
     ``finalists`` (plus the feasible warm starts) are re-scored on every training seed over the
-    full horizon — the result is the best finalist at full fidelity.  *Parallel*: each design's
+    full horizon at the screening step (:func:`final_fidelity`) — the result is the best
+    finalist; the CLI's held-out report then runs at ``evaluation.dt``.  *Parallel*: each design's
     scenario × seed runs go to one of ``n_jobs`` joblib worker processes
     (:func:`qftsynth.parallel.parallel_map`), a generation at a time (vectorised DE).
     *Feasible start*: the constraints cost milliseconds, so the Latin-hypercube population is
@@ -60,7 +61,7 @@ from qftsynth.progress import progress
 
 __all__ = ["TuneResult", "Constraints", "Fidelity", "check_constraints", "decode", "encode",
            "tune", "objective", "case_scores", "robust_score", "score_designs", "feasibility",
-           "full_fidelity", "screen_fidelity", "default_start"]
+           "full_fidelity", "final_fidelity", "screen_fidelity", "default_start"]
 
 #: Candidates drawn per population member before the feasibility filter (see :func:`tune`).
 PREFILTER = 10
@@ -174,6 +175,22 @@ def full_fidelity(sc: Scenario, seeds=None) -> Fidelity:
                     tuple(ev.train_seeds if seeds is None else seeds))
 
 
+def final_fidelity(sc: Scenario) -> Fidelity:
+    """How the tuner scores its finalists: the evaluation horizon and window on every training
+    seed, at the screening step ``tuner.screen_dt``.
+
+    The middle level of the multi-fidelity scheme (screening → finalists → held-out report at
+    ``evaluation.dt``): the finalists are ranked over the whole window and every seed, where
+    the ranking is decided, at half the cost of the evaluation step.  Measured (seeds 0, 1;
+    pointed, actuator ×0.8, wind ×1.5): the 1 ms and 2 ms mean signals differ by ≤ 1.3e-4 for
+    a design that stays locked, by up to 6e-3 where a run loses lock for a while (ESC alone at
+    ×0.8; the thesis gains) — a ranking approximation only; every figure the CLI reports is
+    re-simulated at ``evaluation.dt`` on the held-out seeds.
+    """
+    ev = sc.evaluation
+    return Fidelity(ev.horizon, ev.window, sc.tuner.screen_dt, tuple(ev.train_seeds))
+
+
 def screen_fidelity(sc: Scenario) -> Fidelity:
     """The short-horizon screening settings of ``[tuner]`` (first ``screen_seeds`` seeds).
 
@@ -246,16 +263,26 @@ def _is_feasible(sc: Scenario, c: Constraints, margins: dict[str, float]) -> boo
     return c.ok and max(margins.values()) <= -sc.limits.stability_margin
 
 
-def _score_job(args) -> list[np.ndarray]:
+def _score_job(args) -> tuple[list[np.ndarray], float]:
     sc, d, mode, fid = args
-    return case_scores(sc, d, mode, fid)
+    c0 = time.process_time()
+    out = case_scores(sc, d, mode, fid)
+    return out, time.process_time() - c0
 
 
-def score_designs(sc: Scenario, designs, mode: str, fid: Fidelity, n_jobs: int = 1
-                  ) -> list[list[np.ndarray]]:
-    """:func:`case_scores` of several designs, in parallel worker processes (order kept)."""
-    return parallel_map(_score_job, [(sc, d, mode, fid) for d in designs],
-                        Executor(workers=max(1, min(n_jobs, len(designs)))))
+def score_designs(sc: Scenario, designs, mode: str, fid: Fidelity, n_jobs: int = 1,
+                  cpu: list[float] | None = None) -> list[list[np.ndarray]]:
+    """:func:`case_scores` of several designs, in parallel worker processes (order kept).
+
+    ``cpu``, if given, gets the CPU seconds of the simulations that ran in worker processes
+    appended (measured there: a worker's time is not in this process's ``process_time``;
+    serial runs are, so they are not added twice).
+    """
+    ex = Executor(workers=max(1, min(n_jobs, len(designs))))
+    res = parallel_map(_score_job, [(sc, d, mode, fid) for d in designs], ex)
+    if cpu is not None and not ex.is_serial and len(designs) > 1:
+        cpu.append(sum(c for _, c in res))
+    return [m for m, _ in res]
 
 
 @dataclass(frozen=True)
@@ -267,7 +294,8 @@ class TuneResult:
     design : ESCDesign
     mode : str
     score : float
-        Robust score (:func:`robust_score`) over the training scenarios × seeds, full fidelity.
+        Robust score (:func:`robust_score`) over the training scenarios × seeds at the
+        finalists' fidelity (:func:`final_fidelity` unless ``full`` was given).
     train_mean : float
         Plain mean over the same scenarios × seeds.
     train_per_case : dict
@@ -278,6 +306,11 @@ class TuneResult:
     evaluations : dict
         ``{"screen": n, "full": n}`` distinct designs simulated at each fidelity.
     seconds : float
+        Wall time.
+    cpu_seconds : float
+        CPU time of this process plus that of the simulations run in worker processes.
+    worker_cpu_seconds : float
+        The worker processes' part of ``cpu_seconds``.
     history : tuple of float
         Screening robust score of every feasible design in evaluation order.
     warm_start_scores : tuple of float
@@ -293,6 +326,8 @@ class TuneResult:
     margins: dict
     evaluations: dict
     seconds: float
+    cpu_seconds: float
+    worker_cpu_seconds: float
     history: tuple[float, ...]
     warm_start_scores: tuple[float, ...]
 
@@ -337,8 +372,8 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
         Designs put in the initial population and always re-scored at full fidelity (the
         thesis gains are always added), e.g. the last tuned design.
     screen, full : Fidelity, optional
-        Screening and final scoring settings (defaults :func:`screen_fidelity`,
-        :func:`full_fidelity`); tests pass short ones.
+        Screening and finalist scoring settings (defaults :func:`screen_fidelity`,
+        :func:`final_fidelity`); tests pass short ones.
     """
     t = sc.tuner
     maxiter = t.maxiter if maxiter is None else maxiter
@@ -347,10 +382,11 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     n_jobs = t.n_jobs if n_jobs is None else n_jobs
     finalists = t.finalists if finalists is None else finalists
     screen = screen_fidelity(sc) if screen is None else screen
-    full = full_fidelity(sc) if full is None else full
+    full = final_fidelity(sc) if full is None else full
     bounds = _bounds(sc)
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
+    worker_cpu: list[float] = []
     alpha, weight = t.cvar_alpha, t.cvar_weight
     cache: dict[tuple, float] = {}          # design key -> screening cost
     designs: dict[tuple, ESCDesign] = {}
@@ -382,7 +418,7 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
             if all(kd != key(dd) for _, dd in todo):
                 todo.append((i, d))
         if todo:
-            scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs)
+            scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs, worker_cpu)
             for (_, d), m in zip(todo, scores):
                 cache[key(d)] = -robust_score(m, alpha, weight)
                 designs[key(d)] = d
@@ -434,7 +470,7 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
 
         raise SolverError(f"no design met the constraints and every averaged-stability margin "
                           f"({n_screen} screened)", tried=["differential evolution (screening)"])
-    full_scores = score_designs(sc, pool, mode, full, n_jobs)
+    full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
     rs = [robust_score(m, alpha, weight) for m in full_scores]
     best = int(np.argmax(rs))
     d = pool[best]
@@ -450,5 +486,8 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
                                       for cs, row in zip(cases, full_scores[best])},
                       constraints=c, margins=margins,
                       evaluations={"screen": n_screen, "full": len(pool)},
-                      seconds=time.perf_counter() - t0, history=tuple(history),
+                      seconds=time.perf_counter() - t0,
+                      cpu_seconds=time.process_time() - c0 + sum(worker_cpu),
+                      worker_cpu_seconds=sum(worker_cpu),
+                      history=tuple(history),
                       warm_start_scores=tuple(ws_scores))
