@@ -29,10 +29,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from qftsynth.esc.design import thesis_design  # noqa: E402
-from qftsynth.esc.scenario import load_scenario  # noqa: E402
-from qftsynth.esc.simulator import realise, simulate, wind_sway  # noqa: E402
-from qftsynth.esc.tuner import case_scores, full_fidelity, objective, screen_fidelity, tune  # noqa: E402
+from qftsynth.gbt.esc.design import thesis_design  # noqa: E402
+from qftsynth.gbt.esc.scenario import load_scenario  # noqa: E402
+from qftsynth.gbt.esc.simulator import realise, simulate, wind_sway  # noqa: E402
+from qftsynth.gbt.esc.tuner import case_scores, full_fidelity, objective, screen_fidelity, tune  # noqa: E402
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -94,6 +94,13 @@ def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
     w = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # getrusage counts the worker processes once they are reaped; the command's own accounting
+    # (this process + the CPU its workers measured) is printed alongside when it has one
+    import json
+
+    own = json.loads((out / "esc_design.json").read_text())["seconds"].get("cpu_total")
+    if own is not None:
+        print(f"  (the command's own CPU accounting: {own:.0f} s)", flush=True)
     return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
