@@ -36,7 +36,7 @@ from .problem import Problem
 from .progress import progress
 
 __all__ = ["CompareAddon", "CompareExtra", "CompareResult", "default_addons", "reference_design",
-           "run_compare", "compare_json", "excess_rows", "write_compare_report"]
+           "run_compare", "compare_json", "discretised", "excess_rows", "write_compare_report"]
 
 
 class CompareExtra(Protocol):
@@ -138,7 +138,7 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
     addons : sequence of CompareAddon, optional
         Default :func:`default_addons`; ``()`` for the checker comparison only.
     """
-    designs = tuple(designs)
+    designs = tuple(discretised(problem, d) for d in designs)
     names = _unique_names(designs)
     certs = tuple(check_design(problem, d)
                   for d in progress(designs, total=len(designs), desc="check"))
@@ -147,6 +147,32 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
     extras = tuple(a.run(problem, designs, names, ref, seed=seed) for a in addons
                    if a.applies(problem))
     return CompareResult(problem, designs, names, certs, ref, int(seed), extras)
+
+
+def discretised(problem: Problem, design: Design) -> Design:
+    """A continuous design on a sampled-data problem, discretised by Tustin at its Ts.
+
+    The classic route: design in continuous time, then discretise; the checker then judges
+    it on the sampled loop like a design synthesised in discrete time.  The name gets
+    ``" (Tustin)"``; designs already discrete, and every design of a continuous problem, are
+    returned unchanged.
+    """
+    smp = problem.sampling
+    if smp is None or design.controller.is_discrete or design.eso is not None:
+        return design
+    from dataclasses import replace
+
+    from .design import RationalFunction
+    from .sampling import tustin
+
+    def z(f):
+        if f is None or f.is_discrete:
+            return f
+        return RationalFunction.from_arrays(*tustin(f.num, f.den, smp.dt), smp.dt)
+
+    return replace(design, controller=z(design.controller), prefilter=z(design.prefilter),
+                   certificate=None, status="unchecked",
+                   name=f"{design.name or 'continuous'} (Tustin)")
 
 
 def _num(x: float):
@@ -224,8 +250,12 @@ def write_compare_report(res: CompareResult, out: str | Path) -> Path:
                           f"{res.reference}.")]),
             ("Checker: worst excess per spec", [
                 ("p", "Same problem, same dense check for every design; excess <= 0 dB means "
-                      "met. Discrete designs are checked with the sampled-data first-harmonic "
-                      "approximation (see the certificate notes)."),
+                      "met. " + (
+                          f"Sampled-data problem ({res.problem.sampling.describe()}): every "
+                          "design is checked on the sampled loop; continuous designs were "
+                          "discretised by Tustin first." if res.problem.sampling is not None
+                          else "Discrete designs are checked with the sampled-data "
+                          "first-harmonic approximation (see the certificate notes).")),
                 ("table", eh, er)]),
         ]
         for extra in res.extras:

@@ -152,7 +152,10 @@ class PlantSet:
                              key="samples")
         nom = _nominal(fixed, intervals, nominal)
         names, pts = _box_points(intervals, nom, samples, random, seed)
-        return cls._parametric(e, fixed, intervals, names, pts, nom, samples)
+        out = cls._parametric(e, fixed, intervals, names, pts, nom, samples)
+        # kept so that the w-plane family of a sampled-data problem has the same members
+        out._source.update(random=int(random), seed=int(seed))
+        return out
 
     @classmethod
     def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
@@ -428,6 +431,8 @@ class PlantSet:
         w = np.atleast_1d(np.asarray(omega, dtype=float))
         sel = slice(None) if members is None else members
         src = self._source
+        if "sampling" in src:
+            return self._sampled_response(w, sel)
         if self.kind == "parametric":
             pts = src["points"][sel]
             env = dict(src["fixed"])
@@ -465,6 +470,14 @@ class PlantSet:
 
     def _rational_models(self) -> list[RationalModel]:
         src = self._source
+        if "sampling" in src:
+            # the computational delay is a delay of whole samples in front of the plant: the
+            # ZOH-sampled member times z^-k, which the checker's discrete closed loop builds
+            extra = src["sampling"].compute_delay * src["sampling"].dt
+            base = PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
+                            source={k: v for k, v in src.items() if k != "sampling"})
+            return [RationalModel(m.num, m.den, m.delay + extra, m.ss)
+                    for m in base.rational_models()]
         if self.kind == "models":
             return list(src["rationals"])
         if self.kind == "parametric":
@@ -495,6 +508,8 @@ class PlantSet:
 
     def nominal_model(self) -> RationalModel | None:
         """Rational model of the nominal member, where one exists."""
+        if "sampling" in self._source:
+            return self.rational_models()[self.nominal_index]
         if self.has_rational_members:
             if self.kind == "parametric":
                 src = self._source
@@ -518,13 +533,20 @@ class PlantSet:
         """
         key = ("resample", int(random), int(seed), samples, int(disk_points))
         if key not in self._memo:
-            self._memo[key] = self._resample(random=random, seed=seed, samples=samples,
-                                             disk_points=disk_points)
+            out = self._resample(random=random, seed=seed, samples=samples,
+                                 disk_points=disk_points)
+            if "sampling" in self._source and "sampling" not in out._source:
+                out = out.sampled(self._source["sampling"])
+            self._memo[key] = out
         return self._memo[key]
 
     def _resample(self, *, random: int, seed: int, samples: int | None,
                   disk_points: int) -> "PlantSet":
         src = self._source
+        if "resampler" in src:
+            # a derived set (the w-plane set of a sampled-data problem) re-draws its source
+            return src["resampler"](random=random, seed=seed, samples=samples,
+                                    disk_points=disk_points)
         if self.kind == "parametric":
             n_free = sum(1 for lo, hi in src["intervals"].values() if lo < hi)
             per = samples or max(5, src.get("samples", 5))
@@ -557,6 +579,131 @@ class PlantSet:
             return PlantSet.from_family(family, {**fixed, **intervals}, nom,
                                         samples=per, random=random, seed=seed)
         return self
+
+    # -- sampled-data (docs/howto/sampled-data.md) -----------------------------------------
+
+    @property
+    def sampling(self):
+        """The :class:`~qftsynth.sampling.Sampling` of a ZOH-sampled set (:meth:`sampled`), or
+        None."""
+        return self._source.get("sampling")
+
+    def sampled(self, sampling) -> "PlantSet":
+        """The same members seen by a digital controller through a ZOH and a sampler.
+
+        Responses become those of the ZOH discretisation at ``z = e^{jωTs}``, times ``z^-k``
+        for delays of whole samples (the member's own and the computational delay of
+        ``sampling``); rational models keep the continuous member with the computational
+        delay added, which the checker discretises for the discrete closed-loop poles.
+        Parametric families and model lists without member disks only.
+        """
+        from .sampling import delay_samples
+
+        if self.kind not in ("parametric", "models") or self.member_disk is not None:
+            raise InputError("sampled-data problems ([controller] dt) need rational plant "
+                             "members (expr or models, without disk uncertainty)",
+                             key="frd" if self.kind == "frd" else "uncertainty")
+        if "family" in self._source:
+            raise InputError("sampled-data problems need an expr or a models plant")
+        models = self.rational_models() if self.kind == "models" else [self.nominal_model()]
+        for i, m in enumerate(models):    # every delay must be whole samples, checked now
+            if m is not None and m.delay:
+                try:
+                    delay_samples(m.delay, sampling.dt)
+                except InputError as err:
+                    raise err.located(key_prefix="expr" if self.kind == "parametric"
+                                      else f"models[{i}]") from None
+        return PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
+                        source={**self._source, "sampling": sampling})
+
+    def zoh_models(self) -> list[tuple]:
+        """The ZOH discretisation of every member of a sampled set, ``(form, data, k)``.
+
+        ``form`` is ``"tf"`` with ``data = (num_d, den_d)`` in powers of z (low-order members,
+        computed for the whole set in one stacked matrix exponential,
+        :func:`~qftsynth.sampling.zoh_batch`) or ``"ss"`` with a discrete
+        :class:`control.StateSpace` (members that carry a state space); ``k`` is the delay in
+        samples (the member's own plus the computational delay).
+        """
+        if "zoh" not in self._memo:
+            from .sampling import delay_samples, zoh_batch
+
+            dt = self._source["sampling"].dt
+            models = self.rational_models()
+            forms: list = [None] * len(models)
+            groups: dict[int, list[int]] = {}
+            for i, m in enumerate(models):
+                k = delay_samples(m.delay, dt) if m.delay else 0
+                if m.ss is not None:
+                    import control
+
+                    forms[i] = ("ss", control.sample_system(m.ss, dt, method="zoh"), k)
+                else:
+                    groups.setdefault(int(np.trim_zeros(m.den, "f").size), []).append(i)
+                    forms[i] = ("tf", None, k)
+            for idx in groups.values():
+                dens = [np.trim_zeros(models[i].den, "f") for i in idx]
+                nums = [np.trim_zeros(models[i].num, "f") if np.any(models[i].num) else
+                        np.zeros(1) for i in idx]
+                for i, nd in zip(idx, zoh_batch(nums, dens, dt)):
+                    forms[i] = ("tf", nd, forms[i][2])
+            self._memo["zoh"] = forms
+        return list(self._memo["zoh"])
+
+    def _sampled_response(self, w: np.ndarray, sel) -> np.ndarray:
+        """``P_d(e^{jωTs})·e^{-jωkTs}`` of the selected members."""
+        dt = self._source["sampling"].dt
+        forms = self.zoh_models()
+        idx = np.arange(self.size)[sel]
+        z = np.exp(1j * w * dt)
+        out = np.empty((idx.size, w.size), dtype=complex)
+        for row, i in enumerate(idx):
+            form, sysd, k = forms[i]
+            if form == "ss":
+                import control
+
+                r = np.asarray(control.frequency_response(sysd, w).complex).reshape(-1)
+            else:
+                r = np.polyval(sysd[0], z) / np.polyval(sysd[1], z)
+            out[row] = r * z ** (-k) if k else r
+        return out
+
+    def w_plane(self) -> "PlantSet":
+        """The w-plane equivalents ``P_w(w) = P_d((1 + wTs/2)/(1 − wTs/2))`` of a sampled set.
+
+        Continuous-time members (rational in w) for the synthesis engine, with the same
+        members, labels and nominal, as a model list; its :meth:`resample` is the w-plane set
+        of this set's resample, so the engine's own checks see the same dense members the
+        final check on the sampled loop does.
+        """
+        from .sampling import discrete_to_w, w_from_discrete
+
+        smp = self._source.get("sampling")
+        if smp is None:
+            raise ValueError("w_plane needs a sampled set (PlantSet.sampled)")
+        if "w_plane" in self._memo:
+            return self._memo["w_plane"]
+        rationals = []
+        for form, sysd, k in self.zoh_models():
+            if form == "tf":
+                rationals.append(RationalModel(*w_from_discrete(sysd[0], sysd[1], k, smp.dt)))
+                continue
+            import control
+
+            if k:
+                sysd = control.ss(sysd * control.tf([1.0], [1.0] + [0.0] * k, smp.dt))
+            Pw = discrete_to_w(sysd)
+            rationals.append(_lti_to_rational(Pw)[0])
+        parent = self
+
+        def resampler(**kw) -> "PlantSet":
+            return parent.resample(**kw).w_plane()
+
+        out = PlantSet(kind="models", labels=self.labels, nominal_index=self.nominal_index,
+                       source={"rationals": rationals, "exprs": [None] * len(rationals),
+                               "resampler": resampler})
+        self._memo["w_plane"] = out
+        return out
 
     def _frd_interp(self, w: np.ndarray) -> np.ndarray:
         src = self._source

@@ -22,6 +22,7 @@ from ._validate import reject_huge_integers
 from .errors import InputError
 from .expr import Expression, parse_expression
 from .plants import PlantSet
+from .sampling import Sampling
 from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import ESO_KINDS, QFT_KINDS, Spec
 from .structures import OrderSearch, Structure
@@ -116,6 +117,10 @@ class Problem:
     eso : EsoSetup or None
     sensor : Expression or None
         Feedback-path transfer function H (``[sensor]``): the loop is ``L = P·C·H``.
+    sampling : Sampling or None
+        ``[controller] dt`` (and ``compute_delay``): a sampled-data problem.  ``plant`` is then
+        the ZOH-sampled set (:meth:`~qftsynth.plants.PlantSet.sampled`), specs hold on the
+        sampled loop up to the Nyquist frequency, and designs have a discrete controller.
     phase_step : float
         Degrees, for Nichols bounds.
     path : Path or None
@@ -138,6 +143,7 @@ class Problem:
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
     order_search: OrderSearch | None = None
+    sampling: Sampling | None = None
 
     def __post_init__(self) -> None:
         # load_problem validates the file first; this makes a Problem built in Python (see
@@ -183,6 +189,12 @@ class Problem:
         step = _number(self.phase_step, "phase_step", positive=True)
         if step > 45:
             raise InputError("phase_step must be in (0, 45] degrees", key="phase_step")
+        if self.sampling is not None:
+            if not isinstance(self.sampling, Sampling):
+                raise InputError(f"wrong type {type(self.sampling).__name__}", key="sampling")
+            if self.plant.sampling != self.sampling:
+                raise InputError("a sampled-data problem needs its plant sampled with the same "
+                                 "Ts (PlantSet.sampled)", key="plant")
 
     @property
     def all_specs(self) -> tuple[Spec, ...]:
@@ -256,11 +268,16 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
     order_search = None
-    if isinstance(data.get("controller"), Mapping) and data["controller"].get("structure") == "auto":
-        order_search = _keyed("controller", OrderSearch.from_mapping, data["controller"])
+    ctrl_raw = data.get("controller")
+    sampling = None
+    if isinstance(ctrl_raw, Mapping) and ("dt" in ctrl_raw or "compute_delay" in ctrl_raw):
+        sampling = _keyed("controller", _sampling, ctrl_raw)
+        ctrl_raw = {k: v for k, v in ctrl_raw.items() if k not in ("dt", "compute_delay")}
+    if isinstance(ctrl_raw, Mapping) and ctrl_raw.get("structure") == "auto":
+        order_search = _keyed("controller", OrderSearch.from_mapping, ctrl_raw)
         controller = None
     else:
-        controller = _keyed("controller", _structure, data.get("controller"))
+        controller = _keyed("controller", _structure, ctrl_raw)
     prefilter = _keyed("prefilter", _structure, data.get("prefilter"))
     objective = data.get("objective", {}).get("kind", "min_hf_gain")
     if objective not in OBJECTIVES:
@@ -274,6 +291,9 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
     eso = _keyed("eso", _eso, data.get("eso"), base)
     sensor = _keyed("sensor", _sensor, data.get("sensor"))
+    if sampling is not None:
+        plant, check = _sampled_setup(sampling, plant, design, specs, check, eso, sensor,
+                                      explicit_max="max" in freqs.get("check", {}))
     for i, spec in enumerate(specs):
         if eso is not None and spec.kind in ("reference_effort", "general"):
             raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
@@ -292,7 +312,7 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
                    design_frequencies=design, specs=specs, controller=controller,
                    prefilter=prefilter, objective=objective, solver=solver, check=check,
                    eso=eso, sensor=sensor, phase_step=phase_step, path=path, raw=data,
-                   order_search=order_search)
+                   order_search=order_search, sampling=sampling)
 
 
 # -- generic pass -------------------------------------------------------------------------
@@ -588,6 +608,67 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
         raise InputError("must be >= 0", key="check.seed")
     return CheckOptions(omega_min=lo, omega_max=hi, points=int(points), plants=int(plants),
                         seed=int(seed), refine=bool(opts.get("refine", True)))
+
+
+def _sampling(raw: Mapping) -> Sampling:
+    """``[controller] dt`` and ``compute_delay``."""
+    if "dt" not in raw:
+        raise InputError("compute_delay needs the sample time dt", key="compute_delay")
+    dt = raw["dt"]
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
+            or dt <= 0:
+        raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
+    if dt > 1e4 or dt < 1e-9:
+        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
+                         key="dt")
+    k = raw.get("compute_delay", 0)
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
+        raise InputError(f"must be an integer number of samples from 0 to 100, got {k!r}",
+                         key="compute_delay")
+    return Sampling(float(dt), int(k))
+
+
+def _sampled_setup(sampling: Sampling, plant: PlantSet, design: tuple[float, ...],
+                   specs: tuple[Spec, ...], check: CheckOptions, eso, sensor, *,
+                   explicit_max: bool = False) -> tuple[PlantSet, CheckOptions]:
+    """The ZOH-sampled plant and the checker's grid of a sampled-data problem, validated.
+
+    The sampled loop's response is periodic in ω and conjugate-symmetric about the Nyquist
+    frequency π/Ts, so everything lives on 0 < ω ≤ π/Ts: design frequencies and bands must lie
+    below it (an open band or a spec without band ends there), and the checker's grid stops
+    there; without an explicit ``check.max`` the grid runs up to it.
+    """
+    ny = sampling.nyquist
+    if eso is not None:
+        raise InputError("sampled-data synthesis with [eso] is not supported yet (design the "
+                         "ESO problem in continuous time and discretise it, see qftsynth "
+                         "compare)", key="controller.dt")
+    if sensor is not None:
+        raise InputError("sampled-data synthesis with a [sensor] is not supported (put the "
+                         "sensor into the plant expression: the sampler sees P·H)",
+                         key="controller.dt")
+    for i, spec in enumerate(specs):
+        if spec.kind == "general":
+            raise InputError("general maps are not supported in sampled-data problems",
+                             key=f"spec[{i}].kind")
+        if spec.band is not None:
+            lo, hi = spec.band
+            if lo >= ny:
+                raise InputError(f"band starts at {lo:g} rad/s, at or above the Nyquist "
+                                 f"frequency π/dt = {ny:.6g} rad/s", key=f"spec[{i}].band")
+            if math.isfinite(hi) and hi > ny * (1 + 1e-9):
+                raise InputError(f"band ends at {hi:g} rad/s, above the Nyquist frequency "
+                                 f"π/dt = {ny:.6g} rad/s (the sampled loop repeats beyond it; "
+                                 "use \"inf\" for up to Nyquist)", key=f"spec[{i}].band")
+    if design[-1] >= ny:
+        raise InputError(f"design frequency {design[-1]:g} rad/s is at or above the Nyquist "
+                         f"frequency π/dt = {ny:.6g} rad/s", key="frequencies.design")
+    sampled = _keyed("plant", plant.sampled, sampling)
+    hi = min(check.omega_max, ny) if explicit_max else ny
+    if check.omega_min >= hi:
+        raise InputError(f"check.min {check.omega_min:g} rad/s is at or above the Nyquist "
+                         f"frequency {ny:.6g} rad/s", key="frequencies.check.min")
+    return sampled, replace(check, omega_max=hi)
 
 
 def _sensor(raw: Mapping | None) -> Expression | None:

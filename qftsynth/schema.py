@@ -170,7 +170,20 @@ PROBLEM_SCHEMA = Table(
                           "(a delay factor exp(-T*s) is allowed).", required=True,
                           example='"1/(s/200 + 1)"'),
         }),
-        "controller": Table("The controller structure to search (synthesis).", _STRUCTURE),
+        "controller": Table("The controller structure to search (synthesis).", {
+            **_STRUCTURE,
+            "dt": Field(("number",), "Sample time Ts (s): a sampled-data problem. The plant "
+                        "is driven through a zero-order hold and sampled; synthesis designs "
+                        "the structure in the w-plane w = (2/Ts)(z−1)/(z+1) and returns the "
+                        "discrete controller (and prefilter) in z; specs hold on the sampled "
+                        "loop P_d(z)·C(z) up to the Nyquist frequency π/Ts (design frequencies "
+                        "and finite band ends must lie below it, \"inf\" ends there); the "
+                        "certificate has the discrete closed-loop poles of every sampled "
+                        "member. Plant delays must be whole samples. Not with [eso], [sensor] "
+                        "or general specs.", example="0.02"),
+            "compute_delay": Field(("integer",), "With dt: computational delay in samples "
+                                   "(0–100), an extra z^-k in the loop.", default=0),
+        }),
         "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
         "objective": Table("What synthesis optimises.", {
             "kind": Field(("string",), "min_hf_gain (high-frequency gain of C in dB), "

@@ -199,3 +199,23 @@ MODEL_LIST_PATHS = list(key_paths(MODEL_LIST))
                 max_size=3))
 def test_mutated_model_list_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(MODEL_LIST, mutations)
+
+
+SAMPLED = {
+    "format": "qftsynth-problem/1", "name": "fz-sampled",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10], "check": {"max": 100}},
+    "spec": [{"kind": "stability", "bound": 1.2},
+             {"kind": "output_disturbance", "bound": 0.5, "band": [20, "inf"]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]},
+                   "dt": 0.01, "compute_delay": 1}}
+SAMPLED_PATHS = list(key_paths(SAMPLED))
+
+
+@settings(max_examples=200, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(SAMPLED_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_sampled_problems_load_or_fail_cleanly(mutations):
+    _loads_or_fails_cleanly(SAMPLED, mutations)

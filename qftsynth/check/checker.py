@@ -218,10 +218,13 @@ def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
     return eso.h1_prime_response(w), eso.h2_response(w)
 
 
-def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
+def _controller_response(design: Design, omega: np.ndarray, sampled: bool = False
+                         ) -> np.ndarray:
+    """C at ``omega``; ``sampled``: the plant responses are already those of the ZOH-sampled
+    plant (a sampled-data problem), so the discrete C enters as C(e^{jωTs}) alone."""
     c = design.controller
     resp = c.frequency_response(omega)
-    if c.is_discrete:
+    if c.is_discrete and not sampled:
         # sampled-data loop seen from continuous time: C(e^{jωT}) times ZOH/T (first harmonic)
         x = 1j * omega * c.dt
         resp = resp * np.where(np.abs(x) > 1e-12, (1 - np.exp(-x)) / np.where(x == 0, 1, x), 1)
@@ -229,16 +232,18 @@ def _controller_response(design: Design, omega: np.ndarray) -> np.ndarray:
 
 
 def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
-                  sensor: np.ndarray | None = None) -> LoopResponse:
+                  sensor: np.ndarray | None = None, *, sampled: bool = False) -> LoopResponse:
     """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq).
 
     ``sensor`` is the feedback-path response ``H(jω)`` (None: H = 1); the loop is then
     ``L = P·C·H``, ``S = 1/(1+L)``, ``T = L/(1+L)`` and the reference reaches the output as
-    ``F·P·C·S`` and the actuator as ``F·C·S``.
+    ``F·P·C·S`` and the actuator as ``F·C·S``.  ``sampled``: ``P`` holds the ZOH-sampled
+    responses ``P_d(e^{jωTs})`` of a sampled-data problem and the loop is the discrete
+    ``P_d·C`` (:mod:`qftsynth.sampling`).
     """
     w = np.asarray(omega, dtype=float)
     s = 1j * w
-    C = _controller_response(design, w)[None, :]
+    C = _controller_response(design, w, sampled)[None, :]
     F = design.prefilter.frequency_response(w)[None, :] if design.prefilter else 1.0
     H = None if sensor is None else np.asarray(sensor)[None, :]
     with np.errstate(all="ignore"):
@@ -480,7 +485,8 @@ def _chunk_worst(args):
     specs, design, plants, omega, start, stop, sensor = args
     idx = np.arange(start, stop)
     P = plants.response(omega, idx)
-    lr = loop_response(design, P, omega, _sensor_at(sensor, omega))
+    lr = loop_response(design, P, omega, _sensor_at(sensor, omega),
+                       sampled=plants.sampling is not None)
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -779,7 +785,14 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
             hi = max(hi, 10 * spec.band[0] if spec.open_band else spec.band[1])
     c = design.controller
     limit = (0.0, math.inf)
-    if c.is_discrete:
+    if problem.sampling is not None:
+        _require_sampled_design(problem, design)
+        limit = (0.0, problem.sampling.nyquist)
+        notes.append(f"{problem.sampling.describe()}: specs checked on the sampled loop "
+                     f"P_d(e^(jωTs))·C(e^(jωTs)) up to the Nyquist frequency "
+                     f"{limit[1]:.6g} rad/s (the sampled loop's response repeats beyond it); "
+                     "stability from the discrete closed-loop poles")
+    elif c.is_discrete:
         limit = (0.0, 0.8 * math.pi / c.dt)
         notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
                      f"{limit[1]:.4g} rad/s (sampled-data first-harmonic approximation)")
@@ -866,6 +879,22 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), prefilter_realisability=realisability,
                        curves=curves)
+
+
+def _require_sampled_design(problem: Problem, design: Design) -> None:
+    """A sampled-data problem is checked on the sampled loop: C (and F) discrete, same Ts."""
+    dt = problem.sampling.dt
+    for key, f in (("controller", design.controller), ("prefilter", design.prefilter)):
+        if f is None:
+            continue
+        if not f.is_discrete or abs(f.dt - dt) > 1e-9 * dt:
+            have = "continuous" if not f.is_discrete else f"discrete with dt = {f.dt:g} s"
+            raise InputError(f"the problem is sampled-data (dt = {dt:g} s): the design's "
+                             f"{key} must be discrete with that sample time, it is {have} "
+                             "(qftsynth compare discretises a continuous design by Tustin)",
+                             key=f"{key}.dt")
+    if design.eso is not None:
+        raise InputError("ESO designs cannot be checked on a sampled-data problem", key="eso")
 
 
 def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,
@@ -1000,6 +1029,8 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
         return nominal_ok and robust, n_bad, ex, (
             "nominal closed-loop poles + robust stability |W·T0| < 1 (multiplicative) / "
             "|W·C·S0| < 1 (additive)"), poles
+    if sample.sampling is not None:
+        return _sampled_stability(sample, models, cnum, cden, dt)
     if sample.has_rational_members:
         method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")
         rational = [i for i, m in enumerate(models) if not (m.delay and dt is None)]
@@ -1051,6 +1082,28 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
             return False, len(unstable), examples, method, poles
     examples = [sample.labels[i] for i in unstable[:10]]
     return not unstable, len(unstable), examples, method, poles
+
+
+def _sampled_stability(sample: PlantSet, models, cnum, cden, dt: float):
+    """Discrete closed-loop poles of every member of a sampled-data problem.
+
+    Low-order members: roots of ``den_d·z^k·den_C + num_d·num_C`` from the ZOH discretisation
+    of the plant set (:meth:`~qftsynth.plants.PlantSet.zoh_models`); members with a state
+    space: eigenvalues of the discrete state-space loop (:func:`closed_loop_poles`).
+    """
+    unstable: list[int] = []
+    poles: list[np.ndarray] = []
+    for i, (form, sysd, k) in enumerate(sample.zoh_models()):
+        if form == "tf":
+            den = np.concatenate([sysd[1], np.zeros(k)]) if k else sysd[1]
+            pl = scaled_roots(np.polyadd(np.polymul(den, cden), np.polymul(sysd[0], cnum)))
+        else:
+            pl = closed_loop_poles(models[i], cnum, cden, dt=dt)
+        poles.append(pl)
+        if not poles_stable(pl, dt=dt):
+            unstable.append(i)
+    method = "discrete closed-loop poles of the ZOH-sampled loop (every member)"
+    return not unstable, len(unstable), [sample.labels[i] for i in unstable[:10]], method, poles
 
 
 def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, sensor=None):

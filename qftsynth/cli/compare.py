@@ -46,7 +46,9 @@ def add_parser(subparsers) -> None:
                     "every design is also simulated on the GBT surrogate at 5/30/60/90 deg "
                     "elevation: step, track-joint torque and wind torque (3.22). Percentage "
                     "changes are against the design whose name contains 'legacy' (else the "
-                    "last one).")
+                    "last one). On a sampled-data problem ([controller] dt) continuous "
+                    "designs are discretised by Tustin at that Ts and checked on the sampled "
+                    "loop next to the discrete ones.")
     p.add_argument("problem", help="problem file (TOML)")
     p.add_argument("designs", nargs="+", metavar="DESIGN", help="design files (JSON)")
     p.add_argument("--out", help="write report.md, report.html, figures and compare.json")

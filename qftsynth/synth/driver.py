@@ -174,6 +174,13 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     NotFoundError
         No certified design and no proof: reason, what was tried, best candidate.
     """
+    if getattr(problem, "sampling", None) is not None:
+        # sampled-data: the same engine on the w-plane problem, certified on the sampled loop
+        from .sampled import run_sampled
+
+        return run_sampled(problem, run_synthesis, backend=backend, seed=seed,
+                           time_limit=time_limit, nlp_convex_start=nlp_convex_start,
+                           executor=executor)
     if problem.controller is None and getattr(problem, "order_search", None) is not None:
         from .orders import run_order_search
 
