@@ -267,3 +267,21 @@ def test_synthesis_returns_a_certified_discrete_controller():
         cl = control.feedback(Pd * control.tf([1], [1, 0], DT) * d.controller.to_control(), 1)
         assert np.all(np.abs(control.poles(cl)) < 1)
     assert delay_samples(0.03, DT) == 3
+
+
+def test_bundled_discrete_design_passes_where_the_tustin_hand_design_fails():
+    """Toolbox example 1 at Ts = 2 ms, one sample of computational delay: the bundled discrete
+    synthesis passes on the sampled loop; the manual's continuous design, discretised by
+    Tustin, exceeds |T| <= 1.2 by 2.80 dB (full check: +2.797 dB at 89.4 rad/s)."""
+    from qftsynth.design import load_design
+    from qftsynth.problem import load_problem
+
+    p = load_problem(ROOT / "problems" / "toolbox_ex1_sampled.toml")
+    disc = load_design(ROOT / "problems" / "designs" / "toolbox_ex1_sampled_synth.json")
+    manual = discretised(p, load_design(ROOT / "problems" / "designs" /
+                                        "toolbox_ex1_manual.json"))
+    ok = check_design(p, disc, plants=20, points=600)
+    assert ok.passed, [(r.name, r.worst_excess_db) for r in ok.specs]
+    bad = check_design(p, manual, plants=20, points=600)
+    assert not bad.passed and bad.stable
+    assert bad.specs[0].worst_excess_db == pytest.approx(2.797, abs=0.05)
