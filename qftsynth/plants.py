@@ -660,9 +660,15 @@ class PlantSet:
         for row, i in enumerate(idx):
             form, sysd, k = forms[i]
             if form == "ss":
+                import warnings
+
                 import control
 
-                r = np.asarray(control.frequency_response(sysd, w).complex).reshape(-1)
+                with warnings.catch_warnings():
+                    # the grid's end is π/Ts up to round-off; above it the response is still
+                    # that of z = e^{jωTs}, which is what is wanted
+                    warnings.filterwarnings("ignore", "__call__: evaluation above Nyquist")
+                    r = np.asarray(control.frequency_response(sysd, w).complex).reshape(-1)
             else:
                 r = np.polyval(sysd[0], z) / np.polyval(sysd[1], z)
             out[row] = r * z ** (-k) if k else r

@@ -267,6 +267,9 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
                   for i, s in enumerate(data["spec"]))
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
+    # a steady-state error spec is synthesised below the lowest design frequency
+    specs = tuple(replace(s, band=(0.0, design[0])) if s.steady_state and s.band is None
+                  else s for s in specs)
     order_search = None
     ctrl_raw = data.get("controller")
     sampling = None

@@ -63,10 +63,27 @@ _WEIGHT = ("number", "string", "table")
 
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
-                  "control_effort | tracking | reference_effort | general. reference_effort is "
+                  "control_effort | tracking | reference_effort | general | step | "
+                  "steady_state_error. reference_effort is "
                   "|F·C·S| (control from the reference through the prefilter); general is "
                   "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below. With a "
-                  "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
+                  "[sensor], L = P·C·H in every map. step (keys overshoot, settling_time, "
+                  "band, form, name) is translated into tracking bounds: the upper model "
+                  "(ωn²/a)(s+a)/(s²+2ζωn s+ωn²), a = ζωn, with exactly that overshoot and 2 % "
+                  "settling time, the lower model σω_L²/((s+σ)(s²+1.9ω_L s+ω_L²)), σ = 57ω_L, "
+                  "settling in that time (overshoot < 0.01 %); the report prints the "
+                  "translation. steady_state_error (keys input, bound, band, name) bounds "
+                  "|e_ss| of the loop (e = S·r) for a step, ramp or parabola: the checker "
+                  "evaluates the limit exactly on every member (loop type), synthesis uses "
+                  "|S(jω)| ≤ bound·ω^k below the lowest design frequency (or on band).",
+                  required=True, example='"stability"'),
+    "overshoot": Field(("number",), "step only, required: largest overshoot of y/r as a "
+                       "fraction in (0, 1).", example="0.2"),
+    "settling_time": Field(("number",), "step only, required: 2 % settling time in seconds "
+                           "of the slowest acceptable response (and of the upper model).",
+                           example="15"),
+    "input": Field(("string",), "steady_state_error only: step | ramp | parabola (a ramp of "
+                   "unit slope, a parabola t²/2).", default="step"),
     "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
                    "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
@@ -93,7 +110,8 @@ _SPEC_FIELDS = {
        for k in ("a", "b", "c", "d")},
 }
 
-_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items() if k not in ("a", "b", "c", "d")}
+_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items()
+                    if k not in ("a", "b", "c", "d", "overshoot", "settling_time", "input")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "

@@ -332,6 +332,12 @@ class Spec:
     band: tuple[float, float] | None = None
     name: str = ""
     coefficients: tuple[Expression, Expression, Expression, Expression] | None = None
+    origin: str = ""
+    """How a time-domain spec was translated into this one (``kind = "step"`` or
+    ``"steady_state_error"`` in the file; :mod:`qftsynth.timespecs`), for reports."""
+    steady_state: tuple[int, float] | None = None
+    """``(k, ε)`` of a steady-state error spec: the checker also evaluates ``e_ss`` for the
+    input of order k (0 step, 1 ramp, 2 parabola) exactly and compares it with ε."""
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
@@ -427,6 +433,8 @@ class Spec:
             text += f"  for ω ≥ {self.band[0]:g} rad/s"
         elif self.band is not None:
             text += f"  for {self.band[0]:g} ≤ ω ≤ {self.band[1]:g} rad/s"
+        if self.origin:
+            text += f"  [translated: {self.origin}]"
         return text
 
     def to_json(self) -> dict:
@@ -464,6 +472,9 @@ class Spec:
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
         """
+        if isinstance(raw.get("kind"), str) and raw["kind"] in TIME_KINDS and \
+                TIME_KINDS[raw["kind"]] in allowed_kinds:
+            return _time_domain_spec(raw)
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS}
         for key in raw:
             if key not in known:
@@ -502,6 +513,59 @@ class Spec:
                                      key=k)
         return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
                    **weights)
+
+
+TIME_KINDS = {"step": "tracking", "steady_state_error": "output_disturbance"}
+"""Time-domain kinds of the file and the kind each is translated into (:mod:`.timespecs`)."""
+
+
+def _time_domain_spec(raw: Mapping) -> "Spec":
+    """A ``step`` spec as tracking bounds, a ``steady_state_error`` spec as a low-frequency
+    sensitivity bound with the exact limit checked (:mod:`qftsynth.timespecs`)."""
+    from .timespecs import INPUT_ORDERS, step_models
+
+    kind = raw["kind"]
+    known = ({"kind", "overshoot", "settling_time", "band", "form", "name"} if kind == "step"
+             else {"kind", "input", "bound", "band", "name"})
+    for key in raw:
+        if key not in known:
+            raise InputError(f"unknown key for kind {kind} (expected one of "
+                             f"{', '.join(sorted(known))})", key=str(key))
+    band = parse_band(raw["band"]) if "band" in raw else None
+    name = raw.get("name", "")
+    if not isinstance(name, str):
+        raise InputError("name must be a string", key="name")
+    if kind == "step":
+        for key in ("overshoot", "settling_time"):
+            if key not in raw:
+                raise InputError("missing: kind step needs overshoot and settling_time",
+                                 key=key)
+        form = raw.get("form", "bounds")
+        if not isinstance(form, str):
+            raise InputError("form must be a string", key="form")
+        m = step_models(raw["overshoot"], raw["settling_time"])
+        return Spec(kind="tracking", lower=Weight(parse_expression(m.lower)),
+                    upper=Weight(parse_expression(m.upper)), form=form, band=band,
+                    name=name or f"step: overshoot ≤ {100 * m.overshoot:g} %, settling ≤ "
+                    f"{m.settling_time:g} s", origin=m.describe())
+    inp = raw.get("input", "step")
+    if inp not in INPUT_ORDERS:
+        raise InputError(f"must be one of {', '.join(INPUT_ORDERS)}, got {inp!r}", key="input")
+    if "bound" not in raw:
+        raise InputError("missing: the largest steady-state error ε", key="bound")
+    eps = raw["bound"]
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (
+            math.isfinite(eps) and eps > 0):
+        raise InputError(f"must be a positive number (the largest |e_ss|), got {eps!r}",
+                         key="bound")
+    k = INPUT_ORDERS[inp]
+    weight = Weight(float(eps)) if k == 0 else Weight(parse_expression(
+        f"{float(eps)!r}*s" + ("^2" if k == 2 else "")))
+    return Spec(kind="output_disturbance", bound=weight, band=band,
+                name=name or f"steady-state error, {inp}: |e_ss| ≤ {eps:g}",
+                origin=(f"steady-state error for a {inp} reference |e_ss| ≤ {eps:g}: exact "
+                        f"limit lim S/s^{k} checked, synthesised as |S(jω)| ≤ {eps:g}·ω^{k} "
+                        "below the lowest design frequency"), steady_state=(k, float(eps)))
 
 
 _PROBE_S = np.array([0.37j, 2.9j, 41.0j])

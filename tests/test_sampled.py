@@ -285,3 +285,27 @@ def test_bundled_discrete_design_passes_where_the_tustin_hand_design_fails():
     bad = check_design(p, manual, plants=20, points=600)
     assert not bad.passed and bad.stable
     assert bad.specs[0].worst_excess_db == pytest.approx(2.797, abs=0.05)
+
+
+@pytest.mark.slow
+def test_gbt_az_at_50_hz_discrete_synthesis_and_the_legacy_pid():
+    """The GBT azimuth loop at Ts = 0.02 s (no ESO): the bundled discrete synthesis passes on
+    the sampled loop; the legacy PID (3.17), discrete at the same Ts, is stable but exceeds
+    |T| <= 1.3 by 0.41 dB and, without a prefilter, tracking (3.19) by 0.98 dB."""
+    import tomllib
+
+    from qftsynth.design import load_design
+    from qftsynth.problem import load_problem
+
+    path = ROOT / "problems" / "gbt_az_sampled.toml"
+    same = tomllib.loads((ROOT / "problems" / "gbt_az.toml").read_text())["plant"]
+    assert tomllib.loads(path.read_text())["plant"] == same
+    p = load_problem(path)
+    syn = check_design(p, load_design(ROOT / "problems" / "designs" /
+                                      "gbt_az_sampled_synth.json"))
+    assert syn.passed
+    pid = check_design(p, load_design(ROOT / "problems" / "designs" / "gbt_az_legacy_pid.json"))
+    assert pid.stable and not pid.passed
+    assert pid.specs[0].worst_excess_db == pytest.approx(0.41, abs=0.02)
+    assert pid.specs[1].worst_excess_db == pytest.approx(0.98, abs=0.02)
+    assert pid.prefilter_realisability[0].realisable

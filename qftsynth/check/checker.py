@@ -867,8 +867,16 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                   and design.prefilter is None)
         note = "; ".join(n for n in ("with F = 1" if f_one else "",
                                      open_note if spec.open_band else "") if n)
-        results.append(SpecResult(spec.kind, label, float(worst[j, k]), float(omega[k]),
-                                  plant_label, pi, note=note))
+        ex, at_w = float(worst[j, k]), float(omega[k])
+        if spec.steady_state is not None:
+            # the limit ω → 0 that no grid reaches: evaluated exactly on every member
+            e_ex, e_pi, e_note = _steady_state_excess(spec, sample, models, cnum, cden, dt,
+                                                      problem.sensor)
+            note = "; ".join(n for n in (note, e_note) if n)
+            if e_ex > ex:
+                ex, at_w, pi = e_ex, 0.0, e_pi
+                plant_label = sample.labels[pi] if pi >= 0 else plant_label
+        results.append(SpecResult(spec.kind, label, ex, at_w, plant_label, pi, note=note))
         curves[label] = (omega.copy(), worst[j].copy())
     realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
     ok = stable and all(r.met for r in results)
@@ -879,6 +887,50 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), prefilter_realisability=realisability,
                        curves=curves)
+
+
+def _steady_state_excess(spec: Spec, sample: PlantSet, models, cnum, cden, dt,
+                         sensor) -> tuple[float, int, str]:
+    """Worst exact steady-state error of a ``steady_state_error`` spec over the members:
+    (excess dB, member, note); see :func:`qftsynth.timespecs.steady_state_error`."""
+    from ..timespecs import steady_state_error
+
+    assert spec.steady_state is not None
+    order, eps = spec.steady_state
+    if not sample.has_rational_members:
+        return -math.inf, -1, "exact e_ss not computed (no rational members)"
+    errs = []
+    zoh = sample
+    if dt is not None and sample.sampling is None:
+        # a discrete controller on a continuous problem: the limit of the sampled loop
+        from ..sampling import Sampling
+
+        try:
+            zoh = sample.sampled(Sampling(float(dt)))
+        except InputError as err:
+            return -math.inf, -1, f"exact e_ss not computed ({err.reason})"
+    if zoh.sampling is not None:
+        import control
+
+        for form, sysd, k in zoh.zoh_models():
+            if form == "ss":
+                tf = control.tf(sysd)
+                nd, dd = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+            else:
+                nd, dd = sysd
+            dd = np.concatenate([dd, np.zeros(k)]) if k else dd
+            errs.append(steady_state_error(np.polymul(nd, cnum), np.polymul(dd, cden), order,
+                                           dt))
+    else:
+        for m in models:
+            errs.append(steady_state_error(np.polymul(m.num, cnum), np.polymul(m.den, cden),
+                                           order, dt))
+    e = np.array(errs)
+    i = int(np.argmax(e))
+    worst = float(e[i])
+    with np.errstate(divide="ignore"):
+        ex = float(20 * np.log10(worst / eps)) if worst > 0 else -math.inf
+    return ex, i, f"exact e_ss ≤ {worst:.4g} over the members (bound {eps:g})"
 
 
 def _require_sampled_design(problem: Problem, design: Design) -> None:

@@ -1,0 +1,202 @@
+"""Time-domain specifications translated into QFT tracking bounds and loop-type bounds.
+
+A step-response spec "overshoot ≤ Mp, 2 % settling time ≤ t_s" becomes the classic pair of
+tracking models (Horowitz and Sidi 1972; Houpis, Rasmussen and Garcia-Sanz 2006, ch. 2–3,
+"tracking models"), the envelope of acceptable closed-loop responses y/r:
+
+* the upper model, the fastest acceptable response: a second-order pair with a real zero at
+  its real part, ``T_U(s) = (ωn²/a)·(s + a)/(s² + 2ζωn·s + ωn²)``, ``a = ζωn``, whose step
+  response overshoots by exactly Mp and settles (2 %) in exactly t_s;
+* the lower model, the slowest acceptable response: a third-order, overdamped-looking model
+  ``T_L(s) = σ·ω_L²/((s + σ)(s² + 2ζ_L·ω_L·s + ω_L²))`` with ζ_L = 0.95 and the real pole
+  ``σ = 60·ζ_L·ω_L`` far out, which settles in exactly t_s with an overshoot below 0.01 %.
+
+Both are found by scaling: the overshoot depends on ζ only (solved by bisection), the settling
+time scales as 1/ωn (python-control's ``step_info`` on the normalised model).  On the GBT's
+specs of Ranka (2016) — overshoot 20 %, settling 15 s — this gives bounds within 0.3 dB of the
+dissertation's (3.19) over its band (tests/test_timespecs.py).
+
+The models are *a translation*, the standard one of QFT, not an equivalence: a closed loop
+whose |F·T| lies between |T_L| and |T_U| at every frequency usually, not provably, has a step
+response inside the envelope.  The certificate checks the frequency bounds; the report prints
+the translation.
+
+A steady-state error spec "|e_ss| ≤ ε for a step / ramp / parabola" is a loop-type condition:
+with ``e = S·r`` and ``r = 1/s^(k+1)``, ``e_ss = lim_{s→0} S(s)/s^k``.  The checker evaluates
+the limit exactly from the loop's polynomials (:func:`steady_state_error`); synthesis sees it as
+the sufficient low-frequency bound ``|S(jω)| ≤ ε·ω^k`` below the lowest design frequency.
+
+References
+----------
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Houpis, C. H., Rasmussen, S. J. and Garcia-Sanz, M. (2006). *Quantitative Feedback Theory:
+  Fundamentals and Applications*, 2nd ed. CRC Press.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, §3.2.2 (the outer-loop specs (3.19)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["StepModels", "step_models", "steady_state_error", "INPUT_ORDERS"]
+
+INPUT_ORDERS = {"step": 0, "ramp": 1, "parabola": 2}
+"""Reference inputs of a steady-state error spec and their order k (r = 1/s^(k+1))."""
+
+ZETA_L = 0.95
+FAR = 60.0
+
+
+@dataclass(frozen=True)
+class StepModels:
+    """The tracking models of a step-response spec and their own step metrics."""
+
+    overshoot: float
+    settling_time: float
+    zeta: float
+    omega_n: float
+    upper: str          # expressions in s, for the problem's tracking spec
+    lower: str
+    upper_overshoot: float
+    upper_settling: float
+    lower_settling: float
+
+    def describe(self) -> str:
+        return (f"step spec overshoot ≤ {100 * self.overshoot:g} %, 2 % settling ≤ "
+                f"{self.settling_time:g} s → T_U = {self.upper} (ζ = {self.zeta:.4g}, "
+                f"ωn = {self.omega_n:.4g} rad/s: overshoot {100 * self.upper_overshoot:.2f} %, "
+                f"settling {self.upper_settling:.3g} s), T_L = {self.lower} (settling "
+                f"{self.lower_settling:.3g} s, overshoot < 0.01 %)")
+
+
+def _upper_tf(zeta: float, wn: float):
+    import control
+
+    a = zeta * wn
+    return control.tf([wn ** 2 / a, wn ** 2], [1.0, 2 * zeta * wn, wn ** 2])
+
+
+def _lower_tf(wl: float):
+    import control
+
+    sigma = FAR * ZETA_L * wl
+    return control.tf([sigma * wl ** 2], np.polymul([1.0, sigma],
+                                                      [1.0, 2 * ZETA_L * wl, wl ** 2]))
+
+
+def _info(sys) -> dict:
+    import control
+
+    # the normalised models settle within 4-30 s: a 100 s horizon at 0.01 s resolves the 2 %
+    # settling instant to about 0.2 %
+    t = np.linspace(0.0, 100.0, 10_001)
+    return control.step_info(sys, T=t, SettlingTimeThreshold=0.02)
+
+
+@lru_cache(maxsize=64)
+def _normalised_upper(overshoot: float) -> tuple[float, float]:
+    """ζ whose upper model overshoots by ``overshoot``, and its settling time at ωn = 1."""
+    from scipy.optimize import brentq
+
+    t = np.linspace(0.0, 60.0, 60_001)
+
+    def f(z: float) -> float:
+        # the closed-form step response of the normalised model (ωn = 1, zero at a = ζ) for
+        # the bisection, y = y0 + y0'/a with y0 the standard second-order response (ζ < 1;
+        # above, the overshoot is that of the zero alone and python-control is used); the
+        # models' reported metrics come from python-control's step_info
+        if z >= 0.999:
+            import control
+
+            y = np.asarray(control.step_response(_upper_tf(z, 1.0), T=t[::20]).outputs).ravel()
+            return float(np.max(y)) - 1.0 - overshoot
+        wd = math.sqrt(1 - z * z)
+        e = np.exp(-z * t)
+        y = 1 - e * (np.cos(wd * t) + (z / wd) * np.sin(wd * t)) + e * np.sin(wd * t) / (z * wd)
+        return float(np.max(y)) - 1.0 - overshoot
+
+    lo, hi = 0.05, 3.0
+    if not f(lo) > 0 > f(hi):
+        raise InputError(f"overshoot {overshoot:g} cannot be met by the second-order model "
+                         "with its zero (its overshoot ranges over about 0.03..0.85)",
+                         key="overshoot")
+    z = brentq(f, lo, hi, xtol=1e-5)
+    return z, float(_info(_upper_tf(z, 1.0))["SettlingTime"])
+
+
+@lru_cache(maxsize=1)
+def _normalised_lower() -> float:
+    return float(_info(_lower_tf(1.0))["SettlingTime"])
+
+
+def step_models(overshoot: float, settling_time: float) -> StepModels:
+    """The upper and lower tracking models of a step spec (module docstring)."""
+    for key, v in (("overshoot", overshoot), ("settling_time", settling_time)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"must be a number, got {v!r}", key=key)
+    if not 0.0 < overshoot < 1.0:
+        raise InputError(f"must be a fraction in (0, 1) (0.2 for 20 %), got {overshoot:g}",
+                         key="overshoot")
+    if not 1e-6 <= settling_time <= 1e6:
+        raise InputError(f"must be a time in seconds between 1e-6 and 1e6, got "
+                         f"{settling_time:g}", key="settling_time")
+    zeta, ts1 = _normalised_upper(float(overshoot))
+    wn = ts1 / settling_time
+    wl = _normalised_lower() / settling_time
+    a = zeta * wn
+    sigma = FAR * ZETA_L * wl
+    upper = (f"({wn ** 2 / a:.10g}*s + {wn ** 2:.10g})/(s^2 + {2 * zeta * wn:.10g}*s + "
+             f"{wn ** 2:.10g})")
+    lower = (f"{sigma * wl ** 2:.10g}/((s + {sigma:.10g})*(s^2 + {2 * ZETA_L * wl:.10g}*s + "
+             f"{wl ** 2:.10g}))")
+    # the models' own metrics, from their normalised versions scaled in time
+    return StepModels(float(overshoot), float(settling_time), float(zeta), float(wn), upper,
+                      lower, float(_info(_upper_tf(zeta, 1.0))["Overshoot"]) / 100.0,
+                      ts1 / wn, _normalised_lower() / wl)
+
+
+def _low_order(p: np.ndarray, tol: float = 1e-12) -> tuple[int, float]:
+    """(order, coefficient) of the lowest-order non-zero term of a polynomial (descending)."""
+    c = np.asarray(p, dtype=float)[::-1]
+    scale = float(np.max(np.abs(c))) if c.size else 0.0
+    for i, x in enumerate(c):
+        if abs(x) > tol * scale:
+            return i, float(x)
+    return c.size, 0.0
+
+
+def _shift_to_q(p: np.ndarray) -> np.ndarray:
+    """Coefficients of p(q + 1) (descending): a z-polynomial in q = z − 1."""
+    return np.atleast_1d(np.poly1d(np.asarray(p, dtype=float))(np.poly1d([1.0, 1.0])).coeffs)
+
+
+def steady_state_error(num_l: np.ndarray, den_l: np.ndarray, order: int,
+                       dt: float | None = None) -> float:
+    """Exact ``e_ss = lim S/s^k`` of the unity-feedback loop ``L = num_l/den_l``.
+
+    ``order`` k: 0 step, 1 ramp, 2 parabola.  For a discrete loop (``dt``) the limit is
+    ``Ts^k·lim_{z→1} S(z)/(z − 1)^k`` (sampled step, ramp ``kTs``, parabola ``(kTs)²/2``).
+    Returns ``inf`` when the loop type is below k.
+    """
+    a, b = np.asarray(den_l, dtype=float), np.asarray(num_l, dtype=float)
+    total = np.polyadd(a, b)
+    if dt is not None:
+        a, total = _shift_to_q(a), _shift_to_q(total)
+    na, ca = _low_order(a)
+    nt, ct = _low_order(total)
+    e = na - order - nt
+    if ct == 0.0:
+        return math.inf
+    if e > 0:
+        return 0.0
+    if e < 0:
+        return math.inf
+    return abs(ca / ct) * (dt ** order if dt is not None else 1.0)
