@@ -11,8 +11,9 @@ tracking models (Horowitz and Sidi 1972; Houpis, Rasmussen and Garcia-Sanz 2006,
   ``T_L(s) = σ·ω_L²/((s + σ)(s² + 2ζ_L·ω_L·s + ω_L²))`` with ζ_L = 0.95 and the real pole
   ``σ = 60·ζ_L·ω_L`` far out, which settles in exactly t_s with an overshoot below 0.01 %.
 
-Both are found by scaling: the overshoot depends on ζ only (solved by bisection), the settling
-time scales as 1/ωn (python-control's ``step_info`` on the normalised model).  On the GBT's
+Both are found by scaling: the overshoot depends on ζ only (solved by bisection on the closed-form
+step response), the settling time scales as 1/ωn (the lower model's from python-control's
+``step_info`` on the normalised model).  On the GBT's
 specs of Ranka (2016) — overshoot 20 %, settling 15 s — this gives bounds within 0.3 dB of the
 dissertation's (3.19) over its band (tests/test_timespecs.py).
 
@@ -77,13 +78,6 @@ class StepModels:
                 f"{self.lower_settling:.3g} s, overshoot < 0.01 %)")
 
 
-def _upper_tf(zeta: float, wn: float):
-    import control
-
-    a = zeta * wn
-    return control.tf([wn ** 2 / a, wn ** 2], [1.0, 2 * zeta * wn, wn ** 2])
-
-
 def _lower_tf(wl: float):
     import control
 
@@ -101,35 +95,39 @@ def _info(sys) -> dict:
     return control.step_info(sys, T=t, SettlingTimeThreshold=0.02)
 
 
+_T = np.linspace(0.0, 80.0, 20_001)   # 0.004 s: the 2 % instant to better than 0.1 %
+
+
+def _upper_step(z: float) -> np.ndarray:
+    """Closed-form step response of the normalised upper model (ωn = 1, zero at a = ζ < 1):
+    ``y = y0 + y0'/a`` with y0 the standard second-order response, on ``_T``."""
+    wd = math.sqrt(1 - z * z)
+    e = np.exp(-z * _T)
+    return 1 - e * (np.cos(wd * _T) + (z / wd) * np.sin(wd * _T)) + e * np.sin(wd * _T) / (z * wd)
+
+
+def _settling(y: np.ndarray) -> float:
+    out = np.flatnonzero(np.abs(y - 1.0) > 0.02)
+    return float(_T[min(out[-1] + 1, _T.size - 1)]) if out.size else 0.0
+
+
 @lru_cache(maxsize=64)
-def _normalised_upper(overshoot: float) -> tuple[float, float]:
-    """ζ whose upper model overshoots by ``overshoot``, and its settling time at ωn = 1."""
+def _normalised_upper(overshoot: float) -> tuple[float, float, float]:
+    """ζ whose upper model overshoots by ``overshoot``, its settling time at ωn = 1 and its
+    overshoot (closed form; the tests confirm both with python-control's ``step_info``)."""
     from scipy.optimize import brentq
 
-    t = np.linspace(0.0, 60.0, 60_001)
-
     def f(z: float) -> float:
-        # the closed-form step response of the normalised model (ωn = 1, zero at a = ζ) for
-        # the bisection, y = y0 + y0'/a with y0 the standard second-order response (ζ < 1;
-        # above, the overshoot is that of the zero alone and python-control is used); the
-        # models' reported metrics come from python-control's step_info
-        if z >= 0.999:
-            import control
+        return float(np.max(_upper_step(z))) - 1.0 - overshoot
 
-            y = np.asarray(control.step_response(_upper_tf(z, 1.0), T=t[::20]).outputs).ravel()
-            return float(np.max(y)) - 1.0 - overshoot
-        wd = math.sqrt(1 - z * z)
-        e = np.exp(-z * t)
-        y = 1 - e * (np.cos(wd * t) + (z / wd) * np.sin(wd * t)) + e * np.sin(wd * t) / (z * wd)
-        return float(np.max(y)) - 1.0 - overshoot
-
-    lo, hi = 0.05, 3.0
+    lo, hi = 0.05, 0.999     # at ζ = 1 the zero cancels the overshoot exactly
     if not f(lo) > 0 > f(hi):
         raise InputError(f"overshoot {overshoot:g} cannot be met by the second-order model "
-                         "with its zero (its overshoot ranges over about 0.03..0.85)",
+                         "with its zero (its overshoot ranges over about 0.0001..0.85)",
                          key="overshoot")
-    z = brentq(f, lo, hi, xtol=1e-5)
-    return z, float(_info(_upper_tf(z, 1.0))["SettlingTime"])
+    z = brentq(f, lo, hi, xtol=1e-7)
+    y = _upper_step(z)
+    return z, _settling(y), float(np.max(y)) - 1.0
 
 
 @lru_cache(maxsize=1)
@@ -148,7 +146,7 @@ def step_models(overshoot: float, settling_time: float) -> StepModels:
     if not 1e-6 <= settling_time <= 1e6:
         raise InputError(f"must be a time in seconds between 1e-6 and 1e6, got "
                          f"{settling_time:g}", key="settling_time")
-    zeta, ts1 = _normalised_upper(float(overshoot))
+    zeta, ts1, over1 = _normalised_upper(float(overshoot))
     wn = ts1 / settling_time
     wl = _normalised_lower() / settling_time
     a = zeta * wn
@@ -159,8 +157,7 @@ def step_models(overshoot: float, settling_time: float) -> StepModels:
              f"{wl ** 2:.10g}))")
     # the models' own metrics, from their normalised versions scaled in time
     return StepModels(float(overshoot), float(settling_time), float(zeta), float(wn), upper,
-                      lower, float(_info(_upper_tf(zeta, 1.0))["Overshoot"]) / 100.0,
-                      ts1 / wn, _normalised_lower() / wl)
+                      lower, over1, ts1 / wn, _normalised_lower() / wl)
 
 
 def _low_order(p: np.ndarray, tol: float = 1e-12) -> tuple[int, float]:

@@ -219,3 +219,23 @@ SAMPLED_PATHS = list(key_paths(SAMPLED))
                 max_size=3))
 def test_mutated_sampled_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(SAMPLED, mutations)
+
+
+TIME_DOMAIN = {
+    "format": "qftsynth-problem/1", "name": "fz-time",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": 1.2},
+             {"kind": "step", "overshoot": 0.2, "settling_time": 3, "band": [0, 10]},
+             {"kind": "steady_state_error", "input": "ramp", "bound": 0.1}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+TIME_DOMAIN_PATHS = list(key_paths(TIME_DOMAIN))
+
+
+@settings(max_examples=80, deadline=20000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(TIME_DOMAIN_PATHS), JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_time_domain_problems_load_or_fail_cleanly(mutations):
+    _loads_or_fails_cleanly(TIME_DOMAIN, mutations)
