@@ -142,3 +142,30 @@ def test_gbt_step_problem_is_gbt_az_with_the_time_domain_spec():
     for key in ("plant", "frequencies", "eso", "controller", "prefilter", "objective"):
         assert a[key] == b[key], key
     assert [s["kind"] for s in b["spec"]] == ["stability", "step", "steady_state_error"]
+
+
+@pytest.mark.slow
+def test_gbt_step_design_is_certified_and_its_step_responses_meet_the_time_domain_spec():
+    """The bundled synthesis of gbt_az_step passes the check (including the exact parabola
+    error); simulated with python-control, its reference steps on every member overshoot by
+    less than 20 % and settle (2 %) within 15 s, the spec the bounds were translated from."""
+    from qftsynth.design import load_design
+    from qftsynth.eso import ExtendedStateObserver, prefilter_path, total_controller
+    from qftsynth.problem import load_problem
+
+    p = load_problem(ROOT / "problems" / "gbt_az_step.toml")
+    d = load_design(ROOT / "problems" / "designs" / "gbt_az_step_synth.json")
+    cert = check_design(p, d)
+    assert cert.passed, [(r.name, r.worst_excess_db) for r in cert.specs]
+    assert "exact e_ss" in cert.specs[2].note
+    e = d.eso
+    eso = ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0)
+    Ct = total_controller(eso, d.controller.to_control(), e.feedforward.to_control())
+    G = prefilter_path(eso, d.controller.to_control(), e.feedforward.to_control(),
+                       d.prefilter.to_control())
+    t = np.linspace(0, 60, 6001)
+    for m in p.plant.rational_models():
+        y = np.asarray(control.step_response(control.feedback(m.ss, control.ss(Ct))
+                                             * control.ss(G), T=t).outputs).ravel()
+        late = np.flatnonzero(np.abs(y - 1) > 0.02)
+        assert y.max() - 1 < 0.2 and t[late[-1] + 1] < 15.0

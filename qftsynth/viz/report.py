@@ -48,7 +48,9 @@ def nominal_loop(problem: Problem, design: Design, omega: np.ndarray) -> np.ndar
     """L0(jω) = P0·C_total·H of the nominal plant (H the sensor, 1 without one)."""
     P0 = problem.plant.nominal_response(omega)[None, :]
     H = problem.sensor_response(omega)
-    L0 = loop_response(design, P0, omega).C_total[0] * P0[0]
+    # a sampled-data problem's responses are already the ZOH-sampled plant's
+    sampled = problem.plant.sampling is not None
+    L0 = loop_response(design, P0, omega, sampled=sampled).C_total[0] * P0[0]
     return L0 if H is None else L0 * H
 
 
@@ -144,11 +146,15 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
     F = design.prefilter.to_control() if design.prefilter else None
     for i in idx:
         m = models[i]
-        if m.delay:
+        k = round(m.delay / c.dt) if (m.delay and c.is_discrete) else 0
+        if m.delay and not (c.is_discrete and abs(k * c.dt - m.delay) <= 1e-9 * m.delay):
             continue
         P = control.ss(m.ss) if m.ss is not None else control.tf(m.num, m.den)
         if c.is_discrete:
+            # delays of whole samples (a sampled-data problem's computational delay) are z^-k
             Pd = control.sample_system(control.ss(P), c.dt, "zoh")
+            if k:
+                Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, c.dt)
             cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
             if F is not None and F.isdtime():
                 cl = cl * F
@@ -390,7 +396,7 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
         items.append(("fig", f"{prefix}nichols_eso.png", "ESO loop on the Nichols chart with "
                       "the eso_sensitivity and model_matching bounds (3.13), (3.15)."))
     P = problem.plant.response(w)
-    lr = loop_response(design, P, w)
+    lr = loop_response(design, P, w, sampled=problem.plant.sampling is not None)
     fig = plot.bode_family(w, P * lr.C_total, nominal=L0,
                            title=f"{problem.name}: open loops L = P·C of the plant set")
     save_figure(fig, folder / f"{prefix}bode.png")
