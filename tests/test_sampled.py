@@ -309,3 +309,20 @@ def test_gbt_az_at_50_hz_discrete_synthesis_and_the_legacy_pid():
     assert pid.specs[0].worst_excess_db == pytest.approx(0.41, abs=0.02)
     assert pid.specs[1].worst_excess_db == pytest.approx(0.98, abs=0.02)
     assert pid.prefilter_realisability[0].realisable
+
+
+def test_model_list_with_per_member_bounds_is_sampled_and_warped_per_member():
+    d = copy.deepcopy(BASE)
+    d["plant"] = {"models": ["1/(s*(s+1))", "3/(s*(s+2))"], "names": ["a", "b"]}
+    d["spec"] = [{"kind": "stability", "bound": [1.3, 1.5]}]
+    p = problem_from_dict(d)
+    wp = w_plane_problem(p)
+    assert wp.plant.labels == ("a", "b") and wp.plant.model_count == 2
+    nu = warp(np.array([1.0, 50.0]), DT)
+    assert np.allclose(wp.specs[0].bound.magnitude_for(nu, np.array([0, 1])),
+                       [[1.3, 1.3], [1.5, 1.5]])
+    # the w-plane members are the sampled members at the warped frequencies
+    w = np.array([0.5, 20.0, 250.0])
+    assert np.allclose(wp.plant.response(warp(w, DT)), p.plant.response(w), rtol=1e-9)
+    cert = check_design(p, _tustin_design(p))
+    assert cert.specs[0].at_plant in ("a", "b")
