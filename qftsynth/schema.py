@@ -96,10 +96,12 @@ _SPEC_FIELDS = {
                    example='"0.6584*(s+30)/(s^2+4*s+19.752)"'),
     "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
                   "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
-    "band": Field(("[lo, hi]",), "Frequency band in rad/s where the spec applies (default: all "
-                  "frequencies). hi may be inf (TOML float) or \"inf\": an open band ω ≥ lo, "
-                  "verified up to the end of the checker's grid (at least a decade above lo), "
-                  "which the certificate states.", example='[0, 10] or [100, inf]'),
+    "band": Field(("[lo, hi]", "table"), "Frequency band in rad/s where the spec applies "
+                  "(default: all frequencies). hi may be inf (TOML float) or \"inf\": an open "
+                  "band ω ≥ lo, verified up to the end of the checker's grid (at least a "
+                  "decade above lo), which the certificate states. Or a table { min = lo } "
+                  "(ω ≥ lo, open), { max = hi } (ω ≤ hi) or { min = lo, max = hi }.",
+                  example='[0, 10] or [100, inf] or { min = 100 }'),
     "name": Field(("string",), "Label used in tables and plots."),
     **{k: Field(("string", "number"), f"general only, required: the coefficient {k} of the "
                 "closed-loop map (a + b·C)/(c + d·C) of the controller C, an expression in s, "

@@ -620,7 +620,8 @@ def _identically_zero(e: Expression) -> bool:
 
 
 def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
-    """``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band).
+    """``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band); or a
+    table ``{ min = lo, max = hi }`` with either key optional (no ``max``: an open band).
 
     Raises
     ------
@@ -636,8 +637,19 @@ def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
                              f"{x!r}", key=key)
         return float(x)
 
+    if isinstance(raw, dict):
+        # { min = 10 } is ω >= 10, { max = 5 } is ω <= 5, both a closed band
+        extra = [k for k in raw if k not in ("min", "max")]
+        if extra or not raw:
+            raise InputError("a band table takes min and/or max (rad/s)", key=key)
+        lo = number(raw.get("min", 0.0))
+        hi = number(raw["max"]) if "max" in raw else math.inf
+        if math.isinf(lo):
+            raise InputError("min must be finite", key=key)
+        return lo, hi
     if not isinstance(raw, list) or len(raw) != 2:
-        raise InputError("band must be [lo, hi] in rad/s (hi may be \"inf\")", key=key)
+        raise InputError("band must be [lo, hi] in rad/s (hi may be \"inf\") or "
+                         "{ min = lo, max = hi }", key=key)
     lo, hi = number(raw[0]), number(raw[1])
     if math.isinf(lo):
         raise InputError("the lower end of a band must be finite (use 0 for no lower end)",

@@ -617,3 +617,21 @@ def test_nichols_bounds_of_the_new_forms():
     assert set(b) == {"cs", "fcs", "t"}
     for x, y in zip(b["cs"], b["fcs"]):
         np.testing.assert_array_equal(x.forbidden, y.forbidden)
+
+
+@pytest.mark.parametrize("band, want", [({"min": 20}, (20.0, np.inf)), ({"max": 5}, (0.0, 5.0)),
+                                        ({"min": 1, "max": 5}, (1.0, 5.0))])
+def test_band_tables_min_max(band, want):
+    p = _problem(spec=[{"kind": "stability", "bound": 1.2, "band": band}])
+    assert p.specs[0].band == want
+    assert p.specs[0].open_band == np.isinf(want[1])
+
+
+@pytest.mark.parametrize("band, reason", [({}, "min and/or max"), ({"lo": 1}, "min and/or max"),
+                                          ({"min": "inf"}, "finite"),
+                                          ({"min": 5, "max": 1}, "lo < hi"),
+                                          ({"max": True}, "band must be")])
+def test_malformed_band_tables_name_the_key(band, reason):
+    with pytest.raises(InputError) as e:
+        _problem(spec=[{"kind": "stability", "bound": 1.2, "band": band}])
+    assert e.value.key == "spec[0].band" and reason in str(e.value)

@@ -227,7 +227,8 @@ TIME_DOMAIN = {
     "frequencies": {"design": [0.1, 1, 10]},
     "spec": [{"kind": "stability", "bound": 1.2},
              {"kind": "step", "overshoot": 0.2, "settling_time": 3, "band": [0, 10]},
-             {"kind": "steady_state_error", "input": "ramp", "bound": 0.1}],
+             {"kind": "steady_state_error", "input": "ramp", "bound": 0.1},
+             {"kind": "stability", "bound": 0.5, "band": {"min": 20, "max": 100}}],
     "controller": {"structure": "k*(s/z+1)/(s/p+1)",
                    "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
 TIME_DOMAIN_PATHS = list(key_paths(TIME_DOMAIN))
