@@ -158,7 +158,7 @@ def discretised(problem: Problem, design: Design) -> Design:
     returned unchanged.
     """
     smp = problem.sampling
-    if smp is None or design.controller.is_discrete or design.eso is not None:
+    if smp is None or design.controller.is_discrete:
         return design
     from dataclasses import replace
 
@@ -170,8 +170,12 @@ def discretised(problem: Problem, design: Design) -> Design:
             return f
         return RationalFunction.from_arrays(*tustin(f.num, f.den, smp.dt), smp.dt)
 
+    eso = design.eso
+    if eso is not None:
+        # the whole ESO law by Tustin, as the GBT servo does (Ranka 2016, §3.2.3)
+        eso = replace(eso, feedforward=z(eso.feedforward))
     return replace(design, controller=z(design.controller), prefilter=z(design.prefilter),
-                   certificate=None, status="unchecked",
+                   eso=eso, certificate=None, status="unchecked",
                    name=f"{design.name or 'continuous'} (Tustin)")
 
 

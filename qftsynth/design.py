@@ -165,6 +165,11 @@ class Design:
         from .eso import ExtendedStateObserver, total_controller
 
         e = self.eso
+        if self.controller.dt is not None:
+            from .sampling import discrete_eso_total
+
+            return discrete_eso_total(e.order, e.b0, e.omega0, self.controller.to_control(),
+                                      e.feedforward.to_control(), float(self.controller.dt))
         return total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
                                 self.controller.to_control(), e.feedforward.to_control())
 
@@ -250,8 +255,8 @@ def design_from_dict(data: object) -> Design:
         raise InputError("improper controller (numerator degree above denominator)",
                          key="controller")
     eso = _eso(data["eso"]) if data.get("eso") is not None else None
-    if eso is not None and controller.is_discrete:
-        raise InputError("an ESO design's C_o must be continuous", key="controller.dt")
+    if eso is not None:
+        _eso_times(eso, controller, prefilter)
     params = data.get("parameters", {})
     if not isinstance(params, dict):
         raise InputError("must be an object", key="parameters")
@@ -307,6 +312,27 @@ def _rational(v: object, key: str) -> RationalFunction:
         raise err.located(key_prefix=key) from None
 
 
+def _eso_times(eso: EsoDesign, controller: RationalFunction,
+               prefilter: RationalFunction | None) -> None:
+    """An ESO design is continuous, or discrete as a whole: C_o, F_o (unless a constant) and F
+    discrete with one Ts, the observer then being the linear ESO mapped by Tustin at that Ts
+    (docs/howto/sampled-data.md)."""
+    dt = controller.dt
+    ff = eso.feedforward
+    parts = [("eso.feedforward", ff)] if len(ff.num) > 1 or len(ff.den) > 1 or ff.is_discrete \
+        else []
+    if prefilter is not None:
+        parts.append(("prefilter", prefilter))
+    for key, f in parts:
+        if f.dt is None or dt is None:
+            same = f.dt is None and dt is None
+        else:
+            same = abs(f.dt - dt) <= 1e-9 * dt
+        if not same:
+            raise InputError("an ESO design is continuous or discrete as a whole: C_o, F_o and "
+                             "F need the same sample time", key=f"{key}.dt")
+
+
 def _eso(v: object) -> EsoDesign:
     if not isinstance(v, dict):
         raise InputError("must be an object", key="eso")
@@ -329,8 +355,6 @@ def _eso(v: object) -> EsoDesign:
         vals[k] = float(x)
     ff = v.get("feedforward", {"num": [1.0], "den": [1.0]})
     feedforward = _rational(ff, "eso.feedforward")
-    if feedforward.is_discrete:
-        raise InputError("F_o must be continuous", key="eso.feedforward.dt")
     if feedforward.relative_degree < 0:
         raise InputError("improper F_o", key="eso.feedforward")
     return EsoDesign(order=order, b0=vals["b0"], omega0=vals["omega0"], feedforward=feedforward)

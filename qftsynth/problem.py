@@ -642,27 +642,24 @@ def _sampled_setup(sampling: Sampling, plant: PlantSet, design: tuple[float, ...
     there; without an explicit ``check.max`` the grid runs up to it.
     """
     ny = sampling.nyquist
-    if eso is not None:
-        raise InputError("sampled-data synthesis with [eso] is not supported yet (design the "
-                         "ESO problem in continuous time and discretise it, see qftsynth "
-                         "compare)", key="controller.dt")
     if sensor is not None:
         raise InputError("sampled-data synthesis with a [sensor] is not supported (put the "
                          "sensor into the plant expression: the sampler sees P·H)",
                          key="controller.dt")
-    for i, spec in enumerate(specs):
+    eso_specs = [(f"eso.spec[{i}]", s) for i, s in enumerate(eso.specs)] if eso else []
+    for key, spec in [(f"spec[{i}]", s) for i, s in enumerate(specs)] + eso_specs:
         if spec.kind == "general":
             raise InputError("general maps are not supported in sampled-data problems",
-                             key=f"spec[{i}].kind")
+                             key=f"{key}.kind")
         if spec.band is not None:
             lo, hi = spec.band
             if lo >= ny:
                 raise InputError(f"band starts at {lo:g} rad/s, at or above the Nyquist "
-                                 f"frequency π/dt = {ny:.6g} rad/s", key=f"spec[{i}].band")
+                                 f"frequency π/dt = {ny:.6g} rad/s", key=f"{key}.band")
             if math.isfinite(hi) and hi > ny * (1 + 1e-9):
                 raise InputError(f"band ends at {hi:g} rad/s, above the Nyquist frequency "
                                  f"π/dt = {ny:.6g} rad/s (the sampled loop repeats beyond it; "
-                                 "use \"inf\" for up to Nyquist)", key=f"spec[{i}].band")
+                                 "use \"inf\" for up to Nyquist)", key=f"{key}.band")
     if design[-1] >= ny:
         raise InputError(f"design frequency {design[-1]:g} rad/s is at or above the Nyquist "
                          f"frequency π/dt = {ny:.6g} rad/s", key="frequencies.design")

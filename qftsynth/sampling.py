@@ -229,3 +229,32 @@ def _binom_poly(a: float, n: int) -> np.ndarray:
     for _ in range(n):
         out = np.polymul(out, [a, 1.0])
     return out
+
+
+def inverse_tustin(sys_d):
+    """``G_w(w) = G_d((1 + wTs/2)/(1 − wTs/2))`` of a discrete SISO system, as a continuous
+    :class:`control.TransferFunction` (the inverse of :func:`tustin`)."""
+    import control
+
+    if sys_d.isctime():
+        return control.tf(sys_d)
+    return control.tf(discrete_to_w(control.ss(sys_d)))
+
+
+def discrete_eso_total(order: int, b0: float, omega0: float, controller, feedforward, dt: float):
+    """``C_total(z)`` of a discrete ESO design: the linear ESO (order, b0, ω0) with C_o(z) and
+    F_o(z), all mapped by Tustin at ``dt``: ``C_total(z) = C_total,w((2/Ts)(z − 1)/(z + 1))``
+    with ``C_total,w = H1'·(F_o,w·C_o,w + H2)`` (Ranka 2016, Fig. 3.4) of the w-plane parts.
+
+    This is the controller the GBT simulator's discrete ESO block realises
+    (:func:`qftsynth.eso.discrete_eso_controller`, Tustin).
+    """
+    import control
+
+    from .eso import ExtendedStateObserver, total_controller
+
+    co_w = inverse_tustin(controller)
+    fo_w = inverse_tustin(feedforward) if not isinstance(feedforward, (int, float)) \
+        else feedforward
+    tot = total_controller(ExtendedStateObserver(order=order, b0=b0, omega0=omega0), co_w, fo_w)
+    return control.sample_system(tot, dt, method="tustin")

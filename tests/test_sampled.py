@@ -217,7 +217,9 @@ def test_w_plane_design_maps_to_the_same_loop():
     ({"plant": {"expr": "exp(-0.015*s)/(s+1)"}}, "plant.expr", "0.015 s is not a multiple"),
     ({"plant": {"expr": "1/(s+1)", "uncertainty": {"kind": "additive", "weight": 0.1}}},
      "plant.uncertainty", "rational plant members"),
-    ({"eso": {"order": 2, "b0": 1.0, "omega0": 5.0}}, "controller.dt", "eso"),
+    ({"eso": {"order": 2, "b0": 1.0, "omega0": 5.0,
+              "spec": [{"kind": "eso_sensitivity", "bound": 2, "band": [0, 1000]}]}},
+     "eso.spec[0].band", "Nyquist"),
 ])
 def test_malformed_sampled_keys_name_the_key(changes, key, reason):
     with pytest.raises(InputError) as e:
@@ -326,3 +328,42 @@ def test_model_list_with_per_member_bounds_is_sampled_and_warped_per_member():
     assert np.allclose(wp.plant.response(warp(w, DT)), p.plant.response(w), rtol=1e-9)
     cert = check_design(p, _tustin_design(p))
     assert cert.specs[0].at_plant in ("a", "b")
+
+
+# -- discrete ESO designs (the GBT problems at 50 Hz) --------------------------------------
+
+
+def test_gbt_eso_sampled_problems_are_the_gbt_problems_at_50_hz():
+    import tomllib
+
+    for ax in ("az", "el"):
+        a = tomllib.loads((ROOT / "problems" / f"gbt_{ax}.toml").read_text())
+        b = tomllib.loads((ROOT / "problems" / f"gbt_{ax}_eso_sampled.toml").read_text())
+        assert b["controller"].pop("dt") == 0.02
+        assert b.pop("name") == f"gbt_{ax}_eso_sampled" and a.pop("name") == f"gbt_{ax}"
+        assert a == b
+
+
+def test_discrete_eso_design_is_the_simulators_law_and_round_trips(tmp_path):
+    from qftsynth.design import design_from_dict, load_design, save_design
+    from qftsynth.eso import ExtendedStateObserver, discrete_eso_controller
+    from qftsynth.problem import load_problem
+
+    p = load_problem(ROOT / "problems" / "gbt_az_eso_sampled.toml")
+    d = discretised(p, load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json"))
+    assert d.controller.dt == d.eso.feedforward.dt == d.prefilter.dt == 0.02
+    e = d.eso
+    law = discrete_eso_controller(ExtendedStateObserver(e.order, e.b0, e.omega0),
+                                  d.controller.to_control(), e.feedforward.to_control(),
+                                  d.prefilter.to_control(), Ts=0.02)
+    w = np.logspace(-2, math.log10(150), 40)
+    a = np.asarray(control.frequency_response(d.c_total(), w).complex).ravel()
+    b = -np.asarray(control.frequency_response(law[0, 1], w).complex).ravel()
+    assert np.max(np.abs(a - b) / np.abs(a)) < 1e-5
+    save_design(d, tmp_path / "d.json")
+    assert load_design(tmp_path / "d.json").c_total().dt == 0.02
+    bad = d.to_json()
+    bad["prefilter"] = {"num": [1.0], "den": [1.0, 1.0]}          # continuous F
+    with pytest.raises(InputError) as err:
+        design_from_dict(bad)
+    assert err.value.key == "prefilter.dt"

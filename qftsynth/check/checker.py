@@ -257,6 +257,14 @@ def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
                                 reference_effort=F * C * S, omega=w, C=C,
                                 H=None if H is None else H[0])
         e = design.eso
+        if design.controller.is_discrete:
+            # a discrete ESO design is the linear ESO mapped by Tustin: its observer responds
+            # at e^{jωTs} as the continuous one at the warped frequency jν
+            from ..sampling import warp
+
+            dt = float(design.controller.dt)
+            # z = -1 (ω = π/Ts) is ν = ∞: the observer's limit there, taken just below
+            s = 1j * warp(np.minimum(w, (1 - 1e-9) * math.pi / dt), dt)
         h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, s)
         fo = e.feedforward.frequency_response(w)
         c_tot = h1p * (fo * C + h2)
@@ -284,8 +292,12 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
     from ..eso import ExtendedStateObserver, total_controller
 
     e = design.eso
-    tf = total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
-                          c.to_control(), e.feedforward.to_control())
+    if c.is_discrete:
+        # a discrete ESO design: the whole law mapped by Tustin (qftsynth.sampling)
+        tf = design.c_total()
+    else:
+        tf = total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
+                              c.to_control(), e.feedforward.to_control())
     return (np.atleast_1d(np.asarray(tf.num[0][0], dtype=float)),
             np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)))
 
@@ -792,6 +804,10 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                      f"P_d(e^(jωTs))·C(e^(jωTs)) up to the Nyquist frequency "
                      f"{limit[1]:.6g} rad/s (the sampled loop's response repeats beyond it); "
                      "stability from the discrete closed-loop poles")
+    elif c.is_discrete and design.eso is not None:
+        raise InputError("a discrete ESO design is checked on a sampled-data problem "
+                         "([controller] dt): its observer has no first-harmonic form",
+                         key="controller.dt")
     elif c.is_discrete:
         limit = (0.0, 0.8 * math.pi / c.dt)
         notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
@@ -945,8 +961,7 @@ def _require_sampled_design(problem: Problem, design: Design) -> None:
                              f"{key} must be discrete with that sample time, it is {have} "
                              "(qftsynth compare discretises a continuous design by Tustin)",
                              key=f"{key}.dt")
-    if design.eso is not None:
-        raise InputError("ESO designs cannot be checked on a sampled-data problem", key="eso")
+
 
 
 def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,

@@ -107,7 +107,12 @@ def w_plane_problem(problem: Problem) -> Problem:
     hi = min(c.omega_max, W_GRID_END * smp.nyquist)
     check = CheckOptions(omega_min=float(warp(c.omega_min, dt)), omega_max=float(warp(hi, dt)),
                          points=c.points, plants=c.plants, seed=c.seed, refine=c.refine)
-    return replace(problem, plant=problem.plant.w_plane(),
+    eso = problem.eso
+    if eso is not None:
+        # the ESO stages run unchanged on the w-plane problem: ω0, F_o and the ESO specs are
+        # read in w like the rest
+        eso = replace(eso, specs=tuple(_warp_spec(s, dt) for s in eso.specs))
+    return replace(problem, plant=problem.plant.w_plane(), eso=eso,
                    design_frequencies=tuple(float(x) for x in
                                             warp(problem.design_frequencies, dt)),
                    specs=tuple(_warp_spec(s, dt) for s in problem.specs), check=check,
@@ -138,8 +143,12 @@ def to_discrete(design: Design, dt: float) -> Design:
             if isinstance(obj.get(k), float) and math.isfinite(obj[k]):
                 obj[k] = float(unwarp(obj[k], dt))
         params["synthesis"] = {**syn, "objectives": obj}
+    eso = design.eso
+    if eso is not None:
+        # H1' and H2 follow by Tustin from order, b0 and ω0 (Design.c_total, the checker)
+        eso = replace(eso, feedforward=_discrete(eso.feedforward, dt))
     return Design(problem=design.problem, controller=_discrete(design.controller, dt),
-                  prefilter=_discrete(design.prefilter, dt), parameters=params,
+                  prefilter=_discrete(design.prefilter, dt), eso=eso, parameters=params,
                   name=design.name)
 
 

@@ -155,9 +155,19 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
             Pd = control.sample_system(control.ss(P), c.dt, "zoh")
             if k:
                 Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, c.dt)
-            cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
-            if F is not None and F.isdtime():
-                cl = cl * F
+            if design.eso is not None:
+                # the discrete ESO law [r, y] -> u as the GBT simulator realises it
+                from ..eso import ExtendedStateObserver, discrete_eso_controller
+
+                e = design.eso
+                blk = discrete_eso_controller(ExtendedStateObserver(e.order, e.b0, e.omega0),
+                                              c.to_control(), e.feedforward.to_control(),
+                                              F if F is not None else 1.0, Ts=c.dt)
+                cl = control.feedback(control.ss(Pd), -blk[0, 1]) * blk[0, 0]
+            else:
+                cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
+                if F is not None and F.isdtime():
+                    cl = cl * F
             y = control.forced_response(cl, T=t, U=np.ones_like(t)).outputs
         else:
             if design.eso is None:
@@ -387,8 +397,15 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
         from ..eso import ExtendedStateObserver
 
         e = design.eso
+        w_e = w
+        if design.controller.is_discrete:
+            # a discrete ESO design: its observer at e^{jωTs} is the continuous one at jν
+            from ..sampling import warp
+
+            w_e = warp(np.minimum(w, (1 - 1e-9) * np.pi / design.controller.dt),
+                       design.controller.dt)
         Le = (problem.plant.nominal_response(w)
-              * ExtendedStateObserver(e.order, e.b0, e.omega0).h1_prime_h2_response(w))
+              * ExtendedStateObserver(e.order, e.b0, e.omega0).h1_prime_h2_response(w_e))
         eb = design_bounds(problem, design, eso_loop=True)
         fig = plot.nichols_chart(Le, w, eb, problem.design_frequencies,
                                  title=f"{problem.name}: ESO loop P0·H1'·H2 and ESO bounds")
