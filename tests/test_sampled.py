@@ -367,3 +367,19 @@ def test_discrete_eso_design_is_the_simulators_law_and_round_trips(tmp_path):
     with pytest.raises(InputError) as err:
         design_from_dict(bad)
     assert err.value.key == "prefilter.dt"
+
+
+@pytest.mark.slow
+def test_gbt_el_eso_at_50_hz_is_certified_on_the_sampled_loop():
+    """The bundled discrete ESO synthesis of gbt_el_eso_sampled passes on the sampled loop
+    (the continuous synthesis discretised by Tustin exceeds |T| <= 1.3 by 0.24 dB and the ESO
+    sensitivity by 1.28 dB there: docs/howto/sampled-data.md)."""
+    from qftsynth.design import load_design
+    from qftsynth.problem import load_problem
+
+    p = load_problem(ROOT / "problems" / "gbt_el_eso_sampled.toml")
+    d = load_design(ROOT / "problems" / "designs" / "gbt_el_eso_sampled_synth.json")
+    assert d.controller.dt == 0.02 and d.eso is not None
+    cert = check_design(p, d)
+    assert cert.passed and "discrete closed-loop poles" in cert.stability_method
+    assert all(r.applicable for r in cert.specs)
