@@ -199,8 +199,9 @@ PROBLEM_SCHEMA = Table(
                         "loop P_d(z)·C(z) up to the Nyquist frequency π/Ts (design frequencies "
                         "and finite band ends must lie below it, \"inf\" ends there); the "
                         "certificate has the discrete closed-loop poles of every sampled "
-                        "member. Plant delays must be whole samples. Not with [eso], [sensor] "
-                        "or general specs.", example="0.02"),
+                        "member. Plant delays must be whole samples. With [eso], C_o, F_o and F "
+                        "are discrete and the ESO is mapped by Tustin at Ts. Not with "
+                        "[sensor] or general specs.", example="0.02"),
             "compute_delay": Field(("integer",), "With dt: computational delay in samples "
                                    "(0–100), an extra z^-k in the loop.", default=0),
         }),
