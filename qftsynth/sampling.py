@@ -9,7 +9,8 @@ Nyquist frequency ``π/Ts``, so specifications on the sampled loop are checked o
 ``0 < ω ≤ π/Ts``.
 
 Synthesis designs in the w-plane, ``w = (2/Ts)·(z − 1)/(z + 1)`` (the bilinear map; Houpis and
-Rasmussen 1999, ch. 9, "the w'-domain"; Franklin, Powell and Workman 1998, §6.3).  The unit
+Rasmussen 1999, the discrete design in the w'-domain; Franklin, Powell and Workman 1998,
+the discrete equivalents).  The unit
 circle maps onto the imaginary axis: ``z = e^{jωTs}`` ↔ ``w = jν`` with
 ``ν = (2/Ts)·tan(ωTs/2)``, the inside of the unit disk onto the open left half-plane.  So the
 w-plane plant ``P_w(w) = P_d(z(w))`` (rational in w) and a controller ``C_w(w)`` designed on it
@@ -21,9 +22,9 @@ exactly when the w-plane loop's are in the left half-plane.
 References
 ----------
 - Houpis, C. H. and Rasmussen, S. J. (1999). *Quantitative Feedback Theory: Fundamentals and
-  Applications*. Marcel Dekker, chapter 9 (discrete QFT in the w'-domain).
+  Applications*. Marcel Dekker (the discrete quantitative feedback technique, w'-domain).
 - Franklin, G. F., Powell, J. D. and Workman, M. L. (1998). *Digital Control of Dynamic
-  Systems*, 3rd ed. Addison-Wesley, §4.3 (ZOH equivalent), §6.3 (the bilinear transform).
+  Systems*, 3rd ed. Addison-Wesley (the ZOH equivalent; discrete equivalents, Tustin).
 """
 
 from __future__ import annotations
@@ -167,7 +168,7 @@ def zoh_batch(nums: list[np.ndarray], dens: list[np.ndarray], dt: float
 
     Each member is put in controllable canonical form ``(A, B, C, D)``; one stacked matrix
     exponential ``expm([[A, B], [0, 0]]·Ts)`` gives ``A_d`` and ``B_d`` of every member
-    (Franklin, Powell and Workman 1998, §4.3.3), and
+    (the ZOH equivalent, Franklin, Powell and Workman 1998), and
     ``num_d = det(zI − A_d + B_d·C) − det(zI − A_d) + D·det(zI − A_d)``.  Meant for the
     low-order members of a family (one call instead of one per member); high-order, lightly
     damped members go through state space (:func:`zoh_sampled`).

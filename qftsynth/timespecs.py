@@ -1,7 +1,7 @@
 """Time-domain specifications translated into QFT tracking bounds and loop-type bounds.
 
 A step-response spec "overshoot ≤ Mp, 2 % settling time ≤ t_s" becomes the classic pair of
-tracking models (Horowitz and Sidi 1972; Houpis, Rasmussen and Garcia-Sanz 2006, ch. 2–3,
+tracking models (Horowitz and Sidi 1972; Houpis, Rasmussen and Garcia-Sanz 2006,
 "tracking models"), the envelope of acceptable closed-loop responses y/r:
 
 * the upper model, the fastest acceptable response: a second-order pair with a real zero at

@@ -16,7 +16,7 @@ certificate makes the verdict.
 References
 ----------
 - Houpis, C. H. and Rasmussen, S. J. (1999). *Quantitative Feedback Theory: Fundamentals and
-  Applications*. Marcel Dekker, chapter 9.
+  Applications*. Marcel Dekker (the discrete quantitative feedback technique).
 """
 
 from __future__ import annotations
