@@ -63,10 +63,27 @@ _WEIGHT = ("number", "string", "table")
 
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
-                  "control_effort | tracking | reference_effort | general. reference_effort is "
+                  "control_effort | tracking | reference_effort | general | step | "
+                  "steady_state_error. reference_effort is "
                   "|F·C·S| (control from the reference through the prefilter); general is "
                   "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below. With a "
-                  "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
+                  "[sensor], L = P·C·H in every map. step (keys overshoot, settling_time, "
+                  "band, form, name) is translated into tracking bounds: the upper model "
+                  "(ωn²/a)(s+a)/(s²+2ζωn s+ωn²), a = ζωn, with exactly that overshoot and 2 % "
+                  "settling time, the lower model σω_L²/((s+σ)(s²+1.9ω_L s+ω_L²)), σ = 57ω_L, "
+                  "settling in that time (overshoot < 0.01 %); the report prints the "
+                  "translation. steady_state_error (keys input, bound, band, name) bounds "
+                  "|e_ss| of the loop (e = S·r) for a step, ramp or parabola: the checker "
+                  "evaluates the limit exactly on every member (loop type), synthesis uses "
+                  "|S(jω)| ≤ bound·ω^k below the lowest design frequency (or on band).",
+                  required=True, example='"stability"'),
+    "overshoot": Field(("number",), "step only, required: largest overshoot of y/r as a "
+                       "fraction in (0, 1).", example="0.2"),
+    "settling_time": Field(("number",), "step only, required: 2 % settling time in seconds "
+                           "of the slowest acceptable response (and of the upper model).",
+                           example="15"),
+    "input": Field(("string",), "steady_state_error only: step | ramp | parabola (a ramp of "
+                   "unit slope, a parabola t²/2).", default="step"),
     "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
                    "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
@@ -79,10 +96,12 @@ _SPEC_FIELDS = {
                    example='"0.6584*(s+30)/(s^2+4*s+19.752)"'),
     "form": Field(("string",), "tracking: 'bounds' checks lower ≤ |F·T| ≤ upper on every plant; "
                   "'spread' checks max|T|/min|T| ≤ |upper|/|lower|.", default="bounds"),
-    "band": Field(("[lo, hi]",), "Frequency band in rad/s where the spec applies (default: all "
-                  "frequencies). hi may be inf (TOML float) or \"inf\": an open band ω ≥ lo, "
-                  "verified up to the end of the checker's grid (at least a decade above lo), "
-                  "which the certificate states.", example='[0, 10] or [100, inf]'),
+    "band": Field(("[lo, hi]", "table"), "Frequency band in rad/s where the spec applies "
+                  "(default: all frequencies). hi may be inf (TOML float) or \"inf\": an open "
+                  "band ω ≥ lo, verified up to the end of the checker's grid (at least a "
+                  "decade above lo), which the certificate states. Or a table { min = lo } "
+                  "(ω ≥ lo, open), { max = hi } (ω ≤ hi) or { min = lo, max = hi }.",
+                  example='[0, 10] or [100, inf] or { min = 100 }'),
     "name": Field(("string",), "Label used in tables and plots."),
     **{k: Field(("string", "number"), f"general only, required: the coefficient {k} of the "
                 "closed-loop map (a + b·C)/(c + d·C) of the controller C, an expression in s, "
@@ -93,7 +112,8 @@ _SPEC_FIELDS = {
        for k in ("a", "b", "c", "d")},
 }
 
-_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items() if k not in ("a", "b", "c", "d")}
+_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items()
+                    if k not in ("a", "b", "c", "d", "overshoot", "settling_time", "input")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
@@ -173,7 +193,21 @@ PROBLEM_SCHEMA = Table(
                           "(a delay factor exp(-T*s) is allowed).", required=True,
                           example='"1/(s/200 + 1)"'),
         }),
-        "controller": Table("The controller structure to search (synthesis).", _STRUCTURE),
+        "controller": Table("The controller structure to search (synthesis).", {
+            **_STRUCTURE,
+            "dt": Field(("number",), "Sample time Ts (s): a sampled-data problem. The plant "
+                        "is driven through a zero-order hold and sampled; synthesis designs "
+                        "the structure in the w-plane w = (2/Ts)(z−1)/(z+1) and returns the "
+                        "discrete controller (and prefilter) in z; specs hold on the sampled "
+                        "loop P_d(z)·C(z) up to the Nyquist frequency π/Ts (design frequencies "
+                        "and finite band ends must lie below it, \"inf\" ends there); the "
+                        "certificate has the discrete closed-loop poles of every sampled "
+                        "member. Plant delays must be whole samples. With [eso], C_o, F_o and F "
+                        "are discrete and the ESO is mapped by Tustin at Ts. Not with "
+                        "[sensor] or general specs.", example="0.02"),
+            "compute_delay": Field(("integer",), "With dt: computational delay in samples "
+                                   "(0–100), an extra z^-k in the loop.", default=0),
+        }),
         "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
         "objective": Table("What synthesis optimises.", {
             "kind": Field(("string",), "min_hf_gain (high-frequency gain of C in dB), "
