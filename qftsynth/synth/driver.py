@@ -444,7 +444,8 @@ def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> St
             and time.monotonic() < run.deadline):
         try:
             polished = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed,
-                                     warm=stage.values, deadline=run.deadline, state=state)
+                                     warm=stage.values, deadline=run.deadline, state=state,
+                                     restart=split is None)
         except SolverError:
             return stage
         if better(polished, stage):

@@ -234,11 +234,13 @@ def _omega_ref(problem) -> float:
 
 
 def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, deadline: float,
-              state, n_starts: int = 3, convex_start: bool = True):
+              state, n_starts: int = 3, convex_start: bool = True, restart: bool = True):
     """Controller stage with IPOPT multi-start.
 
     Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
-    loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.
+    loop-shaping heuristics and — with ``convex_start`` — the convex backend's result.  A warm
+    start that ends infeasible restarts from the heuristics unless ``restart`` is false (a
+    polish of another backend's point, which is kept instead).
     """
     from .exchange import heuristic_starts
     from .stages import better, convex_stage, no_stabilising_start, stage_result
@@ -268,7 +270,7 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
             best = res
         if warm is not None and res.feasible:
             break  # a warm start that stays feasible is the exchange's continuation
-    if warm is not None and (best is None or not best.feasible):
+    if warm is not None and restart and (best is None or not best.feasible):
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
         return nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=None, deadline=deadline,
                          state=state, n_starts=n_starts, convex_start=convex_start)
