@@ -34,7 +34,9 @@ MAX_FILE_BYTES = 2_000_000
 """Problem files larger than this are refused (a problem is a page of text, not a data file)."""
 
 _NAME = re.compile(r"^[a-z0-9_-]+$")
-OBJECTIVES = ("min_hf_gain", "max_lf_gain", "min_crossover")
+OBJECTIVES = ("min_hf_gain", "max_lf_gain", "min_crossover", "min_peak_effort")
+"""``min_peak_effort`` (ESO problems): minimise ``max |C_total·S|`` over plants and
+frequencies, the peak gain from sensor noise to the command."""
 BACKENDS = ("auto", "convex", "nlp")
 DEFAULT_NOTCH = ("(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
                  {"wn": [0.5, 50.0], "a": [0.005, 1.0], "b": [0.2, 3.0]})
@@ -180,6 +182,9 @@ class Problem:
         if self.objective not in OBJECTIVES:
             raise InputError(f"unknown objective {self.objective!r}; expected one of "
                              f"{', '.join(OBJECTIVES)}", key="objective")
+        if self.objective == "min_peak_effort" and self.eso is None:
+            raise InputError("min_peak_effort is available for [eso] problems (the three-stage "
+                             "pipeline); use min_hf_gain for a plain loop", key="objective")
         step = _number(self.phase_step, "phase_step", positive=True)
         if step > 45:
             raise InputError("phase_step must be in (0, 45] degrees", key="phase_step")
@@ -275,7 +280,7 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     eso = _keyed("eso", _eso, data.get("eso"), base)
     sensor = _keyed("sensor", _sensor, data.get("sensor"))
     for i, spec in enumerate(specs):
-        if eso is not None and spec.kind in ("reference_effort", "general"):
+        if eso is not None and spec.kind == "general":
             raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
                              "own reference and effort paths)", key=f"spec[{i}].kind")
     if sensor is not None and eso is not None:
@@ -642,16 +647,19 @@ def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> S
 
 
 def _per_member_fits(spec: Spec, plant: PlantSet) -> None:
-    """A list of bounds must have one bound per model of a model-list plant."""
-    if not getattr(spec.bound, "per_member", False):
-        return
-    n = plant.model_count
-    if n is None:
-        raise InputError("a list of bounds (one per member) needs a model-list plant "
-                         "([plant] models)", key="bound")
-    if len(spec.bound.weights) != n:
-        raise InputError(f"has {len(spec.bound.weights)} bounds for {n} models (one per model, "
-                         "in the order of [plant] models)", key="bound")
+    """A list of bounds (or of disturbance paths) must have one entry per model of a
+    model-list plant."""
+    for key in ("bound", "disturbance"):
+        w = getattr(spec, key)
+        if not getattr(w, "per_member", False):
+            continue
+        n = plant.model_count
+        if n is None:
+            raise InputError(f"a list of {key}s (one per member) needs a model-list plant "
+                             "([plant] models)", key=key)
+        if len(w.weights) != n:
+            raise InputError(f"has {len(w.weights)} {key}s for {n} models (one per model, "
+                             "in the order of [plant] models)", key=key)
 
 
 def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:

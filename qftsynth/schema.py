@@ -63,12 +63,17 @@ _WEIGHT = ("number", "string", "table")
 
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
-                  "control_effort | tracking | reference_effort | general. reference_effort is "
-                  "|F·C·S| (control from the reference through the prefilter); general is "
-                  "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below. With a "
+                  "control_effort | tracking | reference_effort | general | disturbance_rms. "
+                  "reference_effort is |F·C·S| (control from the reference through the "
+                  "prefilter; with [eso] |F·H1'·F_o·C_o·S|); control_effort with [eso] is "
+                  "|C_total·S|, C_total = H1'(F_o·C_o + H2); general is "
+                  "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below; "
+                  "disturbance_rms bounds the RMS of the output under white noise through "
+                  "|D| relative to a reference controller: per plant, "
+                  "(∫|D·S|²dω / ∫|D·S_ref|²dω)^½ ≤ bound, S_ref = 1/(1 + P·C_ref). With a "
                   "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
     "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
-                   "s (all kinds but tracking)." + _TABLE_DOC + " With a model-list plant, "
+                   "s (all kinds but tracking; disturbance_rms: a number, the RMS ratio)." + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
                    "models: each member is checked and synthesised against its own bound "
                    "(a disk around a model uses that model's bound).",
@@ -91,9 +96,18 @@ _SPEC_FIELDS = {
                 "P*H, c = 1, d = P*H.", example={"a": '"0"', "b": '"P*H"', "c": '"1"',
                                                  "d": '"P*H"'}[k])
        for k in ("a", "b", "c", "d")},
+    "disturbance": Field(_WEIGHT + ("array",), "disturbance_rms only, required: |D(jω)|, the "
+                         "open-loop path from a unit white-noise source to the output (e.g. "
+                         "the wind torque path G_d·H of (3.22)); with a model-list plant also "
+                         "an array, one per model." + _TABLE_DOC,
+                         example='"0.1/(s*(s + 2))"'),
+    "reference": Field(("string",), "disturbance_rms only, required: the reference controller "
+                       "C_ref(s) the RMS is compared with (an expression in s).",
+                       example='"16.33 + 4.387/s"'),
 }
 
-_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items() if k not in ("a", "b", "c", "d")}
+_ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items()
+                    if k not in ("a", "b", "c", "d", "disturbance", "reference")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
@@ -174,7 +188,9 @@ PROBLEM_SCHEMA = Table(
         "prefilter": Table("The prefilter structure to search (synthesis).", _STRUCTURE),
         "objective": Table("What synthesis optimises.", {
             "kind": Field(("string",), "min_hf_gain (high-frequency gain of C in dB), "
-                          "max_lf_gain, or min_crossover.", default="min_hf_gain"),
+                          "max_lf_gain, min_crossover, or min_peak_effort ([eso] problems: "
+                          "the peak noise-to-command gain max |C_total·S| over plants and "
+                          "frequencies).", default="min_hf_gain"),
         }),
         "solver": Table("Synthesis options.", {
             "backend": Field(("string",), "auto | convex | nlp.", default="auto"),

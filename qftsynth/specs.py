@@ -18,6 +18,10 @@ kind                          inequality
                               ``max|P*C*S| / min|P*C*S| <= |T_U|/|T_L|`` (``spread``)
 ``general``                   ``|(a + b*C)/(c + d*C)| <= W`` with user coefficients in
                               ``s``, ``P`` (affine) and ``H``
+``disturbance_rms``           ``rms(D*S) <= bound * rms(D*S_ref)`` per plant: the RMS of the
+                              output under white noise through ``D`` (e.g. the wind torque
+                              path G_d·H of (3.22)) against the reference controller's,
+                              ``S_ref = 1/(1 + P*C_ref)``; ``rms(G)² = ∫|G(jω)|² dω``
 ``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
 ``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
                               or the ratio form ``max/min <= upper/lower``     (3.16)
@@ -64,8 +68,10 @@ __all__ = [
 ]
 
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking", "reference_effort", "general")
+             "tracking", "reference_effort", "general", "disturbance_rms")
 GENERAL_KEYS = ("a", "b", "c", "d")
+RMS_KEYS = ("disturbance", "reference")
+"""Keys of the ``disturbance_rms`` kind: the disturbance path and the reference controller."""
 """Coefficients of the ``general`` kind: the map ``(a + b*C)/(c + d*C)``."""
 ESO_KINDS = ("eso_sensitivity", "model_matching")
 SPEC_KINDS = QFT_KINDS + ESO_KINDS
@@ -322,6 +328,12 @@ class Spec:
     coefficients : tuple of Expression or None
         ``general`` only: ``(a, b, c, d)`` of the map ``(a + b*C)/(c + d*C)``, expressions in
         ``s``, the plant member's response ``P`` (affine in it) and the sensor ``H``.
+    disturbance : Weight, MemberWeights or None
+        ``disturbance_rms`` only: ``|D(jω)|``, the open-loop path from a unit white-noise
+        source to the output (one per model of a model list, or one for all).
+    reference : Expression or None
+        ``disturbance_rms`` only: the reference controller ``C_ref(s)`` whose RMS the bound
+        (a constant ratio) is relative to.
     """
 
     kind: str
@@ -332,6 +344,8 @@ class Spec:
     band: tuple[float, float] | None = None
     name: str = ""
     coefficients: tuple[Expression, Expression, Expression, Expression] | None = None
+    disturbance: "Weight | MemberWeights | None" = None
+    reference: Expression | None = None
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
@@ -355,6 +369,14 @@ class Spec:
         if (self.kind == "general") != (self.coefficients is not None):
             raise InputError("the coefficients a, b, c, d belong to (and are needed by) kind "
                              "general", key="a")
+        rms = self.kind == "disturbance_rms"
+        if rms != (self.disturbance is not None) or rms != (self.reference is not None):
+            raise InputError("disturbance and reference belong to (and are needed by) kind "
+                             "disturbance_rms", key="disturbance")
+        if rms and (getattr(self.bound, "per_member", False)
+                    or not isinstance(self.bound.value, float)):
+            raise InputError("the bound of disturbance_rms is a constant ratio (e.g. 0.5: half "
+                             "the reference controller's RMS)", key="bound")
         for k in ("lower", "upper"):
             if getattr(getattr(self, k), "per_member", False):
                 # the prefilter stage and the spread form compare members with one another
@@ -414,6 +436,7 @@ class Spec:
             "general": "|(a + b·C)/(c + d·C)|" if self.coefficients is None else
             "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
             "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
+            "disturbance_rms": "rms(D·S)",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
             lo = self.lower.describe() if self.lower else "0"
@@ -421,6 +444,9 @@ class Spec:
             text = f"|{lo}| ≤ {quantity} ≤ |{hi}|"
             if self.form == "spread":
                 text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
+        elif self.kind == "disturbance_rms":
+            text = (f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), "
+                    f"C_ref = {self.reference.text}")
         else:
             text = f"{quantity} ≤ |{self.bound.describe()}|"
         if self.open_band and self.band is not None:
@@ -444,6 +470,10 @@ class Spec:
             out["name"] = self.name
         if self.coefficients is not None:
             out.update(zip(GENERAL_KEYS, (e.text for e in self.coefficients)))
+        if self.disturbance is not None:
+            out["disturbance"] = self.disturbance.to_json()
+        if self.reference is not None:
+            out["reference"] = self.reference.text
         return out
 
     def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
@@ -457,6 +487,34 @@ class Spec:
                                                                   for n in e.parameters}),
                                      P.shape) for e in self.coefficients)
 
+    def rms_ratio(self, P: np.ndarray, S: np.ndarray, omega: np.ndarray,
+                  members: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``disturbance_rms``: per plant, ``rms(D·S)/rms(D·S_ref)`` and the frequency where
+        ``|D·S|²`` peaks.
+
+        ``P`` and ``S`` are (n_plants, n_freq) on ``omega`` (ascending); the integrals
+        ``∫|D·S|² dω`` are trapezoid sums over the frequencies of ``omega`` in the spec's band
+        (the white-noise intensity cancels in the ratio).  ``members`` maps the rows of ``P``
+        to the models of a per-member ``disturbance``.
+        """
+        w = np.asarray(omega, dtype=float)
+        m = self.in_band(w)
+        w = w[m]
+        P = np.asarray(P)[:, m]
+        S = np.asarray(S)[:, m]
+        if self.disturbance is None or self.reference is None or w.size < 2:
+            return np.full(P.shape[0], np.nan), np.full(P.shape[0], np.nan)
+        if getattr(self.disturbance, "per_member", False):
+            D = self.disturbance.magnitude_for(w, members)
+        else:
+            D = np.broadcast_to(self.disturbance.magnitude(w)[None, :], P.shape)
+        with np.errstate(all="ignore"):
+            s_ref = 1.0 / (1.0 + P * self.reference.frequency_response(w)[None, :])
+            e = (D * np.abs(S)) ** 2
+            e_ref = (D * np.abs(s_ref)) ** 2
+            ratio = np.sqrt(np.trapezoid(e, w, axis=1) / np.trapezoid(e_ref, w, axis=1))
+        return np.where(np.isfinite(ratio), ratio, np.inf), w[np.argmax(e, axis=1)]
+
     @classmethod
     def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
                      base: Path | None = None) -> "Spec":
@@ -464,7 +522,8 @@ class Spec:
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
         """
-        known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS}
+        known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
+                 *RMS_KEYS}
         for key in raw:
             if key not in known:
                 raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
@@ -500,8 +559,34 @@ class Spec:
                 if k in raw:
                     raise InputError("coefficients a, b, c, d apply only to kind general",
                                      key=k)
+        extra: dict = {}
+        if kind == "disturbance_rms":
+            for k in RMS_KEYS:
+                if k not in raw:
+                    raise InputError("missing: kind disturbance_rms needs disturbance (|D|, the "
+                                     "noise-to-output path) and reference (C_ref)", key=k)
+            extra["disturbance"] = parse_weight(raw["disturbance"], key="disturbance",
+                                                base=base)
+            ref = raw["reference"]
+            if isinstance(ref, (int, float)) and not isinstance(ref, bool):
+                ref = repr(float(ref))
+            if not isinstance(ref, str):
+                raise InputError("must be an expression in s (a string)", key="reference")
+            try:
+                extra["reference"] = parse_expression(ref)
+            except InputError as err:
+                raise err.located(key_prefix="reference") from None
+            if extra["reference"].parameters:
+                raise InputError("the reference controller has no free parameters: "
+                                 f"{', '.join(sorted(extra['reference'].parameters))}",
+                                 key="reference")
+        else:
+            for k in RMS_KEYS:
+                if k in raw:
+                    raise InputError("disturbance and reference apply only to kind "
+                                     "disturbance_rms", key=k)
         return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
-                   **weights)
+                   **weights, **extra)
 
 
 _PROBE_S = np.array([0.37j, 2.9j, 41.0j])

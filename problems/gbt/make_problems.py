@@ -63,9 +63,31 @@ def _snap_conjugates(roots: np.ndarray) -> np.ndarray:
 
 def factored_model(axis: str, elevation: float) -> str:
     """The surrogate's rate_cmd → encoder plant as a factored expression string."""
+    return factored_ss(gbt.siso_position_loop(axis, elevation))
+
+
+def wind_path(axis: str, elevation: float) -> str:
+    """The wind torque path to the encoder, G_d·H of (3.22) (white noise → encoder with the
+    position loop open), as a factored expression string (the disturbance of the
+    ``disturbance_rms`` spec)."""
     import control
 
-    ss = gbt.siso_position_loop(axis, elevation)
+    loop = gbt.position_loop(axis, elevation)
+    g_d = control.ss(loop.A, loop.B[:, 1:2], loop.C[0:1], loop.D[0:1, 1:2])
+    return factored_ss(g_d * control.ss(gbt.wind_filter()))
+
+
+def legacy_pid_expression(axis: str) -> str:
+    """The continuous PID (3.17) the legacy controller discretises, Kp + Ki/s + Kd·N·s/(s+N)."""
+    g = gbt.load_data()["controllers"]["legacy_pid"][axis]
+    return f"{g['Kp']!r} + {g['Ki']!r}/s + {g['Kd'] * g['N']!r}*s/(s + {g['N']!r})"
+
+
+def factored_ss(ss) -> str:
+    """A SISO state-space model as a factored expression string (poles = eigenvalues of A,
+    zeros = invariant zeros, gain = least-squares match)."""
+    import control
+
     A = np.asarray(ss.A)
     poles = _snap_conjugates(np.linalg.eigvals(A))
     zeros = _snap_conjugates(np.asarray(control.zeros(ss), dtype=complex))
@@ -139,17 +161,20 @@ structure = "(s/zf + 1)/(s/pf + 1)"
 params = {{ zf = [0.05, 1000.0], pf = [0.05, 20.0] }}
 initial = {{ zf = {zf}, pf = {pf} }}
 
-# the aim of chapter 3 is disturbance rejection: maximise C_o's low-frequency gain.  (On this
-# problem min_hf_gain gives C_o of nearly the same high-frequency gain -- |T| <= 1.3 next to
-# the ESO loop's lightly damped poles forces it -- but 10x less low-frequency gain.)
+# the least noise amplification that meets every spec and the wind constraint: the peak
+# gain from encoder noise to the rate command, max |C_total*S| over plants and frequencies
+# (max_lf_gain, the first choice, left it unbounded: C_o's high-frequency gain ran to 80 dB)
 [objective]
-kind = "max_lf_gain"
+kind = "min_peak_effort"
 
 [solver]
 backend = "auto"   # ESO problems: the three-stage pipeline (SLSQP + differential evolution)
 seed = 0
 time_limit = 300
 '''
+
+WIND_RATIO = {"az": 0.36, "el": 0.5}
+"""Wind RMS bound relative to the legacy PID: min(0.5, the hand design's ratio) (issue 13)."""
 
 HAND = {"az": dict(wn=3.84, a=0.01, b=1.0, k=10.0, z=0.3, p=4.3, zf=1000.0, pf=0.52),
         "el": dict(wn=4.5, a=0.05, b=2.0, k=14.0, z=0.2, p=4.3, zf=8.0, pf=0.54)}
@@ -195,6 +220,18 @@ def problem_text(axis: str) -> str:
         "[check]",
         "refine = true",
         SPECS,
+        "# ---- wind rejection: RMS encoder error under the wind torque (white noise through",
+        "# H(s) of (3.22) and the torque -> encoder path G_d), per elevation, relative to the",
+        "# continuous legacy PID (3.17); the target min(0.5, the hand design's) of issue 13",
+        "[[spec]]",
+        'kind = "disturbance_rms"',
+        f"bound = {WIND_RATIO[axis]!r}",
+        f'reference = "{legacy_pid_expression(axis)}"',
+        "disturbance = [",
+        *[f'  "{wind_path(axis, e)}",' for e in ELEVATIONS],
+        "]",
+        f'name = "wind RMS <= {WIND_RATIO[axis]:g} x legacy PID (3.22)"',
+        "",
         ESO.format(**h),
         STRUCTURES.format(**h),
     ]

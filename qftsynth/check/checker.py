@@ -185,6 +185,8 @@ class LoopResponse:
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
+        if kind == "disturbance_rms":
+            return None       # an integral over frequency, not a per-frequency magnitude
         if kind == "reference_effort":
             return self.reference_effort
         if kind == "general":
@@ -264,7 +266,9 @@ def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
         mm = P * h1p * fo * es
         return LoopResponse(P=P, C_total=np.broadcast_to(c_tot, P.shape), S=S, T=T,
                             tracking=F * r_to_y, tracking_no_f=r_to_y,
-                            eso_sensitivity=es, model_matching=mm)
+                            eso_sensitivity=es, model_matching=mm,
+                            # r -> u: the reference reaches the rate command through F·F_o·C_o
+                            reference_effort=F * h1p * fo * C * S, omega=w)
 
 
 # -- stability ------------------------------------------------------------------------------
@@ -519,7 +523,7 @@ def _mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | 
         k1 = spec.general_coefficients(one[None, :], H, w)
         (a0, b0, c0, d0), (a1, b1, c1, d1) = ([x[0] for x in k0], [x[0] for x in k1])
         return (a1 - a0) + (b1 - b0) * C, a0 + b0 * C, (c1 - c0) + (d1 - d0) * C, c0 + d0 * C
-    if spec.kind == "reference_effort":
+    if spec.kind == "reference_effort" and design.eso is None:
         return zero, F * C, C * H, one
     if design.eso is None:
         c_tot, g, eso_l, eso_g = C, C, None, None
@@ -535,6 +539,7 @@ def _mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | 
         return eso_g, zero, eso_l, one
     num = {"stability": (c_tot * H, zero), "output_disturbance": (zero, one),
            "input_disturbance": (one, zero), "control_effort": (zero, c_tot),
+           "reference_effort": (zero, g * F),
            "tracking": ((g if spec.form == "spread" else g * F), zero)}[kind]
     return num[0], num[1], c_tot * H, one
 
@@ -630,7 +635,7 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
     H = _sensor_at(sensor, omega)
     for j, spec in enumerate(specs):
-        if spec.is_eso and design.eso is None:
+        if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms":
             continue
         mask = spec.in_band(omega)
         if not mask.any():
@@ -834,6 +839,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                                       "no ESO"))
             continue
         unverified = _unverified_band(spec, omega, limit)
+        if spec.kind == "disturbance_rms":
+            results.append(unverified and SpecResult(
+                spec.kind, label, float("nan"), float("nan"), "", -1, note=unverified)
+                or _rms_result(spec, label, design, sample, omega, problem.sensor))
+            continue
         if unverified or np.all(np.isneginf(worst[j])):
             results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
                                       note=unverified or "no checked frequency in its band "
@@ -866,6 +876,28 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), prefilter_realisability=realisability,
                        curves=curves)
+
+
+def _rms_result(spec: Spec, label: str, design: Design, sample: PlantSet, omega: np.ndarray,
+                sensor) -> SpecResult:
+    """``disturbance_rms`` on the checker's own dense, refined grid (trapezoid quadrature of
+    ``∫|D·S|² dω`` for the design and for the reference controller, :meth:`Spec.rms_ratio`);
+    the excess is ``20·log10(ratio/bound)``."""
+    if sample.kind == "disk" or sample.member_disk is not None:
+        return SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
+                          note="not verified: disturbance_rms is evaluated on sampled plants, "
+                               "not on disks")
+    P = sample.response(omega)
+    lr = loop_response(design, P, omega, _sensor_at(sensor, omega))
+    ratio, at = spec.rms_ratio(P, lr.S, omega, sample.member_index)
+    bound = float(spec.bound.magnitude(np.array([1.0]))[0])
+    with np.errstate(divide="ignore"):
+        ex = 20 * np.log10(ratio / bound)
+    ex = np.where(np.isnan(ex), np.inf, ex)
+    k = int(np.argmax(ex))
+    return SpecResult(spec.kind, label, float(ex[k]), float(at[k]), sample.labels[k], k,
+                      note=f"RMS ratio {ratio[k]:.4g} (bound {bound:g}); at_omega is where "
+                           "|D·S|² peaks")
 
 
 def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,

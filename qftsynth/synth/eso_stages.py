@@ -49,6 +49,7 @@ from ..problem import Problem
 from ..progress import progress
 from ..specs import Spec
 from ..structures import Structure
+from .formulation import Rows, concat_rows, eso_loop_rows, excess_db
 
 __all__ = ["EsoDiagnosis", "StageOutcome", "synthesize_eso", "omega0_candidates",
            "fit_feedforward", "design_outer", "design_grid", "eso_loop_refinement"]
@@ -366,65 +367,9 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
 
 # --------------------------------------------------------------------------- stage (iii)
 
-
-@dataclass(frozen=True, eq=False)
-class _Outer:
-    """Fixed data of the outer loop on a grid: P, H1', H1'·H2, F_o at ω."""
-
-    w: np.ndarray
-    P: np.ndarray
-    h1p: np.ndarray
-    h1ph2: np.ndarray
-    fo: np.ndarray
-
-
-def _tracking_margin(spec: Spec, w: np.ndarray, margin_db: float) -> np.ndarray:
-    """Margin for a tracking band: at most a quarter of its width (the band closes as ω → 0,
-    where a fixed dB margin would make every design infeasible)."""
-    if spec.lower is None or spec.upper is None:
-        return np.full(w.size, margin_db)
-    width = _db(spec.upper.magnitude(w)) - _db(spec.lower.magnitude(w))
-    return np.minimum(margin_db, 0.25 * np.maximum(width, 0.0))
-
-
-def _outer_excess(problem: Problem, d: _Outer, c_vals: Mapping, f_vals: Mapping | None,
-                  margin_db: float = 0.0) -> list[np.ndarray]:
-    """Excess (dB) plus design margin of every outer spec on the complete loop (≤ 0: met).
-
-    ``L = P·H1'·(F_o·C_o + H2)``, ``T = L/(1 + L)``, tracking ``P·H1'·F_o·C_o·F/(1 + L)``
-    (3.19 on the complete loop, docs/architecture.md#the-linear-eso); one flat array per spec.
-    """
-    C = problem.controller.frequency_response(d.w, c_vals)
-    F = problem.prefilter.frequency_response(d.w, f_vals) if problem.prefilter is not None \
-        and f_vals is not None else np.ones(d.w.size, complex)
-    K = d.h1p * d.fo * C                            # H1'·F_o·C_o
-    L = d.P * (K + d.h1ph2)[None, :]                # P·C_total
-    S = 1.0 / (1.0 + L)
-    out = []
-    for s in problem.specs:
-        m = s.in_band(d.w)
-        if not m.any():
-            out.append(np.full(1, -math.inf))
-            continue
-        q = {"stability": L * S, "output_disturbance": S, "input_disturbance": d.P * S,
-             "control_effort": (K + d.h1ph2)[None, :] * S}.get(s.kind)
-        marg = np.full(int(m.sum()), margin_db)
-        if s.kind == "tracking":
-            base = d.P * K[None, :] * S
-            q = base if s.form == "spread" else base * F[None, :]
-            marg = _tracking_margin(s, d.w[m], margin_db)
-        ex = _excess(s, q[:, m], d.w[m])
-        out.append((ex + marg[None, :]).ravel())
-    return out
-
-
-def _objective(problem: Problem, c_vals: Mapping) -> float:
-    """log of the problem's objective quantity for C_o (min_hf_gain by default)."""
-    st = problem.controller
-    if problem.objective == "max_lf_gain":
-        w = min(problem.design_frequencies)
-        return -math.log(abs(st.frequency_response(np.array([w]), c_vals)[0]) + 1e-300)
-    return math.log(st.hf_gain(c_vals) + 1e-300)
+RMS_MARGIN_DB = 0.2
+"""Design margin of ``disturbance_rms`` (dB of the RMS ratio): the checker integrates on its
+own, denser grid, and a quadrature differs by more than a peak value between grids."""
 
 
 def _stable(problem: Problem, eso: ExtendedStateObserver, fo: RationalFunction,
@@ -443,19 +388,54 @@ def _stable(problem: Problem, eso: ExtendedStateObserver, fo: RationalFunction,
     return True
 
 
+def _objective(problem: Problem, c_vals: Mapping) -> float:
+    """log of the problem's objective quantity for C_o (min_hf_gain by default)."""
+    st = problem.controller
+    if problem.objective == "max_lf_gain":
+        w = min(problem.design_frequencies)
+        return -math.log(abs(st.frequency_response(np.array([w]), c_vals)[0]) + 1e-300)
+    return math.log(st.hf_gain(c_vals) + 1e-300)
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """The outer loop of one iterate on the stage grid: the ESO, C_o = X/Y, F, F_o and the
+    rows of every outer spec (:func:`qftsynth.synth.formulation.eso_loop_rows`)."""
+
+    eso: ExtendedStateObserver
+    X: np.ndarray
+    Y: np.ndarray
+    F: np.ndarray | None
+    fo: np.ndarray
+    h1p: np.ndarray
+    h1ph2: np.ndarray
+    rows: Rows
+
+    def s_and_ctot(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """S and C_total on plants × grid."""
+        ct = self.h1p * (self.fo * self.X / self.Y + self.h1ph2)
+        return 1.0 / (1.0 + P * ct[None, :]), ct
+
+
 @dataclass(frozen=True, eq=False)
 class _Joint:
-    """Stage (iii)'s decision vector ``[z_C, z_F, z_Fo]`` and its constraint function.
+    """Stage (iii)'s decision vector ``[z_C, z_F, z_Fo, (ln ω0)]`` and its constraints.
 
     F_o enters stage (iii) starting from stage (ii)'s value and stays inside the
     model-matching-feasible set (its constraints are kept), because the complete loop's
-    |T| ≤ μ depends on F_o·C_o, not on C_o alone.
+    |T| ≤ μ depends on F_o·C_o, not on C_o alone.  With ``free_omega0`` the ESO bandwidth is
+    a variable too (the joint final stage): the ESO-sensitivity constraints (3.13) then join,
+    and a larger ω0 can buy a smaller C_o.  The outer specs are the shared rows (S1) of
+    :func:`~qftsynth.synth.formulation.eso_loop_rows`; ``disturbance_rms`` is the smooth
+    quadrature :meth:`qftsynth.specs.Spec.rms_ratio` on the grid.
     """
 
     problem: Problem
-    eso: ExtendedStateObserver
     w: np.ndarray
     margin_db: float
+    b0: float
+    omega0: float
+    free_omega0: bool = False
 
     @property
     def structures(self) -> tuple:
@@ -464,7 +444,11 @@ class _Joint:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         b = [s.scaled_bounds() for s in self.structures]
-        return np.concatenate([x[0] for x in b]), np.concatenate([x[1] for x in b])
+        lo, hi = np.concatenate([x[0] for x in b]), np.concatenate([x[1] for x in b])
+        if self.free_omega0:
+            w_lo, w_hi = self.problem.eso.omega0
+            lo, hi = np.r_[lo, math.log(w_lo)], np.r_[hi, math.log(w_hi)]
+        return lo, hi
 
     def split(self, x: np.ndarray) -> tuple[dict, dict | None, dict]:
         out, i = [], 0
@@ -476,38 +460,109 @@ class _Joint:
             return out[0], None, out[1]
         return out[0], out[1], out[2]
 
-    def join(self, c: Mapping, f: Mapping | None, fo: Mapping) -> np.ndarray:
+    def omega0_of(self, x: np.ndarray) -> float:
+        return float(math.exp(x[-1])) if self.free_omega0 else self.omega0
+
+    def eso_of(self, x: np.ndarray) -> ExtendedStateObserver:
+        return ExtendedStateObserver(self.problem.eso.order, self.b0, self.omega0_of(x))
+
+    def join(self, c: Mapping, f: Mapping | None, fo: Mapping,
+             omega0: float | None = None) -> np.ndarray:
         vals = [c] + ([f] if self.problem.prefilter is not None else []) + [fo]
-        return np.concatenate([s.to_scaled({**s.representative(), **v})
-                               for s, v in zip(self.structures, vals)])
+        x = np.concatenate([s.to_scaled({**s.representative(), **v})
+                            for s, v in zip(self.structures, vals)])
+        if self.free_omega0:
+            x = np.r_[x, math.log(self.omega0 if omega0 is None else omega0)]
+        return x
 
     @functools.cached_property
     def _fixed(self):
-        P = self.problem.plant.response(self.w)
-        e = self.eso
-        Pe = P / (e.one_plus_h1_response(self.w) + P * e.h2_response(self.w))
-        mm = [s for s in self.problem.eso.specs if s.kind == "model_matching"]
-        return P, e.h1_prime_response(self.w), e.h1_prime_h2_response(self.w), Pe, mm
+        p = self.problem
+        P = p.plant.response(self.w)
+        members = p.plant.member_index
+        return P, members if members.size == P.shape[0] else None
+
+    @property
+    def _eso_specs(self) -> list[Spec]:
+        kinds = ("model_matching", "eso_sensitivity") if self.free_omega0 else ("model_matching",)
+        return [s for s in self.problem.eso.specs if s.kind in kinds]
+
+    def loop(self, x: np.ndarray) -> _Loop:
+        p = self.problem
+        P, members = self._fixed
+        cv, fv, ov = self.split(x)
+        e = self.eso_of(x)
+        num, den = p.controller.coefficients(cv)
+        s = 1j * self.w
+        X, Y = np.polyval(num, s), np.polyval(den, s)
+        F = p.prefilter.frequency_response(self.w, fv) if p.prefilter is not None else None
+        fo = p.eso.feedforward.frequency_response(self.w, ov)
+        h1p, h1ph2 = e.h1_prime_response(self.w), e.h1_prime_h2_response(self.w)
+        parts = [eso_loop_rows(sp, j, P, self.w, h1p, h1ph2, fo, F, margin_db=self.margin_db,
+                               members=members) for j, sp in enumerate(p.specs)]
+        return _Loop(e, X, Y, F, fo, h1p, h1ph2, concat_rows([r for r in parts if r is not None]))
 
     def parts(self, x: np.ndarray) -> list[np.ndarray]:
-        """Excess + margin per spec: outer specs, then model matching (3.15)."""
-        P, h1p, h1ph2, Pe, mm = self._fixed
-        cv, fv, ov = self.split(x)
-        fo = self.problem.eso.feedforward.frequency_response(self.w, ov)
-        out = _outer_excess(self.problem, _Outer(self.w, P, h1p, h1ph2, fo), cv, fv,
-                            self.margin_db)
-        for s in mm:
-            m = s.in_band(self.w)
-            out.append((_excess(s, (Pe * fo[None, :])[:, m], self.w[m]) + self.margin_db).ravel())
+        """Excess + margin per spec (≤ 0: met on the grid): outer specs, then ESO specs."""
+        p = self.problem
+        P, members = self._fixed
+        lp = self.loop(x)
+        ex = excess_db(lp.rows, lp.X, lp.Y)
+        S = None
+        out = []
+        for j, sp in enumerate(p.specs):
+            sel = ex[lp.rows.spec == j]
+            if sel.size:
+                out.append(sel)
+                continue
+            m = sp.in_band(self.w)
+            if sp.kind == "disturbance_rms":
+                S = lp.s_and_ctot(P)[0] if S is None else S
+                ratio = sp.rms_ratio(P, S, self.w, members)[0]
+                bound = float(sp.bound.magnitude(np.array([1.0]))[0])
+                out.append(_db(ratio / bound) + RMS_MARGIN_DB)
+            elif sp.kind == "tracking" and sp.form == "spread" and m.any():
+                S = lp.s_and_ctot(P)[0] if S is None else S
+                q = P[:, m] * (lp.h1p * lp.fo * lp.X / lp.Y)[None, m] * S[:, m]
+                out.append((_excess(sp, q, self.w[m]) + self.margin_db).ravel())
+            else:
+                out.append(np.full(1, -math.inf))
+        if self._eso_specs:
+            g1 = lp.eso.one_plus_h1_response(self.w)
+            es = g1 / (g1 + P * lp.eso.h2_response(self.w))
+            Pe = P / (g1 + P * lp.eso.h2_response(self.w))                        # (3.9)
+            for sp in self._eso_specs:
+                m = sp.in_band(self.w)
+                q = (Pe * lp.fo[None, :]) if sp.kind == "model_matching" else es
+                out.append((_excess(sp, q[:, m], self.w[m]) + self.margin_db).ravel()
+                           if m.any() else np.full(1, -math.inf))
         return out
 
     def g(self, x: np.ndarray) -> np.ndarray:
         return np.concatenate(self.parts(x))
 
+    def effort_db(self, x: np.ndarray) -> np.ndarray:
+        """20·log10 |C_total·S| on plants × grid (the peak noise-to-command gain's samples)."""
+        P, _ = self._fixed
+        S, ct = self.loop(x).s_and_ctot(P)
+        return _db(ct[None, :] * S).ravel()
+
     def names(self) -> list[str]:
-        p = self.problem
-        return [s.name or s.kind for s in p.specs] + [
-            s.name or s.kind for s in p.eso.specs if s.kind == "model_matching"]
+        return [s.name or s.kind for s in self.problem.specs] + [
+            s.name or s.kind for s in self._eso_specs]
+
+    def worst(self, x: np.ndarray) -> tuple[float, float, str]:
+        """The worst excess (with margin), its frequency (nan if unknown) and spec name."""
+        worst, at, name = -math.inf, math.nan, ""
+        lp = self.loop(x)
+        ex = excess_db(lp.rows, lp.X, lp.Y)
+        for nm, arr in zip(self.names(), self.parts(x)):
+            if arr.size and np.max(arr) > worst:
+                worst, name = float(np.max(arr)), nm
+                at = math.nan
+        if lp.rows.size and float(np.max(ex)) >= worst:
+            at = float(self.w[lp.rows.freq[int(np.argmax(ex))]])
+        return worst, at, name
 
 
 def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: float,
@@ -544,9 +599,30 @@ def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: flo
     return r.x if np.max(J.g(r.x)) < np.max(J.g(best)) else best
 
 
+def _optimise(J: _Joint, x0: np.ndarray, *, deadline: float) -> np.ndarray:
+    """Phase 2 from a feasible ``x0``: the problem's objective subject to every constraint
+    (SLSQP).  ``min_peak_effort`` is the epigraph ``min t s.t. 20·log10|C_total·S| ≤ t`` on
+    every plant and grid frequency; the others act on C_o alone (:func:`_objective`)."""
+    lo, hi = J.bounds()
+    if J.problem.objective == "min_peak_effort":
+        t0 = float(np.max(J.effort_db(x0)))
+        xs = _multistart(lambda z: z[-1],
+                         lambda z: np.r_[-J.g(z[:-1]), z[-1] - J.effort_db(z[:-1])],
+                         [np.r_[x0, t0]], np.r_[lo, -100.0], np.r_[hi, max(t0, 0) + 200.0],
+                         deadline=deadline, maxiter=300)
+        ok = [z[:-1] for z in xs if np.max(J.g(z[:-1])) <= 1e-9]
+        key = lambda z: float(np.max(J.effort_db(z)))  # noqa: E731
+        best = min(ok, key=key) if ok else x0
+        return best if key(best) < key(x0) else x0
+    obj = lambda z: _objective(J.problem, J.split(z)[0])  # noqa: E731
+    xs = _multistart(obj, lambda z: -J.g(z), [x0], lo, hi, deadline=deadline, maxiter=300)
+    ok = [z for z in xs if np.max(J.g(z)) <= 1e-9]
+    return min(ok, key=obj) if ok else x0
+
+
 def _prefilter_min_hf(J: _Joint, x: np.ndarray, *, deadline: float) -> np.ndarray:
-    """Stage (iii-b): with C_o and F_o fixed, the prefilter F of smallest high-frequency gain
-    that keeps every constraint (SLSQP on F's scaled parameters).
+    """Stage (iii-b): with C_o, F_o and ω0 fixed, the prefilter F of smallest high-frequency
+    gain that keeps every constraint (SLSQP on F's scaled parameters).
 
     Stage (iii)'s objective does not involve F, so F would otherwise be an arbitrary feasible
     point; the smallest |F(j∞)| passes the least of a reference step's fast edge into the
@@ -571,59 +647,60 @@ def _prefilter_min_hf(J: _Joint, x: np.ndarray, *, deadline: float) -> np.ndarra
     return full(min(ok, key=obj)) if ok else x
 
 
+def _rfs(J: _Joint, x: np.ndarray) -> tuple[RationalFunction, RationalFunction]:
+    cv, _, ov = J.split(x)
+    return (RationalFunction.from_arrays(*J.problem.eso.feedforward.rational(ov)),
+            RationalFunction.from_arrays(*J.problem.controller.rational(cv)))
+
+
 def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mapping[str, float],
                  w: np.ndarray, *, seed: int = 0, margin_db: float = MARGIN_DB,
                  deadline: float = math.inf, warm: Sequence[np.ndarray] = (),
-                 de_maxiter: int = 150) -> tuple[dict, dict | None, dict, float, float, str]:
-    """Stage (iii): C_o and F (and F_o refined within model matching) on the complete loop.
+                 de_maxiter: int = 150, joint: bool = True
+                 ) -> tuple[dict, dict | None, dict, float, float, float, str]:
+    """Stage (iii): C_o and F (and F_o refined within model matching) on the complete loop,
+    then the joint final stage (ω0, F_o, C_o and F together) for the objective.
 
-    Phase 1 reaches feasibility (:func:`_phase1`), phase 2 minimises the objective of C_o
-    (``min_hf_gain``: log of its high-frequency gain) subject to every (plant, ω, spec)
-    excess + margin ≤ 0 (SLSQP), on the grid ``w``.
+    Phase 1 reaches feasibility at stage (i)'s ω0 (:func:`_phase1`), phase 2 optimises the
+    objective (:func:`_optimise`) subject to every (plant, ω, spec) excess + margin ≤ 0 on
+    the grid ``w``; with ``joint`` and an ω0 range, phase 2 is repeated with ω0 free from
+    that point (the staged result is the initial guess), then (iii-b) takes the prefilter of
+    smallest |F(j∞)|.
 
     Returns
     -------
-    (c_values, f_values, fo_values, worst_excess_db, at_omega, spec_name)
+    (c_values, f_values, fo_values, omega0, worst_excess_db, at_omega, spec_name)
         ``worst_excess_db`` includes the margin (≤ 0: met on ``w``).
     """
-    J = _Joint(problem, eso, np.asarray(w, float), margin_db)
-    lo, hi = J.bounds()
+    e = problem.eso
     stc, stf = problem.controller, problem.prefilter
-    starts = [np.clip(x, lo, hi) for x in warm]
-    starts.append(J.join(stc.representative(), stf.representative() if stf else None,
-                         fo_values))
-    x1 = _phase1(J, starts, seed=seed, deadline=deadline, maxiter=de_maxiter)
-    x = x1
-    if np.max(J.g(x1)) <= 0:
-        obj = lambda z: _objective(problem, J.split(z)[0])  # noqa: E731
-        xs = _multistart(obj, lambda z: -J.g(z), [x1], lo, hi, deadline=deadline, maxiter=300)
-        ok = [z for z in xs if np.max(J.g(z)) <= 1e-9]
-        if ok:
-            x = min(ok, key=obj)
-    cv, fv, ov = J.split(x)
-    fo_rf = RationalFunction.from_arrays(*problem.eso.feedforward.rational(ov))
-    c_rf = RationalFunction.from_arrays(*stc.rational(cv))
-    if x is not x1 and not _stable(problem, eso, fo_rf, c_rf):
-        x = x1       # phase 2 left the stable region: keep the feasible phase-1 point
-        cv, fv, ov = J.split(x)
+    J1 = _Joint(problem, np.asarray(w, float), margin_db, eso.b0, eso.omega0)
+    lo, hi = J1.bounds()
+    starts = [np.clip(x[:lo.size], lo, hi) for x in warm]
+    starts.append(J1.join(stc.representative(), stf.representative() if stf else None,
+                          fo_values))
+    x1 = _phase1(J1, starts, seed=seed, deadline=deadline, maxiter=de_maxiter)
+    J, x = J1, x1
+    if np.max(J1.g(x1)) <= 0:
+        x = _optimise(J1, x1, deadline=deadline)
+        if x is not x1 and not _stable(problem, eso, *_rfs(J1, x)):
+            x = x1       # phase 2 left the stable region: keep the feasible phase-1 point
+        if joint and e.omega0[0] < e.omega0[1]:
+            J2 = _Joint(problem, J1.w, margin_db, eso.b0, eso.omega0, free_omega0=True)
+            xj0 = np.r_[x, math.log(eso.omega0)]
+            if np.max(J2.g(xj0)) <= 1e-9:
+                xj = _optimise(J2, xj0, deadline=deadline)
+                if xj is not xj0 and _stable(problem, J2.eso_of(xj), *_rfs(J2, xj)):
+                    J, x = J2, xj
+                else:
+                    J, x = J2, xj0
     if stf is not None and np.max(J.g(x)) <= 1e-9:
         x = _prefilter_min_hf(J, x, deadline=deadline)
-        cv, fv, ov = J.split(x)
-    parts = J.parts(x)
-    worst, at, name = -math.inf, math.nan, ""
-    for nm, arr, spec in zip(J.names(), parts, list(problem.specs) + [
-            s for s in problem.eso.specs if s.kind == "model_matching"]):
-        if arr.size and np.max(arr) > worst:
-            m = spec.in_band(J.w)
-            wk = np.tile(J.w[m], max(arr.size // max(int(m.sum()), 1), 1))
-            worst = float(np.max(arr))
-            at = float(wk[int(np.argmax(arr))]) if wk.size == arr.size else math.nan
-            name = nm
-    c_rf = RationalFunction.from_arrays(*stc.rational(cv))
-    fo_rf = RationalFunction.from_arrays(*problem.eso.feedforward.rational(ov))
-    if not _stable(problem, eso, fo_rf, c_rf):
-        name, worst = "closed-loop stability", max(worst, math.inf)
-    return cv, fv, ov, worst, at, name
+    cv, fv, ov = J.split(x)
+    worst, at, name = J.worst(x)
+    if not _stable(problem, J.eso_of(x), *_rfs(J, x)):
+        name, worst = "closed-loop stability", math.inf
+    return cv, fv, ov, J.omega0_of(x), worst, at, name
 
 
 # --------------------------------------------------------------------------- the pipeline
@@ -754,24 +831,26 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         w = np.unique(np.concatenate([outer_w0, *dense,
                                       ref[(ref > outer_w0[0]) & (ref < outer_w0[-1])]]))
         warm: list[np.ndarray] = []
-        J = _Joint(problem, eso, w, MARGIN_DB)
+        eso_r = eso
         for rnd in range(MAX_EXCHANGE):
-            cv, fv, ov, worst, at, name = design_outer(
-                problem, eso, st2.values, w, seed=seed, deadline=deadline, warm=warm,
+            cv, fv, ov, w0_final, worst, at, name = design_outer(
+                problem, eso_r, st2.values, w, seed=seed, deadline=deadline, warm=warm,
                 de_maxiter=de_maxiter)
             if worst > 1e-9:
                 last_diag = EsoDiagnosis("iii (C_o, F)", name, at, worst - MARGIN_DB,
-                                         f"omega0 = {w0:.4g}; excess without the "
+                                         f"omega0 = {eso_r.omega0:.4g}; excess without the "
                                          f"{MARGIN_DB} dB design margin",
                                          {**cv, **(fv or {}), **ov})
                 rejected.append(str(last_diag))
                 break
-            params = {"omega0": w0, "b0": b0, **{f"Fo.{k}": v for k, v in ov.items()},
+            eso_f = ExtendedStateObserver(e.order, b0, w0_final)
+            params = {"omega0": w0_final, "b0": b0, **{f"Fo.{k}": v for k, v in ov.items()},
                       **{f"Co.{k}": v for k, v in cv.items()},
                       **{f"F.{k}": v for k, v in (fv or {}).items()},
                       "synthesis": {
                           "method": "three-stage ESO (qftsynth.synth.eso_stages)",
                           "seed": seed, "margin_db": MARGIN_DB,
+                          "objective": problem.objective,
                           "stage_i": {"omega0": w0, "b0": b0,
                                       "smallest_feasible_omega0": cands[0][0],
                                       "candidates_tried": cands.index((w0, b0)) + 1,
@@ -779,12 +858,13 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                           "stage_ii": {"values": dict(st2.values),
                                        "model_matching_excess_db": st2.excess_db},
                           "stage_iii": {"exchange_rounds": rnd + 1,
+                                        "joint_omega0": w0_final,
                                         "worst_excess_with_margin_db": worst,
                                         "constraint_frequencies": int(w.size)},
                           # wall-clock times stay out of the design file (same seed, same
                           # bytes); a binding time limit is flagged instead
                           "time_limited": bool(time.monotonic() >= deadline)}}
-            design = _assemble(problem, eso, ov, cv, fv, params)
+            design = _assemble(problem, eso_f, ov, cv, fv, params)
             cert = check_design(problem, design,
                                 **({"executor": executor} if executor else {}))
             if cert.passed:
@@ -796,7 +876,8 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                 [design.eso.feedforward.num, design.eso.feedforward.den,
                  design.controller.num, design.controller.den]))
             extra = [x for x in extra if w[0] <= x <= w[-1]]
-            warm = [J.join(cv, fv, ov)]
+            eso_r = eso_f
+            warm = [_Joint(problem, w, MARGIN_DB, b0, w0_final).join(cv, fv, ov)]
             if not cert.stable:
                 last_diag = EsoDiagnosis("check", "closed-loop stability", math.nan, math.inf,
                                          f"{cert.unstable_plants} unstable plants")

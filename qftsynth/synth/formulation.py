@@ -23,9 +23,22 @@ T_L <= |F·P·C·S| <= T_U    F·P·X           T_U, T_L  (F fixed; upper and lo
 spread |T_i|/|T_j|         D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs, F free)
 =========================  ==============  =========
 
-The same table represents the ESO outer loop, whose closed-loop functions are
-``(n_x·X + n_y·Y)/(d_x·X + d_y·Y)`` with other per-(plant, frequency) coefficients, so the convex
-and nonlinear backends need no change to solve for C_o there (eq. 3.18/3.19).
+The same table represents the ESO outer loop (:func:`eso_loop_rows`): with ``C_o = X/Y``,
+``C_total = H1'·(F_o·C_o + H2)`` and ``L = P·C_total``, every closed-loop function is
+``(n_x·X + n_y·Y)/(d_x·X + d_y·Y)`` with ``d_x = P·H1'·F_o``, ``d_y = 1 + P·H1'·H2`` and
+
+=========================  ====================================
+spec                       N
+=========================  ====================================
+|T| <= μ                   P·H1'·F_o·X + P·H1'·H2·Y
+|S| <= W                   Y
+|P·S| <= W                 P·Y
+|C_total·S| <= W           H1'·F_o·X + H1'·H2·Y   (noise → command)
+|F·H1'·F_o·C_o·S| <= W     F·H1'·F_o·X           (reference → command)
+T_L <= |r → y| <= T_U      F·P·H1'·F_o·X
+=========================  ====================================
+
+so stage (iii) of the ESO synthesis evaluates the same rows (eq. 3.18/3.19).
 """
 
 from __future__ import annotations
@@ -37,7 +50,7 @@ import numpy as np
 
 from ..specs import Spec
 
-__all__ = ["Rows", "loop_rows", "spec_rows", "tracking_rows", "spread_rows", "concat_rows",
+__all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows", "concat_rows",
            "member_disk_rows", "worst_disk_direction",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
@@ -140,6 +153,59 @@ def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
                 np.asarray(dy, complex).ravel().copy(), w.ravel().copy(),
                 np.zeros(Pk.size, dtype=bool), np.full(Pk.size, spec_index),
                 plant.ravel().copy())
+
+
+def _table(k: np.ndarray, nx, ny, dx, dy, w, lower: bool, spec_index: int) -> Rows:
+    """Rows on plants × the frequency indices ``k`` from (n_plants, k.size) coefficients."""
+    shape = np.broadcast_shapes(*(np.shape(a) for a in (nx, ny, dx, dy, w)))
+    flat = [np.broadcast_to(np.asarray(a, complex), shape).ravel().copy()
+            for a in (nx, ny, dx, dy)]
+    return Rows(np.broadcast_to(k[None, :], shape).ravel().copy(), *flat,
+                np.broadcast_to(np.asarray(w, float), shape).ravel().copy(),
+                np.full(flat[0].size, lower), np.full(flat[0].size, spec_index),
+                np.broadcast_to(np.arange(shape[0])[:, None], shape).ravel().copy())
+
+
+def eso_loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
+                  h1p: np.ndarray, h1ph2: np.ndarray, fo: np.ndarray,
+                  prefilter: np.ndarray | None = None, *, margin_db: float = 0.0,
+                  members: np.ndarray | None = None) -> Rows | None:
+    """Rows of one outer-loop spec of an ESO design (table of the module docstring).
+
+    ``h1p``, ``h1ph2`` and ``fo`` are H1'(jω), H1'H2(jω) and F_o(jω) on ``omega`` (eq. 3.9),
+    ``prefilter`` F(jω) (None: F = 1).  Tracking rows get the band-relative margin
+    (:func:`relative_margin_db`); ``disturbance_rms`` and ``general`` have no rows (None).
+    """
+    mask = spec.in_band(omega)
+    if not mask.any():
+        return _empty()
+    k = np.flatnonzero(mask)
+    Pk = np.asarray(P)[:, k]
+    g = h1p[k] * fo[k]                             # H1'·F_o: C_o's path to the command
+    F = np.ones(k.size, complex) if prefilter is None else np.asarray(prefilter)[k]
+    dx, dy = Pk * g[None, :], 1.0 + Pk * h1ph2[None, k]
+    zero = np.zeros_like(Pk)
+    if spec.kind == "tracking" and spec.form == "bounds":
+        parts = []
+        rel = (relative_margin_db(spec.upper.magnitude(omega[k])
+                                  / spec.lower.magnitude(omega[k]), margin_db)
+               if spec.lower is not None and spec.upper is not None
+               else np.full(k.size, margin_db))
+        for weight, low in ((spec.upper, False), (spec.lower, True)):
+            if weight is not None:
+                w = weight.magnitude(omega[k]) * 10 ** ((rel if low else -rel) / 20)
+                parts.append(_table(k, F[None, :] * dx, zero, dx, dy, w[None, :], low,
+                                    spec_index))
+        return concat_rows(parts)
+    table = {"stability": (dx, Pk * h1ph2[None, k]), "output_disturbance": (zero, 1.0 + zero),
+             "input_disturbance": (zero, Pk),
+             "control_effort": (g[None, :] + zero, h1ph2[None, k] + zero),
+             "reference_effort": ((F * g)[None, :] + zero, zero)}
+    if spec.kind not in table:
+        return None
+    nx, ny = table[spec.kind]
+    w = spec.bound.magnitude_for(omega[k], members) * 10 ** (-margin_db / 20)
+    return _table(k, nx, ny, dx, dy, np.broadcast_to(w, Pk.shape), False, spec_index)
 
 
 def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
