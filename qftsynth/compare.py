@@ -35,7 +35,7 @@ from .errors import InputError
 from .problem import Problem
 from .progress import progress
 
-__all__ = ["CompareAddon", "CompareExtra", "CompareResult", "default_addons", "reference_design",
+__all__ = ["noise_to_command_peak", "CompareAddon", "CompareExtra", "CompareResult", "default_addons", "reference_design",
            "run_compare", "compare_json", "excess_rows", "write_compare_report"]
 
 
@@ -85,6 +85,26 @@ def reference_design(names: Sequence[str]) -> str:
     return names[-1]
 
 
+def noise_to_command_peak(problem: Problem, design: Design, points: int = 4000
+                          ) -> tuple[float, float]:
+    """``max |C_total·S|`` in dB over the problem's plant set and a log grid of its check
+    range, and where (rad/s): the peak gain from sensor noise to the command (C_total is C
+    for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
+    import numpy as np
+
+    from .check.checker import loop_response
+
+    lo, hi = problem.check.omega_min, problem.check.omega_max
+    w = np.logspace(math.log10(lo), math.log10(hi), points)
+    if design.controller.is_discrete:
+        w = w[w <= 0.8 * math.pi / design.controller.dt]
+    lr = loop_response(design, problem.plant.response(w), w)
+    with np.errstate(all="ignore"):
+        g = np.abs(lr.C_total * lr.S)
+    k = np.unravel_index(int(np.nanargmax(g)), g.shape)
+    return float(20 * math.log10(g[k])), float(w[k[1]])
+
+
 @dataclass(frozen=True, eq=False)
 class CompareResult:
     """Everything ``compare`` computed.
@@ -102,6 +122,8 @@ class CompareResult:
         Seed passed to the add-ons.
     extras : tuple of CompareExtra
         What the applicable add-ons found (e.g. the GBT simulations).
+    effort_peaks : tuple of (float, float)
+        :func:`noise_to_command_peak` per design (dB, rad/s).
     """
 
     problem: Problem
@@ -111,6 +133,7 @@ class CompareResult:
     reference: str
     seed: int
     extras: tuple = ()
+    effort_peaks: tuple = ()
 
 
 def _unique_names(designs: Sequence[Design]) -> tuple[str, ...]:
@@ -146,7 +169,8 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
     addons = default_addons() if addons is None else tuple(addons)
     extras = tuple(a.run(problem, designs, names, ref, seed=seed) for a in addons
                    if a.applies(problem))
-    return CompareResult(problem, designs, names, certs, ref, int(seed), extras)
+    peaks = tuple(noise_to_command_peak(problem, d) for d in designs)
+    return CompareResult(problem, designs, names, certs, ref, int(seed), extras, peaks)
 
 
 def _num(x: float):
@@ -156,7 +180,7 @@ def _num(x: float):
 def compare_json(res: CompareResult) -> dict:
     """The ``--json`` object: checker verdicts per design and the add-ons' keys."""
     designs = []
-    for name, d, c in zip(res.names, res.designs, res.certificates):
+    for i, (name, d, c) in enumerate(zip(res.names, res.designs, res.certificates)):
         designs.append({
             "name": name, "kind": "eso" if d.eso is not None else (
                 "discrete" if d.controller.is_discrete else "continuous"),
@@ -167,7 +191,10 @@ def compare_json(res: CompareResult) -> dict:
                        "at_plant": r.at_plant, "met": r.met,
                        **({"note": r.note} if r.note else {})} for r in c.specs],
             **({"prefilter_realisability": [r.to_json() for r in c.prefilter_realisability]}
-               if c.prefilter_realisability else {})})
+               if c.prefilter_realisability else {}),
+            **({"max_noise_to_command_db": _num(res.effort_peaks[i][0]),
+                "max_noise_to_command_at_omega": _num(res.effort_peaks[i][1])}
+               if i < len(res.effort_peaks) else {})})
     out = {"problem": res.problem.name, "reference": res.reference, "seed": res.seed,
            "designs": designs}
     for extra in res.extras:
@@ -178,7 +205,7 @@ def compare_json(res: CompareResult) -> dict:
 def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
     """Worst excess (dB) per spec (rows) and design (columns); ``n/a`` where not applicable."""
     specs = [r.name for r in res.certificates[0].specs]
-    header = ["spec"] + list(res.names)
+    header = ["spec"] + list(res.names) + ["winner"]
     rows = []
     for j, s in enumerate(specs):
         row = [s]
@@ -190,7 +217,14 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
                 row.append(("VIOLATED " if not r.met else "") +
                            f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s"
                            + (f" ({r.note})" if r.note else ""))
-        rows.append(row)
+        rows.append(row + [_winner({n: c.specs[j].worst_excess_db for n, c in
+                                    zip(res.names, res.certificates) if c.specs[j].applicable},
+                                   abs_tol=1e-3)])
+    if res.effort_peaks:
+        rows.append(["max |C_total·S| (noise → command, dB)"]
+                    + [f"{v:.2f} @ {w:.3g} rad/s" for v, w in res.effort_peaks]
+                    + [_winner({n: v for n, (v, _) in zip(res.names, res.effort_peaks)},
+                               abs_tol=0.01)])
     # designs without a prefilter: tracking above is with F = 1; can a prefilter fix it?
     tracked = [r.name for c in res.certificates for r in c.prefilter_realisability]
     for name in dict.fromkeys(tracked):
@@ -204,10 +238,23 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
             else:
                 row.append(("yes" if r.realisable else "NO") + f", {r.best_margin_db:+.3f} dB")
         rows.append(row)
+    for row in rows[len(specs) + (1 if res.effort_peaks else 0):]:
+        row.append("")
     rows.append(["closed loops stable"] + [
-        ("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates])
-    rows.append(["checker verdict"] + [c.status.upper() for c in res.certificates])
+        ("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates]
+        + [""])
+    rows.append(["checker verdict"] + [c.status.upper() for c in res.certificates] + [
+        " = ".join(n for n, c in zip(res.names, res.certificates) if c.passed)])
     return header, rows
+
+
+def _winner(values: dict[str, float], abs_tol: float) -> str:
+    """The name(s) of the smallest finite value (ties within ``abs_tol`` joined by "=")."""
+    ok = {k: v for k, v in values.items() if math.isfinite(v)}
+    if not ok:
+        return ""
+    best = min(ok.values())
+    return " = ".join(k for k, v in ok.items() if v <= best + abs_tol)
 
 
 def write_compare_report(res: CompareResult, out: str | Path) -> Path:

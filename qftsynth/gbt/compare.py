@@ -43,17 +43,28 @@ from ..problem import Problem
 from ..progress import progress
 from . import model, sim
 
-__all__ = ["ELEVATIONS", "METRICS", "GbtSimulations", "SimulationComparison", "problem_axis"]
+__all__ = ["ELEVATIONS", "METRICS", "winner", "GbtSimulations", "SimulationComparison", "problem_axis"]
 
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 """Elevations (degrees) of the simulations, those of the surrogate family."""
 
 METRICS = {
-    "step": ("overshoot_pct", "settling_time_s"),
+    "step": ("overshoot_pct", "settling_time_s", "peak_u"),
     "track_joint": ("peak_encoder_error", "rms_encoder_error"),
-    "wind": ("rms_encoder_error", "rms_tip_accel", "rms_u", "peak_u"),
+    "wind": ("rms_encoder_error", "peak_encoder_error", "rms_tip_accel", "rms_u", "peak_u"),
 }
-"""The metrics of the comparison table per scenario (issue 6, item 5)."""
+"""The metrics of the comparison table per scenario (issue 6 item 5, issue 13 item 6); every
+one is better when smaller (``peak_u`` of the step is the peak rate command of a unit step)."""
+
+
+def winner(values: dict[str, float], rel_tol: float = 1e-3) -> str:
+    """The design(s) with the smallest value (ties within ``rel_tol`` joined by "="), or ""."""
+    ok = {k: v for k, v in values.items() if math.isfinite(v)}
+    if not ok:
+        return ""
+    best = min(ok.values())
+    tol = rel_tol * max(abs(best), 1e-300)
+    return " = ".join(k for k, v in ok.items() if v <= best + tol)
 
 _AXIS = re.compile(r"^gbt[_-](az|el)(?![a-z])")
 
@@ -113,6 +124,7 @@ class SimulationComparison:
     names: tuple
     reference: str
     seed: int
+    discrete_stable: tuple = ()   # (case, {design: bool}) per elevation
 
     title = "Simulations on the surrogate"
 
@@ -131,11 +143,16 @@ class SimulationComparison:
                   "values": {k: _num(v) for k, v in r.values.items()},
                   "change_pct": {k: _num(v) for k, v in r.change_pct.items()}}
                  for r in self.table]
-        return {"axis": self.axis, "elevations": self.elevations, "simulations": table}
+        for row in table:
+            row["winner"] = winner({k: (v if v is not None else math.nan)
+                                    for k, v in row["values"].items()})
+        return {"axis": self.axis, "elevations": self.elevations, "simulations": table,
+                "discrete_stable": [{"case": c, "stable": dict(v)}
+                                    for c, v in self.discrete_stable]}
 
     def table_rows(self) -> tuple[list[str], list[list[str]]]:
         """The simulation table: ``value (±x %)`` per design."""
-        header = ["case", "scenario", "metric"] + list(self.names)
+        header = ["case", "scenario", "metric"] + list(self.names) + ["winner"]
         rows = []
         for r in self.table:
             cells = []
@@ -143,7 +160,12 @@ class SimulationComparison:
                 v, p = r.values.get(n, math.nan), r.change_pct.get(n, math.nan)
                 cells.append(f"{v:.4g}" + ("" if n == self.reference or not math.isfinite(p)
                                            else f" ({p:+.1f} %)"))
-            rows.append([r.case, r.scenario, r.metric] + cells)
+            rows.append([r.case, r.scenario, r.metric] + cells + [winner(dict(r.values))])
+        for case, st in self.discrete_stable:
+            ok = [n for n in self.names if st.get(n)]
+            rows.append([case, "Ts = 0.02 s", "discrete closed loop stable"]
+                        + ["yes" if st.get(n) else "NO" for n in self.names]
+                        + [" = ".join(ok) if len(ok) < len(self.names) else "all"])
         return header, rows
 
     def report_sections(self, folder: Path) -> list[tuple[str, list]]:
@@ -204,10 +226,13 @@ class GbtSimulations:
         axis = problem_axis(problem)
         sims = tuple(sim.from_design(d, n) for d, n in zip(designs, names))
         results = []
+        stable = []
         elevations = list(self.elevations)
         for el in progress(elevations, total=len(elevations), desc="simulate"):
             plant = model.position_loop(axis, float(el))
             results += sim.simulate_all(plant, sims, seed=seed, case=_case(axis, el))
+            stable.append((_case(axis, el), {n: sim.discrete_stable(plant, d)
+                                             for d, n in zip(sims, names)}))
         rows = tuple(r for r in sim.comparison_table(results, reference)
                      if r.metric in METRICS.get(r.scenario, ()))
         order = {(s, m): i for i, (s, m) in enumerate((s, m) for s, ms in METRICS.items()
@@ -215,4 +240,4 @@ class GbtSimulations:
         rows = tuple(sorted(rows, key=lambda r: (_case_key(r.case),
                                                  order[(r.scenario, r.metric)])))
         return SimulationComparison(axis, tuple(results), rows, tuple(names), reference,
-                                    int(seed))
+                                    int(seed), tuple(stable))

@@ -88,6 +88,7 @@ __all__ = [
     "simulate_step",
     "simulate_track_joint",
     "simulate_wind",
+    "discrete_stable",
     "simulate_all",
     "ComparisonRow",
     "comparison_table",
@@ -303,6 +304,7 @@ class WindMetrics:
     rms_tip_accel: float
     rms_u: float
     peak_u: float
+    peak_encoder_error: float = math.nan
 
 
 def _rms(x: np.ndarray) -> float:
@@ -419,10 +421,18 @@ def simulate_wind(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *
     _, y, a, u = _run(plant, design, np.zeros(n), tau, Ts, method)
     sl = slice(n0, None)
     e = -y[sl]
-    m = WindMetrics(_rms(e), _rms(a[sl]), _rms(u[sl]), _peak(u[sl]))
+    m = WindMetrics(_rms(e), _rms(a[sl]), _rms(u[sl]), _peak(u[sl]), _peak(e))
     t = np.arange(n - n0) * Ts
     return SimResult("wind", _name(design), case, t, np.zeros(n - n0), tau[sl], y[sl], a[sl],
                      u[sl], m)
+
+
+def discrete_stable(plant: control.StateSpace, design: TwoDofDesign | EsoDesign,
+                    Ts: float = TS, method: str = "tustin") -> bool:
+    """Whether the discrete (``Ts``) implementation's closed loop has every eigenvalue strictly
+    inside the unit circle."""
+    cl = closed_loop(plant, design, Ts, method)
+    return bool(cl.nstates == 0 or np.max(np.abs(np.linalg.eigvals(cl.A))) < 1.0 - 1e-12)
 
 
 def _name(design: Any) -> str:

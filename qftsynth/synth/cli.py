@@ -38,6 +38,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "problem's structure, with its gain and frequency ranges (same as "
                    "structure = \"auto\")")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--sweep", metavar="SPEC=VALUES",
+                   help="trade-off front: one synthesis per bound of SPEC (its name, kind or "
+                   "index; VALUES lo:hi:n log-spaced or a comma list), plus the problem's own "
+                   "bound; writes sweep.json, front.png and a report into --out")
+    p.add_argument("--mark", action="append", default=[], metavar="DESIGN",
+                   help="with --sweep: a design file to place on the front figure "
+                   "(repeatable; e.g. the hand design, a legacy controller)")
     from ..cli.common import add_parallel_arguments
 
     add_parallel_arguments(p)
@@ -55,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     problem = load_problem(args.problem)
     if args.max_order is not None:
         problem = _with_order_search(problem, args.max_order)
+    if args.sweep:
+        return _run_sweep(args, problem)
     try:
         from ..cli.common import executor_from_args
 
@@ -114,6 +123,29 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_summary(summary, args.out)
     return 0
+
+
+def _run_sweep(args: argparse.Namespace, problem) -> int:
+    """``--sweep``: the certified front (:mod:`qftsynth.synth.sweep`); exit 0 when at least
+    one point is certified, 3 otherwise."""
+    from ..cli.common import executor_from_args
+    from ..design import load_design
+    from .sweep import parse_sweep, run_sweep, sweep_rows, write_sweep_report
+
+    j, values = parse_sweep(problem, args.sweep)
+    marks = [load_design(m) for m in args.mark]
+    res = run_sweep(problem, j, values, seed=args.seed, time_limit=args.time_limit,
+                    marks=marks, executor=executor_from_args(args))
+    if args.out:
+        write_sweep_report(res, args.out)
+    if args.json:
+        print(json.dumps(res.to_json(), sort_keys=True))
+    else:
+        h, rows = sweep_rows(res)
+        print(f"problem {problem.name}: sweep of {res.spec_name}")
+        for r in rows:
+            print("  " + " | ".join(r[:5]))
+    return 0 if any(p.status == "feasible" for p in res.points) else 3
 
 
 def _with_order_search(problem, max_order: int):

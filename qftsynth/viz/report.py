@@ -81,8 +81,10 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
-        if spec.kind == "general":
-            continue      # a user map has no classic Nichols-bound form to draw
+        if spec.kind in ("general", "disturbance_rms"):
+            continue      # a user map or an integral has no classic Nichols-bound form
+        if design.eso is not None and spec.kind in ("control_effort", "reference_effort"):
+            continue      # C_total·S of the ESO loop is not a bound on the plotted L0
         if spec.kind == "reference_effort":
             gain = (design.prefilter.frequency_response(w) if design.prefilter is not None
                     else np.ones(w.size, complex))

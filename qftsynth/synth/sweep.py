@@ -1,0 +1,245 @@
+"""``qftsynth synth --sweep SPEC=VALUES``: the certified trade-off front of one spec's bound.
+
+One synthesis per bound value of the swept spec (every other spec and the objective as in the
+problem); every point of the front is a design the checker certified.  For each point the
+front records the *certified* value of the swept quantity and the peak noise-to-command gain
+``max |C_total·S|`` (:func:`qftsynth.compare.noise_to_command_peak`), so the figure shows what
+each unit of the swept spec costs in noise amplification (issue 13: wind RMS ratio against
+``max |C_total·S|`` on the GBT position loops).  A point where synthesis finds no design is
+reported as such (not found is not infeasible: the front is the best *found*, an inner
+approximation of the true one).
+
+SPEC is a spec's name, its kind (when one spec has it) or its index in ``[[spec]]``; VALUES is
+``lo:hi:n`` (n log-spaced values) or a comma-separated list.  The swept spec must have a
+constant bound (``disturbance_rms``, or any upper-bound kind with a number as its bound).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..design import Design
+from ..errors import InputError, NotFoundError, SolverError
+from ..problem import Problem
+from ..specs import Weight
+
+__all__ = ["SweepPoint", "SweepResult", "parse_sweep", "swept_value", "run_sweep",
+           "write_sweep_report"]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One synthesis of the sweep: the bound, the verdict and, if certified, the design."""
+
+    bound: float
+    status: str
+    design: Design | None = None
+    value: float = math.nan          # certified value of the swept quantity
+    peak_db: float = math.nan        # max |C_total·S| (dB)
+    message: str = ""
+
+    def to_json(self) -> dict:
+        def num(x):
+            return float(x) if math.isfinite(x) else None
+        return {"bound": self.bound, "status": self.status, "value": num(self.value),
+                "max_noise_to_command_db": num(self.peak_db),
+                **({"message": self.message} if self.message else {})}
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """The sweep of one spec: its index and name, the points, and the marked designs."""
+
+    problem: Problem
+    spec_index: int
+    points: tuple[SweepPoint, ...]
+    marks: tuple[tuple[str, float, float], ...] = ()   # (name, value, peak dB)
+
+    @property
+    def spec_name(self) -> str:
+        return self.problem.specs[self.spec_index].label
+
+    def to_json(self) -> dict:
+        return {"problem": self.problem.name, "spec": self.spec_name,
+                "spec_index": self.spec_index,
+                "points": [p.to_json() for p in self.points],
+                "marks": [{"name": n, "value": v, "max_noise_to_command_db": d}
+                          for n, v, d in self.marks]}
+
+
+def _constant_bound(problem: Problem, j: int) -> float:
+    spec = problem.specs[j]
+    b = spec.bound
+    if b is None or getattr(b, "per_member", False) or not isinstance(b.value, float):
+        raise InputError(f"the swept spec {spec.label!r} needs a constant (number) bound",
+                         key="sweep")
+    return float(b.value)
+
+
+def parse_sweep(problem: Problem, text: str) -> tuple[int, list[float]]:
+    """``SPEC=VALUES`` → (spec index, bound values); see the module docstring.
+
+    Raises
+    ------
+    InputError
+        Unknown spec, a spec without a constant bound, or malformed values.
+    """
+    if "=" not in text:
+        raise InputError("expected SPEC=VALUES, e.g. disturbance_rms=0.05:0.5:6", key="sweep")
+    name, _, values = text.rpartition("=")
+    name = name.strip()
+    idx = [j for j, s in enumerate(problem.specs) if s.name == name]
+    if not idx:
+        idx = [j for j, s in enumerate(problem.specs) if s.kind == name]
+    if not idx and name.isdigit() and int(name) < len(problem.specs):
+        idx = [int(name)]
+    if len(idx) != 1:
+        raise InputError(f"{name!r} names {'no' if not idx else 'more than one'} spec of "
+                         "[[spec]] (give its name, its kind or its index)", key="sweep")
+    j = idx[0]
+    _constant_bound(problem, j)
+    try:
+        if ":" in values:
+            lo, hi, n = values.split(":")
+            lo_f, hi_f, n_i = float(lo), float(hi), int(n)
+            if not (0 < lo_f < hi_f and math.isfinite(hi_f) and 2 <= n_i <= 50):
+                raise ValueError
+            vals = list(np.geomspace(lo_f, hi_f, n_i))
+        else:
+            vals = [float(v) for v in values.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"values {values!r}: expected lo:hi:n (0 < lo < hi, 2 <= n <= 50) or "
+                         "a comma-separated list of positive numbers", key="sweep") from None
+    if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise InputError("the bound values must be positive numbers", key="sweep")
+    return j, [float(v) for v in vals]
+
+
+def swept_value(problem: Problem, j: int, certificate) -> float:
+    """The certified value of spec ``j``'s quantity: its bound times 10^(excess/20) (for
+    ``disturbance_rms`` the largest RMS ratio over the plants)."""
+    r = certificate.specs[j]
+    b = _constant_bound(problem, j)
+    if not math.isfinite(r.worst_excess_db):
+        return math.nan
+    return b * 10 ** (r.worst_excess_db / 20)
+
+
+def _with_bound(problem: Problem, j: int, value: float) -> Problem:
+    specs = list(problem.specs)
+    specs[j] = replace(specs[j], bound=Weight(float(value)))
+    return replace(problem, specs=tuple(specs))
+
+
+def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | None = None,
+              time_limit: float | None = None, marks: Sequence[Design] = (),
+              executor=None) -> SweepResult:
+    """One synthesis per bound value (ascending); the problem's own bound is always included.
+
+    ``marks`` are designs (e.g. the hand design, a legacy controller) checked against the
+    problem and placed on the same axes.
+    """
+    from ..check import check_design
+    from ..compare import noise_to_command_peak
+    from .driver import run_synthesis
+
+    own = _constant_bound(problem, j)
+    vals = sorted(set([float(v) for v in values] + [own]))
+    points = []
+    for v in vals:
+        p = _with_bound(problem, j, v)
+        try:
+            res = run_synthesis(p, seed=seed, time_limit=time_limit,
+                                **({"executor": executor} if executor is not None else {}))
+        except (NotFoundError, SolverError) as err:
+            points.append(SweepPoint(v, "not_found", message=str(err).splitlines()[0]))
+            continue
+        cert = res.certificate
+        points.append(SweepPoint(v, res.design.status, res.design, swept_value(p, j, cert),
+                                 noise_to_command_peak(p, res.design)[0]))
+    out_marks = []
+    for d in marks:
+        cert = check_design(problem, d)
+        out_marks.append((d.name or "design", swept_value(problem, j, cert),
+                          noise_to_command_peak(problem, d)[0]))
+    return SweepResult(problem, j, tuple(points), tuple(out_marks))
+
+
+def front_figure(res: SweepResult):
+    """The certified front (swept value vs max |C_total·S|) with the marked designs."""
+    from ..viz.figure import subplots
+
+    fig, ax = subplots(figsize=(6.4, 4.4))
+    ok = [p for p in res.points if p.status == "feasible"]
+    own = _constant_bound(res.problem, res.spec_index)
+    if ok:
+        ax.plot([p.value for p in ok], [p.peak_db for p in ok], "o-", color="C0",
+                label="synthesised, certified (front)")
+        chosen = [p for p in ok if p.bound == own]
+        if chosen:
+            ax.plot([chosen[0].value], [chosen[0].peak_db], "*", ms=16, color="C3",
+                    label=f"chosen (bound {own:g})")
+    for k, (name, v, d) in enumerate(res.marks):
+        ax.plot([v], [d], "s^Dv"[k % 4], ms=9, color=f"C{k + 1 if k + 1 != 3 else 5}",
+                label=name)
+    for p in res.points:
+        if p.status != "feasible":
+            ax.axvline(p.bound, color="0.6", ls=":", lw=1)
+    ax.axvline(own, color="C3", ls="--", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel(f"{res.spec_name} (certified value)")
+    ax.set_ylabel("max |C_total·S|  (dB, noise → command)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{res.problem.name}: certified trade-off front")
+    return fig
+
+
+def sweep_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
+    header = ["bound", "status", "certified value", "max |C_total·S| (dB)", "ω0", "design"]
+    rows = []
+    for i, p in enumerate(res.points):
+        w0 = (f"{p.design.eso.omega0:.4g}" if p.design is not None and p.design.eso is not None
+              else "")
+        rows.append([f"{p.bound:.4g}", p.status.upper(),
+                     f"{p.value:.4g}" if math.isfinite(p.value) else "",
+                     f"{p.peak_db:.2f}" if math.isfinite(p.peak_db) else "",
+                     w0, f"design_{i}.json" if p.design is not None else p.message])
+    for name, v, d in res.marks:
+        rows.append(["(mark)", name, f"{v:.4g}", f"{d:.2f}", "", ""])
+    return header, rows
+
+
+def write_sweep_report(res: SweepResult, out: str | Path) -> Path:
+    """sweep.json, front.png, report.md/report.html and one design file per certified point."""
+    from .._io import OutputFolder, atomic_write_json, save_figure
+    from ..design import save_design
+    from ..viz.report import Report, render_report
+
+    with OutputFolder(out) as tmp:
+        atomic_write_json(tmp / "sweep.json", res.to_json())
+        for i, p in enumerate(res.points):
+            if p.design is not None:
+                save_design(p.design, tmp / f"design_{i}.json")
+        save_figure(front_figure(res), tmp / "front.png")
+        h, r = sweep_rows(res)
+        sections = [
+            ("Trade-off front", [
+                ("p", f"One synthesis per bound of '{res.spec_name}', every other spec and "
+                      f"the objective ({res.problem.objective}) as in the problem; each "
+                      "point is certified by the checker. The x value is the certified "
+                      "value of the swept quantity, the y value max |C_total·S| over the "
+                      "plant set. A bound where no design was found is marked by a dotted "
+                      "line: not found is not a proof of infeasibility."),
+                ("fig", "front.png", "Certified front, the chosen design (the problem's "
+                                     "own bound) and the marked designs."),
+                ("table", h, r)]),
+        ]
+        render_report(Report(f"qftsynth synth --sweep: {res.problem.name}", tuple(sections)),
+                      tmp)
+    return Path(out)
