@@ -35,7 +35,8 @@ from .errors import InputError
 from .problem import Problem
 from .progress import progress
 
-__all__ = ["noise_to_command_peak", "CompareAddon", "CompareExtra", "CompareResult", "default_addons", "reference_design",
+__all__ = ["noise_to_command_peak", "CompareAddon", "CompareExtra", "CompareResult",
+           "default_addons", "reference_design",
            "run_compare", "compare_json", "excess_rows", "write_compare_report"]
 
 

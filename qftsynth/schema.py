@@ -73,7 +73,8 @@ _SPEC_FIELDS = {
                   "(∫|D·S|²dω / ∫|D·S_ref|²dω)^½ ≤ bound, S_ref = 1/(1 + P·C_ref). With a "
                   "[sensor], L = P·C·H in every map.", required=True, example='"stability"'),
     "bound": Field(_WEIGHT + ("array",), "Upper bound: a positive number or an expression in "
-                   "s (all kinds but tracking; disturbance_rms: a number, the RMS ratio)." + _TABLE_DOC + " With a model-list plant, "
+                   "s (all kinds but tracking; disturbance_rms: a number, the RMS ratio)."
+                   + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
                    "models: each member is checked and synthesised against its own bound "
                    "(a disk around a model uses that model's bound).",

@@ -64,8 +64,8 @@ def test_models_are_factored_and_realised_in_sections(axis_problem):
 def test_specs_are_those_of_the_dissertation(axis_problem):
     _, p = axis_problem
     kinds = [s.kind for s in p.specs]
-    assert kinds == ["stability", "tracking"]
-    stab, track = p.specs
+    assert kinds == ["stability", "tracking", "disturbance_rms"]
+    stab, track, _ = p.specs
     assert stab.band is None and stab.bound.magnitude(np.array([1.0]))[0] == pytest.approx(1.3)
     assert track.band == (0.0, 5.0)
     w = np.array([0.1, 1.0, 3.0])
@@ -87,6 +87,25 @@ def test_specs_are_those_of_the_dissertation(axis_problem):
     assert set(e.feedforward.free_parameters) == {"wn", "a", "b"}
     assert set(p.controller.free_parameters) == {"k", "z", "p"}
     assert set(p.prefilter.free_parameters) == {"zf", "pf"}
+
+
+def test_wind_spec_is_the_surrogates_wind_path(axis_problem):
+    """disturbance_rms: |D| is |G_d·H| (torque → encoder of the surrogate times (3.22)) per
+    elevation, the reference the continuous legacy PID (3.17), the bound min(0.5, hand)."""
+    axis, p = axis_problem
+    spec = p.specs[2]
+    assert spec.bound.value == {"az": 0.36, "el": 0.5}[axis]
+    w = _grid(axis)
+    D = spec.disturbance.magnitude_for(w, np.arange(4))
+    for i, el in enumerate(ELEVATIONS):
+        loop = gbt.position_loop(axis, el)
+        ref = np.abs(np.asarray(control.frequency_response(
+            loop[0, 1] * gbt.wind_filter(), w).complex).ravel())
+        assert np.max(np.abs(D[i] - ref) / ref) < 1e-7, (axis, el)
+    g = gbt.load_data()["controllers"]["legacy_pid"][axis]
+    s = 1j * w
+    pid = g["Kp"] + g["Ki"] / s + g["Kd"] * g["N"] * s / (s + g["N"])
+    assert np.allclose(spec.reference.frequency_response(w), pid, rtol=1e-12)
 
 
 def test_thesis_designs_are_the_printed_ones(problems):

@@ -170,7 +170,7 @@ kind = "min_peak_effort"
 [solver]
 backend = "auto"   # ESO problems: the three-stage pipeline (SLSQP + differential evolution)
 seed = 0
-time_limit = 300
+time_limit = 900   # wall-clock s; the joint final stage is the slow part on a shared machine
 '''
 
 WIND_RATIO = {"az": 0.36, "el": 0.5}

@@ -43,7 +43,8 @@ from ..problem import Problem
 from ..progress import progress
 from . import model, sim
 
-__all__ = ["ELEVATIONS", "METRICS", "winner", "GbtSimulations", "SimulationComparison", "problem_axis"]
+__all__ = ["ELEVATIONS", "METRICS", "winner", "GbtSimulations", "SimulationComparison",
+           "problem_axis"]
 
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 """Elevations (degrees) of the simulations, those of the surrogate family."""

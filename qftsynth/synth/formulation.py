@@ -50,7 +50,8 @@ import numpy as np
 
 from ..specs import Spec
 
-__all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows", "concat_rows",
+__all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows",
+           "concat_rows",
            "member_disk_rows", "worst_disk_direction",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
