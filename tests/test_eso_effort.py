@@ -172,3 +172,10 @@ def test_sweep_argument(az):
                 "tracking=0.1", "disturbance_rms=-1"):
         with pytest.raises(InputError):
             parse_sweep(az, bad)
+
+
+def test_plain_loop_synthesis_refuses_disturbance_rms():
+    from qftsynth.synth.driver import run_synthesis
+
+    with pytest.raises(InputError, match="ESO pipeline only"):
+        run_synthesis(problem_from_dict(tomllib.loads(SMALL)))

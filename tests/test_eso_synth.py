@@ -1,7 +1,8 @@
 """Three-stage ESO synthesis (qftsynth.synth.eso_stages) on the GBT problems.
 
-The full az synthesis runs once (module fixture, ~10–60 s); el is checked through its stored
-synthesised design and stages (i)–(ii) only, to keep the suite light.
+The GBT syntheses take minutes (the joint final stage with the wind constraint); the suite
+checks their stored designs and stages (i)–(ii), and runs the whole pipeline — with the joint
+final stage — on the small starter ESO problem (~10 s), to keep the suite light.
 """
 
 from __future__ import annotations
@@ -38,8 +39,18 @@ def el(problems):
 
 
 @pytest.fixture(scope="module")
-def az_design(az):
-    return synthesize_eso(az, seed=0)
+def az_design(problems):
+    return load_design(problems / "designs" / "gbt_az_synth.json")
+
+
+@pytest.fixture(scope="module")
+def starter():
+    return problem_from_dict(tomllib.loads(starter_text("eso")))
+
+
+@pytest.fixture(scope="module")
+def starter_design(starter):
+    return synthesize_eso(starter, seed=0)
 
 
 def _sens_excess(problem, omega0: float) -> float:
@@ -86,7 +97,7 @@ def test_stage_ii_meets_model_matching(el):
 
 
 @pytest.mark.slow
-def test_az_synthesis_is_certified(az, az_design):
+def test_stored_az_synthesis_is_certified(az, az_design):
     d = az_design
     assert d.status == "feasible" and d.certificate["status"] == "pass"
     assert d.eso is not None and d.eso.order == 2 and d.eso.b0 == 0.02
@@ -105,11 +116,30 @@ def test_az_synthesis_is_certified(az, az_design):
 
 
 @pytest.mark.slow
-def test_az_synthesis_is_deterministic(az, az_design):
-    again = synthesize_eso(az, seed=0)
+def test_synthesis_is_deterministic(starter, starter_design):
+    again = synthesize_eso(starter, seed=0)
     # the whole design file, not a few numbers: no wall-clock times may leak into it
-    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(az_design.to_json(),
+    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(starter_design.to_json(),
                                                                      sort_keys=True)
+
+
+@pytest.mark.slow
+def test_joint_final_stage_moves_omega0_for_the_objective(starter, starter_design):
+    """Stage (i)'s ω0 is only the initial guess: with ω0 free, min_hf_gain buys a smaller C_o
+    with a larger ω0 (the starter problem's ω0 ends at its range's upper edge)."""
+    from qftsynth.synth.eso_stages import design_outer, design_grid
+
+    d = starter_design
+    syn = d.parameters["synthesis"]
+    assert d.status == "feasible" and check_design(starter, d, seed=5).passed
+    w0_i = syn["stage_i"]["omega0"]
+    assert d.eso.omega0 == syn["stage_iii"]["joint_omega0"] > 1.05 * w0_i
+    # the staged design at stage (i)'s ω0 has the larger C_o high-frequency gain
+    w = design_grid(starter, starter.check.omega_min, starter.check.omega_max, 300)
+    fo = {k[3:]: v for k, v in d.parameters.items() if k.startswith("Fo.")}
+    cv = design_outer(starter, ExtendedStateObserver(d.eso.order, d.eso.b0, w0_i), fo, w,
+                      joint=False)[0]
+    assert starter.controller.hf_gain(cv) > 1.5 * d.controller.hf_gain()
 
 
 def test_stored_el_synthesis_passes_a_reduced_check(el, problems):

@@ -594,10 +594,13 @@ def test_sensor_and_new_maps_are_refused_with_eso():
         problem_from_dict(d)
     assert err.value.key == "sensor"
     del d["sensor"]
-    d["spec"] = [{"kind": "reference_effort", "bound": 10}]
+    d["spec"] = [{"kind": "general", "bound": 10, "a": "0", "b": "P", "c": "1", "d": "P"}]
     with pytest.raises(InputError) as err:
         problem_from_dict(d)
     assert err.value.key == "spec[0].kind"
+    # the ESO loop's reference -> command path |F·H1'·F_o·C_o·S| is a spec of its own (issue 13)
+    d["spec"] = [{"kind": "reference_effort", "bound": 10}]
+    assert problem_from_dict(d).specs[0].kind == "reference_effort"
 
 
 def test_nichols_bounds_of_the_new_forms():

@@ -122,8 +122,8 @@ name = "tracking (3.19)"
 
 ESO = '''
 # ---- ESO (chapter 3): model y'' = f + b0*u; b0 = 0.02 from the model-matching band of (3.18)
-# (its low-frequency band is [0.0124, 0.033]/s^2; docs/gbt-model.md); synthesis picks the
-# smallest omega0 of the range meeting eso_sensitivity
+# (its low-frequency band is [0.0124, 0.033]/s^2; docs/gbt-model.md); stage (i) starts from
+# the smallest omega0 of the range meeting eso_sensitivity, the joint final stage tunes it
 [eso]
 order = 2
 b0 = 0.02

@@ -185,6 +185,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     if problem.eso is not None:
         return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit,
                         executor=executor)
+    for i, spec in enumerate(problem.specs):
+        if spec.kind == "disturbance_rms":
+            # an integral over frequency is no row (S1): refuse rather than ignore it
+            raise InputError("disturbance_rms is synthesised by the ESO pipeline only; on a "
+                             "plain loop `qftsynth check` verifies it", key=f"spec[{i}].kind")
     backend = backend or problem.solver.backend
     if isinstance(backend, str) and backend not in ("auto", "convex", "nlp"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")

@@ -16,16 +16,20 @@ exactly evaluated optimisation and the result is certified by the independent ch
     and seeded random points).  The design centres |P_e·F_o| in the band.
 (iii) **C_o and F** on the outer loop against the top-level specs on the complete loop
     ``L = P·C_total``, ``C_total = H1'·(F_o·C_o + H2)``, tracking ``r → y = P·H1'·F_o·C_o·F/(1+L)``
-    (3.19), with exact frequency responses: every (plant, ω, spec) excess plus a design margin
-    must be ≤ 0.  F_o is refined jointly from stage (ii)'s value *under the model-matching
-    constraints* (|T| of the complete loop depends on F_o·C_o, not on C_o alone).  Phase 1
-    reaches feasibility (SLSQP minimax, then seeded differential evolution), phase 2 minimises
-    the problem's objective for C_o (SLSQP), phase (iii-b) takes the prefilter of smallest
-    |F(j∞)|; a closed-loop pole pre-screen and an exchange loop (the checker's worst
-    frequencies and points around the current roots of F_o and C_o join the grid) follow,
-    until the dense check passes.  (The parallel engine's row formulation (S1) could carry
-    this loop too — its coefficients would be ``D = (1 + P·H1'·H2)·Y + P·H1'·F_o·X`` — but its
-    driver builds rows from ``problem.plant`` directly, so stage (iii) has its own NLP here.)
+    (3.19): the outer specs are the shared rows (S1) of :mod:`.formulation` with the ESO
+    loop's coefficients (:func:`~qftsynth.synth.formulation.eso_loop_rows`,
+    ``D = (1 + P·H1'·H2)·Y + P·H1'·F_o·X``), evaluated by the same
+    :func:`~qftsynth.synth.formulation.excess_db`; ``disturbance_rms`` is a smooth quadrature
+    (:meth:`qftsynth.specs.Spec.rms_ratio`).  Every (plant, ω, spec) excess plus a design
+    margin must be ≤ 0.  F_o is refined jointly from stage (ii)'s value *under the
+    model-matching constraints* (|T| of the complete loop depends on F_o·C_o, not on C_o
+    alone).  Phase 1 reaches feasibility at stage (i)'s ω0 (SLSQP minimax, then seeded
+    differential evolution), phase 2 optimises the problem's objective (``min_peak_effort``:
+    max |C_total·S| by an epigraph variable); then the **joint final stage** repeats phase 2
+    with ω0 free as well (with the ESO-sensitivity constraints), so the stage order is only
+    the initial guess; phase (iii-b) takes the prefilter of smallest |F(j∞)|.  A closed-loop
+    pole pre-screen and an exchange loop (the checker's worst frequencies and points around
+    the current roots of F_o and C_o join the grid) follow, until the dense check passes.
 
 Every stage's result and timing is recorded in ``Design.parameters``; the design's status is
 ``"feasible"`` only if :func:`qftsynth.check.check_design` passes.
