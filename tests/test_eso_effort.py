@@ -179,3 +179,45 @@ def test_plain_loop_synthesis_refuses_disturbance_rms():
 
     with pytest.raises(InputError, match="ESO pipeline only"):
         run_synthesis(problem_from_dict(tomllib.loads(SMALL)))
+
+
+SWEEP = """
+format = "qftsynth-problem/1"
+name = "sweep_small"
+[plant]
+models = ["1/(s*(s + 1))", "2/(s*(s + 1.5))"]
+[frequencies]
+design = [0.01, 0.1, 1, 10]
+[[spec]]
+kind = "stability"
+bound = 1.5
+[[spec]]
+kind = "output_disturbance"
+bound = 0.3
+band = [0, 0.1]
+name = "S"
+[controller]
+structure = "k*(s/z + 1)/(s/p + 1)"
+params = { k = [0.01, 100], z = [0.01, 10], p = [0.1, 100] }
+"""
+
+
+@pytest.mark.slow
+def test_sweep_front_is_certified_and_monotone(tmp_path):
+    """--sweep: one certified design per bound (plus the problem's own); a tighter |S| bound
+    costs noise amplification, so the front falls as the bound rises; the report has the
+    figure."""
+    from qftsynth.synth.sweep import run_sweep, write_sweep_report
+
+    p = problem_from_dict(tomllib.loads(SWEEP))
+    j, vals = parse_sweep(p, "S=0.05,0.1")
+    res = run_sweep(p, j, vals, seed=0)
+    assert [q.bound for q in res.points] == [0.05, 0.1, 0.3]
+    for q in res.points:
+        assert q.status == "feasible" and q.value <= q.bound * (1 + 1e-6)
+    peaks = [q.peak_db for q in res.points]
+    assert peaks[0] > peaks[1] > peaks[2]
+    out = write_sweep_report(res, tmp_path / "front")
+    for f in ("sweep.json", "front.png", "report.html", "design_0.json"):
+        assert (out / f).is_file()
+    assert "data:image/png;base64," in (out / "report.html").read_text()

@@ -146,12 +146,13 @@ def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | 
     """
     from ..check import check_design
     from ..compare import noise_to_command_peak
+    from ..progress import progress
     from .driver import run_synthesis
 
     own = _constant_bound(problem, j)
     vals = sorted(set([float(v) for v in values] + [own]))
     points = []
-    for v in vals:
+    for v in progress(vals, total=len(vals), desc="sweep"):
         p = _with_bound(problem, j, v)
         try:
             res = run_synthesis(p, seed=seed, time_limit=time_limit,
