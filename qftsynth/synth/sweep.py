@@ -166,7 +166,8 @@ def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | 
     out_marks = []
     for d in marks:
         cert = check_design(problem, d)
-        out_marks.append((d.name or "design", swept_value(problem, j, cert),
+        label = (d.name or "design") + ("" if cert.passed else " (fails the check)")
+        out_marks.append((label, swept_value(problem, j, cert),
                           noise_to_command_peak(problem, d)[0]))
     return SweepResult(problem, j, tuple(points), tuple(out_marks))
 
