@@ -127,7 +127,7 @@ def test_synthesis_is_deterministic(starter, starter_design):
 def test_joint_final_stage_moves_omega0_for_the_objective(starter, starter_design):
     """Stage (i)'s ω0 is only the initial guess: with ω0 free, min_hf_gain buys a smaller C_o
     with a larger ω0 (the starter problem's ω0 ends at its range's upper edge)."""
-    from qftsynth.synth.eso_stages import design_outer, design_grid
+    from qftsynth.synth.eso_stages import design_grid, design_outer
 
     d = starter_design
     syn = d.parameters["synthesis"]

@@ -556,16 +556,23 @@ class _Joint:
             s.name or s.kind for s in self._eso_specs]
 
     def worst(self, x: np.ndarray) -> tuple[float, float, str]:
-        """The worst excess (with margin), its frequency (nan if unknown) and spec name."""
-        worst, at, name = -math.inf, math.nan, ""
+        """The worst excess (with margin), its frequency (nan for an integral) and spec name."""
+        P, _ = self._fixed
         lp = self.loop(x)
-        ex = excess_db(lp.rows, lp.X, lp.Y)
-        for nm, arr in zip(self.names(), self.parts(x)):
-            if arr.size and np.max(arr) > worst:
-                worst, name = float(np.max(arr)), nm
+        specs = list(self.problem.specs) + self._eso_specs
+        worst, at, name = -math.inf, math.nan, ""
+        for j, (sp, arr) in enumerate(zip(specs, self.parts(x))):
+            if not arr.size or np.max(arr) <= worst:
+                continue
+            worst, name, k = float(np.max(arr)), sp.label, int(np.argmax(arr))
+            sel = lp.rows.freq[lp.rows.spec == j] if j < len(self.problem.specs) else None
+            if sel is not None and sel.size == arr.size:
+                at = float(self.w[sel[k]])
+            elif sp.kind != "disturbance_rms":
+                wm = np.tile(self.w[sp.in_band(self.w)], P.shape[0])
+                at = float(wm[k]) if wm.size == arr.size else math.nan
+            else:
                 at = math.nan
-        if lp.rows.size and float(np.max(ex)) >= worst:
-            at = float(self.w[lp.rows.freq[int(np.argmax(ex))]])
         return worst, at, name
 
 
