@@ -238,11 +238,35 @@ def problem_text(axis: str) -> str:
     return "\n".join(lines)
 
 
+ORDER2_CONTROLLER = """[controller]
+structure = "k*(s/z1 + 1)*(s/z2 + 1)/((s/p1 + 1)*(s/p2 + 1))"
+params = { k = [0.1, 1000.0], z1 = [0.01, 10.0], p1 = [0.3, 100.0], z2 = [0.1, 100.0], \
+p2 = [0.3, 100.0] }
+initial = { k = 10.0, z1 = 0.3, p1 = 4.3, z2 = 10.0, p2 = 10.0 }
+"""
+
+
+def order2_text(axis: str) -> str:
+    """``gbt_{axis}_co2.toml``: the same problem with one more order in C_o (two lead-lag
+    sections), what issue 13 asks to show when the dissertation's structure misses a target."""
+    import re
+
+    text = problem_text(axis).replace(f'name = "gbt_{axis}"', f'name = "gbt_{axis}_co2"')
+    text = text.replace("ESO + notch + 2-DOF QFT", "ESO + notch + 2-DOF QFT, second-order C_o")
+    new, n = re.subn(r"\[controller\]\nstructure = .*\nparams = .*\ninitial = .*\n",
+                     ORDER2_CONTROLLER.replace("\\\n", ""), text)
+    assert n == 1
+    return new
+
+
 def main() -> None:
     for axis in gbt.AXES:
         path = ROOT / "problems" / f"gbt_{axis}.toml"
         path.write_text(problem_text(axis), encoding="utf-8")
         print(f"wrote {path}")
+    path = ROOT / "problems" / "gbt_az_co2.toml"
+    path.write_text(order2_text("az"), encoding="utf-8")
+    print(f"wrote {path}")
     write_designs()
 
 
