@@ -124,8 +124,14 @@ def test_eso_rows_equal_the_checkers_closed_loop(az, problems):
         np.testing.assert_allclose(ex, 20 * np.log10(np.abs(q)), atol=1e-8)
     # the whole stage-(iii) constraint vector against the checker's excess on the same grid
     J = _Joint(az, w, 0.0, d.eso.b0, d.eso.omega0)
+    x = J.join(*_values(d, az))
     stability = 20 * np.log10(np.abs(lr.T)).max() - 20 * math.log10(1.3)
-    assert np.max(J.parts(J.join(*_values(d, az)))[0]) == pytest.approx(stability, abs=1e-8)
+    assert np.max(J.parts(x)[0]) == pytest.approx(stability, abs=1e-8)
+    # the objective's samples and the S of the wind quadrature: the checker's C_total·S and S
+    np.testing.assert_allclose(J.effort_db(x), 20 * np.log10(np.abs(lr.C_total * lr.S)).ravel(),
+                               atol=1e-8)
+    S_stage = J.loop(x).s_and_ctot(P)[0]
+    np.testing.assert_allclose(S_stage, lr.S, rtol=1e-9)
 
 
 def _values(d, problem):

@@ -417,7 +417,7 @@ class _Loop:
 
     def s_and_ctot(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """S and C_total on plants × grid."""
-        ct = self.h1p * (self.fo * self.X / self.Y + self.h1ph2)
+        ct = self.h1p * self.fo * self.X / self.Y + self.h1ph2      # H1'·(F_o·C_o + H2)
         return 1.0 / (1.0 + P * ct[None, :]), ct
 
 
