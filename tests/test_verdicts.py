@@ -316,4 +316,5 @@ def test_escape_start_moves_only_the_range_limited_parameters():
     # a third of the four decades of q inward, on the log scale
     assert moved["q"] == pytest.approx(1e4 / 10 ** (4 / 3), rel=1e-9)
     low = moved_off_limits(st, {"k": 0.1, "z": 0.5, "q": 50.0}, 2 / 3)
-    assert low["k"] == pytest.approx(0.1 * 10 ** (4 * 2 / 3), rel=1e-9) and low["q"] == pytest.approx(50.0)
+    assert low["k"] == pytest.approx(0.1 * 10 ** (4 * 2 / 3), rel=1e-9)
+    assert low["q"] == pytest.approx(50.0)
