@@ -300,8 +300,10 @@ def test_gbt_az_at_50_hz_discrete_synthesis_and_the_legacy_pid():
     from qftsynth.problem import load_problem
 
     path = ROOT / "problems" / "gbt_az_sampled.toml"
+    from test_timespecs import same_plant
+
     same = tomllib.loads((ROOT / "problems" / "gbt_az.toml").read_text())["plant"]
-    assert tomllib.loads(path.read_text())["plant"] == same
+    assert same_plant(tomllib.loads(path.read_text())["plant"], same)
     p = load_problem(path)
     syn = check_design(p, load_design(ROOT / "problems" / "designs" /
                                       "gbt_az_sampled_synth.json"))

@@ -136,10 +136,29 @@ def test_malformed_time_domain_specs_name_the_key(spec, key, reason):
     assert reason in str(e.value)
 
 
+def same_plant(a: dict, b: dict, rtol: float = 1e-9) -> bool:
+    """Whether two [plant] tables of model lists describe the same members: names, nominal and
+    frequency responses equal to ``rtol``."""
+    def members(plant):
+        p = problem_from_dict({"format": "qftsynth-problem/1", "name": "p", "plant": plant,
+                               "frequencies": {"design": [1.0]},
+                               "spec": [{"kind": "stability", "bound": 2}]})
+        return p.plant.response(np.logspace(-3, 3, 200))
+
+    if {k: v for k, v in a.items() if k != "models"} != \
+            {k: v for k, v in b.items() if k != "models"}:
+        return False
+    return bool(np.allclose(members(a), members(b), rtol=rtol, atol=0))
+
+
 def test_gbt_step_problem_is_gbt_az_with_the_time_domain_spec():
     a = tomllib.loads((ROOT / "problems" / "gbt_az.toml").read_text())
     b = tomllib.loads((ROOT / "problems" / "gbt_az_step.toml").read_text())
-    for key in ("plant", "frequencies", "eso", "controller", "prefilter", "objective"):
+    # the same surrogate plant (up to the round-off of regenerating it), ESO and structures;
+    # the objective stays the dissertation's max_lf_gain (gbt_az.toml has moved on to
+    # min_peak_effort under a wind constraint)
+    assert same_plant(a["plant"], b["plant"])
+    for key in ("frequencies", "eso", "controller", "prefilter"):
         assert a[key] == b[key], key
     assert [s["kind"] for s in b["spec"]] == ["stability", "step", "steady_state_error"]
 
