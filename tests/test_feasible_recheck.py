@@ -14,7 +14,9 @@ def test_feasible_claims_survive_a_fresh_denser_check():
     for seed in range(4):
         problem = random_problem(seed)
         try:
-            design = synthesize(problem)
+            # a random problem may have no certified design: 25 s is several times what the
+            # feasible ones need, and a not-found answer exercises nothing here
+            design = synthesize(problem, time_limit=25)
         except (InfeasibleError, SolverError):
             continue
         assert design.status == "feasible"

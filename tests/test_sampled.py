@@ -338,11 +338,20 @@ def test_model_list_with_per_member_bounds_is_sampled_and_warped_per_member():
 def test_gbt_eso_sampled_problems_are_the_gbt_problems_at_50_hz():
     import tomllib
 
+    from test_timespecs import same_plant
+
+    # the dissertation's (3.18)/(3.19) problem at 50 Hz: same surrogate plant (up to the
+    # round-off of regenerating it), ESO, structures, frequencies and specs; the continuous
+    # problems have since gained the wind constraint and the min_peak_effort objective
     for ax in ("az", "el"):
         a = tomllib.loads((ROOT / "problems" / f"gbt_{ax}.toml").read_text())
         b = tomllib.loads((ROOT / "problems" / f"gbt_{ax}_eso_sampled.toml").read_text())
         assert b["controller"].pop("dt") == 0.02
         assert b.pop("name") == f"gbt_{ax}_eso_sampled" and a.pop("name") == f"gbt_{ax}"
+        assert same_plant(a.pop("plant"), b.pop("plant"))
+        assert [s for s in a.pop("spec") if s["kind"] != "disturbance_rms"] == b.pop("spec")
+        for key in ("objective", "solver", "description"):
+            a.pop(key, None), b.pop(key, None)
         assert a == b
 
 

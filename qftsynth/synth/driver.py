@@ -252,7 +252,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
 
 
 #: attempts started off a range limit of the incumbent (after the certified quota is met)
-MAX_ESCAPES = 2
+MAX_ESCAPES = 1
 
 
 def _escape_start(run: _Run, incumbent: "_Attempt | None", escapes: list, *,
@@ -264,7 +264,6 @@ def _escape_start(run: _Run, incumbent: "_Attempt | None", escapes: list, *,
     if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
         return None
     st = run.problem.controller
-    # successive escapes from the same point go further in
     base = moved_off_limits(st, incumbent.values, (len(escapes) + 1) / 3)
     if base is None:
         return None
