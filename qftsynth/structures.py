@@ -304,6 +304,18 @@ class Structure:
         independent factors such as ``notch·lead`` are bilinear in their coefficients); the
         convex backend then takes linearised, verified steps in all parameters.
         """
+        if max_outer == 2:
+            return self._split
+        return self._affine_split(max_outer)
+
+    @functools.cached_property
+    def _split(self) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+        # asked at every exchange round; the sampling test behind it is seeded, so the
+        # answer is a property of the structure
+        return self._affine_split(2)
+
+    def _affine_split(self, max_outer: int
+                      ) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
         free = self.free_parameters
         for k in range(0, min(max_outer, len(free)) + 1):
             for outer in itertools.combinations(free, k):

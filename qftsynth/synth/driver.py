@@ -442,9 +442,7 @@ def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> St
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                           deadline=run.deadline, state=state)
     split = problem.controller.affine_split()
-    # the cone steps move only the parameters the coefficients are affine in; the others
-    # (poles and zeros of a product form) sit on a grid: IPOPT moves all of them
-    if (run.backend == "auto" and (split is None or split[1]) and stage.values is not None
+    if (_polishes(run.backend, problem) and stage.values is not None
             and time.monotonic() < run.deadline):
         try:
             polished = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed,
@@ -455,6 +453,14 @@ def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> St
         if better(polished, stage):
             stage = polished
     return stage
+
+
+def _polishes(backend, problem: Problem) -> bool:
+    """Whether the ``auto`` backend polishes the convex stage with the NLP: the cone steps
+    move only the parameters the coefficients are affine in; the others (poles and zeros of
+    a product form) sit on a grid, and IPOPT moves all of them."""
+    split = problem.controller.affine_split()
+    return backend == "auto" and (split is None or bool(split[1]))
 
 
 def _failed(seed, stage, design, cert, margin, rounds, reason: str) -> _Attempt:
@@ -494,8 +500,7 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
                          "spread": float(max(values) - min(values))})
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
-    split = problem.controller.affine_split()
-    if run.backend == "auto" and (split is None or split[1]):
+    if _polishes(run.backend, problem):
         used = "convex+nlp"
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,
