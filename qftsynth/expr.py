@@ -435,6 +435,12 @@ def _trim(p: np.ndarray) -> np.ndarray:
     return p[nz[0]:] if nz.size else np.zeros(1)
 
 
+def polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.polymul`` of two coefficient arrays (leading zeros dropped, then convolved)
+    without its ``poly1d`` round trip, which dominates building thousands of member models."""
+    return np.convolve(_trim(a), _trim(b))
+
+
 def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(num, den, delay) of a subtree, with delay the total T of exp(-T*s) factors."""
     if isinstance(node, _Num):
@@ -471,13 +477,13 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
     n1, d1, t1 = _rat(node.left, env, text)
     n2, d2, t2 = _rat(node.right, env, text)
     if node.op == "+":
-        out = np.polyadd(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
+        out = np.polyadd(polymul(n1, d2), polymul(n2, d1)), polymul(d1, d2), 0.0
     elif node.op == "-":
-        out = np.polysub(np.polymul(n1, d2), np.polymul(n2, d1)), np.polymul(d1, d2), 0.0
+        out = np.polysub(polymul(n1, d2), polymul(n2, d1)), polymul(d1, d2), 0.0
     elif node.op == "*":
-        out = np.polymul(n1, n2), np.polymul(d1, d2), t1 + t2
+        out = polymul(n1, n2), polymul(d1, d2), t1 + t2
     else:
-        out = np.polymul(n1, d2), np.polymul(d1, n2), t1 - t2
+        out = polymul(n1, d2), polymul(d1, n2), t1 - t2
     if out[0].size - 1 > MAX_DEGREE or out[1].size - 1 > MAX_DEGREE:
         raise OverflowError
     return out
@@ -540,7 +546,7 @@ def _proper_sections(factors: list) -> list | None:
 def _poly_pow(p: np.ndarray, k: int) -> np.ndarray:
     out = np.array([1.0])
     for _ in range(k):
-        out = np.polymul(out, p)
+        out = polymul(out, p)
         if out.size - 1 > MAX_DEGREE:
             raise OverflowError
     return out

@@ -305,3 +305,36 @@ def test_peak_beyond_the_check_range_is_found():
     # a banded spec is checked only in its band: its verdict does not depend on the tails
     dist = next(r for r in cert.specs if r.kind == "output_disturbance")
     assert dist.met and dist.at_omega <= 10
+
+
+def test_stacked_roots_are_the_roots_of_each_polynomial():
+    """scaled_roots_many solves equal-degree companion matrices in one call: each member's
+    roots are still its own (against numpy's roots, mixed degrees, zero roots, constants)."""
+    from qftsynth.check.checker import scaled_roots, scaled_roots_many
+
+    rng = np.random.default_rng(7)
+    polys = [rng.normal(size=rng.integers(1, 8)) for _ in range(60)]
+    polys += [np.array([2.0, 3.0, 0.0, 0.0]), np.array([0.0, 1.0, 5.0]), np.array([4.0])]
+    many = scaled_roots_many(polys)
+    for p, r in zip(polys, many):
+        assert np.array_equal(r, scaled_roots(p))
+        ref = np.roots(np.trim_zeros(p, "f"))
+        assert r.size == ref.size
+        for x in ref:
+            assert np.min(np.abs(r - x)) <= 1e-6 * max(1.0, abs(x))
+
+
+def test_closed_loop_poles_have_their_closed_form_magnitudes():
+    """k/(s+a) under a static gain g has its pole at -(a + k·g): the value, not only its sign
+    (the grid's refinement around lightly damped modes and its tails use the magnitudes)."""
+    from qftsynth.check.checker import closed_loop_poles, scaled_roots
+
+    assert np.allclose(scaled_roots(np.array([1.0, -4.0])), [4.0])
+    assert np.allclose(np.sort(scaled_roots(np.array([1.0, 3.0, 2.0])).real), [-2.0, -1.0])
+    m = RationalModel(np.array([3.0]), np.array([1.0, 2.0]), 0.0, None)
+    assert np.allclose(closed_loop_poles(m, np.array([5.0]), np.array([1.0])), [-17.0])
+    # a lightly damped pair at 40 rad/s, ζ = 0.01, in the loop with a tiny gain
+    wn, z = 40.0, 0.01
+    m = RationalModel(np.array([wn ** 2]), np.array([1.0, 2 * z * wn, wn ** 2]), 0.0, None)
+    poles = closed_loop_poles(m, np.array([1e-9]), np.array([1.0]))
+    assert np.allclose(np.abs(poles), wn, rtol=1e-6)

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..design import Design
 from ..errors import InputError, InputTypeError
+from ..expr import polymul
 from ..parallel import SERIAL, Executor, chunks, parallel_map
 from ..plants import PlantSet, RationalModel
 from ..problem import Problem
@@ -306,22 +307,56 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
             np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)))
 
 
-def scaled_roots(p: np.ndarray) -> np.ndarray:
-    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
-    p = np.trim_zeros(np.asarray(p, dtype=float), "f")
+def _scaled_monic(p: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """``(q, scale, k0)``: ``p`` without its ``k0`` roots at zero, in the variable
+    ``x = s/scale`` and monic (``q[0] == 1``); ``q`` has one element for a constant."""
+    p = _lead_trimmed(p)
     if p.size <= 1:
-        return np.zeros(0, dtype=complex)
+        return np.ones(1), 1.0, 0
     nz = np.flatnonzero(p[::-1])
     k0 = int(nz[0]) if nz.size else 0  # roots at exactly zero
     q = p[: p.size - k0] if k0 else p
     deg = q.size - 1
     if deg == 0:
-        return np.zeros(k0, dtype=complex)
+        return np.ones(1), 1.0, k0
     scale = abs(q[-1] / q[0]) ** (1.0 / deg) if q[-1] != 0 else 1.0
     scale = scale if np.isfinite(scale) and scale > 0 else 1.0
-    qs = q * scale ** np.arange(deg + 1)  # coefficients of q(scale*x) up to a constant
-    qs = qs / qs[0]
-    return np.concatenate([np.roots(qs) * scale, np.zeros(k0, dtype=complex)])
+    # q(scale·x) / scale^deg: its roots are the roots of q divided by scale, of unit
+    # geometric-mean magnitude
+    qs = q * scale ** -np.arange(deg + 1.0)
+    return qs / qs[0], scale, k0
+
+
+def scaled_roots(p: np.ndarray) -> np.ndarray:
+    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
+    return scaled_roots_many([p])[0]
+
+
+def scaled_roots_many(polys) -> list[np.ndarray]:
+    """:func:`scaled_roots` of each polynomial of ``polys``.
+
+    The companion matrices of equal degree are solved in one stacked eigenvalue call — the
+    LAPACK routine ``np.roots`` uses, on the same matrices, so the roots are the same, without
+    a Python loop of thousands of ``np.roots`` calls over a dense plant sample."""
+    prepared = [_scaled_monic(p) for p in polys]
+    out: list[np.ndarray] = [np.zeros(0, dtype=complex)] * len(prepared)
+    by_degree: dict[int, list[int]] = {}
+    for i, (q, _, k0) in enumerate(prepared):
+        if q.size == 1 or q[-1] == 0:
+            # a constant, or a scaled constant term that underflowed (np.roots trims it)
+            roots = np.roots(q) if q.size > 1 else np.zeros(0)
+            out[i] = np.concatenate([roots * prepared[i][1], np.zeros(k0, dtype=complex)])
+        else:
+            by_degree.setdefault(q.size - 1, []).append(i)
+    for deg, idx in by_degree.items():
+        A = np.zeros((len(idx), deg, deg))
+        A[:, 1:, :-1] = np.eye(deg - 1)
+        A[:, 0, :] = -np.array([prepared[i][0][1:] for i in idx])
+        eig = np.linalg.eigvals(A)
+        for i, ev in zip(idx, eig):
+            _, scale, k0 = prepared[i]
+            out[i] = np.concatenate([ev * scale, np.zeros(k0, dtype=complex)])
+    return out
 
 
 def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
@@ -353,13 +388,24 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     if model.ss is not None:
         cl = control.feedback(model.ss * control.ss(control.tf(cnum, cden)), 1)
         return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
-    return scaled_roots(np.polyadd(np.polymul(model.den, cden), np.polymul(model.num, cnum)))
+    return scaled_roots(_characteristic(model.num, model.den, cnum, cden))
+
+
+def _characteristic(num, den, cnum, cden) -> np.ndarray:
+    """``den·cden + num·cnum``: the unity-feedback characteristic polynomial."""
+    return np.polyadd(polymul(den, cden), polymul(num, cnum))
+
+
+def _lead_trimmed(p) -> np.ndarray:
+    """``np.trim_zeros(p, "f")`` (which costs more than the rest of a member's check)."""
+    p = np.asarray(p, dtype=float)
+    nz = np.flatnonzero(p)
+    return p[nz[0]:] if nz.size else p[:0]
 
 
 def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
     """lim_{s→∞} num(s)/den(s) of a proper rational function (0 if strictly proper)."""
-    num = np.trim_zeros(np.asarray(num, dtype=float), "f")
-    den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    num, den = _lead_trimmed(num), _lead_trimmed(den)
     return float(num[0] / den[0]) if num.size == den.size and num.size else 0.0
 
 
@@ -865,8 +911,8 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     dt = c.dt
     roots = [_to_s_plane(scaled_roots(cnum), dt), _to_s_plane(scaled_roots(cden), dt)]
     dm = problem.plant.disk()
-    for m in models or ([dm[0]] if dm else []):
-        roots += [scaled_roots(m.den), scaled_roots(m.num)]
+    roots += scaled_roots_many([p for m in models or ([dm[0]] if dm else [])
+                                for p in (m.den, m.num)])
     if refine:
         # lightly damped modes outside the grid are brought inside it
         wn = _damped_frequencies(roots)
@@ -1140,7 +1186,16 @@ def _prefilter_stable(design: Design) -> tuple[bool, str]:
 
 def _member_poles(args) -> list[np.ndarray]:
     models, cnum, cden, dt = args
-    return [closed_loop_poles(m, cnum, cden, dt=dt) for m in models]
+    # members without a state space: roots of den_P·den_C + num_P·num_C, solved together
+    plain = [i for i, m in enumerate(models)
+             if dt is None and m.ss is None and not _ill_posed(m, cnum, cden)]
+    batched = set(plain)
+    out = [None if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
+           for i, m in enumerate(models)]
+    chars = [_characteristic(models[i].num, models[i].den, cnum, cden) for i in plain]
+    for i, roots in zip(plain, scaled_roots_many(chars)):
+        out[i] = roots
+    return out
 
 
 def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,
@@ -1237,7 +1292,7 @@ def _sampled_stability(sample: PlantSet, models, cnum, cden, dt: float):
     for i, (form, sysd, k) in enumerate(sample.zoh_models()):
         if form == "tf":
             den = np.concatenate([sysd[1], np.zeros(k)]) if k else sysd[1]
-            pl = scaled_roots(np.polyadd(np.polymul(den, cden), np.polymul(sysd[0], cnum)))
+            pl = scaled_roots(_characteristic(sysd[0], den, cnum, cden))
         else:
             pl = closed_loop_poles(models[i], cnum, cden, dt=dt)
         poles.append(pl)
