@@ -34,7 +34,7 @@ def main(out: Path) -> int:
     quick = os.environ.get("QFTSYNTH_QUICK") == "1"
     problem = load_problem(ROOT / "problems" / "gbt_az.toml")
     t0 = time.monotonic()
-    design = synthesize_eso(problem, seed=0, time_limit=120 if quick else None,
+    design = synthesize_eso(problem, seed=0, time_limit=30 if quick else None,
                             de_maxiter=40 if quick else 150)
     seconds = time.monotonic() - t0
     design = replace(design, name="gbt_az_synth")

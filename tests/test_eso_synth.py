@@ -161,3 +161,30 @@ def test_b0_range_is_scanned_and_certified():
     assert 100 <= d.eso.b0 <= 300 and d.parameters["b0"] == d.eso.b0
     assert np.min(np.abs(np.geomspace(100, 300, 5) - d.eso.b0)) < 1e-9    # one of the scanned
     assert check_design(p, d, seed=777).passed
+
+
+def test_an_slsqp_run_stops_at_the_deadline():
+    """SLSQP has no time limit of its own: the stage's budget is checked at every objective
+    evaluation, and a run cut short returns its last iterate (in the box)."""
+    import time
+
+    from qftsynth.synth.eso_stages import _multistart
+
+    calls = []
+
+    def rosenbrock(x):
+        calls.append(1)
+        time.sleep(0.002)
+        return float(np.sum(100 * (x[1:] - x[:-1] ** 2) ** 2 + (1 - x[:-1]) ** 2))
+
+    lo, hi = np.full(8, -3.0), np.full(8, 3.0)
+    x0 = np.full(8, -1.5)
+    full = _multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi, deadline=math.inf,
+                       maxiter=1000)
+    unlimited = len(calls)
+    calls.clear()
+    cut = _multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi,
+                      deadline=time.monotonic() + 0.05, maxiter=1000)
+    assert len(full) == len(cut) == 1
+    assert len(calls) < unlimited / 3
+    assert np.all((cut[0] >= lo) & (cut[0] <= hi))

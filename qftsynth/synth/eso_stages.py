@@ -278,21 +278,38 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160, margin_db: float =
 # --------------------------------------------------------------------------- NLP helper
 
 
+class _OutOfTime(Exception):
+    """Raised from inside an SLSQP run when the deadline passes (SLSQP has no time limit)."""
+
+
 def _multistart(fun: Callable, cons: Callable, x0s: Sequence[np.ndarray], lo: np.ndarray,
                 hi: np.ndarray, *, deadline: float, maxiter: int = 200):
-    """SLSQP from several starts: minimise ``fun(x)`` s.t. ``cons(x) >= 0`` in the box."""
+    """SLSQP from several starts: minimise ``fun(x)`` s.t. ``cons(x) >= 0`` in the box.
+
+    A run that reaches ``deadline`` stops at its last iterate: one SLSQP run with
+    finite-difference gradients of a few thousand constraints takes tens of seconds, so the
+    budget is checked at every objective evaluation, not only between runs."""
     from scipy.optimize import minimize
+
+    def timed(x):
+        if time.monotonic() > deadline:
+            raise _OutOfTime
+        return fun(x)
 
     results = []
     for x0 in x0s:
         if time.monotonic() > deadline:
             break
         x0 = np.clip(np.asarray(x0, float), lo, hi)
+        last = [x0]
         try:
-            r = minimize(fun, x0, method="SLSQP", bounds=list(zip(lo, hi)),
+            r = minimize(timed, x0, method="SLSQP", bounds=list(zip(lo, hi)),
                          constraints=[{"type": "ineq", "fun": cons}],
-                         options={"maxiter": maxiter, "ftol": 1e-9})
+                         options={"maxiter": maxiter, "ftol": 1e-9},
+                         callback=lambda xk: last.__setitem__(0, np.array(xk)))
             x = np.clip(r.x, lo, hi)
+        except _OutOfTime:
+            x = np.clip(last[0], lo, hi)
         except (ValueError, np.linalg.LinAlgError):
             continue
         results.append(x)
