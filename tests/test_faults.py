@@ -37,10 +37,13 @@ def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
 def test_same_seed_gives_byte_identical_design(problems, tmp_path):
     from qftsynth.cli import main
 
+    # toolbox_ex1 with a lighter checker: the bytes, not the check density, are under test
+    light = tmp_path / "ex1.toml"
+    light.write_text((problems / "toolbox_ex1.toml").read_text() + "\n[check]\nplants = 300\n")
     paths = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        assert main(["synth", str(problems / "toolbox_ex1.toml"), "--out", str(out),
+        assert main(["synth", str(light), "--out", str(out),
                      "--seed", "3", "--json"]) == 0
         paths.append(out / "design.json")
     assert paths[0].read_bytes() == paths[1].read_bytes()

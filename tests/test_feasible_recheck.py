@@ -11,11 +11,11 @@ from qftsynth.synth import synthesize
 @pytest.mark.slow
 def test_feasible_claims_survive_a_fresh_denser_check():
     feasible = 0
-    for seed in range(4):
+    # random problems of these seeds have certified designs (seeds 0, 1, 5 end not_found
+    # after the whole budget, which exercises nothing here); 25 s is twice what they need
+    for seed in (2, 4, 6):
         problem = random_problem(seed)
         try:
-            # a random problem may have no certified design: 25 s is several times what the
-            # feasible ones need, and a not-found answer exercises nothing here
             design = synthesize(problem, time_limit=25)
         except (InfeasibleError, SolverError):
             continue

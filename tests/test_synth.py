@@ -2,6 +2,7 @@
 
 import json
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -139,6 +140,8 @@ def test_outer_search_over_non_affine_parameters_is_certified(structure, params,
     """Poles beyond the first enter the coefficients bilinearly: the convex backend searches
     them on the outer log grid (7 points in 1-D, 5x5 in 2-D) and the rest by SCP."""
     p = _starter_with_controller(structure, params)
+    # one attempt: the property is the outer grid's, the second start only repeats it
+    p = replace(p, solver=replace(p.solver, starts=1))
     split = p.controller.affine_split()
     assert split is not None and split[1] == outer
     d = synthesize(p, backend="convex", seed=0)

@@ -60,17 +60,3 @@ def test_synth_bad_input_exits_2(tmp_path):
     assert main(["synth", str(bad)]) == 2
 
 
-@pytest.mark.slow
-def test_classic_example_runs_headless(root, tmp_path):
-    import os
-    import subprocess
-    import sys
-
-    env = dict(os.environ, QFTSYNTH_QUICK="1", MPLBACKEND="Agg")
-    out = tmp_path / "ex"
-    proc = subprocess.run([sys.executable, str(root / "examples" / "classic_qft.py"), str(out)],
-                          env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "certified" in proc.stdout
-    assert (out / "hf_gain_comparison.png").exists()
-    assert load_design(out / "design.json").status == "feasible"

@@ -251,7 +251,7 @@ def test_order_search_returns_lowest_certified_order():
             "controller": {"structure": "auto",
                            "params": {"gain": [1e-3, 1e4], "frequency": [1e-2, 1e4]},
                            "max_order": 1},
-            "check": {"plants": 300}, "solver": {"time_limit": 40}}
+            "check": {"plants": 300}, "solver": {"time_limit": 24}}
     p = problem_from_dict(data)
     res = run_synthesis(p, seed=0)
     table = res.design.parameters["synthesis"]["order_search"]
