@@ -285,7 +285,7 @@ def test_order_search_bad_input_names_the_key(controller, key):
 # -- planted-solution problems (feasible by construction) ------------------------------------
 
 
-@pytest.mark.parametrize("seed", [2, 3])
+@pytest.mark.parametrize("seed", [2, 11])   # a disk-uncertain light mode; unstable models
 def test_planted_problem_is_certified_and_rechecked(seed):
     from qftsynth.randomproblems import planted_problem
 
