@@ -49,10 +49,10 @@ def bench_problems(backends=("convex", "nlp", "nlp-heuristic")) -> list[dict]:
             try:
                 r = run_synthesis(problem, backend=backend.split("-")[0], seed=0,
                                   nlp_convex_start=backend != "nlp-heuristic")
-                o = r.design.parameters["synthesis"]["objectives"]
+                o = r.objectives
                 out.append({"problem": name, "backend": backend, "status": r.design.status,
-                            "hf_gain_db": o["hf_gain_db"], "lf_gain_db": o["lf_gain_db"],
-                            "crossover": o["crossover_rad_s"],
+                            "hf_gain_db": o.hf_gain_db, "lf_gain_db": o.lf_gain_db,
+                            "crossover": o.crossover,
                             "time_s": time.perf_counter() - t0, "iterations": r.iterations,
                             "rounds": r.rounds, "checks": r.checks})
             except QftsynthError as err:
@@ -71,7 +71,7 @@ def bench_scaling(sizes=(5, 10, 23, 50)) -> list[dict]:
         t0 = time.perf_counter()
         r = run_synthesis(problem, backend="convex", seed=0)
         out.append({"plants": problem.plant.size, "time_s": time.perf_counter() - t0,
-                    "hf_gain_db": r.design.parameters["synthesis"]["objectives"]["hf_gain_db"],
+                    "hf_gain_db": r.hf_gain_db,
                     "iterations": r.iterations, "rounds": r.rounds,
                     "status": r.design.status})
     return out
@@ -124,7 +124,7 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
     t0 = time.perf_counter()
     try:
         r = run_synthesis(problem, backend=de_stage, seed=seed)
-        status, hf = r.design.status, r.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
+        status, hf = r.design.status, r.hf_gain_db
     except QftsynthError as err:
         status, hf = type(err).__name__, float("nan")
     return {"problem": name, "time_s": time.perf_counter() - t0, "nfev": counter["nfev"],

@@ -47,7 +47,7 @@ def run_one(seed: int, time_limit: float | None = None) -> dict:
         row.update(status="failed", message=f"{type(err).__name__}: {err}")
     else:
         row["_t"], row["_c"] = time.perf_counter() - t0, time.process_time() - c0
-        hf = res.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
+        hf = res.hf_gain_db
         recheck = check_design(problem, res.design, seed=777)
         row.update(status="feasible", hf_gain_db=hf,
                    hf_vs_planted_db=hf - planted["hf_gain_db"],

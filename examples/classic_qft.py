@@ -70,7 +70,7 @@ def main(out: Path) -> None:
     except ImportError:
         pass
     save_design(design, out / "design.json")
-    ours = design.parameters["synthesis"]["objectives"]["hf_gain_db"]
+    ours = result.hf_gain_db
     manual_cert = check_design(problem, MANUAL)
     import math
 

@@ -462,6 +462,22 @@ class PlantSet:
         idx = np.array([self.nominal_index])
         return self.response(omega, idx)[0]
 
+    def member_rationals(self, idx: Sequence[int]) -> list[RationalModel]:
+        """Coefficient-only rational models of the members ``idx`` — of a parametric set
+        without converting the whole sample (the design set adds a few checker members)."""
+        values = self.parameter_values()
+        if values is not None:
+            names, pts = values
+            src = self._source
+            out = []
+            for i in idx:
+                env = dict(src["fixed"])
+                env.update(zip(names, pts[i].tolist()))
+                out.append(RationalModel(*src["expr"].rational(env)))
+            return out
+        models = self.rational_models()
+        return [models[i] for i in idx]
+
     def rational_models(self) -> list[RationalModel]:
         """A rational model per member (parametric and model-list sets only)."""
         if "rational" not in self._memo:

@@ -14,6 +14,7 @@ from .checker import (
                       RealisabilityResult,
                       SpecResult,
                       check_design,
+                      checker_sample,
                       closed_loop_poles,
                       closed_loop_stable,
                       controller_polynomials,
@@ -26,4 +27,5 @@ from .checker import (
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response", "controller_polynomials", "closed_loop_poles", "closed_loop_stable",
-           "poles_stable", "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
+           "poles_stable", "nyquist_unstable_count", "refinement_frequencies", "scaled_roots",
+           "checker_sample"]

@@ -38,7 +38,7 @@ from ..specs import Spec, excess_lower_db, excess_upper_db
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
-           "nyquist_unstable_count", "refinement_frequencies", "scaled_roots"]
+           "nyquist_unstable_count", "refinement_frequencies", "scaled_roots", "checker_sample"]
 
 CHUNK = 512  # plants per evaluation block: bounds memory at ~CHUNK*n_freq complex per array
 MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
@@ -831,10 +831,21 @@ def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarra
     return omega, worst, arg
 
 
+def checker_sample(problem: Problem, *, plants: int | None = None,
+                   seed: int | None = None) -> PlantSet:
+    """The checker's plant sample of ``problem``: every vertex, a grid and ``plants`` seeded
+    random members (default: the problem's ``[check]`` settings), see
+    :meth:`~qftsynth.plants.PlantSet.resample`.  A certificate's plant indices refer to it."""
+    opts = problem.check
+    return problem.plant.resample(random=opts.plants if plants is None else plants,
+                                  seed=opts.seed if seed is None else seed)
+
+
 def check_design(problem: Problem, design: Design | object, *, prefilter: object = None,
                  points: int | None = None, plants: int | None = None,
                  seed: int | None = None, omega_range: tuple[float, float] | None = None,
-                 refine: bool | None = None, executor: Executor = SERIAL) -> Certificate:
+                 refine: bool | None = None, executor: Executor = SERIAL,
+                 sample: PlantSet | None = None) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
@@ -850,6 +861,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     executor : Executor
         Where the plant blocks are evaluated (serial, joblib workers, dask); the certificate
         is identical whichever is used.
+    sample : PlantSet, optional
+        The checker sample (:func:`checker_sample`) when the caller holds it already — a
+        synthesis maps the certificate's plant indices into it.  It must be the sample of
+        ``plants`` and ``seed``: passing any other set is refused, so the check stays the
+        checker's own.
 
     Returns
     -------
@@ -902,7 +918,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if rng is not None:
         limit = (max(limit[0], rng[0]), min(limit[1], rng[1]))
         notes.append(f"measured data limits the check to {rng[0]:g}..{rng[1]:g} rad/s")
-    sample = problem.plant.resample(random=n_random, seed=seed)
+    own = checker_sample(problem, plants=n_random, seed=seed)
+    if sample is not None and sample is not own:
+        raise InputError("check_design: `sample` must be the checker's own sample of these "
+                         "settings (checker_sample(problem, plants=..., seed=...))", key="sample")
+    sample = own
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
     if problem.sensor is not None:
@@ -1189,13 +1209,10 @@ def _member_poles(args) -> list[np.ndarray]:
     # members without a state space: roots of den_P·den_C + num_P·num_C, solved together
     plain = [i for i, m in enumerate(models)
              if dt is None and m.ss is None and not _ill_posed(m, cnum, cden)]
-    batched = set(plain)
-    out = [None if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
-           for i, m in enumerate(models)]
     chars = [_characteristic(models[i].num, models[i].den, cnum, cden) for i in plain]
-    for i, roots in zip(plain, scaled_roots_many(chars)):
-        out[i] = roots
-    return out
+    batched = dict(zip(plain, scaled_roots_many(chars)))
+    return [batched[i] if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
+            for i, m in enumerate(models)]
 
 
 def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,

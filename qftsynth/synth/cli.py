@@ -217,15 +217,15 @@ def not_found_text(err) -> str:
 
 def _summary(problem, result) -> dict:
     d = result.design
-    syn = d.parameters.get("synthesis", {})
+    objectives = result.objectives.to_json() if result.objectives is not None else {}
     return {"status": d.status, "problem": problem.name, "backend": result.backend,
-            "objective": problem.objective, "objectives": syn.get("objectives", {}),
+            "objective": problem.objective, "objectives": objectives,
             "controller": d.controller.to_json(),
             "prefilter": d.prefilter.to_json() if d.prefilter else None,
             "parameters": {k: v for k, v in d.parameters.items() if k != "synthesis"},
-            "at_bounds": syn.get("at_bounds", []),
-            "warnings": syn.get("warnings", []), "starts": syn.get("starts", {}),
-            "order_search": syn.get("order_search", []),
+            "at_bounds": list(result.at_bounds), "warnings": list(result.warnings),
+            "starts": result.starts.to_json() if result.starts is not None else {},
+            "order_search": list(result.order_search),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,
             "iterations": result.iterations, "checks": result.checks,
             "certificate": {k: result.certificate.to_json()[k]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..structures import Structure
-from .formulation import excess_db
+from .formulation import evaluate_controller
 
 __all__ = ["Diagnosis", "SpecExcess", "diagnose", "diagnosis_text"]
 
@@ -81,10 +81,8 @@ def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
     st = problem.controller
     rows_fn = make_row_builder(problem, ds, margin_db=0.0)
     num, den = st.coefficients(stage.values)
-    s = 1j * ds.omega
-    X, Y = np.polyval(num, s), np.polyval(den, s)
-    rows = rows_fn(X, Y)
-    ex = excess_db(rows, X, Y)
+    ev = evaluate_controller(rows_fn, num, den, ds.omega)
+    rows, ex = ev.rows, ev.excess
     per = []
     for j in np.unique(rows.spec):
         m = np.flatnonzero(rows.spec == j)

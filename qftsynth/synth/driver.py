@@ -9,10 +9,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..check import check_design
+from ..check import check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..parallel import SERIAL, Executor
+from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
 from .exchange import (
@@ -25,12 +26,12 @@ from .exchange import (
     spec_label,
     violations,
 )
-from .formulation import excess_db
-from .objectives import merit_function, objective_values
+from .formulation import evaluate_controller, excess_db
+from .objectives import ObjectiveValues, merit_function, objective_values
 from .prefilter import band_grid, fit_prefilter, tracking_band
 from .stages import MARGIN_DB, StageResult, better, convex_stage
 
-__all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StageResult"]
+__all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StartsSummary", "StageResult"]
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,7 @@ def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: i
     rng = (problem.check.omega_min, problem.check.omega_max)
     grids = [band_grid(s, rng) for s in specs + efforts]
     w = np.unique(np.concatenate(grids))
-    P = ds._responses(w)
+    P = ds.responses(w)
     C = problem.controller.frequency_response(w, c_values)
     H = problem.sensor_response(w)
     L = P * C[None, :] * (1 if H is None else H[None, :])
@@ -98,8 +99,46 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
 
 
 @dataclass(frozen=True)
+class StartsSummary:
+    """Optimality evidence of a multi-start synthesis: how many attempts ran and ended
+    certified, where the best design came from, and the spread of the certified objectives
+    (merit values, lower is better)."""
+
+    certified_starts: int
+    attempts: int
+    escape_attempts: int
+    from_initial: bool
+    best_from: str
+    best: float | None = None
+    worst: float | None = None
+
+    @property
+    def spread(self) -> float | None:
+        """``worst - best`` over the certified attempts (None without one)."""
+        return None if self.best is None or self.worst is None else self.worst - self.best
+
+    def to_json(self) -> dict:
+        out = {"certified_starts": self.certified_starts, "attempts": self.attempts,
+               "escape_attempts": self.escape_attempts, "from_initial": self.from_initial,
+               "best_from": self.best_from}
+        if self.best is not None:
+            out.update({"best": self.best, "worst": self.worst, "spread": self.spread})
+        return out
+
+
+@dataclass(frozen=True)
 class SynthesisResult:
-    """A certified design with its :class:`~qftsynth.check.Certificate` and run statistics."""
+    """A certified design with its :class:`~qftsynth.check.Certificate` and run statistics.
+
+    One type for plain QFT and ESO problems; the statistics are fields (the design file
+    carries a copy under ``parameters["synthesis"]`` for the reader of the file, which code
+    does not read back).  ``objectives`` are the design's high-frequency gain,
+    low-frequency gain and crossover; ``starts`` the multi-start evidence (None for the ESO
+    pipeline, which runs one staged search); ``warnings`` about the objective; ``at_bounds``
+    the parameters that ended on a range limit; ``time_limited`` whether the time limit
+    stopped the search (same seed, same design holds only when it did not); ``order_search``
+    the table of an order search, one row per candidate structure tried.
+    """
 
     design: Design
     certificate: object
@@ -110,6 +149,18 @@ class SynthesisResult:
     checks: int
     backend: str
     log: tuple = ()
+    objectives: ObjectiveValues | None = None
+    starts: StartsSummary | None = None
+    warnings: tuple[str, ...] = ()
+    at_bounds: tuple[str, ...] = ()
+    time_limited: bool = False
+    order_search: tuple[dict, ...] = ()
+
+    @property
+    def hf_gain_db(self) -> float:
+        """20·log10 of the controller's high-frequency gain (the ``min_hf_gain`` cost)."""
+        assert self.objectives is not None
+        return self.objectives.hf_gain_db
 
 
 def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None = None,
@@ -205,12 +256,12 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     state = ExchangeState()
     deadline = state.started + budget
     opts = problem.check
-    sample = problem.plant.resample(random=opts.plants, seed=opts.seed)
+    sample = checker_sample(problem)
     ds = DesignSet(problem, initial_frequencies(problem), sample)
     orange = (opts.omega_min, opts.omega_max)
     merit = merit_function(problem.objective, _nominal_loop_plant(problem),
                            min(problem.design_frequencies), orange)
-    run = _Run(problem, ds, sample, merit, backend, deadline, state, executor,
+    run = Exchange(problem, ds, sample, merit, backend, deadline, state, executor,
                nlp_convex_start)
     incumbent = _certify_initial(run)
     attempts: list[_Attempt] = []
@@ -233,8 +284,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # needs (fitting F after the cheapest C can leave it none)
         if a % 2 and not bounds_F:
             bounds_F.append(_prefilter_for_bounds(problem))
-        att = _exchange(run, seed=seed + a, warm=warm,
-                        fixed_F=bounds_F[0] if a % 2 else None)
+        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if a % 2 else None)
         if escapes and warm is escapes[-1]:
             att = replace(att, source="escape")
         attempts.append(att)
@@ -255,7 +305,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
 MAX_ESCAPES = 1
 
 
-def _escape_start(run: _Run, incumbent: "_Attempt | None", escapes: list, *,
+def _escape_start(run: Exchange, incumbent: "_Attempt | None", escapes: list, *,
                   seed: int) -> dict | None:
     """A start with the incumbent's range-limited parameters moved a third of their (scaled)
     range inward, its gain re-scanned; None when there is nothing (more) to try."""
@@ -303,18 +353,36 @@ MAX_ATTEMPTS = 64
 
 
 @dataclass(frozen=True)
-class _Run:
-    """What every attempt of one synthesis shares (the design set grows across attempts)."""
+class Exchange:
+    """The exchange of one synthesis: what every attempt shares.
+
+    It owns the design set (grown by every attempt: frequencies and plants the checker or the
+    pre-check found violated), the checker's plant sample — drawn once, passed to every
+    :func:`~qftsynth.check.check_design` call explicitly, and the sample that the plant
+    indices of a certificate's violations refer to — and the run statistics.  An attempt's
+    design margin and prefilter state live in :meth:`attempt` and start afresh each attempt.
+    """
 
     problem: Problem
     ds: DesignSet
-    sample: object
+    sample: PlantSet
     merit: object
     backend: str
     deadline: float
     state: ExchangeState
     executor: Executor
     nlp_convex_start: bool
+
+    def certify(self, design: Design):
+        """The checker's certificate of ``design``, on this exchange's checker sample."""
+        self.state.checks += 1
+        return check_design(self.problem, design, sample=self.sample, executor=self.executor)
+
+    def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None
+                ) -> "_Attempt":
+        """The exchange loop from the starts of ``seed`` (or from ``warm``); with
+        ``fixed_F`` the controller is designed for that prefilter from the first round."""
+        return _exchange(self, seed=seed, warm=warm, fixed_F=fixed_F)
 
 
 @dataclass(frozen=True)
@@ -335,7 +403,7 @@ class _Attempt:
     source: str = "search"
 
 
-def _certify_initial(run: _Run) -> _Attempt | None:
+def _certify_initial(run: Exchange) -> _Attempt | None:
     """The structure's ``initial`` point, certified as given (with a fitted prefilter)."""
     problem = run.problem
     st = problem.controller
@@ -345,8 +413,7 @@ def _certify_initial(run: _Run) -> _Attempt | None:
     fit, _ = _prefilter_stage(problem, run.ds, values, seed=problem.solver.seed)
     f_values = fit.values if fit is not None else None
     design = assemble_design(problem, values, f_values, {})
-    cert = check_design(problem, design, executor=run.executor)
-    run.state.checks += 1
+    cert = run.certify(design)
     if not cert.passed:
         return None
     num, den = st.coefficients(values)
@@ -354,7 +421,7 @@ def _certify_initial(run: _Run) -> _Attempt | None:
                     "certified as given", None, MARGIN_DB, 0, source="initial")
 
 
-def _exchange(run: _Run, *, seed: int, warm: dict | None,
+def _exchange(run: Exchange, *, seed: int, warm: dict | None,
               fixed_F: dict | None = None) -> _Attempt:
     """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
     controller is designed for that prefilter from the first round."""
@@ -407,8 +474,7 @@ def _exchange(run: _Run, *, seed: int, warm: dict | None,
             if not ds.add(pre, []):
                 margin *= 2.0
             continue
-        cert = check_design(problem, design, executor=run.executor)
-        state.checks += 1
+        cert = run.certify(design)
         _debug(state, cert)
         if cert.passed:
             return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
@@ -426,7 +492,7 @@ def _exchange(run: _Run, *, seed: int, warm: dict | None,
                    + (f": {_fail_summary(cert)}" if cert is not None else ""))
 
 
-def _controller_stage(run: _Run, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
+def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
     """One controller stage with the run's backend (``auto``: convex, NLP polish when the
     structure is not affine in its coefficients)."""
     from . import nlp
@@ -481,7 +547,7 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
             f"ω = {w:.4g} rad/s on the design set")
 
 
-def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisResult:
+def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
@@ -492,16 +558,20 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
     certified = [a for a in attempts if a.certified]
     values = [a.objective for a in certified] + ([best.objective] if best.source == "initial"
                                                   else [])
-    evidence = {"certified_starts": len(certified), "attempts": len(attempts),
-                "escape_attempts": sum(a.source == "escape" for a in attempts),
-                "from_initial": best.source == "initial", "best_from": best.source}
-    if values:
-        evidence.update({"best": float(min(values)), "worst": float(max(values)),
-                         "spread": float(max(values) - min(values))})
+    starts = StartsSummary(len(certified), len(attempts),
+                           sum(a.source == "escape" for a in attempts),
+                           best.source == "initial", best.source,
+                           float(min(values)) if values else None,
+                           float(max(values)) if values else None)
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
     if _polishes(run.backend, problem):
         used = "convex+nlp"
+    at_bounds = tuple(_at_bounds(problem, best.values, best.f_values))
+    warnings = tuple(objective_warnings(problem, ds))
+    # a binding time limit can change the design: same seed, same design holds only when
+    # this is false
+    limited = bool(time.monotonic() >= run.deadline)
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,
                           "objective": problem.objective,
@@ -509,19 +579,19 @@ def _finish(run: _Run, best: _Attempt, attempts: list, seed: int) -> SynthesisRe
                           "margin_db": best.margin,
                           "constraint_frequencies": int(ds.omega.size),
                           "constraint_plants": ds.n_plants,
-                          "at_bounds": _at_bounds(problem, best.values, best.f_values),
-                          "starts": evidence,
-                          "warnings": list(objective_warnings(problem, ds)),
-                          # a binding time limit can change the design: same seed, same
-                          # design holds only when this is false
-                          "time_limited": bool(time.monotonic() >= run.deadline)}}
+                          "at_bounds": list(at_bounds),
+                          "starts": starts.to_json(),
+                          "warnings": list(warnings),
+                          "time_limited": limited}}
     design = assemble_design(problem, best.values, best.f_values, meta)
     design = design.with_certificate(best.cert.to_json(), "feasible")
     return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,
-                           state.solves, state.checks, used, tuple(state.log))
+                           state.solves, state.checks, used, tuple(state.log), objectives=objs,
+                           starts=starts, warnings=warnings, at_bounds=at_bounds,
+                           time_limited=limited)
 
 
-def _not_found(run: _Run, attempts: list, budget: float) -> NotFoundError:
+def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     """The honest "not found": the reason, what was tried, the best candidate.
 
     One attempt — the closest (stable first, then least excess on its design set) — is the
@@ -602,11 +672,8 @@ def objective_warnings(problem: Problem, ds: DesignSet) -> tuple[str, ...]:
 def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
                    per_spec: int = 40) -> np.ndarray:
     """Design plants closest to violating each spec on the constraint set (for the pre-check)."""
-    num, den = problem.controller.coefficients(values)
-    s = 1j * ds.omega
-    X, Y = np.polyval(num, s), np.polyval(den, s)
-    rows = rows_fn(X, Y)
-    ex = excess_db(rows, X, Y)
+    ev = evaluate_controller(rows_fn, *problem.controller.coefficients(values), ds.omega)
+    rows, ex = ev.rows, ev.excess
     keep = set()
     for j in np.unique(rows.spec):
         m = rows.spec == j
@@ -645,7 +712,9 @@ def _run_eso(problem: Problem, *, backend, seed, time_limit,
     rounds = int(stage3.get("exchange_rounds", 1))
     return SynthesisResult(design=design, certificate=cert, elapsed=time.monotonic() - t0,
                            rounds=rounds, iterations=0, solves=0, checks=rounds,
-                           backend="eso three-stage (scipy SLSQP + differential evolution)")
+                           backend="eso three-stage (scipy SLSQP + differential evolution)",
+                           objectives=objs, at_bounds=(),
+                           time_limited=bool(params["synthesis"].get("time_limited", False)))
 
 
 def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,
@@ -664,7 +733,7 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
     X = design.controller.frequency_response(w)
     Y = np.ones(w.size, complex)
     curves = np.full((len(problem.specs), w.size), -np.inf)
-    P_all = ds._responses(w)
+    P_all = ds.responses(w)
     members_all = ds.members
     if plants is not None and plants.size:
         P_all = P_all[plants]

@@ -53,6 +53,7 @@ from ..problem import Problem
 from ..progress import progress
 from ..specs import Spec
 from ..structures import Structure
+from .exchange import stability_models
 from .formulation import Rows, concat_rows, eso_loop_rows, excess_db
 
 __all__ = ["EsoDiagnosis", "StageOutcome", "synthesize_eso", "omega0_candidates",
@@ -395,13 +396,14 @@ own, denser grid, and a quadrature differs by more than a peak value between gri
 
 def _stable(problem: Problem, eso: ExtendedStateObserver, fo: RationalFunction,
             c: RationalFunction) -> bool:
-    """Closed-loop poles of every design plant with C_total (a cheap pre-screen)."""
+    """Closed-loop poles of every design plant with C_total (a cheap pre-screen; the nominal
+    of a disk set, whose robust stability the checker decides)."""
     import control
 
     from ..eso import total_controller
 
     ct = control.ss(total_controller(eso, c.to_control(), fo.to_control()))
-    for m in problem.plant.rational_models():
+    for m in stability_models(problem.plant):
         p = m.ss if m.ss is not None else control.ss(control.tf(m.num, m.den))
         cl = control.feedback(p * ct, 1)
         if cl.nstates and np.max(np.linalg.eigvals(cl.A).real) >= 0:

@@ -181,9 +181,10 @@ class DesignSet:
     def __post_init__(self):
         self.oracle = StabilityOracle(loop_models(self.problem,
                                                   stability_models(self.problem.plant)))
-        self.P = self._responses(self.omega)
+        self.P = self.responses(self.omega)
 
-    def _responses(self, omega: np.ndarray) -> np.ndarray:
+    def responses(self, omega: np.ndarray) -> np.ndarray:
+        """Frequency responses of every design plant on ``omega`` (rows as in ``P``)."""
         P = self.problem.plant.response(omega)
         if self.extra:
             P = np.vstack([P, self.sample.response(omega, np.array(self.extra))])
@@ -210,9 +211,9 @@ class DesignSet:
             self.extra.extend(idx)
             if self.sample.has_rational_members:
                 self.oracle = self.oracle.add(loop_models(self.problem,
-                                                          _members(self.sample, idx)))
+                                                          self.sample.member_rationals(idx)))
         self.omega = new_w
-        self.P = self._responses(new_w)
+        self.P = self.responses(new_w)
         return changed
 
 
@@ -287,23 +288,6 @@ def loop_models(problem: Problem, models: Sequence) -> list:
     hn, hd, hdelay = problem.sensor.rational()
     return [RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay)
             for m in models]
-
-
-def _members(sample, idx: Sequence[int]) -> list:
-    """Rational models of some members of a sample (without converting the whole sample)."""
-    from ..plants import RationalModel
-
-    if sample.kind == "parametric":
-        names, pts = sample.parameter_values()
-        src = sample._source
-        out = []
-        for i in idx:
-            env = dict(src["fixed"])
-            env.update(zip(names, pts[i].tolist()))
-            out.append(RationalModel(*src["expr"].rational(env)))
-        return out
-    models = sample.rational_models()
-    return [models[i] for i in idx]
 
 
 def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 100.0

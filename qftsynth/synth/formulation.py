@@ -43,6 +43,7 @@ so stage (iii) of the ESO synthesis evaluates the same rows (eq. 3.18/3.19).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -376,3 +377,29 @@ def excess_db(rows: Rows, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(rows.bound * np.abs(D) + 1e-300))
     r = np.where(rows.lower, -r, r)
     return np.where(np.isfinite(r), r, np.inf)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A controller on a design set: its responses, the constraint rows built for them and
+    every row's excess (dB, ≤ 0 met)."""
+
+    X: np.ndarray
+    Y: np.ndarray
+    rows: Rows
+    excess: np.ndarray
+
+    @property
+    def worst(self) -> float:
+        """The largest excess (−inf without rows)."""
+        return float(np.max(self.excess)) if self.excess.size else -math.inf
+
+
+def evaluate_controller(rows_fn, num: np.ndarray, den: np.ndarray,
+                        omega: np.ndarray) -> Evaluation:
+    """Coefficients → responses ``X = num(jω)``, ``Y = den(jω)`` → rows (``rows_fn``) →
+    excess: the one evaluation every stage, diagnosis and pre-check shares."""
+    s = 1j * np.asarray(omega)
+    X, Y = np.polyval(num, s), np.polyval(den, s)
+    rows = rows_fn(X, Y)
+    return Evaluation(X, Y, rows, excess_db(rows, X, Y))

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import SolverError
 from .convex import ScpResult, active_rows
-from .formulation import Rows, excess_db
+from .formulation import Rows, evaluate_controller
 
 __all__ = ["nlp_stage", "solve_nlp"]
 
@@ -180,11 +180,9 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
               passes: int = 4):
     """IPOPT from one start; rows re-selected until the solution violates none of them."""
     z = structure.to_scaled(values)
-    s = 1j * ds.omega
     num, den, _, _ = structure.coefficients_scaled(z)
-    X, Y = np.polyval(num, s), np.polyval(den, s)
-    rows = rows_fn(X, Y)
-    ex = excess_db(rows, X, Y)
+    ev = evaluate_controller(rows_fn, num, den, ds.omega)
+    rows, ex = ev.rows, ev.excess
     keep = active_rows(rows, ex, -25.0, 6)
     iters = 0
     crossover = None
@@ -207,9 +205,8 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
                                   omega_ref=_omega_ref(problem))
         iters += it
         num, den, _, _ = structure.coefficients_scaled(z)
-        X, Y = np.polyval(num, s), np.polyval(den, s)
-        rows = rows_fn(X, Y)
-        ex = excess_db(rows, X, Y)
+        ev = evaluate_controller(rows_fn, num, den, ds.omega)
+        rows, ex = ev.rows, ev.excess
         viol = ex > 1e-6
         if not viol.any():
             break

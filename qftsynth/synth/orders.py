@@ -101,9 +101,9 @@ def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit
         except SolverError as err:
             row.update(status="failed", reason=str(err))
         else:
-            hf = res.design.parameters["synthesis"]["objectives"]["hf_gain_db"]
-            row.update(status="feasible", hf_gain_db=hf)
-            score = res.design.parameters["synthesis"].get("starts", {}).get("best", 0.0)
+            row.update(status="feasible", hf_gain_db=res.hf_gain_db)
+            score = res.starts.best if res.starts is not None and res.starts.best is not None \
+                else 0.0
             if best is None or score < best[0]:
                 best = (score, res)
             best_order = order
@@ -123,4 +123,5 @@ def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit
     params = dict(d.parameters)
     params["synthesis"] = {**params["synthesis"], "order_search": table}
     design = replace(d, parameters=params)
-    return replace(res, design=design, elapsed=time.monotonic() - t0)
+    return replace(res, design=design, elapsed=time.monotonic() - t0,
+                   order_search=tuple(table))

@@ -19,7 +19,7 @@ from ..errors import SolverError
 from ..problem import Problem
 from .convex import ScpResult, ScpSettings, scp
 from .exchange import DesignSet, ExchangeState, heuristic_starts, make_row_builder
-from .formulation import excess_db
+from .formulation import evaluate_controller
 
 __all__ = ["Backend", "StageResult", "stage_result", "convex_stage", "better",
            "no_stabilising_start", "MARGIN_DB"]
@@ -54,10 +54,8 @@ def no_stabilising_start(ds: DesignSet) -> StageResult:
 def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
     st = problem.controller
     num, den = st.coefficients(res.values)
-    s = 1j * ds.omega
-    X, Y = np.polyval(num, s), np.polyval(den, s)
-    rows = rows_fn(X, Y)
-    ex = excess_db(rows, X, Y)
+    ev = evaluate_controller(rows_fn, num, den, ds.omega)
+    rows, ex = ev.rows, ev.excess
     k = int(np.argmax(ex)) if ex.size else -1
     per = {}
     for j in np.unique(rows.spec):
