@@ -45,6 +45,13 @@ def test_static_gain_stabilisable_unstable_family_is_feasible():
     assert res.certificate.passed and res.certificate.stable
     assert g >= 6.0 and g == pytest.approx(6.0, rel=0.02)
     assert check_design(p, res.design, seed=99, plants=500).passed
+    # the run's figures are fields of the result, and the design file carries the same
+    assert res.hf_gain_db == pytest.approx(20 * np.log10(g))
+    assert res.starts.certified_starts >= 1 and res.starts.spread >= 0
+    assert res.at_bounds == () and not res.time_limited
+    syn = res.design.parameters["synthesis"]
+    assert syn["starts"] == res.starts.to_json()
+    assert syn["objectives"] == res.objectives.to_json()
 
 
 @pytest.mark.slow
@@ -285,6 +292,7 @@ def test_order_search_bad_input_names_the_key(controller, key):
 # -- planted-solution problems (feasible by construction) ------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [2, 11])   # a disk-uncertain light mode; unstable models
 def test_planted_problem_is_certified_and_rechecked(seed):
     from qftsynth.randomproblems import planted_problem
