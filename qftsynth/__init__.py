@@ -69,6 +69,10 @@ _LAZY = {"synthesize": ("qftsynth.synth", "synthesize"),
          "ExtendedStateObserver": ("qftsynth.eso", "ExtendedStateObserver")}
 
 
+_SUBPACKAGES = ("synth", "interop", "eso", "gbt", "compare", "modeling", "viz", "cli", "bounds",
+                "sampling", "timespecs", "randomproblems")
+
+
 def __getattr__(name: str) -> Any:
     # synthesis pulls in casadi, interop python-control: import them only when asked for
     if name in _LAZY:
@@ -76,4 +80,11 @@ def __getattr__(name: str) -> Any:
         value = getattr(import_module(module), attr)
         globals()[name] = value
         return value
+    if name in _SUBPACKAGES:
+        # ``qftsynth.interop.make_problem`` works after ``import qftsynth`` alone
+        return import_module(f"qftsynth.{name}")
     raise AttributeError(f"module 'qftsynth' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | set(_SUBPACKAGES))

@@ -47,3 +47,18 @@ def test_same_seed_gives_byte_identical_design(problems, tmp_path):
                      "--seed", "3", "--json"]) == 0
         paths.append(out / "design.json")
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_written_files_get_the_mode_of_any_new_file(tmp_path):
+    """Atomic writes go through a private temporary file: the result is still readable as any
+    file the user creates (0666 less the umask), not 0600."""
+    import os
+
+    from qftsynth._io import atomic_write_json
+
+    old = os.umask(0o022)
+    try:
+        path = atomic_write_json(tmp_path / "design.json", {"a": 1})
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -31,13 +31,17 @@ def test_html_is_self_contained(tmp_path):
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])
     save_figure(fig, tmp_path / "f.png")
-    render_report(Report("t", (("S", [("p", "text <b>"), ("table", ["a"], [["1"]]),
+    render_report(Report("t", (("S", [("p", "text <b>"), ("table", ["a", "b"],
+                                                            [["1", "|T| <= 1.3"]]),
                                       ("fig", "f.png", "cap")]),)), tmp_path)
     html = (tmp_path / "report.html").read_text()
     assert "data:image/png;base64," in html and "src='f.png'" not in html
     assert "http://" not in html and "https://" not in html
     assert "text &lt;b&gt;" in html
-    assert "![cap](f.png)" in (tmp_path / "report.md").read_text()
+    md = (tmp_path / "report.md").read_text()
+    assert "![cap](f.png)" in md
+    # a spec label with bars stays one cell: two columns, two cells in the row
+    assert "| 1 | \\|T\\| <= 1.3 |" in md
 
 
 def test_output_folder_is_atomic(tmp_path):

@@ -224,6 +224,7 @@ def _summary(problem, result) -> dict:
             "prefilter": d.prefilter.to_json() if d.prefilter else None,
             "parameters": {k: v for k, v in d.parameters.items() if k != "synthesis"},
             "at_bounds": list(result.at_bounds), "warnings": list(result.warnings),
+            "time_limited": result.time_limited,
             "starts": result.starts.to_json() if result.starts is not None else {},
             "order_search": list(result.order_search),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,

@@ -101,8 +101,11 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
 @dataclass(frozen=True)
 class StartsSummary:
     """Optimality evidence of a multi-start synthesis: how many attempts ran and ended
-    certified, where the best design came from, and the spread of the certified objectives
-    (merit values, lower is better)."""
+    certified, where the best design came from, and the spread of the certified objectives.
+
+    ``best``, ``worst`` and ``spread`` are merit values, lower is better: the natural log of
+    the objective's quantity (``min_hf_gain``: ln |C(j∞)|, so a spread of 0.115 is 1 dB), not
+    dB (:func:`~qftsynth.synth.objectives.merit_function`)."""
 
     certified_starts: int
     attempts: int

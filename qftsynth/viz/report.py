@@ -323,6 +323,11 @@ class Report:
     sections: tuple  # (heading, [("p", text) | ("table", header, rows) | ("fig", file, caption)])
 
 
+def _md_cell(cell) -> str:
+    """A Markdown table cell: a ``|`` inside it (|T| ≤ 1.3) would end the cell."""
+    return str(cell).replace("|", "\\|")
+
+
 def render_report(report: Report, folder: Path) -> None:
     """Write ``report.md`` and a self-contained ``report.html`` (figures embedded)."""
     md = [f"# {report.title}", ""]
@@ -336,9 +341,9 @@ def render_report(report: Report, folder: Path) -> None:
                 body.append(f"<p>{html.escape(item[1])}</p>")
             elif item[0] == "table":
                 header, rows = item[1], item[2]
-                md.append("| " + " | ".join(header) + " |")
+                md.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
                 md.append("|" + "---|" * len(header))
-                md += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+                md += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows]
                 md.append("")
                 cells = "".join(f"<th>{html.escape(h)}</th>" for h in header)
                 trs = "".join("<tr>" + "".join(
