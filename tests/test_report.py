@@ -67,3 +67,22 @@ def test_esc_commands_write_a_report(tmp_path, problems):
     assert main(["esc", "simulate", str(scen), "--out", str(out), "--json"]) == 0
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and (out / "report.md").exists()
+
+
+def test_step_horizon_without_tracking_bounds_follows_the_nominal_loop(problems):
+    """Without tracking bounds the step figure spans three settling times of the nominal
+    closed loop (toolbox_ex1: well under a second), not 20 / (lowest design frequency)."""
+    import control
+
+    from qftsynth.design import load_design
+    from qftsynth.problem import load_problem
+    from qftsynth.viz.report import step_responses
+
+    p = load_problem(problems / "toolbox_ex1.toml")
+    d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
+    t, Y, env = step_responses(p, d)
+    m = p.plant.rational_models()[p.plant.nominal_index]
+    cl = control.feedback(control.tf(m.num, m.den) * d.controller.to_control(), 1)
+    assert env is None
+    assert t[-1] == pytest.approx(3 * control.step_info(cl)["SettlingTime"], rel=1e-6)
+    assert t[-1] < 20 / min(p.design_frequencies)

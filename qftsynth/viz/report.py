@@ -137,7 +137,7 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
             bound_tf.append(e.transfer_function() if hasattr(e, "transfer_function")
                             else control.tf([float(e)], [1.0]))
     if t_final is None:
-        t_final = _horizon(bound_tf, problem)
+        t_final = _horizon(bound_tf, problem, design)
     c = design.controller
     cnum, cden = controller_polynomials(design)
     rows = []
@@ -195,17 +195,38 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
     return t, np.array(rows), env
 
 
-def _horizon(bound_tf, problem: Problem) -> float:
+def _horizon(bound_tf, problem: Problem, design: Design | None = None) -> float:
+    """Three settling times: of the tracking bound models, else of the nominal closed loop
+    (continuous, delay-free, without an ESO), else 20 / (lowest design frequency)."""
     import control
 
-    for b in bound_tf:
+    for b in bound_tf + [_nominal_loop(problem, design)]:
+        if b is None:
+            continue
         try:
             info = control.step_info(b)
             if math.isfinite(info["SettlingTime"]) and info["SettlingTime"] > 0:
                 return 3.0 * float(info["SettlingTime"])
-        except Exception:  # noqa: BLE001 - a bound model without a step response
+        except Exception:  # noqa: BLE001 - a model without a step response
             continue
     return 20.0 / max(problem.design_frequencies[0], 1e-3)
+
+
+def _nominal_loop(problem: Problem, design: Design | None):
+    """r → y of the nominal member's loop (with F), or None where it is not a plain LTI loop."""
+    import control
+
+    if design is None or design.eso is not None or design.controller.is_discrete:
+        return None
+    m = problem.plant.rational_models()[problem.plant.nominal_index]
+    if m.delay:
+        return None
+    P = control.ss(m.ss) if m.ss is not None else control.tf(m.num, m.den)
+    cnum, cden = controller_polynomials(design)
+    cl = control.feedback(P * control.tf(cnum, cden), _sensor_lti(problem))
+    if design.prefilter is not None:
+        cl = cl * design.prefilter.to_control()
+    return cl
 
 
 # -- tables ---------------------------------------------------------------------------------
@@ -436,8 +457,9 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
         t, Y, env = steps
         fig = plot.step_family(t, Y, envelope=env, title=f"{problem.name}: step responses")
         save_figure(fig, folder / f"{prefix}step.png")
-        items.append(("fig", f"{prefix}step.png", "Step responses of sampled closed loops "
-                      "with the step responses of the tracking bound models."))
+        items.append(("fig", f"{prefix}step.png", "Step responses of sampled closed loops"
+                      + (" with the step responses of the tracking bound models."
+                         if env is not None else ".")))
     return items
 
 
