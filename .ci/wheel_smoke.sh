@@ -56,8 +56,8 @@ test -x "$qft"
 
 set -x
 "$venv_py" -c "import qftsynth.gbt as g; assert g.load_data()['modes']['az']['selected']"
-"$qft" synth "$repo/problems/toolbox_ex2.toml" --out "$run/ex2.json"
-test -s "$run/ex2.json"
+"$qft" synth "$repo/problems/toolbox_ex2.toml" --out "$run/ex2"
+test -s "$run/ex2/design.json"
 "$qft" model gbt --quick --out "$run/model_gbt"
 test -d "$run/model_gbt"
 "$qft" compare "$repo/problems/gbt_az.toml" \
