@@ -265,7 +265,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     merit = merit_function(problem.objective, _nominal_loop_plant(problem),
                            min(problem.design_frequencies), orange)
     run = Exchange(problem, ds, sample, merit, backend, deadline, state, executor,
-               nlp_convex_start)
+                   nlp_convex_start)
     incumbent = _certify_initial(run)
     attempts: list[_Attempt] = []
     proof_tried = False
@@ -383,9 +383,75 @@ class Exchange:
 
     def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None
                 ) -> "_Attempt":
-        """The exchange loop from the starts of ``seed`` (or from ``warm``); with
-        ``fixed_F`` the controller is designed for that prefilter from the first round."""
-        return _exchange(self, seed=seed, warm=warm, fixed_F=fixed_F)
+        """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
+        controller is designed for that prefilter from the first round."""
+        run = self
+        problem, ds, state = run.problem, run.ds, run.state
+        margin = MARGIN_DB
+        f_values = None
+        cert = None
+        design = None
+        stage = None
+        values = None
+        rounds = 0
+        for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
+            if time.monotonic() > run.deadline:
+                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+            rounds = rnd + 1
+            state.rounds += 1
+            F_resp = None
+            if fixed_F is not None:
+                F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
+            elif problem.prefilter is None and any(s.kind == "tracking" and s.form == "bounds"
+                                                   for s in problem.specs):
+                F_resp = np.ones(ds.omega.size, complex)
+            rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
+            try:
+                stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
+            except SolverError:
+                # a stage cut short by the clock: this attempt ends, the run keeps what it has
+                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+            state.log.append({"round": state.rounds, "seed": seed,
+                              "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
+                              "max_excess_db": stage.max_excess_db, "objective": stage.objective,
+                              "feasible": stage.feasible})
+            if not stage.feasible:
+                return _failed(seed, stage, design, cert, margin, rounds,
+                               _stage_reason(problem, ds, stage))
+            warm = values = stage.values
+            fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
+            if fit is not None:
+                f_values = fit.values
+                if fit.tau <= 0 and fixed_F is None:
+                    # the band is too narrow for the prefilter structure: design C for this F
+                    fixed_F = f_values
+            design = assemble_design(problem, stage.values, f_values, {})
+            pre = _precheck(problem, ds, design, plants=_active_plants(rows_fn, ds, stage.values,
+                                                                       problem))
+            if pre.size:
+                # cheap dense pre-check on the design plants first: the checker is the arbiter,
+                # but there is no need to ask it while the design set itself is violated densely
+                state.log[-1]["precheck_added"] = pre.tolist()
+                if not ds.add(pre, []):
+                    margin *= 2.0
+                continue
+            cert = run.certify(design)
+            _debug(state, cert)
+            if cert.passed:
+                return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
+                                "certified", stage, margin, rounds)
+            freqs, plants = violations(cert)
+            if not cert.stable:
+                plants = plants + _unstable_members(run.sample, design, problem=problem)
+                if problem.plant.kind == "disk":
+                    freqs = np.union1d(freqs, disk_robustness_peaks(problem, design,
+                                                                    problem.check_grid()))
+            if not ds.add(freqs, plants):
+                margin *= 2.0
+        return _failed(seed, stage, design, cert, margin, rounds,
+                       f"not certified after {MAX_ROUNDS} exchange rounds"
+                       + (f": {_fail_summary(cert)}" if cert is not None else ""))
+
 
 
 @dataclass(frozen=True)
@@ -422,77 +488,6 @@ def _certify_initial(run: Exchange) -> _Attempt | None:
     num, den = st.coefficients(values)
     return _Attempt(-1, True, values, f_values, design, cert, float(run.merit(num, den)),
                     "certified as given", None, MARGIN_DB, 0, source="initial")
-
-
-def _exchange(run: Exchange, *, seed: int, warm: dict | None,
-              fixed_F: dict | None = None) -> _Attempt:
-    """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
-    controller is designed for that prefilter from the first round."""
-    problem, ds, state = run.problem, run.ds, run.state
-    margin = MARGIN_DB
-    f_values = None
-    cert = None
-    design = None
-    stage = None
-    values = None
-    rounds = 0
-    for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
-        if time.monotonic() > run.deadline:
-            return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
-        rounds = rnd + 1
-        state.rounds += 1
-        F_resp = None
-        if fixed_F is not None:
-            F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
-        elif problem.prefilter is None and any(s.kind == "tracking" and s.form == "bounds"
-                                               for s in problem.specs):
-            F_resp = np.ones(ds.omega.size, complex)
-        rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
-        try:
-            stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
-        except SolverError:
-            # a stage cut short by the clock: this attempt ends, the run keeps what it has
-            return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
-        state.log.append({"round": state.rounds, "seed": seed,
-                          "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
-                          "max_excess_db": stage.max_excess_db, "objective": stage.objective,
-                          "feasible": stage.feasible})
-        if not stage.feasible:
-            return _failed(seed, stage, design, cert, margin, rounds,
-                           _stage_reason(problem, ds, stage))
-        warm = values = stage.values
-        fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
-        if fit is not None:
-            f_values = fit.values
-            if fit.tau <= 0 and fixed_F is None:
-                # the band is too narrow for the prefilter structure: design C for this F
-                fixed_F = f_values
-        design = assemble_design(problem, stage.values, f_values, {})
-        pre = _precheck(problem, ds, design, plants=_active_plants(rows_fn, ds, stage.values,
-                                                                   problem))
-        if pre.size:
-            # cheap dense pre-check on the design plants first: the checker is the arbiter,
-            # but there is no need to ask it while the design set itself is violated densely
-            state.log[-1]["precheck_added"] = pre.tolist()
-            if not ds.add(pre, []):
-                margin *= 2.0
-            continue
-        cert = run.certify(design)
-        _debug(state, cert)
-        if cert.passed:
-            return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
-                            "certified", stage, margin, rounds)
-        freqs, plants = violations(cert)
-        if not cert.stable:
-            plants = plants + _unstable_members(run.sample, design, problem=problem)
-            if problem.plant.kind == "disk":
-                freqs = np.union1d(freqs, disk_robustness_peaks(problem, design,
-                                                                problem.check_grid()))
-        if not ds.add(freqs, plants):
-            margin *= 2.0
-    return _failed(seed, stage, design, cert, margin, rounds,
-                   f"not certified after {MAX_ROUNDS} exchange rounds"
-                   + (f": {_fail_summary(cert)}" if cert is not None else ""))
 
 
 def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
