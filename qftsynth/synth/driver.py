@@ -503,20 +503,35 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
         return nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                              deadline=run.deadline, state=state,
                              convex_start=run.nlp_convex_start)
+    polishes = _polishes(run.backend, problem)
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                          deadline=run.deadline, state=state)
-    split = problem.controller.affine_split()
-    if (_polishes(run.backend, problem) and stage.values is not None
-            and time.monotonic() < run.deadline):
-        try:
-            polished = nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed,
-                                     warm=stage.values, deadline=run.deadline, state=state,
-                                     restart=split is None)
-        except SolverError:
-            return stage
-        if better(polished, stage):
-            stage = polished
+                          deadline=run.deadline, state=state, restart=not polishes)
+    if polishes and warm is not None and not stage.feasible:
+        # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
+        # in a second or two, where a restart re-screens the whole outer grid
+        repaired = _polish(run, rows_fn, stage, seed=seed)
+        if repaired.feasible:
+            return repaired
+        stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=None,
+                              deadline=run.deadline, state=state)
+    if polishes:
+        stage = _polish(run, rows_fn, stage, seed=seed)
     return stage
+
+
+def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageResult:
+    """The NLP backend from ``stage``'s point; the better of the two."""
+    from . import nlp
+
+    if stage.values is None or time.monotonic() >= run.deadline:
+        return stage
+    try:
+        polished = nlp.nlp_stage(run.problem, run.ds, rows_fn, run.merit, seed=seed,
+                                 warm=stage.values, deadline=run.deadline, state=run.state,
+                                 restart=run.problem.controller.affine_split() is None)
+    except SolverError:
+        return stage
+    return polished if better(polished, stage) else stage
 
 
 def _polishes(backend, problem: Problem) -> bool:

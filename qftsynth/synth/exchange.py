@@ -72,40 +72,58 @@ class StabilityOracle:
         polynomial of degree 0 (no closed-loop poles) scores −1; an identically zero one
         (ill-posed loop) +1.
         """
-        out = np.full(self.n, -1.0)
         if not self.n:
-            return out
-        char = _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
-        big = np.abs(char).max(axis=1, keepdims=True)
-        out[big[:, 0] == 0] = 1.0
-        # leading coefficient: the first one that is not negligible against the largest
-        lead = np.argmax(np.abs(char) > 1e-14 * big, axis=1)
-        # ... once s is rescaled so that the coefficients are balanced: against the raw largest
-        # one, a high-gain controller (constant term ~1e17) makes an exact leading 1 look
-        # negligible and drops real poles (those far out in the right half-plane among them)
-        lead = np.minimum(lead, _balanced_lead(char))
-        for k in np.unique(lead):
-            rows = np.flatnonzero((lead == k) & (big[:, 0] > 0))
-            c = char[rows, k:]
-            deg = c.shape[1] - 1
-            if deg <= 0 or not rows.size:
-                continue
-            scale = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / deg)
-            scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-            cs = c * scale[:, None] ** np.arange(deg + 1)[None, :]
-            cs = cs / cs[:, :1]
-            comp = np.zeros((rows.size, deg, deg))
-            comp[:, 0, :] = -cs[:, 1:]
-            if deg > 1:
-                comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
-            with np.errstate(all="ignore"):
-                ev = np.linalg.eigvals(comp)
-                rel = ev.real.max(axis=1) / np.maximum(np.abs(ev).max(axis=1), 1e-300)
-            out[rows] = np.where(np.isfinite(rel), rel, 1.0)
-        return out
+            return np.full(0, -1.0)
+        return _relative_abscissa(self._characteristic(cnum, cden))
+
+    def abscissa_many(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray]
+                      ) -> np.ndarray:
+        """:meth:`abscissa` of several controllers of one structure (equal coefficient
+        lengths) at once, shape ``(controllers, plants)``: one stacked eigenvalue problem for
+        a whole gain scan, with the values :meth:`abscissa` gives for each."""
+        if not self.n:
+            return np.full((len(cnums), 0), -1.0)
+        char = np.vstack([self._characteristic(n, d) for n, d in zip(cnums, cdens)])
+        return _relative_abscissa(char).reshape(len(cnums), self.n)
+
+    def _characteristic(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
+        return _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
 
     def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
         return self.unstable(cnum, cden).size == 0
+
+
+def _relative_abscissa(char: np.ndarray) -> np.ndarray:
+    """``max Re λ / max |λ|`` of the roots of every row of ``char`` (see
+    :meth:`StabilityOracle.abscissa`)."""
+    out = np.full(char.shape[0], -1.0)
+    big = np.abs(char).max(axis=1, keepdims=True)
+    out[big[:, 0] == 0] = 1.0
+    # leading coefficient: the first one that is not negligible against the largest
+    lead = np.argmax(np.abs(char) > 1e-14 * big, axis=1)
+    # ... once s is rescaled so that the coefficients are balanced: against the raw largest
+    # one, a high-gain controller (constant term ~1e17) makes an exact leading 1 look
+    # negligible and drops real poles (those far out in the right half-plane among them)
+    lead = np.minimum(lead, _balanced_lead(char))
+    for k in np.unique(lead):
+        rows = np.flatnonzero((lead == k) & (big[:, 0] > 0))
+        c = char[rows, k:]
+        deg = c.shape[1] - 1
+        if deg <= 0 or not rows.size:
+            continue
+        scale = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / deg)
+        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+        cs = c * scale[:, None] ** np.arange(deg + 1)[None, :]
+        cs = cs / cs[:, :1]
+        comp = np.zeros((rows.size, deg, deg))
+        comp[:, 0, :] = -cs[:, 1:]
+        if deg > 1:
+            comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+        with np.errstate(all="ignore"):
+            ev = np.linalg.eigvals(comp)
+            rel = ev.real.max(axis=1) / np.maximum(np.abs(ev).max(axis=1), 1e-300)
+        out[rows] = np.where(np.isfinite(rel), rel, 1.0)
+    return out
 
 
 PADE_ORDER = 6
@@ -128,6 +146,8 @@ def _rational_for_poles(model):
 
     pn, pd = control.pade(delay, PADE_ORDER)
     return RationalModel(np.polymul(model.num, pn), np.polymul(model.den, pd))
+
+
 def _balanced_lead(char: np.ndarray) -> np.ndarray:
     """Index of the leading coefficient of each row after the scaling ``s -> σ·s`` that makes
     its first and last non-zero coefficients equal (negligible: below 1e-14 of the largest)."""

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..structures import Structure
 
-__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa"]
+__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa"]
 
 TARGET = 0.05
 """Relative abscissa at which the search stops improving a point (``α <= −TARGET``)."""
@@ -64,6 +64,27 @@ def worst_abscissa(structure: Structure, oracle, z: np.ndarray) -> float:
         return 1.0
     a = oracle.abscissa(num, den)
     return float(np.max(a)) if a.size else -1.0
+
+
+def scan_abscissa(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> np.ndarray:
+    """:func:`worst_abscissa` of several points, their closed loops solved in one stacked
+    eigenvalue problem (a gain scan): the same values, point by point."""
+    out = np.ones(len(zs))
+    coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
+    ok = [i for i, (num, den) in enumerate(coeffs)
+          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    if ok:
+        a = oracle.abscissa_many([coeffs[i][0] for i in ok], [coeffs[i][1] for i in ok])
+        out[ok] = a.max(axis=1) if a.shape[1] else -1.0
+    return out
+
+
+def _full(z_base: np.ndarray, idx: Sequence[int], zi: np.ndarray, lo: np.ndarray,
+          hi: np.ndarray) -> np.ndarray:
+    """All scaled parameters: ``z_base`` with the searched ones (``idx``) at ``zi`` (clipped)."""
+    z = z_base.copy()
+    z[idx] = np.clip(zi, lo, hi)
+    return z
 
 
 def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
@@ -104,9 +125,7 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     def alpha(zi: np.ndarray) -> float:
         nonlocal evals
         evals += 1
-        z = z_base.copy()
-        z[idx] = np.clip(zi, lo, hi)
-        return worst_abscissa(structure, oracle, z)
+        return worst_abscissa(structure, oracle, _full(z_base, idx, zi, lo, hi))
 
     # global sample; the gain (if the structure has one) is scanned for every shape, because
     # stabilisability of unstable families is mostly a matter of enough (or little enough) gain
@@ -120,14 +139,16 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         if gi is None:
             scored.append((alpha(zi), zi))
             continue
-        best = None
+        scan = []
         for zg in np.linspace(lo[gi], hi[gi], 25):
             zz = zi.copy()
             zz[gi] = zg
-            a = alpha(zz)
-            if best is None or a < best[0]:
-                best = (a, zz)
-        scored.append(best)
+            scan.append(zz)
+        evals += len(scan)
+        values = scan_abscissa(structure, oracle, [_full(z_base, idx, zz, lo, hi)
+                                                   for zz in scan])
+        k = int(np.argmin(values))      # the first of equal minima, as a sequential scan
+        scored.append((float(values[k]), scan[k]))
     scored.sort(key=lambda t: t[0])
     found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
     if len(found) < want:

@@ -68,7 +68,12 @@ def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> St
 
 
 def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
-                  warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
+                  warm: dict | None, deadline: float, state: ExchangeState,
+                  restart: bool = True) -> StageResult:
+    """Cone steps (SCP) from ``warm``, or from seeded heuristic starts on the outer grid.
+
+    A warm start that lost feasibility on the enlarged design set restarts from the
+    heuristics, unless ``restart`` is false (the caller then tries a cheaper repair first)."""
     st = problem.controller
     split = st.affine_split()
     inner, outer = split if split is not None else (st.free_parameters, ())
@@ -108,7 +113,7 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         if time.monotonic() > deadline:
             raise SolverError("no time left for the controller stage", tried=["convex"])
         return no_stabilising_start(ds)
-    if warm is not None and not best.feasible:
+    if warm is not None and not best.feasible and restart:
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
         return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
                              deadline=deadline, state=state)
