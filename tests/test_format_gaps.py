@@ -347,6 +347,7 @@ def test_worst_disk_point_of_a_row_is_exact():
         assert np.all(db <= 1e-9) if lower else np.all(db >= -1e-9)
 
 
+@pytest.mark.slow
 def test_synthesis_with_disks_around_models_meets_every_disk():
     from qftsynth.synth import synthesize
 
@@ -506,6 +507,7 @@ def test_sensor_enters_closed_loop_stability():
     assert not cert.stable
 
 
+@pytest.mark.slow
 def test_synthesis_with_sensor_and_reference_effort_is_certified():
     from qftsynth.synth import synthesize
 

@@ -141,4 +141,5 @@ def test_cli_reports_f1_and_realisability_labelled(tmp_path, manual_c_only):
                          text=True, cwd=tmp_path)
     assert rep.returncode == 1, rep.stderr
     md = (tmp_path / "rep" / "report.md").read_text(encoding="utf-8")
-    assert "Prefilter realisability" in md and "best margin dB (ideal |F|)" in md
+    # the table header's bars are escaped, so the Markdown cell stays one cell
+    assert "Prefilter realisability" in md and r"best margin dB (ideal \|F\|)" in md
