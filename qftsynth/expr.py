@@ -431,6 +431,9 @@ def _int_power(a, n: int):
 
 def _trim(p: np.ndarray) -> np.ndarray:
     p = np.atleast_1d(np.asarray(p, dtype=float))
+    if p.size and p[0] != 0.0:
+        # the common case, and the hot path of building thousands of member models
+        return p
     nz = np.flatnonzero(p != 0.0)
     return p[nz[0]:] if nz.size else np.zeros(1)
 

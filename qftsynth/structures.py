@@ -205,7 +205,8 @@ class Structure:
 
     @functools.cached_property
     def _coefficient_function(self):
-        """casadi Function ``z -> (num, den, ∂num/∂z, ∂den/∂z)``, monic, exact derivatives."""
+        """casadi Function ``z -> [num; den; ∂num/∂z; ∂den/∂z]`` (monic, exact derivatives)
+        and the sizes of num and den."""
         import casadi as ca
 
         free = self.free_parameters
@@ -217,8 +218,11 @@ class Structure:
         lead = den[0]
         numv = ca.vertcat(*[ca.SX(x) / lead for x in num])
         denv = ca.vertcat(*[ca.SX(x) / lead for x in den])
-        return ca.Function("coefficients", [z], [numv, denv, ca.jacobian(numv, z),
-                                                 ca.jacobian(denv, z)])
+        # one stacked output (Jacobians row-major): one numpy conversion per call, which is
+        # most of the cost of the thousands of calls a stabilisation scan makes
+        stacked = ca.vertcat(numv, denv, ca.vec(ca.jacobian(numv, z).T),
+                             ca.vec(ca.jacobian(denv, z).T))
+        return ca.Function("coefficients", [z], [stacked]), numv.size1(), denv.size1()
 
     def coefficients_scaled(self, z: Sequence[float] | np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -226,9 +230,11 @@ class Structure:
 
         Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).
         """
-        n, d, jn, jd = self._coefficient_function(np.asarray(z, dtype=float))
-        return (np.array(n).ravel(), np.array(d).ravel(), np.array(jn).reshape(-1, len(z)),
-                np.array(jd).reshape(-1, len(z)))
+        fn, n_num, n_den = self._coefficient_function
+        v = fn(np.asarray(z, dtype=float)).full().ravel()
+        k, m = n_num + n_den, len(z)
+        return (v[:n_num], v[n_num:k], v[k:k + n_num * m].reshape(n_num, m),
+                v[k + n_num * m:].reshape(n_den, m))
 
     def coefficient_jacobian(self, values: Mapping[str, float], names: Sequence[str] | None = None,
                              *, step: float | None = None

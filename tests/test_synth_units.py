@@ -58,6 +58,23 @@ def test_spread_and_tracking_rows():
     np.testing.assert_allclose(np.sort(ex), np.sort(np.concatenate([up, lo])), atol=1e-9)
 
 
+def test_coefficient_jacobian_matches_finite_differences():
+    st = Structure.parse("k*(s/z+1)/(s*(s/p+1))", {"k": [1, 1e4], "z": [0.1, 100],
+                                                   "p": [1, 1e4]})
+    z0 = st.to_scaled({"k": 200.0, "z": 3.0, "p": 300.0})
+    num, den, jn, jd = st.coefficients_scaled(z0)
+    assert jn.shape == (num.size, 3) and jd.shape == (den.size, 3)
+    h = 1e-6
+    for i in range(3):
+        dz = np.zeros(3)
+        dz[i] = h
+        n1, d1, _, _ = st.coefficients_scaled(z0 + dz)
+        n0, d0, _, _ = st.coefficients_scaled(z0 - dz)
+        # central differences of coefficients up to ~1e4: round-off ~1e-12·1e4/h
+        np.testing.assert_allclose(jn[:, i], (n1 - n0) / (2 * h), rtol=1e-6, atol=1e-4)
+        np.testing.assert_allclose(jd[:, i], (d1 - d0) / (2 * h), rtol=1e-6, atol=1e-4)
+
+
 def test_cone_step_is_an_inner_approximation():
     """Any step the cone program accepts (t <= 0) satisfies the original rows (S4)."""
     rng = np.random.default_rng(2)

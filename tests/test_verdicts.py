@@ -1,6 +1,8 @@
 """Three verdicts that mean what they say: stabilisation first, proofs of infeasibility,
 kept certified points, objective warnings and the controller order search."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -326,3 +328,45 @@ def test_escape_start_moves_only_the_range_limited_parameters():
     low = moved_off_limits(st, {"k": 0.1, "z": 0.5, "q": 50.0}, 2 / 3)
     assert low["k"] == pytest.approx(0.1 * 10 ** (4 * 2 / 3), rel=1e-9)
     assert low["q"] == pytest.approx(50.0)
+
+
+def test_no_round_is_started_that_the_time_left_cannot_finish():
+    from qftsynth.synth.driver import Exchange
+
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    run = Exchange.begin(p, backend="auto", budget=60.0)
+    # a stage ends the longest check before the limit, so that its design is checked in time
+    run.state.longest_check = 5.0
+    assert run.stage_deadline == pytest.approx(run.deadline - 5.0)
+    # with a certified design in hand, a round longer than the time left is not started
+    run.state.longest_round = 100.0
+    att = run.attempt(seed=0, warm=None, have_design=True)
+    assert not att.certified and att.reason == "time limit reached" and run.state.rounds == 0
+    assert run.state.clock_stopped
+    # without one, the search runs to the limit: the same exchange from a fresh clock certifies
+    fresh = Exchange.begin(p, backend="auto", budget=60.0)
+    fresh.state.longest_round = 100.0
+    assert fresh.attempt(seed=0, warm=None).certified and not fresh.state.clock_stopped
+
+
+def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
+    from qftsynth.structures import Structure
+    from qftsynth.synth.driver import SAME_POINT, _Attempt, _rejoined
+
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+    res = run_synthesis(p, seed=0)
+    # the second start reaches the least gain again: one check, two certified starts
+    assert res.starts.certified_starts == 2 and res.starts.rejoined == 1 and res.checks == 1
+    assert res.starts.spread == 0.0
+    # "the same design" means equal to SAME_POINT of the scaled range, nothing looser
+    st = Structure.parse("k*(s/z+1)/(s/p+1)", {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e4]})
+    v = {"k": 200.0, "z": 3.0, "p": 300.0}
+    certified = _Attempt(0, True, v, None, None, None, 0.0, "certified", None, 0.3, 1)
+    lo, hi = st.scaled_bounds()
+    near = st.from_scaled(st.to_scaled(v) + 0.5 * SAME_POINT * (hi - lo))
+    apart = st.from_scaled(st.to_scaled(v) + 10 * SAME_POINT * (hi - lo))
+    assert _rejoined(st, near, [certified]) is certified
+    assert _rejoined(st, apart, [certified]) is None
+    assert _rejoined(st, v, [dataclasses.replace(certified, certified=False)]) is None

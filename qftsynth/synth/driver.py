@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -114,6 +115,8 @@ class StartsSummary:
     best_from: str
     best: float | None = None
     worst: float | None = None
+    #: certified starts that ended on a design already certified (not checked twice)
+    rejoined: int = 0
 
     @property
     def spread(self) -> float | None:
@@ -123,7 +126,7 @@ class StartsSummary:
     def to_json(self) -> dict:
         out = {"certified_starts": self.certified_starts, "attempts": self.attempts,
                "escape_attempts": self.escape_attempts, "from_initial": self.from_initial,
-               "best_from": self.best_from}
+               "best_from": self.best_from, "rejoined": self.rejoined}
         if self.best is not None:
             out.update({"best": self.best, "worst": self.worst, "spread": self.spread})
         return out
@@ -256,16 +259,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
-    state = ExchangeState()
-    deadline = state.started + budget
-    opts = problem.check
-    sample = checker_sample(problem)
-    ds = DesignSet(problem, initial_frequencies(problem), sample)
-    orange = (opts.omega_min, opts.omega_max)
-    merit = merit_function(problem.objective, _nominal_loop_plant(problem),
-                           min(problem.design_frequencies), orange)
-    run = Exchange(problem, ds, sample, merit, backend, deadline, state, executor,
-                   nlp_convex_start)
+    run = Exchange.begin(problem, backend=backend, budget=budget, executor=executor,
+                         nlp_convex_start=nlp_convex_start)
     incumbent = _certify_initial(run)
     attempts: list[_Attempt] = []
     proof_tried = False
@@ -273,7 +268,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
     escapes: list[dict] = []       # starts moved off the range limits of certified points
     for a in range(MAX_ATTEMPTS):
-        if time.monotonic() > deadline:
+        if run.out_of_time(have_design=incumbent is not None):
             break
         warm = incumbent.values if (incumbent is not None and a == 0) else None
         if sum(x.certified for x in attempts) >= wanted:
@@ -287,7 +282,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # needs (fitting F after the cheapest C can leave it none)
         if a % 2 and not bounds_F:
             bounds_F.append(_prefilter_for_bounds(problem))
-        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if a % 2 else None)
+        known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
+        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if a % 2 else None,
+                          have_design=incumbent is not None, known=known)
         if escapes and warm is escapes[-1]:
             att = replace(att, source="escape")
         attempts.append(att)
@@ -376,15 +373,55 @@ class Exchange:
     executor: Executor
     nlp_convex_start: bool
 
+    @classmethod
+    def begin(cls, problem: Problem, *, backend, budget: float, executor: Executor = SERIAL,
+              nlp_convex_start: bool = True) -> "Exchange":
+        """The exchange of a new synthesis of ``problem``: the checker's plant sample, the
+        initial design set, the merit of the objective, a clock of ``budget`` seconds."""
+        state = ExchangeState()
+        opts = problem.check
+        sample = checker_sample(problem)
+        ds = DesignSet(problem, initial_frequencies(problem), sample)
+        merit = merit_function(problem.objective, _nominal_loop_plant(problem),
+                               min(problem.design_frequencies), (opts.omega_min, opts.omega_max))
+        return cls(problem, ds, sample, merit, backend, state.started + budget, state, executor,
+                   nlp_convex_start)
+
+    def out_of_time(self, *, have_design: bool = False) -> bool:
+        """Whether the time limit is reached — with a certified design in hand, whether the
+        time left is shorter than the longest exchange round so far."""
+        need = self.state.longest_round if have_design else 0.0
+        if time.monotonic() + need > self.deadline:
+            self.state.clock_stopped = True
+        return self.state.clock_stopped
+
+    @property
+    def stage_deadline(self) -> float:
+        """When a controller stage must end: the time limit less the longest check so far, so
+        that the stage's design is checked before the limit, not after it."""
+        return self.deadline - self.state.longest_check
+
     def certify(self, design: Design):
         """The checker's certificate of ``design``, on this exchange's checker sample."""
         self.state.checks += 1
-        return check_design(self.problem, design, sample=self.sample, executor=self.executor)
+        t0 = time.monotonic()
+        cert = check_design(self.problem, design, sample=self.sample, executor=self.executor)
+        self.state.longest_check = max(self.state.longest_check, time.monotonic() - t0)
+        return cert
 
-    def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None
-                ) -> "_Attempt":
+    def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None,
+                have_design: bool = False, known: Sequence["_Attempt"] = ()) -> "_Attempt":
         """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
-        controller is designed for that prefilter from the first round."""
+        controller is designed for that prefilter from the first round.
+
+        A stage that ends on the controller of a certified attempt in ``known`` (every scaled
+        parameter within :data:`SAME_POINT` of its range) ends the attempt with that attempt's
+        design and certificate, marked ``source = "rejoined"``: evidence that the optimum is
+        reproducible, without checking the same design twice.
+
+        With ``have_design`` (a certified design is already in hand) no round is started that
+        the time left cannot see to its end — the longest round so far — since a round cut by
+        the clock can only run past the limit, not improve the answer."""
         run = self
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
@@ -394,8 +431,13 @@ class Exchange:
         stage = None
         values = None
         rounds = 0
+        started = None
         for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
-            if time.monotonic() > run.deadline:
+            now = time.monotonic()
+            if started is not None:
+                state.longest_round = max(state.longest_round, now - started)
+            started = now
+            if run.out_of_time(have_design=have_design):
                 return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
             rounds = rnd + 1
             state.rounds += 1
@@ -410,6 +452,7 @@ class Exchange:
                 stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
             except SolverError:
                 # a stage cut short by the clock: this attempt ends, the run keeps what it has
+                state.clock_stopped = True
                 return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
             state.log.append({"round": state.rounds, "seed": seed,
                               "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
@@ -419,6 +462,10 @@ class Exchange:
                 return _failed(seed, stage, design, cert, margin, rounds,
                                _stage_reason(problem, ds, stage))
             warm = values = stage.values
+            same = _rejoined(problem.controller, values, known)
+            if same is not None:
+                # the stage ended on a design already certified: the same answer, no new check
+                return replace(same, seed=seed, stage=stage, rounds=rounds, source="rejoined")
             fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
             if fit is not None:
                 f_values = fit.values
@@ -437,6 +484,7 @@ class Exchange:
                 continue
             cert = run.certify(design)
             _debug(state, cert)
+            state.longest_round = max(state.longest_round, time.monotonic() - started)
             if cert.passed:
                 return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
                                 "certified", stage, margin, rounds)
@@ -452,6 +500,23 @@ class Exchange:
                        f"not certified after {MAX_ROUNDS} exchange rounds"
                        + (f": {_fail_summary(cert)}" if cert is not None else ""))
 
+
+
+#: two controllers are the same design when every scaled parameter agrees within this
+#: fraction of its range (attempts that rejoin a certified point agree to ~1e-12)
+SAME_POINT = 1e-9
+
+
+def _rejoined(structure, values: dict, known: Sequence["_Attempt"]) -> "_Attempt | None":
+    """The first certified attempt of ``known`` whose controller is ``values``."""
+    lo, hi = structure.scaled_bounds()
+    z = structure.to_scaled(values)
+    tol = SAME_POINT * np.maximum(hi - lo, 1e-300)
+    for k in known:
+        if k.certified and k.values is not None and \
+                bool(np.all(np.abs(structure.to_scaled(k.values) - z) <= tol)):
+            return k
+    return None
 
 
 @dataclass(frozen=True)
@@ -498,14 +563,14 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
     problem, ds, state = run.problem, run.ds, run.state
     if not isinstance(run.backend, str):
         return run.backend(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                           deadline=run.deadline, state=state)
+                           deadline=run.stage_deadline, state=state)
     if run.backend == "nlp":
         return nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                             deadline=run.deadline, state=state,
+                             deadline=run.stage_deadline, state=state,
                              convex_start=run.nlp_convex_start)
     polishes = _polishes(run.backend, problem)
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                          deadline=run.deadline, state=state, restart=not polishes)
+                          deadline=run.stage_deadline, state=state, restart=not polishes)
     if polishes and warm is not None and not stage.feasible:
         # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
         # in a second or two, where a restart re-screens the whole outer grid
@@ -513,7 +578,7 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
         if repaired.feasible:
             return repaired
         stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=None,
-                              deadline=run.deadline, state=state)
+                              deadline=run.stage_deadline, state=state)
     if polishes:
         stage = _polish(run, rows_fn, stage, seed=seed)
     return stage
@@ -523,11 +588,11 @@ def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageRe
     """The NLP backend from ``stage``'s point; the better of the two."""
     from . import nlp
 
-    if stage.values is None or time.monotonic() >= run.deadline:
+    if stage.values is None or time.monotonic() >= run.stage_deadline:
         return stage
     try:
         polished = nlp.nlp_stage(run.problem, run.ds, rows_fn, run.merit, seed=seed,
-                                 warm=stage.values, deadline=run.deadline, state=run.state,
+                                 warm=stage.values, deadline=run.stage_deadline, state=run.state,
                                  restart=run.problem.controller.affine_split() is None)
     except SolverError:
         return stage
@@ -575,7 +640,8 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> Synthes
                            sum(a.source == "escape" for a in attempts),
                            best.source == "initial", best.source,
                            float(min(values)) if values else None,
-                           float(max(values)) if values else None)
+                           float(max(values)) if values else None,
+                           sum(a.source == "rejoined" for a in attempts))
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
     if _polishes(run.backend, problem):
@@ -584,7 +650,7 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> Synthes
     warnings = tuple(objective_warnings(problem, ds))
     # a binding time limit can change the design: same seed, same design holds only when
     # this is false
-    limited = bool(time.monotonic() >= run.deadline)
+    limited = bool(state.clock_stopped or time.monotonic() >= run.deadline)
     meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
                           "iterations": state.iterations, "solves": state.solves,
                           "objective": problem.objective,
@@ -614,7 +680,7 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     from .diagnosis import diagnose
 
     problem, state, ds = run.problem, run.state, run.ds
-    stopped = ("the time limit" if time.monotonic() >= run.deadline
+    stopped = ("the time limit" if state.clock_stopped or time.monotonic() >= run.deadline
                else f"{len(attempts)} attempts")
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
     # an attempt cut by the clock says least: prefer one that ended for a reason of its own

@@ -448,6 +448,12 @@ class ExchangeState:
     checks: int = 0
     started: float = field(default_factory=time.monotonic)
     log: list = field(default_factory=list)
+    #: the longest checker run and exchange round so far (s): what must be left on the clock
+    #: for a stage's design to be checked, and for a round to end, before the time limit
+    longest_check: float = 0.0
+    longest_round: float = 0.0
+    #: whether the clock ended the search (a binding time limit can change the design)
+    clock_stopped: bool = False
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started

@@ -34,8 +34,11 @@ def _rows(problem, result) -> list[list[str]]:
         rows.append(["certified starts (optimality evidence)",
                      f"{starts['certified_starts']} of {starts['attempts']} attempts; best "
                      f"{starts['best']:.6g}, spread {starts['spread']:.3g} (natural-log units "
-                     "of the objective)" + ("; the problem's initial point was certified"
-                                            if starts.get("from_initial") else "")])
+                     "of the objective)"
+                     + (f"; {starts['rejoined']} of them ended on a design already certified"
+                        if starts.get("rejoined") else "")
+                     + ("; the problem's initial point was certified"
+                        if starts.get("from_initial") else "")])
     for w in syn.get("warnings", []):
         rows.append(["warning", w])
     for r in syn.get("order_search", []):
