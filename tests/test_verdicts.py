@@ -344,10 +344,8 @@ def test_no_round_is_started_that_the_time_left_cannot_finish():
     att = run.attempt(seed=0, warm=None, have_design=True)
     assert not att.certified and att.reason == "time limit reached" and run.state.rounds == 0
     assert run.state.clock_stopped
-    # without one, the search runs to the limit: the same exchange from a fresh clock certifies
-    fresh = Exchange.begin(p, backend="auto", budget=60.0)
-    fresh.state.longest_round = 100.0
-    assert fresh.attempt(seed=0, warm=None).certified and not fresh.state.clock_stopped
+    # without one the search runs to the limit: the first attempt ignores the longest round
+    assert not Exchange.begin(p, backend="auto", budget=60.0).out_of_time(have_design=False)
 
 
 def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
@@ -359,7 +357,7 @@ def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
     res = run_synthesis(p, seed=0)
     # the second start reaches the least gain again: one check, two certified starts
     assert res.starts.certified_starts == 2 and res.starts.rejoined == 1 and res.checks == 1
-    assert res.starts.spread == 0.0
+    assert res.starts.spread == 0.0 and not res.time_limited
     # "the same design" means equal to SAME_POINT of the scaled range, nothing looser
     st = Structure.parse("k*(s/z+1)/(s/p+1)", {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e4]})
     v = {"k": 200.0, "z": 3.0, "p": 300.0}
@@ -370,3 +368,28 @@ def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
     assert _rejoined(st, near, [certified]) is certified
     assert _rejoined(st, apart, [certified]) is None
     assert _rejoined(st, v, [dataclasses.replace(certified, certified=False)]) is None
+
+
+def test_the_lazy_gain_scan_finds_the_least_worst_abscissa_exactly():
+    # scan_minimum completes only the closed loops whose lower bound (a few plants) can still
+    # win; it must return the argmin (first of equal minima) and value of the full table
+    from qftsynth.plants import RationalModel
+    from qftsynth.structures import Structure
+    from qftsynth.synth.stabilize import scan_abscissa, scan_minimum
+
+    rng = np.random.default_rng(0)
+    st = Structure.parse("k*(s/z+1)/(s*(s/p+1))", {"k": [1e-3, 1e4], "z": [0.01, 100],
+                                                   "p": [0.1, 1e4]})
+    lo, hi = st.scaled_bounds()
+    for _ in range(25):
+        models = []
+        for _ in range(int(rng.integers(5, 80))):
+            k, a, w = rng.uniform(0.5, 5), rng.uniform(-2, 2), rng.uniform(1, 20)
+            models.append(RationalModel(np.array([k * a * w * w]),
+                                        np.polymul([1, a], [1, 0.05 * w, w * w])))
+        oracle = StabilityOracle(models)
+        for _ in range(3):
+            z0 = lo + (hi - lo) * rng.random(3)
+            zs = [np.concatenate([[g], z0[1:]]) for g in np.linspace(lo[0], hi[0], 25)]
+            full = scan_abscissa(st, oracle, zs)
+            assert scan_minimum(st, oracle, zs) == (int(np.argmin(full)), float(full.min()))

@@ -86,6 +86,47 @@ class StabilityOracle:
         char = np.vstack([self._characteristic(n, d) for n, d in zip(cnums, cdens)])
         return _relative_abscissa(char).reshape(len(cnums), self.n)
 
+    def least_worst(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray],
+                    lead: int = 16) -> tuple[int, float]:
+        """``(k, a)``: the first controller of least worst-plant abscissa and that value —
+        ``argmin`` and ``min`` of ``abscissa_many(...).max(axis=1)``, exactly.
+
+        The max over plants is first taken over a few plants only (the ones that were worst
+        before, else evenly spaced): a lower bound for each controller.  Controllers are then
+        completed over the remaining plants in order of that bound, until no bound is below the
+        best complete value.  A gain scan thereby solves a few hundred closed loops where the
+        full table has thousands, and every value it returns is a complete one.
+        """
+        m = len(cnums)
+        if not self.n:
+            return 0, -1.0
+        hot = getattr(self, "_hot", None)
+        if hot is None:
+            hot = list(np.unique(np.linspace(0, self.n - 1, min(lead, self.n)).round()
+                                 .astype(int)))
+        hot = np.array(hot[:lead], dtype=int)
+        rest = np.setdiff1d(np.arange(self.n), hot)
+        chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens)]
+        low = _relative_abscissa(np.vstack([c[hot] for c in chars])).reshape(m, hot.size) \
+            .max(axis=1)
+        best_k, best_a = -1, math.inf
+        worst_plants = []
+        for k in sorted(range(m), key=lambda i: (low[i], i)):
+            if low[k] > best_a or (low[k] == best_a and k > best_k):
+                break
+            full = low[k]
+            if rest.size:
+                r = _relative_abscissa(chars[k][rest])
+                j = int(np.argmax(r))
+                if r[j] > full:
+                    full = float(r[j])
+                    worst_plants.append(int(rest[j]))
+            if full < best_a or (full == best_a and k < best_k):
+                best_k, best_a = k, float(full)
+        # the plants found worst lead the next scan's bounds
+        self._hot = list(dict.fromkeys(worst_plants + hot.tolist()))
+        return best_k, best_a
+
     def _characteristic(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
         return _batch_polyadd(_batch_polymul(self.den, cden), _batch_polymul(self.num, cnum))
 

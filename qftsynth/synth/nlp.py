@@ -195,16 +195,43 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         wc = crossover_frequency(p0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
         wc = wc if math.isfinite(wc) else float(w[0])
         crossover = (wc, complex(problem.plant.nominal_response(np.array([wc]))[0]))
-    for _ in range(passes):
+    # closed-loop stability is a lazy constraint: the Routh conditions of every design plant
+    # make IPOPT's problem far larger and harder (257 plants: 400 iterations where the rows
+    # alone take 60), while only a few plants' loops ever leave the stable set; those get
+    # their conditions, and the solve restarts from the last stable point
+    guarded = np.zeros(0, dtype=int)
+    z_stable = z if ds.oracle(num, den) else None
+    lazy = 0
+    n_pass = 0
+    while n_pass < passes:
         left = deadline - time.monotonic()
         if left <= 0.5:
             break
-        z, it, status = solve_nlp(structure, rows.select(keep), ds.omega, z, problem.objective,
-                                  omega_lf=min(problem.design_frequencies),
-                                  crossover=crossover, time_limit=left, oracle=ds.oracle,
-                                  omega_ref=_omega_ref(problem))
+        sub = _sub_oracle(ds.oracle, guarded) if guarded.size else None
+        z_new, it, status = solve_nlp(structure, rows.select(keep), ds.omega, z,
+                                      problem.objective,
+                                      omega_lf=min(problem.design_frequencies),
+                                      crossover=crossover, time_limit=left, oracle=sub,
+                                      omega_ref=_omega_ref(problem))
         iters += it
-        num, den, _, _ = structure.coefficients_scaled(z)
+        num, den, _, _ = structure.coefficients_scaled(z_new)
+        bad = ds.oracle.unstable(num, den)
+        new = np.setdiff1d(bad, guarded)
+        if new.size and lazy < LAZY_STABILITY_PASSES:
+            # (a loop already guarded that ends unstable sits on its boundary: no re-solve
+            # can do better than that one)
+            lazy += 1
+            # the most unstable few: one boundary is usually crossed by all loops at once
+            worst = new[np.argsort(-ds.oracle.abscissa(num, den)[new],
+                                   kind="stable")][:LAZY_PLANTS]
+            guarded = np.union1d(guarded, worst)
+            if z_stable is not None:
+                z = z_stable
+            continue
+        n_pass += 1
+        z = z_new
+        if not bad.size:
+            z_stable = z
         ev = evaluate_controller(rows_fn, num, den, ds.omega)
         rows, ex = ev.rows, ev.excess
         viol = ex > 1e-6
@@ -212,12 +239,28 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
             break
         keep = np.zeros(rows.size, dtype=bool) if keep.size != rows.size else keep
         keep |= active_rows(rows, ex, -25.0, 6) | viol
+    num, den, _, _ = structure.coefficients_scaled(z)
+    ev = evaluate_controller(rows_fn, num, den, ds.omega)
+    ex = ev.excess
     vals = structure.from_scaled(z)
     stable = ds.oracle(num, den)
     m = float(np.max(ex)) if ex.size else -np.inf
     return ScpResult(values=vals, feasible=m <= 1e-6 and stable, max_excess_db=m,
                      objective=merit(num, den), iterations=iters, stable=stable,
                      worst_row=int(np.argmax(ex)) if ex.size else -1)
+
+
+#: re-solves with more plants' stability conditions before an unstable result is kept, and
+#: how many of the unstable loops each re-solve adds
+LAZY_STABILITY_PASSES = 4
+LAZY_PLANTS = 8
+
+
+def _sub_oracle(oracle, plants: np.ndarray):
+    """The design plants ``plants`` of ``oracle`` (what :func:`_hurwitz_constraints` reads)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(n=int(plants.size), num=oracle.num[plants], den=oracle.den[plants])
 
 
 def _debug_start(x0, res) -> None:

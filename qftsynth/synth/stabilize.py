@@ -29,7 +29,8 @@ import numpy as np
 
 from ..structures import Structure
 
-__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa"]
+__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa",
+           "scan_minimum"]
 
 TARGET = 0.05
 """Relative abscissa at which the search stops improving a point (``α <= −TARGET``)."""
@@ -77,6 +78,26 @@ def scan_abscissa(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> np.
         a = oracle.abscissa_many([coeffs[i][0] for i in ok], [coeffs[i][1] for i in ok])
         out[ok] = a.max(axis=1) if a.shape[1] else -1.0
     return out
+
+
+def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tuple[int, float]:
+    """``(k, α)`` of the first point of least :func:`worst_abscissa` in a gain scan — the
+    ``argmin`` and ``min`` of :func:`scan_abscissa`, without solving every closed loop
+    (:meth:`~qftsynth.synth.exchange.StabilityOracle.least_worst`)."""
+    coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
+    ok = [i for i, (num, den) in enumerate(coeffs)
+          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    if not ok:
+        return 0, 1.0
+    if not getattr(oracle, "n", 0):
+        return ok[0], -1.0
+    k, a = oracle.least_worst([coeffs[i][0] for i in ok], [coeffs[i][1] for i in ok])
+    if a >= 1.0 and len(ok) < len(zs):
+        # ties with the points that score 1 for non-finite coefficients: the full table
+        values = scan_abscissa(structure, oracle, zs)
+        j = int(np.argmin(values))
+        return j, float(values[j])
+    return ok[k], a
 
 
 def _full(z_base: np.ndarray, idx: Sequence[int], zi: np.ndarray, lo: np.ndarray,
@@ -145,10 +166,9 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
             zz[gi] = zg
             scan.append(zz)
         evals += len(scan)
-        values = scan_abscissa(structure, oracle, [_full(z_base, idx, zz, lo, hi)
-                                                   for zz in scan])
-        k = int(np.argmin(values))      # the first of equal minima, as a sequential scan
-        scored.append((float(values[k]), scan[k]))
+        k, value = scan_minimum(structure, oracle, [_full(z_base, idx, zz, lo, hi)
+                                                    for zz in scan])
+        scored.append((value, scan[k]))
     scored.sort(key=lambda t: t[0])
     found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
     if len(found) < want:
