@@ -59,10 +59,21 @@ def test_spread_and_tracking_rows():
 
 
 def test_coefficient_jacobian_matches_finite_differences():
+    import casadi as ca
+
     st = Structure.parse("k*(s/z+1)/(s*(s/p+1))", {"k": [1, 1e4], "z": [0.1, 100],
                                                    "p": [1, 1e4]})
     z0 = st.to_scaled({"k": 200.0, "z": 3.0, "p": 300.0})
     num, den, jn, jd = st.coefficients_scaled(z0)
+    # the stacked output is, number for number, the four separate outputs of the same map
+    z = ca.SX.sym("z", 3)
+    sym_n, sym_d = st.symbolic_coefficients({n: ca.exp(z[i])
+                                             for i, n in enumerate(st.free_parameters)})
+    nv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_n])
+    dv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_d])
+    ref = ca.Function("ref", [z], [nv, dv, ca.jacobian(nv, z), ca.jacobian(dv, z)])(z0)
+    for got, want in zip((num, den, jn, jd), ref):
+        assert np.array_equal(got, np.array(want).reshape(got.shape))
     assert jn.shape == (num.size, 3) and jd.shape == (den.size, 3)
     h = 1e-6
     for i in range(3):

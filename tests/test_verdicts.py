@@ -348,6 +348,22 @@ def test_no_round_is_started_that_the_time_left_cannot_finish():
     assert not Exchange.begin(p, backend="auto", budget=60.0).out_of_time(have_design=False)
 
 
+def test_a_search_that_ends_on_its_own_is_not_time_limited(monkeypatch):
+    # rounds "longer" than any time left: a run whose certified quota is met, with nothing on
+    # a range limit to escape from, ends by itself and must not say the clock stopped it
+    from qftsynth.synth.exchange import ExchangeState
+
+    def long_rounds(self):
+        self.round_started = None
+        self.longest_round = 1e9
+
+    monkeypatch.setattr(ExchangeState, "end_round", long_rounds)
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}}, solver={"starts": 1})
+    res = run_synthesis(p, seed=0)
+    assert res.certificate.passed and not res.at_bounds and not res.time_limited
+
+
 def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
     from qftsynth.structures import Structure
     from qftsynth.synth.driver import SAME_POINT, _Attempt, _rejoined

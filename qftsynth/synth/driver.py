@@ -268,22 +268,25 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
     escapes: list[dict] = []       # starts moved off the range limits of certified points
     for a in range(MAX_ATTEMPTS):
+        quota_met = sum(x.certified for x in attempts) >= wanted
+        if quota_met and _escape_base(run, incumbent, escapes) is None:
+            break
         if run.out_of_time(have_design=incumbent is not None):
             break
         warm = incumbent.values if (incumbent is not None and a == 0) else None
-        if sum(x.certified for x in attempts) >= wanted:
+        if quota_met:
             # the quota of certified attempts is met; a best point on a range limit is often a
             # degenerate basin (a pole pushed out of the band): one more attempt from inside
             warm = _escape_start(run, incumbent, escapes, seed=seed + a)
-            if warm is None:
-                break
-        # two-degree-of-freedom problems: every other attempt designs C for a prefilter fitted
-        # to the tracking bounds themselves, so that C keeps the room the prefilter structure
-        # needs (fitting F after the cheapest C can leave it none)
-        if a % 2 and not bounds_F:
+        # two-degree-of-freedom problems: while nothing is certified, every other attempt
+        # designs C for a prefilter fitted to the tracking bounds themselves, so that C keeps
+        # the room the prefilter structure needs (fitting F after the cheapest C can leave it
+        # none); once a design is certified, that room exists and the quota's attempts are plain
+        alternate = a % 2 == 1 and incumbent is None
+        if alternate and not bounds_F:
             bounds_F.append(_prefilter_for_bounds(problem))
         known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
-        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if a % 2 else None,
+        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if alternate else None,
                           have_design=incumbent is not None, known=known)
         if escapes and warm is escapes[-1]:
             att = replace(att, source="escape")
@@ -305,22 +308,24 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
 MAX_ESCAPES = 1
 
 
-def _escape_start(run: Exchange, incumbent: "_Attempt | None", escapes: list, *,
-                  seed: int) -> dict | None:
-    """A start with the incumbent's range-limited parameters moved a third of their (scaled)
-    range inward, its gain re-scanned; None when there is nothing (more) to try."""
-    from .exchange import heuristic_starts
-
+def _escape_base(run: Exchange, incumbent: "_Attempt | None", escapes: list) -> dict | None:
+    """The incumbent with its range-limited parameters moved a third of their (scaled) range
+    inward; None when there is nothing (more) to try."""
     if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
         return None
+    return moved_off_limits(run.problem.controller, incumbent.values, (len(escapes) + 1) / 3)
+
+
+def _escape_start(run: Exchange, incumbent: "_Attempt", escapes: list, *, seed: int) -> dict:
+    """The escape base (:func:`_escape_base`, not None) with its gain re-scanned."""
+    from .exchange import heuristic_starts
+
     st = run.problem.controller
-    base = moved_off_limits(st, incumbent.values, (len(escapes) + 1) / 3)
-    if base is None:
-        return None
+    base = _escape_base(run, incumbent, escapes)
     rows_fn = make_row_builder(run.problem, run.ds, margin_db=MARGIN_DB)
     starts = heuristic_starts(st, st.free_parameters, base, run.ds.omega, rows_fn,
                               run.ds.oracle, seed=seed, n_random=0, keep=1, merit=run.merit,
-                              deadline=run.deadline)
+                              deadline=run.stage_deadline)
     escapes.append(starts[0] if starts else base)
     return escapes[-1]
 
@@ -388,12 +393,21 @@ class Exchange:
                    nlp_convex_start)
 
     def out_of_time(self, *, have_design: bool = False) -> bool:
-        """Whether the time limit is reached — with a certified design in hand, whether the
-        time left is shorter than the longest exchange round so far."""
-        need = self.state.longest_round if have_design else 0.0
+        """Whether no more work can start: past the stage deadline, or — with a certified design
+        in hand — less time left than the longest exchange round so far.  Asked only where work
+        would start, so a true answer is recorded (and stays): the clock stopped the search."""
+        need = self.state.longest_round if have_design else self.state.longest_check
         if time.monotonic() + need > self.deadline:
             self.state.clock_stopped = True
         return self.state.clock_stopped
+
+    def clock_cut(self) -> bool:
+        """Whether the stage deadline has passed; recorded, as a stage it cut may have ended
+        elsewhere than it would have without a time limit."""
+        if time.monotonic() >= self.stage_deadline:
+            self.state.clock_stopped = True
+            return True
+        return False
 
     @property
     def stage_deadline(self) -> float:
@@ -416,12 +430,20 @@ class Exchange:
 
         A stage that ends on the controller of a certified attempt in ``known`` (every scaled
         parameter within :data:`SAME_POINT` of its range) ends the attempt with that attempt's
-        design and certificate, marked ``source = "rejoined"``: evidence that the optimum is
-        reproducible, without checking the same design twice.
+        design and certificate, marked ``rejoined``: evidence that the optimum is reproducible,
+        without checking the same design twice.
 
         With ``have_design`` (a certified design is already in hand) no round is started that
         the time left cannot see to its end — the longest round so far — since a round cut by
         the clock can only run past the limit, not improve the answer."""
+        try:
+            return self._rounds(seed=seed, warm=warm, fixed_F=fixed_F, have_design=have_design,
+                                known=known)
+        finally:
+            self.state.end_round()
+
+    def _rounds(self, *, seed: int, warm: dict | None, fixed_F: dict | None,
+                have_design: bool, known: Sequence["_Attempt"]) -> "_Attempt":
         run = self
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
@@ -431,12 +453,8 @@ class Exchange:
         stage = None
         values = None
         rounds = 0
-        started = None
         for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
-            now = time.monotonic()
-            if started is not None:
-                state.longest_round = max(state.longest_round, now - started)
-            started = now
+            state.start_round()
             if run.out_of_time(have_design=have_design):
                 return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
             rounds = rnd + 1
@@ -450,10 +468,12 @@ class Exchange:
             rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
             try:
                 stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
-            except SolverError:
-                # a stage cut short by the clock: this attempt ends, the run keeps what it has
-                state.clock_stopped = True
-                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+            except SolverError as err:
+                # a stage cut short by the clock (or a backend's own failure): this attempt
+                # ends, the run keeps what it has
+                reason = "time limit reached" if run.clock_cut() else f"solver failure: {err}"
+                return _failed(seed, stage, design, cert, margin, rounds, reason)
+            run.clock_cut()
             state.log.append({"round": state.rounds, "seed": seed,
                               "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
                               "max_excess_db": stage.max_excess_db, "objective": stage.objective,
@@ -465,7 +485,8 @@ class Exchange:
             same = _rejoined(problem.controller, values, known)
             if same is not None:
                 # the stage ended on a design already certified: the same answer, no new check
-                return replace(same, seed=seed, stage=stage, rounds=rounds, source="rejoined")
+                return replace(same, seed=seed, stage=stage, rounds=rounds, source="search",
+                           rejoined=True)
             fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
             if fit is not None:
                 f_values = fit.values
@@ -484,7 +505,6 @@ class Exchange:
                 continue
             cert = run.certify(design)
             _debug(state, cert)
-            state.longest_round = max(state.longest_round, time.monotonic() - started)
             if cert.passed:
                 return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
                                 "certified", stage, margin, rounds)
@@ -535,6 +555,7 @@ class _Attempt:
     margin: float
     rounds: int
     source: str = "search"
+    rejoined: bool = False
 
 
 def _certify_initial(run: Exchange) -> _Attempt | None:
@@ -588,7 +609,7 @@ def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageRe
     """The NLP backend from ``stage``'s point; the better of the two."""
     from . import nlp
 
-    if stage.values is None or time.monotonic() >= run.stage_deadline:
+    if stage.values is None or run.clock_cut():
         return stage
     try:
         polished = nlp.nlp_stage(run.problem, run.ds, rows_fn, run.merit, seed=seed,
@@ -641,7 +662,7 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> Synthes
                            best.source == "initial", best.source,
                            float(min(values)) if values else None,
                            float(max(values)) if values else None,
-                           sum(a.source == "rejoined" for a in attempts))
+                           sum(a.rejoined for a in attempts))
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
     if _polishes(run.backend, problem):

@@ -37,6 +37,8 @@ class StabilityOracle:
     def __init__(self, models: Sequence):
         models = [_rational_for_poles(m) for m in models]
         self.n = len(models)
+        # plants found worst by earlier gain scans (least_worst): its first lower bounds
+        self._hot: list[int] = []
         if not self.n:
             return
         dn = max(len(m.num) for m in models)
@@ -87,7 +89,7 @@ class StabilityOracle:
         return _relative_abscissa(char).reshape(len(cnums), self.n)
 
     def least_worst(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray],
-                    lead: int = 16) -> tuple[int, float]:
+                    n_probe: int = 16) -> tuple[int, float]:
         """``(k, a)``: the first controller of least worst-plant abscissa and that value —
         ``argmin`` and ``min`` of ``abscissa_many(...).max(axis=1)``, exactly.
 
@@ -98,13 +100,14 @@ class StabilityOracle:
         full table has thousands, and every value it returns is a complete one.
         """
         m = len(cnums)
+        if not m:
+            raise ValueError("least_worst needs at least one controller")
         if not self.n:
             return 0, -1.0
-        hot = getattr(self, "_hot", None)
-        if hot is None:
-            hot = list(np.unique(np.linspace(0, self.n - 1, min(lead, self.n)).round()
-                                 .astype(int)))
-        hot = np.array(hot[:lead], dtype=int)
+        n_probe = max(1, int(n_probe))
+        hot = self._hot or list(np.unique(np.linspace(0, self.n - 1, min(n_probe, self.n))
+                                          .round().astype(int)))
+        hot = np.array(hot[:n_probe], dtype=int)
         rest = np.setdiff1d(np.arange(self.n), hot)
         chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens)]
         low = _relative_abscissa(np.vstack([c[hot] for c in chars])).reshape(m, hot.size) \
@@ -495,9 +498,21 @@ class ExchangeState:
     longest_round: float = 0.0
     #: whether the clock ended the search (a binding time limit can change the design)
     clock_stopped: bool = False
+    round_started: float | None = None
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started
+
+    def start_round(self) -> None:
+        """A new exchange round begins (the previous one, if any, ends)."""
+        self.end_round()
+        self.round_started = time.monotonic()
+
+    def end_round(self) -> None:
+        """The current round ends, whatever way it ended: it counts towards the longest."""
+        if self.round_started is not None:
+            self.longest_round = max(self.longest_round, time.monotonic() - self.round_started)
+            self.round_started = None
 
 
 # -- the controller stage (convex backend) ---------------------------------------------------

@@ -198,7 +198,8 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
     # closed-loop stability is a lazy constraint: the Routh conditions of every design plant
     # make IPOPT's problem far larger and harder (257 plants: 400 iterations where the rows
     # alone take 60), while only a few plants' loops ever leave the stable set; those get
-    # their conditions, and the solve restarts from the last stable point
+    # their conditions, and the solve restarts from the last stable point (from the start
+    # when that was not stable)
     guarded = np.zeros(0, dtype=int)
     z_stable = z if ds.oracle(num, den) else None
     lazy = 0
@@ -218,16 +219,24 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         bad = ds.oracle.unstable(num, den)
         new = np.setdiff1d(bad, guarded)
         if new.size and lazy < LAZY_STABILITY_PASSES:
-            # (a loop already guarded that ends unstable sits on its boundary: no re-solve
-            # can do better than that one)
             lazy += 1
             # the most unstable few: one boundary is usually crossed by all loops at once
             worst = new[np.argsort(-ds.oracle.abscissa(num, den)[new],
                                    kind="stable")][:LAZY_PLANTS]
             guarded = np.union1d(guarded, worst)
-            if z_stable is not None:
-                z = z_stable
+            z = z if z_stable is None else z_stable
             continue
+        if new.size:
+            # the lazy passes did not settle it: every design plant's conditions, once
+            guarded = np.arange(ds.oracle.n)
+            z = z if z_stable is None else z_stable
+            continue
+        if bad.size and z_stable is not None:
+            # only guarded loops ended unstable: IPOPT stopped on (or past) their boundary,
+            # which no re-solve with the same conditions changes; the last stable point is
+            # this start's answer
+            z = z_stable
+            break
         n_pass += 1
         z = z_new
         if not bad.size:

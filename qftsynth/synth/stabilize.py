@@ -84,6 +84,8 @@ def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tupl
     """``(k, α)`` of the first point of least :func:`worst_abscissa` in a gain scan — the
     ``argmin`` and ``min`` of :func:`scan_abscissa`, without solving every closed loop
     (:meth:`~qftsynth.synth.exchange.StabilityOracle.least_worst`)."""
+    if not len(zs):
+        raise ValueError("scan_minimum needs at least one point")
     coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
     ok = [i for i, (num, den) in enumerate(coeffs)
           if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
@@ -93,10 +95,9 @@ def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tupl
         return ok[0], -1.0
     k, a = oracle.least_worst([coeffs[i][0] for i in ok], [coeffs[i][1] for i in ok])
     if a >= 1.0 and len(ok) < len(zs):
-        # ties with the points that score 1 for non-finite coefficients: the full table
-        values = scan_abscissa(structure, oracle, zs)
-        j = int(np.argmin(values))
-        return j, float(values[j])
+        # a tie with the points that score 1 for non-finite coefficients: the first of them
+        first_bad = min(set(range(len(zs))) - set(ok))
+        return min(ok[k], first_bad), 1.0
     return ok[k], a
 
 
