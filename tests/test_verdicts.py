@@ -83,6 +83,32 @@ def test_stabilising_points_stabilise_every_design_plant():
             assert np.max(np.roots(char).real) < 0
 
 
+def test_the_stabilisation_search_keeps_its_deadline_inside_a_direct_search(monkeypatch):
+    import time
+
+    import scipy.optimize
+
+    p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
+                 {"structure": "g*(s/z + 1)/(s/p + 1)",
+                  "params": {"g": [1e-3, 1e4], "z": [1e-2, 1e4], "p": [1e-2, 1e4]}})
+    st = p.controller
+    oracle = StabilityOracle(p.plant.rational_models())
+    calls = []
+
+    def endless_search(fun, x0, **kw):
+        # a direct search that would never stop by itself
+        while True:
+            calls.append(fun(x0))
+
+    monkeypatch.setattr(scipy.optimize, "minimize", endless_search)
+    # the gain held far too low: no sampled shape stabilises, the direct search must run
+    deadline = time.monotonic() + 0.5
+    res = stabilising_points(st, ["z", "p"], {"g": 1e-3, "z": 1.0, "p": 1.0}, oracle,
+                             seed=0, n_random=4, deadline=deadline)
+    assert calls and time.monotonic() < deadline + 0.5
+    assert res.best_abscissa > 0 and not res.points
+
+
 def test_delayed_plant_oracle_uses_pade():
     """A delay destabilises high gain; the delay-free rational part would not say so."""
     p = _problem({"expr": "k*exp(-T*s)/(s + 1)", "params": {"k": [1, 2], "T": [0.5, 1]}},

@@ -503,6 +503,10 @@ class Exchange:
                 if not ds.add(pre, []):
                     margin *= 2.0
                 continue
+            if have_design and time.monotonic() + state.longest_check > run.deadline:
+                # a check that would end past the limit cannot improve on the design in hand
+                # (without one, the check is the run's last chance of a verdict: it runs)
+                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
             cert = run.certify(design)
             _debug(state, cert)
             if cert.passed:

@@ -167,6 +167,7 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": 400, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9,
             "ipopt.max_cpu_time": max(1.0, float(time_limit)),
+            "ipopt.max_wall_time": max(1.0, float(time_limit)),
             "ipopt.hessian_approximation": "exact", "ipopt.mu_init": 1e-4,
             "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8}
     solver = ca.nlpsol("qft", "ipopt", {"x": z, "f": obj, "g": g}, opts)

@@ -146,6 +146,9 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
 
     def alpha(zi: np.ndarray) -> float:
         nonlocal evals
+        if deadline is not None and time.monotonic() > deadline:
+            # inside a Nelder–Mead run too: one run can take thousands of evaluations
+            raise _OutOfTime
         evals += 1
         return worst_abscissa(structure, oracle, _full(z_base, idx, zi, lo, hi))
 
@@ -159,7 +162,10 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         if deadline is not None and time.monotonic() > deadline:
             break
         if gi is None:
-            scored.append((alpha(zi), zi))
+            try:
+                scored.append((alpha(zi), zi))
+            except _OutOfTime:
+                break
             continue
         scan = []
         for zg in np.linspace(lo[gi], hi[gi], 25):
@@ -196,16 +202,23 @@ def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
             break
         if a0 < ACCEPT:
             continue
-        res = minimize(lambda z: max(alpha(z), -TARGET), z0, method="Nelder-Mead",
-                       bounds=list(zip(lo, hi)),
-                       options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
-                                "initial_simplex": _simplex(z0, lo, hi)})
-        a = alpha(res.x)
+        try:
+            res = minimize(lambda z: max(alpha(z), -TARGET), z0, method="Nelder-Mead",
+                           bounds=list(zip(lo, hi)),
+                           options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
+                                    "initial_simplex": _simplex(z0, lo, hi)})
+            a = alpha(res.x)
+        except _OutOfTime:
+            break
         if a < ACCEPT:
             out.append((a, np.clip(res.x, lo, hi)))
             if len(out) >= want:
                 break
     return out
+
+
+class _OutOfTime(Exception):
+    """The stabilisation search's deadline passed (raised from inside a direct search)."""
 
 
 def _simplex(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

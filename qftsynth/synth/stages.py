@@ -90,6 +90,8 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         outer_grid = [dict(c) for c in itertools.product(*axes)]
     best: ScpResult | None = None
     for og in outer_grid:
+        if time.monotonic() > deadline:
+            break
         b = {**base, **og}
         if warm is not None:
             starts = [b]
