@@ -525,7 +525,6 @@ class Exchange:
                        + (f": {_fail_summary(cert)}" if cert is not None else ""))
 
 
-
 #: two controllers are the same design when every scaled parameter agrees within this
 #: fraction of its range (attempts that rejoin a certified point agree to ~1e-12)
 SAME_POINT = 1e-9

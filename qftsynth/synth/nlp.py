@@ -183,6 +183,7 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
     z = structure.to_scaled(values)
     num, den, _, _ = structure.coefficients_scaled(z)
     ev = evaluate_controller(rows_fn, num, den, ds.omega)
+    ev_z = z                      # the point ``ev`` (and ``ex``) belongs to
     rows, ex = ev.rows, ev.excess
     keep = active_rows(rows, ex, -25.0, 6)
     iters = 0
@@ -243,6 +244,7 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         if not bad.size:
             z_stable = z
         ev = evaluate_controller(rows_fn, num, den, ds.omega)
+        ev_z = z
         rows, ex = ev.rows, ev.excess
         viol = ex > 1e-6
         if not viol.any():
@@ -250,8 +252,9 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         keep = np.zeros(rows.size, dtype=bool) if keep.size != rows.size else keep
         keep |= active_rows(rows, ex, -25.0, 6) | viol
     num, den, _, _ = structure.coefficients_scaled(z)
-    ev = evaluate_controller(rows_fn, num, den, ds.omega)
-    ex = ev.excess
+    if ev_z is not z:
+        # the answer is not the last point evaluated (a lazy pass went back to a stable one)
+        ex = evaluate_controller(rows_fn, num, den, ds.omega).excess
     vals = structure.from_scaled(z)
     stable = ds.oracle(num, den)
     m = float(np.max(ex)) if ex.size else -np.inf

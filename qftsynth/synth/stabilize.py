@@ -67,13 +67,21 @@ def worst_abscissa(structure: Structure, oracle, z: np.ndarray) -> float:
     return float(np.max(a)) if a.size else -1.0
 
 
+def _finite_coefficients(structure: Structure, zs: Sequence[np.ndarray]
+                         ) -> tuple[list, list[int]]:
+    """(num, den) of every point, and the indices of those with finite coefficients (the
+    others score 1, as in :func:`worst_abscissa`)."""
+    coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
+    ok = [i for i, (num, den) in enumerate(coeffs)
+          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    return coeffs, ok
+
+
 def scan_abscissa(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> np.ndarray:
     """:func:`worst_abscissa` of several points, their closed loops solved in one stacked
     eigenvalue problem (a gain scan): the same values, point by point."""
     out = np.ones(len(zs))
-    coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
-    ok = [i for i, (num, den) in enumerate(coeffs)
-          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    coeffs, ok = _finite_coefficients(structure, zs)
     if ok:
         a = oracle.abscissa_many([coeffs[i][0] for i in ok], [coeffs[i][1] for i in ok])
         out[ok] = a.max(axis=1) if a.shape[1] else -1.0
@@ -86,9 +94,7 @@ def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tupl
     (:meth:`~qftsynth.synth.exchange.StabilityOracle.least_worst`)."""
     if not len(zs):
         raise ValueError("scan_minimum needs at least one point")
-    coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
-    ok = [i for i, (num, den) in enumerate(coeffs)
-          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    coeffs, ok = _finite_coefficients(structure, zs)
     if not ok:
         return 0, 1.0
     if not getattr(oracle, "n", 0):
