@@ -32,6 +32,10 @@ Transfer functions are expressions in `s` (see {{doc}}`/howto/python-api` and
 otherwise.  A key not listed here is rejected with exit code 2 and a one-line message naming the
 file and the dotted key; so is a wrong type or a missing required key.
 
+A cascade (two-loop) problem is a file with `format = "qftsynth-cascade/1"`, a `name`, an
+optional `description` and two tables, `[inner]` and `[outer]`, each holding the keys below
+(without `format` and `name`); see {{doc}}`/howto/cascade`.
+
 Reading the tables: `key[]` marks an array of tables (`[[key]]` in TOML, repeatable); a key of
 type *user names* is a table whose keys you choose (parameter names) with the value types shown.
 

@@ -11,7 +11,8 @@ The curated public API::
 The general QFT library: :mod:`qftsynth.expr` (safe expressions), :mod:`qftsynth.plants`
 (plant sets), :mod:`qftsynth.specs`, :mod:`qftsynth.structures`, :mod:`qftsynth.problem`,
 :mod:`qftsynth.design`, :mod:`qftsynth.bounds` (Nichols bounds), :mod:`qftsynth.check` (the
-independent checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.eso` (the extended state
+independent checker), :mod:`qftsynth.synth` (synthesis), :mod:`qftsynth.cascade` (two-loop
+design), :mod:`qftsynth.eso` (the extended state
 observer), :mod:`qftsynth.compare` (designs side by side), :mod:`qftsynth.modeling`,
 :mod:`qftsynth.interop` (problems from python-control objects: ``qftsynth.make_problem``),
 :mod:`qftsynth.viz` (figures and reports) and :mod:`qftsynth.cli` (the ``qftsynth`` command).
@@ -70,7 +71,7 @@ _LAZY = {"synthesize": ("qftsynth.synth", "synthesize"),
 
 
 _SUBPACKAGES = ("synth", "interop", "eso", "gbt", "compare", "modeling", "viz", "cli", "bounds",
-                "sampling", "timespecs", "randomproblems")
+                "sampling", "timespecs", "randomproblems", "cascade")
 
 
 def __getattr__(name: str) -> Any:

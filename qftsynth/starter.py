@@ -10,6 +10,9 @@ in the installed package:
 ``eso``
     An extended-state-observer problem on a family around eq. (3.8) of the dissertation
     (``qftsynth-problem/1`` with an ``[eso]`` table).
+``cascade``
+    A two-loop servo (``qftsynth-cascade/1``): an inner speed loop and an outer position loop,
+    designed in turn and certified as one system (``qftsynth synth``).
 ``esc``
     A subreflector extremum-seeking scenario (``qftsynth-esc/1``) with a short horizon, for
     ``qftsynth esc simulate|stability|tune``.
@@ -34,6 +37,7 @@ KINDS: dict[str, str] = {
     "qft": "QFT problem: plant family, robust stability and sensitivity, lead-lag controller",
     "eso": "ESO problem: observer bandwidth, ESO specs (3.13)/(3.15), outer lead controller",
     "esc": "ESC scenario: GBT subreflector extremum seeking with QD feed-forward (ch. 4)",
+    "cascade": "cascade problem: inner speed loop, outer position loop on the equivalent plant",
 }
 
 
@@ -42,7 +46,7 @@ def starter_text(kind: str) -> str:
 
     Parameters
     ----------
-    kind : {"qft", "eso", "esc"}
+    kind : {"qft", "eso", "esc", "cascade"}
 
     Raises
     ------
@@ -61,7 +65,7 @@ def write_starter(kind: str, path: str | Path, *, force: bool = False) -> Path:
 
     Parameters
     ----------
-    kind : {"qft", "eso", "esc"}
+    kind : {"qft", "eso", "esc", "cascade"}
     path : str or Path
         Destination; missing parent folders are created.
     force : bool
@@ -95,12 +99,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``init`` subcommand."""
     kinds = "; ".join(f"{k}: {v}" for k, v in KINDS.items())
     p = subparsers.add_parser(
-        "init", help="write a commented starter problem file (qft, eso or esc)",
+        "init", help="write a commented starter problem file (qft, eso, esc or cascade)",
         description=f"Write a commented starter problem file of KIND to PATH, or to standard "
                     f"output without PATH. Kinds — {kinds}. An existing PATH is kept unless "
                     f"--force. Exit 0 written, 2 bad input.")
     p.add_argument("kind", metavar="KIND", choices=tuple(KINDS),
-                   help="qft | eso | esc")
+                   help="qft | eso | esc | cascade")
     p.add_argument("path", metavar="PATH", nargs="?",
                    help="file to write (default: standard output)")
     p.add_argument("--force", action="store_true", help="overwrite an existing PATH")
@@ -116,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
     out = write_starter(args.kind, args.path, force=args.force)
     follow = {"qft": f"qftsynth synth {out} --out report",
               "eso": f"qftsynth synth {out} --out report",
-              "esc": f"qftsynth esc simulate {out} --out esc_report"}[args.kind]
+              "esc": f"qftsynth esc simulate {out} --out esc_report",
+              "cascade": f"qftsynth synth {out} --out report"}[args.kind]
     # the hint goes to stderr so that stdout stays clean for scripts
     print(f"wrote {out}; next: {follow}", file=sys.stderr)
     return 0

@@ -240,3 +240,41 @@ TIME_DOMAIN_PATHS = list(key_paths(TIME_DOMAIN))
                 min_size=1, max_size=3))
 def test_mutated_time_domain_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(TIME_DOMAIN, mutations)
+
+
+CASCADE = {
+    "format": "qftsynth-cascade/1", "name": "fz-cascade",
+    "inner": {"plant": {"expr": "k/(s+a)", "params": {"k": [1, 3], "a": [0.5, 2]},
+                        "samples": 2},
+              "frequencies": {"design": [1, 10]},
+              "spec": [{"kind": "stability", "bound": 1.3}],
+              "controller": {"structure": "kc*(s/z+1)/s",
+                             "params": {"kc": [0.1, 100], "z": [0.1, 10]}},
+              "sensor": {"expr": "1/(s/100+1)"}},
+    "outer": {"plant": {"expr": "g*a/(s*(s+10*a))", "params": {"g": [0.5, 1], "a": [0.5, 2]},
+                        "samples": 2},
+              "frequencies": {"design": [0.1, 1]},
+              "spec": [{"kind": "stability", "bound": 1.3}],
+              "controller": {"structure": "kc*(s/z+1)/(s/p+1)",
+                             "params": {"kc": [0.1, 100], "z": [0.1, 10], "p": [1, 100]}}}}
+CASCADE_PATHS = list(key_paths(CASCADE))
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(CASCADE_PATHS), JUNK, st.booleans()), min_size=1,
+                max_size=3))
+def test_mutated_cascades_load_or_fail_cleanly(mutations):
+    """Cascade files: both loops and their joint equivalent plant are validated up front."""
+    from qftsynth.cascade.problem import cascade_from_dict
+
+    d = CASCADE
+    for path, value, delete in mutations:
+        try:
+            d = _mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        cascade_from_dict(d)
+    except InputError as err:
+        assert err.key is not None or err.file is not None, str(err)

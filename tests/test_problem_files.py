@@ -160,10 +160,15 @@ def test_missing_problem_file(capsys):
 
 
 def test_bundled_problems_validate(problems):
+    from qftsynth.cascade import is_cascade_file, load_cascade
+
     for path in sorted(problems.glob("*.toml")):
         if "esc" in path.name:
             continue
-        load_problem(path)
+        if is_cascade_file(path):
+            load_cascade(path)
+        else:
+            load_problem(path)
 
 
 def test_input_errors_are_value_errors():

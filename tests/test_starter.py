@@ -15,8 +15,8 @@ from qftsynth.problem import load_problem
 from qftsynth.starter import KINDS, starter_text, write_starter
 
 
-def test_kinds_are_qft_eso_esc():
-    assert set(KINDS) == {"qft", "eso", "esc"}
+def test_kinds_are_qft_eso_esc_cascade():
+    assert set(KINDS) == {"qft", "eso", "esc", "cascade"}
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
@@ -63,6 +63,13 @@ def test_problem_starters_validate(kind, tmp_path):
     problem = load_problem(path)
     assert problem.controller is not None
     assert (problem.eso is not None) == (kind == "eso")
+
+
+def test_cascade_starter_validates(tmp_path):
+    from qftsynth.cascade import load_cascade
+
+    cascade = load_cascade(write_starter("cascade", tmp_path / "cascade.toml"))
+    assert cascade.inner.controller is not None and cascade.outer_preview.prefilter is not None
 
 
 def test_esc_starter_validates(tmp_path):

@@ -12,6 +12,7 @@ __all__ = ["add_parser"]
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from ..cascade.problem import is_cascade_file
     from ..check import check_design
     from ..design import load_design
     from ..problem import load_problem
@@ -23,6 +24,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
         write_check_outputs,
     )
 
+    if is_cascade_file(args.problem):
+        from ..cascade.cli import run_check
+
+        return run_check(args)
     problem = load_problem(args.problem)
     design = load_design(args.design)
     if design.problem and design.problem != problem.name:
@@ -66,8 +71,10 @@ def add_parser(subparsers) -> None:
         description="Check DESIGN against every spec of PROBLEM on a dense frequency grid and "
                     "plant sample, with closed-loop stability of every sampled plant. "
                     "Exit 0 pass, 1 fail.")
-    p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1)")
-    p.add_argument("design", help="design file (JSON, qftsynth-design/1)")
+    p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1, or a cascade "
+                   "file, qftsynth-cascade/1)")
+    p.add_argument("design", help="design file (JSON, qftsynth-design/1, or "
+                   "qftsynth-cascade-design/1 for a cascade)")
     p.add_argument("--out", help="write certificate.json, figures and report into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--points", type=int, help="frequencies of the dense grid")

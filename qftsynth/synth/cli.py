@@ -26,7 +26,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "meets every spec of PROBLEM and is best by its objective; certify it with "
                     "the dense checker. Exit 0 feasible, 1 infeasible (with a proof), "
                     "2 bad input, 3 not found or solver failure.")
-    p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1)")
+    p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1, or a cascade "
+                   "file, qftsynth-cascade/1)")
     p.add_argument("--out", help="write design.json, certificate, figures and report into DIR")
     p.add_argument("--seed", type=int, help="seed of the multi-starts (default: the problem's)")
     p.add_argument("--backend", choices=("auto", "convex", "nlp"),
@@ -54,11 +55,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``qftsynth synth``."""
+    from ..cascade.problem import is_cascade_file
     from ..problem import load_problem
-    from .diagnosis import diagnosis_text
+    from .diagnosis import diagnosis_text, not_found_text
     from .driver import run_synthesis
     from .report import synthesis_markdown, synthesis_section
 
+    if is_cascade_file(args.problem):
+        from ..cascade.cli import run_synth
+
+        return run_synth(args)
     problem = load_problem(args.problem)
     if args.max_order is not None:
         problem = _with_order_search(problem, args.max_order)
@@ -186,33 +192,6 @@ def _write_failed(out, best, report: dict | None) -> None:
             save_design(replace(best, status="failed"), tmp / "failed_candidate.json")
         if report is not None:
             atomic_write_json(tmp / "not_found.json", report)
-
-
-def not_found_text(err) -> str:
-    """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
-    r = err.report
-    lines = [f"  reason: {err.reason}",
-             f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
-             f"({r.get('attempts', 0)} attempts, {r.get('rounds', 0)} exchange rounds, "
-             f"{r.get('checks', 0)} checks)"]
-    for t in err.tried:
-        lines.append(f"  tried: {t}")
-    diag = r.get("diagnosis")
-    if diag:
-        lines.append(f"  closest point: {err.diagnosis}")
-    closest = r.get("closest")
-    if closest:
-        b = closest["binding_spec"]
-        if b["excess_db"] > 0:
-            lines.append(f"  closest point on the design set: {b['name']} exceeded by "
-                         f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
-                         f"{b['at_plant']})")
-        else:
-            # magnitudes met: what failed is stability or the dense check, not a spec
-            lines.append("  the closest point meets every spec on the design set "
-                         f"({closest.get('unstable_design_plants', 0)} design plants "
-                         "unstable); it failed as said above")
-    return "\n".join(lines)
 
 
 def _summary(problem, result) -> dict:

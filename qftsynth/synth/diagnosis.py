@@ -22,7 +22,7 @@ import numpy as np
 from ..structures import Structure
 from .formulation import evaluate_controller
 
-__all__ = ["Diagnosis", "SpecExcess", "diagnose", "diagnosis_text"]
+__all__ = ["Diagnosis", "SpecExcess", "diagnose", "diagnosis_text", "not_found_text"]
 
 
 @dataclass(frozen=True)
@@ -170,4 +170,31 @@ def diagnosis_text(d) -> str:
     if d.unstable_plants:
         lines.append(f"  the best point found leaves {d.unstable_plants} design plants unstable")
     lines.append(f"  controller order: {d.higher_order}")
+    return "\n".join(lines)
+
+
+def not_found_text(err) -> str:
+    """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
+    r = err.report
+    lines = [f"  reason: {err.reason}",
+             f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
+             f"({r.get('attempts', 0)} attempts, {r.get('rounds', 0)} exchange rounds, "
+             f"{r.get('checks', 0)} checks)"]
+    for t in err.tried:
+        lines.append(f"  tried: {t}")
+    diag = r.get("diagnosis")
+    if diag:
+        lines.append(f"  closest point: {err.diagnosis}")
+    closest = r.get("closest")
+    if closest:
+        b = closest["binding_spec"]
+        if b["excess_db"] > 0:
+            lines.append(f"  closest point on the design set: {b['name']} exceeded by "
+                         f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
+                         f"{b['at_plant']})")
+        else:
+            # magnitudes met: what failed is stability or the dense check, not a spec
+            lines.append("  the closest point meets every spec on the design set "
+                         f"({closest.get('unstable_design_plants', 0)} design plants "
+                         "unstable); it failed as said above")
     return "\n".join(lines)
