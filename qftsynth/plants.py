@@ -414,6 +414,31 @@ class PlantSet:
         return np.arange(self.size) if idx is None else np.asarray(idx).copy()
 
     @property
+    def member_keys(self) -> np.ndarray:
+        """What a per-member bound reads of every response row.
+
+        A parametric family answers its parameter values: a structured array with one float
+        field per parameter (interval and fixed), one record per member, for bounds that are
+        functions of the parameters (:class:`~qftsynth.specs.ParameterWeight`).  Every other
+        set answers :attr:`member_index`.  Rows are indexed, sliced and concatenated like the
+        response rows.
+        """
+        if self.kind != "parametric" or "names" not in self._source:
+            return self.member_index
+        if "member_keys" not in self._memo:
+            src = self._source
+            names = list(src["names"])
+            fixed = {k: float(v) for k, v in src["fixed"].items() if k not in names}
+            pts = np.asarray(src["points"], dtype=float).reshape(-1, len(names))
+            keys = np.zeros(pts.shape[0], dtype=[(n, "f8") for n in names + list(fixed)])
+            for j, n in enumerate(names):
+                keys[n] = pts[:, j]
+            for n, v in fixed.items():
+                keys[n] = v
+            self._memo["member_keys"] = keys
+        return self._memo["member_keys"].copy()
+
+    @property
     def model_count(self) -> int | None:
         """Number of models of a model list (with or without disks around them), else None."""
         if self.kind == "models":

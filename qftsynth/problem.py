@@ -24,7 +24,7 @@ from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .sampling import Sampling
 from .schema import PROBLEM_SCHEMA, Field, Table
-from .specs import ESO_KINDS, QFT_KINDS, Spec
+from .specs import ESO_KINDS, QFT_KINDS, ParameterWeight, Spec
 from .structures import OrderSearch, Structure
 
 __all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
@@ -312,7 +312,7 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
                   for i, s in enumerate(specs))
     for i, s in enumerate(specs):
-        _keyed(f"spec[{i}]", _per_member_fits, s, plant)
+        _keyed(f"spec[{i}]", _per_member_fits, s, plant, design, sampling is not None)
     if eso is not None:
         eso = replace(eso, specs=tuple(_keyed(f"eso.spec[{i}]", _table_band, s, check, design)
                                        for i, s in enumerate(eso.specs)))
@@ -727,12 +727,17 @@ def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> S
     return replace(spec, band=(lo, hi))
 
 
-def _per_member_fits(spec: Spec, plant: PlantSet) -> None:
+def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
+                     sampled: bool) -> None:
     """A list of bounds (or of disturbance paths) must have one entry per model of a
-    model-list plant."""
+    model-list plant; a bound of the family parameters needs a parametric family that has
+    those parameters, and must be positive and finite on every design member."""
     for key in ("bound", "disturbance"):
         w = getattr(spec, key)
         if not getattr(w, "per_member", False):
+            continue
+        if isinstance(w, ParameterWeight):
+            _parameter_weight_fits(w, plant, design, sampled, key)
             continue
         n = plant.model_count
         if n is None:
@@ -741,6 +746,29 @@ def _per_member_fits(spec: Spec, plant: PlantSet) -> None:
         if len(w.weights) != n:
             raise InputError(f"has {len(w.weights)} {key}s for {n} models (one per model, "
                              "in the order of [plant] models)", key=key)
+
+
+def _parameter_weight_fits(w: ParameterWeight, plant: PlantSet, design: tuple[float, ...],
+                           sampled: bool, key: str) -> None:
+    if sampled:
+        raise InputError("a bound of the family parameters is not supported with a "
+                         "sampled-data controller (dt)", key=key)
+    keys = plant.member_keys
+    names = keys.dtype.names if plant.kind == "parametric" else None
+    if not names:
+        raise InputError(f"has parameters {', '.join(w.value.parameters)}: a bound of the "
+                         "family parameters needs a parametric plant ([plant] expr with "
+                         "params); constant weights have no free parameters", key=key)
+    unknown = [p for p in w.value.parameters if p not in names]
+    if unknown:
+        raise InputError(f"parameter {unknown[0]!r} is not a parameter of the plant family "
+                         f"({', '.join(names)})", key=key)
+    mag = w.magnitude_for(np.asarray(design), keys)
+    bad = ~(np.isfinite(mag) & (mag > 0))
+    if bad.any():
+        i, k = np.argwhere(bad)[0]
+        raise InputError(f"is not a finite positive magnitude ({mag[i, k]:g}) for member "
+                         f"{plant.labels[i]} at {design[k]:g} rad/s", key=key)
 
 
 def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:

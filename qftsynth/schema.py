@@ -94,8 +94,10 @@ _SPEC_FIELDS = {
                    + _TABLE_DOC + " With a model-list plant, "
                    "also an array of such bounds, one per model in the order of [plant] "
                    "models: each member is checked and synthesised against its own bound "
-                   "(a disk around a model uses that model's bound).",
-                   example='1.2 or { table = "ws.csv" } or [1.2, 1.4, 1.3]'),
+                   "(a disk around a model uses that model's bound). With a parametric plant, "
+                   "also an expression of s and the family's parameters, evaluated at each "
+                   "member's parameter values.",
+                   example='1.2 or { table = "ws.csv" } or [1.2, 1.4, 1.3] or "0.0025*k"'),
     "lower": Field(_WEIGHT, "Lower bound on |F·T| (tracking)." + _TABLE_DOC,
                    example='"120/(s^3+17*s^2+82*s+120)"'),
     "upper": Field(_WEIGHT, "Upper bound on |F·T| (tracking)." + _TABLE_DOC,

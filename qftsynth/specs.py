@@ -57,6 +57,7 @@ __all__ = [
     "Weight",
     "Tabulated",
     "MemberWeights",
+    "ParameterWeight",
     "parse_weight",
     "Spec",
     "SPEC_KINDS",
@@ -275,13 +276,61 @@ class MemberWeights:
         return [w.to_json() for w in self.weights]
 
 
-def parse_weight(raw: object, key: str, base: Path | None = None) -> "Weight | MemberWeights":
-    """A weight (number, expression, table) or a list of them, one per model (per member)."""
+@dataclass(frozen=True)
+class ParameterWeight:
+    """A bound that is a function of the plant family's parameters (``bound = "0.05*k"``,
+    ``"2*s/(s + a)"``): the spec holds for every member with the bound evaluated at that
+    member's parameter values.
+
+    Template rows are mapped to parameter values by
+    :attr:`qftsynth.plants.PlantSet.member_keys`; the expression may use ``s`` and any
+    parameter of the family (interval or fixed).
+    """
+
+    value: Expression
+    per_member = True
+    table_range = None
+
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None) -> np.ndarray:
+        """Bounds of the given members, shape ``(len(members), n_freq)``."""
+        names = getattr(getattr(members, "dtype", None), "names", None)
+        if members is None or names is None:
+            raise ValueError("a bound that is a function of the family parameters needs the "
+                             "parameter values of every template row (PlantSet.member_keys)")
+        w = np.asarray(omega, dtype=float).ravel()
+        env = {n: np.asarray(members[n], dtype=float)[:, None] for n in self.value.parameters}
+        return np.abs(self.value.evaluate(1j * w[None, :], env)).reshape(len(members), w.size)
+
+    def magnitude(self, omega: np.ndarray) -> np.ndarray:
+        """Not defined without members: the bound depends on the member's parameters."""
+        raise ValueError("a bound of the family parameters has one value per member; use "
+                         "magnitude_for")
+
+    def describe(self) -> str:
+        return f"{self.value.text} (per member, of {', '.join(self.value.parameters)})"
+
+    def to_json(self) -> str:
+        return self.value.text
+
+
+def parse_weight(raw: object, key: str, base: Path | None = None
+                 ) -> "Weight | MemberWeights | ParameterWeight":
+    """A weight (number, expression, table), a list of them (one per model), or an
+    expression of the family parameters (one value per member)."""
     if isinstance(raw, list):
         if not raw:
             raise InputError("a per-member bound list needs one bound per model", key=key)
         return MemberWeights(tuple(Weight.parse(x, key=f"{key}[{i}]", base=base)
                                    for i, x in enumerate(raw)))
+    if isinstance(raw, str):
+        try:
+            e = parse_expression(raw)
+        except InputError as err:
+            raise err.located(key_prefix=key) from None
+        if e.parameters:
+            if e.has_delay:
+                raise InputError("a weight cannot contain a delay", key=key)
+            return ParameterWeight(e)
     return Weight.parse(raw, key=key, base=base)
 
 
@@ -337,7 +386,7 @@ class Spec:
     """
 
     kind: str
-    bound: "Weight | MemberWeights | None" = None
+    bound: "Weight | MemberWeights | ParameterWeight | None" = None
     lower: Weight | None = None
     upper: Weight | None = None
     form: Literal["bounds", "spread"] = "bounds"
@@ -350,7 +399,7 @@ class Spec:
     steady_state: tuple[int, float] | None = None
     """``(k, ε)`` of a steady-state error spec: the checker also evaluates ``e_ss`` for the
     input of order k (0 step, 1 ramp, 2 parabola) exactly and compares it with ε."""
-    disturbance: "Weight | MemberWeights | None" = None
+    disturbance: "Weight | MemberWeights | ParameterWeight | None" = None
     reference: Expression | None = None
 
     def __post_init__(self):
@@ -386,11 +435,12 @@ class Spec:
         for k in ("lower", "upper"):
             if getattr(getattr(self, k), "per_member", False):
                 # the prefilter stage and the spread form compare members with one another
-                raise InputError("per-member bounds (a list) are supported for bound, not for "
-                                 "lower/upper", key=k)
+                raise InputError("per-member bounds (a list, or a function of the family "
+                                 "parameters) are supported for bound, not for lower/upper",
+                                 key=k)
         if getattr(self.bound, "per_member", False) and self.kind in ESO_KINDS:
-            raise InputError("per-member bounds (a list) are not supported for ESO specs",
-                             key="bound")
+            raise InputError("per-member bounds (a list, or a function of the family "
+                             "parameters) are not supported for ESO specs", key="bound")
         if self.form not in ("bounds", "spread"):
             raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
         if self.band is not None:

@@ -237,6 +237,100 @@ def test_per_member_lower_upper_are_refused():
     assert err.value.key == "spec[0].lower"
 
 
+# -- bounds that are functions of the family parameters ------------------------------------
+
+
+def _param_problem(bound, *, kind="stability", plant=None, **extra):
+    d = copy.deepcopy(BASE)
+    if plant is not None:
+        d["plant"] = plant
+    d["spec"] = [{"kind": kind, "bound": bound, **extra}]
+    return problem_from_dict(d)
+
+
+def test_parameter_bound_equals_the_same_bounds_written_as_a_list():
+    """A bound of the family parameters checks member i against W(θ_i): written as a model list
+    of the checker's own members with the list of their bounds, the certificate is the same."""
+    p = _param_problem("1.05 + 0.05*k", plant={"expr": "k/(s*(s+a))",
+                                               "params": {"k": [1, 10], "a": 2},
+                                               "samples": 3},
+                       band=[0, 100])
+    p = problem_from_dict({**copy.deepcopy(p.raw), "check": {"plants": 0}})
+    d = Design(problem="fg", controller=RationalFunction.from_arrays([300 / 40, 300.0],
+                                                                    [1 / 150, 1.0]))
+    cert = check_design(p, d)
+    sample = p.plant.resample(random=0, seed=p.check.seed)
+    ks = sample.member_keys["k"]
+    listed = copy.deepcopy(BASE)
+    listed["plant"] = {"models": [f"{float(k)!r}/(s*(s+2))" for k in ks]}
+    listed["spec"] = [{"kind": "stability", "bound": [1.05 + 0.05 * float(k) for k in ks],
+                       "band": [0, 100]}]
+    ref = check_design(problem_from_dict(listed), d)
+    assert cert.plants_checked == ref.plants_checked == len(ks)
+    assert cert.specs[0].worst_excess_db == pytest.approx(ref.specs[0].worst_excess_db,
+                                                          abs=1e-9)
+    # and against a direct evaluation of |T_i| / W(k_i) on a dense grid
+    w = np.logspace(-3, 2, 40000)
+    T = np.abs(_T(problem_from_dict(listed), d, w)).max(axis=1)
+    assert cert.specs[0].worst_excess_db == pytest.approx(
+        20 * np.log10(np.max(T / (1.05 + 0.05 * ks))), abs=0.01)
+
+
+def test_synthesis_meets_a_bound_of_the_family_parameters():
+    """The disturbance bound grows with the plant gain k (|P·S| <= 0.0025·k): every member
+    meets its own bound on a dense grid, and the strictest constant bound is violated."""
+    from qftsynth.synth import synthesize
+
+    d = copy.deepcopy(BASE)
+    d["plant"] = {"expr": "k/((s+a)*(s+b))", "params": {"k": [1, 10], "a": [1, 5],
+                                                       "b": [20, 30]},
+                  "nominal": {"k": 1, "a": 1, "b": 20}, "samples": 3}
+    d["frequencies"] = {"design": [0.1, 5, 10, 100]}
+    d["spec"] = [{"kind": "stability", "bound": 1.2},
+                 {"kind": "input_disturbance", "bound": "0.0025*k", "band": [0, 50]}]
+    d["controller"] = {"structure": "k*(s/z + 1)/(s/p + 1)",
+                       "params": {"k": [1, 1e5], "z": [0.1, 1e3], "p": [1, 1e4]}}
+    d["check"] = {"plants": 200}
+    p = problem_from_dict(d)
+    design = synthesize(p, seed=0)
+    assert design.status == "feasible"
+    sample = p.plant.resample(random=300, seed=11)
+    w = np.logspace(-2, np.log10(50), 4000)
+    P = sample.response(w)
+    L = P * design.controller.frequency_response(w)[None, :]
+    PS = np.abs(P / (1 + L)).max(axis=1)
+    k = sample.member_keys["k"]
+    assert np.all(PS <= 0.0025 * k * (1 + 1e-3))
+    assert PS.max() > 0.0025 * k.min()      # the per-member bound is what was used
+
+
+@pytest.mark.parametrize("bound, plant, extra, key, reason", [
+    ("0.01*q", None, {}, "spec[0].bound", "'q' is not a parameter"),
+    ("1.2*k", {"models": ["1/(s+1)", "2/(s+2)"]}, {}, "spec[0].bound", "parametric plant"),
+    ("k - 1", None, {}, "spec[0].bound", "not a finite positive"),
+    ("k*exp(-s)", None, {}, "spec[0].bound", "delay"),
+])
+def test_malformed_parameter_bounds_name_the_key(bound, plant, extra, key, reason):
+    with pytest.raises(InputError, match=reason) as err:
+        _param_problem(bound, plant=plant, **extra)
+    assert err.value.key == key
+
+
+def test_parameter_bounds_refused_where_they_cannot_apply():
+    with pytest.raises(InputError, match="lower/upper") as err:
+        problem_from_dict({**copy.deepcopy(BASE),
+                           "spec": [{"kind": "tracking", "lower": "0.5/k", "upper": 2}]})
+    assert err.value.key == "spec[0].lower"
+    sampled = copy.deepcopy(BASE)
+    sampled["spec"] = [{"kind": "stability", "bound": "1.1 + 0.01*k"}]
+    sampled["controller"] = {"structure": "k*(s/z+1)/(s/p+1)",
+                             "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]},
+                             "dt": 0.01}
+    with pytest.raises(InputError, match="sampled-data") as err:
+        problem_from_dict(sampled)
+    assert err.value.key == "spec[0].bound"
+
+
 # -- disks around every member ---------------------------------------------------------------
 
 # relative (multiplicative) and absolute (additive) disk radii, small enough that no disk

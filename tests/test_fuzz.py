@@ -278,3 +278,22 @@ def test_mutated_cascades_load_or_fail_cleanly(mutations):
         cascade_from_dict(d)
     except InputError as err:
         assert err.key is not None or err.file is not None, str(err)
+
+
+PARAMETER_BOUNDS = {
+    "format": "qftsynth-problem/1", "name": "fz-param-bounds",
+    "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": "1.1 + 0.02*k"},
+             {"kind": "input_disturbance", "bound": "0.05*k/(s/a + 1)", "band": [0, 10]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+PARAMETER_BOUND_PATHS = list(key_paths(PARAMETER_BOUNDS))
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(PARAMETER_BOUND_PATHS), JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_parameter_bound_problems_load_or_fail_cleanly(mutations):
+    _loads_or_fails_cleanly(PARAMETER_BOUNDS, mutations)

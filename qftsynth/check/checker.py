@@ -597,7 +597,7 @@ def _chunk_worst(args):
             hi[j], lo[j] = mag.max(axis=0), mag.min(axis=0)
             arg[j] = mag.argmax(axis=0) + start
             continue
-        ex = _spec_excess(spec, q, omega, plants.member_index[idx])
+        ex = _spec_excess(spec, q, omega, plants.member_keys[idx])
         ex = np.where(np.isnan(ex), np.inf, ex)
         worst[j] = ex.max(axis=0)
         arg[j] = ex.argmax(axis=0) + start
@@ -689,7 +689,7 @@ def _disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray, sens
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi_all, lo_all = np.full(shape, -np.inf), np.full(shape, np.inf)
-    members = plants.member_index
+    members = plants.member_keys
     for r in chunks(plants.size, CHUNK):
         idx = np.arange(r.start, r.stop)
         P = plants.response(omega, idx)
@@ -1093,7 +1093,7 @@ def _rms_result(spec: Spec, label: str, design: Design, sample: PlantSet, omega:
                                "not on disks")
     P = sample.response(omega)
     lr = loop_response(design, P, omega, _sensor_at(sensor, omega))
-    ratio, at = spec.rms_ratio(P, lr.S, omega, sample.member_index)
+    ratio, at = spec.rms_ratio(P, lr.S, omega, sample.member_keys)
     bound = float(spec.bound.magnitude(np.array([1.0]))[0])
     with np.errstate(divide="ignore"):
         ex = 20 * np.log10(ratio / bound)

@@ -502,7 +502,7 @@ class _Joint:
     def _fixed(self):
         p = self.problem
         P = p.plant.response(self.w)
-        members = p.plant.member_index
+        members = p.plant.member_keys
         return P, members if members.size == P.shape[0] else None
 
     @property

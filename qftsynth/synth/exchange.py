@@ -257,9 +257,9 @@ class DesignSet:
     @property
     def members(self) -> np.ndarray:
         """The model of every row of ``P`` (for per-member bounds)."""
-        idx = self.problem.plant.member_index
+        idx = self.problem.plant.member_keys
         if self.extra:
-            idx = np.concatenate([idx, self.sample.member_index[np.array(self.extra)]])
+            idx = np.concatenate([idx, self.sample.member_keys[np.array(self.extra)]])
         return idx
 
     @property

@@ -63,7 +63,7 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     """
     w = np.asarray(problem.design_frequencies, dtype=float)
     P = problem.plant.response(w)
-    members = problem.plant.member_index
+    members = problem.plant.member_keys
     if problem.plant.member_disk is not None:
         # the template of a disk around every member: the members and their disks' boundaries
         ring = np.exp(2j * np.pi * np.arange(24) / 24)
