@@ -254,7 +254,8 @@ PROBLEM_SCHEMA = Table(
             "order": Field(("integer",), "Model order n (y⁽ⁿ⁾ = f + b0·u).", required=True,
                            example="2"),
             "b0": Field(("number", "[lo, hi]"), "Input gain of the ESO model; a range frees "
-                        "it in synthesis.", required=True, example="0.02"),
+                        "it in synthesis (scanned with ω0 in stage (i), then a variable of the "
+                        "joint final stage).", required=True, example="0.02"),
             "omega0": Field(("number", "[lo, hi]"), "Observer bandwidth ω0 (rad/s); a range "
                             "lets synthesis choose the smallest that meets eso_sensitivity.",
                             required=True, example="[0.5, 20]"),

@@ -227,3 +227,27 @@ def test_sweep_front_is_certified_and_monotone(tmp_path):
     for f in ("sweep.json", "front.png", "report.html", "design_0.json"):
         assert (out / f).is_file()
     assert "data:image/png;base64," in (out / "report.html").read_text()
+
+
+def test_joint_stage_with_b0_free_is_the_fixed_b0_stage_at_that_b0(az, problems):
+    """With a b0 range the joint final stage carries ln b0 after ln ω0; at any b0 its
+    constraints and effort are those of the stage with that b0 fixed."""
+    from dataclasses import replace
+
+    d = load_design(problems / "designs" / "gbt_az_thesis.json")
+    azr = replace(az, eso=replace(az.eso, b0=(0.01, 0.04)))
+    w = np.logspace(-2, 2, 200)
+    c, f, fo = _values(d, az)
+    J3 = _Joint(azr, w, 0.0, 0.02, d.eso.omega0, free_omega0=True, free_b0=True)
+    lo, hi = J3.bounds()
+    assert (lo[-1], hi[-1]) == pytest.approx((math.log(0.01), math.log(0.04)))
+    assert (lo[-2], hi[-2]) == pytest.approx(tuple(math.log(v) for v in az.eso.omega0))
+    for b0 in (0.02, 0.03):
+        x3 = np.r_[J3.join(c, f, fo)[:-1], math.log(b0)]
+        assert J3.b0_of(x3) == pytest.approx(b0) and J3.omega0_of(x3) == d.eso.omega0
+        J2 = _Joint(azr, w, 0.0, b0, d.eso.omega0, free_omega0=True)
+        x2 = J2.join(c, f, fo)
+        np.testing.assert_allclose(J3.g(x3), J2.g(x2), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(J3.effort_db(x3), J2.effort_db(x2), rtol=1e-12)
+    with pytest.raises(ValueError, match="omega0"):
+        _Joint(azr, w, 0.0, 0.02, d.eso.omega0, free_b0=True)

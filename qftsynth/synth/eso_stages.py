@@ -26,10 +26,11 @@ exactly evaluated optimisation and the result is certified by the independent ch
     alone).  Phase 1 reaches feasibility at stage (i)'s ω0 (SLSQP minimax, then seeded
     differential evolution), phase 2 optimises the problem's objective (``min_peak_effort``:
     max |C_total·S| by an epigraph variable); then the **joint final stage** repeats phase 2
-    with ω0 free as well (with the ESO-sensitivity constraints), so the stage order is only
-    the initial guess; phase (iii-b) takes the prefilter of smallest |F(j∞)|.  A closed-loop
-    pole pre-screen and an exchange loop (the checker's worst frequencies and points around
-    the current roots of F_o and C_o join the grid) follow, until the dense check passes.
+    with ω0 free as well (with the ESO-sensitivity constraints) — and b0 too when ``[eso] b0``
+    is a range — so the stage order is only the initial guess; phase (iii-b) takes the
+    prefilter of smallest |F(j∞)|.  A closed-loop pole pre-screen and an exchange loop (the
+    checker's worst frequencies and points around the current roots of F_o and C_o join the
+    grid) follow, until the dense check passes.
 
 Every stage's result and timing is recorded in ``Design.parameters``; the design's status is
 ``"feasible"`` only if :func:`qftsynth.check.check_design` passes.
@@ -459,6 +460,11 @@ class _Joint:
     b0: float
     omega0: float
     free_omega0: bool = False
+    free_b0: bool = False
+
+    def __post_init__(self) -> None:
+        if self.free_b0 and not self.free_omega0:
+            raise ValueError("b0 is freed in the joint final stage only, with omega0")
 
     @property
     def structures(self) -> tuple:
@@ -471,6 +477,9 @@ class _Joint:
         if self.free_omega0:
             w_lo, w_hi = self.problem.eso.omega0
             lo, hi = np.r_[lo, math.log(w_lo)], np.r_[hi, math.log(w_hi)]
+        if self.free_b0:
+            b_lo, b_hi = self.problem.eso.b0
+            lo, hi = np.r_[lo, math.log(b_lo)], np.r_[hi, math.log(b_hi)]
         return lo, hi
 
     def split(self, x: np.ndarray) -> tuple[dict, dict | None, dict]:
@@ -483,11 +492,19 @@ class _Joint:
             return out[0], None, out[1]
         return out[0], out[1], out[2]
 
+    @property
+    def _n_eso(self) -> int:
+        """How many ESO parameters close the decision vector: [ln ω0] or [ln ω0, ln b0]."""
+        return int(self.free_omega0) + int(self.free_b0)
+
     def omega0_of(self, x: np.ndarray) -> float:
-        return float(math.exp(x[-1])) if self.free_omega0 else self.omega0
+        return float(math.exp(x[-self._n_eso])) if self.free_omega0 else self.omega0
+
+    def b0_of(self, x: np.ndarray) -> float:
+        return float(math.exp(x[-1])) if self.free_b0 else self.b0
 
     def eso_of(self, x: np.ndarray) -> ExtendedStateObserver:
-        return ExtendedStateObserver(self.problem.eso.order, self.b0, self.omega0_of(x))
+        return ExtendedStateObserver(self.problem.eso.order, self.b0_of(x), self.omega0_of(x))
 
     def join(self, c: Mapping, f: Mapping | None, fo: Mapping,
              omega0: float | None = None) -> np.ndarray:
@@ -496,6 +513,8 @@ class _Joint:
                             for s, v in zip(self.structures, vals)])
         if self.free_omega0:
             x = np.r_[x, math.log(self.omega0 if omega0 is None else omega0)]
+        if self.free_b0:
+            x = np.r_[x, math.log(self.b0)]
         return x
 
     @functools.cached_property
@@ -699,8 +718,9 @@ def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mappin
 
     Returns
     -------
-    (c_values, f_values, fo_values, omega0, worst_excess_db, at_omega, spec_name)
-        ``worst_excess_db`` includes the margin (≤ 0: met on ``w``).
+    (c_values, f_values, fo_values, omega0, b0, worst_excess_db, at_omega, spec_name)
+        ``worst_excess_db`` includes the margin (≤ 0: met on ``w``); ``b0`` differs from
+        ``eso.b0`` only when the problem gives b0 a range (freed in the joint final stage).
     """
     e = problem.eso
     stc, stf = problem.controller, problem.prefilter
@@ -724,13 +744,22 @@ def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mappin
                     J, x = J2, xj
                 else:
                     J, x = J2, xj0
+        if joint and e.b0[0] < e.b0[1] and np.max(J.g(x)) <= 1e-9:
+            # then b0 joins (a range of b0): b0 and ω0 shape H1' and H2 together.  A second
+            # run from the ω0-free result, kept only if it is feasible, stable and better
+            J3 = _Joint(problem, J1.w, margin_db, eso.b0, J.omega0_of(x), free_omega0=True,
+                        free_b0=True)
+            xb0 = np.r_[x[:lo.size], math.log(J.omega0_of(x)), math.log(eso.b0)]
+            xb = _optimise(J3, xb0, deadline=deadline)
+            if xb is not xb0 and _stable(problem, J3.eso_of(xb), *_rfs(J3, xb)):
+                J, x = J3, xb
     if stf is not None and np.max(J.g(x)) <= 1e-9:
         x = _prefilter_min_hf(J, x, deadline=deadline)
     cv, fv, ov = J.split(x)
     worst, at, name = J.worst(x)
     if not _stable(problem, J.eso_of(x), *_rfs(J, x)):
         name, worst = "closed-loop stability", math.inf
-    return cv, fv, ov, J.omega0_of(x), worst, at, name
+    return cv, fv, ov, J.omega0_of(x), J.b0_of(x), worst, at, name
 
 
 # --------------------------------------------------------------------------- the pipeline
@@ -863,7 +892,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         warm: list[np.ndarray] = []
         eso_r = eso
         for rnd in range(MAX_EXCHANGE):
-            cv, fv, ov, w0_final, worst, at, name = design_outer(
+            cv, fv, ov, w0_final, b0_final, worst, at, name = design_outer(
                 problem, eso_r, st2.values, w, seed=seed, deadline=deadline, warm=warm,
                 de_maxiter=de_maxiter)
             if worst > 1e-9:
@@ -873,8 +902,9 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                                          {**cv, **(fv or {}), **ov})
                 rejected.append(str(last_diag))
                 break
-            eso_f = ExtendedStateObserver(e.order, b0, w0_final)
-            params = {"omega0": w0_final, "b0": b0, **{f"Fo.{k}": v for k, v in ov.items()},
+            eso_f = ExtendedStateObserver(e.order, b0_final, w0_final)
+            params = {"omega0": w0_final, "b0": b0_final,
+                      **{f"Fo.{k}": v for k, v in ov.items()},
                       **{f"Co.{k}": v for k, v in cv.items()},
                       **{f"F.{k}": v for k, v in (fv or {}).items()},
                       "synthesis": {
@@ -889,6 +919,8 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                                        "model_matching_excess_db": st2.excess_db},
                           "stage_iii": {"exchange_rounds": rnd + 1,
                                         "joint_omega0": w0_final,
+                                        **({"joint_b0": b0_final} if e.b0[0] < e.b0[1]
+                                           else {}),
                                         "worst_excess_with_margin_db": worst,
                                         "constraint_frequencies": int(w.size)},
                           # wall-clock times stay out of the design file (same seed, same
@@ -907,7 +939,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                  design.controller.num, design.controller.den]))
             extra = [x for x in extra if w[0] <= x <= w[-1]]
             eso_r = eso_f
-            warm = [_Joint(problem, w, MARGIN_DB, b0, w0_final).join(cv, fv, ov)]
+            warm = [_Joint(problem, w, MARGIN_DB, b0_final, w0_final).join(cv, fv, ov)]
             if not cert.stable:
                 last_diag = EsoDiagnosis("check", "closed-loop stability", math.nan, math.inf,
                                          f"{cert.unstable_plants} unstable plants")
