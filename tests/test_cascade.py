@@ -153,6 +153,8 @@ def test_a_wrong_equivalent_plant_fails_the_certificate(tmp_path, monkeypatch):
      "inner.spec[0].kind"),
     (lambda s: s.replace("[inner.plant]", "[inner.eso]\norder = 1\n[inner.plant]"),
      "inner.eso"),
+    (lambda s: s.replace("[inner.plant]", "[inner.sensor]\nexpr = \"exp(-0.01*s)\"\n"
+                         "[inner.plant]"), "inner.sensor.expr"),
 ])
 def test_malformed_cascade_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     path = _write(tmp_path)
@@ -225,3 +227,15 @@ def test_synthesize_cascade_api(tmp_path):
     res = synthesize_cascade(casc, time_limit=60)
     assert res.certificate.passed and res.design.status == "feasible"
     assert res.certificate.system.plants_checked == res.certificate.outer.plants_checked
+
+
+def test_a_delayed_outer_plant_is_certified_by_the_nyquist_count(tmp_path):
+    """A delay in the outer plant leaves the state space: the system's verdict is the outer
+    certificate's Nyquist count on the exact equivalent plant, and says so."""
+    casc = load_cascade(_write(tmp_path, outer_expr="g*a*exp(-0.05*s)/(s*(s + 10*a))"))
+    cert = check_cascade(casc, _design(PLANTED_C2, PLANTED_C1))
+    assert cert.passed and cert.system.method.startswith("outer certificate")
+    assert "Nyquist" in cert.outer.stability_method
+    # a destabilising outer gain is caught the same way
+    bad = check_cascade(casc, _design(PLANTED_C2, ([2000.0, 1000.0], [1.0, 10.0])))
+    assert not bad.passed and not bad.system.stable

@@ -196,9 +196,10 @@ def _system_check(problem: CascadeProblem, design: CascadeDesign, outer: Problem
     raw = problem.raw
     ip, op = raw["inner"]["plant"], raw["outer"]["plant"]
     pairs = _member_pairs(ip, op, sample)
-    if any(parse_expression(text).has_delay for text in {p1 for p1, _, _ in pairs}):
+    delayed = any(parse_expression(text).has_delay for text in {p1 for p1, _, _ in pairs})
+    if delayed or (outer.sensor is not None and outer.sensor.has_delay):
         return SystemCheck(len(pairs), 0, float("nan"), (),
-                           "the outer plant has a delay: the two-loop system's stability is "
+                           "the outer loop has a delay: the two-loop system's stability is "
                            "the outer certificate's Nyquist count on the exact equivalent plant",
                            method=NYQUIST)
     import control

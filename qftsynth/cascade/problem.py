@@ -192,6 +192,10 @@ def cascade_from_dict(data: Mapping, *, base: Path | None = None,
         raise InputError("the inner plant has a delay: its closed loop is not rational, so "
                          "the equivalent plant cannot be formed; only the outer plant may "
                          "have a delay", key="inner.plant")
+    if inner.sensor is not None and inner.sensor.has_delay:
+        raise InputError("the inner sensor has a delay: the inner closed loop is not "
+                         "rational, so the equivalent plant cannot be formed",
+                         key="inner.sensor.expr")
     cascade = CascadeProblem(name=name, description=description, inner=inner,
                              outer_preview=outer_preview, path=path, raw=data, base=base)
     cascade.outer_problem([1.0], [1.0])
