@@ -28,7 +28,7 @@ from .specs import ESO_KINDS, QFT_KINDS, ParameterWeight, Spec
 from .structures import OrderSearch, Structure
 
 __all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
-           "problem_from_dict", "FORMAT", "MAX_FILE_BYTES"]
+           "problem_from_dict", "read_toml", "FORMAT", "MAX_FILE_BYTES"]
 
 FORMAT = "qftsynth-problem/1"
 MAX_FILE_BYTES = 2_000_000
@@ -227,6 +227,22 @@ def load_problem(path: str | Path) -> Problem:
         ``FILE: key.path: reason`` for anything that is wrong; nothing is computed first.
     """
     path = Path(path)
+    data = read_toml(path)
+    try:
+        return problem_from_dict(data, base=path.parent, path=path)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
+
+
+def read_toml(path: str | Path) -> dict:
+    """The parsed TOML of a problem-like file (problem, cascade), size-limited.
+
+    Raises
+    ------
+    InputError
+        ``FILE: reason``: missing, unreadable, a directory, too large, not UTF-8, invalid TOML.
+    """
+    path = Path(path)
     name = str(path)
     try:
         size = path.stat().st_size
@@ -240,17 +256,13 @@ def load_problem(path: str | Path) -> Problem:
         raise InputError(f"file is {size} bytes, larger than the {MAX_FILE_BYTES} accepted",
                          file=name)
     try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError:
         raise InputError("not UTF-8 text", file=name) from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"invalid TOML: {err}", file=name) from None
     except RecursionError:
         raise InputError("invalid TOML: nested too deeply", file=name) from None
-    try:
-        return problem_from_dict(data, base=path.parent, path=path)
-    except InputError as err:
-        raise err.located(file=name) from None
 
 
 def problem_from_dict(data: Mapping, *, base: Path | None = None,

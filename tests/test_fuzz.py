@@ -115,7 +115,7 @@ def _mutate(base, path, value, delete):
     return d
 
 
-def _loads_or_fails_cleanly(base, mutations) -> None:
+def _loads_or_fails_cleanly(base, mutations, load=problem_from_dict) -> None:
     """Apply the mutations to ``base``; the result must load or fail with a located
     InputError (a key or a file), never anything else."""
     d = base
@@ -125,7 +125,7 @@ def _loads_or_fails_cleanly(base, mutations) -> None:
         except (KeyError, IndexError, TypeError):
             continue
     try:
-        problem_from_dict(d)
+        load(d)
     except InputError as err:
         assert err.key is not None or err.file is not None, str(err)
 
@@ -268,16 +268,7 @@ def test_mutated_cascades_load_or_fail_cleanly(mutations):
     """Cascade files: both loops and their joint equivalent plant are validated up front."""
     from qftsynth.cascade.problem import cascade_from_dict
 
-    d = CASCADE
-    for path, value, delete in mutations:
-        try:
-            d = _mutate(d, path, value, delete)
-        except (KeyError, IndexError, TypeError):
-            continue
-    try:
-        cascade_from_dict(d)
-    except InputError as err:
-        assert err.key is not None or err.file is not None, str(err)
+    _loads_or_fails_cleanly(CASCADE, mutations, load=cascade_from_dict)
 
 
 PARAMETER_BOUNDS = {

@@ -22,7 +22,6 @@ certificate's closed-loop poles are the poles of the complete system (see
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ import numpy as np
 from ..errors import InputError
 from ..expr import parse_expression
 from ..problem import FORMAT as PROBLEM_FORMAT
-from ..problem import MAX_FILE_BYTES, Problem, problem_from_dict
+from ..problem import Problem, problem_from_dict, read_toml
 
 __all__ = ["CASCADE_FORMAT", "CascadeProblem", "load_cascade", "cascade_from_dict",
            "is_cascade_file", "controller_expression"]
@@ -103,37 +102,19 @@ def is_cascade_file(path: str | Path) -> bool:
     """Whether ``path`` is a TOML file declaring ``format = "qftsynth-cascade/1"`` (any
     unreadable file is not: :func:`qftsynth.problem.load_problem` then says why)."""
     try:
-        p = Path(path)
-        if p.stat().st_size > MAX_FILE_BYTES:
-            return False
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
+        return read_toml(path).get("format") == CASCADE_FORMAT
+    except InputError:
         return False
-    return data.get("format") == CASCADE_FORMAT
 
 
 def load_cascade(path: str | Path) -> CascadeProblem:
     """Read and validate a cascade file; errors are ``FILE: key: reason`` (exit 2)."""
     path = Path(path)
-    name = str(path)
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise InputError(f"file larger than the {MAX_FILE_BYTES} bytes accepted", file=name)
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise InputError("file not found", file=name) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=name) from None
-    except UnicodeDecodeError:
-        raise InputError("not UTF-8 text", file=name) from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"invalid TOML: {err}", file=name) from None
-    except RecursionError:
-        raise InputError("invalid TOML: nested too deeply", file=name) from None
+    data = read_toml(path)
     try:
         return cascade_from_dict(data, base=path.parent, path=path)
     except InputError as err:
-        raise err.located(file=name) from None
+        raise err.located(file=str(path)) from None
 
 
 def cascade_from_dict(data: Mapping, *, base: Path | None = None,
