@@ -188,3 +188,31 @@ def test_an_slsqp_run_stops_at_the_deadline():
     assert len(full) == len(cut) == 1
     assert len(calls) < unlimited / 3
     assert np.all((cut[0] >= lo) & (cut[0] <= hi))
+
+
+def test_stage_ii_failures_do_not_use_up_the_candidates(starter, monkeypatch):
+    """Candidates that fail stage (ii) (with a b0 range, whole b0 values fail model matching)
+    do not count against max_candidates: the first candidate passing stage (ii) still
+    reaches stage (iii)."""
+    import qftsynth.synth.eso_stages as es
+
+    cands = [(30.0 + i, 200.0) for i in range(6)]
+    monkeypatch.setattr(es, "omega0_candidates",
+                        lambda p: (cands, es.StageOutcome({}, -1.0, 1.0, 0.0)))
+    seen = []
+
+    def fit(problem, w0, b0, **kw):
+        seen.append(w0)
+        return es.StageOutcome({"wn": 1.0}, 5.0 if len(seen) <= 4 else -1.0, 1.0, 0.0)
+
+    class Reached(Exception):
+        pass
+
+    def outer(*args, **kw):
+        raise Reached
+
+    monkeypatch.setattr(es, "fit_feedforward", fit)
+    monkeypatch.setattr(es, "design_outer", outer)
+    with pytest.raises(Reached):
+        es.run_eso_synthesis(starter, max_candidates=3)
+    assert seen == [30.0, 31.0, 32.0, 33.0, 34.0]

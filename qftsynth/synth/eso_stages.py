@@ -823,7 +823,8 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     time_limit : float, optional
         Wall-clock budget in seconds (default: the problem's).
     max_candidates : int
-        How many ω0 candidates of stage (i) (smallest first) stages (ii)-(iii) may try.
+        How many ω0 candidates of stage (i) (smallest first) that pass stage (ii) stage (iii)
+        may try; candidates failing stage (ii) do not count.
     de_maxiter : int
         Generations of the differential-evolution feasibility phase of stage (iii).
     n_grid : int
@@ -862,11 +863,13 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     last_diag: EsoDiagnosis | None = None
     best_fail = None
     rejected: list[str] = []
-    # the first few candidates: the smallest feasible ω0 and fallbacks just above it
+    # the smallest feasible ω0 and fallbacks just above it; a candidate that fails stage (ii)
+    # (a small fit) does not use up one of the max_candidates that reach stage (iii) — with a
+    # b0 range, whole b0 values fail model matching there
     cands = [(float(a), float(b)) for a, b in cands]
-    for w0, b0 in progress(cands[:max_candidates], total=min(len(cands), max_candidates),
-                           desc="omega0"):
-        if time.monotonic() > deadline:
+    reached_iii = 0
+    for w0, b0 in progress(cands, total=len(cands), desc="omega0"):
+        if time.monotonic() > deadline or reached_iii >= max_candidates:
             break
         eso = ExtendedStateObserver(e.order, b0, w0)
         mm = [sp for sp in e.specs if sp.kind == "model_matching"]
@@ -882,6 +885,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
                                      f"omega0 = {w0:.4g}", dict(st2.values))
             rejected.append(str(last_diag))
             continue
+        reached_iii += 1
         eso = ExtendedStateObserver(e.order, b0, w0)
         ref = eso_loop_refinement(problem, eso)
         # model matching is tight near the ESO loop's peak: a denser grid in its band keeps the
