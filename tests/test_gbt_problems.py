@@ -167,3 +167,70 @@ def test_az_hand_eso_loop_meets_sensitivity_between_3_and_6(problems):
                        / p.eso.specs[0].bound.magnitude(w)).max(axis=0)
     assert ex[w <= 6].max() < -3.0
     assert ex[(w > 7.9) & (w < 10)].max() > 2.0
+
+
+@pytest.mark.parametrize("axis", AXES)
+def test_free_b0_variant_is_the_problem_with_b0_free(problems, axis):
+    """gbt_{axis}_b0.toml: the same models and (3.18)/(3.19) specs, b0 a range, the wind bound
+    tightened (az also bounds the reference → rate-command path)."""
+    base = load_problem(problems / f"gbt_{axis}.toml")
+    var = load_problem(problems / f"gbt_{axis}_b0.toml")
+    w = np.logspace(-2, 2, 200)
+    np.testing.assert_array_equal(var.plant.response(w), base.plant.response(w))
+    assert var.eso.b0 == (0.005, 0.08) and base.eso.b0 == (0.02, 0.02)
+    assert var.eso.omega0 == base.eso.omega0
+    kinds = [s.kind for s in var.specs]
+    assert kinds == ["stability", "tracking", "disturbance_rms"] + (
+        ["reference_effort"] if axis == "az" else [])
+    wind = [s for s in var.specs if s.kind == "disturbance_rms"][0]
+    assert wind.bound.value < {"az": 0.36, "el": 0.5}[axis]
+
+
+@pytest.mark.parametrize("axis", AXES)
+def test_free_b0_designs_beat_the_hand_design_where_it_counts(problems, axis):
+    """The stored free-b0 designs pass the checker on the dissertation's problem (a reduced
+    re-check, fresh seed), meet the wind target of min(0.5, hand) and have a lower peak
+    noise-to-command gain max |C_total·S| than the hand design."""
+    from qftsynth.check import loop_response
+
+    p = load_problem(problems / f"gbt_{axis}.toml")
+    d = load_design(problems / "designs" / f"gbt_{axis}_b0_synth.json")
+    hand = load_design(problems / "designs" / f"gbt_{axis}_thesis.json")
+    cert = check_design(p, d, points=1500, seed=4)
+    assert cert.passed and cert.stable
+    wind = [r for r in cert.specs if r.kind == "disturbance_rms"][0]
+    assert wind.met
+    w = np.logspace(np.log10(0.003), np.log10(300), 4000)
+    P = p.plant.response(w)
+
+    def peak_db(design) -> float:
+        lr = loop_response(design, P, w)
+        return float(20 * np.log10(np.max(np.abs(lr.C_total * lr.S))))
+
+    assert peak_db(d) < peak_db(hand) - 5.0
+    assert d.eso.b0 != 0.02 and 0.005 <= d.eso.b0 <= 0.08
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("axis", AXES)
+def test_free_b0_designs_simulate_better_than_the_hand_design(problems, axis, tmp_path, capsys):
+    """On the surrogate simulations of `compare` (discrete loop, Ts = 0.02 s), at every
+    elevation: the free-b0 design's step overshoot, 2 % settling and peak rate command are no
+    worse than the hand design's, and its simulated wind RMS ratio to the legacy PID meets
+    min(0.5, hand)."""
+    from qftsynth.cli import main
+
+    D = problems / "designs"
+    names = [f"gbt_{axis}_b0_synth", f"gbt_{axis}_thesis", f"gbt_{axis}_legacy_pid"]
+    assert main(["compare", str(problems / f"gbt_{axis}.toml"),
+                 *[str(D / f"{n}.json") for n in names], "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    ours, hand, legacy = names
+    rows = out["simulations"]
+    for r in rows:
+        v = r["values"]
+        if r["scenario"] == "step" and r["metric"] in ("overshoot_pct", "settling_time_s",
+                                                       "peak_u"):
+            assert v[ours] <= v[hand], (r["case"], r["metric"], v)
+        if r["scenario"] == "wind" and r["metric"] == "rms_encoder_error":
+            assert v[ours] / v[legacy] <= min(0.5, v[hand] / v[legacy]), (r["case"], v)

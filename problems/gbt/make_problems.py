@@ -1,4 +1,5 @@
-"""Generate ``problems/gbt_az.toml`` and ``problems/gbt_el.toml`` from the GBT surrogate.
+"""Generate ``problems/gbt_az.toml`` and ``problems/gbt_el.toml`` (and their variants
+``gbt_az_co2.toml``, ``gbt_az_b0.toml``, ``gbt_el_b0.toml``) from the GBT surrogate.
 
 Run ``python problems/gbt/make_problems.py`` after any change to ``qftsynth/gbt/data/*.toml``
 (the surrogate's data, package data since a wheel must carry it);
@@ -259,6 +260,46 @@ def order2_text(axis: str) -> str:
     return new
 
 
+# the free-b0 variants: b0 searched over [0.005, 0.08] (the dissertation fixes 0.02); az also
+# bounds the reference -> rate-command path, the frequency-domain form of the step's peak rate
+B0_RANGE = "[0.005, 0.08]"
+B0_REFERENCE_EFFORT = {"az": 12.0}
+# the wind bound of the free-b0 variants keeps ~10 % below the target min(0.5, hand): the
+# certified ratio is the exact integral, but `compare` also simulates one 300 s wind
+# realisation, whose RMS scatters by several per cent around it
+B0_WIND_RATIO = {"az": 0.32, "el": 0.45}
+
+
+def free_b0_text(axis: str) -> str:
+    """``gbt_{axis}_b0.toml``: the same problem with b0 free in synthesis, what issue 13 asks
+    to show when the dissertation's structure (b0 = 0.02) misses a target."""
+    text = problem_text(axis).replace(f'name = "gbt_{axis}"', f'name = "gbt_{axis}_b0"')
+    text = text.replace("ESO + notch + 2-DOF QFT", "ESO + notch + 2-DOF QFT, b0 free")
+    old = "b0 = 0.02\n"
+    assert text.count(old) == 1
+    text = text.replace(old, f"b0 = {B0_RANGE}   # free: scanned in stage (i), a variable of the "
+                             "joint final stage\n")
+    wind_old = (f"bound = {WIND_RATIO[axis]!r}\n", f"wind RMS <= {WIND_RATIO[axis]:g} x")
+    wind_new = (f"bound = {B0_WIND_RATIO[axis]!r}\n", f"wind RMS <= {B0_WIND_RATIO[axis]:g} x")
+    for a, b in zip(wind_old, wind_new):
+        assert text.count(a) == 1
+        text = text.replace(a, b)
+    bound = B0_REFERENCE_EFFORT.get(axis)
+    if bound is not None:
+        marker = "\n# ---- ESO (chapter 3)"
+        assert text.count(marker) == 1
+        text = text.replace(marker, "\n".join([
+            "",
+            "# ---- the reference -> rate-command path |F·H1'·F_o·C_o·S|: its peak bounds the",
+            "# rate command of a reference step (the hand design's max is 15.9)",
+            "[[spec]]",
+            'kind = "reference_effort"',
+            f"bound = {bound!r}",
+            f"name = \"reference -> rate command |F·H1'·F_o·C_o·S| <= {bound:g}\"",
+            ""]) + marker)
+    return text
+
+
 def main() -> None:
     for axis in gbt.AXES:
         path = ROOT / "problems" / f"gbt_{axis}.toml"
@@ -267,6 +308,10 @@ def main() -> None:
     path = ROOT / "problems" / "gbt_az_co2.toml"
     path.write_text(order2_text("az"), encoding="utf-8")
     print(f"wrote {path}")
+    for axis in gbt.AXES:
+        path = ROOT / "problems" / f"gbt_{axis}_b0.toml"
+        path.write_text(free_b0_text(axis), encoding="utf-8")
+        print(f"wrote {path}")
     write_designs()
 
 
