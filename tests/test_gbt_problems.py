@@ -213,20 +213,21 @@ def test_free_b0_designs_beat_the_hand_design_where_it_counts(problems, axis):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("axis", AXES)
-def test_free_b0_designs_simulate_better_than_the_hand_design(problems, axis, tmp_path, capsys):
-    """On the surrogate simulations of `compare` (discrete loop, Ts = 0.02 s), at every
-    elevation: the free-b0 design's step overshoot, 2 % settling and peak rate command are no
-    worse than the hand design's, and its simulated wind RMS ratio to the legacy PID meets
-    min(0.5, hand)."""
-    from qftsynth.cli import main
+def test_free_b0_designs_simulate_better_than_the_hand_design(problems, axis):
+    """On the surrogate simulations of `compare` (discrete loop, Ts = 0.02 s), at the extreme
+    elevations (the four agree to < 0.5 %): the free-b0 design's step overshoot, 2 % settling
+    and peak rate command are no worse than the hand design's, and its simulated wind RMS
+    ratio to the legacy PID meets min(0.5, hand)."""
+    from qftsynth.gbt.compare import GbtSimulations
 
     D = problems / "designs"
     names = [f"gbt_{axis}_b0_synth", f"gbt_{axis}_thesis", f"gbt_{axis}_legacy_pid"]
-    assert main(["compare", str(problems / f"gbt_{axis}.toml"),
-                 *[str(D / f"{n}.json") for n in names], "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    designs = [load_design(D / f"{n}.json") for n in names]
+    res = GbtSimulations(elevations=(5.0, 90.0)).run(
+        load_problem(problems / f"gbt_{axis}.toml"), designs, names, names[-1])
     ours, hand, legacy = names
-    rows = out["simulations"]
+    rows = res.to_json()["simulations"]
+    assert {r["case"] for r in rows} == {f"{axis} 5 deg", f"{axis} 90 deg"}
     for r in rows:
         v = r["values"]
         if r["scenario"] == "step" and r["metric"] in ("overshoot_pct", "settling_time_s",
