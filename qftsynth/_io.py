@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_write_json", "save_figure",
-           "OutputFolder"]
+           "OutputFolder", "remove_stale_verdicts", "VERDICT_FILES"]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -104,3 +104,27 @@ class OutputFolder:
         finally:
             shutil.rmtree(self.tmp, ignore_errors=True)
         return False
+
+
+#: what a synthesis output folder states its verdict with: the design and its certificate and
+#: report (feasible), the proof (infeasible), the not-found report and the failed candidate
+VERDICT_FILES = ("design.json", "certificate.json", "report.md", "report.html", "proof.json",
+                 "not_found.json", "failed_candidate.json")
+
+
+def remove_stale_verdicts(folder: str | os.PathLike | None, written: set[str],
+                          extra: tuple[str, ...] = ()) -> None:
+    """Remove the verdict files (and ``extra`` files or folders) of an earlier run that this
+    run did not write, so that a reused output folder never shows two verdicts."""
+    import shutil
+
+    if not folder:
+        return
+    for name in VERDICT_FILES + tuple(extra):
+        if name in written:
+            continue
+        target = Path(folder) / name
+        if target.is_dir():
+            shutil.rmtree(target, ignore_errors=True)
+        elif target.exists():
+            target.unlink()

@@ -237,6 +237,9 @@ def design_from_dict(data: object) -> Design:
     if not isinstance(data, dict):
         raise InputError("a design must be a JSON object")
     reject_huge_integers(data)
+    if data.get("format") == "qftsynth-cascade-design/1":
+        raise InputError("is a cascade design (two loops); check it against its cascade file "
+                         "(qftsynth-cascade/1)", key="format")
     for k in data:
         if k not in _KEYS:
             raise InputError(f"unknown key (expected one of {', '.join(sorted(_KEYS))})", key=k)

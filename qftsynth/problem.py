@@ -776,10 +776,14 @@ def _parameter_weight_fits(w: ParameterWeight, plant: PlantSet, design: tuple[fl
         raise InputError(f"parameter {unknown[0]!r} is not a parameter of the plant family "
                          f"({', '.join(names)})", key=key)
     mag = w.magnitude_for(np.asarray(design), keys)
+    if not w.value.depends_on_s:
+        # a bound without s is a number per member: it must be positive, not only nonzero
+        mag = np.real(w.value.evaluate(np.zeros((1, len(design))),
+                                       {n: keys[n][:, None] for n in w.value.parameters}))
     bad = ~(np.isfinite(mag) & (mag > 0))
     if bad.any():
         i, k = np.argwhere(bad)[0]
-        raise InputError(f"is not a finite positive magnitude ({mag[i, k]:g}) for member "
+        raise InputError(f"is not a finite positive bound ({mag[i, k]:g}) for member "
                          f"{plant.labels[i]} at {design[k]:g} rad/s", key=key)
 
 

@@ -239,3 +239,62 @@ def test_a_delayed_outer_plant_is_certified_by_the_nyquist_count(tmp_path):
     # a destabilising outer gain is caught the same way
     bad = check_cascade(casc, _design(PLANTED_C2, ([2000.0, 1000.0], [1.0, 10.0])))
     assert not bad.passed and not bad.system.stable
+
+
+def test_an_outer_bound_may_use_a_parameter_of_the_inner_loop(tmp_path):
+    """The outer family is sampled over both loops' parameters, so an outer bound may use an
+    inner-only parameter (k here); it is checked on the equivalent plant."""
+    casc = load_cascade(_write(tmp_path, outer_extra=(
+        '[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*k"\nband = [0, 2]\n')))
+    outer = casc.outer_problem(*PLANTED_C2)
+    assert outer.specs[-1].bound.value.parameters == ("k",)
+    with pytest.raises(InputError, match="'q' is not a parameter") as err:
+        load_cascade(_write(tmp_path, name="q.toml", outer_extra=(
+            '[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*q"\n')))
+    assert err.value.key == "outer.spec[2].bound"
+
+
+def test_wrong_format_and_wrong_design_kind_are_named(tmp_path, capsys):
+    path = _write(tmp_path)
+    path.write_text(path.read_text().replace("qftsynth-cascade/1", "qftsynth-cascade/2"))
+    assert main(["synth", str(path)]) == 2
+    assert "format: unsupported format 'qftsynth-cascade/2'" in capsys.readouterr().err
+    good = _write(tmp_path, name="good.toml")
+    single = tmp_path / "single.json"
+    single.write_text(json.dumps(_design(PLANTED_C2, PLANTED_C1).inner.to_json()))
+    assert main(["check", str(good), str(single)]) == 2
+    assert "is a single-loop design" in capsys.readouterr().err
+    both = tmp_path / "both.json"
+    both.write_text(json.dumps(_design(PLANTED_C2, PLANTED_C1).to_json()))
+    plain = tmp_path / "plain.toml"
+    plain.write_text('format = "qftsynth-problem/1"\nname = "p"\n[plant]\nexpr = "1/(s+1)"\n'
+                     '[frequencies]\ndesign = [1]\n[[spec]]\nkind = "stability"\nbound = 1.3\n')
+    assert main(["check", str(plain), str(both)]) == 2
+    assert "is a cascade design" in capsys.readouterr().err
+
+
+def test_delayed_outer_loop_json_has_no_nan(tmp_path, capsys):
+    path = _write(tmp_path, outer_expr="g*a*exp(-0.05*s)/(s*(s + 10*a))")
+    design = tmp_path / "d.json"
+    design.write_text(json.dumps(_design(PLANTED_C2, PLANTED_C1).to_json()))
+    assert main(["check", str(path), str(design), "--json"]) == 0
+    text = capsys.readouterr().out
+    assert "NaN" not in text and json.loads(text)["system"]["worst_real_part"] is None
+
+
+@pytest.mark.slow
+def test_a_reused_output_folder_keeps_one_verdict(tmp_path, capsys):
+    """A not-found run into a folder of an earlier certified cascade removes its design and
+    reports (and the other way round)."""
+    out = tmp_path / "out"
+    good = _write(tmp_path, name="good.toml")
+    assert main(["synth", str(good), "--out", str(out), "--json", "--time-limit", "60"]) == 0
+    assert (out / "design.json").exists() and (out / "inner").is_dir()
+    bad = _write(tmp_path, name="bad.toml", outer_extra=(
+        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    assert main(["synth", str(bad), "--out", str(out), "--json", "--time-limit", "60"]) == 3
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["not_found.json"], names
+    capsys.readouterr()

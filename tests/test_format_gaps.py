@@ -308,6 +308,7 @@ def test_synthesis_meets_a_bound_of_the_family_parameters():
     ("0.01*q", None, {}, "spec[0].bound", "'q' is not a parameter"),
     ("1.2*k", {"models": ["1/(s+1)", "2/(s+2)"]}, {}, "spec[0].bound", "parametric plant"),
     ("k - 1", None, {}, "spec[0].bound", "not a finite positive"),
+    ("0.05*(k - 2)", None, {}, "spec[0].bound", "not a finite positive bound"),
     ("k*exp(-s)", None, {}, "spec[0].bound", "delay"),
 ])
 def test_malformed_parameter_bounds_name_the_key(bound, plant, extra, key, reason):

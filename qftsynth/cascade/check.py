@@ -11,6 +11,7 @@ stability verdict independently; a disagreement fails the certificate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,6 +22,7 @@ from .._io import atomic_write_json
 from .._validate import reject_huge_integers
 from ..check import Certificate, check_design
 from ..check.checker import checker_sample, poles_stable
+from ..design import FORMAT as DESIGN_FORMAT
 from ..design import Design, design_from_dict
 from ..errors import InputError
 from ..expr import parse_expression
@@ -89,8 +91,10 @@ class SystemCheck:
         return self.unstable_plants == 0 and self.plants_checked > 0
 
     def to_json(self) -> dict:
+        # JSON has no NaN: no state-space poles (a delayed outer loop) is null
+        worst = self.worst_real_part if math.isfinite(self.worst_real_part) else None
         return {"plants_checked": self.plants_checked, "unstable_plants": self.unstable_plants,
-                "worst_real_part": self.worst_real_part,
+                "worst_real_part": worst,
                 "unstable_examples": list(self.unstable_examples), "note": self.note,
                 "equivalence_gap": self.equivalence_gap, "method": self.method,
                 "stable": self.stable}
@@ -311,13 +315,17 @@ def cascade_design_from_dict(data: object) -> CascadeDesign:
     if not isinstance(data, dict):
         raise InputError("a cascade design must be a JSON object")
     reject_huge_integers(data)
+    if data.get("format") == DESIGN_FORMAT:
+        raise InputError(f"is a single-loop design ({DESIGN_FORMAT}); a cascade is checked "
+                         f"with a {CASCADE_DESIGN_FORMAT} file (qftsynth synth CASCADE --out "
+                         "DIR writes DIR/design.json)", key="format")
+    if data.get("format") != CASCADE_DESIGN_FORMAT:
+        raise InputError(f"format must be {CASCADE_DESIGN_FORMAT!r}", key="format")
     allowed = {"format", "problem", "status", "inner", "outer"}
     for k in data:
         if k not in allowed:
             raise InputError(f"unknown key (expected one of {', '.join(sorted(allowed))})",
                              key=k)
-    if data.get("format") != CASCADE_DESIGN_FORMAT:
-        raise InputError(f"format must be {CASCADE_DESIGN_FORMAT!r}", key="format")
     loops = {}
     for loop in ("inner", "outer"):
         if loop not in data:

@@ -14,12 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import OutputFolder, atomic_write_json, save_figure
+from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts, save_figure
 from ..errors import InputError
 from .check import CascadeCertificate, CascadeDesign, check_cascade, load_cascade_design
 from .problem import CascadeProblem, load_cascade
 
 __all__ = ["run_synth", "run_check"]
+
+#: what a certified cascade writes besides design.json and certificate.json
+_OUTPUTS = ("step.png", "inner", "outer")
 
 
 def run_synth(args: argparse.Namespace) -> int:
@@ -43,6 +46,7 @@ def run_synth(args: argparse.Namespace) -> int:
         if args.out:
             with OutputFolder(args.out) as tmp:
                 atomic_write_json(tmp / "proof.json", {"loop": "inner", **data})
+            remove_stale_verdicts(args.out, {"proof.json"}, _OUTPUTS)
         if args.json:
             print(json.dumps({"status": "infeasible", "problem": problem.name, "loop": "inner",
                               "proof": data}, sort_keys=True))
@@ -57,6 +61,7 @@ def run_synth(args: argparse.Namespace) -> int:
                 atomic_write_json(tmp / "not_found.json", {"status": "not_found",
                                                            "message": str(err),
                                                            "tried": err.tried, **report})
+            remove_stale_verdicts(args.out, {"not_found.json"}, _OUTPUTS)
         if args.json:
             print(json.dumps({"status": "not_found", "problem": problem.name,
                               "message": str(err), "tried": err.tried, **report},
@@ -68,6 +73,7 @@ def run_synth(args: argparse.Namespace) -> int:
     if args.out:
         _write_outputs(args.out, problem, res.design, res.certificate, res.outer_problem,
                        title=f"qftsynth synth: {problem.name}")
+        remove_stale_verdicts(args.out, {"design.json", "certificate.json"})
     summary = _summary(problem, res.design, res.certificate) | {
         "time_s": round(res.elapsed, 3),
         "loops": {"inner": {"time_s": round(res.inner.elapsed, 3),
@@ -126,9 +132,13 @@ def _print(s: dict, out) -> None:
             print(f"    {r['name']}: worst excess {r['worst_excess_db']:.4f} dB at "
                   f"{r['at_omega']:.4g} rad/s")
     sy = s["system"]
-    print(f"  two-loop system (state space): {sy['unstable_plants']} of "
-          f"{sy['plants_checked']} sampled plants unstable, worst pole real part "
-          f"{sy['worst_real_part']:.4g}")
+    if sy["worst_real_part"] is None:
+        print(f"  two-loop system ({sy['method']}): {sy['unstable_plants']} of "
+              f"{sy['plants_checked']} sampled plants unstable")
+    else:
+        print(f"  two-loop system ({sy['method']}): {sy['unstable_plants']} of "
+              f"{sy['plants_checked']} sampled plants unstable, worst pole real part "
+              f"{sy['worst_real_part']:.4g}")
     if sy["note"]:
         print(f"  note: {sy['note']}")
     if out:

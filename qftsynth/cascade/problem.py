@@ -99,12 +99,14 @@ def controller_expression(num, den) -> str:
 
 
 def is_cascade_file(path: str | Path) -> bool:
-    """Whether ``path`` is a TOML file declaring ``format = "qftsynth-cascade/1"`` (any
-    unreadable file is not: :func:`qftsynth.problem.load_problem` then says why)."""
+    """Whether ``path`` is a TOML file declaring a cascade format (``qftsynth-cascade/…``);
+    an unreadable file is not: :func:`qftsynth.problem.load_problem` then says why."""
     try:
-        return read_toml(path).get("format") == CASCADE_FORMAT
+        fmt = read_toml(path).get("format")
     except InputError:
         return False
+    # another version of the cascade format is a cascade file too: its loader names the format
+    return isinstance(fmt, str) and fmt.startswith("qftsynth-cascade/")
 
 
 def load_cascade(path: str | Path) -> CascadeProblem:
@@ -128,16 +130,16 @@ def cascade_from_dict(data: Mapping, *, base: Path | None = None,
     base = base or Path(".")
     if not isinstance(data, Mapping):
         raise InputError("a cascade file must be a TOML document")
+    if data.get("format") != CASCADE_FORMAT:
+        raise InputError(f"unsupported format {data.get('format')!r}; expected "
+                         f"{CASCADE_FORMAT!r}", key="format")
     for k in data:
         if k not in _TOP_KEYS:
             raise InputError(f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})",
                              key=k)
-    for k in ("format", "name", "inner", "outer"):
+    for k in ("name", "inner", "outer"):
         if k not in data:
             raise InputError("missing required key", key=k)
-    if data["format"] != CASCADE_FORMAT:
-        raise InputError(f"unsupported format {data['format']!r}; expected "
-                         f"{CASCADE_FORMAT!r}", key="format")
     name = data["name"]
     if not isinstance(name, str):
         raise InputError("must be a string", key="name")
@@ -164,7 +166,10 @@ def cascade_from_dict(data: Mapping, *, base: Path | None = None,
                                      "disks are not supported in its loops",
                                      key=f"{loop}.plant.{k}")
     inner = _loop_problem(name, "inner", data["inner"], base, path)
-    outer_preview = _loop_problem(name, "outer", data["outer"], base, path)
+    # the outer loop on its own plant P1; its bounds may use parameters of either loop, so
+    # bounds of parameters are checked on the equivalent plant below, not here
+    outer_preview = _loop_problem(name, "outer", _without_parameter_bounds(data["outer"]),
+                                  base, path)
     for loop, prob in (("inner", inner), ("outer", outer_preview)):
         if prob.order_search is not None:
             raise InputError('structure = "auto" is not supported in a cascade loop; state '
@@ -190,6 +195,29 @@ def _loop_problem(name: str, loop: str, table: Mapping, base: Path,
         return problem_from_dict(data, base=base, path=path)
     except InputError as err:
         raise err.located(key_prefix=loop) from None
+
+
+def _without_parameter_bounds(table: Mapping) -> dict:
+    """The loop table with every bound that is an expression of parameters replaced by 1."""
+    specs = table.get("spec")
+    if not isinstance(specs, list):
+        return dict(table)
+
+    def plain(v: object) -> object:
+        if isinstance(v, str):
+            try:
+                if parse_expression(v).parameters:
+                    return 1.0
+            except InputError:
+                pass  # reported with its key on the equivalent plant
+        return v
+
+    out = []
+    for sp in specs:
+        if isinstance(sp, Mapping):
+            sp = {k: (plain(v) if k in ("bound", "disturbance") else v) for k, v in sp.items()}
+        out.append(sp)
+    return {**table, "spec": out}
 
 
 def _plant_has_delay(plant: Mapping) -> bool:

@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from .._io import OutputFolder, atomic_write_json
+from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
 from ..design import save_design
 from ..errors import InfeasibleError, NotFoundError, SolverError
 
@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         if args.out:
             with OutputFolder(args.out) as tmp:
                 atomic_write_json(tmp / "proof.json", data)
+            remove_stale_verdicts(args.out, {"proof.json"})
         if args.json:
             print(json.dumps({"status": "infeasible", "problem": problem.name, "proof": data},
                              sort_keys=True))
@@ -123,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
             atomic_write_json(out / "certificate.json", result.certificate.to_json())
             (out / "synthesis.md").write_text(synthesis_markdown(problem, result))
         save_design(design, out / "design.json")
+        remove_stale_verdicts(out, {"design.json", "certificate.json", "report.md",
+                                    "report.html"})
     summary = _summary(problem, result)
     if args.json:
         print(json.dumps(summary, sort_keys=True))
@@ -182,16 +185,20 @@ def _with_order_search(problem, max_order: int):
 
 def _write_failed(out, best, report: dict | None) -> None:
     """The best candidate, clearly marked (status ``failed``, never design.json), and the
-    not-found report."""
+    not-found report; an earlier run's verdict files leave the folder."""
     if not out:
         return
     from dataclasses import replace
 
+    written = set()
     with OutputFolder(out) as tmp:
         if best is not None and hasattr(best, "to_json"):
             save_design(replace(best, status="failed"), tmp / "failed_candidate.json")
+            written.add("failed_candidate.json")
         if report is not None:
             atomic_write_json(tmp / "not_found.json", report)
+            written.add("not_found.json")
+    remove_stale_verdicts(out, written)
 
 
 def _summary(problem, result) -> dict:
