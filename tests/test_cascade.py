@@ -219,6 +219,14 @@ def test_motor_cascade_synthesised_and_certified(problems, tmp_path, capsys):
     recheck = json.loads(capsys.readouterr().out)
     assert recheck["certificate"] == "pass"
     assert recheck["system"]["worst_real_part"] < 0
+    # a not-found run into the same folder leaves its verdict only, not this design
+    bad = _write(tmp_path, name="bad.toml", outer_extra=(
+        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    assert main(["synth", str(bad), "--out", str(out), "--json", "--time-limit", "60"]) == 3
+    assert sorted(p.name for p in out.iterdir()) == ["not_found.json"]
+    capsys.readouterr()
 
 
 @pytest.mark.slow
@@ -280,21 +288,3 @@ def test_delayed_outer_loop_json_has_no_nan(tmp_path, capsys):
     assert main(["check", str(path), str(design), "--json"]) == 0
     text = capsys.readouterr().out
     assert "NaN" not in text and json.loads(text)["system"]["worst_real_part"] is None
-
-
-@pytest.mark.slow
-def test_a_reused_output_folder_keeps_one_verdict(tmp_path, capsys):
-    """A not-found run into a folder of an earlier certified cascade removes its design and
-    reports (and the other way round)."""
-    out = tmp_path / "out"
-    good = _write(tmp_path, name="good.toml")
-    assert main(["synth", str(good), "--out", str(out), "--json", "--time-limit", "60"]) == 0
-    assert (out / "design.json").exists() and (out / "inner").is_dir()
-    bad = _write(tmp_path, name="bad.toml", outer_extra=(
-        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
-        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
-        outer_params="{ g = [1, 10], a = [0.5, 2] }")
-    assert main(["synth", str(bad), "--out", str(out), "--json", "--time-limit", "60"]) == 3
-    names = sorted(p.name for p in out.iterdir())
-    assert names == ["not_found.json"], names
-    capsys.readouterr()

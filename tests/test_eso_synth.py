@@ -159,7 +159,10 @@ def test_b0_range_is_scanned_and_certified():
     d = synthesize_eso(p, seed=0)
     assert d.status == "feasible"
     assert 100 <= d.eso.b0 <= 300 and d.parameters["b0"] == d.eso.b0
-    assert np.min(np.abs(np.geomspace(100, 300, 5) - d.eso.b0)) < 1e-9    # one of the scanned
+    syn = d.parameters["synthesis"]
+    # stage (i) starts from one of the scanned values; the joint final stage then moves b0
+    assert np.min(np.abs(np.geomspace(100, 300, 5) - syn["stage_i"]["b0"])) < 1e-9
+    assert syn["stage_iii"]["joint_b0"] == d.eso.b0
     assert check_design(p, d, seed=777).passed
 
 
