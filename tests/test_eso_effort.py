@@ -175,7 +175,8 @@ def test_sweep_argument(az):
     np.testing.assert_allclose(vals, [0.05, math.sqrt(0.025), 0.5])
     assert parse_sweep(az, f"{az.specs[j].name}=0.1,0.2")[1] == [0.1, 0.2]
     for bad in ("disturbance_rms", "nosuchspec=0.1", "disturbance_rms=0.5:0.1:3",
-                "tracking=0.1", "disturbance_rms=-1"):
+                "tracking=0.1", "disturbance_rms=-1", "disturbance_rms=0.1,,0.2",
+                "disturbance_rms=", "disturbance_rms=0.1,"):
         with pytest.raises(InputError):
             parse_sweep(az, bad)
 
@@ -251,3 +252,19 @@ def test_joint_stage_with_b0_free_is_the_fixed_b0_stage_at_that_b0(az, problems)
         np.testing.assert_allclose(J3.effort_db(x3), J2.effort_db(x2), rtol=1e-12)
     with pytest.raises(ValueError, match="omega0"):
         _Joint(azr, w, 0.0, 0.02, d.eso.omega0, free_b0=True)
+
+
+def test_joint_stage_with_a_negative_b0_range(az, problems):
+    """A b0 range of negative values (a plant of negative high-frequency gain): the joint
+    stage works on ln |b0| and keeps the sign."""
+    from dataclasses import replace
+
+    d = load_design(problems / "designs" / "gbt_az_thesis.json")
+    azr = replace(az, eso=replace(az.eso, b0=(-0.04, -0.01)))
+    w = np.logspace(-2, 2, 50)
+    J3 = _Joint(azr, w, 0.0, -0.02, d.eso.omega0, free_omega0=True, free_b0=True)
+    lo, hi = J3.bounds()
+    assert (lo[-1], hi[-1]) == pytest.approx((math.log(0.01), math.log(0.04)))
+    x = J3.join(*_values(d, az))
+    assert J3.b0_of(x) == pytest.approx(-0.02)
+    assert J3.eso_of(np.r_[x[:-1], math.log(0.03)]).b0 == pytest.approx(-0.03)

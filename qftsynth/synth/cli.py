@@ -249,6 +249,9 @@ def _print_summary(s: dict, out) -> None:
                   f"{r['time_s']:6.1f} s  {hf}")
     for w in s.get("warnings", []):
         print(f"  warning: {w}")
+    if s.get("time_limited"):
+        print("  note: the time limit stopped the search; a longer --time-limit may find a "
+              "better design (the same seed then gives the same design only without it)")
     if s.get("starts"):
         st = s["starts"]
         if "best" in st:

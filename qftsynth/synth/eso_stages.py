@@ -87,6 +87,11 @@ class EsoDiagnosis:
                 f"ω = {self.omega:.4g} rad/s" + (f" ({self.detail})" if self.detail else ""))
 
 
+#: stage-(ii) failures (small F_o fits) tried before the search gives up: with a b0 range the
+#: candidates of whole b0 values can fail model matching before one that works
+MAX_STAGE_II_FAILURES = 40
+
+
 @dataclass(frozen=True)
 class StageOutcome:
     """Result of one stage: parameter values, worst excess (dB) and where, seconds."""
@@ -478,7 +483,8 @@ class _Joint:
             w_lo, w_hi = self.problem.eso.omega0
             lo, hi = np.r_[lo, math.log(w_lo)], np.r_[hi, math.log(w_hi)]
         if self.free_b0:
-            b_lo, b_hi = self.problem.eso.b0
+            # ln |b0|: a range never contains 0 or changes sign (the loader's check)
+            b_lo, b_hi = sorted(abs(b) for b in self.problem.eso.b0)
             lo, hi = np.r_[lo, math.log(b_lo)], np.r_[hi, math.log(b_hi)]
         return lo, hi
 
@@ -501,7 +507,7 @@ class _Joint:
         return float(math.exp(x[-self._n_eso])) if self.free_omega0 else self.omega0
 
     def b0_of(self, x: np.ndarray) -> float:
-        return float(math.exp(x[-1])) if self.free_b0 else self.b0
+        return float(math.copysign(math.exp(x[-1]), self.b0)) if self.free_b0 else self.b0
 
     def eso_of(self, x: np.ndarray) -> ExtendedStateObserver:
         return ExtendedStateObserver(self.problem.eso.order, self.b0_of(x), self.omega0_of(x))
@@ -514,7 +520,7 @@ class _Joint:
         if self.free_omega0:
             x = np.r_[x, math.log(self.omega0 if omega0 is None else omega0)]
         if self.free_b0:
-            x = np.r_[x, math.log(self.b0)]
+            x = np.r_[x, math.log(abs(self.b0))]
         return x
 
     @functools.cached_property
@@ -749,7 +755,7 @@ def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mappin
             # run from the ω0-free result, kept only if it is feasible, stable and better
             J3 = _Joint(problem, J1.w, margin_db, eso.b0, J.omega0_of(x), free_omega0=True,
                         free_b0=True)
-            xb0 = np.r_[x[:lo.size], math.log(J.omega0_of(x)), math.log(eso.b0)]
+            xb0 = np.r_[x[:lo.size], math.log(J.omega0_of(x)), math.log(abs(eso.b0))]
             xb = _optimise(J3, xb0, deadline=deadline)
             if xb is not xb0 and _stable(problem, J3.eso_of(xb), *_rfs(J3, xb)):
                 J, x = J3, xb
@@ -824,7 +830,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         Wall-clock budget in seconds (default: the problem's).
     max_candidates : int
         How many ω0 candidates of stage (i) (smallest first) that pass stage (ii) stage (iii)
-        may try; candidates failing stage (ii) do not count.
+        may try; candidates failing stage (ii) do not count (up to MAX_STAGE_II_FAILURES).
     de_maxiter : int
         Generations of the differential-evolution feasibility phase of stage (iii).
     n_grid : int
@@ -867,9 +873,10 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     # (a small fit) does not use up one of the max_candidates that reach stage (iii) — with a
     # b0 range, whole b0 values fail model matching there
     cands = [(float(a), float(b)) for a, b in cands]
-    reached_iii = 0
+    reached_iii = failed_ii = 0
     for w0, b0 in progress(cands, total=len(cands), desc="omega0"):
-        if time.monotonic() > deadline or reached_iii >= max_candidates:
+        if (time.monotonic() > deadline or reached_iii >= max_candidates
+                or failed_ii >= MAX_STAGE_II_FAILURES):
             break
         eso = ExtendedStateObserver(e.order, b0, w0)
         mm = [sp for sp in e.specs if sp.kind == "model_matching"]
@@ -884,6 +891,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
             last_diag = EsoDiagnosis("ii (F_o)", st2.spec, st2.at_omega, st2.excess_db,
                                      f"omega0 = {w0:.4g}", dict(st2.values))
             rejected.append(str(last_diag))
+            failed_ii += 1
             continue
         reached_iii += 1
         eso = ExtendedStateObserver(e.order, b0, w0)

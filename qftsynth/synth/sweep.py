@@ -111,7 +111,10 @@ def parse_sweep(problem: Problem, text: str) -> tuple[int, list[float]]:
                 raise ValueError
             vals = list(np.geomspace(lo_f, hi_f, n_i))
         else:
-            vals = [float(v) for v in values.split(",") if v.strip()]
+            items = values.split(",")
+            if any(not v.strip() for v in items):
+                raise ValueError
+            vals = [float(v) for v in items]
     except ValueError:
         raise InputError(f"values {values!r}: expected lo:hi:n (0 < lo < hi, 2 <= n <= 50) or "
                          "a comma-separated list of positive numbers", key="sweep") from None
