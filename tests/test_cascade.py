@@ -288,3 +288,21 @@ def test_delayed_outer_loop_json_has_no_nan(tmp_path, capsys):
     assert main(["check", str(path), str(design), "--json"]) == 0
     text = capsys.readouterr().out
     assert "NaN" not in text and json.loads(text)["system"]["worst_real_part"] is None
+
+
+def test_an_infeasible_inner_loop_is_a_proof_for_the_cascade(tmp_path, capsys):
+    """The inner specs depend on the inner loop alone: their proof of infeasibility is the
+    cascade's (exit 1, proof.json names the loop)."""
+    path = _write(tmp_path, inner_extra=(
+        "[inner.check]\nplants = 150\n"
+        '[[inner.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+        '[[inner.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'))
+    text = path.read_text().replace('params = { k = [1, 3], a = [0.5, 2] }',
+                                    'params = { k = [1, 10], a = [0.5, 2] }')
+    path.write_text(text)
+    out = tmp_path / "out"
+    rc = main(["synth", str(path), "--json", "--out", str(out), "--time-limit", "60"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 1 and res["status"] == "infeasible" and res["loop"] == "inner"
+    assert json.loads((out / "proof.json").read_text())["loop"] == "inner"
+    assert sorted(p.name for p in out.iterdir()) == ["proof.json"]

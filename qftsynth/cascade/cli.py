@@ -27,9 +27,9 @@ _OUTPUTS = ("step.png", "inner", "outer")
 
 def run_synth(args: argparse.Namespace) -> int:
     """``qftsynth synth CASCADE``."""
-    from ..cli.common import executor_from_args
+    from ..cli.common import executor_from_args, report_infeasible
     from ..errors import InfeasibleError, NotFoundError, SolverError
-    from ..synth.diagnosis import diagnosis_text, not_found_text
+    from ..synth.diagnosis import not_found_text
     from .synth import synthesize_cascade
 
     for flag, value in (("--sweep", args.sweep), ("--max-order", args.max_order),
@@ -41,19 +41,9 @@ def run_synth(args: argparse.Namespace) -> int:
         res = synthesize_cascade(problem, backend=args.backend, seed=args.seed,
                                  time_limit=args.time_limit, executor=executor_from_args(args))
     except InfeasibleError as err:
-        proof = err.diagnosis
-        data = proof.to_json() if hasattr(proof, "to_json") else {"diagnosis": str(proof)}
-        if args.out:
-            with OutputFolder(args.out) as tmp:
-                atomic_write_json(tmp / "proof.json", {"loop": "inner", **data})
-            remove_stale_verdicts(args.out, {"proof.json"}, _OUTPUTS)
-        if args.json:
-            print(json.dumps({"status": "infeasible", "problem": problem.name, "loop": "inner",
-                              "proof": data}, sort_keys=True))
-        else:
-            print(f"cascade {problem.name}: INFEASIBLE (proved for the inner loop)")
-            print(diagnosis_text(proof))
-        return 1
+        return report_infeasible(args, problem.name, err, extra={"loop": "inner"},
+                                 stale=_OUTPUTS, heading=f"cascade {problem.name}: INFEASIBLE "
+                                 "(proved for the inner loop)")
     except SolverError as err:
         report = getattr(err, "report", {})
         if args.out:

@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-__all__ = ["print_table", "add_parallel_arguments", "executor_from_args"]
+__all__ = ["print_table", "add_parallel_arguments", "executor_from_args", "report_infeasible"]
 
 
 def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=None) -> None:
@@ -37,3 +37,28 @@ def executor_from_args(args: argparse.Namespace):
 
     return Executor(workers=getattr(args, "workers", 1) or 1,
                     scheduler=getattr(args, "scheduler", None))
+
+
+def report_infeasible(args: argparse.Namespace, name: str, err, *, heading: str,
+                      extra: dict | None = None, stale: tuple[str, ...] = ()) -> int:
+    """An infeasibility proof: ``proof.json`` into ``--out`` (an earlier run's verdict files
+    leave), one JSON object with ``--json``, else the heading and the diagnosis; exit code 1."""
+    import json
+
+    from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
+    from ..synth.diagnosis import diagnosis_text
+
+    proof = err.diagnosis
+    data = proof.to_json() if hasattr(proof, "to_json") else {"diagnosis": str(proof)}
+    extra = extra or {}
+    if args.out:
+        with OutputFolder(args.out) as tmp:
+            atomic_write_json(tmp / "proof.json", {**extra, **data} if extra else data)
+        remove_stale_verdicts(args.out, {"proof.json"}, stale)
+    if args.json:
+        print(json.dumps({"status": "infeasible", "problem": name, **extra, "proof": data},
+                         sort_keys=True))
+    else:
+        print(heading)
+        print(diagnosis_text(proof))
+    return 1

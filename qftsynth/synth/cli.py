@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``qftsynth synth``."""
     from ..cascade.problem import is_cascade_file
     from ..problem import load_problem
-    from .diagnosis import diagnosis_text, not_found_text
+    from .diagnosis import not_found_text
     from .driver import run_synthesis
     from .report import synthesis_markdown, synthesis_section
 
@@ -76,19 +76,10 @@ def run(args: argparse.Namespace) -> int:
         result = run_synthesis(problem, backend=args.backend, seed=args.seed,
                                time_limit=args.time_limit, executor=executor_from_args(args))
     except InfeasibleError as err:
-        proof = err.diagnosis
-        data = proof.to_json() if hasattr(proof, "to_json") else {"diagnosis": str(proof)}
-        if args.out:
-            with OutputFolder(args.out) as tmp:
-                atomic_write_json(tmp / "proof.json", data)
-            remove_stale_verdicts(args.out, {"proof.json"})
-        if args.json:
-            print(json.dumps({"status": "infeasible", "problem": problem.name, "proof": data},
-                             sort_keys=True))
-        else:
-            print(f"problem {problem.name}: INFEASIBLE (proved)")
-            print(diagnosis_text(proof))
-        return 1
+        from ..cli.common import report_infeasible
+
+        return report_infeasible(args, problem.name, err,
+                                 heading=f"problem {problem.name}: INFEASIBLE (proved)")
     except NotFoundError as err:
         _write_failed(args.out, err.best, {"status": "not_found", "problem": problem.name,
                                            "message": str(err), "tried": err.tried,
