@@ -207,10 +207,30 @@ def load_design(path: str | Path) -> Design:
     """
     path = Path(path)
     name = str(path)
+    data = read_design_json(path)
+    try:
+        design = design_from_dict(data)
+    except InputError as err:
+        raise err.located(file=name) from None
+    if not design.name:
+        design = replace(design, name=path.stem)
+    return design
+
+
+def read_design_json(path: str | Path) -> object:
+    """The parsed JSON of a design file (single-loop or cascade), size-limited.
+
+    Raises
+    ------
+    InputError
+        ``FILE: reason``: missing, a directory, too large, not UTF-8, invalid JSON.
+    """
+    path = Path(path)
+    name = str(path)
     try:
         if path.stat().st_size > MAX_DESIGN_BYTES:
             raise InputError("file too large for a design", file=name)
-        data = json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError("file not found", file=name) from None
     except IsADirectoryError:
@@ -219,13 +239,6 @@ def load_design(path: str | Path) -> Design:
         raise InputError(f"invalid JSON: {err}", file=name) from None
     except RecursionError:
         raise InputError("invalid JSON: nested too deeply", file=name) from None
-    try:
-        design = design_from_dict(data)
-    except InputError as err:
-        raise err.located(file=name) from None
-    if not design.name:
-        design = replace(design, name=path.stem)
-    return design
 
 
 _KEYS = {"format", "problem", "controller", "prefilter", "eso", "parameters", "certificate",

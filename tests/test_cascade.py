@@ -306,3 +306,13 @@ def test_an_infeasible_inner_loop_is_a_proof_for_the_cascade(tmp_path, capsys):
     assert rc == 1 and res["status"] == "infeasible" and res["loop"] == "inner"
     assert json.loads((out / "proof.json").read_text())["loop"] == "inner"
     assert sorted(p.name for p in out.iterdir()) == ["proof.json"]
+
+
+def test_sensors_in_both_loops_enter_the_system_check(tmp_path):
+    """With an inner and an outer sensor the state-space system still reproduces the
+    equivalent plant the outer certificate checked."""
+    casc = load_cascade(_write(tmp_path, inner_extra='[inner.sensor]\nexpr = "1/(s/200 + 1)"',
+                               outer_extra='[outer.sensor]\nexpr = "1/(s/300 + 1)"'))
+    cert = check_cascade(casc, _design(PLANTED_C2, PLANTED_C1))
+    assert cert.system.method == "state space" and cert.system.equivalence_gap < 1e-9
+    assert cert.system.stable == cert.outer.stable

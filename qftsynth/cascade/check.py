@@ -23,12 +23,12 @@ from .._validate import reject_huge_integers
 from ..check import Certificate, check_design
 from ..check.checker import checker_sample, poles_stable
 from ..design import FORMAT as DESIGN_FORMAT
-from ..design import Design, design_from_dict
+from ..design import Design, design_from_dict, read_design_json
 from ..errors import InputError
 from ..expr import parse_expression
 from ..parallel import SERIAL, Executor
 from ..problem import Problem
-from .problem import CascadeProblem
+from .problem import CascadeProblem, paired_members
 
 __all__ = ["CascadeDesign", "CascadeCertificate", "SystemCheck", "check_cascade",
            "cascade_certificate",
@@ -210,8 +210,8 @@ def _system_check(problem: CascadeProblem, design: CascadeDesign, outer: Problem
 
     c1 = control.ss(design.outer.controller.to_control())
     c2 = control.ss(design.inner.controller.to_control())
-    h1, h2 = (None if h is None else control.ss(h) for h in
-              (_tf(raw["outer"].get("sensor")), _tf(raw["inner"].get("sensor"))))
+    h1, h2 = (None if h is None else control.ss(h.transfer_function())
+              for h in (outer.sensor, problem.inner.sensor))
     worst, unstable = -np.inf, 0
     examples: list[str] = []
     cache: dict[str, object] = {}
@@ -256,12 +256,6 @@ def _relative_gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(gap)) if gap.size else 0.0
 
 
-def _tf(table: Mapping | None):
-    if not isinstance(table, Mapping):
-        return None
-    return parse_expression(table["expr"]).transfer_function()
-
-
 def _rational_tf(text: str, env: Mapping[str, float], cache: dict):
     e = cache.get(text)
     if e is None:
@@ -280,11 +274,7 @@ def _member_pairs(ip: Mapping, op: Mapping, sample) -> list[tuple[str, str, dict
         names, rows = pv
         return [(op["expr"], ip["expr"], {**fixed, **dict(zip(names, map(float, row)))})
                 for row in rows]
-    mi = list(ip["models"]) if "models" in ip else None
-    mo = list(op["models"]) if "models" in op else None
-    n = len(mo if mo is not None else mi)  # type: ignore[arg-type]
-    p1 = mo if mo is not None else [op["expr"]] * n
-    p2 = mi if mi is not None else [ip["expr"]] * n
+    p1, p2 = paired_members(ip, op)
     return [(a, b, {}) for a, b in zip(p1, p2)]
 
 
@@ -295,15 +285,8 @@ def save_cascade_design(design: CascadeDesign, path: str | Path) -> Path:
 
 def load_cascade_design(path: str | Path) -> CascadeDesign:
     """Read a cascade design file (``qftsynth-cascade-design/1``); errors name the key."""
-    import json
-
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("file not found", file=str(path)) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
-        raise InputError(f"not a readable JSON design: {err}", file=str(path)) from None
+    data = read_design_json(path)
     try:
         return cascade_design_from_dict(data)
     except InputError as err:

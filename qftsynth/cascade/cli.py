@@ -147,28 +147,27 @@ def _write_outputs(folder, problem: CascadeProblem, design: CascadeDesign,
                             title=f"{title}, outer loop (equivalent plant)")
         atomic_write_json(tmp / "certificate.json", cert.to_json())
         save_cascade_design(design, tmp / "design.json")
-        save_figure(step_figure(problem, design), tmp / "step.png")
+        save_figure(step_figure(problem, design, outer), tmp / "step.png")
 
 
-def step_figure(problem: CascadeProblem, design: CascadeDesign, *, members: int = 24):
+def step_figure(problem: CascadeProblem, design: CascadeDesign, outer, *, members: int = 24):
     """Step responses r → y of the complete two-loop system (prefilter included) for the
-    nominal and up to ``members`` plants of the design sample."""
+    nominal and up to ``members`` plants of the design sample of ``outer`` (the outer problem
+    on the equivalent plant of ``design.inner``)."""
     import control
     from matplotlib.figure import Figure
 
     from ..expr import parse_expression
-    from .check import _member_pairs, _rational_tf, _tf
+    from .check import _member_pairs, _rational_tf
 
     raw = problem.raw
-    pairs = _member_pairs(raw["inner"]["plant"], raw["outer"]["plant"],
-                          problem.outer_problem(design.inner.controller.num,
-                                                design.inner.controller.den).plant)
+    pairs = _member_pairs(raw["inner"]["plant"], raw["outer"]["plant"], outer.plant)
     pick = np.unique(np.linspace(0, len(pairs) - 1, min(members, len(pairs))).astype(int))
     c1 = control.ss(design.outer.controller.to_control())
     c2 = control.ss(design.inner.controller.to_control())
     f = design.outer.prefilter.to_control() if design.outer.prefilter else 1
-    h1 = _tf(raw["outer"].get("sensor"))
-    h2 = _tf(raw["inner"].get("sensor"))
+    h1, h2 = (None if h is None else h.transfer_function()
+              for h in (outer.sensor, problem.inner.sensor))
     fig = Figure(figsize=(7, 4))
     ax = fig.add_subplot(1, 1, 1)
     cache: dict = {}

@@ -34,7 +34,7 @@ from ..problem import FORMAT as PROBLEM_FORMAT
 from ..problem import Problem, problem_from_dict, read_toml
 
 __all__ = ["CASCADE_FORMAT", "CascadeProblem", "load_cascade", "cascade_from_dict",
-           "is_cascade_file", "controller_expression"]
+           "is_cascade_file", "controller_expression", "paired_members"]
 
 CASCADE_FORMAT = "qftsynth-cascade/1"
 _TOP_KEYS = {"format", "name", "description", "inner", "outer"}
@@ -280,15 +280,23 @@ def _paired_models(ip: Mapping, op: Mapping, eq) -> dict:
     if mi is not None and mo is not None and len(mi) != len(mo):
         raise InputError(f"{len(mo)} outer models against {len(mi)} inner models; model "
                          "lists pair member by member", key="outer.plant.models")
-    n = len(mo if mo is not None else mi)  # type: ignore[arg-type]
-    p1 = mo if mo is not None else [op["expr"]] * n
-    p2 = mi if mi is not None else [ip["expr"]] * n
+    p1, p2 = paired_members(ip, op)
     src = op if mo is not None else ip
     plant: dict = {"models": [eq(a, b) for a, b in zip(p1, p2)]}
     for k in ("names", "nominal"):
         if k in src:
             plant[k] = src[k]
     return plant
+
+
+def paired_members(ip: Mapping, op: Mapping) -> tuple[list[str], list[str]]:
+    """The outer (P1) and inner (P2) expressions of the members of a model-list cascade, in
+    pairs: lists member by member, a fixed expression repeated for every member."""
+    mi = list(ip["models"]) if "models" in ip else None
+    mo = list(op["models"]) if "models" in op else None
+    n = len(mo if mo is not None else mi)  # type: ignore[arg-type]
+    return (mo if mo is not None else [op["expr"]] * n,
+            mi if mi is not None else [ip["expr"]] * n)
 
 
 def _same_value(a: object, b: object) -> bool:
