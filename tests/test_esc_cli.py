@@ -67,7 +67,8 @@ def test_tune_json_schema(tmp_path, capsys):
     assert printed == json.loads((out / "esc_design.json").read_text())
     assert set(printed) == {"thesis", "tuned", "stability", "scenarios", "basin", "seconds"}
     params = printed["tuned"]["params"]
-    assert set(params) == {"k", "a", "omega", "dither_phase", "demod_phase", "washout", "lowpass"}
+    assert set(params) == {"k", "a", "omega", "dither_phase", "demod_phase", "washout", "lowpass",
+                           "highpass"}
     for key in ("k", "a", "omega", "dither_phase", "demod_phase"):
         assert len(params[key]) == 2 and all(isinstance(v, float) for v in params[key])
     assert set(printed["tuned"]["mean_signal"]) == {"train", "heldout", "heldout_esc_only"}

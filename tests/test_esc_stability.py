@@ -89,3 +89,26 @@ def test_simulated_convergence_matches_dominant_averaged_pole(sc):
     d = fast_dither_design(sc)
     cc = convergence_check(sc, d, (2 * 4.848e-6, -2 * 4.848e-6))
     assert cc.relative_error < 0.2
+
+
+@pytest.mark.parametrize("hw", [5.0, 20.0])
+def test_highpass_design_simulation_floquet_and_averaged_agree(sc, hw):
+    """A high-pass s/(s+h_w) in the output path, in all three models: the averaged slow pole
+    (no self-dither, T = G_act·Y), the Floquet multiplier and the simulated decay agree."""
+    from dataclasses import replace
+
+    from qftsynth.gbt.esc.design import compensating_phase
+
+    d = fast_dither_design(sc)
+    phi = compensating_phase(sc.plant, d.omega[0], d.washout, hw)
+    e = replace(d, highpass=hw, demod_phase=(phi, phi))
+    # same averaged gain as the design without the high-pass
+    e = replace(e, k=tuple(np.array(e.k) * averaged_matrix(sc, d)[0, 0]
+                           / averaged_matrix(sc, e)[0, 0]))
+    lam = averaged_poles(sc, e)
+    assert lam.real.max() == pytest.approx(averaged_poles(sc, d).real.max(), rel=0.02)
+    mu = floquet_multipliers(sc, e)
+    T = 2 * np.pi / e.omega[0]
+    assert abs(mu[0]) == pytest.approx(np.exp(lam.real.max() * T), abs=2e-3)
+    cc = convergence_check(sc, e, (2 * 4.848e-6, -2 * 4.848e-6))
+    assert cc.relative_error < 0.2

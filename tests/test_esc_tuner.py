@@ -29,7 +29,7 @@ def _assert_limits(sc, d):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(0, 1), min_size=7, max_size=7))
+@given(st.lists(st.floats(0, 1), min_size=8, max_size=8))
 def test_decode_meets_the_box_constraints(u):
     b = _bounds(SC)
     x = [lo + ui * (hi - lo) for ui, (lo, hi) in zip(u, b)]
@@ -119,12 +119,36 @@ def test_robust_score_is_mean_plus_cvar():
 def test_encode_inverts_decode():
     from qftsynth.gbt.esc.tuner import encode
 
-    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0)])
+    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0),
+                  math.log10(5.0)])
+    from dataclasses import replace
+
+    no_hp = replace(SC, tuner=replace(SC.tuner, highpass_range=None))
+    for sc, xx in ((SC, x), (no_hp, x[:7])):
+        d = decode(sc, xx)
+        d2 = decode(sc, encode(sc, d))
+        for f in ("k", "a", "omega", "demod_phase"):
+            np.testing.assert_allclose(getattr(d2, f), getattr(d, f), rtol=1e-9)
+        assert d2.washout == pytest.approx(d.washout) and d2.lowpass == pytest.approx(d.lowpass)
+        assert d2.highpass == pytest.approx(d.highpass)
+    assert decode(SC, x).highpass == pytest.approx(5.0) and decode(no_hp, x[:7]).highpass == 0.0
+
+
+def test_highpass_channels_adapt_equally():
+    """With a high-pass the two channels' averaged gains M_pp are equal (module doc), and the
+    averaged matrix has no self-dither: it is linear in k."""
+    from qftsynth.gbt.esc.stability import averaged_matrix
+
+    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0),
+                  math.log10(5.0)])
     d = decode(SC, x)
-    d2 = decode(SC, encode(SC, d))
-    for f in ("k", "a", "omega", "demod_phase"):
-        np.testing.assert_allclose(getattr(d2, f), getattr(d, f), rtol=1e-9)
-    assert d2.washout == pytest.approx(d.washout) and d2.lowpass == pytest.approx(d.lowpass)
+    M = averaged_matrix(SC, d)
+    assert M[0, 0] == pytest.approx(M[1, 1], rel=1e-12) and M[0, 0] > 0
+    assert d.k[0] != pytest.approx(d.k[1])          # 17.5 rad/s needs more gain than 15
+    from dataclasses import replace
+
+    M2 = averaged_matrix(SC, replace(d, k=(2 * d.k[0], 2 * d.k[1])))
+    np.testing.assert_allclose(M2, 2 * M, rtol=1e-12)
 
 
 def test_constraint_checker_flags_violations():

@@ -272,10 +272,10 @@ def _tune(args) -> int:
     n_jobs = sc.tuner.n_jobs if args.jobs is None else args.jobs
     kw = {"maxiter": args.maxiter, "popsize": args.popsize, "seed": args.seed, "n_jobs": n_jobs}
     warm, warm_paths = _warm_starts(args)
-    # ESC alone first: its design is a warm start for ESC + QD (a loop that locks without the
-    # feed-forward is a robust starting point for the one with it)
-    res = {"esc": tune(sc, "esc", warm_starts=warm, **kw)}
-    res["esc+qd"] = tune(sc, "esc+qd", warm_starts=[*warm, res["esc"].design], **kw)
+    # one design for both modes: the QD feed-forward is switched on or off around the same
+    # ESC, so the design is scored on the scenarios of ESC + QD and of ESC alone together
+    joint = tune(sc, ("esc+qd", "esc"), warm_starts=warm, **kw)
+    res = {"esc": joint, "esc+qd": joint}
     t_tuned = time.perf_counter()
     bad = {}
     for m, r in res.items():
@@ -294,20 +294,27 @@ def _tune(args) -> int:
                "tuned_esc_only": (res["esc"].design, "esc"),
                "thesis": (thesis, "esc+qd"), "thesis_esc_only": (thesis, "esc")}
     held_fid = full_fidelity(sc, ev.heldout_seeds)
-    jobs, index = [], []
+    jobs, index, slot = [], [], {}
     for name, (d, mode) in designs.items():
         for c in cases_for(sc, mode):
-            jobs.append((sc, d, mode, held_fid, c))
-            index.append((name, c.name))
+            # tuned and tuned_esc_only are one design: each (design, mode, scenario) runs once
+            job = (d, mode, c.name)
+            if job not in slot:
+                slot[job] = len(jobs)
+                jobs.append((sc, d, mode, held_fid, c))
+            index.append((name, c.name, slot[job]))
     ex = Executor(workers=max(1, n_jobs))
     vals = parallel_map(_heldout_job, jobs, ex)
     held: dict[str, dict[str, list[float]]] = {n: {} for n in designs}
-    for (name, cname), (v, _) in zip(index, vals):
-        held[name][cname] = [float(x) for x in v]
-    b_runs = parallel_map(_basin_job, [(sc, d, m) for d, m in designs.values()], ex)
-    basins = dict(zip(designs, (b for b, _ in b_runs)))
+    for name, cname, j in index:
+        held[name][cname] = [float(x) for x in vals[j][0]]
+    # Without wind the basin does not depend on the mode (the QD's static error is a constant
+    # shift that the initial offset and the ESC estimate absorb): one run per distinct design.
+    distinct = list(dict.fromkeys(d for d, _ in designs.values()))
+    b_runs = parallel_map(_basin_job, [(sc, d, "esc+qd") for d in distinct], ex)
+    basins = {n: b_runs[distinct.index(d)][0] for n, (d, _) in designs.items()}
     # CPU of the worker processes (their time is not in this process's process_time)
-    worker_cpu = sum(r.worker_cpu_seconds for r in res.values())
+    worker_cpu = joint.worker_cpu_seconds
     if not ex.is_serial:
         worker_cpu += sum(c for _, c in vals) + sum(c for _, c in b_runs)
     t_eval = time.perf_counter()

@@ -5,11 +5,11 @@ The conventions are in docs/architecture.md#extremum-seeking-signal-conventions.
 Per channel p:
 
 - command ``c_p = θ_D,p + a_p sin(ω_p t + β_p) + θ̂_p``, output ``θ_p = G_act[c_p]``
-- ``y_f = 1/(s+h) [f]``
+- ``y_f = 1/(s+h) · s/(s+h_w) [f]`` (``h_w = 0``: no high-pass, the thesis's ``1/(s+h)``)
 - ``ξ_p = k_p sin(ω_p t + β_p − φ_p) y_f``
 - ``θ̂_p = (1/s)(p_c/(s+p_c)) [ξ_p]``
 
-so a design is ``(k, a, ω, β, φ, h, p_c)``; angles rad, amplitudes rad, frequencies rad/s.
+so a design is ``(k, a, ω, β, φ, h, p_c, h_w)``; angles rad, amplitudes rad, frequencies rad/s.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 from qftsynth.gbt.esc.scenario import Plant, Scenario
 
-__all__ = ["ESCDesign", "actuator_response", "compensating_phase", "thesis_design"]
+__all__ = ["ESCDesign", "actuator_response", "compensating_phase", "output_path", "thesis_design"]
 
 Pair = tuple[float, float]
 
@@ -46,6 +46,10 @@ class ESCDesign:
         h of ``y_f = 1/(s+h)[f]``, 1/s.
     lowpass : float
         p_c of ``C_i = p_c/(s+p_c)``, 1/s.
+    highpass : float
+        h_w of the washout ``s/(s+h_w)`` after ``1/(s+h)``, 1/s; 0 (default) is the thesis's
+        output path ``1/(s+h)``, whose DC gain 1/h lets the mean signal through to the
+        demodulator (the self-dither of docs/theory/esc-stability.md).
     """
 
     k: Pair
@@ -55,21 +59,23 @@ class ESCDesign:
     demod_phase: Pair
     washout: float
     lowpass: float
+    highpass: float = 0.0
 
     def to_json(self) -> dict:
         """The ``params`` object of ``esc_design.json`` (issue 5 §6)."""
         return {"k": list(self.k), "a": list(self.a), "omega": list(self.omega),
                 "dither_phase": list(self.dither_phase),
                 "demod_phase": list(self.demod_phase),
-                "washout": self.washout, "lowpass": self.lowpass}
+                "washout": self.washout, "lowpass": self.lowpass, "highpass": self.highpass}
 
     @classmethod
     def from_json(cls, d: dict) -> "ESCDesign":
-        """Inverse of :meth:`to_json`."""
+        """Inverse of :meth:`to_json` (a file without ``highpass`` has none: h_w = 0)."""
         pair = lambda key: (float(d[key][0]), float(d[key][1]))  # noqa: E731
         return cls(k=pair("k"), a=pair("a"), omega=pair("omega"),
                    dither_phase=pair("dither_phase"), demod_phase=pair("demod_phase"),
-                   washout=float(d["washout"]), lowpass=float(d["lowpass"]))
+                   washout=float(d["washout"]), lowpass=float(d["lowpass"]),
+                   highpass=float(d.get("highpass", 0.0)))
 
     def with_amplitude(self, a: float | Pair) -> "ESCDesign":
         """Copy with a new dither amplitude (a scalar sets both channels)."""
@@ -84,14 +90,22 @@ def actuator_response(plant: Plant, omega: float) -> complex:
                    * np.exp(-s * plant.delay))
 
 
-def compensating_phase(plant: Plant, omega: float, washout: float) -> float:
-    """φ = −∠(G_act(jω)/(jω+h)): the demodulation phase that aligns ξ with the gradient.
+def output_path(omega: float, washout: float, highpass: float = 0.0) -> complex:
+    """Response of the output path ``1/(s+h) · s/(s+h_w)`` at s = jω (h_w = 0: ``1/(s+h)``)."""
+    s = 1j * omega
+    return complex(1.0 / (s + washout) * (s / (s + highpass) if highpass > 0.0 else 1.0))
 
-    With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω)/(jω+h)} equals its modulus
+
+def compensating_phase(plant: Plant, omega: float, washout: float,
+                       highpass: float = 0.0) -> float:
+    """φ = −∠(G_act(jω)·Y(jω)), Y the output path (:func:`output_path`): the demodulation
+    phase that aligns ξ with the gradient.
+
+    With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω) Y(jω)} equals its modulus
     (docs/architecture.md#extremum-seeking-signal-conventions), i.e. the slow loop (4.2) has no
     rotation.
     """
-    return float(-np.angle(actuator_response(plant, omega) / (1j * omega + washout)))
+    return float(-np.angle(actuator_response(plant, omega) * output_path(omega, washout, highpass)))
 
 
 def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> ESCDesign:

@@ -165,6 +165,9 @@ class TunerSettings:
     screen_seeds: int = 2
     finalists: int = 4
     n_jobs: int = 2
+    #: h_w of a high-pass s/(s+h_w) in the output path, searched in log10; None keeps the
+    #: thesis's output path 1/(s+h) (no high-pass)
+    highpass_range: tuple[float, float] | None = None
 
 
 #: Modes a member of the scenario family can apply to (QD-only runs need no family).
@@ -493,7 +496,9 @@ def _tuner(r: _Reader) -> TunerSettings:
                       screen_dt=r.number("screen_dt", 0.002, lo=0.0, lo_open=True, hi=0.01),
                       screen_seeds=r.integer("screen_seeds", 2, lo=1),
                       finalists=r.integer("finalists", 4, lo=1),
-                      n_jobs=r.integer("n_jobs", 2, lo=1))
+                      n_jobs=r.integer("n_jobs", 2, lo=1),
+                      highpass_range=(_interval(r, "highpass_range", lo=0.0, lo_open=True)
+                                      if "highpass_range" in r.table else None))
     if t.screen_window[1] > t.screen_horizon + 1e-12:
         raise r.err("screen_window", "must end within screen_horizon")
     if t.screen_window[1] - t.screen_window[0] < t.screen_dt:

@@ -11,7 +11,8 @@ docs/architecture.md#extremum-seeking-signal-conventions)::
     ξ_p,n         = k_p sin(ω_p t_n + β_p − φ_p) y_f,n
     c_p,n − Θ*_p  = θ_D,p(t_n) − Θ*_p + a_p sin(ω_p t_n + β_p) + θ̂_p,n
     x_{n+1}       = A_d x_n + B_d (c_n − Θ*)     (G_act, 2.19)
-    y_f,{n+1}     = e^{−h dt} y_f,n + (1 − e^{−h dt})/h f_n
+    y_f,{n+1}     = e^{−h dt} y_f,n + (1 − e^{−h dt})/h f_n   (with a high-pass s/(s+h_w):
+                    the ZOH of the cascade, one more state w, and ξ demodulates y_f − h_w w)
     [z, θ̂]_{n+1}  = ZOH of (1/s)·p_c/(s+p_c) driven by ξ_n
 
 The recurrence is a CasADi SX step function accumulated over ``CHUNK`` steps (``mapaccum``),
@@ -219,22 +220,26 @@ def delay_steps(plant, dt: float) -> int:
 
 #: Number of entries of the run-time parameter vector before the plant block.
 _N_DESIGN = 16
-#: Entries of the input map at its end: dt, direction (2), QD gain, QD offset (2).
+#: Entries of the input map after the beam: dt, direction (2), QD gain, QD offset (2).
 _N_INPUT = 6
+#: Entries of the high-pass block at the very end (only with h_w > 0): see :func:`_highpass`.
+_N_HIGHPASS = 4
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Function:
+def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
+                    highpass: bool = False) -> ca.Function:
     """CasADi function advancing ``CHUNK`` steps of the loop (see module doc).
 
-    Structure only (plant order, modal or dense, delay length, recorded outputs) is compiled
-    in; the design, the ZOH plant matrices and the beam matrix are run-time parameters.
+    Structure only (plant order, modal or dense, delay length, recorded outputs, whether the
+    output path has a high-pass) is compiled in; the design, the ZOH plant matrices and the
+    beam matrix are run-time parameters.
     """
     n_plant = (na if modal else na * na) + 2 * na
-    nx = 2 * na + 5 + 2 * n_delay + 1
-    x = ca.SX.sym("x", nx)       # ..., step counter n (t_n = n·dt, exact in a double)
+    nx = 2 * na + 5 + 2 * n_delay + int(highpass) + 1
+    x = ca.SX.sym("x", nx)       # ..., [high-pass state w,] step counter n (t_n = n·dt)
     w = ca.SX.sym("w", 1)        # sway(t_n) (gust included)
-    npar = _N_DESIGN + n_plant + 4 + _N_INPUT
+    npar = _N_DESIGN + n_plant + 4 + _N_INPUT + (_N_HIGHPASS if highpass else 0)
     # design (see _params), plant (see _plant_vector), P_e, K, input map (see _input_map)
     p = ca.SX.sym("p", npar)
     k, a, om, be, ph = p[0:2], p[2:4], p[4:6], p[6:8], p[8:10]
@@ -252,6 +257,7 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
     P11, P12, P22, peak = p[q], p[q + 1], p[q + 2], p[q + 3]
     q += 4
     dt, dvec, g_qd, off_qd = p[q], p[q + 1:q + 3], p[q + 3], p[q + 4:q + 6]
+    q += _N_INPUT
     # the open-loop inputs from the one sway sample, as simulate() defines them:
     # Θ*(t) − Θ* = sway·d, θ_D − Θ* = (1 − QD gain error)·(Θ*(t) − Θ*) + offset (0 for ESC alone)
     t = x[nx - 1] * dt
@@ -266,10 +272,18 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
     theta = ca.vertcat(ca.mtimes(Cd, xa[0]), ca.mtimes(Cd, xa[1]))
     e = theta - star
     f = peak * ca.exp(-(P11 * e[0] ** 2 + 2 * P12 * e[0] * e[1] + P22 * e[1] ** 2))
+    if highpass:
+        # y = 1/(s+h)·s/(s+h_w)[f] = y_f − h_w·w with w = 1/(s+h_w)[y_f]
+        wo = x[nx - 2]
+        hw, c21, c22, d2 = p[q], p[q + 1], p[q + 2], p[q + 3]
+        y_dem = yf - hw * wo
+        wo_next = c21 * yf + c22 * wo + d2 * f
+    else:
+        y_dem = yf
     nxt, u_out, nbuf = [], [], []
     for i in range(2):
         phase = om[i] * t + be[i]
-        xi = k[i] * ca.sin(phase - ph[i]) * yf
+        xi = k[i] * ca.sin(phase - ph[i]) * y_dem
         u = qd[i] + a[i] * ca.sin(phase) + th[i]
         u_out.append(u)
         # an input delay of n_delay steps is a shift register of past commands: exact for a
@@ -281,7 +295,8 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
                     a11 * z[i] + b1 * xi,
                     th[i] + a21 * z[i] + b2 * xi))
     xn = ca.vertcat(nxt[0][0], nxt[1][0], ay * yf + by * f,
-                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf, x[nx - 1] + 1.0)
+                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf,
+                    *([wo_next] if highpass else []), x[nx - 1] + 1.0)
     out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
     step = ca.Function("esc_step", [x, w, p], [xn, out])
     acc = step.mapaccum("esc_acc", CHUNK)
@@ -301,6 +316,15 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool) -> ca.Functi
         return fun
     except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
         return ca.Function("esc_chunk", args, res)
+
+
+def _highpass(d: ESCDesign, dt: float) -> np.ndarray:
+    """[h_w, c21, c22, d2]: the w row of the exact ZOH of the cascade 1/(s+h)·1/(s+h_w) with
+    states [y_f, w] (y_f' = −h y_f + f, w' = y_f − h_w w) driven by the held f."""
+    h, hw = d.washout, d.highpass
+    Ad, Bd, _ = _zoh(np.array([[-h, 0.0], [1.0, -hw]]), np.array([[1.0], [0.0]]),
+                     np.zeros((1, 2)), dt)
+    return np.array([hw, Ad[1, 0], Ad[1, 1], Bd[1, 0]])
 
 
 def _params(d: ESCDesign, dt: float) -> np.ndarray:
@@ -441,9 +465,10 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     # sums as above, so the same numbers): one input row per step instead of five — moving
     # the inputs into CasADi costs more than the step itself
     g_qd, off_qd = (0.0, (0.0, 0.0)) if mode == "esc" else (1.0 - sc.qd.gain_error, sc.qd.offset)
+    hp = des.highpass > 0.0
     P = np.r_[_params(des, dt), plant_vec,
               sc.beam.P[0][0], sc.beam.P[0][1], sc.beam.P[1][1], sc.beam.peak,
-              dt, d_vec, g_qd, off_qd]
+              dt, d_vec, g_qd, off_qd, _highpass(des, dt) if hp else []]
     na = len(xeq)
     Pm = np.asarray(sc.beam.P)
     u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0   # first command
@@ -454,17 +479,19 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
         u_hist = u0
     e0 = u_hist * dc_gain(sc.plant) - star[:, :, 0]
     f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
-    X = np.zeros((2 * na + 5 + 2 * m + 1, S))          # last row: step counter, from 0
+    X = np.zeros((2 * na + 5 + 2 * m + int(hp) + 1, S))   # last row: step counter, from 0
     X[:na] = xeq[:, None] * u_hist[:, 0]
     X[na:2 * na] = xeq[:, None] * u_hist[:, 1]
     X[2 * na] = f0 / des.washout
+    if hp:
+        X[-2] = f0 / (des.washout * des.highpass)   # equilibrium: the high-pass output is 0
     X[2 * na + 2] = th0[:, 0]
     X[2 * na + 4] = th0[:, 1]
     base = 2 * na + 5
     X[base:base + m] = u_hist[:, 0]
     X[base + m:base + 2 * m] = u_hist[:, 1]
 
-    fun = _chunk_function(na, modal, m, not record)
+    fun = _chunk_function(na, modal, m, not record, hp)
     n_out = 1 if not record else 7
     out = np.empty((S, n_out, n_pad))
     for i in range(S):

@@ -8,11 +8,13 @@ Averaged test (§4.1.3, (4.2))
               D_{pr} = \\tfrac{k_p}{2}\\,\\mathrm{Re}\\{e^{j(β_r-β_p+φ_p)} A_r T(jω_p)\\}
               \\;[ω_r = ω_p],
 
-    ``T(s) = G_act(s)/(s+h)`` and ``A_r`` the *effective* complex dither of channel r: the
+    ``T(s) = G_act(s) Y(s)`` with the output path ``Y = 1/(s+h)`` (times ``s/(s+h_w)`` when the
+    design has a high-pass) and ``A_r`` the *effective* complex dither of channel r: the
     commanded ``a_r`` plus the ripple that the DC part of ``y_f`` (≈ K/h, since the output
     path 1/(s+h) of docs/architecture.md#extremum-seeking-signal-conventions does not wash the DC
     out) leaves on θ̂ after demodulation:
-    ``A_r = a_r + (k_r K/h) C_i(jω_r)/(jω_r) e^{−jφ_r}``.  This is (4.2) with
+    ``A_r = a_r + (k_r K/h) C_i(jω_r)/(jω_r) e^{−jφ_r}`` (``A_r = a_r`` with a high-pass,
+    which removes the DC).  This is (4.2) with
     ``X(s) = H_i(s) M`` (``H_i = C_i Γ_θ F_i``); the loop is stable iff 1/det(I + X(s)) is.
     The self-dither term is why the printed a = 1e-10 still works (§4.2.4's ±1″ command ripple).
 
@@ -37,7 +39,7 @@ from fractions import Fraction
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from qftsynth.gbt.esc.design import ESCDesign, actuator_response
+from qftsynth.gbt.esc.design import ESCDesign, actuator_response, output_path
 from qftsynth.gbt.esc.scenario import Scenario
 from qftsynth.gbt.esc.simulator import realise, simulate
 
@@ -71,7 +73,9 @@ def effective_dither(sc: Scenario, d: ESCDesign) -> np.ndarray:
     for p in range(2):
         w = d.omega[p]
         ci = d.lowpass / (1j * w + d.lowpass)
-        ripple = d.k[p] * sc.beam.peak / d.washout * ci / (1j * w) * np.exp(-1j * d.demod_phase[p])
+        # the DC level of the demodulated signal: K/h through 1/(s+h), none after a high-pass
+        dc = 0.0 if d.highpass > 0.0 else sc.beam.peak / d.washout
+        ripple = d.k[p] * dc * ci / (1j * w) * np.exp(-1j * d.demod_phase[p])
         out.append(d.a[p] + ripple)
     return np.array(out)
 
@@ -83,7 +87,7 @@ def averaged_matrix(sc: Scenario, d: ESCDesign) -> np.ndarray:
     D = np.zeros((2, 2))
     for p in range(2):
         w = d.omega[p]
-        T = actuator_response(sc.plant, w) / (1j * w + d.washout)
+        T = actuator_response(sc.plant, w) * output_path(w, d.washout, d.highpass)
         for r in range(2):
             if same_frequency(d.omega[r], w):
                 rot = np.exp(1j * (d.dither_phase[r] - d.dither_phase[p] + d.demod_phase[p]))
@@ -190,8 +194,12 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
     Gw = [actuator_response(sc.plant, w) for w in d.omega]
     P = np.asarray(sc.beam.P)
     K = sc.beam.peak
-    h, pc = d.washout, d.lowpass
+    h, pc, hw = d.washout, d.lowpass, d.highpass
     iy = 2 * na
+    if hw > 0.0:
+        # the high-pass state w' = y_f − h_w w; the demodulator reads y_f − h_w w
+        n += 1
+    iw = n - 1
     A0 = np.zeros((n, n))
     for p in range(2):
         sa = slice(p * na, (p + 1) * na)
@@ -201,6 +209,9 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
         A0[iz, iz] = -pc
         A0[it, iz] = 1.0
     A0[iy, iy] = -h
+    if hw > 0.0:
+        A0[iw, iy] = 1.0
+        A0[iw, iw] = -hw
 
     def A_of_t(t: float) -> np.ndarray:
         A = A0.copy()
@@ -211,6 +222,8 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
             A[iy, p * na:(p + 1) * na] = g[p] * Ca[0]
             iz = 2 * na + 1 + 2 * p
             A[iz, iy] = pc * d.k[p] * math.sin(ph[p] - d.demod_phase[p])
+            if hw > 0.0:
+                A[iz, iw] = -hw * A[iz, iy]
         return A
 
     row = [slice(p * na, (p + 1) * na) for p in range(2)]
@@ -228,8 +241,9 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
         out = A0 @ Y
         out[iy] += (g[0] * cA) @ Y[row[0]] + (g[1] * cA) @ Y[row[1]]
         c = kpc * np.sin(ph - phi)
-        out[izs[0]] += c[0] * Y[iy]
-        out[izs[1]] += c[1] * Y[iy]
+        y_dem = Y[iy] - hw * Y[iw] if hw > 0.0 else Y[iy]
+        out[izs[0]] += c[0] * y_dem
+        out[izs[1]] += c[1] * y_dem
         return out
 
     return A_of_t, n, apply

@@ -34,20 +34,28 @@ Speed (issue 14: minutes, not ten)
     in the initial population and among the finalists.
 
 Parameterisation (constraints hold by construction where possible)
-    x = [log10 k, u_a, ω_1, ω_2, δφ, log10 h, log10 p_c]; both channels share k and δφ (the beam
-    and sway are symmetric in el/x-el), ``a_p = a_min + u_a (min(accel_max[p]/ω_p², a_max) −
-    a_min)`` so the acceleration and amplitude limits always hold, ω_p is snapped to the
-    ``omega_grid`` (commensurate dithers ⇒ a common period for the Floquet test), and
-    ``φ_p = −∠(G_act(jω_p)/(jω_p + h)) + δφ`` (nominal actuator).  Resonance, separation and the
-    family's stability margins are penalised (an infeasible point scores above every feasible
-    one and is never simulated).
+    x = [log10 k, u_a, ω_1, ω_2, δφ, log10 h, log10 p_c] (+ log10 h_w with a
+    ``tuner.highpass_range``); both channels share δφ (the beam and sway are symmetric in
+    el/x-el), ``a_p = a_min + u_a (min(accel_max[p]/ω_p², a_max) − a_min)`` so the acceleration
+    and amplitude limits always hold, ω_p is snapped to the ``omega_grid`` (commensurate
+    dithers ⇒ a common period for the Floquet test), and ``φ_p = −∠(G_act(jω_p) Y(jω_p)) + δφ``
+    (nominal actuator, Y the output path).  Without a high-pass both channels share k; with
+    one, k is channel 1's and channel 2's makes the two diagonal gains M_pp of the averaged
+    loop (4.2) equal (M is linear in k once the high-pass removes the self-dither), so a
+    channel at a higher dither frequency — a smaller |G_act(jω)| — does not adapt more slowly.
+    Resonance, separation and the family's stability margins are penalised (an infeasible
+    point scores above every feasible one and is never simulated).
+
+Modes
+    ``mode`` may be one mode or several: with ``("esc+qd", "esc")`` one design is scored on
+    the scenarios of both (a design that keeps lock whether or not the QD feed-forward is on).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import differential_evolution
@@ -55,7 +63,8 @@ from scipy.optimize import differential_evolution
 from qftsynth.gbt.esc.cases import NOMINAL, cases_for, simulate_case
 from qftsynth.gbt.esc.design import ESCDesign, compensating_phase
 from qftsynth.gbt.esc.scenario import Scenario
-from qftsynth.gbt.esc.stability import averaged_poles, family_margins, same_frequency
+from qftsynth.gbt.esc.stability import (averaged_matrix, averaged_poles, family_margins,
+                                        same_frequency)
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
@@ -123,7 +132,8 @@ def _snap(w: float, grid: float) -> float:
 
 def decode(sc: Scenario, x) -> ESCDesign:
     """Decision vector → design (see the module doc for the parameterisation)."""
-    lk, ua, w1, w2, dphi, lh, lpc = (float(v) for v in x)
+    lk, ua, w1, w2, dphi, lh, lpc = (float(v) for v in x[:7])
+    hw = 10.0 ** float(x[7]) if sc.tuner.highpass_range is not None else 0.0
     lim = sc.limits
     g = sc.tuner.omega_grid
     wmin = math.ceil(lim.omega_min / g - 1e-9) * g
@@ -134,10 +144,15 @@ def decode(sc: Scenario, x) -> ESCDesign:
     for p in range(2):
         amax = min(lim.accel_max[p] / om[p] ** 2, A_MAX)
         a.append(lim.amplitude_min + min(max(ua, 0.0), 1.0) * max(amax - lim.amplitude_min, 0.0))
-    phi = tuple(compensating_phase(sc.plant, w, h) + dphi for w in om)
-    return ESCDesign(k=(k, k), a=(a[0], a[1]), omega=om,  # type: ignore[arg-type]
-                     dither_phase=(0.0, math.pi / 2), demod_phase=phi,  # type: ignore[arg-type]
-                     washout=h, lowpass=pc)
+    phi = tuple(compensating_phase(sc.plant, w, h, hw) + dphi for w in om)
+    d = ESCDesign(k=(k, k), a=(a[0], a[1]), omega=om,  # type: ignore[arg-type]
+                  dither_phase=(0.0, math.pi / 2), demod_phase=phi,  # type: ignore[arg-type]
+                  washout=h, lowpass=pc, highpass=hw)
+    if hw > 0.0:
+        M = averaged_matrix(sc, d)
+        if M[0, 0] > 0.0 and M[1, 1] > 0.0:
+            d = replace(d, k=(k, k * float(M[0, 0] / M[1, 1])))
+    return d
 
 
 def _omega_max(sc: Scenario, p: int) -> float:
@@ -148,11 +163,14 @@ def _omega_max(sc: Scenario, p: int) -> float:
 
 def _bounds(sc: Scenario) -> list[tuple[float, float]]:
     t, lim = sc.tuner, sc.limits
-    return [(math.log10(t.k_range[0]), math.log10(t.k_range[1])), (0.0, 1.0),
-            (lim.omega_min, _omega_max(sc, 0)), (lim.omega_min, _omega_max(sc, 1)),
-            t.demod_offset_range,
-            (math.log10(t.washout_range[0]), math.log10(t.washout_range[1])),
-            (math.log10(t.lowpass_range[0]), math.log10(t.lowpass_range[1]))]
+    out = [(math.log10(t.k_range[0]), math.log10(t.k_range[1])), (0.0, 1.0),
+           (lim.omega_min, _omega_max(sc, 0)), (lim.omega_min, _omega_max(sc, 1)),
+           t.demod_offset_range,
+           (math.log10(t.washout_range[0]), math.log10(t.washout_range[1])),
+           (math.log10(t.lowpass_range[0]), math.log10(t.lowpass_range[1]))]
+    if t.highpass_range is not None:
+        out.append((math.log10(t.highpass_range[0]), math.log10(t.highpass_range[1])))
+    return out
 
 
 # --------------------------------------------------------------------------- robust objective
@@ -253,10 +271,16 @@ def robust_score(m, alpha: float, weight: float) -> float:
     return float((1.0 - weight) * v.mean() + weight * v[:n_tail].mean())
 
 
-def feasibility(sc: Scenario, d: ESCDesign, mode: str) -> tuple[Constraints, dict[str, float]]:
+def modes_of(mode) -> tuple[str, ...]:
+    """``mode`` as a tuple of modes (one mode, or several scored together)."""
+    return (mode,) if isinstance(mode, str) else tuple(mode)
+
+
+def feasibility(sc: Scenario, d: ESCDesign, mode) -> tuple[Constraints, dict[str, float]]:
     """Constraints of the nominal design plus the averaged-stability margin (max Re of (4.2))
-    of every actuator/beam model of ``mode``'s family."""
-    return check_constraints(sc, d), family_margins(sc, d, mode)
+    of every actuator/beam model of ``mode``'s family (of the whole family for several modes)."""
+    ms = modes_of(mode)
+    return check_constraints(sc, d), family_margins(sc, d, ms[0] if len(ms) == 1 else None)
 
 
 def _is_feasible(sc: Scenario, c: Constraints, margins: dict[str, float]) -> bool:
@@ -266,13 +290,14 @@ def _is_feasible(sc: Scenario, c: Constraints, margins: dict[str, float]) -> boo
 def _score_job(args) -> tuple[list[np.ndarray], float]:
     sc, d, mode, fid = args
     c0 = time.process_time()
-    out = case_scores(sc, d, mode, fid)
+    out = [v for m in modes_of(mode) for v in case_scores(sc, d, m, fid)]
     return out, time.process_time() - c0
 
 
-def score_designs(sc: Scenario, designs, mode: str, fid: Fidelity, n_jobs: int = 1,
+def score_designs(sc: Scenario, designs, mode, fid: Fidelity, n_jobs: int = 1,
                   cpu: list[float] | None = None) -> list[list[np.ndarray]]:
-    """:func:`case_scores` of several designs, in parallel worker processes (order kept).
+    """:func:`case_scores` of several designs, in parallel worker processes (order kept); for
+    several modes, the scenario lists of each mode one after the other.
 
     ``cpu``, if given, gets the CPU seconds of the simulations that ran in worker processes
     appended (measured there: a worker's time is not in this process's ``process_time``;
@@ -299,7 +324,8 @@ class TuneResult:
     train_mean : float
         Plain mean over the same scenarios × seeds.
     train_per_case : dict
-        Scenario name → per-seed mean signals (training seeds, full fidelity).
+        Scenario name (``"mode: name"`` for several modes) → per-seed mean signals (training
+        seeds, at the finalists' fidelity).
     constraints : Constraints
     margins : dict
         Max real part of the averaged poles for every actuator/beam model (≤ −margin).
@@ -318,7 +344,7 @@ class TuneResult:
     """
 
     design: ESCDesign
-    mode: str
+    mode: str | tuple[str, ...]
     score: float
     train_mean: float
     train_per_case: dict
@@ -341,11 +367,14 @@ def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
     w = d.omega[0]
     amax = min(lim.accel_max[0] / w**2, A_MAX)
     ua = (d.a[0] - lim.amplitude_min) / max(amax - lim.amplitude_min, 1e-30)
-    dphi = math.remainder(d.demod_phase[0] - compensating_phase(sc.plant, w, d.washout),
-                          2 * math.pi)
-    x = np.array([math.log10(d.k[0]), ua, d.omega[0], d.omega[1], dphi,
-                  math.log10(d.washout), math.log10(d.lowpass)])
+    dphi = math.remainder(d.demod_phase[0] - compensating_phase(sc.plant, w, d.washout,
+                                                                d.highpass), 2 * math.pi)
+    x = [math.log10(d.k[0]), ua, d.omega[0], d.omega[1], dphi,
+         math.log10(d.washout), math.log10(d.lowpass)]
     b = _bounds(sc)
+    if len(b) > 7:
+        # a design without a high-pass starts at the weakest one of the range
+        x.append(math.log10(d.highpass) if d.highpass > 0.0 else b[7][0])
     return np.clip(x, [v[0] for v in b], [v[1] for v in b])
 
 
@@ -356,7 +385,7 @@ def default_start(sc: Scenario) -> np.ndarray:
     return encode(sc, thesis_design(sc, sc.thesis.amplitude_text, "compensated"))
 
 
-def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
+def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int | None = None,
          popsize: int | None = None, seed: int | None = None, n_jobs: int | None = None,
          warm_starts=(), screen: Fidelity | None = None, full: Fidelity | None = None,
          finalists: int | None = None) -> TuneResult:
@@ -365,7 +394,8 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     Parameters
     ----------
     sc : Scenario
-    mode : {"esc+qd", "esc"}
+    mode : {"esc+qd", "esc"} or a tuple of them
+        The modes whose scenarios score the design (see Modes in the module doc).
     maxiter, popsize, seed, n_jobs, finalists : int, optional
         Default to ``sc.tuner``.
     warm_starts : iterable of ESCDesign
@@ -393,7 +423,7 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     history: list[float] = []
 
     def key(d: ESCDesign) -> tuple:
-        return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass)
+        return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass, d.highpass)
 
     def penalty(c: Constraints, margins: dict[str, float]) -> float:
         # infeasible: 1 + a measure of the violation, always worse than any signal (≤ 0)
@@ -435,15 +465,24 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     n_pop = max(5, popsize * len(bounds))
     # The rest of the population: a Latin hypercube (stratified cover of the box) of
     # PREFILTER × n_pop points filtered by the cheap checks (limits and every averaged-stability
-    # margin, ~ms each), so that the simulations are spent on designs that can win.
+    # margin, ~ms each), so that the simulations are spent on designs that can win.  Half of
+    # it is the feasible points whose slowest actuator model adapts fastest (the most negative
+    # worst-case averaged pole: the zero-cost level of the multi-fidelity scheme), the other
+    # half feasible points in hypercube order, to keep the cover.
     n_lhs = PREFILTER * n_pop
     u = (rng.permuted(np.tile(np.arange(n_lhs), (len(bounds), 1)), axis=1).T
          + rng.random((n_lhs, len(bounds)))) / n_lhs
     cand = lo + u * (hi - lo)
-    ok = np.array([_is_feasible(sc, *feasibility(sc, decode(sc, x), mode)) for x in cand])
-    chosen = np.r_[np.flatnonzero(ok), np.flatnonzero(~ok)][:n_pop]
+    checks = [feasibility(sc, decode(sc, x), mode) for x in cand]
+    ok = np.array([_is_feasible(sc, *c) for c in checks])
+    worst = np.array([max(m.values()) for _, m in checks])
+    feas = np.flatnonzero(ok)
+    fast = feas[np.argsort(worst[feas], kind="stable")][:n_pop // 2]
+    rest = [i for i in feas if i not in set(fast)]
+    chosen = np.r_[fast, rest, np.flatnonzero(~ok)][:n_pop].astype(int)
     init = np.vstack([x_starts, cand[np.sort(chosen)]])
-    bar = iter(progress(range(max(maxiter, 1)), total=max(maxiter, 1), desc=f"tune {mode}"))
+    bar = iter(progress(range(max(maxiter, 1)), total=max(maxiter, 1),
+                        desc=f"tune {' + '.join(modes_of(mode))}"))
 
     def _cb(*_args, **_kw):
         next(bar, None)
@@ -474,7 +513,8 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     rs = [robust_score(m, alpha, weight) for m in full_scores]
     best = int(np.argmax(rs))
     d = pool[best]
-    cases = cases_for(sc, mode)
+    single = len(modes_of(mode)) == 1
+    cases = [(m, cs) for m in modes_of(mode) for cs in cases_for(sc, m)]
     ws_scores = []
     for d0, ok in zip(starts, ws_feasible):
         idx = [i for i, p in enumerate(pool) if key(p) == key(d0)]
@@ -482,8 +522,9 @@ def tune(sc: Scenario, mode: str = "esc+qd", *, maxiter: int | None = None,
     c, margins = feasibility(sc, d, mode)
     return TuneResult(design=d, mode=mode, score=rs[best],
                       train_mean=float(np.mean(np.concatenate(full_scores[best]))),
-                      train_per_case={cs.name: tuple(float(v) for v in row)
-                                      for cs, row in zip(cases, full_scores[best])},
+                      train_per_case={(cs.name if single else f"{m}: {cs.name}"):
+                                      tuple(float(v) for v in row)
+                                      for (m, cs), row in zip(cases, full_scores[best])},
                       constraints=c, margins=margins,
                       evaluations={"screen": n_screen, "full": len(pool)},
                       seconds=time.perf_counter() - t0,
