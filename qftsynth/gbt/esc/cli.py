@@ -433,7 +433,7 @@ def _tune(args) -> int:
         f"{n} {b.radius / ARCSEC:.1f}" for n, b in basins.items()))
     lines.append("averaged max Re over the family: " + ", ".join(
         f"{n} {max(m.values()):.4f}" for n, m in margins.items()))
-    lines.append(f"Floquet max |mu| tuned: {abs(mu[0]):.4f} (ESC+QD), {abs(mu_esc[0]):.4f} "
+    lines.append(f"Floquet max |mu| tuned: {abs(mu[0]):.4g} (ESC+QD), {abs(mu_esc[0]):.4g} "
                  f"(ESC alone); wall time {obj['seconds']['total']:.0f} s "
                  f"(tuning {obj['seconds']['tuning']:.0f} s), CPU {obj['seconds']['cpu_total']:.0f} s "
                  f"(incl. workers)")

@@ -48,7 +48,9 @@ Parameterisation (constraints hold by construction where possible)
 
 Modes
     ``mode`` may be one mode or several: with ``("esc+qd", "esc")`` one design is scored on
-    the scenarios of both (a design that keeps lock whether or not the QD feed-forward is on).
+    the scenarios of both (a design that keeps lock whether or not the QD feed-forward is on),
+    and its score is the mean of the two modes' robust scores — each mode keeps its own CVaR
+    floor (pooled, ESC alone's lower signals would fill the whole tail).
 """
 
 from __future__ import annotations
@@ -319,7 +321,8 @@ class TuneResult:
     design : ESCDesign
     mode : str
     score : float
-        Robust score (:func:`robust_score`) over the training scenarios × seeds at the
+        Robust score (:func:`robust_score`; for several modes the mean of each mode's) over
+        the training scenarios × seeds at the
         finalists' fidelity (:func:`final_fidelity` unless ``full`` was given).
     train_mean : float
         Plain mean over the same scenarios × seeds.
@@ -422,6 +425,17 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     designs: dict[tuple, ESCDesign] = {}
     history: list[float] = []
 
+    # several modes: each has its own floor (the mean of the per-mode robust scores), so the
+    # weaker mode's runs (ESC alone) do not fill the whole CVaR tail of the other one
+    n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
+
+    def score(m: list[np.ndarray]) -> float:
+        parts, i = [], 0
+        for n in n_cases:
+            parts.append(robust_score(m[i:i + n], alpha, weight))
+            i += n
+        return float(np.mean(parts))
+
     def key(d: ESCDesign) -> tuple:
         return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass, d.highpass)
 
@@ -450,9 +464,9 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         if todo:
             scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs, worker_cpu)
             for (_, d), m in zip(todo, scores):
-                cache[key(d)] = -robust_score(m, alpha, weight)
+                cache[key(d)] = -score(m)
                 designs[key(d)] = d
-                history.append(robust_score(m, alpha, weight))
+                history.append(score(m))
         for i, x in enumerate(X):
             out[i] = cache[key(decode(sc, x))]
         return out
@@ -510,7 +524,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         raise SolverError(f"no design met the constraints and every averaged-stability margin "
                           f"({n_screen} screened)", tried=["differential evolution (screening)"])
     full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
-    rs = [robust_score(m, alpha, weight) for m in full_scores]
+    rs = [score(m) for m in full_scores]
     best = int(np.argmax(rs))
     d = pool[best]
     single = len(modes_of(mode)) == 1
