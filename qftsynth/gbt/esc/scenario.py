@@ -168,6 +168,10 @@ class TunerSettings:
     #: h_w of a high-pass s/(s+h_w) in the output path, searched in log10; None keeps the
     #: thesis's output path 1/(s+h) (no high-pass)
     highpass_range: tuple[float, float] | None = None
+    #: generations of the local DE stage around the best screened design (0: none) ...
+    refine_maxiter: int = 0
+    #: ... in a box of ± this fraction of each range
+    refine_width: float = 0.15
 
 
 #: Modes a member of the scenario family can apply to (QD-only runs need no family).
@@ -498,7 +502,9 @@ def _tuner(r: _Reader) -> TunerSettings:
                       finalists=r.integer("finalists", 4, lo=1),
                       n_jobs=r.integer("n_jobs", 2, lo=1),
                       highpass_range=(_interval(r, "highpass_range", lo=0.0, lo_open=True)
-                                      if "highpass_range" in r.table else None))
+                                      if "highpass_range" in r.table else None),
+                      refine_maxiter=r.integer("refine_maxiter", 0, lo=0),
+                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True))
     if t.screen_window[1] > t.screen_horizon + 1e-12:
         raise r.err("screen_window", "must end within screen_horizon")
     if t.screen_window[1] - t.screen_window[0] < t.screen_dt:

@@ -423,6 +423,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     alpha, weight = t.cvar_alpha, t.cvar_weight
     cache: dict[tuple, float] = {}          # design key -> screening cost
     designs: dict[tuple, ESCDesign] = {}
+    xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector that gives it
     history: list[float] = []
 
     # several modes: each has its own floor (the mean of the per-mode robust scores), so the
@@ -461,6 +462,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
                 continue
             if all(kd != key(dd) for _, dd in todo):
                 todo.append((i, d))
+                xs[kd] = np.array(x, float)
         if todo:
             scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs, worker_cpu)
             for (_, d), m in zip(todo, scores):
@@ -495,19 +497,31 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     rest = [i for i in feas if i not in set(fast)]
     chosen = np.r_[fast, rest, np.flatnonzero(~ok)][:n_pop].astype(int)
     init = np.vstack([x_starts, cand[np.sort(chosen)]])
-    bar = iter(progress(range(max(maxiter, 1)), total=max(maxiter, 1),
+    n_gen = max(maxiter, 1) + (t.refine_maxiter if maxiter > 0 else 0)
+    bar = iter(progress(range(n_gen), total=n_gen,
                         desc=f"tune {' + '.join(modes_of(mode))}"))
 
     def _cb(*_args, **_kw):
         next(bar, None)
         return False
 
+    de = {"polish": False, "tol": 1e-6, "mutation": (0.5, 1.0), "recombination": 0.7,
+          "callback": _cb, "vectorized": True, "updating": "deferred"}
     if maxiter > 0:
-        differential_evolution(costs, bounds, maxiter=maxiter, seed=seed, init=init,
-                               polish=False, tol=1e-6, mutation=(0.5, 1.0), recombination=0.7,
-                               callback=_cb, vectorized=True, updating="deferred")
+        differential_evolution(costs, bounds, maxiter=maxiter, seed=seed, init=init, **de)
     else:
         costs(init.T)
+    if t.refine_maxiter > 0 and maxiter > 0 and designs:
+        # local stage: DE again in a box of ± refine_width of the ranges around the best
+        # screened design (the global population spreads a few hundred evaluations over the
+        # whole box; near its best point the score still improves along directions it missed)
+        xb = xs[min(designs, key=lambda kd: cache[kd])]
+        half = t.refine_width * (hi - lo)
+        rlo, rhi = np.maximum(lo, xb - half), np.minimum(hi, xb + half)
+        n_loc = max(5, 2 * len(bounds))
+        init_loc = np.vstack([xb, rlo + rng.random((n_loc - 1, len(bounds))) * (rhi - rlo)])
+        differential_evolution(costs, list(zip(rlo, rhi)), maxiter=t.refine_maxiter,
+                               seed=seed + 1, init=init_loc, **de)
     n_screen = len(designs)
     # finalists: best screened designs plus every feasible warm start, at full fidelity
     ranked = sorted(designs, key=lambda kd: cache[kd])[:finalists]
