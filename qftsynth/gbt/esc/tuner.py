@@ -515,12 +515,23 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         # local stage: DE again in a box of ± refine_width of the ranges around the best
         # screened design (the global population spreads a few hundred evaluations over the
         # whole box; near its best point the score still improves along directions it missed)
+        # The dither frequencies stay those of the best design: on their grid a small step is
+        # a new common period, and near equal frequencies almost every step breaks the
+        # separation limit.
         xb = xs[min(designs, key=lambda kd: cache[kd])]
-        half = t.refine_width * (hi - lo)
-        rlo, rhi = np.maximum(lo, xb - half), np.minimum(hi, xb + half)
-        n_loc = max(5, 2 * len(bounds))
-        init_loc = np.vstack([xb, rlo + rng.random((n_loc - 1, len(bounds))) * (rhi - rlo)])
-        differential_evolution(costs, list(zip(rlo, rhi)), maxiter=t.refine_maxiter,
+        free = np.array([i for i in range(len(bounds)) if i not in (2, 3)])
+        half = t.refine_width * (hi - lo)[free]
+        rlo, rhi = np.maximum(lo[free], xb[free] - half), np.minimum(hi[free], xb[free] + half)
+
+        def local_costs(Xf: np.ndarray) -> np.ndarray:
+            Xf = np.atleast_2d(Xf.T if Xf.ndim == 2 else Xf[None, :])
+            X = np.tile(xb, (len(Xf), 1))
+            X[:, free] = Xf
+            return costs(X.T)
+
+        n_loc = max(5, 2 * len(free))
+        init_loc = np.vstack([xb[free], rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
+        differential_evolution(local_costs, list(zip(rlo, rhi)), maxiter=t.refine_maxiter,
                                seed=seed + 1, init=init_loc, **de)
     n_screen = len(designs)
     # finalists: best screened designs plus every feasible warm start, at full fidelity
