@@ -25,7 +25,9 @@ Speed (issue 14: minutes, not ten)
     ``screen_dt``, ``screen_seeds`` seeds; every initial offset still runs), and only the best
     ``finalists`` (plus the feasible warm starts) are re-scored on every training seed over the
     full horizon at the screening step (:func:`final_fidelity`) — the result is the best
-    finalist; the CLI's held-out report then runs at ``evaluation.dt``.  *Parallel*: each design's
+    finalist; the CLI's held-out report then runs at ``evaluation.dt``.  With
+    ``tuner.refine_maxiter`` a local DE on the screening score around the best finalist
+    follows, and its best new designs are scored like the finalists.  *Parallel*: each design's
     scenario × seed runs go to one of ``n_jobs`` joblib worker processes
     (:func:`qftsynth.parallel.parallel_map`), a generation at a time (vectorised DE).
     *Feasible start*: the constraints cost milliseconds, so the Latin-hypercube population is
@@ -511,14 +513,32 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         differential_evolution(costs, bounds, maxiter=maxiter, seed=seed, init=init, **de)
     else:
         costs(init.T)
-    if t.refine_maxiter > 0 and maxiter > 0 and designs:
-        # local stage: DE again in a box of ± refine_width of the ranges around the best
-        # screened design (the global population spreads a few hundred evaluations over the
-        # whole box; near its best point the score still improves along directions it missed)
-        # The dither frequencies stay those of the best design: on their grid a small step is
-        # a new common period, and near equal frequencies almost every step breaks the
-        # separation limit.
-        xb = xs[min(designs, key=lambda kd: cache[kd])]
+    # finalists: best screened designs plus every feasible warm start, at full fidelity
+    ranked = sorted(designs, key=lambda kd: cache[kd])[:finalists]
+    pool = [designs[kd] for kd in ranked]
+    ws_feasible = []
+    for d in starts:
+        c, margins = feasibility(sc, d, mode)
+        ws_feasible.append(_is_feasible(sc, c, margins))
+        if ws_feasible[-1] and all(key(d) != key(p) for p in pool):
+            pool.append(d)
+    if not pool:
+        from qftsynth.errors import SolverError
+
+        raise SolverError(f"no design met the constraints and every averaged-stability margin "
+                          f"({len(designs)} screened)", tried=["differential evolution (screening)"])
+    full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
+    rs = [score(m) for m in full_scores]
+    best = int(np.argmax(rs))
+    if t.refine_maxiter > 0 and maxiter > 0:
+        # Local stage: DE again, on the screening score, in a box of ± refine_width of the
+        # ranges around the best finalist (the global population spreads a few hundred
+        # evaluations over the whole box; near its winner the score still improves along
+        # directions it missed); its best new designs are scored like the finalists.  The
+        # dither frequencies stay the winner's: on their grid a small step is a new common
+        # period, and near equal frequencies almost every step breaks the separation limit.
+        seen = set(designs)
+        xb = xs.get(key(pool[best]), encode(sc, pool[best]))
         free = np.array([i for i in range(len(bounds)) if i not in (2, 3)])
         half = t.refine_width * (hi - lo)[free]
         rlo, rhi = np.maximum(lo[free], xb[free] - half), np.minimum(hi[free], xb[free] + half)
@@ -533,24 +553,15 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         init_loc = np.vstack([xb[free], rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
         differential_evolution(local_costs, list(zip(rlo, rhi)), maxiter=t.refine_maxiter,
                                seed=seed + 1, init=init_loc, **de)
+        new = sorted((kd for kd in designs if kd not in seen), key=lambda kd: cache[kd])
+        extra = [designs[kd] for kd in new[:max(1, finalists // 2)]]
+        if extra:
+            more = score_designs(sc, extra, mode, full, n_jobs, worker_cpu)
+            pool += extra
+            full_scores += more
+            rs += [score(m) for m in more]
+            best = int(np.argmax(rs))
     n_screen = len(designs)
-    # finalists: best screened designs plus every feasible warm start, at full fidelity
-    ranked = sorted(designs, key=lambda kd: cache[kd])[:finalists]
-    pool = [designs[kd] for kd in ranked]
-    ws_feasible = []
-    for d in starts:
-        c, margins = feasibility(sc, d, mode)
-        ws_feasible.append(_is_feasible(sc, c, margins))
-        if ws_feasible[-1] and all(key(d) != key(p) for p in pool):
-            pool.append(d)
-    if not pool:
-        from qftsynth.errors import SolverError
-
-        raise SolverError(f"no design met the constraints and every averaged-stability margin "
-                          f"({n_screen} screened)", tried=["differential evolution (screening)"])
-    full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
-    rs = [score(m) for m in full_scores]
-    best = int(np.argmax(rs))
     d = pool[best]
     single = len(modes_of(mode)) == 1
     cases = [(m, cs) for m in modes_of(mode) for cs in cases_for(sc, m)]
