@@ -98,8 +98,8 @@ def test_tune_json_schema(tmp_path, capsys):
     assert rc == 0
     capsys.readouterr()
     rep2 = json.loads((out / "esc_tune_report.json").read_text())
-    assert [Path(p).name for p in rep2["warm_starts"]] == ["esc_design.json",
-                                                           "esc_design_esc_only.json"]
+    # the two design files of a run hold one design: it is a warm start once
+    assert [Path(p).name for p in rep2["warm_starts"]] == ["esc_design.json"]
     assert rep2["train"]["esc+qd"]["robust_score"] >= rep["train"]["esc+qd"]["robust_score"] - 1e-12
 
 
@@ -146,3 +146,27 @@ def test_simulate_and_stability_write_json(tmp_path, capsys, action):
     printed = json.loads(capsys.readouterr().out)
     name = {"simulate": "esc_simulate.json", "stability": "esc_stability.json"}[action]
     assert printed == json.loads((tmp_path / name).read_text())
+
+
+def test_stability_certifies_a_design_file(tmp_path, capsys):
+    """``esc stability --design`` certifies that design (not the thesis gains), for every
+    actuator model of the family."""
+    from dataclasses import replace
+
+    from qftsynth.gbt.esc.design import compensating_phase, thesis_design
+    from qftsynth.gbt.esc.scenario import load_scenario
+    from qftsynth.gbt.esc.stability import averaged_poles, family_margins
+
+    sc = load_scenario(PROBLEM)
+    d0 = thesis_design(sc, sc.thesis.amplitude_text)
+    phi = compensating_phase(sc.plant, 10.0, 100.0, 2.0)
+    d = replace(d0, highpass=2.0, demod_phase=(phi, phi), k=(0.02, 0.02))
+    path = tmp_path / "d.json"
+    path.write_text(json.dumps({"params": d.to_json()}))
+    rc = main(["esc", "stability", str(PROBLEM), "--design", str(path), "--out",
+               str(tmp_path / "o"), "--json"])
+    assert rc == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["design"] == d.to_json()
+    assert printed["averaged_poles"][-1][0] == pytest.approx(averaged_poles(sc, d).real.max())
+    assert printed["family_max_real_pole"] == pytest.approx(family_margins(sc, d))

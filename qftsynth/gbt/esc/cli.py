@@ -173,13 +173,16 @@ def _simulate(args) -> int:
 
 def _stability(args) -> int:
     from qftsynth.gbt.esc.reproduce import calibrated_amplitude
-    from qftsynth.gbt.esc.stability import (averaged_poles, convergence_check,
-                                        floquet_multipliers, slow_pair, thesis_formula_poles)
+    from qftsynth.gbt.esc.stability import (averaged_poles, common_period, convergence_check,
+                                        family_margins, floquet_multipliers, slow_pair,
+                                        thesis_formula_poles)
 
     sc = _load(args)
-    d = _thesis(sc, args.reading)
+    # a design file (e.g. the tuner's) is certified instead of the thesis gains
+    d = _read_design(args.design) if args.design else _thesis(sc, args.reading)
     lam = averaged_poles(sc, d)
     mu = floquet_multipliers(sc, d)
+    period = common_period(d.omega, sc.tuner.omega_grid)
     a_cal = calibrated_amplitude(sc)
     lam_th = thesis_formula_poles(sc, a_cal)
     fast = fast_dither_design(sc)
@@ -188,7 +191,8 @@ def _stability(args) -> int:
            "averaged_poles": [_cpx(z) for z in lam],
            "averaged_slow_pole": _cpx(slow_pair(lam)),
            "floquet_multipliers": [_cpx(z) for z in mu],
-           "floquet_exponents": [_cpx(np.log(complex(z)) * d.omega[0] / (2 * np.pi)) for z in mu[:4]],
+           "floquet_exponents": [_cpx(np.log(complex(z)) / period) for z in mu[:4]],
+           "family_max_real_pole": family_margins(sc, d),
            "thesis_formula": {"calibrated_amplitude": a_cal,
                               "poles": [_cpx(z) for z in lam_th],
                               "slow_pole": _cpx(slow_pair(lam_th)),
@@ -198,8 +202,12 @@ def _stability(args) -> int:
                                  "predicted_rate": cc.predicted_rate,
                                  "relative_error": cc.relative_error}}
     s = slow_pair(lam)
-    summary = (f"averaged slow pole {s.real:.4f} ± {abs(s.imag):.4f}j, max Re {lam.real.max():.4f}\n"
-               f"largest Floquet multiplier |mu| = {abs(mu[0]):.5f}\n"
+    fam = obj["family_max_real_pole"]
+    summary = (f"{'design ' + args.design if args.design else 'thesis gains'}: averaged slow pole "
+               f"{s.real:.4f} ± {abs(s.imag):.4f}j, max Re {lam.real.max():.4f}\n"
+               f"averaged max Re over the family's actuator models: "
+               + ", ".join(f"{k} {v:.4f}" for k, v in fam.items()) + "\n"
+               f"largest Floquet multiplier |mu| = {abs(mu[0]):.5g} (T = {period:.4g} s)\n"
                f"(4.2) as printed, a = {a_cal:.4g}: slow pole "
                f"{slow_pair(lam_th).real:.5f} ± {abs(slow_pair(lam_th).imag):.5f}j "
                f"(4.16: {sc.thesis.target_slow_pole[0]} ± {sc.thesis.target_slow_pole[1]}j)\n"
@@ -226,7 +234,13 @@ def _warm_starts(args) -> tuple[list, list[str]]:
     if not paths and not args.no_warm_start:
         paths = [str(p) for p in (_out(args) / "esc_design.json",
                                   _out(args) / "esc_design_esc_only.json") if p.exists()]
-    return [_read_design(p) for p in paths], paths
+    designs, kept = [], []
+    for p in paths:
+        d = _read_design(p)
+        if d not in designs:          # the two files of one run hold the same design
+            designs.append(d)
+            kept.append(p)
+    return designs, kept
 
 
 def _heldout_job(args):
@@ -345,7 +359,8 @@ def _tune(args) -> int:
                                       "heldout_esc_only":
                                           float(np.mean(held["thesis_esc_only"][nominal]))}},
            "tuned": {"params": tuned.to_json(),
-                     "mean_signal": {"train": res["esc+qd"].train_mean,
+                     "mean_signal": {"train": float(np.mean(
+                                         joint.train_per_case[f"esc+qd: {nominal}"])),
                                      "heldout": float(np.mean(held["tuned"][nominal])),
                                      "heldout_esc_only":
                                          float(np.mean(held["tuned_esc_only"][nominal]))}},
@@ -366,7 +381,8 @@ def _tune(args) -> int:
         _heldout_job((sc, thesis, "esc+qd", full_fidelity(sc), cases_for(sc, "esc+qd")[0]))[0]))
     atomic_write_json(out / "esc_design_esc_only.json",
                       {"params": res["esc"].design.to_json(),
-                       "mean_signal": {"train": res["esc"].train_mean,
+                       "mean_signal": {"train": float(np.mean(joint.train_per_case[
+                                           f"esc: {cases_for(sc, 'esc')[0].name}"])),
                                        "heldout": float(np.mean(held["tuned_esc_only"][nominal]))}})
     report = {"per_seed_heldout": held, "heldout_seeds": list(ev.heldout_seeds),
               "warm_starts": warm_paths,
@@ -466,8 +482,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="wind seed (simulate) or optimiser seed (tune)")
         a.add_argument("--reading", choices=("printed", "text", "calibrated"), default="text",
                        help="thesis dither amplitude reading (default: text, 1 arcsec)")
+        if action in ("simulate", "stability"):
+            a.add_argument("--design", default=None,
+                           help=f"esc_design.json to {'simulate' if action == 'simulate' else 'certify'}"
+                                " instead of the thesis gains")
         if action == "simulate":
-            a.add_argument("--design", default=None, help="esc_design.json to simulate instead")
             g = a.add_argument_group("scenario (a member of the scenario family, "
                                      "docs/esc-format.md; options override --scenario)")
             g.add_argument("--scenario", default=None, metavar="NAME",
