@@ -172,8 +172,8 @@ class TunerSettings:
     refine_maxiter: int = 0
     #: ... in a box of ± this fraction of each range
     refine_width: float = 0.15
-    #: required mean signal of every scenario (``floored``, the default), ESC + QD and ESC
-    #: alone (0: none) ...
+    #: required mean signal per scenario, ESC + QD and ESC alone (0: none); a scenario's own
+    #: ``floor`` overrides it ...
     floor_esc_qd: float = 0.0
     floor_esc: float = 0.0
     #: ... and the score loses floor_weight × the shortfall summed over the scenarios
@@ -222,10 +222,9 @@ class Case:
     window : (float, float) or None
         Averaging window of this scenario's mean signal, s (None: the evaluation's, or the
         screening window when screening); e.g. [20, 25] scores "locked within 20 s".
-    floored : bool
-        Whether the tuner's required mean signal of the mode (``tuner.floor_esc_qd`` /
-        ``tuner.floor_esc``) applies to this scenario (False: a stress test, scored without a
-        required level).
+    floor : float or None
+        The mean signal this scenario must reach (None: the tuner's floor of the mode,
+        ``tuner.floor_esc_qd`` / ``tuner.floor_esc``; 0: no requirement, a stress test).
     """
 
     name: str
@@ -241,7 +240,7 @@ class Case:
     qd_gain_error: float | None = None
     modes: tuple[str, ...] = CASE_MODES
     window: tuple[float, float] | None = None
-    floored: bool = True
+    floor: float | None = None
 
 
 @dataclass(frozen=True)
@@ -594,11 +593,11 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
             raise r.err("window", "must end within evaluation.horizon and tuner.screen_horizon")
         if window[1] - window[0] < max(ev.dt, tu.screen_dt):
             raise r.err("window", "must span at least one step")
-    floored = r._pop("floored", True)
-    if not isinstance(floored, bool):
-        raise r.err("floored", f"must be true or false, got {type(floored).__name__}", True)
+    floor = r._pop("floor", None)
+    if floor is not None:
+        floor = r._check_number("floor", floor, 0.0, 1.0, False)
     r.done()
-    return Case(name=name, start=start, window=window, floored=floored,  # type: ignore[arg-type]
+    return Case(name=name, start=start, window=window, floor=floor,  # type: ignore[arg-type]
                 initial_offsets=tuple(pairs) if offs is not None else None,
                 actuator_speed=speed, actuator_gain=gain, actuator_delay=delay,
                 beam_width_scale=beam, wind_scale=wind, gust_step=gstep, gust_time=gtime,

@@ -282,10 +282,10 @@ def modes_of(mode) -> tuple[str, ...]:
 
 
 def scenario_floor(sc: Scenario, mode: str, case) -> float:
-    """The mean signal ``case`` must reach in ``mode``: the tuner's floor of the mode, or 0 (no
-    requirement) for a stress test (``floored = false``)."""
-    if not case.floored:
-        return 0.0
+    """The mean signal ``case`` must reach in ``mode``: its own ``floor``, else the tuner's
+    floor of the mode (0: no requirement)."""
+    if case.floor is not None:
+        return float(case.floor)
     return sc.tuner.floor_esc_qd if mode == "esc+qd" else sc.tuner.floor_esc
 
 
