@@ -77,11 +77,7 @@ def test_robust_tuned_design_meets_every_constraint():
     assert len(again[[c.name for c in cases_for(sc, "esc+qd")].index('offset 10"')]) == 4
     for v, (name, got) in zip(again, r.train_per_case.items()):
         np.testing.assert_allclose(v, got, rtol=1e-12, err_msg=name)
-    from qftsynth.gbt.esc.tuner import floored_score, scenario_floor
-
-    floors = [scenario_floor(sc, "esc+qd", c) for c in cases_for(sc, "esc+qd")]
-    assert r.score == pytest.approx(floored_score(again, floors, sc.tuner.cvar_alpha,
-                                                  sc.tuner.cvar_weight, sc.tuner.floor_weight))
+    assert r.score == pytest.approx(robust_score(again, sc.tuner.cvar_alpha, sc.tuner.cvar_weight))
     assert 0.0 < r.score <= r.train_mean <= 1.0
     # the thesis warm start is infeasible here (its averaged test fails at x1.2): reported as such
     th = thesis_design(sc, sc.thesis.amplitude_text)
@@ -166,14 +162,3 @@ def test_constraint_checker_flags_violations():
     v = " ".join(check_constraints(SC, bad).violations)
     assert "acceleration" in v and "resonance" in v
     assert not check_constraints(SC, replace(d, k=(2.0, 2.0))).ok   # averaged test fails
-
-
-def test_floored_score_loses_the_shortfall_below_each_floor():
-    from qftsynth.gbt.esc.tuner import floored_score, robust_score
-
-    m = [np.array([0.99, 0.97]), np.array([0.85, 0.87]), np.array([0.5])]
-    base = robust_score(m, 0.2, 0.5)
-    # scenario 1 is 0.02 short of 0.98 (mean 0.98 meets it), scenario 2 0.04 short, 3 exempt
-    assert floored_score(m, [0.98, 0.90, 0.0], 0.2, 0.5, 5.0) == pytest.approx(base - 5.0 * 0.04)
-    assert floored_score(m, [0.0, 0.0, 0.0], 0.2, 0.5, 5.0) == pytest.approx(base)
-    assert floored_score(m, [1.0, 1.0, 1.0], 0.2, 0.5, 0.0) == pytest.approx(base)

@@ -172,12 +172,6 @@ class TunerSettings:
     refine_maxiter: int = 0
     #: ... in a box of ± this fraction of each range
     refine_width: float = 0.15
-    #: required mean signal per scenario, ESC + QD and ESC alone (0: none); a scenario's own
-    #: ``floor`` overrides it ...
-    floor_esc_qd: float = 0.0
-    floor_esc: float = 0.0
-    #: ... and the score loses floor_weight × the shortfall summed over the scenarios
-    floor_weight: float = 5.0
 
 
 #: Modes a member of the scenario family can apply to (QD-only runs need no family).
@@ -222,9 +216,6 @@ class Case:
     window : (float, float) or None
         Averaging window of this scenario's mean signal, s (None: the evaluation's, or the
         screening window when screening); e.g. [20, 25] scores "locked within 20 s".
-    floor : float or None
-        The mean signal this scenario must reach (None: the tuner's floor of the mode,
-        ``tuner.floor_esc_qd`` / ``tuner.floor_esc``; 0: no requirement, a stress test).
     """
 
     name: str
@@ -240,7 +231,6 @@ class Case:
     qd_gain_error: float | None = None
     modes: tuple[str, ...] = CASE_MODES
     window: tuple[float, float] | None = None
-    floor: float | None = None
 
 
 @dataclass(frozen=True)
@@ -514,10 +504,7 @@ def _tuner(r: _Reader) -> TunerSettings:
                       highpass_range=(_interval(r, "highpass_range", lo=0.0, lo_open=True)
                                       if "highpass_range" in r.table else None),
                       refine_maxiter=r.integer("refine_maxiter", 0, lo=0),
-                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True),
-                      floor_esc_qd=r.number("floor_esc_qd", 0.0, lo=0.0, hi=1.0),
-                      floor_esc=r.number("floor_esc", 0.0, lo=0.0, hi=1.0),
-                      floor_weight=r.number("floor_weight", 5.0, lo=0.0))
+                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True))
     if t.screen_window[1] > t.screen_horizon + 1e-12:
         raise r.err("screen_window", "must end within screen_horizon")
     if t.screen_window[1] - t.screen_window[0] < t.screen_dt:
@@ -593,11 +580,8 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
             raise r.err("window", "must end within evaluation.horizon and tuner.screen_horizon")
         if window[1] - window[0] < max(ev.dt, tu.screen_dt):
             raise r.err("window", "must span at least one step")
-    floor = r._pop("floor", None)
-    if floor is not None:
-        floor = r._check_number("floor", floor, 0.0, 1.0, False)
     r.done()
-    return Case(name=name, start=start, window=window, floor=floor,  # type: ignore[arg-type]
+    return Case(name=name, start=start, window=window,  # type: ignore[arg-type]
                 initial_offsets=tuple(pairs) if offs is not None else None,
                 actuator_speed=speed, actuator_gain=gain, actuator_delay=delay,
                 beam_width_scale=beam, wind_scale=wind, gust_step=gstep, gust_time=gtime,

@@ -73,8 +73,7 @@ from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
 __all__ = ["TuneResult", "Constraints", "Fidelity", "check_constraints", "decode", "encode",
-           "tune", "objective", "case_scores", "robust_score", "floored_score", "scenario_floor",
-           "score_designs", "feasibility",
+           "tune", "objective", "case_scores", "robust_score", "score_designs", "feasibility",
            "full_fidelity", "final_fidelity", "screen_fidelity", "default_start"]
 
 #: Candidates drawn per population member before the feasibility filter (see :func:`tune`).
@@ -281,21 +280,6 @@ def modes_of(mode) -> tuple[str, ...]:
     return (mode,) if isinstance(mode, str) else tuple(mode)
 
 
-def scenario_floor(sc: Scenario, mode: str, case) -> float:
-    """The mean signal ``case`` must reach in ``mode``: its own ``floor``, else the tuner's
-    floor of the mode (0: no requirement)."""
-    if case.floor is not None:
-        return float(case.floor)
-    return sc.tuner.floor_esc_qd if mode == "esc+qd" else sc.tuner.floor_esc
-
-
-def floored_score(m, floors, alpha: float, weight: float, floor_weight: float) -> float:
-    """:func:`robust_score` minus ``floor_weight`` × the shortfall of each scenario's mean
-    signal below its floor, summed over the scenarios (the floor on the worst scenarios)."""
-    short = sum(max(0.0, f - float(np.mean(v))) for v, f in zip(m, floors))
-    return robust_score(m, alpha, weight) - floor_weight * short
-
-
 def feasibility(sc: Scenario, d: ESCDesign, mode) -> tuple[Constraints, dict[str, float]]:
     """Constraints of the nominal design plus the averaged-stability margin (max Re of (4.2))
     of every actuator/beam model of ``mode``'s family (of the whole family for several modes)."""
@@ -444,15 +428,15 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector that gives it
     history: list[float] = []
 
-    # several modes: each has its own CVaR tail (the mean of the per-mode robust scores), so
-    # the weaker mode's runs (ESC alone) do not fill the whole tail of the other one
-    floors = [[scenario_floor(sc, m, c) for c in cases_for(sc, m)] for m in modes_of(mode)]
+    # several modes: each has its own floor (the mean of the per-mode robust scores), so the
+    # weaker mode's runs (ESC alone) do not fill the whole CVaR tail of the other one
+    n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
 
     def score(m: list[np.ndarray]) -> float:
         parts, i = [], 0
-        for fl in floors:
-            parts.append(floored_score(m[i:i + len(fl)], fl, alpha, weight, t.floor_weight))
-            i += len(fl)
+        for n in n_cases:
+            parts.append(robust_score(m[i:i + n], alpha, weight))
+            i += n
         return float(np.mean(parts))
 
     def key(d: ESCDesign) -> tuple:
