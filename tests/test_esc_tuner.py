@@ -162,3 +162,23 @@ def test_constraint_checker_flags_violations():
     v = " ".join(check_constraints(SC, bad).violations)
     assert "acceleration" in v and "resonance" in v
     assert not check_constraints(SC, replace(d, k=(2.0, 2.0))).ok   # averaged test fails
+
+
+@pytest.mark.slow
+def test_local_stage_keeps_the_frequencies_and_can_only_improve():
+    """``refine_maxiter``: a local DE around the best finalist, dither frequencies fixed; its
+    new designs join the finalists, so the result is at least as good as without it."""
+    from dataclasses import replace
+
+    sc, screen, full = _small_family()
+    kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1, "screen": screen, "full": full,
+          "finalists": 2}
+    plain = tune(replace(sc, tuner=replace(sc.tuner, refine_maxiter=0)), "esc+qd", **kw)
+    sc_r = replace(sc, tuner=replace(sc.tuner, refine_maxiter=1))
+    refined = tune(sc_r, "esc+qd", **kw)
+    assert refined.evaluations["screen"] > plain.evaluations["screen"]
+    assert refined.evaluations["full"] > plain.evaluations["full"]
+    assert refined.score >= plain.score - 1e-12
+    assert refined.constraints.ok
+    if refined.design != plain.design:
+        assert refined.design.omega == plain.design.omega
