@@ -113,6 +113,7 @@ def bench_tune(old: str | None, out: str | None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         first = Path(out) / "cold" if out else Path(tmp) / "cold"
         w, c = time_tune_command(root, first, ["--no-warm-start"])
+        w_cold = w
         print(f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU",
               flush=True)
         second = Path(out) / "warm" if out else Path(tmp) / "warm"
@@ -124,8 +125,9 @@ def bench_tune(old: str | None, out: str | None) -> None:
               flush=True)
     if old:
         with tempfile.TemporaryDirectory() as tmp:
-            w, c = time_tune_command(Path(old), Path(tmp))
-            print(f"qftsynth esc tune of {old}: {w:.0f} s wall, {c:.0f} s CPU")
+            w, c = time_tune_command(Path(old), Path(tmp), ["--no-warm-start"])
+            print(f"qftsynth esc tune of {old} (cold): {w:.0f} s wall, {c:.0f} s CPU; "
+                  f"ratio to this checkout's cold run {w / w_cold:.2f}")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

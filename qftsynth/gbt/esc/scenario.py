@@ -168,7 +168,7 @@ class TunerSettings:
     #: h_w of a high-pass s/(s+h_w) in the output path, searched in log10; None keeps the
     #: thesis's output path 1/(s+h) (no high-pass)
     highpass_range: tuple[float, float] | None = None
-    #: generations of the local DE stage around the best screened design (0: none) ...
+    #: generations of the local DE stage around the best finalist (0: none) ...
     refine_maxiter: int = 0
     #: ... in a box of ± this fraction of each range
     refine_width: float = 0.15

@@ -67,8 +67,12 @@ from scipy.optimize import differential_evolution
 from qftsynth.gbt.esc.cases import NOMINAL, cases_for, simulate_case
 from qftsynth.gbt.esc.design import ESCDesign, compensating_phase
 from qftsynth.gbt.esc.scenario import Scenario
-from qftsynth.gbt.esc.stability import (averaged_matrix, averaged_poles, family_margins,
-                                        same_frequency)
+from qftsynth.gbt.esc.stability import (
+    averaged_matrix,
+    averaged_poles,
+    family_margins,
+    same_frequency,
+)
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
@@ -526,7 +530,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         from qftsynth.errors import SolverError
 
         raise SolverError(f"no design met the constraints and every averaged-stability margin "
-                          f"({len(designs)} screened)", tried=["differential evolution (screening)"])
+                          f"({len(designs)} screened)",
+                          tried=["differential evolution (screening)"])
     full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
     rs = [score(m) for m in full_scores]
     best = int(np.argmax(rs))
