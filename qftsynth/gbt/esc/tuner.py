@@ -52,7 +52,7 @@ Modes
     ``mode`` may be one mode or several: with ``("esc+qd", "esc")`` one design is scored on
     the scenarios of both (a design that keeps lock whether or not the QD feed-forward is on),
     and its score is the mean of the two modes' robust scores — each mode keeps its own CVaR
-    floor (pooled, ESC alone's lower signals would fill the whole tail).
+    tail (pooled, ESC alone's lower signals would fill the whole tail).
 """
 
 from __future__ import annotations
@@ -432,8 +432,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector that gives it
     history: list[float] = []
 
-    # several modes: each has its own floor (the mean of the per-mode robust scores), so the
-    # weaker mode's runs (ESC alone) do not fill the whole CVaR tail of the other one
+    # several modes: the mean of the per-mode robust scores, so each mode has its own CVaR
+    # tail and the weaker mode's runs (ESC alone) do not fill the other one's
     n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
 
     def score(m: list[np.ndarray]) -> float:
@@ -500,7 +500,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     worst = np.array([max(m.values()) for _, m in checks])
     feas = np.flatnonzero(ok)
     fast = feas[np.argsort(worst[feas], kind="stable")][:n_pop // 2]
-    rest = [i for i in feas if i not in set(fast)]
+    in_fast = set(fast.tolist())
+    rest = [i for i in feas if i not in in_fast]
     chosen = np.r_[fast, rest, np.flatnonzero(~ok)][:n_pop].astype(int)
     init = np.vstack([x_starts, cand[np.sort(chosen)]])
     n_gen = max(maxiter, 1) + (t.refine_maxiter if maxiter > 0 else 0)
