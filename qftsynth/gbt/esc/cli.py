@@ -291,13 +291,10 @@ def _tune(args) -> int:
     joint = tune(sc, ("esc+qd", "esc"), warm_starts=warm, **kw)
     res = {"esc": joint, "esc+qd": joint}
     t_tuned = time.perf_counter()
-    bad = {}
-    for m, r in res.items():
-        worst = max(r.margins.values())
-        if not r.constraints.ok or worst > -sc.limits.stability_margin:
-            bad[m] = list(r.constraints.violations) + (
-                [f"averaged max Re {worst:.4f} > -{sc.limits.stability_margin}"]
-                if worst > -sc.limits.stability_margin else [])
+    worst = max(joint.margins.values())
+    bad = list(joint.constraints.violations) + (
+        [f"averaged max Re {worst:.4f} > -{sc.limits.stability_margin}"]
+        if worst > -sc.limits.stability_margin else [])
     if bad:
         from qftsynth.errors import SolverError
 

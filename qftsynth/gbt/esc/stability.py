@@ -197,9 +197,9 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
     h, pc, hw = d.washout, d.lowpass, d.highpass
     iy = 2 * na
     if hw > 0.0:
-        # the high-pass state w' = y_f − h_w w; the demodulator reads y_f − h_w w
+        # the high-pass state w' = y_f − h_w w, the last one; the demodulator reads y_f − h_w w
         n += 1
-    iw = n - 1
+    iw = n - 1 if hw > 0.0 else -1
     A0 = np.zeros((n, n))
     for p in range(2):
         sa = slice(p * na, (p + 1) * na)

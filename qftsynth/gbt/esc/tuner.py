@@ -454,30 +454,29 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     def costs(X: np.ndarray) -> np.ndarray:
         """Vectorised DE objective: X has one candidate per column."""
         X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
-        out = np.empty(len(X))
-        todo: list[tuple[int, ESCDesign]] = []
-        for i, x in enumerate(X):
+        todo: list[ESCDesign] = []
+        keys = []
+        for x in X:
             d = decode(sc, x)
             kd = key(d)
+            keys.append(kd)
             if kd in cache:
-                out[i] = cache[kd]
                 continue
             c, margins = feasibility(sc, d, mode)
             if not _is_feasible(sc, c, margins):
-                out[i] = cache[kd] = penalty(c, margins)
+                cache[kd] = penalty(c, margins)
                 continue
-            if all(kd != key(dd) for _, dd in todo):
-                todo.append((i, d))
+            if all(kd != key(dd) for dd in todo):
+                todo.append(d)
                 xs[kd] = np.array(x, float)
         if todo:
-            scores = score_designs(sc, [d for _, d in todo], mode, screen, n_jobs, worker_cpu)
-            for (_, d), m in zip(todo, scores):
-                cache[key(d)] = -score(m)
+            scores = score_designs(sc, todo, mode, screen, n_jobs, worker_cpu)
+            for d, m in zip(todo, scores):
+                s = score(m)
+                cache[key(d)] = -s
                 designs[key(d)] = d
-                history.append(score(m))
-        for i, x in enumerate(X):
-            out[i] = cache[key(decode(sc, x))]
-        return out
+                history.append(s)
+        return np.array([cache[kd] for kd in keys])
 
     from qftsynth.gbt.esc.design import thesis_design
 
