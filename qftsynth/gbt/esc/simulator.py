@@ -23,7 +23,9 @@ It is the recurrence's only per-step input: Θ*(t_n), θ_D(t_n) and t_n = n·dt 
 the compiled step from the sway, the direction, the QD gain and offset and a step counter (the
 same floating-point operations as the NumPy expressions, so the same numbers); converting the
 inputs into CasADi matrices had cost more than the step itself (0.6 of 0.85 µs per step with
-five input rows, 0.07 µs with one row passed as a list).
+five input rows, 0.07 µs with one row passed as a list), and the compiled chunk now reads the
+sway from, and writes its outputs into, NumPy arrays in place (:func:`_chunk_runner`; reading
+the outputs back as a DM had cost another 0.1 µs per step).
 
 Why a 1 ms step: the fastest signal is the dither (ω ≤ 62.6 rad/s), and a ZOH step adds a lag
 of ω·dt/2 to the sampled beam signal; at 1 ms that is ≤ 0.031 rad at the highest admissible
@@ -300,7 +302,7 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
     out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
     step = ca.Function("esc_step", [x, w, p], [xn, out])
     acc = step.mapaccum("esc_acc", CHUNK)
-    # the sway comes in as a column: a Python list becomes a DM column twice as fast as an array
+    # the sway comes in as a column (CHUNK × 1), read in place by _chunk_runner
     X0, Wc, Pc = ca.MX.sym("x0", nx), ca.MX.sym("w", CHUNK, 1), ca.MX.sym("p", npar)
     xs, ys = acc(X0, Wc.T, Pc)
     args, res = [X0, Wc, Pc], [xs[:, -1], ys]
@@ -316,6 +318,35 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
         return fun
     except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
         return ca.Function("esc_chunk", args, res)
+
+
+def _chunk_runner(fun: ca.Function, nx: int, n_out: int, params: np.ndarray):
+    """``(run, x, w, ys)``: ``run()`` evaluates ``fun`` on the arrays ``x`` (the state, replaced
+    by the state after the chunk), ``w`` (the chunk's sway) and ``params``, writing the outputs
+    into ``ys`` (CHUNK × n_out).
+
+    CasADi reads and writes these numpy arrays in place: building a DM from the sway and
+    reading the outputs back element by element cost about a third of a chunk's time, and
+    the numbers are the same.
+    """
+    buf, run = fun.buffer()
+    x = np.zeros(nx)
+    w = np.zeros(CHUNK)
+    p = np.ascontiguousarray(params, dtype=float)
+    ys = np.zeros((CHUNK, n_out))          # column-major n_out × CHUNK, as CasADi stores it
+    buf.set_arg(0, memoryview(x))
+    buf.set_arg(1, memoryview(w))
+    buf.set_arg(2, memoryview(p))
+    x_next = np.zeros(nx)                  # not x itself: CasADi may write before it has read
+    buf.set_res(0, memoryview(x_next))
+    buf.set_res(1, memoryview(ys.reshape(-1)))
+
+    def call():
+        run()
+        x[:] = x_next                      # the state after the chunk starts the next one
+
+    call.keep = (buf, x_next, p)  # type: ignore[attr-defined]  # alive as long as the call
+    return call, x, w, ys
 
 
 def _highpass(d: ESCDesign, dt: float) -> np.ndarray:
@@ -494,12 +525,14 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     fun = _chunk_function(na, modal, m, not record, hp)
     n_out = 1 if not record else 7
     out = np.empty((S, n_out, n_pad))
+    run_chunk, x_in, w_in, ys = _chunk_runner(fun, X.shape[0], n_out, P)
     for i in range(S):
-        x = X[:, i]
+        x_in[:] = X[:, i]
         for c in range(n_chunks):
             sl = slice(c * CHUNK, (c + 1) * CHUNK)
-            x, ys = fun(x, ca.DM(sway[i, sl].tolist()), P)
-            out[i, :, sl] = ys.full()
+            w_in[:] = sway[i, sl]
+            run_chunk()                       # x_in ← state after the chunk, ys ← outputs
+            out[i, :, sl] = ys.T
     out = out[:, :, :n]
     return SimResult(t=t[:n], f=out[:, 0], seeds=seeds, sway=sway[:, :n],
                      error=out[:, 1:3] if record else None,
