@@ -86,19 +86,24 @@ def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
     import subprocess
 
     env = {**os.environ, "PYTHONPATH": str(root)}
-    cmd = [sys.executable, "-c", "import sys; from qftsynth.cli import main; sys.exit(main())",
-           "esc", "tune", str(root / "problems" / "subreflector_esc.toml"), "--out", str(out),
-           *extra]
+    # `python -c` puts the working directory first on sys.path, before PYTHONPATH: run in
+    # `root` and check where qftsynth came from, or another checkout's code would be timed
+    here = str(root.resolve())
+    code = ("import sys, pathlib, qftsynth; "
+            f"assert pathlib.Path(qftsynth.__file__).resolve().is_relative_to({here!r}), "
+            "qftsynth.__file__; from qftsynth.cli import main; sys.exit(main())")
+    cmd = [sys.executable, "-c", code, "esc", "tune",
+           str(root / "problems" / "subreflector_esc.toml"), "--out", str(out), *extra]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, env=env, cwd=root, stdout=subprocess.DEVNULL)
     w = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     # getrusage counts the worker processes once they are reaped; the command's own accounting
     # (this process + the CPU its workers measured) is printed alongside when it has one
     import json
 
-    own = json.loads((out / "esc_design.json").read_text())["seconds"].get("cpu_total")
+    own = json.loads((out / "esc_design.json").read_text()).get("seconds", {}).get("cpu_total")
     if own is not None:
         print(f"  (the command's own CPU accounting: {own:.0f} s)", flush=True)
     return w, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
@@ -125,7 +130,8 @@ def bench_tune(old: str | None, out: str | None) -> None:
               flush=True)
     if old:
         with tempfile.TemporaryDirectory() as tmp:
-            w, c = time_tune_command(Path(old), Path(tmp), ["--no-warm-start"])
+            # an empty folder: no warm start (older checkouts have no --no-warm-start)
+            w, c = time_tune_command(Path(old), Path(tmp))
             print(f"qftsynth esc tune of {old} (cold): {w:.0f} s wall, {c:.0f} s CPU; "
                   f"ratio to this checkout's cold run {w / w_cold:.2f}")
     print(f"load average after: {os.getloadavg()[0]:.1f}")

@@ -21,7 +21,7 @@ def _small_problem(tmp_path: Path) -> Path:
             "train_seeds = [0, 1, 2, 3]": "train_seeds = [0, 1]",
             "screen_horizon = 60.0": "screen_horizon = 12.0",
             "screen_window = [20.0, 60.0]": "screen_window = [6.0, 12.0]",
-            "finalists = 4": "finalists = 1",
+            "finalists = 4": "finalists = 1", "refine_maxiter = 3": "refine_maxiter = 1",
             # a coarse dither grid keeps the Floquet period (2π/gcd ω) short in the test
             "omega_grid = 0.5": "omega_grid = 2.0",
             "lock_time = 20.0": "lock_time = 8.0", "lock_window = 5.0": "lock_window = 2.0",
@@ -98,8 +98,13 @@ def test_tune_json_schema(tmp_path, capsys):
     assert rc == 0
     capsys.readouterr()
     rep2 = json.loads((out / "esc_tune_report.json").read_text())
-    # the two design files of a run hold one design: it is a warm start once
-    assert [Path(p).name for p in rep2["warm_starts"]] == ["esc_design.json"]
+    # refine_modes = ["esc"]: ESC alone has a design of its own, never below the shared one
+    # in ESC alone; each distinct design of the first run is a warm start once
+    alone_train = rep["train"]["esc"]          # its start (the shared design) is scored first
+    assert alone_train["robust_score"] >= alone_train["warm_start_scores"][0] - 1e-12
+    alone = json.loads((out / "esc_design_esc_only.json").read_text())["params"]
+    want = ["esc_design.json"] + ([] if alone == params else ["esc_design_esc_only.json"])
+    assert [Path(p).name for p in rep2["warm_starts"]] == want
     assert rep2["train"]["esc+qd"]["robust_score"] >= rep["train"]["esc+qd"]["robust_score"] - 1e-12
 
 

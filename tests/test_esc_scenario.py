@@ -87,6 +87,10 @@ def test_problem_file_loads_with_documented_values():
     (lambda d: d["scenarios"][10].__setitem__("wind_scale", True), "scenarios[10].wind_scale"),
     (lambda d: d["scenarios"][11].__setitem__("qd_gain_error", 2.0), "scenarios[11].qd_gain_error"),
     (lambda d: d["scenarios"][11].__setitem__("modes", ["qd"]), "scenarios[11].modes[0]"),
+    (lambda d: d["scenarios"][11].__setitem__("modes", ["esc", "esc"]), "scenarios[11].modes"),
+    (lambda d: d["tuner"].__setitem__("refine_modes", ["qd"]), "tuner.refine_modes[0]"),
+    (lambda d: d["tuner"].__setitem__("refine_modes", "esc"), "tuner.refine_modes"),
+    (lambda d: d["tuner"].__setitem__("refine_modes", ["esc", "esc"]), "tuner.refine_modes"),
 ])
 def test_validation_error_names_the_key(mutate, key):
     d = _data()

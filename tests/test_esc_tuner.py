@@ -174,7 +174,8 @@ def test_local_stage_keeps_the_frequencies_and_can_only_improve():
     kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1, "screen": screen, "full": full,
           "finalists": 2}
     plain = tune(replace(sc, tuner=replace(sc.tuner, refine_maxiter=0)), "esc+qd", **kw)
-    sc_r = replace(sc, tuner=replace(sc.tuner, refine_maxiter=1))
+    # no refine_modes: the local stage is tune()'s own, on the score of the tuned mode(s)
+    sc_r = replace(sc, tuner=replace(sc.tuner, refine_maxiter=1, refine_modes=()))
     refined = tune(sc_r, "esc+qd", **kw)
     assert refined.evaluations["screen"] > plain.evaluations["screen"]
     assert refined.evaluations["full"] > plain.evaluations["full"]
@@ -182,3 +183,92 @@ def test_local_stage_keeps_the_frequencies_and_can_only_improve():
     assert refined.constraints.ok
     if refined.design != plain.design:
         assert refined.design.omega == plain.design.omega
+
+
+@pytest.mark.slow
+def test_refine_gives_one_mode_its_own_design_never_worse_there():
+    """:func:`refine`: a local DE around a joint tune's design on one mode's scenarios alone;
+    the joint finalists stay candidates, so its robust score there is at least every
+    finalist's (scored again here independently), and it meets every constraint.  The
+    finalists' runs sliced out of the joint result (:func:`mode_runs`) are the runs the mode
+    alone gives."""
+    from dataclasses import replace
+
+    from qftsynth.gbt.esc.cases import cases_for
+    from qftsynth.gbt.esc.tuner import case_scores, mode_runs, refine, robust_score
+
+    sc, screen, full = _small_family()
+    sc = replace(sc, tuner=replace(sc.tuner, refine_maxiter=1, refine_modes=("esc",)))
+    kw = {"n_jobs": 1, "screen": screen, "full": full, "finalists": 2}
+    joint = tune(sc, ("esc+qd", "esc"), maxiter=1, popsize=1, **kw)
+    assert joint.design in joint.finalists and len(joint.finalist_runs) == len(joint.finalists)
+    t = sc.tuner
+
+    def score(d, mode):
+        return robust_score(case_scores(sc, d, mode, full), t.cvar_alpha, t.cvar_weight)
+
+    for mode in ("esc+qd", "esc"):
+        for d, runs in zip(joint.finalists, mode_runs(sc, joint, mode)):
+            want = case_scores(sc, d, mode, full)
+            assert len(runs) == len(want) == len(cases_for(sc, mode))
+            for a, b in zip(runs, want):
+                np.testing.assert_allclose(a, b, rtol=1e-9)
+    r = refine(sc, joint, "esc", **kw)
+    starts = [score(d, "esc") for d in joint.finalists]
+    np.testing.assert_allclose(r.warm_start_scores, starts, atol=1e-12)
+    assert r.score >= max(starts) - 1e-12
+    # the local DE is centred on the shared design: new designs keep its frequencies
+    assert r.design in joint.finalists or r.design.omega == joint.design.omega
+    assert r.evaluations["screen"] > 0 and r.evaluations["full"] >= len(joint.finalists)
+    assert r.constraints.ok and max(r.margins.values()) <= -sc.limits.stability_margin
+    assert set(r.train_per_case) == {c.name for c in cases_for(sc, "esc")}
+    assert score(r.design, "esc") == pytest.approx(r.score, abs=1e-12)
+    # without a local stage: the finalist that scores best in the mode
+    r0 = refine(sc, joint, "esc", maxiter=0, **kw)
+    assert r0.design == joint.finalists[int(np.argmax(starts))]
+    assert r0.score == pytest.approx(max(starts), abs=1e-12)
+    # a design alone is scored here: the same score as the joint result's runs of it
+    r1 = refine(sc, joint.design, "esc", maxiter=0, **kw)
+    assert r1.score == pytest.approx(starts[joint.finalists.index(joint.design)], abs=1e-12)
+
+
+def test_refine_of_designs_that_break_the_constraints_says_so():
+    from dataclasses import replace
+
+    from qftsynth.errors import SolverError
+    from qftsynth.gbt.esc.design import thesis_design
+    from qftsynth.gbt.esc.tuner import refine
+
+    bad = replace(thesis_design(SC, SC.thesis.amplitude_text, "compensated"), k=(2.0, 2.0))
+    with pytest.raises(SolverError, match="breaks the constraints"):
+        refine(SC, bad, "esc", maxiter=0, n_jobs=1)
+
+
+def test_runs_without_wind_from_explicit_offsets_are_alike_in_both_modes():
+    """:func:`mode_independent`: without wind the QD adds only its static offset, which an
+    explicit initial pointing error absorbs, so both modes give the same runs (scored once in
+    a joint score); with wind, or from the QD's own static error, they differ."""
+    from dataclasses import replace
+
+    from qftsynth.gbt.esc.cases import mode_independent
+    from qftsynth.gbt.esc.design import thesis_design
+    from qftsynth.gbt.esc.tuner import _score_job, case_scores
+
+    lock = next(c for c in SC.cases if c.name == "lock within 20 s")
+    lock = replace(lock, initial_offsets=lock.initial_offsets[-3:], window=(4.0, 6.0))
+    pointed = SC.cases[0]
+    still = replace(pointed, wind_scale=0.0)          # no wind, but the QD's own static error
+    assert mode_independent(lock)
+    assert not mode_independent(pointed) and not mode_independent(still)
+    assert not mode_independent(replace(lock, gust_step=1e-5))
+    d = thesis_design(SC, SC.thesis.amplitude_text, "compensated")
+    fid = Fidelity(horizon=6.0, window=(3.0, 6.0), dt=0.002, seeds=(0,))
+    a, b = (case_scores(SC, d, m, fid, (lock,))[0] for m in ("esc+qd", "esc"))
+    np.testing.assert_allclose(a, b, rtol=1e-9)
+    a, b = (case_scores(SC, d, m, fid, (still,))[0] for m in ("esc+qd", "esc"))
+    assert abs(a[0] - b[0]) > 1e-4
+    sc = replace(SC, cases=(pointed, replace(lock, modes=("esc+qd", "esc"))))
+    out, _ = _score_job((sc, d, ("esc+qd", "esc"), fid))
+    assert len(out) == 4 and out[3] is out[1]          # the lock runs once, for both modes
+    np.testing.assert_allclose(out[3], case_scores(sc, d, "esc", fid, (sc.cases[1],))[0],
+                               rtol=1e-9)

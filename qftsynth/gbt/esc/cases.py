@@ -4,7 +4,8 @@ A member of the family (:class:`qftsynth.gbt.esc.scenario.Case`, a ``[[scenarios
 scenario file) changes the nominal loop of Fig. 4.7 in one or more ways:
 
 - start-up: subreflector already pointed, or a cold start with the actuator at rest (the first
-  command is then a 1′ step), and initial pointing errors (offsets from the optimum Θ*(0));
+  command is then a step of the optimum Θ*, 1′ for the GBT), and initial pointing errors
+  (offsets from the optimum Θ*(0));
 - actuator model error: ``κ_g G_act(s/κ) e^{−sτ}`` instead of (2.19) — time scale κ, DC gain
   κ_g, extra delay τ;
 - beam width: σ of (4.12)/(4.14) scaled (P_e ∝ 1/σ²);
@@ -26,7 +27,7 @@ import numpy as np
 from qftsynth.gbt.esc.scenario import Case, Plant, Scenario
 
 __all__ = ["NOMINAL", "apply_case", "scaled_plant", "run_options", "simulate_case",
-           "cases_for", "actuator_models"]
+           "cases_for", "actuator_models", "mode_independent"]
 
 #: The nominal member: pointed start, the file's models.
 NOMINAL = Case(name="nominal")
@@ -83,6 +84,17 @@ def cases_for(sc: Scenario, mode: str) -> tuple[Case, ...]:
     """The family members that apply to ``mode`` (the nominal alone if the file has none)."""
     out = tuple(c for c in sc.cases if mode in c.modes)
     return out or (NOMINAL,)
+
+
+def mode_independent(case: Case) -> bool:
+    """Whether ``case``'s runs are the same with and without the QD feed-forward.
+
+    Without wind (and without a gust, which the QD would follow) the feed-forward (4.14) only
+    adds its static offset to the command; a run that starts from an explicit initial pointing
+    error sets θ̂(0) from it (:func:`run_options`), so the offset is absorbed and the ESC sees
+    the same loop in both modes (to rounding).
+    """
+    return case.wind_scale == 0.0 and case.gust_step == 0.0 and case.initial_offsets is not None
 
 
 def actuator_models(sc: Scenario, mode: str | None = None, *,

@@ -267,16 +267,23 @@ def _basin_job(args):
     return b, time.process_time() - c0
 
 
+def _train_mean(r, mode: str, name: str) -> float:
+    """Training mean signal of scenario ``name`` in ``mode`` of a tune or refine result (a
+    result for several modes keys its scenarios ``"mode: name"``)."""
+    per = r.train_per_case
+    return float(np.mean(per[f"{mode}: {name}"] if f"{mode}: {name}" in per else per[name]))
+
+
 def _tune(args) -> int:
     import time
 
     from qftsynth.gbt.esc.basin import basin  # noqa: F401  (imported here: fail early if broken)
-    from qftsynth.gbt.esc.cases import cases_for, simulate_case
+    from qftsynth.gbt.esc.cases import cases_for, mode_independent, simulate_case
     from qftsynth.gbt.esc.plots import (plot_basin, plot_comparison, plot_run, plot_scenarios,
                                     plot_trajectories)
     from qftsynth.gbt.esc.scenario import ARCSEC
     from qftsynth.gbt.esc.stability import averaged_poles, family_margins, floquet_multipliers
-    from qftsynth.gbt.esc.tuner import case_seeds, full_fidelity, tune
+    from qftsynth.gbt.esc.tuner import case_seeds, full_fidelity, refine, tune
     from qftsynth.parallel import Executor, parallel_map
 
     t_start, c_start = time.perf_counter(), time.process_time()
@@ -289,17 +296,23 @@ def _tune(args) -> int:
     # one design for both modes: the QD feed-forward is switched on or off around the same
     # ESC, so the design is scored on the scenarios of ESC + QD and of ESC alone together
     joint = tune(sc, ("esc+qd", "esc"), warm_starts=warm, **kw)
-    res = {"esc": joint, "esc+qd": joint}
+    res = {"esc+qd": joint, "esc": joint}
+    # [tuner] refine_modes: a design of its own for each listed mode, refined around the
+    # shared one on that mode's scenarios alone (the finalists stay candidates)
+    for m in sc.tuner.refine_modes:
+        res[m] = refine(sc, joint, m, n_jobs=n_jobs,
+                        seed=None if args.seed is None else args.seed + 1)
     t_tuned = time.perf_counter()
-    worst = max(joint.margins.values())
-    bad = list(joint.constraints.violations) + (
-        [f"averaged max Re {worst:.4f} > -{sc.limits.stability_margin}"]
-        if worst > -sc.limits.stability_margin else [])
-    if bad:
-        from qftsynth.errors import SolverError
+    for m, r in {id(r): (m, r) for m, r in res.items()}.values():
+        worst = max(r.margins.values())
+        bad = list(r.constraints.violations) + (
+            [f"averaged max Re {worst:.4f} > -{sc.limits.stability_margin}"]
+            if worst > -sc.limits.stability_margin else [])
+        if bad:
+            from qftsynth.errors import SolverError
 
-        raise SolverError(f"the tuner's best design breaks constraints: {bad}",
-                          tried=["differential evolution + full-fidelity finalists"])
+            raise SolverError(f"the tuner's best design ({m}) breaks constraints: {bad}",
+                              tried=["differential evolution + full-fidelity finalists"])
     thesis = _thesis(sc, args.reading)
     designs = {"tuned": (res["esc+qd"].design, "esc+qd"),
                "tuned_esc_only": (res["esc"].design, "esc"),
@@ -308,8 +321,9 @@ def _tune(args) -> int:
     jobs, index, slot = [], [], {}
     for name, (d, mode) in designs.items():
         for c in cases_for(sc, mode):
-            # tuned and tuned_esc_only are one design: each (design, mode, scenario) runs once
-            job = (d, mode, c.name)
+            # each (design, mode, scenario) runs once (tuned and tuned_esc_only may be one
+            # design), and once for both modes where the runs do not depend on the mode
+            job = (d, None if mode_independent(c) else mode, c.name)
             if job not in slot:
                 slot[job] = len(jobs)
                 jobs.append((sc, d, mode, held_fid, c))
@@ -325,7 +339,8 @@ def _tune(args) -> int:
     b_runs = parallel_map(_basin_job, [(sc, d, "esc+qd") for d in distinct], ex)
     basins = {n: b_runs[distinct.index(d)][0] for n, (d, _) in designs.items()}
     # CPU of the worker processes (their time is not in this process's process_time)
-    worker_cpu = joint.worker_cpu_seconds
+    distinct_res = list({id(r): r for r in (joint, *res.values())}.values())
+    worker_cpu = sum(r.worker_cpu_seconds for r in distinct_res)
     if not ex.is_serial:
         worker_cpu += sum(c for _, c in vals) + sum(c for _, c in b_runs)
     t_eval = time.perf_counter()
@@ -356,8 +371,7 @@ def _tune(args) -> int:
                                       "heldout_esc_only":
                                           float(np.mean(held["thesis_esc_only"][nominal]))}},
            "tuned": {"params": tuned.to_json(),
-                     "mean_signal": {"train": float(np.mean(
-                                         joint.train_per_case[f"esc+qd: {nominal}"])),
+                     "mean_signal": {"train": _train_mean(res["esc+qd"], "esc+qd", nominal),
                                      "heldout": float(np.mean(held["tuned"][nominal])),
                                      "heldout_esc_only":
                                          float(np.mean(held["tuned_esc_only"][nominal]))}},
@@ -378,8 +392,8 @@ def _tune(args) -> int:
         _heldout_job((sc, thesis, "esc+qd", full_fidelity(sc), cases_for(sc, "esc+qd")[0]))[0]))
     atomic_write_json(out / "esc_design_esc_only.json",
                       {"params": res["esc"].design.to_json(),
-                       "mean_signal": {"train": float(np.mean(joint.train_per_case[
-                                           f"esc: {cases_for(sc, 'esc')[0].name}"])),
+                       "mean_signal": {"train": _train_mean(res["esc"], "esc",
+                                                            cases_for(sc, "esc")[0].name),
                                        "heldout": float(np.mean(held["tuned_esc_only"][nominal]))}})
     report = {"per_seed_heldout": held, "heldout_seeds": list(ev.heldout_seeds),
               "warm_starts": warm_paths,

@@ -58,10 +58,17 @@ def plot_run(sc: Scenario, r: SimResult, title: str, path: str | Path, seed_inde
 
 
 def plot_command(sc: Scenario, r: SimResult, title: str, path: str | Path,
-                 seed_index: int = 0, zoom: tuple[float, float] = (100.0, 102.0)) -> Path:
-    """The command to the subreflector servo, full and zoomed (Figs 4.12, 4.13)."""
+                 seed_index: int = 0, zoom: tuple[float, float] | None = None) -> Path:
+    """The command to the subreflector servo, full and zoomed (Figs 4.12, 4.13).
+
+    ``zoom`` defaults to the 2 s from the middle of the run (100–102 s of a 200 s run, as in
+    Fig. 4.13), shortened to the run's end.
+    """
     c = r.command[seed_index] / ARCSEC
     t = r.t
+    if zoom is None:
+        mid = 0.5 * float(t[-1])
+        zoom = (mid, min(mid + 2.0, float(t[-1])))
     fig, (a1, a2) = subplots(1, 2, figsize=(11, 3.8))
     for p, lab in enumerate(("θ (el)", "φ (x-el)")):
         a1.plot(t, c[p], lw=0.5, label=lab)

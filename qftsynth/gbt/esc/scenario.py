@@ -172,6 +172,9 @@ class TunerSettings:
     refine_maxiter: int = 0
     #: ... in a box of ± this fraction of each range
     refine_width: float = 0.15
+    #: modes whose design the local stage refines on that mode's scenarios alone (a design of
+    #: their own); empty: the local stage refines the shared design on every tuned mode's score
+    refine_modes: tuple[str, ...] = ()
 
 
 #: Modes a member of the scenario family can apply to (QD-only runs need no family).
@@ -190,7 +193,7 @@ class Case:
     start : {"pointed", "cold"}
         ``pointed``: the subreflector already at the first command when ESC switches on.
         ``cold``: the actuator output at rest (absolute 0), so the first command is a step of
-        Θ* (1′ per axis).
+        Θ* (``beam.optimum``: 1′ per axis in the GBT file).
     initial_offsets : tuple of (float, float)
         Initial pointing error, rad: the command (without dither) starts this far from the
         optimum Θ*(0) (θ̂(0) absorbs the QD's static error and the sway at t = 0).  Run j of
@@ -484,6 +487,19 @@ def _thesis(r: _Reader) -> ThesisParams:
     return t
 
 
+def _modes(r: _Reader, key: str, default: list) -> tuple[str, ...]:
+    """An array of distinct ESC modes (of :data:`CASE_MODES`)."""
+    modes = r._pop(key, default)
+    if not isinstance(modes, list):
+        raise r.err(key, "must be an array of strings", True)
+    for j, m in enumerate(modes):
+        if m not in CASE_MODES:
+            raise r.err(f"{key}[{j}]", f"must be one of {', '.join(CASE_MODES)}; got {m!r}")
+    if len(set(modes)) < len(modes):
+        raise r.err(key, "lists a mode twice")
+    return tuple(modes)
+
+
 def _tuner(r: _Reader) -> TunerSettings:
     t = TunerSettings(k_range=_interval(r, "k_range", lo=0.0, lo_open=True),
                       washout_range=_interval(r, "washout_range", lo=0.0, lo_open=True),
@@ -504,7 +520,8 @@ def _tuner(r: _Reader) -> TunerSettings:
                       highpass_range=(_interval(r, "highpass_range", lo=0.0, lo_open=True)
                                       if "highpass_range" in r.table else None),
                       refine_maxiter=r.integer("refine_maxiter", 0, lo=0),
-                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True))
+                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True),
+                      refine_modes=_modes(r, "refine_modes", []))
     if t.screen_window[1] > t.screen_horizon + 1e-12:
         raise r.err("screen_window", "must end within screen_horizon")
     if t.screen_window[1] - t.screen_window[0] < t.screen_dt:
@@ -567,12 +584,9 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     qd = r._pop("qd_gain_error", None)
     if qd is not None:
         qd = r._check_number("qd_gain_error", qd, -1.0, 1.0, False)
-    modes = r._pop("modes", list(CASE_MODES))
-    if not isinstance(modes, list) or not modes:
+    modes = _modes(r, "modes", list(CASE_MODES))
+    if not modes:
         raise r.err("modes", "must be a non-empty array of strings", True)
-    for j, m in enumerate(modes):
-        if m not in CASE_MODES:
-            raise r.err(f"modes[{j}]", f"must be one of {', '.join(CASE_MODES)}; got {m!r}")
     window = None
     if "window" in r.table:
         window = _interval(r, "window", lo=0.0)

@@ -453,8 +453,8 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     cold_start : bool
         False: every filter starts at the DC equilibrium of the first command (the
         subreflector already pointed).  True: the actuator output is at rest at 0 (absolute),
-        so the first command is a step of Θ* (1′ per axis); the output filter starts at the
-        equilibrium of the signal received at rest.
+        so the first command is a step of Θ* (``beam.optimum``, 1′ per axis for the GBT); the
+        output filter starts at the equilibrium of the signal received at rest.
     gust : (float, float), optional
         ``(time, step)``: a step of ``step`` rad added to the sway at ``time`` s.
 

@@ -27,8 +27,9 @@ Speed (issue 14: minutes, not ten)
     full horizon at the screening step (:func:`final_fidelity`) — the result is the best
     finalist; the CLI's held-out report then runs at ``evaluation.dt``.  With
     ``tuner.refine_maxiter`` a local DE on the screening score around the best finalist
-    follows, and its best new designs are scored like the finalists.  *Parallel*: each design's
-    scenario × seed runs go to one of ``n_jobs`` joblib worker processes
+    follows (:func:`refine`: for each mode of ``tuner.refine_modes`` on its own scenarios,
+    a design of its own), and its best new designs are scored like the finalists.
+    *Parallel*: each design's scenario × seed runs go to one of ``n_jobs`` joblib worker processes
     (:func:`qftsynth.parallel.parallel_map`), a generation at a time (vectorised DE).
     *Feasible start*: the constraints cost milliseconds, so the Latin-hypercube population is
     drawn from ``PREFILTER`` × its size candidates filtered by them.  *Warm starts*: the thesis
@@ -52,7 +53,11 @@ Modes
     ``mode`` may be one mode or several: with ``("esc+qd", "esc")`` one design is scored on
     the scenarios of both (a design that keeps lock whether or not the QD feed-forward is on),
     and its score is the mean of the two modes' robust scores — each mode keeps its own CVaR
-    tail (pooled, ESC alone's lower signals would fill the whole tail).
+    tail (pooled, ESC alone's lower signals would fill the whole tail).  A scenario of both
+    modes whose runs do not depend on the mode (:func:`~qftsynth.gbt.esc.cases.mode_independent`)
+    runs once.  :func:`refine` then gives a mode a design of its own near the shared one:
+    ESC alone follows the whole sway and wants a faster loop than ESC + QD, whose feed-forward
+    removes most of it.
 """
 
 from __future__ import annotations
@@ -64,7 +69,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from qftsynth.gbt.esc.cases import NOMINAL, cases_for, simulate_case
+from qftsynth.gbt.esc.cases import NOMINAL, cases_for, mode_independent, simulate_case
 from qftsynth.gbt.esc.design import ESCDesign, compensating_phase
 from qftsynth.gbt.esc.scenario import Scenario
 from qftsynth.gbt.esc.stability import (
@@ -77,8 +82,9 @@ from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
 __all__ = ["TuneResult", "Constraints", "Fidelity", "check_constraints", "decode", "encode",
-           "tune", "objective", "case_scores", "robust_score", "score_designs", "feasibility",
-           "full_fidelity", "final_fidelity", "screen_fidelity", "default_start"]
+           "tune", "refine", "mode_runs", "objective", "case_scores", "robust_score",
+           "score_designs", "feasibility", "full_fidelity", "final_fidelity", "screen_fidelity",
+           "default_start"]
 
 #: Candidates drawn per population member before the feasibility filter (see :func:`tune`).
 PREFILTER = 10
@@ -298,7 +304,14 @@ def _is_feasible(sc: Scenario, c: Constraints, margins: dict[str, float]) -> boo
 def _score_job(args) -> tuple[list[np.ndarray], float]:
     sc, d, mode, fid = args
     c0 = time.process_time()
-    out = [v for m in modes_of(mode) for v in case_scores(sc, d, m, fid)]
+    out: list[np.ndarray] = []
+    done: dict = {}
+    for m in modes_of(mode):
+        for c in cases_for(sc, m):
+            # a scenario in several modes whose runs do not depend on the mode runs once
+            if not (mode_independent(c) and c in done):
+                done[c] = case_scores(sc, d, m, fid, (c,))[0]
+            out.append(done[c])
     return out, time.process_time() - c0
 
 
@@ -349,7 +362,12 @@ class TuneResult:
     history : tuple of float
         Screening robust score of every feasible design in evaluation order.
     warm_start_scores : tuple of float
-        Full-fidelity robust score of each (feasible) warm start, NaN if infeasible.
+        Full-fidelity robust score of each (feasible) warm start, NaN if infeasible (for
+        :func:`refine`: of each start).
+    finalists : tuple of ESCDesign
+        Every design scored at the finalists' fidelity (the result is one of them).
+    finalist_runs : tuple
+        For each finalist, its per-scenario runs (``train_per_case``'s order).
     """
 
     design: ESCDesign
@@ -365,6 +383,8 @@ class TuneResult:
     worker_cpu_seconds: float
     history: tuple[float, ...]
     warm_start_scores: tuple[float, ...]
+    finalists: tuple[ESCDesign, ...] = ()
+    finalist_runs: tuple = ()
 
 
 def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
@@ -394,11 +414,220 @@ def default_start(sc: Scenario) -> np.ndarray:
     return encode(sc, thesis_design(sc, sc.thesis.amplitude_text, "compensated"))
 
 
+def _key(d: ESCDesign) -> tuple:
+    return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass, d.highpass)
+
+
+class _Scorer:
+    """The screening objective of one tuning stage: every candidate is decoded and checked
+    once, and every feasible distinct design simulated once (the cache is shared by the
+    global and a local stage of the same run).
+
+    Several modes score the mean of the per-mode robust scores, so each mode has its own
+    CVaR tail and the weaker mode's runs (ESC alone) do not fill the other one's.
+    """
+
+    def __init__(self, sc: Scenario, mode, screen: Fidelity, n_jobs: int):
+        self.sc, self.mode, self.screen, self.n_jobs = sc, mode, screen, n_jobs
+        self.n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
+        self.cache: dict[tuple, float] = {}          # design key -> screening cost
+        self.designs: dict[tuple, ESCDesign] = {}
+        self.xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector giving it
+        self.history: list[float] = []
+        self.worker_cpu: list[float] = []
+
+    def score(self, m: list[np.ndarray]) -> float:
+        t = self.sc.tuner
+        parts, i = [], 0
+        for n in self.n_cases:
+            parts.append(robust_score(m[i:i + n], t.cvar_alpha, t.cvar_weight))
+            i += n
+        return float(np.mean(parts))
+
+    def _penalty(self, c: Constraints, margins: dict[str, float]) -> float:
+        # infeasible: 1 + a measure of the violation, always worse than any signal (≤ 0)
+        worst = max(margins.values()) + self.sc.limits.stability_margin
+        return 1.0 + len(c.violations) + max(0.0, worst)
+
+    def costs(self, X: np.ndarray) -> np.ndarray:
+        """Vectorised DE objective: X has one candidate per column."""
+        sc = self.sc
+        X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
+        todo: list[ESCDesign] = []
+        keys = []
+        for x in X:
+            d = decode(sc, x)
+            kd = _key(d)
+            keys.append(kd)
+            if kd in self.cache:
+                continue
+            c, margins = feasibility(sc, d, self.mode)
+            if not _is_feasible(sc, c, margins):
+                self.cache[kd] = self._penalty(c, margins)
+                continue
+            if all(kd != _key(dd) for dd in todo):
+                todo.append(d)
+                self.xs[kd] = np.array(x, float)
+        if todo:
+            scores = score_designs(sc, todo, self.mode, self.screen, self.n_jobs, self.worker_cpu)
+            for d, m in zip(todo, scores):
+                s = self.score(m)
+                self.cache[_key(d)] = -s
+                self.designs[_key(d)] = d
+                self.history.append(s)
+        return np.array([self.cache[kd] for kd in keys])
+
+
+#: Options of scipy's differential evolution shared by the global and the local stages.
+_DE = {"polish": False, "tol": 1e-6, "mutation": (0.5, 1.0), "recombination": 0.7,
+       "vectorized": True, "updating": "deferred"}
+
+
+def _local_stage(sc: Scenario, sco: _Scorer, xb: np.ndarray, maxiter: int, width: float,
+                 seed: int, de: dict, finalists: int) -> list[ESCDesign]:
+    """Local DE on ``sco``'s screening score in a box of ± ``width`` of the ranges around the
+    decision vector ``xb``; returns its best new designs (half as many as ``finalists``, at
+    least one), best first.
+
+    The global population spreads a few hundred evaluations over the whole box; near its
+    winner the score still improves along directions it missed.  The dither frequencies stay
+    the winner's: on their grid a small step is a new common period, and near equal
+    frequencies almost every step breaks the separation limit.
+    """
+    lo, hi = (np.array(v) for v in zip(*_bounds(sc)))
+    seen = set(sco.designs)
+    free = np.array([i for i in range(len(lo)) if i not in (2, 3)])
+    half = width * (hi - lo)[free]
+    rlo, rhi = np.maximum(lo[free], xb[free] - half), np.minimum(hi[free], xb[free] + half)
+
+    def local_costs(Xf: np.ndarray) -> np.ndarray:
+        Xf = np.atleast_2d(Xf.T if Xf.ndim == 2 else Xf[None, :])
+        X = np.tile(xb, (len(Xf), 1))
+        X[:, free] = Xf
+        return sco.costs(X.T)
+
+    rng = np.random.default_rng(seed)
+    n_loc = max(5, 2 * len(free))
+    init_loc = np.vstack([np.clip(xb[free], rlo, rhi),
+                          rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
+    differential_evolution(local_costs, list(zip(rlo, rhi)), maxiter=maxiter, seed=seed,
+                           init=init_loc, **de)
+    new = sorted((kd for kd in sco.designs if kd not in seen), key=lambda kd: sco.cache[kd])
+    return [sco.designs[kd] for kd in new[:max(1, finalists // 2)]]
+
+
+def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
+           width: float | None = None, seed: int | None = None, n_jobs: int | None = None,
+           screen: Fidelity | None = None, full: Fidelity | None = None,
+           finalists: int | None = None) -> TuneResult:
+    """Local stage for one mode: a design of ``mode``'s own, on ``mode``'s scenarios alone.
+
+    A local differential evolution on ``mode``'s screening score in a box of ± ``width`` of
+    each decision variable's range around the start's design (its dither frequencies fixed);
+    its best new designs are scored like the finalists, and the result is the best in
+    ``mode`` of them and of the start's finalists, so it never scores below any of those.
+
+    The local DE is centred on the shared design, not on the finalist that scores best in
+    ``mode``: the shared design won the global search on both modes' scenarios, and around it
+    the search for one mode improved more (GBT file: ESC-alone robust score 0.857 → 0.895,
+    against 0.859 → 0.866 around the best ESC-alone finalist); the finalists stay candidates,
+    so a warm-started re-run keeps each mode's last design if nothing beats it there.
+
+    Parameters
+    ----------
+    sc : Scenario
+    start : TuneResult or ESCDesign
+        :func:`tune`'s result (its design is the centre; its finalists, with their runs of
+        ``mode`` sliced by :func:`mode_runs`, are candidates), or a design alone.
+    mode : {"esc+qd", "esc"}
+    maxiter, width, seed, n_jobs, finalists : optional
+        Default to ``sc.tuner`` (``refine_maxiter``, ``refine_width``, ``seed`` + 1, ...).
+    screen, full : Fidelity, optional
+        As for :func:`tune`; ``full`` must be the fidelity ``start``'s finalists were scored at.
+    """
+    t = sc.tuner
+    maxiter = t.refine_maxiter if maxiter is None else maxiter
+    width = t.refine_width if width is None else width
+    seed = t.seed + 1 if seed is None else seed
+    n_jobs = t.n_jobs if n_jobs is None else n_jobs
+    finalists = t.finalists if finalists is None else finalists
+    screen = screen_fidelity(sc) if screen is None else screen
+    full = final_fidelity(sc) if full is None else full
+    t0, c0 = time.perf_counter(), time.process_time()
+    sco = _Scorer(sc, mode, screen, n_jobs)
+    if isinstance(start, ESCDesign):
+        starts, runs, centre = [start], None, start
+    else:
+        starts, runs, centre = list(start.finalists), mode_runs(sc, start, mode), start.design
+    ok = [_is_feasible(sc, *feasibility(sc, d, mode)) for d in starts]
+    pool = [d for d, f in zip(starts, ok) if f]
+    if not pool:
+        from qftsynth.errors import SolverError
+
+        raise SolverError(f"every design to refine breaks the constraints of mode {mode!r}",
+                          tried=["local differential evolution (not started)"])
+    if runs is None:
+        full_scores = score_designs(sc, pool, mode, full, n_jobs, sco.worker_cpu)
+    else:
+        full_scores = [list(r) for r, f in zip(runs, ok) if f]
+    rs = [sco.score(m) for m in full_scores]
+    start_scores = iter(rs)
+    ws_scores = tuple(next(start_scores) if f else float("nan") for f in ok)
+    if not any(_key(d) == _key(centre) for d in pool):
+        centre = pool[int(np.argmax(rs))]       # the shared design breaks this mode's limits
+    if maxiter > 0:
+        bar = iter(progress(range(maxiter), total=maxiter, desc=f"refine {mode}"))
+
+        def _cb(*_args, **_kw):
+            next(bar, None)
+            return False
+
+        known = {_key(d) for d in pool}
+        extra = [d for d in _local_stage(sc, sco, encode(sc, centre), maxiter, width, seed,
+                                         {**_DE, "callback": _cb}, finalists)
+                 if _key(d) not in known]
+        if extra:
+            more = score_designs(sc, extra, mode, full, n_jobs, sco.worker_cpu)
+            pool += extra
+            full_scores += more
+            rs += [sco.score(m) for m in more]
+    best = int(np.argmax(rs))
+    d = pool[best]
+    c, margins = feasibility(sc, d, mode)
+    return TuneResult(design=d, mode=mode, score=rs[best],
+                      train_mean=float(np.mean(np.concatenate(full_scores[best]))),
+                      train_per_case={cs.name: tuple(float(v) for v in row)
+                                      for cs, row in zip(cases_for(sc, mode), full_scores[best])},
+                      constraints=c, margins=margins,
+                      evaluations={"screen": len(sco.designs), "full": len(pool)},
+                      seconds=time.perf_counter() - t0,
+                      cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
+                      worker_cpu_seconds=sum(sco.worker_cpu),
+                      history=tuple(sco.history),
+                      warm_start_scores=ws_scores,
+                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores))
+
+
+def mode_runs(sc: Scenario, result: TuneResult, mode: str) -> list[list[np.ndarray]]:
+    """Per finalist of ``result``, its per-scenario runs of ``mode`` (a slice of
+    ``finalist_runs``, whose scenarios are those of each of ``result.mode``'s modes in turn)."""
+    ms = modes_of(result.mode)
+    if mode not in ms:
+        raise ValueError(f"{result.mode!r} did not score mode {mode!r}")
+    i = sum(len(cases_for(sc, m)) for m in ms[:ms.index(mode)])
+    n = len(cases_for(sc, mode))
+    return [list(r[i:i + n]) for r in result.finalist_runs]
+
+
 def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int | None = None,
          popsize: int | None = None, seed: int | None = None, n_jobs: int | None = None,
          warm_starts=(), screen: Fidelity | None = None, full: Fidelity | None = None,
          finalists: int | None = None) -> TuneResult:
     """Robust tuning over the scenario family (module doc): screen, then score finalists.
+
+    With ``tuner.refine_maxiter`` > 0 and no ``tuner.refine_modes`` a local stage on this
+    score follows; with ``refine_modes`` the local stage is :func:`refine`, one per listed
+    mode, run by the caller on this function's design (as ``qftsynth esc tune`` does).
 
     Parameters
     ----------
@@ -425,58 +654,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     bounds = _bounds(sc)
     lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     t0, c0 = time.perf_counter(), time.process_time()
-    worker_cpu: list[float] = []
-    alpha, weight = t.cvar_alpha, t.cvar_weight
-    cache: dict[tuple, float] = {}          # design key -> screening cost
-    designs: dict[tuple, ESCDesign] = {}
-    xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector that gives it
-    history: list[float] = []
-
-    # several modes: the mean of the per-mode robust scores, so each mode has its own CVaR
-    # tail and the weaker mode's runs (ESC alone) do not fill the other one's
-    n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
-
-    def score(m: list[np.ndarray]) -> float:
-        parts, i = [], 0
-        for n in n_cases:
-            parts.append(robust_score(m[i:i + n], alpha, weight))
-            i += n
-        return float(np.mean(parts))
-
-    def key(d: ESCDesign) -> tuple:
-        return (d.k, d.a, d.omega, d.demod_phase, d.washout, d.lowpass, d.highpass)
-
-    def penalty(c: Constraints, margins: dict[str, float]) -> float:
-        # infeasible: 1 + a measure of the violation, always worse than any signal (≤ 0)
-        worst = max(margins.values()) + sc.limits.stability_margin
-        return 1.0 + len(c.violations) + max(0.0, worst)
-
-    def costs(X: np.ndarray) -> np.ndarray:
-        """Vectorised DE objective: X has one candidate per column."""
-        X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
-        todo: list[ESCDesign] = []
-        keys = []
-        for x in X:
-            d = decode(sc, x)
-            kd = key(d)
-            keys.append(kd)
-            if kd in cache:
-                continue
-            c, margins = feasibility(sc, d, mode)
-            if not _is_feasible(sc, c, margins):
-                cache[kd] = penalty(c, margins)
-                continue
-            if all(kd != key(dd) for dd in todo):
-                todo.append(d)
-                xs[kd] = np.array(x, float)
-        if todo:
-            scores = score_designs(sc, todo, mode, screen, n_jobs, worker_cpu)
-            for d, m in zip(todo, scores):
-                s = score(m)
-                cache[key(d)] = -s
-                designs[key(d)] = d
-                history.append(s)
-        return np.array([cache[kd] for kd in keys])
+    sco = _Scorer(sc, mode, screen, n_jobs)
+    cache, designs = sco.cache, sco.designs
 
     from qftsynth.gbt.esc.design import thesis_design
 
@@ -503,7 +682,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     rest = [i for i in feas if i not in in_fast]
     chosen = np.r_[fast, rest, np.flatnonzero(~ok)][:n_pop].astype(int)
     init = np.vstack([x_starts, cand[np.sort(chosen)]])
-    n_gen = max(maxiter, 1) + (t.refine_maxiter if maxiter > 0 else 0)
+    n_gen = max(maxiter, 1) + (t.refine_maxiter if maxiter > 0 and not t.refine_modes else 0)
     bar = iter(progress(range(n_gen), total=n_gen,
                         desc=f"tune {' + '.join(modes_of(mode))}"))
 
@@ -511,12 +690,11 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         next(bar, None)
         return False
 
-    de = {"polish": False, "tol": 1e-6, "mutation": (0.5, 1.0), "recombination": 0.7,
-          "callback": _cb, "vectorized": True, "updating": "deferred"}
+    de = {**_DE, "callback": _cb}
     if maxiter > 0:
-        differential_evolution(costs, bounds, maxiter=maxiter, seed=seed, init=init, **de)
+        differential_evolution(sco.costs, bounds, maxiter=maxiter, seed=seed, init=init, **de)
     else:
-        costs(init.T)
+        sco.costs(init.T)
     # finalists: best screened designs plus every feasible warm start, at full fidelity
     ranked = sorted(designs, key=lambda kd: cache[kd])[:finalists]
     pool = [designs[kd] for kd in ranked]
@@ -524,7 +702,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     for d in starts:
         c, margins = feasibility(sc, d, mode)
         ws_feasible.append(_is_feasible(sc, c, margins))
-        if ws_feasible[-1] and all(key(d) != key(p) for p in pool):
+        if ws_feasible[-1] and all(_key(d) != _key(p) for p in pool):
             pool.append(d)
     if not pool:
         from qftsynth.errors import SolverError
@@ -532,39 +710,18 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         raise SolverError(f"no design met the constraints and every averaged-stability margin "
                           f"({len(designs)} screened)",
                           tried=["differential evolution (screening)"])
-    full_scores = score_designs(sc, pool, mode, full, n_jobs, worker_cpu)
-    rs = [score(m) for m in full_scores]
+    full_scores = score_designs(sc, pool, mode, full, n_jobs, sco.worker_cpu)
+    rs = [sco.score(m) for m in full_scores]
     best = int(np.argmax(rs))
-    if t.refine_maxiter > 0 and maxiter > 0:
-        # Local stage: DE again, on the screening score, in a box of ± refine_width of the
-        # ranges around the best finalist (the global population spreads a few hundred
-        # evaluations over the whole box; near its winner the score still improves along
-        # directions it missed); its best new designs are scored like the finalists.  The
-        # dither frequencies stay the winner's: on their grid a small step is a new common
-        # period, and near equal frequencies almost every step breaks the separation limit.
-        seen = set(designs)
-        xb = xs.get(key(pool[best]), encode(sc, pool[best]))
-        free = np.array([i for i in range(len(bounds)) if i not in (2, 3)])
-        half = t.refine_width * (hi - lo)[free]
-        rlo, rhi = np.maximum(lo[free], xb[free] - half), np.minimum(hi[free], xb[free] + half)
-
-        def local_costs(Xf: np.ndarray) -> np.ndarray:
-            Xf = np.atleast_2d(Xf.T if Xf.ndim == 2 else Xf[None, :])
-            X = np.tile(xb, (len(Xf), 1))
-            X[:, free] = Xf
-            return costs(X.T)
-
-        n_loc = max(5, 2 * len(free))
-        init_loc = np.vstack([xb[free], rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
-        differential_evolution(local_costs, list(zip(rlo, rhi)), maxiter=t.refine_maxiter,
-                               seed=seed + 1, init=init_loc, **de)
-        new = sorted((kd for kd in designs if kd not in seen), key=lambda kd: cache[kd])
-        extra = [designs[kd] for kd in new[:max(1, finalists // 2)]]
+    if t.refine_maxiter > 0 and maxiter > 0 and not t.refine_modes:
+        # the local stage on the score of every tuned mode (see refine() for one mode)
+        extra = _local_stage(sc, sco, sco.xs.get(_key(pool[best]), encode(sc, pool[best])),
+                             t.refine_maxiter, t.refine_width, seed + 1, de, finalists)
         if extra:
-            more = score_designs(sc, extra, mode, full, n_jobs, worker_cpu)
+            more = score_designs(sc, extra, mode, full, n_jobs, sco.worker_cpu)
             pool += extra
             full_scores += more
-            rs += [score(m) for m in more]
+            rs += [sco.score(m) for m in more]
             best = int(np.argmax(rs))
     n_screen = len(designs)
     d = pool[best]
@@ -572,7 +729,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     cases = [(m, cs) for m in modes_of(mode) for cs in cases_for(sc, m)]
     ws_scores = []
     for d0, ok in zip(starts, ws_feasible):
-        idx = [i for i, p in enumerate(pool) if key(p) == key(d0)]
+        idx = [i for i, p in enumerate(pool) if _key(p) == _key(d0)]
         ws_scores.append(rs[idx[0]] if ok and idx else float("nan"))
     c, margins = feasibility(sc, d, mode)
     return TuneResult(design=d, mode=mode, score=rs[best],
@@ -583,7 +740,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
                       constraints=c, margins=margins,
                       evaluations={"screen": n_screen, "full": len(pool)},
                       seconds=time.perf_counter() - t0,
-                      cpu_seconds=time.process_time() - c0 + sum(worker_cpu),
-                      worker_cpu_seconds=sum(worker_cpu),
-                      history=tuple(history),
-                      warm_start_scores=tuple(ws_scores))
+                      cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
+                      worker_cpu_seconds=sum(sco.worker_cpu),
+                      history=tuple(sco.history),
+                      warm_start_scores=tuple(ws_scores),
+                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores))
