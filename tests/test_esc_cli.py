@@ -100,8 +100,11 @@ def test_tune_json_schema(tmp_path, capsys):
     rep2 = json.loads((out / "esc_tune_report.json").read_text())
     # refine_modes = ["esc"]: ESC alone has a design of its own, never below the shared one
     # in ESC alone; each distinct design of the first run is a warm start once
-    alone_train = rep["train"]["esc"]          # its start (the shared design) is scored first
-    assert alone_train["robust_score"] >= alone_train["warm_start_scores"][0] - 1e-12
+    alone_train, shared = rep["train"]["esc"], rep["shared"]
+    assert alone_train["robust_score"] == max(alone_train["finalist_scores"])
+    assert shared["params"] in shared["finalists"]
+    assert alone_train["finalists"][:len(shared["finalists"])] == shared["finalists"]
+    assert shared["robust_score"] == max(shared["finalist_scores"])
     alone = json.loads((out / "esc_design_esc_only.json").read_text())["params"]
     want = ["esc_design.json"] + ([] if alone == params else ["esc_design_esc_only.json"])
     assert [Path(p).name for p in rep2["warm_starts"]] == want

@@ -214,8 +214,10 @@ def test_refine_gives_one_mode_its_own_design_never_worse_there():
             for a, b in zip(runs, want):
                 np.testing.assert_allclose(a, b, rtol=1e-9)
     r = refine(sc, joint, "esc", **kw)
-    starts = [score(d, "esc") for d in joint.finalists]
-    np.testing.assert_allclose(r.warm_start_scores, starts, atol=1e-12)
+    starts = [score(d, "esc") for d in joint.finalists]    # every one meets the esc limits here
+    n = len(starts)
+    assert r.finalists[:n] == joint.finalists and r.score == max(r.finalist_scores)
+    np.testing.assert_allclose(r.finalist_scores[:n], starts, atol=1e-12)
     assert r.score >= max(starts) - 1e-12
     # the local DE is centred on the shared design: new designs keep its frequencies
     assert r.design in joint.finalists or r.design.omega == joint.design.omega

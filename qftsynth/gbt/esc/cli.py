@@ -267,6 +267,11 @@ def _basin_job(args):
     return b, time.process_time() - c0
 
 
+def _at_grid_limit(b) -> bool:
+    """Whether a basin's radius is the largest offset of its grid (a lower bound only)."""
+    return bool(len(b.offsets) and b.radius >= float(np.max(b.offsets)) * (1 - 1e-12))
+
+
 def _train_mean(r, mode: str, name: str) -> float:
     """Training mean signal of scenario ``name`` in ``mode`` of a tune or refine result (a
     result for several modes keys its scenarios ``"mode: name"``)."""
@@ -378,7 +383,9 @@ def _tune(args) -> int:
            "scenarios": scen,
            "basin": {n: {"radius": b.radius, "radius_arcsec": b.radius / ARCSEC,
                          "radius_per_direction": [float(x) for x in b.radius_per_direction],
-                         "angles": [float(x) for x in b.angles], "mode": b.mode}
+                         "angles": [float(x) for x in b.angles], "mode": b.mode,
+                         # locked at every offset of the grid: the radius is a lower bound
+                         "at_grid_limit": _at_grid_limit(b)}
                      for n, b in basins.items()},
            "stability": {"averaged_poles": [_cpx(z) for z in lam],
                          "floquet_multipliers": [_cpx(z) for z in mu],
@@ -405,8 +412,17 @@ def _tune(args) -> int:
                               for m, r in res.items()},
               "train": {m: {"robust_score": r.score, "mean": r.train_mean,
                             "per_scenario": {k: list(v) for k, v in r.train_per_case.items()},
-                            "warm_start_scores": list(r.warm_start_scores)}
+                            # the candidates the mode's design is the best of, in order
+                            "finalists": [d.to_json() for d in r.finalists],
+                            "finalist_scores": list(r.finalist_scores)}
                         for m, r in res.items()},
+              # the global stage: its design (shared by the modes not in refine_modes), scored
+              # on both modes together, and the designs it re-scored at full fidelity
+              "shared": {"params": joint.design.to_json(), "robust_score": joint.score,
+                         "finalists": [d.to_json() for d in joint.finalists],
+                         "finalist_scores": list(joint.finalist_scores),
+                         "warm_start_scores": list(joint.warm_start_scores),
+                         "evaluations": joint.evaluations, "seconds": joint.seconds},
               "evaluations": {m: r.evaluations for m, r in res.items()},
               "seconds": {m: r.seconds for m, r in res.items()},
               "basin": {n: {"offsets": [float(x) for x in b.offsets],
@@ -457,7 +473,8 @@ def _tune(args) -> int:
                 cells += ["-", "-"]
         lines.append(f"{name[:26]:26s} " + " ".join(f"{c:>13s}" for c in cells))
     lines.append("basin radius (arcsec): " + ", ".join(
-        f"{n} {b.radius / ARCSEC:.1f}" for n, b in basins.items()))
+        f"{n} {'≥ ' if _at_grid_limit(b) else ''}{b.radius / ARCSEC:.1f}"
+        for n, b in basins.items()))
     lines.append("averaged max Re over the family: " + ", ".join(
         f"{n} {max(m.values()):.4f}" for n, m in margins.items()))
     lines.append(f"Floquet max |mu| tuned: {abs(mu[0]):.4g} (ESC+QD), {abs(mu_esc[0]):.4g} "

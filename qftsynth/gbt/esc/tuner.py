@@ -55,9 +55,9 @@ Modes
     and its score is the mean of the two modes' robust scores — each mode keeps its own CVaR
     tail (pooled, ESC alone's lower signals would fill the whole tail).  A scenario of both
     modes whose runs do not depend on the mode (:func:`~qftsynth.gbt.esc.cases.mode_independent`)
-    runs once.  :func:`refine` then gives a mode a design of its own near the shared one:
-    ESC alone follows the whole sway and wants a faster loop than ESC + QD, whose feed-forward
-    removes most of it.
+    runs once.  :func:`refine` then gives a mode a design of its own, the best in that mode of
+    the finalists and of a local search around the shared design: ESC alone follows the whole
+    sway and wants a faster loop than ESC + QD, whose feed-forward removes most of it.
 """
 
 from __future__ import annotations
@@ -362,12 +362,14 @@ class TuneResult:
     history : tuple of float
         Screening robust score of every feasible design in evaluation order.
     warm_start_scores : tuple of float
-        Full-fidelity robust score of each (feasible) warm start, NaN if infeasible (for
-        :func:`refine`: of each start).
+        Full-fidelity robust score of each (feasible) warm start, NaN if infeasible (empty
+        for :func:`refine`).
     finalists : tuple of ESCDesign
         Every design scored at the finalists' fidelity (the result is one of them).
     finalist_runs : tuple
         For each finalist, its per-scenario runs (``train_per_case``'s order).
+    finalist_scores : tuple of float
+        For each finalist, its robust score (the one ``score`` is the best of).
     """
 
     design: ESCDesign
@@ -385,6 +387,7 @@ class TuneResult:
     warm_start_scores: tuple[float, ...]
     finalists: tuple[ESCDesign, ...] = ()
     finalist_runs: tuple = ()
+    finalist_scores: tuple[float, ...] = ()
 
 
 def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
@@ -538,7 +541,8 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     sc : Scenario
     start : TuneResult or ESCDesign
         :func:`tune`'s result (its design is the centre; its finalists, with their runs of
-        ``mode`` sliced by :func:`mode_runs`, are candidates), or a design alone.
+        ``mode`` sliced by :func:`mode_runs`, are candidates, except those that break a
+        constraint of ``mode``), or a design alone.
     mode : {"esc+qd", "esc"}
     maxiter, width, seed, n_jobs, finalists : optional
         Default to ``sc.tuner`` (``refine_maxiter``, ``refine_width``, ``seed`` + 1, ...).
@@ -571,8 +575,6 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     else:
         full_scores = [list(r) for r, f in zip(runs, ok) if f]
     rs = [sco.score(m) for m in full_scores]
-    start_scores = iter(rs)
-    ws_scores = tuple(next(start_scores) if f else float("nan") for f in ok)
     if not any(_key(d) == _key(centre) for d in pool):
         centre = pool[int(np.argmax(rs))]       # the shared design breaks this mode's limits
     if maxiter > 0:
@@ -603,9 +605,9 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
                       seconds=time.perf_counter() - t0,
                       cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
                       worker_cpu_seconds=sum(sco.worker_cpu),
-                      history=tuple(sco.history),
-                      warm_start_scores=ws_scores,
-                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores))
+                      history=tuple(sco.history), warm_start_scores=(),
+                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores),
+                      finalist_scores=tuple(rs))
 
 
 def mode_runs(sc: Scenario, result: TuneResult, mode: str) -> list[list[np.ndarray]]:
@@ -744,4 +746,5 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
                       worker_cpu_seconds=sum(sco.worker_cpu),
                       history=tuple(sco.history),
                       warm_start_scores=tuple(ws_scores),
-                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores))
+                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores),
+                      finalist_scores=tuple(rs))
