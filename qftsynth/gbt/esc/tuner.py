@@ -447,6 +447,16 @@ class _Scorer:
             i += n
         return float(np.mean(parts))
 
+    def add_finalists(self, extra: list[ESCDesign], full: Fidelity, pool: list,
+                      full_scores: list, rs: list) -> None:
+        """Score ``extra`` at the finalists' fidelity and append them, their runs and their
+        robust scores to ``pool``, ``full_scores`` and ``rs``."""
+        if extra:
+            more = score_designs(self.sc, extra, self.mode, full, self.n_jobs, self.worker_cpu)
+            pool += extra
+            full_scores += more
+            rs += [self.score(m) for m in more]
+
     def _penalty(self, c: Constraints, margins: dict[str, float]) -> float:
         # infeasible: 1 + a measure of the violation, always worse than any signal (≤ 0)
         worst = max(margins.values()) + self.sc.limits.stability_margin
@@ -588,11 +598,7 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
         extra = [d for d in _local_stage(sc, sco, encode(sc, centre), maxiter, width, seed,
                                          {**_DE, "callback": _cb}, finalists)
                  if _key(d) not in known]
-        if extra:
-            more = score_designs(sc, extra, mode, full, n_jobs, sco.worker_cpu)
-            pool += extra
-            full_scores += more
-            rs += [sco.score(m) for m in more]
+        sco.add_finalists(extra, full, pool, full_scores, rs)
     best = int(np.argmax(rs))
     d = pool[best]
     c, margins = feasibility(sc, d, mode)
@@ -719,12 +725,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         # the local stage on the score of every tuned mode (see refine() for one mode)
         extra = _local_stage(sc, sco, sco.xs.get(_key(pool[best]), encode(sc, pool[best])),
                              t.refine_maxiter, t.refine_width, seed + 1, de, finalists)
-        if extra:
-            more = score_designs(sc, extra, mode, full, n_jobs, sco.worker_cpu)
-            pool += extra
-            full_scores += more
-            rs += [sco.score(m) for m in more]
-            best = int(np.argmax(rs))
+        sco.add_finalists(extra, full, pool, full_scores, rs)
+        best = int(np.argmax(rs))
     n_screen = len(designs)
     d = pool[best]
     single = len(modes_of(mode)) == 1
