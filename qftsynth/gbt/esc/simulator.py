@@ -341,11 +341,10 @@ def _chunk_runner(fun: ca.Function, nx: int, n_out: int, params: np.ndarray):
     buf.set_res(0, memoryview(x_next))
     buf.set_res(1, memoryview(ys.reshape(-1)))
 
-    def call():
+    def call(_alive=(buf, p)):             # the buffer and the arrays it reads live with call
         run()
         x[:] = x_next                      # the state after the chunk starts the next one
 
-    call.keep = (buf, x_next, p)  # type: ignore[attr-defined]  # alive as long as the call
     return call, x, w, ys
 
 

@@ -466,27 +466,27 @@ class _Scorer:
         """Vectorised DE objective: X has one candidate per column."""
         sc = self.sc
         X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
-        todo: list[ESCDesign] = []
+        todo: dict[tuple, ESCDesign] = {}      # new feasible designs of this batch, by key
         keys = []
         for x in X:
             d = decode(sc, x)
             kd = _key(d)
             keys.append(kd)
-            if kd in self.cache:
+            if kd in self.cache or kd in todo:
                 continue
             c, margins = feasibility(sc, d, self.mode)
             if not _is_feasible(sc, c, margins):
                 self.cache[kd] = self._penalty(c, margins)
                 continue
-            if all(kd != _key(dd) for dd in todo):
-                todo.append(d)
-                self.xs[kd] = np.array(x, float)
+            todo[kd] = d
+            self.xs[kd] = np.array(x, float)
         if todo:
-            scores = score_designs(sc, todo, self.mode, self.screen, self.n_jobs, self.worker_cpu)
-            for d, m in zip(todo, scores):
+            scores = score_designs(sc, list(todo.values()), self.mode, self.screen, self.n_jobs,
+                                   self.worker_cpu)
+            for (kd, d), m in zip(todo.items(), scores):
                 s = self.score(m)
-                self.cache[_key(d)] = -s
-                self.designs[_key(d)] = d
+                self.cache[kd] = -s
+                self.designs[kd] = d
                 self.history.append(s)
         return np.array([self.cache[kd] for kd in keys])
 
