@@ -14,6 +14,7 @@ from pathlib import Path
 from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
 from ..design import save_design
 from ..errors import InfeasibleError, NotFoundError, SolverError
+from .driver import STOP_TEXT
 
 __all__ = ["add_parser", "run"]
 
@@ -247,7 +248,8 @@ def _print_summary(s: dict, out) -> None:
         st = s["starts"]
         if "best" in st:
             print(f"  starts: {st['certified_starts']} certified of {st['attempts']} "
-                  f"attempts, objective spread {st['spread']:.3g} (natural-log units)")
+                  f"attempts, objective spread {st['spread']:.3g} (natural-log units)"
+                  + (f"; {STOP_TEXT[st['stop']]}" if st.get("stop") in STOP_TEXT else ""))
     if s.get("at_bounds"):
         print(f"  note: at the edge of their ranges (degenerate optimum?): "
               f"{', '.join(s['at_bounds'])}")

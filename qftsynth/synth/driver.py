@@ -99,6 +99,14 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
                          seed=problem.solver.seed).values
 
 
+#: how the report words :attr:`StartsSummary.stop`
+STOP_TEXT = {"quota": "stopped with the wanted number of certified attempts",
+             "stalled": "stopped when the attempts kept re-finding or failing to beat the best "
+                        "design",
+             "time_limit": "stopped by the time limit",
+             "attempts": "stopped after the largest number of attempts"}
+
+
 @dataclass(frozen=True)
 class StartsSummary:
     """Optimality evidence of a multi-start synthesis: how many attempts ran and ended
@@ -117,6 +125,10 @@ class StartsSummary:
     worst: float | None = None
     #: certified starts that ended on a design already certified (not checked twice)
     rejoined: int = 0
+    #: why the multi-start ended: ``"quota"`` (``[solver] starts`` certified attempts),
+    #: ``"stalled"`` (:data:`STALL_ATTEMPTS` attempts in a row did not improve on the best
+    #: design), ``"time_limit"`` or ``"attempts"`` (:data:`MAX_ATTEMPTS` tried)
+    stop: str = "attempts"
 
     @property
     def spread(self) -> float | None:
@@ -126,7 +138,7 @@ class StartsSummary:
     def to_json(self) -> dict:
         out = {"certified_starts": self.certified_starts, "attempts": self.attempts,
                "escape_attempts": self.escape_attempts, "from_initial": self.from_initial,
-               "best_from": self.best_from, "rejoined": self.rejoined}
+               "best_from": self.best_from, "rejoined": self.rejoined, "stop": self.stop}
         if self.best is not None:
             out.update({"best": self.best, "worst": self.worst, "spread": self.spread})
         return out
@@ -267,11 +279,20 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     wanted = problem.solver.starts
     bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
     escapes: list[dict] = []       # starts moved off the range limits of certified points
+    stop = "attempts"              # why the multi-start ended (StartsSummary.stop)
+    stalled = 0                    # attempts in a row that did not improve on the incumbent
     for a in range(MAX_ATTEMPTS):
         quota_met = sum(x.certified for x in attempts) >= wanted
         if quota_met and _escape_base(run, incumbent, escapes) is None:
+            stop = "quota"
+            break
+        if stalled >= STALL_ATTEMPTS:
+            # the attempts keep re-finding the incumbent or failing where it succeeded: more
+            # seeds of the same heuristics are not evidence of anything better
+            stop = "stalled"
             break
         if run.out_of_time(have_design=incumbent is not None):
+            stop = "time_limit"
             break
         warm = incumbent.values if (incumbent is not None and a == 0) else None
         if quota_met:
@@ -291,6 +312,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if escapes and warm is escapes[-1]:
             att = replace(att, source="escape")
         attempts.append(att)
+        if incumbent is not None:
+            improves = att.certified and att.objective < incumbent.objective - STALL_GAIN
+            stalled = 0 if improves else stalled + 1
         if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
             incumbent = att
         if incumbent is None and not proof_tried:
@@ -301,7 +325,14 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if not proof_tried:
             _raise_if_proved(problem)
         raise _not_found(run, attempts, budget)
-    return _finish(run, incumbent, attempts, seed)
+    return _finish(run, incumbent, attempts, seed, stop)
+
+
+#: attempts in a row, after a certified design is in hand, that may fail or end no better
+#: than it before the multi-start stops (``stop = "stalled"``); an improvement is a merit
+#: gain of more than STALL_GAIN (natural-log units: 0.001 is 0.009 dB of HF gain)
+STALL_ATTEMPTS = 3
+STALL_GAIN = 1e-3
 
 
 #: attempts started off a range limit of the incumbent (after the certified quota is met)
@@ -448,6 +479,7 @@ class Exchange:
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
         f_values = None
+        no_fit = None  # why the last prefilter of the stated structure did not fit, if so
         cert = None
         design = None
         stage = None
@@ -479,20 +511,40 @@ class Exchange:
                               "max_excess_db": stage.max_excess_db, "objective": stage.objective,
                               "feasible": stage.feasible})
             if not stage.feasible:
-                return _failed(seed, stage, design, cert, margin, rounds,
-                               _stage_reason(problem, ds, stage))
+                reason = _stage_reason(problem, ds, stage)
+                if no_fit is not None:
+                    reason = f"{no_fit}; designed for that prefilter, {reason}"
+                return _failed(seed, stage, design, cert, margin, rounds, reason)
             warm = values = stage.values
             same = _rejoined(problem.controller, values, known)
             if same is not None:
                 # the stage ended on a design already certified: the same answer, no new check
                 return replace(same, seed=seed, stage=stage, rounds=rounds, source="search",
                            rejoined=True)
-            fit, _band = _prefilter_stage(problem, ds, stage.values, seed=seed)
+            fit, band = _prefilter_stage(problem, ds, stage.values, seed=seed)
             if fit is not None:
                 f_values = fit.values
-                if fit.tau <= 0 and fixed_F is None:
-                    # the band is too narrow for the prefilter structure: design C for this F
-                    fixed_F = f_values
+                if fit.tau <= 0:
+                    # the window (S8) of this C is too narrow for the prefilter's structure:
+                    # C and F move together until |F·T| fits between the bounds
+                    joint = _joint_polish(run, stage, fit, margin)
+                    if joint is not None and joint.feasible:
+                        values = joint.c_values
+                        f_values = joint.f_values
+                        stage = replace(stage, values=values, objective=float(
+                            run.merit(*problem.controller.coefficients(values))))
+                        warm = values
+                        fixed_F = f_values
+                        no_fit = None
+                        same = _rejoined(problem.controller, values, known)
+                        if same is not None:
+                            return replace(same, seed=seed, stage=stage, rounds=rounds,
+                                           source="search", rejoined=True)
+                    else:
+                        no_fit = _no_prefilter_fit(problem, stage, fit, band, fixed_F)
+                        if fixed_F is None:
+                            # design C for the best prefilter of the structure
+                            fixed_F = f_values
             design = assemble_design(problem, stage.values, f_values, {})
             pre = _precheck(problem, ds, design, plants=_active_plants(rows_fn, ds, stage.values,
                                                                        problem))
@@ -523,6 +575,42 @@ class Exchange:
         return _failed(seed, stage, design, cert, margin, rounds,
                        f"not certified after {MAX_ROUNDS} exchange rounds"
                        + (f": {_fail_summary(cert)}" if cert is not None else ""))
+
+
+def _joint_polish(run: "Exchange", stage: StageResult, fit, margin: float):
+    """The controller and prefilter of ``stage`` and ``fit`` solved for together
+    (:func:`~qftsynth.synth.nlp.joint_polish`), or None when the prefilter has no free
+    parameter or the clock has run out."""
+    from .nlp import joint_polish
+
+    problem = run.problem
+    if not problem.prefilter.free_parameters or run.clock_cut():
+        return None
+    try:
+        return joint_polish(problem, run.ds, run.merit, stage.values, fit.values,
+                            margin_db=margin, deadline=run.stage_deadline)
+    except SolverError:
+        return None
+
+
+def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band,
+                      fixed_F: dict | None) -> str:
+    """The reason of its own when the controller meets the prefilter-free spread condition
+    but no prefilter of the stated structure fits the window (S8) it leaves."""
+    F = np.abs(problem.prefilter.frequency_response(band.omega, fit.values))
+    with np.errstate(divide="ignore"):
+        miss = np.maximum(20 * np.log10(band.lo / F), 20 * np.log10(F / band.hi))
+    k = int(np.argmax(miss))
+    structure = str(problem.prefilter.expression)
+    spread = [v for j, v in stage.per_spec_excess.items()
+              if 0 <= j < len(problem.specs) and problem.specs[j].kind == "tracking"]
+    met = f"{-max(spread):.3g} dB to spare" if spread else "its rows met"
+    what = "the controller meets the spread condition" if fixed_F is None else \
+        "the controller meets the tracking rows for its prefilter"
+    return (f"{what} with {met}; no prefilter of structure {structure} fits the window "
+            f"T_L/|T|min <= |F| <= T_U/|T|max: best excess {miss[k]:.3g} dB at "
+            f"ω = {band.omega[k]:.4g} rad/s, and the joint polish of C and F did not "
+            "remove it")
 
 
 #: two controllers are the same design when every scaled parameter agrees within this
@@ -649,7 +737,8 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
             f"ω = {w:.4g} rad/s on the design set")
 
 
-def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> SynthesisResult:
+def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
+            stop: str = "attempts") -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
@@ -665,7 +754,7 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int) -> Synthes
                            best.source == "initial", best.source,
                            float(min(values)) if values else None,
                            float(max(values)) if values else None,
-                           sum(a.rejoined for a in attempts))
+                           sum(a.rejoined for a in attempts), stop)
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
                                                                      "custom")
     if _polishes(run.backend, problem):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,7 +32,7 @@ from ..errors import SolverError
 from .convex import ScpResult, active_rows
 from .formulation import Rows, evaluate_controller
 
-__all__ = ["nlp_stage", "solve_nlp"]
+__all__ = ["nlp_stage", "solve_nlp", "joint_polish", "JointPolish"]
 
 log = logging.getLogger(__name__)
 
@@ -122,13 +123,21 @@ def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list
 
 def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objective: str,
               *, omega_lf: float, crossover: tuple | None = None, time_limit: float = 30.0,
-              oracle=None, omega_ref: float = 1.0) -> tuple[np.ndarray, int, str]:
-    """One IPOPT solve of (S7) from ``z0``; returns (z, iterations, status)."""
+              oracle=None, omega_ref: float = 1.0, prefilter=None,
+              f_rows: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
+    """One IPOPT solve of (S7) from ``z0``; returns (z, iterations, status).
+
+    With a ``prefilter`` structure the prefilter's scaled parameters follow the controller's
+    in ``z`` and the rows flagged by ``f_rows`` (tracking with F = 1, reference effort) are
+    multiplied by F(jω): in the log form (S7) that adds ``ln|F|²`` to their numerator, so C
+    and F are solved for together (the joint polish of a two-degree-of-freedom design).
+    """
     import casadi as ca
 
     n = len(structure.free_parameters)
-    z = ca.SX.sym("z", n)
-    xr, xi, yr, yi, num, den = _symbolic_response(structure, z, omega)
+    n_f = 0 if prefilter is None else len(prefilter.free_parameters)
+    z = ca.SX.sym("z", n + n_f)
+    xr, xi, yr, yi, num, den = _symbolic_response(structure, z[:n], omega)
     f = rows.freq.tolist()
     Xr, Xi, Yr, Yi = xr[f], xi[f], yr[f], yi[f]
 
@@ -142,6 +151,10 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
     N2 = (nr1 + nr2) ** 2 + (ni1 + ni2) ** 2
     D2 = (dr1 + dr2) ** 2 + (di1 + di2) ** 2
     g = ca.log(N2) - ca.log(ca.DM(rows.bound ** 2) * D2)
+    if n_f:
+        fr, fi, gr, gi, _, _ = _symbolic_response(prefilter, z[n:], omega)
+        log_f2 = ca.log(fr ** 2 + fi ** 2) - ca.log(gr ** 2 + gi ** 2)
+        g = g + ca.DM(np.asarray(f_rows, dtype=float)) * log_f2[f]
     sign = ca.DM(np.where(rows.lower, -1.0, 1.0))
     g = sign * g
     ubg = np.zeros(rows.size)
@@ -164,6 +177,9 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
         obj = 0.5 * (ca.log(axr ** 2 + axi ** 2) - ca.log(ayr ** 2 + ayi ** 2)) + math.log(
             abs(p0))
     lo, hi = structure.scaled_bounds()
+    if n_f:
+        flo, fhi = prefilter.scaled_bounds()
+        lo, hi = np.concatenate([lo, flo]), np.concatenate([hi, fhi])
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": 400, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9,
             "ipopt.max_cpu_time": max(1.0, float(time_limit)),
@@ -187,16 +203,7 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
     rows, ex = ev.rows, ev.excess
     keep = active_rows(rows, ex, -25.0, 6)
     iters = 0
-    crossover = None
-    if problem.objective == "min_crossover":
-        from .objectives import crossover_frequency
-
-        w = np.logspace(math.log10(problem.check.omega_min),
-                        math.log10(problem.check.omega_max), 800)
-        p0 = problem.plant.nominal_response(w)
-        wc = crossover_frequency(p0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
-        wc = wc if math.isfinite(wc) else float(w[0])
-        crossover = (wc, complex(problem.plant.nominal_response(np.array([wc]))[0]))
+    crossover = _crossover_point(problem, num, den)
     # closed-loop stability is a lazy constraint: the Routh conditions of every design plant
     # make IPOPT's problem far larger and harder (257 plants: 400 iterations where the rows
     # alone take 60), while only a few plants' loops ever leave the stable set; those get
@@ -261,6 +268,119 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
     return ScpResult(values=vals, feasible=m <= 1e-6 and stable, max_excess_db=m,
                      objective=merit(num, den), iterations=iters, stable=stable,
                      worst_row=int(np.argmax(ex)) if ex.size else -1)
+
+
+def _crossover_point(problem, num: np.ndarray, den: np.ndarray) -> tuple | None:
+    """``(ω_c, P0(jω_c))`` of the nominal loop for the ``min_crossover`` surrogate, else None."""
+    if problem.objective != "min_crossover":
+        return None
+    from .objectives import crossover_frequency
+
+    w = np.logspace(math.log10(problem.check.omega_min), math.log10(problem.check.omega_max),
+                    800)
+    p0 = problem.plant.nominal_response(w)
+    wc = crossover_frequency(p0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
+    wc = wc if math.isfinite(wc) else float(w[0])
+    return wc, complex(problem.plant.nominal_response(np.array([wc]))[0])
+
+
+@dataclass(frozen=True)
+class JointPolish:
+    """A controller and prefilter solved for together, and their worst excess (dB) on the
+    design set's rows and the tracking band (feasible when ``<= 0``)."""
+
+    c_values: dict
+    f_values: dict
+    max_excess_db: float
+    stable: bool
+    iterations: int
+
+    @property
+    def feasible(self) -> bool:
+        return self.stable and self.max_excess_db <= 1e-6
+
+
+#: log points per tracking band at which the joint polish also constrains |F·T|: F is free
+#: there, and a band sampled only at the design frequencies would leave it unconstrained
+JOINT_BAND_POINTS = 60
+
+
+def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_db: float,
+                 deadline: float, passes: int = 4) -> JointPolish | None:
+    """IPOPT over the controller's and the prefilter's parameters at once (S7 with F free).
+
+    The rows are those of every spec on the design set with F = 1, plus the tracking and
+    reference-effort rows on :data:`JOINT_BAND_POINTS` log points of each band; the rows of
+    specs that F multiplies get ``ln|F(jω)|²`` (:func:`solve_nlp`).  Started from a
+    controller that meets the prefilter-free spread condition and the best prefilter of the
+    stated structure for it, when that prefilter misses the window (S8): the two move
+    together until |F·T| fits between the bounds.  Rows are re-selected until the solution
+    violates none; closed-loop stability of every design plant is checked after each solve
+    and, when lost, imposed once by the Routh conditions (S7').  None when no time is left.
+    """
+    import copy
+
+    from .exchange import make_row_builder
+    from .formulation import excess_db
+    from .prefilter import band_grid
+
+    st, pf = problem.controller, problem.prefilter
+    f_specs = [j for j, sp in enumerate(problem.specs)
+               if (sp.kind == "tracking" and sp.form == "bounds") or sp.kind == "reference_effort"]
+    if pf is None or not f_specs:
+        return None
+    rng = (problem.check.omega_min, problem.check.omega_max)
+    w = np.unique(np.concatenate([ds.omega] + [band_grid(problem.specs[j], rng,
+                                                         JOINT_BAND_POINTS) for j in f_specs]))
+    # the design set on the denser grid: same plants, stability oracle and members
+    dj = copy.copy(ds)
+    dj.omega, dj.P = w, ds.responses(w)
+    rows_fn = make_row_builder(problem, dj, margin_db=margin_db,
+                               prefilter=np.ones(w.size, complex))
+    nc = len(st.free_parameters)
+
+    def evaluate(z: np.ndarray):
+        num, den, _, _ = st.coefficients_scaled(z[:nc])
+        X, Y = np.polyval(num, 1j * w), np.polyval(den, 1j * w)
+        rows = rows_fn(X, Y)
+        mask = np.isin(rows.spec, f_specs)
+        F = np.abs(pf.frequency_response(w, pf.from_scaled(z[nc:])))
+        side = np.where(rows.lower, -1.0, 1.0)
+        ex = excess_db(rows, X, Y) + mask * side * 20 * np.log10(np.maximum(F[rows.freq],
+                                                                            1e-300))
+        return num, den, rows, mask, ex
+
+    z = np.concatenate([st.to_scaled(c_values), pf.to_scaled(f_values)])
+    num, den, rows, mask, ex = evaluate(z)
+    keep = active_rows(rows, ex, -25.0, 6)
+    iters, guard = 0, False
+    for _ in range(passes):
+        left = deadline - time.monotonic()
+        if left <= 0.5:
+            return None
+        sel = rows.select(keep)
+        z_new, it, _status = solve_nlp(st, sel, w, z, problem.objective,
+                                       omega_lf=min(problem.design_frequencies),
+                                       crossover=_crossover_point(problem, num, den),
+                                       time_limit=left, oracle=ds.oracle if guard else None,
+                                       omega_ref=_omega_ref(problem), prefilter=pf,
+                                       f_rows=mask[keep])
+        iters += it
+        num_n, den_n, rows_n, mask_n, ex_n = evaluate(z_new)
+        if not ds.oracle(num_n, den_n):
+            if guard:
+                break
+            guard = True  # one re-solve with every design plant's Routh conditions
+            continue
+        z, num, den, rows, mask, ex = z_new, num_n, den_n, rows_n, mask_n, ex_n
+        viol = ex > 1e-6
+        if not viol.any():
+            break
+        keep = (keep if keep.size == rows.size else np.zeros(rows.size, bool)) \
+            | active_rows(rows, ex, -25.0, 6) | viol
+    stable = bool(ds.oracle(num, den))
+    return JointPolish(st.from_scaled(z[:nc]), pf.from_scaled(z[nc:]),
+                       float(np.max(ex)) if ex.size else -math.inf, stable, iters)
 
 
 #: re-solves with more plants' stability conditions before an unstable result is kept, and

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from .driver import STOP_TEXT
+
 __all__ = ["synthesis_section", "synthesis_markdown"]
 
 
@@ -38,7 +40,9 @@ def _rows(problem, result) -> list[list[str]]:
                      + (f"; {starts['rejoined']} of them ended on a design already certified"
                         if starts.get("rejoined") else "")
                      + ("; the problem's initial point was certified"
-                        if starts.get("from_initial") else "")])
+                        if starts.get("from_initial") else "")
+                     + (f"; {STOP_TEXT[starts['stop']]}" if starts.get("stop") in STOP_TEXT
+                        else "")])
     for w in syn.get("warnings", []):
         rows.append(["warning", w])
     for r in syn.get("order_search", []):
