@@ -316,7 +316,9 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
     stated structure for it, when that prefilter misses the window (S8): the two move
     together until |F·T| fits between the bounds.  Rows are re-selected until the solution
     violates none; closed-loop stability of every design plant is checked after each solve
-    and, when lost, imposed once by the Routh conditions (S7').  None when no time is left.
+    and, when lost, the most unstable loops get their Routh conditions (S7') and the solve
+    repeats, as in the controller's own solve.  The search ends when IPOPT detects that the
+    selected rows are locally infeasible.  None when no time is left.
     """
     import copy
 
@@ -353,31 +355,42 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
     z = np.concatenate([st.to_scaled(c_values), pf.to_scaled(f_values)])
     num, den, rows, mask, ex = evaluate(z)
     keep = active_rows(rows, ex, -25.0, 6)
-    iters, guard = 0, False
-    for _ in range(passes):
+    iters = 0
+    guarded = np.zeros(0, dtype=int)
+    for _ in range(passes + LAZY_STABILITY_PASSES):
         left = deadline - time.monotonic()
         if left <= 0.5:
             return None
         sel = rows.select(keep)
-        z_new, it, _status = solve_nlp(st, sel, w, z, problem.objective,
-                                       omega_lf=min(problem.design_frequencies),
-                                       crossover=_crossover_point(problem, num, den),
-                                       time_limit=left, oracle=ds.oracle if guard else None,
-                                       omega_ref=_omega_ref(problem), prefilter=pf,
-                                       f_rows=mask[keep])
+        z_new, it, status = solve_nlp(st, sel, w, z, problem.objective,
+                                      omega_lf=min(problem.design_frequencies),
+                                      crossover=_crossover_point(problem, num, den),
+                                      time_limit=left,
+                                      oracle=_sub_oracle(ds.oracle, guarded)
+                                      if guarded.size else None,
+                                      omega_ref=_omega_ref(problem), prefilter=pf,
+                                      f_rows=mask[keep])
         iters += it
+        if status == "Infeasible_Problem_Detected":
+            break  # IPOPT's own verdict on these rows: no (C, F) near this start meets them
         num_n, den_n, rows_n, mask_n, ex_n = evaluate(z_new)
-        if not ds.oracle(num_n, den_n):
-            if guard:
+        new = np.setdiff1d(ds.oracle.unstable(num_n, den_n), guarded)
+        if new.size:
+            if guarded.size >= LAZY_STABILITY_PASSES * LAZY_PLANTS:
                 break
-            guard = True  # one re-solve with every design plant's Routh conditions
+            # as in the controller's own solve: the few most unstable loops get their Routh
+            # conditions (all design plants' at once make the program far larger)
+            worst = new[np.argsort(-ds.oracle.abscissa(num_n, den_n)[new],
+                                   kind="stable")][:LAZY_PLANTS]
+            guarded = np.union1d(guarded, worst)
             continue
         z, num, den, rows, mask, ex = z_new, num_n, den_n, rows_n, mask_n, ex_n
-        viol = ex > 1e-6
-        if not viol.any():
+        if not (ex > 1e-6).any():
             break
+        # the worst plants of every group, violated ones among them; not every violated row,
+        # which on a hopeless start is nearly all of them
         keep = (keep if keep.size == rows.size else np.zeros(rows.size, bool)) \
-            | active_rows(rows, ex, -25.0, 6) | viol
+            | active_rows(rows, ex, -25.0, 6)
     stable = bool(ds.oracle(num, den))
     return JointPolish(st.from_scaled(z[:nc]), pf.from_scaled(z[nc:]),
                        float(np.max(ex)) if ex.size else -math.inf, stable, iters)
