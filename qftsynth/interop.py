@@ -124,7 +124,7 @@ def plant_set(plants: Any, *, names: Sequence[str] | None = None, nominal: int =
 
 
 def plant_family(family: Callable[..., Any], params: Mapping[str, float | Sequence[float]],
-                 nominal: Mapping[str, float] | None = None, *, samples: int = 5,
+                 nominal: Mapping[str, float] | None = None, *, samples: int | None = None,
                  random: int = 0, seed: int = 0) -> PlantSet:
     """A parametric family given as a Python function returning a python-control model.
 
@@ -143,7 +143,11 @@ def plant_family(family: Callable[..., Any], params: Mapping[str, float | Sequen
     nominal : mapping, optional
         Nominal values (default: the lower corner of the box).
     samples, random, seed
-        Grid points per interval, extra random members and their seed.
+        Grid points per interval, extra random members and their seed.  Without ``samples``
+        the grid is chosen from the number of interval parameters
+        (:func:`qftsynth.plants.default_axis_samples` with ``top = 5``: 5 per axis for up to
+        three parameters, 4 for four, 3 for five, the box's vertices from six on); the
+        checker's own sample is the one of ``samples = 5`` either way.
 
     Examples
     --------

@@ -39,10 +39,25 @@ from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
 
-__all__ = ["PlantSet", "RationalModel", "Interval", "MAX_MEMBERS"]
+__all__ = ["PlantSet", "RationalModel", "Interval", "MAX_MEMBERS", "DESIGN_BUDGET",
+           "DEFAULT_SAMPLES", "default_axis_samples"]
 
 MAX_MEMBERS = 200_000
 """Largest parameter grid accepted (members)."""
+
+DEFAULT_SAMPLES = 10
+"""Per-axis count an expression family without ``samples`` is checked as if it had stated: the
+checker's dense sample (:meth:`PlantSet.resample`) derives from it, so choosing a smaller
+design grid never thins the check."""
+
+FAMILY_SAMPLES = 5
+"""Per-axis count of a callable family without ``samples`` (:meth:`PlantSet.from_family`): the
+top of its default design grid and what its checker sample derives from."""
+
+DESIGN_BUDGET = 300
+"""Most grid members the default design sample (no ``samples``) has while more than the box's
+vertices fit: a few hundred members keep one exchange round at seconds, and the exchange adds
+the checker's violating members anyway (docs/synthesis.md, §4)."""
 
 Interval = tuple[float, float]
 
@@ -92,6 +107,55 @@ def _lti_to_rational(sys) -> tuple[RationalModel, object]:
     return RationalModel(num / den[0], den / den[0], 0.0, ss), sys
 
 
+def default_axis_samples(n_free: int, *, top: int = DEFAULT_SAMPLES,
+                         budget: int = DESIGN_BUDGET) -> int:
+    """Per-axis grid points of the default design sample over ``n_free`` interval parameters.
+
+    The largest count ``p <= top`` whose full grid ``p**n_free`` has at most ``budget``
+    members, but never below 2: every vertex of the box is always a design plant, even when
+    the vertices alone exceed the budget (``2**n_free``).
+
+    Parameters
+    ----------
+    n_free : int
+        Interval parameters with ``lo < hi`` (fixed or degenerate ones add no axis).
+    top : int
+        The count used while the budget allows it (the default of one or two parameters).
+    budget : int
+        Most grid members wanted.
+
+    Returns
+    -------
+    int
+        E.g. with the defaults: 10 for one or two parameters, 6 for three, 4 for four, 3 for
+        five and 2 (the vertices) from six on.
+
+    Examples
+    --------
+    >>> [default_axis_samples(n) for n in range(1, 9)]
+    [10, 10, 6, 4, 3, 2, 2, 2]
+    """
+    per = max(2, int(top))
+    # a grid of p points per axis has p**n members: step down until it fits, vertices last
+    while per > 2 and per ** n_free > budget:
+        per -= 1
+    return per
+
+
+def _design_samples(intervals: Mapping[str, Interval], samples: int | None, top: int
+                    ) -> tuple[int, int]:
+    """``(design, basis)`` per-axis counts: the design grid's and the one the checker's
+    resample derives from.  An explicit ``samples`` is both; without one the design grid is
+    :func:`default_axis_samples` and the checker keeps ``top``, today's default."""
+    if samples is not None:
+        return int(samples), int(samples)
+    n_free = sum(1 for lo, hi in intervals.values() if lo < hi)
+    if 2 ** n_free > MAX_MEMBERS:
+        raise InputError(f"{n_free} interval parameters have {2 ** n_free} vertices "
+                         f"(limit {MAX_MEMBERS}); fix some parameters", key="params")
+    return default_axis_samples(n_free, top=top), int(top)
+
+
 class PlantSet:
     """A finite sampled family of SISO plants.
 
@@ -125,12 +189,17 @@ class PlantSet:
     @classmethod
     def from_expression(cls, expr: str | Expression,
                         params: Mapping[str, float | Sequence[float]],
-                        nominal: Mapping[str, float] | None = None, *, samples: int = 10,
-                        random: int = 0, seed: int = 0) -> "PlantSet":
+                        nominal: Mapping[str, float] | None = None, *,
+                        samples: int | None = None, random: int = 0,
+                        seed: int = 0) -> "PlantSet":
         """Sample an expression whose parameters are numbers or intervals ``[lo, hi]``.
 
         The sample is the grid of ``samples`` points per interval parameter (which contains
         every vertex of the box), plus ``random`` seeded uniform points, plus the nominal.
+        Without ``samples`` the per-axis count depends on the number of interval parameters
+        (:func:`default_axis_samples`: at most :data:`DESIGN_BUDGET` grid members, never fewer
+        than the vertices); the checker's :meth:`resample` is then the one of
+        ``samples = DEFAULT_SAMPLES``, as dense as before.
 
         Parameters
         ----------
@@ -140,19 +209,21 @@ class PlantSet:
             Each parameter of ``expr`` as a number (fixed) or ``[lo, hi]`` interval.
         nominal : mapping, optional
             Nominal values; default the lower corner of the box.
-        samples : int
-            Grid points per interval parameter (>= 2).
+        samples : int, optional
+            Grid points per interval parameter (>= 2); default: chosen from the number of
+            interval parameters (see above).
         random : int
             Extra uniformly random members (seeded by ``seed``).
         """
         e = expr if isinstance(expr, Expression) else parse_expression(expr)
         fixed, intervals = _split_params(e, params)
-        if samples < 2 and intervals:
+        if samples is not None and samples < 2 and intervals:
             raise InputError("samples must be >= 2 so that every vertex is included",
                              key="samples")
         nom = _nominal(fixed, intervals, nominal)
-        names, pts = _box_points(intervals, nom, samples, random, seed)
-        out = cls._parametric(e, fixed, intervals, names, pts, nom, samples)
+        per, basis = _design_samples(intervals, samples, DEFAULT_SAMPLES)
+        names, pts = _box_points(intervals, nom, per, random, seed)
+        out = cls._parametric(e, fixed, intervals, names, pts, nom, basis)
         # kept so that the w-plane family of a sampled-data problem has the same members
         out._source.update(random=int(random), seed=int(seed))
         return out
@@ -160,6 +231,8 @@ class PlantSet:
     @classmethod
     def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
                     pts: np.ndarray, nom: dict, samples: int = 5) -> "PlantSet":
+        # ``samples`` is the per-axis count the checker's resample derives from, which is not
+        # the design grid's when the default chose a coarser one (_design_samples)
         labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
                   for row in pts]
         return cls(kind="parametric", labels=labels, nominal_index=0,
@@ -199,14 +272,18 @@ class PlantSet:
     @classmethod
     def from_family(cls, family: Callable[..., object],
                     params: Mapping[str, float | Sequence[float]],
-                    nominal: Mapping[str, float] | None = None, *, samples: int = 5,
-                    random: int = 0, seed: int = 0) -> "PlantSet":
+                    nominal: Mapping[str, float] | None = None, *,
+                    samples: int | None = None, random: int = 0,
+                    seed: int = 0) -> "PlantSet":
         """A family given as a function of named parameters, e.g. ``lambda k, a: control.tf(...)``.
 
         The function is sampled like an expression (:meth:`from_expression`): the nominal,
         the grid of ``samples`` points per interval parameter (every vertex of the box among
-        them) and ``random`` seeded points.  Each call must return a model accepted by
-        :meth:`from_models` (a python-control SISO LTI object or an expression string).
+        them) and ``random`` seeded points.  Without ``samples`` the per-axis count is
+        :func:`default_axis_samples` with ``top = 5`` (every member is a call of user code)
+        and the checker's sample is the one of ``samples = 5``.  Each call must return a model
+        accepted by :meth:`from_models` (a python-control SISO LTI object or an expression
+        string).
         The checker's :meth:`resample` calls the function again on its own, denser sample.
 
         Parameters
@@ -217,6 +294,9 @@ class PlantSet:
             Each parameter as a number (fixed) or an interval ``[lo, hi]``.
         nominal : mapping, optional
             Nominal values; default the lower corner of the box.
+        samples : int, optional
+            Grid points per interval parameter (>= 2); default: chosen from the number of
+            interval parameters.
         """
         if not callable(family):
             raise InputError(f"must be callable, got {type(family).__name__}", key="family")
@@ -225,11 +305,12 @@ class PlantSet:
         # names sorted as an expression's parameters are: the same family written either way
         # gets the same members in the same order
         fixed, intervals = _split_named(sorted(params), params)
-        if samples < 2 and intervals:
+        if samples is not None and samples < 2 and intervals:
             raise InputError("samples must be >= 2 so that every vertex is included",
                              key="samples")
         nom = _nominal(fixed, intervals, nominal)
-        names, pts = _box_points(intervals, nom, samples, random, seed)
+        per, basis = _design_samples(intervals, samples, FAMILY_SAMPLES)
+        names, pts = _box_points(intervals, nom, per, random, seed)
         rationals: list[RationalModel] = []
         labels: list[str] = []
         for row in pts:
@@ -247,7 +328,7 @@ class PlantSet:
             labels.append(label)
         return cls(kind="models", labels=labels, nominal_index=0,
                    source={"rationals": rationals, "exprs": [None] * len(rationals),
-                           "family": (family, fixed, intervals, nom, samples)})
+                           "family": (family, fixed, intervals, nom, basis)})
 
     @classmethod
     def from_frd(cls, omega: Sequence[float], responses: np.ndarray, *,
@@ -429,7 +510,9 @@ class PlantSet:
             src = self._source
             names = list(src["names"])
             fixed = {k: float(v) for k, v in src["fixed"].items() if k not in names}
-            pts = np.asarray(src["points"], dtype=float).reshape(-1, len(names))
+            pts = np.asarray(src["points"], dtype=float)
+            if pts.ndim != 2:  # reshape(-1, 0) is ambiguous: a fixed plant has no columns
+                pts = pts.reshape(-1, len(names))
             keys = np.zeros(pts.shape[0], dtype=[(n, "f8") for n in names + list(fixed)])
             for j, n in enumerate(names):
                 keys[n] = pts[:, j]

@@ -480,10 +480,12 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         nominal = raw.get("nominal")
         if nominal is not None and not isinstance(nominal, dict):
             raise InputError("must be a table of parameter values with expr", key="nominal")
-        samples = raw.get("samples", 10)
+        # no samples: the grid is chosen from the number of interval parameters
+        # (qftsynth.plants.default_axis_samples), the checker's sample stays that of 10
+        samples = raw.get("samples")
         random = raw.get("random", 0)
         seed = raw.get("seed", 0)
-        if samples < 2 or samples > 1000:
+        if samples is not None and (samples < 2 or samples > 1000):
             raise InputError("must be between 2 and 1000", key="samples")
         if random < 0 or random > 100_000:
             raise InputError("must be between 0 and 100000", key="random")

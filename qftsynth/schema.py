@@ -158,8 +158,15 @@ PROBLEM_SCHEMA = Table(
             "nominal": Field(("table", "integer"), "expr: nominal parameter values (default: "
                              "the box's lower corner); models/frd: index of the nominal member "
                              "(default 0).", example="{ k = 1, a = 1 }"),
-            "samples": Field(("integer",), "Grid points per interval parameter (≥ 2); the "
-                             "grid contains every vertex.", default=10),
+            "samples": Field(("integer",), "Grid points per interval parameter (2 to "
+                             "1000) of the design sample; the grid contains every vertex. "
+                             "Default: chosen from the number n of interval parameters, the "
+                             "largest count up to 10 whose grid has at most 300 members and "
+                             "never fewer than 2 (the vertices): 10 for n ≤ 2, 6 for n = 3, "
+                             "4 for n = 4, 3 for n = 5, 2 from n = 6 on. The checker's own "
+                             "sample does not shrink with it: without samples it is the one "
+                             "of samples = 10 (see the checker page), and synthesis adds the "
+                             "checker's violating members to the design set."),
             "random": Field(("integer",), "Extra seeded uniformly random members.", default=0),
             "seed": Field(("integer",), "Seed of the random members.", default=0),
             "uncertainty": Table("Disk uncertainty (eq. 3.8): around a fixed expr (no params), "
