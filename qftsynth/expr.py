@@ -407,7 +407,10 @@ def _eval(node: _Node, s, env: Mapping[str, object]):
         return a - b
     if node.op == "*":
         return a * b
-    return np.true_divide(a, b)  # scalar operands too: inf/nan like arrays, never raise
+    try:
+        return np.true_divide(a, b)  # scalar operands too: inf/nan like arrays, never raise
+    except TypeError:
+        return a / b  # a type of its own (Expression.evaluate_generic) divides itself
 
 
 def _int_power(a, n: int):
@@ -615,6 +618,16 @@ class Expression:
             out = _eval(self._tree, s, env)
         return np.broadcast_to(np.asarray(out, dtype=complex),
                                np.broadcast_shapes(np.shape(out), s.shape)).copy()
+
+    def evaluate_generic(self, s, params: Mapping[str, object]):
+        """Evaluate the written form with any number type for ``s`` and the parameters.
+
+        Only ``+ − × ÷``, negation, integer powers (by multiplication) and ``exp`` of the
+        operands are used, in the order the expression is written, so a type that encloses
+        sets of values (the interval enclosures of :mod:`qftsynth.synth.lowerbound`) gives an
+        enclosure of the expression.  No conversion is applied to the operands or the result.
+        """
+        return _eval(self._tree, s, self._env(params))
 
     def frequency_response(self, omega, params: Mapping[str, object] | None = None) -> np.ndarray:
         """Evaluate on the imaginary axis, ``s = j*omega`` (rad/s)."""

@@ -204,6 +204,7 @@ def _summary(problem, result) -> dict:
             "at_bounds": list(result.at_bounds), "warnings": list(result.warnings),
             "time_limited": result.time_limited,
             "starts": result.starts.to_json() if result.starts is not None else {},
+            "lower_bound": d.parameters.get("synthesis", {}).get("lower_bound"),
             "order_search": list(result.order_search),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,
             "iterations": result.iterations, "checks": result.checks,
@@ -250,6 +251,13 @@ def _print_summary(s: dict, out) -> None:
             print(f"  starts: {st['certified_starts']} certified of {st['attempts']} "
                   f"attempts, objective spread {st['spread']:.3g} (natural-log units)"
                   + (f"; {STOP_TEXT[st['stop']]}" if st.get("stop") in STOP_TEXT else ""))
+    lb = s.get("lower_bound")
+    if lb:
+        if lb.get("value_db") is None:
+            print("  lower bound: every box of the structure excluded")
+        else:
+            print(f"  lower bound: no design of this structure below {lb['value_db']:.2f} dB "
+                  f"HF gain (branch and bound, {lb['boxes']} boxes; gap {lb['gap_db']:.2f} dB)")
     if s.get("at_bounds"):
         print(f"  note: at the edge of their ranges (degenerate optimum?): "
               f"{', '.join(s['at_bounds'])}")

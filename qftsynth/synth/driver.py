@@ -104,6 +104,7 @@ STOP_TEXT = {"quota": "stopped with the wanted number of certified attempts",
              "stalled": "stopped when the attempts kept re-finding or failing to beat the best "
                         "design",
              "time_limit": "stopped by the time limit",
+             "bound": "stopped when the branch-and-bound lower bound reached the best design",
              "attempts": "stopped after the largest number of attempts"}
 
 
@@ -127,7 +128,8 @@ class StartsSummary:
     rejoined: int = 0
     #: why the multi-start ended: ``"quota"`` (``[solver] starts`` certified attempts),
     #: ``"stalled"`` (:data:`STALL_ATTEMPTS` attempts in a row did not improve on the best
-    #: design), ``"time_limit"`` or ``"attempts"`` (:data:`MAX_ATTEMPTS` tried)
+    #: design), ``"bound"`` (the branch-and-bound lower bound is within
+    #: :data:`BOUND_GAP_DB` of it), ``"time_limit"`` or ``"attempts"`` (:data:`MAX_ATTEMPTS`)
     stop: str = "attempts"
 
     @property
@@ -173,6 +175,9 @@ class SynthesisResult:
     at_bounds: tuple[str, ...] = ()
     time_limited: bool = False
     order_search: tuple[dict, ...] = ()
+    #: branch-and-bound lower bound on the HF gain (:class:`~qftsynth.synth.lowerbound.
+    #: LowerBound`): no design of the structure below it; None when not computed
+    lower_bound: object = None
 
     @property
     def hf_gain_db(self) -> float:
@@ -280,6 +285,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
     escapes: list[dict] = []       # starts moved off the range limits of certified points
     stop = "attempts"              # why the multi-start ended (StartsSummary.stop)
+    bound = None                   # the branch-and-bound lower bound, once a design is in hand
     stalled = 0                    # attempts in a row that did not improve on the incumbent
     for a in range(MAX_ATTEMPTS):
         quota_met = sum(x.certified for x in attempts) >= wanted
@@ -317,6 +323,12 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             stalled = 0 if improves else stalled + 1
         if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
             incumbent = att
+            if bound is None:
+                bound = _lower_bound(run, incumbent)
+            if bound is not None and bound.value_db >= _hf_db(incumbent) - BOUND_GAP_DB:
+                # no design of this structure is more than the tolerance better: proved
+                stop = "bound"
+                break
         if incumbent is None and not proof_tried:
             # the first attempt failed: a structure-free proof, if there is one, settles it
             proof_tried = True
@@ -325,7 +337,38 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if not proof_tried:
             _raise_if_proved(problem)
         raise _not_found(run, attempts, budget)
-    return _finish(run, incumbent, attempts, seed, stop)
+    return _finish(run, incumbent, attempts, seed, stop, bound)
+
+
+#: the multi-start stops (``stop = "bound"``) once the lower bound is within this of the best
+#: certified HF gain
+BOUND_GAP_DB = 0.05
+
+
+def _hf_db(att: "_Attempt") -> float:
+    """The attempt's HF gain in dB (its merit is ln |b_m/a_n| under ``min_hf_gain``)."""
+    return 20.0 * att.objective / math.log(10.0)
+
+
+def _lower_bound(run: "Exchange", incumbent: "_Attempt | None"):
+    """The branch-and-bound lower bound on the HF gain (:mod:`.lowerbound`) within a share
+    of the budget, aimed at the incumbent's HF gain; None when the structure or objective is
+    not bounded or no time is left."""
+    from .lowerbound import hf_gain_lower_bound
+
+    left = run.deadline - time.monotonic()
+    if left <= 1.0:
+        return None
+    target = None if incumbent is None else _hf_db(incumbent)
+    # a bound should cost a fraction of what the design cost, never the run's budget
+    seconds = min(BOUND_SECONDS, max(1.0, 0.5 * run.state.elapsed()), 0.1 * left)
+    return hf_gain_lower_bound(run.problem, target_db=target, tolerance_db=BOUND_GAP_DB,
+                               deadline=time.monotonic() + seconds)
+
+
+#: longest branch-and-bound search (seconds; at most half the synthesis time so far, at
+#: least one second, and at most a tenth of the time left)
+BOUND_SECONDS = 5.0
 
 
 #: attempts in a row, after a certified design is in hand, that may fail or end no better
@@ -738,7 +781,7 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
 
 
 def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
-            stop: str = "attempts") -> SynthesisResult:
+            stop: str = "attempts", bound=None) -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
@@ -775,12 +818,15 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
                           "starts": starts.to_json(),
                           "warnings": list(warnings),
                           "time_limited": limited}}
+    if bound is not None:
+        meta["synthesis"]["lower_bound"] = {**bound.to_json(),
+                                            "gap_db": objs.hf_gain_db - bound.value_db}
     design = assemble_design(problem, best.values, best.f_values, meta)
     design = design.with_certificate(best.cert.to_json(), "feasible")
     return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,
                            state.solves, state.checks, used, tuple(state.log), objectives=objs,
                            starts=starts, warnings=warnings, at_bounds=at_bounds,
-                           time_limited=limited)
+                           time_limited=limited, lower_bound=bound)
 
 
 def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
@@ -816,7 +862,12 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
         else [f"backend {name}, {state.elapsed():.1f} s of {budget:g} s"]
     tried.append("structure-free infeasibility proof (empty bound set at every checked "
                  "frequency): none exists, so infeasibility is not proved")
+    bound = _lower_bound(run, None)
+    if bound is not None:
+        tried.append(f"branch and bound over the structure's parameter box ({bound.boxes} "
+                     f"boxes): {bound.statement()}")
     report = {"reason": main, "reasons": reasons, "stopped_by": stopped,
+              "lower_bound": bound.to_json() if bound is not None else None,
               "attempts": len(attempts), "rounds": state.rounds, "checks": state.checks,
               "elapsed_s": round(state.elapsed(), 3), "budget_s": budget,
               "closest": closest.to_json() if closest is not None else None}

@@ -43,6 +43,11 @@ def _rows(problem, result) -> list[list[str]]:
                         if starts.get("from_initial") else "")
                      + (f"; {STOP_TEXT[starts['stop']]}" if starts.get("stop") in STOP_TEXT
                         else "")])
+    lb = syn.get("lower_bound")
+    if lb and lb.get("value_db") is not None:
+        rows.append(["lower bound on the HF gain (branch and bound)",
+                     f"no design of this structure below {lb['value_db']:.4g} dB "
+                     f"({lb['boxes']} boxes, gap {lb['gap_db']:.3g} dB to this design)"])
     for w in syn.get("warnings", []):
         rows.append(["warning", w])
     for r in syn.get("order_search", []):
