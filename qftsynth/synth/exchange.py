@@ -360,9 +360,13 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
 
     The |T| bound holds at every frequency: sampling past the checked range keeps a high-gain
     iterate from moving its crossover where no constraint sees it (the checker would then
-    find the family unstable and cost an exchange round).
+    find the family unstable and cost an exchange round).  Measured plants have responses
+    only where they were measured, so the grid stops at the data's edge.
     """
     lo, hi = problem.check.omega_min, problem.check.omega_max * above
+    measured = problem.plant.frequency_range
+    if measured is not None:
+        lo, hi = max(lo, measured[0]), min(hi, measured[1])
     n = max(8, int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
     grid = np.logspace(math.log10(lo), math.log10(hi), n)
     return np.unique(np.concatenate([np.array(problem.design_frequencies), grid]))

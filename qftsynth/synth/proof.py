@@ -152,7 +152,13 @@ def _circle_excluded(k: int, alpha, beta, gamma, c0: complex, r: float) -> bool:
     A = al * (abs(c0) ** 2 + r * r) + 2 * np.real(be * c0) + ga
     Z = 2 * r * (al * np.conj(c0) + be)
     mag = np.abs(Z)
-    tau = _TOL * (np.abs(A) + mag + 1e-300)
+    # the tolerance scales with the terms A and Z are sums of, not with A and Z: a row whose
+    # circle is circle k (a repeated member, e.g. the nominal that is also a vertex, or every
+    # member of a fixed plant) has A ≈ Z ≈ 0 up to round-off, and a tolerance relative to
+    # that round-off let it 'exclude' the whole circle, faking a proof
+    size = (np.abs(al) * (abs(c0) ** 2 + r * r) + 2 * np.abs(be) * abs(c0) + np.abs(ga)
+            + 2 * r * (np.abs(al) * abs(c0) + np.abs(be)))
+    tau = _TOL * (size + 1e-300)
     if np.any(A - mag > tau):
         return True                       # one row excludes the whole circle
     # row i excludes the open arc where A + |Z| cos(θ + φ) > τ
@@ -209,26 +215,51 @@ def _select_plants(P: np.ndarray, limit: int) -> np.ndarray:
     return np.array(sorted(pick))[:max(limit, len(pick))]
 
 
-def _rows_at(problem: Problem, P: np.ndarray, omega: float, spread_limit: int) -> Rows:
-    """Every spec's rows at one frequency for plants ``P`` (n,), prefilter free or 1."""
+def _members(problem: Problem, idx: np.ndarray) -> np.ndarray | None:
+    """What the per-member bounds read of plants ``idx`` (:attr:`PlantSet.member_keys`), or
+    None when no spec has a per-member bound."""
+    if not any(getattr(s.bound, "per_member", False) for s in problem.specs):
+        return None
+    return problem.plant.member_keys[np.asarray(idx, dtype=int)]
+
+
+def _rows_at(problem: Problem, P: np.ndarray, omega: float, spread_limit: int,
+             members: np.ndarray | None = None) -> Rows:
+    """Every spec's rows at one frequency for plants ``P`` (n,), prefilter free or 1.
+
+    The loop is ``L = P·C·H`` with the ``[sensor]`` H, as in the synthesis rows; ``members``
+    are the plants' :attr:`~qftsynth.plants.PlantSet.member_keys` (for per-member bounds).
+    Rows of a spec that constrains the free prefilter rather than C are left out: a subset of
+    the rows proves no less (dropping constraints only enlarges the bound set).
+    """
     w = np.array([omega])
     Pm = P[:, None]
+    H = problem.sensor_response(w)
     parts = []
     F1 = np.ones(1, complex)
     for j, spec in enumerate(problem.specs):
-        if spec.kind in LOOP_KINDS:
-            parts.append(loop_rows(spec, j, Pm, w))
+        if spec.kind == "reference_effort":
+            # |F·C·S| is a condition on C only with F known: F = 1 without a prefilter
+            # structure; a free F meets it by its own gain (the prefilter stage's ceiling)
+            if problem.prefilter is None:
+                parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H,
+                                       prefilter=F1))
+        elif spec.kind in LOOP_KINDS:
+            parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H))
         elif spec.kind == "tracking":
             if spec.form == "bounds" and problem.prefilter is None:
-                parts.append(tracking_rows(spec, j, Pm, w, F1))
+                parts.append(tracking_rows(spec, j, Pm, w, F1, sensor=H))
             elif spec.in_band(w)[0] and spec.lower is not None and spec.upper is not None:
-                parts.append(_all_pairs(spec, j, P, omega, spread_limit))
+                parts.append(_all_pairs(spec, j, P, omega, spread_limit,
+                                        1.0 if H is None else complex(H[0])))
     return concat_rows(parts)
 
 
-def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int) -> Rows:
+def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int,
+               h: complex = 1.0) -> Rows:
     """``|T_i| <= R·|T_j|`` for all ordered pairs of (at most ``limit``) plants: with
-    ``T = P c/(1 + P c)`` this is ``|P_i|·|1 + P_j c| <= R·|P_j|·|1 + P_i c|``."""
+    ``T = P c/(1 + P h c)`` (``h`` the sensor's H(jω), 1 without one) this is
+    ``|P_i|·|1 + P_j h c| <= R·|P_j|·|1 + P_i h c|``."""
     idx = _select_plants(P, limit)
     w = np.array([omega])
     R = float(spec.upper.magnitude(w)[0] / spec.lower.magnitude(w)[0])
@@ -237,7 +268,7 @@ def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int) -> Rows:
     i, k = i[off], k[off]
     Pi, Pk = P[i], P[k]
     n = i.size
-    return Rows(np.zeros(n, int), Pk, np.ones(n, complex), Pi, np.ones(n, complex),
+    return Rows(np.zeros(n, int), Pk * h, np.ones(n, complex), Pi * h, np.ones(n, complex),
                 R * np.abs(Pk) / np.abs(Pi), np.zeros(n, bool), np.full(n, j), i)
 
 
@@ -271,7 +302,8 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
     P_all = problem.plant.response(omegas)
     for f, w in enumerate(omegas):
         sel = _select_plants(P_all[:, f], max_plants)
-        rows = _rows_at(problem, P_all[sel, f], float(w), spread_plants)
+        rows = _rows_at(problem, P_all[sel, f], float(w), spread_plants,
+                        _members(problem, sel))
         if not rows.size:
             continue
         if not empty_bound_set(*quadratics(rows)):
@@ -279,7 +311,7 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
         # members with the same response (the nominal repeated as a vertex) count once
         _, first = np.unique(np.round(P_all[sel, f], 12), return_index=True)
         used = sel[np.sort(first)]
-        least, at = _least_excess(problem, P_all[used, f], float(w))
+        least, at = _least_excess(problem, P_all[used, f], float(w), _members(problem, used))
         names = tuple(dict.fromkeys(problem.specs[int(j)].name or
                                     f"{problem.specs[int(j)].kind}[{int(j)}]"
                                     for j in rows.spec))
@@ -293,14 +325,22 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
 
 
 def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
-                          c: np.ndarray) -> np.ndarray:
+                          c: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
     """Worst excess (dB) over specs and plants for each controller value ``c`` at ω,
-    evaluated directly from ``T = Pc/(1+Pc)``, ``S = 1/(1+Pc)`` (not from the rows)."""
+    evaluated directly from ``L = P·c·H``, ``S = 1/(1 + L)`` (not from the rows).
+
+    ``members`` are the :attr:`~qftsynth.plants.PlantSet.member_keys` of the plants ``P``,
+    needed when a spec has a per-member bound.  Specs the proof's rows leave out
+    (:func:`_rows_at`) are left out here too.
+    """
     w = np.array([omega])
-    L = P[:, None] * c[None, :]
+    H = problem.sensor_response(w)
+    h = 1.0 if H is None else complex(H[0])
+    L = P[:, None] * h * c[None, :]
     with np.errstate(all="ignore"):
         S = 1.0 / (1.0 + L)
-        T = L * S
+        T = L * S                       # complementary sensitivity, P·C·H·S
+        R = P[:, None] * c[None, :] * S  # reference to output, P·C·S (F = 1)
     worst = np.full(c.size, -np.inf)
     db = lambda x: 20 * np.log10(np.abs(x) + 1e-300)  # noqa: E731
     for spec in problem.specs:
@@ -312,19 +352,27 @@ def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
             if spec.form == "bounds" and problem.prefilter is None:
                 ex = np.full(c.size, -np.inf)
                 if tu is not None:
-                    ex = np.maximum(ex, np.max(db(T) - db(tu), axis=0))
+                    ex = np.maximum(ex, np.max(db(R) - db(tu), axis=0))
                 if tl is not None:
-                    ex = np.maximum(ex, np.max(db(tl) - db(T), axis=0))
+                    ex = np.maximum(ex, np.max(db(tl) - db(R), axis=0))
             else:
-                spread = np.max(db(T), axis=0) - np.min(db(T), axis=0)
+                spread = np.max(db(R), axis=0) - np.min(db(R), axis=0)
                 ex = spread - (db(tu) - db(tl))
             worst = np.maximum(worst, ex)
             continue
-        q = {"stability": T, "output_disturbance": S, "input_disturbance": P[:, None] * S,
-             "control_effort": c[None, :] * S}.get(spec.kind)
+        if spec.kind == "general":
+            a, b, cc, d = spec.general_coefficients(P[:, None], H, w)
+            with np.errstate(all="ignore"):
+                q = (a + b * c[None, :]) / (cc + d * c[None, :])
+        elif spec.kind == "reference_effort" and problem.prefilter is None:
+            q = c[None, :] * S
+        else:
+            q = {"stability": T, "output_disturbance": S, "input_disturbance": P[:, None] * S,
+                 "control_effort": c[None, :] * S}.get(spec.kind)
         if q is None:
             continue
-        worst = np.maximum(worst, np.max(db(q) - db(spec.bound.magnitude(w)[0]), axis=0))
+        bound = spec.bound.magnitude_for(w, members)        # (1, 1) or one row per plant
+        worst = np.maximum(worst, np.max(db(q) - db(bound), axis=0))
     return np.where(np.isnan(worst), np.inf, worst)
 
 
@@ -334,18 +382,19 @@ def _nichols_grid(n_mag: int = 481, n_phase: int = 720, decades: float = 8.0) ->
     return (mag[:, None] * np.exp(1j * ph)[None, :]).ravel()
 
 
-def _least_excess(problem: Problem, P: np.ndarray, omega: float) -> tuple[float, complex]:
+def _least_excess(problem: Problem, P: np.ndarray, omega: float,
+                  members: np.ndarray | None = None) -> tuple[float, complex]:
     """The controller value of least worst excess: a grid, then Nelder–Mead in
     (ln|c|, arg c) from its best point."""
     from scipy.optimize import minimize
 
     c = _nichols_grid(241, 360)
-    ex = closed_loop_excess_db(problem, P, omega, c)
+    ex = closed_loop_excess_db(problem, P, omega, c, members)
     k = int(np.argmin(ex))
 
     def f(x):
         return float(closed_loop_excess_db(problem, P, omega,
-                                           np.array([np.exp(x[0] + 1j * x[1])]))[0])
+                                           np.array([np.exp(x[0] + 1j * x[1])]), members)[0])
 
     x0 = np.array([np.log(abs(c[k])), np.angle(c[k])])
     res = minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10,
@@ -365,5 +414,5 @@ def verify_proof(problem: Problem, proof: InfeasibilityProof | dict, *, n_mag: i
         proof = InfeasibilityProof.from_json(proof)
     P = problem.plant.response(np.array([proof.omega]), np.array(proof.plants))[:, 0]
     c = _nichols_grid(n_mag, n_phase)
-    ex = closed_loop_excess_db(problem, P, proof.omega, c)
+    ex = closed_loop_excess_db(problem, P, proof.omega, c, _members(problem, proof.plants))
     return float(np.mean(ex > 0))
