@@ -129,12 +129,17 @@ def planted_problem(seed: int) -> tuple[dict, dict]:
         The problem as parsed TOML (``problem_from_dict`` builds it) and the planted
         controller ``{"structure": ..., "values": {...}}``.
     """
+    return _first_draw(_try_planted, seed, "planted problem")
+
+
+def _first_draw(try_draw, seed: int, what: str):
+    """The first of up to 200 draws of ``try_draw(rng, seed)`` that is not None."""
     rng = np.random.default_rng(seed)
     for _ in range(200):
-        out = _try_planted(rng, seed)
+        out = try_draw(rng, seed)
         if out is not None:
             return out
-    raise RuntimeError(f"no planted problem for seed {seed}")  # pragma: no cover
+    raise RuntimeError(f"no {what} for seed {seed}")  # pragma: no cover
 
 
 def _try_planted(rng, seed: int):
@@ -351,12 +356,7 @@ def planted_tracking_problem(seed: int) -> tuple[dict, dict]:
         F's structure) and the planted pair ``{"structure", "values", "hf_gain_db", "class",
         "controller", "prefilter": {"structure", "values", "order"}, "tracking_fit"}``.
     """
-    rng = np.random.default_rng(seed)
-    for _ in range(200):
-        out = _try_planted_tracking(rng, seed)
-        if out is not None:
-            return out
-    raise RuntimeError(f"no planted tracking problem for seed {seed}")  # pragma: no cover
+    return _first_draw(_try_planted_tracking, seed, "planted tracking problem")
 
 
 def _try_planted_tracking(rng, seed: int):
