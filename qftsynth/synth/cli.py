@@ -257,7 +257,8 @@ def _print_summary(s: dict, out) -> None:
             print("  lower bound: every box of the structure excluded")
         else:
             print(f"  lower bound: no design of this structure below {lb['value_db']:.2f} dB "
-                  f"HF gain (branch and bound, {lb['boxes']} boxes; gap {lb['gap_db']:.2f} dB)")
+                  f"HF gain (branch and bound on the magnitude specs, {lb['boxes']} boxes; "
+                  f"gap {lb['gap_db']:.2f} dB)")
     if s.get("at_bounds"):
         print(f"  note: at the edge of their ranges (degenerate optimum?): "
               f"{', '.join(s['at_bounds'])}")

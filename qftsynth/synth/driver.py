@@ -531,7 +531,8 @@ class Exchange:
         for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
             state.start_round()
             if run.out_of_time(have_design=have_design):
-                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+                return _failed(seed, stage, design, cert, margin, rounds,
+                               reason="time limit reached", no_fit=no_fit)
             rounds = rnd + 1
             state.rounds += 1
             F_resp = None
@@ -547,7 +548,8 @@ class Exchange:
                 # a stage cut short by the clock (or a backend's own failure): this attempt
                 # ends, the run keeps what it has
                 reason = "time limit reached" if run.clock_cut() else f"solver failure: {err}"
-                return _failed(seed, stage, design, cert, margin, rounds, reason)
+                return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
+                               no_fit=no_fit)
             run.clock_cut()
             state.log.append({"round": state.rounds, "seed": seed,
                               "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
@@ -557,7 +559,8 @@ class Exchange:
                 reason = _stage_reason(problem, ds, stage)
                 if no_fit is not None:
                     reason = f"{no_fit}; designed for that prefilter, {reason}"
-                return _failed(seed, stage, design, cert, margin, rounds, reason)
+                return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
+                               no_fit=no_fit)
             warm = values = stage.values
             same = _rejoined(problem.controller, values, known)
             if same is not None:
@@ -601,7 +604,8 @@ class Exchange:
             if have_design and time.monotonic() + state.longest_check > run.deadline:
                 # a check that would end past the limit cannot improve on the design in hand
                 # (without one, the check is the run's last chance of a verdict: it runs)
-                return _failed(seed, stage, design, cert, margin, rounds, "time limit reached")
+                return _failed(seed, stage, design, cert, margin, rounds,
+                               reason="time limit reached", no_fit=no_fit)
             cert = run.certify(design)
             _debug(state, cert)
             if cert.passed:
@@ -615,8 +619,8 @@ class Exchange:
                                                                     problem.check_grid()))
             if not ds.add(freqs, plants):
                 margin *= 2.0
-        return _failed(seed, stage, design, cert, margin, rounds,
-                       f"not certified after {MAX_ROUNDS} exchange rounds"
+        return _failed(seed, stage, design, cert, margin, rounds, no_fit=no_fit,
+                       reason=f"not certified after {MAX_ROUNDS} exchange rounds"
                        + (f": {_fail_summary(cert)}" if cert is not None else ""))
 
 
@@ -690,6 +694,9 @@ class _Attempt:
     rounds: int
     source: str = "search"
     rejoined: bool = False
+    #: the controller met its rows but no prefilter of the stated structure fitted its window
+    #: (the last time the attempt fitted one): the reason of its own, whatever ended it
+    prefilter_note: str | None = None
 
 
 def _certify_initial(run: Exchange) -> _Attempt | None:
@@ -762,9 +769,10 @@ def _polishes(backend, problem: Problem) -> bool:
     return backend == "auto" and (split is None or bool(split[1]))
 
 
-def _failed(seed, stage, design, cert, margin, rounds, reason: str) -> _Attempt:
+def _failed(seed, stage, design, cert, margin, rounds, *, reason: str,
+            no_fit: str | None = None) -> _Attempt:
     return _Attempt(seed, False, None if stage is None else stage.values, None, design, cert,
-                    math.inf, reason, stage, margin, rounds)
+                    math.inf, reason, stage, margin, rounds, prefilter_note=no_fit)
 
 
 def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
@@ -840,7 +848,7 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
 
     problem, state, ds = run.problem, run.state, run.ds
     stopped = ("the time limit" if state.clock_stopped or time.monotonic() >= run.deadline
-               else f"{len(attempts)} attempts")
+               else f"the largest number of attempts ({len(attempts)})")
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
     # an attempt cut by the clock says least: prefer one that ended for a reason of its own
     ended = [a for a in attempts if a.reason != "time limit reached"] or attempts
@@ -855,6 +863,12 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     for a in attempts:
         reasons[a.reason] = reasons.get(a.reason, 0) + 1
     main = pick.reason if pick is not None else "no attempt could run"
+    # a controller that met its rows while no prefilter of the stated structure fitted is
+    # the finding that matters, however the attempt then ended (often the clock)
+    notes = [a.prefilter_note for a in ([pick] if pick is not None else []) + attempts
+             if a.prefilter_note]
+    if notes and not main.startswith(notes[0]):
+        main = f"{notes[0]}; the attempt then ended: {main}"
     name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
     tried = [f"{len(attempts)} exchange attempts (seeds {attempts[0].seed}.."
              f"{attempts[-1].seed}), backend {name}, {state.rounds} rounds, "

@@ -83,7 +83,9 @@ class LowerBound:
         if self.excludes_structure:
             return ("no controller of this structure within its parameter ranges meets the "
                     f"magnitude specs ({self.excluded} boxes, each excluded at some frequency)")
-        return f"no design of this structure below {self.value_db:.4g} dB HF gain"
+        return (f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
+                "magnitude specs alone: closed-loop stability, which can rule out more, is not "
+                "used)")
 
     def to_json(self) -> dict:
         return {"value_db": None if not math.isfinite(self.value_db) else self.value_db,

@@ -11,6 +11,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
+from functools import cmp_to_key
 from typing import Protocol
 
 import numpy as np
@@ -89,6 +90,9 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
                          for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
         outer_grid = [dict(c) for c in itertools.product(*axes)]
     best: ScpResult | None = None
+    # a large outer grid is raced: every start gets a few cone steps, the best few finish
+    race = len(outer_grid) > RACE_GRID
+    heats: list[ScpResult] = []
     for og in outer_grid:
         if time.monotonic() > deadline:
             break
@@ -105,11 +109,29 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
             left = deadline - time.monotonic()
             if left <= 0:
                 break
-            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle,
+            settings = ScpSettings(time_limit=left, max_iter=RACE_STEPS) if race else \
+                ScpSettings(time_limit=left)
+            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle, settings, exact=exact)
+            state.iterations += res.iterations
+            state.solves += 1
+            heats.append(res)
+            if best is None or better(res, best):
+                best = res
+    if race and heats:
+        order = sorted(range(len(heats)), key=cmp_to_key(
+            lambda i, j: -1 if better(heats[i], heats[j]) else (1 if better(heats[j], heats[i])
+                                                                else i - j)))
+        for i in order[:RACE_FINALISTS]:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            if heats[i].iterations < RACE_STEPS:
+                continue  # that run had converged already
+            res = scp(st, inner, heats[i].values, ds.omega, rows_fn, merit, ds.oracle,
                       ScpSettings(time_limit=left), exact=exact)
             state.iterations += res.iterations
             state.solves += 1
-            if best is None or better(res, best):
+            if better(res, best):
                 best = res
     if best is None:
         if time.monotonic() > deadline:
@@ -120,6 +142,14 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
                              deadline=deadline, state=state)
     return stage_result(best, rows_fn, problem, ds)
+
+
+#: an outer grid of more points than this is raced: each start gets RACE_STEPS cone steps,
+#: and only the RACE_FINALISTS best of them are run to convergence (the others' starts were
+#: seen to end where the finalists' do, or worse, at the cost of a full run each)
+RACE_GRID = 8
+RACE_STEPS = 8
+RACE_FINALISTS = 4
 
 
 def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
