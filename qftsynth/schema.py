@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .expr import BLOCKS
+
 __all__ = ["Field", "Table", "PROBLEM_SCHEMA", "iter_fields"]
 
 
@@ -41,10 +43,13 @@ class Table:
 
 _RANGE = ("number", "[lo, hi]")
 
+_BLOCK_CALLS = ", ".join(f"{name}({', '.join(args)})" for name, (args, _) in BLOCKS.items())
+
 _STRUCTURE = {
     "structure": Field(("string",), "Rational expression in s with free parameters; may use the "
-                       "named blocks gain, integrator, zero, pole, lead, lag, cpair, cpole, notch, "
-                       "pid.", required=True, example='"k*(s/z+1)/(s/p+1)"'),
+                       f"named blocks {_BLOCK_CALLS} (their arguments are parameters or "
+                       "numbers, e.g. k*lead(z, p)).", required=True,
+                       example='"k*(s/z+1)/(s/p+1)"'),
     "params": Table("Each free parameter: a range [lo, hi] searched by synthesis, or a number "
                     "(fixed).", open_keys=True, value_types=_RANGE, required=True),
     "initial": Table("Optional starting values for synthesis.", open_keys=True,

@@ -33,7 +33,7 @@ from ._validate import finite_number
 from .errors import InputError
 
 # the private node classes too: simplification walks the expression tree
-from .expr import Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
+from .expr import BLOCKS, Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
 
 __all__ = ["Structure", "OrderSearch", "gain_parameter"]
 
@@ -69,6 +69,12 @@ class Structure:
         if e.has_delay:
             raise InputError("a controller structure cannot contain a delay", key="structure")
         ranges: dict[str, tuple[float, float]] = {}
+        for name in e.parameters:
+            if name in BLOCKS and name not in params:
+                args = ", ".join(BLOCKS[name][0])
+                raise InputError(f"{name} is a named block: write it as a function, "
+                                 f"{name}({args}), with its arguments as parameters",
+                                 key="structure")
         for name, v in params.items():
             key = f"params.{name}"
             if name not in e.parameters:

@@ -117,3 +117,12 @@ def test_generic_rational_and_hf_gain():
     v = {"b1": 2.0, "b0": 3.0, "a1": 5.0}
     assert g.hf_gain(v) == pytest.approx(2.0)
     assert g.rational(v)[1].tolist() == [1.0, 5.0, 0.0]
+
+
+def test_a_bare_block_name_says_how_to_call_it():
+    # "lead" alone parses as a parameter named lead: the message names the block's arguments
+    from qftsynth.errors import InputError
+    from qftsynth.structures import Structure
+
+    with pytest.raises(InputError, match=r"lead is a named block: .*lead\(z, p\)"):
+        Structure.parse("k*lead", {"k": [1, 2]})
