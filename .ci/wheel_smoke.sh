@@ -5,10 +5,12 @@
 #
 # The wheel is built the way `pip install .` builds it (an isolated build environment with the
 # build-system requirements of pyproject.toml, fetched from the package index).  Third-party
-# runtime dependencies are reused from the interpreter's site-packages
-# (--system-site-packages) so that the venv needs no large downloads; qftsynth itself is installed
-# from the wheel with --no-deps --force-reinstall and the script fails unless the imported
-# qftsynth is the venv's copy.
+# runtime dependencies are reused from the site-packages of the interpreter that runs this
+# script — the active virtual environment's when there is one, not its base interpreter's — so
+# that the venv needs no large downloads: a .pth file in the smoke venv appends those directories
+# to its path (a plain path entry, so their own .pth hooks, such as an editable install of
+# qftsynth, are not run).  qftsynth itself is installed from the wheel with --no-deps
+# --force-reinstall and the script fails unless the imported qftsynth is the venv's copy.
 #
 # Usage: .ci/wheel_smoke.sh [PYTHON]   (default: python3)
 set -euo pipefail
@@ -28,8 +30,12 @@ git -C "$repo" ls-files -z | (cd "$repo" && xargs -0 tar -cf - ) | (mkdir -p "$w
 wheel=$(ls "$work"/dist/qftsynth-*.whl)
 echo "+ built $(basename "$wheel")"
 
-"$python" -m venv --system-site-packages "$work/venv"
+"$python" -m venv "$work/venv"
 venv_py="$work/venv/bin/python"
+deps=$("$python" -c 'import sysconfig; p = sysconfig.get_paths(); print("\n".join(dict.fromkeys([p["purelib"], p["platlib"]])))')
+venv_site=$("$venv_py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+printf '%s\n' "$deps" > "$venv_site/qftsynth_smoke_dependencies.pth"
+echo "+ dependencies from $(echo "$deps" | tr '\n' ' ')"
 "$venv_py" -m pip install --quiet --no-deps --force-reinstall "$wheel"
 
 run=$work/run
