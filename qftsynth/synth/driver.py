@@ -356,19 +356,20 @@ def _lower_bound(run: "Exchange", incumbent: "_Attempt | None"):
     not bounded or no time is left."""
     from .lowerbound import hf_gain_lower_bound
 
-    left = run.deadline - time.monotonic()
-    if left <= 1.0:
+    if run.out_of_time(have_design=incumbent is not None):
         return None
     target = None if incumbent is None else _hf_db(incumbent)
-    # a bound should cost a fraction of what the design cost, never the run's budget
-    seconds = min(BOUND_SECONDS, max(1.0, 0.5 * run.state.elapsed()), 0.1 * left)
-    return hf_gain_lower_bound(run.problem, target_db=target, tolerance_db=BOUND_GAP_DB,
-                               deadline=time.monotonic() + seconds)
+    # the budget is a number of boxes, not seconds, so that the same seed gives the same
+    # design file; only the run's own time limit can cut it short (and is then recorded)
+    bound = hf_gain_lower_bound(run.problem, target_db=target, tolerance_db=BOUND_GAP_DB,
+                                max_boxes=BOUND_BOXES, deadline=run.deadline)
+    if time.monotonic() >= run.deadline:
+        run.state.clock_stopped = True
+    return bound
 
 
-#: longest branch-and-bound search (seconds; at most half the synthesis time so far, at
-#: least one second, and at most a tenth of the time left)
-BOUND_SECONDS = 5.0
+#: boxes the branch and bound examines at most (about 1–3 s on the bundled problems)
+BOUND_BOXES = 3000
 
 
 #: attempts in a row, after a certified design is in hand, that may fail or end no better
