@@ -356,7 +356,7 @@ def _lower_bound(run: "Exchange", incumbent: "_Attempt | None"):
     not bounded or no time is left."""
     from .lowerbound import hf_gain_lower_bound
 
-    if run.out_of_time(have_design=incumbent is not None):
+    if time.monotonic() >= run.deadline:
         return None
     target = None if incumbent is None else _hf_db(incumbent)
     # the budget is a number of boxes, not seconds, so that the same seed gives the same
