@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..problem import Problem
-from .proof import _members, _rows_at, _select_plants, quadratics
+from .proof import quadratics, template_rows
 
 __all__ = ["LowerBound", "hf_gain_lower_bound", "MAX_PARAMETERS"]
 
@@ -337,8 +337,7 @@ def _exclusion_rows(problem: Problem, omegas: np.ndarray, max_plants: int):
     P_all = problem.plant.response(omegas)
     fi, al, be, ga = [], [], [], []
     for f, w in enumerate(omegas):
-        sel = _select_plants(P_all[:, f], max_plants)
-        rows = _rows_at(problem, P_all[sel, f], float(w), 16, _members(problem, sel))
+        _, rows = template_rows(problem, P_all[:, f], float(w), max_plants=max_plants)
         if not rows.size:
             continue
         a, b, g = quadratics(rows)

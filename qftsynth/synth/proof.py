@@ -36,7 +36,8 @@ import numpy as np
 from ..problem import Problem
 from .formulation import LOOP_KINDS, Rows, concat_rows, loop_rows, tracking_rows
 
-__all__ = ["InfeasibilityProof", "prove_infeasible", "verify_proof", "empty_bound_set"]
+__all__ = ["InfeasibilityProof", "prove_infeasible", "verify_proof", "empty_bound_set",
+           "template_rows", "quadratics"]
 
 _TOL = 1e-7
 
@@ -255,6 +256,16 @@ def _rows_at(problem: Problem, P: np.ndarray, omega: float, spread_limit: int,
     return concat_rows(parts)
 
 
+def template_rows(problem: Problem, P: np.ndarray, omega: float, *, max_plants: int = 48,
+                  spread_plants: int = 16) -> tuple[np.ndarray, Rows]:
+    """The rows (S12) of one frequency on the outline of the template ``P`` (every design
+    plant's response at ``omega``): the plants chosen (at most ``max_plants``: the extremes in
+    magnitude and phase and an even spread) and every spec's rows for them.  Rows of a subset
+    of the family are necessary conditions, which is what a proof and a lower bound need."""
+    sel = _select_plants(P, max_plants)
+    return sel, _rows_at(problem, P[sel], float(omega), spread_plants, _members(problem, sel))
+
+
 def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int,
                h: complex = 1.0) -> Rows:
     """``|T_i| <= R·|T_j|`` for all ordered pairs of (at most ``limit``) plants: with
@@ -301,9 +312,8 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
             np.logspace(math.log10(lo), math.log10(hi), n)]))
     P_all = problem.plant.response(omegas)
     for f, w in enumerate(omegas):
-        sel = _select_plants(P_all[:, f], max_plants)
-        rows = _rows_at(problem, P_all[sel, f], float(w), spread_plants,
-                        _members(problem, sel))
+        sel, rows = template_rows(problem, P_all[:, f], float(w), max_plants=max_plants,
+                                  spread_plants=spread_plants)
         if not rows.size:
             continue
         if not empty_bound_set(*quadratics(rows)):
