@@ -41,6 +41,10 @@ MAX_PARAMETERS = 4
 #: relative tolerance of the exclusion test: a row excludes a box only when its quadratic is
 #: positive by more than this fraction of the size of its terms
 _TOL = 1e-9
+#: a search aimed at a target gives up after this many boxes when its bound is still more than
+#: GIVE_UP_DB below the target (a count, like the budget, so that runs repeat exactly)
+GIVE_UP_BOXES = 1000
+GIVE_UP_DB = 10.0
 #: rows tested first on every batch: those that excluded the most boxes so far
 HOT_ROWS = 256
 
@@ -363,7 +367,8 @@ def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
         :data:`MAX_PARAMETERS` free parameters (else None is returned).
     target_db : float, optional
         The HF gain of a certified design: the search stops once its bound is within
-        ``tolerance_db`` of it (``closed``).
+        ``tolerance_db`` of it (``closed``), or after :data:`GIVE_UP_BOXES` boxes when it is
+        still :data:`GIVE_UP_DB` below it.
     max_boxes : int
         Boxes examined at most.
     deadline : float, optional
@@ -447,6 +452,8 @@ def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
         if heap[0][0] >= target:
             closed = True
             break
+        if boxes >= GIVE_UP_BOXES and heap[0][0] < target - GIVE_UP_DB:
+            break  # far from the target after that many boxes: more would not close it
         take = [heapq.heappop(heap) for _ in range(min(batch, len(heap)))]
         lo = np.array([t[2] for t in take])
         hi = np.array([t[3] for t in take])
