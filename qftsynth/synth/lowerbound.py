@@ -167,8 +167,9 @@ class _Cx:
     """A set of complex numbers enclosed twice: a rectangle and an annular sector.
 
     Sums are exact on rectangles, products and quotients on sectors (magnitudes multiply,
-    phases add); each operation computes the form it is exact in, derives the other, and
-    intersects with what the other form gives where both are valid.  Arrays broadcast (boxes
+    phases add); each operation computes the form it is exact in and derives the other (a
+    product's derived rectangle is also intersected with the interval product of the two
+    rectangles).  Arrays broadcast (boxes
     × frequencies).  A phase interval of width ``>= 2π`` means "any phase".
     """
 
@@ -204,8 +205,8 @@ class _Cx:
         return cls(z.real, z.real, z.imag, z.imag, m, m, a, a)
 
     @classmethod
-    def _from_rect(cls, rl, rh, il, ih, polar=None) -> "_Cx":
-        """The sector derived from a rectangle (intersected with ``polar`` when given)."""
+    def _from_rect(cls, rl, rh, il, ih) -> "_Cx":
+        """The sector derived from a rectangle."""
         dx = np.where((rl <= 0) & (rh >= 0), 0.0, np.minimum(np.abs(rl), np.abs(rh)))
         dy = np.where((il <= 0) & (ih >= 0), 0.0, np.minimum(np.abs(il), np.abs(ih)))
         ml = np.hypot(dx, dy)
@@ -219,10 +220,6 @@ class _Cx:
         origin = ml <= 0
         pl = np.where(origin, -math.pi, corners.min(axis=0))
         ph = np.where(origin, math.pi + _TWO_PI, corners.max(axis=0))
-        if polar is not None:
-            ml, mh = np.maximum(ml, polar[0]), np.minimum(mh, polar[1])
-            narrower = (polar[3] - polar[2]) < (ph - pl)
-            pl, ph = np.where(narrower, polar[2], pl), np.where(narrower, polar[3], ph)
         return cls(rl, rh, il, ih, ml, mh, pl, ph)
 
     @classmethod
