@@ -65,3 +65,18 @@ def test_prefilter_of_too_weak_a_structure_gets_its_own_reason():
     text = str(info.value) + " " + " ".join(map(str, info.value.report.get("reasons", [])))
     assert "no prefilter of structure 1/(s/pf + 1) fits" in text
     assert "spread condition" in text
+
+
+def test_prefilter_driven_to_unity_is_called_unnecessary():
+    # a first-order prefilter whose pole sits on the top of its range is |F| ≈ 1 over the
+    # checked band: the warning says the loop does not need it, and names the limit
+    from qftsynth.synth.driver import _prefilter_warnings
+
+    problem = problem_from_dict(_lead_problem({"structure": "1/(s/pf + 1)",
+                                               "params": {"pf": [1e-2, 1e5]}}))
+    (text,) = _prefilter_warnings(problem, {"pf": 1e5}, ("prefilter.pf",))
+    assert "prefilter is not needed" in text and "prefilter.pf" in text
+    # on a limit but far from unity (the bottom of the range) it is a real prefilter
+    assert _prefilter_warnings(problem, {"pf": 1e-2}, ("prefilter.pf",)) == ()
+    # near unity but not on a limit: nothing to say either
+    assert _prefilter_warnings(problem, {"pf": 1e5}, ()) == ()

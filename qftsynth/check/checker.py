@@ -40,6 +40,8 @@ __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
            "nyquist_unstable_count", "refinement_frequencies", "scaled_roots", "checker_sample"]
 
+#: member-frequency evaluations below which a worst-case scan stays in this process
+PARALLEL_WORK = 20_000_000
 CHUNK = 512  # plants per evaluation block: bounds memory at ~CHUNK*n_freq complex per array
 MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
 
@@ -782,6 +784,10 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
     tasks = [(problem_specs, design, plants, omega, r.start, r.stop, sensor)
              for r in chunks(plants.size, CHUNK)]
+    if plants.size * omega.size < PARALLEL_WORK:
+        # a worker costs a few tenths of a second per call (the sample goes with every task);
+        # a zoom on a few frequencies is done here in less
+        executor = SERIAL
     for w_c, a_c, hi_c, lo_c in parallel_map(_chunk_worst, tasks, executor):
         better = w_c > worst   # first block wins ties, as in a serial scan
         worst = np.where(better, w_c, worst)

@@ -212,7 +212,7 @@ def _summary(problem, result) -> dict:
                             for k in ("status", "stable", "plants_checked",
                                       "frequencies_checked")},
             "specs": [{"name": r.name, "worst_excess_db": r.worst_excess_db,
-                       "at_omega": r.at_omega, "met": r.met}
+                       "at_omega": r.at_omega, "at_plant": r.at_plant, "met": r.met}
                       for r in result.certificate.specs]}
 
 
@@ -232,8 +232,8 @@ def _print_summary(s: dict, out) -> None:
         elif isinstance(vals, (int, float)):
             print(f"  {name} = {vals:.6g}")
     for r in s["specs"]:
-        print(f"  {r['name']}: worst excess {r['worst_excess_db']:.4f} dB at "
-              f"{r['at_omega']:.4g} rad/s")
+        print(f"  {r['name']}: worst excess {r['worst_excess_db']:+.4f} dB at "
+              f"{r['at_omega']:.4g} rad/s" + (f", {r['at_plant']}" if r.get("at_plant") else ""))
     if s.get("order_search"):
         print("  order search (lowest certified order wins):")
         for r in s["order_search"]:

@@ -105,7 +105,9 @@ STOP_TEXT = {"quota": "stopped with the wanted number of certified attempts",
                         "design",
              "time_limit": "stopped by the time limit",
              "bound": "stopped when the branch-and-bound lower bound reached the best design",
-             "attempts": "stopped after the largest number of attempts"}
+             "attempts": "stopped after the largest number of attempts",
+             "settled": "stopped when no value of the structure's gain could stabilise the "
+                        "design set (exact stabilising set of the gain empty)"}
 
 
 @dataclass(frozen=True)
@@ -333,6 +335,9 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             # the first attempt failed: a structure-free proof, if there is one, settles it
             proof_tried = True
             _raise_if_proved(problem)
+        if att.settled:
+            stop = "settled"
+            break
     if incumbent is None:
         if not proof_tried:
             _raise_if_proved(problem)
@@ -558,10 +563,11 @@ class Exchange:
                               "feasible": stage.feasible})
             if not stage.feasible:
                 reason = _stage_reason(problem, ds, stage)
+                settled = stage.values is None and reason == gain_settlement(problem, ds)
                 if no_fit is not None:
                     reason = f"{no_fit}; designed for that prefilter, {reason}"
                 return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
-                               no_fit=no_fit)
+                               no_fit=no_fit, settled=settled)
             warm = values = stage.values
             same = _rejoined(problem.controller, values, known)
             if same is not None:
@@ -698,6 +704,9 @@ class _Attempt:
     #: the controller met its rows but no prefilter of the stated structure fitted its window
     #: (the last time the attempt fitted one): the reason of its own, whatever ended it
     prefilter_note: str | None = None
+    #: no value of the structure's parameters can stabilise the design set, established
+    #: (:func:`gain_settlement`): every further attempt would end the same way
+    settled: bool = False
 
 
 def _certify_initial(run: Exchange) -> _Attempt | None:
@@ -733,7 +742,8 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
                              convex_start=run.nlp_convex_start)
     polishes = _polishes(run.backend, problem)
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                          deadline=run.stage_deadline, state=state, restart=not polishes)
+                          deadline=run.stage_deadline, state=state, restart=not polishes,
+                          executor=run.executor)
     if polishes and warm is not None and not stage.feasible:
         # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
         # in a second or two, where a restart re-screens the whole outer grid
@@ -741,7 +751,7 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
         if repaired.feasible:
             return repaired
         stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=None,
-                              deadline=run.stage_deadline, state=state)
+                              deadline=run.stage_deadline, state=state, executor=run.executor)
     if polishes:
         stage = _polish(run, rows_fn, stage, seed=seed)
     return stage
@@ -771,15 +781,19 @@ def _polishes(backend, problem: Problem) -> bool:
 
 
 def _failed(seed, stage, design, cert, margin, rounds, *, reason: str,
-            no_fit: str | None = None) -> _Attempt:
+            no_fit: str | None = None, settled: bool = False) -> _Attempt:
     return _Attempt(seed, False, None if stage is None else stage.values, None, design, cert,
-                    math.inf, reason, stage, margin, rounds, prefilter_note=no_fit)
+                    math.inf, reason, stage, margin, rounds, prefilter_note=no_fit,
+                    settled=settled)
 
 
 def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
     """Why a controller stage ended without a feasible point, in a user's words."""
     if stage.values is None or not stage.stable:
         if stage.iterations == 0 and stage.values is None:
+            settled = gain_settlement(problem, ds)
+            if settled:
+                return settled
             return (f"no controller found that stabilises all {ds.n_plants} design plants")
         return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
                 "plants unstable")
@@ -787,6 +801,44 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
     name = spec_label(problem, j)
     return (f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
             f"ω = {w:.4g} rad/s on the design set")
+
+
+def gain_settlement(problem: Problem, ds: DesignSet) -> str:
+    """Why no value of the structure's only free parameter — a gain — stabilises the design
+    set, when that is established: the exact stabilising set of the gain line
+    (D-decomposition, :func:`~qftsynth.synth.dsplit.gain_intervals`) is empty over the
+    gain's range.  Empty when the structure has other free parameters, a stabilising gain
+    exists, or a loop has a delay (its closed-loop poles are those of a Padé approximant, so
+    the set would be the approximant's, not the delayed loop's)."""
+    from ..structures import gain_parameter
+    from .dsplit import gain_intervals
+
+    st = problem.controller
+    if len(st.free_parameters) != 1 or not getattr(ds.oracle, "n", 0):
+        return ""
+    g = gain_parameter(st, st.free_parameters)
+    if g is None or _has_delay(problem):
+        return ""
+    lo, hi = st.ranges[g]
+    num, den = st.coefficients({**st.representative(), g: 1.0})
+    gains = gain_intervals(ds.oracle, num, den, (lo, hi))
+    if not gains.empty:
+        return ""
+    return (f"{gains.reason} with the controller's gain {g} (exact: the gains where a "
+            f"closed-loop pole crosses the imaginary axis bound every stabilising interval, "
+            f"and none is left in [{lo:g}, {hi:g}]); no controller of this structure "
+            "stabilises the family")
+
+
+def _has_delay(problem: Problem) -> bool:
+    """Whether a loop of the problem has a delay (in a plant model or in the sensor)."""
+    from .exchange import stability_models
+
+    sensor = getattr(problem, "sensor", None)
+    if sensor is not None and float(sensor.rational()[2] or 0.0) > 0:
+        return True
+    return any(float(getattr(m, "delay", 0.0) or 0.0) > 0
+               for m in stability_models(problem.plant))
 
 
 def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
@@ -812,7 +864,8 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
     if _polishes(run.backend, problem):
         used = "convex+nlp"
     at_bounds = tuple(_at_bounds(problem, best.values, best.f_values))
-    warnings = tuple(objective_warnings(problem, ds))
+    warnings = tuple(objective_warnings(problem, ds)) + _prefilter_warnings(
+        problem, best.f_values, at_bounds)
     # a binding time limit can change the design: same seed, same design holds only when
     # this is false
     limited = bool(state.clock_stopped or time.monotonic() >= run.deadline)
@@ -838,6 +891,30 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
                            time_limited=limited, lower_bound=bound)
 
 
+#: a prefilter whose |F| stays this close to 1 (dB) over the checked range does nothing
+UNITY_PREFILTER_DB = 0.1
+
+
+def _prefilter_warnings(problem: Problem, f_values: dict | None,
+                        at_bounds: Sequence[str]) -> tuple[str, ...]:
+    """A prefilter driven onto its range limits until it is |F| ≈ 1 is a prefilter the
+    loop does not need: say that, rather than only flag the limits."""
+    limited = [n for n in at_bounds if n.startswith("prefilter.")]
+    if problem.prefilter is None or f_values is None or not limited:
+        return ()
+    opts = problem.check
+    w = np.logspace(math.log10(opts.omega_min), math.log10(opts.omega_max), 200)
+    with np.errstate(divide="ignore"):
+        dev = float(np.max(np.abs(20 * np.log10(np.abs(
+            problem.prefilter.frequency_response(w, f_values))))))
+    if not dev <= UNITY_PREFILTER_DB:
+        return ()
+    return (f"the prefilter is not needed: its parameters sit on range limits "
+            f"({', '.join(limited)}) and |F(jω)| stays within {dev:.2g} dB of 1 on "
+            f"{opts.omega_min:g}..{opts.omega_max:g} rad/s; the controller alone meets the "
+            "tracking bounds",)
+
+
 def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     """The honest "not found": the reason, what was tried, the best candidate.
 
@@ -849,6 +926,8 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
 
     problem, state, ds = run.problem, run.state, run.ds
     stopped = ("the time limit" if state.clock_stopped or time.monotonic() >= run.deadline
+               else "the exact stabilising set of the gain (empty)"
+               if attempts and attempts[-1].settled
                else f"the largest number of attempts ({len(attempts)})")
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
     # an attempt cut by the clock says least: prefer one that ended for a reason of its own

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..structures import Structure
+from .dsplit import GainSet, gain_intervals
 
 __all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa",
            "scan_minimum"]
@@ -37,6 +38,9 @@ TARGET = 0.05
 
 ACCEPT = -1e-6
 """A point stabilises the design set when its ``α`` is below this."""
+
+MIN_SHAPES = 16
+"""Shapes sampled before the global sample may stop on ``want`` stabilising points."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,10 @@ class Stabilisation:
     points: tuple
     best_abscissa: float
     evaluations: int
+    #: why no point of the searched parameters can stabilise the design set, when that is
+    #: established rather than only not found (the gain alone searched, and its exact
+    #: stabilising set along its range empty: :func:`~qftsynth.synth.dsplit.gain_intervals`)
+    settled: str = ""
 
 
 def worst_abscissa(structure: Structure, oracle, z: np.ndarray) -> float:
@@ -163,9 +171,12 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     g = gain_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
     shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
+    settled = ""
     scored = []
-    for zi in shapes:
+    for i, zi in enumerate(shapes):
         if deadline is not None and time.monotonic() > deadline:
+            break
+        if i >= MIN_SHAPES and sum(a < ACCEPT for a, _ in scored) >= want:
             break
         if gi is None:
             try:
@@ -173,8 +184,17 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
             except _OutOfTime:
                 break
             continue
+        gains = _stabilising_gains(structure, oracle, _full(z_base, idx, zi, lo, hi), idx[gi],
+                                   (lo[gi], hi[gi]))
+        if gains.empty and len(idx) == 1:
+            # the gain is all there is to search, and no gain of its range stabilises the
+            # design set: settled, by the boundary crossings rather than by a scan
+            settled = gains.reason
+        # the exact stabilising gains of this shape, or — when there are none — the scan
+        # that scores the shape by its least abscissa (the direct search below needs that)
+        zgs = _gain_candidates(gains) if not gains.empty else np.linspace(lo[gi], hi[gi], 25)
         scan = []
-        for zg in np.linspace(lo[gi], hi[gi], 25):
+        for zg in zgs:
             zz = zi.copy()
             zz[gi] = zg
             scan.append(zz)
@@ -184,6 +204,8 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         scored.append((value, scan[k]))
     scored.sort(key=lambda t: t[0])
     found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
+    if settled:
+        return Stabilisation((), min([a for a, _ in scored] + [math.inf]), evals, settled)
     if len(found) < want:
         found += _polish(alpha, scored, lo, hi, want - len(found), deadline)
     found.sort(key=lambda t: t[0])
@@ -195,6 +217,32 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         out.append(structure.from_scaled(z, base))
     best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
     return Stabilisation(tuple(out), float(best_a), evals)
+
+
+def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
+                       zrange: tuple[float, float]) -> GainSet:
+    """The gains (in the gain parameter's own units) of the range ``zrange`` (scaled, i.e.
+    ``ln k``) that stabilise every plant of ``oracle`` with the shape of ``z``: the gain
+    scales the numerator only, so ``C = k·C1`` and the set is the D-decomposition of the
+    line (:func:`~qftsynth.synth.dsplit.gain_intervals`)."""
+    z1 = z.copy()
+    z1[g] = 0.0                       # k = 1: the shape alone
+    num, den, _, _ = structure.coefficients_scaled(z1)
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or not np.any(num):
+        return GainSet((), (math.exp(zrange[0]), math.exp(zrange[1])))
+    return gain_intervals(oracle, num, den, (math.exp(zrange[0]), math.exp(zrange[1])),
+                          order=getattr(oracle, "_hot", None) or None)
+
+
+#: positions (fractions of log width) inside a stabilising gain interval where the relative
+#: abscissa is compared; the ends themselves lose stability
+_INSIDE = (0.1, 0.3, 0.5, 0.7, 0.9)
+
+
+def _gain_candidates(gains: GainSet, intervals: int = 2) -> np.ndarray:
+    """Scaled gains (``ln k``) inside the widest ``intervals`` stabilising intervals."""
+    widest = sorted(gains.intervals, key=lambda ab: -math.log(ab[1] / ab[0]))[:intervals]
+    return np.array([math.log(a) + f * math.log(b / a) for a, b in widest for f in _INSIDE])
 
 
 def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,

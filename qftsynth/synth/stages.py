@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from ..errors import SolverError
+from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
 from .convex import ScpResult, ScpSettings, scp
 from .exchange import DesignSet, ExchangeState, heuristic_starts, make_row_builder
@@ -70,11 +71,13 @@ def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> St
 
 def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
                   warm: dict | None, deadline: float, state: ExchangeState,
-                  restart: bool = True) -> StageResult:
+                  restart: bool = True, executor: Executor = SERIAL) -> StageResult:
     """Cone steps (SCP) from ``warm``, or from seeded heuristic starts on the outer grid.
 
     A warm start that lost feasibility on the enlarged design set restarts from the
-    heuristics, unless ``restart`` is false (the caller then tries a cheaper repair first)."""
+    heuristics, unless ``restart`` is false (the caller then tries a cheaper repair first).
+    With a parallel ``executor`` the points of the outer grid run on its workers (the same
+    runs and the same result as the serial loop)."""
     st = problem.controller
     split = st.affine_split()
     inner, outer = split if split is not None else (st.free_parameters, ())
@@ -89,46 +92,48 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
             axes.append([(n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
                          for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
         outer_grid = [dict(c) for c in itertools.product(*axes)]
-    best: ScpResult | None = None
     # a large outer grid is raced: every start gets a few cone steps, the best few finish
     race = len(outer_grid) > RACE_GRID
-    heats: list[ScpResult] = []
-    for og in outer_grid:
-        if time.monotonic() > deadline:
-            break
-        b = {**base, **og}
-        if warm is not None:
-            starts = [b]
-        else:
-            # the screening budget (random shapes) is shared by the outer grid points
-            starts = heuristic_starts(st, inner, b, ds.omega, _screening_rows(problem, ds, rows_fn),
-                                      ds.oracle, seed=seed, keep=1 if outer else 3, merit=merit,
-                                      deadline=deadline,
-                                      n_random=max(8, -(-SCREEN_SHAPES // len(outer_grid))))
-        for x0 in starts:
-            left = deadline - time.monotonic()
-            if left <= 0:
+    point = _GridPoint(problem, ds, rows_fn, merit, tuple(inner), exact, base,
+                       warm is not None, bool(outer), seed, deadline, race,
+                       max(8, -(-SCREEN_SHAPES // len(outer_grid))))
+    if executor.is_serial or executor.scheduler is not None or len(outer_grid) < 2:
+        # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
+        # stage's deadline, so the grid stays here)
+        heats = []
+        for og in outer_grid:
+            if time.monotonic() > deadline:
                 break
-            settings = ScpSettings(time_limit=left, max_iter=RACE_STEPS) if race else \
-                ScpSettings(time_limit=left)
-            res = scp(st, inner, x0, ds.omega, rows_fn, merit, ds.oracle, settings, exact=exact)
-            state.iterations += res.iterations
-            state.solves += 1
-            heats.append(res)
-            if best is None or better(res, best):
-                best = res
+            heats.extend(point(og))
+    else:
+        # the grid points are independent given the design set: the same runs in the same
+        # order as the serial loop, whatever the number of workers
+        heats = [r for rs in parallel_map(point, outer_grid, executor) for r in rs]
+    best: ScpResult | None = None
+    for res in heats:
+        state.iterations += res.iterations
+        state.solves += 1
+        if best is None or better(res, best):
+            best = res
     if race and heats:
         order = sorted(range(len(heats)), key=cmp_to_key(
             lambda i, j: -1 if better(heats[i], heats[j]) else (1 if better(heats[j], heats[i])
                                                                 else i - j)))
-        for i in order[:RACE_FINALISTS]:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            if heats[i].iterations < RACE_STEPS:
-                continue  # that run had converged already
-            res = scp(st, inner, heats[i].values, ds.omega, rows_fn, merit, ds.oracle,
-                      ScpSettings(time_limit=left), exact=exact)
+        # runs that stopped short of RACE_STEPS had converged already
+        finalists = [heats[i].values for i in order[:RACE_FINALISTS]
+                     if heats[i].iterations >= RACE_STEPS]
+        finish = _Finish(st, tuple(inner), ds, rows_fn, merit, exact, deadline)
+        if executor.is_serial or executor.scheduler is not None:
+            done = []
+            for x0 in finalists:
+                if time.monotonic() >= deadline:
+                    break
+                done.append(finish(x0))
+        else:
+            done = parallel_map(finish, finalists, executor)
+        for res in done:
+            if res is None:
+                continue
             state.iterations += res.iterations
             state.solves += 1
             if better(res, best):
@@ -140,8 +145,75 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     if warm is not None and not best.feasible and restart:
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
         return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                             deadline=deadline, state=state)
+                             deadline=deadline, state=state, executor=executor)
     return stage_result(best, rows_fn, problem, ds)
+
+
+@dataclass(frozen=True)
+class _GridPoint:
+    """The runs of the convex stage from one point of the outer grid: its heuristic starts
+    (or the warm point) and a cone-step run from each — a picklable task, so that the grid
+    can be spread over workers."""
+
+    problem: Problem
+    ds: DesignSet
+    rows_fn: object
+    merit: object
+    inner: tuple
+    exact: bool
+    base: dict
+    warm: bool
+    has_outer: bool
+    seed: int
+    deadline: float
+    race: bool
+    n_random: int
+
+    def __call__(self, og: dict) -> list[ScpResult]:
+        if time.monotonic() > self.deadline:
+            return []
+        st, ds = self.problem.controller, self.ds
+        b = {**self.base, **og}
+        if self.warm:
+            starts = [b]
+        else:
+            # the screening budget (random shapes) is shared by the outer grid points
+            starts = heuristic_starts(st, self.inner, b, ds.omega,
+                                      _screening_rows(self.problem, ds, self.rows_fn),
+                                      ds.oracle, seed=self.seed, keep=1 if self.has_outer else 3,
+                                      merit=self.merit, deadline=self.deadline,
+                                      n_random=self.n_random)
+        out = []
+        for x0 in starts:
+            left = self.deadline - time.monotonic()
+            if left <= 0:
+                break
+            settings = ScpSettings(time_limit=left, max_iter=RACE_STEPS) if self.race else \
+                ScpSettings(time_limit=left)
+            out.append(scp(st, self.inner, x0, ds.omega, self.rows_fn, self.merit, ds.oracle,
+                           settings, exact=self.exact))
+        return out
+
+
+@dataclass(frozen=True)
+class _Finish:
+    """A race finalist's cone steps run to convergence (a picklable task); None when the
+    deadline has passed."""
+
+    structure: object
+    inner: tuple
+    ds: DesignSet
+    rows_fn: object
+    merit: object
+    exact: bool
+    deadline: float
+
+    def __call__(self, x0: dict) -> ScpResult | None:
+        left = self.deadline - time.monotonic()
+        if left <= 0:
+            return None
+        return scp(self.structure, self.inner, x0, self.ds.omega, self.rows_fn, self.merit,
+                   self.ds.oracle, ScpSettings(time_limit=left), exact=self.exact)
 
 
 #: an outer grid of more points than this is raced: each start gets RACE_STEPS cone steps,
