@@ -42,7 +42,11 @@ def test_spread_is_combined_across_blocks():
 
 
 @pytest.mark.slow
-def test_check_with_workers_is_identical(problems):
+def test_check_with_workers_is_identical(problems, monkeypatch):
+    import qftsynth.check.checker as checker
+
+    # every scan on the workers, however small (by default small ones stay in-process)
+    monkeypatch.setattr(checker, "PARALLEL_WORK", 0)
     p = load_problem(problems / "toolbox_ex1.toml")
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     serial = check_design(p, d, plants=600)
@@ -110,3 +114,26 @@ def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems
                 (ref / n / "design.json").read_bytes()
         assert (tmp_path / name / "summary.json").read_bytes() == \
             (ref / "summary.json").read_bytes()
+
+
+@pytest.mark.slow
+def test_synthesis_with_workers_gives_the_serial_design():
+    # a product-form lead-lag: its poles and zeros are the convex stage's outer grid, which
+    # (with its race finalists) runs on the workers
+    from qftsynth.problem import problem_from_dict
+    from qftsynth.randomproblems import planted_tracking_problem
+    from qftsynth.synth.driver import run_synthesis
+
+    data, _ = planted_tracking_problem(22)
+    p = problem_from_dict(data)
+    assert p.controller.affine_split() is not None and p.controller.affine_split()[1]
+    serial = run_synthesis(p, seed=0)
+    par = run_synthesis(p, seed=0, executor=Executor(workers=2))
+
+    def strip(d):
+        out = d.to_json()
+        out["parameters"].pop("synthesis", None)
+        return json.dumps(out, sort_keys=True)
+
+    assert strip(serial.design) == strip(par.design)
+    assert serial.iterations == par.iterations and serial.solves == par.solves

@@ -44,6 +44,25 @@ def _nichols_grid(ax) -> None:
     ax.clabel(cs, fontsize=6, fmt="%g dB")
 
 
+#: magnitudes (dB) on which a bound's outline is traced
+_BOUND_MAGS = np.linspace(-120.0, 200.0, 1601)
+
+
+def _forbidden_depth(bound: NicholsBound, mag_db: np.ndarray) -> np.ndarray:
+    """How far (dB) each point of the phase × magnitude grid lies inside the bound's forbidden
+    region, negative outside: the largest, over the forbidden intervals of its phase, of the
+    distance to the nearer edge of the interval.  Its zero level is the bound's outline,
+    however the number of forbidden intervals changes from one phase to the next (edges taken
+    interval by interval jump between intervals there, which drew gaps and spikes)."""
+    f = bound.forbidden
+    m = np.asarray(mag_db, dtype=float)[None, None, :]
+    with np.errstate(invalid="ignore"):
+        d = np.minimum(m - f[:, :, 0, None], f[:, :, 1, None] - m)
+    d = np.where(np.isnan(d), -np.inf, d)
+    out = d.max(axis=1) if d.shape[1] else np.full((f.shape[0], m.size), -np.inf)
+    return np.clip(out, -1e3, 1e3)
+
+
 def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[NicholsBound]],
                   design_omega: Sequence[float], *, title: str = "") -> Figure:
     """Nominal open loop ``L0(jω)`` on a Nichols chart with the bounds at the design frequencies.
@@ -68,11 +87,10 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
             for b in blist:
                 if not math.isclose(b.omega, w, rel_tol=1e-9):
                     continue
-                for edge in (0, 1):
-                    y = b.forbidden[:, :, edge]
-                    y = np.where(np.abs(y) >= 399, np.nan, y)
-                    for col in range(y.shape[1]):
-                        ax.plot(b.phase_deg, y[:, col], styles[j % 4], color=color, lw=1.0)
+                field = _forbidden_depth(b, _BOUND_MAGS)
+                if np.any(field > 0) and np.any(field < 0):
+                    ax.contour(b.phase_deg, _BOUND_MAGS, field.T, levels=[0.0], colors=[color],
+                               linestyles=[styles[j % 4]], linewidths=1.0)
         idx = int(np.argmin(np.abs(np.log(omega / w))))
         ax.plot(ph[idx], mag[idx], "o", color=color, ms=7, mec="k",
                 label=f"ω = {w:g} rad/s")
