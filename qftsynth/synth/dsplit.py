@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .companion import monic_relative_abscissa
+
 __all__ = ["GainSet", "gain_intervals", "plant_gain_sets", "gain_stabilises"]
 
 STABLE_BELOW = -1e-12
@@ -681,12 +683,5 @@ def _abscissa_at(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.nda
         ls = lc + log_sigma[:, None] * np.arange(deg + 1)[None, :]
         cs = np.where(nz, np.sign(c) * np.sign(c[:, :1])
                       * np.exp(np.minimum(ls - ls[:, :1], 690.0)), 0.0)
-        comp = np.zeros((r.size, deg, deg))
-        comp[:, 0, :] = -cs[:, 1:]
-        if deg > 1:
-            comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
-        with np.errstate(all="ignore"):
-            ev = np.linalg.eigvals(comp)
-            rel = ev.real.max(axis=1) / np.maximum(np.abs(ev).max(axis=1), 1e-300)
-        out[r] = np.where(np.isfinite(rel), rel, 1.0)
+        out[r] = monic_relative_abscissa(cs)
     return out

@@ -21,6 +21,7 @@ from ..check import Certificate
 from ..design import Design, RationalFunction
 from ..problem import Problem
 from ..structures import Structure, gain_parameter
+from .companion import monic_relative_abscissa
 from .formulation import Rows, concat_rows, excess_db, member_disk_rows, spec_rows, spread_rows
 
 __all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
@@ -158,15 +159,7 @@ def _relative_abscissa(char: np.ndarray) -> np.ndarray:
         scale = np.abs(c[:, -1] / c[:, 0]) ** (1.0 / deg)
         scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
         cs = c * scale[:, None] ** np.arange(deg + 1)[None, :]
-        cs = cs / cs[:, :1]
-        comp = np.zeros((rows.size, deg, deg))
-        comp[:, 0, :] = -cs[:, 1:]
-        if deg > 1:
-            comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
-        with np.errstate(all="ignore"):
-            ev = np.linalg.eigvals(comp)
-            rel = ev.real.max(axis=1) / np.maximum(np.abs(ev).max(axis=1), 1e-300)
-        out[rows] = np.where(np.isfinite(rel), rel, 1.0)
+        out[rows] = monic_relative_abscissa(cs / cs[:, :1])
     return out
 
 
