@@ -332,3 +332,42 @@ def test_agrees_with_a_dense_oracle_scan(seed):
     # the oracle's own verdict at the representative gains
     for k in gs.points(3):
         assert gain_stabilises(oracle, cnum, cden, k)
+
+
+# -- lines along any parameter the controller is affine in ------------------------------------
+
+
+def test_line_intervals_along_the_integral_gain_of_a_pi_match_a_dense_scan():
+    # e^{-s}/(s+1) (order-6 Padé in the oracle) under k_p + k_i/s with k_p fixed: the
+    # stabilising k_i are an interval that a dense scan of the oracle reproduces
+    from qftsynth.plants import RationalModel
+    from qftsynth.synth.dsplit import line_intervals
+    from qftsynth.synth.exchange import StabilityOracle
+
+    oracle = StabilityOracle([RationalModel(np.array([1.0]), np.array([1.0, 1.0]), 1.0),
+                              RationalModel(np.array([1.3]), np.array([1.0, 0.8]), 0.8)])
+    kp = 0.4
+    start = (np.array([kp, 0.0]), np.array([1.0, 0.0]))      # (k_p s)/s at k_i = 0
+    direction = (np.array([0.0, 1.0]), np.array([0.0, 0.0]))  # d/dk_i: 1/s
+    s = line_intervals(oracle, start, direction, (1e-3, 1e2))
+    assert len(s.intervals) == 1 and s.intervals[0][0] == pytest.approx(1e-3)
+    ks = np.logspace(-3, 2, 3000)[1:-1]
+    brute = np.array([oracle.unstable(np.array([kp, k]), np.array([1.0, 0.0])).size == 0
+                      for k in ks])
+    ends = np.array([min(abs(np.log(k / a)), abs(np.log(k / b)))
+                     for k in ks for a, b in [s.intervals[0]]])
+    agree = brute == s.mask(ks)
+    assert np.all(agree | (ends < 1e-3))
+
+
+def test_line_parameter_is_the_gain_else_an_affine_parameter():
+    from qftsynth.structures import Structure
+    from qftsynth.synth.stabilize import line_parameter
+
+    lead = Structure.parse("k*(s/z + 1)/(s/p + 1)",
+                                     {"k": [1e-2, 1e3], "z": [0.1, 10], "p": [1, 100]})
+    assert line_parameter(lead, lead.free_parameters) == "k"
+    pi = Structure.parse("kp + ki/s", {"kp": [1e-3, 10], "ki": [1e-3, 10]})
+    assert line_parameter(pi, ["ki"]) == "ki"
+    # a zero's location is not affine: (s/z + 1) = s·(1/z) + 1
+    assert line_parameter(lead, ["z"]) is None

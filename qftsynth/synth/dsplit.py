@@ -45,7 +45,8 @@ import numpy as np
 
 from .companion import monic_relative_abscissa
 
-__all__ = ["GainSet", "gain_intervals", "plant_gain_sets", "gain_stabilises"]
+__all__ = ["GainSet", "gain_intervals", "line_intervals", "plant_gain_sets",
+           "gain_stabilises"]
 
 STABLE_BELOW = -1e-12
 """A closed loop counts as strictly stable when its relative spectral abscissa
@@ -214,7 +215,51 @@ def gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
     if not n:
         return GainSet(((lo, hi),), (lo, hi))
     D, N = _loop_polynomials(oracle, cnum0, cden0)
-    seq = _plant_order(n, order)
+    return _line_set(D, N, lo, hi, _plant_order(n, order))
+
+
+def line_intervals(oracle, start: tuple[np.ndarray, np.ndarray],
+                   direction: tuple[np.ndarray, np.ndarray], t_range: tuple[float, float], *,
+                   order: Sequence[int] | None = None) -> GainSet:
+    """The values ``t`` in the open ``t_range`` for which the controller
+    ``(a_num + t·b_num)/(a_den + t·b_den)`` stabilises every design plant of ``oracle``,
+    exactly, as a union of open intervals — :func:`gain_intervals` for any parameter that
+    enters the controller's coefficients affinely (``k_i`` of ``k_p + k_i/s``, a gain).
+
+    The characteristic polynomial ``den_P·(a_den + t·b_den) + num_P·(a_num + t·b_num)`` is
+    ``D + t·N`` with ``D = den_P·a_den + num_P·a_num`` and ``N = den_P·b_den + num_P·b_num``:
+    the same D-decomposition of one line.
+
+    Parameters
+    ----------
+    oracle : StabilityOracle
+    start : (ndarray, ndarray)
+        ``(a_num, a_den)``: the controller's coefficients at ``t = 0``.
+    direction : (ndarray, ndarray)
+        ``(b_num, b_den)``: their derivative in ``t`` (the same lengths as ``start``'s).
+    t_range : (float, float)
+        ``0 < lo < hi < inf``.
+    order : sequence of int, optional
+        As in :func:`gain_intervals`.
+    """
+    lo, hi = _check_range(t_range)
+    n = int(getattr(oracle, "n", 0))
+    if not n:
+        return GainSet(((lo, hi),), (lo, hi))
+    D0, N0 = _loop_polynomials(oracle, start[0], start[1])
+    D1, N1 = _loop_polynomials(oracle, direction[0], direction[1])
+    D, N = _padded_sum(D0, N0), _padded_sum(D1, N1)
+    return _line_set(D, N, lo, hi, _plant_order(n, order))
+
+
+def _padded_sum(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Row-wise sum of two polynomial arrays aligned at the constant term."""
+    w = max(A.shape[1], B.shape[1])
+    return np.pad(A, ((0, 0), (w - A.shape[1], 0))) + np.pad(B, ((0, 0), (w - B.shape[1], 0)))
+
+
+def _line_set(D: np.ndarray, N: np.ndarray, lo: float, hi: float, seq: list[int]) -> GainSet:
+    """The stabilising set of ``D + k·N`` over ``(lo, hi)`` for the plants in ``seq``."""
     current: list[tuple[float, float]] = [(lo, hi)]
     done: list[_Line] = []
     start, size = 0, 1

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..structures import Structure
-from .dsplit import GainSet, gain_intervals
+from .dsplit import GainSet, line_intervals
 
 __all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa",
-           "scan_minimum"]
+           "scan_minimum", "line_parameter"]
 
 TARGET = 0.05
 """Relative abscissa at which the search stops improving a point (``α <= −TARGET``)."""
@@ -146,8 +146,6 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     deadline : float, optional
         ``time.monotonic()`` value after which the search stops.
     """
-    from ..structures import gain_parameter
-
     inner = list(inner)
     if not getattr(oracle, "n", 0) or not inner:
         return Stabilisation((dict(base),), -1.0, 0)
@@ -166,9 +164,10 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         evals += 1
         return worst_abscissa(structure, oracle, _full(z_base, idx, zi, lo, hi))
 
-    # global sample; the gain (if the structure has one) is scanned for every shape, because
-    # stabilisability of unstable families is mostly a matter of enough (or little enough) gain
-    g = gain_parameter(structure, inner)
+    # global sample; along the gain (or another parameter the coefficients are affine in)
+    # every shape gets its exact stabilising set, because stabilisability of unstable
+    # families is mostly a matter of enough (or little enough) gain
+    g = line_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
     shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
     settled = ""
@@ -219,18 +218,51 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     return Stabilisation(tuple(out), float(best_a), evals)
 
 
+def line_parameter(structure: Structure, names: Sequence[str]) -> str | None:
+    """A parameter of ``names`` with a positive (log-scaled) range that the controller's
+    coefficients are affine in — the gain if the structure has one (``k`` in
+    ``k·(s/z+1)/(s/p+1)``), else the first such (``k_i`` in ``k_p + k_i/s``): along it the
+    stabilising set is exact (:func:`~qftsynth.synth.dsplit.line_intervals`).  None when no
+    parameter qualifies."""
+    from ..structures import gain_parameter
+
+    g = gain_parameter(structure, names)
+    if g is not None:
+        return g
+    base = structure.representative()
+    n0, d0 = structure.coefficients(base)
+    size = (n0.size, d0.size)
+    for n in names:
+        if not structure.is_log_scaled(n):
+            continue
+        t = [base[n] * f for f in (1.0, 2.0, 5.0)]
+        c = [np.concatenate(structure.coefficients({**base, n: ti}, size)) for ti in t]
+        slope = (c[1] - c[0]) / (t[1] - t[0])
+        scale = max(float(np.max(np.abs(np.concatenate(c)))), 1e-300)
+        if np.any(np.abs(slope) > 1e-12 * scale) and np.allclose(
+                c[0] + (t[2] - t[0]) * slope, c[2], rtol=1e-9, atol=1e-12 * scale):
+            return n
+    return None
+
+
 def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
                        zrange: tuple[float, float]) -> GainSet:
-    """The gains (in the gain parameter's own units) of the range ``zrange`` (scaled, i.e.
-    ``ln k``) that stabilise every plant of ``oracle`` with the shape of ``z``: the gain
-    scales the numerator only, so ``C = k·C1`` and the set is the D-decomposition of the
-    line (:func:`~qftsynth.synth.dsplit.gain_intervals`)."""
-    z1 = z.copy()
-    z1[g] = 0.0                       # k = 1: the shape alone
-    num, den, _, _ = structure.coefficients_scaled(z1)
-    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or not np.any(num):
-        return GainSet((), (math.exp(zrange[0]), math.exp(zrange[1])))
-    return gain_intervals(oracle, num, den, (math.exp(zrange[0]), math.exp(zrange[1])),
+    """The values (in the parameter's own units) of line parameter ``g``
+    (:func:`line_parameter`) over the range ``zrange`` (scaled, i.e. ``ln t``) that stabilise
+    every plant of ``oracle`` with the other parameters of ``z``: the coefficients are
+    ``a + t·b`` along it, and the set is the D-decomposition of that line
+    (:func:`~qftsynth.synth.dsplit.line_intervals`)."""
+    t_range = (math.exp(zrange[0]), math.exp(zrange[1]))
+    z1, z2 = z.copy(), z.copy()
+    z1[g], z2[g] = 0.0, math.log(2.0)           # t = 1 and t = 2
+    n1, d1, _, _ = structure.coefficients_scaled(z1)
+    n2, d2, _, _ = structure.coefficients_scaled(z2)
+    if not all(np.all(np.isfinite(c)) for c in (n1, d1, n2, d2)):
+        return GainSet((), t_range)
+    slope = (n2 - n1, d2 - d1)
+    if not (np.any(slope[0]) or np.any(slope[1])):
+        return GainSet((), t_range)
+    return line_intervals(oracle, (n1 - slope[0], d1 - slope[1]), slope, t_range,
                           order=getattr(oracle, "_hot", None) or None)
 
 
