@@ -562,12 +562,15 @@ class Exchange:
                               "max_excess_db": stage.max_excess_db, "objective": stage.objective,
                               "feasible": stage.feasible})
             if not stage.feasible:
-                reason = _stage_reason(problem, ds, stage)
-                settled = stage.values is None and reason == gain_settlement(problem, ds)
+                # no start at all, for a structure whose only parameter is a gain that no
+                # value of stabilises: established, and so the same for every attempt
+                settled = gain_settlement(problem, ds) if stage.values is None and \
+                    stage.iterations == 0 else ""
+                reason = settled or _stage_reason(problem, ds, stage)
                 if no_fit is not None:
                     reason = f"{no_fit}; designed for that prefilter, {reason}"
                 return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
-                               no_fit=no_fit, settled=settled)
+                               no_fit=no_fit, settled=bool(settled))
             warm = values = stage.values
             same = _rejoined(problem.controller, values, known)
             if same is not None:
@@ -791,9 +794,6 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
     """Why a controller stage ended without a feasible point, in a user's words."""
     if stage.values is None or not stage.stable:
         if stage.iterations == 0 and stage.values is None:
-            settled = gain_settlement(problem, ds)
-            if settled:
-                return settled
             return (f"no controller found that stabilises all {ds.n_plants} design plants")
         return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
                 "plants unstable")
