@@ -259,10 +259,16 @@ def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
     n2, d2, _, _ = structure.coefficients_scaled(z2)
     if not all(np.all(np.isfinite(c)) for c in (n1, d1, n2, d2)):
         return GainSet((), t_range)
-    slope = (n2 - n1, d2 - d1)
+    if np.array_equal(d2, d1) and np.allclose(n2, 2.0 * n1, rtol=1e-12, atol=0.0):
+        # a gain: C = t·n1/d1 exactly (the difference of the two points would leave rounding
+        # residue in the numerator at t = 0)
+        start, slope = (np.zeros_like(n1), d1), (n1, np.zeros_like(d1))
+    else:
+        slope = (n2 - n1, d2 - d1)
+        start = (n1 - slope[0], d1 - slope[1])
     if not (np.any(slope[0]) or np.any(slope[1])):
         return GainSet((), t_range)
-    return line_intervals(oracle, (n1 - slope[0], d1 - slope[1]), slope, t_range,
+    return line_intervals(oracle, start, slope, t_range,
                           order=getattr(oracle, "_hot", None) or None)
 
 
