@@ -67,8 +67,31 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], executor: Executor = 
                 joblib.parallel_config(backend="dask", wait_for_workers_timeout=60):
             del client
             return list(joblib.Parallel()(joblib.delayed(fn)(x) for x in items))
-    with joblib.parallel_config(backend="loky", n_jobs=executor.workers):
+    # the workers' numerical libraries get this process's thread count (loky would give
+    # them cores/workers): a BLAS with another number of threads sums in another order, and
+    # on a hard synthesis those last bits can lead to another design
+    with joblib.parallel_config(backend="loky", n_jobs=executor.workers,
+                                inner_max_num_threads=_own_threads()):
         return list(joblib.Parallel()(joblib.delayed(fn)(x) for x in items))
+
+
+#: the variables that fix the thread count of OpenMP, OpenBLAS and MKL, as loky sets them
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _own_threads() -> int:
+    """The thread count of this process's numerical libraries: the one set in the
+    environment, else one per usable core (their default)."""
+    import os
+
+    for name in _THREAD_VARIABLES:
+        value = os.environ.get(name, "")
+        if value.isdigit() and int(value) > 0:
+            return int(value)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:          # not on Linux
+        return os.cpu_count() or 1
 
 
 def chunks(n: int, size: int) -> Sequence[range]:
