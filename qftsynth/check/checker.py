@@ -38,7 +38,8 @@ from ..specs import Spec, excess_lower_db, excess_upper_db
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
-           "nyquist_unstable_count", "refinement_frequencies", "scaled_roots", "checker_sample"]
+           "nyquist_unstable_count", "measured_loop_verdicts", "refinement_frequencies",
+           "scaled_roots", "checker_sample"]
 
 #: member-frequency evaluations below which a worst-case scan stays in this process
 PARALLEL_WORK = 20_000_000
@@ -1283,19 +1284,11 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
         P = sample.response(omega)
         H = _sensor_at(problem.sensor, omega)
         lr = loop_response(design, P, omega, H)
-        c_rhp, c_origin = _rhp_and_origin(cnum, cden)
-        notes_frd: list[str] = []
-        for i in range(sample.size):
-            L = lr.C_total[i] * P[i] * (1.0 if H is None else H)
-            k_p = _low_frequency_integrators(P[i], omega)
-            why = _nyquist_undecidable(L, k_p + c_origin)
-            if why:
-                unstable.append(i)
-                notes_frd.append(f"{sample.labels[i]}: Nyquist test undecided ({why})")
-                continue
-            z = nyquist_unstable_count(L, omega, open_rhp=c_rhp, integrators=c_origin + k_p)
-            if not (np.isfinite(z) and abs(z) < 0.25):
-                unstable.append(i)
+        L = lr.C_total * P * (1.0 if H is None else H[None, :])
+        bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden)
+        unstable = [int(i) for i in np.flatnonzero(bad)]
+        notes_frd = [f"{sample.labels[i]}: Nyquist test undecided ({why})"
+                     for i, why in enumerate(undecided) if why]
         if notes_frd:
             examples = notes_frd[:10]
             return False, len(unstable), examples, method, poles
@@ -1355,6 +1348,43 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, se
                 peaks[int(i)] = (f"max |W·{'T' if mode == 'multiplicative' else 'C·S'}| = "
                                  f"{row[k]:.3g} at ω = {w[k]:.3g} rad/s")
     return bad, peaks
+
+
+def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
+                           cnum: np.ndarray, cden: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Closed-loop stability of measured plants by the Nyquist winding on their grid.
+
+    Parameters
+    ----------
+    L : ndarray of complex, shape (members, n_freq)
+        The loops ``P_i·C·H`` on ``omega``.
+    P : ndarray of complex, shape (members, n_freq)
+        The plants' responses (their integrators are read from the low-frequency slope).
+    omega : ndarray
+    cnum, cden : ndarray
+        The controller (its right-half-plane poles and integrators enter the count).
+
+    Returns
+    -------
+    unstable : ndarray of bool
+        Members not proved stable: an unstable count, or a count the data cannot decide
+        (measured plants are assumed to have no right-half-plane poles).
+    undecided : list of str
+        Why the count could not be made, per member ('' where it was).
+    """
+    c_rhp, c_origin = _rhp_and_origin(cnum, cden)
+    bad = np.zeros(L.shape[0], dtype=bool)
+    undecided = []
+    for i in range(L.shape[0]):
+        k_p = _low_frequency_integrators(P[i], omega)
+        why = _nyquist_undecidable(L[i], k_p + c_origin)
+        undecided.append(why)
+        if why:
+            bad[i] = True
+            continue
+        z = nyquist_unstable_count(L[i], omega, open_rhp=c_rhp, integrators=c_origin + k_p)
+        bad[i] = not (np.isfinite(z) and abs(z) < 0.25)
+    return bad, undecided
 
 
 def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:
