@@ -371,3 +371,49 @@ def test_line_parameter_is_the_gain_else_an_affine_parameter():
     assert line_parameter(pi, ["ki"]) == "ki"
     # a zero's location is not affine: (s/z + 1) = s·(1/z) + 1
     assert line_parameter(lead, ["z"]) is None
+
+
+# -- measured plants: the same line on a sampled Nyquist plot ---------------------------------
+
+
+def _measured_oracle(models, omega):
+    from qftsynth.synth.exchange import MeasuredStability, StabilityOracle
+
+    s = 1j * omega
+    P = np.array([np.polyval(n, s) / np.polyval(d, s) * np.exp(-s * T) for n, d, T in models])
+    return MeasuredStability(StabilityOracle([]), P, omega)
+
+
+def test_measured_gain_set_is_the_rational_one_on_sampled_stable_plants():
+    # stable rational plants with a delay, sampled densely: the measured gain set (Nyquist on
+    # the samples) is the exact one of the same loops (roots of the Padé-free test: the
+    # classic gain margins) within the grid's resolution
+    from qftsynth.synth.dsplit import measured_gain_intervals
+
+    w = np.logspace(-2, 3, 4000)
+    models = [(np.array([1.0]), np.array([1.0, 3.0, 3.0, 1.0]), 0.0),   # 1/(s+1)^3: k < 8
+              (np.array([2.0]), np.array([1.0, 1.0]), 0.5)]             # 2e^{-0.5s}/(s+1)
+    oracle = _measured_oracle(models, w)
+    s = measured_gain_intervals(oracle, np.array([1.0]), np.array([1.0]), (1e-2, 1e2))
+    assert len(s.intervals) == 1
+    a, b = s.intervals[0]
+    assert a == pytest.approx(1e-2)
+    # 2e^{-0.5s}/(s+1): phase −π at ω with ω·0.5 + atan ω = π, gain margin √(1+ω²)/2
+    from scipy.optimize import brentq
+
+    wc = brentq(lambda x: 0.5 * x + np.arctan(x) - np.pi, 0.1, 10)
+    assert b == pytest.approx(min(8.0, np.sqrt(1 + wc ** 2) / 2), rel=1e-3)
+    # and the oracle's own verdict agrees inside and outside
+    assert oracle(np.array([0.9 * b]), np.array([1.0]))
+    assert not oracle(np.array([1.1 * b]), np.array([1.0]))
+
+
+def test_no_gain_passes_a_measured_plant_that_no_gain_stabilises():
+    from qftsynth.synth.dsplit import measured_gain_intervals
+
+    w = np.logspace(-2, 3, 3000)
+    # a measured plant that stays at 1 (a loop gain that never falls off): the Nyquist count
+    # is undecidable at every gain of the range, so no gain is proved stable
+    oracle = _measured_oracle([(np.array([1.0, 1.0]), np.array([1.0, 1.0]), 0.0)], w)
+    s = measured_gain_intervals(oracle, np.array([10.0]), np.array([1.0]), (1.0, 1e3))
+    assert s.empty and s.conflict == (0,)

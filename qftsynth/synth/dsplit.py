@@ -45,8 +45,8 @@ import numpy as np
 
 from .companion import monic_relative_abscissa
 
-__all__ = ["GainSet", "gain_intervals", "line_intervals", "plant_gain_sets",
-           "gain_stabilises"]
+__all__ = ["GainSet", "gain_intervals", "line_intervals", "measured_gain_intervals",
+           "plant_gain_sets", "gain_stabilises"]
 
 STABLE_BELOW = -1e-12
 """A closed loop counts as strictly stable when its relative spectral abscissa
@@ -277,6 +277,72 @@ def _line_set(D: np.ndarray, N: np.ndarray, lo: float, hi: float, seq: list[int]
         start += size
         size *= 4
     return GainSet(tuple(current), (lo, hi))
+
+
+def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
+                            k_range: tuple[float, float]) -> GainSet:
+    """The gains ``k`` in the open ``k_range`` for which ``k·cnum0/cden0`` passes the Nyquist
+    test of every measured design plant of ``oracle``
+    (:class:`~qftsynth.synth.exchange.MeasuredStability`), as a union of open intervals.
+
+    The same D-decomposition on a measured Nyquist plot: the winding of ``1 + k·L1`` around 0
+    is that of ``L1 = P·C0·H`` around ``−1/k``, so it changes only at the gains where ``−1/k``
+    is a point of the plot — ``k = −1/Re L1(jω)`` where the plot crosses the negative real axis
+    (located between grid points by linear interpolation of ``Im L1``) — and where the test
+    stops being decidable (``|k·L1|`` reaching 0.5 at the highest measured frequency, or 2 at
+    the lowest with integrators in the loop).  One test per sub-interval between them — the
+    checker's test, at the geometric midpoint — decides the sub-interval; the sets of the
+    members are intersected.  Exact up to the grid: a crossing gain is located to the
+    interpolation between two grid points, so gains that close to a crossing may be misjudged
+    (the checker, on its refined grid, decides them).
+    """
+    from ..check.checker import measured_loop_verdicts
+
+    lo, hi = _check_range(k_range)
+    w = oracle.omega
+    s = 1j * w
+    with np.errstate(all="ignore"):
+        C0 = np.polyval(cnum0, s) / np.polyval(cden0, s)
+    if not np.all(np.isfinite(C0)):
+        return GainSet((), (lo, hi))
+    L1 = oracle.L_plant * C0[None, :]
+    current: list[tuple[float, float]] = [(lo, hi)]
+    for i in range(L1.shape[0]):
+        bp = _nyquist_gains(L1[i])
+        bp = np.unique(bp[(bp > lo * (1 + _DEDUP)) & (bp < hi * (1 - _DEDUP))])
+        edges = np.concatenate([[lo], bp, [hi]])
+        own: list[tuple[float, float]] = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            if not any(c < b and a < d for c, d in current):
+                continue        # outside the set so far: no need to decide it
+            k = math.sqrt(a * b)
+            bad, _ = measured_loop_verdicts(k * L1[i:i + 1], oracle.P_plant[i:i + 1], w,
+                                            k * np.asarray(cnum0, float), cden0)
+            if not bad[0]:
+                if own and own[-1][1] == a:
+                    own[-1] = (own[-1][0], b)   # a crossing that does not change the count
+                else:
+                    own.append((a, b))
+        current = _intersect(current, own)
+        if not current:
+            return GainSet((), (lo, hi), (i,))
+    return GainSet(tuple(current), (lo, hi))
+
+
+def _nyquist_gains(L: np.ndarray) -> np.ndarray:
+    """Gains at which the winding count of ``1 + k·L`` can change (see
+    :func:`measured_gain_intervals`): negative-real-axis crossings of the sampled plot and the
+    edges of decidability."""
+    im, re = L.imag, L.real
+    j = np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) <= 0)
+    with np.errstate(all="ignore"):
+        t = np.where(im[j] != im[j + 1], im[j] / (im[j] - im[j + 1]), 0.0)
+        rc = re[j] + t * (re[j + 1] - re[j])
+        out = [-1.0 / rc[rc < 0]]
+        # decidability: |k·L| = 0.5 at the last point, 2 at the first (with integrators)
+        out.append(np.array([0.5 / abs(L[-1]), 2.0 / abs(L[0])]))
+    g = np.concatenate(out)
+    return g[np.isfinite(g) & (g > 0)]
 
 
 def plant_gain_sets(oracle, cnum0: np.ndarray, cden0: np.ndarray,

@@ -24,8 +24,8 @@ from ..structures import Structure, gain_parameter
 from .companion import monic_relative_abscissa
 from .formulation import Rows, concat_rows, excess_db, member_disk_rows, spec_rows, spread_rows
 
-__all__ = ["DesignSet", "StabilityOracle", "initial_frequencies", "make_row_builder",
-           "violations", "assemble_design", "ExchangeState"]
+__all__ = ["DesignSet", "StabilityOracle", "MeasuredStability", "initial_frequencies",
+           "make_row_builder", "violations", "assemble_design", "ExchangeState"]
 
 
 class StabilityOracle:
@@ -138,6 +138,49 @@ class StabilityOracle:
         return self.unstable(cnum, cden).size == 0
 
 
+class MeasuredStability:
+    """The stability oracle of a design set of measured (FRD) plants.
+
+    Measured plants have no polynomials, so whatever needs them — the relative abscissa, the
+    NLP's Routh conditions — sees the (empty) rational oracle ``rational``.  The verdict
+    ``oracle(num, den)`` is the checker's own test of a measured loop: the Nyquist winding of
+    every measured design plant's loop on the checked grid
+    (:func:`~qftsynth.check.checker.measured_loop_verdicts`), so that starts are taken, and the
+    cone steps (which keep a stable loop stable) stay, inside the set the checker certifies;
+    :func:`~qftsynth.synth.dsplit.measured_gain_intervals` finds that set along a gain.
+    """
+
+    def __init__(self, rational: "StabilityOracle", P: np.ndarray, omega: np.ndarray,
+                 sensor: np.ndarray | None = None):
+        self.rational = rational
+        self.P_plant = P
+        self.L_plant = P if sensor is None else P * sensor[None, :]
+        self.omega = omega
+
+    def measured_unstable(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
+        """Indices of the measured design plants whose loop is not proved stable."""
+        from ..check.checker import measured_loop_verdicts
+
+        s = 1j * self.omega
+        with np.errstate(all="ignore"):
+            C = np.polyval(cnum, s) / np.polyval(cden, s)
+        if not np.all(np.isfinite(C)):
+            return np.arange(self.P_plant.shape[0])
+        bad, _ = measured_loop_verdicts(self.L_plant * C[None, :], self.P_plant, self.omega,
+                                        cnum, cden)
+        return np.flatnonzero(bad)
+
+    def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
+        return bool(self.rational(cnum, cden)) and not self.measured_unstable(cnum, cden).size
+
+    def __getattr__(self, name: str):
+        # everything polynomial is the rational oracle's (guarded: unpickling asks for
+        # attributes before ``rational`` exists)
+        if name.startswith("__") or "rational" not in self.__dict__:
+            raise AttributeError(name)
+        return getattr(self.__dict__["rational"], name)
+
+
 def _relative_abscissa(char: np.ndarray) -> np.ndarray:
     """``max Re λ / max |λ|`` of the roots of every row of ``char`` (see
     :meth:`StabilityOracle.abscissa`)."""
@@ -238,6 +281,12 @@ class DesignSet:
     def __post_init__(self):
         self.oracle = StabilityOracle(loop_models(self.problem,
                                                   stability_models(self.problem.plant)))
+        if self.problem.plant.kind == "frd":
+            c, (lo, hi) = self.problem.check, self.problem.plant.frequency_range
+            w = np.logspace(math.log10(max(c.omega_min, lo)), math.log10(min(c.omega_max, hi)),
+                            c.points)
+            self.oracle = MeasuredStability(self.oracle, self.problem.plant.response(w), w,
+                                            self.problem.sensor_response(w))
         self.P = self.responses(self.omega)
 
     def responses(self, omega: np.ndarray) -> np.ndarray:
@@ -568,7 +617,8 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
             out.append(vals)
         if len(out) >= keep:
             break
-    if len(out) < keep and getattr(oracle, "n", 0):
+    measured = hasattr(oracle, "measured_unstable")
+    if len(out) < keep and (getattr(oracle, "n", 0) or measured):
         # shaping must start inside the stabilising set: an unstable start can meet every
         # row and still prove nothing (open-loop unstable, NMP and delayed families)
         from .stabilize import stabilising_points
@@ -576,4 +626,8 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
         stab = stabilising_points(structure, inner, base, oracle, seed=seed,
                                   want=keep - len(out), deadline=deadline)
         out.extend(stab.points if stab.best_abscissa < 0 else ())
+    if not out and measured:
+        # no start passes the measured plants' Nyquist test: the best shapes all the same
+        # (the exchange and the checker see to stability from there)
+        out = [vals for _, _, vals in scored[:keep]]
     return out

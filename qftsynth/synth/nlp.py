@@ -240,15 +240,17 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
             guarded = np.arange(ds.oracle.n)
             z = z if z_stable is None else z_stable
             continue
-        if bad.size and z_stable is not None:
-            # only guarded loops ended unstable: IPOPT stopped on (or past) their boundary,
-            # which no re-solve with the same conditions changes; the last stable point is
-            # this start's answer
+        # measured plants have no Routh conditions to add: their Nyquist test only judges
+        measured_bad = not bad.size and not ds.oracle(num, den)
+        if (bad.size or measured_bad) and z_stable is not None:
+            # only guarded (or measured) loops ended unstable: IPOPT stopped on (or past) their
+            # boundary, which no re-solve with the same conditions changes; the last stable
+            # point is this start's answer
             z = z_stable
             break
         n_pass += 1
         z = z_new
-        if not bad.size:
+        if not bad.size and not measured_bad:
             z_stable = z
         ev = evaluate_controller(rows_fn, num, den, ds.omega)
         ev_z = z

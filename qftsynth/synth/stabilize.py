@@ -147,6 +147,9 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         ``time.monotonic()`` value after which the search stops.
     """
     inner = list(inner)
+    if inner and not getattr(oracle, "n", 0) and hasattr(oracle, "measured_unstable"):
+        return _measured_points(structure, inner, base, oracle, seed=seed, want=want,
+                                n_random=n_random, deadline=deadline)
     if not getattr(oracle, "n", 0) or not inner:
         return Stabilisation((dict(base),), -1.0, 0)
     lo_all, hi_all = structure.scaled_bounds()
@@ -216,6 +219,62 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         out.append(structure.from_scaled(z, base))
     best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
     return Stabilisation(tuple(out), float(best_a), evals)
+
+
+def _measured_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
+                     seed: int, want: int, n_random: int,
+                     deadline: float | None) -> Stabilisation:
+    """:func:`stabilising_points` for measured plants (no polynomials, no abscissa): sampled
+    shapes, each with the exact gains that pass every measured plant's Nyquist test
+    (:func:`~qftsynth.synth.dsplit.measured_gain_intervals`), ranked by the width of their
+    widest stabilising gain interval (a gain margin of the shape: the wider, the farther from
+    instability); without a gain parameter the sampled points are tested as they are."""
+    from ..structures import gain_parameter
+    from .dsplit import measured_gain_intervals
+
+    lo_all, hi_all = structure.scaled_bounds()
+    idx = [structure.free_parameters.index(n) for n in inner]
+    lo, hi = lo_all[idx], hi_all[idx]
+    z_base = structure.to_scaled(base)
+    rng = np.random.default_rng(seed)
+    g = gain_parameter(structure, inner)
+    gi = inner.index(g) if g is not None else None
+    shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
+    found: list[tuple[float, np.ndarray]] = []
+    evals = 0
+    for i, zi in enumerate(shapes):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        if i >= MIN_SHAPES and len(found) >= want:
+            break
+        z = _full(z_base, idx, zi, lo, hi)
+        evals += 1
+        if gi is None:
+            num, den, _, _ = structure.coefficients_scaled(z)
+            if np.all(np.isfinite(num)) and np.all(np.isfinite(den)) and oracle(num, den):
+                found.append((-0.0, zi))
+            continue
+        z1 = z.copy()
+        z1[idx[gi]] = 0.0
+        num, den, _, _ = structure.coefficients_scaled(z1)
+        if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+            continue
+        gains = measured_gain_intervals(oracle, num, den,
+                                        (math.exp(lo[gi]), math.exp(hi[gi])))
+        if gains.empty:
+            continue
+        a, b = max(gains.intervals, key=lambda ab: math.log(ab[1] / ab[0]))
+        zz = zi.copy()
+        zz[gi] = 0.5 * (math.log(a) + math.log(b))
+        found.append((-math.log(b / a), zz))
+    found.sort(key=lambda t: t[0])
+    points = _distinct([zi for _, zi in found], lo, hi, want)
+    out = []
+    for zi in points:
+        z = z_base.copy()
+        z[idx] = zi
+        out.append(structure.from_scaled(z, base))
+    return Stabilisation(tuple(out), -1.0 if out else 1.0, evals)
 
 
 def line_parameter(structure: Structure, names: Sequence[str]) -> str | None:

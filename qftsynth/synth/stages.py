@@ -64,7 +64,9 @@ def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> St
         per[int(j)] = float(np.max(ex[rows.spec == j]))
     worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
         else (-1, -1, float("nan"))
-    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size)
+    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size) + (
+        int(ds.oracle.measured_unstable(num, den).size)
+        if hasattr(ds.oracle, "measured_unstable") else 0)
     return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
                        res.iterations, worst, per, res.stable, unstable)
 
