@@ -176,10 +176,15 @@ def diagnosis_text(d) -> str:
 def not_found_text(err) -> str:
     """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
     r = err.report
+
+    def count(key: str, what: str) -> str:
+        n = r.get(key, 0)
+        return f"{n} {what}" + ("" if n == 1 else "s")
+
     lines = [f"  reason: {err.reason}",
              f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
-             f"({r.get('attempts', 0)} attempts, {r.get('rounds', 0)} exchange rounds, "
-             f"{r.get('checks', 0)} checks)"]
+             f"({count('attempts', 'attempt')}, {count('rounds', 'exchange round')}, "
+             f"{count('checks', 'check')})"]
     for t in err.tried:
         lines.append(f"  tried: {t}")
     diag = r.get("diagnosis")

@@ -950,9 +950,11 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     if notes and not main.startswith(notes[0]):
         main = f"{notes[0]}; the attempt then ended: {main}"
     name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
-    tried = [f"{len(attempts)} exchange attempts (seeds {attempts[0].seed}.."
-             f"{attempts[-1].seed}), backend {name}, {state.rounds} rounds, "
-             f"{state.checks} checks, {state.elapsed():.1f} s of {budget:g} s"] if attempts \
+    seeds = f"seed {attempts[0].seed}" if len(attempts) == 1 else \
+        f"seeds {attempts[0].seed}..{attempts[-1].seed}" if attempts else ""
+    tried = [f"{_count(len(attempts), 'exchange attempt')} ({seeds}), backend {name}, "
+             f"{_count(state.rounds, 'round')}, {_count(state.checks, 'check')}, "
+             f"{state.elapsed():.1f} s of {budget:g} s"] if attempts \
         else [f"backend {name}, {state.elapsed():.1f} s of {budget:g} s"]
     tried.append("structure-free infeasibility proof (empty bound set at every checked "
                  "frequency): none exists, so infeasibility is not proved")
@@ -974,6 +976,11 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     return NotFoundError(f"no certified design found (closest attempt: {main}); stopped by "
                          f"{stopped} after {state.elapsed():.1f} s; infeasibility is not proved",
                          reason=main, tried=tried, best=best, report=report)
+
+
+def _count(n: int, what: str) -> str:
+    """``n`` and ``what``, plural unless ``n == 1``."""
+    return f"{n} {what}" + ("" if n == 1 else "s")
 
 
 def objective_warnings(problem: Problem, ds: DesignSet) -> tuple[str, ...]:
