@@ -210,15 +210,22 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         return Stabilisation((), min([a for a, _ in scored] + [math.inf]), evals, settled)
     if len(found) < want:
         found += _polish(alpha, scored, lo, hi, want - len(found), deadline)
-    found.sort(key=lambda t: t[0])
-    points = _distinct([zi for _, zi in found], lo, hi, want)
+    out = _ranked_values(structure, z_base, idx, base, found, lo, hi, want)
+    best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
+    return Stabilisation(out, float(best_a), evals)
+
+
+def _ranked_values(structure: Structure, z_base: np.ndarray, idx: Sequence[int], base: dict,
+                   found: list, lo: np.ndarray, hi: np.ndarray, want: int) -> tuple:
+    """The parameter values of the best ``want`` distinct ``(score, z_searched)`` of
+    ``found`` (lowest score first), the parameters not searched at ``base``."""
+    found = sorted(found, key=lambda t: t[0])
     out = []
-    for zi in points:
+    for zi in _distinct([zi for _, zi in found], lo, hi, want):
         z = z_base.copy()
         z[idx] = zi
         out.append(structure.from_scaled(z, base))
-    best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
-    return Stabilisation(tuple(out), float(best_a), evals)
+    return tuple(out)
 
 
 def _measured_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
@@ -267,14 +274,8 @@ def _measured_points(structure: Structure, inner: Sequence[str], base: dict, ora
         zz = zi.copy()
         zz[gi] = 0.5 * (math.log(a) + math.log(b))
         found.append((-math.log(b / a), zz))
-    found.sort(key=lambda t: t[0])
-    points = _distinct([zi for _, zi in found], lo, hi, want)
-    out = []
-    for zi in points:
-        z = z_base.copy()
-        z[idx] = zi
-        out.append(structure.from_scaled(z, base))
-    return Stabilisation(tuple(out), -1.0 if out else 1.0, evals)
+    out = _ranked_values(structure, z_base, idx, base, found, lo, hi, want)
+    return Stabilisation(out, -1.0 if out else 1.0, evals)
 
 
 def line_parameter(structure: Structure, names: Sequence[str]) -> str | None:
