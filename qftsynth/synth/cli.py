@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``qftsynth synth``."""
     from ..cascade.problem import is_cascade_file
     from ..problem import load_problem
-    from .diagnosis import not_found_text
+    from .diagnosis import not_found_heading, not_found_text
     from .driver import run_synthesis
     from .report import synthesis_markdown, synthesis_section
 
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                               "message": str(err), "tried": err.tried, **err.report},
                              sort_keys=True, default=str))
         else:
-            print(f"problem {problem.name}: NOT FOUND (infeasibility not proved)")
+            print(f"problem {problem.name}: NOT FOUND ({not_found_heading(err)})")
             print(not_found_text(err))
         return 3
     except SolverError as err:

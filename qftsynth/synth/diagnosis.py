@@ -173,6 +173,21 @@ def diagnosis_text(d) -> str:
     return "\n".join(lines)
 
 
+def not_found_heading(err) -> str:
+    """What a not-found verdict establishes, for its heading: a proof for the stated structure
+    (the branch and bound excluded its whole box, or no value of its only gain stabilises) is
+    said as such — it is not a proof that the specs are infeasible."""
+    r = err.report
+    lb = r.get("lower_bound") or {}
+    if lb.get("excludes_structure"):
+        return ("proved for this structure: no controller of it meets the magnitude specs; the "
+                "specs themselves are not proved infeasible")
+    if "stabilising set" in str(r.get("stopped_by", "")):
+        return ("proved for this structure: no value of its gain stabilises the family; the "
+                "specs themselves are not proved infeasible")
+    return "infeasibility not proved"
+
+
 def not_found_text(err) -> str:
     """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
     r = err.report
@@ -199,7 +214,9 @@ def not_found_text(err) -> str:
                          f"{b['at_plant']})")
         else:
             # magnitudes met: what failed is stability or the dense check, not a spec
-            lines.append("  the closest point meets every spec on the design set "
-                         f"({closest.get('unstable_design_plants', 0)} design plants "
+            free_f = (" (tracking as the spread condition, the prefilter left free)"
+                      if r.get("two_dof") else "")
+            lines.append("  the closest point meets every spec on the design set"
+                         f"{free_f} ({closest.get('unstable_design_plants', 0)} design plants "
                          "unstable); it failed as said above")
     return "\n".join(lines)

@@ -107,7 +107,9 @@ STOP_TEXT = {"quota": "stopped with the wanted number of certified attempts",
              "bound": "stopped when the branch-and-bound lower bound reached the best design",
              "attempts": "stopped after the largest number of attempts",
              "settled": "stopped when no value of the structure's gain could stabilise the "
-                        "design set (exact stabilising set of the gain empty)"}
+                        "design set (exact stabilising set of the gain empty)",
+             "excluded": "stopped when the branch and bound excluded the structure's whole "
+                         "parameter box"}
 
 
 @dataclass(frozen=True)
@@ -288,6 +290,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     escapes: list[dict] = []       # starts moved off the range limits of certified points
     stop = "attempts"              # why the multi-start ended (StartsSummary.stop)
     bound = None                   # the branch-and-bound lower bound, once a design is in hand
+    early_bound = None             # the same without a design, after the first failed attempt
     stalled = 0                    # attempts in a row that did not improve on the incumbent
     for a in range(MAX_ATTEMPTS):
         quota_met = sum(x.certified for x in attempts) >= wanted
@@ -335,13 +338,19 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             # the first attempt failed: a structure-free proof, if there is one, settles it
             proof_tried = True
             _raise_if_proved(problem)
+            # ... and a proof for this structure ends the search: the branch and bound that
+            # excludes its whole parameter box leaves no attempt anything to find
+            early_bound = _lower_bound(run, None)
+            if early_bound is not None and early_bound.excludes_structure:
+                stop = "excluded"
+                break
         if att.settled:
             stop = "settled"
             break
     if incumbent is None:
         if not proof_tried:
             _raise_if_proved(problem)
-        raise _not_found(run, attempts, budget)
+        raise _not_found(run, attempts, budget, early_bound)
     return _finish(run, incumbent, attempts, seed, stop, bound)
 
 
@@ -915,7 +924,8 @@ def _prefilter_warnings(problem: Problem, f_values: dict | None,
             "tracking bounds",)
 
 
-def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
+def _not_found(run: Exchange, attempts: list, budget: float,
+               bound=None) -> NotFoundError:
     """The honest "not found": the reason, what was tried, the best candidate.
 
     One attempt — the closest (stable first, then least excess on its design set) — is the
@@ -928,6 +938,8 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
     stopped = ("the time limit" if state.clock_stopped or time.monotonic() >= run.deadline
                else "the exact stabilising set of the gain (empty)"
                if attempts and attempts[-1].settled
+               else "the branch and bound (no controller of this structure meets the "
+                    "magnitude specs)" if bound is not None and bound.excludes_structure
                else f"the largest number of attempts ({len(attempts)})")
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
     # an attempt cut by the clock says least: prefer one that ended for a reason of its own
@@ -958,11 +970,14 @@ def _not_found(run: Exchange, attempts: list, budget: float) -> NotFoundError:
         else [f"backend {name}, {state.elapsed():.1f} s of {budget:g} s"]
     tried.append("structure-free infeasibility proof (empty bound set at every checked "
                  "frequency): none exists, so infeasibility is not proved")
-    bound = _lower_bound(run, None)
+    if bound is None:
+        bound = _lower_bound(run, None)
     if bound is not None:
         tried.append(f"branch and bound over the structure's parameter box ({bound.boxes} "
                      f"boxes): {bound.statement()}")
     report = {"reason": main, "reasons": reasons, "stopped_by": stopped,
+              # the closest point's rows treat tracking as the prefilter-free spread condition
+              "two_dof": problem.prefilter is not None,
               "lower_bound": bound.to_json() if bound is not None else None,
               "attempts": len(attempts), "rounds": state.rounds, "checks": state.checks,
               "elapsed_s": round(state.elapsed(), 3), "budget_s": budget,

@@ -86,7 +86,8 @@ class LowerBound:
     def statement(self) -> str:
         if self.excludes_structure:
             return ("no controller of this structure within its parameter ranges meets the "
-                    f"magnitude specs ({self.excluded} boxes, each excluded at some frequency)")
+                    f"magnitude specs ({self.boxes} boxes examined; the {self.excluded} that "
+                    "cover the parameter box are each excluded at some frequency)")
         return (f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
                 "magnitude specs alone: closed-loop stability, which can rule out more, is not "
                 "used)")
