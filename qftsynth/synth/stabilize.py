@@ -61,8 +61,8 @@ class Stabilisation:
     best_abscissa: float
     evaluations: int
     #: why no point of the searched parameters can stabilise the design set, when that is
-    #: established rather than only not found (the gain alone searched, and its exact
-    #: stabilising set along its range empty: :func:`~qftsynth.synth.dsplit.gain_intervals`)
+    #: established rather than only not found (one line parameter alone searched, and its
+    #: exact stabilising set over its range empty: :func:`~qftsynth.synth.dsplit.line_intervals`)
     settled: str = ""
 
 
@@ -152,11 +152,7 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
                                 n_random=n_random, deadline=deadline)
     if not getattr(oracle, "n", 0) or not inner:
         return Stabilisation((dict(base),), -1.0, 0)
-    lo_all, hi_all = structure.scaled_bounds()
-    idx = [structure.free_parameters.index(n) for n in inner]
-    lo, hi = lo_all[idx], hi_all[idx]
-    z_base = structure.to_scaled(base)
-    rng = np.random.default_rng(seed)
+    idx, lo, hi, z_base, shapes = _search_box(structure, inner, base, seed, n_random)
     evals = 0
 
     def alpha(zi: np.ndarray) -> float:
@@ -172,7 +168,6 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     # families is mostly a matter of enough (or little enough) gain
     g = line_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
-    shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
     settled = ""
     scored = []
     for i, zi in enumerate(shapes):
@@ -189,8 +184,8 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         gains = _stabilising_gains(structure, oracle, _full(z_base, idx, zi, lo, hi), idx[gi],
                                    (lo[gi], hi[gi]))
         if gains.empty and len(idx) == 1:
-            # the gain is all there is to search, and no gain of its range stabilises the
-            # design set: settled, by the boundary crossings rather than by a scan
+            # the line parameter is all there is to search, and no value of its range
+            # stabilises the design set: settled, by the boundary crossings, not by a scan
             settled = gains.reason
         # the exact stabilising gains of this shape, or — when there are none — the scan
         # that scores the shape by its least abscissa (the direct search below needs that)
@@ -213,6 +208,20 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     out = _ranked_values(structure, z_base, idx, base, found, lo, hi, want)
     best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])
     return Stabilisation(out, float(best_a), evals)
+
+
+def _search_box(structure: Structure, inner: Sequence[str], base: dict, seed: int,
+                n_random: int) -> tuple:
+    """``(idx, lo, hi, z_base, shapes)`` of a stabilisation search over ``inner``: their
+    indices and scaled bounds, ``base`` scaled, and the seeded global sample of the box
+    (``base``'s own point first)."""
+    lo_all, hi_all = structure.scaled_bounds()
+    idx = [structure.free_parameters.index(n) for n in inner]
+    lo, hi = lo_all[idx], hi_all[idx]
+    z_base = structure.to_scaled(base)
+    rng = np.random.default_rng(seed)
+    shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
+    return idx, lo, hi, z_base, shapes
 
 
 def _ranked_values(structure: Structure, z_base: np.ndarray, idx: Sequence[int], base: dict,
@@ -239,14 +248,9 @@ def _measured_points(structure: Structure, inner: Sequence[str], base: dict, ora
     from ..structures import gain_parameter
     from .dsplit import measured_gain_intervals
 
-    lo_all, hi_all = structure.scaled_bounds()
-    idx = [structure.free_parameters.index(n) for n in inner]
-    lo, hi = lo_all[idx], hi_all[idx]
-    z_base = structure.to_scaled(base)
-    rng = np.random.default_rng(seed)
+    idx, lo, hi, z_base, shapes = _search_box(structure, inner, base, seed, n_random)
     g = gain_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
-    shapes = [z_base[idx]] + list(lo + (hi - lo) * rng.random((n_random, len(idx))))
     found: list[tuple[float, np.ndarray]] = []
     evals = 0
     for i, zi in enumerate(shapes):
