@@ -567,7 +567,7 @@ class ExchangeState:
 def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,
                      build_rows, oracle: StabilityOracle, *, seed: int, n_random: int = 40,
                      keep: int = 3, merit: Callable | None = None,
-                     deadline: float | None = None) -> list[dict]:
+                     deadline: float | None = None, thorough: bool = True) -> list[dict]:
     """Seeded loop-shaping starts: random shapes, each with its best gain, ranked.
 
     Every candidate's gain parameter (if the structure has one) is scanned over a log grid so
@@ -575,8 +575,8 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
     is the *lowest-cost* one meeting every row, or else the one with the least excess.
     Candidates are ranked by (excess clipped at 0, objective) and the best ``keep``
     closed-loop-stable ones returned; when fewer are stable, the stabilisation search
-    (:func:`qftsynth.synth.stabilize.stabilising_points`) supplies the rest.  The list is
-    empty only when no stabilising point was found.
+    (:func:`qftsynth.synth.stabilize.stabilising_points`, quick unless ``thorough``)
+    supplies the rest.  The list is empty only when no stabilising point was found.
     """
     inner = list(inner)
     lo_all, hi_all = structure.scaled_bounds()
@@ -624,7 +624,7 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
         from .stabilize import stabilising_points
 
         stab = stabilising_points(structure, inner, base, oracle, seed=seed,
-                                  want=keep - len(out), deadline=deadline)
+                                  want=keep - len(out), deadline=deadline, thorough=thorough)
         out.extend(stab.points if stab.best_abscissa < 0 else ())
     if not out and measured:
         # no start passes the measured plants' Nyquist test: the best shapes all the same

@@ -42,6 +42,9 @@ ACCEPT = -1e-6
 MIN_SHAPES = 16
 """Shapes sampled before the global sample may stop on ``want`` stabilising points."""
 
+QUICK_SHAPES = 32
+"""Shapes of a quick search (``thorough=False``): a sample this size and no direct search."""
+
 
 @dataclass(frozen=True)
 class Stabilisation:
@@ -125,7 +128,7 @@ def _full(z_base: np.ndarray, idx: Sequence[int], zi: np.ndarray, lo: np.ndarray
 
 def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
                        seed: int, want: int = 3, n_random: int = 96,
-                       deadline: float | None = None) -> Stabilisation:
+                       deadline: float | None = None, thorough: bool = True) -> Stabilisation:
     """Up to ``want`` distinct stabilising points of the ``inner`` parameters.
 
     Parameters
@@ -145,8 +148,14 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         Size of the seeded global sample of the box.
     deadline : float, optional
         ``time.monotonic()`` value after which the search stops.
+    thorough : bool
+        False for a quick search: the first :data:`QUICK_SHAPES` shapes of the same sample
+        and no direct search — for callers with many searches to run and a thorough one to
+        fall back on (the raced outer grid of :func:`~qftsynth.synth.stages.convex_stage`).
     """
     inner = list(inner)
+    if not thorough:
+        n_random = min(n_random, QUICK_SHAPES)
     if inner and not getattr(oracle, "n", 0) and hasattr(oracle, "measured_unstable"):
         return _measured_points(structure, inner, base, oracle, seed=seed, want=want,
                                 n_random=n_random, deadline=deadline)
@@ -203,7 +212,7 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
     if settled:
         return Stabilisation((), min([a for a, _ in scored] + [math.inf]), evals, settled)
-    if len(found) < want:
+    if len(found) < want and thorough:
         found += _polish(alpha, scored, lo, hi, want - len(found), deadline)
     out = _ranked_values(structure, z_base, idx, base, found, lo, hi, want)
     best_a = min([a for a, _ in found] + [a for a, _ in scored[:1]] + [math.inf])

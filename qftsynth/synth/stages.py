@@ -10,7 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cmp_to_key
 from typing import Protocol
 
@@ -98,19 +98,17 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     race = len(outer_grid) > RACE_GRID
     point = _GridPoint(problem, ds, rows_fn, merit, tuple(inner), exact, base,
                        warm is not None, bool(outer), seed, deadline, race,
-                       max(8, -(-SCREEN_SHAPES // len(outer_grid))))
-    if executor.is_serial or executor.scheduler is not None or len(outer_grid) < 2:
-        # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
-        # stage's deadline, so the grid stays here)
-        heats = []
-        for og in outer_grid:
-            if time.monotonic() > deadline:
-                break
-            heats.extend(point(og))
-    else:
-        # the grid points are independent given the design set: the same runs in the same
-        # order as the serial loop, whatever the number of workers
-        heats = [r for rs in parallel_map(point, outer_grid, executor) for r in rs]
+                       max(8, -(-SCREEN_SHAPES // len(outer_grid))), not race)
+    runs = _grid_runs(point, outer_grid, executor, deadline)
+    if race and sum(bool(r) for r in runs) < RACE_FINALISTS:
+        # a raced point gets a quick stabilisation search; where too few of them found a
+        # start, the thorough search (its direct search included) runs at the others
+        lacking = [i for i, r in enumerate(runs) if not r]
+        again = _grid_runs(replace(point, thorough=True), [outer_grid[i] for i in lacking],
+                           executor, deadline)
+        for i, r in zip(lacking, again):
+            runs[i] = r
+    heats = [r for rs in runs for r in rs]
     best: ScpResult | None = None
     for res in heats:
         state.iterations += res.iterations
@@ -151,6 +149,22 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     return stage_result(best, rows_fn, problem, ds)
 
 
+def _grid_runs(point: _GridPoint, grid: list[dict], executor: Executor,
+               deadline: float) -> list[list[ScpResult]]:
+    """``point``'s runs at every point of ``grid``, in grid order (an empty list for a point
+    the deadline left out)."""
+    if executor.is_serial or executor.scheduler is not None or len(grid) < 2:
+        # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
+        # stage's deadline, so the grid stays here)
+        runs = []
+        for og in grid:
+            runs.append(point(og) if time.monotonic() <= deadline else [])
+        return runs
+    # the grid points are independent given the design set: the same runs in the same
+    # order as the serial loop, whatever the number of workers
+    return list(parallel_map(point, grid, executor))
+
+
 @dataclass(frozen=True)
 class _GridPoint:
     """The runs of the convex stage from one point of the outer grid: its heuristic starts
@@ -170,6 +184,7 @@ class _GridPoint:
     deadline: float
     race: bool
     n_random: int
+    thorough: bool = True
 
     def __call__(self, og: dict) -> list[ScpResult]:
         if time.monotonic() > self.deadline:
@@ -184,7 +199,7 @@ class _GridPoint:
                                       _screening_rows(self.problem, ds, self.rows_fn),
                                       ds.oracle, seed=self.seed, keep=1 if self.has_outer else 3,
                                       merit=self.merit, deadline=self.deadline,
-                                      n_random=self.n_random)
+                                      n_random=self.n_random, thorough=self.thorough)
         out = []
         for x0 in starts:
             left = self.deadline - time.monotonic()
