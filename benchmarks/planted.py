@@ -2,6 +2,8 @@
 
 ``python benchmarks/planted.py [--count 200] [--seed 0] [--workers 2] [--json FILE]``
 ``python benchmarks/planted.py --tracking [--count 100] [--seed 0] [--json FILE]``
+``python benchmarks/planted.py --tracking --synth-workers 2`` (one problem at a time, each
+synthesis on two worker processes: what ``qftsynth synth --workers 2`` gives on two cores)
 
 Each problem (:func:`qftsynth.randomproblems.planted_problem`) comes with a controller of its
 structure that the checker certifies, so every verdict other than ``feasible`` is a failure
@@ -34,12 +36,14 @@ sys.path.insert(0, str(ROOT))
 
 from qftsynth.check import check_design  # noqa: E402
 from qftsynth.errors import InfeasibleError, NotFoundError, QftsynthError  # noqa: E402
+from qftsynth.parallel import Executor  # noqa: E402
 from qftsynth.problem import problem_from_dict  # noqa: E402
 from qftsynth.randomproblems import planted_problem, planted_tracking_problem  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
 
-def run_one(seed: int, time_limit: float | None = None, tracking: bool = False) -> dict:
+def run_one(seed: int, time_limit: float | None = None, tracking: bool = False,
+            synth_workers: int = 1) -> dict:
     """Generate planted problem ``seed``, synthesise it, re-check the answer.
 
     Parameters
@@ -52,6 +56,9 @@ def run_one(seed: int, time_limit: float | None = None, tracking: bool = False) 
         A two-degree-of-freedom problem (:func:`planted_tracking_problem`) instead of a
         one-degree-of-freedom one; its row also names the controller class and the
         prefilter order.
+    synth_workers : int
+        Worker processes of the synthesis itself (``qftsynth synth --workers``); the CPU time
+        then counts this process only.
 
     Returns
     -------
@@ -67,7 +74,8 @@ def run_one(seed: int, time_limit: float | None = None, tracking: bool = False) 
                    prefilter_order=planted["prefilter"]["order"])
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        res = run_synthesis(problem, seed=0, time_limit=time_limit)
+        res = run_synthesis(problem, seed=0, time_limit=time_limit,
+                            executor=Executor(workers=synth_workers))
     except InfeasibleError as err:
         row.update(status="infeasible", message=str(err))
     except NotFoundError as err:
@@ -128,7 +136,11 @@ def main(argv=None) -> int:
     ap.add_argument("--count", type=int, default=None,
                     help="number of problems (default 200, with --tracking 100)")
     ap.add_argument("--seed", type=int, default=0, help="first problem seed")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=1,
+                    help="problems run at a time (each synthesis then has one BLAS thread)")
+    ap.add_argument("--synth-workers", type=int, default=1, dest="synth_workers",
+                    help="worker processes of each synthesis (its --workers); CPU time then "
+                         "counts the main process only")
     ap.add_argument("--time-limit", type=float, default=None, dest="time_limit")
     ap.add_argument("--json", help="write the rows and the summary to FILE")
     ap.add_argument("--tracking", action="store_true",
@@ -140,9 +152,11 @@ def main(argv=None) -> int:
         from joblib import Parallel, delayed
 
         results = Parallel(n_jobs=args.workers, return_as="generator")(
-            delayed(run_one)(s, args.time_limit, args.tracking) for s in seeds)
+            delayed(run_one)(s, args.time_limit, args.tracking, args.synth_workers)
+            for s in seeds)
     else:
-        results = (run_one(s, args.time_limit, args.tracking) for s in seeds)
+        results = (run_one(s, args.time_limit, args.tracking, args.synth_workers)
+                   for s in seeds)
     rows = []
     for r in results:
         rows.append(r)

@@ -119,7 +119,8 @@ def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems
 @pytest.mark.slow
 def test_synthesis_with_workers_gives_the_serial_design():
     # a product-form lead-lag: its poles and zeros are the convex stage's outer grid, which
-    # (with its race finalists) runs on the workers
+    # (with its race finalists) runs on the workers; and its attempts come in waves, whose
+    # attempts run side by side on the workers and on copies of the exchange when serial
     from qftsynth.problem import problem_from_dict
     from qftsynth.randomproblems import planted_tracking_problem
     from qftsynth.synth.driver import run_synthesis
@@ -137,3 +138,6 @@ def test_synthesis_with_workers_gives_the_serial_design():
 
     assert strip(serial.design) == strip(par.design)
     assert serial.iterations == par.iterations and serial.solves == par.solves
+    assert (serial.rounds, serial.checks) == (par.rounds, par.checks)
+    assert serial.starts.to_json() == par.starts.to_json()
+    assert serial.starts.attempts >= 2      # a wave of two ran

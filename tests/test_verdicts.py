@@ -395,10 +395,11 @@ def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
     from qftsynth.synth.driver import SAME_POINT, _Attempt, _rejoined
 
     p = _problem(UNSTABLE, [{"kind": "stability", "bound": 1.5}],
-                 {"structure": "g", "params": {"g": [1e-3, 1e4]}})
+                 {"structure": "g", "params": {"g": [1e-3, 1e4]}}, solver={"starts": 3})
     res = run_synthesis(p, seed=0)
-    # the second start reaches the least gain again: one check, two certified starts
-    assert res.starts.certified_starts == 2 and res.starts.rejoined == 1 and res.checks == 1
+    # every start reaches the least gain: the two of the first wave, side by side, are each
+    # checked; the third, after the wave, rejoins without a check of its own
+    assert res.starts.certified_starts == 3 and res.starts.rejoined == 2 and res.checks == 2
     assert res.starts.spread == 0.0 and not res.time_limited
     # "the same design" means equal to SAME_POINT of the scaled range, nothing looser
     st = Structure.parse("k*(s/z+1)/(s/p+1)", {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e4]})

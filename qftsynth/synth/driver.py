@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -13,7 +14,7 @@ import numpy as np
 from ..check import check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
-from ..parallel import SERIAL, Executor
+from ..parallel import SERIAL, Executor, parallel_map
 from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
@@ -292,7 +293,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     bound = None                   # the branch-and-bound lower bound, once a design is in hand
     early_bound = None             # the same without a design, after the first failed attempt
     stalled = 0                    # attempts in a row that did not improve on the incumbent
-    for a in range(MAX_ATTEMPTS):
+    a = 0
+    while a < MAX_ATTEMPTS:
         quota_met = sum(x.certified for x in attempts) >= wanted
         if quota_met and _escape_base(run, incumbent, escapes) is None:
             stop = "quota"
@@ -305,47 +307,70 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         if run.out_of_time(have_design=incumbent is not None):
             stop = "time_limit"
             break
-        warm = incumbent.values if (incumbent is not None and a == 0) else None
-        if quota_met:
-            # the quota of certified attempts is met; a best point on a range limit is often a
-            # degenerate basin (a pole pushed out of the band): one more attempt from inside
-            warm = _escape_start(run, incumbent, escapes, seed=seed + a)
-        # two-degree-of-freedom problems: while nothing is certified, every other attempt
-        # designs C for a prefilter fitted to the tracking bounds themselves, so that C keeps
-        # the room the prefilter structure needs (fitting F after the cheapest C can leave it
-        # none); once a design is certified, that room exists and the quota's attempts are plain
-        alternate = a % 2 == 1 and incumbent is None
-        if alternate and not bounds_F:
-            bounds_F.append(_prefilter_for_bounds(problem))
+        # a wave of attempts, each planned from what is known before the wave: they do not
+        # depend on one another, so they may run side by side on the workers, and the wave
+        # is the same whatever the number of workers
+        size = 1 if quota_met else min(
+            WAVE, wanted - sum(x.certified for x in attempts), MAX_ATTEMPTS - a)
         known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
-        att = run.attempt(seed=seed + a, warm=warm, fixed_F=bounds_F[0] if alternate else None,
-                          have_design=incumbent is not None, known=known)
-        if escapes and warm is escapes[-1]:
-            att = replace(att, source="escape")
-        attempts.append(att)
-        if incumbent is not None:
-            improves = att.certified and att.objective < incumbent.objective - STALL_GAIN
-            stalled = 0 if improves else stalled + 1
-        if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
-            incumbent = att
-            if bound is None:
-                bound = _lower_bound(run, incumbent)
-            if bound is not None and bound.value_db >= _hf_db(incumbent) - BOUND_GAP_DB:
-                # no design of this structure is more than the tolerance better: proved
-                stop = "bound"
+        plans = []
+        for k in range(a, a + size):
+            warm = incumbent.values if (incumbent is not None and k == 0) else None
+            if quota_met:
+                # the quota of certified attempts is met; a best point on a range limit is
+                # often a degenerate basin (a pole pushed out of the band): one more attempt
+                # from inside
+                warm = _escape_start(run, incumbent, escapes, seed=seed + k)
+            # two-degree-of-freedom problems: while nothing is certified, every other attempt
+            # designs C for a prefilter fitted to the tracking bounds themselves, so that C
+            # keeps the room the prefilter structure needs (fitting F after the cheapest C can
+            # leave it none); once a design is certified, that room exists and the quota's
+            # attempts are plain
+            alternate = k % 2 == 1 and incumbent is None
+            if alternate and not bounds_F:
+                bounds_F.append(_prefilter_for_bounds(problem))
+            plans.append(dict(seed=seed + k, warm=warm,
+                              fixed_F=bounds_F[0] if alternate else None,
+                              have_design=incumbent is not None, known=known))
+        a += size
+        done = False
+        wave = _run_wave(run, plans)
+        for i, (plan, att) in enumerate(zip(plans, wave)):
+            if escapes and plan["warm"] is escapes[-1]:
+                att = replace(att, source="escape")
+            if att.certified and not att.rejoined and _rejoined(
+                    problem.controller, att.values, [x for x in wave[:i] if x.certified]):
+                # the optimum an earlier attempt of its wave certified, found again (and,
+                # the two being side by side, checked again)
+                att = replace(att, rejoined=True)
+            attempts.append(att)
+            if incumbent is not None:
+                improves = att.certified and att.objective < incumbent.objective - STALL_GAIN
+                stalled = 0 if improves else stalled + 1
+            if att.certified and (incumbent is None
+                                  or att.objective < incumbent.objective - 1e-12):
+                incumbent = att
+                if bound is None:
+                    bound = _lower_bound(run, incumbent)
+                if bound is not None and bound.value_db >= _hf_db(incumbent) - BOUND_GAP_DB:
+                    # no design of this structure is more than the tolerance better: proved
+                    stop, done = "bound", True
+                    break
+            if incumbent is None and not proof_tried and not any(x.certified for x in wave):
+                # the first attempt failed (and none of its wave succeeded): a
+                # structure-free proof, if there is one, settles it
+                proof_tried = True
+                _raise_if_proved(problem)
+                # ... and a proof for this structure ends the search: the branch and bound
+                # that excludes its whole parameter box leaves no attempt anything to find
+                early_bound = _lower_bound(run, None)
+                if early_bound is not None and early_bound.excludes_structure:
+                    stop, done = "excluded", True
+                    break
+            if att.settled:
+                stop, done = "settled", True
                 break
-        if incumbent is None and not proof_tried:
-            # the first attempt failed: a structure-free proof, if there is one, settles it
-            proof_tried = True
-            _raise_if_proved(problem)
-            # ... and a proof for this structure ends the search: the branch and bound that
-            # excludes its whole parameter box leaves no attempt anything to find
-            early_bound = _lower_bound(run, None)
-            if early_bound is not None and early_bound.excludes_structure:
-                stop = "excluded"
-                break
-        if att.settled:
-            stop = "settled"
+        if done:
             break
     if incumbent is None:
         if not proof_tried:
@@ -444,6 +469,72 @@ def _raise_if_proved(problem: Problem) -> None:
 
 
 MAX_ATTEMPTS = 64
+
+#: attempts per wave: planned together from the state before the wave, run side by side when
+#: there are workers, merged in order (a constant, so that the design does not depend on the
+#: number of workers)
+WAVE = 2
+
+
+def _run_wave(run: "Exchange", plans: list[dict]) -> list["_Attempt"]:
+    """The attempts of ``plans`` (keyword arguments of :meth:`Exchange.attempt`), as if each
+    ran alone on the exchange as it is now; their design-set growth and statistics are then
+    merged into ``run`` in plan order.
+
+    One attempt runs here on ``run`` itself (with the run's executor inside it); several run
+    on copies — on the workers when there are some — each with a serial executor, so the
+    results are the same on any number of workers."""
+    if len(plans) == 1:
+        return [run.attempt(**plans[0])]
+    local = run.executor.is_serial or run.executor.scheduler is not None
+    # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
+    # run's deadline, so the wave stays here)
+    outs = parallel_map(_WaveAttempt(run), plans, SERIAL if local else run.executor)
+    n_extra = len(run.ds.extra)
+    before = replace(run.state, log=list(run.state.log))
+    for out in outs:
+        run.ds.add(out.omega, out.extra[n_extra:])
+        _merge_state(run.state, before, out.state)
+    return [out.attempt for out in outs]
+
+
+@dataclass(frozen=True)
+class _WaveOutcome:
+    """An attempt of a wave, with the design set and the statistics it ended with."""
+
+    attempt: "_Attempt"
+    omega: np.ndarray
+    extra: list
+    state: ExchangeState
+
+
+@dataclass(frozen=True)
+class _WaveAttempt:
+    """One attempt of a wave on a copy of the exchange (a picklable task)."""
+
+    run: "Exchange"
+
+    def __call__(self, plan: dict) -> _WaveOutcome:
+        from ..progress import set_quiet
+
+        ds = copy.copy(self.run.ds)
+        ds.extra = list(ds.extra)
+        state = replace(self.run.state, log=list(self.run.state.log))
+        sub = replace(self.run, ds=ds, state=state, executor=SERIAL)
+        if not self.run.executor.is_serial:
+            set_quiet(True)     # (a worker: the bars of side-by-side attempts would interleave)
+        att = sub.attempt(**plan)
+        return _WaveOutcome(att, ds.omega, list(ds.extra), state)
+
+
+def _merge_state(state: ExchangeState, before: ExchangeState, after: ExchangeState) -> None:
+    """Add what one attempt of a wave did (``after`` less ``before``) to ``state``."""
+    for name in ("rounds", "iterations", "solves", "checks"):
+        setattr(state, name, getattr(state, name) + getattr(after, name) - getattr(before, name))
+    state.log.extend(after.log[len(before.log):])
+    state.longest_check = max(state.longest_check, after.longest_check)
+    state.longest_round = max(state.longest_round, after.longest_round)
+    state.clock_stopped = state.clock_stopped or after.clock_stopped
 
 
 @dataclass(frozen=True)
