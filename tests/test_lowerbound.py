@@ -113,10 +113,12 @@ def test_enclosure_contains_the_values():
         assert np.all(ang + 2 * np.pi * k <= enc.ph[0] + 1e-12)
 
 
-def test_a_structure_the_bound_excludes_ends_the_search_after_one_attempt():
+def test_a_structure_the_bound_excludes_ends_the_search_after_the_first_wave():
     # the one-gain problem with the gain confined below the least feasible one (g* = 4.02):
-    # the branch and bound excludes the whole box, so no further seed is tried, and the
-    # verdict says that this structure — not the specs — is what is proved impossible
+    # the branch and bound excludes the whole box, so no seed after the first wave's is
+    # tried, and the verdict says that this structure — not the specs — is what is proved
+    # impossible
+    from qftsynth.synth.driver import WAVE
     from qftsynth.errors import NotFoundError
     from qftsynth.synth.diagnosis import not_found_heading
 
@@ -125,6 +127,6 @@ def test_a_structure_the_bound_excludes_ends_the_search_after_one_attempt():
     with pytest.raises(NotFoundError) as err:
         run_synthesis(problem_from_dict(data))
     rep = err.value.report
-    assert rep["attempts"] == 1 and "branch and bound" in rep["stopped_by"]
+    assert rep["attempts"] == WAVE and "branch and bound" in rep["stopped_by"]
     assert rep["lower_bound"]["excludes_structure"]
     assert not_found_heading(err.value).startswith("proved for this structure")

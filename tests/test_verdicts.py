@@ -438,15 +438,18 @@ def test_the_lazy_gain_scan_finds_the_least_worst_abscissa_exactly():
             assert scan_minimum(st, oracle, zs) == (int(np.argmin(full)), float(full.min()))
 
 
-def test_a_gain_that_no_value_stabilises_is_settled_in_one_attempt():
+def test_a_gain_that_no_value_stabilises_is_settled_in_the_first_wave():
     # k/(s²(s/20+1)) under a static gain: s³/20 + s² + gk has a zero s¹ coefficient, so by
     # Routh no gain stabilises it; the exact stabilising set of the gain line says so, and
-    # the search stops instead of trying 64 seeds of a one-parameter structure
+    # the search stops after the first wave instead of trying 64 seeds of a one-parameter
+    # structure
+    from qftsynth.synth.driver import WAVE
+
     p = _problem({"expr": "k/(s^2*(s/20 + 1))", "params": {"k": [1, 4]}},
                  [{"kind": "stability", "bound": 1.3}],
                  {"structure": "g", "params": {"g": [1e-3, 1e4]}})
     with pytest.raises(NotFoundError) as err:
         run_synthesis(p, seed=0, time_limit=60)
     assert "no gain in" in err.value.reason and "exact" in err.value.reason
-    assert err.value.report["attempts"] == 1
+    assert err.value.report["attempts"] == WAVE
     assert "stabilising set" in err.value.report["stopped_by"]

@@ -333,17 +333,19 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                               fixed_F=bounds_F[0] if alternate else None,
                               have_design=incumbent is not None, known=known))
         a += size
-        done = False
         wave = _run_wave(run, plans)
         for i, (plan, att) in enumerate(zip(plans, wave)):
             if escapes and plan["warm"] is escapes[-1]:
-                att = replace(att, source="escape")
+                wave[i] = att = replace(att, source="escape")
             if att.certified and not att.rejoined and _rejoined(
                     problem.controller, att.values, [x for x in wave[:i] if x.certified]):
                 # the optimum an earlier attempt of its wave certified, found again (and,
                 # the two being side by side, checked again)
-                att = replace(att, rejoined=True)
-            attempts.append(att)
+                wave[i] = replace(att, rejoined=True)
+        # every attempt the wave ran is counted, also those after one that ends the search
+        attempts.extend(wave)
+        done = False
+        for att in wave:
             if incumbent is not None:
                 improves = att.certified and att.objective < incumbent.objective - STALL_GAIN
                 stalled = 0 if improves else stalled + 1
