@@ -118,9 +118,9 @@ def test_a_structure_the_bound_excludes_ends_the_search_after_the_first_wave():
     # the branch and bound excludes the whole box, so no seed after the first wave's is
     # tried, and the verdict says that this structure — not the specs — is what is proved
     # impossible
-    from qftsynth.synth.driver import WAVE
     from qftsynth.errors import NotFoundError
     from qftsynth.synth.diagnosis import not_found_heading
+    from qftsynth.synth.driver import WAVE
 
     data = _gain_problem()
     data["controller"]["params"]["g"] = [1e-3, 3.5]
