@@ -318,6 +318,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
         if eso is not None and spec.kind == "general":
             raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
                              "own reference and effort paths)", key=f"spec[{i}].kind")
+        if spec.is_margin:
+            _keyed(f"spec[{i}]", _margin_fits, spec, plant, eso, sampling)
     if sensor is not None and eso is not None:
         raise InputError("a [sensor] in the feedback path is not supported with [eso]",
                          key="sensor")
@@ -760,6 +762,33 @@ def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
         if len(w.weights) != n:
             raise InputError(f"has {len(w.weights)} {key}s for {n} models (one per model, "
                              "in the order of [plant] models)", key=key)
+
+
+def _margin_fits(spec: Spec, plant: PlantSet, eso, sampling) -> None:
+    """Margin and crossover specs are properties of every member's own loop: they need
+    members with one frequency response each (not a disk of plants per frequency), the plain
+    loop (not the ESO's), a continuous one (the w-plane of a sampled-data design warps the
+    crossover frequencies), and a per-model list one value per model."""
+    if eso is not None:
+        raise InputError(f"{spec.kind} is not available with [eso] (its loop is the complete "
+                         "ESO law; bound |S| or |T| instead)", key="kind")
+    if sampling is not None:
+        raise InputError(f"{spec.kind} is not supported with a sampled-data controller (dt)",
+                         key="kind")
+    if plant.kind == "disk" or plant.member_disk is not None:
+        raise InputError(f"{spec.kind} is defined per plant member; with disk uncertainty "
+                         "([plant.uncertainty]) bound |S| or |T| instead", key="kind")
+    cb = spec.crossover
+    if cb is None or not cb.per_member:
+        return
+    n = plant.model_count
+    if n is None:
+        raise InputError("a list of crossover bounds (one per model) needs a model-list "
+                         "plant ([plant] models)", key=cb.lists[0])
+    for key, v in (("min", cb.lower), ("max", cb.upper)):
+        if key in cb.lists and v is not None and len(v) != n:
+            raise InputError(f"has {len(v)} values for {n} models (one per model, in the "
+                             "order of [plant] models)", key=key)
 
 
 def _parameter_weight_fits(w: ParameterWeight, plant: PlantSet, design: tuple[float, ...],

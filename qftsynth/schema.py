@@ -69,7 +69,7 @@ _WEIGHT = ("number", "string", "table")
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
                   "control_effort | tracking | reference_effort | general | disturbance_rms | "
-                  "step | steady_state_error. "
+                  "step | steady_state_error | gain_margin | phase_margin | crossover. "
                   "reference_effort is |F·C·S| (control from the reference through the "
                   "prefilter; with [eso] |F·H1'·F_o·C_o·S|); control_effort with [eso] is "
                   "|C_total·S|, C_total = H1'(F_o·C_o + H2); general is "
@@ -85,8 +85,33 @@ _SPEC_FIELDS = {
                   "translation. steady_state_error (keys input, bound, band, name) bounds "
                   "|e_ss| of the loop (e = S·r) for a step, ramp or parabola: the checker "
                   "evaluates the limit exactly on every member (loop type), synthesis uses "
-                  "|S(jω)| ≤ bound·ω^k below the lowest design frequency (or on band).",
+                  "|S(jω)| ≤ bound·ω^k below the lowest design frequency (or on band). "
+                  "gain_margin (keys value, unit, name), phase_margin (value, name) and "
+                  "crossover (min, max, name) are properties of every member's loop "
+                  "L = P·C·H, checked exactly from its crossings on the dense grid: every "
+                  "phase crossover (∠L = −180° mod 360°) at least the factor value from "
+                  "|L| = 1 (either way, as python-control's stability_margins), every gain "
+                  "crossover (|L| = 1) at least value degrees from −180°, |L| ≥ 1 below min "
+                  "and |L| ≤ 1 above max; synthesis excludes disks around the margin's "
+                  "segment and arc of the Nichols chart and bounds |L| below min / above max "
+                  "(docs/howto/spec-forms.md). Not with [eso], dt or disk uncertainty; no "
+                  "band.",
                   required=True, example='"stability"'),
+    "value": Field(("number",), "gain_margin: the required gain margin, a factor > 1 "
+                   "(at most 1000), or in dB with unit = \"db\"; phase_margin: the required "
+                   "phase margin in degrees, in (0, 180). The excess is reported as "
+                   "20·log10(required/achieved) in the dB column, and in dB (gain) or degrees "
+                   "(phase) beside it.", example="2 or 60"),
+    "unit": Field(("string",), "gain_margin only: \"abs\" (value is a factor) or \"db\".",
+                  default="abs"),
+    "min": Field(("number", "array"), "crossover only: the lowest gain crossover must be at "
+                 "least min rad/s (|L| ≥ 1 for every ω ≤ min); with a model-list plant also "
+                 "an array, one per model in the order of [plant] models. The excess is "
+                 "20·log10(min/ω_c) dB (and min − ω_c rad/s).",
+                 example="0.08 or [0.19, 0.007, 0.071]"),
+    "max": Field(("number", "array"), "crossover only: the highest gain crossover must be at "
+                 "most max rad/s (|L| ≤ 1 for every ω ≥ max); one per model as for min. The "
+                 "excess is 20·log10(ω_c/max) dB (and ω_c − max rad/s).", example="10"),
     "overshoot": Field(("number",), "step only, required: largest overshoot of y/r as a "
                        "fraction in (0, 1).", example="0.2"),
     "settling_time": Field(("number",), "step only, required: 2 % settling time in seconds "
@@ -135,7 +160,7 @@ _SPEC_FIELDS = {
 
 _ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items()
                     if k not in ("a", "b", "c", "d", "overshoot", "settling_time", "input",
-                                 "disturbance", "reference")}
+                                 "disturbance", "reference", "value", "unit", "min", "max")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "

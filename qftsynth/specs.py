@@ -22,13 +22,26 @@ kind                          inequality
                               output under white noise through ``D`` (e.g. the wind torque
                               path G_d·H of (3.22)) against the reference controller's,
                               ``S_ref = 1/(1 + P*C_ref)``; ``rms(G)² = ∫|G(jω)|² dω``
+``gain_margin``               every phase crossover ``∠L = −180°`` (mod 360°) at least a
+                              factor ``g`` from ``|L| = 1`` (either way: ``|L| ≤ 1/g`` or
+                              ``|L| ≥ g``): the loop stays stable for any gain change in
+                              ``[1/g, g]``
+``phase_margin``              every gain crossover ``|L| = 1`` at least ``φ`` from
+                              ``−180°`` (either way)
+``crossover``                 ``|L| ≥ 1`` for ω ≤ ``ω_min`` (the lowest gain crossover is at
+                              least ``ω_min``) and/or ``|L| ≤ 1`` for ω ≥ ``ω_max`` (the
+                              highest at most ``ω_max``)
 ``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
 ``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
                               or the ratio form ``max/min <= upper/lower``     (3.16)
 ============================  ====================================================
 
 Results are reported as *excess in dB*: ``20*log10(value/bound)`` for upper bounds and
-``20*log10(bound/value)`` for lower bounds, so ``<= 0`` means met.
+``20*log10(bound/value)`` for lower bounds, so ``<= 0`` means met.  The margin kinds are lower
+bounds on a margin, with the same convention: ``20*log10(g/GM)`` (the margin in dB below the
+required one), ``20*log10(φ/PM)`` for the phase margin and ``20*log10(ω_min/ω_c)`` or
+``20*log10(ω_c/ω_max)`` for the crossover; their results also carry the excess in the spec's own
+unit (dB, degrees, rad/s), see :class:`qftsynth.check.SpecResult`.
 
 References
 ----------
@@ -64,12 +77,19 @@ __all__ = [
     "QFT_KINDS",
     "ESO_KINDS",
     "parse_band",
+    "CrossoverBounds",
+    "MARGIN_KINDS",
     "excess_upper_db",
     "excess_lower_db",
 ]
 
+MARGIN_KINDS = ("gain_margin", "phase_margin", "crossover")
+"""Kinds on the crossings of the loop ``L = P·C·H`` rather than on a closed-loop magnitude:
+the checker evaluates them from the crossings of every sampled loop, synthesis by rows that
+exclude disks around the margins' segment and arc of the Nichols chart (gain and phase
+margin) or bound ``|L|`` on either side of the crossover bounds."""
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking", "reference_effort", "general", "disturbance_rms")
+             "tracking", "reference_effort", "general", "disturbance_rms") + MARGIN_KINDS
 GENERAL_KEYS = ("a", "b", "c", "d")
 RMS_KEYS = ("disturbance", "reference")
 """Keys of the ``disturbance_rms`` kind: the disturbance path and the reference controller."""
@@ -355,6 +375,92 @@ def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
 
 
 @dataclass(frozen=True)
+class CrossoverBounds:
+    """Bounds on the gain crossovers of the loop ``L = P·C·H`` (``kind = "crossover"``).
+
+    ``lower``: ``|L(jω)| ≥ 1`` for every ω ≤ ``lower`` (the lowest gain crossover is at least
+    ``lower``); ``upper``: ``|L(jω)| ≤ 1`` for every ω ≥ ``upper`` (the highest at most
+    ``upper``).  Each is one value for every member, or one per model of a model list, in the
+    order of ``[plant] models``.
+
+    Attributes
+    ----------
+    lower, upper : tuple of float or None
+        rad/s: one value, or one per model for the keys in ``lists``.
+    lists : tuple of str
+        The keys (``"min"``, ``"max"``) the file gave as a list, one value per model.
+    """
+
+    lower: tuple[float, ...] | None = None
+    upper: tuple[float, ...] | None = None
+    lists: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.lower is None and self.upper is None:
+            raise InputError("a crossover spec needs min and/or max (rad/s)", key="min")
+        for key, v in (("min", self.lower), ("max", self.upper)):
+            if v is None:
+                continue
+            if not v or any(not (math.isfinite(x) and x > 0) for x in v):
+                raise InputError("must be a positive frequency in rad/s (or one per model)",
+                                 key=key)
+            if key not in self.lists and len(v) != 1:
+                raise InputError("one value, or a list with one per model", key=key)
+        if self.lower is not None and self.upper is not None:
+            lo, hi = self.lower, self.upper
+            if len(lo) != len(hi) and 1 not in (len(lo), len(hi)):
+                raise InputError(f"min has {len(lo)} values and max {len(hi)}: give one per "
+                                 "model in both (or one number)", key="max")
+            n = max(len(lo), len(hi))
+            lo, hi = (lo * n if len(lo) == 1 else lo), (hi * n if len(hi) == 1 else hi)
+            for i, (a, b) in enumerate(zip(lo, hi)):
+                if not a < b:
+                    where = f" (model {i})" if n > 1 else ""
+                    raise InputError(f"min {a:g} rad/s must be below max {b:g} rad/s{where}",
+                                     key="min")
+
+    @property
+    def per_member(self) -> bool:
+        """Whether a bound is given per model."""
+        return bool(self.lists)
+
+    def for_members(self, members: np.ndarray | None, n: int) -> tuple[np.ndarray,
+                                                                          np.ndarray]:
+        """``(lower, upper)`` per row, shape ``(n,)``: 0 where there is no lower bound and
+        ``inf`` where there is no upper one.  ``members`` maps the rows to their models (needed
+        for a per-model list)."""
+        def one(key: str, v: tuple[float, ...] | None, empty: float) -> np.ndarray:
+            if v is None:
+                return np.full(n, empty)
+            if key not in self.lists:
+                return np.full(n, v[0])
+            if members is None:
+                raise ValueError("a per-model crossover bound needs the model of every row")
+            return np.asarray(v, dtype=float)[np.asarray(members, dtype=int)]
+
+        return one("min", self.lower, 0.0), one("max", self.upper, math.inf)
+
+    def describe(self) -> str:
+        def fmt(key: str, v: tuple[float, ...]) -> str:
+            return ("[" + ", ".join(f"{x:g}" for x in v) + "] (per model)"
+                    if key in self.lists else f"{v[0]:g}")
+
+        parts = []
+        if self.lower is not None:
+            parts.append(f"ω_c ≥ {fmt('min', self.lower)} rad/s")
+        if self.upper is not None:
+            parts.append(f"ω_c ≤ {fmt('max', self.upper)} rad/s")
+        return " and ".join(parts)
+
+    def to_json(self) -> dict:
+        out: dict = {}
+        for key, v in (("min", self.lower), ("max", self.upper)):
+            if v is not None:
+                out[key] = list(v) if key in self.lists else v[0]
+        return out
+
+
+@dataclass(frozen=True)
 class Spec:
     """One specification of a problem.
 
@@ -383,6 +489,11 @@ class Spec:
     reference : Expression or None
         ``disturbance_rms`` only: the reference controller ``C_ref(s)`` whose RMS the bound
         (a constant ratio) is relative to.
+    value : float or None
+        ``gain_margin``: the required margin as a factor ``g > 1`` (the file may give it in
+        dB); ``phase_margin``: the required margin in degrees, in (0, 180).
+    crossover : CrossoverBounds or None
+        ``crossover`` only: the bounds on the gain crossovers.
     """
 
     kind: str
@@ -401,11 +512,19 @@ class Spec:
     input of order k (0 step, 1 ramp, 2 parabola) exactly and compares it with ε."""
     disturbance: "Weight | MemberWeights | ParameterWeight | None" = None
     reference: Expression | None = None
+    value: float | None = None
+    crossover: CrossoverBounds | None = None
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
             raise InputError(f"unknown spec kind {self.kind!r}; expected one of "
                              f"{', '.join(SPEC_KINDS)}", key="kind")
+        if self.kind in MARGIN_KINDS:
+            self._check_margin()
+            return
+        if self.value is not None or self.crossover is not None:
+            raise InputError("value and min/max belong to the margin and crossover kinds",
+                             key="value")
         two_sided = self.kind in ("tracking", "model_matching")
         if two_sided:
             if self.bound is not None:
@@ -450,6 +569,43 @@ class Spec:
                 raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
                                  "(hi may be inf)", key="band")
 
+    def _check_margin(self) -> None:
+        """A margin or crossover spec: only its own fields, no band (a property of the whole
+        loop), and a meaningful value."""
+        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
+                    "steady_state"):
+            if getattr(self, key) is not None:
+                raise InputError(f"{key} does not apply to kind {self.kind}", key=key)
+        if self.band is not None:
+            raise InputError(f"{self.kind} is a property of the whole loop (its crossings), "
+                             "not of a band: remove band", key="band")
+        if self.form != "bounds":
+            raise InputError("form applies only to tracking and model_matching", key="form")
+        if self.kind == "crossover":
+            if self.value is not None:
+                raise InputError("crossover takes min and/or max (rad/s), not value",
+                                 key="value")
+            if not isinstance(self.crossover, CrossoverBounds):
+                raise InputError("a crossover spec needs min and/or max (rad/s)", key="min")
+            return
+        if self.crossover is not None:
+            raise InputError(f"min/max apply to kind crossover, not {self.kind}", key="min")
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"{self.kind} needs a finite number value", key="value")
+        if self.kind == "gain_margin" and not 1.0 < v <= GM_MAX:
+            raise InputError(f"a gain margin is a factor in (1, {GM_MAX:g}] (0 to "
+                             f"{20 * math.log10(GM_MAX):g} dB), got {v:g}", key="value")
+        if self.kind == "phase_margin" and not 0.0 < v < 180.0:
+            raise InputError(f"a phase margin is in (0, 180) degrees, got {v:g}", key="value")
+        object.__setattr__(self, "value", float(v))
+
+    @property
+    def is_margin(self) -> bool:
+        """A margin or crossover spec (:data:`MARGIN_KINDS`): evaluated from the loop's
+        crossings, not as a closed-loop magnitude per frequency."""
+        return self.kind in MARGIN_KINDS
+
     @property
     def is_eso(self) -> bool:
         return self.kind in ESO_KINDS
@@ -485,6 +641,12 @@ class Spec:
 
     def formula(self) -> str:
         """The inequality in words, for reports."""
+        if self.kind == "gain_margin":
+            return f"gain margin ≥ {self.value:g} ({20 * math.log10(self.value):.4g} dB)"
+        if self.kind == "phase_margin":
+            return f"phase margin ≥ {self.value:g}°"
+        if self.kind == "crossover":
+            return f"gain crossover {self.crossover.describe()}"
         quantity = {
             "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
             "control_effort": "|C·S|", "tracking": "|F·P·C·S|",
@@ -532,6 +694,10 @@ class Spec:
             out["disturbance"] = self.disturbance.to_json()
         if self.reference is not None:
             out["reference"] = self.reference.text
+        if self.value is not None:
+            out["value"] = self.value
+        if self.crossover is not None:
+            out.update(self.crossover.to_json())
         return out
 
     def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
@@ -583,6 +749,9 @@ class Spec:
         if isinstance(raw.get("kind"), str) and raw["kind"] in TIME_KINDS and \
                 TIME_KINDS[raw["kind"]] in allowed_kinds:
             return _time_domain_spec(raw)
+        if isinstance(raw.get("kind"), str) and raw["kind"] in MARGIN_KINDS and \
+                raw["kind"] in allowed_kinds:
+            return _margin_spec(raw)
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
                  *RMS_KEYS}
         for key in raw:
@@ -648,6 +817,73 @@ class Spec:
                                      "disturbance_rms", key=k)
         return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
                    **weights, **extra)
+
+
+GM_MAX = 1000.0
+"""Largest gain margin a spec may ask for (60 dB): the checker resolves the phase crossovers
+of a delayed loop down to ``|L| = 1/(10·g)``, and a larger requirement is not a margin but a
+gain limit."""
+MARGIN_KEYS = {"gain_margin": ("kind", "value", "unit", "name"),
+               "phase_margin": ("kind", "value", "name"),
+               "crossover": ("kind", "min", "max", "name")}
+"""Keys of each margin kind in a ``[[spec]]`` table."""
+
+
+def _margin_spec(raw: Mapping) -> "Spec":
+    """A ``gain_margin``, ``phase_margin`` or ``crossover`` spec from its ``[[spec]]`` table."""
+    kind = raw["kind"]
+    known = MARGIN_KEYS[kind]
+    for key in raw:
+        if key == "band":
+            raise InputError(f"{kind} is a property of the whole loop (its crossings), not "
+                             "of a band: remove band", key="band")
+        if key not in known:
+            raise InputError(f"unknown key for kind {kind} (expected one of "
+                             f"{', '.join(sorted(known))})", key=str(key))
+    name = raw.get("name", "")
+    if not isinstance(name, str):
+        raise InputError("name must be a string", key="name")
+    if kind == "crossover":
+        if "min" not in raw and "max" not in raw:
+            raise InputError("missing: kind crossover needs min and/or max (rad/s)",
+                             key="min")
+        given = {k: _frequencies(raw[k], k) for k in ("min", "max") if k in raw}
+        bounds = CrossoverBounds(lower=given.get("min"), upper=given.get("max"),
+                                 lists=tuple(k for k in given if isinstance(raw[k], list)))
+        return Spec(kind=kind, name=name, crossover=bounds)
+    if "value" not in raw:
+        raise InputError(f"missing: kind {kind} needs value (" + (
+            "the gain margin, a factor > 1 or in dB with unit = \"db\")" if kind ==
+            "gain_margin" else "the phase margin in degrees)"), key="value")
+    v = finite_number(raw["value"])
+    if v is None:
+        raise InputError(f"must be a finite number, got {raw['value']!r}", key="value")
+    if kind == "gain_margin":
+        unit = raw.get("unit", "abs")
+        if unit not in ("abs", "db"):
+            raise InputError(f"must be \"abs\" (a factor) or \"db\", got {unit!r}",
+                             key="unit")
+        if unit == "db":
+            if not 0 < v <= 20 * math.log10(GM_MAX):
+                raise InputError(f"a gain margin in dB is in (0, {20 * math.log10(GM_MAX):g}],"
+                                 f" got {v:g}", key="value")
+            v = 10 ** (v / 20)
+    return Spec(kind=kind, name=name, value=v)
+
+
+def _frequencies(raw: object, key: str) -> tuple[float, ...]:
+    """A crossover bound: a positive number (rad/s) or a non-empty list, one per model."""
+    items = raw if isinstance(raw, list) else [raw]
+    if not items:
+        raise InputError("a per-model list needs one frequency per model", key=key)
+    out = []
+    for i, x in enumerate(items):
+        v = finite_number(x)
+        if v is None or v <= 0:
+            where = f"{key}[{i}]" if isinstance(raw, list) else key
+            raise InputError(f"must be a positive frequency in rad/s, got {x!r}", key=where)
+        out.append(v)
+    return tuple(out)
 
 
 TIME_KINDS = {"step": "tracking", "steady_state_error": "output_disturbance"}

@@ -288,3 +288,26 @@ PARAMETER_BOUND_PATHS = list(key_paths(PARAMETER_BOUNDS))
                 min_size=1, max_size=3))
 def test_mutated_parameter_bound_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(PARAMETER_BOUNDS, mutations)
+
+
+MARGIN_SPECS = {
+    "format": "qftsynth-problem/1", "name": "fz-margins",
+    "plant": {"models": ["exp(-s)/(s + 1)^3", "2*exp(-0.5*s)/((s + 1)*(s + 3))"],
+              "names": ["a", "b"]},
+    "frequencies": {"design": [0.01, 0.1, 1]},
+    "spec": [{"kind": "gain_margin", "value": 6, "unit": "db"},
+             {"kind": "phase_margin", "value": 45},
+             {"kind": "crossover", "min": [0.05, 0.08], "max": 5},
+             {"kind": "stability", "bound": 1.3}],
+    "controller": {"structure": "(b2*s^2 + b1*s + b0)/(s*(s + 50))",
+                   "params": {"b2": [0.01, 100], "b1": [-100, 100], "b0": [0.001, 100]}}}
+MARGIN_SPEC_PATHS = list(key_paths(MARGIN_SPECS))
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(MARGIN_SPEC_PATHS), JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_margin_problems_load_or_fail_cleanly(mutations):
+    """Gain margin, phase margin and crossover specs (per-model lists included)."""
+    _loads_or_fails_cleanly(MARGIN_SPECS, mutations)

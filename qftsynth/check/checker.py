@@ -36,7 +36,7 @@ from ..problem import Problem
 from ..specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
-           "loop_response",
+           "loop_response", "LoopCrossings", "loop_crossings",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
            "nyquist_unstable_count", "measured_loop_verdicts", "refinement_frequencies",
            "scaled_roots", "checker_sample"]
@@ -59,17 +59,30 @@ class SpecResult:
     at_plant_index: int
     applicable: bool = True
     note: str = ""
+    value: float = math.nan
+    """Margin and crossover specs: the achieved margin of the worst plant in ``unit`` (the gain
+    margin in dB, the phase margin in degrees, the crossover in rad/s); NaN otherwise."""
+    excess: float = math.nan
+    """Margin and crossover specs: the signed excess in ``unit`` (required − achieved for the
+    margins and for ``ω_c ≥ min``, achieved − required for ``ω_c ≤ max``; ``<= 0`` met).  The
+    dB figure ``worst_excess_db`` is ``20·log10(required/achieved)`` (the ratio of the two
+    crossover frequencies for ``max``), equal to ``excess`` for the gain margin."""
+    unit: str = ""
+    """``"dB"``, ``"deg"`` or ``"rad/s"`` for margin and crossover specs, else ``""``."""
 
     @property
     def met(self) -> bool:
         return (not self.applicable) or self.worst_excess_db <= MET_TOL_DB
 
     def to_json(self) -> dict:
+        # the margin keys appear only for margin specs: other certificates keep their bytes
+        margin = ({"value": _finite(self.value), "excess": _finite(self.excess),
+                   "unit": self.unit} if self.unit else {})
         return {"kind": self.kind, "name": self.name,
                 "worst_excess_db": _finite(self.worst_excess_db),
                 "at_omega": _finite(self.at_omega), "at_plant": self.at_plant,
                 "met": self.met, "applicable": self.applicable,
-                **({"note": self.note} if self.note else {})}
+                **({"note": self.note} if self.note else {}), **margin}
 
 
 @dataclass(frozen=True)
@@ -189,8 +202,10 @@ class LoopResponse:
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
-        if kind == "disturbance_rms":
-            return None       # an integral over frequency, not a per-frequency magnitude
+        if kind == "disturbance_rms" or spec.is_margin:
+            # an integral over frequency, or a property of the loop's crossings: not a
+            # per-frequency magnitude
+            return None
         if kind == "reference_effort":
             return self.reference_effort
         if kind == "general":
@@ -737,7 +752,8 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
     H = _sensor_at(sensor, omega)
     for j, spec in enumerate(specs):
-        if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms":
+        if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms" \
+                or spec.is_margin:
             continue
         mask = spec.in_band(omega)
         if not mask.any():
@@ -904,6 +920,12 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                 lo = min(lo, spec.band[0])
             # an open band is checked over at least its first decade
             hi = max(hi, 10 * spec.band[0] if spec.open_band else spec.band[1])
+        if spec.crossover is not None:
+            # a crossover bound is checked a decade either side of it
+            if spec.crossover.lower is not None:
+                lo = min(lo, min(spec.crossover.lower) / 10)
+            if spec.crossover.upper is not None:
+                hi = max(hi, 10 * max(spec.crossover.upper))
     c = design.controller
     limit = (0.0, math.inf)
     if problem.sampling is not None:
@@ -974,10 +996,20 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     for j in range(len(specs)):
         omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor,
                                   sensor=problem.sensor)
+    margins = _margin_results(problem, design, sample, omega, specs)
     results = []
     curves = {}
     for j, spec in enumerate(specs):
         label = spec.name or f"{spec.kind}[{j}]"
+        if j in margins:
+            unverified = _unverified_crossover(spec, limit)
+            if unverified:
+                results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
+                                          note=unverified))
+                continue
+            results.append(margins[j][0])
+            curves[label] = margins[j][1]
+            continue
         if spec.is_eso and design.eso is None:
             results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
                                       applicable=False, note="not applicable: the design has "
@@ -1111,6 +1143,460 @@ def _rms_result(spec: Spec, label: str, design: Design, sample: PlantSet, omega:
                            "|D·S|² peaks")
 
 
+# -- margins: the crossings of every loop ---------------------------------------------------
+
+REFINE_ROUNDS = 6
+"""Rounds of the crossing refinement; each shrinks a bracket by ``REFINE_POINTS + 1``."""
+REFINE_POINTS = 7
+TOUCH = 0.05
+"""A grid extremum of ``ln|L|`` (or of the phase's distance from −180°, in rad) closer to 0
+than this is refined, to find a touch of ``|L| = 1`` (of −180°) between grid points."""
+MARGIN_BLOCK = 16
+"""Loops refined together: a round evaluates the block on the union of its brackets' points."""
+DELAY_PHASE_STEP = math.pi / 18
+"""Largest phase step (10°) of a delay between the points of the phase-crossover grid."""
+
+
+@dataclass(frozen=True)
+class LoopCrossings:
+    """The crossings of one loop ``L(jω)`` over a frequency range, refined on its response.
+
+    Attributes
+    ----------
+    gain_omega, gain_phase_deg : ndarray
+        Gain crossovers (``|L| = 1``), increasing, and ``∠L`` there (degrees, in (−180, 180]).
+    phase_omega, phase_gain : ndarray
+        Phase crossovers (``∠L = −180°`` mod 360°), increasing, and ``|L|`` there.
+    omega_range : (float, float)
+        The frequencies examined.
+    above_at_start, above_at_end : bool
+        ``|L| > 1`` at the lowest and at the highest of them.
+    phase_floor : float
+        Phase crossovers where ``|L|`` is below this were not resolved (0: all of them).
+    """
+
+    gain_omega: np.ndarray
+    gain_phase_deg: np.ndarray
+    phase_omega: np.ndarray
+    phase_gain: np.ndarray
+    omega_range: tuple[float, float]
+    above_at_start: bool
+    above_at_end: bool
+    phase_floor: float = 0.0
+
+    def gain_margin_db(self) -> tuple[float, float]:
+        """``(GM, ω)``: the smallest ``|20·log10|L||`` over the phase crossovers (dB, the
+        distance from ``|L| = 1`` either way, as python-control's ``stability_margins``) and
+        where; ``(inf, nan)`` without a phase crossover."""
+        if not self.phase_gain.size:
+            return math.inf, math.nan
+        with np.errstate(divide="ignore"):
+            db = np.abs(20 * np.log10(self.phase_gain))
+        i = int(np.argmin(db))
+        return float(db[i]), float(self.phase_omega[i])
+
+    def phase_margin_deg(self) -> tuple[float, float]:
+        """``(PM, ω)``: the smallest distance of ``∠L`` from −180° (degrees, either way) over
+        the gain crossovers and where; ``(inf, nan)`` without a gain crossover."""
+        if not self.gain_phase_deg.size:
+            return math.inf, math.nan
+        pm = np.abs(np.remainder(self.gain_phase_deg, 360.0) - 180.0)
+        i = int(np.argmin(pm))
+        return float(pm[i]), float(self.gain_omega[i])
+
+    def lowest_crossover(self) -> float:
+        """The lowest frequency where ``|L|`` comes down to 1: the start of the range when
+        ``|L| <= 1`` there already, ``inf`` when ``|L| > 1`` over the whole range."""
+        if not self.above_at_start:
+            return self.omega_range[0]
+        return float(self.gain_omega[0]) if self.gain_omega.size else math.inf
+
+    def highest_crossover(self) -> float:
+        """The highest frequency where ``|L|`` comes down to 1 for the last time: the end of
+        the range when ``|L| > 1`` there still, 0 when ``|L| <= 1`` over the whole range."""
+        if self.above_at_end:
+            return self.omega_range[1]
+        return float(self.gain_omega[-1]) if self.gain_omega.size else 0.0
+
+
+def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
+                   phase_floor: float = 0.0) -> list[LoopCrossings]:
+    """Gain and phase crossovers of a block of loops, refined on their responses.
+
+    Sign changes of ``ln|L|`` (gain) and of the phase's signed distance from −180° (phase)
+    between consecutive points of ``omega`` bracket the crossings; each bracket is narrowed by
+    :data:`REFINE_ROUNDS` rounds of :data:`REFINE_POINTS` evaluations of the response (the
+    root then by linear interpolation in ``ln ω``), so a crossing is located to about
+    ``(REFINE_POINTS + 1)^-REFINE_ROUNDS`` of a grid step, not to the grid.  A grid extremum
+    within :data:`TOUCH` of a crossing is refined as well, so that a loop touching ``|L| = 1``
+    (or −180°) between two points is not missed.  The phase step between consecutive points
+    must be below 180° where phase crossovers matter: the caller's grid resolves them (the
+    checker adds points for delays, :func:`_margin_grid`).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(w) -> ndarray (n_loops, w.size)``: the loops' responses at ``w`` (rad/s).
+    omega : ndarray
+        Increasing frequencies (rad/s).
+    L : ndarray, optional
+        ``evaluate(omega)``, when the caller holds it.
+    phase_floor : float
+        Phase crossovers where ``|L|`` is below it are dropped (``inf``: none are sought).
+
+    Returns
+    -------
+    list of LoopCrossings
+        One per loop (row of ``L``).
+    """
+    w = np.asarray(omega, dtype=float)
+    L = np.atleast_2d(evaluate(w) if L is None else L)
+    n = L.shape[0]
+    with np.errstate(all="ignore"):
+        # a zero of L on the grid (a notch on the axis) is ln|L| = -inf: below 1, no phase
+        ok = np.isfinite(L)
+        f = np.where(ok, np.log(np.abs(np.where(ok, L, 1.0))), np.nan)
+        u = np.angle(-L)                               # ∠L − π wrapped: 0 at −180°
+        d = np.angle(L[:, 1:] / L[:, :-1])             # principal phase step
+    pair = ok[:, :-1] & ok[:, 1:]
+    phase_pair = pair & (L[:, :-1] != 0) & (L[:, 1:] != 0)
+    # brackets: (row, ω_lo, ω_hi, f_lo, f_hi, phase?, reference response, its u)
+    rows: list[int] = []
+    lo: list[float] = []
+    hi: list[float] = []
+    flo: list[float] = []
+    fhi: list[float] = []
+    isph: list[bool] = []
+    ref: list[complex] = []
+    uref: list[float] = []
+
+    def add(r, a, b, fa, fb, ph, lr=1.0 + 0j, ur=0.0):
+        for seq, x in zip((rows, lo, hi, flo, fhi, isph, ref, uref),
+                          (r, a, b, fa, fb, ph, lr, ur)):
+            seq.append(x)
+
+    above = f > 0
+    for r, k in zip(*np.nonzero(pair & (above[:, :-1] != above[:, 1:]))):
+        add(r, w[k], w[k + 1], f[r, k], f[r, k + 1], False)
+    find_phase = math.isfinite(phase_floor)
+    if find_phase:
+        v = u[:, :-1] + d
+        big = np.maximum(np.abs(L[:, :-1]), np.abs(L[:, 1:])) >= phase_floor
+        cross = phase_pair & big & (((u[:, :-1] <= 0) & (v > 0))
+                                    | ((u[:, :-1] > 0) & (v <= 0)))
+        for r, k in zip(*np.nonzero(cross)):
+            add(r, w[k], w[k + 1], u[r, k], v[r, k], True, L[r, k], u[r, k])
+    # touches between grid points: refine the grid extrema near a crossing
+    windows = []
+    if w.size >= 3:
+        inner = ok[:, :-2] & ok[:, 1:-1] & ok[:, 2:]
+        nonzero = phase_pair[:, :-1] & phase_pair[:, 1:]
+        fm, f0, fp = f[:, :-2], f[:, 1:-1], f[:, 2:]
+        peak = (f0 > fm) & (f0 > fp)
+        dip = (f0 < fm) & (f0 < fp)
+        near = inner & (np.abs(f0) < TOUCH) & (above[:, :-2] == above[:, 1:-1]) \
+            & (above[:, 1:-1] == above[:, 2:]) & ((peak & ~above[:, 1:-1])
+                                                 | (dip & above[:, 1:-1]))
+        for r, k in zip(*np.nonzero(near)):
+            windows.append((r, w[k], w[k + 2], bool(peak[r, k]), False, 1.0 + 0j, 0.0))
+        if find_phase:
+            um, u0 = u[:, 1:-1] - d[:, :-1], u[:, 1:-1]
+            up = u0 + d[:, 1:]
+            side = u0 > 0
+            ppeak = (u0 > um) & (u0 > up)
+            pdip = (u0 < um) & (u0 < up)
+            near = nonzero & (np.abs(u0) < TOUCH) & ((um > 0) == side) & ((up > 0) == side) \
+                & ((ppeak & ~side) | (pdip & side)) & (np.abs(L[:, 1:-1]) >= phase_floor)
+            for r, k in zip(*np.nonzero(near)):
+                windows.append((r, w[k], w[k + 2], bool(ppeak[r, k]), True, L[r, k + 1],
+                                u[r, k + 1]))
+    for r, a, b, fa, fb, ph, lr, ur in _touches(evaluate, windows, f, u, w):
+        add(r, a, b, fa, fb, ph, lr, ur)
+    rows_a = np.asarray(rows, dtype=np.int64)
+    isph_a = np.asarray(isph, dtype=np.bool_)
+    roots, at = _refine_brackets(evaluate, rows_a, np.asarray(lo, dtype=float),
+                                 np.asarray(hi, dtype=float), np.asarray(flo, dtype=float),
+                                 np.asarray(fhi, dtype=float), isph_a,
+                                 np.asarray(ref, dtype=complex), np.asarray(uref, dtype=float))
+    out = []
+    first = np.array([f[r, np.flatnonzero(ok[r])[0]] if ok[r].any() else np.nan
+                      for r in range(n)])
+    last = np.array([f[r, np.flatnonzero(ok[r])[-1]] if ok[r].any() else np.nan
+                     for r in range(n)])
+    for r in range(n):
+        g = (rows_a == r) & np.logical_not(isph_a)
+        p = (rows_a == r) & isph_a
+        og, ag = roots[g], at[g]
+        op, ap = roots[p], at[p]
+        if op.size and phase_floor > 0:
+            keep = np.abs(ap) >= phase_floor
+            op, ap = op[keep], ap[keep]
+        gi, pi = np.argsort(og), np.argsort(op)
+        out.append(LoopCrossings(
+            gain_omega=og[gi], gain_phase_deg=np.degrees(np.angle(ag[gi])),
+            phase_omega=op[pi], phase_gain=np.abs(ap[pi]),
+            omega_range=(float(w[0]), float(w[-1])),
+            above_at_start=bool(first[r] > 0), above_at_end=bool(last[r] > 0),
+            phase_floor=float(phase_floor) if find_phase else math.inf))
+    return out
+
+
+def _crossing_values(Lw: np.ndarray, phase: np.ndarray, ref: np.ndarray, uref: np.ndarray
+                     ) -> np.ndarray:
+    """The function whose sign change is a crossing: ``ln|L|`` (gain) or the continuous
+    distance of the phase from −180° (phase: ``uref + ∠(L/ref)``, valid inside the bracket
+    of the reference point)."""
+    with np.errstate(all="ignore"):
+        g = np.log(np.abs(Lw))
+        ph = uref + np.angle(Lw / ref)
+    return np.where(phase, ph, g)
+
+
+def _block_values(evaluate, rows: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``L`` of loop ``rows[i]`` at the points ``pts[i, :]``: one evaluation of the block on
+    the union of the points."""
+    flat = pts.ravel()
+    grid, inv = np.unique(flat, return_inverse=True)
+    Lg = np.atleast_2d(evaluate(grid))
+    return Lg[np.repeat(rows, pts.shape[1]), inv].reshape(pts.shape)
+
+
+def _refine_brackets(evaluate, rows, lo, hi, flo, fhi, phase, ref, uref):
+    """Roots of the bracketed crossings and ``L`` there (see :func:`loop_crossings`)."""
+    if not rows.size:
+        return np.zeros(0), np.zeros(0, dtype=complex)
+    lo, hi, flo, fhi = lo.copy(), hi.copy(), flo.copy(), fhi.copy()
+    t = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
+    for _ in range(REFINE_ROUNDS):
+        pts = lo[:, None] * (hi / lo)[:, None] ** t[None, :]
+        vals = _crossing_values(_block_values(evaluate, rows, pts), phase[:, None],
+                                ref[:, None], uref[:, None])
+        F = np.column_stack([flo, vals, fhi])
+        X = np.column_stack([lo, pts, hi])
+        up = np.where(np.isfinite(F), F > 0, F[:, :1] > 0)
+        change = up[:, :-1] != up[:, 1:]
+        j = np.argmax(change, axis=1)
+        found = change[np.arange(j.size), j]
+        j = np.where(found, j, 0)
+        sel = np.arange(j.size)
+        nlo, nhi = X[sel, j], X[sel, j + 1]
+        nflo, nfhi = F[sel, j], F[sel, j + 1]
+        good = found & np.isfinite(nflo) & np.isfinite(nfhi)
+        lo, hi = np.where(good, nlo, lo), np.where(good, nhi, hi)
+        flo, fhi = np.where(good, nflo, flo), np.where(good, nfhi, fhi)
+    with np.errstate(all="ignore"):
+        frac = np.clip(flo / (flo - fhi), 0.0, 1.0)
+    frac = np.where(np.isfinite(frac), frac, 0.5)
+    roots = lo * (hi / lo) ** frac
+    at = _block_values(evaluate, rows, roots[:, None])[:, 0]
+    return roots, at
+
+
+def _touches(evaluate, windows, f, u, w):
+    """Brackets of crossings hidden between grid points: each window ``[ω_{k−1}, ω_{k+1}]``
+    around a grid extremum near a crossing is narrowed onto the extremum; when it passes the
+    crossing, its two sides are brackets."""
+    if not windows:
+        return []
+    rows = np.array([x[0] for x in windows], dtype=int)
+    a = np.array([x[1] for x in windows])
+    b = np.array([x[2] for x in windows])
+    peak = np.array([x[3] for x in windows])
+    phase = np.array([x[4] for x in windows])
+    ref = np.array([x[5] for x in windows], dtype=complex)
+    uref = np.array([x[6] for x in windows])
+    a0, b0 = a.copy(), b.copy()
+    sign = np.where(peak, 1.0, -1.0)
+    best_w, best_f = np.sqrt(a * b), np.full(a.size, -np.inf)
+    t = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
+    for _ in range(REFINE_ROUNDS):
+        pts = a[:, None] * (b / a)[:, None] ** t[None, :]
+        vals = sign[:, None] * _crossing_values(_block_values(evaluate, rows, pts),
+                                                phase[:, None], ref[:, None], uref[:, None])
+        vals = np.where(np.isfinite(vals), vals, -np.inf)
+        j = np.argmax(vals, axis=1)
+        sel = np.arange(j.size)
+        better = vals[sel, j] > best_f
+        best_f = np.where(better, vals[sel, j], best_f)
+        best_w = np.where(better, pts[sel, j], best_w)
+        X = np.column_stack([a, pts, b])
+        a, b = X[sel, j], X[sel, j + 2]
+    out = []
+    for i in range(rows.size):
+        fk = sign[i] * best_f[i]
+        if (peak[i] and fk > 0) or (not peak[i] and fk <= 0):
+            r = int(rows[i])
+            ka, kb = int(np.searchsorted(w, a0[i])), int(np.searchsorted(w, b0[i]))
+            base = u[r] if phase[i] else f[r]
+            fa = base[ka] if not phase[i] else uref[i] + float(np.angle(
+                np.exp(1j * (u[r, ka] - uref[i]))))
+            fb = base[kb] if not phase[i] else uref[i] + float(np.angle(
+                np.exp(1j * (u[r, kb] - uref[i]))))
+            out.append((r, a0[i], best_w[i], fa, fk, bool(phase[i]), ref[i], uref[i]))
+            out.append((r, best_w[i], b0[i], fk, fb, bool(phase[i]), ref[i], uref[i]))
+    return out
+
+
+def _loop_block(design: Design, sample: PlantSet, idx: np.ndarray, sensor):
+    """``evaluate(w)``: the loops ``P_i·C·H`` of the members ``idx`` at ``w``."""
+    def evaluate(w: np.ndarray) -> np.ndarray:
+        w = np.asarray(w, dtype=float)
+        P = sample.response(w, idx)
+        lr = loop_response(design, P, w, _sensor_at(sensor, w),
+                           sampled=sample.sampling is not None)
+        H = _sensor_at(sensor, w)
+        with np.errstate(all="ignore"):
+            return lr.C_total * P * (1.0 if H is None else H[None, :])
+
+    return evaluate
+
+
+def _margin_grid(omega: np.ndarray, L: np.ndarray, delay: float, floor: float) -> np.ndarray:
+    """The checker's grid plus, for a delayed loop, points at most :data:`DELAY_PHASE_STEP` of
+    delay phase apart wherever some loop of the block has ``|L| >= floor``, so that every
+    phase crossover that matters lies in a bracket of its own."""
+    if delay <= 0 or not math.isfinite(floor):
+        return omega
+    with np.errstate(invalid="ignore"):
+        big = np.flatnonzero(np.any(np.abs(L) >= floor, axis=0))
+    if not big.size:
+        return omega
+    top = omega[min(int(big[-1]) + 1, omega.size - 1)]
+    step = DELAY_PHASE_STEP / delay
+    n = int(min(math.ceil((top - omega[0]) / step) + 1, 400_000))
+    return np.unique(np.concatenate([omega, np.linspace(omega[0], top, max(n, 2))]))
+
+
+def _member_delays(sample: PlantSet, sensor) -> float:
+    """The largest loop delay of the sample's members (s): plant delay plus the sensor's."""
+    extra = float(sensor.rational()[2]) if sensor is not None else 0.0
+    if not sample.has_rational_members:
+        return extra
+    return max((m.delay for m in sample.rational_models()), default=0.0) + extra
+
+
+def _sample_crossings(problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray,
+                      phase_floor: float) -> list[LoopCrossings]:
+    """:func:`loop_crossings` of every member of the checker's sample."""
+    delay = _member_delays(sample, problem.sensor)
+    out: list[LoopCrossings] = []
+    for r in chunks(sample.size, MARGIN_BLOCK):
+        idx = np.arange(r.start, r.stop)
+        evaluate = _loop_block(design, sample, idx, problem.sensor)
+        L = evaluate(omega)
+        grid = _margin_grid(omega, L, delay, phase_floor)
+        if grid.size != omega.size:
+            L = evaluate(grid)
+        out.extend(loop_crossings(evaluate, grid, L, phase_floor=phase_floor))
+    return out
+
+
+def _margin_results(problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray,
+                    specs: Sequence[Spec]) -> dict[int, tuple[SpecResult, tuple]]:
+    """The result and excess curve of every margin and crossover spec (by spec index).
+
+    The crossings of every sampled loop are found once (:func:`loop_crossings`).  Phase
+    crossovers are sought only with a gain margin spec; for a loop with a delay, whose phase
+    turns without end, they are resolved wherever ``|L| >= 1/(10·g)`` for the largest
+    required margin ``g`` (a crossover below that has ten times the margin asked for).
+    """
+    margin = [(j, s) for j, s in enumerate(specs) if s.is_margin]
+    if not margin:
+        return {}
+    gms = [float(s.value) for _, s in margin if s.kind == "gain_margin" and s.value]
+    delayed = _member_delays(sample, problem.sensor) > 0
+    floor = (1.0 / (10.0 * max(gms)) if delayed else 0.0) if gms else math.inf
+    cross = _sample_crossings(problem, design, sample, omega, floor)
+    members = sample.member_keys
+    out = {}
+    for j, spec in margin:
+        label = spec.name or f"{spec.kind}[{j}]"
+        out[j] = _margin_result(spec, label, cross, sample, members, floor)
+    return out
+
+
+def _margin_result(spec: Spec, label: str, cross: list[LoopCrossings], sample: PlantSet,
+                   members: np.ndarray, floor: float) -> tuple[SpecResult, tuple]:
+    """One margin or crossover spec over the sample: per member the excess in dB (and in the
+    spec's unit), the worst member and the curve of excess at each member's crossing."""
+    n = len(cross)
+    ex_db = np.full(n, -math.inf)
+    ex_nat = np.full(n, -math.inf)
+    value = np.full(n, math.nan)
+    at = np.full(n, math.nan)
+    detail = [""] * n
+    g_db = 20 * math.log10(spec.value) if spec.kind == "gain_margin" else math.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if spec.kind == "gain_margin":
+            for i, c in enumerate(cross):
+                gm, w = c.gain_margin_db()
+                value[i], at[i] = gm, w
+                ex_db[i] = ex_nat[i] = g_db - gm
+            unit = "dB"
+        elif spec.kind == "phase_margin":
+            for i, c in enumerate(cross):
+                pm, w = c.phase_margin_deg()
+                value[i], at[i] = pm, w
+                ex_nat[i] = spec.value - pm
+                ex_db[i] = 20 * math.log10(spec.value / pm) if pm > 0 else math.inf
+            unit = "deg"
+        else:
+            unit = "rad/s"
+            lower, upper = spec.crossover.for_members(members, n)
+            for i, c in enumerate(cross):
+                wl, wh = c.lowest_crossover(), c.highest_crossover()
+                e_lo = 20 * math.log10(lower[i] / wl) if lower[i] > 0 else -math.inf
+                has_hi = math.isfinite(upper[i])
+                e_hi = 20 * math.log10(wh / upper[i]) if has_hi and wh > 0 else -math.inf
+                if lower[i] > 0 and (not has_hi or e_lo >= e_hi):
+                    ex_db[i], value[i], at[i] = e_lo, wl, wl
+                    ex_nat[i] = lower[i] - wl if lower[i] > 0 else -math.inf
+                    detail[i] = (f"lowest gain crossover ω_c = {wl:.5g} rad/s (bound ≥ "
+                                 f"{lower[i]:g})" + ("; |L| <= 1 already at the lowest "
+                                                     "checked frequency" if not
+                                                     c.above_at_start else ""))
+                else:
+                    ex_db[i], value[i], at[i] = e_hi, wh, wh
+                    ex_nat[i] = wh - upper[i]
+                    detail[i] = (f"highest gain crossover ω_c = {wh:.5g} rad/s (bound ≤ "
+                                 f"{upper[i]:g})" + ("; |L| > 1 still at the highest "
+                                                     "checked frequency" if c.above_at_end
+                                                     else ""))
+    ex_db = np.where(np.isnan(ex_db), math.inf, ex_db)
+    i = int(np.argmax(ex_db))
+    c = cross[i]
+    if spec.kind == "gain_margin":
+        if math.isfinite(value[i]):
+            k = int(np.argmin(np.abs(c.phase_omega - at[i])))
+            side = " (a gain-reduction margin: |L| > 1 there)" if c.phase_gain[k] > 1 else ""
+            note = (f"gain margin {10 ** (value[i] / 20):.5g} ({value[i]:.3f} dB) at ω = "
+                    f"{at[i]:.5g} rad/s{side}, bound {spec.value:g} ({g_db:.3f} dB): excess "
+                    f"{ex_nat[i]:+.3f} dB")
+        else:
+            note = ("no phase crossover" + (f" with |L| ≥ {floor:.3g}" if floor > 0 else "")
+                    + " on the checked grid: gain margin "
+                    + (f"above {-20 * math.log10(floor):.2f} dB (phase crossovers of the "
+                       "delayed loop are resolved down to that |L|)" if floor > 0
+                       else "unbounded"))
+    elif spec.kind == "phase_margin":
+        note = (f"phase margin {value[i]:.3f}° at ω_c = {at[i]:.5g} rad/s, bound "
+                f"{spec.value:g}°: excess {ex_nat[i]:+.3f}° (the dB column is "
+                f"20·log10({spec.value:g}/{value[i]:.3f}))" if math.isfinite(value[i]) else
+                "no gain crossover on the checked grid: phase margin unbounded")
+    else:
+        note = (f"{detail[i]}: excess {ex_nat[i]:+.4g} rad/s (the dB column is the "
+                "frequency ratio, 20·log10(bound/ω_c) or 20·log10(ω_c/bound))"
+                if detail[i] else "no gain crossover bound applies")
+    result = SpecResult(spec.kind, label, float(ex_db[i]),
+                        float(at[i]) if math.isfinite(at[i]) else math.nan,
+                        sample.labels[i], i, note=note, value=float(value[i]),
+                        excess=float(ex_nat[i]), unit=unit)
+    keep = np.isfinite(at) & np.isfinite(ex_db)
+    order = np.argsort(at[keep], kind="stable")
+    curve = (at[keep][order], ex_db[keep][order])
+    return result, curve
+
+
 def _prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,
                              omega: np.ndarray, limit: tuple[float, float],
                              executor: Executor) -> tuple[RealisabilityResult, ...]:
@@ -1199,6 +1685,20 @@ def _unverified_band(spec: Spec, omega: np.ndarray, limit: tuple[float, float]) 
         return (f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
                 f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified")
     return ""
+
+
+def _unverified_crossover(spec: Spec, limit: tuple[float, float]) -> str:
+    """Why a crossover bound cannot be checked (it lies outside the measured data, or above
+    0.8·π/Ts of a discrete controller), or ''."""
+    cb = spec.crossover
+    if cb is None:
+        return ""
+    bad = [x for x in (cb.lower or ()) if x < limit[0] * (1 - 1e-9)] + \
+        [x for x in (cb.upper or ()) if x > limit[1] * (1 + 1e-9)]
+    if not bad:
+        return ""
+    return (f"crossover bound {bad[0]:g} rad/s lies outside what can be checked "
+            f"({limit[0]:.4g}..{limit[1]:.4g} rad/s): not verified")
 
 
 def _prefilter_stable(design: Design) -> tuple[bool, str]:

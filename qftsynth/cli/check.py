@@ -45,6 +45,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
                                                           "at_omega", "at_plant")}
                                       | {"name": s["name"], "met": s["met"]}
                                       | ({"note": s["note"]} if "note" in s else {})
+                                      # margin specs: the excess in their own unit too
+                                      | {k: s[k] for k in ("value", "excess", "unit") if k in s}
                                       for s in out["specs"]]}
                          | ({"prefilter_realisability": out["prefilter_realisability"]}
                             if "prefilter_realisability" in out else {})))

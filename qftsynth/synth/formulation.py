@@ -21,7 +21,18 @@ spec                       N               w
 |(a + b·C)/(c + d·C)| <= W b·X + a·Y       W         (general; D = d·X + c·Y)
 T_L <= |F·P·C·S| <= T_U    F·P·X           T_U, T_L  (F fixed; upper and lower rows)
 spread |T_i|/|T_j|         D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs, F free)
+|L − c| >= r               Y               1/r       (D = P·H·X − c·Y; gain and phase margin)
+|L| >= 1 (ω <= ω_min)      P·H·X           1         (lower row, D = Y; crossover min)
+|L| <= 1 (ω >= ω_max)      P·H·X           1         (D = Y; crossover max)
 =========================  ==============  =========
+
+Gain and phase margins exclude a region of the Nichols chart, the cross through the critical
+point that the two margins define: the segment ``∠L = −180°``, ``1/g <= |L| <= g`` and the arc
+``|L| = 1``, ``|∠L + 180°| <= φ``.  A loop that avoids it at every frequency has the margins
+(given closed-loop stability).  It has no interior, so the rows exclude a chain of small disks
+covering it (:func:`margin_disks`): each disk ``|L − c| < r`` is one row, and the disks at
+the ends pass through the margins' end points, so a crossing exactly at the required margin
+meets the rows.
 
 The same table represents the ESO outer loop (:func:`eso_loop_rows`): with ``C_o = X/Y``,
 ``C_total = H1'·(F_o·C_o + H2)`` and ``L = P·C_total``, every closed-loop function is
@@ -52,7 +63,7 @@ import numpy as np
 from ..specs import Spec
 
 __all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows",
-           "concat_rows",
+           "concat_rows", "margin_rows", "margin_disks", "MARGIN_TUBE",
            "member_disk_rows", "worst_disk_direction",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
@@ -210,6 +221,81 @@ def eso_loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     return _table(k, nx, ny, dx, dy, np.broadcast_to(w, Pk.shape), False, spec_index)
 
 
+MARGIN_TUBE = 0.05
+"""Radius of the disks covering a margin's segment and arc, relative to ``|L|`` (0.43 dB,
+2.9° on the Nichols chart): the rows keep the loop that far from the cross, except at its end
+points, which the end disks pass through."""
+
+
+def margin_disks(spec: Spec, tube: float = MARGIN_TUBE) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and radii of disks whose union covers the part of the Nichols cross that a
+    ``gain_margin`` or ``phase_margin`` spec excludes.
+
+    ``gain_margin`` (factor ``g``): the segment ``[−g, −1/g]`` of the negative real axis, by
+    disks centred on it with radius ``tube·|c|`` (log-spaced, equal on the Nichols chart).
+    ``phase_margin`` (``φ``): the arc ``e^{jθ}``, ``|θ − π| <= φ``, by disks of radius
+    ``tube`` centred on it.  Consecutive disks overlap (their centres are at most ``tube``
+    apart in ``ln|L|`` or angle), so every point of the segment or arc but its two end points
+    lies inside some disk, and the outermost disks pass through the end points: ``L`` outside
+    every disk at a frequency is not on the segment (arc) there.
+
+    Returns
+    -------
+    centers : ndarray of complex
+    radii : ndarray of float
+    """
+    if spec.kind == "gain_margin":
+        g = float(spec.value)
+        a, b = math.log(1.0 / (g * (1.0 - tube))), math.log(g / (1.0 + tube))
+        if b <= a:
+            # the segment is shorter than two disks: one disk with both ends on its boundary
+            return np.array([-(g + 1.0 / g) / 2 + 0j]), np.array([(g - 1.0 / g) / 2])
+        x = np.linspace(a, b, int(math.ceil((b - a) / tube)) + 1)
+        return -np.exp(x) + 0j, tube * np.exp(x)
+    if spec.kind == "phase_margin":
+        phi = math.radians(float(spec.value))
+        delta = 2.0 * math.asin(tube / 2.0)      # the angle whose chord is the radius
+        if phi <= delta:
+            return np.array([-1.0 + 0j]), np.array([2.0 * math.sin(phi / 2.0)])
+        n = int(math.ceil(2.0 * (phi - delta) / delta)) + 1
+        theta = np.linspace(math.pi - phi + delta, math.pi + phi - delta, n)
+        return np.exp(1j * theta), np.full(n, tube)
+    raise ValueError(f"{spec.kind} excludes no region of the Nichols chart")
+
+
+def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
+                margin_db: float = 0.0, members: np.ndarray | None = None,
+                sensor: np.ndarray | None = None) -> Rows:
+    """Rows of a ``gain_margin``, ``phase_margin`` or ``crossover`` spec on templates ``P``.
+
+    Margins: at every frequency and plant, ``|L − c| >= r`` for every disk of
+    :func:`margin_disks` (``L = P·H·X/Y``), written ``|Y| <= (1/r)·|P·H·X − c·Y|``.
+    Crossover: ``|L| >= 1`` (``|P·H·X| >= |Y|``) at the frequencies up to the member's lower
+    bound and ``|L| <= 1`` from its upper bound on (``members`` maps the rows of ``P`` to the
+    models of a per-model list).  A design meeting the rows at every frequency meets the spec;
+    the checker verifies it exactly on its own grid.
+    """
+    k = np.arange(omega.size)
+    PH = P if sensor is None else P * np.asarray(sensor)[None, :]
+    n_p = P.shape[0]
+    zeros = np.zeros_like(PH)
+    if spec.kind == "crossover":
+        lo, hi = spec.crossover.for_members(members, n_p)
+        parts = []
+        for low, mask, w in ((True, omega[None, :] <= lo[:, None], 10 ** (margin_db / 20)),
+                             (False, omega[None, :] >= hi[:, None], 10 ** (-margin_db / 20))):
+            if not mask.any():
+                continue
+            t = _table(k, PH, zeros, zeros, zeros + 1.0, np.full(PH.shape, w), low, spec_index)
+            parts.append(t.select(mask.ravel()))
+        return concat_rows(parts)
+    centers, radii = margin_disks(spec)
+    scale = 10 ** (-margin_db / 20)
+    parts = [_table(k, zeros, zeros + 1.0, PH, zeros - c, np.full(PH.shape, scale / r), False,
+                    spec_index) for c, r in zip(centers, radii)]
+    return concat_rows(parts)
+
+
 def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
               margin_db: float = 0.0, members: np.ndarray | None = None,
               sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None
@@ -220,6 +306,9 @@ def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     while synthesis leaves it free: tracking then takes the spread form (:func:`spread_rows`,
     built per iterate) and ``reference_effort`` bounds |F| in the prefilter stage instead.
     """
+    if spec.is_margin:
+        return margin_rows(spec, spec_index, P, omega, margin_db=margin_db, members=members,
+                           sensor=sensor)
     if spec.kind == "reference_effort" and prefilter is None:
         return None
     if spec.kind in LOOP_KINDS:

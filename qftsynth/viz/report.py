@@ -83,8 +83,10 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
-        if spec.kind in ("general", "disturbance_rms"):
-            continue      # a user map or an integral has no classic Nichols-bound form
+        if spec.kind in ("general", "disturbance_rms") or spec.is_margin:
+            # a user map, an integral or a property of the loop's crossings has no classic
+            # Nichols-bound form
+            continue
         if design.eso is not None and spec.kind in ("control_effort", "reference_effort"):
             continue      # C_total·S of the ESO loop is not a bound on the plotted L0
         if spec.kind == "reference_effort":
@@ -239,7 +241,11 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
         if not r.applicable:
             rows.append([r.name, "n/a", "", "", r.note or "not applicable"])
             continue
-        rows.append([r.name, f"{r.worst_excess_db:+.3f}", f"{r.at_omega:.4g}", r.at_plant,
+        excess = f"{r.worst_excess_db:+.3f}"
+        if r.unit in ("deg", "rad/s") and math.isfinite(r.excess):
+            # a phase margin or a crossover: its excess in its own unit beside the dB figure
+            excess += f" ({r.excess:+.4g}{'°' if r.unit == 'deg' else ' rad/s'})"
+        rows.append([r.name, excess, f"{r.at_omega:.4g}", r.at_plant,
                      ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
     verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
     rows.append(["closed-loop stability", "", "", ", ".join(cert.unstable_examples[:3]),
