@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -213,7 +214,15 @@ def _summary(problem, result) -> dict:
                                       "frequencies_checked")},
             "specs": [{"name": r.name, "worst_excess_db": r.worst_excess_db,
                        "at_omega": r.at_omega, "at_plant": r.at_plant, "met": r.met}
+                      # margin specs: the excess in their own unit too
+                      | ({"value": _finite(r.value), "excess": _finite(r.excess),
+                          "unit": r.unit} if r.unit else {})
                       for r in result.certificate.specs]}
+
+
+def _finite(x: float) -> float | None:
+    """``x``, or None where JSON has no number (NaN, ±inf)."""
+    return float(x) if math.isfinite(x) else None
 
 
 def _print_summary(s: dict, out) -> None:
@@ -232,7 +241,11 @@ def _print_summary(s: dict, out) -> None:
         elif isinstance(vals, (int, float)):
             print(f"  {name} = {vals:.6g}")
     for r in s["specs"]:
-        print(f"  {r['name']}: worst excess {r['worst_excess_db']:+.4f} dB at "
+        # a phase margin or a crossover also in its own unit (its dB figure is a ratio)
+        own = f" ({r['excess']:+.4g}{'°' if r['unit'] == 'deg' else ' rad/s'})" \
+            if r.get("unit") in ("deg", "rad/s") and isinstance(r.get("excess"), (int, float)) \
+            else ""
+        print(f"  {r['name']}: worst excess {r['worst_excess_db']:+.4f} dB{own} at "
               f"{r['at_omega']:.4g} rad/s" + (f", {r['at_plant']}" if r.get("at_plant") else ""))
     if s.get("order_search"):
         print("  order search (lowest certified order wins):")

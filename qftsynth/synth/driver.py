@@ -1111,7 +1111,10 @@ def objective_warnings(problem: Problem, ds: DesignSet) -> tuple[str, ...]:
             out.append("min_hf_gain is not bounded by the specs: the zero controller meets "
                        "every spec and leaves every design plant stable, so the gain goes to "
                        "its range floor (add a disturbance, sensitivity or tracking spec)")
-    elif problem.objective == "max_lf_gain":
+    elif problem.objective == "max_lf_gain" and not any(
+            s.kind in ("gain_margin", "phase_margin") for s in problem.specs):
+        # (margins bound the loop gain where the loop crosses −180° or 0 dB, which a flat
+        # infinite gain never does: the test below would warn wrongly)
         rows = rows_fn(big, tiny)
         ex = excess_db(rows, big, tiny)
         if not ex.size or np.max(ex) <= 0:
