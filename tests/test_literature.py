@@ -1,14 +1,25 @@
 """The published battery: every problem written from the literature collection re-checks its
-published design and lands on the collection's own evaluation.
+published design and lands on the collection's own evaluation, and the generated battery page
+(docs/battery.md, from docs/battery.json) records what the checker says today.
 
-Each row is a problem of ``problems/literature/`` with the worst excess (dB) of its specs, in
-file order, as the collection's independent evaluation states it (its "Independent
-evaluation" section; ``None`` where the collection gives no figure — a spec the format can only
-approximate, or one the collection did not evaluate), and the verdict of the published design
-on every spec the collection evaluated.  The checker must agree within 0.05 dB, so the files
-cannot drift from their source, nor the checker from an independent evaluation.
+Each row of COLLECTION is a problem of ``problems/literature/`` with the worst excess (dB) of
+its specs, in file order, as the collection's independent evaluation states it (its
+"Independent evaluation" section; ``None`` where the collection gives no figure — a spec the
+format can only approximate, or one the collection did not evaluate), and the verdict of the
+published design on every spec the collection evaluated.  The checker must agree within
+0.05 dB, so the files cannot drift from their source, nor the checker from an independent
+evaluation.
+
+The battery record (``python benchmarks/battery.py --literature`` writes it) holds, for every
+problem and every published design, the verdict and the worst excess per spec the checker gave
+when the table was generated.  The fast tests tie the page to the record and the record to the
+problem folder; the slow test re-checks every published design and asserts the recorded
+verdict (pass, or which specs fail) and figures, so the table cannot drift from the code.
 """
 
+import importlib.util
+import json
+import math
 from pathlib import Path
 
 import pytest
@@ -19,7 +30,10 @@ from qftsynth.check import check_design
 from qftsynth.design import load_design
 from qftsynth.problem import load_problem
 
-LITERATURE = Path(__file__).resolve().parents[1] / "problems" / "literature"
+ROOT = Path(__file__).resolve().parents[1]
+LITERATURE = ROOT / "problems" / "literature"
+RECORD = ROOT / "docs" / "battery.json"
+PAGE = ROOT / "docs" / "battery.md"
 AGREE_DB = 0.05
 
 # id -> (worst excess per spec in file order, published design meets those specs)
@@ -28,10 +42,20 @@ COLLECTION = {
     "oqsyn-basic-siso-2dof": ((0.33, None), False),
     "oqsyn-digital-sampled-data": ((-0.41, None), True),
     "raoc-multiplicative-weight-p-control": ((-0.021,), True),
+    # gain margin, phase margin, crossover; the collection gives the phase margin in degrees,
+    # the checker's excess is 20 log10(required/achieved): 60 deg against 60.22, 60.81 and
+    # (the smallest over the three models) 65.69 deg
+    "rct-gphc-third-order-delay-pid": ((-0.57, 20 * math.log10(60 / 60.22), -0.05), True),
+    "rct-gphc-integrating-delay-pid": ((-0.20, 20 * math.log10(60 / 60.81), -0.84), True),
+    "rct-gphc-three-delay-models-pid": ((-0.06, 20 * math.log10(60 / 65.69), -0.12), True),
     "rct-hinf-unstable-multiplicative-ks": ((None, -1.43, -2.83, None), True),
     "rct-simultaneous-stabilization-unstable-list": ((4.30, 3.95), False),
     "sp-ex7-9-nmp-pi-multiplicative": ((-0.004,), True),
     "tbx-ex11-active-vibration-isolation": ((4.71, 1.29), False),
+    # |T| <= 1.2 to pi/Ts, |S| <= |W2| on [0, 10], |P S| <= 0.01 on [0, 50] (the manual's band)
+    "tbx-ex12-discrete-main-ts1ms": ((-0.18, -0.19, -11.87), True),
+    "tbx-ex12-discrete-main-ts3ms": ((-0.18, -3.04, -15.58), True),
+    "tbx-ex12-discrete-main-ts10ms": ((-0.21, 0.12, -11.42), False),
 }
 # the cascade: inner |T2|, outer |T|, outer |S| <= |W2| (the input-disturbance spec the
 # format cannot state is left out of the file)
@@ -76,3 +100,80 @@ def test_published_cascade_lands_on_the_collection_evaluation(name):
     assert cert.system.stable
     assert (_agree(cert.inner.specs, inner) and _agree(cert.outer.specs, outer)) is verdict
     assert cert.passed is verdict
+
+
+# -- the generated battery page and its record ----------------------------------------------
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("battery_bench",
+                                                  ROOT / "benchmarks" / "battery.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _record() -> dict:
+    assert RECORD.exists(), "no docs/battery.json: run python benchmarks/battery.py --literature"
+    return json.loads(RECORD.read_text())
+
+
+def _recorded_designs() -> list[tuple[str, str]]:
+    if not RECORD.exists():
+        return []
+    return [(r["problem"], d["design"]) for r in _record()["rows"] for d in r["published"]]
+
+
+def test_battery_record_covers_every_problem_and_published_design():
+    record = _record()
+    bench = _bench()
+    assert record["format"] == bench.RECORD_FORMAT
+    rows = {r["problem"]: r for r in record["rows"]}
+    assert set(rows) == {p.stem for p in LITERATURE.glob("*.toml")}, \
+        "the battery table is not over today's problems/literature: re-run the battery"
+    for name, r in rows.items():
+        files = [str(p.relative_to(LITERATURE)) for p in bench.published_designs(name)]
+        assert [d["design"] for d in r["published"]] == files, name
+        assert files, f"{name} has no published design"
+        for d in r["published"]:
+            assert d["status"] in ("pass", "fail"), (name, d["design"], d["status"])
+        assert r["rule"] == bench.literature_acceptance(r), name
+
+
+def test_battery_page_is_the_rendering_of_its_record():
+    record = _record()
+    bench = _bench()
+    assert PAGE.read_text(encoding="utf-8") == bench.render_markdown(record)
+    for fig in record["figures"]:
+        assert (ROOT / "docs" / fig["file"]).is_file(), fig["file"]
+    # at least two published designs failing their own specs are shown on a Nichols chart
+    assert len(record["figures"]) >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,design", _recorded_designs())
+def test_published_design_verdict_is_the_recorded_one(name, design):
+    row = next(r for r in _record()["rows"] if r["problem"] == name)
+    rec = next(d for d in row["published"] if d["design"] == design)
+    if row["cascade"]:
+        cert = check_cascade(load_cascade(LITERATURE / f"{name}.toml"),
+                             load_cascade_design(LITERATURE / design))
+        results = [(f"{loop}: {s.name}", s) for loop, c in (("inner", cert.inner),
+                                                            ("outer", cert.outer))
+                   for s in c.specs]
+        status, stable = cert.status, cert.system.stable and cert.inner.stable and \
+            cert.outer.stable
+    else:
+        cert = check_design(load_problem(LITERATURE / f"{name}.toml"),
+                            load_design(LITERATURE / design))
+        results = [(s.name, s) for s in cert.specs]
+        status, stable = cert.status, cert.stable
+    assert status == rec["status"]
+    assert stable == rec["stable"]
+    assert [n for n, _ in results] == [s["name"] for s in rec["specs"]]
+    # the verdict recorded in the table: which specs fail, and by how much
+    assert [n for n, s in results if not s.met] == [s["name"] for s in rec["specs"]
+                                                   if not s["met"]]
+    for (n, s), r in zip(results, rec["specs"]):
+        # an unbounded excess is recorded as the checker's JSON writes it, "inf"
+        assert s.worst_excess_db == pytest.approx(float(r["worst_excess_db"]), abs=AGREE_DB), n
