@@ -15,6 +15,10 @@ Grammar (whitespace is free)::
 as a multiplicative pure-delay factor ``exp(-T*s)`` with ``T >= 0``; it is evaluated exactly in
 the frequency domain (``exp(-j*omega*T)``) and kept apart from the rational part.
 
+``parse_expression(text, variable="z")`` reads a discrete-time transfer function in ``z``
+instead (a plant given in z): the same grammar with ``z`` as the variable, coefficients in
+powers of z; ``s`` and ``exp(...)`` are refused there (a delay of k samples is ``z^-k``).
+
 Nothing is ever passed to :func:`eval`; the text is tokenised and parsed by a recursive-descent
 parser with limits on length, nesting depth and exponents, so hostile strings fail fast with an
 :class:`~qftsynth.errors.ExpressionError` that names the offending text and position.
@@ -582,6 +586,9 @@ class Expression:
     parameters: tuple[str, ...]
     has_delay: bool
     _tree: _Node = field(repr=False, compare=False)
+    variable: str = "s"
+    """``"s"`` (Laplace) or ``"z"`` (a discrete-time expression: :meth:`rational` gives powers
+    of z, and :meth:`evaluate` takes points of the z-plane)."""
 
     @property
     def depends_on_s(self) -> bool:
@@ -630,7 +637,11 @@ class Expression:
         return _eval(self._tree, s, self._env(params))
 
     def frequency_response(self, omega, params: Mapping[str, object] | None = None) -> np.ndarray:
-        """Evaluate on the imaginary axis, ``s = j*omega`` (rad/s)."""
+        """Evaluate on the imaginary axis, ``s = j*omega`` (rad/s).  An expression in z has no
+        response without its sample time: evaluate it at ``z = exp(j*omega*Ts)``."""
+        if self.variable != "s":
+            raise ExpressionError("an expression in z is evaluated at z = exp(j*omega*Ts), "
+                                  "not at s = j*omega", self.text)
         return self.evaluate(1j * np.asarray(omega, dtype=float), params)
 
     def rational(self, params: Mapping[str, float] | None = None
@@ -734,8 +745,22 @@ class Expression:
         return self.text
 
 
-def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = None
-                     ) -> Expression:
+def _renamed(node: _Node, old: str, new: str) -> _Node:
+    """The tree with every name ``old`` replaced by ``new``."""
+    if isinstance(node, _Name):
+        return _Name(new, node.pos) if node.name == old else node
+    if isinstance(node, _Unary):
+        return _Unary(node.op, _renamed(node.arg, old, new), node.pos)
+    if isinstance(node, _Exp):
+        return _Exp(_renamed(node.arg, old, new), node.pos)
+    if isinstance(node, _Bin):
+        return _Bin(node.op, _renamed(node.left, old, new), _renamed(node.right, old, new),
+                    node.pos)
+    return node
+
+
+def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = None,
+                     variable: str = "s") -> Expression:
     """Parse ``text`` into an :class:`Expression` without ever calling ``eval``.
 
     Parameters
@@ -743,7 +768,10 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
     text : str
         The expression, e.g. ``"k*a/(s*(s+a))"`` or ``"exp(-0.1*s)*10/(s+1)"``.
     allowed : set of str, optional
-        Parameter names that may appear (besides ``s``); others raise.
+        Parameter names that may appear (besides the variable); others raise.
+    variable : {"s", "z"}
+        ``"z"``: a discrete-time transfer function in z (``"0.5*(z + 0.9)/(z - 1)^2"``);
+        ``s`` and ``exp(...)`` are refused, the named blocks (s-domain shapes) too.
 
     Raises
     ------
@@ -760,7 +788,19 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
     if not text.isascii():
         pos = next(i for i, ch in enumerate(text) if not ch.isascii())
         raise ExpressionError(f"non-ASCII character {text[pos]!r}", text, pos)
+    if variable not in ("s", "z"):
+        raise ExpressionError(f"unknown variable {variable!r} (s or z)", text)
     tree = _Parser(text).parse()
+    if variable == "z":
+        if "s" in _names(tree, set()):
+            at = [m.start() for m in re.finditer(r"\bs\b", text)]
+            raise ExpressionError("'s' in a discrete-time expression in z (a plant given in z "
+                                  "uses the variable z only; the named blocks are s-domain "
+                                  "shapes)", text, at[0] if at else None)
+        if _has_exp(tree):
+            raise ExpressionError("exp(...) is not allowed in an expression in z: a delay of k "
+                                  "samples is the factor z^-k", text, text.find("exp"))
+        tree = _renamed(tree, "z", "s")
     _check(tree, text, factor_ok=True)
     names = _names(tree, set())
     params = tuple(sorted(names - {"s"}))
@@ -772,4 +812,5 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
             pos = text.find(unknown[0])
             raise ExpressionError(f"unknown parameter {unknown[0]!r}", text,
                                   pos if pos >= 0 else None)
-    return Expression(text=text, parameters=params, has_delay=_has_exp(tree), _tree=tree)
+    return Expression(text=text, parameters=params, has_delay=_has_exp(tree), _tree=tree,
+                      variable=variable)

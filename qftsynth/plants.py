@@ -22,6 +22,13 @@ Kinds
 A parametric family or a model list may also carry a disk around *every* member
 (:meth:`PlantSet.with_member_disks`): its responses are the members' (the disks' centres) and
 consumers take the worst case over each disk from its centre and radius.
+
+A parametric family or a model list may also be given directly in discrete time, in ``z`` with a
+sample time (``dt``; :meth:`PlantSet.from_expression`, :meth:`PlantSet.from_models`): a plant
+seen by a digital controller, whose members are the pulse transfer functions themselves.  Such
+a set is born sampled (:attr:`PlantSet.sampling`), so it enters the sampled-data path exactly
+where a ZOH-sampled continuous set does, with the ZOH step skipped
+(:meth:`PlantSet.zoh_models`).
 """
 
 from __future__ import annotations
@@ -68,43 +75,89 @@ class RationalModel:
 
     ``ss`` optionally keeps a state-space realisation the model came from, which the checker
     prefers for closed-loop poles because expanded coefficients of high-order, lightly damped
-    models lose precision.
+    models lose precision.  ``dt`` marks a discrete-time model (a plant given in z):
+    ``num(z)/den(z)`` in powers of z with sample time ``dt``, and ``delay`` a whole number of
+    samples in seconds (the factor ``z^-k``, ``k = delay/dt``).
     """
 
     num: np.ndarray
     den: np.ndarray
     delay: float = 0.0
     ss: object | None = field(default=None, compare=False, repr=False)
+    dt: float | None = None
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
-        """Response at ``s = j*omega`` (evaluated from coefficients; see ``ss``)."""
+        """Response at ``s = j*omega`` (at ``z = exp(j*omega*dt)`` for a discrete model;
+        evaluated from coefficients; see ``ss``)."""
         s = 1j * np.asarray(omega, dtype=float)
-        out = np.polyval(self.num, s) / np.polyval(self.den, s)
+        x = np.exp(s * self.dt) if self.dt else s
+        out = np.polyval(self.num, x) / np.polyval(self.den, x)
         if self.delay:
             out = out * np.exp(-s * self.delay)
         return out
 
     def transfer_function(self):
-        """The rational part as a :class:`control.TransferFunction`."""
+        """The rational part as a :class:`control.TransferFunction` (discrete with ``dt``)."""
         import control
 
+        if self.dt:
+            return control.tf(self.num, self.den, self.dt)
         return control.tf(self.num, self.den)
 
 
-def _lti_to_rational(sys) -> tuple[RationalModel, object]:
+def _lti_to_rational(sys, dt: float | None = None) -> tuple[RationalModel, object]:
+    """A SISO python-control model as a :class:`RationalModel`: continuous-time, or discrete
+    with exactly the sample time ``dt`` of a discrete plant set."""
     import control
 
     if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
         raise InputError(f"expected a python-control LTI model, got {type(sys).__name__}")
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise InputError(f"plant models must be SISO, got {sys.noutputs}x{sys.ninputs}")
-    if not sys.isctime():
-        raise InputError("plant models must be continuous-time")
+    if dt is None and not sys.isctime():
+        raise InputError("plant models must be continuous-time (a discrete model needs the "
+                         "plant's dt)")
+    if dt is not None:
+        if sys.isctime() or sys.dt is True or abs(float(sys.dt) - dt) > 1e-9 * dt:
+            raise InputError(f"a discrete plant with dt = {dt:g} s needs discrete models with "
+                             f"that sample time, got dt = {sys.dt}")
     tf = control.tf(sys)
     num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
     den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    if dt is not None:
+        return RationalModel(num / den[0], den / den[0], 0.0, None, float(dt)), sys
     ss = sys if isinstance(sys, control.StateSpace) else None
     return RationalModel(num / den[0], den / den[0], 0.0, ss), sys
+
+
+def _discrete_dt(dt) -> float | None:
+    """The sample time of a plant given in z, validated (None: a continuous plant)."""
+    if dt is None:
+        return None
+    if isinstance(dt, (np.integer, np.floating)):
+        dt = float(dt)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) \
+            or dt <= 0:
+        raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
+    if dt > 1e4 or dt < 1e-9:
+        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
+                         key="dt")
+    return float(dt)
+
+
+def _z_expression(expr: str | Expression, dt: float | None, key: str) -> Expression:
+    """Parse (or check) an expression in s, or in z when the plant has a sample time."""
+    variable = "s" if dt is None else "z"
+    if isinstance(expr, Expression):
+        if expr.variable != variable:
+            raise InputError(f"is an expression in {expr.variable}; "
+                             + ("a plant given in z needs dt" if dt is None else
+                                f"a plant with dt = {dt:g} s is written in z"), key=key)
+        return expr
+    try:
+        return parse_expression(expr, variable=variable)
+    except InputError as err:
+        raise err.located(key_prefix=key) from None
 
 
 def default_axis_samples(n_free: int, *, top: int = DEFAULT_SAMPLES,
@@ -191,7 +244,7 @@ class PlantSet:
                         params: Mapping[str, float | Sequence[float]],
                         nominal: Mapping[str, float] | None = None, *,
                         samples: int | None = None, random: int = 0,
-                        seed: int = 0) -> "PlantSet":
+                        seed: int = 0, dt: float | None = None) -> "PlantSet":
         """Sample an expression whose parameters are numbers or intervals ``[lo, hi]``.
 
         The sample is the grid of ``samples`` points per interval parameter (which contains
@@ -214,8 +267,16 @@ class PlantSet:
             interval parameters (see above).
         random : int
             Extra uniformly random members (seeded by ``seed``).
+        dt : float, optional
+            A plant given directly in discrete time: ``expr`` is a transfer function in ``z``
+            with sample time ``dt`` (no ZOH is applied to it; :attr:`sampling` is set).
         """
-        e = expr if isinstance(expr, Expression) else parse_expression(expr)
+        dt = _discrete_dt(dt)
+        e = _z_expression(expr, dt, "expr") if dt is not None or isinstance(expr, str) \
+            else expr
+        if isinstance(e, Expression) and e.variable == "z" and dt is None:
+            raise InputError("is an expression in z: a plant given in z needs its sample "
+                             "time dt", key="expr")
         fixed, intervals = _split_params(e, params)
         if samples is not None and samples < 2 and intervals:
             raise InputError("samples must be >= 2 so that every vertex is included",
@@ -226,6 +287,8 @@ class PlantSet:
         out = cls._parametric(e, fixed, intervals, names, pts, nom, basis)
         # kept so that the w-plane family of a sampled-data problem has the same members
         out._source.update(random=int(random), seed=int(seed))
+        if dt is not None:
+            out._source.update(_born_sampled(dt))
         return out
 
     @classmethod
@@ -241,8 +304,15 @@ class PlantSet:
 
     @classmethod
     def from_models(cls, models: Sequence[str | Expression | object], *,
-                    names: Sequence[str] | None = None, nominal: int = 0) -> "PlantSet":
-        """A finite set of models: expressions in ``s`` or python-control SISO LTI objects."""
+                    names: Sequence[str] | None = None, nominal: int = 0,
+                    dt: float | None = None) -> "PlantSet":
+        """A finite set of models: expressions in ``s`` or python-control SISO LTI objects.
+
+        With ``dt`` the models are given in discrete time, all with that sample time:
+        expressions in ``z`` or discrete python-control models (no ZOH is applied to them;
+        :attr:`sampling` is set).
+        """
+        dt = _discrete_dt(dt)
         if len(models) == 0:
             raise InputError("a model list needs at least one model", key="models")
         rationals: list[RationalModel] = []
@@ -250,13 +320,16 @@ class PlantSet:
         for i, m in enumerate(models):
             try:
                 if isinstance(m, (str, Expression)):
-                    e = m if isinstance(m, Expression) else parse_expression(m)
+                    e = _z_expression(m, dt, "") if dt is not None or isinstance(m, str) else m
+                    if e.variable == "z" and dt is None:
+                        raise InputError("is an expression in z: a plant given in z needs its "
+                                         "sample time dt")
                     if e.parameters:
                         raise InputError(f"model has free parameters {', '.join(e.parameters)}")
-                    rationals.append(_expression_model(e, {}))
-                    exprs.append(e)
+                    rationals.append(_expression_model(e, {}, dt))
+                    exprs.append(e if dt is None else None)
                 else:
-                    rationals.append(_lti_to_rational(m)[0])
+                    rationals.append(_lti_to_rational(m, dt)[0])
                     exprs.append(None)
             except InputError as err:
                 raise err.located(key_prefix=f"models[{i}]") from None
@@ -266,8 +339,11 @@ class PlantSet:
         labels = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
         if len(labels) != len(models):
             raise InputError("names and models differ in length", key="names")
-        return cls(kind="models", labels=labels, nominal_index=nominal,
-                   source={"rationals": rationals, "exprs": exprs})
+        out = cls(kind="models", labels=labels, nominal_index=nominal,
+                  source={"rationals": rationals, "exprs": exprs})
+        if dt is not None:
+            out._source.update(_born_sampled(dt))
+        return out
 
     @classmethod
     def from_family(cls, family: Callable[..., object],
@@ -438,6 +514,9 @@ class PlantSet:
         if self.kind not in ("parametric", "models"):
             raise InputError("disks around members need a parametric family or a model list",
                              key="uncertainty")
+        if self.discrete_dt is not None:
+            raise InputError("disk uncertainty is not supported with a plant given in z (dt)",
+                             key="uncertainty")
         if kind not in ("multiplicative", "additive"):
             raise InputError(f"unknown uncertainty kind {kind!r}", key="uncertainty.kind")
         w = _as_model(weight, "uncertainty.weight")
@@ -581,7 +660,8 @@ class PlantSet:
             for i in idx:
                 env = dict(src["fixed"])
                 env.update(zip(names, pts[i].tolist()))
-                out.append(RationalModel(*src["expr"].rational(env)))
+                num, den, delay = src["expr"].rational(env)
+                out.append(RationalModel(num, den, delay, dt=src.get("discrete_dt")))
             return out
         models = self.rational_models()
         return [models[i] for i in idx]
@@ -600,7 +680,7 @@ class PlantSet:
             extra = src["sampling"].compute_delay * src["sampling"].dt
             base = PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
                             source={k: v for k, v in src.items() if k != "sampling"})
-            return [RationalModel(m.num, m.den, m.delay + extra, m.ss)
+            return [RationalModel(m.num, m.den, m.delay + extra, m.ss, m.dt)
                     for m in base.rational_models()]
         if self.kind == "models":
             return list(src["rationals"])
@@ -609,7 +689,7 @@ class PlantSet:
             for row in src["points"]:
                 env = dict(src["fixed"])
                 env.update(zip(src["names"], row.tolist()))
-                out.append(_expression_model(src["expr"], env))
+                out.append(_expression_model(src["expr"], env, src.get("discrete_dt")))
             return out
         raise InputError(f"a {self.kind} plant set has no rational members")
 
@@ -659,8 +739,9 @@ class PlantSet:
         if key not in self._memo:
             out = self._resample(random=random, seed=seed, samples=samples,
                                  disk_points=disk_points)
-            if "sampling" in self._source and "sampling" not in out._source:
-                out = out.sampled(self._source["sampling"])
+            if self.sampling is not None and out.sampling != self.sampling:
+                # a plant given in z is born sampled without the computational delay
+                out = out.sampled(self.sampling)
             self._memo[key] = out
         return self._memo[key]
 
@@ -681,7 +762,8 @@ class PlantSet:
                                  "check exhaustively")
             out = PlantSet.from_expression(src["expr"], {**src["fixed"], **src["intervals"]},
                                            src["nominal"], samples=per,
-                                           random=random, seed=seed)
+                                           random=random, seed=seed,
+                                           dt=src.get("discrete_dt"))
             if self.member_disk is not None:
                 out = PlantSet(kind=out.kind, labels=out.labels,
                                nominal_index=out.nominal_index,
@@ -708,9 +790,15 @@ class PlantSet:
 
     @property
     def sampling(self):
-        """The :class:`~qftsynth.sampling.Sampling` of a ZOH-sampled set (:meth:`sampled`), or
+        """The :class:`~qftsynth.sampling.Sampling` of a ZOH-sampled set (:meth:`sampled`) or of
+        a plant given in z (its ``dt``, no computational delay until :meth:`sampled`), or
         None."""
         return self._source.get("sampling")
+
+    @property
+    def discrete_dt(self) -> float | None:
+        """The sample time of a plant given directly in z (``dt``), else None."""
+        return self._source.get("discrete_dt")
 
     def sampled(self, sampling) -> "PlantSet":
         """The same members seen by a digital controller through a ZOH and a sampler.
@@ -719,7 +807,9 @@ class PlantSet:
         for delays of whole samples (the member's own and the computational delay of
         ``sampling``); rational models keep the continuous member with the computational
         delay added, which the checker discretises for the discrete closed-loop poles.
-        Parametric families and model lists without member disks only.
+        Parametric families and model lists without member disks only.  A plant given in z is
+        sampled already: this adds the computational delay of ``sampling``, whose ``dt`` must
+        be the plant's.
         """
         from .sampling import delay_samples
 
@@ -729,6 +819,10 @@ class PlantSet:
                              key="frd" if self.kind == "frd" else "uncertainty")
         if "family" in self._source:
             raise InputError("sampled-data problems need an expr or a models plant")
+        ddt = self.discrete_dt
+        if ddt is not None and abs(sampling.dt - ddt) > 1e-9 * ddt:
+            raise InputError(f"the plant is given in z with dt = {ddt:g} s; the controller's "
+                             f"sample time must be the same, got {sampling.dt:g} s", key="dt")
         models = self.rational_models() if self.kind == "models" else [self.nominal_model()]
         for i, m in enumerate(models):    # every delay must be whole samples, checked now
             if m is not None and m.delay:
@@ -743,12 +837,24 @@ class PlantSet:
     def zoh_models(self) -> list[tuple]:
         """The ZOH discretisation of every member of a sampled set, ``(form, data, k)``.
 
+        A plant given in z (:attr:`discrete_dt`) bypasses the ZOH: its members are their own
+        ``("tf", (num(z), den(z)), k)``.
+
         ``form`` is ``"tf"`` with ``data = (num_d, den_d)`` in powers of z (low-order members,
         computed for the whole set in one stacked matrix exponential,
         :func:`~qftsynth.sampling.zoh_batch`) or ``"ss"`` with a discrete
         :class:`control.StateSpace` (members that carry a state space); ``k`` is the delay in
         samples (the member's own plus the computational delay).
         """
+        if "zoh" not in self._memo and self.discrete_dt is not None:
+            from .sampling import delay_samples
+
+            # a plant given in z is already the pulse transfer function: no ZOH; the delay
+            # (the computational one) is whole samples
+            dt = self._source["sampling"].dt
+            self._memo["zoh"] = [("tf", (m.num, m.den),
+                                  delay_samples(m.delay, dt) if m.delay else 0)
+                                 for m in self.rational_models()]
         if "zoh" not in self._memo:
             from .sampling import delay_samples, zoh_batch
 
@@ -855,14 +961,25 @@ SS_DEGREE = 5
 """Models of this order or more also carry a factor-by-factor state-space realisation."""
 
 
-def _expression_model(e: Expression, env: Mapping[str, float]) -> RationalModel:
+def _expression_model(e: Expression, env: Mapping[str, float],
+                      dt: float | None = None) -> RationalModel:
     """Rational model of an expression; high-order ones keep a sectioned state space so that
-    closed-loop poles come from eigenvalues, not from roots of expanded coefficients."""
+    closed-loop poles come from eigenvalues, not from roots of expanded coefficients.  An
+    expression in z (``dt``) is a discrete model in coefficients (no state space)."""
     num, den, delay = e.rational(env)
+    if dt is not None:
+        return RationalModel(num, den, 0.0, None, float(dt))
     ss = None
     if den.size - 1 >= SS_DEGREE and num.size <= den.size:
         ss = e.state_space(env)
     return RationalModel(num, den, delay, ss)
+
+
+def _born_sampled(dt: float) -> dict:
+    """Source entries of a plant given in z: its sample time and its :attr:`sampling`."""
+    from .sampling import Sampling
+
+    return {"discrete_dt": float(dt), "sampling": Sampling(float(dt))}
 
 
 def _box_points(intervals: Mapping[str, Interval], nom: Mapping[str, float], samples: int,

@@ -194,6 +194,10 @@ class Problem:
         step = _number(self.phase_step, "phase_step", positive=True)
         if step > 45:
             raise InputError("phase_step must be in (0, 45] degrees", key="phase_step")
+        if self.plant.discrete_dt is not None and self.sampling is None:
+            raise InputError("the plant is given in z (dt): the problem is sampled-data, with "
+                             "sampling = Sampling(dt) and the plant PlantSet.sampled(sampling)",
+                             key="sampling")
         if self.sampling is not None:
             if not isinstance(self.sampling, Sampling):
                 raise InputError(f"wrong type {type(self.sampling).__name__}", key="sampling")
@@ -290,8 +294,13 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     order_search = None
     ctrl_raw = data.get("controller")
     sampling = None
+    if plant.discrete_dt is not None:
+        # a plant given in z: the problem is sampled-data at the plant's dt, which a
+        # [controller] dt may repeat but not change
+        sampling = _keyed("controller", _sampling, ctrl_raw or {}, plant.discrete_dt)
     if isinstance(ctrl_raw, Mapping) and ("dt" in ctrl_raw or "compute_delay" in ctrl_raw):
-        sampling = _keyed("controller", _sampling, ctrl_raw)
+        if sampling is None:
+            sampling = _keyed("controller", _sampling, ctrl_raw)
         ctrl_raw = {k: v for k, v in ctrl_raw.items() if k not in ("dt", "compute_delay")}
     if isinstance(ctrl_raw, Mapping) and ctrl_raw.get("structure") == "auto":
         order_search = _keyed("controller", OrderSearch.from_mapping, ctrl_raw)
@@ -310,6 +319,10 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
     eso = _keyed("eso", _eso, data.get("eso"), base)
+    if eso is not None and plant.discrete_dt is not None:
+        raise InputError("an [eso] problem needs the plant in s ([controller] dt samples it "
+                         "by ZOH); a plant given in z (plant.dt) is not supported with [eso]",
+                         key="eso")
     sensor = _keyed("sensor", _sensor, data.get("sensor"))
     if sampling is not None:
         plant, check = _sampled_setup(sampling, plant, design, specs, check, eso, sensor,
@@ -452,14 +465,18 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         raise InputError("needs exactly one of expr, models, frd"
                          + (f" (found {', '.join(sources)})" if sources else ""))
     src = sources[0]
-    allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty"},
-               "models": {"models", "names", "nominal", "uncertainty"},
+    allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty",
+                        "dt"},
+               "models": {"models", "names", "nominal", "uncertainty", "dt"},
                "frd": {"frd", "nominal"}}[src]
     for k in raw:
         if k not in allowed:
             raise InputError(f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})",
                              key=k)
     unc = raw.get("uncertainty")
+    dt = _plant_dt(raw, src)
+    if dt is not None:
+        return _discrete_plant(raw, src, dt)
     if src == "expr":
         if unc is not None and not raw.get("params"):
             # a fixed expression: the classic single disk (its boundary is the template)
@@ -521,6 +538,71 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
                          key="frd") from None
 
 
+def _plant_dt(raw: Mapping, src: str) -> float | None:
+    """``[plant] dt`` (a plant given in z), validated; without it, an expression that uses
+    ``z`` as a free name is refused as a z-plant missing its sample time."""
+    if "dt" in raw:
+        dt = raw["dt"]
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
+                or dt <= 0:
+            raise InputError(f"must be a positive sample time in seconds, got {dt!r}",
+                             key="dt")
+        if dt > 1e4 or dt < 1e-9:
+            raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
+                             key="dt")
+        return float(dt)
+    texts = ([("expr", raw["expr"])] if src == "expr" else
+             [(f"models[{i}]", m) for i, m in enumerate(raw["models"])] if src == "models"
+             else [])
+    params = raw.get("params") or {}
+    for key, text in texts:
+        if not isinstance(text, str) or "z" in params:
+            continue
+        try:
+            names = parse_expression(text).parameters
+        except InputError:
+            continue        # the ordinary parse reports it
+        if "z" in names:
+            raise InputError("uses z, the discrete-time variable, as a free name: a plant "
+                             "given in z needs its sample time (dt = Ts in [plant]); a "
+                             "continuous plant is written in s", key=key)
+    return None
+
+
+def _discrete_plant(raw: Mapping, src: str, dt: float) -> PlantSet:
+    """A plant given directly in z (``[plant] dt``): an expression family or a model list."""
+    if "uncertainty" in raw:
+        raise InputError("disk uncertainty is not supported with a plant given in z (dt)",
+                         key="uncertainty")
+    if src == "expr":
+        nominal = raw.get("nominal")
+        if nominal is not None and not isinstance(nominal, dict):
+            raise InputError("must be a table of parameter values with expr", key="nominal")
+        samples = raw.get("samples")
+        random = raw.get("random", 0)
+        seed = raw.get("seed", 0)
+        if samples is not None and (samples < 2 or samples > 1000):
+            raise InputError("must be between 2 and 1000", key="samples")
+        if random < 0 or random > 100_000:
+            raise InputError("must be between 0 and 100000", key="random")
+        if seed < 0:
+            raise InputError("must be >= 0", key="seed")
+        return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
+            raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
+            seed=seed, dt=dt)))
+    nominal = raw.get("nominal", 0)
+    if not isinstance(nominal, int) or isinstance(nominal, bool):
+        raise InputError("must be the integer index of the nominal model", key="nominal")
+    models = raw["models"]
+    if not all(isinstance(m, str) for m in models):
+        raise InputError("every model must be an expression string", key="models")
+    names = raw.get("names")
+    if names is not None and (not all(isinstance(n, str) for n in names)
+                              or len(names) != len(models)):
+        raise InputError("must be one string per model", key="names")
+    return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal, dt=dt))
+
+
 def _member_disks(ps: PlantSet, unc: Mapping | None) -> PlantSet:
     """A disk around every member of a family or model list (``[plant.uncertainty]``)."""
     if unc is None:
@@ -574,7 +656,9 @@ def _proper_set(ps: PlantSet) -> PlantSet:
             deg_num = m.num.size - 1 - (nz[0] if nz.size else m.num.size - 1)
             if deg_num > m.den.size - 1:
                 key = "expr" if ps.kind == "parametric" else f"models[{i}]"
-                raise InputError(f"improper plant (numerator degree {deg_num} > denominator "
+                what = ("improper (non-causal) plant in z" if ps.discrete_dt is not None
+                        else "improper plant")
+                raise InputError(f"{what} (numerator degree {deg_num} > denominator "
                                  f"degree {m.den.size - 1})", key=key)
             if np.all(m.num == 0):
                 key = "expr" if ps.kind == "parametric" else f"models[{i}]"
@@ -634,17 +718,22 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
                         seed=int(seed), refine=bool(opts.get("refine", True)))
 
 
-def _sampling(raw: Mapping) -> Sampling:
-    """``[controller] dt`` and ``compute_delay``."""
-    if "dt" not in raw:
+def _sampling(raw: Mapping, plant_dt: float | None = None) -> Sampling:
+    """``[controller] dt`` and ``compute_delay``; with a plant given in z, ``dt`` is the
+    plant's (``plant_dt``) and a ``[controller] dt`` must equal it."""
+    if "dt" not in raw and plant_dt is None:
         raise InputError("compute_delay needs the sample time dt", key="compute_delay")
-    dt = raw["dt"]
+    dt = raw.get("dt", plant_dt)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
             or dt <= 0:
         raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
     if dt > 1e4 or dt < 1e-9:
         raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
                          key="dt")
+    if plant_dt is not None and abs(dt - plant_dt) > 1e-9 * plant_dt:
+        raise InputError(f"dt = {dt:g} s differs from the plant's sample time (plant.dt = "
+                         f"{plant_dt:g} s): a plant given in z fixes the controller's dt "
+                         "(omit it here or repeat the same value)", key="dt")
     k = raw.get("compute_delay", 0)
     if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
         raise InputError(f"must be an integer number of samples from 0 to 100, got {k!r}",
@@ -666,7 +755,7 @@ def _sampled_setup(sampling: Sampling, plant: PlantSet, design: tuple[float, ...
     if sensor is not None:
         raise InputError("sampled-data synthesis with a [sensor] is not supported (put the "
                          "sensor into the plant expression: the sampler sees P·H)",
-                         key="controller.dt")
+                         key="controller.dt" if plant.discrete_dt is None else "sensor")
     eso_specs = [(f"eso.spec[{i}]", s) for i, s in enumerate(eso.specs)] if eso else []
     for key, spec in [(f"spec[{i}]", s) for i, s in enumerate(specs)] + eso_specs:
         if spec.kind == "general":

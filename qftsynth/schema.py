@@ -182,7 +182,19 @@ PROBLEM_SCHEMA = Table(
         "description": Field(("string",), "Free text."),
         "plant": Table("The uncertain plant set: exactly one of expr, models, frd.", {
             "expr": Field(("string",), "Rational expression in s with interval parameters "
-                          "(optionally a delay factor exp(-T*s)).", example='"k*a/(s*(s+a))"'),
+                          "(optionally a delay factor exp(-T*s)); with dt, in z instead.",
+                          example='"k*a/(s*(s+a))"'),
+            "dt": Field(("number",), "A plant given directly in discrete time: expr (or every "
+                        "model of models) is a pulse transfer function in z with this sample "
+                        "time Ts (s), coefficients in powers of z, used as given (no "
+                        "zero-order hold is applied). The variable is z; s, exp(...) and the "
+                        "named blocks are refused (a delay of k samples is z^-k), and the "
+                        "plant must be causal (proper in z). The problem is then sampled-data "
+                        "at this Ts: [controller] dt may be omitted (it is implied) or must "
+                        "equal it, compute_delay applies as with [controller] dt, specs hold on "
+                        "the loop P(z)·C(z) up to π/Ts, stability is by the discrete "
+                        "closed-loop poles (|z| < 1) of every member. Not with disk "
+                        "uncertainty, frd, [sensor] or [eso].", example="0.001"),
             "params": Table("Each parameter of expr: an interval [lo, hi] or a number.",
                             open_keys=True, value_types=_RANGE),
             "nominal": Field(("table", "integer"), "expr: nominal parameter values (default: "
@@ -215,7 +227,8 @@ PROBLEM_SCHEMA = Table(
                                 default=24),
             }),
             "models": Field(("array of strings",), "A finite set of model expressions without "
-                            "free parameters (e.g. one per telescope elevation).",
+                            "free parameters (e.g. one per telescope elevation); with dt, "
+                            "expressions in z sharing that sample time.",
                             example='["1/(s*(s+1))", "2/(s*(s+2))"]'),
             "names": Field(("array of strings",), "Names of the models, for tables."),
             "frd": Field(("string",), "CSV file of measured responses, relative to the problem "

@@ -311,3 +311,52 @@ MARGIN_SPEC_PATHS = list(key_paths(MARGIN_SPECS))
 def test_mutated_margin_problems_load_or_fail_cleanly(mutations):
     """Gain margin, phase margin and crossover specs (per-model lists included)."""
     _loads_or_fails_cleanly(MARGIN_SPECS, mutations)
+
+
+DISCRETE_PLANT = {
+    "format": "qftsynth-problem/1", "name": "fz-discrete",
+    "plant": {"expr": "k*(z + 0.9967)/((z - 1)*(z - a))", "params": {"k": [1e-5, 1e-4],
+                                                                      "a": [0.98, 0.995]},
+              "samples": 3, "dt": 0.001},
+    "frequencies": {"design": [0.1, 1, 10], "check": {"max": 100}},
+    "spec": [{"kind": "stability", "bound": 1.2},
+             {"kind": "output_disturbance", "bound": 0.5, "band": [20, "inf"]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]},
+                   "dt": 0.001, "compute_delay": 1}}
+DISCRETE_MODELS = {
+    "format": "qftsynth-problem/1", "name": "fz-discrete-models",
+    "plant": {"models": ["5e-6*(z + 0.9967)/((z - 1)*(z - 0.99))",
+                         "z^-1*5e-5*(z + 0.9967)/((z - 1)*(z - 0.99))"],
+              "names": ["a", "b"], "nominal": 1, "dt": 0.001},
+    "frequencies": {"design": [0.1, 1, 10]},
+    "spec": [{"kind": "stability", "bound": [1.2, 1.3]},
+             {"kind": "tracking", "upper": "1.1/(s/5 + 1)", "lower": "0.9/(s/2 + 1)^2",
+              "band": [0, 5]}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}},
+    "prefilter": {"structure": "cpole(wf, zf)", "params": {"wf": [0.1, 100], "zf": [0.2, 2]}}}
+DISCRETE_PLANT_PATHS = list(key_paths(DISCRETE_PLANT))
+DISCRETE_MODEL_PATHS = list(key_paths(DISCRETE_MODELS))
+# text mutations of the z-expressions: s, exp(...), blocks, improper, z as a parameter name
+Z_TEXTS = ["1/(s + 1)", "exp(-0.001*z)/(z - 1)", "lead(1, 2)*z/(z - 1)", "z^2/(z - 1)",
+           "z", "z^-65", "k*z^-3/(z - 0.5)", "(z - 1)/(z - 1)", "0", "1/(z - 1e308)", "z/"]
+Z_JUNK = JUNK | st.sampled_from(Z_TEXTS)
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(DISCRETE_PLANT_PATHS), Z_JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_discrete_plant_problems_load_or_fail_cleanly(mutations):
+    """A plant family given in z ([plant] dt, compute_delay, [controller] dt repeated)."""
+    _loads_or_fails_cleanly(DISCRETE_PLANT, mutations)
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(DISCRETE_MODEL_PATHS), Z_JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_discrete_model_lists_load_or_fail_cleanly(mutations):
+    """A model list given in z (one dt for every model, [controller] dt implied)."""
+    _loads_or_fails_cleanly(DISCRETE_MODELS, mutations)

@@ -382,7 +382,8 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     """Poles of the unity-feedback loop of ``model`` and the controller ``cnum/cden``.
 
     Continuous controllers give s-plane poles; discrete controllers (``dt``) give z-plane poles
-    of the loop with the plant discretised by ZOH.  Models with a state-space realisation use
+    of the loop with the plant discretised by ZOH, or taken as it is when the model is itself
+    discrete (``model.dt``, a plant given in z).  Models with a state-space realisation use
     the eigenvalues of the state-space loop (expanded coefficients of high-order, lightly damped
     models lose precision); others the roots of ``den_P·den_C + num_P·num_C``.
     """
@@ -391,6 +392,20 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     if dt is None and _ill_posed(model, cnum, cden):
         # 1 + L(∞) = 0: the closed loop is improper, an infinite pole
         return np.array([complex(np.inf, 0.0)])
+    if dt is not None and model.dt is not None:
+        # a plant given in z: the discrete loop as it is, z^-k for its delay in samples
+        if abs(model.dt - dt) > 1e-9 * dt:
+            raise InputError(f"the plant is given in z with dt = {model.dt:g} s, the "
+                             f"controller has dt = {dt:g} s", key="controller.dt")
+        Pd = control.tf(model.num, model.den, dt)
+        k = round(model.delay / dt)
+        if k:
+            Pd = Pd * control.tf([1], [1] + [0] * k, dt)
+        cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
+    if dt is None and model.dt is not None:
+        raise InputError("a plant given in z needs a discrete controller of its sample time",
+                         key="controller.dt")
     if dt is not None:
         P = model.ss if model.ss is not None else control.tf(model.num, model.den)
         Pd = control.sample_system(control.ss(P), dt, method="zoh")
@@ -931,7 +946,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if problem.sampling is not None:
         _require_sampled_design(problem, design)
         limit = (0.0, problem.sampling.nyquist)
-        notes.append(f"{problem.sampling.describe()}: specs checked on the sampled loop "
+        smp_text = problem.sampling.describe()
+        if problem.plant.discrete_dt is not None:
+            # the plant was given in z: P_d is the given pulse transfer function, no ZOH
+            smp_text = smp_text.replace(" (ZOH)", " (plant given in z)")
+        notes.append(f"{smp_text}: specs checked on the sampled loop "
                      f"P_d(e^(jωTs))·C(e^(jωTs)) up to the Nyquist frequency "
                      f"{limit[1]:.6g} rad/s (the sampled loop's response repeats beyond it); "
                      "stability from the discrete closed-loop poles")
@@ -960,8 +979,12 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     dt = c.dt
     roots = [_to_s_plane(scaled_roots(cnum), dt), _to_s_plane(scaled_roots(cden), dt)]
     dm = problem.plant.disk()
-    roots += scaled_roots_many([p for m in models or ([dm[0]] if dm else [])
-                                for p in (m.den, m.num)])
+    loop_models = models or ([dm[0]] if dm else [])
+    plant_roots = scaled_roots_many([p for m in loop_models for p in (m.den, m.num)])
+    if problem.plant.discrete_dt is not None:
+        # a plant given in z: its roots are z-plane roots, refined at s = ln(z)/Ts
+        plant_roots = [_to_s_plane(r, problem.plant.discrete_dt) for r in plant_roots]
+    roots += plant_roots
     if refine:
         # lightly damped modes outside the grid are brought inside it
         wn = _damped_frequencies(roots)
@@ -971,7 +994,8 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if not lo < hi:
         raise InputError(f"nothing to check: the grid {lo:g}..{hi:g} rad/s is empty after "
                          "the limits of the data or the controller's sample time", key="check")
-    omega = np.logspace(math.log10(lo), math.log10(hi), npts)
+    omega = _with_band_ends(np.logspace(math.log10(lo), math.log10(hi), npts), specs,
+                            problem.design_frequencies)
     stable, n_unstable, examples, method, cl_poles = _stability(
         problem, design, sample, models, cnum, cden, omega, executor)
     f_ok, f_note = _prefilter_stable(design)
@@ -1437,6 +1461,20 @@ def _touches(evaluate, windows, f, u, w):
     return out
 
 
+def _with_band_ends(omega: np.ndarray, specs, design_frequencies) -> np.ndarray:
+    """``omega`` plus the design frequencies and the finite ends of every spec's band that lie
+    inside it.
+
+    A spec often peaks at an end of its band (a tracking bound that stops where the loop is
+    still rising), where the refinement around interior peaks does not look: a log grid alone
+    steps over such an end (by 0.011 dB on a new user's two-degree-of-freedom problem, whose
+    worst tracking excess sat at the band's end, 5 rad/s, between grid points)."""
+    ends = [w for spec in specs if getattr(spec, "band", None) is not None for w in spec.band]
+    extra = np.array([float(w) for w in [*design_frequencies, *ends]
+                      if math.isfinite(w) and omega[0] < w < omega[-1]])
+    return np.unique(np.concatenate([omega, extra])) if extra.size else omega
+
+
 def _loop_block(design: Design, sample: PlantSet, idx: np.ndarray, sensor):
     """``evaluate(w)``: the loops ``P_i·C·H`` of the members ``idx`` at ``w``."""
     def evaluate(w: np.ndarray) -> np.ndarray:
@@ -1814,7 +1852,9 @@ def _sampled_stability(sample: PlantSet, models, cnum, cden, dt: float):
         poles.append(pl)
         if not poles_stable(pl, dt=dt):
             unstable.append(i)
-    method = "discrete closed-loop poles of the ZOH-sampled loop (every member)"
+    method = ("discrete closed-loop poles of the loop P(z)·C(z) of the plant given in z "
+              "(every member)" if sample.discrete_dt is not None else
+              "discrete closed-loop poles of the ZOH-sampled loop (every member)")
     return not unstable, len(unstable), [sample.labels[i] for i in unstable[:10]], method, poles
 
 

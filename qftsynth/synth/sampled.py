@@ -105,8 +105,17 @@ def w_plane_problem(problem: Problem) -> Problem:
     dt = smp.dt
     c = problem.check
     hi = min(c.omega_max, W_GRID_END * smp.nyquist)
-    check = CheckOptions(omega_min=float(warp(c.omega_min, dt)), omega_max=float(warp(hi, dt)),
-                         points=c.points, plants=c.plants, seed=c.seed, refine=c.refine)
+    lo_w, hi_w = float(warp(c.omega_min, dt)), float(warp(hi, dt))
+    # the warp stretches the top of the band (ν → ∞ at π/Ts): as many points per decade as
+    # the sampled problem's own grid, so that below ~π/(10 Ts), where ν ≈ ω, the engine's
+    # check sees what the final check on the sampled loop sees (a coarser w-plane grid misses
+    # narrow violations the final check then finds, e.g. at a band's end)
+    points = c.points
+    if hi_w > lo_w and c.omega_max > c.omega_min:
+        points = min(200_000, max(c.points, math.ceil(
+            c.points * math.log(hi_w / lo_w) / math.log(c.omega_max / c.omega_min))))
+    check = CheckOptions(omega_min=lo_w, omega_max=hi_w,
+                         points=points, plants=c.plants, seed=c.seed, refine=c.refine)
     eso = problem.eso
     if eso is not None:
         # the ESO stages run unchanged on the w-plane problem: ω0, F_o and the ESO specs are

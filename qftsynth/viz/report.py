@@ -155,8 +155,10 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
             continue
         P = control.ss(m.ss) if m.ss is not None else control.tf(m.num, m.den)
         if c.is_discrete:
-            # delays of whole samples (a sampled-data problem's computational delay) are z^-k
-            Pd = control.sample_system(control.ss(P), c.dt, "zoh")
+            # delays of whole samples (a sampled-data problem's computational delay) are z^-k;
+            # a plant given in z is already the sampled plant
+            Pd = m.transfer_function() if getattr(m, "dt", None) else \
+                control.sample_system(control.ss(P), c.dt, "zoh")
             if k:
                 Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, c.dt)
             if design.eso is not None:
