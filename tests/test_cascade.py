@@ -316,3 +316,160 @@ def test_sensors_in_both_loops_enter_the_system_check(tmp_path):
     cert = check_cascade(casc, _design(PLANTED_C2, PLANTED_C1))
     assert cert.system.method == "state space" and cert.system.equivalence_gap < 1e-9
     assert cert.system.stable == cert.outer.stable
+
+
+# -- the outer loop's needs: inner designs with more room, and conditional proofs -------------
+
+def _outer_excluded(real):
+    """A stand-in for run_synthesis whose outer syntheses (problem ``*-outer``) all end with
+    the branch and bound excluding the structure; inner syntheses are real."""
+    from qftsynth.errors import NotFoundError
+
+    def fake(problem, **kw):
+        if problem.name.endswith("-outer"):
+            raise NotFoundError("no controller of this structure", reason="excluded",
+                                report={"lower_bound": {"excludes_structure": True},
+                                        "stopped_by": "the branch and bound"})
+        return real(problem, **kw)
+    return fake
+
+
+def test_an_outer_structure_excluded_given_the_inner_design_is_said_to_be_conditional(
+        tmp_path, capsys, monkeypatch):
+    """The branch and bound's exclusion of the outer structure holds for the equivalent plant
+    of the inner design it was made on: the verdict is not found, every such statement says
+    'given this inner design', the inner loop was re-designed with more room before giving
+    up, and the report carries no unconditional 'excludes the structure' for the battery."""
+    from qftsynth.cascade import synth as cascade_synth
+
+    monkeypatch.setattr(cascade_synth, "run_synthesis",
+                        _outer_excluded(cascade_synth.run_synthesis))
+    path = _write(tmp_path)
+    rc = main(["synth", str(path), "--json", "--time-limit", "60"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 3 and out["status"] == "not_found"
+    assert "not proved infeasible" in out["message"]
+    excluded = [t for t in out["tried"] if "structure excluded given this inner design" in t]
+    assert excluded and out["tried"][1] == excluded[0], out["tried"]
+    assert all("*given this inner design* only, not for the cascade" in t for t in excluded)
+    assert "lower_bound" not in out and out["loop"] == "outer"
+    # after the inner loop's own design, the inner loop was asked for room (here the first
+    # level already ends the sequence: the inner structure does not reach it)
+    rooms = [s for s in out["procedure"] if s["step"].startswith("inner loop with |S2| <=")]
+    assert rooms, out["procedure"]
+    assert len(excluded) == 1 + sum(1 for s in rooms if s["outcome"] == "certified")
+    # the text heading does not claim a proof either
+    assert main(["synth", str(path), "--time-limit", "60"]) == 3
+    text = capsys.readouterr().out
+    assert "NOT FOUND (infeasibility not proved)" in text
+    assert "proved for this structure: no controller" not in text
+
+
+def test_an_outer_proof_on_the_ideal_inner_loop_stops_the_sequence_but_proves_nothing(
+        tmp_path, capsys):
+    """The outer loop proved infeasible on its inner design's equivalent plant and on the
+    ideal inner loop's (P1/H2): not found, each proof stated for its plant only."""
+    path = _write(tmp_path, outer_extra=(
+        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    rc = main(["synth", str(path), "--json", "--time-limit", "60"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 3 and out["status"] == "not_found"
+    assert "holds given its inner design only" in out["reason"]
+    steps = {s["step"]: s for s in out["procedure"]}
+    given = steps["outer loop given inner design 1"]
+    assert given["outcome"] == "proved infeasible given this inner design"
+    assert "a proof for this equivalent plant only" in given["detail"]
+    ideal = steps["outer loop on the ideal inner loop (P_eq = P1/H2)"]
+    assert ideal["outcome"] == "proved infeasible" and "not for the cascade" in ideal["detail"]
+
+
+def test_the_ideal_inner_loop_keeps_the_joint_family(tmp_path):
+    """P_eq of C2 → ∞ is P1 (no inner sensor), sampled over both loops' parameters so that
+    outer bounds of inner parameters keep their meaning; an inner sensor divides it."""
+    casc = load_cascade(_write(tmp_path))
+    ideal = casc.ideal_outer_problem()
+    names, rows = ideal.plant.parameter_values()
+    assert sorted(names) == ["a", "g", "k"]
+    w = np.array([0.3, 3.0])
+    p1 = parse_expression("g*a/(s*(s + 10*a))")
+    for m, row in list(zip(ideal.plant.response(w), rows))[:5]:
+        env = dict(zip(names, row))
+        np.testing.assert_allclose(m, p1.frequency_response(w, {"g": env["g"], "a": env["a"]}),
+                                   rtol=1e-12)
+    sensed = load_cascade(_write(tmp_path, name="h.toml",
+                                 inner_extra='[inner.sensor]\nexpr = "2/(s/200 + 1)"'))
+    ideal_h = sensed.ideal_outer_problem()
+    names_h, rows_h = ideal_h.plant.parameter_values()
+    env = dict(zip(names_h, rows_h[0]))
+    np.testing.assert_allclose(
+        ideal_h.plant.response(w)[0],
+        p1.frequency_response(w, {"g": env["g"], "a": env["a"]}) * (1j * w / 200 + 1) / 2,
+        rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_tbx_ex8_cascade_synthesised_and_certified(problems, capsys):
+    """QFT toolbox ex. 8: the inner loop's own objective (minimum HF gain, its only spec
+    |T2| <= 1.2) leaves an equivalent plant on which the outer structure is excluded; the
+    inner loop re-designed with room for the outer loop gives a certified cascade, each loop's
+    HF gain within the battery's rule (published + 0.5 dB)."""
+    from qftsynth.design import RationalFunction
+
+    lit = problems / "literature"
+    path = lit / "tbx-ex8-cascade-outer-inner.toml"
+    published = json.loads((lit / "designs" / "tbx-ex8-cascade-outer-inner_published.json")
+                           .read_text())
+    pub = {loop: 20 * np.log10(RationalFunction.from_arrays(
+        published[loop]["controller"]["num"], published[loop]["controller"]["den"]).hf_gain())
+        for loop in ("inner", "outer")}
+    casc = load_cascade(path)
+    res = synthesize_cascade(casc, time_limit=120)
+    ours = {"inner": res.inner.hf_gain_db, "outer": res.outer.hf_gain_db}
+    msg = (f"HF gains (dB): inner ours {ours['inner']:.2f} vs published {pub['inner']:.2f}, "
+           f"outer ours {ours['outer']:.2f} vs published {pub['outer']:.2f}; "
+           f"{res.elapsed:.0f} s")
+    assert res.certificate.passed and res.design.status == "feasible", msg
+    assert all(ours[k] <= pub[k] + 0.5 for k in ours), msg
+    # the first outer attempt was excluded given the inner loop's own design, and said so
+    first = next(s for s in res.procedure if s["step"] == "outer loop given inner design 1")
+    assert first["outcome"] in ("structure excluded given this inner design",
+                                "proved infeasible given this inner design",
+                                "not found"), res.procedure
+    assert res.inner_room is not None and res.inner_room["kind"] == "output_disturbance"
+    # the inner certificate is on the file's inner specs, not the added one
+    assert [r.name for r in res.certificate.inner.specs] == [s.name for s in casc.inner.specs]
+    # an independent re-check on a fresh sample
+    again = check_cascade(casc, res.design, seed=7)
+    assert again.passed and again.system.worst_real_part < 0, msg
+
+
+@pytest.mark.slow
+def test_inner_redesign_same_seed_same_design(tmp_path, monkeypatch):
+    """The room sequence is deterministic: with the first outer attempt failing (a stand-in),
+    the inner loop is re-designed and the outer loop designed again, the first pair within
+    tolerance of the ideal inner loop's outer HF gain is kept, certified, and a second run
+    with the same seed gives the same pair."""
+    from qftsynth.cascade import synth as cascade_synth
+    from qftsynth.errors import NotFoundError
+
+    real = cascade_synth.run_synthesis
+
+    def first_outer_fails(problem, **kw):
+        calls.append(problem.name)
+        if problem.name.endswith("-outer") and calls.count(problem.name) == 1:
+            raise NotFoundError("stand-in", reason="stand-in", report={"stopped_by": "test"})
+        return real(problem, **kw)
+
+    monkeypatch.setattr(cascade_synth, "run_synthesis", first_outer_fails)
+    casc = load_cascade(_write(tmp_path))
+    designs = []
+    for _ in range(2):
+        calls: list[str] = []
+        res = synthesize_cascade(casc, time_limit=60, seed=3)
+        assert res.certificate.passed and res.inner_room is not None
+        ideal = next(s for s in res.procedure if s["step"].startswith("outer loop on the ideal"))
+        assert res.outer.hf_gain_db <= ideal["outer_hf_gain_db"] + cascade_synth.ROOM_TOLERANCE_DB
+        designs.append(res.design.to_json())
+    assert designs[0] == designs[1]

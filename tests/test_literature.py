@@ -54,7 +54,8 @@ COLLECTION = {
     "tbx-ex11-active-vibration-isolation": ((4.71, 1.29), False),
     # |T| <= 1.2 to pi/Ts, |S| <= |W2| on [0, 10], |P S| <= 0.01 on [0, 50] (the manual's band)
     "tbx-ex12-discrete-main-ts1ms": ((-0.18, -0.19, -11.87), True),
-    "tbx-ex13-discrete-2dof-tracking": ((-0.04, 0.003), False),  # |T|; tracking on [0, 10]: T_L +0.003 at DC
+    # |T|; tracking on [0, 10]: T_L +0.003 at DC
+    "tbx-ex13-discrete-2dof-tracking": ((-0.04, 0.003), False),
     "tbx-ex12-discrete-main-ts3ms": ((-0.18, -3.04, -15.58), True),
     "tbx-ex12-discrete-main-ts10ms": ((-0.21, 0.12, -11.42), False),
 }

@@ -1,7 +1,8 @@
 """Cascade (two-loop) design: an inner loop, then an outer loop on its equivalent plant.
 
 :func:`load_cascade` reads a ``qftsynth-cascade/1`` file, :func:`synthesize_cascade` designs the
-inner loop and then the outer loop on the equivalent plant ``P1·P2·C2/(1 + P2·C2·H2)``, and
+inner loop and then the outer loop on the equivalent plant ``P1·P2·C2/(1 + P2·C2·H2)`` (and,
+when the outer loop fails on that inner design, inner designs with more room for it), and
 :func:`check_cascade` certifies the pair: both loops on the independent checker and every
 sampled plant's complete two-loop system in state space.  See docs/howto/cascade.md.
 """

@@ -48,13 +48,14 @@ def run_synth(args: argparse.Namespace) -> int:
         report = getattr(err, "report", {})
         if args.out:
             with OutputFolder(args.out) as tmp:
-                atomic_write_json(tmp / "not_found.json", {"status": "not_found",
-                                                           "message": str(err),
-                                                           "tried": err.tried, **report})
+                atomic_write_json(tmp / "not_found.json", {
+                    "status": "not_found", "message": str(err),
+                    "reason": getattr(err, "reason", str(err)), "tried": err.tried, **report})
             remove_stale_verdicts(args.out, {"not_found.json"}, _OUTPUTS)
         if args.json:
             print(json.dumps({"status": "not_found", "problem": problem.name,
-                              "message": str(err), "tried": err.tried, **report},
+                              "message": str(err), "reason": getattr(err, "reason", str(err)),
+                              "tried": err.tried, **report},
                              sort_keys=True, default=str))
         else:
             print(f"cascade {problem.name}: NOT FOUND (infeasibility not proved)")
@@ -69,7 +70,8 @@ def run_synth(args: argparse.Namespace) -> int:
         "loops": {"inner": {"time_s": round(res.inner.elapsed, 3),
                             "hf_gain_db": res.inner.hf_gain_db},
                   "outer": {"time_s": round(res.outer.elapsed, 3),
-                            "hf_gain_db": res.outer.hf_gain_db}}}
+                            "hf_gain_db": res.outer.hf_gain_db}},
+        "inner_room": res.inner_room, "procedure": list(res.procedure)}
     if args.json:
         print(json.dumps(summary, sort_keys=True, default=float))
     else:
@@ -114,6 +116,13 @@ def _summary(problem: CascadeProblem, design: CascadeDesign, cert: CascadeCertif
 
 def _print(s: dict, out) -> None:
     print(f"cascade {s['problem']}: {s['status'].upper()} (certificate {s['certificate']})")
+    if s.get("inner_room"):
+        print("  the outer loop was not found on the inner design of the inner loop's own "
+              f"objective; inner loop re-designed with {s['inner_room']['name']} (room for "
+              "the outer loop; certified on the file's inner specs)")
+    if "loops" in s:
+        print("  HF gains: " + ", ".join(f"{k} {v['hf_gain_db']:.2f} dB"
+                                         for k, v in s["loops"].items()))
     for name in ("inner", "outer"):
         lp = s[name]
         print(f"  {name} loop: {'stable' if lp['stable'] else 'UNSTABLE'} on "

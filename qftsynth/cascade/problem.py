@@ -87,6 +87,29 @@ class CascadeProblem:
         except InputError as err:
             raise err.located(key_prefix="outer") from None
 
+    def ideal_outer_problem(self) -> Problem:
+        """The outer loop on the equivalent plant of an *ideal* inner loop (``C2 → ∞``):
+        ``P_eq = P1/H2`` (``P1`` without an inner sensor).
+
+        It is what the outer loop would see if the inner loop followed its reference
+        exactly; cascade synthesis designs it first to learn what the outer loop needs from
+        the inner one (its crossover and its HF gain).  The family is the outer loop's joint
+        family, so outer bounds that use inner parameters stay meaningful; a parameter of the
+        inner plant that ``P1/H2`` does not contain enters as the exact factor ``(1 + 0*k)``.
+        """
+        data = _outer_dict(self.name, self.raw, None)
+        try:
+            return problem_from_dict(data, base=self.base, path=self.path)
+        except InputError as err:
+            raise err.located(key_prefix="outer") from None
+
+    def inner_problem_with(self, extra_specs: list[dict]) -> Problem:
+        """The inner problem with ``extra_specs`` (spec tables, as in a file) added: how
+        cascade synthesis asks the inner loop for more room for the outer loop."""
+        table = dict(self.raw["inner"])
+        table["spec"] = [*table.get("spec", []), *extra_specs]
+        return _loop_problem(self.name, "inner", table, self.base, self.path)
+
 
 def controller_expression(num, den) -> str:
     """A rational function as an expression string with every coefficient exact (``repr``)."""
@@ -225,14 +248,21 @@ def _plant_has_delay(plant: Mapping) -> bool:
     return any(parse_expression(t).has_delay for t in texts if isinstance(t, str))
 
 
-def _inner_closed_loop(p2: str, c2: str, h2: str | None) -> str:
-    """``P2·C2/(1 + P2·C2·H2)`` written so that no common factor appears (module docstring)."""
+def _inner_closed_loop(p2: str, c2: str | None, h2: str | None) -> str:
+    """``P2·C2/(1 + P2·C2·H2)`` written so that no common factor appears (module docstring);
+    with ``c2`` None the ideal inner loop's limit ``1/H2`` (``C2 → ∞``), with every
+    parameter of ``P2`` kept as the exact factor ``(1 + 0*(…))``."""
     h = f"({h2})" if h2 is not None else "1"
+    if c2 is None:
+        names = sorted(parse_expression(p2).parameters)
+        keep = f"*(1 + 0*({' + '.join(names)}))" if names else ""
+        return f"(1/{h}{keep})"
     return f"(1/(1/(({p2})*({c2})) + {h}))"
 
 
-def _outer_dict(name: str, data: Mapping, c2: str) -> dict:
-    """The outer loop's problem mapping with its plant replaced by the equivalent plant."""
+def _outer_dict(name: str, data: Mapping, c2: str | None) -> dict:
+    """The outer loop's problem mapping with its plant replaced by the equivalent plant (of
+    the ideal inner loop when ``c2`` is None)."""
     inner, outer = data["inner"], dict(data["outer"])
     ip, op = inner["plant"], outer["plant"]
     h2 = inner.get("sensor", {}).get("expr") if isinstance(inner.get("sensor"), Mapping) \
