@@ -491,7 +491,8 @@ def _run_wave(run: "Exchange", plans: list[dict]) -> list["_Attempt"]:
     local = run.executor.is_serial or run.executor.scheduler is not None
     # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
     # run's deadline, so the wave stays here)
-    outs = parallel_map(_WaveAttempt(run), plans, SERIAL if local else run.executor)
+    outs = parallel_map(_WaveAttempt(run, on_workers=not local), plans,
+                        SERIAL if local else run.executor)
     n_extra = len(run.ds.extra)
     before = replace(run.state, log=list(run.state.log))
     for out in outs:
@@ -515,6 +516,9 @@ class _WaveAttempt:
     """One attempt of a wave on a copy of the exchange (a picklable task)."""
 
     run: "Exchange"
+    #: the task runs in a worker process (whose progress bars would interleave with the
+    #: other attempt's)
+    on_workers: bool = False
 
     def __call__(self, plan: dict) -> _WaveOutcome:
         from ..progress import set_quiet
@@ -523,8 +527,8 @@ class _WaveAttempt:
         ds.extra = list(ds.extra)
         state = replace(self.run.state, log=list(self.run.state.log))
         sub = replace(self.run, ds=ds, state=state, executor=SERIAL)
-        if not self.run.executor.is_serial:
-            set_quiet(True)     # (a worker: the bars of side-by-side attempts would interleave)
+        if self.on_workers:
+            set_quiet(True)
         att = sub.attempt(**plan)
         return _WaveOutcome(att, ds.omega, list(ds.extra), state)
 
