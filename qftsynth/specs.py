@@ -752,18 +752,22 @@ class Spec:
         if isinstance(raw.get("kind"), str) and raw["kind"] in MARGIN_KINDS and \
                 raw["kind"] in allowed_kinds:
             return _margin_spec(raw)
+        kind = raw.get("kind")
+        if not isinstance(kind, str):
+            raise InputError("missing or non-string kind", key="kind")
+        if kind not in allowed_kinds:
+            # the kind first: a misspelt kind would otherwise be reported against the first of
+            # its own keys, as unknown to the frequency-domain kinds
+            names = [*allowed_kinds,
+                     *(k for k, target in TIME_KINDS.items() if target in allowed_kinds)]
+            raise InputError(f"unknown spec kind {kind!r}; expected one of "
+                             f"{', '.join(names)}", key="kind")
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
                  *RMS_KEYS}
         for key in raw:
             if key not in known:
                 raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
                                  key=str(key))
-        kind = raw.get("kind")
-        if not isinstance(kind, str):
-            raise InputError("missing or non-string kind", key="kind")
-        if kind not in allowed_kinds:
-            raise InputError(f"unknown spec kind {kind!r}; expected one of "
-                             f"{', '.join(allowed_kinds)}", key="kind")
         band = raw.get("band")
         if band is not None:
             band = parse_band(band)

@@ -487,3 +487,18 @@ def test_published_problem_is_synthesised_and_certified(name):
     ours = abs(result.design.controller.frequency_response(w)[0])
     theirs = abs(published.controller.frequency_response(w)[0])
     assert ours >= theirs * 10 ** (-0.05 / 20)
+
+
+@pytest.mark.parametrize("raw", [{"kind": "gain_margn", "value": 2},
+                                 {"kind": "steady_state_eror", "input": "ramp"}])
+def test_a_misspelt_kind_is_reported_against_kind_with_every_kind_listed(raw):
+    # its own keys (value, input) are unknown to the frequency-domain kinds: the kind must be
+    # what the error names, with the time-domain kinds among those offered
+    from qftsynth.errors import InputError
+    from qftsynth.specs import Spec
+
+    with pytest.raises(InputError) as err:
+        Spec.from_mapping(raw)
+    assert err.value.key == "kind" and "unknown spec kind" in str(err.value)
+    assert "step" in str(err.value) and "steady_state_error" in str(err.value)
+    assert "gain_margin" in str(err.value)
