@@ -250,7 +250,10 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
         rows.append([r.name, excess, f"{r.at_omega:.4g}", r.at_plant,
                      ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
     verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
-    rows.append(["closed-loop stability", "", "", ", ".join(cert.unstable_examples[:3]),
+    # (a sample may hold a member twice: a random point snapped onto a vertex); "; " because a
+    # member's own label is "k=1, tau=5"
+    examples = list(dict.fromkeys(cert.unstable_examples))[:3]
+    rows.append(["closed-loop stability", "", "", "; ".join(examples),
                  verdict])
     return rows
 
