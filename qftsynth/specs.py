@@ -828,7 +828,7 @@ GM_MAX = 1000.0
 of a delayed loop down to ``|L| = 1/(10·g)``, and a larger requirement is not a margin but a
 gain limit."""
 MARGIN_KEYS = {"gain_margin": ("kind", "value", "unit", "name"),
-               "phase_margin": ("kind", "value", "name"),
+               "phase_margin": ("kind", "value", "unit", "name"),
                "crossover": ("kind", "min", "max", "name")}
 """Keys of each margin kind in a ``[[spec]]`` table."""
 
@@ -862,8 +862,13 @@ def _margin_spec(raw: Mapping) -> "Spec":
     v = finite_number(raw["value"])
     if v is None:
         raise InputError(f"must be a finite number, got {raw['value']!r}", key="value")
+    if kind == "phase_margin" and str(raw.get("unit", "deg")).lower() not in ("deg", "degrees"):
+        # degrees only: a unit key is accepted because writing one is natural
+        raise InputError(f"a phase margin is in degrees (unit = \"deg\"), got "
+                         f"{raw['unit']!r}", key="unit")
     if kind == "gain_margin":
         unit = raw.get("unit", "abs")
+        unit = unit.lower() if isinstance(unit, str) else unit   # "dB" is how it is written
         if unit not in ("abs", "db"):
             raise InputError(f"must be \"abs\" (a factor) or \"db\", got {unit!r}",
                              key="unit")
