@@ -133,11 +133,25 @@ def _example() -> str:
     return "\n".join(body)
 
 
+def _blocks() -> list[str]:
+    """The named blocks of structure expressions with their definitions, from the parser's own
+    table (so the page cannot disagree with what is parsed)."""
+    from qftsynth.expr import BLOCKS
+
+    lines = ["", "## Named blocks", "",
+             "Structure expressions (controller, prefilter, feed-forward) may call these; each "
+             "call is replaced by its definition when the file is read.", "",
+             "| block | definition |", "|---|---|"]
+    for name, (args, definition) in BLOCKS.items():
+        lines.append(f"| `{name}({', '.join(args)})` | `{definition}` |")
+    return lines
+
+
 def render() -> str:
     """Return the Markdown of the problem-file reference."""
     from qftsynth.schema import PROBLEM_SCHEMA
 
-    body = _sections(PROBLEM_SCHEMA, "", "Top level", 2)
+    body = _sections(PROBLEM_SCHEMA, "", "Top level", 2) + _blocks()
     return _HEADER.format(toc="\n".join(body).rstrip(), example=_example()) + "\n"
 
 
