@@ -143,7 +143,7 @@ def _blocks() -> list[str]:
              "call is replaced by its definition when the file is read.", "",
              "| block | definition |", "|---|---|"]
     for name, (args, definition) in BLOCKS.items():
-        lines.append(f"| `{name}({', '.join(args)})` | `{definition}` |")
+        lines.append(f"| {name}({', '.join(args)}) | `{definition}` |")
     return lines
 
 
