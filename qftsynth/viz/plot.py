@@ -64,7 +64,8 @@ def _forbidden_depth(bound: NicholsBound, mag_db: np.ndarray) -> np.ndarray:
 
 
 def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[NicholsBound]],
-                  design_omega: Sequence[float], *, title: str = "") -> Figure:
+                  design_omega: Sequence[float], *, title: str = "",
+                  margins: tuple[float | None, float | None] = (None, None)) -> Figure:
     """Nominal open loop ``L0(jω)`` on a Nichols chart with the bounds at the design frequencies.
 
     Parameters
@@ -74,6 +75,10 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
     bounds : dict of spec label -> list of NicholsBound
     design_omega : sequence of float
         Frequencies whose bounds are drawn and whose L0 points are marked.
+    margins : (float or None, float or None)
+        A gain margin (dB) and a phase margin (degrees) required of every loop: the cross they
+        exclude around the critical point (the −180° segment within ± the gain margin, the
+        0 dB segment within ± the phase margin of −180°) is drawn.
     """
     fig, ax = subplots(figsize=(8.5, 6.5))
     _nichols_grid(ax)
@@ -96,6 +101,13 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
                 label=f"ω = {w:g} rad/s")
     for j, label in enumerate(bounds):
         ax.plot([], [], styles[j % 4], color="0.3", label=f"bound: {label}")
+    gm_db, pm_deg = margins
+    if gm_db is not None:
+        ax.plot([-180, -180], [-gm_db, gm_db], color="crimson", lw=3, solid_capstyle="butt",
+                label=f"excluded: gain margin {gm_db:.3g} dB")
+    if pm_deg is not None:
+        ax.plot([-180 - pm_deg, -180 + pm_deg], [0, 0], color="darkorange", lw=3,
+                solid_capstyle="butt", label=f"excluded: phase margin {pm_deg:.3g}°")
     ax.set_xlim(-360, 0)
     finite = mag[np.isfinite(mag)]
     lo = max(-60.0, float(np.percentile(finite, 2)) - 10) if finite.size else -60

@@ -425,13 +425,19 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
         w = np.clip(w, *problem.plant.frequency_range)
     L0 = nominal_loop(problem, design, w)
     bounds = design_bounds(problem, design)
+    gms = [20 * math.log10(s.value) for s in problem.specs if s.kind == "gain_margin"]
+    pms = [float(s.value) for s in problem.specs if s.kind == "phase_margin"]
+    margins = (max(gms) if gms else None, max(pms) if pms else None)
     fig = plot.nichols_chart(L0, w, bounds, problem.design_frequencies,
-                             title=f"{problem.name}: nominal loop L0 = P0·C and bounds")
+                             title=f"{problem.name}: nominal loop L0 = P0·C and bounds",
+                             margins=margins)
     save_figure(fig, folder / f"{prefix}nichols.png")
     items.append(("fig", f"{prefix}nichols.png", "Nichols chart of the nominal loop with the "
                   "QFT bounds at the design frequencies (solid/dashed per spec, colour per "
                   "frequency; the loop's point at each design frequency must lie outside the "
-                  "forbidden side)."))
+                  "forbidden side)" + ("; the thick cross around the critical point is what the "
+                                       "margin specs exclude, for every member's loop"
+                                       if gms or pms else "") + "."))
     if design.eso is not None and problem.eso is not None and problem.eso.specs:
         from ..eso import ExtendedStateObserver
 
