@@ -209,9 +209,13 @@ def not_found_text(err) -> str:
     if closest:
         b = closest["binding_spec"]
         if b["excess_db"] > 0:
+            # a margin's rows keep L out of disks around the critical point: their excess is
+            # how far inside a disk, in dB of |L − c|/r, not a margin in its own unit
+            rows = " in its rows (L inside the margin cross's disks)" if b.get("kind") in (
+                "gain_margin", "phase_margin") else ""
             lines.append(f"  closest point on the design set: {b['name']} exceeded by "
-                         f"{b['excess_db']:.3g} dB at ω = {b['at_omega']:.4g} rad/s (plant "
-                         f"{b['at_plant']})")
+                         f"{b['excess_db']:.3g} dB{rows} at ω = {b['at_omega']:.4g} rad/s "
+                         f"(plant {b['at_plant']})")
         else:
             # magnitudes met: what failed is stability or the dense check, not a spec
             free_f = (" (tracking as the spread condition, the prefilter left free)"
