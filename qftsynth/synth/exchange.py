@@ -403,7 +403,9 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
     The |T| bound holds at every frequency: sampling past the checked range keeps a high-gain
     iterate from moving its crossover where no constraint sees it (the checker would then
     find the family unstable and cost an exchange round).  Measured plants have responses
-    only where they were measured, so the grid stops at the data's edge.
+    only where they were measured, so the grid stops at the data's edge.  The finite ends of
+    every spec's band are in the grid too: a spec often peaks there, and the checker looks
+    there (each found only by the checker cost an exchange round).
     """
     lo, hi = problem.check.omega_min, problem.check.omega_max * above
     measured = problem.plant.frequency_range
@@ -411,7 +413,10 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
         lo, hi = max(lo, measured[0]), min(hi, measured[1])
     n = max(8, int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
     grid = np.logspace(math.log10(lo), math.log10(hi), n)
-    return np.unique(np.concatenate([np.array(problem.design_frequencies), grid]))
+    ends = [float(w) for spec in problem.specs if getattr(spec, "band", None) is not None
+            for w in spec.band if math.isfinite(w) and lo <= w <= hi]
+    return np.unique(np.concatenate([np.array(problem.design_frequencies), grid,
+                                     np.array(ends)]))
 
 
 def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
