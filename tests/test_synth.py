@@ -73,9 +73,11 @@ def test_ex2_certified_below_published_automatic_designs(problems):
     hf = d.parameters["synthesis"]["objectives"]["hf_gain_db"]
     assert hf < GA_DB
     assert d.prefilter is not None and d.prefilter.relative_degree == 2
-    # the LP prefilter fit (S10) reproduces the SLSQP fit: same C as before it (129.02 dB on
-    # this light check, 129.08 dB with the full one of `qftsynth synth problems/toolbox_ex2.toml`)
-    assert hf == pytest.approx(129.02, abs=0.02)
+    # 129.39 dB on this light check and with the full one of `qftsynth synth
+    # problems/toolbox_ex2.toml`, since the checker and the design set include the tracking
+    # band's end (15 rad/s): the 129.08 dB design found before violates tracking there by
+    # +0.007 dB on the dense check
+    assert hf == pytest.approx(129.39, abs=0.02)
 
 
 @pytest.mark.slow
