@@ -496,20 +496,9 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
                 raise err.located(key_prefix="uncertainty.weight") from None
             return _parsed("expr", lambda: _proper_set(
                 PlantSet.from_disk(raw["expr"], weight, kind, points=points)))
-        nominal = raw.get("nominal")
-        if nominal is not None and not isinstance(nominal, dict):
-            raise InputError("must be a table of parameter values with expr", key="nominal")
         # no samples: the grid is chosen from the number of interval parameters
         # (qftsynth.plants.default_axis_samples), the checker's sample stays that of 10
-        samples = raw.get("samples")
-        random = raw.get("random", 0)
-        seed = raw.get("seed", 0)
-        if samples is not None and (samples < 2 or samples > 1000):
-            raise InputError("must be between 2 and 1000", key="samples")
-        if random < 0 or random > 100_000:
-            raise InputError("must be between 0 and 100000", key="random")
-        if seed < 0:
-            raise InputError("must be >= 0", key="seed")
+        nominal, samples, random, seed = _family_sampling(raw)
         family = _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
             raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
             seed=seed)))
@@ -569,24 +558,31 @@ def _plant_dt(raw: Mapping, src: str) -> float | None:
     return None
 
 
+def _family_sampling(raw: Mapping) -> tuple:
+    """``(nominal, samples, random, seed)`` of an expression family's ``[plant]`` table,
+    validated (the same keys whether the family is written in s or in z)."""
+    nominal = raw.get("nominal")
+    if nominal is not None and not isinstance(nominal, dict):
+        raise InputError("must be a table of parameter values with expr", key="nominal")
+    samples = raw.get("samples")
+    random = raw.get("random", 0)
+    seed = raw.get("seed", 0)
+    if samples is not None and (samples < 2 or samples > 1000):
+        raise InputError("must be between 2 and 1000", key="samples")
+    if random < 0 or random > 100_000:
+        raise InputError("must be between 0 and 100000", key="random")
+    if seed < 0:
+        raise InputError("must be >= 0", key="seed")
+    return nominal, samples, random, seed
+
+
 def _discrete_plant(raw: Mapping, src: str, dt: float) -> PlantSet:
     """A plant given directly in z (``[plant] dt``): an expression family or a model list."""
     if "uncertainty" in raw:
         raise InputError("disk uncertainty is not supported with a plant given in z (dt)",
                          key="uncertainty")
     if src == "expr":
-        nominal = raw.get("nominal")
-        if nominal is not None and not isinstance(nominal, dict):
-            raise InputError("must be a table of parameter values with expr", key="nominal")
-        samples = raw.get("samples")
-        random = raw.get("random", 0)
-        seed = raw.get("seed", 0)
-        if samples is not None and (samples < 2 or samples > 1000):
-            raise InputError("must be between 2 and 1000", key="samples")
-        if random < 0 or random > 100_000:
-            raise InputError("must be between 0 and 100000", key="random")
-        if seed < 0:
-            raise InputError("must be >= 0", key="seed")
+        nominal, samples, random, seed = _family_sampling(raw)
         return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
             raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
             seed=seed, dt=dt)))
