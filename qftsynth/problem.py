@@ -508,13 +508,7 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         raise InputError(f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
                          key="nominal")
     if src == "models":
-        models = raw["models"]
-        if not all(isinstance(m, str) for m in models):
-            raise InputError("every model must be an expression string", key="models")
-        names = raw.get("names")
-        if names is not None and (not all(isinstance(n, str) for n in names)
-                                  or len(names) != len(models)):
-            raise InputError("must be one string per model", key="names")
+        models, names = _model_list(raw)
         return _member_disks(_proper_set(PlantSet.from_models(models, names=names,
                                                               nominal=nominal)), unc)
     frd = raw["frd"]
@@ -589,6 +583,12 @@ def _discrete_plant(raw: Mapping, src: str, dt: float) -> PlantSet:
     nominal = raw.get("nominal", 0)
     if not isinstance(nominal, int) or isinstance(nominal, bool):
         raise InputError("must be the integer index of the nominal model", key="nominal")
+    models, names = _model_list(raw)
+    return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal, dt=dt))
+
+
+def _model_list(raw: Mapping) -> tuple:
+    """``(models, names)`` of a model-list ``[plant]`` table, validated (in s and in z)."""
     models = raw["models"]
     if not all(isinstance(m, str) for m in models):
         raise InputError("every model must be an expression string", key="models")
@@ -596,7 +596,7 @@ def _discrete_plant(raw: Mapping, src: str, dt: float) -> PlantSet:
     if names is not None and (not all(isinstance(n, str) for n in names)
                               or len(names) != len(models)):
         raise InputError("must be one string per model", key="names")
-    return _proper_set(PlantSet.from_models(models, names=names, nominal=nominal, dt=dt))
+    return models, names
 
 
 def _member_disks(ps: PlantSet, unc: Mapping | None) -> PlantSet:
