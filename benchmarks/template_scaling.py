@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from qftsynth.check import checker_sample  # noqa: E402
 from qftsynth.errors import QftsynthError  # noqa: E402
 from qftsynth.problem import problem_from_dict  # noqa: E402
+from qftsynth.synth import exchange  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
 #: The lag family: a gain made of four uncertain factors (e.g. amplifier, motor constant, gear,
@@ -121,8 +122,9 @@ def run_one(label: str, data: dict) -> dict:
 
 def _family_base(rows: list[dict], run: str) -> dict | None:
     """The two-parameter run of ``run``'s family ("lags 8p" -> "lags 2p"), if measured."""
-    family = run.rsplit(" ", 1)[0]
-    return next((r for r in rows if r["run"] == f"{family} 2p"), None)
+    family, _, tail = run.partition(" all members")[0].rpartition(" ")
+    suffix = " all members" if run.endswith(" all members") else ""
+    return next((r for r in rows if r["run"] == f"{family} 2p{suffix}"), None)
 
 
 def _table(rows: list[dict]) -> None:
@@ -151,11 +153,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="also run the degree-8 lag family (checker-dominated; not part of "
                          "the acceptance)")
     ap.add_argument("--json", type=Path, help="also write the rows to this file")
+    ap.add_argument("--all-members", action="store_true",
+                    help="also run each lag family with every design member in the rows (not "
+                         "only the template's outline), in the same process, as the baseline "
+                         "of the outline's saving")
     args = ap.parse_args(argv)
     rows = []
     for n in args.counts:
         rows.append(run_one(f"lags {n}p", lag_problem(n)))
         print(f"# {rows[-1]}", flush=True)
+        if args.all_members:
+            exchange.OUTLINE_ROWS = False
+            try:
+                rows.append(run_one(f"lags {n}p all members", lag_problem(n)))
+            finally:
+                exchange.OUTLINE_ROWS = True
+            print(f"# {rows[-1]}", flush=True)
     if args.high_order:
         for n in args.counts:
             rows.append(run_one(f"degree-8 lags {n}p", lag_problem(n, high=True)))

@@ -23,6 +23,7 @@ from ..problem import Problem
 from ..structures import Structure, gain_parameter
 from .companion import monic_relative_abscissa
 from .formulation import Rows, concat_rows, excess_db, member_disk_rows, spec_rows, spread_rows
+from .outline import MIN_MEMBERS, template_outline
 
 __all__ = ["DesignSet", "StabilityOracle", "MeasuredStability", "initial_frequencies",
            "make_row_builder", "violations", "assemble_design", "ExchangeState"]
@@ -276,6 +277,8 @@ class DesignSet:
     sample: object = None
     extra: list = field(default_factory=list)
     P: np.ndarray = field(init=False)
+    #: outline of the design sample's template per frequency (:func:`design_outline`)
+    outline_cache: dict = field(default_factory=dict, repr=False)
     oracle: StabilityOracle = field(init=False)
 
     def __post_init__(self):
@@ -430,11 +433,14 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     F_known = prefilter if prefilter is not None or problem.prefilter is not None else \
         np.ones(omega.size, complex)
     static, spread = [], []
+    keep = design_outline(problem, ds)
     for j, spec in enumerate(specs):
         rows = spec_rows(spec, j, P, omega, margin_db=margin_db,
                          members=getattr(ds, "members", None), sensor=H,
                          prefilter=prefilter if spec.kind == "tracking" else F_known)
         if rows is not None:
+            if keep is not None and not getattr(spec.bound, "per_member", False):
+                rows = rows.select(keep[rows.plant, rows.freq])
             static.append(rows)
         elif spec.kind == "tracking":
             spread.append((j, spec))
@@ -463,6 +469,39 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
 
     build.margin_db, build.prefilter = margin_db, prefilter
     return build
+
+
+#: Rows on the template's outline only (:func:`design_outline`); benchmarks switch it off to
+#: measure against every member in the same process.
+OUTLINE_ROWS = True
+
+
+def design_outline(problem: Problem, ds) -> np.ndarray | None:
+    """Which rows of ``ds.P`` enter the rows at each frequency: the members on the outline of
+    the design sample's template (:func:`~qftsynth.synth.outline.template_outline`) and every
+    member the exchange added; None where every member enters.
+
+    Only a parametric family has templates that are regions (a model list's members are
+    points, each of which may be the worst), and only a design set that records what the
+    exchange added (``extra``) is thinned; disks around members keep every member (the worst
+    plant of each disk is a row of its own).  The outline of a frequency depends on the design
+    sample only, so it is computed once per frequency and shared by copies of the design set.
+    """
+    cache = getattr(ds, "outline_cache", None)
+    if (not OUTLINE_ROWS or cache is None or problem.plant.kind != "parametric"
+            or getattr(problem.plant, "member_disk", None) is not None):
+        return None
+    n_extra = len(ds.extra)
+    n_design = ds.P.shape[0] - n_extra
+    if n_design < MIN_MEMBERS:
+        return None
+    keep = np.ones(ds.P.shape, dtype=bool)
+    for k, w in enumerate(ds.omega):
+        key = float(w)
+        if key not in cache:
+            cache[key] = template_outline(ds.P[:n_design, k])
+        keep[:n_design, k] = cache[key]
+    return keep
 
 
 def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
