@@ -541,6 +541,7 @@ def _merge_state(state: ExchangeState, before: ExchangeState, after: ExchangeSta
     state.longest_check = max(state.longest_check, after.longest_check)
     state.longest_round = max(state.longest_round, after.longest_round)
     state.clock_stopped = state.clock_stopped or after.clock_stopped
+    state.disk_worst = state.disk_worst or after.disk_worst
 
 
 @dataclass(frozen=True)
@@ -653,7 +654,10 @@ class Exchange:
             elif problem.prefilter is None and any(s.kind == "tracking" and s.form == "bounds"
                                                    for s in problem.specs):
                 F_resp = np.ones(ds.omega.size, complex)
-            rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp)
+            # a disk's boundary points first; its exact worst plant once the checker rejected
+            # a design of them (the checker's boundary points alone may never close the gap)
+            rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp,
+                                       disk_worst=state.disk_worst)
             try:
                 stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
             except SolverError as err:
@@ -728,6 +732,7 @@ class Exchange:
                 return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
                                 "certified", stage, margin, rounds)
             freqs, plants = violations(cert)
+            state.disk_worst = state.disk_worst or problem.plant.kind == "disk"
             if not cert.stable:
                 plants = plants + _unstable_members(run.sample, design, problem=problem)
                 if problem.plant.kind == "disk":

@@ -423,9 +423,14 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
 
 
 def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
-                     prefilter: np.ndarray | None = None,
-                     specs=None) -> Callable[[np.ndarray, np.ndarray], Rows]:
-    """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed."""
+                     prefilter: np.ndarray | None = None, specs=None,
+                     disk_worst: bool = False) -> Callable[[np.ndarray, np.ndarray], Rows]:
+    """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed.
+
+    With ``disk_worst`` a disk set's rows include, beside its boundary points, the worst plant
+    of the whole disk for each iterate (exact, but rebuilt at every iterate: the exchange asks
+    for it once the checker has rejected a design of the boundary points alone).
+    """
     specs = problem.specs if specs is None else specs
     P, omega = ds.P, ds.omega
     H = problem.sensor_response(omega) if getattr(problem, "sensor", None) is not None else None
@@ -448,12 +453,13 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         static.append(disk_robustness_rows(problem, omega, margin_db=margin_db))
     base = concat_rows(static)
     disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter,
-                                 F_known=F_known, sensor=H)
+                                 F_known=F_known, sensor=H, single_disk=disk_worst)
     if not spread and disks is None:
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
             return base
 
         build_static.margin_db, build_static.prefilter = margin_db, prefilter
+        build_static.disk_worst = disk_worst
         return build_static
 
     PH = P if H is None else P * H[None, :]
@@ -468,6 +474,7 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         return concat_rows(parts)
 
     build.margin_db, build.prefilter = margin_db, prefilter
+    build.disk_worst = disk_worst
     return build
 
 
@@ -506,19 +513,34 @@ def design_outline(problem: Problem, ds) -> np.ndarray | None:
 
 def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
                          prefilter: np.ndarray | None, F_known: np.ndarray | None = None,
-                         sensor: np.ndarray | None = None):
-    """Rows at the worst plant of each member's disk (a disk around every member), or None.
+                         sensor: np.ndarray | None = None, single_disk: bool = False):
+    """Rows at the worst plant of each member's disk (a disk around every member) or, with
+    ``single_disk``, of the disk of a disk set (around its nominal); or None.
 
     The rows of the loop specs and of tracking with the prefilter fixed are rebuilt on the
     templates 0 and 1 to read off their affine dependence on P (see
     :func:`~qftsynth.synth.formulation.member_disk_rows`); the spread form keeps its rows on
     the members and is left to the checker's exact disk worst case and the exchange.
     """
-    if getattr(problem.plant, "member_disk", None) is None:
-        return None
     P, omega = ds.P, ds.omega
-    zeros, ones = np.zeros_like(P), np.ones_like(P)
     members = getattr(ds, "members", None)
+    if getattr(problem.plant, "member_disk", None) is None:
+        disk = problem.plant.disk() if single_disk else None
+        if disk is None:
+            return None
+        # a single disk: its boundary points stay rows, and the worst plant of the whole
+        # disk for the current controller joins them, so that the rows hold exactly when
+        # the checker's exact worst case does (boundary points alone miss the disk's worst
+        # point between them by a fraction of a dB, and the exchange cannot add it)
+        _, weight, mode = disk
+        P = problem.plant.response(omega, np.array([0]))
+        s = 1j * omega
+        W = np.abs(np.polyval(weight.num, s) / np.polyval(weight.den, s))[None, :]
+        radius = W * np.abs(P) if mode == "multiplicative" else np.broadcast_to(W, P.shape)
+        members = None
+    else:
+        radius = None
+    zeros, ones = np.zeros_like(P), np.ones_like(P)
     pairs = []
     for j, spec in enumerate(specs):
         probe = [spec_rows(spec, j, t, omega, margin_db=margin_db, members=members,
@@ -529,7 +551,8 @@ def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
             pairs.append(tuple(probe))
     if not pairs:
         return None
-    return member_disk_rows(pairs, P, problem.plant.disk_radius(omega, P))
+    return member_disk_rows(pairs, P, problem.plant.disk_radius(omega, P)
+                            if radius is None else np.asarray(radius, dtype=float))
 
 
 def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0.02
@@ -589,6 +612,9 @@ class ExchangeState:
     #: whether the clock ended the search (a binding time limit can change the design)
     clock_stopped: bool = False
     round_started: float | None = None
+    #: whether the checker has rejected a design of a disk set's boundary points: from then on
+    #: the rows carry the disk's exact worst plant (``make_row_builder(disk_worst=True)``)
+    disk_worst: bool = False
 
     def elapsed(self) -> float:
         return time.monotonic() - self.started
