@@ -135,7 +135,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("folder", help="folder of problem files")
     p.add_argument("--out", help="write <name>/design.json and summary.json/.md into DIR")
     p.add_argument("--seed", type=int, help="seed of every synthesis")
-    p.add_argument("--backend", choices=("auto", "convex", "nlp"))
+    p.add_argument("--backend", choices=("auto", "convex", "nlp", "cvxpy"))
     p.add_argument("--time-limit", type=float, dest="time_limit", help="seconds per problem")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_parallel_arguments(p)

@@ -437,10 +437,34 @@ class PlantSet:
                    source={"omega": w, "logmag": logmag, "phase": phase})
 
     @classmethod
-    def from_csv(cls, path: str | Path, *, nominal: int = 0) -> "PlantSet":
-        """Read measured data: a header row, then ``omega, re_1, im_1, re_2, im_2, ...``.
+    def from_csv(cls, path: str | Path, *, nominal: int = 0, omega: str | None = None,
+                 ignore: Sequence[str] | None = None) -> "PlantSet":
+        """Read measured data from a CSV file (``#`` lines are comments, ``omega`` in rad/s).
 
-        Lines starting with ``#`` are comments.  ``omega`` is in rad/s.
+        Two layouts.  Without ``omega`` and ``ignore``: a header row, then
+        ``omega, re_1, im_1, re_2, im_2, ...`` (the names come from the header, a ``_re`` /
+        ``.re`` suffix dropped).  With either (the *named-column* layout): the column headed
+        ``omega`` holds the frequencies (default: the first column), the columns named in
+        ``ignore`` are not plant data (a tabulated bound in the same file, a frequency in Hz),
+        and every other column is one member's real part ``NAME_re`` immediately followed by
+        its imaginary part ``NAME_im``; the members are named ``NAME``, in file order.
+
+        Parameters
+        ----------
+        path : str or Path
+        nominal : int
+            Index (0-based, in file order) of the nominal member.
+        omega : str, optional
+            Header of the frequency column (named-column layout).
+        ignore : sequence of str, optional
+            Headers of the columns that are not plant data (named-column layout).
+
+        Raises
+        ------
+        InputError
+            Naming the file and the offending line or header: a missing file, a ragged row, a
+            non-numeric or non-finite value, an unpaired column, frequencies that do not
+            strictly increase, a nominal index out of range.
         """
         path = Path(path)
         try:
@@ -449,31 +473,53 @@ class PlantSet:
             raise InputError("file not found", file=str(path)) from None
         except (OSError, UnicodeDecodeError) as err:
             raise InputError(f"cannot read: {err}", file=str(path)) from None
-        rows = [row for row in csv.reader(line for line in text.splitlines()
-                                          if line.strip() and not line.lstrip().startswith("#"))]
+        # keep the file's line numbers for the messages
+        rows = [(n, row) for n, line in enumerate(text.splitlines(), start=1)
+                if line.strip() and not line.lstrip().startswith("#")
+                for row in csv.reader([line])]
         if len(rows) < 3:
             raise InputError("needs a header row and at least two data rows", file=str(path))
-        header, data = rows[0], rows[1:]
+        (_, header), data = rows[0], rows[1:]
+        header = [h.strip() for h in header]
         width = len(header)
-        if width < 3 or (width - 1) % 2:
-            raise InputError("columns must be omega then real/imag pairs per plant",
-                             file=str(path), key="header")
+        try:
+            if omega is None and ignore is None:
+                if width < 3 or (width - 1) % 2:
+                    raise InputError(f"{width} columns: columns must be omega then real/imag "
+                                     f"pairs per plant ({width - 1} after omega, not pairs)",
+                                     key="header")
+                w_col, pairs = 0, [(j, j + 1) for j in range(1, width, 2)]
+                names = [h.removesuffix("_re").removesuffix(".re") or f"measured {j}"
+                         for j, h in enumerate(header[1::2])]
+            else:
+                w_col, pairs, names = _named_frd_columns(header, omega, list(ignore or ()))
+        except InputError as err:
+            raise err.located(file=str(path)) from None
         values = np.empty((len(data), width))
-        for i, row in enumerate(data, start=2):
+        for i, (line, row) in enumerate(data):
             if len(row) != width:
                 raise InputError(f"row has {len(row)} columns, header has {width}",
-                                 file=str(path), key=f"line {i}")
+                                 file=str(path), key=f"line {line}")
             try:
-                values[i - 2] = [float(x) for x in row]
+                values[i] = [float(x) for x in row]
             except ValueError:
-                raise InputError("non-numeric value", file=str(path), key=f"line {i}") from None
-        if not np.all(np.isfinite(values)):
-            raise InputError("non-finite value", file=str(path))
-        resp = (values[:, 1::2] + 1j * values[:, 2::2]).T
-        names = [h.strip().removesuffix("_re").removesuffix(".re") or f"measured {j}"
-                 for j, h in enumerate(header[1::2])]
+                raise InputError("non-numeric value", file=str(path),
+                                 key=f"line {line}") from None
+            if not np.all(np.isfinite(values[i])):
+                raise InputError("non-finite value", file=str(path), key=f"line {line}")
+        w = values[:, w_col]
+        for i in range(len(data)):
+            if not w[i] > 0:
+                raise InputError(f"frequency {w[i]:g} is not positive", file=str(path),
+                                 key=f"line {data[i][0]}")
+            if i and not w[i] > w[i - 1]:
+                raise InputError(f"frequency {w[i]:g} does not exceed the previous one "
+                                 f"{w[i - 1]:g} (frequencies must strictly increase; "
+                                 "duplicates are refused)", file=str(path),
+                                 key=f"line {data[i][0]}")
+        resp = np.array([values[:, a] + 1j * values[:, b] for a, b in pairs])
         try:
-            return cls.from_frd(values[:, 0], resp, names=names, nominal=nominal)
+            return cls.from_frd(w, resp, names=names, nominal=nominal)
         except InputError as err:
             raise err.located(file=str(path)) from None
 
@@ -562,6 +608,11 @@ class PlantSet:
             w = self._source["omega"]
             return float(w[0]), float(w[-1])
         return None
+
+    @property
+    def measured_frequencies(self) -> np.ndarray | None:
+        """The measured frequencies (rad/s) of an ``frd`` set, else None."""
+        return self._source["omega"].copy() if self.kind == "frd" else None
 
     @property
     def member_index(self) -> np.ndarray:
@@ -959,6 +1010,41 @@ class PlantSet:
 
 SS_DEGREE = 5
 """Models of this order or more also carry a factor-by-factor state-space realisation."""
+
+
+def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
+                       ) -> tuple[int, list[tuple[int, int]], list[str]]:
+    """Frequency column, member ``(re, im)`` column pairs and member names of a
+    named-column FRD header (see :meth:`PlantSet.from_csv`)."""
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:
+        raise InputError(f"repeated column name {dup[0]!r}", key="header")
+    if omega is None:
+        w_col = 0
+    elif omega in header:
+        w_col = header.index(omega)
+    else:
+        raise InputError(f"no column {omega!r} in the header", key="omega")
+    for k, name in enumerate(ignore):
+        if name not in header:
+            raise InputError(f"no column {name!r} in the header", key=f"ignore[{k}]")
+        if header.index(name) == w_col:
+            raise InputError(f"{name!r} is the frequency column", key=f"ignore[{k}]")
+    rest = [j for j, h in enumerate(header) if j != w_col and h not in ignore]
+    if not rest:
+        raise InputError("no member columns (NAME_re, NAME_im) left", key="header")
+    if len(rest) % 2:
+        raise InputError(f"{len(rest)} member columns, an odd number: every member needs "
+                         "NAME_re followed by NAME_im", key="header")
+    pairs, names = [], []
+    for a, b in zip(rest[::2], rest[1::2]):
+        ha, hb = header[a], header[b]
+        if not (ha.endswith("_re") and hb == ha.removesuffix("_re") + "_im" and b == a + 1):
+            raise InputError(f"column {a + 1} {ha!r} and column {b + 1} {hb!r} are not a "
+                             "member's NAME_re, NAME_im pair side by side", key="header")
+        pairs.append((a, b))
+        names.append(ha.removesuffix("_re"))
+    return w_col, pairs, names
 
 
 def _expression_model(e: Expression, env: Mapping[str, float],

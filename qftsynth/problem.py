@@ -38,19 +38,21 @@ _NAME = re.compile(r"^[a-z0-9_-]+$")
 OBJECTIVES = ("min_hf_gain", "max_lf_gain", "min_crossover", "min_peak_effort")
 """``min_peak_effort`` (ESO problems): minimise ``max |C_total·S|`` over plants and
 frequencies, the peak gain from sensor noise to the command."""
-BACKENDS = ("auto", "convex", "nlp")
+BACKENDS = ("auto", "convex", "nlp", "cvxpy")
 DEFAULT_NOTCH = ("(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
                  {"wn": [0.5, 50.0], "a": [0.005, 1.0], "b": [0.2, 3.0]})
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """The ``[solver]`` table: backend, seed and time limit (s) of the synthesis."""
+    """The ``[solver]`` table: backend, seed and time limit (s) of the synthesis, and the
+    conic solver of the ``cvxpy`` backend."""
 
     backend: str = "auto"
     seed: int = 0
     time_limit: float = 120.0
     starts: int = 2
+    conic: str = "CLARABEL"
 
     def __post_init__(self) -> None:
         # the TOML path validates before building; this guards objects built in Python
@@ -60,6 +62,19 @@ class SolverOptions:
         if not _is_int(self.seed) or self.seed < 0:
             raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="solver.seed")
         _number(self.time_limit, "solver.time_limit", positive=True)
+        if self.backend == "cvxpy" or self.conic != "CLARABEL":
+            object.__setattr__(self, "conic", _conic(self.conic, "solver.conic"))
+
+
+def _conic(name: object, key: str) -> str:
+    """The cvxpy solver ``name`` checked (known, installed, second-order cones), upper case;
+    cvxpy is imported only when a problem asks for it."""
+    from .conic_solvers import check_conic
+
+    try:
+        return check_conic(name)
+    except InputError as err:
+        raise InputError(err.reason, key=key) from None
 
 
 @dataclass(frozen=True)
@@ -331,8 +346,13 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
         if eso is not None and spec.kind == "general":
             raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
                              "own reference and effort paths)", key=f"spec[{i}].kind")
+        if eso is not None and spec.kind == "robust_performance":
+            raise InputError("robust_performance is not available with [eso] (bound |S| and "
+                             "|T| of the ESO loop instead)", key=f"spec[{i}].kind")
         if spec.is_margin:
             _keyed(f"spec[{i}]", _margin_fits, spec, plant, eso, sampling)
+        if spec.is_time_domain:
+            _keyed(f"spec[{i}]", _time_domain_fits, spec, plant, eso, sampling, sensor)
     if sensor is not None and eso is not None:
         raise InputError("a [sensor] in the feedback path is not supported with [eso]",
                          key="sensor")
@@ -511,14 +531,48 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         models, names = _model_list(raw)
         return _member_disks(_proper_set(PlantSet.from_models(models, names=names,
                                                               nominal=nominal)), unc)
-    frd = raw["frd"]
+    frd, columns = _frd_source(raw["frd"])
     path = (base / frd) if not Path(frd).is_absolute() else Path(frd)
     try:
-        return PlantSet.from_csv(path, nominal=nominal)
+        return PlantSet.from_csv(path, nominal=nominal, **columns)
     except InputError as err:
+        # the problem file's key first (plant.frd, plant.nominal), then the data file and
+        # the line or header inside it: "FILE: key: reason" of the CSV
+        key, where = "frd", err.key
+        if err.key == "nominal" or err.key == "omega" or (err.key or "").startswith("ignore["):
+            # a problem-file key (plant.nominal, plant.frd.omega, ...): named once, in front
+            key, where = ("nominal" if err.key == "nominal" else f"frd.{err.key}"), None
         raise InputError(err.reason if err.file is None else
-                         f"{err.file}: {err.key + ': ' if err.key else ''}{err.reason}",
-                         key="frd") from None
+                         f"{err.file}: {where + ': ' if where else ''}{err.reason}",
+                         key=key) from None
+
+
+def _frd_source(raw: object) -> tuple[str, dict]:
+    """``(file, column description)`` of ``[plant] frd``: a path (the omega, re, im, ...
+    layout), or a table ``{ file, omega, ignore }`` (the named-column layout, see
+    :meth:`~qftsynth.plants.PlantSet.from_csv`)."""
+    if isinstance(raw, str):
+        if not raw.strip():
+            raise InputError("must be the path of a CSV file", key="frd")
+        return raw, {}
+    if not isinstance(raw, dict):
+        raise InputError(f"must be a path or a table {{ file = \"data.csv\", omega = ..., "
+                         f"ignore = [...] }}, got {_tname(raw)}", key="frd")
+    for k in raw:
+        if k not in ("file", "omega", "ignore"):
+            raise InputError("unknown key (expected file, omega, ignore)", key=f"frd.{k}")
+    file = raw.get("file")
+    if not isinstance(file, str) or not file.strip():
+        raise InputError("must be the path of a CSV file, relative to the problem file",
+                         key="frd.file")
+    omega = raw.get("omega")
+    if omega is not None and (not isinstance(omega, str) or not omega.strip()):
+        raise InputError("must be the header of the frequency column (rad/s)",
+                         key="frd.omega")
+    ignore = raw.get("ignore", [])
+    if not isinstance(ignore, list) or not all(isinstance(x, str) for x in ignore):
+        raise InputError("must be an array of column headers", key="frd.ignore")
+    return file, {"omega": omega, "ignore": ignore}
 
 
 def _plant_dt(raw: Mapping, src: str) -> float | None:
@@ -684,7 +738,11 @@ def _solver(raw: Mapping) -> SolverOptions:
     starts = raw.get("starts", 2)
     if not 1 <= starts <= 64:
         raise InputError(f"must be between 1 and 64, got {starts}", key="starts")
-    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl, starts=int(starts))
+    conic = raw.get("conic", "CLARABEL")
+    if backend == "cvxpy" or "conic" in raw:
+        conic = _conic(conic, "conic")
+    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl, starts=int(starts),
+                         conic=conic)
 
 
 def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
@@ -833,7 +891,7 @@ def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
     """A list of bounds (or of disturbance paths) must have one entry per model of a
     model-list plant; a bound of the family parameters needs a parametric family that has
     those parameters, and must be positive and finite on every design member."""
-    for key in ("bound", "disturbance"):
+    for key in ("bound", "disturbance", "w1", "w2"):
         w = getattr(spec, key)
         if not getattr(w, "per_member", False):
             continue
@@ -847,6 +905,33 @@ def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
         if len(w.weights) != n:
             raise InputError(f"has {len(w.weights)} {key}s for {n} models (one per model, "
                              "in the order of [plant] models)", key=key)
+
+
+def _time_domain_fits(spec: Spec, plant: PlantSet, eso, sampling, sensor) -> None:
+    """A ``disturbance_step`` spec is simulated on every member's own continuous loop
+    (:mod:`qftsynth.check.timedomain`): refused where that cannot be done — with [eso], a
+    sampled-data controller, disk uncertainty, and a delay in a plant member or the sensor
+    (python-control simulates rational models only; a Padé factor written into the model is
+    the user's explicit approximation).  Measured (FRD) members load, and the checker states
+    that the spec is not verified on them."""
+    if eso is not None:
+        raise InputError(f"{spec.kind} is not available with [eso] (its loop is the complete "
+                         "ESO law)", key="kind")
+    if sampling is not None:
+        raise InputError(f"{spec.kind} is simulated on continuous loops only, not with a "
+                         "sampled-data controller (dt)", key="kind")
+    if plant.kind == "disk" or plant.member_disk is not None:
+        raise InputError(f"{spec.kind} is simulated per plant member; disk uncertainty "
+                         "([plant.uncertainty]) is a continuum of plants without a model each",
+                         key="kind")
+    delayed = sensor is not None and sensor.has_delay
+    if plant.has_rational_members and not delayed:
+        delayed = any(m.delay for m in plant.rational_models())
+    if delayed:
+        raise InputError(f"{spec.kind} cannot be simulated with a delay in the loop "
+                         "(python-control has no pure delay): write a Padé approximation "
+                         "into the plant or sensor if that approximation is acceptable",
+                         key="kind")
 
 
 def _margin_fits(spec: Spec, plant: PlantSet, eso, sampling) -> None:

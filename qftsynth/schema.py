@@ -63,20 +63,29 @@ _TABLE_DOC = (" Or a tabulated weight { table = \"file.csv\", unit = \"abs\" | \
               "file (path relative to the problem file) with a header row, then omega (rad/s), "
               "magnitude rows, interpolated log-log; the spec's band must lie inside the "
               "table's range (without a band, the checked and design range must, and the band "
-              "becomes the table's range); nothing is extrapolated.")
+              "becomes the table's range); nothing is extrapolated. With column = \"NAME\" "
+              "(and optionally omega = \"NAME\", default the first column) the magnitudes "
+              "are the named column of a wider CSV, e.g. the [plant] frd file.")
 _WEIGHT = ("number", "string", "table")
 
 _SPEC_FIELDS = {
     "kind": Field(("string",), "stability | output_disturbance | input_disturbance | "
                   "control_effort | tracking | reference_effort | general | disturbance_rms | "
-                  "step | steady_state_error | gain_margin | phase_margin | crossover. "
+                  "robust_performance | "
+                  "step | steady_state_error | gain_margin | phase_margin | crossover | "
+                  "disturbance_step. "
                   "reference_effort is |F·C·S| (control from the reference through the "
                   "prefilter; with [eso] |F·H1'·F_o·C_o·S|); control_effort with [eso] is "
                   "|C_total·S|, C_total = H1'(F_o·C_o + H2); general is "
                   "|(a + b·C)/(c + d·C)| with the coefficients a, b, c, d below; "
                   "disturbance_rms bounds the RMS of the output under white noise through "
                   "|D| relative to a reference controller: per plant, "
-                  "(∫|D·S|²dω / ∫|D·S_ref|²dω)^½ ≤ bound, S_ref = 1/(1 + P·C_ref). With a "
+                  "(∫|D·S|²dω / ∫|D·S_ref|²dω)^½ ≤ bound, S_ref = 1/(1 + P·C_ref). "
+                  "robust_performance (keys w1, w2, evaluate, band, name; no bound) is "
+                  "|W1·S| + |W2·T| ≤ 1 for every plant (excess 20·log10 of the sum); on a "
+                  "disk set ([plant.uncertainty]) the exact worst case over every disk, or "
+                  "with evaluate = \"nominal\" the maps of the disks' centres; not with "
+                  "[eso]; it has no Nichols-chart bound. With a "
                   "[sensor], L = P·C·H in every map. step (keys overshoot, settling_time, "
                   "band, form, name) is translated into tracking bounds: the upper model "
                   "(ωn²/a)(s+a)/(s²+2ζωn s+ωn²), a = ζωn, with exactly that overshoot and 2 % "
@@ -95,7 +104,18 @@ _SPEC_FIELDS = {
                   "and |L| ≤ 1 above max; synthesis excludes disks around the margin's "
                   "segment and arc of the Nichols chart and bounds |L| below min / above max "
                   "(docs/howto/spec-forms.md). Not with [eso], dt or disk uncertainty; no "
-                  "band.",
+                  "band. disturbance_step (keys disturbance, signal, limit, horizon, safety, "
+                  "name) limits a time response: y = P·u + G_d·d, u = −C·H·y, and a unit step "
+                  "in d must keep |u(t)| (signal = \"input\", u/d = −C·H·G_d/(1 + P·C·H)) or "
+                  "|y(t)| (\"output\", y/d = G_d/(1 + P·C·H)) at most limit, for every t "
+                  "(or t ≤ horizon). The checker simulates every member's closed loop "
+                  "(python-control, 10 time constants of the slowest closed-loop pole) and "
+                  "reports 20·log10(peak/limit) with the time of the peak; an unstable loop "
+                  "fails; members without a rational model, delays, dt, [eso] and disk "
+                  "uncertainty are refused or not verified. Synthesis is guided by "
+                  "|C·H·G_d·S| ≤ limit/κ (|G_d·S| for the output), κ = safety at first, "
+                  "raised after a simulated peak above the limit, lowered when the "
+                  "surrogate makes the structure infeasible (a bisection).",
                   required=True, example='"stability"'),
     "value": Field(("number",), "gain_margin: the required gain margin, a factor > 1 "
                    "(at most 1000), or in dB with unit = \"db\"; phase_margin: the required "
@@ -151,8 +171,34 @@ _SPEC_FIELDS = {
     "disturbance": Field(_WEIGHT + ("array",), "disturbance_rms only, required: |D(jω)|, the "
                          "open-loop path from a unit white-noise source to the output (e.g. "
                          "the wind torque path G_d·H of (3.22)); with a model-list plant also "
-                         "an array, one per model." + _TABLE_DOC,
+                         "an array, one per model." + _TABLE_DOC + " disturbance_step, "
+                         "required: G_d(s), the path from the disturbance d to the output y, "
+                         "an expression in s without parameters or delay.",
                          example='"0.1/(s*(s + 2))"'),
+    "signal": Field(("string",), "disturbance_step only, required: input (limit |u(t)|) or "
+                    "output (limit |y(t)|).", example='"input"'),
+    "limit": Field(("number",), "disturbance_step only, required: the largest admissible "
+                   "|u(t)| (or |y(t)|) after a unit step in d, > 0.", example="1"),
+    "horizon": Field(("number",), "disturbance_step only: the limit applies for 0 ≤ t ≤ "
+                     "horizon seconds (default: every t ≥ 0, simulated to 10 time constants "
+                     "of the slowest closed-loop pole, the final value included).",
+                     example="20"),
+    "safety": Field(("number",), "disturbance_step only: the initial factor κ > 0 of the "
+                    "synthesis surrogate |C·H·G_d·S| ≤ limit/κ; synthesis raises it after a "
+                    "simulated peak above the limit and lowers it when the surrogate makes "
+                    "the structure infeasible (the checker ignores it).",
+                    default=1),
+    "w1": Field(_WEIGHT + ("array",), "robust_performance only, required: W1 of |W1·S| + "
+                "|W2·T| ≤ 1, a positive number, an expression in s, a table, an array (one "
+                "per model of a model list) or an expression of the family's parameters, as "
+                "bound." + _TABLE_DOC, example='"2/(20*s + 1)^2"'),
+    "w2": Field(_WEIGHT + ("array",), "robust_performance only, required: W2 of |W1·S| + "
+                "|W2·T| ≤ 1, in the forms of w1.", example='"0.8*(s + 2)/(s + 10)"'),
+    "evaluate": Field(("string",), "robust_performance only: worst_case (the worst plant of "
+                      "each disk of a disk set, exact) or nominal (the disks' centres: the "
+                      "classical test |W1·S0| + |W2·T0| ≤ 1, which with W2 the multiplicative "
+                      "uncertainty weight is robust performance |W1·S~| ≤ 1 over the disk). "
+                      "The same on a set without disks.", default="worst_case"),
     "reference": Field(("string",), "disturbance_rms only, required: the reference controller "
                        "C_ref(s) the RMS is compared with (an expression in s).",
                        example='"16.33 + 4.387/s"'),
@@ -160,7 +206,9 @@ _SPEC_FIELDS = {
 
 _ESO_SPEC_FIELDS = {k: v for k, v in _SPEC_FIELDS.items()
                     if k not in ("a", "b", "c", "d", "overshoot", "settling_time", "input",
-                                 "disturbance", "reference", "value", "unit", "min", "max")}
+                                 "disturbance", "reference", "value", "unit", "min", "max",
+                                 "signal", "limit", "horizon", "safety", "w1", "w2",
+                                 "evaluate")}
 _ESO_SPEC_FIELDS["kind"] = Field(("string",), "eso_sensitivity | model_matching", required=True,
                                  example='"eso_sensitivity"')
 _ESO_SPEC_FIELDS["bound"] = Field(_WEIGHT, "eso_sensitivity: upper bound W_t on "
@@ -199,7 +247,8 @@ PROBLEM_SCHEMA = Table(
                             open_keys=True, value_types=_RANGE),
             "nominal": Field(("table", "integer"), "expr: nominal parameter values (default: "
                              "the box's lower corner); models/frd: index of the nominal member "
-                             "(default 0).", example="{ k = 1, a = 1 }"),
+                             "(default 0; 0-based, in file order for frd).",
+                             example="{ k = 1, a = 1 }"),
             "samples": Field(("integer",), "Grid points per interval parameter (2 to "
                              "1000) of the design sample; the grid contains every vertex. "
                              "Default: chosen from the number n of interval parameters, the "
@@ -231,8 +280,15 @@ PROBLEM_SCHEMA = Table(
                             "expressions in z sharing that sample time.",
                             example='["1/(s*(s+1))", "2/(s*(s+2))"]'),
             "names": Field(("array of strings",), "Names of the models, for tables."),
-            "frd": Field(("string",), "CSV file of measured responses, relative to the problem "
-                         "file: header, then omega (rad/s), real, imag per plant.",
+            "frd": Field(("string", "table"), "CSV file of measured responses, relative to "
+                         "the problem file: header, then omega (rad/s), real, imag per plant. "
+                         "Or a table { file = \"data.csv\", omega = \"w_rad_s\", ignore = "
+                         "[\"f_Hz\", \"W2\"] } for a file with named columns: the column "
+                         "headed omega holds the frequencies in rad/s (default: the first), "
+                         "the ignored columns are not plant data (e.g. a bound read by a "
+                         "spec's { table, column }), every other column is a member's NAME_re "
+                         "followed by its NAME_im (members in file order, nominal counts from "
+                         "0). Frequencies must strictly increase, every value be finite.",
                          example='"data/measured.csv"'),
         }, required=True),
         "frequencies": Table("Frequency grids.", {
@@ -283,7 +339,11 @@ PROBLEM_SCHEMA = Table(
                           "frequencies).", default="min_hf_gain"),
         }),
         "solver": Table("Synthesis options.", {
-            "backend": Field(("string",), "auto | convex | nlp.", default="auto"),
+            "backend": Field(("string",), "auto | convex | nlp | cvxpy (the convex backend's "
+                             "cone steps posed with cvxpy, solved by `conic`).", default="auto"),
+            "conic": Field(("string",), "Conic solver of the cvxpy backend: any installed "
+                           "cvxpy solver that handles second-order cones (CLARABEL, SCS, ECOS, "
+                           "MOSEK, ...).", default="CLARABEL"),
             "seed": Field(("integer",), "Seed of multi-starts and random choices.", default=0),
             "time_limit": Field(("number",), "Wall-clock limit in seconds.", default=120),
             "starts": Field(("integer",), "Certified starts wanted before the search stops "

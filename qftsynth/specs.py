@@ -22,6 +22,11 @@ kind                          inequality
                               output under white noise through ``D`` (e.g. the wind torque
                               path G_d·H of (3.22)) against the reference controller's,
                               ``S_ref = 1/(1 + P*C_ref)``; ``rms(G)² = ∫|G(jω)|² dω``
+``robust_performance``        ``|W1*S| + |W2*T| <= 1`` (weights ``w1``, ``w2``, no ``bound``):
+                              the mixed-sensitivity sum of H-infinity robust performance; on a
+                              disk set the worst case over every disk (exact), or with
+                              ``evaluate = "nominal"`` the maps of the disks' centres (the
+                              classical test, where ``w2`` is the uncertainty weight)
 ``gain_margin``               every phase crossover ``∠L = −180°`` (mod 360°) at least a
                               factor ``g`` from ``|L| = 1`` (either way: ``|L| ≤ 1/g`` or
                               ``|L| ≥ g``): the loop stays stable for any gain change in
@@ -31,6 +36,12 @@ kind                          inequality
 ``crossover``                 ``|L| ≥ 1`` for ω ≤ ``ω_min`` (the lowest gain crossover is at
                               least ``ω_min``) and/or ``|L| ≤ 1`` for ω ≥ ``ω_max`` (the
                               highest at most ``ω_max``)
+``disturbance_step``          ``|u(t)| <= limit`` (``signal = "input"``) or ``|y(t)| <= limit``
+                              (``"output"``) for a unit step in ``d`` through ``G_d``
+                              (``y = P*u + G_d*d``, ``u = -C*H*y``), every t (or t <=
+                              ``horizon``): a time response, simulated per member by the
+                              checker; synthesis is guided by ``|C*H*G_d*S| <= limit/κ``
+                              (:mod:`qftsynth.timespecs`)
 ``eso_sensitivity``           ``|1/(1 + P*H1'*H2)| <= W_t``                  (3.13)
 ``model_matching``            ``lower <= |P*H1'*F_o/(1 + P*H1'*H2)| <= upper`` (3.15),
                               or the ratio form ``max/min <= upper/lower``     (3.16)
@@ -58,13 +69,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from ._validate import finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
+
+if TYPE_CHECKING:   # the time-domain kinds' own module imports this one's parser
+    from .timespecs import DisturbanceStep
 
 __all__ = [
     "Weight",
@@ -79,6 +93,7 @@ __all__ = [
     "parse_band",
     "CrossoverBounds",
     "MARGIN_KINDS",
+    "TIME_DOMAIN_KINDS",
     "excess_upper_db",
     "excess_lower_db",
 ]
@@ -88,8 +103,17 @@ MARGIN_KINDS = ("gain_margin", "phase_margin", "crossover")
 the checker evaluates them from the crossings of every sampled loop, synthesis by rows that
 exclude disks around the margins' segment and arc of the Nichols chart (gain and phase
 margin) or bound ``|L|`` on either side of the crossover bounds."""
+TIME_DOMAIN_KINDS = ("disturbance_step",)
+"""Kinds on a time response (:class:`qftsynth.timespecs.DisturbanceStep`): the checker
+simulates every member's closed loop; synthesis sees a frequency-domain surrogate only."""
 QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking", "reference_effort", "general", "disturbance_rms") + MARGIN_KINDS
+             "tracking", "reference_effort", "general", "disturbance_rms",
+             "robust_performance") + MARGIN_KINDS + TIME_DOMAIN_KINDS
+RP_KEYS = ("w1", "w2", "evaluate")
+"""Keys of the ``robust_performance`` kind: its two weights and where a disk set is evaluated."""
+RP_EVALUATE = ("worst_case", "nominal")
+"""``evaluate`` of ``robust_performance``: the worst case over every disk of a disk set, or the
+maps of the disks' centres only (the two agree on a set without disks)."""
 GENERAL_KEYS = ("a", "b", "c", "d")
 RMS_KEYS = ("disturbance", "reference")
 """Keys of the ``disturbance_rms`` kind: the disturbance path and the reference controller."""
@@ -119,17 +143,27 @@ class Tabulated:
     omega: tuple[float, ...]
     magnitude: tuple[float, ...]
     source: str = ""
+    column: str = ""
+    """The column read from a wide CSV (``{ table, column }``), '' for an (ω, magnitude) file."""
+    omega_column: str = ""
+    """The frequency column named in ``{ table, column, omega }``, '' for the first column."""
 
     @property
     def range(self) -> tuple[float, float]:
         return self.omega[0], self.omega[-1]
 
     @classmethod
-    def read_csv(cls, path: Path, source: str, *, unit: str = "abs") -> "Tabulated":
+    def read_csv(cls, path: Path, source: str, *, unit: str = "abs",
+                 column: str | None = None, omega: str | None = None) -> "Tabulated":
         """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
 
-        ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).
+        ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).  With
+        ``column`` the file may be wider (e.g. a measured-plant file that also carries the
+        bound): the magnitudes are the column with that header, the frequencies the column
+        headed ``omega`` (default: the first column).
         """
+        if column is not None:
+            return cls._read_column(path, source, unit, column, omega)
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -151,7 +185,50 @@ class Tabulated:
             except ValueError:
                 raise InputError(f"weight table {source!r}, data row {i - 1}: non-numeric "
                                  "value") from None
-        w, m = np.array(values).T
+        return cls._from_points(np.array(values).T, source, unit)
+
+    @classmethod
+    def _read_column(cls, path: Path, source: str, unit: str, column: str,
+                     omega: str | None) -> "Tabulated":
+        """The named ``column`` (and ``omega`` column) of a wide CSV, see :meth:`read_csv`."""
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputError(f"weight table {source!r} not found") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"cannot read weight table {source!r}: {err}") from None
+        rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#") for row in csv.reader([ln])]
+        if len(rows) < 3:
+            raise InputError(f"weight table {source!r} needs a header row and at least two "
+                             "data rows")
+        header = [h.strip() for h in rows[0][1]]
+        if column not in header:
+            raise InputError(f"weight table {source!r} has no column {column!r}",
+                             key="column")
+        if omega is not None and omega not in header:
+            raise InputError(f"weight table {source!r} has no column {omega!r}", key="omega")
+        jw = 0 if omega is None else header.index(omega)
+        jm = header.index(column)
+        if jm == jw:
+            raise InputError(f"column {column!r} is the frequency column", key="column")
+        values = []
+        for line, row in rows[1:]:
+            if len(row) != len(header):
+                raise InputError(f"weight table {source!r}, line {line}: row has {len(row)} "
+                                 f"columns, header has {len(header)}")
+            try:
+                values.append((float(row[jw]), float(row[jm])))
+            except ValueError:
+                raise InputError(f"weight table {source!r}, line {line}: non-numeric "
+                                 "value") from None
+        t = cls._from_points(np.array(values).T, source, unit)
+        return cls(t.omega, t.magnitude, source, column, omega or "")
+
+    @classmethod
+    def _from_points(cls, values: np.ndarray, source: str, unit: str) -> "Tabulated":
+        """Validated table from ``(omega, magnitude)`` arrays as read (``unit`` applied)."""
+        w, m = values
         if unit == "db":
             m = 10 ** (m / 20)
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(m))):
@@ -246,14 +323,17 @@ class Weight:
         if isinstance(self.value, Expression):
             return self.value.text
         if isinstance(self.value, Tabulated):
-            return f"table {self.value.source}"
+            return f"table {self.value.source}" + (f" column {self.value.column}"
+                                                    if self.value.column else "")
         return f"{self.value:g}"
 
     def to_json(self) -> float | str | dict:
         if isinstance(self.value, Expression):
             return self.value.text
         if isinstance(self.value, Tabulated):
-            return {"table": self.value.source}
+            t = self.value
+            return ({"table": t.source} | ({"column": t.column} if t.column else {})
+                    | ({"omega": t.omega_column} if t.omega_column else {}))
         return self.value
 
 
@@ -356,8 +436,19 @@ def parse_weight(raw: object, key: str, base: Path | None = None
 
 def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
     for k in raw:
-        if k not in ("table", "unit"):
-            raise InputError("unknown key (expected table, unit)", key=f"{key}.{k}")
+        if k not in ("table", "unit", "column", "omega"):
+            raise InputError("unknown key (expected table, unit, column, omega)",
+                             key=f"{key}.{k}")
+    names = {}
+    for k in ("column", "omega"):
+        if k in raw:
+            if not isinstance(raw[k], str) or not raw[k].strip():
+                raise InputError("must be a column header of the table's CSV",
+                                 key=f"{key}.{k}")
+            names[k] = raw[k].strip()
+    if "omega" in names and "column" not in names:
+        raise InputError("omega names the frequency column of a wide CSV: give column too",
+                         key=f"{key}.omega")
     src = raw.get("table")
     if not isinstance(src, str) or not src.strip():
         raise InputError("must be the path of a CSV file (omega, magnitude), relative to the "
@@ -369,8 +460,10 @@ def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
     if not path.is_absolute():
         path = (base or Path(".")) / path
     try:
-        return Tabulated.read_csv(path, src, unit=unit)
+        return Tabulated.read_csv(path, src, unit=unit, **names)
     except InputError as err:
+        if err.key in ("column", "omega"):
+            raise InputError(err.reason, key=f"{key}.{err.key}") from None
         raise err.located(key_prefix=f"{key}.table") from None
 
 
@@ -494,6 +587,11 @@ class Spec:
         dB); ``phase_margin``: the required margin in degrees, in (0, 180).
     crossover : CrossoverBounds or None
         ``crossover`` only: the bounds on the gain crossovers.
+    w1, w2 : Weight, MemberWeights, ParameterWeight or None
+        ``robust_performance`` only: the weights of ``|W1·S| + |W2·T| <= 1``.
+    evaluate : {"worst_case", "nominal"}
+        ``robust_performance`` only: on a disk set, the worst case over every disk (default)
+        or the maps of the disks' centres.
     """
 
     kind: str
@@ -514,11 +612,31 @@ class Spec:
     reference: Expression | None = None
     value: float | None = None
     crossover: CrossoverBounds | None = None
+    w1: "Weight | MemberWeights | ParameterWeight | None" = None
+    w2: "Weight | MemberWeights | ParameterWeight | None" = None
+    evaluate: str = "worst_case"
+    disturbance_step: "DisturbanceStep | None" = None
+    """``disturbance_step`` only: the time-domain limit (:class:`~qftsynth.timespecs.
+    DisturbanceStep`: G_d, signal, limit, horizon, surrogate safety factor)."""
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
             raise InputError(f"unknown spec kind {self.kind!r}; expected one of "
                              f"{', '.join(SPEC_KINDS)}", key="kind")
+        if self.kind == "robust_performance":
+            self._check_robust_performance()
+            return
+        for k in ("w1", "w2"):
+            if getattr(self, k) is not None:
+                raise InputError(f"{k} applies only to kind robust_performance", key=k)
+        if self.evaluate != "worst_case":
+            raise InputError("evaluate applies only to kind robust_performance", key="evaluate")
+        if (self.kind in TIME_DOMAIN_KINDS) != (self.disturbance_step is not None):
+            raise InputError("the time-domain limit (disturbance, signal, limit) belongs to "
+                             "(and is needed by) kind disturbance_step", key="kind")
+        if self.kind in TIME_DOMAIN_KINDS:
+            self._check_time_domain()
+            return
         if self.kind in MARGIN_KINDS:
             self._check_margin()
             return
@@ -569,6 +687,41 @@ class Spec:
                 raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
                                  "(hi may be inf)", key="band")
 
+    def _check_robust_performance(self) -> None:
+        """``|W1·S| + |W2·T| <= 1``: both weights, no bound of its own (the sum is bounded by
+        1), and a band as the other magnitude kinds."""
+        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
+                    "value", "crossover", "steady_state"):
+            if getattr(self, key) is not None:
+                raise InputError(f"{key} does not apply to kind robust_performance (it bounds "
+                                 "|W1·S| + |W2·T| by 1: scale w1 and w2 instead)", key=key)
+        for key in ("w1", "w2"):
+            if getattr(self, key) is None:
+                raise InputError("missing: kind robust_performance needs w1 and w2 "
+                                 "(|W1·S| + |W2·T| <= 1)", key=key)
+        if self.form != "bounds":
+            raise InputError("form applies only to tracking and model_matching", key="form")
+        if self.evaluate not in RP_EVALUATE:
+            raise InputError(f"must be one of {', '.join(RP_EVALUATE)}, got "
+                             f"{self.evaluate!r}", key="evaluate")
+        if self.band is not None:
+            lo, hi = self.band
+            if not np.isfinite(lo) or np.isnan(hi) or hi == -np.inf or lo < 0 or lo >= hi:
+                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
+                                 "(hi may be inf)", key="band")
+
+    def robust_performance_value(self, S: np.ndarray, T: np.ndarray, omega: np.ndarray,
+                                 members: np.ndarray | None = None) -> np.ndarray:
+        """``|W1·S| + |W2·T|`` per (plant, frequency) for responses ``S``, ``T``
+        (n_plants, n_freq) on ``omega``; ``members`` maps the rows to their members (for
+        per-member weights).  Non-finite values (a pole on the axis) are ``inf``."""
+        w = np.asarray(omega, dtype=float).ravel()
+        w1 = self.w1.magnitude_for(w, members)
+        w2 = self.w2.magnitude_for(w, members)
+        with np.errstate(all="ignore"):
+            v = w1 * np.abs(S) + w2 * np.abs(T)
+        return np.where(np.isnan(v), np.inf, v)
+
     def _check_margin(self) -> None:
         """A margin or crossover spec: only its own fields, no band (a property of the whole
         loop), and a meaningful value."""
@@ -600,6 +753,26 @@ class Spec:
             raise InputError(f"a phase margin is in (0, 180) degrees, got {v:g}", key="value")
         object.__setattr__(self, "value", float(v))
 
+    def _check_time_domain(self) -> None:
+        """A ``disturbance_step`` spec: only its own fields and no band (a time response;
+        ``horizon`` limits the time window instead)."""
+        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
+                    "value", "crossover", "steady_state", "w1", "w2"):
+            if getattr(self, key) is not None:
+                raise InputError(f"{key} does not apply to kind {self.kind}", key=key)
+        if self.band is not None:
+            raise InputError(f"{self.kind} limits a time response, not a band of "
+                             "frequencies: remove band (horizon limits the time window)",
+                             key="band")
+        if self.form != "bounds":
+            raise InputError("form applies only to tracking and model_matching", key="form")
+
+    @property
+    def is_time_domain(self) -> bool:
+        """A spec on a time response (:data:`TIME_DOMAIN_KINDS`): simulated by the checker,
+        not a closed-loop magnitude per frequency."""
+        return self.kind in TIME_DOMAIN_KINDS
+
     @property
     def is_margin(self) -> bool:
         """A margin or crossover spec (:data:`MARGIN_KINDS`): evaluated from the loop's
@@ -629,7 +802,7 @@ class Spec:
     @property
     def weights(self) -> dict[str, "Weight"]:
         """The spec's bounds by key (bound, lower, upper), those present."""
-        return {k: w for k in ("bound", "lower", "upper")
+        return {k: w for k in ("bound", "lower", "upper", "w1", "w2")
                 if (w := getattr(self, k)) is not None}
 
     def table_range(self) -> tuple[float, float] | None:
@@ -647,6 +820,8 @@ class Spec:
             return f"phase margin ≥ {self.value:g}°"
         if self.kind == "crossover":
             return f"gain crossover {self.crossover.describe()}"
+        if self.kind == "disturbance_step":
+            return self.disturbance_step.describe()
         quantity = {
             "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
             "control_effort": "|C·S|", "tracking": "|F·P·C·S|",
@@ -654,7 +829,7 @@ class Spec:
             "general": "|(a + b·C)/(c + d·C)|" if self.coefficients is None else
             "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
             "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
-            "disturbance_rms": "rms(D·S)",
+            "disturbance_rms": "rms(D·S)", "robust_performance": "|W1·S| + |W2·T|",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
             lo = self.lower.describe() if self.lower else "0"
@@ -665,6 +840,9 @@ class Spec:
         elif self.kind == "disturbance_rms":
             text = (f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), "
                     f"C_ref = {self.reference.text}")
+        elif self.kind == "robust_performance":
+            text = (f"{quantity} ≤ 1, W1 = {self.w1.describe()}, W2 = {self.w2.describe()}"
+                    + (" (maps of the disks' centres)" if self.evaluate == "nominal" else ""))
         else:
             text = f"{quantity} ≤ |{self.bound.describe()}|"
         if self.open_band and self.band is not None:
@@ -698,6 +876,14 @@ class Spec:
             out["value"] = self.value
         if self.crossover is not None:
             out.update(self.crossover.to_json())
+        if self.disturbance_step is not None:
+            out.update(self.disturbance_step.to_json())
+        for key in ("w1", "w2"):
+            w = getattr(self, key)
+            if w is not None:
+                out[key] = w.to_json()
+        if self.evaluate != "worst_case":
+            out["evaluate"] = self.evaluate
         return out
 
     def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
@@ -752,6 +938,11 @@ class Spec:
         if isinstance(raw.get("kind"), str) and raw["kind"] in MARGIN_KINDS and \
                 raw["kind"] in allowed_kinds:
             return _margin_spec(raw)
+        if raw.get("kind") == "disturbance_step" and "disturbance_step" in allowed_kinds:
+            from .timespecs import disturbance_step
+
+            step, name = disturbance_step(raw)
+            return cls(kind="disturbance_step", name=name, disturbance_step=step)
         kind = raw.get("kind")
         if not isinstance(kind, str):
             raise InputError("missing or non-string kind", key="kind")
@@ -763,7 +954,7 @@ class Spec:
             raise InputError(f"unknown spec kind {kind!r}; expected one of "
                              f"{', '.join(names)}", key="kind")
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
-                 *RMS_KEYS}
+                 *RMS_KEYS, *RP_KEYS}
         for key in raw:
             if key not in known:
                 raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
@@ -819,6 +1010,22 @@ class Spec:
                 if k in raw:
                     raise InputError("disturbance and reference apply only to kind "
                                      "disturbance_rms", key=k)
+        if kind == "robust_performance":
+            for k in ("w1", "w2"):
+                if k not in raw:
+                    raise InputError("missing: kind robust_performance needs w1 and w2 "
+                                     "(|W1·S| + |W2·T| <= 1)", key=k)
+                extra[k] = parse_weight(raw[k], key=k, base=base)
+            ev = raw.get("evaluate", "worst_case")
+            if ev not in RP_EVALUATE:
+                raise InputError(f"must be one of {', '.join(RP_EVALUATE)}, got {ev!r}",
+                                 key="evaluate")
+            extra["evaluate"] = ev
+        else:
+            for k in RP_KEYS:
+                if k in raw:
+                    raise InputError("w1, w2 and evaluate apply only to kind "
+                                     "robust_performance", key=k)
         return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
                    **weights, **extra)
 

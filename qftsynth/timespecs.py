@@ -27,6 +27,20 @@ with ``e = S·r`` and ``r = 1/s^(k+1)``, ``e_ss = lim_{s→0} S(s)/s^k``.  The c
 the limit exactly from the loop's polynomials (:func:`steady_state_error`); synthesis sees it as
 the sufficient low-frequency bound ``|S(jω)| ≤ ε·ω^k`` below the lowest design frequency.
 
+A disturbance-step limit ``kind = "disturbance_step"`` bounds a time response: with
+``y = P·u + G_d·d`` and ``u = −C·H·y``, a unit step in ``d`` must keep ``|u(t)| <= limit``
+(``signal = "input"``, the map ``u/d = −C·H·G_d/(1 + P·C·H)``) or ``|y(t)| <= limit``
+(``signal = "output"``, ``y/d = G_d/(1 + P·C·H)``) for every t (or every t up to ``horizon``).
+It is not translated into a frequency bound the checker would accept instead: the checker
+simulates every member's closed loop (:mod:`qftsynth.check.timedomain`).  Synthesis, which
+works at frequencies, is guided by the surrogate ``|C·H·G_d·S(jω)| <= limit/κ`` (resp.
+``|G_d·S|``), with the safety factor κ (``safety``, default 1) raised by the exchange each
+time the checker measures a peak above the limit and lowered when the surrogate is what
+makes the structure infeasible (:mod:`qftsynth.synth.timedomain`).  The surrogate is
+neither necessary nor sufficient: the step peak of a map can exceed its H∞ norm (a resonance
+excited by the step's edge) and fall far below it (a peak at a frequency the step hardly
+excites), which is why the time response, not the surrogate, is what is certified.
+
 References
 ----------
 - Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
@@ -46,11 +60,18 @@ from functools import lru_cache
 import numpy as np
 
 from .errors import InputError
+from .expr import Expression
 
-__all__ = ["StepModels", "step_models", "steady_state_error", "INPUT_ORDERS"]
+__all__ = ["StepModels", "step_models", "steady_state_error", "INPUT_ORDERS",
+           "DisturbanceStep", "disturbance_step", "DISTURBANCE_STEP_KEYS", "STEP_SIGNALS"]
 
 INPUT_ORDERS = {"step": 0, "ramp": 1, "parabola": 2}
 """Reference inputs of a steady-state error spec and their order k (r = 1/s^(k+1))."""
+
+STEP_SIGNALS = {"input": "|u(t)|", "output": "|y(t)|"}
+"""Signals a ``disturbance_step`` spec may limit, and how they are written in reports."""
+DISTURBANCE_STEP_KEYS = ("kind", "disturbance", "signal", "limit", "horizon", "safety", "name")
+"""Keys of a ``disturbance_step`` spec in a ``[[spec]]`` table."""
 
 ZETA_L = 0.95
 FAR = 60.0
@@ -197,3 +218,127 @@ def steady_state_error(num_l: np.ndarray, den_l: np.ndarray, order: int,
     if e < 0:
         return math.inf
     return abs(ca / ct) * (dt ** order if dt is not None else 1.0)
+
+
+@dataclass(frozen=True)
+class DisturbanceStep:
+    """A time-domain limit on the response to a unit step in a disturbance ``d``.
+
+    ``y = P·u + G_d·d``, ``u = −C·H·y`` (regulation, r = 0): the limit is on ``|u(t)|``
+    (``signal = "input"``) or ``|y(t)|`` (``"output"``) for every ``t`` in ``[0, horizon]``
+    (``horizon`` None: every ``t >= 0``).  See the module docstring for how it is checked and
+    synthesised.
+
+    Attributes
+    ----------
+    disturbance : Expression
+        ``G_d(s)``: rational, in s, without free parameters or delay.
+    signal : {"input", "output"}
+    limit : float
+        The largest admissible ``|u(t)|`` (or ``|y(t)|``), in the signal's units.
+    horizon : float or None
+        End of the time window (s) where the limit applies.
+    safety : float
+        The initial κ > 0 of the frequency-domain surrogate ``|map(jω)| <= limit/κ`` that
+        guides synthesis (the exchange tunes it, :mod:`qftsynth.synth.timedomain`; the checker
+        does not use it).
+    """
+
+    disturbance: Expression
+    signal: str
+    limit: float
+    horizon: float | None = None
+    safety: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.signal not in STEP_SIGNALS:
+            raise InputError(f"must be one of {', '.join(STEP_SIGNALS)}, got "
+                             f"{self.signal!r}", key="signal")
+        for key, v in (("limit", self.limit), ("safety", self.safety)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or not v > 0:
+                raise InputError(f"must be a finite number > 0, got {v!r}", key=key)
+        h = self.horizon
+        if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float))
+                              or not math.isfinite(h) or h <= 0):
+            raise InputError(f"must be a positive time in seconds, got {h!r}", key="horizon")
+        e = self.disturbance
+        if not isinstance(e, Expression):
+            raise InputError("must be an expression in s (a string), G_d(s)", key="disturbance")
+        if e.variable != "s" or e.parameters:
+            raise InputError("G_d must be an expression in s without free parameters"
+                             + (f" (has {', '.join(e.parameters)})" if e.parameters else ""),
+                             key="disturbance")
+        if e.has_delay:
+            raise InputError("G_d cannot contain a delay: the time response is simulated with "
+                             "python-control, which has no pure delay (write a Padé "
+                             "approximation into the expression if that is acceptable)",
+                             key="disturbance")
+        num, _, _ = e.rational()
+        if np.all(num == 0):
+            raise InputError("G_d is identically zero", key="disturbance")
+        object.__setattr__(self, "limit", float(self.limit))
+        object.__setattr__(self, "safety", float(self.safety))
+        if h is not None:
+            object.__setattr__(self, "horizon", float(h))
+
+    @property
+    def surrogate(self) -> float:
+        """The bound ``limit/κ`` of the frequency-domain surrogate that guides synthesis."""
+        return self.limit / self.safety
+
+    def describe(self) -> str:
+        """The spec in words, for reports."""
+        window = f"0 ≤ t ≤ {self.horizon:g} s" if self.horizon else "all t ≥ 0"
+        return (f"{STEP_SIGNALS[self.signal]} ≤ {self.limit:g} for a unit step in d through "
+                f"G_d = {self.disturbance.text}, {window} (time domain, simulated)")
+
+    def to_json(self) -> dict:
+        out = {"disturbance": self.disturbance.text, "signal": self.signal,
+               "limit": self.limit}
+        if self.horizon is not None:
+            out["horizon"] = self.horizon
+        if self.safety != 1.0:
+            out["safety"] = self.safety
+        return out
+
+
+def disturbance_step(raw) -> tuple[DisturbanceStep, str]:
+    """``(DisturbanceStep, name)`` from a ``[[spec]]`` table of ``kind = "disturbance_step"``.
+
+    Raises
+    ------
+    InputError
+        Naming the key: an unknown key, a missing ``disturbance``, ``signal`` or ``limit``, a
+        signal other than input/output, a non-positive limit or horizon, a safety below 1, a
+        G_d that does not parse, has free parameters or a delay.
+    """
+    from .expr import parse_expression
+
+    for key in raw:
+        if key not in DISTURBANCE_STEP_KEYS:
+            raise InputError("unknown key for kind disturbance_step (expected one of "
+                             f"{', '.join(sorted(DISTURBANCE_STEP_KEYS))})", key=str(key))
+    for key, what in (("disturbance", "G_d(s), the path from d to the output y"),
+                      ("signal", '"input" (|u(t)|) or "output" (|y(t)|)'),
+                      ("limit", "the largest admissible |u(t)| or |y(t)|")):
+        if key not in raw:
+            raise InputError(f"missing: kind disturbance_step needs {key}, {what}", key=key)
+    text = raw["disturbance"]
+    if isinstance(text, (int, float)) and not isinstance(text, bool) and math.isfinite(text):
+        text = repr(float(text))
+    if not isinstance(text, str):
+        raise InputError("must be an expression in s (a string), G_d(s)", key="disturbance")
+    try:
+        gd = parse_expression(text)
+    except InputError as err:
+        raise err.located(key_prefix="disturbance") from None
+    name = raw.get("name", "")
+    if not isinstance(name, str):
+        raise InputError("name must be a string", key="name")
+    signal = raw["signal"]
+    if not isinstance(signal, str):
+        raise InputError(f"must be one of {', '.join(STEP_SIGNALS)}, got {signal!r}",
+                         key="signal")
+    return DisturbanceStep(gd, signal, raw["limit"], raw.get("horizon"),
+                           raw.get("safety", 1.0)), name

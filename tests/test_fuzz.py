@@ -313,6 +313,51 @@ def test_mutated_margin_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(MARGIN_SPECS, mutations)
 
 
+ROBUST_PERFORMANCE = {
+    "format": "qftsynth-problem/1", "name": "fz-robust-performance",
+    "plant": {"models": ["2/((s + 1)*(s + 3))", "1.5/((s + 1)*(s + 2))"], "names": ["a", "b"],
+              "uncertainty": {"kind": "multiplicative", "weight": "0.2*(s + 2)/(s + 10)"}},
+    "frequencies": {"design": [0.01, 0.1, 1]},
+    "spec": [{"kind": "robust_performance", "w1": ["0.5/(s + 0.05)", 0.2],
+              "w2": "0.4*(s + 1)/(s + 20)"},
+             {"kind": "robust_performance", "w1": 0.1, "w2": [0.3, 0.4],
+              "evaluate": "nominal", "band": [0.1, 10], "name": "rp nominal"}],
+    "controller": {"structure": "k*(s + z)/(s*(s/p + 1))",
+                   "params": {"k": [0.1, 100], "z": [0.05, 20], "p": [0.5, 200]}}}
+ROBUST_PERFORMANCE_PATHS = list(key_paths(ROBUST_PERFORMANCE))
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(ROBUST_PERFORMANCE_PATHS), JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_robust_performance_problems_load_or_fail_cleanly(mutations):
+    """Robust-performance specs: per-model weight lists, evaluate, a band, member disks."""
+    _loads_or_fails_cleanly(ROBUST_PERFORMANCE, mutations)
+
+
+DISTURBANCE_STEP_SPECS = {
+    "format": "qftsynth-problem/1", "name": "fz-disturbance-step",
+    "plant": {"expr": "5/((10*s + 1)*(s - 1))"},
+    "frequencies": {"design": [0.01, 0.1, 1]},
+    "spec": [{"kind": "disturbance_step", "disturbance": "0.5/((s + 1)*(0.2*s + 1))",
+              "signal": "input", "limit": 1, "horizon": 20, "safety": 1.5},
+             {"kind": "disturbance_step", "disturbance": "1/(s + 1)", "signal": "output",
+              "limit": 0.5}],
+    "controller": {"structure": "k*(tz*s + 1)^2/(s*(tp*s + 1)^2)",
+                   "params": {"k": [0.001, 10], "tz": [0.1, 100], "tp": [0.001, 1]}}}
+DISTURBANCE_STEP_PATHS = list(key_paths(DISTURBANCE_STEP_SPECS))
+
+
+@settings(max_examples=150, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(DISTURBANCE_STEP_PATHS), JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_disturbance_step_problems_load_or_fail_cleanly(mutations):
+    """Time-domain disturbance-step limits (input and output, horizon, safety)."""
+    _loads_or_fails_cleanly(DISTURBANCE_STEP_SPECS, mutations)
+
+
 DISCRETE_PLANT = {
     "format": "qftsynth-problem/1", "name": "fz-discrete",
     "plant": {"expr": "k*(z + 0.9967)/((z - 1)*(z - a))", "params": {"k": [1e-5, 1e-4],
@@ -360,3 +405,76 @@ def test_mutated_discrete_plant_problems_load_or_fail_cleanly(mutations):
 def test_mutated_discrete_model_lists_load_or_fail_cleanly(mutations):
     """A model list given in z (one dt for every model, [controller] dt implied)."""
     _loads_or_fails_cleanly(DISCRETE_MODELS, mutations)
+
+
+# a measured model list read from a named-column CSV that also carries the tabulated bound
+# ([plant] frd = { file, omega, ignore }, bound = { table, omega, column }); written once at
+# import, outside the repository
+_FRD = Path(tempfile.mkdtemp(prefix="qftsynth-fuzz-")) / "frd.csv"
+_FRD_W = np.logspace(-1, 2, 30)
+_FRD.write_text("w,f_Hz,W2,a_re,a_im,b_re,b_im\n" + "".join(
+    ",".join(repr(float(x)) for x in (w, w / (2 * np.pi), 0.5 + w / 100, a.real, a.imag,
+                                      b.real, b.imag)) + "\n"
+    for w, a, b in zip(_FRD_W, 1 / (1j * _FRD_W + 1), 2 / (1j * _FRD_W + 2))))
+FRD_LIST = {
+    "format": "qftsynth-problem/1", "name": "fz-frd",
+    "plant": {"frd": {"file": str(_FRD), "omega": "w", "ignore": ["f_Hz", "W2"]},
+              "nominal": 1},
+    "frequencies": {"design": [0.5, 5], "check": {"min": 0.1, "max": 100, "points": 50}},
+    "spec": [{"kind": "stability", "bound": 1.5},
+             {"kind": "output_disturbance",
+              "bound": {"table": str(_FRD), "omega": "w", "column": "W2"}}],
+    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
+                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+FRD_LIST_PATHS = list(key_paths(FRD_LIST))
+# column names (real, misspelt, the bound's) as mutation values, besides the generic junk
+FRD_JUNK = JUNK | st.sampled_from(["w", "f_Hz", "W2", "a_re", "a_im", "b_im", "nope", ""]) \
+    | st.lists(st.sampled_from(["w", "f_Hz", "W2", "a_re", "b_im", "x"]), max_size=3)
+
+
+@settings(max_examples=200, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(FRD_LIST_PATHS), FRD_JUNK, st.booleans()),
+                min_size=1, max_size=3))
+def test_mutated_frd_model_lists_load_or_fail_cleanly(mutations):
+    """A measured model list with a named-column CSV and a bound read from one of its columns."""
+    _loads_or_fails_cleanly(FRD_LIST, mutations)
+
+
+_CSV_ROWS = _FRD.read_text().splitlines()
+_CSV_TOKENS = ["", ",", "nan", "inf", "-1", "0", "1e400", "x", "#", "\"", "1,2", ",,"]
+
+
+@settings(max_examples=200, deadline=5000, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.integers(0, len(_CSV_ROWS) - 1),
+                          st.sampled_from(["replace", "append", "drop", "swap"]),
+                          st.sampled_from(_CSV_TOKENS) | st.text(max_size=8)),
+                min_size=1, max_size=4))
+def test_mutated_frd_csv_files_load_or_fail_cleanly(edits):
+    """Hostile edits of the CSV itself (ragged rows, junk cells, reordered or repeated rows):
+    the problem loads or fails with an InputError naming the data file, nothing else."""
+    rows = list(_CSV_ROWS)
+    for i, op, tok in edits:
+        i = min(i, len(rows) - 1)
+        if op == "replace":
+            cells = rows[i].split(",")
+            cells[i % len(cells)] = tok
+            rows[i] = ",".join(cells)
+        elif op == "append":
+            rows[i] += "," + tok
+        elif op == "drop" and len(rows) > 1:
+            rows.pop(i)
+        elif op == "swap":
+            j = (i + 1) % len(rows)
+            rows[i], rows[j] = rows[j], rows[i]
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "frd.csv"
+        f.write_text("\n".join(rows) + "\n")
+        problem = dict(FRD_LIST, plant=dict(FRD_LIST["plant"],
+                                            frd=dict(FRD_LIST["plant"]["frd"], file=str(f))))
+        try:
+            problem_from_dict(problem)
+        except InputError as err:
+            assert err.key is not None or err.file is not None, str(err)
+            assert "frd.csv" in str(err), str(err)

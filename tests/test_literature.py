@@ -48,10 +48,17 @@ COLLECTION = {
     "rct-gphc-third-order-delay-pid": ((-0.57, 20 * math.log10(60 / 60.22), -0.05), True),
     "rct-gphc-integrating-delay-pid": ((-0.20, 20 * math.log10(60 / 60.81), -0.84), True),
     "rct-gphc-three-delay-models-pid": ((-0.06, 20 * math.log10(60 / 65.69), -0.12), True),
-    "rct-hinf-unstable-multiplicative-ks": ((None, -1.43, -2.83, None), True),
+    # robust performance gamma = max |W1 S| + |W2 T| = 0.7241 (K_a, all frequencies): 20 log10
+    # gamma = -2.80 dB; |KS| 16.96 against 20; |W2 T| 0.722; |W1 S| <= 0.006 (no exact figure)
+    "rct-hinf-unstable-multiplicative-ks": ((20 * math.log10(0.7241), -1.43, -2.83, None), True),
     "rct-simultaneous-stabilization-unstable-list": ((4.30, 3.95), False),
     "sp-ex7-9-nmp-pi-multiplicative": ((-0.004,), True),
+    # |u(t)| <= 1 after a unit step in d, simulated: peak 1.312 at t = 1.86 s (the collection's
+    # 1', |K S G_d| <= 1 at +8.25 dB, is its own addition, checked in test_disturbance_step.py)
+    "sp-ex5-13-unstable-input-constraint": ((2.36,), False),
     "tbx-ex11-active-vibration-isolation": ((4.71, 1.29), False),
+    # |T| <= 3, |S| <= W2 (the tabulated column of the same CSV): +3.02 dB at 23.1 Hz
+    "tbx-ex14-cd-mechanism": ((-0.55, 3.02), False),
     # |T| <= 1.2 to pi/Ts, |S| <= |W2| on [0, 10], |P S| <= 0.01 on [0, 50] (the manual's band)
     "tbx-ex12-discrete-main-ts1ms": ((-0.18, -0.19, -11.87), True),
     # |T|; tracking on [0, 10]: T_L +0.003 at DC
@@ -59,6 +66,9 @@ COLLECTION = {
     "tbx-ex12-discrete-main-ts3ms": ((-0.18, -3.04, -15.58), True),
     "tbx-ex12-discrete-main-ts10ms": ((-0.21, 0.12, -11.42), False),
 }
+# measured model lists whose data cannot make the Nyquist count (the collection did not
+# evaluate stability either): the checker must say that stability is not certified
+STABILITY_NOT_CERTIFIED = {"tbx-ex14-cd-mechanism"}
 # the cascade: inner |T2|, outer |T|, outer |S| <= |W2| (the input-disturbance spec the
 # format cannot state is left out of the file)
 CASCADE = {"tbx-ex8-cascade-outer-inner": (((-0.36,), (-0.01, -0.13)), True)}
@@ -88,7 +98,14 @@ def test_published_design_lands_on_the_collection_evaluation(name):
     design = load_design(LITERATURE / "designs" / f"{name}_published.json")
     cert = check_design(problem, design)
     figures, verdict = COLLECTION[name]
-    assert cert.stable
+    if name in STABILITY_NOT_CERTIFIED:
+        assert not cert.stable and not cert.passed
+        assert "closed-loop stability not certified" in cert.verdict
+    else:
+        assert cert.stable
+    if problem.plant.kind == "frd":
+        # a measured plant's verdict always carries what the data cannot prove
+        assert "stability_caveat" in cert.to_json() and cert.verdict != cert.status.upper()
     assert _agree(cert.specs, figures) is verdict
 
 

@@ -33,12 +33,14 @@ from ..expr import polymul
 from ..parallel import SERIAL, Executor, chunks, parallel_map
 from ..plants import PlantSet, RationalModel
 from ..problem import Problem
+from ..robust_performance import mixed_disk_max
 from ..specs import Spec, excess_lower_db, excess_upper_db
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response", "LoopCrossings", "loop_crossings",
            "controller_polynomials", "closed_loop_poles", "closed_loop_stable", "poles_stable",
-           "nyquist_unstable_count", "measured_loop_verdicts", "refinement_frequencies",
+           "nyquist_unstable_count", "measured_loop_verdicts", "measured_stability_caveat",
+           "refinement_frequencies",
            "scaled_roots", "checker_sample"]
 
 #: member-frequency evaluations below which a worst-case scan stays in this process
@@ -69,6 +71,9 @@ class SpecResult:
     crossover frequencies for ``max``), equal to ``excess`` for the gain margin."""
     unit: str = ""
     """``"dB"``, ``"deg"`` or ``"rad/s"`` for margin and crossover specs, else ``""``."""
+    at_time: float = math.nan
+    """Time-domain specs (``disturbance_step``): the time (s) of the worst member's peak
+    (``inf``: its final value); NaN otherwise (``at_omega`` is NaN for them)."""
 
     @property
     def met(self) -> bool:
@@ -82,7 +87,9 @@ class SpecResult:
                 "worst_excess_db": _finite(self.worst_excess_db),
                 "at_omega": _finite(self.at_omega), "at_plant": self.at_plant,
                 "met": self.met, "applicable": self.applicable,
-                **({"note": self.note} if self.note else {}), **margin}
+                **({"note": self.note} if self.note else {}), **margin,
+                **({"at_time": _finite(self.at_time)} if not math.isnan(self.at_time)
+                   else {})}
 
 
 @dataclass(frozen=True)
@@ -151,18 +158,34 @@ class Certificate:
     """For a design without a prefilter checked against tracking bounds: whether a prefilter
     exists (:class:`RealisabilityResult`).  Informational; ``status`` is that of the design as
     given, tracking evaluated with F = 1."""
+    stability_caveat: str = ""
+    """What the stability verdict does *not* prove, '' when it is a proof (poles, a complete
+    Nyquist count).  Measured (FRD) plants always carry one
+    (:func:`measured_stability_caveat`): their data stop at finite frequencies.  It is part of
+    the verdict (:attr:`verdict`), in the JSON (``stability_proved: false``) and the CLI."""
     curves: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def passed(self) -> bool:
         return self.status == "pass"
 
+    @property
+    def verdict(self) -> str:
+        """``PASS`` / ``FAIL``, followed by the stability caveat where there is one: a
+        measured-plant design is never reported passing without it."""
+        v = self.status.upper()
+        return f"{v} ({self.stability_caveat})" if self.stability_caveat else v
+
     def to_json(self) -> dict:
         """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
         # the key appears only when there is something in it: certificates of designs with a
         # prefilter (every bundled design file) keep their exact bytes
-        extra = ({"prefilter_realisability": [r.to_json() for r in self.prefilter_realisability]}
-                 if self.prefilter_realisability else {})
+        extra: dict[str, object] = (
+            {"prefilter_realisability": [r.to_json() for r in self.prefilter_realisability]}
+            if self.prefilter_realisability else {})
+        # likewise: only certificates of measured plants carry the stability caveat
+        extra |= ({"stability_proved": False, "stability_caveat": self.stability_caveat}
+                  if self.stability_caveat else {})
         return extra | {
             "status": self.status, "stable": self.stable,
             "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
@@ -202,9 +225,12 @@ class LoopResponse:
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
-        if kind == "disturbance_rms" or spec.is_margin:
-            # an integral over frequency, or a property of the loop's crossings: not a
-            # per-frequency magnitude
+        if spec.is_time_domain:
+            # a time response, simulated (:mod:`.timedomain`): no magnitude per frequency
+            return None
+        if kind in ("disturbance_rms", "robust_performance") or spec.is_margin:
+            # an integral over frequency, a property of the loop's crossings, or a sum of two
+            # weighted magnitudes (:func:`_rp_excess`): not one closed-loop map
             return None
         if kind == "reference_effort":
             return self.reference_effort
@@ -621,6 +647,10 @@ def _chunk_worst(args):
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
     for j, spec in enumerate(specs):
+        if spec.kind == "robust_performance":
+            ex = _rp_excess(spec, lr.S, lr.T, omega, plants.member_keys[idx])
+            worst[j], arg[j] = ex.max(axis=0), ex.argmax(axis=0) + start
+            continue
         q = lr.quantity(spec)
         if q is None:
             continue
@@ -635,6 +665,34 @@ def _chunk_worst(args):
         worst[j] = ex.max(axis=0)
         arg[j] = ex.argmax(axis=0) + start
     return worst, arg, hi, lo
+
+
+def _rp_excess(spec: Spec, S: np.ndarray, T: np.ndarray, omega: np.ndarray,
+               members: np.ndarray | None) -> np.ndarray:
+    """``robust_performance``: ``20·log10(|W1·S| + |W2·T|)`` per (plant, frequency) in its band,
+    −inf outside (the sum's bound is 1)."""
+    mask = spec.in_band(omega)
+    out = np.full(S.shape, -np.inf)
+    if mask.any():
+        v = spec.robust_performance_value(S[:, mask], T[:, mask], omega[mask], members)
+        out[:, mask] = excess_upper_db(v, 1.0)
+    return out
+
+
+def _rp_disk_max(spec: Spec, design: Design, omega: np.ndarray, centers: np.ndarray,
+                 radius: np.ndarray, members: np.ndarray | None, H: np.ndarray | None
+                 ) -> np.ndarray:
+    """``robust_performance`` over the disks ``|P − centers| <= radius`` (members × ``omega``):
+    the exact maximum of ``|W1·S| + |W2·T|`` over each disk
+    (:func:`qftsynth.robust_performance.mixed_disk_max`), or its value at the centres with
+    ``evaluate = "nominal"``."""
+    g = _controller_response(design, omega)
+    if H is not None:
+        g = g * H
+    a = spec.w1.magnitude_for(omega, members)
+    b = spec.w2.magnitude_for(omega, members)
+    r = np.zeros_like(radius) if spec.evaluate == "nominal" else radius
+    return mixed_disk_max(a, b * g * centers, b * g * r, 1.0 + g * centers, g * r)
 
 
 def _mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | None = None):
@@ -767,11 +825,21 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     hi_s, lo_s = np.full(shape, -np.inf), np.full(shape, np.inf)
     H = _sensor_at(sensor, omega)
     for j, spec in enumerate(specs):
+        if spec.is_time_domain:
+            continue
         if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms" \
                 or spec.is_margin:
             continue
         mask = spec.in_band(omega)
         if not mask.any():
+            continue
+        if spec.kind == "robust_performance":
+            with np.errstate(divide="ignore"):
+                ex = 20 * np.log10(_rp_disk_max(spec, design, omega[mask], centers[:, mask],
+                                                radius[:, mask], members,
+                                                None if H is None else H[mask]))
+            ex = np.where(np.isnan(ex), np.inf, ex)
+            worst[j, mask], arg[j, mask] = ex.max(axis=0), ex.argmax(axis=0)
             continue
         a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in _mobius(design, spec,
                                                                              omega, H))
@@ -996,8 +1064,17 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                          "the limits of the data or the controller's sample time", key="check")
     omega = _with_band_ends(np.logspace(math.log10(lo), math.log10(hi), npts), specs,
                             problem.design_frequencies)
+    if rng is not None:
+        # the measured frequencies are the only points where a measured member is known
+        # rather than interpolated: every one inside the grid is checked
+        measured = problem.plant.measured_frequencies
+        assert measured is not None, "a measured range comes from measured frequencies"
+        omega = np.unique(np.concatenate([omega, measured[(measured >= omega[0])
+                                                          & (measured <= omega[-1])]]))
     stable, n_unstable, examples, method, cl_poles = _stability(
         problem, design, sample, models, cnum, cden, omega, executor)
+    caveat = (measured_stability_caveat(problem, design, sample, omega, cnum, cden)
+              if rng is not None else "")
     f_ok, f_note = _prefilter_stable(design)
     if not f_ok:
         stable, n_unstable = False, sample.size
@@ -1034,6 +1111,15 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
             results.append(margins[j][0])
             curves[label] = margins[j][1]
             continue
+        if spec.is_time_domain:
+            # simulated on every member, not evaluated on the grid (:mod:`.timedomain`)
+            from .timedomain import disturbance_step_evaluation
+
+            ev = disturbance_step_evaluation(spec, design, sample, problem, cnum, cden)
+            results.append(SpecResult(spec.kind, label, ev.excess_db, math.nan,
+                                      ev.plant_label, ev.plant, note=ev.note,
+                                      at_time=ev.at_time))
+            continue
         if spec.is_eso and design.eso is None:
             results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
                                       applicable=False, note="not applicable: the design has "
@@ -1057,8 +1143,12 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
             notes.append(f"{label}: {open_note}")
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
-        plant_label = ("whole disk (exact)" if sample.kind == "disk" else
+        plant_label = ("nominal (centre of the disk)" if sample.kind == "disk"
+                       and spec.evaluate == "nominal" else
+                       "whole disk (exact)" if sample.kind == "disk" else
                        "spread over all plants" if spec.form == "spread" else
+                       f"{sample.labels[pi]} (centre of its disk)" if spec.evaluate ==
+                       "nominal" and sample.member_disk is not None else
                        f"disk around {sample.labels[pi]} (exact)"
                        if sample.member_disk is not None else sample.labels[pi])
         f_one = (spec.kind == "tracking" and spec.form == "bounds"
@@ -1084,6 +1174,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                        unstable_examples=tuple(examples), stability_method=method,
                        omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
                        notes=tuple(notes), prefilter_realisability=realisability,
+                       stability_caveat=caveat,
                        curves=curves)
 
 
@@ -1925,6 +2016,78 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
         z = nyquist_unstable_count(L[i], omega, open_rhp=c_rhp, integrators=c_origin + k_p)
         bad[i] = not (np.isfinite(z) and abs(z) < 0.25)
     return bad, undecided
+
+
+def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet,
+                              omega: np.ndarray, cnum: np.ndarray, cden: np.ndarray) -> str:
+    """What the checker can and cannot certify about closed-loop stability of measured plants.
+
+    The data of a measured (FRD) set stop at finite frequencies, so there is no pole check and
+    no complete Nyquist count: the count on the measured band (:func:`measured_loop_verdicts`)
+    assumes no right-half-plane plant poles and a loop that encircles nothing outside the
+    band.  The text says so, counts the members whose count the data cannot even make (the
+    loop is not small at the top of the band, or not large at its bottom with integrators),
+    and names controller poles or zeros outside the band, whose phase the count does not see.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    sample : PlantSet
+        The checker's sample (measured members).
+    omega : ndarray
+        The checker's grid (inside the measured band).
+    cnum, cden : ndarray
+        The controller.
+
+    Returns
+    -------
+    str
+        The caveat, starting "magnitude specs checked on the measured grid only".
+    """
+    P = sample.response(omega)
+    H = _sensor_at(problem.sensor, omega)
+    lr = loop_response(design, P, omega, H)
+    L = lr.C_total * P * (1.0 if H is None else H[None, :])
+    bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden)
+    n = sample.size
+    n_open = sum(1 for why in undecided if why)
+    n_unstable = int(np.sum(bad)) - n_open
+    lo, hi = float(omega[0]), float(omega[-1])
+    head = f"magnitude specs checked on the measured grid only ({lo:.4g}..{hi:.4g} rad/s)"
+    premise = ("no right-half-plane plant poles and no encirclement of -1 outside the measured "
+               "band (the data do not reach ω→0/∞)")
+    if n_open:
+        why = next(w for w in undecided if w)
+        parts = [f"{head}; closed-loop stability not certified: {n_open} of the {n} members' "
+                 f"Nyquist counts are incomplete (data do not reach ω→0/∞; e.g. {why})"]
+        if n_unstable:
+            parts.append(f"{n_unstable} counted unstable")
+        if n_open < n:
+            parts.append(f"the other {n - n_open} counts assume {premise}")
+    elif n_unstable:
+        parts = [f"{head}; closed-loop stability not certified: {n_unstable} of the {n} "
+                 f"members counted unstable; the counts assume {premise}"]
+    else:
+        counts = (f"the Nyquist counts of all {n} members find no unstable closed-loop pole, "
+                  "but they assume" if n > 1 else "the Nyquist count of the one member finds "
+                  "no unstable closed-loop pole, but it assumes")
+        parts = [f"{head}; closed-loop stability not proved: {counts} {premise}"]
+    # the controller's own corner frequencies (s-plane, integrators left out): outside the
+    # band its phase still moves where the count sees no data
+    roots = _to_s_plane(np.concatenate([scaled_roots(cnum), scaled_roots(cden)]),
+                        design.controller.dt)
+    mag = np.abs(roots)
+    mag = mag[mag > 1e-12 * max(1.0, float(np.max(mag, initial=0.0)))]
+    below, above = mag[mag < lo], mag[mag > hi]
+    if below.size:
+        parts.append(f"the controller has poles or zeros below the data (slowest "
+                     f"{below.min():.4g} rad/s), so the loop at {lo:.4g} rad/s is not the ω→0 "
+                     "asymptote the count takes it for")
+    if above.size:
+        parts.append(f"the controller has poles or zeros above the data (fastest "
+                     f"{above.max():.4g} rad/s), whose effect there the count does not see")
+    return "; ".join(parts)
 
 
 def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:

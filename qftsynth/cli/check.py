@@ -47,9 +47,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
                                       | ({"note": s["note"]} if "note" in s else {})
                                       # margin specs: the excess in their own unit too
                                       | {k: s[k] for k in ("value", "excess", "unit") if k in s}
+                                      # time-domain specs: when the peak happened
+                                      | ({"at_time": s["at_time"]} if "at_time" in s else {})
                                       for s in out["specs"]]}
                          | ({"prefilter_realisability": out["prefilter_realisability"]}
-                            if "prefilter_realisability" in out else {})))
+                            if "prefilter_realisability" in out else {})
+                         # measured plants: what the stability verdict does not prove
+                         | {k: out[k] for k in ("stability_proved", "stability_caveat")
+                            if k in out}))
     else:
         print(f"problem {problem.name}  design {design.name or args.design}")
         print(f"checked {cert.plants_checked} plants x {cert.frequencies_checked} frequencies "
@@ -61,8 +66,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
             print_table(REALISABILITY_HEADER, realisability_table(cert))
         for n in cert.notes:
             print(f"note: {n}")
-        print(f"status: {cert.status.upper()}" + (f"  (report in {args.out})" if args.out
-                                                  else ""))
+        # the verdict carries the stability caveat of measured plants (Certificate.verdict)
+        print(f"status: {cert.verdict}" + (f"  (report in {args.out})" if args.out else ""))
     return 0 if cert.passed else 1
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
 from ..design import save_design
-from ..errors import InfeasibleError, NotFoundError, SolverError
+from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from .driver import STOP_TEXT
 
 __all__ = ["add_parser", "run"]
@@ -32,8 +32,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "file, qftsynth-cascade/1)")
     p.add_argument("--out", help="write design.json, certificate, figures and report into DIR")
     p.add_argument("--seed", type=int, help="seed of the multi-starts (default: the problem's)")
-    p.add_argument("--backend", choices=("auto", "convex", "nlp"),
-                   help="optimisation backend (default: the problem's, else auto)")
+    p.add_argument("--backend", choices=("auto", "convex", "nlp", "cvxpy"),
+                   help="optimisation backend (default: the problem's, else auto); cvxpy "
+                   "poses the convex backend's cone steps with cvxpy")
+    p.add_argument("--conic", metavar="SOLVER",
+                   help="conic solver of the cvxpy backend (CLARABEL, SCS, ECOS, ...; "
+                   "default: the problem's [solver] conic, else CLARABEL); with the auto "
+                   "backend it selects the cvxpy backend")
     p.add_argument("--time-limit", type=float, dest="time_limit",
                    help="wall-clock budget in seconds")
     p.add_argument("--max-order", type=int, dest="max_order", choices=range(0, 4),
@@ -68,6 +73,20 @@ def run(args: argparse.Namespace) -> int:
 
         return run_synth(args)
     problem = load_problem(args.problem)
+    if getattr(args, "conic", None):
+        from dataclasses import replace
+
+        # validated as the problem file's key would be (exit 2, solver.conic named)
+        try:
+            problem = replace(problem, solver=replace(problem.solver, conic=args.conic))
+        except InputError as err:
+            raise err.located(file=args.problem) from None
+        backend = args.backend or problem.solver.backend
+        if backend == "auto":
+            args.backend = "cvxpy"      # a conic solver is asked for: the cvxpy backend
+        elif backend != "cvxpy":
+            raise InputError(f"--conic applies to the cvxpy backend, not {backend!r}",
+                             key="conic")
     if args.max_order is not None:
         problem = _with_order_search(problem, args.max_order)
     if args.sweep:
@@ -209,14 +228,18 @@ def _summary(problem, result) -> dict:
             "order_search": list(result.order_search),
             "time_s": round(result.elapsed, 3), "rounds": result.rounds,
             "iterations": result.iterations, "checks": result.checks,
-            "certificate": {k: result.certificate.to_json()[k]
-                            for k in ("status", "stable", "plants_checked",
-                                      "frequencies_checked")},
+            "certificate": {k: v for k, v in result.certificate.to_json().items()
+                            if k in ("status", "stable", "plants_checked",
+                                     "frequencies_checked", "stability_proved",
+                                     "stability_caveat")},
             "specs": [{"name": r.name, "worst_excess_db": r.worst_excess_db,
                        "at_omega": r.at_omega, "at_plant": r.at_plant, "met": r.met}
                       # margin specs: the excess in their own unit too
                       | ({"value": _finite(r.value), "excess": _finite(r.excess),
                           "unit": r.unit} if r.unit else {})
+                      # time-domain specs: when the peak happened (they have no frequency)
+                      | ({"at_time": _finite(r.at_time)}
+                         if not math.isnan(getattr(r, "at_time", math.nan)) else {})
                       for r in result.certificate.specs]}
 
 
@@ -227,9 +250,15 @@ def _finite(x: float) -> float | None:
 
 def _print_summary(s: dict, out) -> None:
     o = s["objectives"]
+    caveat = "stability_caveat" in s["certificate"]
     print(f"problem {s['problem']}: {s['status'].upper()} (certified by the checker: "
           f"{s['certificate']['plants_checked']} plants x "
-          f"{s['certificate']['frequencies_checked']} frequencies)")
+          f"{s['certificate']['frequencies_checked']} frequencies"
+          + ("; closed-loop stability not proved, see below)" if caveat else ")"))
+    if caveat:
+        # measured plants: the verdict is not a stability proof, and says so
+        print(f"  {s['status'].upper()} only as far as the data go: "
+              f"{s['certificate']['stability_caveat']}")
     print(f"  backend {s['backend']}, {s['time_s']:.2f} s, {s['rounds']} exchange rounds, "
           f"{s['iterations']} iterations, {s['checks']} checks")
     print(f"  high-frequency gain {o.get('hf_gain_db', float('nan')):.2f} dB, low-frequency "
@@ -245,8 +274,11 @@ def _print_summary(s: dict, out) -> None:
         own = f" ({r['excess']:+.4g}{'°' if r['unit'] == 'deg' else ' rad/s'})" \
             if r.get("unit") in ("deg", "rad/s") and isinstance(r.get("excess"), (int, float)) \
             else ""
+        where = (f"{r['at_omega']:.4g} rad/s" if "at_time" not in r else
+                 "t → ∞ (its final value)" if r["at_time"] is None else
+                 f"t = {r['at_time']:.4g} s")
         print(f"  {r['name']}: worst excess {r['worst_excess_db']:+.4f} dB{own} at "
-              f"{r['at_omega']:.4g} rad/s" + (f", {r['at_plant']}" if r.get("at_plant") else ""))
+              f"{where}" + (f", {r['at_plant']}" if r.get("at_plant") else ""))
     if s.get("order_search"):
         print("  order search (lowest certified order wins):")
         for r in s["order_search"]:

@@ -16,6 +16,8 @@ parameter box bound each step; a step is accepted only after exact re-evaluation
 and closed-loop stability of every design plant (so non-affine structures are handled by the
 same loop with verified linearised steps).  The cone program is assembled directly in
 clarabel's standard form (no modelling layer, no compile): an iteration costs one solve.
+That is the default; :mod:`.cvxpy_backend` poses the same step with cvxpy (any conic solver,
+user convex terms) through the ``cone`` argument of :func:`scp`.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ import scipy.sparse as sp
 from ..structures import Structure
 from .formulation import Rows, excess_db
 
-__all__ = ["ScpSettings", "ScpResult", "scp", "solve_cone_step"]
+__all__ = ["ScpSettings", "ScpResult", "scp", "solve_cone_step", "cone_data", "ConeStep",
+           "DIRECT"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,8 @@ class ScpResult:
     stable: bool
     worst_row: int
     history: tuple = field(default=(), repr=False)
+    #: largest violation of the cone step's extra terms at ``values`` (0 without terms)
+    extra_violation: float = 0.0
 
 
 def _responses(structure: Structure, values, omega: np.ndarray, inner: Sequence[str]):
@@ -68,7 +73,63 @@ def _responses(structure: Structure, values, omega: np.ndarray, inner: Sequence[
     X, Y = np.polyval(num, s), np.polyval(den, s)
     dX = np.array([np.polyval(r, s) for r in dnum]).reshape(len(inner), omega.size)
     dY = np.array([np.polyval(r, s) for r in dden]).reshape(len(inner), omega.size)
-    return num, den, X, Y, dX, dY
+    return num, den, X, Y, dX, dY, dnum, dden
+
+
+class ConeStep:
+    """How :func:`scp` solves its cone steps: the direct clarabel path (:data:`DIRECT`) or a
+    modelling layer with extra convex terms (:class:`~.cvxpy_backend.CvxpyStep`).
+
+    ``terms_at(num, den)`` returns the extra terms posed at an iterate (None without any);
+    ``solve`` returns ``(δ, t)`` or a string saying why no step was taken (the solver's
+    status), which :func:`scp` records and treats as a failed step.
+    """
+
+    name = "direct"
+
+    def terms_at(self, num: np.ndarray, den: np.ndarray):
+        """Extra terms posed at the coefficients ``(num, den)``: none on the direct path."""
+        return None
+
+    def solve(self, rows: Rows, X, Y, dX, dY, lo, hi, *, phase: int, gradient, num, den,
+              dnum, dden, terms) -> tuple[np.ndarray, float] | str:
+        """One step (:func:`solve_cone_step`'s arguments, plus the iterate's coefficients
+        ``num``, ``den``, their Jacobian ``dnum``, ``dden`` and the posed ``terms``)."""
+        out = solve_cone_step(rows, X, Y, dX, dY, lo, hi, phase=phase, gradient=gradient)
+        return "clarabel: not solved" if out is None else out
+
+
+DIRECT = ConeStep()
+"""The default cone step: clarabel's standard form, assembled directly."""
+
+
+def cone_data(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.ndarray):
+    """The data of the cones (S4)–(S5): row ``r`` is ``‖A0_r + A1_r·δ‖ <= b0_r + b1_r·δ + t``.
+
+    Returns ``(A0, A1, b0, b1)``: ``A0`` complex (R,), ``A1`` complex (n, R), ``b0`` (R,),
+    ``b1`` (n, R) — shared by the direct path and :mod:`.cvxpy_backend`, so that both pose
+    the same program.
+    """
+    f = rows.freq
+    xc, yc = X[f], Y[f]
+    dx, dy = dX[:, f], dY[:, f]                       # (n, R)
+    Nc = rows.nx * xc + rows.ny * yc
+    Dc = rows.dx * xc + rows.dy * yc
+    dN = rows.nx * dx + rows.ny * dy
+    dD = rows.dx * dx + rows.dy * dy
+    w = rows.bound
+    aD, aN = np.abs(Dc), np.abs(Nc)
+    low = rows.lower
+    # upper rows: A = N/(w|Dc|), beta = Re(conj(Dc) D)/|Dc|^2
+    # lower rows: A = D/|Dc|,     beta = Re(conj(Nc) N)/(|Nc| w |Dc|)
+    sa = np.where(low, 1.0 / aD, 1.0 / (w * aD))
+    A0 = np.where(low, Dc, Nc) * sa
+    A1 = np.where(low, dD, dN) * sa                   # (n, R)
+    ref = np.where(low, Nc, Dc)
+    sb = np.where(low, 1.0 / (aN * w * aD), 1.0 / aD ** 2)
+    b0 = np.real(np.conj(ref) * np.where(low, Nc, Dc)) * sb
+    b1 = np.real(np.conj(ref) * np.where(low, dN, dD)) * sb
+    return A0, A1, b0, b1
 
 
 def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.ndarray,
@@ -93,25 +154,7 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     import clarabel
 
     n = dX.shape[0]
-    f = rows.freq
-    xc, yc = X[f], Y[f]
-    dx, dy = dX[:, f], dY[:, f]                       # (n, R)
-    Nc = rows.nx * xc + rows.ny * yc
-    Dc = rows.dx * xc + rows.dy * yc
-    dN = rows.nx * dx + rows.ny * dy
-    dD = rows.dx * dx + rows.dy * dy
-    w = rows.bound
-    aD, aN = np.abs(Dc), np.abs(Nc)
-    low = rows.lower
-    # upper rows: A = N/(w|Dc|), beta = Re(conj(Dc) D)/|Dc|^2
-    # lower rows: A = D/|Dc|,     beta = Re(conj(Nc) N)/(|Nc| w |Dc|)
-    sa = np.where(low, 1.0 / aD, 1.0 / (w * aD))
-    A0 = np.where(low, Dc, Nc) * sa
-    A1 = np.where(low, dD, dN) * sa                   # (n, R)
-    ref = np.where(low, Nc, Dc)
-    sb = np.where(low, 1.0 / (aN * w * aD), 1.0 / aD ** 2)
-    b0 = np.real(np.conj(ref) * np.where(low, Nc, Dc)) * sb
-    b1 = np.real(np.conj(ref) * np.where(low, dN, dD)) * sb
+    A0, A1, b0, b1 = cone_data(rows, X, Y, dX, dY)
     R = rows.size
     # clarabel: A x + s = b, s in K;  x = [δ, t];  SOC s = (beta, ReA, ImA)
     Asoc = np.zeros((3 * R, n + 1))
@@ -167,6 +210,8 @@ class _Iterate:
     Y: np.ndarray
     dX: np.ndarray
     dY: np.ndarray
+    dnum: np.ndarray
+    dden: np.ndarray
     rows: Rows
     ex: np.ndarray
     merit: float
@@ -178,7 +223,8 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
         build_rows: Callable[[np.ndarray, np.ndarray], Rows],
         merit: Callable[[np.ndarray, np.ndarray], float],
         stable: Callable[[np.ndarray, np.ndarray], bool],
-        settings: ScpSettings = ScpSettings(), *, exact: bool = True) -> ScpResult:
+        settings: ScpSettings = ScpSettings(), *, exact: bool = True,
+        cone: ConeStep | None = None) -> ScpResult:
     """Sequential convex programming from ``start`` over the ``inner`` parameters.
 
     Parameters
@@ -198,18 +244,25 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
         Closed-loop stability of the design plants.
     exact : bool
         Whether the structure is affine in ``inner`` (steps recovered by an exact coefficient fit).
+    cone : ConeStep, optional
+        How the cone steps are solved (default :data:`DIRECT`).  With extra terms
+        (``cone.terms_at`` not None) a step is accepted only where the terms hold at the
+        stepped coefficients (or, from a point that violates them, where it violates them
+        less), their objective is added to the merit, and a result is feasible only where they
+        hold.
     """
     t0 = time.monotonic()
+    cone = DIRECT if cone is None else cone
     inner = list(inner)
     idx = [structure.free_parameters.index(n) for n in inner]
     lo_all, hi_all = structure.scaled_bounds()
     lo, hi = lo_all[idx], hi_all[idx]
 
     def evaluate(vals: dict) -> _Iterate:
-        num, den, X, Y, dX, dY = _responses(structure, vals, omega, inner)
+        num, den, X, Y, dX, dY, dnum, dden = _responses(structure, vals, omega, inner)
         rows = build_rows(X, Y)
         ex = excess_db(rows, X, Y)
-        return _Iterate(vals, num, den, X, Y, dX, dY, rows, ex,
+        return _Iterate(vals, num, den, X, Y, dX, dY, dnum, dden, rows, ex,
                         float(np.max(ex)) if ex.size else -np.inf, merit(num, den),
                         stable(num, den))
 
@@ -218,38 +271,58 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
     history = []
     it = 0
     small = 0
+    terms = cone.terms_at(cur.num, cur.den)
+    viol = 0.0 if terms is None else terms.violation(cur.num, cur.den)
     for it in range(1, settings.max_iter + 1):
         if time.monotonic() - t0 > settings.time_limit:
             break
-        phase = 1 if cur.merit > settings.feas_tol_db else 2
+        # extra terms posed at this iterate (a cone bound is an inner approximation about it)
+        terms = cone.terms_at(cur.num, cur.den)
+        viol = 0.0 if terms is None else terms.violation(cur.num, cur.den)
+        restore = terms is not None and viol > terms.tolerance
+        phase = 1 if restore or cur.merit > settings.feas_tol_db else 2
         z = structure.to_scaled(cur.values)[idx]
-        step_lo = np.maximum(lo - z, -rho)
-        step_hi = np.minimum(hi - z, rho)
+        if restore:
+            # the point violates the user's terms: one step over the whole parameter box,
+            # the terms hard (for an affine structure the stepped coefficients are exact)
+            step_lo, step_hi = lo - z, hi - z
+        else:
+            step_lo = np.maximum(lo - z, -rho)
+            step_hi = np.minimum(hi - z, rho)
         sub = cur.rows.select(active_rows(cur.rows, cur.ex, settings.prune_db,
                                           settings.per_group))
         grad = None
         if phase == 2:
             grad = _merit_gradient(structure, cur.values, inner, merit)
-        out = solve_cone_step(sub, cur.X, cur.Y, cur.dX, cur.dY, step_lo, step_hi, phase=phase,
-                              gradient=grad)
-        if out is None:
+        out = cone.solve(sub, cur.X, cur.Y, cur.dX, cur.dY, step_lo, step_hi, phase=phase,
+                         gradient=grad, num=cur.num, den=cur.den, dnum=cur.dnum,
+                         dden=cur.dden, terms=terms)
+        if isinstance(out, str) or out is None:
+            # no step: the solver's status is kept for the stage's reason
             rho *= 0.3
-            history.append((it, phase, cur.merit, cur.obj, rho, "solver"))
-            if rho < settings.rho_min:
+            history.append((it, phase, cur.merit, cur.obj, rho, f"solver: {out}"))
+            if rho < settings.rho_min or restore:
                 break
             continue
         delta, t = out
         cand = evaluate(_recover(structure, cur.values, inner, z + delta, cur.num, cur.den,
                                  cur.dX.shape[0], delta, exact))
-        if phase == 1:
+        c_viol = 0.0 if terms is None else terms.violation(cand.num, cand.den)
+        if restore:
+            ok = c_viol < viol and (cand.stable or not cur.stable)
+        elif phase == 1:
             ok = cand.merit < cur.merit - 1e-9 and (cand.stable or not cur.stable)
         else:
-            ok = (cand.merit <= settings.feas_tol_db and cand.obj <= cur.obj + 1e-12
+            ok = (cand.merit <= settings.feas_tol_db
+                  and _total(cand, terms) <= _total(cur, terms) + 1e-12
                   and (cand.stable or not cur.stable))
+        if terms is not None and not restore:
+            ok = ok and c_viol <= terms.tolerance
         history.append((it, phase, cand.merit, cand.obj, rho, "accept" if ok else "reject"))
         if ok:
-            gain = cur.obj - cand.obj
+            gain = _total(cur, terms) - _total(cand, terms)
             cur = cand
+            viol = c_viol
             rho = min(rho * 1.8, settings.rho_max)
             if phase == 2 and gain < settings.obj_tol:
                 small += 1
@@ -262,9 +335,17 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
             if rho < settings.rho_min:
                 break
     worst = int(np.argmax(cur.ex)) if cur.ex.size else -1
-    return ScpResult(values=cur.values, feasible=cur.merit <= settings.feas_tol_db and cur.stable,
-                     max_excess_db=cur.merit, objective=cur.obj, iterations=it,
-                     stable=cur.stable, worst_row=worst, history=tuple(history))
+    met = terms is None or viol <= terms.tolerance
+    return ScpResult(values=cur.values,
+                     feasible=cur.merit <= settings.feas_tol_db and cur.stable and met,
+                     max_excess_db=cur.merit, objective=_total(cur, terms), iterations=it,
+                     stable=cur.stable, worst_row=worst, history=tuple(history),
+                     extra_violation=float(viol))
+
+
+def _total(it: _Iterate, terms) -> float:
+    """The iterate's objective: the merit, plus the extra terms' objective when there are any."""
+    return it.obj if terms is None else it.obj + terms.objective(it.num, it.den)
 
 
 def active_rows(rows: Rows, ex: np.ndarray, prune_db: float, per_group: int) -> np.ndarray:

@@ -18,6 +18,7 @@ from ..parallel import SERIAL, Executor, parallel_map
 from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
+from ..specs import TIME_DOMAIN_KINDS
 from .exchange import (
     DesignSet,
     ExchangeState,
@@ -32,6 +33,7 @@ from .formulation import evaluate_controller, excess_db
 from .objectives import ObjectiveValues, merit_function, objective_values
 from .prefilter import band_grid, fit_prefilter, tracking_band
 from .stages import MARGIN_DB, StageResult, better, convex_stage
+from .timedomain import Surrogates
 
 __all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StartsSummary", "StageResult"]
 
@@ -192,19 +194,20 @@ class SynthesisResult:
 
 
 def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-               time_limit: float | None = None, executor: Executor = SERIAL) -> Design:
+               time_limit: float | None = None, executor: Executor = SERIAL,
+               extra=None) -> Design:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     See :func:`run_synthesis`; this returns only its ``design`` (``status == "feasible"``,
     ``certificate`` set).
     """
     return run_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit,
-                         executor=executor).design
+                         executor=executor, extra=extra).design
 
 
 def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
                   time_limit: float | None = None, nlp_convex_start: bool = True,
-                  executor: Executor = SERIAL) -> SynthesisResult:
+                  executor: Executor = SERIAL, extra=None) -> SynthesisResult:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     The search has three possible outcomes, each meaning what it says:
@@ -225,9 +228,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     Parameters
     ----------
     problem : Problem
-    backend : {"auto", "convex", "nlp"} or Backend, optional
+    backend : {"auto", "convex", "nlp", "cvxpy"} or Backend, optional
         Default: the problem's ``[solver] backend``.  ``auto`` runs the convex backend and
         polishes with the NLP backend when the structure is not affine in its coefficients;
+        ``cvxpy`` runs the convex backend's steps posed with cvxpy and solved by
+        ``[solver] conic`` (:mod:`.cvxpy_backend`; no NLP polish);
         any :class:`~qftsynth.synth.stages.Backend` (e.g. a benchmark's global optimiser)
         replaces the controller stage.
     seed : int, optional
@@ -240,6 +245,13 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
     executor : Executor
         Where the checker's plant blocks run (serial, joblib workers, dask); the design is
         identical whichever is used.
+    extra : callable, optional
+        User convex terms: ``extra(c)`` of the controller's coefficient variables ``c``
+        (:class:`~qftsynth.synth.cvxpy_backend.Coefficients`) returning constraints and an
+        objective term (:mod:`.cvxpy_backend` has helpers).  Needs the cvxpy backend: with
+        ``backend`` unset and the problem's ``auto``, the backend switches to ``cvxpy``;
+        another backend is an input error.  Plain continuous-time problems with a stated
+        controller structure only.  With a parallel ``executor`` ``extra`` must be picklable.
 
     Returns
     -------
@@ -252,7 +264,12 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         With an :class:`~qftsynth.synth.proof.InfeasibilityProof`.
     NotFoundError
         No certified design and no proof: reason, what was tried, best candidate.
+    InputError
+        Bad input; with key ``extra`` for unusable extra terms (not DCP, not picklable for
+        parallel workers, with another backend), ``solver.conic`` for an unusable solver.
     """
+    if extra is not None:
+        _refuse_extra(problem, backend, executor, extra)
     if getattr(problem, "sampling", None) is not None:
         # sampled-data: the same engine on the w-plane problem, certified on the sampled loop
         from .sampled import run_sampled
@@ -277,12 +294,15 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             raise InputError("disturbance_rms is synthesised by the ESO pipeline only; on a "
                              "plain loop `qftsynth check` verifies it", key=f"spec[{i}].kind")
     backend = backend or problem.solver.backend
-    if isinstance(backend, str) and backend not in ("auto", "convex", "nlp"):
+    if extra is not None and backend == "auto":
+        backend = "cvxpy"           # the extra terms need the cvxpy model (documented)
+    if isinstance(backend, str) and backend not in ("auto", "convex", "nlp", "cvxpy"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
+    cone = _cone_step(problem, backend, extra)
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
     run = Exchange.begin(problem, backend=backend, budget=budget, executor=executor,
-                         nlp_convex_start=nlp_convex_start)
+                         nlp_convex_start=nlp_convex_start, cone=cone)
     incumbent = _certify_initial(run)
     attempts: list[_Attempt] = []
     proof_tried = False
@@ -564,10 +584,12 @@ class Exchange:
     state: ExchangeState
     executor: Executor
     nlp_convex_start: bool
+    #: how the convex stage's cone steps are solved (None: the direct clarabel path)
+    cone: object = None
 
     @classmethod
     def begin(cls, problem: Problem, *, backend, budget: float, executor: Executor = SERIAL,
-              nlp_convex_start: bool = True) -> "Exchange":
+              nlp_convex_start: bool = True, cone=None) -> "Exchange":
         """The exchange of a new synthesis of ``problem``: the checker's plant sample, the
         initial design set, the merit of the objective, a clock of ``budget`` seconds."""
         state = ExchangeState()
@@ -577,7 +599,7 @@ class Exchange:
         merit = merit_function(problem.objective, _nominal_loop_plant(problem),
                                min(problem.design_frequencies), (opts.omega_min, opts.omega_max))
         return cls(problem, ds, sample, merit, backend, state.started + budget, state, executor,
-                   nlp_convex_start)
+                   nlp_convex_start, cone)
 
     def out_of_time(self, *, have_design: bool = False) -> bool:
         """Whether no more work can start: past the stage deadline, or — with a certified design
@@ -624,18 +646,50 @@ class Exchange:
         the time left cannot see to its end — the longest round so far — since a round cut by
         the clock can only run past the limit, not improve the answer."""
         try:
-            return self._rounds(seed=seed, warm=warm, fixed_F=fixed_F, have_design=have_design,
-                                known=known)
+            surrogates = Surrogates(self.problem)
+            att = self._rounds(seed=seed, warm=warm, fixed_F=fixed_F, have_design=have_design,
+                               known=known, surrogates=surrogates)
+            if att.certified and surrogates and not att.rejoined:
+                att = self._loosen(att, surrogates, seed=seed, fixed_F=fixed_F, known=known)
+            return att
         finally:
             self.state.end_round()
 
+    def _loosen(self, att: "_Attempt", surrogates: Surrogates, *, seed: int,
+                fixed_F: dict | None, known: Sequence["_Attempt"]) -> "_Attempt":
+        """The cheapest certified design over a few less conservative surrogates: κ lowered
+        from the certified one by :data:`~.timedomain.LOOSEN_DB`, then bisected towards it
+        (:meth:`~.timedomain.Surrogates.loosened`); every candidate is checked as usual."""
+        from .timedomain import LOOSEN_DB, LOOSEN_TRIES, RESOLUTION_DB
+
+        best, ok, bad_db = att, surrogates, None
+        for _ in range(LOOSEN_TRIES):
+            step = LOOSEN_DB if bad_db is None else bad_db / 2
+            if step < RESOLUTION_DB or self.out_of_time(have_design=True):
+                break
+            trial = ok.loosened(step)
+            nxt = self._rounds(seed=seed, warm=best.values, fixed_F=fixed_F, have_design=True,
+                               known=known, surrogates=trial)
+            if nxt.certified and nxt.objective < best.objective - STALL_GAIN:
+                best = replace(nxt, rounds=best.rounds + nxt.rounds)
+                ok, bad_db = trial, (None if bad_db is None else bad_db - step)
+            elif nxt.certified:
+                break          # no cheaper: the surrogate no longer binds the objective
+            else:
+                bad_db = step
+        return best
+
     def _rounds(self, *, seed: int, warm: dict | None, fixed_F: dict | None,
-                have_design: bool, known: Sequence["_Attempt"]) -> "_Attempt":
+                have_design: bool, known: Sequence["_Attempt"],
+                surrogates: Surrogates | None = None) -> "_Attempt":
         run = self
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
         f_values = None
         no_fit = None  # why the last prefilter of the stated structure did not fit, if so
+        # time-domain specs: their surrogates' safety factors κ, tuned by the attempt
+        # (:mod:`.timedomain`)
+        surrogates = surrogates if surrogates is not None else Surrogates(problem)
         cert = None
         design = None
         stage = None
@@ -656,8 +710,8 @@ class Exchange:
                 F_resp = np.ones(ds.omega.size, complex)
             # a disk's boundary points first; its exact worst plant once the checker rejected
             # a design of them (the checker's boundary points alone may never close the gap)
-            rows_fn = make_row_builder(problem, ds, margin_db=margin, prefilter=F_resp,
-                                       disk_worst=state.disk_worst)
+            rows_fn = make_row_builder(surrogates.problem, ds, margin_db=margin,
+                                       prefilter=F_resp, disk_worst=state.disk_worst)
             try:
                 stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
             except SolverError as err:
@@ -671,12 +725,16 @@ class Exchange:
                               "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
                               "max_excess_db": stage.max_excess_db, "objective": stage.objective,
                               "feasible": stage.feasible})
+            if not stage.feasible and surrogates and surrogates.after_infeasible(stage):
+                # the binding rows are a time-domain spec's surrogate, too tight for the
+                # structure: loosen it and solve again (the checker still decides)
+                continue
             if not stage.feasible:
                 # no start at all, for a structure whose only parameter is a gain that no
                 # value of stabilises: established, and so the same for every attempt
                 settled = gain_settlement(problem, ds) if stage.values is None and \
                     stage.iterations == 0 else ""
-                reason = settled or _stage_reason(problem, ds, stage)
+                reason = settled or (_stage_reason(problem, ds, stage) + surrogates.note())
                 if no_fit is not None:
                     reason = f"{no_fit}; designed for that prefilter, {reason}"
                 return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
@@ -712,8 +770,8 @@ class Exchange:
                             # design C for the best prefilter of the structure
                             fixed_F = f_values
             design = assemble_design(problem, stage.values, f_values, {})
-            pre = _precheck(problem, ds, design, plants=_active_plants(rows_fn, ds, stage.values,
-                                                                       problem))
+            pre = _precheck(surrogates.problem, ds, design,
+                            plants=_active_plants(rows_fn, ds, stage.values, problem))
             if pre.size:
                 # cheap dense pre-check on the design plants first: the checker is the arbiter,
                 # but there is no need to ask it while the design set itself is violated densely
@@ -733,16 +791,24 @@ class Exchange:
                                 "certified", stage, margin, rounds)
             freqs, plants = violations(cert)
             state.disk_worst = state.disk_worst or problem.plant.kind == "disk"
+            # a simulated peak above its limit has no frequency to add: its surrogate is
+            # tightened instead (and its worst member joins the design set)
+            raised, td_plants = surrogates.after_check(cert)
+            plants = plants + td_plants
+            if surrogates.exhausted:
+                return _failed(seed, stage, design, cert, margin, rounds, no_fit=no_fit,
+                               reason=_fail_summary(cert) + surrogates.note())
             if not cert.stable:
                 plants = plants + _unstable_members(run.sample, design, problem=problem)
                 if problem.plant.kind == "disk":
                     freqs = np.union1d(freqs, disk_robustness_peaks(problem, design,
                                                                     problem.check_grid()))
-            if not ds.add(freqs, plants):
+            if not ds.add(freqs, plants) and not raised:
                 margin *= 2.0
         return _failed(seed, stage, design, cert, margin, rounds, no_fit=no_fit,
                        reason=f"not certified after {MAX_ROUNDS} exchange rounds"
-                       + (f": {_fail_summary(cert)}" if cert is not None else ""))
+                       + (f": {_fail_summary(cert)}" if cert is not None else "")
+                       + surrogates.note())
 
 
 def _joint_polish(run: "Exchange", stage: StageResult, fit, margin: float):
@@ -752,6 +818,9 @@ def _joint_polish(run: "Exchange", stage: StageResult, fit, margin: float):
     from .nlp import joint_polish
 
     problem = run.problem
+    if getattr(run.cone, "extra", None) is not None:
+        # the joint NLP does not know the user's extra terms: it could leave them
+        return None
     if not problem.prefilter.free_parameters or run.clock_cut():
         return None
     try:
@@ -857,7 +926,7 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
     polishes = _polishes(run.backend, problem)
     stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
                           deadline=run.stage_deadline, state=state, restart=not polishes,
-                          executor=run.executor)
+                          executor=run.executor, cone=run.cone)
     if polishes and warm is not None and not stage.feasible:
         # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
         # in a second or two, where a restart re-screens the whole outer grid
@@ -886,6 +955,57 @@ def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageRe
     return polished if better(polished, stage) else stage
 
 
+def _refuse_extra(problem: Problem, backend, executor: Executor, extra) -> None:
+    """Input errors (key ``extra``) for extra terms the run cannot honour."""
+    if not callable(extra):
+        raise InputError(f"must be a function of the coefficient variables, got "
+                         f"{type(extra).__name__}", key="extra")
+    chosen = backend or problem.solver.backend
+    if chosen not in ("auto", "cvxpy"):
+        name = chosen if isinstance(chosen, str) else getattr(chosen, "name", "custom")
+        raise InputError(f"extra convex terms need the cvxpy backend, not {name!r} (leave "
+                         "backend unset or pass backend='cvxpy')", key="extra")
+    if problem.controller is None or getattr(problem, "sampling", None) is not None or \
+            problem.eso is not None:
+        # the terms are on one stated structure's continuous-time coefficients: an order
+        # search, a w-plane design and the ESO pipeline have others
+        raise InputError("extra convex terms apply to a plain continuous-time loop with a "
+                         "stated [controller] structure (not an order search, a sampled-data "
+                         "problem or [eso])", key="extra")
+    if not executor.is_serial:
+        # the convex stage's grid points run on the workers with the terms: they travel
+        # by cloudpickle (what joblib's loky and dask send tasks with), else by pickle
+        try:
+            import cloudpickle as pickler
+        except ImportError:  # pragma: no cover - loky and dask bring it
+            import pickle as pickler
+        try:
+            pickler.loads(pickler.dumps(extra))
+        except Exception as err:  # noqa: BLE001 - whatever pickling raises, the answer is no
+            raise InputError(f"cannot be sent to parallel workers ({type(err).__name__}: "
+                             f"{err}); use a module-level function or run with one worker",
+                             key="extra") from None
+
+
+def _cone_step(problem: Problem, backend, extra):
+    """The convex stage's cone step of ``backend``: None (the direct clarabel path) except for
+    ``cvxpy``, whose :class:`~.cvxpy_backend.CvxpyStep` is checked here — the solver and the
+    user's terms — before any work."""
+    if backend != "cvxpy":
+        return None
+    from ..conic_solvers import check_conic
+    from .cvxpy_backend import CvxpyStep
+
+    try:
+        solver = check_conic(problem.solver.conic)
+    except InputError as err:
+        raise err.located(key_prefix="solver") from None
+    step = CvxpyStep(solver=solver, extra=extra)
+    if extra is not None:
+        step.validate(problem.controller)
+    return step
+
+
 def _polishes(backend, problem: Problem) -> bool:
     """Whether the ``auto`` backend polishes the convex stage with the NLP: the cone steps
     move only the parameters the coefficients are affine in; the others (poles and zeros of
@@ -908,10 +1028,15 @@ def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
             return (f"no controller found that stabilises all {ds.n_plants} design plants")
         return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
                 "plants unstable")
+    notes = getattr(stage, "solver_notes", ())
+    failed = f"; failed cone steps: {', '.join(notes)}" if notes else ""
+    if stage.max_excess_db <= 0 and getattr(stage, "extra_violation", 0.0) > 0:
+        return ("the best point found meets every row on the design set but not the extra "
+                f"convex terms (violation {stage.extra_violation:.3g}){failed}")
     j, _, w = stage.worst
     name = spec_label(problem, j)
     return (f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
-            f"ω = {w:.4g} rad/s on the design set")
+            f"ω = {w:.4g} rad/s on the design set{failed}")
 
 
 def gain_settlement(problem: Problem, ds: DesignSet) -> str:
@@ -974,6 +1099,8 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
                                                                      "custom")
     if _polishes(run.backend, problem):
         used = "convex+nlp"
+    if run.cone is not None:
+        used = run.cone.name            # cvxpy/CLARABEL, cvxpy/SCS, ...
     at_bounds = tuple(_at_bounds(problem, best.values, best.f_values))
     warnings = tuple(objective_warnings(problem, ds)) + _prefilter_warnings(
         problem, best.f_values, at_bounds)
@@ -1064,6 +1191,8 @@ def _not_found(run: Exchange, attempts: list, budget: float,
     if notes and not main.startswith(notes[0]):
         main = f"{notes[0]}; the attempt then ended: {main}"
     name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
+    if run.cone is not None:
+        name = run.cone.name
     seeds = f"seed {attempts[0].seed}" if len(attempts) == 1 else \
         f"seeds {attempts[0].seed}..{attempts[-1].seed}" if attempts else ""
     tried = [f"{_count(len(attempts), 'exchange attempt')} ({seeds}), backend {name}, "
@@ -1268,7 +1397,9 @@ def _unstable_members(sample, design: Design, limit: int = 5, problem=None) -> l
 
 
 def _fail_summary(cert) -> str:
-    bad = [f"{r.name} exceeds by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g}"
+    # a time-domain spec has no frequency: its note says what peaked, when (and by how much)
+    bad = [f"{r.name}: {r.note}" if r.kind in TIME_DOMAIN_KINDS else
+           f"{r.name} exceeds by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g}"
            for r in cert.specs if not r.met]
     if not cert.stable:
         bad.append(f"{cert.unstable_plants} sampled plants unstable")

@@ -855,7 +855,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         raise InputError("synthesize_eso needs an [eso] table", key="eso")
     if problem.controller is None:
         raise InputError("ESO synthesis needs a [controller] structure (C_o)", key="controller")
-    if backend in ("convex", "nlp"):
+    if backend in ("convex", "nlp", "cvxpy"):
         raise InputError("ESO problems are solved by the three-stage pipeline (scipy SLSQP and "
                          "differential evolution); --backend applies to plain QFT problems",
                          key="solver.backend")

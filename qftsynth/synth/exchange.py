@@ -22,7 +22,15 @@ from ..design import Design, RationalFunction
 from ..problem import Problem
 from ..structures import Structure, gain_parameter
 from .companion import monic_relative_abscissa
-from .formulation import Rows, concat_rows, excess_db, member_disk_rows, spec_rows, spread_rows
+from .formulation import (
+    Rows,
+    concat_rows,
+    excess_db,
+    member_disk_rows,
+    robust_performance_rows,
+    spec_rows,
+    spread_rows,
+)
 from .outline import MIN_MEMBERS, template_outline
 
 __all__ = ["DesignSet", "StabilityOracle", "MeasuredStability", "initial_frequencies",
@@ -371,6 +379,11 @@ def spec_label(problem: Problem, j: int) -> str:
                 else "robust stability of the disk |W·C·S0| < 1")
     if 0 <= j < len(problem.specs):
         s = problem.specs[j]
+        if s.is_time_domain:
+            # its rows are not the spec but a frequency-domain surrogate (.timedomain)
+            map_ = "|C·H·G_d·S|" if s.disturbance_step.signal == "input" else "|G_d·S|"
+            return (f"the surrogate {map_} ≤ limit/κ (κ = {s.disturbance_step.safety:.4g}) "
+                    f"of {s.name or f'{s.kind}[{j}]'}")
         return s.name or f"{s.kind}[{j}]"
     return "?"
 
@@ -437,7 +450,7 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     # F as far as it is known: the fixed prefilter, 1 without one, None while it is free
     F_known = prefilter if prefilter is not None or problem.prefilter is not None else \
         np.ones(omega.size, complex)
-    static, spread = [], []
+    static, spread, rp = [], [], []
     keep = design_outline(problem, ds)
     for j, spec in enumerate(specs):
         rows = spec_rows(spec, j, P, omega, margin_db=margin_db,
@@ -449,12 +462,15 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
             static.append(rows)
         elif spec.kind == "tracking":
             spread.append((j, spec))
+        elif spec.kind == "robust_performance":
+            rp.append((j, spec))
     if specs is problem.specs and problem.plant.kind == "disk":
         static.append(disk_robustness_rows(problem, omega, margin_db=margin_db))
     base = concat_rows(static)
     disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter,
                                  F_known=F_known, sensor=H, single_disk=disk_worst)
-    if not spread and disks is None:
+    rp_rows = _robust_performance_builder(problem, rp, ds, keep, margin_db=margin_db, sensor=H)
+    if not spread and disks is None and rp_rows is None:
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
             return base
 
@@ -471,6 +487,8 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
                           for j, s in spread]
         if disks is not None:
             parts.append(disks(X, Y))
+        if rp_rows is not None:
+            parts.append(rp_rows(X, Y))
         return concat_rows(parts)
 
     build.margin_db, build.prefilter = margin_db, prefilter
@@ -481,6 +499,48 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
 #: Rows on the template's outline only (:func:`design_outline`); benchmarks switch it off to
 #: measure against every member in the same process.
 OUTLINE_ROWS = True
+
+
+def _robust_performance_builder(problem: Problem, specs, ds, keep: np.ndarray | None, *,
+                                margin_db: float, sensor: np.ndarray | None = None):
+    """Rows of the ``robust_performance`` specs ``[(j, spec)]`` at each iterate, or None.
+
+    The share of the two terms depends on the iterate
+    (:func:`~qftsynth.synth.formulation.robust_performance_rows`).  A disk set's rows are on
+    its nominal (the disk's centre, row 0) at the worst plant of the disk, a family with disks
+    around its members on every member's disk (with ``evaluate = "nominal"``: at the centres
+    themselves); other sets on the design plants (thinned to the template's outline like the
+    loop rows: the sum's maximum over a template region is on its boundary, its logarithm
+    being subharmonic in P).
+    """
+    if not specs:
+        return None
+    P, omega = ds.P, ds.omega
+    members = getattr(ds, "members", None)
+    radius = None
+    if problem.plant.kind == "disk":
+        _, weight, mode = problem.plant.disk()
+        P, members = P[:1], None
+        W = np.abs(weight.frequency_response(omega))[None, :]
+        radius = np.abs(P) * W if mode == "multiplicative" else W
+    elif getattr(problem.plant, "member_disk", None) is not None:
+        radius = problem.plant.disk_radius(omega, P)
+
+    def build(X: np.ndarray, Y: np.ndarray) -> Rows:
+        parts = []
+        for j, spec in specs:
+            # evaluate = "nominal": the disks' centres only
+            r = None if spec.evaluate == "nominal" else radius
+            rows = robust_performance_rows(spec, j, P, omega, X, Y, radius=r,
+                                           margin_db=margin_db, members=members, sensor=sensor)
+            if keep is not None and radius is None and not (
+                    getattr(spec.w1, "per_member", False)
+                    or getattr(spec.w2, "per_member", False)):
+                rows = rows.select(keep[rows.plant, rows.freq])
+            parts.append(rows)
+        return concat_rows(parts)
+
+    return build
 
 
 def design_outline(problem: Problem, ds) -> np.ndarray | None:

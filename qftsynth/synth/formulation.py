@@ -24,7 +24,16 @@ spread |T_i|/|T_j|         D_j (N of j)    R·|P_j|/|P_i| with D = D_i   (pairs,
 |L − c| >= r               Y               1/r       (D = P·H·X − c·Y; gain and phase margin)
 |L| >= 1 (ω <= ω_min)      P·H·X           1         (lower row, D = Y; crossover min)
 |L| <= 1 (ω >= ω_max)      P·H·X           1         (D = Y; crossover max)
+|C·H·G_d·S| <= limit/κ     H·G_d·X         limit/κ   (disturbance_step, input: a surrogate)
+|G_d·S| <= limit/κ         G_d·Y           limit/κ   (disturbance_step, output: a surrogate)
+|W1·S| + |W2·T| <= 1       Y  and  P·H·X   α/|W1|, (1 − α)/|W2|   (robust_performance;
+                                                     two rows, share α from the iterate)
 =========================  ==============  =========
+
+The robust-performance sum is not one row: :func:`robust_performance_rows` splits it with a
+per-(plant, frequency) share α, ``|W1·S| <= α`` and ``|W2·T| <= 1 − α``, which together imply
+the sum's bound for any α in [0, 1] (a sufficient condition; only the checker certifies).
+α is the iterate's own split, so at the iterate both rows have the sum's excess.
 
 Gain and phase margins exclude a region of the Nichols chart, the cross through the critical
 point that the two margins define: the segment ``∠L = −180°``, ``1/g <= |L| <= g`` and the arc
@@ -64,7 +73,8 @@ from ..specs import Spec
 
 __all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows",
            "concat_rows", "margin_rows", "margin_disks", "MARGIN_TUBE",
-           "member_disk_rows", "worst_disk_direction",
+           "member_disk_rows", "worst_disk_direction", "robust_performance_rows",
+           "disturbance_step_rows",
            "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
 
 LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
@@ -296,6 +306,31 @@ def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *
     return concat_rows(parts)
 
 
+def disturbance_step_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
+                          margin_db: float = 0.0, sensor: np.ndarray | None = None) -> Rows:
+    """Surrogate rows of a ``disturbance_step`` spec: ``|C·H·G_d·S| <= limit/κ`` (input) or
+    ``|G_d·S| <= limit/κ`` (output) at every frequency and plant.
+
+    A time-domain peak is no row (S1); the H∞ norm of the map is its frequency-domain reading
+    (for ``|d(jω)| <= 1``), neither necessary nor sufficient for the step peak
+    (:mod:`qftsynth.timespecs`).  The rows guide the search; the checker simulates the loop,
+    and the exchange raises κ when the simulated peak exceeds the limit (:mod:`.driver`).
+    They are therefore not used by the proofs and lower bounds, which need necessary rows.
+    """
+    step = spec.disturbance_step
+    k = np.arange(omega.size)
+    gd = step.disturbance.frequency_response(omega)
+    PH = P if sensor is None else P * np.asarray(sensor)[None, :]
+    zeros = np.zeros_like(PH)
+    h = np.ones(omega.size, complex) if sensor is None else np.asarray(sensor)
+    if step.signal == "input":
+        nx, ny = zeros + (h * gd)[None, :], zeros
+    else:
+        nx, ny = zeros, zeros + gd[None, :]
+    w = np.full(PH.shape, step.surrogate * 10 ** (-margin_db / 20))
+    return _table(k, nx, ny, PH, zeros + 1.0, w, False, spec_index)
+
+
 def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
               margin_db: float = 0.0, members: np.ndarray | None = None,
               sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None
@@ -309,6 +344,9 @@ def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     if spec.is_margin:
         return margin_rows(spec, spec_index, P, omega, margin_db=margin_db, members=members,
                            sensor=sensor)
+    if spec.is_time_domain:
+        return disturbance_step_rows(spec, spec_index, P, omega, margin_db=margin_db,
+                                     sensor=sensor)
     if spec.kind == "reference_effort" and prefilter is None:
         return None
     if spec.kind in LOOP_KINDS:
@@ -441,6 +479,79 @@ def worst_disk_direction(B: np.ndarray, A: np.ndarray, E: np.ndarray, C: np.ndar
         u = np.where(np.isfinite(u), u, 1.0)
         mag = np.abs(u)
         return np.where(mag > 1, u / np.where(mag > 0, mag, 1), u)
+
+
+RP_SHARE_MIN = 1e-3
+"""Smallest share α (or 1 − α) of a robust-performance row pair: a term that vanishes at the
+iterate keeps a little room, so the other row is not tightened to nothing (costs at most
+0.009 dB of conservatism)."""
+
+
+def robust_performance_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
+                            X: np.ndarray, Y: np.ndarray, *, radius: np.ndarray | None = None,
+                            margin_db: float = 0.0, members: np.ndarray | None = None,
+                            sensor: np.ndarray | None = None) -> Rows:
+    """Rows of ``|W1·S| + |W2·T| <= 1`` at the iterate ``(X, Y)``: the sum split by a share α.
+
+    For every plant ``P`` (n_plants, n_freq) and frequency of the band, two rows (S1)::
+
+        |Y|      <= (α/|W1|)·|Y + P·H·X|        (|W1·S| <= α)
+        |P·H·X|  <= ((1 − α)/|W2|)·|Y + P·H·X|  (|W2·T| <= 1 − α)
+
+    Meeting both implies the sum's bound whatever α in [0, 1]: the rows are a sufficient,
+    SOC-representable condition.  α = a/(a + b) with ``a = |W1·S|``, ``b = |W2·T|`` at the
+    iterate (clipped to [:data:`RP_SHARE_MIN`, 1 − :data:`RP_SHARE_MIN`]), so both rows have
+    the excess ``20·log10(a + b)`` there: the convex step sees the sum's own excess.
+
+    With ``radius`` (n_plants, n_freq), ``P`` are the centres of disks ``|P' − P| <= radius``
+    and each row is written at the worst plant of its disk for the iterate
+    (:func:`worst_disk_direction`, as :func:`member_disk_rows`), ``a`` and ``b`` being each
+    term's maximum over the disk; meeting both rows at every plant of the disk still implies
+    the sum's bound there (the sum of the two maxima bounds the maximum of the sum).  A disk
+    that holds the plant closing the loop on ``1 + L = 0`` at the iterate gets both rows at
+    that plant (``D = 0``: violated there), not at a boundary point where they could hold.
+    """
+    mask = spec.in_band(omega)
+    if not mask.any():
+        return _empty()
+    k = np.flatnonzero(mask)
+    Pk = np.asarray(P)[:, k]
+    h = np.ones(k.size, complex) if sensor is None else np.asarray(sensor)[k]
+    x, y = (np.asarray(X)[k] * h)[None, :], np.asarray(Y)[k][None, :]
+    shape = Pk.shape
+    w1 = np.broadcast_to(spec.w1.magnitude_for(omega[k], members), shape)
+    w2 = np.broadcast_to(spec.w2.magnitude_for(omega[k], members), shape)
+    zero = np.zeros(shape, complex)
+    y = np.broadcast_to(y, shape)
+    hx = np.broadcast_to(x, shape)
+    if radius is None:
+        P1 = P2 = Pk
+    else:
+        r = np.asarray(radius)[:, k]
+        no = np.zeros(shape, bool)
+        # term 1: N = Y (constant in P), D = Y + H·X·P; term 2: N = H·X·P
+        P1 = Pk + r * worst_disk_direction(y, zero, y + hx * Pk, hx * r, no)
+        P2 = Pk + r * worst_disk_direction(hx * Pk, hx * r, y + hx * Pk, hx * r, no)
+        # a disk holding the plant that closes the loop on 1 + L = 0: the rows are written
+        # at that plant (D = 0, violated at the iterate), not at a boundary point where they
+        # could hold
+        with np.errstate(all="ignore"):
+            pole = np.where(hx != 0, -y / np.where(hx != 0, hx, 1), np.inf)
+        inside = np.abs(pole - Pk) <= r
+        P1, P2 = np.where(inside, pole, P1), np.where(inside, pole, P2)
+    with np.errstate(all="ignore"):
+        a = w1 * np.abs(y) / np.abs(y + hx * P1)
+        b = w2 * np.abs(hx * P2) / np.abs(y + hx * P2)
+        alpha = np.clip(a / (a + b), RP_SHARE_MIN, 1.0 - RP_SHARE_MIN)
+    alpha = np.where(np.isfinite(alpha), alpha, 0.5)
+    scale = 10 ** (-margin_db / 20)
+    hk = np.broadcast_to(h[None, :], shape)
+    with np.errstate(divide="ignore"):
+        b1 = np.minimum(scale * alpha / np.maximum(w1, 1e-300), 1e300)
+        b2 = np.minimum(scale * (1.0 - alpha) / np.maximum(w2, 1e-300), 1e300)
+    ones = np.ones(shape, complex)
+    return concat_rows([_table(k, zero, ones, hk * P1, ones, b1, False, spec_index),
+                        _table(k, hk * P2, zero, hk * P2, ones, b2, False, spec_index)])
 
 
 def relative_margin_db(ratio: np.ndarray, margin_db: float) -> np.ndarray:

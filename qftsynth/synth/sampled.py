@@ -90,7 +90,8 @@ def _warp_spec(spec: Spec, dt: float) -> Spec:
     if spec.band is not None:
         band = (float(warp(spec.band[0], dt)), _warp_end(spec.band[1], dt))
     return replace(spec, bound=_warp_weight(spec.bound, dt), lower=_warp_weight(spec.lower, dt),
-                   upper=_warp_weight(spec.upper, dt), band=band)
+                   upper=_warp_weight(spec.upper, dt), w1=_warp_weight(spec.w1, dt),
+                   w2=_warp_weight(spec.w2, dt), band=band)
 
 
 def w_plane_problem(problem: Problem) -> Problem:

@@ -45,6 +45,11 @@ class StageResult:
     per_spec_excess: dict
     stable: bool = True
     unstable: int = 0
+    #: why cone steps failed (the conic solver's statuses, e.g. ``"SCS: optimal_inaccurate"``
+    #: with its count), for the not-found reason
+    solver_notes: tuple = ()
+    #: largest violation of the user's extra convex terms at ``values`` (cvxpy backend)
+    extra_violation: float = 0.0
 
 
 def no_stabilising_start(ds: DesignSet) -> StageResult:
@@ -68,18 +73,31 @@ def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> St
         int(ds.oracle.measured_unstable(num, den).size)
         if hasattr(ds.oracle, "measured_unstable") else 0)
     return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
-                       res.iterations, worst, per, res.stable, unstable)
+                       res.iterations, worst, per, res.stable, unstable,
+                       solver_notes(res.history), res.extra_violation)
+
+
+def solver_notes(history) -> tuple[str, ...]:
+    """The failed cone steps of an SCP history, as ``"STATUS (×k)"`` strings."""
+    counts: dict[str, int] = {}
+    for entry in history:
+        tag = entry[-1]
+        if isinstance(tag, str) and tag.startswith("solver: "):
+            counts[tag[8:]] = counts.get(tag[8:], 0) + 1
+    return tuple(f"{k} (×{v})" for k, v in counts.items())
 
 
 def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
                   warm: dict | None, deadline: float, state: ExchangeState,
-                  restart: bool = True, executor: Executor = SERIAL) -> StageResult:
+                  restart: bool = True, executor: Executor = SERIAL,
+                  cone=None) -> StageResult:
     """Cone steps (SCP) from ``warm``, or from seeded heuristic starts on the outer grid.
 
     A warm start that lost feasibility on the enlarged design set restarts from the
     heuristics, unless ``restart`` is false (the caller then tries a cheaper repair first).
     With a parallel ``executor`` the points of the outer grid run on its workers (the same
-    runs and the same result as the serial loop)."""
+    runs and the same result as the serial loop).  ``cone`` is how the steps are solved
+    (:class:`~.convex.ConeStep`; default the direct clarabel path)."""
     st = problem.controller
     split = st.affine_split()
     inner, outer = split if split is not None else (st.free_parameters, ())
@@ -98,7 +116,7 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     race = len(outer_grid) > RACE_GRID
     point = _GridPoint(problem, ds, rows_fn, merit, tuple(inner), exact, base,
                        warm is not None, bool(outer), seed, deadline, race,
-                       max(8, -(-SCREEN_SHAPES // len(outer_grid))), not race)
+                       max(8, -(-SCREEN_SHAPES // len(outer_grid))), not race, cone)
     runs = _grid_runs(point, outer_grid, executor, deadline)
     if race and sum(bool(r) for r in runs) < RACE_FINALISTS:
         # a raced point gets a quick stabilisation search; where too few of them found a
@@ -122,7 +140,7 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         # runs that stopped short of RACE_STEPS had converged already
         finalists = [heats[i].values for i in order[:RACE_FINALISTS]
                      if heats[i].iterations >= RACE_STEPS]
-        finish = _Finish(st, tuple(inner), ds, rows_fn, merit, exact, deadline)
+        finish = _Finish(st, tuple(inner), ds, rows_fn, merit, exact, deadline, cone)
         if executor.is_serial or executor.scheduler is not None:
             done = []
             for x0 in finalists:
@@ -145,8 +163,12 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     if warm is not None and not best.feasible and restart:
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
         return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                             deadline=deadline, state=state, executor=executor)
-    return stage_result(best, rows_fn, problem, ds)
+                             deadline=deadline, state=state, executor=executor, cone=cone)
+    out = stage_result(best, rows_fn, problem, ds)
+    # the failed cone steps of every run of the stage, not only the best one's: a run that
+    # ended early for want of solves is the one to explain
+    notes = solver_notes([h for r in heats for h in r.history])
+    return replace(out, solver_notes=notes) if notes else out
 
 
 def _grid_runs(point: _GridPoint, grid: list[dict], executor: Executor,
@@ -185,6 +207,7 @@ class _GridPoint:
     race: bool
     n_random: int
     thorough: bool = True
+    cone: object = None
 
     def __call__(self, og: dict) -> list[ScpResult]:
         if time.monotonic() > self.deadline:
@@ -208,7 +231,7 @@ class _GridPoint:
             settings = ScpSettings(time_limit=left, max_iter=RACE_STEPS) if self.race else \
                 ScpSettings(time_limit=left)
             out.append(scp(st, self.inner, x0, ds.omega, self.rows_fn, self.merit, ds.oracle,
-                           settings, exact=self.exact))
+                           settings, exact=self.exact, cone=self.cone))
         return out
 
 
@@ -224,13 +247,15 @@ class _Finish:
     merit: object
     exact: bool
     deadline: float
+    cone: object = None
 
     def __call__(self, x0: dict) -> ScpResult | None:
         left = self.deadline - time.monotonic()
         if left <= 0:
             return None
         return scp(self.structure, self.inner, x0, self.ds.omega, self.rows_fn, self.merit,
-                   self.ds.oracle, ScpSettings(time_limit=left), exact=self.exact)
+                   self.ds.oracle, ScpSettings(time_limit=left), exact=self.exact,
+                   cone=self.cone)
 
 
 #: an outer grid of more points than this is raced: each start gets RACE_STEPS cone steps,
@@ -264,7 +289,7 @@ def better(a: ScpResult, b: ScpResult) -> bool:
 
 class Backend(Protocol):
     """A controller-stage solver: what ``run_synthesis(problem, backend=...)`` accepts
-    besides the names ``"auto"``, ``"convex"`` and ``"nlp"``.
+    besides the names ``"auto"``, ``"convex"``, ``"nlp"`` and ``"cvxpy"``.
 
     It is called once per exchange round with the design set and its row builder and returns
     a :class:`StageResult` (values of the structure's parameters, feasible on the rows or

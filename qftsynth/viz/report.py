@@ -83,9 +83,11 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
-        if spec.kind in ("general", "disturbance_rms") or spec.is_margin:
-            # a user map, an integral or a property of the loop's crossings has no classic
-            # Nichols-bound form
+        if spec.is_time_domain:
+            continue      # a time response has no Nichols bound (its surrogate only guides)
+        if spec.kind in ("general", "disturbance_rms", "robust_performance") or spec.is_margin:
+            # a user map, an integral, a property of the loop's crossings or a sum of two
+            # weighted maps (robust_performance) has no classic Nichols-bound form
             continue
         if design.eso is not None and spec.kind in ("control_effort", "reference_effort"):
             continue      # C_total·S of the ESO loop is not a bound on the plotted L0
@@ -247,9 +249,16 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
         if r.unit in ("deg", "rad/s") and math.isfinite(r.excess):
             # a phase margin or a crossover: its excess in its own unit beside the dB figure
             excess += f" ({r.excess:+.4g}{'°' if r.unit == 'deg' else ' rad/s'})"
-        rows.append([r.name, excess, f"{r.at_omega:.4g}", r.at_plant,
+        # a time-domain spec has no frequency: the time of its peak instead
+        where = (f"t = {r.at_time:.4g} s" if not math.isnan(getattr(r, "at_time", math.nan))
+                 else f"{r.at_omega:.4g}")
+        rows.append([r.name, excess, where, r.at_plant,
                      ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
     verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
+    if cert.stability_caveat:
+        # measured plants: a count on finite data, not a proof (the caveat says what is missing)
+        verdict = ("stable by the Nyquist count on the data (not proved)" if cert.stable else
+                   f"NOT CERTIFIED for {cert.unstable_plants} plants")
     # (a sample may hold a member twice: a random point snapped onto a vertex); "; " because a
     # member's own label is "k=1, tau=5"
     examples = list(dict.fromkeys(cert.unstable_examples))[:3]
@@ -487,7 +496,6 @@ def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
     with OutputFolder(folder) as tmp:
         atomic_write_json(tmp / "certificate.json", cert.to_json())
         figs = check_figures(tmp, problem, design, cert)
-        status = "PASS" if cert.passed else "FAIL"
         lo, hi = cert.omega_range
         w = np.logspace(math.log10(lo), math.log10(hi), 4000)
         if problem.plant.frequency_range is not None:
@@ -497,7 +505,7 @@ def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
                     ("Design", [("table", ["item", "value"],
                                  [list(x) for x in design_summary(design, margins)])]),
                     ("Certificate", [
-                        ("p", f"Checker verdict: {status}. {cert.plants_checked} plants × "
+                        ("p", f"Checker verdict: {cert.verdict}. {cert.plants_checked} plants × "
                               f"{cert.frequencies_checked} frequencies "
                               f"({cert.omega_range[0]:.3g}–{cert.omega_range[1]:.3g} rad/s), "
                               f"seed {cert.seed}; stability by {cert.stability_method}."),
