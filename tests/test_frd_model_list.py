@@ -317,3 +317,18 @@ def test_cli_synth_feasible_on_measured_data_carries_the_caveat(tmp_path, capsys
     cert = json.loads(capsys.readouterr().out)["certificate"]
     assert cert["status"] == "pass" and cert["stability_proved"] is False
     assert "closed-loop stability not proved" in cert["stability_caveat"]
+
+
+def test_synthesis_refuses_a_time_domain_spec_on_measured_data(tmp_path):
+    # the checker simulates rational members only: on data the spec could never be
+    # certified, so synthesis says so at once instead of running out of time (new user's trial)
+    from qftsynth.errors import InputError
+    from qftsynth.synth.driver import run_synthesis
+
+    data = _small_problem(tmp_path)
+    data["spec"].append({"kind": "disturbance_step", "disturbance": "1/(s + 1)",
+                         "signal": "input", "limit": 1.0})
+    p = problem_from_dict(data, base=tmp_path)
+    with pytest.raises(InputError) as err:
+        run_synthesis(p, time_limit=10)
+    assert err.value.key == "spec[2].kind" and "rational members" in str(err.value)

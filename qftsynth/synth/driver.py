@@ -289,6 +289,14 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit,
                         executor=executor)
     for i, spec in enumerate(problem.specs):
+        if spec.kind == "disturbance_step" and not problem.plant.has_rational_members \
+                and problem.plant.kind != "disk":
+            # the checker simulates rational members only: on measured data the spec can
+            # never be certified, so a search for it would only run out of time
+            raise InputError("disturbance_step is checked by simulating rational members; "
+                             f"a {problem.plant.kind} plant set has none, so no design could "
+                             "be certified (`qftsynth check` reports it not verified)",
+                             key=f"spec[{i}].kind")
         if spec.kind == "disturbance_rms":
             # an integral over frequency is no row (S1): refuse rather than ignore it
             raise InputError("disturbance_rms is synthesised by the ESO pipeline only; on a "
