@@ -124,6 +124,16 @@ SPEC_KINDS = QFT_KINDS + ESO_KINDS
 _TINY = 1e-300
 
 
+def _read_table(path: Path, source: str) -> str:
+    """The text of a weight table, or an InputError naming it."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"weight table {source!r} not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"cannot read weight table {source!r}: {err}") from None
+
+
 @dataclass(frozen=True)
 class Tabulated:
     """A bound sampled at frequencies, e.g. from measured data: ``(ω_k, |W_k|)`` points.
@@ -164,12 +174,7 @@ class Tabulated:
         """
         if column is not None:
             return cls._read_column(path, source, unit, column, omega)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError(f"weight table {source!r} not found") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise InputError(f"cannot read weight table {source!r}: {err}") from None
+        text = _read_table(path, source)
         lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
         rows = list(csv.reader(lines))
         if len(rows) < 3:
@@ -191,12 +196,7 @@ class Tabulated:
     def _read_column(cls, path: Path, source: str, unit: str, column: str,
                      omega: str | None) -> "Tabulated":
         """The named ``column`` (and ``omega`` column) of a wide CSV, see :meth:`read_csv`."""
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError(f"weight table {source!r} not found") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise InputError(f"cannot read weight table {source!r}: {err}") from None
+        text = _read_table(path, source)
         rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
                 if ln.strip() and not ln.lstrip().startswith("#") for row in csv.reader([ln])]
         if len(rows) < 3:

@@ -394,20 +394,10 @@ MALFORMED = [
 
 
 @pytest.mark.parametrize("label, text, key", MALFORMED, ids=[m[0] for m in MALFORMED])
-def test_malformed_robust_performance_spec_exits_2_naming_the_key(tmp_path, capsys, label,
+def test_malformed_robust_performance_spec_exits_2_naming_the_key(check_exits_2, label,
                                                                   text, key):
-    prob = tmp_path / "p.toml"
-    prob.write_text(text)
-    des = tmp_path / "d.json"
-    des.write_text(json.dumps(DESIGN))
-    out = tmp_path / "out"
-    code = main(["check", str(prob), str(des), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2, err
+    prob, err = check_exits_2(text, DESIGN)
     assert f"{prob}: {key}:" in err, err
-    assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1
-    assert not out.exists()
 
 
 def test_the_good_form_loads_checks_and_round_trips(tmp_path, capsys):
