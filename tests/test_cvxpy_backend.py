@@ -113,7 +113,9 @@ def test_a_solver_that_is_not_installed_exits_2(tmp_path, capsys):
 
 def test_a_solver_without_cones_and_a_bad_cli_solver_exit_2(tmp_path, capsys):
     assert main(["synth", str(EX1), "--backend", "cvxpy", "--conic", "BOGUS"]) == 2
-    assert "solver.conic" in capsys.readouterr().err
+    # named as typed: the problem file has no such key (new user's trial)
+    err = capsys.readouterr().err
+    assert "--conic: unknown cvxpy solver 'BOGUS'" in err and "solver.conic" not in err
     assert main(["synth", str(EX1), "--backend", "convex", "--conic", "SCS"]) == 2
     assert "--conic applies to the cvxpy backend" in capsys.readouterr().err
     with pytest.raises(InputError) as err:

@@ -76,11 +76,11 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "conic", None):
         from dataclasses import replace
 
-        # validated as the problem file's key would be (exit 2, solver.conic named)
+        # validated as the problem file's key would be, and named as what the user typed
         try:
             problem = replace(problem, solver=replace(problem.solver, conic=args.conic))
         except InputError as err:
-            raise err.located(file=args.problem) from None
+            raise InputError(err.reason, key="--conic") from None
         backend = args.backend or problem.solver.backend
         if backend == "auto":
             args.backend = "cvxpy"      # a conic solver is asked for: the cvxpy backend
