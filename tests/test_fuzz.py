@@ -115,6 +115,12 @@ def _mutate(base, path, value, delete):
     return d
 
 
+def _mutations(paths, junk=None):
+    """One to three (key path, junk value, delete?) edits of a corpus problem."""
+    return st.lists(st.tuples(st.sampled_from(paths), JUNK if junk is None else junk,
+                              st.booleans()), min_size=1, max_size=3)
+
+
 def _loads_or_fails_cleanly(base, mutations, load=problem_from_dict) -> None:
     """Apply the mutations to ``base``; the result must load or fail with a located
     InputError (a key or a file), never anything else."""
@@ -132,8 +138,7 @@ def _loads_or_fails_cleanly(base, mutations, load=problem_from_dict) -> None:
 
 @settings(max_examples=400, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(ALL_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
+@given(_mutations(ALL_PATHS))
 def test_mutated_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(BASE, mutations)
 
@@ -175,8 +180,7 @@ EXTENDED_PATHS = list(key_paths(EXTENDED))
 
 @settings(max_examples=300, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(EXTENDED_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
+@given(_mutations(EXTENDED_PATHS))
 def test_mutated_extended_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(EXTENDED, mutations)
 
@@ -195,8 +199,7 @@ MODEL_LIST_PATHS = list(key_paths(MODEL_LIST))
 
 @settings(max_examples=300, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(MODEL_LIST_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
+@given(_mutations(MODEL_LIST_PATHS))
 def test_mutated_model_list_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(MODEL_LIST, mutations)
 
@@ -215,8 +218,7 @@ SAMPLED_PATHS = list(key_paths(SAMPLED))
 
 @settings(max_examples=200, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(SAMPLED_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
+@given(_mutations(SAMPLED_PATHS))
 def test_mutated_sampled_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(SAMPLED, mutations)
 
@@ -236,8 +238,7 @@ TIME_DOMAIN_PATHS = list(key_paths(TIME_DOMAIN))
 
 @settings(max_examples=80, deadline=20000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(TIME_DOMAIN_PATHS), JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(TIME_DOMAIN_PATHS))
 def test_mutated_time_domain_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(TIME_DOMAIN, mutations)
 
@@ -262,8 +263,7 @@ CASCADE_PATHS = list(key_paths(CASCADE))
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(CASCADE_PATHS), JUNK, st.booleans()), min_size=1,
-                max_size=3))
+@given(_mutations(CASCADE_PATHS))
 def test_mutated_cascades_load_or_fail_cleanly(mutations):
     """Cascade files: both loops and their joint equivalent plant are validated up front."""
     from qftsynth.cascade.problem import cascade_from_dict
@@ -284,8 +284,7 @@ PARAMETER_BOUND_PATHS = list(key_paths(PARAMETER_BOUNDS))
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(PARAMETER_BOUND_PATHS), JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(PARAMETER_BOUND_PATHS))
 def test_mutated_parameter_bound_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(PARAMETER_BOUNDS, mutations)
 
@@ -306,8 +305,7 @@ MARGIN_SPEC_PATHS = list(key_paths(MARGIN_SPECS))
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(MARGIN_SPEC_PATHS), JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(MARGIN_SPEC_PATHS))
 def test_mutated_margin_problems_load_or_fail_cleanly(mutations):
     """Gain margin, phase margin and crossover specs (per-model lists included)."""
     _loads_or_fails_cleanly(MARGIN_SPECS, mutations)
@@ -329,8 +327,7 @@ ROBUST_PERFORMANCE_PATHS = list(key_paths(ROBUST_PERFORMANCE))
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(ROBUST_PERFORMANCE_PATHS), JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(ROBUST_PERFORMANCE_PATHS))
 def test_mutated_robust_performance_problems_load_or_fail_cleanly(mutations):
     """Robust-performance specs: per-model weight lists, evaluate, a band, member disks."""
     _loads_or_fails_cleanly(ROBUST_PERFORMANCE, mutations)
@@ -351,8 +348,7 @@ DISTURBANCE_STEP_PATHS = list(key_paths(DISTURBANCE_STEP_SPECS))
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(DISTURBANCE_STEP_PATHS), JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(DISTURBANCE_STEP_PATHS))
 def test_mutated_disturbance_step_problems_load_or_fail_cleanly(mutations):
     """Time-domain disturbance-step limits (input and output, horizon, safety)."""
     _loads_or_fails_cleanly(DISTURBANCE_STEP_SPECS, mutations)
@@ -391,8 +387,7 @@ Z_JUNK = JUNK | st.sampled_from(Z_TEXTS)
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(DISCRETE_PLANT_PATHS), Z_JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(DISCRETE_PLANT_PATHS, Z_JUNK))
 def test_mutated_discrete_plant_problems_load_or_fail_cleanly(mutations):
     """A plant family given in z ([plant] dt, compute_delay, [controller] dt repeated)."""
     _loads_or_fails_cleanly(DISCRETE_PLANT, mutations)
@@ -400,8 +395,7 @@ def test_mutated_discrete_plant_problems_load_or_fail_cleanly(mutations):
 
 @settings(max_examples=150, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(DISCRETE_MODEL_PATHS), Z_JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(DISCRETE_MODEL_PATHS, Z_JUNK))
 def test_mutated_discrete_model_lists_load_or_fail_cleanly(mutations):
     """A model list given in z (one dt for every model, [controller] dt implied)."""
     _loads_or_fails_cleanly(DISCRETE_MODELS, mutations)
@@ -434,8 +428,7 @@ FRD_JUNK = JUNK | st.sampled_from(["w", "f_Hz", "W2", "a_re", "a_im", "b_im", "n
 
 @settings(max_examples=200, deadline=5000, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(FRD_LIST_PATHS), FRD_JUNK, st.booleans()),
-                min_size=1, max_size=3))
+@given(_mutations(FRD_LIST_PATHS, FRD_JUNK))
 def test_mutated_frd_model_lists_load_or_fail_cleanly(mutations):
     """A measured model list with a named-column CSV and a bound read from one of its columns."""
     _loads_or_fails_cleanly(FRD_LIST, mutations)
