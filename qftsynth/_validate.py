@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import difflib
 import math
+from collections.abc import Collection, Iterable, Sequence
 
 from .errors import InputError
+from .schema import PROBLEM_SCHEMA
 
-__all__ = ["finite_number", "reject_huge_integers"]
+__all__ = ["finite_number", "reject_huge_integers", "unknown_key", "did_you_mean", "any_spec_key",
+           "csv_number"]
 
 INT_LIMIT = 2 ** 63
 """TOML integers are 64-bit; JSON ones are held to the same limit."""
@@ -36,3 +40,48 @@ def reject_huge_integers(data: object, key: str = "") -> None:
     elif isinstance(data, list):
         for i, v in enumerate(data):
             reject_huge_integers(v, f"{key}[{i}]")
+
+
+def did_you_mean(name: str, choices: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``choices`` to a misspelt ``name``, or ''
+    when none is close (difflib's ratio of at least 0.6): a guess only where one is likely."""
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def unknown_key(name: str, allowed: Iterable[str], *, lead: str = "unknown key",
+                valid_elsewhere: Collection[str] = ()) -> str:
+    """The reason of an unknown-key error: ``lead``, every allowed key, then a close match
+    (last, so that the existing ``lead (expected one of ...)`` text reads as before).
+
+    ``allowed`` is listed in the order given.  A key in ``valid_elsewhere`` (a key of another
+    spec kind, say) is not a typo, so no near name is offered for it: the list says what
+    belongs here.
+    """
+    allowed = list(allowed)
+    hint = "" if name in valid_elsewhere else did_you_mean(name, allowed)
+    return f"{lead} (expected one of {', '.join(allowed)}){hint}"
+
+
+def any_spec_key() -> frozenset[str]:
+    """Every key that some spec kind takes (the schema's ``[[spec]]`` table).  Such a key in a
+    spec of another kind is misplaced, not misspelt: it gets no "did you mean"."""
+    return frozenset(PROBLEM_SCHEMA.fields["spec"].fields)
+
+
+def csv_number(cell: str, column: int, header: Sequence[str]) -> float:
+    """The finite number in a CSV ``cell`` of the 0-based ``column``, or an InputError whose
+    reason names the column (number and header) and what is wrong with the cell; the caller
+    adds the file and the line."""
+    where = f"column {column + 1}" + (f" ({header[column]!r})" if column < len(header)
+                                       and header[column] else "")
+    text = cell.strip()
+    if not text:
+        raise InputError(f"empty cell in {where}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"non-numeric value {text!r} in {where}") from None
+    if not math.isfinite(value):
+        raise InputError(f"non-finite value {text!r} in {where}")
+    return value

@@ -42,7 +42,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._validate import finite_number
+from ._validate import csv_number, did_you_mean, finite_number
 from .errors import InputError
 from .expr import Expression, parse_expression
 
@@ -495,18 +495,19 @@ class PlantSet:
                 w_col, pairs, names = _named_frd_columns(header, omega, list(ignore or ()))
         except InputError as err:
             raise err.located(file=str(path)) from None
-        values = np.empty((len(data), width))
+        # only the frequency and member columns are read: an ignored column is not plant
+        # data (a Hz column, a bound with gaps), so its cells are not held to be numbers
+        used = sorted({w_col, *(j for pair in pairs for j in pair)})
+        values = np.full((len(data), width), np.nan)
         for i, (line, row) in enumerate(data):
             if len(row) != width:
                 raise InputError(f"row has {len(row)} columns, header has {width}",
                                  file=str(path), key=f"line {line}")
             try:
-                values[i] = [float(x) for x in row]
-            except ValueError:
-                raise InputError("non-numeric value", file=str(path),
-                                 key=f"line {line}") from None
-            if not np.all(np.isfinite(values[i])):
-                raise InputError("non-finite value", file=str(path), key=f"line {line}")
+                values[i, used] = [csv_number(row[j], j, header) for j in used]
+            except InputError as err:
+                # the cell's column and what is wrong with it; the line is the key
+                raise InputError(err.reason, file=str(path), key=f"line {line}") from None
         w = values[:, w_col]
         for i in range(len(data)):
             if not w[i] > 0:
@@ -815,6 +816,7 @@ class PlantSet:
                                            src["nominal"], samples=per,
                                            random=random, seed=seed,
                                            dt=src.get("discrete_dt"))
+            out = out._members(_first_occurrences(out._source["points"]))
             if self.member_disk is not None:
                 out = PlantSet(kind=out.kind, labels=out.labels,
                                nominal_index=out.nominal_index,
@@ -833,9 +835,27 @@ class PlantSet:
             per = samples or max(5, n)
             while per > 2 and per ** n_free > MAX_MEMBERS // 100:
                 per -= 1  # every member is a call of user code: keep the grid moderate
-            return PlantSet.from_family(family, {**fixed, **intervals}, nom,
-                                        samples=per, random=random, seed=seed)
+            out = PlantSet.from_family(family, {**fixed, **intervals}, nom,
+                                       samples=per, random=random, seed=seed)
+            # the family's points, drawn again (from_family keeps only their models)
+            return out._members(_first_occurrences(_box_points(intervals, nom, per, random,
+                                                               seed)[1]))
         return self
+
+    def _members(self, keep: np.ndarray) -> "PlantSet":
+        """The members ``keep`` (increasing, the nominal among them) of a parametric set or of
+        a family given as a function: the checker's sample without repeated members."""
+        if keep.size == self.size:
+            return self
+        src = dict(self._source)
+        if "points" in src:
+            src["points"] = src["points"][keep]
+        for k in ("rationals", "exprs"):
+            if k in src:
+                src[k] = [src[k][i] for i in keep]
+        nominal = int(np.flatnonzero(keep == self.nominal_index)[0])
+        return PlantSet(kind=self.kind, labels=[self.labels[i] for i in keep],
+                        nominal_index=nominal, source=src)
 
     # -- sampled-data (docs/howto/sampled-data.md) -----------------------------------------
 
@@ -1024,10 +1044,16 @@ def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
     elif omega in header:
         w_col = header.index(omega)
     else:
-        raise InputError(f"no column {omega!r} in the header", key="omega")
+        raise InputError(f"no column {omega!r} in the header{did_you_mean(omega, header)}",
+                         key="omega")
     for k, name in enumerate(ignore):
+        if name in ignore[:k]:
+            # a repeat is a slip (often a different column meant): refused, not merged
+            raise InputError(f"duplicate entry {name!r} (already at index {ignore.index(name)})",
+                             key=f"ignore[{k}]")
         if name not in header:
-            raise InputError(f"no column {name!r} in the header", key=f"ignore[{k}]")
+            raise InputError(f"no column {name!r} in the header"
+                             f"{did_you_mean(name, header)}", key=f"ignore[{k}]")
         if header.index(name) == w_col:
             raise InputError(f"{name!r} is the frequency column", key=f"ignore[{k}]")
     rest = [j for j, h in enumerate(header) if j != w_col and h not in ignore]
@@ -1098,11 +1124,26 @@ def _box_points(intervals: Mapping[str, Interval], nom: Mapping[str, float], sam
     return names, pts
 
 
+def _first_occurrences(pts: np.ndarray) -> np.ndarray:
+    """Indices, increasing, of the rows of a sample's parameter points that repeat no earlier
+    row.  The nominal is prepended to a grid that holds it when it is a vertex (the default,
+    the lower corner), a fixed plant's "grid" is the nominal itself, and a random point
+    snapped to every face is a vertex: a count of the members checked must not count those
+    twice."""
+    if pts.shape[1] == 0:
+        return np.arange(min(1, pts.shape[0]))
+    _, first = np.unique(pts, axis=0, return_index=True)
+    return np.sort(first)
+
+
 def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, dict]:
     unknown = set(params) - set(e.parameters)
     if unknown:
-        raise InputError(f"parameter {sorted(unknown)[0]!r} does not appear in the expression",
-                         key=f"params.{sorted(unknown)[0]}")
+        first = sorted(unknown)[0]
+        has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
+               else "it has no parameters")
+        raise InputError(f"parameter {first!r} does not appear in the expression ({has})"
+                         f"{did_you_mean(first, e.parameters)}", key=f"params.{first}")
     return _split_named(e.parameters, params)
 
 

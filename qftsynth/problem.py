@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import reject_huge_integers
+from ._validate import did_you_mean, reject_huge_integers, unknown_key
 from .errors import InputError
 from .expr import Expression, parse_expression
 from .plants import PlantSet
@@ -58,7 +58,8 @@ class SolverOptions:
         # the TOML path validates before building; this guards objects built in Python
         if self.backend not in BACKENDS:
             raise InputError(f"unknown backend {self.backend!r}; expected one of "
-                             f"{', '.join(BACKENDS)}", key="solver.backend")
+                             f"{', '.join(BACKENDS)}{did_you_mean(self.backend, BACKENDS)}",
+                             key="solver.backend")
         if not _is_int(self.seed) or self.seed < 0:
             raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="solver.seed")
         _number(self.time_limit, "solver.time_limit", positive=True)
@@ -202,7 +203,8 @@ class Problem:
                 raise InputError(f"wrong type {type(value).__name__}", key=key)
         if self.objective not in OBJECTIVES:
             raise InputError(f"unknown objective {self.objective!r}; expected one of "
-                             f"{', '.join(OBJECTIVES)}", key="objective")
+                             f"{', '.join(OBJECTIVES)}{did_you_mean(self.objective, OBJECTIVES)}",
+                             key="objective")
         if self.objective == "min_peak_effort" and self.eso is None:
             raise InputError("min_peak_effort is available for [eso] problems (the three-stage "
                              "pipeline); use min_hf_gain for a plain loop", key="objective")
@@ -326,7 +328,8 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     objective = data.get("objective", {}).get("kind", "min_hf_gain")
     if objective not in OBJECTIVES:
         raise InputError(f"unknown objective {objective!r}; expected one of "
-                         f"{', '.join(OBJECTIVES)}", key="objective.kind")
+                         f"{', '.join(OBJECTIVES)}{did_you_mean(objective, OBJECTIVES)}",
+                         key="objective.kind")
     solver = _keyed("solver", _solver, data.get("solver", {}))
     check = _keyed("frequencies", _check_options, freqs.get("check", {}),
                    data.get("check", {}), design, plant)
@@ -410,8 +413,7 @@ def _validate(data: object, table: Table, prefix: str) -> None:
         return
     for k, v in data.items():
         if k not in table.fields:
-            raise InputError(f"unknown key (expected one of {', '.join(table.fields)})",
-                             key=key(k))
+            raise InputError(unknown_key(k, table.fields), key=key(k))
         item = table.fields[k]
         if isinstance(item, Table):
             if item.array:
@@ -560,7 +562,7 @@ def _frd_source(raw: object) -> tuple[str, dict]:
                          f"ignore = [...] }}, got {_tname(raw)}", key="frd")
     for k in raw:
         if k not in ("file", "omega", "ignore"):
-            raise InputError("unknown key (expected file, omega, ignore)", key=f"frd.{k}")
+            raise InputError(unknown_key(k, ("file", "omega", "ignore")), key=f"frd.{k}")
     file = raw.get("file")
     if not isinstance(file, str) or not file.strip():
         raise InputError("must be the path of a CSV file, relative to the problem file",
@@ -572,6 +574,11 @@ def _frd_source(raw: object) -> tuple[str, dict]:
     ignore = raw.get("ignore", [])
     if not isinstance(ignore, list) or not all(isinstance(x, str) for x in ignore):
         raise InputError("must be an array of column headers", key="frd.ignore")
+    for k, name in enumerate(ignore):
+        # a slip in this file, not in the data: said before the data file is read
+        if name in ignore[:k]:
+            raise InputError(f"duplicate entry {name!r} (already at index "
+                             f"{ignore.index(name)})", key=f"frd.ignore[{k}]")
     return file, {"omega": omega, "ignore": ignore}
 
 
@@ -729,8 +736,8 @@ def _structure(raw: Mapping | None) -> Structure | None:
 def _solver(raw: Mapping) -> SolverOptions:
     backend = raw.get("backend", "auto")
     if backend not in BACKENDS:
-        raise InputError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}",
-                         key="backend")
+        raise InputError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}"
+                         f"{did_you_mean(backend, BACKENDS)}", key="backend")
     seed = raw.get("seed", 0)
     if seed < 0:
         raise InputError("must be >= 0", key="seed")
@@ -975,7 +982,7 @@ def _parameter_weight_fits(w: ParameterWeight, plant: PlantSet, design: tuple[fl
     unknown = [p for p in w.value.parameters if p not in names]
     if unknown:
         raise InputError(f"parameter {unknown[0]!r} is not a parameter of the plant family "
-                         f"({', '.join(names)})", key=key)
+                         f"({', '.join(names)}){did_you_mean(unknown[0], names)}", key=key)
     mag = w.magnitude_for(np.asarray(design), keys)
     if not w.value.depends_on_s:
         # a bound without s is a number per member: it must be positive, not only nonzero

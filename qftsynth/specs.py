@@ -73,7 +73,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ._validate import finite_number
+from ._validate import any_spec_key, csv_number, did_you_mean, finite_number, unknown_key
 from .errors import InputError
 from .expr import Expression, parse_expression
 
@@ -175,21 +175,19 @@ class Tabulated:
         if column is not None:
             return cls._read_column(path, source, unit, column, omega)
         text = _read_table(path, source)
-        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-        rows = list(csv.reader(lines))
+        # keep the file's line numbers for the messages (comments and blank lines count)
+        rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#") for row in csv.reader([ln])]
         if len(rows) < 3:
             raise InputError(f"weight table {source!r} needs a header row and at least two "
                              "(omega, magnitude) rows")
+        header = [h.strip() for h in rows[0][1]]
         values = []
-        for i, row in enumerate(rows[1:], start=2):
+        for line, row in rows[1:]:
             if len(row) != 2:
-                raise InputError(f"weight table {source!r}, data row {i - 1}: expected 2 "
+                raise InputError(f"weight table {source!r}, line {line}: expected 2 "
                                  f"columns (omega, magnitude), got {len(row)}")
-            try:
-                values.append((float(row[0]), float(row[1])))
-            except ValueError:
-                raise InputError(f"weight table {source!r}, data row {i - 1}: non-numeric "
-                                 "value") from None
+            values.append(_table_row(row, (0, 1), header, source, line))
         return cls._from_points(np.array(values).T, source, unit)
 
     @classmethod
@@ -204,10 +202,11 @@ class Tabulated:
                              "data rows")
         header = [h.strip() for h in rows[0][1]]
         if column not in header:
-            raise InputError(f"weight table {source!r} has no column {column!r}",
-                             key="column")
+            raise InputError(f"weight table {source!r} has no column {column!r}"
+                             f"{did_you_mean(column, header)}", key="column")
         if omega is not None and omega not in header:
-            raise InputError(f"weight table {source!r} has no column {omega!r}", key="omega")
+            raise InputError(f"weight table {source!r} has no column {omega!r}"
+                             f"{did_you_mean(omega, header)}", key="omega")
         jw = 0 if omega is None else header.index(omega)
         jm = header.index(column)
         if jm == jw:
@@ -217,11 +216,7 @@ class Tabulated:
             if len(row) != len(header):
                 raise InputError(f"weight table {source!r}, line {line}: row has {len(row)} "
                                  f"columns, header has {len(header)}")
-            try:
-                values.append((float(row[jw]), float(row[jm])))
-            except ValueError:
-                raise InputError(f"weight table {source!r}, line {line}: non-numeric "
-                                 "value") from None
+            values.append(_table_row(row, (jw, jm), header, source, line))
         t = cls._from_points(np.array(values).T, source, unit)
         return cls(t.omega, t.magnitude, source, column, omega or "")
 
@@ -248,6 +243,17 @@ class Tabulated:
                              f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)")
         return np.exp(np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega),
                                 np.log(self.magnitude)))
+
+
+def _table_row(row: list[str], columns: tuple[int, int], header: list[str], source: str,
+               line: int) -> tuple[float, float]:
+    """The (omega, magnitude) cells ``columns`` of a weight table's ``row``, or an InputError
+    naming the table, the line and the column of an empty, non-numeric or non-finite cell."""
+    try:
+        return csv_number(row[columns[0]], columns[0], header), \
+            csv_number(row[columns[1]], columns[1], header)
+    except InputError as err:
+        raise InputError(f"weight table {source!r}, line {line}: {err.reason}") from None
 
 
 def _outside(w: np.ndarray, lo: float, hi: float) -> float:
@@ -437,7 +443,7 @@ def parse_weight(raw: object, key: str, base: Path | None = None
 def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
     for k in raw:
         if k not in ("table", "unit", "column", "omega"):
-            raise InputError("unknown key (expected table, unit, column, omega)",
+            raise InputError(unknown_key(k, ("table", "unit", "column", "omega")),
                              key=f"{key}.{k}")
     names = {}
     for k in ("column", "omega"):
@@ -622,7 +628,8 @@ class Spec:
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
             raise InputError(f"unknown spec kind {self.kind!r}; expected one of "
-                             f"{', '.join(SPEC_KINDS)}", key="kind")
+                             f"{', '.join(SPEC_KINDS)}{did_you_mean(self.kind, SPEC_KINDS)}",
+                             key="kind")
         if self.kind == "robust_performance":
             self._check_robust_performance()
             return
@@ -952,13 +959,13 @@ class Spec:
             names = [*allowed_kinds,
                      *(k for k, target in TIME_KINDS.items() if target in allowed_kinds)]
             raise InputError(f"unknown spec kind {kind!r}; expected one of "
-                             f"{', '.join(names)}", key="kind")
+                             f"{', '.join(names)}{did_you_mean(kind, names)}", key="kind")
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
                  *RMS_KEYS, *RP_KEYS}
         for key in raw:
             if key not in known:
-                raise InputError(f"unknown key (expected one of {', '.join(sorted(known))})",
-                                 key=str(key))
+                raise InputError(unknown_key(str(key), sorted(known),
+                                             valid_elsewhere=any_spec_key()), key=str(key))
         band = raw.get("band")
         if band is not None:
             band = parse_band(band)
@@ -1049,8 +1056,9 @@ def _margin_spec(raw: Mapping) -> "Spec":
             raise InputError(f"{kind} is a property of the whole loop (its crossings), not "
                              "of a band: remove band", key="band")
         if key not in known:
-            raise InputError(f"unknown key for kind {kind} (expected one of "
-                             f"{', '.join(sorted(known))})", key=str(key))
+            raise InputError(unknown_key(str(key), sorted(known), lead=f"unknown key for kind "
+                                         f"{kind}", valid_elsewhere=any_spec_key()),
+                             key=str(key))
     name = raw.get("name", "")
     if not isinstance(name, str):
         raise InputError("name must be a string", key="name")
@@ -1116,8 +1124,9 @@ def _time_domain_spec(raw: Mapping) -> "Spec":
              else {"kind", "input", "bound", "band", "name"})
     for key in raw:
         if key not in known:
-            raise InputError(f"unknown key for kind {kind} (expected one of "
-                             f"{', '.join(sorted(known))})", key=str(key))
+            raise InputError(unknown_key(str(key), sorted(known), lead=f"unknown key for kind "
+                                         f"{kind}", valid_elsewhere=any_spec_key()),
+                             key=str(key))
     band = parse_band(raw["band"]) if "band" in raw else None
     name = raw.get("name", "")
     if not isinstance(name, str):

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import finite_number
+from ._validate import did_you_mean, finite_number
 from .errors import InputError
 
 # the private node classes too: simplification walks the expression tree
@@ -78,7 +78,10 @@ class Structure:
         for name, v in params.items():
             key = f"params.{name}"
             if name not in e.parameters:
-                raise InputError(f"{name!r} does not appear in the structure", key=key)
+                has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
+                       else "it has no parameters")
+                raise InputError(f"{name!r} does not appear in the structure ({has})"
+                                 f"{did_you_mean(name, e.parameters)}", key=key)
             ranges[name] = _range(v, key)
         for name in e.parameters:
             if name not in ranges:
@@ -88,7 +91,9 @@ class Structure:
         for name, v in (initial or {}).items():
             key = f"initial.{name}"
             if name not in ranges:
-                raise InputError(f"{name!r} is not a parameter of the structure", key=key)
+                raise InputError(f"{name!r} is not a parameter of the structure (its "
+                                 f"parameters: {', '.join(ranges)}){did_you_mean(name, ranges)}",
+                                 key=key)
             if finite_number(v) is None:
                 raise InputError("must be a finite number", key=key)
             lo, hi = ranges[name]
@@ -522,8 +527,11 @@ class OrderSearch:
         params = dict(raw.get("params", {}))
         unknown = set(params) - {"gain", "frequency"}
         if unknown:
+            first = sorted(unknown)[0]
             raise InputError(f"structure \"auto\" takes params gain and frequency, not "
-                             f"{', '.join(sorted(unknown))}", key=f"params.{sorted(unknown)[0]}")
+                             f"{', '.join(sorted(unknown))}"
+                             f"{did_you_mean(first, ('gain', 'frequency'))}",
+                             key=f"params.{first}")
         out = {}
         for name in ("gain", "frequency"):
             v = params.get(name)

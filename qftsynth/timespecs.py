@@ -59,6 +59,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._validate import any_spec_key, unknown_key
 from .errors import InputError
 from .expr import Expression
 
@@ -317,8 +318,9 @@ def disturbance_step(raw) -> tuple[DisturbanceStep, str]:
 
     for key in raw:
         if key not in DISTURBANCE_STEP_KEYS:
-            raise InputError("unknown key for kind disturbance_step (expected one of "
-                             f"{', '.join(sorted(DISTURBANCE_STEP_KEYS))})", key=str(key))
+            raise InputError(unknown_key(str(key), sorted(DISTURBANCE_STEP_KEYS),
+                                         lead="unknown key for kind disturbance_step",
+                                         valid_elsewhere=any_spec_key()), key=str(key))
     for key, what in (("disturbance", "G_d(s), the path from d to the output y"),
                       ("signal", '"input" (|u(t)|) or "output" (|y(t)|)'),
                       ("limit", "the largest admissible |u(t)| or |y(t)|")):

@@ -60,6 +60,20 @@ def _checker_grid_before(n: int, basis: int = DEFAULT_SAMPLES) -> int:
     return per ** n
 
 
+def _assert_layout_without_repeats(check: PlantSet, n: int, per: int, random: int) -> None:
+    """The checker's sample is the layout it always had (the nominal, the grid of ``per``
+    points per axis, ``random`` points) with every member once: a member the nominal or a
+    snapped random point repeats is checked, and counted, once."""
+    expr, params = _family(n)
+    # seed 1: the checker's default ([check] seed)
+    layout = PlantSet.from_expression(expr, params, samples=per, random=random, seed=1)
+    assert layout.size == per ** n + random + 1
+    rows = {tuple(r) for r in layout.parameter_values()[1]}
+    mine = [tuple(r) for r in check.parameter_values()[1]]
+    assert len(set(mine)) == len(mine) == check.size == len(rows)
+    assert set(mine) == rows
+
+
 # -- the rule --------------------------------------------------------------------------------
 
 
@@ -126,7 +140,8 @@ def test_checker_sample_no_smaller_than_before(n):
     problem = problem_from_dict(_problem(n))
     check = checker_sample(problem)
     random = problem.check.plants
-    assert check.size == _checker_grid_before(n) + random + 1
+    per = round(_checker_grid_before(n) ** (1 / n))
+    _assert_layout_without_repeats(check, n, per, random)
     assert check.size >= 5 * problem.plant.size or problem.plant.size <= 101
 
 
@@ -139,7 +154,7 @@ def test_checker_sample_same_as_with_samples_ten():
 
 def test_checker_sample_of_explicit_samples_unchanged():
     check = checker_sample(problem_from_dict(_problem(2, samples=3)))
-    assert check.size == 5 ** 2 + 2000 + 1  # max(5, samples) per axis, as before
+    _assert_layout_without_repeats(check, 2, 5, 2000)  # max(5, samples) per axis, as before
 
 
 def test_family_default_and_checker():
@@ -165,7 +180,7 @@ def test_family_default_and_checker():
 def test_six_parameter_family_accepted():
     problem = problem_from_dict(_problem(6))
     assert problem.plant.size == 2 ** 6 + 1
-    assert checker_sample(problem).size == 5 ** 6 + problem.check.plants + 1
+    _assert_layout_without_repeats(checker_sample(problem), 6, 5, problem.check.plants)
 
 
 def _six_parameter_problem() -> dict:

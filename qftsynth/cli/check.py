@@ -57,7 +57,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
                             if k in out}))
     else:
         print(f"problem {problem.name}  design {design.name or args.design}")
-        print(f"checked {cert.plants_checked} plants x {cert.frequencies_checked} frequencies "
+        plants = "1 plant" if cert.plants_checked == 1 else f"{cert.plants_checked} plants"
+        print(f"checked {plants} x {cert.frequencies_checked} frequencies "
               f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})")
         print_table(["spec", "worst excess dB", "at omega rad/s", "at plant", "verdict"],
                     certificate_table(cert))

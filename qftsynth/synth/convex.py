@@ -191,6 +191,7 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     solver = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, A, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
+    # AlmostSolved too, on purpose: a step is a candidate until scp re-evaluates it exactly
     if "Solved" not in status:
         return None
     x = np.array(sol.x)
