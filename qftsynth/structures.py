@@ -35,7 +35,7 @@ from .errors import InputError
 # the private node classes too: simplification walks the expression tree
 from .expr import BLOCKS, Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
 
-__all__ = ["Structure", "OrderSearch", "gain_parameter"]
+__all__ = ["Structure", "OrderSearch", "gain_parameter", "gain_group"]
 
 
 @dataclass(frozen=True)
@@ -567,3 +567,28 @@ def gain_parameter(structure: "Structure", names: Sequence[str]) -> str | None:
                                                                      atol=0):
             return n
     return None
+
+
+def gain_group(structure: "Structure", names: Sequence[str]) -> tuple[str, ...]:
+    """Parameters among ``names`` that scale the numerator *together*, the denominator not at
+    all: ``(kp, ki, kd)`` in ``(kd·s² + kp·s + ki)/(s·(s/N + 1))``, which has no single gain
+    parameter (:func:`gain_parameter`); multiplying all of them by λ multiplies C by λ.  Empty
+    when there is no such group of two or more."""
+    base = structure.representative()
+    n0, d0 = structure.coefficients(base)
+    size = (n0.size, d0.size)
+    group = []
+    for n in names:
+        v = dict(base)
+        v[n] = 2.0 * base[n] if base[n] != 0 else 1.0
+        n1, d1 = structure.coefficients(v, size)
+        if np.allclose(d1, d0, rtol=1e-12, atol=0):
+            group.append(n)
+    if len(group) < 2:
+        return ()
+    v = dict(base)
+    for n in group:
+        v[n] = 2.0 * base[n]
+    n1, d1 = structure.coefficients(v, size)
+    ok = np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9, atol=0)
+    return tuple(group) if ok else ()

@@ -298,8 +298,12 @@ def _print_summary(s: dict, out) -> None:
                   + (f"; {STOP_TEXT[st['stop']]}" if st.get("stop") in STOP_TEXT else ""))
     lb = s.get("lower_bound")
     if lb:
-        if lb.get("value_db") is None:
+        if lb.get("excludes_structure"):
             print("  lower bound: every box of the structure excluded")
+        elif lb.get("value_db") is None:
+            # (JSON has no -inf) the open boxes reach a zero HF gain: the ranges allow it
+            print(f"  lower bound: none (the HF gain is not bounded below within the ranges "
+                  f"on the magnitude specs; {lb['boxes']} boxes)")
         else:
             print(f"  lower bound: no design of this structure below {lb['value_db']:.2f} dB "
                   f"HF gain (branch and bound on the magnitude specs, {lb['boxes']} boxes; "
