@@ -176,6 +176,38 @@ class Design:
     def with_certificate(self, certificate: Mapping, status: str) -> "Design":
         return replace(self, certificate=certificate, status=status)
 
+    def _repr_html_(self) -> str:
+        """Jupyter: problem, status, C (and F) as coefficient lists, and the parameters."""
+        import html
+
+        rows = [("problem", self.problem), ("status", self.status),
+                ("controller", f"num {list(self.controller.num)}  den {list(self.controller.den)}")]
+        if self.prefilter is not None:
+            rows.append(("prefilter", f"num {list(self.prefilter.num)}  "
+                                      f"den {list(self.prefilter.den)}"))
+        rows += [(f"parameter {k}", str(v)) for k, v in self.parameters.items()]
+        body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
+                       for k, v in rows)
+        return f"<p><b>Design {html.escape(self.name)}</b></p><table>{body}</table>"
+
+    def _repr_png_(self) -> bytes:
+        """Jupyter: the Bode plot of C (and of the prefilter F), without the problem."""
+        import io
+
+        from .viz.plot import bode_family
+
+        w = np.logspace(-3, 4, 400)
+        if self.controller.dt:
+            # a discrete controller is drawn up to its Nyquist frequency
+            w = w[w < np.pi / self.controller.dt]
+        C = self.controller.frequency_response(w)
+        extra = ({"F": self.prefilter.frequency_response(w)} if self.prefilter is not None
+                 else None)
+        fig = bode_family(w, C[None, :], extra=extra, title=f"C(jω) of {self.name or 'design'}")
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=80)
+        return buf.getvalue()
+
     def to_json(self) -> dict:
         out: dict = {"format": FORMAT, "problem": self.problem,
                      "controller": self.controller.to_json(), "status": self.status}

@@ -176,6 +176,34 @@ class Certificate:
         v = self.status.upper()
         return f"{v} ({self.stability_caveat})" if self.stability_caveat else v
 
+    def _repr_html_(self) -> str:
+        """Jupyter: the verdict and the per-spec table (worst excess, where, met)."""
+        import html
+
+        rows = "".join(
+            f"<tr><td>{html.escape(r.name)}</td><td>{r.worst_excess_db:+.3f}</td>"
+            f"<td>{r.at_omega:.4g}</td><td>{html.escape(r.at_plant)}</td>"
+            f"<td>{'met' if r.met else '<b>VIOLATED</b>'}</td></tr>" if r.applicable else
+            f"<tr><td>{html.escape(r.name)}</td><td colspan=4>n/a</td></tr>"
+            for r in self.specs)
+        return (f"<p><b>{html.escape(self.verdict)}</b>: {self.plants_checked} plants × "
+                f"{self.frequencies_checked} frequencies, "
+                f"{'stable' if self.stable else f'{self.unstable_plants} unstable'}</p>"
+                "<table><tr><th>spec</th><th>worst excess dB</th><th>at ω rad/s</th>"
+                f"<th>at plant</th><th>verdict</th></tr>{rows}</table>")
+
+    def _repr_png_(self) -> bytes | None:
+        """Jupyter: the worst excess per spec against frequency (None without curves)."""
+        if not self.curves:
+            return None
+        import io
+
+        from ..viz.plot import spec_curves
+
+        buf = io.BytesIO()
+        spec_curves(self.curves).savefig(buf, format="png", dpi=80)
+        return buf.getvalue()
+
     def to_json(self) -> dict:
         """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
         # the key appears only when there is something in it: certificates of designs with a

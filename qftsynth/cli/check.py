@@ -28,6 +28,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
         from ..cascade.cli import run_check
 
         return run_check(args)
+    from ..mimo.problem import is_mimo_file
+
+    if is_mimo_file(args.problem):
+        from ..mimo.cli import run_check as run_mimo_check
+
+        return run_mimo_check(args)
     problem = load_problem(args.problem)
     design = load_design(args.design)
     if design.problem and design.problem != problem.name:
@@ -80,7 +86,7 @@ def add_parser(subparsers) -> None:
                     "plant sample, with closed-loop stability of every sampled plant. "
                     "Exit 0 pass, 1 fail.")
     p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1, or a cascade "
-                   "file, qftsynth-cascade/1)")
+                   "file, qftsynth-cascade/1, or a MIMO file, qftsynth-mimo/1)")
     p.add_argument("design", help="design file (JSON, qftsynth-design/1, or "
                    "qftsynth-cascade-design/1 for a cascade)")
     p.add_argument("--out", help="write certificate.json, figures and report into DIR")

@@ -33,10 +33,12 @@ def _command_modules() -> tuple:
     from .. import batch, starter
     from ..gbt import cli as gbt_cli
     from ..gbt.esc import cli as esc_cli
+    from ..mimo import cli as mimo_cli
+    from ..shape import cli as shape_cli
     from ..synth import cli as synth_cli
     from . import check, compare
 
-    return (check, synth_cli, compare, gbt_cli, esc_cli, starter, batch)
+    return (check, synth_cli, compare, gbt_cli, esc_cli, starter, batch, shape_cli, mimo_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

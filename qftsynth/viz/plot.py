@@ -18,7 +18,8 @@ from matplotlib.figure import Figure
 from ..bounds import NicholsBound
 from .figure import subplots
 
-__all__ = ["nichols_chart", "bode_family", "spec_curves", "step_family", "wrap_phase"]
+__all__ = ["nichols_chart", "bode_family", "spec_curves", "step_family", "wrap_phase",
+           "bound_outlines"]
 
 _COLORS = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -61,6 +62,36 @@ def _forbidden_depth(bound: NicholsBound, mag_db: np.ndarray) -> np.ndarray:
     d = np.where(np.isnan(d), -np.inf, d)
     out = d.max(axis=1) if d.shape[1] else np.full((f.shape[0], m.size), -np.inf)
     return np.clip(out, -1e3, 1e3)
+
+
+def bound_outlines(bound: NicholsBound, mag_db: np.ndarray | None = None) -> list[np.ndarray]:
+    """The outline of a bound's forbidden region as polylines in the Nichols plane.
+
+    The same zero level of :func:`_forbidden_depth` that :func:`nichols_chart` draws, traced
+    by contourpy (matplotlib's contour engine) without a figure, for drawings elsewhere (the
+    browser workbench, :mod:`qftsynth.shape`).
+
+    Parameters
+    ----------
+    bound : NicholsBound
+    mag_db : ndarray, optional
+        Magnitudes (dB) on which the outline is traced (default: -120 to 200 dB, 0.2 dB apart).
+
+    Returns
+    -------
+    list of ndarray, shape (n_points, 2)
+        Polylines of (phase in degrees, magnitude in dB); empty when the bound forbids nothing
+        (or everything) in the traced range.
+    """
+    import contourpy
+
+    mags = _BOUND_MAGS if mag_db is None else np.asarray(mag_db, dtype=float)
+    field = _forbidden_depth(bound, mags)
+    if not (np.any(field > 0) and np.any(field < 0)):
+        return []
+    gen = contourpy.contour_generator(x=np.asarray(bound.phase_deg, dtype=float), y=mags,
+                                      z=field.T, line_type=contourpy.LineType.Separate)
+    return [np.asarray(line, dtype=float) for line in gen.lines(0.0) if len(line) > 1]
 
 
 def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[NicholsBound]],

@@ -1,0 +1,67 @@
+"""``qftsynth shape PROBLEM [DESIGN]``: the Nichols workbench in the browser."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["add_parser"]
+
+
+def _cmd_shape(args: argparse.Namespace) -> int:
+    from ..design import load_design
+    from ..errors import InputError
+    from ..problem import load_problem
+    from .server import make_server
+    from .session import Workbench
+
+    if not 0 <= args.port <= 65535:
+        raise InputError(f"{args.port} is not a TCP port (0 to 65535; 0 picks a free one)",
+                         key="--port")
+    # everything is validated before the server starts: a bad file costs nothing
+    problem = load_problem(args.problem)
+    design = load_design(args.design) if args.design else None
+    save_to = args.save_to or args.design or "design.json"
+    try:
+        wb = Workbench(problem, design, save_to=save_to)
+    except InputError as err:
+        raise err.located(file=args.design if err.key == "problem" and args.design
+                          else args.problem) from None
+    wb.bounds_json()          # the bounds once, before the page asks for them
+    try:
+        server = make_server(wb, args.port, quiet=not args.verbose)
+    except OSError as err:
+        raise InputError(f"cannot listen on 127.0.0.1:{args.port}: {err.strerror}",
+                         key="--port") from None
+    print(f"qftsynth shape: {problem.name} on {server.url}  (Ctrl-C stops)", flush=True)
+    if not args.no_browser:
+        import webbrowser
+
+        webbrowser.open(server.url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        print("qftsynth shape: stopped", file=sys.stderr)
+    finally:
+        server.server_close()
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    """Register ``qftsynth shape PROBLEM [DESIGN] [--port N] [--no-browser] ...``."""
+    p = subparsers.add_parser(
+        "shape", help="shape a loop by hand on a Nichols chart in the browser",
+        description="Serve the Nichols workbench for PROBLEM on 127.0.0.1: the bounds at every "
+                    "design frequency, the nominal loop of an editable controller, the "
+                    "prefilter view, and Check, Synthesise from here and Save. Opens the "
+                    "default browser unless --no-browser; Ctrl-C stops it.")
+    p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1)")
+    p.add_argument("design", nargs="?", help="design file to open (JSON, qftsynth-design/1)")
+    p.add_argument("--port", type=int, default=0, help="TCP port (default 0: a free port)")
+    p.add_argument("--no-browser", action="store_true", dest="no_browser",
+                   help="do not open a browser; only print the address")
+    p.add_argument("--save-to", dest="save_to", metavar="PATH",
+                   help="design file written by Save (default: DESIGN, else ./design.json); "
+                        "an existing file is replaced only when overwrite is ticked")
+    p.add_argument("--verbose", action="store_true", help="log every request on stderr")
+    p.set_defaults(func=_cmd_shape)

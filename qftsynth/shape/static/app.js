@@ -1,0 +1,721 @@
+// qftsynth shape: the Nichols workbench page.  Plain JavaScript and SVG, no library, no build:
+// the server computes (bounds once, L0 per edit, check, synthesis); this file only draws and
+// edits.  window.qft exposes the state and timings to the browser test.
+"use strict";
+
+const TOKEN = document.querySelector('meta[name="qftsynth-token"]').content;
+const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+                "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+const DASHES = ["", "6 3", "2 3", "8 3 2 3"];
+const SVGNS = "http://www.w3.org/2000/svg";
+
+const ELEMENT_FIELDS = {
+  gain: {k: "gain"}, integrator: {}, differentiator: {},
+  real_zero: {w: "ω rad/s"}, real_pole: {w: "ω rad/s"},
+  complex_zero: {zeta: "ζ", wn: "ωn rad/s"}, complex_pole: {zeta: "ζ", wn: "ωn rad/s"},
+  lead_lag: {phase: "φmax °", w: "ω rad/s"},
+  notch: {w: "ω rad/s", zeta_z: "ζ zero", zeta_p: "ζ pole"},
+};
+const ELEMENT_DEFAULTS = {
+  gain: {k: 1}, integrator: {}, differentiator: {}, real_zero: {w: 1}, real_pole: {w: 10},
+  complex_zero: {zeta: 0.5, wn: 10}, complex_pole: {zeta: 0.5, wn: 10},
+  lead_lag: {phase: 30, w: 10}, notch: {w: 10, zeta_z: 0.05, zeta_p: 0.5},
+};
+
+const qft = window.qft = {
+  problem: null, bounds: null, loop: null, state: null, check: null, ready: false,
+  latencies: [], loopCount: 0, loadMs: null, history: [],
+};
+
+// -- API --------------------------------------------------------------------------------------
+
+async function api(path, body) {
+  const opts = body === undefined ? {} : {
+    method: "POST", body: JSON.stringify(body),
+    headers: {"Content-Type": "application/json", "X-Qftsynth-Token": TOKEN},
+  };
+  const resp = await fetch(path, opts);
+  let data;
+  try { data = await resp.json(); } catch (e) { data = {error: `HTTP ${resp.status}`}; }
+  if (!resp.ok) throw new Error(data.error || `HTTP ${resp.status}`);
+  return data;
+}
+
+function message(text, kind) {
+  const m = document.getElementById("message");
+  m.textContent = text;
+  m.className = "message " + (kind || "");
+}
+
+function el(tag, attrs, parent) {
+  const e = document.createElementNS(SVGNS, tag);
+  for (const k in attrs || {}) e.setAttribute(k, attrs[k]);
+  if (parent) parent.appendChild(e);
+  return e;
+}
+
+function h(tag, attrs, text) {
+  const e = document.createElement(tag);
+  for (const k in attrs || {}) e.setAttribute(k, attrs[k]);
+  if (text !== undefined) e.textContent = text;
+  return e;
+}
+
+const fmt = (x, d = 4) => (x === null || x === undefined) ? "–" : Number(x).toPrecision(d);
+
+// -- Nichols chart geometry -------------------------------------------------------------------
+
+const chart = {x0: -360, x1: 0, y0: -40, y1: 40, W: 800, H: 600, m: {l: 52, r: 10, t: 10, b: 36}};
+function sx(ph) { const c = chart; return c.m.l + (ph - c.x0) / (c.x1 - c.x0) * (c.W - c.m.l - c.m.r); }
+function sy(db) { const c = chart; return c.m.t + (c.y1 - db) / (c.y1 - c.y0) * (c.H - c.m.t - c.m.b); }
+function ix(px) { const c = chart; return c.x0 + (px - c.m.l) / (c.W - c.m.l - c.m.r) * (c.x1 - c.x0); }
+function iy(py) { const c = chart; return c.y1 - (py - c.m.t) / (c.H - c.m.t - c.m.b) * (c.y1 - c.y0); }
+
+function pathOf(xs, ys, fx, fy) {
+  // a polyline as one SVG path; gaps (null) and jumps of the wrapped phase start a new piece
+  let d = "", pen = false;
+  for (let i = 0; i < xs.length; i++) {
+    const x = xs[i], y = ys[i];
+    if (x === null || y === null || !isFinite(x) || !isFinite(y)) { pen = false; continue; }
+    const X = fx(x), Y = fy(y);
+    if (Math.abs(X) > 1e6 || Math.abs(Y) > 1e6) { pen = false; continue; }
+    d += (pen ? "L" : "M") + X.toFixed(1) + " " + Y.toFixed(1);
+    pen = true;
+  }
+  return d;
+}
+
+function niceTicks(lo, hi, n) {
+  const span = hi - lo, raw = span / n, mag = Math.pow(10, Math.floor(Math.log10(raw)));
+  const step = [1, 2, 5, 10].map(s => s * mag).find(s => span / s <= n) || 10 * mag;
+  const out = [];
+  for (let v = Math.ceil(lo / step) * step; v <= hi + 1e-9; v += step) out.push(+v.toFixed(10));
+  return out;
+}
+
+function defaultView() {
+  chart.x0 = -360; chart.x1 = 0;
+  const mags = (qft.loop ? qft.loop.mag : []).filter(v => v !== null).sort((a, b) => a - b);
+  let lo = -40, hi = 40;
+  if (mags.length) {
+    lo = Math.max(-60, mags[Math.floor(0.02 * mags.length)] - 10);
+    hi = Math.min(120, mags[Math.floor(0.98 * (mags.length - 1))] + 10);
+  }
+  chart.y0 = Math.min(lo, -30); chart.y1 = Math.max(hi, 30);
+}
+
+// -- drawing ------------------------------------------------------------------------------------
+
+function drawNichols() {
+  const svg = document.getElementById("nichols");
+  const r = svg.getBoundingClientRect();
+  chart.W = Math.max(400, r.width); chart.H = Math.max(300, r.height);
+  svg.setAttribute("viewBox", `0 0 ${chart.W} ${chart.H}`);
+  svg.innerHTML = "";
+  el("clipPath", {id: "plotclip"}, el("defs", {}, svg)).appendChild(el("rect", {
+    x: chart.m.l, y: chart.m.t, width: chart.W - chart.m.l - chart.m.r,
+    height: chart.H - chart.m.t - chart.m.b}));
+  const axes = el("g", {id: "axes"}, svg);
+  for (const v of niceTicks(chart.x0, chart.x1, 9)) {
+    el("line", {x1: sx(v), x2: sx(v), y1: chart.m.t, y2: chart.H - chart.m.b, stroke: "#eee"}, axes);
+    el("text", {x: sx(v), y: chart.H - chart.m.b + 14, "text-anchor": "middle", "font-size": 11}, axes).textContent = v;
+  }
+  for (const v of niceTicks(chart.y0, chart.y1, 10)) {
+    el("line", {x1: chart.m.l, x2: chart.W - chart.m.r, y1: sy(v), y2: sy(v), stroke: "#eee"}, axes);
+    el("text", {x: chart.m.l - 4, y: sy(v) + 4, "text-anchor": "end", "font-size": 11}, axes).textContent = v;
+  }
+  el("text", {x: (chart.W + chart.m.l) / 2, y: chart.H - 4, "text-anchor": "middle", "font-size": 12}, axes).textContent = "open-loop phase (deg)";
+  el("text", {x: 12, y: chart.H / 2, "text-anchor": "middle", "font-size": 12,
+              transform: `rotate(-90 12 ${chart.H / 2})`}, axes).textContent = "open-loop magnitude (dB)";
+  el("rect", {x: chart.m.l, y: chart.m.t, width: chart.W - chart.m.l - chart.m.r,
+              height: chart.H - chart.m.t - chart.m.b, fill: "none", stroke: "#999"}, axes);
+  const plot = el("g", {"clip-path": "url(#plotclip)", id: "plot"}, svg);
+  // the background catches pan gestures (bounds and grid let them through)
+  el("rect", {id: "bg", x: chart.m.l, y: chart.m.t, width: chart.W - chart.m.l - chart.m.r,
+              height: chart.H - chart.m.t - chart.m.b, fill: "transparent"}, plot);
+  const grid = el("g", {id: "grid", "pointer-events": "none"}, plot);
+  for (const g of (qft.bounds ? qft.bounds.grid : [])) {
+    el("path", {d: pathOf(g.phase, g.mag, sx, sy), stroke: "#d6d6d6", fill: "none",
+                "stroke-width": g.level === 0 ? 1.0 : 0.6}, grid);
+  }
+  for (const mg of [-12, -6, -3, 0, 3, 6, 12]) {
+    // a label on each M-contour at the −180° line's neighbourhood
+    const lines = (qft.bounds ? qft.bounds.grid : []).filter(g => g.level === mg);
+    if (!lines.length) continue;
+    const g = lines[0], k = Math.floor(g.phase.length / 2);
+    el("text", {x: sx(g.phase[k]), y: sy(g.mag[k]), "font-size": 9, fill: "#aaa"}, grid).textContent = mg + " dB";
+  }
+  const bg = el("g", {id: "bounds", "pointer-events": "none"}, plot);
+  const showSpecs = document.getElementById("show-specs").checked;
+  const showComb = document.getElementById("show-combined").checked;
+  const labels = qft.bounds ? qft.bounds.labels : [];
+  (qft.bounds ? qft.bounds.frequencies : []).forEach((f, k) => {
+    const color = COLORS[k % COLORS.length];
+    if (showComb) {
+      for (const ln of f.combined) {
+        el("path", {d: pathOf(ln.phase, ln.mag, sx, sy), stroke: color, fill: "none",
+                    "stroke-width": 3, "stroke-opacity": 0.35, class: "bound-combined",
+                    "data-omega": f.omega}, bg);
+      }
+    }
+    if (showSpecs) {
+      for (const s of f.specs) {
+        const j = labels.indexOf(s.label);
+        for (const ln of s.lines) {
+          el("path", {d: pathOf(ln.phase, ln.mag, sx, sy), stroke: color, fill: "none",
+                      "stroke-width": 1.1, "stroke-dasharray": DASHES[j % 4], class: "bound",
+                      "data-omega": f.omega, "data-spec": s.label}, bg);
+        }
+      }
+    }
+  });
+  const mg = el("g", {id: "margins", "pointer-events": "none"}, plot);
+  const marg = qft.problem ? qft.problem.margins : {};
+  if (marg.gain_db !== null && marg.gain_db !== undefined) {
+    el("line", {x1: sx(-180), x2: sx(-180), y1: sy(-marg.gain_db), y2: sy(marg.gain_db),
+                stroke: "crimson", "stroke-width": 4, class: "margin-cross"}, mg);
+  }
+  if (marg.phase_deg !== null && marg.phase_deg !== undefined) {
+    el("line", {x1: sx(-180 - marg.phase_deg), x2: sx(-180 + marg.phase_deg), y1: sy(0), y2: sy(0),
+                stroke: "darkorange", "stroke-width": 4, class: "margin-cross"}, mg);
+  }
+  el("g", {id: "loop"}, plot);
+  el("g", {id: "violations", "pointer-events": "none"}, plot);
+  drawLoop();
+  drawViolations();
+}
+
+function drawLoop() {
+  const g = document.getElementById("loop");
+  if (!g || !qft.loop) return;
+  g.innerHTML = "";
+  const L = qft.loop;
+  // a fat transparent copy makes the thin line easy to grab for the gain drag
+  el("path", {d: pathOf(L.phase, L.mag, sx, sy), stroke: "transparent", "stroke-width": 10,
+              fill: "none", id: "l0-grab", style: "cursor: ns-resize"}, g);
+  el("path", {d: pathOf(L.phase, L.mag, sx, sy), stroke: "#000", "stroke-width": 1.6,
+              fill: "none", id: "l0", "pointer-events": "none"}, g);
+  L.marks.forEach((m, k) => {
+    el("circle", {cx: sx(m.phase), cy: sy(m.mag), r: 5.5, fill: COLORS[k % COLORS.length],
+                  stroke: m.violated.length ? "#d00" : "#000",
+                  "stroke-width": m.violated.length ? 3 : 1, class: "mark",
+                  "data-omega": m.omega, "pointer-events": "none"}, g);
+  });
+}
+
+function drawViolations() {
+  const g = document.getElementById("violations");
+  if (!g) return;
+  g.innerHTML = "";
+  if (!qft.check || !qft.loop) return;
+  // each violated spec at its worst ω, on the nominal loop (the worst plant is named in the table)
+  for (const s of qft.check.specs) {
+    if (s.met || s.at_omega === null) continue;
+    const w = qft.loop.omega;
+    let k = 0;
+    for (let i = 1; i < w.length; i++) {
+      if (Math.abs(Math.log(w[i] / s.at_omega)) < Math.abs(Math.log(w[k] / s.at_omega))) k = i;
+    }
+    const X = sx(qft.loop.phase[k]), Y = sy(qft.loop.mag[k]);
+    el("path", {d: `M${X - 6} ${Y - 6}L${X + 6} ${Y + 6}M${X - 6} ${Y + 6}L${X + 6} ${Y - 6}`,
+                stroke: "#d00", "stroke-width": 2.5, class: "violation"}, g);
+    el("text", {x: X + 8, y: Y - 8, fill: "#d00", "font-size": 11}, g).textContent =
+      `${s.name}: +${s.worst_excess_db.toFixed(2)} dB at ${fmt(s.at_omega, 3)} rad/s`;
+  }
+}
+
+function drawLegend() {
+  const lg = document.getElementById("legend");
+  lg.innerHTML = "";
+  (qft.problem.design_frequencies).forEach((w, k) => {
+    const s = h("span"); const sw = h("span", {class: "sw", style: `border-color: ${COLORS[k % COLORS.length]}`});
+    s.append(sw, `ω = ${w} rad/s`); lg.append(s);
+  });
+  (qft.bounds.labels).forEach((label, j) => {
+    const s = h("span");
+    const sw = h("span", {class: "sw", style: `border-top: 2px ${j % 4 === 0 ? "solid" : j % 4 === 1 ? "dashed" : "dotted"} #444`});
+    s.append(sw, `bound: ${label}`); lg.append(s);
+  });
+  const c = h("span"); c.append(h("span", {class: "sw", style: "border-top: 4px solid rgba(0,0,0,0.3)"}), "combined bound (per ω)"); lg.append(c);
+  const l = h("span"); l.append(h("span", {class: "sw", style: "border-color: #000"}), "L0(jω) = P0·C·H, dots at the design ω (red ring: inside a bound)"); lg.append(l);
+  const marg = qft.problem.margins;
+  if (marg.gain_db !== null) { const g = h("span"); g.append(h("span", {class: "sw", style: "border-top: 4px solid crimson"}), `excluded: gain margin ${marg.gain_db.toFixed(2)} dB`); lg.append(g); }
+  if (marg.phase_deg !== null) { const g = h("span"); g.append(h("span", {class: "sw", style: "border-top: 4px solid darkorange"}), `excluded: phase margin ${marg.phase_deg}°`); lg.append(g); }
+}
+
+// -- prefilter view -----------------------------------------------------------------------------
+
+function drawPrefilter() {
+  const svg = document.getElementById("prefilter-chart");
+  const tv = qft.loop && qft.loop.tracking;
+  const note = document.getElementById("prefilter-note");
+  if (!tv) { note.textContent = "This problem has no tracking spec: no prefilter view."; return; }
+  note.textContent = `|F·T| over the ${tv.plants} plants of the design sample: band = min..max, ` +
+    "black = nominal; dashed: tracking bounds |T_U| (red) and |T_L| (blue) in their band.";
+  const r = svg.getBoundingClientRect();
+  const W = Math.max(400, r.width), H = Math.max(300, r.height), m = {l: 52, r: 10, t: 10, b: 36};
+  svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
+  svg.innerHTML = "";
+  const w = qft.loop.omega;
+  const lx0 = Math.log10(w[0]), lx1 = Math.log10(w[w.length - 1]);
+  // the range of the tracking bounds decides the scale: that is where |F·T| must lie
+  const all = [];
+  for (const s of tv.specs) for (const a of [s.upper, s.lower]) if (a) a.forEach(v => v !== null && all.push(v));
+  if (!all.length) tv.max.forEach(v => v !== null && all.push(v));
+  const finite = all.filter(isFinite);
+  let y1 = Math.min(30, Math.max(...finite) + 5), y0 = Math.max(-100, Math.min(...finite) - 15);
+  if (!(y1 > y0)) { y0 = -60; y1 = 10; }
+  const fx = x => m.l + (Math.log10(x) - lx0) / (lx1 - lx0) * (W - m.l - m.r);
+  const fy = y => m.t + (y1 - Math.max(y0 - 50, Math.min(y1 + 50, y))) / (y1 - y0) * (H - m.t - m.b);
+  const ax = el("g", {}, svg);
+  for (let e = Math.ceil(lx0); e <= lx1; e++) {
+    el("line", {x1: fx(10 ** e), x2: fx(10 ** e), y1: m.t, y2: H - m.b, stroke: "#eee"}, ax);
+    el("text", {x: fx(10 ** e), y: H - m.b + 14, "text-anchor": "middle", "font-size": 11}, ax).textContent = `1e${e}`;
+  }
+  for (const v of niceTicks(y0, y1, 10)) {
+    el("line", {x1: m.l, x2: W - m.r, y1: fy(v), y2: fy(v), stroke: "#eee"}, ax);
+    el("text", {x: m.l - 4, y: fy(v) + 4, "text-anchor": "end", "font-size": 11}, ax).textContent = v;
+  }
+  el("text", {x: (W + m.l) / 2, y: H - 4, "text-anchor": "middle", "font-size": 12}, ax).textContent = "frequency (rad/s)";
+  el("text", {x: 12, y: H / 2, "text-anchor": "middle", "font-size": 12, transform: `rotate(-90 12 ${H / 2})`}, ax).textContent = "|F·T| (dB)";
+  el("rect", {x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b, fill: "none", stroke: "#999"}, ax);
+  const clip = el("clipPath", {id: "pfclip"}, el("defs", {}, svg));
+  el("rect", {x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b}, clip);
+  const g = el("g", {"clip-path": "url(#pfclip)"}, svg);
+  // the family's band as one polygon: max forward, min backward
+  let d = "";
+  for (let i = 0; i < w.length; i++) if (tv.max[i] !== null) d += (d ? "L" : "M") + fx(w[i]).toFixed(1) + " " + fy(tv.max[i]).toFixed(1);
+  for (let i = w.length - 1; i >= 0; i--) if (tv.min[i] !== null) d += "L" + fx(w[i]).toFixed(1) + " " + fy(tv.min[i]).toFixed(1);
+  el("path", {d: d + "Z", fill: "rgba(120,120,120,0.25)", stroke: "#888", "stroke-width": 0.8, id: "ft-band"}, g);
+  el("path", {d: pathOf(w, tv.nominal, fx, fy), stroke: "#000", fill: "none", "stroke-width": 1.4, id: "ft-nominal"}, g);
+  for (const s of tv.specs) {
+    if (s.upper) el("path", {d: pathOf(w, s.upper, fx, fy), stroke: "#d62728", fill: "none", "stroke-width": 1.6, "stroke-dasharray": "6 3", class: "tracking-upper"}, g);
+    if (s.lower) el("path", {d: pathOf(w, s.lower, fx, fy), stroke: "#1f77b4", fill: "none", "stroke-width": 1.6, "stroke-dasharray": "6 3", class: "tracking-lower"}, g);
+  }
+}
+
+// -- editors -------------------------------------------------------------------------------------
+
+function logSlider(lo, hi, log) {
+  // sliders run on 0..1000; log-scaled parameters map it to log(value)
+  const toS = v => log ? 1000 * (Math.log(v) - Math.log(lo)) / (Math.log(hi) - Math.log(lo))
+                       : 1000 * (v - lo) / (hi - lo);
+  const fromS = s => log ? Math.exp(Math.log(lo) + s / 1000 * (Math.log(hi) - Math.log(lo)))
+                         : lo + s / 1000 * (hi - lo);
+  return [toS, fromS];
+}
+
+function buildStructureEditor(part, info, values) {
+  const box = document.getElementById(`${part}-editor`);
+  box.innerHTML = "";
+  document.getElementById(`${part}-expr`).textContent = info.expression;
+  for (const p of info.params) {
+    const fixed = p.lo === p.hi;
+    const row = h("div", {class: "row"});
+    const [toS, fromS] = logSlider(p.lo, p.hi, p.log);
+    const slider = h("input", {type: "range", min: 0, max: 1000, step: 1, id: `slider-${part}-${p.name}`});
+    const num = h("input", {type: "number", step: "any", min: p.lo, max: p.hi, id: `param-${part}-${p.name}`});
+    slider.value = toS(values[p.name]); num.value = +values[p.name].toPrecision(6);
+    if (fixed) { slider.disabled = true; num.disabled = true; }
+    slider.addEventListener("pointerdown", () => pushHistory());
+    slider.addEventListener("input", () => {
+      const v = +fromS(+slider.value).toPrecision(6);
+      num.value = v; qft.state[part].values[p.name] = v; edited();
+    });
+    num.addEventListener("change", () => pushHistory());
+    num.addEventListener("input", () => {
+      const v = parseFloat(num.value);
+      if (!isFinite(v)) return;
+      // out of range is sent as typed: the server's message says which range
+      qft.state[part].values[p.name] = v;
+      if (v >= p.lo && v <= p.hi) slider.value = toS(v);
+      edited();
+    });
+    row.append(h("label", {for: num.id}, p.name), slider, num);
+    box.append(row, h("div", {class: "range"}, `[${p.lo}, ${p.hi}]${p.log ? " log" : ""}`));
+  }
+}
+
+function buildElementEditor(part) {
+  const box = document.getElementById(`${part}-editor`);
+  box.innerHTML = "";
+  const els = qft.state[part].elements;
+  els.forEach((e, i) => {
+    const d = h("div", {class: "el", "data-index": i});
+    const head = h("div", {class: "head"});
+    head.append(h("span", {}, e.type.replace("_", " ")));
+    const rm = h("button", {title: "remove this element", id: `remove-${part}-${i}`}, "×");
+    rm.addEventListener("click", () => { pushHistory(); els.splice(i, 1); buildElementEditor(part); edited(); });
+    head.append(rm); d.append(head);
+    for (const [f, label] of Object.entries(ELEMENT_FIELDS[e.type] || {})) {
+      const row = h("div", {class: "row"});
+      const num = h("input", {type: "number", step: "any", id: `el-${part}-${i}-${f}`});
+      num.value = +Number(e[f]).toPrecision(6);
+      num.addEventListener("change", () => pushHistory());
+      num.addEventListener("input", () => {
+        const v = parseFloat(num.value);
+        if (!isFinite(v)) return;
+        e[f] = v; edited();
+      });
+      // a log slider for frequencies and gains: the usual way to sweep them by hand
+      const positive = f === "w" || f === "wn" || (f === "k" && e[f] > 0);
+      const slider = h("input", {type: "range", min: 0, max: 1000, step: 1});
+      const [lo, hi] = f === "k" ? [1e-4, 1e8] : f === "phase" ? [-89, 89] : f.startsWith("zeta") ? [0, 2] : [1e-3, 1e5];
+      const [toS, fromS] = logSlider(lo, hi, positive);
+      if (f === "k" && !positive) slider.disabled = true;
+      slider.value = toS(e[f]);
+      slider.addEventListener("pointerdown", () => pushHistory());
+      slider.addEventListener("input", () => { const v = +fromS(+slider.value).toPrecision(6); e[f] = v; num.value = v; edited(); });
+      row.append(h("label", {for: num.id}, label), slider, num);
+      d.append(row);
+    }
+    box.append(d);
+  });
+  const add = h("select", {id: `add-${part}`});
+  add.append(h("option", {value: ""}, "add element…"));
+  for (const t of Object.keys(ELEMENT_FIELDS)) add.append(h("option", {value: t}, t.replace("_", " ")));
+  add.addEventListener("change", () => {
+    if (!add.value) return;
+    pushHistory();
+    els.push(Object.assign({type: add.value}, ELEMENT_DEFAULTS[add.value]));
+    buildElementEditor(part); edited();
+  });
+  box.append(add);
+}
+
+function buildEditors() {
+  const pr = qft.problem;
+  for (const part of ["controller", "prefilter"]) {
+    const st = qft.state[part];
+    if (part === "prefilter") document.getElementById("prefilter-section").hidden = !st;
+    if (!st) continue;
+    if (st.mode === "structure") buildStructureEditor(part, pr[part], st.values);
+    else {
+      document.getElementById(`${part}-expr`).textContent = pr[part]
+        ? `free element list (instead of the structure ${pr[part].expression})`
+        : "free element list (the problem states no structure)";
+      buildElementEditor(part);
+    }
+  }
+}
+
+// -- history -------------------------------------------------------------------------------------
+
+function pushHistory() {
+  qft.history.push(JSON.stringify(qft.state));
+  if (qft.history.length > 200) qft.history.shift();
+}
+
+function undo() {
+  if (!qft.history.length) { message("nothing to undo"); return; }
+  qft.state = JSON.parse(qft.history.pop());
+  buildEditors(); edited();
+}
+
+// -- the loop round trip ---------------------------------------------------------------------------
+
+let inFlight = false, pending = null;
+
+function edited() {
+  // coalesce edits: one request in flight, the newest state queued behind it
+  pending = performance.now();
+  if (!inFlight) requestLoop();
+}
+
+async function requestLoop() {
+  const tEdit = pending;
+  pending = null; inFlight = true;
+  try {
+    const L = await api("/api/loop", qft.state);
+    qft.loop = L; qft.loopCount++;
+    if (qft.check) { qft.check = null; drawViolations(); }
+    drawLoop();
+    if (!document.getElementById("view-prefilter").hidden) drawPrefilter();
+    const c = L.controller;
+    document.getElementById("coefficients").textContent =
+      `C: num [${c.num.map(v => fmt(v, 5)).join(", ")}]  den [${c.den.map(v => fmt(v, 5)).join(", ")}]` +
+      (L.prefilter ? `   F: num [${L.prefilter.num.map(v => fmt(v, 5)).join(", ")}]  den [${L.prefilter.den.map(v => fmt(v, 5)).join(", ")}]` : "");
+    const ms = performance.now() - tEdit;
+    qft.latencies.push(ms);
+    document.getElementById("timing").textContent =
+      `redraw ${ms.toFixed(1)} ms after the edit (server ${L.ms} ms)` +
+      (qft.loadMs !== null ? ` · page load ${qft.loadMs.toFixed(0)} ms` : "");
+    if (document.getElementById("message").classList.contains("error")) message("");
+  } catch (err) {
+    message(err.message, "error");
+  } finally {
+    inFlight = false;
+    if (pending !== null) requestLoop();
+  }
+}
+
+// -- check, synthesise, save -------------------------------------------------------------------------
+
+async function runCheck() {
+  const btn = document.getElementById("btn-check");
+  btn.disabled = true;
+  message("checking on the dense grid and the plant sample…");
+  const box = document.getElementById("check-result");
+  try {
+    const c = await api("/api/check", qft.state);
+    qft.check = c;
+    box.innerHTML = "";
+    box.append(h("p", {}, `${c.verdict}: ${c.plants_checked} plants × ${c.frequencies_checked} frequencies, ` +
+      (c.stable ? "every sampled closed loop stable" : `${c.unstable_plants} unstable`) + ` (${c.seconds} s)`));
+    const t = h("table", {class: "cert", id: "cert-table"});
+    t.append(Object.assign(h("tr"), {innerHTML: "<th>spec</th><th>worst excess dB</th><th>at ω</th><th>at plant</th><th></th>"}));
+    for (const s of c.specs) {
+      const tr = h("tr", {class: s.met ? "met" : "violated", "data-spec": s.name,
+                          "data-excess": s.worst_excess_db === null ? "" : s.worst_excess_db});
+      const cells = s.applicable ? [s.name, s.worst_excess_db === null ? "–" : s.worst_excess_db.toFixed(3),
+                                     fmt(s.at_omega), s.at_plant, s.met ? "met" : "VIOLATED"]
+                                 : [s.name, "n/a", "", "", s.note || "not applicable"];
+      for (const v of cells) tr.append(h("td", {}, v));
+      t.append(tr);
+    }
+    box.append(t);
+    for (const n of c.notes) box.append(h("p", {class: "note"}, n));
+    message(c.passed ? "check passed" : "check failed: violated specs are marked on the chart",
+            c.passed ? "ok" : "error");
+    drawViolations();
+  } catch (err) {
+    message(err.message, "error");
+  } finally {
+    btn.disabled = false;
+  }
+}
+
+async function runSynth() {
+  const btn = document.getElementById("btn-synth");
+  const box = document.getElementById("synth-result");
+  try {
+    const limit = parseFloat(document.getElementById("synth-limit").value);
+    const r = await api("/api/synth", {state: qft.state, time_limit: isFinite(limit) ? limit : null});
+    btn.disabled = true;
+    box.textContent = `synthesis started (${r.note})…`;
+    const poll = async () => {
+      let s;
+      try { s = await api("/api/synth"); } catch (err) { box.textContent = err.message; btn.disabled = false; return; }
+      if (s.state === "running") { box.textContent = `synthesis running… ${s.elapsed} s`; setTimeout(poll, 1000); return; }
+      btn.disabled = false;
+      if (s.state === "error") { box.textContent = `synthesis: ${s.error}`; message("synthesis ended without a design", "error"); return; }
+      const res = s.result;
+      pushHistory();
+      qft.state = res.state;
+      buildEditors(); edited();
+      box.textContent = `synthesis ${res.status} in ${s.elapsed} s, certificate ${res.certificate.status}, ` +
+        `high-frequency gain ${res.hf_gain_db.toFixed(2)} dB; loaded into the editor (Undo returns to yours)`;
+      box.setAttribute("data-status", res.status);
+      message("synthesised design loaded", "ok");
+    };
+    setTimeout(poll, 500);
+  } catch (err) {
+    message(err.message, "error");
+  }
+}
+
+async function runSave() {
+  try {
+    const name = document.getElementById("save-name").value.trim();
+    const r = await api("/api/save", {state: qft.state, name: name || null,
+                                      overwrite: document.getElementById("save-overwrite").checked});
+    message(`saved ${r.path}`, "ok");
+  } catch (err) {
+    message(err.message, "error");
+  }
+}
+
+async function openDesign(file) {
+  // a design file read in the browser; the server validates it (and that it is this problem's)
+  try {
+    let data;
+    try { data = JSON.parse(await file.text()); } catch (e) { throw new Error(`${file.name}: invalid JSON: ${e.message}`); }
+    const r = await api("/api/design", data);
+    pushHistory();
+    qft.state = r.state;
+    buildEditors(); edited();
+    message(`opened ${file.name}`, "ok");
+  } catch (err) {
+    message(err.message, "error");
+  }
+}
+
+async function toElements() {
+  try {
+    const r = await api("/api/elements", qft.state);
+    pushHistory();
+    qft.state = r.state;
+    buildEditors(); edited();
+    message("controller as free elements (Undo returns to the structure)", "ok");
+  } catch (err) {
+    message(err.message, "error");
+  }
+}
+
+// -- interaction on the chart ----------------------------------------------------------------------
+
+function svgPoint(evt) {
+  const svg = document.getElementById("nichols");
+  const r = svg.getBoundingClientRect();
+  return [(evt.clientX - r.left) * chart.W / r.width, (evt.clientY - r.top) * chart.H / r.height];
+}
+
+function gainTarget() {
+  // what dragging L0 changes: the structure's gain parameter, else the first gain element
+  const st = qft.state.controller;
+  if (st.mode === "structure") {
+    const g = qft.problem.controller && qft.problem.controller.gain;
+    if (!g) return null;
+    const p = qft.problem.controller.params.find(q => q.name === g);
+    return {get: () => st.values[g], set: v => { st.values[g] = Math.min(p.hi, Math.max(p.lo, v)); }};
+  }
+  const e = st.elements.find(x => x.type === "gain");
+  return e ? {get: () => e.k, set: v => { e.k = v; }} : null;
+}
+
+function setupInteraction() {
+  const svg = document.getElementById("nichols");
+  const tip = document.getElementById("tooltip");
+  let drag = null;
+  svg.addEventListener("wheel", evt => {
+    evt.preventDefault();
+    const [px, py] = svgPoint(evt), x = ix(px), y = iy(py), f = evt.deltaY > 0 ? 1.15 : 1 / 1.15;
+    chart.x0 = x + (chart.x0 - x) * f; chart.x1 = x + (chart.x1 - x) * f;
+    chart.y0 = y + (chart.y0 - y) * f; chart.y1 = y + (chart.y1 - y) * f;
+    drawNichols();
+  }, {passive: false});
+  svg.addEventListener("dblclick", () => { defaultView(); drawNichols(); });
+  svg.addEventListener("pointerdown", evt => {
+    const [px, py] = svgPoint(evt);
+    if (evt.target.id === "l0-grab") {
+      const g = gainTarget();
+      if (!g) { message("no gain to drag: add a gain element"); return; }
+      pushHistory();
+      drag = {kind: "gain", py, y: iy(py), k0: g.get(), g};
+    } else {
+      drag = {kind: "pan", px, py, v: [chart.x0, chart.x1, chart.y0, chart.y1]};
+    }
+    svg.setPointerCapture(evt.pointerId);
+  });
+  svg.addEventListener("pointerup", () => { drag = null; });
+  svg.addEventListener("pointermove", evt => {
+    const [px, py] = svgPoint(evt);
+    if (drag && drag.kind === "pan") {
+      const dx = ix(px) - ix(drag.px), dy = iy(py) - iy(drag.py);
+      [chart.x0, chart.x1, chart.y0, chart.y1] = [drag.v[0] - dx, drag.v[1] - dx, drag.v[2] - dy, drag.v[3] - dy];
+      drawNichols();
+      return;
+    }
+    if (drag && drag.kind === "gain") {
+      const ddb = iy(py) - drag.y;
+      drag.g.set(drag.k0 * Math.pow(10, ddb / 20));
+      syncEditorsFromState();
+      edited();
+      return;
+    }
+    hover(px, py, evt);
+  });
+  svg.addEventListener("pointerleave", () => { tip.hidden = true; });
+
+  function hover(px, py, evt) {
+    const L = qft.loop;
+    if (!L) return;
+    let best = -1, bd = 1e9;
+    for (let i = 0; i < L.phase.length; i++) {
+      if (L.phase[i] === null || L.mag[i] === null) continue;
+      const d = Math.hypot(sx(L.phase[i]) - px, sy(L.mag[i]) - py);
+      if (d < bd) { bd = d; best = i; }
+    }
+    if (best < 0 || bd > 25) { tip.hidden = true; return; }
+    const w = L.omega[best];
+    // the design frequency nearest on a log scale: its bounds are the ones that bind here
+    let km = 0;
+    L.marks.forEach((m, k) => { if (Math.abs(Math.log(m.omega / w)) < Math.abs(Math.log(L.marks[km].omega / w))) km = k; });
+    const m = L.marks[km];
+    tip.textContent = `ω = ${fmt(w)} rad/s\n|L0| = ${L.mag[best].toFixed(2)} dB\n∠L0 = ${L.phase[best].toFixed(1)}°\n` +
+      `nearest design ω = ${m.omega}: ` + (m.violated.length ? `inside ${m.violated.join(", ")}` : "clears every bound");
+    const r = document.getElementById("view-nichols").getBoundingClientRect();
+    tip.style.left = (evt.clientX - r.left + 14) + "px";
+    tip.style.top = (evt.clientY - r.top + 14) + "px";
+    tip.hidden = false;
+  }
+}
+
+function syncEditorsFromState() {
+  for (const part of ["controller", "prefilter"]) {
+    const st = qft.state[part];
+    if (!st) continue;
+    if (st.mode === "structure") {
+      for (const p of qft.problem[part].params) {
+        const num = document.getElementById(`param-${part}-${p.name}`);
+        const sl = document.getElementById(`slider-${part}-${p.name}`);
+        if (num) num.value = +Number(st.values[p.name]).toPrecision(6);
+        if (sl) sl.value = logSlider(p.lo, p.hi, p.log)[0](st.values[p.name]);
+      }
+    } else {
+      st.elements.forEach((e, i) => {
+        for (const f of Object.keys(ELEMENT_FIELDS[e.type] || {})) {
+          const num = document.getElementById(`el-${part}-${i}-${f}`);
+          if (num) num.value = +Number(e[f]).toPrecision(6);
+        }
+      });
+    }
+  }
+}
+
+function showView(view) {
+  for (const v of ["nichols", "prefilter"]) {
+    document.getElementById(`view-${v}`).hidden = v !== view;
+    document.getElementById(`tab-${v}`).classList.toggle("active", v === view);
+  }
+  // the legend is the Nichols chart's (frequencies and bounds)
+  document.getElementById("legend").hidden = view !== "nichols";
+  if (view === "prefilter") drawPrefilter(); else drawNichols();
+}
+
+// -- start ---------------------------------------------------------------------------------------------
+
+async function start() {
+  try {
+    const [pr, b] = await Promise.all([api("/api/problem"), api("/api/bounds")]);
+    qft.problem = pr; qft.bounds = b;
+    qft.state = JSON.parse(JSON.stringify(pr.state));
+    document.getElementById("problem-name").textContent = pr.name;
+    document.getElementById("problem-description").textContent = pr.description;
+    document.getElementById("save-name").value = pr.save_to.split(/[\\/]/).pop();
+    document.getElementById("tab-prefilter").disabled = !pr.tracking.length;
+    const list = document.getElementById("spec-list");
+    for (const s of pr.specs) {
+      const li = h("li", {}, `${s.name} (${s.kind})`);
+      if (!s.nichols) li.append(h("span", {class: "note"}, ` — ${s.note}`));
+      list.append(li);
+    }
+    buildEditors();
+    drawLegend();
+    qft.loop = await api("/api/loop", qft.state);
+    defaultView();
+    drawNichols();
+    // from navigation start: the HTML, the script, the bounds, the first loop and drawing
+    qft.loadMs = performance.now();
+    document.getElementById("timing").textContent = `page load ${qft.loadMs.toFixed(0)} ms (bounds computed in ${b.ms} ms, once)`;
+    qft.ready = true;
+  } catch (err) {
+    message(err.message, "error");
+  }
+}
+
+document.getElementById("btn-check").addEventListener("click", runCheck);
+document.getElementById("btn-synth").addEventListener("click", runSynth);
+document.getElementById("btn-save").addEventListener("click", runSave);
+document.getElementById("btn-undo").addEventListener("click", undo);
+document.getElementById("btn-elements").addEventListener("click", toElements);
+document.getElementById("open-design").addEventListener("change", evt => {
+  if (evt.target.files.length) openDesign(evt.target.files[0]);
+  evt.target.value = "";
+});
+document.getElementById("show-combined").addEventListener("change", drawNichols);
+document.getElementById("show-specs").addEventListener("change", drawNichols);
+for (const b of document.querySelectorAll(".tab")) b.addEventListener("click", () => showView(b.dataset.view));
+window.addEventListener("resize", () => { if (qft.ready) showView(document.getElementById("view-prefilter").hidden ? "nichols" : "prefilter"); });
+setupInteraction();
+start();
