@@ -1,0 +1,19 @@
+"""MIMO QFT problems: an n×n uncertain plant, a diagonal controller, per-element specs.
+
+:func:`load_mimo` reads a ``qftsynth-mimo/1`` problem file, :func:`load_mimo_design` a
+``qftsynth-mimo-design/1`` design (one transfer function per channel), and :func:`check_mimo`
+certifies the design: every bounded element of S, T, S·P or C·S on a dense grid for every
+sampled plant, and the stability of the full MIMO loop in state space.
+:func:`synthesize_sequential` designs a 2×2 diagonal controller loop by loop with the SISO
+engine and returns it only when :func:`check_mimo` passes it.  See docs/mimo.md.
+"""
+
+from .check import MimoCertificate, MimoSpecResult, MimoStability, check_mimo
+from .design import MIMO_DESIGN_FORMAT, Channel, MimoDesign, load_mimo_design
+from .problem import MAPS, MIMO_FORMAT, MimoProblem, MimoSpec, is_mimo_file, load_mimo
+from .sequential import SequentialResult, synthesize_sequential
+
+__all__ = ["MIMO_FORMAT", "MIMO_DESIGN_FORMAT", "MAPS", "MimoProblem", "MimoSpec",
+           "MimoDesign", "Channel", "MimoCertificate", "MimoSpecResult", "MimoStability",
+           "load_mimo", "load_mimo_design", "is_mimo_file", "check_mimo",
+           "SequentialResult", "synthesize_sequential"]

@@ -1,0 +1,154 @@
+"""``qftsynth mimo check PROBLEM DESIGN`` and ``qftsynth mimo synth PROBLEM``.
+
+Exit codes as everywhere: 0 check passed / design certified, 1 check failed (the table says
+where), 2 bad input (``FILE: key: reason``), 3 not found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+__all__ = ["add_parser", "run_check", "run_synth"]
+
+
+def _fmt(x: float, spec: str) -> str:
+    return format(x, spec) if math.isfinite(x) else str(x)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """``qftsynth mimo check``: the per-spec, per-element worst excess and the stability of
+    the full MIMO loop; exit 0 pass, 1 fail."""
+    from .._io import atomic_write_json
+    from ..cli.common import print_table
+    from .check import check_mimo
+    from .design import load_mimo_design
+    from .problem import load_mimo
+
+    problem = load_mimo(args.problem)
+    design = load_mimo_design(args.design)
+    if design.problem and design.problem != problem.name:
+        print(f"note: design was made for problem {design.problem!r}, checking against "
+              f"{problem.name!r}", file=sys.stderr)
+    cert = check_mimo(problem, design, points=args.points, random=args.plants,
+                      seed=args.seed)
+    if args.out:
+        from pathlib import Path
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "certificate.json", cert.to_json())
+    if args.json:
+        print(json.dumps(cert.to_json(), sort_keys=True, default=str))
+        return 0 if cert.passed else 1
+    st = cert.stability
+    print(f"problem {problem.name}  design {design.name or args.design}  "
+          f"({problem.size}×{problem.size}, diagonal controller)")
+    print(f"checked {cert.plants_checked} plants x {cert.frequencies_checked} frequencies "
+          f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})")
+    rows = [[r.name, r.label, _fmt(r.worst_excess_db, ".3f"), _fmt(r.at_omega, ".4g"),
+             r.at_plant, "met" if r.met else "VIOLATED"] for r in cert.specs]
+    rows.append(["closed-loop stability (MIMO, state space)", "-",
+                 "-", "-", st.at_plant,
+                 "met" if st.stable else f"{st.unstable_plants} UNSTABLE"])
+    print_table(["spec", "element", "worst excess dB", "at omega rad/s", "at plant",
+                 "verdict"], rows)
+    print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
+    for ex in st.unstable_examples:
+        print(f"  unstable: {ex}")
+    for n in cert.notes:
+        print(f"note: {n}")
+    print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})"
+                                             if args.out else ""))
+    return 0 if cert.passed else 1
+
+
+def run_synth(args: argparse.Namespace) -> int:
+    """``qftsynth mimo synth``: sequential design, certified by the MIMO checker; exit 0
+    certified, 3 not found (never 1: a loop's infeasibility proves nothing for the MIMO
+    problem)."""
+    from pathlib import Path
+
+    from .._io import atomic_write_json
+    from ..errors import NotFoundError
+    from .problem import load_mimo
+    from .sequential import synthesize_sequential
+
+    problem = load_mimo(args.problem)
+    try:
+        res = synthesize_sequential(problem, time_limit=args.time_limit, seed=args.seed)
+    except NotFoundError as err:
+        if args.json:
+            print(json.dumps({"status": "not_found", "problem": problem.name,
+                              "reason": err.reason, "tried": err.tried}, sort_keys=True))
+        else:
+            print(f"mimo {problem.name}: NOT FOUND (infeasibility not proved)")
+            print(f"  {err.reason}")
+        return 3
+    cert = res.certificate
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "design.json", res.design.to_json() | {"status": "feasible"})
+        atomic_write_json(out / "certificate.json", cert.to_json())
+    summary = {"status": "feasible", "problem": problem.name, "time_s": round(res.elapsed, 3),
+               "order": [i + 1 for i in res.order],
+               "hf_gain_db": [float(g) for g in res.hf_gains_db],
+               "design": res.design.to_json(), "certificate": cert.to_json()}
+    if args.json:
+        print(json.dumps(summary, sort_keys=True, default=str))
+        return 0
+    print(f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s")
+    for i, g in zip(res.order, res.hf_gains_db):
+        print(f"  loop {i + 1}: HF gain {g:.2f} dB")
+    for r in cert.specs:
+        print(f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
+              f"{r.at_omega:.4g} rad/s ({r.at_plant})")
+    print(f"  MIMO loop stable on {cert.stability.plants_checked} plants, largest pole real "
+          f"part {cert.stability.worst_real_part:.4g}")
+    if args.out:
+        print(f"  wrote {Path(args.out) / 'design.json'} and certificate.json")
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    """Register ``qftsynth mimo check PROBLEM DESIGN [--json] [--out DIR] ...``."""
+    p = subparsers.add_parser(
+        "mimo", help="MIMO problems (qftsynth-mimo/1): check a diagonal design",
+        description="Square MIMO loops with a diagonal controller (docs/mimo.md).")
+    sub = p.add_subparsers(dest="mimo_command", metavar="ACTION")
+    c = sub.add_parser(
+        "check", help="certify a diagonal MIMO design on a dense check",
+        description="Check DESIGN (qftsynth-mimo-design/1) against every spec element of "
+                    "PROBLEM (qftsynth-mimo/1) on a dense frequency grid and plant sample, "
+                    "with the stability of the full MIMO loop for every sampled plant. "
+                    "Exit 0 pass, 1 fail, 2 bad input.")
+    c.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1)")
+    c.add_argument("design", help="MIMO design file (JSON, qftsynth-mimo-design/1)")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.add_argument("--out", help="write certificate.json into DIR")
+    c.add_argument("--points", type=int, help="frequencies of the dense grid")
+    c.add_argument("--plants", type=int, help="random plant members checked")
+    c.add_argument("--seed", type=int, help="seed of the checker's plant sample")
+    c.set_defaults(func=run_check)
+    s = sub.add_parser(
+        "synth", help="sequential synthesis of a diagonal controller (2×2, specs on S)",
+        description="Design loop 1 on its equivalent plants, then loop 2 with loop 1 closed, "
+                    "each by the SISO engine, and certify the pair on the MIMO checker. "
+                    "Exit 0 certified, 2 bad input, 3 not found.")
+    s.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1) with "
+                   "[controller] structure and [frequencies] design")
+    s.add_argument("--out", help="write design.json and certificate.json into DIR")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--time-limit", type=float, default=300.0,
+                   help="seconds for both loops (default 300)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the multi-starts")
+    s.set_defaults(func=run_synth)
+
+    def _help(args: argparse.Namespace) -> int:
+        p.print_help()
+        return 2
+
+    p.set_defaults(func=_help)
