@@ -46,7 +46,8 @@ def run_check(args: argparse.Namespace) -> int:
     st = cert.stability
     print(f"problem {problem.name}  design {design.name or args.design}  "
           f"({problem.size}×{problem.size}, diagonal controller)")
-    print(f"checked {cert.plants_checked} plants x {cert.frequencies_checked} frequencies "
+    n = cert.plants_checked
+    print(f"checked {n} plant{'' if n == 1 else 's'} x {cert.frequencies_checked} frequencies "
           f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})")
     rows = [[r.name, r.label, _fmt(r.worst_excess_db, ".3f"), _fmt(r.at_omega, ".4g"),
              r.at_plant, "met" if r.met else "VIOLATED"] for r in cert.specs]

@@ -251,8 +251,9 @@ def _finite(x: float) -> float | None:
 def _print_summary(s: dict, out) -> None:
     o = s["objectives"]
     caveat = "stability_caveat" in s["certificate"]
+    n = s["certificate"]["plants_checked"]
     print(f"problem {s['problem']}: {s['status'].upper()} (certified by the checker: "
-          f"{s['certificate']['plants_checked']} plants x "
+          f"{n} plant{'' if n == 1 else 's'} x "
           f"{s['certificate']['frequencies_checked']} frequencies"
           + ("; closed-loop stability not proved, see below)" if caveat else ")"))
     if caveat:
