@@ -45,8 +45,24 @@ def reject_huge_integers(data: object, key: str = "") -> None:
 def did_you_mean(name: str, choices: Iterable[str]) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``choices`` to a misspelt ``name``, or ''
     when none is close (difflib's ratio of at least 0.6): a guess only where one is likely."""
-    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1)
+    choices = [str(c) for c in choices]
+    # a slip of case (kI for ki) is the likeliest of all, and difflib's ratio can miss it
+    same = [c for c in choices if c.lower() == str(name).lower()]
+    close = same or difflib.get_close_matches(str(name), choices, n=1)
     return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def unused_name_hint(name: str, names: Iterable[str], ranged: Collection[str]) -> str:
+    """The hint for a range given to ``name`` that the expression does not use: where a close
+    name of the expression has no range, either spelling may be the slip, so both are named
+    (the expression's is not assumed right)."""
+    free = [n for n in names if n not in ranged]
+    hint = did_you_mean(name, free)
+    if not hint:
+        return did_you_mean(name, names)
+    other = hint[len("; did you mean "):-1]
+    return (f"; the expression's {other} has no range: one of the two is misspelt (rename "
+            f"{name!r} here, or {other} in the expression)")
 
 
 def unknown_key(name: str, allowed: Iterable[str], *, lead: str = "unknown key",

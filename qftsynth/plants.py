@@ -42,7 +42,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._validate import csv_number, did_you_mean, finite_number
+from ._validate import csv_number, did_you_mean, finite_number, unused_name_hint
 from .errors import InputError
 from .expr import Expression, parse_expression
 
@@ -1143,7 +1143,7 @@ def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, di
         has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
                else "it has no parameters")
         raise InputError(f"parameter {first!r} does not appear in the expression ({has})"
-                         f"{did_you_mean(first, e.parameters)}", key=f"params.{first}")
+                         f"{unused_name_hint(first, e.parameters, params)}", key=f"params.{first}")
     return _split_named(e.parameters, params)
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import did_you_mean, finite_number
+from ._validate import did_you_mean, finite_number, unused_name_hint
 from .errors import InputError
 
 # the private node classes too: simplification walks the expression tree
@@ -81,7 +81,7 @@ class Structure:
                 has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
                        else "it has no parameters")
                 raise InputError(f"{name!r} does not appear in the structure ({has})"
-                                 f"{did_you_mean(name, e.parameters)}", key=key)
+                                 f"{unused_name_hint(name, e.parameters, params)}", key=key)
             ranges[name] = _range(v, key)
         for name in e.parameters:
             if name not in ranges:

@@ -317,3 +317,21 @@ def test_family_given_as_a_function_counts_its_members_once():
     assert len(labels) == len(set(labels)) < 5 ** 2 + 200 + 1
     assert labels[sample.nominal_index] == fam.labels[fam.nominal_index]
     assert len(sample.rational_models()) == sample.size
+
+
+def test_a_range_for_a_name_the_expression_spells_otherwise_names_both() -> None:
+    # 'tau' has a range, the expression says 'tua': either may be the slip, so the message
+    # must not tell the user to rename the right one to the typo
+    with pytest.raises(InputError) as err:
+        PlantSet.from_expression("k/(tua*s + 1)", {"k": [1, 2], "tau": [1, 2]})
+    assert "'tua' has no range" in str(err.value) and "rename 'tau' here" in str(err.value)
+
+
+def test_a_slip_of_case_gets_its_match() -> None:
+    from qftsynth.structures import Structure
+
+    with pytest.raises(InputError, match="'ki' has no range"):
+        Structure.parse("(kp*s + ki)/s", {"kp": [0, 1], "kI": [0, 1]})
+    from qftsynth._validate import did_you_mean
+
+    assert did_you_mean("KP", ["ki", "kp"]) == "; did you mean 'kp'?"
