@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_number, reject_huge_integers
+from .._validate import finite_number, reject_huge_integers, unknown_key
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 
@@ -144,7 +144,7 @@ def mimo_design_from_dict(data: object) -> MimoDesign:
                          f"{MIMO_DESIGN_FORMAT!r}", key="format")
     for k in data:
         if k not in _KEYS:
-            raise InputError(f"unknown key (expected one of {', '.join(_KEYS)})", key=k)
+            raise InputError(unknown_key(str(k), _KEYS), key=k)
     for k in ("problem", "name", "description"):
         if not isinstance(data.get(k, ""), str):
             raise InputError("must be a string", key=k)

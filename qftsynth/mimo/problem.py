@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_number, reject_huge_integers
+from .._validate import did_you_mean, finite_number, reject_huge_integers, unknown_key
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 from ..problem import read_toml
@@ -278,7 +278,7 @@ def _known_keys(table: Mapping, allowed: tuple[str, ...], prefix: str) -> None:
     for k in table:
         if k not in allowed:
             where = f"{prefix}.{k}" if prefix else str(k)
-            raise InputError(f"unknown key (expected one of {', '.join(allowed)})", key=where)
+            raise InputError(unknown_key(str(k), allowed), key=where)
 
 
 def _number(v: object, key: str, *, positive: bool = False, allow_inf: bool = False) -> float:
@@ -456,7 +456,7 @@ def _elements(raw: object, n: int, key: str) -> tuple[tuple[int, int], ...]:
         if raw not in ELEMENT_SETS:
             raise InputError(f"unknown element set {raw!r}; expected one of "
                              f"{', '.join(ELEMENT_SETS)} or a list of [row, column] pairs "
-                             "(1-based)", key=key)
+                             f"(1-based){did_you_mean(raw, ELEMENT_SETS)}", key=key)
         pairs = [(i, j) for i in range(n) for j in range(n)
                  if raw == "all" or (raw == "diagonal") == (i == j)]
         if not pairs:
@@ -489,7 +489,8 @@ def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
             raise InputError("missing required key", key=f"{prefix}.{k}")
     m = raw["map"]
     if m not in MAPS:
-        raise InputError(f"unknown map {m!r}; expected one of {', '.join(MAPS)}",
+        raise InputError(f"unknown map {m!r}; expected one of {', '.join(MAPS)}"
+                         f"{did_you_mean(str(m), MAPS)}",
                          key=f"{prefix}.map")
     elements = _elements(raw["elements"], n, f"{prefix}.elements")
     bound = Weight.parse(raw["bound"], key=f"{prefix}.bound", base=base)
