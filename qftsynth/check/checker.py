@@ -1942,7 +1942,8 @@ def _stability(problem: Problem, design: Design, sample: PlantSet, models, cnum,
         H = _sensor_at(problem.sensor, omega)
         lr = loop_response(design, P, omega, H)
         L = lr.C_total * P * (1.0 if H is None else H[None, :])
-        bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden)
+        bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden,
+                                                problem.plant.measured_frequencies)
         unstable = [int(i) for i in np.flatnonzero(bad)]
         notes_frd = [f"{sample.labels[i]}: Nyquist test undecided ({why})"
                      for i, why in enumerate(undecided) if why]
@@ -2010,7 +2011,8 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, se
 
 
 def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
-                           cnum: np.ndarray, cden: np.ndarray) -> tuple[np.ndarray, list[str]]:
+                           cnum: np.ndarray, cden: np.ndarray,
+                           measured: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
     """Closed-loop stability of measured plants by the Nyquist winding on their grid.
 
     Parameters
@@ -2022,6 +2024,13 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     omega : ndarray
     cnum, cden : ndarray
         The controller (its right-half-plane poles and integrators enter the count).
+    measured : ndarray, optional
+        The measured frequencies (those of ``omega`` where the data are known).  Between two
+        of them a member is interpolated along the shorter arc of its phase, so its winding
+        there is fixed by the data only when its phase moves by less than π/2 from one
+        measured point to the next or the loop is small there (the rule
+        :func:`nyquist_unstable_count` applies to its own grid); otherwise the count is
+        undecided (:func:`_measured_phase_step`).
 
     Returns
     -------
@@ -2034,9 +2043,13 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     c_rhp, c_origin = _rhp_and_origin(cnum, cden)
     bad = np.zeros(L.shape[0], dtype=bool)
     undecided = []
+    at = (np.flatnonzero(np.isin(omega, measured)) if measured is not None
+          else np.zeros(0, dtype=int))
     for i in range(L.shape[0]):
         k_p = _low_frequency_integrators(P[i], omega)
         why = _nyquist_undecidable(L[i], k_p + c_origin)
+        if not why and at.size > 1:
+            why = _measured_phase_step(L[i], P[i], omega, at)
         undecided.append(why)
         if why:
             bad[i] = True
@@ -2077,7 +2090,8 @@ def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet
     H = _sensor_at(problem.sensor, omega)
     lr = loop_response(design, P, omega, H)
     L = lr.C_total * P * (1.0 if H is None else H[None, :])
-    bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden)
+    bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden,
+                                            problem.plant.measured_frequencies)
     n = sample.size
     n_open = sum(1 for why in undecided if why)
     n_unstable = int(np.sum(bad)) - n_open
@@ -2088,7 +2102,7 @@ def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet
     if n_open:
         why = next(w for w in undecided if w)
         parts = [f"{head}; closed-loop stability not certified: {n_open} of the {n} members' "
-                 f"Nyquist counts are incomplete (data do not reach ω→0/∞; e.g. {why})"]
+                 f"Nyquist counts are undecided (e.g. {why})"]
         if n_unstable:
             parts.append(f"{n_unstable} counted unstable")
         if n_open < n:
@@ -2123,6 +2137,29 @@ def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:
     n = max(2, omega.size // 20)
     slope = np.polyfit(np.log10(omega[:n]), 20 * np.log10(np.abs(P[:n])), 1)[0]
     return int(max(0, round(-slope / 20.0)))
+
+
+def _measured_phase_step(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
+                         at: np.ndarray) -> str:
+    """Why the data do not fix the winding of ``1 + L`` between two measured points, or ''.
+
+    Between two measured points the checker's grid interpolates a member along the shorter
+    arc of its phase, and the count inherits that choice.  Where the member's phase steps by
+    more than π/2 from one measured point to the next (low-coherence data, a mode between two
+    points) the other way round is as consistent with the data; where the loop is not small
+    there (|L| ≥ 0.5 at either point, the level the count needs at the top of the data), it
+    moves ``1 + L`` round −1 the other way and changes the count by a turn.  The controller
+    cannot settle it: its own phase is known exactly on the dense grid, the plant's is not.
+    """
+    step = np.abs(np.angle(P[at][1:] / P[at][:-1]))
+    big = np.maximum(np.abs(L[at][1:]), np.abs(L[at][:-1])) >= 0.5
+    risky = np.flatnonzero((step > np.pi / 2) & big)
+    if not risky.size:
+        return ""
+    j = int(risky[np.argmax(step[risky])])
+    return (f"the measured phase steps by {math.degrees(step[j]):.0f}° between "
+            f"{omega[at[j]]:.4g} and {omega[at[j + 1]]:.4g} rad/s where |L| ≥ 0.5 "
+            f"({risky.size} such steps): the data do not fix the winding there")
 
 
 def _nyquist_undecidable(L: np.ndarray, integrators: int) -> str:

@@ -317,7 +317,8 @@ def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
                 continue        # outside the set so far: no need to decide it
             k = math.sqrt(a * b)
             bad, _ = measured_loop_verdicts(k * L1[i:i + 1], oracle.P_plant[i:i + 1], w,
-                                            k * np.asarray(cnum0, float), cden0)
+                                            k * np.asarray(cnum0, float), cden0,
+                                            getattr(oracle, "measured", None))
             if not bad[0]:
                 if own and own[-1][1] == a:
                     own[-1] = (own[-1][0], b)   # a crossing that does not change the count

@@ -160,11 +160,12 @@ class MeasuredStability:
     """
 
     def __init__(self, rational: "StabilityOracle", P: np.ndarray, omega: np.ndarray,
-                 sensor: np.ndarray | None = None):
+                 sensor: np.ndarray | None = None, measured: np.ndarray | None = None):
         self.rational = rational
         self.P_plant = P
         self.L_plant = P if sensor is None else P * sensor[None, :]
         self.omega = omega
+        self.measured = measured
 
     def measured_unstable(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
         """Indices of the measured design plants whose loop is not proved stable."""
@@ -176,7 +177,7 @@ class MeasuredStability:
         if not np.all(np.isfinite(C)):
             return np.arange(self.P_plant.shape[0])
         bad, _ = measured_loop_verdicts(self.L_plant * C[None, :], self.P_plant, self.omega,
-                                        cnum, cden)
+                                        cnum, cden, self.measured)
         return np.flatnonzero(bad)
 
     def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
@@ -296,8 +297,12 @@ class DesignSet:
             c, (lo, hi) = self.problem.check, self.problem.plant.frequency_range
             w = np.logspace(math.log10(max(c.omega_min, lo)), math.log10(min(c.omega_max, hi)),
                             c.points)
+            # the measured points are on the oracle's grid, as on the checker's: the count is
+            # decided there only where the data fix the winding (checker._measured_phase_step)
+            measured = self.problem.plant.measured_frequencies
+            w = np.unique(np.concatenate([w, measured[(measured >= w[0]) & (measured <= w[-1])]]))
             self.oracle = MeasuredStability(self.oracle, self.problem.plant.response(w), w,
-                                            self.problem.sensor_response(w))
+                                            self.problem.sensor_response(w), measured)
         self.P = self.responses(self.omega)
 
     def responses(self, omega: np.ndarray) -> np.ndarray:
