@@ -112,7 +112,7 @@ def test_stability_caveat_is_in_the_certificate_and_the_verdict():
     # |L| = 0.52 at 20 kHz: the data cannot make the Nyquist count, for any member
     assert not cert.stable and cert.status == "fail"
     assert "closed-loop stability not certified: 125 of the 125 members' Nyquist counts are " \
-           "incomplete" in cert.stability_caveat
+           "undecided" in cert.stability_caveat
     assert cert.stability_caveat.startswith("magnitude specs checked on the measured grid")
     # the controller's pole pair at 39.6 rad/s lies below the data (125.7 rad/s)
     assert "below the data (slowest 39.63 rad/s)" in cert.stability_caveat
