@@ -962,10 +962,15 @@ class Spec:
                              f"{', '.join(names)}{did_you_mean(kind, names)}", key="kind")
         known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
                  *RMS_KEYS, *RP_KEYS}
+        # the list offered is this kind's keys (a key of another kind is caught below, with
+        # its own reason); 28 keys of every kind would bury the few that apply
+        own = ["kind", "bound", "lower", "upper", "form", "band", "name",
+               *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS,
+                 "robust_performance": RP_KEYS}.get(kind, ())]
         for key in raw:
             if key not in known:
-                raise InputError(unknown_key(str(key), sorted(known),
-                                             valid_elsewhere=any_spec_key()), key=str(key))
+                raise InputError(unknown_key(str(key), own, valid_elsewhere=any_spec_key()),
+                                 key=str(key))
         band = raw.get("band")
         if band is not None:
             band = parse_band(band)
