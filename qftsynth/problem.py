@@ -24,7 +24,7 @@ from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .sampling import Sampling
 from .schema import PROBLEM_SCHEMA, Field, Table
-from .specs import ESO_KINDS, QFT_KINDS, ParameterWeight, Spec
+from .specs import ESO_KINDS, QFT_KINDS, ParameterWeight, Spec, spec_kind_keys
 from .structures import OrderSearch, Structure
 
 __all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
@@ -411,8 +411,14 @@ def _validate(data: object, table: Table, prefix: str) -> None:
                 raise InputError(f"must be {' or '.join(table.value_types)}, got {_tname(v)}",
                                  key=key(k))
         return
+    kind_keys = (spec_kind_keys(data["kind"]) if prefix.startswith("spec[")
+                 and isinstance(data.get("kind"), str) else None)
     for k, v in data.items():
         if k not in table.fields:
+            if kind_keys is not None:
+                # a spec's own kind's keys, not the 28 of every kind
+                raise InputError(unknown_key(k, kind_keys, lead=f"unknown key for kind "
+                                             f"{data['kind']}"), key=key(k))
             raise InputError(unknown_key(k, table.fields), key=key(k))
         item = table.fields[k]
         if isinstance(item, Table):

@@ -964,9 +964,7 @@ class Spec:
                  *RMS_KEYS, *RP_KEYS}
         # the list offered is this kind's keys (a key of another kind is caught below, with
         # its own reason); 28 keys of every kind would bury the few that apply
-        own = ["kind", "bound", "lower", "upper", "form", "band", "name",
-               *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS,
-                 "robust_performance": RP_KEYS}.get(kind, ())]
+        own = spec_kind_keys(kind) or sorted(known)
         for key in raw:
             if key not in known:
                 raise InputError(unknown_key(str(key), own, valid_elsewhere=any_spec_key()),
@@ -1050,6 +1048,26 @@ MARGIN_KEYS = {"gain_margin": ("kind", "value", "unit", "name"),
                "phase_margin": ("kind", "value", "unit", "name"),
                "crossover": ("kind", "min", "max", "name")}
 """Keys of each margin kind in a ``[[spec]]`` table."""
+
+
+def spec_kind_keys(kind: str) -> tuple[str, ...] | None:
+    """The keys a ``[[spec]]`` table of ``kind`` takes (None for an unknown kind): what an
+    unknown-key message lists, rather than every key of every kind."""
+    from .timespecs import DISTURBANCE_STEP_KEYS
+
+    if kind in MARGIN_KEYS:
+        return MARGIN_KEYS[kind]
+    if kind == "step":
+        return ("kind", "overshoot", "settling_time", "band", "form", "name")
+    if kind == "steady_state_error":
+        return ("kind", "input", "bound", "band", "name")
+    if kind == "disturbance_step":
+        return DISTURBANCE_STEP_KEYS
+    if kind not in SPEC_KINDS:
+        return None
+    return ("kind", "bound", "lower", "upper", "form", "band", "name",
+            *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS,
+              "robust_performance": RP_KEYS}.get(kind, ()))
 
 
 def _margin_spec(raw: Mapping) -> "Spec":

@@ -335,3 +335,28 @@ def test_a_slip_of_case_gets_its_match() -> None:
     from qftsynth._validate import did_you_mean
 
     assert did_you_mean("KP", ["ki", "kp"]) == "; did you mean 'kp'?"
+
+
+def test_an_unknown_spec_key_lists_its_kinds_keys_only(check_exits_2) -> None:
+    from qftsynth.specs import spec_kind_keys
+
+    assert spec_kind_keys("gain_margin") == ("kind", "value", "unit", "name")
+    assert "w1" in spec_kind_keys("robust_performance") and spec_kind_keys("nope") is None
+    _, err = check_exits_2(textwrap.dedent("""\
+        format = "qftsynth-problem/1"
+        name = "x"
+        [plant]
+        expr = "1/(s+1)"
+        [frequencies]
+        design = [1]
+        [[spec]]
+        kind = "stability"
+        bound = 1.2
+        bnad = [0, 1]
+        [controller]
+        structure = "k"
+        params = { k = [0.1, 10] }
+        """), {"format": "qftsynth-design/1", "controller": {"num": [1.0], "den": [1.0]}})
+    assert "spec[0].bnad" in err
+    assert "unknown key for kind stability (expected one of kind, bound, lower, upper, form, " \
+           "band, name); did you mean 'band'?" in err
