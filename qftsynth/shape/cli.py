@@ -38,6 +38,12 @@ def _cmd_shape(args: argparse.Namespace) -> int:
         import webbrowser
 
         webbrowser.open(server.url)
+    # Ctrl-C is how the page is stopped (the docs and the banner say so): a process started
+    # in the background of a non-interactive shell inherits SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt for it, so the handler is set here, whatever was inherited
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
