@@ -5,12 +5,13 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Collection, Iterable, Sequence
+from pathlib import Path
 
 from .errors import InputError
 from .schema import PROBLEM_SCHEMA
 
 __all__ = ["finite_number", "reject_huge_integers", "unknown_key", "did_you_mean", "any_spec_key",
-           "csv_number"]
+           "csv_number", "unused_name_hint", "read_input_text"]
 
 INT_LIMIT = 2 ** 63
 """TOML integers are 64-bit; JSON ones are held to the same limit."""
@@ -101,3 +102,31 @@ def csv_number(cell: str, column: int, header: Sequence[str]) -> float:
     if not math.isfinite(value):
         raise InputError(f"non-finite value {text!r} in {where}")
     return value
+
+
+def read_input_text(path: str | Path, *, max_bytes: int, what: str) -> str:
+    """The UTF-8 text of an input file (a problem, a design), size-limited.
+
+    Raises
+    ------
+    InputError
+        ``FILE: reason``: missing, unreadable, a directory (not ``what``), larger than
+        ``max_bytes``, not UTF-8.
+    """
+    path = Path(path)
+    name = str(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise InputError("file not found", file=name) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=name) from None
+    if path.is_dir():
+        raise InputError(f"is a directory, not {what}", file=name)
+    if size > max_bytes:
+        raise InputError(f"file is {size} bytes, larger than the {max_bytes} accepted",
+                         file=name)
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", file=name) from None

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import did_you_mean, reject_huge_integers, unknown_key
+from ._validate import did_you_mean, read_input_text, reject_huge_integers, unknown_key
 from .errors import InputError
 from .expr import Expression, parse_expression
 from .plants import PlantSet
@@ -263,23 +263,10 @@ def read_toml(path: str | Path) -> dict:
     InputError
         ``FILE: reason``: missing, unreadable, a directory, too large, not UTF-8, invalid TOML.
     """
-    path = Path(path)
+    text = read_input_text(path, max_bytes=MAX_FILE_BYTES, what="a problem file")
     name = str(path)
     try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise InputError("file not found", file=name) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=name) from None
-    if path.is_dir():
-        raise InputError("is a directory, not a problem file", file=name)
-    if size > MAX_FILE_BYTES:
-        raise InputError(f"file is {size} bytes, larger than the {MAX_FILE_BYTES} accepted",
-                         file=name)
-    try:
-        return tomllib.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError("not UTF-8 text", file=name) from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"invalid TOML: {err}", file=name) from None
     except RecursionError:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_number, reject_huge_integers, unknown_key
+from .._validate import finite_number, read_input_text, reject_huge_integers, unknown_key
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 
@@ -107,21 +107,9 @@ def load_mimo_design(path: str | Path) -> MimoDesign:
     """Read and validate a MIMO design file; errors are ``FILE: key: reason`` (exit 2)."""
     path = Path(path)
     name = str(path)
+    text = read_input_text(path, max_bytes=MAX_DESIGN_BYTES, what="a design file")
     try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise InputError("file not found", file=name) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=name) from None
-    if path.is_dir():
-        raise InputError("is a directory, not a design file", file=name)
-    if size > MAX_DESIGN_BYTES:
-        raise InputError(f"file is {size} bytes, larger than the {MAX_DESIGN_BYTES} accepted",
-                         file=name)
-    try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError("not UTF-8 text", file=name) from None
+        data = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as err:
         raise InputError(f"invalid JSON: {err}", file=name) from None
     try:
