@@ -14,22 +14,21 @@ s).  Errors are ``FILE: key: reason`` (exit 2).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_number, read_input_text, reject_huge_integers, unknown_key
+from .._validate import finite_number, reject_huge_integers, unknown_key
+from ..design import read_design_json
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 
 __all__ = ["MIMO_DESIGN_FORMAT", "Channel", "MimoDesign", "load_mimo_design",
-           "mimo_design_from_dict", "MAX_DESIGN_BYTES"]
+           "mimo_design_from_dict"]
 
 MIMO_DESIGN_FORMAT = "qftsynth-mimo-design/1"
-MAX_DESIGN_BYTES = 5_000_000
 _KEYS = ("format", "problem", "name", "description", "controller", "parameters", "status",
          "certificate")
 MAX_COEFFS = 200
@@ -107,11 +106,8 @@ def load_mimo_design(path: str | Path) -> MimoDesign:
     """Read and validate a MIMO design file; errors are ``FILE: key: reason`` (exit 2)."""
     path = Path(path)
     name = str(path)
-    text = read_input_text(path, max_bytes=MAX_DESIGN_BYTES, what="a design file")
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as err:
-        raise InputError(f"invalid JSON: {err}", file=name) from None
+    # the single-loop designs' reader: the same limits and messages
+    data = read_design_json(path)
     try:
         design = mimo_design_from_dict(data)
     except InputError as err:
