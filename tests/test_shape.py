@@ -32,7 +32,17 @@ ROOT = Path(__file__).resolve().parents[1]
 EX1 = ROOT / "problems" / "toolbox_ex1.toml"
 EX2 = ROOT / "problems" / "toolbox_ex2.toml"
 MANUAL1 = ROOT / "problems" / "designs" / "toolbox_ex1_manual.json"
-IMAGES = ROOT / "docs" / "images"
+
+
+
+def _screenshots(tmp_path: Path) -> Path:
+    """Where the browser tests put their screenshots: ``$QFTSYNTH_SCREENSHOTS`` (the docs'
+    pictures are made with ``QFTSYNTH_SCREENSHOTS=docs/images``), else the test's own folder —
+    a test run leaves the tracked images alone."""
+    where = os.environ.get("QFTSYNTH_SCREENSHOTS")
+    out = Path(where) if where else tmp_path
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 class Client:
@@ -534,8 +544,7 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         ActionChains(browser).move_to_element(mark).perform()
         tip = browser.find_element(By.ID, "tooltip")
         assert tip.is_displayed() and "rad/s" in tip.text and "dB" in tip.text
-        IMAGES.mkdir(parents=True, exist_ok=True)
-        browser.save_screenshot(str(IMAGES / "workbench-nichols.png"))
+        browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-nichols.png"))
         # an out-of-range value: a clear message on the page, nothing else changes
         n = _set_param(browser, "param-controller-z", -5)
         WebDriverWait(browser, 30).until(
@@ -616,6 +625,6 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
         assert browser.find_elements(By.CSS_SELECTOR, "path.tracking-upper")
         assert browser.find_elements(By.CSS_SELECTOR, "path.tracking-lower")
         assert browser.find_element(By.ID, "ft-band").get_attribute("d").count("L") > 100
-        browser.save_screenshot(str(IMAGES / "workbench-prefilter.png"))
+        browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-prefilter.png"))
     finally:
         server.stop()
