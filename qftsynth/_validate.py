@@ -46,24 +46,29 @@ def reject_huge_integers(data: object, key: str = "") -> None:
 def did_you_mean(name: str, choices: Iterable[str]) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``choices`` to a misspelt ``name``, or ''
     when none is close (difflib's ratio of at least 0.6): a guess only where one is likely."""
+    close = closest_name(name, choices)
+    return f"; did you mean {close!r}?" if close is not None else ""
+
+
+def closest_name(name: str, choices: Iterable[str]) -> str | None:
+    """The one of ``choices`` that ``name`` most likely misspells, or None."""
     choices = [str(c) for c in choices]
     # a slip of case (kI for ki) is the likeliest of all, and difflib's ratio can miss it
     same = [c for c in choices if c.lower() == str(name).lower()]
     close = same or difflib.get_close_matches(str(name), choices, n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    return close[0] if close else None
 
 
 def unused_name_hint(name: str, names: Iterable[str], ranged: Collection[str]) -> str:
     """The hint for a range given to ``name`` that the expression does not use: where a close
     name of the expression has no range, either spelling may be the slip, so both are named
     (the expression's is not assumed right)."""
-    free = [n for n in names if n not in ranged]
-    hint = did_you_mean(name, free)
-    if not hint:
+    names = list(names)
+    other = closest_name(name, [n for n in names if n not in ranged])
+    if other is None:
         return did_you_mean(name, names)
-    other = hint[len("; did you mean "):-1]
-    return (f"; the expression's {other} has no range: one of the two is misspelt (rename "
-            f"{name!r} here, or {other} in the expression)")
+    return (f"; the expression's {other!r} has no range: one of the two is misspelt (rename "
+            f"{name!r} here, or {other!r} in the expression)")
 
 
 def unknown_key(name: str, allowed: Iterable[str], *, lead: str = "unknown key",

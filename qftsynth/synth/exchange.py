@@ -774,7 +774,8 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
     # (kp, ki, kd) is the gain: scanned by multiplying all of them by one factor, where one of
     # them ranges from 0 (no log scale then tells the search which size to try; structures
     # with positive ranges keep their searches as they were)
-    group = [inner.index(n) for n in gain_group(structure, inner)] if gi is None else []
+    group = ([inner.index(n) for n in gain_group(structure, inner)]
+             if gi is None and from_zero else [])
     if not any(j in from_zero for j in group):
         group = []
     s = 1j * omega
