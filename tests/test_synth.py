@@ -67,17 +67,22 @@ def test_same_seed_same_design(ex1, ex1_design):
 
 @pytest.mark.slow
 def test_ex2_certified_below_published_automatic_designs(problems):
-    ex2 = _light(problems / "toolbox_ex2.toml")
+    # the bundled problem's plant sample (2000, not the light 400): tracking binds at the
+    # band's end, 15 rad/s, with ~0.01 dB to spare on each side of the prefilter's window, and
+    # its worst plant there lies inside the k = 10 edge (a ≈ 1.3–1.5) — a 400-plant sample
+    # certifies a 128.84 dB design that a fresh 300-plant sample rejects by +0.007 dB, which
+    # is the property `_reverify` tests
+    ex2 = _light(problems / "toolbox_ex2.toml", plants=2000)
     d = synthesize(ex2, backend="convex", seed=0)
     _reverify(ex2, d)
     hf = d.parameters["synthesis"]["objectives"]["hf_gain_db"]
     assert hf < GA_DB
     assert d.prefilter is not None and d.prefilter.relative_degree == 2
-    # 129.39 dB on this light check and with the full one of `qftsynth synth
-    # problems/toolbox_ex2.toml`, since the checker and the design set include the tracking
-    # band's end (15 rad/s): the 129.08 dB design found before violates tracking there by
-    # +0.007 dB on the dense check
-    assert hf == pytest.approx(129.39, abs=0.02)
+    # 128.96 dB with the full check of `qftsynth synth problems/toolbox_ex2.toml`, since the
+    # prefilter's window includes the tracking band's end exactly (before, 15 rad/s rounded
+    # past the band and the window was fitted without it: 129.39 dB after two margin
+    # doublings)
+    assert hf == pytest.approx(128.96, abs=0.02)
 
 
 @pytest.mark.slow

@@ -251,4 +251,8 @@ def band_grid(spec: Spec, omega_range: tuple[float, float], points: int = 300) -
     lo, hi = omega_range
     if spec.band is not None:
         lo, hi = max(lo, spec.band[0]), min(hi, spec.band[1])
-    return np.logspace(math.log10(lo), math.log10(hi), points)
+    w = np.logspace(math.log10(lo), math.log10(hi), points)
+    # the ends exactly: logspace's last point can round past the band's end (15 comes out as
+    # 15.000000000000004), and ``Spec.in_band`` would then drop the end the checker checks
+    w[0], w[-1] = lo, hi
+    return w
