@@ -91,6 +91,24 @@ class SpecResult:
                 **({"at_time": _finite(self.at_time)} if not math.isnan(self.at_time)
                    else {})}
 
+    @classmethod
+    def from_json(cls, data: dict) -> "SpecResult":
+        """The inverse of :meth:`to_json`: ``SpecResult.from_json(r.to_json()).to_json() ==
+        r.to_json()``.  The plant's index into the checked sample is not in the JSON (its
+        name is): it comes back as −1."""
+        r = cls(kind=str(data["kind"]), name=str(data["name"]),
+                worst_excess_db=_number(data["worst_excess_db"]),
+                at_omega=_number(data["at_omega"]), at_plant=str(data["at_plant"]),
+                at_plant_index=-1, applicable=bool(data["applicable"]),
+                note=str(data.get("note", "")), value=_number(data.get("value")),
+                excess=_number(data.get("excess")), unit=str(data.get("unit", "")),
+                at_time=_number(data.get("at_time")))
+        if "met" in data and bool(data["met"]) != r.met:
+            # the verdict is derived from the excess: a file where they disagree was edited
+            raise ValueError(f"spec {r.name!r}: 'met' is {data['met']} but the worst excess "
+                             f"{r.worst_excess_db:g} dB says {r.met}")
+        return r
+
 
 @dataclass(frozen=True)
 class RealisabilityResult:
@@ -137,6 +155,14 @@ class RealisabilityResult:
         return {"name": self.name, "spread_excess_db": _finite(self.spread_excess_db),
                 "at_omega": _finite(self.at_omega), "best_margin_db": _finite(self.best_margin_db),
                 "realisable": self.realisable, **({"note": self.note} if self.note else {})}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "RealisabilityResult":
+        """The inverse of :meth:`to_json`."""
+        return cls(name=str(data["name"]), spread_excess_db=_number(data["spread_excess_db"]),
+                   at_omega=_number(data["at_omega"]),
+                   best_margin_db=_number(data["best_margin_db"]),
+                   note=str(data.get("note", "")))
 
 
 @dataclass(frozen=True)
@@ -225,10 +251,48 @@ class Certificate:
             "notes": list(self.notes),
         }
 
+    @classmethod
+    def from_json(cls, data: dict) -> "Certificate":
+        """The certificate of a ``qftsynth check --json`` object or a design file's
+        ``certificate``: the inverse of :meth:`to_json` (its JSON comes back byte for byte;
+        the per-frequency curves, which the JSON does not hold, are empty).
+
+        Raises
+        ------
+        KeyError, ValueError, TypeError
+            A key missing, or a value of the wrong type or inconsistent with the others.
+        """
+        caveat = str(data.get("stability_caveat", ""))
+        if data.get("stability_proved") is False and not caveat:
+            raise ValueError("'stability_proved' is false but there is no 'stability_caveat'")
+        lo, hi = data["omega_range"]
+        return cls(status=str(data["status"]), stable=bool(data["stable"]),
+                   unstable_plants=int(data["unstable_plants"]),
+                   plants_checked=int(data["plants_checked"]),
+                   frequencies_checked=int(data["frequencies_checked"]),
+                   specs=tuple(SpecResult.from_json(r) for r in data["specs"]),
+                   unstable_examples=tuple(str(x) for x in data["unstable_examples"]),
+                   stability_method=str(data["stability_method"]),
+                   omega_range=(float(lo), float(hi)), seed=int(data["seed"]),
+                   notes=tuple(str(x) for x in data["notes"]),
+                   prefilter_realisability=tuple(
+                       RealisabilityResult.from_json(r)
+                       for r in data.get("prefilter_realisability", ())),
+                   stability_caveat=caveat)
+
 
 def _finite(x: float):
     return float(x) if math.isfinite(x) else (None if math.isnan(x) else
                                               ("inf" if x > 0 else "-inf"))
+
+
+def _number(x: object) -> float:
+    """The inverse of :func:`_finite`: None is NaN, ``"inf"``/``"-inf"`` are ±∞."""
+    if x is None:
+        return math.nan
+    if isinstance(x, str) and x not in ("inf", "-inf"):
+        raise ValueError(f"expected a number, 'inf' or '-inf', not {x!r}")
+    return float(x)  # type: ignore[arg-type]
 
 
 # -- loop algebra on frequency responses -----------------------------------------------------
