@@ -42,6 +42,17 @@ from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .problem import Problem, load_problem
 from .specs import Spec, Weight
+from .status import (
+    FAIL,
+    FAILED,
+    FEASIBLE,
+    INFEASIBLE,
+    NOT_FOUND,
+    PASS,
+    UNCHECKED,
+    CheckStatus,
+    Status,
+)
 from .structures import Structure
 
 __version__ = "0.1.0"
@@ -58,6 +69,9 @@ __all__ = [
     "make_problem",
     # synthesis and certification
     "synthesize", "check_design", "Certificate", "SpecResult",
+    # statuses
+    "Status", "CheckStatus", "FEASIBLE", "INFEASIBLE", "NOT_FOUND", "FAILED", "UNCHECKED",
+    "PASS", "FAIL",
     # ESO
     "ExtendedStateObserver",
     # errors

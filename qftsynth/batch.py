@@ -19,6 +19,7 @@ from ._io import OutputFolder, atomic_write_json, atomic_write_text
 from .errors import InfeasibleError, InputError, NotFoundError, SolverError
 from .parallel import Executor, parallel_map
 from .problem import FORMAT, load_problem
+from .status import Status
 
 __all__ = ["BatchItem", "find_problems", "run_batch", "add_parser"]
 
@@ -29,7 +30,7 @@ class BatchItem:
 
     name: str
     path: str
-    status: str            # feasible | infeasible | failed
+    status: Status         # FEASIBLE | INFEASIBLE | NOT_FOUND | FAILED
     message: str
     design: dict | None
 
@@ -76,10 +77,10 @@ def _solve(args) -> BatchItem:
         design = synthesize(problem, backend=backend, seed=seed, time_limit=time_limit)
         return BatchItem(problem.name, str(path), design.status, "", design.to_json())
     except InfeasibleError as err:
-        return BatchItem(problem.name, str(path), "infeasible", str(err), None)
+        return BatchItem(problem.name, str(path), Status.INFEASIBLE, str(err), None)
     except SolverError as err:
         best = err.best.to_json() if hasattr(err.best, "to_json") else None
-        status = "not_found" if isinstance(err, NotFoundError) else "failed"
+        status = Status.NOT_FOUND if isinstance(err, NotFoundError) else Status.FAILED
         return BatchItem(problem.name, str(path), status, str(err), best)
 
 
@@ -94,7 +95,7 @@ def run_batch(folder: str | Path, *, backend: str | None = None, seed: int | Non
 def _write(out: Path, items: list[BatchItem]) -> None:
     with OutputFolder(out) as tmp:
         for item in items:
-            if item.design is not None and item.status == "feasible":
+            if item.design is not None and item.status == Status.FEASIBLE:
                 atomic_write_json(tmp / item.name / "design.json", item.design)
         atomic_write_json(tmp / "summary.json", [i.summary() for i in items])
         lines = ["# qftsynth batch summary", "", "| problem | status | HF gain (dB) | note |",
@@ -120,9 +121,9 @@ def _cmd(args: argparse.Namespace) -> int:
         print_table(["problem", "status", "note"],
                     [[i.name, i.status, i.message[:80]] for i in items])
     statuses = {i.status for i in items}
-    if "failed" in statuses:
+    if Status.FAILED in statuses:
         return 3
-    return 0 if statuses == {"feasible"} else 1
+    return 0 if statuses == {Status.FEASIBLE} else 1
 
 
 def add_parser(subparsers) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from ._io import atomic_write_json
 from ._validate import finite_number, reject_huge_integers
 from .errors import InputError
+from .status import Status
 
 if TYPE_CHECKING:
     import control
@@ -123,8 +124,9 @@ class Design:
         Named parameter values (structure parameters, synthesis metadata).
     certificate : dict or None
         The checker's certificate (JSON form), when certified.
-    status : str
-        ``feasible``, ``infeasible``, ``failed`` or ``unchecked``.
+    status : Status
+        :data:`~qftsynth.FEASIBLE` (certified), ``INFEASIBLE``, ``FAILED`` or ``UNCHECKED``; a
+        string subclass, equal to ``"feasible"`` etc.
     """
 
     problem: str
@@ -133,8 +135,13 @@ class Design:
     eso: EsoDesign | None = None
     parameters: Mapping = field(default_factory=dict)
     certificate: Mapping | None = None
-    status: str = "unchecked"
+    status: Status = Status.UNCHECKED
     name: str = ""
+
+    def __post_init__(self) -> None:
+        # a plain string ("feasible") becomes its constant; an unknown one is refused here,
+        # not when the file is written
+        object.__setattr__(self, "status", Status(self.status))
 
     def to_control(self) -> tuple[control.TransferFunction, control.TransferFunction | None]:
         """``(C, F)`` as :class:`control.TransferFunction` objects; ``F`` is None if absent.
@@ -174,7 +181,7 @@ class Design:
                                 self.controller.to_control(), e.feedforward.to_control())
 
     def with_certificate(self, certificate: Mapping, status: str) -> "Design":
-        return replace(self, certificate=certificate, status=status)
+        return replace(self, certificate=certificate, status=Status(status))
 
     def _repr_html_(self) -> str:
         """Jupyter: problem, status, C (and F) as coefficient lists, and the parameters."""
@@ -311,9 +318,10 @@ def design_from_dict(data: object) -> Design:
     cert = data.get("certificate")
     if cert is not None and not isinstance(cert, dict):
         raise InputError("must be an object", key="certificate")
-    status = data.get("status", "unchecked")
-    if status not in ("feasible", "infeasible", "failed", "unchecked"):
-        raise InputError(f"unknown status {status!r}", key="status")
+    raw_status = data.get("status", "unchecked")
+    if raw_status not in ("feasible", "infeasible", "failed", "unchecked"):
+        raise InputError(f"unknown status {raw_status!r}", key="status")
+    status = Status(raw_status)
     name = data.get("name", "")
     if not isinstance(name, str):
         raise InputError("must be a string", key="name")

@@ -45,6 +45,7 @@ from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..parallel import SERIAL, Executor
 from ..problem import Problem
+from ..status import Status
 from ..synth.driver import SynthesisResult, run_synthesis
 from .check import CascadeCertificate, CascadeDesign, cascade_certificate
 from .problem import CascadeProblem
@@ -248,7 +249,7 @@ class _Pair:
 
 def _result(pair: _Pair, steps: list[dict], t0: float) -> CascadeResult:
     assert pair.certificate is not None
-    return CascadeResult(design=replace(pair.design, status="feasible"),
+    return CascadeResult(design=replace(pair.design, status=Status.FEASIBLE),
                          certificate=pair.certificate, inner=pair.inner, outer=pair.outer,
                          outer_problem=pair.outer_problem, elapsed=time.perf_counter() - t0,
                          inner_problem=pair.inner_problem, procedure=tuple(steps),

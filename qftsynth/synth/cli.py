@@ -15,6 +15,7 @@ from pathlib import Path
 from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
 from ..design import save_design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
+from ..status import Status
 from .driver import STOP_TEXT
 
 __all__ = ["add_parser", "run"]
@@ -205,7 +206,7 @@ def _write_failed(out, best, report: dict | None) -> None:
     written = set()
     with OutputFolder(out) as tmp:
         if best is not None and hasattr(best, "to_json"):
-            save_design(replace(best, status="failed"), tmp / "failed_candidate.json")
+            save_design(replace(best, status=Status.FAILED), tmp / "failed_candidate.json")
             written.add("failed_candidate.json")
         if report is not None:
             atomic_write_json(tmp / "not_found.json", report)

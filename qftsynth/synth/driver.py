@@ -19,6 +19,7 @@ from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
 from ..specs import TIME_DOMAIN_KINDS
+from ..status import Status
 from .exchange import (
     DesignSet,
     ExchangeState,
@@ -1130,7 +1131,7 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
         meta["synthesis"]["lower_bound"] = {**bound.to_json(),
                                             "gap_db": objs.hf_gain_db - bound.value_db}
     design = assemble_design(problem, best.values, best.f_values, meta)
-    design = design.with_certificate(best.cert.to_json(), "feasible")
+    design = design.with_certificate(best.cert.to_json(), Status.FEASIBLE)
     return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,
                            state.solves, state.checks, used, tuple(state.log), objectives=objs,
                            starts=starts, warnings=warnings, at_bounds=at_bounds,

@@ -53,6 +53,7 @@ from ..eso import ExtendedStateObserver
 from ..problem import Problem
 from ..progress import progress
 from ..specs import Spec
+from ..status import Status
 from ..structures import Structure
 from .exchange import stability_models
 from .formulation import Rows, concat_rows, eso_loop_rows, excess_db
@@ -942,7 +943,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
             cert = check_design(problem, design,
                                 **({"executor": executor} if executor else {}))
             if cert.passed:
-                return design.with_certificate(cert.to_json(), "feasible"), cert
+                return design.with_certificate(cert.to_json(), Status.FEASIBLE), cert
             best_fail = design.with_certificate(cert.to_json(), "failed")
             extra = _check_frequencies(cert)
             # the notch of F_o moves between rounds: refine around its current roots too

@@ -32,6 +32,7 @@ from ..errors import NotFoundError
 from ..problem import CheckOptions, Problem
 from ..sampling import tustin, unwarp, warp
 from ..specs import MemberWeights, Spec, Weight
+from ..status import Status
 
 __all__ = ["WarpedWeight", "w_plane_problem", "to_discrete", "run_sampled"]
 
@@ -198,8 +199,7 @@ def run_sampled(problem: Problem, run_synthesis, **kwargs):
         raise NotFoundError(f"the w-plane design passed its check but the discrete design "
                             f"failed the check on the sampled loop: {why}", best=design,
                             tried=["w-plane synthesis", "Tustin map", "sampled-loop check"])
-    status = "feasible"
-    design = design.with_certificate(cert.to_json(), status)
+    design = design.with_certificate(cert.to_json(), Status.FEASIBLE)
     return replace(result, design=design, certificate=cert,
                    elapsed=time.monotonic() - t0,
                    log=tuple(result.log) + (f"w-plane synthesis mapped to z by Tustin, "
