@@ -292,7 +292,7 @@ def _number(x: object) -> float:
         return math.nan
     if isinstance(x, str) and x not in ("inf", "-inf"):
         raise ValueError(f"expected a number, 'inf' or '-inf', not {x!r}")
-    return float(x)  # type: ignore[arg-type]
+    return float(x)
 
 
 # -- loop algebra on frequency responses -----------------------------------------------------
