@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..check import check_design, checker_sample
+from ..check import Certificate, check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..parallel import SERIAL, Executor, parallel_map
@@ -169,7 +169,7 @@ class SynthesisResult:
     """
 
     design: Design
-    certificate: object
+    certificate: Certificate
     elapsed: float
     rounds: int
     iterations: int
