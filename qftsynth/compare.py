@@ -24,7 +24,7 @@ the add-ons' figures and ``compare.json`` (the ``--json`` object); it is written
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -33,7 +33,7 @@ from .check import Certificate, check_design
 from .design import Design
 from .errors import InputError
 from .problem import Problem
-from .progress import progress
+from .progress import progress as terminal_progress
 
 __all__ = ["noise_to_command_peak", "CompareAddon", "CompareExtra", "CompareResult",
            "default_addons", "reference_design", "run_compare", "compare_json", "discretised",
@@ -149,7 +149,8 @@ def _unique_names(designs: Sequence[Design]) -> tuple[str, ...]:
 
 
 def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
-                addons: Sequence[CompareAddon] | None = None) -> CompareResult:
+                addons: Sequence[CompareAddon] | None = None,
+                progress: Callable[[float, str], None] | None = None) -> CompareResult:
     """Check every design against ``problem``; run the add-ons that apply to it.
 
     Parameters
@@ -161,13 +162,29 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
         Seed of the add-ons (the GBT wind noise: same wind for every design and elevation).
     addons : sequence of CompareAddon, optional
         Default :func:`default_addons`; ``()`` for the checker comparison only.
+    progress : callable, optional
+        Told ``progress(fraction, stage)`` through the checks (the workbench's progress bar);
+        it only observes.
     """
     designs = tuple(discretised(problem, d) for d in designs)
     names = _unique_names(designs)
-    certs = tuple(check_design(problem, d)
-                  for d in progress(designs, total=len(designs), desc="check"))
+    n = len(designs)
+    if progress is None:
+        certs = tuple(check_design(problem, d)
+                      for d in terminal_progress(designs, total=n, desc="check"))
+    else:
+        tell = progress
+
+        def _part(i: int, name: str) -> Callable[[float, str], None]:
+            # the checks share the bar's first 90 %, the add-ons and peaks the rest
+            return lambda f, stage: tell(0.9 * (i + f) / n, f"check {name}: {stage}")
+
+        certs = tuple(check_design(problem, d, progress=_part(i, name))
+                      for i, (d, name) in enumerate(zip(designs, names)))
     ref = reference_design(names)
     addons = default_addons() if addons is None else tuple(addons)
+    if progress is not None:
+        progress(0.9, "add-ons and noise-to-command peaks")
     extras = tuple(a.run(problem, designs, names, ref, seed=seed) for a in addons
                    if a.applies(problem))
     peaks = tuple(noise_to_command_peak(problem, d) for d in designs)

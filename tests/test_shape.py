@@ -224,6 +224,13 @@ BAD_REQUESTS = [
     ("/api/save", {"state": _state(), "name": "/tmp/x.json"}, "plain file name"),
     ("/api/save", {"state": _state(), "overwrite": "yes"}, "overwrite: must be true or false"),
     ("/api/synth", {"state": _state(), "time_limit": -5}, "time_limit"),
+    ("/api/compare", {"controller": {"mode": "structure", "values": {"k": 1}}},
+     "controller.values"),
+    ("/api/loop", {**_state(), "eso": {"b0": 1, "omega0": 1}}, "eso: the problem has no [eso]"),
+    ("/api/loop", {**_state(), "plant": {}}, "plant: unknown part"),
+    ("/api/check", {"controller": {"mode": "elements",
+                                   "elements": [{"type": "real_pole", "w": 0}]}},
+     "a pole or zero at 0"),
 ]
 
 
@@ -249,6 +256,8 @@ def test_malformed_json_and_missing_token(served):
     assert code == 403 and "token" in r["error"]
     assert list(folder.iterdir()) == []
     assert client.get("/api/nothing")[0] == 404
+    with urllib.request.urlopen(client.url + "favicon.ico", timeout=30) as r:
+        assert r.status == 204
     assert client.get("/api/problem")[0] == 200
 
 
@@ -307,6 +316,22 @@ def test_tabulated_tracking_bounds_stay_on_their_table():
     assert np.all(np.isnan(upper[w < 0.1])) and np.isfinite(upper[(w > 0.2) & (w < 10)]).all()
 
 
+def test_structure_markers_name_the_parameter_of_each_corner(served):
+    client, wb, _ = served
+    code, loop = client.post("/api/loop", _state(z=42.0, p=165.0))
+    assert code == 200
+    assert loop["structure_markers"] == [
+        {"type": "real_zero", "w": pytest.approx(42.0), "param": "z", "exponent": 1.0},
+        {"type": "real_pole", "w": pytest.approx(165.0), "param": "p", "exponent": 1.0}]
+    # a PID in polynomial form: the zeros' ω_n = √(b0/b2) moves with b0 as its square root;
+    # the fixed pole at 83.33 rad/s has no parameter (dragging it needs the element list)
+    p = load_problem(ROOT / "problems" / "literature" / "rct-gphc-integrating-delay-pid.toml")
+    pid = Workbench(p)
+    m = pid.structure_markers(pid.initial["controller"]["values"])
+    assert [(x["type"], x["param"]) for x in m] == [("complex_zero", "b0"), ("real_pole", None)]
+    assert m[0]["exponent"] == pytest.approx(0.5)
+
+
 def test_elements_round_trip():
     els = check_elements([{"type": "gain", "k": 2.0}, {"type": "integrator"},
                           {"type": "real_zero", "w": 3.0}, {"type": "real_pole", "w": 30.0},
@@ -361,6 +386,247 @@ def test_synthesise_from_here_returns_a_certified_design(served):
     assert state["controller"]["mode"] == "structure"
     code, c = client.post("/api/check", state)
     assert c["passed"]
+
+
+# -- check progress, compare -------------------------------------------------------------------
+
+
+def test_check_progress_is_polled_and_a_second_check_waits(served, monkeypatch):
+    client, wb, _ = served
+    import threading
+
+    gate, told = threading.Event(), threading.Event()
+
+    def slow_check(problem, design, *, progress=None, **kw):
+        progress(0.5, "halfway")
+        told.set()
+        gate.wait(30)
+        progress(1.0, "done")
+        return check_design(problem, design, **kw)
+
+    monkeypatch.setattr("qftsynth.check.check_design", slow_check)
+    out: dict = {}
+    t = threading.Thread(target=lambda: out.update(r=client.post("/api/check", _state())))
+    t.start()
+    try:
+        assert told.wait(30)
+        code, s = client.get("/api/check")
+        assert code == 200 and s["state"] == "running"
+        assert s["fraction"] == 0.5 and s["stage"] == "halfway"
+        # one check (or comparison) at a time: the second is refused, not queued
+        code, r = client.post("/api/check", _state())
+        assert code == 409 and "already running" in r["error"]
+        code, r = client.post("/api/compare", _state())
+        assert code in (400, 409)
+    finally:
+        gate.set()
+        t.join(60)
+    code, c = out["r"]
+    assert code == 200 and c["status"] == "fail"
+    s = client.get("/api/check")[1]
+    assert s["state"] == "done" and s["fraction"] == 1.0
+
+
+def test_checker_progress_only_observes(ex1):
+    d = load_design(MANUAL1)
+    told: list[tuple[float, str]] = []
+    a = check_design(ex1, d, progress=lambda f, stage: told.append((f, stage)))
+    b = check_design(ex1, d)
+    assert [r.worst_excess_db for r in a.specs] == [r.worst_excess_db for r in b.specs]
+    assert [r.at_omega for r in a.specs] == [r.at_omega for r in b.specs]
+    fractions = [f for f, _ in told]
+    assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
+    # the main scan reports per plant block: more than the stage boundaries alone
+    assert sum("plants ×" in s for _, s in told) >= 3
+
+
+def test_compare_says_when_there_is_nothing_to_compare_with(ex1):
+    wb = Workbench(ex1)
+    server = make_server(wb)
+    server.start_thread()
+    try:
+        client = Client(server)
+        assert client.get("/api/compare")[1]["against"] is None
+        code, r = client.post("/api/compare", _state())
+        assert code == 400
+        assert r["error"].startswith("compare: nothing to compare with")
+        assert "Synthesise from here" in r["error"] and "open a design file" in r["error"]
+        assert client.get("/api/problem")[0] == 200
+    finally:
+        server.stop()
+
+
+@pytest.mark.slow
+def test_compare_is_the_compare_commands_table(served, ex1, capsys):
+    from qftsynth.compare import excess_rows, run_compare
+
+    client, wb, folder = served
+    manual = json.loads(MANUAL1.read_text())
+    assert client.post("/api/design", manual)[0] == 200
+    assert client.get("/api/compare")[1]["against"] == "toolbox_ex1_manual"
+    code, r = client.post("/api/compare", _state(z=30.0))
+    assert code == 200, r
+    assert r["header"] == ["spec", "hand (this page)", "toolbox_ex1_manual", "winner"]
+    assert r["against"] == "toolbox_ex1_manual"
+    # the rows are compare's own for the same two designs
+    from dataclasses import replace
+
+    hand = replace(wb.design_of(_state(z=30.0)), name="hand (this page)")
+    res = run_compare(ex1, [hand, replace(load_design(MANUAL1), name="toolbox_ex1_manual")])
+    assert (r["header"], r["rows"]) == tuple(excess_rows(res))
+    verdicts = next(row for row in r["rows"] if row[0] == "checker verdict")
+    # the manual's zero at 42 rad/s misses |T| <= 1.2 by 0.25 dB; moved to 30 it passes
+    assert verdicts[1:3] == ["PASS", "FAIL"]
+    # ... and what `qftsynth compare` prints on the saved hand design
+    assert client.post("/api/save", {"state": _state(z=30.0)})[0] == 200
+    from qftsynth.cli import main
+
+    capsys.readouterr()
+    assert main(["compare", str(EX1), str(folder / "design.json"), str(MANUAL1),
+                 "--json"]) == 0
+    cli = json.loads(capsys.readouterr().out)
+    assert [s["worst_excess_db"] for s in cli["designs"][0]["specs"]] == [
+        s["worst_excess_db"] for s in r["json"]["designs"][0]["specs"]]
+    s = client.get("/api/compare")[1]
+    assert s["state"] == "done" and s["fraction"] == 1.0
+
+
+# -- loops without a Nichols bound: sampled-data, ESO, general maps ----------------------------
+
+
+@pytest.mark.slow
+def test_a_sampled_data_problem_opens_in_the_w_plane():
+    from qftsynth.viz.report import nominal_loop
+
+    p = load_problem(ROOT / "problems" / "toolbox_ex1_sampled.toml")
+    synth = load_design(ROOT / "problems" / "designs" / "toolbox_ex1_sampled_synth.json")
+    wb = Workbench(p, synth)
+    pj = wb.problem_json()
+    assert pj["sampling"]["dt"] == 0.002 and "Tustin" in pj["loop"]
+    # the synthesis' w-plane structure values, and back to the same C(z)
+    assert pj["state"]["controller"] == {"mode": "structure",
+                                         "values": synth.parameters["controller"]}
+    d = wb.design_of(wb.initial)
+    assert d.controller.dt == 0.002 and d.parameters["w_plane_dt"] == 0.002
+    assert np.allclose(d.controller.num, synth.controller.num, rtol=1e-9)
+    assert np.allclose(d.controller.den, synth.controller.den, rtol=1e-9)
+    # the chart is the sampled loop (up to Nyquist), and the certified design clears its bounds
+    loop = wb.loop(wb.initial)
+    assert max(loop["omega"]) < np.pi / 0.002
+    L0 = nominal_loop(p, d, np.asarray(wb.omega))
+    assert np.allclose(loop["mag"], 20 * np.log10(np.abs(L0)), atol=2e-3)
+    assert all(s["nichols"] for s in pj["specs"])
+    assert not any(m["violated"] for m in loop["marks"])
+    c = wb.check(wb.initial)
+    assert c["passed"]
+    assert [s["worst_excess_db"] for s in c["specs"]] == pytest.approx(
+        [s["worst_excess_db"] for s in synth.certificate["specs"]], abs=1e-6)
+    # an element list is in the w-plane too: the same C(z) after "Edit as elements"
+    els = wb.as_elements(wb.initial)
+    d2 = wb.design_of(els)
+    assert np.allclose(d2.controller.frequency_response(wb.omega),
+                       d.controller.frequency_response(wb.omega), rtol=1e-7)
+    # a design sampled at another rate is refused with both sample times
+    from dataclasses import replace
+
+    from qftsynth.design import RationalFunction
+
+    other = replace(synth, controller=RationalFunction((1.0, -0.5), (1.0, -0.9), 0.01))
+    with pytest.raises(Exception, match="0.01 s, the problem at Ts = 0.002 s"):
+        wb.state_of(other)
+
+
+def test_discrete_designs_open_exactly_or_as_elements():
+    # a synthesis at its range end writes p = 100.00000000000004: opened on the range's end
+    p = load_problem(ROOT / "problems" / "gbt_el_eso_sampled.toml")
+    d = load_design(ROOT / "problems" / "designs" / "gbt_el_eso_sampled_synth.json")
+    wb = Workbench(p, d)
+    assert wb.initial["controller"]["mode"] == "structure"
+    assert wb.initial["controller"]["values"]["p"] == 100.0
+    w = wb.omega
+    got = wb.design_of(wb.initial)
+    assert np.allclose(got.controller.frequency_response(w), d.controller.frequency_response(w),
+                       rtol=1e-6)
+    # a published C(z) by matched pole-zero: its listed w-plane values are another C(z), so it
+    # opens as the exact element list of its inverse Tustin map (Check = `qftsynth check`)
+    p = load_problem(ROOT / "problems" / "literature" / "oqsyn-digital-sampled-data.toml")
+    d = load_design(ROOT / "problems" / "literature" / "designs"
+                    / "oqsyn-digital-sampled-data_published.json")
+    wb = Workbench(p, d)
+    assert wb.initial["controller"]["mode"] == "elements"
+    got = wb.design_of(wb.initial)
+    assert np.allclose(got.controller.frequency_response(wb.omega),
+                       d.controller.frequency_response(wb.omega), rtol=1e-7)
+
+
+def test_an_eso_problem_shows_its_maps_in_magnitude_plots():
+    from qftsynth.check import loop_response
+
+    p = load_problem(ROOT / "problems" / "gbt_az.toml")
+    synth = load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json")
+    wb = Workbench(p, synth)
+    pj = wb.problem_json()
+    kinds = {s["name"]: s for s in pj["specs"]}
+    eso = [s for s in pj["specs"] if s["kind"] in ("eso_sensitivity", "model_matching")]
+    assert eso and all(not s["nichols"] and s["magnitude"] and "ESO map" in s["note"]
+                       for s in eso)
+    assert [s["nichols"] for s in kinds.values() if s["kind"] == "stability"] == [True]
+    st = pj["state"]
+    assert st["eso"]["omega0"] == synth.eso.omega0 and st["eso"]["b0"] == synth.eso.b0
+    assert st["eso"]["feedforward"]["mode"] == "structure"
+    assert st["controller"]["mode"] == "structure"
+    d = wb.design_of(st)
+    assert np.allclose(d.controller.num, synth.controller.num, rtol=1e-8)
+    assert np.allclose(d.eso.feedforward.den, synth.eso.feedforward.den, rtol=1e-8)
+    loop = wb.loop(st)
+    mags = {m["label"]: m for m in loop["magnitudes"]}
+    assert set(mags) == {s["name"] for s in eso}
+    # the view is the checker's quantity over the design sample
+    lr = loop_response(d, p.plant.response(wb.omega), wb.omega, sensor=None)
+    spec = next(s for s in p.all_specs if s.kind == "eso_sensitivity")
+    q = 20 * np.log10(np.abs(lr.quantity(spec)))
+    m = mags[spec.name]
+    assert np.allclose(np.asarray(m["max"], float), q.max(axis=0), atol=2e-3)
+    assert m["upper"] is not None and any(v is not None for v in m["upper"])
+    # Check is the full checker, ESO specs included: `qftsynth check` on the file
+    c = wb.check(st)
+    assert c["passed"]
+    assert [s["worst_excess_db"] for s in c["specs"]] == pytest.approx(
+        [r.worst_excess_db for r in check_design(p, synth).specs], abs=1e-6)
+    # bad ESO input: a clear message, nothing changes
+    bad = json.loads(json.dumps(st))
+    bad["eso"]["omega0"] = 500.0
+    with pytest.raises(Exception, match=r"eso.omega0: 500 outside the problem's range"):
+        wb.loop(bad)
+
+
+def test_a_general_map_without_a_nichols_bound_is_drawn_as_magnitudes():
+    p = load_problem(ROOT / "problems" / "toolbox_ex2_sensor.toml")
+    wb = Workbench(p)
+    pj = wb.problem_json()
+    general = [s for s in pj["specs"] if s["kind"] == "general"]
+    assert general and all(not s["nichols"] and s["magnitude"] for s in general)
+    loop = wb.loop(wb.initial)
+    (m,) = [x for x in loop["magnitudes"] if x["kind"] == "general"]
+    d = wb.design_of(wb.initial)
+    from qftsynth.check import loop_response
+
+    spec = next(s for s in p.specs if s.kind == "general")
+    lr = loop_response(d, p.plant.response(wb.omega), wb.omega, p.sensor_response(wb.omega))
+    q = 20 * np.log10(np.abs(lr.quantity(spec)))
+    assert np.allclose(np.asarray(m["nominal"], float), q[p.plant.nominal_index], atol=2e-3)
+    assert m["plants"] == q.shape[0]
+
+
+def test_cascade_and_mimo_problems_are_refused_with_the_reason(capsys):
+    from qftsynth.cli import main
+
+    for path, word in ((ROOT / "problems" / "cascade_motor.toml", "cascade"),
+                       (ROOT / "problems" / "literature" / "mimo" / "tbx-ex15-mimo-2x2.toml",
+                        "MIMO")):
+        assert main(["shape", str(path), "--no-browser"]) == 2
+        err = capsys.readouterr().err
+        assert word in err and "no single loop" in err and "Traceback" not in err
 
 
 # -- command line, notebooks ---------------------------------------------------------------
@@ -429,6 +695,9 @@ def test_viz_nichols_and_rich_displays(ex1):
 # -- a real browser --------------------------------------------------------------------------
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+#: seconds between the waits' looks at the page: selenium's default, 0.5 s, would cost up to
+#: half a second per edit of the 50-edit latency run (the page answers in tens of ms)
+POLL = 0.05
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 
 
@@ -471,7 +740,7 @@ def _open(browser, server) -> float:
     # as `qftsynth shape` does before it serves: the bounds once, ahead of the page
     server.workbench.bounds_json()
     browser.get(server.url)
-    WebDriverWait(browser, 60).until(
+    WebDriverWait(browser, 60, POLL).until(
         lambda d: d.execute_script("return window.qft && window.qft.ready"))
     # qft.loadMs is performance.now() when the first drawing is done: from navigation start
     return float(browser.execute_script("return window.qft.loadMs"))
@@ -490,8 +759,16 @@ def _set_param(browser, element_id: str, value: float) -> int:
 def _wait_loop(browser, after: int) -> None:
     from selenium.webdriver.support.ui import WebDriverWait
 
-    WebDriverWait(browser, 30).until(
+    WebDriverWait(browser, 30, POLL).until(
         lambda d: d.execute_script("return window.qft.loopCount > arguments[0]", after))
+
+
+def _wait_idle(browser) -> None:
+    """Until the page has no loop request in flight or queued: it shows the last edit."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    WebDriverWait(browser, 30, POLL).until(
+        lambda d: d.execute_script("return window.qft.idle()"))
 
 
 @pytest.mark.slow
@@ -520,16 +797,43 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
             _wait_loop(browser, _set_param(browser, f"param-controller-{name}", v))
         state = browser.execute_script("return window.qft.state")
         assert state["controller"]["values"] == {"k": 379, "z": 42, "p": 165}
+        # on the structure, the zero's marker sits on L0 at 42 rad/s; dragging it sideways
+        # changes the parameter z (within its range) and Undo puts it back
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        zero = browser.find_element(By.CSS_SELECTOR, 'g.element-marker[data-param="z"]')
+        assert float(zero.get_attribute("data-omega")) == pytest.approx(42)
+        n = browser.execute_script("return window.qft.loopCount")
+        ActionChains(browser).move_to_element(zero).click_and_hold().move_by_offset(
+            -20, 0).move_by_offset(-20, 0).release().perform()
+        _wait_loop(browser, n)
+        _wait_idle(browser)
+        z1 = browser.execute_script("return window.qft.state.controller.values.z")
+        assert z1 != 42 and 0.1 <= z1 <= 1000
+        assert float(browser.find_element(By.ID, "param-controller-z").get_attribute(
+            "value")) == pytest.approx(z1)
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, "btn-undo").click()
+        _wait_loop(browser, n)
+        assert browser.execute_script("return window.qft.state.controller.values") == {
+            "k": 379, "z": 42, "p": 165}
         # Check: the project's certificate, the violated spec marked on the chart
         browser.find_element(By.ID, "btn-check").click()
-        WebDriverWait(browser, 120).until(
+        WebDriverWait(browser, 120, POLL).until(
             lambda d: d.find_elements(By.CSS_SELECTOR, "#cert-table tr.violated"))
         row = browser.find_element(By.CSS_SELECTOR, "#cert-table tr.violated")
         excess = float(row.get_attribute("data-excess"))
         assert browser.find_elements(By.CSS_SELECTOR, "path.violation")
+        # the progress bar ran to its end
+        assert "check done" in browser.find_element(By.ID, "progress-text").text
+        assert wb.check_status()["state"] == "done"
+        # Compare before any synthesis: the page says there is nothing to compare with
+        browser.find_element(By.ID, "btn-compare").click()
+        WebDriverWait(browser, 30, POLL).until(lambda d: d.find_elements(By.ID, "compare-none"))
+        assert "nothing to compare with" in browser.find_element(By.ID, "compare-none").text
         # Save, then `qftsynth check` on the saved file finds the same worst excess
         browser.find_element(By.ID, "btn-save").click()
-        WebDriverWait(browser, 30).until(lambda d: (tmp_path / "design.json").exists())
+        WebDriverWait(browser, 30, POLL).until(lambda d: (tmp_path / "design.json").exists())
         from qftsynth.cli import main
 
         capsys.readouterr()
@@ -547,7 +851,7 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-nichols.png"))
         # an out-of-range value: a clear message on the page, nothing else changes
         n = _set_param(browser, "param-controller-z", -5)
-        WebDriverWait(browser, 30).until(
+        WebDriverWait(browser, 30, POLL).until(
             lambda d: "outside" in d.find_element(By.ID, "message").text)
         assert "controller.values.z" in browser.find_element(By.ID, "message").text
         assert load_design(tmp_path / "design.json").parameters["controller"]["z"] == 42
@@ -557,7 +861,7 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
                                      "controller": {"num": [1], "den": [1, 1]}}))
         saved = (tmp_path / "design.json").read_bytes()
         browser.find_element(By.ID, "open-design").send_keys(str(other))
-        WebDriverWait(browser, 30).until(
+        WebDriverWait(browser, 30, POLL).until(
             lambda d: "toolbox_ex2" in d.find_element(By.ID, "message").text)
         assert "made for problem" in browser.find_element(By.ID, "message").text
         assert (tmp_path / "design.json").read_bytes() == saved
@@ -568,16 +872,33 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         browser.find_element(By.ID, "synth-limit").clear()
         browser.find_element(By.ID, "synth-limit").send_keys("300")
         browser.find_element(By.ID, "btn-synth").click()
-        WebDriverWait(browser, 400).until(
+        WebDriverWait(browser, 400, POLL).until(
             lambda d: d.find_element(By.ID, "synth-result").get_attribute("data-status")
             or "ended without" in d.find_element(By.ID, "message").text)
         assert browser.find_element(By.ID, "synth-result").get_attribute(
             "data-status") == "feasible", browser.find_element(By.ID, "synth-result").text
         assert "certificate pass" in browser.find_element(By.ID, "synth-result").text
-        WebDriverWait(browser, 30).until(
+        WebDriverWait(browser, 30, POLL).until(
             lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_hand)
         synth_state = browser.execute_script("return window.qft.state")
         assert check_design(ex1, wb.design_of(synth_state)).passed
+        # Compare: Undo back to the hand design, then hand vs synthesised side by side
+        browser.find_element(By.ID, "btn-undo").click()
+        WebDriverWait(browser, 30, POLL).until(lambda d: d.execute_script(
+            "return window.qft.state.controller.values.z") == 42)
+        browser.find_element(By.ID, "btn-compare").click()
+        WebDriverWait(browser, 120, POLL).until(lambda d: d.find_elements(By.ID, "compare-table"))
+        heads = [e.text for e in browser.find_elements(By.CSS_SELECTOR, "#compare-table th")]
+        assert heads == ["spec", "hand (this page)", "synthesised", "winner"]
+        verdict = browser.find_element(By.CSS_SELECTOR,
+                                       '#compare-table tr[data-spec="checker verdict"]')
+        cells = [e.text for e in verdict.find_elements(By.TAG_NAME, "td")]
+        assert cells[1:4] == ["FAIL", "PASS", "synthesised"]
+        first = browser.find_elements(By.CSS_SELECTOR, "#compare-table tr")[1]
+        hand_cell = first.find_elements(By.TAG_NAME, "td")[1]
+        assert hand_cell.text.startswith("VIOLATED") and "bad" in hand_cell.get_attribute(
+            "class")
+        assert f"{excess:+.3f}" in hand_cell.text
         assert load_s < 5.0
         print(f"\nworkbench ex1: page load {load_s * 1e3:.0f} ms")
     finally:
@@ -587,6 +908,7 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
 @pytest.mark.slow
 def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path):
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
 
     p = load_problem(EX2)
     # the bundled synthesised design: a certified loop to nudge, with a telling prefilter view
@@ -619,12 +941,92 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
         k1 = browser.execute_script("return window.qft.state.controller.values.k")
         assert k1 > 1.2 * k0
         _wait_loop(browser, _set_param(browser, "param-controller-k", k0))
-        # back to the synthesised zero, then the prefilter view
+        # back to the synthesised zero
         _wait_loop(browser, _set_param(browser, "param-controller-z", z0))
+        # as elements, every pole and zero has a marker on L0 at its frequency; dragging the
+        # real zero's sideways moves its ω, redrawn as it goes, and Undo puts it back
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, "btn-elements").click()
+        _wait_loop(browser, n)
+        markers = browser.find_elements(By.CSS_SELECTOR, "g.element-marker")
+        els = browser.execute_script("return window.qft.state.controller.elements")
+        assert len(markers) == sum(e["type"] in ("real_zero", "real_pole", "complex_zero",
+                                                 "complex_pole") for e in els)
+        zero = browser.find_element(By.CSS_SELECTOR, 'g.element-marker[data-type="real_zero"]')
+        i = int(zero.get_attribute("data-index"))
+        w0 = els[i]["w"]
+        assert float(zero.get_attribute("data-omega")) == pytest.approx(w0, rel=1e-9)
+        d_before = browser.find_element(By.ID, "l0").get_attribute("d")
+        browser.execute_script("window.qft.latencies = []")
+        n = browser.execute_script("return window.qft.loopCount")
+        chain = ActionChains(browser).move_to_element(zero).click_and_hold()
+        for _ in range(10):
+            chain.move_by_offset(-8, 0)
+        chain.release().perform()
+        _wait_loop(browser, n)
+        _wait_idle(browser)
+        w1 = browser.execute_script(f"return window.qft.state.controller.elements[{i}].w")
+        assert w1 != w0 and abs(np.log10(w1 / w0)) > 0.1
+        # the element's number box follows the drag
+        assert float(browser.find_element(By.ID, f"el-controller-{i}-w").get_attribute(
+            "value")) == pytest.approx(w1)
+        WebDriverWait(browser, 30, POLL).until(
+            lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_before)
+        drag_lat = browser.execute_script("return window.qft.latencies")
+        print(f"workbench ex2: pole drag, {len(drag_lat)} redraws, median "
+              f"{statistics.median(drag_lat):.1f} ms, max {max(drag_lat):.1f} ms")
+        assert statistics.median(drag_lat) <= 100
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, "btn-undo").click()
+        _wait_loop(browser, n)
+        assert browser.execute_script(
+            f"return window.qft.state.controller.elements[{i}].w") == w0
+        browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-elements.png"))
+        # the prefilter view
         browser.find_element(By.ID, "tab-prefilter").click()
         assert browser.find_elements(By.CSS_SELECTOR, "path.tracking-upper")
         assert browser.find_elements(By.CSS_SELECTOR, "path.tracking-lower")
         assert browser.find_element(By.ID, "ft-band").get_attribute("d").count("L") > 100
         browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-prefilter.png"))
+    finally:
+        server.stop()
+
+
+@pytest.mark.slow
+def test_browser_eso_problem_magnitude_view_gbt_az(browser, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    p = load_problem(ROOT / "problems" / "gbt_az.toml")
+    wb = Workbench(p, load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json"),
+                   save_to=tmp_path / "design.json")
+    server = make_server(wb)
+    server.start_thread()
+    try:
+        _open(browser, server)
+        # the page opens (it was refused before) and names the specs without a Nichols bound
+        no_bound = browser.find_elements(By.CSS_SELECTOR, "#spec-list li.no-nichols")
+        assert any("ESO map" in li.text for li in no_bound)
+        assert "C_total" in browser.find_element(By.ID, "loop-note").text
+        # the ESO's ω0 is edited beside C_o, within its range
+        assert browser.find_element(By.ID, "param-eso-omega0")
+        browser.find_element(By.ID, "tab-magnitudes").click()
+        charts = browser.find_elements(By.CSS_SELECTOR, "#magnitude-charts svg.mag-chart")
+        assert {c.get_attribute("data-spec") for c in charts} == {
+            "ESO sensitivity (3.18)", "model matching (3.18)"}
+        assert len(browser.find_elements(By.CSS_SELECTOR, "path.mag-band")) == 2
+        assert browser.find_elements(By.CSS_SELECTOR, "path.mag-upper")
+        assert browser.find_elements(By.CSS_SELECTOR, "path.mag-lower")
+        band0 = browser.find_element(By.CSS_SELECTOR, "path.mag-band").get_attribute("d")
+        _wait_loop(browser, _set_param(browser, "param-eso-omega0", 2.0))
+        WebDriverWait(browser, 30, POLL).until(lambda d: d.find_element(
+            By.CSS_SELECTOR, "path.mag-band").get_attribute("d") != band0)
+        # out of range: the server's message, with the range
+        _set_param(browser, "param-eso-omega0", 500)
+        WebDriverWait(browser, 30, POLL).until(
+            lambda d: "eso.omega0" in d.find_element(By.ID, "message").text)
+        assert "outside the problem's range [1, 20]" in browser.find_element(
+            By.ID, "message").text
+        browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-magnitudes.png"))
     finally:
         server.stop()

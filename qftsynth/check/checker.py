@@ -22,7 +22,7 @@ References
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -964,10 +964,12 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
 
 
 def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
-                executor: Executor = SERIAL, sensor=None):
+                executor: Executor = SERIAL, sensor=None, progress=None):
     """Per spec: worst excess per frequency (max over plants) and the argmax plant.
 
-    ``sensor`` is the problem's feedback-path Expression H (None: H = 1).
+    ``sensor`` is the problem's feedback-path Expression H (None: H = 1); ``progress(f)``,
+    if given, is told the fraction of plant blocks done (serial evaluation only: workers
+    return all blocks at once).
     """
     if plants.kind == "disk" or plants.member_disk is not None:
         return _disk_worst(problem_specs, design, plants, omega, sensor)
@@ -980,7 +982,12 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
         # a worker costs a few tenths of a second per call (the sample goes with every task);
         # a zoom on a few frequencies is done here in less
         executor = SERIAL
-    for w_c, a_c, hi_c, lo_c in parallel_map(_chunk_worst, tasks, executor):
+    if progress is not None and executor.is_serial:
+        # the same blocks in the same order as parallel_map's serial run, told one by one
+        blocks = _told(map(_chunk_worst, tasks), len(tasks), progress)
+    else:
+        blocks = iter(parallel_map(_chunk_worst, tasks, executor))
+    for w_c, a_c, hi_c, lo_c in blocks:
         better = w_c > worst   # first block wins ties, as in a serial scan
         worst = np.where(better, w_c, worst)
         higher = hi_c > hi
@@ -996,6 +1003,17 @@ def _worst_over(problem_specs, design, plants: PlantSet, omega: np.ndarray,
                                     - np.log10(spec.lower.magnitude(omega[mask]))))
             worst[j] = np.where(np.isnan(ex), np.inf, ex)
     return worst, arg
+
+
+def _no_progress(fraction: float, stage: str) -> None:
+    """The default of ``check_design(progress=...)``: nobody listens."""
+
+
+def _told(results, n: int, progress):
+    """Yield ``results`` and call ``progress(i/n)`` after each of the ``n``."""
+    for i, r in enumerate(results, 1):
+        yield r
+        progress(i / n)
 
 
 def _zoom(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
@@ -1043,7 +1061,8 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                  points: int | None = None, plants: int | None = None,
                  seed: int | None = None, omega_range: tuple[float, float] | None = None,
                  refine: bool | None = None, executor: Executor = SERIAL,
-                 sample: PlantSet | None = None) -> Certificate:
+                 sample: PlantSet | None = None,
+                 progress: Callable[[float, str], None] | None = None) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
@@ -1064,6 +1083,10 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         synthesis maps the certificate's plant indices into it.  It must be the sample of
         ``plants`` and ``seed``: passing any other set is refused, so the check stays the
         checker's own.
+    progress : callable, optional
+        Called as ``progress(fraction, stage)`` (fraction from 0 to 1, a short text) between
+        the stages of the check and after every plant block of the main frequency scan;
+        it only observes (the workbench's progress bar) and does not change the certificate.
 
     Returns
     -------
@@ -1126,6 +1149,8 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if rng is not None:
         limit = (max(limit[0], rng[0]), min(limit[1], rng[1]))
         notes.append(f"measured data limits the check to {rng[0]:g}..{rng[1]:g} rad/s")
+    report = progress if progress is not None else _no_progress
+    report(0.0, "plant sample")
     own = checker_sample(problem, plants=n_random, seed=seed)
     if sample is not None and sample is not own:
         raise InputError("check_design: `sample` must be the checker's own sample of these "
@@ -1163,6 +1188,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         assert measured is not None, "a measured range comes from measured frequencies"
         omega = np.unique(np.concatenate([omega, measured[(measured >= omega[0])
                                                           & (measured <= omega[-1])]]))
+    report(0.05, f"closed-loop stability of {sample.size} plants")
     stable, n_unstable, examples, method, cl_poles = _stability(
         problem, design, sample, models, cnum, cden, omega, executor)
     caveat = (measured_stability_caveat(problem, design, sample, omega, cnum, cden)
@@ -1185,10 +1211,16 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
-    worst, arg = _worst_over(specs, design, sample, omega, executor, problem.sensor)
+    report(0.2, f"{sample.size} plants × {omega.size} frequencies")
+    worst, arg = _worst_over(specs, design, sample, omega, executor, problem.sensor,
+                             progress=lambda f: report(min(0.85, 0.2 + 0.65 * f),
+                                                       f"{sample.size} plants × {omega.size} "
+                                                       "frequencies"))
     for j in range(len(specs)):
+        report(0.85 + 0.05 * j / max(len(specs), 1), f"zoom on the worst point of spec {j + 1}")
         omega, worst, arg = _zoom(j, specs[j], design, sample, omega, worst, arg, executor,
                                   sensor=problem.sensor)
+    report(0.9, "margins and crossings")
     margins = _margin_results(problem, design, sample, omega, specs)
     results = []
     curves = {}
@@ -1207,6 +1239,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
             # simulated on every member, not evaluated on the grid (:mod:`.timedomain`)
             from .timedomain import disturbance_step_evaluation
 
+            report(0.93, f"time responses: {label}")
             ev = disturbance_step_evaluation(spec, design, sample, problem, cnum, cden)
             results.append(SpecResult(spec.kind, label, ev.excess_db, math.nan,
                                       ev.plant_label, ev.plant, note=ev.note,
@@ -1258,7 +1291,9 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
                 plant_label = sample.labels[pi] if pi >= 0 else plant_label
         results.append(SpecResult(spec.kind, label, ex, at_w, plant_label, pi, note=note))
         curves[label] = (omega.copy(), worst[j].copy())
+    report(0.97, "prefilter realisability")
     realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
+    report(1.0, "done")
     ok = stable and all(r.met for r in results)
     return Certificate(status="pass" if ok else "fail", stable=stable,
                        unstable_plants=n_unstable, plants_checked=sample.size,

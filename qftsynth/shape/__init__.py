@@ -2,11 +2,15 @@
 
 ``qftsynth shape PROBLEM [DESIGN]`` (:mod:`qftsynth.shape.cli`) serves one page on 127.0.0.1:
 the Nichols chart with the problem's bounds at every design frequency, the nominal loop of the
-controller being edited (an element list, or the structure's parameters within their ranges),
-the prefilter view for tracking specs, and the buttons Check (the project's dense checker),
-Synthesise from here (the engine warm-started from the current design) and Save (a design file
-in the project's format).  Nothing is computed twice: bounds, loops, certificates and syntheses
-are the library's own (:mod:`qftsynth.shape.session`); the server
+controller being edited (an element list whose poles and zeros are dragged on the chart, or the
+structure's parameters within their ranges), the prefilter view for tracking specs, the
+magnitude view of the specs without a Nichols bound (ESO maps, general maps), and the buttons
+Check (the project's dense checker, with progress), Synthesise from here (the engine
+warm-started from the current design), Compare (the ``compare`` table of the page's design and
+the synthesised or opened one) and Save (a design file in the project's format).  Sampled-data
+and ESO problems are shaped too; cascade and MIMO problems are refused (no single loop).
+Nothing is computed twice: bounds, loops, certificates, comparisons and syntheses are the
+library's own (:mod:`qftsynth.shape.session`); the server
 (:mod:`qftsynth.shape.server`) is the standard library's, the page plain JavaScript and SVG
 shipped with the package (works offline, no build step).
 """

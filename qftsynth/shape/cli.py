@@ -18,6 +18,7 @@ def _cmd_shape(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise InputError(f"{args.port} is not a TCP port (0 to 65535; 0 picks a free one)",
                          key="--port")
+    _refuse_multi_loop(args.problem)
     # everything is validated before the server starts: a bad file costs nothing
     problem = load_problem(args.problem)
     design = load_design(args.design) if args.design else None
@@ -53,14 +54,44 @@ def _cmd_shape(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refuse_multi_loop(path: str) -> None:
+    """The loops the workbench cannot shape, refused with the reason before anything starts.
+
+    A cascade (two nested loops, C_inner designed first and frozen into the outer plant) and
+    a MIMO problem (a matrix of loops closed in sequence) have no single controller whose
+    L0 one Nichols chart shows against one set of bounds; their commands are ``check`` and
+    ``synth``.
+
+    Raises
+    ------
+    InputError
+        For a ``qftsynth-cascade/…`` or ``qftsynth-mimo/…`` file.
+    """
+    from ..cascade.problem import is_cascade_file
+    from ..errors import InputError
+    from ..mimo.problem import is_mimo_file
+
+    if is_cascade_file(path):
+        raise InputError("a cascade problem has two nested loops (the inner controller is "
+                         "designed first and becomes part of the outer plant): there is no "
+                         "single loop to shape on one Nichols chart; use `qftsynth synth` and "
+                         "`qftsynth check` on it", key="format").located(file=path)
+    if is_mimo_file(path):
+        raise InputError("a MIMO problem closes a matrix of loops in sequence: there is no "
+                         "single loop to shape on one Nichols chart; use `qftsynth synth` and "
+                         "`qftsynth check` on it", key="format").located(file=path)
+
+
 def add_parser(subparsers) -> None:
     """Register ``qftsynth shape PROBLEM [DESIGN] [--port N] [--no-browser] ...``."""
     p = subparsers.add_parser(
         "shape", help="shape a loop by hand on a Nichols chart in the browser",
         description="Serve the Nichols workbench for PROBLEM on 127.0.0.1: the bounds at every "
                     "design frequency, the nominal loop of an editable controller, the "
-                    "prefilter view, and Check, Synthesise from here and Save. Opens the "
-                    "default browser unless --no-browser; Ctrl-C stops it.")
+                    "prefilter view, the magnitude view of specs without a Nichols bound, and "
+                    "Check, Synthesise from here, Compare and Save. Sampled-data and ESO "
+                    "problems are shaped too; cascade and MIMO problems are refused. Opens "
+                    "the default browser unless --no-browser; Ctrl-C stops it.")
     p.add_argument("problem", help="problem file (TOML, qftsynth-problem/1)")
     p.add_argument("design", nargs="?", help="design file to open (JSON, qftsynth-design/1)")
     p.add_argument("--port", type=int, default=0, help="TCP port (default 0: a free port)")

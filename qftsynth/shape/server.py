@@ -8,11 +8,16 @@ Routes (all JSON but the page and its static files):
 ``GET /api/problem``     problem facts, structures, the opening state
 ``GET /api/bounds``      bound outlines per design frequency, the combined bound, the M-grid
 ``POST /api/loop``       state -> L0 points, marks, C's coefficients, prefilter view
-``POST /api/check``      state -> the checker's certificate summary
+``POST /api/check``      state -> the checker's certificate summary (409 while a check or a
+                         comparison runs)
+``GET /api/check``       the running (or last) check's progress: fraction, stage, elapsed
+``POST /api/compare``    state -> the ``compare`` table of the page's design beside the
+                         synthesised or opened one (400 with key ``compare`` if there is none)
+``GET /api/compare``     the comparison's progress, and what it compares with
 ``POST /api/synth``      ``{"state", "time_limit"}`` -> starts a synthesis (409 if one runs)
 ``GET /api/synth``       the synthesis' progress and result
 ``POST /api/design``     a design file's JSON -> the state of that design (400 if not this
-                         problem's)
+                         problem's); it becomes what Compare compares with
 ``POST /api/elements``   state -> the same controller (and prefilter) as element lists
 ``POST /api/save``       ``{"state", "name", "overwrite"}`` -> writes the design file
 =======================  =======================================================================
@@ -38,7 +43,7 @@ from typing import Any
 
 from ..design import design_from_dict
 from ..errors import InputError
-from .session import Workbench
+from .session import BusyError, Workbench
 
 __all__ = ["WorkbenchServer", "make_server"]
 
@@ -141,6 +146,9 @@ class _Handler(BaseHTTPRequestHandler):
                 page = _static("index.html").decode("utf-8").replace(
                     "__QFTSYNTH_TOKEN__", self.server.token)
                 return self._send(HTTPStatus.OK, page.encode(), "text/html; charset=utf-8")
+            if path == "/favicon.ico":
+                # the browser asks for one on every page load: none, and no error in its console
+                return self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
             if path.startswith("/static/") and path[8:] in _STATIC:
                 return self._send(HTTPStatus.OK, _static(path[8:]), _STATIC[path[8:]])
             if path == "/api/problem":
@@ -149,6 +157,10 @@ class _Handler(BaseHTTPRequestHandler):
                 return self._json(HTTPStatus.OK, wb.bounds_json())
             if path == "/api/synth":
                 return self._json(HTTPStatus.OK, wb.synthesis_status())
+            if path == "/api/check":
+                return self._json(HTTPStatus.OK, wb.check_status())
+            if path == "/api/compare":
+                return self._json(HTTPStatus.OK, wb.compare_status())
         except Exception as err:  # noqa: BLE001 - one bad request never stops the server
             return self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
                                f"internal error: {type(err).__name__}: {err}")
@@ -168,6 +180,8 @@ class _Handler(BaseHTTPRequestHandler):
                 return self._json(HTTPStatus.OK, wb.loop(body))
             if path == "/api/check":
                 return self._json(HTTPStatus.OK, wb.check(body))
+            if path == "/api/compare":
+                return self._json(HTTPStatus.OK, wb.compare(body))
             if path == "/api/synth":
                 if not isinstance(body, dict):
                     raise InputError("the request body must be a JSON object")
@@ -176,11 +190,14 @@ class _Handler(BaseHTTPRequestHandler):
                 return self._json(HTTPStatus.OK, wb.start_synthesis(body.get("state"),
                                                                     body.get("time_limit")))
             if path == "/api/design":
-                return self._json(HTTPStatus.OK, {"state": wb.state_of(design_from_dict(body))})
+                return self._json(HTTPStatus.OK,
+                                  {"state": wb.open_design(design_from_dict(body))})
             if path == "/api/elements":
                 return self._json(HTTPStatus.OK, {"state": wb.as_elements(body)})
             if path == "/api/save":
                 return self._json(HTTPStatus.OK, wb.save(body))
+        except BusyError as err:
+            return self._error(HTTPStatus.CONFLICT, str(err))
         except InputError as err:
             return self._error(HTTPStatus.BAD_REQUEST, str(err))
         except Exception as err:  # noqa: BLE001 - one bad request never stops the server

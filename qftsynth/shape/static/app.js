@@ -22,9 +22,14 @@ const ELEMENT_DEFAULTS = {
   lead_lag: {phase: 30, w: 10}, notch: {w: 10, zeta_z: 0.05, zeta_p: 0.5},
 };
 
+// the field of each element that is its corner frequency: what dragging its marker changes
+const ELEMENT_FREQ = {real_zero: "w", real_pole: "w", complex_zero: "wn", complex_pole: "wn",
+                      lead_lag: "w", notch: "w"};
+
 const qft = window.qft = {
   problem: null, bounds: null, loop: null, state: null, check: null, ready: false,
   latencies: [], loopCount: 0, loadMs: null, history: [],
+  compare: null, compareWith: null, progressSeen: [],
 };
 
 // -- API --------------------------------------------------------------------------------------
@@ -201,6 +206,98 @@ function drawLoop() {
                   "stroke-width": m.violated.length ? 3 : 1, class: "mark",
                   "data-omega": m.omega, "pointer-events": "none"}, g);
   });
+  drawElementMarkers(g);
+}
+
+function physicalOmega(v) {
+  // on a sampled-data problem the elements are the w-plane's: ν ↦ ω = (2/Ts)·atan(νTs/2)
+  const smp = qft.problem && qft.problem.sampling;
+  return smp ? 2 / smp.dt * Math.atan(v * smp.dt / 2) : v;
+}
+
+function loopAt(w) {
+  // L0 at ω, linear in log ω between the drawing grid's points (null outside the grid)
+  const L = qft.loop, om = L.omega;
+  if (!(w >= om[0] && w <= om[om.length - 1])) return null;
+  let lo = 0, hi = om.length - 1;
+  while (hi - lo > 1) { const mid = (lo + hi) >> 1; if (om[mid] <= w) lo = mid; else hi = mid; }
+  const t = om[hi] > om[lo] ? Math.log(w / om[lo]) / Math.log(om[hi] / om[lo]) : 0;
+  const [p0, p1, m0, m1] = [L.phase[lo], L.phase[hi], L.mag[lo], L.mag[hi]];
+  if (p0 === null || p1 === null || m0 === null || m1 === null) return null;
+  // the wrapped phase may jump between neighbours: take the nearer point there
+  if (Math.abs(p1 - p0) > 180) return t < 0.5 ? {phase: p0, mag: m0, k: lo} : {phase: p1, mag: m1, k: hi};
+  return {phase: p0 + t * (p1 - p0), mag: m0 + t * (m1 - m0), k: t < 0.5 ? lo : hi};
+}
+
+function elementMarkers() {
+  // one marker per controller element with a corner frequency, at L0(jω_element); on a
+  // structure, its poles and zeros as the server found them, with the parameter moving each
+  const st = qft.state && qft.state.controller;
+  if (!st || !qft.loop) return [];
+  const out = [];
+  if (st.mode === "structure") {
+    (qft.loop.structure_markers || []).forEach((m, i) => {
+      const w = physicalOmega(Math.abs(m.w));
+      const at = loopAt(w);
+      if (at) out.push(Object.assign({index: i, type: m.type, omega: w, value: m.w, param: m.param,
+                                      exponent: m.exponent, structure: true}, at));
+    });
+    return out;
+  }
+  st.elements.forEach((e, i) => {
+    const f = ELEMENT_FREQ[e.type];
+    if (!f || !isFinite(e[f]) || e[f] === 0) return;
+    const w = physicalOmega(Math.abs(e[f]));
+    const at = loopAt(w);
+    if (at) out.push(Object.assign({index: i, field: f, type: e.type, omega: w, value: e[f]}, at));
+  });
+  return out;
+}
+
+function drawElementMarkers(g) {
+  for (const m of elementMarkers()) {
+    const X = sx(m.phase), Y = sy(m.mag);
+    const fixed = m.structure && !m.param;
+    const gm = el("g", {class: "element-marker" + (fixed ? " fixed" : ""), "data-index": m.index,
+                        "data-type": m.type, "data-omega": m.omega,
+                        "data-param": m.param || ""}, g);
+    el("title", {}, gm).textContent = `${m.type.replace("_", " ")} at ${fmt(m.value)} rad/s` +
+      (qft.problem.sampling ? " (w-plane)" : "") + (fixed
+        ? ": no single parameter of the structure moves it alone (Edit as elements to drag it)"
+        : m.structure ? `: drag sideways along L0 to change ${m.param}` : ": drag sideways along L0 to move it");
+    // a wide transparent disc: easy to grab
+    el("circle", {cx: X, cy: Y, r: 10, fill: "transparent", stroke: "none"}, gm);
+    const zero = m.type.endsWith("zero"), pole = m.type.endsWith("pole");
+    const col = zero ? "#0a5" : pole ? "#c40" : "#63c";
+    if (zero) {
+      el("circle", {cx: X, cy: Y, r: 6, fill: "#fff", stroke: col, "stroke-width": 2}, gm);
+      if (m.type.startsWith("complex")) el("circle", {cx: X, cy: Y, r: 2.5, fill: col}, gm);
+    } else if (pole) {
+      // a cross in a square: not to be taken for the red × of a violation
+      el("rect", {x: X - 6, y: Y - 6, width: 12, height: 12, fill: "#fff", stroke: col, "stroke-width": 1.2}, gm);
+      el("path", {d: `M${X - 4} ${Y - 4}L${X + 4} ${Y + 4}M${X - 4} ${Y + 4}L${X + 4} ${Y - 4}`,
+                  stroke: col, "stroke-width": 2}, gm);
+      if (m.type.startsWith("complex")) el("rect", {x: X - 8.5, y: Y - 8.5, width: 17, height: 17, fill: "none", stroke: col, "stroke-width": 1}, gm);
+    } else if (m.type === "lead_lag") {
+      el("path", {d: `M${X} ${Y - 7}L${X + 7} ${Y}L${X} ${Y + 7}L${X - 7} ${Y}Z`, fill: "#fff", stroke: col, "stroke-width": 2}, gm);
+    } else {
+      el("path", {d: `M${X} ${Y + 7}L${X + 7} ${Y - 5}L${X - 7} ${Y - 5}Z`, fill: "#fff", stroke: col, "stroke-width": 2}, gm);
+    }
+  }
+}
+
+function phaseRate(w) {
+  // dφ/dlog10ω of L0 near ω (degrees per decade): how far along the curve a sideways drag goes
+  const L = qft.loop, at = loopAt(w);
+  let rate = -60;
+  if (at) {
+    const a = Math.max(0, at.k - 3), b = Math.min(L.omega.length - 1, at.k + 3);
+    const dp = L.phase[b] - L.phase[a], dl = Math.log10(L.omega[b] / L.omega[a]);
+    if (L.phase[a] !== null && L.phase[b] !== null && Math.abs(dp) < 180 && dl > 0) rate = dp / dl;
+  }
+  // a flat stretch of phase would make a small drag a huge jump: at least 30°/decade
+  if (Math.abs(rate) < 30) rate = rate > 0 ? 30 : -30;
+  return rate;
 }
 
 function drawViolations() {
@@ -238,6 +335,7 @@ function drawLegend() {
   });
   const c = h("span"); c.append(h("span", {class: "sw", style: "border-top: 4px solid rgba(0,0,0,0.3)"}), "combined bound (per ω)"); lg.append(c);
   const l = h("span"); l.append(h("span", {class: "sw", style: "border-color: #000"}), "L0(jω) = P0·C·H, dots at the design ω (red ring: inside a bound)"); lg.append(l);
+  lg.append(h("span", {}, "markers on L0 at each corner: ○ zero, ⊠ pole (doubled: complex pair), ◇ lead/lag, ▽ notch — drag sideways to move"));
   const marg = qft.problem.margins;
   if (marg.gain_db !== null) { const g = h("span"); g.append(h("span", {class: "sw", style: "border-top: 4px solid crimson"}), `excluded: gain margin ${marg.gain_db.toFixed(2)} dB`); lg.append(g); }
   if (marg.phase_deg !== null) { const g = h("span"); g.append(h("span", {class: "sw", style: "border-top: 4px solid darkorange"}), `excluded: phase margin ${marg.phase_deg}°`); lg.append(g); }
@@ -305,7 +403,9 @@ function logSlider(lo, hi, log) {
   return [toS, fromS];
 }
 
-function buildStructureEditor(part, info, values) {
+function buildStructureEditor(part, info, values, getSt) {
+  // getSt: the state object holding the values (qft.state[part], or the ESO's feed-forward)
+  getSt = getSt || (() => qft.state[part]);
   const box = document.getElementById(`${part}-editor`);
   box.innerHTML = "";
   document.getElementById(`${part}-expr`).textContent = info.expression;
@@ -320,14 +420,14 @@ function buildStructureEditor(part, info, values) {
     slider.addEventListener("pointerdown", () => pushHistory());
     slider.addEventListener("input", () => {
       const v = +fromS(+slider.value).toPrecision(6);
-      num.value = v; qft.state[part].values[p.name] = v; edited();
+      num.value = v; getSt().values[p.name] = v; edited();
     });
     num.addEventListener("change", () => pushHistory());
     num.addEventListener("input", () => {
       const v = parseFloat(num.value);
       if (!isFinite(v)) return;
       // out of range is sent as typed: the server's message says which range
-      qft.state[part].values[p.name] = v;
+      getSt().values[p.name] = v;
       if (v >= p.lo && v <= p.hi) slider.value = toS(v);
       edited();
     });
@@ -336,16 +436,17 @@ function buildStructureEditor(part, info, values) {
   }
 }
 
-function buildElementEditor(part) {
+function buildElementEditor(part, getSt) {
+  getSt = getSt || (() => qft.state[part]);
   const box = document.getElementById(`${part}-editor`);
   box.innerHTML = "";
-  const els = qft.state[part].elements;
+  const els = getSt().elements;
   els.forEach((e, i) => {
     const d = h("div", {class: "el", "data-index": i});
     const head = h("div", {class: "head"});
     head.append(h("span", {}, e.type.replace("_", " ")));
     const rm = h("button", {title: "remove this element", id: `remove-${part}-${i}`}, "×");
-    rm.addEventListener("click", () => { pushHistory(); els.splice(i, 1); buildElementEditor(part); edited(); });
+    rm.addEventListener("click", () => { pushHistory(); els.splice(i, 1); buildElementEditor(part, getSt); edited(); });
     head.append(rm); d.append(head);
     for (const [f, label] of Object.entries(ELEMENT_FIELDS[e.type] || {})) {
       const row = h("div", {class: "row"});
@@ -378,7 +479,7 @@ function buildElementEditor(part) {
     if (!add.value) return;
     pushHistory();
     els.push(Object.assign({type: add.value}, ELEMENT_DEFAULTS[add.value]));
-    buildElementEditor(part); edited();
+    buildElementEditor(part, getSt); edited();
   });
   box.append(add);
 }
@@ -396,6 +497,44 @@ function buildEditors() {
         : "free element list (the problem states no structure)";
       buildElementEditor(part);
     }
+  }
+  buildEsoEditor();
+}
+
+function buildEsoEditor() {
+  // b0 and ω0 within the problem's ranges, and the feed-forward F_o: the rest of C_total
+  const pr = qft.problem, st = qft.state.eso;
+  document.getElementById("eso-section").hidden = !st;
+  if (!st) return;
+  document.getElementById("eso-order").textContent = pr.eso.order;
+  const box = document.getElementById("eso-editor");
+  box.innerHTML = "";
+  for (const name of ["b0", "omega0"]) {
+    const [lo, hi] = pr.eso[name];
+    const row = h("div", {class: "row"});
+    const [toS, fromS] = logSlider(lo, hi, lo > 0);
+    const slider = h("input", {type: "range", min: 0, max: 1000, step: 1, id: `slider-eso-${name}`});
+    const num = h("input", {type: "number", step: "any", min: lo, max: hi, id: `param-eso-${name}`});
+    slider.value = toS(st[name]); num.value = +Number(st[name]).toPrecision(6);
+    if (lo === hi) { slider.disabled = true; num.disabled = true; }
+    slider.addEventListener("pointerdown", () => pushHistory());
+    slider.addEventListener("input", () => { const v = +fromS(+slider.value).toPrecision(6); num.value = v; qft.state.eso[name] = v; edited(); });
+    num.addEventListener("change", () => pushHistory());
+    num.addEventListener("input", () => {
+      const v = parseFloat(num.value);
+      if (!isFinite(v)) return;
+      qft.state.eso[name] = v;
+      if (v >= lo && v <= hi) slider.value = toS(v);
+      edited();
+    });
+    row.append(h("label", {for: num.id}, name === "omega0" ? "ω0" : "b0"), slider, num);
+    box.append(row, h("div", {class: "range"}, `[${lo}, ${hi}]`));
+  }
+  const ff = st.feedforward, get = () => qft.state.eso.feedforward;
+  if (ff.mode === "structure") buildStructureEditor("eso.feedforward", pr.eso.feedforward, ff.values, get);
+  else {
+    document.getElementById("eso.feedforward-expr").textContent = `free element list (instead of ${pr.eso.feedforward.expression})`;
+    buildElementEditor("eso.feedforward", get);
   }
 }
 
@@ -415,6 +554,8 @@ function undo() {
 // -- the loop round trip ---------------------------------------------------------------------------
 
 let inFlight = false, pending = null;
+// for the browser test: no loop request in flight or queued (the chart shows the last edit)
+qft.idle = () => !inFlight && pending === null;
 
 function edited() {
   // coalesce edits: one request in flight, the newest state queued behind it
@@ -431,6 +572,7 @@ async function requestLoop() {
     if (qft.check) { qft.check = null; drawViolations(); }
     drawLoop();
     if (!document.getElementById("view-prefilter").hidden) drawPrefilter();
+    if (!document.getElementById("view-magnitudes").hidden) drawMagnitudes();
     const c = L.controller;
     document.getElementById("coefficients").textContent =
       `C: num [${c.num.map(v => fmt(v, 5)).join(", ")}]  den [${c.den.map(v => fmt(v, 5)).join(", ")}]` +
@@ -451,13 +593,50 @@ async function requestLoop() {
 
 // -- check, synthesise, save -------------------------------------------------------------------------
 
+function setProgress(fraction, text) {
+  document.getElementById("progress").hidden = false;
+  document.getElementById("progress-bar").style.width = `${(100 * Math.max(0, Math.min(1, fraction))).toFixed(1)}%`;
+  document.getElementById("progress-text").textContent = text;
+}
+
+async function withProgress(path, body, label) {
+  // the POST answers when the work is done; meanwhile GET on the same route tells the
+  // checker's progress (stage, fraction), polled five times a second
+  let done = false;
+  const t0 = performance.now();
+  setProgress(0, `${label}: starting…`);
+  const poll = async () => {
+    if (done) return;
+    try {
+      const s = await api(path);
+      if (!done && s.state === "running") {
+        qft.progressSeen.push(s.fraction);
+        setProgress(s.fraction, `${label}: ${s.stage} — ${Math.round(100 * s.fraction)} % (${s.elapsed} s)`);
+      }
+    } catch (err) { /* the answer to the POST reports errors */ }
+    if (!done) setTimeout(poll, 200);
+  };
+  setTimeout(poll, 100);
+  try {
+    const r = await api(path, body);
+    setProgress(1, `${label} done in ${((performance.now() - t0) / 1000).toFixed(1)} s`);
+    return r;
+  } catch (err) {
+    // the message line says why (bad input, nothing to compare with, busy): no bar to show
+    document.getElementById("progress").hidden = true;
+    throw err;
+  } finally {
+    done = true;
+  }
+}
+
 async function runCheck() {
   const btn = document.getElementById("btn-check");
   btn.disabled = true;
   message("checking on the dense grid and the plant sample…");
   const box = document.getElementById("check-result");
   try {
-    const c = await api("/api/check", qft.state);
+    const c = await withProgress("/api/check", qft.state, "check");
     qft.check = c;
     box.innerHTML = "";
     box.append(h("p", {}, `${c.verdict}: ${c.plants_checked} plants × ${c.frequencies_checked} frequencies, ` +
@@ -506,11 +685,62 @@ async function runSynth() {
       box.textContent = `synthesis ${res.status} in ${s.elapsed} s, certificate ${res.certificate.status}, ` +
         `high-frequency gain ${res.hf_gain_db.toFixed(2)} dB; loaded into the editor (Undo returns to yours)`;
       box.setAttribute("data-status", res.status);
-      message("synthesised design loaded", "ok");
+      qft.compareWith = "synthesised";
+      updateCompareButton();
+      message("synthesised design loaded (Compare sets it beside yours)", "ok");
     };
     setTimeout(poll, 500);
   } catch (err) {
     message(err.message, "error");
+  }
+}
+
+function updateCompareButton() {
+  document.getElementById("btn-compare").title = qft.compareWith
+    ? `the page's design beside "${qft.compareWith}": the table of qftsynth compare`
+    : "nothing to compare with yet: run Synthesise from here, or open a design file";
+}
+
+async function runCompare() {
+  const btn = document.getElementById("btn-compare");
+  const box = document.getElementById("compare-result");
+  btn.disabled = true;
+  box.innerHTML = "";
+  message("comparing: the same dense check for both designs…");
+  try {
+    const r = await withProgress("/api/compare", qft.state, "compare");
+    qft.compare = r;
+    box.append(h("h2", {}, `Compare: hand vs ${r.against}`));
+    const table = (id, header, rows) => {
+      const t = h("table", {class: "cmp", id});
+      const hr = h("tr");
+      for (const c of header) hr.append(h("th", {}, c));
+      t.append(hr);
+      for (const row of rows) {
+        const tr = h("tr", {"data-spec": row[0]});
+        for (const c of row) {
+          const bad = /^(VIOLATED|UNSTABLE|FAIL|NO,)/.test(String(c));
+          tr.append(h("td", bad ? {class: "bad"} : {}, c));
+        }
+        t.append(tr);
+      }
+      return t;
+    };
+    box.append(table("compare-table", r.header, r.rows));
+    r.extras.forEach((x, i) => {
+      box.append(h("p", {class: "note"}, `${x.title} (${x.summary})`));
+      box.append(table(`compare-extra-${i}`, x.header, x.rows));
+    });
+    box.append(h("p", {class: "note"}, "Worst excess per spec (dB; ≤ 0 is met) from the same checker run on both, " +
+      "as `qftsynth compare PROBLEM hand.json other.json` prints it." + ` (${r.seconds} s)`));
+    message(`compared with ${r.against}`, "ok");
+  } catch (err) {
+    if (/^compare: nothing to compare/.test(err.message)) {
+      box.append(h("p", {class: "none", id: "compare-none"}, err.message.replace(/^compare: /, "Compare: ")));
+    }
+    message(err.message, "error");
+  } finally {
+    btn.disabled = false;
   }
 }
 
@@ -534,7 +764,9 @@ async function openDesign(file) {
     pushHistory();
     qft.state = r.state;
     buildEditors(); edited();
-    message(`opened ${file.name}`, "ok");
+    qft.compareWith = data.name || "opened design";
+    updateCompareButton();
+    message(`opened ${file.name} (Compare sets it beside your edits)`, "ok");
   } catch (err) {
     message(err.message, "error");
   }
@@ -587,7 +819,21 @@ function setupInteraction() {
   svg.addEventListener("dblclick", () => { defaultView(); drawNichols(); });
   svg.addEventListener("pointerdown", evt => {
     const [px, py] = svgPoint(evt);
-    if (evt.target.id === "l0-grab") {
+    const em = evt.target.closest ? evt.target.closest(".element-marker") : null;
+    if (em && qft.state.controller.mode === "structure") {
+      const m = (qft.loop.structure_markers || [])[+em.dataset.index];
+      if (!m || !m.param) { message("this pole/zero is not one parameter of the structure: Edit as elements to drag it"); return; }
+      const p = qft.problem.controller.params.find(q => q.name === m.param);
+      pushHistory();
+      // the parameter moves the corner as its power `exponent`: ω ∝ param^exponent
+      drag = {kind: "param", px, p, v0: qft.state.controller.values[m.param], exponent: m.exponent,
+              rate: phaseRate(physicalOmega(Math.abs(m.w)))};
+    } else if (em) {
+      const e = qft.state.controller.elements[+em.dataset.index];
+      const f = ELEMENT_FREQ[e.type];
+      pushHistory();
+      drag = {kind: "element", px, e, f, v0: e[f], rate: phaseRate(physicalOmega(Math.abs(e[f])))};
+    } else if (evt.target.id === "l0-grab") {
       const g = gainTarget();
       if (!g) { message("no gain to drag: add a gain element"); return; }
       pushHistory();
@@ -604,6 +850,24 @@ function setupInteraction() {
       const dx = ix(px) - ix(drag.px), dy = iy(py) - iy(drag.py);
       [chart.x0, chart.x1, chart.y0, chart.y1] = [drag.v[0] - dx, drag.v[1] - dx, drag.v[2] - dy, drag.v[3] - dy];
       drawNichols();
+      return;
+    }
+    if (drag && drag.kind === "param") {
+      const dlog = Math.max(-4, Math.min(4, (ix(px) - ix(drag.px)) / drag.rate));
+      const v = drag.v0 * Math.pow(10, dlog / drag.exponent);
+      qft.state.controller.values[drag.p.name] = +Math.min(drag.p.hi, Math.max(drag.p.lo, v)).toPrecision(6);
+      syncEditorsFromState();
+      edited();
+      return;
+    }
+    if (drag && drag.kind === "element") {
+      // sideways along the loop: the phase moved, over the loop's local dφ/dlogω, in decades
+      const dlog = Math.max(-4, Math.min(4, (ix(px) - ix(drag.px)) / drag.rate));
+      const v = drag.v0 * Math.pow(10, dlog);     // keeps the sign of a right-half-plane root
+      const mag = Math.min(1e8, Math.max(1e-6, Math.abs(v)));
+      drag.e[drag.f] = +(Math.sign(v) * mag).toPrecision(6);
+      syncEditorsFromState();
+      edited();
       return;
     }
     if (drag && drag.kind === "gain") {
@@ -663,14 +927,75 @@ function syncEditorsFromState() {
   }
 }
 
+function drawMagnitudes() {
+  // the specs without a Nichols bound: |q| of their closed-loop map over the design sample
+  // (band from the smallest to the largest, nominal black) against the bound (dashed)
+  const box = document.getElementById("magnitude-charts");
+  const mv = qft.loop && qft.loop.magnitudes;
+  const note = document.getElementById("magnitudes-note");
+  if (!mv || !mv.length) { box.innerHTML = ""; note.textContent = "Every frequency-domain spec of this problem has a Nichols bound: nothing to show here."; return; }
+  note.textContent = "Specs without a Nichols bound on L0: the magnitude of each one's closed-loop map over the " +
+    `${mv[0].plants || ""} plants of the design sample (grey band: smallest to largest, black: nominal) against its bound ` +
+    "(red dashed: upper, blue dashed: lower), in its band. A bound that differs between members is drawn as |q|/W against 0 dB. " +
+    "Check verifies them on the dense grid.";
+  if (box.children.length !== mv.length) {
+    box.innerHTML = "";
+    mv.forEach((m, i) => box.append(el("svg", {class: "mag-chart", id: `mag-${i}`, "data-spec": m.label})));
+  }
+  const w = qft.loop.omega;
+  mv.forEach((m, i) => drawMagChart(document.getElementById(`mag-${i}`), w, m));
+}
+
+function drawMagChart(svg, w, m) {
+  const r = svg.getBoundingClientRect();
+  const W = Math.max(400, r.width), H = Math.max(200, r.height), mg = {l: 52, r: 10, t: 18, b: 30};
+  svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
+  svg.innerHTML = "";
+  const title = el("text", {x: mg.l, y: 13, "font-size": 12, "font-weight": "bold"}, svg);
+  title.textContent = `${m.label}: ${m.map}` + (m.normalised ? " — drawn as |q|/W in dB" : "");
+  if (!m.max) { el("text", {x: mg.l, y: 40, "font-size": 12}, svg).textContent = m.note || "nothing to draw"; return; }
+  const lx0 = Math.log10(w[0]), lx1 = Math.log10(w[w.length - 1]);
+  const vals = [];
+  for (const a of [m.upper, m.lower]) if (a) a.forEach(v => v !== null && isFinite(v) && vals.push(v));
+  // the scale follows the bound where there is one (that is where |q| must lie)
+  const ref = vals.length ? vals : m.max.filter(v => v !== null && isFinite(v));
+  let y1 = Math.max(...ref) + 15, y0 = Math.min(...ref) - 25;
+  if (!(y1 > y0) || !isFinite(y0) || !isFinite(y1)) { y0 = -60; y1 = 20; }
+  const fx = x => mg.l + (Math.log10(x) - lx0) / (lx1 - lx0) * (W - mg.l - mg.r);
+  const fy = y => mg.t + (y1 - Math.max(y0 - 50, Math.min(y1 + 50, y))) / (y1 - y0) * (H - mg.t - mg.b);
+  const ax = el("g", {}, svg);
+  for (let e = Math.ceil(lx0); e <= lx1; e++) {
+    el("line", {x1: fx(10 ** e), x2: fx(10 ** e), y1: mg.t, y2: H - mg.b, stroke: "#eee"}, ax);
+    el("text", {x: fx(10 ** e), y: H - mg.b + 13, "text-anchor": "middle", "font-size": 10}, ax).textContent = `1e${e}`;
+  }
+  for (const v of niceTicks(y0, y1, 6)) {
+    el("line", {x1: mg.l, x2: W - mg.r, y1: fy(v), y2: fy(v), stroke: "#eee"}, ax);
+    el("text", {x: mg.l - 4, y: fy(v) + 4, "text-anchor": "end", "font-size": 10}, ax).textContent = v;
+  }
+  el("text", {x: (W + mg.l) / 2, y: H - 3, "text-anchor": "middle", "font-size": 11}, ax).textContent = "frequency (rad/s)";
+  el("rect", {x: mg.l, y: mg.t, width: W - mg.l - mg.r, height: H - mg.t - mg.b, fill: "none", stroke: "#999"}, ax);
+  const cid = `${svg.id}-clip`;
+  el("rect", {x: mg.l, y: mg.t, width: W - mg.l - mg.r, height: H - mg.t - mg.b}, el("clipPath", {id: cid}, el("defs", {}, svg)));
+  const g = el("g", {"clip-path": `url(#${cid})`}, svg);
+  let d = "";
+  for (let i = 0; i < w.length; i++) if (m.max[i] !== null && isFinite(m.max[i])) d += (d ? "L" : "M") + fx(w[i]).toFixed(1) + " " + fy(m.max[i]).toFixed(1);
+  for (let i = w.length - 1; i >= 0; i--) if (m.min[i] !== null && isFinite(m.min[i])) d += "L" + fx(w[i]).toFixed(1) + " " + fy(m.min[i]).toFixed(1);
+  if (d) el("path", {d: d + "Z", fill: "rgba(120,120,120,0.25)", stroke: "#888", "stroke-width": 0.8, class: "mag-band"}, g);
+  el("path", {d: pathOf(w, m.nominal, fx, fy), stroke: "#000", fill: "none", "stroke-width": 1.3, class: "mag-nominal"}, g);
+  if (m.upper) el("path", {d: pathOf(w, m.upper, fx, fy), stroke: "#d62728", fill: "none", "stroke-width": 1.6, "stroke-dasharray": "6 3", class: "mag-upper"}, g);
+  if (m.lower) el("path", {d: pathOf(w, m.lower, fx, fy), stroke: "#1f77b4", fill: "none", "stroke-width": 1.6, "stroke-dasharray": "6 3", class: "mag-lower"}, g);
+}
+
 function showView(view) {
-  for (const v of ["nichols", "prefilter"]) {
+  for (const v of ["nichols", "prefilter", "magnitudes"]) {
     document.getElementById(`view-${v}`).hidden = v !== view;
     document.getElementById(`tab-${v}`).classList.toggle("active", v === view);
   }
   // the legend is the Nichols chart's (frequencies and bounds)
   document.getElementById("legend").hidden = view !== "nichols";
-  if (view === "prefilter") drawPrefilter(); else drawNichols();
+  if (view === "prefilter") drawPrefilter();
+  else if (view === "magnitudes") drawMagnitudes();
+  else drawNichols();
 }
 
 // -- start ---------------------------------------------------------------------------------------------
@@ -684,10 +1009,14 @@ async function start() {
     document.getElementById("problem-description").textContent = pr.description;
     document.getElementById("save-name").value = pr.save_to.split(/[\\/]/).pop();
     document.getElementById("tab-prefilter").disabled = !pr.tracking.length;
+    document.getElementById("tab-magnitudes").disabled = !pr.specs.some(s => s.magnitude);
+    document.getElementById("loop-note").textContent = pr.loop + (pr.sampling ? ` — ${pr.sampling.text}` : "");
+    qft.compareWith = pr.compare_with;
+    updateCompareButton();
     const list = document.getElementById("spec-list");
     for (const s of pr.specs) {
-      const li = h("li", {}, `${s.name} (${s.kind})`);
-      if (!s.nichols) li.append(h("span", {class: "note"}, ` — ${s.note}`));
+      const li = h("li", {"data-spec": s.name, class: s.nichols ? "nichols" : "no-nichols"}, `${s.name} (${s.kind})`);
+      if (!s.nichols) li.append(h("span", {class: "note"}, ` — no Nichols bound: ${s.note}`));
       list.append(li);
     }
     buildEditors();
@@ -707,6 +1036,7 @@ async function start() {
 document.getElementById("btn-check").addEventListener("click", runCheck);
 document.getElementById("btn-synth").addEventListener("click", runSynth);
 document.getElementById("btn-save").addEventListener("click", runSave);
+document.getElementById("btn-compare").addEventListener("click", runCompare);
 document.getElementById("btn-undo").addEventListener("click", undo);
 document.getElementById("btn-elements").addEventListener("click", toElements);
 document.getElementById("open-design").addEventListener("change", evt => {
@@ -716,6 +1046,9 @@ document.getElementById("open-design").addEventListener("change", evt => {
 document.getElementById("show-combined").addEventListener("change", drawNichols);
 document.getElementById("show-specs").addEventListener("change", drawNichols);
 for (const b of document.querySelectorAll(".tab")) b.addEventListener("click", () => showView(b.dataset.view));
-window.addEventListener("resize", () => { if (qft.ready) showView(document.getElementById("view-prefilter").hidden ? "nichols" : "prefilter"); });
+window.addEventListener("resize", () => {
+  if (!qft.ready) return;
+  showView(["prefilter", "magnitudes"].find(v => !document.getElementById(`view-${v}`).hidden) || "nichols");
+});
 setupInteraction();
 start();
