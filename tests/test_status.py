@@ -40,3 +40,13 @@ def test_a_plain_string_becomes_its_constant_and_an_unknown_one_is_refused() -> 
     assert Design("p", c, status="failed").status is Status.FAILED
     with pytest.raises(ValueError, match="'certified' is not a valid Status"):
         Design("p", c, status="certified")
+
+
+def test_a_certificate_holds_a_check_status() -> None:
+    from qftsynth.check import Certificate
+
+    data = json.loads((ROOT / "problems" / "designs" / "toolbox_ex2_synth.json").read_text())
+    cert = Certificate.from_json(data["certificate"])
+    assert cert.status is CheckStatus.PASS and cert.passed
+    with pytest.raises(ValueError, match="'passed' is not a valid CheckStatus"):
+        Certificate.from_json({**data["certificate"], "status": "passed"})

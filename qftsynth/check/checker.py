@@ -35,6 +35,7 @@ from ..plants import PlantSet, RationalModel
 from ..problem import Problem
 from ..robust_performance import mixed_disk_max
 from ..specs import Spec, excess_lower_db, excess_upper_db
+from ..status import CheckStatus
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "LoopResponse",
            "loop_response", "LoopCrossings", "loop_crossings",
@@ -167,9 +168,12 @@ class RealisabilityResult:
 
 @dataclass(frozen=True)
 class Certificate:
-    """What the checker found: per-spec worst excess and the stability verdict."""
+    """What the checker found: per-spec worst excess and the stability verdict.
 
-    status: str
+    ``status`` is :data:`~qftsynth.PASS` or :data:`~qftsynth.FAIL` (strings ``"pass"``,
+    ``"fail"``)."""
+
+    status: CheckStatus
     stable: bool
     unstable_plants: int
     plants_checked: int
@@ -193,7 +197,7 @@ class Certificate:
 
     @property
     def passed(self) -> bool:
-        return self.status == "pass"
+        return self.status == CheckStatus.PASS
 
     @property
     def verdict(self) -> str:
@@ -266,7 +270,7 @@ class Certificate:
         if data.get("stability_proved") is False and not caveat:
             raise ValueError("'stability_proved' is false but there is no 'stability_caveat'")
         lo, hi = data["omega_range"]
-        return cls(status=str(data["status"]), stable=bool(data["stable"]),
+        return cls(status=CheckStatus(data["status"]), stable=bool(data["stable"]),
                    unstable_plants=int(data["unstable_plants"]),
                    plants_checked=int(data["plants_checked"]),
                    frequencies_checked=int(data["frequencies_checked"]),
@@ -1295,7 +1299,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     realisability = _prefilter_realisability(specs, design, sample, omega, limit, executor)
     report(1.0, "done")
     ok = stable and all(r.met for r in results)
-    return Certificate(status="pass" if ok else "fail", stable=stable,
+    return Certificate(status=CheckStatus.PASS if ok else CheckStatus.FAIL, stable=stable,
                        unstable_plants=n_unstable, plants_checked=sample.size,
                        frequencies_checked=int(omega.size), specs=tuple(results),
                        unstable_examples=tuple(examples), stability_method=method,
