@@ -362,7 +362,8 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
                   F: np.ndarray, *, margin_db: float = 0.0,
                   sensor: np.ndarray | None = None) -> Rows:
     """Upper and lower tracking rows ``T_L <= |F·P·X/D| <= T_U`` with the prefilter fixed
-    (``D = Y + P·H·X``, ``sensor`` = H(jω) or None)."""
+    (``D = Y + P·H·X``, ``sensor`` = H(jω) or None).  A two-sided band gets the band-relative
+    margin (:func:`relative_margin_db`), as the spread rows do."""
     mask = spec.in_band(omega)
     if not mask.any():
         return _empty()
@@ -370,12 +371,18 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     Pk = P[:, k]
     FP = F[None, k] * Pk
     PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
+    # both bounds tend to 1 as ω → 0 in the usual tracking band: a fixed dB margin on each side
+    # would leave no |F·T| between them there, whatever the controller
+    rel = (relative_margin_db(spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k]),
+                              margin_db)
+           if spec.lower is not None and spec.upper is not None
+           else np.full(k.size, margin_db))
     parts = []
     for weight, low in ((spec.upper, False), (spec.lower, True)):
         if weight is None:
             continue
         w = np.broadcast_to(weight.magnitude(omega[k])[None, :], Pk.shape)
-        w = w * 10 ** ((margin_db if low else -margin_db) / 20)
+        w = w * 10 ** ((rel if low else -rel)[None, :] / 20)
         parts.append(Rows(np.broadcast_to(k[None, :], Pk.shape).ravel().copy(),
                           FP.ravel().copy(), np.zeros(Pk.size, complex), PH.ravel().copy(),
                           np.ones(Pk.size, complex), w.ravel().copy(),
