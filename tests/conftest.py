@@ -1,5 +1,6 @@
 """Shared fixtures: paths of the repository's problems and designs, and the exit-2 check of a
-malformed problem file through the CLI."""
+malformed problem file through the CLI; the ``serial`` mark of the timed tests in files whose
+owners mark them elsewhere."""
 
 import json
 from pathlib import Path
@@ -7,6 +8,43 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# tests to run alone, in a file whose owner marks its tests elsewhere: marked ``serial`` here so
+# that the README's command runs them alone, never beside the other worker of ``-n 2`` — those
+# that time themselves (a latency measured while another synthesis shares the cores is not the
+# latency asserted) and the browser tests (Chromium's processes beside the server's)
+TIMED = {
+    "tests/test_shape.py::test_loop_changes_when_a_zero_changes",  # median < 20 ms
+    "tests/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",  # 100 ms
+    "tests/test_shape.py::test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1",
+}
+
+
+# module-scoped fixtures that take seconds (setup times of a loaded 2-core run): the tests of a
+# file that use one are put in one xdist group, so that under ``-n 2 --dist loadgroup`` the
+# fixture is computed by one worker only instead of by both
+SHARED = {
+    "tests/test_cvxpy_backend.py": "plain",                  # two syntheses of ex1, 42 s
+    "tests/test_mimo.py": "ex15_cert",                       # the MIMO check of ex15, 14 s
+    "tests/test_modeling_identification.py": "az_result",    # an identification run, 12 s
+    "tests/test_compare.py": "result",                       # a compare with simulations, 12 s
+    "tests/test_planted_tracking.py": "planted",             # planted problems, 10 s
+    "tests/test_eso_synth.py": "starter_design",             # an ESO synthesis, 6 s
+    "tests/test_synth.py": "ex1_design",                     # a synthesis of ex1, 3 s
+    "tests/test_interop.py": "ex1_design",                   # a synthesis of ex1, 3 s
+    "tests/test_import_graph.py": "graph",                   # the parsed package, 10 s
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` selects by mark
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = item.nodeid.split("::")[0]
+        if item.nodeid.split("[")[0] in TIMED:
+            item.add_marker(pytest.mark.serial)
+        shared = SHARED.get(path)
+        if shared in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group(f"{path}::{shared}"))
 
 
 @pytest.fixture(scope="session")

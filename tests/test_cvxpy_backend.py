@@ -222,6 +222,7 @@ def _floor(c, gain: float):
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_the_terms_reach_the_parallel_workers():
     # a double pole makes p an outer parameter: its grid points run on the two workers, each
     # with the terms, and the certified design keeps the floor (the plain design of this

@@ -166,6 +166,7 @@ def test_b0_range_is_scanned_and_certified():
     assert check_design(p, d, seed=777).passed
 
 
+@pytest.mark.serial  # times itself: not beside another worker
 def test_an_slsqp_run_stops_at_the_deadline():
     """SLSQP has no time limit of its own: the stage's budget is checked at every objective
     evaluation, and a run cut short returns its last iterate (in the box)."""

@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -143,6 +144,7 @@ def test_mutated_problems_load_or_fail_cleanly(mutations):
     _loads_or_fails_cleanly(BASE, mutations)
 
 
+@pytest.mark.serial  # times itself: not beside another worker
 def test_huge_file_is_refused_quickly(tmp_path):
     import time
 

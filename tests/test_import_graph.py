@@ -8,12 +8,25 @@ module named (``from qftsynth.gbt import model`` → ``qftsynth.gbt.model``); th
 of a parent package's ``__init__`` is not an edge, otherwise every re-exporting ``__init__``
 would close a cycle with its own submodules.  A string constant that names a module of the
 package (``import_module("qftsynth.synth")`` in a lazy ``__getattr__``) is an edge too.
+
+On the same graph, the layer rules (issue 26): the core never imports the telescope application
+``qftsynth.gbt``; the checker ``qftsynth.check`` never imports ``synth``, ``viz`` or ``interop``
+(its evaluation stays independent of the engine and of presentation); the engine
+``qftsynth.synth`` never imports ``viz``, ``compare`` or ``cli``.  "Imports" is transitive: a
+layer also breaks its rule through a module outside it (``check`` → ``design`` → ``viz``).  The
+violations of today are listed with their reasons in ``*_DEBT`` and each is an
+``xfail(strict=True)`` case: a new violation fails, and so does a listed one that is mended,
+until its line is deleted.
 """
 
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "qftsynth"
 
@@ -153,8 +166,13 @@ def elementary_cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
     return cycles
 
 
-def test_graph_sees_function_level_and_dynamic_imports():
-    graph = import_graph()
+@pytest.fixture(scope="module")
+def graph() -> dict[str, set[str]]:
+    """The package's graph, read once for the tests of this file (none changes it)."""
+    return import_graph()
+
+
+def test_graph_sees_function_level_and_dynamic_imports(graph):
     # function-level: compare runs the GBT simulations add-on only when asked for
     assert "qftsynth.gbt.compare" in graph["qftsynth.compare"]
     # by name: the lazy attributes of the top level
@@ -165,8 +183,7 @@ def test_graph_sees_function_level_and_dynamic_imports():
     assert "qftsynth.gbt.esc.cli" in graph["qftsynth.cli.main"]
 
 
-def test_esc_lives_in_the_telescope_application():
-    graph = import_graph()
+def test_esc_lives_in_the_telescope_application(graph):
     assert "qftsynth.gbt.esc" in graph and not any(m.startswith("qftsynth.esc") for m in graph)
     # the general library does not depend on the ESC; only the command line registers it
     users = {m for m, deps in graph.items() if any(d.startswith("qftsynth.gbt.esc") for d in deps)}
@@ -204,8 +221,7 @@ def _allowed(component: frozenset[str]) -> bool:
     return any(component <= allowed for allowed in ALLOWED_SYNTH_CYCLES)
 
 
-def test_no_import_cycles_outside_synth():
-    graph = import_graph()
+def test_no_import_cycles_outside_synth(graph):
     bad = [sorted(c) for c in strongly_connected(graph) if not _allowed(c)]
     assert not bad, f"import cycles: {bad}"
 
@@ -213,6 +229,136 @@ def test_no_import_cycles_outside_synth():
 def test_allowed_cycles_stay_inside_synth():
     for comp in ALLOWED_SYNTH_CYCLES:
         assert all(m.startswith("qftsynth.synth.") for m in comp), sorted(comp)
+
+
+def _in(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+@dataclass(frozen=True)
+class LayerRule:
+    """The modules of a layer (``members``) never import, directly or through other modules,
+    a module of the ``forbidden`` packages.  ``debt``: today's violations, ``{(importer,
+    imported): reason}``, each the edge where a path from the layer enters a forbidden
+    package."""
+
+    name: str
+    members: Callable[[str], bool]
+    forbidden: tuple[str, ...]
+    debt: dict[tuple[str, str], str] = field(default_factory=dict)
+
+    def is_forbidden(self, module: str) -> bool:
+        return any(_in(module, f) for f in self.forbidden)
+
+
+def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
+                    ) -> dict[tuple[str, str], tuple[str, ...]]:
+    """``{(a, b): path}``: the edges ``a → b`` into a forbidden module ``b`` from a module ``a``
+    that the layer reaches without passing through a forbidden module; ``path`` is one chain
+    of imports from a member of the layer to ``a`` (``(a,)`` when ``a`` is a member)."""
+    start = sorted(m for m in graph if rule.members(m) and not rule.is_forbidden(m))
+    came_from: dict[str, str | None] = dict.fromkeys(start)
+    queue = list(start)
+    while queue:  # breadth first: the shortest chain is the one reported
+        v = queue.pop(0)
+        for w in sorted(graph[v]):
+            if w not in came_from and not rule.is_forbidden(w):
+                came_from[w] = v
+                queue.append(w)
+    out = {}
+    for a in sorted(came_from):
+        for b in sorted(graph[a]):
+            if rule.is_forbidden(b):
+                path = [a]
+                while came_from[path[-1]] is not None:
+                    path.append(came_from[path[-1]])
+                out[(a, b)] = tuple(reversed(path))
+    return out
+
+
+_REGISTRY = ("the command line names the telescope application's subcommands in "
+             "cli.main._command_modules: a command registry that gbt plugs into removes it")
+_SYNTH_CLI = ("the `synth` subcommand lives in synth/cli.py (it builds its parser with "
+              "cli.common and writes the report with viz.report): it belongs in cli/")
+_CASCADE_CLI = ("synth/cli.py hands cascade files to cascade/cli.py (run_synth), a command "
+                "module that imports cli.common and viz.report")
+_SWEEP_VIZ = ("synth/sweep.py draws the sweep's figure and writes its report "
+              "(front_figure, write_sweep_report): presentation that belongs in viz or cli")
+_CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
+             "function-level import in check/checker.py")
+_DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
+               "import in design.py, which check imports")
+
+CORE_DEBT = {
+    ("qftsynth.cli.main", "qftsynth.gbt.cli"): _REGISTRY,
+    ("qftsynth.cli.main", "qftsynth.gbt.esc.cli"): _REGISTRY,
+    ("qftsynth.compare", "qftsynth.gbt.compare"):
+        "compare.default_addons names the GBT simulations add-on (gbt.compare.GbtSimulations): "
+        "an add-on registry that gbt plugs into removes it",
+}
+CHECK_DEBT = {
+    ("qftsynth.check.checker", "qftsynth.interop"):
+        "check_design converts a python-control controller with interop.as_design "
+        "(function-level import): the conversion belongs to the caller or below both",
+    ("qftsynth.check.checker", "qftsynth.viz.plot"): _CERT_PNG,
+    ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
+}
+SYNTH_DEBT = {
+    ("qftsynth.synth.cli", "qftsynth.cli.common"): _SYNTH_CLI,
+    ("qftsynth.synth.cli", "qftsynth.viz.report"): _SYNTH_CLI,
+    ("qftsynth.cascade.cli", "qftsynth.cli.common"): _CASCADE_CLI,
+    ("qftsynth.cascade.cli", "qftsynth.viz.report"): _CASCADE_CLI,
+    ("qftsynth.synth.sweep", "qftsynth.compare"):
+        "synth/sweep.py takes noise_to_command_peak from compare: a checker quantity "
+        "(check.checker.loop_response) that belongs in check (the import in sweep.py moves "
+        "with it)",
+    ("qftsynth.synth.sweep", "qftsynth.viz.figure"): _SWEEP_VIZ,
+    ("qftsynth.synth.sweep", "qftsynth.viz.report"): _SWEEP_VIZ,
+    ("qftsynth.check.checker", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
+    ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG + " (synth imports design)",
+}
+
+LAYER_RULES = (
+    LayerRule("core-never-imports-gbt", lambda m: not _in(m, "qftsynth.gbt"),
+              ("qftsynth.gbt",), CORE_DEBT),
+    LayerRule("check-never-imports-synth-viz-interop", lambda m: _in(m, "qftsynth.check"),
+              ("qftsynth.synth", "qftsynth.viz", "qftsynth.interop"), CHECK_DEBT),
+    LayerRule("synth-never-imports-viz-compare-cli", lambda m: _in(m, "qftsynth.synth"),
+              ("qftsynth.viz", "qftsynth.compare", "qftsynth.cli"), SYNTH_DEBT),
+)
+
+
+def test_layer_crossings_on_a_toy_graph():
+    # L.a imports F directly; L.b reaches F.x through the outside module m; F.x → L.a is not
+    # followed (the path entered F already); n → F is not reached from the layer
+    g = {"L.a": {"F"}, "L.b": {"m"}, "m": {"F.x", "o"}, "o": set(), "F": set(),
+         "F.x": {"L.a"}, "n": {"F"}}
+    rule = LayerRule("toy", lambda m: _in(m, "L"), ("F",))
+    assert layer_crossings(g, rule) == {("L.a", "F"): ("L.a",), ("m", "F.x"): ("L.b", "m")}
+
+
+def test_layer_rules_see_function_level_imports(graph):
+    # compare.default_addons imports the GBT add-on inside the function only
+    core = LAYER_RULES[0]
+    assert ("qftsynth.compare", "qftsynth.gbt.compare") in layer_crossings(graph, core)
+
+
+@pytest.mark.parametrize("rule", LAYER_RULES, ids=lambda r: r.name)
+def test_layer_rule_has_no_violation_beyond_the_listed_debt(graph, rule):
+    found = layer_crossings(graph, rule)
+    new = [f"{a} -> {b} (via {' -> '.join(path)})" for (a, b), path in found.items()
+           if (a, b) not in rule.debt]
+    assert not new, f"{rule.name}: " + "; ".join(new)
+
+
+@pytest.mark.parametrize("rule, edge", [
+    pytest.param(rule, edge, id=f"{rule.name}:{edge[0]}>{edge[1]}",
+                 marks=pytest.mark.xfail(strict=True, reason=reason))
+    for rule in LAYER_RULES for edge, reason in rule.debt.items()])
+def test_listed_layer_debt(graph, rule, edge):
+    """One case per listed violation: xfail while it stands, a failure (XPASS, strict) once it
+    is mended — then delete its line from the rule's debt."""
+    assert edge not in layer_crossings(graph, rule)
 
 
 if __name__ == "__main__":  # pragma: no cover - a report for humans
@@ -225,3 +371,7 @@ if __name__ == "__main__":  # pragma: no cover - a report for humans
         print("  component:", " ".join(sorted(c)))
     for c in cyc:
         print("  cycle:", " -> ".join(c + (c[0],)))
+    for rule in LAYER_RULES:
+        for (a, b), path in layer_crossings(g, rule).items():
+            print(f"  {rule.name}: {a} -> {b}  (via {' -> '.join(path)})"
+                  + ("  [listed]" if (a, b) in rule.debt else ""))

@@ -17,6 +17,7 @@ problem folder; the slow test re-checks every published design and asserts the r
 verdict (pass, or which specs fail) and figures, so the table cannot drift from the code.
 """
 
+import functools
 import importlib.util
 import json
 import math
@@ -91,12 +92,33 @@ def _agree(results, expected) -> bool:
     return met
 
 
+@functools.cache
+def _certificate(name: str, design: str, cascade: bool):
+    """The checker's certificate of the design file ``design`` (relative to the literature
+    folder) on the problem ``name``, with the problem's own check settings (a seeded sample:
+    the same certificate at every call).  Computed once per test process: the collection test
+    and the recorded-verdict test below check the same published designs."""
+    if cascade:
+        return check_cascade(load_cascade(LITERATURE / f"{name}.toml"),
+                             load_cascade_design(LITERATURE / design))
+    return check_design(load_problem(LITERATURE / f"{name}.toml"), load_design(LITERATURE / design))
+
+
+def _published(name: str) -> str:
+    return f"designs/{name}_published.json"
+
+
+def _same_worker(name: str, *args: str):
+    """A parameter whose tests share ``_certificate`` of ``name``: under ``-n 2 --dist
+    loadgroup`` they run in the same worker process, so the certificate is computed once."""
+    return pytest.param(name, *args, marks=pytest.mark.xdist_group(f"literature-{name}"))
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(COLLECTION))
+@pytest.mark.parametrize("name", [_same_worker(n) for n in sorted(COLLECTION)])
 def test_published_design_lands_on_the_collection_evaluation(name):
     problem = load_problem(LITERATURE / f"{name}.toml")
-    design = load_design(LITERATURE / "designs" / f"{name}_published.json")
-    cert = check_design(problem, design)
+    cert = _certificate(name, _published(name), False)
     figures, verdict = COLLECTION[name]
     if name in STABILITY_NOT_CERTIFIED:
         assert not cert.stable and not cert.passed
@@ -110,11 +132,9 @@ def test_published_design_lands_on_the_collection_evaluation(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(CASCADE))
+@pytest.mark.parametrize("name", [_same_worker(n) for n in sorted(CASCADE)])
 def test_published_cascade_lands_on_the_collection_evaluation(name):
-    problem = load_cascade(LITERATURE / f"{name}.toml")
-    design = load_cascade_design(LITERATURE / "designs" / f"{name}_published.json")
-    cert = check_cascade(problem, design)
+    cert = _certificate(name, _published(name), True)
     (inner, outer), verdict = CASCADE[name]
     assert cert.system.stable
     assert (_agree(cert.inner.specs, inner) and _agree(cert.outer.specs, outer)) is verdict
@@ -170,21 +190,18 @@ def test_battery_page_is_the_rendering_of_its_record():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,design", _recorded_designs())
+@pytest.mark.parametrize("name,design", [_same_worker(n, d) for n, d in _recorded_designs()])
 def test_published_design_verdict_is_the_recorded_one(name, design):
     row = next(r for r in _record()["rows"] if r["problem"] == name)
     rec = next(d for d in row["published"] if d["design"] == design)
+    cert = _certificate(name, design, row["cascade"])
     if row["cascade"]:
-        cert = check_cascade(load_cascade(LITERATURE / f"{name}.toml"),
-                             load_cascade_design(LITERATURE / design))
         results = [(f"{loop}: {s.name}", s) for loop, c in (("inner", cert.inner),
                                                             ("outer", cert.outer))
                    for s in c.specs]
         status, stable = cert.status, cert.system.stable and cert.inner.stable and \
             cert.outer.stable
     else:
-        cert = check_design(load_problem(LITERATURE / f"{name}.toml"),
-                            load_design(LITERATURE / design))
         results = [(s.name, s) for s in cert.specs]
         status, stable = cert.status, cert.stable
     assert status == rec["status"]

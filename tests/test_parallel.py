@@ -42,6 +42,7 @@ def test_spread_is_combined_across_blocks():
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_check_with_workers_is_identical(problems, monkeypatch):
     import qftsynth.check.checker as checker
 
@@ -56,6 +57,7 @@ def test_check_with_workers_is_identical(problems, monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_check_on_local_dask_cluster_is_identical(problems):
     import dask.distributed as distributed
     p = load_problem(problems / "toolbox_ex1.toml")
@@ -92,6 +94,7 @@ def _batch_folder(tmp_path, problems):
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems):
     import dask.distributed as distributed
 
@@ -117,6 +120,7 @@ def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_synthesis_with_workers_gives_the_serial_design():
     # a product-form lead-lag: its poles and zeros are the convex stage's outer grid, which
     # (with its race finalists) runs on the workers; and its attempts come in waves, whose

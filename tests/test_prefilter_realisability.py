@@ -129,7 +129,10 @@ def test_cli_reports_f1_and_realisability_labelled(tmp_path, manual_c_only):
     problem = ROOT / "problems" / "toolbox_ex2.toml"
     cmd = [sys.executable, "-m", "qftsynth.cli", "check", str(problem), str(design),
            "--plants", str(PLANTS)]
-    text = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    # the text table and the report from one run (``--out`` writes the report and prints the
+    # same text), the JSON from another
+    text = subprocess.run(cmd + ["--out", str(tmp_path / "rep")], capture_output=True,
+                          text=True, cwd=tmp_path)
     assert text.returncode == 1, text.stderr
     assert "VIOLATED (with F = 1)" in text.stdout
     assert "Prefilter realisability" in text.stdout and "a prefilter exists" in text.stdout
@@ -137,9 +140,6 @@ def test_cli_reports_f1_and_realisability_labelled(tmp_path, manual_c_only):
     out = json.loads(js.stdout)
     assert out["prefilter_realisability"][0]["realisable"] is True
     assert next(s for s in out["specs"] if s["kind"] == "tracking")["note"] == "with F = 1"
-    rep = subprocess.run(cmd + ["--out", str(tmp_path / "rep")], capture_output=True,
-                         text=True, cwd=tmp_path)
-    assert rep.returncode == 1, rep.stderr
     md = (tmp_path / "rep" / "report.md").read_text(encoding="utf-8")
     # the table header's bars are escaped, so the Markdown cell stays one cell
     assert "Prefilter realisability" in md and r"best margin dB (ideal \|F\|)" in md

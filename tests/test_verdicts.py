@@ -83,6 +83,7 @@ def test_stabilising_points_stabilise_every_design_plant():
             assert np.max(np.roots(char).real) < 0
 
 
+@pytest.mark.serial  # times itself: not beside another worker
 def test_the_stabilisation_search_keeps_its_deadline_inside_a_direct_search(monkeypatch):
     import time
 
