@@ -231,6 +231,30 @@ BAD_REQUESTS = [
     ("/api/check", {"controller": {"mode": "elements",
                                    "elements": [{"type": "real_pole", "w": 0}]}},
      "a pole or zero at 0"),
+    # a negative frequency is refused, not read as a right-half-plane root (that is "rhp")
+    ("/api/loop", {"controller": {"mode": "elements",
+                                  "elements": [{"type": "gain", "k": 1},
+                                               {"type": "real_pole", "w": -3.2}]}},
+     "controller.elements[1].w: -3.2: a frequency must be > 0"),
+    ("/api/check", {"controller": {"mode": "elements",
+                                   "elements": [{"type": "real_zero", "w": -1},
+                                                {"type": "real_pole", "w": 9}]}},
+     "controller.elements[0].w: -1: a frequency must be > 0"),
+    ("/api/loop", {"controller": {"mode": "elements",
+                                  "elements": [{"type": "complex_pole", "zeta": 0.3, "wn": -5}]}},
+     "controller.elements[0].wn: -5: a frequency must be > 0"),
+    ("/api/loop", {"controller": {"mode": "elements",
+                                  "elements": [{"type": "complex_pole", "zeta": -0.3, "wn": 5}]}},
+     "controller.elements[0].zeta: -0.3: a damping ratio must be"),
+    ("/api/loop", {"controller": {"mode": "elements",
+                                  "elements": [{"type": "lead_lag", "phase": 30, "w": -2}]}},
+     "controller.elements[0].w"),
+    ("/api/loop", {"controller": {"mode": "elements",
+                                  "elements": [{"type": "real_pole", "w": 3, "rhp": "yes"}]}},
+     "controller.elements[0].rhp: must be true or false"),
+    ("/api/save", {"state": {"controller": {"mode": "elements",
+                                            "elements": [{"type": "real_pole", "w": -3.2}]}}},
+     "a frequency must be > 0"),
 ]
 
 
@@ -345,6 +369,61 @@ def test_elements_round_trip():
     # the lead network's phase peaks at its ω with the requested phase
     lead = elements_rational(check_elements([{"type": "lead_lag", "phase": 40.0, "w": 5.0}]))
     assert np.degrees(np.angle(lead.frequency_response([5.0])))[0] == pytest.approx(40.0)
+
+
+def test_a_right_half_plane_element_is_an_explicit_choice(served):
+    client, _, _ = served
+    # "rhp": true puts the root at +ω (−s/ω + 1); the magnitude is that of the left-half-plane
+    # root, the phase is not: the loop differs
+    lhp = [{"type": "gain", "k": 300.0}, {"type": "real_pole", "w": 3.2},
+           {"type": "real_pole", "w": 200.0}]
+    rhp = [dict(e) for e in lhp]
+    rhp[1]["rhp"] = True
+    c1, a = client.post("/api/loop", {"controller": {"mode": "elements", "elements": lhp}})
+    c2, b = client.post("/api/loop", {"controller": {"mode": "elements", "elements": rhp}})
+    assert c1 == c2 == 200
+    assert a["mag"] == b["mag"] and a["phase"] != b["phase"]
+    rf = elements_rational(check_elements(rhp))
+    assert sorted(np.roots(rf.den).real) == pytest.approx([-200.0, 3.2])
+    # and back: a right-half-plane root of a design opens as a ticked element, ω > 0
+    back = elements_from_rational(rf)
+    pole = next(e for e in back if e["type"] == "real_pole" and e.get("rhp"))
+    assert pole["w"] == pytest.approx(3.2)
+    assert all(e.get("w", 1) > 0 and e.get("wn", 1) > 0 for e in back)
+    pair = check_elements([{"type": "complex_zero", "zeta": 0.2, "wn": 5.0, "rhp": True}])
+    z = np.roots(elements_rational(pair).num)
+    assert np.all(z.real > 0) and np.abs(z) == pytest.approx([5.0, 5.0])
+    assert elements_from_rational(elements_rational(pair))[1]["rhp"] is True
+    # the page gets the ranges the server enforces, to refuse a value at the box
+    pj = client.get("/api/problem")[1]
+    assert pj["element_fields"]["real_pole"]["w"] == [0.0, 1e9]
+    assert "real_zero" in pj["rhp_types"] and "gain" not in pj["rhp_types"]
+
+
+def test_compare_objective_rows_are_the_synthesis_objectives(ex1):
+    from qftsynth.synth.objectives import objective_values
+
+    wb = Workbench(ex1)
+    hand = wb.design_of(_state(k=379.0, z=42.0, p=165.0))
+    other = wb.design_of(_state(k=100.0, z=100.0, p=300.0))
+    rows = wb._objective_rows([hand, other], ["hand (this page)", "other"])
+    assert [r[0] for r in rows] == ["high-frequency gain of C (dB) — the objective"]
+    for d, cell in zip((hand, other), rows[0][1:3]):
+        ov = objective_values(d.controller.num, d.controller.den, ex1.plant.nominal_response,
+                              min(ex1.design_frequencies),
+                              (ex1.check.omega_min, ex1.check.omega_max))
+        assert cell == f"{ov.hf_gain_db:.2f}"
+        assert float(cell) == pytest.approx(20 * np.log10(d.controller.hf_gain()), abs=0.01)
+    # k·p/z: 379·165/42 against 100·300/100, the smaller high-frequency gain wins
+    assert rows[0][3] == "other"
+    # another objective is added as its own row
+    from dataclasses import replace
+
+    wb2 = Workbench(replace(ex1, objective="max_lf_gain"))
+    rows2 = wb2._objective_rows([hand, other], ["hand (this page)", "other"])
+    assert [r[0] for r in rows2] == ["high-frequency gain of C (dB)",
+                                     "low-frequency gain of C (dB) — the objective"]
+    assert rows2[1][3] == "hand (this page)"
 
 
 def test_synthesis_is_refused_while_one_runs(served, monkeypatch):
@@ -474,6 +553,12 @@ def test_compare_is_the_compare_commands_table(served, ex1, capsys):
     hand = replace(wb.design_of(_state(z=30.0)), name="hand (this page)")
     res = run_compare(ex1, [hand, replace(load_design(MANUAL1), name="toolbox_ex1_manual")])
     assert (r["header"], r["rows"]) == tuple(excess_rows(res))
+    # the Compare view adds the objective: the high-frequency gain of C, per design
+    hf = r["objective_rows"][0]
+    assert hf[0].startswith("high-frequency gain of C (dB)")
+    assert [float(x) for x in hf[1:3]] == pytest.approx(
+        [20 * np.log10(hand.controller.hf_gain()),
+         20 * np.log10(load_design(MANUAL1).controller.hf_gain())], abs=0.01)
     verdicts = next(row for row in r["rows"] if row[0] == "checker verdict")
     # the manual's zero at 42 rad/s misses |T| <= 1.2 by 0.25 dB; moved to 30 it passes
     assert verdicts[1:3] == ["PASS", "FAIL"]
@@ -826,6 +911,31 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         assert browser.find_elements(By.CSS_SELECTOR, "path.violation")
         # the progress bar ran to its end
         assert "check done" in browser.find_element(By.ID, "progress-text").text
+        # an edit makes the result the previous design's: marked stale, its marks gone;
+        # Undo back to the checked design makes it current again
+        assert not browser.find_elements(By.ID, "check-stale")
+        _wait_loop(browser, _set_param(browser, "param-controller-z", 30))
+        stale = browser.find_element(By.ID, "check-stale")
+        assert "previous design" in stale.text and "run Check again" in stale.text
+        assert "stale" in browser.find_element(By.ID, "check-result").get_attribute("class")
+        assert not browser.find_elements(By.CSS_SELECTOR, "path.violation")
+        assert "check" not in browser.find_element(By.ID, "message").text
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, "btn-undo").click()
+        _wait_loop(browser, n)
+        assert not browser.find_elements(By.ID, "check-stale")
+        assert browser.find_elements(By.CSS_SELECTOR, "path.violation")
+        # the violation's label stays inside the plot, even with its mark at the right edge
+        browser.execute_script(
+            "const s = qft.check.specs.find(x => !x.met), w = qft.loop.omega;"
+            "let k = 0; w.forEach((v, i) => { if (Math.abs(Math.log(v / s.at_omega)) <"
+            " Math.abs(Math.log(w[k] / s.at_omega))) k = i; });"
+            "chart.x1 = qft.loop.phase[k] + 4; chart.x0 = chart.x1 - 200; drawNichols();")
+        label = browser.find_element(By.CSS_SELECTOR, "text.violation-label")
+        plot = browser.find_element(By.ID, "bg")
+        assert label.rect["x"] + label.rect["width"] <= plot.rect["x"] + plot.rect["width"] + 1
+        assert label.rect["x"] >= plot.rect["x"]
+        browser.execute_script("defaultView(); drawNichols();")
         assert wb.check_status()["state"] == "done"
         # Compare before any synthesis: the page says there is nothing to compare with
         browser.find_element(By.ID, "btn-compare").click()
@@ -899,6 +1009,14 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         assert hand_cell.text.startswith("VIOLATED") and "bad" in hand_cell.get_attribute(
             "class")
         assert f"{excess:+.3f}" in hand_cell.text
+        # the objective beside the specs: the high-frequency gain of C of each design
+        hf = browser.find_element(By.CSS_SELECTOR, "#compare-table tr.objective")
+        cells = [e.text for e in hf.find_elements(By.TAG_NAME, "td")]
+        assert cells[0].startswith("high-frequency gain of C (dB)")
+        assert float(cells[1]) == pytest.approx(20 * np.log10(379 * 165 / 42), abs=0.01)
+        # and an edit makes the comparison the previous design's
+        _wait_loop(browser, _set_param(browser, "param-controller-z", 30))
+        assert "run Compare again" in browser.find_element(By.ID, "compare-stale").text
         assert load_s < 5.0
         print(f"\nworkbench ex1: page load {load_s * 1e3:.0f} ms")
     finally:
@@ -935,11 +1053,18 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
         k0 = browser.execute_script("return window.qft.state.controller.values.k")
         n = browser.execute_script("return window.qft.loopCount")
         mark = browser.find_elements(By.CSS_SELECTOR, "circle.mark")[3]
-        ActionChains(browser).move_to_element(mark).click_and_hold().move_by_offset(
-            0, -40).release().perform()
+        ActionChains(browser).move_to_element(mark).perform()
+        tip = browser.find_element(By.ID, "tooltip")
+        assert tip.is_displayed()
+        before = tip.text
+        ActionChains(browser).click_and_hold().move_by_offset(0, -40).release().perform()
         _wait_loop(browser, n)
+        _wait_idle(browser)
         k1 = browser.execute_script("return window.qft.state.controller.values.k")
         assert k1 > 1.2 * k0
+        # the read-out follows the dragged loop (it kept the values before the drag)
+        mag = lambda t: float(t.split("|L0| = ")[1].split(" dB")[0])  # noqa: E731
+        assert tip.is_displayed() and mag(tip.text) > mag(before) + 1, (before, tip.text)
         _wait_loop(browser, _set_param(browser, "param-controller-k", k0))
         # back to the synthesised zero
         _wait_loop(browser, _set_param(browser, "param-controller-z", z0))
@@ -1028,5 +1153,109 @@ def test_browser_eso_problem_magnitude_view_gbt_az(browser, tmp_path):
         assert "outside the problem's range [1, 20]" in browser.find_element(
             By.ID, "message").text
         browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-magnitudes.png"))
+    finally:
+        server.stop()
+
+
+def _type(browser, element_id: str, text: str) -> None:
+    """Select a box's text and type ``text`` key by key, then Tab: as the user does."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    box = browser.find_element(By.ID, element_id)
+    box.click()
+    box.send_keys(Keys.CONTROL, "a")
+    box.send_keys(text)
+    box.send_keys(Keys.TAB)
+
+
+@pytest.mark.slow
+def test_browser_typed_edits_undo_and_refused_numbers_oqsyn(browser, tmp_path):
+    """The new user's trial: typed edits are one Undo step each back to the opening state,
+    malformed numbers and negative frequencies are refused at the box."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    p = load_problem(ROOT / "problems" / "literature" / "oqsyn-basic-siso-2dof.toml")
+    wb = Workbench(p, save_to=tmp_path / "design.json")
+    server = make_server(wb)
+    server.start_thread()
+    values = lambda: browser.execute_script(  # noqa: E731
+        "return window.qft.state.controller.values")
+    undo = browser.find_element  # the button, found afresh each time below
+    try:
+        _open(browser, server)
+        opening = values()
+        assert not undo(By.ID, "btn-undo").is_enabled()
+        # k = 2.75 Tab, p3 = 50 Tab, typed key by key
+        _type(browser, "param-controller-k", "2.75")
+        _type(browser, "param-controller-p3", "50")
+        _wait_idle(browser)
+        assert values() == {**opening, "k": 2.75, "p3": 50}
+        assert undo(By.ID, "btn-undo").is_enabled()
+        # the first Undo takes back p3, the second k: the opening state exactly, and then
+        # there is nothing left to undo
+        undo(By.ID, "btn-undo").click()
+        assert values() == {**opening, "k": 2.75}
+        assert browser.find_element(By.ID, "param-controller-p3").get_attribute(
+            "value") == "100"
+        undo(By.ID, "btn-undo").click()
+        assert values() == opening
+        assert not undo(By.ID, "btn-undo").is_enabled()
+        _wait_idle(browser)
+        # malformed numbers: refused at the box, in red; the design keeps its value
+        for text in ("1,5", "2..5", "1e", "0x10", "5 5"):
+            _type(browser, "param-controller-z1", text)
+            _wait_idle(browser)
+            box = browser.find_element(By.ID, "param-controller-z1")
+            err = browser.find_element(By.ID, "param-controller-z1-error")
+            assert "invalid" in box.get_attribute("class"), text
+            assert err.is_displayed() and "not a number" in err.text, text
+            assert "keeps 10" in err.text
+            assert box.get_attribute("value") == text
+            assert values() == opening, text
+        # ... and the last loop drawn is the design's (the first keystroke's 1 was taken back)
+        assert browser.execute_script("return window.qft.loop.controller.num") == \
+            wb.loop({"controller": {"mode": "structure", "values": opening}})["controller"]["num"]
+        assert not undo(By.ID, "btn-undo").is_enabled()
+        # a valid number clears the message
+        _type(browser, "param-controller-z1", "12.5")
+        _wait_idle(browser)
+        assert values()["z1"] == 12.5
+        assert not browser.find_element(By.ID, "param-controller-z1-error").is_displayed()
+        # out of the structure's range: refused at the box too, with the value in use
+        _type(browser, "param-controller-p3", "0.5")
+        err = browser.find_element(By.ID, "param-controller-p3-error")
+        assert err.is_displayed() and "outside the structure's range [1, 10000]" in err.text
+        assert "keeps 100" in err.text and values()["p3"] == 100
+        _type(browser, "param-controller-p3", "100")
+        # as elements: a negative ω is refused; a right-half-plane pole is the tick box
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, "btn-elements").click()
+        _wait_loop(browser, n)
+        els = browser.execute_script("return window.qft.state.controller.elements")
+        i = next(j for j, e in enumerate(els) if e["type"] == "real_pole")
+        w0 = els[i]["w"]
+        _type(browser, f"el-controller-{i}-w", "-3.2")
+        _wait_idle(browser)
+        err = browser.find_element(By.ID, f"el-controller-{i}-w-error")
+        assert err.is_displayed() and "a frequency must be > 0" in err.text
+        assert browser.execute_script(
+            f"return window.qft.state.controller.elements[{i}]") == {"type": "real_pole",
+                                                                    "w": w0}
+        d0 = browser.find_element(By.ID, "l0").get_attribute("d")
+        n = browser.execute_script("return window.qft.loopCount")
+        browser.find_element(By.ID, f"el-controller-{i}-rhp").click()
+        _wait_loop(browser, n)
+        assert browser.execute_script(
+            f"return window.qft.state.controller.elements[{i}].rhp") is True
+        assert browser.find_element(By.ID, "l0").get_attribute("d") != d0
+        n = browser.execute_script("return window.qft.loopCount")
+        undo(By.ID, "btn-undo").click()
+        _wait_loop(browser, n)
+        assert "rhp" not in browser.execute_script(
+            f"return window.qft.state.controller.elements[{i}]")
+        WebDriverWait(browser, 10, POLL).until(
+            lambda d: d.find_element(By.ID, "l0").get_attribute("d") == d0)
     finally:
         server.stop()

@@ -8,6 +8,9 @@ naming the element and the field, never an exception deep in numpy.
 
 Poles and zeros are written in the normalised (Bode) form ``s/ω + 1``, so the gain element is
 the low-frequency gain of the rest of the list, as in the toolbox's loop-shaping window.
+Frequencies (``w``, ``wn``) are positive and damping ratios ``ζ ≥ 0``: a right-half-plane
+pole or zero is the explicit ``"rhp": true`` of a real or complex element (``−s/ω + 1``,
+``s²/ω_n² − 2ζs/ω_n + 1``), never a negative ω.
 """
 
 from __future__ import annotations
@@ -28,13 +31,18 @@ ELEMENT_FIELDS: dict[str, dict[str, tuple[float, float]]] = {
     "gain": {"k": (-1e12, 1e12)},
     "integrator": {},
     "differentiator": {},
-    "real_zero": {"w": (-1e9, 1e9)},
-    "real_pole": {"w": (-1e9, 1e9)},
-    "complex_zero": {"zeta": (-1.0, 1.0), "wn": (1e-9, 1e9)},
-    "complex_pole": {"zeta": (-1.0, 1.0), "wn": (1e-9, 1e9)},
+    "real_zero": {"w": (0.0, 1e9)},     # > 0: refused at 0 and below, see check_elements
+    "real_pole": {"w": (0.0, 1e9)},
+    "complex_zero": {"zeta": (0.0, 1.0), "wn": (1e-9, 1e9)},
+    "complex_pole": {"zeta": (0.0, 1.0), "wn": (1e-9, 1e9)},
     "lead_lag": {"phase": (-89.0, 89.0), "w": (1e-9, 1e9)},
     "notch": {"w": (1e-9, 1e9), "zeta_z": (0.0, 10.0), "zeta_p": (1e-6, 10.0)},
 }
+#: the element types that may sit in the right half-plane: only by an explicit
+#: ``"rhp": true`` (the page's "right-half-plane" tick box), never by the sign of a frequency
+RHP_TYPES = ("real_zero", "real_pole", "complex_zero", "complex_pole")
+#: the fields that are frequencies: a value ≤ 0 is refused with this reason
+FREQUENCY_FIELDS = ("w", "wn")
 MAX_ELEMENTS = 40
 
 
@@ -62,6 +70,8 @@ def check_elements(elements: object) -> list[dict[str, float | str]]:
                              f"{', '.join(ELEMENT_FIELDS)})", key=f"{key}.type")
         fields = ELEMENT_FIELDS[kind]
         for name in e:
+            if name == "rhp" and kind in RHP_TYPES:
+                continue
             if name != "type" and name not in fields:
                 raise InputError(f"unknown field for {kind} (expected "
                                  f"{', '.join(fields) or 'none'})", key=f"{key}.{name}")
@@ -70,12 +80,24 @@ def check_elements(elements: object) -> list[dict[str, float | str]]:
             v = finite_number(e.get(name))
             if v is None:
                 raise InputError("must be a finite number", key=f"{key}.{name}")
+            if name in FREQUENCY_FIELDS and v == 0 and kind in ("real_zero", "real_pole"):
+                raise InputError("a pole or zero at 0 is an integrator or differentiator",
+                                 key=f"{key}.{name}")
+            if name in FREQUENCY_FIELDS and v <= 0:
+                raise InputError(f"{v:g}: a frequency must be > 0 (a right-half-plane root "
+                                 "is \"rhp\": true, not a negative ω)", key=f"{key}.{name}")
+            if name.startswith("zeta") and v < 0:
+                raise InputError(f"{v:g}: a damping ratio must be ≥ 0 (a right-half-plane "
+                                 "pair is \"rhp\": true)", key=f"{key}.{name}")
             if not lo <= v <= hi:
                 raise InputError(f"{v:g} outside [{lo:g}, {hi:g}]", key=f"{key}.{name}")
             clean[name] = float(v)
-        if kind in ("real_zero", "real_pole") and clean["w"] == 0:
-            raise InputError("a pole or zero at 0 is an integrator or differentiator",
-                             key=f"{key}.w")
+        if kind in RHP_TYPES:
+            rhp = e.get("rhp", False)
+            if not isinstance(rhp, bool):
+                raise InputError("must be true or false", key=f"{key}.rhp")
+            if rhp:
+                clean["rhp"] = True
         if kind == "gain" and clean["k"] == 0:
             raise InputError("a zero gain opens the loop", key=f"{key}.k")
         out.append(clean)
@@ -86,6 +108,7 @@ def _factor(e: Mapping[str, float | str]) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) of one validated element, descending powers of s."""
     kind = e["type"]
     one = np.array([1.0])
+    sign = -1.0 if e.get("rhp") else 1.0
     if kind == "gain":
         return np.array([float(e["k"])]), one
     if kind == "integrator":
@@ -93,11 +116,11 @@ def _factor(e: Mapping[str, float | str]) -> tuple[np.ndarray, np.ndarray]:
     if kind == "differentiator":
         return np.array([1.0, 0.0]), one
     if kind in ("real_zero", "real_pole"):
-        f = np.array([1.0 / float(e["w"]), 1.0])
+        f = np.array([sign / float(e["w"]), 1.0])
         return (f, one) if kind == "real_zero" else (one, f)
     if kind in ("complex_zero", "complex_pole"):
         wn, z = float(e["wn"]), float(e["zeta"])
-        f = np.array([1.0 / wn ** 2, 2.0 * z / wn, 1.0])
+        f = np.array([1.0 / wn ** 2, sign * 2.0 * z / wn, 1.0])
         return (f, one) if kind == "complex_zero" else (one, f)
     if kind == "lead_lag":
         # maximum phase φ at ω: zero at ω/√α and pole at ω·√α, α = (1 + sin φ)/(1 − sin φ)
@@ -147,15 +170,23 @@ def elements_from_rational(rf: RationalFunction) -> list[dict[str, float | str]]
                 continue
             if abs(r.imag) <= 1e-9 * abs(r):
                 w = -float(r.real)
-                out.append({"type": "real_zero" if zero else "real_pole", "w": w})
+                item: dict[str, float | str] = {"type": "real_zero" if zero else "real_pole",
+                                                "w": abs(w)}
+                if w < 0:
+                    item["rhp"] = True     # a root at +|w|: the factor −s/|w| + 1
+                out.append(item)
                 const *= w
                 continue
             j = next(k for k in range(i + 1, roots.size)
                      if not used[k] and abs(roots[k] - np.conj(r)) <= 1e-6 * abs(r))
             used[j] = True
             wn = float(abs(r))
-            out.append({"type": "complex_zero" if zero else "complex_pole",
-                        "zeta": float(-r.real / wn), "wn": wn})
+            zeta = float(-r.real / wn)
+            pair: dict[str, float | str] = {"type": "complex_zero" if zero else "complex_pole",
+                                            "zeta": abs(zeta), "wn": wn}
+            if zeta < 0:
+                pair["rhp"] = True
+            out.append(pair)
             const *= wn * wn
         gain = gain * const if zero else gain / const
     return [{"type": "gain", "k": float(gain)}, *out]

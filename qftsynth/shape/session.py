@@ -42,7 +42,13 @@ from ..design import Design, EsoDesign, RationalFunction, design_from_dict, save
 from ..errors import InputError, QftsynthError
 from ..problem import Problem
 from ..structures import Structure, gain_parameter
-from .elements import check_elements, elements_from_rational, elements_rational
+from .elements import (
+    ELEMENT_FIELDS,
+    RHP_TYPES,
+    check_elements,
+    elements_from_rational,
+    elements_rational,
+)
 
 __all__ = ["Workbench", "Job", "SynthJob", "Progress"]
 
@@ -576,6 +582,12 @@ class Workbench:
                 "dt": p.sampling.dt, "nyquist": p.sampling.nyquist,
                 "text": p.sampling.describe()},
             "compare_with": self.reference_label or None,
+            # the ranges check_elements enforces: the page refuses a value outside them at the
+            # box, before anything is sent (the server refuses it again, whatever is sent)
+            "element_fields": {k: {f: list(r) for f, r in v.items()}
+                               for k, v in ELEMENT_FIELDS.items()},
+            "rhp_types": list(RHP_TYPES),
+            "objective": p.objective,
         }
         for part in ("controller", "prefilter"):
             st = getattr(p, part)
@@ -947,7 +959,52 @@ class Workbench:
             extras.append({"title": x.title, "summary": x.summary(), "header": h, "rows": r})
         return {"header": header, "rows": rows, "extras": extras, "names": list(res.names),
                 "against": label, "json": compare_json(res),
+                "objective_rows": self._objective_rows([hand, ref], list(header[1:-1])),
                 "seconds": round(time.perf_counter() - t0, 2)}
+
+    #: the objectives of qftsynth.synth.objectives, as rows of the Compare view
+    _OBJECTIVE_ROWS = {"min_hf_gain": ("high-frequency gain of C (dB)", "hf_gain_db", "lower"),
+                       "max_lf_gain": ("low-frequency gain of C (dB)", "lf_gain_db", "higher"),
+                       "min_crossover": ("crossover frequency of L0 (rad/s)", "crossover",
+                                         "lower")}
+
+    def _objective_rows(self, designs: list[Design], names: list[str]) -> list[list[str]]:
+        """The objectives of the designs (:func:`qftsynth.synth.objectives.objective_values`,
+        the synthesis' own, on C — ``C_o`` of an ESO design, the w-plane ``C_w`` of a
+        sampled-data one), as rows ``[name, value per design…, which is better]``: the
+        high-frequency gain always, and the problem's objective if it is another."""
+        from ..synth.objectives import crossover_frequency, objective_values
+
+        p = self.problem
+        vals = []
+        for d in designs:
+            c = self._w_plane(d.controller, "controller") if self.dt is not None else \
+                d.controller
+            ov = objective_values(c.num, c.den, p.plant.nominal_response,
+                                  min(p.design_frequencies),
+                                  (p.check.omega_min, p.check.omega_max))
+            if self.dt is not None or p.eso is not None or p.sensor is not None:
+                # the loop on the chart (sampled, C_total, with H): its own crossover
+                ov = replace(ov, crossover=crossover_frequency(self._nominal_loop(d),
+                                                               self.omega))
+            vals.append(ov)
+        kinds = ["min_hf_gain"] + ([p.objective] if p.objective in self._OBJECTIVE_ROWS
+                                   and p.objective != "min_hf_gain" else [])
+        rows = []
+        for kind in kinds:
+            name, attr, better = self._OBJECTIVE_ROWS[kind]
+            xs = [float(getattr(v, attr)) for v in vals]
+            cells = [f"{x:.2f}" if math.isfinite(x) else "–" for x in xs]
+            fin = [(x, i) for i, x in enumerate(xs) if math.isfinite(x)]
+            win = ""
+            if len(fin) == len(xs) and len(set(cells)) > 1:
+                pick = min(fin) if better == "lower" else max(fin)
+                win = names[pick[1]] if pick[1] < len(names) else f"design {pick[1] + 1}"
+            elif len(fin) == len(xs):
+                win = "tie"
+            label = name + (" — the objective" if kind == p.objective else "")
+            rows.append([label, *cells, win])
+        return rows
 
     def compare_status(self) -> dict:
         """Progress of the running (or last) comparison, and what it compares with."""

@@ -66,6 +66,63 @@ function h(tag, attrs, text) {
   return e;
 }
 
+// a number box's text as a number: the whole text (spaces around allowed) must be one decimal
+// number — "1,5", "2..5", "1e", "0x10" are NaN, never silently reread as something else
+const NUMBER_RE = /^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$/;
+function parseStrict(text) {
+  const t = String(text).trim();
+  if (!NUMBER_RE.test(t)) return NaN;
+  const v = Number(t);
+  return isFinite(v) ? v : NaN;
+}
+
+function numberBox(id, value) {
+  // a text box, not <input type=number>: the browser's number box hides what was typed
+  // (its value is "" for "1e") and some builds drop a comma; the page parses strictly
+  const num = h("input", {type: "text", inputmode: "decimal", class: "num", id, autocomplete: "off"});
+  num.value = +Number(value).toPrecision(6);
+  return num;
+}
+
+function boxError(num, text) {
+  // the red state and message of one number box (text null: clear it); kept until fixed
+  const err = document.getElementById(`${num.id}-error`);
+  num.classList.toggle("invalid", !!text);
+  num.setAttribute("aria-invalid", text ? "true" : "false");
+  if (err) { err.textContent = text || ""; err.hidden = !text; }
+}
+
+function bindNumber(num, {key, current, validate, apply}) {
+  // typed edits of one box: strictly parsed, validated here (nothing is sent until the box
+  // holds a valid value: the design keeps its value meanwhile), one Undo step per commit
+  const refuse = text => {
+    // an edit that ends on a refused text changes nothing: back to the value before it
+    // (typing "1e" sent 1 on the first keystroke; the design returns to what it was)
+    if (num._editing && num._before !== undefined && current() !== num._before) {
+      apply(num._before);
+      edited();
+    }
+    boxError(num, `${text} — the design keeps ${+Number(current()).toPrecision(6)}`);
+  };
+  num.addEventListener("input", () => {
+    const v = parseStrict(num.value);
+    if (isNaN(v)) { refuse("not a number"); return; }
+    const bad = validate ? validate(v) : null;
+    if (bad) {
+      refuse(bad);
+      message(`${key}: ${bad}`, "error");
+      return;
+    }
+    boxError(num, null);
+    if (document.getElementById("message").classList.contains("error")) message("");
+    if (!num._editing) num._before = current();
+    beginEdit(num);
+    apply(v);
+    edited();
+  });
+  num.addEventListener("change", () => endEdit(num));
+}
+
 const fmt = (x, d = 4) => (x === null || x === undefined) ? "–" : Number(x).toPrecision(d);
 
 // -- Nichols chart geometry -------------------------------------------------------------------
@@ -304,7 +361,8 @@ function drawViolations() {
   const g = document.getElementById("violations");
   if (!g) return;
   g.innerHTML = "";
-  if (!qft.check || !qft.loop) return;
+  // the marks of a check of another design go with it
+  if (!qft.check || !qft.loop || qft.checkStale) return;
   // each violated spec at its worst ω, on the nominal loop (the worst plant is named in the table)
   for (const s of qft.check.specs) {
     if (s.met || s.at_omega === null) continue;
@@ -316,8 +374,13 @@ function drawViolations() {
     const X = sx(qft.loop.phase[k]), Y = sy(qft.loop.mag[k]);
     el("path", {d: `M${X - 6} ${Y - 6}L${X + 6} ${Y + 6}M${X - 6} ${Y + 6}L${X + 6} ${Y - 6}`,
                 stroke: "#d00", "stroke-width": 2.5, class: "violation"}, g);
-    el("text", {x: X + 8, y: Y - 8, fill: "#d00", "font-size": 11}, g).textContent =
-      `${s.name}: +${s.worst_excess_db.toFixed(2)} dB at ${fmt(s.at_omega, 3)} rad/s`;
+    const t = el("text", {x: X + 8, y: Y - 8, fill: "#d00", "font-size": 11, class: "violation-label"}, g);
+    t.textContent = `${s.name}: +${s.worst_excess_db.toFixed(2)} dB at ${fmt(s.at_omega, 3)} rad/s`;
+    // near the right edge the label goes to the left of its mark (else it is cut off)
+    const right = chart.W - chart.m.r - 2;
+    let width = 0;
+    try { width = t.getComputedTextLength(); } catch (e) { width = 6.2 * t.textContent.length; }
+    if (X + 8 + width > right) { t.setAttribute("x", X - 8); t.setAttribute("text-anchor", "end"); }
   }
 }
 
@@ -414,25 +477,22 @@ function buildStructureEditor(part, info, values, getSt) {
     const row = h("div", {class: "row"});
     const [toS, fromS] = logSlider(p.lo, p.hi, p.log);
     const slider = h("input", {type: "range", min: 0, max: 1000, step: 1, id: `slider-${part}-${p.name}`});
-    const num = h("input", {type: "number", step: "any", min: p.lo, max: p.hi, id: `param-${part}-${p.name}`});
-    slider.value = toS(values[p.name]); num.value = +values[p.name].toPrecision(6);
+    const num = numberBox(`param-${part}-${p.name}`, values[p.name]);
+    slider.value = toS(values[p.name]);
     if (fixed) { slider.disabled = true; num.disabled = true; }
-    slider.addEventListener("pointerdown", () => pushHistory());
     slider.addEventListener("input", () => {
+      beginEdit(slider);
       const v = +fromS(+slider.value).toPrecision(6);
-      num.value = v; getSt().values[p.name] = v; edited();
+      num.value = v; boxError(num, null); getSt().values[p.name] = v; edited();
     });
-    num.addEventListener("change", () => pushHistory());
-    num.addEventListener("input", () => {
-      const v = parseFloat(num.value);
-      if (!isFinite(v)) return;
-      // out of range is sent as typed: the server's message says which range
-      getSt().values[p.name] = v;
-      if (v >= p.lo && v <= p.hi) slider.value = toS(v);
-      edited();
-    });
+    slider.addEventListener("change", () => endEdit(slider));
+    // refused at the box, in the server's words: the design keeps its last valid value
+    bindNumber(num, {key: `${part}.values.${p.name}`, current: () => getSt().values[p.name],
+                     validate: v => (v >= p.lo && v <= p.hi) ? null : `${v} outside the structure's range [${p.lo}, ${p.hi}]`,
+                     apply: v => { getSt().values[p.name] = v; slider.value = toS(v); }});
     row.append(h("label", {for: num.id}, p.name), slider, num);
-    box.append(row, h("div", {class: "range"}, `[${p.lo}, ${p.hi}]${p.log ? " log" : ""}`));
+    box.append(row, h("div", {class: "field-error", id: `${num.id}-error`, hidden: ""}),
+               h("div", {class: "range"}, `[${p.lo}, ${p.hi}]${p.log ? " log" : ""}`));
   }
 }
 
@@ -448,16 +508,28 @@ function buildElementEditor(part, getSt) {
     const rm = h("button", {title: "remove this element", id: `remove-${part}-${i}`}, "×");
     rm.addEventListener("click", () => { pushHistory(); els.splice(i, 1); buildElementEditor(part, getSt); edited(); });
     head.append(rm); d.append(head);
+    if ((qft.problem.rhp_types || []).includes(e.type)) {
+      // a right-half-plane root is this explicit tick, never the sign of ω
+      const cb = h("input", {type: "checkbox", id: `el-${part}-${i}-rhp`});
+      cb.checked = !!e.rhp;
+      cb.addEventListener("change", () => {
+        pushHistory();
+        if (cb.checked) e.rhp = true; else delete e.rhp;
+        d.classList.toggle("rhp", cb.checked);
+        edited();
+      });
+      const lab = h("label", {class: "rhp", for: cb.id, title: "the root at +ω (factor −s/ω + 1): non-minimum-phase"});
+      lab.append(cb, " right-half-plane");
+      d.classList.toggle("rhp", !!e.rhp);
+      d.append(lab);
+    }
     for (const [f, label] of Object.entries(ELEMENT_FIELDS[e.type] || {})) {
       const row = h("div", {class: "row"});
-      const num = h("input", {type: "number", step: "any", id: `el-${part}-${i}-${f}`});
-      num.value = +Number(e[f]).toPrecision(6);
-      num.addEventListener("change", () => pushHistory());
-      num.addEventListener("input", () => {
-        const v = parseFloat(num.value);
-        if (!isFinite(v)) return;
-        e[f] = v; edited();
-      });
+      const num = numberBox(`el-${part}-${i}-${f}`, e[f]);
+      const range = ((qft.problem.element_fields || {})[e.type] || {})[f];
+      bindNumber(num, {key: `${part}.elements[${i}].${f}`, current: () => e[f],
+                       validate: v => elementFieldError(e.type, f, v, range),
+                       apply: v => { e[f] = v; if (!slider.disabled) slider.value = toS(v); }});
       // a log slider for frequencies and gains: the usual way to sweep them by hand
       const positive = f === "w" || f === "wn" || (f === "k" && e[f] > 0);
       const slider = h("input", {type: "range", min: 0, max: 1000, step: 1});
@@ -465,10 +537,10 @@ function buildElementEditor(part, getSt) {
       const [toS, fromS] = logSlider(lo, hi, positive);
       if (f === "k" && !positive) slider.disabled = true;
       slider.value = toS(e[f]);
-      slider.addEventListener("pointerdown", () => pushHistory());
-      slider.addEventListener("input", () => { const v = +fromS(+slider.value).toPrecision(6); e[f] = v; num.value = v; edited(); });
+      slider.addEventListener("input", () => { beginEdit(slider); const v = +fromS(+slider.value).toPrecision(6); e[f] = v; num.value = v; boxError(num, null); edited(); });
+      slider.addEventListener("change", () => endEdit(slider));
       row.append(h("label", {for: num.id}, label), slider, num);
-      d.append(row);
+      d.append(row, h("div", {class: "field-error", id: `${num.id}-error`, hidden: ""}));
     }
     box.append(d);
   });
@@ -482,6 +554,15 @@ function buildElementEditor(part, getSt) {
     buildElementEditor(part, getSt); edited();
   });
   box.append(add);
+}
+
+function elementFieldError(type, f, v, range) {
+  // the checks of qftsynth.shape.elements.check_elements, at the box (the server repeats them)
+  if ((f === "w" || f === "wn") && v <= 0) return `${v}: a frequency must be > 0 (tick right-half-plane for a root at +ω)`;
+  if (f.startsWith("zeta") && v < 0) return `${v}: a damping ratio must be ≥ 0 (tick right-half-plane for an unstable pair)`;
+  if (type === "gain" && v === 0) return "a zero gain opens the loop";
+  if (range && !(v >= range[0] && v <= range[1])) return `${v} outside [${range[0]}, ${range[1]}]`;
+  return null;
 }
 
 function buildEditors() {
@@ -514,21 +595,17 @@ function buildEsoEditor() {
     const row = h("div", {class: "row"});
     const [toS, fromS] = logSlider(lo, hi, lo > 0);
     const slider = h("input", {type: "range", min: 0, max: 1000, step: 1, id: `slider-eso-${name}`});
-    const num = h("input", {type: "number", step: "any", min: lo, max: hi, id: `param-eso-${name}`});
-    slider.value = toS(st[name]); num.value = +Number(st[name]).toPrecision(6);
+    const num = numberBox(`param-eso-${name}`, st[name]);
+    slider.value = toS(st[name]);
     if (lo === hi) { slider.disabled = true; num.disabled = true; }
-    slider.addEventListener("pointerdown", () => pushHistory());
-    slider.addEventListener("input", () => { const v = +fromS(+slider.value).toPrecision(6); num.value = v; qft.state.eso[name] = v; edited(); });
-    num.addEventListener("change", () => pushHistory());
-    num.addEventListener("input", () => {
-      const v = parseFloat(num.value);
-      if (!isFinite(v)) return;
-      qft.state.eso[name] = v;
-      if (v >= lo && v <= hi) slider.value = toS(v);
-      edited();
-    });
+    slider.addEventListener("input", () => { beginEdit(slider); const v = +fromS(+slider.value).toPrecision(6); num.value = v; boxError(num, null); qft.state.eso[name] = v; edited(); });
+    slider.addEventListener("change", () => endEdit(slider));
+    bindNumber(num, {key: `eso.${name}`, current: () => qft.state.eso[name],
+                     validate: v => (v >= lo && v <= hi) ? null : `${v} outside the problem's range [${lo}, ${hi}]`,
+                     apply: v => { qft.state.eso[name] = v; slider.value = toS(v); }});
     row.append(h("label", {for: num.id}, name === "omega0" ? "ω0" : "b0"), slider, num);
-    box.append(row, h("div", {class: "range"}, `[${lo}, ${hi}]`));
+    box.append(row, h("div", {class: "field-error", id: `${num.id}-error`, hidden: ""}),
+               h("div", {class: "range"}, `[${lo}, ${hi}]`));
   }
   const ff = st.feedforward, get = () => qft.state.eso.feedforward;
   if (ff.mode === "structure") buildStructureEditor("eso.feedforward", pr.eso.feedforward, ff.values, get);
@@ -540,15 +617,71 @@ function buildEsoEditor() {
 
 // -- history -------------------------------------------------------------------------------------
 
+// One Undo step per committed change: the state before it is pushed when the change starts
+// (a drag's pointerdown, a button, a box's or slider's first valid input), and a box's or
+// slider's later inputs belong to the same step until it is committed ("change": Enter, Tab,
+// release).  Steps that changed nothing are skipped; the button is off when none is left.
+
 function pushHistory() {
-  qft.history.push(JSON.stringify(qft.state));
+  const s = JSON.stringify(qft.state);
+  if (qft.history[qft.history.length - 1] !== s) qft.history.push(s);
   if (qft.history.length > 200) qft.history.shift();
+  updateUndoButton();
+}
+
+function beginEdit(input) {
+  if (input._editing) return;
+  input._editing = true;
+  pushHistory();
+}
+
+function endEdit(input) { input._editing = false; }
+
+function canUndo() {
+  const s = JSON.stringify(qft.state);
+  return qft.history.some(x => x !== s);
+}
+qft.canUndo = canUndo;
+
+function updateUndoButton() {
+  const b = document.getElementById("btn-undo");
+  if (b) b.disabled = !canUndo();
 }
 
 function undo() {
-  if (!qft.history.length) { message("nothing to undo"); return; }
+  const cur = JSON.stringify(qft.state);
+  // an entry equal to what is on screen (a click on a marker without a move) is no step
+  while (qft.history.length && qft.history[qft.history.length - 1] === cur) qft.history.pop();
+  if (!qft.history.length) { message("nothing to undo"); updateUndoButton(); return; }
   qft.state = JSON.parse(qft.history.pop());
+  for (const x of document.querySelectorAll("#panel input")) x._editing = false;
   buildEditors(); edited();
+}
+
+// -- results of another design: Check and Compare go stale when the design changes ------------
+
+function markStale() {
+  const cur = JSON.stringify(qft.state);
+  for (const [what, id, sent, label] of [["check", "check-result", qft.checkState, "Check"],
+                                         ["compare", "compare-result", qft.compareState, "Compare"]]) {
+    const box = document.getElementById(id);
+    const stale = !!qft[what] && sent !== undefined && cur !== sent;
+    const was = box.classList.contains("stale");
+    box.classList.toggle("stale", stale);
+    let note = document.getElementById(`${what}-stale`);
+    if (stale && !note) {
+      note = h("p", {class: "stale-note", id: `${what}-stale`},
+               `This ${label} result is for the previous design — run ${label} again.`);
+      box.prepend(note);
+    } else if (!stale && note) note.remove();
+    if (stale && !was) {
+      const m = document.getElementById("message");
+      if (what === "check" && /^check (passed|failed)/.test(m.textContent)) message("");
+      if (what === "compare" && /^compared with/.test(m.textContent)) message("");
+    }
+  }
+  qft.checkStale = !!qft.check && cur !== qft.checkState;
+  drawViolations();
 }
 
 // -- the loop round trip ---------------------------------------------------------------------------
@@ -560,6 +693,8 @@ qft.idle = () => !inFlight && pending === null;
 function edited() {
   // coalesce edits: one request in flight, the newest state queued behind it
   pending = performance.now();
+  markStale();
+  updateUndoButton();
   if (!inFlight) requestLoop();
 }
 
@@ -569,8 +704,9 @@ async function requestLoop() {
   try {
     const L = await api("/api/loop", qft.state);
     qft.loop = L; qft.loopCount++;
-    if (qft.check) { qft.check = null; drawViolations(); }
     drawLoop();
+    drawViolations();
+    refreshTooltip();
     if (!document.getElementById("view-prefilter").hidden) drawPrefilter();
     if (!document.getElementById("view-magnitudes").hidden) drawMagnitudes();
     const c = L.controller;
@@ -635,10 +771,12 @@ async function runCheck() {
   btn.disabled = true;
   message("checking on the dense grid and the plant sample…");
   const box = document.getElementById("check-result");
+  const sent = JSON.stringify(qft.state);
   try {
     const c = await withProgress("/api/check", qft.state, "check");
-    qft.check = c;
+    qft.check = c; qft.checkState = sent;
     box.innerHTML = "";
+    box.classList.remove("stale");
     box.append(h("p", {}, `${c.verdict}: ${c.plants_checked} plants × ${c.frequencies_checked} frequencies, ` +
       (c.stable ? "every sampled closed loop stable" : `${c.unstable_plants} unstable`) + ` (${c.seconds} s)`));
     const t = h("table", {class: "cert", id: "cert-table"});
@@ -656,7 +794,8 @@ async function runCheck() {
     for (const n of c.notes) box.append(h("p", {class: "note"}, n));
     message(c.passed ? "check passed" : "check failed: violated specs are marked on the chart",
             c.passed ? "ok" : "error");
-    drawViolations();
+    // edited while it ran: the result is already the previous design's
+    markStale();
   } catch (err) {
     message(err.message, "error");
   } finally {
@@ -706,10 +845,13 @@ async function runCompare() {
   const box = document.getElementById("compare-result");
   btn.disabled = true;
   box.innerHTML = "";
+  box.classList.remove("stale");
+  qft.compare = null;
   message("comparing: the same dense check for both designs…");
+  const sent = JSON.stringify(qft.state);
   try {
     const r = await withProgress("/api/compare", qft.state, "compare");
-    qft.compare = r;
+    qft.compare = r; qft.compareState = sent;
     box.append(h("h2", {}, `Compare: hand vs ${r.against}`));
     const table = (id, header, rows) => {
       const t = h("table", {class: "cmp", id});
@@ -726,7 +868,15 @@ async function runCompare() {
       }
       return t;
     };
-    box.append(table("compare-table", r.header, r.rows));
+    const ct = table("compare-table", r.header, r.rows);
+    // the objectives (qftsynth.synth.objectives, the synthesis' own): what the synthesis
+    // minimises, beside the specs
+    for (const row of r.objective_rows || []) {
+      const tr = h("tr", {"data-spec": row[0], class: "objective"});
+      for (const c of row) tr.append(h("td", {}, c));
+      ct.append(tr);
+    }
+    box.append(ct);
     r.extras.forEach((x, i) => {
       box.append(h("p", {class: "note"}, `${x.title} (${x.summary})`));
       box.append(table(`compare-extra-${i}`, x.header, x.rows));
@@ -734,6 +884,7 @@ async function runCompare() {
     box.append(h("p", {class: "note"}, "Worst excess per spec (dB; ≤ 0 is met) from the same checker run on both, " +
       "as `qftsynth compare PROBLEM hand.json other.json` prints it." + ` (${r.seconds} s)`));
     message(`compared with ${r.against}`, "ok");
+    markStale();
   } catch (err) {
     if (/^compare: nothing to compare/.test(err.message)) {
       box.append(h("p", {class: "none", id: "compare-none"}, err.message.replace(/^compare: /, "Compare: ")));
@@ -846,6 +997,7 @@ function setupInteraction() {
   svg.addEventListener("pointerup", () => { drag = null; });
   svg.addEventListener("pointermove", evt => {
     const [px, py] = svgPoint(evt);
+    lastPointer = {px, py, clientX: evt.clientX, clientY: evt.clientY};
     if (drag && drag.kind === "pan") {
       const dx = ix(px) - ix(drag.px), dy = iy(py) - iy(drag.py);
       [chart.x0, chart.x1, chart.y0, chart.y1] = [drag.v[0] - dx, drag.v[1] - dx, drag.v[2] - dy, drag.v[3] - dy];
@@ -863,9 +1015,8 @@ function setupInteraction() {
     if (drag && drag.kind === "element") {
       // sideways along the loop: the phase moved, over the loop's local dφ/dlogω, in decades
       const dlog = Math.max(-4, Math.min(4, (ix(px) - ix(drag.px)) / drag.rate));
-      const v = drag.v0 * Math.pow(10, dlog);     // keeps the sign of a right-half-plane root
-      const mag = Math.min(1e8, Math.max(1e-6, Math.abs(v)));
-      drag.e[drag.f] = +(Math.sign(v) * mag).toPrecision(6);
+      const v = drag.v0 * Math.pow(10, dlog);     // ω > 0: the side of the plane is the rhp tick
+      drag.e[drag.f] = +Math.min(1e8, Math.max(1e-6, v)).toPrecision(6);
       syncEditorsFromState();
       edited();
       return;
@@ -879,30 +1030,38 @@ function setupInteraction() {
     }
     hover(px, py, evt);
   });
-  svg.addEventListener("pointerleave", () => { tip.hidden = true; });
+  svg.addEventListener("pointerleave", () => { tip.hidden = true; lastPointer = null; });
+}
 
-  function hover(px, py, evt) {
-    const L = qft.loop;
-    if (!L) return;
-    let best = -1, bd = 1e9;
-    for (let i = 0; i < L.phase.length; i++) {
-      if (L.phase[i] === null || L.mag[i] === null) continue;
-      const d = Math.hypot(sx(L.phase[i]) - px, sy(L.mag[i]) - py);
-      if (d < bd) { bd = d; best = i; }
-    }
-    if (best < 0 || bd > 25) { tip.hidden = true; return; }
-    const w = L.omega[best];
-    // the design frequency nearest on a log scale: its bounds are the ones that bind here
-    let km = 0;
-    L.marks.forEach((m, k) => { if (Math.abs(Math.log(m.omega / w)) < Math.abs(Math.log(L.marks[km].omega / w))) km = k; });
-    const m = L.marks[km];
-    tip.textContent = `ω = ${fmt(w)} rad/s\n|L0| = ${L.mag[best].toFixed(2)} dB\n∠L0 = ${L.phase[best].toFixed(1)}°\n` +
-      `nearest design ω = ${m.omega}: ` + (m.violated.length ? `inside ${m.violated.join(", ")}` : "clears every bound");
-    const r = document.getElementById("view-nichols").getBoundingClientRect();
-    tip.style.left = (evt.clientX - r.left + 14) + "px";
-    tip.style.top = (evt.clientY - r.top + 14) + "px";
-    tip.hidden = false;
+// the pointer's last place on the chart: the read-out follows the loop as a drag redraws it
+let lastPointer = null;
+function refreshTooltip() {
+  const tip = document.getElementById("tooltip");
+  if (lastPointer && !tip.hidden) hover(lastPointer.px, lastPointer.py, lastPointer);
+}
+
+function hover(px, py, evt) {
+  const tip = document.getElementById("tooltip");
+  const L = qft.loop;
+  if (!L) return;
+  let best = -1, bd = 1e9;
+  for (let i = 0; i < L.phase.length; i++) {
+    if (L.phase[i] === null || L.mag[i] === null) continue;
+    const d = Math.hypot(sx(L.phase[i]) - px, sy(L.mag[i]) - py);
+    if (d < bd) { bd = d; best = i; }
   }
+  if (best < 0 || bd > 25) { tip.hidden = true; return; }
+  const w = L.omega[best];
+  // the design frequency nearest on a log scale: its bounds are the ones that bind here
+  let km = 0;
+  L.marks.forEach((m, k) => { if (Math.abs(Math.log(m.omega / w)) < Math.abs(Math.log(L.marks[km].omega / w))) km = k; });
+  const m = L.marks[km];
+  tip.textContent = `ω = ${fmt(w)} rad/s\n|L0| = ${L.mag[best].toFixed(2)} dB\n∠L0 = ${L.phase[best].toFixed(1)}°\n` +
+    `nearest design ω = ${m.omega}: ` + (m.violated.length ? `inside ${m.violated.join(", ")}` : "clears every bound");
+  const r = document.getElementById("view-nichols").getBoundingClientRect();
+  tip.style.left = (evt.clientX - r.left + 14) + "px";
+  tip.style.top = (evt.clientY - r.top + 14) + "px";
+  tip.hidden = false;
 }
 
 function syncEditorsFromState() {
@@ -1051,4 +1210,5 @@ window.addEventListener("resize", () => {
   showView(["prefilter", "magnitudes"].find(v => !document.getElementById(`view-${v}`).hidden) || "nichols");
 });
 setupInteraction();
+updateUndoButton();
 start();
