@@ -393,23 +393,96 @@ def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path
         return dataclasses.replace(cert, specs=(worse, *cert.specs[1:]))
 
     monkeypatch.setattr(sequential, "check_mimo", failing)
+    # one pass: no refinement of the worst loop, no exchange of the worst plant
+    monkeypatch.setattr(sequential, "REFINE_ROUNDS", 0)
+    monkeypatch.setattr(sequential, "EXCHANGE_ROUNDS", 0)
     prob = tmp_path / "p.toml"
     prob.write_text(SEQ)
-    with pytest.raises(NotFoundError, match="failed the MIMO check"):
-        sequential.synthesize_sequential(load_mimo(prob), time_limit=120)
+    with pytest.raises(NotFoundError, match="MIMO check failed") as err:
+        sequential.synthesize_sequential(load_mimo(prob), time_limit=120, order=(0, 1))
+    assert [a["outcome"] for a in err.value.report["attempts"]] == ["mimo_check_failed"]
+    assert err.value.report["attempts"][0]["order"] == [1, 2]
 
 
 @pytest.mark.parametrize("edit,key", [
-    (lambda t: t.replace('map = "S"\nelements = "off-diagonal"',
-                         'map = "T"\nelements = "off-diagonal"'), "spec[2].map"),
     (lambda t: t[:t.index("[controller]")], "controller"),
+    (lambda t: t[:t.index("[frequencies]")] + t[t.index("[check]"):], "frequencies"),
 ])
-def test_sequential_synthesis_refuses_what_is_not_built(tmp_path, capsys, edit, key):
+def test_sequential_synthesis_refuses_what_it_cannot_take(tmp_path, capsys, edit, key):
     prob = tmp_path / "p.toml"
     prob.write_text(edit(SEQ))
     code = main(["mimo", "synth", str(prob)])
     err = capsys.readouterr().err
     assert code == 2 and f"{prob}: {key}: " in err, err
+
+
+@pytest.mark.parametrize("order", ["[1, 1]", "[1, 3]", "[2]", '["a", "b"]'])
+def test_malformed_loop_order_exits_2(tmp_path, capsys, order):
+    prob = tmp_path / "p.toml"
+    prob.write_text(SEQ.replace("[controller]\n", f"[controller]\norder = {order}\n"))
+    code = main(["mimo", "synth", str(prob)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{prob}: controller.order: " in err, err
+    prob.write_text(SEQ)
+    assert main(["mimo", "synth", str(prob), "--order", "1,1"]) == 2
+    assert "--order: " in capsys.readouterr().err
+
+
+def test_scenario_maps_agree_with_the_checker_and_the_high_gain_limit():
+    """The synthesis' partly-closed-loop maps: with finite gains they are the checker's maps
+    (an independent formula), and an ideally closed loop is the limit of a large gain."""
+    from qftsynth.mimo.sequential import scenario_maps
+
+    rng = np.random.default_rng(3)
+    for n in (2, 3):
+        P = rng.normal(size=(5, n, n)) + 1j * rng.normal(size=(5, n, n))
+        c = rng.normal(size=(5, n)) + 1j * rng.normal(size=(5, n))
+        got = scenario_maps(P, c, np.zeros(n, dtype=bool))
+        ref = closed_loop_maps(P, c.T)
+        for m in ("S", "T", "SP", "CS"):
+            assert np.allclose(got[m], ref[m], rtol=1e-10, atol=1e-12), m
+        ideal = np.zeros(n, dtype=bool)
+        ideal[-1] = True
+        lim = scenario_maps(P, c, ideal)
+        big = c.copy()
+        big[:, -1] = 1e8
+        near = closed_loop_maps(P, big.T)
+        for m in ("S", "T", "SP", "CS"):
+            assert np.allclose(lim[m], near[m], rtol=1e-6, atol=1e-6), m
+
+
+THREE = "problems/mimo/three-loop-pi.toml"
+
+
+def test_loop_order_by_bandwidth_or_from_the_file(root):
+    from qftsynth.mimo.sequential import bandwidths, loop_order
+
+    problem = load_mimo(root / THREE)
+    # |s_33| <= 0.3w, |s_22| <= 0.7w, |s_11| <= w on [0.01, 1]: -3 dB at 2.36, 1.01, 0.707
+    assert np.allclose(bandwidths(problem), [1 / math.sqrt(2), 1 / 0.7 / math.sqrt(2),
+                                            1 / 0.3 / math.sqrt(2)])
+    assert loop_order(problem) == ((2, 1, 0), "bandwidth")
+    raw = problem.raw | {"controller": dict(problem.raw["controller"]) | {"order": [1, 3, 2]}}
+    assert loop_order(mimo_from_dict(raw, base=root / "problems/mimo")) == ((0, 2, 1), "file")
+
+
+@pytest.mark.slow
+def test_three_by_three_sequential_synthesis_certified(tmp_path, capsys, root):
+    """A 3×3 plant with moderate coupling: three loops by the SISO engine, highest bandwidth
+    first, certified by the MIMO checker; the written design passes it on its own."""
+    out = tmp_path / "out"
+    code = main(["mimo", "synth", str(root / THREE), "--out", str(out), "--time-limit", "300"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "loop order 3-2-1 (chosen: highest bandwidth first)" in text
+    assert "loop 1 = channel 3" in text and "loop 3 = channel 1" in text
+    design = json.loads((out / "design.json").read_text())
+    assert design["parameters"]["order"] == [3, 2, 1]
+    assert len(design["controller"]["diagonal"]) == 3
+    assert main(["mimo", "check", str(root / THREE), str(out / "design.json"), "--json",
+                 "--plants", "80", "--seed", "5"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["status"] == "pass" and res["stable"] and len(res["specs"]) == 12
 
 
 EX15_LOW_ORDER = {
@@ -436,3 +509,36 @@ def test_tbx_ex15_sequential_synthesis(root):
     again = check_mimo(load_mimo(root / EX15), res.design, points=8000, random=400, seed=7)
     assert again.passed
     assert len(res.hf_gains_db) == 2 and all(math.isfinite(g) for g in res.hf_gains_db)
+
+
+def _planted():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "planted_mimo.py"
+    spec = importlib.util.spec_from_file_location("planted_mimo", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_planted_problem_is_feasible_by_construction(tmp_path):
+    """The benchmark's generator: a 3×3 problem whose planted diagonal controller stabilises
+    every sampled member and meets every element bound (its own envelope + 0.5 dB)."""
+    pm = _planted()
+    problem, planted, info = pm.planted_mimo_problem(1, tmp_path)
+    assert problem.size == 3 and info["size"] == 3
+    assert len(problem.specs) == 9 and len(problem.controller.structures) == 3
+    cert = check_mimo(problem, planted)
+    assert cert.passed and cert.stability.stable
+    assert -pm.MARGIN_DB - 0.05 <= cert.worst.worst_excess_db < 0
+
+
+@pytest.mark.slow
+def test_planted_problem_certified(tmp_path):
+    """Planted problem 6 (2×2, one the benchmark certifies) by the sequential synthesis,
+    certified and re-checked with another seed and more plants."""
+    row = _planted().run_one(6, time_limit=240)
+    assert row["status"] == "certified", row
+    assert row["recheck"] == "pass"
+    assert sorted(row["order"]) == [1, 2]

@@ -4,8 +4,9 @@
 ``qftsynth-mimo-design/1`` design (one transfer function per channel), and :func:`check_mimo`
 certifies the design: every bounded element of S, T, S·P or C·S on a dense grid for every
 sampled plant, and the stability of the full MIMO loop in state space.
-:func:`synthesize_sequential` designs a 2×2 diagonal controller loop by loop with the SISO
-engine and returns it only when :func:`check_mimo` passes it.  See docs/mimo.md.
+:func:`synthesize_sequential` designs an n×n diagonal controller loop by loop (Horowitz's
+method 2, the loop order chosen by bandwidth or given) with the SISO engine and returns it
+only when :func:`check_mimo` passes it.  See docs/mimo.md.
 """
 
 from .check import MimoCertificate, MimoSpecResult, MimoStability, check_mimo

@@ -59,8 +59,8 @@ def run_check(args: argparse.Namespace) -> int:
     print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
     for ex in st.unstable_examples:
         print(f"  unstable: {ex}")
-    for n in cert.notes:
-        print(f"note: {n}")
+    for note in cert.notes:
+        print(f"note: {note}")
     print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})"
                                              if args.out else ""))
     return 0 if cert.passed else 1
@@ -73,20 +73,35 @@ def run_synth(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .._io import atomic_write_json
-    from ..errors import NotFoundError
+    from ..errors import InputError, NotFoundError
     from .problem import load_mimo
     from .sequential import synthesize_sequential
 
     problem = load_mimo(args.problem)
+    order = None
+    if args.order:
+        try:
+            order = tuple(int(x) - 1 for x in args.order.split(","))
+        except ValueError:
+            raise InputError(f"must be comma-separated channel numbers, got {args.order!r}",
+                             key="--order") from None
+        if sorted(order) != list(range(problem.size)):
+            raise InputError(f"must be a permutation of the channels 1..{problem.size}, got "
+                             f"{args.order!r}", key="--order")
     try:
-        res = synthesize_sequential(problem, time_limit=args.time_limit, seed=args.seed)
+        res = synthesize_sequential(problem, time_limit=args.time_limit, seed=args.seed,
+                                    order=order)
     except NotFoundError as err:
         if args.json:
             print(json.dumps({"status": "not_found", "problem": problem.name,
-                              "reason": err.reason, "tried": err.tried}, sort_keys=True))
+                              "reason": err.reason, "tried": err.tried,
+                              "attempts": err.report.get("attempts", [])}, sort_keys=True))
         else:
-            print(f"mimo {problem.name}: NOT FOUND (infeasibility not proved)")
+            print(f"mimo {problem.name}: NOT FOUND (infeasibility not proved: the sequential "
+                  "bounds are sufficient conditions)")
             print(f"  {err.reason}")
+            for t in err.tried or []:
+                print(f"  tried {t}")
         return 3
     cert = res.certificate
     if args.out:
@@ -95,20 +110,28 @@ def run_synth(args: argparse.Namespace) -> int:
         atomic_write_json(out / "design.json", res.design.to_json() | {"status": "feasible"})
         atomic_write_json(out / "certificate.json", cert.to_json())
     summary = {"status": "feasible", "problem": problem.name, "time_s": round(res.elapsed, 3),
-               "order": [i + 1 for i in res.order],
+               "order": [i + 1 for i in res.order], "order_source": res.order_source,
+               "attempts": list(res.attempts), "notes": list(res.notes),
                "hf_gain_db": [float(g) for g in res.hf_gains_db],
                "design": res.design.to_json(), "certificate": cert.to_json()}
     if args.json:
         print(json.dumps(summary, sort_keys=True, default=str))
         return 0
     print(f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s")
-    for i, g in zip(res.order, res.hf_gains_db):
-        print(f"  loop {i + 1}: HF gain {g:.2f} dB")
+    source = {"file": "from the file", "argument": "given",
+              "bandwidth": "chosen: highest bandwidth first"}[res.order_source]
+    print(f"  loop order {'-'.join(str(i + 1) for i in res.order)} ({source})")
+    for a in res.attempts:
+        print(f"  order {'-'.join(map(str, a['order']))} tried first: {a['reason']}")
+    for k, (i, r) in enumerate(zip(res.order, res.loops)):
+        print(f"  loop {k + 1} = channel {i + 1}: HF gain {r.objectives.hf_gain_db:.2f} dB")
     for r in cert.specs:
         print(f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
               f"{r.at_omega:.4g} rad/s ({r.at_plant})")
     print(f"  MIMO loop stable on {cert.stability.plants_checked} plants, largest pole real "
           f"part {cert.stability.worst_real_part:.4g}")
+    for n in res.notes:
+        print(f"  note: {n}")
     if args.out:
         print(f"  wrote {Path(args.out) / 'design.json'} and certificate.json")
     return 0
@@ -135,17 +158,20 @@ def add_parser(subparsers) -> None:
     c.add_argument("--seed", type=int, help="seed of the checker's plant sample")
     c.set_defaults(func=run_check)
     s = sub.add_parser(
-        "synth", help="sequential synthesis of a diagonal controller (2×2, specs on S)",
-        description="Design loop 1 on its equivalent plants, then loop 2 with loop 1 closed, "
-                    "each by the SISO engine, and certify the pair on the MIMO checker. "
+        "synth", help="sequential synthesis of a diagonal controller (n×n)",
+        description="Design the loops one at a time (highest bandwidth first, or the order "
+                    "given), each by the SISO engine on its equivalent plants with the loops "
+                    "before it closed, and certify the whole loop on the MIMO checker. "
                     "Exit 0 certified, 2 bad input, 3 not found.")
     s.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1) with "
                    "[controller] structure and [frequencies] design")
     s.add_argument("--out", help="write design.json and certificate.json into DIR")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--time-limit", type=float, default=300.0,
-                   help="seconds for both loops (default 300)")
+                   help="seconds for all loops (default 300)")
     s.add_argument("--seed", type=int, default=0, help="seed of the multi-starts")
+    s.add_argument("--order", help="loop order as channel numbers, e.g. 2,1,3 (default: "
+                   "[controller] order, else highest bandwidth first)")
     s.set_defaults(func=run_synth)
 
     def _help(args: argparse.Namespace) -> int:

@@ -48,7 +48,7 @@ _PLANT_FAMILY_KEYS = ("matrix", "params", "nominal")
 _PLANT_LIST_KEYS = ("models", "names", "nominal")
 _SPEC_KEYS = ("map", "elements", "bound", "band", "name")
 _CHECK_KEYS = ("min", "max", "points", "samples", "random", "seed")
-_CONTROLLER_KEYS = ("structure", "params")
+_CONTROLLER_KEYS = ("structure", "params", "order")
 
 
 @dataclass(frozen=True)
@@ -143,10 +143,14 @@ class MimoController:
         ``c_i(s)`` with free parameters, one per channel (diagonal controller).
     params : dict
         Each free parameter's interval ``(lo, hi)``.
+    order : tuple of int, or None
+        ``order = [2, 1, 3]``: the channels in the order the sequential synthesis designs
+        their loops (1-based in the file, 0-based here); None lets it choose (by bandwidth).
     """
 
     structures: tuple[Expression, ...]
     params: Mapping[str, tuple[float, float]]
+    order: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -537,4 +541,13 @@ def _controller(raw: Mapping, n: int) -> MimoController:
             out.append(parse_expression(text, allowed=frozenset(params)))
         except InputError as err:
             raise err.located(key_prefix=key) from None
-    return MimoController(structures=tuple(out), params=params)
+    order = None
+    if "order" in raw:
+        o = raw["order"]
+        if (not isinstance(o, list) or any(isinstance(x, bool) or not isinstance(x, int)
+                                           for x in o)
+                or sorted(o) != list(range(1, n + 1))):
+            raise InputError(f"must be a permutation of the channels 1..{n} (the order the "
+                             f"loops are designed in), got {o!r}", key="controller.order")
+        order = tuple(x - 1 for x in o)
+    return MimoController(structures=tuple(out), params=params, order=order)
