@@ -250,21 +250,20 @@ def _matched_text(sys, omega: np.ndarray, target: np.ndarray) -> str:
         else _text(sys, 0.0)
 
 
+def _closed(G: list, k: int, through) -> list:
+    """The plant of the channels other than ``k`` once loop ``k`` is closed:
+    ``G_ab − G_ak·through·G_kb``, ``through`` the loop's map from its input disturbance back
+    to its command (SISO transfer-function arithmetic, minreal)."""
+    keep = [a for a in range(len(G)) if a != k]
+    return [[G[a][b] if _is_zero(G[a][k]) or _is_zero(G[k][b])
+             else _reduced(G[a][b] - G[a][k] * through * G[k][b]) for b in keep]
+            for a in keep]
+
+
 def _close_loop(G: list, k: int, c) -> list:
     """The plant of the channels other than ``k`` after closing loop ``k`` with ``c``:
-    ``G_ab − G_ak·c·G_kb/(1 + c·G_kk)`` (SISO transfer-function arithmetic, minreal)."""
-    keep = [a for a in range(len(G)) if a != k]
-    ret = 1 + c * G[k][k]
-    out = []
-    for a in keep:
-        row = []
-        for b in keep:
-            if _is_zero(G[a][k]) or _is_zero(G[k][b]):
-                row.append(G[a][b])
-            else:
-                row.append(_reduced(G[a][b] - G[a][k] * c * G[k][b] / ret))
-        out.append(row)
-    return out
+    ``G_ab − G_ak·c·G_kb/(1 + c·G_kk)``."""
+    return _closed(G, k, c / (1 + c * G[k][k]))
 
 
 def _close_ideally(G: list, k: int) -> list | None:
@@ -272,17 +271,7 @@ def _close_ideally(G: list, k: int) -> list | None:
     None when ``G_kk`` is zero (the loop cannot be closed)."""
     if _is_zero(G[k][k]):
         return None
-    keep = [a for a in range(len(G)) if a != k]
-    out = []
-    for a in keep:
-        row = []
-        for b in keep:
-            if _is_zero(G[a][k]) or _is_zero(G[k][b]):
-                row.append(G[a][b])
-            else:
-                row.append(_reduced(G[a][b] - G[a][k] * G[k][b] / G[k][k]))
-        out.append(row)
-    return out
+    return _closed(G, k, 1 / G[k][k])
 
 
 def _tf_response(sys, omega: np.ndarray) -> np.ndarray:

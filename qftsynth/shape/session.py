@@ -90,7 +90,29 @@ def _structure_values(st: Structure, values: object, key: str) -> dict[str, floa
     return out
 
 
-class Progress:
+class _Polled:
+    """A piece of work the page polls: when it started and ended, and its error if any."""
+
+    def __init__(self) -> None:
+        self.started = time.monotonic()
+        self.ended: float | None = None
+        self.error: str | None = None
+
+    @property
+    def running(self) -> bool:
+        return self.ended is None
+
+    def _status(self, digits: int) -> dict[str, Any]:
+        end = self.ended if self.ended is not None else time.monotonic()
+        out: dict[str, Any] = {"state": "running" if self.running else
+                               ("error" if self.error else "done"),
+                               "elapsed": round(end - self.started, digits)}
+        if self.error:
+            out["error"] = self.error
+        return out
+
+
+class Progress(_Polled):
     """Progress of one check or comparison, told by the checker and read by the page's poll.
 
     The work itself runs in the request's thread (``POST /api/check`` answers with the
@@ -98,11 +120,9 @@ class Progress:
     """
 
     def __init__(self) -> None:
-        self.started = time.monotonic()
-        self.ended: float | None = None
+        super().__init__()
         self.fraction = 0.0
         self.stage = "starting"
-        self.error: str | None = None
 
     def report(self, fraction: float, stage: str) -> None:
         """The checker's callback (``check_design(progress=...)``)."""
@@ -116,19 +136,8 @@ class Progress:
         if error is None:
             self.fraction, self.stage = 1.0, "done"
 
-    @property
-    def running(self) -> bool:
-        return self.ended is None
-
     def status(self) -> dict:
-        end = self.ended if self.ended is not None else time.monotonic()
-        out: dict[str, Any] = {"state": "running" if self.running else
-                               ("error" if self.error else "done"),
-                               "fraction": round(self.fraction, 3), "stage": self.stage,
-                               "elapsed": round(end - self.started, 2)}
-        if self.error:
-            out["error"] = self.error
-        return out
+        return {**self._status(2), "fraction": round(self.fraction, 3), "stage": self.stage}
 
 
 def _nudged(st: Structure, values: Mapping) -> dict[str, float] | None:
@@ -149,14 +158,12 @@ def _nudged(st: Structure, values: Mapping) -> dict[str, float] | None:
     return out
 
 
-class Job:
+class Job(_Polled):
     """One synthesis running in a thread; the page polls :meth:`status`."""
 
     def __init__(self, target, name: str = "synth") -> None:
-        self.started = time.monotonic()
-        self.ended: float | None = None
+        super().__init__()
         self.result: dict | None = None
-        self.error: str | None = None
         self._thread = threading.Thread(target=self._run, args=(target,), daemon=True,
                                         name=f"qftsynth-shape-{name}")
         self._thread.start()
@@ -173,17 +180,8 @@ class Job:
         finally:
             self.ended = time.monotonic()
 
-    @property
-    def running(self) -> bool:
-        return self.ended is None
-
     def status(self) -> dict:
-        end = self.ended if self.ended is not None else time.monotonic()
-        out: dict[str, Any] = {"state": "running" if self.running else
-                               ("error" if self.error else "done"),
-                               "elapsed": round(end - self.started, 1)}
-        if self.error:
-            out["error"] = self.error
+        out = self._status(1)
         if self.result is not None:
             out["result"] = self.result
         return out
