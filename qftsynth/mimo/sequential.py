@@ -740,6 +740,11 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
     coupling = [x for x in loop.specs if x[5]] if k < n - 1 else []
     if coupling:
         budget = max(MIN_LOOP_BUDGET, left / (n - k + 1))   # room for the retry below
+    def _again(changed) -> object:
+        # the loop once more, with what is left of the time shared with the later loops
+        return _run_loop(_siso_problem(problem, perm, k, changed, omega, folder), k, perm[k],
+                         seed, max(MIN_LOOP_BUDGET, (deadline - time.monotonic()) / (n - k)))
+
     try:
         return _run_loop(siso, k, perm[k], seed, budget)
     except NotFoundError as err:
@@ -752,9 +757,7 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
             notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with the later "
                          f"loops also taken as ideally closed ({err.reason}); designed on "
                          "the later loops open, its rows stated again by the last loop")
-            siso = _siso_problem(problem, perm, k, loop, omega, folder)
-            return _run_loop(siso, k, perm[k], seed,
-                             max(MIN_LOOP_BUDGET, (deadline - time.monotonic()) / (n - k)))
+            return _again(loop)
         if coupling and deadline - time.monotonic() >= MIN_LOOP_BUDGET:
             # the coupling bounds of an intermediate loop depend on how the loops before
             # it were designed (and on the later ones): deferred, the last loop states
@@ -765,9 +768,7 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
             notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with its "
                          f"coupling bounds ({err.reason}); designed without them, the last "
                          "loop states them")
-            siso = _siso_problem(problem, perm, k, loop, omega, folder)
-            return _run_loop(siso, k, perm[k], seed,
-                             max(MIN_LOOP_BUDGET, (deadline - time.monotonic()) / (n - k)))
+            return _again(loop)
         restated = [x for x in loop.specs if x[3]]
         if not restated or deadline - time.monotonic() < MIN_LOOP_BUDGET:
             raise

@@ -78,16 +78,18 @@ def _structure_values(st: Structure, values: object, key: str) -> dict[str, floa
         if n not in st.ranges:
             raise InputError(f"{n!r} is not a parameter of the structure "
                              f"({', '.join(st.parameter_names)})", key=f"{key}.{n}")
-    out = {}
-    for n, (lo, hi) in st.ranges.items():
-        v = finite_number(values.get(n))
-        if v is None:
-            raise InputError("must be a finite number", key=f"{key}.{n}")
-        if not lo <= v <= hi:
-            raise InputError(f"{v:g} outside the structure's range [{lo:g}, {hi:g}]",
-                             key=f"{key}.{n}")
-        out[n] = v
-    return out
+    return {n: _in_range(values.get(n), lo, hi, f"{key}.{n}", "the structure's range")
+            for n, (lo, hi) in st.ranges.items()}
+
+
+def _in_range(raw: object, lo: float, hi: float, key: str, where: str) -> float:
+    """``raw`` as a finite number inside ``[lo, hi]``, or the InputError that says why not."""
+    v = finite_number(raw)
+    if v is None:
+        raise InputError("must be a finite number", key=key)
+    if not lo <= v <= hi:
+        raise InputError(f"{v:g} outside {where} [{lo:g}, {hi:g}]", key=key)
+    return float(v)
 
 
 class _Polled:
@@ -475,13 +477,7 @@ class Workbench:
                                  key=f"eso.{name}")
         vals: dict[str, Any] = {}
         for name, (lo, hi) in (("b0", e.b0), ("omega0", e.omega0)):
-            x = finite_number(v.get(name))
-            if x is None:
-                raise InputError("must be a finite number", key=f"eso.{name}")
-            if not lo <= x <= hi:
-                raise InputError(f"{x:g} outside the problem's range [{lo:g}, {hi:g}]",
-                                 key=f"eso.{name}")
-            vals[name] = float(x)
+            vals[name] = _in_range(v.get(name), lo, hi, f"eso.{name}", "the problem's range")
         ff, fv = self._rational(v.get("feedforward"), e.feedforward, "eso.feedforward")
         if fv is not None:
             vals["feedforward"] = fv
