@@ -127,7 +127,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from .cli.common import add_parallel_arguments
+    from .cli.common import add_parallel_arguments, positive_seconds
 
     p = subparsers.add_parser("batch", help="synthesise every problem of a folder",
                               description="Synthesise every qftsynth-problem/1 file of FOLDER "
@@ -137,7 +137,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", help="write <name>/design.json and summary.json/.md into DIR")
     p.add_argument("--seed", type=int, help="seed of every synthesis")
     p.add_argument("--backend", choices=("auto", "convex", "nlp", "cvxpy"))
-    p.add_argument("--time-limit", type=float, dest="time_limit", help="seconds per problem")
+    p.add_argument("--time-limit", type=positive_seconds, dest="time_limit",
+                   help="seconds per problem")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_parallel_arguments(p)
     p.set_defaults(func=_cmd)

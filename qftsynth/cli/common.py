@@ -8,10 +8,24 @@ dependency runs one way.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
 __all__ = ["print_table", "add_parallel_arguments", "executor_from_args", "report_infeasible"]
+
+
+def positive_seconds(text: str) -> float:
+    """The argparse type of ``--time-limit``: a finite number of seconds above 0 (argparse then
+    says ``argument --time-limit: ...`` and exits 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: the time limit must be a positive, "
+                                         "finite number of seconds")
+    return value
 
 
 def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=None) -> None:

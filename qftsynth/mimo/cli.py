@@ -139,6 +139,8 @@ def run_synth(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers) -> None:
     """Register ``qftsynth mimo check PROBLEM DESIGN [--json] [--out DIR] ...``."""
+    from ..cli.common import positive_seconds
+
     p = subparsers.add_parser(
         "mimo", help="MIMO problems (qftsynth-mimo/1): check a diagonal design",
         description="Square MIMO loops with a diagonal controller (docs/mimo.md).")
@@ -167,7 +169,7 @@ def add_parser(subparsers) -> None:
                    "[controller] structure and [frequencies] design")
     s.add_argument("--out", help="write design.json and certificate.json into DIR")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("--time-limit", type=float, default=300.0,
+    s.add_argument("--time-limit", type=positive_seconds, default=300.0,
                    help="seconds for all loops (default 300)")
     s.add_argument("--seed", type=int, default=0, help="seed of the multi-starts")
     s.add_argument("--order", help="loop order as channel numbers, e.g. 2,1,3 (default: "

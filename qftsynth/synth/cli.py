@@ -23,6 +23,8 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``synth`` subcommand."""
+    from ..cli.common import positive_seconds
+
     p = subparsers.add_parser(
         "synth", help="synthesise a certified controller (and prefilter) for a problem",
         description="Synthesise the controller (and prefilter) of the stated structure that "
@@ -40,7 +42,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="conic solver of the cvxpy backend (CLARABEL, SCS, ECOS, ...; "
                    "default: the problem's [solver] conic, else CLARABEL); with the auto "
                    "backend it selects the cvxpy backend")
-    p.add_argument("--time-limit", type=float, dest="time_limit",
+    p.add_argument("--time-limit", type=positive_seconds, dest="time_limit",
                    help="wall-clock budget in seconds")
     p.add_argument("--max-order", type=int, dest="max_order", choices=range(0, 4),
                    metavar="N", help="search the controller order (0-3) instead of the "
