@@ -22,6 +22,9 @@ from ._validate import finite_number, reject_huge_integers
 from .errors import InputError
 from .status import Status
 
+#: the statuses a design (and a design file) can have; ``not_found`` is a run's, not a design's
+DESIGN_STATUSES = (Status.FEASIBLE, Status.INFEASIBLE, Status.FAILED, Status.UNCHECKED)
+
 if TYPE_CHECKING:
     import control
 
@@ -125,8 +128,9 @@ class Design:
     certificate : dict or None
         The checker's certificate (JSON form), when certified.
     status : Status
-        :data:`~qftsynth.FEASIBLE` (certified), ``INFEASIBLE``, ``FAILED`` or ``UNCHECKED``; a
-        string subclass, equal to ``"feasible"`` etc.
+        One of :data:`DESIGN_STATUSES`: :data:`~qftsynth.FEASIBLE` (certified),
+        ``INFEASIBLE``, ``FAILED`` (the checker rejected it: a not-found run's best candidate)
+        or ``UNCHECKED``; a string subclass, equal to ``"feasible"`` etc.
     """
 
     problem: str
@@ -141,7 +145,12 @@ class Design:
     def __post_init__(self) -> None:
         # a plain string ("feasible") becomes its constant; an unknown one is refused here,
         # not when the file is written
-        object.__setattr__(self, "status", Status(self.status))
+        status = Status(self.status)
+        if status not in DESIGN_STATUSES:
+            # not_found is what a run concludes; its best candidate is a FAILED design
+            raise ValueError(f"a design's status is one of {', '.join(DESIGN_STATUSES)}, "
+                             f"not {status!s}")
+        object.__setattr__(self, "status", status)
 
     def to_control(self) -> tuple[control.TransferFunction, control.TransferFunction | None]:
         """``(C, F)`` as :class:`control.TransferFunction` objects; ``F`` is None if absent.
@@ -319,7 +328,7 @@ def design_from_dict(data: object) -> Design:
     if cert is not None and not isinstance(cert, dict):
         raise InputError("must be an object", key="certificate")
     raw_status = data.get("status", "unchecked")
-    if raw_status not in ("feasible", "infeasible", "failed", "unchecked"):
+    if raw_status not in DESIGN_STATUSES:
         raise InputError(f"unknown status {raw_status!r}", key="status")
     status = Status(raw_status)
     name = data.get("name", "")

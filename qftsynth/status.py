@@ -24,7 +24,8 @@ class Status(StrEnum):
     NOT_FOUND = "not_found"
     """No certified design found and no proof of infeasibility: what was tried is reported."""
     FAILED = "failed"
-    """A design the checker rejected (a batch item that stopped on another error)."""
+    """A design the checker rejected (a not-found run's best candidate); for a batch item, a
+    run that stopped on a solver failure."""
     UNCHECKED = "unchecked"
     """A design file nobody has checked (a hand design)."""
 

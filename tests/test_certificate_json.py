@@ -26,7 +26,7 @@ def test_every_bundled_certificate_round_trips_byte_for_byte(path: Path) -> None
     data = json.loads(path.read_text())["certificate"]
     cert = Certificate.from_json(data)
     assert _bytes(cert.to_json()) == _bytes(data)
-    assert cert.passed == (data["status"] == "pass")
+    assert cert.passed == (cert.stable and all(r.met for r in cert.specs))
 
 
 def test_a_fresh_failing_certificate_round_trips() -> None:
@@ -54,3 +54,19 @@ def test_a_non_number_is_refused() -> None:
     data["certificate"]["specs"][0]["worst_excess_db"] = "lots"
     with pytest.raises(ValueError, match="expected a number"):
         Certificate.from_json(data["certificate"])
+
+
+def test_an_edited_status_or_stability_is_refused() -> None:
+    data = json.loads((ROOT / "problems" / "designs" / "toolbox_ex2_synth.json").read_text())
+    cert = data["certificate"]
+    with pytest.raises(ValueError, match="'status' is fail"):
+        Certificate.from_json({**cert, "status": "fail"})
+    with pytest.raises(ValueError, match="'status' is pass"):
+        Certificate.from_json({**cert, "stable": False, "unstable_plants": 3})
+    with pytest.raises(ValueError, match="unstable plants"):
+        Certificate.from_json({**cert, "unstable_plants": 3})
+    with pytest.raises(TypeError, match="true or false"):
+        Certificate.from_json({**cert, "stable": "false"})
+    specs = [dict(cert["specs"][0], worst_excess_db=True)] + cert["specs"][1:]
+    with pytest.raises(TypeError, match="expected a number"):
+        Certificate.from_json({**cert, "specs": specs})

@@ -29,8 +29,7 @@ def test_a_design_holds_a_constant_and_writes_the_same_bytes() -> None:
     design = load_design(path)
     assert design.status is Status.FEASIBLE
     raw = json.loads(path.read_text())
-    assert json.dumps(design.to_json(), sort_keys=True) == json.dumps(
-        {k: v for k, v in raw.items()}, sort_keys=True)
+    assert json.dumps(design.to_json(), sort_keys=True) == json.dumps(raw, sort_keys=True)
     hand = load_design(ROOT / "problems" / "designs" / "toolbox_ex1_manual.json")
     assert hand.status is Status.UNCHECKED
 
@@ -40,6 +39,9 @@ def test_a_plain_string_becomes_its_constant_and_an_unknown_one_is_refused() -> 
     assert Design("p", c, status="failed").status is Status.FAILED
     with pytest.raises(ValueError, match="'certified' is not a valid Status"):
         Design("p", c, status="certified")
+    # a run's verdict, not a design's
+    with pytest.raises(ValueError, match="not not_found"):
+        Design("p", c, status=qftsynth.NOT_FOUND)
 
 
 def test_a_certificate_holds_a_check_status() -> None:

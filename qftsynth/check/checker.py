@@ -269,8 +269,10 @@ class Certificate:
         caveat = str(data.get("stability_caveat", ""))
         if data.get("stability_proved") is False and not caveat:
             raise ValueError("'stability_proved' is false but there is no 'stability_caveat'")
+        if not isinstance(data["stable"], bool):
+            raise TypeError(f"'stable' must be true or false, not {data['stable']!r}")
         lo, hi = data["omega_range"]
-        return cls(status=CheckStatus(data["status"]), stable=bool(data["stable"]),
+        cert = cls(status=CheckStatus(data["status"]), stable=data["stable"],
                    unstable_plants=int(data["unstable_plants"]),
                    plants_checked=int(data["plants_checked"]),
                    frequencies_checked=int(data["frequencies_checked"]),
@@ -283,6 +285,16 @@ class Certificate:
                        RealisabilityResult.from_json(r)
                        for r in data.get("prefilter_realisability", ())),
                    stability_caveat=caveat)
+        # the verdict is derived, as the checker derives it: a file where it disagrees with
+        # its own parts was edited
+        derived = cert.stable and all(r.met for r in cert.specs)
+        if cert.passed != derived:
+            raise ValueError(f"'status' is {cert.status!s} but stability and the specs say "
+                             f"{'pass' if derived else 'fail'}")
+        if cert.stable != (cert.unstable_plants == 0):
+            raise ValueError(f"'stable' is {cert.stable} with {cert.unstable_plants} unstable "
+                             "plants")
+        return cert
 
 
 def _finite(x: float):
@@ -294,6 +306,8 @@ def _number(x: object) -> float:
     """The inverse of :func:`_finite`: None is NaN, ``"inf"``/``"-inf"`` are ±∞."""
     if x is None:
         return math.nan
+    if isinstance(x, bool) or not isinstance(x, (int, float, str)):
+        raise TypeError(f"expected a number, not {x!r}")
     if isinstance(x, str) and x not in ("inf", "-inf"):
         raise ValueError(f"expected a number, 'inf' or '-inf', not {x!r}")
     return float(x)
