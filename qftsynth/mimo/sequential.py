@@ -752,12 +752,16 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
             # without the later loops ideally closed: the equivalent plants of that
             # scenario may be what no controller of the structure stabilises (they are not
             # needed for the MIMO loop's stability), and their bounds are sufficient only
-            loop = _stage(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
-                          unproved, notes, closed=False)
+            open_loop = _stage(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
+                               unproved, notes, closed=False)
             notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with the later "
                          f"loops also taken as ideally closed ({err.reason}); designed on "
                          "the later loops open, its rows stated again by the last loop")
-            return _again(loop)
+            try:
+                return _again(open_loop)
+            except NotFoundError as again:
+                # not that either: the retry without the coupling bounds below is next
+                err = again
         if coupling and deadline - time.monotonic() >= MIN_LOOP_BUDGET:
             # the coupling bounds of an intermediate loop depend on how the loops before
             # it were designed (and on the later ones): deferred, the last loop states
@@ -878,6 +882,13 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
             except NotFoundError as err:
                 attempts.append({"order": [c + 1 for c in perm], "outcome": "not_found",
                                  "reason": err.reason, "exchange_round": rnd})
+                break
+            except np.linalg.LinAlgError as err:
+                # an ideally closed block singular at a grid frequency (a jω-axis zero): this
+                # order's equivalent plants do not exist there — a reason, not a crash
+                attempts.append({"order": [c + 1 for c in perm], "outcome": "not_found",
+                                 "reason": f"equivalent plants of this order not defined on "
+                                 f"the grid ({err})", "exchange_round": rnd})
                 break
             cert = check_mimo(problem, design)
             if cert.passed:
