@@ -567,7 +567,8 @@ def relative_margin_db(ratio: np.ndarray, margin_db: float) -> np.ndarray:
     Tracking bands close as ω → 0 (both bounds tend to 1); a fixed dB margin would make them
     infeasible there.
     """
-    width = 20 * np.log10(np.maximum(ratio, 1.0))
+    # 0/0 (both bounds zero at a frequency) leaves no band: no margin there, not NaN rows
+    width = 20 * np.log10(np.maximum(np.nan_to_num(np.asarray(ratio, float), nan=1.0), 1.0))
     return np.minimum(margin_db, 0.25 * width)
 
 
