@@ -16,8 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TIMED = {
     "tests/test_shape.py::test_loop_changes_when_a_zero_changes",  # median < 20 ms
     "tests/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",  # 100 ms
-    "tests/test_shape.py::test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1",
 }
+#: fixtures whose tests run alone: every test that drives the headless browser (by fixture,
+#: not by name, so that a new browser test is serial without being listed)
+SERIAL_FIXTURES = {"browser"}
 
 
 # module-scoped fixtures that take seconds (setup times of a loaded 2-core run): the tests of a
@@ -40,10 +42,11 @@ SHARED = {
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.nodeid.split("::")[0]
-        if item.nodeid.split("[")[0] in TIMED:
+        fixtures = getattr(item, "fixturenames", ())
+        if item.nodeid.split("[")[0] in TIMED or SERIAL_FIXTURES & set(fixtures):
             item.add_marker(pytest.mark.serial)
         shared = SHARED.get(path)
-        if shared in getattr(item, "fixturenames", ()):
+        if shared in fixtures:
             item.add_marker(pytest.mark.xdist_group(f"{path}::{shared}"))
 
 
