@@ -32,7 +32,9 @@ def test_the_cli_refuses_a_time_limit_that_is_not_positive_seconds(command, valu
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("value", [float("nan"), -5.0, 0.0, float("inf")])
+# the API takes any number (a budget at or below 0 is one used up: callers that share a budget
+# pass what is left), but not nan or a non-number
+@pytest.mark.parametrize("value", [float("nan"), "60", True])
 def test_the_api_refuses_it_naming_the_key(value):
     problem = qftsynth.load_problem(ROOT / "problems" / "toolbox_ex1.toml")
     with pytest.raises(qftsynth.InputError, match="time_limit"):

@@ -269,12 +269,13 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         Bad input; with key ``extra`` for unusable extra terms (not DCP, not picklable for
         parallel workers, with another backend), ``solver.conic`` for an unusable solver.
     """
-    if time_limit is not None and not (isinstance(time_limit, (int, float))
-                                       and math.isfinite(time_limit) and time_limit > 0):
+    if time_limit is not None and (isinstance(time_limit, bool)
+                                   or not isinstance(time_limit, (int, float))
+                                   or math.isnan(time_limit)):
         # nan compares false with every deadline: the search would "stop" at once and report
-        # a reason of its own that is not the truth
-        raise InputError(f"must be a positive number of seconds, not {time_limit!r}",
-                         key="time_limit")
+        # a reason of its own that is not the truth.  (A budget at or below 0 is a budget
+        # used up — callers that share one pass what is left — and ends the search at once.)
+        raise InputError(f"must be a number of seconds, not {time_limit!r}", key="time_limit")
     if extra is not None:
         _refuse_extra(problem, backend, executor, extra)
     if getattr(problem, "sampling", None) is not None:
