@@ -891,13 +891,8 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
                                  f"the grid ({err})", "exchange_round": rnd})
                 break
             cert = check_mimo(problem, design)
-            if cert.passed:
-                return SequentialResult(design=design, certificate=cert, loops=tuple(loops),
-                                        order=perm, elapsed=time.monotonic() - t0,
-                                        order_source=source, attempts=tuple(attempts),
-                                        notes=tuple(dict.fromkeys(notes)))
-            # refinement: the loop owning the worst element designed again as the last
-            # one, the others fixed (its row and column then exact)
+            # refinement (none when the check passed): the loop owning the worst element
+            # designed again as the last one, the others fixed (its row and column then exact)
             by_channel = {perm[k]: loops[k] for k in range(problem.size)}
             for _ in range(REFINE_ROUNDS):
                 worst = cert.worst
