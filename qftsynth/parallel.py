@@ -8,7 +8,7 @@ processes on one machine (``workers=N``), or a dask.distributed cluster
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -17,7 +17,7 @@ from .errors import InputError
 T = TypeVar("T")
 R = TypeVar("R")
 
-__all__ = ["Executor", "SERIAL", "parallel_map"]
+__all__ = ["Executor", "SERIAL", "parallel_map", "parallel_imap"]
 
 
 @dataclass(frozen=True)
@@ -67,12 +67,35 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], executor: Executor = 
                 joblib.parallel_config(backend="dask", wait_for_workers_timeout=60):
             del client
             return list(joblib.Parallel()(joblib.delayed(fn)(x) for x in items))
+    return list(parallel_imap(fn, items, executor))
+
+
+def parallel_imap(fn: Callable[[T], R], items: Iterable[T], executor: Executor = SERIAL
+                  ) -> Iterator[R]:
+    """:func:`parallel_map` as an iterator: the results in the order of ``items``, each as
+    soon as it and those before it are done.
+
+    The caller can act on the first results while the workers still compute the later
+    ones; what it receives, and in which order, is the same as :func:`parallel_map` returns.
+    """
+    items = list(items)
+    if executor.is_serial or len(items) <= 1:
+        for x in items:
+            yield fn(x)
+        return
+    if executor.scheduler is not None:
+        # the cluster path gathers the results at once (its futures are not streamed)
+        yield from parallel_map(fn, items, executor)
+        return
+    import joblib
+
     # the workers' numerical libraries get this process's thread count (loky would give
     # them cores/workers): a BLAS with another number of threads sums in another order, and
     # on a hard synthesis those last bits can lead to another design
     with joblib.parallel_config(backend="loky", n_jobs=executor.workers,
                                 inner_max_num_threads=_own_threads()):
-        return list(joblib.Parallel()(joblib.delayed(fn)(x) for x in items))
+        yield from joblib.Parallel(return_as="generator")(joblib.delayed(fn)(x)
+                                                           for x in items)
 
 
 #: the variables that fix the thread count of OpenMP, OpenBLAS and MKL, as loky sets them

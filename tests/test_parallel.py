@@ -1,5 +1,6 @@
 """Scale-out: parallel and cluster runs give results identical to the serial run."""
 
+from pathlib import Path
 import json
 
 import numpy as np
@@ -9,7 +10,7 @@ from qftsynth.check import check_design
 from qftsynth.check.checker import _worst_over
 from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.expr import parse_expression
-from qftsynth.parallel import Executor, parallel_map
+from qftsynth.parallel import Executor, parallel_imap, parallel_map
 from qftsynth.plants import PlantSet
 from qftsynth.problem import load_problem
 from qftsynth.specs import Spec, Weight
@@ -152,3 +153,32 @@ def test_synthesis_with_workers_gives_the_serial_design():
     # libraries have been seen to sum in another order (last bits of the prefilter, 1e-13)
     a, b = numbers(serial.design.to_json()), numbers(par.design.to_json())
     assert len(a) == len(b) and np.allclose(a, b, rtol=1e-9, atol=0.0)
+
+
+def _wait_for(path_and_index):
+    # the second task waits until the caller has seen the first result
+    import time as _time
+    path, index = path_and_index
+    if index == 0:
+        return "first"
+    end = _time.monotonic() + 120
+    while _time.monotonic() < end:
+        if Path(path).exists():
+            return "streamed"
+        _time.sleep(0.05)
+    return "not streamed"
+
+
+@pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
+def test_parallel_imap_gives_the_first_result_while_the_others_run(tmp_path):
+    # the caller acts on the first result (here: writes the file the second task waits for)
+    # before the second is done; a map that gathered everything first would leave the
+    # second task waiting for its whole timeout
+    flag = tmp_path / "seen"
+    out = []
+    for r in parallel_imap(_wait_for, [(str(flag), 0), (str(flag), 1)], Executor(workers=2)):
+        out.append(r)
+        flag.touch()
+    assert out == ["first", "streamed"]
+    assert list(parallel_imap(_square, range(5), Executor(workers=2))) == [0, 1, 4, 9, 16]
+    assert list(parallel_imap(_square, range(5))) == [0, 1, 4, 9, 16]

@@ -14,7 +14,7 @@ import numpy as np
 from ..check import Certificate, check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
-from ..parallel import SERIAL, Executor, parallel_map
+from ..parallel import SERIAL, Executor, parallel_imap
 from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
@@ -369,7 +369,17 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                               fixed_F=bounds_F[0] if alternate else None,
                               have_design=incumbent is not None, known=known))
         a += size
-        wave = _run_wave(run, plans)
+        early: dict = {}
+
+        def bound_early(first: "_Attempt", incumbent=incumbent, bound=bound) -> None:
+            # the bound is aimed at the first certified attempt that becomes the incumbent
+            # (below): for the wave's first attempt it is known now, and it needs nothing
+            # from the others, so it is computed while they run
+            if bound is None and first.certified and (
+                    incumbent is None or first.objective < incumbent.objective - 1e-12):
+                early[first.seed] = _lower_bound(run, first)
+
+        wave = _run_wave(run, plans, on_first=bound_early)
         for i, (plan, att) in enumerate(zip(plans, wave)):
             if escapes and plan["warm"] is escapes[-1]:
                 wave[i] = att = replace(att, source="escape")
@@ -389,7 +399,8 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                                   or att.objective < incumbent.objective - 1e-12):
                 incumbent = att
                 if bound is None:
-                    bound = _lower_bound(run, incumbent)
+                    bound = (early[att.seed] if att.seed in early
+                             else _lower_bound(run, incumbent))
                 if bound is not None and bound.value_db >= _hf_db(incumbent) - BOUND_GAP_DB:
                     # no design of this structure is more than the tolerance better: proved
                     stop, done = "bound", True
@@ -514,21 +525,27 @@ MAX_ATTEMPTS = 64
 WAVE = 2
 
 
-def _run_wave(run: "Exchange", plans: list[dict]) -> list["_Attempt"]:
+def _run_wave(run: "Exchange", plans: list[dict], on_first=None) -> list["_Attempt"]:
     """The attempts of ``plans`` (keyword arguments of :meth:`Exchange.attempt`), as if each
     ran alone on the exchange as it is now; their design-set growth and statistics are then
     merged into ``run`` in plan order.
 
     One attempt runs here on ``run`` itself (with the run's executor inside it); several run
     on copies — on the workers when there are some — each with a serial executor, so the
-    results are the same on any number of workers."""
+    results are the same on any number of workers.  ``on_first``, when given and the wave has
+    several attempts, is called with the first attempt as soon as it is done: on workers, the
+    others may still be running (the caller's work on it overlaps theirs)."""
     if len(plans) == 1:
         return [run.attempt(**plans[0])]
     local = run.executor.is_serial or run.executor.scheduler is not None
     # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
     # run's deadline, so the wave stays here)
-    outs = parallel_map(_WaveAttempt(run, on_workers=not local), plans,
-                        SERIAL if local else run.executor)
+    outs = []
+    for out in parallel_imap(_WaveAttempt(run, on_workers=not local), plans,
+                             SERIAL if local else run.executor):
+        outs.append(out)
+        if len(outs) == 1 and on_first is not None:
+            on_first(out.attempt)
     n_extra = len(run.ds.extra)
     before = replace(run.state, log=list(run.state.log))
     for out in outs:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -457,14 +457,15 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         np.ones(omega.size, complex)
     static, spread, rp = [], [], []
     keep = design_outline(problem, ds)
+    members = getattr(ds, "members", None)
+    distinct = distinct_plants(P, members)
     for j, spec in enumerate(specs):
-        rows = spec_rows(spec, j, P, omega, margin_db=margin_db,
-                         members=getattr(ds, "members", None), sensor=H,
+        rows = spec_rows(spec, j, P, omega, margin_db=margin_db, members=members, sensor=H,
                          prefilter=prefilter if spec.kind == "tracking" else F_known)
         if rows is not None:
             if keep is not None and not getattr(spec.bound, "per_member", False):
                 rows = rows.select(keep[rows.plant, rows.freq])
-            static.append(rows)
+            static.append(rows.select(distinct[rows.plant]))
         elif spec.kind == "tracking":
             spread.append((j, spec))
         elif spec.kind == "robust_performance":
@@ -484,11 +485,16 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         return build_static
 
     PH = P if H is None else P * H[None, :]
+    # the spread's extreme plants are chosen among distinct members: a repeated extreme
+    # would repeat its pair rows
+    d_idx = np.flatnonzero(distinct)
+    Pd, PHd = P[d_idx], PH[d_idx]
 
     def build(X: np.ndarray, Y: np.ndarray) -> Rows:
         with np.errstate(all="ignore"):
-            T = P * X[None, :] / (Y[None, :] + PH * X[None, :])
-        parts = [base] + [spread_rows(s, j, P, omega, T, margin_db=margin_db, sensor=H)
+            T = Pd * X[None, :] / (Y[None, :] + PHd * X[None, :])
+        parts = [base] + [_renumbered(spread_rows(s, j, Pd, omega, T, margin_db=margin_db,
+                                                  sensor=H), d_idx)
                           for j, s in spread]
         if disks is not None:
             parts.append(disks(X, Y))
@@ -499,6 +505,35 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     build.margin_db, build.prefilter = margin_db, prefilter
     build.disk_worst = disk_worst
     return build
+
+
+def distinct_plants(P: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """Which rows of ``P`` (plants × frequencies) are the first of their kind: a plant whose
+    response (and member, where ``members`` is given) equals an earlier one's is marked False.
+
+    A repeated plant — the nominal, which is also a point of the parameter grid, or a checker
+    member the exchange adds that is a design plant already — would give every one of its
+    rows twice.  Repeated rows change nothing in the cone step's feasible set, but they make
+    its interior-point solve longer and less accurate (a dual that is not unique), so they are
+    left out.
+    """
+    n = P.shape[0]
+    if n < 2:
+        return np.ones(n, dtype=bool)
+    key = np.ascontiguousarray(np.hstack([P.real, P.imag]))
+    if members is not None and len(members) == n:
+        # the member decides a per-member bound: equal responses of two members stay apart
+        _, mem = np.unique(np.asarray(members), return_inverse=True)
+        key = np.hstack([key, mem.reshape(n, 1).astype(float)])
+    _, first = np.unique(key, axis=0, return_index=True)
+    out = np.zeros(n, dtype=bool)
+    out[first] = True
+    return out
+
+
+def _renumbered(rows: Rows, index: np.ndarray) -> Rows:
+    """``rows`` built on ``P[index]``, with their plant numbers those of ``P``."""
+    return replace(rows, plant=index[rows.plant])
 
 
 #: Rows on the template's outline only (:func:`design_outline`); benchmarks switch it off to
