@@ -11,6 +11,10 @@ library:
 - :mod:`qftsynth.gbt.plots` — their figures (style of Figs 3.13–3.15) and Figs 3.1–3.2;
 - :mod:`qftsynth.gbt.thesis` — reproductions of the dissertation's studies (eq. 3.8);
 - :mod:`qftsynth.gbt.cli` — ``qftsynth model gbt``;
+- :mod:`qftsynth.gbt.coupled` — the two axes together: a 2×2 surrogate whose cross inertia
+  is calibrated to the RGA (2.7), the ESO law's equivalent controller, the coupled-loop check
+  (docs/howto/gbt-coupled.md); :mod:`qftsynth.gbt.coupled_design` — a joint re-tune of both
+  axes' outer loops.  Imported on their own, not re-exported here;
 - :mod:`qftsynth.gbt.esc` — extremum seeking control of the subreflector (chapter 4):
   scenario files and families, simulator, stability tests, robust tuner, basin of attraction,
   ``qftsynth esc``.  It is imported on its own (``from qftsynth.gbt.esc import ...``), not
