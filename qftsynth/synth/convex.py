@@ -132,6 +132,16 @@ def cone_data(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.n
     return A0, A1, b0, b1
 
 
+#: Interior-point iterations of one cone step.  A step is only a candidate — :func:`scp`
+#: evaluates it exactly and keeps it only when the point improves — so a step that is not
+#: solved to full accuracy still serves: ill-conditioned steps (thin tracking windows whose rows
+#: are nearly tangent) otherwise spend 60–100 iterations on a step of the same use.
+CONE_STEP_MAX_ITER = 30
+
+#: clarabel statuses whose point is tried as a step (see :data:`CONE_STEP_MAX_ITER`).
+CANDIDATE_STATUSES = frozenset({"Solved", "AlmostSolved", "MaxIterations"})
+
+
 def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.ndarray,
                     lo: np.ndarray, hi: np.ndarray, *, phase: int,
                     gradient: np.ndarray | None = None, reg: float = 1e-6
@@ -187,17 +197,17 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     cones = [clarabel.NonnegativeConeT(2 * n + 1)] + [clarabel.SecondOrderConeT(3)] * R
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.max_iter = 100
+    settings.max_iter = CONE_STEP_MAX_ITER
     solver = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, A, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
-    # AlmostSolved too, on purpose: a step is a candidate until scp re-evaluates it exactly
-    if "Solved" not in status:
+    if status not in CANDIDATE_STATUSES:
         return None
     x = np.array(sol.x)
     if not np.all(np.isfinite(x)):
         return None
-    return x[:n], float(x[n])
+    # an iterate that ran out of iterations may sit slightly outside its box
+    return np.clip(x[:n], lo, hi), float(x[n])
 
 
 @dataclass(frozen=True)
