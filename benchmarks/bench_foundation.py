@@ -14,7 +14,7 @@ import control
 import numpy as np
 
 from qftsynth.bounds import spec_bounds
-from qftsynth.check.checker import _worst_over
+from qftsynth.check import worst_excess
 from qftsynth.design import Design, RationalFunction
 from qftsynth.expr import parse_expression
 from qftsynth.plants import PlantSet
@@ -47,7 +47,7 @@ def _timed(fn, repeat: int = 1) -> float:
 def bench_specs(n_plants: int = 10_000, n_freq: int = 2_000) -> dict:
     ps = PlantSet.from_expression(EXPR, PARAMS, samples=2, random=n_plants - 9, seed=0)
     w = np.logspace(-2, 3, n_freq)
-    t_ours = _timed(lambda: _worst_over(SPECS, DESIGN, ps, w))
+    t_ours = _timed(lambda: worst_excess(SPECS, DESIGN, ps, w))
     # baseline: python-control per plant (closed loops built as LTI objects), on a subset
     sub = 50
     C = DESIGN.controller.to_control()

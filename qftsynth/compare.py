@@ -93,7 +93,7 @@ def noise_to_command_peak(problem: Problem, design: Design, points: int = 4000
     for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
     import numpy as np
 
-    from .check.checker import loop_response
+    from .check import loop_response
 
     lo, hi = problem.check.omega_min, problem.check.omega_max
     w = np.logspace(math.log10(lo), math.log10(hi), points)

@@ -230,7 +230,7 @@ def _stabilising_values(rng, problem: Problem, freqs) -> dict[str, float] | None
 def _loop_specs(rng, problem: Problem, values: dict[str, float]) -> list[dict] | None:
     """The planted controller's own |T|, banded low-frequency |S| and (sometimes) |C·S|
     specs, each loosened by :data:`PLANTED_LOOSEN_DB`; None for a degenerate controller."""
-    from .check.checker import asymptotic_tails
+    from .check import asymptotic_tails
 
     st = problem.controller
     num, den = st.rational(values)
@@ -447,12 +447,12 @@ def _tracking_envelope(base: dict, specs: list[dict], design, band: tuple[float,
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smallest and largest |F·P·C·S| (dB) of ``design`` over the checker's sample, per ω.
 
-    The checker's own evaluation (``_worst_over``) of two one-sided probes with unit bounds
-    gives the envelope exactly as the checker will see it — on sampled members, model lists
-    and (exactly) on disks alike.  The grid is the checker's default grid inside the band
-    plus a dense log grid of the band.
+    The checker's own evaluation (:func:`~qftsynth.check.worst_excess`) of two one-sided
+    probes with unit bounds gives the envelope exactly as the checker will see it — on sampled
+    members, model lists and (exactly) on disks alike.  The grid is the checker's default grid
+    inside the band plus a dense log grid of the band.
     """
-    from .check.checker import _worst_over, checker_sample
+    from .check import checker_sample, worst_excess
 
     probes = [{"kind": "tracking", "upper": 1.0, "band": list(band)},
               {"kind": "tracking", "lower": 1.0, "band": list(band)}]
@@ -460,7 +460,7 @@ def _tracking_envelope(base: dict, specs: list[dict], design, band: tuple[float,
     w = problem.check_grid()
     w = np.union1d(w[(w >= band[0]) & (w <= band[1])],
                    np.logspace(np.log10(band[0]), np.log10(band[1]), 400))
-    worst, _ = _worst_over(list(problem.all_specs)[-2:], design, checker_sample(problem), w)
+    worst, _ = worst_excess(list(problem.all_specs)[-2:], design, checker_sample(problem), w)
     # a grid end a rounding error outside the band is not evaluated (−inf): not a level
     keep = np.isfinite(worst).all(axis=0)
     return -worst[1, keep], worst[0, keep], w[keep]
@@ -468,11 +468,11 @@ def _tracking_envelope(base: dict, specs: list[dict], design, band: tuple[float,
 
 def _tracking_excess_db(data: dict, design, w: np.ndarray) -> float:
     """Worst excess (dB) of the tracking spec of ``data`` on the grid ``w`` (checker sample)."""
-    from .check.checker import _worst_over, checker_sample
+    from .check import checker_sample, worst_excess
 
     problem = problem_from_dict(data)
     spec = [s for s in problem.all_specs if s.kind == "tracking"]
-    worst, _ = _worst_over(spec, design, checker_sample(problem), w)
+    worst, _ = worst_excess(spec, design, checker_sample(problem), w)
     return float(np.max(worst))
 
 

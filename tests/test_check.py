@@ -185,7 +185,7 @@ def test_check_cli_json_and_report(problems, tmp_path, capsys):
 
 
 def test_disk_extremes_are_exact_over_the_whole_disk():
-    from qftsynth.check.checker import _disk_extremes
+    from qftsynth.check._response import disk_extremes
 
     rng = np.random.default_rng(0)
     th = np.linspace(0, 2 * np.pi, 400)
@@ -193,7 +193,7 @@ def test_disk_extremes_are_exact_over_the_whole_disk():
     for _ in range(150):
         a, b, c, d = rng.normal(size=4) + 1j * rng.normal(size=4)
         cen, r = rng.normal() + 1j * rng.normal(), abs(rng.normal()) * 0.5
-        hi, lo = _disk_extremes(*(np.array([x]) for x in (a, b, c, d)), np.array([cen]),
+        hi, lo = disk_extremes(*(np.array([x]) for x in (a, b, c, d)), np.array([cen]),
                                 np.array([r]))
         P = cen + r * rr[:, None] * np.exp(1j * th)[None, :]
         q = np.abs((a * P + b) / (c * P + d))
@@ -310,7 +310,7 @@ def test_peak_beyond_the_check_range_is_found():
 def test_stacked_roots_are_the_roots_of_each_polynomial():
     """scaled_roots_many solves equal-degree companion matrices in one call: each member's
     roots are still its own (against numpy's roots, mixed degrees, zero roots, constants)."""
-    from qftsynth.check.checker import scaled_roots, scaled_roots_many
+    from qftsynth.check import scaled_roots, scaled_roots_many
 
     rng = np.random.default_rng(7)
     polys = [rng.normal(size=rng.integers(1, 8)) for _ in range(60)]
@@ -327,7 +327,7 @@ def test_stacked_roots_are_the_roots_of_each_polynomial():
 def test_closed_loop_poles_have_their_closed_form_magnitudes():
     """k/(s+a) under a static gain g has its pole at -(a + k·g): the value, not only its sign
     (the grid's refinement around lightly damped modes and its tails use the magnitudes)."""
-    from qftsynth.check.checker import closed_loop_poles, scaled_roots
+    from qftsynth.check import closed_loop_poles, scaled_roots
 
     assert np.allclose(scaled_roots(np.array([1.0, -4.0])), [4.0])
     assert np.allclose(np.sort(scaled_roots(np.array([1.0, 3.0, 2.0])).real), [-2.0, -1.0])

@@ -16,8 +16,7 @@ import control
 import numpy as np
 import pytest
 
-from qftsynth.check import check_design
-from qftsynth.check.checker import closed_loop_poles
+from qftsynth.check import check_design, closed_loop_poles
 from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.errors import InputError
 from qftsynth.expr import parse_expression
@@ -136,7 +135,7 @@ def test_w_plane_of_a_z_plant_is_that_of_the_zoh_members():
 def test_parametric_z_family_resampled_by_the_checker_keeps_the_delay():
     """A family in z: the checker's denser sample is still in z, with the computational delay
     (z^-1) of [controller] compute_delay on every member."""
-    from qftsynth.check.checker import checker_sample
+    from qftsynth.check import checker_sample
 
     d = {"format": "qftsynth-problem/1", "name": "zf",
          "plant": {"expr": "k*(z + 0.9967)/((z - 1)*(z - a))",

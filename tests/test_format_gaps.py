@@ -374,12 +374,12 @@ def test_exact_disk_worst_case_matches_dense_boundary_sampling(plant, kind):
     """The checker's closed-form worst case over each member's disk equals the worst of 3600
     points on every disk boundary (the extremes of |Möbius(P)| over a disk lie on its
     boundary, except a zero inside, where the minimum is 0) within 0.01 dB."""
-    from qftsynth.check.checker import _disk_worst
+    from qftsynth.check._scan import disk_worst
 
     p = _disk_problem(plant, kind)
     sample = p.plant.resample(random=0, seed=1)
     w = np.logspace(-2, 2, 60)
-    exact, _ = _disk_worst(list(p.specs), SOFT, sample, w)
+    exact, _ = disk_worst(list(p.specs), SOFT, sample, w)
     P = sample.response(w)
     W = np.abs(_weight(kind, w))
     r = np.abs(P) * W if kind == "multiplicative" else np.broadcast_to(W, P.shape)

@@ -285,7 +285,7 @@ _CASCADE_CLI = ("synth/cli.py hands cascade files to cascade/cli.py (run_synth),
 _SWEEP_VIZ = ("synth/sweep.py draws the sweep's figure and writes its report "
               "(front_figure, write_sweep_report): presentation that belongs in viz or cli")
 _CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
-             "function-level import in check/checker.py")
+             "function-level import in check/_result.py")
 _DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
                "import in design.py, which check imports")
 
@@ -297,10 +297,10 @@ CORE_DEBT = {
         "an add-on registry that gbt plugs into removes it",
 }
 CHECK_DEBT = {
-    ("qftsynth.check.checker", "qftsynth.interop"):
+    ("qftsynth.check._check", "qftsynth.interop"):
         "check_design converts a python-control controller with interop.as_design "
         "(function-level import): the conversion belongs to the caller or below both",
-    ("qftsynth.check.checker", "qftsynth.viz.plot"): _CERT_PNG,
+    ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG,
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
 }
 SYNTH_DEBT = {
@@ -310,11 +310,11 @@ SYNTH_DEBT = {
     ("qftsynth.cascade.cli", "qftsynth.viz.report"): _CASCADE_CLI,
     ("qftsynth.synth.sweep", "qftsynth.compare"):
         "synth/sweep.py takes noise_to_command_peak from compare: a checker quantity "
-        "(check.checker.loop_response) that belongs in check (the import in sweep.py moves "
+        "(check.loop_response) that belongs in check (the import in sweep.py moves "
         "with it)",
     ("qftsynth.synth.sweep", "qftsynth.viz.figure"): _SWEEP_VIZ,
     ("qftsynth.synth.sweep", "qftsynth.viz.report"): _SWEEP_VIZ,
-    ("qftsynth.check.checker", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
+    ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG + " (synth imports design)",
 }
 

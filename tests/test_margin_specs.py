@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from qftsynth.check import check_design
-from qftsynth.check.checker import checker_sample, loop_crossings
+from qftsynth.check import check_design, checker_sample, loop_crossings
 from qftsynth.cli import main
 from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.errors import InputError

@@ -1,12 +1,12 @@
 """The Nyquist count of a measured member is undecided where the data do not fix its winding:
 a phase step of more than 90° between adjacent measured points while |L| is not small
-(checker._measured_phase_step)."""
+(qftsynth.check._nyquist._measured_phase_step)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from qftsynth.check.checker import measured_loop_verdicts
+from qftsynth.check import measured_loop_verdicts
 
 
 def _member(level: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

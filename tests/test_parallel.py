@@ -1,13 +1,12 @@
 """Scale-out: parallel and cluster runs give results identical to the serial run."""
 
-from pathlib import Path
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from qftsynth.check import check_design
-from qftsynth.check.checker import _worst_over
+from qftsynth.check import check_design, worst_excess
 from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.expr import parse_expression
 from qftsynth.parallel import Executor, parallel_imap, parallel_map
@@ -33,7 +32,7 @@ def test_spread_is_combined_across_blocks():
                 form="spread")
     d = Design(problem="t", controller=RationalFunction.from_arrays([50.0, 100.0], [0.01, 1]))
     w = np.logspace(-1, 1, 7)
-    worst, _ = _worst_over([spec], d, ps, w)
+    worst, _ = worst_excess([spec], d, ps, w)
     P = ps.response(w)
     T = np.abs(P * 50 * (1j * w + 2) / (0.01j * w + 1) / (1 + P * 50 * (1j * w + 2)
                                                         / (0.01j * w + 1)))
@@ -45,10 +44,10 @@ def test_spread_is_combined_across_blocks():
 @pytest.mark.slow
 @pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_check_with_workers_is_identical(problems, monkeypatch):
-    import qftsynth.check.checker as checker
+    import qftsynth.check._scan as scan
 
     # every scan on the workers, however small (by default small ones stay in-process)
-    monkeypatch.setattr(checker, "PARALLEL_WORK", 0)
+    monkeypatch.setattr(scan, "PARALLEL_WORK", 0)
     p = load_problem(problems / "toolbox_ex1.toml")
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     serial = check_design(p, d, plants=600)

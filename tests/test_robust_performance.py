@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qftsynth.check import check_design
-from qftsynth.check.checker import checker_sample
+from qftsynth.check import check_design, checker_sample
 from qftsynth.cli import main
 from qftsynth.design import Design, RationalFunction
 from qftsynth.problem import problem_from_dict

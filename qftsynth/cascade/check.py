@@ -20,8 +20,7 @@ import numpy as np
 
 from .._io import atomic_write_json
 from .._validate import reject_huge_integers
-from ..check import Certificate, check_design
-from ..check.checker import checker_sample, poles_stable
+from ..check import Certificate, check_design, checker_sample, poles_stable
 from ..design import FORMAT as DESIGN_FORMAT
 from ..design import Design, design_from_dict, read_design_json
 from ..errors import InputError

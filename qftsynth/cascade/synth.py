@@ -39,8 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..check import Certificate, check_design
-from ..check.checker import checker_sample
+from ..check import Certificate, check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..parallel import SERIAL, Executor

@@ -5,7 +5,7 @@ A :class:`Workbench` holds one problem, its Nichols bounds (computed once, by
 of a controller (:func:`qftsynth.viz.report.nominal_loop`), the prefilter view
 (:func:`qftsynth.check.loop_response` over the design sample), the magnitude view of the specs
 without a Nichols bound (the same closed-loop maps the checker bounds,
-:meth:`qftsynth.check.checker.LoopResponse.quantity`), the dense check
+:meth:`qftsynth.check.LoopResponse.quantity`), the dense check
 (:func:`qftsynth.check.check_design`, with its progress), the comparison of the page's design
 with a synthesised or opened one (:func:`qftsynth.compare.run_compare`, the ``compare``
 table), a synthesis warm-started from the current design

@@ -296,7 +296,7 @@ def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
     interpolation between two grid points, so gains that close to a crossing may be misjudged
     (the checker, on its refined grid, decides them).
     """
-    from ..check.checker import measured_loop_verdicts
+    from ..check import measured_loop_verdicts
 
     lo, hi = _check_range(k_range)
     w = oracle.omega

@@ -154,7 +154,7 @@ class MeasuredStability:
     NLP's Routh conditions — sees the (empty) rational oracle ``rational``.  The verdict
     ``oracle(num, den)`` is the checker's own test of a measured loop: the Nyquist winding of
     every measured design plant's loop on the checked grid
-    (:func:`~qftsynth.check.checker.measured_loop_verdicts`), so that starts are taken, and the
+    (:func:`~qftsynth.check.measured_loop_verdicts`), so that starts are taken, and the
     cone steps (which keep a stable loop stable) stay, inside the set the checker certifies;
     :func:`~qftsynth.synth.dsplit.measured_gain_intervals` finds that set along a gain.
     """
@@ -169,7 +169,7 @@ class MeasuredStability:
 
     def measured_unstable(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
         """Indices of the measured design plants whose loop is not proved stable."""
-        from ..check.checker import measured_loop_verdicts
+        from ..check import measured_loop_verdicts
 
         s = 1j * self.omega
         with np.errstate(all="ignore"):

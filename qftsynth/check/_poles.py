@@ -1,0 +1,159 @@
+"""Closed-loop poles: the roots of a polynomial in a scaled variable, the poles of one
+unity-feedback loop (continuous, ZOH-sampled or given in z) and the stability of a set of poles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..expr import polymul
+from ..plants import RationalModel
+
+
+def _scaled_monic(p: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """``(q, scale, k0)``: ``p`` without its ``k0`` roots at zero, in the variable
+    ``x = s/scale`` and monic (``q[0] == 1``); ``q`` has one element for a constant."""
+    p = _lead_trimmed(p)
+    if p.size <= 1:
+        return np.ones(1), 1.0, 0
+    nz = np.flatnonzero(p[::-1])
+    k0 = int(nz[0]) if nz.size else 0  # roots at exactly zero
+    q = p[: p.size - k0] if k0 else p
+    deg = q.size - 1
+    if deg == 0:
+        return np.ones(1), 1.0, k0
+    scale = abs(q[-1] / q[0]) ** (1.0 / deg) if q[-1] != 0 else 1.0
+    scale = scale if np.isfinite(scale) and scale > 0 else 1.0
+    # q(scale·x) / scale^deg: its roots are the roots of q divided by scale, of unit
+    # geometric-mean magnitude
+    qs = q * scale ** -np.arange(deg + 1.0)
+    return qs / qs[0], scale, k0
+
+
+def scaled_roots(p: np.ndarray) -> np.ndarray:
+    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
+    return scaled_roots_many([p])[0]
+
+
+def scaled_roots_many(polys) -> list[np.ndarray]:
+    """:func:`scaled_roots` of each polynomial of ``polys``.
+
+    The companion matrices of equal degree are solved in one stacked eigenvalue call — the
+    LAPACK routine ``np.roots`` uses, on the same matrices, so the roots are the same, without
+    a Python loop of thousands of ``np.roots`` calls over a dense plant sample."""
+    prepared = [_scaled_monic(p) for p in polys]
+    out: list[np.ndarray] = [np.zeros(0, dtype=complex)] * len(prepared)
+    by_degree: dict[int, list[int]] = {}
+    for i, (q, _, k0) in enumerate(prepared):
+        if q.size == 1 or q[-1] == 0:
+            # a constant, or a scaled constant term that underflowed (np.roots trims it)
+            roots = np.roots(q) if q.size > 1 else np.zeros(0)
+            out[i] = np.concatenate([roots * prepared[i][1], np.zeros(k0, dtype=complex)])
+        else:
+            by_degree.setdefault(q.size - 1, []).append(i)
+    for deg, idx in by_degree.items():
+        A = np.zeros((len(idx), deg, deg))
+        A[:, 1:, :-1] = np.eye(deg - 1)
+        A[:, 0, :] = -np.array([prepared[i][0][1:] for i in idx])
+        eig = np.linalg.eigvals(A)
+        for i, ev in zip(idx, eig):
+            _, scale, k0 = prepared[i]
+            out[i] = np.concatenate([ev * scale, np.zeros(k0, dtype=complex)])
+    return out
+
+
+def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
+                      dt: float | None = None) -> np.ndarray:
+    """Poles of the unity-feedback loop of ``model`` and the controller ``cnum/cden``.
+
+    Continuous controllers give s-plane poles; discrete controllers (``dt``) give z-plane poles
+    of the loop with the plant discretised by ZOH, or taken as it is when the model is itself
+    discrete (``model.dt``, a plant given in z).  Models with a state-space realisation use
+    the eigenvalues of the state-space loop (expanded coefficients of high-order, lightly damped
+    models lose precision); others the roots of ``den_P·den_C + num_P·num_C``.
+    """
+    import control
+
+    if dt is None and ill_posed(model, cnum, cden):
+        # 1 + L(∞) = 0: the closed loop is improper, an infinite pole
+        return np.array([complex(np.inf, 0.0)])
+    if dt is not None and model.dt is not None:
+        # a plant given in z: the discrete loop as it is, z^-k for its delay in samples
+        if abs(model.dt - dt) > 1e-9 * dt:
+            raise InputError(f"the plant is given in z with dt = {model.dt:g} s, the "
+                             f"controller has dt = {dt:g} s", key="controller.dt")
+        Pd = control.tf(model.num, model.den, dt)
+        k = round(model.delay / dt)
+        if k:
+            Pd = Pd * control.tf([1], [1] + [0] * k, dt)
+        cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
+    if dt is None and model.dt is not None:
+        raise InputError("a plant given in z needs a discrete controller of its sample time",
+                         key="controller.dt")
+    if dt is not None:
+        P = model.ss if model.ss is not None else control.tf(model.num, model.den)
+        Pd = control.sample_system(control.ss(P), dt, method="zoh")
+        if model.delay:
+            k = round(model.delay / dt)
+            if abs(k * dt - model.delay) > 1e-9 * max(1.0, model.delay):
+                raise InputError("a delay that is not a multiple of the controller's sample "
+                                 "time is not supported with a discrete controller",
+                                 key="plant")
+            Pd = Pd * control.tf([1], [1] + [0] * k, dt)
+        cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
+    if model.ss is not None:
+        cl = control.feedback(model.ss * control.ss(control.tf(cnum, cden)), 1)
+        return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
+    return scaled_roots(characteristic(model.num, model.den, cnum, cden))
+
+
+def characteristic(num, den, cnum, cden) -> np.ndarray:
+    """``den·cden + num·cnum``: the unity-feedback characteristic polynomial."""
+    return np.polyadd(polymul(den, cden), polymul(num, cnum))
+
+
+def _lead_trimmed(p) -> np.ndarray:
+    """``np.trim_zeros(p, "f")`` (which costs more than the rest of a member's check)."""
+    p = np.asarray(p, dtype=float)
+    nz = np.flatnonzero(p)
+    return p[nz[0]:] if nz.size else p[:0]
+
+
+def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
+    """lim_{s→∞} num(s)/den(s) of a proper rational function (0 if strictly proper)."""
+    num, den = _lead_trimmed(num), _lead_trimmed(den)
+    return float(num[0] / den[0]) if num.size == den.size and num.size else 0.0
+
+
+def ill_posed(model: RationalModel, cnum: np.ndarray, cden: np.ndarray) -> bool:
+    l_inf = _hf_gain(model.num, model.den) * _hf_gain(cnum, cden)
+    return abs(1.0 + l_inf) < 1e-10 * max(1.0, abs(l_inf))
+
+
+def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-9) -> bool:
+    """All poles in the open left half-plane (or inside the unit circle when ``dt``)."""
+    if poles.size == 0:
+        return True
+    if not np.all(np.isfinite(poles)):
+        return False
+    if dt is not None:
+        return bool(np.all(np.abs(poles) < 1 - tol))
+    scale = max(1.0, float(np.max(np.abs(poles))))
+    return bool(np.all(poles.real < -tol * scale))
+
+
+def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
+                       dt: float | None = None, tol: float = 1e-9) -> bool:
+    """Whether the unity-feedback loop of ``model`` and ``cnum/cden`` is stable."""
+    return poles_stable(closed_loop_poles(model, cnum, cden, dt=dt), dt=dt, tol=tol)
+
+
+def to_s_plane(roots: np.ndarray, dt: float | None) -> np.ndarray:
+    """z-plane roots of a sampled system as s-plane roots, s = ln(z)/Ts."""
+    if dt is None:
+        return roots
+    z = roots[np.abs(roots) > 0]
+    return np.log(z.astype(complex)) / dt
