@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from qftsynth.check import check_design
-from qftsynth.check.checker import loop_response
+from qftsynth.check import check_design, loop_response
 from qftsynth.compare import noise_to_command_peak, run_compare
 from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.errors import InputError
