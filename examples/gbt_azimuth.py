@@ -29,7 +29,7 @@ def main(out: Path) -> int:
     from qftsynth.design import load_design, save_design
     from qftsynth.gbt.compare import ELEVATIONS, GbtSimulations
     from qftsynth.problem import load_problem
-    from qftsynth.synth.eso_stages import synthesize_eso
+    from qftsynth.synth.eso import synthesize_eso
 
     quick = os.environ.get("QFTSYNTH_QUICK") == "1"
     problem = load_problem(ROOT / "problems" / "gbt_az.toml")

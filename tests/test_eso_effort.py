@@ -17,7 +17,7 @@ from qftsynth.design import Design, RationalFunction, load_design
 from qftsynth.errors import InputError
 from qftsynth.problem import load_problem, problem_from_dict
 from qftsynth.specs import Spec, Weight
-from qftsynth.synth.eso_stages import _Joint
+from qftsynth.synth.eso.stage_iii import _Joint
 from qftsynth.synth.formulation import eso_loop_rows, excess_db
 from qftsynth.synth.sweep import parse_sweep
 

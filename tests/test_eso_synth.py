@@ -1,4 +1,4 @@
-"""Three-stage ESO synthesis (qftsynth.synth.eso_stages) on the GBT problems.
+"""Three-stage ESO synthesis (qftsynth.synth.eso) on the GBT problems.
 
 The GBT syntheses take minutes (the joint final stage with the wind constraint); the suite
 checks their stored designs and stages (i)–(ii), and runs the whole pipeline — with the joint
@@ -20,10 +20,13 @@ from qftsynth.errors import NotFoundError
 from qftsynth.eso import ExtendedStateObserver, eso_sensitivity
 from qftsynth.problem import load_problem, problem_from_dict
 from qftsynth.starter import starter_text
-from qftsynth.synth.eso_stages import (
+from qftsynth.synth.eso import (
     EsoDiagnosis,
+    EsoSynthesis,
+    OuterDesign,
     fit_feedforward,
     omega0_candidates,
+    run_eso_synthesis,
     synthesize_eso,
 )
 
@@ -49,8 +52,13 @@ def starter():
 
 
 @pytest.fixture(scope="module")
-def starter_design(starter):
-    return synthesize_eso(starter, seed=0)
+def starter_run(starter):
+    return run_eso_synthesis(starter, seed=0)
+
+
+@pytest.fixture(scope="module")
+def starter_design(starter_run):
+    return starter_run.design
 
 
 def _sens_excess(problem, omega0: float) -> float:
@@ -127,7 +135,7 @@ def test_synthesis_is_deterministic(starter, starter_design):
 def test_joint_final_stage_moves_omega0_for_the_objective(starter, starter_design):
     """Stage (i)'s ω0 is only the initial guess: with ω0 free, min_hf_gain buys a smaller C_o
     with a larger ω0 (the starter problem's ω0 ends at its range's upper edge)."""
-    from qftsynth.synth.eso_stages import design_grid, design_outer
+    from qftsynth.synth.eso import design_grid, design_outer
 
     d = starter_design
     syn = d.parameters["synthesis"]
@@ -137,9 +145,11 @@ def test_joint_final_stage_moves_omega0_for_the_objective(starter, starter_desig
     # the staged design at stage (i)'s ω0 has the larger C_o high-frequency gain
     w = design_grid(starter, starter.check.omega_min, starter.check.omega_max, 300)
     fo = {k[3:]: v for k, v in d.parameters.items() if k.startswith("Fo.")}
-    cv = design_outer(starter, ExtendedStateObserver(d.eso.order, d.eso.b0, w0_i), fo, w,
-                      joint=False)[0]
-    assert starter.controller.hf_gain(cv) > 1.5 * d.controller.hf_gain()
+    staged = design_outer(starter, ExtendedStateObserver(d.eso.order, d.eso.b0, w0_i), fo, w,
+                          joint=False)
+    assert isinstance(staged, OuterDesign) and staged.met_on_grid
+    assert staged.omega0 == w0_i                  # without the joint stage ω0 stays put
+    assert starter.controller.hf_gain(staged.controller) > 1.5 * d.controller.hf_gain()
 
 
 def test_stored_el_synthesis_passes_a_reduced_check(el, problems):
@@ -172,7 +182,7 @@ def test_an_slsqp_run_stops_at_the_deadline():
     evaluation, and a run cut short returns its last iterate (in the box)."""
     import time
 
-    from qftsynth.synth.eso_stages import _multistart
+    from qftsynth.synth.eso._common import multistart
 
     calls = []
 
@@ -183,12 +193,12 @@ def test_an_slsqp_run_stops_at_the_deadline():
 
     lo, hi = np.full(8, -3.0), np.full(8, 3.0)
     x0 = np.full(8, -1.5)
-    full = _multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi, deadline=math.inf,
-                       maxiter=1000)
+    full = multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi, deadline=math.inf,
+                      maxiter=1000)
     unlimited = len(calls)
     calls.clear()
-    cut = _multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi,
-                      deadline=time.monotonic() + 0.05, maxiter=1000)
+    cut = multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi,
+                     deadline=time.monotonic() + 0.05, maxiter=1000)
     assert len(full) == len(cut) == 1
     assert len(calls) < unlimited / 3
     assert np.all((cut[0] >= lo) & (cut[0] <= hi))
@@ -198,7 +208,7 @@ def test_stage_ii_failures_do_not_use_up_the_candidates(starter, monkeypatch):
     """Candidates that fail stage (ii) (with a b0 range, whole b0 values fail model matching)
     do not count against max_candidates: the first candidate passing stage (ii) still
     reaches stage (iii)."""
-    import qftsynth.synth.eso_stages as es
+    import qftsynth.synth.eso.pipeline as es
 
     cands = [(30.0 + i, 200.0) for i in range(6)]
     monkeypatch.setattr(es, "omega0_candidates",
@@ -220,3 +230,45 @@ def test_stage_ii_failures_do_not_use_up_the_candidates(starter, monkeypatch):
     with pytest.raises(Reached):
         es.run_eso_synthesis(starter, max_candidates=3)
     assert seen == [30.0, 31.0, 32.0, 33.0, 34.0]
+
+
+@pytest.mark.slow
+def test_the_result_object_agrees_with_the_design_file(starter_run):
+    """run_eso_synthesis returns a frozen EsoSynthesis whose fields are what the design file
+    records (the file's copy is for its reader; code reads the fields)."""
+    import dataclasses
+
+    r = starter_run
+    assert isinstance(r, EsoSynthesis) and isinstance(r.stage_iii, OuterDesign)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.rounds = 0  # type: ignore[misc]
+    syn = r.design.parameters["synthesis"]
+    assert r.certificate.passed and r.design.status == "feasible"
+    assert r.design.certificate == r.certificate.to_json()
+    assert r.rounds == syn["stage_iii"]["exchange_rounds"] and r.checks >= r.rounds
+    assert r.time_limited is syn["time_limited"] is False
+    assert (r.stage_iii.omega0, r.stage_iii.b0) == (r.design.eso.omega0, r.design.eso.b0)
+    assert r.stage_iii.worst_excess_db == syn["stage_iii"]["worst_excess_with_margin_db"]
+    assert r.stage_iii.met_on_grid
+    assert dict(r.stage_ii.values) == syn["stage_ii"]["values"]
+    assert r.stage_i.values["omega0"] == syn["stage_i"]["smallest_feasible_omega0"]
+    assert syn["margin_db"] == 0.05
+
+
+def test_one_deadline_type_cuts_solver_runs_short():
+    """The deadline of the ESO stages and of the stabilisation search is one type:
+    ``Deadline.of`` reads the stages' plain monotonic values (None: no deadline), and a
+    guarded function raises ``OutOfTime`` once it has passed."""
+    import time
+
+    from qftsynth.synth import stabilize
+    from qftsynth.synth._deadline import Deadline, OutOfTime
+
+    assert Deadline.of(None).at == math.inf and not Deadline.of(None).passed()
+    assert Deadline.of(5.0) == Deadline(5.0) and Deadline.of(Deadline(5.0)) == Deadline(5.0)
+    gone = Deadline(time.monotonic() - 1.0)
+    assert gone.passed() and gone.remaining() < 0
+    with pytest.raises(OutOfTime):
+        gone.guard(lambda: 1.0)()
+    assert Deadline.after(60).guard(lambda x: 2 * x)(3) == 6
+    assert not hasattr(stabilize, "_OutOfTime") and stabilize.OutOfTime is OutOfTime

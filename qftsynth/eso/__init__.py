@@ -3,7 +3,7 @@
 Closed forms of the observer loop of Ranka (2016) §3.1 — H1, H2, H1', the equivalent plant
 P_e, the total controller C_total, the ESO specifications and the discrete-time controller
 block — live in :mod:`qftsynth.eso.observer`; the ESO synthesis stages are in
-:mod:`qftsynth.synth`.
+the package :mod:`qftsynth.synth.eso`.
 """
 
 from __future__ import annotations

@@ -1311,11 +1311,11 @@ def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
 
 def _run_eso(problem: Problem, *, backend, seed, time_limit,
              executor: Executor = SERIAL) -> SynthesisResult:
-    """ESO problems: the three stages of :mod:`qftsynth.synth.eso_stages` (chapter 3)."""
+    """ESO problems: the three stages of the package :mod:`qftsynth.synth.eso` (chapter 3)."""
     from dataclasses import replace
 
     from ..check import loop_response
-    from .eso_stages import run_eso_synthesis
+    from .eso import eso_design_and_certificate as run_eso_synthesis
     from .objectives import crossover_frequency
 
     t0 = time.monotonic()

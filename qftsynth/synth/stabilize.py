@@ -21,13 +21,13 @@ gradient sampling.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..structures import Structure
+from ._deadline import Deadline, OutOfTime
 from .dsplit import GainSet, line_intervals
 
 __all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa",
@@ -163,12 +163,12 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
         return Stabilisation((dict(base),), -1.0, 0)
     idx, lo, hi, z_base, shapes = _search_box(structure, inner, base, seed, n_random)
     evals = 0
+    dl = Deadline.of(deadline)
 
     def alpha(zi: np.ndarray) -> float:
         nonlocal evals
-        if deadline is not None and time.monotonic() > deadline:
-            # inside a Nelder–Mead run too: one run can take thousands of evaluations
-            raise _OutOfTime
+        # inside a Nelder–Mead run too: one run can take thousands of evaluations
+        dl.check()
         evals += 1
         return worst_abscissa(structure, oracle, _full(z_base, idx, zi, lo, hi))
 
@@ -180,14 +180,14 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     settled = ""
     scored = []
     for i, zi in enumerate(shapes):
-        if deadline is not None and time.monotonic() > deadline:
+        if dl.passed():
             break
         if i >= MIN_SHAPES and sum(a < ACCEPT for a, _ in scored) >= want:
             break
         if gi is None:
             try:
                 scored.append((alpha(zi), zi))
-            except _OutOfTime:
+            except OutOfTime:
                 break
             continue
         gains = _stabilising_gains(structure, oracle, _full(z_base, idx, zi, lo, hi), idx[gi],
@@ -263,7 +263,7 @@ def _measured_points(structure: Structure, inner: Sequence[str], base: dict, ora
     found: list[tuple[float, np.ndarray]] = []
     evals = 0
     for i, zi in enumerate(shapes):
-        if deadline is not None and time.monotonic() > deadline:
+        if Deadline.of(deadline).passed():
             break
         if i >= MIN_SHAPES and len(found) >= want:
             break
@@ -363,7 +363,7 @@ def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
 
     out = []
     for a0, z0 in scored[:starts]:
-        if deadline is not None and time.monotonic() > deadline:
+        if Deadline.of(deadline).passed():
             break
         if a0 < ACCEPT:
             continue
@@ -373,17 +373,13 @@ def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
                            options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
                                     "initial_simplex": _simplex(z0, lo, hi)})
             a = alpha(res.x)
-        except _OutOfTime:
+        except OutOfTime:
             break
         if a < ACCEPT:
             out.append((a, np.clip(res.x, lo, hi)))
             if len(out) >= want:
                 break
     return out
-
-
-class _OutOfTime(Exception):
-    """The stabilisation search's deadline passed (raised from inside a direct search)."""
 
 
 def _simplex(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
