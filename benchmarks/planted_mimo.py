@@ -11,11 +11,12 @@ moderate coupling (|p_ij(0)| a tenth to a third of sqrt(|p_ii(0)·p_jj(0)|), som
 every sampled member.  The specs are the planted loop's own responses + 0.5 dB: for every
 element of S, ``|s_ij(jω)| <= 10^(0.5/20) · max over the checker's plants of |s*_ij(jω)|``
 on the check band (a table per element).  The planted controller passes them (checked
-here), so every verdict but *certified* is a failure of the sequential synthesis — and an
-*infeasible* would be a false proof (the sequential synthesis never claims one).
+here), so every verdict but *certified* is a failure of the synthesis — and an
+*infeasible* would be a false proof (neither MIMO method ever claims one).
 
-Each problem is synthesised by :func:`qftsynth.mimo.sequential.synthesize_sequential` with
-the time limit, one at a time, and every certified design is re-checked by the MIMO checker
+Each problem is synthesised by :func:`qftsynth.mimo.synthesis.synthesize_mimo` (``--method``,
+default auto: the joint method, then the sequential one with the time left) with the time
+limit, one at a time, and every certified design is re-checked by the MIMO checker
 with another seed and twice the random members.  Reported: the verdict counts, the time per
 problem (wall clock and CPU, median and max), the split by size, the loop orders used and,
 for each problem not certified, the reason.
@@ -42,7 +43,7 @@ from qftsynth.mimo import check_mimo  # noqa: E402
 from qftsynth.mimo.check import closed_loop_maps, plant_response, plant_sample  # noqa: E402
 from qftsynth.mimo.design import MimoDesign, mimo_design_from_dict  # noqa: E402
 from qftsynth.mimo.problem import MimoProblem, mimo_from_dict  # noqa: E402
-from qftsynth.mimo.sequential import synthesize_sequential  # noqa: E402
+from qftsynth.mimo.synthesis import METHODS, synthesize_mimo  # noqa: E402
 
 MARGIN_DB = 0.5
 CHECK = {"min": 1e-3, "max": 1e3, "points": 1200, "samples": 3, "random": 30, "seed": 1}
@@ -199,6 +200,10 @@ def planted_mimo_problem(seed: int, folder: Path) -> tuple[MimoProblem, MimoDesi
     raise RuntimeError(f"seed {seed}: no stabilising planted controller in {MAX_DRAWS} draws")
 
 
+METHOD = "auto"
+"""The synthesis method (:func:`qftsynth.mimo.synthesis.synthesize_mimo`); ``--method``."""
+
+
 def run_one(seed: int, time_limit: float) -> dict:
     """Generate, synthesise and re-check planted problem ``seed``; the row of the table."""
     with tempfile.TemporaryDirectory(prefix="planted-mimo-") as tmp:
@@ -207,7 +212,7 @@ def run_one(seed: int, time_limit: float) -> dict:
                "planted_worst_db": round(info["planted_worst_db"], 3)}
         t0, c0 = time.perf_counter(), time.process_time()
         try:
-            res = synthesize_sequential(problem, time_limit=time_limit, seed=0)
+            res = synthesize_mimo(problem, time_limit=time_limit, seed=0, method=METHOD)
         except InfeasibleError as err:   # never raised by the sequential synthesis
             row.update(status="infeasible", message=str(err))
         except NotFoundError as err:
@@ -218,7 +223,8 @@ def run_one(seed: int, time_limit: float) -> dict:
         else:
             row["_t"], row["_c"] = time.perf_counter() - t0, time.process_time() - c0
             again = check_mimo(problem, res.design, **RECHECK)
-            row.update(status="certified", order=[c + 1 for c in res.order],
+            row.update(status="certified", method=res.method, notes=list(res.notes)[:4],
+                       polish_solves=len(res.polish), order=[c + 1 for c in res.order],
                        order_source=res.order_source, orders_tried=len(res.attempts) + 1,
                        worst_excess_db=round(_worst_db(res.certificate), 4),
                        recheck="pass" if again.passed else "FAIL",
@@ -243,6 +249,8 @@ def summarise(rows: list[dict]) -> dict:
             "certified_fraction": counts.get("certified", 0) / n if n else None,
             "recheck_failures": sum(r.get("recheck") == "FAIL" for r in rows),
             "second_order_needed": sum(r.get("orders_tried", 1) > 1 for r in rows),
+            "by_method": {m: sum(r.get("method") == m for r in rows)
+                          for m in ("joint", "sequential", "sequential + joint polish")},
             "time_median_s": statistics.median(times) if times else None,
             "time_max_s": max(times) if times else None,
             "cpu_median_s": statistics.median(cpu) if cpu else None,
@@ -272,9 +280,12 @@ def main(argv=None) -> int:
     ap.add_argument("--coupling-band", choices=("low", "full"), default="low",
                     dest="coupling_band", help="band of the off-diagonal bounds (default "
                     "low: up to the channels' planted bandwidth)")
+    ap.add_argument("--method", choices=METHODS, default="auto",
+                    help="synthesis method (default auto: joint, then sequential)")
     args = ap.parse_args(argv)
-    global COUPLING_BAND
+    global COUPLING_BAND, METHOD
     COUPLING_BAND = args.coupling_band
+    METHOD = args.method
     rows: list[dict] = []
     for seed in range(args.seed, args.seed + args.count):
         r = run_one(seed, args.time_limit)
@@ -283,7 +294,7 @@ def main(argv=None) -> int:
             Path(args.json).write_text(json.dumps({"summary": summarise(rows), "rows": rows},
                                                   indent=1))
         print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s (cpu {r['cpu_s']:6.1f} s)"
-              f" order {r.get('order', '-')}  {r['description']}", flush=True)
+              f" {r.get('method', '-')}  {r['description']}", flush=True)
     summary = summarise(rows)
     print("\n" + HEADER)
     print(_row("all", summary))
@@ -291,6 +302,8 @@ def main(argv=None) -> int:
         part = [r for r in rows if r["size"] == n]
         if part:
             print(_row(f"{n}x{n}", summarise(part)))
+    print("\ncertified by method: " + ", ".join(f"{m} {k}" for m, k in
+                                                 summary["by_method"].items()))
     for r in rows:
         if r["status"] != "certified" or r.get("recheck") == "FAIL":
             print(f"\nseed {r['seed']} {r['status']}: {r['description']}\n  "

@@ -399,7 +399,8 @@ def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path
     prob = tmp_path / "p.toml"
     prob.write_text(SEQ)
     with pytest.raises(NotFoundError, match="MIMO check failed") as err:
-        sequential.synthesize_sequential(load_mimo(prob), time_limit=120, order=(0, 1))
+        sequential.synthesize_sequential(load_mimo(prob), time_limit=120, order=(0, 1),
+                                         polish=False)
     assert [a["outcome"] for a in err.value.report["attempts"]] == ["mimo_check_failed"]
     assert err.value.report["attempts"][0]["order"] == [1, 2]
 
@@ -471,7 +472,8 @@ def test_three_by_three_sequential_synthesis_certified(tmp_path, capsys, root):
     """A 3×3 plant with moderate coupling: three loops by the SISO engine, highest bandwidth
     first, certified by the MIMO checker; the written design passes it on its own."""
     out = tmp_path / "out"
-    code = main(["mimo", "synth", str(root / THREE), "--out", str(out), "--time-limit", "300"])
+    code = main(["mimo", "synth", str(root / THREE), "--out", str(out), "--time-limit", "300",
+                 "--method", "sequential"])
     text = capsys.readouterr().out
     assert code == 0, text
     assert "loop order 3-2-1 (chosen: highest bandwidth first)" in text

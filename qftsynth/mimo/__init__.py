@@ -6,15 +6,19 @@ certifies the design: every bounded element of S, T, S·P or C·S on a dense gri
 sampled plant, and the stability of the full MIMO loop in state space.
 :func:`synthesize_sequential` designs an n×n diagonal controller loop by loop (Horowitz's
 method 2, the loop order chosen by bandwidth or given) with the SISO engine and returns it
-only when :func:`check_mimo` passes it.  See docs/mimo.md.
+only when :func:`check_mimo` passes it; :func:`synthesize_joint` designs the channels
+together (decentralised loops polished on the full MIMO maps by a nonlinear program), and
+:func:`synthesize_mimo` runs one or both.  See docs/mimo.md.
 """
 
 from .check import MimoCertificate, MimoSpecResult, MimoStability, check_mimo
 from .design import MIMO_DESIGN_FORMAT, Channel, MimoDesign, load_mimo_design
 from .problem import MAPS, MIMO_FORMAT, MimoProblem, MimoSpec, is_mimo_file, load_mimo
 from .sequential import SequentialResult, synthesize_sequential
+from .synthesis import synthesize_joint, synthesize_mimo
 
 __all__ = ["MIMO_FORMAT", "MIMO_DESIGN_FORMAT", "MAPS", "MimoProblem", "MimoSpec",
            "MimoDesign", "Channel", "MimoCertificate", "MimoSpecResult", "MimoStability",
            "load_mimo", "load_mimo_design", "is_mimo_file", "check_mimo",
-           "SequentialResult", "synthesize_sequential"]
+           "SequentialResult", "synthesize_sequential", "synthesize_joint",
+           "synthesize_mimo"]

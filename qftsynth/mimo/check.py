@@ -30,6 +30,7 @@ a proof).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -136,10 +137,13 @@ class MimoCertificate:
     seed: int
     notes: tuple[str, ...] = ()
     curves: dict = field(default_factory=dict, repr=False, compare=False)
+    complete: bool = True
+    """False when the check stopped at its deadline before every plant was checked: such a
+    certificate never passes."""
 
     @property
     def passed(self) -> bool:
-        return self.stability.stable and all(r.met for r in self.specs)
+        return self.complete and self.stability.stable and all(r.met for r in self.specs)
 
     @property
     def status(self) -> str:
@@ -157,7 +161,8 @@ class MimoCertificate:
                 "frequencies_checked": self.frequencies_checked,
                 "omega_range": list(self.omega_range), "seed": self.seed,
                 "specs": [r.to_json() for r in self.specs],
-                "stability": self.stability.to_json(), "notes": list(self.notes)}
+                "stability": self.stability.to_json(), "notes": list(self.notes),
+                "complete": self.complete}
 
 
 # -- the plant sample -------------------------------------------------------------------
@@ -316,15 +321,25 @@ def _band_mask(spec: MimoSpec, omega: np.ndarray) -> np.ndarray:
     return (omega >= lo) & (omega <= hi)
 
 
+class _Worst(list):
+    """Per spec and element: (excess dB, plant index, frequency index) of the worst point;
+    ``plants_done`` counts the plants evaluated (all of them unless a deadline passed)."""
+
+    plants_done: int = 0
+
+
 def _worst_block(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
-                 omega: np.ndarray) -> list[list[tuple[float, int, int]]]:
+                 omega: np.ndarray, deadline: float | None = None) -> _Worst:
     """Per spec and element: (excess dB, plant index, frequency index) of the worst point."""
     c = np.array([ch.frequency_response(omega) for ch in design.channels])
     bounds = [s.bound.magnitude(omega) for s in problem.specs]
     masks = [_band_mask(s, omega) for s in problem.specs]
-    best = [[(-math.inf, -1, -1) for _ in s.elements] for s in problem.specs]
+    best = _Worst([[(-math.inf, -1, -1) for _ in s.elements] for s in problem.specs])
     for start in range(0, len(envs), CHUNK):
+        if deadline is not None and time.monotonic() > deadline:
+            break
         block = envs[start:start + CHUNK]
+        best.plants_done = start + len(block)
         maps = closed_loop_maps(plant_response(problem, block, omega), c)
         for k, s in enumerate(problem.specs):
             if not masks[k].any():
@@ -375,7 +390,7 @@ def _zoom(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
 
 def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None = None,
                samples: int | None = None, random: int | None = None,
-               seed: int | None = None) -> MimoCertificate:
+               seed: int | None = None, deadline: float | None = None) -> MimoCertificate:
     """Check a diagonal ``design`` against every spec of ``problem`` and the stability of the
     full MIMO loop for every sampled plant.
 
@@ -387,12 +402,16 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
     points, samples, random, seed
         Override ``[check]``: grid points, grid points per interval parameter, random
         members, seed.
+    deadline : float, optional
+        ``time.monotonic()`` after which the check stops between plants (a synthesis's
+        time limit).  What it checks is unchanged: a check stopped early is ``complete =
+        False`` and fails, with a note saying how far it got.
 
     Returns
     -------
     MimoCertificate
-        ``status`` is ``"pass"`` only if every element of every spec is met everywhere
-        checked and every sampled closed loop is stable.
+        ``status`` is ``"pass"`` only if the check was complete, every element of every spec
+        is met everywhere checked and every sampled closed loop is stable.
     """
     if not isinstance(problem, MimoProblem):
         raise InputError(f"must be a MimoProblem, got {type(problem).__name__}", key="problem")
@@ -410,7 +429,7 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
                              key=key)
     labels, envs = plant_sample(problem, samples=samples, random=random, seed=seed)
     omega = check_grid(problem, design, envs, points=points)
-    best = _worst_block(problem, design, envs, omega)
+    best = _worst_block(problem, design, envs, omega, deadline)
     results = []
     for k, s in enumerate(problem.specs):
         for e, ij in enumerate(s.elements):
@@ -422,12 +441,18 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
             ex, p, w = _zoom(problem, design, envs, s, ij, omega, fi, (ex, p, omega[fi]))
             results.append(MimoSpecResult(s.name, s.map, ij, s.element_label(ij), ex, w,
                                           labels[p], p, s.band))
-    stability = _stability(problem, design, labels, envs)
+    stability = _stability(problem, design, labels, envs, deadline)
+    done = best.plants_done == len(envs) and stability.plants_checked == len(envs)
+    notes = stability.notes
+    if not done:
+        notes += (f"the check stopped at the time limit: magnitudes on {best.plants_done} "
+                  f"and stability on {stability.plants_checked} of {len(envs)} plants "
+                  "(an incomplete check does not pass)",)
     return MimoCertificate(
         problem=problem.name, design=design.name, specs=tuple(results), stability=stability,
         plants_checked=len(envs), frequencies_checked=int(omega.size),
         omega_range=(float(omega[0]), float(omega[-1])),
-        seed=problem.check.seed if seed is None else seed, notes=stability.notes)
+        seed=problem.check.seed if seed is None else seed, notes=notes, complete=done)
 
 
 # -- stability of the MIMO interconnection ----------------------------------------------
@@ -552,11 +577,15 @@ def closed_loop_poles(problem: MimoProblem, design: MimoDesign, env: Mapping
 
 
 def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
-               envs: list[dict]) -> MimoStability:
+               envs: list[dict], deadline: float | None = None) -> MimoStability:
     worst, at = -math.inf, ""
     unstable: list[str] = []
     notes: list[str] = []
+    checked = 0
     for label, env in zip(labels, envs):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        checked += 1
         try:
             poles, note = closed_loop_poles(problem, design, env)
         except (ValueError, np.linalg.LinAlgError) as err:
@@ -572,6 +601,6 @@ def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
             worst, at = re, label
         if np.any(poles.real >= -STABLE_TOL * np.maximum(1.0, np.abs(poles))):
             unstable.append(f"{label}: pole at {poles[np.argmax(poles.real)]:.6g}")
-    return MimoStability(plants_checked=len(envs), unstable_plants=len(unstable),
+    return MimoStability(plants_checked=checked, unstable_plants=len(unstable),
                          worst_real_part=worst, at_plant=at,
                          unstable_examples=tuple(unstable[:5]), notes=tuple(notes))

@@ -67,15 +67,14 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_synth(args: argparse.Namespace) -> int:
-    """``qftsynth mimo synth``: sequential design, certified by the MIMO checker; exit 0
-    certified, 3 not found (never 1: a loop's infeasibility proves nothing for the MIMO
-    problem)."""
+    """``qftsynth mimo synth``: joint and/or sequential design, certified by the MIMO
+    checker; exit 0 certified, 3 not found (never 1: neither method proves infeasibility)."""
     from pathlib import Path
 
     from .._io import atomic_write_json
     from ..errors import InputError, NotFoundError
     from .problem import load_mimo
-    from .sequential import synthesize_sequential
+    from .synthesis import synthesize_mimo
 
     problem = load_mimo(args.problem)
     order = None
@@ -89,16 +88,17 @@ def run_synth(args: argparse.Namespace) -> int:
             raise InputError(f"must be a permutation of the channels 1..{problem.size}, got "
                              f"{args.order!r}", key="--order")
     try:
-        res = synthesize_sequential(problem, time_limit=args.time_limit, seed=args.seed,
-                                    order=order)
+        res = synthesize_mimo(problem, time_limit=args.time_limit, seed=args.seed,
+                              order=order, method=args.method)
     except NotFoundError as err:
         if args.json:
             print(json.dumps({"status": "not_found", "problem": problem.name,
                               "reason": err.reason, "tried": err.tried,
-                              "attempts": err.report.get("attempts", [])}, sort_keys=True))
+                              "attempts": err.report.get("attempts", [])}, sort_keys=True,
+                             default=str))
         else:
             print(f"mimo {problem.name}: NOT FOUND (infeasibility not proved: the sequential "
-                  "bounds are sufficient conditions)")
+                  "bounds are sufficient conditions, the joint program is local)")
             print(f"  {err.reason}")
             for t in err.tried or []:
                 print(f"  tried {t}")
@@ -110,6 +110,7 @@ def run_synth(args: argparse.Namespace) -> int:
         atomic_write_json(out / "design.json", res.design.to_json() | {"status": "feasible"})
         atomic_write_json(out / "certificate.json", cert.to_json())
     summary = {"status": "feasible", "problem": problem.name, "time_s": round(res.elapsed, 3),
+               "method": res.method, "polish": list(res.polish),
                "order": [i + 1 for i in res.order], "order_source": res.order_source,
                "attempts": list(res.attempts), "notes": list(res.notes),
                "hf_gain_db": [float(g) for g in res.hf_gains_db],
@@ -117,14 +118,25 @@ def run_synth(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, sort_keys=True, default=str))
         return 0
-    print(f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s")
-    source = {"file": "from the file", "argument": "given",
-              "bandwidth": "chosen: highest bandwidth first"}[res.order_source]
-    print(f"  loop order {'-'.join(str(i + 1) for i in res.order)} ({source})")
+    print(f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s"
+          f" by the {res.method} method")
+    if res.method != "joint":
+        source = {"file": "from the file", "argument": "given",
+                  "bandwidth": "chosen: highest bandwidth first"}[res.order_source]
+        print(f"  loop order {'-'.join(str(i + 1) for i in res.order)} ({source})")
     for a in res.attempts:
         print(f"  order {'-'.join(map(str, a['order']))} tried first: {a['reason']}")
-    for k, (i, r) in enumerate(zip(res.order, res.loops)):
-        print(f"  loop {k + 1} = channel {i + 1}: HF gain {r.objectives.hf_gain_db:.2f} dB")
+    for rnd in res.polish:
+        print(f"  joint polish phase {rnd['phase']}: {rnd['points']} design points, dense "
+              f"worst {rnd['dense_worst_db']:.3f} dB" + (f", MIMO check {rnd['check']}"
+                                                         if rnd.get("check") else ""))
+    if res.method == "sequential":
+        # the loops' own design: each loop as the SISO engine designed it
+        for k, (i, lp) in enumerate(zip(res.order, res.loops)):
+            print(f"  loop {k + 1} = channel {i + 1}: HF gain {lp.objectives.hf_gain_db:.2f} dB")
+    else:
+        for i, g in enumerate(res.hf_gains_db):
+            print(f"  channel {i + 1}: HF gain {g:.2f} dB")
     for r in cert.specs:
         print(f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
               f"{r.at_omega:.4g} rad/s ({r.at_plant})")
@@ -160,10 +172,11 @@ def add_parser(subparsers) -> None:
     c.add_argument("--seed", type=int, help="seed of the checker's plant sample")
     c.set_defaults(func=run_check)
     s = sub.add_parser(
-        "synth", help="sequential synthesis of a diagonal controller (n×n)",
-        description="Design the loops one at a time (highest bandwidth first, or the order "
-                    "given), each by the SISO engine on its equivalent plants with the loops "
-                    "before it closed, and certify the whole loop on the MIMO checker. "
+        "synth", help="synthesis of a diagonal controller (n×n), joint and/or sequential",
+        description="Design the channels jointly (decentralised loops polished on the full "
+                    "MIMO maps) and/or one loop at a time (highest bandwidth first, or the "
+                    "order given, each by the SISO engine on its equivalent plants), and "
+                    "certify the whole loop on the MIMO checker. "
                     "Exit 0 certified, 2 bad input, 3 not found.")
     s.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1) with "
                    "[controller] structure and [frequencies] design")
@@ -173,7 +186,10 @@ def add_parser(subparsers) -> None:
                    help="seconds for all loops (default 300)")
     s.add_argument("--seed", type=int, default=0, help="seed of the multi-starts")
     s.add_argument("--order", help="loop order as channel numbers, e.g. 2,1,3 (default: "
-                   "[controller] order, else highest bandwidth first)")
+                   "[controller] order, else highest bandwidth first); implies the "
+                   "sequential method")
+    s.add_argument("--method", choices=("auto", "joint", "sequential"), default="auto",
+                   help="auto (default): joint, then sequential with the time left")
     s.set_defaults(func=run_synth)
 
     def _help(args: argparse.Namespace) -> int:

@@ -49,7 +49,6 @@ import math
 import tempfile
 import time
 from dataclasses import dataclass, field
-from itertools import permutations
 from pathlib import Path
 
 import numpy as np
@@ -57,15 +56,19 @@ import numpy as np
 from ..errors import InputError, NotFoundError
 from .check import MimoCertificate, check_mimo, plant_sample
 from .design import MimoDesign, mimo_design_from_dict
+from .members import (
+    _bound_on,
+    _grid,
+    _response,
+    _tf_matrix,
+    design_members,
+)
+from .polish import polish_design
 from .problem import MimoProblem
 
 __all__ = ["SequentialResult", "synthesize_sequential", "design_members", "loop_order",
            "bandwidths", "scenario_maps"]
 
-DESIGN_AXIS_SAMPLES = 3
-"""Design members per interval parameter (the ends and the middle) for up to two interval
-parameters; 2 (the vertices) beyond, so that a 3×3 problem's SISO loops stay small.  The
-MIMO checker's sample stays dense, and its worst plant is added when it fails a design."""
 SISO_CHECK_POINTS = 2000
 TABLE_POINTS = 1200
 """Frequencies of the bound tables over the SISO check range (log-spaced, the design
@@ -85,6 +88,11 @@ loop, the others fixed) after a failed MIMO check."""
 MAX_ORDERS = 3
 """Loop orders tried at most when the order is not given (the bandwidth order first)."""
 MIN_LOOP_BUDGET = 15.0
+"""Seconds a loop is given at least (a retry is not started with less), within the time
+left."""
+MIN_LOOP_SECONDS = 3.0
+"""A loop is not started with less time left than this: the run ends not found instead of
+overrunning the time limit."""
 HEURISTIC_RELAX_DB = 1.0
 CLOSED_BELOW = 0.05
 """Loop k's bounds take the later loops as ideally closed where each of them must keep its
@@ -116,6 +124,13 @@ class SequentialResult:
     notes : tuple of str
         Spec elements and bands the sequential bounds could not state (left to the MIMO
         checker, which passed them).
+    method : str
+        ``"sequential"`` (the loops' design as it is), ``"sequential + joint polish"`` (the
+        loops' best design polished jointly, :mod:`qftsynth.mimo.polish`) or ``"joint"``
+        (decentralised loops polished jointly; ``loops`` and ``order`` then describe the
+        decentralised start).
+    polish : tuple of dict
+        The joint polish's rounds when it ran (:class:`qftsynth.mimo.polish.PolishResult`).
     """
 
     design: MimoDesign
@@ -126,61 +141,19 @@ class SequentialResult:
     order_source: str = "bandwidth"
     attempts: tuple[dict, ...] = ()
     notes: tuple[str, ...] = ()
+    method: str = "sequential"
+    polish: tuple[dict, ...] = ()
 
     @property
     def hf_gains_db(self) -> tuple[float, ...]:
-        """High-frequency gain of each channel in plant order (dB), as the SISO engine
-        reports it."""
-        by_channel = dict(zip(self.order, (r.objectives.hf_gain_db for r in self.loops)))
-        return tuple(by_channel[i] for i in range(len(self.order)))
+        """High-frequency gain of each channel in plant order (dB): the ratio of the
+        leading coefficients of the returned design's channels (what the SISO engine
+        reports for a loop)."""
+        return tuple(20.0 * math.log10(abs(ch.num[0] / ch.den[0]))
+                     for ch in self.design.channels)
 
 
 # -- members and equivalent plants ---------------------------------------------------------
-
-
-def design_members(problem: MimoProblem) -> list[dict]:
-    """Parameter values of the design members: the nominal and a grid of the parameter box
-    (every vertex; :data:`DESIGN_AXIS_SAMPLES`); every member of a model list."""
-    plant = problem.plant
-    if not plant.is_family:
-        return [{"_model": k} for k in range(len(plant.models))]
-    names = sorted(plant.intervals)
-    rows = [[plant.nominal[k] for k in names]]
-    if names:
-        per_axis = DESIGN_AXIS_SAMPLES if len(names) <= 2 else 2
-        axes = [np.linspace(*plant.intervals[k], per_axis) for k in names]
-        rows += np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(names), -1).T.tolist()
-    out: list[dict] = []
-    for r in rows:
-        env = dict(plant.fixed) | dict(zip(names, map(float, r)))
-        if env not in out:
-            out.append(env)
-    return out
-
-
-def _elements_of(problem: MimoProblem, env: dict) -> tuple:
-    plant = problem.plant
-    if "_model" in env:
-        return plant.models[env["_model"]]
-    assert plant.family is not None
-    return plant.family
-
-
-def _tf_matrix(problem: MimoProblem, env: dict) -> list:
-    """The plant of one design member as python-control SISO transfer functions."""
-    return [[e.transfer_function({k: env[k] for k in e.parameters}) for e in row]
-            for row in _elements_of(problem, env)]
-
-
-def _response(problem: MimoProblem, env: dict, omega: np.ndarray) -> np.ndarray:
-    """``P(jω)`` of one member from the written expressions, shape (n_freq, n, n)."""
-    rows = _elements_of(problem, env)
-    n = len(rows)
-    out = np.empty((omega.size, n, n), dtype=complex)
-    for i, row in enumerate(rows):
-        for j, e in enumerate(row):
-            out[:, i, j] = e.frequency_response(omega, {k: env[k] for k in e.parameters})
-    return out
 
 
 def _label(problem: MimoProblem, env: dict) -> str:
@@ -326,25 +299,6 @@ def scenario_maps(P: np.ndarray, gains: np.ndarray, ideal: np.ndarray) -> dict[s
 # -- loop order ----------------------------------------------------------------------------
 
 
-def _grid(problem: MimoProblem, points: int) -> np.ndarray:
-    opts = problem.check
-    w = np.geomspace(opts.omega_min, opts.omega_max, points)
-    return np.unique(np.concatenate([w, [x for x in problem.design_frequencies
-                                         if opts.omega_min <= x <= opts.omega_max]]))
-
-
-def _bound_on(spec, omega: np.ndarray) -> np.ndarray:
-    lo, hi = spec.band
-    tr = spec.bound.table_range
-    if tr is not None:   # a table is not extrapolated: nothing is bounded outside it
-        lo, hi = max(lo, tr[0]), min(hi, tr[1])
-    inside = (omega >= lo) & (omega <= hi)
-    b = np.full(omega.shape, np.inf)
-    if inside.any():
-        b[inside] = spec.bound.magnitude(omega[inside])
-    return b
-
-
 def bandwidths(problem: MimoProblem) -> list[float]:
     """Each channel's bandwidth as its diagonal sensitivity specs demand it (rad/s; 0 when no
     spec on ``s_ii`` asks for sensitivity reduction).
@@ -381,10 +335,17 @@ def loop_order(problem: MimoProblem) -> tuple[tuple[int, ...], str]:
 
 
 def _candidate_orders(first: tuple[int, ...]) -> list[tuple[int, ...]]:
-    """The bandwidth order, then the orders closest to it (fewest positions changed)."""
-    rest = [p for p in permutations(first) if p != first]
-    rest.sort(key=lambda p: (sum(a != b for a, b in zip(p, first)), p))
-    return [first] + rest[:MAX_ORDERS - 1]
+    """The bandwidth order, then the orders closest to it (fewest positions changed): the
+    single transpositions of it, in lexicographic order.  Only those are generated (not the
+    n! permutations), as :data:`MAX_ORDERS` never reaches past them."""
+    n = len(first)
+    rest = set()
+    for a in range(n):
+        for b in range(a + 1, n):
+            p = list(first)
+            p[a], p[b] = p[b], p[a]
+            rest.add(tuple(p))
+    return [first] + sorted(rest)[:MAX_ORDERS - 1]
 
 
 # -- the SISO problem of one loop ----------------------------------------------------------
@@ -734,16 +695,26 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
     loop = _stage(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S, unproved, notes)
     siso = _siso_problem(problem, perm, k, loop, omega, folder)
     left = deadline - time.monotonic()
-    budget = max(MIN_LOOP_BUDGET, left / (n - k))
+    if left < MIN_LOOP_SECONDS:
+        raise NotFoundError(f"loop {k + 1} (channel {perm[k] + 1}): the time limit was reached "
+                            "before it could be designed",
+                            reason=f"loop {k + 1} (channel {perm[k] + 1}): time limit reached "
+                                   "before the loop")
+    share = n - k
     if k == n - 1 and any(x[3] for x in loop.specs):
-        budget = max(MIN_LOOP_BUDGET, left / 2)   # room for the retry below
+        share = 2   # room for the retry below
     coupling = [x for x in loop.specs if x[5]] if k < n - 1 else []
     if coupling:
-        budget = max(MIN_LOOP_BUDGET, left / (n - k + 1))   # room for the retry below
+        share = n - k + 1   # room for the retry below
+    # a loop gets at least MIN_LOOP_BUDGET, but never more than the time left: the limit
+    # is the user's, and the MIMO check after the loops needs its share too
+    budget = min(left, max(MIN_LOOP_BUDGET, left / share))
+
     def _again(changed) -> object:
         # the loop once more, with what is left of the time shared with the later loops
+        rest = deadline - time.monotonic()
         return _run_loop(_siso_problem(problem, perm, k, changed, omega, folder), k, perm[k],
-                         seed, max(MIN_LOOP_BUDGET, (deadline - time.monotonic()) / (n - k)))
+                         seed, min(rest, max(MIN_LOOP_BUDGET, rest / (n - k))))
 
     try:
         return _run_loop(siso, k, perm[k], seed, budget)
@@ -784,8 +755,7 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
                      f"rows ({err.reason}); designed without them, those elements left to "
                      "the MIMO checker")
         siso = _siso_problem(problem, perm, k, loop, omega, folder)
-        return _run_loop(siso, k, perm[k], seed,
-                         max(MIN_LOOP_BUDGET, deadline - time.monotonic()))
+        return _run_loop(siso, k, perm[k], seed, deadline - time.monotonic())
 
 
 def _one_order(problem: MimoProblem, perm: tuple[int, ...], members: list[dict], *,
@@ -819,7 +789,8 @@ def _mimo_why(cert: MimoCertificate) -> str:
 
 
 def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
-                          seed: int = 0, order: tuple[int, ...] | None = None
+                          seed: int = 0, order: tuple[int, ...] | None = None,
+                          polish: bool = True, loops_share: float = 1.0
                           ) -> SequentialResult:
     """Design the loops one at a time and certify the diagonal controller on the MIMO loop.
 
@@ -835,6 +806,13 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         0-based channels in design order; default ``[controller] order``, else the
         highest bandwidth first (:func:`loop_order`), and then up to :data:`MAX_ORDERS`
         orders when one fails.
+    polish : bool
+        When no order gives a certified design but one gave a design the MIMO checker
+        failed, polish the best of them jointly on the full MIMO maps
+        (:func:`qftsynth.mimo.polish.polish_design`) with the time left.
+    loops_share : float
+        Fraction of ``time_limit`` the orders may use before the polish (1: all of it; the
+        polish then runs only on what they leave).
 
     Returns
     -------
@@ -861,7 +839,8 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
     except InputError as err:
         raise err.located(file=str(problem.path) if problem.path else None) from None
     t0 = time.monotonic()
-    deadline = t0 + float(time_limit)
+    final = t0 + float(time_limit)
+    deadline = t0 + float(time_limit) * min(1.0, max(0.0, float(loops_share)))
     if order is not None:
         orders, source = [order], "argument"
     else:
@@ -870,6 +849,8 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
     labels, envs = plant_sample(problem)
     attempts: list[dict] = []
     best = None
+    best_worst = math.inf
+    best_of: tuple = ()
     for perm in orders:
         if attempts and deadline - time.monotonic() < MIN_LOOP_BUDGET * problem.size:
             break
@@ -890,7 +871,7 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
                                  "reason": f"equivalent plants of this order not defined on "
                                  f"the grid ({err})", "exchange_round": rnd})
                 break
-            cert = check_mimo(problem, design)
+            cert = check_mimo(problem, design, deadline=final)
             # refinement (none when the check passed): the loop owning the worst element
             # designed again as the last one, the others fixed (its row and column then exact)
             by_channel = {perm[k]: loops[k] for k in range(problem.size)}
@@ -914,14 +895,18 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
                 by_channel[channel] = r
                 loops = [by_channel[c] for c in perm]
                 design = _design_of(problem, by_channel, perm)
-                cert = check_mimo(problem, design)
+                cert = check_mimo(problem, design, deadline=final)
             if cert.passed:
                 return SequentialResult(design=design, certificate=cert, loops=tuple(loops),
                                         order=perm, elapsed=time.monotonic() - t0,
                                         order_source=source, attempts=tuple(attempts),
                                         notes=tuple(dict.fromkeys(notes)))
-            best = design
             worst = cert.worst
+            w_db = worst.worst_excess_db if worst is not None and cert.stability.stable \
+                else math.inf
+            if best is None or w_db < best_worst:
+                best, best_worst = design, w_db
+                best_of = (tuple(loops), perm, list(notes))
             why = _mimo_why(cert)
             attempts.append({"order": [c + 1 for c in perm], "outcome": "mimo_check_failed",
                              "reason": why, "exchange_round": rnd})
@@ -936,6 +921,24 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
              + (f" (exchange round {a['exchange_round']})" if a["exchange_round"] else "")
              + f": {a['reason']}" for a in attempts]
     last = attempts[-1]["reason"] if attempts else "no order could be tried in the time limit"
+    rounds: tuple[dict, ...] = ()
+    if polish and best is not None and final - time.monotonic() >= MIN_LOOP_SECONDS:
+        start = [dict(best.parameters.get(f"channel{i + 1}", {})) for i in range(problem.size)]
+        pr = polish_design(problem, start, deadline=final)
+        rounds = pr.rounds
+        tried += pr.tried()
+        if pr.passed:
+            assert pr.design is not None and pr.certificate is not None
+            loops_b, perm_b, notes_b = best_of
+            return SequentialResult(design=pr.design, certificate=pr.certificate,
+                                    loops=loops_b, order=perm_b,
+                                    elapsed=time.monotonic() - t0, order_source=source,
+                                    attempts=tuple(attempts),
+                                    notes=tuple(dict.fromkeys(notes_b)),
+                                    method="sequential + joint polish", polish=rounds)
+        last = f"{last}; joint polish of the best design: {pr.reason}"
+        best = pr.design or best
     raise NotFoundError("sequential synthesis found no certified design; " + last,
                         reason=last, tried=tried, best=best,
-                        report={"attempts": attempts, "order_source": source})
+                        report={"attempts": attempts, "order_source": source,
+                                "polish": list(rounds)})
