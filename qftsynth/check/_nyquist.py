@@ -97,6 +97,18 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     return bad, undecided
 
 
+def measured_sample_verdicts(problem: Problem, design: Design, sample: PlantSet,
+                             omega: np.ndarray, cnum: np.ndarray, cden: np.ndarray):
+    """:func:`measured_loop_verdicts` of every member of a measured sample: the loop
+    ``C_total·P·H`` of the design on the checker's grid ``omega``; returns ``(bad, undecided)``
+    as that function does."""
+    P = sample.response(omega)
+    H = sensor_at(problem.sensor, omega)
+    lr = loop_response(design, P, omega, H)
+    L = lr.C_total * P * (1.0 if H is None else H[None, :])
+    return measured_loop_verdicts(L, P, omega, cnum, cden, problem.plant.measured_frequencies)
+
+
 def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet,
                               omega: np.ndarray, cnum: np.ndarray, cden: np.ndarray) -> str:
     """What the checker can and cannot certify about closed-loop stability of measured plants.
@@ -124,12 +136,7 @@ def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet
     str
         The caveat, starting "magnitude specs checked on the measured grid only".
     """
-    P = sample.response(omega)
-    H = sensor_at(problem.sensor, omega)
-    lr = loop_response(design, P, omega, H)
-    L = lr.C_total * P * (1.0 if H is None else H[None, :])
-    bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden,
-                                            problem.plant.measured_frequencies)
+    bad, undecided = measured_sample_verdicts(problem, design, sample, omega, cnum, cden)
     n = sample.size
     n_open = sum(1 for why in undecided if why)
     n_unstable = int(np.sum(bad)) - n_open

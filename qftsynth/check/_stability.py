@@ -19,7 +19,7 @@ from ..design import Design
 from ..parallel import SERIAL, Executor, chunks, parallel_map
 from ..plants import PlantSet, RationalModel
 from ..problem import Problem
-from ._nyquist import ControllerRoots, measured_loop_verdicts, nyquist_unstable_members
+from ._nyquist import ControllerRoots, measured_sample_verdicts, nyquist_unstable_members
 from ._poles import (
     characteristic,
     closed_loop_poles,
@@ -123,12 +123,7 @@ def stability_verdict(problem: Problem, design: Design, sample: PlantSet, models
         method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
                   "no right-half-plane poles; integrators estimated from the low-frequency "
                   "phase)")
-        P = sample.response(omega)
-        H = sensor_at(problem.sensor, omega)
-        lr = loop_response(design, P, omega, H)
-        L = lr.C_total * P * (1.0 if H is None else H[None, :])
-        bad, undecided = measured_loop_verdicts(L, P, omega, cnum, cden,
-                                                problem.plant.measured_frequencies)
+        bad, undecided = measured_sample_verdicts(problem, design, sample, omega, cnum, cden)
         unstable = [int(i) for i in np.flatnonzero(bad)]
         notes_frd = [f"{sample.labels[i]}: Nyquist test undecided ({why})"
                      for i, why in enumerate(undecided) if why]

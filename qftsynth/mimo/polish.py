@@ -255,20 +255,9 @@ def _from_z(z: np.ndarray, names: Sequence[str], ranges: Mapping) -> dict[str, f
 
 def _poly_at(coeffs: list, omega: np.ndarray):
     """A polynomial (descending, symbolic coefficients) at ``s = jω`` as a pair."""
-    import casadi as ca
+    from ..synth.nlp import symbolic_polynomial_at_jw
 
-    deg = len(coeffs) - 1
-    re = ca.SX.zeros(omega.size)
-    im = ca.SX.zeros(omega.size)
-    for i, c in enumerate(coeffs):
-        k = deg - i
-        wk = ca.DM(omega ** k)
-        sign = (-1) ** (k // 2)
-        if k % 2 == 0:
-            re = re + sign * c * wk
-        else:
-            im = im + sign * c * wk
-    return ComplexPair(re, im)
+    return ComplexPair(*symbolic_polynomial_at_jw(coeffs, omega))
 
 
 def design_from_values(problem: MimoProblem, structures: Sequence, values: Mapping[str, float],

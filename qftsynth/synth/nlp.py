@@ -32,7 +32,7 @@ from ..errors import SolverError
 from .convex import ScpResult, active_rows
 from .formulation import Rows, evaluate_controller
 
-__all__ = ["nlp_stage", "solve_nlp", "joint_polish", "JointPolish"]
+__all__ = ["nlp_stage", "solve_nlp", "joint_polish", "JointPolish", "symbolic_polynomial_at_jw"]
 
 log = logging.getLogger(__name__)
 
@@ -49,23 +49,29 @@ def _symbolic_response(structure, z, omega: np.ndarray):
     num = [ca.SX(c) / lead for c in num]
     den = [ca.SX(c) / lead for c in den]
 
-    def poly(coeffs):
-        deg = len(coeffs) - 1
-        re = ca.SX.zeros(omega.size)
-        im = ca.SX.zeros(omega.size)
-        for i, c in enumerate(coeffs):
-            k = deg - i
-            wk = ca.DM(omega ** k)
-            sign = (-1) ** (k // 2)
-            if k % 2 == 0:
-                re = re + sign * c * wk
-            else:
-                im = im + sign * c * wk
-        return re, im
-
-    xr, xi = poly(num)
-    yr, yi = poly(den)
+    xr, xi = symbolic_polynomial_at_jw(num, omega)
+    yr, yi = symbolic_polynomial_at_jw(den, omega)
     return xr, xi, yr, yi, num, den
+
+
+def symbolic_polynomial_at_jw(coeffs: list, omega: np.ndarray):
+    """A polynomial with symbolic (casadi) coefficients, descending, at ``s = jω``:
+    its real and imaginary parts as SX vectors over ``omega`` (``(jω)^k`` is real for even
+    ``k``, with sign ``(−1)^(k/2)``, and imaginary for odd ``k``)."""
+    import casadi as ca
+
+    deg = len(coeffs) - 1
+    re = ca.SX.zeros(omega.size)
+    im = ca.SX.zeros(omega.size)
+    for i, c in enumerate(coeffs):
+        k = deg - i
+        wk = ca.DM(omega ** k)
+        sign = (-1) ** (k // 2)
+        if k % 2 == 0:
+            re = re + sign * c * wk
+        else:
+            im = im + sign * c * wk
+    return re, im
 
 
 def _routh_first_column(coeffs: list) -> list:
