@@ -544,3 +544,12 @@ def test_planted_problem_certified(tmp_path):
     assert row["status"] == "certified", row
     assert row["recheck"] == "pass"
     assert sorted(row["order"]) == [1, 2]
+
+
+def test_joint_method_refuses_a_loop_order():
+    # a loop order means sequential loop closing; the joint method would ignore it silently
+    from qftsynth.errors import InputError
+    from qftsynth.mimo.synthesis import synthesize_mimo
+
+    with pytest.raises(InputError, match="sequential"):
+        synthesize_mimo(load_mimo(EX15), method="joint", order=(1, 0), time_limit=1.0)

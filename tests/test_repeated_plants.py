@@ -2,7 +2,7 @@
 
 toolbox_ex2's nominal (k = 1, a = 1) is also a corner of its parameter grid: before rows were
 built on distinct plants only, every row of that plant — the extreme plant of the template at
-most frequencies — entered each cone step twice (a quarter of the rows of a step).
+most frequencies — entered each cone step twice (about 23 % of the rows of a step).
 """
 
 import numpy as np
@@ -38,7 +38,7 @@ def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypat
     assert np.array_equal(P[0], P[1])       # the nominal, and the grid's corner
     rows_fn = make_row_builder(problem, ds, margin_db=0.03)
     with monkeypatch.context() as m:
-        m.setattr(exchange, "distinct_plants", lambda P, members=None: np.ones(len(P), bool))
+        m.setattr(exchange, "plant_representatives", lambda P, members=None: np.arange(len(P)))
         every_fn = make_row_builder(problem, ds, margin_db=0.03)
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -56,3 +56,21 @@ def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypat
         assert every.shape[0] > keys.shape[0]
         assert {tuple(k) for k in every} <= {tuple(k) for k in keys}
         assert np.max(excess_db(every_fn(X, Y), X, Y)) <= np.max(excess_db(rows, X, Y))
+
+
+def test_a_copy_on_the_outline_keeps_the_rows_of_its_first_copy(monkeypatch):
+    # the first copy (the one whose rows are formed) off the outline, the other copy on it
+    # (as a checker member the exchange added always is): the plant's rows must stay
+    import qftsynth.synth.exchange as exchange
+
+    problem = load_problem("problems/toolbox_ex2.toml")
+    ds = Exchange.begin(problem, backend="auto", budget=60.0).ds
+    assert np.array_equal(ds.P[0], ds.P[1])
+    keep = np.ones(ds.P.shape, dtype=bool)
+    keep[0, :] = False
+    monkeypatch.setattr(exchange, "design_outline", lambda problem, ds: keep)
+    rows = make_row_builder(problem, ds, margin_db=0.03)(np.ones(ds.omega.size, complex),
+                                                        np.ones(ds.omega.size, complex))
+    stability = rows.select(rows.spec == 0)        # |T| <= 1.2: a row per plant and frequency
+    assert set(stability.freq[stability.plant == 0].tolist()) == set(range(ds.omega.size))
+    assert 1 not in set(stability.plant.tolist())

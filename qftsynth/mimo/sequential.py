@@ -149,7 +149,8 @@ class SequentialResult:
         """High-frequency gain of each channel in plant order (dB): the ratio of the
         leading coefficients of the returned design's channels (what the SISO engine
         reports for a loop)."""
-        return tuple(20.0 * math.log10(abs(ch.num[0] / ch.den[0]))
+        return tuple(20.0 * math.log10(abs(np.trim_zeros(np.asarray(ch.num, float), "f")[0]
+                                           / np.trim_zeros(np.asarray(ch.den, float), "f")[0]))
                      for ch in self.design.channels)
 
 

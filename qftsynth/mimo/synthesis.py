@@ -134,6 +134,9 @@ def synthesize_mimo(problem: MimoProblem, *, time_limit: float = 300.0, seed: in
         raise InputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}",
                          key="method")
     if method == "joint":
+        if order is not None:
+            raise InputError("a loop order belongs to the sequential method; the joint "
+                             "method closes every loop at once", key="order")
         return synthesize_joint(problem, time_limit=time_limit, seed=seed)
     if method == "sequential" or order is not None:
         return synthesize_sequential(problem, time_limit=time_limit, seed=seed, order=order)

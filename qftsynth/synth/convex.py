@@ -200,7 +200,7 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     settings.max_iter = CONE_STEP_MAX_ITER
     solver = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, A, b, cones, settings)
     sol = solver.solve()
-    status = str(sol.status)
+    status = str(sol.status).rsplit(".", 1)[-1]     # "Solved" or "SolverStatus.Solved"
     if status not in CANDIDATE_STATUSES:
         return None
     x = np.array(sol.x)

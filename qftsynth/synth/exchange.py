@@ -298,7 +298,8 @@ class DesignSet:
             w = np.logspace(math.log10(max(c.omega_min, lo)), math.log10(min(c.omega_max, hi)),
                             c.points)
             # the measured points are on the oracle's grid, as on the checker's: the count is
-            # decided there only where the data fix the winding (checker._measured_phase_step)
+            # decided there only where the data fix the winding
+            # (check._nyquist._measured_phase_step)
             measured = self.problem.plant.measured_frequencies
             w = np.unique(np.concatenate([w, measured[(measured >= w[0]) & (measured <= w[-1])]]))
             self.oracle = MeasuredStability(self.oracle, self.problem.plant.response(w), w,
@@ -458,7 +459,13 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     static, spread, rp = [], [], []
     keep = design_outline(problem, ds)
     members = getattr(ds, "members", None)
-    distinct = distinct_plants(P, members)
+    rep = plant_representatives(P, members)
+    distinct = rep == np.arange(P.shape[0])
+    if keep is not None and not distinct.all():
+        # the rows of a repeated plant are formed on its first copy: where any copy is on
+        # the outline (an added checker member always is), that copy's rows are kept
+        keep = keep.copy()
+        np.logical_or.at(keep, rep, keep)
     for j, spec in enumerate(specs):
         rows = spec_rows(spec, j, P, omega, margin_db=margin_db, members=members, sensor=H,
                          prefilter=prefilter if spec.kind == "tracking" else F_known)
@@ -507,28 +514,32 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     return build
 
 
-def distinct_plants(P: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
-    """Which rows of ``P`` (plants × frequencies) are the first of their kind: a plant whose
-    response (and member, where ``members`` is given) equals an earlier one's is marked False.
+def plant_representatives(P: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """For each row of ``P`` (plants × frequencies), the index of the first row equal to it:
+    the same response and, where ``members`` is given, the same member.
 
     A repeated plant — the nominal, which is also a point of the parameter grid, or a checker
     member the exchange adds that is a design plant already — would give every one of its
     rows twice.  Repeated rows change nothing in the cone step's feasible set, but they make
-    its interior-point solve longer and less accurate (a dual that is not unique), so they are
-    left out.
+    its interior-point solve longer and less accurate (a dual that is not unique), so only the
+    representative's rows are formed.
     """
     n = P.shape[0]
     if n < 2:
-        return np.ones(n, dtype=bool)
+        return np.arange(n)
     key = np.ascontiguousarray(np.hstack([P.real, P.imag]))
     if members is not None and len(members) == n:
         # the member decides a per-member bound: equal responses of two members stay apart
         _, mem = np.unique(np.asarray(members), return_inverse=True)
         key = np.hstack([key, mem.reshape(n, 1).astype(float)])
-    _, first = np.unique(key, axis=0, return_index=True)
-    out = np.zeros(n, dtype=bool)
-    out[first] = True
-    return out
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.reshape(-1)]
+
+
+def distinct_plants(P: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """Which rows of ``P`` are the first of their kind (:func:`plant_representatives`): a
+    plant equal to an earlier one is marked False."""
+    return plant_representatives(P, members) == np.arange(P.shape[0])
 
 
 def _renumbered(rows: Rows, index: np.ndarray) -> Rows:
