@@ -81,15 +81,22 @@ def test_rows_of_a_family_are_thinned_and_added_members_always_enter():
     assert keep is not None and keep.shape == ds.P.shape and 0 < keep.mean() < 1
     X, Y = np.ones(ds.omega.size, complex), np.ones(ds.omega.size, complex)
     rows = exchange.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
-    assert np.all(keep[rows.plant, rows.freq])
+    # a plant in the set twice (the nominal is a grid point) has its rows on its first copy,
+    # wherever one of its copies is on the outline
+    rep = exchange.plant_representatives(ds.P, getattr(ds, "members", None))
+    on = keep.copy()
+    np.logical_or.at(on, rep, keep)
+    assert np.all(on[rows.plant, rows.freq]) and np.all(rep[rows.plant] == rows.plant)
+    n_distinct = np.unique(rep).size
+    assert n_distinct < ds.n_plants
     # every member's rows with the outline switched off
     exchange.OUTLINE_ROWS = False
     try:
         full = exchange.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
     finally:
         exchange.OUTLINE_ROWS = True
-    assert full.size == ds.P.size + int(np.sum(problem.specs[1].in_band(ds.omega))) * \
-        ds.n_plants and rows.size < full.size
+    assert full.size == (ds.omega.size + int(np.sum(problem.specs[1].in_band(ds.omega)))) * \
+        n_distinct and rows.size < full.size
     # a member the exchange adds enters at every frequency, wherever it lies
     from qftsynth.check import checker_sample
 
