@@ -348,6 +348,12 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # is the same whatever the number of workers
         size = 1 if quota_met else min(
             WAVE, wanted - sum(x.certified for x in attempts), MAX_ATTEMPTS - a)
+        if a == 0 and incumbent is None and problem.prefilter is not None:
+            # a two-degree-of-freedom problem's first wave is one plain attempt: the
+            # alternate (C for a prefilter fitted to the bounds) is a fallback, needed only
+            # when a plain attempt fails, and when the plain one certifies the next attempt
+            # is plain as well
+            size = 1
         known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
         plans = []
         for k in range(a, a + size):
