@@ -1321,12 +1321,12 @@ def _run_eso(problem: Problem, *, backend, seed, time_limit,
     from dataclasses import replace
 
     from ..check import loop_response
-    from .eso import eso_design_and_certificate as run_eso_synthesis
+    from .eso import eso_design_and_certificate
     from .objectives import crossover_frequency
 
     t0 = time.monotonic()
-    design, cert = run_eso_synthesis(problem, backend=backend, seed=seed,
-                                     time_limit=time_limit, executor=executor)
+    design, cert = eso_design_and_certificate(problem, backend=backend, seed=seed,
+                                              time_limit=time_limit, executor=executor)
     # objectives of C_o, and the crossover of the complete nominal loop P0·C_total
     lo, hi = cert.omega_range
     w = np.logspace(np.log10(lo), np.log10(hi), 2000)
