@@ -348,12 +348,6 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # is the same whatever the number of workers
         size = 1 if quota_met else min(
             WAVE, wanted - sum(x.certified for x in attempts), MAX_ATTEMPTS - a)
-        if a == 0 and incumbent is None and problem.prefilter is not None:
-            # a two-degree-of-freedom problem's first wave is one plain attempt: the
-            # alternate (C for a prefilter fitted to the bounds) is a fallback, needed only
-            # when a plain attempt fails, and when the plain one certifies the next attempt
-            # is plain as well
-            size = 1
         known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
         plans = []
         for k in range(a, a + size):
@@ -364,11 +358,13 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                 # from inside
                 warm = _escape_start(run, incumbent, escapes, seed=seed + k)
             # two-degree-of-freedom problems: while nothing is certified, every other attempt
-            # designs C for a prefilter fitted to the tracking bounds themselves, so that C
-            # keeps the room the prefilter structure needs (fitting F after the cheapest C can
-            # leave it none); once a design is certified, that room exists and the quota's
-            # attempts are plain
-            alternate = k % 2 == 1 and incumbent is None
+            # after the first wave designs C for a prefilter fitted to the tracking bounds
+            # themselves, so that C keeps the room the prefilter structure needs (fitting F
+            # after the cheapest C can leave it none); once a design is certified, that room
+            # exists and the quota's attempts are plain.  The first wave is plain: the
+            # alternate is a fallback, and beside a plain attempt that certifies it would
+            # only run to a design of its own that the plain one usually beats
+            alternate = k >= WAVE and k % 2 == 0 and incumbent is None
             if alternate and not bounds_F:
                 bounds_F.append(_prefilter_for_bounds(problem))
             plans.append(dict(seed=seed + k, warm=warm,

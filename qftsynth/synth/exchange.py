@@ -29,6 +29,7 @@ from .formulation import (
     member_disk_rows,
     robust_performance_rows,
     spec_rows,
+    spread_ratio,
     spread_rows,
 )
 from .outline import MIN_MEMBERS, template_outline
@@ -487,8 +488,12 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
             return base
 
+        def scan_static(X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+            return _static_scan(base, X, Y, lam)
+
         build_static.margin_db, build_static.prefilter = margin_db, prefilter
         build_static.disk_worst = disk_worst
+        build_static.scan = scan_static
         return build_static
 
     PH = P if H is None else P * H[None, :]
@@ -496,13 +501,16 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     # would repeat its pair rows
     d_idx = np.flatnonzero(distinct)
     Pd, PHd = P[d_idx], PH[d_idx]
+    # the band and allowed spread of each tracking spec do not depend on the controller
+    ratios = [(j, s, spread_ratio(s, omega, margin_db=margin_db)) for j, s in spread]
+    ratios = [(j, s, r) for j, s, r in ratios if r is not None]
 
     def build(X: np.ndarray, Y: np.ndarray) -> Rows:
         with np.errstate(all="ignore"):
             T = Pd * X[None, :] / (Y[None, :] + PHd * X[None, :])
         parts = [base] + [_renumbered(spread_rows(s, j, Pd, omega, T, margin_db=margin_db,
-                                                  sensor=H), d_idx)
-                          for j, s in spread]
+                                                  sensor=H, ratio=r), d_idx)
+                          for j, s, r in ratios]
         if disks is not None:
             parts.append(disks(X, Y))
         if rp_rows is not None:
@@ -511,7 +519,90 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
 
     build.margin_db, build.prefilter = margin_db, prefilter
     build.disk_worst = disk_worst
+    if disks is None and rp_rows is None:
+        def scan(X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+            worst = _static_scan(base, X, Y, lam)
+            for _, _, (k, R) in ratios:
+                worst = np.maximum(worst, _spread_scan(Pd, H, k, R, X, Y, lam))
+            return worst
+
+        build.scan = scan
     return build
+
+
+#: entries of the (gain factors × rows) arrays a gain scan forms at once
+SCAN_CHUNK = 2_000_000
+
+
+def gain_scan(build_rows, X: np.ndarray, Y: np.ndarray, factors) -> np.ndarray:
+    """The largest row excess (dB) of ``build_rows`` for the controller ``(X·e^f, Y)``, for
+    every ``f`` in ``factors``: how a start's gain is chosen (:func:`heuristic_starts`).
+
+    A builder of :func:`make_row_builder` without disk or robust-performance rows evaluates
+    every factor at once — its rows are affine in X, and the spread pairs' largest excess is
+    that of the pair of the largest and the smallest |T| at each frequency — the same values
+    as building and evaluating the rows factor by factor, which any other builder does.
+    """
+    factors = np.asarray(factors, float)
+    scan = getattr(build_rows, "scan", None)
+    if scan is not None:
+        return scan(X, Y, np.exp(factors))
+    out = np.empty(factors.size)
+    for i, f in enumerate(factors):
+        Xf = X * math.exp(f)
+        out[i] = float(np.max(excess_db(build_rows(Xf, Y), Xf, Y)))
+    return out
+
+
+def _row_excess(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
+                lower: np.ndarray | bool) -> np.ndarray:
+    """:func:`~.formulation.excess_db` of rows whose N and D are already evaluated."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(bound * np.abs(D) + 1e-300))
+    r = np.where(lower, -r, r)
+    return np.where(np.isfinite(r), r, np.inf)
+
+
+def _static_scan(rows: Rows, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Largest excess of the fixed ``rows`` for ``(λ·X, Y)``, for every λ of ``lam``."""
+    worst = np.full(lam.size, -np.inf)
+    step = max(1, SCAN_CHUNK // max(1, lam.size))
+    for a in range(0, rows.size, step):
+        f = rows.freq[a:a + step]
+        x = X[f][None, :] * lam[:, None]
+        y = Y[f][None, :]
+        N = rows.nx[a:a + step] * x + rows.ny[a:a + step] * y
+        D = rows.dx[a:a + step] * x + rows.dy[a:a + step] * y
+        r = _row_excess(N, D, rows.bound[a:a + step], rows.lower[a:a + step])
+        worst = np.maximum(worst, r.max(axis=1))
+    return worst
+
+
+def _spread_scan(P: np.ndarray, H: np.ndarray | None, k: np.ndarray, R: np.ndarray,
+                 X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Largest excess of a tracking spec's spread pairs (:func:`~.formulation.spread_rows`)
+    on the plants ``P`` for ``(λ·X, Y)``, for every λ of ``lam``: the pair row of the plant
+    of largest |T| (in D) and that of smallest |T| (in N) at each frequency of ``k``."""
+    Pk = P[:, k]
+    PHk = Pk if H is None else Pk * np.asarray(H)[None, k]
+    h = 1.0 if H is None else np.asarray(H)[None, k]
+    Yk = Y[k]
+    worst = np.full(lam.size, -np.inf)
+    step = max(1, SCAN_CHUNK // max(1, Pk.size))
+    cols = np.arange(k.size)[None, :]
+    for a in range(0, lam.size, step):
+        x = X[k][None, :] * lam[a:a + step, None]              # (gains, freqs)
+        with np.errstate(all="ignore"):
+            T = Pk[None] * x[:, None, :] / (Yk[None, None, :] + PHk[None] * x[:, None, :])
+        mag = np.abs(T)
+        order = np.argsort(mag, axis=1, kind="stable")
+        i, j = order[:, -1, :], order[:, 0, :]                 # largest, smallest |T|
+        Pi, Pj = Pk[i, cols], Pk[j, cols]
+        w = R[None, :] * np.abs(Pj) / np.abs(Pi)
+        N = (Pj * h) * x + Yk[None, :]
+        D = (Pi * h) * x + Yk[None, :]
+        worst[a:a + step] = _row_excess(N, D, w, False).max(axis=1)
+    return worst
 
 
 def plant_representatives(P: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
@@ -838,11 +929,8 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
             factors = _group_factors(structure, inner, group, z, base, n_gain)
         else:
             factors = [0.0]
-        cands = []
-        for f in factors:
-            Xf = X * math.exp(f)
-            m = float(np.max(excess_db(build_rows(Xf, Y), Xf, Y)))
-            cands.append((max(m, 0.0), merit(num * math.exp(f), den), f))
+        cands = [(max(float(m), 0.0), merit(num * math.exp(f), den), f)
+                 for f, m in zip(factors, gain_scan(build_rows, X, Y, factors))]
         best = min(cands, key=lambda c: (c[0], c[1]))
         if gi is not None:
             z[idx[gi]] += best[2]

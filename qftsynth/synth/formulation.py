@@ -392,22 +392,37 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     return concat_rows(parts)
 
 
+def spread_ratio(spec: Spec, omega: np.ndarray, *,
+                 margin_db: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The band of a tracking spec's spread condition on ``omega``: the indices ``k`` of the
+    frequencies in its band and the allowed spread ``R = |T_U|/|T_L|`` there, tightened by
+    the band-relative margin (:func:`relative_margin_db`); None without a band or without
+    both bounds.  It does not depend on the controller, so a row builder computes it once."""
+    mask = spec.in_band(omega)
+    if not mask.any() or spec.lower is None or spec.upper is None:
+        return None
+    k = np.flatnonzero(mask)
+    R = spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k])
+    return k, R * 10 ** (-relative_margin_db(R, margin_db) / 20)
+
+
 def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
                 T_current: np.ndarray, *, extremes: int = 3, margin_db: float = 0.0,
-                sensor: np.ndarray | None = None) -> Rows:
+                sensor: np.ndarray | None = None,
+                ratio: tuple[np.ndarray, np.ndarray] | None = None) -> Rows:
     """Pair rows ``|T_i| <= R·|T_j|`` for the ``extremes`` largest i and smallest j of |T|.
 
     ``R = |T_U|/|T_L|``; since ``T = P·X/D``, the pair reads ``|P_i|·|D_j| <= R·|P_j|·|D_i|``,
     i.e. ``N = D_j`` and ``D = D_i`` with ``w = R·|P_j|/|P_i|`` (X cancels, so the prefilter
     is free).  The extreme plants are chosen at the current iterate ``T_current``.  With a
     sensor (``sensor`` = H(jω)), ``T = P·X/(Y + P·H·X)`` and the D coefficients are ``P·H``.
+    ``ratio`` is :func:`spread_ratio` of the spec when the caller has it already.
     """
-    mask = spec.in_band(omega)
-    if not mask.any() or spec.lower is None or spec.upper is None:
-        return _empty()
-    k = np.flatnonzero(mask)
-    R = spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k])
-    R = R * 10 ** (-relative_margin_db(R, margin_db) / 20)
+    if ratio is None:
+        ratio = spread_ratio(spec, omega, margin_db=margin_db)
+        if ratio is None:
+            return _empty()
+    k, R = ratio
     mag = np.abs(T_current[:, k])
     e = min(extremes, mag.shape[0])
     order = np.argsort(mag, axis=0, kind="stable")
