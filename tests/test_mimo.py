@@ -300,7 +300,9 @@ def test_malformed_design_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     err = capsys.readouterr().err
     assert code == 2, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert f": {key}: " in err, err
+    # the design file is named, also where it is wrong only for this problem (a channel
+    # count that is not the plant's)
+    assert f"{des}: {key}: " in err, err
 
 
 def test_model_list_and_python_errors():

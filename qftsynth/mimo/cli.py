@@ -2,6 +2,11 @@
 
 Exit codes as everywhere: 0 check passed / design certified, 1 check failed (the table says
 where), 2 bad input (``FILE: key: reason``), 3 not found.
+
+With ``--out DIR`` both write the element figures of the bounded maps (``mimo_S.png``, …,
+:mod:`qftsynth.mimo.figures`) next to ``certificate.json``, and a sequential synthesis its
+loops' Nichols charts (``nichols_loop1.png``, …).  The folder is written as a whole
+(:class:`qftsynth._io.OutputFolder`): a run that fails on the way leaves it as it was.
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 __all__ = ["add_parser", "run_check", "run_synth"]
 
@@ -18,30 +24,53 @@ def _fmt(x: float, spec: str) -> str:
     return format(x, spec) if math.isfinite(x) else str(x)
 
 
+def _drop_stale(out: Path, written: list[str], globs: tuple[str, ...]) -> None:
+    """Remove the figures of an earlier run into ``out`` that this run did not write (a map
+    no longer bounded, a loop of another design), so the folder shows one design only."""
+    for pattern in globs:
+        for old in out.glob(pattern):
+            if old.name not in written and old.is_file():
+                old.unlink()
+
+
 def run_check(args: argparse.Namespace) -> int:
     """``qftsynth mimo check``: the per-spec, per-element worst excess and the stability of
     the full MIMO loop; exit 0 pass, 1 fail."""
     from .._io import atomic_write_json
     from ..cli.common import print_table
+    from ..errors import InputError
     from .check import check_mimo
     from .design import load_mimo_design
     from .problem import load_mimo
 
     problem = load_mimo(args.problem)
     design = load_mimo_design(args.design)
+    if design.size != problem.size:
+        # the design file is what is wrong for this problem: the message names it
+        raise InputError(f"{design.size} channels for a {problem.size}×{problem.size} plant "
+                         f"({args.problem}); a diagonal controller has one channel per plant "
+                         "input", file=str(args.design), key="controller.diagonal")
     if design.problem and design.problem != problem.name:
         print(f"note: design was made for problem {design.problem!r}, checking against "
               f"{problem.name!r}", file=sys.stderr)
     cert = check_mimo(problem, design, points=args.points, random=args.plants,
                       seed=args.seed)
+    figures: list[str] = []
     if args.out:
-        from pathlib import Path
+        from .._io import OutputFolder
+        from .figures import write_mimo_figures
 
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "certificate.json", cert.to_json())
+        with OutputFolder(out) as tmp:
+            atomic_write_json(tmp / "certificate.json", cert.to_json())
+            names = [p.name for p in write_mimo_figures(
+                tmp, problem, design, certificate=cert, random=args.plants, seed=args.seed)]
+        # a check leaves a synthesis's loop charts alone: they belong to its design.json
+        _drop_stale(out, names, ("mimo_*.png",))
+        figures = [str(out / name) for name in names]
     if args.json:
-        print(json.dumps(cert.to_json(), sort_keys=True, default=str))
+        print(json.dumps(cert.to_json() | ({"figures": figures} if args.out else {}),
+                         sort_keys=True, default=str))
         return 0 if cert.passed else 1
     st = cert.stability
     print(f"problem {problem.name}  design {design.name or args.design}  "
@@ -61,6 +90,8 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"  unstable: {ex}")
     for note in cert.notes:
         print(f"note: {note}")
+    for f in figures:
+        print(f"wrote {f}")
     print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})"
                                              if args.out else ""))
     return 0 if cert.passed else 1
@@ -69,8 +100,6 @@ def run_check(args: argparse.Namespace) -> int:
 def run_synth(args: argparse.Namespace) -> int:
     """``qftsynth mimo synth``: joint and/or sequential design, certified by the MIMO
     checker; exit 0 certified, 3 not found (never 1: neither method proves infeasibility)."""
-    from pathlib import Path
-
     from .._io import atomic_write_json
     from ..errors import InputError, NotFoundError
     from .problem import load_mimo
@@ -104,17 +133,28 @@ def run_synth(args: argparse.Namespace) -> int:
                 print(f"  tried {t}")
         return 3
     cert = res.certificate
+    figures: list[str] = []
     if args.out:
+        from .._io import OutputFolder
+        from .figures import FIGURE_GLOBS, write_mimo_figures
+
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "design.json", res.design.to_json() | {"status": "feasible"})
-        atomic_write_json(out / "certificate.json", cert.to_json())
+        with OutputFolder(out) as tmp:
+            atomic_write_json(tmp / "design.json",
+                              res.design.to_json() | {"status": "feasible"})
+            atomic_write_json(tmp / "certificate.json", cert.to_json())
+            names = [p.name for p in write_mimo_figures(tmp, problem, res.design,
+                                                        certificate=cert, result=res)]
+        _drop_stale(out, names, FIGURE_GLOBS)
+        figures = [str(out / name) for name in names]
     summary = {"status": "feasible", "problem": problem.name, "time_s": round(res.elapsed, 3),
                "method": res.method, "polish": list(res.polish),
                "order": [i + 1 for i in res.order], "order_source": res.order_source,
                "attempts": list(res.attempts), "notes": list(res.notes),
                "hf_gain_db": [float(g) for g in res.hf_gains_db],
                "design": res.design.to_json(), "certificate": cert.to_json()}
+    if args.out:
+        summary["figures"] = figures
     if args.json:
         print(json.dumps(summary, sort_keys=True, default=str))
         return 0
@@ -146,6 +186,8 @@ def run_synth(args: argparse.Namespace) -> int:
         print(f"  note: {n}")
     if args.out:
         print(f"  wrote {Path(args.out) / 'design.json'} and certificate.json")
+        for f in figures:
+            print(f"  wrote {f}")
     return 0
 
 
@@ -166,7 +208,8 @@ def add_parser(subparsers) -> None:
     c.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1)")
     c.add_argument("design", help="MIMO design file (JSON, qftsynth-mimo-design/1)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
-    c.add_argument("--out", help="write certificate.json into DIR")
+    c.add_argument("--out", help="write certificate.json and the element figures of the "
+                   "bounded maps (mimo_S.png, ...) into DIR")
     c.add_argument("--points", type=int, help="frequencies of the dense grid")
     c.add_argument("--plants", type=int, help="random plant members checked")
     c.add_argument("--seed", type=int, help="seed of the checker's plant sample")
@@ -180,7 +223,9 @@ def add_parser(subparsers) -> None:
                     "Exit 0 certified, 2 bad input, 3 not found.")
     s.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1) with "
                    "[controller] structure and [frequencies] design")
-    s.add_argument("--out", help="write design.json and certificate.json into DIR")
+    s.add_argument("--out", help="write design.json, certificate.json, the element figures "
+                   "(mimo_S.png, ...) and, by the sequential method, the loops' Nichols charts "
+                   "(nichols_loop1.png, ...) into DIR")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--time-limit", type=positive_seconds, default=300.0,
                    help="seconds for all loops (default 300)")

@@ -131,6 +131,10 @@ class SequentialResult:
         decentralised start).
     polish : tuple of dict
         The joint polish's rounds when it ran (:class:`qftsynth.mimo.polish.PolishResult`).
+    loop_problems : tuple of Problem
+        The SISO problem (equivalent plants and bounds) each of ``loops`` was designed on,
+        in design order; empty when ``loops`` is.  Kept for the loops' Nichols charts
+        (:func:`qftsynth.mimo.figures.sequential_nichols`).
     """
 
     design: MimoDesign
@@ -143,6 +147,7 @@ class SequentialResult:
     notes: tuple[str, ...] = ()
     method: str = "sequential"
     polish: tuple[dict, ...] = ()
+    loop_problems: tuple = ()
 
     @property
     def hf_gains_db(self) -> tuple[float, ...]:
@@ -674,7 +679,8 @@ def _redesign(problem: MimoProblem, by_channel: dict, channel: int, members: lis
               deadline: float, seed: int, notes: list[str]):
     """Design ``channel`` again as the last loop, every other channel fixed: its row and
     column are then exact, the other elements restated by their sufficient bounds (or, when
-    those leave the loop no room, left to the MIMO checker)."""
+    those leave the loop no room, left to the MIMO checker).  Returns ``(result, SISO
+    problem)`` as :func:`_design_loop`."""
     n = problem.size
     perm = tuple([c for c in range(n) if c != channel] + [channel])
     omega, b_S, Ps, Gtf = _setup(problem, perm, members)
@@ -691,7 +697,9 @@ def _redesign(problem: MimoProblem, by_channel: dict, channel: int, members: lis
 def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[dict],
                  Ps, Gtf, ctrl_resp, omega, b_S, unproved: dict, notes: list[str],
                  folder: Path, *, deadline: float, seed: int):
-    """Loop ``k`` of ``perm``: its SISO problem, by the SISO engine."""
+    """Loop ``k`` of ``perm``: its SISO problem, by the SISO engine.  Returns ``(result,
+    SISO problem)``: the problem the returned result was designed on (a retry's, when the
+    first problem was not found)."""
     n = problem.size
     loop = _stage(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S, unproved, notes)
     siso = _siso_problem(problem, perm, k, loop, omega, folder)
@@ -711,14 +719,15 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
     # is the user's, and the MIMO check after the loops needs its share too
     budget = min(left, max(MIN_LOOP_BUDGET, left / share))
 
-    def _again(changed) -> object:
+    def _again(changed) -> tuple:
         # the loop once more, with what is left of the time shared with the later loops
         rest = deadline - time.monotonic()
-        return _run_loop(_siso_problem(problem, perm, k, changed, omega, folder), k, perm[k],
-                         seed, min(rest, max(MIN_LOOP_BUDGET, rest / (n - k))))
+        again = _siso_problem(problem, perm, k, changed, omega, folder)
+        return _run_loop(again, k, perm[k], seed,
+                         min(rest, max(MIN_LOOP_BUDGET, rest / (n - k)))), again
 
     try:
-        return _run_loop(siso, k, perm[k], seed, budget)
+        return _run_loop(siso, k, perm[k], seed, budget), siso
     except NotFoundError as err:
         if k < n - 1 and deadline - time.monotonic() >= MIN_LOOP_BUDGET:
             # without the later loops ideally closed: the equivalent plants of that
@@ -756,28 +765,31 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
                      f"rows ({err.reason}); designed without them, those elements left to "
                      "the MIMO checker")
         siso = _siso_problem(problem, perm, k, loop, omega, folder)
-        return _run_loop(siso, k, perm[k], seed, deadline - time.monotonic())
+        return _run_loop(siso, k, perm[k], seed, deadline - time.monotonic()), siso
 
 
 def _one_order(problem: MimoProblem, perm: tuple[int, ...], members: list[dict], *,
                deadline: float, seed: int, notes: list[str]):
-    """Design the loops in the order ``perm``; returns (design, loops)."""
+    """Design the loops in the order ``perm``; returns (design, loops, their SISO
+    problems)."""
     n = problem.size
     omega, b_S, Ps, Gtf = _setup(problem, perm, members)
     unproved: dict = {}
     loops: list = []
+    sisos: list = []
     ctrl_resp: list[np.ndarray] = []
     with tempfile.TemporaryDirectory(prefix="qftsynth-mimo-") as tmp:
         for k in range(n):
-            r = _design_loop(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
-                             unproved, notes, Path(tmp), deadline=deadline, seed=seed)
+            r, siso = _design_loop(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
+                                   unproved, notes, Path(tmp), deadline=deadline, seed=seed)
             loops.append(r)
+            sisos.append(siso)
             ck = _channel_tf(r)
             ctrl_resp.append(_tf_response(ck, omega))
             if k < n - 1:
                 Gtf = [_close_loop(G, 0, ck) for G in Gtf]
     by_channel = {perm[k]: loops[k] for k in range(n)}
-    return _design_of(problem, by_channel, perm), loops
+    return _design_of(problem, by_channel, perm), loops, sisos
 
 
 def _mimo_why(cert: MimoCertificate) -> str:
@@ -859,8 +871,8 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         for rnd in range(EXCHANGE_ROUNDS + 1):
             notes: list[str] = []
             try:
-                design, loops = _one_order(problem, perm, members, deadline=deadline,
-                                           seed=seed, notes=notes)
+                design, loops, sisos = _one_order(problem, perm, members, deadline=deadline,
+                                                  seed=seed, notes=notes)
             except NotFoundError as err:
                 attempts.append({"order": [c + 1 for c in perm], "outcome": "not_found",
                                  "reason": err.reason, "exchange_round": rnd})
@@ -876,6 +888,7 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
             # refinement (none when the check passed): the loop owning the worst element
             # designed again as the last one, the others fixed (its row and column then exact)
             by_channel = {perm[k]: loops[k] for k in range(problem.size)}
+            siso_of = {perm[k]: sisos[k] for k in range(problem.size)}
             for _ in range(REFINE_ROUNDS):
                 worst = cert.worst
                 if (worst is None or worst.met or cert.passed
@@ -888,26 +901,29 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
                                  "designed again with the others fixed",
                                  "exchange_round": rnd})
                 try:
-                    r = _redesign(problem, by_channel, channel, members, deadline=deadline,
-                                  seed=seed, notes=notes)
+                    r, siso = _redesign(problem, by_channel, channel, members,
+                                        deadline=deadline, seed=seed, notes=notes)
                 except NotFoundError as err:
                     notes.append(f"channel {channel + 1} designed again: {err.reason}")
                     break
                 by_channel[channel] = r
+                siso_of[channel] = siso
                 loops = [by_channel[c] for c in perm]
+                sisos = [siso_of[c] for c in perm]
                 design = _design_of(problem, by_channel, perm)
                 cert = check_mimo(problem, design, deadline=final)
             if cert.passed:
                 return SequentialResult(design=design, certificate=cert, loops=tuple(loops),
                                         order=perm, elapsed=time.monotonic() - t0,
                                         order_source=source, attempts=tuple(attempts),
-                                        notes=tuple(dict.fromkeys(notes)))
+                                        notes=tuple(dict.fromkeys(notes)),
+                                        loop_problems=tuple(sisos))
             worst = cert.worst
             w_db = worst.worst_excess_db if worst is not None and cert.stability.stable \
                 else math.inf
             if best is None or w_db < best_worst:
                 best, best_worst = design, w_db
-                best_of = (tuple(loops), perm, list(notes))
+                best_of = (tuple(loops), perm, list(notes), tuple(sisos))
             why = _mimo_why(cert)
             attempts.append({"order": [c + 1 for c in perm], "outcome": "mimo_check_failed",
                              "reason": why, "exchange_round": rnd})
@@ -930,13 +946,14 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         tried += pr.tried()
         if pr.passed:
             assert pr.design is not None and pr.certificate is not None
-            loops_b, perm_b, notes_b = best_of
+            loops_b, perm_b, notes_b, sisos_b = best_of
             return SequentialResult(design=pr.design, certificate=pr.certificate,
                                     loops=loops_b, order=perm_b,
                                     elapsed=time.monotonic() - t0, order_source=source,
                                     attempts=tuple(attempts),
                                     notes=tuple(dict.fromkeys(notes_b)),
-                                    method="sequential + joint polish", polish=rounds)
+                                    method="sequential + joint polish", polish=rounds,
+                                    loop_problems=sisos_b)
         last = f"{last}; joint polish of the best design: {pr.reason}"
         best = pr.design or best
     raise NotFoundError("sequential synthesis found no certified design; " + last,
