@@ -47,7 +47,7 @@ def test_scan_equals_rows_built_per_factor(name, problem):
     factors = np.linspace(-6.0, 6.0, 25)
     for margin in (0.0, 0.05):
         build = make_row_builder(problem, ds, margin_db=margin)
-        assert getattr(build, "scan", None) is not None, "this builder has a vectorised scan"
+        assert build.scannable, "this builder has a vectorised scan"
         for _ in range(3):
             num, den, _, _ = st.coefficients_scaled(lo + (hi - lo) * rng.random(lo.size))
             X, Y = np.polyval(num, s), np.polyval(den, s)
@@ -65,7 +65,7 @@ def test_builder_without_scan_falls_back_to_rows():
     assert problem.plant.kind == "disk"
     run = Exchange.begin(problem, backend="convex", budget=60)
     build = make_row_builder(problem, run.ds, margin_db=0.05, disk_worst=True)
-    assert getattr(build, "scan", None) is None
+    assert not build.scannable
     num, den = problem.controller.coefficients(problem.controller.representative())
     s = 1j * run.ds.omega
     X, Y = np.polyval(num, s), np.polyval(den, s)

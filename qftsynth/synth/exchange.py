@@ -35,7 +35,7 @@ from .formulation import (
 from .outline import MIN_MEMBERS, template_outline
 
 __all__ = ["DesignSet", "StabilityOracle", "MeasuredStability", "initial_frequencies",
-           "make_row_builder", "violations", "assemble_design", "ExchangeState"]
+           "make_row_builder", "RowBuilder", "violations", "assemble_design", "ExchangeState"]
 
 
 class StabilityOracle:
@@ -442,9 +442,72 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
                                      np.array(ends)]))
 
 
+@dataclass(frozen=True, eq=False)
+class RowBuilder:
+    """The rows (S1) of a problem's specs on a design set, as a function of the controller's
+    responses ``X = num(jω)``, ``Y = den(jω)`` (:func:`make_row_builder` makes it).
+
+    Most rows do not depend on the controller (``base``); a tracking spec's spread pairs pick
+    their extreme plants at the iterate (:func:`~.formulation.spread_rows`), and a disk set's
+    exact worst plant (``disks``) and robust-performance rows (``robust_performance``) are
+    written at it.  ``margin_db``, ``prefilter`` and ``disk_worst`` are the settings it was
+    made with, which a builder on another plant set repeats (the start screening's).
+    """
+
+    base: Rows
+    margin_db: float
+    prefilter: np.ndarray | None
+    disk_worst: bool
+    omega: np.ndarray
+    #: H(jω) of a sensor in the feedback path (None: H = 1)
+    sensor: np.ndarray | None = None
+    #: the distinct design plants, their P·H and their indices in the design set (the spread
+    #: pairs are chosen among them)
+    plants: np.ndarray | None = None
+    plants_h: np.ndarray | None = None
+    plant_index: np.ndarray | None = None
+    #: ``(spec index, spec, (k, R))`` of every tracking spec given as spread pairs
+    #: (:func:`~.formulation.spread_ratio`)
+    spreads: tuple = ()
+    disks: Callable[[np.ndarray, np.ndarray], Rows] | None = None
+    robust_performance: Callable[[np.ndarray, np.ndarray], Rows] | None = None
+
+    def __call__(self, X: np.ndarray, Y: np.ndarray) -> Rows:
+        if not self.spreads and self.disks is None and self.robust_performance is None:
+            return self.base
+        parts = [self.base]
+        if self.spreads:
+            assert self.plants is not None and self.plants_h is not None
+            with np.errstate(all="ignore"):
+                T = self.plants * X[None, :] / (Y[None, :] + self.plants_h * X[None, :])
+            parts += [_renumbered(spread_rows(s, j, self.plants, self.omega, T,
+                                              margin_db=self.margin_db, sensor=self.sensor,
+                                              ratio=r), self.plant_index)
+                      for j, s, r in self.spreads]
+        if self.disks is not None:
+            parts.append(self.disks(X, Y))
+        if self.robust_performance is not None:
+            parts.append(self.robust_performance(X, Y))
+        return concat_rows(parts)
+
+    @property
+    def scannable(self) -> bool:
+        """Whether :meth:`scan` applies: no rows written at the iterate's worst plant."""
+        return self.disks is None and self.robust_performance is None
+
+    def scan(self, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """The largest row excess (dB) for ``(λ·X, Y)``, for every λ of ``lam`` at once (only
+        when :attr:`scannable`): the same values as ``excess_db(self(λX, Y), λX, Y).max()``."""
+        worst = _static_scan(self.base, X, Y, lam)
+        for _, _, (k, R) in self.spreads:
+            assert self.plants is not None
+            worst = np.maximum(worst, _spread_scan(self.plants, self.sensor, k, R, X, Y, lam))
+        return worst
+
+
 def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
                      prefilter: np.ndarray | None = None, specs=None,
-                     disk_worst: bool = False) -> Callable[[np.ndarray, np.ndarray], Rows]:
+                     disk_worst: bool = False) -> RowBuilder:
     """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed.
 
     With ``disk_worst`` a disk set's rows include, beside its boundary points, the worst plant
@@ -484,50 +547,19 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter,
                                  F_known=F_known, sensor=H, single_disk=disk_worst)
     rp_rows = _robust_performance_builder(problem, rp, ds, keep, margin_db=margin_db, sensor=H)
-    if not spread and disks is None and rp_rows is None:
-        def build_static(X: np.ndarray, Y: np.ndarray) -> Rows:
-            return base
-
-        def scan_static(X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
-            return _static_scan(base, X, Y, lam)
-
-        build_static.margin_db, build_static.prefilter = margin_db, prefilter
-        build_static.disk_worst = disk_worst
-        build_static.scan = scan_static
-        return build_static
-
-    PH = P if H is None else P * H[None, :]
+    settings = dict(margin_db=margin_db, prefilter=prefilter, disk_worst=disk_worst,
+                    omega=omega, sensor=H, disks=disks, robust_performance=rp_rows)
+    if not spread:
+        return RowBuilder(base, **settings)
     # the spread's extreme plants are chosen among distinct members: a repeated extreme
     # would repeat its pair rows
     d_idx = np.flatnonzero(distinct)
-    Pd, PHd = P[d_idx], PH[d_idx]
+    PH = P if H is None else P * H[None, :]
     # the band and allowed spread of each tracking spec do not depend on the controller
     ratios = [(j, s, spread_ratio(s, omega, margin_db=margin_db)) for j, s in spread]
-    ratios = [(j, s, r) for j, s, r in ratios if r is not None]
-
-    def build(X: np.ndarray, Y: np.ndarray) -> Rows:
-        with np.errstate(all="ignore"):
-            T = Pd * X[None, :] / (Y[None, :] + PHd * X[None, :])
-        parts = [base] + [_renumbered(spread_rows(s, j, Pd, omega, T, margin_db=margin_db,
-                                                  sensor=H, ratio=r), d_idx)
-                          for j, s, r in ratios]
-        if disks is not None:
-            parts.append(disks(X, Y))
-        if rp_rows is not None:
-            parts.append(rp_rows(X, Y))
-        return concat_rows(parts)
-
-    build.margin_db, build.prefilter = margin_db, prefilter
-    build.disk_worst = disk_worst
-    if disks is None and rp_rows is None:
-        def scan(X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
-            worst = _static_scan(base, X, Y, lam)
-            for _, _, (k, R) in ratios:
-                worst = np.maximum(worst, _spread_scan(Pd, H, k, R, X, Y, lam))
-            return worst
-
-        build.scan = scan
-    return build
+    return RowBuilder(base, plants=P[d_idx], plants_h=PH[d_idx], plant_index=d_idx,
+                      spreads=tuple((j, s, r) for j, s, r in ratios if r is not None),
+                      **settings)
 
 
 #: entries of the (gain factors × rows) arrays a gain scan forms at once
@@ -544,9 +576,8 @@ def gain_scan(build_rows, X: np.ndarray, Y: np.ndarray, factors) -> np.ndarray:
     as building and evaluating the rows factor by factor, which any other builder does.
     """
     factors = np.asarray(factors, float)
-    scan = getattr(build_rows, "scan", None)
-    if scan is not None:
-        return scan(X, Y, np.exp(factors))
+    if isinstance(build_rows, RowBuilder) and build_rows.scannable:
+        return build_rows.scan(X, Y, np.exp(factors))
     out = np.empty(factors.size)
     for i, f in enumerate(factors):
         Xf = X * math.exp(f)

@@ -20,7 +20,7 @@ from ..errors import SolverError
 from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
 from .convex import ScpResult, ScpSettings, scp
-from .exchange import DesignSet, ExchangeState, heuristic_starts, make_row_builder
+from .exchange import DesignSet, ExchangeState, RowBuilder, heuristic_starts, make_row_builder
 from .formulation import evaluate_controller
 
 __all__ = ["Backend", "StageResult", "stage_result", "convex_stage", "better",
@@ -275,8 +275,10 @@ def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
         return rows_fn
     sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
     light = SimpleNamespace(P=ds.P[sub], omega=ds.omega, members=ds.members[sub])
-    return make_row_builder(problem, light, margin_db=getattr(rows_fn, "margin_db", MARGIN_DB),
-                            prefilter=getattr(rows_fn, "prefilter", None))
+    if isinstance(rows_fn, RowBuilder):
+        return make_row_builder(problem, light, margin_db=rows_fn.margin_db,
+                                prefilter=rows_fn.prefilter)
+    return make_row_builder(problem, light, margin_db=MARGIN_DB)
 
 
 def better(a: ScpResult, b: ScpResult) -> bool:
