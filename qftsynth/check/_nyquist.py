@@ -242,13 +242,19 @@ NYQUIST_POINTS = 20000
 
 def _nyquist_span(m: RationalModel, ctl: ControllerRoots) -> tuple[float, float, int, int]:
     """(ω_lo, ω_hi, open-loop RHP poles, integrators) of the loop of member ``m``: four
-    decades below the slowest pole and above the fastest root or 1/delay."""
+    decades below the slowest root (pole or zero, off the origin) and above the fastest root
+    or 1/delay.
+
+    The winding count needs the loop in its low-frequency asymptote ``K/s^k`` at ω_lo: below
+    every pole *and* zero.  A slow zero (a PID's integral gain near zero puts one at ki/kp)
+    below the slowest pole would otherwise leave the grid starting where the phase still has
+    to turn by up to 90° per such zero, a count off by a half or a whole turn."""
     p_rhp, p_origin = _rhp_and_origin(m.num, m.den)
     poles = np.concatenate([scaled_roots(m.den), ctl.poles])
-    nz = np.abs(poles[np.abs(poles) > 1e-9])
-    lo = (nz.min() if nz.size else 1.0) * 1e-4
     zeros = np.concatenate([scaled_roots(m.num), ctl.zeros])
     allr = np.abs(np.concatenate([poles, zeros]))
+    nz = allr[allr > 1e-9]
+    lo = (nz.min() if nz.size else 1.0) * 1e-4
     allr = allr[allr > 0]
     hi = max(allr.max() if allr.size else 1.0, 1.0 / max(m.delay, 1e-12) if m.delay else 1.0)
     return lo, hi * 1e4, p_rhp + ctl.rhp, p_origin + ctl.origin

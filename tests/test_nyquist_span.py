@@ -1,0 +1,63 @@
+"""The Nyquist count of a delayed loop starts below every pole *and* zero of the loop.
+
+A PID whose integral gain is near its lower limit has a zero at ki/kp far below the plant's
+poles; a grid that starts four decades below the slowest pole only begins where the loop is
+not yet in its K/s² asymptote, and the winding count came out half a turn off (a stable loop
+reported unstable).  The reference here is python-control: the closed-loop poles of the loop
+with a high-order Padé approximation of the delay.
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from qftsynth.check import check_design
+from qftsynth.design import design_from_dict
+from qftsynth.problem import problem_from_dict
+
+PLANT = {"k": 5.0, "tau": 0.05, "b": 20.0, "c": 60.0, "td": 0.0033333}
+
+
+def _problem() -> object:
+    return problem_from_dict({
+        "format": "qftsynth-problem/1", "name": "slow-zero-delay",
+        "plant": {"expr": "k*exp(-td*s)/(s*(tau*s + 1)*(s/b + 1)*(s/c + 1))",
+                  "params": dict(PLANT)},
+        "frequencies": {"design": [0.1, 1, 10, 100]},
+        "spec": [{"kind": "stability", "bound": 1.3}],
+    })
+
+
+def _design(num: list[float], den: list[float]) -> object:
+    return design_from_dict({"format": "qftsynth-design/1", "name": "pid",
+                             "controller": {"num": num, "den": den}})
+
+
+def _pade_stable(num: list[float], den: list[float]) -> bool:
+    k, tau, b, c, td = (PLANT[x] for x in ("k", "tau", "b", "c", "td"))
+    s = control.tf("s")
+    P = k / (s * (tau * s + 1) * (s / b + 1) * (s / c + 1))
+    pn, pd = control.pade(td, 10)
+    L = P * control.tf(pn, pd) * control.tf(num, den)
+    return bool(np.all(control.feedback(L, 1).poles().real < 0))
+
+
+@pytest.mark.parametrize("num,den", [
+    # kd·s² + kp·s + ki over s(s + 50), ki = 0.001·50: a zero at about -0.0012 rad/s
+    ([5.16, 40.501, 0.05], [1.0, 50.0, 0.0]),
+    # the same with a usual integral gain (zero near -0.6 rad/s)
+    ([5.16, 40.501, 25.0], [1.0, 50.0, 0.0]),
+    # ten times the gain: unstable (the count must still see it)
+    ([51.6, 405.01, 0.5], [1.0, 50.0, 0.0]),
+])
+def test_delayed_loop_verdict_agrees_with_pade_poles(num, den):
+    cert = check_design(_problem(), _design(num, den))
+    assert cert.stable == _pade_stable(num, den)
+
+
+def test_the_slow_zero_case_is_stable():
+    # the case that was reported unstable
+    assert _pade_stable([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])
+    assert check_design(_problem(), _design([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])).stable
