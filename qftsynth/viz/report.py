@@ -254,11 +254,13 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
                  else f"{r.at_omega:.4g}")
         rows.append([r.name, excess, where, r.at_plant,
                      ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
-    verdict = "stable" if cert.stable else f"UNSTABLE for {cert.unstable_plants} plants"
+    n_bad = cert.unstable_plants
+    plants = "1 plant" if n_bad == 1 else f"{n_bad} plants"
+    verdict = "stable" if cert.stable else f"UNSTABLE for {plants}"
     if cert.stability_caveat:
         # measured plants: a count on finite data, not a proof (the caveat says what is missing)
         verdict = ("stable by the Nyquist count on the data (not proved)" if cert.stable else
-                   f"NOT CERTIFIED for {cert.unstable_plants} plants")
+                   f"NOT CERTIFIED for {plants}")
     # (a sample may hold a member twice: a random point snapped onto a vertex); "; " because a
     # member's own label is "k=1, tau=5"
     examples = list(dict.fromkeys(cert.unstable_examples))[:3]
