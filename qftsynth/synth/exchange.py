@@ -28,6 +28,7 @@ from .formulation import (
     excess_db,
     member_disk_rows,
     robust_performance_rows,
+    row_excess_db,
     spec_rows,
     spread_ratio,
     spread_rows,
@@ -585,15 +586,6 @@ def gain_scan(build_rows, X: np.ndarray, Y: np.ndarray, factors) -> np.ndarray:
     return out
 
 
-def _row_excess(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
-                lower: np.ndarray | bool) -> np.ndarray:
-    """:func:`~.formulation.excess_db` of rows whose N and D are already evaluated."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(bound * np.abs(D) + 1e-300))
-    r = np.where(lower, -r, r)
-    return np.where(np.isfinite(r), r, np.inf)
-
-
 def _static_scan(rows: Rows, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
     """Largest excess of the fixed ``rows`` for ``(λ·X, Y)``, for every λ of ``lam``."""
     worst = np.full(lam.size, -np.inf)
@@ -604,7 +596,7 @@ def _static_scan(rows: Rows, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> n
         y = Y[f][None, :]
         N = rows.nx[a:a + step] * x + rows.ny[a:a + step] * y
         D = rows.dx[a:a + step] * x + rows.dy[a:a + step] * y
-        r = _row_excess(N, D, rows.bound[a:a + step], rows.lower[a:a + step])
+        r = row_excess_db(N, D, rows.bound[a:a + step], rows.lower[a:a + step])
         worst = np.maximum(worst, r.max(axis=1))
     return worst
 
@@ -632,7 +624,7 @@ def _spread_scan(P: np.ndarray, H: np.ndarray | None, k: np.ndarray, R: np.ndarr
         w = R[None, :] * np.abs(Pj) / np.abs(Pi)
         N = (Pj * h) * x + Yk[None, :]
         D = (Pi * h) * x + Yk[None, :]
-        worst[a:a + step] = _row_excess(N, D, w, False).max(axis=1)
+        worst[a:a + step] = row_excess_db(N, D, w, False).max(axis=1)
     return worst
 
 

@@ -596,9 +596,16 @@ def evaluate_rows(rows: Rows, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray,
 def excess_db(rows: Rows, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Excess of every row in dB (<= 0 met), from (S1)."""
     N, D = evaluate_rows(rows, X, Y)
+    return row_excess_db(N, D, rows.bound, rows.lower)
+
+
+def row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
+                  lower: np.ndarray | bool) -> np.ndarray:
+    """:func:`excess_db` of rows whose N and D are evaluated already (any broadcastable
+    shapes: the gain scan evaluates many gains at once)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(rows.bound * np.abs(D) + 1e-300))
-    r = np.where(rows.lower, -r, r)
+        r = 20 * (np.log10(np.abs(N) + 1e-300) - np.log10(bound * np.abs(D) + 1e-300))
+    r = np.where(lower, -r, r)
     return np.where(np.isfinite(r), r, np.inf)
 
 
