@@ -61,3 +61,35 @@ def test_the_slow_zero_case_is_stable():
     # the case that was reported unstable
     assert _pade_stable([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])
     assert check_design(_problem(), _design([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])).stable
+
+
+RESONANT = {"k": 1.0, "wn": 100.0, "z": 0.0005, "td": 0.001}
+
+
+def _resonant_problem() -> object:
+    return problem_from_dict({
+        "format": "qftsynth-problem/1", "name": "resonance-delay",
+        "plant": {"expr": "k*exp(-td*s)/(s*(s^2/wn^2 + 2*z*s/wn + 1))",
+                  "params": dict(RESONANT)},
+        "frequencies": {"design": [0.1, 1, 10, 100]},
+        "spec": [{"kind": "stability", "bound": 1.3}],
+    })
+
+
+def _resonant_pade_stable(num: list[float], den: list[float]) -> bool:
+    k, wn, z, td = (RESONANT[x] for x in ("k", "wn", "z", "td"))
+    s = control.tf("s")
+    P = k / (s * (s**2 / wn**2 + 2 * z * s / wn + 1))
+    pn, pd = control.pade(td, 10)
+    L = P * control.tf(pn, pd) * control.tf(num, den)
+    return bool(np.all(control.feedback(L, 1).poles().real < 0))
+
+
+@pytest.mark.parametrize("g", [0.0912, 0.103, 0.130, 0.146])
+@pytest.mark.parametrize("ki", [1e-6, 1e-3])
+def test_a_resonance_narrower_than_the_log_grid_is_not_missed(g, ki):
+    # damping 0.0005: the resonance (relative width 2ζ = 0.001) is narrower than the log
+    # grid's step once a slow PI zero widens the span; its circle around −1 must be seen
+    num, den = [g, g * ki], [1.0, 0.0]
+    cert = check_design(_resonant_problem(), _design(num, den))
+    assert cert.stable == _resonant_pade_stable(num, den)

@@ -239,6 +239,9 @@ class ControllerRoots:
 NYQUIST_POINTS = 20000
 """Points of a member's own Nyquist grid (log-spaced over its span, :func:`_nyquist_span`)."""
 
+NYQUIST_PER_DECADE = 2000
+"""The least density of a Nyquist grid (points per decade), whatever the span's width."""
+
 
 def _nyquist_span(m: RationalModel, ctl: ControllerRoots) -> tuple[float, float, int, int]:
     """(ω_lo, ω_hi, open-loop RHP poles, integrators) of the loop of member ``m``: four
@@ -264,7 +267,9 @@ def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden,
                     ctl: ControllerRoots | None = None) -> bool:
     ctl = ctl or ControllerRoots.of(cnum, cden)
     lo, hi, rhp, integ = _nyquist_span(m, ctl)
-    w = np.logspace(math.log10(lo), math.log10(hi), NYQUIST_POINTS)
+    n = max(NYQUIST_POINTS, int(math.ceil(NYQUIST_PER_DECADE * math.log10(hi / lo))) + 1)
+    w = np.union1d(np.logspace(math.log10(lo), math.log10(hi), n),
+                   _resonance_points(m, ctl, lo, hi))
     L = resp_fn(w) * np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
     # high frequency with delay: |L| must be small where the phase spins
     z = nyquist_unstable_count(L, w, open_rhp=rhp, integrators=integ)
@@ -283,7 +288,10 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
     spans = [_nyquist_span(models[i], ctl) for i in members]
     lo = min(s[0] for s in spans)
     hi = max(s[1] for s in spans)
-    per_decade = max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans)
+    # never sparser than NYQUIST_PER_DECADE: a span widened by a slow zero keeps the density
+    # that the jump test and the crossings need
+    per_decade = max(NYQUIST_PER_DECADE,
+                     max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans))
     w = np.logspace(math.log10(lo), math.log10(hi),
                     int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
     with np.errstate(all="ignore"):
@@ -294,15 +302,56 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
     bad = []
     for start in range(0, len(members), block):
         idx = members[start:start + block]
-        P = sample.response(w, np.array(idx))
-        g = 1.0 + P * C[None, :]
+        # the block's lightly damped roots get points of their own: a log grid's relative
+        # step can be wider than a resonance, whose circle around −1 it would then miss
+        extra = [_resonance_points(models[i], ctl, *spans[start + row][:2])
+                 for row, i in enumerate(idx)]
+        wb = np.union1d(w, np.concatenate(extra)) if any(e.size for e in extra) else w
+        Cb = C
+        if wb is not w:
+            with np.errstate(all="ignore"):
+                Cb = np.polyval(cnum, 1j * wb) / np.polyval(cden, 1j * wb)
+            Hb = sensor_at(sensor, wb)
+            if Hb is not None:
+                Cb = Cb * Hb
+        P = sample.response(wb, np.array(idx))
+        g = 1.0 + P * Cb[None, :]
         for row, i in enumerate(idx):
             s_lo, s_hi, rhp, integ = spans[start + row]
             # each member's test on its own span of the common grid
-            k0 = max(int(np.searchsorted(w, s_lo, side="right")) - 1, 0)
-            k1 = min(int(np.searchsorted(w, s_hi, side="left")) + 1, w.size)
-            z = nyquist_unstable_count(g[row, k0:k1] - 1.0, w[k0:k1], open_rhp=rhp,
+            k0 = max(int(np.searchsorted(wb, s_lo, side="right")) - 1, 0)
+            k1 = min(int(np.searchsorted(wb, s_hi, side="left")) + 1, wb.size)
+            z = nyquist_unstable_count(g[row, k0:k1] - 1.0, wb[k0:k1], open_rhp=rhp,
                                        integrators=integ)
             if not (np.isfinite(z) and abs(z) < 0.25):
                 bad.append(i)
     return bad
+
+
+#: roots of the loop with a damping ratio below this get a local Nyquist grid
+#: (:func:`_resonance_points`)
+RESONANCE_DAMPING = 0.05
+#: points of the local grid of one lightly damped root
+RESONANCE_POINTS = 200
+
+
+def _resonance_points(m: RationalModel, ctl: ControllerRoots, lo: float,
+                      hi: float) -> np.ndarray:
+    """Frequencies around every lightly damped pole and zero of the loop of ``m`` (damping
+    ratio below :data:`RESONANCE_DAMPING`, resonance inside ``[lo, hi]``).
+
+    Near a root ``-σ + jω_d`` the loop's phase turns by about π within ``ω_d ± σ``; the
+    points ``ω_d + σ·sinh(t)`` are densest there and reach ``±5 %`` of ``ω_d``, where the
+    log grid's step is small against the distance to the root."""
+    roots = np.concatenate([scaled_roots(m.den), scaled_roots(m.num), ctl.poles, ctl.zeros])
+    roots = roots[roots.imag > 0]
+    wn = np.abs(roots)
+    keep = (np.abs(roots.real) < RESONANCE_DAMPING * wn) & (wn >= lo) & (wn <= hi)
+    out = []
+    for r in roots[keep]:
+        wd = float(r.imag)
+        sigma = max(abs(float(r.real)), 1e-12 * wd)
+        t = np.linspace(-1.0, 1.0, RESONANCE_POINTS) * math.asinh(0.05 * wd / sigma)
+        pts = wd + sigma * np.sinh(t)
+        out.append(pts[pts > 0])
+    return np.concatenate(out) if out else np.empty(0)
