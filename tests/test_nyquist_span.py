@@ -18,13 +18,15 @@ from qftsynth.design import design_from_dict
 from qftsynth.problem import problem_from_dict
 
 PLANT = {"k": 5.0, "tau": 0.05, "b": 20.0, "c": 60.0, "td": 0.0033333}
+SLOW_ZERO = "k*exp(-td*s)/(s*(tau*s + 1)*(s/b + 1)*(s/c + 1))"
+RESONANT = {"k": 1.0, "wn": 100.0, "z": 0.0005, "td": 0.001}
+RESONANCE = "k*exp(-td*s)/(s*(s^2/wn^2 + 2*z*s/wn + 1))"
 
 
-def _problem() -> object:
+def _problem(expr: str = SLOW_ZERO, params: dict = PLANT) -> object:
     return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "slow-zero-delay",
-        "plant": {"expr": "k*exp(-td*s)/(s*(tau*s + 1)*(s/b + 1)*(s/c + 1))",
-                  "params": dict(PLANT)},
+        "format": "qftsynth-problem/1", "name": "delayed-loop",
+        "plant": {"expr": expr, "params": dict(params)},
         "frequencies": {"design": [0.1, 1, 10, 100]},
         "spec": [{"kind": "stability", "bound": 1.3}],
     })
@@ -35,12 +37,15 @@ def _design(num: list[float], den: list[float]) -> object:
                              "controller": {"num": num, "den": den}})
 
 
-def _pade_stable(num: list[float], den: list[float]) -> bool:
-    k, tau, b, c, td = (PLANT[x] for x in ("k", "tau", "b", "c", "td"))
+def _pade_stable(num: list[float], den: list[float], rational=None,
+                 td: float = PLANT["td"]) -> bool:
+    """Closed-loop stability of rational(s)·e^(−td·s)·C with a tenth-order Padé delay."""
     s = control.tf("s")
-    P = k / (s * (tau * s + 1) * (s / b + 1) * (s / c + 1))
+    if rational is None:
+        k, tau, b, c = (PLANT[x] for x in ("k", "tau", "b", "c"))
+        rational = k / (s * (tau * s + 1) * (s / b + 1) * (s / c + 1))
     pn, pd = control.pade(td, 10)
-    L = P * control.tf(pn, pd) * control.tf(num, den)
+    L = rational * control.tf(pn, pd) * control.tf(num, den)
     return bool(np.all(control.feedback(L, 1).poles().real < 0))
 
 
@@ -63,26 +68,12 @@ def test_the_slow_zero_case_is_stable():
     assert check_design(_problem(), _design([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])).stable
 
 
-RESONANT = {"k": 1.0, "wn": 100.0, "z": 0.0005, "td": 0.001}
-
-
-def _resonant_problem() -> object:
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "resonance-delay",
-        "plant": {"expr": "k*exp(-td*s)/(s*(s^2/wn^2 + 2*z*s/wn + 1))",
-                  "params": dict(RESONANT)},
-        "frequencies": {"design": [0.1, 1, 10, 100]},
-        "spec": [{"kind": "stability", "bound": 1.3}],
-    })
-
 
 def _resonant_pade_stable(num: list[float], den: list[float]) -> bool:
-    k, wn, z, td = (RESONANT[x] for x in ("k", "wn", "z", "td"))
+    k, wn, z = (RESONANT[x] for x in ("k", "wn", "z"))
     s = control.tf("s")
-    P = k / (s * (s**2 / wn**2 + 2 * z * s / wn + 1))
-    pn, pd = control.pade(td, 10)
-    L = P * control.tf(pn, pd) * control.tf(num, den)
-    return bool(np.all(control.feedback(L, 1).poles().real < 0))
+    return _pade_stable(num, den, k / (s * (s**2 / wn**2 + 2 * z * s / wn + 1)),
+                        td=RESONANT["td"])
 
 
 @pytest.mark.parametrize("g", [0.0912, 0.103, 0.130, 0.146])
@@ -91,5 +82,5 @@ def test_a_resonance_narrower_than_the_log_grid_is_not_missed(g, ki):
     # damping 0.0005: the resonance (relative width 2ζ = 0.001) is narrower than the log
     # grid's step once a slow PI zero widens the span; its circle around −1 must be seen
     num, den = [g, g * ki], [1.0, 0.0]
-    cert = check_design(_resonant_problem(), _design(num, den))
+    cert = check_design(_problem(RESONANCE, RESONANT), _design(num, den))
     assert cert.stable == _resonant_pade_stable(num, den)
