@@ -562,6 +562,137 @@ def _poly_pow(p: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+# the same arithmetic on many members at once: one row of coefficients per member.  Every
+# operation is the one the single-member functions above apply, in the same order (np.convolve
+# sums over the longer factor's index, ascending), so a member's coefficients come out as
+# they would one by one.  A member whose polynomials lose a leading coefficient where the
+# others keep theirs (a parameter value cancelling it), or that fails a check, is marked in
+# ``bad`` and left to the single-member path, which trims it or raises the error it always did.
+
+
+def _trim_rows(p: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Drop the leading columns that are zero in every row (all zero: one zero column); rows
+    that still lead with a zero are marked ``bad``."""
+    nz = np.flatnonzero(np.any(p != 0.0, axis=0))
+    if nz.size == 0:
+        return np.zeros((p.shape[0], 1))
+    p = p[:, nz[0]:]
+    if p.shape[1] > 1:
+        bad |= p[:, 0] == 0.0
+    return p
+
+
+#: the shorter factor's length up to which :func:`polymul_rows` sums as ``np.convolve`` does
+#: (beyond it, np.convolve's dot product may accumulate in blocks: the rows are convolved one
+#: by one there)
+_ROW_CONVOLVE = 8
+
+
+def polymul_rows(a: np.ndarray, b: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """:func:`polymul` of each row of ``a`` (shape (m, ka)) with the same row of ``b``.
+
+    Leading columns zero in every row are dropped first; a row that still leads with a zero
+    (its own product would be shorter) is marked in ``bad`` for the caller to redo alone.
+    The other rows equal :func:`polymul` of that row, to the bit.
+    """
+    a, b = _trim_rows(a, bad), _trim_rows(b, bad)
+    if b.shape[1] > a.shape[1]:
+        a, b = b, a
+    ka, kb = a.shape[1], b.shape[1]
+    if kb > _ROW_CONVOLVE:
+        return np.array([np.convolve(x, y) for x, y in zip(a, b)]).reshape(a.shape[0], -1)
+    out = np.zeros((a.shape[0], ka + kb - 1))
+    for i in range(ka):
+        out[:, i:i + kb] += a[:, i:i + 1] * b
+    return out
+
+
+def polyadd_rows(a: np.ndarray, b: np.ndarray, sign: float = 1.0) -> np.ndarray:
+    """``np.polyadd`` (``sign`` -1: ``np.polysub``) of each row of ``a`` with the same row of
+    ``b``: the shorter padded in front."""
+    width = max(a.shape[1], b.shape[1])
+    a = np.pad(a, ((0, 0), (width - a.shape[1], 0)))
+    b = np.pad(b, ((0, 0), (width - b.shape[1], 0)))
+    return a + b if sign > 0 else a - b
+
+
+def _rat_rows(node: _Node, env: Mapping[str, np.ndarray], m: int, text: str,
+              bad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_rat` for ``m`` members: (num, den) of shape (m, k) and the delays, shape (m,)."""
+    one, nodelay = np.ones((m, 1)), np.zeros(m)
+    if isinstance(node, _Num):
+        return np.full((m, 1), node.value), one, nodelay
+    if isinstance(node, _Name):
+        if node.name == "s":
+            return np.tile([1.0, 0.0], (m, 1)), one, nodelay
+        return env[node.name].reshape(m, 1), one, nodelay
+    if isinstance(node, _Unary):
+        n, d, t = _rat_rows(node.arg, env, m, text, bad)
+        return (-n if node.op == "-" else n), d, t
+    if isinstance(node, _Exp):
+        n, d, _ = _rat_rows(node.arg, env, m, text, bad)
+        n, d = _trim_rows(n, bad), _trim_rows(d, bad)
+        ok = np.all(d[:, :-1] == 0.0, axis=1) & np.all(n[:, :-2] == 0.0, axis=1)
+        lin = n[:, -2] if n.shape[1] >= 2 else np.zeros(m)
+        ok &= ~((lin != 0.0) & (n[:, -1] != 0.0))
+        slope = np.where(lin != 0.0, lin / d[:, -1], 0.0)
+        ok &= np.isfinite(slope) & ~(slope > 0)
+        bad |= ~ok
+        return one, one, np.where(ok, -slope, 0.0)
+    if node.op == "^":
+        e = _const_value(node.right)
+        n, d, _ = _rat_rows(node.left, env, m, text, bad)
+        if e is None or e != round(e):
+            if _has_s(node.left):
+                raise ExpressionError("non-integer power of an s-dependent base", text,
+                                      node.pos)
+            return _real_power_rows(node, n, d, env, m, bad), one, nodelay
+        k = int(e)
+        if k < 0:
+            n, d, k = d, n, -k
+        return _poly_pow_rows(n, k, bad), _poly_pow_rows(d, k, bad), nodelay
+    n1, d1, t1 = _rat_rows(node.left, env, m, text, bad)
+    n2, d2, t2 = _rat_rows(node.right, env, m, text, bad)
+    if node.op in "+-":
+        sign = 1.0 if node.op == "+" else -1.0
+        out = (polyadd_rows(polymul_rows(n1, d2, bad), polymul_rows(n2, d1, bad), sign),
+               polymul_rows(d1, d2, bad), nodelay)
+    elif node.op == "*":
+        out = polymul_rows(n1, n2, bad), polymul_rows(d1, d2, bad), t1 + t2
+    else:
+        out = polymul_rows(n1, d2, bad), polymul_rows(d1, n2, bad), t1 - t2
+    if out[0].shape[1] - 1 > MAX_DEGREE or out[1].shape[1] - 1 > MAX_DEGREE:
+        raise OverflowError
+    return out
+
+
+def _real_power_rows(node: _Bin, n: np.ndarray, d: np.ndarray, env: Mapping[str, np.ndarray],
+                     m: int, bad: np.ndarray) -> np.ndarray:
+    """A non-integer power of an s-free base, member by member with Python floats as in
+    :func:`_rat` (rare: a parameter under a root)."""
+    out = np.zeros((m, 1))
+    for r in range(m):
+        row_env = {k: float(v[r]) for k, v in env.items()}
+        try:
+            v = float(n[r, -1] / d[r, -1]) ** float(_eval(node.right, None, row_env))
+        except (OverflowError, ZeroDivisionError):
+            v = None
+        if isinstance(v, float):
+            out[r, 0] = v
+        else:
+            bad[r] = True
+    return out
+
+
+def _poly_pow_rows(p: np.ndarray, k: int, bad: np.ndarray) -> np.ndarray:
+    out = np.ones((p.shape[0], 1))
+    for _ in range(k):
+        out = polymul_rows(out, p, bad)
+        if out.shape[1] - 1 > MAX_DEGREE:
+            raise OverflowError
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # public object
 
@@ -676,6 +807,54 @@ class Expression:
             raise ExpressionError("denominator is identically zero", self.text)
         scale = den[0]
         return num / scale, den / scale, float(delay)
+
+    def rational_many(self, params: Mapping[str, object], count: int
+                      ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """:meth:`rational` of ``count`` members at once (a sampled parameter box).
+
+        Parameters
+        ----------
+        params : mapping of str to float or ndarray
+            Values for every parameter: arrays of shape ``(count,)``, or scalars shared by all.
+        count : int
+            Number of members.
+
+        Returns
+        -------
+        list of (num, den, delay)
+            Per member, exactly what :meth:`rational` returns for its values: the members are
+            computed together, row by row, and a member the common computation cannot follow
+            (a coefficient that vanishes for its values only, a value that fails a check) is
+            computed alone, so it is trimmed or raises as it would there.
+
+        Raises
+        ------
+        ExpressionError
+            As :meth:`rational`, for the first member that fails.
+        """
+        env = self._env(params)
+        m = int(count)
+        values = {k: np.broadcast_to(np.asarray(v, dtype=float), (m,)).copy()
+                  for k, v in env.items() if k in self.parameters}
+        bad = np.zeros(m, dtype=bool)
+        try:
+            with np.errstate(all="ignore"):
+                num, den, delay = _rat_rows(self._tree, values, m, self.text, bad)
+                num, den = _trim_rows(num, bad), _trim_rows(den, bad)
+                bad |= ~np.all(np.isfinite(num), axis=1) | ~np.all(np.isfinite(den), axis=1)
+                if den.shape[1] == 1:
+                    bad |= den[:, 0] == 0.0
+                scale = den[:, :1]
+                num, den = num / scale, den / scale
+        except OverflowError:
+            bad[:] = True
+        out = []
+        for r in range(m):
+            if bad[r]:
+                out.append(self.rational({k: v[r] for k, v in values.items()}))
+            else:
+                out.append((num[r].copy(), den[r].copy(), float(delay[r])))
+        return out
 
     def factors(self, params: Mapping[str, float] | None = None
                 ) -> list[tuple[np.ndarray, np.ndarray]]:

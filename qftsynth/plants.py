@@ -704,17 +704,11 @@ class PlantSet:
     def member_rationals(self, idx: Sequence[int]) -> list[RationalModel]:
         """Coefficient-only rational models of the members ``idx`` — of a parametric set
         without converting the whole sample (the design set adds a few checker members)."""
-        values = self.parameter_values()
-        if values is not None:
-            names, pts = values
+        if self.kind == "parametric" and "sampling" not in self._source:
             src = self._source
-            out = []
-            for i in idx:
-                env = dict(src["fixed"])
-                env.update(zip(names, pts[i].tolist()))
-                num, den, delay = src["expr"].rational(env)
-                out.append(RationalModel(num, den, delay, dt=src.get("discrete_dt")))
-            return out
+            points = src["points"][np.asarray(idx, dtype=int)]
+            return [RationalModel(num, den, delay, dt=src.get("discrete_dt"))
+                    for num, den, delay in _member_coefficients(src, points)]
         models = self.rational_models()
         return [models[i] for i in idx]
 
@@ -737,12 +731,10 @@ class PlantSet:
         if self.kind == "models":
             return list(src["rationals"])
         if self.kind == "parametric":
-            out = []
-            for row in src["points"]:
-                env = dict(src["fixed"])
-                env.update(zip(src["names"], row.tolist()))
-                out.append(_expression_model(src["expr"], env, src.get("discrete_dt")))
-            return out
+            points = src["points"]
+            return [_expression_model(src["expr"], _point_env(src, row), src.get("discrete_dt"),
+                                      coefficients)
+                    for row, coefficients in zip(points, _member_coefficients(src, points))]
         raise InputError(f"a {self.kind} plant set has no rational members")
 
     def parameter_values(self) -> tuple[tuple[str, ...], np.ndarray] | None:
@@ -1073,12 +1065,31 @@ def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
     return w_col, pairs, names
 
 
-def _expression_model(e: Expression, env: Mapping[str, float],
-                      dt: float | None = None) -> RationalModel:
+def _point_env(src: Mapping, row: np.ndarray) -> dict[str, float]:
+    """Parameter values of one member of a parametric source: its fixed values and a row of
+    its sampled points."""
+    env = dict(src["fixed"])
+    env.update(zip(src["names"], row.tolist()))
+    return env
+
+
+def _member_coefficients(src: Mapping, points: np.ndarray
+                         ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(num, den, delay) of the members at ``points`` (rows over ``src["names"]``), computed
+    together (:meth:`Expression.rational_many`: thousands of checker members in one pass)."""
+    params: dict[str, object] = dict(src["fixed"])
+    params.update({n: points[:, j] for j, n in enumerate(src["names"])})
+    return src["expr"].rational_many(params, points.shape[0])
+
+
+def _expression_model(e: Expression, env: Mapping[str, float], dt: float | None = None,
+                      coefficients: tuple[np.ndarray, np.ndarray, float] | None = None
+                      ) -> RationalModel:
     """Rational model of an expression; high-order ones keep a sectioned state space so that
     closed-loop poles come from eigenvalues, not from roots of expanded coefficients.  An
-    expression in z (``dt``) is a discrete model in coefficients (no state space)."""
-    num, den, delay = e.rational(env)
+    expression in z (``dt``) is a discrete model in coefficients (no state space).
+    ``coefficients`` are ``e.rational(env)`` when already computed."""
+    num, den, delay = e.rational(env) if coefficients is None else coefficients
     if dt is not None:
         return RationalModel(num, den, 0.0, None, float(dt))
     ss = None

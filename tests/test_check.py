@@ -338,3 +338,40 @@ def test_closed_loop_poles_have_their_closed_form_magnitudes():
     m = RationalModel(np.array([wn ** 2]), np.array([1.0, 2 * z * wn, wn ** 2]), 0.0, None)
     poles = closed_loop_poles(m, np.array([1e-9]), np.array([1.0]))
     assert np.allclose(np.abs(poles), wn, rtol=1e-6)
+
+
+def test_row_preparation_and_characteristics_match_the_single_member_path():
+    """The checker scales (and forms the characteristic polynomials of) thousands of members
+    together; every member's result is the single-member computation's, to the bit: leading
+    and trailing zeros, constants and ill-posed loops included."""
+    from qftsynth.check._poles import (
+        _scaled_monic,
+        _scaled_monic_rows,
+        characteristic,
+        characteristic_many,
+        ill_posed,
+    )
+
+    rng = np.random.default_rng(3)
+    for width in range(1, 9):
+        P = rng.standard_normal((200, width)) * 10.0 ** rng.uniform(-6, 6, (200, width))
+        P[::7, 0] = 0.0
+        P[::5, -1] = 0.0
+        P[::11, -2:] = 0.0
+        P[::13] = 0.0
+        for row, got in zip(P, _scaled_monic_rows(P)):
+            want = _scaled_monic(row)
+            assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
+    models = [RationalModel(rng.standard_normal(rng.integers(1, 4)),
+                            np.concatenate([[1.0], rng.standard_normal(rng.integers(1, 5))]))
+              for _ in range(300)]
+    models.append(RationalModel(np.array([-1.0, 0.0]), np.array([1.0, 1.0])))  # 1 + L(∞) = 0
+    models.append(RationalModel(np.array([0.0, 2.0]), np.array([1.0, 3.0])))   # leading zero
+    # controller polynomials of three coefficients: sums of three products, order-sensitive
+    cnum, cden = np.array([1.0, 0.5, 0.07]), np.array([1.0, 2.0, 0.3])
+    for m, got in zip(models, characteristic_many(models, cnum, cden)):
+        if ill_posed(m, cnum, cden):
+            assert got is None
+        elif got is not None:
+            assert np.array_equal(got, characteristic(m.num, m.den, cnum, cden))
+    assert sum(c is None for c in characteristic_many(models, cnum, cden)) <= 3

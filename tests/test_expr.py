@@ -106,3 +106,52 @@ def test_properness_and_degrees():
     assert parse_expression("(s+1)/(s^2+1)").is_proper()
     assert not parse_expression("s^2/(s+1)").is_proper()
     assert parse_expression("0.02*(s^3+64*s^2+748*s+2400)/(s^2+14.4*s+169)").degrees() == (3, 2)
+
+
+@pytest.mark.parametrize("text, box", [
+    ("k*g1*(s/z + 1)/(s*(s/a + 1)*(s/b + 1))",
+     {"k": (1, 3), "g1": (0.9, 1.1), "z": (40, 80), "a": (1, 3), "b": (20, 40)}),
+    ("K/(s*((J*s + b)*(L*s + R) + K^2))",
+     {"K": (0.01, 0.02), "J": (0.008, 0.012), "b": (0.08, 0.12), "L": (0.4, 0.6),
+      "R": (0.8, 1.2)}),
+    ("k*exp(-T*s)*exp(-0.1*s)/(tau*s + 1)^2", {"k": (1, 2), "T": (0, 0.5), "tau": (0.5, 2)}),
+    # vertices at 0 cancel a leading coefficient for some members only (k) or leave a
+    # pole at zero (p): those members are computed alone, as rational() trims them
+    ("(k*s + 1 - 1/(s + p))/(a*s^2 + b*s + c)",
+     {"k": (0, 1), "p": (0, 1), "a": (-1, 1), "b": (0, 1), "c": (1, 2)}),
+    ("k^0.5/(s + a^1.5)", {"k": (1, 4), "a": (0, 2)}),
+    # products of factors of three and more coefficients: sums of several products, whose
+    # rounding depends on the order np.convolve adds them in
+    ("(a*s^2 + b*s + 1)*(c*s^3 + s + d)/((s^2 + e*s + f)*(s^3 + g*s^2 + 3*s + 1))",
+     {"a": (0.1, 3), "b": (0.3, 7), "c": (0.01, 2), "d": (1, 9), "e": (0.2, 5), "f": (1, 30),
+      "g": (0.5, 6)}),
+    ("notch(wn, 0.1, 0.5)*pid(kp, ki, kd, 20)", {"wn": (1, 3), "kp": (1, 2), "ki": (0, 1),
+                                                 "kd": (0.1, 0.2)}),
+])
+def test_rational_many_is_rational_of_each_member_to_the_bit(text, box):
+    """rational_many computes a sampled box's members together; each member's coefficients
+    and delay are exactly those of rational() at its values (the checker's thousands of
+    members and the design set's few are then the same models)."""
+    e = parse_expression(text)
+    rng = np.random.default_rng(5)
+    m = 300
+    values = {n: rng.uniform(lo, hi, m) for n, (lo, hi) in box.items()}
+    for j, (n, (lo, hi)) in enumerate(box.items()):
+        values[n][j::7] = lo   # box vertices: zeros among them where the interval starts at 0
+    many = e.rational_many(values, m)
+    assert len(many) == m
+    for r, (num, den, delay) in enumerate(many):
+        ref = e.rational({n: float(v[r]) for n, v in values.items()})
+        assert np.array_equal(num, ref[0]) and np.array_equal(den, ref[1])
+        assert delay == ref[2] and isinstance(delay, float)
+
+
+def test_rational_many_raises_what_rational_raises():
+    e = parse_expression("exp(-T*s)/(s + 1)")
+    with pytest.raises(ExpressionError, match="T >= 0"):
+        e.rational_many({"T": np.array([0.1, 0.2, -0.3])}, 3)
+    e = parse_expression("1/(s - s + k)")
+    with pytest.raises(ExpressionError, match="identically zero"):
+        e.rational_many({"k": np.array([1.0, 0.0])}, 2)
+    with pytest.raises(ExpressionError, match="no value"):
+        parse_expression("k/(s + a)").rational_many({"k": np.ones(2)}, 2)

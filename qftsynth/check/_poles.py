@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..expr import polymul
+from ..expr import polyadd_rows, polymul, polymul_rows
 from ..plants import RationalModel
 
 
@@ -36,13 +36,59 @@ def scaled_roots(p: np.ndarray) -> np.ndarray:
     return scaled_roots_many([p])[0]
 
 
+def _scaled_monic_rows(P: np.ndarray) -> list[tuple[np.ndarray, float, int]]:
+    """:func:`_scaled_monic` of every row of ``P`` (polynomials of one length), the arithmetic
+    done on all rows at once; a row that leads with a zero is prepared alone."""
+    out: list = [None] * P.shape[0]
+    lead0 = P[:, 0] == 0.0 if P.shape[1] > 1 else np.zeros(P.shape[0], bool)
+    for i in np.flatnonzero(lead0):
+        out[i] = _scaled_monic(P[i])
+    rows = np.flatnonzero(~lead0)
+    width = P.shape[1]
+    if width <= 1:
+        for i in rows:
+            out[i] = (np.ones(1), 1.0, 0)
+        return out
+    # roots at exactly zero: the trailing zeros of each row
+    k0s = np.argmax(P[rows, ::-1] != 0.0, axis=1)
+    for k0 in np.unique(k0s):
+        sel = rows[k0s == k0]
+        deg = width - int(k0) - 1
+        if deg == 0:
+            for i in sel:
+                out[i] = (np.ones(1), 1.0, int(k0))
+            continue
+        q = P[sel, :deg + 1]
+        # Python's float power, as the single-row path's scalar power (an array power with
+        # exponent 1/2 is a square root, which rounds differently)
+        scale = np.array([x ** (1.0 / deg) for x in np.abs(q[:, -1] / q[:, 0]).tolist()])
+        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+        qs = q * scale[:, None] ** -np.arange(deg + 1.0)
+        qs = qs / qs[:, :1]
+        for r, i in enumerate(sel):
+            out[i] = (qs[r], float(scale[r]), int(k0))
+    return out
+
+
 def scaled_roots_many(polys) -> list[np.ndarray]:
     """:func:`scaled_roots` of each polynomial of ``polys``.
 
-    The companion matrices of equal degree are solved in one stacked eigenvalue call — the
-    LAPACK routine ``np.roots`` uses, on the same matrices, so the roots are the same, without
-    a Python loop of thousands of ``np.roots`` calls over a dense plant sample."""
-    prepared = [_scaled_monic(p) for p in polys]
+    Polynomials of one length are scaled together, and the companion matrices of equal degree
+    are solved in one stacked eigenvalue call — the LAPACK routine ``np.roots`` uses, on the
+    same matrices, so the roots are the same, without a Python loop of thousands of
+    ``np.roots`` calls over a dense plant sample."""
+    polys = [np.asarray(p, dtype=float) for p in polys]
+    prepared: list = [None] * len(polys)
+    by_width: dict[int, list[int]] = {}
+    for i, p in enumerate(polys):
+        by_width.setdefault(p.size, []).append(i)
+    for width, idx in by_width.items():
+        if width == 0:
+            for i in idx:
+                prepared[i] = _scaled_monic(polys[i])
+            continue
+        for i, prep in zip(idx, _scaled_monic_rows(np.array([polys[i] for i in idx]))):
+            prepared[i] = prep
     out: list[np.ndarray] = [np.zeros(0, dtype=complex)] * len(prepared)
     by_degree: dict[int, list[int]] = {}
     for i, (q, _, k0) in enumerate(prepared):
@@ -60,6 +106,36 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
         for i, ev in zip(idx, eig):
             _, scale, k0 = prepared[i]
             out[i] = np.concatenate([ev * scale, np.zeros(k0, dtype=complex)])
+    return out
+
+
+def characteristic_many(models, cnum: np.ndarray, cden: np.ndarray
+                        ) -> list[np.ndarray | None]:
+    """:func:`characteristic` of every coefficient-only member of ``models`` (no ``ss``) whose
+    loop with a continuous controller is well posed (None for the others: the caller takes
+    them one by one), members with coefficient arrays of the same lengths computed together."""
+    out: list[np.ndarray | None] = [None] * len(models)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, m in enumerate(models):
+        if m.ss is None:
+            groups.setdefault((np.size(m.num), np.size(m.den)), []).append(i)
+    cn, cd = _lead_trimmed(cnum), _lead_trimmed(cden)
+    c_hf = _hf_gain(cnum, cden)
+    for (a, b), idx in groups.items():
+        if a == 0 or b == 0 or cn.size == 0 or cd.size == 0:
+            continue
+        num = np.array([models[i].num for i in idx], dtype=float).reshape(len(idx), a)
+        den = np.array([models[i].den for i in idx], dtype=float).reshape(len(idx), b)
+        bad = ((num[:, 0] == 0.0) & (a > 1)) | ((den[:, 0] == 0.0) & (b > 1))
+        hf = num[:, 0] / den[:, 0] if a == b else np.zeros(len(idx))
+        l_inf = hf * c_hf
+        with np.errstate(all="ignore"):
+            bad |= np.abs(1.0 + l_inf) < 1e-10 * np.maximum(1.0, np.abs(l_inf))
+            chars = polyadd_rows(polymul_rows(den, np.tile(cd, (len(idx), 1)), bad),
+                                 polymul_rows(num, np.tile(cn, (len(idx), 1)), bad))
+        for r, i in enumerate(idx):
+            if not bad[r]:
+                out[i] = chars[r]
     return out
 
 

@@ -22,8 +22,8 @@ from ..problem import Problem
 from ._nyquist import ControllerRoots, measured_sample_verdicts, nyquist_unstable_members
 from ._poles import (
     characteristic,
+    characteristic_many,
     closed_loop_poles,
-    ill_posed,
     poles_stable,
     scaled_roots,
     scaled_roots_many,
@@ -54,11 +54,11 @@ def prefilter_stable(design: Design) -> tuple[bool, str]:
 
 def _member_poles(args) -> list[np.ndarray]:
     models, cnum, cden, dt = args
-    # members without a state space: roots of den_P·den_C + num_P·num_C, solved together
-    plain = [i for i, m in enumerate(models)
-             if dt is None and m.ss is None and not ill_posed(m, cnum, cden)]
-    chars = [characteristic(models[i].num, models[i].den, cnum, cden) for i in plain]
-    batched = dict(zip(plain, scaled_roots_many(chars)))
+    # members without a state space: roots of den_P·den_C + num_P·num_C, formed and solved
+    # together
+    chars = characteristic_many(models, cnum, cden) if dt is None else [None] * len(models)
+    plain = [i for i, c in enumerate(chars) if c is not None]
+    batched = dict(zip(plain, scaled_roots_many([chars[i] for i in plain])))
     return [batched[i] if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
             for i, m in enumerate(models)]
 

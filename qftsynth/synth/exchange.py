@@ -26,9 +26,9 @@ from .formulation import (
     Rows,
     concat_rows,
     excess_db,
+    max_row_excess_db,
     member_disk_rows,
     robust_performance_rows,
-    row_excess_db,
     spec_rows,
     spread_ratio,
     spread_rows,
@@ -596,8 +596,8 @@ def _static_scan(rows: Rows, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> n
         y = Y[f][None, :]
         N = rows.nx[a:a + step] * x + rows.ny[a:a + step] * y
         D = rows.dx[a:a + step] * x + rows.dy[a:a + step] * y
-        r = row_excess_db(N, D, rows.bound[a:a + step], rows.lower[a:a + step])
-        worst = np.maximum(worst, r.max(axis=1))
+        worst = np.maximum(worst, max_row_excess_db(N, D, rows.bound[a:a + step],
+                                                   rows.lower[a:a + step]))
     return worst
 
 
@@ -624,7 +624,7 @@ def _spread_scan(P: np.ndarray, H: np.ndarray | None, k: np.ndarray, R: np.ndarr
         w = R[None, :] * np.abs(Pj) / np.abs(Pi)
         N = (Pj * h) * x + Yk[None, :]
         D = (Pi * h) * x + Yk[None, :]
-        worst[a:a + step] = row_excess_db(N, D, w, False).max(axis=1)
+        worst[a:a + step] = max_row_excess_db(N, D, w, False)
     return worst
 
 

@@ -609,6 +609,20 @@ def row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
     return np.where(np.isfinite(r), r, np.inf)
 
 
+def max_row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
+                      lower: np.ndarray | bool) -> np.ndarray:
+    """``row_excess_db(N, D, bound, lower).max(axis=1)``, to rounding: the largest ratio of
+    each row of the last axis, then one logarithm per row instead of two per entry (the cost
+    of the gain scan, which needs only the worst excess of each gain)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = np.abs(N) + 1e-300
+        b = bound * np.abs(D) + 1e-300
+        q = np.where(lower, b / a, a / b)
+        # a non-finite excess counts as +inf, as in row_excess_db
+        q = np.where(np.isfinite(a) & np.isfinite(b) & ~np.isnan(q), q, np.inf)
+        return 20 * np.log10(q.max(axis=1))
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """A controller on a design set: its responses, the constraint rows built for them and
