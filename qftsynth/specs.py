@@ -839,11 +839,11 @@ class Spec:
             "disturbance_rms": "rms(D·S)", "robust_performance": "|W1·S| + |W2·T|",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
-            lo = self.lower.describe() if self.lower else "0"
-            hi = self.upper.describe() if self.upper else "∞"
-            text = f"|{lo}| ≤ {quantity} ≤ |{hi}|"
+            lo = _magnitude_text(self.lower) if self.lower else "0"
+            hi = _magnitude_text(self.upper) if self.upper else "∞"
+            text = f"{lo} ≤ {quantity} ≤ {hi}"
             if self.form == "spread":
-                text = f"max/min {quantity.strip('|')} ≤ |{hi}|/|{lo}|"
+                text = f"max/min {quantity.strip('|')} ≤ {hi}/{lo}"
         elif self.kind == "disturbance_rms":
             text = (f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), "
                     f"C_ref = {self.reference.text}")
@@ -851,7 +851,7 @@ class Spec:
             text = (f"{quantity} ≤ 1, W1 = {self.w1.describe()}, W2 = {self.w2.describe()}"
                     + (" (maps of the disks' centres)" if self.evaluate == "nominal" else ""))
         else:
-            text = f"{quantity} ≤ |{self.bound.describe()}|"
+            text = f"{quantity} ≤ {_magnitude_text(self.bound)}"
         if self.open_band and self.band is not None:
             text += f"  for ω ≥ {self.band[0]:g} rad/s"
         elif self.band is not None:
@@ -1274,6 +1274,15 @@ def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
         raise InputError("the lower end of a band must be finite (use 0 for no lower end)",
                          key=key)
     return lo, hi
+
+
+def _magnitude_text(weight) -> str:
+    """A bound as a report writes it: ``|W|`` for a weight in s, the number or the table as
+    written otherwise (``|T| ≤ 1.3``, not ``|T| ≤ |1.3|``)."""
+    value = getattr(weight, "value", None)
+    if isinstance(value, Expression) and value.depends_on_s:
+        return f"|{weight.describe()}|"
+    return weight.describe()
 
 
 def excess_upper_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:

@@ -90,7 +90,8 @@ class LowerBound:
                     "cover the parameter box are each excluded at some frequency)")
         return (f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
                 "magnitude specs alone: closed-loop stability, which can rule out more, is not "
-                "used)")
+                f"used); {self.open_boxes} of the {self.boxes} boxes examined are still open, "
+                "so the structure is not excluded")
 
     def to_json(self) -> dict:
         return {"value_db": None if not math.isfinite(self.value_db) else self.value_db,

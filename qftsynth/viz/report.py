@@ -485,9 +485,14 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
         t, Y, env = steps
         fig = plot.step_family(t, Y, envelope=env, title=f"{problem.name}: step responses")
         save_figure(fig, folder / f"{prefix}step.png")
+        tabulated = any(sp.kind == "tracking" and sp.table_range() is not None
+                        for sp in problem.specs)
         items.append(("fig", f"{prefix}step.png", "Step responses of sampled closed loops"
                       + (" with the step responses of the tracking bound models."
-                         if env is not None else ".")))
+                         if env is not None else
+                         " (the tracking bounds are tabulated magnitudes: a magnitude table "
+                         "has no step response, so no envelope is drawn)." if tabulated
+                         else ".")))
     return items
 
 
