@@ -43,7 +43,7 @@ import platform
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -346,7 +346,7 @@ def machine() -> dict:
             "qftsynth": __version__, "commit": _git("rev-parse", "HEAD").strip(),
             "commit_date": _git("show", "-s", "--format=%cI", "HEAD").strip(),
             "dirty": dirty,
-            "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            "started": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
 def _save(path: Path, text: str) -> None:
@@ -814,7 +814,7 @@ def literature_main(args: argparse.Namespace) -> int:
             print(f"[battery] {name} ...", file=sys.stderr, flush=True)
             run_literature_one(name, out, args.time_limit)
         meta = json.loads(meta_file.read_text())
-        meta["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        meta["finished"] = datetime.now(UTC).isoformat(timespec="seconds")
         meta_file.write_text(json.dumps(meta, indent=2) + "\n")
     record = build_record(names, out, args.time_limit)
     page = render_markdown(record)

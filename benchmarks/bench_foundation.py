@@ -72,7 +72,7 @@ def bench_bounds(n_plants: int = 1_000, n_freq: int = 50, n_phase: int = 361) ->
     phases = np.linspace(0, -360, n_phase)
     out = {}
     for spec in SPECS[:2] + SPECS[-1:]:
-        out[spec.kind] = _timed(lambda: spec_bounds(spec, P, P0, w, phases_deg=phases))
+        out[spec.kind] = _timed(lambda spec=spec: spec_bounds(spec, P, P0, w, phases_deg=phases))
     # baseline: brute force, a 0.1 dB magnitude grid per phase, one frequency, stability spec
     mags = np.arange(-60, 60, 0.1)
     p = (P[:, 0] / P0[0])[:, None, None]

@@ -107,8 +107,8 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
             return merit(num, den) + pen
 
         x0 = st.to_scaled(warm) if warm is not None else None
-        res = differential_evolution(cost, list(zip(lo, hi)), seed=seed, maxiter=maxiter,
-                                     popsize=15, tol=1e-10, polish=False, x0=x0)
+        res = differential_evolution(cost, list(zip(lo, hi, strict=True)), seed=seed,
+                                     maxiter=maxiter, popsize=15, tol=1e-10, polish=False, x0=x0)
         counter["nfev"] += int(res.nfev)
         state.iterations += int(res.nit)
         values = st.from_scaled(res.x)

@@ -135,7 +135,8 @@ def _envelope_tables(problem: MimoProblem, design: MimoDesign, folder: Path, tag
         for j in range(n):
             path = folder / f"{tag}-s{i + 1}{j + 1}.csv"
             path.write_text("omega,bound\n" + "\n".join(
-                f"{float(x)!r},{float(v)!r}" for x, v in zip(omega, env[:, i, j])) + "\n")
+                f"{float(x)!r},{float(v)!r}"
+                for x, v in zip(omega, env[:, i, j], strict=True)) + "\n")
             hi = CHECK["max"] if i == j or COUPLING_BAND == "full" else min(bw[i], bw[j])
             specs.append({"map": "S", "elements": [[i + 1, j + 1]],
                           "bound": {"table": path.name},

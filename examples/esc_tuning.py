@@ -56,7 +56,7 @@ def main(out: Path) -> int:
     thesis_h = case_scores(sc, thesis, "esc+qd", held)
     table = {c.name: {"tuned": {"mean": float(np.mean(a)), "worst": float(np.min(a))},
                       "thesis": {"mean": float(np.mean(b)), "worst": float(np.min(b))}}
-             for c, a, b in zip(cases, tuned_h, thesis_h)}
+             for c, a, b in zip(cases, tuned_h, thesis_h, strict=True)}
     cold = next(c for c in cases if c.start == "cold")
     runs = {"thesis": simulate_case(sc, thesis, cold, [ev.heldout_seeds[0]], "esc+qd"),
             "tuned": simulate_case(sc, res.design, cold, [ev.heldout_seeds[0]], "esc+qd")}

@@ -48,7 +48,7 @@ def main(out: Path) -> int:
     modes = era.modes()
     light = (modes["zeta"] > 0) & (modes["zeta"] < 0.05) & (modes["freq_hz"] < 2.2)
     print("lightly damped identified modes below 2.2 Hz:")
-    for f, z in zip(modes["freq_hz"][light], modes["zeta"][light]):
+    for f, z in zip(modes["freq_hz"][light], modes["zeta"][light], strict=True):
         print(f"  {f:7.4f} Hz   zeta = {z:.4f}")
 
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)

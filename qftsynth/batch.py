@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ._io import OutputFolder, atomic_write_json, atomic_write_text
 from .errors import InfeasibleError, InputError, NotFoundError, SolverError
-from .parallel import Executor, parallel_map
+from .parallel import SERIAL, Executor, parallel_map
 from .problem import FORMAT, load_problem
 from .status import Status
 
@@ -85,7 +85,7 @@ def _solve(args) -> BatchItem:
 
 
 def run_batch(folder: str | Path, *, backend: str | None = None, seed: int | None = None,
-              time_limit: float | None = None, executor: Executor = Executor()
+              time_limit: float | None = None, executor: Executor = SERIAL
               ) -> list[BatchItem]:
     """Synthesise every problem of ``folder``; results in file-name order."""
     paths = find_problems(folder)

@@ -180,7 +180,7 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
             return lambda f, stage: tell(0.9 * (i + f) / n, f"check {name}: {stage}")
 
         certs = tuple(check_design(problem, d, progress=_part(i, name))
-                      for i, (d, name) in enumerate(zip(designs, names)))
+                      for i, (d, name) in enumerate(zip(designs, names, strict=True)))
     ref = reference_design(names)
     addons = default_addons() if addons is None else tuple(addons)
     if progress is not None:
@@ -228,7 +228,7 @@ def _num(x: float):
 def compare_json(res: CompareResult) -> dict:
     """The ``--json`` object: checker verdicts per design and the add-ons' keys."""
     designs = []
-    for i, (name, d, c) in enumerate(zip(res.names, res.designs, res.certificates)):
+    for i, (name, d, c) in enumerate(zip(res.names, res.designs, res.certificates, strict=True)):
         designs.append({
             "name": name, "kind": "eso" if d.eso is not None else (
                 "discrete" if d.controller.is_discrete else "continuous"),
@@ -266,12 +266,14 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
                            f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s"
                            + (f" ({r.note})" if r.note else ""))
         rows.append(row + [_winner({n: c.specs[j].worst_excess_db for n, c in
-                                    zip(res.names, res.certificates) if c.specs[j].applicable},
+                                    zip(res.names, res.certificates, strict=True)
+                                    if c.specs[j].applicable},
                                    abs_tol=1e-3)])
     if res.effort_peaks:
         rows.append(["max |C_total·S| (noise → command, dB)"]
                     + [f"{v:.2f} @ {w:.3g} rad/s" for v, w in res.effort_peaks]
-                    + [_winner({n: v for n, (v, _) in zip(res.names, res.effort_peaks)},
+                    + [_winner({n: v for n, (v, _) in
+                                zip(res.names, res.effort_peaks, strict=True)},
                                abs_tol=0.01)])
     # designs without a prefilter: tracking above is with F = 1; can a prefilter fix it?
     tracked = [r.name for c in res.certificates for r in c.prefilter_realisability]
@@ -292,7 +294,7 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
         ("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates]
         + [""])
     rows.append(["checker verdict"] + [c.status.upper() for c in res.certificates] + [
-        " = ".join(n for n, c in zip(res.names, res.certificates) if c.passed)])
+        " = ".join(n for n, c in zip(res.names, res.certificates, strict=True) if c.passed)])
     return header, rows
 
 

@@ -44,7 +44,7 @@ class RationalFunction:
     dt: float | None = None
 
     @classmethod
-    def from_arrays(cls, num, den, dt: float | None = None) -> "RationalFunction":
+    def from_arrays(cls, num, den, dt: float | None = None) -> RationalFunction:
         n = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
         d = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
         if d.size == 0:
@@ -60,7 +60,7 @@ class RationalFunction:
         return cls(tuple(n.tolist()), tuple(d.tolist()), dt)
 
     @classmethod
-    def from_control(cls, sys) -> "RationalFunction":
+    def from_control(cls, sys) -> RationalFunction:
         import control
 
         tf = control.tf(sys)
@@ -189,7 +189,7 @@ class Design:
         return total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
                                 self.controller.to_control(), e.feedforward.to_control())
 
-    def with_certificate(self, certificate: Mapping, status: str) -> "Design":
+    def with_certificate(self, certificate: Mapping, status: str) -> Design:
         return replace(self, certificate=certificate, status=Status(status))
 
     def _repr_html_(self) -> str:

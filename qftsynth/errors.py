@@ -50,7 +50,7 @@ class InputError(QftsynthError, ValueError):
         parts = [p for p in (self.file, self.key) if p]
         return ": ".join([*parts, self.reason])
 
-    def located(self, *, file: str | None = None, key_prefix: str | None = None) -> "InputError":
+    def located(self, *, file: str | None = None, key_prefix: str | None = None) -> InputError:
         """Return a copy of this error with the file and/or a key prefix filled in."""
         key = self.key
         if key_prefix:

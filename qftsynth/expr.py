@@ -30,7 +30,6 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Union
 
 import numpy as np
 
@@ -72,25 +71,25 @@ class _Name:
 @dataclass(frozen=True)
 class _Unary:
     op: str
-    arg: "_Node"
+    arg: _Node
     pos: int
 
 
 @dataclass(frozen=True)
 class _Bin:
     op: str
-    left: "_Node"
-    right: "_Node"
+    left: _Node
+    right: _Node
     pos: int
 
 
 @dataclass(frozen=True)
 class _Exp:
-    arg: "_Node"
+    arg: _Node
     pos: int
 
 
-_Node = Union[_Num, _Name, _Unary, _Bin, _Exp]
+_Node = _Num | _Name | _Unary | _Bin | _Exp
 
 
 def _tokenize(text: str) -> list[tuple[str, str, int]]:
@@ -226,7 +225,7 @@ class _Parser:
         if len(args) != len(arg_names):
             raise self.error(f"{name}() takes {len(arg_names)} argument(s) "
                              f"({', '.join(arg_names)}), got {len(args)}", pos)
-        return _substitute(_template(name), dict(zip(arg_names, args)), pos)
+        return _substitute(_template(name), dict(zip(arg_names, args, strict=True)), pos)
 
     def expect_close(self, open_pos: int) -> None:
         kind, val, pos = self.take()
@@ -600,7 +599,8 @@ def polymul_rows(a: np.ndarray, b: np.ndarray, bad: np.ndarray) -> np.ndarray:
         a, b = b, a
     ka, kb = a.shape[1], b.shape[1]
     if kb > _ROW_CONVOLVE:
-        return np.array([np.convolve(x, y) for x, y in zip(a, b)]).reshape(a.shape[0], -1)
+        return np.array([np.convolve(x, y)
+                         for x, y in zip(a, b, strict=True)]).reshape(a.shape[0], -1)
     out = np.zeros((a.shape[0], ka + kb - 1))
     for i in range(ka):
         out[:, i:i + kb] += a[:, i:i + 1] * b

@@ -117,10 +117,10 @@ def _lti_to_rational(sys, dt: float | None = None) -> tuple[RationalModel, objec
     if dt is None and not sys.isctime():
         raise InputError("plant models must be continuous-time (a discrete model needs the "
                          "plant's dt)")
-    if dt is not None:
-        if sys.isctime() or sys.dt is True or abs(float(sys.dt) - dt) > 1e-9 * dt:
-            raise InputError(f"a discrete plant with dt = {dt:g} s needs discrete models with "
-                             f"that sample time, got dt = {sys.dt}")
+    if dt is not None and (sys.isctime() or sys.dt is True
+                           or abs(float(sys.dt) - dt) > 1e-9 * dt):
+        raise InputError(f"a discrete plant with dt = {dt:g} s needs discrete models with "
+                         f"that sample time, got dt = {sys.dt}")
     tf = control.tf(sys)
     num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
     den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
@@ -244,7 +244,7 @@ class PlantSet:
                         params: Mapping[str, float | Sequence[float]],
                         nominal: Mapping[str, float] | None = None, *,
                         samples: int | None = None, random: int = 0,
-                        seed: int = 0, dt: float | None = None) -> "PlantSet":
+                        seed: int = 0, dt: float | None = None) -> PlantSet:
         """Sample an expression whose parameters are numbers or intervals ``[lo, hi]``.
 
         The sample is the grid of ``samples`` points per interval parameter (which contains
@@ -293,10 +293,10 @@ class PlantSet:
 
     @classmethod
     def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
-                    pts: np.ndarray, nom: dict, samples: int = 5) -> "PlantSet":
+                    pts: np.ndarray, nom: dict, samples: int = 5) -> PlantSet:
         # ``samples`` is the per-axis count the checker's resample derives from, which is not
         # the design grid's when the default chose a coarser one (_design_samples)
-        labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
+        labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row, strict=True)) or "nominal"
                   for row in pts]
         return cls(kind="parametric", labels=labels, nominal_index=0,
                    source={"expr": e, "fixed": fixed, "intervals": intervals, "names": names,
@@ -305,7 +305,7 @@ class PlantSet:
     @classmethod
     def from_models(cls, models: Sequence[str | Expression | object], *,
                     names: Sequence[str] | None = None, nominal: int = 0,
-                    dt: float | None = None) -> "PlantSet":
+                    dt: float | None = None) -> PlantSet:
         """A finite set of models: expressions in ``s`` or python-control SISO LTI objects.
 
         With ``dt`` the models are given in discrete time, all with that sample time:
@@ -350,7 +350,7 @@ class PlantSet:
                     params: Mapping[str, float | Sequence[float]],
                     nominal: Mapping[str, float] | None = None, *,
                     samples: int | None = None, random: int = 0,
-                    seed: int = 0) -> "PlantSet":
+                    seed: int = 0) -> PlantSet:
         """A family given as a function of named parameters, e.g. ``lambda k, a: control.tf(...)``.
 
         The function is sampled like an expression (:meth:`from_expression`): the nominal,
@@ -390,8 +390,8 @@ class PlantSet:
         rationals: list[RationalModel] = []
         labels: list[str] = []
         for row in pts:
-            values = {**fixed, **dict(zip(names, row.tolist()))}
-            label = ", ".join(f"{n}={v:.6g}" for n, v in zip(names, row)) or "nominal"
+            values = {**fixed, **dict(zip(names, row.tolist(), strict=True))}
+            label = ", ".join(f"{n}={v:.6g}" for n, v in zip(names, row, strict=True)) or "nominal"
             try:
                 model = family(**values)
             except Exception as exc:  # a user function: report where it failed, not a trace
@@ -408,7 +408,7 @@ class PlantSet:
 
     @classmethod
     def from_frd(cls, omega: Sequence[float], responses: np.ndarray, *,
-                 names: Sequence[str] | None = None, nominal: int = 0) -> "PlantSet":
+                 names: Sequence[str] | None = None, nominal: int = 0) -> PlantSet:
         """Measured frequency responses ``responses[i, k]`` of plant ``i`` at ``omega[k]``.
 
         Between measured frequencies the response is interpolated linearly in log-magnitude and
@@ -438,7 +438,7 @@ class PlantSet:
 
     @classmethod
     def from_csv(cls, path: str | Path, *, nominal: int = 0, omega: str | None = None,
-                 ignore: Sequence[str] | None = None) -> "PlantSet":
+                 ignore: Sequence[str] | None = None) -> PlantSet:
         """Read measured data from a CSV file (``#`` lines are comments, ``omega`` in rad/s).
 
         Two layouts.  Without ``omega`` and ``ignore``: a header row, then
@@ -527,7 +527,7 @@ class PlantSet:
     @classmethod
     def from_disk(cls, nominal: str | Expression | object, weight: str | Expression | object,
                   kind: Literal["multiplicative", "additive"] = "multiplicative", *,
-                  points: int = 24) -> "PlantSet":
+                  points: int = 24) -> PlantSet:
         """Nominal ``P0`` with disk uncertainty ``|Δ| <= 1`` weighted by ``W`` (eq. 3.8).
 
         Members are ``P0*(1 + W*exp(j*θ_k))`` (multiplicative) or ``P0 + W*exp(j*θ_k)``
@@ -549,7 +549,7 @@ class PlantSet:
 
     def with_member_disks(self, weight: str | Expression | object,
                           kind: Literal["multiplicative", "additive"] = "multiplicative"
-                          ) -> "PlantSet":
+                          ) -> PlantSet:
         """The same family with a disk ``|Δ| <= 1`` around every member (eq. 3.8 per member).
 
         Member ``P_i`` becomes the set ``P_i*(1 + W*Δ)`` (multiplicative) or ``P_i + W*Δ``
@@ -734,7 +734,8 @@ class PlantSet:
             points = src["points"]
             return [_expression_model(src["expr"], _point_env(src, row), src.get("discrete_dt"),
                                       coefficients)
-                    for row, coefficients in zip(points, _member_coefficients(src, points))]
+                    for row, coefficients in zip(points, _member_coefficients(src, points),
+                                                 strict=True)]
         raise InputError(f"a {self.kind} plant set has no rational members")
 
     def parameter_values(self) -> tuple[tuple[str, ...], np.ndarray] | None:
@@ -771,7 +772,7 @@ class PlantSet:
         return None
 
     def resample(self, *, random: int, seed: int, samples: int | None = None,
-                 disk_points: int = 72) -> "PlantSet":
+                 disk_points: int = 72) -> PlantSet:
         """A denser sample of the same family, for the independent checker.
 
         Parametric sets get every vertex, a grid of ``samples`` points per parameter (default
@@ -790,7 +791,7 @@ class PlantSet:
         return self._memo[key]
 
     def _resample(self, *, random: int, seed: int, samples: int | None,
-                  disk_points: int) -> "PlantSet":
+                  disk_points: int) -> PlantSet:
         src = self._source
         if "resampler" in src:
             # a derived set (the w-plane set of a sampled-data problem) re-draws its source
@@ -834,7 +835,7 @@ class PlantSet:
                                                                seed)[1]))
         return self
 
-    def _members(self, keep: np.ndarray) -> "PlantSet":
+    def _members(self, keep: np.ndarray) -> PlantSet:
         """The members ``keep`` (increasing, the nominal among them) of a parametric set or of
         a family given as a function: the checker's sample without repeated members."""
         if keep.size == self.size:
@@ -863,7 +864,7 @@ class PlantSet:
         """The sample time of a plant given directly in z (``dt``), else None."""
         return self._source.get("discrete_dt")
 
-    def sampled(self, sampling) -> "PlantSet":
+    def sampled(self, sampling) -> PlantSet:
         """The same members seen by a digital controller through a ZOH and a sampler.
 
         Responses become those of the ZOH discretisation at ``z = e^{jωTs}``, times ``z^-k``
@@ -938,7 +939,7 @@ class PlantSet:
                 dens = [np.trim_zeros(models[i].den, "f") for i in idx]
                 nums = [np.trim_zeros(models[i].num, "f") if np.any(models[i].num) else
                         np.zeros(1) for i in idx]
-                for i, nd in zip(idx, zoh_batch(nums, dens, dt)):
+                for i, nd in zip(idx, zoh_batch(nums, dens, dt), strict=True):
                     forms[i] = ("tf", nd, forms[i][2])
             self._memo["zoh"] = forms
         return list(self._memo["zoh"])
@@ -967,7 +968,7 @@ class PlantSet:
             out[row] = r * z ** (-k) if k else r
         return out
 
-    def w_plane(self) -> "PlantSet":
+    def w_plane(self) -> PlantSet:
         """The w-plane equivalents ``P_w(w) = P_d((1 + wTs/2)/(1 − wTs/2))`` of a sampled set.
 
         Continuous-time members (rational in w) for the synthesis engine, with the same
@@ -995,7 +996,7 @@ class PlantSet:
             rationals.append(_lti_to_rational(Pw)[0])
         parent = self
 
-        def resampler(**kw) -> "PlantSet":
+        def resampler(**kw) -> PlantSet:
             return parent.resample(**kw).w_plane()
 
         out = PlantSet(kind="models", labels=self.labels, nominal_index=self.nominal_index,
@@ -1055,7 +1056,7 @@ def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
         raise InputError(f"{len(rest)} member columns, an odd number: every member needs "
                          "NAME_re followed by NAME_im", key="header")
     pairs, names = [], []
-    for a, b in zip(rest[::2], rest[1::2]):
+    for a, b in zip(rest[::2], rest[1::2], strict=True):
         ha, hb = header[a], header[b]
         if not (ha.endswith("_re") and hb == ha.removesuffix("_re") + "_im" and b == a + 1):
             raise InputError(f"column {a + 1} {ha!r} and column {b + 1} {hb!r} are not a "
@@ -1069,7 +1070,7 @@ def _point_env(src: Mapping, row: np.ndarray) -> dict[str, float]:
     """Parameter values of one member of a parametric source: its fixed values and a row of
     its sampled points."""
     env = dict(src["fixed"])
-    env.update(zip(src["names"], row.tolist()))
+    env.update(zip(src["names"], row.tolist(), strict=True))
     return env
 
 

@@ -179,7 +179,7 @@ class Problem:
                   for i, v in enumerate(freqs)]
         if not values:
             raise InputError("needs at least one frequency", key="design_frequencies")
-        if any(b <= a for a, b in zip(values, values[1:])):
+        if any(b <= a for a, b in zip(values, values[1:], strict=False)):
             raise InputError("must be strictly increasing (no repeats)",
                              key="design_frequencies")
         object.__setattr__(self, "design_frequencies", tuple(values))

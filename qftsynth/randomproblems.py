@@ -262,7 +262,7 @@ def _loop_specs(rng, problem: Problem, values: dict[str, float]) -> list[dict] |
     specs = [{"kind": "stability", "bound": float(np.max(np.abs(T)) * loosen),
               "name": "|T|"}]
     edges = np.logspace(np.log10(w[0]), np.log10(max(cross / 2, w[0] * 3)), 4)
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         m = (w >= a) & (w <= b)
         if m.any():
             specs.append({"kind": "output_disturbance",

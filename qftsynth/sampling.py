@@ -178,10 +178,11 @@ def zoh_batch(nums: list[np.ndarray], dens: list[np.ndarray], dt: float
     n = dens[0].size - 1
     m = len(dens)
     if n == 0:
-        return [(np.atleast_1d(num / den[0]), np.ones(1)) for num, den in zip(nums, dens)]
+        return [(np.atleast_1d(num / den[0]), np.ones(1))
+                for num, den in zip(nums, dens, strict=True)]
     den = np.array([d / d[0] for d in dens])                     # (m, n+1), monic
     num = np.array([np.concatenate([np.zeros(n + 1 - x.size), x]) / d[0]
-                    for x, d in zip(nums, dens)])                 # (m, n+1)
+                    for x, d in zip(nums, dens, strict=True)])                 # (m, n+1)
     D = num[:, 0]
     rem = num[:, 1:] - D[:, None] * den[:, 1:]                    # strictly proper part
     big = np.zeros((m, n + 1, n + 1))

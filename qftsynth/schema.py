@@ -30,7 +30,7 @@ class Table:
     """A TOML table (or array of tables when ``array`` is true) and its keys."""
 
     doc: str
-    fields: dict[str, "Field | Table"] = field(default_factory=dict)
+    fields: dict[str, Field | Table] = field(default_factory=dict)
     required: bool = False
     array: bool = False
     open_keys: bool = False  # keys are user names (parameter tables)

@@ -164,7 +164,7 @@ class Tabulated:
 
     @classmethod
     def read_csv(cls, path: Path, source: str, *, unit: str = "abs",
-                 column: str | None = None, omega: str | None = None) -> "Tabulated":
+                 column: str | None = None, omega: str | None = None) -> Tabulated:
         """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
 
         ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).  With
@@ -192,7 +192,7 @@ class Tabulated:
 
     @classmethod
     def _read_column(cls, path: Path, source: str, unit: str, column: str,
-                     omega: str | None) -> "Tabulated":
+                     omega: str | None) -> Tabulated:
         """The named ``column`` (and ``omega`` column) of a wide CSV, see :meth:`read_csv`."""
         text = _read_table(path, source)
         rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
@@ -221,7 +221,7 @@ class Tabulated:
         return cls(t.omega, t.magnitude, source, column, omega or "")
 
     @classmethod
-    def _from_points(cls, values: np.ndarray, source: str, unit: str) -> "Tabulated":
+    def _from_points(cls, values: np.ndarray, source: str, unit: str) -> Tabulated:
         """Validated table from ``(omega, magnitude)`` arrays as read (``unit`` applied)."""
         w, m = values
         if unit == "db":
@@ -280,7 +280,7 @@ class Weight:
         return self.value.range if isinstance(self.value, Tabulated) else None
 
     @classmethod
-    def parse(cls, raw: object, key: str = "bound", base: Path | None = None) -> "Weight":
+    def parse(cls, raw: object, key: str = "bound", base: Path | None = None) -> Weight:
         """Build from a TOML value: a positive number, an expression string, or a table
         ``{ table = "file.csv", unit = "abs" | "db" }`` (path relative to ``base``)."""
         if isinstance(raw, dict):
@@ -420,7 +420,7 @@ class ParameterWeight:
 
 
 def parse_weight(raw: object, key: str, base: Path | None = None
-                 ) -> "Weight | MemberWeights | ParameterWeight":
+                 ) -> Weight | MemberWeights | ParameterWeight:
     """A weight (number, expression, table), a list of them (one per model), or an
     expression of the family parameters (one value per member)."""
     if isinstance(raw, list):
@@ -512,7 +512,7 @@ class CrossoverBounds:
                                  "model in both (or one number)", key="max")
             n = max(len(lo), len(hi))
             lo, hi = (lo * n if len(lo) == 1 else lo), (hi * n if len(hi) == 1 else hi)
-            for i, (a, b) in enumerate(zip(lo, hi)):
+            for i, (a, b) in enumerate(zip(lo, hi, strict=True)):
                 if not a < b:
                     where = f" (model {i})" if n > 1 else ""
                     raise InputError(f"min {a:g} rad/s must be below max {b:g} rad/s{where}",
@@ -601,7 +601,7 @@ class Spec:
     """
 
     kind: str
-    bound: "Weight | MemberWeights | ParameterWeight | None" = None
+    bound: Weight | MemberWeights | ParameterWeight | None = None
     lower: Weight | None = None
     upper: Weight | None = None
     form: Literal["bounds", "spread"] = "bounds"
@@ -614,14 +614,14 @@ class Spec:
     steady_state: tuple[int, float] | None = None
     """``(k, ε)`` of a steady-state error spec: the checker also evaluates ``e_ss`` for the
     input of order k (0 step, 1 ramp, 2 parabola) exactly and compares it with ε."""
-    disturbance: "Weight | MemberWeights | ParameterWeight | None" = None
+    disturbance: Weight | MemberWeights | ParameterWeight | None = None
     reference: Expression | None = None
     value: float | None = None
     crossover: CrossoverBounds | None = None
-    w1: "Weight | MemberWeights | ParameterWeight | None" = None
-    w2: "Weight | MemberWeights | ParameterWeight | None" = None
+    w1: Weight | MemberWeights | ParameterWeight | None = None
+    w2: Weight | MemberWeights | ParameterWeight | None = None
     evaluate: str = "worst_case"
-    disturbance_step: "DisturbanceStep | None" = None
+    disturbance_step: DisturbanceStep | None = None
     """``disturbance_step`` only: the time-domain limit (:class:`~qftsynth.timespecs.
     DisturbanceStep`: G_d, signal, limit, horizon, surrogate safety factor)."""
 
@@ -807,7 +807,7 @@ class Spec:
         return (w >= self.band[0]) & (w <= self.band[1])
 
     @property
-    def weights(self) -> dict[str, "Weight"]:
+    def weights(self) -> dict[str, Weight]:
         """The spec's bounds by key (bound, lower, upper), those present."""
         return {k: w for k in ("bound", "lower", "upper", "w1", "w2")
                 if (w := getattr(self, k)) is not None}
@@ -874,7 +874,7 @@ class Spec:
         if self.name:
             out["name"] = self.name
         if self.coefficients is not None:
-            out.update(zip(GENERAL_KEYS, (e.text for e in self.coefficients)))
+            out.update(zip(GENERAL_KEYS, (e.text for e in self.coefficients), strict=True))
         if self.disturbance is not None:
             out["disturbance"] = self.disturbance.to_json()
         if self.reference is not None:
@@ -934,7 +934,7 @@ class Spec:
 
     @classmethod
     def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
-                     base: Path | None = None) -> "Spec":
+                     base: Path | None = None) -> Spec:
         """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name).
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
@@ -1070,7 +1070,7 @@ def spec_kind_keys(kind: str) -> tuple[str, ...] | None:
               "robust_performance": RP_KEYS}.get(kind, ()))
 
 
-def _margin_spec(raw: Mapping) -> "Spec":
+def _margin_spec(raw: Mapping) -> Spec:
     """A ``gain_margin``, ``phase_margin`` or ``crossover`` spec from its ``[[spec]]`` table."""
     kind = raw["kind"]
     known = MARGIN_KEYS[kind]
@@ -1137,7 +1137,7 @@ TIME_KINDS = {"step": "tracking", "steady_state_error": "output_disturbance"}
 """Time-domain kinds of the file and the kind each is translated into (:mod:`.timespecs`)."""
 
 
-def _time_domain_spec(raw: Mapping) -> "Spec":
+def _time_domain_spec(raw: Mapping) -> Spec:
     """A ``step`` spec as tracking bounds, a ``steady_state_error`` spec as a low-frequency
     sensitivity bound with the exact limit checked (:mod:`qftsynth.timespecs`)."""
     from .timespecs import INPUT_ORDERS, step_models

@@ -58,7 +58,7 @@ class Structure:
 
     @classmethod
     def parse(cls, structure: str, params: Mapping[str, object],
-              initial: Mapping[str, float] | None = None) -> "Structure":
+              initial: Mapping[str, float] | None = None) -> Structure:
         """Build and validate from the ``structure``/``params``/``initial`` keys of a table."""
         if not isinstance(structure, str):
             raise InputError("must be an expression string", key="structure")
@@ -184,7 +184,7 @@ class Structure:
         out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
         if base:
             out.update({n: float(v) for n, v in base.items() if n in self.ranges})
-        for n, zi in zip(self.free_parameters, z):
+        for n, zi in zip(self.free_parameters, z, strict=True):
             out[n] = float(np.exp(zi)) if self.is_log_scaled(n) else float(zi)
         return out
 
@@ -392,7 +392,7 @@ class Structure:
 
     @classmethod
     def generic(cls, num_degree: int, den_degree: int, *, integrators: int = 0,
-                coefficient_range: tuple[float, float] = (1e-8, 1e12)) -> "Structure":
+                coefficient_range: tuple[float, float] = (1e-8, 1e12)) -> Structure:
         """The generic rational with free (positive) coefficients and a monic denominator.
 
         ``(b_m s^m + … + b_0) / (s^n + a_{n-1} s^{n-1} + … + a_r s^r)`` with ``r`` integrators.
@@ -439,7 +439,7 @@ def _padd(a: list, b: list) -> list:
     n = max(len(a), len(b))
     a = [0.0] * (n - len(a)) + list(a)
     b = [0.0] * (n - len(b)) + list(b)
-    return [x + y for x, y in zip(a, b)]
+    return [x + y for x, y in zip(a, b, strict=True)]
 
 
 def _pmul(a: list, b: list) -> list:
@@ -523,7 +523,7 @@ class OrderSearch:
     max_order: int = 3
 
     @classmethod
-    def from_mapping(cls, raw) -> "OrderSearch":
+    def from_mapping(cls, raw) -> OrderSearch:
         params = dict(raw.get("params", {}))
         unknown = set(params) - {"gain", "frequency"}
         if unknown:
@@ -553,7 +553,7 @@ class OrderSearch:
         return cls(out["gain"], out["frequency"], int(mo))
 
 
-def gain_parameter(structure: "Structure", names: Sequence[str]) -> str | None:
+def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
     """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any."""
     base = structure.representative()
     n0, d0 = structure.coefficients(base)
@@ -569,7 +569,7 @@ def gain_parameter(structure: "Structure", names: Sequence[str]) -> str | None:
     return None
 
 
-def gain_group(structure: "Structure", names: Sequence[str]) -> tuple[str, ...]:
+def gain_group(structure: Structure, names: Sequence[str]) -> tuple[str, ...]:
     """Parameters among ``names`` that scale the numerator *together*, the denominator not at
     all: ``(kp, ki, kd)`` in ``(kd·s² + kp·s + ki)/(s·(s/N + 1))``, which has no single gain
     parameter (:func:`gain_parameter`); multiplying all of them by λ multiplies C by λ.  Empty

@@ -93,8 +93,8 @@ def test_equivalent_plant_closes_to_the_two_loop_system(tmp_path):
     names, rows = outer.plant.parameter_values()
     e1, e2 = parse_expression("g*a/(s*(s + 10*a))"), parse_expression("k/((s + a)*(s/50 + 1))")
     h2 = control.tf([1], [1 / 200, 1])
-    for m, row in list(zip(outer.plant.rational_models(), rows))[:12]:
-        env = dict(zip(names, row))
+    for m, row in list(zip(outer.plant.rational_models(), rows, strict=True))[:12]:
+        env = dict(zip(names, row, strict=True))
         char = np.polyadd(np.polymul(m.den, c1[1]), np.polymul(m.num, c1[0]))
         closed_form = np.sort_complex(np.roots(char))
         p1 = e1.transfer_function({"g": env["g"], "a": env["a"]})
@@ -394,15 +394,15 @@ def test_the_ideal_inner_loop_keeps_the_joint_family(tmp_path):
     assert sorted(names) == ["a", "g", "k"]
     w = np.array([0.3, 3.0])
     p1 = parse_expression("g*a/(s*(s + 10*a))")
-    for m, row in list(zip(ideal.plant.response(w), rows))[:5]:
-        env = dict(zip(names, row))
+    for m, row in list(zip(ideal.plant.response(w), rows, strict=True))[:5]:
+        env = dict(zip(names, row, strict=True))
         np.testing.assert_allclose(m, p1.frequency_response(w, {"g": env["g"], "a": env["a"]}),
                                    rtol=1e-12)
     sensed = load_cascade(_write(tmp_path, name="h.toml",
                                  inner_extra='[inner.sensor]\nexpr = "2/(s/200 + 1)"'))
     ideal_h = sensed.ideal_outer_problem()
     names_h, rows_h = ideal_h.plant.parameter_values()
-    env = dict(zip(names_h, rows_h[0]))
+    env = dict(zip(names_h, rows_h[0], strict=True))
     np.testing.assert_allclose(
         ideal_h.plant.response(w)[0],
         p1.frequency_response(w, {"g": env["g"], "a": env["a"]}) * (1j * w / 200 + 1) / 2,

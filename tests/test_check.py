@@ -243,7 +243,7 @@ def test_band_beyond_the_grid_is_checked_or_failed():
 def test_measured_data_that_cannot_decide_is_not_stable(tmp_path):
     w = np.linspace(0.01, 0.25, 80)
     P = 10 / (1j * w + 1) ** 3
-    rows = ["omega,p_re,p_im"] + [f"{a},{b.real},{b.imag}" for a, b in zip(w, P)]
+    rows = ["omega,p_re,p_im"] + [f"{a},{b.real},{b.imag}" for a, b in zip(w, P, strict=True)]
     (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
     p = problem_from_dict({"format": "qftsynth-problem/1", "name": "frd",
                            "plant": {"frd": "m.csv"}, "frequencies": {"design": [0.1]},
@@ -316,7 +316,7 @@ def test_stacked_roots_are_the_roots_of_each_polynomial():
     polys = [rng.normal(size=rng.integers(1, 8)) for _ in range(60)]
     polys += [np.array([2.0, 3.0, 0.0, 0.0]), np.array([0.0, 1.0, 5.0]), np.array([4.0])]
     many = scaled_roots_many(polys)
-    for p, r in zip(polys, many):
+    for p, r in zip(polys, many, strict=True):
         assert np.array_equal(r, scaled_roots(p))
         ref = np.roots(np.trim_zeros(p, "f"))
         assert r.size == ref.size
@@ -359,7 +359,7 @@ def test_row_preparation_and_characteristics_match_the_single_member_path():
         P[::5, -1] = 0.0
         P[::11, -2:] = 0.0
         P[::13] = 0.0
-        for row, got in zip(P, _scaled_monic_rows(P)):
+        for row, got in zip(P, _scaled_monic_rows(P), strict=True):
             want = _scaled_monic(row)
             assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
     models = [RationalModel(rng.standard_normal(rng.integers(1, 4)),
@@ -369,7 +369,7 @@ def test_row_preparation_and_characteristics_match_the_single_member_path():
     models.append(RationalModel(np.array([0.0, 2.0]), np.array([1.0, 3.0])))   # leading zero
     # controller polynomials of three coefficients: sums of three products, order-sensitive
     cnum, cden = np.array([1.0, 0.5, 0.07]), np.array([1.0, 2.0, 0.3])
-    for m, got in zip(models, characteristic_many(models, cnum, cden)):
+    for m, got in zip(models, characteristic_many(models, cnum, cden), strict=True):
         if ill_posed(m, cnum, cden):
             assert got is None
         elif got is not None:

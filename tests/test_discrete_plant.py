@@ -108,7 +108,7 @@ def test_zoh_z_plant_gives_the_continuous_problems_figures(compute_delay):
     cc, cz = check_design(cont, d), check_design(zp, d)
     assert cz.status == cc.status and cz.stable == cc.stable
     assert cz.plants_checked == cc.plants_checked == len(CONTINUOUS)
-    for a, b in zip(cc.specs, cz.specs):
+    for a, b in zip(cc.specs, cz.specs, strict=True):
         assert b.worst_excess_db == pytest.approx(a.worst_excess_db, rel=1e-9, abs=1e-12), a.name
         assert b.at_omega == pytest.approx(a.at_omega, rel=1e-9), a.name
         assert b.at_plant_index == a.at_plant_index
@@ -169,7 +169,7 @@ def test_closed_loop_poles_match_python_control():
     ps = PlantSet.from_models(models, dt=DT)
     cnum, cden = np.array([4.0, -3.6]), np.array([1.0, -0.5])
     C = control.tf(cnum, cden, DT)
-    for text, m in zip(models, ps.rational_models()):
+    for text, m in zip(models, ps.rational_models(), strict=True):
         num, den, _ = parse_expression(text, variable="z").rational()
         ref = control.feedback(control.tf(num, den, DT) * C, 1).poles()
         got = closed_loop_poles(m, cnum, cden, dt=DT)

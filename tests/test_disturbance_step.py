@@ -146,7 +146,7 @@ def test_measured_members_are_not_verified_not_passed(tmp_path):
     w = np.logspace(-2, 2, 60)
     p = 1 / (1j * w + 1)
     (tmp_path / "frd.csv").write_text("omega,a_re,a_im\n" + "".join(
-        f"{float(x)!r},{float(z.real)!r},{float(z.imag)!r}\n" for x, z in zip(w, p)))
+        f"{float(x)!r},{float(z.real)!r},{float(z.imag)!r}\n" for x, z in zip(w, p, strict=True)))
     problem = _problem(str(tmp_path / "frd.csv"), {"disturbance": "1/(s + 1)",
                                                    "signal": "input", "limit": 10.0})
     r = check_design(problem, _design([1.0], [1.0])).specs[0]

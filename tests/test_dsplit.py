@@ -39,7 +39,7 @@ def unity(*models) -> GainSet:
 
 def assert_intervals(gs: GainSet, expected, rtol: float = 1e-9) -> None:
     assert len(gs.intervals) == len(expected), gs.intervals
-    for (a, b), (c, d) in zip(gs.intervals, expected):
+    for (a, b), (c, d) in zip(gs.intervals, expected, strict=True):
         assert a == pytest.approx(c, rel=rtol) and b == pytest.approx(d, rel=rtol), gs.intervals
 
 

@@ -32,7 +32,7 @@ def _assert_limits(sc, d):
 @given(st.lists(st.floats(0, 1), min_size=8, max_size=8))
 def test_decode_meets_the_box_constraints(u):
     b = _bounds(SC)
-    x = [lo + ui * (hi - lo) for ui, (lo, hi) in zip(u, b)]
+    x = [lo + ui * (hi - lo) for ui, (lo, hi) in zip(u, b, strict=True)]
     _assert_limits(SC, decode(SC, x))
 
 
@@ -75,7 +75,7 @@ def test_robust_tuned_design_meets_every_constraint():
     again = case_scores(sc, d, "esc+qd", full)
     assert [len(v) for v in again] == [len(v) for v in r.train_per_case.values()]
     assert len(again[[c.name for c in cases_for(sc, "esc+qd")].index('offset 10"')]) == 4
-    for v, (name, got) in zip(again, r.train_per_case.items()):
+    for v, (name, got) in zip(again, r.train_per_case.items(), strict=True):
         np.testing.assert_allclose(v, got, rtol=1e-12, err_msg=name)
     assert r.score == pytest.approx(robust_score(again, sc.tuner.cvar_alpha, sc.tuner.cvar_weight))
     assert 0.0 < r.score <= r.train_mean <= 1.0
@@ -208,10 +208,10 @@ def test_refine_gives_one_mode_its_own_design_never_worse_there():
         return robust_score(case_scores(sc, d, mode, full), t.cvar_alpha, t.cvar_weight)
 
     for mode in ("esc+qd", "esc"):
-        for d, runs in zip(joint.finalists, mode_runs(sc, joint, mode)):
+        for d, runs in zip(joint.finalists, mode_runs(sc, joint, mode), strict=True):
             want = case_scores(sc, d, mode, full)
             assert len(runs) == len(want) == len(cases_for(sc, mode))
-            for a, b in zip(runs, want):
+            for a, b in zip(runs, want, strict=True):
                 np.testing.assert_allclose(a, b, rtol=1e-9)
     r = refine(sc, joint, "esc", **kw)
     starts = [score(d, "esc") for d in joint.finalists]    # every one meets the esc limits here

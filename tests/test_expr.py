@@ -136,7 +136,7 @@ def test_rational_many_is_rational_of_each_member_to_the_bit(text, box):
     rng = np.random.default_rng(5)
     m = 300
     values = {n: rng.uniform(lo, hi, m) for n, (lo, hi) in box.items()}
-    for j, (n, (lo, hi)) in enumerate(box.items()):
+    for j, (n, (lo, _hi)) in enumerate(box.items()):
         values[n][j::7] = lo   # box vertices: zeros among them where the interval starts at 0
     many = e.rational_many(values, m)
     assert len(many) == m

@@ -87,7 +87,7 @@ def _from_dict(d, tmp_path):
 def test_tabulated_weight_interpolates_log_log(tmp_path):
     w = np.logspace(-2, 3, 11)
     mag = 0.5 * w ** 0.7   # a power law is a straight line in log-log: exact between points
-    _table(tmp_path, "w.csv", zip(w.tolist(), mag.tolist()))
+    _table(tmp_path, "w.csv", zip(w.tolist(), mag.tolist(), strict=True))
     d = copy.deepcopy(BASE)
     d["spec"] = [{"kind": "output_disturbance", "bound": {"table": "w.csv"}}]
     p = _from_dict(d, tmp_path)
@@ -112,7 +112,7 @@ def test_tabulated_weight_in_db_is_checked_like_its_expression(tmp_path):
     from qftsynth.expr import parse_expression
 
     db = 20 * np.log10(np.abs(parse_expression(expr).frequency_response(w)))
-    _table(tmp_path, "ws.csv", zip(w.tolist(), db.tolist()), header="omega,dB")
+    _table(tmp_path, "ws.csv", zip(w.tolist(), db.tolist(), strict=True), header="omega,dB")
     d = copy.deepcopy(BASE)
     d["spec"] = [{"kind": "output_disturbance", "bound": expr, "band": [0.01, 10]}]
     a = check_design(_from_dict(d, tmp_path), LEAD).specs[0]
@@ -544,7 +544,7 @@ def test_every_map_with_a_sensor_equals_its_direct_evaluation(sensor):
     H = np.ones(w.size) if sensor is None else 1 / (1j * w / 30 + 1)
     q = _direct(p, PRE, w, H)
     for r, key, bound in zip(cert.specs, ["T", "S", "PS", "CS", "FCS", "FPCS", "PHS"],
-                             [1.2, 0.5, 0.05, 10, 10, 1.1, 0.05]):
+                             [1.2, 0.5, 0.05, 10, 10, 1.1, 0.05], strict=True):
         direct = 20 * np.log10(np.abs(q[key]).max() / bound)
         assert r.worst_excess_db == pytest.approx(direct, abs=0.01), (r.name, key)
 
@@ -715,7 +715,7 @@ def test_nichols_bounds_of_the_new_forms():
                  {"kind": "stability", "bound": [1.2, 1.3, 1.4], "name": "t"}]
     b = design_bounds(problem_from_dict(d), LEAD)
     assert set(b) == {"cs", "fcs", "t"}
-    for x, y in zip(b["cs"], b["fcs"]):
+    for x, y in zip(b["cs"], b["fcs"], strict=True):
         np.testing.assert_array_equal(x.forbidden, y.forbidden)
 
 

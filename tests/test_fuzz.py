@@ -411,7 +411,7 @@ _FRD_W = np.logspace(-1, 2, 30)
 _FRD.write_text("w,f_Hz,W2,a_re,a_im,b_re,b_im\n" + "".join(
     ",".join(repr(float(x)) for x in (w, w / (2 * np.pi), 0.5 + w / 100, a.real, a.imag,
                                       b.real, b.imag)) + "\n"
-    for w, a, b in zip(_FRD_W, 1 / (1j * _FRD_W + 1), 2 / (1j * _FRD_W + 2))))
+    for w, a, b in zip(_FRD_W, 1 / (1j * _FRD_W + 1), 2 / (1j * _FRD_W + 2), strict=True)))
 FRD_LIST = {
     "format": "qftsynth-problem/1", "name": "fz-frd",
     "plant": {"frd": {"file": str(_FRD), "omega": "w", "ignore": ["f_Hz", "W2"]},

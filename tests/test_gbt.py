@@ -81,7 +81,7 @@ def test_family_and_interval():
     assert all(fam.interval.contains(g) for g in fam.transfer_functions)
     assert gbt.position_loop_family("el").interval is None
     w = np.logspace(-2, 2, 200)
-    for p, g in zip(fam.plants, fam.transfer_functions):
+    for p, g in zip(fam.plants, fam.transfer_functions, strict=True):
         np.testing.assert_allclose(g(1j * w), p(1j * w), rtol=1e-6)
 
 

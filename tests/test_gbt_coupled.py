@@ -120,7 +120,7 @@ def test_problem_elements_equal_the_surrogate(fname):
 @pytest.mark.parametrize("pair", ["gbt-azel_synth", "gbt-azel_b0_synth", "gbt-azel_thesis"])
 def test_design_channels_are_the_equivalent_controllers(pair):
     md = load_mimo_design(MIMO / "designs" / f"{pair}.json")
-    for ch, ax in zip(md.channels, ("az", "el")):
+    for ch, ax in zip(md.channels, ("az", "el"), strict=True):
         ref = _ctrl(json.loads((MIMO / "designs" / f"{pair}.json").read_text())
                     ["parameters"][ax]["design"])
         assert np.max(np.abs(ch.frequency_response(W) - ref(1j * W))

@@ -150,19 +150,18 @@ def strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
 def elementary_cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
     """Every elementary cycle, each listed once from its smallest module (small graphs only)."""
     cycles = []
+
+    def walk(v: str, start: str, path: list[str]) -> None:
+        for w in sorted(graph[v]):
+            if w == start:
+                cycles.append(tuple(path))
+            elif w > start and w not in path:
+                path.append(w)
+                walk(w, start, path)
+                path.pop()
+
     for start in sorted(graph):
-        path = [start]
-
-        def walk(v: str) -> None:
-            for w in sorted(graph[v]):
-                if w == start:
-                    cycles.append(tuple(path))
-                elif w > start and w not in path:
-                    path.append(w)
-                    walk(w)
-                    path.pop()
-
-        walk(start)
+        walk(start, start, [start])
     return cycles
 
 

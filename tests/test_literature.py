@@ -84,7 +84,7 @@ def _agree(results, expected) -> bool:
     """Whether the specs with a figure meet it within AGREE_DB; returns their verdict."""
     assert len(results) == len(expected)
     met = True
-    for r, e in zip(results, expected):
+    for r, e in zip(results, expected, strict=True):
         if e is None:
             continue
         assert r.worst_excess_db == pytest.approx(e, abs=AGREE_DB), r.name
@@ -210,6 +210,6 @@ def test_published_design_verdict_is_the_recorded_one(name, design):
     # the verdict recorded in the table: which specs fail, and by how much
     assert [n for n, s in results if not s.met] == [s["name"] for s in rec["specs"]
                                                    if not s["met"]]
-    for (n, s), r in zip(results, rec["specs"]):
+    for (n, s), r in zip(results, rec["specs"], strict=True):
         # an unbounded excess is recorded as the checker's JSON writes it, "inf"
         assert s.worst_excess_db == pytest.approx(float(r["worst_excess_db"]), abs=AGREE_DB), n

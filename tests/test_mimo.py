@@ -66,7 +66,7 @@ def _random_case(seed: int, n: int):
     """A random n×n plant (python-control MIMO state space; some open-loop unstable), a
     random stable diagonal controller, and the MIMO problem and design of both."""
     rng = np.random.default_rng(seed)
-    np.random.seed(seed)  # control.rss draws from numpy's global generator
+    np.random.seed(seed)  # noqa: NPY002 - control.rss draws from numpy's global generator
     plant = control.rss(int(rng.integers(2, 5)), n, n)
     if seed % 3 == 0:  # an open-loop unstable plant: its rightmost pole moved to +0.3
         shift = 0.3 - float(plant.poles().real.max())

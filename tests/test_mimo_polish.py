@@ -186,13 +186,13 @@ def test_loop_orders_are_not_enumerated_for_larger_n():
 
     first = (2, 0, 1)
     old = sorted((p for p in permutations(first) if p != first),
-                 key=lambda p: (sum(a != b for a, b in zip(p, first)), p))
+                 key=lambda p: (sum(a != b for a, b in zip(p, first, strict=True)), p))
     assert sq._candidate_orders(first) == [first] + old[:sq.MAX_ORDERS - 1]
     t = time.monotonic()
     big = sq._candidate_orders(tuple(range(9)))
     assert time.monotonic() - t < 0.5
     assert len(big) == sq.MAX_ORDERS and len(set(big)) == len(big)
-    assert all(sum(a != b for a, b in zip(p, big[0])) == 2 for p in big[1:])
+    assert all(sum(a != b for a, b in zip(p, big[0], strict=True)) == 2 for p in big[1:])
 
 
 def test_unknown_method_is_bad_input(planted2):

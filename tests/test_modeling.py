@@ -138,7 +138,7 @@ def test_interval_expression_round_trips():
     names = iv.intervals()
     assert list(names) == [f"alpha_{j + 1}" for j in range(len(names))]
     a = iv.parameters_of(fam[0])
-    env = {k: v for k, v in zip(names, a)}
+    env = {k: v for k, v in zip(names, a, strict=True)}
     s = 0.3 + 1.7j
     val = eval(expr.replace("^", "**"), {"s": s, **env})  # plain arithmetic only
     assert val == pytest.approx(complex(fam[0](s)), rel=1e-9)

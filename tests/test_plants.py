@@ -47,7 +47,7 @@ def test_frd_from_csv_roundtrip_and_interpolation(tmp_path):
     P2 = 2 / (1j * w + 2)
     f = tmp_path / "m.csv"
     rows = ["omega,p1_re,p1_im,p2_re,p2_im"] + [
-        f"{a},{b.real},{b.imag},{c.real},{c.imag}" for a, b, c in zip(w, P1, P2)]
+        f"{a},{b.real},{b.imag},{c.real},{c.imag}" for a, b, c in zip(w, P1, P2, strict=True)]
     f.write_text("# measured\n" + "\n".join(rows) + "\n")
     ps = PlantSet.from_csv(f)
     assert ps.size == 2 and ps.kind == "frd"

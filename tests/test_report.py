@@ -46,10 +46,9 @@ def test_html_is_self_contained(tmp_path):
 
 def test_output_folder_is_atomic(tmp_path):
     out = tmp_path / "out"
-    with pytest.raises(RuntimeError):
-        with OutputFolder(out) as tmp:
-            (tmp / "a.txt").write_text("partial")
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), OutputFolder(out) as tmp:
+        (tmp / "a.txt").write_text("partial")
+        raise RuntimeError("interrupted")
     assert not out.exists()
     assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())
     with OutputFolder(out) as tmp:

@@ -72,7 +72,7 @@ def test_batched_zoh_equals_python_control():
     nums = [np.array([3.0]), np.array([2.0, 1.0]), np.array([1.0, 0.5, 4.0])]
     dens = [np.array([1.0, 3.0, 0.0]), np.array([0.5, 2.0, 7.0]), np.array([1.0, 0.2, 25.0])]
     w = np.logspace(-2, math.log10(0.99 * math.pi / DT), 50)
-    for (nd, dd), n, d in zip(zoh_batch(nums, dens, DT), nums, dens):
+    for (nd, dd), n, d in zip(zoh_batch(nums, dens, DT), nums, dens, strict=True):
         ref = control.sample_system(control.tf(n, d), DT, method="zoh")
         want = np.asarray(control.frequency_response(ref, w).complex).ravel()
         got = np.polyval(nd, np.exp(1j * w * DT)) / np.polyval(dd, np.exp(1j * w * DT))

@@ -318,7 +318,8 @@ def test_a_design_not_of_the_structure_opens_as_elements():
     loop = wb.loop(wb.initial)
     tv = loop["tracking"]
     assert tv["specs"][0]["upper"] and tv["plants"] > 1
-    assert all(a >= b for a, b in zip(tv["max"], tv["min"]) if a is not None and b is not None)
+    assert all(a >= b for a, b in zip(tv["max"], tv["min"], strict=True)
+               if a is not None and b is not None)
 
 
 def test_specs_without_a_nichols_bound_are_named_and_margins_drawn():
@@ -408,7 +409,7 @@ def test_compare_objective_rows_are_the_synthesis_objectives(ex1):
     other = wb.design_of(_state(k=100.0, z=100.0, p=300.0))
     rows = wb._objective_rows([hand, other], ["hand (this page)", "other"])
     assert [r[0] for r in rows] == ["high-frequency gain of C (dB) — the objective"]
-    for d, cell in zip((hand, other), rows[0][1:3]):
+    for d, cell in zip((hand, other), rows[0][1:3], strict=True):
         ov = objective_values(d.controller.num, d.controller.den, ex1.plant.nominal_response,
                               min(ex1.design_frequencies),
                               (ex1.check.omega_min, ex1.check.omega_max))

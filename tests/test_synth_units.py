@@ -72,7 +72,7 @@ def test_coefficient_jacobian_matches_finite_differences():
     nv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_n])
     dv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_d])
     ref = ca.Function("ref", [z], [nv, dv, ca.jacobian(nv, z), ca.jacobian(dv, z)])(z0)
-    for got, want in zip((num, den, jn, jd), ref):
+    for got, want in zip((num, den, jn, jd), ref, strict=True):
         assert np.array_equal(got, np.array(want).reshape(got.shape))
     assert jn.shape == (num.size, 3) and jd.shape == (den.size, 3)
     h = 1e-6

@@ -281,7 +281,7 @@ def free_b0_text(axis: str) -> str:
                              "joint final stage\n")
     wind_old = (f"bound = {WIND_RATIO[axis]!r}\n", f"wind RMS <= {WIND_RATIO[axis]:g} x")
     wind_new = (f"bound = {B0_WIND_RATIO[axis]!r}\n", f"wind RMS <= {B0_WIND_RATIO[axis]:g} x")
-    for a, b in zip(wind_old, wind_new):
+    for a, b in zip(wind_old, wind_new, strict=True):
         assert text.count(a) == 1
         text = text.replace(a, b)
     bound = B0_REFERENCE_EFFORT.get(axis)

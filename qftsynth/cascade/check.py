@@ -271,10 +271,11 @@ def _member_pairs(ip: Mapping, op: Mapping, sample) -> list[tuple[str, str, dict
         if pv is None:
             return [(op["expr"], ip["expr"], fixed)]
         names, rows = pv
-        return [(op["expr"], ip["expr"], {**fixed, **dict(zip(names, map(float, row)))})
+        return [(op["expr"], ip["expr"],
+                 {**fixed, **dict(zip(names, map(float, row), strict=True))})
                 for row in rows]
     p1, p2 = paired_members(ip, op)
-    return [(a, b, {}) for a, b in zip(p1, p2)]
+    return [(a, b, {}) for a, b in zip(p1, p2, strict=True)]
 
 
 def save_cascade_design(design: CascadeDesign, path: str | Path) -> Path:

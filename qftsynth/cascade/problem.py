@@ -312,7 +312,7 @@ def _paired_models(ip: Mapping, op: Mapping, eq) -> dict:
                          "lists pair member by member", key="outer.plant.models")
     p1, p2 = paired_members(ip, op)
     src = op if mo is not None else ip
-    plant: dict = {"models": [eq(a, b) for a, b in zip(p1, p2)]}
+    plant: dict = {"models": [eq(a, b) for a, b in zip(p1, p2, strict=True)]}
     for k in ("names", "nominal"):
         if k in src:
             plant[k] = src[k]

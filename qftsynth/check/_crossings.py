@@ -135,11 +135,11 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
 
     def add(r, a, b, fa, fb, ph, lr=1.0 + 0j, ur=0.0):
         for seq, x in zip((rows, lo, hi, flo, fhi, isph, ref, uref),
-                          (r, a, b, fa, fb, ph, lr, ur)):
+                          (r, a, b, fa, fb, ph, lr, ur), strict=True):
             seq.append(x)
 
     above = f > 0
-    for r, k in zip(*np.nonzero(pair & (above[:, :-1] != above[:, 1:]))):
+    for r, k in zip(*np.nonzero(pair & (above[:, :-1] != above[:, 1:])), strict=True):
         add(r, w[k], w[k + 1], f[r, k], f[r, k + 1], False)
     find_phase = math.isfinite(phase_floor)
     if find_phase:
@@ -147,7 +147,7 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
         big = np.maximum(np.abs(L[:, :-1]), np.abs(L[:, 1:])) >= phase_floor
         cross = phase_pair & big & (((u[:, :-1] <= 0) & (v > 0))
                                     | ((u[:, :-1] > 0) & (v <= 0)))
-        for r, k in zip(*np.nonzero(cross)):
+        for r, k in zip(*np.nonzero(cross), strict=True):
             add(r, w[k], w[k + 1], u[r, k], v[r, k], True, L[r, k], u[r, k])
     # touches between grid points: refine the grid extrema near a crossing
     windows = []
@@ -160,7 +160,7 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
         near = inner & (np.abs(f0) < TOUCH) & (above[:, :-2] == above[:, 1:-1]) \
             & (above[:, 1:-1] == above[:, 2:]) & ((peak & ~above[:, 1:-1])
                                                  | (dip & above[:, 1:-1]))
-        for r, k in zip(*np.nonzero(near)):
+        for r, k in zip(*np.nonzero(near), strict=True):
             windows.append((r, w[k], w[k + 2], bool(peak[r, k]), False, 1.0 + 0j, 0.0))
         if find_phase:
             um, u0 = u[:, 1:-1] - d[:, :-1], u[:, 1:-1]
@@ -170,7 +170,7 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
             pdip = (u0 < um) & (u0 < up)
             near = nonzero & (np.abs(u0) < TOUCH) & ((um > 0) == side) & ((up > 0) == side) \
                 & ((ppeak & ~side) | (pdip & side)) & (np.abs(L[:, 1:-1]) >= phase_floor)
-            for r, k in zip(*np.nonzero(near)):
+            for r, k in zip(*np.nonzero(near), strict=True):
                 windows.append((r, w[k], w[k + 2], bool(ppeak[r, k]), True, L[r, k + 1],
                                 u[r, k + 1]))
     for r, a, b, fa, fb, ph, lr, ur in _touches(evaluate, windows, f, u, w):

@@ -231,7 +231,7 @@ class ControllerRoots:
     origin: int
 
     @classmethod
-    def of(cls, cnum: np.ndarray, cden: np.ndarray) -> "ControllerRoots":
+    def of(cls, cnum: np.ndarray, cden: np.ndarray) -> ControllerRoots:
         rhp, origin = _rhp_and_origin(cnum, cden)
         return cls(scaled_roots(cden), scaled_roots(cnum), rhp, origin)
 

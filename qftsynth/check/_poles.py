@@ -87,7 +87,7 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
             for i in idx:
                 prepared[i] = _scaled_monic(polys[i])
             continue
-        for i, prep in zip(idx, _scaled_monic_rows(np.array([polys[i] for i in idx]))):
+        for i, prep in zip(idx, _scaled_monic_rows(np.array([polys[i] for i in idx])), strict=True):
             prepared[i] = prep
     out: list[np.ndarray] = [np.zeros(0, dtype=complex)] * len(prepared)
     by_degree: dict[int, list[int]] = {}
@@ -103,7 +103,7 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
         A[:, 1:, :-1] = np.eye(deg - 1)
         A[:, 0, :] = -np.array([prepared[i][0][1:] for i in idx])
         eig = np.linalg.eigvals(A)
-        for i, ev in zip(idx, eig):
+        for i, ev in zip(idx, eig, strict=True):
             _, scale, k0 = prepared[i]
             out[i] = np.concatenate([ev * scale, np.zeros(k0, dtype=complex)])
     return out

@@ -55,7 +55,7 @@ class SpecResult:
                    else {})}
 
     @classmethod
-    def from_json(cls, data: dict) -> "SpecResult":
+    def from_json(cls, data: dict) -> SpecResult:
         """The inverse of :meth:`to_json`: ``SpecResult.from_json(r.to_json()).to_json() ==
         r.to_json()``.  The plant's index into the checked sample is not in the JSON (its
         name is): it comes back as −1."""
@@ -120,7 +120,7 @@ class RealisabilityResult:
                 "realisable": self.realisable, **({"note": self.note} if self.note else {})}
 
     @classmethod
-    def from_json(cls, data: dict) -> "RealisabilityResult":
+    def from_json(cls, data: dict) -> RealisabilityResult:
         """The inverse of :meth:`to_json`."""
         return cls(name=str(data["name"]), spread_excess_db=_number(data["spread_excess_db"]),
                    at_omega=_number(data["at_omega"]),
@@ -218,7 +218,7 @@ class Certificate:
         }
 
     @classmethod
-    def from_json(cls, data: dict) -> "Certificate":
+    def from_json(cls, data: dict) -> Certificate:
         """The certificate of a ``qftsynth check --json`` object or a design file's
         ``certificate``: the inverse of :meth:`to_json` (its JSON comes back byte for byte;
         the per-frequency curves, which the JSON does not hold, are empty).

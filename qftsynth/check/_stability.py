@@ -58,7 +58,7 @@ def _member_poles(args) -> list[np.ndarray]:
     # together
     chars = characteristic_many(models, cnum, cden) if dt is None else [None] * len(models)
     plain = [i for i, c in enumerate(chars) if c is not None]
-    batched = dict(zip(plain, scaled_roots_many([chars[i] for i in plain])))
+    batched = dict(zip(plain, scaled_roots_many([chars[i] for i in plain]), strict=True))
     return [batched[i] if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
             for i, m in enumerate(models)]
 
@@ -99,8 +99,8 @@ def stability_verdict(problem: Problem, design: Design, sample: PlantSet, models
         blocks = [rational[r.start:r.stop] for r in chunks(len(rational), 256)]
         results = parallel_map(_member_poles, [([models[i] for i in b], cnum, cden, dt)
                                                for b in blocks], executor)
-        for b, pls in zip(blocks, results):
-            for i, pl in zip(b, pls):
+        for b, pls in zip(blocks, results, strict=True):
+            for i, pl in zip(b, pls, strict=True):
                 poles.append(pl)
                 if not poles_stable(pl, dt=dt):
                     unstable.append(i)
@@ -181,7 +181,7 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, se
         with np.errstate(invalid="ignore"):
             rs = W[None, :] * np.abs(q)
         rs = np.where(np.isnan(rs), np.inf, rs)
-        for i, row in zip(idx, rs):
+        for i, row in zip(idx, rs, strict=True):
             k = int(np.argmax(row))
             if not row[k] < 1.0:
                 bad.append(int(i))

@@ -34,7 +34,7 @@ def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=No
     cells = [[str(c) for c in header]] + [[str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
     for k, r in enumerate(cells):
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip(), file=file)
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip(), file=file)
         if k == 0:
             print("  ".join("-" * w for w in widths), file=file)
 

@@ -107,7 +107,7 @@ def _family_figure(axis: str, fam, iv, f_hz):
     lo, hi = np.degrees(env["phase_lo"]), np.degrees(env["phase_hi"])
     ok = np.isfinite(lo) & np.isfinite(hi)
     ap.fill_between(f_hz[ok], lo[ok], hi[ok], color="0.6", alpha=0.45)
-    for el, p in zip(fam.elevations, fam.plants):
+    for el, p in zip(fam.elevations, fam.plants, strict=True):
         g = np.squeeze(p(1j * w))
         am.semilogx(f_hz, _db(g), lw=1, label=f"el = {el:g}°")
         ap.semilogx(f_hz, np.degrees(np.unwrap(np.angle(g))), lw=1)

@@ -225,7 +225,7 @@ class GbtSimulations:
             Seed of the wind noise (same wind for every design and elevation).
         """
         axis = problem_axis(problem)
-        sims = tuple(sim.from_design(d, n) for d, n in zip(designs, names))
+        sims = tuple(sim.from_design(d, n) for d, n in zip(designs, names, strict=True))
         results = []
         stable = []
         elevations = list(self.elevations)
@@ -233,7 +233,7 @@ class GbtSimulations:
             plant = model.position_loop(axis, float(el))
             results += sim.simulate_all(plant, sims, seed=seed, case=_case(axis, el))
             stable.append((_case(axis, el), {n: sim.discrete_stable(plant, d)
-                                             for d, n in zip(sims, names)}))
+                                             for d, n in zip(sims, names, strict=True)}))
         rows = tuple(r for r in sim.comparison_table(results, reference)
                      if r.metric in METRICS.get(r.scenario, ()))
         order = {(s, m): i for i, (s, m) in enumerate((s, m) for s, ms in METRICS.items()

@@ -492,7 +492,7 @@ def single_model_problems(path: str) -> list[tuple[str, Any]]:
     data = tomllib.loads(p.read_text(encoding="utf-8"))
     plant = data["plant"]
     out = []
-    for k, (name, m) in enumerate(zip(plant["names"], plant["models"])):
+    for name, m in zip(plant["names"], plant["models"], strict=True):
         d = dict(data)
         d["plant"] = {"models": [m], "names": [name], "nominal": 0}
         out.append((name, mimo_from_dict(d, base=p.parent, path=p)))
@@ -546,7 +546,7 @@ def coupled_report(problem: str, designs: Sequence[str]) -> dict[str, Any]:
             d = load_design(here if here.exists() else root / "problems" / "designs" / fname)
             ctrls.append(equivalent_controller(eso_loop_from_design(d)))
         rows = []
-        for (name, sub), el in zip(per_model, els):
+        for (_name, sub), el in zip(per_model, els, strict=True):
             c = check_mimo(sub, md)
             pc = closed_loop_poles(el, ctrls)
             p0 = closed_loop_poles(el, ctrls, 0.0)
@@ -586,7 +586,8 @@ def format_report(rep: Mapping[str, Any]) -> str:
                   "|---" * (len(labels) + 4) + "|"]
         for r in d["rows"]:
             ex = " | ".join(f"{r['excess_db'][x]:+.3f}" for x in labels)
-            dw = [c / s - 1.0 for c, s in zip(r["wind_rms_coupled"], r["wind_rms_siso"])]
+            dw = [c / s - 1.0
+                  for c, s in zip(r["wind_rms_coupled"], r["wind_rms_siso"], strict=True)]
             lines.append(f"| {r['elevation']:g} | {ex} | {r['max_real_coupled']:.5f} / "
                          f"{r['max_real_siso']:.5f} | {dw[0]:.1e}, {dw[1]:.1e} | "
                          f"{r['track_joint_peak_coupled'][0]:.4f}, "

@@ -164,7 +164,7 @@ class Evaluator:
         """Candidate loops from ``x = log([k, z, p, zf, pf] per axis)``."""
         v = np.exp(np.asarray(x, float)).reshape(2, 5)
         out = []
-        for L, (k, z, p, zf, pf) in zip(self.loops, v):
+        for L, (k, z, p, zf, pf) in zip(self.loops, v, strict=True):
             out.append(cp.EsoLoop(L.eso, _lead(k, z, p), L.feedforward,
                                   control.tf([1.0 / zf, 1.0], [1.0 / pf, 1.0]), L.name))
         return out
@@ -261,8 +261,8 @@ def retune(loops: Sequence[cp.EsoLoop], targets: TuneTargets = TuneTargets(),
                                             "adaptive": True})
     tuned = ev.loops_for(best.x)
     ex = ev.excesses(tuned, wind=True)
-    info = {"start": dict(zip(_names(), np.exp(x0).tolist())),
-            "tuned": dict(zip(_names(), np.exp(best.x).tolist())),
+    info = {"start": dict(zip(_names(), np.exp(x0).tolist(), strict=True)),
+            "tuned": dict(zip(_names(), np.exp(best.x).tolist(), strict=True)),
             "iterations": int(best.nit), "evaluations": int(best.nfev),
             "start_excess_db": ev.excesses(ev.loops_for(x0), wind=True),
             "margin_db": margin_db, "track_joint_peaks": ev.track_joint(tuned).tolist()}
@@ -298,7 +298,7 @@ def mimo_design_dict(loops: Sequence[cp.EsoLoop], name: str, siso_names: Sequenc
                      description: str, parameters: Mapping[str, Any]) -> dict:
     """The ``qftsynth-mimo-design/1`` document ``diag(C_eq,az, C_eq,el)`` of two loops."""
     params = {ax: {"design": n, "order": L.eso.order, "b0": L.eso.b0, "omega0": L.eso.omega0}
-              for ax, n, L in zip(("az", "el"), siso_names, loops)}
+              for ax, n, L in zip(("az", "el"), siso_names, loops, strict=True)}
     params.update(parameters)
     return {"format": "qftsynth-mimo-design/1", "problem": "gbt-azel-torque", "name": name,
             "description": description,
@@ -351,7 +351,7 @@ def write_retuned(root: str | None = None) -> dict[str, Any]:
                 "qftsynth.gbt.coupled_design.STAGES (" + "; ".join(s[0] for s in STAGES[:k])
                 + "), from gbt_az_b0_synth / gbt_el_b0_synth: ESO (b0, omega0) and F_o kept")
         sisos = [f"{name}_az", f"{name}_el"]
-        for L, n, ax in zip(tuned, sisos, ("az", "el")):
+        for L, n, ax in zip(tuned, sisos, ("az", "el"), strict=True):
             vals = {kk.split(".", 1)[1]: v for kk, v in info["tuned"].items() if kk.startswith(ax)}
             d = siso_design_dict(L, f"gbt_{ax}_b0", n, desc, {"start": START[0 if ax == "az"
                                                                               else 1], **vals})

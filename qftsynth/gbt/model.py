@@ -63,7 +63,7 @@ TS = 0.02
 """Sampling time of the GBT position loop (s)."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load_file(name: str) -> dict[str, Any]:
     path = DATA_DIR / name
     try:
@@ -114,7 +114,7 @@ def mode_table(axis: str, model: str = "reduced") -> list[dict[str, float]]:
     cal = load_data()["calibration"][axis]
     sel = list(modes["selected"])
     rows = []
-    for f, g in zip(modes["freq_hz"], modes["hsv"]):
+    for f, g in zip(modes["freq_hz"], modes["hsv"], strict=True):
         if not math.isfinite(g):
             continue  # rigid-body rows; the surrogate has its own rigid-body mode
         chosen = f in sel

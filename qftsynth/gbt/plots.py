@@ -7,7 +7,7 @@ backend involved, :func:`qftsynth.viz.figure.subplots`); save it with
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

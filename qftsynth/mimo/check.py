@@ -195,7 +195,7 @@ def plant_sample(problem: MimoProblem, *, samples: int | None = None,
         lo = np.array([plant.intervals[k][0] for k in names])
         hi = np.array([plant.intervals[k][1] for k in names])
         rows += (lo + (hi - lo) * rng.random((random, len(names)))).tolist()
-    envs = [dict(plant.fixed) | dict(zip(names, map(float, r))) for r in rows]
+    envs = [dict(plant.fixed) | dict(zip(names, map(float, r), strict=True)) for r in rows]
     labels = [", ".join(f"{k}={e[k]:.6g}" for k in names) or "nominal" for e in envs]
     labels[0] = f"nominal ({labels[0]})" if names else "nominal"
     return labels, envs
@@ -582,7 +582,7 @@ def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
     unstable: list[str] = []
     notes: list[str] = []
     checked = 0
-    for label, env in zip(labels, envs):
+    for label, env in zip(labels, envs, strict=True):
         if deadline is not None and time.monotonic() > deadline:
             break
         checked += 1

@@ -172,7 +172,7 @@ def run_synth(args: argparse.Namespace) -> int:
                                                          if rnd.get("check") else ""))
     if res.method == "sequential":
         # the loops' own design: each loop as the SISO engine designed it
-        for k, (i, lp) in enumerate(zip(res.order, res.loops)):
+        for k, (i, lp) in enumerate(zip(res.order, res.loops, strict=True)):
             print(f"  loop {k + 1} = channel {i + 1}: HF gain {lp.objectives.hf_gain_db:.2f} dB")
     else:
         for i, g in enumerate(res.hf_gains_db):

@@ -332,7 +332,7 @@ def sequential_nichols(problem: MimoProblem, result: SequentialResult) -> list[F
         return []
     figs = []
     for k, (channel, loop, siso) in enumerate(zip(result.order, result.loops,
-                                                  result.loop_problems)):
+                                                  result.loop_problems, strict=True)):
         figs.append(nichols(siso, loop.design,
                             title=f"{problem.name}: loop {k + 1} (channel {channel + 1}) on "
                                   "its equivalent plants, with its QFT bounds"))

@@ -33,7 +33,7 @@ def design_members(problem: MimoProblem) -> list[dict]:
         rows += np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(names), -1).T.tolist()
     out: list[dict] = []
     for r in rows:
-        env = dict(plant.fixed) | dict(zip(names, map(float, r)))
+        env = dict(plant.fixed) | dict(zip(names, map(float, r), strict=True))
         if env not in out:
             out.append(env)
     return out

@@ -250,7 +250,8 @@ def _to_z(values: Mapping[str, float], names: Sequence[str], ranges: Mapping) ->
 
 
 def _from_z(z: np.ndarray, names: Sequence[str], ranges: Mapping) -> dict[str, float]:
-    return {p: float(np.exp(v)) if ranges[p][0] > 0 else float(v) for p, v in zip(names, z)}
+    return {p: float(np.exp(v)) if ranges[p][0] > 0 else float(v)
+            for p, v in zip(names, z, strict=True)}
 
 
 def _poly_at(coeffs: list, omega: np.ndarray):
@@ -564,7 +565,7 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
     names = _free_names(structures)
     ranges = _ranges(structures, names)
     values0: dict[str, float] = {}
-    for st, v in zip(structures, start):
+    for st, v in zip(structures, start, strict=True):
         values0 |= {p: float(v[p]) for p in st.free_parameters if p in v}
     for st in structures:
         rep = st.representative()
@@ -582,7 +583,7 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
         xl, xe = plant_sample(problem, samples=max(problem.check.samples, SCREEN_SAMPLES),
                               random=SCREEN_RANDOM,
                               seed=problem.check.seed + SCREEN_SEED_OFFSET)
-        for lab, e in zip(xl, xe):
+        for lab, e in zip(xl, xe, strict=True):
             if e not in screen_envs:
                 labels.append(lab)
                 screen_envs.append(e)

@@ -189,7 +189,7 @@ def decentralised_start(problem: MimoProblem, members: Sequence[dict], *, deadli
     with tempfile.TemporaryDirectory(prefix="qftsynth-mimo-") as tmp:
         for i in range(n):
             loop = _Loop()
-            for m, env in enumerate(members):
+            for m in range(len(members)):
                 loop.models.append(_text(tfs[m][i][i], 10 * problem.check.omega_max))
                 loop.names.append(f"member {m + 1}")
             for si, s in enumerate(problem.specs):

@@ -261,13 +261,13 @@ def identify(truth: control.StateSpace, model: control.StateSpace | None, s: Exp
             # is part of the record) and its output is detrended like the measurement
             ident = np.atleast_2d(control.forced_response(out["era"].sys, U=uv).outputs).T
             ident = ss.detrend(ident, axis=0)
-            fits = {"ident": dict(zip(s.outputs, map(float, fit_error(yvd, ident))))}
+            fits = {"ident": dict(zip(s.outputs, map(float, fit_error(yvd, ident)), strict=True))}
             sims = {"ident": ident}
             if model is not None:
                 m = control.ss(model.A, model.B[:, :1], model.C, model.D[:, :1])
                 q = int(round(s.fs / s.fs_out))
                 ym = ss.detrend(antialias_decimate(simulate(m, np.repeat(uv, q), s.fs), s.fs, s.fs_out), axis=0)
-                fits["model"] = dict(zip(s.outputs, map(float, fit_error(yvd, ym))))
+                fits["model"] = dict(zip(s.outputs, map(float, fit_error(yvd, ym)), strict=True))
                 sims["model"] = ym
             out["fit"] = fits
             out["validation"] = dict(t=np.arange(uvd.size) / s.fs_out, u=uvd, measured=yvd, **sims)

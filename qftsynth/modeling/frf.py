@@ -43,7 +43,7 @@ class FrfEstimate:
     def omega(self) -> np.ndarray:
         return 2 * np.pi * self.freq_hz
 
-    def band(self, fmin: float, fmax: float) -> "FrfEstimate":
+    def band(self, fmin: float, fmax: float) -> FrfEstimate:
         """The estimate restricted to fmin ≤ f ≤ fmax."""
         m = (self.freq_hz >= fmin) & (self.freq_hz <= fmax)
         return FrfEstimate(self.freq_hz[m], self.frf[:, m], self.coherence[:, m], self.n_averages)
@@ -102,7 +102,7 @@ def estimate_frf(
     if len(us) != len(ys):
         raise InputError("need as many output records as input records", key="y")
     suu = syu = syy = None
-    for ui, yi in zip(us, ys):
+    for ui, yi in zip(us, ys, strict=True):
         ui = np.asarray(ui, dtype=float).ravel()
         yi = np.asarray(yi, dtype=float)
         yi = yi.reshape(yi.shape[0], -1)

@@ -100,8 +100,8 @@ class IntervalModel:
     # -- parameters ---------------------------------------------------------------
     def intervals(self) -> dict[str, tuple[float, float]]:
         """Parameter intervals ``{"alpha_1": (lo, hi), ..., "beta_1": ...}``."""
-        d = {f"alpha_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.alpha_lo, self.alpha_hi))}
-        d.update({f"beta_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.beta_lo, self.beta_hi))})
+        d = {f"alpha_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.alpha_lo, self.alpha_hi, strict=True))}
+        d.update({f"beta_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.beta_lo, self.beta_hi, strict=True))})
         return d
 
     def expression(self) -> str:
@@ -207,8 +207,8 @@ class IntervalModel:
             ph = np.angle(g / g0) + np.unwrap(np.angle(g0))
             return dict(mag_lo=np.abs(g).min(0), mag_hi=np.abs(g).max(0), phase_lo=ph.min(0), phase_hi=ph.max(0))
         d0 = np.polyval(self.den0, s)
-        centre = np.polyval(self.num0, s) + sum(m * np.polyval(r, s) for m, r in zip(self.alpha_mid, self.num_basis))
-        corners = np.array([np.polyval(self.num0, s) + sum(a * np.polyval(r, s) for a, r in zip(v, self.num_basis))
+        centre = np.polyval(self.num0, s) + sum(m * np.polyval(r, s) for m, r in zip(self.alpha_mid, self.num_basis, strict=True))
+        corners = np.array([np.polyval(self.num0, s) + sum(a * np.polyval(r, s) for a, r in zip(v, self.num_basis, strict=True))
                             for v in self.vertices()])
         mag_hi = np.abs(corners).max(0)
         mag_lo = np.array([_dist_origin_hull(corners[:, i]) for i in range(omega.size)])

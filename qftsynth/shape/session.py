@@ -717,7 +717,7 @@ class Workbench:
             mag = 20 * np.log10(np.abs(L0))
         bounds = self.bounds()
         marks = []
-        for k, w in zip(self.marks, self.problem.design_frequencies):
+        for k, w in zip(self.marks, self.problem.design_frequencies, strict=True):
             violated = [b.label for bl in bounds.values() for b in bl
                         if math.isclose(b.omega, w, rel_tol=1e-9)
                         and not bool(b.allows(np.array(ph[k]), np.array(mag[k])))]

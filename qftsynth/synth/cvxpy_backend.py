@@ -114,7 +114,7 @@ class Terms:
     constraints: tuple = ()
     objective: object = None
 
-    def __add__(self, other: "Terms") -> "Terms":
+    def __add__(self, other: Terms) -> Terms:
         other = as_terms(other)
         if self.objective is None:
             obj = other.objective
@@ -124,7 +124,7 @@ class Terms:
             obj = self.objective + other.objective
         return Terms(tuple(self.constraints) + tuple(other.constraints), obj)
 
-    def __radd__(self, other) -> "Terms":
+    def __radd__(self, other) -> Terms:
         # sum(...) of terms starts from 0
         return self if isinstance(other, int) and other == 0 else as_terms(other) + self
 
@@ -309,10 +309,10 @@ class CvxpyStep(ConeStep):
             if not con.is_dcp():
                 raise InputError(f"constraint {k} is not DCP (disciplined convex): {con}",
                                  key="extra")
-        if terms.objective is not None:
-            if terms.objective.size != 1 or not cp.Minimize(terms.objective).is_dcp():
-                raise InputError(f"the objective term is not a convex scalar (DCP) to "
-                                 f"minimise: {terms.objective}", key="extra")
+        if terms.objective is not None and (
+                terms.objective.size != 1 or not cp.Minimize(terms.objective).is_dcp()):
+            raise InputError(f"the objective term is not a convex scalar (DCP) to "
+                             f"minimise: {terms.objective}", key="extra")
         own = {id(coeffs.num), id(coeffs.den)}
         exprs = list(terms.constraints) + ([terms.objective] if terms.objective is not None
                                            else [])

@@ -373,7 +373,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         a += size
         early: dict = {}
 
-        def bound_early(first: "_Attempt", incumbent=incumbent, bound=bound) -> None:
+        def bound_early(first: _Attempt, incumbent=incumbent, bound=bound, early=early) -> None:
             # the bound is aimed at the first certified attempt that becomes the incumbent
             # (below): for the wave's first attempt it is known now, and it needs nothing
             # from the others, so it is computed while they run
@@ -382,7 +382,7 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
                 early[first.seed] = _lower_bound(run, first)
 
         wave = _run_wave(run, plans, on_first=bound_early)
-        for i, (plan, att) in enumerate(zip(plans, wave)):
+        for i, (plan, att) in enumerate(zip(plans, wave, strict=True)):
             if escapes and plan["warm"] is escapes[-1]:
                 wave[i] = att = replace(att, source="escape")
             if att.certified and not att.rejoined and _rejoined(
@@ -435,12 +435,12 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
 BOUND_GAP_DB = 0.05
 
 
-def _hf_db(att: "_Attempt") -> float:
+def _hf_db(att: _Attempt) -> float:
     """The attempt's HF gain in dB (its merit is ln |b_m/a_n| under ``min_hf_gain``)."""
     return 20.0 * att.objective / math.log(10.0)
 
 
-def _lower_bound(run: "Exchange", incumbent: "_Attempt | None"):
+def _lower_bound(run: Exchange, incumbent: _Attempt | None):
     """The branch-and-bound lower bound on the HF gain (:mod:`.lowerbound`) within a share
     of the budget, aimed at the incumbent's HF gain; None when the structure or objective is
     not bounded or no time is left."""
@@ -473,7 +473,7 @@ STALL_GAIN = 1e-3
 MAX_ESCAPES = 1
 
 
-def _escape_base(run: Exchange, incumbent: "_Attempt | None", escapes: list) -> dict | None:
+def _escape_base(run: Exchange, incumbent: _Attempt | None, escapes: list) -> dict | None:
     """The incumbent with its range-limited parameters moved a third of their (scaled) range
     inward; None when there is nothing (more) to try."""
     if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
@@ -481,7 +481,7 @@ def _escape_base(run: Exchange, incumbent: "_Attempt | None", escapes: list) -> 
     return moved_off_limits(run.problem.controller, incumbent.values, (len(escapes) + 1) / 3)
 
 
-def _escape_start(run: Exchange, incumbent: "_Attempt", escapes: list, *, seed: int) -> dict:
+def _escape_start(run: Exchange, incumbent: _Attempt, escapes: list, *, seed: int) -> dict:
     """The escape base (:func:`_escape_base`, not None) with its gain re-scanned."""
     from .exchange import heuristic_starts
 
@@ -527,7 +527,7 @@ MAX_ATTEMPTS = 64
 WAVE = 2
 
 
-def _run_wave(run: "Exchange", plans: list[dict], on_first=None) -> list["_Attempt"]:
+def _run_wave(run: Exchange, plans: list[dict], on_first=None) -> list[_Attempt]:
     """The attempts of ``plans`` (keyword arguments of :meth:`Exchange.attempt`), as if each
     ran alone on the exchange as it is now; their design-set growth and statistics are then
     merged into ``run`` in plan order.
@@ -560,7 +560,7 @@ def _run_wave(run: "Exchange", plans: list[dict], on_first=None) -> list["_Attem
 class _WaveOutcome:
     """An attempt of a wave, with the design set and the statistics it ended with."""
 
-    attempt: "_Attempt"
+    attempt: _Attempt
     omega: np.ndarray
     extra: list
     state: ExchangeState
@@ -570,7 +570,7 @@ class _WaveOutcome:
 class _WaveAttempt:
     """One attempt of a wave on a copy of the exchange (a picklable task)."""
 
-    run: "Exchange"
+    run: Exchange
     #: the task runs in a worker process (whose progress bars would interleave with the
     #: other attempt's)
     on_workers: bool = False
@@ -624,7 +624,7 @@ class Exchange:
 
     @classmethod
     def begin(cls, problem: Problem, *, backend, budget: float, executor: Executor = SERIAL,
-              nlp_convex_start: bool = True, cone=None) -> "Exchange":
+              nlp_convex_start: bool = True, cone=None) -> Exchange:
         """The exchange of a new synthesis of ``problem``: the checker's plant sample, the
         initial design set, the merit of the objective, a clock of ``budget`` seconds."""
         state = ExchangeState()
@@ -668,7 +668,7 @@ class Exchange:
         return cert
 
     def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None,
-                have_design: bool = False, known: Sequence["_Attempt"] = ()) -> "_Attempt":
+                have_design: bool = False, known: Sequence[_Attempt] = ()) -> _Attempt:
         """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
         controller is designed for that prefilter from the first round.
 
@@ -690,8 +690,8 @@ class Exchange:
         finally:
             self.state.end_round()
 
-    def _loosen(self, att: "_Attempt", surrogates: Surrogates, *, seed: int,
-                fixed_F: dict | None, known: Sequence["_Attempt"]) -> "_Attempt":
+    def _loosen(self, att: _Attempt, surrogates: Surrogates, *, seed: int,
+                fixed_F: dict | None, known: Sequence[_Attempt]) -> _Attempt:
         """The cheapest certified design over a few less conservative surrogates: κ lowered
         from the certified one by :data:`~.timedomain.LOOSEN_DB`, then bisected towards it
         (:meth:`~.timedomain.Surrogates.loosened`); every candidate is checked as usual."""
@@ -715,8 +715,8 @@ class Exchange:
         return best
 
     def _rounds(self, *, seed: int, warm: dict | None, fixed_F: dict | None,
-                have_design: bool, known: Sequence["_Attempt"],
-                surrogates: Surrogates | None = None) -> "_Attempt":
+                have_design: bool, known: Sequence[_Attempt],
+                surrogates: Surrogates | None = None) -> _Attempt:
         run = self
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
@@ -846,7 +846,7 @@ class Exchange:
                        + surrogates.note())
 
 
-def _joint_polish(run: "Exchange", stage: StageResult, fit, margin: float):
+def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
     """The controller and prefilter of ``stage`` and ``fit`` solved for together
     (:func:`~qftsynth.synth.nlp.joint_polish`), or None when the prefilter has no free
     parameter or the clock has run out."""
@@ -890,7 +890,7 @@ def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band,
 SAME_POINT = 1e-9
 
 
-def _rejoined(structure, values: dict, known: Sequence["_Attempt"]) -> "_Attempt | None":
+def _rejoined(structure, values: dict, known: Sequence[_Attempt]) -> _Attempt | None:
     """The first certified attempt of ``known`` whose controller is ``values``."""
     lo, hi = structure.scaled_bounds()
     z = structure.to_scaled(values)
@@ -1409,7 +1409,7 @@ def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[
             continue
         lo, hi = st.scaled_bounds()
         z = st.to_scaled(vals)
-        for n, zi, a, b in zip(st.free_parameters, z, lo, hi):
+        for n, zi, a, b in zip(st.free_parameters, z, lo, hi, strict=True):
             if min(zi - a, b - zi) <= 1e-6 * max(1.0, abs(b - a)):
                 out.append(f"{prefix}.{n}")
     return out

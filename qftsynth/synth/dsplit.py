@@ -312,7 +312,7 @@ def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
         bp = np.unique(bp[(bp > lo * (1 + _DEDUP)) & (bp < hi * (1 - _DEDUP))])
         edges = np.concatenate([[lo], bp, [hi]])
         own: list[tuple[float, float]] = []
-        for a, b in zip(edges[:-1], edges[1:]):
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
             if not any(c < b and a < d for c, d in current):
                 continue        # outside the set so far: no need to decide it
             k = math.sqrt(a * b)
@@ -448,7 +448,7 @@ def _test(lines: list[_Line], D: np.ndarray, N: np.ndarray,
     if through:
         ok = _stabilises(D, N, np.array([lines[li].plant for li, _ in through]),
                          np.array([lines[li].bp[j + 1] for li, j in through]))
-        for (li, j), s in zip(through, ok):
+        for (li, j), s in zip(through, ok, strict=True):
             lines[li].through[j] = bool(s)
 
 
@@ -728,7 +728,7 @@ def _conflict(done: list[_Line], D: np.ndarray, N: np.ndarray) -> tuple[int, ...
         return (last.plant,)
     _test(done[:-1], D, N, None)                     # the earlier plants' full sets
     sets = [line.intervals() for line in done]
-    for line, s in zip(done[:-1], sets[:-1]):
+    for line, s in zip(done[:-1], sets[:-1], strict=True):
         if not _intersect(s, sets[-1]):
             return tuple(sorted((line.plant, last.plant)))
     return tuple(sorted(done[i].plant for i in _minimal_empty(sets)))

@@ -62,7 +62,7 @@ class StabilityOracle:
             self.num[i, size - len(m.num):] = m.num
             self.den[i, size - len(m.den):] = m.den
 
-    def add(self, models: Sequence) -> "StabilityOracle":
+    def add(self, models: Sequence) -> StabilityOracle:
         """A new oracle with ``models`` appended."""
         from ..plants import RationalModel
 
@@ -97,7 +97,7 @@ class StabilityOracle:
         a whole gain scan, with the values :meth:`abscissa` gives for each."""
         if not self.n:
             return np.full((len(cnums), 0), -1.0)
-        char = np.vstack([self._characteristic(n, d) for n, d in zip(cnums, cdens)])
+        char = np.vstack([self._characteristic(n, d) for n, d in zip(cnums, cdens, strict=True)])
         return _relative_abscissa(char).reshape(len(cnums), self.n)
 
     def least_worst(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray],
@@ -121,7 +121,7 @@ class StabilityOracle:
                                           .round().astype(int)))
         hot = np.array(hot[:n_probe], dtype=int)
         rest = np.setdiff1d(np.arange(self.n), hot)
-        chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens)]
+        chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens, strict=True)]
         low = _relative_abscissa(np.vstack([c[hot] for c in chars])).reshape(m, hot.size) \
             .max(axis=1)
         best_k, best_a = -1, math.inf
@@ -161,7 +161,7 @@ class MeasuredStability:
     :func:`~qftsynth.synth.dsplit.measured_gain_intervals` finds that set along a gain.
     """
 
-    def __init__(self, rational: "StabilityOracle", P: np.ndarray, omega: np.ndarray,
+    def __init__(self, rational: StabilityOracle, P: np.ndarray, omega: np.ndarray,
                  sensor: np.ndarray | None = None, measured: np.ndarray | None = None):
         self.rational = rational
         self.P_plant = P
@@ -953,7 +953,7 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
         else:
             factors = [0.0]
         cands = [(max(float(m), 0.0), merit(num * math.exp(f), den), f)
-                 for f, m in zip(factors, gain_scan(build_rows, X, Y, factors))]
+                 for f, m in zip(factors, gain_scan(build_rows, X, Y, factors), strict=True)]
         best = min(cands, key=lambda c: (c[0], c[1]))
         if gi is not None:
             z[idx[gi]] += best[2]
@@ -963,7 +963,7 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
         scored.append((best[0], best[1], vals))
     scored.sort(key=lambda t: (t[0], t[1]))
     out: list[dict] = []
-    for m, _, vals in scored:
+    for _, _, vals in scored:
         num, den, _, _ = structure.coefficients_scaled(structure.to_scaled(vals))
         if oracle(num, den):
             out.append(vals)

@@ -116,7 +116,7 @@ class Rows:
     def size(self) -> int:
         return int(self.freq.size)
 
-    def select(self, mask: np.ndarray) -> "Rows":
+    def select(self, mask: np.ndarray) -> Rows:
         return Rows(*(getattr(self, f)[mask] for f in _FIELDS))
 
 
@@ -302,7 +302,7 @@ def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *
     centers, radii = margin_disks(spec)
     scale = 10 ** (-margin_db / 20)
     parts = [_table(k, zeros, zeros + 1.0, PH, zeros - c, np.full(PH.shape, scale / r), False,
-                    spec_index) for c, r in zip(centers, radii)]
+                    spec_index) for c, r in zip(centers, radii, strict=True)]
     return concat_rows(parts)
 
 

@@ -116,7 +116,7 @@ class _Iv:
         self.hi = np.nextafter(np.asarray(hi, dtype=float), np.inf)
 
     @staticmethod
-    def _of(x) -> "_Iv":
+    def _of(x) -> _Iv:
         return x if isinstance(x, _Iv) else _Iv(float(x), float(x))
 
     def __add__(self, other):
@@ -187,7 +187,7 @@ class _Cx:
     # -- constructors
 
     @classmethod
-    def real(cls, lo, hi) -> "_Cx":
+    def real(cls, lo, hi) -> _Cx:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         zero = np.zeros_like(lo)
         pos, neg = lo > 0, hi < 0
@@ -198,7 +198,7 @@ class _Cx:
         return cls(lo, hi, zero, zero, ml, mh, pl, ph)
 
     @classmethod
-    def const(cls, z) -> "_Cx":
+    def const(cls, z) -> _Cx:
         if isinstance(z, _Cx):
             return z
         z = np.asarray(z, dtype=complex)
@@ -206,7 +206,7 @@ class _Cx:
         return cls(z.real, z.real, z.imag, z.imag, m, m, a, a)
 
     @classmethod
-    def _from_rect(cls, rl, rh, il, ih) -> "_Cx":
+    def _from_rect(cls, rl, rh, il, ih) -> _Cx:
         """The sector derived from a rectangle."""
         dx = np.where((rl <= 0) & (rh >= 0), 0.0, np.minimum(np.abs(rl), np.abs(rh)))
         dy = np.where((il <= 0) & (ih >= 0), 0.0, np.minimum(np.abs(il), np.abs(ih)))
@@ -224,7 +224,7 @@ class _Cx:
         return cls(rl, rh, il, ih, ml, mh, pl, ph)
 
     @classmethod
-    def _from_polar(cls, ml, mh, pl, ph, rect=None) -> "_Cx":
+    def _from_polar(cls, ml, mh, pl, ph, rect=None) -> _Cx:
         """The rectangle derived from a sector (intersected with ``rect`` when given)."""
         mh = np.where(np.isnan(mh), np.inf, mh)
         full = (ph - pl) >= _TWO_PI
@@ -279,7 +279,7 @@ class _Cx:
     def __rtruediv__(self, other):
         return _Cx.const(other) * self.reciprocal()
 
-    def reciprocal(self) -> "_Cx":
+    def reciprocal(self) -> _Cx:
         with np.errstate(divide="ignore"):
             ml = np.where(np.isfinite(self.mh), 1.0 / self.mh, 0.0)
             mh = np.where(self.ml > 0, 1.0 / np.where(self.ml > 0, self.ml, 1.0), np.inf)

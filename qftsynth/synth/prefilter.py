@@ -224,7 +224,7 @@ def fit_prefilter(structure: Structure, band: TrackingBand, *, seed: int = 0,
         fit = _fit_allpole_lp(structure, band, kind) if kind is not None else None
         if fit is not None or method == "lp":
             return fit
-    axes = [np.linspace(a, b, grid) for a, b in zip(lo, hi)]
+    axes = [np.linspace(a, b, grid) for a, b in zip(lo, hi, strict=True)]
     pts = np.array(list(itertools.islice(itertools.product(*axes), 4000)))
     if pts.shape[0] > 400:
         rng = np.random.default_rng(seed)
@@ -236,7 +236,7 @@ def fit_prefilter(structure: Structure, band: TrackingBand, *, seed: int = 0,
         x0 = np.concatenate([pts[k], [scores[k]]])
         cons = {"type": "ineq", "fun": lambda x: _tau(structure, x[:n], band) - x[n]}
         res = minimize(lambda x: -x[n], x0, method="SLSQP", constraints=[cons],
-                       bounds=list(zip(lo, hi)) + [(-10.0, 1.0)],
+                       bounds=list(zip(lo, hi, strict=True)) + [(-10.0, 1.0)],
                        options={"maxiter": 200, "ftol": 1e-10})
         t = float(np.min(_tau(structure, np.clip(res.x[:n], lo, hi), band)))
         if t > best_t:

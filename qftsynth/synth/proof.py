@@ -75,7 +75,7 @@ class InfeasibilityProof:
     best_value: complex
 
     @classmethod
-    def from_json(cls, data: dict) -> "InfeasibilityProof":
+    def from_json(cls, data: dict) -> InfeasibilityProof:
         """The proof from its JSON form (``proof.json``), e.g. to re-check it."""
         re_, im = data["best_value"]
         return cls(float(data["omega"]), tuple(data["specs"]), tuple(int(i) for i in

@@ -369,7 +369,7 @@ def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
             continue
         try:
             res = minimize(lambda z: max(alpha(z), -TARGET), z0, method="Nelder-Mead",
-                           bounds=list(zip(lo, hi)),
+                           bounds=list(zip(lo, hi, strict=True)),
                            options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
                                     "initial_simplex": _simplex(z0, lo, hi)})
             a = alpha(res.x)

@@ -124,7 +124,7 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         lacking = [i for i, r in enumerate(runs) if not r]
         again = _grid_runs(replace(point, thorough=True), [outer_grid[i] for i in lacking],
                            executor, deadline)
-        for i, r in zip(lacking, again):
+        for i, r in zip(lacking, again, strict=True):
             runs[i] = r
     heats = [r for rs in runs for r in rs]
     best: ScpResult | None = None

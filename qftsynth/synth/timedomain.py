@@ -80,7 +80,7 @@ class Surrogates:
         self.sufficient: dict[int, float] = {}
         self._problem = problem
 
-    def loosened(self, db: float) -> "Surrogates":
+    def loosened(self, db: float) -> Surrogates:
         """A fresh search whose every κ starts ``db`` below this one's current κ.
 
         A certified design says the surrogate at κ was tight enough; it does not say it was

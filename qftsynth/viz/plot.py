@@ -119,7 +119,7 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
     styles = ["-", "--", ":", "-."]
     for k, w in enumerate(design_omega):
         color = _COLORS[k % len(_COLORS)]
-        for j, (label, blist) in enumerate(bounds.items()):
+        for j, blist in enumerate(bounds.values()):
             for b in blist:
                 if not math.isclose(b.omega, w, rel_tol=1e-9):
                     continue

@@ -69,7 +69,7 @@ class ESCDesign:
                 "washout": self.washout, "lowpass": self.lowpass, "highpass": self.highpass}
 
     @classmethod
-    def from_json(cls, d: dict) -> "ESCDesign":
+    def from_json(cls, d: dict) -> ESCDesign:
         """Inverse of :meth:`to_json` (a file without ``highpass`` has none: h_w = 0)."""
         pair = lambda key: (float(d[key][0]), float(d[key][1]))  # noqa: E731
         return cls(k=pair("k"), a=pair("a"), omega=pair("omega"),
@@ -77,7 +77,7 @@ class ESCDesign:
                    washout=float(d["washout"]), lowpass=float(d["lowpass"]),
                    highpass=float(d.get("highpass", 0.0)))
 
-    def with_amplitude(self, a: float | Pair) -> "ESCDesign":
+    def with_amplitude(self, a: float | Pair) -> ESCDesign:
         """Copy with a new dither amplitude (a scalar sets both channels)."""
         pair = (float(a), float(a)) if np.isscalar(a) else (float(a[0]), float(a[1]))
         return replace(self, a=pair)

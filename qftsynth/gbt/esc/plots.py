@@ -105,7 +105,7 @@ def plot_basin(results: dict, path: str | Path, title: str = "basin of attractio
     """
     n = len(results)
     fig, axes = subplots(1, n, figsize=(4.6 * n, 4.4), squeeze=False)
-    for ax, (label, b) in zip(axes[0], results.items()):
+    for ax, (label, b) in zip(axes[0], results.items(), strict=True):
         r = b.offsets / ARCSEC
         for i, psi in enumerate(b.angles):
             x, y = r * np.cos(psi), r * np.sin(psi)
@@ -133,7 +133,7 @@ def plot_trajectories(sc: Scenario, runs: dict, path: str | Path, title: str,
     ``runs`` maps a label to a recorded :class:`SimResult` (a cold start: it enters from 1′).
     """
     fig, axes = subplots(1, len(runs), figsize=(5.2 * len(runs), 4.6), squeeze=False)
-    for ax, (label, r) in zip(axes[0], runs.items()):
+    for ax, (label, r) in zip(axes[0], runs.items(), strict=True):
         sel = r.t <= t_max
         dev = -r.error[seed_index][:, sel] / ARCSEC
         _contour(ax, sc, 15.0)

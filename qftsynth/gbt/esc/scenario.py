@@ -358,7 +358,7 @@ class _Reader:
             raise self.err(name, f"must be true or false, got {type(v).__name__}", True)
         return v
 
-    def sub(self, name: str, required: bool = True) -> "_Reader":
+    def sub(self, name: str, required: bool = True) -> _Reader:
         v = self._pop(name, _REQUIRED if required else {})
         return _Reader(v, self._k(name), self.file)
 
@@ -618,7 +618,7 @@ def _cases(items: Any, file: str | None, ev: Evaluation, tu: TunerSettings,
     return tuple(out)
 
 
-def parse_case(table: dict[str, Any], sc: "Scenario", *, file: str | None = None,
+def parse_case(table: dict[str, Any], sc: Scenario, *, file: str | None = None,
                key: str = "scenario") -> Case:
     """Validate one scenario-family table (the keys of a ``[[scenarios]]`` entry) against
     ``sc`` (its steps and horizon), e.g. built from command-line options.

@@ -502,11 +502,9 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     na = len(xeq)
     Pm = np.asarray(sc.beam.P)
     u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0   # first command
-    # actuator input history: the first command (pointed) or rest at absolute 0 (cold)
-    if cold_start:
-        u_hist = np.tile(-np.asarray(sc.beam.optimum) / dc_gain(sc.plant), (S, 1))
-    else:
-        u_hist = u0
+    # actuator input history: rest at absolute 0 (cold) or the first command (pointed)
+    u_hist = (np.tile(-np.asarray(sc.beam.optimum) / dc_gain(sc.plant), (S, 1)) if cold_start
+              else u0)
     e0 = u_hist * dc_gain(sc.plant) - star[:, :, 0]
     f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
     X = np.zeros((2 * na + 5 + 2 * m + int(hp) + 1, S))   # last row: step counter, from 0

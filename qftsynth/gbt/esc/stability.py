@@ -176,7 +176,7 @@ def common_period(omegas, grid: float = 0.5) -> float:
     """Common period 2π/gcd(ω) of dithers on a rational grid (the period of A(t) in (4.11))."""
     # a grid coarser than 1 rad/s still has integer frequencies: denominators stay >= 1
     fr = [Fraction(w).limit_denominator(max(1, int(round(1.0 / grid))) * 8) for w in omegas]
-    if any(abs(float(f) - w) > 1e-9 * max(1.0, w) for f, w in zip(fr, omegas)):
+    if any(abs(float(f) - w) > 1e-9 * max(1.0, w) for f, w in zip(fr, omegas, strict=True)):
         raise ValueError("dither frequencies are not commensurate on the grid; no common period")
     g = fr[0]
     for f in fr[1:]:

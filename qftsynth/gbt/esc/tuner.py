@@ -483,7 +483,7 @@ class _Scorer:
         if todo:
             scores = score_designs(sc, list(todo.values()), self.mode, self.screen, self.n_jobs,
                                    self.worker_cpu)
-            for (kd, d), m in zip(todo.items(), scores):
+            for (kd, d), m in zip(todo.items(), scores, strict=True):
                 s = self.score(m)
                 self.cache[kd] = -s
                 self.designs[kd] = d
@@ -507,7 +507,7 @@ def _local_stage(sc: Scenario, sco: _Scorer, xb: np.ndarray, maxiter: int, width
     the winner's: on their grid a small step is a new common period, and near equal
     frequencies almost every step breaks the separation limit.
     """
-    lo, hi = (np.array(v) for v in zip(*_bounds(sc)))
+    lo, hi = (np.array(v) for v in zip(*_bounds(sc), strict=True))
     seen = set(sco.designs)
     free = np.array([i for i in range(len(lo)) if i not in (2, 3)])
     half = width * (hi - lo)[free]
@@ -523,8 +523,8 @@ def _local_stage(sc: Scenario, sco: _Scorer, xb: np.ndarray, maxiter: int, width
     n_loc = max(5, 2 * len(free))
     init_loc = np.vstack([np.clip(xb[free], rlo, rhi),
                           rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
-    differential_evolution(local_costs, list(zip(rlo, rhi)), maxiter=maxiter, seed=seed,
-                           init=init_loc, **de)
+    differential_evolution(local_costs, list(zip(rlo, rhi, strict=True)), maxiter=maxiter,
+                           seed=seed, init=init_loc, **de)
     new = sorted((kd for kd in sco.designs if kd not in seen), key=lambda kd: sco.cache[kd])
     return [sco.designs[kd] for kd in new[:max(1, finalists // 2)]]
 
@@ -574,7 +574,7 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     else:
         starts, runs, centre = list(start.finalists), mode_runs(sc, start, mode), start.design
     ok = [_is_feasible(sc, *feasibility(sc, d, mode)) for d in starts]
-    pool = [d for d, f in zip(starts, ok) if f]
+    pool = [d for d, f in zip(starts, ok, strict=True) if f]
     if not pool:
         from qftsynth.errors import SolverError
 
@@ -583,7 +583,7 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     if runs is None:
         full_scores = score_designs(sc, pool, mode, full, n_jobs, sco.worker_cpu)
     else:
-        full_scores = [list(r) for r, f in zip(runs, ok) if f]
+        full_scores = [list(r) for r, f in zip(runs, ok, strict=True) if f]
     rs = [sco.score(m) for m in full_scores]
     if not any(_key(d) == _key(centre) for d in pool):
         centre = pool[int(np.argmax(rs))]       # the shared design breaks this mode's limits
@@ -605,7 +605,8 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     return TuneResult(design=d, mode=mode, score=rs[best],
                       train_mean=float(np.mean(np.concatenate(full_scores[best]))),
                       train_per_case={cs.name: tuple(float(v) for v in row)
-                                      for cs, row in zip(cases_for(sc, mode), full_scores[best])},
+                                      for cs, row in zip(cases_for(sc, mode), full_scores[best],
+                                                         strict=True)},
                       constraints=c, margins=margins,
                       evaluations={"screen": len(sco.designs), "full": len(pool)},
                       seconds=time.perf_counter() - t0,
@@ -732,7 +733,7 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     single = len(modes_of(mode)) == 1
     cases = [(m, cs) for m in modes_of(mode) for cs in cases_for(sc, m)]
     ws_scores = []
-    for d0, ok in zip(starts, ws_feasible):
+    for d0, ok in zip(starts, ws_feasible, strict=True):
         idx = [i for i, p in enumerate(pool) if _key(p) == _key(d0)]
         ws_scores.append(rs[idx[0]] if ok and idx else float("nan"))
     c, margins = feasibility(sc, d, mode)
@@ -740,7 +741,8 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
                       train_mean=float(np.mean(np.concatenate(full_scores[best]))),
                       train_per_case={(cs.name if single else f"{m}: {cs.name}"):
                                       tuple(float(v) for v in row)
-                                      for (m, cs), row in zip(cases, full_scores[best])},
+                                      for (m, cs), row in zip(cases, full_scores[best],
+                                                              strict=True)},
                       constraints=c, margins=margins,
                       evaluations={"screen": n_screen, "full": len(pool)},
                       seconds=time.perf_counter() - t0,

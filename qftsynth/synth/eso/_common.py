@@ -166,10 +166,10 @@ def multistart(fun: Callable[[np.ndarray], float], cons: Callable[[np.ndarray], 
         x0 = np.clip(np.asarray(x0, float), lo, hi)
         last = [x0]
         try:
-            r = minimize(timed, x0, method="SLSQP", bounds=list(zip(lo, hi)),
+            r = minimize(timed, x0, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
                          constraints=[{"type": "ineq", "fun": cons}],
                          options={"maxiter": maxiter, "ftol": 1e-9},
-                         callback=lambda xk: last.__setitem__(0, np.array(xk)))
+                         callback=lambda xk, last=last: last.__setitem__(0, np.array(xk)))
             x = np.clip(r.x, lo, hi)
         except OutOfTime:
             x = np.clip(last[0], lo, hi)

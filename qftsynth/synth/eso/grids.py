@@ -37,7 +37,7 @@ def _lightly_damped(problem: Problem, zeta_max: float = 0.3) -> np.ndarray:
                 wn = np.abs(r)
                 z = -r.real / np.maximum(wn, 1e-300)
                 keep = np.abs(z) < zeta_max
-                out += list(zip(wn[keep], np.maximum(np.abs(z[keep]), 1e-4)))
+                out += list(zip(wn[keep], np.maximum(np.abs(z[keep]), 1e-4), strict=True))
     return np.array(out).reshape(-1, 2)
 
 

@@ -69,7 +69,7 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
         fo = st.frequency_response(w, st.from_scaled(z))
         q = Pe * fo[None, :]
         return np.concatenate([spec_excess(s, q[:, m], w[m]).ravel()
-                               for s, m in zip(specs, masks)])
+                               for s, m in zip(specs, masks, strict=True)])
 
     def worst(ex: np.ndarray) -> tuple[float, float]:
         """The worst excess and its frequency (for the diagnosis)."""
@@ -77,7 +77,7 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
             return -math.inf, math.nan
         wk = np.concatenate([
             np.broadcast_to(w[m], spec_excess(s, Pe[:, m], w[m]).shape).ravel()
-            for s, m in zip(specs, masks)])
+            for s, m in zip(specs, masks, strict=True)])
         k = int(np.argmax(ex))
         return float(ex[k]), float(wk[k])
 

@@ -173,7 +173,7 @@ class _Joint:
              omega0: float | None = None) -> np.ndarray:
         vals = [c] + ([cast(Mapping, f)] if self.problem.prefilter is not None else []) + [fo]
         x = np.concatenate([s.to_scaled({**s.representative(), **v})
-                            for s, v in zip(self.structures, vals)])
+                            for s, v in zip(self.structures, vals, strict=True)])
         if self.free_omega0:
             x = np.r_[x, math.log(self.omega0 if omega0 is None else omega0)]
         if self.free_b0:
@@ -264,7 +264,7 @@ class _Joint:
         lp = self.loop(x)
         specs = list(self.problem.specs) + self._eso_specs
         worst, at, name = -math.inf, math.nan, ""
-        for j, (sp, arr) in enumerate(zip(specs, self.parts(x))):
+        for j, (sp, arr) in enumerate(zip(specs, self.parts(x), strict=True)):
             if not arr.size or np.max(arr) <= worst:
                 continue
             worst, name, k = float(np.max(arr)), sp.label, int(np.argmax(arr))
@@ -307,7 +307,7 @@ def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: Dea
     def stop(xk, convergence=None) -> bool:
         return bool(np.max(J.g(xk)) <= 0) or deadline.passed()
 
-    r = differential_evolution(lambda x: float(np.max(J.g(x))), list(zip(lo, hi)),
+    r = differential_evolution(lambda x: float(np.max(J.g(x))), list(zip(lo, hi, strict=True)),
                                init=init, seed=seed, maxiter=maxiter, tol=1e-10,
                                polish=False, callback=stop)
     return r.x if np.max(J.g(r.x)) < np.max(J.g(best)) else best
