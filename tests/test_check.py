@@ -375,3 +375,25 @@ def test_row_preparation_and_characteristics_match_the_single_member_path():
         elif got is not None:
             assert np.array_equal(got, characteristic(m.num, m.den, cnum, cden))
     assert sum(c is None for c in characteristic_many(models, cnum, cden)) <= 3
+
+
+def test_nyquist_count_is_the_unwrapped_phase_travel():
+    """The count sums the principal phase steps of 1 + L (one argument per point); it is the
+    travel of np.unwrap's phase, and a step above π/2 still makes it undecided (NaN)."""
+    rng = np.random.default_rng(11)
+    w = np.logspace(-3, 3, 6000)
+    s = 1j * w
+    for _ in range(40):
+        k, a, T = rng.uniform(0.2, 8.0), rng.uniform(0.2, 5.0), rng.uniform(0.0, 0.5)
+        L = k * np.exp(-T * s) / (s * (s / a + 1))
+        ph = np.unwrap(np.angle(1.0 + L))
+        want = -((2 * (ph[-1] - ph[0]) - np.pi) / (2 * np.pi))
+        z = nyquist_unstable_count(L, w, open_rhp=0, integrators=1)
+        if np.max(np.abs(np.diff(ph))) > np.pi / 2:
+            assert np.isnan(z)
+        else:
+            assert z == pytest.approx(want, abs=1e-9)
+    # too coarse a grid for the delay's spin where |L| is large: undecided, not a count
+    w = np.logspace(-3, 3, 40)
+    L = 5.0 * np.exp(-2.0 * 1j * w) / (1j * w)
+    assert np.isnan(nyquist_unstable_count(L, w, open_rhp=0, integrators=1))

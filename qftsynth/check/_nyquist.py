@@ -12,7 +12,7 @@ import numpy as np
 from ..design import Design
 from ..plants import PlantSet, RationalModel
 from ..problem import Problem
-from ._poles import scaled_roots, to_s_plane
+from ._poles import scaled_roots, scaled_roots_many, to_s_plane
 from ._response import loop_response, sensor_at
 
 
@@ -30,18 +30,30 @@ def nyquist_unstable_count(L: np.ndarray, omega: np.ndarray, *, open_rhp: int,
     float
         The count ``Z``; a non-integer result means the grid was too coarse to decide.
     """
-    g = 1.0 + np.asarray(L)
-    ph = np.unwrap(np.angle(g))
-    delta = ph[-1] - ph[0]
+    return _count_of_return_difference(1.0 + np.asarray(L), open_rhp, integrators)
+
+
+def _count_of_return_difference(g: np.ndarray, open_rhp: int, integrators: int) -> float:
+    """:func:`nyquist_unstable_count` from ``g = 1 + L``.
+
+    The phase steps between grid points are the principal arguments of ``g[k+1]·conj(g[k])``
+    — the differences of ``np.unwrap(np.angle(g))``, for one argument per point instead of
+    an argument and an unwrap; their sum is the phase travelled.  A step above π/2 means the
+    grid is too coarse to follow the phase (NaN)."""
+    steps = np.angle(g[1:] * np.conj(g[:-1]))
+    delta = float(np.sum(steps))
     winding = (2 * delta - integrators * np.pi) / (2 * np.pi)
-    jump = float(np.max(np.abs(np.diff(ph)))) if ph.size > 1 else 0.0
+    jump = float(np.max(np.abs(steps))) if steps.size else 0.0
     if jump > np.pi / 2:
         return float("nan")
     return open_rhp - winding
 
 
-def _rhp_and_origin(num: np.ndarray, den: np.ndarray) -> tuple[int, int]:
-    poles = scaled_roots(den)
+def _rhp_and_origin(num: np.ndarray, den: np.ndarray,
+                    poles: np.ndarray | None = None) -> tuple[int, int]:
+    """(right-half-plane poles, poles at the origin) of ``num/den`` (``poles``: the roots of
+    ``den``, when known)."""
+    poles = scaled_roots(den) if poles is None else poles
     scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
     origin = int(np.sum(np.abs(poles) <= 1e-9 * scale))
     rhp = int(np.sum((poles.real > 1e-9 * scale) & (np.abs(poles) > 1e-9 * scale)))
@@ -243,7 +255,20 @@ NYQUIST_PER_DECADE = 2000
 """The least density of a Nyquist grid (points per decade), whatever the span's width."""
 
 
-def _nyquist_span(m: RationalModel, ctl: ControllerRoots) -> tuple[float, float, int, int]:
+def _model_roots(m: RationalModel) -> tuple[np.ndarray, np.ndarray]:
+    """(poles, zeros) of a member's rational part."""
+    return scaled_roots(m.den), scaled_roots(m.num)
+
+
+def _models_roots(models) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_model_roots` of every model, the polynomials solved together."""
+    flat = scaled_roots_many([p for m in models for p in (m.den, m.num)])
+    return [(flat[2 * k], flat[2 * k + 1]) for k in range(len(models))]
+
+
+def _nyquist_span(m: RationalModel, ctl: ControllerRoots,
+                  roots: tuple[np.ndarray, np.ndarray] | None = None
+                  ) -> tuple[float, float, int, int]:
     """(ω_lo, ω_hi, open-loop RHP poles, integrators) of the loop of member ``m``: four
     decades below the slowest root (pole or zero, off the origin) and above the fastest root
     or 1/delay.
@@ -252,9 +277,10 @@ def _nyquist_span(m: RationalModel, ctl: ControllerRoots) -> tuple[float, float,
     every pole *and* zero.  A slow zero (a PID's integral gain near zero puts one at ki/kp)
     below the slowest pole would otherwise leave the grid starting where the phase still has
     to turn by up to 90° per such zero, a count off by a half or a whole turn."""
-    p_rhp, p_origin = _rhp_and_origin(m.num, m.den)
-    poles = np.concatenate([scaled_roots(m.den), ctl.poles])
-    zeros = np.concatenate([scaled_roots(m.num), ctl.zeros])
+    m_poles, m_zeros = _model_roots(m) if roots is None else roots
+    p_rhp, p_origin = _rhp_and_origin(m.num, m.den, m_poles)
+    poles = np.concatenate([m_poles, ctl.poles])
+    zeros = np.concatenate([m_zeros, ctl.zeros])
     allr = np.abs(np.concatenate([poles, zeros]))
     nz = allr[allr > 1e-9]
     lo = (nz.min() if nz.size else 1.0) * 1e-4
@@ -285,7 +311,9 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
     per decade as each member's own grid, so the whole block is one vectorised evaluation of
     the sample instead of a loop over members (same test as :func:`_nyquist_stable`).
     """
-    spans = [_nyquist_span(models[i], ctl) for i in members]
+    # every member's poles and zeros, solved together, serve its span and its resonances
+    roots = _models_roots([models[i] for i in members])
+    spans = [_nyquist_span(models[i], ctl, r) for i, r in zip(members, roots, strict=True)]
     lo = min(s[0] for s in spans)
     hi = max(s[1] for s in spans)
     # never sparser than NYQUIST_PER_DECADE: a span widened by a slow zero keeps the density
@@ -304,7 +332,8 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
         idx = members[start:start + block]
         # the block's lightly damped roots get points of their own: a log grid's relative
         # step can be wider than a resonance, whose circle around −1 it would then miss
-        extra = [_resonance_points(models[i], ctl, *spans[start + row][:2])
+        extra = [_resonance_points(models[i], ctl, *spans[start + row][:2],
+                                   roots=roots[start + row])
                  for row, i in enumerate(idx)]
         wb = np.union1d(w, np.concatenate(extra)) if any(e.size for e in extra) else w
         Cb = C
@@ -321,8 +350,7 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
             # each member's test on its own span of the common grid
             k0 = max(int(np.searchsorted(wb, s_lo, side="right")) - 1, 0)
             k1 = min(int(np.searchsorted(wb, s_hi, side="left")) + 1, wb.size)
-            z = nyquist_unstable_count(g[row, k0:k1] - 1.0, wb[k0:k1], open_rhp=rhp,
-                                       integrators=integ)
+            z = _count_of_return_difference(g[row, k0:k1], rhp, integ)
             if not (np.isfinite(z) and abs(z) < 0.25):
                 bad.append(i)
     return bad
@@ -335,15 +363,17 @@ RESONANCE_DAMPING = 0.05
 RESONANCE_POINTS = 200
 
 
-def _resonance_points(m: RationalModel, ctl: ControllerRoots, lo: float,
-                      hi: float) -> np.ndarray:
+def _resonance_points(m: RationalModel, ctl: ControllerRoots, lo: float, hi: float, *,
+                      roots: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Frequencies around every lightly damped pole and zero of the loop of ``m`` (damping
     ratio below :data:`RESONANCE_DAMPING`, resonance inside ``[lo, hi]``).
 
     Near a root ``-σ + jω_d`` the loop's phase turns by about π within ``ω_d ± σ``; the
     points ``ω_d + σ·sinh(t)`` are densest there and reach ``±5 %`` of ``ω_d``, where the
-    log grid's step is small against the distance to the root."""
-    roots = np.concatenate([scaled_roots(m.den), scaled_roots(m.num), ctl.poles, ctl.zeros])
+    log grid's step is small against the distance to the root.  ``roots`` are the member's
+    (poles, zeros) when known."""
+    m_poles, m_zeros = _model_roots(m) if roots is None else roots
+    roots = np.concatenate([m_poles, m_zeros, ctl.poles, ctl.zeros])
     roots = roots[roots.imag > 0]
     wn = np.abs(roots)
     keep = (np.abs(roots.real) < RESONANCE_DAMPING * wn) & (wn >= lo) & (wn <= hi)

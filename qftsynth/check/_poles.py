@@ -70,6 +70,10 @@ def _scaled_monic_rows(P: np.ndarray) -> list[tuple[np.ndarray, float, int]]:
     return out
 
 
+#: polynomials of one length from which :func:`scaled_roots_many` prepares them as rows
+_ROWS_AT_ONCE = 8
+
+
 def scaled_roots_many(polys) -> list[np.ndarray]:
     """:func:`scaled_roots` of each polynomial of ``polys``.
 
@@ -83,7 +87,8 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
     for i, p in enumerate(polys):
         by_width.setdefault(p.size, []).append(i)
     for width, idx in by_width.items():
-        if width == 0:
+        if width == 0 or len(idx) < _ROWS_AT_ONCE:
+            # a few polynomials: one by one costs less than forming the rows
             for i in idx:
                 prepared[i] = _scaled_monic(polys[i])
             continue
