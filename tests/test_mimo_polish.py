@@ -173,7 +173,11 @@ def test_check_stopped_at_its_deadline_never_passes(root):
     assert not cert.complete and not cert.passed and cert.status == "fail"
     assert any("stopped at the time limit" in n for n in cert.notes)
     assert cert.to_json()["complete"] is False
+    # stability checked on no plant, or on only part of the sample, is not "stable"
+    assert cert.stability.plants_checked < cert.plants_checked
+    assert cert.stability.stable is False and cert.to_json()["stable"] is False
     full = check_mimo(problem, design, random=3, deadline=time.monotonic() + 600)
+    assert full.stability.stable and full.to_json()["stable"] is True
     assert full.complete and full.passed
 
 

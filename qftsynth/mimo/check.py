@@ -111,10 +111,14 @@ class MimoStability:
     unstable_examples: tuple[str, ...] = ()
     method: str = "state space: eig of feedback(P·C, I), python-control"
     notes: tuple[str, ...] = ()
+    plants_sampled: int | None = None
+    """Plants of the sample (None: as many as were checked); fewer checked — a check stopped
+    at its deadline — is not a proof of stability."""
 
     @property
     def stable(self) -> bool:
-        return self.plants_checked > 0 and self.unstable_plants == 0
+        complete = self.plants_sampled is None or self.plants_checked == self.plants_sampled
+        return complete and self.plants_checked > 0 and self.unstable_plants == 0
 
     def to_json(self) -> dict:
         return {"plants_checked": self.plants_checked, "unstable_plants": self.unstable_plants,
@@ -431,6 +435,7 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
     omega = check_grid(problem, design, envs, points=points)
     best = _worst_block(problem, design, envs, omega, deadline)
     results = []
+    zoomed = True   # every worst grid point refined between its neighbours
     for k, s in enumerate(problem.specs):
         for e, ij in enumerate(s.elements):
             ex, p, fi = best[k][e]
@@ -438,16 +443,24 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
                 results.append(MimoSpecResult(s.name, s.map, ij, s.element_label(ij),
                                               math.inf, math.nan, "", -1, s.band))
                 continue
-            ex, p, w = _zoom(problem, design, envs, s, ij, omega, fi, (ex, p, omega[fi]))
+            if deadline is not None and time.monotonic() > deadline:
+                # past the deadline the peak between grid points is not looked for: the
+                # grid value is reported, and the check is incomplete
+                zoomed = False
+                w = omega[fi]
+            else:
+                ex, p, w = _zoom(problem, design, envs, s, ij, omega, fi, (ex, p, omega[fi]))
             results.append(MimoSpecResult(s.name, s.map, ij, s.element_label(ij), ex, w,
                                           labels[p], p, s.band))
     stability = _stability(problem, design, labels, envs, deadline)
-    done = best.plants_done == len(envs) and stability.plants_checked == len(envs)
+    done = (zoomed and best.plants_done == len(envs)
+            and stability.plants_checked == len(envs))
     notes = stability.notes
     if not done:
         notes += (f"the check stopped at the time limit: magnitudes on {best.plants_done} "
-                  f"and stability on {stability.plants_checked} of {len(envs)} plants "
-                  "(an incomplete check does not pass)",)
+                  f"and stability on {stability.plants_checked} of {len(envs)} plants"
+                  + ("" if zoomed else ", worst points not refined between grid points")
+                  + " (an incomplete check does not pass)",)
     return MimoCertificate(
         problem=problem.name, design=design.name, specs=tuple(results), stability=stability,
         plants_checked=len(envs), frequencies_checked=int(omega.size),
@@ -603,4 +616,5 @@ def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
             unstable.append(f"{label}: pole at {poles[np.argmax(poles.real)]:.6g}")
     return MimoStability(plants_checked=checked, unstable_plants=len(unstable),
                          worst_real_part=worst, at_plant=at,
-                         unstable_examples=tuple(unstable[:5]), notes=tuple(notes))
+                         unstable_examples=tuple(unstable[:5]), notes=tuple(notes),
+                         plants_sampled=len(envs))

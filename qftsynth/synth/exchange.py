@@ -582,7 +582,9 @@ def gain_scan(build_rows, X: np.ndarray, Y: np.ndarray, factors) -> np.ndarray:
     out = np.empty(factors.size)
     for i, f in enumerate(factors):
         Xf = X * math.exp(f)
-        out[i] = float(np.max(excess_db(build_rows(Xf, Y), Xf, Y)))
+        ex = excess_db(build_rows(Xf, Y), Xf, Y)
+        # no rows: nothing to exceed, as the vectorised scan says
+        out[i] = float(np.max(ex)) if ex.size else -math.inf
     return out
 
 
