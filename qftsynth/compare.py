@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from .check import Certificate, check_design
+from .check import Certificate, check_design, noise_to_command_peak
 from .design import Design
 from .errors import InputError
 from .problem import Problem
@@ -84,26 +84,6 @@ def reference_design(names: Sequence[str]) -> str:
         if "legacy" in n.lower():
             return n
     return names[-1]
-
-
-def noise_to_command_peak(problem: Problem, design: Design, points: int = 4000
-                          ) -> tuple[float, float]:
-    """``max |C_total·S|`` in dB over the problem's plant set and a log grid of its check
-    range, and where (rad/s): the peak gain from sensor noise to the command (C_total is C
-    for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
-    import numpy as np
-
-    from .check import loop_response
-
-    lo, hi = problem.check.omega_min, problem.check.omega_max
-    w = np.logspace(math.log10(lo), math.log10(hi), points)
-    if design.controller.is_discrete:
-        w = w[w <= 0.8 * math.pi / design.controller.dt]
-    lr = loop_response(design, problem.plant.response(w), w)
-    with np.errstate(all="ignore"):
-        g = np.abs(lr.C_total * lr.S)
-    k = np.unravel_index(int(np.nanargmax(g)), g.shape)
-    return float(20 * math.log10(g[k])), float(w[k[1]])
 
 
 @dataclass(frozen=True, eq=False)

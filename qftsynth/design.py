@@ -13,13 +13,13 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._io import atomic_write_json
 from ._validate import finite_number, reject_huge_integers
-from .errors import InputError
+from .errors import InputError, InputTypeError
 from .status import Status
 
 #: the statuses a design (and a design file) can have; ``not_found`` is a run's, not a design's
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     import control
 
 __all__ = ["RationalFunction", "EsoDesign", "Design", "load_design", "design_from_dict",
-           "save_design", "FORMAT"]
+           "save_design", "as_design", "FORMAT"]
 
 FORMAT = "qftsynth-design/1"
 MAX_DESIGN_BYTES = 5_000_000
@@ -423,3 +423,67 @@ def _eso(v: object) -> EsoDesign:
     if feedforward.relative_degree < 0:
         raise InputError("improper F_o", key="eso.feedforward")
     return EsoDesign(order=order, b0=vals["b0"], omega0=vals["omega0"], feedforward=feedforward)
+
+
+# -- designs given in Python ------------------------------------------------------------
+
+
+def as_design(controller: Any, prefilter: Any = None, *, problem: str = "",
+              name: str = "") -> Design:
+    """A :class:`~qftsynth.design.Design` from a controller (and prefilter) given in Python.
+
+    Parameters
+    ----------
+    controller : Design, control.TransferFunction, control.StateSpace or RationalFunction
+        A SISO, proper controller ``C``; continuous, or discrete with a numeric ``dt``
+        (checked as a sampled-data loop).  A Design is returned as it is (with ``prefilter``
+        replaced when given).
+    prefilter : LTI or RationalFunction, optional
+        A SISO, proper, continuous prefilter ``F``.
+
+    Raises
+    ------
+    InputError
+        Key ``controller`` or ``prefilter`` and the reason (MIMO, improper, zero, no
+        sample time, wrong type).
+    """
+    f = _controller_rational(prefilter, "prefilter") if prefilter is not None else None
+    if f is not None and f.is_discrete:
+        raise InputError("the prefilter must be continuous-time", key="prefilter")
+    if isinstance(controller, Design):
+        return controller if f is None else replace(controller, prefilter=f)
+    c = _controller_rational(controller, "controller")
+    return Design(problem=problem, controller=c, prefilter=f, name=name)
+
+
+def _controller_rational(sys: Any, key: str) -> RationalFunction:
+    if isinstance(sys, RationalFunction):
+        r = sys
+    elif _is_lti(sys):
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise InputError(f"must be SISO, got {sys.noutputs}x{sys.ninputs}", key=key)
+        if sys.dt is True:
+            raise InputError("a discrete model needs a numeric sample time dt", key=key)
+        try:
+            r = RationalFunction.from_control(sys)
+        except InputError as err:
+            raise err.located(key_prefix=key) from None
+    else:
+        raise InputTypeError("must be a control.TransferFunction, control.StateSpace or "
+                             f"RationalFunction, got {type(sys).__name__}", key=key)
+    if all(x == 0 for x in r.num):
+        raise InputError("is identically zero", key=key)
+    if r.relative_degree < 0:
+        raise InputError("is improper (numerator degree above denominator)", key=key)
+    if not all(math.isfinite(x) for x in (*r.num, *r.den)):
+        raise InputError("has non-finite coefficients", key=key)
+    return r
+
+
+def _is_lti(sys: Any) -> bool:
+    """Whether ``sys`` is a python-control transfer function or state space (imported only
+    for an object that is neither a RationalFunction nor a Design: it takes seconds)."""
+    import control
+
+    return isinstance(sys, (control.TransferFunction, control.StateSpace))
+

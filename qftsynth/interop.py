@@ -39,13 +39,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import replace
 from typing import Any
 
 import control
 import numpy as np
 
-from .design import Design, RationalFunction
+from .design import Design, as_design
 from .errors import InputError, InputTypeError
 from .plants import PlantSet
 from .problem import (  # the file path's own validators: a problem built here meets its rules
@@ -465,58 +464,6 @@ def _eso_mapping(raw: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # -- in: designs ---------------------------------------------------------------------------
-
-
-def as_design(controller: Any, prefilter: Any = None, *, problem: str = "",
-              name: str = "") -> Design:
-    """A :class:`~qftsynth.design.Design` from a controller (and prefilter) given in Python.
-
-    Parameters
-    ----------
-    controller : Design, control.TransferFunction, control.StateSpace or RationalFunction
-        A SISO, proper controller ``C``; continuous, or discrete with a numeric ``dt``
-        (checked as a sampled-data loop).  A Design is returned as it is (with ``prefilter``
-        replaced when given).
-    prefilter : LTI or RationalFunction, optional
-        A SISO, proper, continuous prefilter ``F``.
-
-    Raises
-    ------
-    InputError
-        Key ``controller`` or ``prefilter`` and the reason (MIMO, improper, zero, no
-        sample time, wrong type).
-    """
-    f = _rational(prefilter, "prefilter") if prefilter is not None else None
-    if f is not None and f.is_discrete:
-        raise InputError("the prefilter must be continuous-time", key="prefilter")
-    if isinstance(controller, Design):
-        return controller if f is None else replace(controller, prefilter=f)
-    c = _rational(controller, "controller")
-    return Design(problem=problem, controller=c, prefilter=f, name=name)
-
-
-def _rational(sys: Any, key: str) -> RationalFunction:
-    if isinstance(sys, RationalFunction):
-        r = sys
-    elif isinstance(sys, _LTI):
-        if sys.ninputs != 1 or sys.noutputs != 1:
-            raise InputError(f"must be SISO, got {sys.noutputs}x{sys.ninputs}", key=key)
-        if sys.dt is True:
-            raise InputError("a discrete model needs a numeric sample time dt", key=key)
-        try:
-            r = RationalFunction.from_control(sys)
-        except InputError as err:
-            raise err.located(key_prefix=key) from None
-    else:
-        raise InputTypeError("must be a control.TransferFunction, control.StateSpace or "
-                             f"RationalFunction, got {type(sys).__name__}", key=key)
-    if all(x == 0 for x in r.num):
-        raise InputError("is identically zero", key=key)
-    if r.relative_degree < 0:
-        raise InputError("is improper (numerator degree above denominator)", key=key)
-    if not all(math.isfinite(x) for x in (*r.num, *r.den)):
-        raise InputError("has non-finite coefficients", key=key)
-    return r
 
 
 # -- out -----------------------------------------------------------------------------------

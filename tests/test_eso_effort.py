@@ -213,7 +213,8 @@ def test_sweep_front_is_certified_and_monotone(tmp_path):
     """--sweep: one certified design per bound (plus the problem's own); a tighter |S| bound
     costs noise amplification, so the front falls as the bound rises; the report has the
     figure."""
-    from qftsynth.synth.sweep import run_sweep, write_sweep_report
+    from qftsynth.synth.sweep import run_sweep
+    from qftsynth.viz.sweep import write_sweep_report
 
     p = problem_from_dict(tomllib.loads(SWEEP))
     j, vals = parse_sweep(p, "S=0.05,0.1")

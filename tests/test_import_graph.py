@@ -277,12 +277,6 @@ def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
 
 _REGISTRY = ("the command line names the telescope application's subcommands in "
              "cli.main._command_modules: a command registry that gbt plugs into removes it")
-_SYNTH_CLI = ("the `synth` subcommand lives in synth/cli.py (it builds its parser with "
-              "cli.common and writes the report with viz.report): it belongs in cli/")
-_CASCADE_CLI = ("synth/cli.py hands cascade files to cascade/cli.py (run_synth), a command "
-                "module that imports cli.common and viz.report")
-_SWEEP_VIZ = ("synth/sweep.py draws the sweep's figure and writes its report "
-              "(front_figure, write_sweep_report): presentation that belongs in viz or cli")
 _CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
              "function-level import in check/_result.py")
 _DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
@@ -296,23 +290,10 @@ CORE_DEBT = {
         "an add-on registry that gbt plugs into removes it",
 }
 CHECK_DEBT = {
-    ("qftsynth.check._check", "qftsynth.interop"):
-        "check_design converts a python-control controller with interop.as_design "
-        "(function-level import): the conversion belongs to the caller or below both",
     ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG,
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
 }
 SYNTH_DEBT = {
-    ("qftsynth.synth.cli", "qftsynth.cli.common"): _SYNTH_CLI,
-    ("qftsynth.synth.cli", "qftsynth.viz.report"): _SYNTH_CLI,
-    ("qftsynth.cascade.cli", "qftsynth.cli.common"): _CASCADE_CLI,
-    ("qftsynth.cascade.cli", "qftsynth.viz.report"): _CASCADE_CLI,
-    ("qftsynth.synth.sweep", "qftsynth.compare"):
-        "synth/sweep.py takes noise_to_command_peak from compare: a checker quantity "
-        "(check.loop_response) that belongs in check (the import in sweep.py moves "
-        "with it)",
-    ("qftsynth.synth.sweep", "qftsynth.viz.figure"): _SWEEP_VIZ,
-    ("qftsynth.synth.sweep", "qftsynth.viz.report"): _SWEEP_VIZ,
     ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG + " (synth imports design)",
 }

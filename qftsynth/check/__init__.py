@@ -40,12 +40,18 @@ from ._poles import (
     scaled_roots,
     scaled_roots_many,
 )
-from ._response import LoopResponse, controller_polynomials, loop_response
+from ._response import (
+    LoopResponse,
+    controller_polynomials,
+    loop_response,
+    noise_to_command_peak,
+)
 from ._result import Certificate, RealisabilityResult, SpecResult
 from ._scan import worst_excess
 
 __all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "checker_sample",
-           "worst_excess", "LoopResponse", "loop_response", "controller_polynomials",
+           "noise_to_command_peak", "worst_excess", "LoopResponse", "loop_response",
+           "controller_polynomials",
            "LoopCrossings", "loop_crossings", "closed_loop_poles", "closed_loop_stable",
            "poles_stable", "nyquist_unstable_count", "measured_loop_verdicts",
            "measured_stability_caveat", "refinement_frequencies", "asymptotic_tails",

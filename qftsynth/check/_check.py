@@ -6,7 +6,7 @@ closed-loop stability (``_stability``), scans the worst excess of every frequenc
 zooms into each one's worst point (``_scan``), evaluates the margins (``_margins``), the time
 responses (:mod:`qftsynth.check.timedomain`) and the kinds evaluated apart (``_specs``), and
 gives the verdict.  A design given as another tool's object is converted by
-:func:`qftsynth.interop.as_design` (imported inside the function).
+:func:`qftsynth.design.as_design`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..design import Design
+from ..design import Design, as_design
 from ..errors import InputError, InputTypeError
 from ..parallel import SERIAL, Executor
 from ..plants import PlantSet
@@ -61,7 +61,7 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     problem : Problem
     design : Design, control.TransferFunction or control.StateSpace
         A design, or a controller C given as a python-control SISO model (converted by
-        :func:`qftsynth.interop.as_design`).
+        :func:`qftsynth.design.as_design`).
     prefilter : control.TransferFunction or control.StateSpace, optional
         A prefilter F for a controller given as a model (replaces a Design's prefilter).
     points, plants, seed, omega_range, refine
@@ -88,10 +88,6 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if not isinstance(problem, Problem):
         raise InputTypeError(f"must be a Problem, got {type(problem).__name__}", key="problem")
     if not isinstance(design, Design) or prefilter is not None:
-        # imported here, not at the top: python-control takes seconds to import and a
-        # Design needs none of it
-        from ..interop import as_design
-
         design = as_design(design, prefilter, problem=problem.name)
     opts = problem.check
     lo, hi = omega_range or (opts.omega_min, opts.omega_max)

@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..design import Design
 from ..specs import Spec
+
+if TYPE_CHECKING:
+    from ..problem import Problem
 
 
 @dataclass(frozen=True)
@@ -234,3 +238,19 @@ def disk_extremes(a, b, c, d, center, radius):
     lo = np.where(inside, np.maximum(rad - np.abs(cen), 0.0), lo)
     hi = np.where(inside, np.inf, hi)
     return hi, lo
+
+
+def noise_to_command_peak(problem: Problem, design: Design, points: int = 4000
+                          ) -> tuple[float, float]:
+    """``max |C_total·S|`` in dB over the problem's plant set and a log grid of its check
+    range, and where (rad/s): the peak gain from sensor noise to the command (C_total is C
+    for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
+    lo, hi = problem.check.omega_min, problem.check.omega_max
+    w = np.logspace(math.log10(lo), math.log10(hi), points)
+    if design.controller.is_discrete:
+        w = w[w <= 0.8 * math.pi / design.controller.dt]
+    lr = loop_response(design, problem.plant.response(w), w)
+    with np.errstate(all="ignore"):
+        g = np.abs(lr.C_total * lr.S)
+    k = np.unravel_index(int(np.nanargmax(g)), g.shape)
+    return float(20 * math.log10(g[k])), float(w[k[1]])

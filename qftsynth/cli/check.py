@@ -25,7 +25,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     )
 
     if is_cascade_file(args.problem):
-        from ..cascade.cli import run_check
+        from .cascade import run_check
 
         return run_check(args)
     from ..mimo.problem import is_mimo_file

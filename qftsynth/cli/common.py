@@ -1,6 +1,6 @@
 """Helpers shared by the command modules: tables, parallel options.
 
-Every command module (``qftsynth.cli.check``, ``qftsynth.synth.cli``, ``qftsynth.gbt.cli`` …)
+Every command module (``qftsynth.cli.check``, ``qftsynth.cli.synth``, ``qftsynth.gbt.cli`` …)
 imports from here, never from :mod:`qftsynth.cli.main`, which imports the command modules: the
 dependency runs one way.
 """

@@ -35,8 +35,8 @@ def _command_modules() -> tuple:
     from ..gbt.esc import cli as esc_cli
     from ..mimo import cli as mimo_cli
     from ..shape import cli as shape_cli
-    from ..synth import cli as synth_cli
     from . import check, compare
+    from . import synth as synth_cli
 
     return (check, synth_cli, compare, gbt_cli, esc_cli, starter, batch, shape_cli, mimo_cli)
 

@@ -3,7 +3,7 @@
 One synthesis per bound value of the swept spec (every other spec and the objective as in the
 problem); every point of the front is a design the checker certified.  For each point the
 front records the *certified* value of the swept quantity and the peak noise-to-command gain
-``max |C_total·S|`` (:func:`qftsynth.compare.noise_to_command_peak`), so the figure shows what
+``max |C_total·S|`` (:func:`qftsynth.check.noise_to_command_peak`), so the figure shows what
 each unit of the swept spec costs in noise amplification (issue 13: wind RMS ratio against
 ``max |C_total·S|`` on the GBT position loops).  A point where synthesis finds no design is
 reported as such (not found is not infeasible: the front is the best *found*, an inner
@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +28,7 @@ from ..problem import Problem
 from ..specs import Weight
 
 __all__ = ["SweepPoint", "SweepResult", "parse_sweep", "swept_value", "run_sweep",
-           "write_sweep_report"]
+           "sweep_rows", "constant_bound"]
 
 
 @dataclass(frozen=True)
@@ -72,7 +71,8 @@ class SweepResult:
                           for n, v, d in self.marks]}
 
 
-def _constant_bound(problem: Problem, j: int) -> float:
+def constant_bound(problem: Problem, j: int) -> float:
+    """The number bound of spec ``j`` (the swept one, which must have one)."""
     spec = problem.specs[j]
     b = spec.bound
     if b is None or getattr(b, "per_member", False) or not isinstance(b.value, float):
@@ -102,7 +102,7 @@ def parse_sweep(problem: Problem, text: str) -> tuple[int, list[float]]:
         raise InputError(f"{name!r} names {'no' if not idx else 'more than one'} spec of "
                          "[[spec]] (give its name, its kind or its index)", key="sweep")
     j = idx[0]
-    _constant_bound(problem, j)
+    constant_bound(problem, j)
     try:
         if ":" in values:
             lo, hi, n = values.split(":")
@@ -127,7 +127,7 @@ def swept_value(problem: Problem, j: int, certificate) -> float:
     """The certified value of spec ``j``'s quantity: its bound times 10^(excess/20) (for
     ``disturbance_rms`` the largest RMS ratio over the plants)."""
     r = certificate.specs[j]
-    b = _constant_bound(problem, j)
+    b = constant_bound(problem, j)
     if not math.isfinite(r.worst_excess_db):
         return math.nan
     return b * 10 ** (r.worst_excess_db / 20)
@@ -147,12 +147,11 @@ def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | 
     ``marks`` are designs (e.g. the hand design, a legacy controller) checked against the
     problem and placed on the same axes.
     """
-    from ..check import check_design
-    from ..compare import noise_to_command_peak
+    from ..check import check_design, noise_to_command_peak
     from ..progress import progress
     from .driver import run_synthesis
 
-    own = _constant_bound(problem, j)
+    own = constant_bound(problem, j)
     vals = sorted(set([float(v) for v in values] + [own]))
     points = []
     for v in progress(vals, total=len(vals), desc="sweep"):
@@ -175,36 +174,6 @@ def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | 
     return SweepResult(problem, j, tuple(points), tuple(out_marks))
 
 
-def front_figure(res: SweepResult):
-    """The certified front (swept value vs max |C_total·S|) with the marked designs."""
-    from ..viz.figure import subplots
-
-    fig, ax = subplots(figsize=(6.4, 4.4))
-    ok = [p for p in res.points if p.status == "feasible"]
-    own = _constant_bound(res.problem, res.spec_index)
-    if ok:
-        ax.plot([p.value for p in ok], [p.peak_db for p in ok], "o-", color="C0",
-                label="synthesised, certified (front)")
-        chosen = [p for p in ok if p.bound == own]
-        if chosen:
-            ax.plot([chosen[0].value], [chosen[0].peak_db], "*", ms=16, color="C3",
-                    label=f"chosen (bound {own:g})")
-    for k, (name, v, d) in enumerate(res.marks):
-        ax.plot([v], [d], "s^Dv"[k % 4], ms=9, color=f"C{k + 1 if k + 1 != 3 else 5}",
-                label=name)
-    for p in res.points:
-        if p.status != "feasible":
-            ax.axvline(p.bound, color="0.6", ls=":", lw=1)
-    ax.axvline(own, color="C3", ls="--", lw=1)
-    ax.set_xscale("log")
-    ax.set_xlabel(f"{res.spec_name} (certified value)")
-    ax.set_ylabel("max |C_total·S|  (dB, noise → command)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{res.problem.name}: certified trade-off front")
-    return fig
-
-
 def sweep_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
     header = ["bound", "status", "certified value", "max |C_total·S| (dB)", "ω0", "design"]
     rows = []
@@ -218,33 +187,3 @@ def sweep_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
     for name, v, d in res.marks:
         rows.append(["(mark)", name, f"{v:.4g}", f"{d:.2f}", "", ""])
     return header, rows
-
-
-def write_sweep_report(res: SweepResult, out: str | Path) -> Path:
-    """sweep.json, front.png, report.md/report.html and one design file per certified point."""
-    from .._io import OutputFolder, atomic_write_json, save_figure
-    from ..design import save_design
-    from ..viz.report import Report, render_report
-
-    with OutputFolder(out) as tmp:
-        atomic_write_json(tmp / "sweep.json", res.to_json())
-        for i, p in enumerate(res.points):
-            if p.design is not None:
-                save_design(p.design, tmp / f"design_{i}.json")
-        save_figure(front_figure(res), tmp / "front.png")
-        h, r = sweep_rows(res)
-        sections = [
-            ("Trade-off front", [
-                ("p", f"One synthesis per bound of '{res.spec_name}', every other spec and "
-                      f"the objective ({res.problem.objective}) as in the problem; each "
-                      "point is certified by the checker. The x value is the certified "
-                      "value of the swept quantity, the y value max |C_total·S| over the "
-                      "plant set. A bound where no design was found is marked by a dotted "
-                      "line: not found is not a proof of infeasibility."),
-                ("fig", "front.png", "Certified front, the chosen design (the problem's "
-                                     "own bound) and the marked designs."),
-                ("table", h, r)]),
-        ]
-        render_report(Report(f"qftsynth synth --sweep: {res.problem.name}", tuple(sections)),
-                      tmp)
-    return Path(out)

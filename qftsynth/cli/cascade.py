@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts, save_figure
+from ..cascade.check import CascadeCertificate, CascadeDesign, check_cascade, load_cascade_design
+from ..cascade.problem import CascadeProblem, load_cascade
 from ..errors import InputError
-from .check import CascadeCertificate, CascadeDesign, check_cascade, load_cascade_design
-from .problem import CascadeProblem, load_cascade
 
 __all__ = ["run_synth", "run_check"]
 
@@ -27,10 +27,10 @@ _OUTPUTS = ("step.png", "inner", "outer")
 
 def run_synth(args: argparse.Namespace) -> int:
     """``qftsynth synth CASCADE``."""
-    from ..cli.common import executor_from_args, report_infeasible
+    from ..cascade.synth import synthesize_cascade
     from ..errors import InfeasibleError, NotFoundError, SolverError
     from ..synth.diagnosis import not_found_text
-    from .synth import synthesize_cascade
+    from .common import executor_from_args, report_infeasible
 
     for flag, value in (("--sweep", args.sweep), ("--max-order", args.max_order),
                         ("--mark", args.mark)):
@@ -81,7 +81,7 @@ def run_synth(args: argparse.Namespace) -> int:
 
 def run_check(args: argparse.Namespace) -> int:
     """``qftsynth check CASCADE DESIGN``: exit 0 pass, 1 fail."""
-    from ..cli.common import executor_from_args
+    from .common import executor_from_args
 
     problem = load_cascade(args.problem)
     design = load_cascade_design(args.design)
@@ -146,8 +146,8 @@ def _print(s: dict, out) -> None:
 
 def _write_outputs(folder, problem: CascadeProblem, design: CascadeDesign,
                    cert: CascadeCertificate, outer, *, title: str) -> None:
+    from ..cascade.check import save_cascade_design
     from ..viz.report import write_check_outputs
-    from .check import save_cascade_design
 
     with OutputFolder(folder) as tmp:
         write_check_outputs(tmp / "inner", problem.inner, design.inner, cert.inner,
@@ -166,8 +166,8 @@ def step_figure(problem: CascadeProblem, design: CascadeDesign, outer, *, member
     import control
     from matplotlib.figure import Figure
 
+    from ..cascade.check import _member_pairs, _rational_tf
     from ..expr import parse_expression
-    from .check import _member_pairs, _rational_tf
 
     raw = problem.raw
     pairs = _member_pairs(raw["inner"]["plant"], raw["outer"]["plant"], outer.plant)

@@ -16,14 +16,14 @@ from .._io import OutputFolder, atomic_write_json, remove_stale_verdicts
 from ..design import save_design
 from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
 from ..status import Status
-from .driver import STOP_TEXT
+from ..synth.driver import STOP_TEXT
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``synth`` subcommand."""
-    from ..cli.common import positive_seconds
+    from .common import positive_seconds
 
     p = subparsers.add_parser(
         "synth", help="synthesise a certified controller (and prefilter) for a problem",
@@ -56,7 +56,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mark", action="append", default=[], metavar="DESIGN",
                    help="with --sweep: a design file to place on the front figure "
                    "(repeatable; e.g. the hand design, a legacy controller)")
-    from ..cli.common import add_parallel_arguments
+    from .common import add_parallel_arguments
 
     add_parallel_arguments(p)
     p.set_defaults(func=run)
@@ -67,12 +67,12 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``qftsynth synth``."""
     from ..cascade.problem import is_cascade_file
     from ..problem import load_problem
-    from .diagnosis import not_found_heading, not_found_text
-    from .driver import run_synthesis
-    from .report import synthesis_markdown, synthesis_section
+    from ..synth.diagnosis import not_found_heading, not_found_text
+    from ..synth.driver import run_synthesis
+    from ..synth.report import synthesis_markdown, synthesis_section
 
     if is_cascade_file(args.problem):
-        from ..cascade.cli import run_synth
+        from .cascade import run_synth
 
         return run_synth(args)
     problem = load_problem(args.problem)
@@ -95,12 +95,12 @@ def run(args: argparse.Namespace) -> int:
     if args.sweep:
         return _run_sweep(args, problem)
     try:
-        from ..cli.common import executor_from_args
+        from .common import executor_from_args
 
         result = run_synthesis(problem, backend=args.backend, seed=args.seed,
                                time_limit=args.time_limit, executor=executor_from_args(args))
     except InfeasibleError as err:
-        from ..cli.common import report_infeasible
+        from .common import report_infeasible
 
         return report_infeasible(args, problem.name, err,
                                  heading=f"problem {problem.name}: INFEASIBLE (proved)")
@@ -152,9 +152,10 @@ def run(args: argparse.Namespace) -> int:
 def _run_sweep(args: argparse.Namespace, problem) -> int:
     """``--sweep``: the certified front (:mod:`qftsynth.synth.sweep`); exit 0 when at least
     one point is certified, 3 otherwise."""
-    from ..cli.common import executor_from_args
     from ..design import load_design
-    from .sweep import parse_sweep, run_sweep, sweep_rows, write_sweep_report
+    from ..synth.sweep import parse_sweep, run_sweep, sweep_rows
+    from ..viz.sweep import write_sweep_report
+    from .common import executor_from_args
 
     j, values = parse_sweep(problem, args.sweep)
     marks = [load_design(m) for m in args.mark]
@@ -178,7 +179,7 @@ def _with_order_search(problem, max_order: int):
     from dataclasses import replace
 
     from ..errors import InputError
-    from .orders import OrderSearch
+    from ..synth.orders import OrderSearch
 
     if problem.order_search is not None:
         return replace(problem, order_search=replace(problem.order_search,
