@@ -70,10 +70,12 @@ class CompareAddon(Protocol):
 
 
 def default_addons() -> tuple[CompareAddon, ...]:
-    """The add-ons :func:`run_compare` uses by default: the GBT simulations."""
-    from .gbt.compare import GbtSimulations
+    """The add-ons :func:`run_compare` uses by default: those applications register
+    (:mod:`qftsynth._plugins`, group ``qftsynth.compare_addons``; the telescope's surrogate
+    simulations for GBT problems), each built with no argument."""
+    from ._plugins import COMPARE_ADDONS, registered
 
-    return (GbtSimulations(),)
+    return tuple(cls() for cls in registered(COMPARE_ADDONS))
 
 
 def reference_design(names: Sequence[str]) -> str:

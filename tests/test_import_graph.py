@@ -275,20 +275,12 @@ def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
     return out
 
 
-_REGISTRY = ("the command line names the telescope application's subcommands in "
-             "cli.main._command_modules: a command registry that gbt plugs into removes it")
 _CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
              "function-level import in check/_result.py")
 _DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
                "import in design.py, which check imports")
 
-CORE_DEBT = {
-    ("qftsynth.cli.main", "qftsynth.gbt.cli"): _REGISTRY,
-    ("qftsynth.cli.main", "qftsynth.gbt.esc.cli"): _REGISTRY,
-    ("qftsynth.compare", "qftsynth.gbt.compare"):
-        "compare.default_addons names the GBT simulations add-on (gbt.compare.GbtSimulations): "
-        "an add-on registry that gbt plugs into removes it",
-}
+CORE_DEBT: dict[tuple[str, str], str] = {}
 CHECK_DEBT = {
     ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG,
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
@@ -318,9 +310,24 @@ def test_layer_crossings_on_a_toy_graph():
 
 
 def test_layer_rules_see_function_level_imports(graph):
-    # compare.default_addons imports the GBT add-on inside the function only
-    core = LAYER_RULES[0]
-    assert ("qftsynth.compare", "qftsynth.gbt.compare") in layer_crossings(graph, core)
+    # Certificate._repr_png_ imports viz.plot inside the function only
+    check = LAYER_RULES[1]
+    assert ("qftsynth.check._result", "qftsynth.viz.plot") in layer_crossings(graph, check)
+
+
+def test_applications_plug_in_by_registry():
+    """The telescope's subcommands and compare add-on reach the core through the installed
+    distribution's entry points (the core's import graph never names them)."""
+    from qftsynth._plugins import COMMANDS, COMPARE_ADDONS, registered
+    from qftsynth.cli.main import build_parser
+    from qftsynth.compare import default_addons
+
+    names = {m.__name__ for m in registered(COMMANDS)}
+    assert {"qftsynth.gbt.cli", "qftsynth.gbt.esc.cli"} <= names
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {"gbt", "esc", "synth", "check", "compare"} <= set(sub.choices)
+    assert any(type(a).__name__ == "GbtSimulations" for a in default_addons())
+    assert registered(COMPARE_ADDONS)
 
 
 @pytest.mark.parametrize("rule", LAYER_RULES, ids=lambda r: r.name)

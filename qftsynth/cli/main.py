@@ -25,20 +25,22 @@ __all__ = ["main", "build_parser", "configure_logging"]
 
 
 def _command_modules() -> tuple:
-    """The modules contributing a subcommand, each exposing ``add_parser(subparsers)``.
+    """The modules contributing a subcommand, each exposing ``add_parser(subparsers)``: the
+    core's, then those an application registers (:mod:`qftsynth._plugins`, group
+    ``qftsynth.commands``: the telescope's ``gbt`` and ``esc``).
 
     Imported when the parser is built, not with this module, and never the other way round:
     a command module takes its helpers from :mod:`qftsynth.cli.common`.
     """
     from .. import batch, starter
-    from ..gbt import cli as gbt_cli
-    from ..gbt.esc import cli as esc_cli
+    from .._plugins import COMMANDS, registered
     from ..mimo import cli as mimo_cli
     from ..shape import cli as shape_cli
     from . import check, compare
     from . import synth as synth_cli
 
-    return (check, synth_cli, compare, gbt_cli, esc_cli, starter, batch, shape_cli, mimo_cli)
+    core = (check, synth_cli, compare, starter, batch, shape_cli, mimo_cli)
+    return core + tuple(m for m in registered(COMMANDS) if m not in core)
 
 
 def build_parser() -> argparse.ArgumentParser:
