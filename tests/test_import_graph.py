@@ -275,44 +275,17 @@ def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
     return out
 
 
-_REGISTRY = ("the command line names the telescope application's subcommands in "
-             "cli.main._command_modules: a command registry that gbt plugs into removes it")
-_SYNTH_CLI = ("the `synth` subcommand lives in synth/cli.py (it builds its parser with "
-              "cli.common and writes the report with viz.report): it belongs in cli/")
-_CASCADE_CLI = ("synth/cli.py hands cascade files to cascade/cli.py (run_synth), a command "
-                "module that imports cli.common and viz.report")
-_SWEEP_VIZ = ("synth/sweep.py draws the sweep's figure and writes its report "
-              "(front_figure, write_sweep_report): presentation that belongs in viz or cli")
 _CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
              "function-level import in check/_result.py")
 _DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
                "import in design.py, which check imports")
 
-CORE_DEBT = {
-    ("qftsynth.cli.main", "qftsynth.gbt.cli"): _REGISTRY,
-    ("qftsynth.cli.main", "qftsynth.gbt.esc.cli"): _REGISTRY,
-    ("qftsynth.compare", "qftsynth.gbt.compare"):
-        "compare.default_addons names the GBT simulations add-on (gbt.compare.GbtSimulations): "
-        "an add-on registry that gbt plugs into removes it",
-}
+CORE_DEBT: dict[tuple[str, str], str] = {}
 CHECK_DEBT = {
-    ("qftsynth.check._check", "qftsynth.interop"):
-        "check_design converts a python-control controller with interop.as_design "
-        "(function-level import): the conversion belongs to the caller or below both",
     ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG,
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
 }
 SYNTH_DEBT = {
-    ("qftsynth.synth.cli", "qftsynth.cli.common"): _SYNTH_CLI,
-    ("qftsynth.synth.cli", "qftsynth.viz.report"): _SYNTH_CLI,
-    ("qftsynth.cascade.cli", "qftsynth.cli.common"): _CASCADE_CLI,
-    ("qftsynth.cascade.cli", "qftsynth.viz.report"): _CASCADE_CLI,
-    ("qftsynth.synth.sweep", "qftsynth.compare"):
-        "synth/sweep.py takes noise_to_command_peak from compare: a checker quantity "
-        "(check.loop_response) that belongs in check (the import in sweep.py moves "
-        "with it)",
-    ("qftsynth.synth.sweep", "qftsynth.viz.figure"): _SWEEP_VIZ,
-    ("qftsynth.synth.sweep", "qftsynth.viz.report"): _SWEEP_VIZ,
     ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
     ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG + " (synth imports design)",
 }
@@ -337,9 +310,24 @@ def test_layer_crossings_on_a_toy_graph():
 
 
 def test_layer_rules_see_function_level_imports(graph):
-    # compare.default_addons imports the GBT add-on inside the function only
-    core = LAYER_RULES[0]
-    assert ("qftsynth.compare", "qftsynth.gbt.compare") in layer_crossings(graph, core)
+    # Certificate._repr_png_ imports viz.plot inside the function only
+    check = LAYER_RULES[1]
+    assert ("qftsynth.check._result", "qftsynth.viz.plot") in layer_crossings(graph, check)
+
+
+def test_applications_plug_in_by_registry():
+    """The telescope's subcommands and compare add-on reach the core through the installed
+    distribution's entry points (the core's import graph never names them)."""
+    from qftsynth._plugins import COMMANDS, COMPARE_ADDONS, registered
+    from qftsynth.cli.main import build_parser
+    from qftsynth.compare import default_addons
+
+    names = {m.__name__ for m in registered(COMMANDS)}
+    assert {"qftsynth.gbt.cli", "qftsynth.gbt.esc.cli"} <= names
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {"gbt", "esc", "synth", "check", "compare"} <= set(sub.choices)
+    assert any(type(a).__name__ == "GbtSimulations" for a in default_addons())
+    assert registered(COMPARE_ADDONS)
 
 
 @pytest.mark.parametrize("rule", LAYER_RULES, ids=lambda r: r.name)
