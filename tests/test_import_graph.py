@@ -172,21 +172,23 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_graph_sees_function_level_and_dynamic_imports(graph):
-    # function-level: compare runs the GBT simulations add-on only when asked for
-    assert "qftsynth.gbt.compare" in graph["qftsynth.compare"]
+    # function-level: compare reads the add-on registry and the report writer only when run
+    assert "qftsynth._plugins" in graph["qftsynth.compare"]
+    assert "qftsynth.viz.report" in graph["qftsynth.compare"]
     # by name: the lazy attributes of the top level
     assert "qftsynth.synth" in graph["qftsynth"]
     # relative ``from . import x`` of a submodule
     assert "qftsynth.gbt.model" in graph["qftsynth.gbt.cli"]
-    # the ESC plug-in of the command line, from its place in the telescope application
-    assert "qftsynth.gbt.esc.cli" in graph["qftsynth.cli.main"]
+    # the cascade command's engine, imported inside the command
+    assert "qftsynth.cascade.synth" in graph["qftsynth.cli.cascade"]
 
 
 def test_esc_lives_in_the_telescope_application(graph):
     assert "qftsynth.gbt.esc" in graph and not any(m.startswith("qftsynth.esc") for m in graph)
-    # the general library does not depend on the ESC; only the command line registers it
+    # the general library does not depend on the ESC: its command is an entry point of the
+    # distribution (test_applications_plug_in_by_registry), no core module names it
     users = {m for m, deps in graph.items() if any(d.startswith("qftsynth.gbt.esc") for d in deps)}
-    assert {m for m in users if not m.startswith("qftsynth.gbt.")} == {"qftsynth.cli.main"}
+    assert users and all(m.startswith("qftsynth.gbt.") for m in users), sorted(users)
 
 
 def test_no_display_backend_is_chosen_on_import():
@@ -325,7 +327,8 @@ def test_applications_plug_in_by_registry():
     names = {m.__name__ for m in registered(COMMANDS)}
     assert {"qftsynth.gbt.cli", "qftsynth.gbt.esc.cli"} <= names
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert {"gbt", "esc", "synth", "check", "compare"} <= set(sub.choices)
+    # the gbt module contributes ``qftsynth model gbt``
+    assert {"model", "esc", "synth", "check", "compare"} <= set(sub.choices)
     assert any(type(a).__name__ == "GbtSimulations" for a in default_addons())
     assert registered(COMPARE_ADDONS)
 

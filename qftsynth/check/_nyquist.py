@@ -373,12 +373,12 @@ def _resonance_points(m: RationalModel, ctl: ControllerRoots, lo: float, hi: flo
     log grid's step is small against the distance to the root.  ``roots`` are the member's
     (poles, zeros) when known."""
     m_poles, m_zeros = _model_roots(m) if roots is None else roots
-    roots = np.concatenate([m_poles, m_zeros, ctl.poles, ctl.zeros])
-    roots = roots[roots.imag > 0]
-    wn = np.abs(roots)
-    keep = (np.abs(roots.real) < RESONANCE_DAMPING * wn) & (wn >= lo) & (wn <= hi)
+    loop_roots = np.concatenate([m_poles, m_zeros, ctl.poles, ctl.zeros])
+    loop_roots = loop_roots[loop_roots.imag > 0]
+    wn = np.abs(loop_roots)
+    keep = (np.abs(loop_roots.real) < RESONANCE_DAMPING * wn) & (wn >= lo) & (wn <= hi)
     out = []
-    for r in roots[keep]:
+    for r in loop_roots[keep]:
         wd = float(r.imag)
         sigma = max(abs(float(r.real)), 1e-12 * wd)
         t = np.linspace(-1.0, 1.0, RESONANCE_POINTS) * math.asinh(0.05 * wd / sigma)
