@@ -260,7 +260,8 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
     # designs without a prefilter: tracking above is with F = 1; can a prefilter fix it?
     tracked = [r.name for c in res.certificates for r in c.prefilter_realisability]
     for name in dict.fromkeys(tracked):
-        row = [f"{name}: a prefilter exists? (spread, best margin)"]
+        # an excess, as every other row: <= 0 dB is met (here: a prefilter exists)
+        row = [f"{name}: a prefilter exists? (spread excess, <= 0 dB: yes)"]
         for c in res.certificates:
             r = next((x for x in c.prefilter_realisability if x.name == name), None)
             if r is None:
@@ -268,7 +269,7 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
             elif not math.isfinite(r.spread_excess_db):
                 row.append(r.note or "n/a")
             else:
-                row.append(("yes" if r.realisable else "NO") + f", {r.best_margin_db:+.3f} dB")
+                row.append(("yes" if r.realisable else "NO") + f", {r.spread_excess_db:+.3f} dB")
         rows.append(row)
     for row in rows[len(specs) + (1 if res.effort_peaks else 0):]:
         row.append("")

@@ -282,6 +282,7 @@ class PlantSet:
             raise InputError("samples must be >= 2 so that every vertex is included",
                              key="samples")
         nom = _nominal(fixed, intervals, nominal)
+        _check_box_defined(e, fixed, intervals, nom)
         per, basis = _design_samples(intervals, samples, DEFAULT_SAMPLES)
         names, pts = _box_points(intervals, nom, per, random, seed)
         out = cls._parametric(e, fixed, intervals, names, pts, nom, basis)
@@ -1187,6 +1188,67 @@ def _split_named(parameters: Sequence[str], params: Mapping[str, object]) -> tup
             raise InputError(f"interval [{lo:g}, {hi:g}] has lo > hi", key=key)
         intervals[name] = (lo, hi)
     return fixed, intervals
+
+
+#: up to this many interval parameters every vertex of the box is tested by
+#: :func:`_check_box_defined` (2**8 = 256 expressions), beyond it each end alone
+VERTEX_TEST_PARAMETERS = 8
+
+
+#: points of the s-plane (off the imaginary axis, no round values) where
+#: :func:`_check_box_defined` evaluates the expression
+_DEFINED_TEST_POINTS = np.array([0.3177 + 0.7411j, -0.0519 + 2.913j, 1.709 + 0.0533j])
+
+
+def _check_box_defined(e: Expression, fixed: Mapping[str, float],
+                       intervals: Mapping[str, Interval], nom: Mapping[str, float]) -> None:
+    """Refuse a family that is undefined at its nominal, at an interval's end or middle (the
+    others at their nominal) or at a vertex of the box: ``s/c`` with ``c = [0, 60]`` has no
+    member at ``c = 0``, and the design grid, which contains every vertex, would carry it into
+    the rows.
+
+    Raises
+    ------
+    InputError
+        Keyed ``params.NAME`` of the first interval parameter that, moved elsewhere in its
+        interval, makes the point defined (``params`` when no single one does).
+    """
+    base = {**fixed, **nom}
+    points = [base]
+    for name, (lo, hi) in intervals.items():
+        points += [{**base, name: v} for v in (lo, hi, 0.5 * (lo + hi)) if lo < hi]
+    free = [n for n, (lo, hi) in intervals.items() if lo < hi]
+    if 1 < len(free) <= VERTEX_TEST_PARAMETERS:
+        points += [{**base, **dict(zip(free, corner, strict=True))}
+                   for corner in itertools.product(*[intervals[n] for n in free])]
+    for env in points:
+        if _defined(e, env):
+            continue
+        cause = next((n for n in free if any(
+            _defined(e, {**env, n: v})
+            for v in (*intervals[n], 0.5 * sum(intervals[n]), nom[n]) if v != env[n])), None)
+        at = ", ".join(f"{n} = {env[n]:g}" for n in intervals) or \
+            ", ".join(f"{n} = {v:g}" for n, v in fixed.items())
+        where = f" at {at}" if at else ""
+        hint = "; keep the intervals away from that value" if intervals else ""
+        raise InputError(f"the plant is undefined{where} (a division by zero or a vanishing "
+                         f"denominator){hint}",
+                         key=f"params.{cause}" if cause else "params" if base else "expr")
+
+
+def _defined(e: Expression, env: Mapping[str, float]) -> bool:
+    """Whether the expression has finite coefficients, a nonzero denominator and a value at
+    ``env``.  The coefficients can cancel a division by zero (``1/(s/c + 1)`` at c = 0 gives
+    0/s); the expression's own value cannot: nan at every point.  A pole that happens to sit
+    on one test point leaves the others finite."""
+    try:
+        with np.errstate(all="ignore"):
+            num, den, _ = e.rational(env)
+            values = e.evaluate(_DEFINED_TEST_POINTS, env)
+    except InputError:
+        return False
+    return bool(np.all(np.isfinite(num)) and np.all(np.isfinite(den)) and np.any(den != 0)
+                and np.any(np.isfinite(values)))
 
 
 def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) -> dict:

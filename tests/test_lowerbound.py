@@ -8,7 +8,7 @@ import pytest
 
 from qftsynth.problem import problem_from_dict
 from qftsynth.synth.driver import run_synthesis
-from qftsynth.synth.lowerbound import _Cx, hf_gain_lower_bound
+from qftsynth.synth.lowerbound import LowerBound, _Cx, hf_gain_lower_bound
 
 
 def _gain_problem(**solver) -> dict:
@@ -130,3 +130,11 @@ def test_a_structure_the_bound_excludes_ends_the_search_after_the_first_wave():
     assert rep["attempts"] == WAVE and "branch and bound" in rep["stopped_by"]
     assert rep["lower_bound"]["excludes_structure"]
     assert not_found_heading(err.value).startswith("proved for this structure")
+
+
+def test_an_unbounded_hf_gain_is_said_in_words_and_written_as_null():
+    # the open boxes reach a zero HF gain: no bound, and nothing like "below -inf dB"
+    bound = LowerBound(value_db=-math.inf, boxes=12, excluded=3, open_boxes=9, closed=False,
+                       frequencies=4, rows=8)
+    assert "inf" not in bound.statement() and "not excluded" in bound.statement()
+    assert bound.to_json()["value_db"] is None

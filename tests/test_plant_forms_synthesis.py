@@ -236,9 +236,15 @@ def _synth_cli(path: Path, out: Path, capsys: pytest.CaptureFixture) -> dict:
     return summary
 
 
+def _refuse_constant(name: str):
+    raise AssertionError(f"design.json holds {name}, which is not JSON")
+
+
 def _assert_written_design_certified(path: Path, out: Path) -> None:
     from qftsynth.problem import load_problem
 
+    # strict JSON (RFC 8259): no Infinity or NaN, which other languages' parsers refuse
+    json.loads((out / "design.json").read_text(), parse_constant=_refuse_constant)
     design = load_design(out / "design.json")
     assert design.status == "feasible" and design.certificate["status"] == "pass"
     assert check_design(load_problem(path), design, seed=RECHECK_SEED).passed

@@ -82,3 +82,25 @@ def test_interval_errors():
         PlantSet.from_expression("k/(s+a)", {"k": 1})
     with pytest.raises(InputError, match="not finite"):
         PlantSet.from_expression("k/s", {"k": [1, float("inf")]})
+
+
+@pytest.mark.parametrize(("expr", "params", "key"), [
+    # the coefficients of 1/(s/c + 1) at c = 0 are those of 0/s: only its value shows it
+    ("1/(s/c + 1)", {"c": [0, 4]}, "params.c"),
+    ("k/(s*(s/a + 1))", {"k": [1, 2], "a": [0, 5]}, "params.a"),
+    # zero inside the interval, not at an end; the key names the cause, not the first name
+    ("k/((s/a + 1)*(s/b + 1))", {"k": [1, 2], "a": [-1, 1], "b": [1, 2]}, "params.a"),
+    # only a vertex (a = b) is undefined
+    ("1/(s/(a - b) + 1)", {"a": [1, 2], "b": [2, 3]}, "params.a"),
+    ("1/(s*a)", {"a": 0}, "params"),
+])
+def test_a_family_undefined_somewhere_in_its_box_is_refused(expr, params, key):
+    with pytest.raises(InputError, match="undefined") as err:
+        PlantSet.from_expression(expr, params)
+    assert err.value.key == key
+
+
+def test_a_family_with_a_zero_member_is_a_family():
+    # c/(s + c) at c = 0 is the zero plant, defined; and a pole on a test point is no reason
+    assert PlantSet.from_expression("c/(s + c)", {"c": [0, 4]}).size > 1
+    assert PlantSet.from_expression("1/(s^2 + a)", {"a": [0, 0.5]}).size > 1

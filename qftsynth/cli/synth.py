@@ -267,10 +267,15 @@ def _print_summary(s: dict, out) -> None:
     print(f"  backend {s['backend']}, {s['time_s']:.2f} s, {s['rounds']} exchange rounds, "
           f"{s['iterations']} iterations, {s['checks']} checks")
     print(f"  high-frequency gain {o.get('hf_gain_db', float('nan')):.2f} dB, low-frequency "
-          f"gain {o.get('lf_gain_db', float('nan')):.2f} dB at {o.get('lf_omega_rad_s')} rad/s, "
+          f"gain {o.get('lf_gain_db', float('nan')):.2f} dB at "
+          f"{_frequency_text(o.get('lf_omega_rad_s'))} rad/s, "
           f"crossover {o.get('crossover_rad_s') or float('nan'):.4g} rad/s")
     for name, vals in s["parameters"].items():
-        if isinstance(vals, dict):
+        if name == "w_plane_dt":
+            # not a tuned value: how the parameters above map to the design in z
+            print(f"  (parameters of the w-plane structure; C(z) and F(z) by Tustin's map at "
+                  f"dt = {vals:g} s)")
+        elif isinstance(vals, dict):
             print(f"  {name}: " + ", ".join(f"{k} = {v:.6g}" for k, v in vals.items()))
         elif isinstance(vals, (int, float)):
             print(f"  {name} = {vals:.6g}")
@@ -293,8 +298,16 @@ def _print_summary(s: dict, out) -> None:
     for w in s.get("warnings", []):
         print(f"  warning: {w}")
     if s.get("time_limited"):
-        print("  note: the time limit stopped the search; a longer --time-limit may find a "
-              "better design (the same seed then gives the same design only without it)")
+        if (s.get("starts") or {}).get("stop") in (None, "time_limit"):
+            print("  note: the time limit stopped the search; a longer --time-limit may find a "
+                  "better design (the same seed then gives the same design only without it)")
+        else:
+            # the multistart ended on its own rule; the clock still cut a stage or the last
+            # check (never cut short) ran past the limit
+            print("  note: the run reached the time limit before its multistart ended on its "
+                  "own rule (below): a stage may have been cut short or the last check ran past "
+                  "the limit, so the same seed gives the same design only without a binding "
+                  "limit")
     if s.get("starts"):
         st = s["starts"]
         if "best" in st:
@@ -319,3 +332,8 @@ def _print_summary(s: dict, out) -> None:
     if out:
         print(f"  wrote {Path(out) / 'design.json'} and the report")
     sys.stdout.flush()
+
+
+def _frequency_text(omega) -> str:
+    """A frequency of the report in four significant digits (``nan`` when absent)."""
+    return f"{omega:.4g}" if isinstance(omega, (int, float)) else "nan"

@@ -1154,8 +1154,10 @@ def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
                           "warnings": list(warnings),
                           "time_limited": limited}}
     if bound is not None:
+        # no finite bound, no gap (JSON has no infinity)
+        gap = objs.hf_gain_db - bound.value_db
         meta["synthesis"]["lower_bound"] = {**bound.to_json(),
-                                            "gap_db": objs.hf_gain_db - bound.value_db}
+                                            "gap_db": gap if math.isfinite(gap) else None}
     design = assemble_design(problem, best.values, best.f_values, meta)
     design = design.with_certificate(best.cert.to_json(), Status.FEASIBLE)
     return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,

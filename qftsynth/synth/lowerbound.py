@@ -88,6 +88,10 @@ class LowerBound:
             return ("no controller of this structure within its parameter ranges meets the "
                     f"magnitude specs ({self.boxes} boxes examined; the {self.excluded} that "
                     "cover the parameter box are each excluded at some frequency)")
+        if not math.isfinite(self.value_db):
+            return (f"no lower bound on the HF gain: the open boxes reach a zero HF gain within "
+                    f"the parameter ranges ({self.open_boxes} of the {self.boxes} boxes examined "
+                    "are still open, so the structure is not excluded)")
         return (f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
                 "magnitude specs alone: closed-loop stability, which can rule out more, is not "
                 f"used); {self.open_boxes} of the {self.boxes} boxes examined are still open, "

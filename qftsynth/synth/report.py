@@ -14,7 +14,8 @@ def _rows(problem, result) -> list[list[str]]:
     rows = [["objective optimised", problem.objective],
             ["high-frequency gain of C", f"{o.get('hf_gain_db', float('nan')):.3f} dB"],
             ["low-frequency gain |C(jω_lf)|",
-             f"{o.get('lf_gain_db', float('nan')):.3f} dB at {o.get('lf_omega_rad_s')} rad/s"],
+             f"{o.get('lf_gain_db', float('nan')):.3f} dB at "
+             f"{o.get('lf_omega_rad_s', float('nan')):.4g} rad/s"],
             ["crossover of nominal L", f"{o.get('crossover_rad_s') or float('nan'):.4g} rad/s"],
             ["backend", result.backend],
             ["time", f"{result.elapsed:.2f} s"],
