@@ -243,7 +243,10 @@ PROBLEM_SCHEMA = Table(
                         "the loop P(z)·C(z) up to π/Ts, stability is by the discrete "
                         "closed-loop poles (|z| < 1) of every member. Not with disk "
                         "uncertainty, frd, [sensor] or [eso].", example="0.001"),
-            "params": Table("Each parameter of expr: an interval [lo, hi] or a number.",
+            "params": Table("Each parameter of expr: an interval [lo, hi] or a number. The "
+                            "family must be defined over its whole box: an interval with a "
+                            "value where expr divides by zero (s/c with c = [0, 60]) is "
+                            "refused, naming the parameter.",
                             open_keys=True, value_types=_RANGE),
             "nominal": Field(("table", "integer"), "expr: nominal parameter values (default: "
                              "the box's lower corner); models/frd: index of the nominal member "
