@@ -322,11 +322,15 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
                      max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans))
     w = np.logspace(math.log10(lo), math.log10(hi),
                     int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
-    with np.errstate(all="ignore"):
-        C = np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
-    H = sensor_at(sensor, w)
-    if H is not None:
-        C = C * H              # the loop is P·C·H; the models' spans include H's roots
+
+    def controller_and_sensor(w: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            C = np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
+        H = sensor_at(sensor, w)
+        # the loop is P·C·H; the models' spans include H's roots
+        return C if H is None else C * H
+
+    C = controller_and_sensor(w)
     bad = []
     for start in range(0, len(members), block):
         idx = members[start:start + block]
@@ -336,13 +340,7 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
                                    roots=roots[start + row])
                  for row, i in enumerate(idx)]
         wb = np.union1d(w, np.concatenate(extra)) if any(e.size for e in extra) else w
-        Cb = C
-        if wb is not w:
-            with np.errstate(all="ignore"):
-                Cb = np.polyval(cnum, 1j * wb) / np.polyval(cden, 1j * wb)
-            Hb = sensor_at(sensor, wb)
-            if Hb is not None:
-                Cb = Cb * Hb
+        Cb = C if wb is w else controller_and_sensor(wb)
         P = sample.response(wb, np.array(idx))
         g = 1.0 + P * Cb[None, :]
         for row, i in enumerate(idx):

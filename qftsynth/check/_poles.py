@@ -133,9 +133,8 @@ def characteristic_many(models, cnum: np.ndarray, cden: np.ndarray
         den = np.array([models[i].den for i in idx], dtype=float).reshape(len(idx), b)
         bad = ((num[:, 0] == 0.0) & (a > 1)) | ((den[:, 0] == 0.0) & (b > 1))
         hf = num[:, 0] / den[:, 0] if a == b else np.zeros(len(idx))
-        l_inf = hf * c_hf
         with np.errstate(all="ignore"):
-            bad |= np.abs(1.0 + l_inf) < 1e-10 * np.maximum(1.0, np.abs(l_inf))
+            bad |= _ill_posed_gain(hf * c_hf)
             chars = polyadd_rows(polymul_rows(den, np.tile(cd, (len(idx), 1)), bad),
                                  polymul_rows(num, np.tile(cn, (len(idx), 1)), bad))
         for r, i in enumerate(idx):
@@ -210,8 +209,13 @@ def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
 
 
 def ill_posed(model: RationalModel, cnum: np.ndarray, cden: np.ndarray) -> bool:
-    l_inf = _hf_gain(model.num, model.den) * _hf_gain(cnum, cden)
-    return abs(1.0 + l_inf) < 1e-10 * max(1.0, abs(l_inf))
+    return bool(_ill_posed_gain(_hf_gain(model.num, model.den) * _hf_gain(cnum, cden)))
+
+
+def _ill_posed_gain(l_inf):
+    """Whether a loop of high-frequency gain ``l_inf`` (a number or an array) has
+    ``1 + L(∞) = 0``: no proper closed loop."""
+    return np.abs(1.0 + l_inf) < 1e-10 * np.maximum(1.0, np.abs(l_inf))
 
 
 def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-9) -> bool:
