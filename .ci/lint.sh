@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Lint and type-check as CI does: ruff (rules and per-file baseline in pyproject.toml) over the
+# Lint and type-check as CI does: ruff's rules (pyproject.toml) and its formatter's check over the
 # whole repository, mypy over the core package (its file list in pyproject.toml).  Neither
 # rewrites a file.  Installs the two tools with pip when they are missing.
 #
@@ -20,5 +20,6 @@ done
 set -x
 "$python" -m ruff --version
 "$python" -m ruff check --no-fix .
+"$python" -m ruff format --check .
 "$python" -m mypy --version
 "$python" -m mypy

@@ -55,26 +55,42 @@ HF_SLACK_DB = 0.5
 META = {
     "amigo_fopdt_pid": ("Åström & Hägglund 2006, AMIGO", "FOPDT, exact delay, filtered PID"),
     "sp_nmp_loopshape": ("Skogestad & Postlethwaite 2005, §2.6", "NMP (RHP zero), loop shaping"),
-    "sp_disturbance_effort": ("Skogestad & Postlethwaite 2005, §2.6.3",
-                              "weighted disturbance + control effort"),
+    "sp_disturbance_effort": (
+        "Skogestad & Postlethwaite 2005, §2.6.3",
+        "weighted disturbance + control effort",
+    ),
     "maglev_lead": ("FPE maglev form (stand-in numbers)", "1 unstable pole, lead"),
     "two_unstable_poles": ("Horowitz & Sidi 1978 class (stand-in)", "2 unstable poles, lead"),
-    "unstable_fopdt_pid": ("Visioli 2001 / Lee et al. 2000 class (stand-in)",
-                           "1 unstable pole + exact delay, filtered PID"),
-    "wie_bernstein_resonance": ("Wie & Bernstein 1992 benchmark (stand-in C)",
-                                "lightly damped resonance, non-collocated"),
-    "disk_highorder": ("DFT 1992 / QFT toolbox class (stand-in)",
-                       "disk uncertainty, 4 zeros/5 poles + notch"),
-    "unstable_flight_models": ("Houpis et al. 2006 class (stand-in)",
-                               "unstable model list (3 flight conditions)"),
+    "unstable_fopdt_pid": (
+        "Visioli 2001 / Lee et al. 2000 class (stand-in)",
+        "1 unstable pole + exact delay, filtered PID",
+    ),
+    "wie_bernstein_resonance": (
+        "Wie & Bernstein 1992 benchmark (stand-in C)",
+        "lightly damped resonance, non-collocated",
+    ),
+    "disk_highorder": (
+        "DFT 1992 / QFT toolbox class (stand-in)",
+        "disk uncertainty, 4 zeros/5 poles + notch",
+    ),
+    "unstable_flight_models": (
+        "Houpis et al. 2006 class (stand-in)",
+        "unstable model list (3 flight conditions)",
+    ),
     "simc_integrating_delay": ("Skogestad 2003, SIMC", "integrating + exact delay, PI"),
     "zn_third_order_pid": ("Ziegler & Nichols 1942 on 1/(s+1)^3", "third-order lag, filtered PID"),
-    "sp_unstable_nmp": ("Skogestad & Postlethwaite 2005, ch. 5 (stand-in C)",
-                        "RHP pole + RHP zero, PI"),
-    "pendulum2_resonance_delay": ("inverted-pendulum class (stand-in)",
-                                  "2 unstable poles + light mode + delay, lead+notch"),
-    "servo_tracking_2dof": ("Horowitz & Sidi 1972 class (stand-in)",
-                            "2-DOF tracking bounds, lead + prefilter"),
+    "sp_unstable_nmp": (
+        "Skogestad & Postlethwaite 2005, ch. 5 (stand-in C)",
+        "RHP pole + RHP zero, PI",
+    ),
+    "pendulum2_resonance_delay": (
+        "inverted-pendulum class (stand-in)",
+        "2 unstable poles + light mode + delay, lead+notch",
+    ),
+    "servo_tracking_2dof": (
+        "Horowitz & Sidi 1972 class (stand-in)",
+        "2-DOF tracking bounds, lead + prefilter",
+    ),
 }
 
 
@@ -115,8 +131,18 @@ def run_one(name: str, out: Path, time_limit: float) -> dict:
     rc, so, se, _ = _run(["qftsynth", "check", prob, design, "--json"])
     (out / f"{name}.check.json").write_text(so)
     (out / f"{name}.check.rc").write_text(f"{rc}\n")
-    rc, so, se, dt = _run(["qftsynth", "synth", prob, "--time-limit", str(time_limit), "--json",
-                           "--out", str(out / name)])
+    rc, so, se, dt = _run(
+        [
+            "qftsynth",
+            "synth",
+            prob,
+            "--time-limit",
+            str(time_limit),
+            "--json",
+            "--out",
+            str(out / name),
+        ]
+    )
     (out / f"{name}.synth.json").write_text(so)
     (out / f"{name}.synth.err").write_text(se)
     (out / f"{name}.synth.rc").write_text(f"{rc}\n")
@@ -128,21 +154,35 @@ def row(name: str, out: Path) -> dict:
     """One table row from the saved outputs of ``name``."""
     published = json.loads((DESIGNS / f"{name}_published.json").read_text())
     source, cls = META.get(name, ("?", "?"))
-    r: dict = {"problem": name, "source": source, "class": cls,
-               "published_hf_gain_db": hf_gain_db(published["controller"])}
-    check = _json((out / f"{name}.check.json").read_text()) if (
-        out / f"{name}.check.json").exists() else None
+    r: dict = {
+        "problem": name,
+        "source": source,
+        "class": cls,
+        "published_hf_gain_db": hf_gain_db(published["controller"]),
+    }
+    check = (
+        _json((out / f"{name}.check.json").read_text())
+        if (out / f"{name}.check.json").exists()
+        else None
+    )
     if check is None and not (out / f"{name}.check.json").exists():
         r.update(published_check="not run")
     elif check:
         worst = max(check["specs"], key=lambda s: s["worst_excess_db"])
-        r.update(published_check=check["status"], published_stable=check["stable"],
-                 published_worst_excess_db=worst["worst_excess_db"],
-                 published_worst_spec=worst.get("name"), published_worst_at=worst.get("at_omega"))
+        r.update(
+            published_check=check["status"],
+            published_stable=check["stable"],
+            published_worst_excess_db=worst["worst_excess_db"],
+            published_worst_spec=worst.get("name"),
+            published_worst_at=worst.get("at_omega"),
+        )
     else:
         r.update(published_check="error")
-    synth = _json((out / f"{name}.synth.json").read_text()) if (
-        out / f"{name}.synth.json").exists() else None
+    synth = (
+        _json((out / f"{name}.synth.json").read_text())
+        if (out / f"{name}.synth.json").exists()
+        else None
+    )
     rc_file = out / f"{name}.synth.rc"
     r["synth_exit"] = int(rc_file.read_text()) if rc_file.exists() else None
     t_file = out / f"{name}.synth.time"
@@ -182,16 +222,22 @@ def _f(x, fmt="{:.2f}") -> str:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| problem | source | class | published on our checker (worst excess dB) | "
-            "our verdict | time s | our HF dB | published HF dB | rule |")
+    head = (
+        "| problem | source | class | published on our checker (worst excess dB) | "
+        "our verdict | time s | our HF dB | published HF dB | rule |"
+    )
     lines = [head, "|" + "---|" * 9]
     for r in rows:
-        pub = (f"{r.get('published_check')} ({_f(r.get('published_worst_excess_db'), '{:+.2f}')}"
-               f" {r.get('published_worst_spec') or ''})")
-        lines.append(f"| {r['problem']} | {r['source']} | {r['class']} | {pub} | "
-                     f"{r.get('verdict')} | {_f(r.get('time_s'), '{:.1f}')} | "
-                     f"{_f(r.get('hf_gain_db'))} | {_f(r['published_hf_gain_db'])} | "
-                     f"{r['rule']} |")
+        pub = (
+            f"{r.get('published_check')} ({_f(r.get('published_worst_excess_db'), '{:+.2f}')}"
+            f" {r.get('published_worst_spec') or ''})"
+        )
+        lines.append(
+            f"| {r['problem']} | {r['source']} | {r['class']} | {pub} | "
+            f"{r.get('verdict')} | {_f(r.get('time_s'), '{:.1f}')} | "
+            f"{_f(r.get('hf_gain_db'))} | {_f(r['published_hf_gain_db'])} | "
+            f"{r['rule']} |"
+        )
     return "\n".join(lines)
 
 
@@ -214,33 +260,45 @@ REGENERATE = "python benchmarks/battery.py --literature --time-limit 120"
 # filled in from the record; the sentence itself was written looking at the picture.
 FIGURES: dict[str, dict] = {
     "tbx-ex11-active-vibration-isolation": {
-        "spec": 0, "window": (1000.0, 8000.0), "zoom": None,
-        "text": ("The measured loop P·G (black, {lo:g}–{hi:g} rad/s of the 30–6000 Hz data) runs "
-                 "straight through the |T| ≤ 1.2 contour — the same circle at every frequency, "
-                 "the plant being one measured response — to just inside the 6 dB M-circle, "
-                 "which is the script's own bound |T| ≤ 2 (the collection: +0.28 dB).  Not only "
-                 "the worst point, {excess:+.2f} dB at {omega:.4g} rad/s, lies inside: so do the "
-                 "loop's points at the design frequencies on either side of it ({marks} rad/s "
-                 "marked)."),
+        "spec": 0,
+        "window": (1000.0, 8000.0),
+        "zoom": None,
+        "text": (
+            "The measured loop P·G (black, {lo:g}–{hi:g} rad/s of the 30–6000 Hz data) runs "
+            "straight through the |T| ≤ 1.2 contour — the same circle at every frequency, "
+            "the plant being one measured response — to just inside the 6 dB M-circle, "
+            "which is the script's own bound |T| ≤ 2 (the collection: +0.28 dB).  Not only "
+            "the worst point, {excess:+.2f} dB at {omega:.4g} rad/s, lies inside: so do the "
+            "loop's points at the design frequencies on either side of it ({marks} rad/s "
+            "marked)."
+        ),
     },
     "oqsyn-basic-siso-2dof": {
-        "spec": 0, "window": None, "zoom": ((-180.0, -90.0), (-20.0, 15.0)),
-        "text": ("Zoomed on the loop's passage near −135°: the |S| ≤ 6 dB bounds (forbidden "
-                 "inside) at {marks} rad/s and the nominal loop's points there.  The published "
-                 "design was shaped at the design frequencies 5 and 7 rad/s, where the spec holds "
-                 "over the whole template; at {omega:.4g} rad/s, between them, the nominal point "
-                 "lies on the edge of its bound, just inside: the template's worst member "
-                 "({plant}) exceeds 6 dB by {excess:+.2f} dB there."),
+        "spec": 0,
+        "window": None,
+        "zoom": ((-180.0, -90.0), (-20.0, 15.0)),
+        "text": (
+            "Zoomed on the loop's passage near −135°: the |S| ≤ 6 dB bounds (forbidden "
+            "inside) at {marks} rad/s and the nominal loop's points there.  The published "
+            "design was shaped at the design frequencies 5 and 7 rad/s, where the spec holds "
+            "over the whole template; at {omega:.4g} rad/s, between them, the nominal point "
+            "lies on the edge of its bound, just inside: the template's worst member "
+            "({plant}) exceeds 6 dB by {excess:+.2f} dB there."
+        ),
     },
     "tbx-ex12-discrete-main-ts10ms": {
-        "spec": 1, "window": None, "zoom": ((-12.0, 0.0), (4.0, 12.0)),
-        "text": ("Zoomed on the low-frequency end of the sampled loop, phase near 0°: the "
-                 "|S| ≤ |W2| bounds at {marks} rad/s are nearly the same horizontal line "
-                 "(forbidden below it), and the nominal loop runs just under it (the nominal "
-                 "member is also the worst one: {plant}).  The controller has no integrator, "
-                 "so |S| levels off at low frequency above |W2(0)| = 0.284: {excess:+.2f} dB at "
-                 "{omega:.4g} rad/s, the bottom of the checked band, and the same at the lowest "
-                 "design frequency, 0.1 rad/s."),
+        "spec": 1,
+        "window": None,
+        "zoom": ((-12.0, 0.0), (4.0, 12.0)),
+        "text": (
+            "Zoomed on the low-frequency end of the sampled loop, phase near 0°: the "
+            "|S| ≤ |W2| bounds at {marks} rad/s are nearly the same horizontal line "
+            "(forbidden below it), and the nominal loop runs just under it (the nominal "
+            "member is also the worst one: {plant}).  The controller has no integrator, "
+            "so |S| levels off at low frequency above |W2(0)| = 0.284: {excess:+.2f} dB at "
+            "{omega:.4g} rad/s, the bottom of the checked band, and the same at the lowest "
+            "design frequency, 0.1 rad/s."
+        ),
     },
 }
 
@@ -277,9 +335,12 @@ def controller_hf_gain_db(controller: dict) -> float:
 
         from qftsynth.sampling import w_from_discrete
 
-        num, den = w_from_discrete(np.asarray(controller["num"], dtype=float),
-                                   np.asarray(controller["den"], dtype=float), 0,
-                                   float(controller["dt"]))
+        num, den = w_from_discrete(
+            np.asarray(controller["num"], dtype=float),
+            np.asarray(controller["den"], dtype=float),
+            0,
+            float(controller["dt"]),
+        )
         return hf_gain_db({"num": list(num), "den": list(den)})
     return hf_gain_db(controller)
 
@@ -288,8 +349,9 @@ def published_hf(path: Path, cascade: bool) -> float | dict[str, float]:
     """HF gain of a published design file; per loop (``inner``, ``outer``) for a cascade."""
     data = json.loads(path.read_text())
     if cascade:
-        return {loop: controller_hf_gain_db(data[loop]["controller"])
-                for loop in ("inner", "outer")}
+        return {
+            loop: controller_hf_gain_db(data[loop]["controller"]) for loop in ("inner", "outer")
+        }
     return controller_hf_gain_db(data["controller"])
 
 
@@ -341,12 +403,17 @@ def machine() -> dict:
 
     # porcelain lines are "XY path": the status columns may be blank, so no stripping first
     dirty = [ln[3:] for ln in _git("status", "--porcelain").splitlines() if ln.strip()]
-    return {"host": platform.node(), "cpu": cpu or platform.processor(),
-            "cores": os.cpu_count(), "python": platform.python_version(),
-            "qftsynth": __version__, "commit": _git("rev-parse", "HEAD").strip(),
-            "commit_date": _git("show", "-s", "--format=%cI", "HEAD").strip(),
-            "dirty": dirty,
-            "started": datetime.now(UTC).isoformat(timespec="seconds")}
+    return {
+        "host": platform.node(),
+        "cpu": cpu or platform.processor(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "qftsynth": __version__,
+        "commit": _git("rev-parse", "HEAD").strip(),
+        "commit_date": _git("show", "-s", "--format=%cI", "HEAD").strip(),
+        "dirty": dirty,
+        "started": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
 
 
 def _save(path: Path, text: str) -> None:
@@ -359,14 +426,23 @@ def run_literature_one(name: str, out: Path, time_limit: float) -> dict:
     time; the raw outputs go to ``out`` and the row is built from them."""
     prob = f"problems/literature/{name}.toml"
     for design in published_designs(name):
-        rc, so, se, _ = _run(["qftsynth", "check", prob, str(design.relative_to(ROOT)),
-                              "--json"])
+        rc, so, se, _ = _run(["qftsynth", "check", prob, str(design.relative_to(ROOT)), "--json"])
         base = out / "checks" / design.stem
         _save(base.with_suffix(".json"), so)
         _save(base.with_suffix(".err"), se)
         _save(base.with_suffix(".rc"), f"{rc}\n")
-    rc, so, se, dt = _run(["qftsynth", "synth", prob, "--time-limit", f"{time_limit:g}",
-                           "--json", "--out", str(out / name)])
+    rc, so, se, dt = _run(
+        [
+            "qftsynth",
+            "synth",
+            prob,
+            "--time-limit",
+            f"{time_limit:g}",
+            "--json",
+            "--out",
+            str(out / name),
+        ]
+    )
     _save(out / f"{name}.synth.json", so)
     _save(out / f"{name}.synth.err", se)
     _save(out / f"{name}.synth.rc", f"{rc}\n")
@@ -387,39 +463,60 @@ def _check_record(path: Path, out: Path, cascade: bool, omega_lf: float | None) 
     """The saved check of one published design: verdict, stability, worst excess per spec,
     its HF gain (and LF gain at ``omega_lf``)."""
     base = out / "checks" / path.stem
-    rec: dict = {"design": str(path.relative_to(LITERATURE)),
-                 "label": path.stem.split("_", 1)[1] if "_" in path.stem else path.stem,
-                 "hf_gain_db": published_hf(path, cascade)}
+    rec: dict = {
+        "design": str(path.relative_to(LITERATURE)),
+        "label": path.stem.split("_", 1)[1] if "_" in path.stem else path.stem,
+        "hf_gain_db": published_hf(path, cascade),
+    }
     if omega_lf is not None:
-        rec["lf_gain_db"] = controller_lf_gain_db(json.loads(path.read_text())["controller"],
-                                                  omega_lf)
-    data = _json(base.with_suffix(".json").read_text()) if base.with_suffix(
-        ".json").exists() else None
+        rec["lf_gain_db"] = controller_lf_gain_db(
+            json.loads(path.read_text())["controller"], omega_lf
+        )
+    data = (
+        _json(base.with_suffix(".json").read_text()) if base.with_suffix(".json").exists() else None
+    )
     if data is None:
         err = base.with_suffix(".err")
-        rec.update(status="not run" if not err.exists() else "error",
-                   error=err.read_text().strip()[-500:] if err.exists() else "")
+        rec.update(
+            status="not run" if not err.exists() else "error",
+            error=err.read_text().strip()[-500:] if err.exists() else "",
+        )
         return rec
     if cascade:
-        specs = [{**s, "name": f"{loop}: {s['name']}"} for loop in ("inner", "outer")
-                 for s in data[loop]["specs"]]
-        rec.update(status=data["certificate"],
-                   stable=bool(data["system"]["stable"] and data["inner"]["stable"]
-                               and data["outer"]["stable"]))
+        specs = [
+            {**s, "name": f"{loop}: {s['name']}"}
+            for loop in ("inner", "outer")
+            for s in data[loop]["specs"]
+        ]
+        rec.update(
+            status=data["certificate"],
+            stable=bool(
+                data["system"]["stable"] and data["inner"]["stable"] and data["outer"]["stable"]
+            ),
+        )
     else:
         specs = data["specs"]
         rec.update(status=data["status"], stable=bool(data["stable"]))
-    rec["specs"] = [{"name": s["name"], "worst_excess_db": s["worst_excess_db"],
-                     "at_omega": s.get("at_omega"), "at_plant": s.get("at_plant"),
-                     "met": bool(s["met"])} for s in specs]
+    rec["specs"] = [
+        {
+            "name": s["name"],
+            "worst_excess_db": s["worst_excess_db"],
+            "at_omega": s.get("at_omega"),
+            "at_plant": s.get("at_plant"),
+            "met": bool(s["met"]),
+        }
+        for s in specs
+    ]
     return rec
 
 
 def _synth_record(name: str, out: Path, cascade: bool) -> dict:
     """The saved synthesis of ``name``: verdict, times, HF gain, and the engine's reasons."""
     rc_file, t_file = out / f"{name}.synth.rc", out / f"{name}.synth.time"
-    rec: dict = {"exit": int(rc_file.read_text()) if rc_file.exists() else None,
-                 "time_s": float(t_file.read_text()) if t_file.exists() else None}
+    rec: dict = {
+        "exit": int(rc_file.read_text()) if rc_file.exists() else None,
+        "time_s": float(t_file.read_text()) if t_file.exists() else None,
+    }
     js = out / f"{name}.synth.json"
     data = _json(js.read_text()) if js.exists() else None
     if data is None:
@@ -433,10 +530,14 @@ def _synth_record(name: str, out: Path, cascade: bool) -> dict:
     rec["engine_time_s"] = data.get("time_s")
     if status == "feasible":
         if cascade:
-            rec["hf_gain_db"] = {loop: data["loops"][loop]["hf_gain_db"]
-                                 for loop in ("inner", "outer")}
-            specs = [{**s, "name": f"{loop}: {s['name']}"} for loop in ("inner", "outer")
-                     for s in data[loop]["specs"]]
+            rec["hf_gain_db"] = {
+                loop: data["loops"][loop]["hf_gain_db"] for loop in ("inner", "outer")
+            }
+            specs = [
+                {**s, "name": f"{loop}: {s['name']}"}
+                for loop in ("inner", "outer")
+                for s in data[loop]["specs"]
+            ]
         else:
             rec["hf_gain_db"] = (data.get("objectives") or {}).get("hf_gain_db")
             rec["lf_gain_db"] = (data.get("objectives") or {}).get("lf_gain_db")
@@ -444,8 +545,15 @@ def _synth_record(name: str, out: Path, cascade: bool) -> dict:
             rec["at_bounds"] = data.get("at_bounds") or []
             rec["lower_bound"] = data.get("lower_bound")
             rec["time_limited"] = data.get("time_limited")
-        rec["specs"] = [{"name": s["name"], "worst_excess_db": s["worst_excess_db"],
-                         "at_omega": s.get("at_omega"), "met": bool(s["met"])} for s in specs]
+        rec["specs"] = [
+            {
+                "name": s["name"],
+                "worst_excess_db": s["worst_excess_db"],
+                "at_omega": s.get("at_omega"),
+                "met": bool(s["met"]),
+            }
+            for s in specs
+        ]
     elif status in ("not_found", "failed"):
         rec["reason"] = data.get("reason") or data.get("message")
         rec["stopped_by"] = data.get("stopped_by")
@@ -471,12 +579,15 @@ def literature_row(name: str, out: Path) -> dict:
         para.append(line.lstrip("# ").strip())
     first = " ".join(para).split(" — ", 1)
     objective, omega_lf = objective_of(name)
-    r: dict = {"problem": name, "cascade": cascade,
-               "title": first[1].strip() if len(first) > 1 else "",
-               "objective": objective, "omega_lf": omega_lf,
-               "published": [_check_record(p, out, cascade, omega_lf)
-                             for p in published_designs(name)],
-               "synth": _synth_record(name, out, cascade)}
+    r: dict = {
+        "problem": name,
+        "cascade": cascade,
+        "title": first[1].strip() if len(first) > 1 else "",
+        "objective": objective,
+        "omega_lf": omega_lf,
+        "published": [_check_record(p, out, cascade, omega_lf) for p in published_designs(name)],
+        "synth": _synth_record(name, out, cascade),
+    }
     r["rule"] = literature_acceptance(r)
     return r
 
@@ -543,8 +654,11 @@ def figure_entries(rows: list[dict]) -> list[dict]:
         problem = load_problem(LITERATURE / f"{r['problem']}.toml")
         spec = problem.specs[fig["spec"]]
         w = float(s["at_omega"])
-        inband = [f for f in problem.design_frequencies
-                  if spec.band is None or spec.band[0] <= f <= spec.band[1]]
+        inband = [
+            f
+            for f in problem.design_frequencies
+            if spec.band is None or spec.band[0] <= f <= spec.band[1]
+        ]
         marks = {w}
         below, above = [f for f in inband if f < w], [f for f in inband if f > w]
         if below:
@@ -552,13 +666,27 @@ def figure_entries(rows: list[dict]) -> list[dict]:
         if above:
             marks.add(min(above))
         lo, hi = fig["window"] or (None, None)
-        out.append({"problem": r["problem"], "design": d["design"], "spec": s["name"],
-                    "spec_index": fig["spec"], "excess_db": s["worst_excess_db"],
-                    "at_omega": w, "at_plant": s.get("at_plant"), "marks": sorted(marks),
-                    "file": f"images/battery_{r['problem']}.png",
-                    "caption": fig["text"].format(
-                        excess=s["worst_excess_db"], omega=w, plant=s.get("at_plant"),
-                        marks=", ".join(f"{m:.4g}" for m in sorted(marks)), lo=lo, hi=hi)})
+        out.append(
+            {
+                "problem": r["problem"],
+                "design": d["design"],
+                "spec": s["name"],
+                "spec_index": fig["spec"],
+                "excess_db": s["worst_excess_db"],
+                "at_omega": w,
+                "at_plant": s.get("at_plant"),
+                "marks": sorted(marks),
+                "file": f"images/battery_{r['problem']}.png",
+                "caption": fig["text"].format(
+                    excess=s["worst_excess_db"],
+                    omega=w,
+                    plant=s.get("at_plant"),
+                    marks=", ".join(f"{m:.4g}" for m in sorted(marks)),
+                    lo=lo,
+                    hi=hi,
+                ),
+            }
+        )
     return out
 
 
@@ -592,8 +720,9 @@ def write_figures(entries: list[dict], docs: Path) -> None:
             w = np.clip(w, *problem.plant.frequency_range)
         loop = nominal_loop(shown, design, w)
         bounds = design_bounds(shown, design, [problem.specs[e["spec_index"]]])
-        fig = plot.nichols_chart(loop, w, bounds, marks,
-                                 title=f"{e['problem']}: published design, {e['spec']}")
+        fig = plot.nichols_chart(
+            loop, w, bounds, marks, title=f"{e['problem']}: published design, {e['spec']}"
+        )
         if fig_spec["zoom"] is not None:
             from matplotlib.ticker import AutoLocator
 
@@ -610,9 +739,14 @@ def build_record(names: list[str], out: Path, time_limit: float) -> dict:
     meta_file = out / "meta.json"
     meta = json.loads(meta_file.read_text()) if meta_file.exists() else machine()
     rows = [literature_row(n, out) for n in names]
-    return {"format": RECORD_FORMAT, "command": REGENERATE.replace(
-                "120", f"{time_limit:g}"), "time_limit_s": time_limit, "machine": meta,
-            "rows": rows, "figures": figure_entries(rows)}
+    return {
+        "format": RECORD_FORMAT,
+        "command": REGENERATE.replace("120", f"{time_limit:g}"),
+        "time_limit_s": time_limit,
+        "machine": meta,
+        "rows": rows,
+        "figures": figure_entries(rows),
+    }
 
 
 def _db(x: float | str | None, fmt: str = "{:+.2f}") -> str:
@@ -635,8 +769,7 @@ def _md(text: str) -> str:
 
 def _hf_text(hf: float | dict | None) -> str:
     if isinstance(hf, dict):
-        return (f"inner {_db(hf.get('inner'), '{:.2f}')}, "
-                f"outer {_db(hf.get('outer'), '{:.2f}')}")
+        return f"inner {_db(hf.get('inner'), '{:.2f}')}, outer {_db(hf.get('outer'), '{:.2f}')}"
     return _db(hf, "{:.2f}")
 
 
@@ -647,8 +780,10 @@ def _published_cell(r: dict) -> str:
         if "specs" not in d:
             parts.append(f"{label}{d['status']}")
             continue
-        vals = ", ".join(_db(s["worst_excess_db"]) if s["met"]
-                         else f"**{_db(s['worst_excess_db'])}**" for s in d["specs"])
+        vals = ", ".join(
+            _db(s["worst_excess_db"]) if s["met"] else f"**{_db(s['worst_excess_db'])}**"
+            for s in d["specs"]
+        )
         unstable = "" if d.get("stable", True) else ", **unstable**"
         parts.append(f"{label}{d['status']} ({vals}{unstable})")
     return "; ".join(parts) or "—"
@@ -668,9 +803,12 @@ def render_markdown(record: dict) -> str:
     dirty = m.get("dirty") or []
     shown = [p for p in dirty if p.startswith(("qftsynth/", "problems/"))]
     rest = len(dirty) - len(shown)
-    tree = (f" plus uncommitted changes to {', '.join(f'`{p}`' for p in shown) or 'no file'} "
-            f"of `qftsynth/` and `problems/`" + (f" (and {rest} other files)" if rest else "")
-            if dirty else "")
+    tree = (
+        f" plus uncommitted changes to {', '.join(f'`{p}`' for p in shown) or 'no file'} "
+        f"of `qftsynth/` and `problems/`" + (f" (and {rest} other files)" if rest else "")
+        if dirty
+        else ""
+    )
     lines = [
         "# The published battery",
         "",
@@ -717,18 +855,25 @@ def render_markdown(record: dict) -> str:
     ]
     for r in rows:
         s = r["synth"]
-        lines.append(f"| `{r['problem']}` | {_published_cell(r)} | {s.get('verdict')} | "
-                     f"{_db(s.get('time_s'), '{:.0f}')} | {_hf_text(s.get('hf_gain_db'))} | "
-                     f"{_published_hf_cell(r)} | {_md(r['rule'])} |")
+        lines.append(
+            f"| `{r['problem']}` | {_published_cell(r)} | {s.get('verdict')} | "
+            f"{_db(s.get('time_s'), '{:.0f}')} | {_hf_text(s.get('hf_gain_db'))} | "
+            f"{_published_hf_cell(r)} | {_md(r['rule'])} |"
+        )
     fails = [r["problem"] for r in rows if r["rule"].startswith("FAIL")]
     npass = sum(any(d.get("status") == "pass" for d in r["published"]) for r in rows)
     verdicts: dict[str, int] = {}
     for r in rows:
         verdicts[r["synth"].get("verdict")] = verdicts.get(r["synth"].get("verdict"), 0) + 1
-    lines += ["", f"{len(rows)} problems; {npass} with a published design that passes our "
-              "checker; our verdicts: " + ", ".join(f"{n} {v}" for v, n in sorted(
-                  verdicts.items(), key=lambda x: str(x[0]))) + "; the rule fails on "
-              + (", ".join(f"`{p}`" for p in fails) if fails else "none") + "."]
+    lines += [
+        "",
+        f"{len(rows)} problems; {npass} with a published design that passes our "
+        "checker; our verdicts: "
+        + ", ".join(f"{n} {v}" for v, n in sorted(verdicts.items(), key=lambda x: str(x[0])))
+        + "; the rule fails on "
+        + (", ".join(f"`{p}`" for p in fails) if fails else "none")
+        + ".",
+    ]
     reasons = [r for r in rows if r["synth"].get("verdict") not in ("feasible",)]
     if reasons:
         lines += ["", "## Why not feasible: the engine's own words", ""]
@@ -736,29 +881,42 @@ def render_markdown(record: dict) -> str:
             s = r["synth"]
             v = s.get("verdict")
             if v == "not_found":
-                proved = (" The branch and bound excluded the structure's whole box: *proved "
-                          "for this structure*, the specs themselves not proved infeasible."
-                          if s.get("excludes_structure") else "")
-                lines.append(f"- `{r['problem']}` (not found, stopped by "
-                             f"{s.get('stopped_by') or '?'}): {_md(s.get('reason'))}.{proved}")
+                proved = (
+                    " The branch and bound excluded the structure's whole box: *proved "
+                    "for this structure*, the specs themselves not proved infeasible."
+                    if s.get("excludes_structure")
+                    else ""
+                )
+                lines.append(
+                    f"- `{r['problem']}` (not found, stopped by "
+                    f"{s.get('stopped_by') or '?'}): {_md(s.get('reason'))}.{proved}"
+                )
                 for t in s.get("tried") or []:
                     lines.append(f"  - tried: {_md(t)}")
             elif v == "infeasible":
                 frac = s.get("proof_fraction_violating")
-                lines.append(f"- `{r['problem']}` (infeasible): {_md(s.get('proof'))} "
-                             f"(re-checked: {_db(frac, '{:.3f}')} of a dense grid of "
-                             "controller values violate)")
+                lines.append(
+                    f"- `{r['problem']}` (infeasible): {_md(s.get('proof'))} "
+                    f"(re-checked: {_db(frac, '{:.3f}')} of a dense grid of "
+                    "controller values violate)"
+                )
             else:
                 lines.append(f"- `{r['problem']}` ({v}): {_md(s.get('error', ''))}")
-    lines += ["", "## Worst excess per spec", "",
-              "Per problem, every spec in file order: the worst excess over the checked plants "
-              "and frequencies, in dB (where: rad/s), for each published design and for ours "
-              "(`synth`'s certified design)."]
+    lines += [
+        "",
+        "## Worst excess per spec",
+        "",
+        "Per problem, every spec in file order: the worst excess over the checked plants "
+        "and frequencies, in dB (where: rad/s), for each published design and for ours "
+        "(`synth`'s certified design).",
+    ]
     for r in rows:
         cols = [d for d in r["published"] if "specs" in d]
         ours = r["synth"].get("specs")
-        head = [f"published `{d['label'].removeprefix('published').lstrip('_') or 'main'}`"
-                for d in cols] + (["ours"] if ours else [])
+        head = [
+            f"published `{d['label'].removeprefix('published').lstrip('_') or 'main'}`"
+            for d in cols
+        ] + (["ours"] if ours else [])
         lines += ["", f"### `{r['problem']}`", ""]
         if r["title"]:
             lines += [_md(r["title"]).rstrip(".") + ".", ""]
@@ -783,20 +941,32 @@ def render_markdown(record: dict) -> str:
             lines += ["", "Closed loop unstable: " + ", ".join(bad) + "."]
         at_bounds = r["synth"].get("at_bounds")
         if at_bounds:
-            lines += ["", "Our design is at the edge of its parameter range in: "
-                      + ", ".join(f"`{_md(a)}`" for a in at_bounds) + "."]
+            lines += [
+                "",
+                "Our design is at the edge of its parameter range in: "
+                + ", ".join(f"`{_md(a)}`" for a in at_bounds)
+                + ".",
+            ]
     if record["figures"]:
-        lines += ["", "## Published designs that fail their own specs", "",
-                  "Nichols charts drawn by qftsynth's own plotting (`qftsynth.viz.plot."
-                  "nichols_chart`, the chart `qftsynth check --out` writes): the published "
-                  "design's nominal loop L0(jω) in black, with the bounds of the spec it fails "
-                  "at the frequency of its worst excess and at the design frequencies on either "
-                  "side of it, the loop's point at each of those frequencies marked in the "
-                  "bound's colour; grey: M-circles (constant |T|, dB)."]
+        lines += [
+            "",
+            "## Published designs that fail their own specs",
+            "",
+            "Nichols charts drawn by qftsynth's own plotting (`qftsynth.viz.plot."
+            "nichols_chart`, the chart `qftsynth check --out` writes): the published "
+            "design's nominal loop L0(jω) in black, with the bounds of the spec it fails "
+            "at the frequency of its worst excess and at the design frequencies on either "
+            "side of it, the loop's point at each of those frequencies marked in the "
+            "bound's colour; grey: M-circles (constant |T|, dB).",
+        ]
         for f in record["figures"]:
-            lines += ["", f"![{f['problem']}: {_md(f['spec'])}]({f['file']})", "",
-                      f"*`{f['problem']}`, {_md(f['spec'])} — {_db(f['excess_db'])} dB at "
-                      f"{f['at_omega']:.4g} rad/s.* {f['caption']}"]
+            lines += [
+                "",
+                f"![{f['problem']}: {_md(f['spec'])}]({f['file']})",
+                "",
+                f"*`{f['problem']}`, {_md(f['spec'])} — {_db(f['excess_db'])} dB at "
+                f"{f['at_omega']:.4g} rad/s.* {f['caption']}",
+            ]
     return "\n".join(lines) + "\n"
 
 
@@ -826,29 +996,49 @@ def literature_main(args: argparse.Namespace) -> int:
         write_figures(record["figures"], args.docs)
         (args.docs / "battery.json").write_text(json.dumps(record, indent=2) + "\n")
         (args.docs / "battery.md").write_text(page)
-        print(f"[battery] wrote {args.docs / 'battery.md'}, battery.json and "
-              f"{len(record['figures'])} figures", file=sys.stderr)
+        print(
+            f"[battery] wrote {args.docs / 'battery.md'}, battery.json and "
+            f"{len(record['figures'])} figures",
+            file=sys.stderr,
+        )
     elif args.docs is not None:
         print("[battery] a subset (--only): docs/ left as it is", file=sys.stderr)
     return 1 if any(r["rule"].startswith("FAIL") for r in record["rows"]) else 0
 
 
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--literature", action="store_true",
-                    help="run over problems/literature/ (the published collection) and write "
-                         "docs/battery.md, docs/battery.json and the figures")
-    ap.add_argument("--time-limit", type=float, default=None,
-                    help="synthesis budget in seconds (default 240; 120 with --literature)")
-    ap.add_argument("--out", type=Path, default=None,
-                    help="raw outputs (default $TMPDIR/battery, $TMPDIR/battery-literature)")
+    ap.add_argument(
+        "--literature",
+        action="store_true",
+        help="run over problems/literature/ (the published collection) and write "
+        "docs/battery.md, docs/battery.json and the figures",
+    )
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="synthesis budget in seconds (default 240; 120 with --literature)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="raw outputs (default $TMPDIR/battery, $TMPDIR/battery-literature)",
+    )
     ap.add_argument("--only", nargs="*", help="problem names (default: all)")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
-    ap.add_argument("--table-only", action="store_true",
-                    help="rebuild the table from the outputs in --out, run nothing")
-    ap.add_argument("--docs", type=Path, default=DOCS,
-                    help="with --literature: where battery.md, battery.json and images/ go")
+    ap.add_argument(
+        "--table-only",
+        action="store_true",
+        help="rebuild the table from the outputs in --out, run nothing",
+    )
+    ap.add_argument(
+        "--docs",
+        type=Path,
+        default=DOCS,
+        help="with --literature: where battery.md, battery.json and images/ go",
+    )
     ap.add_argument("--no-docs", action="store_true", help="with --literature: write no docs")
     args = ap.parse_args(argv)
     tmp = Path(os.environ.get("TMPDIR", "/tmp"))
@@ -870,9 +1060,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table(rows))
     fails = [r for r in rows if r["rule"].startswith("FAIL")]
     passed = sum(r["published_check"] == "pass" for r in rows)
-    print(f"\n{len(rows)} problems; {passed} published designs pass our checker; "
-          f"acceptance rule failed on {len(fails)}: "
-          f"{', '.join(r['problem'] for r in fails) or '—'}")
+    print(
+        f"\n{len(rows)} problems; {passed} published designs pass our checker; "
+        f"acceptance rule failed on {len(fails)}: "
+        f"{', '.join(r['problem'] for r in fails) or '—'}"
+    )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 1 if fails else 0

@@ -89,11 +89,22 @@ def time_tune_command(root: Path, out: Path, extra=()) -> tuple[float, float]:
     # `python -c` puts the working directory first on sys.path, before PYTHONPATH: run in
     # `root` and check where qftsynth came from, or another checkout's code would be timed
     here = str(root.resolve())
-    code = ("import sys, pathlib, qftsynth; "
-            f"assert pathlib.Path(qftsynth.__file__).resolve().is_relative_to({here!r}), "
-            "qftsynth.__file__; from qftsynth.cli import main; sys.exit(main())")
-    cmd = [sys.executable, "-c", code, "esc", "tune",
-           str(root / "problems" / "subreflector_esc.toml"), "--out", str(out), *extra]
+    code = (
+        "import sys, pathlib, qftsynth; "
+        f"assert pathlib.Path(qftsynth.__file__).resolve().is_relative_to({here!r}), "
+        "qftsynth.__file__; from qftsynth.cli import main; sys.exit(main())"
+    )
+    cmd = [
+        sys.executable,
+        "-c",
+        code,
+        "esc",
+        "tune",
+        str(root / "problems" / "subreflector_esc.toml"),
+        "--out",
+        str(out),
+        *extra,
+    ]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
     subprocess.run(cmd, check=True, env=env, cwd=root, stdout=subprocess.DEVNULL)
@@ -119,33 +130,48 @@ def bench_tune(old: str | None, out: str | None) -> None:
         first = Path(out) / "cold" if out else Path(tmp) / "cold"
         w, c = time_tune_command(root, first, ["--no-warm-start"])
         w_cold = w
-        print(f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU",
-              flush=True)
+        print(
+            f"qftsynth esc tune (robust, cold: thesis warm start) : {w:.0f} s wall, {c:.0f} s CPU",
+            flush=True,
+        )
         second = Path(out) / "warm" if out else Path(tmp) / "warm"
         second.mkdir(parents=True, exist_ok=True)
         for name in ("esc_design.json", "esc_design_esc_only.json"):
             (second / name).write_bytes((first / name).read_bytes())
         w, c = time_tune_command(root, second)
-        print(f"qftsynth esc tune (warm start from the last design)  : {w:.0f} s wall, {c:.0f} s CPU",
-              flush=True)
+        print(
+            f"qftsynth esc tune (warm start from the last design)  : {w:.0f} s wall, {c:.0f} s CPU",
+            flush=True,
+        )
     if old:
         with tempfile.TemporaryDirectory() as tmp:
             # an empty folder: no warm start (older checkouts have no --no-warm-start)
             w, c = time_tune_command(Path(old), Path(tmp))
-            print(f"qftsynth esc tune of {old} (cold): {w:.0f} s wall, {c:.0f} s CPU; "
-                  f"ratio to this checkout's cold run {w / w_cold:.2f}")
+            print(
+                f"qftsynth esc tune of {old} (cold): {w:.0f} s wall, {c:.0f} s CPU; "
+                f"ratio to this checkout's cold run {w / w_cold:.2f}"
+            )
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller baseline and tuning budget")
-    ap.add_argument("--tune", action="store_true",
-                    help="time the whole `qftsynth esc tune` command (minutes)")
-    ap.add_argument("--old", default=None, metavar="PATH",
-                    help="with --tune: also time the command of the checkout at PATH")
-    ap.add_argument("--out", default=None, metavar="DIR",
-                    help="with --tune: keep the reports in DIR/cold and DIR/warm")
+    ap.add_argument(
+        "--tune", action="store_true", help="time the whole `qftsynth esc tune` command (minutes)"
+    )
+    ap.add_argument(
+        "--old",
+        default=None,
+        metavar="PATH",
+        help="with --tune: also time the command of the checkout at PATH",
+    )
+    ap.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="with --tune: keep the reports in DIR/cold and DIR/warm",
+    )
     args = ap.parse_args(argv)
     if args.tune:
         bench_tune(args.old, args.out)
@@ -167,25 +193,37 @@ def main(argv=None) -> int:
     scale = sc.evaluation.horizon / h_base
     n = len(fb)
     dev = float(np.max(np.abs(fb - r.f[0, :n])))
-    print(f"forced_response loop, per 200 s   : {w_base * scale:.0f} s wall, {c_base * scale:.0f} s CPU "
-          f"(measured on {h_base:g} s, scaled)")
+    print(
+        f"forced_response loop, per 200 s   : {w_base * scale:.0f} s wall, "
+        f"{c_base * scale:.0f} s CPU "
+        f"(measured on {h_base:g} s, scaled)"
+    )
     print(f"  max |f_baseline - f_fast|       : {dev:.2e}")
-    print(f"speed-up vs forced_response loop  : {c_base * scale / c_one:.0f}x CPU "
-          f"({w_base * scale / w_one:.0f}x wall) one run; {c_base * scale / (c_b / ns):.0f}x CPU per "
-          f"seed batched")
+    print(
+        f"speed-up vs forced_response loop  : {c_base * scale / c_one:.0f}x CPU "
+        f"({w_base * scale / w_one:.0f}x wall) one run; {c_base * scale / (c_b / ns):.0f}x CPU per "
+        f"seed batched"
+    )
 
     _, w_ev, c_ev = timed(objective, sc, d, sc.evaluation.train_seeds, "esc+qd")
-    print(f"nominal objective ({ns} seeds x 200 s) : {w_ev:.2f} s wall, {c_ev:.2f} s CPU per evaluation")
+    print(
+        f"nominal objective ({ns} seeds x 200 s) : {w_ev:.2f} s wall, "
+        f"{c_ev:.2f} s CPU per evaluation"
+    )
     fs = screen_fidelity(sc)
     case_scores(sc, d, "esc+qd", fs)
     _, w_s, c_s = timed(case_scores, sc, d, "esc+qd", fs)
     _, w_f, c_f = timed(case_scores, sc, d, "esc+qd", full_fidelity(sc))
-    print(f"robust score, {len(sc.cases)} scenarios: screening {w_s:.2f} s wall, {c_s:.2f} s CPU; "
-          f"full {w_f:.2f} s wall, {c_f:.2f} s CPU per design")
+    print(
+        f"robust score, {len(sc.cases)} scenarios: screening {w_s:.2f} s wall, {c_s:.2f} s CPU; "
+        f"full {w_f:.2f} s wall, {c_f:.2f} s CPU per design"
+    )
     it, pop = (0, 1) if args.quick else (1, 1)
     res, w_t, c_t = timed(tune, sc, "esc+qd", maxiter=it, popsize=pop, n_jobs=1)
-    print(f"tuning, DE maxiter={it} popsize={pop}, 1 job: {w_t:.1f} s wall, {c_t:.1f} s CPU, "
-          f"{res.evaluations} designs, robust score {res.score:.4f}")
+    print(
+        f"tuning, DE maxiter={it} popsize={pop}, 1 job: {w_t:.1f} s wall, {c_t:.1f} s CPU, "
+        f"{res.evaluations} designs, robust score {res.score:.4f}"
+    )
     return 0
 
 

@@ -24,15 +24,23 @@ EXPR = "k/((s+a)*(s+b))"
 PARAMS = {"k": [1, 10], "a": [1, 5], "b": [20, 30]}
 SPECS = [
     Spec("stability", bound=Weight(1.2)),
-    Spec("output_disturbance", bound=Weight(parse_expression(
-        "0.02*(s^3+64*s^2+748*s+2400)/(s^2+14.4*s+169)")), band=(0, 10)),
+    Spec(
+        "output_disturbance",
+        bound=Weight(parse_expression("0.02*(s^3+64*s^2+748*s+2400)/(s^2+14.4*s+169)")),
+        band=(0, 10),
+    ),
     Spec("input_disturbance", bound=Weight(0.01), band=(0, 50)),
     Spec("control_effort", bound=Weight(1e3)),
-    Spec("tracking", lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
-         upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")), form="spread"),
+    Spec(
+        "tracking",
+        lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
+        upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")),
+        form="spread",
+    ),
 ]
-DESIGN = Design(problem="bench", controller=RationalFunction.from_arrays(
-    [379 / 42, 379], [1 / 165, 1]))
+DESIGN = Design(
+    problem="bench", controller=RationalFunction.from_arrays([379 / 42, 379], [1 / 165, 1])
+)
 
 
 def _timed(fn, repeat: int = 1) -> float:
@@ -56,13 +64,23 @@ def bench_specs(n_plants: int = 10_000, n_freq: int = 2_000) -> dict:
     def baseline():
         for P in tfs:
             L = P * C
-            for sys in (control.feedback(L, 1), control.feedback(1, L), control.feedback(P, C),
-                        control.feedback(C, P)):
+            for sys in (
+                control.feedback(L, 1),
+                control.feedback(1, L),
+                control.feedback(P, C),
+                control.feedback(C, P),
+            ):
                 control.frequency_response(sys, w)
 
     t_base = _timed(baseline) * n_plants / sub
-    return {"plants": ps.size, "frequencies": n_freq, "specs": len(SPECS), "ours_s": t_ours,
-            "baseline_s_extrapolated": t_base, "speedup": t_base / t_ours}
+    return {
+        "plants": ps.size,
+        "frequencies": n_freq,
+        "specs": len(SPECS),
+        "ours_s": t_ours,
+        "baseline_s_extrapolated": t_base,
+        "speedup": t_base / t_ours,
+    }
 
 
 def bench_bounds(n_plants: int = 1_000, n_freq: int = 50, n_phase: int = 361) -> dict:
@@ -83,13 +101,19 @@ def bench_bounds(n_plants: int = 1_000, n_freq: int = 50, n_phase: int = 361) ->
         return (np.abs(L / (1 + L)) <= 1.2).all(axis=0)
 
     t_brute = _timed(brute) * n_freq
-    return {"plants": ps.size, "frequencies": n_freq, "phases": n_phase, "seconds": out,
-            "brute_force_stability_s_extrapolated": t_brute,
-            "speedup_stability": t_brute / out["stability"]}
+    return {
+        "plants": ps.size,
+        "frequencies": n_freq,
+        "phases": n_phase,
+        "seconds": out,
+        "brute_force_stability_s_extrapolated": t_brute,
+        "speedup_stability": t_brute / out["stability"],
+    }
 
 
 if __name__ == "__main__":
     import json
 
-    print(json.dumps({"spec_evaluation": bench_specs(), "nichols_bounds": bench_bounds()},
-                     indent=2))
+    print(
+        json.dumps({"spec_evaluation": bench_specs(), "nichols_bounds": bench_bounds()}, indent=2)
+    )

@@ -47,17 +47,36 @@ def bench_problems(backends=("convex", "nlp", "nlp-heuristic")) -> list[dict]:
         for backend in backends:
             t0 = time.perf_counter()
             try:
-                r = run_synthesis(problem, backend=backend.split("-")[0], seed=0,
-                                  nlp_convex_start=backend != "nlp-heuristic")
+                r = run_synthesis(
+                    problem,
+                    backend=backend.split("-")[0],
+                    seed=0,
+                    nlp_convex_start=backend != "nlp-heuristic",
+                )
                 o = r.objectives
-                out.append({"problem": name, "backend": backend, "status": r.design.status,
-                            "hf_gain_db": o.hf_gain_db, "lf_gain_db": o.lf_gain_db,
-                            "crossover": o.crossover,
-                            "time_s": time.perf_counter() - t0, "iterations": r.iterations,
-                            "rounds": r.rounds, "checks": r.checks})
+                out.append(
+                    {
+                        "problem": name,
+                        "backend": backend,
+                        "status": r.design.status,
+                        "hf_gain_db": o.hf_gain_db,
+                        "lf_gain_db": o.lf_gain_db,
+                        "crossover": o.crossover,
+                        "time_s": time.perf_counter() - t0,
+                        "iterations": r.iterations,
+                        "rounds": r.rounds,
+                        "checks": r.checks,
+                    }
+                )
             except QftsynthError as err:
-                out.append({"problem": name, "backend": backend, "status": type(err).__name__,
-                            "time_s": time.perf_counter() - t0})
+                out.append(
+                    {
+                        "problem": name,
+                        "backend": backend,
+                        "status": type(err).__name__,
+                        "time_s": time.perf_counter() - t0,
+                    }
+                )
     return out
 
 
@@ -70,10 +89,16 @@ def bench_scaling(sizes=(5, 10, 23, 50)) -> list[dict]:
         problem = problem_from_dict(data, base=path.parent, path=path)
         t0 = time.perf_counter()
         r = run_synthesis(problem, backend="convex", seed=0)
-        out.append({"plants": problem.plant.size, "time_s": time.perf_counter() - t0,
-                    "hf_gain_db": r.hf_gain_db,
-                    "iterations": r.iterations, "rounds": r.rounds,
-                    "status": r.design.status})
+        out.append(
+            {
+                "plants": problem.plant.size,
+                "time_s": time.perf_counter() - t0,
+                "hf_gain_db": r.hf_gain_db,
+                "iterations": r.iterations,
+                "rounds": r.rounds,
+                "status": r.design.status,
+            }
+        )
     return out
 
 
@@ -107,8 +132,16 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
             return merit(num, den) + pen
 
         x0 = st.to_scaled(warm) if warm is not None else None
-        res = differential_evolution(cost, list(zip(lo, hi, strict=True)), seed=seed,
-                                     maxiter=maxiter, popsize=15, tol=1e-10, polish=False, x0=x0)
+        res = differential_evolution(
+            cost,
+            list(zip(lo, hi, strict=True)),
+            seed=seed,
+            maxiter=maxiter,
+            popsize=15,
+            tol=1e-10,
+            polish=False,
+            x0=x0,
+        )
         counter["nfev"] += int(res.nfev)
         state.iterations += int(res.nit)
         values = st.from_scaled(res.x)
@@ -116,8 +149,7 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
         X, Y = np.polyval(num, s), np.polyval(den, s)
         ex = float(np.max(excess_db(rows_fn(X, Y), X, Y)))
         stable = ds.oracle(num, den)
-        r = ScpResult(values, ex <= 1e-6 and stable, ex, merit(num, den), int(res.nit), stable,
-                      -1)
+        r = ScpResult(values, ex <= 1e-6 and stable, ex, merit(num, den), int(res.nit), stable, -1)
         return stage_result(r, rows_fn, problem, ds)
 
     de_stage.name = "differential_evolution"
@@ -127,8 +159,13 @@ def de_baseline(name: str, maxiter: int, seed: int = 0) -> dict:
         status, hf = r.design.status, r.hf_gain_db
     except QftsynthError as err:
         status, hf = type(err).__name__, float("nan")
-    return {"problem": name, "time_s": time.perf_counter() - t0, "nfev": counter["nfev"],
-            "hf_gain_db": hf, "certified": status == "feasible"}
+    return {
+        "problem": name,
+        "time_s": time.perf_counter() - t0,
+        "nfev": counter["nfev"],
+        "hf_gain_db": hf,
+        "certified": status == "feasible",
+    }
 
 
 def main() -> int:
@@ -140,18 +177,52 @@ def main() -> int:
     print("## Synthesis per bundled problem\n")
     res = bench_problems()
     results["problems"] = res
-    _table(["problem", "backend", "status", "HF gain dB", "LF gain dB", "crossover rad/s",
-            "time s", "iterations", "rounds", "checks"],
-           [[r["problem"], r["backend"], r["status"], f"{r.get('hf_gain_db', float('nan')):.2f}",
-             f"{r.get('lf_gain_db', float('nan')):.2f}", f"{r.get('crossover', float('nan')):.3g}",
-             f"{r['time_s']:.2f}", r.get("iterations", ""), r.get("rounds", ""),
-             r.get("checks", "")] for r in res])
+    _table(
+        [
+            "problem",
+            "backend",
+            "status",
+            "HF gain dB",
+            "LF gain dB",
+            "crossover rad/s",
+            "time s",
+            "iterations",
+            "rounds",
+            "checks",
+        ],
+        [
+            [
+                r["problem"],
+                r["backend"],
+                r["status"],
+                f"{r.get('hf_gain_db', float('nan')):.2f}",
+                f"{r.get('lf_gain_db', float('nan')):.2f}",
+                f"{r.get('crossover', float('nan')):.3g}",
+                f"{r['time_s']:.2f}",
+                r.get("iterations", ""),
+                r.get("rounds", ""),
+                r.get("checks", ""),
+            ]
+            for r in res
+        ],
+    )
     print("## Scaling with the template size (toolbox_ex2, convex)\n")
     sc = bench_scaling((5, 10) if args.quick else (5, 10, 23, 50))
     results["scaling"] = sc
-    _table(["design plants", "time s", "HF gain dB", "iterations", "rounds", "status"],
-           [[r["plants"], f"{r['time_s']:.2f}", f"{r['hf_gain_db']:.2f}", r["iterations"],
-             r["rounds"], r["status"]] for r in sc])
+    _table(
+        ["design plants", "time s", "HF gain dB", "iterations", "rounds", "status"],
+        [
+            [
+                r["plants"],
+                f"{r['time_s']:.2f}",
+                f"{r['hf_gain_db']:.2f}",
+                r["iterations"],
+                r["rounds"],
+                r["status"],
+            ]
+            for r in sc
+        ],
+    )
     print("## Baseline: differential evolution over the same rows\n")
     rows = []
     for name in PROBLEMS:
@@ -160,11 +231,29 @@ def main() -> int:
         de["time_ratio"] = de["time_s"] / ours["time_s"]
         de["hf_gain_excess_db"] = de["hf_gain_db"] - ours.get("hf_gain_db", float("nan"))
         results.setdefault("de", []).append(de)
-        rows.append([name, f"{de['time_s']:.2f}", de["nfev"], f"{de['hf_gain_db']:.2f}",
-                     de["certified"], f"{de['time_ratio']:.2f}",
-                     f"{de['hf_gain_excess_db']:+.2f}"])
-    _table(["problem", "DE time s", "DE evaluations", "DE HF gain dB", "DE certified",
-            "time DE/ours", "HF gain DE − ours (dB)"], rows)
+        rows.append(
+            [
+                name,
+                f"{de['time_s']:.2f}",
+                de["nfev"],
+                f"{de['hf_gain_db']:.2f}",
+                de["certified"],
+                f"{de['time_ratio']:.2f}",
+                f"{de['hf_gain_excess_db']:+.2f}",
+            ]
+        )
+    _table(
+        [
+            "problem",
+            "DE time s",
+            "DE evaluations",
+            "DE HF gain dB",
+            "DE certified",
+            "time DE/ours",
+            "HF gain DE − ours (dB)",
+        ],
+        rows,
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     return 0

@@ -32,8 +32,11 @@ from qftsynth.problem import load_problem, problem_from_dict  # noqa: E402
 from qftsynth.randomproblems import planted_problem  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
-CONFIGS = (("direct", "convex", None), ("cvxpy+CLARABEL", "cvxpy", "CLARABEL"),
-           ("cvxpy+SCS", "cvxpy", "SCS"))
+CONFIGS = (
+    ("direct", "convex", None),
+    ("cvxpy+CLARABEL", "cvxpy", "CLARABEL"),
+    ("cvxpy+SCS", "cvxpy", "SCS"),
+)
 
 
 def problems(count: int):
@@ -60,8 +63,12 @@ def run_config(problem, backend: str, conic: str | None, time_limit: float) -> d
     except QftsynthError as err:
         out.update(status="failed", message=f"{type(err).__name__}: {err}"[:300])
     else:
-        out.update(status="feasible", hf_gain_db=res.hf_gain_db,
-                   time_limited=res.time_limited, backend=res.backend)
+        out.update(
+            status="feasible",
+            hf_gain_db=res.hf_gain_db,
+            time_limited=res.time_limited,
+            backend=res.backend,
+        )
     out["time_s"] = round(time.perf_counter() - t0, 3)
     out["cpu_s"] = round(time.process_time() - c0, 3)
     return out
@@ -72,25 +79,34 @@ def compare(rows: list[dict]) -> dict:
     out = {}
     for label, _, _ in CONFIGS[1:]:
         same = sum(r["direct"]["status"] == r[label]["status"] for r in rows)
-        diffs = [r[label]["hf_gain_db"] - r["direct"]["hf_gain_db"] for r in rows
-                 if r[label]["status"] == r["direct"]["status"] == "feasible"]
+        diffs = [
+            r[label]["hf_gain_db"] - r["direct"]["hf_gain_db"]
+            for r in rows
+            if r[label]["status"] == r["direct"]["status"] == "feasible"
+        ]
         wall = [r[label]["time_s"] / r["direct"]["time_s"] for r in rows]
         cpu = [r[label]["cpu_s"] / max(r["direct"]["cpu_s"], 1e-9) for r in rows]
-        out[label] = {"problems": len(rows), "same_verdict": same,
-                      "hf_diff_median_db": statistics.median(diffs) if diffs else None,
-                      "hf_diff_max_abs_db": max(map(abs, diffs)) if diffs else None,
-                      "within_0.05_db": sum(abs(d) <= 0.05 for d in diffs),
-                      "wall_ratio_median": statistics.median(wall) if wall else None,
-                      "cpu_ratio_median": statistics.median(cpu) if cpu else None}
+        out[label] = {
+            "problems": len(rows),
+            "same_verdict": same,
+            "hf_diff_median_db": statistics.median(diffs) if diffs else None,
+            "hf_diff_max_abs_db": max(map(abs, diffs)) if diffs else None,
+            "within_0.05_db": sum(abs(d) <= 0.05 for d in diffs),
+            "wall_ratio_median": statistics.median(wall) if wall else None,
+            "cpu_ratio_median": statistics.median(cpu) if cpu else None,
+        }
     return out
 
 
 def markdown(rows: list[dict], summary: dict, time_limit: float) -> str:
     """The per-problem table and the summary, as Markdown."""
-    lines = [f"# cvxpy backend vs direct clarabel path (time limit {time_limit:g} s, seed 0)",
-             "", "| problem | direct | HF (dB) | wall/CPU (s) | cvxpy+CLARABEL | ΔHF (dB) | "
-             "wall/CPU ratio | cvxpy+SCS | ΔHF (dB) | wall/CPU ratio |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# cvxpy backend vs direct clarabel path (time limit {time_limit:g} s, seed 0)",
+        "",
+        "| problem | direct | HF (dB) | wall/CPU (s) | cvxpy+CLARABEL | ΔHF (dB) | "
+        "wall/CPU ratio | cvxpy+SCS | ΔHF (dB) | wall/CPU ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
 
     def hf(r):
         return f"{r['hf_gain_db']:.3f}" if "hf_gain_db" in r else "—"
@@ -100,29 +116,47 @@ def markdown(rows: list[dict], summary: dict, time_limit: float) -> str:
         cells = [row["problem"], d["status"], hf(d), f"{d['time_s']:.1f}/{d['cpu_s']:.1f}"]
         for label, _, _ in CONFIGS[1:]:
             r = row[label]
-            delta = (f"{r['hf_gain_db'] - d['hf_gain_db']:+.3f}"
-                     if "hf_gain_db" in r and "hf_gain_db" in d else "—")
-            cells += [r["status"], delta, f"{r['time_s'] / d['time_s']:.2f}/"
-                      f"{r['cpu_s'] / max(d['cpu_s'], 1e-9):.2f}"]
+            delta = (
+                f"{r['hf_gain_db'] - d['hf_gain_db']:+.3f}"
+                if "hf_gain_db" in r and "hf_gain_db" in d
+                else "—"
+            )
+            cells += [
+                r["status"],
+                delta,
+                f"{r['time_s'] / d['time_s']:.2f}/{r['cpu_s'] / max(d['cpu_s'], 1e-9):.2f}",
+            ]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "| solver | problems | same verdict | HF within 0.05 dB | median ΔHF (dB) | "
-              "max abs ΔHF (dB) | median wall ratio | median CPU ratio |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "| solver | problems | same verdict | HF within 0.05 dB | median ΔHF (dB) | "
+        "max abs ΔHF (dB) | median wall ratio | median CPU ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for label, s in summary.items():
+
         def f(v, fmt):
             return "—" if v is None else format(v, fmt)
-        lines.append(f"| {label} | {s['problems']} | {s['same_verdict']} | "
-                     f"{s['within_0.05_db']} | {f(s['hf_diff_median_db'], '+.3f')} | "
-                     f"{f(s['hf_diff_max_abs_db'], '.3f')} | "
-                     f"{f(s['wall_ratio_median'], '.2f')} | {f(s['cpu_ratio_median'], '.2f')} |")
+
+        lines.append(
+            f"| {label} | {s['problems']} | {s['same_verdict']} | "
+            f"{s['within_0.05_db']} | {f(s['hf_diff_median_db'], '+.3f')} | "
+            f"{f(s['hf_diff_max_abs_db'], '.3f')} | "
+            f"{f(s['wall_ratio_median'], '.2f')} | {f(s['cpu_ratio_median'], '.2f')} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=20, help="planted problems (default 20)")
-    ap.add_argument("--time-limit", type=float, default=40.0, dest="time_limit",
-                    help="synthesis budget per run in seconds (default 40)")
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        default=40.0,
+        dest="time_limit",
+        help="synthesis budget per run in seconds (default 40)",
+    )
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "cvxpy_backend.json"))
     ap.add_argument("--md", default=str(ROOT / "benchmarks" / "cvxpy_backend.md"))
     args = ap.parse_args(argv)
@@ -133,12 +167,25 @@ def main(argv=None) -> int:
             row[name] = run_config(problem, backend, conic, args.time_limit)
         rows.append(row)
         summary = compare(rows)
-        Path(args.json).write_text(json.dumps({"time_limit": args.time_limit, "rows": rows,
-                                               "summary": summary}, indent=1) + "\n")
+        Path(args.json).write_text(
+            json.dumps({"time_limit": args.time_limit, "rows": rows, "summary": summary}, indent=1)
+            + "\n"
+        )
         Path(args.md).write_text(markdown(rows, summary, args.time_limit))
-        print(label, {k: (v["status"], round(v.get("hf_gain_db", float("nan")), 3),
-                          v["time_s"], v["cpu_s"]) for k, v in row.items() if k != "problem"},
-              flush=True)
+        print(
+            label,
+            {
+                k: (
+                    v["status"],
+                    round(v.get("hf_gain_db", float("nan")), 3),
+                    v["time_s"],
+                    v["cpu_s"],
+                )
+                for k, v in row.items()
+                if k != "problem"
+            },
+            flush=True,
+        )
     print(markdown(rows, compare(rows), args.time_limit))
     return 0
 

@@ -21,12 +21,63 @@ from qftsynth.problem import problem_from_dict
 from qftsynth.randomproblems import BASE_PROBLEM, key_paths, random_problem
 
 HANG_S = 5.0
-TOKENS = ["s", "k", "a", "1", "2.5", "1e-3", "1e308", "+", "-", "*", "/", "^", "**", "(", ")",
-          "exp(", "lead(", "notch(", "pid(", ",", " ", ".", "é", "nan", "inf", "0", "((((",
-          "))))", "-" * 50, "s^64", "s^65", "exp(-1e9*s)"]
+TOKENS = [
+    "s",
+    "k",
+    "a",
+    "1",
+    "2.5",
+    "1e-3",
+    "1e308",
+    "+",
+    "-",
+    "*",
+    "/",
+    "^",
+    "**",
+    "(",
+    ")",
+    "exp(",
+    "lead(",
+    "notch(",
+    "pid(",
+    ",",
+    " ",
+    ".",
+    "é",
+    "nan",
+    "inf",
+    "0",
+    "((((",
+    "))))",
+    "-" * 50,
+    "s^64",
+    "s^65",
+    "exp(-1e9*s)",
+]
 BASE = BASE_PROBLEM
-JUNK = [None, True, -1, 0, 1e308, float("nan"), float("inf"), "", "x", "s^s", [1], [2, 1],
-        [1, float("inf")], {}, {"a": 1}, "é", "1/(s-s)", [0.0, 0.0], 10 ** 30, "k*s^3"]
+JUNK = [
+    None,
+    True,
+    -1,
+    0,
+    1e308,
+    float("nan"),
+    float("inf"),
+    "",
+    "x",
+    "s^s",
+    [1],
+    [2, 1],
+    [1, float("inf")],
+    {},
+    {"a": 1},
+    "é",
+    "1/(s-s)",
+    [0.0, 0.0],
+    10**30,
+    "k*s^3",
+]
 
 
 def malformed(n: int, seed: int = 0) -> dict:
@@ -65,8 +116,12 @@ def malformed(n: int, seed: int = 0) -> dict:
             examples.append(f"{type(err).__name__}: {err}"[:200])
         if time.perf_counter() - t > HANG_S:
             hangs += 1
-    return {"malformed_tried": tried, "crashes": crashes, "hangs": hangs,
-            "crash_examples": examples[:5]}
+    return {
+        "malformed_tried": tried,
+        "crashes": crashes,
+        "hangs": hangs,
+        "crash_examples": examples[:5],
+    }
 
 
 def feasibility(n: int) -> dict:
@@ -87,12 +142,18 @@ def feasibility(n: int) -> dict:
         if design.status != "feasible":
             continue
         feasible += 1
-        cert = check_design(problem, design, seed=10_000 + seed, plants=4000,
-                            points=2 * problem.check.points)
+        cert = check_design(
+            problem, design, seed=10_000 + seed, plants=4000, points=2 * problem.check.points
+        )
         if not cert.passed:
             false_claims += 1
-    return {"problems_tried": tried, "claimed_feasible": feasible, "infeasible": infeasible,
-            "solver_failures": failed, "false_feasible_claims": false_claims}
+    return {
+        "problems_tried": tried,
+        "claimed_feasible": feasible,
+        "infeasible": infeasible,
+        "solver_failures": failed,
+        "false_feasible_claims": false_claims,
+    }
 
 
 if __name__ == "__main__":

@@ -42,8 +42,9 @@ from qftsynth.randomproblems import planted_problem, planted_tracking_problem  #
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
 
-def run_one(seed: int, time_limit: float | None = None, tracking: bool = False,
-            synth_workers: int = 1) -> dict:
+def run_one(
+    seed: int, time_limit: float | None = None, tracking: bool = False, synth_workers: int = 1
+) -> dict:
     """Generate planted problem ``seed``, synthesise it, re-check the answer.
 
     Parameters
@@ -67,15 +68,18 @@ def run_one(seed: int, time_limit: float | None = None, tracking: bool = False,
     """
     data, planted = (planted_tracking_problem if tracking else planted_problem)(seed)
     problem = problem_from_dict(data)
-    row = {"seed": seed, "description": data["description"],
-           "planted_hf_gain_db": planted["hf_gain_db"]}
+    row = {
+        "seed": seed,
+        "description": data["description"],
+        "planted_hf_gain_db": planted["hf_gain_db"],
+    }
     if tracking:
-        row.update(controller_class=planted["class"],
-                   prefilter_order=planted["prefilter"]["order"])
+        row.update(controller_class=planted["class"], prefilter_order=planted["prefilter"]["order"])
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        res = run_synthesis(problem, seed=0, time_limit=time_limit,
-                            executor=Executor(workers=synth_workers))
+        res = run_synthesis(
+            problem, seed=0, time_limit=time_limit, executor=Executor(workers=synth_workers)
+        )
     except InfeasibleError as err:
         row.update(status="infeasible", message=str(err))
     except NotFoundError as err:
@@ -86,9 +90,12 @@ def run_one(seed: int, time_limit: float | None = None, tracking: bool = False,
         row["_t"], row["_c"] = time.perf_counter() - t0, time.process_time() - c0
         hf = res.hf_gain_db
         recheck = check_design(problem, res.design, seed=777)
-        row.update(status="feasible", hf_gain_db=hf,
-                   hf_vs_planted_db=hf - planted["hf_gain_db"],
-                   recheck="pass" if recheck.passed else "FAIL")
+        row.update(
+            status="feasible",
+            hf_gain_db=hf,
+            hf_vs_planted_db=hf - planted["hf_gain_db"],
+            recheck="pass" if recheck.passed else "FAIL",
+        )
     # the re-check is not part of the synthesis time
     row["time_s"] = round(row.pop("_t", time.perf_counter() - t0), 3)
     row["cpu_s"] = round(row.pop("_c", time.process_time() - c0), 3)
@@ -104,47 +111,71 @@ def summarise(rows: list[dict]) -> dict:
     diffs = [r["hf_vs_planted_db"] for r in rows if "hf_vs_planted_db" in r]
     times = [r["time_s"] for r in rows]
     cpu = [r["cpu_s"] for r in rows]
-    out = {"problems": len(rows), "counts": counts,
-            "cpu_median_s": statistics.median(cpu) if cpu else None,
-            "cpu_max_s": max(cpu) if cpu else None,
-            "recheck_failures": sum(r.get("recheck") == "FAIL" for r in rows),
-            "hf_vs_planted_median_db": statistics.median(diffs) if diffs else None,
-            "hf_vs_planted_worst_db": max(diffs) if diffs else None,
-            "time_median_s": statistics.median(times) if times else None,
-            "time_max_s": max(times) if times else None}
+    out = {
+        "problems": len(rows),
+        "counts": counts,
+        "cpu_median_s": statistics.median(cpu) if cpu else None,
+        "cpu_max_s": max(cpu) if cpu else None,
+        "recheck_failures": sum(r.get("recheck") == "FAIL" for r in rows),
+        "hf_vs_planted_median_db": statistics.median(diffs) if diffs else None,
+        "hf_vs_planted_worst_db": max(diffs) if diffs else None,
+        "time_median_s": statistics.median(times) if times else None,
+        "time_max_s": max(times) if times else None,
+    }
     if any("controller_class" in r for r in rows):
         # controller classes first, then prefilter orders (a row belongs to one of each)
-        groups: dict[str, list[dict]] = {k: [] for k in ("rich", "low-order",
-                                                         "prefilter order 1",
-                                                         "prefilter order 2")}
+        groups: dict[str, list[dict]] = {
+            k: [] for k in ("rich", "low-order", "prefilter order 1", "prefilter order 2")
+        }
         for r in rows:
             for key in (r["controller_class"], f"prefilter order {r['prefilter_order']}"):
                 groups.setdefault(key, []).append(r)
-        out["split"] = {k: summarise([{x: v for x, v in r.items() if x != "controller_class"}
-                                      for r in g]) for k, g in groups.items() if g}
+        out["split"] = {
+            k: summarise([{x: v for x, v in r.items() if x != "controller_class"} for r in g])
+            for k, g in groups.items()
+            if g
+        }
     return out
 
 
-SPLIT_HEADER = ("| group | problems | feasible | not found | infeasible | failed | "
-                "re-check failures | HF − planted median (dB) | worst (dB) | "
-                "time median (s) | max (s) | CPU median (s) | max (s) |\n"
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+SPLIT_HEADER = (
+    "| group | problems | feasible | not found | infeasible | failed | "
+    "re-check failures | HF − planted median (dB) | worst (dB) | "
+    "time median (s) | max (s) | CPU median (s) | max (s) |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=None,
-                    help="number of problems (default 200, with --tracking 100)")
+    ap.add_argument(
+        "--count",
+        type=int,
+        default=None,
+        help="number of problems (default 200, with --tracking 100)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="first problem seed")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="problems run at a time (each synthesis then has one BLAS thread)")
-    ap.add_argument("--synth-workers", type=int, default=1, dest="synth_workers",
-                    help="worker processes of each synthesis (its --workers); CPU time then "
-                         "counts the main process only")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="problems run at a time (each synthesis then has one BLAS thread)",
+    )
+    ap.add_argument(
+        "--synth-workers",
+        type=int,
+        default=1,
+        dest="synth_workers",
+        help="worker processes of each synthesis (its --workers); CPU time then "
+        "counts the main process only",
+    )
     ap.add_argument("--time-limit", type=float, default=None, dest="time_limit")
     ap.add_argument("--json", help="write the rows and the summary to FILE")
-    ap.add_argument("--tracking", action="store_true",
-                    help="two-degree-of-freedom problems (controller and prefilter)")
+    ap.add_argument(
+        "--tracking",
+        action="store_true",
+        help="two-degree-of-freedom problems (controller and prefilter)",
+    )
     args = ap.parse_args(argv)
     count = args.count if args.count is not None else (100 if args.tracking else 200)
     seeds = range(args.seed, args.seed + count)
@@ -152,21 +183,23 @@ def main(argv=None) -> int:
         from joblib import Parallel, delayed
 
         results = Parallel(n_jobs=args.workers, return_as="generator")(
-            delayed(run_one)(s, args.time_limit, args.tracking, args.synth_workers)
-            for s in seeds)
+            delayed(run_one)(s, args.time_limit, args.tracking, args.synth_workers) for s in seeds
+        )
     else:
-        results = (run_one(s, args.time_limit, args.tracking, args.synth_workers)
-                   for s in seeds)
+        results = (run_one(s, args.time_limit, args.tracking, args.synth_workers) for s in seeds)
     rows = []
     for r in results:
         rows.append(r)
-        if args.json:   # partial results survive an interrupted run
-            Path(args.json).write_text(json.dumps({"summary": summarise(rows),
-                                                   "rows": rows}, indent=1))
-        print(f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
-              f"(cpu {r['cpu_s']:6.1f} s) "
-              f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
-              flush=True)
+        if args.json:  # partial results survive an interrupted run
+            Path(args.json).write_text(
+                json.dumps({"summary": summarise(rows), "rows": rows}, indent=1)
+            )
+        print(
+            f"{r['seed']:4d} {r['status']:<10} {r['time_s']:7.1f} s "
+            f"(cpu {r['cpu_s']:6.1f} s) "
+            f"{r.get('hf_vs_planted_db', float('nan')):+8.2f} dB  {r['description']}",
+            flush=True,
+        )
     summary = summarise(rows)
     _table(summary)
     if "split" in summary:
@@ -175,8 +208,10 @@ def main(argv=None) -> int:
             _table(part, label=key)
         failures = [r for r in rows if r["status"] != "feasible" or r.get("recheck") == "FAIL"]
         for r in failures:
-            print(f"\nseed {r['seed']} {r['status']}: {r['description']}\n  "
-                  f"{r.get('message', 're-check failed')}")
+            print(
+                f"\nseed {r['seed']} {r['status']}: {r['description']}\n  "
+                f"{r.get('message', 're-check failed')}"
+            )
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
     return 0
@@ -187,21 +222,27 @@ def _table(summary: dict, label: str | None = None) -> None:
     the split table, whose first column is the group (:data:`SPLIT_HEADER`)."""
     c = summary["counts"]
     if label is not None:
-        print(f"| {label} | {summary['problems']} | {c.get('feasible', 0)} | "
-              f"{c.get('not_found', 0)} | {c.get('infeasible', 0)} | {c.get('failed', 0)} | "
-              f"{summary['recheck_failures']} | {summary['hf_vs_planted_median_db']} | "
-              f"{summary['hf_vs_planted_worst_db']} | {summary['time_median_s']} | "
-              f"{summary['time_max_s']} | {summary['cpu_median_s']} | {summary['cpu_max_s']} |")
+        print(
+            f"| {label} | {summary['problems']} | {c.get('feasible', 0)} | "
+            f"{c.get('not_found', 0)} | {c.get('infeasible', 0)} | {c.get('failed', 0)} | "
+            f"{summary['recheck_failures']} | {summary['hf_vs_planted_median_db']} | "
+            f"{summary['hf_vs_planted_worst_db']} | {summary['time_median_s']} | "
+            f"{summary['time_max_s']} | {summary['cpu_median_s']} | {summary['cpu_max_s']} |"
+        )
         return
-    print("| problems | feasible | not found | infeasible | failed | re-check failures | "
-          "HF − planted median (dB) | worst (dB) | time median (s) | max (s) | "
-          "CPU median (s) | max (s) |")
+    print(
+        "| problems | feasible | not found | infeasible | failed | re-check failures | "
+        "HF − planted median (dB) | worst (dB) | time median (s) | max (s) | "
+        "CPU median (s) | max (s) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    print(f"| {summary['problems']} | {c.get('feasible', 0)} | {c.get('not_found', 0)} | "
-          f"{c.get('infeasible', 0)} | {c.get('failed', 0)} | {summary['recheck_failures']} | "
-          f"{summary['hf_vs_planted_median_db']} | {summary['hf_vs_planted_worst_db']} | "
-          f"{summary['time_median_s']} | {summary['time_max_s']} | "
-          f"{summary['cpu_median_s']} | {summary['cpu_max_s']} |")
+    print(
+        f"| {summary['problems']} | {c.get('feasible', 0)} | {c.get('not_found', 0)} | "
+        f"{c.get('infeasible', 0)} | {c.get('failed', 0)} | {summary['recheck_failures']} | "
+        f"{summary['hf_vs_planted_median_db']} | {summary['hf_vs_planted_worst_db']} | "
+        f"{summary['time_median_s']} | {summary['time_max_s']} | "
+        f"{summary['cpu_median_s']} | {summary['cpu_max_s']} |"
+    )
 
 
 if __name__ == "__main__":

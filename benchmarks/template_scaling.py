@@ -46,27 +46,45 @@ from qftsynth.synth.driver import run_synthesis  # noqa: E402
 #: interval with the most phase lag, the gain factors at 1).
 LAG_EXPR = "k*g1*g2*g3*(s/z + 1)/(s*(s/a + 1)*(s/b1 + 1)*(s/b2 + 1))"
 LAG_ORDER = ("k", "a", "b1", "g1", "b2", "g2", "z", "g3")
-LAG_BOX = {"k": [1.0, 3.0], "a": [1.0, 3.0], "b1": [20.0, 40.0], "g1": [0.95, 1.05],
-           "b2": [40.0, 80.0], "g2": [0.95, 1.05], "z": [40.0, 80.0], "g3": [0.95, 1.05]}
-LAG_FIXED = {"k": 1.0, "a": 1.0, "b1": 20.0, "g1": 1.0, "b2": 40.0, "g2": 1.0, "z": 80.0,
-             "g3": 1.0}
+LAG_BOX = {
+    "k": [1.0, 3.0],
+    "a": [1.0, 3.0],
+    "b1": [20.0, 40.0],
+    "g1": [0.95, 1.05],
+    "b2": [40.0, 80.0],
+    "g2": [0.95, 1.05],
+    "z": [40.0, 80.0],
+    "g3": [0.95, 1.05],
+}
+LAG_FIXED = {"k": 1.0, "a": 1.0, "b1": 20.0, "g1": 1.0, "b2": 40.0, "g2": 1.0, "z": 80.0, "g3": 1.0}
 
 #: The same idea at degree 8 (``--high-order``): a gain, an integrator, a slow lag and six
 #: fast lags, fixed at their slow ends.  Members of degree >= 5 carry a state-space
 #: realisation the checker computes poles from, member by member, so this family measures
 #: the checker's cost on its dense sample as much as the synthesis.
-HIGH_EXPR = ("k/(s*(s/a + 1)*(s/b1 + 1)*(s/b2 + 1)*(s/b3 + 1)*(s/b4 + 1)*(s/b5 + 1)"
-             "*(s/b6 + 1))")
+HIGH_EXPR = "k/(s*(s/a + 1)*(s/b1 + 1)*(s/b2 + 1)*(s/b3 + 1)*(s/b4 + 1)*(s/b5 + 1)*(s/b6 + 1))"
 HIGH_ORDER = ("k", "a", "b1", "b2", "b3", "b4", "b5", "b6")
-HIGH_BOX = {"k": [1.0, 4.0], "a": [1.0, 3.0], "b1": [40.0, 80.0], "b2": [80.0, 160.0],
-            "b3": [160.0, 320.0], "b4": [320.0, 640.0], "b5": [640.0, 1280.0],
-            "b6": [1280.0, 2560.0]}
+HIGH_BOX = {
+    "k": [1.0, 4.0],
+    "a": [1.0, 3.0],
+    "b1": [40.0, 80.0],
+    "b2": [80.0, 160.0],
+    "b3": [160.0, 320.0],
+    "b4": [320.0, 640.0],
+    "b5": [640.0, 1280.0],
+    "b6": [1280.0, 2560.0],
+}
 HIGH_FIXED = {n: lo for n, (lo, _) in HIGH_BOX.items()}
 
 #: A DC motor from voltage to angle, K/(s·((J s + b)(L s + R) + K²)), five interval parameters.
 MOTOR_EXPR = "K/(s*((J*s + b)*(L*s + R) + K^2))"
-MOTOR_BOX = {"K": [0.01, 0.02], "J": [0.008, 0.012], "b": [0.08, 0.12], "L": [0.4, 0.6],
-             "R": [0.8, 1.2]}
+MOTOR_BOX = {
+    "K": [0.01, 0.02],
+    "J": [0.008, 0.012],
+    "b": [0.08, 0.12],
+    "L": [0.4, 0.6],
+    "R": [0.8, 1.2],
+}
 
 
 def _common(name: str, plant: dict) -> dict:
@@ -78,11 +96,17 @@ def _common(name: str, plant: dict) -> dict:
         "frequencies": {"design": [0.1, 0.5, 1, 2, 5, 10, 50]},
         "spec": [
             {"kind": "stability", "bound": 1.3, "name": "|T| <= 1.3"},
-            {"kind": "output_disturbance", "bound": "s/(s + 1)", "band": [0, 1],
-             "name": "|S| <= |s/(s+1)|"},
+            {
+                "kind": "output_disturbance",
+                "bound": "s/(s + 1)",
+                "band": [0, 1],
+                "name": "|S| <= |s/(s+1)|",
+            },
         ],
-        "controller": {"structure": "k*(s/z + 1)/(s/p + 1)",
-                       "params": {"k": [1e-2, 1e5], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}},
+        "controller": {
+            "structure": "k*(s/z + 1)/(s/p + 1)",
+            "params": {"k": [1e-2, 1e5], "z": [1e-2, 1e3], "p": [1e-1, 1e4]},
+        },
         "objective": {"kind": "min_hf_gain"},
     }
 
@@ -90,8 +114,11 @@ def _common(name: str, plant: dict) -> dict:
 def lag_problem(n_uncertain: int, *, high: bool = False) -> dict:
     """The lag family (``high``: the degree-8 one) with its first ``n_uncertain`` parameters
     uncertain; no ``samples`` key."""
-    expr, order, box, fixed = ((HIGH_EXPR, HIGH_ORDER, HIGH_BOX, HIGH_FIXED) if high else
-                               (LAG_EXPR, LAG_ORDER, LAG_BOX, LAG_FIXED))
+    expr, order, box, fixed = (
+        (HIGH_EXPR, HIGH_ORDER, HIGH_BOX, HIGH_FIXED)
+        if high
+        else (LAG_EXPR, LAG_ORDER, LAG_BOX, LAG_FIXED)
+    )
     uncertain = order[:n_uncertain]
     params = {n: (box[n] if n in uncertain else fixed[n]) for n in order}
     nominal = {n: fixed[n] for n in uncertain}
@@ -115,9 +142,16 @@ def run_one(label: str, data: dict) -> dict:
         rounds, hf = r.rounds, r.hf_gain_db
     except QftsynthError as err:
         verdict, rounds, hf = type(err).__name__, None, None
-    return {"run": label, "design_plants": problem.plant.size, "checker_plants": n_check,
-            "wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0,
-            "rounds": rounds, "hf_gain_db": hf, "verdict": verdict}
+    return {
+        "run": label,
+        "design_plants": problem.plant.size,
+        "checker_plants": n_check,
+        "wall_s": time.perf_counter() - w0,
+        "cpu_s": time.process_time() - c0,
+        "rounds": rounds,
+        "hf_gain_db": hf,
+        "verdict": verdict,
+    }
 
 
 def _family_base(rows: list[dict], run: str) -> dict | None:
@@ -129,8 +163,18 @@ def _family_base(rows: list[dict], run: str) -> dict | None:
 
 def _table(rows: list[dict]) -> None:
     """Markdown table; ratios against the same family's two-parameter run."""
-    head = ("run", "design plants", "checker plants", "wall s", "CPU s", "wall / 2p",
-            "CPU / 2p", "rounds", "HF gain dB", "verdict")
+    head = (
+        "run",
+        "design plants",
+        "checker plants",
+        "wall s",
+        "CPU s",
+        "wall / 2p",
+        "CPU / 2p",
+        "rounds",
+        "HF gain dB",
+        "verdict",
+    )
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for r in rows:
@@ -138,25 +182,44 @@ def _table(rows: list[dict]) -> None:
         rw = f"{r['wall_s'] / base['wall_s']:.2f}" if base else "—"
         rc = f"{r['cpu_s'] / base['cpu_s']:.2f}" if base else "—"
         hf = "—" if r["hf_gain_db"] is None else f"{r['hf_gain_db']:.2f}"
-        cells = (r["run"], r["design_plants"], r["checker_plants"], f"{r['wall_s']:.1f}",
-                 f"{r['cpu_s']:.1f}", rw, rc, r["rounds"] if r["rounds"] is not None else "—",
-                 hf, r["verdict"])
+        cells = (
+            r["run"],
+            r["design_plants"],
+            r["checker_plants"],
+            f"{r['wall_s']:.1f}",
+            f"{r['cpu_s']:.1f}",
+            rw,
+            rc,
+            r["rounds"] if r["rounds"] is not None else "—",
+            hf,
+            r["verdict"],
+        )
         print("| " + " | ".join(str(c) for c in cells) + " |")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--counts", type=int, nargs="+", default=[2, 4, 6, 8],
-                    help="numbers of uncertain parameters of the lag family")
+    ap.add_argument(
+        "--counts",
+        type=int,
+        nargs="+",
+        default=[2, 4, 6, 8],
+        help="numbers of uncertain parameters of the lag family",
+    )
     ap.add_argument("--no-motor", action="store_true", help="skip the DC-motor family")
-    ap.add_argument("--high-order", action="store_true",
-                    help="also run the degree-8 lag family (checker-dominated; not part of "
-                         "the acceptance)")
+    ap.add_argument(
+        "--high-order",
+        action="store_true",
+        help="also run the degree-8 lag family (checker-dominated; not part of the acceptance)",
+    )
     ap.add_argument("--json", type=Path, help="also write the rows to this file")
-    ap.add_argument("--all-members", action="store_true",
-                    help="also run each lag family with every design member in the rows (not "
-                         "only the template's outline), in the same process, as the baseline "
-                         "of the outline's saving")
+    ap.add_argument(
+        "--all-members",
+        action="store_true",
+        help="also run each lag family with every design member in the rows (not "
+        "only the template's outline), in the same process, as the baseline "
+        "of the outline's saving",
+    )
     args = ap.parse_args(argv)
     rows = []
     for n in args.counts:
@@ -184,8 +247,10 @@ def main(argv: list[str] | None = None) -> int:
     ok = all(r["verdict"] == "feasible" for r in rows)
     if base and top:
         ok &= top["wall_s"] / base["wall_s"] <= 3.0
-        print(f"\n8p/2p: wall {top['wall_s'] / base['wall_s']:.2f}, "
-              f"CPU {top['cpu_s'] / base['cpu_s']:.2f} (acceptance: <= 3)")
+        print(
+            f"\n8p/2p: wall {top['wall_s'] / base['wall_s']:.2f}, "
+            f"CPU {top['cpu_s'] / base['cpu_s']:.2f} (acceptance: <= 3)"
+        )
     if motor:
         ok &= motor["wall_s"] <= 30.0
         print(f"DC motor: {motor['wall_s']:.1f} s wall (acceptance: <= 30 s)")

@@ -87,8 +87,14 @@ def _rows(table, prefix: str):
         else:
             example = f"`{item.example}`" if item.example else ""
             default = _fmt_default(item.default)
-        yield (f"`{shown}`", _types(item), "yes" if item.required else "no", default,
-               _cell(item.doc), _cell(example))
+        yield (
+            f"`{shown}`",
+            _types(item),
+            "yes" if item.required else "no",
+            default,
+            _cell(item.doc),
+            _cell(example),
+        )
 
 
 def _sections(table, prefix: str, title: str, depth: int):
@@ -102,8 +108,7 @@ def _sections(table, prefix: str, title: str, depth: int):
     lines.append(_cell(table.doc))
     lines.append("")
     if table.open_keys:
-        lines.append(f"Keys are names you choose; each value is "
-                     f"{' or '.join(table.value_types)}.")
+        lines.append(f"Keys are names you choose; each value is {' or '.join(table.value_types)}.")
         lines.append("")
         return lines
     lines.append("| key | type | required | default | meaning | example |")
@@ -126,7 +131,8 @@ def _example() -> str:
 
     try:
         text = (resources.files("qftsynth") / "data" / "starters" / "qft.toml").read_text(
-            encoding="utf-8")
+            encoding="utf-8"
+        )
     except FileNotFoundError:  # starters not installed: fall back to a minimal file
         return 'format = "qftsynth-problem/1"\nname = "example"'
     body = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
@@ -138,10 +144,16 @@ def _blocks() -> list[str]:
     table (so the page cannot disagree with what is parsed)."""
     from qftsynth.expr import BLOCKS
 
-    lines = ["", "## Named blocks", "",
-             "Structure expressions (controller, prefilter, feed-forward) may call these; each "
-             "call is replaced by its definition when the file is read.", "",
-             "| block | definition |", "|---|---|"]
+    lines = [
+        "",
+        "## Named blocks",
+        "",
+        "Structure expressions (controller, prefilter, feed-forward) may call these; each "
+        "call is replaced by its definition when the file is read.",
+        "",
+        "| block | definition |",
+        "|---|---|",
+    ]
     for name, (args, definition) in BLOCKS.items():
         lines.append(f"| {name}({', '.join(args)}) | `{definition}` |")
     return lines

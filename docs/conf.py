@@ -85,8 +85,11 @@ def _escape_bars(app, what, name, obj, options, lines):
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars)
 
+
 html_theme = "alabaster"
 html_title = f"qftsynth {release}"
 html_static_path: list[str] = []
-html_theme_options = {"description": "Automatic QFT synthesis with certificates",
-                      "fixed_sidebar": False}
+html_theme_options = {
+    "description": "Automatic QFT synthesis with certificates",
+    "fixed_sidebar": False,
+}

@@ -29,30 +29,46 @@ PROBLEM = {
     "format": "qftsynth-problem/1",
     "name": "classic_qft",
     "description": "QFT toolbox example 2: k*a/(s(s+a)), k, a in [1, 10]",
-    "plant": {"expr": "k*a/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 10]},
-              "nominal": {"k": 1, "a": 1}, "samples": 10},
-    "frequencies": {"design": [0.1, 0.5, 1, 2, 15, 100],
-                    **({"check": {"points": 800}} if QUICK else {})},
+    "plant": {
+        "expr": "k*a/(s*(s+a))",
+        "params": {"k": [1, 10], "a": [1, 10]},
+        "nominal": {"k": 1, "a": 1},
+        "samples": 10,
+    },
+    "frequencies": {
+        "design": [0.1, 0.5, 1, 2, 15, 100],
+        **({"check": {"points": 800}} if QUICK else {}),
+    },
     "spec": [
         {"kind": "stability", "bound": 1.2, "name": "robust stability"},
-        {"kind": "tracking", "lower": "120/(s^3 + 17*s^2 + 82*s + 120)",
-         "upper": "0.6584*(s + 30)/(s^2 + 4*s + 19.752)", "band": [0, 15],
-         "name": "tracking"},
+        {
+            "kind": "tracking",
+            "lower": "120/(s^3 + 17*s^2 + 82*s + 120)",
+            "upper": "0.6584*(s + 30)/(s^2 + 4*s + 19.752)",
+            "band": [0, 15],
+            "name": "tracking",
+        },
     ],
-    "controller": {"structure": "k*(s/z + 1)/((s/wp)^2 + 2*zp*s/wp + 1)",
-                   "params": {"k": [1e-2, 1e6], "z": [1e-2, 1e4], "wp": [1, 1e6],
-                              "zp": [0.2, 5]}},
-    "prefilter": {"structure": "1/((s/wf)^2 + 2*zf*s/wf + 1)",
-                  "params": {"wf": [0.1, 100], "zf": [0.3, 3]}},
+    "controller": {
+        "structure": "k*(s/z + 1)/((s/wp)^2 + 2*zp*s/wp + 1)",
+        "params": {"k": [1e-2, 1e6], "z": [1e-2, 1e4], "wp": [1, 1e6], "zp": [0.2, 5]},
+    },
+    "prefilter": {
+        "structure": "1/((s/wf)^2 + 2*zf*s/wf + 1)",
+        "params": {"wf": [0.1, 100], "zf": [0.3, 3]},
+    },
     "objective": {"kind": "min_hf_gain"},
     **({"check": {"plants": 300}} if QUICK else {}),
 }
 
-MANUAL = Design(problem="classic_qft",
-                controller=RationalFunction.from_arrays([3.0787e6, 3.5365e8, 3.8529e8],
-                                                        [1.0, 1528.8, 1.0636e6, 4.281e7]),
-                prefilter=RationalFunction.from_arrays([1.0], [0.0625, 0.35, 1.0]),
-                name="manual")
+MANUAL = Design(
+    problem="classic_qft",
+    controller=RationalFunction.from_arrays(
+        [3.0787e6, 3.5365e8, 3.8529e8], [1.0, 1528.8, 1.0636e6, 4.281e7]
+    ),
+    prefilter=RationalFunction.from_arrays([1.0], [0.0625, 0.35, 1.0]),
+    name="manual",
+)
 
 
 def main(out: Path) -> None:
@@ -65,8 +81,9 @@ def main(out: Path) -> None:
     try:
         from qftsynth.viz.report import write_check_outputs
 
-        write_check_outputs(out, problem, design, result.certificate,
-                            title="classic QFT benchmark, synthesised")
+        write_check_outputs(
+            out, problem, design, result.certificate, title="classic QFT benchmark, synthesised"
+        )
     except ImportError:
         pass
     save_design(design, out / "design.json")
@@ -76,20 +93,34 @@ def main(out: Path) -> None:
 
     manual = 20 * math.log10(MANUAL.controller.hf_gain())
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    names = ["qftsynth\n(1 zero/2 poles)", "CRONE\n(published)", "GA\n(published)",
-             "manual\n(2 zeros/3 poles)"]
+    names = [
+        "qftsynth\n(1 zero/2 poles)",
+        "CRONE\n(published)",
+        "GA\n(published)",
+        "manual\n(2 zeros/3 poles)",
+    ]
     vals = [ours, 129.75, 136.76, manual]
-    ax.bar(names, vals, color=["tab:green", "tab:gray", "tab:gray",
-                               "tab:blue" if manual_cert.passed else "tab:red"])
+    ax.bar(
+        names,
+        vals,
+        color=[
+            "tab:green",
+            "tab:gray",
+            "tab:gray",
+            "tab:blue" if manual_cert.passed else "tab:red",
+        ],
+    )
     ax.set_ylim(120, 140)
     ax.set_ylabel("high-frequency gain of C (dB)")
     ax.set_title("lower is better (sensor-noise amplification)")
     for i, v in enumerate(vals):
         ax.text(i, v + 0.3, f"{v:.2f}", ha="center")
     save_figure(fig, out / "hf_gain_comparison.png")
-    print(f"certified: HF gain {ours:.2f} dB in {result.elapsed:.1f} s "
-          f"(manual {manual:.2f} dB, check {'pass' if manual_cert.passed else 'fail'}); "
-          f"figures in {out}")
+    print(
+        f"certified: HF gain {ours:.2f} dB in {result.elapsed:.1f} s "
+        f"(manual {manual:.2f} dB, check {'pass' if manual_cert.passed else 'fail'}); "
+        f"figures in {out}"
+    )
 
 
 if __name__ == "__main__":

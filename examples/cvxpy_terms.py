@@ -66,13 +66,14 @@ def main(out: Path) -> None:
     sparse = run_synthesis(problem, extra=Floor(floor, l1=2e-3), seed=0, time_limit=limit)
 
     print(f"{'design':22s} {'backend':15s} {'HF gain':>9s} {'DC gain':>9s}  coefficients")
-    rows = (("plain", plain), (f"DC gain >= {floor:.0f}", floored),
-            ("floor + L1 on den", sparse))
+    rows = (("plain", plain), (f"DC gain >= {floor:.0f}", floored), ("floor + L1 on den", sparse))
     for label, r in rows:
         c = r.design.controller
-        print(f"{label:22s} {r.backend:15s} {r.hf_gain_db:7.2f} dB {dc_gain(r.design):9.1f}  "
-              f"num {np.array2string(np.asarray(c.num), precision=4)} den "
-              f"{np.array2string(np.asarray(c.den), precision=4)}")
+        print(
+            f"{label:22s} {r.backend:15s} {r.hf_gain_db:7.2f} dB {dc_gain(r.design):9.1f}  "
+            f"num {np.array2string(np.asarray(c.num), precision=4)} den "
+            f"{np.array2string(np.asarray(c.den), precision=4)}"
+        )
         assert r.design.status == "feasible" and r.certificate.passed
     # the floor holds on the certified designs and was binding: it costs HF gain
     for r in (floored, sparse):

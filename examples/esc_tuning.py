@@ -33,16 +33,35 @@ def main(out: Path) -> int:
     kw = {}
     if quick:
         keep = {"pointed", "cold start", "actuator x1.2"}
-        ev = replace(sc.evaluation, horizon=30.0, window=(10.0, 30.0), train_seeds=(0, 1),
-                     heldout_seeds=(100, 101))
-        sc = replace(sc, evaluation=ev, cases=tuple(c for c in sc.cases if c.name in keep),
-                     basin=replace(sc.basin, lock_time=8.0, lock_window=2.0, directions=2,
-                                   max_offset=2 * sc.basin.step, step=sc.basin.step))
-        kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1,
-              "screen": Fidelity(12.0, (6.0, 12.0), 0.002, (0,))}
+        ev = replace(
+            sc.evaluation,
+            horizon=30.0,
+            window=(10.0, 30.0),
+            train_seeds=(0, 1),
+            heldout_seeds=(100, 101),
+        )
+        sc = replace(
+            sc,
+            evaluation=ev,
+            cases=tuple(c for c in sc.cases if c.name in keep),
+            basin=replace(
+                sc.basin,
+                lock_time=8.0,
+                lock_window=2.0,
+                directions=2,
+                max_offset=2 * sc.basin.step,
+                step=sc.basin.step,
+            ),
+        )
+        kw = {
+            "maxiter": 1,
+            "popsize": 1,
+            "n_jobs": 1,
+            "screen": Fidelity(12.0, (6.0, 12.0), 0.002, (0,)),
+        }
     ev = sc.evaluation
 
-    thesis = thesis_design(sc, sc.thesis.amplitude_text)       # (4.15) with a 1" dither
+    thesis = thesis_design(sc, sc.thesis.amplitude_text)  # (4.15) with a 1" dither
     assert np.all(averaged_poles(sc, thesis).real < 0), "thesis ESC must pass the averaged test"
     res = tune(sc, "esc+qd", **kw)
     # the certificate holds for every actuator model of the family
@@ -54,23 +73,38 @@ def main(out: Path) -> int:
     cases = cases_for(sc, "esc+qd")
     tuned_h = case_scores(sc, res.design, "esc+qd", held)
     thesis_h = case_scores(sc, thesis, "esc+qd", held)
-    table = {c.name: {"tuned": {"mean": float(np.mean(a)), "worst": float(np.min(a))},
-                      "thesis": {"mean": float(np.mean(b)), "worst": float(np.min(b))}}
-             for c, a, b in zip(cases, tuned_h, thesis_h, strict=True)}
+    table = {
+        c.name: {
+            "tuned": {"mean": float(np.mean(a)), "worst": float(np.min(a))},
+            "thesis": {"mean": float(np.mean(b)), "worst": float(np.min(b))},
+        }
+        for c, a, b in zip(cases, tuned_h, thesis_h, strict=True)
+    }
     cold = next(c for c in cases if c.start == "cold")
-    runs = {"thesis": simulate_case(sc, thesis, cold, [ev.heldout_seeds[0]], "esc+qd"),
-            "tuned": simulate_case(sc, res.design, cold, [ev.heldout_seeds[0]], "esc+qd")}
+    runs = {
+        "thesis": simulate_case(sc, thesis, cold, [ev.heldout_seeds[0]], "esc+qd"),
+        "tuned": simulate_case(sc, res.design, cold, [ev.heldout_seeds[0]], "esc+qd"),
+    }
     plot_trajectories(sc, runs, out / "cold_start.png", "cold start, ESC + QD")
     b_t, b_h = basin(sc, res.design, "esc+qd"), basin(sc, thesis, "esc+qd")
     plot_basin({"thesis": b_h, "tuned": b_t}, out / "basin.png")
-    summary = {"tuned": {"params": res.design.to_json(), "robust_score": res.score,
-                         "train_mean": res.train_mean, "margins": res.margins},
-               "heldout_per_scenario": table,
-               "basin_radius": {"tuned": b_t.radius, "thesis": b_h.radius}, "quick": quick}
+    summary = {
+        "tuned": {
+            "params": res.design.to_json(),
+            "robust_score": res.score,
+            "train_mean": res.train_mean,
+            "margins": res.margins,
+        },
+        "heldout_per_scenario": table,
+        "basin_radius": {"tuned": b_t.radius, "thesis": b_h.radius},
+        "quick": quick,
+    }
     atomic_write_json(out / "esc_example.json", summary)
     for name, row in table.items():
-        print(f"{name:24s} tuned {row['tuned']['mean']:.4f} (worst {row['tuned']['worst']:.4f})"
-              f"  thesis {row['thesis']['mean']:.4f} (worst {row['thesis']['worst']:.4f})")
+        print(
+            f"{name:24s} tuned {row['tuned']['mean']:.4f} (worst {row['tuned']['worst']:.4f})"
+            f"  thesis {row['thesis']['mean']:.4f} (worst {row['thesis']['worst']:.4f})"
+        )
     return 0
 
 

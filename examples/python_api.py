@@ -32,18 +32,28 @@ def main(out: Path) -> None:
     s = control.tf("s")
 
     # 1. the plant family as a Python function of its parameters (QFT toolbox example 1)
-    plant = interop.plant_family(lambda k, a, b: k / ((s + a) * (s + b)),
-                                 {"k": [1, 10], "a": [1, 5], "b": [20, 30]},
-                                 nominal={"k": 1, "a": 1, "b": 20}, samples=5)
+    plant = interop.plant_family(
+        lambda k, a, b: k / ((s + a) * (s + b)),
+        {"k": [1, 10], "a": [1, 5], "b": [20, 30]},
+        nominal={"k": 1, "a": 1, "b": 20},
+        samples=5,
+    )
     problem = interop.make_problem(
-        "toolbox_ex1_py", plant, [0.1, 5, 10, 100],
-        [interop.spec("stability", bound=1.2),
-         interop.spec("output_disturbance", band=(0, 10),
-                      bound=0.02 * (s**3 + 64 * s**2 + 748 * s + 2400)
-                      / (s**2 + 14.4 * s + 169)),
-         interop.spec("input_disturbance", bound=0.01, band=(0, 50))],
+        "toolbox_ex1_py",
+        plant,
+        [0.1, 5, 10, 100],
+        [
+            interop.spec("stability", bound=1.2),
+            interop.spec(
+                "output_disturbance",
+                band=(0, 10),
+                bound=0.02 * (s**3 + 64 * s**2 + 748 * s + 2400) / (s**2 + 14.4 * s + 169),
+            ),
+            interop.spec("input_disturbance", bound=0.01, band=(0, 50)),
+        ],
         controller=("k*(s/z + 1)/(s/p + 1)", {"k": [1, 1e5], "z": [0.1, 1e3], "p": [1, 1e4]}),
-        check={"plants": 200} if QUICK else None)
+        check={"plants": 200} if QUICK else None,
+    )
 
     # 2. synthesis, certified by the independent checker
     design = qftsynth.synthesize(problem, seed=0)
@@ -64,8 +74,10 @@ def main(out: Path) -> None:
     eso_design = qftsynth.load_design(ROOT / "problems" / "designs" / "gbt_az_thesis.json")
     c_total = eso_design.c_total()
     poles = control.poles(c_total)
-    print(f"GBT az thesis design: C_total of order {len(poles)}, "
-          f"an integrator at s = 0: {bool(np.any(np.abs(poles) < 1e-9))}")
+    print(
+        f"GBT az thesis design: C_total of order {len(poles)}, "
+        f"an integrator at s = 0: {bool(np.any(np.abs(poles) < 1e-9))}"
+    )
     assert np.any(np.abs(poles) < 1e-9)  # H1' has its pole at s = 0 (the ESO's integral action)
 
     w = np.logspace(-2, 3, 400)

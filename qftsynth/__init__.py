@@ -63,29 +63,69 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 __all__ = [
     "__version__",
     # problems and designs
-    "load_problem", "Problem", "PlantSet", "Spec", "Weight", "Structure", "Expression",
-    "parse_expression", "Design", "EsoDesign", "RationalFunction", "load_design",
+    "load_problem",
+    "Problem",
+    "PlantSet",
+    "Spec",
+    "Weight",
+    "Structure",
+    "Expression",
+    "parse_expression",
+    "Design",
+    "EsoDesign",
+    "RationalFunction",
+    "load_design",
     "save_design",
     "make_problem",
     # synthesis and certification
-    "synthesize", "check_design", "Certificate", "SpecResult",
+    "synthesize",
+    "check_design",
+    "Certificate",
+    "SpecResult",
     # statuses
-    "Status", "CheckStatus", "FEASIBLE", "INFEASIBLE", "NOT_FOUND", "FAILED", "UNCHECKED",
-    "PASS", "FAIL",
+    "Status",
+    "CheckStatus",
+    "FEASIBLE",
+    "INFEASIBLE",
+    "NOT_FOUND",
+    "FAILED",
+    "UNCHECKED",
+    "PASS",
+    "FAIL",
     # ESO
     "ExtendedStateObserver",
     # errors
-    "QftsynthError", "InputError", "InputTypeError", "ExpressionError", "InfeasibleError",
-    "SolverError", "NotFoundError",
+    "QftsynthError",
+    "InputError",
+    "InputTypeError",
+    "ExpressionError",
+    "InfeasibleError",
+    "SolverError",
+    "NotFoundError",
 ]
 
-_LAZY = {"synthesize": ("qftsynth.synth", "synthesize"),
-         "make_problem": ("qftsynth.interop", "make_problem"),
-         "ExtendedStateObserver": ("qftsynth.eso", "ExtendedStateObserver")}
+_LAZY = {
+    "synthesize": ("qftsynth.synth", "synthesize"),
+    "make_problem": ("qftsynth.interop", "make_problem"),
+    "ExtendedStateObserver": ("qftsynth.eso", "ExtendedStateObserver"),
+}
 
 
-_SUBPACKAGES = ("synth", "interop", "eso", "gbt", "compare", "modeling", "viz", "cli", "bounds",
-                "sampling", "timespecs", "randomproblems", "cascade")
+_SUBPACKAGES = (
+    "synth",
+    "interop",
+    "eso",
+    "gbt",
+    "compare",
+    "modeling",
+    "viz",
+    "cli",
+    "bounds",
+    "sampling",
+    "timespecs",
+    "randomproblems",
+    "cascade",
+)
 
 
 def __getattr__(name: str) -> Any:

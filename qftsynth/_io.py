@@ -9,8 +9,15 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_write_json", "save_figure",
-           "OutputFolder", "remove_stale_verdicts", "VERDICT_FILES"]
+__all__ = [
+    "atomic_write_text",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "save_figure",
+    "OutputFolder",
+    "remove_stale_verdicts",
+    "VERDICT_FILES",
+]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -79,8 +86,9 @@ class OutputFolder:
 
     def __enter__(self) -> Path:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                         dir=self.path.parent))
+        self.tmp = Path(
+            tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        )
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -107,12 +115,20 @@ class OutputFolder:
 
 #: what a synthesis output folder states its verdict with: the design and its certificate and
 #: report (feasible), the proof (infeasible), the not-found report and the failed candidate
-VERDICT_FILES = ("design.json", "certificate.json", "report.md", "report.html", "proof.json",
-                 "not_found.json", "failed_candidate.json")
+VERDICT_FILES = (
+    "design.json",
+    "certificate.json",
+    "report.md",
+    "report.html",
+    "proof.json",
+    "not_found.json",
+    "failed_candidate.json",
+)
 
 
-def remove_stale_verdicts(folder: str | os.PathLike | None, written: set[str],
-                          extra: tuple[str, ...] = ()) -> None:
+def remove_stale_verdicts(
+    folder: str | os.PathLike | None, written: set[str], extra: tuple[str, ...] = ()
+) -> None:
     """Remove the verdict files (and ``extra`` files or folders) of an earlier run that this
     run did not write, so that a reused output folder never shows two verdicts."""
     import shutil

@@ -10,10 +10,18 @@ from pathlib import Path
 from .errors import InputError
 from .schema import PROBLEM_SCHEMA
 
-__all__ = ["finite_number", "reject_huge_integers", "unknown_key", "did_you_mean", "any_spec_key",
-           "csv_number", "unused_name_hint", "read_input_text"]
+__all__ = [
+    "finite_number",
+    "reject_huge_integers",
+    "unknown_key",
+    "did_you_mean",
+    "any_spec_key",
+    "csv_number",
+    "unused_name_hint",
+    "read_input_text",
+]
 
-INT_LIMIT = 2 ** 63
+INT_LIMIT = 2**63
 """TOML integers are 64-bit; JSON ones are held to the same limit."""
 
 
@@ -67,12 +75,19 @@ def unused_name_hint(name: str, names: Iterable[str], ranged: Collection[str]) -
     other = closest_name(name, [n for n in names if n not in ranged])
     if other is None:
         return did_you_mean(name, names)
-    return (f"; the expression's {other!r} has no range: one of the two is misspelt (rename "
-            f"{name!r} here, or {other!r} in the expression)")
+    return (
+        f"; the expression's {other!r} has no range: one of the two is misspelt (rename "
+        f"{name!r} here, or {other!r} in the expression)"
+    )
 
 
-def unknown_key(name: str, allowed: Iterable[str], *, lead: str = "unknown key",
-                valid_elsewhere: Collection[str] = ()) -> str:
+def unknown_key(
+    name: str,
+    allowed: Iterable[str],
+    *,
+    lead: str = "unknown key",
+    valid_elsewhere: Collection[str] = (),
+) -> str:
     """The reason of an unknown-key error: ``lead``, every allowed key, then a close match
     (last, so that the existing ``lead (expected one of ...)`` text reads as before).
 
@@ -95,8 +110,9 @@ def csv_number(cell: str, column: int, header: Sequence[str]) -> float:
     """The finite number in a CSV ``cell`` of the 0-based ``column``, or an InputError whose
     reason names the column (number and header) and what is wrong with the cell; the caller
     adds the file and the line."""
-    where = f"column {column + 1}" + (f" ({header[column]!r})" if column < len(header)
-                                       and header[column] else "")
+    where = f"column {column + 1}" + (
+        f" ({header[column]!r})" if column < len(header) and header[column] else ""
+    )
     text = cell.strip()
     if not text:
         raise InputError(f"empty cell in {where}")
@@ -129,8 +145,7 @@ def read_input_text(path: str | Path, *, max_bytes: int, what: str) -> str:
     if path.is_dir():
         raise InputError(f"is a directory, not {what}", file=name)
     if size > max_bytes:
-        raise InputError(f"file is {size} bytes, larger than the {max_bytes} accepted",
-                         file=name)
+        raise InputError(f"file is {size} bytes, larger than the {max_bytes} accepted", file=name)
     try:
         return path.read_bytes().decode("utf-8")
     except UnicodeDecodeError:

@@ -30,13 +30,12 @@ class BatchItem:
 
     name: str
     path: str
-    status: Status         # FEASIBLE | INFEASIBLE | NOT_FOUND | FAILED
+    status: Status  # FEASIBLE | INFEASIBLE | NOT_FOUND | FAILED
     message: str
     design: dict | None
 
     def summary(self) -> dict:
-        out = {"name": self.name, "path": self.path, "status": self.status,
-               "message": self.message}
+        out = {"name": self.name, "path": self.path, "status": self.status, "message": self.message}
         if self.design is not None:
             params = self.design.get("parameters", {})
             for key in ("hf_gain_db", "lf_gain_db", "crossover"):
@@ -84,9 +83,14 @@ def _solve(args) -> BatchItem:
         return BatchItem(problem.name, str(path), status, str(err), best)
 
 
-def run_batch(folder: str | Path, *, backend: str | None = None, seed: int | None = None,
-              time_limit: float | None = None, executor: Executor = SERIAL
-              ) -> list[BatchItem]:
+def run_batch(
+    folder: str | Path,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    executor: Executor = SERIAL,
+) -> list[BatchItem]:
     """Synthesise every problem of ``folder``; results in file-name order."""
     paths = find_problems(folder)
     return parallel_map(_solve, [(p, backend, seed, time_limit) for p in paths], executor)
@@ -98,12 +102,15 @@ def _write(out: Path, items: list[BatchItem]) -> None:
             if item.design is not None and item.status == Status.FEASIBLE:
                 atomic_write_json(tmp / item.name / "design.json", item.design)
         atomic_write_json(tmp / "summary.json", [i.summary() for i in items])
-        lines = ["# qftsynth batch summary", "", "| problem | status | HF gain (dB) | note |",
-                 "|---|---|---|---|"]
+        lines = [
+            "# qftsynth batch summary",
+            "",
+            "| problem | status | HF gain (dB) | note |",
+            "|---|---|---|---|",
+        ]
         for i in items:
             s = i.summary()
-            hf = f"{s['hf_gain_db']:.2f}" if isinstance(s.get("hf_gain_db"), (int, float)) \
-                else ""
+            hf = f"{s['hf_gain_db']:.2f}" if isinstance(s.get("hf_gain_db"), (int, float)) else ""
             lines.append(f"| {i.name} | {i.status} | {hf} | {i.message[:120]} |")
         atomic_write_text(tmp / "summary.md", "\n".join(lines) + "\n")
 
@@ -111,15 +118,21 @@ def _write(out: Path, items: list[BatchItem]) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     from .cli.common import executor_from_args, print_table
 
-    items = run_batch(args.folder, backend=args.backend, seed=args.seed,
-                      time_limit=args.time_limit, executor=executor_from_args(args))
+    items = run_batch(
+        args.folder,
+        backend=args.backend,
+        seed=args.seed,
+        time_limit=args.time_limit,
+        executor=executor_from_args(args),
+    )
     if args.out:
         _write(Path(args.out), items)
     if args.json:
         print(json.dumps([i.summary() for i in items]))
     else:
-        print_table(["problem", "status", "note"],
-                    [[i.name, i.status, i.message[:80]] for i in items])
+        print_table(
+            ["problem", "status", "note"], [[i.name, i.status, i.message[:80]] for i in items]
+        )
     statuses = {i.status for i in items}
     if Status.FAILED in statuses:
         return 3
@@ -129,16 +142,20 @@ def _cmd(args: argparse.Namespace) -> int:
 def add_parser(subparsers) -> None:
     from .cli.common import add_parallel_arguments, positive_seconds
 
-    p = subparsers.add_parser("batch", help="synthesise every problem of a folder",
-                              description="Synthesise every qftsynth-problem/1 file of FOLDER "
-                                          "(e.g. one per elevation of a gain schedule) and "
-                                          "write one summary. Exit 0 if all are feasible.")
+    p = subparsers.add_parser(
+        "batch",
+        help="synthesise every problem of a folder",
+        description="Synthesise every qftsynth-problem/1 file of FOLDER "
+        "(e.g. one per elevation of a gain schedule) and "
+        "write one summary. Exit 0 if all are feasible.",
+    )
     p.add_argument("folder", help="folder of problem files")
     p.add_argument("--out", help="write <name>/design.json and summary.json/.md into DIR")
     p.add_argument("--seed", type=int, help="seed of every synthesis")
     p.add_argument("--backend", choices=("auto", "convex", "nlp", "cvxpy"))
-    p.add_argument("--time-limit", type=positive_seconds, dest="time_limit",
-                   help="seconds per problem")
+    p.add_argument(
+        "--time-limit", type=positive_seconds, dest="time_limit", help="seconds per problem"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_parallel_arguments(p)
     p.set_defaults(func=_cmd)

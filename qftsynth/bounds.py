@@ -29,8 +29,13 @@ import numpy as np
 
 from .specs import Spec
 
-__all__ = ["NicholsBound", "spec_bounds", "quadratic_forbidden", "merge_forbidden",
-           "DEFAULT_PHASES"]
+__all__ = [
+    "NicholsBound",
+    "spec_bounds",
+    "quadratic_forbidden",
+    "merge_forbidden",
+    "DEFAULT_PHASES",
+]
 
 DEFAULT_PHASES = np.arange(0.0, -361.0, -1.0)
 MAX_INTERVALS = 8
@@ -151,13 +156,13 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
     shape = lo.shape[:-1]
     n = lo.shape[-1]
     flo, fhi, fstart, fvalid = (x.reshape(-1, n) for x in (lo, hi, start, valid))
-    ids = np.cumsum(fstart, axis=-1) - 1          # interval number of every sorted entry
+    ids = np.cumsum(fstart, axis=-1) - 1  # interval number of every sorted entry
     counts = fstart.sum(axis=-1)
     width = max(int(counts.max()) if counts.size else 0, 1)
     frun = run.reshape(-1, n)
     nxt_valid = np.concatenate([fvalid[:, 1:], np.zeros((flo.shape[0], 1), bool)], axis=1)
     nxt_start = np.concatenate([fstart[:, 1:], np.zeros((flo.shape[0], 1), bool)], axis=1)
-    fend = fvalid & (nxt_start | ~nxt_valid)      # last sorted entry of each interval
+    fend = fvalid & (nxt_start | ~nxt_valid)  # last sorted entry of each interval
     out_lo = np.full((flo.shape[0], width), np.inf)
     out_hi = np.full((flo.shape[0], width), -np.inf)
     r0, c0 = np.nonzero(fstart)
@@ -166,7 +171,7 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
     out_hi[r1, ids[r1, c1]] = frun[r1, c1]
     out = np.full((flo.shape[0], max_intervals, 2), np.nan)
     for r in np.flatnonzero(counts > max_intervals):
-        los, his = out_lo[r, :counts[r]], out_hi[r, :counts[r]]
+        los, his = out_lo[r, : counts[r]], out_hi[r, : counts[r]]
         while los.size > max_intervals:
             g = int(np.argmin(los[1:] - his[:-1]))
             his = np.delete(his, g)
@@ -180,20 +185,21 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
     return out.reshape(shape + (max_intervals, 2))
 
 
-def _coeffs_upper(kind: str, g: np.ndarray, cpsi: np.ndarray, W: float,
-                  pmag: np.ndarray, p0mag: float):
+def _coeffs_upper(
+    kind: str, g: np.ndarray, cpsi: np.ndarray, W: float, pmag: np.ndarray, p0mag: float
+):
     """(a, b, c) of a per-plant upper-bound spec; ``g = |P_i/P0|``, ``cpsi = cos(∠p_i + φ)``."""
-    if kind == "T_upper":           # |L/(1+L)| ≤ W
+    if kind == "T_upper":  # |L/(1+L)| ≤ W
         W2 = W * W
         return g * g * (1 - W2), -2 * W2 * g * cpsi, -W2 * np.ones_like(g)
     if kind in ("S_upper", "PS_upper"):  # |N/(1+L)| ≤ W, N = 1 or P_i
         W2 = W * W
         n2 = 1.0 if kind == "S_upper" else pmag * pmag
         return -W2 * g * g, -2 * W2 * g * cpsi, n2 - W2
-    if kind == "CS_upper":          # |L0/P0| ≤ W·|1+L|
+    if kind == "CS_upper":  # |L0/P0| ≤ W·|1+L|
         W2 = W * W
-        return 1.0 / p0mag ** 2 - W2 * g * g, -2 * W2 * g * cpsi, -W2 * np.ones_like(g)
-    if kind == "T_lower":           # |L/(1+L)| ≥ W  ⇔  W²|1+L|² − |L|² ≤ 0
+        return 1.0 / p0mag**2 - W2 * g * g, -2 * W2 * g * cpsi, -W2 * np.ones_like(g)
+    if kind == "T_lower":  # |L/(1+L)| ≥ W  ⇔  W²|1+L|² − |L|² ≤ 0
         W2 = W * W
         return g * g * (W2 - 1), 2 * W2 * g * cpsi, W2 * np.ones_like(g)
     raise ValueError(kind)
@@ -217,7 +223,7 @@ def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> n
     except (QhullError, ValueError):
         hull = np.zeros(0, dtype=int)
     env: list[int] = []
-    for axis in (0, 1):   # envelopes across phase bins and across magnitude bins
+    for axis in (0, 1):  # envelopes across phase bins and across magnitude bins
         x, y = points[:, axis], points[:, 1 - axis]
         edges = np.linspace(x.min(), x.max() + 1e-9, bins + 1)
         which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
@@ -231,11 +237,17 @@ def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> n
     return idx
 
 
-def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: np.ndarray, *,
-                phases_deg: np.ndarray = DEFAULT_PHASES,
-                gain: np.ndarray | None = None,
-                members: np.ndarray | None = None,
-                sensor: np.ndarray | None = None) -> list[NicholsBound]:
+def spec_bounds(
+    spec: Spec,
+    templates: np.ndarray,
+    nominal: np.ndarray,
+    omega: np.ndarray,
+    *,
+    phases_deg: np.ndarray = DEFAULT_PHASES,
+    gain: np.ndarray | None = None,
+    members: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+) -> list[NicholsBound]:
     """Nichols bounds of one spec at each frequency.
 
     Parameters
@@ -284,33 +296,56 @@ def spec_bounds(spec: Spec, templates: np.ndarray, nominal: np.ndarray, omega: n
         parts = []
         kind = spec.kind
         if kind in ("tracking", "model_matching") and spec.form == "spread":
-            parts.append(_pair_forbidden(P, nominal[k], phi, spec.upper.magnitude(wv)[0]
-                                         / spec.lower.magnitude(wv)[0]))
+            parts.append(
+                _pair_forbidden(
+                    P, nominal[k], phi, spec.upper.magnitude(wv)[0] / spec.lower.magnitude(wv)[0]
+                )
+            )
         elif kind in ("tracking", "model_matching"):
             if spec.upper is not None:
-                parts.append(quadratic_forbidden(*_coeffs_upper(
-                    "T_upper", g, cpsi, spec.upper.magnitude(wv)[0] / gk, None, 0)))
+                parts.append(
+                    quadratic_forbidden(
+                        *_coeffs_upper(
+                            "T_upper", g, cpsi, spec.upper.magnitude(wv)[0] / gk, None, 0
+                        )
+                    )
+                )
             if spec.lower is not None:
-                parts.append(quadratic_forbidden(*_coeffs_upper(
-                    "T_lower", g, cpsi, spec.lower.magnitude(wv)[0] / gk, None, 0)))
+                parts.append(
+                    quadratic_forbidden(
+                        *_coeffs_upper(
+                            "T_lower", g, cpsi, spec.lower.magnitude(wv)[0] / gk, None, 0
+                        )
+                    )
+                )
         else:
             rows = np.arange(P.size) if members is None else members
-            W = spec.bound.magnitude_for(wv, rows)[:, :1]   # one bound per template point
+            W = spec.bound.magnitude_for(wv, rows)[:, :1]  # one bound per template point
             if W.shape[0] == 1:
                 W = W[0, 0]
-            qkind = {"stability": "T_upper", "output_disturbance": "S_upper",
-                     "eso_sensitivity": "S_upper", "input_disturbance": "PS_upper",
-                     "control_effort": "CS_upper", "reference_effort": "CS_upper"}[kind]
+            qkind = {
+                "stability": "T_upper",
+                "output_disturbance": "S_upper",
+                "eso_sensitivity": "S_upper",
+                "input_disturbance": "PS_upper",
+                "control_effort": "CS_upper",
+                "reference_effort": "CS_upper",
+            }[kind]
             if kind == "reference_effort":
                 W = W / gk
             pmag = np.abs(P)[:, None] / (1.0 if sensor is None else abs(sensor[k]))
-            parts.append(quadratic_forbidden(*_coeffs_upper(
-                qkind, g, cpsi, W, pmag, abs(nominal[k]))))
+            parts.append(
+                quadratic_forbidden(*_coeffs_upper(qkind, g, cpsi, W, pmag, abs(nominal[k])))
+            )
         # (n_plants, n_phase, 2, 2) → (n_phase, n_plants*2, 2)
-        iv = np.concatenate([x.transpose(1, 0, 2, 3).reshape(phases.size, -1, 2)
-                             for x in parts], axis=1)
-        out.append(NicholsBound(label=label, omega=float(w), phase_deg=phases,
-                                forbidden=merge_forbidden(iv)))
+        iv = np.concatenate(
+            [x.transpose(1, 0, 2, 3).reshape(phases.size, -1, 2) for x in parts], axis=1
+        )
+        out.append(
+            NicholsBound(
+                label=label, omega=float(w), phase_deg=phases, forbidden=merge_forbidden(iv)
+            )
+        )
     return out
 
 

@@ -35,9 +35,19 @@ from .errors import InputError
 from .problem import Problem
 from .progress import progress as terminal_progress
 
-__all__ = ["noise_to_command_peak", "CompareAddon", "CompareExtra", "CompareResult",
-           "default_addons", "reference_design", "run_compare", "compare_json", "discretised",
-           "excess_rows", "write_compare_report"]
+__all__ = [
+    "noise_to_command_peak",
+    "CompareAddon",
+    "CompareExtra",
+    "CompareResult",
+    "default_addons",
+    "reference_design",
+    "run_compare",
+    "compare_json",
+    "discretised",
+    "excess_rows",
+    "write_compare_report",
+]
 
 
 class CompareExtra(Protocol):
@@ -64,8 +74,15 @@ class CompareAddon(Protocol):
     def applies(self, problem: Problem) -> bool:
         """Whether the add-on has something to say about ``problem``."""
 
-    def run(self, problem: Problem, designs: Sequence[Design], names: Sequence[str],
-            reference: str, *, seed: int = 0) -> CompareExtra:
+    def run(
+        self,
+        problem: Problem,
+        designs: Sequence[Design],
+        names: Sequence[str],
+        reference: str,
+        *,
+        seed: int = 0,
+    ) -> CompareExtra:
         """Compare ``designs`` (display ``names``) against the ``reference`` name."""
 
 
@@ -130,9 +147,14 @@ def _unique_names(designs: Sequence[Design]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
-                addons: Sequence[CompareAddon] | None = None,
-                progress: Callable[[float, str], None] | None = None) -> CompareResult:
+def run_compare(
+    problem: Problem,
+    designs: Sequence[Design],
+    *,
+    seed: int = 0,
+    addons: Sequence[CompareAddon] | None = None,
+    progress: Callable[[float, str], None] | None = None,
+) -> CompareResult:
     """Check every design against ``problem``; run the add-ons that apply to it.
 
     Parameters
@@ -152,8 +174,9 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
     names = _unique_names(designs)
     n = len(designs)
     if progress is None:
-        certs = tuple(check_design(problem, d)
-                      for d in terminal_progress(designs, total=n, desc="check"))
+        certs = tuple(
+            check_design(problem, d) for d in terminal_progress(designs, total=n, desc="check")
+        )
     else:
         tell = progress
 
@@ -161,14 +184,17 @@ def run_compare(problem: Problem, designs: Sequence[Design], *, seed: int = 0,
             # the checks share the bar's first 90 %, the add-ons and peaks the rest
             return lambda f, stage: tell(0.9 * (i + f) / n, f"check {name}: {stage}")
 
-        certs = tuple(check_design(problem, d, progress=_part(i, name))
-                      for i, (d, name) in enumerate(zip(designs, names, strict=True)))
+        certs = tuple(
+            check_design(problem, d, progress=_part(i, name))
+            for i, (d, name) in enumerate(zip(designs, names, strict=True))
+        )
     ref = reference_design(names)
     addons = default_addons() if addons is None else tuple(addons)
     if progress is not None:
         progress(0.9, "add-ons and noise-to-command peaks")
-    extras = tuple(a.run(problem, designs, names, ref, seed=seed) for a in addons
-                   if a.applies(problem))
+    extras = tuple(
+        a.run(problem, designs, names, ref, seed=seed) for a in addons if a.applies(problem)
+    )
     peaks = tuple(noise_to_command_peak(problem, d) for d in designs)
     return CompareResult(problem, designs, names, certs, ref, int(seed), extras, peaks)
 
@@ -198,9 +224,15 @@ def discretised(problem: Problem, design: Design) -> Design:
     if eso is not None:
         # the whole ESO law by Tustin, as the GBT servo does (Ranka 2016, §3.2.3)
         eso = replace(eso, feedforward=z(eso.feedforward))
-    return replace(design, controller=z(design.controller), prefilter=z(design.prefilter),
-                   eso=eso, certificate=None, status="unchecked",
-                   name=f"{design.name or 'continuous'} (Tustin)")
+    return replace(
+        design,
+        controller=z(design.controller),
+        prefilter=z(design.prefilter),
+        eso=eso,
+        certificate=None,
+        status="unchecked",
+        name=f"{design.name or 'continuous'} (Tustin)",
+    )
 
 
 def _num(x: float):
@@ -211,22 +243,49 @@ def compare_json(res: CompareResult) -> dict:
     """The ``--json`` object: checker verdicts per design and the add-ons' keys."""
     designs = []
     for i, (name, d, c) in enumerate(zip(res.names, res.designs, res.certificates, strict=True)):
-        designs.append({
-            "name": name, "kind": "eso" if d.eso is not None else (
-                "discrete" if d.controller.is_discrete else "continuous"),
-            "check_status": c.status, "stable": c.stable, "unstable_plants": c.unstable_plants,
-            "specs": [{"name": r.name, "kind": r.kind, "applicable": r.applicable,
-                       "worst_excess_db": _num(r.worst_excess_db) if r.applicable else None,
-                       "at_omega": _num(r.at_omega) if r.applicable else None,
-                       "at_plant": r.at_plant, "met": r.met,
-                       **({"note": r.note} if r.note else {})} for r in c.specs],
-            **({"prefilter_realisability": [r.to_json() for r in c.prefilter_realisability]}
-               if c.prefilter_realisability else {}),
-            **({"max_noise_to_command_db": _num(res.effort_peaks[i][0]),
-                "max_noise_to_command_at_omega": _num(res.effort_peaks[i][1])}
-               if i < len(res.effort_peaks) else {})})
-    out = {"problem": res.problem.name, "reference": res.reference, "seed": res.seed,
-           "designs": designs}
+        designs.append(
+            {
+                "name": name,
+                "kind": "eso"
+                if d.eso is not None
+                else ("discrete" if d.controller.is_discrete else "continuous"),
+                "check_status": c.status,
+                "stable": c.stable,
+                "unstable_plants": c.unstable_plants,
+                "specs": [
+                    {
+                        "name": r.name,
+                        "kind": r.kind,
+                        "applicable": r.applicable,
+                        "worst_excess_db": _num(r.worst_excess_db) if r.applicable else None,
+                        "at_omega": _num(r.at_omega) if r.applicable else None,
+                        "at_plant": r.at_plant,
+                        "met": r.met,
+                        **({"note": r.note} if r.note else {}),
+                    }
+                    for r in c.specs
+                ],
+                **(
+                    {"prefilter_realisability": [r.to_json() for r in c.prefilter_realisability]}
+                    if c.prefilter_realisability
+                    else {}
+                ),
+                **(
+                    {
+                        "max_noise_to_command_db": _num(res.effort_peaks[i][0]),
+                        "max_noise_to_command_at_omega": _num(res.effort_peaks[i][1]),
+                    }
+                    if i < len(res.effort_peaks)
+                    else {}
+                ),
+            }
+        )
+    out = {
+        "problem": res.problem.name,
+        "reference": res.reference,
+        "seed": res.seed,
+        "designs": designs,
+    }
     for extra in res.extras:
         out |= extra.to_json()
     return out
@@ -244,19 +303,35 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
             if not r.applicable:
                 row.append("n/a")
             else:
-                row.append(("VIOLATED " if not r.met else "") +
-                           f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s"
-                           + (f" ({r.note})" if r.note else ""))
-        rows.append(row + [_winner({n: c.specs[j].worst_excess_db for n, c in
-                                    zip(res.names, res.certificates, strict=True)
-                                    if c.specs[j].applicable},
-                                   abs_tol=1e-3)])
+                row.append(
+                    ("VIOLATED " if not r.met else "")
+                    + f"{r.worst_excess_db:+.3f} @ {r.at_omega:.3g} rad/s"
+                    + (f" ({r.note})" if r.note else "")
+                )
+        rows.append(
+            row
+            + [
+                _winner(
+                    {
+                        n: c.specs[j].worst_excess_db
+                        for n, c in zip(res.names, res.certificates, strict=True)
+                        if c.specs[j].applicable
+                    },
+                    abs_tol=1e-3,
+                )
+            ]
+        )
     if res.effort_peaks:
-        rows.append(["max |C_total·S| (noise → command, dB)"]
-                    + [f"{v:.2f} @ {w:.3g} rad/s" for v, w in res.effort_peaks]
-                    + [_winner({n: v for n, (v, _) in
-                                zip(res.names, res.effort_peaks, strict=True)},
-                               abs_tol=0.01)])
+        rows.append(
+            ["max |C_total·S| (noise → command, dB)"]
+            + [f"{v:.2f} @ {w:.3g} rad/s" for v, w in res.effort_peaks]
+            + [
+                _winner(
+                    {n: v for n, (v, _) in zip(res.names, res.effort_peaks, strict=True)},
+                    abs_tol=0.01,
+                )
+            ]
+        )
     # designs without a prefilter: tracking above is with F = 1; can a prefilter fix it?
     tracked = [r.name for c in res.certificates for r in c.prefilter_realisability]
     for name in dict.fromkeys(tracked):
@@ -271,13 +346,18 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
             else:
                 row.append(("yes" if r.realisable else "NO") + f", {r.spread_excess_db:+.3f} dB")
         rows.append(row)
-    for row in rows[len(specs) + (1 if res.effort_peaks else 0):]:
+    for row in rows[len(specs) + (1 if res.effort_peaks else 0) :]:
         row.append("")
-    rows.append(["closed loops stable"] + [
-        ("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates]
-        + [""])
-    rows.append(["checker verdict"] + [c.status.upper() for c in res.certificates] + [
-        " = ".join(n for n, c in zip(res.names, res.certificates, strict=True) if c.passed)])
+    rows.append(
+        ["closed loops stable"]
+        + [("yes" if c.stable else f"UNSTABLE ({c.unstable_plants})") for c in res.certificates]
+        + [""]
+    )
+    rows.append(
+        ["checker verdict"]
+        + [c.status.upper() for c in res.certificates]
+        + [" = ".join(n for n, c in zip(res.names, res.certificates, strict=True) if c.passed)]
+    )
     return header, rows
 
 
@@ -299,18 +379,37 @@ def write_compare_report(res: CompareResult, out: str | Path) -> Path:
         atomic_write_json(tmp / "compare.json", compare_json(res))
         eh, er = excess_rows(res)
         sections = [
-            ("Designs", [("p", f"Problem {res.problem.name}; designs: "
-                          + ", ".join(res.names) + f". Reference of the % changes: "
-                          f"{res.reference}.")]),
-            ("Checker: worst excess per spec", [
-                ("p", "Same problem, same dense check for every design; excess <= 0 dB means "
-                      "met. " + (
-                          f"Sampled-data problem ({res.problem.sampling.describe()}): every "
-                          "design is checked on the sampled loop; continuous designs were "
-                          "discretised by Tustin first." if res.problem.sampling is not None
-                          else "Discrete designs are checked with the sampled-data "
-                          "first-harmonic approximation (see the certificate notes).")),
-                ("table", eh, er)]),
+            (
+                "Designs",
+                [
+                    (
+                        "p",
+                        f"Problem {res.problem.name}; designs: "
+                        + ", ".join(res.names)
+                        + f". Reference of the % changes: "
+                        f"{res.reference}.",
+                    )
+                ],
+            ),
+            (
+                "Checker: worst excess per spec",
+                [
+                    (
+                        "p",
+                        "Same problem, same dense check for every design; excess <= 0 dB means "
+                        "met. "
+                        + (
+                            f"Sampled-data problem ({res.problem.sampling.describe()}): every "
+                            "design is checked on the sampled loop; continuous designs were "
+                            "discretised by Tustin first."
+                            if res.problem.sampling is not None
+                            else "Discrete designs are checked with the sampled-data "
+                            "first-harmonic approximation (see the certificate notes)."
+                        ),
+                    ),
+                    ("table", eh, er),
+                ],
+            ),
         ]
         for extra in res.extras:
             sections += extra.report_sections(tmp)

@@ -31,17 +31,27 @@ def check_conic(name: object) -> str:
         raise InputError(f"must be a solver name (a string), got {name!r}", key="conic")
     up = name.upper()
     installed = set(cp.installed_solvers())
-    usable = sorted(s for s in installed if s in SOLVER_MAP_CONIC
-                    and _supports_soc(SOLVER_MAP_CONIC[s]))
+    usable = sorted(
+        s for s in installed if s in SOLVER_MAP_CONIC and _supports_soc(SOLVER_MAP_CONIC[s])
+    )
     if up not in set(cp.settings.SOLVERS) | set(SOLVER_MAP_CONIC):
-        raise InputError(f"unknown cvxpy solver {name!r}; installed solvers that handle "
-                         f"second-order cones: {', '.join(usable)}", key="conic")
+        raise InputError(
+            f"unknown cvxpy solver {name!r}; installed solvers that handle "
+            f"second-order cones: {', '.join(usable)}",
+            key="conic",
+        )
     if up not in installed:
-        raise InputError(f"cvxpy solver {up} is not installed; installed solvers that handle "
-                         f"second-order cones: {', '.join(usable)}", key="conic")
+        raise InputError(
+            f"cvxpy solver {up} is not installed; installed solvers that handle "
+            f"second-order cones: {', '.join(usable)}",
+            key="conic",
+        )
     if up not in usable:
-        raise InputError(f"cvxpy solver {up} cannot solve second-order cone programs; use one "
-                         f"of {', '.join(usable)}", key="conic")
+        raise InputError(
+            f"cvxpy solver {up} cannot solve second-order cone programs; use one "
+            f"of {', '.join(usable)}",
+            key="conic",
+        )
     return up
 
 

@@ -28,8 +28,16 @@ DESIGN_STATUSES = (Status.FEASIBLE, Status.INFEASIBLE, Status.FAILED, Status.UNC
 if TYPE_CHECKING:
     import control
 
-__all__ = ["RationalFunction", "EsoDesign", "Design", "load_design", "design_from_dict",
-           "save_design", "as_design", "FORMAT"]
+__all__ = [
+    "RationalFunction",
+    "EsoDesign",
+    "Design",
+    "load_design",
+    "design_from_dict",
+    "save_design",
+    "as_design",
+    "FORMAT",
+]
 
 FORMAT = "qftsynth-design/1"
 MAX_DESIGN_BYTES = 5_000_000
@@ -55,8 +63,11 @@ class RationalFunction:
         with np.errstate(all="ignore"):
             n, d = n / scale, d / scale
         if not (np.all(np.isfinite(n)) and np.all(np.isfinite(d))):
-            raise InputError("coefficients overflow when the denominator is made monic "
-                             f"(leading coefficient {scale:g})", key="den")
+            raise InputError(
+                "coefficients overflow when the denominator is made monic "
+                f"(leading coefficient {scale:g})",
+                key="den",
+            )
         return cls(tuple(n.tolist()), tuple(d.tolist()), dt)
 
     @classmethod
@@ -81,7 +92,7 @@ class RationalFunction:
         """A :class:`control.TransferFunction` (discrete when ``dt`` is set)."""
         import control
 
-        return control.tf(list(self.num), list(self.den), *( [self.dt] if self.dt else []))
+        return control.tf(list(self.num), list(self.den), *([self.dt] if self.dt else []))
 
     @property
     def relative_degree(self) -> int:
@@ -108,8 +119,12 @@ class EsoDesign:
     feedforward: RationalFunction
 
     def to_json(self) -> dict:
-        return {"order": self.order, "b0": self.b0, "omega0": self.omega0,
-                "feedforward": self.feedforward.to_json()}
+        return {
+            "order": self.order,
+            "b0": self.b0,
+            "omega0": self.omega0,
+            "feedforward": self.feedforward.to_json(),
+        }
 
 
 @dataclass(frozen=True)
@@ -148,8 +163,9 @@ class Design:
         status = Status(self.status)
         if status not in DESIGN_STATUSES:
             # not_found is what a run concludes; its best candidate is a FAILED design
-            raise ValueError(f"a design's status is one of {', '.join(DESIGN_STATUSES)}, "
-                             f"not {status!s}")
+            raise ValueError(
+                f"a design's status is one of {', '.join(DESIGN_STATUSES)}, not {status!s}"
+            )
         object.__setattr__(self, "status", status)
 
     def to_control(self) -> tuple[control.TransferFunction, control.TransferFunction | None]:
@@ -184,10 +200,19 @@ class Design:
         if self.controller.dt is not None:
             from .sampling import discrete_eso_total
 
-            return discrete_eso_total(e.order, e.b0, e.omega0, self.controller.to_control(),
-                                      e.feedforward.to_control(), float(self.controller.dt))
-        return total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
-                                self.controller.to_control(), e.feedforward.to_control())
+            return discrete_eso_total(
+                e.order,
+                e.b0,
+                e.omega0,
+                self.controller.to_control(),
+                e.feedforward.to_control(),
+                float(self.controller.dt),
+            )
+        return total_controller(
+            ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
+            self.controller.to_control(),
+            e.feedforward.to_control(),
+        )
 
     def with_certificate(self, certificate: Mapping, status: str) -> Design:
         return replace(self, certificate=certificate, status=Status(status))
@@ -196,14 +221,19 @@ class Design:
         """Jupyter: problem, status, C (and F) as coefficient lists, and the parameters."""
         import html
 
-        rows = [("problem", self.problem), ("status", self.status),
-                ("controller", f"num {list(self.controller.num)}  den {list(self.controller.den)}")]
+        rows = [
+            ("problem", self.problem),
+            ("status", self.status),
+            ("controller", f"num {list(self.controller.num)}  den {list(self.controller.den)}"),
+        ]
         if self.prefilter is not None:
-            rows.append(("prefilter", f"num {list(self.prefilter.num)}  "
-                                      f"den {list(self.prefilter.den)}"))
+            rows.append(
+                ("prefilter", f"num {list(self.prefilter.num)}  den {list(self.prefilter.den)}")
+            )
         rows += [(f"parameter {k}", str(v)) for k, v in self.parameters.items()]
-        body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
-                       for k, v in rows)
+        body = "".join(
+            f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>" for k, v in rows
+        )
         return f"<p><b>Design {html.escape(self.name)}</b></p><table>{body}</table>"
 
     def _repr_png_(self) -> bytes:
@@ -217,16 +247,19 @@ class Design:
             # a discrete controller is drawn up to its Nyquist frequency
             w = w[w < np.pi / self.controller.dt]
         C = self.controller.frequency_response(w)
-        extra = ({"F": self.prefilter.frequency_response(w)} if self.prefilter is not None
-                 else None)
+        extra = {"F": self.prefilter.frequency_response(w)} if self.prefilter is not None else None
         fig = bode_family(w, C[None, :], extra=extra, title=f"C(jω) of {self.name or 'design'}")
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=80)
         return buf.getvalue()
 
     def to_json(self) -> dict:
-        out: dict = {"format": FORMAT, "problem": self.problem,
-                     "controller": self.controller.to_json(), "status": self.status}
+        out: dict = {
+            "format": FORMAT,
+            "problem": self.problem,
+            "controller": self.controller.to_json(),
+            "status": self.status,
+        }
         if self.name:
             out["name"] = self.name
         if self.prefilter is not None:
@@ -289,8 +322,18 @@ def read_design_json(path: str | Path) -> object:
         raise InputError("invalid JSON: nested too deeply", file=name) from None
 
 
-_KEYS = {"format", "problem", "controller", "prefilter", "eso", "parameters", "certificate",
-         "status", "name", "description"}
+_KEYS = {
+    "format",
+    "problem",
+    "controller",
+    "prefilter",
+    "eso",
+    "parameters",
+    "certificate",
+    "status",
+    "name",
+    "description",
+}
 
 
 def design_from_dict(data: object) -> Design:
@@ -299,8 +342,11 @@ def design_from_dict(data: object) -> Design:
         raise InputError("a design must be a JSON object")
     reject_huge_integers(data)
     if data.get("format") == "qftsynth-cascade-design/1":
-        raise InputError("is a cascade design (two loops); check it against its cascade file "
-                         "(qftsynth-cascade/1)", key="format")
+        raise InputError(
+            "is a cascade design (two loops); check it against its cascade file "
+            "(qftsynth-cascade/1)",
+            key="format",
+        )
     for k in data:
         if k not in _KEYS:
             raise InputError(f"unknown key (expected one of {', '.join(sorted(_KEYS))})", key=k)
@@ -316,8 +362,9 @@ def design_from_dict(data: object) -> Design:
     if prefilter is not None and prefilter.relative_degree < 0:
         raise InputError("improper prefilter", key="prefilter")
     if controller.relative_degree < 0:
-        raise InputError("improper controller (numerator degree above denominator)",
-                         key="controller")
+        raise InputError(
+            "improper controller (numerator degree above denominator)", key="controller"
+        )
     eso = _eso(data["eso"]) if data.get("eso") is not None else None
     if eso is not None:
         _eso_times(eso, controller, prefilter)
@@ -334,8 +381,16 @@ def design_from_dict(data: object) -> Design:
     name = data.get("name", "")
     if not isinstance(name, str):
         raise InputError("must be a string", key="name")
-    return Design(problem=problem, controller=controller, prefilter=prefilter, eso=eso,
-                  parameters=params, certificate=cert, status=status, name=name)
+    return Design(
+        problem=problem,
+        controller=controller,
+        prefilter=prefilter,
+        eso=eso,
+        parameters=params,
+        certificate=cert,
+        status=status,
+        name=name,
+    )
 
 
 def _coeffs(v: object, key: str) -> list[float]:
@@ -365,8 +420,11 @@ def _rational(v: object, key: str) -> RationalFunction:
         raise InputError("numerator is zero", key=f"{key}.num")
     dt = v.get("dt")
     if dt is not None:
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (
-                math.isfinite(dt) and dt > 0):
+        if (
+            isinstance(dt, bool)
+            or not isinstance(dt, (int, float))
+            or not (math.isfinite(dt) and dt > 0)
+        ):
             raise InputError("dt must be a positive sample time in seconds", key=f"{key}.dt")
         if dt > 1e4:
             raise InputError(f"dt = {dt:g} s is not a plausible sample time", key=f"{key}.dt")
@@ -377,15 +435,17 @@ def _rational(v: object, key: str) -> RationalFunction:
         raise err.located(key_prefix=key) from None
 
 
-def _eso_times(eso: EsoDesign, controller: RationalFunction,
-               prefilter: RationalFunction | None) -> None:
+def _eso_times(
+    eso: EsoDesign, controller: RationalFunction, prefilter: RationalFunction | None
+) -> None:
     """An ESO design is continuous, or discrete as a whole: C_o, F_o (unless a constant) and F
     discrete with one Ts, the observer then being the linear ESO mapped by Tustin at that Ts
     (docs/howto/sampled-data.md)."""
     dt = controller.dt
     ff = eso.feedforward
-    parts = [("eso.feedforward", ff)] if len(ff.num) > 1 or len(ff.den) > 1 or ff.is_discrete \
-        else []
+    parts = (
+        [("eso.feedforward", ff)] if len(ff.num) > 1 or len(ff.den) > 1 or ff.is_discrete else []
+    )
     if prefilter is not None:
         parts.append(("prefilter", prefilter))
     for key, f in parts:
@@ -394,8 +454,11 @@ def _eso_times(eso: EsoDesign, controller: RationalFunction,
         else:
             same = abs(f.dt - dt) <= 1e-9 * dt
         if not same:
-            raise InputError("an ESO design is continuous or discrete as a whole: C_o, F_o and "
-                             "F need the same sample time", key=f"{key}.dt")
+            raise InputError(
+                "an ESO design is continuous or discrete as a whole: C_o, F_o and "
+                "F need the same sample time",
+                key=f"{key}.dt",
+            )
 
 
 def _eso(v: object) -> EsoDesign:
@@ -403,18 +466,26 @@ def _eso(v: object) -> EsoDesign:
         raise InputError("must be an object", key="eso")
     for k in v:
         if k not in ("order", "b0", "omega0", "feedforward"):
-            raise InputError("unknown key (expected order, b0, omega0, feedforward)",
-                             key=f"eso.{k}")
+            raise InputError(
+                "unknown key (expected order, b0, omega0, feedforward)", key=f"eso.{k}"
+            )
     order = v.get("order")
     if not isinstance(order, int) or isinstance(order, bool) or not 1 <= order <= 6:
         raise InputError("must be an integer from 1 to 6", key="eso.order")
     vals = {}
     for k in ("b0", "omega0"):
         x = v.get(k)
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
-                or x == 0 or (k == "omega0" and x <= 0):
-            raise InputError("must be a finite non-zero number" + (" > 0" if k == "omega0"
-                                                                   else ""), key=f"eso.{k}")
+        if (
+            isinstance(x, bool)
+            or not isinstance(x, (int, float))
+            or not math.isfinite(x)
+            or x == 0
+            or (k == "omega0" and x <= 0)
+        ):
+            raise InputError(
+                "must be a finite non-zero number" + (" > 0" if k == "omega0" else ""),
+                key=f"eso.{k}",
+            )
         if abs(float(x)) > 1e9:
             raise InputError(f"|{k}| = {abs(float(x)):g} is beyond 1e9", key=f"eso.{k}")
         vals[k] = float(x)
@@ -428,8 +499,9 @@ def _eso(v: object) -> EsoDesign:
 # -- designs given in Python ------------------------------------------------------------
 
 
-def as_design(controller: Any, prefilter: Any = None, *, problem: str = "",
-              name: str = "") -> Design:
+def as_design(
+    controller: Any, prefilter: Any = None, *, problem: str = "", name: str = ""
+) -> Design:
     """A :class:`~qftsynth.design.Design` from a controller (and prefilter) given in Python.
 
     Parameters
@@ -469,8 +541,11 @@ def _controller_rational(sys: Any, key: str) -> RationalFunction:
         except InputError as err:
             raise err.located(key_prefix=key) from None
     else:
-        raise InputTypeError("must be a control.TransferFunction, control.StateSpace or "
-                             f"RationalFunction, got {type(sys).__name__}", key=key)
+        raise InputTypeError(
+            "must be a control.TransferFunction, control.StateSpace or "
+            f"RationalFunction, got {type(sys).__name__}",
+            key=key,
+        )
     if all(x == 0 for x in r.num):
         raise InputError("is identically zero", key=key)
     if r.relative_degree < 0:
@@ -486,4 +561,3 @@ def _is_lti(sys: Any) -> bool:
     import control
 
     return isinstance(sys, (control.TransferFunction, control.StateSpace))
-

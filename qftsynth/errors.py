@@ -80,8 +80,15 @@ class ExpressionError(InputError):
         0-based character offset of the offending token.
     """
 
-    def __init__(self, reason: str, text: str = "", position: int | None = None, *,
-                 file: str | None = None, key: str | None = None):
+    def __init__(
+        self,
+        reason: str,
+        text: str = "",
+        position: int | None = None,
+        *,
+        file: str | None = None,
+        key: str | None = None,
+    ):
         self.text = text
         self.position = position
         if position is not None and text:
@@ -143,9 +150,16 @@ class NotFoundError(SolverError):
         The closest point's description (e.g. an ESO stage diagnosis), if any.
     """
 
-    def __init__(self, message: str, *, reason: str = "", tried: list[str] | None = None,
-                 best: object | None = None, report: dict | None = None,
-                 diagnosis: object | None = None):
+    def __init__(
+        self,
+        message: str,
+        *,
+        reason: str = "",
+        tried: list[str] | None = None,
+        best: object | None = None,
+        report: dict | None = None,
+        diagnosis: object | None = None,
+    ):
         self.reason = reason or message
         self.report = dict(report or {})
         self.diagnosis = diagnosis

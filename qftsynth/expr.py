@@ -199,8 +199,9 @@ class _Parser:
             if self.peek()[1] == "(" and self.peek()[0] == "op":
                 if val in BLOCKS:
                     return self.block(val, pos)
-                raise self.error(f"unknown function {val!r} (known: exp, "
-                                 f"{', '.join(sorted(BLOCKS))})", pos)
+                raise self.error(
+                    f"unknown function {val!r} (known: exp, {', '.join(sorted(BLOCKS))})", pos
+                )
             return _Name(val, pos)
         if kind == "op" and val == "(":
             self.enter(pos)
@@ -223,8 +224,11 @@ class _Parser:
         self.expect_close(open_pos)
         arg_names, template = BLOCKS[name]
         if len(args) != len(arg_names):
-            raise self.error(f"{name}() takes {len(arg_names)} argument(s) "
-                             f"({', '.join(arg_names)}), got {len(args)}", pos)
+            raise self.error(
+                f"{name}() takes {len(arg_names)} argument(s) "
+                f"({', '.join(arg_names)}), got {len(args)}",
+                pos,
+            )
         return _substitute(_template(name), dict(zip(arg_names, args, strict=True)), pos)
 
     def expect_close(self, open_pos: int) -> None:
@@ -275,8 +279,7 @@ def _substitute(node: _Node, args: dict[str, _Node], pos: int) -> _Node:
         return _Unary(node.op, _substitute(node.arg, args, pos), pos)
     if isinstance(node, _Exp):
         return _Exp(_substitute(node.arg, args, pos), pos)
-    return _Bin(node.op, _substitute(node.left, args, pos), _substitute(node.right, args, pos),
-                pos)
+    return _Bin(node.op, _substitute(node.left, args, pos), _substitute(node.right, args, pos), pos)
 
 
 # --------------------------------------------------------------------------------------------
@@ -343,8 +346,11 @@ def _check(node: _Node, text: str, *, factor_ok: bool) -> None:
     """Check placement of exp() (only as a multiplicative factor) and exponents."""
     if isinstance(node, _Exp):
         if not factor_ok:
-            raise ExpressionError("exp(...) is allowed only as a delay factor multiplying the "
-                                  "rest of the expression", text, node.pos)
+            raise ExpressionError(
+                "exp(...) is allowed only as a delay factor multiplying the rest of the expression",
+                text,
+                node.pos,
+            )
         if _has_exp(node.arg):
             raise ExpressionError("nested exp(...)", text, node.pos)
         return
@@ -363,19 +369,26 @@ def _check(node: _Node, text: str, *, factor_ok: bool) -> None:
             _check(node.right, text, factor_ok=False)
         else:  # power
             if _has_exp(node.left) or _has_exp(node.right):
-                raise ExpressionError("exp(...) cannot be raised to a power or be a power",
-                                      text, node.pos)
+                raise ExpressionError(
+                    "exp(...) cannot be raised to a power or be a power", text, node.pos
+                )
             if _has_s(node.right):
                 raise ExpressionError("exponent depends on s", text, node.pos)
             if _has_s(node.left):
                 e = _const_value(node.right)
                 if e is None:
-                    raise ExpressionError("a power of an s-dependent base needs a constant "
-                                          "integer exponent", text, node.pos)
+                    raise ExpressionError(
+                        "a power of an s-dependent base needs a constant integer exponent",
+                        text,
+                        node.pos,
+                    )
                 if e != round(e) or abs(e) > MAX_EXPONENT:
                     raise ExpressionError(
                         f"exponent {e:g} of an s-dependent base must be an integer with "
-                        f"|n| <= {MAX_EXPONENT}", text, node.pos)
+                        f"|n| <= {MAX_EXPONENT}",
+                        text,
+                        node.pos,
+                    )
             _check(node.left, text, factor_ok=False)
             _check(node.right, text, factor_ok=False)
 
@@ -441,7 +454,7 @@ def _trim(p: np.ndarray) -> np.ndarray:
         # the common case, and the hot path of building thousands of member models
         return p
     nz = np.flatnonzero(p != 0.0)
-    return p[nz[0]:] if nz.size else np.zeros(1)
+    return p[nz[0] :] if nz.size else np.zeros(1)
 
 
 def polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -468,8 +481,12 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
             raise ExpressionError("exp(...) argument must be -T*s (a pure delay)", text, node.pos)
         slope = n[0] / d[0] if n.size == 2 else 0.0
         if slope > 0 or not math.isfinite(slope):
-            raise ExpressionError("exp(...) must be a delay exp(-T*s) with T >= 0 (a "
-                                  "positive exponent would be a prediction)", text, node.pos)
+            raise ExpressionError(
+                "exp(...) must be a delay exp(-T*s) with T >= 0 (a "
+                "positive exponent would be a prediction)",
+                text,
+                node.pos,
+            )
         return np.array([1.0]), np.array([1.0]), -slope
     if node.op == "^":
         e = _const_value(node.right)
@@ -498,8 +515,9 @@ def _rat(node: _Node, env: Mapping[str, float], text: str) -> tuple[np.ndarray, 
     return out
 
 
-def _collect_factors(node: _Node, env: Mapping[str, float], text: str, sign: int,
-                     out: list) -> None:
+def _collect_factors(
+    node: _Node, env: Mapping[str, float], text: str, sign: int, out: list
+) -> None:
     """Flatten a product/quotient tree into (num, den) factors (``sign`` -1 inverts)."""
     if isinstance(node, _Bin) and node.op in ("*", "/"):
         _collect_factors(node.left, env, text, sign, out)
@@ -575,7 +593,7 @@ def _trim_rows(p: np.ndarray, bad: np.ndarray) -> np.ndarray:
     nz = np.flatnonzero(np.any(p != 0.0, axis=0))
     if nz.size == 0:
         return np.zeros((p.shape[0], 1))
-    p = p[:, nz[0]:]
+    p = p[:, nz[0] :]
     if p.shape[1] > 1:
         bad |= p[:, 0] == 0.0
     return p
@@ -599,11 +617,12 @@ def polymul_rows(a: np.ndarray, b: np.ndarray, bad: np.ndarray) -> np.ndarray:
         a, b = b, a
     ka, kb = a.shape[1], b.shape[1]
     if kb > _ROW_CONVOLVE:
-        return np.array([np.convolve(x, y)
-                         for x, y in zip(a, b, strict=True)]).reshape(a.shape[0], -1)
+        return np.array([np.convolve(x, y) for x, y in zip(a, b, strict=True)]).reshape(
+            a.shape[0], -1
+        )
     out = np.zeros((a.shape[0], ka + kb - 1))
     for i in range(ka):
-        out[:, i:i + kb] += a[:, i:i + 1] * b
+        out[:, i : i + kb] += a[:, i : i + 1] * b
     return out
 
 
@@ -616,8 +635,9 @@ def polyadd_rows(a: np.ndarray, b: np.ndarray, sign: float = 1.0) -> np.ndarray:
     return a + b if sign > 0 else a - b
 
 
-def _rat_rows(node: _Node, env: Mapping[str, np.ndarray], m: int, text: str,
-              bad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _rat_rows(
+    node: _Node, env: Mapping[str, np.ndarray], m: int, text: str, bad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_rat` for ``m`` members: (num, den) of shape (m, k) and the delays, shape (m,)."""
     one, nodelay = np.ones((m, 1)), np.zeros(m)
     if isinstance(node, _Num):
@@ -644,8 +664,7 @@ def _rat_rows(node: _Node, env: Mapping[str, np.ndarray], m: int, text: str,
         n, d, _ = _rat_rows(node.left, env, m, text, bad)
         if e is None or e != round(e):
             if _has_s(node.left):
-                raise ExpressionError("non-integer power of an s-dependent base", text,
-                                      node.pos)
+                raise ExpressionError("non-integer power of an s-dependent base", text, node.pos)
             return _real_power_rows(node, n, d, env, m, bad), one, nodelay
         k = int(e)
         if k < 0:
@@ -655,8 +674,11 @@ def _rat_rows(node: _Node, env: Mapping[str, np.ndarray], m: int, text: str,
     n2, d2, t2 = _rat_rows(node.right, env, m, text, bad)
     if node.op in "+-":
         sign = 1.0 if node.op == "+" else -1.0
-        out = (polyadd_rows(polymul_rows(n1, d2, bad), polymul_rows(n2, d1, bad), sign),
-               polymul_rows(d1, d2, bad), nodelay)
+        out = (
+            polyadd_rows(polymul_rows(n1, d2, bad), polymul_rows(n2, d1, bad), sign),
+            polymul_rows(d1, d2, bad),
+            nodelay,
+        )
     elif node.op == "*":
         out = polymul_rows(n1, n2, bad), polymul_rows(d1, d2, bad), t1 + t2
     else:
@@ -666,8 +688,9 @@ def _rat_rows(node: _Node, env: Mapping[str, np.ndarray], m: int, text: str,
     return out
 
 
-def _real_power_rows(node: _Bin, n: np.ndarray, d: np.ndarray, env: Mapping[str, np.ndarray],
-                     m: int, bad: np.ndarray) -> np.ndarray:
+def _real_power_rows(
+    node: _Bin, n: np.ndarray, d: np.ndarray, env: Mapping[str, np.ndarray], m: int, bad: np.ndarray
+) -> np.ndarray:
     """A non-integer power of an s-free base, member by member with Python floats as in
     :func:`_rat` (rare: a parameter under a root)."""
     out = np.zeros((m, 1))
@@ -754,8 +777,9 @@ class Expression:
         s = np.asarray(s, dtype=complex)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             out = _eval(self._tree, s, env)
-        return np.broadcast_to(np.asarray(out, dtype=complex),
-                               np.broadcast_shapes(np.shape(out), s.shape)).copy()
+        return np.broadcast_to(
+            np.asarray(out, dtype=complex), np.broadcast_shapes(np.shape(out), s.shape)
+        ).copy()
 
     def evaluate_generic(self, s, params: Mapping[str, object]):
         """Evaluate the written form with any number type for ``s`` and the parameters.
@@ -771,12 +795,15 @@ class Expression:
         """Evaluate on the imaginary axis, ``s = j*omega`` (rad/s).  An expression in z has no
         response without its sample time: evaluate it at ``z = exp(j*omega*Ts)``."""
         if self.variable != "s":
-            raise ExpressionError("an expression in z is evaluated at z = exp(j*omega*Ts), "
-                                  "not at s = j*omega", self.text)
+            raise ExpressionError(
+                "an expression in z is evaluated at z = exp(j*omega*Ts), not at s = j*omega",
+                self.text,
+            )
         return self.evaluate(1j * np.asarray(omega, dtype=float), params)
 
-    def rational(self, params: Mapping[str, float] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    def rational(
+        self, params: Mapping[str, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, float]:
         """Coefficients of the rational part and the delay.
 
         Returns
@@ -794,22 +821,30 @@ class Expression:
         env = self._env(params)
         try:
             with np.errstate(all="ignore"):
-                num, den, delay = _rat(self._tree, {k: float(np.asarray(v).item())
-                                                    for k, v in env.items()
-                                                    if k in self.parameters}, self.text)
+                num, den, delay = _rat(
+                    self._tree,
+                    {
+                        k: float(np.asarray(v).item())
+                        for k, v in env.items()
+                        if k in self.parameters
+                    },
+                    self.text,
+                )
         except OverflowError:
             raise ExpressionError(f"polynomial degree above {MAX_DEGREE}", self.text) from None
         num, den = _trim(num), _trim(den)
         if not np.all(np.isfinite(num)) or not np.all(np.isfinite(den)):
-            raise ExpressionError("coefficients are not finite for these parameter values",
-                                  self.text)
+            raise ExpressionError(
+                "coefficients are not finite for these parameter values", self.text
+            )
         if den.size == 1 and den[0] == 0.0:
             raise ExpressionError("denominator is identically zero", self.text)
         scale = den[0]
         return num / scale, den / scale, float(delay)
 
-    def rational_many(self, params: Mapping[str, object], count: int
-                      ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    def rational_many(
+        self, params: Mapping[str, object], count: int
+    ) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """:meth:`rational` of ``count`` members at once (a sampled parameter box).
 
         Parameters
@@ -834,8 +869,11 @@ class Expression:
         """
         env = self._env(params)
         m = int(count)
-        values = {k: np.broadcast_to(np.asarray(v, dtype=float), (m,)).copy()
-                  for k, v in env.items() if k in self.parameters}
+        values = {
+            k: np.broadcast_to(np.asarray(v, dtype=float), (m,)).copy()
+            for k, v in env.items()
+            if k in self.parameters
+        }
         bad = np.zeros(m, dtype=bool)
         try:
             with np.errstate(all="ignore"):
@@ -856,8 +894,9 @@ class Expression:
                 out.append((num[r].copy(), den[r].copy(), float(delay[r])))
         return out
 
-    def factors(self, params: Mapping[str, float] | None = None
-                ) -> list[tuple[np.ndarray, np.ndarray]]:
+    def factors(
+        self, params: Mapping[str, float] | None = None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """The rational part as a product of the factors written in the text.
 
         Returns
@@ -916,8 +955,9 @@ class Expression:
 
         num, den, delay = self.rational(params)
         if delay:
-            raise ExpressionError("a delay has no rational transfer function; use rational()",
-                                  self.text)
+            raise ExpressionError(
+                "a delay has no rational transfer function; use rational()", self.text
+            )
         return control.tf(num, den)
 
     def __str__(self) -> str:
@@ -933,13 +973,15 @@ def _renamed(node: _Node, old: str, new: str) -> _Node:
     if isinstance(node, _Exp):
         return _Exp(_renamed(node.arg, old, new), node.pos)
     if isinstance(node, _Bin):
-        return _Bin(node.op, _renamed(node.left, old, new), _renamed(node.right, old, new),
-                    node.pos)
+        return _Bin(
+            node.op, _renamed(node.left, old, new), _renamed(node.right, old, new), node.pos
+        )
     return node
 
 
-def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = None,
-                     variable: str = "s") -> Expression:
+def parse_expression(
+    text: str, *, allowed: set[str] | frozenset[str] | None = None, variable: str = "s"
+) -> Expression:
     """Parse ``text`` into an :class:`Expression` without ever calling ``eval``.
 
     Parameters
@@ -960,8 +1002,7 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
     if not isinstance(text, str):
         raise ExpressionError(f"expected an expression string, got {type(text).__name__}")
     if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters "
-                              f"({len(text)})")
+        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters ({len(text)})")
     if not text.strip():
         raise ExpressionError("empty expression", text)
     if not text.isascii():
@@ -973,12 +1014,20 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
     if variable == "z":
         if "s" in _names(tree, set()):
             at = [m.start() for m in re.finditer(r"\bs\b", text)]
-            raise ExpressionError("'s' in a discrete-time expression in z (a plant given in z "
-                                  "uses the variable z only; the named blocks are s-domain "
-                                  "shapes)", text, at[0] if at else None)
+            raise ExpressionError(
+                "'s' in a discrete-time expression in z (a plant given in z "
+                "uses the variable z only; the named blocks are s-domain "
+                "shapes)",
+                text,
+                at[0] if at else None,
+            )
         if _has_exp(tree):
-            raise ExpressionError("exp(...) is not allowed in an expression in z: a delay of k "
-                                  "samples is the factor z^-k", text, text.find("exp"))
+            raise ExpressionError(
+                "exp(...) is not allowed in an expression in z: a delay of k "
+                "samples is the factor z^-k",
+                text,
+                text.find("exp"),
+            )
         tree = _renamed(tree, "z", "s")
     _check(tree, text, factor_ok=True)
     names = _names(tree, set())
@@ -989,7 +1038,9 @@ def parse_expression(text: str, *, allowed: set[str] | frozenset[str] | None = N
         unknown = [p for p in params if p not in allowed]
         if unknown:
             pos = text.find(unknown[0])
-            raise ExpressionError(f"unknown parameter {unknown[0]!r}", text,
-                                  pos if pos >= 0 else None)
-    return Expression(text=text, parameters=params, has_delay=_has_exp(tree), _tree=tree,
-                      variable=variable)
+            raise ExpressionError(
+                f"unknown parameter {unknown[0]!r}", text, pos if pos >= 0 else None
+            )
+    return Expression(
+        text=text, parameters=params, has_delay=_has_exp(tree), _tree=tree, variable=variable
+    )

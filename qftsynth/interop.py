@@ -60,8 +60,18 @@ from .problem import (  # the file path's own validators: a problem built here m
 from .specs import Spec, Weight
 from .structures import Structure
 
-__all__ = ["plant_set", "plant_family", "weight", "spec", "structure", "make_problem",
-           "as_design", "to_control", "c_total", "expression_of"]
+__all__ = [
+    "plant_set",
+    "plant_family",
+    "weight",
+    "spec",
+    "structure",
+    "make_problem",
+    "as_design",
+    "to_control",
+    "c_total",
+    "expression_of",
+]
 
 _LTI = (control.TransferFunction, control.StateSpace)
 
@@ -100,19 +110,22 @@ def plant_set(plants: Any, *, names: Sequence[str] | None = None, nominal: int =
     if isinstance(plants, (*_LTI, control.FrequencyResponseData, str)):
         plants = [plants]
     if not isinstance(plants, Sequence) or not plants:
-        raise InputTypeError("must be a non-empty list of python-control models, "
-                             f"got {type(plants).__name__}", key="plants")
+        raise InputTypeError(
+            f"must be a non-empty list of python-control models, got {type(plants).__name__}",
+            key="plants",
+        )
     frd = [isinstance(p, control.FrequencyResponseData) for p in plants]
     if any(frd) and not all(frd):
-        raise InputError("mixes FrequencyResponseData with models; give one kind",
-                         key="plants")
+        raise InputError("mixes FrequencyResponseData with models; give one kind", key="plants")
     if all(frd):
         return _frd_set(plants, names, nominal)
     for i, p in enumerate(plants):
         if not isinstance(p, (*_LTI, str)):
-            raise InputTypeError(f"must be a control.TransferFunction, control.StateSpace or "
-                                 f"an expression string, got {type(p).__name__}",
-                                 key=f"plants[{i}]")
+            raise InputTypeError(
+                f"must be a control.TransferFunction, control.StateSpace or "
+                f"an expression string, got {type(p).__name__}",
+                key=f"plants[{i}]",
+            )
         if isinstance(p, _LTI):
             _check_siso_continuous(p, f"plants[{i}]")
     try:
@@ -122,9 +135,15 @@ def plant_set(plants: Any, *, names: Sequence[str] | None = None, nominal: int =
     return _proper(ps)
 
 
-def plant_family(family: Callable[..., Any], params: Mapping[str, float | Sequence[float]],
-                 nominal: Mapping[str, float] | None = None, *, samples: int | None = None,
-                 random: int = 0, seed: int = 0) -> PlantSet:
+def plant_family(
+    family: Callable[..., Any],
+    params: Mapping[str, float | Sequence[float]],
+    nominal: Mapping[str, float] | None = None,
+    *,
+    samples: int | None = None,
+    random: int = 0,
+    seed: int = 0,
+) -> PlantSet:
     """A parametric family given as a Python function returning a python-control model.
 
     ``family(**values)`` is called at the nominal point, at every point of a grid of
@@ -155,8 +174,7 @@ def plant_family(family: Callable[..., Any], params: Mapping[str, float | Sequen
     >>> plant_family(lambda k, a: k / (s * (s + a)), {"k": [1, 10], "a": 2}).size
     6
     """
-    ps = PlantSet.from_family(family, params, nominal, samples=samples, random=random,
-                              seed=seed)
+    ps = PlantSet.from_family(family, params, nominal, samples=samples, random=random, seed=seed)
     return _proper(ps)
 
 
@@ -172,8 +190,11 @@ def _frd_set(plants: Sequence, names: Sequence[str] | None, nominal: int) -> Pla
         if omega is None:
             omega = w
         elif w.shape != omega.shape or not np.allclose(w, omega, rtol=1e-12, atol=0):
-            raise InputError("every FrequencyResponseData must share one frequency grid "
-                             f"(plants[0] has {omega.size} points)", key=key)
+            raise InputError(
+                "every FrequencyResponseData must share one frequency grid "
+                f"(plants[0] has {omega.size} points)",
+                key=key,
+            )
         rows.append(data.reshape(-1))
     if names is not None and len(names) != len(rows):
         raise InputError(f"{len(names)} names for {len(rows)} members", key="names")
@@ -191,7 +212,7 @@ def _plants_key(err: InputError) -> InputError:
     # PlantSet names members as in a file's [plant] models; here the argument is ``plants``
     key = err.key or ""
     if key.startswith("models"):
-        return InputError(err.reason, key="plants" + key[len("models"):])
+        return InputError(err.reason, key="plants" + key[len("models") :])
     return err
 
 
@@ -212,8 +233,9 @@ def expression_of(sys: Any, key: str = "model") -> str:
     polynomials bit for bit.
     """
     if not isinstance(sys, _LTI):
-        raise InputTypeError(f"must be a control.TransferFunction or StateSpace, got "
-                             f"{type(sys).__name__}", key=key)
+        raise InputTypeError(
+            f"must be a control.TransferFunction or StateSpace, got {type(sys).__name__}", key=key
+        )
     _check_siso_continuous(sys, key)
     tf = control.tf(sys)
     num = np.trim_zeros(np.atleast_1d(np.asarray(tf.num[0][0], dtype=float)), "f")
@@ -255,8 +277,16 @@ def weight(value: Any, key: str = "bound") -> Weight:
     return Weight.parse(value, key=key)
 
 
-def spec(kind: str, *, bound: Any = None, lower: Any = None, upper: Any = None,
-         form: str = "bounds", band: Sequence[float] | None = None, name: str = "") -> Spec:
+def spec(
+    kind: str,
+    *,
+    bound: Any = None,
+    lower: Any = None,
+    upper: Any = None,
+    form: str = "bounds",
+    band: Sequence[float] | None = None,
+    name: str = "",
+) -> Spec:
     """One specification; bounds as numbers, expression strings or python-control models.
 
     Parameters
@@ -278,18 +308,25 @@ def spec(kind: str, *, bound: Any = None, lower: Any = None, upper: Any = None,
     ...      upper=control.tf([0.6584, 19.752], [1, 4, 19.752]), band=(0, 15)).kind
     'tracking'
     """
-    weights = {k: weight(v, k) for k, v in (("bound", bound), ("lower", lower),
-                                             ("upper", upper)) if v is not None}
+    weights = {
+        k: weight(v, k)
+        for k, v in (("bound", bound), ("lower", lower), ("upper", upper))
+        if v is not None
+    }
     if band is not None:
-        if isinstance(band, (str, bytes)) or not isinstance(band, (Sequence, np.ndarray)) \
-                or len(band) != 2:
+        if (
+            isinstance(band, (str, bytes))
+            or not isinstance(band, (Sequence, np.ndarray))
+            or len(band) != 2
+        ):
             raise InputError("band must be (lo, hi) in rad/s", key="band")
         band = (float(band[0]), float(band[1]))
     return Spec(kind=kind, form=form, band=band, name=name, **weights)  # type: ignore[arg-type]
 
 
-def structure(expr: str, params: Mapping[str, Any],
-              initial: Mapping[str, float] | None = None) -> Structure:
+def structure(
+    expr: str, params: Mapping[str, Any], initial: Mapping[str, float] | None = None
+) -> Structure:
     """A controller or prefilter structure: an expression and the range of each parameter.
 
     The same as a ``[controller]`` table: ``params`` maps every parameter of ``expr`` to a
@@ -305,18 +342,21 @@ def _structure_arg(value: Any, key: str) -> Structure | None:
         if isinstance(value, Mapping):
             unknown = set(value) - {"structure", "params", "initial"}
             if unknown:
-                raise InputError(f"unknown key {sorted(unknown)[0]!r} (expected structure, "
-                                 "params, initial)")
-            return structure(value["structure"], value.get("params", {}),
-                             value.get("initial"))
+                raise InputError(
+                    f"unknown key {sorted(unknown)[0]!r} (expected structure, params, initial)"
+                )
+            return structure(value["structure"], value.get("params", {}), value.get("initial"))
         if isinstance(value, tuple) and len(value) in (2, 3):
             return structure(*value)
     except KeyError:
         raise InputError("needs a structure", key=key) from None
     except InputError as err:
         raise err.located(key_prefix=key) from None
-    raise InputTypeError("must be a Structure, a (structure, params) pair or a mapping with "
-                         f"structure and params, got {type(value).__name__}", key=key)
+    raise InputTypeError(
+        "must be a Structure, a (structure, params) pair or a mapping with "
+        f"structure and params, got {type(value).__name__}",
+        key=key,
+    )
 
 
 def _spec_arg(value: Any, i: int) -> Spec:
@@ -336,20 +376,29 @@ def _spec_arg(value: Any, i: int) -> Spec:
         raise InputError(f"invalid spec arguments: {err}") from None
     except InputError as err:
         raise err.located(key_prefix=f"specs[{i}]") from None
-    raise InputTypeError(f"must be a Spec or a mapping, got {type(value).__name__}",
-                         key=f"specs[{i}]")
+    raise InputTypeError(
+        f"must be a Spec or a mapping, got {type(value).__name__}", key=f"specs[{i}]"
+    )
 
 
 # -- in: problems --------------------------------------------------------------------------
 
 
-def make_problem(name: str, plants: Any, design_frequencies: Sequence[float],
-                 specs: Sequence[Spec | Mapping[str, Any]], *, controller: Any = None,
-                 prefilter: Any = None, eso: EsoSetup | Mapping[str, Any] | None = None,
-                 objective: str = "min_hf_gain",
-                 check: CheckOptions | Mapping[str, Any] | None = None,
-                 solver: SolverOptions | Mapping[str, Any] | None = None,
-                 description: str = "", phase_step: float = 1.0) -> Problem:
+def make_problem(
+    name: str,
+    plants: Any,
+    design_frequencies: Sequence[float],
+    specs: Sequence[Spec | Mapping[str, Any]],
+    *,
+    controller: Any = None,
+    prefilter: Any = None,
+    eso: EsoSetup | Mapping[str, Any] | None = None,
+    objective: str = "min_hf_gain",
+    check: CheckOptions | Mapping[str, Any] | None = None,
+    solver: SolverOptions | Mapping[str, Any] | None = None,
+    description: str = "",
+    phase_step: float = 1.0,
+) -> Problem:
     """A validated :class:`~qftsynth.problem.Problem` from Python objects.
 
     The counterpart of a problem file: the result synthesises and checks exactly like the
@@ -389,15 +438,20 @@ def make_problem(name: str, plants: Any, design_frequencies: Sequence[float],
     """
     ps = plant_set(plants)
     if isinstance(design_frequencies, (str, bytes)) or not isinstance(
-            design_frequencies, (Sequence, np.ndarray)):
-        raise InputTypeError("must be a sequence of frequencies in rad/s",
-                             key="design_frequencies")
+        design_frequencies, (Sequence, np.ndarray)
+    ):
+        raise InputTypeError("must be a sequence of frequencies in rad/s", key="design_frequencies")
     freqs = []
     for i, v in enumerate(design_frequencies):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(float(v)) or float(v) <= 0:
-            raise InputError(f"must be a finite positive number, got {v!r}",
-                             key=f"design_frequencies[{i}]")
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float, np.integer, np.floating))
+            or not math.isfinite(float(v))
+            or float(v) <= 0
+        ):
+            raise InputError(
+                f"must be a finite positive number, got {v!r}", key=f"design_frequencies[{i}]"
+            )
         freqs.append(float(v))
     if len(set(freqs)) != len(freqs):
         raise InputError("repeated frequency", key="design_frequencies")
@@ -411,8 +465,11 @@ def make_problem(name: str, plants: Any, design_frequencies: Sequence[float],
         raw = dict(check or {})
         unknown = set(raw) - {"min", "max", "points", "plants", "seed", "refine"}
         if unknown:
-            raise InputError(f"unknown key {sorted(unknown)[0]!r} (expected min, max, points, "
-                             "plants, seed, refine)", key="check")
+            raise InputError(
+                f"unknown key {sorted(unknown)[0]!r} (expected min, max, points, "
+                "plants, seed, refine)",
+                key="check",
+            )
         grid = {k: raw[k] for k in ("min", "max", "points") if k in raw}
         opts = {k: raw[k] for k in ("plants", "seed", "refine") if k in raw}
         try:
@@ -435,12 +492,20 @@ def make_problem(name: str, plants: Any, design_frequencies: Sequence[float],
             raise InputError("missing required key", key=f"eso.{err.args[0]}") from None
         except InputError as err:
             raise err.located(key_prefix="eso") from None
-    return Problem(name=name, description=description, plant=ps,
-                   design_frequencies=tuple(freqs), specs=spec_objs,
-                   controller=_structure_arg(controller, "controller"),
-                   prefilter=_structure_arg(prefilter, "prefilter"), objective=objective,
-                   solver=solver_opts, check=check_opts, eso=eso_setup,
-                   phase_step=phase_step)
+    return Problem(
+        name=name,
+        description=description,
+        plant=ps,
+        design_frequencies=tuple(freqs),
+        specs=spec_objs,
+        controller=_structure_arg(controller, "controller"),
+        prefilter=_structure_arg(prefilter, "prefilter"),
+        objective=objective,
+        solver=solver_opts,
+        check=check_opts,
+        eso=eso_setup,
+        phase_step=phase_step,
+    )
 
 
 def _check_key(err: InputError) -> InputError:
@@ -453,8 +518,11 @@ def _eso_mapping(raw: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(raw)
     ff = out.get("feedforward")
     if isinstance(ff, Structure):
-        out["feedforward"] = {"structure": ff.expression.text, "params": {
-            k: list(v) for k, v in ff.ranges.items()}, "initial": dict(ff.initial)}
+        out["feedforward"] = {
+            "structure": ff.expression.text,
+            "params": {k: list(v) for k, v in ff.ranges.items()},
+            "initial": dict(ff.initial),
+        }
     elif isinstance(ff, tuple):
         out["feedforward"] = {"structure": ff[0], "params": ff[1]}
     specs = out.get("spec", [])

@@ -28,14 +28,21 @@ class Executor:
     scheduler: str | None = None
 
     def __post_init__(self):
-        if not isinstance(self.workers, int) or isinstance(self.workers, bool) \
-                or not 1 <= self.workers <= 256:
-            raise InputError(f"workers must be an integer from 1 to 256, got {self.workers!r}",
-                             key="workers")
+        if (
+            not isinstance(self.workers, int)
+            or isinstance(self.workers, bool)
+            or not 1 <= self.workers <= 256
+        ):
+            raise InputError(
+                f"workers must be an integer from 1 to 256, got {self.workers!r}", key="workers"
+            )
         if self.scheduler is not None and not str(self.scheduler).startswith(
-                ("tcp://", "tls://", "inproc://", "ucx://")):
-            raise InputError(f"scheduler must be an address like tcp://host:8786, got "
-                             f"{self.scheduler!r}", key="scheduler")
+            ("tcp://", "tls://", "inproc://", "ucx://")
+        ):
+            raise InputError(
+                f"scheduler must be an address like tcp://host:8786, got {self.scheduler!r}",
+                key="scheduler",
+            )
 
     @property
     def is_serial(self) -> bool:
@@ -45,8 +52,7 @@ class Executor:
 SERIAL = Executor()
 
 
-def parallel_map(fn: Callable[[T], R], items: Iterable[T], executor: Executor = SERIAL
-                 ) -> list[R]:
+def parallel_map(fn: Callable[[T], R], items: Iterable[T], executor: Executor = SERIAL) -> list[R]:
     """``[fn(x) for x in items]``, possibly in parallel, in the order of ``items``.
 
     ``fn`` must be picklable (a module-level function or a ``functools.partial`` of one) when
@@ -61,17 +67,22 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], executor: Executor = 
         try:
             from dask.distributed import Client
         except ImportError:
-            raise InputError("a dask scheduler needs the 'cluster' extra: "
-                             "pip install 'qftsynth[cluster]'", key="scheduler") from None
-        with Client(executor.scheduler, timeout=30) as client, \
-                joblib.parallel_config(backend="dask", wait_for_workers_timeout=60):
+            raise InputError(
+                "a dask scheduler needs the 'cluster' extra: pip install 'qftsynth[cluster]'",
+                key="scheduler",
+            ) from None
+        with (
+            Client(executor.scheduler, timeout=30) as client,
+            joblib.parallel_config(backend="dask", wait_for_workers_timeout=60),
+        ):
             del client
             return list(joblib.Parallel()(joblib.delayed(fn)(x) for x in items))
     return list(parallel_imap(fn, items, executor))
 
 
-def parallel_imap(fn: Callable[[T], R], items: Iterable[T], executor: Executor = SERIAL
-                  ) -> Iterator[R]:
+def parallel_imap(
+    fn: Callable[[T], R], items: Iterable[T], executor: Executor = SERIAL
+) -> Iterator[R]:
     """:func:`parallel_map` as an iterator: the results in the order of ``items``, each as
     soon as it and those before it are done.
 
@@ -92,10 +103,10 @@ def parallel_imap(fn: Callable[[T], R], items: Iterable[T], executor: Executor =
     # the workers' numerical libraries get this process's thread count (loky would give
     # them cores/workers): a BLAS with another number of threads sums in another order, and
     # on a hard synthesis those last bits can lead to another design
-    with joblib.parallel_config(backend="loky", n_jobs=executor.workers,
-                                inner_max_num_threads=_own_threads()):
-        yield from joblib.Parallel(return_as="generator")(joblib.delayed(fn)(x)
-                                                           for x in items)
+    with joblib.parallel_config(
+        backend="loky", n_jobs=executor.workers, inner_max_num_threads=_own_threads()
+    ):
+        yield from joblib.Parallel(return_as="generator")(joblib.delayed(fn)(x) for x in items)
 
 
 #: the variables that fix the thread count of OpenMP, OpenBLAS and MKL, as loky sets them
@@ -113,7 +124,7 @@ def _own_threads() -> int:
             return int(value)
     try:
         return len(os.sched_getaffinity(0))
-    except AttributeError:          # not on Linux
+    except AttributeError:  # not on Linux
         return os.cpu_count() or 1
 
 

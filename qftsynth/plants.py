@@ -46,8 +46,15 @@ from ._validate import csv_number, did_you_mean, finite_number, unused_name_hint
 from .errors import InputError
 from .expr import Expression, parse_expression
 
-__all__ = ["PlantSet", "RationalModel", "Interval", "MAX_MEMBERS", "DESIGN_BUDGET",
-           "DEFAULT_SAMPLES", "default_axis_samples"]
+__all__ = [
+    "PlantSet",
+    "RationalModel",
+    "Interval",
+    "MAX_MEMBERS",
+    "DESIGN_BUDGET",
+    "DEFAULT_SAMPLES",
+    "default_axis_samples",
+]
 
 MAX_MEMBERS = 200_000
 """Largest parameter grid accepted (members)."""
@@ -115,12 +122,14 @@ def _lti_to_rational(sys, dt: float | None = None) -> tuple[RationalModel, objec
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise InputError(f"plant models must be SISO, got {sys.noutputs}x{sys.ninputs}")
     if dt is None and not sys.isctime():
-        raise InputError("plant models must be continuous-time (a discrete model needs the "
-                         "plant's dt)")
-    if dt is not None and (sys.isctime() or sys.dt is True
-                           or abs(float(sys.dt) - dt) > 1e-9 * dt):
-        raise InputError(f"a discrete plant with dt = {dt:g} s needs discrete models with "
-                         f"that sample time, got dt = {sys.dt}")
+        raise InputError(
+            "plant models must be continuous-time (a discrete model needs the plant's dt)"
+        )
+    if dt is not None and (sys.isctime() or sys.dt is True or abs(float(sys.dt) - dt) > 1e-9 * dt):
+        raise InputError(
+            f"a discrete plant with dt = {dt:g} s needs discrete models with "
+            f"that sample time, got dt = {sys.dt}"
+        )
     tf = control.tf(sys)
     num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
     den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
@@ -136,12 +145,10 @@ def _discrete_dt(dt) -> float | None:
         return None
     if isinstance(dt, (np.integer, np.floating)):
         dt = float(dt)
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) \
-            or dt <= 0:
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
         raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
     if dt > 1e4 or dt < 1e-9:
-        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
-                         key="dt")
+        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)", key="dt")
     return float(dt)
 
 
@@ -150,9 +157,15 @@ def _z_expression(expr: str | Expression, dt: float | None, key: str) -> Express
     variable = "s" if dt is None else "z"
     if isinstance(expr, Expression):
         if expr.variable != variable:
-            raise InputError(f"is an expression in {expr.variable}; "
-                             + ("a plant given in z needs dt" if dt is None else
-                                f"a plant with dt = {dt:g} s is written in z"), key=key)
+            raise InputError(
+                f"is an expression in {expr.variable}; "
+                + (
+                    "a plant given in z needs dt"
+                    if dt is None
+                    else f"a plant with dt = {dt:g} s is written in z"
+                ),
+                key=key,
+            )
         return expr
     try:
         return parse_expression(expr, variable=variable)
@@ -160,8 +173,9 @@ def _z_expression(expr: str | Expression, dt: float | None, key: str) -> Express
         raise err.located(key_prefix=key) from None
 
 
-def default_axis_samples(n_free: int, *, top: int = DEFAULT_SAMPLES,
-                         budget: int = DESIGN_BUDGET) -> int:
+def default_axis_samples(
+    n_free: int, *, top: int = DEFAULT_SAMPLES, budget: int = DESIGN_BUDGET
+) -> int:
     """Per-axis grid points of the default design sample over ``n_free`` interval parameters.
 
     The largest count ``p <= top`` whose full grid ``p**n_free`` has at most ``budget``
@@ -190,22 +204,26 @@ def default_axis_samples(n_free: int, *, top: int = DEFAULT_SAMPLES,
     """
     per = max(2, int(top))
     # a grid of p points per axis has p**n members: step down until it fits, vertices last
-    while per > 2 and per ** n_free > budget:
+    while per > 2 and per**n_free > budget:
         per -= 1
     return per
 
 
-def _design_samples(intervals: Mapping[str, Interval], samples: int | None, top: int
-                    ) -> tuple[int, int]:
+def _design_samples(
+    intervals: Mapping[str, Interval], samples: int | None, top: int
+) -> tuple[int, int]:
     """``(design, basis)`` per-axis counts: the design grid's and the one the checker's
     resample derives from.  An explicit ``samples`` is both; without one the design grid is
     :func:`default_axis_samples` and the checker keeps ``top``, today's default."""
     if samples is not None:
         return int(samples), int(samples)
     n_free = sum(1 for lo, hi in intervals.values() if lo < hi)
-    if 2 ** n_free > MAX_MEMBERS:
-        raise InputError(f"{n_free} interval parameters have {2 ** n_free} vertices "
-                         f"(limit {MAX_MEMBERS}); fix some parameters", key="params")
+    if 2**n_free > MAX_MEMBERS:
+        raise InputError(
+            f"{n_free} interval parameters have {2**n_free} vertices "
+            f"(limit {MAX_MEMBERS}); fix some parameters",
+            key="params",
+        )
     return default_axis_samples(n_free, top=top), int(top)
 
 
@@ -240,11 +258,17 @@ class PlantSet:
     # -- constructors -----------------------------------------------------------------------
 
     @classmethod
-    def from_expression(cls, expr: str | Expression,
-                        params: Mapping[str, float | Sequence[float]],
-                        nominal: Mapping[str, float] | None = None, *,
-                        samples: int | None = None, random: int = 0,
-                        seed: int = 0, dt: float | None = None) -> PlantSet:
+    def from_expression(
+        cls,
+        expr: str | Expression,
+        params: Mapping[str, float | Sequence[float]],
+        nominal: Mapping[str, float] | None = None,
+        *,
+        samples: int | None = None,
+        random: int = 0,
+        seed: int = 0,
+        dt: float | None = None,
+    ) -> PlantSet:
         """Sample an expression whose parameters are numbers or intervals ``[lo, hi]``.
 
         The sample is the grid of ``samples`` points per interval parameter (which contains
@@ -272,15 +296,14 @@ class PlantSet:
             with sample time ``dt`` (no ZOH is applied to it; :attr:`sampling` is set).
         """
         dt = _discrete_dt(dt)
-        e = _z_expression(expr, dt, "expr") if dt is not None or isinstance(expr, str) \
-            else expr
+        e = _z_expression(expr, dt, "expr") if dt is not None or isinstance(expr, str) else expr
         if isinstance(e, Expression) and e.variable == "z" and dt is None:
-            raise InputError("is an expression in z: a plant given in z needs its sample "
-                             "time dt", key="expr")
+            raise InputError(
+                "is an expression in z: a plant given in z needs its sample time dt", key="expr"
+            )
         fixed, intervals = _split_params(e, params)
         if samples is not None and samples < 2 and intervals:
-            raise InputError("samples must be >= 2 so that every vertex is included",
-                             key="samples")
+            raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
         nom = _nominal(fixed, intervals, nominal)
         _check_box_defined(e, fixed, intervals, nom)
         per, basis = _design_samples(intervals, samples, DEFAULT_SAMPLES)
@@ -293,20 +316,46 @@ class PlantSet:
         return out
 
     @classmethod
-    def _parametric(cls, e: Expression, fixed: dict, intervals: dict, names: list[str],
-                    pts: np.ndarray, nom: dict, samples: int = 5) -> PlantSet:
+    def _parametric(
+        cls,
+        e: Expression,
+        fixed: dict,
+        intervals: dict,
+        names: list[str],
+        pts: np.ndarray,
+        nom: dict,
+        samples: int = 5,
+    ) -> PlantSet:
         # ``samples`` is the per-axis count the checker's resample derives from, which is not
         # the design grid's when the default chose a coarser one (_design_samples)
-        labels = [", ".join(f"{n}={v:.6g}" for n, v in zip(names, row, strict=True)) or "nominal"
-                  for row in pts]
-        return cls(kind="parametric", labels=labels, nominal_index=0,
-                   source={"expr": e, "fixed": fixed, "intervals": intervals, "names": names,
-                           "points": pts, "nominal": nom, "samples": samples})
+        labels = [
+            ", ".join(f"{n}={v:.6g}" for n, v in zip(names, row, strict=True)) or "nominal"
+            for row in pts
+        ]
+        return cls(
+            kind="parametric",
+            labels=labels,
+            nominal_index=0,
+            source={
+                "expr": e,
+                "fixed": fixed,
+                "intervals": intervals,
+                "names": names,
+                "points": pts,
+                "nominal": nom,
+                "samples": samples,
+            },
+        )
 
     @classmethod
-    def from_models(cls, models: Sequence[str | Expression | object], *,
-                    names: Sequence[str] | None = None, nominal: int = 0,
-                    dt: float | None = None) -> PlantSet:
+    def from_models(
+        cls,
+        models: Sequence[str | Expression | object],
+        *,
+        names: Sequence[str] | None = None,
+        nominal: int = 0,
+        dt: float | None = None,
+    ) -> PlantSet:
         """A finite set of models: expressions in ``s`` or python-control SISO LTI objects.
 
         With ``dt`` the models are given in discrete time, all with that sample time:
@@ -323,8 +372,9 @@ class PlantSet:
                 if isinstance(m, (str, Expression)):
                     e = _z_expression(m, dt, "") if dt is not None or isinstance(m, str) else m
                     if e.variable == "z" and dt is None:
-                        raise InputError("is an expression in z: a plant given in z needs its "
-                                         "sample time dt")
+                        raise InputError(
+                            "is an expression in z: a plant given in z needs its sample time dt"
+                        )
                     if e.parameters:
                         raise InputError(f"model has free parameters {', '.join(e.parameters)}")
                     rationals.append(_expression_model(e, {}, dt))
@@ -335,23 +385,31 @@ class PlantSet:
             except InputError as err:
                 raise err.located(key_prefix=f"models[{i}]") from None
         if not 0 <= nominal < len(models):
-            raise InputError(f"nominal index {nominal} outside 0..{len(models) - 1}",
-                             key="nominal")
+            raise InputError(f"nominal index {nominal} outside 0..{len(models) - 1}", key="nominal")
         labels = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
         if len(labels) != len(models):
             raise InputError("names and models differ in length", key="names")
-        out = cls(kind="models", labels=labels, nominal_index=nominal,
-                  source={"rationals": rationals, "exprs": exprs})
+        out = cls(
+            kind="models",
+            labels=labels,
+            nominal_index=nominal,
+            source={"rationals": rationals, "exprs": exprs},
+        )
         if dt is not None:
             out._source.update(_born_sampled(dt))
         return out
 
     @classmethod
-    def from_family(cls, family: Callable[..., object],
-                    params: Mapping[str, float | Sequence[float]],
-                    nominal: Mapping[str, float] | None = None, *,
-                    samples: int | None = None, random: int = 0,
-                    seed: int = 0) -> PlantSet:
+    def from_family(
+        cls,
+        family: Callable[..., object],
+        params: Mapping[str, float | Sequence[float]],
+        nominal: Mapping[str, float] | None = None,
+        *,
+        samples: int | None = None,
+        random: int = 0,
+        seed: int = 0,
+    ) -> PlantSet:
         """A family given as a function of named parameters, e.g. ``lambda k, a: control.tf(...)``.
 
         The function is sampled like an expression (:meth:`from_expression`): the nominal,
@@ -383,8 +441,7 @@ class PlantSet:
         # gets the same members in the same order
         fixed, intervals = _split_named(sorted(params), params)
         if samples is not None and samples < 2 and intervals:
-            raise InputError("samples must be >= 2 so that every vertex is included",
-                             key="samples")
+            raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
         nom = _nominal(fixed, intervals, nominal)
         per, basis = _design_samples(intervals, samples, FAMILY_SAMPLES)
         names, pts = _box_points(intervals, nom, per, random, seed)
@@ -396,20 +453,34 @@ class PlantSet:
             try:
                 model = family(**values)
             except Exception as exc:  # a user function: report where it failed, not a trace
-                raise InputError(f"the family raised {type(exc).__name__}: {exc} at {label}",
-                                 key="family") from exc
+                raise InputError(
+                    f"the family raised {type(exc).__name__}: {exc} at {label}", key="family"
+                ) from exc
             try:
                 rationals.append(_as_member(model))
             except InputError as err:
                 raise err.located(key_prefix=f"family({label})") from None
             labels.append(label)
-        return cls(kind="models", labels=labels, nominal_index=0,
-                   source={"rationals": rationals, "exprs": [None] * len(rationals),
-                           "family": (family, fixed, intervals, nom, basis)})
+        return cls(
+            kind="models",
+            labels=labels,
+            nominal_index=0,
+            source={
+                "rationals": rationals,
+                "exprs": [None] * len(rationals),
+                "family": (family, fixed, intervals, nom, basis),
+            },
+        )
 
     @classmethod
-    def from_frd(cls, omega: Sequence[float], responses: np.ndarray, *,
-                 names: Sequence[str] | None = None, nominal: int = 0) -> PlantSet:
+    def from_frd(
+        cls,
+        omega: Sequence[float],
+        responses: np.ndarray,
+        *,
+        names: Sequence[str] | None = None,
+        nominal: int = 0,
+    ) -> PlantSet:
         """Measured frequency responses ``responses[i, k]`` of plant ``i`` at ``omega[k]``.
 
         Between measured frequencies the response is interpolated linearly in log-magnitude and
@@ -421,25 +492,34 @@ class PlantSet:
         if w.ndim != 1 or w.size < 2:
             raise InputError("frd needs at least two frequencies", key="frd")
         if not np.all(np.isfinite(w)) or np.any(w <= 0) or np.any(np.diff(w) <= 0):
-            raise InputError("frd frequencies must be finite, positive and increasing",
-                             key="frd")
+            raise InputError("frd frequencies must be finite, positive and increasing", key="frd")
         if r.shape[1] != w.size:
-            raise InputError(f"frd responses have {r.shape[1]} columns for {w.size} "
-                             "frequencies", key="frd")
+            raise InputError(
+                f"frd responses have {r.shape[1]} columns for {w.size} frequencies", key="frd"
+            )
         if not np.all(np.isfinite(r)) or np.any(r == 0):
             raise InputError("frd responses must be finite and non-zero", key="frd")
         if not 0 <= nominal < r.shape[0]:
-            raise InputError(f"nominal index {nominal} outside 0..{r.shape[0] - 1}",
-                             key="nominal")
+            raise InputError(f"nominal index {nominal} outside 0..{r.shape[0] - 1}", key="nominal")
         labels = list(names) if names is not None else [f"measured {i}" for i in range(len(r))]
         logmag = np.log(np.abs(r))
         phase = np.unwrap(np.angle(r), axis=1)
-        return cls(kind="frd", labels=labels, nominal_index=nominal,
-                   source={"omega": w, "logmag": logmag, "phase": phase})
+        return cls(
+            kind="frd",
+            labels=labels,
+            nominal_index=nominal,
+            source={"omega": w, "logmag": logmag, "phase": phase},
+        )
 
     @classmethod
-    def from_csv(cls, path: str | Path, *, nominal: int = 0, omega: str | None = None,
-                 ignore: Sequence[str] | None = None) -> PlantSet:
+    def from_csv(
+        cls,
+        path: str | Path,
+        *,
+        nominal: int = 0,
+        omega: str | None = None,
+        ignore: Sequence[str] | None = None,
+    ) -> PlantSet:
         """Read measured data from a CSV file (``#`` lines are comments, ``omega`` in rad/s).
 
         Two layouts.  Without ``omega`` and ``ignore``: a header row, then
@@ -475,9 +555,12 @@ class PlantSet:
         except (OSError, UnicodeDecodeError) as err:
             raise InputError(f"cannot read: {err}", file=str(path)) from None
         # keep the file's line numbers for the messages
-        rows = [(n, row) for n, line in enumerate(text.splitlines(), start=1)
-                if line.strip() and not line.lstrip().startswith("#")
-                for row in csv.reader([line])]
+        rows = [
+            (n, row)
+            for n, line in enumerate(text.splitlines(), start=1)
+            if line.strip() and not line.lstrip().startswith("#")
+            for row in csv.reader([line])
+        ]
         if len(rows) < 3:
             raise InputError("needs a header row and at least two data rows", file=str(path))
         (_, header), data = rows[0], rows[1:]
@@ -486,12 +569,16 @@ class PlantSet:
         try:
             if omega is None and ignore is None:
                 if width < 3 or (width - 1) % 2:
-                    raise InputError(f"{width} columns: columns must be omega then real/imag "
-                                     f"pairs per plant ({width - 1} after omega, not pairs)",
-                                     key="header")
+                    raise InputError(
+                        f"{width} columns: columns must be omega then real/imag "
+                        f"pairs per plant ({width - 1} after omega, not pairs)",
+                        key="header",
+                    )
                 w_col, pairs = 0, [(j, j + 1) for j in range(1, width, 2)]
-                names = [h.removesuffix("_re").removesuffix(".re") or f"measured {j}"
-                         for j, h in enumerate(header[1::2])]
+                names = [
+                    h.removesuffix("_re").removesuffix(".re") or f"measured {j}"
+                    for j, h in enumerate(header[1::2])
+                ]
             else:
                 w_col, pairs, names = _named_frd_columns(header, omega, list(ignore or ()))
         except InputError as err:
@@ -502,8 +589,11 @@ class PlantSet:
         values = np.full((len(data), width), np.nan)
         for i, (line, row) in enumerate(data):
             if len(row) != width:
-                raise InputError(f"row has {len(row)} columns, header has {width}",
-                                 file=str(path), key=f"line {line}")
+                raise InputError(
+                    f"row has {len(row)} columns, header has {width}",
+                    file=str(path),
+                    key=f"line {line}",
+                )
             try:
                 values[i, used] = [csv_number(row[j], j, header) for j in used]
             except InputError as err:
@@ -512,13 +602,17 @@ class PlantSet:
         w = values[:, w_col]
         for i in range(len(data)):
             if not w[i] > 0:
-                raise InputError(f"frequency {w[i]:g} is not positive", file=str(path),
-                                 key=f"line {data[i][0]}")
+                raise InputError(
+                    f"frequency {w[i]:g} is not positive", file=str(path), key=f"line {data[i][0]}"
+                )
             if i and not w[i] > w[i - 1]:
-                raise InputError(f"frequency {w[i]:g} does not exceed the previous one "
-                                 f"{w[i - 1]:g} (frequencies must strictly increase; "
-                                 "duplicates are refused)", file=str(path),
-                                 key=f"line {data[i][0]}")
+                raise InputError(
+                    f"frequency {w[i]:g} does not exceed the previous one "
+                    f"{w[i - 1]:g} (frequencies must strictly increase; "
+                    "duplicates are refused)",
+                    file=str(path),
+                    key=f"line {data[i][0]}",
+                )
         resp = np.array([values[:, a] + 1j * values[:, b] for a, b in pairs])
         try:
             return cls.from_frd(w, resp, names=names, nominal=nominal)
@@ -526,9 +620,14 @@ class PlantSet:
             raise err.located(file=str(path)) from None
 
     @classmethod
-    def from_disk(cls, nominal: str | Expression | object, weight: str | Expression | object,
-                  kind: Literal["multiplicative", "additive"] = "multiplicative", *,
-                  points: int = 24) -> PlantSet:
+    def from_disk(
+        cls,
+        nominal: str | Expression | object,
+        weight: str | Expression | object,
+        kind: Literal["multiplicative", "additive"] = "multiplicative",
+        *,
+        points: int = 24,
+    ) -> PlantSet:
         """Nominal ``P0`` with disk uncertainty ``|Δ| <= 1`` weighted by ``W`` (eq. 3.8).
 
         Members are ``P0*(1 + W*exp(j*θ_k))`` (multiplicative) or ``P0 + W*exp(j*θ_k)``
@@ -545,12 +644,18 @@ class PlantSet:
         w = _as_model(weight, "uncertainty.weight")
         theta = 2 * np.pi * np.arange(points) / points
         labels = ["nominal"] + [f"disk θ={np.degrees(t):.0f}°" for t in theta]
-        return cls(kind="disk", labels=labels, nominal_index=0,
-                   source={"p0": p0, "w": w, "mode": kind, "theta": theta})
+        return cls(
+            kind="disk",
+            labels=labels,
+            nominal_index=0,
+            source={"p0": p0, "w": w, "mode": kind, "theta": theta},
+        )
 
-    def with_member_disks(self, weight: str | Expression | object,
-                          kind: Literal["multiplicative", "additive"] = "multiplicative"
-                          ) -> PlantSet:
+    def with_member_disks(
+        self,
+        weight: str | Expression | object,
+        kind: Literal["multiplicative", "additive"] = "multiplicative",
+    ) -> PlantSet:
         """The same family with a disk ``|Δ| <= 1`` around every member (eq. 3.8 per member).
 
         Member ``P_i`` becomes the set ``P_i*(1 + W*Δ)`` (multiplicative) or ``P_i + W*Δ``
@@ -560,16 +665,22 @@ class PlantSet:
         around each member.  Parametric families and model lists only.
         """
         if self.kind not in ("parametric", "models"):
-            raise InputError("disks around members need a parametric family or a model list",
-                             key="uncertainty")
+            raise InputError(
+                "disks around members need a parametric family or a model list", key="uncertainty"
+            )
         if self.discrete_dt is not None:
-            raise InputError("disk uncertainty is not supported with a plant given in z (dt)",
-                             key="uncertainty")
+            raise InputError(
+                "disk uncertainty is not supported with a plant given in z (dt)", key="uncertainty"
+            )
         if kind not in ("multiplicative", "additive"):
             raise InputError(f"unknown uncertainty kind {kind!r}", key="uncertainty.kind")
         w = _as_model(weight, "uncertainty.weight")
-        return PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
-                        source={**self._source, "member_disk": (w, kind)})
+        return PlantSet(
+            kind=self.kind,
+            labels=self.labels,
+            nominal_index=self.nominal_index,
+            source={**self._source, "member_disk": (w, kind)},
+        )
 
     @property
     def member_disk(self) -> tuple[RationalModel, str] | None:
@@ -583,8 +694,11 @@ class PlantSet:
         assert self.member_disk is not None, "disk_radius needs disks around the members"
         w, mode = self.member_disk
         W = np.abs(_model_response(w, np.asarray(omega, dtype=float)))
-        return np.abs(centers) * W[None, :] if mode == "multiplicative" else \
-            np.broadcast_to(W[None, :], np.shape(centers)).copy()
+        return (
+            np.abs(centers) * W[None, :]
+            if mode == "multiplicative"
+            else np.broadcast_to(W[None, :], np.shape(centers)).copy()
+        )
 
     # -- queries ----------------------------------------------------------------------------
 
@@ -660,8 +774,9 @@ class PlantSet:
             return len(self._source["rationals"])
         return None
 
-    def response(self, omega: Sequence[float] | np.ndarray,
-                 members: slice | np.ndarray | None = None) -> np.ndarray:
+    def response(
+        self, omega: Sequence[float] | np.ndarray, members: slice | np.ndarray | None = None
+    ) -> np.ndarray:
         """Templates: the response of every member at ``s = j*omega``.
 
         Returns
@@ -677,7 +792,7 @@ class PlantSet:
             pts = src["points"][sel]
             env = dict(src["fixed"])
             for j, n in enumerate(src["names"]):
-                env[n] = pts[:, j:j + 1]
+                env[n] = pts[:, j : j + 1]
             out = src["expr"].frequency_response(w, env)
             return np.broadcast_to(out, (pts.shape[0], w.size)).copy()
         if self.kind == "models":
@@ -685,8 +800,11 @@ class PlantSet:
             rows = []
             for i in idx:
                 e = src["exprs"][i]
-                rows.append(e.frequency_response(w) if e is not None
-                            else _ss_or_tf_response(src["rationals"][i], w))
+                rows.append(
+                    e.frequency_response(w)
+                    if e is not None
+                    else _ss_or_tf_response(src["rationals"][i], w)
+                )
             return np.array(rows).reshape(len(idx), w.size)
         if self.kind == "frd":
             return self._frd_interp(w)[sel]
@@ -708,8 +826,10 @@ class PlantSet:
         if self.kind == "parametric" and "sampling" not in self._source:
             src = self._source
             points = src["points"][np.asarray(idx, dtype=int)]
-            return [RationalModel(num, den, delay, dt=src.get("discrete_dt"))
-                    for num, den, delay in _member_coefficients(src, points)]
+            return [
+                RationalModel(num, den, delay, dt=src.get("discrete_dt"))
+                for num, den, delay in _member_coefficients(src, points)
+            ]
         models = self.rational_models()
         return [models[i] for i in idx]
 
@@ -725,18 +845,26 @@ class PlantSet:
             # the computational delay is a delay of whole samples in front of the plant: the
             # ZOH-sampled member times z^-k, which the checker's discrete closed loop builds
             extra = src["sampling"].compute_delay * src["sampling"].dt
-            base = PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
-                            source={k: v for k, v in src.items() if k != "sampling"})
-            return [RationalModel(m.num, m.den, m.delay + extra, m.ss, m.dt)
-                    for m in base.rational_models()]
+            base = PlantSet(
+                kind=self.kind,
+                labels=self.labels,
+                nominal_index=self.nominal_index,
+                source={k: v for k, v in src.items() if k != "sampling"},
+            )
+            return [
+                RationalModel(m.num, m.den, m.delay + extra, m.ss, m.dt)
+                for m in base.rational_models()
+            ]
         if self.kind == "models":
             return list(src["rationals"])
         if self.kind == "parametric":
             points = src["points"]
-            return [_expression_model(src["expr"], _point_env(src, row), src.get("discrete_dt"),
-                                      coefficients)
-                    for row, coefficients in zip(points, _member_coefficients(src, points),
-                                                 strict=True)]
+            return [
+                _expression_model(
+                    src["expr"], _point_env(src, row), src.get("discrete_dt"), coefficients
+                )
+                for row, coefficients in zip(points, _member_coefficients(src, points), strict=True)
+            ]
         raise InputError(f"a {self.kind} plant set has no rational members")
 
     def parameter_values(self) -> tuple[tuple[str, ...], np.ndarray] | None:
@@ -772,8 +900,9 @@ class PlantSet:
             return p0 if isinstance(p0, RationalModel) else None
         return None
 
-    def resample(self, *, random: int, seed: int, samples: int | None = None,
-                 disk_points: int = 72) -> PlantSet:
+    def resample(
+        self, *, random: int, seed: int, samples: int | None = None, disk_points: int = 72
+    ) -> PlantSet:
         """A denser sample of the same family, for the independent checker.
 
         Parametric sets get every vertex, a grid of ``samples`` points per parameter (default
@@ -783,57 +912,70 @@ class PlantSet:
         """
         key = ("resample", int(random), int(seed), samples, int(disk_points))
         if key not in self._memo:
-            out = self._resample(random=random, seed=seed, samples=samples,
-                                 disk_points=disk_points)
+            out = self._resample(random=random, seed=seed, samples=samples, disk_points=disk_points)
             if self.sampling is not None and out.sampling != self.sampling:
                 # a plant given in z is born sampled without the computational delay
                 out = out.sampled(self.sampling)
             self._memo[key] = out
         return self._memo[key]
 
-    def _resample(self, *, random: int, seed: int, samples: int | None,
-                  disk_points: int) -> PlantSet:
+    def _resample(
+        self, *, random: int, seed: int, samples: int | None, disk_points: int
+    ) -> PlantSet:
         src = self._source
         if "resampler" in src:
             # a derived set (the w-plane set of a sampled-data problem) re-draws its source
-            return src["resampler"](random=random, seed=seed, samples=samples,
-                                    disk_points=disk_points)
+            return src["resampler"](
+                random=random, seed=seed, samples=samples, disk_points=disk_points
+            )
         if self.kind == "parametric":
             n_free = sum(1 for lo, hi in src["intervals"].values() if lo < hi)
             per = samples or max(5, src.get("samples", 5))
-            while per > 2 and per ** n_free > MAX_MEMBERS // 10:
+            while per > 2 and per**n_free > MAX_MEMBERS // 10:
                 per -= 1
-            if 2 ** n_free > MAX_MEMBERS // 10:
-                raise InputError(f"{n_free} interval parameters have too many vertices to "
-                                 "check exhaustively")
-            out = PlantSet.from_expression(src["expr"], {**src["fixed"], **src["intervals"]},
-                                           src["nominal"], samples=per,
-                                           random=random, seed=seed,
-                                           dt=src.get("discrete_dt"))
+            if 2**n_free > MAX_MEMBERS // 10:
+                raise InputError(
+                    f"{n_free} interval parameters have too many vertices to check exhaustively"
+                )
+            out = PlantSet.from_expression(
+                src["expr"],
+                {**src["fixed"], **src["intervals"]},
+                src["nominal"],
+                samples=per,
+                random=random,
+                seed=seed,
+                dt=src.get("discrete_dt"),
+            )
             out = out._members(_first_occurrences(out._source["points"]))
             if self.member_disk is not None:
-                out = PlantSet(kind=out.kind, labels=out.labels,
-                               nominal_index=out.nominal_index,
-                               source={**out._source, "member_disk": self.member_disk})
+                out = PlantSet(
+                    kind=out.kind,
+                    labels=out.labels,
+                    nominal_index=out.nominal_index,
+                    source={**out._source, "member_disk": self.member_disk},
+                )
             return out
         if self.kind == "disk":
             theta = 2 * np.pi * (np.arange(disk_points) + 0.5) / disk_points
             labels = ["nominal"] + [f"disk θ={np.degrees(t):.1f}°" for t in theta]
-            return PlantSet(kind="disk", labels=labels, nominal_index=0,
-                            source={**src, "theta": theta})
+            return PlantSet(
+                kind="disk", labels=labels, nominal_index=0, source={**src, "theta": theta}
+            )
         if "family" in src:
             # a callable family is re-drawn like a parametric set: the checker sees points
             # the optimiser has not seen
             family, fixed, intervals, nom, n = src["family"]
             n_free = sum(1 for lo, hi in intervals.values() if lo < hi)
             per = samples or max(5, n)
-            while per > 2 and per ** n_free > MAX_MEMBERS // 100:
+            while per > 2 and per**n_free > MAX_MEMBERS // 100:
                 per -= 1  # every member is a call of user code: keep the grid moderate
-            out = PlantSet.from_family(family, {**fixed, **intervals}, nom,
-                                       samples=per, random=random, seed=seed)
+            out = PlantSet.from_family(
+                family, {**fixed, **intervals}, nom, samples=per, random=random, seed=seed
+            )
             # the family's points, drawn again (from_family keeps only their models)
-            return out._members(_first_occurrences(_box_points(intervals, nom, per, random,
-                                                               seed)[1]))
+            return out._members(
+                _first_occurrences(_box_points(intervals, nom, per, random, seed)[1])
+            )
         return self
 
     def _members(self, keep: np.ndarray) -> PlantSet:
@@ -848,8 +990,9 @@ class PlantSet:
             if k in src:
                 src[k] = [src[k][i] for i in keep]
         nominal = int(np.flatnonzero(keep == self.nominal_index)[0])
-        return PlantSet(kind=self.kind, labels=[self.labels[i] for i in keep],
-                        nominal_index=nominal, source=src)
+        return PlantSet(
+            kind=self.kind, labels=[self.labels[i] for i in keep], nominal_index=nominal, source=src
+        )
 
     # -- sampled-data (docs/howto/sampled-data.md) -----------------------------------------
 
@@ -879,25 +1022,35 @@ class PlantSet:
         from .sampling import delay_samples
 
         if self.kind not in ("parametric", "models") or self.member_disk is not None:
-            raise InputError("sampled-data problems ([controller] dt) need rational plant "
-                             "members (expr or models, without disk uncertainty)",
-                             key="frd" if self.kind == "frd" else "uncertainty")
+            raise InputError(
+                "sampled-data problems ([controller] dt) need rational plant "
+                "members (expr or models, without disk uncertainty)",
+                key="frd" if self.kind == "frd" else "uncertainty",
+            )
         if "family" in self._source:
             raise InputError("sampled-data problems need an expr or a models plant")
         ddt = self.discrete_dt
         if ddt is not None and abs(sampling.dt - ddt) > 1e-9 * ddt:
-            raise InputError(f"the plant is given in z with dt = {ddt:g} s; the controller's "
-                             f"sample time must be the same, got {sampling.dt:g} s", key="dt")
+            raise InputError(
+                f"the plant is given in z with dt = {ddt:g} s; the controller's "
+                f"sample time must be the same, got {sampling.dt:g} s",
+                key="dt",
+            )
         models = self.rational_models() if self.kind == "models" else [self.nominal_model()]
-        for i, m in enumerate(models):    # every delay must be whole samples, checked now
+        for i, m in enumerate(models):  # every delay must be whole samples, checked now
             if m is not None and m.delay:
                 try:
                     delay_samples(m.delay, sampling.dt)
                 except InputError as err:
-                    raise err.located(key_prefix="expr" if self.kind == "parametric"
-                                      else f"models[{i}]") from None
-        return PlantSet(kind=self.kind, labels=self.labels, nominal_index=self.nominal_index,
-                        source={**self._source, "sampling": sampling})
+                    raise err.located(
+                        key_prefix="expr" if self.kind == "parametric" else f"models[{i}]"
+                    ) from None
+        return PlantSet(
+            kind=self.kind,
+            labels=self.labels,
+            nominal_index=self.nominal_index,
+            source={**self._source, "sampling": sampling},
+        )
 
     def zoh_models(self) -> list[tuple]:
         """The ZOH discretisation of every member of a sampled set, ``(form, data, k)``.
@@ -917,9 +1070,10 @@ class PlantSet:
             # a plant given in z is already the pulse transfer function: no ZOH; the delay
             # (the computational one) is whole samples
             dt = self._source["sampling"].dt
-            self._memo["zoh"] = [("tf", (m.num, m.den),
-                                  delay_samples(m.delay, dt) if m.delay else 0)
-                                 for m in self.rational_models()]
+            self._memo["zoh"] = [
+                ("tf", (m.num, m.den), delay_samples(m.delay, dt) if m.delay else 0)
+                for m in self.rational_models()
+            ]
         if "zoh" not in self._memo:
             from .sampling import delay_samples, zoh_batch
 
@@ -938,8 +1092,10 @@ class PlantSet:
                     forms[i] = ("tf", None, k)
             for idx in groups.values():
                 dens = [np.trim_zeros(models[i].den, "f") for i in idx]
-                nums = [np.trim_zeros(models[i].num, "f") if np.any(models[i].num) else
-                        np.zeros(1) for i in idx]
+                nums = [
+                    np.trim_zeros(models[i].num, "f") if np.any(models[i].num) else np.zeros(1)
+                    for i in idx
+                ]
                 for i, nd in zip(idx, zoh_batch(nums, dens, dt), strict=True):
                     forms[i] = ("tf", nd, forms[i][2])
             self._memo["zoh"] = forms
@@ -1000,9 +1156,16 @@ class PlantSet:
         def resampler(**kw) -> PlantSet:
             return parent.resample(**kw).w_plane()
 
-        out = PlantSet(kind="models", labels=self.labels, nominal_index=self.nominal_index,
-                       source={"rationals": rationals, "exprs": [None] * len(rationals),
-                               "resampler": resampler})
+        out = PlantSet(
+            kind="models",
+            labels=self.labels,
+            nominal_index=self.nominal_index,
+            source={
+                "rationals": rationals,
+                "exprs": [None] * len(rationals),
+                "resampler": resampler,
+            },
+        )
         self._memo["w_plane"] = out
         return out
 
@@ -1011,8 +1174,11 @@ class PlantSet:
         om = src["omega"]
         tol = 1e-9 * om[-1]
         if np.any(w < om[0] * (1 - 1e-9)) or np.any(w > om[-1] + tol):
-            raise InputError(f"measured data covers {om[0]:g}..{om[-1]:g} rad/s only; "
-                             "frequencies outside it were asked for", key="frd")
+            raise InputError(
+                f"measured data covers {om[0]:g}..{om[-1]:g} rad/s only; "
+                "frequencies outside it were asked for",
+                key="frd",
+            )
         lw, lom = np.log(w), np.log(om)
         mag = np.array([np.interp(lw, lom, row) for row in src["logmag"]])
         ph = np.array([np.interp(lw, lom, row) for row in src["phase"]])
@@ -1026,8 +1192,9 @@ SS_DEGREE = 5
 """Models of this order or more also carry a factor-by-factor state-space realisation."""
 
 
-def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
-                       ) -> tuple[int, list[tuple[int, int]], list[str]]:
+def _named_frd_columns(
+    header: list[str], omega: str | None, ignore: list[str]
+) -> tuple[int, list[tuple[int, int]], list[str]]:
     """Frequency column, member ``(re, im)`` column pairs and member names of a
     named-column FRD header (see :meth:`PlantSet.from_csv`)."""
     dup = sorted({h for h in header if header.count(h) > 1})
@@ -1038,30 +1205,40 @@ def _named_frd_columns(header: list[str], omega: str | None, ignore: list[str]
     elif omega in header:
         w_col = header.index(omega)
     else:
-        raise InputError(f"no column {omega!r} in the header{did_you_mean(omega, header)}",
-                         key="omega")
+        raise InputError(
+            f"no column {omega!r} in the header{did_you_mean(omega, header)}", key="omega"
+        )
     for k, name in enumerate(ignore):
         if name in ignore[:k]:
             # a repeat is a slip (often a different column meant): refused, not merged
-            raise InputError(f"duplicate entry {name!r} (already at index {ignore.index(name)})",
-                             key=f"ignore[{k}]")
+            raise InputError(
+                f"duplicate entry {name!r} (already at index {ignore.index(name)})",
+                key=f"ignore[{k}]",
+            )
         if name not in header:
-            raise InputError(f"no column {name!r} in the header"
-                             f"{did_you_mean(name, header)}", key=f"ignore[{k}]")
+            raise InputError(
+                f"no column {name!r} in the header{did_you_mean(name, header)}", key=f"ignore[{k}]"
+            )
         if header.index(name) == w_col:
             raise InputError(f"{name!r} is the frequency column", key=f"ignore[{k}]")
     rest = [j for j, h in enumerate(header) if j != w_col and h not in ignore]
     if not rest:
         raise InputError("no member columns (NAME_re, NAME_im) left", key="header")
     if len(rest) % 2:
-        raise InputError(f"{len(rest)} member columns, an odd number: every member needs "
-                         "NAME_re followed by NAME_im", key="header")
+        raise InputError(
+            f"{len(rest)} member columns, an odd number: every member needs "
+            "NAME_re followed by NAME_im",
+            key="header",
+        )
     pairs, names = [], []
     for a, b in zip(rest[::2], rest[1::2], strict=True):
         ha, hb = header[a], header[b]
         if not (ha.endswith("_re") and hb == ha.removesuffix("_re") + "_im" and b == a + 1):
-            raise InputError(f"column {a + 1} {ha!r} and column {b + 1} {hb!r} are not a "
-                             "member's NAME_re, NAME_im pair side by side", key="header")
+            raise InputError(
+                f"column {a + 1} {ha!r} and column {b + 1} {hb!r} are not a "
+                "member's NAME_re, NAME_im pair side by side",
+                key="header",
+            )
         pairs.append((a, b))
         names.append(ha.removesuffix("_re"))
     return w_col, pairs, names
@@ -1075,8 +1252,9 @@ def _point_env(src: Mapping, row: np.ndarray) -> dict[str, float]:
     return env
 
 
-def _member_coefficients(src: Mapping, points: np.ndarray
-                         ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def _member_coefficients(
+    src: Mapping, points: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """(num, den, delay) of the members at ``points`` (rows over ``src["names"]``), computed
     together (:meth:`Expression.rational_many`: thousands of checker members in one pass)."""
     params: dict[str, object] = dict(src["fixed"])
@@ -1084,9 +1262,12 @@ def _member_coefficients(src: Mapping, points: np.ndarray
     return src["expr"].rational_many(params, points.shape[0])
 
 
-def _expression_model(e: Expression, env: Mapping[str, float], dt: float | None = None,
-                      coefficients: tuple[np.ndarray, np.ndarray, float] | None = None
-                      ) -> RationalModel:
+def _expression_model(
+    e: Expression,
+    env: Mapping[str, float],
+    dt: float | None = None,
+    coefficients: tuple[np.ndarray, np.ndarray, float] | None = None,
+) -> RationalModel:
     """Rational model of an expression; high-order ones keep a sectioned state space so that
     closed-loop poles come from eigenvalues, not from roots of expanded coefficients.  An
     expression in z (``dt``) is a discrete model in coefficients (no state space).
@@ -1107,20 +1288,31 @@ def _born_sampled(dt: float) -> dict:
     return {"discrete_dt": float(dt), "sampling": Sampling(float(dt))}
 
 
-def _box_points(intervals: Mapping[str, Interval], nom: Mapping[str, float], samples: int,
-               random: int, seed: int) -> tuple[list[str], np.ndarray]:
+def _box_points(
+    intervals: Mapping[str, Interval],
+    nom: Mapping[str, float],
+    samples: int,
+    random: int,
+    seed: int,
+) -> tuple[list[str], np.ndarray]:
     """Sample points of a parameter box: the nominal first, then the grid of ``samples`` points
     per interval (every vertex among them), then ``random`` seeded points."""
     names = list(intervals)
     n_grid = int(np.prod([samples if lo < hi else 1 for lo, hi in intervals.values()]))
     if n_grid > MAX_MEMBERS:
-        raise InputError(f"samples={samples} over {len(names)} interval parameters gives "
-                         f"{n_grid} members (limit {MAX_MEMBERS}); lower samples",
-                         key="samples")
-    grids = [np.linspace(lo, hi, samples) if lo < hi else np.array([lo])
-             for lo, hi in intervals.values()]
-    pts = (np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
-           if names else np.zeros((1, 0)))
+        raise InputError(
+            f"samples={samples} over {len(names)} interval parameters gives "
+            f"{n_grid} members (limit {MAX_MEMBERS}); lower samples",
+            key="samples",
+        )
+    grids = [
+        np.linspace(lo, hi, samples) if lo < hi else np.array([lo]) for lo, hi in intervals.values()
+    ]
+    pts = (
+        np.array(list(itertools.product(*grids)), dtype=float).reshape(-1, len(names))
+        if names
+        else np.zeros((1, 0))
+    )
     if random and names:
         rng = np.random.default_rng(seed)
         lo = np.array([intervals[n][0] for n in names])
@@ -1153,10 +1345,14 @@ def _split_params(e: Expression, params: Mapping[str, object]) -> tuple[dict, di
     unknown = set(params) - set(e.parameters)
     if unknown:
         first = sorted(unknown)[0]
-        has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
-               else "it has no parameters")
-        raise InputError(f"parameter {first!r} does not appear in the expression ({has})"
-                         f"{unused_name_hint(first, e.parameters, params)}", key=f"params.{first}")
+        has = (
+            f"its parameters: {', '.join(e.parameters)}" if e.parameters else "it has no parameters"
+        )
+        raise InputError(
+            f"parameter {first!r} does not appear in the expression ({has})"
+            f"{unused_name_hint(first, e.parameters, params)}",
+            key=f"params.{first}",
+        )
     return _split_named(e.parameters, params)
 
 
@@ -1166,8 +1362,10 @@ def _split_named(parameters: Sequence[str], params: Mapping[str, object]) -> tup
     intervals: dict[str, Interval] = {}
     for name in parameters:
         if name not in params:
-            raise InputError(f"parameter {name!r} of the expression has no value or interval",
-                             key=f"params.{name}")
+            raise InputError(
+                f"parameter {name!r} of the expression has no value or interval",
+                key=f"params.{name}",
+            )
         v = params[name]
         key = f"params.{name}"
         if isinstance(v, bool):
@@ -1178,8 +1376,11 @@ def _split_named(parameters: Sequence[str], params: Mapping[str, object]) -> tup
                 raise InputError(f"value {fv} is not finite", key=key)
             fixed[name] = fv
             continue
-        if (not isinstance(v, (list, tuple)) or len(v) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+        if (
+            not isinstance(v, (list, tuple))
+            or len(v) != 2
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        ):
             raise InputError("must be a number or an interval [lo, hi] of two numbers", key=key)
         lo, hi = finite_number(v[0]), finite_number(v[1])
         if lo is None or hi is None:
@@ -1200,8 +1401,12 @@ VERTEX_TEST_PARAMETERS = 8
 _DEFINED_TEST_POINTS = np.array([0.3177 + 0.7411j, -0.0519 + 2.913j, 1.709 + 0.0533j])
 
 
-def _check_box_defined(e: Expression, fixed: Mapping[str, float],
-                       intervals: Mapping[str, Interval], nom: Mapping[str, float]) -> None:
+def _check_box_defined(
+    e: Expression,
+    fixed: Mapping[str, float],
+    intervals: Mapping[str, Interval],
+    nom: Mapping[str, float],
+) -> None:
     """Refuse a family that is undefined at its nominal, at an interval's end or middle (the
     others at their nominal) or at a vertex of the box: ``s/c`` with ``c = [0, 60]`` has no
     member at ``c = 0``, and the design grid, which contains every vertex, would carry it into
@@ -1219,21 +1424,34 @@ def _check_box_defined(e: Expression, fixed: Mapping[str, float],
         points += [{**base, name: v} for v in (lo, hi, 0.5 * (lo + hi)) if lo < hi]
     free = [n for n, (lo, hi) in intervals.items() if lo < hi]
     if 1 < len(free) <= VERTEX_TEST_PARAMETERS:
-        points += [{**base, **dict(zip(free, corner, strict=True))}
-                   for corner in itertools.product(*[intervals[n] for n in free])]
+        points += [
+            {**base, **dict(zip(free, corner, strict=True))}
+            for corner in itertools.product(*[intervals[n] for n in free])
+        ]
     for env in points:
         if _defined(e, env):
             continue
-        cause = next((n for n in free if any(
-            _defined(e, {**env, n: v})
-            for v in (*intervals[n], 0.5 * sum(intervals[n]), nom[n]) if v != env[n])), None)
-        at = ", ".join(f"{n} = {env[n]:g}" for n in intervals) or \
-            ", ".join(f"{n} = {v:g}" for n, v in fixed.items())
+        cause = next(
+            (
+                n
+                for n in free
+                if any(
+                    _defined(e, {**env, n: v})
+                    for v in (*intervals[n], 0.5 * sum(intervals[n]), nom[n])
+                    if v != env[n]
+                )
+            ),
+            None,
+        )
+        at = ", ".join(f"{n} = {env[n]:g}" for n in intervals) or ", ".join(
+            f"{n} = {v:g}" for n, v in fixed.items()
+        )
         where = f" at {at}" if at else ""
         hint = "; keep the intervals away from that value" if intervals else ""
-        raise InputError(f"the plant is undefined{where} (a division by zero or a vanishing "
-                         f"denominator){hint}",
-                         key=f"params.{cause}" if cause else "params" if base else "expr")
+        raise InputError(
+            f"the plant is undefined{where} (a division by zero or a vanishing denominator){hint}",
+            key=f"params.{cause}" if cause else "params" if base else "expr",
+        )
 
 
 def _defined(e: Expression, env: Mapping[str, float]) -> bool:
@@ -1247,8 +1465,12 @@ def _defined(e: Expression, env: Mapping[str, float]) -> bool:
             values = e.evaluate(_DEFINED_TEST_POINTS, env)
     except InputError:
         return False
-    return bool(np.all(np.isfinite(num)) and np.all(np.isfinite(den)) and np.any(den != 0)
-                and np.any(np.isfinite(values)))
+    return bool(
+        np.all(np.isfinite(num))
+        and np.all(np.isfinite(den))
+        and np.any(den != 0)
+        and np.any(np.isfinite(values))
+    )
 
 
 def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) -> dict:
@@ -1257,8 +1479,9 @@ def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) 
         for n, v in nominal.items():
             if n in fixed:
                 if float(v) != fixed[n]:
-                    raise InputError(f"nominal {n} = {v} differs from its fixed value",
-                                     key=f"nominal.{n}")
+                    raise InputError(
+                        f"nominal {n} = {v} differs from its fixed value", key=f"nominal.{n}"
+                    )
                 continue
             if n not in intervals:
                 raise InputError(f"{n!r} is not an interval parameter", key=f"nominal.{n}")
@@ -1266,8 +1489,9 @@ def _nominal(fixed: dict, intervals: dict, nominal: Mapping[str, float] | None) 
                 raise InputError("must be a finite number", key=f"nominal.{n}")
             lo, hi = intervals[n]
             if not lo <= v <= hi:
-                raise InputError(f"nominal {v:g} outside the interval [{lo:g}, {hi:g}]",
-                                 key=f"nominal.{n}")
+                raise InputError(
+                    f"nominal {v:g} outside the interval [{lo:g}, {hi:g}]", key=f"nominal.{n}"
+                )
             nom[n] = float(v)
     return nom
 

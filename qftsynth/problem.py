@@ -27,8 +27,17 @@ from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import ESO_KINDS, QFT_KINDS, ParameterWeight, Spec, spec_kind_keys
 from .structures import OrderSearch, Structure
 
-__all__ = ["Problem", "EsoSetup", "CheckOptions", "SolverOptions", "load_problem",
-           "problem_from_dict", "read_toml", "FORMAT", "MAX_FILE_BYTES"]
+__all__ = [
+    "Problem",
+    "EsoSetup",
+    "CheckOptions",
+    "SolverOptions",
+    "load_problem",
+    "problem_from_dict",
+    "read_toml",
+    "FORMAT",
+    "MAX_FILE_BYTES",
+]
 
 FORMAT = "qftsynth-problem/1"
 MAX_FILE_BYTES = 2_000_000
@@ -39,8 +48,10 @@ OBJECTIVES = ("min_hf_gain", "max_lf_gain", "min_crossover", "min_peak_effort")
 """``min_peak_effort`` (ESO problems): minimise ``max |C_total·S|`` over plants and
 frequencies, the peak gain from sensor noise to the command."""
 BACKENDS = ("auto", "convex", "nlp", "cvxpy")
-DEFAULT_NOTCH = ("(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
-                 {"wn": [0.5, 50.0], "a": [0.005, 1.0], "b": [0.2, 3.0]})
+DEFAULT_NOTCH = (
+    "(s^2 + 2*a*wn*s + wn^2)/(s^2 + 2*b*wn*s + wn^2)",
+    {"wn": [0.5, 50.0], "a": [0.005, 1.0], "b": [0.2, 3.0]},
+)
 
 
 @dataclass(frozen=True)
@@ -57,9 +68,11 @@ class SolverOptions:
     def __post_init__(self) -> None:
         # the TOML path validates before building; this guards objects built in Python
         if self.backend not in BACKENDS:
-            raise InputError(f"unknown backend {self.backend!r}; expected one of "
-                             f"{', '.join(BACKENDS)}{did_you_mean(self.backend, BACKENDS)}",
-                             key="solver.backend")
+            raise InputError(
+                f"unknown backend {self.backend!r}; expected one of "
+                f"{', '.join(BACKENDS)}{did_you_mean(self.backend, BACKENDS)}",
+                key="solver.backend",
+            )
         if not _is_int(self.seed) or self.seed < 0:
             raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="solver.seed")
         _number(self.time_limit, "solver.time_limit", positive=True)
@@ -94,11 +107,15 @@ class CheckOptions:
         hi = _number(self.omega_max, "check.omega_max", positive=True)
         if lo >= hi:
             raise InputError(f"omega_min {lo:g} must be below omega_max {hi:g}", key="check")
-        for name, value, low, high in (("points", self.points, 10, 200_000),
-                                       ("plants", self.plants, 0, 1_000_000)):
+        for name, value, low, high in (
+            ("points", self.points, 10, 200_000),
+            ("plants", self.plants, 0, 1_000_000),
+        ):
             if not _is_int(value) or not low <= value <= high:
-                raise InputError(f"must be an integer between {low} and {high}, got {value!r}",
-                                 key=f"check.{name}")
+                raise InputError(
+                    f"must be an integer between {low} and {high}, got {value!r}",
+                    key=f"check.{name}",
+                )
         if not _is_int(self.seed) or self.seed < 0:
             raise InputError(f"must be an integer >= 0, got {self.seed!r}", key="check.seed")
 
@@ -169,19 +186,17 @@ class Problem:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
             raise InputError(f"name {self.name!r} must match [a-z0-9_-]+", key="name")
         if not isinstance(self.plant, PlantSet):
-            raise InputError(f"must be a PlantSet, got {type(self.plant).__name__}",
-                             key="plant")
+            raise InputError(f"must be a PlantSet, got {type(self.plant).__name__}", key="plant")
         freqs = self.design_frequencies
         if isinstance(freqs, (str, bytes)) or not isinstance(freqs, (tuple, list, np.ndarray)):
-            raise InputError("must be a sequence of frequencies in rad/s",
-                             key="design_frequencies")
-        values = [_number(v, f"design_frequencies[{i}]", positive=True)
-                  for i, v in enumerate(freqs)]
+            raise InputError("must be a sequence of frequencies in rad/s", key="design_frequencies")
+        values = [
+            _number(v, f"design_frequencies[{i}]", positive=True) for i, v in enumerate(freqs)
+        ]
         if not values:
             raise InputError("needs at least one frequency", key="design_frequencies")
         if any(b <= a for a, b in zip(values, values[1:], strict=False)):
-            raise InputError("must be strictly increasing (no repeats)",
-                             key="design_frequencies")
+            raise InputError("must be strictly increasing (no repeats)", key="design_frequencies")
         object.__setattr__(self, "design_frequencies", tuple(values))
         if isinstance(self.specs, Spec) or not isinstance(self.specs, (tuple, list)):
             raise InputError("must be a sequence of Spec", key="specs")
@@ -191,36 +206,49 @@ class Problem:
             if not isinstance(s, Spec):
                 raise InputError(f"must be a Spec, got {type(s).__name__}", key=f"specs[{i}]")
             if s.kind not in QFT_KINDS:
-                raise InputError(f"{s.kind} is an ESO spec; it belongs in eso.specs",
-                                 key=f"specs[{i}].kind")
+                raise InputError(
+                    f"{s.kind} is an ESO spec; it belongs in eso.specs", key=f"specs[{i}].kind"
+                )
         object.__setattr__(self, "specs", tuple(self.specs))
-        for key, value, kind in (("check", self.check, CheckOptions),
-                                 ("solver", self.solver, SolverOptions),
-                                 ("controller", self.controller, (Structure, type(None))),
-                                 ("prefilter", self.prefilter, (Structure, type(None))),
-                                 ("eso", self.eso, (EsoSetup, type(None)))):
+        for key, value, kind in (
+            ("check", self.check, CheckOptions),
+            ("solver", self.solver, SolverOptions),
+            ("controller", self.controller, (Structure, type(None))),
+            ("prefilter", self.prefilter, (Structure, type(None))),
+            ("eso", self.eso, (EsoSetup, type(None))),
+        ):
             if not isinstance(value, kind):
                 raise InputError(f"wrong type {type(value).__name__}", key=key)
         if self.objective not in OBJECTIVES:
-            raise InputError(f"unknown objective {self.objective!r}; expected one of "
-                             f"{', '.join(OBJECTIVES)}{did_you_mean(self.objective, OBJECTIVES)}",
-                             key="objective")
+            raise InputError(
+                f"unknown objective {self.objective!r}; expected one of "
+                f"{', '.join(OBJECTIVES)}{did_you_mean(self.objective, OBJECTIVES)}",
+                key="objective",
+            )
         if self.objective == "min_peak_effort" and self.eso is None:
-            raise InputError("min_peak_effort is available for [eso] problems (the three-stage "
-                             "pipeline); use min_hf_gain for a plain loop", key="objective")
+            raise InputError(
+                "min_peak_effort is available for [eso] problems (the three-stage "
+                "pipeline); use min_hf_gain for a plain loop",
+                key="objective",
+            )
         step = _number(self.phase_step, "phase_step", positive=True)
         if step > 45:
             raise InputError("phase_step must be in (0, 45] degrees", key="phase_step")
         if self.plant.discrete_dt is not None and self.sampling is None:
-            raise InputError("the plant is given in z (dt): the problem is sampled-data, with "
-                             "sampling = Sampling(dt) and the plant PlantSet.sampled(sampling)",
-                             key="sampling")
+            raise InputError(
+                "the plant is given in z (dt): the problem is sampled-data, with "
+                "sampling = Sampling(dt) and the plant PlantSet.sampled(sampling)",
+                key="sampling",
+            )
         if self.sampling is not None:
             if not isinstance(self.sampling, Sampling):
                 raise InputError(f"wrong type {type(self.sampling).__name__}", key="sampling")
             if self.plant.sampling != self.sampling:
-                raise InputError("a sampled-data problem needs its plant sampled with the same "
-                                 "Ts (PlantSet.sampled)", key="plant")
+                raise InputError(
+                    "a sampled-data problem needs its plant sampled with the same "
+                    "Ts (PlantSet.sampled)",
+                    key="plant",
+                )
 
     @property
     def all_specs(self) -> tuple[Spec, ...]:
@@ -273,28 +301,32 @@ def read_toml(path: str | Path) -> dict:
         raise InputError("invalid TOML: nested too deeply", file=name) from None
 
 
-def problem_from_dict(data: Mapping, *, base: Path | None = None,
-                      path: Path | None = None) -> Problem:
+def problem_from_dict(
+    data: Mapping, *, base: Path | None = None, path: Path | None = None
+) -> Problem:
     """Validate a problem given as a mapping (the parsed TOML) and build it."""
     reject_huge_integers(data)
     _validate(data, PROBLEM_SCHEMA, "")
     if data["format"] != FORMAT:
-        raise InputError(f"unsupported format {data['format']!r}; expected {FORMAT!r}",
-                         key="format")
+        raise InputError(
+            f"unsupported format {data['format']!r}; expected {FORMAT!r}", key="format"
+        )
     name = data["name"]
     if not _NAME.match(name):
         raise InputError(f"name {name!r} must match [a-z0-9_-]+", key="name")
     plant = _keyed("plant", _plant, data["plant"], base or Path("."))
     freqs = data["frequencies"]
     design = _design_frequencies(freqs["design"])
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS,
-                         base=base)
-                  for i, s in enumerate(data["spec"]))
+    specs = tuple(
+        _keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=QFT_KINDS, base=base)
+        for i, s in enumerate(data["spec"])
+    )
     if not specs:
         raise InputError("at least one [[spec]] is needed", key="spec")
     # a steady-state error spec is synthesised below the lowest design frequency
-    specs = tuple(replace(s, band=(0.0, design[0])) if s.steady_state and s.band is None
-                  else s for s in specs)
+    specs = tuple(
+        replace(s, band=(0.0, design[0])) if s.steady_state and s.band is None else s for s in specs
+    )
     order_search = None
     ctrl_raw = data.get("controller")
     sampling = None
@@ -314,50 +346,88 @@ def problem_from_dict(data: Mapping, *, base: Path | None = None,
     prefilter = _keyed("prefilter", _structure, data.get("prefilter"))
     objective = data.get("objective", {}).get("kind", "min_hf_gain")
     if objective not in OBJECTIVES:
-        raise InputError(f"unknown objective {objective!r}; expected one of "
-                         f"{', '.join(OBJECTIVES)}{did_you_mean(objective, OBJECTIVES)}",
-                         key="objective.kind")
+        raise InputError(
+            f"unknown objective {objective!r}; expected one of "
+            f"{', '.join(OBJECTIVES)}{did_you_mean(objective, OBJECTIVES)}",
+            key="objective.kind",
+        )
     solver = _keyed("solver", _solver, data.get("solver", {}))
-    check = _keyed("frequencies", _check_options, freqs.get("check", {}),
-                   data.get("check", {}), design, plant)
+    check = _keyed(
+        "frequencies", _check_options, freqs.get("check", {}), data.get("check", {}), design, plant
+    )
     phase_step = float(freqs.get("phase_step", 1.0))
     if not (0 < phase_step <= 45) or not math.isfinite(phase_step):
         raise InputError("phase_step must be in (0, 45] degrees", key="frequencies.phase_step")
     eso = _keyed("eso", _eso, data.get("eso"), base)
     if eso is not None and plant.discrete_dt is not None:
-        raise InputError("an [eso] problem needs the plant in s ([controller] dt samples it "
-                         "by ZOH); a plant given in z (plant.dt) is not supported with [eso]",
-                         key="eso")
+        raise InputError(
+            "an [eso] problem needs the plant in s ([controller] dt samples it "
+            "by ZOH); a plant given in z (plant.dt) is not supported with [eso]",
+            key="eso",
+        )
     sensor = _keyed("sensor", _sensor, data.get("sensor"))
     if sampling is not None:
-        plant, check = _sampled_setup(sampling, plant, design, specs, check, eso, sensor,
-                                      explicit_max="max" in freqs.get("check", {}))
+        plant, check = _sampled_setup(
+            sampling,
+            plant,
+            design,
+            specs,
+            check,
+            eso,
+            sensor,
+            explicit_max="max" in freqs.get("check", {}),
+        )
     for i, spec in enumerate(specs):
         if eso is not None and spec.kind == "general":
-            raise InputError(f"{spec.kind} is not available with [eso] (the ESO loop has its "
-                             "own reference and effort paths)", key=f"spec[{i}].kind")
+            raise InputError(
+                f"{spec.kind} is not available with [eso] (the ESO loop has its "
+                "own reference and effort paths)",
+                key=f"spec[{i}].kind",
+            )
         if eso is not None and spec.kind == "robust_performance":
-            raise InputError("robust_performance is not available with [eso] (bound |S| and "
-                             "|T| of the ESO loop instead)", key=f"spec[{i}].kind")
+            raise InputError(
+                "robust_performance is not available with [eso] (bound |S| and "
+                "|T| of the ESO loop instead)",
+                key=f"spec[{i}].kind",
+            )
         if spec.is_margin:
             _keyed(f"spec[{i}]", _margin_fits, spec, plant, eso, sampling)
         if spec.is_time_domain:
             _keyed(f"spec[{i}]", _time_domain_fits, spec, plant, eso, sampling, sensor)
     if sensor is not None and eso is not None:
-        raise InputError("a [sensor] in the feedback path is not supported with [eso]",
-                         key="sensor")
-    specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design)
-                  for i, s in enumerate(specs))
+        raise InputError(
+            "a [sensor] in the feedback path is not supported with [eso]", key="sensor"
+        )
+    specs = tuple(_keyed(f"spec[{i}]", _table_band, s, check, design) for i, s in enumerate(specs))
     for i, s in enumerate(specs):
         _keyed(f"spec[{i}]", _per_member_fits, s, plant, design, sampling is not None)
     if eso is not None:
-        eso = replace(eso, specs=tuple(_keyed(f"eso.spec[{i}]", _table_band, s, check, design)
-                                       for i, s in enumerate(eso.specs)))
-    return Problem(name=name, description=data.get("description", ""), plant=plant,
-                   design_frequencies=design, specs=specs, controller=controller,
-                   prefilter=prefilter, objective=objective, solver=solver, check=check,
-                   eso=eso, sensor=sensor, phase_step=phase_step, path=path, raw=data,
-                   order_search=order_search, sampling=sampling)
+        eso = replace(
+            eso,
+            specs=tuple(
+                _keyed(f"eso.spec[{i}]", _table_band, s, check, design)
+                for i, s in enumerate(eso.specs)
+            ),
+        )
+    return Problem(
+        name=name,
+        description=data.get("description", ""),
+        plant=plant,
+        design_frequencies=design,
+        specs=specs,
+        controller=controller,
+        prefilter=prefilter,
+        objective=objective,
+        solver=solver,
+        check=check,
+        eso=eso,
+        sensor=sensor,
+        phase_step=phase_step,
+        path=path,
+        raw=data,
+        order_search=order_search,
+        sampling=sampling,
+    )
 
 
 # -- generic pass -------------------------------------------------------------------------
@@ -395,24 +465,31 @@ def _validate(data: object, table: Table, prefix: str) -> None:
     if table.open_keys:
         for k, v in data.items():
             if not _type_ok(v, table.value_types):
-                raise InputError(f"must be {' or '.join(table.value_types)}, got {_tname(v)}",
-                                 key=key(k))
+                raise InputError(
+                    f"must be {' or '.join(table.value_types)}, got {_tname(v)}", key=key(k)
+                )
         return
-    kind_keys = (spec_kind_keys(data["kind"]) if prefix.startswith("spec[")
-                 and isinstance(data.get("kind"), str) else None)
+    kind_keys = (
+        spec_kind_keys(data["kind"])
+        if prefix.startswith("spec[") and isinstance(data.get("kind"), str)
+        else None
+    )
     for k, v in data.items():
         if k not in table.fields:
             if kind_keys is not None:
                 # a spec's own kind's keys, not the 28 of every kind
-                raise InputError(unknown_key(k, kind_keys, lead=f"unknown key for kind "
-                                             f"{data['kind']}"), key=key(k))
+                raise InputError(
+                    unknown_key(k, kind_keys, lead=f"unknown key for kind {data['kind']}"),
+                    key=key(k),
+                )
             raise InputError(unknown_key(k, table.fields), key=key(k))
         item = table.fields[k]
         if isinstance(item, Table):
             if item.array:
                 if not isinstance(v, list):
-                    raise InputError(f"must be an array of tables ([[{key(k)}]]), got "
-                                     f"{_tname(v)}", key=key(k))
+                    raise InputError(
+                        f"must be an array of tables ([[{key(k)}]]), got {_tname(v)}", key=key(k)
+                    )
                 for i, sub in enumerate(v):
                     _validate(sub, item, f"{key(k)}[{i}]")
             else:
@@ -477,17 +554,21 @@ def _design_frequencies(raw: list) -> tuple[float, ...]:
 def _plant(raw: Mapping, base: Path) -> PlantSet:
     sources = [k for k in ("expr", "models", "frd") if k in raw]
     if len(sources) != 1:
-        raise InputError("needs exactly one of expr, models, frd"
-                         + (f" (found {', '.join(sources)})" if sources else ""))
+        raise InputError(
+            "needs exactly one of expr, models, frd"
+            + (f" (found {', '.join(sources)})" if sources else "")
+        )
     src = sources[0]
-    allowed = {"expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty",
-                        "dt"},
-               "models": {"models", "names", "nominal", "uncertainty", "dt"},
-               "frd": {"frd", "nominal"}}[src]
+    allowed = {
+        "expr": {"expr", "params", "nominal", "samples", "random", "seed", "uncertainty", "dt"},
+        "models": {"models", "names", "nominal", "uncertainty", "dt"},
+        "frd": {"frd", "nominal"},
+    }[src]
     for k in raw:
         if k not in allowed:
-            raise InputError(f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})",
-                             key=k)
+            raise InputError(
+                f"not allowed with {src} (allowed: {', '.join(sorted(allowed))})", key=k
+            )
     unc = raw.get("uncertainty")
     dt = _plant_dt(raw, src)
     if dt is not None:
@@ -509,23 +590,38 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
                 parse_expression(weight).rational()
             except InputError as err:
                 raise err.located(key_prefix="uncertainty.weight") from None
-            return _parsed("expr", lambda: _proper_set(
-                PlantSet.from_disk(raw["expr"], weight, kind, points=points)))
+            return _parsed(
+                "expr",
+                lambda: _proper_set(PlantSet.from_disk(raw["expr"], weight, kind, points=points)),
+            )
         # no samples: the grid is chosen from the number of interval parameters
         # (qftsynth.plants.default_axis_samples), the checker's sample stays that of 10
         nominal, samples, random, seed = _family_sampling(raw)
-        family = _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
-            raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
-            seed=seed)))
+        family = _parsed(
+            "expr",
+            lambda: _proper_set(
+                PlantSet.from_expression(
+                    raw["expr"],
+                    raw.get("params", {}),
+                    nominal,
+                    samples=samples,
+                    random=random,
+                    seed=seed,
+                )
+            ),
+        )
         return _member_disks(family, unc)
     nominal = raw.get("nominal", 0)
     if not isinstance(nominal, int) or isinstance(nominal, bool):
-        raise InputError(f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
-                         key="nominal")
+        raise InputError(
+            f"must be the integer index of the nominal {src[:-1] if src == 'models' else 'member'}",
+            key="nominal",
+        )
     if src == "models":
         models, names = _model_list(raw)
-        return _member_disks(_proper_set(PlantSet.from_models(models, names=names,
-                                                              nominal=nominal)), unc)
+        return _member_disks(
+            _proper_set(PlantSet.from_models(models, names=names, nominal=nominal)), unc
+        )
     frd, columns = _frd_source(raw["frd"])
     path = (base / frd) if not Path(frd).is_absolute() else Path(frd)
     try:
@@ -537,9 +633,12 @@ def _plant(raw: Mapping, base: Path) -> PlantSet:
         if err.key == "nominal" or err.key == "omega" or (err.key or "").startswith("ignore["):
             # a problem-file key (plant.nominal, plant.frd.omega, ...): named once, in front
             key, where = ("nominal" if err.key == "nominal" else f"frd.{err.key}"), None
-        raise InputError(err.reason if err.file is None else
-                         f"{err.file}: {where + ': ' if where else ''}{err.reason}",
-                         key=key) from None
+        raise InputError(
+            err.reason
+            if err.file is None
+            else f"{err.file}: {where + ': ' if where else ''}{err.reason}",
+            key=key,
+        ) from None
 
 
 def _frd_source(raw: object) -> tuple[str, dict]:
@@ -551,27 +650,32 @@ def _frd_source(raw: object) -> tuple[str, dict]:
             raise InputError("must be the path of a CSV file", key="frd")
         return raw, {}
     if not isinstance(raw, dict):
-        raise InputError(f"must be a path or a table {{ file = \"data.csv\", omega = ..., "
-                         f"ignore = [...] }}, got {_tname(raw)}", key="frd")
+        raise InputError(
+            f'must be a path or a table {{ file = "data.csv", omega = ..., '
+            f"ignore = [...] }}, got {_tname(raw)}",
+            key="frd",
+        )
     for k in raw:
         if k not in ("file", "omega", "ignore"):
             raise InputError(unknown_key(k, ("file", "omega", "ignore")), key=f"frd.{k}")
     file = raw.get("file")
     if not isinstance(file, str) or not file.strip():
-        raise InputError("must be the path of a CSV file, relative to the problem file",
-                         key="frd.file")
+        raise InputError(
+            "must be the path of a CSV file, relative to the problem file", key="frd.file"
+        )
     omega = raw.get("omega")
     if omega is not None and (not isinstance(omega, str) or not omega.strip()):
-        raise InputError("must be the header of the frequency column (rad/s)",
-                         key="frd.omega")
+        raise InputError("must be the header of the frequency column (rad/s)", key="frd.omega")
     ignore = raw.get("ignore", [])
     if not isinstance(ignore, list) or not all(isinstance(x, str) for x in ignore):
         raise InputError("must be an array of column headers", key="frd.ignore")
     for k, name in enumerate(ignore):
         # a slip in this file, not in the data: said before the data file is read
         if name in ignore[:k]:
-            raise InputError(f"duplicate entry {name!r} (already at index "
-                             f"{ignore.index(name)})", key=f"frd.ignore[{k}]")
+            raise InputError(
+                f"duplicate entry {name!r} (already at index {ignore.index(name)})",
+                key=f"frd.ignore[{k}]",
+            )
     return file, {"omega": omega, "ignore": ignore}
 
 
@@ -580,17 +684,25 @@ def _plant_dt(raw: Mapping, src: str) -> float | None:
     ``z`` as a free name is refused as a z-plant missing its sample time."""
     if "dt" in raw:
         dt = raw["dt"]
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
-                or dt <= 0:
-            raise InputError(f"must be a positive sample time in seconds, got {dt!r}",
-                             key="dt")
+        if (
+            isinstance(dt, bool)
+            or not isinstance(dt, (int, float))
+            or not math.isfinite(dt)
+            or dt <= 0
+        ):
+            raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
         if dt > 1e4 or dt < 1e-9:
-            raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
-                             key="dt")
+            raise InputError(
+                f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)", key="dt"
+            )
         return float(dt)
-    texts = ([("expr", raw["expr"])] if src == "expr" else
-             [(f"models[{i}]", m) for i, m in enumerate(raw["models"])] if src == "models"
-             else [])
+    texts = (
+        [("expr", raw["expr"])]
+        if src == "expr"
+        else [(f"models[{i}]", m) for i, m in enumerate(raw["models"])]
+        if src == "models"
+        else []
+    )
     params = raw.get("params") or {}
     for key, text in texts:
         if not isinstance(text, str) or "z" in params:
@@ -598,11 +710,14 @@ def _plant_dt(raw: Mapping, src: str) -> float | None:
         try:
             names = parse_expression(text).parameters
         except InputError:
-            continue        # the ordinary parse reports it
+            continue  # the ordinary parse reports it
         if "z" in names:
-            raise InputError("uses z, the discrete-time variable, as a free name: a plant "
-                             "given in z needs its sample time (dt = Ts in [plant]); a "
-                             "continuous plant is written in s", key=key)
+            raise InputError(
+                "uses z, the discrete-time variable, as a free name: a plant "
+                "given in z needs its sample time (dt = Ts in [plant]); a "
+                "continuous plant is written in s",
+                key=key,
+            )
     return None
 
 
@@ -627,13 +742,25 @@ def _family_sampling(raw: Mapping) -> tuple:
 def _discrete_plant(raw: Mapping, src: str, dt: float) -> PlantSet:
     """A plant given directly in z (``[plant] dt``): an expression family or a model list."""
     if "uncertainty" in raw:
-        raise InputError("disk uncertainty is not supported with a plant given in z (dt)",
-                         key="uncertainty")
+        raise InputError(
+            "disk uncertainty is not supported with a plant given in z (dt)", key="uncertainty"
+        )
     if src == "expr":
         nominal, samples, random, seed = _family_sampling(raw)
-        return _parsed("expr", lambda: _proper_set(PlantSet.from_expression(
-            raw["expr"], raw.get("params", {}), nominal, samples=samples, random=random,
-            seed=seed, dt=dt)))
+        return _parsed(
+            "expr",
+            lambda: _proper_set(
+                PlantSet.from_expression(
+                    raw["expr"],
+                    raw.get("params", {}),
+                    nominal,
+                    samples=samples,
+                    random=random,
+                    seed=seed,
+                    dt=dt,
+                )
+            ),
+        )
     nominal = raw.get("nominal", 0)
     if not isinstance(nominal, int) or isinstance(nominal, bool):
         raise InputError("must be the integer index of the nominal model", key="nominal")
@@ -647,8 +774,9 @@ def _model_list(raw: Mapping) -> tuple:
     if not all(isinstance(m, str) for m in models):
         raise InputError("every model must be an expression string", key="models")
     names = raw.get("names")
-    if names is not None and (not all(isinstance(n, str) for n in names)
-                              or len(names) != len(models)):
+    if names is not None and (
+        not all(isinstance(n, str) for n in names) or len(names) != len(models)
+    ):
         raise InputError("must be one string per model", key="names")
     return models, names
 
@@ -659,8 +787,11 @@ def _member_disks(ps: PlantSet, unc: Mapping | None) -> PlantSet:
         return ps
     if "points" in unc:
         # the worst case over each disk is exact, not taken on boundary points
-        raise InputError("points applies to the disk around a fixed expr only; disks around "
-                         "members are evaluated exactly", key="uncertainty.points")
+        raise InputError(
+            "points applies to the disk around a fixed expr only; disks around "
+            "members are evaluated exactly",
+            key="uncertainty.points",
+        )
     weight = unc["weight"]
     if not isinstance(weight, str):
         weight = str(_number(weight, "uncertainty.weight", positive=True))
@@ -694,8 +825,9 @@ def _proper_set(ps: PlantSet) -> PlantSet:
     if ps.kind == "disk":
         p0, w, _ = ps.disk()
         if p0.num.size > p0.den.size:
-            raise InputError("improper nominal plant (numerator degree above denominator)",
-                             key="expr")
+            raise InputError(
+                "improper nominal plant (numerator degree above denominator)", key="expr"
+            )
         if w.num.size > w.den.size:
             raise InputError("improper uncertainty weight", key="uncertainty.weight")
         return ps
@@ -706,10 +838,15 @@ def _proper_set(ps: PlantSet) -> PlantSet:
             deg_num = m.num.size - 1 - (nz[0] if nz.size else m.num.size - 1)
             if deg_num > m.den.size - 1:
                 key = "expr" if ps.kind == "parametric" else f"models[{i}]"
-                what = ("improper (non-causal) plant in z" if ps.discrete_dt is not None
-                        else "improper plant")
-                raise InputError(f"{what} (numerator degree {deg_num} > denominator "
-                                 f"degree {m.den.size - 1})", key=key)
+                what = (
+                    "improper (non-causal) plant in z"
+                    if ps.discrete_dt is not None
+                    else "improper plant"
+                )
+                raise InputError(
+                    f"{what} (numerator degree {deg_num} > denominator degree {m.den.size - 1})",
+                    key=key,
+                )
             if np.all(m.num == 0):
                 key = "expr" if ps.kind == "parametric" else f"models[{i}]"
                 raise InputError("plant is identically zero", key=key)
@@ -729,8 +866,11 @@ def _structure(raw: Mapping | None) -> Structure | None:
 def _solver(raw: Mapping) -> SolverOptions:
     backend = raw.get("backend", "auto")
     if backend not in BACKENDS:
-        raise InputError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}"
-                         f"{did_you_mean(backend, BACKENDS)}", key="backend")
+        raise InputError(
+            f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}"
+            f"{did_you_mean(backend, BACKENDS)}",
+            key="backend",
+        )
     seed = raw.get("seed", 0)
     if seed < 0:
         raise InputError("must be >= 0", key="seed")
@@ -741,20 +881,24 @@ def _solver(raw: Mapping) -> SolverOptions:
     conic = raw.get("conic", "CLARABEL")
     if backend == "cvxpy" or "conic" in raw:
         conic = _conic(conic, "conic")
-    return SolverOptions(backend=backend, seed=int(seed), time_limit=tl, starts=int(starts),
-                         conic=conic)
+    return SolverOptions(
+        backend=backend, seed=int(seed), time_limit=tl, starts=int(starts), conic=conic
+    )
 
 
-def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
-                   plant: PlantSet) -> CheckOptions:
+def _check_options(
+    grid: Mapping, opts: Mapping, design: tuple[float, ...], plant: PlantSet
+) -> CheckOptions:
     lo = _number(grid.get("min", design[0] / 10), "check.min", positive=True)
     hi = _number(grid.get("max", design[-1] * 10), "check.max", positive=True)
     rng = plant.frequency_range
     if rng is not None:
         lo, hi = max(lo, rng[0]), min(hi, rng[1])
         if lo >= hi:
-            raise InputError(f"the check range lies outside the measured data "
-                             f"({rng[0]:g}..{rng[1]:g} rad/s)", key="check")
+            raise InputError(
+                f"the check range lies outside the measured data ({rng[0]:g}..{rng[1]:g} rad/s)",
+                key="check",
+            )
     if lo >= hi:
         raise InputError(f"check.min {lo:g} must be below check.max {hi:g}", key="check")
     if hi / lo > 1e12:
@@ -768,8 +912,14 @@ def _check_options(grid: Mapping, opts: Mapping, design: tuple[float, ...],
     seed = opts.get("seed", 1)
     if seed < 0:
         raise InputError("must be >= 0", key="check.seed")
-    return CheckOptions(omega_min=lo, omega_max=hi, points=int(points), plants=int(plants),
-                        seed=int(seed), refine=bool(opts.get("refine", True)))
+    return CheckOptions(
+        omega_min=lo,
+        omega_max=hi,
+        points=int(points),
+        plants=int(plants),
+        seed=int(seed),
+        refine=bool(opts.get("refine", True)),
+    )
 
 
 def _sampling(raw: Mapping, plant_dt: float | None = None) -> Sampling:
@@ -778,26 +928,36 @@ def _sampling(raw: Mapping, plant_dt: float | None = None) -> Sampling:
     if "dt" not in raw and plant_dt is None:
         raise InputError("compute_delay needs the sample time dt", key="compute_delay")
     dt = raw.get("dt", plant_dt)
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) \
-            or dt <= 0:
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0:
         raise InputError(f"must be a positive sample time in seconds, got {dt!r}", key="dt")
     if dt > 1e4 or dt < 1e-9:
-        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)",
-                         key="dt")
+        raise InputError(f"dt = {dt:g} s is not a plausible sample time (1e-9 to 1e4 s)", key="dt")
     if plant_dt is not None and abs(dt - plant_dt) > 1e-9 * plant_dt:
-        raise InputError(f"dt = {dt:g} s differs from the plant's sample time (plant.dt = "
-                         f"{plant_dt:g} s): a plant given in z fixes the controller's dt "
-                         "(omit it here or repeat the same value)", key="dt")
+        raise InputError(
+            f"dt = {dt:g} s differs from the plant's sample time (plant.dt = "
+            f"{plant_dt:g} s): a plant given in z fixes the controller's dt "
+            "(omit it here or repeat the same value)",
+            key="dt",
+        )
     k = raw.get("compute_delay", 0)
     if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 100:
-        raise InputError(f"must be an integer number of samples from 0 to 100, got {k!r}",
-                         key="compute_delay")
+        raise InputError(
+            f"must be an integer number of samples from 0 to 100, got {k!r}", key="compute_delay"
+        )
     return Sampling(float(dt), int(k))
 
 
-def _sampled_setup(sampling: Sampling, plant: PlantSet, design: tuple[float, ...],
-                   specs: tuple[Spec, ...], check: CheckOptions, eso, sensor, *,
-                   explicit_max: bool = False) -> tuple[PlantSet, CheckOptions]:
+def _sampled_setup(
+    sampling: Sampling,
+    plant: PlantSet,
+    design: tuple[float, ...],
+    specs: tuple[Spec, ...],
+    check: CheckOptions,
+    eso,
+    sensor,
+    *,
+    explicit_max: bool = False,
+) -> tuple[PlantSet, CheckOptions]:
     """The ZOH-sampled plant and the checker's grid of a sampled-data problem, validated.
 
     The sampled loop's response is periodic in ω and conjugate-symmetric about the Nyquist
@@ -807,31 +967,46 @@ def _sampled_setup(sampling: Sampling, plant: PlantSet, design: tuple[float, ...
     """
     ny = sampling.nyquist
     if sensor is not None:
-        raise InputError("sampled-data synthesis with a [sensor] is not supported (put the "
-                         "sensor into the plant expression: the sampler sees P·H)",
-                         key="controller.dt" if plant.discrete_dt is None else "sensor")
+        raise InputError(
+            "sampled-data synthesis with a [sensor] is not supported (put the "
+            "sensor into the plant expression: the sampler sees P·H)",
+            key="controller.dt" if plant.discrete_dt is None else "sensor",
+        )
     eso_specs = [(f"eso.spec[{i}]", s) for i, s in enumerate(eso.specs)] if eso else []
     for key, spec in [(f"spec[{i}]", s) for i, s in enumerate(specs)] + eso_specs:
         if spec.kind == "general":
-            raise InputError("general maps are not supported in sampled-data problems",
-                             key=f"{key}.kind")
+            raise InputError(
+                "general maps are not supported in sampled-data problems", key=f"{key}.kind"
+            )
         if spec.band is not None:
             lo, hi = spec.band
             if lo >= ny:
-                raise InputError(f"band starts at {lo:g} rad/s, at or above the Nyquist "
-                                 f"frequency π/dt = {ny:.6g} rad/s", key=f"{key}.band")
+                raise InputError(
+                    f"band starts at {lo:g} rad/s, at or above the Nyquist "
+                    f"frequency π/dt = {ny:.6g} rad/s",
+                    key=f"{key}.band",
+                )
             if math.isfinite(hi) and hi > ny * (1 + 1e-9):
-                raise InputError(f"band ends at {hi:g} rad/s, above the Nyquist frequency "
-                                 f"π/dt = {ny:.6g} rad/s (the sampled loop repeats beyond it; "
-                                 "use \"inf\" for up to Nyquist)", key=f"{key}.band")
+                raise InputError(
+                    f"band ends at {hi:g} rad/s, above the Nyquist frequency "
+                    f"π/dt = {ny:.6g} rad/s (the sampled loop repeats beyond it; "
+                    'use "inf" for up to Nyquist)',
+                    key=f"{key}.band",
+                )
     if design[-1] >= ny:
-        raise InputError(f"design frequency {design[-1]:g} rad/s is at or above the Nyquist "
-                         f"frequency π/dt = {ny:.6g} rad/s", key="frequencies.design")
+        raise InputError(
+            f"design frequency {design[-1]:g} rad/s is at or above the Nyquist "
+            f"frequency π/dt = {ny:.6g} rad/s",
+            key="frequencies.design",
+        )
     sampled = _keyed("plant", plant.sampled, sampling)
     hi = min(check.omega_max, ny) if explicit_max else ny
     if check.omega_min >= hi:
-        raise InputError(f"check.min {check.omega_min:g} rad/s is at or above the Nyquist "
-                         f"frequency {ny:.6g} rad/s", key="frequencies.check.min")
+        raise InputError(
+            f"check.min {check.omega_min:g} rad/s is at or above the Nyquist "
+            f"frequency {ny:.6g} rad/s",
+            key="frequencies.check.min",
+        )
     return sampled, replace(check, omega_max=hi)
 
 
@@ -868,26 +1043,32 @@ def _table_band(spec: Spec, check: CheckOptions, design: tuple[float, ...]) -> S
     lo, hi = rng
     key = next(k for k, w in spec.weights.items() if w.table_range is not None)
     if lo >= hi:
-        raise InputError(f"the tables of this spec share no frequency ({lo:g} > {hi:g} rad/s)",
-                         key=key)
+        raise InputError(
+            f"the tables of this spec share no frequency ({lo:g} > {hi:g} rad/s)", key=key
+        )
     tol = 1e-9
     if spec.band is not None:
         b0, b1 = spec.band
         if b0 < lo * (1 - tol) or b1 > hi * (1 + tol):
-            raise InputError(f"band {b0:g}..{b1:g} rad/s leaves the table's range {lo:g}.."
-                             f"{hi:g} rad/s (no extrapolation): narrow the band or extend the "
-                             "table", key=key)
+            raise InputError(
+                f"band {b0:g}..{b1:g} rad/s leaves the table's range {lo:g}.."
+                f"{hi:g} rad/s (no extrapolation): narrow the band or extend the "
+                "table",
+                key=key,
+            )
         return spec
     c0, c1 = min(check.omega_min, design[0]), max(check.omega_max, design[-1])
     if c0 < lo * (1 - tol) or c1 > hi * (1 + tol):
-        raise InputError(f"the checked and design range {c0:g}..{c1:g} rad/s leaves the table's "
-                         f"range {lo:g}..{hi:g} rad/s (no extrapolation): give the spec a band "
-                         "inside the table or extend the table", key=key)
+        raise InputError(
+            f"the checked and design range {c0:g}..{c1:g} rad/s leaves the table's "
+            f"range {lo:g}..{hi:g} rad/s (no extrapolation): give the spec a band "
+            "inside the table or extend the table",
+            key=key,
+        )
     return replace(spec, band=(lo, hi))
 
 
-def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
-                     sampled: bool) -> None:
+def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...], sampled: bool) -> None:
     """A list of bounds (or of disturbance paths) must have one entry per model of a
     model-list plant; a bound of the family parameters needs a parametric family that has
     those parameters, and must be positive and finite on every design member."""
@@ -900,11 +1081,16 @@ def _per_member_fits(spec: Spec, plant: PlantSet, design: tuple[float, ...],
             continue
         n = plant.model_count
         if n is None:
-            raise InputError(f"a list of {key}s (one per member) needs a model-list plant "
-                             "([plant] models)", key=key)
+            raise InputError(
+                f"a list of {key}s (one per member) needs a model-list plant ([plant] models)",
+                key=key,
+            )
         if len(w.weights) != n:
-            raise InputError(f"has {len(w.weights)} {key}s for {n} models (one per model, "
-                             "in the order of [plant] models)", key=key)
+            raise InputError(
+                f"has {len(w.weights)} {key}s for {n} models (one per model, "
+                "in the order of [plant] models)",
+                key=key,
+            )
 
 
 def _time_domain_fits(spec: Spec, plant: PlantSet, eso, sampling, sensor) -> None:
@@ -915,23 +1101,32 @@ def _time_domain_fits(spec: Spec, plant: PlantSet, eso, sampling, sensor) -> Non
     the user's explicit approximation).  Measured (FRD) members load, and the checker states
     that the spec is not verified on them."""
     if eso is not None:
-        raise InputError(f"{spec.kind} is not available with [eso] (its loop is the complete "
-                         "ESO law)", key="kind")
+        raise InputError(
+            f"{spec.kind} is not available with [eso] (its loop is the complete ESO law)",
+            key="kind",
+        )
     if sampling is not None:
-        raise InputError(f"{spec.kind} is simulated on continuous loops only, not with a "
-                         "sampled-data controller (dt)", key="kind")
+        raise InputError(
+            f"{spec.kind} is simulated on continuous loops only, not with a "
+            "sampled-data controller (dt)",
+            key="kind",
+        )
     if plant.kind == "disk" or plant.member_disk is not None:
-        raise InputError(f"{spec.kind} is simulated per plant member; disk uncertainty "
-                         "([plant.uncertainty]) is a continuum of plants without a model each",
-                         key="kind")
+        raise InputError(
+            f"{spec.kind} is simulated per plant member; disk uncertainty "
+            "([plant.uncertainty]) is a continuum of plants without a model each",
+            key="kind",
+        )
     delayed = sensor is not None and sensor.has_delay
     if plant.has_rational_members and not delayed:
         delayed = any(m.delay for m in plant.rational_models())
     if delayed:
-        raise InputError(f"{spec.kind} cannot be simulated with a delay in the loop "
-                         "(python-control has no pure delay): write a Padé approximation "
-                         "into the plant or sensor if that approximation is acceptable",
-                         key="kind")
+        raise InputError(
+            f"{spec.kind} cannot be simulated with a delay in the loop "
+            "(python-control has no pure delay): write a Padé approximation "
+            "into the plant or sensor if that approximation is acceptable",
+            key="kind",
+        )
 
 
 def _margin_fits(spec: Spec, plant: PlantSet, eso, sampling) -> None:
@@ -940,52 +1135,79 @@ def _margin_fits(spec: Spec, plant: PlantSet, eso, sampling) -> None:
     loop (not the ESO's), a continuous one (the w-plane of a sampled-data design warps the
     crossover frequencies), and a per-model list one value per model."""
     if eso is not None:
-        raise InputError(f"{spec.kind} is not available with [eso] (its loop is the complete "
-                         "ESO law; bound |S| or |T| instead)", key="kind")
+        raise InputError(
+            f"{spec.kind} is not available with [eso] (its loop is the complete "
+            "ESO law; bound |S| or |T| instead)",
+            key="kind",
+        )
     if sampling is not None:
-        raise InputError(f"{spec.kind} is not supported with a sampled-data controller (dt)",
-                         key="kind")
+        raise InputError(
+            f"{spec.kind} is not supported with a sampled-data controller (dt)", key="kind"
+        )
     if plant.kind == "disk" or plant.member_disk is not None:
-        raise InputError(f"{spec.kind} is defined per plant member; with disk uncertainty "
-                         "([plant.uncertainty]) bound |S| or |T| instead", key="kind")
+        raise InputError(
+            f"{spec.kind} is defined per plant member; with disk uncertainty "
+            "([plant.uncertainty]) bound |S| or |T| instead",
+            key="kind",
+        )
     cb = spec.crossover
     if cb is None or not cb.per_member:
         return
     n = plant.model_count
     if n is None:
-        raise InputError("a list of crossover bounds (one per model) needs a model-list "
-                         "plant ([plant] models)", key=cb.lists[0])
+        raise InputError(
+            "a list of crossover bounds (one per model) needs a model-list plant ([plant] models)",
+            key=cb.lists[0],
+        )
     for key, v in (("min", cb.lower), ("max", cb.upper)):
         if key in cb.lists and v is not None and len(v) != n:
-            raise InputError(f"has {len(v)} values for {n} models (one per model, in the "
-                             "order of [plant] models)", key=key)
+            raise InputError(
+                f"has {len(v)} values for {n} models (one per model, in the "
+                "order of [plant] models)",
+                key=key,
+            )
 
 
-def _parameter_weight_fits(w: ParameterWeight, plant: PlantSet, design: tuple[float, ...],
-                           sampled: bool, key: str) -> None:
+def _parameter_weight_fits(
+    w: ParameterWeight, plant: PlantSet, design: tuple[float, ...], sampled: bool, key: str
+) -> None:
     if sampled:
-        raise InputError("a bound of the family parameters is not supported with a "
-                         "sampled-data controller (dt)", key=key)
+        raise InputError(
+            "a bound of the family parameters is not supported with a sampled-data controller (dt)",
+            key=key,
+        )
     keys = plant.member_keys
     names = keys.dtype.names if plant.kind == "parametric" else None
     if not names:
-        raise InputError(f"has parameters {', '.join(w.value.parameters)}: a bound of the "
-                         "family parameters needs a parametric plant ([plant] expr with "
-                         "params); constant weights have no free parameters", key=key)
+        raise InputError(
+            f"has parameters {', '.join(w.value.parameters)}: a bound of the "
+            "family parameters needs a parametric plant ([plant] expr with "
+            "params); constant weights have no free parameters",
+            key=key,
+        )
     unknown = [p for p in w.value.parameters if p not in names]
     if unknown:
-        raise InputError(f"parameter {unknown[0]!r} is not a parameter of the plant family "
-                         f"({', '.join(names)}){did_you_mean(unknown[0], names)}", key=key)
+        raise InputError(
+            f"parameter {unknown[0]!r} is not a parameter of the plant family "
+            f"({', '.join(names)}){did_you_mean(unknown[0], names)}",
+            key=key,
+        )
     mag = w.magnitude_for(np.asarray(design), keys)
     if not w.value.depends_on_s:
         # a bound without s is a number per member: it must be positive, not only nonzero
-        mag = np.real(w.value.evaluate(np.zeros((1, len(design))),
-                                       {n: keys[n][:, None] for n in w.value.parameters}))
+        mag = np.real(
+            w.value.evaluate(
+                np.zeros((1, len(design))), {n: keys[n][:, None] for n in w.value.parameters}
+            )
+        )
     bad = ~(np.isfinite(mag) & (mag > 0))
     if bad.any():
         i, k = np.argwhere(bad)[0]
-        raise InputError(f"is not a finite positive bound ({mag[i, k]:g}) for member "
-                         f"{plant.labels[i]} at {design[k]:g} rad/s", key=key)
+        raise InputError(
+            f"is not a finite positive bound ({mag[i, k]:g}) for member "
+            f"{plant.labels[i]} at {design[k]:g} rad/s",
+            key=key,
+        )
 
 
 def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:
@@ -1003,9 +1225,10 @@ def _eso(raw: Mapping | None, base: Path | None = None) -> EsoSetup | None:
         feedforward = Structure.parse(*DEFAULT_NOTCH)
     else:
         feedforward = _keyed("feedforward", _structure, ff_raw)
-    specs = tuple(_keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS,
-                         base=base)
-                  for i, s in enumerate(raw.get("spec", [])))
+    specs = tuple(
+        _keyed(f"spec[{i}]", Spec.from_mapping, s, allowed_kinds=ESO_KINDS, base=base)
+        for i, s in enumerate(raw.get("spec", []))
+    )
     return EsoSetup(order=order, b0=b0, omega0=omega0, feedforward=feedforward, specs=specs)
 
 

@@ -17,8 +17,14 @@ import numpy as np
 
 from .problem import Problem, problem_from_dict
 
-__all__ = ["random_problem", "key_paths", "BASE_PROBLEM", "planted_problem",
-           "planted_tracking_problem", "fit_tracking_bounds"]
+__all__ = [
+    "random_problem",
+    "key_paths",
+    "BASE_PROBLEM",
+    "planted_problem",
+    "planted_tracking_problem",
+    "fit_tracking_bounds",
+]
 
 _PLANTS = [
     ("k/(s*(s+a))", {"k": (0.5, 20.0), "a": (0.5, 10.0)}),
@@ -33,12 +39,16 @@ _STRUCTURES = [
 
 
 BASE_PROBLEM = {
-    "format": "qftsynth-problem/1", "name": "fz",
+    "format": "qftsynth-problem/1",
+    "name": "fz",
     "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 10], "a": [1, 5]}, "samples": 3},
     "frequencies": {"design": [0.1, 1, 10]},
     "spec": [{"kind": "stability", "bound": 1.2}],
-    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                   "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]}}}
+    "controller": {
+        "structure": "k*(s/z+1)/(s/p+1)",
+        "params": {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e3]},
+    },
+}
 """A small valid problem (as parsed TOML) that mutation-based hardening starts from; copy it."""
 
 
@@ -54,19 +64,25 @@ def random_problem(seed: int) -> Problem:
     structure, sparams = _STRUCTURES[rng.integers(len(_STRUCTURES))]
     specs = [{"kind": "stability", "bound": round(float(rng.uniform(1.1, 2.0)), 3)}]
     if rng.random() < 0.6:
-        specs.append({"kind": "output_disturbance",
-                      "bound": round(float(rng.uniform(0.05, 0.5)), 3),
-                      "band": [0, round(float(rng.uniform(0.2, 2.0)), 3)]})
-    design = sorted({round(float(x), 3) for x in np.exp(rng.uniform(np.log(0.1), np.log(50),
-                                                                    5))})
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": f"random-{seed}",
-        "plant": {"expr": expr, "params": params, "samples": 4},
-        "frequencies": {"design": design},
-        "spec": specs,
-        "controller": {"structure": structure, "params": sparams},
-        "solver": {"seed": 0, "time_limit": 60},
-    })
+        specs.append(
+            {
+                "kind": "output_disturbance",
+                "bound": round(float(rng.uniform(0.05, 0.5)), 3),
+                "band": [0, round(float(rng.uniform(0.2, 2.0)), 3)],
+            }
+        )
+    design = sorted({round(float(x), 3) for x in np.exp(rng.uniform(np.log(0.1), np.log(50), 5))})
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": f"random-{seed}",
+            "plant": {"expr": expr, "params": params, "samples": 4},
+            "frequencies": {"design": design},
+            "spec": specs,
+            "controller": {"structure": structure, "params": sparams},
+            "solver": {"seed": 0, "time_limit": 60},
+        }
+    )
 
 
 def key_paths(data, prefix: tuple = ()):
@@ -85,20 +101,37 @@ def key_paths(data, prefix: tuple = ()):
 
 _PLANTED_FAMILIES = (
     # (label, expression, parameter ranges (nominal value, relative spread), needs)
-    ("unstable pole", "k/((s - a)*(s + b))", {"k": (20.0, 2.0), "a": (1.0, 2.0),
-                                              "b": (5.0, 1.5)}),
-    ("two unstable poles", "k*(s + c)/((s - a)*(s - b)*(s + d))",
-     {"k": (40.0, 1.5), "a": (0.5, 1.5), "b": (1.5, 1.3), "c": (1.0, 1.2), "d": (20.0, 1.3)}),
-    ("unstable, lightly damped", "k/((s - a)*((s/w)^2 + 2*z*s/w + 1))",
-     {"k": (10.0, 1.5), "a": (0.5, 1.5), "w": (20.0, 1.3), "z": (0.01, 2.0)}),
-    ("RHP zero", "k*(1 - s/r)/((s + a)*(s + b))",
-     {"k": (5.0, 2.0), "r": (5.0, 1.4), "a": (0.5, 2.0), "b": (3.0, 1.5)}),
-    ("delay", "k*exp(-T*s)/((tau*s + 1)*(s/b + 1))",
-     {"k": (2.0, 2.0), "T": (0.2, 1.5), "tau": (2.0, 1.5), "b": (20.0, 1.3)}),
-    ("lightly damped mode", "k/(s*(s + a)*((s/w)^2 + 2*z*s/w + 1))",
-     {"k": (10.0, 2.0), "a": (1.0, 1.5), "w": (15.0, 1.3), "z": (0.01, 2.0)}),
-    ("integrating, RHP zero and delay", "k*(1 - s/r)*exp(-T*s)/(s*(s + a))",
-     {"k": (1.0, 2.0), "r": (10.0, 1.3), "T": (0.05, 1.5), "a": (2.0, 1.5)}),
+    ("unstable pole", "k/((s - a)*(s + b))", {"k": (20.0, 2.0), "a": (1.0, 2.0), "b": (5.0, 1.5)}),
+    (
+        "two unstable poles",
+        "k*(s + c)/((s - a)*(s - b)*(s + d))",
+        {"k": (40.0, 1.5), "a": (0.5, 1.5), "b": (1.5, 1.3), "c": (1.0, 1.2), "d": (20.0, 1.3)},
+    ),
+    (
+        "unstable, lightly damped",
+        "k/((s - a)*((s/w)^2 + 2*z*s/w + 1))",
+        {"k": (10.0, 1.5), "a": (0.5, 1.5), "w": (20.0, 1.3), "z": (0.01, 2.0)},
+    ),
+    (
+        "RHP zero",
+        "k*(1 - s/r)/((s + a)*(s + b))",
+        {"k": (5.0, 2.0), "r": (5.0, 1.4), "a": (0.5, 2.0), "b": (3.0, 1.5)},
+    ),
+    (
+        "delay",
+        "k*exp(-T*s)/((tau*s + 1)*(s/b + 1))",
+        {"k": (2.0, 2.0), "T": (0.2, 1.5), "tau": (2.0, 1.5), "b": (20.0, 1.3)},
+    ),
+    (
+        "lightly damped mode",
+        "k/(s*(s + a)*((s/w)^2 + 2*z*s/w + 1))",
+        {"k": (10.0, 2.0), "a": (1.0, 1.5), "w": (15.0, 1.3), "z": (0.01, 2.0)},
+    ),
+    (
+        "integrating, RHP zero and delay",
+        "k*(1 - s/r)*exp(-T*s)/(s*(s + a))",
+        {"k": (1.0, 2.0), "r": (10.0, 1.3), "T": (0.05, 1.5), "a": (2.0, 1.5)},
+    ),
 )
 _PLANTED_STRUCTURES = (
     ("k*(s/z + 1)/(s/p + 1)", ("z", "p")),
@@ -147,29 +180,39 @@ def _try_planted(rng, seed: int):
 
     label, form, plant = _draw_family(rng)
     structure, freqs = _PLANTED_STRUCTURES[rng.integers(len(_PLANTED_STRUCTURES))]
-    base = {"format": "qftsynth-problem/1", "name": f"planted-{seed}",
-            "description": f"planted: {label} ({form}), controller {structure}",
-            "plant": plant, "frequencies": {"design": list(_PLANTED_DESIGN_FREQUENCIES)},
-            "spec": [{"kind": "stability", "bound": 2.0}],
-            "controller": {"structure": structure,
-                           "params": {"k": [1e-3, 1e5], **{f: [1e-3, 1e4] for f in freqs}}},
-            "solver": {"seed": 0, "time_limit": 120}}
+    base = {
+        "format": "qftsynth-problem/1",
+        "name": f"planted-{seed}",
+        "description": f"planted: {label} ({form}), controller {structure}",
+        "plant": plant,
+        "frequencies": {"design": list(_PLANTED_DESIGN_FREQUENCIES)},
+        "spec": [{"kind": "stability", "bound": 2.0}],
+        "controller": {
+            "structure": structure,
+            "params": {"k": [1e-3, 1e5], **{f: [1e-3, 1e4] for f in freqs}},
+        },
+        "solver": {"seed": 0, "time_limit": 120},
+    }
     problem = problem_from_dict(base)
     st = problem.controller
     values = _stabilising_values(rng, problem, freqs)
     if values is None:
         return None
     num, den = st.rational(values)
-    design = Design(problem=base["name"], controller=RationalFunction.from_arrays(num, den),
-                    name="planted")
+    design = Design(
+        problem=base["name"], controller=RationalFunction.from_arrays(num, den), name="planted"
+    )
     specs = _loop_specs(rng, problem, values)
     if specs is None:
         return None
     data = dict(base, spec=specs)
     if not _certify_loosening(data, design):
         return None
-    return data, {"structure": structure, "values": values,
-                  "hf_gain_db": float(20 * np.log10(abs(num[0] / den[0])))}
+    return data, {
+        "structure": structure,
+        "values": values,
+        "hf_gain_db": float(20 * np.log10(abs(num[0] / den[0]))),
+    }
 
 
 def _draw_family(rng) -> tuple[str, str, dict]:
@@ -191,18 +234,30 @@ def _draw_family(rng) -> tuple[str, str, dict]:
     if form == "models":
         members = []
         for _ in range(int(rng.integers(3, 6))):
-            env = {n: (float(np.exp(rng.uniform(np.log(v[0]), np.log(v[1]))))
-                       if isinstance(v, list) else v) for n, v in params.items()}
+            env = {
+                n: (
+                    float(np.exp(rng.uniform(np.log(v[0]), np.log(v[1]))))
+                    if isinstance(v, list)
+                    else v
+                )
+                for n, v in params.items()
+            }
             members.append(_substitute(expr, env))
         plant = {"models": members}
     elif form == "disk":
-        env = {n: (float(np.sqrt(v[0] * v[1])) if isinstance(v, list) else v)
-               for n, v in params.items()}
+        env = {
+            n: (float(np.sqrt(v[0] * v[1])) if isinstance(v, list) else v)
+            for n, v in params.items()
+        }
         wr = float(np.exp(rng.uniform(np.log(0.5), np.log(5.0))))
-        plant = {"expr": _substitute(expr, env),
-                 "uncertainty": {"kind": "multiplicative",
-                                 "weight": f"0.1*(s/{wr:.4g} + 1)/(s/{20 * wr:.4g} + 1)",
-                                 "points": 24}}
+        plant = {
+            "expr": _substitute(expr, env),
+            "uncertainty": {
+                "kind": "multiplicative",
+                "weight": f"0.1*(s/{wr:.4g} + 1)/(s/{20 * wr:.4g} + 1)",
+                "points": 24,
+            },
+        }
     else:
         plant = {"expr": expr, "params": params, "samples": 4}
     return label, form, plant
@@ -213,9 +268,11 @@ def _stabilising_values(rng, problem: Problem, freqs) -> dict[str, float] | None
     that stabilise every rational member of the family (the nominal for a disk), or None."""
     from .synth.exchange import StabilityOracle
 
-    oracle = StabilityOracle(problem.plant.rational_models()
-                             if problem.plant.has_rational_members
-                             else [problem.plant.nominal_model()])
+    oracle = StabilityOracle(
+        problem.plant.rational_models()
+        if problem.plant.has_rational_members
+        else [problem.plant.nominal_model()]
+    )
     st = problem.controller
     for _ in range(300):
         v = {"k": float(np.exp(rng.uniform(np.log(1e-2), np.log(1e3))))}
@@ -246,7 +303,7 @@ def _loop_specs(rng, problem: Problem, values: dict[str, float]) -> list[dict] |
     w = problem.check_grid()
     sample = problem.plant.resample(random=problem.check.plants, seed=problem.check.seed)
     roots = [np.roots(num), np.roots(den)]
-    for m in (sample.rational_models() if sample.has_rational_members else []):
+    for m in sample.rational_models() if sample.has_rational_members else []:
         roots += [np.roots(m.num), np.roots(m.den)]
     w = np.union1d(w, asymptotic_tails(roots, w[0], w[-1]))
     P = sample.response(w)
@@ -259,25 +316,33 @@ def _loop_specs(rng, problem: Problem, values: dict[str, float]) -> list[dict] |
     loosen = 10 ** (PLANTED_LOOSEN_DB / 20)
     L0 = problem.plant.nominal_response(w) * C
     cross = w[np.argmax(np.abs(L0) < 1)] if np.any(np.abs(L0) < 1) else w[-1]
-    specs = [{"kind": "stability", "bound": float(np.max(np.abs(T)) * loosen),
-              "name": "|T|"}]
+    specs = [{"kind": "stability", "bound": float(np.max(np.abs(T)) * loosen), "name": "|T|"}]
     edges = np.logspace(np.log10(w[0]), np.log10(max(cross / 2, w[0] * 3)), 4)
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         m = (w >= a) & (w <= b)
         if m.any():
-            specs.append({"kind": "output_disturbance",
-                          "bound": float(np.max(np.abs(S[:, m])) * loosen),
-                          "band": [float(a), float(b)], "name": f"|S| {a:.3g}..{b:.3g}"})
+            specs.append(
+                {
+                    "kind": "output_disturbance",
+                    "bound": float(np.max(np.abs(S[:, m])) * loosen),
+                    "band": [float(a), float(b)],
+                    "name": f"|S| {a:.3g}..{b:.3g}",
+                }
+            )
     if rng.random() < 0.3:
-        specs.append({"kind": "control_effort",
-                      "bound": float(np.max(np.abs(C[None, :] * S)) * loosen), "name": "|CS|"})
+        specs.append(
+            {
+                "kind": "control_effort",
+                "bound": float(np.max(np.abs(C[None, :] * S)) * loosen),
+                "name": "|CS|",
+            }
+        )
     if float(np.max(np.abs(T))) > 10:
-        return None                              # a barely stabilising planted controller
+        return None  # a barely stabilising planted controller
     return specs
 
 
-def _certify_loosening(data: dict, design, *, tracking_margin_db: float | None = None
-                       ) -> bool:
+def _certify_loosening(data: dict, design, *, tracking_margin_db: float | None = None) -> bool:
     """Certify the planted design on ``data`` (in place), loosening the upper-bound specs.
 
     The specs were fitted on the checker's grid, but its zoom and exact disk extremes may
@@ -294,7 +359,8 @@ def _certify_loosening(data: dict, design, *, tracking_margin_db: float | None =
             return False
         tracking = [r for r in cert.specs if r.kind == "tracking"]
         if tracking_margin_db is not None and any(
-                not r.worst_excess_db <= -tracking_margin_db for r in tracking):
+            not r.worst_excess_db <= -tracking_margin_db for r in tracking
+        ):
             return False
         if cert.passed:
             return True
@@ -310,10 +376,18 @@ def _certify_loosening(data: dict, design, *, tracking_margin_db: float | None =
 
 _TRACKING_STRUCTURES = (
     # (class, label, structure, corner-frequency parameters)
-    ("rich", "two zeros, three poles with integrator",
-     "k*(s/z1 + 1)*(s/z2 + 1)/(s*(s/p1 + 1)*(s/p2 + 1))", ("z1", "z2", "p1", "p2")),
-    ("low-order", "lead-lag", "k*(s/z1 + 1)*(s/z2 + 1)/((s/p1 + 1)*(s/p2 + 1))",
-     ("z1", "z2", "p1", "p2")),
+    (
+        "rich",
+        "two zeros, three poles with integrator",
+        "k*(s/z1 + 1)*(s/z2 + 1)/(s*(s/p1 + 1)*(s/p2 + 1))",
+        ("z1", "z2", "p1", "p2"),
+    ),
+    (
+        "low-order",
+        "lead-lag",
+        "k*(s/z1 + 1)*(s/z2 + 1)/((s/p1 + 1)*(s/p2 + 1))",
+        ("z1", "z2", "p1", "p2"),
+    ),
     ("low-order", "filtered PID", "k*(s/z1 + 1)*(s/z2 + 1)/(s*(s/p + 1))", ("z1", "z2", "p")),
 )
 _PREFILTERS = {
@@ -366,20 +440,29 @@ def _try_planted_tracking(rng, seed: int):
     # rich and low-order controllers equally often: the low-order ones are where the engine
     # was seen to fail, so they must not be a small minority of the benchmark
     rich = bool(rng.random() < 0.5)
-    cls, clabel, structure, freqs = (_TRACKING_STRUCTURES[0] if rich else
-                                     _TRACKING_STRUCTURES[1 + int(rng.integers(2))])
+    cls, clabel, structure, freqs = (
+        _TRACKING_STRUCTURES[0] if rich else _TRACKING_STRUCTURES[1 + int(rng.integers(2))]
+    )
     order = 1 + int(rng.integers(2))
     f_structure, f_params = _PREFILTERS[order]
-    base = {"format": "qftsynth-problem/1", "name": f"planted-tracking-{seed}",
-            "description": f"planted 2-DOF: {label} ({form}), {cls} controller {clabel}, "
-                           f"prefilter order {order}",
-            "plant": plant, "frequencies": {"design": list(_PLANTED_DESIGN_FREQUENCIES)},
-            "spec": [{"kind": "stability", "bound": 2.0}],
-            "controller": {"structure": structure,
-                           "params": {"k": [1e-3, 1e5], **{f: [1e-3, 1e4] for f in freqs}}},
-            "prefilter": {"structure": f_structure,
-                          "params": {k: list(v) for k, v in f_params.items()}},
-            "solver": {"seed": 0, "time_limit": 120}}
+    base = {
+        "format": "qftsynth-problem/1",
+        "name": f"planted-tracking-{seed}",
+        "description": f"planted 2-DOF: {label} ({form}), {cls} controller {clabel}, "
+        f"prefilter order {order}",
+        "plant": plant,
+        "frequencies": {"design": list(_PLANTED_DESIGN_FREQUENCIES)},
+        "spec": [{"kind": "stability", "bound": 2.0}],
+        "controller": {
+            "structure": structure,
+            "params": {"k": [1e-3, 1e5], **{f: [1e-3, 1e4] for f in freqs}},
+        },
+        "prefilter": {
+            "structure": f_structure,
+            "params": {k: list(v) for k, v in f_params.items()},
+        },
+        "solver": {"seed": 0, "time_limit": 120},
+    }
     problem = problem_from_dict(base)
     values = _stabilising_values(rng, problem, freqs)
     if values is None:
@@ -403,35 +486,54 @@ def _try_planted_tracking(rng, seed: int):
     if order == 1:
         f_values = {"pf": wb * float(np.exp(rng.uniform(np.log(0.5), np.log(3.0))))}
     else:
-        f_values = {"wf": wb * float(np.exp(rng.uniform(np.log(0.7), np.log(3.0)))),
-                    "zf": float(rng.uniform(0.5, 1.2))}
+        f_values = {
+            "wf": wb * float(np.exp(rng.uniform(np.log(0.7), np.log(3.0)))),
+            "zf": float(rng.uniform(0.5, 1.2)),
+        }
     f_num, f_den = problem.prefilter.rational(f_values)
-    design = Design(problem=base["name"], controller=RationalFunction.from_arrays(num, den),
-                    prefilter=RationalFunction.from_arrays(f_num, f_den), name="planted")
+    design = Design(
+        problem=base["name"],
+        controller=RationalFunction.from_arrays(num, den),
+        prefilter=RationalFunction.from_arrays(f_num, f_den),
+        name="planted",
+    )
     with np.errstate(all="ignore"):
         w_hi = _bandwidth(w, t0 * np.abs(problem.prefilter.frequency_response(w, f_values)))
     if w_hi is None or not 0.1 <= w_hi <= 100:
-        return None                    # too narrow a band (or none) to make a tracking spec
+        return None  # too narrow a band (or none) to make a tracking spec
     band = (0.01, float(f"{w_hi:.4g}"))
     lo_db, hi_db, w_fit = _tracking_envelope(base, specs, design, band)
-    upper, u_gap = fit_tracking_bounds(w_fit, hi_db + TRACKING_MARGIN_DB
-                                       + TRACKING_FIT_SLACK_DB, side="upper")
-    lower, l_gap = fit_tracking_bounds(w_fit, lo_db - TRACKING_MARGIN_DB
-                                       - TRACKING_FIT_SLACK_DB, side="lower")
-    tracking = {"kind": "tracking", "lower": lower, "upper": upper, "band": list(band),
-                "name": "tracking"}
+    upper, u_gap = fit_tracking_bounds(
+        w_fit, hi_db + TRACKING_MARGIN_DB + TRACKING_FIT_SLACK_DB, side="upper"
+    )
+    lower, l_gap = fit_tracking_bounds(
+        w_fit, lo_db - TRACKING_MARGIN_DB - TRACKING_FIT_SLACK_DB, side="lower"
+    )
+    tracking = {
+        "kind": "tracking",
+        "lower": lower,
+        "upper": upper,
+        "band": list(band),
+        "name": "tracking",
+    }
     data = dict(base, spec=specs + [tracking])
     # the margin on a grid denser than the fit's, then the checker itself (with its zoom)
-    if _tracking_excess_db(data, design, np.logspace(np.log10(band[0]), np.log10(band[1]),
-                                                     3000)) > -TRACKING_MARGIN_DB:
+    if (
+        _tracking_excess_db(data, design, np.logspace(np.log10(band[0]), np.log10(band[1]), 3000))
+        > -TRACKING_MARGIN_DB
+    ):
         return None
     if not _certify_loosening(data, design, tracking_margin_db=TRACKING_MARGIN_DB):
         return None
-    return data, {"structure": structure, "values": values,
-                  "hf_gain_db": float(20 * np.log10(abs(num[0] / den[0]))),
-                  "class": cls, "controller": clabel,
-                  "prefilter": {"structure": f_structure, "values": f_values, "order": order},
-                  "tracking_fit": {"upper_mean_gap_db": u_gap, "lower_mean_gap_db": l_gap}}
+    return data, {
+        "structure": structure,
+        "values": values,
+        "hf_gain_db": float(20 * np.log10(abs(num[0] / den[0]))),
+        "class": cls,
+        "controller": clabel,
+        "prefilter": {"structure": f_structure, "values": f_values, "order": order},
+        "tracking_fit": {"upper_mean_gap_db": u_gap, "lower_mean_gap_db": l_gap},
+    }
 
 
 def _bandwidth(w: np.ndarray, mag: np.ndarray) -> float | None:
@@ -443,8 +545,9 @@ def _bandwidth(w: np.ndarray, mag: np.ndarray) -> float | None:
     return float(w[int(np.argmax(below))])
 
 
-def _tracking_envelope(base: dict, specs: list[dict], design, band: tuple[float, float]
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _tracking_envelope(
+    base: dict, specs: list[dict], design, band: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smallest and largest |F·P·C·S| (dB) of ``design`` over the checker's sample, per ω.
 
     The checker's own evaluation (:func:`~qftsynth.check.worst_excess`) of two one-sided
@@ -454,12 +557,15 @@ def _tracking_envelope(base: dict, specs: list[dict], design, band: tuple[float,
     """
     from .check import checker_sample, worst_excess
 
-    probes = [{"kind": "tracking", "upper": 1.0, "band": list(band)},
-              {"kind": "tracking", "lower": 1.0, "band": list(band)}]
+    probes = [
+        {"kind": "tracking", "upper": 1.0, "band": list(band)},
+        {"kind": "tracking", "lower": 1.0, "band": list(band)},
+    ]
     problem = problem_from_dict(dict(base, spec=specs + probes))
     w = problem.check_grid()
-    w = np.union1d(w[(w >= band[0]) & (w <= band[1])],
-                   np.logspace(np.log10(band[0]), np.log10(band[1]), 400))
+    w = np.union1d(
+        w[(w >= band[0]) & (w <= band[1])], np.logspace(np.log10(band[0]), np.log10(band[1]), 400)
+    )
     worst, _ = worst_excess(list(problem.all_specs)[-2:], design, checker_sample(problem), w)
     # a grid end a rounding error outside the band is not evaluated (−inf): not a level
     keep = np.isfinite(worst).all(axis=0)
@@ -476,8 +582,9 @@ def _tracking_excess_db(data: dict, design, w: np.ndarray) -> float:
     return float(np.max(worst))
 
 
-def fit_tracking_bounds(omega: np.ndarray, target_db: np.ndarray, *, side: str
-                        ) -> tuple[str, float]:
+def fit_tracking_bounds(
+    omega: np.ndarray, target_db: np.ndarray, *, side: str
+) -> tuple[str, float]:
     """A low-order rational bound on one side of ``target_db`` over ``omega``.
 
     ``side="upper"``: ``g·(s/z + 1)/((s/wn)^2 + 2ζ·s/wn + 1)`` (a zero lets it follow a
@@ -531,16 +638,23 @@ def fit_tracking_bounds(omega: np.ndarray, target_db: np.ndarray, *, side: str
     for wn0 in (w3 / 2, w3, 2 * w3):
         for zeta0 in (0.5, 1.0):
             for a0 in (wn0, 4 * wn0):
-                r = minimize(cost, np.log([a0, wn0, zeta0]), method="Nelder-Mead",
-                             options={"xatol": 1e-4, "fatol": 1e-5, "maxiter": 800})
+                r = minimize(
+                    cost,
+                    np.log([a0, wn0, zeta0]),
+                    method="Nelder-Mead",
+                    options={"xatol": 1e-4, "fatol": 1e-5, "maxiter": 800},
+                )
                 if best is None or r.fun < best.fun:
                     best = r
     g_db, gap = gain_and_gap(best.x)
     _, (a, wn, zeta) = shape(best.x)
     g = 10 ** (g_db / 20)
     second = f"((s/{wn:.6g})^2 + {2 * zeta:.6g}*s/{wn:.6g} + 1)"
-    expr = (f"{g:.6g}*(s/{a:.6g} + 1)/{second}" if side == "upper"
-            else f"{g:.6g}/({second}*(s/{a:.6g} + 1))")
+    expr = (
+        f"{g:.6g}*(s/{a:.6g} + 1)/{second}"
+        if side == "upper"
+        else f"{g:.6g}/({second}*(s/{a:.6g} + 1))"
+    )
     return expr, float(np.mean(gap))
 
 

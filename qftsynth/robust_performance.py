@@ -55,26 +55,27 @@ def _lmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Product of Laurent polynomials stored as coefficient rows (n, a), (n, b) → (n, a+b−1)."""
     out = np.zeros((p.shape[0], p.shape[1] + q.shape[1] - 1), dtype=complex)
     for i in range(p.shape[1]):
-        out[:, i:i + q.shape[1]] += p[:, i:i + 1] * q
+        out[:, i : i + q.shape[1]] += p[:, i : i + 1] * q
     return out
 
 
 def _stationary_polynomial(a, b0, b1, e0, e1) -> np.ndarray:
     """Coefficients (n, 9), highest power first, of ``z⁴·[(g1'g2 − g1g2')² − a²·g1·g2'²]``."""
+
     def trig(x0, x1):
-        c = np.conj(x0) * x1                       # |x0 + x1 z|² = p + c z + c̄/z on |z| = 1
+        c = np.conj(x0) * x1  # |x0 + x1 z|² = p + c z + c̄/z on |z| = 1
         p = np.abs(x0) ** 2 + np.abs(x1) ** 2
         g = np.stack([np.conj(c), p + 0j, c], axis=1)
-        dg = np.stack([-1j * np.conj(c), np.zeros_like(c), 1j * c], axis=1)   # d/dφ
+        dg = np.stack([-1j * np.conj(c), np.zeros_like(c), 1j * c], axis=1)  # d/dφ
         return g, dg
 
     g1, d1 = trig(b0, b1)
     g2, d2 = trig(e0, e1)
-    q = _lmul(d1, g2) - _lmul(g1, d2)              # z^-2 .. z^2
-    lhs = _lmul(q, q)                              # z^-4 .. z^4
-    rhs = (a ** 2)[:, None] * _lmul(g1, _lmul(d2, d2))   # z^-3 .. z^3
+    q = _lmul(d1, g2) - _lmul(g1, d2)  # z^-2 .. z^2
+    lhs = _lmul(q, q)  # z^-4 .. z^4
+    rhs = (a**2)[:, None] * _lmul(g1, _lmul(d2, d2))  # z^-3 .. z^3
     lhs[:, 1:-1] -= rhs
-    return lhs[:, ::-1]                            # z^8 .. z^0 after the factor z^4
+    return lhs[:, ::-1]  # z^8 .. z^0 after the factor z^4
 
 
 def _roots(coef: np.ndarray) -> np.ndarray:
@@ -95,7 +96,7 @@ def _roots(coef: np.ndarray) -> np.ndarray:
         row = coef[i]
         first = int(np.argmax(np.abs(row) > _LEAD_TOL * scale[i]))
         r = np.roots(row[first:])
-        out[i, :r.size] = r
+        out[i, : r.size] = r
     return out
 
 
@@ -120,8 +121,9 @@ def mixed_disk_max(A, B0, B1, E0, E1) -> np.ndarray:
     ndarray of float
         The maximum, broadcast shape; ``inf`` where the disk holds a pole (``|E1| >= |E0|``).
     """
-    A, B0, B1, E0, E1 = np.broadcast_arrays(np.asarray(A, float), *(
-        np.asarray(x, complex) for x in (B0, B1, E0, E1)))
+    A, B0, B1, E0, E1 = np.broadcast_arrays(
+        np.asarray(A, float), *(np.asarray(x, complex) for x in (B0, B1, E0, E1))
+    )
     shape = A.shape
     A, B0, B1, E0, E1 = (x.ravel() for x in (A, B0, B1, E0, E1))
     # f is invariant to scaling (A, B) and E separately up to a factor: scaled, the
@@ -131,8 +133,7 @@ def mixed_disk_max(A, B0, B1, E0, E1) -> np.ndarray:
     m2 = np.maximum(np.abs(E0), np.abs(E1))
     m2 = np.where((m2 > 0) & np.isfinite(m2), m2, 1.0)
     a, b0, b1, e0, e1 = A / m1, B0 / m1, B1 / m1, E0 / m2, E1 / m2
-    finite = np.isfinite(a) & np.isfinite(b0) & np.isfinite(b1) & np.isfinite(e0) \
-        & np.isfinite(e1)
+    finite = np.isfinite(a) & np.isfinite(b0) & np.isfinite(b1) & np.isfinite(e0) & np.isfinite(e1)
     a, b0, b1, e0, e1 = (np.where(finite, x, 0) for x in (a, b0, b1, e0, e1))
     coef = _stationary_polynomial(a, b0, b1, e0, e1)
     with np.errstate(all="ignore"):
@@ -143,8 +144,9 @@ def mixed_disk_max(A, B0, B1, E0, E1) -> np.ndarray:
         own = [_unit(-e0 * np.conj(e1)), _unit(b0 * np.conj(b1))]
     own = np.stack([x for o in own for x in (o, -o)], axis=1)
     cand = np.concatenate([z, own, np.broadcast_to(_GRID, (z.shape[0], _GRID.size))], axis=1)
-    val = mixed_value(a[:, None], b0[:, None], b1[:, None], e0[:, None], e1[:, None],
-                      cand).max(axis=1) * (m1 / m2)
+    val = mixed_value(a[:, None], b0[:, None], b1[:, None], e0[:, None], e1[:, None], cand).max(
+        axis=1
+    ) * (m1 / m2)
     val = np.where(np.abs(E1) >= np.abs(E0), np.inf, val)
     val = np.where(finite, val, np.inf)
     return val.reshape(shape)

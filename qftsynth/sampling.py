@@ -36,8 +36,17 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Sampling", "warp", "unwarp", "zoh_sampled", "zoh_batch", "discrete_to_w",
-           "w_from_discrete", "tustin", "delay_samples"]
+__all__ = [
+    "Sampling",
+    "warp",
+    "unwarp",
+    "zoh_sampled",
+    "zoh_batch",
+    "discrete_to_w",
+    "w_from_discrete",
+    "tustin",
+    "delay_samples",
+]
 
 
 @dataclass(frozen=True)
@@ -57,13 +66,21 @@ class Sampling:
     compute_delay: int = 0
 
     def __post_init__(self) -> None:
-        if (isinstance(self.dt, bool) or not isinstance(self.dt, (int, float))
-                or not math.isfinite(self.dt) or self.dt <= 0):
+        if (
+            isinstance(self.dt, bool)
+            or not isinstance(self.dt, (int, float))
+            or not math.isfinite(self.dt)
+            or self.dt <= 0
+        ):
             raise InputError("must be a positive sample time in seconds", key="controller.dt")
-        if (isinstance(self.compute_delay, bool) or not isinstance(self.compute_delay, int)
-                or not 0 <= self.compute_delay <= 100):
-            raise InputError("must be an integer number of samples from 0 to 100",
-                             key="controller.compute_delay")
+        if (
+            isinstance(self.compute_delay, bool)
+            or not isinstance(self.compute_delay, int)
+            or not 0 <= self.compute_delay <= 100
+        ):
+            raise InputError(
+                "must be an integer number of samples from 0 to 100", key="controller.compute_delay"
+            )
 
     @property
     def nyquist(self) -> float:
@@ -89,8 +106,10 @@ def delay_samples(delay: float, dt: float) -> int:
     """A plant delay as a whole number of samples (the only delays a ZOH loop keeps rational)."""
     k = round(delay / dt)
     if abs(k * dt - delay) > 1e-9 * max(1.0, delay):
-        raise InputError(f"a plant delay of {delay:g} s is not a multiple of the sample time "
-                         f"{dt:g} s (sampled-data problems need delays of whole samples)")
+        raise InputError(
+            f"a plant delay of {delay:g} s is not a multiple of the sample time "
+            f"{dt:g} s (sampled-data problems need delays of whole samples)"
+        )
     return int(k)
 
 
@@ -128,8 +147,11 @@ def discrete_to_w(sys_d):
         return control.ss([], [], [], D)
     M = np.eye(n) + A
     if np.linalg.cond(M) > 1e12:
-        raise InputError("the sampled plant has a pole at z = -1 (at the Nyquist frequency): "
-                         "it has no w-plane equivalent", key="controller.dt")
+        raise InputError(
+            "the sampled plant has a pole at z = -1 (at the Nyquist frequency): "
+            "it has no w-plane equivalent",
+            key="controller.dt",
+        )
     Minv_B = np.linalg.solve(M, B)
     Aw = (2.0 / dt) * np.linalg.solve(M, A - np.eye(n))
     Cw = (4.0 / dt) * np.linalg.solve(M.T, C.T).T
@@ -157,12 +179,14 @@ def _poly_batch(M: np.ndarray) -> np.ndarray:
     c = np.ones((M.shape[0], 1), dtype=complex)
     for j in range(M.shape[1]):
         c = np.concatenate([c, np.zeros((c.shape[0], 1))], axis=1) - np.concatenate(
-            [np.zeros((c.shape[0], 1)), c * lam[:, j:j + 1]], axis=1)
+            [np.zeros((c.shape[0], 1)), c * lam[:, j : j + 1]], axis=1
+        )
     return c.real
 
 
-def zoh_batch(nums: list[np.ndarray], dens: list[np.ndarray], dt: float
-              ) -> list[tuple[np.ndarray, np.ndarray]]:
+def zoh_batch(
+    nums: list[np.ndarray], dens: list[np.ndarray], dt: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """ZOH discretisations ``(num_d, den_d)`` (descending powers of z) of proper rational
     members given by coefficients, all of one denominator degree n.
 
@@ -178,17 +202,22 @@ def zoh_batch(nums: list[np.ndarray], dens: list[np.ndarray], dt: float
     n = dens[0].size - 1
     m = len(dens)
     if n == 0:
-        return [(np.atleast_1d(num / den[0]), np.ones(1))
-                for num, den in zip(nums, dens, strict=True)]
-    den = np.array([d / d[0] for d in dens])                     # (m, n+1), monic
-    num = np.array([np.concatenate([np.zeros(n + 1 - x.size), x]) / d[0]
-                    for x, d in zip(nums, dens, strict=True)])                 # (m, n+1)
+        return [
+            (np.atleast_1d(num / den[0]), np.ones(1)) for num, den in zip(nums, dens, strict=True)
+        ]
+    den = np.array([d / d[0] for d in dens])  # (m, n+1), monic
+    num = np.array(
+        [
+            np.concatenate([np.zeros(n + 1 - x.size), x]) / d[0]
+            for x, d in zip(nums, dens, strict=True)
+        ]
+    )  # (m, n+1)
     D = num[:, 0]
-    rem = num[:, 1:] - D[:, None] * den[:, 1:]                    # strictly proper part
+    rem = num[:, 1:] - D[:, None] * den[:, 1:]  # strictly proper part
     big = np.zeros((m, n + 1, n + 1))
     big[:, 0, :n] = -den[:, 1:]
-    big[:, 1:n, :n - 1] += np.eye(n - 1)[None] if n > 1 else 0.0
-    big[:, 0, n] = 1.0                                             # B = e1
+    big[:, 1:n, : n - 1] += np.eye(n - 1)[None] if n > 1 else 0.0
+    big[:, 0, n] = 1.0  # B = e1
     phi = expm(big * dt)
     Ad, Bd = phi[:, :n, :n], phi[:, :n, n]
     pa = _poly_batch(Ad)
@@ -197,8 +226,9 @@ def zoh_batch(nums: list[np.ndarray], dens: list[np.ndarray], dt: float
     return [(numd[i], pa[i]) for i in range(m)]
 
 
-def w_from_discrete(numd: np.ndarray, dend: np.ndarray, k: int, dt: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def w_from_discrete(
+    numd: np.ndarray, dend: np.ndarray, k: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """``G_w(w) = G_d(z(w))`` of ``G_d = num_d/(den_d·z^k)``, z = (1 + wTs/2)/(1 − wTs/2).
 
     A polynomial ``p`` of degree ≤ N in z becomes ``(1 − aw)^N·p(z(w)) =
@@ -212,7 +242,7 @@ def w_from_discrete(numd: np.ndarray, dend: np.ndarray, k: int, dt: float
     def sub(p: np.ndarray) -> np.ndarray:
         p = np.concatenate([np.zeros(N + 1 - p.size), p])
         out = np.zeros(N + 1)
-        for i, c in enumerate(p):          # c multiplies z^(N-i)
+        for i, c in enumerate(p):  # c multiplies z^(N-i)
             term = c * np.polymul(_binom_poly(a, N - i), _binom_poly(-a, i))
             out = np.polyadd(out, term)
         return np.atleast_1d(out)
@@ -256,7 +286,6 @@ def discrete_eso_total(order: int, b0: float, omega0: float, controller, feedfor
     from .eso import ExtendedStateObserver, total_controller
 
     co_w = inverse_tustin(controller)
-    fo_w = inverse_tustin(feedforward) if not isinstance(feedforward, (int, float)) \
-        else feedforward
+    fo_w = inverse_tustin(feedforward) if not isinstance(feedforward, (int, float)) else feedforward
     tot = total_controller(ExtendedStateObserver(order=order, b0=b0, omega0=omega0), co_w, fo_w)
     return control.sample_system(tot, dt, method="tustin")

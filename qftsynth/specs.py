@@ -77,7 +77,7 @@ from ._validate import any_spec_key, csv_number, did_you_mean, finite_number, un
 from .errors import InputError
 from .expr import Expression, parse_expression
 
-if TYPE_CHECKING:   # the time-domain kinds' own module imports this one's parser
+if TYPE_CHECKING:  # the time-domain kinds' own module imports this one's parser
     from .timespecs import DisturbanceStep
 
 __all__ = [
@@ -106,9 +106,21 @@ margin) or bound ``|L|`` on either side of the crossover bounds."""
 TIME_DOMAIN_KINDS = ("disturbance_step",)
 """Kinds on a time response (:class:`qftsynth.timespecs.DisturbanceStep`): the checker
 simulates every member's closed loop; synthesis sees a frequency-domain surrogate only."""
-QFT_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-             "tracking", "reference_effort", "general", "disturbance_rms",
-             "robust_performance") + MARGIN_KINDS + TIME_DOMAIN_KINDS
+QFT_KINDS = (
+    (
+        "stability",
+        "output_disturbance",
+        "input_disturbance",
+        "control_effort",
+        "tracking",
+        "reference_effort",
+        "general",
+        "disturbance_rms",
+        "robust_performance",
+    )
+    + MARGIN_KINDS
+    + TIME_DOMAIN_KINDS
+)
 RP_KEYS = ("w1", "w2", "evaluate")
 """Keys of the ``robust_performance`` kind: its two weights and where a disk set is evaluated."""
 RP_EVALUATE = ("worst_case", "nominal")
@@ -163,8 +175,15 @@ class Tabulated:
         return self.omega[0], self.omega[-1]
 
     @classmethod
-    def read_csv(cls, path: Path, source: str, *, unit: str = "abs",
-                 column: str | None = None, omega: str | None = None) -> Tabulated:
+    def read_csv(
+        cls,
+        path: Path,
+        source: str,
+        *,
+        unit: str = "abs",
+        column: str | None = None,
+        omega: str | None = None,
+    ) -> Tabulated:
         """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
 
         ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).  With
@@ -176,37 +195,55 @@ class Tabulated:
             return cls._read_column(path, source, unit, column, omega)
         text = _read_table(path, source)
         # keep the file's line numbers for the messages (comments and blank lines count)
-        rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
-                if ln.strip() and not ln.lstrip().startswith("#") for row in csv.reader([ln])]
+        rows = [
+            (n, row)
+            for n, ln in enumerate(text.splitlines(), start=1)
+            if ln.strip() and not ln.lstrip().startswith("#")
+            for row in csv.reader([ln])
+        ]
         if len(rows) < 3:
-            raise InputError(f"weight table {source!r} needs a header row and at least two "
-                             "(omega, magnitude) rows")
+            raise InputError(
+                f"weight table {source!r} needs a header row and at least two "
+                "(omega, magnitude) rows"
+            )
         header = [h.strip() for h in rows[0][1]]
         values = []
         for line, row in rows[1:]:
             if len(row) != 2:
-                raise InputError(f"weight table {source!r}, line {line}: expected 2 "
-                                 f"columns (omega, magnitude), got {len(row)}")
+                raise InputError(
+                    f"weight table {source!r}, line {line}: expected 2 "
+                    f"columns (omega, magnitude), got {len(row)}"
+                )
             values.append(_table_row(row, (0, 1), header, source, line))
         return cls._from_points(np.array(values).T, source, unit)
 
     @classmethod
-    def _read_column(cls, path: Path, source: str, unit: str, column: str,
-                     omega: str | None) -> Tabulated:
+    def _read_column(
+        cls, path: Path, source: str, unit: str, column: str, omega: str | None
+    ) -> Tabulated:
         """The named ``column`` (and ``omega`` column) of a wide CSV, see :meth:`read_csv`."""
         text = _read_table(path, source)
-        rows = [(n, row) for n, ln in enumerate(text.splitlines(), start=1)
-                if ln.strip() and not ln.lstrip().startswith("#") for row in csv.reader([ln])]
+        rows = [
+            (n, row)
+            for n, ln in enumerate(text.splitlines(), start=1)
+            if ln.strip() and not ln.lstrip().startswith("#")
+            for row in csv.reader([ln])
+        ]
         if len(rows) < 3:
-            raise InputError(f"weight table {source!r} needs a header row and at least two "
-                             "data rows")
+            raise InputError(
+                f"weight table {source!r} needs a header row and at least two data rows"
+            )
         header = [h.strip() for h in rows[0][1]]
         if column not in header:
-            raise InputError(f"weight table {source!r} has no column {column!r}"
-                             f"{did_you_mean(column, header)}", key="column")
+            raise InputError(
+                f"weight table {source!r} has no column {column!r}{did_you_mean(column, header)}",
+                key="column",
+            )
         if omega is not None and omega not in header:
-            raise InputError(f"weight table {source!r} has no column {omega!r}"
-                             f"{did_you_mean(omega, header)}", key="omega")
+            raise InputError(
+                f"weight table {source!r} has no column {omega!r}{did_you_mean(omega, header)}",
+                key="omega",
+            )
         jw = 0 if omega is None else header.index(omega)
         jm = header.index(column)
         if jm == jw:
@@ -214,8 +251,10 @@ class Tabulated:
         values = []
         for line, row in rows[1:]:
             if len(row) != len(header):
-                raise InputError(f"weight table {source!r}, line {line}: row has {len(row)} "
-                                 f"columns, header has {len(header)}")
+                raise InputError(
+                    f"weight table {source!r}, line {line}: row has {len(row)} "
+                    f"columns, header has {len(header)}"
+                )
             values.append(_table_row(row, (jw, jm), header, source, line))
         t = cls._from_points(np.array(values).T, source, unit)
         return cls(t.omega, t.magnitude, source, column, omega or "")
@@ -229,8 +268,9 @@ class Tabulated:
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(m))):
             raise InputError(f"weight table {source!r} has a non-finite value")
         if np.any(w <= 0) or np.any(np.diff(w) <= 0):
-            raise InputError(f"weight table {source!r}: frequencies must be positive and "
-                             "strictly increasing")
+            raise InputError(
+                f"weight table {source!r}: frequencies must be positive and strictly increasing"
+            )
         if np.any(m <= 0):
             raise InputError(f"weight table {source!r}: magnitudes must be positive")
         return cls(tuple(w.tolist()), tuple(m.tolist()), source)
@@ -239,19 +279,24 @@ class Tabulated:
         w = np.asarray(omega, dtype=float)
         lo, hi = self.range
         if w.size and (np.min(w) < lo * (1 - 1e-9) or np.max(w) > hi * (1 + 1e-9)):
-            raise InputError(f"weight table {self.source!r} covers {lo:g}..{hi:g} rad/s; "
-                             f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)")
-        return np.exp(np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega),
-                                np.log(self.magnitude)))
+            raise InputError(
+                f"weight table {self.source!r} covers {lo:g}..{hi:g} rad/s; "
+                f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)"
+            )
+        return np.exp(
+            np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega), np.log(self.magnitude))
+        )
 
 
-def _table_row(row: list[str], columns: tuple[int, int], header: list[str], source: str,
-               line: int) -> tuple[float, float]:
+def _table_row(
+    row: list[str], columns: tuple[int, int], header: list[str], source: str, line: int
+) -> tuple[float, float]:
     """The (omega, magnitude) cells ``columns`` of a weight table's ``row``, or an InputError
     naming the table, the line and the column of an empty, non-numeric or non-finite cell."""
     try:
-        return csv_number(row[columns[0]], columns[0], header), \
-            csv_number(row[columns[1]], columns[1], header)
+        return csv_number(row[columns[0]], columns[0], header), csv_number(
+            row[columns[1]], columns[1], header
+        )
     except InputError as err:
         raise InputError(f"weight table {source!r}, line {line}: {err.reason}") from None
 
@@ -305,8 +350,11 @@ class Weight:
             except InputError as err:
                 raise err.located(key_prefix=key) from None
             return cls(e)
-        raise InputError(f"must be a number, an expression in s or {{ table = \"file.csv\" }}, "
-                         f"got {type(raw).__name__}", key=key)
+        raise InputError(
+            f'must be a number, an expression in s or {{ table = "file.csv" }}, '
+            f"got {type(raw).__name__}",
+            key=key,
+        )
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
         """``|W(j*omega)|``, shape of ``omega``."""
@@ -317,8 +365,7 @@ class Weight:
             return self.value(w).reshape(w.shape)
         return np.full(w.shape, self.value)
 
-    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None
-                      ) -> np.ndarray:
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
         """``|W(j*omega)|`` as a row, shape ``(1, n_freq)``: the same for every member."""
         return self.magnitude(np.asarray(omega, dtype=float).ravel())[None, :]
 
@@ -329,8 +376,9 @@ class Weight:
         if isinstance(self.value, Expression):
             return self.value.text
         if isinstance(self.value, Tabulated):
-            return f"table {self.value.source}" + (f" column {self.value.column}"
-                                                    if self.value.column else "")
+            return f"table {self.value.source}" + (
+                f" column {self.value.column}" if self.value.column else ""
+            )
         return f"{self.value:g}"
 
     def to_json(self) -> float | str | dict:
@@ -338,8 +386,11 @@ class Weight:
             return self.value.text
         if isinstance(self.value, Tabulated):
             t = self.value
-            return ({"table": t.source} | ({"column": t.column} if t.column else {})
-                    | ({"omega": t.omega_column} if t.omega_column else {}))
+            return (
+                {"table": t.source}
+                | ({"column": t.column} if t.column else {})
+                | ({"omega": t.omega_column} if t.omega_column else {})
+            )
         return self.value
 
 
@@ -367,8 +418,7 @@ class MemberWeights:
         if members is None:
             raise ValueError("a per-member bound needs the member index of every template row")
         w = np.asarray(omega, dtype=float).ravel()
-        table = np.array([x.magnitude(w) for x in self.weights]).reshape(len(self.weights),
-                                                                          w.size)
+        table = np.array([x.magnitude(w) for x in self.weights]).reshape(len(self.weights), w.size)
         return table[np.asarray(members, dtype=int)]
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
@@ -401,16 +451,19 @@ class ParameterWeight:
         """Bounds of the given members, shape ``(len(members), n_freq)``."""
         names = getattr(getattr(members, "dtype", None), "names", None)
         if members is None or names is None:
-            raise ValueError("a bound that is a function of the family parameters needs the "
-                             "parameter values of every template row (PlantSet.member_keys)")
+            raise ValueError(
+                "a bound that is a function of the family parameters needs the "
+                "parameter values of every template row (PlantSet.member_keys)"
+            )
         w = np.asarray(omega, dtype=float).ravel()
         env = {n: np.asarray(members[n], dtype=float)[:, None] for n in self.value.parameters}
         return np.abs(self.value.evaluate(1j * w[None, :], env)).reshape(len(members), w.size)
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
         """Not defined without members: the bound depends on the member's parameters."""
-        raise ValueError("a bound of the family parameters has one value per member; use "
-                         "magnitude_for")
+        raise ValueError(
+            "a bound of the family parameters has one value per member; use magnitude_for"
+        )
 
     def describe(self) -> str:
         return f"{self.value.text} (per member, of {', '.join(self.value.parameters)})"
@@ -419,15 +472,17 @@ class ParameterWeight:
         return self.value.text
 
 
-def parse_weight(raw: object, key: str, base: Path | None = None
-                 ) -> Weight | MemberWeights | ParameterWeight:
+def parse_weight(
+    raw: object, key: str, base: Path | None = None
+) -> Weight | MemberWeights | ParameterWeight:
     """A weight (number, expression, table), a list of them (one per model), or an
     expression of the family parameters (one value per member)."""
     if isinstance(raw, list):
         if not raw:
             raise InputError("a per-member bound list needs one bound per model", key=key)
-        return MemberWeights(tuple(Weight.parse(x, key=f"{key}[{i}]", base=base)
-                                   for i, x in enumerate(raw)))
+        return MemberWeights(
+            tuple(Weight.parse(x, key=f"{key}[{i}]", base=base) for i, x in enumerate(raw))
+        )
     if isinstance(raw, str):
         try:
             e = parse_expression(raw)
@@ -443,25 +498,26 @@ def parse_weight(raw: object, key: str, base: Path | None = None
 def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
     for k in raw:
         if k not in ("table", "unit", "column", "omega"):
-            raise InputError(unknown_key(k, ("table", "unit", "column", "omega")),
-                             key=f"{key}.{k}")
+            raise InputError(unknown_key(k, ("table", "unit", "column", "omega")), key=f"{key}.{k}")
     names = {}
     for k in ("column", "omega"):
         if k in raw:
             if not isinstance(raw[k], str) or not raw[k].strip():
-                raise InputError("must be a column header of the table's CSV",
-                                 key=f"{key}.{k}")
+                raise InputError("must be a column header of the table's CSV", key=f"{key}.{k}")
             names[k] = raw[k].strip()
     if "omega" in names and "column" not in names:
-        raise InputError("omega names the frequency column of a wide CSV: give column too",
-                         key=f"{key}.omega")
+        raise InputError(
+            "omega names the frequency column of a wide CSV: give column too", key=f"{key}.omega"
+        )
     src = raw.get("table")
     if not isinstance(src, str) or not src.strip():
-        raise InputError("must be the path of a CSV file (omega, magnitude), relative to the "
-                         "problem file", key=f"{key}.table")
+        raise InputError(
+            "must be the path of a CSV file (omega, magnitude), relative to the problem file",
+            key=f"{key}.table",
+        )
     unit = raw.get("unit", "abs")
     if unit not in ("abs", "db"):
-        raise InputError(f"must be \"abs\" or \"db\", got {unit!r}", key=f"{key}.unit")
+        raise InputError(f'must be "abs" or "db", got {unit!r}', key=f"{key}.unit")
     path = Path(src)
     if not path.is_absolute():
         path = (base or Path(".")) / path
@@ -501,33 +557,38 @@ class CrossoverBounds:
             if v is None:
                 continue
             if not v or any(not (math.isfinite(x) and x > 0) for x in v):
-                raise InputError("must be a positive frequency in rad/s (or one per model)",
-                                 key=key)
+                raise InputError(
+                    "must be a positive frequency in rad/s (or one per model)", key=key
+                )
             if key not in self.lists and len(v) != 1:
                 raise InputError("one value, or a list with one per model", key=key)
         if self.lower is not None and self.upper is not None:
             lo, hi = self.lower, self.upper
             if len(lo) != len(hi) and 1 not in (len(lo), len(hi)):
-                raise InputError(f"min has {len(lo)} values and max {len(hi)}: give one per "
-                                 "model in both (or one number)", key="max")
+                raise InputError(
+                    f"min has {len(lo)} values and max {len(hi)}: give one per "
+                    "model in both (or one number)",
+                    key="max",
+                )
             n = max(len(lo), len(hi))
             lo, hi = (lo * n if len(lo) == 1 else lo), (hi * n if len(hi) == 1 else hi)
             for i, (a, b) in enumerate(zip(lo, hi, strict=True)):
                 if not a < b:
                     where = f" (model {i})" if n > 1 else ""
-                    raise InputError(f"min {a:g} rad/s must be below max {b:g} rad/s{where}",
-                                     key="min")
+                    raise InputError(
+                        f"min {a:g} rad/s must be below max {b:g} rad/s{where}", key="min"
+                    )
 
     @property
     def per_member(self) -> bool:
         """Whether a bound is given per model."""
         return bool(self.lists)
 
-    def for_members(self, members: np.ndarray | None, n: int) -> tuple[np.ndarray,
-                                                                          np.ndarray]:
+    def for_members(self, members: np.ndarray | None, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``(lower, upper)`` per row, shape ``(n,)``: 0 where there is no lower bound and
         ``inf`` where there is no upper one.  ``members`` maps the rows to their models (needed
         for a per-model list)."""
+
         def one(key: str, v: tuple[float, ...] | None, empty: float) -> np.ndarray:
             if v is None:
                 return np.full(n, empty)
@@ -541,8 +602,11 @@ class CrossoverBounds:
 
     def describe(self) -> str:
         def fmt(key: str, v: tuple[float, ...]) -> str:
-            return ("[" + ", ".join(f"{x:g}" for x in v) + "] (per model)"
-                    if key in self.lists else f"{v[0]:g}")
+            return (
+                "[" + ", ".join(f"{x:g}" for x in v) + "] (per model)"
+                if key in self.lists
+                else f"{v[0]:g}"
+            )
 
         parts = []
         if self.lower is not None:
@@ -627,9 +691,11 @@ class Spec:
 
     def __post_init__(self):
         if self.kind not in SPEC_KINDS:
-            raise InputError(f"unknown spec kind {self.kind!r}; expected one of "
-                             f"{', '.join(SPEC_KINDS)}{did_you_mean(self.kind, SPEC_KINDS)}",
-                             key="kind")
+            raise InputError(
+                f"unknown spec kind {self.kind!r}; expected one of "
+                f"{', '.join(SPEC_KINDS)}{did_you_mean(self.kind, SPEC_KINDS)}",
+                key="kind",
+            )
         if self.kind == "robust_performance":
             self._check_robust_performance()
             return
@@ -639,8 +705,11 @@ class Spec:
         if self.evaluate != "worst_case":
             raise InputError("evaluate applies only to kind robust_performance", key="evaluate")
         if (self.kind in TIME_DOMAIN_KINDS) != (self.disturbance_step is not None):
-            raise InputError("the time-domain limit (disturbance, signal, limit) belongs to "
-                             "(and is needed by) kind disturbance_step", key="kind")
+            raise InputError(
+                "the time-domain limit (disturbance, signal, limit) belongs to "
+                "(and is needed by) kind disturbance_step",
+                key="kind",
+            )
         if self.kind in TIME_DOMAIN_KINDS:
             self._check_time_domain()
             return
@@ -648,8 +717,9 @@ class Spec:
             self._check_margin()
             return
         if self.value is not None or self.crossover is not None:
-            raise InputError("value and min/max belong to the margin and crossover kinds",
-                             key="value")
+            raise InputError(
+                "value and min/max belong to the margin and crossover kinds", key="value"
+            )
         two_sided = self.kind in ("tracking", "model_matching")
         if two_sided:
             if self.bound is not None:
@@ -666,59 +736,89 @@ class Spec:
             if self.form != "bounds":
                 raise InputError("form applies only to tracking and model_matching", key="form")
         if (self.kind == "general") != (self.coefficients is not None):
-            raise InputError("the coefficients a, b, c, d belong to (and are needed by) kind "
-                             "general", key="a")
+            raise InputError(
+                "the coefficients a, b, c, d belong to (and are needed by) kind general", key="a"
+            )
         rms = self.kind == "disturbance_rms"
         if rms != (self.disturbance is not None) or rms != (self.reference is not None):
-            raise InputError("disturbance and reference belong to (and are needed by) kind "
-                             "disturbance_rms", key="disturbance")
-        if rms and (getattr(self.bound, "per_member", False)
-                    or not isinstance(self.bound.value, float)):
-            raise InputError("the bound of disturbance_rms is a constant ratio (e.g. 0.5: half "
-                             "the reference controller's RMS)", key="bound")
+            raise InputError(
+                "disturbance and reference belong to (and are needed by) kind disturbance_rms",
+                key="disturbance",
+            )
+        if rms and (
+            getattr(self.bound, "per_member", False) or not isinstance(self.bound.value, float)
+        ):
+            raise InputError(
+                "the bound of disturbance_rms is a constant ratio (e.g. 0.5: half "
+                "the reference controller's RMS)",
+                key="bound",
+            )
         for k in ("lower", "upper"):
             if getattr(getattr(self, k), "per_member", False):
                 # the prefilter stage and the spread form compare members with one another
-                raise InputError("per-member bounds (a list, or a function of the family "
-                                 "parameters) are supported for bound, not for lower/upper",
-                                 key=k)
+                raise InputError(
+                    "per-member bounds (a list, or a function of the family "
+                    "parameters) are supported for bound, not for lower/upper",
+                    key=k,
+                )
         if getattr(self.bound, "per_member", False) and self.kind in ESO_KINDS:
-            raise InputError("per-member bounds (a list, or a function of the family "
-                             "parameters) are not supported for ESO specs", key="bound")
+            raise InputError(
+                "per-member bounds (a list, or a function of the family "
+                "parameters) are not supported for ESO specs",
+                key="bound",
+            )
         if self.form not in ("bounds", "spread"):
             raise InputError(f"form must be 'bounds' or 'spread', got {self.form!r}", key="form")
         if self.band is not None:
             lo, hi = self.band
             # hi = inf is an open band "ω >= lo": the checker verifies it up to its grid end
             if not np.isfinite(lo) or np.isnan(hi) or hi == -np.inf or lo < 0 or lo >= hi:
-                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
-                                 "(hi may be inf)", key="band")
+                raise InputError(
+                    f"band [{lo}, {hi}] must satisfy 0 <= lo < hi (hi may be inf)", key="band"
+                )
 
     def _check_robust_performance(self) -> None:
         """``|W1·S| + |W2·T| <= 1``: both weights, no bound of its own (the sum is bounded by
         1), and a band as the other magnitude kinds."""
-        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
-                    "value", "crossover", "steady_state"):
+        for key in (
+            "bound",
+            "lower",
+            "upper",
+            "coefficients",
+            "disturbance",
+            "reference",
+            "value",
+            "crossover",
+            "steady_state",
+        ):
             if getattr(self, key) is not None:
-                raise InputError(f"{key} does not apply to kind robust_performance (it bounds "
-                                 "|W1·S| + |W2·T| by 1: scale w1 and w2 instead)", key=key)
+                raise InputError(
+                    f"{key} does not apply to kind robust_performance (it bounds "
+                    "|W1·S| + |W2·T| by 1: scale w1 and w2 instead)",
+                    key=key,
+                )
         for key in ("w1", "w2"):
             if getattr(self, key) is None:
-                raise InputError("missing: kind robust_performance needs w1 and w2 "
-                                 "(|W1·S| + |W2·T| <= 1)", key=key)
+                raise InputError(
+                    "missing: kind robust_performance needs w1 and w2 (|W1·S| + |W2·T| <= 1)",
+                    key=key,
+                )
         if self.form != "bounds":
             raise InputError("form applies only to tracking and model_matching", key="form")
         if self.evaluate not in RP_EVALUATE:
-            raise InputError(f"must be one of {', '.join(RP_EVALUATE)}, got "
-                             f"{self.evaluate!r}", key="evaluate")
+            raise InputError(
+                f"must be one of {', '.join(RP_EVALUATE)}, got {self.evaluate!r}", key="evaluate"
+            )
         if self.band is not None:
             lo, hi = self.band
             if not np.isfinite(lo) or np.isnan(hi) or hi == -np.inf or lo < 0 or lo >= hi:
-                raise InputError(f"band [{lo}, {hi}] must satisfy 0 <= lo < hi "
-                                 "(hi may be inf)", key="band")
+                raise InputError(
+                    f"band [{lo}, {hi}] must satisfy 0 <= lo < hi (hi may be inf)", key="band"
+                )
 
-    def robust_performance_value(self, S: np.ndarray, T: np.ndarray, omega: np.ndarray,
-                                 members: np.ndarray | None = None) -> np.ndarray:
+    def robust_performance_value(
+        self, S: np.ndarray, T: np.ndarray, omega: np.ndarray, members: np.ndarray | None = None
+    ) -> np.ndarray:
         """``|W1·S| + |W2·T|`` per (plant, frequency) for responses ``S``, ``T``
         (n_plants, n_freq) on ``omega``; ``members`` maps the rows to their members (for
         per-member weights).  Non-finite values (a pole on the axis) are ``inf``."""
@@ -732,19 +832,28 @@ class Spec:
     def _check_margin(self) -> None:
         """A margin or crossover spec: only its own fields, no band (a property of the whole
         loop), and a meaningful value."""
-        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
-                    "steady_state"):
+        for key in (
+            "bound",
+            "lower",
+            "upper",
+            "coefficients",
+            "disturbance",
+            "reference",
+            "steady_state",
+        ):
             if getattr(self, key) is not None:
                 raise InputError(f"{key} does not apply to kind {self.kind}", key=key)
         if self.band is not None:
-            raise InputError(f"{self.kind} is a property of the whole loop (its crossings), "
-                             "not of a band: remove band", key="band")
+            raise InputError(
+                f"{self.kind} is a property of the whole loop (its crossings), "
+                "not of a band: remove band",
+                key="band",
+            )
         if self.form != "bounds":
             raise InputError("form applies only to tracking and model_matching", key="form")
         if self.kind == "crossover":
             if self.value is not None:
-                raise InputError("crossover takes min and/or max (rad/s), not value",
-                                 key="value")
+                raise InputError("crossover takes min and/or max (rad/s), not value", key="value")
             if not isinstance(self.crossover, CrossoverBounds):
                 raise InputError("a crossover spec needs min and/or max (rad/s)", key="min")
             return
@@ -754,8 +863,11 @@ class Spec:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError(f"{self.kind} needs a finite number value", key="value")
         if self.kind == "gain_margin" and not 1.0 < v <= GM_MAX:
-            raise InputError(f"a gain margin is a factor in (1, {GM_MAX:g}] (0 to "
-                             f"{20 * math.log10(GM_MAX):g} dB), got {v:g}", key="value")
+            raise InputError(
+                f"a gain margin is a factor in (1, {GM_MAX:g}] (0 to "
+                f"{20 * math.log10(GM_MAX):g} dB), got {v:g}",
+                key="value",
+            )
         if self.kind == "phase_margin" and not 0.0 < v < 180.0:
             raise InputError(f"a phase margin is in (0, 180) degrees, got {v:g}", key="value")
         object.__setattr__(self, "value", float(v))
@@ -763,14 +875,27 @@ class Spec:
     def _check_time_domain(self) -> None:
         """A ``disturbance_step`` spec: only its own fields and no band (a time response;
         ``horizon`` limits the time window instead)."""
-        for key in ("bound", "lower", "upper", "coefficients", "disturbance", "reference",
-                    "value", "crossover", "steady_state", "w1", "w2"):
+        for key in (
+            "bound",
+            "lower",
+            "upper",
+            "coefficients",
+            "disturbance",
+            "reference",
+            "value",
+            "crossover",
+            "steady_state",
+            "w1",
+            "w2",
+        ):
             if getattr(self, key) is not None:
                 raise InputError(f"{key} does not apply to kind {self.kind}", key=key)
         if self.band is not None:
-            raise InputError(f"{self.kind} limits a time response, not a band of "
-                             "frequencies: remove band (horizon limits the time window)",
-                             key="band")
+            raise InputError(
+                f"{self.kind} limits a time response, not a band of "
+                "frequencies: remove band (horizon limits the time window)",
+                key="band",
+            )
         if self.form != "bounds":
             raise InputError("form applies only to tracking and model_matching", key="form")
 
@@ -809,8 +934,11 @@ class Spec:
     @property
     def weights(self) -> dict[str, Weight]:
         """The spec's bounds by key (bound, lower, upper), those present."""
-        return {k: w for k in ("bound", "lower", "upper", "w1", "w2")
-                if (w := getattr(self, k)) is not None}
+        return {
+            k: w
+            for k in ("bound", "lower", "upper", "w1", "w2")
+            if (w := getattr(self, k)) is not None
+        }
 
     def table_range(self) -> tuple[float, float] | None:
         """Frequencies where every tabulated weight of the spec is defined, or None."""
@@ -830,13 +958,19 @@ class Spec:
         if self.kind == "disturbance_step":
             return self.disturbance_step.describe()
         quantity = {
-            "stability": "|T|", "output_disturbance": "|S|", "input_disturbance": "|P·S|",
-            "control_effort": "|C·S|", "tracking": "|F·P·C·S|",
+            "stability": "|T|",
+            "output_disturbance": "|S|",
+            "input_disturbance": "|P·S|",
+            "control_effort": "|C·S|",
+            "tracking": "|F·P·C·S|",
             "reference_effort": "|F·C·S|",
-            "general": "|(a + b·C)/(c + d·C)|" if self.coefficients is None else
-            "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
-            "eso_sensitivity": "|1/(1+P·H1'·H2)|", "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
-            "disturbance_rms": "rms(D·S)", "robust_performance": "|W1·S| + |W2·T|",
+            "general": "|(a + b·C)/(c + d·C)|"
+            if self.coefficients is None
+            else "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
+            "eso_sensitivity": "|1/(1+P·H1'·H2)|",
+            "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
+            "disturbance_rms": "rms(D·S)",
+            "robust_performance": "|W1·S| + |W2·T|",
         }[self.kind]
         if self.kind in ("tracking", "model_matching"):
             lo = _magnitude_text(self.lower) if self.lower else "0"
@@ -845,11 +979,13 @@ class Spec:
             if self.form == "spread":
                 text = f"max/min {quantity.strip('|')} ≤ {hi}/{lo}"
         elif self.kind == "disturbance_rms":
-            text = (f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), "
-                    f"C_ref = {self.reference.text}")
+            text = (
+                f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), C_ref = {self.reference.text}"
+            )
         elif self.kind == "robust_performance":
-            text = (f"{quantity} ≤ 1, W1 = {self.w1.describe()}, W2 = {self.w2.describe()}"
-                    + (" (maps of the disks' centres)" if self.evaluate == "nominal" else ""))
+            text = f"{quantity} ≤ 1, W1 = {self.w1.describe()}, W2 = {self.w2.describe()}" + (
+                " (maps of the disks' centres)" if self.evaluate == "nominal" else ""
+            )
         else:
             text = f"{quantity} ≤ {_magnitude_text(self.bound)}"
         if self.open_band and self.band is not None:
@@ -893,19 +1029,22 @@ class Spec:
             out["evaluate"] = self.evaluate
         return out
 
-    def general_coefficients(self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
-                             ) -> tuple[np.ndarray, ...]:
+    def general_coefficients(
+        self, P: np.ndarray, H: np.ndarray | None, omega: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
         """``(a, b, c, d)`` of a ``general`` spec for plant responses ``P`` (n_plants, n_freq),
         sensor response ``H`` (n_freq,) or None (H = 1), on ``omega``; each (n_plants, n_freq).
         """
         P = np.asarray(P, dtype=complex)
         env = {"P": P, "H": np.ones(P.shape[-1]) if H is None else np.asarray(H)}
-        return tuple(np.broadcast_to(e.frequency_response(omega, {n: env[n]
-                                                                  for n in e.parameters}),
-                                     P.shape) for e in self.coefficients)
+        return tuple(
+            np.broadcast_to(e.frequency_response(omega, {n: env[n] for n in e.parameters}), P.shape)
+            for e in self.coefficients
+        )
 
-    def rms_ratio(self, P: np.ndarray, S: np.ndarray, omega: np.ndarray,
-                  members: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def rms_ratio(
+        self, P: np.ndarray, S: np.ndarray, omega: np.ndarray, members: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``disturbance_rms``: per plant, ``rms(D·S)/rms(D·S_ref)`` and the frequency where
         ``|D·S|²`` peaks.
 
@@ -933,17 +1072,24 @@ class Spec:
         return np.where(np.isfinite(ratio), ratio, np.inf), w[np.argmax(e, axis=1)]
 
     @classmethod
-    def from_mapping(cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS,
-                     base: Path | None = None) -> Spec:
+    def from_mapping(
+        cls, raw: Mapping, *, allowed_kinds=SPEC_KINDS, base: Path | None = None
+    ) -> Spec:
         """Build from a ``[[spec]]`` table (keys: kind, bound, lower, upper, form, band, name).
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
         """
-        if isinstance(raw.get("kind"), str) and raw["kind"] in TIME_KINDS and \
-                TIME_KINDS[raw["kind"]] in allowed_kinds:
+        if (
+            isinstance(raw.get("kind"), str)
+            and raw["kind"] in TIME_KINDS
+            and TIME_KINDS[raw["kind"]] in allowed_kinds
+        ):
             return _time_domain_spec(raw)
-        if isinstance(raw.get("kind"), str) and raw["kind"] in MARGIN_KINDS and \
-                raw["kind"] in allowed_kinds:
+        if (
+            isinstance(raw.get("kind"), str)
+            and raw["kind"] in MARGIN_KINDS
+            and raw["kind"] in allowed_kinds
+        ):
             return _margin_spec(raw)
         if raw.get("kind") == "disturbance_step" and "disturbance_step" in allowed_kinds:
             from .timespecs import disturbance_step
@@ -956,19 +1102,35 @@ class Spec:
         if kind not in allowed_kinds:
             # the kind first: a misspelt kind would otherwise be reported against the first of
             # its own keys, as unknown to the frequency-domain kinds
-            names = [*allowed_kinds,
-                     *(k for k, target in TIME_KINDS.items() if target in allowed_kinds)]
-            raise InputError(f"unknown spec kind {kind!r}; expected one of "
-                             f"{', '.join(names)}{did_you_mean(kind, names)}", key="kind")
-        known = {"kind", "bound", "lower", "upper", "form", "band", "name", *GENERAL_KEYS,
-                 *RMS_KEYS, *RP_KEYS}
+            names = [
+                *allowed_kinds,
+                *(k for k, target in TIME_KINDS.items() if target in allowed_kinds),
+            ]
+            raise InputError(
+                f"unknown spec kind {kind!r}; expected one of "
+                f"{', '.join(names)}{did_you_mean(kind, names)}",
+                key="kind",
+            )
+        known = {
+            "kind",
+            "bound",
+            "lower",
+            "upper",
+            "form",
+            "band",
+            "name",
+            *GENERAL_KEYS,
+            *RMS_KEYS,
+            *RP_KEYS,
+        }
         # the list offered is this kind's keys (a key of another kind is caught below, with
         # its own reason); 28 keys of every kind would bury the few that apply
         own = spec_kind_keys(kind) or sorted(known)
         for key in raw:
             if key not in known:
-                raise InputError(unknown_key(str(key), own, valid_elsewhere=any_spec_key()),
-                                 key=str(key))
+                raise InputError(
+                    unknown_key(str(key), own, valid_elsewhere=any_spec_key()), key=str(key)
+                )
         band = raw.get("band")
         if band is not None:
             band = parse_band(band)
@@ -978,30 +1140,33 @@ class Spec:
         name = raw.get("name", "")
         if not isinstance(name, str):
             raise InputError("name must be a string", key="name")
-        weights = {k: parse_weight(raw[k], key=k, base=base) for k in ("bound", "lower", "upper")
-                   if k in raw}
+        weights = {
+            k: parse_weight(raw[k], key=k, base=base)
+            for k in ("bound", "lower", "upper")
+            if k in raw
+        }
         coefficients = None
         if kind == "general":
             for k in ("lower", "upper"):
                 if k in raw:
-                    raise InputError("general takes an upper bound (bound), not lower/upper",
-                                     key=k)
+                    raise InputError("general takes an upper bound (bound), not lower/upper", key=k)
             coefficients = tuple(_coefficient(raw, k) for k in GENERAL_KEYS)
             if _identically_zero(coefficients[2]) and _identically_zero(coefficients[3]):
                 raise InputError("the denominator c + d·C is identically zero", key="c")
         else:
             for k in GENERAL_KEYS:
                 if k in raw:
-                    raise InputError("coefficients a, b, c, d apply only to kind general",
-                                     key=k)
+                    raise InputError("coefficients a, b, c, d apply only to kind general", key=k)
         extra: dict = {}
         if kind == "disturbance_rms":
             for k in RMS_KEYS:
                 if k not in raw:
-                    raise InputError("missing: kind disturbance_rms needs disturbance (|D|, the "
-                                     "noise-to-output path) and reference (C_ref)", key=k)
-            extra["disturbance"] = parse_weight(raw["disturbance"], key="disturbance",
-                                                base=base)
+                    raise InputError(
+                        "missing: kind disturbance_rms needs disturbance (|D|, the "
+                        "noise-to-output path) and reference (C_ref)",
+                        key=k,
+                    )
+            extra["disturbance"] = parse_weight(raw["disturbance"], key="disturbance", base=base)
             ref = raw["reference"]
             if isinstance(ref, (int, float)) and not isinstance(ref, bool):
                 ref = repr(float(ref))
@@ -1012,41 +1177,57 @@ class Spec:
             except InputError as err:
                 raise err.located(key_prefix="reference") from None
             if extra["reference"].parameters:
-                raise InputError("the reference controller has no free parameters: "
-                                 f"{', '.join(sorted(extra['reference'].parameters))}",
-                                 key="reference")
+                raise InputError(
+                    "the reference controller has no free parameters: "
+                    f"{', '.join(sorted(extra['reference'].parameters))}",
+                    key="reference",
+                )
         else:
             for k in RMS_KEYS:
                 if k in raw:
-                    raise InputError("disturbance and reference apply only to kind "
-                                     "disturbance_rms", key=k)
+                    raise InputError(
+                        "disturbance and reference apply only to kind disturbance_rms", key=k
+                    )
         if kind == "robust_performance":
             for k in ("w1", "w2"):
                 if k not in raw:
-                    raise InputError("missing: kind robust_performance needs w1 and w2 "
-                                     "(|W1·S| + |W2·T| <= 1)", key=k)
+                    raise InputError(
+                        "missing: kind robust_performance needs w1 and w2 (|W1·S| + |W2·T| <= 1)",
+                        key=k,
+                    )
                 extra[k] = parse_weight(raw[k], key=k, base=base)
             ev = raw.get("evaluate", "worst_case")
             if ev not in RP_EVALUATE:
-                raise InputError(f"must be one of {', '.join(RP_EVALUATE)}, got {ev!r}",
-                                 key="evaluate")
+                raise InputError(
+                    f"must be one of {', '.join(RP_EVALUATE)}, got {ev!r}", key="evaluate"
+                )
             extra["evaluate"] = ev
         else:
             for k in RP_KEYS:
                 if k in raw:
-                    raise InputError("w1, w2 and evaluate apply only to kind "
-                                     "robust_performance", key=k)
-        return cls(kind=kind, form=form, band=band, name=name, coefficients=coefficients,
-                   **weights, **extra)
+                    raise InputError(
+                        "w1, w2 and evaluate apply only to kind robust_performance", key=k
+                    )
+        return cls(
+            kind=kind,
+            form=form,
+            band=band,
+            name=name,
+            coefficients=coefficients,
+            **weights,
+            **extra,
+        )
 
 
 GM_MAX = 1000.0
 """Largest gain margin a spec may ask for (60 dB): the checker resolves the phase crossovers
 of a delayed loop down to ``|L| = 1/(10·g)``, and a larger requirement is not a margin but a
 gain limit."""
-MARGIN_KEYS = {"gain_margin": ("kind", "value", "unit", "name"),
-               "phase_margin": ("kind", "value", "unit", "name"),
-               "crossover": ("kind", "min", "max", "name")}
+MARGIN_KEYS = {
+    "gain_margin": ("kind", "value", "unit", "name"),
+    "phase_margin": ("kind", "value", "unit", "name"),
+    "crossover": ("kind", "min", "max", "name"),
+}
 """Keys of each margin kind in a ``[[spec]]`` table."""
 
 
@@ -1065,9 +1246,18 @@ def spec_kind_keys(kind: str) -> tuple[str, ...] | None:
         return DISTURBANCE_STEP_KEYS
     if kind not in SPEC_KINDS:
         return None
-    return ("kind", "bound", "lower", "upper", "form", "band", "name",
-            *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS,
-              "robust_performance": RP_KEYS}.get(kind, ()))
+    return (
+        "kind",
+        "bound",
+        "lower",
+        "upper",
+        "form",
+        "band",
+        "name",
+        *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS, "robust_performance": RP_KEYS}.get(
+            kind, ()
+        ),
+    )
 
 
 def _margin_spec(raw: Mapping) -> Spec:
@@ -1076,44 +1266,63 @@ def _margin_spec(raw: Mapping) -> Spec:
     known = MARGIN_KEYS[kind]
     for key in raw:
         if key == "band":
-            raise InputError(f"{kind} is a property of the whole loop (its crossings), not "
-                             "of a band: remove band", key="band")
+            raise InputError(
+                f"{kind} is a property of the whole loop (its crossings), not "
+                "of a band: remove band",
+                key="band",
+            )
         if key not in known:
-            raise InputError(unknown_key(str(key), sorted(known), lead=f"unknown key for kind "
-                                         f"{kind}", valid_elsewhere=any_spec_key()),
-                             key=str(key))
+            raise InputError(
+                unknown_key(
+                    str(key),
+                    sorted(known),
+                    lead=f"unknown key for kind {kind}",
+                    valid_elsewhere=any_spec_key(),
+                ),
+                key=str(key),
+            )
     name = raw.get("name", "")
     if not isinstance(name, str):
         raise InputError("name must be a string", key="name")
     if kind == "crossover":
         if "min" not in raw and "max" not in raw:
-            raise InputError("missing: kind crossover needs min and/or max (rad/s)",
-                             key="min")
+            raise InputError("missing: kind crossover needs min and/or max (rad/s)", key="min")
         given = {k: _frequencies(raw[k], k) for k in ("min", "max") if k in raw}
-        bounds = CrossoverBounds(lower=given.get("min"), upper=given.get("max"),
-                                 lists=tuple(k for k in given if isinstance(raw[k], list)))
+        bounds = CrossoverBounds(
+            lower=given.get("min"),
+            upper=given.get("max"),
+            lists=tuple(k for k in given if isinstance(raw[k], list)),
+        )
         return Spec(kind=kind, name=name, crossover=bounds)
     if "value" not in raw:
-        raise InputError(f"missing: kind {kind} needs value (" + (
-            "the gain margin, a factor > 1 or in dB with unit = \"db\")" if kind ==
-            "gain_margin" else "the phase margin in degrees)"), key="value")
+        raise InputError(
+            f"missing: kind {kind} needs value ("
+            + (
+                'the gain margin, a factor > 1 or in dB with unit = "db")'
+                if kind == "gain_margin"
+                else "the phase margin in degrees)"
+            ),
+            key="value",
+        )
     v = finite_number(raw["value"])
     if v is None:
         raise InputError(f"must be a finite number, got {raw['value']!r}", key="value")
     if kind == "phase_margin" and str(raw.get("unit", "deg")).lower() not in ("deg", "degrees"):
         # degrees only: a unit key is accepted because writing one is natural
-        raise InputError(f"a phase margin is in degrees (unit = \"deg\"), got "
-                         f"{raw['unit']!r}", key="unit")
+        raise InputError(
+            f'a phase margin is in degrees (unit = "deg"), got {raw["unit"]!r}', key="unit"
+        )
     if kind == "gain_margin":
         unit = raw.get("unit", "abs")
-        unit = unit.lower() if isinstance(unit, str) else unit   # "dB" is how it is written
+        unit = unit.lower() if isinstance(unit, str) else unit  # "dB" is how it is written
         if unit not in ("abs", "db"):
-            raise InputError(f"must be \"abs\" (a factor) or \"db\", got {unit!r}",
-                             key="unit")
+            raise InputError(f'must be "abs" (a factor) or "db", got {unit!r}', key="unit")
         if unit == "db":
             if not 0 < v <= 20 * math.log10(GM_MAX):
-                raise InputError(f"a gain margin in dB is in (0, {20 * math.log10(GM_MAX):g}],"
-                                 f" got {v:g}", key="value")
+                raise InputError(
+                    f"a gain margin in dB is in (0, {20 * math.log10(GM_MAX):g}], got {v:g}",
+                    key="value",
+                )
             v = 10 ** (v / 20)
     return Spec(kind=kind, name=name, value=v)
 
@@ -1143,13 +1352,22 @@ def _time_domain_spec(raw: Mapping) -> Spec:
     from .timespecs import INPUT_ORDERS, step_models
 
     kind = raw["kind"]
-    known = ({"kind", "overshoot", "settling_time", "band", "form", "name"} if kind == "step"
-             else {"kind", "input", "bound", "band", "name"})
+    known = (
+        {"kind", "overshoot", "settling_time", "band", "form", "name"}
+        if kind == "step"
+        else {"kind", "input", "bound", "band", "name"}
+    )
     for key in raw:
         if key not in known:
-            raise InputError(unknown_key(str(key), sorted(known), lead=f"unknown key for kind "
-                                         f"{kind}", valid_elsewhere=any_spec_key()),
-                             key=str(key))
+            raise InputError(
+                unknown_key(
+                    str(key),
+                    sorted(known),
+                    lead=f"unknown key for kind {kind}",
+                    valid_elsewhere=any_spec_key(),
+                ),
+                key=str(key),
+            )
     band = parse_band(raw["band"]) if "band" in raw else None
     name = raw.get("name", "")
     if not isinstance(name, str):
@@ -1157,34 +1375,53 @@ def _time_domain_spec(raw: Mapping) -> Spec:
     if kind == "step":
         for key in ("overshoot", "settling_time"):
             if key not in raw:
-                raise InputError("missing: kind step needs overshoot and settling_time",
-                                 key=key)
+                raise InputError("missing: kind step needs overshoot and settling_time", key=key)
         form = raw.get("form", "bounds")
         if not isinstance(form, str):
             raise InputError("form must be a string", key="form")
         m = step_models(raw["overshoot"], raw["settling_time"])
-        return Spec(kind="tracking", lower=Weight(parse_expression(m.lower)),
-                    upper=Weight(parse_expression(m.upper)), form=form, band=band,
-                    name=name or f"step: overshoot ≤ {100 * m.overshoot:g} %, settling ≤ "
-                    f"{m.settling_time:g} s", origin=m.describe())
+        return Spec(
+            kind="tracking",
+            lower=Weight(parse_expression(m.lower)),
+            upper=Weight(parse_expression(m.upper)),
+            form=form,
+            band=band,
+            name=name
+            or f"step: overshoot ≤ {100 * m.overshoot:g} %, settling ≤ {m.settling_time:g} s",
+            origin=m.describe(),
+        )
     inp = raw.get("input", "step")
     if inp not in INPUT_ORDERS:
         raise InputError(f"must be one of {', '.join(INPUT_ORDERS)}, got {inp!r}", key="input")
     if "bound" not in raw:
         raise InputError("missing: the largest steady-state error ε", key="bound")
     eps = raw["bound"]
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (
-            math.isfinite(eps) and eps > 0):
-        raise InputError(f"must be a positive number (the largest |e_ss|), got {eps!r}",
-                         key="bound")
+    if (
+        isinstance(eps, bool)
+        or not isinstance(eps, (int, float))
+        or not (math.isfinite(eps) and eps > 0)
+    ):
+        raise InputError(
+            f"must be a positive number (the largest |e_ss|), got {eps!r}", key="bound"
+        )
     k = INPUT_ORDERS[inp]
-    weight = Weight(float(eps)) if k == 0 else Weight(parse_expression(
-        f"{float(eps)!r}*s" + ("^2" if k == 2 else "")))
-    return Spec(kind="output_disturbance", bound=weight, band=band,
-                name=name or f"steady-state error, {inp}: |e_ss| ≤ {eps:g}",
-                origin=(f"steady-state error for a {inp} reference |e_ss| ≤ {eps:g}: exact "
-                        f"limit lim S/s^{k} checked, synthesised as |S(jω)| ≤ {eps:g}·ω^{k} "
-                        "below the lowest design frequency"), steady_state=(k, float(eps)))
+    weight = (
+        Weight(float(eps))
+        if k == 0
+        else Weight(parse_expression(f"{float(eps)!r}*s" + ("^2" if k == 2 else "")))
+    )
+    return Spec(
+        kind="output_disturbance",
+        bound=weight,
+        band=band,
+        name=name or f"steady-state error, {inp}: |e_ss| ≤ {eps:g}",
+        origin=(
+            f"steady-state error for a {inp} reference |e_ss| ≤ {eps:g}: exact "
+            f"limit lim S/s^{k} checked, synthesised as |S(jω)| ≤ {eps:g}·ω^{k} "
+            "below the lowest design frequency"
+        ),
+        steady_state=(k, float(eps)),
+    )
 
 
 _PROBE_S = np.array([0.37j, 2.9j, 41.0j])
@@ -1198,8 +1435,9 @@ def _coefficient(raw: Mapping, key: str) -> Expression:
     in P; the exact worst case over a disk of plants (checker and synthesis) relies on it.
     """
     if key not in raw:
-        raise InputError("missing: kind general needs a, b, c and d of (a + b·C)/(c + d·C)",
-                         key=key)
+        raise InputError(
+            "missing: kind general needs a, b, c and d of (a + b·C)/(c + d·C)", key=key
+        )
     text = raw[key]
     if isinstance(text, (int, float)) and not isinstance(text, bool):
         v = finite_number(text)
@@ -1214,20 +1452,29 @@ def _coefficient(raw: Mapping, key: str) -> Expression:
         raise err.located(key_prefix=key) from None
     extra = [p for p in e.parameters if p not in ("P", "H")]
     if extra:
-        raise InputError(f"unknown symbol {extra[0]!r}: a coefficient may use s, P (the plant) "
-                         "and H (the sensor) only", key=key)
+        raise InputError(
+            f"unknown symbol {extra[0]!r}: a coefficient may use s, P (the plant) "
+            "and H (the sensor) only",
+            key=key,
+        )
     env = {"P": _PROBE_P[:, None], "H": np.array(1.3 - 0.2j)}
     with np.errstate(all="ignore"):
-        vals = np.broadcast_to(e.evaluate(_PROBE_S[None, :],
-                                          {n: env[n] for n in e.parameters}),
-                               (_PROBE_P.size, _PROBE_S.size))
+        vals = np.broadcast_to(
+            e.evaluate(_PROBE_S[None, :], {n: env[n] for n in e.parameters}),
+            (_PROBE_P.size, _PROBE_S.size),
+        )
     if not np.all(np.isfinite(vals)):
-        raise InputError("is not finite at test points (a pole on the imaginary axis or a "
-                         "division by P?)", key=key)
+        raise InputError(
+            "is not finite at test points (a pole on the imaginary axis or a division by P?)",
+            key=key,
+        )
     affine = vals[0] + _PROBE_P[:, None] * (vals[1] - vals[0])
     if np.max(np.abs(vals - affine)) > 1e-9 * max(1.0, float(np.max(np.abs(vals)))):
-        raise InputError("must be affine in P (of the form x + y·P): every closed-loop map is a "
-                         "Möbius map of the plant", key=key)
+        raise InputError(
+            "must be affine in P (of the form x + y·P): every closed-loop map is a "
+            "Möbius map of the plant",
+            key=key,
+        )
     return e
 
 
@@ -1248,12 +1495,14 @@ def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
         For anything else (other strings, booleans, a wrong length); the ordering and sign
         checks are made by :class:`Spec`.
     """
+
     def number(x: object) -> float:
         if isinstance(x, str) and x.strip().lower() in ("inf", "+inf"):
             return math.inf
         if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise InputError(f"band must be [lo, hi] in rad/s (hi may be \"inf\"), got "
-                             f"{x!r}", key=key)
+            raise InputError(
+                f'band must be [lo, hi] in rad/s (hi may be "inf"), got {x!r}', key=key
+            )
         return float(x)
 
     if isinstance(raw, dict):
@@ -1267,12 +1516,12 @@ def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
             raise InputError("min must be finite", key=key)
         return lo, hi
     if not isinstance(raw, list) or len(raw) != 2:
-        raise InputError("band must be [lo, hi] in rad/s (hi may be \"inf\") or "
-                         "{ min = lo, max = hi }", key=key)
+        raise InputError(
+            'band must be [lo, hi] in rad/s (hi may be "inf") or { min = lo, max = hi }', key=key
+        )
     lo, hi = number(raw[0]), number(raw[1])
     if math.isinf(lo):
-        raise InputError("the lower end of a band must be finite (use 0 for no lower end)",
-                         key=key)
+        raise InputError("the lower end of a band must be finite (use 0 for no lower end)", key=key)
     return lo, hi
 
 

@@ -54,10 +54,10 @@ def starter_text(kind: str) -> str:
         ``kind`` is not one of :data:`KINDS`.
     """
     if kind not in KINDS:
-        raise InputError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}",
-                         key="KIND")
+        raise InputError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}", key="KIND")
     return (resources.files("qftsynth") / "data" / "starters" / f"{kind}.toml").read_text(
-        encoding="utf-8")
+        encoding="utf-8"
+    )
 
 
 def write_starter(kind: str, path: str | Path, *, force: bool = False) -> Path:
@@ -85,8 +85,7 @@ def write_starter(kind: str, path: str | Path, *, force: bool = False) -> Path:
     text = starter_text(kind)
     path = Path(path)
     if path.is_dir():
-        raise InputError("is a directory; give a file name such as problem.toml",
-                         file=str(path))
+        raise InputError("is a directory; give a file name such as problem.toml", file=str(path))
     if path.exists() and not force:
         raise InputError("exists; use --force to overwrite it", file=str(path))
     try:
@@ -99,14 +98,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``init`` subcommand."""
     kinds = "; ".join(f"{k}: {v}" for k, v in KINDS.items())
     p = subparsers.add_parser(
-        "init", help="write a commented starter problem file (qft, eso, esc or cascade)",
+        "init",
+        help="write a commented starter problem file (qft, eso, esc or cascade)",
         description=f"Write a commented starter problem file of KIND to PATH, or to standard "
-                    f"output without PATH. Kinds — {kinds}. An existing PATH is kept unless "
-                    f"--force. Exit 0 written, 2 bad input.")
-    p.add_argument("kind", metavar="KIND", choices=tuple(KINDS),
-                   help="qft | eso | esc | cascade")
-    p.add_argument("path", metavar="PATH", nargs="?",
-                   help="file to write (default: standard output)")
+        f"output without PATH. Kinds — {kinds}. An existing PATH is kept unless "
+        f"--force. Exit 0 written, 2 bad input.",
+    )
+    p.add_argument("kind", metavar="KIND", choices=tuple(KINDS), help="qft | eso | esc | cascade")
+    p.add_argument(
+        "path", metavar="PATH", nargs="?", help="file to write (default: standard output)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing PATH")
     p.set_defaults(func=run)
     return p
@@ -118,10 +119,12 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(starter_text(args.kind))
         return 0
     out = write_starter(args.kind, args.path, force=args.force)
-    follow = {"qft": f"qftsynth synth {out} --out report",
-              "eso": f"qftsynth synth {out} --out report",
-              "esc": f"qftsynth esc simulate {out} --out esc_report",
-              "cascade": f"qftsynth synth {out} --out report"}[args.kind]
+    follow = {
+        "qft": f"qftsynth synth {out} --out report",
+        "eso": f"qftsynth synth {out} --out report",
+        "esc": f"qftsynth esc simulate {out} --out esc_report",
+        "cascade": f"qftsynth synth {out} --out report",
+    }[args.kind]
     # the hint goes to stderr so that stdout stays clean for scripts
     print(f"wrote {out}; next: {follow}", file=sys.stderr)
     return 0

@@ -10,8 +10,17 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-__all__ = ["Status", "CheckStatus", "FEASIBLE", "INFEASIBLE", "NOT_FOUND", "FAILED",
-           "UNCHECKED", "PASS", "FAIL"]
+__all__ = [
+    "Status",
+    "CheckStatus",
+    "FEASIBLE",
+    "INFEASIBLE",
+    "NOT_FOUND",
+    "FAILED",
+    "UNCHECKED",
+    "PASS",
+    "FAIL",
+]
 
 
 class Status(StrEnum):

@@ -57,8 +57,12 @@ class Structure:
     initial: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def parse(cls, structure: str, params: Mapping[str, object],
-              initial: Mapping[str, float] | None = None) -> Structure:
+    def parse(
+        cls,
+        structure: str,
+        params: Mapping[str, object],
+        initial: Mapping[str, float] | None = None,
+    ) -> Structure:
         """Build and validate from the ``structure``/``params``/``initial`` keys of a table."""
         if not isinstance(structure, str):
             raise InputError("must be an expression string", key="structure")
@@ -72,28 +76,39 @@ class Structure:
         for name in e.parameters:
             if name in BLOCKS and name not in params:
                 args = ", ".join(BLOCKS[name][0])
-                raise InputError(f"{name} is a named block: write it as a function, "
-                                 f"{name}({args}), with its arguments as parameters",
-                                 key="structure")
+                raise InputError(
+                    f"{name} is a named block: write it as a function, "
+                    f"{name}({args}), with its arguments as parameters",
+                    key="structure",
+                )
         for name, v in params.items():
             key = f"params.{name}"
             if name not in e.parameters:
-                has = (f"its parameters: {', '.join(e.parameters)}" if e.parameters
-                       else "it has no parameters")
-                raise InputError(f"{name!r} does not appear in the structure ({has})"
-                                 f"{unused_name_hint(name, e.parameters, params)}", key=key)
+                has = (
+                    f"its parameters: {', '.join(e.parameters)}"
+                    if e.parameters
+                    else "it has no parameters"
+                )
+                raise InputError(
+                    f"{name!r} does not appear in the structure ({has})"
+                    f"{unused_name_hint(name, e.parameters, params)}",
+                    key=key,
+                )
             ranges[name] = _range(v, key)
         for name in e.parameters:
             if name not in ranges:
-                raise InputError(f"parameter {name!r} of the structure has no range",
-                                 key=f"params.{name}")
+                raise InputError(
+                    f"parameter {name!r} of the structure has no range", key=f"params.{name}"
+                )
         init: dict[str, float] = {}
         for name, v in (initial or {}).items():
             key = f"initial.{name}"
             if name not in ranges:
-                raise InputError(f"{name!r} is not a parameter of the structure (its "
-                                 f"parameters: {', '.join(ranges)}){did_you_mean(name, ranges)}",
-                                 key=key)
+                raise InputError(
+                    f"{name!r} is not a parameter of the structure (its "
+                    f"parameters: {', '.join(ranges)}){did_you_mean(name, ranges)}",
+                    key=key,
+                )
             if finite_number(v) is None:
                 raise InputError("must be a finite number", key=key)
             lo, hi = ranges[name]
@@ -107,8 +122,10 @@ class Structure:
             raise err.located(key_prefix="structure") from None
         if not proper:
             nd, dd = st.expression.degrees(st.representative())
-            raise InputError(f"improper structure (numerator degree {nd} > denominator degree "
-                             f"{dd}); add poles", key="structure")
+            raise InputError(
+                f"improper structure (numerator degree {nd} > denominator degree {dd}); add poles",
+                key="structure",
+            )
         st._check_range_ends()
         return st
 
@@ -123,11 +140,12 @@ class Structure:
                         num, den, _ = self.expression.rational({**mid, name: end})
                 except InputError:
                     num = den = np.array([np.nan])
-                if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) \
-                        or np.all(den == 0):
-                    raise InputError(f"the structure is undefined at {name} = {end:g} (an end "
-                                     "of its range); keep the range away from that value",
-                                     key=f"params.{name}")
+                if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or np.all(den == 0):
+                    raise InputError(
+                        f"the structure is undefined at {name} = {end:g} (an end "
+                        "of its range); keep the range away from that value",
+                        key=f"params.{name}",
+                    )
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -175,11 +193,16 @@ class Structure:
 
     def to_scaled(self, values: Mapping[str, float]) -> np.ndarray:
         """Scaled coordinates ``z`` of the free parameters (``log θ`` when log scaled)."""
-        return np.array([math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
-                         for n in self.free_parameters])
+        return np.array(
+            [
+                math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
+                for n in self.free_parameters
+            ]
+        )
 
-    def from_scaled(self, z: Sequence[float] | np.ndarray,
-                    base: Mapping[str, float] | None = None) -> dict[str, float]:
+    def from_scaled(
+        self, z: Sequence[float] | np.ndarray, base: Mapping[str, float] | None = None
+    ) -> dict[str, float]:
         """Parameter values from scaled coordinates (fixed parameters from their range)."""
         out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
         if base:
@@ -190,10 +213,14 @@ class Structure:
 
     def scaled_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Box of the free parameters in scaled coordinates."""
-        lo = [np.log(self.ranges[n][0]) if self.is_log_scaled(n) else self.ranges[n][0]
-              for n in self.free_parameters]
-        hi = [np.log(self.ranges[n][1]) if self.is_log_scaled(n) else self.ranges[n][1]
-              for n in self.free_parameters]
+        lo = [
+            np.log(self.ranges[n][0]) if self.is_log_scaled(n) else self.ranges[n][0]
+            for n in self.free_parameters
+        ]
+        hi = [
+            np.log(self.ranges[n][1]) if self.is_log_scaled(n) else self.ranges[n][1]
+            for n in self.free_parameters
+        ]
         return np.array(lo, dtype=float), np.array(hi, dtype=float)
 
     # -- monic coefficients and derivatives ---------------------------------------------------
@@ -207,8 +234,9 @@ class Structure:
         num, den = self.rational(self.representative())
         return num.size - 1, den.size - 1
 
-    def coefficients(self, values: Mapping[str, float], size: tuple[int, int] | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def coefficients(
+        self, values: Mapping[str, float], size: tuple[int, int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Monic (num, den) padded on the left to the generic degrees ``size`` (or own)."""
         num, den = self.rational(values)
         nn, nd = size if size is not None else (num.size, den.size)
@@ -231,12 +259,14 @@ class Structure:
         denv = ca.vertcat(*[ca.SX(x) / lead for x in den])
         # one stacked output (Jacobians row-major): one numpy conversion per call, which is
         # most of the cost of the thousands of calls a stabilisation scan makes
-        stacked = ca.vertcat(numv, denv, ca.vec(ca.jacobian(numv, z).T),
-                             ca.vec(ca.jacobian(denv, z).T))
+        stacked = ca.vertcat(
+            numv, denv, ca.vec(ca.jacobian(numv, z).T), ca.vec(ca.jacobian(denv, z).T)
+        )
         return ca.Function("coefficients", [z], [stacked]), numv.size1(), denv.size1()
 
-    def coefficients_scaled(self, z: Sequence[float] | np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def coefficients_scaled(
+        self, z: Sequence[float] | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Monic (num, den) and their Jacobians w.r.t. all scaled coordinates ``z``.
 
         Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).
@@ -244,12 +274,20 @@ class Structure:
         fn, n_num, n_den = self._coefficient_function
         v = fn(np.asarray(z, dtype=float)).full().ravel()
         k, m = n_num + n_den, len(z)
-        return (v[:n_num], v[n_num:k], v[k:k + n_num * m].reshape(n_num, m),
-                v[k + n_num * m:].reshape(n_den, m))
+        return (
+            v[:n_num],
+            v[n_num:k],
+            v[k : k + n_num * m].reshape(n_num, m),
+            v[k + n_num * m :].reshape(n_den, m),
+        )
 
-    def coefficient_jacobian(self, values: Mapping[str, float], names: Sequence[str] | None = None,
-                             *, step: float | None = None
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def coefficient_jacobian(
+        self,
+        values: Mapping[str, float],
+        names: Sequence[str] | None = None,
+        *,
+        step: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Monic coefficients and their derivatives w.r.t. scaled coordinates.
 
         Exact derivatives (casadi algorithmic differentiation of the coefficient map).
@@ -266,8 +304,9 @@ class Structure:
         num, den, jn, jd = self.coefficients_scaled(self.to_scaled(values))
         return num, den, jn[:, idx].T, jd[:, idx].T
 
-    def response_jacobian(self, omega, values: Mapping[str, float],
-                          names: Sequence[str] | None = None) -> np.ndarray:
+    def response_jacobian(
+        self, omega, values: Mapping[str, float], names: Sequence[str] | None = None
+    ) -> np.ndarray:
         """``dC(jω)/dz`` for each scaled coordinate, shape (len(names), n_freq).
 
         From the monic coefficients: ``dC = (dX·Y − X·dY)/Y²`` with ``X = num(jω)``,
@@ -278,10 +317,17 @@ class Structure:
         X, Y = np.polyval(num, s), np.polyval(den, s)
         dX = np.array([np.polyval(r, s) for r in dnum]).reshape(len(dnum), s.size)
         dY = np.array([np.polyval(r, s) for r in dden]).reshape(len(dden), s.size)
-        return (dX * Y - X * dY) / Y ** 2
+        return (dX * Y - X * dY) / Y**2
 
-    def is_affine(self, inner: Sequence[str], values: Mapping[str, float] | None = None, *,
-                  samples: int = 6, seed: int = 0, tol: float = 1e-6) -> bool:
+    def is_affine(
+        self,
+        inner: Sequence[str],
+        values: Mapping[str, float] | None = None,
+        *,
+        samples: int = 6,
+        seed: int = 0,
+        tol: float = 1e-6,
+    ) -> bool:
         """Whether the monic coefficients over ``inner`` (others fixed) span an affine subspace.
 
         Tested by drawing points around ``values`` (scaled steps up to ±1.5) and checking that
@@ -302,8 +348,7 @@ class Structure:
         size = (num.size, den.size)
         for _ in range(samples):
             z = z0.copy()
-            z[idx] = np.clip(z0[idx] + rng.uniform(-1.5, 1.5, len(idx)),
-                             lo[idx], hi[idx])
+            z[idx] = np.clip(z0[idx] + rng.uniform(-1.5, 1.5, len(idx)), lo[idx], hi[idx])
             n1, d1 = self.coefficients(self.from_scaled(z, base), size)
             v = np.concatenate([n1, d1])
             scale = np.maximum(np.maximum(np.abs(v), np.abs(v0)), 1e-300)
@@ -313,8 +358,7 @@ class Structure:
                 return False
         return True
 
-    def affine_split(self, max_outer: int = 2
-                     ) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+    def affine_split(self, max_outer: int = 2) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
         """(inner, outer): the smallest set of outer parameters leaving the rest affine.
 
         Returns None if no choice of at most ``max_outer`` outer parameters works (products of
@@ -331,8 +375,7 @@ class Structure:
         # answer is a property of the structure
         return self._affine_split(2)
 
-    def _affine_split(self, max_outer: int
-                      ) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+    def _affine_split(self, max_outer: int) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
         free = self.free_parameters
         for k in range(0, min(max_outer, len(free)) + 1):
             for outer in itertools.combinations(free, k):
@@ -341,9 +384,15 @@ class Structure:
                     return inner, tuple(outer)
         return None
 
-    def fit_coefficients(self, num: np.ndarray, den: np.ndarray, start: Mapping[str, float],
-                         names: Sequence[str] | None = None, *, max_iter: int = 30
-                         ) -> tuple[dict[str, float], float]:
+    def fit_coefficients(
+        self,
+        num: np.ndarray,
+        den: np.ndarray,
+        start: Mapping[str, float],
+        names: Sequence[str] | None = None,
+        *,
+        max_iter: int = 30,
+    ) -> tuple[dict[str, float], float]:
         """Parameter values whose monic coefficients best match ``(num, den)``.
 
         Projected Gauss–Newton in scaled coordinates inside the box, residuals relative to each
@@ -391,8 +440,14 @@ class Structure:
         return _strip_like(n, nr), _strip_like(d, dr)
 
     @classmethod
-    def generic(cls, num_degree: int, den_degree: int, *, integrators: int = 0,
-                coefficient_range: tuple[float, float] = (1e-8, 1e12)) -> Structure:
+    def generic(
+        cls,
+        num_degree: int,
+        den_degree: int,
+        *,
+        integrators: int = 0,
+        coefficient_range: tuple[float, float] = (1e-8, 1e12),
+    ) -> Structure:
         """The generic rational with free (positive) coefficients and a monic denominator.
 
         ``(b_m s^m + … + b_0) / (s^n + a_{n-1} s^{n-1} + … + a_r s^r)`` with ``r`` integrators.
@@ -400,17 +455,19 @@ class Structure:
         if not 0 <= num_degree <= den_degree or not 0 <= integrators <= den_degree:
             raise InputError("need 0 <= num_degree <= den_degree and integrators <= den_degree")
         num = " + ".join([f"b{i}*s^{i}" if i else "b0" for i in range(num_degree, -1, -1)])
-        den_terms = [f"s^{den_degree}"] + [f"a{i}*s^{i}" if i else "a0"
-                                           for i in range(den_degree - 1, integrators - 1, -1)]
+        den_terms = [f"s^{den_degree}"] + [
+            f"a{i}*s^{i}" if i else "a0" for i in range(den_degree - 1, integrators - 1, -1)
+        ]
         text = f"({num})/({' + '.join(den_terms)})"
         params = {f"b{i}": list(coefficient_range) for i in range(num_degree + 1)}
-        params.update({f"a{i}": list(coefficient_range)
-                       for i in range(integrators, den_degree)})
+        params.update({f"a{i}": list(coefficient_range) for i in range(integrators, den_degree)})
         return cls.parse(text, params)
 
     def describe(self) -> str:
-        parts = [f"{n} ∈ [{lo:g}, {hi:g}]" if lo < hi else f"{n} = {lo:g}"
-                 for n, (lo, hi) in self.ranges.items()]
+        parts = [
+            f"{n} ∈ [{lo:g}, {hi:g}]" if lo < hi else f"{n} = {lo:g}"
+            for n, (lo, hi) in self.ranges.items()
+        ]
         return f"{self.expression.text}  ({'; '.join(parts)})"
 
 
@@ -422,7 +479,7 @@ def math_log(x: float) -> float:
 def _pad(p: np.ndarray, n: int) -> np.ndarray:
     p = np.asarray(p, dtype=float)
     if p.size >= n:
-        return p[p.size - n:]
+        return p[p.size - n :]
     return np.concatenate([np.zeros(n - p.size), p])
 
 
@@ -493,8 +550,11 @@ def _range(v: object, key: str) -> tuple[float, float]:
         if finite_number(v) is None:
             raise InputError(f"value {v} is not a finite number", key=key)
         return float(v), float(v)
-    if (isinstance(v, (list, tuple)) and len(v) == 2
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+    if (
+        isinstance(v, (list, tuple))
+        and len(v) == 2
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+    ):
         lo, hi = finite_number(v[0]), finite_number(v[1])
         if lo is None or hi is None:
             raise InputError(f"range [{lo}, {hi}] is not finite", key=key)
@@ -528,25 +588,27 @@ class OrderSearch:
         unknown = set(params) - {"gain", "frequency"}
         if unknown:
             first = sorted(unknown)[0]
-            raise InputError(f"structure \"auto\" takes params gain and frequency, not "
-                             f"{', '.join(sorted(unknown))}"
-                             f"{did_you_mean(first, ('gain', 'frequency'))}",
-                             key=f"params.{first}")
+            raise InputError(
+                f'structure "auto" takes params gain and frequency, not '
+                f"{', '.join(sorted(unknown))}"
+                f"{did_you_mean(first, ('gain', 'frequency'))}",
+                key=f"params.{first}",
+            )
         out = {}
         for name in ("gain", "frequency"):
             v = params.get(name)
-            if (not isinstance(v, list) or len(v) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in v)):
-                raise InputError("needs a range [lo, hi] of positive numbers",
-                                 key=f"params.{name}")
+            if (
+                not isinstance(v, list)
+                or len(v) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+            ):
+                raise InputError("needs a range [lo, hi] of positive numbers", key=f"params.{name}")
             lo, hi = float(v[0]), float(v[1])
             if not 0 < lo < hi < float("inf"):
-                raise InputError(f"needs 0 < lo < hi, got [{lo:g}, {hi:g}]",
-                                 key=f"params.{name}")
+                raise InputError(f"needs 0 < lo < hi, got [{lo:g}, {hi:g}]", key=f"params.{name}")
             out[name] = (lo, hi)
         if raw.get("initial"):
-            raise InputError("structure \"auto\" takes no initial values", key="initial")
+            raise InputError('structure "auto" takes no initial values', key="initial")
         mo = raw.get("max_order", 3)
         if isinstance(mo, bool) or not isinstance(mo, int) or not 0 <= mo <= 3:
             raise InputError(f"must be an integer from 0 to 3, got {mo!r}", key="max_order")
@@ -563,8 +625,7 @@ def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
         v = dict(base)
         v[n] = base[n] * 2.0
         n1, d1 = structure.coefficients(v, (n0.size, d0.size))
-        if np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9,
-                                                                     atol=0):
+        if np.allclose(d1, d0, rtol=1e-12, atol=0) and np.allclose(n1, 2 * n0, rtol=1e-9, atol=0):
             return n
     return None
 

@@ -63,8 +63,16 @@ from ._validate import any_spec_key, unknown_key
 from .errors import InputError
 from .expr import Expression
 
-__all__ = ["StepModels", "step_models", "steady_state_error", "INPUT_ORDERS",
-           "DisturbanceStep", "disturbance_step", "DISTURBANCE_STEP_KEYS", "STEP_SIGNALS"]
+__all__ = [
+    "StepModels",
+    "step_models",
+    "steady_state_error",
+    "INPUT_ORDERS",
+    "DisturbanceStep",
+    "disturbance_step",
+    "DISTURBANCE_STEP_KEYS",
+    "STEP_SIGNALS",
+]
 
 INPUT_ORDERS = {"step": 0, "ramp": 1, "parabola": 2}
 """Reference inputs of a steady-state error spec and their order k (r = 1/s^(k+1))."""
@@ -86,26 +94,27 @@ class StepModels:
     settling_time: float
     zeta: float
     omega_n: float
-    upper: str          # expressions in s, for the problem's tracking spec
+    upper: str  # expressions in s, for the problem's tracking spec
     lower: str
     upper_overshoot: float
     upper_settling: float
     lower_settling: float
 
     def describe(self) -> str:
-        return (f"step spec overshoot ≤ {100 * self.overshoot:g} %, 2 % settling ≤ "
-                f"{self.settling_time:g} s → T_U = {self.upper} (ζ = {self.zeta:.4g}, "
-                f"ωn = {self.omega_n:.4g} rad/s: overshoot {100 * self.upper_overshoot:.2f} %, "
-                f"settling {self.upper_settling:.3g} s), T_L = {self.lower} (settling "
-                f"{self.lower_settling:.3g} s, overshoot < 0.01 %)")
+        return (
+            f"step spec overshoot ≤ {100 * self.overshoot:g} %, 2 % settling ≤ "
+            f"{self.settling_time:g} s → T_U = {self.upper} (ζ = {self.zeta:.4g}, "
+            f"ωn = {self.omega_n:.4g} rad/s: overshoot {100 * self.upper_overshoot:.2f} %, "
+            f"settling {self.upper_settling:.3g} s), T_L = {self.lower} (settling "
+            f"{self.lower_settling:.3g} s, overshoot < 0.01 %)"
+        )
 
 
 def _lower_tf(wl: float):
     import control
 
     sigma = FAR * ZETA_L * wl
-    return control.tf([sigma * wl ** 2], np.polymul([1.0, sigma],
-                                                      [1.0, 2 * ZETA_L * wl, wl ** 2]))
+    return control.tf([sigma * wl**2], np.polymul([1.0, sigma], [1.0, 2 * ZETA_L * wl, wl**2]))
 
 
 def _info(sys) -> dict:
@@ -117,7 +126,7 @@ def _info(sys) -> dict:
     return control.step_info(sys, T=t, SettlingTimeThreshold=0.02)
 
 
-_T = np.linspace(0.0, 80.0, 20_001)   # 0.004 s: the 2 % instant to better than 0.1 %
+_T = np.linspace(0.0, 80.0, 20_001)  # 0.004 s: the 2 % instant to better than 0.1 %
 
 
 def _upper_step(z: float) -> np.ndarray:
@@ -142,11 +151,13 @@ def _normalised_upper(overshoot: float) -> tuple[float, float, float]:
     def f(z: float) -> float:
         return float(np.max(_upper_step(z))) - 1.0 - overshoot
 
-    lo, hi = 0.05, 0.999     # at ζ = 1 the zero cancels the overshoot exactly
+    lo, hi = 0.05, 0.999  # at ζ = 1 the zero cancels the overshoot exactly
     if not f(lo) > 0 > f(hi):
-        raise InputError(f"overshoot {overshoot:g} cannot be met by the second-order model "
-                         "with its zero (its overshoot ranges over about 0.0001..0.85)",
-                         key="overshoot")
+        raise InputError(
+            f"overshoot {overshoot:g} cannot be met by the second-order model "
+            "with its zero (its overshoot ranges over about 0.0001..0.85)",
+            key="overshoot",
+        )
     z = brentq(f, lo, hi, xtol=1e-7)
     y = _upper_step(z)
     return z, _settling(y), float(np.max(y)) - 1.0
@@ -163,23 +174,35 @@ def step_models(overshoot: float, settling_time: float) -> StepModels:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError(f"must be a number, got {v!r}", key=key)
     if not 0.0 < overshoot < 1.0:
-        raise InputError(f"must be a fraction in (0, 1) (0.2 for 20 %), got {overshoot:g}",
-                         key="overshoot")
+        raise InputError(
+            f"must be a fraction in (0, 1) (0.2 for 20 %), got {overshoot:g}", key="overshoot"
+        )
     if not 1e-6 <= settling_time <= 1e6:
-        raise InputError(f"must be a time in seconds between 1e-6 and 1e6, got "
-                         f"{settling_time:g}", key="settling_time")
+        raise InputError(
+            f"must be a time in seconds between 1e-6 and 1e6, got {settling_time:g}",
+            key="settling_time",
+        )
     zeta, ts1, over1 = _normalised_upper(float(overshoot))
     wn = ts1 / settling_time
     wl = _normalised_lower() / settling_time
     a = zeta * wn
     sigma = FAR * ZETA_L * wl
-    upper = (f"({wn ** 2 / a:.10g}*s + {wn ** 2:.10g})/(s^2 + {2 * zeta * wn:.10g}*s + "
-             f"{wn ** 2:.10g})")
-    lower = (f"{sigma * wl ** 2:.10g}/((s + {sigma:.10g})*(s^2 + {2 * ZETA_L * wl:.10g}*s + "
-             f"{wl ** 2:.10g}))")
+    upper = f"({wn**2 / a:.10g}*s + {wn**2:.10g})/(s^2 + {2 * zeta * wn:.10g}*s + {wn**2:.10g})"
+    lower = (
+        f"{sigma * wl**2:.10g}/((s + {sigma:.10g})*(s^2 + {2 * ZETA_L * wl:.10g}*s + {wl**2:.10g}))"
+    )
     # the models' own metrics, from their normalised versions scaled in time
-    return StepModels(float(overshoot), float(settling_time), float(zeta), float(wn), upper,
-                      lower, over1, ts1 / wn, _normalised_lower() / wl)
+    return StepModels(
+        float(overshoot),
+        float(settling_time),
+        float(zeta),
+        float(wn),
+        upper,
+        lower,
+        over1,
+        ts1 / wn,
+        _normalised_lower() / wl,
+    )
 
 
 def _low_order(p: np.ndarray, tol: float = 1e-12) -> tuple[int, float]:
@@ -197,8 +220,9 @@ def _shift_to_q(p: np.ndarray) -> np.ndarray:
     return np.atleast_1d(np.poly1d(np.asarray(p, dtype=float))(np.poly1d([1.0, 1.0])).coeffs)
 
 
-def steady_state_error(num_l: np.ndarray, den_l: np.ndarray, order: int,
-                       dt: float | None = None) -> float:
+def steady_state_error(
+    num_l: np.ndarray, den_l: np.ndarray, order: int, dt: float | None = None
+) -> float:
     """Exact ``e_ss = lim S/s^k`` of the unity-feedback loop ``L = num_l/den_l``.
 
     ``order`` k: 0 step, 1 ramp, 2 parabola.  For a discrete loop (``dt``) the limit is
@@ -218,7 +242,7 @@ def steady_state_error(num_l: np.ndarray, den_l: np.ndarray, order: int,
         return 0.0
     if e < 0:
         return math.inf
-    return abs(ca / ct) * (dt ** order if dt is not None else 1.0)
+    return abs(ca / ct) * (dt**order if dt is not None else 1.0)
 
 
 @dataclass(frozen=True)
@@ -253,28 +277,38 @@ class DisturbanceStep:
 
     def __post_init__(self) -> None:
         if self.signal not in STEP_SIGNALS:
-            raise InputError(f"must be one of {', '.join(STEP_SIGNALS)}, got "
-                             f"{self.signal!r}", key="signal")
+            raise InputError(
+                f"must be one of {', '.join(STEP_SIGNALS)}, got {self.signal!r}", key="signal"
+            )
         for key, v in (("limit", self.limit), ("safety", self.safety)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or not v > 0:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or not v > 0
+            ):
                 raise InputError(f"must be a finite number > 0, got {v!r}", key=key)
         h = self.horizon
-        if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float))
-                              or not math.isfinite(h) or h <= 0):
+        if h is not None and (
+            isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0
+        ):
             raise InputError(f"must be a positive time in seconds, got {h!r}", key="horizon")
         e = self.disturbance
         if not isinstance(e, Expression):
             raise InputError("must be an expression in s (a string), G_d(s)", key="disturbance")
         if e.variable != "s" or e.parameters:
-            raise InputError("G_d must be an expression in s without free parameters"
-                             + (f" (has {', '.join(e.parameters)})" if e.parameters else ""),
-                             key="disturbance")
+            raise InputError(
+                "G_d must be an expression in s without free parameters"
+                + (f" (has {', '.join(e.parameters)})" if e.parameters else ""),
+                key="disturbance",
+            )
         if e.has_delay:
-            raise InputError("G_d cannot contain a delay: the time response is simulated with "
-                             "python-control, which has no pure delay (write a Padé "
-                             "approximation into the expression if that is acceptable)",
-                             key="disturbance")
+            raise InputError(
+                "G_d cannot contain a delay: the time response is simulated with "
+                "python-control, which has no pure delay (write a Padé "
+                "approximation into the expression if that is acceptable)",
+                key="disturbance",
+            )
         num, _, _ = e.rational()
         if np.all(num == 0):
             raise InputError("G_d is identically zero", key="disturbance")
@@ -291,12 +325,13 @@ class DisturbanceStep:
     def describe(self) -> str:
         """The spec in words, for reports."""
         window = f"0 ≤ t ≤ {self.horizon:g} s" if self.horizon else "all t ≥ 0"
-        return (f"{STEP_SIGNALS[self.signal]} ≤ {self.limit:g} for a unit step in d through "
-                f"G_d = {self.disturbance.text}, {window} (time domain, simulated)")
+        return (
+            f"{STEP_SIGNALS[self.signal]} ≤ {self.limit:g} for a unit step in d through "
+            f"G_d = {self.disturbance.text}, {window} (time domain, simulated)"
+        )
 
     def to_json(self) -> dict:
-        out = {"disturbance": self.disturbance.text, "signal": self.signal,
-               "limit": self.limit}
+        out = {"disturbance": self.disturbance.text, "signal": self.signal, "limit": self.limit}
         if self.horizon is not None:
             out["horizon"] = self.horizon
         if self.safety != 1.0:
@@ -318,12 +353,20 @@ def disturbance_step(raw) -> tuple[DisturbanceStep, str]:
 
     for key in raw:
         if key not in DISTURBANCE_STEP_KEYS:
-            raise InputError(unknown_key(str(key), sorted(DISTURBANCE_STEP_KEYS),
-                                         lead="unknown key for kind disturbance_step",
-                                         valid_elsewhere=any_spec_key()), key=str(key))
-    for key, what in (("disturbance", "G_d(s), the path from d to the output y"),
-                      ("signal", '"input" (|u(t)|) or "output" (|y(t)|)'),
-                      ("limit", "the largest admissible |u(t)| or |y(t)|")):
+            raise InputError(
+                unknown_key(
+                    str(key),
+                    sorted(DISTURBANCE_STEP_KEYS),
+                    lead="unknown key for kind disturbance_step",
+                    valid_elsewhere=any_spec_key(),
+                ),
+                key=str(key),
+            )
+    for key, what in (
+        ("disturbance", "G_d(s), the path from d to the output y"),
+        ("signal", '"input" (|u(t)|) or "output" (|y(t)|)'),
+        ("limit", "the largest admissible |u(t)| or |y(t)|"),
+    ):
         if key not in raw:
             raise InputError(f"missing: kind disturbance_step needs {key}, {what}", key=key)
     text = raw["disturbance"]
@@ -340,7 +383,7 @@ def disturbance_step(raw) -> tuple[DisturbanceStep, str]:
         raise InputError("name must be a string", key="name")
     signal = raw["signal"]
     if not isinstance(signal, str):
-        raise InputError(f"must be one of {', '.join(STEP_SIGNALS)}, got {signal!r}",
-                         key="signal")
-    return DisturbanceStep(gd, signal, raw["limit"], raw.get("horizon"),
-                           raw.get("safety", 1.0)), name
+        raise InputError(f"must be one of {', '.join(STEP_SIGNALS)}, got {signal!r}", key="signal")
+    return DisturbanceStep(
+        gd, signal, raw["limit"], raw.get("horizon"), raw.get("safety", 1.0)
+    ), name

@@ -24,8 +24,9 @@ NAMES = sorted(p.stem for p in BATTERY.glob("*.toml"))
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("battery_bench",
-                                                  ROOT / "benchmarks" / "battery.py")
+    spec = importlib.util.spec_from_file_location(
+        "battery_bench", ROOT / "benchmarks" / "battery.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -71,7 +72,7 @@ def test_hf_gain_of_design_files():
 # of benchmarks/battery.py)
 CHEAP = [
     ("unstable_flight_models", "pass"),
-    ("zn_third_order_pid", "fail"),   # Ziegler-Nichols: |T| <= 1.5 violated by about 3.3 dB
+    ("zn_third_order_pid", "fail"),  # Ziegler-Nichols: |T| <= 1.5 violated by about 3.3 dB
     ("maglev_lead", "pass"),
 ]
 
@@ -104,8 +105,9 @@ def test_discrete_hf_gain_is_that_of_the_w_plane_controller():
     bench = _bench()
     c = {"num": [1950.0, -1872.0], "den": [1.0, -0.8], "dt": 0.001}
     assert bench.controller_hf_gain_db(c) == pytest.approx(20 * math.log10(1950 * 1.96 / 1.8))
-    assert bench.controller_hf_gain_db({"num": [2.0], "den": [1.0, 3.0]}) == \
-        pytest.approx(20 * math.log10(2.0))
+    assert bench.controller_hf_gain_db({"num": [2.0], "den": [1.0, 3.0]}) == pytest.approx(
+        20 * math.log10(2.0)
+    )
 
 
 def _row(published, **synth):
@@ -118,20 +120,20 @@ def test_literature_acceptance_rule():
     assert rule(_row([ok], verdict="feasible", hf_gain_db=40.4)) == "ok"
     assert rule(_row([ok], verdict="feasible", hf_gain_db=40.6)).startswith("FAIL")
     # the reference is the lowest HF gain among the passing published designs only
-    assert rule(_row([ok, bad, {"status": "pass", "hf_gain_db": 30.0}], verdict="feasible",
-                     hf_gain_db=31.0)).startswith("FAIL")
+    assert rule(
+        _row([ok, bad, {"status": "pass", "hf_gain_db": 30.0}], verdict="feasible", hf_gain_db=31.0)
+    ).startswith("FAIL")
     assert rule(_row([ok], verdict="not_found", reason="r")).startswith("FAIL")
     assert rule(_row([bad], verdict="not_found", reason="why")) == "n/a"
     assert rule(_row([bad], verdict="not_found")).startswith("FAIL")
-    assert rule(_row([bad], verdict="infeasible", proof_fraction_violating=0.99)) \
-        .startswith("FAIL")
+    assert rule(_row([bad], verdict="infeasible", proof_fraction_violating=0.99)).startswith("FAIL")
     assert rule(_row([bad], verdict="infeasible", proof_fraction_violating=1.0)) == "n/a"
     # a cascade, loop by loop
     casc = {"status": "pass", "hf_gain_db": {"inner": 50.0, "outer": 20.0}}
-    assert rule(_row([casc], verdict="feasible", hf_gain_db={"inner": 40.0, "outer": 20.4})) \
-        == "ok"
-    assert rule(_row([casc], verdict="feasible", hf_gain_db={"inner": 40.0, "outer": 21.0})) \
-        .startswith("FAIL")
+    assert rule(_row([casc], verdict="feasible", hf_gain_db={"inner": 40.0, "outer": 20.4})) == "ok"
+    assert rule(
+        _row([casc], verdict="feasible", hf_gain_db={"inner": 40.0, "outer": 21.0})
+    ).startswith("FAIL")
 
 
 def test_max_lf_gain_problems_are_held_to_their_own_objective():
@@ -139,12 +141,16 @@ def test_max_lf_gain_problems_are_held_to_their_own_objective():
     rule = bench.literature_acceptance
     pub = {"status": "pass", "hf_gain_db": 40.0, "lf_gain_db": 20.0}
     row = {"problem": "x", "objective": "max_lf_gain", "published": [pub]}
-    assert rule({**row, "synth": {"verdict": "feasible", "hf_gain_db": 90.0,
-                                  "lf_gain_db": 19.6}}).startswith("ok")
-    assert rule({**row, "synth": {"verdict": "feasible", "hf_gain_db": 0.0,
-                                  "lf_gain_db": 19.4}}).startswith("FAIL")
+    assert rule(
+        {**row, "synth": {"verdict": "feasible", "hf_gain_db": 90.0, "lf_gain_db": 19.6}}
+    ).startswith("ok")
+    assert rule(
+        {**row, "synth": {"verdict": "feasible", "hf_gain_db": 0.0, "lf_gain_db": 19.4}}
+    ).startswith("FAIL")
     # |C(j w)| of 1/s at 0.1 rad/s; a discrete integrator Ts/(z - 1) at a low frequency
-    assert bench.controller_lf_gain_db({"num": [1.0], "den": [1.0, 0.0]}, 0.1) == \
-        pytest.approx(20.0)
-    assert bench.controller_lf_gain_db({"num": [0.01], "den": [1.0, -1.0], "dt": 0.01},
-                                       0.1) == pytest.approx(20.0, abs=1e-3)
+    assert bench.controller_lf_gain_db({"num": [1.0], "den": [1.0, 0.0]}, 0.1) == pytest.approx(
+        20.0
+    )
+    assert bench.controller_lf_gain_db(
+        {"num": [0.01], "den": [1.0, -1.0], "dt": 0.01}, 0.1
+    ) == pytest.approx(20.0, abs=1e-3)

@@ -23,28 +23,41 @@ def _per_plant_excess(spec: Spec, P: np.ndarray, P0: complex, L0: np.ndarray, w:
         mag = np.abs(T)
         spread = 20 * np.log10(mag.max(0) / mag.min(0))
         return spread - 20 * np.log10(spec.upper.magnitude(wv)[0] / spec.lower.magnitude(wv)[0])
-    q = {"stability": T, "output_disturbance": S, "input_disturbance": P[:, None] * S,
-         "control_effort": (L0.ravel()[None, :] / P0) * S}[spec.kind]
+    q = {
+        "stability": T,
+        "output_disturbance": S,
+        "input_disturbance": P[:, None] * S,
+        "control_effort": (L0.ravel()[None, :] / P0) * S,
+    }[spec.kind]
     return (20 * np.log10(np.abs(q) / spec.bound.magnitude(wv)[0])).max(0)
 
 
 SPECS = [
     Spec("stability", bound=Weight(1.2)),
-    Spec("output_disturbance", bound=Weight(parse_expression(
-        "0.02*(s^3+64*s^2+748*s+2400)/(s^2+14.4*s+169)"))),
+    Spec(
+        "output_disturbance",
+        bound=Weight(parse_expression("0.02*(s^3+64*s^2+748*s+2400)/(s^2+14.4*s+169)")),
+    ),
     Spec("input_disturbance", bound=Weight(0.01)),
     Spec("control_effort", bound=Weight(5.0)),
-    Spec("tracking", lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
-         upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")), form="spread"),
+    Spec(
+        "tracking",
+        lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
+        upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")),
+        form="spread",
+    ),
 ]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("spec", SPECS, ids=[s.kind for s in SPECS])
 def test_bound_side_agrees_with_per_plant_check(spec):
-    ps = PlantSet.from_expression("k/((s+a)*(s+b))", {"k": [1, 10], "a": [1, 5], "b": [20, 30]},
-                                  {"k": 1, "a": 1, "b": 20},
-                                  samples=4 if spec.kind == "tracking" else 7)
+    ps = PlantSet.from_expression(
+        "k/((s+a)*(s+b))",
+        {"k": [1, 10], "a": [1, 5], "b": [20, 30]},
+        {"k": 1, "a": 1, "b": 20},
+        samples=4 if spec.kind == "tracking" else 7,
+    )
     omega = np.array([0.1, 1.0, 5.0, 10.0, 100.0])
     P = ps.response(omega)
     P0 = ps.nominal_response(omega)

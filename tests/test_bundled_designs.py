@@ -19,7 +19,7 @@ SYNTHESISED = sorted((ROOT / "problems" / "designs").glob("*_synth.json"))
 @pytest.mark.slow
 @pytest.mark.parametrize("path", SYNTHESISED, ids=lambda p: p.stem)
 def test_bundled_synthesised_design_passes_the_checker(path: Path) -> None:
-    problem = load_problem(ROOT / "problems" / f"{path.stem[:-len('_synth')]}.toml")
+    problem = load_problem(ROOT / "problems" / f"{path.stem[: -len('_synth')]}.toml")
     cert = check_design(problem, load_design(path))
     failed = [r.name for r in cert.specs if r.applicable and not r.met]
     assert cert.status == "pass", f"{path.name}: {failed or 'closed-loop stability'}"
@@ -28,4 +28,4 @@ def test_bundled_synthesised_design_passes_the_checker(path: Path) -> None:
 def test_every_synthesised_design_has_its_problem() -> None:
     assert SYNTHESISED
     for path in SYNTHESISED:
-        assert (ROOT / "problems" / f"{path.stem[:-len('_synth')]}.toml").is_file(), path.name
+        assert (ROOT / "problems" / f"{path.stem[: -len('_synth')]}.toml").is_file(), path.name

@@ -68,18 +68,31 @@ PLANTED_C2 = ([2.0, 3.0], [1.0, 0.0])
 PLANTED_C1 = ([20.0, 10.0], [1.0, 10.0])
 
 
-def _write(tmp_path, *, inner_extra="[inner.check]\nplants = 150", outer_expr="g*a/(s*(s + 10*a))",
-           outer_params="{ g = [0.5, 1], a = [0.5, 2] }", outer_extra="", name="c.toml"):
+def _write(
+    tmp_path,
+    *,
+    inner_extra="[inner.check]\nplants = 150",
+    outer_expr="g*a/(s*(s + 10*a))",
+    outer_params="{ g = [0.5, 1], a = [0.5, 2] }",
+    outer_extra="",
+    name="c.toml",
+):
     p = tmp_path / name
-    p.write_text(SMALL.replace("{inner_extra}", inner_extra).replace("{outer_expr}", outer_expr)
-                 .replace("{outer_params}", outer_params).replace("{outer_extra}", outer_extra))
+    p.write_text(
+        SMALL.replace("{inner_extra}", inner_extra)
+        .replace("{outer_expr}", outer_expr)
+        .replace("{outer_params}", outer_params)
+        .replace("{outer_extra}", outer_extra)
+    )
     return p
 
 
 def _design(c2, c1) -> CascadeDesign:
-    return CascadeDesign(problem="small_cascade",
-                         inner=Design(problem="", controller=RationalFunction.from_arrays(*c2)),
-                         outer=Design(problem="", controller=RationalFunction.from_arrays(*c1)))
+    return CascadeDesign(
+        problem="small_cascade",
+        inner=Design(problem="", controller=RationalFunction.from_arrays(*c2)),
+        outer=Design(problem="", controller=RationalFunction.from_arrays(*c1)),
+    )
 
 
 def test_equivalent_plant_closes_to_the_two_loop_system(tmp_path):
@@ -130,32 +143,62 @@ def test_a_wrong_equivalent_plant_fails_the_certificate(tmp_path, monkeypatch):
     interconnection on its own, so an equivalent plant formed wrongly (here: the inner loop
     left open) fails the certificate even where stability happens to agree."""
     casc = load_cascade(_write(tmp_path))
-    monkeypatch.setattr(cascade_problem, "_inner_closed_loop",
-                        lambda p2, c2, h2: f"(({p2})*({c2}))")
+    monkeypatch.setattr(
+        cascade_problem, "_inner_closed_loop", lambda p2, c2, h2: f"(({p2})*({c2}))"
+    )
     cert = check_cascade(casc, _design(PLANTED_C2, PLANTED_C1))
     assert not cert.passed
     assert cert.system.equivalence_gap > 1e-3 and "differs" in cert.system.note
 
 
-@pytest.mark.parametrize("edit,key", [
-    (lambda s: s.replace('format = "qftsynth-cascade/1"',
-                         'format = "qftsynth-cascade/1"\ncolour = 3'), "colour"),
-    (lambda s: s.replace("[inner.plant]", "[inner.prefilter]\nstructure = \"1\"\n"
-                         "params = {}\n[inner.plant]"), "inner.prefilter"),
-    (lambda s: s.replace("{ g = [0.5, 1], a = [0.5, 2] }", "{ g = [0.5, 1], a = [0.5, 3] }"),
-     "outer.plant.params.a"),
-    (lambda s: s.replace("expr = \"k/((s + a)*(s/50 + 1))\"",
-                         "expr = \"k*exp(-0.1*s)/((s + a)*(s/50 + 1))\""), "inner.plant"),
-    (lambda s: s.replace("[outer.controller]", "[outer.controller]\ndt = 0.01"),
-     "outer.controller.dt"),
-    (lambda s: s.replace("kind = \"stability\"\nbound = 1.3\n[inner.controller]",
-                         "kind = \"stabilty\"\nbound = 1.3\n[inner.controller]"),
-     "inner.spec[0].kind"),
-    (lambda s: s.replace("[inner.plant]", "[inner.eso]\norder = 1\n[inner.plant]"),
-     "inner.eso"),
-    (lambda s: s.replace("[inner.plant]", "[inner.sensor]\nexpr = \"exp(-0.01*s)\"\n"
-                         "[inner.plant]"), "inner.sensor.expr"),
-])
+@pytest.mark.parametrize(
+    "edit,key",
+    [
+        (
+            lambda s: s.replace(
+                'format = "qftsynth-cascade/1"', 'format = "qftsynth-cascade/1"\ncolour = 3'
+            ),
+            "colour",
+        ),
+        (
+            lambda s: s.replace(
+                "[inner.plant]", '[inner.prefilter]\nstructure = "1"\nparams = {}\n[inner.plant]'
+            ),
+            "inner.prefilter",
+        ),
+        (
+            lambda s: s.replace("{ g = [0.5, 1], a = [0.5, 2] }", "{ g = [0.5, 1], a = [0.5, 3] }"),
+            "outer.plant.params.a",
+        ),
+        (
+            lambda s: s.replace(
+                'expr = "k/((s + a)*(s/50 + 1))"', 'expr = "k*exp(-0.1*s)/((s + a)*(s/50 + 1))"'
+            ),
+            "inner.plant",
+        ),
+        (
+            lambda s: s.replace("[outer.controller]", "[outer.controller]\ndt = 0.01"),
+            "outer.controller.dt",
+        ),
+        (
+            lambda s: s.replace(
+                'kind = "stability"\nbound = 1.3\n[inner.controller]',
+                'kind = "stabilty"\nbound = 1.3\n[inner.controller]',
+            ),
+            "inner.spec[0].kind",
+        ),
+        (
+            lambda s: s.replace("[inner.plant]", "[inner.eso]\norder = 1\n[inner.plant]"),
+            "inner.eso",
+        ),
+        (
+            lambda s: s.replace(
+                "[inner.plant]", '[inner.sensor]\nexpr = "exp(-0.01*s)"\n[inner.plant]'
+            ),
+            "inner.sensor.expr",
+        ),
+    ],
+)
 def test_malformed_cascade_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     path = _write(tmp_path)
     path.write_text(edit(path.read_text()))
@@ -167,13 +210,17 @@ def test_malformed_cascade_exits_2_naming_the_key(tmp_path, capsys, edit, key):
 
 
 def test_model_lists_pair_member_by_member(tmp_path):
-    text = SMALL.replace('expr = "k/((s + a)*(s/50 + 1))"\nparams = { k = [1, 3], a = [0.5, 2] }'
-                         '\nsamples = 3',
-                         'models = ["1/(s + 1)", "2/(s + 2)", "3/(s + 3)"]')
-    text = (text.replace("{inner_extra}", "").replace('expr = "{outer_expr}"\nparams = '
-                                                      '{outer_params}\nsamples = 3',
-                                                      'models = ["1/s", "2/s"]')
-            .replace("{outer_extra}", ""))
+    text = SMALL.replace(
+        'expr = "k/((s + a)*(s/50 + 1))"\nparams = { k = [1, 3], a = [0.5, 2] }\nsamples = 3',
+        'models = ["1/(s + 1)", "2/(s + 2)", "3/(s + 3)"]',
+    )
+    text = (
+        text.replace("{inner_extra}", "")
+        .replace(
+            'expr = "{outer_expr}"\nparams = {outer_params}\nsamples = 3', 'models = ["1/s", "2/s"]'
+        )
+        .replace("{outer_extra}", "")
+    )
     path = tmp_path / "m.toml"
     path.write_text(text)
     with pytest.raises(InputError, match="2 outer models against 3 inner models"):
@@ -186,10 +233,14 @@ def test_model_lists_pair_member_by_member(tmp_path):
 def test_outer_infeasible_is_not_a_proof_for_the_cascade(tmp_path, capsys):
     """An outer loop proved infeasible on one inner design's equivalent plant says nothing of
     other inner designs: exit 3 (not found), never 1."""
-    path = _write(tmp_path, outer_extra=(
-        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
-        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
-        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    path = _write(
+        tmp_path,
+        outer_extra=(
+            '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+            '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'
+        ),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }",
+    )
     rc = main(["synth", str(path), "--json", "--time-limit", "60"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 3 and out["status"] == "not_found"
@@ -200,10 +251,11 @@ def test_outer_infeasible_is_not_a_proof_for_the_cascade(tmp_path, capsys):
 def test_motor_cascade_synthesised_and_certified(problems, tmp_path, capsys):
     src = (problems / "cascade_motor.toml").read_text()
     path = tmp_path / "motor.toml"
-    path.write_text(src.replace("[inner.objective]", "[inner.check]\nplants = 300\n\n"
-                                "[inner.objective]")
-                    .replace("[outer.objective]", "[outer.check]\nplants = 300\n\n"
-                             "[outer.objective]"))
+    path.write_text(
+        src.replace(
+            "[inner.objective]", "[inner.check]\nplants = 300\n\n[inner.objective]"
+        ).replace("[outer.objective]", "[outer.check]\nplants = 300\n\n[outer.objective]")
+    )
     out = tmp_path / "out"
     assert main(["synth", str(path), "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -220,10 +272,15 @@ def test_motor_cascade_synthesised_and_certified(problems, tmp_path, capsys):
     assert recheck["certificate"] == "pass"
     assert recheck["system"]["worst_real_part"] < 0
     # a not-found run into the same folder leaves its verdict only, not this design
-    bad = _write(tmp_path, name="bad.toml", outer_extra=(
-        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
-        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
-        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    bad = _write(
+        tmp_path,
+        name="bad.toml",
+        outer_extra=(
+            '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+            '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'
+        ),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }",
+    )
     assert main(["synth", str(bad), "--out", str(out), "--json", "--time-limit", "60"]) == 3
     assert sorted(p.name for p in out.iterdir()) == ["not_found.json"]
     capsys.readouterr()
@@ -252,13 +309,24 @@ def test_a_delayed_outer_plant_is_certified_by_the_nyquist_count(tmp_path):
 def test_an_outer_bound_may_use_a_parameter_of_the_inner_loop(tmp_path):
     """The outer family is sampled over both loops' parameters, so an outer bound may use an
     inner-only parameter (k here); it is checked on the equivalent plant."""
-    casc = load_cascade(_write(tmp_path, outer_extra=(
-        '[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*k"\nband = [0, 2]\n')))
+    casc = load_cascade(
+        _write(
+            tmp_path,
+            outer_extra=(
+                '[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*k"\nband = [0, 2]\n'
+            ),
+        )
+    )
     outer = casc.outer_problem(*PLANTED_C2)
     assert outer.specs[-1].bound.value.parameters == ("k",)
     with pytest.raises(InputError, match="'q' is not a parameter") as err:
-        load_cascade(_write(tmp_path, name="q.toml", outer_extra=(
-            '[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*q"\n')))
+        load_cascade(
+            _write(
+                tmp_path,
+                name="q.toml",
+                outer_extra=('[[outer.spec]]\nkind = "input_disturbance"\nbound = "0.5*q"\n'),
+            )
+        )
     assert err.value.key == "outer.spec[2].bound"
 
 
@@ -275,8 +343,10 @@ def test_wrong_format_and_wrong_design_kind_are_named(tmp_path, capsys):
     both = tmp_path / "both.json"
     both.write_text(json.dumps(_design(PLANTED_C2, PLANTED_C1).to_json()))
     plain = tmp_path / "plain.toml"
-    plain.write_text('format = "qftsynth-problem/1"\nname = "p"\n[plant]\nexpr = "1/(s+1)"\n'
-                     '[frequencies]\ndesign = [1]\n[[spec]]\nkind = "stability"\nbound = 1.3\n')
+    plain.write_text(
+        'format = "qftsynth-problem/1"\nname = "p"\n[plant]\nexpr = "1/(s+1)"\n'
+        '[frequencies]\ndesign = [1]\n[[spec]]\nkind = "stability"\nbound = 1.3\n'
+    )
     assert main(["check", str(plain), str(both)]) == 2
     assert "is a cascade design" in capsys.readouterr().err
 
@@ -293,12 +363,17 @@ def test_delayed_outer_loop_json_has_no_nan(tmp_path, capsys):
 def test_an_infeasible_inner_loop_is_a_proof_for_the_cascade(tmp_path, capsys):
     """The inner specs depend on the inner loop alone: their proof of infeasibility is the
     cascade's (exit 1, proof.json names the loop)."""
-    path = _write(tmp_path, inner_extra=(
-        "[inner.check]\nplants = 150\n"
-        '[[inner.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
-        '[[inner.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'))
-    text = path.read_text().replace('params = { k = [1, 3], a = [0.5, 2] }',
-                                    'params = { k = [1, 10], a = [0.5, 2] }')
+    path = _write(
+        tmp_path,
+        inner_extra=(
+            "[inner.check]\nplants = 150\n"
+            '[[inner.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+            '[[inner.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'
+        ),
+    )
+    text = path.read_text().replace(
+        "params = { k = [1, 3], a = [0.5, 2] }", "params = { k = [1, 10], a = [0.5, 2] }"
+    )
     path.write_text(text)
     out = tmp_path / "out"
     rc = main(["synth", str(path), "--json", "--out", str(out), "--time-limit", "60"])
@@ -311,14 +386,20 @@ def test_an_infeasible_inner_loop_is_a_proof_for_the_cascade(tmp_path, capsys):
 def test_sensors_in_both_loops_enter_the_system_check(tmp_path):
     """With an inner and an outer sensor the state-space system still reproduces the
     equivalent plant the outer certificate checked."""
-    casc = load_cascade(_write(tmp_path, inner_extra='[inner.sensor]\nexpr = "1/(s/200 + 1)"',
-                               outer_extra='[outer.sensor]\nexpr = "1/(s/300 + 1)"'))
+    casc = load_cascade(
+        _write(
+            tmp_path,
+            inner_extra='[inner.sensor]\nexpr = "1/(s/200 + 1)"',
+            outer_extra='[outer.sensor]\nexpr = "1/(s/300 + 1)"',
+        )
+    )
     cert = check_cascade(casc, _design(PLANTED_C2, PLANTED_C1))
     assert cert.system.method == "state space" and cert.system.equivalence_gap < 1e-9
     assert cert.system.stable == cert.outer.stable
 
 
 # -- the outer loop's needs: inner designs with more room, and conditional proofs -------------
+
 
 def _outer_excluded(real):
     """A stand-in for run_synthesis whose outer syntheses (problem ``*-outer``) all end with
@@ -327,23 +408,31 @@ def _outer_excluded(real):
 
     def fake(problem, **kw):
         if problem.name.endswith("-outer"):
-            raise NotFoundError("no controller of this structure", reason="excluded",
-                                report={"lower_bound": {"excludes_structure": True},
-                                        "stopped_by": "the branch and bound"})
+            raise NotFoundError(
+                "no controller of this structure",
+                reason="excluded",
+                report={
+                    "lower_bound": {"excludes_structure": True},
+                    "stopped_by": "the branch and bound",
+                },
+            )
         return real(problem, **kw)
+
     return fake
 
 
 def test_an_outer_structure_excluded_given_the_inner_design_is_said_to_be_conditional(
-        tmp_path, capsys, monkeypatch):
+    tmp_path, capsys, monkeypatch
+):
     """The branch and bound's exclusion of the outer structure holds for the equivalent plant
     of the inner design it was made on: the verdict is not found, every such statement says
     'given this inner design', the inner loop was re-designed with more room before giving
     up, and the report carries no unconditional 'excludes the structure' for the battery."""
     from qftsynth.cascade import synth as cascade_synth
 
-    monkeypatch.setattr(cascade_synth, "run_synthesis",
-                        _outer_excluded(cascade_synth.run_synthesis))
+    monkeypatch.setattr(
+        cascade_synth, "run_synthesis", _outer_excluded(cascade_synth.run_synthesis)
+    )
     path = _write(tmp_path)
     rc = main(["synth", str(path), "--json", "--time-limit", "60"])
     out = json.loads(capsys.readouterr().out)
@@ -366,13 +455,18 @@ def test_an_outer_structure_excluded_given_the_inner_design_is_said_to_be_condit
 
 
 def test_an_outer_proof_on_the_ideal_inner_loop_stops_the_sequence_but_proves_nothing(
-        tmp_path, capsys):
+    tmp_path, capsys
+):
     """The outer loop proved infeasible on its inner design's equivalent plant and on the
     ideal inner loop's (P1/H2): not found, each proof stated for its plant only."""
-    path = _write(tmp_path, outer_extra=(
-        '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
-        '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'),
-        outer_params="{ g = [1, 10], a = [0.5, 2] }")
+    path = _write(
+        tmp_path,
+        outer_extra=(
+            '[[outer.spec]]\nkind = "output_disturbance"\nbound = 0.5\nband = [0.5, 2]\n'
+            '[[outer.spec]]\nkind = "stability"\nbound = 0.8\nband = [0.5, 2]\n'
+        ),
+        outer_params="{ g = [1, 10], a = [0.5, 2] }",
+    )
     rc = main(["synth", str(path), "--json", "--time-limit", "60"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 3 and out["status"] == "not_found"
@@ -396,17 +490,20 @@ def test_the_ideal_inner_loop_keeps_the_joint_family(tmp_path):
     p1 = parse_expression("g*a/(s*(s + 10*a))")
     for m, row in list(zip(ideal.plant.response(w), rows, strict=True))[:5]:
         env = dict(zip(names, row, strict=True))
-        np.testing.assert_allclose(m, p1.frequency_response(w, {"g": env["g"], "a": env["a"]}),
-                                   rtol=1e-12)
-    sensed = load_cascade(_write(tmp_path, name="h.toml",
-                                 inner_extra='[inner.sensor]\nexpr = "2/(s/200 + 1)"'))
+        np.testing.assert_allclose(
+            m, p1.frequency_response(w, {"g": env["g"], "a": env["a"]}), rtol=1e-12
+        )
+    sensed = load_cascade(
+        _write(tmp_path, name="h.toml", inner_extra='[inner.sensor]\nexpr = "2/(s/200 + 1)"')
+    )
     ideal_h = sensed.ideal_outer_problem()
     names_h, rows_h = ideal_h.plant.parameter_values()
     env = dict(zip(names_h, rows_h[0], strict=True))
     np.testing.assert_allclose(
         ideal_h.plant.response(w)[0],
         p1.frequency_response(w, {"g": env["g"], "a": env["a"]}) * (1j * w / 200 + 1) / 2,
-        rtol=1e-12)
+        rtol=1e-12,
+    )
 
 
 @pytest.mark.slow
@@ -419,24 +516,35 @@ def test_tbx_ex8_cascade_synthesised_and_certified(problems, capsys):
 
     lit = problems / "literature"
     path = lit / "tbx-ex8-cascade-outer-inner.toml"
-    published = json.loads((lit / "designs" / "tbx-ex8-cascade-outer-inner_published.json")
-                           .read_text())
-    pub = {loop: 20 * np.log10(RationalFunction.from_arrays(
-        published[loop]["controller"]["num"], published[loop]["controller"]["den"]).hf_gain())
-        for loop in ("inner", "outer")}
+    published = json.loads(
+        (lit / "designs" / "tbx-ex8-cascade-outer-inner_published.json").read_text()
+    )
+    pub = {
+        loop: 20
+        * np.log10(
+            RationalFunction.from_arrays(
+                published[loop]["controller"]["num"], published[loop]["controller"]["den"]
+            ).hf_gain()
+        )
+        for loop in ("inner", "outer")
+    }
     casc = load_cascade(path)
     res = synthesize_cascade(casc, time_limit=120)
     ours = {"inner": res.inner.hf_gain_db, "outer": res.outer.hf_gain_db}
-    msg = (f"HF gains (dB): inner ours {ours['inner']:.2f} vs published {pub['inner']:.2f}, "
-           f"outer ours {ours['outer']:.2f} vs published {pub['outer']:.2f}; "
-           f"{res.elapsed:.0f} s")
+    msg = (
+        f"HF gains (dB): inner ours {ours['inner']:.2f} vs published {pub['inner']:.2f}, "
+        f"outer ours {ours['outer']:.2f} vs published {pub['outer']:.2f}; "
+        f"{res.elapsed:.0f} s"
+    )
     assert res.certificate.passed and res.design.status == "feasible", msg
     assert all(ours[k] <= pub[k] + 0.5 for k in ours), msg
     # the first outer attempt was excluded given the inner loop's own design, and said so
     first = next(s for s in res.procedure if s["step"] == "outer loop given inner design 1")
-    assert first["outcome"] in ("structure excluded given this inner design",
-                                "proved infeasible given this inner design",
-                                "not found"), res.procedure
+    assert first["outcome"] in (
+        "structure excluded given this inner design",
+        "proved infeasible given this inner design",
+        "not found",
+    ), res.procedure
     assert res.inner_room is not None and res.inner_room["kind"] == "output_disturbance"
     # the inner certificate is on the file's inner specs, not the added one
     assert [r.name for r in res.certificate.inner.specs] == [s.name for s in casc.inner.specs]

@@ -13,8 +13,11 @@ from qftsynth.check import Certificate
 ROOT = Path(__file__).resolve().parents[1]
 # the design files that carry the certificate of the check that certified them (hand designs
 # carry none)
-DESIGNS = sorted(p for p in (ROOT / "problems" / "designs").glob("*.json")
-                 if "certificate" in json.loads(p.read_text()))
+DESIGNS = sorted(
+    p
+    for p in (ROOT / "problems" / "designs").glob("*.json")
+    if "certificate" in json.loads(p.read_text())
+)
 
 
 def _bytes(obj: dict) -> str:
@@ -32,8 +35,12 @@ def test_every_bundled_certificate_round_trips_byte_for_byte(path: Path) -> None
 def test_a_fresh_failing_certificate_round_trips() -> None:
     # the manual ex1 design violates |T| <= 1.2: a failed spec, margins-free, with notes
     problem = load_problem(ROOT / "problems" / "toolbox_ex1.toml")
-    cert = check_design(problem, load_design(ROOT / "problems" / "designs" /
-                                             "toolbox_ex1_manual.json"), plants=200, points=400)
+    cert = check_design(
+        problem,
+        load_design(ROOT / "problems" / "designs" / "toolbox_ex1_manual.json"),
+        plants=200,
+        points=400,
+    )
     back = Certificate.from_json(json.loads(json.dumps(cert.to_json())))
     assert _bytes(back.to_json()) == _bytes(cert.to_json())
     assert not back.passed

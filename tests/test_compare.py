@@ -21,8 +21,10 @@ def az(problems):
 
 @pytest.fixture(scope="module")
 def az_designs(problems):
-    return [load_design(problems / "designs" / f"gbt_az_{n}.json")
-            for n in ("synth", "thesis", "legacy_pid")]
+    return [
+        load_design(problems / "designs" / f"gbt_az_{n}.json")
+        for n in ("synth", "thesis", "legacy_pid")
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +67,7 @@ def test_table_has_the_requested_metrics(result):
 def test_synthesised_design_halves_the_legacy_wind_error(result):
     table = result.extras[0].table
     rows = [r for r in table if r.scenario == "wind" and r.metric == "rms_encoder_error"]
-    assert len(rows) == len({r.case for r in table})    # one row per elevation
+    assert len(rows) == len({r.case for r in table})  # one row per elevation
     for r in rows:
         assert r.values["gbt_az_synth"] <= 0.5 * r.values["gbt_az_legacy_pid"]
 
@@ -84,9 +86,15 @@ def test_report_and_json(result, tmp_path):
 
 @pytest.mark.slow
 def test_cli_json(problems, capsys):
-    code = main(["compare", str(problems / "gbt_el.toml"),
-                 str(problems / "designs" / "gbt_el_thesis.json"),
-                 str(problems / "designs" / "gbt_el_legacy_pid.json"), "--json"])
+    code = main(
+        [
+            "compare",
+            str(problems / "gbt_el.toml"),
+            str(problems / "designs" / "gbt_el_thesis.json"),
+            str(problems / "designs" / "gbt_el_legacy_pid.json"),
+            "--json",
+        ]
+    )
     assert code == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["axis"] == "el" and obj["elevations"] == [5.0, 30.0, 60.0, 90.0]
@@ -95,9 +103,15 @@ def test_cli_json(problems, capsys):
 
 @pytest.mark.slow
 def test_non_gbt_problem_gets_the_checker_comparison_only(problems, capsys):
-    code = main(["compare", str(problems / "toolbox_ex2.toml"),
-                 str(problems / "designs" / "toolbox_ex2_manual.json"),
-                 str(problems / "designs" / "toolbox_ex2_synth.json"), "--json"])
+    code = main(
+        [
+            "compare",
+            str(problems / "toolbox_ex2.toml"),
+            str(problems / "designs" / "toolbox_ex2_manual.json"),
+            str(problems / "designs" / "toolbox_ex2_synth.json"),
+            "--json",
+        ]
+    )
     assert code == 0
     obj = json.loads(capsys.readouterr().out)
     assert "simulations" not in obj and "axis" not in obj

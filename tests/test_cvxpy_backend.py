@@ -37,8 +37,10 @@ def ex1():
 @pytest.fixture(scope="module")
 def plain(ex1):
     """The direct path and the cvxpy backend (CLARABEL) on toolbox example 1."""
-    return (run_synthesis(ex1, backend="convex", time_limit=60),
-            run_synthesis(ex1, backend="cvxpy", time_limit=60))
+    return (
+        run_synthesis(ex1, backend="convex", time_limit=60),
+        run_synthesis(ex1, backend="cvxpy", time_limit=60),
+    )
 
 
 def test_cvxpy_clarabel_matches_the_direct_path_on_toolbox_ex1(plain):
@@ -53,7 +55,7 @@ def test_a_dc_gain_floor_takes_effect(ex1, plain):
     _, base = plain
     floor = 2.5 * _dc_gain(base.design)
     res = run_synthesis(ex1, extra=lambda c: cv.dc_gain_at_least(c, floor), time_limit=60)
-    assert res.backend == "cvxpy/CLARABEL"       # switched from auto because of extra
+    assert res.backend == "cvxpy/CLARABEL"  # switched from auto because of extra
     assert res.certificate.passed
     assert _dc_gain(res.design) >= floor * (1 - 1e-6) > _dc_gain(base.design)
     # the floor costs HF gain: the plain design was the cheapest
@@ -89,8 +91,7 @@ def test_extra_that_cannot_travel_to_workers_is_refused(ex1):
 def _problem_file(tmp_path, conic: str) -> Path:
     text = EX1.read_text(encoding="utf-8")
     path = tmp_path / "p.toml"
-    path.write_text(text + f'\n[solver]\nbackend = "cvxpy"\nconic = "{conic}"\n',
-                    encoding="utf-8")
+    path.write_text(text + f'\n[solver]\nbackend = "cvxpy"\nconic = "{conic}"\n', encoding="utf-8")
     return path
 
 
@@ -119,15 +120,14 @@ def test_a_solver_without_cones_and_a_bad_cli_solver_exit_2(tmp_path, capsys):
     assert main(["synth", str(EX1), "--backend", "convex", "--conic", "SCS"]) == 2
     assert "--conic applies to the cvxpy backend" in capsys.readouterr().err
     with pytest.raises(InputError) as err:
-        SolverOptions(backend="cvxpy", conic="OSQP")       # a QP solver: no cones
+        SolverOptions(backend="cvxpy", conic="OSQP")  # a QP solver: no cones
     assert err.value.key == "solver.conic"
     assert SolverOptions(backend="cvxpy", conic="scs").conic == "SCS"
 
 
 def test_contradictory_terms_are_not_found_with_the_solver_status(ex1):
     with pytest.raises(NotFoundError) as err:
-        run_synthesis(ex1, extra=lambda c: [c.num[-1] >= 1.0, c.num[-1] <= -1.0],
-                      time_limit=8)
+        run_synthesis(ex1, extra=lambda c: [c.num[-1] >= 1.0, c.num[-1] <= -1.0], time_limit=8)
     text = str(err.value)
     assert "extra convex terms" in text and "CLARABEL: infeasible" in text
 
@@ -136,10 +136,17 @@ def _upper_rows(R: int):
     """Upper rows ``|X/Y| <= 2`` on three frequencies."""
     from qftsynth.synth.formulation import Rows
 
-    return Rows(freq=np.arange(R) % 3, nx=np.ones(R, complex), ny=np.zeros(R, complex),
-                dx=np.zeros(R, complex), dy=np.ones(R, complex), bound=np.full(R, 2.0),
-                lower=np.zeros(R, bool), spec=np.zeros(R, np.int32),
-                plant=np.arange(R, dtype=np.int32))
+    return Rows(
+        freq=np.arange(R) % 3,
+        nx=np.ones(R, complex),
+        ny=np.zeros(R, complex),
+        dx=np.zeros(R, complex),
+        dy=np.ones(R, complex),
+        bound=np.full(R, 2.0),
+        lower=np.zeros(R, bool),
+        spec=np.zeros(R, np.int32),
+        plant=np.arange(R, dtype=np.int32),
+    )
 
 
 def test_solver_statuses_map_onto_steps(monkeypatch):
@@ -154,10 +161,10 @@ def test_solver_statuses_map_onto_steps(monkeypatch):
     # a solver stopped short gives no step: CLARABEL at its iteration limit, SCS capped
     monkeypatch.setitem(cv.SOLVER_OPTIONS, "CLARABEL", {"max_iter": 1})
     monkeypatch.setitem(cv.SOLVER_OPTIONS, "SCS", {"max_iters": 2})
-    assert cv.CvxpyStep("CLARABEL").solve(rows, X, Y, dX, dY, *box,
-                                          **args) == "CLARABEL: user_limit"
-    assert cv.CvxpyStep("SCS").solve(rows, X, Y, dX, dY, *box,
-                                     **args) == "SCS: optimal_inaccurate"
+    assert (
+        cv.CvxpyStep("CLARABEL").solve(rows, X, Y, dX, dY, *box, **args) == "CLARABEL: user_limit"
+    )
+    assert cv.CvxpyStep("SCS").solve(rows, X, Y, dX, dY, *box, **args) == "SCS: optimal_inaccurate"
     monkeypatch.delitem(cv.SOLVER_OPTIONS, "CLARABEL")
     good = cv.CvxpyStep("CLARABEL").solve(rows, X, Y, dX, dY, *box, **args)
     assert not isinstance(good, str)
@@ -173,8 +180,7 @@ def test_solver_statuses_map_onto_steps(monkeypatch):
     monkeypatch.setattr(cp.Problem, "solve", inaccurate)
     assert isinstance(cv.CvxpyStep("CLARABEL").solve(rows, X, Y, dX, dY, *box, **args), tuple)
     monkeypatch.delitem(cv.SOLVER_OPTIONS, "SCS")
-    assert cv.CvxpyStep("SCS").solve(rows, X, Y, dX, dY, *box,
-                                     **args) == "SCS: optimal_inaccurate"
+    assert cv.CvxpyStep("SCS").solve(rows, X, Y, dX, dY, *box, **args) == "SCS: optimal_inaccurate"
     monkeypatch.setattr(cp.Problem, "solve", solve)
     # the user's terms enter the step through the coefficient variables: contradictory ones
     # make it infeasible, a failed step
@@ -182,8 +188,9 @@ def test_solver_statuses_map_onto_steps(monkeypatch):
     step = cv.CvxpyStep("CLARABEL", extra=lambda c: [c.num[-1] >= 1.0, c.num[-1] <= -1.0])
     terms = step.terms_at(num, den)
     linked = dict(args, num=num, den=den, dnum=np.eye(2), dden=np.zeros((2, 2)), terms=terms)
-    assert step.solve(rows, X, Y, dX, dY, -np.ones(2), np.ones(2),
-                      **linked) == "CLARABEL: infeasible"
+    assert (
+        step.solve(rows, X, Y, dX, dY, -np.ones(2), np.ones(2), **linked) == "CLARABEL: infeasible"
+    )
     # a floor on num[-1] = 2 + δ_1 moves the step: δ_1 >= 0.5
     floor = cv.CvxpyStep("CLARABEL", extra=lambda c: c.num[-1] >= 2.5)
     linked["terms"] = floor.terms_at(num, den)
@@ -202,7 +209,7 @@ def test_magnitude_bound_is_an_inner_cone_and_l1_is_its_value():
     w = np.array([0.5, 3.0, 20.0])
     mag = np.abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w))
     posed = cv._Posed(c, cv.magnitude_at_most(c, w, mag * 1.01), 1e-9)
-    assert posed.violation(num, den) <= 1e-12        # at the reference: the cone is exact
+    assert posed.violation(num, den) <= 1e-12  # at the reference: the cone is exact
     tight = cv._Posed(c, cv.magnitude_at_most(c, w, mag * 0.99), 1e-9)
     assert tight.violation(num, den) > 0
     # away from the reference a point that meets the cone meets the bound (inner)
@@ -237,7 +244,11 @@ def test_the_terms_reach_the_parallel_workers():
     raw["controller"]["params"]["p"] = [10, 1e4]
     problem = problem_from_dict(raw)
     assert problem.controller.affine_split()[1] == ("p",)
-    res = run_synthesis(problem, extra=functools.partial(_floor, gain=1500.0),
-                        executor=Executor(workers=2), time_limit=90)
+    res = run_synthesis(
+        problem,
+        extra=functools.partial(_floor, gain=1500.0),
+        executor=Executor(workers=2),
+        time_limit=90,
+    )
     assert res.certificate.passed
     assert _dc_gain(res.design) >= 1500.0 * (1 - 1e-6)

@@ -24,8 +24,7 @@ def _declared() -> list[str]:
 
 
 def test_every_runtime_dependency_is_imported_by_the_package():
-    source = "\n".join(p.read_text(encoding="utf-8")
-                       for p in (ROOT / "qftsynth").rglob("*.py"))
+    source = "\n".join(p.read_text(encoding="utf-8") for p in (ROOT / "qftsynth").rglob("*.py"))
     unused = []
     for dist in _declared():
         mod = IMPORT_NAME.get(dist, dist).replace("-", "_")

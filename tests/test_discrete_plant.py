@@ -27,27 +27,36 @@ ROOT = Path(__file__).resolve().parents[1]
 DT = 0.01
 CONTINUOUS = ["1/(s*(s + 1))", "3/(s*(s + 2))", "2*(s + 4)/(s*(s + 1)*(s + 3))"]
 
-SPECS = [{"kind": "stability", "bound": 1.3},
-         {"kind": "output_disturbance", "bound": "s/(s + 0.5)", "band": [0, 1]},
-         {"kind": "tracking", "upper": "1.2/(s/3 + 1)", "lower": "0.8/(s/0.5 + 1)^2",
-          "band": [0, 2]}]
+SPECS = [
+    {"kind": "stability", "bound": 1.3},
+    {"kind": "output_disturbance", "bound": "s/(s + 0.5)", "band": [0, 1]},
+    {"kind": "tracking", "upper": "1.2/(s/3 + 1)", "lower": "0.8/(s/0.5 + 1)^2", "band": [0, 2]},
+]
 
 
 def _continuous_problem(compute_delay=1):
-    return {"format": "qftsynth-problem/1", "name": "cont",
-            "plant": {"models": list(CONTINUOUS)},
-            "frequencies": {"design": [0.1, 1, 10], "check": {"points": 600}},
-            "spec": copy.deepcopy(SPECS),
-            "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                           "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
-                           "dt": DT, "compute_delay": compute_delay}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": "cont",
+        "plant": {"models": list(CONTINUOUS)},
+        "frequencies": {"design": [0.1, 1, 10], "check": {"points": 600}},
+        "spec": copy.deepcopy(SPECS),
+        "controller": {
+            "structure": "k*(s/z+1)/(s/p+1)",
+            "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
+            "dt": DT,
+            "compute_delay": compute_delay,
+        },
+    }
 
 
 def _z_text(num, den) -> str:
     """A z-expression with exactly these coefficients (repr round-trips every float)."""
+
     def poly(c):
         n = len(c) - 1
         return " + ".join(f"({float(x)!r})*z^{n - i}" for i, x in enumerate(c))
+
     return f"({poly(num)})/({poly(den)})"
 
 
@@ -64,16 +73,30 @@ def _zoh_z_problem(compute_delay=1, controller_dt=True):
 
 
 def _design(prefilter=True) -> Design:
-    c = RationalFunction.from_arrays(*control_tf_arrays(control.sample_system(
-        control.tf([2.0, 2.0], [1 / 20, 1.0]), DT, "tustin")), DT)
-    f = (RationalFunction.from_arrays(*control_tf_arrays(control.sample_system(
-        control.tf([1.0], [1 / 1.5, 1.0]), DT, "tustin")), DT) if prefilter else None)
+    c = RationalFunction.from_arrays(
+        *control_tf_arrays(
+            control.sample_system(control.tf([2.0, 2.0], [1 / 20, 1.0]), DT, "tustin")
+        ),
+        DT,
+    )
+    f = (
+        RationalFunction.from_arrays(
+            *control_tf_arrays(
+                control.sample_system(control.tf([1.0], [1 / 1.5, 1.0]), DT, "tustin")
+            ),
+            DT,
+        )
+        if prefilter
+        else None
+    )
     return Design(problem="p", controller=c, prefilter=f)
 
 
 def control_tf_arrays(sys):
-    return (np.atleast_1d(np.asarray(sys.num[0][0], float)),
-            np.atleast_1d(np.asarray(sys.den[0][0], float)))
+    return (
+        np.atleast_1d(np.asarray(sys.num[0][0], float)),
+        np.atleast_1d(np.asarray(sys.den[0][0], float)),
+    )
 
 
 # -- parsing ------------------------------------------------------------------------------
@@ -85,9 +108,11 @@ def test_z_expression_parses_to_powers_of_z_and_refuses_s_and_delays():
     num, den, delay = e.rational({"k": 2.0})
     assert np.allclose(num, [1.0, 0.6]) and np.allclose(den, [1, -1.9, 0.9, 0, 0])
     assert delay == 0.0
-    for text, reason in (("z/(s + 1)", "'s' in a discrete-time expression"),
-                         ("exp(-0.001*z)*z/(z - 1)", "exp(...) is not allowed"),
-                         ("lead(1, 2)*z/(z - 1)", "'s' in a discrete-time expression")):
+    for text, reason in (
+        ("z/(s + 1)", "'s' in a discrete-time expression"),
+        ("exp(-0.001*z)*z/(z - 1)", "exp(...) is not allowed"),
+        ("lead(1, 2)*z/(z - 1)", "'s' in a discrete-time expression"),
+    ):
         with pytest.raises(InputError, match=re.escape(reason)):
             parse_expression(text, variable="z")
     with pytest.raises(InputError, match="evaluated at z = exp"):
@@ -137,16 +162,24 @@ def test_parametric_z_family_resampled_by_the_checker_keeps_the_delay():
     (z^-1) of [controller] compute_delay on every member."""
     from qftsynth.check import checker_sample
 
-    d = {"format": "qftsynth-problem/1", "name": "zf",
-         "plant": {"expr": "k*(z + 0.9967)/((z - 1)*(z - a))",
-                   "params": {"k": [1e-5, 1e-4], "a": [0.98, 0.995]}, "samples": 3,
-                   "dt": 0.001},
-         "frequencies": {"design": [0.1, 1, 10]},
-         "spec": [{"kind": "stability", "bound": 1.3}],
-         "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                        "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
-                        "compute_delay": 1},
-         "check": {"plants": 20}}
+    d = {
+        "format": "qftsynth-problem/1",
+        "name": "zf",
+        "plant": {
+            "expr": "k*(z + 0.9967)/((z - 1)*(z - a))",
+            "params": {"k": [1e-5, 1e-4], "a": [0.98, 0.995]},
+            "samples": 3,
+            "dt": 0.001,
+        },
+        "frequencies": {"design": [0.1, 1, 10]},
+        "spec": [{"kind": "stability", "bound": 1.3}],
+        "controller": {
+            "structure": "k*(s/z+1)/(s/p+1)",
+            "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
+            "compute_delay": 1,
+        },
+        "check": {"plants": 20},
+    }
     p = problem_from_dict(d)
     sample = checker_sample(p)
     assert sample.size > p.plant.size and sample.sampling == p.sampling
@@ -164,8 +197,12 @@ def test_parametric_z_family_resampled_by_the_checker_keeps_the_delay():
 
 
 def test_closed_loop_poles_match_python_control():
-    models = ["5e-3*(z + 0.95)/((z - 1)*(z - 0.9))", "z^-1*2e-2*(z + 0.95)/((z - 1)*(z - 0.8))",
-              "0.3*z^-2/(z - 0.5)", "0.05*(z^2 - 0.4*z + 0.3)/((z - 1)*(z^2 - 1.6*z + 0.8))"]
+    models = [
+        "5e-3*(z + 0.95)/((z - 1)*(z - 0.9))",
+        "z^-1*2e-2*(z + 0.95)/((z - 1)*(z - 0.8))",
+        "0.3*z^-2/(z - 0.5)",
+        "0.05*(z^2 - 0.4*z + 0.3)/((z - 1)*(z^2 - 1.6*z + 0.8))",
+    ]
     ps = PlantSet.from_models(models, dt=DT)
     cnum, cden = np.array([4.0, -3.6]), np.array([1.0, -0.5])
     C = control.tf(cnum, cden, DT)
@@ -182,10 +219,13 @@ def test_stability_verdict_is_python_controls(gain):
     those with a python-control closed-loop pole on or outside the unit circle."""
     gains = [0.5, 2.0, 8.0, 30.0]
     models = [f"{g}*1e-3*(z + 0.9)/((z - 1)*(z - 0.95))" for g in gains]
-    d = {"format": "qftsynth-problem/1", "name": "zs",
-         "plant": {"models": models, "dt": DT},
-         "frequencies": {"design": [0.1, 1, 10], "check": {"points": 300}},
-         "spec": [{"kind": "stability", "bound": 100.0}]}
+    d = {
+        "format": "qftsynth-problem/1",
+        "name": "zs",
+        "plant": {"models": models, "dt": DT},
+        "frequencies": {"design": [0.1, 1, 10], "check": {"points": 300}},
+        "spec": [{"kind": "stability", "bound": 100.0}],
+    }
     p = problem_from_dict(d)
     cnum, cden = np.array([gain, -0.9 * gain]), np.array([1.0, -0.3])
     design = Design(problem="zs", controller=RationalFunction.from_arrays(cnum, cden, DT))
@@ -204,13 +244,23 @@ def test_stability_verdict_is_python_controls(gain):
 
 
 def _zbase():
-    return {"format": "qftsynth-problem/1", "name": "zb",
-            "plant": {"models": ["5e-3*(z + 0.95)/((z - 1)*(z - 0.9))",
-                                 "1e-2*(z + 0.95)/((z - 1)*(z - 0.9))"], "dt": DT},
-            "frequencies": {"design": [0.1, 1, 10]},
-            "spec": [{"kind": "stability", "bound": 1.3}],
-            "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                           "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]}}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": "zb",
+        "plant": {
+            "models": [
+                "5e-3*(z + 0.95)/((z - 1)*(z - 0.9))",
+                "1e-2*(z + 0.95)/((z - 1)*(z - 0.9))",
+            ],
+            "dt": DT,
+        },
+        "frequencies": {"design": [0.1, 1, 10]},
+        "spec": [{"kind": "stability", "bound": 1.3}],
+        "controller": {
+            "structure": "k*(s/z+1)/(s/p+1)",
+            "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
+        },
+    }
 
 
 def _set(path, value):
@@ -222,6 +272,7 @@ def _set(path, value):
             cur.pop(path[-1])
         else:
             cur[path[-1]] = value
+
     return f
 
 
@@ -234,19 +285,34 @@ BAD = [
     (_set(("plant", "dt"), "0.01"), "plant.dt", "must be number"),
     (_set(("controller", "dt"), 0.02), "controller.dt", "differs from the plant's sample time"),
     (_set(("plant", "models", 1), "1/(s + 1)"), "plant.models[1]", "'s' in a discrete-time"),
-    (_set(("plant", "models", 1), "exp(-0.01*z)/(z - 1)"), "plant.models[1]",
-     "exp(...) is not allowed"),
+    (
+        _set(("plant", "models", 1), "exp(-0.01*z)/(z - 1)"),
+        "plant.models[1]",
+        "exp(...) is not allowed",
+    ),
     (_set(("plant", "models", 1), "z^2/(z - 1)"), "plant.models[1]", "non-causal"),
-    (_set(("plant", "uncertainty"), {"kind": "multiplicative", "weight": 0.1}),
-     "plant.uncertainty", "not supported with a plant given in z"),
-    (_set(("plant",), {"expr": "k*(z + 1)/(z - 0.5)", "params": {"k": [1, 2]}}),
-     "plant.expr", "needs its sample time"),
-    (_set(("plant",), {"expr": "k*(s + 1)/(z - 0.5)", "params": {"k": [1, 2]}, "dt": DT}),
-     "plant.expr", "'s' in a discrete-time"),
+    (
+        _set(("plant", "uncertainty"), {"kind": "multiplicative", "weight": 0.1}),
+        "plant.uncertainty",
+        "not supported with a plant given in z",
+    ),
+    (
+        _set(("plant",), {"expr": "k*(z + 1)/(z - 0.5)", "params": {"k": [1, 2]}}),
+        "plant.expr",
+        "needs its sample time",
+    ),
+    (
+        _set(("plant",), {"expr": "k*(s + 1)/(z - 0.5)", "params": {"k": [1, 2]}, "dt": DT}),
+        "plant.expr",
+        "'s' in a discrete-time",
+    ),
     (_set(("plant",), {"frd": "x.csv", "dt": DT}), "plant.dt", "not allowed with frd"),
     (_set(("sensor",), {"expr": "1/(s/100 + 1)"}), "sensor", "not supported"),
-    (_set(("eso",), {"order": 2, "b0": 1.0, "omega0": [1, 100]}), "eso",
-     "not supported with [eso]"),
+    (
+        _set(("eso",), {"order": 2, "b0": 1.0, "omega0": [1, 100]}),
+        "eso",
+        "not supported with [eso]",
+    ),
 ]
 
 
@@ -263,8 +329,9 @@ def test_malformed_discrete_plants_name_the_key(mutate, key, reason):
 def test_models_of_different_sample_times_are_refused():
     """One dt for the whole model list: a python-control model of another dt is refused."""
     with pytest.raises(InputError, match="that sample time"):
-        PlantSet.from_models([control.tf([1e-3], [1, -0.9], DT),
-                              control.tf([1e-3], [1, -0.9], 2 * DT)], dt=DT)
+        PlantSet.from_models(
+            [control.tf([1e-3], [1, -0.9], DT), control.tf([1e-3], [1, -0.9], 2 * DT)], dt=DT
+        )
     ps = PlantSet.from_models([control.tf([1e-3], [1, -0.9], DT), "2e-3/(z - 0.9)"], dt=DT)
     assert ps.discrete_dt == DT and ps.size == 2
 
@@ -273,12 +340,18 @@ def test_cli_exits_2_naming_the_key(tmp_path, capsys):
     from qftsynth.cli import main
 
     src = ROOT / "problems" / "literature" / "tbx-ex13-discrete-2dof-tracking.toml"
-    design = ROOT / "problems" / "literature" / "designs" / \
-        "tbx-ex13-discrete-2dof-tracking_published.json"
-    for old, new, key in (("[controller]\nstructure", "[controller]\ndt = 0.002\nstructure",
-                           "controller.dt"),
-                          ("dt = 0.001\nmodels", "dt = -1\nmodels", "plant.dt"),
-                          ("dt = 0.001\nmodels", "models", "plant.models[0]")):
+    design = (
+        ROOT
+        / "problems"
+        / "literature"
+        / "designs"
+        / "tbx-ex13-discrete-2dof-tracking_published.json"
+    )
+    for old, new, key in (
+        ("[controller]\nstructure", "[controller]\ndt = 0.002\nstructure", "controller.dt"),
+        ("dt = 0.001\nmodels", "dt = -1\nmodels", "plant.dt"),
+        ("dt = 0.001\nmodels", "models", "plant.models[0]"),
+    ):
         text = src.read_text()
         if key == "controller.dt":
             text = text.replace("dt = 0.001\n\n# w-plane F_w", "\n# w-plane F_w")
@@ -308,8 +381,10 @@ def test_tbx_ex13_published_design_recheck():
     assert not trk.met and trk.at_omega < 0.02
     assert cert.stable and cert.plants_checked == 16 and cert.status == "fail"
     C = d.controller.to_control()
-    worst = max(np.max(np.abs(control.feedback(m.transfer_function() * C, 1).poles()))
-                for m in p.plant.rational_models())
+    worst = max(
+        np.max(np.abs(control.feedback(m.transfer_function() * C, 1).poles()))
+        for m in p.plant.rational_models()
+    )
     assert worst == pytest.approx(0.99831, abs=1e-5)
 
 
@@ -329,4 +404,3 @@ def test_synthesis_on_a_z_plant_is_certified():
     assert res.certificate.passed
     assert res.design.controller.dt == DT
     assert "plant given in z" in res.certificate.stability_method
-

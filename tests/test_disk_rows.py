@@ -14,21 +14,33 @@ from qftsynth.problem import problem_from_dict
 from qftsynth.synth.exchange import DesignSet, initial_frequencies, make_row_builder
 from qftsynth.synth.formulation import excess_db
 
-WEIGHT = {"multiplicative": (0.4, "0.4*(s/2 + 1)/(s/20 + 1)"),
-          "additive": (0.05, "0.05*(s/2 + 1)/(s/20 + 1)")}
+WEIGHT = {
+    "multiplicative": (0.4, "0.4*(s/2 + 1)/(s/20 + 1)"),
+    "additive": (0.05, "0.05*(s/2 + 1)/(s/20 + 1)"),
+}
 
 
 def _problem(mode: str) -> object:
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "disk_rows",
-        "plant": {"expr": "10/(s*(s + 1))",
-                  "uncertainty": {"kind": mode, "weight": WEIGHT[mode][1], "points": 6}},
-        "frequencies": {"design": [0.5, 2.0, 8.0]},
-        "spec": [{"kind": "stability", "bound": 1.3},
-                 {"kind": "output_disturbance", "bound": "s/(s + 2)", "band": [0, 2]},
-                 {"kind": "control_effort", "bound": 30.0}],
-        "controller": {"structure": "k*(s/z + 1)/(s/p + 1)",
-                       "params": {"k": [1e-2, 1e3], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}}})
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "disk_rows",
+            "plant": {
+                "expr": "10/(s*(s + 1))",
+                "uncertainty": {"kind": mode, "weight": WEIGHT[mode][1], "points": 6},
+            },
+            "frequencies": {"design": [0.5, 2.0, 8.0]},
+            "spec": [
+                {"kind": "stability", "bound": 1.3},
+                {"kind": "output_disturbance", "bound": "s/(s + 2)", "band": [0, 2]},
+                {"kind": "control_effort", "bound": 30.0},
+            ],
+            "controller": {
+                "structure": "k*(s/z + 1)/(s/p + 1)",
+                "params": {"k": [1e-2, 1e3], "z": [1e-2, 1e3], "p": [1e-1, 1e4]},
+            },
+        }
+    )
 
 
 @pytest.mark.parametrize("mode", ["multiplicative", "additive"])
@@ -37,7 +49,7 @@ def test_rows_reach_the_disks_worst_point(mode):
     ds = DesignSet(problem, initial_frequencies(problem))
     rows_fn = make_row_builder(problem, ds, margin_db=0.0, disk_worst=True)
     s = 1j * ds.omega
-    X = 0.05 * (s / 1.5 + 1)   # C = X/Y: a lead
+    X = 0.05 * (s / 1.5 + 1)  # C = X/Y: a lead
     Y = s / 30 + 1
     rows = rows_fn(X, Y)
     ex = excess_db(rows, X, Y)
@@ -51,9 +63,11 @@ def test_rows_reach_the_disks_worst_point(mode):
     # disk puts a closed-loop pole on the axis): |W·T0| < 1, resp. |W·C·S0| < 1
     S0 = 1 / (1 + P0 * C)
     assert np.all(np.abs(W * (P0 * C if mode == "multiplicative" else C) * S0) < 1)
-    maps = {0: (np.abs(P * C / (1 + P * C)), np.full(s.size, 1.3)),
-            1: (np.abs(1 / (1 + P * C)), np.abs(s / (s + 2))),
-            2: (np.abs(C / (1 + P * C)), np.full(s.size, 30.0))}
+    maps = {
+        0: (np.abs(P * C / (1 + P * C)), np.full(s.size, 1.3)),
+        1: (np.abs(1 / (1 + P * C)), np.abs(s / (s + 2))),
+        2: (np.abs(C / (1 + P * C)), np.full(s.size, 30.0)),
+    }
     for j, (value, bound) in maps.items():
         band = problem.specs[j].in_band(ds.omega)
         dense = 20 * np.log10(value.max(axis=0)[band] / bound[band])

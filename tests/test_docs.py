@@ -42,14 +42,32 @@ def _reference_keys(markdown: str) -> list[str]:
 def test_docs_build_without_warnings(tmp_path):
     import myst_parser  # noqa: F401 - both are in the test extra: a missing one fails
     import sphinx  # noqa: F401
+
     out = tmp_path / "html"
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html",
-           "-d", str(tmp_path / "doctrees"), str(DOCS), str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sphinx",
+        "-W",
+        "--keep-going",
+        "-b",
+        "html",
+        "-d",
+        str(tmp_path / "doctrees"),
+        str(DOCS),
+        str(out),
+    ]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"docs build failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
     assert "WARNING" not in proc.stderr, proc.stderr[-6000:]
-    for page in ("index", "getting-started/tutorial", "reference/problem-file",
-                 "reference/design-file", "reference/api", "theory/qft-bounds"):
+    for page in (
+        "index",
+        "getting-started/tutorial",
+        "reference/problem-file",
+        "reference/design-file",
+        "reference/api",
+        "theory/qft-bounds",
+    ):
         assert (out / f"{page}.html").is_file(), page
     # the generated page on disk is the one rendered from the current schema
     generated = (DOCS / "reference" / "problem-file.md").read_text(encoding="utf-8")
@@ -68,8 +86,10 @@ def test_reference_lists_exactly_the_schema_keys():
 
 def test_reference_shows_type_required_default_and_meaning():
     text = _gen_module().render()
-    rows = {m.group(1).removesuffix("[]"): [c.strip() for c in m.group(2).split(" | ")]
-            for m in re.finditer(r"^\| `([^`]+)` \| (.*) \|$", text, flags=re.MULTILINE)}
+    rows = {
+        m.group(1).removesuffix("[]"): [c.strip() for c in m.group(2).split(" | ")]
+        for m in re.finditer(r"^\| `([^`]+)` \| (.*) \|$", text, flags=re.MULTILINE)
+    }
     for key, item in iter_fields(PROBLEM_SCHEMA):
         types, required, default, meaning = rows[key][:4]
         assert types, key
@@ -95,8 +115,15 @@ def _tables(data: dict, table: Table, prefix: str = ""):
 
 def test_validator_rejects_every_key_absent_from_the_schema():
     base = tomllib.loads(STARTER.read_text(encoding="utf-8"))
-    base.setdefault("eso", {"order": 2, "b0": 1.0, "omega0": 10.0,
-                            "spec": [{"kind": "eso_sensitivity", "bound": 2.0}]})
+    base.setdefault(
+        "eso",
+        {
+            "order": 2,
+            "b0": 1.0,
+            "omega0": 10.0,
+            "spec": [{"kind": "eso_sensitivity", "bound": 2.0}],
+        },
+    )
     _validate(base, PROBLEM_SCHEMA, "")  # the starting point passes the generic pass
     seen = 0
     for path, _, _ in list(_tables(base, PROBLEM_SCHEMA)):
@@ -118,9 +145,11 @@ def test_validator_rejects_every_key_absent_from_the_schema():
 def test_validator_accepts_every_top_level_key_of_the_schema():
     # each optional top-level table the schema documents is accepted by the generic pass
     base = tomllib.loads(STARTER.read_text(encoding="utf-8"))
-    extra = {"prefilter": {"structure": "1/(s/w + 1)", "params": {"w": [1, 10]}},
-             "check": {"plants": 10, "seed": 3, "refine": False},
-             "description": "x"}
+    extra = {
+        "prefilter": {"structure": "1/(s/w + 1)", "params": {"w": [1, 10]}},
+        "check": {"plants": 10, "seed": 3, "refine": False},
+        "description": "x",
+    }
     for key, value in extra.items():
         data = copy.deepcopy(base)
         data[key] = value

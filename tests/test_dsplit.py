@@ -28,8 +28,11 @@ RANGE = (1e-3, 1e3)
 
 
 def model(num, den, delay: float = 0.0) -> RationalModel:
-    return RationalModel(np.atleast_1d(np.asarray(num, dtype=float)),
-                         np.atleast_1d(np.asarray(den, dtype=float)), delay)
+    return RationalModel(
+        np.atleast_1d(np.asarray(num, dtype=float)),
+        np.atleast_1d(np.asarray(den, dtype=float)),
+        delay,
+    )
 
 
 def unity(*models) -> GainSet:
@@ -44,6 +47,7 @@ def assert_intervals(gs: GainSet, expected, rtol: float = 1e-9) -> None:
 
 
 # ------------------------------------------------------------------------------ closed forms
+
 
 def test_type_one_third_order_is_stable_below_six():
     # s³ + 3s² + 2s + k: Routh gives 0 < k < 6
@@ -72,8 +76,13 @@ def test_double_integrator_with_a_pole_has_no_stabilising_gain():
 
 
 def test_the_unstabilisable_member_of_a_family_is_named():
-    family = [model(1, [1, 3, 2, 0]), model(1, [1, 4, 3, 0]), model(1, [1, 2, 2, 0]),
-              model(1, [1 / 20, 1, 0, 0]), model(1, [1, 5, 6, 0])]
+    family = [
+        model(1, [1, 3, 2, 0]),
+        model(1, [1, 4, 3, 0]),
+        model(1, [1, 2, 2, 0]),
+        model(1, [1 / 20, 1, 0, 0]),
+        model(1, [1, 5, 6, 0]),
+    ]
     gs = unity(*family)
     assert gs.empty and gs.conflict == (3,)
     assert "design plant 3" in gs.reason
@@ -119,8 +128,9 @@ def test_fixed_closed_loop_poles_decide_by_the_test():
     assert gain_intervals(oracle, np.array([1.0, -2.0]), np.array([1.0, 10.0]), RANGE).empty
     # ... on a stable one: (s + 2)(s² + 10s + k)
     oracle = StabilityOracle([model(1, [1, 2, 0])])
-    assert_intervals(gain_intervals(oracle, np.array([1.0, 2.0]), np.array([1.0, 10.0]),
-                                    RANGE), [RANGE])
+    assert_intervals(
+        gain_intervals(oracle, np.array([1.0, 2.0]), np.array([1.0, 10.0]), RANGE), [RANGE]
+    )
 
 
 def test_crossings_at_the_range_ends_are_not_break_points():
@@ -162,8 +172,12 @@ def test_a_narrow_window_the_log_scan_misses():
 
 
 def test_plant_order_changes_the_work_not_the_set():
-    family = [model(1, [1, 3, 2, 0]), model(1, [1, -1]), model([1, -1], [1, 3, 2]),
-              model(1, [1, 1], 0.3)]
+    family = [
+        model(1, [1, 3, 2, 0]),
+        model(1, [1, -1]),
+        model([1, -1], [1, 3, 2]),
+        model(1, [1, 1], 0.3),
+    ]
     oracle = StabilityOracle(family)
     ref = gain_intervals(oracle, ONE, ONE, RANGE)
     for order in ([3, 2, 1, 0], [2], []):
@@ -187,7 +201,7 @@ def test_an_unstabilisable_plant_first_stops_the_work(monkeypatch):
     monkeypatch.setattr(dsplit, "_abscissa_at", counting)
     gs = gain_intervals(oracle, ONE, ONE, RANGE, order=[60])
     assert gs.empty and gs.conflict == (60,)
-    assert sum(tested) <= 5                          # one plant's sub-intervals, not 61
+    assert sum(tested) <= 5  # one plant's sub-intervals, not 61
     # only sub-intervals that meet the set so far are tested: (1 − s/z)/(s + 1) is stable for
     # k < z, 1/(s − 20) for k > 20; once (20, 50) is known, no (z, 1000) is tested
     family = [model([-1 / (50 + i), 1], [1, 1]) for i in range(60)] + [model(1, [1, -20])]
@@ -229,8 +243,17 @@ def test_empty_oracle_is_the_whole_range():
 
 def test_closed_loop_poles_of_wide_range_polynomials():
     # poles from 1e-9 to 1e3: the coefficients span ~1e25, and the leading one is genuine
-    poles = [-1e-9, -0.02, -0.1 + 0.05j, -0.1 - 0.05j, -3.0, -40.0 + 30.0j, -40.0 - 30.0j,
-             -200.0, -1e3]
+    poles = [
+        -1e-9,
+        -0.02,
+        -0.1 + 0.05j,
+        -0.1 - 0.05j,
+        -3.0,
+        -40.0 + 30.0j,
+        -40.0 - 30.0j,
+        -200.0,
+        -1e3,
+    ]
     char = np.real(np.poly(poles))
     D, N = char[None, :], np.zeros((1, char.size))
     alpha = _abscissa_at(D, N, np.array([0]), np.array([1.0]))
@@ -247,21 +270,24 @@ def test_closed_loop_poles_of_wide_range_polynomials():
 
 # --------------------------------------------------------------------------------- brute force
 
+
 def _random_plant(rng, base=None, spread: float = 0.0):
     """A random rational plant (or a perturbation of ``base``'s roots)."""
     if base is None:
         poles = []
         for _ in range(rng.integers(1, 4)):
             if rng.random() < 0.3:
-                re, im = -10 ** rng.uniform(-1, 1), 10 ** rng.uniform(-1, 1)
+                re, im = -(10 ** rng.uniform(-1, 1)), 10 ** rng.uniform(-1, 1)
                 poles += [complex(re, im), complex(re, -im)]
             else:
-                poles.append(-10 ** rng.uniform(-1, 1) * (1 if rng.random() < 0.75 else -1))
+                poles.append(-(10 ** rng.uniform(-1, 1)) * (1 if rng.random() < 0.75 else -1))
         if rng.random() < 0.3:
             poles.append(0.0)
-        zeros = [-10 ** rng.uniform(-1, 1) * (1 if rng.random() < 0.7 else -1)
-                 for _ in range(rng.integers(0, 3))]
-        zeros = zeros[:len(poles)]
+        zeros = [
+            -(10 ** rng.uniform(-1, 1)) * (1 if rng.random() < 0.7 else -1)
+            for _ in range(rng.integers(0, 3))
+        ]
+        zeros = zeros[: len(poles)]
         gain = 10 ** rng.uniform(-1, 1) * (1 if rng.random() < 0.85 else -1)
         delay = 10 ** rng.uniform(-1.5, 0) if rng.random() < 0.35 else 0.0
         base = (poles, zeros, gain, delay)
@@ -277,9 +303,11 @@ def _random_plant(rng, base=None, spread: float = 0.0):
 
 
 def _random_controller(rng):
-    zeros = [-10 ** rng.uniform(-1.5, 1.5) * (1 if rng.random() < 0.85 else -1)
-             for _ in range(rng.integers(0, 4))]
-    poles = [-10 ** rng.uniform(-1, 2) for _ in range(rng.integers(0, 4))]
+    zeros = [
+        -(10 ** rng.uniform(-1.5, 1.5)) * (1 if rng.random() < 0.85 else -1)
+        for _ in range(rng.integers(0, 4))
+    ]
+    poles = [-(10 ** rng.uniform(-1, 2)) for _ in range(rng.integers(0, 4))]
     if rng.random() < 0.25:
         poles.append(0.0)
     cnum = np.real(np.poly(zeros)) if zeros else ONE
@@ -344,18 +372,24 @@ def test_line_intervals_along_the_integral_gain_of_a_pi_match_a_dense_scan():
     from qftsynth.synth.dsplit import line_intervals
     from qftsynth.synth.exchange import StabilityOracle
 
-    oracle = StabilityOracle([RationalModel(np.array([1.0]), np.array([1.0, 1.0]), 1.0),
-                              RationalModel(np.array([1.3]), np.array([1.0, 0.8]), 0.8)])
+    oracle = StabilityOracle(
+        [
+            RationalModel(np.array([1.0]), np.array([1.0, 1.0]), 1.0),
+            RationalModel(np.array([1.3]), np.array([1.0, 0.8]), 0.8),
+        ]
+    )
     kp = 0.4
-    start = (np.array([kp, 0.0]), np.array([1.0, 0.0]))      # (k_p s)/s at k_i = 0
+    start = (np.array([kp, 0.0]), np.array([1.0, 0.0]))  # (k_p s)/s at k_i = 0
     direction = (np.array([0.0, 1.0]), np.array([0.0, 0.0]))  # d/dk_i: 1/s
     s = line_intervals(oracle, start, direction, (1e-3, 1e2))
     assert len(s.intervals) == 1 and s.intervals[0][0] == pytest.approx(1e-3)
     ks = np.logspace(-3, 2, 3000)[1:-1]
-    brute = np.array([oracle.unstable(np.array([kp, k]), np.array([1.0, 0.0])).size == 0
-                      for k in ks])
-    ends = np.array([min(abs(np.log(k / a)), abs(np.log(k / b)))
-                     for k in ks for a, b in [s.intervals[0]]])
+    brute = np.array(
+        [oracle.unstable(np.array([kp, k]), np.array([1.0, 0.0])).size == 0 for k in ks]
+    )
+    ends = np.array(
+        [min(abs(np.log(k / a)), abs(np.log(k / b))) for k in ks for a, b in [s.intervals[0]]]
+    )
     agree = brute == s.mask(ks)
     assert np.all(agree | (ends < 1e-3))
 
@@ -364,8 +398,9 @@ def test_line_parameter_is_the_gain_else_an_affine_parameter():
     from qftsynth.structures import Structure
     from qftsynth.synth.stabilize import line_parameter
 
-    lead = Structure.parse("k*(s/z + 1)/(s/p + 1)",
-                                     {"k": [1e-2, 1e3], "z": [0.1, 10], "p": [1, 100]})
+    lead = Structure.parse(
+        "k*(s/z + 1)/(s/p + 1)", {"k": [1e-2, 1e3], "z": [0.1, 10], "p": [1, 100]}
+    )
     assert line_parameter(lead, lead.free_parameters) == "k"
     pi = Structure.parse("kp + ki/s", {"kp": [1e-3, 10], "ki": [1e-3, 10]})
     assert line_parameter(pi, ["ki"]) == "ki"
@@ -391,8 +426,10 @@ def test_measured_gain_set_is_the_rational_one_on_sampled_stable_plants():
     from qftsynth.synth.dsplit import measured_gain_intervals
 
     w = np.logspace(-2, 3, 4000)
-    models = [(np.array([1.0]), np.array([1.0, 3.0, 3.0, 1.0]), 0.0),   # 1/(s+1)^3: k < 8
-              (np.array([2.0]), np.array([1.0, 1.0]), 0.5)]             # 2e^{-0.5s}/(s+1)
+    models = [
+        (np.array([1.0]), np.array([1.0, 3.0, 3.0, 1.0]), 0.0),  # 1/(s+1)^3: k < 8
+        (np.array([2.0]), np.array([1.0, 1.0]), 0.5),
+    ]  # 2e^{-0.5s}/(s+1)
     oracle = _measured_oracle(models, w)
     s = measured_gain_intervals(oracle, np.array([1.0]), np.array([1.0]), (1e-2, 1e2))
     assert len(s.intervals) == 1
@@ -402,7 +439,7 @@ def test_measured_gain_set_is_the_rational_one_on_sampled_stable_plants():
     from scipy.optimize import brentq
 
     wc = brentq(lambda x: 0.5 * x + np.arctan(x) - np.pi, 0.1, 10)
-    assert b == pytest.approx(min(8.0, np.sqrt(1 + wc ** 2) / 2), rel=1e-3)
+    assert b == pytest.approx(min(8.0, np.sqrt(1 + wc**2) / 2), rel=1e-3)
     # and the oracle's own verdict agrees inside and outside
     assert oracle(np.array([0.9 * b]), np.array([1.0]))
     assert not oracle(np.array([1.1 * b]), np.array([1.0]))

@@ -80,8 +80,9 @@ def test_cold_start_initial_state(sc):
     d = thesis_design(sc, sc.thesis.amplitude_text)
     r = simulate(sc, d, [0], "esc+qd", horizon=2.0, cold_start=True)
     # actuator output at rest at absolute 0: Θ − Θ* = −Θ* at t = 0, no signal yet
-    np.testing.assert_allclose(r.error[0, :, 0] + r.sway[0, 0], -np.asarray(sc.beam.optimum),
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        r.error[0, :, 0] + r.sway[0, 0], -np.asarray(sc.beam.optimum), rtol=1e-9
+    )
     assert r.f[0, 0] < 1e-6
     # and the actuator follows the 1' step within the 2 s (to a fraction of the step)
     assert np.all(np.abs(r.error[0, :, -1]) < 0.2 * np.abs(np.asarray(sc.beam.optimum)))
@@ -92,7 +93,7 @@ def test_initial_error_sets_the_pointing_error(sc):
     off = np.array([[10 * ARCSEC, 0.0], [0.0, -10 * ARCSEC]])
     for mode in ("esc+qd", "esc"):
         r = simulate(sc, d, [5, 6], mode, horizon=0.1, initial_error=off)
-        dither0 = np.asarray(d.a) * np.sin(d.dither_phase)        # the command's dither at t=0
+        dither0 = np.asarray(d.a) * np.sin(d.dither_phase)  # the command's dither at t=0
         np.testing.assert_allclose(r.error[:, :, 0], off + dither0, rtol=1e-9, atol=1e-15)
 
 
@@ -103,17 +104,19 @@ def test_gust_and_wind_scale(sc):
     a = simulate(sc, None, [2], "qd", horizon=2.0)
     b = simulate_case(sc, None, case, [2], "qd", horizon=2.0)
     t = a.t
-    np.testing.assert_allclose(b.sway[0], 1.5 * a.sway[0] + np.where(t >= 1.0, 5 * ARCSEC, 0.0),
-                               rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(
+        b.sway[0], 1.5 * a.sway[0] + np.where(t >= 1.0, 5 * ARCSEC, 0.0), rtol=1e-12, atol=1e-18
+    )
 
 
 def test_run_options_cycle_offsets():
     case = Case(name="o", initial_offsets=((1.0e-5, 0.0), (0.0, 2.0e-5)))
     opts = run_options(case, 3)
-    np.testing.assert_array_equal(opts["initial_error"],
-                                  [[1.0e-5, 0.0], [0.0, 2.0e-5], [1.0e-5, 0.0]])
+    np.testing.assert_array_equal(
+        opts["initial_error"], [[1.0e-5, 0.0], [0.0, 2.0e-5], [1.0e-5, 0.0]]
+    )
     assert opts["gust"] is None and not opts["cold_start"]
-    assert "initial_error" not in run_options(Case(name="p"), 2)    # θ̂(0) = 0: QD's own error
+    assert "initial_error" not in run_options(Case(name="p"), 2)  # θ̂(0) = 0: QD's own error
 
 
 def test_family_margins_match_direct_averaged_poles(sc):
@@ -121,7 +124,8 @@ def test_family_margins_match_direct_averaged_poles(sc):
     m = family_margins(sc, d, "esc+qd")
     models = actuator_models(sc, "esc+qd")
     assert list(m) == [n for n, _ in models] and m["nominal"] == pytest.approx(
-        averaged_poles(sc, d).real.max())
+        averaged_poles(sc, d).real.max()
+    )
     for c in sc.cases:
         if c.actuator_speed != 1.0 or c.actuator_gain != 1.0 or c.actuator_delay:
             v = replace(apply_case(sc, c), beam=sc.beam)
@@ -132,8 +136,14 @@ def test_family_margins_match_direct_averaged_poles(sc):
 
 def test_basin_is_measured_by_simulation(sc):
     d = thesis_design(sc, sc.thesis.amplitude_text)
-    st = BasinSettings(lock_time=10.0, lock_window=2.0, lock_level=0.9, max_offset=12 * ARCSEC,
-                       step=4 * ARCSEC, directions=2)
+    st = BasinSettings(
+        lock_time=10.0,
+        lock_window=2.0,
+        lock_level=0.9,
+        max_offset=12 * ARCSEC,
+        step=4 * ARCSEC,
+        directions=2,
+    )
     b = basin(sc, d, "esc", settings=st)
     assert b.offsets.shape == (3,) and b.locked.shape == (2, 3)
     # radius: every grid offset up to it locks, the next one (if any) does not
@@ -163,8 +173,9 @@ def test_case_window_is_the_scored_window(sc):
     case = Case(name="w", initial_offsets=((4 * ARCSEC, 0.0),), wind_scale=0.0, window=(5.0, 6.0))
     fid = Fidelity(horizon=8.0, window=(2.0, 8.0), dt=0.001, seeds=(0,))
     got = case_scores(sc, d, "esc", fid, (case,))[0]
-    r = simulate(sc, d, [0], "esc", horizon=8.0, initial_error=(4 * ARCSEC, 0.0), wind=False,
-                 record=False)
+    r = simulate(
+        sc, d, [0], "esc", horizon=8.0, initial_error=(4 * ARCSEC, 0.0), wind=False, record=False
+    )
     assert got[0] == pytest.approx(r.mean_signal((5.0, 6.0))[0], rel=1e-12)
     assert got[0] != pytest.approx(r.mean_signal((2.0, 8.0))[0], rel=1e-6)
 
@@ -176,16 +187,22 @@ def test_basin_stops_a_direction_after_its_first_failure(sc, monkeypatch):
     basin_mod = importlib.import_module("qftsynth.gbt.esc.basin")
 
     d = thesis_design(sc, sc.thesis.amplitude_text)
-    st = BasinSettings(lock_time=10.0, lock_window=2.0, lock_level=0.9, max_offset=16 * ARCSEC,
-                       step=4 * ARCSEC, directions=2)
-    monkeypatch.setattr(basin_mod, "BLOCK", 100)        # the whole grid at once
+    st = BasinSettings(
+        lock_time=10.0,
+        lock_window=2.0,
+        lock_level=0.9,
+        max_offset=16 * ARCSEC,
+        step=4 * ARCSEC,
+        directions=2,
+    )
+    monkeypatch.setattr(basin_mod, "BLOCK", 100)  # the whole grid at once
     full = basin(sc, d, "esc", settings=st)
-    monkeypatch.setattr(basin_mod, "BLOCK", 1)          # one offset at a time
+    monkeypatch.setattr(basin_mod, "BLOCK", 1)  # one offset at a time
     lazy = basin(sc, d, "esc", settings=st)
-    assert not full.locked[:, -1].all()                 # some direction fails inside the grid
+    assert not full.locked[:, -1].all()  # some direction fails inside the grid
     np.testing.assert_array_equal(lazy.radius_per_direction, full.radius_per_direction)
     run = np.isfinite(lazy.lock_signal)
     np.testing.assert_allclose(lazy.lock_signal[run], full.lock_signal[run], rtol=0, atol=1e-12)
     for i in range(2):
         first_fail = int(np.argmin(full.locked[i])) if not full.locked[i].all() else 4
-        assert run[i, :first_fail + 1].all() and not run[i, first_fail + 1:].any()
+        assert run[i, : first_fail + 1].all() and not run[i, first_fail + 1 :].any()

@@ -17,16 +17,22 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.t
 def _small_problem(tmp_path: Path) -> Path:
     """The GBT scenario on short horizons with three members of the family (test budget)."""
     text = PROBLEM.read_text()
-    repl = {"horizon = 200.0": "horizon = 30.0", "window = [20.0, 200.0]": "window = [10.0, 30.0]",
-            "train_seeds = [0, 1, 2, 3]": "train_seeds = [0, 1]",
-            "screen_horizon = 60.0": "screen_horizon = 12.0",
-            "screen_window = [20.0, 60.0]": "screen_window = [6.0, 12.0]",
-            "finalists = 4": "finalists = 1", "refine_maxiter = 3": "refine_maxiter = 1",
-            # a coarse dither grid keeps the Floquet period (2π/gcd ω) short in the test
-            "omega_grid = 0.5": "omega_grid = 2.0",
-            "lock_time = 20.0": "lock_time = 8.0", "lock_window = 5.0": "lock_window = 2.0",
-            "max_offset = 6.302578e-5": "max_offset = 9.696274e-6",
-            "step = 2.424068e-6": "step = 4.848137e-6", "directions = 8": "directions = 2"}
+    repl = {
+        "horizon = 200.0": "horizon = 30.0",
+        "window = [20.0, 200.0]": "window = [10.0, 30.0]",
+        "train_seeds = [0, 1, 2, 3]": "train_seeds = [0, 1]",
+        "screen_horizon = 60.0": "screen_horizon = 12.0",
+        "screen_window = [20.0, 60.0]": "screen_window = [6.0, 12.0]",
+        "finalists = 4": "finalists = 1",
+        "refine_maxiter = 3": "refine_maxiter = 1",
+        # a coarse dither grid keeps the Floquet period (2π/gcd ω) short in the test
+        "omega_grid = 0.5": "omega_grid = 2.0",
+        "lock_time = 20.0": "lock_time = 8.0",
+        "lock_window = 5.0": "lock_window = 2.0",
+        "max_offset = 6.302578e-5": "max_offset = 9.696274e-6",
+        "step = 2.424068e-6": "step = 4.848137e-6",
+        "directions = 8": "directions = 2",
+    }
     for a, b in repl.items():
         assert a in text, a
         text = text.replace(a, b)
@@ -60,15 +66,37 @@ def test_input_error_exit_code(tmp_path, capsys):
 def test_tune_json_schema(tmp_path, capsys):
     prob = _small_problem(tmp_path)
     out = tmp_path / "out"
-    rc = main(["esc", "tune", str(prob), "--out", str(out), "--json", "--maxiter", "1",
-               "--popsize", "1", "--jobs", "1"])
+    rc = main(
+        [
+            "esc",
+            "tune",
+            str(prob),
+            "--out",
+            str(out),
+            "--json",
+            "--maxiter",
+            "1",
+            "--popsize",
+            "1",
+            "--jobs",
+            "1",
+        ]
+    )
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed == json.loads((out / "esc_design.json").read_text())
     assert set(printed) == {"thesis", "tuned", "stability", "scenarios", "basin", "seconds"}
     params = printed["tuned"]["params"]
-    assert set(params) == {"k", "a", "omega", "dither_phase", "demod_phase", "washout", "lowpass",
-                           "highpass"}
+    assert set(params) == {
+        "k",
+        "a",
+        "omega",
+        "dither_phase",
+        "demod_phase",
+        "washout",
+        "lowpass",
+        "highpass",
+    }
     for key in ("k", "a", "omega", "dither_phase", "demod_phase"):
         assert len(params[key]) == 2 and all(isinstance(v, float) for v in params[key])
     assert set(printed["tuned"]["mean_signal"]) == {"train", "heldout", "heldout_esc_only"}
@@ -78,23 +106,43 @@ def test_tune_json_schema(tmp_path, capsys):
     assert all(abs(complex(*z)) < 1 for z in st["floquet_multipliers"])
     for name in ("tuned", "tuned_esc_only"):
         assert max(st["family_max_real_pole"][name].values()) <= -st["margin"]
-    assert params["a"][0] < 1e-3          # radians, not arcseconds
+    assert params["a"][0] < 1e-3  # radians, not arcseconds
     # one row per scenario and mode, with the tuned and thesis mean / worst held-out run
     assert set(printed["scenarios"]) == {"pointed", "cold start", 'offset 10"'}
     row = printed["scenarios"]['offset 10"']["esc+qd"]
-    assert len(row["seeds"]) == 4                               # every offset is run
+    assert len(row["seeds"]) == 4  # every offset is run
     assert row["tuned"]["worst"] <= row["tuned"]["mean"] <= 1.0
     rep = json.loads((out / "esc_tune_report.json").read_text())
     held = rep["per_seed_heldout"]["tuned"]['offset 10"']
     assert row["tuned"]["mean"] == pytest.approx(sum(held) / len(held))
     b = printed["basin"]["tuned"]
     assert b["radius"] in (0.0, 4.848137e-6, 9.696274e-6) and len(b["radius_per_direction"]) == 2
-    for png in ("esc_tuned_esc_qd.png", "esc_heldout_esc_qd.png", "esc_basin.png",
-                "esc_cold_start.png", "esc_scenarios_esc_qd.png", "esc_scenarios_esc_only.png"):
+    for png in (
+        "esc_tuned_esc_qd.png",
+        "esc_heldout_esc_qd.png",
+        "esc_basin.png",
+        "esc_cold_start.png",
+        "esc_scenarios_esc_qd.png",
+        "esc_scenarios_esc_only.png",
+    ):
         assert (out / png).stat().st_size > 1000
     # a second run starts from the first one's designs (warm start) and reports them
-    rc = main(["esc", "tune", str(prob), "--out", str(out), "--json", "--maxiter", "0",
-               "--popsize", "1", "--jobs", "1"])
+    rc = main(
+        [
+            "esc",
+            "tune",
+            str(prob),
+            "--out",
+            str(out),
+            "--json",
+            "--maxiter",
+            "0",
+            "--popsize",
+            "1",
+            "--jobs",
+            "1",
+        ]
+    )
     assert rc == 0
     capsys.readouterr()
     rep2 = json.loads((out / "esc_tune_report.json").read_text())
@@ -103,7 +151,7 @@ def test_tune_json_schema(tmp_path, capsys):
     alone_train, shared = rep["train"]["esc"], rep["shared"]
     assert alone_train["robust_score"] == max(alone_train["finalist_scores"])
     assert shared["params"] in shared["finalists"]
-    assert alone_train["finalists"][:len(shared["finalists"])] == shared["finalists"]
+    assert alone_train["finalists"][: len(shared["finalists"])] == shared["finalists"]
     assert shared["robust_score"] == max(shared["finalist_scores"])
     alone = json.loads((out / "esc_design_esc_only.json").read_text())["params"]
     want = ["esc_design.json"] + ([] if alone == params else ["esc_design_esc_only.json"])
@@ -113,8 +161,25 @@ def test_tune_json_schema(tmp_path, capsys):
 
 def test_simulate_takes_scenario_options(tmp_path, capsys):
     prob = _small_problem(tmp_path)
-    rc = main(["esc", "simulate", str(prob), "--out", str(tmp_path), "--json", "--seed", "0",
-               "--scenario", "cold start", "--actuator-speed", "0.8", "--offset-arcsec", "5", "0"])
+    rc = main(
+        [
+            "esc",
+            "simulate",
+            str(prob),
+            "--out",
+            str(tmp_path),
+            "--json",
+            "--seed",
+            "0",
+            "--scenario",
+            "cold start",
+            "--actuator-speed",
+            "0.8",
+            "--offset-arcsec",
+            "5",
+            "0",
+        ]
+    )
     assert rc == 0
     got = json.loads(capsys.readouterr().out)
     assert got["scenario"]["start"] == "cold" and got["scenario"]["actuator_speed"] == 0.8
@@ -125,17 +190,27 @@ def test_simulate_takes_scenario_options(tmp_path, capsys):
     from qftsynth.gbt.esc.scenario import Case, load_scenario
 
     sc = load_scenario(prob)
-    case = Case(name="x", start="cold", actuator_speed=0.8,
-                initial_offsets=((5 * 4.84813681109536e-06, 0.0),))
-    r = simulate_case(sc, thesis_design(sc, sc.thesis.amplitude_text), case, [0], "esc+qd",
-                      record=False)
+    case = Case(
+        name="x",
+        start="cold",
+        actuator_speed=0.8,
+        initial_offsets=((5 * 4.84813681109536e-06, 0.0),),
+    )
+    r = simulate_case(
+        sc, thesis_design(sc, sc.thesis.amplitude_text), case, [0], "esc+qd", record=False
+    )
     want = float(r.mean_signal(sc.evaluation.window)[0])
     assert got["mean_signal"]["esc+qd"] == pytest.approx(want)
 
 
-@pytest.mark.parametrize("argv, key", [(["--actuator-speed", "0"], "--actuator-speed"),
-                                       (["--scenario", "nope"], "--scenario"),
-                                       (["--qd-gain-error", "3"], "--qd-gain-error")])
+@pytest.mark.parametrize(
+    "argv, key",
+    [
+        (["--actuator-speed", "0"], "--actuator-speed"),
+        (["--scenario", "nope"], "--scenario"),
+        (["--qd-gain-error", "3"], "--qd-gain-error"),
+    ],
+)
 def test_simulate_rejects_bad_scenario_options(tmp_path, capsys, argv, key):
     prob = _small_problem(tmp_path)
     from qftsynth.cli import main as top_main
@@ -171,8 +246,18 @@ def test_stability_certifies_a_design_file(tmp_path, capsys):
     d = replace(d0, highpass=2.0, demod_phase=(phi, phi), k=(0.02, 0.02))
     path = tmp_path / "d.json"
     path.write_text(json.dumps({"params": d.to_json()}))
-    rc = main(["esc", "stability", str(PROBLEM), "--design", str(path), "--out",
-               str(tmp_path / "o"), "--json"])
+    rc = main(
+        [
+            "esc",
+            "stability",
+            str(PROBLEM),
+            "--design",
+            str(path),
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+        ]
+    )
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["design"] == d.to_json()

@@ -27,7 +27,7 @@ def test_deterministic_per_seed(sc):
     b = simulate(sc, d, [4], "esc+qd", horizon=20.0)
     c = simulate(sc, d, [3, 4], "esc+qd", horizon=20.0)
     np.testing.assert_array_equal(a.f, c.f)
-    np.testing.assert_array_equal(a.f[1], b.f[0])      # a seed does not depend on its batch
+    np.testing.assert_array_equal(a.f[1], b.f[0])  # a seed does not depend on its batch
     assert not np.allclose(a.f[0], a.f[1])
 
 
@@ -72,8 +72,9 @@ def test_linear_blocks_match_python_control(sc):
         u = r.command[0, p]
         x0 = -np.linalg.solve(A, B)[:, 0] * u[0]
         theta = ct.forced_response(act, U=u, X0=x0).outputs
-        np.testing.assert_allclose(theta - r.sway[0] * sc.wind.direction[p], r.error[0, p],
-                                   rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            theta - r.sway[0] * sc.wind.direction[p], r.error[0, p], rtol=0, atol=1e-14
+        )
     # output path and update law
     yf_sys = ct.c2d(ct.ss([[-d.washout]], [[1.0]], [[1.0]], 0), dt, "zoh")
     yf = ct.forced_response(yf_sys, U=r.f[0], X0=[r.f[0, 0] / d.washout]).outputs

@@ -12,8 +12,14 @@ from qftsynth.gbt.esc.cli import fast_dither_design
 from qftsynth.gbt.esc.design import thesis_design
 from qftsynth.gbt.esc.reproduce import calibrated_amplitude
 from qftsynth.gbt.esc.scenario import load_scenario
-from qftsynth.gbt.esc.stability import (averaged_matrix, averaged_poles, convergence_check,
-                                    floquet_multipliers, slow_pair, thesis_formula_poles)
+from qftsynth.gbt.esc.stability import (
+    averaged_matrix,
+    averaged_poles,
+    convergence_check,
+    floquet_multipliers,
+    slow_pair,
+    thesis_formula_poles,
+)
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
 
@@ -42,8 +48,9 @@ def _ccf(num, den):
     return A, B, C
 
 
-@pytest.mark.parametrize("reading, demod", [("text", "compensated"), ("text", "literal"),
-                                            ("printed", "compensated")])
+@pytest.mark.parametrize(
+    "reading, demod", [("text", "compensated"), ("text", "literal"), ("printed", "compensated")]
+)
 def test_averaged_poles_match_direct_linear_algebra(sc, reading, demod):
     a = {"text": sc.thesis.amplitude_text, "printed": sc.thesis.amplitude_printed}[reading]
     d = thesis_design(sc, a, demod)
@@ -57,9 +64,9 @@ def test_thesis_formula_reproduces_416_slow_pair(sc):
     a = calibrated_amplitude(sc)
     s = slow_pair(thesis_formula_poles(sc, a))
     target = complex(*sc.thesis.target_slow_pole)
-    assert abs(s) == pytest.approx(abs(target), rel=1e-8)     # fitted
-    assert s.real == pytest.approx(target.real, rel=0.01)      # predicted
-    assert s.imag == pytest.approx(target.imag, rel=0.01)      # predicted
+    assert abs(s) == pytest.approx(abs(target), rel=1e-8)  # fitted
+    assert s.real == pytest.approx(target.real, rel=0.01)  # predicted
+    assert s.imag == pytest.approx(target.imag, rel=0.01)  # predicted
     lam = thesis_formula_poles(sc, a)
     assert np.all(lam.real < 0)
     # the low-pass pair of (4.16), -0.4850 ± 0.0191j, is predicted too
@@ -103,8 +110,9 @@ def test_highpass_design_simulation_floquet_and_averaged_agree(sc, hw):
     phi = compensating_phase(sc.plant, d.omega[0], d.washout, hw)
     e = replace(d, highpass=hw, demod_phase=(phi, phi))
     # same averaged gain as the design without the high-pass
-    e = replace(e, k=tuple(np.array(e.k) * averaged_matrix(sc, d)[0, 0]
-                           / averaged_matrix(sc, e)[0, 0]))
+    e = replace(
+        e, k=tuple(np.array(e.k) * averaged_matrix(sc, d)[0, 0] / averaged_matrix(sc, e)[0, 0])
+    )
     lam = averaged_poles(sc, e)
     assert lam.real.max() == pytest.approx(averaged_poles(sc, d).real.max(), rel=0.02)
     mu = floquet_multipliers(sc, e)

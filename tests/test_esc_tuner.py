@@ -24,7 +24,9 @@ def _assert_limits(sc, d):
         assert d.a[p] * d.omega[p] ** 2 <= lim.accel_max[p] * (1 + 1e-9)
         assert d.a[p] >= lim.amplitude_min * (1 - 1e-9)
         assert d.omega[p] >= lim.omega_min
-        assert d.omega[p] / sc.tuner.omega_grid == pytest.approx(round(d.omega[p] / sc.tuner.omega_grid))
+        assert d.omega[p] / sc.tuner.omega_grid == pytest.approx(
+            round(d.omega[p] / sc.tuner.omega_grid)
+        )
     assert d.washout > 0 and d.lowpass > 0
 
 
@@ -53,8 +55,7 @@ def test_robust_tuned_design_meets_every_constraint():
     from qftsynth.gbt.esc.tuner import case_scores, robust_score
 
     sc, screen, full = _small_family()
-    r = tune(sc, "esc+qd", maxiter=1, popsize=1, n_jobs=1, screen=screen, full=full,
-             finalists=2)
+    r = tune(sc, "esc+qd", maxiter=1, popsize=1, n_jobs=1, screen=screen, full=full, finalists=2)
     d = r.design
     _assert_limits(sc, d)
     # independent re-check of the non-box constraints
@@ -64,10 +65,12 @@ def test_robust_tuned_design_meets_every_constraint():
     if w[0] != w[1]:
         assert abs(w[0] - w[1]) >= sc.limits.separation_min
     else:
-        assert abs(math.remainder(d.dither_phase[1] - d.dither_phase[0], math.pi)) == pytest.approx(math.pi / 2)
+        assert abs(math.remainder(d.dither_phase[1] - d.dither_phase[0], math.pi)) == pytest.approx(
+            math.pi / 2
+        )
     # averaged-stability certificate for every actuator model of the family, recomputed
     models = actuator_models(sc, "esc+qd")
-    assert len(models) == 3                       # nominal, x0.8, x1.2
+    assert len(models) == 3  # nominal, x0.8, x1.2
     for _, v in models:
         assert np.max(averaged_poles(v, d).real) <= -sc.limits.stability_margin
     assert r.constraints.ok and max(r.margins.values()) <= -sc.limits.stability_margin
@@ -88,10 +91,21 @@ def test_robust_tuned_design_meets_every_constraint():
 def test_feasible_warm_start_is_never_beaten_by_a_worse_finalist():
     """A feasible warm start is always a finalist, so the result scores at least as well."""
     sc, screen, full = _small_family()
-    first = tune(sc, "esc+qd", maxiter=0, popsize=1, n_jobs=1, screen=screen, full=full,
-                 finalists=1)
-    again = tune(sc, "esc+qd", maxiter=0, popsize=1, n_jobs=1, screen=screen, full=full,
-                 finalists=1, warm_starts=[first.design], seed=7)
+    first = tune(
+        sc, "esc+qd", maxiter=0, popsize=1, n_jobs=1, screen=screen, full=full, finalists=1
+    )
+    again = tune(
+        sc,
+        "esc+qd",
+        maxiter=0,
+        popsize=1,
+        n_jobs=1,
+        screen=screen,
+        full=full,
+        finalists=1,
+        warm_starts=[first.design],
+        seed=7,
+    )
     assert again.warm_start_scores[1] == pytest.approx(first.score, rel=1e-12)
     assert again.score >= first.score - 1e-12
     # serial: all CPU time is this process's, none is counted twice as a worker's
@@ -119,8 +133,9 @@ def test_robust_score_is_mean_plus_cvar():
 def test_encode_inverts_decode():
     from qftsynth.gbt.esc.tuner import encode
 
-    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0),
-                  math.log10(5.0)])
+    x = np.array(
+        [math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0), math.log10(5.0)]
+    )
     from dataclasses import replace
 
     no_hp = replace(SC, tuner=replace(SC.tuner, highpass_range=None))
@@ -139,12 +154,13 @@ def test_highpass_channels_adapt_equally():
     averaged matrix has no self-dither: it is linear in k."""
     from qftsynth.gbt.esc.stability import averaged_matrix
 
-    x = np.array([math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0),
-                  math.log10(5.0)])
+    x = np.array(
+        [math.log10(0.05), 0.3, 15.0, 17.5, 0.1, math.log10(50.0), math.log10(1.0), math.log10(5.0)]
+    )
     d = decode(SC, x)
     M = averaged_matrix(SC, d)
     assert M[0, 0] == pytest.approx(M[1, 1], rel=1e-12) and M[0, 0] > 0
-    assert d.k[0] != pytest.approx(d.k[1])          # 17.5 rad/s needs more gain than 15
+    assert d.k[0] != pytest.approx(d.k[1])  # 17.5 rad/s needs more gain than 15
     from dataclasses import replace
 
     M2 = averaged_matrix(SC, replace(d, k=(2 * d.k[0], 2 * d.k[1])))
@@ -161,7 +177,7 @@ def test_constraint_checker_flags_violations():
     bad = replace(d, a=(30 * d.a[0], d.a[1]), omega=(10.0, 20.0))
     v = " ".join(check_constraints(SC, bad).violations)
     assert "acceleration" in v and "resonance" in v
-    assert not check_constraints(SC, replace(d, k=(2.0, 2.0))).ok   # averaged test fails
+    assert not check_constraints(SC, replace(d, k=(2.0, 2.0))).ok  # averaged test fails
 
 
 @pytest.mark.slow
@@ -171,8 +187,7 @@ def test_local_stage_keeps_the_frequencies_and_can_only_improve():
     from dataclasses import replace
 
     sc, screen, full = _small_family()
-    kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1, "screen": screen, "full": full,
-          "finalists": 2}
+    kw = {"maxiter": 1, "popsize": 1, "n_jobs": 1, "screen": screen, "full": full, "finalists": 2}
     plain = tune(replace(sc, tuner=replace(sc.tuner, refine_maxiter=0)), "esc+qd", **kw)
     # no refine_modes: the local stage is tune()'s own, on the score of the tuned mode(s)
     sc_r = replace(sc, tuner=replace(sc.tuner, refine_maxiter=1, refine_modes=()))
@@ -214,7 +229,7 @@ def test_refine_gives_one_mode_its_own_design_never_worse_there():
             for a, b in zip(runs, want, strict=True):
                 np.testing.assert_allclose(a, b, rtol=1e-9)
     r = refine(sc, joint, "esc", **kw)
-    starts = [score(d, "esc") for d in joint.finalists]    # every one meets the esc limits here
+    starts = [score(d, "esc") for d in joint.finalists]  # every one meets the esc limits here
     n = len(starts)
     assert r.finalists[:n] == joint.finalists and r.score == max(r.finalist_scores)
     np.testing.assert_allclose(r.finalist_scores[:n], starts, atol=1e-12)
@@ -259,7 +274,7 @@ def test_runs_without_wind_from_explicit_offsets_are_alike_in_both_modes():
     lock = next(c for c in SC.cases if c.name == "lock within 20 s")
     lock = replace(lock, initial_offsets=lock.initial_offsets[-3:], window=(4.0, 6.0))
     pointed = SC.cases[0]
-    still = replace(pointed, wind_scale=0.0)          # no wind, but the QD's own static error
+    still = replace(pointed, wind_scale=0.0)  # no wind, but the QD's own static error
     assert mode_independent(lock)
     assert not mode_independent(pointed) and not mode_independent(still)
     assert not mode_independent(replace(lock, gust_step=1e-5))
@@ -271,6 +286,5 @@ def test_runs_without_wind_from_explicit_offsets_are_alike_in_both_modes():
     assert abs(a[0] - b[0]) > 1e-4
     sc = replace(SC, cases=(pointed, replace(lock, modes=("esc+qd", "esc"))))
     out, _ = _score_job((sc, d, ("esc+qd", "esc"), fid))
-    assert len(out) == 4 and out[3] is out[1]          # the lock runs once, for both modes
-    np.testing.assert_allclose(out[3], case_scores(sc, d, "esc", fid, (sc.cases[1],))[0],
-                               rtol=1e-9)
+    assert len(out) == 4 and out[3] is out[1]  # the lock runs once, for both modes
+    np.testing.assert_allclose(out[3], case_scores(sc, d, "esc", fid, (sc.cases[1],))[0], rtol=1e-9)

@@ -78,7 +78,7 @@ def test_large_omega0_keeps_precision():
     eso = ExtendedStateObserver(2, b0=1.0, omega0=1e4)
     w = np.array([1e-3, 1.0, 1e6])
     s_ = 1j * w
-    exact = s_ * (s_ ** 2 + 3e4 * s_ + 3e8) / (s_ + 1e4) ** 3
+    exact = s_ * (s_**2 + 3e4 * s_ + 3e8) / (s_ + 1e4) ** 3
     assert _relerr(eso.one_plus_h1_response(w), exact) < 1e-13
     # ω0^(n+1) = 1e270: the coefficient form would be at the edge of float range, the
     # factored form stays finite and matches its asymptotes
@@ -93,7 +93,7 @@ def test_large_omega0_keeps_precision():
 def test_model_plant_is_invariant(n):
     b0 = 2.5
     eso = ExtendedStateObserver(n, b0=b0, omega0=3.0)
-    P = b0 / s ** n
+    P = b0 / s**n
     w = np.logspace(-3, 3, 61)
     assert _relerr(equivalent_plant_response(P(1j * w), w, eso), P(1j * w)) < 1e-12
     assert _relerr(equivalent_plant(P, eso)(1j * w), P(1j * w)) < 1e-12
@@ -117,7 +117,7 @@ def test_vectorised_forms_equal_python_control():
     w = np.logspace(-2, 2, 80)
     PR = np.array([P(1j * w) for P in plants])  # (n_plants, n_freq)
     Co = 0.01 * (s / 0.3 + 1) / (s / 4.3 + 1)
-    Fo = (s ** 2 + 2 * 0.01 * 3.84 * s + 3.84 ** 2) / (s ** 2 + 2 * 3.84 * s + 3.84 ** 2)
+    Fo = (s**2 + 2 * 0.01 * 3.84 * s + 3.84**2) / (s**2 + 2 * 3.84 * s + 3.84**2)
     F = 1 / (s / 0.52 + 1)
     pe = equivalent_plant_response(PR, w, eso)
     lp = eso_loop_response(PR, w, eso)
@@ -136,8 +136,9 @@ def test_vectorised_forms_equal_python_control():
     assert _relerr(pp, prefilter_path(eso, Co, Fo, F)(1j * w)) < 1e-10
     ratio = model_matching_ratio(PR, w, eso)
     mags = np.abs(pe)
-    ref = np.array([max(mags[i, k] / mags[j, k] for i in range(6) for j in range(6))
-                    for k in range(w.size)])
+    ref = np.array(
+        [max(mags[i, k] / mags[j, k] for i in range(6) for j in range(6)) for k in range(w.size)]
+    )
     assert _relerr(ratio, ref) < 1e-12
 
 
@@ -189,20 +190,30 @@ def test_discretize_methods():
     for method in ("zoh", "tustin"):
         d = eso.discretize(0.02, method)
         assert d.dt == 0.02
-        np.testing.assert_allclose(np.abs(d.poles()), np.exp(-5 * 0.02) if method == "zoh"
-                                   else (1 - 0.05) / (1 + 0.05), rtol=1e-3)
+        np.testing.assert_allclose(
+            np.abs(d.poles()),
+            np.exp(-5 * 0.02) if method == "zoh" else (1 - 0.05) / (1 + 0.05),
+            rtol=1e-3,
+        )
     with pytest.raises(InputError):
         eso.discretize(0.02, "euler")
     with pytest.raises(InputError):
         eso.discretize(-1.0)
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(order=0, b0=1.0, omega0=1.0), dict(order=1.5, b0=1.0, omega0=1.0),
-    dict(order=True, b0=1.0, omega0=1.0), dict(order=2, b0=0.0, omega0=1.0),
-    dict(order=2, b0=float("inf"), omega0=1.0), dict(order=2, b0=1.0, omega0=0.0),
-    dict(order=2, b0=1.0, omega0=float("nan")), dict(order=2, b0="1", omega0=1.0),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(order=0, b0=1.0, omega0=1.0),
+        dict(order=1.5, b0=1.0, omega0=1.0),
+        dict(order=True, b0=1.0, omega0=1.0),
+        dict(order=2, b0=0.0, omega0=1.0),
+        dict(order=2, b0=float("inf"), omega0=1.0),
+        dict(order=2, b0=1.0, omega0=0.0),
+        dict(order=2, b0=1.0, omega0=float("nan")),
+        dict(order=2, b0="1", omega0=1.0),
+    ],
+)
 def test_validation(kwargs):
     with pytest.raises(InputError) as info:
         ExtendedStateObserver(**kwargs)

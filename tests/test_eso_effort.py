@@ -78,8 +78,9 @@ def test_rms_ratio_equals_the_h2_norm_ratio():
 
 def test_disturbance_rms_input_errors():
     raw = tomllib.loads(SMALL)
-    bad = dict(raw, spec=[raw["spec"][0], {k: v for k, v in raw["spec"][1].items()
-                                            if k != "reference"}])
+    bad = dict(
+        raw, spec=[raw["spec"][0], {k: v for k, v in raw["spec"][1].items() if k != "reference"}]
+    )
     with pytest.raises(InputError) as e:
         problem_from_dict(bad)
     assert "reference" in str(e.value)
@@ -114,11 +115,15 @@ def test_eso_rows_equal_the_checkers_closed_loop(az, problems):
     F = d.prefilter.frequency_response(w)
     X = np.polyval(d.controller.num, 1j * w)
     Y = np.polyval(d.controller.den, 1j * w)
-    for kind, q in (("stability", lr.T), ("control_effort", lr.C_total * lr.S),
-                    ("reference_effort", lr.reference_effort)):
+    for kind, q in (
+        ("stability", lr.T),
+        ("control_effort", lr.C_total * lr.S),
+        ("reference_effort", lr.reference_effort),
+    ):
         spec = Spec(kind=kind, bound=Weight(1.0))
-        rows = eso_loop_rows(spec, 0, P, w, e.h1_prime_response(w), e.h1_prime_h2_response(w),
-                             fo, F)
+        rows = eso_loop_rows(
+            spec, 0, P, w, e.h1_prime_response(w), e.h1_prime_h2_response(w), fo, F
+        )
         ex = excess_db(rows, X, Y).reshape(P.shape)
         np.testing.assert_allclose(ex, 20 * np.log10(np.abs(q)), atol=1e-8)
     # the whole stage-(iii) constraint vector against the checker's excess on the same grid
@@ -127,8 +132,9 @@ def test_eso_rows_equal_the_checkers_closed_loop(az, problems):
     stability = 20 * np.log10(np.abs(lr.T)).max() - 20 * math.log10(1.3)
     assert np.max(J.parts(x)[0]) == pytest.approx(stability, abs=1e-8)
     # the objective's samples and the S of the wind quadrature: the checker's C_total·S and S
-    np.testing.assert_allclose(J.effort_db(x), 20 * np.log10(np.abs(lr.C_total * lr.S)).ravel(),
-                               atol=1e-8)
+    np.testing.assert_allclose(
+        J.effort_db(x), 20 * np.log10(np.abs(lr.C_total * lr.S)).ravel(), atol=1e-8
+    )
     S_stage = J.loop(x).s_and_ctot(P)[0]
     np.testing.assert_allclose(S_stage, lr.S, rtol=1e-9)
 
@@ -155,17 +161,19 @@ def test_peak_effort_of_the_hand_design(az, problems):
 
 def test_compare_has_a_winner_column():
     p = problem_from_dict(tomllib.loads(SMALL))
-    designs = [Design(problem=p.name, name=f"k{k:g}",
-                      controller=RationalFunction.from_arrays([k], [1.0])) for k in (3, 3, 1)]
+    designs = [
+        Design(problem=p.name, name=f"k{k:g}", controller=RationalFunction.from_arrays([k], [1.0]))
+        for k in (3, 3, 1)
+    ]
     res = run_compare(p, designs, addons=())
     from qftsynth.compare import excess_rows
 
     h, rows = excess_rows(res)
     assert h[-1] == "winner"
     effort = next(r for r in rows if r[0].startswith("max |C_total"))
-    assert effort[-1] == "k1"                        # the smallest gain amplifies noise least
+    assert effort[-1] == "k1"  # the smallest gain amplifies noise least
     rms = next(r for r in rows if r[0] == "rms")
-    assert rms[-1] == "k3 = k3#2"                     # identical designs tie, k = 1 is C_ref
+    assert rms[-1] == "k3 = k3#2"  # identical designs tie, k = 1 is C_ref
 
 
 def test_sweep_argument(az):
@@ -173,9 +181,16 @@ def test_sweep_argument(az):
     assert az.specs[j].kind == "disturbance_rms"
     np.testing.assert_allclose(vals, [0.05, math.sqrt(0.025), 0.5])
     assert parse_sweep(az, f"{az.specs[j].name}=0.1,0.2")[1] == [0.1, 0.2]
-    for bad in ("disturbance_rms", "nosuchspec=0.1", "disturbance_rms=0.5:0.1:3",
-                "tracking=0.1", "disturbance_rms=-1", "disturbance_rms=0.1,,0.2",
-                "disturbance_rms=", "disturbance_rms=0.1,"):
+    for bad in (
+        "disturbance_rms",
+        "nosuchspec=0.1",
+        "disturbance_rms=0.5:0.1:3",
+        "tracking=0.1",
+        "disturbance_rms=-1",
+        "disturbance_rms=0.1,,0.2",
+        "disturbance_rms=",
+        "disturbance_rms=0.1,",
+    ):
         with pytest.raises(InputError):
             parse_sweep(az, bad)
 

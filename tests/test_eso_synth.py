@@ -74,8 +74,8 @@ def test_stage_i_returns_the_feasibility_edge(az):
     w0 = cands[0][0]
     assert cands == sorted(cands)
     assert out.excess_db <= -0.049
-    assert _sens_excess(az, w0 * 1.01) < 0          # feasible just above ...
-    assert _sens_excess(az, w0 * 0.97) > 0          # ... and infeasible just below
+    assert _sens_excess(az, w0 * 1.01) < 0  # feasible just above ...
+    assert _sens_excess(az, w0 * 0.97) > 0  # ... and infeasible just below
     assert 4.0 < w0 < 8.0
 
 
@@ -83,7 +83,7 @@ def test_stage_i_range_without_omega0_is_not_found_with_diagnosis(az):
     raw = dict(az.raw)
     raw["eso"] = dict(raw["eso"], omega0=[1.0, 1.5])
     p = problem_from_dict(raw)
-    with pytest.raises(NotFoundError) as exc:     # a scan is not a proof of infeasibility
+    with pytest.raises(NotFoundError) as exc:  # a scan is not a proof of infeasibility
         omega0_candidates(p)
     assert exc.value.report["diagnosis"]["stage"].startswith("i")
     d = exc.value.diagnosis
@@ -127,8 +127,9 @@ def test_stored_az_synthesis_is_certified(az, az_design):
 def test_synthesis_is_deterministic(starter, starter_design):
     again = synthesize_eso(starter, seed=0)
     # the whole design file, not a few numbers: no wall-clock times may leak into it
-    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(starter_design.to_json(),
-                                                                     sort_keys=True)
+    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(
+        starter_design.to_json(), sort_keys=True
+    )
 
 
 @pytest.mark.slow
@@ -145,10 +146,11 @@ def test_joint_final_stage_moves_omega0_for_the_objective(starter, starter_desig
     # the staged design at stage (i)'s ω0 has the larger C_o high-frequency gain
     w = design_grid(starter, starter.check.omega_min, starter.check.omega_max, 300)
     fo = {k[3:]: v for k, v in d.parameters.items() if k.startswith("Fo.")}
-    staged = design_outer(starter, ExtendedStateObserver(d.eso.order, d.eso.b0, w0_i), fo, w,
-                          joint=False)
+    staged = design_outer(
+        starter, ExtendedStateObserver(d.eso.order, d.eso.b0, w0_i), fo, w, joint=False
+    )
     assert isinstance(staged, OuterDesign) and staged.met_on_grid
-    assert staged.omega0 == w0_i                  # without the joint stage ω0 stays put
+    assert staged.omega0 == w0_i  # without the joint stage ω0 stays put
     assert starter.controller.hf_gain(staged.controller) > 1.5 * d.controller.hf_gain()
 
 
@@ -193,12 +195,20 @@ def test_an_slsqp_run_stops_at_the_deadline():
 
     lo, hi = np.full(8, -3.0), np.full(8, 3.0)
     x0 = np.full(8, -1.5)
-    full = multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi, deadline=math.inf,
-                      maxiter=1000)
+    full = multistart(
+        rosenbrock, lambda x: np.ones(1), [x0], lo, hi, deadline=math.inf, maxiter=1000
+    )
     unlimited = len(calls)
     calls.clear()
-    cut = multistart(rosenbrock, lambda x: np.ones(1), [x0], lo, hi,
-                     deadline=time.monotonic() + 0.05, maxiter=1000)
+    cut = multistart(
+        rosenbrock,
+        lambda x: np.ones(1),
+        [x0],
+        lo,
+        hi,
+        deadline=time.monotonic() + 0.05,
+        maxiter=1000,
+    )
     assert len(full) == len(cut) == 1
     assert len(calls) < unlimited / 3
     assert np.all((cut[0] >= lo) & (cut[0] <= hi))
@@ -211,8 +221,9 @@ def test_stage_ii_failures_do_not_use_up_the_candidates(starter, monkeypatch):
     import qftsynth.synth.eso.pipeline as es
 
     cands = [(30.0 + i, 200.0) for i in range(6)]
-    monkeypatch.setattr(es, "omega0_candidates",
-                        lambda p: (cands, es.StageOutcome({}, -1.0, 1.0, 0.0)))
+    monkeypatch.setattr(
+        es, "omega0_candidates", lambda p: (cands, es.StageOutcome({}, -1.0, 1.0, 0.0))
+    )
     seen = []
 
     def fit(problem, w0, b0, **kw):

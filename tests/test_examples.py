@@ -29,10 +29,17 @@ def test_example_runs_headless(script, tmp_path):
     work.mkdir()
     env = dict(os.environ, QFTSYNTH_QUICK="1", MPLBACKEND="Agg")
     env.pop("DISPLAY", None)  # headless means no display, even on a desktop
-    proc = subprocess.run([sys.executable, str(script), str(out)], cwd=work, env=env,
-                          capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, (f"{script.name} exited {proc.returncode}\n"
-                                  f"{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+    proc = subprocess.run(
+        [sys.executable, str(script), str(out)],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, (
+        f"{script.name} exited {proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+    )
     figures = [f for pattern in FIGURES for f in out.rglob(pattern)]
     assert figures, f"{script.name} wrote no figure into {out}"
     assert all(f.stat().st_size > 1000 for f in figures), "an empty figure"

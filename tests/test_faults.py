@@ -9,8 +9,13 @@ import pytest
 
 
 def _start(args, cwd):
-    return subprocess.Popen([sys.executable, "-m", "qftsynth.cli", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "qftsynth.cli", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 @pytest.mark.slow
@@ -18,7 +23,7 @@ def _start(args, cwd):
 def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
     out = tmp_path / "out"
     proc = _start(["synth", str(problems / "toolbox_ex2.toml"), "--out", str(out)], tmp_path)
-    time.sleep(2.5)   # well inside the synthesis, before any output is due
+    time.sleep(2.5)  # well inside the synthesis, before any output is due
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:
@@ -43,8 +48,7 @@ def test_same_seed_gives_byte_identical_design(problems, tmp_path):
     paths = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        assert main(["synth", str(light), "--out", str(out),
-                     "--seed", "3", "--json"]) == 0
+        assert main(["synth", str(light), "--out", str(out), "--seed", "3", "--json"]) == 0
         paths.append(out / "design.json")
     assert paths[0].read_bytes() == paths[1].read_bytes()
 

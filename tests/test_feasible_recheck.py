@@ -21,7 +21,8 @@ def test_feasible_claims_survive_a_fresh_denser_check():
             continue
         assert design.status == "feasible"
         feasible += 1
-        cert = check_design(problem, design, seed=10_000 + seed, plants=4000,
-                            points=2 * problem.check.points)
+        cert = check_design(
+            problem, design, seed=10_000 + seed, plants=4000, points=2 * problem.check.points
+        )
         assert cert.passed, cert.to_json()
-    assert feasible >= 2   # the property was exercised, not skipped
+    assert feasible >= 2  # the property was exercised, not skipped

@@ -42,15 +42,19 @@ def _published_response(w):
     for z in (4804.908065208654, 247.5420497637207):
         g *= 1 + s / z
     g /= 1 + s / 13570.47693408269
-    for zeta, wn in ((0.17566886794504927, 9790.517546064946),
-                     (0.087236103370857, 5328.7022857692855),
-                     (0.4944452442544797, 2216.030865580121)):
-        g *= 1 + 2 * zeta * s / wn + s ** 2 / wn ** 2
-    for zeta, wn in ((0.7832753489053527, 16751.48098649022),
-                     (0.3380080343035628, 9542.383289999616),
-                     (0.9930446126799882, 39.62616027391743),
-                     (0.11393836280517987, 5344.718795239596)):
-        g /= 1 + 2 * zeta * s / wn + s ** 2 / wn ** 2
+    for zeta, wn in (
+        (0.17566886794504927, 9790.517546064946),
+        (0.087236103370857, 5328.7022857692855),
+        (0.4944452442544797, 2216.030865580121),
+    ):
+        g *= 1 + 2 * zeta * s / wn + s**2 / wn**2
+    for zeta, wn in (
+        (0.7832753489053527, 16751.48098649022),
+        (0.3380080343035628, 9542.383289999616),
+        (0.9930446126799882, 39.62616027391743),
+        (0.11393836280517987, 5344.718795239596),
+    ):
+        g /= 1 + 2 * zeta * s / wn + s**2 / wn**2
     return g
 
 
@@ -82,8 +86,11 @@ def test_tabulated_bound_is_the_w2_column():
     np.testing.assert_allclose(weight.magnitude(w), W2, rtol=1e-12)
     # without a band, the spec's band is the table's range: the measured band
     assert spec.band == (w[0], w[-1])
-    assert weight.to_json() == {"table": "data/tbx-ex14-cd-frd.csv", "column": "W2_abs",
-                                "omega": "w_rad_s"}
+    assert weight.to_json() == {
+        "table": "data/tbx-ex14-cd-frd.csv",
+        "column": "W2_abs",
+        "omega": "w_rad_s",
+    }
 
 
 def test_checker_worst_excess_is_the_direct_evaluation_on_the_data():
@@ -111,8 +118,10 @@ def test_stability_caveat_is_in_the_certificate_and_the_verdict():
     cert = check_design(load_problem(PROBLEM), load_design(DESIGN))
     # |L| = 0.52 at 20 kHz: the data cannot make the Nyquist count, for any member
     assert not cert.stable and cert.status == "fail"
-    assert "closed-loop stability not certified: 125 of the 125 members' Nyquist counts are " \
-           "undecided" in cert.stability_caveat
+    assert (
+        "closed-loop stability not certified: 125 of the 125 members' Nyquist counts are "
+        "undecided" in cert.stability_caveat
+    )
     assert cert.stability_caveat.startswith("magnitude specs checked on the measured grid")
     # the controller's pole pair at 39.6 rad/s lies below the data (125.7 rad/s)
     assert "below the data (slowest 39.63 rad/s)" in cert.stability_caveat
@@ -136,8 +145,9 @@ def test_cli_check_prints_the_caveat_in_the_verdict(capsys):
 def _small_frd(tmp_path: Path, gains=(1.0, 2.0)) -> Path:
     """Two stable measured members 1/(s+1)^2 scaled, named columns, a bound column."""
     w = np.logspace(-2, 3, 200)
-    cols = ["w_rad_s", "f_Hz", "W2"] + [f"p{i}_{p}" for i in range(len(gains))
-                                        for p in ("re", "im")]
+    cols = ["w_rad_s", "f_Hz", "W2"] + [
+        f"p{i}_{p}" for i in range(len(gains)) for p in ("re", "im")
+    ]
     rows = [",".join(cols)]
     for om in w:
         vals = [om, om / (2 * math.pi), 2.0]
@@ -152,14 +162,23 @@ def _small_frd(tmp_path: Path, gains=(1.0, 2.0)) -> Path:
 
 def _small_problem(tmp_path: Path) -> dict:
     _small_frd(tmp_path)
-    return {"format": "qftsynth-problem/1", "name": "frd-list",
-            "plant": {"frd": {"file": "m.csv", "omega": "w_rad_s", "ignore": ["f_Hz", "W2"]},
-                      "nominal": 1},
-            "frequencies": {"design": [0.1, 1, 10], "check": {"min": 0.01, "max": 1000}},
-            "spec": [{"kind": "stability", "bound": 1.5},
-                     {"kind": "output_disturbance",
-                      "bound": {"table": "m.csv", "omega": "w_rad_s", "column": "W2"}}],
-            "controller": {"structure": "k", "params": {"k": [0.01, 10]}}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": "frd-list",
+        "plant": {
+            "frd": {"file": "m.csv", "omega": "w_rad_s", "ignore": ["f_Hz", "W2"]},
+            "nominal": 1,
+        },
+        "frequencies": {"design": [0.1, 1, 10], "check": {"min": 0.01, "max": 1000}},
+        "spec": [
+            {"kind": "stability", "bound": 1.5},
+            {
+                "kind": "output_disturbance",
+                "bound": {"table": "m.csv", "omega": "w_rad_s", "column": "W2"},
+            },
+        ],
+        "controller": {"structure": "k", "params": {"k": [0.01, 10]}},
+    }
 
 
 def test_a_passing_measured_design_is_never_reported_without_the_caveat(tmp_path):
@@ -178,10 +197,15 @@ def test_a_passing_measured_design_is_never_reported_without_the_caveat(tmp_path
 
 
 def test_a_rational_plant_certificate_carries_no_caveat():
-    p = problem_from_dict({"format": "qftsynth-problem/1", "name": "rat",
-                           "plant": {"models": ["1/(s+1)^2"]},
-                           "frequencies": {"design": [0.1, 1]},
-                           "spec": [{"kind": "stability", "bound": 1.5}]})
+    p = problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "rat",
+            "plant": {"models": ["1/(s+1)^2"]},
+            "frequencies": {"design": [0.1, 1]},
+            "spec": [{"kind": "stability", "bound": 1.5}],
+        }
+    )
     from qftsynth.design import Design, RationalFunction
 
     d = Design(problem="t", controller=RationalFunction.from_arrays([0.5], [1.0]))
@@ -203,58 +227,105 @@ def _case(csv_text, frd=None, nominal=0, bound=None):
 
 CASES = {
     "missing file": (_case(None), "plant.frd", "file not found"),
-    "ragged row": (_case("\n".join([HEADER, ROWS[0], "2,0.32,2,0.5", ROWS[2]])),
-                   "plant.frd", "line 3: row has 4 columns, header has 7"),
-    "odd column count": (_case("\n".join([HEADER + ",c_re", *[r + ",1" for r in ROWS]])),
-                         "plant.frd", "header: 5 member columns, an odd number"),
+    "ragged row": (
+        _case("\n".join([HEADER, ROWS[0], "2,0.32,2,0.5", ROWS[2]])),
+        "plant.frd",
+        "line 3: row has 4 columns, header has 7",
+    ),
+    "odd column count": (
+        _case("\n".join([HEADER + ",c_re", *[r + ",1" for r in ROWS]])),
+        "plant.frd",
+        "header: 5 member columns, an odd number",
+    ),
     "odd column count, plain layout": (
-        ("omega,a_re,a_im,b_re\n1,1,0,2\n2,1,1,1\n", None, 0, None), "plant.frd",
-        "header: 4 columns"),
-    "unpaired name": (_case("\n".join(["w_rad_s,f_Hz,W2,a_re,b_im,b_re,a_im", *ROWS])),
-                      "plant.frd", "are not a member's NAME_re, NAME_im pair"),
-    "non-finite value": (_case("\n".join([HEADER, ROWS[0], "2,0.32,2,nan,-0.5,1,-1",
-                                          ROWS[2]])), "plant.frd", "line 3: non-finite value"),
-    "non-numeric value": (_case("\n".join([HEADER, ROWS[0], "2,0.32,2,x,-0.5,1,-1",
-                                           ROWS[2]])), "plant.frd", "line 3: non-numeric"),
-    "duplicate frequency": (_case("\n".join([HEADER, ROWS[0], ROWS[1], ROWS[1]])),
-                            "plant.frd", "line 4: frequency 2 does not exceed the previous"),
-    "decreasing frequency": (_case("\n".join([HEADER, ROWS[1], ROWS[0], ROWS[2]])),
-                             "plant.frd", "line 3: frequency 1 does not exceed the previous"),
-    "nominal out of range": (_case("\n".join([HEADER, *ROWS]), nominal=2), "plant.nominal",
-                             "nominal index 2 outside 0..1"),
-    "unknown omega column": (_case("\n".join([HEADER, *ROWS]),
-                                   frd=dict(GOOD_FRD, omega="omega")), "plant.frd.omega",
-                             "no column 'omega' in the header"),
-    "unknown ignored column": (_case("\n".join([HEADER, *ROWS]),
-                                     frd=dict(GOOD_FRD, ignore=["f_Hz", "W3"])),
-                               "plant.frd.ignore[1]", "no column 'W3' in the header"),
-    "unknown frd key": (_case("\n".join([HEADER, *ROWS]), frd=dict(GOOD_FRD, members="m*")),
-                        "plant.frd.members", "unknown key"),
-    "bound column missing": (_case("\n".join([HEADER, *ROWS]),
-                                   bound={"table": "m.csv", "column": "W9"}),
-                             "spec[1].bound.column", "has no column 'W9'"),
-    "bound omega without column": (_case("\n".join([HEADER, *ROWS]),
-                                         bound={"table": "m.csv", "omega": "w_rad_s"}),
-                                   "spec[1].bound.omega", "give column too"),
+        ("omega,a_re,a_im,b_re\n1,1,0,2\n2,1,1,1\n", None, 0, None),
+        "plant.frd",
+        "header: 4 columns",
+    ),
+    "unpaired name": (
+        _case("\n".join(["w_rad_s,f_Hz,W2,a_re,b_im,b_re,a_im", *ROWS])),
+        "plant.frd",
+        "are not a member's NAME_re, NAME_im pair",
+    ),
+    "non-finite value": (
+        _case("\n".join([HEADER, ROWS[0], "2,0.32,2,nan,-0.5,1,-1", ROWS[2]])),
+        "plant.frd",
+        "line 3: non-finite value",
+    ),
+    "non-numeric value": (
+        _case("\n".join([HEADER, ROWS[0], "2,0.32,2,x,-0.5,1,-1", ROWS[2]])),
+        "plant.frd",
+        "line 3: non-numeric",
+    ),
+    "duplicate frequency": (
+        _case("\n".join([HEADER, ROWS[0], ROWS[1], ROWS[1]])),
+        "plant.frd",
+        "line 4: frequency 2 does not exceed the previous",
+    ),
+    "decreasing frequency": (
+        _case("\n".join([HEADER, ROWS[1], ROWS[0], ROWS[2]])),
+        "plant.frd",
+        "line 3: frequency 1 does not exceed the previous",
+    ),
+    "nominal out of range": (
+        _case("\n".join([HEADER, *ROWS]), nominal=2),
+        "plant.nominal",
+        "nominal index 2 outside 0..1",
+    ),
+    "unknown omega column": (
+        _case("\n".join([HEADER, *ROWS]), frd=dict(GOOD_FRD, omega="omega")),
+        "plant.frd.omega",
+        "no column 'omega' in the header",
+    ),
+    "unknown ignored column": (
+        _case("\n".join([HEADER, *ROWS]), frd=dict(GOOD_FRD, ignore=["f_Hz", "W3"])),
+        "plant.frd.ignore[1]",
+        "no column 'W3' in the header",
+    ),
+    "unknown frd key": (
+        _case("\n".join([HEADER, *ROWS]), frd=dict(GOOD_FRD, members="m*")),
+        "plant.frd.members",
+        "unknown key",
+    ),
+    "bound column missing": (
+        _case("\n".join([HEADER, *ROWS]), bound={"table": "m.csv", "column": "W9"}),
+        "spec[1].bound.column",
+        "has no column 'W9'",
+    ),
+    "bound omega without column": (
+        _case("\n".join([HEADER, *ROWS]), bound={"table": "m.csv", "omega": "w_rad_s"}),
+        "spec[1].bound.omega",
+        "give column too",
+    ),
 }
 
 
 def _write_case(tmp_path, csv_text, frd, nominal, bound):
     if csv_text is not None:
         (tmp_path / "m.csv").write_text(csv_text + "\n")
-    frd_toml = (f'"{frd}"' if isinstance(frd, str) else
-                "{ " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in frd.items()) + " }")
+    frd_toml = (
+        f'"{frd}"'
+        if isinstance(frd, str)
+        else "{ " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in frd.items()) + " }"
+    )
     spec2 = ""
     if bound is not None:
-        spec2 = ("\n[[spec]]\nkind = \"output_disturbance\"\nbound = { "
-                 + ", ".join(f"{k} = {json.dumps(v)}" for k, v in bound.items()) + " }\n")
-    text = (f'format = "qftsynth-problem/1"\nname = "bad"\n[plant]\nfrd = {frd_toml}\n'
-            f"nominal = {nominal}\n[frequencies]\ndesign = [2]\n"
-            '[[spec]]\nkind = "stability"\nbound = 1.2\n' + spec2 +
-            '[controller]\nstructure = "k"\nparams = { k = [0.1, 10] }\n')
+        spec2 = (
+            '\n[[spec]]\nkind = "output_disturbance"\nbound = { '
+            + ", ".join(f"{k} = {json.dumps(v)}" for k, v in bound.items())
+            + " }\n"
+        )
+    text = (
+        f'format = "qftsynth-problem/1"\nname = "bad"\n[plant]\nfrd = {frd_toml}\n'
+        f"nominal = {nominal}\n[frequencies]\ndesign = [2]\n"
+        '[[spec]]\nkind = "stability"\nbound = 1.2\n'
+        + spec2
+        + '[controller]\nstructure = "k"\nparams = { k = [0.1, 10] }\n'
+    )
     (tmp_path / "p.toml").write_text(text)
-    (tmp_path / "d.json").write_text(json.dumps(
-        {"format": "qftsynth-design/1", "controller": {"num": [1.0], "den": [1.0]}}))
+    (tmp_path / "d.json").write_text(
+        json.dumps({"format": "qftsynth-design/1", "controller": {"num": [1.0], "den": [1.0]}})
+    )
     return tmp_path / "p.toml", tmp_path / "d.json"
 
 
@@ -286,9 +357,13 @@ def test_api_reader_names_file_and_line(tmp_path):
 def test_named_columns_and_plain_layout_agree(tmp_path):
     # the same members in both layouts give the same plant set
     (tmp_path / "m.csv").write_text("\n".join([HEADER, *ROWS]) + "\n")
-    (tmp_path / "p.csv").write_text("\n".join(
-        ["omega,a_re,a_im,b_re,b_im"] + [",".join(r.split(",")[:1] + r.split(",")[3:])
-                                         for r in ROWS]) + "\n")
+    (tmp_path / "p.csv").write_text(
+        "\n".join(
+            ["omega,a_re,a_im,b_re,b_im"]
+            + [",".join(r.split(",")[:1] + r.split(",")[3:]) for r in ROWS]
+        )
+        + "\n"
+    )
     a = PlantSet.from_csv(tmp_path / "m.csv", omega="w_rad_s", ignore=["f_Hz", "W2"])
     b = PlantSet.from_csv(tmp_path / "p.csv")
     assert a.labels == b.labels == ("a", "b")
@@ -299,20 +374,24 @@ def test_named_columns_and_plain_layout_agree(tmp_path):
 def test_cli_synth_feasible_on_measured_data_carries_the_caveat(tmp_path, capsys):
     _small_frd(tmp_path)
     prob = tmp_path / "p.toml"
-    prob.write_text('format = "qftsynth-problem/1"\nname = "frd-synth"\n[plant]\n'
-                    'frd = { file = "m.csv", omega = "w_rad_s", ignore = ["f_Hz", "W2"] }\n'
-                    "[frequencies]\ndesign = [0.1, 1, 10]\n"
-                    "[frequencies.check]\nmin = 0.01\nmax = 1000\n"
-                    '[[spec]]\nkind = "stability"\nbound = 1.5\n'
-                    '[[spec]]\nkind = "output_disturbance"\n'
-                    'bound = { table = "m.csv", omega = "w_rad_s", column = "W2" }\n'
-                    '[controller]\nstructure = "k"\nparams = { k = [0.01, 10] }\n')
+    prob.write_text(
+        'format = "qftsynth-problem/1"\nname = "frd-synth"\n[plant]\n'
+        'frd = { file = "m.csv", omega = "w_rad_s", ignore = ["f_Hz", "W2"] }\n'
+        "[frequencies]\ndesign = [0.1, 1, 10]\n"
+        "[frequencies.check]\nmin = 0.01\nmax = 1000\n"
+        '[[spec]]\nkind = "stability"\nbound = 1.5\n'
+        '[[spec]]\nkind = "output_disturbance"\n'
+        'bound = { table = "m.csv", omega = "w_rad_s", column = "W2" }\n'
+        '[controller]\nstructure = "k"\nparams = { k = [0.01, 10] }\n'
+    )
     assert main(["synth", str(prob), "--time-limit", "60"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("problem frd-synth: FEASIBLE (") and \
-        lines[0].endswith("; closed-loop stability not proved, see below)")
-    assert lines[1].startswith("  FEASIBLE only as far as the data go: magnitude specs checked "
-                               "on the measured grid only")
+    assert lines[0].startswith("problem frd-synth: FEASIBLE (") and lines[0].endswith(
+        "; closed-loop stability not proved, see below)"
+    )
+    assert lines[1].startswith(
+        "  FEASIBLE only as far as the data go: magnitude specs checked on the measured grid only"
+    )
     assert main(["synth", str(prob), "--time-limit", "60", "--json"]) == 0
     cert = json.loads(capsys.readouterr().out)["certificate"]
     assert cert["status"] == "pass" and cert["stability_proved"] is False
@@ -326,8 +405,9 @@ def test_synthesis_refuses_a_time_domain_spec_on_measured_data(tmp_path):
     from qftsynth.synth.driver import run_synthesis
 
     data = _small_problem(tmp_path)
-    data["spec"].append({"kind": "disturbance_step", "disturbance": "1/(s + 1)",
-                         "signal": "input", "limit": 1.0})
+    data["spec"].append(
+        {"kind": "disturbance_step", "disturbance": "1/(s + 1)", "signal": "input", "limit": 1.0}
+    )
     p = problem_from_dict(data, base=tmp_path)
     with pytest.raises(InputError) as err:
         run_synthesis(p, time_limit=10)

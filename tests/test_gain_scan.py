@@ -35,8 +35,9 @@ def _problems():
     yield "ex2-sensor", load_problem(ROOT / "problems" / "toolbox_ex2_sensor.toml")
 
 
-@pytest.mark.parametrize("name,problem", list(_problems()), ids=lambda x: x
-                         if isinstance(x, str) else "")
+@pytest.mark.parametrize(
+    "name,problem", list(_problems()), ids=lambda x: x if isinstance(x, str) else ""
+)
 def test_scan_equals_rows_built_per_factor(name, problem):
     run = Exchange.begin(problem, backend="convex", budget=60)
     ds = run.ds
@@ -70,5 +71,4 @@ def test_builder_without_scan_falls_back_to_rows():
     s = 1j * run.ds.omega
     X, Y = np.polyval(num, s), np.polyval(den, s)
     factors = np.linspace(-3.0, 3.0, 7)
-    np.testing.assert_array_equal(gain_scan(build, X, Y, factors),
-                                  _reference(build, X, Y, factors))
+    np.testing.assert_array_equal(gain_scan(build, X, Y, factors), _reference(build, X, Y, factors))

@@ -27,8 +27,14 @@ from qftsynth.mimo.check import plant_response, plant_sample
 ROOT = Path(__file__).resolve().parents[1]
 MIMO = ROOT / "problems" / "mimo"
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
-SISO_DESIGNS = ("gbt_az_synth", "gbt_el_synth", "gbt_az_b0_synth", "gbt_el_b0_synth",
-                "gbt_az_thesis", "gbt_el_thesis")
+SISO_DESIGNS = (
+    "gbt_az_synth",
+    "gbt_el_synth",
+    "gbt_az_b0_synth",
+    "gbt_el_b0_synth",
+    "gbt_az_thesis",
+    "gbt_el_thesis",
+)
 W = np.logspace(-2, 2.5, 120)
 
 
@@ -37,8 +43,9 @@ def _resp(sys: control.StateSpace, w: np.ndarray = W) -> np.ndarray:
 
 
 def _ctrl(name: str) -> control.TransferFunction:
-    return cp.equivalent_controller(cp.eso_loop_from_design(
-        load_design(ROOT / "problems" / "designs" / f"{name}.json")))
+    return cp.equivalent_controller(
+        cp.eso_loop_from_design(load_design(ROOT / "problems" / "designs" / f"{name}.json"))
+    )
 
 
 # ---- the 2×2 surrogate ---------------------------------------------------------------
@@ -70,8 +77,7 @@ def test_coupling_reproduces_the_thesis_rga():
     # and the structure's torque → encoder block has the double integrator of §2.1.3
     g = cp.coupled_structure(60.0)
     small = _resp(g, np.array([1e-4]))[0, 2:4, :]
-    assert np.allclose(np.abs(small) * 1e-8, np.abs(np.linalg.inv([[1, eps], [eps, 1]])),
-                       rtol=1e-3)
+    assert np.allclose(np.abs(small) * 1e-8, np.abs(np.linalg.inv([[1, eps], [eps, 1]])), rtol=1e-3)
 
 
 def test_torque_path_is_the_plant_divided_by_the_velocity_pi():
@@ -80,8 +86,7 @@ def test_torque_path_is_the_plant_divided_by_the_velocity_pi():
     cal = gbt.load_data()["calibration"]
     for j, ax in enumerate(("az", "el")):
         kcv = cal[ax]["rate_gain"] * gbt.velocity_controller(ax)(1j * W)
-        assert np.max(np.abs(P[:, :, j] - Gd[:, :, j] * kcv[:, None])
-                      / np.abs(P[:, :, j])) < 1e-9
+        assert np.max(np.abs(P[:, :, j] - Gd[:, :, j] * kcv[:, None]) / np.abs(P[:, :, j])) < 1e-9
 
 
 # ---- the ESO law ---------------------------------------------------------------------
@@ -121,10 +126,10 @@ def test_problem_elements_equal_the_surrogate(fname):
 def test_design_channels_are_the_equivalent_controllers(pair):
     md = load_mimo_design(MIMO / "designs" / f"{pair}.json")
     for ch, ax in zip(md.channels, ("az", "el"), strict=True):
-        ref = _ctrl(json.loads((MIMO / "designs" / f"{pair}.json").read_text())
-                    ["parameters"][ax]["design"])
-        assert np.max(np.abs(ch.frequency_response(W) - ref(1j * W))
-                      / np.abs(ref(1j * W))) < 1e-9
+        ref = _ctrl(
+            json.loads((MIMO / "designs" / f"{pair}.json").read_text())["parameters"][ax]["design"]
+        )
+        assert np.max(np.abs(ch.frequency_response(W) - ref(1j * W)) / np.abs(ref(1j * W))) < 1e-9
 
 
 # ---- the coupled loop: checker vs state space ----------------------------------------
@@ -136,8 +141,12 @@ def test_coupled_loop_is_stable_and_its_wind_rms_is_the_siso_one():
     pid = []
     for ax in ("az", "el"):
         g = gbt.load_data()["controllers"]["legacy_pid"][ax]
-        pid.append(control.tf([g["Kd"] * g["N"] + g["Kp"], g["Kp"] * g["N"] + g["Ki"],
-                               g["Ki"] * g["N"]], [1.0, g["N"], 0.0]))
+        pid.append(
+            control.tf(
+                [g["Kd"] * g["N"] + g["Kp"], g["Kp"] * g["N"] + g["Ki"], g["Ki"] * g["N"]],
+                [1.0, g["N"], 0.0],
+            )
+        )
     c = [_ctrl("gbt_az_synth"), _ctrl("gbt_el_synth")]
     worst = []
     for el in ELEVATIONS:
@@ -146,11 +155,14 @@ def test_coupled_loop_is_stable_and_its_wind_rms_is_the_siso_one():
         coupled = cp.wind_rms(el, c)
         assert np.allclose(coupled, cp.wind_rms(el, c, 0.0), rtol=1e-5)
     worst = np.max(worst, axis=0)
-    cert = [json.loads((ROOT / "problems" / "designs" / f"gbt_{ax}_synth.json").read_text())
-            for ax in ("az", "el")]
+    cert = [
+        json.loads((ROOT / "problems" / "designs" / f"gbt_{ax}_synth.json").read_text())
+        for ax in ("az", "el")
+    ]
     for k in range(2):
-        note = [s["note"] for s in cert[k]["certificate"]["specs"]
-                if s["kind"] == "disturbance_rms"][0]
+        note = [
+            s["note"] for s in cert[k]["certificate"]["specs"] if s["kind"] == "disturbance_rms"
+        ][0]
         ratio = float(re.search(r"RMS ratio ([0-9.]+)", note).group(1))
         assert worst[k] == pytest.approx(ratio, abs=6e-4)
 
@@ -186,13 +198,21 @@ def test_retune_evaluator_agrees_with_the_checker_and_the_simulation():
     the b0 pair to 0.05 dB, and its FFT track-joint peak the time-domain simulation to 1e-4."""
     from qftsynth.gbt import coupled_design as cd
 
-    loops = [cp.eso_loop_from_design(load_design(ROOT / "problems" / "designs" / f"{n}.json"))
-             for n in ("gbt_az_b0_synth", "gbt_el_b0_synth")]
+    loops = [
+        cp.eso_loop_from_design(load_design(ROOT / "problems" / "designs" / f"{n}.json"))
+        for n in ("gbt_az_b0_synth", "gbt_el_b0_synth")
+    ]
     ev = cd.Evaluator(loops)
     ex = ev.excesses(loops, wind=False)
     # the checker's values (gbt-azel-torque.toml, docs/howto/gbt-coupled.md)
-    for key, ref in {"t11": -1.117, "t22": -0.050, "s12": -9.380, "s21": -8.772,
-                     "sGd11": 2.077, "sGd22": 2.390}.items():
+    for key, ref in {
+        "t11": -1.117,
+        "t22": -0.050,
+        "s12": -9.380,
+        "s21": -8.772,
+        "sGd11": 2.077,
+        "sGd22": 2.390,
+    }.items():
         assert ex[key] == pytest.approx(ref, abs=0.05), key
     tj = ev.track_joint(loops)
     c = [cp.equivalent_controller(L) for L in loops]
@@ -212,6 +232,8 @@ def test_retuned_designs_are_certified(name):
     cert = check_mimo(prob, load_mimo_design(MIMO / "designs" / f"{name}.json"))
     assert cert.passed, [(r.label, r.worst_excess_db) for r in cert.specs if not r.met]
     for ax in ("az", "el"):
-        siso = check_design(load_problem(ROOT / "problems" / f"gbt_{ax}_b0.toml"),
-                            load_design(MIMO / "designs" / f"{name}_{ax}.json"))
+        siso = check_design(
+            load_problem(ROOT / "problems" / f"gbt_{ax}_b0.toml"),
+            load_design(MIMO / "designs" / f"{name}_{ax}.json"),
+        )
         assert siso.status == "pass", ax

@@ -41,14 +41,16 @@ def _grid(axis: str) -> np.ndarray:
 def test_models_equal_the_surrogate(axis_problem):
     axis, p = axis_problem
     assert p.plant.kind == "models" and p.plant.size == 4
-    assert p.plant.labels == tuple(f"{axis}_el{int(e)}" for e in ELEVATIONS) or \
-        list(p.plant.labels) == [f"{axis}_el{int(e)}" for e in ELEVATIONS]
+    assert p.plant.labels == tuple(f"{axis}_el{int(e)}" for e in ELEVATIONS) or list(
+        p.plant.labels
+    ) == [f"{axis}_el{int(e)}" for e in ELEVATIONS]
     assert p.plant.nominal_index == ELEVATIONS.index(60.0)
     w = _grid(axis)
     P = p.plant.response(w)
     for i, el in enumerate(ELEVATIONS):
-        ref = np.asarray(control.frequency_response(gbt.siso_position_loop(axis, el), w)
-                         .complex).ravel()
+        ref = np.asarray(
+            control.frequency_response(gbt.siso_position_loop(axis, el), w).complex
+        ).ravel()
         rel = np.max(np.abs(P[i] - ref) / np.abs(ref))
         assert rel < 1e-9, (axis, el, rel)
 
@@ -70,20 +72,28 @@ def test_specs_are_those_of_the_dissertation(axis_problem):
     assert track.band == (0.0, 5.0)
     w = np.array([0.1, 1.0, 3.0])
     s = 1j * w
-    assert np.allclose(track.lower.magnitude(w),
-                       np.abs(2.481 / (s**3 + 20.67 * s**2 + 13.46 * s + 2.481)))
-    assert np.allclose(track.upper.magnitude(w),
-                       np.abs((0.1162 * s + 0.02906) / (0.25 * s**2 + 0.1176 * s + 0.02906)))
+    assert np.allclose(
+        track.lower.magnitude(w), np.abs(2.481 / (s**3 + 20.67 * s**2 + 13.46 * s + 2.481))
+    )
+    assert np.allclose(
+        track.upper.magnitude(w),
+        np.abs((0.1162 * s + 0.02906) / (0.25 * s**2 + 0.1176 * s + 0.02906)),
+    )
     e = p.eso
     assert e.order == 2 and e.b0 == (0.02, 0.02) and e.omega0[0] < e.omega0[1]
     sens, mm = e.specs
     assert sens.kind == "eso_sensitivity" and sens.band == (0.0, 10.0)
-    assert np.allclose(sens.bound.magnitude(w), np.abs(
-        (1.6593 * s**3 + 14.933 * s**2 + 44.8 * s + 44.8) / (s**3 + 12 * s**2 + 48 * s + 64)))
+    assert np.allclose(
+        sens.bound.magnitude(w),
+        np.abs(
+            (1.6593 * s**3 + 14.933 * s**2 + 44.8 * s + 44.8) / (s**3 + 12 * s**2 + 48 * s + 64)
+        ),
+    )
     assert mm.kind == "model_matching" and mm.band == (0.0, 10.0) and mm.form == "bounds"
     assert np.allclose(mm.lower.magnitude(w), np.abs(0.1982 / (s**2 * (s**2 + 8 * s + 16))))
-    assert np.allclose(mm.upper.magnitude(w),
-                       np.abs((0.00367 * s**2 + 0.02202 * s + 0.03303) / s**2))
+    assert np.allclose(
+        mm.upper.magnitude(w), np.abs((0.00367 * s**2 + 0.02202 * s + 0.03303) / s**2)
+    )
     assert set(e.feedforward.free_parameters) == {"wn", "a", "b"}
     assert set(p.controller.free_parameters) == {"k", "z", "p"}
     assert set(p.prefilter.free_parameters) == {"zf", "pf"}
@@ -99,8 +109,11 @@ def test_wind_spec_is_the_surrogates_wind_path(axis_problem):
     D = spec.disturbance.magnitude_for(w, np.arange(4))
     for i, el in enumerate(ELEVATIONS):
         loop = gbt.position_loop(axis, el)
-        ref = np.abs(np.asarray(control.frequency_response(
-            loop[0, 1] * gbt.wind_filter(), w).complex).ravel())
+        ref = np.abs(
+            np.asarray(
+                control.frequency_response(loop[0, 1] * gbt.wind_filter(), w).complex
+            ).ravel()
+        )
         assert np.max(np.abs(D[i] - ref) / ref) < 1e-7, (axis, el)
     g = gbt.load_data()["controllers"]["legacy_pid"][axis]
     s = 1j * w
@@ -145,8 +158,9 @@ def test_hand_designs_violate_bounds_on_the_surrogate(problems, axis):
     """The hand designs of §3.2, checked on the surrogate: stable, but they violate (3.18) and
     the tracking bound of (3.19) (the deep notch F_o sits in the reference path)."""
     p = load_problem(problems / f"gbt_{axis}.toml")
-    cert = check_design(p, load_design(problems / "designs" / f"gbt_{axis}_thesis.json"),
-                        points=1500)
+    cert = check_design(
+        p, load_design(problems / "designs" / f"gbt_{axis}_thesis.json"), points=1500
+    )
     assert cert.stable
     by = {r.kind: r for r in cert.specs}
     assert not by["eso_sensitivity"].met
@@ -163,8 +177,10 @@ def test_az_hand_eso_loop_meets_sensitivity_between_3_and_6(problems):
     p = load_problem(problems / "gbt_az.toml")
     w = np.linspace(3, 10, 3000)
     P = p.plant.response(w)
-    ex = 20 * np.log10(eso_sensitivity(P, w, ExtendedStateObserver(2, 0.02, 4.0))
-                       / p.eso.specs[0].bound.magnitude(w)).max(axis=0)
+    ex = 20 * np.log10(
+        eso_sensitivity(P, w, ExtendedStateObserver(2, 0.02, 4.0))
+        / p.eso.specs[0].bound.magnitude(w)
+    ).max(axis=0)
     assert ex[w <= 6].max() < -3.0
     assert ex[(w > 7.9) & (w < 10)].max() > 2.0
 
@@ -181,7 +197,8 @@ def test_free_b0_variant_is_the_problem_with_b0_free(problems, axis):
     assert var.eso.omega0 == base.eso.omega0
     kinds = [s.kind for s in var.specs]
     assert kinds == ["stability", "tracking", "disturbance_rms"] + (
-        ["reference_effort"] if axis == "az" else [])
+        ["reference_effort"] if axis == "az" else []
+    )
     wind = [s for s in var.specs if s.kind == "disturbance_rms"][0]
     assert wind.bound.value < {"az": 0.36, "el": 0.5}[axis]
 
@@ -224,14 +241,18 @@ def test_free_b0_designs_simulate_better_than_the_hand_design(problems, axis):
     names = [f"gbt_{axis}_b0_synth", f"gbt_{axis}_thesis", f"gbt_{axis}_legacy_pid"]
     designs = [load_design(D / f"{n}.json") for n in names]
     res = GbtSimulations(elevations=(5.0, 90.0)).run(
-        load_problem(problems / f"gbt_{axis}.toml"), designs, names, names[-1])
+        load_problem(problems / f"gbt_{axis}.toml"), designs, names, names[-1]
+    )
     ours, hand, legacy = names
     rows = res.to_json()["simulations"]
     assert {r["case"] for r in rows} == {f"{axis} 5 deg", f"{axis} 90 deg"}
     for r in rows:
         v = r["values"]
-        if r["scenario"] == "step" and r["metric"] in ("overshoot_pct", "settling_time_s",
-                                                       "peak_u"):
+        if r["scenario"] == "step" and r["metric"] in (
+            "overshoot_pct",
+            "settling_time_s",
+            "peak_u",
+        ):
             assert v[ours] <= v[hand], (r["case"], r["metric"], v)
         if r["scenario"] == "wind" and r["metric"] == "rms_encoder_error":
             assert v[ours] / v[legacy] <= min(0.5, v[hand] / v[legacy]), (r["case"], v)

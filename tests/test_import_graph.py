@@ -45,7 +45,8 @@ def module_name(path: Path) -> str:
 
 def _is_type_checking(test: ast.expr) -> bool:
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def _imports(tree: ast.AST):
@@ -76,20 +77,26 @@ def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
             else:
                 if node.level:
                     base = mod.split(".") if is_pkg else mod.split(".")[:-1]
-                    base = base[:len(base) - (node.level - 1)]
+                    base = base[: len(base) - (node.level - 1)]
                     prefix = ".".join(base + ([node.module] if node.module else []))
                 else:
                     prefix = node.module or ""
                 # ``from pkg import sub`` imports the submodule ``pkg.sub`` if there is one
-                targets = [f"{prefix}.{a.name}" if f"{prefix}.{a.name}" in modules else prefix
-                           for a in node.names]
+                targets = [
+                    f"{prefix}.{a.name}" if f"{prefix}.{a.name}" in modules else prefix
+                    for a in node.names
+                ]
             for t in targets:
                 _add_edge(graph, modules, mod, t)
         # dynamic imports by name: a string constant (not a docstring) naming a module
         docs = _docstrings(tree)
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Constant) and isinstance(node.value, str)
-                    and node.value in modules and node.value not in docs):
+            if (
+                isinstance(node, ast.Constant)
+                and isinstance(node.value, str)
+                and node.value in modules
+                and node.value not in docs
+            ):
                 _add_edge(graph, modules, mod, node.value)
     return graph
 
@@ -198,14 +205,22 @@ def test_no_display_backend_is_chosen_on_import():
     for path in sorted(PACKAGE.rglob("*.py")):
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                    and node.func.attr == "use" and isinstance(node.func.value, ast.Name)
-                    and node.func.value.id == "matplotlib"):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "use"
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "matplotlib"
+            ):
                 bad.append(f"{module_name(path)}:{node.lineno} matplotlib.use")
         for node in tree.body:
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                     else [f"{node.module}.{a.name}" for a in node.names]
-                     if isinstance(node, ast.ImportFrom) else [])
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [f"{node.module}.{a.name}" for a in node.names]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             if any(n.startswith("matplotlib.pyplot") for n in names):
                 bad.append(f"{module_name(path)}:{node.lineno} module-level pyplot import")
     assert not bad, bad
@@ -252,8 +267,9 @@ class LayerRule:
         return any(_in(module, f) for f in self.forbidden)
 
 
-def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
-                    ) -> dict[tuple[str, str], tuple[str, ...]]:
+def layer_crossings(
+    graph: dict[str, set[str]], rule: LayerRule
+) -> dict[tuple[str, str], tuple[str, ...]]:
     """``{(a, b): path}``: the edges ``a → b`` into a forbidden module ``b`` from a module ``a``
     that the layer reaches without passing through a forbidden module; ``path`` is one chain
     of imports from a member of the layer to ``a`` (``(a,)`` when ``a`` is a member)."""
@@ -277,10 +293,14 @@ def layer_crossings(graph: dict[str, set[str]], rule: LayerRule
     return out
 
 
-_CERT_PNG = ("Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
-             "function-level import in check/_result.py")
-_DESIGN_PNG = ("Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
-               "import in design.py, which check imports")
+_CERT_PNG = (
+    "Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
+    "function-level import in check/_result.py"
+)
+_DESIGN_PNG = (
+    "Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
+    "import in design.py, which check imports"
+)
 
 CORE_DEBT: dict[tuple[str, str], str] = {}
 CHECK_DEBT = {
@@ -293,20 +313,36 @@ SYNTH_DEBT = {
 }
 
 LAYER_RULES = (
-    LayerRule("core-never-imports-gbt", lambda m: not _in(m, "qftsynth.gbt"),
-              ("qftsynth.gbt",), CORE_DEBT),
-    LayerRule("check-never-imports-synth-viz-interop", lambda m: _in(m, "qftsynth.check"),
-              ("qftsynth.synth", "qftsynth.viz", "qftsynth.interop"), CHECK_DEBT),
-    LayerRule("synth-never-imports-viz-compare-cli", lambda m: _in(m, "qftsynth.synth"),
-              ("qftsynth.viz", "qftsynth.compare", "qftsynth.cli"), SYNTH_DEBT),
+    LayerRule(
+        "core-never-imports-gbt", lambda m: not _in(m, "qftsynth.gbt"), ("qftsynth.gbt",), CORE_DEBT
+    ),
+    LayerRule(
+        "check-never-imports-synth-viz-interop",
+        lambda m: _in(m, "qftsynth.check"),
+        ("qftsynth.synth", "qftsynth.viz", "qftsynth.interop"),
+        CHECK_DEBT,
+    ),
+    LayerRule(
+        "synth-never-imports-viz-compare-cli",
+        lambda m: _in(m, "qftsynth.synth"),
+        ("qftsynth.viz", "qftsynth.compare", "qftsynth.cli"),
+        SYNTH_DEBT,
+    ),
 )
 
 
 def test_layer_crossings_on_a_toy_graph():
     # L.a imports F directly; L.b reaches F.x through the outside module m; F.x → L.a is not
     # followed (the path entered F already); n → F is not reached from the layer
-    g = {"L.a": {"F"}, "L.b": {"m"}, "m": {"F.x", "o"}, "o": set(), "F": set(),
-         "F.x": {"L.a"}, "n": {"F"}}
+    g = {
+        "L.a": {"F"},
+        "L.b": {"m"},
+        "m": {"F.x", "o"},
+        "o": set(),
+        "F": set(),
+        "F.x": {"L.a"},
+        "n": {"F"},
+    }
     rule = LayerRule("toy", lambda m: _in(m, "L"), ("F",))
     assert layer_crossings(g, rule) == {("L.a", "F"): ("L.a",), ("m", "F.x"): ("L.b", "m")}
 
@@ -336,15 +372,27 @@ def test_applications_plug_in_by_registry():
 @pytest.mark.parametrize("rule", LAYER_RULES, ids=lambda r: r.name)
 def test_layer_rule_has_no_violation_beyond_the_listed_debt(graph, rule):
     found = layer_crossings(graph, rule)
-    new = [f"{a} -> {b} (via {' -> '.join(path)})" for (a, b), path in found.items()
-           if (a, b) not in rule.debt]
+    new = [
+        f"{a} -> {b} (via {' -> '.join(path)})"
+        for (a, b), path in found.items()
+        if (a, b) not in rule.debt
+    ]
     assert not new, f"{rule.name}: " + "; ".join(new)
 
 
-@pytest.mark.parametrize("rule, edge", [
-    pytest.param(rule, edge, id=f"{rule.name}:{edge[0]}>{edge[1]}",
-                 marks=pytest.mark.xfail(strict=True, reason=reason))
-    for rule in LAYER_RULES for edge, reason in rule.debt.items()])
+@pytest.mark.parametrize(
+    "rule, edge",
+    [
+        pytest.param(
+            rule,
+            edge,
+            id=f"{rule.name}:{edge[0]}>{edge[1]}",
+            marks=pytest.mark.xfail(strict=True, reason=reason),
+        )
+        for rule in LAYER_RULES
+        for edge, reason in rule.debt.items()
+    ],
+)
 def test_listed_layer_debt(graph, rule, edge):
     """One case per listed violation: xfail while it stands, a failure (XPASS, strict) once it
     is mended — then delete its line from the rule's debt."""
@@ -355,13 +403,17 @@ if __name__ == "__main__":  # pragma: no cover - a report for humans
     g = import_graph()
     comps = strongly_connected(g)
     cyc = elementary_cycles(g)
-    print(f"{len(g)} modules, {sum(map(len, g.values()))} edges, "
-          f"{len(comps)} cyclic components, {len(cyc)} elementary cycles")
+    print(
+        f"{len(g)} modules, {sum(map(len, g.values()))} edges, "
+        f"{len(comps)} cyclic components, {len(cyc)} elementary cycles"
+    )
     for c in comps:
         print("  component:", " ".join(sorted(c)))
     for c in cyc:
         print("  cycle:", " -> ".join(c + (c[0],)))
     for rule in LAYER_RULES:
         for (a, b), path in layer_crossings(g, rule).items():
-            print(f"  {rule.name}: {a} -> {b}  (via {' -> '.join(path)})"
-                  + ("  [listed]" if (a, b) in rule.debt else ""))
+            print(
+                f"  {rule.name}: {a} -> {b}  (via {' -> '.join(path)})"
+                + ("  [listed]" if (a, b) in rule.debt else "")
+            )

@@ -99,8 +99,9 @@ def _certificate(name: str, design: str, cascade: bool):
     the same certificate at every call).  Computed once per test process: the collection test
     and the recorded-verdict test below check the same published designs."""
     if cascade:
-        return check_cascade(load_cascade(LITERATURE / f"{name}.toml"),
-                             load_cascade_design(LITERATURE / design))
+        return check_cascade(
+            load_cascade(LITERATURE / f"{name}.toml"), load_cascade_design(LITERATURE / design)
+        )
     return check_design(load_problem(LITERATURE / f"{name}.toml"), load_design(LITERATURE / design))
 
 
@@ -145,8 +146,9 @@ def test_published_cascade_lands_on_the_collection_evaluation(name):
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("battery_bench",
-                                                  ROOT / "benchmarks" / "battery.py")
+    spec = importlib.util.spec_from_file_location(
+        "battery_bench", ROOT / "benchmarks" / "battery.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -168,8 +170,9 @@ def test_battery_record_covers_every_problem_and_published_design():
     bench = _bench()
     assert record["format"] == bench.RECORD_FORMAT
     rows = {r["problem"]: r for r in record["rows"]}
-    assert set(rows) == {p.stem for p in LITERATURE.glob("*.toml")}, \
+    assert set(rows) == {p.stem for p in LITERATURE.glob("*.toml")}, (
         "the battery table is not over today's problems/literature: re-run the battery"
+    )
     for name, r in rows.items():
         files = [str(p.relative_to(LITERATURE)) for p in bench.published_designs(name)]
         assert [d["design"] for d in r["published"]] == files, name
@@ -196,11 +199,12 @@ def test_published_design_verdict_is_the_recorded_one(name, design):
     rec = next(d for d in row["published"] if d["design"] == design)
     cert = _certificate(name, design, row["cascade"])
     if row["cascade"]:
-        results = [(f"{loop}: {s.name}", s) for loop, c in (("inner", cert.inner),
-                                                            ("outer", cert.outer))
-                   for s in c.specs]
-        status, stable = cert.status, cert.system.stable and cert.inner.stable and \
-            cert.outer.stable
+        results = [
+            (f"{loop}: {s.name}", s)
+            for loop, c in (("inner", cert.inner), ("outer", cert.outer))
+            for s in c.specs
+        ]
+        status, stable = cert.status, cert.system.stable and cert.inner.stable and cert.outer.stable
     else:
         results = [(s.name, s) for s in cert.specs]
         status, stable = cert.status, cert.stable
@@ -208,8 +212,7 @@ def test_published_design_verdict_is_the_recorded_one(name, design):
     assert stable == rec["stable"]
     assert [n for n, _ in results] == [s["name"] for s in rec["specs"]]
     # the verdict recorded in the table: which specs fail, and by how much
-    assert [n for n, s in results if not s.met] == [s["name"] for s in rec["specs"]
-                                                   if not s["met"]]
+    assert [n for n, s in results if not s.met] == [s["name"] for s in rec["specs"] if not s["met"]]
     for (n, s), r in zip(results, rec["specs"], strict=True):
         # an unbounded excess is recorded as the checker's JSON writes it, "inf"
         assert s.worst_excess_db == pytest.approx(float(r["worst_excess_db"]), abs=AGREE_DB), n

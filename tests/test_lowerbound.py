@@ -16,13 +16,19 @@ def _gain_problem(**solver) -> dict:
 
     |T| <= 1 for every positive g, and |S| is largest at k = 1, ω = 0.1, so the least
     feasible gain solves (1 + g)² + 0.01 = 25·1.01: g* = 4.0240 (12.093 dB)."""
-    return {"format": "qftsynth-problem/1", "name": "one_gain",
-            "plant": {"expr": "k/(s + 1)", "params": {"k": [1, 4]}},
-            "frequencies": {"design": [0.01, 0.1, 1, 10]},
-            "spec": [{"kind": "output_disturbance", "bound": 0.2, "band": [0.01, 0.1]},
-                     {"kind": "stability", "bound": 1.3}],
-            "controller": {"structure": "g", "params": {"g": [1e-3, 1e3]}},
-            "objective": {"kind": "min_hf_gain"}, "solver": {"seed": 0, **solver}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": "one_gain",
+        "plant": {"expr": "k/(s + 1)", "params": {"k": [1, 4]}},
+        "frequencies": {"design": [0.01, 0.1, 1, 10]},
+        "spec": [
+            {"kind": "output_disturbance", "bound": 0.2, "band": [0.01, 0.1]},
+            {"kind": "stability", "bound": 1.3},
+        ],
+        "controller": {"structure": "g", "params": {"g": [1e-3, 1e3]}},
+        "objective": {"kind": "min_hf_gain"},
+        "solver": {"seed": 0, **solver},
+    }
 
 
 G_STAR_DB = 20 * math.log10(math.sqrt(25 * 1.01 - 0.01) - 1)
@@ -33,10 +39,10 @@ def test_one_parameter_bound_between_infeasible_level_and_certified_design():
     res = run_synthesis(problem)
     certified = res.hf_gain_db
     bound = hf_gain_lower_bound(problem, max_boxes=4000)
-    infeasible_db = 20 * math.log10(4.0)          # g = 4 misses |S| <= 0.2 at k = 1, ω = 0.1
+    infeasible_db = 20 * math.log10(4.0)  # g = 4 misses |S| <= 0.2 at k = 1, ω = 0.1
     assert infeasible_db < G_STAR_DB <= certified + 1e-9
     assert infeasible_db < bound.value_db <= certified
-    assert bound.value_db <= G_STAR_DB + 1e-6       # sound: never above the true optimum
+    assert bound.value_db <= G_STAR_DB + 1e-6  # sound: never above the true optimum
     assert not bound.excludes_structure
 
 
@@ -49,14 +55,21 @@ def test_synthesis_reports_the_bound_and_stops_on_it():
 
 
 def _lead_problem() -> dict:
-    return {"format": "qftsynth-problem/1", "name": "lead_bound",
-            "plant": {"expr": "k/(s*(s/a + 1))", "params": {"k": [2, 6], "a": [3, 8]}},
-            "frequencies": {"design": [0.1, 1, 3, 10, 100]},
-            "spec": [{"kind": "stability", "bound": 1.3},
-                     {"kind": "output_disturbance", "bound": "s/(s + 1)", "band": [0, 1]}],
-            "controller": {"structure": "g*(s/z + 1)/(s/p + 1)",
-                           "params": {"g": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-2, 1e3]}},
-            "objective": {"kind": "min_hf_gain"}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": "lead_bound",
+        "plant": {"expr": "k/(s*(s/a + 1))", "params": {"k": [2, 6], "a": [3, 8]}},
+        "frequencies": {"design": [0.1, 1, 3, 10, 100]},
+        "spec": [
+            {"kind": "stability", "bound": 1.3},
+            {"kind": "output_disturbance", "bound": "s/(s + 1)", "band": [0, 1]},
+        ],
+        "controller": {
+            "structure": "g*(s/z + 1)/(s/p + 1)",
+            "params": {"g": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-2, 1e3]},
+        },
+        "objective": {"kind": "min_hf_gain"},
+    }
 
 
 def test_no_controller_below_the_bound_meets_the_specs():
@@ -134,7 +147,8 @@ def test_a_structure_the_bound_excludes_ends_the_search_after_the_first_wave():
 
 def test_an_unbounded_hf_gain_is_said_in_words_and_written_as_null():
     # the open boxes reach a zero HF gain: no bound, and nothing like "below -inf dB"
-    bound = LowerBound(value_db=-math.inf, boxes=12, excluded=3, open_boxes=9, closed=False,
-                       frequencies=4, rows=8)
+    bound = LowerBound(
+        value_db=-math.inf, boxes=12, excluded=3, open_boxes=9, closed=False, frequencies=4, rows=8
+    )
     assert "inf" not in bound.statement() and "not excluded" in bound.statement()
     assert bound.to_json()["value_db"] is None

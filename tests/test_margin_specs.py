@@ -31,20 +31,33 @@ LITERATURE = Path(__file__).resolve().parents[1] / "problems" / "literature"
 
 def _problem(plant: str | list[str], specs: list[dict], **extra) -> object:
     src = {"models": plant} if isinstance(plant, list) else {"expr": plant}
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "margins",
-        "plant": src, "frequencies": {"design": [0.01, 0.1, 1, 10],
-                                      "check": {"min": 1e-4, "max": 1e3, "points": 3000}},
-        "spec": specs, **extra})
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "margins",
+            "plant": src,
+            "frequencies": {
+                "design": [0.01, 0.1, 1, 10],
+                "check": {"min": 1e-4, "max": 1e3, "points": 3000},
+            },
+            "spec": specs,
+            **extra,
+        }
+    )
 
 
 def _design(num, den) -> Design:
-    return Design(problem="margins", controller=RationalFunction.from_arrays(
-        np.asarray(num, float), np.asarray(den, float)))
+    return Design(
+        problem="margins",
+        controller=RationalFunction.from_arrays(np.asarray(num, float), np.asarray(den, float)),
+    )
 
 
-MARGINS = [{"kind": "gain_margin", "value": 1.01}, {"kind": "phase_margin", "value": 1},
-           {"kind": "crossover", "min": 1e-3}]
+MARGINS = [
+    {"kind": "gain_margin", "value": 1.01},
+    {"kind": "phase_margin", "value": 1},
+    {"kind": "crossover", "min": 1e-3},
+]
 
 
 def _measured(cert) -> tuple[float, float, float]:
@@ -141,7 +154,7 @@ def test_a_touch_of_unit_gain_between_grid_points_is_found():
 
     def evaluate(x):
         lx = np.log(np.asarray(x, float))
-        f = -0.03 + 0.06 * np.exp(-((lx - math.log(1.02)) / 0.02) ** 2)
+        f = -0.03 + 0.06 * np.exp(-(((lx - math.log(1.02)) / 0.02) ** 2))
         return (np.exp(f) * np.exp(-2.0j))[None, :]
 
     assert np.all(np.abs(evaluate(w)) < 1)
@@ -164,7 +177,7 @@ def test_a_gain_reduction_margin_counts():
     assert cert.stable
     gm, pm, _, _, _, _ = control.stability_margins(control.tf(k * num, den))
     assert cert.specs[0].value == pytest.approx(abs(20 * math.log10(gm)), abs=1e-6)
-    assert gm < 1            # python-control's closest crossing is a gain reduction
+    assert gm < 1  # python-control's closest crossing is a gain reduction
     assert "gain-reduction" in cert.specs[0].note
 
 
@@ -186,8 +199,9 @@ def test_a_crossover_bound_beyond_what_can_be_checked_is_not_verified():
     # a discrete controller (Ts = 0.1 s) is checked up to 0.8·pi/Ts = 25.1 rad/s: a bound of
     # 100 rad/s cannot be verified, and is not counted as met
     specs = [{"kind": "crossover", "max": 100.0}, {"kind": "crossover", "max": 5.0}]
-    design = Design(problem="margins", controller=RationalFunction.from_arrays(
-        [0.1], [1.0, -1.0], dt=0.1))        # 0.1/(z - 1), about 1/s
+    design = Design(
+        problem="margins", controller=RationalFunction.from_arrays([0.1], [1.0, -1.0], dt=0.1)
+    )  # 0.1/(z - 1), about 1/s
     cert = check_design(_problem("1/(s + 1)", specs), design)
     far, near = cert.specs
     assert not far.met and "not verified" in far.note and math.isnan(far.worst_excess_db)
@@ -225,9 +239,16 @@ def test_certificate_json_carries_signed_excess_in_the_spec_unit(tmp_path, capsy
 # -- the synthesis rows -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind, value", [("gain_margin", 2.0), ("gain_margin", 3.0),
-                                         ("gain_margin", 1.03), ("phase_margin", 60.0),
-                                         ("phase_margin", 2.0)])
+@pytest.mark.parametrize(
+    "kind, value",
+    [
+        ("gain_margin", 2.0),
+        ("gain_margin", 3.0),
+        ("gain_margin", 1.03),
+        ("phase_margin", 60.0),
+        ("phase_margin", 2.0),
+    ],
+)
 def test_margin_disks_cover_the_segment_or_arc_up_to_its_end_points(kind, value):
     spec = Spec(kind=kind, value=value)
     c, r = margin_disks(spec)
@@ -240,10 +261,10 @@ def test_margin_disks_cover_the_segment_or_arc_up_to_its_end_points(kind, value)
         ends = np.exp(1j * np.array([math.pi - phi, math.pi + phi]))
         pts = np.exp(1j * (math.pi - phi + np.linspace(0, 2 * phi, 20001)[1:-1]))
     dist = np.abs(pts[:, None] - c[None, :]) - r[None, :]
-    assert np.all(dist.min(axis=1) < 0)          # every inner point inside an open disk
+    assert np.all(dist.min(axis=1) < 0)  # every inner point inside an open disk
     end = np.abs(ends[:, None] - c[None, :]) - r[None, :]
-    assert np.all(end.min(axis=1) >= -1e-12)     # the end points are allowed
-    assert np.all(np.abs(end.min(axis=1)) < 1e-12)   # ... and on a disk's boundary
+    assert np.all(end.min(axis=1) >= -1e-12)  # the end points are allowed
+    assert np.all(np.abs(end.min(axis=1)) < 1e-12)  # ... and on a disk's boundary
 
 
 def _rows_ok(spec, L, omega) -> bool:
@@ -261,12 +282,18 @@ def test_margin_rows_are_sufficient_and_close_to_the_exact_margin():
     for k in ks:
         L = k * np.exp(-1j * omega) / (1j * omega)
         ok_rows.append(all(_rows_ok(s, L, omega) for s in specs))
-        c = loop_crossings(lambda w, k=k: (k * np.exp(-1j * w) / (1j * w))[None, :], omega,
-                           L[None, :], phase_floor=1 / 8)[0]
-        ok_exact.append(c.gain_margin_db()[0] >= 20 * math.log10(2) - 1e-9
-                        and c.phase_margin_deg()[0] >= 45 - 1e-9)
+        c = loop_crossings(
+            lambda w, k=k: (k * np.exp(-1j * w) / (1j * w))[None, :],
+            omega,
+            L[None, :],
+            phase_floor=1 / 8,
+        )[0]
+        ok_exact.append(
+            c.gain_margin_db()[0] >= 20 * math.log10(2) - 1e-9
+            and c.phase_margin_deg()[0] >= 45 - 1e-9
+        )
     ok_rows, ok_exact = np.array(ok_rows), np.array(ok_exact)
-    assert np.all(ok_exact[ok_rows])                   # rows met => margins met
+    assert np.all(ok_exact[ok_rows])  # rows met => margins met
     assert ks[ok_exact].max() == pytest.approx(math.pi / 4, abs=0.006)
     # not needlessly conservative: within 3 % of the largest exact gain (0.9° of phase margin,
     # 0.2 dB of gain margin on this loop)
@@ -275,16 +302,18 @@ def test_margin_rows_are_sufficient_and_close_to_the_exact_margin():
 
 def test_crossover_rows_are_the_crossover_bound():
     omega = np.logspace(-3, 2, 2001)
-    spec = Spec(kind="crossover", crossover=Spec.from_mapping(
-        {"kind": "crossover", "min": 0.3, "max": 3.0}).crossover)
+    spec = Spec(
+        kind="crossover",
+        crossover=Spec.from_mapping({"kind": "crossover", "min": 0.3, "max": 3.0}).crossover,
+    )
     for k, expected in ((0.29, False), (0.31, True), (2.9, True), (3.1, False)):
-        L = k / (1j * omega)              # crossover exactly at k
+        L = k / (1j * omega)  # crossover exactly at k
         assert _rows_ok(spec, L, omega) is expected, k
 
 
 # -- malformed forms ----------------------------------------------------------------------------
 
-GOOD = textwrap.dedent('''
+GOOD = textwrap.dedent("""
     format = "qftsynth-problem/1"
     name = "m1"
     [plant]
@@ -303,11 +332,15 @@ GOOD = textwrap.dedent('''
     [controller]
     structure = "kp + ki/s"
     params = { kp = [0.01, 10], ki = [0.001, 10] }
-''')
-MODELS = GOOD.replace('expr = "exp(-s)/(s + 1)^3"',
-                      'models = ["exp(-s)/(s + 1)^3", "exp(-2*s)/(s + 1)^3"]')
-DESIGN = {"format": "qftsynth-design/1", "problem": "m1",
-          "controller": {"num": [0.2, 0.1], "den": [1, 0]}}
+""")
+MODELS = GOOD.replace(
+    'expr = "exp(-s)/(s + 1)^3"', 'models = ["exp(-s)/(s + 1)^3", "exp(-2*s)/(s + 1)^3"]'
+)
+DESIGN = {
+    "format": "qftsynth-design/1",
+    "problem": "m1",
+    "controller": {"num": [0.2, 0.1], "den": [1, 0]},
+}
 
 
 def _variant(old: str, new: str, base: str = GOOD) -> str:
@@ -318,40 +351,62 @@ def _variant(old: str, new: str, base: str = GOOD) -> str:
 MALFORMED = [
     ("negative gain margin", _variant("value = 2", "value = -2"), "spec[0].value"),
     ("gain margin of one", _variant("value = 2", "value = 1"), "spec[0].value"),
-    ("negative gain margin in dB", _variant("value = 2", 'value = -6\nunit = "db"'),
-     "spec[0].value"),
+    (
+        "negative gain margin in dB",
+        _variant("value = 2", 'value = -6\nunit = "db"'),
+        "spec[0].value",
+    ),
     ("gain margin unit", _variant("value = 2", 'value = 2\nunit = "percent"'), "spec[0].unit"),
     ("gain margin not a number", _variant("value = 2", 'value = "two"'), "spec[0].value"),
     ("gain margin missing value", _variant("value = 2\n", ""), "spec[0].value"),
     ("negative phase margin", _variant("value = 45", "value = -45"), "spec[1].value"),
     ("phase margin above 180", _variant("value = 45", "value = 200"), "spec[1].value"),
-    ("phase margin with a unit", _variant("value = 45", 'value = 45\nunit = "db"'),
-     "spec[1].unit"),
-    ("margin with a band", _variant("value = 45", "value = 45\nband = [0, 10]"),
-     "spec[1].band"),
+    ("phase margin with a unit", _variant("value = 45", 'value = 45\nunit = "db"'), "spec[1].unit"),
+    ("margin with a band", _variant("value = 45", "value = 45\nband = [0, 10]"), "spec[1].band"),
     ("margin with a bound", _variant("value = 2", "value = 2\nbound = 1.2"), "spec[0].bound"),
-    ("crossover min above max", _variant("min = 0.05", "min = 0.5\nmax = 0.1"),
-     "spec[2].min"),
+    ("crossover min above max", _variant("min = 0.05", "min = 0.5\nmax = 0.1"), "spec[2].min"),
     ("crossover negative", _variant("min = 0.05", "min = -0.05"), "spec[2].min"),
     ("crossover without bounds", _variant("min = 0.05\n", ""), "spec[2].min"),
-    ("crossover with value", _variant("min = 0.05", "min = 0.05\nvalue = 3"),
-     "spec[2].value"),
-    ("crossover list on a single plant", _variant("min = 0.05", "min = [0.05, 0.1]"),
-     "spec[2].min"),
-    ("crossover list of the wrong length",
-     _variant("min = 0.05", "min = [0.05, 0.1, 0.2]", MODELS), "spec[2].min"),
-    ("crossover max list of the wrong length",
-     _variant("min = 0.05", "max = [5, 6, 7]", MODELS), "spec[2].max"),
-    ("crossover list element", _variant("min = 0.05", 'min = [0.05, "x"]', MODELS),
-     "spec[2].min[1]"),
-    ("crossover per-model min above max",
-     _variant("min = 0.05", "min = [0.05, 0.5]\nmax = [1, 0.4]", MODELS), "spec[2].min"),
+    ("crossover with value", _variant("min = 0.05", "min = 0.05\nvalue = 3"), "spec[2].value"),
+    (
+        "crossover list on a single plant",
+        _variant("min = 0.05", "min = [0.05, 0.1]"),
+        "spec[2].min",
+    ),
+    (
+        "crossover list of the wrong length",
+        _variant("min = 0.05", "min = [0.05, 0.1, 0.2]", MODELS),
+        "spec[2].min",
+    ),
+    (
+        "crossover max list of the wrong length",
+        _variant("min = 0.05", "max = [5, 6, 7]", MODELS),
+        "spec[2].max",
+    ),
+    (
+        "crossover list element",
+        _variant("min = 0.05", 'min = [0.05, "x"]', MODELS),
+        "spec[2].min[1]",
+    ),
+    (
+        "crossover per-model min above max",
+        _variant("min = 0.05", "min = [0.05, 0.5]\nmax = [1, 0.4]", MODELS),
+        "spec[2].min",
+    ),
     ("unknown margin key", _variant("value = 45", "value = 45\nvalu = 3"), "spec[1].valu"),
-    ("margin with disk uncertainty",
-     _variant('expr = "exp(-s)/(s + 1)^3"', 'expr = "exp(-s)/(s + 1)^3"\n'
-              'uncertainty = { kind = "multiplicative", weight = "0.1" }'), "spec[0].kind"),
-    ("margin with a sampled-data controller",
-     _variant('params = { kp', 'dt = 0.1\nparams = { kp'), "spec[0].kind"),
+    (
+        "margin with disk uncertainty",
+        _variant(
+            'expr = "exp(-s)/(s + 1)^3"',
+            'expr = "exp(-s)/(s + 1)^3"\nuncertainty = { kind = "multiplicative", weight = "0.1" }',
+        ),
+        "spec[0].kind",
+    ),
+    (
+        "margin with a sampled-data controller",
+        _variant("params = { kp", "dt = 0.1\nparams = { kp"),
+        "spec[0].kind",
+    ),
     ("margin with an ESO", GOOD + "\n[eso]\norder = 1\nb0 = 1\nomega0 = 4\n", "spec[0].kind"),
 ]
 
@@ -394,20 +449,35 @@ def _check_published(name: str, design: str):
 # name, design, (GM excess dB, PM excess degrees, crossover excess dB) as the collection's
 # "independent evaluation" states them (worst over the models), and its verdict
 PUBLISHED = [
-    ("rct-gphc-third-order-delay-pid", "rct-gphc-third-order-delay-pid_published",
-     (-0.57, -0.22, -0.05), True),
-    ("rct-gphc-integrating-delay-pid", "rct-gphc-integrating-delay-pid_published",
-     (-0.20, -0.81, -0.84), True),
-    ("rct-gphc-integrating-delay-pid", "rct-gphc-integrating-delay-pid_published_kb",
-     (-0.15, 5.79, 0.49), False),
+    (
+        "rct-gphc-third-order-delay-pid",
+        "rct-gphc-third-order-delay-pid_published",
+        (-0.57, -0.22, -0.05),
+        True,
+    ),
+    (
+        "rct-gphc-integrating-delay-pid",
+        "rct-gphc-integrating-delay-pid_published",
+        (-0.20, -0.81, -0.84),
+        True,
+    ),
+    (
+        "rct-gphc-integrating-delay-pid",
+        "rct-gphc-integrating-delay-pid_published_kb",
+        (-0.15, 5.79, 0.49),
+        False,
+    ),
     # K_e against the script's bounds 0.19 / 0.007 / 0.071: G1's GM, G1's PM, G3's crossover
-    ("rct-gphc-three-delay-models-pid", "rct-gphc-three-delay-models-pid_published",
-     (-0.06, -5.69, -0.12), True),
+    (
+        "rct-gphc-three-delay-models-pid",
+        "rct-gphc-three-delay-models-pid_published",
+        (-0.06, -5.69, -0.12),
+        True,
+    ),
 ]
 
 
-@pytest.mark.parametrize("name, design, figures, verdict", PUBLISHED,
-                         ids=[p[1] for p in PUBLISHED])
+@pytest.mark.parametrize("name, design, figures, verdict", PUBLISHED, ids=[p[1] for p in PUBLISHED])
 def test_published_design_lands_on_the_collection_evaluation(name, design, figures, verdict):
     cert = _check_published(name, design)
     gm, pm, wc = cert.specs
@@ -434,12 +504,15 @@ def test_three_models_per_model_figures(model):
     data = copy.deepcopy(data)
     data["plant"] = {"models": [data["plant"]["models"][model]]}
     name = "rct-gphc-three-delay-models-pid_published"
-    for design, bounds, key in ((f"{name}_km", MANUAL_BOUNDS, "km"),
-                                (name, SCRIPT_BOUNDS, "ke"),
-                                (name, MANUAL_BOUNDS, "ke_manual")):
+    for design, bounds, key in (
+        (f"{name}_km", MANUAL_BOUNDS, "km"),
+        (name, SCRIPT_BOUNDS, "ke"),
+        (name, MANUAL_BOUNDS, "ke_manual"),
+    ):
         data["spec"][2] = {"kind": "crossover", "min": bounds[model]}
-        cert = check_design(problem_from_dict(data),
-                            load_design(LITERATURE / "designs" / f"{design}.json"))
+        cert = check_design(
+            problem_from_dict(data), load_design(LITERATURE / "designs" / f"{design}.json")
+        )
         assert cert.stable
         gm, pm, wc = cert.specs
         if key == "ke_manual":
@@ -455,14 +528,19 @@ def test_three_models_per_model_figures(model):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["rct-gphc-third-order-delay-pid",
-                                  "rct-gphc-integrating-delay-pid",
-                                  "rct-gphc-three-delay-models-pid"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "rct-gphc-third-order-delay-pid",
+        "rct-gphc-integrating-delay-pid",
+        "rct-gphc-three-delay-models-pid",
+    ],
+)
 def test_published_problem_is_synthesised_and_certified(name):
     from qftsynth.synth.driver import run_synthesis
 
     problem = load_problem(LITERATURE / f"{name}.toml")
-    result = run_synthesis(problem, time_limit=120)     # raises NotFoundError otherwise
+    result = run_synthesis(problem, time_limit=120)  # raises NotFoundError otherwise
     assert result.design.status == "feasible"
     cert = result.certificate
     assert cert.passed and cert.stable
@@ -478,8 +556,9 @@ def test_published_problem_is_synthesised_and_certified(name):
     assert ours >= theirs * 10 ** (-0.05 / 20)
 
 
-@pytest.mark.parametrize("raw", [{"kind": "gain_margn", "value": 2},
-                                 {"kind": "steady_state_eror", "input": "ramp"}])
+@pytest.mark.parametrize(
+    "raw", [{"kind": "gain_margn", "value": 2}, {"kind": "steady_state_eror", "input": "ramp"}]
+)
 def test_a_misspelt_kind_is_reported_against_kind_with_every_kind_listed(raw):
     # its own keys (value, input) are unknown to the frequency-domain kinds: the kind must be
     # what the error names, with the time-domain kinds among those offered

@@ -36,12 +36,14 @@ EX15_DESIGN = "problems/literature/mimo/designs/tbx-ex15-mimo-2x2_published.json
 
 # The collection's independent evaluation (/work/shared/literature/tbx-ex15-mimo-2x2.md,
 # "Independent evaluation"), per spec element: worst excess in dB.
-EX15_COLLECTION = {("|s_ii| <= 1.8 (channel margins)", "s11"): -1.04,
-                   ("|s_ii| <= 1.8 (channel margins)", "s22"): -0.05,
-                   ("|s_ii| <= 0.01 w", "s11"): -4.11,
-                   ("|s_ii| <= 0.01 w", "s22"): -1.24,
-                   ("|s_ij| <= 0.005 w (coupling)", "s12"): -0.58,
-                   ("|s_ij| <= 0.005 w (coupling)", "s21"): -10.78}
+EX15_COLLECTION = {
+    ("|s_ii| <= 1.8 (channel margins)", "s11"): -1.04,
+    ("|s_ii| <= 1.8 (channel margins)", "s22"): -0.05,
+    ("|s_ii| <= 0.01 w", "s11"): -4.11,
+    ("|s_ii| <= 0.01 w", "s22"): -1.24,
+    ("|s_ij| <= 0.005 w (coupling)", "s12"): -0.58,
+    ("|s_ij| <= 0.005 w (coupling)", "s21"): -10.78,
+}
 EX15_WORST_REAL_PART = -0.99  # "all 205 stable (largest real part -0.99)"
 
 
@@ -77,15 +79,26 @@ def _random_case(seed: int, n: int):
         k = rng.uniform(0.2, 3.0) * (1 if rng.random() < 0.8 else -1)
         chans.append(control.tf([k / z, k], [1 / p, 1.0]))
     matrix = [[_text(plant[i, j]) for j in range(n)] for i in range(n)]
-    problem = mimo_from_dict({
-        "format": "qftsynth-mimo/1", "name": f"random-{seed}",
-        "plant": {"models": [matrix]},
-        "check": {"min": 0.01, "max": 100.0, "points": 50},
-        "spec": [{"map": m, "elements": "all", "bound": 1.0} for m in ("S", "T", "SP", "CS")]})
-    design = mimo_design_from_dict({
-        "format": "qftsynth-mimo-design/1",
-        "controller": {"diagonal": [{"num": list(map(float, c.num[0][0])),
-                                     "den": list(map(float, c.den[0][0]))} for c in chans]}})
+    problem = mimo_from_dict(
+        {
+            "format": "qftsynth-mimo/1",
+            "name": f"random-{seed}",
+            "plant": {"models": [matrix]},
+            "check": {"min": 0.01, "max": 100.0, "points": 50},
+            "spec": [{"map": m, "elements": "all", "bound": 1.0} for m in ("S", "T", "SP", "CS")],
+        }
+    )
+    design = mimo_design_from_dict(
+        {
+            "format": "qftsynth-mimo-design/1",
+            "controller": {
+                "diagonal": [
+                    {"num": list(map(float, c.num[0][0])), "den": list(map(float, c.den[0][0]))}
+                    for c in chans
+                ]
+            },
+        }
+    )
     return plant, chans, problem, design
 
 
@@ -106,8 +119,12 @@ def test_checker_agrees_with_python_control_mimo(seed, n):
     ctrl = control.append(*[control.ss(c) for c in chans])
     loop = plant * ctrl
     eye = control.ss([], [], [], np.eye(n))
-    reference = {"S": control.feedback(eye, loop), "T": control.feedback(loop, eye),
-                 "SP": control.feedback(plant, ctrl), "CS": control.feedback(ctrl, plant)}
+    reference = {
+        "S": control.feedback(eye, loop),
+        "T": control.feedback(loop, eye),
+        "SP": control.feedback(plant, ctrl),
+        "CS": control.feedback(ctrl, plant),
+    }
     omega = np.geomspace(0.01, 100, 37)
     labels, envs = plant_sample(problem)
     P = plant_response(problem, envs, omega)
@@ -126,8 +143,9 @@ def test_checker_agrees_with_python_control_mimo(seed, n):
     assert _matched(poles, ref_poles) < 1e-6
     cert = check_mimo(problem, design)
     assert cert.stability.stable == bool(np.all(ref_poles.real < 0))
-    assert math.isclose(cert.stability.worst_real_part, float(ref_poles.real.max()),
-                        rel_tol=1e-6, abs_tol=1e-8)
+    assert math.isclose(
+        cert.stability.worst_real_part, float(ref_poles.real.max()), rel_tol=1e-6, abs_tol=1e-8
+    )
     # and the worst excess of each element is the element's peak on the checked grid
     for r in cert.specs:
         i, j = r.element
@@ -169,8 +187,9 @@ def test_tbx_ex15_published_verdict_and_worst_excess(ex15_cert):
 
 
 def test_tbx_ex15_cli(capsys, root):
-    code = main(["mimo", "check", str(root / EX15), str(root / EX15_DESIGN), "--json",
-                 "--plants", "20"])
+    code = main(
+        ["mimo", "check", str(root / EX15), str(root / EX15_DESIGN), "--json", "--plants", "20"]
+    )
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert out["status"] == "pass" and out["stable"]
@@ -215,9 +234,11 @@ elements = [[1, 2], [2, 1]]
 bound = "0.5*s/(s + 1)"
 band = [0, 10]
 """
-SMALL_DESIGN = {"format": "qftsynth-mimo-design/1", "problem": "small",
-                "controller": {"diagonal": [{"expr": "5*(s + 1)/s"}, {"num": [5, 20],
-                                                                     "den": [1, 0]}]}}
+SMALL_DESIGN = {
+    "format": "qftsynth-mimo-design/1",
+    "problem": "small",
+    "controller": {"diagonal": [{"expr": "5*(s + 1)/s"}, {"num": [5, 20], "den": [1, 0]}]},
+}
 
 
 def test_small_problem_passes(tmp_path, capsys):
@@ -228,43 +249,64 @@ def test_small_problem_passes(tmp_path, capsys):
 
 
 def _toml_value(v) -> str:
-    return json.dumps(v) if not isinstance(v, dict) else \
-        "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return (
+        json.dumps(v)
+        if not isinstance(v, dict)
+        else "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    )
 
 
-@pytest.mark.parametrize("edit,key", [
-    (lambda t: t.replace('name = "small"', 'name = "small"\ncolour = "red"'), "colour"),
-    (lambda t: t.replace('format = "qftsynth-mimo/1"', 'format = "qftsynth-mimo/9"'),
-     "format"),
-    (lambda t: t.replace('name = "small"', 'name = "Small One"'), "name"),
-    (lambda t: t.replace('"0.1/(s + 3)", ', ""), "plant.matrix[1]"),
-    (lambda t: t.replace('"k/(s + 4)"', '"k/(s + "'), "plant.matrix[1][1]"),
-    (lambda t: t.replace('"k/(s + 4)"', '"q/(s + 4)"'), "plant.matrix[1][1]"),
-    (lambda t: t.replace('"k/(s + 4)"', '"exp(-0.1*s)*k/(s + 4)"'), "plant.matrix[1][1]"),
-    (lambda t: t.replace('"k/(s + 4)"', '"k*s^2/(s + 4)"'), "plant.matrix[1][1]"),
-    (lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [2, 1] }"),
-     "plant.params.k"),
-    (lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [1, 2], m = 3 }"),
-     "plant.params.m"),
-    (lambda t: t.replace("[plant]", "[plant]\nmodels = []"), "plant"),
-    (lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [1, 2] }\n"
-                         "nominal = { k = 5 }"), "plant.nominal.k"),
-    (lambda t: t.replace("points = 100", "points = 3"), "check.points"),
-    (lambda t: t.replace("random = 5", "random = 5\nspeed = 2"), "check.speed"),
-    (lambda t: t.replace('map = "T"', 'map = "Q"'), "spec[1].map"),
-    (lambda t: t.replace("[[1, 2], [2, 1]]", "[[1, 3]]"), "spec[1].elements[0]"),
-    (lambda t: t.replace('elements = "diagonal"', 'elements = "upper"'), "spec[0].elements"),
-    (lambda t: t.replace("bound = 2", "bound = -2"), "spec[0].bound"),
-    (lambda t: t.replace('bound = "0.5*s/(s + 1)"', 'bound = "0.5*s/(s + w)"'),
-     "spec[1].bound"),
-    (lambda t: t.replace("band = [0, 10]", "band = [10, 1]"), "spec[1].band"),
-    (lambda t: t.replace("bound = 2\n", "bound = 2\nweight = 1\n"), "spec[0].weight"),
-    (lambda t: t.replace('map = "S"\n', ""), "spec[0].map"),
-    (lambda t: t + '\n[controller]\nstructure = ["k1/s"]\nparams = { k1 = [1, 10] }\n',
-     "controller.structure"),
-    (lambda t: t + '\n[controller]\nstructure = ["k1/s", "k3/s"]\nparams = { k1 = [1, 10] }\n',
-     "controller.structure[1]"),
-])
+@pytest.mark.parametrize(
+    "edit,key",
+    [
+        (lambda t: t.replace('name = "small"', 'name = "small"\ncolour = "red"'), "colour"),
+        (lambda t: t.replace('format = "qftsynth-mimo/1"', 'format = "qftsynth-mimo/9"'), "format"),
+        (lambda t: t.replace('name = "small"', 'name = "Small One"'), "name"),
+        (lambda t: t.replace('"0.1/(s + 3)", ', ""), "plant.matrix[1]"),
+        (lambda t: t.replace('"k/(s + 4)"', '"k/(s + "'), "plant.matrix[1][1]"),
+        (lambda t: t.replace('"k/(s + 4)"', '"q/(s + 4)"'), "plant.matrix[1][1]"),
+        (lambda t: t.replace('"k/(s + 4)"', '"exp(-0.1*s)*k/(s + 4)"'), "plant.matrix[1][1]"),
+        (lambda t: t.replace('"k/(s + 4)"', '"k*s^2/(s + 4)"'), "plant.matrix[1][1]"),
+        (
+            lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [2, 1] }"),
+            "plant.params.k",
+        ),
+        (
+            lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [1, 2], m = 3 }"),
+            "plant.params.m",
+        ),
+        (lambda t: t.replace("[plant]", "[plant]\nmodels = []"), "plant"),
+        (
+            lambda t: t.replace(
+                "params = { k = [1, 2] }", "params = { k = [1, 2] }\nnominal = { k = 5 }"
+            ),
+            "plant.nominal.k",
+        ),
+        (lambda t: t.replace("points = 100", "points = 3"), "check.points"),
+        (lambda t: t.replace("random = 5", "random = 5\nspeed = 2"), "check.speed"),
+        (lambda t: t.replace('map = "T"', 'map = "Q"'), "spec[1].map"),
+        (lambda t: t.replace("[[1, 2], [2, 1]]", "[[1, 3]]"), "spec[1].elements[0]"),
+        (lambda t: t.replace('elements = "diagonal"', 'elements = "upper"'), "spec[0].elements"),
+        (lambda t: t.replace("bound = 2", "bound = -2"), "spec[0].bound"),
+        (
+            lambda t: t.replace('bound = "0.5*s/(s + 1)"', 'bound = "0.5*s/(s + w)"'),
+            "spec[1].bound",
+        ),
+        (lambda t: t.replace("band = [0, 10]", "band = [10, 1]"), "spec[1].band"),
+        (lambda t: t.replace("bound = 2\n", "bound = 2\nweight = 1\n"), "spec[0].weight"),
+        (lambda t: t.replace('map = "S"\n', ""), "spec[0].map"),
+        (
+            lambda t: t + '\n[controller]\nstructure = ["k1/s"]\nparams = { k1 = [1, 10] }\n',
+            "controller.structure",
+        ),
+        (
+            lambda t: (
+                t + '\n[controller]\nstructure = ["k1/s", "k3/s"]\nparams = { k1 = [1, 10] }\n'
+            ),
+            "controller.structure[1]",
+        ),
+    ],
+)
 def test_malformed_problem_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     prob, des = tmp_path / "p.toml", tmp_path / "d.json"
     prob.write_text(edit(SMALL))
@@ -276,20 +318,31 @@ def test_malformed_problem_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     assert f"{prob}: {key}: " in err, err
 
 
-@pytest.mark.parametrize("edit,key", [
-    (lambda d: d.update(format="qftsynth-design/1"), "format"),
-    (lambda d: d.update(extra=1), "extra"),
-    (lambda d: d["controller"].update(matrix=[]), "controller.matrix"),
-    (lambda d: d["controller"]["diagonal"].pop(), "controller.diagonal"),
-    (lambda d: d["controller"]["diagonal"].__setitem__(0, {"expr": "k/s"}),
-     "controller.diagonal[0].expr"),
-    (lambda d: d["controller"]["diagonal"].__setitem__(0, {"expr": "s^2/(s + 1)"}),
-     "controller.diagonal[0]"),
-    (lambda d: d["controller"]["diagonal"].__setitem__(1, {"num": [1, "x"], "den": [1, 0]}),
-     "controller.diagonal[1].num[1]"),
-    (lambda d: d["controller"]["diagonal"].__setitem__(1, {"num": [1]}),
-     "controller.diagonal[1]"),
-])
+@pytest.mark.parametrize(
+    "edit,key",
+    [
+        (lambda d: d.update(format="qftsynth-design/1"), "format"),
+        (lambda d: d.update(extra=1), "extra"),
+        (lambda d: d["controller"].update(matrix=[]), "controller.matrix"),
+        (lambda d: d["controller"]["diagonal"].pop(), "controller.diagonal"),
+        (
+            lambda d: d["controller"]["diagonal"].__setitem__(0, {"expr": "k/s"}),
+            "controller.diagonal[0].expr",
+        ),
+        (
+            lambda d: d["controller"]["diagonal"].__setitem__(0, {"expr": "s^2/(s + 1)"}),
+            "controller.diagonal[0]",
+        ),
+        (
+            lambda d: d["controller"]["diagonal"].__setitem__(1, {"num": [1, "x"], "den": [1, 0]}),
+            "controller.diagonal[1].num[1]",
+        ),
+        (
+            lambda d: d["controller"]["diagonal"].__setitem__(1, {"num": [1]}),
+            "controller.diagonal[1]",
+        ),
+    ],
+)
 def test_malformed_design_exits_2_naming_the_key(tmp_path, capsys, edit, key):
     prob, des = tmp_path / "p.toml", tmp_path / "d.json"
     prob.write_text(SMALL)
@@ -306,11 +359,20 @@ def test_malformed_design_exits_2_naming_the_key(tmp_path, capsys, edit, key):
 
 
 def test_model_list_and_python_errors():
-    raw = {"format": "qftsynth-mimo/1", "name": "models", "check": {"min": 0.1, "max": 10},
-           "plant": {"models": [[["1/(s + 1)", "0"], ["0", "1/(s + 2)"]],
-                                [["2/(s + 1)", "0"], ["0", "2/(s + 2)"]]],
-                     "names": ["low", "high"], "nominal": 1},
-           "spec": [{"map": "S", "elements": "all", "bound": 3}]}
+    raw = {
+        "format": "qftsynth-mimo/1",
+        "name": "models",
+        "check": {"min": 0.1, "max": 10},
+        "plant": {
+            "models": [
+                [["1/(s + 1)", "0"], ["0", "1/(s + 2)"]],
+                [["2/(s + 1)", "0"], ["0", "2/(s + 2)"]],
+            ],
+            "names": ["low", "high"],
+            "nominal": 1,
+        },
+        "spec": [{"map": "S", "elements": "all", "bound": 3}],
+    }
     problem = mimo_from_dict(raw)
     labels, _ = plant_sample(problem)
     assert labels == ["high", "low"]
@@ -381,8 +443,7 @@ def test_sequential_synthesis_is_certified_on_the_mimo_loop(tmp_path, capsys):
     assert all(s["worst_excess_db"] <= 0 for s in res["specs"])
 
 
-def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path,
-                                                                        monkeypatch):
+def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path, monkeypatch):
     import dataclasses
 
     from qftsynth.errors import NotFoundError
@@ -401,16 +462,20 @@ def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path
     prob = tmp_path / "p.toml"
     prob.write_text(SEQ)
     with pytest.raises(NotFoundError, match="MIMO check failed") as err:
-        sequential.synthesize_sequential(load_mimo(prob), time_limit=120, order=(0, 1),
-                                         polish=False)
+        sequential.synthesize_sequential(
+            load_mimo(prob), time_limit=120, order=(0, 1), polish=False
+        )
     assert [a["outcome"] for a in err.value.report["attempts"]] == ["mimo_check_failed"]
     assert err.value.report["attempts"][0]["order"] == [1, 2]
 
 
-@pytest.mark.parametrize("edit,key", [
-    (lambda t: t[:t.index("[controller]")], "controller"),
-    (lambda t: t[:t.index("[frequencies]")] + t[t.index("[check]"):], "frequencies"),
-])
+@pytest.mark.parametrize(
+    "edit,key",
+    [
+        (lambda t: t[: t.index("[controller]")], "controller"),
+        (lambda t: t[: t.index("[frequencies]")] + t[t.index("[check]") :], "frequencies"),
+    ],
+)
 def test_sequential_synthesis_refuses_what_it_cannot_take(tmp_path, capsys, edit, key):
     prob = tmp_path / "p.toml"
     prob.write_text(edit(SEQ))
@@ -462,8 +527,9 @@ def test_loop_order_by_bandwidth_or_from_the_file(root):
 
     problem = load_mimo(root / THREE)
     # |s_33| <= 0.3w, |s_22| <= 0.7w, |s_11| <= w on [0.01, 1]: -3 dB at 2.36, 1.01, 0.707
-    assert np.allclose(bandwidths(problem), [1 / math.sqrt(2), 1 / 0.7 / math.sqrt(2),
-                                            1 / 0.3 / math.sqrt(2)])
+    assert np.allclose(
+        bandwidths(problem), [1 / math.sqrt(2), 1 / 0.7 / math.sqrt(2), 1 / 0.3 / math.sqrt(2)]
+    )
     assert loop_order(problem) == ((2, 1, 0), "bandwidth")
     raw = problem.raw | {"controller": dict(problem.raw["controller"]) | {"order": [1, 3, 2]}}
     assert loop_order(mimo_from_dict(raw, base=root / "problems/mimo")) == ((0, 2, 1), "file")
@@ -474,8 +540,19 @@ def test_three_by_three_sequential_synthesis_certified(tmp_path, capsys, root):
     """A 3×3 plant with moderate coupling: three loops by the SISO engine, highest bandwidth
     first, certified by the MIMO checker; the written design passes it on its own."""
     out = tmp_path / "out"
-    code = main(["mimo", "synth", str(root / THREE), "--out", str(out), "--time-limit", "300",
-                 "--method", "sequential"])
+    code = main(
+        [
+            "mimo",
+            "synth",
+            str(root / THREE),
+            "--out",
+            str(out),
+            "--time-limit",
+            "300",
+            "--method",
+            "sequential",
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0, text
     assert "loop order 3-2-1 (chosen: highest bandwidth first)" in text
@@ -483,18 +560,38 @@ def test_three_by_three_sequential_synthesis_certified(tmp_path, capsys, root):
     design = json.loads((out / "design.json").read_text())
     assert design["parameters"]["order"] == [3, 2, 1]
     assert len(design["controller"]["diagonal"]) == 3
-    assert main(["mimo", "check", str(root / THREE), str(out / "design.json"), "--json",
-                 "--plants", "80", "--seed", "5"]) == 0
+    assert (
+        main(
+            [
+                "mimo",
+                "check",
+                str(root / THREE),
+                str(out / "design.json"),
+                "--json",
+                "--plants",
+                "80",
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
     res = json.loads(capsys.readouterr().out)
     assert res["status"] == "pass" and res["stable"] and len(res["specs"]) == 12
 
 
 EX15_LOW_ORDER = {
-    "structure": ["k1*cpair(wz1, zz1)*pole(p1a)*pole(p1b)/s",
-                  "k2*cpair(wz2, zz2)*pole(p2a)*pole(p2b)/s"],
-    "params": {f"{k}{i}": v for i in (1, 2)
-               for k, v in (("k", [1, 1e7]), ("wz", [0.1, 100]), ("zz", [0.05, 2]))}
-    | {f"p{i}{x}": [1, 1e4] for i in (1, 2) for x in "ab"}}
+    "structure": [
+        "k1*cpair(wz1, zz1)*pole(p1a)*pole(p1b)/s",
+        "k2*cpair(wz2, zz2)*pole(p2a)*pole(p2b)/s",
+    ],
+    "params": {
+        f"{k}{i}": v
+        for i in (1, 2)
+        for k, v in (("k", [1, 1e7]), ("wz", [0.1, 100]), ("zz", [0.05, 2]))
+    }
+    | {f"p{i}{x}": [1, 1e4] for i in (1, 2) for x in "ab"},
+}
 
 
 @pytest.mark.slow

@@ -38,12 +38,17 @@ THREE = "problems/mimo/three-loop-pi.toml"
 # a design of three-loop-pi by `qftsynth mimo synth --method sequential` (order 3-2-1), which
 # the MIMO checker passes; no design of it is bundled
 THREE_DESIGN = {
-    "format": "qftsynth-mimo-design/1", "problem": "three-loop-pi",
+    "format": "qftsynth-mimo-design/1",
+    "problem": "three-loop-pi",
     "name": "three-loop-pi_sequential",
-    "controller": {"diagonal": [
-        {"num": [0.27602010258743154, 4.0146266406276885], "den": [1.0, 0.0]},
-        {"num": [0.028498761672458146, 2.8498761672447324], "den": [1.0, 0.0]},
-        {"num": [0.8987536912114109, 14.229042002731179], "den": [1.0, 0.0]}]}}
+    "controller": {
+        "diagonal": [
+            {"num": [0.27602010258743154, 4.0146266406276885], "den": [1.0, 0.0]},
+            {"num": [0.028498761672458146, 2.8498761672447324], "den": [1.0, 0.0]},
+            {"num": [0.8987536912114109, 14.229042002731179], "den": [1.0, 0.0]},
+        ]
+    },
+}
 FREQS = (0.01, 0.3, 2.0, 11.0, 60.0)
 
 
@@ -59,21 +64,27 @@ def _reference(problem, design, env, omega) -> dict[str, np.ndarray]:
     for row in _matrix_of(problem, env):
         for e in row:
             values = {k: env[k] for k in e.parameters}
-            parts.append(e.state_space(values) if e.depends_on_s
-                         else control.ss([], [], [], [[float(e.evaluate(0.0, values).real)]]))
+            parts.append(
+                e.state_space(values)
+                if e.depends_on_s
+                else control.ss([], [], [], [[float(e.evaluate(0.0, values).real)]])
+            )
     into = np.zeros((n * n, n))
     out = np.zeros((n, n * n))
     for i in range(n):
         for j in range(n):
-            into[i * n + j, j] = 1.0   # element (i, j) driven by input j ...
-            out[i, i * n + j] = 1.0    # ... and summed into output i
+            into[i * n + j, j] = 1.0  # element (i, j) driven by input j ...
+            out[i, i * n + j] = 1.0  # ... and summed into output i
     P = control.ss([], [], [], out) * control.append(*parts) * control.ss([], [], [], into)
-    C = control.append(*[control.ss(control.tf(list(ch.num), list(ch.den)))
-                         for ch in design.channels])
+    C = control.append(
+        *[control.ss(control.tf(list(ch.num), list(ch.den))) for ch in design.channels]
+    )
     eye = control.ss([], [], [], np.eye(n))
     systems = {"S": control.feedback(eye, P * C), "T": control.feedback(P * C, eye)}
-    return {m: np.array([np.asarray(sys(1j * w)).reshape(n, n) for w in omega])
-            for m, sys in systems.items()}
+    return {
+        m: np.array([np.asarray(sys(1j * w)).reshape(n, n) for w in omega])
+        for m, sys in systems.items()
+    }
 
 
 def _lines(ax, gid: str) -> list:
@@ -109,7 +120,7 @@ def test_gbt_azel_figures_one_per_bounded_map_nominal_from_python_control(root):
     w = _grid_points(figs["S"])
     ref = _reference(problem, design, env, w)
     for m, fig in figs.items():
-        assert len(fig.axes) == problem.size ** 2
+        assert len(fig.axes) == problem.size**2
         _nominal_matches(fig, {"omega": w, "m": ref[m]}, problem.size)
     # |s_ij| <= 0.01 off the diagonal, |t_ii| <= 1.3 on it: the bound where it applies only
     for m, where in (("S", lambda i, j: i != j), ("T", lambda i, j: i == j)):
@@ -169,12 +180,15 @@ def test_worst_points_marked_on_their_curves(root):
     for res in cert.specs:
         i, j = res.element
         marks = _lines(fig.axes[3 * i + j], "worst")
-        y = [float(m.get_ydata()[0]) for m in marks
-             if np.isclose(m.get_xdata()[0], res.at_omega, rtol=1e-12)]
+        y = [
+            float(m.get_ydata()[0])
+            for m in marks
+            if np.isclose(m.get_xdata()[0], res.at_omega, rtol=1e-12)
+        ]
         assert y, res.label
         p = r.labels.index(res.at_plant)
         f = int(np.argmin(np.abs(r.omega - res.at_omega)))
-        assert r.omega[f] == res.at_omega   # added to the grid
+        assert r.omega[f] == res.at_omega  # added to the grid
         curve = 20 * np.log10(abs(r.maps["S"][p, f, i, j]))
         assert min(abs(v - curve) for v in y) < 1e-6
 
@@ -190,16 +204,28 @@ def test_sequential_nichols_one_chart_per_loop_only_for_sequential_designs(root)
     loop = SimpleNamespace(design=load_design(root / "problems/designs/toolbox_ex1_manual.json"))
     problem = load_mimo(root / THREE)
     design = _three_design()
-    res = SequentialResult(design=design, certificate=None, loops=(loop, loop), order=(1, 0),
-                           elapsed=0.0, loop_problems=(siso, siso))
+    res = SequentialResult(
+        design=design,
+        certificate=None,
+        loops=(loop, loop),
+        order=(1, 0),
+        elapsed=0.0,
+        loop_problems=(siso, siso),
+    )
     figs = sequential_nichols(problem, res)
     assert len(figs) == 2
     assert "loop 1 (channel 2)" in figs[0].axes[0].get_title()
     assert "loop 2 (channel 1)" in figs[1].axes[0].get_title()
     for method in ("joint", "sequential + joint polish"):
-        other = SequentialResult(design=design, certificate=None, loops=(loop, loop),
-                                 order=(1, 0), elapsed=0.0, loop_problems=(siso, siso),
-                                 method=method)
+        other = SequentialResult(
+            design=design,
+            certificate=None,
+            loops=(loop, loop),
+            order=(1, 0),
+            elapsed=0.0,
+            loop_problems=(siso, siso),
+            method=method,
+        )
         assert sequential_nichols(problem, other) == []
 
 
@@ -208,10 +234,22 @@ def test_mimo_check_out_writes_the_figures(tmp_path, capsys, root):
     design.write_text(json.dumps(THREE_DESIGN))
     out = tmp_path / "out"
     out.mkdir()
-    (out / "mimo_SP.png").write_bytes(b"stale")         # a map no longer bounded: removed
-    (out / "nichols_loop1.png").write_bytes(b"synth")   # a synthesis's chart: kept
-    code = main(["mimo", "check", str(root / THREE), str(design), "--out", str(out),
-                 "--points", "200", "--plants", "4"])
+    (out / "mimo_SP.png").write_bytes(b"stale")  # a map no longer bounded: removed
+    (out / "nichols_loop1.png").write_bytes(b"synth")  # a synthesis's chart: kept
+    code = main(
+        [
+            "mimo",
+            "check",
+            str(root / THREE),
+            str(design),
+            "--out",
+            str(out),
+            "--points",
+            "200",
+            "--plants",
+            "4",
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0, text
     assert f"wrote {out / 'mimo_S.png'}" in text
@@ -220,8 +258,21 @@ def test_mimo_check_out_writes_the_figures(tmp_path, capsys, root):
     assert not (out / "mimo_SP.png").exists() and (out / "nichols_loop1.png").exists()
     # --json: one object, the figures listed, still written
     out2 = tmp_path / "out2"
-    code = main(["mimo", "check", str(root / THREE), str(design), "--out", str(out2),
-                 "--points", "200", "--plants", "4", "--json"])
+    code = main(
+        [
+            "mimo",
+            "check",
+            str(root / THREE),
+            str(design),
+            "--out",
+            str(out2),
+            "--points",
+            "200",
+            "--plants",
+            "4",
+            "--json",
+        ]
+    )
     res = json.loads(capsys.readouterr().out)
     assert code == 0 and res["figures"] == [str(out2 / "mimo_S.png")]
     assert (out2 / "mimo_S.png").exists()
@@ -229,10 +280,20 @@ def test_mimo_check_out_writes_the_figures(tmp_path, capsys, root):
 
 def test_mimo_check_out_gbt_writes_s_and_t(tmp_path, capsys, root):
     out = tmp_path / "out"
-    code = main(["mimo", "check", str(root / GBT), str(root / GBT_DESIGN), "--out", str(out),
-                 "--points", "300"])
+    code = main(
+        [
+            "mimo",
+            "check",
+            str(root / GBT),
+            str(root / GBT_DESIGN),
+            "--out",
+            str(out),
+            "--points",
+            "300",
+        ]
+    )
     text = capsys.readouterr().out
-    assert code == 1, text   # this design violates the coupling bound (docs/howto/gbt-coupled)
+    assert code == 1, text  # this design violates the coupling bound (docs/howto/gbt-coupled)
     for name in ("mimo_S.png", "mimo_T.png"):
         assert (out / name).stat().st_size > 10_000 and f"wrote {out / name}" in text
 
@@ -243,11 +304,10 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, root):
     design.write_text(json.dumps(bad))
     out = tmp_path / "out"
     assert main(["mimo", "check", str(root / THREE), str(design), "--out", str(out)]) == 2
-    assert main(["mimo", "synth", str(root / THREE), "--order", "1,1,2", "--out",
-                 str(out)]) == 2
+    assert main(["mimo", "synth", str(root / THREE), "--order", "1,1,2", "--out", str(out)]) == 2
     capsys.readouterr()
     assert not out.exists()
-    assert [p.name for p in tmp_path.iterdir()] == ["d.json"]   # no temporary folder left
+    assert [p.name for p in tmp_path.iterdir()] == ["d.json"]  # no temporary folder left
 
 
 @pytest.mark.slow
@@ -255,8 +315,20 @@ def test_mimo_synth_sequential_writes_element_and_loop_figures(tmp_path, capsys,
     """A real sequential synthesis (about 35 s of CPU): its result keeps each loop's SISO
     problem, and ``--out`` gets one Nichols chart per loop beside the element figure."""
     out = tmp_path / "out"
-    code = main(["mimo", "synth", str(root / THREE), "--method", "sequential",
-                 "--time-limit", "120", "--out", str(out), "--json"])
+    code = main(
+        [
+            "mimo",
+            "synth",
+            str(root / THREE),
+            "--method",
+            "sequential",
+            "--time-limit",
+            "120",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
     summary = json.loads(capsys.readouterr().out)
     assert code == 0, summary
     names = ["mimo_S.png", "nichols_loop1.png", "nichols_loop2.png", "nichols_loop3.png"]

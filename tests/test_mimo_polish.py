@@ -22,8 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _planted():
-    spec = importlib.util.spec_from_file_location("planted_mimo",
-                                                  ROOT / "benchmarks" / "planted_mimo.py")
+    spec = importlib.util.spec_from_file_location(
+        "planted_mimo", ROOT / "benchmarks" / "planted_mimo.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("planted_mimo", mod)
     spec.loader.exec_module(mod)
@@ -50,12 +51,16 @@ def test_closed_forms_equal_python_control_mimo_responses(n, seed):
     from qftsynth.mimo.polish import ComplexPair, closed_form_maps
 
     rng = np.random.default_rng(seed)
-    plant = control.rss(3 * n, n, n, strictly_proper=True)   # random, may be unstable
+    plant = control.rss(3 * n, n, n, strictly_proper=True)  # random, may be unstable
     chans = _ss_channels(rng, n)
     C = control.append(*[control.tf2ss(c) for c in chans])
     eye = control.ss([], [], [], np.eye(n))
-    ref = {"S": control.feedback(eye, plant * C), "T": control.feedback(plant * C, eye),
-           "SP": control.feedback(plant, C), "CS": control.feedback(C, plant)}
+    ref = {
+        "S": control.feedback(eye, plant * C),
+        "T": control.feedback(plant * C, eye),
+        "SP": control.feedback(plant, C),
+        "CS": control.feedback(C, plant),
+    }
     w = np.geomspace(0.05, 50, 9)
     Pw = np.moveaxis(np.asarray(plant(1j * w)).reshape(n, n, w.size), -1, 0)
     x = [np.polyval(c.num[0][0], 1j * w) for c in chans]
@@ -69,8 +74,11 @@ def test_closed_forms_equal_python_control_mimo_responses(n, seed):
     ys = [ComplexPair(ca.DM(v.real), ca.DM(v.imag) + 0 * dummy) for v in y]
     det_c, nums_c = closed_form_maps(P, xs, ys, wanted)
     keys = sorted(wanted)
-    f = ca.Function("f", [dummy], [det_c.re, det_c.im]
-                    + [nums_c[k].re for k in keys] + [nums_c[k].im for k in keys])
+    f = ca.Function(
+        "f",
+        [dummy],
+        [det_c.re, det_c.im] + [nums_c[k].re for k in keys] + [nums_c[k].im for k in keys],
+    )
     out = [np.array(v).ravel() for v in f(0.0)]
     det_cv = out[0] + 1j * out[1]
     for m, sys_ in ref.items():
@@ -121,7 +129,7 @@ def test_program_rows_are_the_dense_excess(planted2):
         keep = np.flatnonzero(np.isfinite(W) & (W > 0))
         for ij in s.elements:
             e = dict(ex)[(s_idx, ij)]
-            dense.append(e[:, keep].ravel())   # plants (in order), then frequency
+            dense.append(e[:, keep].ravel())  # plants (in order), then frequency
     dense = np.concatenate(dense)
     db = math.log(10.0) / 10.0
     assert g.size == dense.size
@@ -168,7 +176,8 @@ def test_check_stopped_at_its_deadline_never_passes(root):
 
     problem = load_mimo(root / "problems/literature/mimo/tbx-ex15-mimo-2x2.toml")
     design = load_mimo_design(
-        root / "problems/literature/mimo/designs/tbx-ex15-mimo-2x2_published.json")
+        root / "problems/literature/mimo/designs/tbx-ex15-mimo-2x2_published.json"
+    )
     cert = check_mimo(problem, design, random=3, deadline=time.monotonic() - 1.0)
     assert not cert.complete and not cert.passed and cert.status == "fail"
     assert any("stopped at the time limit" in n for n in cert.notes)
@@ -189,9 +198,11 @@ def test_loop_orders_are_not_enumerated_for_larger_n():
     from qftsynth.mimo import sequential as sq
 
     first = (2, 0, 1)
-    old = sorted((p for p in permutations(first) if p != first),
-                 key=lambda p: (sum(a != b for a, b in zip(p, first, strict=True)), p))
-    assert sq._candidate_orders(first) == [first] + old[:sq.MAX_ORDERS - 1]
+    old = sorted(
+        (p for p in permutations(first) if p != first),
+        key=lambda p: (sum(a != b for a, b in zip(p, first, strict=True)), p),
+    )
+    assert sq._candidate_orders(first) == [first] + old[: sq.MAX_ORDERS - 1]
     t = time.monotonic()
     big = sq._candidate_orders(tuple(range(9)))
     assert time.monotonic() - t < 0.5

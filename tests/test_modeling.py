@@ -16,7 +16,9 @@ def test_modal_state_space_residues_and_acceleration():
     sys = modal.modal_state_space(f, z, [1.0, 2.0], c_pos=[[3.0, 0.5]], c_acc=None)
     w = 2 * np.pi * np.asarray(f)
     s = 0.7j
-    expect = 3.0 / (s**2 + 2 * z * w[0] * s + w[0] ** 2) + 1.0 / (s**2 + 2 * z * w[1] * s + w[1] ** 2)
+    expect = 3.0 / (s**2 + 2 * z * w[0] * s + w[0] ** 2) + 1.0 / (
+        s**2 + 2 * z * w[1] * s + w[1] ** 2
+    )
     assert complex(sys(s)) == pytest.approx(expect, rel=1e-12)
     acc = modal.modal_state_space(f, z, [1.0, 2.0], c_acc=[[3.0, 0.5]])
     assert complex(acc(s)) == pytest.approx(s**2 * expect, rel=1e-10)
@@ -37,7 +39,9 @@ def test_gbt_tach_channel_hsv_is_scaled_table():
     tach = control.ss(st.A[2:, 2:], st.B[2:], st.C[:1, 2:], 0.0)
     cal = gbt.load_data()["calibration"]["el"]
     table = [r["hsv"] for r in gbt.mode_table("el", "reduced")]
-    np.testing.assert_allclose(modal.approximate_hsv(tach), cal["hsv_scale"] * np.asarray(table), rtol=1e-9)
+    np.testing.assert_allclose(
+        modal.approximate_hsv(tach), cal["hsv_scale"] * np.asarray(table), rtol=1e-9
+    )
 
 
 def test_exact_hsv_skips_rigid_body():
@@ -87,7 +91,10 @@ def test_rga_2x2_closed_form_and_dominance():
 
 def test_rga_of_system_at_s_equals_one():
     s = control.tf("s")
-    G = control.tf([[[1.0], [0.01]], [[0.01], [2.0]]], [[[1, 1, 0, 0], [1, 1, 0, 0]], [[1, 1, 0, 0], [1, 2, 0, 0]]])
+    G = control.tf(
+        [[[1.0], [0.01]], [[0.01], [2.0]]],
+        [[[1, 1, 0, 0], [1, 1, 0, 0]], [[1, 1, 0, 0], [1, 2, 0, 0]]],
+    )
     del s
     r = rga.rga_of_system(G, 1.0)
     assert r.s == 1.0 and r.diagonal_dominant and r.decoupled(tol=1e-3)
@@ -112,7 +119,9 @@ def test_interval_model_contains_sources(variant):
     assert all(iv.contains(g) for g in fam)
     for g in fam:  # coefficients inside the intervals, explicitly
         a = iv.parameters_of(g)
-        assert np.all(a >= np.asarray(iv.alpha_lo) - 1e-9) and np.all(a <= np.asarray(iv.alpha_hi) + 1e-9)
+        assert np.all(a >= np.asarray(iv.alpha_lo) - 1e-9) and np.all(
+            a <= np.asarray(iv.alpha_hi) + 1e-9
+        )
     outside = control.tf([0.0, 3.0, 0.0, 60.0], fam[0].den[0][0])
     assert not iv.contains(outside)
 
@@ -147,7 +156,9 @@ def test_interval_expression_round_trips():
 
 def test_interval_numerator_variant_rejects_moving_poles():
     with pytest.raises(InputError):
-        interval.interval_model([control.tf([1], [1, 1]), control.tf([1], [1, 2])], variant="numerator")
+        interval.interval_model(
+            [control.tf([1], [1, 1]), control.tf([1], [1, 2])], variant="numerator"
+        )
 
 
 def test_poly_text_exact():
@@ -200,7 +211,9 @@ def test_era_recovers_three_modes_noise_free():
 
 
 def test_okid_markov_exact_on_noise_free_random_data():
-    sys = modal.modal_state_space([0.5, 1.5], [0.02, 0.01], [1.0, 0.5], c_pos=[[1.0, 0.3], [0.2, -1.0]])
+    sys = modal.modal_state_space(
+        [0.5, 1.5], [0.02, 0.01], [1.0, 0.5], c_pos=[[1.0, 0.3], [0.2, -1.0]]
+    )
     sd = control.c2d(sys, 0.05, "zoh")
     rng = np.random.default_rng(2)
     u = rng.standard_normal(2000)
@@ -223,7 +236,9 @@ def test_interval_expression_through_plant_set():
     from qftsynth import gbt
 
     iv = gbt.position_loop_family("az").interval
-    ps = plants.PlantSet.from_expression(iv.expression(), {k: list(v) for k, v in iv.intervals().items()}, samples=2)
+    ps = plants.PlantSet.from_expression(
+        iv.expression(), {k: list(v) for k, v in iv.intervals().items()}, samples=2
+    )
     w = np.logspace(-1, 1, 40)
     members = np.asarray(ps.response(w))
     for g in iv.response(w, iv.vertices()):

@@ -61,13 +61,22 @@ def test_cli_model_gbt(tmp_path, capsys):
 
     ap = argparse.ArgumentParser(prog="qftsynth")
     add_parser(ap.add_subparsers(dest="cmd"))
-    args = ap.parse_args(["model", "gbt", "--axis", "el", "--out", str(tmp_path), "--json",
-                          "--quick"])
+    args = ap.parse_args(
+        ["model", "gbt", "--axis", "el", "--out", str(tmp_path), "--json", "--quick"]
+    )
     assert args.func(args) == 0
     summary = json.loads(capsys.readouterr().out)
-    for name in ("family_bode.png", "full_vs_reduced.png", "ident_encoder.png", "ident_tach.png",
-                 "ident_tip.png", "coherence.png", "fit_errors.md", "fit_errors.json",
-                 "summary.json"):
+    for name in (
+        "family_bode.png",
+        "full_vs_reduced.png",
+        "ident_encoder.png",
+        "ident_tach.png",
+        "ident_tip.png",
+        "coherence.png",
+        "fit_errors.md",
+        "fit_errors.json",
+        "summary.json",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     interval = summary["interval"]
     assert interval["contains_all_sources"] and interval["envelope_covers_sources"]

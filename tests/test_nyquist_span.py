@@ -24,21 +24,26 @@ RESONANCE = "k*exp(-td*s)/(s*(s^2/wn^2 + 2*z*s/wn + 1))"
 
 
 def _problem(expr: str = SLOW_ZERO, params: dict = PLANT) -> object:
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "delayed-loop",
-        "plant": {"expr": expr, "params": dict(params)},
-        "frequencies": {"design": [0.1, 1, 10, 100]},
-        "spec": [{"kind": "stability", "bound": 1.3}],
-    })
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "delayed-loop",
+            "plant": {"expr": expr, "params": dict(params)},
+            "frequencies": {"design": [0.1, 1, 10, 100]},
+            "spec": [{"kind": "stability", "bound": 1.3}],
+        }
+    )
 
 
 def _design(num: list[float], den: list[float]) -> object:
-    return design_from_dict({"format": "qftsynth-design/1", "name": "pid",
-                             "controller": {"num": num, "den": den}})
+    return design_from_dict(
+        {"format": "qftsynth-design/1", "name": "pid", "controller": {"num": num, "den": den}}
+    )
 
 
-def _pade_stable(num: list[float], den: list[float], rational=None,
-                 td: float = PLANT["td"]) -> bool:
+def _pade_stable(
+    num: list[float], den: list[float], rational=None, td: float = PLANT["td"]
+) -> bool:
     """Closed-loop stability of rational(s)·e^(−td·s)·C with a tenth-order Padé delay."""
     s = control.tf("s")
     if rational is None:
@@ -49,14 +54,17 @@ def _pade_stable(num: list[float], den: list[float], rational=None,
     return bool(np.all(control.feedback(L, 1).poles().real < 0))
 
 
-@pytest.mark.parametrize("num,den", [
-    # kd·s² + kp·s + ki over s(s + 50), ki = 0.001·50: a zero at about -0.0012 rad/s
-    ([5.16, 40.501, 0.05], [1.0, 50.0, 0.0]),
-    # the same with a usual integral gain (zero near -0.6 rad/s)
-    ([5.16, 40.501, 25.0], [1.0, 50.0, 0.0]),
-    # ten times the gain: unstable (the count must still see it)
-    ([51.6, 405.01, 0.5], [1.0, 50.0, 0.0]),
-])
+@pytest.mark.parametrize(
+    "num,den",
+    [
+        # kd·s² + kp·s + ki over s(s + 50), ki = 0.001·50: a zero at about -0.0012 rad/s
+        ([5.16, 40.501, 0.05], [1.0, 50.0, 0.0]),
+        # the same with a usual integral gain (zero near -0.6 rad/s)
+        ([5.16, 40.501, 25.0], [1.0, 50.0, 0.0]),
+        # ten times the gain: unstable (the count must still see it)
+        ([51.6, 405.01, 0.5], [1.0, 50.0, 0.0]),
+    ],
+)
 def test_delayed_loop_verdict_agrees_with_pade_poles(num, den):
     cert = check_design(_problem(), _design(num, den))
     assert cert.stable == _pade_stable(num, den)
@@ -68,12 +76,10 @@ def test_the_slow_zero_case_is_stable():
     assert check_design(_problem(), _design([5.16, 40.501, 0.05], [1.0, 50.0, 0.0])).stable
 
 
-
 def _resonant_pade_stable(num: list[float], den: list[float]) -> bool:
     k, wn, z = (RESONANT[x] for x in ("k", "wn", "z"))
     s = control.tf("s")
-    return _pade_stable(num, den, k / (s * (s**2 / wn**2 + 2 * z * s / wn + 1)),
-                        td=RESONANT["td"])
+    return _pade_stable(num, den, k / (s * (s**2 / wn**2 + 2 * z * s / wn + 1)), td=RESONANT["td"])
 
 
 @pytest.mark.parametrize("g", [0.0912, 0.103, 0.130, 0.146])

@@ -43,8 +43,12 @@ def test_closed_loop_maxima_are_on_the_outline(w):
 def test_extremes_of_magnitude_and_phase_are_kept():
     P = _template(3.0)
     on = template_outline(P)
-    for i in (np.argmax(np.abs(P)), np.argmin(np.abs(P)), np.argmax(np.angle(P)),
-              np.argmin(np.angle(P))):
+    for i in (
+        np.argmax(np.abs(P)),
+        np.argmin(np.abs(P)),
+        np.argmax(np.angle(P)),
+        np.argmin(np.angle(P)),
+    ):
         assert on[i]
 
 
@@ -61,17 +65,26 @@ def test_members_with_the_same_response_share_their_fate():
     P = _template(3.0)
     on = template_outline(P)
     twice = template_outline(np.concatenate([P, P]))
-    assert np.array_equal(twice[:P.size], on) and np.array_equal(twice[P.size:], on)
+    assert np.array_equal(twice[: P.size], on) and np.array_equal(twice[P.size :], on)
 
 
 def _problem(plant: dict) -> object:
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "outline", "plant": plant,
-        "frequencies": {"design": [0.1, 1.0, 10.0]},
-        "spec": [{"kind": "stability", "bound": 1.3},
-                 {"kind": "output_disturbance", "bound": 0.5, "band": [0, 1]}],
-        "controller": {"structure": "k*(s/z + 1)/(s/p + 1)",
-                       "params": {"k": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}}})
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "outline",
+            "plant": plant,
+            "frequencies": {"design": [0.1, 1.0, 10.0]},
+            "spec": [
+                {"kind": "stability", "bound": 1.3},
+                {"kind": "output_disturbance", "bound": 0.5, "band": [0, 1]},
+            ],
+            "controller": {
+                "structure": "k*(s/z + 1)/(s/p + 1)",
+                "params": {"k": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-1, 1e4]},
+            },
+        }
+    )
 
 
 def test_rows_of_a_family_are_thinned_and_added_members_always_enter():
@@ -95,8 +108,10 @@ def test_rows_of_a_family_are_thinned_and_added_members_always_enter():
         full = exchange.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
     finally:
         exchange.OUTLINE_ROWS = True
-    assert full.size == (ds.omega.size + int(np.sum(problem.specs[1].in_band(ds.omega)))) * \
-        n_distinct and rows.size < full.size
+    assert (
+        full.size == (ds.omega.size + int(np.sum(problem.specs[1].in_band(ds.omega)))) * n_distinct
+        and rows.size < full.size
+    )
     # a member the exchange adds enters at every frequency, wherever it lies
     from qftsynth.check import checker_sample
 

@@ -25,19 +25,25 @@ def test_parallel_map_keeps_order():
 
 def test_spread_is_combined_across_blocks():
     # more plants than one evaluation block: the spread must still be over all of them
-    ps = PlantSet.from_expression("k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=2,
-                                  random=1500, seed=5)
-    spec = Spec("tracking", lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
-                upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")),
-                form="spread")
+    ps = PlantSet.from_expression(
+        "k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=2, random=1500, seed=5
+    )
+    spec = Spec(
+        "tracking",
+        lower=Weight(parse_expression("120/(s^3+17*s^2+82*s+120)")),
+        upper=Weight(parse_expression("0.6584*(s+30)/(s^2+4*s+19.752)")),
+        form="spread",
+    )
     d = Design(problem="t", controller=RationalFunction.from_arrays([50.0, 100.0], [0.01, 1]))
     w = np.logspace(-1, 1, 7)
     worst, _ = worst_excess([spec], d, ps, w)
     P = ps.response(w)
-    T = np.abs(P * 50 * (1j * w + 2) / (0.01j * w + 1) / (1 + P * 50 * (1j * w + 2)
-                                                        / (0.01j * w + 1)))
+    T = np.abs(
+        P * 50 * (1j * w + 2) / (0.01j * w + 1) / (1 + P * 50 * (1j * w + 2) / (0.01j * w + 1))
+    )
     ref = 20 * np.log10(T.max(0) / T.min(0)) - 20 * np.log10(
-        spec.upper.magnitude(w) / spec.lower.magnitude(w))
+        spec.upper.magnitude(w) / spec.lower.magnitude(w)
+    )
     np.testing.assert_allclose(worst[0], ref, rtol=1e-9)
 
 
@@ -52,23 +58,24 @@ def test_check_with_workers_is_identical(problems, monkeypatch):
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     serial = check_design(p, d, plants=600)
     par = check_design(p, d, plants=600, executor=Executor(workers=2))
-    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(),
-                                                                      sort_keys=True)
+    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(), sort_keys=True)
 
 
 @pytest.mark.slow
 @pytest.mark.serial  # two worker processes of its own: not beside another xdist worker
 def test_check_on_local_dask_cluster_is_identical(problems):
     import dask.distributed as distributed
+
     p = load_problem(problems / "toolbox_ex1.toml")
     d = load_design(problems / "designs" / "toolbox_ex1_manual.json")
     serial = check_design(p, d, plants=300, points=400)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        par = check_design(p, d, plants=300, points=400,
-                           executor=Executor(scheduler=cluster.scheduler_address))
-    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(),
-                                                                      sort_keys=True)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        par = check_design(
+            p, d, plants=300, points=400, executor=Executor(scheduler=cluster.scheduler_address)
+        )
+    assert json.dumps(serial.to_json(), sort_keys=True) == json.dumps(par.to_json(), sort_keys=True)
 
 
 def test_bad_executor_settings():
@@ -102,21 +109,25 @@ def test_batch_serial_workers_and_dask_give_identical_designs(tmp_path, problems
 
     folder = _batch_folder(tmp_path, problems)
     runs = {"serial": [], "workers": ["--workers", "2"]}
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         runs["dask"] = ["--scheduler", cluster.scheduler_address]
         for name, extra in runs.items():
-            assert main(["batch", str(folder), "--out", str(tmp_path / name), "--json",
-                         *extra]) == 0
+            assert (
+                main(["batch", str(folder), "--out", str(tmp_path / name), "--json", *extra]) == 0
+            )
     ref = tmp_path / "serial"
     names = sorted(p.parent.name for p in ref.glob("*/design.json"))
     assert len(names) == 2
     for name in ("workers", "dask"):
         for n in names:
-            assert (tmp_path / name / n / "design.json").read_bytes() == \
-                (ref / n / "design.json").read_bytes()
-        assert (tmp_path / name / "summary.json").read_bytes() == \
-            (ref / "summary.json").read_bytes()
+            assert (tmp_path / name / n / "design.json").read_bytes() == (
+                ref / n / "design.json"
+            ).read_bytes()
+        assert (tmp_path / name / "summary.json").read_bytes() == (
+            ref / "summary.json"
+        ).read_bytes()
 
 
 @pytest.mark.slow
@@ -146,7 +157,7 @@ def test_synthesis_with_workers_gives_the_serial_design():
     # the same runs: the same path through the search, step for step ...
     assert serial.iterations == par.iterations and serial.solves == par.solves
     assert (serial.rounds, serial.checks) == (par.rounds, par.checks)
-    assert serial.starts.attempts == par.starts.attempts >= 2      # a wave of two ran
+    assert serial.starts.attempts == par.starts.attempts >= 2  # a wave of two ran
     assert serial.starts.certified_starts == par.starts.certified_starts
     # ... and the same design to round-off: in a long test session a worker's numerical
     # libraries have been seen to sum in another order (last bits of the prefilter, 1e-13)
@@ -157,6 +168,7 @@ def test_synthesis_with_workers_gives_the_serial_design():
 def _wait_for(path_and_index):
     # the second task waits until the caller has seen the first result
     import time as _time
+
     path, index = path_and_index
     if index == 0:
         return "first"

@@ -38,8 +38,11 @@ def planted() -> dict[int, tuple[dict, dict]]:
 def _planted_design(problem, pair: dict) -> Design:
     num, den = problem.controller.rational(pair["values"])
     f_num, f_den = problem.prefilter.rational(pair["prefilter"]["values"])
-    return Design(problem=problem.name, controller=RationalFunction.from_arrays(num, den),
-                  prefilter=RationalFunction.from_arrays(f_num, f_den))
+    return Design(
+        problem=problem.name,
+        controller=RationalFunction.from_arrays(num, den),
+        prefilter=RationalFunction.from_arrays(f_num, f_den),
+    )
 
 
 def test_the_draws_cover_the_classes_and_prefilter_orders(planted):
@@ -109,7 +112,7 @@ def _toml(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return json.dumps(value)        # a JSON string is a TOML basic string
+        return json.dumps(value)  # a JSON string is a TOML basic string
     return repr(value)
 
 
@@ -128,8 +131,9 @@ def test_the_problem_file_round_trips(planted, seed, tmp_path):
 
 def test_the_same_seed_gives_the_same_problem(planted):
     data, pair = planted_tracking_problem(SEEDS[0])
-    assert json.dumps([data, pair], sort_keys=True) == json.dumps(list(planted[SEEDS[0]]),
-                                                                  sort_keys=True)
+    assert json.dumps([data, pair], sort_keys=True) == json.dumps(
+        list(planted[SEEDS[0]]), sort_keys=True
+    )
 
 
 @pytest.mark.parametrize("side", ["upper", "lower"])
@@ -142,7 +146,7 @@ def test_fitted_bounds_stay_on_their_side(side):
     target = 20 * np.log10(np.abs(1 / ((s / 2) ** 2 + 0.8 * s / 2 + 1))) + 0.3 * np.sin(3 * w)
     expr, gap = fit_tracking_bounds(w, target, side=side)
     got = 20 * np.log10(np.abs(parse_expression(expr).frequency_response(w, {})))
-    slack = 1e-4                                        # the 6 significant digits printed
+    slack = 1e-4  # the 6 significant digits printed
     if side == "upper":
         assert np.all(got >= target - slack)
     else:

@@ -9,21 +9,24 @@ from qftsynth.plants import PlantSet
 
 
 def test_parametric_grid_contains_vertices_and_nominal():
-    ps = PlantSet.from_expression("k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=4,
-                                  random=7, seed=3)
+    ps = PlantSet.from_expression(
+        "k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=4, random=7, seed=3
+    )
     names, pts = ps.parameter_values()
     assert ps.size == 1 + 16 + 7
     for corner in [(1, 1), (1, 10), (10, 1), (10, 10)]:
         assert any(np.allclose(row, corner) for row in pts)
     assert np.allclose(pts[ps.nominal_index], [1, 1])  # default nominal: lower corner
-    again = PlantSet.from_expression("k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=4,
-                                     random=7, seed=3)
+    again = PlantSet.from_expression(
+        "k*a/(s*(s+a))", {"k": [1, 10], "a": [1, 10]}, samples=4, random=7, seed=3
+    )
     np.testing.assert_array_equal(pts, again.parameter_values()[1])
 
 
 def test_templates_equal_python_control_members():
-    ps = PlantSet.from_expression("k/((s+a)*(s+b))", {"k": [1, 10], "a": [1, 5], "b": 20},
-                                  samples=3)
+    ps = PlantSet.from_expression(
+        "k/((s+a)*(s+b))", {"k": [1, 10], "a": [1, 5], "b": 20}, samples=3
+    )
     w = np.logspace(-1, 2, 30)
     T = ps.response(w)
     for i, tf in enumerate(ps.transfer_functions()):
@@ -47,7 +50,8 @@ def test_frd_from_csv_roundtrip_and_interpolation(tmp_path):
     P2 = 2 / (1j * w + 2)
     f = tmp_path / "m.csv"
     rows = ["omega,p1_re,p1_im,p2_re,p2_im"] + [
-        f"{a},{b.real},{b.imag},{c.real},{c.imag}" for a, b, c in zip(w, P1, P2, strict=True)]
+        f"{a},{b.real},{b.imag},{c.real},{c.imag}" for a, b, c in zip(w, P1, P2, strict=True)
+    ]
     f.write_text("# measured\n" + "\n".join(rows) + "\n")
     ps = PlantSet.from_csv(f)
     assert ps.size == 2 and ps.kind == "frd"
@@ -84,16 +88,19 @@ def test_interval_errors():
         PlantSet.from_expression("k/s", {"k": [1, float("inf")]})
 
 
-@pytest.mark.parametrize(("expr", "params", "key"), [
-    # the coefficients of 1/(s/c + 1) at c = 0 are those of 0/s: only its value shows it
-    ("1/(s/c + 1)", {"c": [0, 4]}, "params.c"),
-    ("k/(s*(s/a + 1))", {"k": [1, 2], "a": [0, 5]}, "params.a"),
-    # zero inside the interval, not at an end; the key names the cause, not the first name
-    ("k/((s/a + 1)*(s/b + 1))", {"k": [1, 2], "a": [-1, 1], "b": [1, 2]}, "params.a"),
-    # only a vertex (a = b) is undefined
-    ("1/(s/(a - b) + 1)", {"a": [1, 2], "b": [2, 3]}, "params.a"),
-    ("1/(s*a)", {"a": 0}, "params"),
-])
+@pytest.mark.parametrize(
+    ("expr", "params", "key"),
+    [
+        # the coefficients of 1/(s/c + 1) at c = 0 are those of 0/s: only its value shows it
+        ("1/(s/c + 1)", {"c": [0, 4]}, "params.c"),
+        ("k/(s*(s/a + 1))", {"k": [1, 2], "a": [0, 5]}, "params.a"),
+        # zero inside the interval, not at an end; the key names the cause, not the first name
+        ("k/((s/a + 1)*(s/b + 1))", {"k": [1, 2], "a": [-1, 1], "b": [1, 2]}, "params.a"),
+        # only a vertex (a = b) is undefined
+        ("1/(s/(a - b) + 1)", {"a": [1, 2], "b": [2, 3]}, "params.a"),
+        ("1/(s*a)", {"a": 0}, "params"),
+    ],
+)
 def test_a_family_undefined_somewhere_in_its_box_is_refused(expr, params, key):
     with pytest.raises(InputError, match="undefined") as err:
         PlantSet.from_expression(expr, params)

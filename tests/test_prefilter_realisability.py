@@ -51,7 +51,7 @@ def test_published_controller_fails_with_f1_but_a_prefilter_exists(ex2, manual_c
     cert = qftsynth.check_design(ex2, manual_c_only, plants=PLANTS)
     track = next(r for r in cert.specs if r.kind == "tracking")
     assert track.worst_excess_db > 10 and track.note == "with F = 1"
-    assert cert.status == "fail"          # the design as given: status is the F = 1 result
+    assert cert.status == "fail"  # the design as given: status is the F = 1 result
     (real,) = cert.prefilter_realisability
     assert real.name == "tracking" and real.realisable
     assert real.best_margin_db == pytest.approx(-real.spread_excess_db / 2)
@@ -59,13 +59,20 @@ def test_published_controller_fails_with_f1_but_a_prefilter_exists(ex2, manual_c
 
 @pytest.mark.parametrize("gain", [1.0, 1e-3])
 def test_realisability_equals_the_spread_form_of_the_spec(ex2, manual_c_only, gain):
-    design = replace(manual_c_only, controller=RationalFunction.from_arrays(
-        np.array(manual_c_only.controller.num) * gain, manual_c_only.controller.den))
+    design = replace(
+        manual_c_only,
+        controller=RationalFunction.from_arrays(
+            np.array(manual_c_only.controller.num) * gain, manual_c_only.controller.den
+        ),
+    )
     cert = qftsynth.check_design(ex2, design, plants=PLANTS)
     (real,) = cert.prefilter_realisability
     spread = _spread_problem(ROOT / "problems" / "toolbox_ex2.toml", form="spread")
-    ref = next(r for r in qftsynth.check_design(spread, design, plants=PLANTS).specs
-               if r.kind == "tracking")
+    ref = next(
+        r
+        for r in qftsynth.check_design(spread, design, plants=PLANTS).specs
+        if r.kind == "tracking"
+    )
     assert real.spread_excess_db == pytest.approx(ref.worst_excess_db, abs=1e-9)
     assert real.at_omega == pytest.approx(ref.at_omega)
     if gain == 1.0:
@@ -77,8 +84,12 @@ def test_realisability_equals_the_spread_form_of_the_spec(ex2, manual_c_only, ga
 
 
 def test_best_margin_is_what_the_ideal_prefilter_magnitude_leaves(ex2, manual_c_only):
-    design = replace(manual_c_only, controller=RationalFunction.from_arrays(
-        np.array(manual_c_only.controller.num) * 1e-3, manual_c_only.controller.den))
+    design = replace(
+        manual_c_only,
+        controller=RationalFunction.from_arrays(
+            np.array(manual_c_only.controller.num) * 1e-3, manual_c_only.controller.den
+        ),
+    )
     cert = qftsynth.check_design(ex2, design, plants=PLANTS)
     (real,) = cert.prefilter_realisability
     w = np.array([real.at_omega])
@@ -127,12 +138,21 @@ def test_cli_reports_f1_and_realisability_labelled(tmp_path, manual_c_only):
     design = tmp_path / "c_only.json"
     qftsynth.save_design(manual_c_only, design)
     problem = ROOT / "problems" / "toolbox_ex2.toml"
-    cmd = [sys.executable, "-m", "qftsynth.cli", "check", str(problem), str(design),
-           "--plants", str(PLANTS)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "qftsynth.cli",
+        "check",
+        str(problem),
+        str(design),
+        "--plants",
+        str(PLANTS),
+    ]
     # the text table and the report from one run (``--out`` writes the report and prints the
     # same text), the JSON from another
-    text = subprocess.run(cmd + ["--out", str(tmp_path / "rep")], capture_output=True,
-                          text=True, cwd=tmp_path)
+    text = subprocess.run(
+        cmd + ["--out", str(tmp_path / "rep")], capture_output=True, text=True, cwd=tmp_path
+    )
     assert text.returncode == 1, text.stderr
     assert "VIOLATED (with F = 1)" in text.stdout
     assert "Prefilter realisability" in text.stdout and "a prefilter exists" in text.stdout

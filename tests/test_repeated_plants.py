@@ -14,17 +14,30 @@ from qftsynth.synth.formulation import excess_db
 
 
 def _row_keys(rows):
-    return np.stack([rows.freq, rows.nx.real, rows.nx.imag, rows.ny.real, rows.ny.imag,
-                     rows.dx.real, rows.dx.imag, rows.dy.real, rows.dy.imag, rows.bound,
-                     rows.lower, rows.spec], axis=1)
+    return np.stack(
+        [
+            rows.freq,
+            rows.nx.real,
+            rows.nx.imag,
+            rows.ny.real,
+            rows.ny.imag,
+            rows.dx.real,
+            rows.dx.imag,
+            rows.dy.real,
+            rows.dy.imag,
+            rows.bound,
+            rows.lower,
+            rows.spec,
+        ],
+        axis=1,
+    )
 
 
 def test_distinct_plants_marks_the_first_of_equal_responses():
     P = np.array([[1 + 1j, 2], [1 + 1j, 2], [1 + 1j, 3], [1 + 1j, 2]])
     assert distinct_plants(P).tolist() == [True, False, True, False]
     # equal responses of different members (a per-member bound may tell them apart) stay
-    assert distinct_plants(P, np.array(["a", "b", "c", "a"])).tolist() == [True, True, True,
-                                                                           False]
+    assert distinct_plants(P, np.array(["a", "b", "c", "a"])).tolist() == [True, True, True, False]
     assert distinct_plants(P[:1]).tolist() == [True]
 
 
@@ -35,7 +48,7 @@ def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypat
     run = Exchange.begin(problem, backend="auto", budget=60.0)
     ds = run.ds
     P = ds.P
-    assert np.array_equal(P[0], P[1])       # the nominal, and the grid's corner
+    assert np.array_equal(P[0], P[1])  # the nominal, and the grid's corner
     rows_fn = make_row_builder(problem, ds, margin_db=0.03)
     with monkeypatch.context() as m:
         m.setattr(exchange, "plant_representatives", lambda P, members=None: np.arange(len(P)))
@@ -69,8 +82,9 @@ def test_a_copy_on_the_outline_keeps_the_rows_of_its_first_copy(monkeypatch):
     keep = np.ones(ds.P.shape, dtype=bool)
     keep[0, :] = False
     monkeypatch.setattr(exchange, "design_outline", lambda problem, ds: keep)
-    rows = make_row_builder(problem, ds, margin_db=0.03)(np.ones(ds.omega.size, complex),
-                                                        np.ones(ds.omega.size, complex))
-    stability = rows.select(rows.spec == 0)        # |T| <= 1.2: a row per plant and frequency
+    rows = make_row_builder(problem, ds, margin_db=0.03)(
+        np.ones(ds.omega.size, complex), np.ones(ds.omega.size, complex)
+    )
+    stability = rows.select(rows.spec == 0)  # |T| <= 1.2: a row per plant and frequency
     assert set(stability.freq[stability.plant == 0].tolist()) == set(range(ds.omega.size))
     assert 1 not in set(stability.plant.tolist())

@@ -31,9 +31,22 @@ def test_html_is_self_contained(tmp_path):
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])
     save_figure(fig, tmp_path / "f.png")
-    render_report(Report("t", (("S", [("p", "text <b>"), ("table", ["a", "b"],
-                                                            [["1", "|T| <= 1.3"]]),
-                                      ("fig", "f.png", "cap")]),)), tmp_path)
+    render_report(
+        Report(
+            "t",
+            (
+                (
+                    "S",
+                    [
+                        ("p", "text <b>"),
+                        ("table", ["a", "b"], [["1", "|T| <= 1.3"]]),
+                        ("fig", "f.png", "cap"),
+                    ],
+                ),
+            ),
+        ),
+        tmp_path,
+    )
     html = (tmp_path / "report.html").read_text()
     assert "data:image/png;base64," in html and "src='f.png'" not in html
     assert "http://" not in html and "https://" not in html

@@ -23,20 +23,30 @@ from qftsynth.synth.formulation import excess_db, robust_performance_rows
 
 W1 = "0.5/(s + 0.05)"
 W2 = "0.4*(s + 1)/(s + 20)"
-CTRL = ([4.0, 4.0], [0.25, 1.0, 0.0])            # 4(s + 1)/(s(0.25 s + 1)): integral action
+CTRL = ([4.0, 4.0], [0.25, 1.0, 0.0])  # 4(s + 1)/(s(0.25 s + 1)): integral action
 
 
 def _problem(plant: dict, specs: list[dict], **extra):
-    return problem_from_dict({
-        "format": "qftsynth-problem/1", "name": "rp",
-        "plant": plant, "frequencies": {"design": [0.01, 0.1, 1, 10],
-                                        "check": {"min": 1e-3, "max": 1e3, "points": 3000}},
-        "spec": specs, **extra})
+    return problem_from_dict(
+        {
+            "format": "qftsynth-problem/1",
+            "name": "rp",
+            "plant": plant,
+            "frequencies": {
+                "design": [0.01, 0.1, 1, 10],
+                "check": {"min": 1e-3, "max": 1e3, "points": 3000},
+            },
+            "spec": specs,
+            **extra,
+        }
+    )
 
 
 def _design(num=CTRL[0], den=CTRL[1]) -> Design:
-    return Design(problem="rp", controller=RationalFunction.from_arrays(
-        np.asarray(num, float), np.asarray(den, float)))
+    return Design(
+        problem="rp",
+        controller=RationalFunction.from_arrays(np.asarray(num, float), np.asarray(den, float)),
+    )
 
 
 def _rp(**kw) -> dict:
@@ -62,7 +72,8 @@ def _direct(P: np.ndarray, w: np.ndarray, H: np.ndarray | None = None) -> np.nda
     L = P * C * (1 if H is None else H)
     S, T = 1 / (1 + L), L / (1 + L)
     return np.abs(0.5 / (1j * w + 0.05)) * np.abs(S) + np.abs(
-        0.4 * (1j * w + 1) / (1j * w + 20)) * np.abs(T)
+        0.4 * (1j * w + 1) / (1j * w + 20)
+    ) * np.abs(T)
 
 
 # -- the checker's value -----------------------------------------------------------------------
@@ -79,8 +90,7 @@ def test_checker_value_is_the_direct_sum_on_a_fixed_plant():
 
 
 def test_checker_value_with_a_sensor_uses_the_loop_pch():
-    problem = _problem({"expr": "2/((s + 1)*(s + 3))"}, [_rp()],
-                       sensor={"expr": "5/(s + 5)"})
+    problem = _problem({"expr": "2/((s + 1)*(s + 3))"}, [_rp()], sensor={"expr": "5/(s + 5)"})
     cert = check_design(problem, _design())
     H = 5 / (1j * DENSE + 5)
     v = _direct(_resp([2.0], [1, 4, 3], DENSE)[None, :], DENSE, H)[0]
@@ -88,8 +98,10 @@ def test_checker_value_with_a_sensor_uses_the_loop_pch():
 
 
 def test_checker_value_is_the_direct_sum_over_a_family_and_in_a_band():
-    problem = _problem({"expr": "k/((s + a)*(s + 3))", "params": {"k": [1, 2], "a": [0.5, 2]},
-                        "samples": 4}, [_rp(), _rp(band=[0.5, 5])])
+    problem = _problem(
+        {"expr": "k/((s + a)*(s + 3))", "params": {"k": [1, 2], "a": [0.5, 2]}, "samples": 4},
+        [_rp(), _rp(band=[0.5, 5])],
+    )
     cert = check_design(problem, _design())
     sample = checker_sample(problem)
     keys = sample.member_keys
@@ -98,14 +110,13 @@ def test_checker_value_is_the_direct_sum_over_a_family_and_in_a_band():
     s = 1j * w[None, :]
     band = (w >= 0.5) & (w <= 5)
     top, top_band = 0.0, 0.0
-    for i in range(0, k.size, 100):          # blocks of members: bounded memory
-        v = _direct(k[i:i + 100, None] / ((s + a[i:i + 100, None]) * (s + 3)), w)
+    for i in range(0, k.size, 100):  # blocks of members: bounded memory
+        v = _direct(k[i : i + 100, None] / ((s + a[i : i + 100, None]) * (s + 3)), w)
         top, top_band = max(top, v.max()), max(top_band, v[:, band].max())
     assert cert.specs[0].worst_excess_db == pytest.approx(_db(top), abs=0.01)
     assert cert.specs[1].worst_excess_db == pytest.approx(_db(top_band), abs=0.01)
     # the family is worse than its nominal member alone
-    assert cert.specs[0].worst_excess_db > _db(_direct(
-        1.5 / ((s + 1.25) * (s + 3)), w).max()) + 0.1
+    assert cert.specs[0].worst_excess_db > _db(_direct(1.5 / ((s + 1.25) * (s + 3)), w).max()) + 0.1
 
 
 def test_per_model_weights_apply_to_their_own_model():
@@ -133,8 +144,9 @@ def _disk_sampled(P0, R, w, H=None) -> np.ndarray:
 @pytest.mark.parametrize("mode", ["multiplicative", "additive"])
 def test_disk_worst_case_is_exact_against_dense_sampling_of_delta(mode):
     weight = "0.3*(s + 2)/(s + 10)"
-    problem = _problem({"expr": "2/((s + 1)*(s + 3))",
-                        "uncertainty": {"kind": mode, "weight": weight}}, [_rp()])
+    problem = _problem(
+        {"expr": "2/((s + 1)*(s + 3))", "uncertainty": {"kind": mode, "weight": weight}}, [_rp()]
+    )
     cert = check_design(problem, _design())
     w = np.logspace(-3, 3, 3000)
     P0 = _resp([2.0], [1, 4, 3], w)
@@ -160,9 +172,14 @@ def test_disk_worst_case_is_exact_against_dense_sampling_of_delta(mode):
 
 
 def test_disks_around_members_are_exact_and_name_the_member():
-    problem = _problem({"models": ["2/((s + 1)*(s + 3))", "1/((s + 0.5)*(s + 3))"],
-                        "names": ["fast", "slow"],
-                        "uncertainty": {"kind": "multiplicative", "weight": "0.2"}}, [_rp()])
+    problem = _problem(
+        {
+            "models": ["2/((s + 1)*(s + 3))", "1/((s + 0.5)*(s + 3))"],
+            "names": ["fast", "slow"],
+            "uncertainty": {"kind": "multiplicative", "weight": "0.2"},
+        },
+        [_rp()],
+    )
     cert = check_design(problem, _design())
     w = np.logspace(-3, 3, 3000)
     worst = []
@@ -178,9 +195,10 @@ def test_disks_around_members_are_exact_and_name_the_member():
 
 
 def test_nominal_evaluation_is_the_sum_at_the_centre():
-    problem = _problem({"expr": "2/((s + 1)*(s + 3))",
-                        "uncertainty": {"kind": "multiplicative", "weight": "0.3"}},
-                       [_rp(evaluate="nominal"), _rp()])
+    problem = _problem(
+        {"expr": "2/((s + 1)*(s + 3))", "uncertainty": {"kind": "multiplicative", "weight": "0.3"}},
+        [_rp(evaluate="nominal"), _rp()],
+    )
     cert = check_design(problem, _design())
     v = _direct(_resp([2.0], [1, 4, 3], DENSE)[None, :], DENSE)[0]
     assert cert.specs[0].worst_excess_db == pytest.approx(_db(v.max()), abs=0.01)
@@ -197,7 +215,7 @@ def test_the_classical_multiplicative_formula():
     T0 = L0 / (1 + L0)
     Wm = rng.uniform(0, 0.95, n) / np.maximum(np.abs(T0), 1e-9)
     W1 = rng.uniform(0.1, 2, n)
-    g = rng.normal(size=n) + 1j * rng.normal(size=n)       # the controller: L0 = P0·g
+    g = rng.normal(size=n) + 1j * rng.normal(size=n)  # the controller: L0 = P0·g
     P0 = L0 / g
     exact = mixed_disk_max(W1, 0 * g, 0 * g, 1 + g * P0, g * P0 * Wm)
     classical = W1 * np.abs(1 / (1 + L0)) / (1 - np.abs(Wm * T0))
@@ -211,13 +229,13 @@ def test_mixed_disk_max_is_the_maximum_over_the_disk():
     A, B0, B1, E0 = rng.uniform(0, 2, n) * (rng.random(n) < 0.8), c(), c(), c()
     E1 = E0 * rng.uniform(0, 0.97, n) * np.exp(2j * np.pi * rng.random(n))
     exact = mixed_disk_max(A, B0, B1, E0, E1)
-    boundary = np.array([mixed_value(A[i], B0[i], B1[i], E0[i], E1[i], CIRCLE).max()
-                         for i in range(n)])
+    boundary = np.array(
+        [mixed_value(A[i], B0[i], B1[i], E0[i], E1[i], CIRCLE).max() for i in range(n)]
+    )
     disk = np.sqrt(rng.random(3000)) * np.exp(2j * np.pi * rng.random(3000))
-    inside = np.array([mixed_value(A[i], B0[i], B1[i], E0[i], E1[i], disk).max()
-                       for i in range(n)])
+    inside = np.array([mixed_value(A[i], B0[i], B1[i], E0[i], E1[i], disk).max() for i in range(n)])
     assert np.all(exact >= boundary * (1 - 1e-12))
-    assert np.max(_db(exact) - _db(boundary)) < 0.01      # the sampling is the coarse side
+    assert np.max(_db(exact) - _db(boundary)) < 0.01  # the sampling is the coarse side
     assert np.all(exact >= inside * (1 - 1e-12))
     # a pole in the disk: unbounded
     assert np.isinf(mixed_disk_max(1.0, 1.0, 0.5, 1.0, 1.2))
@@ -294,21 +312,32 @@ def _planted(plant: dict):
     ex = check_design(base, _design()).specs[0].worst_excess_db
     k = 10 ** (-(ex + 1.5) / 20)
     spec = _rp(w1=f"{0.5 * k!r}/(s + 0.05)", w2=f"{0.4 * k!r}*(s + 1)/(s + 20)")
-    return _problem(plant, [spec],
-                    controller={"structure": "k*(s + z)/(s*(s/p + 1))",
-                                "params": {"k": [0.1, 100], "z": [0.05, 20], "p": [0.5, 200]}})
+    return _problem(
+        plant,
+        [spec],
+        controller={
+            "structure": "k*(s + z)/(s*(s/p + 1))",
+            "params": {"k": [0.1, 100], "z": [0.05, 20], "p": [0.5, 200]},
+        },
+    )
 
 
-@pytest.mark.parametrize("plant", [
-    {"expr": "k/((s + a)*(s + 3))", "params": {"k": [1, 2], "a": [0.5, 2]}, "samples": 3},
-    {"expr": "2/((s + 1)*(s + 3))", "uncertainty": {"kind": "multiplicative",
-                                                    "weight": "0.2*(s + 2)/(s + 10)"}},
-], ids=["family", "disk"])
+@pytest.mark.parametrize(
+    "plant",
+    [
+        {"expr": "k/((s + a)*(s + 3))", "params": {"k": [1, 2], "a": [0.5, 2]}, "samples": 3},
+        {
+            "expr": "2/((s + 1)*(s + 3))",
+            "uncertainty": {"kind": "multiplicative", "weight": "0.2*(s + 2)/(s + 10)"},
+        },
+    ],
+    ids=["family", "disk"],
+)
 def test_planted_problem_is_synthesised_certified_and_rechecked(plant):
     from qftsynth.synth.driver import run_synthesis
 
     problem = _planted(plant)
-    assert check_design(problem, _design()).passed        # the plant is in the problem
+    assert check_design(problem, _design()).passed  # the plant is in the problem
     result = run_synthesis(problem, time_limit=90)
     assert result.design.status == "feasible"
     assert result.certificate.passed and result.certificate.stable
@@ -328,10 +357,18 @@ def test_no_false_infeasibility_proof_with_the_kind():
     assert prove_infeasible(problem) is None
     # |S| <= 0.4 and |T| <= 0.4 at once: |S| + |T| >= |S + T| = 1 has no solution
     rp = problem.specs[0].to_json()
-    bad = _problem(plant, [rp, {"kind": "output_disturbance", "bound": 0.4, "band": [1, 2]},
-                           {"kind": "stability", "bound": 0.4, "band": [1, 2]}],
-                   controller={"structure": "k*(s + z)/(s*(s/p + 1))",
-                               "params": {"k": [0.1, 100], "z": [0.05, 20], "p": [0.5, 200]}})
+    bad = _problem(
+        plant,
+        [
+            rp,
+            {"kind": "output_disturbance", "bound": 0.4, "band": [1, 2]},
+            {"kind": "stability", "bound": 0.4, "band": [1, 2]},
+        ],
+        controller={
+            "structure": "k*(s + z)/(s*(s/p + 1))",
+            "params": {"k": [0.1, 100], "z": [0.05, 20], "p": [0.5, 200]},
+        },
+    )
     proof = prove_infeasible(bad)
     assert proof is not None
     assert rp.get("name", "robust_performance") not in " ".join(proof.specs)
@@ -358,8 +395,11 @@ w2 = "0.4*(s + 1)/(s + 20)"
 structure = "k*(s + z)/(s*(s/p + 1))"
 params = { k = [0.1, 100], z = [0.05, 20], p = [0.5, 200] }
 """
-DESIGN = {"format": "qftsynth-design/1", "problem": "rp",
-          "controller": {"num": CTRL[0], "den": CTRL[1]}}
+DESIGN = {
+    "format": "qftsynth-design/1",
+    "problem": "rp",
+    "controller": {"num": CTRL[0], "den": CTRL[1]},
+}
 
 
 def _variant(old: str, new: str, text: str = GOOD) -> str:
@@ -375,26 +415,35 @@ MALFORMED = [
     ("zero w2", _variant('w2 = "0.4*(s + 1)/(s + 20)"', "w2 = 0"), "spec[0].w2"),
     ("w1 not parsable", _variant('w1 = "0.5/(s + 0.05)"', 'w1 = "0.5/(s +"'), "spec[0].w1"),
     ("w2 a boolean", _variant('w2 = "0.4*(s + 1)/(s + 20)"', "w2 = true"), "spec[0].w2"),
-    ("bad evaluate", _variant('w1 = "0.5', 'evaluate = "centre"\nw1 = "0.5'),
-     "spec[0].evaluate"),
+    ("bad evaluate", _variant('w1 = "0.5', 'evaluate = "centre"\nw1 = "0.5'), "spec[0].evaluate"),
     ("lower given", _variant('w1 = "0.5', 'lower = 1\nw1 = "0.5'), "spec[0].lower"),
     ("form given", _variant('w1 = "0.5', 'form = "spread"\nw1 = "0.5'), "spec[0].form"),
-    ("w1 on another kind", _variant('kind = "robust_performance"\n', 'kind = "stability"\n'
-                                    'bound = 1.2\n'), "spec[0].w1"),
-    ("per-model w1 on a single plant",
-     _variant('w1 = "0.5/(s + 0.05)"', 'w1 = ["0.5/(s + 0.05)", 0.2]'), "spec[0].w1"),
-    ("per-model w2 of the wrong length",
-     _variant('expr = "2/((s + 1)*(s + 3))"', 'models = ["2/((s + 1)*(s + 3))", '
-              '"1.5/((s + 1)*(s + 2))"]', _variant('w2 = "0.4*(s + 1)/(s + 20)"',
-                                                  "w2 = [0.1, 0.2, 0.3]")), "spec[0].w2"),
+    (
+        "w1 on another kind",
+        _variant('kind = "robust_performance"\n', 'kind = "stability"\nbound = 1.2\n'),
+        "spec[0].w1",
+    ),
+    (
+        "per-model w1 on a single plant",
+        _variant('w1 = "0.5/(s + 0.05)"', 'w1 = ["0.5/(s + 0.05)", 0.2]'),
+        "spec[0].w1",
+    ),
+    (
+        "per-model w2 of the wrong length",
+        _variant(
+            'expr = "2/((s + 1)*(s + 3))"',
+            'models = ["2/((s + 1)*(s + 3))", "1.5/((s + 1)*(s + 2))"]',
+            _variant('w2 = "0.4*(s + 1)/(s + 20)"', "w2 = [0.1, 0.2, 0.3]"),
+        ),
+        "spec[0].w2",
+    ),
     ("a band upside down", _variant('w1 = "0.5', 'band = [10, 1]\nw1 = "0.5'), "spec[0].band"),
     ("with an ESO", GOOD + "\n[eso]\norder = 1\nb0 = 1\nomega0 = 4\n", "spec[0].kind"),
 ]
 
 
 @pytest.mark.parametrize("label, text, key", MALFORMED, ids=[m[0] for m in MALFORMED])
-def test_malformed_robust_performance_spec_exits_2_naming_the_key(check_exits_2, label,
-                                                                  text, key):
+def test_malformed_robust_performance_spec_exits_2_naming_the_key(check_exits_2, label, text, key):
     prob, err = check_exits_2(text, DESIGN)
     assert f"{prob}: {key}:" in err, err
 

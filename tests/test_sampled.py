@@ -35,18 +35,24 @@ ROOT = Path(__file__).resolve().parents[1]
 DT = 0.01
 
 BASE = {
-    "format": "qftsynth-problem/1", "name": "sd",
+    "format": "qftsynth-problem/1",
+    "name": "sd",
     "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 4], "a": [1, 3]}, "samples": 3},
     "frequencies": {"design": [0.1, 1, 10], "check": {"points": 400}},
-    "spec": [{"kind": "stability", "bound": 1.3},
-             {"kind": "output_disturbance", "bound": "s/(s+0.5)", "band": [0, 1]}],
-    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                   "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
-                   "dt": DT, "compute_delay": 1},
+    "spec": [
+        {"kind": "stability", "bound": 1.3},
+        {"kind": "output_disturbance", "bound": "s/(s+0.5)", "band": [0, 1]},
+    ],
+    "controller": {
+        "structure": "k*(s/z+1)/(s/p+1)",
+        "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
+        "dt": DT,
+        "compute_delay": 1,
+    },
     "check": {"plants": 30},
 }
 
-LEAD_C = ([2.0 / 1.0, 2.0], [1.0 / 20, 1.0])   # 2(s+1)/(s/20+1), continuous
+LEAD_C = ([2.0 / 1.0, 2.0], [1.0 / 20, 1.0])  # 2(s+1)/(s/20+1), continuous
 
 
 def _problem(**changes):
@@ -88,7 +94,7 @@ def test_w_plane_plant_is_the_sampled_plant_at_warped_frequencies(k):
     want = np.asarray(control.frequency_response(Pd, w).complex).ravel()
     # state-space route and coefficient route agree with each other and with P_d(e^{jωTs})
     via_ss = np.asarray(control.frequency_response(discrete_to_w(Pd), nu).complex).ravel()
-    (nd, dd), = zoh_batch([m.num], [m.den], DT)
+    ((nd, dd),) = zoh_batch([m.num], [m.den], DT)
     nw, dw = w_from_discrete(nd, dd, k, DT)
     via_tf = np.polyval(nw, 1j * nu) / np.polyval(dw, 1j * nu)
     for got in (via_ss, via_tf):
@@ -116,7 +122,7 @@ def test_sampled_plant_set_responses_and_models():
     w = np.logspace(-1, math.log10(math.pi / DT), 30)
     R = sample.response(w)
     for i, m in enumerate(sample.rational_models()):
-        assert m.delay == pytest.approx(DT)            # the computational delay, one sample
+        assert m.delay == pytest.approx(DT)  # the computational delay, one sample
         ref = control.sample_system(control.tf(m.num, m.den), DT, method="zoh")
         ref = ref * control.tf([1], [1, 0], DT)
         want = np.asarray(control.frequency_response(ref, w).complex).ravel()
@@ -129,14 +135,15 @@ def test_sampled_plant_set_responses_and_models():
 def test_problem_lives_below_nyquist():
     p = _problem()
     assert p.sampling.dt == DT and p.sampling.nyquist == pytest.approx(math.pi / DT)
-    assert p.check.omega_max == pytest.approx(math.pi / DT)   # default grid end clipped
+    assert p.check.omega_max == pytest.approx(math.pi / DT)  # default grid end clipped
     wp = w_plane_problem(p)
     assert wp.sampling is None
     assert wp.design_frequencies == pytest.approx(tuple(warp([0.1, 1, 10], DT)))
     # bounds are read at the physical frequency: |W(ω(ν))|
     nu = warp(np.array([0.05, 0.5]), DT)
     assert wp.specs[1].bound.magnitude(nu) == pytest.approx(
-        p.specs[1].bound.magnitude(np.array([0.05, 0.5])))
+        p.specs[1].bound.magnitude(np.array([0.05, 0.5]))
+    )
     assert wp.specs[1].band == pytest.approx((0.0, float(warp(1.0, DT))))
     # a spec without band, and an open band, end at the Nyquist frequency = ν = ∞
     q = _problem(spec=[{"kind": "stability", "bound": 1.3, "band": [50, "inf"]}])
@@ -191,36 +198,63 @@ def test_w_plane_design_maps_to_the_same_loop():
     cz = to_discrete(cw, DT)
     assert cz.controller.dt == DT and cz.parameters["w_plane_dt"] == DT
     w = np.logspace(-1, 2.4, 40)
-    assert np.allclose(cz.controller.frequency_response(w),
-                       cw.controller.frequency_response(warp(w, DT)), rtol=1e-9)
+    assert np.allclose(
+        cz.controller.frequency_response(w),
+        cw.controller.frequency_response(warp(w, DT)),
+        rtol=1e-9,
+    )
 
 
 # -- validation -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("changes, key, reason", [
-    ({"controller": _controller(dt=-0.01)}, "controller.dt", "positive"),
-    ({"controller": _controller(dt=True)}, "controller.dt", "number"),
-    ({"controller": _controller(dt="0.01")}, "controller.dt", "number"),
-    ({"controller": _controller(dt=1e-12)}, "controller.dt", "plausible"),
-    ({"controller": _controller(dt=None)}, "controller.compute_delay", "needs the sample time"),
-    ({"controller": _controller(compute_delay=-1)}, "controller.compute_delay", "0 to 100"),
-    ({"controller": _controller(compute_delay=1.5)}, "controller.compute_delay", "integer"),
-    ({"frequencies": {"design": [0.1, 1, 400]}}, "frequencies.design", "Nyquist"),
-    ({"spec": [{"kind": "stability", "bound": 1.3, "band": [0, 500]}]}, "spec[0].band",
-     "Nyquist"),
-    ({"spec": [{"kind": "stability", "bound": 1.3, "band": [400, "inf"]}]}, "spec[0].band",
-     "Nyquist"),
-    ({"sensor": {"expr": "1/(s/100+1)"}}, "controller.dt", "sensor"),
-    ({"spec": [{"kind": "general", "bound": 2, "a": "0", "b": "P", "c": "1", "d": "P"}]},
-     "spec[0].kind", "general"),
-    ({"plant": {"expr": "exp(-0.015*s)/(s+1)"}}, "plant.expr", "0.015 s is not a multiple"),
-    ({"plant": {"expr": "1/(s+1)", "uncertainty": {"kind": "additive", "weight": 0.1}}},
-     "plant.uncertainty", "rational plant members"),
-    ({"eso": {"order": 2, "b0": 1.0, "omega0": 5.0,
-              "spec": [{"kind": "eso_sensitivity", "bound": 2, "band": [0, 1000]}]}},
-     "eso.spec[0].band", "Nyquist"),
-])
+@pytest.mark.parametrize(
+    "changes, key, reason",
+    [
+        ({"controller": _controller(dt=-0.01)}, "controller.dt", "positive"),
+        ({"controller": _controller(dt=True)}, "controller.dt", "number"),
+        ({"controller": _controller(dt="0.01")}, "controller.dt", "number"),
+        ({"controller": _controller(dt=1e-12)}, "controller.dt", "plausible"),
+        ({"controller": _controller(dt=None)}, "controller.compute_delay", "needs the sample time"),
+        ({"controller": _controller(compute_delay=-1)}, "controller.compute_delay", "0 to 100"),
+        ({"controller": _controller(compute_delay=1.5)}, "controller.compute_delay", "integer"),
+        ({"frequencies": {"design": [0.1, 1, 400]}}, "frequencies.design", "Nyquist"),
+        (
+            {"spec": [{"kind": "stability", "bound": 1.3, "band": [0, 500]}]},
+            "spec[0].band",
+            "Nyquist",
+        ),
+        (
+            {"spec": [{"kind": "stability", "bound": 1.3, "band": [400, "inf"]}]},
+            "spec[0].band",
+            "Nyquist",
+        ),
+        ({"sensor": {"expr": "1/(s/100+1)"}}, "controller.dt", "sensor"),
+        (
+            {"spec": [{"kind": "general", "bound": 2, "a": "0", "b": "P", "c": "1", "d": "P"}]},
+            "spec[0].kind",
+            "general",
+        ),
+        ({"plant": {"expr": "exp(-0.015*s)/(s+1)"}}, "plant.expr", "0.015 s is not a multiple"),
+        (
+            {"plant": {"expr": "1/(s+1)", "uncertainty": {"kind": "additive", "weight": 0.1}}},
+            "plant.uncertainty",
+            "rational plant members",
+        ),
+        (
+            {
+                "eso": {
+                    "order": 2,
+                    "b0": 1.0,
+                    "omega0": 5.0,
+                    "spec": [{"kind": "eso_sensitivity", "bound": 2, "band": [0, 1000]}],
+                }
+            },
+            "eso.spec[0].band",
+            "Nyquist",
+        ),
+    ],
+)
 def test_malformed_sampled_keys_name_the_key(changes, key, reason):
     with pytest.raises(InputError) as e:
         _problem(**changes)
@@ -232,8 +266,11 @@ def test_cli_exits_2_with_file_key_reason(tmp_path, capsys):
     from qftsynth.cli import main
 
     f = tmp_path / "bad.toml"
-    f.write_text((ROOT / "problems" / "toolbox_ex1_sampled.toml").read_text()
-                 .replace("compute_delay = 1", "compute_delay = -3"))
+    f.write_text(
+        (ROOT / "problems" / "toolbox_ex1_sampled.toml")
+        .read_text()
+        .replace("compute_delay = 1", "compute_delay = -3")
+    )
     code = main(["check", str(f), str(ROOT / "problems" / "designs" / "toolbox_ex1_manual.json")])
     err = capsys.readouterr().err
     assert code == 2, err
@@ -258,8 +295,9 @@ def test_synthesis_returns_a_certified_discrete_controller():
     res = run_synthesis(p)
     d = res.design
     assert d.status == "feasible" and d.controller.dt == DT
-    assert res.certificate.passed and "discrete closed-loop poles" in \
-        res.certificate.stability_method
+    assert (
+        res.certificate.passed and "discrete closed-loop poles" in res.certificate.stability_method
+    )
     # an independent re-check on a fresh plant sample and a denser grid passes too
     again = check_design(p, d, seed=7, plants=60, points=1500)
     assert again.passed
@@ -280,8 +318,7 @@ def test_bundled_discrete_design_passes_where_the_tustin_hand_design_fails():
 
     p = load_problem(ROOT / "problems" / "toolbox_ex1_sampled.toml")
     disc = load_design(ROOT / "problems" / "designs" / "toolbox_ex1_sampled_synth.json")
-    manual = discretised(p, load_design(ROOT / "problems" / "designs" /
-                                        "toolbox_ex1_manual.json"))
+    manual = discretised(p, load_design(ROOT / "problems" / "designs" / "toolbox_ex1_manual.json"))
     ok = check_design(p, disc, plants=20, points=600)
     assert ok.passed, [(r.name, r.worst_excess_db) for r in ok.specs]
     bad = check_design(p, manual, plants=20, points=600)
@@ -305,8 +342,7 @@ def test_gbt_az_at_50_hz_discrete_synthesis_and_the_legacy_pid():
     same = tomllib.loads((ROOT / "problems" / "gbt_az.toml").read_text())["plant"]
     assert same_plant(tomllib.loads(path.read_text())["plant"], same)
     p = load_problem(path)
-    syn = check_design(p, load_design(ROOT / "problems" / "designs" /
-                                      "gbt_az_sampled_synth.json"))
+    syn = check_design(p, load_design(ROOT / "problems" / "designs" / "gbt_az_sampled_synth.json"))
     assert syn.passed
     pid = check_design(p, load_design(ROOT / "problems" / "designs" / "gbt_az_legacy_pid.json"))
     assert pid.stable and not pid.passed
@@ -323,8 +359,9 @@ def test_model_list_with_per_member_bounds_is_sampled_and_warped_per_member():
     wp = w_plane_problem(p)
     assert wp.plant.labels == ("a", "b") and wp.plant.model_count == 2
     nu = warp(np.array([1.0, 50.0]), DT)
-    assert np.allclose(wp.specs[0].bound.magnitude_for(nu, np.array([0, 1])),
-                       [[1.3, 1.3], [1.5, 1.5]])
+    assert np.allclose(
+        wp.specs[0].bound.magnitude_for(nu, np.array([0, 1])), [[1.3, 1.3], [1.5, 1.5]]
+    )
     # the w-plane members are the sampled members at the warped frequencies
     w = np.array([0.5, 20.0, 250.0])
     assert np.allclose(wp.plant.response(warp(w, DT)), p.plant.response(w), rtol=1e-9)
@@ -364,9 +401,13 @@ def test_discrete_eso_design_is_the_simulators_law_and_round_trips(tmp_path):
     d = discretised(p, load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json"))
     assert d.controller.dt == d.eso.feedforward.dt == d.prefilter.dt == 0.02
     e = d.eso
-    law = discrete_eso_controller(ExtendedStateObserver(e.order, e.b0, e.omega0),
-                                  d.controller.to_control(), e.feedforward.to_control(),
-                                  d.prefilter.to_control(), Ts=0.02)
+    law = discrete_eso_controller(
+        ExtendedStateObserver(e.order, e.b0, e.omega0),
+        d.controller.to_control(),
+        e.feedforward.to_control(),
+        d.prefilter.to_control(),
+        Ts=0.02,
+    )
     w = np.logspace(-2, math.log10(150), 40)
     a = np.asarray(control.frequency_response(d.c_total(), w).complex).ravel()
     b = -np.asarray(control.frequency_response(law[0, 1], w).complex).ravel()
@@ -374,7 +415,7 @@ def test_discrete_eso_design_is_the_simulators_law_and_round_trips(tmp_path):
     save_design(d, tmp_path / "d.json")
     assert load_design(tmp_path / "d.json").c_total().dt == 0.02
     bad = d.to_json()
-    bad["prefilter"] = {"num": [1.0], "den": [1.0, 1.0]}          # continuous F
+    bad["prefilter"] = {"num": [1.0], "den": [1.0, 1.0]}  # continuous F
     with pytest.raises(InputError) as err:
         design_from_dict(bad)
     assert err.value.key == "prefilter.dt"

@@ -34,7 +34,6 @@ EX2 = ROOT / "problems" / "toolbox_ex2.toml"
 MANUAL1 = ROOT / "problems" / "designs" / "toolbox_ex1_manual.json"
 
 
-
 def _screenshots(tmp_path: Path) -> Path:
     """Where the browser tests put their screenshots: ``$QFTSYNTH_SCREENSHOTS`` (the docs'
     pictures are made with ``QFTSYNTH_SCREENSHOTS=docs/images``), else the test's own folder —
@@ -59,14 +58,16 @@ class Client:
         except urllib.error.HTTPError as err:
             return err.code, json.loads(err.read())
 
-    def post(self, path: str, body: object, *, raw: bytes | None = None,
-             token: bool = True) -> tuple[int, object]:
+    def post(
+        self, path: str, body: object, *, raw: bytes | None = None, token: bool = True
+    ) -> tuple[int, object]:
         data = raw if raw is not None else json.dumps(body).encode()
         headers = {"Content-Type": "application/json"}
         if token:
             headers["X-Qftsynth-Token"] = self.token
-        req = urllib.request.Request(self.url + path.lstrip("/"), data=data, headers=headers,
-                                     method="POST")
+        req = urllib.request.Request(
+            self.url + path.lstrip("/"), data=data, headers=headers, method="POST"
+        )
         try:
             with urllib.request.urlopen(req, timeout=120) as r:
                 return r.status, json.loads(r.read())
@@ -113,8 +114,10 @@ def test_problem_and_bounds_are_returned(served, ex1):
     assert code == 200
     assert pj["name"] == "toolbox_ex1"
     # the hand design opens as the structure's parameters (the file lists k, z, p)
-    assert pj["state"]["controller"] == {"mode": "structure",
-                                         "values": {"k": 379.0, "z": 42.0, "p": 165.0}}
+    assert pj["state"]["controller"] == {
+        "mode": "structure",
+        "values": {"k": 379.0, "z": 42.0, "p": 165.0},
+    }
     assert [p["name"] for p in pj["controller"]["params"]] == ["k", "z", "p"]
     assert pj["controller"]["gain"] == "k"
     assert all(s["nichols"] for s in pj["specs"])
@@ -192,76 +195,153 @@ def test_save_writes_the_projects_format_and_refuses_to_overwrite(served, ex1):
 
 
 BAD_REQUESTS = [
-    ("/api/loop", {"controller": {"mode": "elements", "elements": [{"type": "pole"}]}},
-     "unknown element type"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "real_zero", "w": "ten"}]}},
-     "elements[0].w: must be a finite number"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "real_zero", "w": 1, "q": 2}]}},
-     "unknown field"),
-    ("/api/loop", {"controller": {"mode": "elements", "elements": [{"type": "real_zero"}]}},
-     "elements[0].w"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "real_zero", "w": 3}]}},
-     "improper"),
+    (
+        "/api/loop",
+        {"controller": {"mode": "elements", "elements": [{"type": "pole"}]}},
+        "unknown element type",
+    ),
+    (
+        "/api/loop",
+        {"controller": {"mode": "elements", "elements": [{"type": "real_zero", "w": "ten"}]}},
+        "elements[0].w: must be a finite number",
+    ),
+    (
+        "/api/loop",
+        {"controller": {"mode": "elements", "elements": [{"type": "real_zero", "w": 1, "q": 2}]}},
+        "unknown field",
+    ),
+    (
+        "/api/loop",
+        {"controller": {"mode": "elements", "elements": [{"type": "real_zero"}]}},
+        "elements[0].w",
+    ),
+    (
+        "/api/loop",
+        {"controller": {"mode": "elements", "elements": [{"type": "real_zero", "w": 3}]}},
+        "improper",
+    ),
     ("/api/loop", _state(z=1e6), "controller.values.z: 1e+06 outside the structure's range"),
     ("/api/loop", _state(k=-1.0), "controller.values.k"),
-    ("/api/loop", {"controller": {"mode": "structure", "values": {"k": 1, "z": 1}}},
-     "controller.values.p"),
+    (
+        "/api/loop",
+        {"controller": {"mode": "structure", "values": {"k": 1, "z": 1}}},
+        "controller.values.p",
+    ),
     ("/api/loop", {"controller": {"mode": "sketch"}}, "mode must be"),
     ("/api/loop", [], "must be a JSON object"),
-    ("/api/check", {"controller": {"mode": "structure",
-                                   "values": {"k": 1, "z": 1, "p": 1, "w": 2}}},
-     "'w' is not a parameter"),
-    ("/api/design", {"format": "qftsynth-design/1", "problem": "toolbox_ex2",
-                     "controller": {"num": [1], "den": [1, 1]}},
-     "made for problem 'toolbox_ex2'"),
-    ("/api/design", {"format": "qftsynth-design/1", "controller": {"num": [1]}},
-     "needs num and den"),
+    (
+        "/api/check",
+        {"controller": {"mode": "structure", "values": {"k": 1, "z": 1, "p": 1, "w": 2}}},
+        "'w' is not a parameter",
+    ),
+    (
+        "/api/design",
+        {
+            "format": "qftsynth-design/1",
+            "problem": "toolbox_ex2",
+            "controller": {"num": [1], "den": [1, 1]},
+        },
+        "made for problem 'toolbox_ex2'",
+    ),
+    (
+        "/api/design",
+        {"format": "qftsynth-design/1", "controller": {"num": [1]}},
+        "needs num and den",
+    ),
     ("/api/save", {"state": _state(z=-3.0)}, "outside the structure's range"),
     ("/api/save", {"state": _state(), "name": "../escape.json"}, "plain file name"),
     ("/api/save", {"state": _state(), "name": "/tmp/x.json"}, "plain file name"),
     ("/api/save", {"state": _state(), "overwrite": "yes"}, "overwrite: must be true or false"),
     ("/api/synth", {"state": _state(), "time_limit": -5}, "time_limit"),
-    ("/api/compare", {"controller": {"mode": "structure", "values": {"k": 1}}},
-     "controller.values"),
+    (
+        "/api/compare",
+        {"controller": {"mode": "structure", "values": {"k": 1}}},
+        "controller.values",
+    ),
     ("/api/loop", {**_state(), "eso": {"b0": 1, "omega0": 1}}, "eso: the problem has no [eso]"),
     ("/api/loop", {**_state(), "plant": {}}, "plant: unknown part"),
-    ("/api/check", {"controller": {"mode": "elements",
-                                   "elements": [{"type": "real_pole", "w": 0}]}},
-     "a pole or zero at 0"),
+    (
+        "/api/check",
+        {"controller": {"mode": "elements", "elements": [{"type": "real_pole", "w": 0}]}},
+        "a pole or zero at 0",
+    ),
     # a negative frequency is refused, not read as a right-half-plane root (that is "rhp")
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "gain", "k": 1},
-                                               {"type": "real_pole", "w": -3.2}]}},
-     "controller.elements[1].w: -3.2: a frequency must be > 0"),
-    ("/api/check", {"controller": {"mode": "elements",
-                                   "elements": [{"type": "real_zero", "w": -1},
-                                                {"type": "real_pole", "w": 9}]}},
-     "controller.elements[0].w: -1: a frequency must be > 0"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "complex_pole", "zeta": 0.3, "wn": -5}]}},
-     "controller.elements[0].wn: -5: a frequency must be > 0"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "complex_pole", "zeta": -0.3, "wn": 5}]}},
-     "controller.elements[0].zeta: -0.3: a damping ratio must be"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "lead_lag", "phase": 30, "w": -2}]}},
-     "controller.elements[0].w"),
-    ("/api/loop", {"controller": {"mode": "elements",
-                                  "elements": [{"type": "real_pole", "w": 3, "rhp": "yes"}]}},
-     "controller.elements[0].rhp: must be true or false"),
-    ("/api/save", {"state": {"controller": {"mode": "elements",
-                                            "elements": [{"type": "real_pole", "w": -3.2}]}}},
-     "a frequency must be > 0"),
+    (
+        "/api/loop",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "gain", "k": 1}, {"type": "real_pole", "w": -3.2}],
+            }
+        },
+        "controller.elements[1].w: -3.2: a frequency must be > 0",
+    ),
+    (
+        "/api/check",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "real_zero", "w": -1}, {"type": "real_pole", "w": 9}],
+            }
+        },
+        "controller.elements[0].w: -1: a frequency must be > 0",
+    ),
+    (
+        "/api/loop",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "complex_pole", "zeta": 0.3, "wn": -5}],
+            }
+        },
+        "controller.elements[0].wn: -5: a frequency must be > 0",
+    ),
+    (
+        "/api/loop",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "complex_pole", "zeta": -0.3, "wn": 5}],
+            }
+        },
+        "controller.elements[0].zeta: -0.3: a damping ratio must be",
+    ),
+    (
+        "/api/loop",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "lead_lag", "phase": 30, "w": -2}],
+            }
+        },
+        "controller.elements[0].w",
+    ),
+    (
+        "/api/loop",
+        {
+            "controller": {
+                "mode": "elements",
+                "elements": [{"type": "real_pole", "w": 3, "rhp": "yes"}],
+            }
+        },
+        "controller.elements[0].rhp: must be true or false",
+    ),
+    (
+        "/api/save",
+        {
+            "state": {
+                "controller": {"mode": "elements", "elements": [{"type": "real_pole", "w": -3.2}]}
+            }
+        },
+        "a frequency must be > 0",
+    ),
 ]
 
 
-@pytest.mark.parametrize("path,body,needle", BAD_REQUESTS,
-                         ids=[f"{p}-{n[:20]}" for p, _, n in BAD_REQUESTS])
-def test_bad_input_is_a_400_the_server_stays_up_and_no_file_is_written(served, path, body,
-                                                                        needle):
+@pytest.mark.parametrize(
+    "path,body,needle", BAD_REQUESTS, ids=[f"{p}-{n[:20]}" for p, _, n in BAD_REQUESTS]
+)
+def test_bad_input_is_a_400_the_server_stays_up_and_no_file_is_written(served, path, body, needle):
     client, _, folder = served
     code, r = client.post(path, body)
     assert code == 400, r
@@ -318,8 +398,9 @@ def test_a_design_not_of_the_structure_opens_as_elements():
     loop = wb.loop(wb.initial)
     tv = loop["tracking"]
     assert tv["specs"][0]["upper"] and tv["plants"] > 1
-    assert all(a >= b for a, b in zip(tv["max"], tv["min"], strict=True)
-               if a is not None and b is not None)
+    assert all(
+        a >= b for a, b in zip(tv["max"], tv["min"], strict=True) if a is not None and b is not None
+    )
 
 
 def test_specs_without_a_nichols_bound_are_named_and_margins_drawn():
@@ -347,7 +428,8 @@ def test_structure_markers_name_the_parameter_of_each_corner(served):
     assert code == 200
     assert loop["structure_markers"] == [
         {"type": "real_zero", "w": pytest.approx(42.0), "param": "z", "exponent": 1.0},
-        {"type": "real_pole", "w": pytest.approx(165.0), "param": "p", "exponent": 1.0}]
+        {"type": "real_pole", "w": pytest.approx(165.0), "param": "p", "exponent": 1.0},
+    ]
     # a PID in polynomial form: the zeros' ω_n = √(b0/b2) moves with b0 as its square root;
     # the fixed pole at 83.33 rad/s has no parameter (dragging it needs the element list)
     p = load_problem(ROOT / "problems" / "literature" / "rct-gphc-integrating-delay-pid.toml")
@@ -358,11 +440,17 @@ def test_structure_markers_name_the_parameter_of_each_corner(served):
 
 
 def test_elements_round_trip():
-    els = check_elements([{"type": "gain", "k": 2.0}, {"type": "integrator"},
-                          {"type": "real_zero", "w": 3.0}, {"type": "real_pole", "w": 30.0},
-                          {"type": "complex_pole", "zeta": 0.3, "wn": 50.0},
-                          {"type": "lead_lag", "phase": 40.0, "w": 5.0},
-                          {"type": "notch", "w": 20.0, "zeta_z": 0.05, "zeta_p": 0.5}])
+    els = check_elements(
+        [
+            {"type": "gain", "k": 2.0},
+            {"type": "integrator"},
+            {"type": "real_zero", "w": 3.0},
+            {"type": "real_pole", "w": 30.0},
+            {"type": "complex_pole", "zeta": 0.3, "wn": 50.0},
+            {"type": "lead_lag", "phase": 40.0, "w": 5.0},
+            {"type": "notch", "w": 20.0, "zeta_z": 0.05, "zeta_p": 0.5},
+        ]
+    )
     rf = elements_rational(els)
     w = np.geomspace(0.01, 1e3, 50)
     back = elements_rational(check_elements(elements_from_rational(rf)))
@@ -376,8 +464,11 @@ def test_a_right_half_plane_element_is_an_explicit_choice(served):
     client, _, _ = served
     # "rhp": true puts the root at +ω (−s/ω + 1); the magnitude is that of the left-half-plane
     # root, the phase is not: the loop differs
-    lhp = [{"type": "gain", "k": 300.0}, {"type": "real_pole", "w": 3.2},
-           {"type": "real_pole", "w": 200.0}]
+    lhp = [
+        {"type": "gain", "k": 300.0},
+        {"type": "real_pole", "w": 3.2},
+        {"type": "real_pole", "w": 200.0},
+    ]
     rhp = [dict(e) for e in lhp]
     rhp[1]["rhp"] = True
     c1, a = client.post("/api/loop", {"controller": {"mode": "elements", "elements": lhp}})
@@ -410,9 +501,13 @@ def test_compare_objective_rows_are_the_synthesis_objectives(ex1):
     rows = wb._objective_rows([hand, other], ["hand (this page)", "other"])
     assert [r[0] for r in rows] == ["high-frequency gain of C (dB) — the objective"]
     for d, cell in zip((hand, other), rows[0][1:3], strict=True):
-        ov = objective_values(d.controller.num, d.controller.den, ex1.plant.nominal_response,
-                              min(ex1.design_frequencies),
-                              (ex1.check.omega_min, ex1.check.omega_max))
+        ov = objective_values(
+            d.controller.num,
+            d.controller.den,
+            ex1.plant.nominal_response,
+            min(ex1.design_frequencies),
+            (ex1.check.omega_min, ex1.check.omega_max),
+        )
         assert cell == f"{ov.hf_gain_db:.2f}"
         assert float(cell) == pytest.approx(20 * np.log10(d.controller.hf_gain()), abs=0.01)
     # k·p/z: 379·165/42 against 100·300/100, the smaller high-frequency gain wins
@@ -422,8 +517,10 @@ def test_compare_objective_rows_are_the_synthesis_objectives(ex1):
 
     wb2 = Workbench(replace(ex1, objective="max_lf_gain"))
     rows2 = wb2._objective_rows([hand, other], ["hand (this page)", "other"])
-    assert [r[0] for r in rows2] == ["high-frequency gain of C (dB)",
-                                     "low-frequency gain of C (dB) — the objective"]
+    assert [r[0] for r in rows2] == [
+        "high-frequency gain of C (dB)",
+        "low-frequency gain of C (dB) — the objective",
+    ]
     assert rows2[1][3] == "hand (this page)"
 
 
@@ -432,8 +529,9 @@ def test_synthesis_is_refused_while_one_runs(served, monkeypatch):
     import threading
 
     gate = threading.Event()
-    monkeypatch.setattr("qftsynth.synth.driver.run_synthesis",
-                        lambda *a, **k: gate.wait(30) and None)
+    monkeypatch.setattr(
+        "qftsynth.synth.driver.run_synthesis", lambda *a, **k: gate.wait(30) and None
+    )
     code, r = client.post("/api/synth", {"state": _state()})
     assert code == 200 and "warm start" in r["note"]
     code, r = client.post("/api/synth", {"state": _state()})
@@ -558,8 +656,12 @@ def test_compare_is_the_compare_commands_table(served, ex1, capsys):
     hf = r["objective_rows"][0]
     assert hf[0].startswith("high-frequency gain of C (dB)")
     assert [float(x) for x in hf[1:3]] == pytest.approx(
-        [20 * np.log10(hand.controller.hf_gain()),
-         20 * np.log10(load_design(MANUAL1).controller.hf_gain())], abs=0.01)
+        [
+            20 * np.log10(hand.controller.hf_gain()),
+            20 * np.log10(load_design(MANUAL1).controller.hf_gain()),
+        ],
+        abs=0.01,
+    )
     verdicts = next(row for row in r["rows"] if row[0] == "checker verdict")
     # the manual's zero at 42 rad/s misses |T| <= 1.2 by 0.25 dB; moved to 30 it passes
     assert verdicts[1:3] == ["PASS", "FAIL"]
@@ -568,11 +670,11 @@ def test_compare_is_the_compare_commands_table(served, ex1, capsys):
     from qftsynth.cli import main
 
     capsys.readouterr()
-    assert main(["compare", str(EX1), str(folder / "design.json"), str(MANUAL1),
-                 "--json"]) == 0
+    assert main(["compare", str(EX1), str(folder / "design.json"), str(MANUAL1), "--json"]) == 0
     cli = json.loads(capsys.readouterr().out)
     assert [s["worst_excess_db"] for s in cli["designs"][0]["specs"]] == [
-        s["worst_excess_db"] for s in r["json"]["designs"][0]["specs"]]
+        s["worst_excess_db"] for s in r["json"]["designs"][0]["specs"]
+    ]
     s = client.get("/api/compare")[1]
     assert s["state"] == "done" and s["fraction"] == 1.0
 
@@ -590,8 +692,10 @@ def test_a_sampled_data_problem_opens_in_the_w_plane():
     pj = wb.problem_json()
     assert pj["sampling"]["dt"] == 0.002 and "Tustin" in pj["loop"]
     # the synthesis' w-plane structure values, and back to the same C(z)
-    assert pj["state"]["controller"] == {"mode": "structure",
-                                         "values": synth.parameters["controller"]}
+    assert pj["state"]["controller"] == {
+        "mode": "structure",
+        "values": synth.parameters["controller"],
+    }
     d = wb.design_of(wb.initial)
     assert d.controller.dt == 0.002 and d.parameters["w_plane_dt"] == 0.002
     assert np.allclose(d.controller.num, synth.controller.num, rtol=1e-9)
@@ -606,12 +710,16 @@ def test_a_sampled_data_problem_opens_in_the_w_plane():
     c = wb.check(wb.initial)
     assert c["passed"]
     assert [s["worst_excess_db"] for s in c["specs"]] == pytest.approx(
-        [s["worst_excess_db"] for s in synth.certificate["specs"]], abs=1e-6)
+        [s["worst_excess_db"] for s in synth.certificate["specs"]], abs=1e-6
+    )
     # an element list is in the w-plane too: the same C(z) after "Edit as elements"
     els = wb.as_elements(wb.initial)
     d2 = wb.design_of(els)
-    assert np.allclose(d2.controller.frequency_response(wb.omega),
-                       d.controller.frequency_response(wb.omega), rtol=1e-7)
+    assert np.allclose(
+        d2.controller.frequency_response(wb.omega),
+        d.controller.frequency_response(wb.omega),
+        rtol=1e-7,
+    )
     # a design sampled at another rate is refused with both sample times
     from dataclasses import replace
 
@@ -631,18 +739,23 @@ def test_discrete_designs_open_exactly_or_as_elements():
     assert wb.initial["controller"]["values"]["p"] == 100.0
     w = wb.omega
     got = wb.design_of(wb.initial)
-    assert np.allclose(got.controller.frequency_response(w), d.controller.frequency_response(w),
-                       rtol=1e-6)
+    assert np.allclose(
+        got.controller.frequency_response(w), d.controller.frequency_response(w), rtol=1e-6
+    )
     # a published C(z) by matched pole-zero: its listed w-plane values are another C(z), so it
     # opens as the exact element list of its inverse Tustin map (Check = `qftsynth check`)
     p = load_problem(ROOT / "problems" / "literature" / "oqsyn-digital-sampled-data.toml")
-    d = load_design(ROOT / "problems" / "literature" / "designs"
-                    / "oqsyn-digital-sampled-data_published.json")
+    d = load_design(
+        ROOT / "problems" / "literature" / "designs" / "oqsyn-digital-sampled-data_published.json"
+    )
     wb = Workbench(p, d)
     assert wb.initial["controller"]["mode"] == "elements"
     got = wb.design_of(wb.initial)
-    assert np.allclose(got.controller.frequency_response(wb.omega),
-                       d.controller.frequency_response(wb.omega), rtol=1e-7)
+    assert np.allclose(
+        got.controller.frequency_response(wb.omega),
+        d.controller.frequency_response(wb.omega),
+        rtol=1e-7,
+    )
 
 
 def test_an_eso_problem_shows_its_maps_in_magnitude_plots():
@@ -654,8 +767,7 @@ def test_an_eso_problem_shows_its_maps_in_magnitude_plots():
     pj = wb.problem_json()
     kinds = {s["name"]: s for s in pj["specs"]}
     eso = [s for s in pj["specs"] if s["kind"] in ("eso_sensitivity", "model_matching")]
-    assert eso and all(not s["nichols"] and s["magnitude"] and "ESO map" in s["note"]
-                       for s in eso)
+    assert eso and all(not s["nichols"] and s["magnitude"] and "ESO map" in s["note"] for s in eso)
     assert [s["nichols"] for s in kinds.values() if s["kind"] == "stability"] == [True]
     st = pj["state"]
     assert st["eso"]["omega0"] == synth.eso.omega0 and st["eso"]["b0"] == synth.eso.b0
@@ -678,7 +790,8 @@ def test_an_eso_problem_shows_its_maps_in_magnitude_plots():
     c = wb.check(st)
     assert c["passed"]
     assert [s["worst_excess_db"] for s in c["specs"]] == pytest.approx(
-        [r.worst_excess_db for r in check_design(p, synth).specs], abs=1e-6)
+        [r.worst_excess_db for r in check_design(p, synth).specs], abs=1e-6
+    )
     # bad ESO input: a clear message, nothing changes
     bad = json.loads(json.dumps(st))
     bad["eso"]["omega0"] = 500.0
@@ -707,9 +820,10 @@ def test_a_general_map_without_a_nichols_bound_is_drawn_as_magnitudes():
 def test_cascade_and_mimo_problems_are_refused_with_the_reason(capsys):
     from qftsynth.cli import main
 
-    for path, word in ((ROOT / "problems" / "cascade_motor.toml", "cascade"),
-                       (ROOT / "problems" / "literature" / "mimo" / "tbx-ex15-mimo-2x2.toml",
-                        "MIMO")):
+    for path, word in (
+        (ROOT / "problems" / "cascade_motor.toml", "cascade"),
+        (ROOT / "problems" / "literature" / "mimo" / "tbx-ex15-mimo-2x2.toml", "MIMO"),
+    ):
         assert main(["shape", str(path), "--no-browser"]) == 2
         err = capsys.readouterr().err
         assert word in err and "no single loop" in err and "Traceback" not in err
@@ -728,8 +842,15 @@ def test_cli_bad_problem_or_design_exits_2(tmp_path, capsys):
     assert err.startswith("qftsynth: error:") and "Traceback" not in err
     assert main(["shape", str(tmp_path / "missing.toml"), "--no-browser"]) == 2
     other = tmp_path / "other.json"
-    other.write_text(json.dumps({"format": "qftsynth-design/1", "problem": "toolbox_ex2",
-                                 "controller": {"num": [1], "den": [1, 1]}}))
+    other.write_text(
+        json.dumps(
+            {
+                "format": "qftsynth-design/1",
+                "problem": "toolbox_ex2",
+                "controller": {"num": [1], "den": [1, 1]},
+            }
+        )
+    )
     assert main(["shape", str(EX1), str(other), "--no-browser"]) == 2
     err = capsys.readouterr().err
     assert "other.json" in err and "toolbox_ex2" in err
@@ -738,11 +859,19 @@ def test_cli_bad_problem_or_design_exits_2(tmp_path, capsys):
 
 def test_cli_serves_and_stops_on_ctrl_c(tmp_path):
     # this checkout first on the path: the test runs from an empty folder
-    env = dict(os.environ, PYTHONUNBUFFERED="1",
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-m", "qftsynth.cli", "shape", str(EX1),
-                             "--no-browser", "--port", "0"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+    env = dict(
+        os.environ,
+        PYTHONUNBUFFERED="1",
+        PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "qftsynth.cli", "shape", str(EX1), "--no-browser", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+    )
     try:
         line = proc.stdout.readline()
         assert "http://127.0.0.1:" in line, line + proc.stderr.read()
@@ -808,10 +937,18 @@ def browser(tmp_path_factory):
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
-    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-              "--disable-component-update", "--disable-sync", "--no-first-run",
-              "--disable-dev-shm-usage", "--window-size=1500,950",
-              f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}"):
+    for a in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--disable-dev-shm-usage",
+        "--window-size=1500,950",
+        f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}",
+    ):
         opts.add_argument(a)
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     driver.set_page_load_timeout(60)
@@ -827,7 +964,8 @@ def _open(browser, server) -> float:
     server.workbench.bounds_json()
     browser.get(server.url)
     WebDriverWait(browser, 60, POLL).until(
-        lambda d: d.execute_script("return window.qft && window.qft.ready"))
+        lambda d: d.execute_script("return window.qft && window.qft.ready")
+    )
     # qft.loadMs is performance.now() when the first drawing is done: from navigation start
     return float(browser.execute_script("return window.qft.loadMs"))
 
@@ -838,7 +976,9 @@ def _set_param(browser, element_id: str, value: float) -> int:
     browser.execute_script(
         "const e = document.getElementById(arguments[0]); e.value = arguments[1];"
         "e.dispatchEvent(new Event('change')); e.dispatchEvent(new Event('input'));",
-        element_id, value)
+        element_id,
+        value,
+    )
     return n
 
 
@@ -846,20 +986,19 @@ def _wait_loop(browser, after: int) -> None:
     from selenium.webdriver.support.ui import WebDriverWait
 
     WebDriverWait(browser, 30, POLL).until(
-        lambda d: d.execute_script("return window.qft.loopCount > arguments[0]", after))
+        lambda d: d.execute_script("return window.qft.loopCount > arguments[0]", after)
+    )
 
 
 def _wait_idle(browser) -> None:
     """Until the page has no loop request in flight or queued: it shows the last edit."""
     from selenium.webdriver.support.ui import WebDriverWait
 
-    WebDriverWait(browser, 30, POLL).until(
-        lambda d: d.execute_script("return window.qft.idle()"))
+    WebDriverWait(browser, 30, POLL).until(lambda d: d.execute_script("return window.qft.idle()"))
 
 
 @pytest.mark.slow
-def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, tmp_path,
-                                                                 capsys):
+def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, tmp_path, capsys):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
@@ -891,22 +1030,28 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         assert float(zero.get_attribute("data-omega")) == pytest.approx(42)
         n = browser.execute_script("return window.qft.loopCount")
         ActionChains(browser).move_to_element(zero).click_and_hold().move_by_offset(
-            -20, 0).move_by_offset(-20, 0).release().perform()
+            -20, 0
+        ).move_by_offset(-20, 0).release().perform()
         _wait_loop(browser, n)
         _wait_idle(browser)
         z1 = browser.execute_script("return window.qft.state.controller.values.z")
         assert z1 != 42 and 0.1 <= z1 <= 1000
-        assert float(browser.find_element(By.ID, "param-controller-z").get_attribute(
-            "value")) == pytest.approx(z1)
+        assert float(
+            browser.find_element(By.ID, "param-controller-z").get_attribute("value")
+        ) == pytest.approx(z1)
         n = browser.execute_script("return window.qft.loopCount")
         browser.find_element(By.ID, "btn-undo").click()
         _wait_loop(browser, n)
         assert browser.execute_script("return window.qft.state.controller.values") == {
-            "k": 379, "z": 42, "p": 165}
+            "k": 379,
+            "z": 42,
+            "p": 165,
+        }
         # Check: the project's certificate, the violated spec marked on the chart
         browser.find_element(By.ID, "btn-check").click()
         WebDriverWait(browser, 120, POLL).until(
-            lambda d: d.find_elements(By.CSS_SELECTOR, "#cert-table tr.violated"))
+            lambda d: d.find_elements(By.CSS_SELECTOR, "#cert-table tr.violated")
+        )
         row = browser.find_element(By.CSS_SELECTOR, "#cert-table tr.violated")
         excess = float(row.get_attribute("data-excess"))
         assert browser.find_elements(By.CSS_SELECTOR, "path.violation")
@@ -931,7 +1076,8 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
             "const s = qft.check.specs.find(x => !x.met), w = qft.loop.omega;"
             "let k = 0; w.forEach((v, i) => { if (Math.abs(Math.log(v / s.at_omega)) <"
             " Math.abs(Math.log(w[k] / s.at_omega))) k = i; });"
-            "chart.x1 = qft.loop.phase[k] + 4; chart.x0 = chart.x1 - 200; drawNichols();")
+            "chart.x1 = qft.loop.phase[k] + 4; chart.x0 = chart.x1 - 200; drawNichols();"
+        )
         label = browser.find_element(By.CSS_SELECTOR, "text.violation-label")
         plot = browser.find_element(By.ID, "bg")
         assert label.rect["x"] + label.rect["width"] <= plot.rect["x"] + plot.rect["width"] + 1
@@ -963,17 +1109,26 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         # an out-of-range value: a clear message on the page, nothing else changes
         n = _set_param(browser, "param-controller-z", -5)
         WebDriverWait(browser, 30, POLL).until(
-            lambda d: "outside" in d.find_element(By.ID, "message").text)
+            lambda d: "outside" in d.find_element(By.ID, "message").text
+        )
         assert "controller.values.z" in browser.find_element(By.ID, "message").text
         assert load_design(tmp_path / "design.json").parameters["controller"]["z"] == 42
         # a design of another problem, opened from the page: refused with the reason
         other = tmp_path / "other.json"
-        other.write_text(json.dumps({"format": "qftsynth-design/1", "problem": "toolbox_ex2",
-                                     "controller": {"num": [1], "den": [1, 1]}}))
+        other.write_text(
+            json.dumps(
+                {
+                    "format": "qftsynth-design/1",
+                    "problem": "toolbox_ex2",
+                    "controller": {"num": [1], "den": [1, 1]},
+                }
+            )
+        )
         saved = (tmp_path / "design.json").read_bytes()
         browser.find_element(By.ID, "open-design").send_keys(str(other))
         WebDriverWait(browser, 30, POLL).until(
-            lambda d: "toolbox_ex2" in d.find_element(By.ID, "message").text)
+            lambda d: "toolbox_ex2" in d.find_element(By.ID, "message").text
+        )
         assert "made for problem" in browser.find_element(By.ID, "message").text
         assert (tmp_path / "design.json").read_bytes() == saved
         assert browser.execute_script("return window.qft.state.controller.mode") == "structure"
@@ -984,31 +1139,37 @@ def test_browser_shapes_checks_saves_and_synthesises_toolbox_ex1(browser, ex1, t
         browser.find_element(By.ID, "synth-limit").send_keys("300")
         browser.find_element(By.ID, "btn-synth").click()
         WebDriverWait(browser, 400, POLL).until(
-            lambda d: d.find_element(By.ID, "synth-result").get_attribute("data-status")
-            or "ended without" in d.find_element(By.ID, "message").text)
-        assert browser.find_element(By.ID, "synth-result").get_attribute(
-            "data-status") == "feasible", browser.find_element(By.ID, "synth-result").text
+            lambda d: (
+                d.find_element(By.ID, "synth-result").get_attribute("data-status")
+                or "ended without" in d.find_element(By.ID, "message").text
+            )
+        )
+        assert (
+            browser.find_element(By.ID, "synth-result").get_attribute("data-status") == "feasible"
+        ), browser.find_element(By.ID, "synth-result").text
         assert "certificate pass" in browser.find_element(By.ID, "synth-result").text
         WebDriverWait(browser, 30, POLL).until(
-            lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_hand)
+            lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_hand
+        )
         synth_state = browser.execute_script("return window.qft.state")
         assert check_design(ex1, wb.design_of(synth_state)).passed
         # Compare: Undo back to the hand design, then hand vs synthesised side by side
         browser.find_element(By.ID, "btn-undo").click()
-        WebDriverWait(browser, 30, POLL).until(lambda d: d.execute_script(
-            "return window.qft.state.controller.values.z") == 42)
+        WebDriverWait(browser, 30, POLL).until(
+            lambda d: d.execute_script("return window.qft.state.controller.values.z") == 42
+        )
         browser.find_element(By.ID, "btn-compare").click()
         WebDriverWait(browser, 120, POLL).until(lambda d: d.find_elements(By.ID, "compare-table"))
         heads = [e.text for e in browser.find_elements(By.CSS_SELECTOR, "#compare-table th")]
         assert heads == ["spec", "hand (this page)", "synthesised", "winner"]
-        verdict = browser.find_element(By.CSS_SELECTOR,
-                                       '#compare-table tr[data-spec="checker verdict"]')
+        verdict = browser.find_element(
+            By.CSS_SELECTOR, '#compare-table tr[data-spec="checker verdict"]'
+        )
         cells = [e.text for e in verdict.find_elements(By.TAG_NAME, "td")]
         assert cells[1:4] == ["FAIL", "PASS", "synthesised"]
         first = browser.find_elements(By.CSS_SELECTOR, "#compare-table tr")[1]
         hand_cell = first.find_elements(By.TAG_NAME, "td")[1]
-        assert hand_cell.text.startswith("VIOLATED") and "bad" in hand_cell.get_attribute(
-            "class")
+        assert hand_cell.text.startswith("VIOLATED") and "bad" in hand_cell.get_attribute("class")
         assert f"{excess:+.3f}" in hand_cell.text
         # the objective beside the specs: the high-frequency gain of C of each design
         hf = browser.find_element(By.CSS_SELECTOR, "#compare-table tr.objective")
@@ -1043,8 +1204,10 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
             _wait_loop(browser, _set_param(browser, "param-controller-z", float(z)))
         lat = browser.execute_script("return window.qft.latencies")
         median = statistics.median(lat)
-        print(f"\nworkbench ex2: page load {load_s * 1e3:.0f} ms, redraw after an edit: median "
-              f"{median:.1f} ms, max {max(lat):.1f} ms over {len(lat)} edits")
+        print(
+            f"\nworkbench ex2: page load {load_s * 1e3:.0f} ms, redraw after an edit: median "
+            f"{median:.1f} ms, max {max(lat):.1f} ms over {len(lat)} edits"
+        )
         assert len(lat) == 50
         assert median <= 100
         assert load_s <= 5.0
@@ -1076,8 +1239,9 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
         _wait_loop(browser, n)
         markers = browser.find_elements(By.CSS_SELECTOR, "g.element-marker")
         els = browser.execute_script("return window.qft.state.controller.elements")
-        assert len(markers) == sum(e["type"] in ("real_zero", "real_pole", "complex_zero",
-                                                 "complex_pole") for e in els)
+        assert len(markers) == sum(
+            e["type"] in ("real_zero", "real_pole", "complex_zero", "complex_pole") for e in els
+        )
         zero = browser.find_element(By.CSS_SELECTOR, 'g.element-marker[data-type="real_zero"]')
         i = int(zero.get_attribute("data-index"))
         w0 = els[i]["w"]
@@ -1094,19 +1258,22 @@ def test_browser_redraw_latency_and_prefilter_view_toolbox_ex2(browser, tmp_path
         w1 = browser.execute_script(f"return window.qft.state.controller.elements[{i}].w")
         assert w1 != w0 and abs(np.log10(w1 / w0)) > 0.1
         # the element's number box follows the drag
-        assert float(browser.find_element(By.ID, f"el-controller-{i}-w").get_attribute(
-            "value")) == pytest.approx(w1)
+        assert float(
+            browser.find_element(By.ID, f"el-controller-{i}-w").get_attribute("value")
+        ) == pytest.approx(w1)
         WebDriverWait(browser, 30, POLL).until(
-            lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_before)
+            lambda d: d.find_element(By.ID, "l0").get_attribute("d") != d_before
+        )
         drag_lat = browser.execute_script("return window.qft.latencies")
-        print(f"workbench ex2: pole drag, {len(drag_lat)} redraws, median "
-              f"{statistics.median(drag_lat):.1f} ms, max {max(drag_lat):.1f} ms")
+        print(
+            f"workbench ex2: pole drag, {len(drag_lat)} redraws, median "
+            f"{statistics.median(drag_lat):.1f} ms, max {max(drag_lat):.1f} ms"
+        )
         assert statistics.median(drag_lat) <= 100
         n = browser.execute_script("return window.qft.loopCount")
         browser.find_element(By.ID, "btn-undo").click()
         _wait_loop(browser, n)
-        assert browser.execute_script(
-            f"return window.qft.state.controller.elements[{i}].w") == w0
+        assert browser.execute_script(f"return window.qft.state.controller.elements[{i}].w") == w0
         browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-elements.png"))
         # the prefilter view
         browser.find_element(By.ID, "tab-prefilter").click()
@@ -1124,8 +1291,11 @@ def test_browser_eso_problem_magnitude_view_gbt_az(browser, tmp_path):
     from selenium.webdriver.support.ui import WebDriverWait
 
     p = load_problem(ROOT / "problems" / "gbt_az.toml")
-    wb = Workbench(p, load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json"),
-                   save_to=tmp_path / "design.json")
+    wb = Workbench(
+        p,
+        load_design(ROOT / "problems" / "designs" / "gbt_az_synth.json"),
+        save_to=tmp_path / "design.json",
+    )
     server = make_server(wb)
     server.start_thread()
     try:
@@ -1139,20 +1309,23 @@ def test_browser_eso_problem_magnitude_view_gbt_az(browser, tmp_path):
         browser.find_element(By.ID, "tab-magnitudes").click()
         charts = browser.find_elements(By.CSS_SELECTOR, "#magnitude-charts svg.mag-chart")
         assert {c.get_attribute("data-spec") for c in charts} == {
-            "ESO sensitivity (3.18)", "model matching (3.18)"}
+            "ESO sensitivity (3.18)",
+            "model matching (3.18)",
+        }
         assert len(browser.find_elements(By.CSS_SELECTOR, "path.mag-band")) == 2
         assert browser.find_elements(By.CSS_SELECTOR, "path.mag-upper")
         assert browser.find_elements(By.CSS_SELECTOR, "path.mag-lower")
         band0 = browser.find_element(By.CSS_SELECTOR, "path.mag-band").get_attribute("d")
         _wait_loop(browser, _set_param(browser, "param-eso-omega0", 2.0))
-        WebDriverWait(browser, 30, POLL).until(lambda d: d.find_element(
-            By.CSS_SELECTOR, "path.mag-band").get_attribute("d") != band0)
+        WebDriverWait(browser, 30, POLL).until(
+            lambda d: d.find_element(By.CSS_SELECTOR, "path.mag-band").get_attribute("d") != band0
+        )
         # out of range: the server's message, with the range
         _set_param(browser, "param-eso-omega0", 500)
         WebDriverWait(browser, 30, POLL).until(
-            lambda d: "eso.omega0" in d.find_element(By.ID, "message").text)
-        assert "outside the problem's range [1, 20]" in browser.find_element(
-            By.ID, "message").text
+            lambda d: "eso.omega0" in d.find_element(By.ID, "message").text
+        )
+        assert "outside the problem's range [1, 20]" in browser.find_element(By.ID, "message").text
         browser.save_screenshot(str(_screenshots(tmp_path) / "workbench-magnitudes.png"))
     finally:
         server.stop()
@@ -1182,7 +1355,8 @@ def test_browser_typed_edits_undo_and_refused_numbers_oqsyn(browser, tmp_path):
     server = make_server(wb)
     server.start_thread()
     values = lambda: browser.execute_script(  # noqa: E731
-        "return window.qft.state.controller.values")
+        "return window.qft.state.controller.values"
+    )
     undo = browser.find_element  # the button, found afresh each time below
     try:
         _open(browser, server)
@@ -1198,8 +1372,7 @@ def test_browser_typed_edits_undo_and_refused_numbers_oqsyn(browser, tmp_path):
         # there is nothing left to undo
         undo(By.ID, "btn-undo").click()
         assert values() == {**opening, "k": 2.75}
-        assert browser.find_element(By.ID, "param-controller-p3").get_attribute(
-            "value") == "100"
+        assert browser.find_element(By.ID, "param-controller-p3").get_attribute("value") == "100"
         undo(By.ID, "btn-undo").click()
         assert values() == opening
         assert not undo(By.ID, "btn-undo").is_enabled()
@@ -1216,8 +1389,12 @@ def test_browser_typed_edits_undo_and_refused_numbers_oqsyn(browser, tmp_path):
             assert box.get_attribute("value") == text
             assert values() == opening, text
         # ... and the last loop drawn is the design's (the first keystroke's 1 was taken back)
-        assert browser.execute_script("return window.qft.loop.controller.num") == \
-            wb.loop({"controller": {"mode": "structure", "values": opening}})["controller"]["num"]
+        assert (
+            browser.execute_script("return window.qft.loop.controller.num")
+            == wb.loop({"controller": {"mode": "structure", "values": opening}})["controller"][
+                "num"
+            ]
+        )
         assert not undo(By.ID, "btn-undo").is_enabled()
         # a valid number clears the message
         _type(browser, "param-controller-z1", "12.5")
@@ -1241,22 +1418,26 @@ def test_browser_typed_edits_undo_and_refused_numbers_oqsyn(browser, tmp_path):
         _wait_idle(browser)
         err = browser.find_element(By.ID, f"el-controller-{i}-w-error")
         assert err.is_displayed() and "a frequency must be > 0" in err.text
-        assert browser.execute_script(
-            f"return window.qft.state.controller.elements[{i}]") == {"type": "real_pole",
-                                                                    "w": w0}
+        assert browser.execute_script(f"return window.qft.state.controller.elements[{i}]") == {
+            "type": "real_pole",
+            "w": w0,
+        }
         d0 = browser.find_element(By.ID, "l0").get_attribute("d")
         n = browser.execute_script("return window.qft.loopCount")
         browser.find_element(By.ID, f"el-controller-{i}-rhp").click()
         _wait_loop(browser, n)
-        assert browser.execute_script(
-            f"return window.qft.state.controller.elements[{i}].rhp") is True
+        assert (
+            browser.execute_script(f"return window.qft.state.controller.elements[{i}].rhp") is True
+        )
         assert browser.find_element(By.ID, "l0").get_attribute("d") != d0
         n = browser.execute_script("return window.qft.loopCount")
         undo(By.ID, "btn-undo").click()
         _wait_loop(browser, n)
         assert "rhp" not in browser.execute_script(
-            f"return window.qft.state.controller.elements[{i}]")
+            f"return window.qft.state.controller.elements[{i}]"
+        )
         WebDriverWait(browser, 10, POLL).until(
-            lambda d: d.find_element(By.ID, "l0").get_attribute("d") == d0)
+            lambda d: d.find_element(By.ID, "l0").get_attribute("d") == d0
+        )
     finally:
         server.stop()

@@ -74,8 +74,9 @@ def test_pid_backward_euler_matches_definition():
     np.testing.assert_allclose(C(z), ref, rtol=1e-10)
     el = legacy_pid("el").controller
     integ_el = TS * z / (z - 1)
-    np.testing.assert_allclose(el(z), 35.688 + 12.3568 * integ_el - 8.2554 * 4.137
-                               / (1 + 4.137 * integ_el), rtol=1e-10)
+    np.testing.assert_allclose(
+        el(z), 35.688 + 12.3568 * integ_el - 8.2554 * 4.137 / (1 + 4.137 * integ_el), rtol=1e-10
+    )
     with pytest.raises(InputError):
         legacy_pid("x")
 
@@ -157,9 +158,13 @@ def test_eso_simulation_equals_references():
     from qftsynth.eso import prefilter_path, total_controller
 
     Pc = control.tf(control.ss(P.A, P.B[:, [0]], P.C[[0], :], [[0.0]]))
-    T = control.feedback(Pc * total_controller(d.eso, d.controller, d.feedforward), 1) \
-        * control.minreal(prefilter_path(d.eso, d.controller, d.feedforward, d.prefilter)
-                          / total_controller(d.eso, d.controller, d.feedforward), verbose=False)
+    T = control.feedback(
+        Pc * total_controller(d.eso, d.controller, d.feedforward), 1
+    ) * control.minreal(
+        prefilter_path(d.eso, d.controller, d.feedforward, d.prefilter)
+        / total_controller(d.eso, d.controller, d.feedforward),
+        verbose=False,
+    )
     yc = control.forced_response(T, res.t, res.r).outputs
     assert np.max(np.abs(res.encoder - yc)) < 0.02
 
@@ -206,7 +211,7 @@ def test_wind_deterministic_per_seed_and_metrics():
     np.testing.assert_array_equal(r1.encoder, r2.encoder)
     assert r1.t.size == 3001
     m = r1.metrics
-    assert math.isclose(m.rms_encoder_error, float(np.sqrt(np.mean(r1.encoder ** 2))))
+    assert math.isclose(m.rms_encoder_error, float(np.sqrt(np.mean(r1.encoder**2))))
     assert math.isclose(m.peak_u, float(np.max(np.abs(r1.u))))
     assert m.rms_u <= m.peak_u
 
@@ -245,9 +250,13 @@ def test_from_design_file_objects():
 
     P, d = eso_case(2)
     rf = RationalFunction.from_control
-    file_design = Design(problem="standin", controller=rf(d.controller), prefilter=rf(d.prefilter),
-                         eso=FileEso(2, d.eso.b0, d.eso.omega0, rf(control.tf([1.0], [1.0]))),
-                         name="eso2")
+    file_design = Design(
+        problem="standin",
+        controller=rf(d.controller),
+        prefilter=rf(d.prefilter),
+        eso=FileEso(2, d.eso.b0, d.eso.omega0, rf(control.tf([1.0], [1.0]))),
+        name="eso2",
+    )
     sd = from_design(file_design)
     assert isinstance(sd, EsoDesign) and sd.eso == d.eso and sd.name == "eso2"
     a, b = simulate_step(P, d, duration=10.0), simulate_step(P, sd, duration=10.0)

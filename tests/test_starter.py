@@ -25,8 +25,7 @@ def test_stdout_without_path(kind, capsys):
     out = capsys.readouterr().out
     assert out == starter_text(kind)
     # commented: a header explaining the file, and comments throughout
-    assert out.startswith("#") and sum(ln.lstrip().startswith("#")
-                                       for ln in out.splitlines()) >= 10
+    assert out.startswith("#") and sum(ln.lstrip().startswith("#") for ln in out.splitlines()) >= 10
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
@@ -38,7 +37,7 @@ def test_write_refuse_overwrite_force(kind, tmp_path, capsys):
     path.write_text("edited by hand", encoding="utf-8")
     assert main(["init", kind, str(path)]) == 2
     assert "--force" in capsys.readouterr().err
-    assert path.read_text(encoding="utf-8") == "edited by hand"   # untouched
+    assert path.read_text(encoding="utf-8") == "edited by hand"  # untouched
     assert main(["init", kind, str(path), "--force"]) == 0
     assert path.read_text(encoding="utf-8") == starter_text(kind)
     # no temporary files left behind by the atomic write
@@ -46,8 +45,8 @@ def test_write_refuse_overwrite_force(kind, tmp_path, capsys):
 
 
 def test_bad_input(tmp_path):
-    assert main(["init", "qft", str(tmp_path)]) == 2            # a directory
-    with pytest.raises(SystemExit) as exc:                      # argparse: unknown kind
+    assert main(["init", "qft", str(tmp_path)]) == 2  # a directory
+    with pytest.raises(SystemExit) as exc:  # argparse: unknown kind
         main(["init", "pid"])
     assert exc.value.code == 2
     with pytest.raises(InputError):
@@ -74,7 +73,7 @@ def test_cascade_starter_validates(tmp_path):
 
 def test_esc_starter_validates(tmp_path):
     sc = load_scenario(write_starter("esc", tmp_path / "esc.toml"))
-    assert sc.evaluation.horizon <= 60.0        # a first run takes seconds
+    assert sc.evaluation.horizon <= 60.0  # a first run takes seconds
     assert sc.evaluation.window[1] <= sc.evaluation.horizon
 
 
@@ -93,10 +92,13 @@ def test_qft_starter_is_certified_by_synth(tmp_path, capsys):
 def test_eso_starter_is_solvable_by_a_hand_design(tmp_path):
     # an ESO design the starter's comments describe: omega0 = 30, C_o = 0.002(s/0.3+1)/(s/10+1)
     problem = load_problem(write_starter("eso", tmp_path / "eso.toml"))
-    design = Design(problem=problem.name,
-                    controller=RationalFunction.from_arrays([0.002 / 0.3, 0.002], [0.1, 1.0]),
-                    eso=EsoDesign(order=2, b0=200.0, omega0=30.0,
-                                  feedforward=RationalFunction.from_arrays([1.0], [1.0])))
+    design = Design(
+        problem=problem.name,
+        controller=RationalFunction.from_arrays([0.002 / 0.3, 0.002], [0.1, 1.0]),
+        eso=EsoDesign(
+            order=2, b0=200.0, omega0=30.0, feedforward=RationalFunction.from_arrays([1.0], [1.0])
+        ),
+    )
     cert = check_design(problem, design)
     assert cert.passed, [(r.name, r.worst_excess_db) for r in cert.specs]
 

@@ -16,8 +16,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_constants_are_the_strings_of_the_files() -> None:
-    assert [s.value for s in Status] == ["feasible", "infeasible", "not_found", "failed",
-                                         "unchecked"]
+    assert [s.value for s in Status] == [
+        "feasible",
+        "infeasible",
+        "not_found",
+        "failed",
+        "unchecked",
+    ]
     assert [s.value for s in CheckStatus] == ["pass", "fail"]
     assert qftsynth.FEASIBLE == "feasible" and qftsynth.PASS == "pass"
     assert json.dumps({"status": qftsynth.NOT_FOUND}) == '{"status": "not_found"}'

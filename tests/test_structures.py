@@ -8,11 +8,22 @@ from qftsynth.structures import Structure
 
 CASES = [
     ("k*(s/z + 1)/(s/p + 1)", {"k": [1, 1e5], "z": [0.1, 1e3], "p": [1, 1e4]}),
-    ("k*(s/z + 1)/((s/wp)^2 + 2*zp*s/wp + 1)",
-     {"k": [1e-2, 1e6], "z": [1e-2, 1e4], "wp": [1, 1e6], "zp": [0.2, 5]}),
+    (
+        "k*(s/z + 1)/((s/wp)^2 + 2*zp*s/wp + 1)",
+        {"k": [1e-2, 1e6], "z": [1e-2, 1e4], "wp": [1, 1e6], "zp": [0.2, 5]},
+    ),
     ("pid(kp, ki, kd, n)", {"kp": [0.1, 100], "ki": [0.1, 10], "kd": [0.01, 10], "n": [1, 100]}),
-    ("k*notch(wn, a, b)*lead(z, p)", {"k": [1, 100], "wn": [1, 10], "a": [0.01, 1],
-                                      "b": [0.2, 3], "z": [0.1, 10], "p": [1, 100]}),
+    (
+        "k*notch(wn, a, b)*lead(z, p)",
+        {
+            "k": [1, 100],
+            "wn": [1, 10],
+            "a": [0.01, 1],
+            "b": [0.2, 3],
+            "z": [0.1, 10],
+            "p": [1, 100],
+        },
+    ),
     ("g*cpole(w, zeta)/s", {"g": [0.1, 10], "w": [1, 10], "zeta": [0.1, 2]}),
 ]
 
@@ -33,8 +44,13 @@ def _control_tf(text: str, v: dict):
         return v["kp"] + v["ki"] / s + v["kd"] * v["n"] * s / (s + v["n"])
     if text.startswith("k*notch"):
         wn, a, b = v["wn"], v["a"], v["b"]
-        return (v["k"] * (s ** 2 + 2 * a * wn * s + wn ** 2) / (s ** 2 + 2 * b * wn * s + wn ** 2)
-                * (s / v["z"] + 1) / (s / v["p"] + 1))
+        return (
+            v["k"]
+            * (s**2 + 2 * a * wn * s + wn**2)
+            / (s**2 + 2 * b * wn * s + wn**2)
+            * (s / v["z"] + 1)
+            / (s / v["p"] + 1)
+        )
     return v["g"] / ((s / v["w"]) ** 2 + 2 * v["zeta"] * s / v["w"] + 1) / s
 
 
@@ -66,8 +82,10 @@ def test_jacobians_match_finite_differences(text, params):
         zp, zm = z.copy(), z.copy()
         zp[i] += h
         zm[i] -= h
-        fd = (st.frequency_response(w, st.from_scaled(zp)) -
-              st.frequency_response(w, st.from_scaled(zm))) / (2 * h)
+        fd = (
+            st.frequency_response(w, st.from_scaled(zp))
+            - st.frequency_response(w, st.from_scaled(zm))
+        ) / (2 * h)
         np.testing.assert_allclose(J[i], fd, rtol=1e-5, atol=1e-9 * np.abs(fd).max())
 
 
@@ -75,12 +93,15 @@ def test_affine_split_finds_outer_parameters():
     ex1 = Structure.parse(*CASES[0])
     assert ex1.affine_split() == (("k", "p", "z"), ())
     assert Structure.parse(*CASES[2]).affine_split() == (("kd", "ki", "kp", "n"), ())
-    two_real = Structure.parse("k*(s/z+1)/((s/p1+1)*(s/p2+1))",
-                               {"k": [1, 100], "z": [1, 10], "p1": [1, 100], "p2": [1, 100]})
+    two_real = Structure.parse(
+        "k*(s/z+1)/((s/p1+1)*(s/p2+1))",
+        {"k": [1, 100], "z": [1, 10], "p1": [1, 100], "p2": [1, 100]},
+    )
     inner, outer = two_real.affine_split()
     assert len(outer) == 1
-    notch = Structure.parse("k*notch(wn, a, b)", {"k": [1, 100], "wn": [1, 10], "a": [0.01, 1],
-                                                  "b": [0.2, 3]})
+    notch = Structure.parse(
+        "k*notch(wn, a, b)", {"k": [1, 100], "wn": [1, 10], "a": [0.01, 1], "b": [0.2, 3]}
+    )
     assert notch.affine_split() == (("a", "b", "wn"), ("k",))
     assert Structure.parse(*CASES[3]).affine_split() is None  # bilinear product of factors
 
@@ -108,7 +129,7 @@ def test_symbolic_coefficients_equal_numeric():
     n = np.array(num, dtype=float) / den[0]
     d = np.array(den, dtype=float) / den[0]
     rn, rd = st.rational(v)
-    np.testing.assert_allclose(n[-rn.size:], rn, rtol=1e-10)
+    np.testing.assert_allclose(n[-rn.size :], rn, rtol=1e-10)
     np.testing.assert_allclose(d, rd, rtol=1e-10)
 
 

@@ -61,8 +61,9 @@ def test_ex1_convex_certified_and_reverified(ex1, ex1_design, problems):
 @pytest.mark.slow
 def test_same_seed_same_design(ex1, ex1_design):
     again = synthesize(ex1, backend="convex", seed=0)
-    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(ex1_design.to_json(),
-                                                                     sort_keys=True)
+    assert json.dumps(again.to_json(), sort_keys=True) == json.dumps(
+        ex1_design.to_json(), sort_keys=True
+    )
 
 
 @pytest.mark.slow
@@ -106,7 +107,7 @@ def test_infeasible_problem_gets_a_verified_proof(problems):
     assert verify_proof(p, proof) == 1.0
     assert proof.least_excess_db > 0
     assert proof.to_json()["statement"].startswith("at ω")
-    assert verify_proof(p, json.loads(json.dumps(proof.to_json()))) == 1.0   # from proof.json
+    assert verify_proof(p, json.loads(json.dumps(proof.to_json()))) == 1.0  # from proof.json
 
 
 @pytest.mark.slow
@@ -128,20 +129,33 @@ def test_unproved_failure_is_not_found_with_what_was_tried(problems):
 def _starter_with_controller(structure: str, params: str):
     """The qft starter problem with another controller structure."""
     txt = starter_text("qft")
-    old = 'structure = "k*(s/z + 1)/(s/p + 1)"\n' \
-          'params = { k = [0.01, 1e4], z = [0.01, 1e3], p = [0.1, 1e4] }'
+    old = (
+        'structure = "k*(s/z + 1)/(s/p + 1)"\n'
+        "params = { k = [0.01, 1e4], z = [0.01, 1e3], p = [0.1, 1e4] }"
+    )
     assert old in txt
-    return problem_from_dict(tomllib.loads(txt.replace(
-        old, f'structure = "{structure}"\nparams = {params}')))
+    return problem_from_dict(
+        tomllib.loads(txt.replace(old, f'structure = "{structure}"\nparams = {params}'))
+    )
 
 
-@pytest.mark.parametrize("structure,params,outer", [
-    ("k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1))",
-     "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4] }", ("p1",)),
-    ("k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1)*(s/p3 + 1))",
-     "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4], p3 = [0.1, 1e4] }",
-     ("p1", "p2")),
-], ids=["1-D", "2-D"])
+@pytest.mark.parametrize(
+    "structure,params,outer",
+    [
+        (
+            "k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1))",
+            "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4] }",
+            ("p1",),
+        ),
+        (
+            "k*(s/z + 1)/((s/p1 + 1)*(s/p2 + 1)*(s/p3 + 1))",
+            "{ k = [0.01, 1e4], z = [0.01, 1e3], p1 = [0.1, 1e4], p2 = [0.1, 1e4], "
+            "p3 = [0.1, 1e4] }",
+            ("p1", "p2"),
+        ),
+    ],
+    ids=["1-D", "2-D"],
+)
 @pytest.mark.slow
 def test_outer_search_over_non_affine_parameters_is_certified(structure, params, outer):
     """Poles beyond the first enter the coefficients bilinearly: the convex backend searches

@@ -60,15 +60,18 @@ def test_synth_bad_input_exits_2(tmp_path):
     assert main(["synth", str(bad)]) == 2
 
 
-
-
 def test_a_reused_output_folder_keeps_one_verdict(problems, tmp_path, capsys):
     """An infeasible run into the folder of an earlier not-found or feasible run leaves only its
     proof: never a design.json (or a not-found report) of another run beside it."""
     out = tmp_path / "out"
     out.mkdir()
-    for stale in ("design.json", "certificate.json", "not_found.json",
-                  "failed_candidate.json", "report.html"):
+    for stale in (
+        "design.json",
+        "certificate.json",
+        "not_found.json",
+        "failed_candidate.json",
+        "report.html",
+    ):
         (out / stale).write_text("{}")
     prob = _light_copy(problems / "infeasible_bounds.toml", tmp_path / "inf.toml")
     assert main(["synth", str(prob), "--json", "--out", str(out)]) == 1

@@ -28,8 +28,12 @@ def test_loop_rows_equal_closed_loop_functions():
     C = 30 * (1j * w / 2 + 1) / (1j * w / 50 + 1)
     X, Y = C, np.ones_like(C)
     S = 1 / (1 + P * C)
-    expect = {"stability": P * C * S, "output_disturbance": S, "input_disturbance": P * S,
-              "control_effort": C * S}
+    expect = {
+        "stability": P * C * S,
+        "output_disturbance": S,
+        "input_disturbance": P * S,
+        "control_effort": C * S,
+    }
     for kind, q in expect.items():
         spec = Spec(kind=kind, bound=Weight(0.5))
         rows = loop_rows(spec, 0, P, w)
@@ -61,14 +65,14 @@ def test_spread_and_tracking_rows():
 def test_coefficient_jacobian_matches_finite_differences():
     import casadi as ca
 
-    st = Structure.parse("k*(s/z+1)/(s*(s/p+1))", {"k": [1, 1e4], "z": [0.1, 100],
-                                                   "p": [1, 1e4]})
+    st = Structure.parse("k*(s/z+1)/(s*(s/p+1))", {"k": [1, 1e4], "z": [0.1, 100], "p": [1, 1e4]})
     z0 = st.to_scaled({"k": 200.0, "z": 3.0, "p": 300.0})
     num, den, jn, jd = st.coefficients_scaled(z0)
     # the stacked output is, number for number, the four separate outputs of the same map
     z = ca.SX.sym("z", 3)
-    sym_n, sym_d = st.symbolic_coefficients({n: ca.exp(z[i])
-                                             for i, n in enumerate(st.free_parameters)})
+    sym_n, sym_d = st.symbolic_coefficients(
+        {n: ca.exp(z[i]) for i, n in enumerate(st.free_parameters)}
+    )
     nv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_n])
     dv = ca.vertcat(*[ca.SX(x) / sym_d[0] for x in sym_d])
     ref = ca.Function("ref", [z], [nv, dv, ca.jacobian(nv, z), ca.jacobian(dv, z)])(z0)
@@ -100,8 +104,17 @@ def test_cone_step_is_an_inner_approximation():
     dX = np.array([np.polyval(r, s) for r in dnum])
     dY = np.array([np.polyval(r, s) for r in dden])
     assert excess_db(rows, X, Y).max() < 0
-    delta, t = solve_cone_step(rows, X, Y, dX, dY, -np.full(3, 0.5), np.full(3, 0.5), phase=2,
-                               gradient=np.array([1.0, -1.0, 1.0]))
+    delta, t = solve_cone_step(
+        rows,
+        X,
+        Y,
+        dX,
+        dY,
+        -np.full(3, 0.5),
+        np.full(3, 0.5),
+        phase=2,
+        gradient=np.array([1.0, -1.0, 1.0]),
+    )
     assert t <= 0
     # affine structure: the stepped coefficients are an exact member; rows hold there
     Xn = np.polyval(num + delta @ dnum, s)
@@ -141,10 +154,8 @@ def test_prefilter_fit_lands_inside_a_band():
 ALL_POLE = [
     ("1/(s/p + 1)", {"p": [0.1, 100]}, {"p": 5.0}),
     ("k/(s/p + 1)", {"k": [0.5, 2], "p": [0.1, 100]}, {"k": 1.2, "p": 5.0}),
-    ("wf^2/(s^2 + 2*zf*wf*s + wf^2)", {"wf": [0.1, 100], "zf": [0.1, 3]},
-     {"wf": 2.0, "zf": 0.4}),
-    ("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.3, 3]},
-     {"wf": 3.0, "zf": 0.7}),
+    ("wf^2/(s^2 + 2*zf*wf*s + wf^2)", {"wf": [0.1, 100], "zf": [0.1, 3]}, {"wf": 2.0, "zf": 0.4}),
+    ("1/((s/wf)^2 + 2*zf*s/wf + 1)", {"wf": [0.1, 100], "zf": [0.3, 3]}, {"wf": 3.0, "zf": 0.7}),
     ("1/((s/4)^2 + z*s + 1)", {"z": [0.05, 2]}, {"z": 0.35}),
 ]
 
@@ -164,7 +175,7 @@ def _inside(st, fit, band):
 @pytest.mark.parametrize("expr,params,true", ALL_POLE, ids=[c[0] for c in ALL_POLE])
 def test_prefilter_lp_recovers_a_band_built_from_a_known_f(expr, params, true):
     st = Structure.parse(expr, params)
-    assert _allpole_kind(st) is not None            # detected from the rational form
+    assert _allpole_kind(st) is not None  # detected from the rational form
     _, band = _band_around(st, true, -3.5, 2.3)
     fit = fit_prefilter(st, band, method="lp")
     assert fit is not None
@@ -172,13 +183,16 @@ def test_prefilter_lp_recovers_a_band_built_from_a_known_f(expr, params, true):
     assert _inside(st, fit, band) and fit.tau > 0.2
     # (S10) is the global optimum of (S9): never below the SLSQP path
     assert fit.tau >= fit_prefilter(st, band, method="nlp").tau - 1e-6
-    assert fit_prefilter(st, band).values == fit.values        # auto takes the LP path
+    assert fit_prefilter(st, band).values == fit.values  # auto takes the LP path
 
 
-@pytest.mark.parametrize("expr,params", [
-    ("(s/z + 1)/(s/p + 1)", {"z": [0.1, 100], "p": [0.1, 100]}),   # numerator not constant
-    ("1/((s/w)^2 + s/w + 1)", {"w": [0.1, 100]}),                   # image is a curve in c
-])
+@pytest.mark.parametrize(
+    "expr,params",
+    [
+        ("(s/z + 1)/(s/p + 1)", {"z": [0.1, 100], "p": [0.1, 100]}),  # numerator not constant
+        ("1/((s/w)^2 + s/w + 1)", {"w": [0.1, 100]}),  # image is a curve in c
+    ],
+)
 def test_prefilter_lp_not_applicable_falls_back(expr, params):
     st = Structure.parse(expr, params)
     assert _allpole_kind(st) is None

@@ -33,8 +33,10 @@ NAMES = ("k", "a1", "a2", "a3", "a4", "a5", "a6", "a7")
 def _family(n: int) -> tuple[str, dict]:
     """An expression with its first ``n`` parameters (of :data:`NAMES`) as intervals."""
     lags = "*".join(f"(s/{p} + 1)" for p in NAMES[1:])
-    box = {"k": [1.0, 3.0], **{p: [10.0 * (i + 1), 20.0 * (i + 1)]
-                               for i, p in enumerate(NAMES[1:])}}
+    box = {
+        "k": [1.0, 3.0],
+        **{p: [10.0 * (i + 1), 20.0 * (i + 1)] for i, p in enumerate(NAMES[1:])},
+    }
     params = {p: (box[p] if i < n else box[p][0]) for i, p in enumerate(NAMES)}
     return f"k/(s*{lags})", params
 
@@ -44,20 +46,26 @@ def _problem(n: int, samples: int | None = None) -> dict:
     plant = {"expr": expr, "params": params}
     if samples is not None:
         plant["samples"] = samples
-    return {"format": "qftsynth-problem/1", "name": f"scaling_{n}p", "plant": plant,
-            "frequencies": {"design": [0.1, 1.0, 10.0]},
-            "spec": [{"kind": "stability", "bound": 1.3}],
-            "controller": {"structure": "k*(s/z + 1)/(s/p + 1)",
-                           "params": {"k": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-1, 1e4]}}}
+    return {
+        "format": "qftsynth-problem/1",
+        "name": f"scaling_{n}p",
+        "plant": plant,
+        "frequencies": {"design": [0.1, 1.0, 10.0]},
+        "spec": [{"kind": "stability", "bound": 1.3}],
+        "controller": {
+            "structure": "k*(s/z + 1)/(s/p + 1)",
+            "params": {"k": [1e-2, 1e4], "z": [1e-2, 1e3], "p": [1e-1, 1e4]},
+        },
+    }
 
 
 def _checker_grid_before(n: int, basis: int = DEFAULT_SAMPLES) -> int:
     """Grid members of the checker's resample as it was computed from ``samples = basis``
     (``max(5, basis)`` per axis, fewer only past MAX_MEMBERS // 10)."""
     per = max(5, basis)
-    while per > 2 and per ** n > MAX_MEMBERS // 10:
+    while per > 2 and per**n > MAX_MEMBERS // 10:
         per -= 1
-    return per ** n
+    return per**n
 
 
 def _assert_layout_without_repeats(check: PlantSet, n: int, per: int, random: int) -> None:
@@ -67,7 +75,7 @@ def _assert_layout_without_repeats(check: PlantSet, n: int, per: int, random: in
     expr, params = _family(n)
     # seed 1: the checker's default ([check] seed)
     layout = PlantSet.from_expression(expr, params, samples=per, random=random, seed=1)
-    assert layout.size == per ** n + random + 1
+    assert layout.size == per**n + random + 1
     rows = {tuple(r) for r in layout.parameter_values()[1]}
     mine = [tuple(r) for r in check.parameter_values()[1]]
     assert len(set(mine)) == len(mine) == check.size == len(rows)
@@ -82,7 +90,7 @@ def test_default_axis_samples_by_parameter_count():
     for n in range(1, 12):
         per = default_axis_samples(n)
         # the largest count within the budget, and never fewer than the vertices
-        assert per ** n <= DESIGN_BUDGET or per == 2
+        assert per**n <= DESIGN_BUDGET or per == 2
         assert per == DEFAULT_SAMPLES or (per + 1) ** n > DESIGN_BUDGET
 
 
@@ -97,7 +105,7 @@ def test_default_design_grid_size(n):
     expr, params = _family(n)
     ps = PlantSet.from_expression(expr, params)
     per = default_axis_samples(n)
-    assert ps.size == per ** n + 1  # the grid and the nominal
+    assert ps.size == per**n + 1  # the grid and the nominal
     names, pts = ps.parameter_values()
     lo = np.array([params[p][0] for p in names])
     hi = np.array([params[p][1] for p in names])
@@ -120,11 +128,11 @@ def test_too_many_vertices_refused_without_samples():
 def test_explicit_samples_unchanged(n, samples):
     expr, params = _family(n)
     ps = PlantSet.from_expression(expr, params, samples=samples)
-    assert ps.size == samples ** n + 1
+    assert ps.size == samples**n + 1
     names, pts = ps.parameter_values()
     axis = {tuple(np.unique(pts[1:, j])) for j in range(n)}
     assert all(len(a) == samples for a in axis)
-    assert problem_from_dict(_problem(n, samples)).plant.size == samples ** n + 1
+    assert problem_from_dict(_problem(n, samples)).plant.size == samples**n + 1
 
 
 def test_explicit_samples_still_bounded():
@@ -166,11 +174,11 @@ def test_family_default_and_checker():
         return k / (s * (s / a + 1) * (s / b + 1))
 
     two = interop.plant_family(fam, {"k": [1, 2], "a": [1, 2], "b": 10})
-    assert two.size == 5 ** 2 + 1  # the family default of two parameters is unchanged
+    assert two.size == 5**2 + 1  # the family default of two parameters is unchanged
     box = {"k": [1, 2], "a": [1, 2], "b": [10, 20]}
     auto = PlantSet.from_family(fam, box)
     five = PlantSet.from_family(fam, box, samples=5)
-    assert auto.size == five.size == 5 ** 3 + 1
+    assert auto.size == five.size == 5**3 + 1
     assert auto.resample(random=3, seed=1).size == five.resample(random=3, seed=1).size
 
 
@@ -179,7 +187,7 @@ def test_family_default_and_checker():
 
 def test_six_parameter_family_accepted():
     problem = problem_from_dict(_problem(6))
-    assert problem.plant.size == 2 ** 6 + 1
+    assert problem.plant.size == 2**6 + 1
     _assert_layout_without_repeats(checker_sample(problem), 6, 5, problem.check.plants)
 
 
@@ -187,13 +195,22 @@ def _six_parameter_problem() -> dict:
     """k·g/(s(s/a + 1)(s/b + 1)) with a zero and a fourth pole: six interval parameters."""
     data = _problem(1)
     data["name"] = "six_parameters"
-    data["plant"] = {"expr": "k*g*(s/z + 1)/(s*(s/a + 1)*(s/b + 1)*(s/c + 1))",
-                     "params": {"k": [1.0, 2.0], "g": [0.9, 1.1], "a": [1.0, 2.0],
-                                "b": [20.0, 40.0], "z": [40.0, 80.0], "c": [60.0, 120.0]},
-                     "nominal": {"k": 1.0, "g": 1.0, "a": 1.0, "b": 20.0, "z": 40.0,
-                                 "c": 60.0}}
-    data["spec"] = [{"kind": "stability", "bound": 1.3},
-                    {"kind": "output_disturbance", "bound": "s/(s + 1)", "band": [0, 0.5]}]
+    data["plant"] = {
+        "expr": "k*g*(s/z + 1)/(s*(s/a + 1)*(s/b + 1)*(s/c + 1))",
+        "params": {
+            "k": [1.0, 2.0],
+            "g": [0.9, 1.1],
+            "a": [1.0, 2.0],
+            "b": [20.0, 40.0],
+            "z": [40.0, 80.0],
+            "c": [60.0, 120.0],
+        },
+        "nominal": {"k": 1.0, "g": 1.0, "a": 1.0, "b": 20.0, "z": 40.0, "c": 60.0},
+    }
+    data["spec"] = [
+        {"kind": "stability", "bound": 1.3},
+        {"kind": "output_disturbance", "bound": "s/(s + 1)", "band": [0, 0.5]},
+    ]
     data["objective"] = {"kind": "min_hf_gain"}
     return data
 
@@ -204,7 +221,7 @@ def test_six_parameter_family_synthesised_and_certified():
 
     data = _six_parameter_problem()
     problem = problem_from_dict(copy.deepcopy(data))
-    assert problem.plant.size == 2 ** 6 + 1
+    assert problem.plant.size == 2**6 + 1
     result = run_synthesis(problem, backend="convex", seed=0)
     assert result.design.status == "feasible"
     cert = result.certificate

@@ -16,15 +16,27 @@ from qftsynth.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("command", [["synth", "problems/toolbox_ex1.toml"],
-                                     ["batch", "problems/battery"],
-                                     ["mimo", "synth", "problems/mimo/three-loop-pi.toml"]])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["synth", "problems/toolbox_ex1.toml"],
+        ["batch", "problems/battery"],
+        ["mimo", "synth", "problems/mimo/three-loop-pi.toml"],
+    ],
+)
 @pytest.mark.parametrize("value", ["nan", "-5", "0", "inf", "abc"])
-def test_the_cli_refuses_a_time_limit_that_is_not_positive_seconds(command, value, tmp_path,
-                                                                     capsys):
-    args = [*command[:-1], str(ROOT / command[-1]), "--time-limit", value,
-            "--out", str(tmp_path / "out")]
-    with pytest.raises(SystemExit) as stop:      # argparse's own exit
+def test_the_cli_refuses_a_time_limit_that_is_not_positive_seconds(
+    command, value, tmp_path, capsys
+):
+    args = [
+        *command[:-1],
+        str(ROOT / command[-1]),
+        "--time-limit",
+        value,
+        "--out",
+        str(tmp_path / "out"),
+    ]
+    with pytest.raises(SystemExit) as stop:  # argparse's own exit
         main(args)
     assert stop.value.code == 2
     err = capsys.readouterr().err

@@ -21,12 +21,15 @@ from qftsynth.timespecs import steady_state_error, step_models
 ROOT = Path(__file__).resolve().parents[1]
 
 BASE = {
-    "format": "qftsynth-problem/1", "name": "ts",
+    "format": "qftsynth-problem/1",
+    "name": "ts",
     "plant": {"expr": "k/(s*(s+a))", "params": {"k": [1, 4], "a": [1, 3]}, "samples": 3},
     "frequencies": {"design": [0.1, 1, 10]},
     "spec": [{"kind": "stability", "bound": 1.3}],
-    "controller": {"structure": "k*(s/z+1)/(s/p+1)",
-                   "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]}},
+    "controller": {
+        "structure": "k*(s/z+1)/(s/p+1)",
+        "params": {"k": [0.1, 1e3], "z": [0.1, 100], "p": [1, 1e3]},
+    },
     "check": {"plants": 10},
 }
 
@@ -45,13 +48,11 @@ def _tf(text):
 @pytest.mark.slow
 def test_step_models_have_the_specified_overshoot_and_settling_time():
     m = step_models(0.2, 15.0)
-    up = control.step_info(_tf(m.upper), T=np.linspace(0, 150, 15001),
-                           SettlingTimeThreshold=0.02)
-    lo = control.step_info(_tf(m.lower), T=np.linspace(0, 150, 15001),
-                           SettlingTimeThreshold=0.02)
+    up = control.step_info(_tf(m.upper), T=np.linspace(0, 150, 15001), SettlingTimeThreshold=0.02)
+    lo = control.step_info(_tf(m.lower), T=np.linspace(0, 150, 15001), SettlingTimeThreshold=0.02)
     assert up["Overshoot"] == pytest.approx(20.0, abs=0.05)
     assert up["SettlingTime"] == pytest.approx(15.0, rel=0.005)
-    assert lo["Overshoot"] < 0.01          # percent: ζ_L = 0.95 and a far pole
+    assert lo["Overshoot"] < 0.01  # percent: ζ_L = 0.95 and a far pole
     assert lo["SettlingTime"] == pytest.approx(15.0, rel=0.005)
 
 
@@ -61,8 +62,9 @@ def test_gbt_translation_is_close_to_the_dissertations_own():
     m = step_models(0.2, 15.0)
     w = np.logspace(-3, math.log10(5), 400)
     for ours, theirs, tol in (
-            (m.upper, "(0.1162*s + 0.02906)/(0.25*s^2 + 0.1176*s + 0.02906)", 0.32),
-            (m.lower, "2.481/(s^3 + 20.67*s^2 + 13.46*s + 2.481)", 0.05)):
+        (m.upper, "(0.1162*s + 0.02906)/(0.25*s^2 + 0.1176*s + 0.02906)", 0.32),
+        (m.lower, "2.481/(s^3 + 20.67*s^2 + 13.46*s + 2.481)", 0.05),
+    ):
         a = np.abs(parse_expression(ours).frequency_response(w))
         b = np.abs(parse_expression(theirs).frequency_response(w))
         assert np.max(np.abs(20 * np.log10(a / b))) < tol
@@ -93,15 +95,16 @@ def test_steady_state_error_limits_are_exact():
     Ld = control.sample_system(control.tf(num, den), dt, method="zoh")
     e = steady_state_error(Ld.num[0][0], Ld.den[0][0], 1, dt)
     k = np.arange(400)
-    yd = np.asarray(control.forced_response(control.feedback(Ld, 1), T=k * dt,
-                                            U=k * dt).outputs).ravel()
+    yd = np.asarray(
+        control.forced_response(control.feedback(Ld, 1), T=k * dt, U=k * dt).outputs
+    ).ravel()
     assert e == pytest.approx(k[-1] * dt - yd[-1], rel=1e-3)
 
 
 def test_checker_evaluates_the_steady_state_limit_on_every_member():
     p = _problem({"kind": "steady_state_error", "input": "ramp", "bound": 0.2})
     s = p.specs[1]
-    assert s.steady_state == (1, 0.2) and s.band == (0.0, 0.1)   # below the lowest design ω
+    assert s.steady_state == (1, 0.2) and s.band == (0.0, 0.1)  # below the lowest design ω
     c = Design(problem="ts", controller=RationalFunction.from_arrays([10.0], [1.0]))
     cert = check_design(p, c)
     r = cert.specs[1]
@@ -111,24 +114,38 @@ def test_checker_evaluates_the_steady_state_limit_on_every_member():
     assert "exact e_ss ≤ 0.3 over the members" in r.note and not r.met
     limit_db = 20 * math.log10(0.3 / 0.2)
     assert limit_db - 1e-9 <= r.worst_excess_db < limit_db + 0.05
-    ok = check_design(p, Design(problem="ts", controller=RationalFunction.from_arrays([40.0],
-                                                                                      [1.0])))
-    assert "exact e_ss ≤ 0.075" in ok.specs[1].note   # a/(40 k) = 3/40
+    ok = check_design(
+        p, Design(problem="ts", controller=RationalFunction.from_arrays([40.0], [1.0]))
+    )
+    assert "exact e_ss ≤ 0.075" in ok.specs[1].note  # a/(40 k) = 3/40
 
 
-@pytest.mark.parametrize("spec, key, reason", [
-    ({"kind": "step", "overshoot": 1.5, "settling_time": 3}, "spec[1].overshoot", "fraction"),
-    ({"kind": "step", "overshoot": 0.2}, "spec[1].settling_time", "missing"),
-    ({"kind": "step", "overshoot": 0.2, "settling_time": -1}, "spec[1].settling_time", "seconds"),
-    ({"kind": "step", "overshoot": "x", "settling_time": 1}, "spec[1].overshoot", "number"),
-    ({"kind": "step", "overshoot": 0.2, "settling_time": 1, "bound": 2}, "spec[1].bound",
-     "unknown key"),
-    ({"kind": "steady_state_error", "input": "jerk", "bound": 0.1}, "spec[1].input", "ramp"),
-    ({"kind": "steady_state_error", "bound": 0}, "spec[1].bound", "positive"),
-    ({"kind": "steady_state_error"}, "spec[1].bound", "missing"),
-    ({"kind": "steady_state_error", "bound": 0.1, "overshoot": 0.1}, "spec[1].overshoot",
-     "unknown key"),
-])
+@pytest.mark.parametrize(
+    "spec, key, reason",
+    [
+        ({"kind": "step", "overshoot": 1.5, "settling_time": 3}, "spec[1].overshoot", "fraction"),
+        ({"kind": "step", "overshoot": 0.2}, "spec[1].settling_time", "missing"),
+        (
+            {"kind": "step", "overshoot": 0.2, "settling_time": -1},
+            "spec[1].settling_time",
+            "seconds",
+        ),
+        ({"kind": "step", "overshoot": "x", "settling_time": 1}, "spec[1].overshoot", "number"),
+        (
+            {"kind": "step", "overshoot": 0.2, "settling_time": 1, "bound": 2},
+            "spec[1].bound",
+            "unknown key",
+        ),
+        ({"kind": "steady_state_error", "input": "jerk", "bound": 0.1}, "spec[1].input", "ramp"),
+        ({"kind": "steady_state_error", "bound": 0}, "spec[1].bound", "positive"),
+        ({"kind": "steady_state_error"}, "spec[1].bound", "missing"),
+        (
+            {"kind": "steady_state_error", "bound": 0.1, "overshoot": 0.1},
+            "spec[1].overshoot",
+            "unknown key",
+        ),
+    ],
+)
 def test_malformed_time_domain_specs_name_the_key(spec, key, reason):
     with pytest.raises(InputError) as e:
         _problem(spec)
@@ -139,14 +156,22 @@ def test_malformed_time_domain_specs_name_the_key(spec, key, reason):
 def same_plant(a: dict, b: dict, rtol: float = 1e-9) -> bool:
     """Whether two [plant] tables of model lists describe the same members: names, nominal and
     frequency responses equal to ``rtol``."""
+
     def members(plant):
-        p = problem_from_dict({"format": "qftsynth-problem/1", "name": "p", "plant": plant,
-                               "frequencies": {"design": [1.0]},
-                               "spec": [{"kind": "stability", "bound": 2}]})
+        p = problem_from_dict(
+            {
+                "format": "qftsynth-problem/1",
+                "name": "p",
+                "plant": plant,
+                "frequencies": {"design": [1.0]},
+                "spec": [{"kind": "stability", "bound": 2}],
+            }
+        )
         return p.plant.response(np.logspace(-3, 3, 200))
 
-    if {k: v for k, v in a.items() if k != "models"} != \
-            {k: v for k, v in b.items() if k != "models"}:
+    if {k: v for k, v in a.items() if k != "models"} != {
+        k: v for k, v in b.items() if k != "models"
+    }:
         return False
     return bool(np.allclose(members(a), members(b), rtol=rtol, atol=0))
 
@@ -180,11 +205,15 @@ def test_gbt_step_design_is_certified_and_its_step_responses_meet_the_time_domai
     e = d.eso
     eso = ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0)
     Ct = total_controller(eso, d.controller.to_control(), e.feedforward.to_control())
-    G = prefilter_path(eso, d.controller.to_control(), e.feedforward.to_control(),
-                       d.prefilter.to_control())
+    G = prefilter_path(
+        eso, d.controller.to_control(), e.feedforward.to_control(), d.prefilter.to_control()
+    )
     t = np.linspace(0, 60, 6001)
     for m in p.plant.rational_models():
-        y = np.asarray(control.step_response(control.feedback(m.ss, control.ss(Ct))
-                                             * control.ss(G), T=t).outputs).ravel()
+        y = np.asarray(
+            control.step_response(
+                control.feedback(m.ss, control.ss(Ct)) * control.ss(G), T=t
+            ).outputs
+        ).ravel()
         late = np.flatnonzero(np.abs(y - 1) > 0.02)
         assert y.max() - 1 < 0.2 and t[late[-1] + 1] < 15.0

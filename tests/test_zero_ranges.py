@@ -33,12 +33,13 @@ params = { kp = [0, 100], ki = [0, 100] }
 
 
 def test_gain_group_is_the_numerator_only_parameters() -> None:
-    pid = Structure.parse("(kd*s^2 + kp*s + ki)/(s*(s/N + 1))",
-                          {"kp": [0, 100], "ki": [0, 100], "kd": [0, 50], "N": [5, 200]})
+    pid = Structure.parse(
+        "(kd*s^2 + kp*s + ki)/(s*(s/N + 1))",
+        {"kp": [0, 100], "ki": [0, 100], "kd": [0, 50], "N": [5, 200]},
+    )
     assert gain_parameter(pid, pid.free_parameters) is None
     assert set(gain_group(pid, pid.free_parameters)) == {"kp", "ki", "kd"}
-    lead = Structure.parse("k*(s/z + 1)/(s/p + 1)", {"k": [0.1, 10], "z": [0.1, 10],
-                                                    "p": [1, 100]})
+    lead = Structure.parse("k*(s/z + 1)/(s/p + 1)", {"k": [0.1, 10], "z": [0.1, 10], "p": [1, 100]})
     # a single gain parameter is no group; z and p also move the denominator or the shape
     assert gain_group(lead, lead.free_parameters) == ()
     pole = Structure.parse("(b1*s + b0)/(s + a)", {"b1": [0, 10], "b0": [0, 10], "a": [0, 10]})
@@ -52,7 +53,7 @@ def test_pi_with_ranges_from_zero_is_certified(tmp_path: Path) -> None:
     path.write_text(PI_FROM_ZERO)
     problem = load_problem(path)
     result = run_synthesis(problem, seed=0, time_limit=120)
-    assert result.certificate.status == "pass"    # run_synthesis returns certified designs only
+    assert result.certificate.status == "pass"  # run_synthesis returns certified designs only
     # an independent check with another seed (fresh random members) agrees
     cert = check_design(problem, result.design, seed=11)
     assert cert.status == "pass"

@@ -99,14 +99,16 @@ def factored_ss(ss) -> str:
     H = np.asarray(control.frequency_response(ss, w).complex).ravel()
     f = np.prod(s[:, None] - zeros[None, :], axis=1) / np.prod(s[:, None] - poles[None, :], axis=1)
     ratio = H / f
-    K = float(np.real(np.sum(ratio * np.abs(f) ** 2 / np.abs(H) ** 2))
-              / np.sum(np.abs(f) ** 2 / np.abs(H) ** 2))
+    K = float(
+        np.real(np.sum(ratio * np.abs(f) ** 2 / np.abs(H) ** 2))
+        / np.sum(np.abs(f) ** 2 / np.abs(H) ** 2)
+    )
     num = "*".join(_factor_strings(zeros))
     den = "*".join(_factor_strings(poles))
     return f"{K!r}*{num}/({den})"
 
 
-SPECS = '''
+SPECS = """
 # ---- outer loop (3.19), on the complete two-degree-of-freedom loop P·C_total
 [[spec]]
 kind = "stability"
@@ -119,9 +121,9 @@ lower = "2.481/(s^3 + 20.67*s^2 + 13.46*s + 2.481)"
 upper = "(0.1162*s + 0.02906)/(0.25*s^2 + 0.1176*s + 0.02906)"
 band = [0, 5]
 name = "tracking (3.19)"
-'''
+"""
 
-ESO = '''
+ESO = """
 # ---- ESO (chapter 3): model y'' = f + b0*u; b0 = 0.02 from the model-matching band of (3.18)
 # (its low-frequency band is [0.0124, 0.033]/s^2; docs/gbt-model.md); stage (i) starts from
 # the smallest omega0 of the range meeting eso_sensitivity, the joint final stage tunes it
@@ -147,9 +149,9 @@ lower = "0.1982/(s^2*(s^2 + 8*s + 16))"
 upper = "(0.00367*s^2 + 0.02202*s + 0.03303)/s^2"
 band = [0, 10]
 name = "model matching (3.18)"
-'''
+"""
 
-STRUCTURES = '''
+STRUCTURES = """
 # ---- outer controller C_o and prefilter F: the dissertation's structures (3.20)/(3.21),
 # with wide ranges (F's zero at its upper end is the first-order F = 1/(s/pf + 1) of (3.20))
 [controller]
@@ -172,19 +174,41 @@ kind = "min_peak_effort"
 backend = "auto"   # ESO problems: the three-stage pipeline (SLSQP + differential evolution)
 seed = 0
 time_limit = 900   # wall-clock s; the joint final stage is the slow part on a shared machine
-'''
+"""
 
 WIND_RATIO = {"az": 0.36, "el": 0.5}
 """Wind RMS bound relative to the legacy PID: min(0.5, the hand design's ratio) (issue 13)."""
 
-HAND = {"az": dict(wn=3.84, a=0.01, b=1.0, k=10.0, z=0.3, p=4.3, zf=1000.0, pf=0.52),
-        "el": dict(wn=4.5, a=0.05, b=2.0, k=14.0, z=0.2, p=4.3, zf=8.0, pf=0.54)}
+HAND = {
+    "az": dict(wn=3.84, a=0.01, b=1.0, k=10.0, z=0.3, p=4.3, zf=1000.0, pf=0.52),
+    "el": dict(wn=4.5, a=0.05, b=2.0, k=14.0, z=0.2, p=4.3, zf=8.0, pf=0.54),
+}
 
 # Design frequencies: decade coverage, the ESO band edge (3-10 rad/s), the structural modes
 # (az 3.76-12.97 rad/s, el 5.78-13.0 rad/s) and the az motor mode (64.5 rad/s).  The checker
 # refines around every lightly damped root on its own grid.
-DESIGN_FREQS = [0.01, 0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0,
-                10.0, 15.0, 30.0, 64.5, 100.0]
+DESIGN_FREQS = [
+    0.01,
+    0.03,
+    0.1,
+    0.2,
+    0.3,
+    0.5,
+    0.7,
+    1.0,
+    1.5,
+    2.0,
+    3.0,
+    4.0,
+    5.0,
+    6.0,
+    8.0,
+    10.0,
+    15.0,
+    30.0,
+    64.5,
+    100.0,
+]
 
 
 def problem_text(axis: str) -> str:
@@ -254,8 +278,11 @@ def order2_text(axis: str) -> str:
 
     text = problem_text(axis).replace(f'name = "gbt_{axis}"', f'name = "gbt_{axis}_co2"')
     text = text.replace("ESO + notch + 2-DOF QFT", "ESO + notch + 2-DOF QFT, second-order C_o")
-    new, n = re.subn(r"\[controller\]\nstructure = .*\nparams = .*\ninitial = .*\n",
-                     ORDER2_CONTROLLER.replace("\\\n", ""), text)
+    new, n = re.subn(
+        r"\[controller\]\nstructure = .*\nparams = .*\ninitial = .*\n",
+        ORDER2_CONTROLLER.replace("\\\n", ""),
+        text,
+    )
     assert n == 1
     return new
 
@@ -277,8 +304,10 @@ def free_b0_text(axis: str) -> str:
     text = text.replace("ESO + notch + 2-DOF QFT", "ESO + notch + 2-DOF QFT, b0 free")
     old = "b0 = 0.02\n"
     assert text.count(old) == 1
-    text = text.replace(old, f"b0 = {B0_RANGE}   # free: scanned in stage (i), a variable of the "
-                             "joint final stage\n")
+    text = text.replace(
+        old,
+        f"b0 = {B0_RANGE}   # free: scanned in stage (i), a variable of the joint final stage\n",
+    )
     wind_old = (f"bound = {WIND_RATIO[axis]!r}\n", f"wind RMS <= {WIND_RATIO[axis]:g} x")
     wind_new = (f"bound = {B0_WIND_RATIO[axis]!r}\n", f"wind RMS <= {B0_WIND_RATIO[axis]:g} x")
     for a, b in zip(wind_old, wind_new, strict=True):
@@ -288,15 +317,23 @@ def free_b0_text(axis: str) -> str:
     if bound is not None:
         marker = "\n# ---- ESO (chapter 3)"
         assert text.count(marker) == 1
-        text = text.replace(marker, "\n".join([
-            "",
-            "# ---- the reference -> rate-command path |F·H1'·F_o·C_o·S|: its peak bounds the",
-            "# rate command of a reference step (the hand design's max is 15.9)",
-            "[[spec]]",
-            'kind = "reference_effort"',
-            f"bound = {bound!r}",
-            f"name = \"reference -> rate command |F·H1'·F_o·C_o·S| <= {bound:g}\"",
-            ""]) + marker)
+        text = text.replace(
+            marker,
+            "\n".join(
+                [
+                    "",
+                    "# ---- the reference -> rate-command path |F·H1'·F_o·C_o·S|: its peak "
+                    "bounds the",
+                    "# rate command of a reference step (the hand design's max is 15.9)",
+                    "[[spec]]",
+                    'kind = "reference_effort"',
+                    f"bound = {bound!r}",
+                    f'name = "reference -> rate command |F·H1\'·F_o·C_o·S| <= {bound:g}"',
+                    "",
+                ]
+            )
+            + marker,
+        )
     return text
 
 
@@ -315,7 +352,6 @@ def main() -> None:
     write_designs()
 
 
-
 # --------------------------------------------------------------------------- design files
 
 
@@ -331,11 +367,19 @@ def _notch(wn: float, a: float, b: float) -> dict:
 
 THESIS = {
     # (3.20), ω0 = 4, notch 3.84/0.01/1 (§3.2.1)
-    "az": dict(omega0=4.0, notch=(3.84, 0.01, 1.0), co=(10.0, 0.3, 4.3),
-               prefilter={"num": [1.0], "den": [1 / 0.52, 1.0]}),
+    "az": dict(
+        omega0=4.0,
+        notch=(3.84, 0.01, 1.0),
+        co=(10.0, 0.3, 4.3),
+        prefilter={"num": [1.0], "den": [1 / 0.52, 1.0]},
+    ),
     # (3.21), ω0 = 3.5, notch 4.5/0.05/2
-    "el": dict(omega0=3.5, notch=(4.5, 0.05, 2.0), co=(14.0, 0.2, 4.3),
-               prefilter={"num": [1 / 8, 1.0], "den": [1 / 0.54, 1.0]}),
+    "el": dict(
+        omega0=3.5,
+        notch=(4.5, 0.05, 2.0),
+        co=(14.0, 0.2, 4.3),
+        prefilter={"num": [1 / 8, 1.0], "den": [1 / 0.54, 1.0]},
+    ),
 }
 
 
@@ -345,24 +389,31 @@ def design_files(axis: str) -> dict[str, dict]:
     wn, a, b = t["notch"]
     k, z, p = t["co"]
     thesis = {
-        "format": "qftsynth-design/1", "problem": f"gbt_{axis}", "name": f"gbt_{axis}_thesis",
+        "format": "qftsynth-design/1",
+        "problem": f"gbt_{axis}",
+        "name": f"gbt_{axis}_thesis",
         "description": f"Hand-shaped ESO design of Ranka (2016) §3.2 for the {axis} axis: "
-                       f"omega0 = {t['omega0']}, b0 = 0.02 (our reading, docs/gbt-model.md), "
-                       f"notch F_o wn = {wn}, a = {a}, b = {b}, C_o = {k}(s/{z}+1)/(s/{p}+1), "
-                       "prefilter F of (3.20)/(3.21).",
-        "controller": _lead(k, z, p), "prefilter": t["prefilter"],
+        f"omega0 = {t['omega0']}, b0 = 0.02 (our reading, docs/gbt-model.md), "
+        f"notch F_o wn = {wn}, a = {a}, b = {b}, C_o = {k}(s/{z}+1)/(s/{p}+1), "
+        "prefilter F of (3.20)/(3.21).",
+        "controller": _lead(k, z, p),
+        "prefilter": t["prefilter"],
         "eso": {"order": 2, "b0": 0.02, "omega0": t["omega0"], "feedforward": _notch(wn, a, b)},
         "parameters": {"omega0": t["omega0"], "wn": wn, "a": a, "b": b, "k": k, "z": z, "p": p},
     }
     pid = gbt.legacy_pid(axis)
     c = gbt.load_data()["controllers"]["legacy_pid"]
     legacy = {
-        "format": "qftsynth-design/1", "problem": f"gbt_{axis}", "name": f"gbt_{axis}_legacy_pid",
+        "format": "qftsynth-design/1",
+        "problem": f"gbt_{axis}",
+        "name": f"gbt_{axis}_legacy_pid",
         "description": "Legacy GBT position PID (3.17), backward Euler, Ts = 0.02 s: C(z) = Kp + "
-                       "Ki*Ts*z/(z-1) + Kd*N/(1 + N*Ts*z/(z-1)).",
-        "controller": {"num": [float(x) for x in np.asarray(pid.num[0][0], float)],
-                       "den": [float(x) for x in np.asarray(pid.den[0][0], float)],
-                       "dt": float(pid.dt)},
+        "Ki*Ts*z/(z-1) + Kd*N/(1 + N*Ts*z/(z-1)).",
+        "controller": {
+            "num": [float(x) for x in np.asarray(pid.num[0][0], float)],
+            "den": [float(x) for x in np.asarray(pid.den[0][0], float)],
+            "dt": float(pid.dt),
+        },
         "parameters": {k2: float(v) for k2, v in c[axis].items()} | {"Ts": float(c["Ts"])},
     }
     return {f"gbt_{axis}_thesis": thesis, f"gbt_{axis}_legacy_pid": legacy}

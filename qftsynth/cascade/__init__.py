@@ -20,7 +20,19 @@ from .check import (
 from .problem import CASCADE_FORMAT, CascadeProblem, is_cascade_file, load_cascade
 from .synth import CascadeResult, synthesize_cascade
 
-__all__ = ["CASCADE_FORMAT", "CASCADE_DESIGN_FORMAT", "CascadeProblem", "CascadeDesign",
-           "CascadeCertificate", "CascadeResult", "SystemCheck", "load_cascade",
-           "is_cascade_file", "synthesize_cascade", "check_cascade", "two_loop_poles",
-           "save_cascade_design", "load_cascade_design"]
+__all__ = [
+    "CASCADE_FORMAT",
+    "CASCADE_DESIGN_FORMAT",
+    "CascadeProblem",
+    "CascadeDesign",
+    "CascadeCertificate",
+    "CascadeResult",
+    "SystemCheck",
+    "load_cascade",
+    "is_cascade_file",
+    "synthesize_cascade",
+    "check_cascade",
+    "two_loop_poles",
+    "save_cascade_design",
+    "load_cascade_design",
+]

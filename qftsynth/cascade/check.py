@@ -29,10 +29,17 @@ from ..parallel import SERIAL, Executor
 from ..problem import Problem
 from .problem import CascadeProblem, paired_members
 
-__all__ = ["CascadeDesign", "CascadeCertificate", "SystemCheck", "check_cascade",
-           "cascade_certificate",
-           "two_loop_poles", "save_cascade_design", "load_cascade_design",
-           "CASCADE_DESIGN_FORMAT"]
+__all__ = [
+    "CascadeDesign",
+    "CascadeCertificate",
+    "SystemCheck",
+    "check_cascade",
+    "cascade_certificate",
+    "two_loop_poles",
+    "save_cascade_design",
+    "load_cascade_design",
+    "CASCADE_DESIGN_FORMAT",
+]
 
 CASCADE_DESIGN_FORMAT = "qftsynth-cascade-design/1"
 EQUIVALENCE_FREQUENCIES = 7
@@ -50,9 +57,13 @@ class CascadeDesign:
     status: str = "unchecked"
 
     def to_json(self) -> dict:
-        return {"format": CASCADE_DESIGN_FORMAT, "problem": self.problem,
-                "status": self.status, "inner": self.inner.to_json(),
-                "outer": self.outer.to_json()}
+        return {
+            "format": CASCADE_DESIGN_FORMAT,
+            "problem": self.problem,
+            "status": self.status,
+            "inner": self.inner.to_json(),
+            "outer": self.outer.to_json(),
+        }
 
 
 @dataclass(frozen=True)
@@ -92,11 +103,16 @@ class SystemCheck:
     def to_json(self) -> dict:
         # JSON has no NaN: no state-space poles (a delayed outer loop) is null
         worst = self.worst_real_part if math.isfinite(self.worst_real_part) else None
-        return {"plants_checked": self.plants_checked, "unstable_plants": self.unstable_plants,
-                "worst_real_part": worst,
-                "unstable_examples": list(self.unstable_examples), "note": self.note,
-                "equivalence_gap": self.equivalence_gap, "method": self.method,
-                "stable": self.stable}
+        return {
+            "plants_checked": self.plants_checked,
+            "unstable_plants": self.unstable_plants,
+            "worst_real_part": worst,
+            "unstable_examples": list(self.unstable_examples),
+            "note": self.note,
+            "equivalence_gap": self.equivalence_gap,
+            "method": self.method,
+            "stable": self.stable,
+        }
 
 
 @dataclass(frozen=True)
@@ -117,8 +133,12 @@ class CascadeCertificate:
         return "pass" if self.passed else "fail"
 
     def to_json(self) -> dict:
-        return {"status": self.status, "inner": self.inner.to_json(),
-                "outer": self.outer.to_json(), "system": self.system.to_json()}
+        return {
+            "status": self.status,
+            "inner": self.inner.to_json(),
+            "outer": self.outer.to_json(),
+            "system": self.system.to_json(),
+        }
 
 
 def two_loop_poles(p1, p2, c1, c2, h1=None, h2=None) -> np.ndarray:
@@ -142,15 +162,20 @@ def _forward(p1, p2, c2, h2):
 def _closed_poles(forward, c1, h1) -> np.ndarray:
     import control
 
-    loop = control.feedback(control.ss(c1) * forward,
-                            control.ss(h1) if h1 is not None else 1)
+    loop = control.feedback(control.ss(c1) * forward, control.ss(h1) if h1 is not None else 1)
     return np.linalg.eigvals(loop.A) if loop.A.size else np.zeros(0, dtype=complex)
 
 
-def check_cascade(problem: CascadeProblem, design: CascadeDesign, *,
-                  points: int | None = None, plants: int | None = None,
-                  seed: int | None = None, executor: Executor = SERIAL,
-                  outer_problem: Problem | None = None) -> CascadeCertificate:
+def check_cascade(
+    problem: CascadeProblem,
+    design: CascadeDesign,
+    *,
+    points: int | None = None,
+    plants: int | None = None,
+    seed: int | None = None,
+    executor: Executor = SERIAL,
+    outer_problem: Problem | None = None,
+) -> CascadeCertificate:
     """Certify a cascade design: both loops on the checker, the two-loop system in state space.
 
     Parameters
@@ -166,56 +191,87 @@ def check_cascade(problem: CascadeProblem, design: CascadeDesign, *,
     if c2.dt is not None or design.outer.controller.dt is not None:
         raise InputError("a cascade design has continuous controllers", key="controller.dt")
     outer = outer_problem or problem.outer_problem(c2.num, c2.den)
-    inner_cert = check_design(problem.inner, design.inner, points=points, plants=plants,
-                              seed=seed, executor=executor)
+    inner_cert = check_design(
+        problem.inner, design.inner, points=points, plants=plants, seed=seed, executor=executor
+    )
     outer_sample = checker_sample(outer, plants=plants, seed=seed)
-    outer_cert = check_design(outer, design.outer, sample=outer_sample, points=points,
-                              plants=plants, seed=seed, executor=executor)
+    outer_cert = check_design(
+        outer,
+        design.outer,
+        sample=outer_sample,
+        points=points,
+        plants=plants,
+        seed=seed,
+        executor=executor,
+    )
     return cascade_certificate(problem, design, inner_cert, outer_cert, outer, outer_sample)
 
 
-def cascade_certificate(problem: CascadeProblem, design: CascadeDesign, inner_cert: Certificate,
-                        outer_cert: Certificate, outer: Problem,
-                        outer_sample) -> CascadeCertificate:
+def cascade_certificate(
+    problem: CascadeProblem,
+    design: CascadeDesign,
+    inner_cert: Certificate,
+    outer_cert: Certificate,
+    outer: Problem,
+    outer_sample,
+) -> CascadeCertificate:
     """The cascade certificate of two loop certificates (the checker's, on ``outer_sample``
     for the outer loop) and the two-loop system check on the same sample."""
     system = _system_check(problem, design, outer, outer_sample)
     if system.method == NYQUIST:
-        system = replace(system, unstable_plants=outer_cert.unstable_plants,
-                         unstable_examples=outer_cert.unstable_examples)
+        system = replace(
+            system,
+            unstable_plants=outer_cert.unstable_plants,
+            unstable_examples=outer_cert.unstable_examples,
+        )
     elif system.stable != outer_cert.stable and not system.note:
-        system = replace(system, unstable_plants=max(system.unstable_plants, 1),
-                         note="the state-space two-loop system and the outer certificate "
-                              "disagree on stability; the design is not certified")
+        system = replace(
+            system,
+            unstable_plants=max(system.unstable_plants, 1),
+            note="the state-space two-loop system and the outer certificate "
+            "disagree on stability; the design is not certified",
+        )
     if outer_cert.plants_checked != system.plants_checked:
-        system = replace(system, unstable_plants=max(system.unstable_plants, 1),
-                         note="the outer certificate was not made on the checker's sample "
-                              "of the outer problem; the design is not certified")
+        system = replace(
+            system,
+            unstable_plants=max(system.unstable_plants, 1),
+            note="the outer certificate was not made on the checker's sample "
+            "of the outer problem; the design is not certified",
+        )
     return CascadeCertificate(inner=inner_cert, outer=outer_cert, system=system)
 
 
-def _system_check(problem: CascadeProblem, design: CascadeDesign, outer: Problem,
-                  sample) -> SystemCheck:
+def _system_check(
+    problem: CascadeProblem, design: CascadeDesign, outer: Problem, sample
+) -> SystemCheck:
     raw = problem.raw
     ip, op = raw["inner"]["plant"], raw["outer"]["plant"]
     pairs = _member_pairs(ip, op, sample)
     delayed = any(parse_expression(text).has_delay for text in {p1 for p1, _, _ in pairs})
     if delayed or (outer.sensor is not None and outer.sensor.has_delay):
-        return SystemCheck(len(pairs), 0, float("nan"), (),
-                           "the outer loop has a delay: the two-loop system's stability is "
-                           "the outer certificate's Nyquist count on the exact equivalent plant",
-                           method=NYQUIST)
+        return SystemCheck(
+            len(pairs),
+            0,
+            float("nan"),
+            (),
+            "the outer loop has a delay: the two-loop system's stability is "
+            "the outer certificate's Nyquist count on the exact equivalent plant",
+            method=NYQUIST,
+        )
     import control
 
     c1 = control.ss(design.outer.controller.to_control())
     c2 = control.ss(design.inner.controller.to_control())
-    h1, h2 = (None if h is None else control.ss(h.transfer_function())
-              for h in (outer.sensor, problem.inner.sensor))
+    h1, h2 = (
+        None if h is None else control.ss(h.transfer_function())
+        for h in (outer.sensor, problem.inner.sensor)
+    )
     worst, unstable = -np.inf, 0
     examples: list[str] = []
     cache: dict[str, object] = {}
-    omega = np.logspace(np.log10(outer.check.omega_min), np.log10(outer.check.omega_max),
-                        EQUIVALENCE_FREQUENCIES)
+    omega = np.logspace(
+        np.log10(outer.check.omega_min), np.log10(outer.check.omega_max), EQUIVALENCE_FREQUENCIES
+    )
     checked = sample.response(omega)
     mismatch = 0.0
     for i, (p1_text, p2_text, env) in enumerate(pairs):
@@ -229,16 +285,18 @@ def _system_check(problem: CascadeProblem, design: CascadeDesign, outer: Problem
         if not poles_stable(poles):
             unstable += 1
             if len(examples) < 5:
-                examples.append(", ".join(f"{k}={v:.6g}" for k, v in env.items())
-                                or p1_text)
+                examples.append(", ".join(f"{k}={v:.6g}" for k, v in env.items()) or p1_text)
     note = ""
     if mismatch > EQUIVALENCE_TOLERANCE:
         # the outer certificate was computed on another plant than the two-loop system's
         unstable = max(unstable, 1)
-        note = (f"the equivalent plant checked differs from the state-space interconnection "
-                f"by {mismatch:.3g} (relative); the design is not certified")
-    return SystemCheck(len(pairs), unstable, float(worst), tuple(examples), note,
-                       equivalence_gap=mismatch)
+        note = (
+            f"the equivalent plant checked differs from the state-space interconnection "
+            f"by {mismatch:.3g} (relative); the design is not certified"
+        )
+    return SystemCheck(
+        len(pairs), unstable, float(worst), tuple(examples), note, equivalence_gap=mismatch
+    )
 
 
 def _response(sys, omega: np.ndarray) -> np.ndarray:
@@ -271,9 +329,10 @@ def _member_pairs(ip: Mapping, op: Mapping, sample) -> list[tuple[str, str, dict
         if pv is None:
             return [(op["expr"], ip["expr"], fixed)]
         names, rows = pv
-        return [(op["expr"], ip["expr"],
-                 {**fixed, **dict(zip(names, map(float, row), strict=True))})
-                for row in rows]
+        return [
+            (op["expr"], ip["expr"], {**fixed, **dict(zip(names, map(float, row), strict=True))})
+            for row in rows
+        ]
     p1, p2 = paired_members(ip, op)
     return [(a, b, {}) for a, b in zip(p1, p2, strict=True)]
 
@@ -299,16 +358,18 @@ def cascade_design_from_dict(data: object) -> CascadeDesign:
         raise InputError("a cascade design must be a JSON object")
     reject_huge_integers(data)
     if data.get("format") == DESIGN_FORMAT:
-        raise InputError(f"is a single-loop design ({DESIGN_FORMAT}); a cascade is checked "
-                         f"with a {CASCADE_DESIGN_FORMAT} file (qftsynth synth CASCADE --out "
-                         "DIR writes DIR/design.json)", key="format")
+        raise InputError(
+            f"is a single-loop design ({DESIGN_FORMAT}); a cascade is checked "
+            f"with a {CASCADE_DESIGN_FORMAT} file (qftsynth synth CASCADE --out "
+            "DIR writes DIR/design.json)",
+            key="format",
+        )
     if data.get("format") != CASCADE_DESIGN_FORMAT:
         raise InputError(f"format must be {CASCADE_DESIGN_FORMAT!r}", key="format")
     allowed = {"format", "problem", "status", "inner", "outer"}
     for k in data:
         if k not in allowed:
-            raise InputError(f"unknown key (expected one of {', '.join(sorted(allowed))})",
-                             key=k)
+            raise InputError(f"unknown key (expected one of {', '.join(sorted(allowed))})", key=k)
     loops = {}
     for loop in ("inner", "outer"):
         if loop not in data:
@@ -323,5 +384,4 @@ def cascade_design_from_dict(data: object) -> CascadeDesign:
     problem = data.get("problem", "")
     if not isinstance(problem, str):
         raise InputError("must be a string", key="problem")
-    return CascadeDesign(problem=problem, inner=loops["inner"], outer=loops["outer"],
-                         status=status)
+    return CascadeDesign(problem=problem, inner=loops["inner"], outer=loops["outer"], status=status)

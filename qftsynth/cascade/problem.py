@@ -33,20 +33,30 @@ from ..expr import parse_expression
 from ..problem import FORMAT as PROBLEM_FORMAT
 from ..problem import Problem, problem_from_dict, read_toml
 
-__all__ = ["CASCADE_FORMAT", "CascadeProblem", "load_cascade", "cascade_from_dict",
-           "is_cascade_file", "controller_expression", "paired_members"]
+__all__ = [
+    "CASCADE_FORMAT",
+    "CascadeProblem",
+    "load_cascade",
+    "cascade_from_dict",
+    "is_cascade_file",
+    "controller_expression",
+    "paired_members",
+]
 
 CASCADE_FORMAT = "qftsynth-cascade/1"
 _TOP_KEYS = {"format", "name", "description", "inner", "outer"}
 # what a loop of a cascade cannot have: the inner loop's reference is the outer controller's
 # output (no prefilter); ESO pipelines, sampled-data loops, measured data and disks are not
 # composed into an equivalent plant
-_NOT_IN_LOOP = {"format": "set once at the top of the cascade file",
-                "name": "set once at the top of the cascade file (loops are NAME-inner and "
-                        "NAME-outer)",
-                "eso": "an [eso] pipeline cannot be a loop of a cascade"}
-_NOT_IN_INNER = {"prefilter": "the inner loop's reference is the outer controller's output; "
-                              "a prefilter belongs in [outer]"}
+_NOT_IN_LOOP = {
+    "format": "set once at the top of the cascade file",
+    "name": "set once at the top of the cascade file (loops are NAME-inner and NAME-outer)",
+    "eso": "an [eso] pipeline cannot be a loop of a cascade",
+}
+_NOT_IN_INNER = {
+    "prefilter": "the inner loop's reference is the outer controller's output; "
+    "a prefilter belongs in [outer]"
+}
 
 
 @dataclass(frozen=True)
@@ -113,11 +123,12 @@ class CascadeProblem:
 
 def controller_expression(num, den) -> str:
     """A rational function as an expression string with every coefficient exact (``repr``)."""
+
     def poly(c) -> str:
         c = [float(x) for x in c]
         n = len(c) - 1
-        return " + ".join(f"({x!r})*s^{n - i}" if n - i else f"({x!r})"
-                          for i, x in enumerate(c))
+        return " + ".join(f"({x!r})*s^{n - i}" if n - i else f"({x!r})" for i, x in enumerate(c))
+
     return f"({poly(num)})/({poly(den)})"
 
 
@@ -142,8 +153,9 @@ def load_cascade(path: str | Path) -> CascadeProblem:
         raise err.located(file=str(path)) from None
 
 
-def cascade_from_dict(data: Mapping, *, base: Path | None = None,
-                      path: Path | None = None) -> CascadeProblem:
+def cascade_from_dict(
+    data: Mapping, *, base: Path | None = None, path: Path | None = None
+) -> CascadeProblem:
     """Validate a cascade given as a mapping (the parsed TOML) and build it.
 
     Everything is validated before any design work: both loops as problems, and the outer
@@ -154,12 +166,12 @@ def cascade_from_dict(data: Mapping, *, base: Path | None = None,
     if not isinstance(data, Mapping):
         raise InputError("a cascade file must be a TOML document")
     if data.get("format") != CASCADE_FORMAT:
-        raise InputError(f"unsupported format {data.get('format')!r}; expected "
-                         f"{CASCADE_FORMAT!r}", key="format")
+        raise InputError(
+            f"unsupported format {data.get('format')!r}; expected {CASCADE_FORMAT!r}", key="format"
+        )
     for k in data:
         if k not in _TOP_KEYS:
-            raise InputError(f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})",
-                             key=k)
+            raise InputError(f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})", key=k)
     for k in ("name", "inner", "outer"):
         if k not in data:
             raise InputError("missing required key", key=k)
@@ -171,48 +183,67 @@ def cascade_from_dict(data: Mapping, *, base: Path | None = None,
         raise InputError("must be a string", key="description")
     for loop in ("inner", "outer"):
         if not isinstance(data[loop], Mapping):
-            raise InputError("must be a table (a problem's keys: plant, frequencies, spec, "
-                             "controller, ...)", key=loop)
+            raise InputError(
+                "must be a table (a problem's keys: plant, frequencies, spec, controller, ...)",
+                key=loop,
+            )
         refused = {**_NOT_IN_LOOP, **(_NOT_IN_INNER if loop == "inner" else {})}
         for k, why in refused.items():
             if k in data[loop]:
                 raise InputError(f"not allowed in a cascade loop: {why}", key=f"{loop}.{k}")
         ctrl = data[loop].get("controller")
         if isinstance(ctrl, Mapping) and ("dt" in ctrl or "compute_delay" in ctrl):
-            raise InputError("sampled-data loops are not supported in a cascade",
-                             key=f"{loop}.controller.dt")
+            raise InputError(
+                "sampled-data loops are not supported in a cascade", key=f"{loop}.controller.dt"
+            )
         plant = data[loop].get("plant")
         if isinstance(plant, Mapping):
             for k in ("frd", "uncertainty"):
                 if k in plant:
-                    raise InputError("a cascade composes rational plants; measured data and "
-                                     "disks are not supported in its loops",
-                                     key=f"{loop}.plant.{k}")
+                    raise InputError(
+                        "a cascade composes rational plants; measured data and "
+                        "disks are not supported in its loops",
+                        key=f"{loop}.plant.{k}",
+                    )
     inner = _loop_problem(name, "inner", data["inner"], base, path)
     # the outer loop on its own plant P1; its bounds may use parameters of either loop, so
     # bounds of parameters are checked on the equivalent plant below, not here
-    outer_preview = _loop_problem(name, "outer", _without_parameter_bounds(data["outer"]),
-                                  base, path)
+    outer_preview = _loop_problem(
+        name, "outer", _without_parameter_bounds(data["outer"]), base, path
+    )
     for loop, prob in (("inner", inner), ("outer", outer_preview)):
         if prob.order_search is not None:
-            raise InputError('structure = "auto" is not supported in a cascade loop; state '
-                             "the structure", key=f"{loop}.controller.structure")
+            raise InputError(
+                'structure = "auto" is not supported in a cascade loop; state the structure',
+                key=f"{loop}.controller.structure",
+            )
     if _plant_has_delay(data["inner"]["plant"]):
-        raise InputError("the inner plant has a delay: its closed loop is not rational, so "
-                         "the equivalent plant cannot be formed; only the outer plant may "
-                         "have a delay", key="inner.plant")
+        raise InputError(
+            "the inner plant has a delay: its closed loop is not rational, so "
+            "the equivalent plant cannot be formed; only the outer plant may "
+            "have a delay",
+            key="inner.plant",
+        )
     if inner.sensor is not None and inner.sensor.has_delay:
-        raise InputError("the inner sensor has a delay: the inner closed loop is not "
-                         "rational, so the equivalent plant cannot be formed",
-                         key="inner.sensor.expr")
-    cascade = CascadeProblem(name=name, description=description, inner=inner,
-                             outer_preview=outer_preview, path=path, raw=data, base=base)
+        raise InputError(
+            "the inner sensor has a delay: the inner closed loop is not "
+            "rational, so the equivalent plant cannot be formed",
+            key="inner.sensor.expr",
+        )
+    cascade = CascadeProblem(
+        name=name,
+        description=description,
+        inner=inner,
+        outer_preview=outer_preview,
+        path=path,
+        raw=data,
+        base=base,
+    )
     cascade.outer_problem([1.0], [1.0])
     return cascade
 
 
-def _loop_problem(name: str, loop: str, table: Mapping, base: Path,
-                  path: Path | None) -> Problem:
+def _loop_problem(name: str, loop: str, table: Mapping, base: Path, path: Path | None) -> Problem:
     data = {"format": PROBLEM_FORMAT, "name": f"{name}-{loop}", **table}
     try:
         return problem_from_dict(data, base=base, path=path)
@@ -265,8 +296,7 @@ def _outer_dict(name: str, data: Mapping, c2: str | None) -> dict:
     the ideal inner loop when ``c2`` is None)."""
     inner, outer = data["inner"], dict(data["outer"])
     ip, op = inner["plant"], outer["plant"]
-    h2 = inner.get("sensor", {}).get("expr") if isinstance(inner.get("sensor"), Mapping) \
-        else None
+    h2 = inner.get("sensor", {}).get("expr") if isinstance(inner.get("sensor"), Mapping) else None
 
     def eq(p1: str, p2: str) -> str:
         return f"({p1})*{_inner_closed_loop(p2, c2, h2)}"
@@ -283,9 +313,12 @@ def _joined_families(ip: Mapping, op: Mapping, expr: str) -> dict:
     params = dict(ip.get("params", {}))
     for k, v in op.get("params", {}).items():
         if k in params and not _same_value(params[k], v):
-            raise InputError(f"parameter {k} is {params[k]!r} in inner.plant.params and "
-                             f"{v!r} here; a parameter shared by both loops must be given "
-                             "the same value or interval", key=f"outer.plant.params.{k}")
+            raise InputError(
+                f"parameter {k} is {params[k]!r} in inner.plant.params and "
+                f"{v!r} here; a parameter shared by both loops must be given "
+                "the same value or interval",
+                key=f"outer.plant.params.{k}",
+            )
         params[k] = v
     nominal = {**ip.get("nominal", {}), **op.get("nominal", {})}
     plant = {k: v for k, v in op.items() if k not in ("expr", "params", "nominal")}
@@ -297,19 +330,25 @@ def _joined_families(ip: Mapping, op: Mapping, expr: str) -> dict:
 
 def _paired_models(ip: Mapping, op: Mapping, eq) -> dict:
     """Model lists pair member by member; a fixed expression pairs with every member."""
+
     def members(p: Mapping, loop: str) -> list[str] | None:
         if "models" in p:
             return list(p["models"])
         if p.get("params"):
-            raise InputError("a parametric family cannot be paired with a model list; write "
-                             "both loops as families or both as model lists",
-                             key=f"{loop}.plant.params")
+            raise InputError(
+                "a parametric family cannot be paired with a model list; write "
+                "both loops as families or both as model lists",
+                key=f"{loop}.plant.params",
+            )
         return None
 
     mi, mo = members(ip, "inner"), members(op, "outer")
     if mi is not None and mo is not None and len(mi) != len(mo):
-        raise InputError(f"{len(mo)} outer models against {len(mi)} inner models; model "
-                         "lists pair member by member", key="outer.plant.models")
+        raise InputError(
+            f"{len(mo)} outer models against {len(mi)} inner models; model "
+            "lists pair member by member",
+            key="outer.plant.models",
+        )
     p1, p2 = paired_members(ip, op)
     src = op if mo is not None else ip
     plant: dict = {"models": [eq(a, b) for a, b in zip(p1, p2, strict=True)]}
@@ -325,8 +364,7 @@ def paired_members(ip: Mapping, op: Mapping) -> tuple[list[str], list[str]]:
     mi = list(ip["models"]) if "models" in ip else None
     mo = list(op["models"]) if "models" in op else None
     n = len(mo if mo is not None else mi)  # type: ignore[arg-type]
-    return (mo if mo is not None else [op["expr"]] * n,
-            mi if mi is not None else [ip["expr"]] * n)
+    return (mo if mo is not None else [op["expr"]] * n, mi if mi is not None else [ip["expr"]] * n)
 
 
 def _same_value(a: object, b: object) -> bool:

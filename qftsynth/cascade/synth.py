@@ -49,8 +49,13 @@ from ..synth.driver import SynthesisResult, run_synthesis
 from .check import CascadeCertificate, CascadeDesign, cascade_certificate
 from .problem import CascadeProblem
 
-__all__ = ["CascadeResult", "synthesize_cascade", "ROOM_LEVELS_DB", "ROOM_TOLERANCE_DB",
-           "ROOM_BAND"]
+__all__ = [
+    "CascadeResult",
+    "synthesize_cascade",
+    "ROOM_LEVELS_DB",
+    "ROOM_TOLERANCE_DB",
+    "ROOM_BAND",
+]
 
 #: the inner re-designs' gain errors, as what they may cost the outer loop: ε = 1 − 10^(−δ/20)
 ROOM_LEVELS_DB = (1.0, 0.3, 0.1, 0.03)
@@ -87,9 +92,14 @@ class _OutOfTime(Exception):
     pass
 
 
-def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
-                       seed: int | None = None, time_limit: float | None = None,
-                       executor: Executor = SERIAL) -> CascadeResult:
+def synthesize_cascade(
+    problem: CascadeProblem,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    executor: Executor = SERIAL,
+) -> CascadeResult:
     """Design the inner loop, then the outer loop on its equivalent plant; certify the whole.
 
     When the outer loop fails on the equivalent plant of the inner design of the inner loop's
@@ -122,8 +132,9 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
         left = deadline - time.perf_counter()
         if left < 1.0:
             raise _OutOfTime
-        return run_synthesis(p, backend=backend, seed=seed, time_limit=min(limit, left),
-                             executor=executor)
+        return run_synthesis(
+            p, backend=backend, seed=seed, time_limit=min(limit, left), executor=executor
+        )
 
     steps: list[dict] = []
     # 1. the inner loop on its own objective (its proof of infeasibility is the cascade's)
@@ -137,8 +148,13 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
     try:
         found = _outer_on(problem, inner, problem.inner, run, limit_out, steps)
     except _OutOfTime:
-        raise _not_found(problem, steps, t0, "the time limit was reached before the outer "
-                         "loop could be designed", "the time limit") from None
+        raise _not_found(
+            problem,
+            steps,
+            t0,
+            "the time limit was reached before the outer loop could be designed",
+            "the time limit",
+        ) from None
     if found is not None:
         found = _certify(problem, found, steps)
         if found is not None:
@@ -150,42 +166,75 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
     try:
         ideal = run(ideal_problem, limit_out)
     except _OutOfTime:
-        raise _not_found(problem, steps, t0, "not found on the inner design of the inner "
-                         "loop's own objective, and the time limit left no room for another",
-                         "the time limit") from None
+        raise _not_found(
+            problem,
+            steps,
+            t0,
+            "not found on the inner design of the inner "
+            "loop's own objective, and the time limit left no room for another",
+            "the time limit",
+        ) from None
     except InfeasibleError as err:
-        steps.append({"step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
-                      "outcome": "proved infeasible",
-                      "detail": f"{err} (a proof for P1/H2 only, not for the cascade)"})
-        raise _not_found(problem, steps, t0, "not found on the inner design of the inner "
-                         "loop's own objective, and proved infeasible even on the ideal inner "
-                         "loop's equivalent plant P1/H2 (a proof for that plant only), so no "
-                         "inner design closer to the ideal was tried",
-                         "the outer proof on the ideal inner loop") from None
+        steps.append(
+            {
+                "step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
+                "outcome": "proved infeasible",
+                "detail": f"{err} (a proof for P1/H2 only, not for the cascade)",
+            }
+        )
+        raise _not_found(
+            problem,
+            steps,
+            t0,
+            "not found on the inner design of the inner "
+            "loop's own objective, and proved infeasible even on the ideal inner "
+            "loop's equivalent plant P1/H2 (a proof for that plant only), so no "
+            "inner design closer to the ideal was tried",
+            "the outer proof on the ideal inner loop",
+        ) from None
     except SolverError as err:
         omega_c = _fallback_band(ideal_problem)
-        steps.append({"step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
-                      "outcome": "not found", "detail": getattr(err, "reason", str(err)),
-                      "crossover_rad_s": omega_c,
-                      "crossover_from": "highest finite spec band edge / design frequency"})
+        steps.append(
+            {
+                "step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
+                "outcome": "not found",
+                "detail": getattr(err, "reason", str(err)),
+                "crossover_rad_s": omega_c,
+                "crossover_from": "highest finite spec band edge / design frequency",
+            }
+        )
     else:
         hf_ideal = ideal.hf_gain_db
         omega_c = _outer_crossover(ideal_problem, ideal.design)
-        steps.append({"step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
-                      "outcome": "certified", "outer_hf_gain_db": hf_ideal,
-                      "crossover_rad_s": omega_c, "elapsed_s": ideal.elapsed})
+        steps.append(
+            {
+                "step": "outer loop on the ideal inner loop (P_eq = P1/H2)",
+                "outcome": "certified",
+                "outer_hf_gain_db": hf_ideal,
+                "crossover_rad_s": omega_c,
+                "elapsed_s": ideal.elapsed,
+            }
+        )
 
     # 3. inner designs of decreasing gain error over the outer loop's band
     # within the inner loop's frequency range, so that its design and check grids see it
-    band_hi = min(max(ROOM_BAND * omega_c, min(problem.inner.design_frequencies)),
-                  problem.inner.check.omega_max)
+    band_hi = min(
+        max(ROOM_BAND * omega_c, min(problem.inner.design_frequencies)),
+        problem.inner.check.omega_max,
+    )
     found_pairs: list[_Pair] = []
     for level in ROOM_LEVELS_DB:
         eps = 1.0 - 10.0 ** (-level / 20.0)
-        spec = {"kind": "output_disturbance", "bound": eps, "band": [0.0, band_hi],
-                "name": f"cascade room: |S2| <= {eps:.4g} on [0, {band_hi:.4g}] rad/s"}
-        label = (f"inner loop with |S2| <= {eps:.4g} on [0, {band_hi:.4g}] rad/s (outer gain "
-                 f"cost <= {level:g} dB)")
+        spec = {
+            "kind": "output_disturbance",
+            "bound": eps,
+            "band": [0.0, band_hi],
+            "name": f"cascade room: |S2| <= {eps:.4g} on [0, {band_hi:.4g}] rad/s",
+        }
+        label = (
+            f"inner loop with |S2| <= {eps:.4g} on [0, {band_hi:.4g}] rad/s (outer gain "
+            f"cost <= {level:g} dB)"
+        )
         try:
             inner_problem = problem.inner_problem_with([spec])
             inner_k = run(inner_problem, limit_in)
@@ -194,10 +243,16 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
             break
         except (SolverError, InputError) as err:
             # a smaller ε on the same band is harder still: the sequence ends here
-            outcome = ("infeasible (with the added spec)" if isinstance(err, InfeasibleError)
-                       else "not stated" if isinstance(err, InputError) else "not found")
-            steps.append({"step": label, "outcome": outcome,
-                          "detail": getattr(err, "reason", str(err))})
+            outcome = (
+                "infeasible (with the added spec)"
+                if isinstance(err, InfeasibleError)
+                else "not stated"
+                if isinstance(err, InputError)
+                else "not found"
+            )
+            steps.append(
+                {"step": label, "outcome": outcome, "detail": getattr(err, "reason", str(err))}
+            )
             break
         steps.append(_inner_step(label, spec, inner_k))
         try:
@@ -210,11 +265,16 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
             if hf_ideal is not None and pair.outer.hf_gain_db <= hf_ideal + ROOM_TOLERANCE_DB:
                 break
     if not found_pairs:
-        raise _not_found(problem, steps, t0, "not found on the equivalent plant of any inner "
-                         "design tried (the inner loop's own, then inner designs of decreasing "
-                         "gain error over the outer loop's band)",
-                         "the sequence of inner designs" + (
-                             " (time limit)" if time.perf_counter() > deadline - 1.0 else ""))
+        raise _not_found(
+            problem,
+            steps,
+            t0,
+            "not found on the equivalent plant of any inner "
+            "design tried (the inner loop's own, then inner designs of decreasing "
+            "gain error over the outer loop's band)",
+            "the sequence of inner designs"
+            + (" (time limit)" if time.perf_counter() > deadline - 1.0 else ""),
+        )
     best_outer = min(p.outer.hf_gain_db for p in found_pairs)
 
     def preference(p: _Pair) -> tuple:
@@ -224,14 +284,27 @@ def synthesize_cascade(problem: CascadeProblem, *, backend: str | None = None,
     for pair in sorted(found_pairs, key=preference):
         pick = _certify(problem, pair, steps)
         if pick is not None:
-            steps.append({"step": "choice", "outcome": (
-                f"the pair of inner HF gain {pick.inner.hf_gain_db:.2f} dB and outer HF gain "
-                f"{pick.outer.hf_gain_db:.2f} dB (preferred: the lowest inner HF gain among "
-                f"the pairs within {ROOM_TOLERANCE_DB:g} dB of the lowest outer HF gain found, "
-                "then the lowest outer HF gain)")})
+            steps.append(
+                {
+                    "step": "choice",
+                    "outcome": (
+                        f"the pair of inner HF gain {pick.inner.hf_gain_db:.2f} dB and outer HF "
+                        f"gain {pick.outer.hf_gain_db:.2f} dB (preferred: the lowest inner HF gain "
+                        f"among the pairs within {ROOM_TOLERANCE_DB:g} dB of the lowest outer HF "
+                        "gain found, "
+                        "then the lowest outer HF gain)"
+                    ),
+                }
+            )
             return _result(pick, steps, t0)
-    raise _not_found(problem, steps, t0, "found on the equivalent plants of some inner designs, "
-                     "but no such pair passed the two-loop check", "the two-loop check")
+    raise _not_found(
+        problem,
+        steps,
+        t0,
+        "found on the equivalent plants of some inner designs, "
+        "but no such pair passed the two-loop check",
+        "the two-loop check",
+    )
 
 
 @dataclass(frozen=True)
@@ -248,21 +321,38 @@ class _Pair:
 
 def _result(pair: _Pair, steps: list[dict], t0: float) -> CascadeResult:
     assert pair.certificate is not None
-    return CascadeResult(design=replace(pair.design, status=Status.FEASIBLE),
-                         certificate=pair.certificate, inner=pair.inner, outer=pair.outer,
-                         outer_problem=pair.outer_problem, elapsed=time.perf_counter() - t0,
-                         inner_problem=pair.inner_problem, procedure=tuple(steps),
-                         inner_room=pair.room)
+    return CascadeResult(
+        design=replace(pair.design, status=Status.FEASIBLE),
+        certificate=pair.certificate,
+        inner=pair.inner,
+        outer=pair.outer,
+        outer_problem=pair.outer_problem,
+        elapsed=time.perf_counter() - t0,
+        inner_problem=pair.inner_problem,
+        procedure=tuple(steps),
+        inner_room=pair.room,
+    )
 
 
 def _inner_step(label: str, spec: dict | None, res: SynthesisResult) -> dict:
-    return {"step": label, "outcome": "certified", "inner_hf_gain_db": res.hf_gain_db,
-            "inner_controller": res.design.controller.to_json(), "elapsed_s": res.elapsed,
-            **({"added_spec": spec} if spec else {})}
+    return {
+        "step": label,
+        "outcome": "certified",
+        "inner_hf_gain_db": res.hf_gain_db,
+        "inner_controller": res.design.controller.to_json(),
+        "elapsed_s": res.elapsed,
+        **({"added_spec": spec} if spec else {}),
+    }
 
 
-def _outer_on(problem: CascadeProblem, inner: SynthesisResult, inner_problem: Problem, run,
-              limit_out: float, steps: list[dict]) -> _Pair | None:
+def _outer_on(
+    problem: CascadeProblem,
+    inner: SynthesisResult,
+    inner_problem: Problem,
+    run,
+    limit_out: float,
+    steps: list[dict],
+) -> _Pair | None:
     """The outer loop on the equivalent plant of ``inner``'s design (a pair not yet
     certified as a cascade, :func:`_certify`); None, with the reason in ``steps``, when the
     outer loop is not found."""
@@ -275,29 +365,50 @@ def _outer_on(problem: CascadeProblem, inner: SynthesisResult, inner_problem: Pr
         steps.append({"step": label, "outcome": "time limit reached"})
         raise
     except InfeasibleError as err:
-        steps.append({"step": label, "outcome": "proved infeasible given this inner design",
-                      "detail": f"{err} (a proof for this equivalent plant only: another "
-                                "inner design gives another one)"})
+        steps.append(
+            {
+                "step": label,
+                "outcome": "proved infeasible given this inner design",
+                "detail": f"{err} (a proof for this equivalent plant only: another "
+                "inner design gives another one)",
+            }
+        )
         return None
     except NotFoundError as err:
         lb = err.report.get("lower_bound") or {}
-        outcome = ("structure excluded given this inner design" if lb.get("excludes_structure")
-                   else "not found")
+        outcome = (
+            "structure excluded given this inner design"
+            if lb.get("excludes_structure")
+            else "not found"
+        )
         detail = err.reason
         if lb.get("excludes_structure"):
-            detail += ("; the branch and bound excluded the outer structure's whole box on "
-                       "this inner design's equivalent plant: proved for this structure "
-                       "*given this inner design* only, not for the cascade")
-        steps.append({"step": label, "outcome": outcome, "detail": detail,
-                      "elapsed_s": err.report.get("elapsed_s")})
+            detail += (
+                "; the branch and bound excluded the outer structure's whole box on "
+                "this inner design's equivalent plant: proved for this structure "
+                "*given this inner design* only, not for the cascade"
+            )
+        steps.append(
+            {
+                "step": label,
+                "outcome": outcome,
+                "detail": detail,
+                "elapsed_s": err.report.get("elapsed_s"),
+            }
+        )
         return None
     except SolverError as err:
         steps.append({"step": label, "outcome": "not found", "detail": str(err)})
         return None
-    steps.append({"step": label, "outcome": "certified (this loop)",
-                  "outer_hf_gain_db": outer.hf_gain_db,
-                  "outer_controller": outer.design.controller.to_json(),
-                  "elapsed_s": outer.elapsed})
+    steps.append(
+        {
+            "step": label,
+            "outcome": "certified (this loop)",
+            "outer_hf_gain_db": outer.hf_gain_db,
+            "outer_controller": outer.design.controller.to_json(),
+            "elapsed_s": outer.elapsed,
+        }
+    )
     design = CascadeDesign(problem=problem.name, inner=inner.design, outer=outer.design)
     return _Pair(inner, outer, inner_problem, outer_problem, None, design, label=label)
 
@@ -313,35 +424,59 @@ def _certify(problem: CascadeProblem, pair: _Pair, steps: list[dict]) -> _Pair |
     # the loops' certificates are the checker's own; the outer one is on the checker sample
     assert isinstance(inner_cert, Certificate)
     assert isinstance(pair.outer.certificate, Certificate)
-    cert = cascade_certificate(problem, pair.design, inner_cert, pair.outer.certificate,
-                               pair.outer_problem, checker_sample(pair.outer_problem))
+    cert = cascade_certificate(
+        problem,
+        pair.design,
+        inner_cert,
+        pair.outer.certificate,
+        pair.outer_problem,
+        checker_sample(pair.outer_problem),
+    )
     if not cert.passed:
-        steps.append({"step": f"cascade certificate of the pair ({pair.label})",
-                      "outcome": "failed",
-                      "detail": cert.system.note or (
-                          "inner certificate failed on the file's inner specs"
-                          if not cert.inner.passed else
-                          f"{cert.system.unstable_plants} sampled two-loop systems unstable")})
+        steps.append(
+            {
+                "step": f"cascade certificate of the pair ({pair.label})",
+                "outcome": "failed",
+                "detail": cert.system.note
+                or (
+                    "inner certificate failed on the file's inner specs"
+                    if not cert.inner.passed
+                    else f"{cert.system.unstable_plants} sampled two-loop systems unstable"
+                ),
+            }
+        )
         return None
-    steps.append({"step": f"cascade certificate of the pair ({pair.label})",
-                  "outcome": "pass (both loops and the two-loop system)"})
+    steps.append(
+        {
+            "step": f"cascade certificate of the pair ({pair.label})",
+            "outcome": "pass (both loops and the two-loop system)",
+        }
+    )
     return replace(pair, certificate=cert)
 
 
-def _not_found(problem: CascadeProblem, steps: list[dict], t0: float, why: str,
-               stopped_by: str) -> NotFoundError:
-    tried = [f"{s['step']}: {s['outcome']}" + (f" ({s['detail']})" if s.get("detail") else "")
-             for s in steps]
+def _not_found(
+    problem: CascadeProblem, steps: list[dict], t0: float, why: str, stopped_by: str
+) -> NotFoundError:
+    tried = [
+        f"{s['step']}: {s['outcome']}" + (f" ({s['detail']})" if s.get("detail") else "")
+        for s in steps
+    ]
     inner_designs = sum(1 for s in steps if "inner_controller" in s)
     return NotFoundError(
         f"outer loop: {why}; {inner_designs} inner design(s) tried, and an outer proof holds "
         "only given its inner design, so the cascade is not proved infeasible",
         reason=f"outer loop: {why} ({inner_designs} inner design(s) tried; any outer proof "
-               "holds given its inner design only)",
+        "holds given its inner design only)",
         tried=tried,
-        report={"loop": "outer", "stopped_by": stopped_by, "procedure": steps,
-                "attempts": sum(1 for s in steps if s["step"].startswith("outer loop")),
-                "elapsed_s": time.perf_counter() - t0})
+        report={
+            "loop": "outer",
+            "stopped_by": stopped_by,
+            "procedure": steps,
+            "attempts": sum(1 for s in steps if s["step"].startswith("outer loop")),
+            "elapsed_s": time.perf_counter() - t0,
+        },
+    )
 
 
 def _outer_crossover(outer: Problem, design: Design) -> float:
@@ -361,15 +496,22 @@ def _outer_crossover(outer: Problem, design: Design) -> float:
 def _fallback_band(outer: Problem) -> float:
     """The outer loop's band when no ideal outer design is known: the highest finite band
     edge of its specs, else its highest design frequency."""
-    edges = [band[1] for band in (getattr(sp, "band", None) for sp in outer.specs)
-             if band is not None and math.isfinite(band[1])]
+    edges = [
+        band[1]
+        for band in (getattr(sp, "band", None) for sp in outer.specs)
+        if band is not None and math.isfinite(band[1])
+    ]
     return float(max(edges)) if edges else float(max(outer.design_frequencies))
 
 
 def _located(err: SolverError, loop: str) -> SolverError:
     if isinstance(err, NotFoundError):
-        return NotFoundError(f"{loop}: {err}", reason=f"{loop}: {err.reason}",
-                             tried=[f"{loop}: {t}" for t in err.tried], best=err.best,
-                             report={**err.report, "loop": loop.split()[0]},
-                             diagnosis=err.diagnosis)
+        return NotFoundError(
+            f"{loop}: {err}",
+            reason=f"{loop}: {err.reason}",
+            tried=[f"{loop}: {t}" for t in err.tried],
+            best=err.best,
+            report={**err.report, "loop": loop.split()[0]},
+            diagnosis=err.diagnosis,
+        )
     return SolverError(f"{loop}: {err}", tried=err.tried, best=err.best)

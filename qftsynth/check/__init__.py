@@ -49,10 +49,27 @@ from ._response import (
 from ._result import Certificate, RealisabilityResult, SpecResult
 from ._scan import worst_excess
 
-__all__ = ["SpecResult", "RealisabilityResult", "Certificate", "check_design", "checker_sample",
-           "noise_to_command_peak", "worst_excess", "LoopResponse", "loop_response",
-           "controller_polynomials",
-           "LoopCrossings", "loop_crossings", "closed_loop_poles", "closed_loop_stable",
-           "poles_stable", "nyquist_unstable_count", "measured_loop_verdicts",
-           "measured_stability_caveat", "refinement_frequencies", "asymptotic_tails",
-           "scaled_roots", "scaled_roots_many"]
+__all__ = [
+    "SpecResult",
+    "RealisabilityResult",
+    "Certificate",
+    "check_design",
+    "checker_sample",
+    "noise_to_command_peak",
+    "worst_excess",
+    "LoopResponse",
+    "loop_response",
+    "controller_polynomials",
+    "LoopCrossings",
+    "loop_crossings",
+    "closed_loop_poles",
+    "closed_loop_stable",
+    "poles_stable",
+    "nyquist_unstable_count",
+    "measured_loop_verdicts",
+    "measured_stability_caveat",
+    "refinement_frequencies",
+    "asymptotic_tails",
+    "scaled_roots",
+    "scaled_roots_many",
+]

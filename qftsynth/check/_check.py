@@ -48,12 +48,20 @@ def _no_progress(fraction: float, stage: str) -> None:
     """The default of ``check_design(progress=...)``: nobody listens."""
 
 
-def check_design(problem: Problem, design: Design | object, *, prefilter: object = None,
-                 points: int | None = None, plants: int | None = None,
-                 seed: int | None = None, omega_range: tuple[float, float] | None = None,
-                 refine: bool | None = None, executor: Executor = SERIAL,
-                 sample: PlantSet | None = None,
-                 progress: Callable[[float, str], None] | None = None) -> Certificate:
+def check_design(
+    problem: Problem,
+    design: Design | object,
+    *,
+    prefilter: object = None,
+    points: int | None = None,
+    plants: int | None = None,
+    seed: int | None = None,
+    omega_range: tuple[float, float] | None = None,
+    refine: bool | None = None,
+    executor: Executor = SERIAL,
+    sample: PlantSet | None = None,
+    progress: Callable[[float, str], None] | None = None,
+) -> Certificate:
     """Check ``design`` against every spec of ``problem`` on a dense, independent sample.
 
     Parameters
@@ -120,18 +128,24 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         if problem.plant.discrete_dt is not None:
             # the plant was given in z: P_d is the given pulse transfer function, no ZOH
             smp_text = smp_text.replace(" (ZOH)", " (plant given in z)")
-        notes.append(f"{smp_text}: specs checked on the sampled loop "
-                     f"P_d(e^(jωTs))·C(e^(jωTs)) up to the Nyquist frequency "
-                     f"{limit[1]:.6g} rad/s (the sampled loop's response repeats beyond it); "
-                     "stability from the discrete closed-loop poles")
+        notes.append(
+            f"{smp_text}: specs checked on the sampled loop "
+            f"P_d(e^(jωTs))·C(e^(jωTs)) up to the Nyquist frequency "
+            f"{limit[1]:.6g} rad/s (the sampled loop's response repeats beyond it); "
+            "stability from the discrete closed-loop poles"
+        )
     elif c.is_discrete and design.eso is not None:
-        raise InputError("a discrete ESO design is checked on a sampled-data problem "
-                         "([controller] dt): its observer has no first-harmonic form",
-                         key="controller.dt")
+        raise InputError(
+            "a discrete ESO design is checked on a sampled-data problem "
+            "([controller] dt): its observer has no first-harmonic form",
+            key="controller.dt",
+        )
     elif c.is_discrete:
         limit = (0.0, 0.8 * math.pi / c.dt)
-        notes.append(f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
-                     f"{limit[1]:.4g} rad/s (sampled-data first-harmonic approximation)")
+        notes.append(
+            f"discrete controller: frequency specs checked up to 0.8·π/Ts = "
+            f"{limit[1]:.4g} rad/s (sampled-data first-harmonic approximation)"
+        )
     rng = problem.plant.frequency_range
     if rng is not None:
         limit = (max(limit[0], rng[0]), min(limit[1], rng[1]))
@@ -140,8 +154,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     report(0.0, "plant sample")
     own = checker_sample(problem, plants=n_random, seed=seed)
     if sample is not None and sample is not own:
-        raise InputError("check_design: `sample` must be the checker's own sample of these "
-                         "settings (checker_sample(problem, plants=..., seed=...))", key="sample")
+        raise InputError(
+            "check_design: `sample` must be the checker's own sample of these "
+            "settings (checker_sample(problem, plants=..., seed=...))",
+            key="sample",
+        )
     sample = own
     cnum, cden = controller_polynomials(design)
     models = sample.rational_models() if sample.has_rational_members else []
@@ -164,22 +181,31 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
             lo, hi = min(lo, wn.min() / 2), max(hi, wn.max() * 2)
     lo, hi = max(lo, limit[0]), min(hi, limit[1])
     if not lo < hi:
-        raise InputError(f"nothing to check: the grid {lo:g}..{hi:g} rad/s is empty after "
-                         "the limits of the data or the controller's sample time", key="check")
-    omega = with_band_ends(np.logspace(math.log10(lo), math.log10(hi), npts), specs,
-                           problem.design_frequencies)
+        raise InputError(
+            f"nothing to check: the grid {lo:g}..{hi:g} rad/s is empty after "
+            "the limits of the data or the controller's sample time",
+            key="check",
+        )
+    omega = with_band_ends(
+        np.logspace(math.log10(lo), math.log10(hi), npts), specs, problem.design_frequencies
+    )
     if rng is not None:
         # the measured frequencies are the only points where a measured member is known
         # rather than interpolated: every one inside the grid is checked
         measured = problem.plant.measured_frequencies
         assert measured is not None, "a measured range comes from measured frequencies"
-        omega = np.unique(np.concatenate([omega, measured[(measured >= omega[0])
-                                                          & (measured <= omega[-1])]]))
+        omega = np.unique(
+            np.concatenate([omega, measured[(measured >= omega[0]) & (measured <= omega[-1])]])
+        )
     report(0.05, f"closed-loop stability of {sample.size} plants")
     stable, n_unstable, examples, method, cl_poles = stability_verdict(
-        problem, design, sample, models, cnum, cden, omega, executor)
-    caveat = (measured_stability_caveat(problem, design, sample, omega, cnum, cden)
-              if rng is not None else "")
+        problem, design, sample, models, cnum, cden, omega, executor
+    )
+    caveat = (
+        measured_stability_caveat(problem, design, sample, omega, cnum, cden)
+        if rng is not None
+        else ""
+    )
     f_ok, f_note = prefilter_stable(design)
     if not f_ok:
         stable, n_unstable = False, sample.size
@@ -189,24 +215,34 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     if any(spec.band is None or spec.open_band for spec in specs):
         tails = asymptotic_tails(roots, omega[0], omega[-1], limit)
         if tails.size:
-            notes.append(f"specs without a band (or with an open one) checked from "
-                         f"{min(omega[0], tails[0]):.4g} to {max(omega[-1], tails[-1]):.4g} "
-                         f"rad/s: {TAIL_FACTOR:g}× beyond every pole and zero of the loop, "
-                         "where the responses are monotone")
+            notes.append(
+                f"specs without a band (or with an open one) checked from "
+                f"{min(omega[0], tails[0]):.4g} to {max(omega[-1], tails[-1]):.4g} "
+                f"rad/s: {TAIL_FACTOR:g}× beyond every pole and zero of the loop, "
+                "where the responses are monotone"
+            )
             omega = np.unique(np.concatenate([omega, tails]))
     if refine:
         extra = refinement_frequencies(roots, omega[0], omega[-1])
         if extra.size:
             omega = np.unique(np.concatenate([omega, extra]))
     report(0.2, f"{sample.size} plants × {omega.size} frequencies")
-    worst, arg = worst_excess(specs, design, sample, omega, executor, problem.sensor,
-                              progress=lambda f: report(min(0.85, 0.2 + 0.65 * f),
-                                                        f"{sample.size} plants × {omega.size} "
-                                                        "frequencies"))
+    worst, arg = worst_excess(
+        specs,
+        design,
+        sample,
+        omega,
+        executor,
+        problem.sensor,
+        progress=lambda f: report(
+            min(0.85, 0.2 + 0.65 * f), f"{sample.size} plants × {omega.size} frequencies"
+        ),
+    )
     for j in range(len(specs)):
         report(0.85 + 0.05 * j / max(len(specs), 1), f"zoom on the worst point of spec {j + 1}")
-        omega, worst, arg = zoom_worst(j, specs[j], design, sample, omega, worst, arg, executor,
-                                       sensor=problem.sensor)
+        omega, worst, arg = zoom_worst(
+            j, specs[j], design, sample, omega, worst, arg, executor, sensor=problem.sensor
+        )
     report(0.9, "margins and crossings")
     margins = margin_results(problem, design, sample, omega, specs)
     results = []
@@ -216,8 +252,11 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
         if j in margins:
             unverified = unverified_crossover(spec, limit)
             if unverified:
-                results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                                          note=unverified))
+                results.append(
+                    SpecResult(
+                        spec.kind, label, float("nan"), float("nan"), "", -1, note=unverified
+                    )
+                )
                 continue
             results.append(margins[j][0])
             curves[label] = margins[j][1]
@@ -228,50 +267,88 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
 
             report(0.93, f"time responses: {label}")
             ev = disturbance_step_evaluation(spec, design, sample, problem, cnum, cden)
-            results.append(SpecResult(spec.kind, label, ev.excess_db, math.nan,
-                                      ev.plant_label, ev.plant, note=ev.note,
-                                      at_time=ev.at_time))
+            results.append(
+                SpecResult(
+                    spec.kind,
+                    label,
+                    ev.excess_db,
+                    math.nan,
+                    ev.plant_label,
+                    ev.plant,
+                    note=ev.note,
+                    at_time=ev.at_time,
+                )
+            )
             continue
         if spec.is_eso and design.eso is None:
-            results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                                      applicable=False, note="not applicable: the design has "
-                                      "no ESO"))
+            results.append(
+                SpecResult(
+                    spec.kind,
+                    label,
+                    float("nan"),
+                    float("nan"),
+                    "",
+                    -1,
+                    applicable=False,
+                    note="not applicable: the design has no ESO",
+                )
+            )
             continue
         unverified = unverified_band(spec, omega, limit)
         if spec.kind == "disturbance_rms":
-            results.append(unverified and SpecResult(
-                spec.kind, label, float("nan"), float("nan"), "", -1, note=unverified)
-                or rms_result(spec, label, design, sample, omega, problem.sensor))
+            results.append(
+                unverified
+                and SpecResult(
+                    spec.kind, label, float("nan"), float("nan"), "", -1, note=unverified
+                )
+                or rms_result(spec, label, design, sample, omega, problem.sensor)
+            )
             continue
         if unverified or np.all(np.isneginf(worst[j])):
-            results.append(SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                                      note=unverified or "no checked frequency in its band "
-                                      "(not verified)"))
+            results.append(
+                SpecResult(
+                    spec.kind,
+                    label,
+                    float("nan"),
+                    float("nan"),
+                    "",
+                    -1,
+                    note=unverified or "no checked frequency in its band (not verified)",
+                )
+            )
             continue
         if spec.open_band and spec.band is not None:
             # an open band has no end to reach: say where the verification stopped
-            open_note = (f"open band ω ≥ {spec.band[0]:g} rad/s: checked up to the grid end "
-                         f"{omega[-1]:.4g} rad/s")
+            open_note = (
+                f"open band ω ≥ {spec.band[0]:g} rad/s: checked up to the grid end "
+                f"{omega[-1]:.4g} rad/s"
+            )
             notes.append(f"{label}: {open_note}")
         k = int(np.argmax(worst[j]))
         pi = int(arg[j, k])
-        plant_label = ("nominal (centre of the disk)" if sample.kind == "disk"
-                       and spec.evaluate == "nominal" else
-                       "whole disk (exact)" if sample.kind == "disk" else
-                       "spread over all plants" if spec.form == "spread" else
-                       f"{sample.labels[pi]} (centre of its disk)" if spec.evaluate ==
-                       "nominal" and sample.member_disk is not None else
-                       f"disk around {sample.labels[pi]} (exact)"
-                       if sample.member_disk is not None else sample.labels[pi])
-        f_one = (spec.kind == "tracking" and spec.form == "bounds"
-                  and design.prefilter is None)
-        note = "; ".join(n for n in ("with F = 1" if f_one else "",
-                                     open_note if spec.open_band else "") if n)
+        plant_label = (
+            "nominal (centre of the disk)"
+            if sample.kind == "disk" and spec.evaluate == "nominal"
+            else "whole disk (exact)"
+            if sample.kind == "disk"
+            else "spread over all plants"
+            if spec.form == "spread"
+            else f"{sample.labels[pi]} (centre of its disk)"
+            if spec.evaluate == "nominal" and sample.member_disk is not None
+            else f"disk around {sample.labels[pi]} (exact)"
+            if sample.member_disk is not None
+            else sample.labels[pi]
+        )
+        f_one = spec.kind == "tracking" and spec.form == "bounds" and design.prefilter is None
+        note = "; ".join(
+            n for n in ("with F = 1" if f_one else "", open_note if spec.open_band else "") if n
+        )
         ex, at_w = float(worst[j, k]), float(omega[k])
         if spec.steady_state is not None:
             # the limit ω → 0 that no grid reaches: evaluated exactly on every member
-            e_ex, e_pi, e_note = steady_state_excess(spec, sample, models, cnum, cden, dt,
-                                                     problem.sensor)
+            e_ex, e_pi, e_note = steady_state_excess(
+                spec, sample, models, cnum, cden, dt, problem.sensor
+            )
             note = "; ".join(n for n in (note, e_note) if n)
             if e_ex > ex:
                 ex, at_w, pi = e_ex, 0.0, e_pi
@@ -282,11 +359,19 @@ def check_design(problem: Problem, design: Design | object, *, prefilter: object
     realisability = prefilter_realisability(specs, design, sample, omega, limit, executor)
     report(1.0, "done")
     ok = stable and all(r.met for r in results)
-    return Certificate(status=CheckStatus.PASS if ok else CheckStatus.FAIL, stable=stable,
-                       unstable_plants=n_unstable, plants_checked=sample.size,
-                       frequencies_checked=int(omega.size), specs=tuple(results),
-                       unstable_examples=tuple(examples), stability_method=method,
-                       omega_range=(float(omega[0]), float(omega[-1])), seed=int(seed),
-                       notes=tuple(notes), prefilter_realisability=realisability,
-                       stability_caveat=caveat,
-                       curves=curves)
+    return Certificate(
+        status=CheckStatus.PASS if ok else CheckStatus.FAIL,
+        stable=stable,
+        unstable_plants=n_unstable,
+        plants_checked=sample.size,
+        frequencies_checked=int(omega.size),
+        specs=tuple(results),
+        unstable_examples=tuple(examples),
+        stability_method=method,
+        omega_range=(float(omega[0]), float(omega[-1])),
+        seed=int(seed),
+        notes=tuple(notes),
+        prefilter_realisability=realisability,
+        stability_caveat=caveat,
+        curves=curves,
+    )

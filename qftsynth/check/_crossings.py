@@ -82,8 +82,9 @@ class LoopCrossings:
         return float(self.gain_omega[-1]) if self.gain_omega.size else 0.0
 
 
-def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
-                   phase_floor: float = 0.0) -> list[LoopCrossings]:
+def loop_crossings(
+    evaluate, omega: np.ndarray, L: np.ndarray | None = None, *, phase_floor: float = 0.0
+) -> list[LoopCrossings]:
     """Gain and phase crossovers of a block of loops, refined on their responses.
 
     Sign changes of ``ln|L|`` (gain) and of the phase's signed distance from −180° (phase)
@@ -119,8 +120,8 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
         # a zero of L on the grid (a notch on the axis) is ln|L| = -inf: below 1, no phase
         ok = np.isfinite(L)
         f = np.where(ok, np.log(np.abs(np.where(ok, L, 1.0))), np.nan)
-        u = np.angle(-L)                               # ∠L − π wrapped: 0 at −180°
-        d = np.angle(L[:, 1:] / L[:, :-1])             # principal phase step
+        u = np.angle(-L)  # ∠L − π wrapped: 0 at −180°
+        d = np.angle(L[:, 1:] / L[:, :-1])  # principal phase step
     pair = ok[:, :-1] & ok[:, 1:]
     phase_pair = pair & (L[:, :-1] != 0) & (L[:, 1:] != 0)
     # brackets: (row, ω_lo, ω_hi, f_lo, f_hi, phase?, reference response, its u)
@@ -134,8 +135,9 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
     uref: list[float] = []
 
     def add(r, a, b, fa, fb, ph, lr=1.0 + 0j, ur=0.0):
-        for seq, x in zip((rows, lo, hi, flo, fhi, isph, ref, uref),
-                          (r, a, b, fa, fb, ph, lr, ur), strict=True):
+        for seq, x in zip(
+            (rows, lo, hi, flo, fhi, isph, ref, uref), (r, a, b, fa, fb, ph, lr, ur), strict=True
+        ):
             seq.append(x)
 
     above = f > 0
@@ -145,8 +147,7 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
     if find_phase:
         v = u[:, :-1] + d
         big = np.maximum(np.abs(L[:, :-1]), np.abs(L[:, 1:])) >= phase_floor
-        cross = phase_pair & big & (((u[:, :-1] <= 0) & (v > 0))
-                                    | ((u[:, :-1] > 0) & (v <= 0)))
+        cross = phase_pair & big & (((u[:, :-1] <= 0) & (v > 0)) | ((u[:, :-1] > 0) & (v <= 0)))
         for r, k in zip(*np.nonzero(cross), strict=True):
             add(r, w[k], w[k + 1], u[r, k], v[r, k], True, L[r, k], u[r, k])
     # touches between grid points: refine the grid extrema near a crossing
@@ -157,9 +158,13 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
         fm, f0, fp = f[:, :-2], f[:, 1:-1], f[:, 2:]
         peak = (f0 > fm) & (f0 > fp)
         dip = (f0 < fm) & (f0 < fp)
-        near = inner & (np.abs(f0) < TOUCH) & (above[:, :-2] == above[:, 1:-1]) \
-            & (above[:, 1:-1] == above[:, 2:]) & ((peak & ~above[:, 1:-1])
-                                                 | (dip & above[:, 1:-1]))
+        near = (
+            inner
+            & (np.abs(f0) < TOUCH)
+            & (above[:, :-2] == above[:, 1:-1])
+            & (above[:, 1:-1] == above[:, 2:])
+            & ((peak & ~above[:, 1:-1]) | (dip & above[:, 1:-1]))
+        )
         for r, k in zip(*np.nonzero(near), strict=True):
             windows.append((r, w[k], w[k + 2], bool(peak[r, k]), False, 1.0 + 0j, 0.0))
         if find_phase:
@@ -168,24 +173,36 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
             side = u0 > 0
             ppeak = (u0 > um) & (u0 > up)
             pdip = (u0 < um) & (u0 < up)
-            near = nonzero & (np.abs(u0) < TOUCH) & ((um > 0) == side) & ((up > 0) == side) \
-                & ((ppeak & ~side) | (pdip & side)) & (np.abs(L[:, 1:-1]) >= phase_floor)
+            near = (
+                nonzero
+                & (np.abs(u0) < TOUCH)
+                & ((um > 0) == side)
+                & ((up > 0) == side)
+                & ((ppeak & ~side) | (pdip & side))
+                & (np.abs(L[:, 1:-1]) >= phase_floor)
+            )
             for r, k in zip(*np.nonzero(near), strict=True):
-                windows.append((r, w[k], w[k + 2], bool(ppeak[r, k]), True, L[r, k + 1],
-                                u[r, k + 1]))
+                windows.append(
+                    (r, w[k], w[k + 2], bool(ppeak[r, k]), True, L[r, k + 1], u[r, k + 1])
+                )
     for r, a, b, fa, fb, ph, lr, ur in _touches(evaluate, windows, f, u, w):
         add(r, a, b, fa, fb, ph, lr, ur)
     rows_a = np.asarray(rows, dtype=np.int64)
     isph_a = np.asarray(isph, dtype=np.bool_)
-    roots, at = _refine_brackets(evaluate, rows_a, np.asarray(lo, dtype=float),
-                                 np.asarray(hi, dtype=float), np.asarray(flo, dtype=float),
-                                 np.asarray(fhi, dtype=float), isph_a,
-                                 np.asarray(ref, dtype=complex), np.asarray(uref, dtype=float))
+    roots, at = _refine_brackets(
+        evaluate,
+        rows_a,
+        np.asarray(lo, dtype=float),
+        np.asarray(hi, dtype=float),
+        np.asarray(flo, dtype=float),
+        np.asarray(fhi, dtype=float),
+        isph_a,
+        np.asarray(ref, dtype=complex),
+        np.asarray(uref, dtype=float),
+    )
     out = []
-    first = np.array([f[r, np.flatnonzero(ok[r])[0]] if ok[r].any() else np.nan
-                      for r in range(n)])
-    last = np.array([f[r, np.flatnonzero(ok[r])[-1]] if ok[r].any() else np.nan
-                     for r in range(n)])
+    first = np.array([f[r, np.flatnonzero(ok[r])[0]] if ok[r].any() else np.nan for r in range(n)])
+    last = np.array([f[r, np.flatnonzero(ok[r])[-1]] if ok[r].any() else np.nan for r in range(n)])
     for r in range(n):
         g = (rows_a == r) & np.logical_not(isph_a)
         p = (rows_a == r) & isph_a
@@ -195,17 +212,24 @@ def loop_crossings(evaluate, omega: np.ndarray, L: np.ndarray | None = None, *,
             keep = np.abs(ap) >= phase_floor
             op, ap = op[keep], ap[keep]
         gi, pi = np.argsort(og), np.argsort(op)
-        out.append(LoopCrossings(
-            gain_omega=og[gi], gain_phase_deg=np.degrees(np.angle(ag[gi])),
-            phase_omega=op[pi], phase_gain=np.abs(ap[pi]),
-            omega_range=(float(w[0]), float(w[-1])),
-            above_at_start=bool(first[r] > 0), above_at_end=bool(last[r] > 0),
-            phase_floor=float(phase_floor) if find_phase else math.inf))
+        out.append(
+            LoopCrossings(
+                gain_omega=og[gi],
+                gain_phase_deg=np.degrees(np.angle(ag[gi])),
+                phase_omega=op[pi],
+                phase_gain=np.abs(ap[pi]),
+                omega_range=(float(w[0]), float(w[-1])),
+                above_at_start=bool(first[r] > 0),
+                above_at_end=bool(last[r] > 0),
+                phase_floor=float(phase_floor) if find_phase else math.inf,
+            )
+        )
     return out
 
 
-def _crossing_values(Lw: np.ndarray, phase: np.ndarray, ref: np.ndarray, uref: np.ndarray
-                     ) -> np.ndarray:
+def _crossing_values(
+    Lw: np.ndarray, phase: np.ndarray, ref: np.ndarray, uref: np.ndarray
+) -> np.ndarray:
     """The function whose sign change is a crossing: ``ln|L|`` (gain) or the continuous
     distance of the phase from −180° (phase: ``uref + ∠(L/ref)``, valid inside the bracket
     of the reference point)."""
@@ -232,8 +256,9 @@ def _refine_brackets(evaluate, rows, lo, hi, flo, fhi, phase, ref, uref):
     t = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
     for _ in range(REFINE_ROUNDS):
         pts = lo[:, None] * (hi / lo)[:, None] ** t[None, :]
-        vals = _crossing_values(_block_values(evaluate, rows, pts), phase[:, None],
-                                ref[:, None], uref[:, None])
+        vals = _crossing_values(
+            _block_values(evaluate, rows, pts), phase[:, None], ref[:, None], uref[:, None]
+        )
         F = np.column_stack([flo, vals, fhi])
         X = np.column_stack([lo, pts, hi])
         up = np.where(np.isfinite(F), F > 0, F[:, :1] > 0)
@@ -274,8 +299,9 @@ def _touches(evaluate, windows, f, u, w):
     t = np.arange(1, REFINE_POINTS + 1) / (REFINE_POINTS + 1)
     for _ in range(REFINE_ROUNDS):
         pts = a[:, None] * (b / a)[:, None] ** t[None, :]
-        vals = sign[:, None] * _crossing_values(_block_values(evaluate, rows, pts),
-                                                phase[:, None], ref[:, None], uref[:, None])
+        vals = sign[:, None] * _crossing_values(
+            _block_values(evaluate, rows, pts), phase[:, None], ref[:, None], uref[:, None]
+        )
         vals = np.where(np.isfinite(vals), vals, -np.inf)
         j = np.argmax(vals, axis=1)
         sel = np.arange(j.size)
@@ -291,10 +317,16 @@ def _touches(evaluate, windows, f, u, w):
             r = int(rows[i])
             ka, kb = int(np.searchsorted(w, a0[i])), int(np.searchsorted(w, b0[i]))
             base = u[r] if phase[i] else f[r]
-            fa = base[ka] if not phase[i] else uref[i] + float(np.angle(
-                np.exp(1j * (u[r, ka] - uref[i]))))
-            fb = base[kb] if not phase[i] else uref[i] + float(np.angle(
-                np.exp(1j * (u[r, kb] - uref[i]))))
+            fa = (
+                base[ka]
+                if not phase[i]
+                else uref[i] + float(np.angle(np.exp(1j * (u[r, ka] - uref[i]))))
+            )
+            fb = (
+                base[kb]
+                if not phase[i]
+                else uref[i] + float(np.angle(np.exp(1j * (u[r, kb] - uref[i]))))
+            )
             out.append((r, a0[i], best_w[i], fa, fk, bool(phase[i]), ref[i], uref[i]))
             out.append((r, best_w[i], b0[i], fk, fb, bool(phase[i]), ref[i], uref[i]))
     return out

@@ -13,8 +13,9 @@ import numpy as np
 from ..specs import Spec, excess_lower_db, excess_upper_db
 
 
-def spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray,
-                members: np.ndarray | None = None) -> np.ndarray:
+def spec_excess(
+    spec: Spec, q: np.ndarray, omega: np.ndarray, members: np.ndarray | None = None
+) -> np.ndarray:
     """Excess in dB per (plant, frequency); −inf outside the band.
 
     ``members`` maps each row of ``q`` to its model, for per-member bounds.
@@ -37,8 +38,9 @@ def spec_excess(spec: Spec, q: np.ndarray, omega: np.ndarray,
     return out
 
 
-def rp_excess(spec: Spec, S: np.ndarray, T: np.ndarray, omega: np.ndarray,
-              members: np.ndarray | None) -> np.ndarray:
+def rp_excess(
+    spec: Spec, S: np.ndarray, T: np.ndarray, omega: np.ndarray, members: np.ndarray | None
+) -> np.ndarray:
     """``robust_performance``: ``20·log10(|W1·S| + |W2·T|)`` per (plant, frequency) in its band,
     −inf outside (the sum's bound is 1)."""
     mask = spec.in_band(omega)
@@ -49,13 +51,13 @@ def rp_excess(spec: Spec, S: np.ndarray, T: np.ndarray, omega: np.ndarray,
     return out
 
 
-def spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray
-                  ) -> np.ndarray:
+def spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """Spread excess in dB from the largest and smallest magnitude over the set, per ω."""
     mask = spec.in_band(omega)
     ex = np.full(omega.size, -np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ex[mask] = (20 * (np.log10(hi[mask]) - np.log10(lo[mask]))
-                    - 20 * (np.log10(spec.upper.magnitude(omega[mask]))
-                            - np.log10(spec.lower.magnitude(omega[mask]))))
+        ex[mask] = 20 * (np.log10(hi[mask]) - np.log10(lo[mask])) - 20 * (
+            np.log10(spec.upper.magnitude(omega[mask]))
+            - np.log10(spec.lower.magnitude(omega[mask]))
+        )
     return np.where(np.isnan(ex), np.inf, ex)

@@ -25,9 +25,13 @@ from ..specs import Spec
 TAIL_FACTOR = 30.0
 
 
-def asymptotic_tails(roots: Sequence[np.ndarray], lo: float, hi: float,
-                     limit: tuple[float, float] = (0.0, math.inf),
-                     per_decade: int = 40) -> np.ndarray:
+def asymptotic_tails(
+    roots: Sequence[np.ndarray],
+    lo: float,
+    hi: float,
+    limit: tuple[float, float] = (0.0, math.inf),
+    per_decade: int = 40,
+) -> np.ndarray:
     """Frequencies below ``lo`` and above ``hi`` out to :data:`TAIL_FACTOR` times past the
     slowest and fastest nonzero root (controller, plant members, closed loops), within
     ``limit``.
@@ -37,10 +41,13 @@ def asymptotic_tails(roots: Sequence[np.ndarray], lo: float, hi: float,
     would otherwise be certified on a grid that never sees the violation.  Past every root of
     a rational loop each map is a monotone power law, so the tails end there.
     """
-    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+    r = (
+        np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots])
+        if roots
         else np.zeros(0)
+    )
     wn = np.abs(r[np.isfinite(r)])
-    wn = wn[wn > 1e-9]              # integrators computed as tiny roots are not corners
+    wn = wn[wn > 1e-9]  # integrators computed as tiny roots are not corners
     if wn.size == 0:
         return np.zeros(0)
     parts = []
@@ -56,13 +63,17 @@ def asymptotic_tails(roots: Sequence[np.ndarray], lo: float, hi: float,
     return np.sort(np.concatenate(parts)) if parts else np.zeros(0)
 
 
-def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
-                           hi: float = math.inf, limit: int = 20000) -> np.ndarray:
+def refinement_frequencies(
+    roots: Sequence[np.ndarray], lo: float = 0.0, hi: float = math.inf, limit: int = 20000
+) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
     and zeros, where magnitudes spike between the points of a log grid
     (docs/architecture.md#known-pitfalls)."""
-    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+    r = (
+        np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots])
+        if roots
         else np.zeros(0)
+    )
     wn = np.abs(r)
     keep = (wn > lo) & (wn < hi) & (r.imag > 0)
     r, wn = r[keep], wn[keep]
@@ -75,7 +86,7 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     key = np.round(np.log(wn) / np.maximum(zeta, 1e-4) / 0.5)
     _, idx = np.unique(np.stack([key, np.round(np.log10(zeta) * 4)]), axis=1, return_index=True)
     wn, zeta = wn[idx], zeta[idx]
-    peak = wn * np.sqrt(np.maximum(1 - zeta ** 2, 0))
+    peak = wn * np.sqrt(np.maximum(1 - zeta**2, 0))
     # every mode gets ±4ζ around its damped frequency at a relative spacing of ζ/8 (the
     # half-power width 2ζ holds 16 points) and its peak and ±ζ points exactly.  Modes of a
     # family overlap: their windows are merged and sampled once, at the finest spacing of the
@@ -101,14 +112,16 @@ def refinement_frequencies(roots: Sequence[np.ndarray], lo: float = 0.0,
     return pts
 
 
-def checker_sample(problem: Problem, *, plants: int | None = None,
-                   seed: int | None = None) -> PlantSet:
+def checker_sample(
+    problem: Problem, *, plants: int | None = None, seed: int | None = None
+) -> PlantSet:
     """The checker's plant sample of ``problem``: every vertex, a grid and ``plants`` seeded
     random members (default: the problem's ``[check]`` settings), see
     :meth:`~qftsynth.plants.PlantSet.resample`.  A certificate's plant indices refer to it."""
     opts = problem.check
-    return problem.plant.resample(random=opts.plants if plants is None else plants,
-                                  seed=opts.seed if seed is None else seed)
+    return problem.plant.resample(
+        random=opts.plants if plants is None else plants, seed=opts.seed if seed is None else seed
+    )
 
 
 def require_sampled_design(problem: Problem, design: Design) -> None:
@@ -119,10 +132,12 @@ def require_sampled_design(problem: Problem, design: Design) -> None:
             continue
         if not f.is_discrete or abs(f.dt - dt) > 1e-9 * dt:
             have = "continuous" if not f.is_discrete else f"discrete with dt = {f.dt:g} s"
-            raise InputError(f"the problem is sampled-data (dt = {dt:g} s): the design's "
-                             f"{key} must be discrete with that sample time, it is {have} "
-                             "(qftsynth compare discretises a continuous design by Tustin)",
-                             key=f"{key}.dt")
+            raise InputError(
+                f"the problem is sampled-data (dt = {dt:g} s): the design's "
+                f"{key} must be discrete with that sample time, it is {have} "
+                "(qftsynth compare discretises a continuous design by Tustin)",
+                key=f"{key}.dt",
+            )
 
 
 def with_band_ends(omega: np.ndarray, specs, design_frequencies) -> np.ndarray:
@@ -134,16 +149,23 @@ def with_band_ends(omega: np.ndarray, specs, design_frequencies) -> np.ndarray:
     steps over such an end (by 0.011 dB on a new user's two-degree-of-freedom problem, whose
     worst tracking excess sat at the band's end, 5 rad/s, between grid points)."""
     ends = [w for spec in specs if getattr(spec, "band", None) is not None for w in spec.band]
-    extra = np.array([float(w) for w in [*design_frequencies, *ends]
-                      if math.isfinite(w) and omega[0] < w < omega[-1]])
+    extra = np.array(
+        [
+            float(w)
+            for w in [*design_frequencies, *ends]
+            if math.isfinite(w) and omega[0] < w < omega[-1]
+        ]
+    )
     return np.unique(np.concatenate([omega, extra])) if extra.size else omega
 
 
 def validate_overrides(points, plants, seed, lo, hi) -> None:
     """The same limits as the problem file's ``[check]``, for API and CLI overrides."""
-    for name, v, ok in (("points", points, lambda v: 10 <= v <= 200_000),
-                        ("plants", plants, lambda v: 0 <= v <= 1_000_000),
-                        ("seed", seed, lambda v: v >= 0)):
+    for name, v, ok in (
+        ("points", points, lambda v: 10 <= v <= 200_000),
+        ("plants", plants, lambda v: 0 <= v <= 1_000_000),
+        ("seed", seed, lambda v: v >= 0),
+    ):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not ok(v):
             raise InputError(f"invalid value {v!r}", key=f"check.{name}")
     if not (0 < lo < hi and math.isfinite(hi)):
@@ -151,8 +173,11 @@ def validate_overrides(points, plants, seed, lo, hi) -> None:
 
 
 def damped_frequencies(roots) -> np.ndarray:
-    r = np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots]) if roots \
+    r = (
+        np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots])
+        if roots
         else np.zeros(0, dtype=complex)
+    )
     r = r[np.isfinite(r) & (r.imag > 0)]
     wn = np.abs(r)
     return wn[(wn > 0) & (np.abs(r.real) / np.maximum(wn, 1e-300) < 0.3)]
@@ -167,8 +192,10 @@ def unverified_band(spec: Spec, omega: np.ndarray, limit: tuple[float, float]) -
         # checked from lo to the grid end, which the certificate states (see check_design)
         hi = omega[-1]
     if hi > omega[-1] * (1 + 1e-9) or (lo > 0 and lo < omega[0] * (1 - 1e-9)):
-        return (f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
-                f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified")
+        return (
+            f"band {lo:g}..{hi:g} rad/s reaches beyond what can be checked "
+            f"({omega[0]:.4g}..{omega[-1]:.4g} rad/s): not verified"
+        )
     return ""
 
 
@@ -178,9 +205,12 @@ def unverified_crossover(spec: Spec, limit: tuple[float, float]) -> str:
     cb = spec.crossover
     if cb is None:
         return ""
-    bad = [x for x in (cb.lower or ()) if x < limit[0] * (1 - 1e-9)] + \
-        [x for x in (cb.upper or ()) if x > limit[1] * (1 + 1e-9)]
+    bad = [x for x in (cb.lower or ()) if x < limit[0] * (1 - 1e-9)] + [
+        x for x in (cb.upper or ()) if x > limit[1] * (1 + 1e-9)
+    ]
     if not bad:
         return ""
-    return (f"crossover bound {bad[0]:g} rad/s lies outside what can be checked "
-            f"({limit[0]:.4g}..{limit[1]:.4g} rad/s): not verified")
+    return (
+        f"crossover bound {bad[0]:g} rad/s lies outside what can be checked "
+        f"({limit[0]:.4g}..{limit[1]:.4g} rad/s): not verified"
+    )

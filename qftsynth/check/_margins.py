@@ -29,11 +29,11 @@ DELAY_PHASE_STEP = math.pi / 18
 
 def _loop_block(design: Design, sample: PlantSet, idx: np.ndarray, sensor):
     """``evaluate(w)``: the loops ``P_i·C·H`` of the members ``idx`` at ``w``."""
+
     def evaluate(w: np.ndarray) -> np.ndarray:
         w = np.asarray(w, dtype=float)
         P = sample.response(w, idx)
-        lr = loop_response(design, P, w, sensor_at(sensor, w),
-                           sampled=sample.sampling is not None)
+        lr = loop_response(design, P, w, sensor_at(sensor, w), sampled=sample.sampling is not None)
         H = sensor_at(sensor, w)
         with np.errstate(all="ignore"):
             return lr.C_total * P * (1.0 if H is None else H[None, :])
@@ -65,8 +65,9 @@ def _member_delays(sample: PlantSet, sensor) -> float:
     return max((m.delay for m in sample.rational_models()), default=0.0) + extra
 
 
-def _sample_crossings(problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray,
-                      phase_floor: float) -> list[LoopCrossings]:
+def _sample_crossings(
+    problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray, phase_floor: float
+) -> list[LoopCrossings]:
     """:func:`loop_crossings` of every member of the checker's sample."""
     delay = _member_delays(sample, problem.sensor)
     out: list[LoopCrossings] = []
@@ -81,8 +82,9 @@ def _sample_crossings(problem: Problem, design: Design, sample: PlantSet, omega:
     return out
 
 
-def margin_results(problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray,
-                   specs: Sequence[Spec]) -> dict[int, tuple[SpecResult, tuple]]:
+def margin_results(
+    problem: Problem, design: Design, sample: PlantSet, omega: np.ndarray, specs: Sequence[Spec]
+) -> dict[int, tuple[SpecResult, tuple]]:
     """The result and excess curve of every margin and crossover spec (by spec index).
 
     The crossings of every sampled loop are found once (:func:`loop_crossings`).  Phase
@@ -105,8 +107,14 @@ def margin_results(problem: Problem, design: Design, sample: PlantSet, omega: np
     return out
 
 
-def _margin_result(spec: Spec, label: str, cross: list[LoopCrossings], sample: PlantSet,
-                   members: np.ndarray, floor: float) -> tuple[SpecResult, tuple]:
+def _margin_result(
+    spec: Spec,
+    label: str,
+    cross: list[LoopCrossings],
+    sample: PlantSet,
+    members: np.ndarray,
+    floor: float,
+) -> tuple[SpecResult, tuple]:
     """One margin or crossover spec over the sample: per member the excess in dB (and in the
     spec's unit), the worst member and the curve of excess at each member's crossing."""
     n = len(cross)
@@ -141,17 +149,27 @@ def _margin_result(spec: Spec, label: str, cross: list[LoopCrossings], sample: P
                 if lower[i] > 0 and (not has_hi or e_lo >= e_hi):
                     ex_db[i], value[i], at[i] = e_lo, wl, wl
                     ex_nat[i] = lower[i] - wl if lower[i] > 0 else -math.inf
-                    detail[i] = (f"lowest gain crossover ω_c = {wl:.5g} rad/s (bound ≥ "
-                                 f"{lower[i]:g})" + ("; |L| <= 1 already at the lowest "
-                                                     "checked frequency" if not
-                                                     c.above_at_start else ""))
+                    detail[i] = (
+                        f"lowest gain crossover ω_c = {wl:.5g} rad/s (bound ≥ "
+                        f"{lower[i]:g})"
+                        + (
+                            "; |L| <= 1 already at the lowest checked frequency"
+                            if not c.above_at_start
+                            else ""
+                        )
+                    )
                 else:
                     ex_db[i], value[i], at[i] = e_hi, wh, wh
                     ex_nat[i] = wh - upper[i]
-                    detail[i] = (f"highest gain crossover ω_c = {wh:.5g} rad/s (bound ≤ "
-                                 f"{upper[i]:g})" + ("; |L| > 1 still at the highest "
-                                                     "checked frequency" if c.above_at_end
-                                                     else ""))
+                    detail[i] = (
+                        f"highest gain crossover ω_c = {wh:.5g} rad/s (bound ≤ "
+                        f"{upper[i]:g})"
+                        + (
+                            "; |L| > 1 still at the highest checked frequency"
+                            if c.above_at_end
+                            else ""
+                        )
+                    )
     ex_db = np.where(np.isnan(ex_db), math.inf, ex_db)
     i = int(np.argmax(ex_db))
     c = cross[i]
@@ -159,28 +177,50 @@ def _margin_result(spec: Spec, label: str, cross: list[LoopCrossings], sample: P
         if math.isfinite(value[i]):
             k = int(np.argmin(np.abs(c.phase_omega - at[i])))
             side = " (a gain-reduction margin: |L| > 1 there)" if c.phase_gain[k] > 1 else ""
-            note = (f"gain margin {10 ** (value[i] / 20):.5g} ({value[i]:.3f} dB) at ω = "
-                    f"{at[i]:.5g} rad/s{side}, bound {spec.value:g} ({g_db:.3f} dB): excess "
-                    f"{ex_nat[i]:+.3f} dB")
+            note = (
+                f"gain margin {10 ** (value[i] / 20):.5g} ({value[i]:.3f} dB) at ω = "
+                f"{at[i]:.5g} rad/s{side}, bound {spec.value:g} ({g_db:.3f} dB): excess "
+                f"{ex_nat[i]:+.3f} dB"
+            )
         else:
-            note = ("no phase crossover" + (f" with |L| ≥ {floor:.3g}" if floor > 0 else "")
-                    + " on the checked grid: gain margin "
-                    + (f"above {-20 * math.log10(floor):.2f} dB (phase crossovers of the "
-                       "delayed loop are resolved down to that |L|)" if floor > 0
-                       else "unbounded"))
+            note = (
+                "no phase crossover"
+                + (f" with |L| ≥ {floor:.3g}" if floor > 0 else "")
+                + " on the checked grid: gain margin "
+                + (
+                    f"above {-20 * math.log10(floor):.2f} dB (phase crossovers of the "
+                    "delayed loop are resolved down to that |L|)"
+                    if floor > 0
+                    else "unbounded"
+                )
+            )
     elif spec.kind == "phase_margin":
-        note = (f"phase margin {value[i]:.3f}° at ω_c = {at[i]:.5g} rad/s, bound "
-                f"{spec.value:g}°: excess {ex_nat[i]:+.3f}° (the dB column is "
-                f"20·log10({spec.value:g}/{value[i]:.3f}))" if math.isfinite(value[i]) else
-                "no gain crossover on the checked grid: phase margin unbounded")
+        note = (
+            f"phase margin {value[i]:.3f}° at ω_c = {at[i]:.5g} rad/s, bound "
+            f"{spec.value:g}°: excess {ex_nat[i]:+.3f}° (the dB column is "
+            f"20·log10({spec.value:g}/{value[i]:.3f}))"
+            if math.isfinite(value[i])
+            else "no gain crossover on the checked grid: phase margin unbounded"
+        )
     else:
-        note = (f"{detail[i]}: excess {ex_nat[i]:+.4g} rad/s (the dB column is the "
-                "frequency ratio, 20·log10(bound/ω_c) or 20·log10(ω_c/bound))"
-                if detail[i] else "no gain crossover bound applies")
-    result = SpecResult(spec.kind, label, float(ex_db[i]),
-                        float(at[i]) if math.isfinite(at[i]) else math.nan,
-                        sample.labels[i], i, note=note, value=float(value[i]),
-                        excess=float(ex_nat[i]), unit=unit)
+        note = (
+            f"{detail[i]}: excess {ex_nat[i]:+.4g} rad/s (the dB column is the "
+            "frequency ratio, 20·log10(bound/ω_c) or 20·log10(ω_c/bound))"
+            if detail[i]
+            else "no gain crossover bound applies"
+        )
+    result = SpecResult(
+        spec.kind,
+        label,
+        float(ex_db[i]),
+        float(at[i]) if math.isfinite(at[i]) else math.nan,
+        sample.labels[i],
+        i,
+        note=note,
+        value=float(value[i]),
+        excess=float(ex_nat[i]),
+        unit=unit,
+    )
     keep = np.isfinite(at) & np.isfinite(ex_db)
     order = np.argsort(at[keep], kind="stable")
     curve = (at[keep][order], ex_db[keep][order])

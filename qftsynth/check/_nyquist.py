@@ -16,8 +16,9 @@ from ._poles import scaled_roots, scaled_roots_many, to_s_plane
 from ._response import loop_response, sensor_at
 
 
-def nyquist_unstable_count(L: np.ndarray, omega: np.ndarray, *, open_rhp: int,
-                           integrators: int) -> float:
+def nyquist_unstable_count(
+    L: np.ndarray, omega: np.ndarray, *, open_rhp: int, integrators: int
+) -> float:
     """Closed-loop RHP poles from the Nyquist winding of ``1 + L`` (Z = P − N).
 
     ``L`` is sampled on ``omega`` (0 < ω_min … ω_max), where it must already be in its
@@ -49,8 +50,9 @@ def _count_of_return_difference(g: np.ndarray, open_rhp: int, integrators: int) 
     return open_rhp - winding
 
 
-def _rhp_and_origin(num: np.ndarray, den: np.ndarray,
-                    poles: np.ndarray | None = None) -> tuple[int, int]:
+def _rhp_and_origin(
+    num: np.ndarray, den: np.ndarray, poles: np.ndarray | None = None
+) -> tuple[int, int]:
     """(right-half-plane poles, poles at the origin) of ``num/den`` (``poles``: the roots of
     ``den``, when known)."""
     poles = scaled_roots(den) if poles is None else poles
@@ -60,9 +62,14 @@ def _rhp_and_origin(num: np.ndarray, den: np.ndarray,
     return rhp, origin
 
 
-def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
-                           cnum: np.ndarray, cden: np.ndarray,
-                           measured: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+def measured_loop_verdicts(
+    L: np.ndarray,
+    P: np.ndarray,
+    omega: np.ndarray,
+    cnum: np.ndarray,
+    cden: np.ndarray,
+    measured: np.ndarray | None = None,
+) -> tuple[np.ndarray, list[str]]:
     """Closed-loop stability of measured plants by the Nyquist winding on their grid.
 
     Parameters
@@ -93,8 +100,9 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     c_rhp, c_origin = _rhp_and_origin(cnum, cden)
     bad = np.zeros(L.shape[0], dtype=bool)
     undecided = []
-    at = (np.flatnonzero(np.isin(omega, measured)) if measured is not None
-          else np.zeros(0, dtype=int))
+    at = (
+        np.flatnonzero(np.isin(omega, measured)) if measured is not None else np.zeros(0, dtype=int)
+    )
     for i in range(L.shape[0]):
         k_p = _low_frequency_integrators(P[i], omega)
         why = _nyquist_undecidable(L[i], k_p + c_origin)
@@ -109,8 +117,14 @@ def measured_loop_verdicts(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     return bad, undecided
 
 
-def measured_sample_verdicts(problem: Problem, design: Design, sample: PlantSet,
-                             omega: np.ndarray, cnum: np.ndarray, cden: np.ndarray):
+def measured_sample_verdicts(
+    problem: Problem,
+    design: Design,
+    sample: PlantSet,
+    omega: np.ndarray,
+    cnum: np.ndarray,
+    cden: np.ndarray,
+):
     """:func:`measured_loop_verdicts` of every member of a measured sample: the loop
     ``C_total·P·H`` of the design on the checker's grid ``omega``; returns ``(bad, undecided)``
     as that function does."""
@@ -121,8 +135,14 @@ def measured_sample_verdicts(problem: Problem, design: Design, sample: PlantSet,
     return measured_loop_verdicts(L, P, omega, cnum, cden, problem.plant.measured_frequencies)
 
 
-def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet,
-                              omega: np.ndarray, cnum: np.ndarray, cden: np.ndarray) -> str:
+def measured_stability_caveat(
+    problem: Problem,
+    design: Design,
+    sample: PlantSet,
+    omega: np.ndarray,
+    cnum: np.ndarray,
+    cden: np.ndarray,
+) -> str:
     """What the checker can and cannot certify about closed-loop stability of measured plants.
 
     The data of a measured (FRD) set stop at finite frequencies, so there is no pole check and
@@ -154,38 +174,53 @@ def measured_stability_caveat(problem: Problem, design: Design, sample: PlantSet
     n_unstable = int(np.sum(bad)) - n_open
     lo, hi = float(omega[0]), float(omega[-1])
     head = f"magnitude specs checked on the measured grid only ({lo:.4g}..{hi:.4g} rad/s)"
-    premise = ("no right-half-plane plant poles and no encirclement of -1 outside the measured "
-               "band (the data do not reach ω→0/∞)")
+    premise = (
+        "no right-half-plane plant poles and no encirclement of -1 outside the measured "
+        "band (the data do not reach ω→0/∞)"
+    )
     if n_open:
         why = next(w for w in undecided if w)
-        parts = [f"{head}; closed-loop stability not certified: {n_open} of the {n} members' "
-                 f"Nyquist counts are undecided (e.g. {why})"]
+        parts = [
+            f"{head}; closed-loop stability not certified: {n_open} of the {n} members' "
+            f"Nyquist counts are undecided (e.g. {why})"
+        ]
         if n_unstable:
             parts.append(f"{n_unstable} counted unstable")
         if n_open < n:
             parts.append(f"the other {n - n_open} counts assume {premise}")
     elif n_unstable:
-        parts = [f"{head}; closed-loop stability not certified: {n_unstable} of the {n} "
-                 f"members counted unstable; the counts assume {premise}"]
+        parts = [
+            f"{head}; closed-loop stability not certified: {n_unstable} of the {n} "
+            f"members counted unstable; the counts assume {premise}"
+        ]
     else:
-        counts = (f"the Nyquist counts of all {n} members find no unstable closed-loop pole, "
-                  "but they assume" if n > 1 else "the Nyquist count of the one member finds "
-                  "no unstable closed-loop pole, but it assumes")
+        counts = (
+            f"the Nyquist counts of all {n} members find no unstable closed-loop pole, "
+            "but they assume"
+            if n > 1
+            else "the Nyquist count of the one member finds "
+            "no unstable closed-loop pole, but it assumes"
+        )
         parts = [f"{head}; closed-loop stability not proved: {counts} {premise}"]
     # the controller's own corner frequencies (s-plane, integrators left out): outside the
     # band its phase still moves where the count sees no data
-    roots = to_s_plane(np.concatenate([scaled_roots(cnum), scaled_roots(cden)]),
-                       design.controller.dt)
+    roots = to_s_plane(
+        np.concatenate([scaled_roots(cnum), scaled_roots(cden)]), design.controller.dt
+    )
     mag = np.abs(roots)
     mag = mag[mag > 1e-12 * max(1.0, float(np.max(mag, initial=0.0)))]
     below, above = mag[mag < lo], mag[mag > hi]
     if below.size:
-        parts.append(f"the controller has poles or zeros below the data (slowest "
-                     f"{below.min():.4g} rad/s), so the loop at {lo:.4g} rad/s is not the ω→0 "
-                     "asymptote the count takes it for")
+        parts.append(
+            f"the controller has poles or zeros below the data (slowest "
+            f"{below.min():.4g} rad/s), so the loop at {lo:.4g} rad/s is not the ω→0 "
+            "asymptote the count takes it for"
+        )
     if above.size:
-        parts.append(f"the controller has poles or zeros above the data (fastest "
-                     f"{above.max():.4g} rad/s), whose effect there the count does not see")
+        parts.append(
+            f"the controller has poles or zeros above the data (fastest "
+            f"{above.max():.4g} rad/s), whose effect there the count does not see"
+        )
     return "; ".join(parts)
 
 
@@ -196,8 +231,7 @@ def _low_frequency_integrators(P: np.ndarray, omega: np.ndarray) -> int:
     return int(max(0, round(-slope / 20.0)))
 
 
-def _measured_phase_step(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
-                         at: np.ndarray) -> str:
+def _measured_phase_step(L: np.ndarray, P: np.ndarray, omega: np.ndarray, at: np.ndarray) -> str:
     """Why the data do not fix the winding of ``1 + L`` between two measured points, or ''.
 
     Between two measured points the checker's grid interpolates a member along the shorter
@@ -214,9 +248,11 @@ def _measured_phase_step(L: np.ndarray, P: np.ndarray, omega: np.ndarray,
     if not risky.size:
         return ""
     j = int(risky[np.argmax(step[risky])])
-    return (f"the measured phase steps by {math.degrees(step[j]):.0f}° between "
-            f"{omega[at[j]]:.4g} and {omega[at[j + 1]]:.4g} rad/s where |L| ≥ 0.5 "
-            f"({risky.size} such steps): the data do not fix the winding there")
+    return (
+        f"the measured phase steps by {math.degrees(step[j]):.0f}° between "
+        f"{omega[at[j]]:.4g} and {omega[at[j + 1]]:.4g} rad/s where |L| ≥ 0.5 "
+        f"({risky.size} such steps): the data do not fix the winding there"
+    )
 
 
 def _nyquist_undecidable(L: np.ndarray, integrators: int) -> str:
@@ -266,9 +302,9 @@ def _models_roots(models) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(flat[2 * k], flat[2 * k + 1]) for k in range(len(models))]
 
 
-def _nyquist_span(m: RationalModel, ctl: ControllerRoots,
-                  roots: tuple[np.ndarray, np.ndarray] | None = None
-                  ) -> tuple[float, float, int, int]:
+def _nyquist_span(
+    m: RationalModel, ctl: ControllerRoots, roots: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[float, float, int, int]:
     """(ω_lo, ω_hi, open-loop RHP poles, integrators) of the loop of member ``m``: four
     decades below the slowest root (pole or zero, off the origin) and above the fastest root
     or 1/delay.
@@ -289,22 +325,31 @@ def _nyquist_span(m: RationalModel, ctl: ControllerRoots,
     return lo, hi * 1e4, p_rhp + ctl.rhp, p_origin + ctl.origin
 
 
-def _nyquist_stable(resp_fn, m: RationalModel, design: Design, cnum, cden,
-                    ctl: ControllerRoots | None = None) -> bool:
+def _nyquist_stable(
+    resp_fn, m: RationalModel, design: Design, cnum, cden, ctl: ControllerRoots | None = None
+) -> bool:
     ctl = ctl or ControllerRoots.of(cnum, cden)
     lo, hi, rhp, integ = _nyquist_span(m, ctl)
     n = max(NYQUIST_POINTS, int(math.ceil(NYQUIST_PER_DECADE * math.log10(hi / lo))) + 1)
-    w = np.union1d(np.logspace(math.log10(lo), math.log10(hi), n),
-                   _resonance_points(m, ctl, lo, hi))
+    w = np.union1d(
+        np.logspace(math.log10(lo), math.log10(hi), n), _resonance_points(m, ctl, lo, hi)
+    )
     L = resp_fn(w) * np.polyval(cnum, 1j * w) / np.polyval(cden, 1j * w)
     # high frequency with delay: |L| must be small where the phase spins
     z = nyquist_unstable_count(L, w, open_rhp=rhp, integrators=integ)
     return bool(np.isfinite(z) and abs(z) < 0.25)
 
 
-def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum, cden,
-                             ctl: ControllerRoots, sensor=None,
-                             block: int = 128) -> list[int]:
+def nyquist_unstable_members(
+    sample: PlantSet,
+    models,
+    members: list[int],
+    cnum,
+    cden,
+    ctl: ControllerRoots,
+    sensor=None,
+    block: int = 128,
+) -> list[int]:
     """Members (of ``members``) whose delayed loop is unstable by the Nyquist winding.
 
     Members are evaluated in blocks on one grid covering all their spans, at least as dense
@@ -318,10 +363,12 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
     hi = max(s[1] for s in spans)
     # never sparser than NYQUIST_PER_DECADE: a span widened by a slow zero keeps the density
     # that the jump test and the crossings need
-    per_decade = max(NYQUIST_PER_DECADE,
-                     max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans))
-    w = np.logspace(math.log10(lo), math.log10(hi),
-                    int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
+    per_decade = max(
+        NYQUIST_PER_DECADE, max(NYQUIST_POINTS / math.log10(s[1] / s[0]) for s in spans)
+    )
+    w = np.logspace(
+        math.log10(lo), math.log10(hi), int(math.ceil(per_decade * math.log10(hi / lo))) + 1
+    )
 
     def controller_and_sensor(w: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
@@ -333,12 +380,13 @@ def nyquist_unstable_members(sample: PlantSet, models, members: list[int], cnum,
     C = controller_and_sensor(w)
     bad = []
     for start in range(0, len(members), block):
-        idx = members[start:start + block]
+        idx = members[start : start + block]
         # the block's lightly damped roots get points of their own: a log grid's relative
         # step can be wider than a resonance, whose circle around −1 it would then miss
-        extra = [_resonance_points(models[i], ctl, *spans[start + row][:2],
-                                   roots=roots[start + row])
-                 for row, i in enumerate(idx)]
+        extra = [
+            _resonance_points(models[i], ctl, *spans[start + row][:2], roots=roots[start + row])
+            for row, i in enumerate(idx)
+        ]
         wb = np.union1d(w, np.concatenate(extra)) if any(e.size for e in extra) else w
         Cb = C if wb is w else controller_and_sensor(wb)
         P = sample.response(wb, np.array(idx))
@@ -361,8 +409,14 @@ RESONANCE_DAMPING = 0.05
 RESONANCE_POINTS = 200
 
 
-def _resonance_points(m: RationalModel, ctl: ControllerRoots, lo: float, hi: float, *,
-                      roots: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def _resonance_points(
+    m: RationalModel,
+    ctl: ControllerRoots,
+    lo: float,
+    hi: float,
+    *,
+    roots: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """Frequencies around every lightly damped pole and zero of the loop of ``m`` (damping
     ratio below :data:`RESONANCE_DAMPING`, resonance inside ``[lo, hi]``).
 

@@ -58,7 +58,7 @@ def _scaled_monic_rows(P: np.ndarray) -> list[tuple[np.ndarray, float, int]]:
             for i in sel:
                 out[i] = (np.ones(1), 1.0, int(k0))
             continue
-        q = P[sel, :deg + 1]
+        q = P[sel, : deg + 1]
         # Python's float power, as the single-row path's scalar power (an array power with
         # exponent 1/2 is a square root, which rounds differently)
         scale = np.array([x ** (1.0 / deg) for x in np.abs(q[:, -1] / q[:, 0]).tolist()])
@@ -114,8 +114,7 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
     return out
 
 
-def characteristic_many(models, cnum: np.ndarray, cden: np.ndarray
-                        ) -> list[np.ndarray | None]:
+def characteristic_many(models, cnum: np.ndarray, cden: np.ndarray) -> list[np.ndarray | None]:
     """:func:`characteristic` of every coefficient-only member of ``models`` (no ``ss``) whose
     loop with a continuous controller is well posed (None for the others: the caller takes
     them one by one), members with coefficient arrays of the same lengths computed together."""
@@ -135,16 +134,19 @@ def characteristic_many(models, cnum: np.ndarray, cden: np.ndarray
         hf = num[:, 0] / den[:, 0] if a == b else np.zeros(len(idx))
         with np.errstate(all="ignore"):
             bad |= _ill_posed_gain(hf * c_hf)
-            chars = polyadd_rows(polymul_rows(den, np.tile(cd, (len(idx), 1)), bad),
-                                 polymul_rows(num, np.tile(cn, (len(idx), 1)), bad))
+            chars = polyadd_rows(
+                polymul_rows(den, np.tile(cd, (len(idx), 1)), bad),
+                polymul_rows(num, np.tile(cn, (len(idx), 1)), bad),
+            )
         for r, i in enumerate(idx):
             if not bad[r]:
                 out[i] = chars[r]
     return out
 
 
-def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
-                      dt: float | None = None) -> np.ndarray:
+def closed_loop_poles(
+    model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *, dt: float | None = None
+) -> np.ndarray:
     """Poles of the unity-feedback loop of ``model`` and the controller ``cnum/cden``.
 
     Continuous controllers give s-plane poles; discrete controllers (``dt``) give z-plane poles
@@ -161,8 +163,11 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
     if dt is not None and model.dt is not None:
         # a plant given in z: the discrete loop as it is, z^-k for its delay in samples
         if abs(model.dt - dt) > 1e-9 * dt:
-            raise InputError(f"the plant is given in z with dt = {model.dt:g} s, the "
-                             f"controller has dt = {dt:g} s", key="controller.dt")
+            raise InputError(
+                f"the plant is given in z with dt = {model.dt:g} s, the "
+                f"controller has dt = {dt:g} s",
+                key="controller.dt",
+            )
         Pd = control.tf(model.num, model.den, dt)
         k = round(model.delay / dt)
         if k:
@@ -170,17 +175,20 @@ def closed_loop_poles(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, 
         cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
         return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
     if dt is None and model.dt is not None:
-        raise InputError("a plant given in z needs a discrete controller of its sample time",
-                         key="controller.dt")
+        raise InputError(
+            "a plant given in z needs a discrete controller of its sample time", key="controller.dt"
+        )
     if dt is not None:
         P = model.ss if model.ss is not None else control.tf(model.num, model.den)
         Pd = control.sample_system(control.ss(P), dt, method="zoh")
         if model.delay:
             k = round(model.delay / dt)
             if abs(k * dt - model.delay) > 1e-9 * max(1.0, model.delay):
-                raise InputError("a delay that is not a multiple of the controller's sample "
-                                 "time is not supported with a discrete controller",
-                                 key="plant")
+                raise InputError(
+                    "a delay that is not a multiple of the controller's sample "
+                    "time is not supported with a discrete controller",
+                    key="plant",
+                )
             Pd = Pd * control.tf([1], [1] + [0] * k, dt)
         cl = control.feedback(control.ss(Pd) * control.ss(control.tf(cnum, cden, dt)), 1)
         return np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0, dtype=complex)
@@ -199,7 +207,7 @@ def _lead_trimmed(p) -> np.ndarray:
     """``np.trim_zeros(p, "f")`` (which costs more than the rest of a member's check)."""
     p = np.asarray(p, dtype=float)
     nz = np.flatnonzero(p)
-    return p[nz[0]:] if nz.size else p[:0]
+    return p[nz[0] :] if nz.size else p[:0]
 
 
 def _hf_gain(num: np.ndarray, den: np.ndarray) -> float:
@@ -230,8 +238,14 @@ def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-
     return bool(np.all(poles.real < -tol * scale))
 
 
-def closed_loop_stable(model: RationalModel, cnum: np.ndarray, cden: np.ndarray, *,
-                       dt: float | None = None, tol: float = 1e-9) -> bool:
+def closed_loop_stable(
+    model: RationalModel,
+    cnum: np.ndarray,
+    cden: np.ndarray,
+    *,
+    dt: float | None = None,
+    tol: float = 1e-9,
+) -> bool:
     """Whether the unity-feedback loop of ``model`` and ``cnum/cden`` is stable."""
     return poles_stable(closed_loop_poles(model, cnum, cden, dt=dt), dt=dt, tol=tol)
 

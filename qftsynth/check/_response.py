@@ -29,14 +29,14 @@ class LoopResponse:
     C_total: np.ndarray
     S: np.ndarray
     T: np.ndarray
-    tracking: np.ndarray        # r -> y with the prefilter
-    tracking_no_f: np.ndarray   # r -> y without the prefilter (spread form)
+    tracking: np.ndarray  # r -> y with the prefilter
+    tracking_no_f: np.ndarray  # r -> y without the prefilter (spread form)
     eso_sensitivity: np.ndarray | None = None
     model_matching: np.ndarray | None = None
-    reference_effort: np.ndarray | None = None   # r -> u through the prefilter, F·C·S
+    reference_effort: np.ndarray | None = None  # r -> u through the prefilter, F·C·S
     omega: np.ndarray | None = None
-    C: np.ndarray | None = None                  # the controller alone (general maps)
-    H: np.ndarray | None = None                  # the sensor, None for H = 1
+    C: np.ndarray | None = None  # the controller alone (general maps)
+    H: np.ndarray | None = None  # the sensor, None for H = 1
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
         kind = spec.kind
@@ -80,8 +80,7 @@ def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
     return eso.h1_prime_response(w), eso.h2_response(w)
 
 
-def controller_response(design: Design, omega: np.ndarray, sampled: bool = False
-                        ) -> np.ndarray:
+def controller_response(design: Design, omega: np.ndarray, sampled: bool = False) -> np.ndarray:
     """C at ``omega``; ``sampled``: the plant responses are already those of the ZOH-sampled
     plant (a sampled-data problem), so the discrete C enters as C(e^{jωTs}) alone."""
     c = design.controller
@@ -93,8 +92,14 @@ def controller_response(design: Design, omega: np.ndarray, sampled: bool = False
     return resp
 
 
-def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
-                  sensor: np.ndarray | None = None, *, sampled: bool = False) -> LoopResponse:
+def loop_response(
+    design: Design,
+    P: np.ndarray,
+    omega: np.ndarray,
+    sensor: np.ndarray | None = None,
+    *,
+    sampled: bool = False,
+) -> LoopResponse:
     """All closed-loop functions of ``design`` for plant responses ``P`` (n_plants, n_freq).
 
     ``sensor`` is the feedback-path response ``H(jω)`` (None: H = 1); the loop is then
@@ -114,10 +119,18 @@ def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
             S = 1.0 / (1.0 + L)
             T = L * S
             r_to_y = T if H is None else P * C * S
-            return LoopResponse(P=P, C_total=np.broadcast_to(C, P.shape), S=S, T=T,
-                                tracking=F * r_to_y, tracking_no_f=r_to_y,
-                                reference_effort=F * C * S, omega=w, C=C,
-                                H=None if H is None else H[0])
+            return LoopResponse(
+                P=P,
+                C_total=np.broadcast_to(C, P.shape),
+                S=S,
+                T=T,
+                tracking=F * r_to_y,
+                tracking_no_f=r_to_y,
+                reference_effort=F * C * S,
+                omega=w,
+                C=C,
+                H=None if H is None else H[0],
+            )
         e = design.eso
         if design.controller.is_discrete:
             # a discrete ESO design is the linear ESO mapped by Tustin: its observer responds
@@ -137,11 +150,19 @@ def loop_response(design: Design, P: np.ndarray, omega: np.ndarray,
         eso_loop = P * h1p * h2
         es = 1.0 / (1.0 + eso_loop)
         mm = P * h1p * fo * es
-        return LoopResponse(P=P, C_total=np.broadcast_to(c_tot, P.shape), S=S, T=T,
-                            tracking=F * r_to_y, tracking_no_f=r_to_y,
-                            eso_sensitivity=es, model_matching=mm,
-                            # r -> u: the reference reaches the rate command through F·F_o·C_o
-                            reference_effort=F * h1p * fo * C * S, omega=w)
+        return LoopResponse(
+            P=P,
+            C_total=np.broadcast_to(c_tot, P.shape),
+            S=S,
+            T=T,
+            tracking=F * r_to_y,
+            tracking_no_f=r_to_y,
+            eso_sensitivity=es,
+            model_matching=mm,
+            # r -> u: the reference reaches the rate command through F·F_o·C_o
+            reference_effort=F * h1p * fo * C * S,
+            omega=w,
+        )
 
 
 # -- stability ------------------------------------------------------------------------------
@@ -160,10 +181,15 @@ def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
         # a discrete ESO design: the whole law mapped by Tustin (qftsynth.sampling)
         tf = design.c_total()
     else:
-        tf = total_controller(ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
-                              c.to_control(), e.feedforward.to_control())
-    return (np.atleast_1d(np.asarray(tf.num[0][0], dtype=float)),
-            np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)))
+        tf = total_controller(
+            ExtendedStateObserver(order=e.order, b0=e.b0, omega0=e.omega0),
+            c.to_control(),
+            e.feedforward.to_control(),
+        )
+    return (
+        np.atleast_1d(np.asarray(tf.num[0][0], dtype=float)),
+        np.atleast_1d(np.asarray(tf.den[0][0], dtype=float)),
+    )
 
 
 def sensor_at(sensor, omega: np.ndarray) -> np.ndarray | None:
@@ -203,10 +229,14 @@ def mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | N
         return zero, one, eso_l, one
     if kind == "model_matching":
         return eso_g, zero, eso_l, one
-    num = {"stability": (c_tot * H, zero), "output_disturbance": (zero, one),
-           "input_disturbance": (one, zero), "control_effort": (zero, c_tot),
-           "reference_effort": (zero, g * F),
-           "tracking": ((g if spec.form == "spread" else g * F), zero)}[kind]
+    num = {
+        "stability": (c_tot * H, zero),
+        "output_disturbance": (zero, one),
+        "input_disturbance": (one, zero),
+        "control_effort": (zero, c_tot),
+        "reference_effort": (zero, g * F),
+        "tracking": ((g if spec.form == "spread" else g * F), zero),
+    }[kind]
     return num[0], num[1], c_tot * H, one
 
 
@@ -228,7 +258,7 @@ def disk_extremes(a, b, c, d, center, radius):
         cen = (z2 - z1) * (wq - np.abs(wq) ** 2) / (2j * wq.imag) + z1
         rad = np.abs(z1 - cen)
         degenerate = ~np.isfinite(cen) | ~np.isfinite(rad)
-        cen = np.where(degenerate, z1, cen)          # the disk maps to (almost) a point
+        cen = np.where(degenerate, z1, cen)  # the disk maps to (almost) a point
         rad = np.where(degenerate, np.max(np.abs(q - z1), axis=0), rad)
         hi = np.abs(cen) + rad
         lo = np.maximum(np.abs(cen) - rad, 0.0)
@@ -240,8 +270,9 @@ def disk_extremes(a, b, c, d, center, radius):
     return hi, lo
 
 
-def noise_to_command_peak(problem: Problem, design: Design, points: int = 4000
-                          ) -> tuple[float, float]:
+def noise_to_command_peak(
+    problem: Problem, design: Design, points: int = 4000
+) -> tuple[float, float]:
     """``max |C_total·S|`` in dB over the problem's plant set and a log grid of its check
     range, and where (rad/s): the peak gain from sensor noise to the command (C_total is C
     for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""

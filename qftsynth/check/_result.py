@@ -44,32 +44,49 @@ class SpecResult:
 
     def to_json(self) -> dict:
         # the margin keys appear only for margin specs: other certificates keep their bytes
-        margin = ({"value": _finite(self.value), "excess": _finite(self.excess),
-                   "unit": self.unit} if self.unit else {})
-        return {"kind": self.kind, "name": self.name,
-                "worst_excess_db": _finite(self.worst_excess_db),
-                "at_omega": _finite(self.at_omega), "at_plant": self.at_plant,
-                "met": self.met, "applicable": self.applicable,
-                **({"note": self.note} if self.note else {}), **margin,
-                **({"at_time": _finite(self.at_time)} if not math.isnan(self.at_time)
-                   else {})}
+        margin = (
+            {"value": _finite(self.value), "excess": _finite(self.excess), "unit": self.unit}
+            if self.unit
+            else {}
+        )
+        return {
+            "kind": self.kind,
+            "name": self.name,
+            "worst_excess_db": _finite(self.worst_excess_db),
+            "at_omega": _finite(self.at_omega),
+            "at_plant": self.at_plant,
+            "met": self.met,
+            "applicable": self.applicable,
+            **({"note": self.note} if self.note else {}),
+            **margin,
+            **({"at_time": _finite(self.at_time)} if not math.isnan(self.at_time) else {}),
+        }
 
     @classmethod
     def from_json(cls, data: dict) -> SpecResult:
         """The inverse of :meth:`to_json`: ``SpecResult.from_json(r.to_json()).to_json() ==
         r.to_json()``.  The plant's index into the checked sample is not in the JSON (its
         name is): it comes back as −1."""
-        r = cls(kind=str(data["kind"]), name=str(data["name"]),
-                worst_excess_db=_number(data["worst_excess_db"]),
-                at_omega=_number(data["at_omega"]), at_plant=str(data["at_plant"]),
-                at_plant_index=-1, applicable=bool(data["applicable"]),
-                note=str(data.get("note", "")), value=_number(data.get("value")),
-                excess=_number(data.get("excess")), unit=str(data.get("unit", "")),
-                at_time=_number(data.get("at_time")))
+        r = cls(
+            kind=str(data["kind"]),
+            name=str(data["name"]),
+            worst_excess_db=_number(data["worst_excess_db"]),
+            at_omega=_number(data["at_omega"]),
+            at_plant=str(data["at_plant"]),
+            at_plant_index=-1,
+            applicable=bool(data["applicable"]),
+            note=str(data.get("note", "")),
+            value=_number(data.get("value")),
+            excess=_number(data.get("excess")),
+            unit=str(data.get("unit", "")),
+            at_time=_number(data.get("at_time")),
+        )
         if "met" in data and bool(data["met"]) != r.met:
             # the verdict is derived from the excess: a file where they disagree was edited
-            raise ValueError(f"spec {r.name!r}: 'met' is {data['met']} but the worst excess "
-                             f"{r.worst_excess_db:g} dB says {r.met}")
+            raise ValueError(
+                f"spec {r.name!r}: 'met' is {data['met']} but the worst excess "
+                f"{r.worst_excess_db:g} dB says {r.met}"
+            )
         return r
 
 
@@ -115,17 +132,25 @@ class RealisabilityResult:
         return self.spread_excess_db <= MET_TOL_DB
 
     def to_json(self) -> dict:
-        return {"name": self.name, "spread_excess_db": _finite(self.spread_excess_db),
-                "at_omega": _finite(self.at_omega), "best_margin_db": _finite(self.best_margin_db),
-                "realisable": self.realisable, **({"note": self.note} if self.note else {})}
+        return {
+            "name": self.name,
+            "spread_excess_db": _finite(self.spread_excess_db),
+            "at_omega": _finite(self.at_omega),
+            "best_margin_db": _finite(self.best_margin_db),
+            "realisable": self.realisable,
+            **({"note": self.note} if self.note else {}),
+        }
 
     @classmethod
     def from_json(cls, data: dict) -> RealisabilityResult:
         """The inverse of :meth:`to_json`."""
-        return cls(name=str(data["name"]), spread_excess_db=_number(data["spread_excess_db"]),
-                   at_omega=_number(data["at_omega"]),
-                   best_margin_db=_number(data["best_margin_db"]),
-                   note=str(data.get("note", "")))
+        return cls(
+            name=str(data["name"]),
+            spread_excess_db=_number(data["spread_excess_db"]),
+            at_omega=_number(data["at_omega"]),
+            best_margin_db=_number(data["best_margin_db"]),
+            note=str(data.get("note", "")),
+        )
 
 
 @dataclass(frozen=True)
@@ -175,14 +200,18 @@ class Certificate:
         rows = "".join(
             f"<tr><td>{html.escape(r.name)}</td><td>{r.worst_excess_db:+.3f}</td>"
             f"<td>{r.at_omega:.4g}</td><td>{html.escape(r.at_plant)}</td>"
-            f"<td>{'met' if r.met else '<b>VIOLATED</b>'}</td></tr>" if r.applicable else
-            f"<tr><td>{html.escape(r.name)}</td><td colspan=4>n/a</td></tr>"
-            for r in self.specs)
-        return (f"<p><b>{html.escape(self.verdict)}</b>: {self.plants_checked} plants × "
-                f"{self.frequencies_checked} frequencies, "
-                f"{'stable' if self.stable else f'{self.unstable_plants} unstable'}</p>"
-                "<table><tr><th>spec</th><th>worst excess dB</th><th>at ω rad/s</th>"
-                f"<th>at plant</th><th>verdict</th></tr>{rows}</table>")
+            f"<td>{'met' if r.met else '<b>VIOLATED</b>'}</td></tr>"
+            if r.applicable
+            else f"<tr><td>{html.escape(r.name)}</td><td colspan=4>n/a</td></tr>"
+            for r in self.specs
+        )
+        return (
+            f"<p><b>{html.escape(self.verdict)}</b>: {self.plants_checked} plants × "
+            f"{self.frequencies_checked} frequencies, "
+            f"{'stable' if self.stable else f'{self.unstable_plants} unstable'}</p>"
+            "<table><tr><th>spec</th><th>worst excess dB</th><th>at ω rad/s</th>"
+            f"<th>at plant</th><th>verdict</th></tr>{rows}</table>"
+        )
 
     def _repr_png_(self) -> bytes | None:
         """Jupyter: the worst excess per spec against frequency (None without curves)."""
@@ -202,18 +231,26 @@ class Certificate:
         # prefilter (every bundled design file) keep their exact bytes
         extra: dict[str, object] = (
             {"prefilter_realisability": [r.to_json() for r in self.prefilter_realisability]}
-            if self.prefilter_realisability else {})
+            if self.prefilter_realisability
+            else {}
+        )
         # likewise: only certificates of measured plants carry the stability caveat
-        extra |= ({"stability_proved": False, "stability_caveat": self.stability_caveat}
-                  if self.stability_caveat else {})
+        extra |= (
+            {"stability_proved": False, "stability_caveat": self.stability_caveat}
+            if self.stability_caveat
+            else {}
+        )
         return extra | {
-            "status": self.status, "stable": self.stable,
-            "unstable_plants": self.unstable_plants, "plants_checked": self.plants_checked,
+            "status": self.status,
+            "stable": self.stable,
+            "unstable_plants": self.unstable_plants,
+            "plants_checked": self.plants_checked,
             "frequencies_checked": self.frequencies_checked,
             "specs": [r.to_json() for r in self.specs],
             "unstable_examples": list(self.unstable_examples),
             "stability_method": self.stability_method,
-            "omega_range": list(self.omega_range), "seed": self.seed,
+            "omega_range": list(self.omega_range),
+            "seed": self.seed,
             "notes": list(self.notes),
         }
 
@@ -234,34 +271,42 @@ class Certificate:
         if not isinstance(data["stable"], bool):
             raise TypeError(f"'stable' must be true or false, not {data['stable']!r}")
         lo, hi = data["omega_range"]
-        cert = cls(status=CheckStatus(data["status"]), stable=data["stable"],
-                   unstable_plants=int(data["unstable_plants"]),
-                   plants_checked=int(data["plants_checked"]),
-                   frequencies_checked=int(data["frequencies_checked"]),
-                   specs=tuple(SpecResult.from_json(r) for r in data["specs"]),
-                   unstable_examples=tuple(str(x) for x in data["unstable_examples"]),
-                   stability_method=str(data["stability_method"]),
-                   omega_range=(float(lo), float(hi)), seed=int(data["seed"]),
-                   notes=tuple(str(x) for x in data["notes"]),
-                   prefilter_realisability=tuple(
-                       RealisabilityResult.from_json(r)
-                       for r in data.get("prefilter_realisability", ())),
-                   stability_caveat=caveat)
+        cert = cls(
+            status=CheckStatus(data["status"]),
+            stable=data["stable"],
+            unstable_plants=int(data["unstable_plants"]),
+            plants_checked=int(data["plants_checked"]),
+            frequencies_checked=int(data["frequencies_checked"]),
+            specs=tuple(SpecResult.from_json(r) for r in data["specs"]),
+            unstable_examples=tuple(str(x) for x in data["unstable_examples"]),
+            stability_method=str(data["stability_method"]),
+            omega_range=(float(lo), float(hi)),
+            seed=int(data["seed"]),
+            notes=tuple(str(x) for x in data["notes"]),
+            prefilter_realisability=tuple(
+                RealisabilityResult.from_json(r) for r in data.get("prefilter_realisability", ())
+            ),
+            stability_caveat=caveat,
+        )
         # the verdict is derived, as the checker derives it: a file where it disagrees with
         # its own parts was edited
         derived = cert.stable and all(r.met for r in cert.specs)
         if cert.passed != derived:
-            raise ValueError(f"'status' is {cert.status!s} but stability and the specs say "
-                             f"{'pass' if derived else 'fail'}")
+            raise ValueError(
+                f"'status' is {cert.status!s} but stability and the specs say "
+                f"{'pass' if derived else 'fail'}"
+            )
         if cert.stable != (cert.unstable_plants == 0):
-            raise ValueError(f"'stable' is {cert.stable} with {cert.unstable_plants} unstable "
-                             "plants")
+            raise ValueError(
+                f"'stable' is {cert.stable} with {cert.unstable_plants} unstable plants"
+            )
         return cert
 
 
 def _finite(x: float):
-    return float(x) if math.isfinite(x) else (None if math.isnan(x) else
-                                              ("inf" if x > 0 else "-inf"))
+    return (
+        float(x) if math.isfinite(x) else (None if math.isnan(x) else ("inf" if x > 0 else "-inf"))
+    )
 
 
 def _number(x: object) -> float:

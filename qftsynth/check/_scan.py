@@ -29,8 +29,9 @@ def _chunk_worst(args):
     specs, design, plants, omega, start, stop, sensor = args
     idx = np.arange(start, stop)
     P = plants.response(omega, idx)
-    lr = loop_response(design, P, omega, sensor_at(sensor, omega),
-                       sampled=plants.sampling is not None)
+    lr = loop_response(
+        design, P, omega, sensor_at(sensor, omega), sampled=plants.sampling is not None
+    )
     shape = (len(specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
@@ -55,9 +56,15 @@ def _chunk_worst(args):
     return worst, arg, hi, lo
 
 
-def _rp_disk_max(spec: Spec, design: Design, omega: np.ndarray, centers: np.ndarray,
-                 radius: np.ndarray, members: np.ndarray | None, H: np.ndarray | None
-                 ) -> np.ndarray:
+def _rp_disk_max(
+    spec: Spec,
+    design: Design,
+    omega: np.ndarray,
+    centers: np.ndarray,
+    radius: np.ndarray,
+    members: np.ndarray | None,
+    H: np.ndarray | None,
+) -> np.ndarray:
     """``robust_performance`` over the disks ``|P − centers| <= radius`` (members × ``omega``):
     the exact maximum of ``|W1·S| + |W2·T|`` over each disk
     (:func:`qftsynth.robust_performance.mixed_disk_max`), or its value at the centres with
@@ -91,9 +98,16 @@ def disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray, senso
     for r in chunks(plants.size, CHUNK):
         idx = np.arange(r.start, r.stop)
         P = plants.response(omega, idx)
-        w_c, a_c, hi_c, lo_c = _disks_worst(specs, design, P, plants.disk_radius(omega, P),
-                                            omega, members[idx], spread_parts=True,
-                                            sensor=sensor)
+        w_c, a_c, hi_c, lo_c = _disks_worst(
+            specs,
+            design,
+            P,
+            plants.disk_radius(omega, P),
+            omega,
+            members[idx],
+            spread_parts=True,
+            sensor=sensor,
+        )
         better = w_c > worst
         worst = np.where(better, w_c, worst)
         arg = np.where(better, a_c + r.start, arg)
@@ -104,9 +118,17 @@ def disk_worst(specs, design: Design, plants: PlantSet, omega: np.ndarray, senso
     return worst, arg
 
 
-def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
-                 omega: np.ndarray, members: np.ndarray | None, *, spread_parts: bool = False,
-                 sensor=None):
+def _disks_worst(
+    specs,
+    design: Design,
+    centers: np.ndarray,
+    radius: np.ndarray,
+    omega: np.ndarray,
+    members: np.ndarray | None,
+    *,
+    spread_parts: bool = False,
+    sensor=None,
+):
     """Worst excess over the disks ``|P − centers[i]| ≤ radius[i]`` (members × frequencies).
 
     Every closed-loop map is a Möbius map of P (:func:`mobius`), so each disk's image is a
@@ -122,22 +144,28 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     for j, spec in enumerate(specs):
         if spec.is_time_domain:
             continue
-        if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms" \
-                or spec.is_margin:
+        if (spec.is_eso and design.eso is None) or spec.kind == "disturbance_rms" or spec.is_margin:
             continue
         mask = spec.in_band(omega)
         if not mask.any():
             continue
         if spec.kind == "robust_performance":
             with np.errstate(divide="ignore"):
-                ex = 20 * np.log10(_rp_disk_max(spec, design, omega[mask], centers[:, mask],
-                                                radius[:, mask], members,
-                                                None if H is None else H[mask]))
+                ex = 20 * np.log10(
+                    _rp_disk_max(
+                        spec,
+                        design,
+                        omega[mask],
+                        centers[:, mask],
+                        radius[:, mask],
+                        members,
+                        None if H is None else H[mask],
+                    )
+                )
             ex = np.where(np.isnan(ex), np.inf, ex)
             worst[j, mask], arg[j, mask] = ex.max(axis=0), ex.argmax(axis=0)
             continue
-        a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in mobius(design, spec,
-                                                                            omega, H))
+        a, b, c, d = (np.broadcast_to(x, omega.shape)[mask] for x in mobius(design, spec, omega, H))
         hi, lo = disk_extremes(a, b, c, d, centers[:, mask], radius[:, mask])
         wm = omega[mask]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -147,7 +175,8 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
                     lo_s[j, mask] = np.where(np.isnan(lo), 0.0, lo).min(axis=0)
                     continue
                 ex = 20 * (np.log10(hi) - np.log10(lo)) - 20 * (
-                    np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm)))
+                    np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm))
+                )
             elif spec.kind in ("tracking", "model_matching"):
                 parts = []
                 if spec.upper is not None:
@@ -166,8 +195,15 @@ def _disks_worst(specs, design: Design, centers: np.ndarray, radius: np.ndarray,
     return worst, arg
 
 
-def worst_excess(problem_specs, design, plants: PlantSet, omega: np.ndarray,
-                 executor: Executor = SERIAL, sensor=None, progress=None):
+def worst_excess(
+    problem_specs,
+    design,
+    plants: PlantSet,
+    omega: np.ndarray,
+    executor: Executor = SERIAL,
+    sensor=None,
+    progress=None,
+):
     """Per spec: worst excess per frequency (max over plants) and the argmax plant.
 
     ``sensor`` is the problem's feedback-path Expression H (None: H = 1); ``progress(f)``,
@@ -179,8 +215,10 @@ def worst_excess(problem_specs, design, plants: PlantSet, omega: np.ndarray,
     shape = (len(problem_specs), omega.size)
     worst, arg = np.full(shape, -np.inf), np.zeros(shape, dtype=int)
     hi, lo = np.full(shape, -np.inf), np.full(shape, np.inf)
-    tasks = [(problem_specs, design, plants, omega, r.start, r.stop, sensor)
-             for r in chunks(plants.size, CHUNK)]
+    tasks = [
+        (problem_specs, design, plants, omega, r.start, r.stop, sensor)
+        for r in chunks(plants.size, CHUNK)
+    ]
     if plants.size * omega.size < PARALLEL_WORK:
         # a worker costs a few tenths of a second per call (the sample goes with every task);
         # a zoom on a few frequencies is done here in less
@@ -191,7 +229,7 @@ def worst_excess(problem_specs, design, plants: PlantSet, omega: np.ndarray,
     else:
         blocks = iter(parallel_map(_chunk_worst, tasks, executor))
     for w_c, a_c, hi_c, lo_c in blocks:
-        better = w_c > worst   # first block wins ties, as in a serial scan
+        better = w_c > worst  # first block wins ties, as in a serial scan
         worst = np.where(better, w_c, worst)
         higher = hi_c > hi
         arg = np.where(better | higher, a_c, arg)
@@ -201,9 +239,10 @@ def worst_excess(problem_specs, design, plants: PlantSet, omega: np.ndarray,
             mask = spec.in_band(omega)
             ex = np.full(omega.size, -np.inf)
             with np.errstate(divide="ignore", invalid="ignore"):
-                ex[mask] = (20 * (np.log10(hi[j, mask]) - np.log10(lo[j, mask]))
-                            - 20 * (np.log10(spec.upper.magnitude(omega[mask]))
-                                    - np.log10(spec.lower.magnitude(omega[mask]))))
+                ex[mask] = 20 * (np.log10(hi[j, mask]) - np.log10(lo[j, mask])) - 20 * (
+                    np.log10(spec.upper.magnitude(omega[mask]))
+                    - np.log10(spec.lower.magnitude(omega[mask]))
+                )
             worst[j] = np.where(np.isnan(ex), np.inf, ex)
     return worst, arg
 
@@ -215,9 +254,18 @@ def _told(results, n: int, progress):
         progress(i / n)
 
 
-def zoom_worst(j: int, spec: Spec, design: Design, sample: PlantSet, omega: np.ndarray,
-               worst: np.ndarray, arg: np.ndarray, executor: Executor = SERIAL, rounds: int = 4,
-               sensor=None):
+def zoom_worst(
+    j: int,
+    spec: Spec,
+    design: Design,
+    sample: PlantSet,
+    omega: np.ndarray,
+    worst: np.ndarray,
+    arg: np.ndarray,
+    executor: Executor = SERIAL,
+    rounds: int = 4,
+    sensor=None,
+):
     """Zoom into the worst grid point of spec ``j`` (a few rounds of a finer local grid) and
     insert the worst frequency found, so a peak between grid points is not missed."""
     if np.all(np.isneginf(worst[j])):

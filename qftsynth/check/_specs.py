@@ -21,8 +21,9 @@ from ._result import RealisabilityResult, SpecResult
 from ._scan import worst_excess, zoom_worst
 
 
-def steady_state_excess(spec: Spec, sample: PlantSet, models, cnum, cden, dt,
-                        sensor) -> tuple[float, int, str]:
+def steady_state_excess(
+    spec: Spec, sample: PlantSet, models, cnum, cden, dt, sensor
+) -> tuple[float, int, str]:
     """Worst exact steady-state error of a ``steady_state_error`` spec over the members:
     (excess dB, member, note); see :func:`qftsynth.timespecs.steady_state_error`."""
     from ..timespecs import steady_state_error
@@ -51,12 +52,12 @@ def steady_state_excess(spec: Spec, sample: PlantSet, models, cnum, cden, dt,
             else:
                 nd, dd = sysd
             dd = np.concatenate([dd, np.zeros(k)]) if k else dd
-            errs.append(steady_state_error(np.polymul(nd, cnum), np.polymul(dd, cden), order,
-                                           dt))
+            errs.append(steady_state_error(np.polymul(nd, cnum), np.polymul(dd, cden), order, dt))
     else:
         for m in models:
-            errs.append(steady_state_error(np.polymul(m.num, cnum), np.polymul(m.den, cden),
-                                           order, dt))
+            errs.append(
+                steady_state_error(np.polymul(m.num, cnum), np.polymul(m.den, cden), order, dt)
+            )
     e = np.array(errs)
     i = int(np.argmax(e))
     worst = float(e[i])
@@ -65,15 +66,22 @@ def steady_state_excess(spec: Spec, sample: PlantSet, models, cnum, cden, dt,
     return ex, i, f"exact e_ss ≤ {worst:.4g} over the members (bound {eps:g})"
 
 
-def rms_result(spec: Spec, label: str, design: Design, sample: PlantSet, omega: np.ndarray,
-               sensor) -> SpecResult:
+def rms_result(
+    spec: Spec, label: str, design: Design, sample: PlantSet, omega: np.ndarray, sensor
+) -> SpecResult:
     """``disturbance_rms`` on the checker's own dense, refined grid (trapezoid quadrature of
     ``∫|D·S|² dω`` for the design and for the reference controller, :meth:`Spec.rms_ratio`);
     the excess is ``20·log10(ratio/bound)``."""
     if sample.kind == "disk" or sample.member_disk is not None:
-        return SpecResult(spec.kind, label, float("nan"), float("nan"), "", -1,
-                          note="not verified: disturbance_rms is evaluated on sampled plants, "
-                               "not on disks")
+        return SpecResult(
+            spec.kind,
+            label,
+            float("nan"),
+            float("nan"),
+            "",
+            -1,
+            note="not verified: disturbance_rms is evaluated on sampled plants, not on disks",
+        )
     P = sample.response(omega)
     lr = loop_response(design, P, omega, sensor_at(sensor, omega))
     ratio, at = spec.rms_ratio(P, lr.S, omega, sample.member_keys)
@@ -82,14 +90,25 @@ def rms_result(spec: Spec, label: str, design: Design, sample: PlantSet, omega: 
         ex = 20 * np.log10(ratio / bound)
     ex = np.where(np.isnan(ex), np.inf, ex)
     k = int(np.argmax(ex))
-    return SpecResult(spec.kind, label, float(ex[k]), float(at[k]), sample.labels[k], k,
-                      note=f"RMS ratio {ratio[k]:.4g} (bound {bound:g}); at_omega is where "
-                           "|D·S|² peaks")
+    return SpecResult(
+        spec.kind,
+        label,
+        float(ex[k]),
+        float(at[k]),
+        sample.labels[k],
+        k,
+        note=f"RMS ratio {ratio[k]:.4g} (bound {bound:g}); at_omega is where |D·S|² peaks",
+    )
 
 
-def prefilter_realisability(specs: Sequence[Spec], design: Design, sample: PlantSet,
-                            omega: np.ndarray, limit: tuple[float, float],
-                            executor: Executor) -> tuple[RealisabilityResult, ...]:
+def prefilter_realisability(
+    specs: Sequence[Spec],
+    design: Design,
+    sample: PlantSet,
+    omega: np.ndarray,
+    limit: tuple[float, float],
+    executor: Executor,
+) -> tuple[RealisabilityResult, ...]:
     """The spread condition of every tracking-bounds spec, for a design without a prefilter.
 
     Evaluated on the checker's own plant sample and grid (with the same zoom into the worst
@@ -103,21 +122,36 @@ def prefilter_realisability(specs: Sequence[Spec], design: Design, sample: Plant
             continue
         label = spec.name or f"{spec.kind}[{j}]"
         if spec.lower is None or spec.upper is None:
-            out.append(RealisabilityResult(label, -math.inf, math.nan, math.inf,
-                                           note="one-sided bound: a prefilter gain meets it"))
+            out.append(
+                RealisabilityResult(
+                    label,
+                    -math.inf,
+                    math.nan,
+                    math.inf,
+                    note="one-sided bound: a prefilter gain meets it",
+                )
+            )
             continue
         unverified = unverified_band(spec, omega, limit)
         if unverified:
-            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
-                                           note=unverified))
+            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan, note=unverified))
             continue
-        spread = Spec("tracking", lower=spec.lower, upper=spec.upper, form="spread",
-                      band=spec.band, name=label)
+        spread = Spec(
+            "tracking",
+            lower=spec.lower,
+            upper=spec.upper,
+            form="spread",
+            band=spec.band,
+            name=label,
+        )
         worst, arg = worst_excess([spread], design, sample, omega, executor)
         w, worst, arg = zoom_worst(0, spread, design, sample, omega, worst, arg, executor)
         if np.all(np.isneginf(worst[0])):
-            out.append(RealisabilityResult(label, math.nan, math.nan, math.nan,
-                                           note="no checked frequency in its band"))
+            out.append(
+                RealisabilityResult(
+                    label, math.nan, math.nan, math.nan, note="no checked frequency in its band"
+                )
+            )
             continue
         k = int(np.argmax(worst[0]))
         ex = float(worst[0, k])

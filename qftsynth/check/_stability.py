@@ -59,12 +59,22 @@ def _member_poles(args) -> list[np.ndarray]:
     chars = characteristic_many(models, cnum, cden) if dt is None else [None] * len(models)
     plain = [i for i, c in enumerate(chars) if c is not None]
     batched = dict(zip(plain, scaled_roots_many([chars[i] for i in plain]), strict=True))
-    return [batched[i] if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
-            for i, m in enumerate(models)]
+    return [
+        batched[i] if i in batched else closed_loop_poles(m, cnum, cden, dt=dt)
+        for i, m in enumerate(models)
+    ]
 
 
-def stability_verdict(problem: Problem, design: Design, sample: PlantSet, models, cnum, cden,
-                      omega: np.ndarray, executor: Executor = SERIAL):
+def stability_verdict(
+    problem: Problem,
+    design: Design,
+    sample: PlantSet,
+    models,
+    cnum,
+    cden,
+    omega: np.ndarray,
+    executor: Executor = SERIAL,
+):
     """Stability verdict: (stable, count, example labels, method, closed-loop pole arrays)."""
     dt = design.controller.dt
     unstable: list[int] = []
@@ -83,22 +93,36 @@ def stability_verdict(problem: Problem, design: Design, sample: PlantSet, models
         rs = W * np.abs(lr.T[0] if mode == "multiplicative" else lr.C_total[0] * lr.S[0] * h)
         robust = bool(np.max(rs) < 1.0)
         n_bad = (0 if nominal_ok else 1) + (0 if robust else sample.size - 1)
-        ex = [] if robust else [f"robust stability fails: max |W·"
-                                f"{'T0' if mode == 'multiplicative' else 'C·S0'}| = "
-                                f"{np.max(rs):.3g} at ω = {w[int(np.argmax(rs))]:.3g} rad/s"]
+        ex = (
+            []
+            if robust
+            else [
+                f"robust stability fails: max |W·"
+                f"{'T0' if mode == 'multiplicative' else 'C·S0'}| = "
+                f"{np.max(rs):.3g} at ω = {w[int(np.argmax(rs))]:.3g} rad/s"
+            ]
+        )
         if not nominal_ok:
             ex.insert(0, "nominal")
-        return nominal_ok and robust, n_bad, ex, (
-            "nominal closed-loop poles + robust stability |W·T0| < 1 (multiplicative) / "
-            "|W·C·S0| < 1 (additive)"), poles
+        return (
+            nominal_ok and robust,
+            n_bad,
+            ex,
+            (
+                "nominal closed-loop poles + robust stability |W·T0| < 1 (multiplicative) / "
+                "|W·C·S0| < 1 (additive)"
+            ),
+            poles,
+        )
     if sample.sampling is not None:
         return _sampled_stability(sample, models, cnum, cden, dt)
     if sample.has_rational_members:
         method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")
         rational = [i for i, m in enumerate(models) if not (m.delay and dt is None)]
-        blocks = [rational[r.start:r.stop] for r in chunks(len(rational), 256)]
-        results = parallel_map(_member_poles, [([models[i] for i in b], cnum, cden, dt)
-                                               for b in blocks], executor)
+        blocks = [rational[r.start : r.stop] for r in chunks(len(rational), 256)]
+        results = parallel_map(
+            _member_poles, [([models[i] for i in b], cnum, cden, dt) for b in blocks], executor
+        )
         for b, pls in zip(blocks, results, strict=True):
             for i, pl in zip(b, pls, strict=True):
                 poles.append(pl)
@@ -108,25 +132,37 @@ def stability_verdict(problem: Problem, design: Design, sample: PlantSet, models
         if delayed:
             method = "closed-loop poles; Nyquist winding for delayed members"
             ctl = ControllerRoots.of(cnum, cden)
-            unstable.extend(nyquist_unstable_members(sample, models, delayed, cnum, cden,
-                                                     ctl, problem.sensor))
+            unstable.extend(
+                nyquist_unstable_members(sample, models, delayed, cnum, cden, ctl, problem.sensor)
+            )
         if sample.member_disk is not None:
             bad, peaks = _member_disks_robust(design, sample, omega, problem.sensor)
-            method += (" + robust stability of the disk around every member, |W·T_i| < 1 "
-                       "(multiplicative) / |W·C·S_i| < 1 (additive)")
+            method += (
+                " + robust stability of the disk around every member, |W·T_i| < 1 "
+                "(multiplicative) / |W·C·S_i| < 1 (additive)"
+            )
             unstable = sorted(set(unstable) | set(bad))
-            examples = [f"{sample.labels[i]}: robust stability of its disk fails ({peaks[i]})"
-                        if i in peaks else sample.labels[i] for i in unstable[:10]]
+            examples = [
+                f"{sample.labels[i]}: robust stability of its disk fails ({peaks[i]})"
+                if i in peaks
+                else sample.labels[i]
+                for i in unstable[:10]
+            ]
             return not unstable, len(unstable), examples, method, poles
         unstable.sort()
     else:
-        method = ("Nyquist winding count on the measured grid (measured plants assumed to have "
-                  "no right-half-plane poles; integrators estimated from the low-frequency "
-                  "phase)")
+        method = (
+            "Nyquist winding count on the measured grid (measured plants assumed to have "
+            "no right-half-plane poles; integrators estimated from the low-frequency "
+            "phase)"
+        )
         bad, undecided = measured_sample_verdicts(problem, design, sample, omega, cnum, cden)
         unstable = [int(i) for i in np.flatnonzero(bad)]
-        notes_frd = [f"{sample.labels[i]}: Nyquist test undecided ({why})"
-                     for i, why in enumerate(undecided) if why]
+        notes_frd = [
+            f"{sample.labels[i]}: Nyquist test undecided ({why})"
+            for i, why in enumerate(undecided)
+            if why
+        ]
         if notes_frd:
             examples = notes_frd[:10]
             return False, len(unstable), examples, method, poles
@@ -152,9 +188,11 @@ def _sampled_stability(sample: PlantSet, models, cnum, cden, dt: float):
         poles.append(pl)
         if not poles_stable(pl, dt=dt):
             unstable.append(i)
-    method = ("discrete closed-loop poles of the loop P(z)·C(z) of the plant given in z "
-              "(every member)" if sample.discrete_dt is not None else
-              "discrete closed-loop poles of the ZOH-sampled loop (every member)")
+    method = (
+        "discrete closed-loop poles of the loop P(z)·C(z) of the plant given in z (every member)"
+        if sample.discrete_dt is not None
+        else "discrete closed-loop poles of the ZOH-sampled loop (every member)"
+    )
     return not unstable, len(unstable), [sample.labels[i] for i in unstable[:10]], method, poles
 
 
@@ -185,6 +223,8 @@ def _member_disks_robust(design: Design, sample: PlantSet, omega: np.ndarray, se
             k = int(np.argmax(row))
             if not row[k] < 1.0:
                 bad.append(int(i))
-                peaks[int(i)] = (f"max |W·{'T' if mode == 'multiplicative' else 'C·S'}| = "
-                                 f"{row[k]:.3g} at ω = {w[k]:.3g} rad/s")
+                peaks[int(i)] = (
+                    f"max |W·{'T' if mode == 'multiplicative' else 'C·S'}| = "
+                    f"{row[k]:.3g} at ω = {w[k]:.3g} rad/s"
+                )
     return bad, peaks

@@ -45,9 +45,16 @@ import numpy as np
 
 from ..timespecs import STEP_SIGNALS
 
-__all__ = ["StepEvaluation", "disturbance_step_evaluation", "disturbance_step_map",
-           "simulate_step",
-           "HORIZON_TIME_CONSTANTS", "STEPS_PER_FASTEST", "MAX_POINTS", "REFINE_POINTS"]
+__all__ = [
+    "StepEvaluation",
+    "disturbance_step_evaluation",
+    "disturbance_step_map",
+    "simulate_step",
+    "HORIZON_TIME_CONSTANTS",
+    "STEPS_PER_FASTEST",
+    "MAX_POINTS",
+    "REFINE_POINTS",
+]
 
 HORIZON_TIME_CONSTANTS = 10.0
 """The simulation runs to this many time constants of the slowest closed-loop pole."""
@@ -78,21 +85,24 @@ def _cancel_common(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
     for r in common:
         ra.remove(r)
     ka, kb = a[0], b[0]
-    return (ka * np.real(np.poly(ra)) if ra else np.array([ka]),
-            kb * np.real(np.poly(rb)) if rb else np.array([kb]))
+    return (
+        ka * np.real(np.poly(ra)) if ra else np.array([ka]),
+        kb * np.real(np.poly(rb)) if rb else np.array([kb]),
+    )
 
 
-def disturbance_step_map(step, pnum, pden, cnum, cden, hnum=(1.0,), hden=(1.0,)
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def disturbance_step_map(
+    step, pnum, pden, cnum, cden, hnum=(1.0,), hden=(1.0,)
+) -> tuple[np.ndarray, np.ndarray]:
     """``(num, den)`` of ``u/d`` (``step.signal == "input"``) or ``y/d`` (``"output"``) for
     the plant ``pnum/pden``, controller ``cnum/cden`` and sensor ``hnum/hden`` (module
     docstring), with the factors G_d shares with P cancelled; ``den`` monic."""
     gn, gd, _ = step.disturbance.rational()
-    pnum, pden, cnum, cden = (np.atleast_1d(np.asarray(x, float)) for x in (pnum, pden, cnum,
-                                                                             cden))
+    pnum, pden, cnum, cden = (np.atleast_1d(np.asarray(x, float)) for x in (pnum, pden, cnum, cden))
     hnum, hden = np.atleast_1d(np.asarray(hnum, float)), np.atleast_1d(np.asarray(hden, float))
-    chi = np.polyadd(np.polymul(np.polymul(pden, cden), hden),
-                     np.polymul(np.polymul(pnum, cnum), hnum))
+    chi = np.polyadd(
+        np.polymul(np.polymul(pden, cden), hden), np.polymul(np.polymul(pnum, cnum), hnum)
+    )
     gd_left, pden_left = _cancel_common(np.asarray(gd, float), pden)
     if step.signal == "input":
         num = -np.polymul(np.polymul(np.polymul(cnum, hnum), gn), pden_left)
@@ -121,8 +131,15 @@ def simulate_step(num: np.ndarray, den: np.ndarray, horizon: float | None = None
     final = float(np.polyval(num, 0.0) / np.polyval(den, 0.0))
     if not poles.size:
         # a static gain: the response is the constant num/den from t = 0
-        return {"peak": abs(final), "at_time": 0.0, "final": final, "t_end": 0.0, "dt": 0.0,
-                "slowest": math.nan, "capped": False}
+        return {
+            "peak": abs(final),
+            "at_time": 0.0,
+            "final": final,
+            "t_end": 0.0,
+            "dt": 0.0,
+            "slowest": math.nan,
+            "capped": False,
+        }
     t_end = horizon if horizon is not None else HORIZON_TIME_CONSTANTS / sigma
     dt = 1.0 / (STEPS_PER_FASTEST * fastest)
     n = int(math.ceil(t_end / dt)) + 1
@@ -148,8 +165,15 @@ def simulate_step(num: np.ndarray, den: np.ndarray, horizon: float | None = None
         # the response tends to its final value: past the window it is the supremum
         peak, at = abs(final), math.inf
     slowest = poles[int(np.argmin(-poles.real))]
-    return {"peak": peak, "at_time": at, "final": final, "t_end": float(t_end),
-            "dt": float(t[1] - t[0]), "slowest": complex(slowest), "capped": capped}
+    return {
+        "peak": peak,
+        "at_time": at,
+        "final": final,
+        "t_end": float(t_end),
+        "dt": float(t[1] - t[0]),
+        "slowest": complex(slowest),
+        "capped": capped,
+    }
 
 
 @dataclass(frozen=True)
@@ -171,8 +195,9 @@ def _not_verified(why: str) -> StepEvaluation:
     return StepEvaluation(math.nan, math.nan, -1, "", f"not verified: {why}")
 
 
-def disturbance_step_evaluation(spec, design, sample, problem, cnum: np.ndarray,
-                                cden: np.ndarray) -> StepEvaluation:
+def disturbance_step_evaluation(
+    spec, design, sample, problem, cnum: np.ndarray, cden: np.ndarray
+) -> StepEvaluation:
     """A ``disturbance_step`` spec over the members of ``sample`` for the controller
     ``cnum/cden`` of ``design`` (module docstring)."""
     label = spec.name or spec.kind
@@ -181,40 +206,60 @@ def disturbance_step_evaluation(spec, design, sample, problem, cnum: np.ndarray,
     if design.eso is not None:
         return _not_verified("the time response of an ESO loop is not simulated")
     if design.controller.is_discrete or problem.sampling is not None:
-        return _not_verified("a discrete controller (sampled-data loop) is not "
-                             "simulated; the disturbance-step limit is checked on continuous "
-                             "loops only")
+        return _not_verified(
+            "a discrete controller (sampled-data loop) is not "
+            "simulated; the disturbance-step limit is checked on continuous "
+            "loops only"
+        )
     if sample.kind == "disk" or sample.member_disk is not None:
-        return _not_verified("disk uncertainty is a continuum of plants without "
-                             "a model each: a time response cannot be simulated for it")
+        return _not_verified(
+            "disk uncertainty is a continuum of plants without "
+            "a model each: a time response cannot be simulated for it"
+        )
     if not sample.has_rational_members:
-        return _not_verified("the plant members have no rational model "
-                             "(measured frequency responses): a time response cannot be "
-                             "simulated from them")
-    hnum, hden, hdelay = (problem.sensor.rational() if problem.sensor is not None
-                          else (np.ones(1), np.ones(1), 0.0))
+        return _not_verified(
+            "the plant members have no rational model "
+            "(measured frequency responses): a time response cannot be "
+            "simulated from them"
+        )
+    hnum, hden, hdelay = (
+        problem.sensor.rational() if problem.sensor is not None else (np.ones(1), np.ones(1), 0.0)
+    )
     # (ratio to the limit, member, note or simulation record, time of the peak)
     worst: tuple[float, int, Any, float] | None = None
     for i, m in enumerate(sample.rational_models()):
         where = sample.labels[i]
         if m.delay or hdelay or m.dt:
-            return _not_verified(f"member {where} has a delay "
-                                 f"({m.delay + hdelay:g} s) and python-control simulates "
-                                 "rational models only (write a Padé approximation into the "
-                                 "model if acceptable)" if not m.dt else
-                                 f"member {where} is a discrete-time model")
+            return _not_verified(
+                f"member {where} has a delay "
+                f"({m.delay + hdelay:g} s) and python-control simulates "
+                "rational models only (write a Padé approximation into the "
+                "model if acceptable)"
+                if not m.dt
+                else f"member {where} is a discrete-time model"
+            )
         num, den = disturbance_step_map(step, m.num, m.den, cnum, cden, hnum, hden)
         r: tuple[float, int, Any, float]
         if num.size > den.size:
-            r = (math.inf, i, f"{label}: d → {step.signal} is improper for {where} (an "
-                 f"impulse in {what} at t = 0)", 0.0)
+            r = (
+                math.inf,
+                i,
+                f"{label}: d → {step.signal} is improper for {where} (an "
+                f"impulse in {what} at t = 0)",
+                0.0,
+            )
         else:
             poles = np.roots(den)
             scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
             if poles.size and np.max(poles.real) >= -1e-9 * scale:
                 bad = poles[int(np.argmax(poles.real))]
-                r = (math.inf, i, f"closed loop unstable for {where} (pole at "
-                     f"{bad.real:.4g}{bad.imag:+.4g}j): {what} grows without bound", math.nan)
+                r = (
+                    math.inf,
+                    i,
+                    f"closed loop unstable for {where} (pole at "
+                    f"{bad.real:.4g}{bad.imag:+.4g}j): {what} grows without bound",
+                    math.nan,
+                )
             else:
                 sim = simulate_step(num, den, step.horizon)
                 r = (sim["peak"] / step.limit, i, sim, sim["at_time"])
@@ -230,16 +275,30 @@ def disturbance_step_evaluation(spec, design, sample, problem, cnum: np.ndarray,
         note = info
     else:
         op = ">" if ex > 0 else "≤"
-        when = ("as t → ∞ (the final value)" if math.isinf(info["at_time"])
-                else f"at t = {info['at_time']:.4g} s")
+        when = (
+            "as t → ∞ (the final value)"
+            if math.isinf(info["at_time"])
+            else f"at t = {info['at_time']:.4g} s"
+        )
         sl = info["slowest"]
-        window = (f"simulated 0..{info['t_end']:.4g} s = the horizon" if step.horizon else
-                  f"simulated 0..{info['t_end']:.4g} s ({HORIZON_TIME_CONSTANTS:g} time "
-                  f"constants of the slowest closed-loop pole {sl.real:.4g}"
-                  + (f"{sl.imag:+.4g}j" if sl.imag else "") + ")")
-        note = (f"time-domain {step.signal} peak {what} = {info['peak']:.4g} {op} limit "
-                f"{step.limit:g} {when}; {window}, step {info['dt']:.3g} s"
-                + (" (coarsened to the point cap)" if info["capped"] else "")
-                + f", final value {info['final']:.4g}")
-    return StepEvaluation(float(ex), float(at_time) if at_time is not None else math.nan,
-                          int(i), sample.labels[i], note)
+        window = (
+            f"simulated 0..{info['t_end']:.4g} s = the horizon"
+            if step.horizon
+            else f"simulated 0..{info['t_end']:.4g} s ({HORIZON_TIME_CONSTANTS:g} time "
+            f"constants of the slowest closed-loop pole {sl.real:.4g}"
+            + (f"{sl.imag:+.4g}j" if sl.imag else "")
+            + ")"
+        )
+        note = (
+            f"time-domain {step.signal} peak {what} = {info['peak']:.4g} {op} limit "
+            f"{step.limit:g} {when}; {window}, step {info['dt']:.3g} s"
+            + (" (coarsened to the point cap)" if info["capped"] else "")
+            + f", final value {info['final']:.4g}"
+        )
+    return StepEvaluation(
+        float(ex),
+        float(at_time) if at_time is not None else math.nan,
+        int(i),
+        sample.labels[i],
+        note,
+    )

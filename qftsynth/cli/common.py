@@ -23,8 +23,9 @@ def positive_seconds(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
     if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: the time limit must be a positive, "
-                                         "finite number of seconds")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: the time limit must be a positive, finite number of seconds"
+        )
     return value
 
 
@@ -41,20 +42,32 @@ def print_table(header: Sequence[str], rows: Sequence[Sequence[object]], file=No
 
 def add_parallel_arguments(p: argparse.ArgumentParser) -> None:
     """``--workers N`` and ``--scheduler ADDR``: results are identical to the serial run."""
-    p.add_argument("--workers", type=int, default=1,
-                   help="parallel worker processes on this machine (default 1)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="parallel worker processes on this machine (default 1)",
+    )
     p.add_argument("--scheduler", help="dask.distributed scheduler address, tcp://host:port")
 
 
 def executor_from_args(args: argparse.Namespace):
     from ..parallel import Executor
 
-    return Executor(workers=getattr(args, "workers", 1) or 1,
-                    scheduler=getattr(args, "scheduler", None))
+    return Executor(
+        workers=getattr(args, "workers", 1) or 1, scheduler=getattr(args, "scheduler", None)
+    )
 
 
-def report_infeasible(args: argparse.Namespace, name: str, err, *, heading: str,
-                      extra: dict | None = None, stale: tuple[str, ...] = ()) -> int:
+def report_infeasible(
+    args: argparse.Namespace,
+    name: str,
+    err,
+    *,
+    heading: str,
+    extra: dict | None = None,
+    stale: tuple[str, ...] = (),
+) -> int:
     """An infeasibility proof: ``proof.json`` into ``--out`` (an earlier run's verdict files
     leave), one JSON object with ``--json``, else the heading and the diagnosis; exit code 1."""
     import json
@@ -70,8 +83,11 @@ def report_infeasible(args: argparse.Namespace, name: str, err, *, heading: str,
             atomic_write_json(tmp / "proof.json", {**extra, **data} if extra else data)
         remove_stale_verdicts(args.out, {"proof.json"}, stale)
     if args.json:
-        print(json.dumps({"status": "infeasible", "problem": name, **extra, "proof": data},
-                         sort_keys=True))
+        print(
+            json.dumps(
+                {"status": "infeasible", "problem": name, **extra, "proof": data}, sort_keys=True
+            )
+        )
     else:
         print(heading)
         print(diagnosis_text(proof))

@@ -17,8 +17,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     problem = load_problem(args.problem)
     designs = [load_design(p) for p in args.designs]
-    res = run_compare(problem, designs, seed=args.seed,
-                      addons=() if args.no_simulations else None)
+    res = run_compare(problem, designs, seed=args.seed, addons=() if args.no_simulations else None)
     if args.out:
         write_compare_report(res, args.out)
     if args.json:
@@ -40,20 +39,25 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def add_parser(subparsers) -> None:
     """Register ``qftsynth compare PROBLEM DESIGN... [--out DIR] [--json] [--seed N]``."""
     p = subparsers.add_parser(
-        "compare", help="compare designs: checker excess per spec (and GBT simulations)",
+        "compare",
+        help="compare designs: checker excess per spec (and GBT simulations)",
         description="Check every DESIGN against PROBLEM (same dense check) and tabulate the "
-                    "worst excess per spec. For a GBT problem (name gbt_az... / gbt_el...) "
-                    "every design is also simulated on the GBT surrogate at 5/30/60/90 deg "
-                    "elevation: step, track-joint torque and wind torque (3.22). Percentage "
-                    "changes are against the design whose name contains 'legacy' (else the "
-                    "last one). On a sampled-data problem ([controller] dt) continuous "
-                    "designs are discretised by Tustin at that Ts and checked on the sampled "
-                    "loop next to the discrete ones.")
+        "worst excess per spec. For a GBT problem (name gbt_az... / gbt_el...) "
+        "every design is also simulated on the GBT surrogate at 5/30/60/90 deg "
+        "elevation: step, track-joint torque and wind torque (3.22). Percentage "
+        "changes are against the design whose name contains 'legacy' (else the "
+        "last one). On a sampled-data problem ([controller] dt) continuous "
+        "designs are discretised by Tustin at that Ts and checked on the sampled "
+        "loop next to the discrete ones.",
+    )
     p.add_argument("problem", help="problem file (TOML)")
     p.add_argument("designs", nargs="+", metavar="DESIGN", help="design files (JSON)")
     p.add_argument("--out", help="write report.md, report.html, figures and compare.json")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--seed", type=int, default=0, help="seed of the wind noise (default 0)")
-    p.add_argument("--no-simulations", action="store_true",
-                   help="the checker comparison only, no add-on (e.g. GBT) simulations")
+    p.add_argument(
+        "--no-simulations",
+        action="store_true",
+        help="the checker comparison only, no add-on (e.g. GBT) simulations",
+    )
     p.set_defaults(func=_cmd_compare)

@@ -46,20 +46,25 @@ def _command_modules() -> tuple:
 def build_parser() -> argparse.ArgumentParser:
     """The parser of ``qftsynth`` with every subcommand registered."""
     parser = argparse.ArgumentParser(
-        prog="qftsynth",
-        description="Automatic synthesis and certification of QFT controllers.")
+        prog="qftsynth", description="Automatic synthesis and certification of QFT controllers."
+    )
     parser.add_argument("--version", action="version", version=f"qftsynth {__version__}")
-    parser.add_argument("--debug", action="store_true",
-                        help="show debug messages and tracebacks of errors")
+    parser.add_argument(
+        "--debug", action="store_true", help="show debug messages and tracebacks of errors"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _command_modules():
         mod.add_parser(sub)
     return parser
 
 
-_LABELS = ((InputError, "error"), (InfeasibleError, "infeasible"),
-           (NotFoundError, "not found"), (SolverError, "solver failure"),
-           (QftsynthError, "error"))
+_LABELS = (
+    (InputError, "error"),
+    (InfeasibleError, "infeasible"),
+    (NotFoundError, "not found"),
+    (SolverError, "solver failure"),
+    (QftsynthError, "error"),
+)
 
 
 class _StderrHandler(logging.StreamHandler):
@@ -122,8 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as err:  # noqa: BLE001 - last resort: a one-line report, not a traceback
         if debug:
             traceback.print_exc()
-        print(f"qftsynth: internal error: {type(err).__name__}: {err} "
-              "(run with --debug for the traceback)", file=sys.stderr)
+        print(
+            f"qftsynth: internal error: {type(err).__name__}: {err} "
+            "(run with --debug for the traceback)",
+            file=sys.stderr,
+        )
         return 4
 
 

@@ -139,7 +139,9 @@ def _siso_tf(sys: Any, key: str) -> control.TransferFunction:
     if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
         raise InputTypeError(
             f"must be a control.TransferFunction, control.StateSpace or a number, "
-            f"got {type(sys).__name__}", key=key)
+            f"got {type(sys).__name__}",
+            key=key,
+        )
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise InputError(f"must be SISO, got {sys.noutputs}x{sys.ninputs}", key=key)
     if sys.dt not in (0, None):
@@ -162,8 +164,11 @@ def _as_response(x: Any, key: str, omega: Any = None) -> np.ndarray:
         try:
             np.broadcast_shapes(arr.shape, w.shape)
         except ValueError:
-            raise InputError(f"shape {arr.shape} does not broadcast against {w.size} "
-                             f"frequencies (last axis must be n_freq)", key=key) from None
+            raise InputError(
+                f"shape {arr.shape} does not broadcast against {w.size} "
+                f"frequencies (last axis must be n_freq)",
+                key=key,
+            ) from None
     return arr
 
 
@@ -217,7 +222,7 @@ class ExtendedStateObserver:
     def gains(self) -> tuple[float, ...]:
         """Observer gains ``(l_1, …, l_{n+1})``, ``l_i = binom(n+1, i)·ω0^i``."""
         m = self.order + 1
-        return tuple(float(math.comb(m, i)) * self.omega0 ** i for i in range(1, m + 1))
+        return tuple(float(math.comb(m, i)) * self.omega0**i for i in range(1, m + 1))
 
     def characteristic_polynomial(self) -> np.ndarray:
         """Coefficients of ``D(s) = (s + ω0)^(n+1)`` in descending powers of s."""
@@ -278,8 +283,16 @@ class ExtendedStateObserver:
         B[:, 1] = lvec
         C = np.zeros((1, m))
         C[0, -1] = 1.0
-        return control.ss(A, B, C, np.zeros((1, 2)), inputs=["u", "y"], outputs=["f_hat"],
-                          states=[f"x{i}" for i in range(1, m + 1)], name="eso")
+        return control.ss(
+            A,
+            B,
+            C,
+            np.zeros((1, 2)),
+            inputs=["u", "y"],
+            outputs=["f_hat"],
+            states=[f"x{i}" for i in range(1, m + 1)],
+            name="eso",
+        )
 
     # ---- vectorised frequency responses ---------------------------------------------------
 
@@ -335,16 +348,26 @@ class ExtendedStateObserver:
         du, dy = D[0, 0], D[0, 1]
         denom = 1.0 + du / b0
         if abs(denom) < 1e-12:
-            raise InputError("discrete ESO law is singular (1 + D_u/b0 = 0); change Ts or method",
-                             key="Ts")
+            raise InputError(
+                "discrete ESO law is singular (1 + D_u/b0 = 0); change Ts or method", key="Ts"
+            )
         g = 1.0 / denom
         gu, gy = Gam[:, [0]], Gam[:, [1]]
         A = Phi - gu @ (g * C / b0)
         B = np.hstack([gu * g, gy - gu * (g * dy / b0)])
         Cu = -g * C / b0
         Du = np.array([[g, -g * dy / b0]])
-        return control.ss(A, B, Cu, Du, obs.dt, inputs=["u0", "y"], outputs=["u"],
-                          states=[f"eso_x{i}" for i in range(1, self.order + 2)], name="eso_law")
+        return control.ss(
+            A,
+            B,
+            Cu,
+            Du,
+            obs.dt,
+            inputs=["u0", "y"],
+            outputs=["u"],
+            states=[f"eso_x{i}" for i in range(1, self.order + 2)],
+            name="eso_law",
+        )
 
 
 # --------------------------------------------------------------------------- python-control forms
@@ -352,8 +375,9 @@ class ExtendedStateObserver:
 
 def _check_eso(eso: Any) -> ExtendedStateObserver:
     if not isinstance(eso, ExtendedStateObserver):
-        raise InputTypeError(f"must be an ExtendedStateObserver, got {type(eso).__name__}",
-                             key="eso")
+        raise InputTypeError(
+            f"must be an ExtendedStateObserver, got {type(eso).__name__}", key="eso"
+        )
     return eso
 
 
@@ -379,13 +403,15 @@ def equivalent_plant(plant: Any, eso: ExtendedStateObserver) -> control.Transfer
     D = eso.characteristic_polynomial()
     lnb = eso.gains[-1] / eso.b0
     num = np.polymul(N, D)
-    den = np.polyadd(np.polymul(M, eso._d_minus_l()),
-                     lnb * np.polymul(N, np.r_[1.0, np.zeros(eso.order)]))
+    den = np.polyadd(
+        np.polymul(M, eso._d_minus_l()), lnb * np.polymul(N, np.r_[1.0, np.zeros(eso.order)])
+    )
     return _tf(num, den)
 
 
-def total_controller(eso: ExtendedStateObserver, controller: Any,
-                     feedforward: Any = 1.0) -> control.TransferFunction:
+def total_controller(
+    eso: ExtendedStateObserver, controller: Any, feedforward: Any = 1.0
+) -> control.TransferFunction:
     """Total feedback controller ``C_total = H1'·(F_o·C_o + H2)`` (Ranka 2016, Fig. 3.4).
 
     See docs/architecture.md#the-linear-eso.
@@ -401,12 +427,16 @@ def total_controller(eso: ExtendedStateObserver, controller: Any,
     return _tf(num, den)
 
 
-def prefilter_path(eso: ExtendedStateObserver, controller: Any, feedforward: Any = 1.0,
-                   prefilter: Any = 1.0) -> control.TransferFunction:
+def prefilter_path(
+    eso: ExtendedStateObserver, controller: Any, feedforward: Any = 1.0, prefilter: Any = 1.0
+) -> control.TransferFunction:
     """Reference path ``r → u``: ``H1'·F_o·C_o·F`` of ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)``."""
     eso = _check_eso(eso)
-    K = (_siso_tf(prefilter, "prefilter") * _siso_tf(feedforward, "feedforward")
-         * _siso_tf(controller, "controller"))
+    K = (
+        _siso_tf(prefilter, "prefilter")
+        * _siso_tf(feedforward, "feedforward")
+        * _siso_tf(controller, "controller")
+    )
     Nk, Mk = _numden(K)
     return _tf(np.polymul(Nk, eso.characteristic_polynomial()), np.polymul(Mk, eso._d_minus_l()))
 
@@ -420,8 +450,9 @@ def eso_loop_response(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -
     return _as_response(plant_resp, "plant_resp", omega) * eso.h1_prime_h2_response(omega)
 
 
-def equivalent_plant_response(plant_resp: Any, omega: Any,
-                              eso: ExtendedStateObserver) -> np.ndarray:
+def equivalent_plant_response(
+    plant_resp: Any, omega: Any, eso: ExtendedStateObserver
+) -> np.ndarray:
     """``P_e(jω) = P/(1 + H1 + P·H2)`` (3.9), the pole of H1' at 0 cancelled analytically."""
     eso = _check_eso(eso)
     P = _as_response(plant_resp, "plant_resp", omega)
@@ -436,15 +467,17 @@ def eso_sensitivity(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> 
     return np.abs(g1 / (g1 + P * eso.h2_response(omega)))
 
 
-def model_matching(plant_resp: Any, omega: Any, eso: ExtendedStateObserver,
-                   feedforward_resp: Any = 1.0) -> np.ndarray:
+def model_matching(
+    plant_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
+) -> np.ndarray:
     """``|P·H1'·F_o/(1 + P·H1'·H2)| = |P_e·F_o|`` (3.15), to be bounded below and above."""
     Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
     return np.abs(equivalent_plant_response(plant_resp, omega, eso) * Fo)
 
 
-def model_matching_error(plant_resp: Any, omega: Any, eso: ExtendedStateObserver,
-                         feedforward_resp: Any = 1.0) -> np.ndarray:
+def model_matching_error(
+    plant_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
+) -> np.ndarray:
     """``|P·H1'·F_o/(1 + P·H1'·H2) − b0/sⁿ|`` — the difference form (3.14) of model matching."""
     eso = _check_eso(eso)
     Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
@@ -465,22 +498,31 @@ def model_matching_ratio(plant_resp: Any, omega: Any, eso: ExtendedStateObserver
     return mag.max(axis=0) / mag.min(axis=0)
 
 
-def total_controller_response(controller_resp: Any, omega: Any, eso: ExtendedStateObserver,
-                              feedforward_resp: Any = 1.0) -> np.ndarray:
+def total_controller_response(
+    controller_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
+) -> np.ndarray:
     """``C_total(jω) = F_o·C_o·H1' + H1'·H2``."""
     eso = _check_eso(eso)
-    K = (_as_response(controller_resp, "controller_resp", omega)
-         * _as_response(feedforward_resp, "feedforward_resp", omega))
+    K = _as_response(controller_resp, "controller_resp", omega) * _as_response(
+        feedforward_resp, "feedforward_resp", omega
+    )
     return K / eso.one_plus_h1_response(omega) + eso.h1_prime_h2_response(omega)
 
 
-def prefilter_path_response(controller_resp: Any, omega: Any, eso: ExtendedStateObserver,
-                            feedforward_resp: Any = 1.0, prefilter_resp: Any = 1.0) -> np.ndarray:
+def prefilter_path_response(
+    controller_resp: Any,
+    omega: Any,
+    eso: ExtendedStateObserver,
+    feedforward_resp: Any = 1.0,
+    prefilter_resp: Any = 1.0,
+) -> np.ndarray:
     """Reference path ``r → u``: ``H1'·F_o·C_o·F`` at ``jω``."""
     eso = _check_eso(eso)
-    K = (_as_response(controller_resp, "controller_resp", omega)
-         * _as_response(feedforward_resp, "feedforward_resp", omega)
-         * _as_response(prefilter_resp, "prefilter_resp", omega))
+    K = (
+        _as_response(controller_resp, "controller_resp", omega)
+        * _as_response(feedforward_resp, "feedforward_resp", omega)
+        * _as_response(prefilter_resp, "prefilter_resp", omega)
+    )
     return K / eso.one_plus_h1_response(omega)
 
 
@@ -492,8 +534,9 @@ def _discrete_siso(sys: Any, Ts: float, method: str, key: str, name: str) -> con
     if isinstance(sys, (int, float, np.integer, np.floating)) and not isinstance(sys, bool):
         sys = control.tf([float(sys)], [1.0])
     if not isinstance(sys, (control.TransferFunction, control.StateSpace)):
-        raise InputTypeError(f"must be an LTI system or a number, got {type(sys).__name__}",
-                             key=key)
+        raise InputTypeError(
+            f"must be an LTI system or a number, got {type(sys).__name__}", key=key
+        )
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise InputError("must be SISO", key=key)
     if sys.dt in (0, None):
@@ -502,13 +545,17 @@ def _discrete_siso(sys: Any, Ts: float, method: str, key: str, name: str) -> con
         if sys.dt is True or not math.isclose(float(sys.dt), Ts, rel_tol=1e-9):
             raise InputError(f"discrete block must have dt = {Ts}, got {sys.dt}", key=key)
         sysd = control.ss(sys)
-    return control.ss(sysd.A, sysd.B, sysd.C, sysd.D, Ts, inputs=["in"], outputs=["out"],
-                      name=name)
+    return control.ss(sysd.A, sysd.B, sysd.C, sysd.D, Ts, inputs=["in"], outputs=["out"], name=name)
 
 
-def discrete_eso_controller(eso: ExtendedStateObserver, controller: Any, feedforward: Any = 1.0,
-                            prefilter: Any = 1.0, Ts: float = 0.02,
-                            method: str = "tustin") -> control.StateSpace:
+def discrete_eso_controller(
+    eso: ExtendedStateObserver,
+    controller: Any,
+    feedforward: Any = 1.0,
+    prefilter: Any = 1.0,
+    Ts: float = 0.02,
+    method: str = "tustin",
+) -> control.StateSpace:
     """The whole ESO 2-DOF law as one discrete block: inputs ``[r, y]``, output ``u``.
 
     ``r → F → (+) → F_o·C_o → u0 → [ESO law] → u`` with ``−y`` into the summing junction and
@@ -522,14 +569,21 @@ def discrete_eso_controller(eso: ExtendedStateObserver, controller: Any, feedfor
     Fd = _discrete_siso(prefilter, ts, meth, "prefilter", "F")
     # F_o and C_o are sampled separately so that either may already be discrete; for Tustin
     # this equals sampling the product (Tustin is a substitution of s).
-    Kd = control.ss(_discrete_siso(feedforward, ts, meth, "feedforward", "Fo")
-                    * _discrete_siso(controller, ts, meth, "controller", "Co"))
+    Kd = control.ss(
+        _discrete_siso(feedforward, ts, meth, "feedforward", "Fo")
+        * _discrete_siso(controller, ts, meth, "controller", "Co")
+    )
     Kd = control.ss(Kd.A, Kd.B, Kd.C, Kd.D, ts, inputs=["in"], outputs=["out"], name="FoCo")
     law = eso.control_law_block(ts, meth)
     sumblk = control.summing_junction(inputs=["rf", "-y"], output="e", dt=ts, name="sum")
     return control.interconnect(
         [Fd, sumblk, Kd, law],
         connections=[["sum.rf", "F.out"], ["FoCo.in", "sum.e"], ["eso_law.u0", "FoCo.out"]],
-        inplist=[["F.in"], ["sum.y", "eso_law.y"]], inputs=["r", "y"],
-        outlist=["eso_law.u"], outputs=["u"], dt=ts, name="eso_controller",
-        check_unused=False)
+        inplist=[["F.in"], ["sum.y", "eso_law.y"]],
+        inputs=["r", "y"],
+        outlist=["eso_law.u"],
+        outputs=["u"],
+        dt=ts,
+        name="eso_controller",
+        check_unused=False,
+    )

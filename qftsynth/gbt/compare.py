@@ -43,8 +43,14 @@ from ..problem import Problem
 from ..progress import progress
 from . import model, sim
 
-__all__ = ["ELEVATIONS", "METRICS", "winner", "GbtSimulations", "SimulationComparison",
-           "problem_axis"]
+__all__ = [
+    "ELEVATIONS",
+    "METRICS",
+    "winner",
+    "GbtSimulations",
+    "SimulationComparison",
+    "problem_axis",
+]
 
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 """Elevations (degrees) of the simulations, those of the surrogate family."""
@@ -67,6 +73,7 @@ def winner(values: dict[str, float], rel_tol: float = 1e-3) -> str:
     tol = rel_tol * max(abs(best), 1e-300)
     return " = ".join(k for k, v in ok.items() if v <= best + tol)
 
+
 _AXIS = re.compile(r"^gbt[_-](az|el)(?![a-z])")
 
 
@@ -80,9 +87,12 @@ def problem_axis(problem: Problem) -> str:
     """
     m = _AXIS.match(problem.name)
     if m is None:
-        raise InputError(f"problem {problem.name!r} is not a GBT position-loop problem: the "
-                         "GBT simulations read the axis from a name starting with gbt_az or "
-                         "gbt_el", key="name")
+        raise InputError(
+            f"problem {problem.name!r} is not a GBT position-loop problem: the "
+            "GBT simulations read the axis from a name starting with gbt_az or "
+            "gbt_el",
+            key="name",
+        )
     return m.group(1)
 
 
@@ -125,7 +135,7 @@ class SimulationComparison:
     names: tuple
     reference: str
     seed: int
-    discrete_stable: tuple = ()   # (case, {design: bool}) per elevation
+    discrete_stable: tuple = ()  # (case, {design: bool}) per elevation
 
     title = "Simulations on the surrogate"
 
@@ -140,16 +150,26 @@ class SimulationComparison:
 
     def to_json(self) -> dict:
         """Keys added to the ``compare --json`` object."""
-        table = [{"case": r.case, "scenario": r.scenario, "metric": r.metric,
-                  "values": {k: _num(v) for k, v in r.values.items()},
-                  "change_pct": {k: _num(v) for k, v in r.change_pct.items()}}
-                 for r in self.table]
+        table = [
+            {
+                "case": r.case,
+                "scenario": r.scenario,
+                "metric": r.metric,
+                "values": {k: _num(v) for k, v in r.values.items()},
+                "change_pct": {k: _num(v) for k, v in r.change_pct.items()},
+            }
+            for r in self.table
+        ]
         for row in table:
-            row["winner"] = winner({k: (v if v is not None else math.nan)
-                                    for k, v in row["values"].items()})
-        return {"axis": self.axis, "elevations": self.elevations, "simulations": table,
-                "discrete_stable": [{"case": c, "stable": dict(v)}
-                                    for c, v in self.discrete_stable]}
+            row["winner"] = winner(
+                {k: (v if v is not None else math.nan) for k, v in row["values"].items()}
+            )
+        return {
+            "axis": self.axis,
+            "elevations": self.elevations,
+            "simulations": table,
+            "discrete_stable": [{"case": c, "stable": dict(v)} for c, v in self.discrete_stable],
+        }
 
     def table_rows(self) -> tuple[list[str], list[list[str]]]:
         """The simulation table: ``value (±x %)`` per design."""
@@ -159,14 +179,18 @@ class SimulationComparison:
             cells = []
             for n in self.names:
                 v, p = r.values.get(n, math.nan), r.change_pct.get(n, math.nan)
-                cells.append(f"{v:.4g}" + ("" if n == self.reference or not math.isfinite(p)
-                                           else f" ({p:+.1f} %)"))
+                cells.append(
+                    f"{v:.4g}"
+                    + ("" if n == self.reference or not math.isfinite(p) else f" ({p:+.1f} %)")
+                )
             rows.append([r.case, r.scenario, r.metric] + cells + [winner(dict(r.values))])
         for case, st in self.discrete_stable:
             ok = [n for n in self.names if st.get(n)]
-            rows.append([case, "Ts = 0.02 s", "discrete closed loop stable"]
-                        + ["yes" if st.get(n) else "NO" for n in self.names]
-                        + [" = ".join(ok) if len(ok) < len(self.names) else "all"])
+            rows.append(
+                [case, "Ts = 0.02 s", "discrete closed loop stable"]
+                + ["yes" if st.get(n) else "NO" for n in self.names]
+                + [" = ".join(ok) if len(ok) < len(self.names) else "all"]
+            )
         return header, rows
 
     def report_sections(self, folder: Path) -> list[tuple[str, list]]:
@@ -179,15 +203,28 @@ class SimulationComparison:
             fig = comparison_figure(runs, title=f"GBT {case} elevation (surrogate)")
             fname = f"sim_{case.replace(' ', '_')}.png"
             save_figure(fig, Path(folder) / fname)
-            figs.append(("fig", fname, f"{case}: step, track-joint torque and wind torque "
-                         "responses (style of Figs 3.13-3.15)."))
+            figs.append(
+                (
+                    "fig",
+                    fname,
+                    f"{case}: step, track-joint torque and wind torque "
+                    "responses (style of Figs 3.13-3.15).",
+                )
+            )
         th, tr = self.table_rows()
         elevations = ", ".join(f"{e:g}" for e in self.elevations)
         return [
-            (self.title, [
-                ("p", f"Discrete time, Ts = 0.02 s, full two-input surrogate of the "
-                      f"{self.axis} axis at {elevations} deg elevation; wind seed {self.seed}."),
-                ("table", th, tr)]),
+            (
+                self.title,
+                [
+                    (
+                        "p",
+                        f"Discrete time, Ts = 0.02 s, full two-input surrogate of the "
+                        f"{self.axis} axis at {elevations} deg elevation; wind seed {self.seed}.",
+                    ),
+                    ("table", th, tr),
+                ],
+            ),
             ("Figures", figs),
         ]
 
@@ -208,8 +245,15 @@ class GbtSimulations:
         """True for a GBT position-loop problem (name ``gbt_az…`` or ``gbt_el…``)."""
         return _AXIS.match(problem.name) is not None
 
-    def run(self, problem: Problem, designs: Sequence[Design], names: Sequence[str],
-            reference: str, *, seed: int = 0) -> SimulationComparison:
+    def run(
+        self,
+        problem: Problem,
+        designs: Sequence[Design],
+        names: Sequence[str],
+        reference: str,
+        *,
+        seed: int = 0,
+    ) -> SimulationComparison:
         """Simulate every design at every elevation (module docstring).
 
         Parameters
@@ -232,13 +276,21 @@ class GbtSimulations:
         for el in progress(elevations, total=len(elevations), desc="simulate"):
             plant = model.position_loop(axis, float(el))
             results += sim.simulate_all(plant, sims, seed=seed, case=_case(axis, el))
-            stable.append((_case(axis, el), {n: sim.discrete_stable(plant, d)
-                                             for d, n in zip(sims, names, strict=True)}))
-        rows = tuple(r for r in sim.comparison_table(results, reference)
-                     if r.metric in METRICS.get(r.scenario, ()))
-        order = {(s, m): i for i, (s, m) in enumerate((s, m) for s, ms in METRICS.items()
-                                                      for m in ms)}
-        rows = tuple(sorted(rows, key=lambda r: (_case_key(r.case),
-                                                 order[(r.scenario, r.metric)])))
-        return SimulationComparison(axis, tuple(results), rows, tuple(names), reference,
-                                    int(seed), tuple(stable))
+            stable.append(
+                (
+                    _case(axis, el),
+                    {n: sim.discrete_stable(plant, d) for d, n in zip(sims, names, strict=True)},
+                )
+            )
+        rows = tuple(
+            r
+            for r in sim.comparison_table(results, reference)
+            if r.metric in METRICS.get(r.scenario, ())
+        )
+        order = {
+            (s, m): i for i, (s, m) in enumerate((s, m) for s, ms in METRICS.items() for m in ms)
+        }
+        rows = tuple(sorted(rows, key=lambda r: (_case_key(r.case), order[(r.scenario, r.metric)])))
+        return SimulationComparison(
+            axis, tuple(results), rows, tuple(names), reference, int(seed), tuple(stable)
+        )

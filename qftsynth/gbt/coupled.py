@@ -88,8 +88,7 @@ AXES2 = ("az", "el")
 # --------------------------------------------------------------------------- the 2×2 structure
 
 
-def coupled_structure(elevation: float = 60.0, epsilon: float | None = None
-                      ) -> control.StateSpace:
+def coupled_structure(elevation: float = 60.0, epsilon: float | None = None) -> control.StateSpace:
     """Open-velocity-loop structure of both axes: torques to tachs and encoders.
 
     The union of the two axes' :func:`qftsynth.gbt.structure` models (modal form (2.8)) with
@@ -139,12 +138,19 @@ def coupled_structure(elevation: float = 60.0, epsilon: float | None = None
     # so its input row is sqrt(J_a)·(J⁻¹)_a,:
     for a, k in enumerate(rigid_vel):
         B[k, :] = math.sqrt(J[a]) * Jinv[a, :]
-    return control.ss(A, B, C, np.zeros((4, 2)), inputs=["torque_az", "torque_el"],
-                      outputs=["tach_az", "tach_el", "encoder_az", "encoder_el"])
+    return control.ss(
+        A,
+        B,
+        C,
+        np.zeros((4, 2)),
+        inputs=["torque_az", "torque_el"],
+        outputs=["tach_az", "tach_el", "encoder_az", "encoder_el"],
+    )
 
 
-def structure_rga(elevation: float = 60.0, s: complex = THESIS_RGA_S,
-                  epsilon: float | None = None) -> RgaResult:
+def structure_rga(
+    elevation: float = 60.0, s: complex = THESIS_RGA_S, epsilon: float | None = None
+) -> RgaResult:
     """RGA (2.6) of the torque → encoder structure at ``s`` (2.5); §2.1.3 uses s = 1."""
     g = coupled_structure(elevation, epsilon)
     lam = _freq(g, s)[2:4, :]
@@ -167,8 +173,7 @@ def coupling_factor(target: float = THESIS_RGA_OFFDIAGONAL, elevation: float = 6
     fixes ``|ε|`` only: ``R`` is the same for ``−ε``; we take ε > 0.
     """
     if not (-0.5 < target < 0.0):
-        raise InputError("must be in (-0.5, 0): a weak coupling with the RGA's sign",
-                         key="target")
+        raise InputError("must be in (-0.5, 0): a weak coupling with the RGA's sign", key="target")
 
     def f(eps: float) -> float:
         return float(np.real(structure_rga(elevation, THESIS_RGA_S, eps).matrix[0, 1])) - target
@@ -176,8 +181,9 @@ def coupling_factor(target: float = THESIS_RGA_OFFDIAGONAL, elevation: float = 6
     return float(scipy.optimize.brentq(f, 1e-9, 0.5, xtol=1e-15, rtol=1e-13))
 
 
-def coupled_position_loop(elevation: float = 60.0, epsilon: float | None = None
-                          ) -> control.StateSpace:
+def coupled_position_loop(
+    elevation: float = 60.0, epsilon: float | None = None
+) -> control.StateSpace:
     """Both axes with their velocity loops closed (Fig. 2.2/2.14): the 2×2 position plant.
 
     Each axis's PI velocity loop :func:`qftsynth.gbt.velocity_controller` compares
@@ -193,20 +199,51 @@ def coupled_position_loop(elevation: float = 60.0, epsilon: float | None = None
         :func:`qftsynth.gbt.position_loop` of each axis (encoder row).
     """
     g = coupled_structure(elevation, epsilon)
-    g = control.ss(g.A, g.B, g.C, g.D, inputs=["tau_az", "tau_el"],
-                   outputs=["tach_az", "tach_el", "encoder_az", "encoder_el"], name="structure")
+    g = control.ss(
+        g.A,
+        g.B,
+        g.C,
+        g.D,
+        inputs=["tau_az", "tau_el"],
+        outputs=["tach_az", "tach_el", "encoder_az", "encoder_el"],
+        name="structure",
+    )
     blocks: list[Any] = [g]
     cal = load_data()["calibration"]
     for ax in AXES2:
         cv = control.ss(velocity_controller(ax))
-        blocks.append(control.ss(cv.A, cv.B, cv.C, cv.D, inputs=[f"verr_{ax}"],
-                                 outputs=[f"tauc_{ax}"], name=f"velocity_pi_{ax}"))
-        blocks.append(control.summing_junction(inputs=[f"vref_{ax}", f"-tach_{ax}"],
-                                               output=f"verr_{ax}", name=f"sum_v_{ax}"))
-        blocks.append(control.summing_junction(inputs=[f"tauc_{ax}", f"torque_{ax}"],
-                                               output=f"tau_{ax}", name=f"sum_t_{ax}"))
-        blocks.append(control.ss([], [], [], [[cal[ax]["rate_gain"]]], inputs=[f"rate_cmd_{ax}"],
-                                 outputs=[f"vref_{ax}"], name=f"kref_{ax}"))
+        blocks.append(
+            control.ss(
+                cv.A,
+                cv.B,
+                cv.C,
+                cv.D,
+                inputs=[f"verr_{ax}"],
+                outputs=[f"tauc_{ax}"],
+                name=f"velocity_pi_{ax}",
+            )
+        )
+        blocks.append(
+            control.summing_junction(
+                inputs=[f"vref_{ax}", f"-tach_{ax}"], output=f"verr_{ax}", name=f"sum_v_{ax}"
+            )
+        )
+        blocks.append(
+            control.summing_junction(
+                inputs=[f"tauc_{ax}", f"torque_{ax}"], output=f"tau_{ax}", name=f"sum_t_{ax}"
+            )
+        )
+        blocks.append(
+            control.ss(
+                [],
+                [],
+                [],
+                [[cal[ax]["rate_gain"]]],
+                inputs=[f"rate_cmd_{ax}"],
+                outputs=[f"vref_{ax}"],
+                name=f"kref_{ax}",
+            )
+        )
     ins = ["rate_cmd_az", "rate_cmd_el", "torque_az", "torque_el"]
     outs = ["encoder_az", "encoder_el"]
     sys = control.interconnect(blocks, inplist=ins, outlist=outs, inputs=ins, outputs=outs)
@@ -214,21 +251,26 @@ def coupled_position_loop(elevation: float = 60.0, epsilon: float | None = None
 
 
 def _sub(sys: control.StateSpace, cols: slice, names: Sequence[str]) -> control.StateSpace:
-    return control.ss(sys.A, np.asarray(sys.B)[:, cols], sys.C, np.asarray(sys.D)[:, cols],
-                      inputs=list(names), outputs=list(sys.output_labels))
+    return control.ss(
+        sys.A,
+        np.asarray(sys.B)[:, cols],
+        sys.C,
+        np.asarray(sys.D)[:, cols],
+        inputs=list(names),
+        outputs=list(sys.output_labels),
+    )
 
 
 def position_plant(elevation: float = 60.0, epsilon: float | None = None) -> control.StateSpace:
     """The 2×2 rate command → encoder plant the position loops close (MIMO problem plant)."""
-    return _sub(coupled_position_loop(elevation, epsilon), slice(0, 2),
-                ["rate_cmd_az", "rate_cmd_el"])
+    return _sub(
+        coupled_position_loop(elevation, epsilon), slice(0, 2), ["rate_cmd_az", "rate_cmd_el"]
+    )
 
 
-def disturbance_plant(elevation: float = 60.0, epsilon: float | None = None
-                      ) -> control.StateSpace:
+def disturbance_plant(elevation: float = 60.0, epsilon: float | None = None) -> control.StateSpace:
     """The 2×2 disturbance torque → encoder path ``G_d`` (position loops open)."""
-    return _sub(coupled_position_loop(elevation, epsilon), slice(2, 4),
-                ["torque_az", "torque_el"])
+    return _sub(coupled_position_loop(elevation, epsilon), slice(2, 4), ["torque_az", "torque_el"])
 
 
 # --------------------------------------------------------------------------- the ESO loop
@@ -269,14 +311,20 @@ def eso_loop_from_design(design: Any, name: str = "") -> EsoLoop:
     e = getattr(design, "eso", None)
     if e is None:
         raise InputError("the design has no 'eso' block (not an ESO design)", key="eso")
-    return EsoLoop(ExtendedStateObserver(int(e.order), float(e.b0), float(e.omega0)),
-                   _tf1(design.controller), _tf1(e.feedforward), _tf1(design.prefilter),
-                   name or getattr(design, "name", ""))
+    return EsoLoop(
+        ExtendedStateObserver(int(e.order), float(e.b0), float(e.omega0)),
+        _tf1(design.controller),
+        _tf1(e.feedforward),
+        _tf1(design.prefilter),
+        name or getattr(design, "name", ""),
+    )
 
 
 def _numden(sys: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
-    return (np.atleast_1d(np.squeeze(np.asarray(sys.num[0][0], float))),
-            np.atleast_1d(np.squeeze(np.asarray(sys.den[0][0], float))))
+    return (
+        np.atleast_1d(np.squeeze(np.asarray(sys.num[0][0], float))),
+        np.atleast_1d(np.squeeze(np.asarray(sys.den[0][0], float))),
+    )
 
 
 def _observer_polynomials(eso: ExtendedStateObserver) -> tuple[np.ndarray, np.ndarray, float]:
@@ -334,8 +382,7 @@ def eso_law_state_space(loop: EsoLoop) -> control.StateSpace:
     """
     eso = loop.eso
     obs = eso.state_space()
-    obs = control.ss(obs.A, obs.B, obs.C, obs.D, inputs=["u", "y"], outputs=["f_hat"],
-                     name="eso")
+    obs = control.ss(obs.A, obs.B, obs.C, obs.D, inputs=["u", "y"], outputs=["f_hat"], name="eso")
 
     def blk(tf: control.TransferFunction, i: str, o: str, name: str) -> control.StateSpace:
         s = control.ss(tf)
@@ -345,11 +392,17 @@ def eso_law_state_space(loop: EsoLoop) -> control.StateSpace:
     Fo = blk(loop.feedforward, "e", "ef", "Fo")
     Co = blk(loop.controller, "ef", "u0", "Co")
     e = control.summing_junction(inputs=["rf", "-y"], output="e", name="sum_e")
-    gain = control.ss([], [], [], [[-1.0 / eso.b0]], inputs=["f_hat"], outputs=["fb"],
-                      name="inv_b0")
+    gain = control.ss(
+        [], [], [], [[-1.0 / eso.b0]], inputs=["f_hat"], outputs=["fb"], name="inv_b0"
+    )
     law = control.summing_junction(inputs=["u0", "fb"], output="u", name="sum_u")
-    sys = control.interconnect([F, Fo, Co, e, obs, gain, law], inplist=["r", "y"],
-                               outlist=["u"], inputs=["r", "y"], outputs=["u"])
+    sys = control.interconnect(
+        [F, Fo, Co, e, obs, gain, law],
+        inplist=["r", "y"],
+        outlist=["u"],
+        inputs=["r", "y"],
+        outputs=["u"],
+    )
     return control.ss(sys.A, sys.B, sys.C, sys.D, inputs=["r", "y"], outputs=["u"])
 
 
@@ -361,8 +414,9 @@ def _diag_ss(ctrls: Sequence[control.TransferFunction]) -> control.StateSpace:
     return control.append(*blocks)
 
 
-def coupled_closed_loop(elevation: float, controllers: Sequence[control.TransferFunction],
-                        epsilon: float | None = None) -> control.StateSpace:
+def coupled_closed_loop(
+    elevation: float, controllers: Sequence[control.TransferFunction], epsilon: float | None = None
+) -> control.StateSpace:
     """The 2×2 loop ``u = −diag(C_az, C_el)·y`` on :func:`coupled_position_loop`.
 
     Built in state space from the surrogate (not from the problem file's expressions), so it is
@@ -377,26 +431,41 @@ def coupled_closed_loop(elevation: float, controllers: Sequence[control.Transfer
     if len(controllers) != 2:
         raise InputError("two controllers (az, el)", key="controllers")
     P = coupled_position_loop(elevation, epsilon)
-    P = control.ss(P.A, P.B, P.C, P.D,
-                   inputs=["rate_cmd_az", "rate_cmd_el", "torque_az", "torque_el"],
-                   outputs=["encoder_az", "encoder_el"], name="P")
+    P = control.ss(
+        P.A,
+        P.B,
+        P.C,
+        P.D,
+        inputs=["rate_cmd_az", "rate_cmd_el", "torque_az", "torque_el"],
+        outputs=["encoder_az", "encoder_el"],
+        name="P",
+    )
     K = _diag_ss([-c for c in controllers])
-    K = control.ss(K.A, K.B, K.C, K.D, inputs=["encoder_az", "encoder_el"],
-                   outputs=["rate_cmd_az", "rate_cmd_el"], name="K")
+    K = control.ss(
+        K.A,
+        K.B,
+        K.C,
+        K.D,
+        inputs=["encoder_az", "encoder_el"],
+        outputs=["rate_cmd_az", "rate_cmd_el"],
+        name="K",
+    )
     ins = ["torque_az", "torque_el"]
     outs = ["encoder_az", "encoder_el", "rate_cmd_az", "rate_cmd_el"]
     sys = control.interconnect([P, K], inplist=ins, outlist=outs, inputs=ins, outputs=outs)
     return control.ss(sys.A, sys.B, sys.C, sys.D, inputs=ins, outputs=outs)
 
 
-def closed_loop_poles(elevation: float, controllers: Sequence[control.TransferFunction],
-                      epsilon: float | None = None) -> np.ndarray:
+def closed_loop_poles(
+    elevation: float, controllers: Sequence[control.TransferFunction], epsilon: float | None = None
+) -> np.ndarray:
     """Eigenvalues of :func:`coupled_closed_loop`."""
     return np.linalg.eigvals(np.asarray(coupled_closed_loop(elevation, controllers, epsilon).A))
 
 
-def wind_rms(elevation: float, controllers: Sequence[control.TransferFunction],
-             epsilon: float | None = None) -> np.ndarray:
+def wind_rms(
+    elevation: float, controllers: Sequence[control.TransferFunction], epsilon: float | None = None
+) -> np.ndarray:
     """RMS encoder error of each axis under wind torque on both axes, by a Lyapunov solve.
 
     Each axis's torque is independent unit-intensity white noise through the wind filter
@@ -410,8 +479,14 @@ def wind_rms(elevation: float, controllers: Sequence[control.TransferFunction],
         ``[rms_az, rms_el]``.
     """
     cl = coupled_closed_loop(elevation, controllers, epsilon)
-    cl = control.ss(cl.A, cl.B, np.asarray(cl.C)[:2], np.asarray(cl.D)[:2],
-                    inputs=["torque_az", "torque_el"], outputs=["encoder_az", "encoder_el"])
+    cl = control.ss(
+        cl.A,
+        cl.B,
+        np.asarray(cl.C)[:2],
+        np.asarray(cl.D)[:2],
+        inputs=["torque_az", "torque_el"],
+        outputs=["encoder_az", "encoder_el"],
+    )
     H = control.ss(wind_filter())
     sys = control.series(control.append(H, H), cl)
     A, B, C, D = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
@@ -423,8 +498,12 @@ def wind_rms(elevation: float, controllers: Sequence[control.TransferFunction],
     return np.sqrt(np.maximum(np.diag(C @ X @ C.T), 0.0))
 
 
-def torque_path_peak(elevation: float, controllers: Sequence[control.TransferFunction],
-                     omega: np.ndarray, epsilon: float | None = None) -> np.ndarray:
+def torque_path_peak(
+    elevation: float,
+    controllers: Sequence[control.TransferFunction],
+    omega: np.ndarray,
+    epsilon: float | None = None,
+) -> np.ndarray:
     """Peak over ``omega`` of each element of the torque → encoder map ``(I + P·C)⁻¹·G_d``.
 
     The map of the track-joint torque disturbance (§3.2.3); element (i, j) is axis j's torque
@@ -452,9 +531,14 @@ def axis_map(values: Mapping[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- the report
 
 
-def track_joint_peak(elevation: float, controllers: Sequence[control.TransferFunction],
-                     axis: int, epsilon: float | None = None, duration: float = 40.0,
-                     dt: float = 0.005) -> np.ndarray:
+def track_joint_peak(
+    elevation: float,
+    controllers: Sequence[control.TransferFunction],
+    axis: int,
+    epsilon: float | None = None,
+    duration: float = 40.0,
+    dt: float = 0.005,
+) -> np.ndarray:
     """Peak encoder error of both axes for a track-joint torque event on ``axis`` (0 = az).
 
     The event of :func:`qftsynth.gbt.sim.track_joint_torque` (raised-cosine rise, hold,
@@ -530,12 +614,20 @@ def coupled_report(problem: str, designs: Sequence[str]) -> dict[str, Any]:
     prob = load_mimo(problem)
     per_model = single_model_problems(problem)
     els = [float(n.rsplit("el", 1)[1]) for n, _ in per_model]
-    rep: dict[str, Any] = {"problem": prob.name, "epsilon": coupling_factor(),
-                           "rga": [], "designs": []}
+    rep: dict[str, Any] = {
+        "problem": prob.name,
+        "epsilon": coupling_factor(),
+        "rga": [],
+        "designs": [],
+    }
     for el in els:
-        rep["rga"].append({"elevation": el,
-                           "R_s1": structure_rga(el).matrix.tolist(),
-                           "R12_sj": complex(structure_rga(el, 1j).matrix[0, 1])})
+        rep["rga"].append(
+            {
+                "elevation": el,
+                "R_s1": structure_rga(el).matrix.tolist(),
+                "R12_sj": complex(structure_rga(el, 1j).matrix[0, 1]),
+            }
+        )
     for dpath in designs:
         md = load_mimo_design(dpath)
         cert = check_mimo(prob, md)
@@ -552,48 +644,71 @@ def coupled_report(problem: str, designs: Sequence[str]) -> dict[str, Any]:
             p0 = closed_loop_poles(el, ctrls, 0.0)
             rc, r0 = wind_rms(el, ctrls), wind_rms(el, ctrls, 0.0)
             tj = [track_joint_peak(el, ctrls, a) for a in range(2)]
-            rows.append({
-                "elevation": el, "checker_status": c.status,
-                "excess_db": {r.label: r.worst_excess_db for r in c.specs},
-                "max_real_coupled": float(pc.real.max()), "max_real_siso": float(p0.real.max()),
-                "wind_rms_coupled": rc.tolist(), "wind_rms_siso": r0.tolist(),
-                "track_joint_peak_coupled": [float(tj[0][0]), float(tj[1][1])],
-                "track_joint_cross_peak": [float(tj[0][1]), float(tj[1][0])],
-            })
-        rep["designs"].append({
-            "design": md.name, "status": cert.status, "stable": cert.stability.stable,
-            "worst": {r.label: (r.worst_excess_db, r.at_omega, r.at_plant)
-                      for r in cert.specs},
-            "rows": rows})
+            rows.append(
+                {
+                    "elevation": el,
+                    "checker_status": c.status,
+                    "excess_db": {r.label: r.worst_excess_db for r in c.specs},
+                    "max_real_coupled": float(pc.real.max()),
+                    "max_real_siso": float(p0.real.max()),
+                    "wind_rms_coupled": rc.tolist(),
+                    "wind_rms_siso": r0.tolist(),
+                    "track_joint_peak_coupled": [float(tj[0][0]), float(tj[1][1])],
+                    "track_joint_cross_peak": [float(tj[0][1]), float(tj[1][0])],
+                }
+            )
+        rep["designs"].append(
+            {
+                "design": md.name,
+                "status": cert.status,
+                "stable": cert.stability.stable,
+                "worst": {r.label: (r.worst_excess_db, r.at_omega, r.at_plant) for r in cert.specs},
+                "rows": rows,
+            }
+        )
     return rep
 
 
 def format_report(rep: Mapping[str, Any]) -> str:
     """Markdown tables of :func:`coupled_report`."""
-    lines = [f"problem {rep['problem']}, cross inertia ε = {rep['epsilon']:.6g}", "",
-             "| elevation | R_11 (s = 1) | R_12 (s = 1) | R_12 (s = j) |", "|---|---|---|---|"]
+    lines = [
+        f"problem {rep['problem']}, cross inertia ε = {rep['epsilon']:.6g}",
+        "",
+        "| elevation | R_11 (s = 1) | R_12 (s = 1) | R_12 (s = j) |",
+        "|---|---|---|---|",
+    ]
     for r in rep["rga"]:
         R = r["R_s1"]
-        lines.append(f"| {r['elevation']:g} | {R[0][0]:.7f} | {R[0][1]:.5e} | "
-                     f"{r['R12_sj'].real:.5e}{r['R12_sj'].imag:+.1e}j |")
+        lines.append(
+            f"| {r['elevation']:g} | {R[0][0]:.7f} | {R[0][1]:.5e} | "
+            f"{r['R12_sj'].real:.5e}{r['R12_sj'].imag:+.1e}j |"
+        )
     for d in rep["designs"]:
         labels = list(d["worst"])
-        lines += ["", f"### {d['design']}: MIMO checker {d['status'].upper()}, "
-                  f"stable {d['stable']}", "",
-                  "| elevation | " + " | ".join(f"{x} (dB)" for x in labels)
-                  + " | max Re λ coupled / SISO | wind RMS az, el: coupled / SISO − 1 |"
-                  " track-joint peak az, el (coupled) |",
-                  "|---" * (len(labels) + 4) + "|"]
+        lines += [
+            "",
+            f"### {d['design']}: MIMO checker {d['status'].upper()}, stable {d['stable']}",
+            "",
+            "| elevation | "
+            + " | ".join(f"{x} (dB)" for x in labels)
+            + " | max Re λ coupled / SISO | wind RMS az, el: coupled / SISO − 1 |"
+            " track-joint peak az, el (coupled) |",
+            "|---" * (len(labels) + 4) + "|",
+        ]
         for r in d["rows"]:
             ex = " | ".join(f"{r['excess_db'][x]:+.3f}" for x in labels)
-            dw = [c / s - 1.0
-                  for c, s in zip(r["wind_rms_coupled"], r["wind_rms_siso"], strict=True)]
-            lines.append(f"| {r['elevation']:g} | {ex} | {r['max_real_coupled']:.5f} / "
-                         f"{r['max_real_siso']:.5f} | {dw[0]:.1e}, {dw[1]:.1e} | "
-                         f"{r['track_joint_peak_coupled'][0]:.4f}, "
-                         f"{r['track_joint_peak_coupled'][1]:.4f} |")
-        w = " | ".join(f"{k} {v[0]:+.3f} dB at {v[1]:.4g} rad/s ({v[2]})"
-                       for k, v in d["worst"].items())
+            dw = [
+                c / s - 1.0 for c, s in zip(r["wind_rms_coupled"], r["wind_rms_siso"], strict=True)
+            ]
+            lines.append(
+                f"| {r['elevation']:g} | {ex} | {r['max_real_coupled']:.5f} / "
+                f"{r['max_real_siso']:.5f} | {dw[0]:.1e}, {dw[1]:.1e} | "
+                f"{r['track_joint_peak_coupled'][0]:.4f}, "
+                f"{r['track_joint_peak_coupled'][1]:.4f} |"
+            )
+        w = " | ".join(
+            f"{k} {v[0]:+.3f} dB at {v[1]:.4g} rad/s ({v[2]})" for k, v in d["worst"].items()
+        )
         lines += ["", f"worst over the sample: {w}"]
     return "\n".join(lines)
 
@@ -603,8 +718,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
     import json
 
-    ap = argparse.ArgumentParser(prog="python -m qftsynth.gbt.coupled",
-                                 description="coupled-loop check of GBT az/el design pairs")
+    ap = argparse.ArgumentParser(
+        prog="python -m qftsynth.gbt.coupled",
+        description="coupled-loop check of GBT az/el design pairs",
+    )
     ap.add_argument("problem")
     ap.add_argument("designs", nargs="+")
     ap.add_argument("--json", action="store_true")

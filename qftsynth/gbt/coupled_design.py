@@ -39,8 +39,16 @@ from qftsynth.expr import parse_expression
 from . import coupled as cp
 from .model import load_data
 
-__all__ = ["TuneTargets", "Evaluator", "retune", "STAGES", "write_retuned", "siso_design_dict",
-           "mimo_design_dict", "excess_summary"]
+__all__ = [
+    "TuneTargets",
+    "Evaluator",
+    "retune",
+    "STAGES",
+    "write_retuned",
+    "siso_design_dict",
+    "mimo_design_dict",
+    "excess_summary",
+]
 
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 TRACK_LOWER = "2.481/(s^3 + 20.67*s^2 + 13.46*s + 2.481)"
@@ -97,31 +105,49 @@ class Evaluator:
         dense points around every lightly damped mode of the plant.
     """
 
-    def __init__(self, loops: Sequence[cp.EsoLoop], targets: TuneTargets = TuneTargets(),
-                 omega: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        loops: Sequence[cp.EsoLoop],
+        targets: TuneTargets = TuneTargets(),
+        omega: np.ndarray | None = None,
+    ) -> None:
         self.loops = list(loops)
         self.t = targets
         if omega is None:
             omega = np.logspace(math.log10(0.003), math.log10(300.0), 1500)
             poles = np.linalg.eigvals(np.asarray(cp.position_plant(60.0).A))
-            extra = [np.abs(p) * np.linspace(0.97, 1.03, 61) for p in poles
-                     if p.imag > 0 and -p.real < 0.05 * abs(p)]
+            extra = [
+                np.abs(p) * np.linspace(0.97, 1.03, 61)
+                for p in poles
+                if p.imag > 0 and -p.real < 0.05 * abs(p)
+            ]
             omega = np.unique(np.concatenate([omega, *extra]))
         self.w = omega
         s = 1j * omega
-        self.P = np.array([_response(cp.position_plant(e), omega)
-                           for e in ELEVATIONS])                       # (4, nw, 2, 2)
+        self.P = np.array(
+            [_response(cp.position_plant(e), omega) for e in ELEVATIONS]
+        )  # (4, nw, 2, 2)
         cal = load_data()["calibration"]
         from .model import velocity_controller
-        self.kcv = np.stack([cal[ax]["rate_gain"] * velocity_controller(ax)(s)
-                             for ax in ("az", "el")], axis=-1)        # (nw, 2)
+
+        self.kcv = np.stack(
+            [cal[ax]["rate_gain"] * velocity_controller(ax)(s) for ax in ("az", "el")], axis=-1
+        )  # (nw, 2)
         self.lower = np.abs(parse_expression(TRACK_LOWER).frequency_response(omega))
         self.upper = np.abs(parse_expression(TRACK_UPPER).frequency_response(omega))
         self.band = omega <= targets.track_band
         g = load_data()["controllers"]["legacy_pid"]
-        self.pid = [control.tf([g[a]["Kd"] * g[a]["N"] + g[a]["Kp"],
-                                g[a]["Kp"] * g[a]["N"] + g[a]["Ki"], g[a]["Ki"] * g[a]["N"]],
-                               [1.0, g[a]["N"], 0.0]) for a in ("az", "el")]
+        self.pid = [
+            control.tf(
+                [
+                    g[a]["Kd"] * g[a]["N"] + g[a]["Kp"],
+                    g[a]["Kp"] * g[a]["N"] + g[a]["Ki"],
+                    g[a]["Ki"] * g[a]["N"],
+                ],
+                [1.0, g[a]["N"], 0.0],
+            )
+            for a in ("az", "el")
+        ]
         self.pid_rms = np.max([cp.wind_rms(e, self.pid, 0.0) for e in ELEVATIONS], axis=0)
 
     def _track_joint_setup(self, n: int = 16384, dt: float = 0.01) -> None:
@@ -138,8 +164,10 @@ class Evaluator:
         self._tj_P = np.array([_response(cp.position_plant(e), w) for e in ELEVATIONS])
         cal = load_data()["calibration"]
         from .model import velocity_controller
-        self._tj_kcv = np.stack([cal[ax]["rate_gain"] * velocity_controller(ax)(1j * w)
-                                 for ax in ("az", "el")], axis=-1)
+
+        self._tj_kcv = np.stack(
+            [cal[ax]["rate_gain"] * velocity_controller(ax)(1j * w) for ax in ("az", "el")], axis=-1
+        )
 
     def track_joint(self, loops: Sequence[cp.EsoLoop]) -> np.ndarray:
         """Peak encoder error of each axis for the track-joint event on that axis (§3.2.3,
@@ -165,8 +193,15 @@ class Evaluator:
         v = np.exp(np.asarray(x, float)).reshape(2, 5)
         out = []
         for L, (k, z, p, zf, pf) in zip(self.loops, v, strict=True):
-            out.append(cp.EsoLoop(L.eso, _lead(k, z, p), L.feedforward,
-                                  control.tf([1.0 / zf, 1.0], [1.0 / pf, 1.0]), L.name))
+            out.append(
+                cp.EsoLoop(
+                    L.eso,
+                    _lead(k, z, p),
+                    L.feedforward,
+                    control.tf([1.0 / zf, 1.0], [1.0 / pf, 1.0]),
+                    L.name,
+                )
+            )
         return out
 
     @staticmethod
@@ -178,8 +213,10 @@ class Evaluator:
             n, d = np.atleast_1d(n), np.atleast_1d(d)
             k = n[-1] / d[-1]
             z, p = n[-1] / n[0], d[-1] / d[0]
-            fn, fd = (np.atleast_1d(np.asarray(a[0][0], float))
-                      for a in (L.prefilter.num, L.prefilter.den))
+            fn, fd = (
+                np.atleast_1d(np.asarray(a[0][0], float))
+                for a in (L.prefilter.num, L.prefilter.den)
+            )
             zf = fn[-1] / fn[0] if fn.size == 2 else 1e3
             pf = fd[-1] / fd[0]
             x += [k, z, p, zf, pf]
@@ -203,8 +240,8 @@ class Evaluator:
         db = lambda m, b: float(20 * np.log10(np.max(np.abs(m)) / b))  # noqa: E731
         out: dict[str, float] = {}
         for i, ax in enumerate(("az", "el")):
-            out[f"t{i+1}{i+1}"] = db(T[..., i, i], self.t.t_bound)
-            out[f"sGd{i+1}{i+1}"] = db(SGd[..., i, i], self.t.torque)
+            out[f"t{i + 1}{i + 1}"] = db(T[..., i, i], self.t.t_bound)
+            out[f"sGd{i + 1}{i + 1}"] = db(SGd[..., i, i], self.t.torque)
             tr = np.abs(Tr[:, self.band, i, i])
             out[f"track_hi_{ax}"] = float(np.max(20 * np.log10(tr / self.upper[self.band])))
             out[f"track_lo_{ax}"] = float(np.max(20 * np.log10(self.lower[self.band] / tr)))
@@ -231,9 +268,13 @@ class Evaluator:
         return out
 
 
-def retune(loops: Sequence[cp.EsoLoop], targets: TuneTargets = TuneTargets(),
-           margin_db: float = 0.1, maxiter: int = 3000, x0: np.ndarray | None = None
-           ) -> tuple[list[cp.EsoLoop], dict[str, float], dict[str, Any]]:
+def retune(
+    loops: Sequence[cp.EsoLoop],
+    targets: TuneTargets = TuneTargets(),
+    margin_db: float = 0.1,
+    maxiter: int = 3000,
+    x0: np.ndarray | None = None,
+) -> tuple[list[cp.EsoLoop], dict[str, float], dict[str, Any]]:
     """Minimax re-tune of both axes' C_o and F (module docstring).
 
     ``loops`` give the ESO and F_o (kept) and, unless ``x0`` is given, the starting C_o and F
@@ -256,16 +297,23 @@ def retune(loops: Sequence[cp.EsoLoop], targets: TuneTargets = TuneTargets(),
         pos = np.maximum(v, 0.0)
         return float(pos.max() + pos.sum())
 
-    best = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
-                                   options={"maxiter": maxiter, "xatol": 1e-4, "fatol": 1e-4,
-                                            "adaptive": True})
+    best = scipy.optimize.minimize(
+        f,
+        x0,
+        method="Nelder-Mead",
+        options={"maxiter": maxiter, "xatol": 1e-4, "fatol": 1e-4, "adaptive": True},
+    )
     tuned = ev.loops_for(best.x)
     ex = ev.excesses(tuned, wind=True)
-    info = {"start": dict(zip(_names(), np.exp(x0).tolist(), strict=True)),
-            "tuned": dict(zip(_names(), np.exp(best.x).tolist(), strict=True)),
-            "iterations": int(best.nit), "evaluations": int(best.nfev),
-            "start_excess_db": ev.excesses(ev.loops_for(x0), wind=True),
-            "margin_db": margin_db, "track_joint_peaks": ev.track_joint(tuned).tolist()}
+    info = {
+        "start": dict(zip(_names(), np.exp(x0).tolist(), strict=True)),
+        "tuned": dict(zip(_names(), np.exp(best.x).tolist(), strict=True)),
+        "iterations": int(best.nit),
+        "evaluations": int(best.nfev),
+        "start_excess_db": ev.excesses(ev.loops_for(x0), wind=True),
+        "margin_db": margin_db,
+        "track_joint_peaks": ev.track_joint(tuned).tolist(),
+    }
     return tuned, ex, info
 
 
@@ -283,33 +331,57 @@ def _coeffs(tf: control.TransferFunction) -> dict[str, list[float]]:
     return {"num": [float(v) for v in n / d[0]], "den": [float(v) for v in d / d[0]]}
 
 
-def siso_design_dict(loop: cp.EsoLoop, problem: str, name: str, description: str,
-                     parameters: Mapping[str, Any]) -> dict:
+def siso_design_dict(
+    loop: cp.EsoLoop, problem: str, name: str, description: str, parameters: Mapping[str, Any]
+) -> dict:
     """A ``qftsynth-design/1`` document of one axis (C_o, F and the ESO block), unchecked."""
-    return {"format": "qftsynth-design/1", "problem": problem, "name": name,
-            "description": description, "status": "unchecked",
-            "controller": _coeffs(loop.controller), "prefilter": _coeffs(loop.prefilter),
-            "eso": {"order": loop.eso.order, "b0": loop.eso.b0, "omega0": loop.eso.omega0,
-                    "feedforward": _coeffs(loop.feedforward)},
-            "parameters": dict(parameters)}
+    return {
+        "format": "qftsynth-design/1",
+        "problem": problem,
+        "name": name,
+        "description": description,
+        "status": "unchecked",
+        "controller": _coeffs(loop.controller),
+        "prefilter": _coeffs(loop.prefilter),
+        "eso": {
+            "order": loop.eso.order,
+            "b0": loop.eso.b0,
+            "omega0": loop.eso.omega0,
+            "feedforward": _coeffs(loop.feedforward),
+        },
+        "parameters": dict(parameters),
+    }
 
 
-def mimo_design_dict(loops: Sequence[cp.EsoLoop], name: str, siso_names: Sequence[str],
-                     description: str, parameters: Mapping[str, Any]) -> dict:
+def mimo_design_dict(
+    loops: Sequence[cp.EsoLoop],
+    name: str,
+    siso_names: Sequence[str],
+    description: str,
+    parameters: Mapping[str, Any],
+) -> dict:
     """The ``qftsynth-mimo-design/1`` document ``diag(C_eq,az, C_eq,el)`` of two loops."""
-    params = {ax: {"design": n, "order": L.eso.order, "b0": L.eso.b0, "omega0": L.eso.omega0}
-              for ax, n, L in zip(("az", "el"), siso_names, loops, strict=True)}
+    params = {
+        ax: {"design": n, "order": L.eso.order, "b0": L.eso.b0, "omega0": L.eso.omega0}
+        for ax, n, L in zip(("az", "el"), siso_names, loops, strict=True)
+    }
     params.update(parameters)
-    return {"format": "qftsynth-mimo-design/1", "problem": "gbt-azel-torque", "name": name,
-            "description": description,
-            "controller": {"diagonal": [_coeffs(cp.equivalent_controller(L)) for L in loops]},
-            "parameters": params}
+    return {
+        "format": "qftsynth-mimo-design/1",
+        "problem": "gbt-azel-torque",
+        "name": name,
+        "description": description,
+        "controller": {"diagonal": [_coeffs(cp.equivalent_controller(L)) for L in loops]},
+        "parameters": params,
+    }
 
 
 STAGES: tuple[tuple[str, TuneTargets], ...] = (
     ("frequency-domain specs", TuneTargets()),
-    ("+ track-joint peaks <= the hand design's (az 0.020581, el 0.023189)",
-     TuneTargets(track_joint=(0.020581, 0.023189))),
+    (
+        "+ track-joint peaks <= the hand design's (az 0.020581, el 0.023189)",
+        TuneTargets(track_joint=(0.020581, 0.023189)),
+    ),
     ("+ track-joint peaks <= az 0.0198, el 0.0224", TuneTargets(track_joint=(0.0198, 0.0224))),
 )
 """The re-tune's stages, each started from the previous one's result: the specs of
@@ -336,8 +408,10 @@ def write_retuned(root: str | None = None) -> dict[str, Any]:
 
     base = Path(root) if root else Path(__file__).resolve().parents[2]
     out = base / "problems" / "mimo" / "designs"
-    loops = [cp.eso_loop_from_design(load_design(base / "problems" / "designs" / f"{n}.json"), n)
-             for n in START]
+    loops = [
+        cp.eso_loop_from_design(load_design(base / "problems" / "designs" / f"{n}.json"), n)
+        for n in START
+    ]
     x = None
     records: dict[str, Any] = {}
     for k, (label, tg) in enumerate(STAGES, start=1):
@@ -347,20 +421,33 @@ def write_retuned(root: str | None = None) -> dict[str, Any]:
         if k not in (1, len(STAGES)):
             continue
         name = "gbt-azel_retune" if k == 1 else "gbt-azel_retune_tj"
-        desc = (f"joint re-tune of C_o and F of both axes on the 2x2 loop, stage {k} of "
-                "qftsynth.gbt.coupled_design.STAGES (" + "; ".join(s[0] for s in STAGES[:k])
-                + "), from gbt_az_b0_synth / gbt_el_b0_synth: ESO (b0, omega0) and F_o kept")
+        desc = (
+            f"joint re-tune of C_o and F of both axes on the 2x2 loop, stage {k} of "
+            "qftsynth.gbt.coupled_design.STAGES ("
+            + "; ".join(s[0] for s in STAGES[:k])
+            + "), from gbt_az_b0_synth / gbt_el_b0_synth: ESO (b0, omega0) and F_o kept"
+        )
         sisos = [f"{name}_az", f"{name}_el"]
         for L, n, ax in zip(tuned, sisos, ("az", "el"), strict=True):
             vals = {kk.split(".", 1)[1]: v for kk, v in info["tuned"].items() if kk.startswith(ax)}
-            d = siso_design_dict(L, f"gbt_{ax}_b0", n, desc, {"start": START[0 if ax == "az"
-                                                                              else 1], **vals})
+            d = siso_design_dict(
+                L, f"gbt_{ax}_b0", n, desc, {"start": START[0 if ax == "az" else 1], **vals}
+            )
             (out / f"{n}.json").write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
-        m = mimo_design_dict(tuned, name, sisos, desc + "; channel i is C_eq = "
-                             "H1'*(F_o*C_o + H2)", {"retune": {
-                                 "stage": k, "evaluations": info["evaluations"],
-                                 "grid_excess_db": ex,
-                                 "track_joint_peaks": info["track_joint_peaks"]}})
+        m = mimo_design_dict(
+            tuned,
+            name,
+            sisos,
+            desc + "; channel i is C_eq = H1'*(F_o*C_o + H2)",
+            {
+                "retune": {
+                    "stage": k,
+                    "evaluations": info["evaluations"],
+                    "grid_excess_db": ex,
+                    "track_joint_peaks": info["track_joint_peaks"],
+                }
+            },
+        )
         (out / f"{name}.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
     return records
 

@@ -19,12 +19,17 @@ __all__ = ["comparison_figure", "uncertainty_reduction_figure"]
 
 _PANELS = {
     # scenario: rows of (series attribute, y label)
-    "step": (("encoder", "encoder"), ("tip_accel", "tip acceleration"),
-             ("u", "controller output")),
-    "track_joint": (("encoder_error", "encoder error"), ("tip_accel", "tip acceleration"),
-                    ("u", "controller output")),
-    "wind": (("encoder_error", "encoder error"), ("tip_accel", "tip acceleration"),
-             ("u", "controller output")),
+    "step": (("encoder", "encoder"), ("tip_accel", "tip acceleration"), ("u", "controller output")),
+    "track_joint": (
+        ("encoder_error", "encoder error"),
+        ("tip_accel", "tip acceleration"),
+        ("u", "controller output"),
+    ),
+    "wind": (
+        ("encoder_error", "encoder error"),
+        ("tip_accel", "tip acceleration"),
+        ("u", "controller output"),
+    ),
 }
 _TITLES = {"step": "position step", "track_joint": "track-joint torque", "wind": "wind torque"}
 
@@ -33,8 +38,9 @@ def _series(res: SimResult, attr: str) -> np.ndarray:
     return res.r - res.encoder if attr == "encoder_error" else getattr(res, attr)
 
 
-def comparison_figure(results: Sequence[SimResult], scenarios: Sequence[str] | None = None,
-                      title: str = ""):
+def comparison_figure(
+    results: Sequence[SimResult], scenarios: Sequence[str] | None = None, title: str = ""
+):
     """Grid of time responses: one column per scenario, rows encoder / tip accel / output.
 
     Parameters
@@ -48,8 +54,7 @@ def comparison_figure(results: Sequence[SimResult], scenarios: Sequence[str] | N
     """
     present = [s for s in ("step", "track_joint", "wind") if any(r.scenario == s for r in results)]
     cols = list(scenarios) if scenarios is not None else present
-    fig, axes = subplots(3, len(cols), figsize=(4.2 * len(cols), 7.5), squeeze=False,
-                             sharex="col")
+    fig, axes = subplots(3, len(cols), figsize=(4.2 * len(cols), 7.5), squeeze=False, sharex="col")
     for j, scen in enumerate(cols):
         runs = [r for r in results if r.scenario == scen]
         for i, (attr, label) in enumerate(_PANELS[scen]):
@@ -99,8 +104,11 @@ def uncertainty_reduction_figure(res: UncertaintyReduction):
     ax = axes[1, 0]
     ax.semilogx(w, plant_spread, "k", label="|P|")
     for i, w0 in enumerate(res.omega0):
-        ax.semilogx(w, res.eso_mag_db[i].max(axis=0) - res.eso_mag_db[i].min(axis=0),
-                    label=f"|P_e|, ω0 = {w0:g}")
+        ax.semilogx(
+            w,
+            res.eso_mag_db[i].max(axis=0) - res.eso_mag_db[i].min(axis=0),
+            label=f"|P_e|, ω0 = {w0:g}",
+        )
     ax.set_ylabel("spread (dB)")
     ax.set_xlabel("ω (rad/s)")
     ax.grid(True, which="both", alpha=0.3)
@@ -108,8 +116,7 @@ def uncertainty_reduction_figure(res: UncertaintyReduction):
     for i, w0 in enumerate(res.omega0):
         ax = axes[1, i + 1]
         ax.semilogx(w, plant_spread, "k", lw=0.9, label="|P|")
-        ax.semilogx(w, res.eso_mag_db[i].max(axis=0) - res.eso_mag_db[i].min(axis=0),
-                    label="|P_e|")
+        ax.semilogx(w, res.eso_mag_db[i].max(axis=0) - res.eso_mag_db[i].min(axis=0), label="|P_e|")
         ax.axvline(w0, color="r", lw=0.7, ls="--")
         ax.set_title(f"spread, ω0 = {w0:g}", fontsize=9)
         ax.set_xlabel("ω (rad/s)")

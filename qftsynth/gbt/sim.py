@@ -150,8 +150,9 @@ def legacy_pid(axis: str, Ts: float = TS) -> TwoDofDesign:
     if axis not in ("az", "el"):
         raise InputError(f"must be 'az' or 'el', got {axis!r}", key="axis")
     g = load_data()["controllers"]["legacy_pid"][axis]
-    return TwoDofDesign(f"legacy PID ({axis})",
-                        pid_backward_euler(g["Kp"], g["Ki"], g["Kd"], g["N"], Ts=Ts))
+    return TwoDofDesign(
+        f"legacy PID ({axis})", pid_backward_euler(g["Kp"], g["Ki"], g["Kd"], g["N"], Ts=Ts)
+    )
 
 
 def from_design(design: Any, name: str | None = None) -> TwoDofDesign | EsoDesign:
@@ -177,8 +178,9 @@ def from_design(design: Any, name: str | None = None) -> TwoDofDesign | EsoDesig
 # --------------------------------------------------------------------------- blocks
 
 
-def controller_block(design: TwoDofDesign | EsoDesign, Ts: float = TS,
-                     method: str = "tustin") -> control.StateSpace:
+def controller_block(
+    design: TwoDofDesign | EsoDesign, Ts: float = TS, method: str = "tustin"
+) -> control.StateSpace:
     """A design as one discrete block: inputs ``[r, y]``, output ``u``.
 
     ``method`` ("tustin" or "zoh") samples the continuous parts; discrete parts must have
@@ -187,29 +189,44 @@ def controller_block(design: TwoDofDesign | EsoDesign, Ts: float = TS,
     if method not in ("tustin", "zoh"):
         raise InputError(f"must be 'tustin' or 'zoh', got {method!r}", key="method")
     if isinstance(design, EsoDesign):
-        return discrete_eso_controller(design.eso, design.controller, design.feedforward,
-                                       design.prefilter, Ts=Ts, method=method)
+        return discrete_eso_controller(
+            design.eso,
+            design.controller,
+            design.feedforward,
+            design.prefilter,
+            Ts=Ts,
+            method=method,
+        )
     if not isinstance(design, TwoDofDesign):
-        raise InputTypeError(f"must be a TwoDofDesign or EsoDesign, got {type(design).__name__}",
-                             key="design")
+        raise InputTypeError(
+            f"must be a TwoDofDesign or EsoDesign, got {type(design).__name__}", key="design"
+        )
     Fd = _sampled_siso(design.prefilter, Ts, method, "prefilter", "F")
     Cd = _sampled_siso(design.controller, Ts, method, "controller", "C")
     sumblk = control.summing_junction(inputs=["rf", "-y"], output="e", dt=Ts, name="sum")
     return control.interconnect(
-        [Fd, sumblk, Cd], connections=[["sum.rf", "F.out"], ["C.in", "sum.e"]],
-        inplist=[["F.in"], ["sum.y"]], inputs=["r", "y"], outlist=["C.out"], outputs=["u"],
-        dt=Ts, name="controller")
+        [Fd, sumblk, Cd],
+        connections=[["sum.rf", "F.out"], ["C.in", "sum.e"]],
+        inplist=[["F.in"], ["sum.y"]],
+        inputs=["r", "y"],
+        outlist=["C.out"],
+        outputs=["u"],
+        dt=Ts,
+        name="controller",
+    )
 
 
 def _sampled_plant(plant: Any, Ts: float) -> control.StateSpace:
     if not isinstance(plant, control.StateSpace):
-        raise InputTypeError(f"must be a control.StateSpace, got {type(plant).__name__}",
-                             key="plant")
+        raise InputTypeError(
+            f"must be a control.StateSpace, got {type(plant).__name__}", key="plant"
+        )
     if plant.dt not in (0, None):
         raise InputError("must be continuous-time (it is sampled by ZOH here)", key="plant")
     if plant.ninputs != 2 or plant.noutputs != 2:
-        raise InputError(f"must have 2 inputs and 2 outputs, got {plant.ninputs}/"
-                         f"{plant.noutputs}", key="plant")
+        raise InputError(
+            f"must have 2 inputs and 2 outputs, got {plant.ninputs}/{plant.noutputs}", key="plant"
+        )
     want_in, want_out = ["rate_cmd", "torque"], ["encoder", "tip_accel"]
     ins, outs = list(plant.input_labels), list(plant.output_labels)
     # reorder labelled plants; unlabelled ones (u[0], y[0]) are taken in interface order
@@ -217,35 +234,59 @@ def _sampled_plant(plant: Any, Ts: float) -> control.StateSpace:
     operm = [outs.index(n) for n in want_out] if set(want_out) <= set(outs) else [0, 1]
     pd = control.sample_system(plant, Ts, method="zoh")
     B, C, D = np.asarray(pd.B), np.asarray(pd.C), np.asarray(pd.D)
-    return control.ss(pd.A, B[:, iperm], C[operm, :], D[np.ix_(operm, iperm)], Ts,
-                      inputs=want_in, outputs=want_out, name="plant")
+    return control.ss(
+        pd.A,
+        B[:, iperm],
+        C[operm, :],
+        D[np.ix_(operm, iperm)],
+        Ts,
+        inputs=want_in,
+        outputs=want_out,
+        name="plant",
+    )
 
 
-def closed_loop(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, Ts: float = TS,
-                method: str = "tustin") -> control.StateSpace:
+def closed_loop(
+    plant: control.StateSpace,
+    design: TwoDofDesign | EsoDesign,
+    Ts: float = TS,
+    method: str = "tustin",
+) -> control.StateSpace:
     """Discrete closed loop: inputs ``[r, torque]``, outputs ``[encoder, tip_accel, u]``."""
     pd = _sampled_plant(plant, Ts)
     K = controller_block(design, Ts, method)
     K = control.ss(K.A, K.B, K.C, K.D, Ts, inputs=["r", "y"], outputs=["u"], name="ctrl")
     return control.interconnect(
-        [pd, K], connections=[["plant.rate_cmd", "ctrl.u"], ["ctrl.y", "plant.encoder"]],
-        inplist=[["ctrl.r"], ["plant.torque"]], inputs=["r", "torque"],
+        [pd, K],
+        connections=[["plant.rate_cmd", "ctrl.u"], ["ctrl.y", "plant.encoder"]],
+        inplist=[["ctrl.r"], ["plant.torque"]],
+        inputs=["r", "torque"],
         outlist=["plant.encoder", "plant.tip_accel", "ctrl.u"],
-        outputs=["encoder", "tip_accel", "u"], dt=Ts, name="closed_loop")
+        outputs=["encoder", "tip_accel", "u"],
+        dt=Ts,
+        name="closed_loop",
+    )
 
 
 # --------------------------------------------------------------------------- disturbances
 
 
-def track_joint_torque(t: Any, amplitude: float = 1.0, t_start: float = 1.0, rise: float = 0.5,
-                       hold: float = 0.5, fall: float = 0.5) -> np.ndarray:
+def track_joint_torque(
+    t: Any,
+    amplitude: float = 1.0,
+    t_start: float = 1.0,
+    rise: float = 0.5,
+    hold: float = 0.5,
+    fall: float = 0.5,
+) -> np.ndarray:
     """Track-joint torque event: raised-cosine rise, hold, raised-cosine release.
 
     ``τ(t) = A·½(1 − cos(π(t − t0)/rise))`` while rising, ``A`` during the hold,
     ``A·½(1 + cos(π(t − t1)/fall))`` while releasing, 0 elsewhere (module docstring).
     """
-    for key, v in dict(amplitude=amplitude, t_start=t_start, rise=rise, hold=hold,
-                       fall=fall).items():
+    for key, v in dict(
+        amplitude=amplitude, t_start=t_start, rise=rise, hold=hold, fall=fall
+    ).items():
         if not math.isfinite(v):
             raise InputError("must be finite", key=key)
     if rise <= 0 or fall <= 0 or hold < 0:
@@ -263,8 +304,7 @@ def track_joint_torque(t: Any, amplitude: float = 1.0, t_start: float = 1.0, ris
 
 def wind_torque(n_samples: int, seed: int = 0, Ts: float = TS, scale: float = 1.0) -> np.ndarray:
     """Wind torque: seeded unit-variance white noise, held at Ts, through H(s) (3.22) by ZOH."""
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
-            or n_samples < 1:
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
         raise InputError("must be a positive integer", key="n_samples")
     w = np.random.default_rng(seed).standard_normal(int(n_samples))
     Hd = control.sample_system(wind_filter(), Ts, method="zoh")
@@ -382,9 +422,16 @@ def _nsamples(duration: float, Ts: float) -> int:
     return int(round(duration / Ts)) + 1
 
 
-def simulate_step(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *,
-                  amplitude: float = 1.0, duration: float = 60.0, Ts: float = TS,
-                  method: str = "tustin", case: str = "") -> SimResult:
+def simulate_step(
+    plant: control.StateSpace,
+    design: TwoDofDesign | EsoDesign,
+    *,
+    amplitude: float = 1.0,
+    duration: float = 60.0,
+    Ts: float = TS,
+    method: str = "tustin",
+    case: str = "",
+) -> SimResult:
     """Position step of ``amplitude`` (module docstring)."""
     n = _nsamples(duration, Ts)
     r = np.full(n, float(amplitude))
@@ -394,9 +441,17 @@ def simulate_step(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *
     return SimResult("step", _name(design), case, t, r, np.zeros(n), y, a, u, m)
 
 
-def simulate_track_joint(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *,
-                         amplitude: float = 1.0, duration: float = 40.0, Ts: float = TS,
-                         method: str = "tustin", case: str = "", **shape: float) -> SimResult:
+def simulate_track_joint(
+    plant: control.StateSpace,
+    design: TwoDofDesign | EsoDesign,
+    *,
+    amplitude: float = 1.0,
+    duration: float = 40.0,
+    Ts: float = TS,
+    method: str = "tustin",
+    case: str = "",
+    **shape: float,
+) -> SimResult:
     """Track-joint torque event (:func:`track_joint_torque`; ``shape`` passes its timings)."""
     n = _nsamples(duration, Ts)
     t = np.arange(n) * Ts
@@ -407,9 +462,18 @@ def simulate_track_joint(plant: control.StateSpace, design: TwoDofDesign | EsoDe
     return SimResult("track_joint", _name(design), case, t, np.zeros(n), tau, y, a, u, m)
 
 
-def simulate_wind(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *, seed: int = 0,
-                  scale: float = 1.0, duration: float = 300.0, warmup: float = 100.0,
-                  Ts: float = TS, method: str = "tustin", case: str = "") -> SimResult:
+def simulate_wind(
+    plant: control.StateSpace,
+    design: TwoDofDesign | EsoDesign,
+    *,
+    seed: int = 0,
+    scale: float = 1.0,
+    duration: float = 300.0,
+    warmup: float = 100.0,
+    Ts: float = TS,
+    method: str = "tustin",
+    case: str = "",
+) -> SimResult:
     """Wind torque through (3.22); metrics over ``[warmup, warmup + duration]``.
 
     The returned series cover the metric window only, with t starting at 0.
@@ -424,12 +488,17 @@ def simulate_wind(plant: control.StateSpace, design: TwoDofDesign | EsoDesign, *
     e = -y[sl]
     m = WindMetrics(_rms(e), _rms(a[sl]), _rms(u[sl]), _peak(u[sl]), _peak(e))
     t = np.arange(n - n0) * Ts
-    return SimResult("wind", _name(design), case, t, np.zeros(n - n0), tau[sl], y[sl], a[sl],
-                     u[sl], m)
+    return SimResult(
+        "wind", _name(design), case, t, np.zeros(n - n0), tau[sl], y[sl], a[sl], u[sl], m
+    )
 
 
-def discrete_stable(plant: control.StateSpace, design: TwoDofDesign | EsoDesign,
-                    Ts: float = TS, method: str = "tustin") -> bool:
+def discrete_stable(
+    plant: control.StateSpace,
+    design: TwoDofDesign | EsoDesign,
+    Ts: float = TS,
+    method: str = "tustin",
+) -> bool:
     """Whether the discrete (``Ts``) implementation's closed loop has every eigenvalue strictly
     inside the unit circle."""
     cl = closed_loop(plant, design, Ts, method)
@@ -440,19 +509,32 @@ def _name(design: Any) -> str:
     return getattr(design, "name", type(design).__name__)
 
 
-def simulate_all(plant: control.StateSpace, designs: Iterable[TwoDofDesign | EsoDesign], *,
-                 seed: int = 0, case: str = "", Ts: float = TS, method: str = "tustin",
-                 wind_scale: float = 1.0, joint_amplitude: float = 1.0,
-                 step_amplitude: float = 1.0) -> tuple[SimResult, ...]:
+def simulate_all(
+    plant: control.StateSpace,
+    designs: Iterable[TwoDofDesign | EsoDesign],
+    *,
+    seed: int = 0,
+    case: str = "",
+    Ts: float = TS,
+    method: str = "tustin",
+    wind_scale: float = 1.0,
+    joint_amplitude: float = 1.0,
+    step_amplitude: float = 1.0,
+) -> tuple[SimResult, ...]:
     """All three scenarios for every design on one plant (same wind for every design)."""
     out = []
     for d in designs:
-        out.append(simulate_step(plant, d, amplitude=step_amplitude, Ts=Ts, method=method,
-                                 case=case))
-        out.append(simulate_track_joint(plant, d, amplitude=joint_amplitude, Ts=Ts,
-                                        method=method, case=case))
-        out.append(simulate_wind(plant, d, seed=seed, scale=wind_scale, Ts=Ts, method=method,
-                                 case=case))
+        out.append(
+            simulate_step(plant, d, amplitude=step_amplitude, Ts=Ts, method=method, case=case)
+        )
+        out.append(
+            simulate_track_joint(
+                plant, d, amplitude=joint_amplitude, Ts=Ts, method=method, case=case
+            )
+        )
+        out.append(
+            simulate_wind(plant, d, seed=seed, scale=wind_scale, Ts=Ts, method=method, case=case)
+        )
     return tuple(out)
 
 
@@ -488,8 +570,14 @@ def comparison_table(results: Sequence[SimResult], reference: str) -> tuple[Comp
         for metric in names:
             vals = {d: float(getattr(by[d].metrics, metric)) for d in designs if d in by}
             ref = vals.get(reference, math.nan)
-            pct = {d: (100.0 * (v - ref) / abs(ref) if ref not in (0.0,) and math.isfinite(ref)
-                       else math.nan) for d, v in vals.items()}
+            pct = {
+                d: (
+                    100.0 * (v - ref) / abs(ref)
+                    if ref not in (0.0,) and math.isfinite(ref)
+                    else math.nan
+                )
+                for d, v in vals.items()
+            }
             rows.append(ComparisonRow(case, scen, metric, vals, pct))
     return tuple(rows)
 

@@ -63,14 +63,20 @@ class UncertaintyReduction:
 
     def format_table(self) -> str:
         """The table as fixed-width text."""
-        lines = [f"{'omega0':>8} {'omega':>9} {'|P| spread dB':>14} {'|Pe| spread dB':>15} "
-                 f"{'reduction dB':>13}"]
+        lines = [
+            f"{'omega0':>8} {'omega':>9} {'|P| spread dB':>14} {'|Pe| spread dB':>15} "
+            f"{'reduction dB':>13}"
+        ]
         for row in self.table:
-            lines.append(f"{row['omega0']:8.3g} {row['omega']:9.3g} {row['plant_spread_db']:14.3f} "
-                         f"{row['eso_spread_db']:15.3f} {row['reduction_db']:13.3f}")
+            lines.append(
+                f"{row['omega0']:8.3g} {row['omega']:9.3g} {row['plant_spread_db']:14.3f} "
+                f"{row['eso_spread_db']:15.3f} {row['reduction_db']:13.3f}"
+            )
         for row in self.band:
-            lines.append(f"{row['omega0']:8.3g} {'decade*':>9} {row['plant_spread_db']:14.3f} "
-                         f"{row['eso_spread_db']:15.3f} {row['reduction_db']:13.3f}")
+            lines.append(
+                f"{row['omega0']:8.3g} {'decade*':>9} {row['plant_spread_db']:14.3f} "
+                f"{row['eso_spread_db']:15.3f} {row['reduction_db']:13.3f}"
+            )
         if self.band:
             lines.append("* mean over [omega0/100, omega0/10]")
         return "\n".join(lines)
@@ -97,8 +103,12 @@ def _spread_db(mag: np.ndarray) -> np.ndarray:
     return 20.0 * np.log10(mag.max(axis=0) / mag.min(axis=0))
 
 
-def uncertainty_reduction(omega0: Sequence[float] = (1.0, 10.0, 100.0), b0: float = 200.0,
-                          omega: Any = None, n_circle: int = 360) -> UncertaintyReduction:
+def uncertainty_reduction(
+    omega0: Sequence[float] = (1.0, 10.0, 100.0),
+    b0: float = 200.0,
+    omega: Any = None,
+    n_circle: int = 360,
+) -> UncertaintyReduction:
     """ESO uncertainty reduction for (3.8) with an order-2 ESO (Figs 3.1–3.2).
 
     Parameters
@@ -130,15 +140,28 @@ def uncertainty_reduction(omega0: Sequence[float] = (1.0, 10.0, 100.0), b0: floa
         sp = _spread_db(np.abs(Pt))
         se = _spread_db(np.abs(equivalent_plant_response(Pt, wt, eso)))
         for k in range(3):
-            rows.append({"omega0": w0, "omega": float(wt[k]), "plant_spread_db": float(sp[k]),
-                         "eso_spread_db": float(se[k]), "reduction_db": float(sp[k] - se[k])})
+            rows.append(
+                {
+                    "omega0": w0,
+                    "omega": float(wt[k]),
+                    "plant_spread_db": float(sp[k]),
+                    "eso_spread_db": float(se[k]),
+                    "reduction_db": float(sp[k] - se[k]),
+                }
+            )
         wb = np.logspace(np.log10(w0 / 100), np.log10(w0 / 10), 41)
         Pb = eq38_plant_responses(wb, n_circle)
         bp = float(np.mean(_spread_db(np.abs(Pb))))
         be = float(np.mean(_spread_db(np.abs(equivalent_plant_response(Pb, wb, eso)))))
-        band.append({"omega0": w0, "plant_spread_db": bp, "eso_spread_db": be,
-                     "reduction_db": bp - be})
-    return UncertaintyReduction(omega=grid, omega0=w0s, b0=float(b0),
-                                plant_mag_db=20 * np.log10(np.abs(P)),
-                                eso_mag_db=np.array(eso_db), table=tuple(rows),
-                                band=tuple(band))
+        band.append(
+            {"omega0": w0, "plant_spread_db": bp, "eso_spread_db": be, "reduction_db": bp - be}
+        )
+    return UncertaintyReduction(
+        omega=grid,
+        omega0=w0s,
+        b0=float(b0),
+        plant_mag_db=20 * np.log10(np.abs(P)),
+        eso_mag_db=np.array(eso_db),
+        table=tuple(rows),
+        band=tuple(band),
+    )

@@ -17,8 +17,23 @@ from .problem import MAPS, MIMO_FORMAT, MimoProblem, MimoSpec, is_mimo_file, loa
 from .sequential import SequentialResult, synthesize_sequential
 from .synthesis import synthesize_joint, synthesize_mimo
 
-__all__ = ["MIMO_FORMAT", "MIMO_DESIGN_FORMAT", "MAPS", "MimoProblem", "MimoSpec",
-           "MimoDesign", "Channel", "MimoCertificate", "MimoSpecResult", "MimoStability",
-           "load_mimo", "load_mimo_design", "is_mimo_file", "check_mimo",
-           "SequentialResult", "synthesize_sequential", "synthesize_joint",
-           "synthesize_mimo"]
+__all__ = [
+    "MIMO_FORMAT",
+    "MIMO_DESIGN_FORMAT",
+    "MAPS",
+    "MimoProblem",
+    "MimoSpec",
+    "MimoDesign",
+    "Channel",
+    "MimoCertificate",
+    "MimoSpecResult",
+    "MimoStability",
+    "load_mimo",
+    "load_mimo_design",
+    "is_mimo_file",
+    "check_mimo",
+    "SequentialResult",
+    "synthesize_sequential",
+    "synthesize_joint",
+    "synthesize_mimo",
+]

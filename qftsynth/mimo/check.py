@@ -40,9 +40,19 @@ from ..errors import InputError
 from .design import MimoDesign
 from .problem import MimoProblem, MimoSpec
 
-__all__ = ["MimoSpecResult", "MimoStability", "MimoCertificate", "check_mimo", "plant_sample",
-           "plant_response", "closed_loop_maps", "plant_state_space", "closed_loop_poles",
-           "check_grid", "MET_TOL_DB"]
+__all__ = [
+    "MimoSpecResult",
+    "MimoStability",
+    "MimoCertificate",
+    "check_mimo",
+    "plant_sample",
+    "plant_response",
+    "closed_loop_maps",
+    "plant_state_space",
+    "closed_loop_poles",
+    "check_grid",
+    "MET_TOL_DB",
+]
 
 MET_TOL_DB = 1e-6
 """An excess below this counts as met (float round-off), as in the SISO checker."""
@@ -79,13 +89,21 @@ class MimoSpecResult:
         return self.worst_excess_db <= MET_TOL_DB
 
     def to_json(self) -> dict:
-        return {"name": self.name, "map": self.map, "element": [e + 1 for e in self.element],
-                "label": self.label, "worst_excess_db": float(self.worst_excess_db),
-                "at_omega": float(self.at_omega), "at_plant": self.at_plant,
-                "at_plant_index": self.at_plant_index,
-                "band": [float(self.band[0]),
-                         float(self.band[1]) if math.isfinite(self.band[1]) else "inf"],
-                "met": self.met}
+        return {
+            "name": self.name,
+            "map": self.map,
+            "element": [e + 1 for e in self.element],
+            "label": self.label,
+            "worst_excess_db": float(self.worst_excess_db),
+            "at_omega": float(self.at_omega),
+            "at_plant": self.at_plant,
+            "at_plant_index": self.at_plant_index,
+            "band": [
+                float(self.band[0]),
+                float(self.band[1]) if math.isfinite(self.band[1]) else "inf",
+            ],
+            "met": self.met,
+        }
 
 
 @dataclass(frozen=True)
@@ -121,10 +139,16 @@ class MimoStability:
         return complete and self.plants_checked > 0 and self.unstable_plants == 0
 
     def to_json(self) -> dict:
-        return {"plants_checked": self.plants_checked, "unstable_plants": self.unstable_plants,
-                "worst_real_part": float(self.worst_real_part), "at_plant": self.at_plant,
-                "unstable_examples": list(self.unstable_examples), "method": self.method,
-                "notes": list(self.notes), "stable": self.stable}
+        return {
+            "plants_checked": self.plants_checked,
+            "unstable_plants": self.unstable_plants,
+            "worst_real_part": float(self.worst_real_part),
+            "at_plant": self.at_plant,
+            "unstable_examples": list(self.unstable_examples),
+            "method": self.method,
+            "notes": list(self.notes),
+            "stable": self.stable,
+        }
 
 
 @dataclass(frozen=True)
@@ -159,22 +183,33 @@ class MimoCertificate:
         return max(self.specs, key=lambda r: r.worst_excess_db) if self.specs else None
 
     def to_json(self) -> dict:
-        return {"kind": "mimo", "problem": self.problem, "design": self.design,
-                "status": self.status, "stable": self.stability.stable,
-                "plants_checked": self.plants_checked,
-                "frequencies_checked": self.frequencies_checked,
-                "omega_range": list(self.omega_range), "seed": self.seed,
-                "specs": [r.to_json() for r in self.specs],
-                "stability": self.stability.to_json(), "notes": list(self.notes),
-                "complete": self.complete}
+        return {
+            "kind": "mimo",
+            "problem": self.problem,
+            "design": self.design,
+            "status": self.status,
+            "stable": self.stability.stable,
+            "plants_checked": self.plants_checked,
+            "frequencies_checked": self.frequencies_checked,
+            "omega_range": list(self.omega_range),
+            "seed": self.seed,
+            "specs": [r.to_json() for r in self.specs],
+            "stability": self.stability.to_json(),
+            "notes": list(self.notes),
+            "complete": self.complete,
+        }
 
 
 # -- the plant sample -------------------------------------------------------------------
 
 
-def plant_sample(problem: MimoProblem, *, samples: int | None = None,
-                 random: int | None = None, seed: int | None = None
-                 ) -> tuple[list[str], list[dict]]:
+def plant_sample(
+    problem: MimoProblem,
+    *,
+    samples: int | None = None,
+    random: int | None = None,
+    seed: int | None = None,
+) -> tuple[list[str], list[dict]]:
     """The checker's plants: ``(labels, parameter values)``, the nominal first.
 
     A family gives the nominal, the grid of ``samples`` points per interval parameter (every
@@ -183,8 +218,9 @@ def plant_sample(problem: MimoProblem, *, samples: int | None = None,
     """
     plant, opts = problem.plant, problem.check
     if not plant.is_family:
-        order = [plant.nominal_index] + [k for k in range(len(plant.models))
-                                         if k != plant.nominal_index]
+        order = [plant.nominal_index] + [
+            k for k in range(len(plant.models)) if k != plant.nominal_index
+        ]
         return [plant.names[k] for k in order], [{"_model": k} for k in order]
     samples = opts.samples if samples is None else samples
     random = opts.random if random is None else random
@@ -214,8 +250,7 @@ def _matrix_of(problem: MimoProblem, env: Mapping) -> tuple:
     return plant.family
 
 
-def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndarray
-                   ) -> np.ndarray:
+def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndarray) -> np.ndarray:
     """``P(jω)`` of each plant: shape ``(n_plants, n_freq, n, n)``, element by element from
     the written expressions (parameter values broadcast over the plants)."""
     n = problem.size
@@ -228,7 +263,8 @@ def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndar
             for j, e in enumerate(row):
                 out[:, :, i, j] = np.broadcast_to(
                     e.frequency_response(w, {k: params[k] for k in e.parameters}),
-                    (len(envs), w.size))
+                    (len(envs), w.size),
+                )
         return out
     for p, env in enumerate(envs):
         for i, row in enumerate(_matrix_of(problem, env)):
@@ -284,8 +320,9 @@ def _loop_roots(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping
     return m
 
 
-def check_grid(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping], *,
-               points: int | None = None) -> np.ndarray:
+def check_grid(
+    problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping], *, points: int | None = None
+) -> np.ndarray:
     """The dense log-spaced grid: ``[check]`` min..max, widened to cover every finite band
     end and, for specs without an upper end (or starting at 0 without one), EXTEND× past the
     fastest and slowest root of the loop; the point density of ``[check] points`` per the
@@ -332,8 +369,13 @@ class _Worst(list):
     plants_done: int = 0
 
 
-def _worst_block(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
-                 omega: np.ndarray, deadline: float | None = None) -> _Worst:
+def _worst_block(
+    problem: MimoProblem,
+    design: MimoDesign,
+    envs: Sequence[Mapping],
+    omega: np.ndarray,
+    deadline: float | None = None,
+) -> _Worst:
     """Per spec and element: (excess dB, plant index, frequency index) of the worst point."""
     c = np.array([ch.frequency_response(omega) for ch in design.channels])
     bounds = [s.bound.magnitude(omega) for s in problem.specs]
@@ -342,7 +384,7 @@ def _worst_block(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mappin
     for start in range(0, len(envs), CHUNK):
         if deadline is not None and time.monotonic() > deadline:
             break
-        block = envs[start:start + CHUNK]
+        block = envs[start : start + CHUNK]
         best.plants_done = start + len(block)
         maps = closed_loop_maps(plant_response(problem, block, omega), c)
         for k, s in enumerate(problem.specs):
@@ -363,9 +405,16 @@ def _worst_block(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mappin
     return best
 
 
-def _zoom(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
-          spec: MimoSpec, ij: tuple[int, int], omega: np.ndarray, fi: int,
-          current: tuple[float, int, float]) -> tuple[float, int, float]:
+def _zoom(
+    problem: MimoProblem,
+    design: MimoDesign,
+    envs: Sequence[Mapping],
+    spec: MimoSpec,
+    ij: tuple[int, int],
+    omega: np.ndarray,
+    fi: int,
+    current: tuple[float, int, float],
+) -> tuple[float, int, float]:
     """Refine one element's worst point between its grid neighbours, over every plant."""
     lo_b, hi_b = spec.band
     ex0, p0, w0 = current
@@ -379,7 +428,7 @@ def _zoom(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
         bound = spec.bound.magnitude(w)
         i, j = ij
         for start in range(0, len(envs), CHUNK):
-            block = envs[start:start + CHUNK]
+            block = envs[start : start + CHUNK]
             m = closed_loop_maps(plant_response(problem, block, w), c)[spec.map][:, :, i, j]
             with np.errstate(divide="ignore", invalid="ignore"):
                 ex = 20.0 * (np.log10(np.maximum(np.abs(m), 1e-300)) - np.log10(bound))
@@ -392,9 +441,16 @@ def _zoom(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping],
     return ex0, p0, w0
 
 
-def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None = None,
-               samples: int | None = None, random: int | None = None,
-               seed: int | None = None, deadline: float | None = None) -> MimoCertificate:
+def check_mimo(
+    problem: MimoProblem,
+    design: MimoDesign,
+    *,
+    points: int | None = None,
+    samples: int | None = None,
+    random: int | None = None,
+    seed: int | None = None,
+    deadline: float | None = None,
+) -> MimoCertificate:
     """Check a diagonal ``design`` against every spec of ``problem`` and the stability of the
     full MIMO loop for every sampled plant.
 
@@ -422,26 +478,35 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
     if not isinstance(design, MimoDesign):
         raise InputError(f"must be a MimoDesign, got {type(design).__name__}", key="design")
     if design.size != problem.size:
-        raise InputError(f"{design.size} channels for a {problem.size}×{problem.size} plant; a "
-                         "diagonal controller has one channel per plant input",
-                         key="controller.diagonal")
-    for key, value, lo, hi in (("points", points, 10, 200_000), ("samples", samples, 2, 101),
-                               ("plants", random, 0, 100_000), ("seed", seed, 0, 2**32 - 1)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                  or not lo <= value <= hi):
-            raise InputError(f"must be an integer between {lo} and {hi}, got {value!r}",
-                             key=key)
+        raise InputError(
+            f"{design.size} channels for a {problem.size}×{problem.size} plant; a "
+            "diagonal controller has one channel per plant input",
+            key="controller.diagonal",
+        )
+    for key, value, lo, hi in (
+        ("points", points, 10, 200_000),
+        ("samples", samples, 2, 101),
+        ("plants", random, 0, 100_000),
+        ("seed", seed, 0, 2**32 - 1),
+    ):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi
+        ):
+            raise InputError(f"must be an integer between {lo} and {hi}, got {value!r}", key=key)
     labels, envs = plant_sample(problem, samples=samples, random=random, seed=seed)
     omega = check_grid(problem, design, envs, points=points)
     best = _worst_block(problem, design, envs, omega, deadline)
     results = []
-    zoomed = True   # every worst grid point refined between its neighbours
+    zoomed = True  # every worst grid point refined between its neighbours
     for k, s in enumerate(problem.specs):
         for e, ij in enumerate(s.elements):
             ex, p, fi = best[k][e]
             if p < 0:  # the band lies outside the grid: nothing was checked
-                results.append(MimoSpecResult(s.name, s.map, ij, s.element_label(ij),
-                                              math.inf, math.nan, "", -1, s.band))
+                results.append(
+                    MimoSpecResult(
+                        s.name, s.map, ij, s.element_label(ij), math.inf, math.nan, "", -1, s.band
+                    )
+                )
                 continue
             if deadline is not None and time.monotonic() > deadline:
                 # past the deadline the peak between grid points is not looked for: the
@@ -450,22 +515,31 @@ def check_mimo(problem: MimoProblem, design: MimoDesign, *, points: int | None =
                 w = omega[fi]
             else:
                 ex, p, w = _zoom(problem, design, envs, s, ij, omega, fi, (ex, p, omega[fi]))
-            results.append(MimoSpecResult(s.name, s.map, ij, s.element_label(ij), ex, w,
-                                          labels[p], p, s.band))
+            results.append(
+                MimoSpecResult(s.name, s.map, ij, s.element_label(ij), ex, w, labels[p], p, s.band)
+            )
     stability = _stability(problem, design, labels, envs, deadline)
-    done = (zoomed and best.plants_done == len(envs)
-            and stability.plants_checked == len(envs))
+    done = zoomed and best.plants_done == len(envs) and stability.plants_checked == len(envs)
     notes = stability.notes
     if not done:
-        notes += (f"the check stopped at the time limit: magnitudes on {best.plants_done} "
-                  f"and stability on {stability.plants_checked} of {len(envs)} plants"
-                  + ("" if zoomed else ", worst points not refined between grid points")
-                  + " (an incomplete check does not pass)",)
+        notes += (
+            f"the check stopped at the time limit: magnitudes on {best.plants_done} "
+            f"and stability on {stability.plants_checked} of {len(envs)} plants"
+            + ("" if zoomed else ", worst points not refined between grid points")
+            + " (an incomplete check does not pass)",
+        )
     return MimoCertificate(
-        problem=problem.name, design=design.name, specs=tuple(results), stability=stability,
-        plants_checked=len(envs), frequencies_checked=int(omega.size),
+        problem=problem.name,
+        design=design.name,
+        specs=tuple(results),
+        stability=stability,
+        plants_checked=len(envs),
+        frequencies_checked=int(omega.size),
         omega_range=(float(omega[0]), float(omega[-1])),
-        seed=problem.check.seed if seed is None else seed, notes=notes, complete=done)
+        seed=problem.check.seed if seed is None else seed,
+        notes=notes,
+        complete=done,
+    )
 
 
 # -- stability of the MIMO interconnection ----------------------------------------------
@@ -478,8 +552,12 @@ def _element_ss(e, env: Mapping) -> tuple[np.ndarray, np.ndarray, np.ndarray, fl
     if den.size == 1 or not e.depends_on_s:
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), float(num[-1] / den[-1])
     sys = e.state_space(values)
-    return (np.asarray(sys.A, float), np.asarray(sys.B, float), np.asarray(sys.C, float),
-            float(np.asarray(sys.D).item()))
+    return (
+        np.asarray(sys.A, float),
+        np.asarray(sys.B, float),
+        np.asarray(sys.C, float),
+        float(np.asarray(sys.D).item()),
+    )
 
 
 def _krylov_basis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -542,9 +620,9 @@ def plant_state_space(matrix: Sequence[Sequence], env: Mapping, *, reduce: bool 
     for i, row in enumerate(blocks):
         for j, (a, b, c, d) in enumerate(row):
             k = a.shape[0]
-            A[at:at + k, at:at + k] = a
-            B[at:at + k, j] = b[:, 0]
-            C[i, at:at + k] = c[0, :]
+            A[at : at + k, at : at + k] = a
+            B[at : at + k, j] = b[:, 0]
+            C[i, at : at + k] = c[0, :]
             D[i, j] = d
             at += k
     if reduce and nx:
@@ -562,15 +640,26 @@ def _controller_ss(design: MimoDesign):
 def _equivalence_gap(sys, matrix, env: Mapping) -> float:
     """Largest relative difference of a realisation from the element-wise response."""
     w = np.array([0.037, 0.41, 2.3, 13.0, 170.0])
-    ref = np.array([[[e.frequency_response(np.array([x]), {k: env[k] for k in e.parameters})[0]
-                      for e in row] for row in matrix] for x in w])
+    ref = np.array(
+        [
+            [
+                [
+                    e.frequency_response(np.array([x]), {k: env[k] for k in e.parameters})[0]
+                    for e in row
+                ]
+                for row in matrix
+            ]
+            for x in w
+        ]
+    )
     got = np.moveaxis(np.asarray(sys(1j * w)).reshape(len(matrix), len(matrix), w.size), -1, 0)
     scale = np.maximum(np.abs(ref), 1e-12 * max(1.0, float(np.abs(ref).max())))
     return float(np.max(np.abs(got - ref) / scale))
 
 
-def closed_loop_poles(problem: MimoProblem, design: MimoDesign, env: Mapping
-                      ) -> tuple[np.ndarray, str]:
+def closed_loop_poles(
+    problem: MimoProblem, design: MimoDesign, env: Mapping
+) -> tuple[np.ndarray, str]:
     """Poles of ``feedback(P·C, I)`` for one plant (python-control MIMO state space), and a
     note ('' normally) when the plant realisation could not be reduced."""
     import control
@@ -581,16 +670,23 @@ def closed_loop_poles(problem: MimoProblem, design: MimoDesign, env: Mapping
     gap = _equivalence_gap(plant, matrix, env)
     if not gap <= EQUIVALENCE_TOL:
         plant = plant_state_space(matrix, env, reduce=False)
-        note = (f"the reduced plant realisation differed from the elements by {gap:.2g}; "
-                "the unreduced element stack was used (its hidden modes are closed-loop "
-                "eigenvalues too)")
+        note = (
+            f"the reduced plant realisation differed from the elements by {gap:.2g}; "
+            "the unreduced element stack was used (its hidden modes are closed-loop "
+            "eigenvalues too)"
+        )
     loop = plant * _controller_ss(design)
     cl = control.feedback(loop, np.eye(problem.size))
     return np.asarray(cl.poles(), dtype=complex), note
 
 
-def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
-               envs: list[dict], deadline: float | None = None) -> MimoStability:
+def _stability(
+    problem: MimoProblem,
+    design: MimoDesign,
+    labels: list[str],
+    envs: list[dict],
+    deadline: float | None = None,
+) -> MimoStability:
     worst, at = -math.inf, ""
     unstable: list[str] = []
     notes: list[str] = []
@@ -614,7 +710,12 @@ def _stability(problem: MimoProblem, design: MimoDesign, labels: list[str],
             worst, at = re, label
         if np.any(poles.real >= -STABLE_TOL * np.maximum(1.0, np.abs(poles))):
             unstable.append(f"{label}: pole at {poles[np.argmax(poles.real)]:.6g}")
-    return MimoStability(plants_checked=checked, unstable_plants=len(unstable),
-                         worst_real_part=worst, at_plant=at,
-                         unstable_examples=tuple(unstable[:5]), notes=tuple(notes),
-                         plants_sampled=len(envs))
+    return MimoStability(
+        plants_checked=checked,
+        unstable_plants=len(unstable),
+        worst_real_part=worst,
+        at_plant=at,
+        unstable_examples=tuple(unstable[:5]),
+        notes=tuple(notes),
+        plants_sampled=len(envs),
+    )

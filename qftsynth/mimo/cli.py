@@ -47,14 +47,20 @@ def run_check(args: argparse.Namespace) -> int:
     design = load_mimo_design(args.design)
     if design.size != problem.size:
         # the design file is what is wrong for this problem: the message names it
-        raise InputError(f"{design.size} channels for a {problem.size}×{problem.size} plant "
-                         f"({args.problem}); a diagonal controller has one channel per plant "
-                         "input", file=str(args.design), key="controller.diagonal")
+        raise InputError(
+            f"{design.size} channels for a {problem.size}×{problem.size} plant "
+            f"({args.problem}); a diagonal controller has one channel per plant "
+            "input",
+            file=str(args.design),
+            key="controller.diagonal",
+        )
     if design.problem and design.problem != problem.name:
-        print(f"note: design was made for problem {design.problem!r}, checking against "
-              f"{problem.name!r}", file=sys.stderr)
-    cert = check_mimo(problem, design, points=args.points, random=args.plants,
-                      seed=args.seed)
+        print(
+            f"note: design was made for problem {design.problem!r}, checking against "
+            f"{problem.name!r}",
+            file=sys.stderr,
+        )
+    cert = check_mimo(problem, design, points=args.points, random=args.plants, seed=args.seed)
     figures: list[str] = []
     if args.out:
         from .._io import OutputFolder
@@ -63,28 +69,58 @@ def run_check(args: argparse.Namespace) -> int:
         out = Path(args.out)
         with OutputFolder(out) as tmp:
             atomic_write_json(tmp / "certificate.json", cert.to_json())
-            names = [p.name for p in write_mimo_figures(
-                tmp, problem, design, certificate=cert, random=args.plants, seed=args.seed)]
+            names = [
+                p.name
+                for p in write_mimo_figures(
+                    tmp, problem, design, certificate=cert, random=args.plants, seed=args.seed
+                )
+            ]
         # a check leaves a synthesis's loop charts alone: they belong to its design.json
         _drop_stale(out, names, ("mimo_*.png",))
         figures = [str(out / name) for name in names]
     if args.json:
-        print(json.dumps(cert.to_json() | ({"figures": figures} if args.out else {}),
-                         sort_keys=True, default=str))
+        print(
+            json.dumps(
+                cert.to_json() | ({"figures": figures} if args.out else {}),
+                sort_keys=True,
+                default=str,
+            )
+        )
         return 0 if cert.passed else 1
     st = cert.stability
-    print(f"problem {problem.name}  design {design.name or args.design}  "
-          f"({problem.size}×{problem.size}, diagonal controller)")
+    print(
+        f"problem {problem.name}  design {design.name or args.design}  "
+        f"({problem.size}×{problem.size}, diagonal controller)"
+    )
     n = cert.plants_checked
-    print(f"checked {n} plant{'' if n == 1 else 's'} x {cert.frequencies_checked} frequencies "
-          f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})")
-    rows = [[r.name, r.label, _fmt(r.worst_excess_db, ".3f"), _fmt(r.at_omega, ".4g"),
-             r.at_plant, "met" if r.met else "VIOLATED"] for r in cert.specs]
-    rows.append(["closed-loop stability (MIMO, state space)", "-",
-                 "-", "-", st.at_plant,
-                 "met" if st.stable else f"{st.unstable_plants} UNSTABLE"])
-    print_table(["spec", "element", "worst excess dB", "at omega rad/s", "at plant",
-                 "verdict"], rows)
+    print(
+        f"checked {n} plant{'' if n == 1 else 's'} x {cert.frequencies_checked} frequencies "
+        f"({cert.omega_range[0]:.3g}..{cert.omega_range[1]:.3g} rad/s, seed {cert.seed})"
+    )
+    rows = [
+        [
+            r.name,
+            r.label,
+            _fmt(r.worst_excess_db, ".3f"),
+            _fmt(r.at_omega, ".4g"),
+            r.at_plant,
+            "met" if r.met else "VIOLATED",
+        ]
+        for r in cert.specs
+    ]
+    rows.append(
+        [
+            "closed-loop stability (MIMO, state space)",
+            "-",
+            "-",
+            "-",
+            st.at_plant,
+            "met" if st.stable else f"{st.unstable_plants} UNSTABLE",
+        ]
+    )
+    print_table(
+        ["spec", "element", "worst excess dB", "at omega rad/s", "at plant", "verdict"], rows
+    )
     print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
     for ex in st.unstable_examples:
         print(f"  unstable: {ex}")
@@ -92,8 +128,7 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     for f in figures:
         print(f"wrote {f}")
-    print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})"
-                                             if args.out else ""))
+    print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})" if args.out else ""))
     return 0 if cert.passed else 1
 
 
@@ -111,23 +146,38 @@ def run_synth(args: argparse.Namespace) -> int:
         try:
             order = tuple(int(x) - 1 for x in args.order.split(","))
         except ValueError:
-            raise InputError(f"must be comma-separated channel numbers, got {args.order!r}",
-                             key="--order") from None
+            raise InputError(
+                f"must be comma-separated channel numbers, got {args.order!r}", key="--order"
+            ) from None
         if sorted(order) != list(range(problem.size)):
-            raise InputError(f"must be a permutation of the channels 1..{problem.size}, got "
-                             f"{args.order!r}", key="--order")
+            raise InputError(
+                f"must be a permutation of the channels 1..{problem.size}, got {args.order!r}",
+                key="--order",
+            )
     try:
-        res = synthesize_mimo(problem, time_limit=args.time_limit, seed=args.seed,
-                              order=order, method=args.method)
+        res = synthesize_mimo(
+            problem, time_limit=args.time_limit, seed=args.seed, order=order, method=args.method
+        )
     except NotFoundError as err:
         if args.json:
-            print(json.dumps({"status": "not_found", "problem": problem.name,
-                              "reason": err.reason, "tried": err.tried,
-                              "attempts": err.report.get("attempts", [])}, sort_keys=True,
-                             default=str))
+            print(
+                json.dumps(
+                    {
+                        "status": "not_found",
+                        "problem": problem.name,
+                        "reason": err.reason,
+                        "tried": err.tried,
+                        "attempts": err.report.get("attempts", []),
+                    },
+                    sort_keys=True,
+                    default=str,
+                )
+            )
         else:
-            print(f"mimo {problem.name}: NOT FOUND (infeasibility not proved: the sequential "
-                  "bounds are sufficient conditions, the joint program is local)")
+            print(
+                f"mimo {problem.name}: NOT FOUND (infeasibility not proved: the sequential "
+                "bounds are sufficient conditions, the joint program is local)"
+            )
             print(f"  {err.reason}")
             for t in err.tried or []:
                 print(f"  tried {t}")
@@ -140,36 +190,52 @@ def run_synth(args: argparse.Namespace) -> int:
 
         out = Path(args.out)
         with OutputFolder(out) as tmp:
-            atomic_write_json(tmp / "design.json",
-                              res.design.to_json() | {"status": "feasible"})
+            atomic_write_json(tmp / "design.json", res.design.to_json() | {"status": "feasible"})
             atomic_write_json(tmp / "certificate.json", cert.to_json())
-            names = [p.name for p in write_mimo_figures(tmp, problem, res.design,
-                                                        certificate=cert, result=res)]
+            names = [
+                p.name
+                for p in write_mimo_figures(tmp, problem, res.design, certificate=cert, result=res)
+            ]
         _drop_stale(out, names, FIGURE_GLOBS)
         figures = [str(out / name) for name in names]
-    summary = {"status": "feasible", "problem": problem.name, "time_s": round(res.elapsed, 3),
-               "method": res.method, "polish": list(res.polish),
-               "order": [i + 1 for i in res.order], "order_source": res.order_source,
-               "attempts": list(res.attempts), "notes": list(res.notes),
-               "hf_gain_db": [float(g) for g in res.hf_gains_db],
-               "design": res.design.to_json(), "certificate": cert.to_json()}
+    summary = {
+        "status": "feasible",
+        "problem": problem.name,
+        "time_s": round(res.elapsed, 3),
+        "method": res.method,
+        "polish": list(res.polish),
+        "order": [i + 1 for i in res.order],
+        "order_source": res.order_source,
+        "attempts": list(res.attempts),
+        "notes": list(res.notes),
+        "hf_gain_db": [float(g) for g in res.hf_gains_db],
+        "design": res.design.to_json(),
+        "certificate": cert.to_json(),
+    }
     if args.out:
         summary["figures"] = figures
     if args.json:
         print(json.dumps(summary, sort_keys=True, default=str))
         return 0
-    print(f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s"
-          f" by the {res.method} method")
+    print(
+        f"mimo {problem.name}: FEASIBLE (certified on the MIMO loop) in {res.elapsed:.1f} s"
+        f" by the {res.method} method"
+    )
     if res.method != "joint":
-        source = {"file": "from the file", "argument": "given",
-                  "bandwidth": "chosen: highest bandwidth first"}[res.order_source]
+        source = {
+            "file": "from the file",
+            "argument": "given",
+            "bandwidth": "chosen: highest bandwidth first",
+        }[res.order_source]
         print(f"  loop order {'-'.join(str(i + 1) for i in res.order)} ({source})")
     for a in res.attempts:
         print(f"  order {'-'.join(map(str, a['order']))} tried first: {a['reason']}")
     for rnd in res.polish:
-        print(f"  joint polish phase {rnd['phase']}: {rnd['points']} design points, dense "
-              f"worst {rnd['dense_worst_db']:.3f} dB" + (f", MIMO check {rnd['check']}"
-                                                         if rnd.get("check") else ""))
+        print(
+            f"  joint polish phase {rnd['phase']}: {rnd['points']} design points, dense "
+            f"worst {rnd['dense_worst_db']:.3f} dB"
+            + (f", MIMO check {rnd['check']}" if rnd.get("check") else "")
+        )
     if res.method == "sequential":
         # the loops' own design: each loop as the SISO engine designed it
         for k, (i, lp) in enumerate(zip(res.order, res.loops, strict=True)):
@@ -178,10 +244,14 @@ def run_synth(args: argparse.Namespace) -> int:
         for i, g in enumerate(res.hf_gains_db):
             print(f"  channel {i + 1}: HF gain {g:.2f} dB")
     for r in cert.specs:
-        print(f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
-              f"{r.at_omega:.4g} rad/s ({r.at_plant})")
-    print(f"  MIMO loop stable on {cert.stability.plants_checked} plants, largest pole real "
-          f"part {cert.stability.worst_real_part:.4g}")
+        print(
+            f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
+            f"{r.at_omega:.4g} rad/s ({r.at_plant})"
+        )
+    print(
+        f"  MIMO loop stable on {cert.stability.plants_checked} plants, largest pole real "
+        f"part {cert.stability.worst_real_part:.4g}"
+    )
     for n in res.notes:
         print(f"  note: {n}")
     if args.out:
@@ -196,45 +266,71 @@ def add_parser(subparsers) -> None:
     from ..cli.common import positive_seconds
 
     p = subparsers.add_parser(
-        "mimo", help="MIMO problems (qftsynth-mimo/1): check a diagonal design",
-        description="Square MIMO loops with a diagonal controller (docs/mimo.md).")
+        "mimo",
+        help="MIMO problems (qftsynth-mimo/1): check a diagonal design",
+        description="Square MIMO loops with a diagonal controller (docs/mimo.md).",
+    )
     sub = p.add_subparsers(dest="mimo_command", metavar="ACTION")
     c = sub.add_parser(
-        "check", help="certify a diagonal MIMO design on a dense check",
+        "check",
+        help="certify a diagonal MIMO design on a dense check",
         description="Check DESIGN (qftsynth-mimo-design/1) against every spec element of "
-                    "PROBLEM (qftsynth-mimo/1) on a dense frequency grid and plant sample, "
-                    "with the stability of the full MIMO loop for every sampled plant. "
-                    "Exit 0 pass, 1 fail, 2 bad input.")
+        "PROBLEM (qftsynth-mimo/1) on a dense frequency grid and plant sample, "
+        "with the stability of the full MIMO loop for every sampled plant. "
+        "Exit 0 pass, 1 fail, 2 bad input.",
+    )
     c.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1)")
     c.add_argument("design", help="MIMO design file (JSON, qftsynth-mimo-design/1)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
-    c.add_argument("--out", help="write certificate.json and the element figures of the "
-                   "bounded maps (mimo_S.png, ...) into DIR")
+    c.add_argument(
+        "--out",
+        help="write certificate.json and the element figures of the "
+        "bounded maps (mimo_S.png, ...) into DIR",
+    )
     c.add_argument("--points", type=int, help="frequencies of the dense grid")
     c.add_argument("--plants", type=int, help="random plant members checked")
     c.add_argument("--seed", type=int, help="seed of the checker's plant sample")
     c.set_defaults(func=run_check)
     s = sub.add_parser(
-        "synth", help="synthesis of a diagonal controller (n×n), joint and/or sequential",
+        "synth",
+        help="synthesis of a diagonal controller (n×n), joint and/or sequential",
         description="Design the channels jointly (decentralised loops polished on the full "
-                    "MIMO maps) and/or one loop at a time (highest bandwidth first, or the "
-                    "order given, each by the SISO engine on its equivalent plants), and "
-                    "certify the whole loop on the MIMO checker. "
-                    "Exit 0 certified, 2 bad input, 3 not found.")
-    s.add_argument("problem", help="MIMO problem file (TOML, qftsynth-mimo/1) with "
-                   "[controller] structure and [frequencies] design")
-    s.add_argument("--out", help="write design.json, certificate.json, the element figures "
-                   "(mimo_S.png, ...) and, by the sequential method, the loops' Nichols charts "
-                   "(nichols_loop1.png, ...) into DIR")
+        "MIMO maps) and/or one loop at a time (highest bandwidth first, or the "
+        "order given, each by the SISO engine on its equivalent plants), and "
+        "certify the whole loop on the MIMO checker. "
+        "Exit 0 certified, 2 bad input, 3 not found.",
+    )
+    s.add_argument(
+        "problem",
+        help="MIMO problem file (TOML, qftsynth-mimo/1) with "
+        "[controller] structure and [frequencies] design",
+    )
+    s.add_argument(
+        "--out",
+        help="write design.json, certificate.json, the element figures "
+        "(mimo_S.png, ...) and, by the sequential method, the loops' Nichols charts "
+        "(nichols_loop1.png, ...) into DIR",
+    )
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("--time-limit", type=positive_seconds, default=300.0,
-                   help="seconds for all loops (default 300)")
+    s.add_argument(
+        "--time-limit",
+        type=positive_seconds,
+        default=300.0,
+        help="seconds for all loops (default 300)",
+    )
     s.add_argument("--seed", type=int, default=0, help="seed of the multi-starts")
-    s.add_argument("--order", help="loop order as channel numbers, e.g. 2,1,3 (default: "
-                   "[controller] order, else highest bandwidth first); implies the "
-                   "sequential method")
-    s.add_argument("--method", choices=("auto", "joint", "sequential"), default="auto",
-                   help="auto (default): joint, then sequential with the time left")
+    s.add_argument(
+        "--order",
+        help="loop order as channel numbers, e.g. 2,1,3 (default: "
+        "[controller] order, else highest bandwidth first); implies the "
+        "sequential method",
+    )
+    s.add_argument(
+        "--method",
+        choices=("auto", "joint", "sequential"),
+        default="auto",
+        help="auto (default): joint, then sequential with the time left",
+    )
     s.set_defaults(func=run_synth)
 
     def _help(args: argparse.Namespace) -> int:

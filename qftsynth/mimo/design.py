@@ -25,12 +25,25 @@ from ..design import read_design_json
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 
-__all__ = ["MIMO_DESIGN_FORMAT", "Channel", "MimoDesign", "load_mimo_design",
-           "mimo_design_from_dict"]
+__all__ = [
+    "MIMO_DESIGN_FORMAT",
+    "Channel",
+    "MimoDesign",
+    "load_mimo_design",
+    "mimo_design_from_dict",
+]
 
 MIMO_DESIGN_FORMAT = "qftsynth-mimo-design/1"
-_KEYS = ("format", "problem", "name", "description", "controller", "parameters", "status",
-         "certificate")
+_KEYS = (
+    "format",
+    "problem",
+    "name",
+    "description",
+    "controller",
+    "parameters",
+    "status",
+    "certificate",
+)
 MAX_COEFFS = 200
 
 
@@ -96,10 +109,14 @@ class MimoDesign:
         return len(self.channels)
 
     def to_json(self) -> dict:
-        return {"format": MIMO_DESIGN_FORMAT, "problem": self.problem, "name": self.name,
-                "description": self.description,
-                "controller": {"diagonal": [c.to_json() for c in self.channels]},
-                "parameters": dict(self.parameters)}
+        return {
+            "format": MIMO_DESIGN_FORMAT,
+            "problem": self.problem,
+            "name": self.name,
+            "description": self.description,
+            "controller": {"diagonal": [c.to_json() for c in self.channels]},
+            "parameters": dict(self.parameters),
+        }
 
 
 def load_mimo_design(path: str | Path) -> MimoDesign:
@@ -113,8 +130,13 @@ def load_mimo_design(path: str | Path) -> MimoDesign:
     except InputError as err:
         raise err.located(file=name) from None
     if not design.name:
-        design = MimoDesign(channels=design.channels, problem=design.problem, name=path.stem,
-                            description=design.description, parameters=design.parameters)
+        design = MimoDesign(
+            channels=design.channels,
+            problem=design.problem,
+            name=path.stem,
+            description=design.description,
+            parameters=design.parameters,
+        )
     return design
 
 
@@ -124,8 +146,10 @@ def mimo_design_from_dict(data: object) -> MimoDesign:
         raise InputError("a MIMO design file must be a JSON object")
     reject_huge_integers(dict(data))
     if data.get("format") != MIMO_DESIGN_FORMAT:
-        raise InputError(f"unsupported format {data.get('format')!r}; expected "
-                         f"{MIMO_DESIGN_FORMAT!r}", key="format")
+        raise InputError(
+            f"unsupported format {data.get('format')!r}; expected {MIMO_DESIGN_FORMAT!r}",
+            key="format",
+        )
     for k in data:
         if k not in _KEYS:
             raise InputError(unknown_key(str(k), _KEYS), key=k)
@@ -136,11 +160,13 @@ def mimo_design_from_dict(data: object) -> MimoDesign:
         raise InputError("missing required key", key="controller")
     ctrl = data["controller"]
     if not isinstance(ctrl, Mapping):
-        raise InputError("must be an object {\"diagonal\": [...]}", key="controller")
+        raise InputError('must be an object {"diagonal": [...]}', key="controller")
     for k in ctrl:
         if k != "diagonal":
-            raise InputError("unknown key (expected diagonal; non-diagonal controllers are "
-                             "not supported yet)", key=f"controller.{k}")
+            raise InputError(
+                "unknown key (expected diagonal; non-diagonal controllers are not supported yet)",
+                key=f"controller.{k}",
+            )
     diag = ctrl.get("diagonal")
     if not isinstance(diag, list) or not diag:
         raise InputError("must be a non-empty array of channels", key="controller.diagonal")
@@ -148,9 +174,13 @@ def mimo_design_from_dict(data: object) -> MimoDesign:
     params = data.get("parameters", {})
     if not isinstance(params, Mapping):
         raise InputError("must be an object", key="parameters")
-    return MimoDesign(channels=channels, problem=data.get("problem", ""),
-                      name=data.get("name", ""), description=data.get("description", ""),
-                      parameters=params)
+    return MimoDesign(
+        channels=channels,
+        problem=data.get("problem", ""),
+        name=data.get("name", ""),
+        description=data.get("description", ""),
+        parameters=params,
+    )
 
 
 def _coeffs(v: object, key: str) -> list[float]:
@@ -167,8 +197,7 @@ def _coeffs(v: object, key: str) -> list[float]:
 
 def _channel(raw: object, key: str) -> Channel:
     if not isinstance(raw, Mapping):
-        raise InputError("must be an object {\"expr\": ...} or {\"num\": [...], \"den\": "
-                         "[...]}", key=key)
+        raise InputError('must be an object {"expr": ...} or {"num": [...], "den": [...]}', key=key)
     keys = set(raw)
     if keys == {"expr"}:
         try:
@@ -190,8 +219,10 @@ def _channel(raw: object, key: str) -> Channel:
             num = np.zeros(1)
         ch = Channel(num=tuple(num / den[0]), den=tuple(den / den[0]))
     else:
-        raise InputError("must have exactly expr, or num and den (got "
-                         f"{', '.join(sorted(keys)) or 'nothing'})", key=key)
+        raise InputError(
+            f"must have exactly expr, or num and den (got {', '.join(sorted(keys)) or 'nothing'})",
+            key=key,
+        )
     nn = 0 if not np.any(ch.num) else np.trim_zeros(np.asarray(ch.num), "f").size - 1
     if nn > len(ch.den) - 1:
         raise InputError("improper channel (numerator degree above denominator)", key=key)
@@ -204,6 +235,5 @@ def _as_channels(items: Sequence) -> tuple[Channel, ...]:
     for i, sys in enumerate(items):
         num = np.atleast_1d(np.squeeze(sys.num[0][0])).astype(float)
         den = np.atleast_1d(np.squeeze(sys.den[0][0])).astype(float)
-        out.append(_channel({"num": list(num), "den": list(den)},
-                            f"controller.diagonal[{i}]"))
+        out.append(_channel({"num": list(num), "den": list(den)}, f"controller.diagonal[{i}]"))
     return tuple(out)

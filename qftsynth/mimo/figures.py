@@ -40,9 +40,18 @@ if TYPE_CHECKING:
     from .check import MimoCertificate
     from .sequential import SequentialResult
 
-__all__ = ["MapResponses", "map_responses", "bounded_maps", "sensitivity_elements",
-           "element_figures", "sequential_nichols", "write_mimo_figures", "MAX_PLANTS",
-           "FIGURE_POINTS", "FIGURE_GLOBS"]
+__all__ = [
+    "MapResponses",
+    "map_responses",
+    "bounded_maps",
+    "sensitivity_elements",
+    "element_figures",
+    "sequential_nichols",
+    "write_mimo_figures",
+    "MAX_PLANTS",
+    "FIGURE_POINTS",
+    "FIGURE_GLOBS",
+]
 
 MAX_PLANTS = 50
 """Plants drawn per panel: the nominal, the checker's worst plants, and an even spread of the
@@ -51,10 +60,23 @@ FIGURE_POINTS = 3000
 """Frequencies per ``[check]`` range of a figure at most (the checker's own density when it is
 lower; the range, widened as the checker widens it, is the checker's): lightly damped modes
 need them, a resonant peak drawn between grid points is drawn too low."""
-MAP_NAMES = {"S": "sensitivity S = (I + P·C)⁻¹", "T": "complementary sensitivity T = P·C·S",
-             "SP": "input disturbance to output S·P", "CS": "control sensitivity C·S"}
-_BOUND_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange",
-                 "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+MAP_NAMES = {
+    "S": "sensitivity S = (I + P·C)⁻¹",
+    "T": "complementary sensitivity T = P·C·S",
+    "SP": "input disturbance to output S·P",
+    "CS": "control sensitivity C·S",
+}
+_BOUND_COLORS = (
+    "tab:red",
+    "tab:blue",
+    "tab:green",
+    "tab:purple",
+    "tab:orange",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+)
 
 
 @dataclass(frozen=True)
@@ -94,10 +116,16 @@ def _subset(count: int, keep: Sequence[int], limit: int) -> list[int]:
     return sorted(chosen)
 
 
-def map_responses(problem: MimoProblem, design: MimoDesign, *,
-                  certificate: MimoCertificate | None = None, max_plants: int = MAX_PLANTS,
-                  points: int | None = None, random: int | None = None,
-                  seed: int | None = None) -> MapResponses:
+def map_responses(
+    problem: MimoProblem,
+    design: MimoDesign,
+    *,
+    certificate: MimoCertificate | None = None,
+    max_plants: int = MAX_PLANTS,
+    points: int | None = None,
+    random: int | None = None,
+    seed: int | None = None,
+) -> MapResponses:
     """The four closed-loop maps on the checker's plant sample (a subset) and grid range.
 
     Parameters
@@ -126,9 +154,11 @@ def map_responses(problem: MimoProblem, design: MimoDesign, *,
         A design without one channel per plant input.
     """
     if design.size != problem.size:
-        raise InputError(f"{design.size} channels for a {problem.size}×{problem.size} plant; a "
-                         "diagonal controller has one channel per plant input",
-                         key="controller.diagonal")
+        raise InputError(
+            f"{design.size} channels for a {problem.size}×{problem.size} plant; a "
+            "diagonal controller has one channel per plant input",
+            key="controller.diagonal",
+        )
     labels, envs = plant_sample(problem, random=random, seed=seed)
     keep: list[int] = []
     if certificate is not None:
@@ -140,15 +170,21 @@ def map_responses(problem: MimoProblem, design: MimoDesign, *,
     if certificate is not None:
         # the checker's refined worst points lie between grid points: drawn, the marker sits
         # on its curve
-        worst = [r.at_omega for r in certificate.specs
-                 if math.isfinite(r.at_omega) and r.at_omega > 0]
+        worst = [
+            r.at_omega for r in certificate.specs if math.isfinite(r.at_omega) and r.at_omega > 0
+        ]
         omega = np.unique(np.concatenate([omega, worst]))
     c = np.array([ch.frequency_response(omega) for ch in design.channels])
     chosen = [envs[k] for k in idx]
     with np.errstate(all="ignore"):
         maps = closed_loop_maps(plant_response(problem, chosen, omega), c)
-    return MapResponses(omega=omega, labels=tuple(labels[k] for k in idx),
-                        indices=tuple(idx), maps=maps, sample_size=len(envs))
+    return MapResponses(
+        omega=omega,
+        labels=tuple(labels[k] for k in idx),
+        indices=tuple(idx),
+        maps=maps,
+        sample_size=len(envs),
+    )
 
 
 def bounded_maps(problem: MimoProblem) -> tuple[str, ...]:
@@ -163,10 +199,16 @@ def _db(x: np.ndarray) -> np.ndarray:
         return 20.0 * np.log10(np.abs(x))
 
 
-def sensitivity_elements(problem: MimoProblem, design: MimoDesign, *, map_name: str = "S",
-                         certificate: MimoCertificate | None = None,
-                         responses: MapResponses | None = None,
-                         max_plants: int = MAX_PLANTS, title: str = "") -> Figure:
+def sensitivity_elements(
+    problem: MimoProblem,
+    design: MimoDesign,
+    *,
+    map_name: str = "S",
+    certificate: MimoCertificate | None = None,
+    responses: MapResponses | None = None,
+    max_plants: int = MAX_PLANTS,
+    title: str = "",
+) -> Figure:
     """Bode magnitude of every element of one closed-loop map, with the specs' bounds.
 
     Panel (i, j) of the n×n grid is ``|m_ij(jω)|`` in dB (``m`` = ``map_name``; S by
@@ -198,8 +240,11 @@ def sensitivity_elements(problem: MimoProblem, design: MimoDesign, *, map_name: 
 
     if map_name not in MAPS:
         raise ValueError(f"unknown map {map_name!r}; expected one of {', '.join(MAPS)}")
-    r = responses if responses is not None else map_responses(
-        problem, design, certificate=certificate, max_plants=max_plants)
+    r = (
+        responses
+        if responses is not None
+        else map_responses(problem, design, certificate=certificate, max_plants=max_plants)
+    )
     n = problem.size
     w = r.omega
     m = r.maps[map_name]
@@ -227,25 +272,40 @@ def sensitivity_elements(problem: MimoProblem, design: MimoDesign, *, map_name: 
                     continue
                 with np.errstate(all="ignore"):
                     b = _db(s.bound.magnitude(w[band]))
-                line, = ax.semilogx(w[band], b, "--", color=colour[s.name], lw=1.5,
-                                    gid="bound")
+                (line,) = ax.semilogx(w[band], b, "--", color=colour[s.name], lw=1.5, gid="bound")
                 handles.setdefault(f"bound: {s.name}", line)
                 curves.append(b[np.isfinite(b)])
             if certificate is not None:
                 for res in certificate.specs:
-                    if res.map != map_name or res.element != (i, j) \
-                            or not math.isfinite(res.at_omega):
+                    if (
+                        res.map != map_name
+                        or res.element != (i, j)
+                        or not math.isfinite(res.at_omega)
+                    ):
                         continue
                     spec = next((s for s in specs if s.name == res.name), None)
                     if spec is None or not math.isfinite(res.worst_excess_db):
                         continue
                     y = res.worst_excess_db + float(
-                        _db(spec.bound.magnitude(np.array([res.at_omega])))[0])
+                        _db(spec.bound.magnitude(np.array([res.at_omega])))[0]
+                    )
                     style = ("x", "crimson") if not res.met else ("o", "forestgreen")
-                    pt, = ax.semilogx([res.at_omega], [y], style[0], color=style[1], ms=7,
-                                      mew=2 if not res.met else 1, mfc="none", gid="worst")
-                    handles.setdefault("checker's worst point, violated" if not res.met
-                                       else "checker's worst point, met", pt)
+                    (pt,) = ax.semilogx(
+                        [res.at_omega],
+                        [y],
+                        style[0],
+                        color=style[1],
+                        ms=7,
+                        mew=2 if not res.met else 1,
+                        mfc="none",
+                        gid="worst",
+                    )
+                    handles.setdefault(
+                        "checker's worst point, violated"
+                        if not res.met
+                        else "checker's worst point, met",
+                        pt,
+                    )
             _ylim(ax, curves)
             label = f"{map_name.lower()}{i + 1}{j + 1}"
             bounded = any((i, j) in s.elements for s in specs)
@@ -257,18 +317,34 @@ def sensitivity_elements(problem: MimoProblem, design: MimoDesign, *, map_name: 
                 ax.set_xlabel("frequency (rad/s)", fontsize=8)
             if j == 0:
                 ax.set_ylabel("magnitude (dB)", fontsize=8)
-    legend = [Line2D([], [], color="0.62", lw=0.6,
-                     label=f"other plants: {len(r.labels) - 1} of the checker's "
-                           f"{max(r.sample_size - 1, len(r.labels) - 1)}"),
-              Line2D([], [], color="k", lw=1.4, label=f"nominal ({r.labels[0]})")]
+    legend = [
+        Line2D(
+            [],
+            [],
+            color="0.62",
+            lw=0.6,
+            label=f"other plants: {len(r.labels) - 1} of the checker's "
+            f"{max(r.sample_size - 1, len(r.labels) - 1)}",
+        ),
+        Line2D([], [], color="k", lw=1.4, label=f"nominal ({r.labels[0]})"),
+    ]
     for label, h in handles.items():
-        proxy = Line2D([], [], color=h.get_color(), ls=h.get_linestyle(),
-                       marker=h.get_marker(), mfc="none", label=label)
+        proxy = Line2D(
+            [],
+            [],
+            color=h.get_color(),
+            ls=h.get_linestyle(),
+            marker=h.get_marker(),
+            mfc="none",
+            label=label,
+        )
         legend.append(proxy)
-    fig.legend(handles=legend, loc="outside lower center", ncol=min(3, len(legend)),
-               fontsize=7)
-    fig.suptitle(title or f"{problem.name} / {design.name or 'design'}: "
-                 f"{MAP_NAMES[map_name]}, element by element", fontsize=10)
+    fig.legend(handles=legend, loc="outside lower center", ncol=min(3, len(legend)), fontsize=7)
+    fig.suptitle(
+        title
+        or f"{problem.name} / {design.name or 'design'}: {MAP_NAMES[map_name]}, element by element",
+        fontsize=10,
+    )
     return fig
 
 
@@ -284,10 +360,15 @@ def _ylim(ax, curves: list[np.ndarray]) -> None:
     ax.set_ylim(low - pad, top + pad)
 
 
-def element_figures(problem: MimoProblem, design: MimoDesign, *,
-                    certificate: MimoCertificate | None = None,
-                    max_plants: int = MAX_PLANTS, random: int | None = None,
-                    seed: int | None = None) -> dict[str, Figure]:
+def element_figures(
+    problem: MimoProblem,
+    design: MimoDesign,
+    *,
+    certificate: MimoCertificate | None = None,
+    max_plants: int = MAX_PLANTS,
+    random: int | None = None,
+    seed: int | None = None,
+) -> dict[str, Figure]:
     """:func:`sensitivity_elements` of every map the specs bound (:func:`bounded_maps`), on
     one :func:`map_responses` (``random``, ``seed`` as there).
 
@@ -296,10 +377,13 @@ def element_figures(problem: MimoProblem, design: MimoDesign, *,
     dict of str -> Figure
         Keyed by map (``"S"``, ``"T"``, ``"SP"``, ``"CS"``), S first.
     """
-    r = map_responses(problem, design, certificate=certificate, max_plants=max_plants,
-                      random=random, seed=seed)
-    return {m: sensitivity_elements(problem, design, map_name=m, certificate=certificate,
-                                    responses=r) for m in bounded_maps(problem)}
+    r = map_responses(
+        problem, design, certificate=certificate, max_plants=max_plants, random=random, seed=seed
+    )
+    return {
+        m: sensitivity_elements(problem, design, map_name=m, certificate=certificate, responses=r)
+        for m in bounded_maps(problem)
+    }
 
 
 def sequential_nichols(problem: MimoProblem, result: SequentialResult) -> list[Figure]:
@@ -331,11 +415,17 @@ def sequential_nichols(problem: MimoProblem, result: SequentialResult) -> list[F
     if result.method != "sequential" or len(result.loop_problems) != len(result.loops):
         return []
     figs = []
-    for k, (channel, loop, siso) in enumerate(zip(result.order, result.loops,
-                                                  result.loop_problems, strict=True)):
-        figs.append(nichols(siso, loop.design,
-                            title=f"{problem.name}: loop {k + 1} (channel {channel + 1}) on "
-                                  "its equivalent plants, with its QFT bounds"))
+    for k, (channel, loop, siso) in enumerate(
+        zip(result.order, result.loops, result.loop_problems, strict=True)
+    ):
+        figs.append(
+            nichols(
+                siso,
+                loop.design,
+                title=f"{problem.name}: loop {k + 1} (channel {channel + 1}) on "
+                "its equivalent plants, with its QFT bounds",
+            )
+        )
     return figs
 
 
@@ -343,10 +433,16 @@ def sequential_nichols(problem: MimoProblem, result: SequentialResult) -> list[F
 FIGURE_GLOBS = ("mimo_*.png", "nichols_loop*.png")
 
 
-def write_mimo_figures(folder: str | Path, problem: MimoProblem, design: MimoDesign, *,
-                       certificate: MimoCertificate | None = None,
-                       result: SequentialResult | None = None, random: int | None = None,
-                       seed: int | None = None) -> list[Path]:
+def write_mimo_figures(
+    folder: str | Path,
+    problem: MimoProblem,
+    design: MimoDesign,
+    *,
+    certificate: MimoCertificate | None = None,
+    result: SequentialResult | None = None,
+    random: int | None = None,
+    seed: int | None = None,
+) -> list[Path]:
     """Write ``mimo_<MAP>.png`` for every bounded map and, for a sequential ``result``,
     ``nichols_loop<k>.png`` per loop into ``folder``.
 

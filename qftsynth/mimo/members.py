@@ -49,8 +49,10 @@ def _elements_of(problem: MimoProblem, env: dict) -> tuple:
 
 def _tf_matrix(problem: MimoProblem, env: dict) -> list:
     """The plant of one design member as python-control SISO transfer functions."""
-    return [[e.transfer_function({k: env[k] for k in e.parameters}) for e in row]
-            for row in _elements_of(problem, env)]
+    return [
+        [e.transfer_function({k: env[k] for k in e.parameters}) for e in row]
+        for row in _elements_of(problem, env)
+    ]
 
 
 def _response(problem: MimoProblem, env: dict, omega: np.ndarray) -> np.ndarray:
@@ -64,18 +66,20 @@ def _response(problem: MimoProblem, env: dict, omega: np.ndarray) -> np.ndarray:
     return out
 
 
-
 def _grid(problem: MimoProblem, points: int) -> np.ndarray:
     opts = problem.check
     w = np.geomspace(opts.omega_min, opts.omega_max, points)
-    return np.unique(np.concatenate([w, [x for x in problem.design_frequencies
-                                         if opts.omega_min <= x <= opts.omega_max]]))
+    return np.unique(
+        np.concatenate(
+            [w, [x for x in problem.design_frequencies if opts.omega_min <= x <= opts.omega_max]]
+        )
+    )
 
 
 def _bound_on(spec, omega: np.ndarray) -> np.ndarray:
     lo, hi = spec.band
     tr = spec.bound.table_range
-    if tr is not None:   # a table is not extrapolated: nothing is bounded outside it
+    if tr is not None:  # a table is not extrapolated: nothing is bounded outside it
         lo, hi = max(lo, tr[0]), min(hi, tr[1])
     inside = (omega >= lo) & (omega <= hi)
     b = np.full(omega.shape, np.inf)

@@ -44,8 +44,14 @@ from .design import MimoDesign, mimo_design_from_dict
 from .members import _bound_on, _response, design_members
 from .problem import MimoProblem
 
-__all__ = ["PolishResult", "polish_design", "channel_structures", "closed_form_maps",
-           "ComplexPair", "design_from_values"]
+__all__ = [
+    "PolishResult",
+    "polish_design",
+    "channel_structures",
+    "closed_form_maps",
+    "ComplexPair",
+    "design_from_values",
+]
 
 DESIGN_POINTS = 40
 """Log-spaced frequencies of the initial design set over the check range (the problem's
@@ -139,7 +145,7 @@ class ComplexPair:
     __rmul__ = __mul__
 
     def abs2(self):
-        return self.re ** 2 + self.im ** 2
+        return self.re**2 + self.im**2
 
 
 def _det_adj(M: Sequence[Sequence]) -> tuple[Any, list[list[Any]]]:
@@ -156,7 +162,7 @@ def _det_adj(M: Sequence[Sequence]) -> tuple[Any, list[list[Any]]]:
             r, rest = rows[0], rows[1:]
             acc = None
             for q, c in enumerate(cols):
-                term = M[r][c] * minor(rest, cols[:q] + cols[q + 1:])
+                term = M[r][c] * minor(rest, cols[:q] + cols[q + 1 :])
                 acc = term if acc is None else (acc + term if q % 2 == 0 else acc - term)
             memo[key] = acc
         return memo[key]
@@ -167,13 +173,14 @@ def _det_adj(M: Sequence[Sequence]) -> tuple[Any, list[list[Any]]]:
     for i in range(n):
         for j in range(n):
             # adj_ij = (−1)^(i+j) · det of M without row j and column i
-            m = minor(full[:j] + full[j + 1:], full[:i] + full[i + 1:])
+            m = minor(full[:j] + full[j + 1 :], full[:i] + full[i + 1 :])
             adj[i][j] = m if (i + j) % 2 == 0 else -1.0 * m
     return det, adj
 
 
-def closed_form_maps(P: Sequence[Sequence], x: Sequence, y: Sequence,
-                     wanted: set[tuple[str, int, int]]) -> tuple[Any, dict[Any, Any]]:
+def closed_form_maps(
+    P: Sequence[Sequence], x: Sequence, y: Sequence, wanted: set[tuple[str, int, int]]
+) -> tuple[Any, dict[Any, Any]]:
     """Numerators of the wanted closed-loop elements and their common denominator.
 
     Parameters
@@ -192,11 +199,10 @@ def closed_form_maps(P: Sequence[Sequence], x: Sequence, y: Sequence,
         ``det(Y + P·X)`` and ``{(map, i, j): numerator}``; each element is ``numerator/det``.
     """
     n = len(P)
-    M = [[P[a][b] * x[b] + y[a] if a == b else P[a][b] * x[b] for b in range(n)]
-         for a in range(n)]
+    M = [[P[a][b] * x[b] + y[a] if a == b else P[a][b] * x[b] for b in range(n)] for a in range(n)]
     det, adj = _det_adj(M)
     out = {}
-    for (m, i, j) in wanted:
+    for m, i, j in wanted:
         if m == "S":
             out[(m, i, j)] = y[i] * adj[i][j]
         elif m == "T":
@@ -225,8 +231,10 @@ def channel_structures(problem: MimoProblem) -> list:
 
     ctrl = problem.controller
     assert ctrl is not None
-    return [Structure.parse(e.text, {p: list(ctrl.params[p]) for p in e.parameters})
-            for e in ctrl.structures]
+    return [
+        Structure.parse(e.text, {p: list(ctrl.params[p]) for p in e.parameters})
+        for e in ctrl.structures
+    ]
 
 
 def _free_names(structures: Sequence) -> list[str]:
@@ -245,13 +253,13 @@ def _ranges(structures: Sequence, names: Sequence[str]) -> dict[str, tuple[float
 
 
 def _to_z(values: Mapping[str, float], names: Sequence[str], ranges: Mapping) -> np.ndarray:
-    return np.array([math.log(values[p]) if ranges[p][0] > 0 else float(values[p])
-                     for p in names])
+    return np.array([math.log(values[p]) if ranges[p][0] > 0 else float(values[p]) for p in names])
 
 
 def _from_z(z: np.ndarray, names: Sequence[str], ranges: Mapping) -> dict[str, float]:
-    return {p: float(np.exp(v)) if ranges[p][0] > 0 else float(v)
-            for p, v in zip(names, z, strict=True)}
+    return {
+        p: float(np.exp(v)) if ranges[p][0] > 0 else float(v) for p, v in zip(names, z, strict=True)
+    }
 
 
 def _poly_at(coeffs: list, omega: np.ndarray):
@@ -261,8 +269,13 @@ def _poly_at(coeffs: list, omega: np.ndarray):
     return ComplexPair(*symbolic_polynomial_at_jw(coeffs, omega))
 
 
-def design_from_values(problem: MimoProblem, structures: Sequence, values: Mapping[str, float],
-                       name: str, description: str) -> MimoDesign:
+def design_from_values(
+    problem: MimoProblem,
+    structures: Sequence,
+    values: Mapping[str, float],
+    name: str,
+    description: str,
+) -> MimoDesign:
     """The diagonal design of the channels at ``values`` (every channel's parameters)."""
     chans = []
     params = {}
@@ -270,12 +283,18 @@ def design_from_values(problem: MimoProblem, structures: Sequence, values: Mappi
         v = {p: float(values[p]) if p in values else st.ranges[p][0] for p in st.ranges}
         num, den = st.rational(v)
         lead = float(den[0])
-        chans.append({"num": [float(c) / lead for c in num], "den": [float(c) / lead
-                                                                     for c in den]})
+        chans.append({"num": [float(c) / lead for c in num], "den": [float(c) / lead for c in den]})
         params[f"channel{i + 1}"] = v
-    return mimo_design_from_dict({"format": "qftsynth-mimo-design/1", "problem": problem.name,
-                                  "name": name, "description": description,
-                                  "controller": {"diagonal": chans}, "parameters": params})
+    return mimo_design_from_dict(
+        {
+            "format": "qftsynth-mimo-design/1",
+            "problem": problem.name,
+            "name": name,
+            "description": description,
+            "controller": {"diagonal": chans},
+            "parameters": params,
+        }
+    )
 
 
 # -- the program -----------------------------------------------------------------------------
@@ -319,8 +338,14 @@ def _responses(problem: MimoProblem, env: dict, omega: np.ndarray) -> np.ndarray
 class _Program:
     """The casadi program on one design set (rebuilt when the set grows)."""
 
-    def __init__(self, problem: MimoProblem, structures: Sequence, names: list[str],
-                 ranges: Mapping, points: _Points):
+    def __init__(
+        self,
+        problem: MimoProblem,
+        structures: Sequence,
+        names: list[str],
+        ranges: Mapping,
+        points: _Points,
+    ):
         import casadi as ca
 
         self.names = names
@@ -351,7 +376,7 @@ class _Program:
             if not idx.size:
                 continue
             lw = ca.DM(2.0 * np.log(W[idx]))
-            for (i, j) in s.elements:
+            for i, j in s.elements:
                 num = nums[(s.map, i, j)]
                 g = ca.log(num.abs2() + TINY) - ldet
                 rows.append(g[idx.tolist()] - lw)
@@ -364,35 +389,54 @@ class _Program:
         self.rows = int(self.g.numel())
         self.points = int(omega.size)
 
-    def solve(self, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, phase: int,
-              time_limit: float, hessian: str = "exact") -> tuple[np.ndarray, float, str]:
+    def solve(
+        self,
+        z0: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        phase: int,
+        time_limit: float,
+        hessian: str = "exact",
+    ) -> tuple[np.ndarray, float, str]:
         """One IPOPT solve; returns (z, worst row in dB, status)."""
         import casadi as ca
 
         nz = len(self.names)
-        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.max_iter": 200, "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": 1e-8,
-                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5,
-                "ipopt.max_cpu_time": max(1.0, float(time_limit)),
-                "ipopt.max_wall_time": max(1.0, float(time_limit)),
-                "ipopt.hessian_approximation": hessian, "ipopt.mu_init": 1e-2}
-        db = math.log(10.0) / 10.0   # 1 dB in ln|.|²
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 200,
+            "ipopt.tol": 1e-6,
+            "ipopt.constr_viol_tol": 1e-8,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.max_cpu_time": max(1.0, float(time_limit)),
+            "ipopt.max_wall_time": max(1.0, float(time_limit)),
+            "ipopt.hessian_approximation": hessian,
+            "ipopt.mu_init": 1e-2,
+        }
+        db = math.log(10.0) / 10.0  # 1 dB in ln|.|²
         g0 = ca.Function("g", [self.z], [self.g])
         if phase == 1:
             t = ca.SX.sym("t")
             w0 = float(np.max(np.array(g0(z0)).ravel())) if self.rows else 0.0
-            solver = ca.nlpsol("mimo_polish1", "ipopt",
-                               {"x": ca.vertcat(self.z, t), "f": t,
-                                "g": self.g - t}, opts)
-            sol = solver(x0=np.concatenate([np.clip(z0, lo, hi), [max(w0, FLOOR_DB * db)]]),
-                         lbx=np.concatenate([lo, [FLOOR_DB * db]]),
-                         ubx=np.concatenate([hi, [np.inf]]), lbg=-np.inf, ubg=0.0)
+            solver = ca.nlpsol(
+                "mimo_polish1", "ipopt", {"x": ca.vertcat(self.z, t), "f": t, "g": self.g - t}, opts
+            )
+            sol = solver(
+                x0=np.concatenate([np.clip(z0, lo, hi), [max(w0, FLOOR_DB * db)]]),
+                lbx=np.concatenate([lo, [FLOOR_DB * db]]),
+                ubx=np.concatenate([hi, [np.inf]]),
+                lbg=-np.inf,
+                ubg=0.0,
+            )
             zs = np.array(sol["x"]).ravel()[:nz]
         else:
-            solver = ca.nlpsol("mimo_polish2", "ipopt", {"x": self.z, "f": self.hf,
-                                                        "g": self.g}, opts)
-            sol = solver(x0=np.clip(z0, lo, hi), lbx=lo, ubx=hi, lbg=-np.inf,
-                         ubg=-MARGIN_DB * db)
+            solver = ca.nlpsol(
+                "mimo_polish2", "ipopt", {"x": self.z, "f": self.hf, "g": self.g}, opts
+            )
+            sol = solver(x0=np.clip(z0, lo, hi), lbx=lo, ubx=hi, lbg=-np.inf, ubg=-MARGIN_DB * db)
             zs = np.array(sol["x"]).ravel()
         worst = float(np.max(np.array(g0(zs)).ravel())) / db if self.rows else -math.inf
         return zs, worst, str(solver.stats().get("return_status", ""))
@@ -409,12 +453,21 @@ def _screen_grid(problem: MimoProblem) -> np.ndarray:
     if any(s.band[0] == 0.0 for s in problem.specs):
         lo /= 30.0
     ends = [e for s in problem.specs for e in s.band if 0 < e < math.inf]
-    return np.unique(np.concatenate([np.geomspace(lo, hi, SCREEN_POINTS), ends,
-                                     list(problem.design_frequencies)]))
+    return np.unique(
+        np.concatenate(
+            [np.geomspace(lo, hi, SCREEN_POINTS), ends, list(problem.design_frequencies)]
+        )
+    )
 
 
-def _excess(problem: MimoProblem, structures: Sequence, values: Mapping, envs: list[dict],
-            omega: np.ndarray, P_cache: dict) -> list[tuple[Any, np.ndarray]]:
+def _excess(
+    problem: MimoProblem,
+    structures: Sequence,
+    values: Mapping,
+    envs: list[dict],
+    omega: np.ndarray,
+    P_cache: dict,
+) -> list[tuple[Any, np.ndarray]]:
     """Per spec element: ``(key, excess dB array (n_plants, n_freq))`` of the closed forms."""
     n = problem.size
     x, y = [], []
@@ -426,14 +479,15 @@ def _excess(problem: MimoProblem, structures: Sequence, values: Mapping, envs: l
         y.append(np.polyval(den, s))
     if "P" not in P_cache:
         P_cache["P"] = np.stack([_responses(problem, e, omega) for e in envs])
-    P = P_cache["P"]          # (plants, freq, n, n)
+    P = P_cache["P"]  # (plants, freq, n, n)
     Pm = [[P[:, :, a, b] for b in range(n)] for a in range(n)]
-    det, nums = closed_form_maps(Pm, [xi[None, :] for xi in x], [yi[None, :] for yi in y],
-                                 _wanted(problem))
+    det, nums = closed_form_maps(
+        Pm, [xi[None, :] for xi in x], [yi[None, :] for yi in y], _wanted(problem)
+    )
     out = []
     for si, s in enumerate(problem.specs):
         W = _bound_of(s, omega)
-        for (i, j) in s.elements:
+        for i, j in s.elements:
             with np.errstate(divide="ignore", invalid="ignore"):
                 mag = np.abs(nums[(s.map, i, j)]) / np.abs(det)
                 ex = 20.0 * (np.log10(np.maximum(mag, 1e-300)) - np.log10(W))[...]
@@ -452,9 +506,11 @@ def _violations(excess: list, omega: np.ndarray, threshold: float) -> list[tuple
         if not np.any(worst > threshold):
             continue
         arg = ex.argmax(axis=0)
-        peak = np.flatnonzero((worst > threshold)
-                              & (worst >= np.concatenate([[-np.inf], worst[:-1]]))
-                              & (worst >= np.concatenate([worst[1:], [-np.inf]])))
+        peak = np.flatnonzero(
+            (worst > threshold)
+            & (worst >= np.concatenate([[-np.inf], worst[:-1]]))
+            & (worst >= np.concatenate([worst[1:], [-np.inf]]))
+        )
         peak = peak[np.argsort(-worst[peak])][:ADD_PER_ELEMENT]
         add += [(int(arg[f]), float(omega[f])) for f in peak]
     return add
@@ -463,13 +519,12 @@ def _violations(excess: list, omega: np.ndarray, threshold: float) -> list[tuple
 # -- the polish ------------------------------------------------------------------------------
 
 
-def _add_point(points: _Points, env_index: int, w: float, n_members: int,
-               dense: np.ndarray) -> int:
+def _add_point(points: _Points, env_index: int, w: float, n_members: int, dense: np.ndarray) -> int:
     """A violating point joins the design set with the dense grid's points around it
     (:data:`CLUSTER` decades each side: a resonant peak otherwise moves into the next gap of
     the set), and its frequency for every design member (the peak is usually a whole
     family's, at a frequency the set lacks)."""
-    near = dense[(dense >= w * 10 ** -CLUSTER) & (dense <= w * 10 ** CLUSTER)]
+    near = dense[(dense >= w * 10**-CLUSTER) & (dense <= w * 10**CLUSTER)]
     grew = sum(points.add(env_index, float(x)) for x in np.append(near, w))
     grew += sum(points.add(m, w) for m in range(n_members))
     return grew
@@ -510,9 +565,11 @@ class PolishResult:
         """The rounds as one line each ("what was tried")."""
         out = []
         for r in self.rounds:
-            line = (f"joint polish phase {r['phase']}: {r['points']} design points, IPOPT "
-                    f"{r['status']} in {r['solve_s']:.1f} s, design-set worst "
-                    f"{r['design_worst_db']:.3f} dB, dense worst {r['dense_worst_db']:.3f} dB")
+            line = (
+                f"joint polish phase {r['phase']}: {r['points']} design points, IPOPT "
+                f"{r['status']} in {r['solve_s']:.1f} s, design-set worst "
+                f"{r['design_worst_db']:.3f} dB, dense worst {r['dense_worst_db']:.3f} dB"
+            )
             if r.get("check"):
                 line += f", MIMO check {r['check']}"
             out.append(line)
@@ -528,13 +585,20 @@ def _check_text(cert: MimoCertificate) -> str:
         return f"fail ({cert.stability.unstable_plants} sampled plants unstable)"
     w = cert.worst
     assert w is not None
-    return (f"fail ({w.name} {w.label} by {w.worst_excess_db:.3f} dB at {w.at_omega:.4g} "
-            f"rad/s, {w.at_plant})")
+    return (
+        f"fail ({w.name} {w.label} by {w.worst_excess_db:.3f} dB at {w.at_omega:.4g} "
+        f"rad/s, {w.at_plant})"
+    )
 
 
-def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
-                  deadline: float, members: Sequence[dict] | None = None,
-                  phase2: bool = True) -> PolishResult:
+def polish_design(
+    problem: MimoProblem,
+    start: Sequence[Mapping[str, float]],
+    *,
+    deadline: float,
+    members: Sequence[dict] | None = None,
+    phase2: bool = True,
+) -> PolishResult:
     """Polish a diagonal design jointly on the full MIMO maps, certified by the checker.
 
     Parameters
@@ -570,19 +634,24 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
     for st in structures:
         rep = st.representative()
         values0 |= {p: rep[p] for p in st.free_parameters if p not in values0}
-    z_box_lo = np.array([math.log(ranges[p][0]) if ranges[p][0] > 0 else ranges[p][0]
-                         for p in names])
-    z_box_hi = np.array([math.log(ranges[p][1]) if ranges[p][0] > 0 else ranges[p][1]
-                         for p in names])
+    z_box_lo = np.array(
+        [math.log(ranges[p][0]) if ranges[p][0] > 0 else ranges[p][0] for p in names]
+    )
+    z_box_hi = np.array(
+        [math.log(ranges[p][1]) if ranges[p][0] > 0 else ranges[p][1] for p in names]
+    )
     z_stable = np.clip(_to_z(values0, names, ranges), z_box_lo, z_box_hi)
     labels, screen_envs = plant_sample(problem)
     # the dense evaluation screens more plants than the checker samples (another seed, a
     # finer grid): a design fitted to the checker's sample alone can sit 0.03 dB inside it
     # and outside at the plants between (a re-check with other members then fails it)
     if problem.plant.is_family and problem.plant.intervals:
-        xl, xe = plant_sample(problem, samples=max(problem.check.samples, SCREEN_SAMPLES),
-                              random=SCREEN_RANDOM,
-                              seed=problem.check.seed + SCREEN_SEED_OFFSET)
+        xl, xe = plant_sample(
+            problem,
+            samples=max(problem.check.samples, SCREEN_SAMPLES),
+            random=SCREEN_RANDOM,
+            seed=problem.check.seed + SCREEN_SEED_OFFSET,
+        )
         for lab, e in zip(xl, xe, strict=True):
             if e not in screen_envs:
                 labels.append(lab)
@@ -595,12 +664,15 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
     # the design set spans the dense evaluation's range (open bands reach past the check
     # range), at DESIGN_POINTS per check range
     decades = math.log10(w0[-1] / w0[0])
-    per = DESIGN_POINTS / max(1e-9, math.log10(problem.check.omega_max
-                                                / problem.check.omega_min))
-    base = np.unique(np.concatenate([np.geomspace(w0[0], w0[-1],
-                                                  max(DESIGN_POINTS, int(per * decades))),
-                                     [w for w in problem.design_frequencies
-                                      if w0[0] <= w <= w0[-1]]]))
+    per = DESIGN_POINTS / max(1e-9, math.log10(problem.check.omega_max / problem.check.omega_min))
+    base = np.unique(
+        np.concatenate(
+            [
+                np.geomspace(w0[0], w0[-1], max(DESIGN_POINTS, int(per * decades))),
+                [w for w in problem.design_frequencies if w0[0] <= w <= w0[-1]],
+            ]
+        )
+    )
     for m in range(len(members)):
         for w in base:
             points.add(m, float(w))
@@ -634,15 +706,24 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
         lo = np.maximum(z_box_lo, z_stable - trust)
         hi = np.minimum(z_box_hi, z_stable + trust)
         ts = time.monotonic()
-        zs, dworst, status = program.solve(z, lo, hi, phase, min(SOLVE_SECONDS, left),
-                                           HESSIANS[hess])
+        zs, dworst, status = program.solve(
+            z, lo, hi, phase, min(SOLVE_SECONDS, left), HESSIANS[hess]
+        )
         ts = time.monotonic() - ts
         values = _from_z(zs, names, ranges)
         ex = _excess(problem, structures, values, screen_envs, w0, P_cache)
         dense = max(float(e.max()) for _, e in ex) if ex else -math.inf
-        row = {"phase": phase, "points": points.size, "rows": program.rows,
-               "status": status, "design_worst_db": dworst, "dense_worst_db": dense,
-               "trust": trust, "solve_s": round(ts, 2), "hessian": HESSIANS[hess]}
+        row = {
+            "phase": phase,
+            "points": points.size,
+            "rows": program.rows,
+            "status": status,
+            "design_worst_db": dworst,
+            "dense_worst_db": dense,
+            "trust": trust,
+            "solve_s": round(ts, 2),
+            "hessian": HESSIANS[hess],
+        }
         rounds.append(row)
         if phase == 1 and dworst > 0.0:
             # a local minimum above 0 dB: the same start once more on the other path (once
@@ -661,21 +742,33 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
         z = zs
         if phase == 1 and dworst > 0.0 and trust < MAX_TRUST and trust_grown < TRUST_GROWTHS:
             # held by the trust box (not the parameter ranges): a wider box from here
-            inner = ((np.isclose(zs, lo, atol=1e-4) & (lo > z_box_lo + 1e-9))
-                     | (np.isclose(zs, hi, atol=1e-4) & (hi < z_box_hi - 1e-9)))
+            inner = (np.isclose(zs, lo, atol=1e-4) & (lo > z_box_lo + 1e-9)) | (
+                np.isclose(zs, hi, atol=1e-4) & (hi < z_box_hi - 1e-9)
+            )
             if inner.any() and deadline - time.monotonic() > max(2.0, ts):
                 trust = min(MAX_TRUST, 2.0 * trust)
                 trust_grown += 1
                 row["trust_grown_to"] = trust
                 continue
-        if phase == 1 and dworst > 0.0 and status != "Maximum_CpuTime_Exceeded" \
-                and status != "Maximum_WallTime_Exceeded":
+        if (
+            phase == 1
+            and dworst > 0.0
+            and status != "Maximum_CpuTime_Exceeded"
+            and status != "Maximum_WallTime_Exceeded"
+        ):
             # the design set itself cannot be met from here: more points only make it worse
-            design = design_from_values(problem, structures, values, f"{problem.name}_polish",
-                                        "joint MIMO polish (phase 1), not certified")
+            design = design_from_values(
+                problem,
+                structures,
+                values,
+                f"{problem.name}_polish",
+                "joint MIMO polish (phase 1), not certified",
+            )
             last = (design, None)
-            reason = (f"the joint program's best worst excess on its {points.size} design "
-                      f"points is {dworst:.3f} dB (IPOPT {status})")
+            reason = (
+                f"the joint program's best worst excess on its {points.size} design "
+                f"points is {dworst:.3f} dB (IPOPT {status})"
+            )
             break
         threshold = -MARGIN_DB / 3 if phase == 2 else 0.0
         add = _violations(ex, w0, threshold)
@@ -688,9 +781,13 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
         if dense > 0.0:
             reason = "the dense evaluation still fails where the design set has every point"
             break
-        design = design_from_values(problem, structures, values, f"{problem.name}_polish",
-                                    f"joint MIMO polish (phase {phase}) of the channels, "
-                                    "qftsynth.mimo.polish")
+        design = design_from_values(
+            problem,
+            structures,
+            values,
+            f"{problem.name}_polish",
+            f"joint MIMO polish (phase {phase}) of the channels, qftsynth.mimo.polish",
+        )
         if check_cost and deadline - time.monotonic() < check_cost:
             reason = "no time left for the MIMO check of the last candidate"
             last = (design, None)
@@ -708,9 +805,15 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
             if phase == 2 or not phase2 or deadline - time.monotonic() < 3.0 * spent:
                 # phase 2 only with room for a few of its solves and checks: the certified
                 # phase-1 design is not held back for it
-                return PolishResult(design, cert, True, phase, tuple(rounds),
-                                    f"certified after {len(rounds)} solve(s)",
-                                    time.monotonic() - t0)
+                return PolishResult(
+                    design,
+                    cert,
+                    True,
+                    phase,
+                    tuple(rounds),
+                    f"certified after {len(rounds)} solve(s)",
+                    time.monotonic() - t0,
+                )
             fallback = (design, cert)
             z_stable = zs.copy()
             trust = TRUST
@@ -722,8 +825,10 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
             trust /= 2.0
             z = z_stable.copy()
             if trust < MIN_TRUST:
-                reason = ("every candidate near the last stabilising design was unstable on "
-                          "the MIMO check")
+                reason = (
+                    "every candidate near the last stabilising design was unstable on "
+                    "the MIMO check"
+                )
                 break
             continue
         # a violation the dense evaluation missed (between its points, or a plant of the
@@ -731,14 +836,22 @@ def polish_design(problem: MimoProblem, start: Sequence[Mapping[str, float]], *,
         grew = 0
         for r in cert.specs:
             if not r.met and r.at_plant_index >= 0 and math.isfinite(r.at_omega):
-                grew += _add_point(points, index.get(r.at_plant_index, 0), r.at_omega,
-                                   len(members), w0)
+                grew += _add_point(
+                    points, index.get(r.at_plant_index, 0), r.at_omega, len(members), w0
+                )
         if not grew:
             reason = "the MIMO check failed at points already in the design set"
             break
         dirty = True
     if fallback is not None:
-        return PolishResult(fallback[0], fallback[1], True, 1, tuple(rounds),
-                            "certified (phase 1); phase 2 " + reason, time.monotonic() - t0)
+        return PolishResult(
+            fallback[0],
+            fallback[1],
+            True,
+            1,
+            tuple(rounds),
+            "certified (phase 1); phase 2 " + reason,
+            time.monotonic() - t0,
+        )
     d, c = last if last is not None else (None, None)
     return PolishResult(d, c, False, phase, tuple(rounds), reason, time.monotonic() - t0)

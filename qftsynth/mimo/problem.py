@@ -29,9 +29,19 @@ from ..expr import Expression, parse_expression
 from ..problem import read_toml
 from ..specs import Weight
 
-__all__ = ["MIMO_FORMAT", "MAPS", "MimoPlant", "MimoSpec", "MimoCheckOptions",
-           "MimoController", "MimoProblem", "load_mimo", "mimo_from_dict", "is_mimo_file",
-           "MAX_SIZE"]
+__all__ = [
+    "MIMO_FORMAT",
+    "MAPS",
+    "MimoPlant",
+    "MimoSpec",
+    "MimoCheckOptions",
+    "MimoController",
+    "MimoProblem",
+    "load_mimo",
+    "mimo_from_dict",
+    "is_mimo_file",
+    "MAX_SIZE",
+]
 
 MIMO_FORMAT = "qftsynth-mimo/1"
 MAPS = ("S", "T", "SP", "CS")
@@ -42,8 +52,7 @@ frequency and realises n² elements in state space."""
 ELEMENT_SETS = ("all", "diagonal", "off-diagonal")
 
 _NAME = re.compile(r"^[a-z0-9_-]+$")
-_TOP_KEYS = ("format", "name", "description", "plant", "frequencies", "check", "spec",
-             "controller")
+_TOP_KEYS = ("format", "name", "description", "plant", "frequencies", "check", "spec", "controller")
 _PLANT_FAMILY_KEYS = ("matrix", "params", "nominal")
 _PLANT_LIST_KEYS = ("models", "names", "nominal")
 _SPEC_KEYS = ("map", "elements", "bound", "band", "name")
@@ -209,8 +218,9 @@ def load_mimo(path: str | Path) -> MimoProblem:
         raise err.located(file=str(path)) from None
 
 
-def mimo_from_dict(data: Mapping, *, base: Path | None = None,
-                   path: Path | None = None) -> MimoProblem:
+def mimo_from_dict(
+    data: Mapping, *, base: Path | None = None, path: Path | None = None
+) -> MimoProblem:
     """Validate a MIMO problem given as a mapping (the parsed TOML) and build it.
 
     Parameters
@@ -227,8 +237,9 @@ def mimo_from_dict(data: Mapping, *, base: Path | None = None,
         raise InputError("a MIMO problem file must be a TOML document")
     reject_huge_integers(dict(data))
     if data.get("format") != MIMO_FORMAT:
-        raise InputError(f"unsupported format {data.get('format')!r}; expected "
-                         f"{MIMO_FORMAT!r}", key="format")
+        raise InputError(
+            f"unsupported format {data.get('format')!r}; expected {MIMO_FORMAT!r}", key="format"
+        )
     _known_keys(data, _TOP_KEYS, "")
     for k in ("name", "plant", "spec"):
         if k not in data:
@@ -245,14 +256,23 @@ def mimo_from_dict(data: Mapping, *, base: Path | None = None,
     specs_raw = data["spec"]
     if not isinstance(specs_raw, list) or not specs_raw:
         raise InputError("must be a non-empty array of tables ([[spec]])", key="spec")
-    specs = tuple(_spec(_table(s, f"spec[{i}]"), i, plant.size, base)
-                  for i, s in enumerate(specs_raw))
+    specs = tuple(
+        _spec(_table(s, f"spec[{i}]"), i, plant.size, base) for i, s in enumerate(specs_raw)
+    )
     controller = None
     if "controller" in data:
         controller = _controller(_table(data["controller"], "controller"), plant.size)
-    return MimoProblem(name=name, description=description, plant=plant, specs=specs,
-                       check=check, design_frequencies=design, controller=controller,
-                       path=path, raw=data)
+    return MimoProblem(
+        name=name,
+        description=description,
+        plant=plant,
+        specs=specs,
+        check=check,
+        design_frequencies=design,
+        controller=controller,
+        path=path,
+        raw=data,
+    )
 
 
 # -- helpers -----------------------------------------------------------------------------
@@ -290,8 +310,11 @@ def _number(v: object, key: str, *, positive: bool = False, allow_inf: bool = Fa
         return v
     f = finite_number(v)
     if f is None:
-        raise InputError(f"must be a finite number, got {_tname(v)}"
-                         + (f" {v!r}" if isinstance(v, (int, float)) else ""), key=key)
+        raise InputError(
+            f"must be a finite number, got {_tname(v)}"
+            + (f" {v!r}" if isinstance(v, (int, float)) else ""),
+            key=key,
+        )
     if positive and f <= 0:
         raise InputError(f"must be positive, got {v}", key=key)
     return f
@@ -306,16 +329,21 @@ def _integer(v: object, key: str, lo: int, hi: int) -> int:
 def _matrix(raw: object, key: str, allowed: frozenset[str] | None) -> tuple:
     """A square matrix of expressions (array of rows of strings), parsed."""
     if not isinstance(raw, list) or not raw:
-        raise InputError("must be a square matrix: an array of rows, each an array of "
-                         "expression strings", key=key)
+        raise InputError(
+            "must be a square matrix: an array of rows, each an array of expression strings",
+            key=key,
+        )
     n = len(raw)
     if n > MAX_SIZE:
         raise InputError(f"{n}×{n} is larger than the {MAX_SIZE}×{MAX_SIZE} accepted", key=key)
     rows = []
     for i, row in enumerate(raw):
         if not isinstance(row, list) or len(row) != n:
-            raise InputError(f"row {i + 1} must be an array of {n} expression strings (the "
-                             f"plant is square, {n}×{n})", key=f"{key}[{i}]")
+            raise InputError(
+                f"row {i + 1} must be an array of {n} expression strings (the "
+                f"plant is square, {n}×{n})",
+                key=f"{key}[{i}]",
+            )
         out = []
         for j, text in enumerate(row):
             k = f"{key}[{i}][{j}]"
@@ -330,9 +358,11 @@ def _matrix(raw: object, key: str, allowed: frozenset[str] | None) -> tuple:
             if e.has_delay:
                 # the state-space stability test needs rational elements; the generalised
                 # Nyquist test for delays is not built yet (docs/mimo.md)
-                raise InputError("delays are not supported by the MIMO checker yet (its "
-                                 "stability test is on the state-space interconnection)",
-                                 key=k)
+                raise InputError(
+                    "delays are not supported by the MIMO checker yet (its "
+                    "stability test is on the state-space interconnection)",
+                    key=k,
+                )
             out.append(e)
         rows.append(tuple(out))
     return tuple(rows)
@@ -347,15 +377,19 @@ def _proper(matrix: tuple, env: Mapping[str, float], key: str) -> None:
                 raise err.located(key_prefix=f"{key}[{i}][{j}]") from None
             nd = 0 if not np.any(num) else np.trim_zeros(num, "f").size - 1
             if nd > den.size - 1:
-                raise InputError("improper element (numerator degree above denominator)",
-                                 key=f"{key}[{i}][{j}]")
+                raise InputError(
+                    "improper element (numerator degree above denominator)", key=f"{key}[{i}][{j}]"
+                )
 
 
 def _plant(raw: Mapping) -> MimoPlant:
     sources = [k for k in ("matrix", "models") if k in raw]
     if len(sources) != 1:
-        raise InputError("needs exactly one of matrix, models"
-                         + (f" (found {', '.join(sources)})" if sources else ""), key="plant")
+        raise InputError(
+            "needs exactly one of matrix, models"
+            + (f" (found {', '.join(sources)})" if sources else ""),
+            key="plant",
+        )
     if sources[0] == "matrix":
         _known_keys(raw, _PLANT_FAMILY_KEYS, "plant")
         params = _table(raw.get("params", {}), "plant.params")
@@ -379,8 +413,9 @@ def _plant(raw: Mapping) -> MimoPlant:
         used = {p for row in matrix for e in row for p in e.parameters}
         for k in params:
             if k not in used:
-                raise InputError("parameter not used by any element of plant.matrix",
-                                 key=f"plant.params.{k}")
+                raise InputError(
+                    "parameter not used by any element of plant.matrix", key=f"plant.params.{k}"
+                )
         nominal_raw = _table(raw.get("nominal", {}), "plant.nominal")
         nominal = {k: lo for k, (lo, _) in intervals.items()}
         for k, v in nominal_raw.items():
@@ -395,28 +430,29 @@ def _plant(raw: Mapping) -> MimoPlant:
         # properness at the nominal and at the corners (degrees do not vary inside a box
         # except where a leading coefficient vanishes, which the checker then reports)
         _proper(matrix, {**fixed, **nominal}, "plant.matrix")
-        return MimoPlant(size=len(matrix), family=matrix, fixed=fixed, intervals=intervals,
-                         nominal=nominal)
+        return MimoPlant(
+            size=len(matrix), family=matrix, fixed=fixed, intervals=intervals, nominal=nominal
+        )
     _known_keys(raw, _PLANT_LIST_KEYS, "plant")
     models_raw = raw["models"]
     if not isinstance(models_raw, list) or not models_raw:
         raise InputError("must be a non-empty array of matrices", key="plant.models")
-    models = tuple(_matrix(m, f"plant.models[{k}]", frozenset())
-                   for k, m in enumerate(models_raw))
+    models = tuple(_matrix(m, f"plant.models[{k}]", frozenset()) for k, m in enumerate(models_raw))
     n = len(models[0])
     for k, m in enumerate(models):
         if len(m) != n:
-            raise InputError(f"is {len(m)}×{len(m)}; model 0 is {n}×{n}",
-                             key=f"plant.models[{k}]")
+            raise InputError(f"is {len(m)}×{len(m)}; model 0 is {n}×{n}", key=f"plant.models[{k}]")
         _proper(m, {}, f"plant.models[{k}]")
     names_raw = raw.get("names")
     if names_raw is None:
         names = tuple(f"model {k}" for k in range(len(models)))
     else:
-        if (not isinstance(names_raw, list) or len(names_raw) != len(models)
-                or not all(isinstance(x, str) for x in names_raw)):
-            raise InputError(f"must be {len(models)} strings, one per model",
-                             key="plant.names")
+        if (
+            not isinstance(names_raw, list)
+            or len(names_raw) != len(models)
+            or not all(isinstance(x, str) for x in names_raw)
+        ):
+            raise InputError(f"must be {len(models)} strings, one per model", key="plant.names")
         names = tuple(names_raw)
     nominal_index = _integer(raw.get("nominal", 0), "plant.nominal", 0, len(models) - 1)
     return MimoPlant(size=n, models=models, names=names, nominal_index=nominal_index)
@@ -441,44 +477,62 @@ def _check(raw: Mapping, design: tuple[float, ...]) -> MimoCheckOptions:
     if design:
         lo_default, hi_default = design[0] / 10, design[-1] * 10
     elif "min" not in raw or "max" not in raw:
-        raise InputError("without [frequencies] design, check.min and check.max are required",
-                         key="check")
+        raise InputError(
+            "without [frequencies] design, check.min and check.max are required", key="check"
+        )
     lo = _number(raw.get("min", lo_default if design else 0), "check.min", positive=True)
     hi = _number(raw.get("max", hi_default if design else 0), "check.max", positive=True)
     if lo >= hi:
         raise InputError(f"min {lo:g} must be below max {hi:g}", key="check")
     return MimoCheckOptions(
-        omega_min=lo, omega_max=hi,
+        omega_min=lo,
+        omega_max=hi,
         points=_integer(raw.get("points", 4000), "check.points", 10, 200_000),
         samples=_integer(raw.get("samples", 5), "check.samples", 2, 101),
         random=_integer(raw.get("random", 200), "check.random", 0, 100_000),
-        seed=_integer(raw.get("seed", 1), "check.seed", 0, 2**32 - 1))
+        seed=_integer(raw.get("seed", 1), "check.seed", 0, 2**32 - 1),
+    )
 
 
 def _elements(raw: object, n: int, key: str) -> tuple[tuple[int, int], ...]:
     if isinstance(raw, str):
         if raw not in ELEMENT_SETS:
-            raise InputError(f"unknown element set {raw!r}; expected one of "
-                             f"{', '.join(ELEMENT_SETS)} or a list of [row, column] pairs "
-                             f"(1-based){did_you_mean(raw, ELEMENT_SETS)}", key=key)
-        pairs = [(i, j) for i in range(n) for j in range(n)
-                 if raw == "all" or (raw == "diagonal") == (i == j)]
+            raise InputError(
+                f"unknown element set {raw!r}; expected one of "
+                f"{', '.join(ELEMENT_SETS)} or a list of [row, column] pairs "
+                f"(1-based){did_you_mean(raw, ELEMENT_SETS)}",
+                key=key,
+            )
+        pairs = [
+            (i, j)
+            for i in range(n)
+            for j in range(n)
+            if raw == "all" or (raw == "diagonal") == (i == j)
+        ]
         if not pairs:
             raise InputError(f"a {n}×{n} plant has no off-diagonal elements", key=key)
         return tuple(pairs)
     if not isinstance(raw, list) or not raw:
-        raise InputError("must be all, diagonal, off-diagonal or a non-empty list of "
-                         "[row, column] pairs (1-based)", key=key)
+        raise InputError(
+            "must be all, diagonal, off-diagonal or a non-empty list of "
+            "[row, column] pairs (1-based)",
+            key=key,
+        )
     out = []
     for k, p in enumerate(raw):
-        if (not isinstance(p, list) or len(p) != 2
-                or any(isinstance(x, bool) or not isinstance(x, int) for x in p)):
-            raise InputError("must be a [row, column] pair of integers (1-based)",
-                             key=f"{key}[{k}]")
+        if (
+            not isinstance(p, list)
+            or len(p) != 2
+            or any(isinstance(x, bool) or not isinstance(x, int) for x in p)
+        ):
+            raise InputError(
+                "must be a [row, column] pair of integers (1-based)", key=f"{key}[{k}]"
+            )
         i, j = p
         if not (1 <= i <= n and 1 <= j <= n):
-            raise InputError(f"[{i}, {j}] is outside the {n}×{n} plant (1-based indices)",
-                             key=f"{key}[{k}]")
+            raise InputError(
+                f"[{i}, {j}] is outside the {n}×{n} plant (1-based indices)", key=f"{key}[{k}]"
+            )
         if (i - 1, j - 1) in out:
             raise InputError(f"[{i}, {j}] is listed twice", key=f"{key}[{k}]")
         out.append((i - 1, j - 1))
@@ -493,9 +547,10 @@ def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
             raise InputError("missing required key", key=f"{prefix}.{k}")
     m = raw["map"]
     if m not in MAPS:
-        raise InputError(f"unknown map {m!r}; expected one of {', '.join(MAPS)}"
-                         f"{did_you_mean(str(m), MAPS)}",
-                         key=f"{prefix}.map")
+        raise InputError(
+            f"unknown map {m!r}; expected one of {', '.join(MAPS)}{did_you_mean(str(m), MAPS)}",
+            key=f"{prefix}.map",
+        )
     elements = _elements(raw["elements"], n, f"{prefix}.elements")
     bound = Weight.parse(raw["bound"], key=f"{prefix}.bound", base=base)
     band_raw = raw.get("band", [0.0, math.inf])
@@ -530,8 +585,10 @@ def _controller(raw: Mapping, n: int) -> MimoController:
         params[k] = (lo, hi)
     structs = raw["structure"]
     if not isinstance(structs, list) or len(structs) != n:
-        raise InputError(f"must be {n} expression strings, one per channel (diagonal "
-                         "controller)", key="controller.structure")
+        raise InputError(
+            f"must be {n} expression strings, one per channel (diagonal controller)",
+            key="controller.structure",
+        )
     out = []
     for i, text in enumerate(structs):
         key = f"controller.structure[{i}]"
@@ -544,10 +601,15 @@ def _controller(raw: Mapping, n: int) -> MimoController:
     order = None
     if "order" in raw:
         o = raw["order"]
-        if (not isinstance(o, list) or any(isinstance(x, bool) or not isinstance(x, int)
-                                           for x in o)
-                or sorted(o) != list(range(1, n + 1))):
-            raise InputError(f"must be a permutation of the channels 1..{n} (the order the "
-                             f"loops are designed in), got {o!r}", key="controller.order")
+        if (
+            not isinstance(o, list)
+            or any(isinstance(x, bool) or not isinstance(x, int) for x in o)
+            or sorted(o) != list(range(1, n + 1))
+        ):
+            raise InputError(
+                f"must be a permutation of the channels 1..{n} (the order the "
+                f"loops are designed in), got {o!r}",
+                key="controller.order",
+            )
         order = tuple(x - 1 for x in o)
     return MimoController(structures=tuple(out), params=params, order=order)

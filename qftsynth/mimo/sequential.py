@@ -66,8 +66,14 @@ from .members import (
 from .polish import polish_design
 from .problem import MimoProblem
 
-__all__ = ["SequentialResult", "synthesize_sequential", "design_members", "loop_order",
-           "bandwidths", "scenario_maps"]
+__all__ = [
+    "SequentialResult",
+    "synthesize_sequential",
+    "design_members",
+    "loop_order",
+    "bandwidths",
+    "scenario_maps",
+]
 
 SISO_CHECK_POINTS = 2000
 TABLE_POINTS = 1200
@@ -154,9 +160,16 @@ class SequentialResult:
         """High-frequency gain of each channel in plant order (dB): the ratio of the
         leading coefficients of the returned design's channels (what the SISO engine
         reports for a loop)."""
-        return tuple(20.0 * math.log10(abs(np.trim_zeros(np.asarray(ch.num, float), "f")[0]
-                                           / np.trim_zeros(np.asarray(ch.den, float), "f")[0]))
-                     for ch in self.design.channels)
+        return tuple(
+            20.0
+            * math.log10(
+                abs(
+                    np.trim_zeros(np.asarray(ch.num, float), "f")[0]
+                    / np.trim_zeros(np.asarray(ch.den, float), "f")[0]
+                )
+            )
+            for ch in self.design.channels
+        )
 
 
 # -- members and equivalent plants ---------------------------------------------------------
@@ -187,8 +200,9 @@ def _text(sys, w_top: float = 1e5) -> str:
     den = np.atleast_1d(np.asarray(sys.den[0][0], dtype=float))
     while num.size > 1:
         deg = num.size - 1
-        if num[0] != 0 and (w_top <= 0 or abs(num[0]) * w_top ** deg
-                            > 1e-12 * abs(np.polyval(num, 1j * w_top))):
+        if num[0] != 0 and (
+            w_top <= 0 or abs(num[0]) * w_top**deg > 1e-12 * abs(np.polyval(num, 1j * w_top))
+        ):
             break
         num = num[1:]
     if num.size > den.size:  # cannot happen for the proper plants accepted; be explicit
@@ -216,17 +230,19 @@ def _matched_text(sys, omega: np.ndarray, target: np.ndarray) -> str:
     den = np.atleast_1d(np.asarray(sys.den[0][0], dtype=float))
     s = 1j * omega
     scale = np.maximum(np.abs(target), 1e-300)
+
     def err(c: np.ndarray) -> float:
         return float(np.max(np.abs(np.polyval(c, s) / np.polyval(den, s) - target) / scale))
 
-    tol = max(1e-7, 10 * err(num))   # as good as the full numerator (round-off included)
+    tol = max(1e-7, 10 * err(num))  # as good as the full numerator (round-off included)
     best = num
     for drop in range(1, num.size):
         if not err(num[drop:]) <= tol:
             break
         best = num[drop:]
-    return _text(control.tf(list(best), list(den)), 0.0) if best.size < num.size \
-        else _text(sys, 0.0)
+    return (
+        _text(control.tf(list(best), list(den)), 0.0) if best.size < num.size else _text(sys, 0.0)
+    )
 
 
 def _closed(G: list, k: int, through) -> list:
@@ -234,9 +250,15 @@ def _closed(G: list, k: int, through) -> list:
     ``G_ab − G_ak·through·G_kb``, ``through`` the loop's map from its input disturbance back
     to its command (SISO transfer-function arithmetic, minreal)."""
     keep = [a for a in range(len(G)) if a != k]
-    return [[G[a][b] if _is_zero(G[a][k]) or _is_zero(G[k][b])
-             else _reduced(G[a][b] - G[a][k] * through * G[k][b]) for b in keep]
-            for a in keep]
+    return [
+        [
+            G[a][b]
+            if _is_zero(G[a][k]) or _is_zero(G[k][b])
+            else _reduced(G[a][b] - G[a][k] * through * G[k][b])
+            for b in keep
+        ]
+        for a in keep
+    ]
 
 
 def _close_loop(G: list, k: int, c) -> list:
@@ -255,8 +277,9 @@ def _close_ideally(G: list, k: int) -> list | None:
 
 def _tf_response(sys, omega: np.ndarray) -> np.ndarray:
     s = 1j * omega
-    return (np.polyval(np.asarray(sys.num[0][0], float), s)
-            / np.polyval(np.asarray(sys.den[0][0], float), s))
+    return np.polyval(np.asarray(sys.num[0][0], float), s) / np.polyval(
+        np.asarray(sys.den[0][0], float), s
+    )
 
 
 # -- frequency-domain maps of partly closed loops ------------------------------------------
@@ -351,7 +374,7 @@ def _candidate_orders(first: tuple[int, ...]) -> list[tuple[int, ...]]:
             p = list(first)
             p[a], p[b] = p[b], p[a]
             rest.add(tuple(p))
-    return [first] + sorted(rest)[:MAX_ORDERS - 1]
+    return [first] + sorted(rest)[: MAX_ORDERS - 1]
 
 
 # -- the SISO problem of one loop ----------------------------------------------------------
@@ -363,8 +386,8 @@ class _Loop:
 
     models: list[str] = field(default_factory=list)
     names: list[str] = field(default_factory=list)
-    member_of: list[int] = field(default_factory=list)   # design member of each model
-    kind_of: list[str] = field(default_factory=list)     # "open", "closed" or "exact"
+    member_of: list[int] = field(default_factory=list)  # design member of each model
+    kind_of: list[str] = field(default_factory=list)  # "open", "closed" or "exact"
     p_eq: list[np.ndarray] = field(default_factory=list)  # numeric equivalent plant
     specs: list[tuple] = field(default_factory=list)
     """(kind, name, table (n_models, n_freq), restated, element key, off-diagonal) of each
@@ -382,15 +405,16 @@ def _s_bounds(problem: MimoProblem, omega: np.ndarray, perm: tuple[int, ...]) ->
         if s.map not in ("S", "T"):
             continue
         w = _bound_on(s, omega)
-        for (i, j) in s.elements:
+        for i, j in s.elements:
             a, c = inv[i], inv[j]
             v = w if (s.map == "S" or a != c) else 1.0 + w
             b[a, c] = np.minimum(b[a, c], v)
     return b
 
 
-def _table_of(W: np.ndarray, const: np.ndarray, slope: np.ndarray, where: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _table_of(
+    W: np.ndarray, const: np.ndarray, slope: np.ndarray, where: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``(W − |const|)/|slope|`` where ``where``, FREE elsewhere, and the mask of points where
     the sufficient form cannot hold (``|const| >= W``)."""
     shrink = 10 ** (-SHRINK_DB / 20)
@@ -402,10 +426,20 @@ def _table_of(W: np.ndarray, const: np.ndarray, slope: np.ndarray, where: np.nda
     return val, bad
 
 
-def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[dict],
-           Ps: list[np.ndarray], Gtf: list[list], ctrl_resp: list[np.ndarray],
-           omega: np.ndarray, b_S: np.ndarray, unproved: dict, notes: list[str],
-           closed: bool = True) -> _Loop:
+def _stage(
+    problem: MimoProblem,
+    perm: tuple[int, ...],
+    k: int,
+    members: list[dict],
+    Ps: list[np.ndarray],
+    Gtf: list[list],
+    ctrl_resp: list[np.ndarray],
+    omega: np.ndarray,
+    b_S: np.ndarray,
+    unproved: dict,
+    notes: list[str],
+    closed: bool = True,
+) -> _Loop:
     """The SISO problem of loop ``k`` (design order), see the module docstring; without
     ``closed`` only the later loops open are modelled (and guide every frequency)."""
     n = problem.size
@@ -414,10 +448,10 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
     loop = _Loop()
     scen = ["exact"] if last else (["open", "closed"] if closed else ["open"])
     # per member: the equivalent plants (rational and numeric) and the scenario's alpha/beta
-    per_model: list[tuple[int, str, np.ndarray]] = []   # (member, scenario, P permuted)
+    per_model: list[tuple[int, str, np.ndarray]] = []  # (member, scenario, P permuted)
     peq_tf: list = []
     for m, env in enumerate(members):
-        G = Gtf[m]   # the reduced plant of loops k..n (rational), design order
+        G = Gtf[m]  # the reduced plant of loops k..n (rational), design order
         P = Ps[m]
         for sc in scen:
             if sc in ("open", "exact"):
@@ -427,19 +461,26 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
                 for _ in range(1, len(G)):
                     H = _close_ideally(H, 1) if H is not None else None
                 if H is None:
-                    notes.append(f"loop {k + 1}: {_label(problem, env)}: a later loop cannot "
-                                 "be closed ideally (zero diagonal element); only the open "
-                                 "equivalent plant is used")
+                    notes.append(
+                        f"loop {k + 1}: {_label(problem, env)}: a later loop cannot "
+                        "be closed ideally (zero diagonal element); only the open "
+                        "equivalent plant is used"
+                    )
                     continue
                 peq = H[0][0]
             if _is_zero(peq):
                 raise NotFoundError(
                     f"loop {k + 1} (channel {perm[k] + 1}): the equivalent plant is zero at "
-                    f"{_label(problem, env)}", reason=f"loop {k + 1}: zero equivalent plant")
+                    f"{_label(problem, env)}",
+                    reason=f"loop {k + 1}: zero equivalent plant",
+                )
             loop.models.append(_text(peq, 10 * problem.check.omega_max))
             peq_tf.append(peq)
-            loop.names.append(f"{_label(problem, env)}; later loops {sc}" if sc != "exact"
-                              else _label(problem, env))
+            loop.names.append(
+                f"{_label(problem, env)}; later loops {sc}"
+                if sc != "exact"
+                else _label(problem, env)
+            )
             loop.member_of.append(m)
             loop.kind_of.append(sc)
             per_model.append((m, sc, P))
@@ -452,7 +493,7 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
             gains[:, a] = ctrl_resp[a]
         ideal = np.zeros(n, dtype=bool)
         if sc == "closed":
-            ideal[k + 1:] = True
+            ideal[k + 1 :] = True
         zero = scenario_maps(P, gains, ideal)
         ideal_k = ideal.copy()
         ideal_k[k] = True
@@ -466,18 +507,20 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
         gap = float(np.max(np.abs(rat - peq_num) / np.maximum(np.abs(peq_num), 1e-300)))
         if not gap <= 1e-5:
             # the rational arithmetic lost the plant (it is what the SISO engine designs on)
-            notes.append(f"loop {k + 1}: the equivalent plant of {loop.names[idx]} differs "
-                         f"from the frequency-domain one by {gap:.2g} (relative)")
+            notes.append(
+                f"loop {k + 1}: the equivalent plant of {loop.names[idx]} differs "
+                f"from the frequency-domain one by {gap:.2g} (relative)"
+            )
         D_coef = None
         if sc == "closed":
             # Horowitz's coupling coefficients Q·π'_kl from the open-later-loops plant G
             openg = scenario_maps(P, gains, np.zeros(n, dtype=bool))
             G_RR = openg["SP"][:, k:, k:]
             Pi = np.linalg.inv(G_RR)
-            D_coef = np.abs(Pi[:, 0, :] / Pi[:, 0, :1])   # |Q·π'_kl|, l in R (l = k gives 1)
+            D_coef = np.abs(Pi[:, 0, :] / Pi[:, 0, :1])  # |Q·π'_kl|, l in R (l = k gives 1)
         for si, s in enumerate(problem.specs):
             W_all = _bound_on(s, omega)
-            for (i, j) in s.elements:
+            for i, j in s.elements:
                 a, c = inv[i], inv[j]
                 label = s.element_label((i, j))
                 key = (si, label)
@@ -492,7 +535,7 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
                 c_inf = inf[s.map][:, a, c]
                 c_zero = zero[s.map][:, a, c]
                 beta = c_zero - c_inf
-                s_like = (s.map == "S" or (s.map == "T" and a != c))
+                s_like = s.map == "S" or (s.map == "T" and a != c)
                 if not last:
                     # the scenario of the later loops that the specs make plausible: ideally
                     # closed where every later loop must reduce its sensitivity well below 1
@@ -510,14 +553,15 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
                 own = ~(b_S[k, k] < 1.0)
                 if sc == "closed" and s_like and a == k and D_coef is not None:
                     # the disturbance-type bound: the later rows' bounds b_lj
-                    bl = b_S[k + 1:, c, :].T                          # (n_freq, n−k−1)
+                    bl = b_S[k + 1 :, c, :].T  # (n_freq, n−k−1)
                     missing = ~np.isfinite(bl) & (D_coef[:, 1:] > 0)
                     D = np.sum(np.where(np.isfinite(bl), D_coef[:, 1:] * bl, 0.0), axis=1)
                     val, bad = _table_of(W, c_inf, np.abs(beta) + D, where)
                     defer = where & own & ((val < 1.0) | bad) & (a != c)
                     val = np.where(defer, FREE, val)
-                    _add(tables, (s.name, label, "S", False, key, a != c), idx, n_models,
-                         omega, val)
+                    _add(
+                        tables, (s.name, label, "S", False, key, a != c), idx, n_models, omega, val
+                    )
                     gap = where & (missing.any(axis=1) | bad | defer)
                     unproved[key] = unproved.get(key, np.zeros(omega.size, bool)) | gap
                     continue
@@ -550,31 +594,46 @@ def _stage(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[di
                     bs, bt = bs & ~own, bt & ~own
                 again = last and a != k
                 if np.any(where & use_s):
-                    _add(tables, (s.name, label, "S", again, key, a != c), idx, n_models,
-                         omega, vs)
+                    _add(tables, (s.name, label, "S", again, key, a != c), idx, n_models, omega, vs)
                 if np.any(where & ~use_s):
-                    _add(tables, (s.name, label, "T", again, key, a != c), idx, n_models,
-                         omega, vt)
+                    _add(tables, (s.name, label, "T", again, key, a != c), idx, n_models, omega, vt)
                 bad = bs | bt
                 if last and bad.any():
                     w_bad = omega[bad]
-                    notes.append(f"{s.name} {label} at {_label(problem, members[m])}: the "
-                                 f"sequential bound cannot hold on {w_bad.min():.3g}.."
-                                 f"{w_bad.max():.3g} rad/s (left to the MIMO checker)")
+                    notes.append(
+                        f"{s.name} {label} at {_label(problem, members[m])}: the "
+                        f"sequential bound cannot hold on {w_bad.min():.3g}.."
+                        f"{w_bad.max():.3g} rad/s (left to the MIMO checker)"
+                    )
     for (name, label, form, again, key, off), table in tables.items():
-        loop.specs.append(("output_disturbance" if form == "S" else "stability",
-                           f"{name} ({label}, {form} form)", table, again, key, off))
+        loop.specs.append(
+            (
+                "output_disturbance" if form == "S" else "stability",
+                f"{name} ({label}, {form} form)",
+                table,
+                again,
+                key,
+                off,
+            )
+        )
     return loop
 
 
-def _add(tables: dict, key: tuple, row: int, n_models: int, omega: np.ndarray,
-         val: np.ndarray) -> None:
+def _add(
+    tables: dict, key: tuple, row: int, n_models: int, omega: np.ndarray, val: np.ndarray
+) -> None:
     t = tables.setdefault(key, np.full((n_models, omega.size), FREE))
     t[row] = np.minimum(t[row], val)
 
 
-def _siso_problem(problem: MimoProblem, perm: tuple[int, ...], k: int, loop: _Loop,
-                  omega: np.ndarray, folder: Path) -> object:
+def _siso_problem(
+    problem: MimoProblem,
+    perm: tuple[int, ...],
+    k: int,
+    loop: _Loop,
+    omega: np.ndarray,
+    folder: Path,
+) -> object:
     """The loop's SISO problem (``qftsynth-problem/1``) with its bound tables in ``folder``."""
     from ..problem import problem_from_dict
 
@@ -587,22 +646,31 @@ def _siso_problem(problem: MimoProblem, perm: tuple[int, ...], k: int, loop: _Lo
     for q, (kind, name, table, *_) in enumerate(loop.specs):
         path = folder / f"loop{k + 1}-spec{q}.csv"
         header = "omega," + ",".join(f"m{r}" for r in range(table.shape[0]))
-        rows = "\n".join(f"{float(w)!r}," + ",".join(f"{v:.17g}" for v in table[:, f])
-                         for f, w in enumerate(omega))
+        rows = "\n".join(
+            f"{float(w)!r}," + ",".join(f"{v:.17g}" for v in table[:, f])
+            for f, w in enumerate(omega)
+        )
         path.write_text(header + "\n" + rows + "\n")
-        specs.append({"kind": kind, "name": name, "band": [float(omega[0]), float(omega[-1])],
-                      "bound": [{"table": path.name, "column": f"m{r}"}
-                                for r in range(table.shape[0])]})
+        specs.append(
+            {
+                "kind": kind,
+                "name": name,
+                "band": [float(omega[0]), float(omega[-1])],
+                "bound": [{"table": path.name, "column": f"m{r}"} for r in range(table.shape[0])],
+            }
+        )
     nominal = 0
     data: dict[str, object] = {
-            "format": "qftsynth-problem/1", "name": f"{problem.name}-loop{k + 1}",
-            "plant": {"models": loop.models, "names": loop.names, "nominal": nominal},
-            "frequencies": {"design": list(problem.design_frequencies),
-                            "check": {"min": float(omega[0]), "max": float(omega[-1]),
-                                      "points": SISO_CHECK_POINTS}},
-            "spec": specs or [{"kind": "output_disturbance", "bound": FREE,
-                               "name": "stability only"}],
-            "controller": {"structure": structure.text, "params": params}}
+        "format": "qftsynth-problem/1",
+        "name": f"{problem.name}-loop{k + 1}",
+        "plant": {"models": loop.models, "names": loop.names, "nominal": nominal},
+        "frequencies": {
+            "design": list(problem.design_frequencies),
+            "check": {"min": float(omega[0]), "max": float(omega[-1]), "points": SISO_CHECK_POINTS},
+        },
+        "spec": specs or [{"kind": "output_disturbance", "bound": FREE, "name": "stability only"}],
+        "controller": {"structure": structure.text, "params": params},
+    }
     try:
         return problem_from_dict(data, base=folder)
     except InputError as err:
@@ -623,18 +691,22 @@ def _run_loop(siso, k: int, channel: int, seed: int, budget: float):
             f"{where}: its SISO problem is infeasible as translated ({err}); the sequential "
             "bounds are sufficient conditions, so this proves nothing for the MIMO problem",
             reason=f"{where}: SISO problem infeasible as translated (sufficient bounds): "
-                   f"{getattr(err, 'reason', err)}",
-            tried=[f"{where} by the SISO engine"]) from None
+            f"{getattr(err, 'reason', err)}",
+            tried=[f"{where} by the SISO engine"],
+        ) from None
     except SolverError as err:
-        raise NotFoundError(f"{where} not found: {err}",
-                            reason=f"{where}: {getattr(err, 'reason', err)}",
-                            tried=[f"{where} by the SISO engine", *err.tried]) from None
+        raise NotFoundError(
+            f"{where} not found: {err}",
+            reason=f"{where}: {getattr(err, 'reason', err)}",
+            tried=[f"{where} by the SISO engine", *err.tried],
+        ) from None
 
 
 def _check_supported(problem: MimoProblem) -> None:
     if problem.controller is None:
-        raise InputError("sequential synthesis needs [controller] structure (one per channel)",
-                         key="controller")
+        raise InputError(
+            "sequential synthesis needs [controller] structure (one per channel)", key="controller"
+        )
     if not problem.design_frequencies:
         raise InputError("sequential synthesis needs [frequencies] design", key="frequencies")
 
@@ -655,28 +727,50 @@ def _setup(problem: MimoProblem, perm: tuple[int, ...], members: list[dict]):
 def _channel_tf(result):
     import control
 
-    return control.tf(list(map(float, result.design.controller.num)),
-                      list(map(float, result.design.controller.den)))
+    return control.tf(
+        list(map(float, result.design.controller.num)),
+        list(map(float, result.design.controller.den)),
+    )
 
 
 def _design_of(problem: MimoProblem, by_channel: dict, perm: tuple[int, ...]) -> MimoDesign:
     n = problem.size
-    return mimo_design_from_dict({
-        "format": "qftsynth-mimo-design/1", "problem": problem.name,
-        "name": f"{problem.name}_sequential",
-        "description": "sequential design, loop order "
-                       + "-".join(str(c + 1) for c in perm) + ", qftsynth.mimo.sequential",
-        "controller": {"diagonal": [
-            {"num": list(map(float, by_channel[i].design.controller.num)),
-             "den": list(map(float, by_channel[i].design.controller.den))}
-            for i in range(n)]},
-        "parameters": {f"channel{i + 1}":
-                       dict(by_channel[i].design.parameters.get("controller", {}))
-                       for i in range(n)} | {"order": [c + 1 for c in perm]}})
+    return mimo_design_from_dict(
+        {
+            "format": "qftsynth-mimo-design/1",
+            "problem": problem.name,
+            "name": f"{problem.name}_sequential",
+            "description": "sequential design, loop order "
+            + "-".join(str(c + 1) for c in perm)
+            + ", qftsynth.mimo.sequential",
+            "controller": {
+                "diagonal": [
+                    {
+                        "num": list(map(float, by_channel[i].design.controller.num)),
+                        "den": list(map(float, by_channel[i].design.controller.den)),
+                    }
+                    for i in range(n)
+                ]
+            },
+            "parameters": {
+                f"channel{i + 1}": dict(by_channel[i].design.parameters.get("controller", {}))
+                for i in range(n)
+            }
+            | {"order": [c + 1 for c in perm]},
+        }
+    )
 
 
-def _redesign(problem: MimoProblem, by_channel: dict, channel: int, members: list[dict], *,
-              deadline: float, seed: int, notes: list[str]):
+def _redesign(
+    problem: MimoProblem,
+    by_channel: dict,
+    channel: int,
+    members: list[dict],
+    *,
+    deadline: float,
+    seed: int,
+    notes: list[str],
+):
     """Design ``channel`` again as the last loop, every other channel fixed: its row and
     column are then exact, the other elements restated by their sufficient bounds (or, when
     those leave the loop no room, left to the MIMO checker).  Returns ``(result, SISO
@@ -690,13 +784,41 @@ def _redesign(problem: MimoProblem, by_channel: dict, channel: int, members: lis
         ctrl_resp.append(_tf_response(ck, omega))
         Gtf = [_close_loop(G, 0, ck) for G in Gtf]
     with tempfile.TemporaryDirectory(prefix="qftsynth-mimo-") as tmp:
-        return _design_loop(problem, perm, n - 1, members, Ps, Gtf, ctrl_resp, omega, b_S,
-                            {}, notes, Path(tmp), deadline=deadline, seed=seed)
+        return _design_loop(
+            problem,
+            perm,
+            n - 1,
+            members,
+            Ps,
+            Gtf,
+            ctrl_resp,
+            omega,
+            b_S,
+            {},
+            notes,
+            Path(tmp),
+            deadline=deadline,
+            seed=seed,
+        )
 
 
-def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: list[dict],
-                 Ps, Gtf, ctrl_resp, omega, b_S, unproved: dict, notes: list[str],
-                 folder: Path, *, deadline: float, seed: int):
+def _design_loop(
+    problem: MimoProblem,
+    perm: tuple[int, ...],
+    k: int,
+    members: list[dict],
+    Ps,
+    Gtf,
+    ctrl_resp,
+    omega,
+    b_S,
+    unproved: dict,
+    notes: list[str],
+    folder: Path,
+    *,
+    deadline: float,
+    seed: int,
+):
     """Loop ``k`` of ``perm``: its SISO problem, by the SISO engine.  Returns ``(result,
     SISO problem)``: the problem the returned result was designed on (a retry's, when the
     first problem was not found)."""
@@ -705,16 +827,17 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
     siso = _siso_problem(problem, perm, k, loop, omega, folder)
     left = deadline - time.monotonic()
     if left < MIN_LOOP_SECONDS:
-        raise NotFoundError(f"loop {k + 1} (channel {perm[k] + 1}): the time limit was reached "
-                            "before it could be designed",
-                            reason=f"loop {k + 1} (channel {perm[k] + 1}): time limit reached "
-                                   "before the loop")
+        raise NotFoundError(
+            f"loop {k + 1} (channel {perm[k] + 1}): the time limit was reached "
+            "before it could be designed",
+            reason=f"loop {k + 1} (channel {perm[k] + 1}): time limit reached before the loop",
+        )
     share = n - k
     if k == n - 1 and any(x[3] for x in loop.specs):
-        share = 2   # room for the retry below
+        share = 2  # room for the retry below
     coupling = [x for x in loop.specs if x[5]] if k < n - 1 else []
     if coupling:
-        share = n - k + 1   # room for the retry below
+        share = n - k + 1  # room for the retry below
     # a loop gets at least MIN_LOOP_BUDGET, but never more than the time left: the limit
     # is the user's, and the MIMO check after the loops needs its share too
     budget = min(left, max(MIN_LOOP_BUDGET, left / share))
@@ -723,8 +846,9 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
         # the loop once more, with what is left of the time shared with the later loops
         rest = deadline - time.monotonic()
         again = _siso_problem(problem, perm, k, changed, omega, folder)
-        return _run_loop(again, k, perm[k], seed,
-                         min(rest, max(MIN_LOOP_BUDGET, rest / (n - k)))), again
+        return _run_loop(
+            again, k, perm[k], seed, min(rest, max(MIN_LOOP_BUDGET, rest / (n - k)))
+        ), again
 
     try:
         return _run_loop(siso, k, perm[k], seed, budget), siso
@@ -733,11 +857,25 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
             # without the later loops ideally closed: the equivalent plants of that
             # scenario may be what no controller of the structure stabilises (they are not
             # needed for the MIMO loop's stability), and their bounds are sufficient only
-            open_loop = _stage(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
-                               unproved, notes, closed=False)
-            notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with the later "
-                         f"loops also taken as ideally closed ({err.reason}); designed on "
-                         "the later loops open, its rows stated again by the last loop")
+            open_loop = _stage(
+                problem,
+                perm,
+                k,
+                members,
+                Ps,
+                Gtf,
+                ctrl_resp,
+                omega,
+                b_S,
+                unproved,
+                notes,
+                closed=False,
+            )
+            notes.append(
+                f"loop {k + 1} (channel {perm[k] + 1}) was not found with the later "
+                f"loops also taken as ideally closed ({err.reason}); designed on "
+                "the later loops open, its rows stated again by the last loop"
+            )
             try:
                 return _again(open_loop)
             except NotFoundError as again:
@@ -750,9 +888,11 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
             loop.specs = [x for x in loop.specs if not x[5]]
             for x in coupling:
                 unproved[x[4]] = np.ones(omega.size, dtype=bool)
-            notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with its "
-                         f"coupling bounds ({err.reason}); designed without them, the last "
-                         "loop states them")
+            notes.append(
+                f"loop {k + 1} (channel {perm[k] + 1}) was not found with its "
+                f"coupling bounds ({err.reason}); designed without them, the last "
+                "loop states them"
+            )
             return _again(loop)
         restated = [x for x in loop.specs if x[3]]
         if not restated or deadline - time.monotonic() < MIN_LOOP_BUDGET:
@@ -760,16 +900,25 @@ def _design_loop(problem: MimoProblem, perm: tuple[int, ...], k: int, members: l
         # the restated bounds of earlier rows are sufficient, not necessary (the triangle
         # inequality): without them those elements are the MIMO checker's to decide
         loop.specs = [x for x in loop.specs if not x[3]]
-        notes.append(f"loop {k + 1} (channel {perm[k] + 1}) was not found with the "
-                     f"sufficient bounds restated for {len(restated)} element(s) of other "
-                     f"rows ({err.reason}); designed without them, those elements left to "
-                     "the MIMO checker")
+        notes.append(
+            f"loop {k + 1} (channel {perm[k] + 1}) was not found with the "
+            f"sufficient bounds restated for {len(restated)} element(s) of other "
+            f"rows ({err.reason}); designed without them, those elements left to "
+            "the MIMO checker"
+        )
         siso = _siso_problem(problem, perm, k, loop, omega, folder)
         return _run_loop(siso, k, perm[k], seed, deadline - time.monotonic()), siso
 
 
-def _one_order(problem: MimoProblem, perm: tuple[int, ...], members: list[dict], *,
-               deadline: float, seed: int, notes: list[str]):
+def _one_order(
+    problem: MimoProblem,
+    perm: tuple[int, ...],
+    members: list[dict],
+    *,
+    deadline: float,
+    seed: int,
+    notes: list[str],
+):
     """Design the loops in the order ``perm``; returns (design, loops, their SISO
     problems)."""
     n = problem.size
@@ -780,8 +929,22 @@ def _one_order(problem: MimoProblem, perm: tuple[int, ...], members: list[dict],
     ctrl_resp: list[np.ndarray] = []
     with tempfile.TemporaryDirectory(prefix="qftsynth-mimo-") as tmp:
         for k in range(n):
-            r, siso = _design_loop(problem, perm, k, members, Ps, Gtf, ctrl_resp, omega, b_S,
-                                   unproved, notes, Path(tmp), deadline=deadline, seed=seed)
+            r, siso = _design_loop(
+                problem,
+                perm,
+                k,
+                members,
+                Ps,
+                Gtf,
+                ctrl_resp,
+                omega,
+                b_S,
+                unproved,
+                notes,
+                Path(tmp),
+                deadline=deadline,
+                seed=seed,
+            )
             loops.append(r)
             sisos.append(siso)
             ck = _channel_tf(r)
@@ -795,16 +958,23 @@ def _one_order(problem: MimoProblem, perm: tuple[int, ...], members: list[dict],
 def _mimo_why(cert: MimoCertificate) -> str:
     worst = cert.worst
     if worst is not None and not worst.met:
-        return (f"the MIMO check failed: {worst.name} ({worst.label}) exceeded by "
-                f"{worst.worst_excess_db:.3f} dB at {worst.at_omega:.4g} rad/s, "
-                f"{worst.at_plant}")
+        return (
+            f"the MIMO check failed: {worst.name} ({worst.label}) exceeded by "
+            f"{worst.worst_excess_db:.3f} dB at {worst.at_omega:.4g} rad/s, "
+            f"{worst.at_plant}"
+        )
     return f"the MIMO check failed: {cert.stability.unstable_plants} sampled plants unstable"
 
 
-def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
-                          seed: int = 0, order: tuple[int, ...] | None = None,
-                          polish: bool = True, loops_share: float = 1.0
-                          ) -> SequentialResult:
+def synthesize_sequential(
+    problem: MimoProblem,
+    *,
+    time_limit: float = 300.0,
+    seed: int = 0,
+    order: tuple[int, ...] | None = None,
+    polish: bool = True,
+    loops_share: float = 1.0,
+) -> SequentialResult:
     """Design the loops one at a time and certify the diagonal controller on the MIMO loop.
 
     Parameters
@@ -847,8 +1017,9 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         if order is not None:
             order = tuple(int(x) for x in order)
             if sorted(order) != list(range(problem.size)):
-                raise InputError(f"must be a permutation of the {problem.size} channels",
-                                 key="order")
+                raise InputError(
+                    f"must be a permutation of the {problem.size} channels", key="order"
+                )
     except InputError as err:
         raise err.located(file=str(problem.path) if problem.path else None) from None
     t0 = time.monotonic()
@@ -871,18 +1042,31 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         for rnd in range(EXCHANGE_ROUNDS + 1):
             notes: list[str] = []
             try:
-                design, loops, sisos = _one_order(problem, perm, members, deadline=deadline,
-                                                  seed=seed, notes=notes)
+                design, loops, sisos = _one_order(
+                    problem, perm, members, deadline=deadline, seed=seed, notes=notes
+                )
             except NotFoundError as err:
-                attempts.append({"order": [c + 1 for c in perm], "outcome": "not_found",
-                                 "reason": err.reason, "exchange_round": rnd})
+                attempts.append(
+                    {
+                        "order": [c + 1 for c in perm],
+                        "outcome": "not_found",
+                        "reason": err.reason,
+                        "exchange_round": rnd,
+                    }
+                )
                 break
             except np.linalg.LinAlgError as err:
                 # an ideally closed block singular at a grid frequency (a jω-axis zero): this
                 # order's equivalent plants do not exist there — a reason, not a crash
-                attempts.append({"order": [c + 1 for c in perm], "outcome": "not_found",
-                                 "reason": f"equivalent plants of this order not defined on "
-                                 f"the grid ({err})", "exchange_round": rnd})
+                attempts.append(
+                    {
+                        "order": [c + 1 for c in perm],
+                        "outcome": "not_found",
+                        "reason": f"equivalent plants of this order not defined on "
+                        f"the grid ({err})",
+                        "exchange_round": rnd,
+                    }
+                )
                 break
             cert = check_mimo(problem, design, deadline=final)
             # refinement (none when the check passed): the loop owning the worst element
@@ -891,18 +1075,33 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
             siso_of = {perm[k]: sisos[k] for k in range(problem.size)}
             for _ in range(REFINE_ROUNDS):
                 worst = cert.worst
-                if (worst is None or worst.met or cert.passed
-                        or deadline - time.monotonic() < MIN_LOOP_BUDGET):
+                if (
+                    worst is None
+                    or worst.met
+                    or cert.passed
+                    or deadline - time.monotonic() < MIN_LOOP_BUDGET
+                ):
                     break
                 channel = worst.element[0]
-                attempts.append({"order": [c + 1 for c in perm],
-                                 "outcome": "mimo_check_failed",
-                                 "reason": _mimo_why(cert) + f"; channel {channel + 1} "
-                                 "designed again with the others fixed",
-                                 "exchange_round": rnd})
+                attempts.append(
+                    {
+                        "order": [c + 1 for c in perm],
+                        "outcome": "mimo_check_failed",
+                        "reason": _mimo_why(cert) + f"; channel {channel + 1} "
+                        "designed again with the others fixed",
+                        "exchange_round": rnd,
+                    }
+                )
                 try:
-                    r, siso = _redesign(problem, by_channel, channel, members,
-                                        deadline=deadline, seed=seed, notes=notes)
+                    r, siso = _redesign(
+                        problem,
+                        by_channel,
+                        channel,
+                        members,
+                        deadline=deadline,
+                        seed=seed,
+                        notes=notes,
+                    )
                 except NotFoundError as err:
                     notes.append(f"channel {channel + 1} designed again: {err.reason}")
                     break
@@ -913,20 +1112,33 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
                 design = _design_of(problem, by_channel, perm)
                 cert = check_mimo(problem, design, deadline=final)
             if cert.passed:
-                return SequentialResult(design=design, certificate=cert, loops=tuple(loops),
-                                        order=perm, elapsed=time.monotonic() - t0,
-                                        order_source=source, attempts=tuple(attempts),
-                                        notes=tuple(dict.fromkeys(notes)),
-                                        loop_problems=tuple(sisos))
+                return SequentialResult(
+                    design=design,
+                    certificate=cert,
+                    loops=tuple(loops),
+                    order=perm,
+                    elapsed=time.monotonic() - t0,
+                    order_source=source,
+                    attempts=tuple(attempts),
+                    notes=tuple(dict.fromkeys(notes)),
+                    loop_problems=tuple(sisos),
+                )
             worst = cert.worst
-            w_db = worst.worst_excess_db if worst is not None and cert.stability.stable \
-                else math.inf
+            w_db = (
+                worst.worst_excess_db if worst is not None and cert.stability.stable else math.inf
+            )
             if best is None or w_db < best_worst:
                 best, best_worst = design, w_db
                 best_of = (tuple(loops), perm, list(notes), tuple(sisos))
             why = _mimo_why(cert)
-            attempts.append({"order": [c + 1 for c in perm], "outcome": "mimo_check_failed",
-                             "reason": why, "exchange_round": rnd})
+            attempts.append(
+                {
+                    "order": [c + 1 for c in perm],
+                    "outcome": "mimo_check_failed",
+                    "reason": why,
+                    "exchange_round": rnd,
+                }
+            )
             # the exchange: the checker's worst plant joins the design members
             if worst is None or worst.met or worst.at_plant_index < 0:
                 break
@@ -934,9 +1146,12 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
             if env in members or deadline - time.monotonic() < MIN_LOOP_BUDGET * problem.size:
                 break
             members = members + [env]
-    tried = [f"order {'-'.join(map(str, a['order']))}"
-             + (f" (exchange round {a['exchange_round']})" if a["exchange_round"] else "")
-             + f": {a['reason']}" for a in attempts]
+    tried = [
+        f"order {'-'.join(map(str, a['order']))}"
+        + (f" (exchange round {a['exchange_round']})" if a["exchange_round"] else "")
+        + f": {a['reason']}"
+        for a in attempts
+    ]
     last = attempts[-1]["reason"] if attempts else "no order could be tried in the time limit"
     rounds: tuple[dict, ...] = ()
     if polish and best is not None and final - time.monotonic() >= MIN_LOOP_SECONDS:
@@ -947,16 +1162,25 @@ def synthesize_sequential(problem: MimoProblem, *, time_limit: float = 300.0,
         if pr.passed:
             assert pr.design is not None and pr.certificate is not None
             loops_b, perm_b, notes_b, sisos_b = best_of
-            return SequentialResult(design=pr.design, certificate=pr.certificate,
-                                    loops=loops_b, order=perm_b,
-                                    elapsed=time.monotonic() - t0, order_source=source,
-                                    attempts=tuple(attempts),
-                                    notes=tuple(dict.fromkeys(notes_b)),
-                                    method="sequential + joint polish", polish=rounds,
-                                    loop_problems=sisos_b)
+            return SequentialResult(
+                design=pr.design,
+                certificate=pr.certificate,
+                loops=loops_b,
+                order=perm_b,
+                elapsed=time.monotonic() - t0,
+                order_source=source,
+                attempts=tuple(attempts),
+                notes=tuple(dict.fromkeys(notes_b)),
+                method="sequential + joint polish",
+                polish=rounds,
+                loop_problems=sisos_b,
+            )
         last = f"{last}; joint polish of the best design: {pr.reason}"
         best = pr.design or best
-    raise NotFoundError("sequential synthesis found no certified design; " + last,
-                        reason=last, tried=tried, best=best,
-                        report={"attempts": attempts, "order_source": source,
-                                "polish": list(rounds)})
+    raise NotFoundError(
+        "sequential synthesis found no certified design; " + last,
+        reason=last,
+        tried=tried,
+        best=best,
+        report={"attempts": attempts, "order_source": source, "polish": list(rounds)},
+    )

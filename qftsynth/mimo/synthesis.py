@@ -44,8 +44,7 @@ from .sequential import (
     synthesize_sequential,
 )
 
-__all__ = ["synthesize_mimo", "synthesize_joint", "decentralised_start", "METHODS",
-           "JOINT_SHARE"]
+__all__ = ["synthesize_mimo", "synthesize_joint", "decentralised_start", "METHODS", "JOINT_SHARE"]
 
 METHODS = ("auto", "joint", "sequential")
 JOINT_SHARE = 1.0
@@ -56,8 +55,9 @@ START_SHARE = 0.4
 """Fraction of the joint method's time its decentralised start may use at most."""
 
 
-def synthesize_joint(problem: MimoProblem, *, time_limit: float = 300.0, seed: int = 0
-                     ) -> SequentialResult:
+def synthesize_joint(
+    problem: MimoProblem, *, time_limit: float = 300.0, seed: int = 0
+) -> SequentialResult:
     """Decentralised channels, then the joint MIMO polish; certified by the MIMO checker.
 
     Parameters
@@ -87,24 +87,41 @@ def synthesize_joint(problem: MimoProblem, *, time_limit: float = 300.0, seed: i
     t0 = time.monotonic()
     deadline = t0 + float(time_limit)
     members = design_members(problem)
-    start, notes = decentralised_start(problem, members, seed=seed,
-                                       deadline=t0 + START_SHARE * float(time_limit))
+    start, notes = decentralised_start(
+        problem, members, seed=seed, deadline=t0 + START_SHARE * float(time_limit)
+    )
     pr = polish_design(problem, start, deadline=deadline, members=members)
     if pr.passed:
         assert pr.design is not None and pr.certificate is not None
-        return SequentialResult(design=pr.design, certificate=pr.certificate, loops=(),
-                                order=tuple(range(problem.size)),
-                                elapsed=time.monotonic() - t0, order_source="joint",
-                                notes=tuple(notes), method="joint", polish=pr.rounds)
+        return SequentialResult(
+            design=pr.design,
+            certificate=pr.certificate,
+            loops=(),
+            order=tuple(range(problem.size)),
+            elapsed=time.monotonic() - t0,
+            order_source="joint",
+            notes=tuple(notes),
+            method="joint",
+            polish=pr.rounds,
+        )
     reason = f"joint polish of the decentralised channels: {pr.reason}"
-    raise NotFoundError("joint synthesis found no certified design; " + reason,
-                        reason=reason, tried=[*notes, *pr.tried()], best=pr.design,
-                        report={"polish": list(pr.rounds)})
+    raise NotFoundError(
+        "joint synthesis found no certified design; " + reason,
+        reason=reason,
+        tried=[*notes, *pr.tried()],
+        best=pr.design,
+        report={"polish": list(pr.rounds)},
+    )
 
 
-def synthesize_mimo(problem: MimoProblem, *, time_limit: float = 300.0, seed: int = 0,
-                    order: tuple[int, ...] | None = None, method: str = "auto"
-                    ) -> SequentialResult:
+def synthesize_mimo(
+    problem: MimoProblem,
+    *,
+    time_limit: float = 300.0,
+    seed: int = 0,
+    order: tuple[int, ...] | None = None,
+    method: str = "auto",
+) -> SequentialResult:
     """Design a diagonal MIMO controller by ``method`` (module docstring).
 
     Parameters
@@ -131,45 +148,59 @@ def synthesize_mimo(problem: MimoProblem, *, time_limit: float = 300.0, seed: in
         No method gave a certified design; the reason joins each method's.
     """
     if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}",
-                         key="method")
+        raise InputError(
+            f"unknown method {method!r}; expected one of {', '.join(METHODS)}", key="method"
+        )
     if method == "joint":
         if order is not None:
-            raise InputError("a loop order belongs to the sequential method; the joint "
-                             "method closes every loop at once", key="order")
+            raise InputError(
+                "a loop order belongs to the sequential method; the joint "
+                "method closes every loop at once",
+                key="order",
+            )
         return synthesize_joint(problem, time_limit=time_limit, seed=seed)
     if method == "sequential" or order is not None:
         return synthesize_sequential(problem, time_limit=time_limit, seed=seed, order=order)
     t0 = time.monotonic()
     try:
-        return synthesize_joint(problem, time_limit=JOINT_SHARE * float(time_limit),
-                                seed=seed)
+        return synthesize_joint(problem, time_limit=JOINT_SHARE * float(time_limit), seed=seed)
     except NotFoundError as joint:
         left = t0 + float(time_limit) - time.monotonic()
         if left < MIN_LOOP_BUDGET * problem.size:
-            raise NotFoundError(f"{joint}; no time left for the sequential method",
-                                reason=f"{joint.reason}; no time left for the sequential "
-                                       "method", tried=joint.tried, best=joint.best,
-                                report=joint.report) from None
+            raise NotFoundError(
+                f"{joint}; no time left for the sequential method",
+                reason=f"{joint.reason}; no time left for the sequential method",
+                tried=joint.tried,
+                best=joint.best,
+                report=joint.report,
+            ) from None
         try:
             res = synthesize_sequential(problem, time_limit=left, seed=seed)
         except NotFoundError as seq:
-            raise NotFoundError(f"no certified design: {joint.reason}; then {seq.reason}",
-                                reason=f"{joint.reason}; then sequential: {seq.reason}",
-                                tried=[*(joint.tried or []), *(seq.tried or [])],
-                                best=seq.best or joint.best,
-                                report={"joint": joint.report, "sequential": seq.report,
-                                        "attempts": seq.report.get("attempts", [])}) from None
-        return dataclasses.replace(res, notes=(f"the joint method first: {joint.reason}",
-                                               *res.notes),
-                                   elapsed=time.monotonic() - t0)
+            raise NotFoundError(
+                f"no certified design: {joint.reason}; then {seq.reason}",
+                reason=f"{joint.reason}; then sequential: {seq.reason}",
+                tried=[*(joint.tried or []), *(seq.tried or [])],
+                best=seq.best or joint.best,
+                report={
+                    "joint": joint.report,
+                    "sequential": seq.report,
+                    "attempts": seq.report.get("attempts", []),
+                },
+            ) from None
+        return dataclasses.replace(
+            res,
+            notes=(f"the joint method first: {joint.reason}", *res.notes),
+            elapsed=time.monotonic() - t0,
+        )
 
 
 # -- a start without the sequential loops --------------------------------------------------
 
 
-def decentralised_start(problem: MimoProblem, members: Sequence[dict], *, deadline: float,
-                        seed: int = 0) -> tuple[list[dict], list[str]]:
+def decentralised_start(
+    problem: MimoProblem, members: Sequence[dict], *, deadline: float, seed: int = 0
+) -> tuple[list[dict], list[str]]:
     """Each channel designed by the SISO engine on its own diagonal element ``p_ii`` and
     its diagonal specs (S and T), the coupling ignored: a start for the polish when the
     sequential loops gave none.
@@ -196,10 +227,19 @@ def decentralised_start(problem: MimoProblem, members: Sequence[dict], *, deadli
                 if s.map not in ("S", "T") or (i, i) not in s.elements:
                     continue
                 b = _bound_on(s, omega) * 10 ** (-SHRINK_DB / 20)
-                table = np.tile(np.where(np.isfinite(b), np.minimum(b, FREE), FREE),
-                                (len(members), 1))
-                loop.specs.append(("output_disturbance" if s.map == "S" else "stability",
-                                   f"{s.name} (s{i + 1}{i + 1})", table, False, (si, i), False))
+                table = np.tile(
+                    np.where(np.isfinite(b), np.minimum(b, FREE), FREE), (len(members), 1)
+                )
+                loop.specs.append(
+                    (
+                        "output_disturbance" if s.map == "S" else "stability",
+                        f"{s.name} (s{i + 1}{i + 1})",
+                        table,
+                        False,
+                        (si, i),
+                        False,
+                    )
+                )
             perm = tuple([i] + [c for c in range(n) if c != i])
             siso = _siso_problem(problem, perm, 0, loop, omega, Path(tmp))
             budget = max(3.0, (deadline - time.monotonic()) / (n - i))

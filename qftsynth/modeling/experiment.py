@@ -10,8 +10,8 @@ obey an exact discrete LTI relation (plant · filter, ZOH), which OKID needs: wi
 continuous command and the same zero-phase filter on input and outputs, the band-limited
 records near Nyquist are related non-causally and the observer recursion of OKID diverged
 (see docs/gbt-model.md).  The identified model therefore contains the anti-alias filter;
-:func:`frf_correction` removes filter and hold from FRFs for comparison with a model.  The fit error (2.30)
-is evaluated on a separate square-wave validation record, as the dissertation validates
+:func:`frf_correction` removes filter and hold from FRFs for comparison with a model.  The fit
+error (2.30) is evaluated on a separate square-wave validation record, as the dissertation validates
 on velocity-loop step responses.
 """
 
@@ -90,8 +90,15 @@ class ExperimentSettings:
     outputs: tuple[str, ...] = field(default=("encoder", "tach", "tip_accel"))
 
 
-def swept_sine(f0: float, f1: float, period: float, fs: float, n_sweeps: int,
-               amplitude: float = 1.0, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def swept_sine(
+    f0: float,
+    f1: float,
+    period: float,
+    fs: float,
+    n_sweeps: int,
+    amplitude: float = 1.0,
+    offset: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """A periodic logarithmic swept sine, ``n_sweeps`` periods back to back.
 
     The end frequency is nudged (by far less than the frequency resolution) so that one
@@ -173,8 +180,14 @@ def frf_correction(freq_hz: np.ndarray, fs: float, fs_out: float, order: int = 8
     return hold * f
 
 
-def measure(sys: control.StateSpace, u: np.ndarray, s: ExperimentSettings, rng: np.random.Generator,
-            *, noise_std: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def measure(
+    sys: control.StateSpace,
+    u: np.ndarray,
+    s: ExperimentSettings,
+    rng: np.random.Generator,
+    *,
+    noise_std: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Simulate a held command, add measurement noise at fs, anti-alias, decimate, detrend.
 
     Parameters
@@ -192,7 +205,9 @@ def measure(sys: control.StateSpace, u: np.ndarray, s: ExperimentSettings, rng: 
     """
     q = int(round(s.fs / s.fs_out))
     y = simulate(sys, np.repeat(np.asarray(u, dtype=float), q), s.fs)
-    std = s.noise * ss.detrend(y, axis=0).std(axis=0) if noise_std is None else np.asarray(noise_std)
+    std = (
+        s.noise * ss.detrend(y, axis=0).std(axis=0) if noise_std is None else np.asarray(noise_std)
+    )
     y = y + rng.standard_normal(y.shape) * std
     return ss.detrend(u), ss.detrend(antialias_decimate(y, s.fs, s.fs_out), axis=0), std
 
@@ -224,8 +239,12 @@ class IdentificationResult:
     noise_std: np.ndarray
 
 
-def identify(truth: control.StateSpace, model: control.StateSpace | None, s: ExperimentSettings,
-             progress=None) -> IdentificationResult:
+def identify(
+    truth: control.StateSpace,
+    model: control.StateSpace | None,
+    s: ExperimentSettings,
+    progress=None,
+) -> IdentificationResult:
     """Run the swept-sine experiment on ``truth``, identify, and validate.
 
     Parameters
@@ -250,10 +269,13 @@ def identify(truth: control.StateSpace, model: control.StateSpace | None, s: Exp
         elif step == "frf":
             # the first period carries the start-up transient; average the steady-state ones
             n1 = out["u"].size // (s.n_sweeps + 1)
-            out["frf"] = estimate_frf(out["u"][n1:], out["y"][n1:], s.fs_out, n_sweeps=s.n_sweeps, detrend=s.frf_detrend)
+            out["frf"] = estimate_frf(
+                out["u"][n1:], out["y"][n1:], s.fs_out, n_sweeps=s.n_sweeps, detrend=s.frf_detrend
+            )
         elif step == "okid":
-            out["era"] = okid_era(out["u"], out["y"], 1.0 / s.fs_out, p=s.markov, order=s.order,
-                                  n_markov=s.n_markov)
+            out["era"] = okid_era(
+                out["u"], out["y"], 1.0 / s.fs_out, p=s.markov, order=s.order, n_markov=s.n_markov
+            )
         else:
             _, uv = square_wave(s.validation_period, 2 * s.validation_period, s.fs_out, 0.4, 0.4)
             uvd, yvd, _ = measure(truth, uv, s, rng, noise_std=out["std"])
@@ -266,10 +288,18 @@ def identify(truth: control.StateSpace, model: control.StateSpace | None, s: Exp
             if model is not None:
                 m = control.ss(model.A, model.B[:, :1], model.C, model.D[:, :1])
                 q = int(round(s.fs / s.fs_out))
-                ym = ss.detrend(antialias_decimate(simulate(m, np.repeat(uv, q), s.fs), s.fs, s.fs_out), axis=0)
+                ym = ss.detrend(
+                    antialias_decimate(simulate(m, np.repeat(uv, q), s.fs), s.fs, s.fs_out), axis=0
+                )
                 fits["model"] = dict(zip(s.outputs, map(float, fit_error(yvd, ym)), strict=True))
                 sims["model"] = ym
             out["fit"] = fits
             out["validation"] = dict(t=np.arange(uvd.size) / s.fs_out, u=uvd, measured=yvd, **sims)
-    return IdentificationResult(frf=out["frf"], era=out["era"], fit=out["fit"], validation=out["validation"],
-                                settings=s, noise_std=out["std"])
+    return IdentificationResult(
+        frf=out["frf"],
+        era=out["era"],
+        fit=out["fit"],
+        validation=out["validation"],
+        settings=s,
+        noise_std=out["std"],
+    )

@@ -109,7 +109,13 @@ def estimate_frf(
         if yi.shape[0] != ui.size:
             raise InputError("input and output records differ in length", key="y")
         seg = ui.size if nperseg is None else int(nperseg)
-        kw = dict(fs=fs, window=window, nperseg=seg, noverlap=0 if nperseg is None else None, detrend=detrend)
+        kw = dict(
+            fs=fs,
+            window=window,
+            nperseg=seg,
+            noverlap=0 if nperseg is None else None,
+            detrend=detrend,
+        )
         f, puu = ss.welch(ui, **kw)
         pyu = np.array([ss.csd(ui, yi[:, j], **kw)[1] for j in range(yi.shape[1])])
         pyy = np.array([ss.welch(yi[:, j], **kw)[1] for j in range(yi.shape[1])])

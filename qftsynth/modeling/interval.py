@@ -100,8 +100,16 @@ class IntervalModel:
     # -- parameters ---------------------------------------------------------------
     def intervals(self) -> dict[str, tuple[float, float]]:
         """Parameter intervals ``{"alpha_1": (lo, hi), ..., "beta_1": ...}``."""
-        d = {f"alpha_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.alpha_lo, self.alpha_hi, strict=True))}
-        d.update({f"beta_{j + 1}": (lo, hi) for j, (lo, hi) in enumerate(zip(self.beta_lo, self.beta_hi, strict=True))})
+        d = {
+            f"alpha_{j + 1}": (lo, hi)
+            for j, (lo, hi) in enumerate(zip(self.alpha_lo, self.alpha_hi, strict=True))
+        }
+        d.update(
+            {
+                f"beta_{j + 1}": (lo, hi)
+                for j, (lo, hi) in enumerate(zip(self.beta_lo, self.beta_hi, strict=True))
+            }
+        )
         return d
 
     def expression(self) -> str:
@@ -125,9 +133,13 @@ class IntervalModel:
     # -- evaluation ---------------------------------------------------------------
     def _num_den(self, alphas, betas=None):
         a = np.atleast_2d(np.asarray(alphas, dtype=float))
-        num = np.asarray(self.num0) + a @ np.asarray(self.num_basis).reshape(len(self.num_basis), -1)
+        num = np.asarray(self.num0) + a @ np.asarray(self.num_basis).reshape(
+            len(self.num_basis), -1
+        )
         if self.den_basis:
-            b = np.atleast_2d(np.asarray(betas if betas is not None else self.beta_mid, dtype=float))
+            b = np.atleast_2d(
+                np.asarray(betas if betas is not None else self.beta_mid, dtype=float)
+            )
             den = np.asarray(self.den0) + b @ np.asarray(self.den_basis)
         else:
             den = np.broadcast_to(np.asarray(self.den0), (num.shape[0], len(self.den0)))
@@ -205,11 +217,23 @@ class IntervalModel:
             g = np.vstack([self.response(omega, pts, b) for b in bv])
             g0 = self.response(omega, self.alpha_mid, self.beta_mid)
             ph = np.angle(g / g0) + np.unwrap(np.angle(g0))
-            return dict(mag_lo=np.abs(g).min(0), mag_hi=np.abs(g).max(0), phase_lo=ph.min(0), phase_hi=ph.max(0))
+            return dict(
+                mag_lo=np.abs(g).min(0),
+                mag_hi=np.abs(g).max(0),
+                phase_lo=ph.min(0),
+                phase_hi=ph.max(0),
+            )
         d0 = np.polyval(self.den0, s)
-        centre = np.polyval(self.num0, s) + sum(m * np.polyval(r, s) for m, r in zip(self.alpha_mid, self.num_basis, strict=True))
-        corners = np.array([np.polyval(self.num0, s) + sum(a * np.polyval(r, s) for a, r in zip(v, self.num_basis, strict=True))
-                            for v in self.vertices()])
+        centre = np.polyval(self.num0, s) + sum(
+            m * np.polyval(r, s) for m, r in zip(self.alpha_mid, self.num_basis, strict=True)
+        )
+        corners = np.array(
+            [
+                np.polyval(self.num0, s)
+                + sum(a * np.polyval(r, s) for a, r in zip(v, self.num_basis, strict=True))
+                for v in self.vertices()
+            ]
+        )
         mag_hi = np.abs(corners).max(0)
         mag_lo = np.array([_dist_origin_hull(corners[:, i]) for i in range(omega.size)])
         rel = np.angle(corners / centre)
@@ -232,8 +256,16 @@ class IntervalModel:
         if self.den_basis:
             ok_d, b = _fit_params(den - d0, np.asarray(self.den_basis), d0, rtol)
         else:
-            ok_d, b = bool(np.allclose(den, d0, rtol=rtol, atol=rtol * np.abs(d0).max())), np.zeros(0)
-        return ok_n and ok_d and _in_box(a, self.alpha_lo, self.alpha_hi, rtol) and _in_box(b, self.beta_lo, self.beta_hi, rtol)
+            ok_d, b = (
+                bool(np.allclose(den, d0, rtol=rtol, atol=rtol * np.abs(d0).max())),
+                np.zeros(0),
+            )
+        return (
+            ok_n
+            and ok_d
+            and _in_box(a, self.alpha_lo, self.alpha_hi, rtol)
+            and _in_box(b, self.beta_lo, self.beta_hi, rtol)
+        )
 
     def parameters_of(self, g) -> np.ndarray:
         """Least-squares α of ``g`` in this model's numerator basis."""
@@ -281,7 +313,9 @@ def _dist_origin_hull(z: np.ndarray) -> float:
     return best
 
 
-def _svd_box(delta: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _svd_box(
+    delta: np.ndarray, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(2.15)–(2.17): basis U_r, intervals on Uᵀ Δ, and S, from perturbation columns."""
     U, S, _ = np.linalg.svd(delta, full_matrices=False)
     r = int(np.sum(S > tol * (S[0] if S.size and S[0] > 0 else 1.0))) if S.size else 0

@@ -110,7 +110,11 @@ def modal_state_space(
     n_out = np.atleast_2d(np.asarray(mats[0], dtype=float)).shape[0]
 
     def _c(m):
-        return np.zeros((n_out, n)) if m is None else np.atleast_2d(np.asarray(m, float)).reshape(n_out, n)
+        return (
+            np.zeros((n_out, n))
+            if m is None
+            else np.atleast_2d(np.asarray(m, float)).reshape(n_out, n)
+        )
 
     cp, cv, ca = _c(c_pos), _c(c_vel), _c(c_acc)
     A = np.zeros((2 * n, 2 * n))
@@ -121,7 +125,7 @@ def modal_state_space(
     for i in range(n):
         k = 2 * i
         A[k, k + 1] = 1.0
-        A[k + 1, k] = -w[i] ** 2
+        A[k + 1, k] = -(w[i] ** 2)
         A[k + 1, k + 1] = -2.0 * z[i] * w[i]
         Bm[k + 1] = B[i]
         C[:, k] = cp[:, i] - ca[:, i] * w[i] ** 2

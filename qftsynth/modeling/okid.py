@@ -37,7 +37,9 @@ def _as_2d(x: np.ndarray, name: str) -> np.ndarray:
     return x
 
 
-def observer_markov(u: np.ndarray, y: np.ndarray, p: int, *, rcond: float | None = None) -> np.ndarray:
+def observer_markov(
+    u: np.ndarray, y: np.ndarray, p: int, *, rcond: float | None = None
+) -> np.ndarray:
     """Least-squares observer Markov parameters Ȳ = [D, CB̄, CĀB̄, ..., CĀ^{p−1}B̄] (2.27).
 
     Fits y(k) = D u(k) + Σ_{i=1}^{p} Ȳ_i v(k−i) with v = [u; y], for the observer (2.26).
@@ -129,7 +131,9 @@ class EraResult:
         return modal_parameters(self.sys)
 
 
-def era(markov: np.ndarray, order: int, dt: float, *, rows: int | None = None, cols: int | None = None) -> EraResult:
+def era(
+    markov: np.ndarray, order: int, dt: float, *, rows: int | None = None, cols: int | None = None
+) -> EraResult:
     """Eigensystem Realization Algorithm (2.28)–(2.29).
 
     Parameters
@@ -152,7 +156,9 @@ def era(markov: np.ndarray, order: int, dt: float, *, rows: int | None = None, c
         rows = rows or max(1, (avail * r) // (m + r))
         cols = cols or max(1, avail - rows)
     if order > min(rows * m, cols * r):
-        raise InputError(f"order {order} exceeds the Hankel rank limit {min(rows * m, cols * r)}", key="order")
+        raise InputError(
+            f"order {order} exceeds the Hankel rank limit {min(rows * m, cols * r)}", key="order"
+        )
     H0 = hankel(markov, 0, rows, cols)
     H1 = hankel(markov, 1, rows, cols)
     R, S, Vt = np.linalg.svd(H0, full_matrices=False)
@@ -166,8 +172,17 @@ def era(markov: np.ndarray, order: int, dt: float, *, rows: int | None = None, c
     return EraResult(sys=control.ss(A, B, C, D, dt), singular_values=S)
 
 
-def okid_era(u, y, dt: float, *, p: int = 60, order: int = 40, n_markov: int | None = None,
-             rows: int | None = None, cols: int | None = None) -> EraResult:
+def okid_era(
+    u,
+    y,
+    dt: float,
+    *,
+    p: int = 60,
+    order: int = 40,
+    n_markov: int | None = None,
+    rows: int | None = None,
+    cols: int | None = None,
+) -> EraResult:
     """Identify a discrete model from data: OKID Markov parameters, then ERA.
 
     Defaults follow §2.3.1: 60 (observer) Markov parameters and order 40.  ``n_markov``

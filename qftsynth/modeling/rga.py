@@ -62,8 +62,16 @@ def rga(gain, s: complex = 0.0) -> RgaResult:
     a = np.abs(R)
     n = a.shape[0]
     off = a[~np.eye(n, dtype=bool)]
-    dominant = all(a[i, i] > max(np.delete(a[i], i).max(initial=0), np.delete(a[:, i], i).max(initial=0)) for i in range(n))
-    return RgaResult(matrix=R, s=complex(s), diagonal_dominant=bool(dominant), max_offdiagonal=float(off.max(initial=0.0)))
+    dominant = all(
+        a[i, i] > max(np.delete(a[i], i).max(initial=0), np.delete(a[:, i], i).max(initial=0))
+        for i in range(n)
+    )
+    return RgaResult(
+        matrix=R,
+        s=complex(s),
+        diagonal_dominant=bool(dominant),
+        max_offdiagonal=float(off.max(initial=0.0)),
+    )
 
 
 def rga_of_system(sys, s: complex = 1.0) -> RgaResult:

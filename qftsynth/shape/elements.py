@@ -31,7 +31,7 @@ ELEMENT_FIELDS: dict[str, dict[str, tuple[float, float]]] = {
     "gain": {"k": (-1e12, 1e12)},
     "integrator": {},
     "differentiator": {},
-    "real_zero": {"w": (0.0, 1e9)},     # > 0: refused at 0 and below, see check_elements
+    "real_zero": {"w": (0.0, 1e9)},  # > 0: refused at 0 and below, see check_elements
     "real_pole": {"w": (0.0, 1e9)},
     "complex_zero": {"zeta": (0.0, 1.0), "wn": (1e-9, 1e9)},
     "complex_pole": {"zeta": (0.0, 1.0), "wn": (1e-9, 1e9)},
@@ -66,29 +66,39 @@ def check_elements(elements: object) -> list[dict[str, float | str]]:
             raise InputError("must be an object with a type", key=key)
         kind = e.get("type")
         if kind not in ELEMENT_FIELDS:
-            raise InputError(f"unknown element type {kind!r} (expected one of "
-                             f"{', '.join(ELEMENT_FIELDS)})", key=f"{key}.type")
+            raise InputError(
+                f"unknown element type {kind!r} (expected one of {', '.join(ELEMENT_FIELDS)})",
+                key=f"{key}.type",
+            )
         fields = ELEMENT_FIELDS[kind]
         for name in e:
             if name == "rhp" and kind in RHP_TYPES:
                 continue
             if name != "type" and name not in fields:
-                raise InputError(f"unknown field for {kind} (expected "
-                                 f"{', '.join(fields) or 'none'})", key=f"{key}.{name}")
+                raise InputError(
+                    f"unknown field for {kind} (expected {', '.join(fields) or 'none'})",
+                    key=f"{key}.{name}",
+                )
         clean: dict[str, float | str] = {"type": kind}
         for name, (lo, hi) in fields.items():
             v = finite_number(e.get(name))
             if v is None:
                 raise InputError("must be a finite number", key=f"{key}.{name}")
             if name in FREQUENCY_FIELDS and v == 0 and kind in ("real_zero", "real_pole"):
-                raise InputError("a pole or zero at 0 is an integrator or differentiator",
-                                 key=f"{key}.{name}")
+                raise InputError(
+                    "a pole or zero at 0 is an integrator or differentiator", key=f"{key}.{name}"
+                )
             if name in FREQUENCY_FIELDS and v <= 0:
-                raise InputError(f"{v:g}: a frequency must be > 0 (a right-half-plane root "
-                                 "is \"rhp\": true, not a negative ω)", key=f"{key}.{name}")
+                raise InputError(
+                    f"{v:g}: a frequency must be > 0 (a right-half-plane root "
+                    'is "rhp": true, not a negative ω)',
+                    key=f"{key}.{name}",
+                )
             if name.startswith("zeta") and v < 0:
-                raise InputError(f"{v:g}: a damping ratio must be ≥ 0 (a right-half-plane "
-                                 "pair is \"rhp\": true)", key=f"{key}.{name}")
+                raise InputError(
+                    f'{v:g}: a damping ratio must be ≥ 0 (a right-half-plane pair is "rhp": true)',
+                    key=f"{key}.{name}",
+                )
             if not lo <= v <= hi:
                 raise InputError(f"{v:g} outside [{lo:g}, {hi:g}]", key=f"{key}.{name}")
             clean[name] = float(v)
@@ -120,7 +130,7 @@ def _factor(e: Mapping[str, float | str]) -> tuple[np.ndarray, np.ndarray]:
         return (f, one) if kind == "real_zero" else (one, f)
     if kind in ("complex_zero", "complex_pole"):
         wn, z = float(e["wn"]), float(e["zeta"])
-        f = np.array([1.0 / wn ** 2, sign * 2.0 * z / wn, 1.0])
+        f = np.array([1.0 / wn**2, sign * 2.0 * z / wn, 1.0])
         return (f, one) if kind == "complex_zero" else (one, f)
     if kind == "lead_lag":
         # maximum phase φ at ω: zero at ω/√α and pole at ω·√α, α = (1 + sin φ)/(1 − sin φ)
@@ -130,9 +140,11 @@ def _factor(e: Mapping[str, float | str]) -> tuple[np.ndarray, np.ndarray]:
         return np.array([1.0 / z, 1.0]), np.array([1.0 / p, 1.0])
     if kind == "notch":
         w = float(e["w"])
-        return (np.array([1.0 / w ** 2, 2.0 * float(e["zeta_z"]) / w, 1.0]),
-                np.array([1.0 / w ** 2, 2.0 * float(e["zeta_p"]) / w, 1.0]))
-    raise InputError(f"unknown element type {kind!r}", key="type")   # pragma: no cover
+        return (
+            np.array([1.0 / w**2, 2.0 * float(e["zeta_z"]) / w, 1.0]),
+            np.array([1.0 / w**2, 2.0 * float(e["zeta_p"]) / w, 1.0]),
+        )
+    raise InputError(f"unknown element type {kind!r}", key="type")  # pragma: no cover
 
 
 def elements_rational(elements: Sequence[Mapping[str, float | str]]) -> RationalFunction:
@@ -170,20 +182,28 @@ def elements_from_rational(rf: RationalFunction) -> list[dict[str, float | str]]
                 continue
             if abs(r.imag) <= 1e-9 * abs(r):
                 w = -float(r.real)
-                item: dict[str, float | str] = {"type": "real_zero" if zero else "real_pole",
-                                                "w": abs(w)}
+                item: dict[str, float | str] = {
+                    "type": "real_zero" if zero else "real_pole",
+                    "w": abs(w),
+                }
                 if w < 0:
-                    item["rhp"] = True     # a root at +|w|: the factor −s/|w| + 1
+                    item["rhp"] = True  # a root at +|w|: the factor −s/|w| + 1
                 out.append(item)
                 const *= w
                 continue
-            j = next(k for k in range(i + 1, roots.size)
-                     if not used[k] and abs(roots[k] - np.conj(r)) <= 1e-6 * abs(r))
+            j = next(
+                k
+                for k in range(i + 1, roots.size)
+                if not used[k] and abs(roots[k] - np.conj(r)) <= 1e-6 * abs(r)
+            )
             used[j] = True
             wn = float(abs(r))
             zeta = float(-r.real / wn)
-            pair: dict[str, float | str] = {"type": "complex_zero" if zero else "complex_pole",
-                                            "zeta": abs(zeta), "wn": wn}
+            pair: dict[str, float | str] = {
+                "type": "complex_zero" if zero else "complex_pole",
+                "zeta": abs(zeta),
+                "wn": wn,
+            }
             if zeta < 0:
                 pair["rhp"] = True
             out.append(pair)

@@ -84,8 +84,7 @@ class WorkbenchServer(ThreadingHTTPServer):
         self.server_close()
 
 
-def make_server(workbench: Workbench, port: int = 0, *, quiet: bool = True
-                ) -> WorkbenchServer:
+def make_server(workbench: Workbench, port: int = 0, *, quiet: bool = True) -> WorkbenchServer:
     """A workbench server on 127.0.0.1 (``port`` 0: a free port, see ``server.url``)."""
     return WorkbenchServer(workbench, port, quiet=quiet)
 
@@ -143,8 +142,11 @@ class _Handler(BaseHTTPRequestHandler):
         path = self.path.split("?", 1)[0]
         try:
             if path in ("/", "/index.html"):
-                page = _static("index.html").decode("utf-8").replace(
-                    "__QFTSYNTH_TOKEN__", self.server.token)
+                page = (
+                    _static("index.html")
+                    .decode("utf-8")
+                    .replace("__QFTSYNTH_TOKEN__", self.server.token)
+                )
                 return self._send(HTTPStatus.OK, page.encode(), "text/html; charset=utf-8")
             if path == "/favicon.ico":
                 # the browser asks for one on every page load: none, and no error in its console
@@ -162,15 +164,17 @@ class _Handler(BaseHTTPRequestHandler):
             if path == "/api/compare":
                 return self._json(HTTPStatus.OK, wb.compare_status())
         except Exception as err:  # noqa: BLE001 - one bad request never stops the server
-            return self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
-                               f"internal error: {type(err).__name__}: {err}")
+            return self._error(
+                HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {type(err).__name__}: {err}"
+            )
         return self._error(HTTPStatus.NOT_FOUND, f"no such page {path}")
 
     def do_POST(self) -> None:  # noqa: N802 - stdlib name
         if not self._host_ok():
             return self._error(HTTPStatus.FORBIDDEN, "bad Host header")
-        if not secrets.compare_digest(self.headers.get("X-Qftsynth-Token") or "",
-                                      self.server.token):
+        if not secrets.compare_digest(
+            self.headers.get("X-Qftsynth-Token") or "", self.server.token
+        ):
             return self._error(HTTPStatus.FORBIDDEN, "missing or wrong session token")
         wb = self.server.workbench
         path = self.path.split("?", 1)[0]
@@ -187,11 +191,11 @@ class _Handler(BaseHTTPRequestHandler):
                     raise InputError("the request body must be a JSON object")
                 if wb.job is not None and wb.job.running:
                     return self._error(HTTPStatus.CONFLICT, "a synthesis is already running")
-                return self._json(HTTPStatus.OK, wb.start_synthesis(body.get("state"),
-                                                                    body.get("time_limit")))
+                return self._json(
+                    HTTPStatus.OK, wb.start_synthesis(body.get("state"), body.get("time_limit"))
+                )
             if path == "/api/design":
-                return self._json(HTTPStatus.OK,
-                                  {"state": wb.open_design(design_from_dict(body))})
+                return self._json(HTTPStatus.OK, {"state": wb.open_design(design_from_dict(body))})
             if path == "/api/elements":
                 return self._json(HTTPStatus.OK, {"state": wb.as_elements(body)})
             if path == "/api/save":
@@ -201,6 +205,7 @@ class _Handler(BaseHTTPRequestHandler):
         except InputError as err:
             return self._error(HTTPStatus.BAD_REQUEST, str(err))
         except Exception as err:  # noqa: BLE001 - one bad request never stops the server
-            return self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
-                               f"internal error: {type(err).__name__}: {err}")
+            return self._error(
+                HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {type(err).__name__}: {err}"
+            )
         return self._error(HTTPStatus.NOT_FOUND, f"no such endpoint {path}")

@@ -63,11 +63,20 @@ def _r(x: np.ndarray, digits: int = 3) -> list:
 
 def _structure_json(st: Structure, values: Mapping[str, float]) -> dict:
     """A structure's parameters for the page: name, range, log scale, value."""
-    return {"expression": st.describe(),
-            "gain": gain_parameter(st, st.free_parameters),
-            "params": [{"name": n, "lo": st.ranges[n][0], "hi": st.ranges[n][1],
-                        "log": st.is_log_scaled(n), "value": float(values[n])}
-                       for n in st.ranges]}  # the order of the file's params table
+    return {
+        "expression": st.describe(),
+        "gain": gain_parameter(st, st.free_parameters),
+        "params": [
+            {
+                "name": n,
+                "lo": st.ranges[n][0],
+                "hi": st.ranges[n][1],
+                "log": st.is_log_scaled(n),
+                "value": float(values[n]),
+            }
+            for n in st.ranges
+        ],
+    }  # the order of the file's params table
 
 
 def _structure_values(st: Structure, values: object, key: str) -> dict[str, float]:
@@ -76,10 +85,14 @@ def _structure_values(st: Structure, values: object, key: str) -> dict[str, floa
         raise InputError("must be an object of parameter values", key=key)
     for n in values:
         if n not in st.ranges:
-            raise InputError(f"{n!r} is not a parameter of the structure "
-                             f"({', '.join(st.parameter_names)})", key=f"{key}.{n}")
-    return {n: _in_range(values.get(n), lo, hi, f"{key}.{n}", "the structure's range")
-            for n, (lo, hi) in st.ranges.items()}
+            raise InputError(
+                f"{n!r} is not a parameter of the structure ({', '.join(st.parameter_names)})",
+                key=f"{key}.{n}",
+            )
+    return {
+        n: _in_range(values.get(n), lo, hi, f"{key}.{n}", "the structure's range")
+        for n, (lo, hi) in st.ranges.items()
+    }
 
 
 def _in_range(raw: object, lo: float, hi: float, key: str, where: str) -> float:
@@ -106,9 +119,10 @@ class _Polled:
 
     def _status(self, digits: int) -> dict[str, Any]:
         end = self.ended if self.ended is not None else time.monotonic()
-        out: dict[str, Any] = {"state": "running" if self.running else
-                               ("error" if self.error else "done"),
-                               "elapsed": round(end - self.started, digits)}
+        out: dict[str, Any] = {
+            "state": "running" if self.running else ("error" if self.error else "done"),
+            "elapsed": round(end - self.started, digits),
+        }
         if self.error:
             out["error"] = self.error
         return out
@@ -166,8 +180,9 @@ class Job(_Polled):
     def __init__(self, target, name: str = "synth") -> None:
         super().__init__()
         self.result: dict | None = None
-        self._thread = threading.Thread(target=self._run, args=(target,), daemon=True,
-                                        name=f"qftsynth-shape-{name}")
+        self._thread = threading.Thread(
+            target=self._run, args=(target,), daemon=True, name=f"qftsynth-shape-{name}"
+        )
         self._thread.start()
 
     def _run(self, target) -> None:
@@ -201,8 +216,14 @@ class BusyError(InputError):
 #: w-plane frequency is infinite; the synthesis' w-plane grid ends there too)
 NYQUIST_END = 0.999
 #: the field of each element type that is its corner frequency (the marker's ω on the chart)
-ELEMENT_FREQ = {"real_zero": "w", "real_pole": "w", "complex_zero": "wn", "complex_pole": "wn",
-                "lead_lag": "w", "notch": "w"}
+ELEMENT_FREQ = {
+    "real_zero": "w",
+    "real_pole": "w",
+    "complex_zero": "wn",
+    "complex_pole": "wn",
+    "lead_lag": "w",
+    "notch": "w",
+}
 #: prefixes of flat structure values in the design files of ESO syntheses (``Co.k``, ``Fo.wn``)
 _PREFIX = {"controller": "Co", "prefilter": "F", "feedforward": "Fo"}
 
@@ -259,11 +280,14 @@ class Workbench:
         sample time).
     """
 
-    def __init__(self, problem: Problem, design: Design | None = None, *,
-                 save_to: str | Path = "design.json") -> None:
+    def __init__(
+        self, problem: Problem, design: Design | None = None, *, save_to: str | Path = "design.json"
+    ) -> None:
         if problem.sampling is None and problem.plant.sampling is not None:
-            raise InputError("a sampled plant needs the problem's sample time: set "
-                             "[controller] dt", key="controller.dt")
+            raise InputError(
+                "a sampled plant needs the problem's sample time: set [controller] dt",
+                key="controller.dt",
+            )
         self.problem = problem
         self.save_to = Path(save_to)
         self.dt: float | None = problem.sampling.dt if problem.sampling is not None else None
@@ -286,8 +310,9 @@ class Workbench:
             # imported now, not on the page's first edit: the synthesis package takes a second
             # or two to import, which belongs before the address is printed
             from ..synth import sampled as _  # noqa: F401
-        self.marks = np.array([int(np.argmin(np.abs(np.log(self.omega / w))))
-                               for w in problem.design_frequencies])
+        self.marks = np.array(
+            [int(np.argmin(np.abs(np.log(self.omega / w)))) for w in problem.design_frequencies]
+        )
         self.initial = self.state_of(design) if design is not None else self._default_state()
         if design is not None:
             self._set_reference(design, design.name or "opened design")
@@ -302,17 +327,17 @@ class Workbench:
         p = self.problem
         state: dict[str, Any] = {}
         if p.controller is not None:
-            state["controller"] = {"mode": "structure",
-                                   "values": p.controller.representative()}
+            state["controller"] = {"mode": "structure", "values": p.controller.representative()}
         else:
             state["controller"] = {"mode": "elements", "elements": [{"type": "gain", "k": 1.0}]}
         if p.prefilter is not None:
             state["prefilter"] = {"mode": "structure", "values": p.prefilter.representative()}
         if p.eso is not None:
-            state["eso"] = {"b0": _range_value(*p.eso.b0),
-                            "omega0": _range_value(*p.eso.omega0),
-                            "feedforward": {"mode": "structure",
-                                            "values": p.eso.feedforward.representative()}}
+            state["eso"] = {
+                "b0": _range_value(*p.eso.b0),
+                "omega0": _range_value(*p.eso.omega0),
+                "feedforward": {"mode": "structure", "values": p.eso.feedforward.representative()},
+            }
         return state
 
     def _w_plane(self, rf: RationalFunction | None, key: str) -> RationalFunction | None:
@@ -322,8 +347,9 @@ class Workbench:
             return rf
         assert self.dt is not None
         if abs(float(rf.dt or 0.0) - self.dt) > 1e-9 * self.dt:
-            raise InputError(f"sampled at Ts = {rf.dt:g} s, the problem at Ts = {self.dt:g} s",
-                             key=f"{key}.dt")
+            raise InputError(
+                f"sampled at Ts = {rf.dt:g} s, the problem at Ts = {self.dt:g} s", key=f"{key}.dt"
+            )
         return _inverse_tustin(rf)
 
     def state_of(self, design: Design) -> dict:
@@ -337,24 +363,35 @@ class Workbench:
         """
         p = self.problem
         if design.problem and design.problem != p.name:
-            raise InputError(f"the design was made for problem {design.problem!r}, not "
-                             f"{p.name!r}", key="problem")
+            raise InputError(
+                f"the design was made for problem {design.problem!r}, not {p.name!r}", key="problem"
+            )
         if design.eso is not None and p.eso is None:
             raise InputError("the design has an ESO and the problem no [eso]", key="eso")
-        if self.dt is None and any(f is not None and f.is_discrete for f in (
-                design.controller, design.prefilter,
-                design.eso.feedforward if design.eso else None)):
-            raise InputError("a discrete design on a continuous-time problem: its loop is the "
-                             "sampled one; shape it on the problem with [controller] dt",
-                             key="controller.dt")
+        if self.dt is None and any(
+            f is not None and f.is_discrete
+            for f in (
+                design.controller,
+                design.prefilter,
+                design.eso.feedforward if design.eso else None,
+            )
+        ):
+            raise InputError(
+                "a discrete design on a continuous-time problem: its loop is the "
+                "sampled one; shape it on the problem with [controller] dt",
+                key="controller.dt",
+            )
         state: dict[str, Any] = {}
-        for part, st, rf0 in (("controller", p.controller, design.controller),
-                              ("prefilter", p.prefilter, design.prefilter)):
+        for part, st, rf0 in (
+            ("controller", p.controller, design.controller),
+            ("prefilter", p.prefilter, design.prefilter),
+        ):
             rf = self._w_plane(rf0, part)
             if rf is None:
                 continue
-            state[part] = self._part_state(st, rf, design.parameters, part,
-                                           exact=rf0 is not None and rf0.is_discrete)
+            state[part] = self._part_state(
+                st, rf, design.parameters, part, exact=rf0 is not None and rf0.is_discrete
+            )
         if "prefilter" not in state and p.prefilter is not None:
             state["prefilter"] = {"mode": "structure", "values": p.prefilter.representative()}
         if design.eso is not None and p.eso is not None:
@@ -363,27 +400,42 @@ class Workbench:
             assert ff is not None
             exact = e.feedforward.is_discrete
             if e.order != p.eso.order:
-                raise InputError(f"an ESO of order {e.order}; the problem's is of order "
-                                 f"{p.eso.order}", key="eso.order")
-            state["eso"] = {"b0": float(e.b0), "omega0": float(e.omega0),
-                            "feedforward": self._part_state(p.eso.feedforward, ff,
-                                                            design.parameters, "feedforward",
-                                                            exact=exact)}
+                raise InputError(
+                    f"an ESO of order {e.order}; the problem's is of order {p.eso.order}",
+                    key="eso.order",
+                )
+            state["eso"] = {
+                "b0": float(e.b0),
+                "omega0": float(e.omega0),
+                "feedforward": self._part_state(
+                    p.eso.feedforward, ff, design.parameters, "feedforward", exact=exact
+                ),
+            }
             # the values are checked against the problem's ranges like the page's edits
             self._eso_of(state)
         elif p.eso is not None:
             state["eso"] = self._default_state()["eso"]
         return state
 
-    def _part_state(self, st: Structure | None, rf: RationalFunction, params: Mapping,
-                    part: str, exact: bool = False) -> dict:
+    def _part_state(
+        self,
+        st: Structure | None,
+        rf: RationalFunction,
+        params: Mapping,
+        part: str,
+        exact: bool = False,
+    ) -> dict:
         values = self._fit(st, rf, params, part, exact=exact) if st is not None else None
-        return ({"mode": "structure", "values": values} if values is not None else
-                {"mode": "elements", "elements": elements_from_rational(rf)})
+        return (
+            {"mode": "structure", "values": values}
+            if values is not None
+            else {"mode": "elements", "elements": elements_from_rational(rf)}
+        )
 
     @staticmethod
-    def _fit(st: Structure, rf: RationalFunction, params: Mapping, part: str, *,
-             exact: bool = False) -> dict[str, float] | None:
+    def _fit(
+        st: Structure, rf: RationalFunction, params: Mapping, part: str, *, exact: bool = False
+    ) -> dict[str, float] | None:
         """Structure values reproducing ``rf``: from the design's parameters (synthesised
         designs keep them per part, ESO syntheses as ``Co.k``…; hand designs often list the
         controller's flat), else by the structure's own coefficient fit; None when ``rf`` is
@@ -413,22 +465,27 @@ class Workbench:
             # inverse Tustin map of a discrete design as rounding noise: an absolute tolerance
             # at the coefficients' scale lets it match
             scale = max(float(np.max(np.abs(rf.num + rf.den))), 1e-300)
-            if len(got.num) == len(rf.num) and len(got.den) == len(rf.den) and np.allclose(
-                    got.num + got.den, rf.num + rf.den, rtol=rtol, atol=1e-9 * scale):
+            if (
+                len(got.num) == len(rf.num)
+                and len(got.den) == len(rf.den)
+                and np.allclose(got.num + got.den, rf.num + rf.den, rtol=rtol, atol=1e-9 * scale)
+            ):
                 return values
         try:
             num, den = st.coefficients(st.representative())
             if num.size == len(rf.num) and den.size == len(rf.den):
-                values, resid = st.fit_coefficients(np.asarray(rf.num), np.asarray(rf.den),
-                                                    st.representative())
+                values, resid = st.fit_coefficients(
+                    np.asarray(rf.num), np.asarray(rf.den), st.representative()
+                )
                 if resid < 1e-6:
                     return _nudged(st, values)
         except (InputError, ValueError, np.linalg.LinAlgError):
             pass
         return None
 
-    def _rational(self, v: object, st: Structure | None, key: str
-                  ) -> tuple[RationalFunction, dict | None]:
+    def _rational(
+        self, v: object, st: Structure | None, key: str
+    ) -> tuple[RationalFunction, dict | None]:
         """The rational function of one part of a page state, and its structure values."""
         if not isinstance(v, Mapping):
             raise InputError("must be an object with a mode", key=key)
@@ -450,8 +507,7 @@ class Workbench:
             if rf.relative_degree < 0:
                 raise InputError("improper: more zeros than poles", key=f"{key}.elements")
             return rf, None
-        raise InputError(f"mode must be 'structure' or 'elements', got {mode!r}",
-                         key=f"{key}.mode")
+        raise InputError(f"mode must be 'structure' or 'elements', got {mode!r}", key=f"{key}.mode")
 
     def _part(self, state: Mapping, part: str) -> tuple[RationalFunction | None, dict | None]:
         v = state.get(part)
@@ -473,8 +529,9 @@ class Workbench:
             raise InputError("must be an object with b0, omega0 and feedforward", key="eso")
         for name in v:
             if name not in ("b0", "omega0", "feedforward"):
-                raise InputError("unknown field (expected b0, omega0, feedforward)",
-                                 key=f"eso.{name}")
+                raise InputError(
+                    "unknown field (expected b0, omega0, feedforward)", key=f"eso.{name}"
+                )
         vals: dict[str, Any] = {}
         for name, (lo, hi) in (("b0", e.b0), ("omega0", e.omega0)):
             vals[name] = _in_range(v.get(name), lo, hi, f"eso.{name}", "the problem's range")
@@ -502,8 +559,14 @@ class Workbench:
         if ev:
             params["eso"] = ev
         assert c is not None
-        return Design(problem=self.problem.name, controller=c, prefilter=f, eso=eso,
-                      parameters=params, name=name or f"{self.problem.name}_shaped")
+        return Design(
+            problem=self.problem.name,
+            controller=c,
+            prefilter=f,
+            eso=eso,
+            parameters=params,
+            name=name or f"{self.problem.name}_shaped",
+        )
 
     def design_of(self, state: object, name: str = "") -> Design:
         """The :class:`Design` of a page state (validated): on a sampled-data problem the
@@ -519,11 +582,17 @@ class Workbench:
         """The state with its controller (and prefilter) as free element lists: the same
         transfer functions, now editable pole by pole beyond the structure."""
         design = self._continuous_design(state)
-        out: dict[str, Any] = {"controller": {"mode": "elements", "elements":
-                                              elements_from_rational(design.controller)}}
+        out: dict[str, Any] = {
+            "controller": {
+                "mode": "elements",
+                "elements": elements_from_rational(design.controller),
+            }
+        }
         if design.prefilter is not None:
-            out["prefilter"] = {"mode": "elements",
-                                "elements": elements_from_rational(design.prefilter)}
+            out["prefilter"] = {
+                "mode": "elements",
+                "elements": elements_from_rational(design.prefilter),
+            }
         if isinstance(state, Mapping) and "eso" in state:
             out["eso"] = state["eso"]
         return out
@@ -547,39 +616,49 @@ class Workbench:
         plot), structures, state, the sampling and the ESO."""
         p = self.problem
         bounds = self.bounds()
-        gms = [20 * math.log10(float(s.value or 1.0)) for s in p.specs
-               if s.kind == "gain_margin"]
+        gms = [20 * math.log10(float(s.value or 1.0)) for s in p.specs if s.kind == "gain_margin"]
         pms = [float(s.value or 0.0) for s in p.specs if s.kind == "phase_margin"]
         magnitude = {label for label, _ in self.magnitude_specs()}
         specs = []
         for i, s in enumerate(p.all_specs):
             label = self._label(i)
-            entry: dict[str, Any] = {"name": label, "kind": s.kind,
-                                     "nichols": label in bounds,
-                                     "magnitude": label in magnitude}
+            entry: dict[str, Any] = {
+                "name": label,
+                "kind": s.kind,
+                "nichols": label in bounds,
+                "magnitude": label in magnitude,
+            }
             if label not in bounds:
                 entry["note"] = self._no_bound_reason(s)
             specs.append(entry)
         out: dict[str, Any] = {
-            "name": p.name, "description": p.description,
-            "design_frequencies": list(p.design_frequencies), "specs": specs,
+            "name": p.name,
+            "description": p.description,
+            "design_frequencies": list(p.design_frequencies),
+            "specs": specs,
             "state": self.initial,
-            "tracking": [self._label(i) for i, s in enumerate(p.specs)
-                         if s.kind == "tracking"],
+            "tracking": [self._label(i) for i, s in enumerate(p.specs) if s.kind == "tracking"],
             "save_to": str(self.save_to),
             # the cross around the critical point that the margin specs exclude (as drawn by
             # qftsynth.viz.plot.nichols_chart): gain margin in dB, phase margin in degrees
-            "margins": {"gain_db": max(gms) if gms else None,
-                        "phase_deg": max(pms) if pms else None},
+            "margins": {
+                "gain_db": max(gms) if gms else None,
+                "phase_deg": max(pms) if pms else None,
+            },
             "loop": self._loop_text(),
-            "sampling": None if p.sampling is None else {
-                "dt": p.sampling.dt, "nyquist": p.sampling.nyquist,
-                "text": p.sampling.describe()},
+            "sampling": None
+            if p.sampling is None
+            else {
+                "dt": p.sampling.dt,
+                "nyquist": p.sampling.nyquist,
+                "text": p.sampling.describe(),
+            },
             "compare_with": self.reference_label or None,
             # the ranges check_elements enforces: the page refuses a value outside them at the
             # box, before anything is sent (the server refuses it again, whatever is sent)
-            "element_fields": {k: {f: list(r) for f, r in v.items()}
-                               for k, v in ELEMENT_FIELDS.items()},
+            "element_fields": {
+                k: {f: list(r) for f, r in v.items()} for k, v in ELEMENT_FIELDS.items()
+            },
             "rhp_types": list(RHP_TYPES),
             "objective": p.objective,
         }
@@ -592,10 +671,14 @@ class Workbench:
         if p.eso is not None:
             ev = self.initial.get("eso", {}).get("feedforward", {})
             values = ev.get("values") if ev.get("mode") == "structure" else None
-            out["eso"] = {"order": p.eso.order, "b0": list(p.eso.b0),
-                          "omega0": list(p.eso.omega0),
-                          "feedforward": _structure_json(
-                              p.eso.feedforward, values or p.eso.feedforward.representative())}
+            out["eso"] = {
+                "order": p.eso.order,
+                "b0": list(p.eso.b0),
+                "omega0": list(p.eso.omega0),
+                "feedforward": _structure_json(
+                    p.eso.feedforward, values or p.eso.feedforward.representative()
+                ),
+            }
         return out
 
     def _loop_text(self) -> str:
@@ -603,16 +686,20 @@ class Workbench:
         p = self.problem
         h = "·H" if p.sensor is not None else ""
         if p.eso is not None:
-            text = (f"L0 = P0·C_total{h}, C_total = H1'·(F_o·C_o + H2) of the order-"
-                    f"{p.eso.order} ESO: C_o, b0, ω0 and F_o are edited; the ESO maps have no "
-                    "bound on L0 (magnitude view)")
+            text = (
+                f"L0 = P0·C_total{h}, C_total = H1'·(F_o·C_o + H2) of the order-"
+                f"{p.eso.order} ESO: C_o, b0, ω0 and F_o are edited; the ESO maps have no "
+                "bound on L0 (magnitude view)"
+            )
         else:
             text = f"L0 = P0·C{h}"
         if p.sampling is not None:
-            text += (f"; sampled loop at Ts = {p.sampling.dt:g} s: C(z) is the Tustin map of "
-                     "the w-plane C_w edited here (corner frequencies in the w-plane, ν = "
-                     "(2/Ts)·tan(ωTs/2)), the bounds those of the ZOH-sampled templates, drawn "
-                     f"up to {NYQUIST_END:g}× Nyquist")
+            text += (
+                f"; sampled loop at Ts = {p.sampling.dt:g} s: C(z) is the Tustin map of "
+                "the w-plane C_w edited here (corner frequencies in the w-plane, ν = "
+                "(2/Ts)·tan(ωTs/2)), the bounds those of the ZOH-sampled templates, drawn "
+                f"up to {NYQUIST_END:g}× Nyquist"
+            )
         return text
 
     def _label(self, i: int) -> str:
@@ -626,17 +713,22 @@ class Workbench:
         if spec.is_time_domain:
             return "time-domain spec: no Nichols bound; verified by Check"
         if spec.is_eso:
-            return ("ESO map: no bound on the outer loop L0; its magnitude over the family is "
-                    "in the magnitude view")
+            return (
+                "ESO map: no bound on the outer loop L0; its magnitude over the family is "
+                "in the magnitude view"
+            )
         if spec.kind == "tracking":
             if self.problem.eso is not None:
-                return ("tracking of an ESO loop: r→y is not a function of L0; see the "
-                        "prefilter view")
+                return (
+                    "tracking of an ESO loop: r→y is not a function of L0; see the prefilter view"
+                )
             return "tracking: needs both bounds for a Nichols bound; see the prefilter view"
         if spec.kind in ("disturbance_rms", "robust_performance"):
             return f"{spec.kind}: no single closed-loop map to draw; verified by Check"
-        return (f"{spec.kind}: no Nichols bound in this form; its magnitude over the family is "
-                "in the magnitude view")
+        return (
+            f"{spec.kind}: no Nichols bound in this form; its magnitude over the family is "
+            "in the magnitude view"
+        )
 
     def magnitude_specs(self) -> list[tuple[str, Any]]:
         """The specs drawn in the magnitude view: a closed-loop map with a magnitude bound and
@@ -646,8 +738,12 @@ class Workbench:
         out = []
         for i, s in enumerate(self.problem.all_specs):
             label = self._label(i)
-            if label in bounds or s.is_margin or s.is_time_domain or s.kind in (
-                    "tracking", "disturbance_rms", "robust_performance"):
+            if (
+                label in bounds
+                or s.is_margin
+                or s.is_time_domain
+                or s.kind in ("tracking", "disturbance_rms", "robust_performance")
+            ):
                 continue
             out.append((label, s))
         return out
@@ -664,10 +760,15 @@ class Workbench:
                 eso = None
                 e = self.problem.eso
                 if e is not None:
-                    eso = EsoDesign(e.order, _range_value(*e.b0), _range_value(*e.omega0),
-                                    RationalFunction((1.0,), (1.0,)))
-                unit = Design(problem=self.problem.name,
-                              controller=RationalFunction((1.0,), (1.0,)), eso=eso)
+                    eso = EsoDesign(
+                        e.order,
+                        _range_value(*e.b0),
+                        _range_value(*e.omega0),
+                        RationalFunction((1.0,), (1.0,)),
+                    )
+                unit = Design(
+                    problem=self.problem.name, controller=RationalFunction((1.0,), (1.0,)), eso=eso
+                )
                 from ..viz.report import design_bounds
 
                 self._bounds = design_bounds(self.problem, unit)
@@ -684,21 +785,32 @@ class Workbench:
         bounds = self.bounds()
         freqs = []
         for w in self.problem.design_frequencies:
-            at = [b for bl in bounds.values() for b in bl if math.isclose(b.omega, w,
-                                                                          rel_tol=1e-9)]
-            specs = [{"label": b.label,
-                      "lines": [{"phase": _r(ln[:, 0], 2), "mag": _r(ln[:, 1], 2)}
-                                for ln in bound_outlines(b)]} for b in at]
+            at = [b for bl in bounds.values() for b in bl if math.isclose(b.omega, w, rel_tol=1e-9)]
+            specs = [
+                {
+                    "label": b.label,
+                    "lines": [
+                        {"phase": _r(ln[:, 0], 2), "mag": _r(ln[:, 1], 2)}
+                        for ln in bound_outlines(b)
+                    ],
+                }
+                for b in at
+            ]
             combined: list = []
             if at:
                 iv = np.concatenate([b.forbidden for b in at], axis=1)
                 comb = NicholsBound("combined", w, at[0].phase_deg, merge_forbidden(iv))
-                combined = [{"phase": _r(ln[:, 0], 2), "mag": _r(ln[:, 1], 2)}
-                            for ln in bound_outlines(comb)]
+                combined = [
+                    {"phase": _r(ln[:, 0], 2), "mag": _r(ln[:, 1], 2)}
+                    for ln in bound_outlines(comb)
+                ]
             freqs.append({"omega": w, "specs": specs, "combined": combined})
-        self._bounds_json = {"labels": list(bounds), "frequencies": freqs,
-                             "grid": _m_contours(), "ms": round(1e3 * (time.perf_counter()
-                                                                       - t0), 1)}
+        self._bounds_json = {
+            "labels": list(bounds),
+            "frequencies": freqs,
+            "grid": _m_contours(),
+            "ms": round(1e3 * (time.perf_counter() - t0), 1),
+        }
         return self._bounds_json
 
     # -- loop, prefilter view, magnitude view, check --------------------------------------
@@ -718,18 +830,35 @@ class Workbench:
         bounds = self.bounds()
         marks = []
         for k, w in zip(self.marks, self.problem.design_frequencies, strict=True):
-            violated = [b.label for bl in bounds.values() for b in bl
-                        if math.isclose(b.omega, w, rel_tol=1e-9)
-                        and not bool(b.allows(np.array(ph[k]), np.array(mag[k])))]
-            marks.append({"omega": w, "phase": round(float(ph[k]), 3),
-                          "mag": round(float(mag[k]), 3), "violated": violated})
-        out: dict[str, Any] = {"omega": _r(self.omega, 6), "phase": _r(ph), "mag": _r(mag),
-                               "marks": marks, "controller": design.controller.to_json(),
-                               "prefilter": (design.prefilter.to_json()
-                                             if design.prefilter is not None else None)}
+            violated = [
+                b.label
+                for bl in bounds.values()
+                for b in bl
+                if math.isclose(b.omega, w, rel_tol=1e-9)
+                and not bool(b.allows(np.array(ph[k]), np.array(mag[k])))
+            ]
+            marks.append(
+                {
+                    "omega": w,
+                    "phase": round(float(ph[k]), 3),
+                    "mag": round(float(mag[k]), 3),
+                    "violated": violated,
+                }
+            )
+        out: dict[str, Any] = {
+            "omega": _r(self.omega, 6),
+            "phase": _r(ph),
+            "mag": _r(mag),
+            "marks": marks,
+            "controller": design.controller.to_json(),
+            "prefilter": (design.prefilter.to_json() if design.prefilter is not None else None),
+        }
         cs = state.get("controller") if isinstance(state, Mapping) else None
-        if isinstance(cs, Mapping) and cs.get("mode") == "structure" and design.parameters.get(
-                "controller") is not None:
+        if (
+            isinstance(cs, Mapping)
+            and cs.get("mode") == "structure"
+            and design.parameters.get("controller") is not None
+        ):
             out["structure_markers"] = self.structure_markers(design.parameters["controller"])
         mspecs = self.magnitude_specs()
         if any(s.kind == "tracking" for s in self.problem.specs) or mspecs:
@@ -757,8 +886,11 @@ class Workbench:
 
         def corners(vals: Mapping[str, float]) -> list[dict]:
             num, den = st.rational(vals)
-            return [e for e in elements_from_rational(RationalFunction.from_arrays(num, den))
-                    if e["type"] in ELEMENT_FREQ]
+            return [
+                e
+                for e in elements_from_rational(RationalFunction.from_arrays(num, den))
+                if e["type"] in ELEMENT_FREQ
+            ]
 
         base = corners(values)
         found: dict[int, list[tuple[str, float]]] = {}
@@ -772,7 +904,8 @@ class Workbench:
             except (InputError, ValueError, ZeroDivisionError):
                 continue
             if [e["type"] for e in moved] != [e["type"] for e in base] and sorted(
-                    e["type"] for e in moved) != sorted(e["type"] for e in base):
+                e["type"] for e in moved
+            ) != sorted(e["type"] for e in base):
                 continue
             ratios = []
             for e in base:
@@ -802,11 +935,17 @@ class Workbench:
         from ..check import loop_response
 
         if self._nominal is None:
-            self._nominal = (self.problem.plant.nominal_response(self.omega),
-                             self.problem.sensor_response(self.omega))
+            self._nominal = (
+                self.problem.plant.nominal_response(self.omega),
+                self.problem.sensor_response(self.omega),
+            )
         P0, H = self._nominal
-        L0 = loop_response(design, P0[None, :], self.omega,
-                           sampled=self.problem.plant.sampling is not None).C_total[0] * P0
+        L0 = (
+            loop_response(
+                design, P0[None, :], self.omega, sampled=self.problem.plant.sampling is not None
+            ).C_total[0]
+            * P0
+        )
         return L0 if H is None else L0 * H
 
     def _family_response(self, design: Design):
@@ -815,8 +954,10 @@ class Workbench:
         from ..check import loop_response
 
         if self._family is None:
-            self._family = (self.problem.plant.response(self.omega),
-                            self.problem.sensor_response(self.omega))
+            self._family = (
+                self.problem.plant.response(self.omega),
+                self.problem.sensor_response(self.omega),
+            )
         P, H = self._family
         return loop_response(design, P, self.omega, H, sampled=self.dt is not None)
 
@@ -830,12 +971,21 @@ class Workbench:
         for i, s in enumerate(p.specs):
             if s.kind != "tracking":
                 continue
-            specs.append({"label": self._label(i), "form": s.form,
-                          "upper": _weight_db(s.upper, w, s.in_band(w)),
-                          "lower": _weight_db(s.lower, w, s.in_band(w))})
-        return {"max": _r(np.max(ft, axis=0)), "min": _r(np.min(ft, axis=0)),
-                "nominal": _r(ft[p.plant.nominal_index]) if ft.shape[0] > 1 else _r(ft[0]),
-                "specs": specs, "plants": int(ft.shape[0])}
+            specs.append(
+                {
+                    "label": self._label(i),
+                    "form": s.form,
+                    "upper": _weight_db(s.upper, w, s.in_band(w)),
+                    "lower": _weight_db(s.lower, w, s.in_band(w)),
+                }
+            )
+        return {
+            "max": _r(np.max(ft, axis=0)),
+            "min": _r(np.min(ft, axis=0)),
+            "nominal": _r(ft[p.plant.nominal_index]) if ft.shape[0] > 1 else _r(ft[0]),
+            "specs": specs,
+            "plants": int(ft.shape[0]),
+        }
 
     def _magnitude_view(self, lr, mspecs) -> list[dict]:
         """Per spec without a Nichols bound: the magnitude of its closed-loop map over the
@@ -847,8 +997,7 @@ class Workbench:
         out = []
         for label, spec in mspecs:
             q = lr.quantity(spec)
-            entry: dict[str, Any] = {"label": label, "kind": spec.kind,
-                                     "map": spec.formula()}
+            entry: dict[str, Any] = {"label": label, "kind": spec.kind, "map": spec.formula()}
             if q is None:
                 entry["note"] = "not applicable to this design (no ESO)"
                 out.append(entry)
@@ -880,8 +1029,9 @@ class Workbench:
         with self._busy:
             for other in (self.check_progress, self.compare_progress):
                 if other is not None and other.running:
-                    raise BusyError("a check or comparison is already running; wait for it",
-                                    key=kind)
+                    raise BusyError(
+                        "a check or comparison is already running; wait for it", key=kind
+                    )
             prog = Progress()
             setattr(self, f"{kind}_progress", prog)
             return prog
@@ -901,22 +1051,36 @@ class Workbench:
             prog.finish(f"{type(err).__name__}: {err}")
             raise
         prog.finish()
-        return {"status": cert.status, "verdict": cert.verdict, "passed": cert.passed,
-                "stable": cert.stable, "unstable_plants": cert.unstable_plants,
-                "plants_checked": cert.plants_checked,
-                "frequencies_checked": cert.frequencies_checked,
-                "specs": [{"name": r.name, "kind": r.kind, "applicable": r.applicable,
-                           "worst_excess_db": (r.worst_excess_db
-                                               if math.isfinite(r.worst_excess_db) else None),
-                           "at_omega": r.at_omega if math.isfinite(r.at_omega) else None,
-                           "at_plant": r.at_plant, "met": r.met, "note": r.note}
-                          for r in cert.specs],
-                "notes": list(cert.notes), "seconds": round(time.perf_counter() - t0, 2)}
+        return {
+            "status": cert.status,
+            "verdict": cert.verdict,
+            "passed": cert.passed,
+            "stable": cert.stable,
+            "unstable_plants": cert.unstable_plants,
+            "plants_checked": cert.plants_checked,
+            "frequencies_checked": cert.frequencies_checked,
+            "specs": [
+                {
+                    "name": r.name,
+                    "kind": r.kind,
+                    "applicable": r.applicable,
+                    "worst_excess_db": (
+                        r.worst_excess_db if math.isfinite(r.worst_excess_db) else None
+                    ),
+                    "at_omega": r.at_omega if math.isfinite(r.at_omega) else None,
+                    "at_plant": r.at_plant,
+                    "met": r.met,
+                    "note": r.note,
+                }
+                for r in cert.specs
+            ],
+            "notes": list(cert.notes),
+            "seconds": round(time.perf_counter() - t0, 2),
+        }
 
     def check_status(self) -> dict:
         """Progress of the running (or last) check: fraction, stage, elapsed seconds."""
-        return {"state": "idle"} if self.check_progress is None else \
-            self.check_progress.status()
+        return {"state": "idle"} if self.check_progress is None else self.check_progress.status()
 
     # -- compare --------------------------------------------------------------------------
 
@@ -934,8 +1098,10 @@ class Workbench:
         from ..compare import compare_json, excess_rows, run_compare
 
         if self.reference is None:
-            raise InputError("nothing to compare with: run Synthesise from here, or open a "
-                             "design file, first", key="compare")
+            raise InputError(
+                "nothing to compare with: run Synthesise from here, or open a design file, first",
+                key="compare",
+            )
         hand = replace(self.design_of(state), name="hand (this page)")
         ref, label = self.reference, self.reference_label
         prog = self._begin("compare")
@@ -951,16 +1117,23 @@ class Workbench:
         for x in res.extras:
             h, r = x.table_rows()
             extras.append({"title": x.title, "summary": x.summary(), "header": h, "rows": r})
-        return {"header": header, "rows": rows, "extras": extras, "names": list(res.names),
-                "against": label, "json": compare_json(res),
-                "objective_rows": self._objective_rows([hand, ref], list(header[1:-1])),
-                "seconds": round(time.perf_counter() - t0, 2)}
+        return {
+            "header": header,
+            "rows": rows,
+            "extras": extras,
+            "names": list(res.names),
+            "against": label,
+            "json": compare_json(res),
+            "objective_rows": self._objective_rows([hand, ref], list(header[1:-1])),
+            "seconds": round(time.perf_counter() - t0, 2),
+        }
 
     #: the objectives of qftsynth.synth.objectives, as rows of the Compare view
-    _OBJECTIVE_ROWS = {"min_hf_gain": ("high-frequency gain of C (dB)", "hf_gain_db", "lower"),
-                       "max_lf_gain": ("low-frequency gain of C (dB)", "lf_gain_db", "higher"),
-                       "min_crossover": ("crossover frequency of L0 (rad/s)", "crossover",
-                                         "lower")}
+    _OBJECTIVE_ROWS = {
+        "min_hf_gain": ("high-frequency gain of C (dB)", "hf_gain_db", "lower"),
+        "max_lf_gain": ("low-frequency gain of C (dB)", "lf_gain_db", "higher"),
+        "min_crossover": ("crossover frequency of L0 (rad/s)", "crossover", "lower"),
+    }
 
     def _objective_rows(self, designs: list[Design], names: list[str]) -> list[list[str]]:
         """The objectives of the designs (:func:`qftsynth.synth.objectives.objective_values`,
@@ -972,18 +1145,23 @@ class Workbench:
         p = self.problem
         vals = []
         for d in designs:
-            c = self._w_plane(d.controller, "controller") if self.dt is not None else \
-                d.controller
-            ov = objective_values(c.num, c.den, p.plant.nominal_response,
-                                  min(p.design_frequencies),
-                                  (p.check.omega_min, p.check.omega_max))
+            c = self._w_plane(d.controller, "controller") if self.dt is not None else d.controller
+            ov = objective_values(
+                c.num,
+                c.den,
+                p.plant.nominal_response,
+                min(p.design_frequencies),
+                (p.check.omega_min, p.check.omega_max),
+            )
             if self.dt is not None or p.eso is not None or p.sensor is not None:
                 # the loop on the chart (sampled, C_total, with H): its own crossover
-                ov = replace(ov, crossover=crossover_frequency(self._nominal_loop(d),
-                                                               self.omega))
+                ov = replace(ov, crossover=crossover_frequency(self._nominal_loop(d), self.omega))
             vals.append(ov)
-        kinds = ["min_hf_gain"] + ([p.objective] if p.objective in self._OBJECTIVE_ROWS
-                                   and p.objective != "min_hf_gain" else [])
+        kinds = ["min_hf_gain"] + (
+            [p.objective]
+            if p.objective in self._OBJECTIVE_ROWS and p.objective != "min_hf_gain"
+            else []
+        )
         rows = []
         for kind in kinds:
             name, attr, better = self._OBJECTIVE_ROWS[kind]
@@ -1002,8 +1180,7 @@ class Workbench:
 
     def compare_status(self) -> dict:
         """Progress of the running (or last) comparison, and what it compares with."""
-        out = {"state": "idle"} if self.compare_progress is None else \
-            self.compare_progress.status()
+        out = {"state": "idle"} if self.compare_progress is None else self.compare_progress.status()
         out["against"] = self.reference_label or None
         return out
 
@@ -1032,12 +1209,17 @@ class Workbench:
                 raise InputError("must be a number of seconds from 1 to 3600", key="time_limit")
         # the structures are the w-plane's on a sampled-data problem: fit the page's C_w
         design = self._continuous_design(state)
-        values = (self._fit(p.controller, design.controller, design.parameters, "controller")
-                  if p.controller is not None else None)
+        values = (
+            self._fit(p.controller, design.controller, design.parameters, "controller")
+            if p.controller is not None
+            else None
+        )
         problem = p
-        note = ("cold start: the current controller is not of the problem's structure"
-                if p.controller is not None else
-                "cold start: the problem searches the controller order (structure = auto)")
+        note = (
+            "cold start: the current controller is not of the problem's structure"
+            if p.controller is not None
+            else "cold start: the problem searches the controller order (structure = auto)"
+        )
         if values is not None and p.controller is not None:
             problem = replace(p, controller=replace(p.controller, initial=dict(values)))
             note = "warm start from the current controller's structure values"
@@ -1053,13 +1235,19 @@ class Workbench:
             d = replace(result.design, problem=p.name)
             cert = d.certificate or {}
             self._set_reference(d, "synthesised")
-            return {"state": self.state_of(d),
-                    "status": d.status, "note": note,
-                    "certificate": {"status": cert.get("status"),
-                                    "specs": [{k: s.get(k) for k in ("name", "worst_excess_db",
-                                                                     "at_omega", "met")}
-                                              for s in cert.get("specs", [])]},
-                    "hf_gain_db": 20 * math.log10(d.controller.hf_gain())}
+            return {
+                "state": self.state_of(d),
+                "status": d.status,
+                "note": note,
+                "certificate": {
+                    "status": cert.get("status"),
+                    "specs": [
+                        {k: s.get(k) for k in ("name", "worst_excess_db", "at_omega", "met")}
+                        for s in cert.get("specs", [])
+                    ],
+                },
+                "hf_gain_db": 20 * math.log10(d.controller.hf_gain()),
+            }
 
         self.job = Job(run)
         return {"started": True, "note": note}
@@ -1086,8 +1274,9 @@ class Workbench:
         name = body.get("name")
         if name not in (None, ""):
             if not isinstance(name, str) or not _NAME.match(name) or name.startswith("."):
-                raise InputError("must be a plain file name ending in .json (no folders)",
-                                 key="name")
+                raise InputError(
+                    "must be a plain file name ending in .json (no folders)", key="name"
+                )
             target = self.save_to.parent / name
         overwrite = body.get("overwrite", False)
         if not isinstance(overwrite, bool):

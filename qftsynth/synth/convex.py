@@ -32,8 +32,7 @@ import scipy.sparse as sp
 from ..structures import Structure
 from .formulation import Rows, excess_db
 
-__all__ = ["ScpSettings", "ScpResult", "scp", "solve_cone_step", "cone_data", "ConeStep",
-           "DIRECT"]
+__all__ = ["ScpSettings", "ScpResult", "scp", "solve_cone_step", "cone_data", "ConeStep", "DIRECT"]
 
 
 @dataclass(frozen=True)
@@ -41,12 +40,12 @@ class ScpSettings:
     """Settings of one SCP run."""
 
     max_iter: int = 60
-    rho0: float = 0.7          # initial trust radius (scaled units: ln-factor for log params)
+    rho0: float = 0.7  # initial trust radius (scaled units: ln-factor for log params)
     rho_max: float = 3.0
     rho_min: float = 1e-4
-    obj_tol: float = 1e-5      # ln-units change of the objective at convergence
-    prune_db: float = -25.0    # rows below this excess at the iterate are left out of a step
-    per_group: int = 6         # at most this many plants per (spec, frequency, side) in a step
+    obj_tol: float = 1e-5  # ln-units change of the objective at convergence
+    prune_db: float = -25.0  # rows below this excess at the iterate are left out of a step
+    per_group: int = 6  # at most this many plants per (spec, frequency, side) in a step
     feas_tol_db: float = 1e-6  # excess accepted as met (round-off of the cone solution)
     time_limit: float = 30.0
 
@@ -91,8 +90,9 @@ class ConeStep:
         """Extra terms posed at the coefficients ``(num, den)``: none on the direct path."""
         return None
 
-    def solve(self, rows: Rows, X, Y, dX, dY, lo, hi, *, phase: int, gradient, num, den,
-              dnum, dden, terms) -> tuple[np.ndarray, float] | str:
+    def solve(
+        self, rows: Rows, X, Y, dX, dY, lo, hi, *, phase: int, gradient, num, den, dnum, dden, terms
+    ) -> tuple[np.ndarray, float] | str:
         """One step (:func:`solve_cone_step`'s arguments, plus the iterate's coefficients
         ``num``, ``den``, their Jacobian ``dnum``, ``dden`` and the posed ``terms``)."""
         out = solve_cone_step(rows, X, Y, dX, dY, lo, hi, phase=phase, gradient=gradient)
@@ -112,7 +112,7 @@ def cone_data(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.n
     """
     f = rows.freq
     xc, yc = X[f], Y[f]
-    dx, dy = dX[:, f], dY[:, f]                       # (n, R)
+    dx, dy = dX[:, f], dY[:, f]  # (n, R)
     Nc = rows.nx * xc + rows.ny * yc
     Dc = rows.dx * xc + rows.dy * yc
     dN = rows.nx * dx + rows.ny * dy
@@ -124,9 +124,9 @@ def cone_data(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.n
     # lower rows: A = D/|Dc|,     beta = Re(conj(Nc) N)/(|Nc| w |Dc|)
     sa = np.where(low, 1.0 / aD, 1.0 / (w * aD))
     A0 = np.where(low, Dc, Nc) * sa
-    A1 = np.where(low, dD, dN) * sa                   # (n, R)
+    A1 = np.where(low, dD, dN) * sa  # (n, R)
     ref = np.where(low, Nc, Dc)
-    sb = np.where(low, 1.0 / (aN * w * aD), 1.0 / aD ** 2)
+    sb = np.where(low, 1.0 / (aN * w * aD), 1.0 / aD**2)
     b0 = np.real(np.conj(ref) * np.where(low, Nc, Dc)) * sb
     b1 = np.real(np.conj(ref) * np.where(low, dN, dD)) * sb
     return A0, A1, b0, b1
@@ -142,10 +142,19 @@ CONE_STEP_MAX_ITER = 30
 CANDIDATE_STATUSES = frozenset({"Solved", "AlmostSolved", "MaxIterations"})
 
 
-def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY: np.ndarray,
-                    lo: np.ndarray, hi: np.ndarray, *, phase: int,
-                    gradient: np.ndarray | None = None, reg: float = 1e-6
-                    ) -> tuple[np.ndarray, float] | None:
+def solve_cone_step(
+    rows: Rows,
+    X: np.ndarray,
+    Y: np.ndarray,
+    dX: np.ndarray,
+    dY: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    phase: int,
+    gradient: np.ndarray | None = None,
+    reg: float = 1e-6,
+) -> tuple[np.ndarray, float] | None:
     """Solve one convex step (S4)–(S5); returns (δ, t) or None when clarabel fails.
 
     Parameters
@@ -179,10 +188,10 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     eye = np.eye(n, n + 1)
     t_row = np.zeros((1, n + 1))
     if phase == 1:
-        t_row[0, n] = -1.0           # -t + s = 1  ->  t >= -1
+        t_row[0, n] = -1.0  # -t + s = 1  ->  t >= -1
         t_b = np.array([1.0])
     else:
-        t_row[0, n] = 1.0            # t + s = -1e-7  ->  t <= -1e-7 (room for round-off)
+        t_row[0, n] = 1.0  # t + s = -1e-7  ->  t <= -1e-7 (room for round-off)
         t_b = np.array([-1e-7])
     Abox = np.vstack([eye, -eye, t_row])
     bbox = np.concatenate([hi, -lo, t_b])
@@ -200,7 +209,7 @@ def solve_cone_step(rows: Rows, X: np.ndarray, Y: np.ndarray, dX: np.ndarray, dY
     settings.max_iter = CONE_STEP_MAX_ITER
     solver = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, A, b, cones, settings)
     sol = solver.solve()
-    status = str(sol.status).rsplit(".", 1)[-1]     # "Solved" or "SolverStatus.Solved"
+    status = str(sol.status).rsplit(".", 1)[-1]  # "Solved" or "SolverStatus.Solved"
     if status not in CANDIDATE_STATUSES:
         return None
     x = np.array(sol.x)
@@ -230,12 +239,19 @@ class _Iterate:
     stable: bool
 
 
-def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarray,
-        build_rows: Callable[[np.ndarray, np.ndarray], Rows],
-        merit: Callable[[np.ndarray, np.ndarray], float],
-        stable: Callable[[np.ndarray, np.ndarray], bool],
-        settings: ScpSettings = ScpSettings(), *, exact: bool = True,
-        cone: ConeStep | None = None) -> ScpResult:
+def scp(
+    structure: Structure,
+    inner: Sequence[str],
+    start: dict,
+    omega: np.ndarray,
+    build_rows: Callable[[np.ndarray, np.ndarray], Rows],
+    merit: Callable[[np.ndarray, np.ndarray], float],
+    stable: Callable[[np.ndarray, np.ndarray], bool],
+    settings: ScpSettings = ScpSettings(),
+    *,
+    exact: bool = True,
+    cone: ConeStep | None = None,
+) -> ScpResult:
     """Sequential convex programming from ``start`` over the ``inner`` parameters.
 
     Parameters
@@ -273,9 +289,22 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
         num, den, X, Y, dX, dY, dnum, dden = _responses(structure, vals, omega, inner)
         rows = build_rows(X, Y)
         ex = excess_db(rows, X, Y)
-        return _Iterate(vals, num, den, X, Y, dX, dY, dnum, dden, rows, ex,
-                        float(np.max(ex)) if ex.size else -np.inf, merit(num, den),
-                        stable(num, den))
+        return _Iterate(
+            vals,
+            num,
+            den,
+            X,
+            Y,
+            dX,
+            dY,
+            dnum,
+            dden,
+            rows,
+            ex,
+            float(np.max(ex)) if ex.size else -np.inf,
+            merit(num, den),
+            stable(num, den),
+        )
 
     cur = evaluate(dict(start))
     rho = settings.rho0
@@ -300,14 +329,26 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
         else:
             step_lo = np.maximum(lo - z, -rho)
             step_hi = np.minimum(hi - z, rho)
-        sub = cur.rows.select(active_rows(cur.rows, cur.ex, settings.prune_db,
-                                          settings.per_group))
+        sub = cur.rows.select(active_rows(cur.rows, cur.ex, settings.prune_db, settings.per_group))
         grad = None
         if phase == 2:
             grad = _merit_gradient(structure, cur.values, inner, merit)
-        out = cone.solve(sub, cur.X, cur.Y, cur.dX, cur.dY, step_lo, step_hi, phase=phase,
-                         gradient=grad, num=cur.num, den=cur.den, dnum=cur.dnum,
-                         dden=cur.dden, terms=terms)
+        out = cone.solve(
+            sub,
+            cur.X,
+            cur.Y,
+            cur.dX,
+            cur.dY,
+            step_lo,
+            step_hi,
+            phase=phase,
+            gradient=grad,
+            num=cur.num,
+            den=cur.den,
+            dnum=cur.dnum,
+            dden=cur.dden,
+            terms=terms,
+        )
         if isinstance(out, str) or out is None:
             # no step: the solver's status is kept for the stage's reason
             rho *= 0.3
@@ -316,17 +357,30 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
                 break
             continue
         delta, t = out
-        cand = evaluate(_recover(structure, cur.values, inner, z + delta, cur.num, cur.den,
-                                 cur.dX.shape[0], delta, exact))
+        cand = evaluate(
+            _recover(
+                structure,
+                cur.values,
+                inner,
+                z + delta,
+                cur.num,
+                cur.den,
+                cur.dX.shape[0],
+                delta,
+                exact,
+            )
+        )
         c_viol = 0.0 if terms is None else terms.violation(cand.num, cand.den)
         if restore:
             ok = c_viol < viol and (cand.stable or not cur.stable)
         elif phase == 1:
             ok = cand.merit < cur.merit - 1e-9 and (cand.stable or not cur.stable)
         else:
-            ok = (cand.merit <= settings.feas_tol_db
-                  and _total(cand, terms) <= _total(cur, terms) + 1e-12
-                  and (cand.stable or not cur.stable))
+            ok = (
+                cand.merit <= settings.feas_tol_db
+                and _total(cand, terms) <= _total(cur, terms) + 1e-12
+                and (cand.stable or not cur.stable)
+            )
         if terms is not None and not restore:
             ok = ok and c_viol <= terms.tolerance
         history.append((it, phase, cand.merit, cand.obj, rho, "accept" if ok else "reject"))
@@ -347,11 +401,17 @@ def scp(structure: Structure, inner: Sequence[str], start: dict, omega: np.ndarr
                 break
     worst = int(np.argmax(cur.ex)) if cur.ex.size else -1
     met = terms is None or viol <= terms.tolerance
-    return ScpResult(values=cur.values,
-                     feasible=cur.merit <= settings.feas_tol_db and cur.stable and met,
-                     max_excess_db=cur.merit, objective=_total(cur, terms), iterations=it,
-                     stable=cur.stable, worst_row=worst, history=tuple(history),
-                     extra_violation=float(viol))
+    return ScpResult(
+        values=cur.values,
+        feasible=cur.merit <= settings.feas_tol_db and cur.stable and met,
+        max_excess_db=cur.merit,
+        objective=_total(cur, terms),
+        iterations=it,
+        stable=cur.stable,
+        worst_row=worst,
+        history=tuple(history),
+        extra_violation=float(viol),
+    )
 
 
 def _total(it: _Iterate, terms) -> float:
@@ -366,8 +426,9 @@ def active_rows(rows: Rows, ex: np.ndarray, prune_db: float, per_group: int) -> 
     Every row is still re-evaluated exactly before a step is accepted, so leaving rows out can
     only cost a rejected step (and a smaller trust region), never feasibility.
     """
-    group = (rows.spec.astype(np.int64) * (rows.freq.max(initial=0) + 1) + rows.freq) * 2 \
-        + rows.lower
+    group = (
+        rows.spec.astype(np.int64) * (rows.freq.max(initial=0) + 1) + rows.freq
+    ) * 2 + rows.lower
     order = np.lexsort((-ex, group))
     g = group[order]
     start = np.r_[0, np.flatnonzero(np.diff(g)) + 1]
@@ -380,8 +441,9 @@ def active_rows(rows: Rows, ex: np.ndarray, prune_db: float, per_group: int) -> 
     return keep
 
 
-def _merit_gradient(structure: Structure, values: dict, inner: Sequence[str],
-                    merit: Callable, h: float = 1e-7) -> np.ndarray:
+def _merit_gradient(
+    structure: Structure, values: dict, inner: Sequence[str], merit: Callable, h: float = 1e-7
+) -> np.ndarray:
     """Gradient of the merit in the inner scaled coordinates: coefficient-space central
     differences chained with the exact coefficient Jacobian."""
     num, den, dnum, dden = structure.coefficient_jacobian(values, inner)
@@ -400,8 +462,17 @@ def _merit_gradient(structure: Structure, values: dict, inner: Sequence[str],
     return g
 
 
-def _recover(structure: Structure, values: dict, inner: Sequence[str], z_new: np.ndarray,
-             num: np.ndarray, den: np.ndarray, n: int, delta: np.ndarray, exact: bool) -> dict:
+def _recover(
+    structure: Structure,
+    values: dict,
+    inner: Sequence[str],
+    z_new: np.ndarray,
+    num: np.ndarray,
+    den: np.ndarray,
+    n: int,
+    delta: np.ndarray,
+    exact: bool,
+) -> dict:
     """Parameter values of the stepped coefficients ``v_c + ∂v·δ`` (exact for affine images)."""
     idx = [structure.free_parameters.index(m) for m in inner]
     z_all = structure.to_scaled(values)

@@ -50,9 +50,18 @@ from ..errors import InputError
 from .convex import ConeStep, cone_data
 from .formulation import Rows
 
-__all__ = ["CvxpyStep", "Coefficients", "Terms", "check_conic", "coefficient_bounds",
-           "dc_gain_at_least", "dc_gain_equal", "weighted_l1", "magnitude_at_most",
-           "DEFAULT_CONIC"]
+__all__ = [
+    "CvxpyStep",
+    "Coefficients",
+    "Terms",
+    "check_conic",
+    "coefficient_bounds",
+    "dc_gain_at_least",
+    "dc_gain_equal",
+    "weighted_l1",
+    "magnitude_at_most",
+    "DEFAULT_CONIC",
+]
 
 #: options passed to a solver (otherwise its own defaults): SCS's default of 100000
 #: iterations let a badly scaled step run for 20 s; stopped at 5000 it ends
@@ -101,7 +110,7 @@ class Coefficients:
         out = []
         for coef in (self.num, self.den):
             m = coef.shape[0]
-            powers = (1j * w[:, None]) ** np.arange(m - 1, -1, -1)[None, :]   # (F, m)
+            powers = (1j * w[:, None]) ** np.arange(m - 1, -1, -1)[None, :]  # (F, m)
             out.extend([np.real(powers) @ coef, np.imag(powers) @ coef])
         return tuple(out)
 
@@ -142,23 +151,36 @@ def as_terms(out) -> Terms:
         return Terms((out,))
     if isinstance(out, cp.Expression):
         if out.size != 1:
-            raise InputError(f"an objective term must be a scalar expression, got shape "
-                             f"{out.shape}", key="extra")
+            raise InputError(
+                f"an objective term must be a scalar expression, got shape {out.shape}", key="extra"
+            )
         return Terms((), out)
-    if isinstance(out, tuple) and len(out) == 2 and isinstance(out[0], (list, tuple)) and (
-            out[1] is None or isinstance(out[1], (cp.Expression, int, float))):
+    if (
+        isinstance(out, tuple)
+        and len(out) == 2
+        and isinstance(out[0], (list, tuple))
+        and (out[1] is None or isinstance(out[1], (cp.Expression, int, float)))
+    ):
         obj = out[1]
-        return Terms(tuple(as_terms(list(out[0])).constraints),
-                     None if obj is None else cp.Constant(obj) if not isinstance(
-                         obj, cp.Expression) else obj)
+        return Terms(
+            tuple(as_terms(list(out[0])).constraints),
+            None
+            if obj is None
+            else cp.Constant(obj)
+            if not isinstance(obj, cp.Expression)
+            else obj,
+        )
     if isinstance(out, (list, tuple)):
         total = Terms()
         for item in out:
             total = total + as_terms(item)
         return total
-    raise InputError(f"the extra function returned {type(out).__name__}; expected Terms, "
-                     "cvxpy constraints, a scalar cvxpy expression or (constraints, "
-                     "objective)", key="extra")
+    raise InputError(
+        f"the extra function returned {type(out).__name__}; expected Terms, "
+        "cvxpy constraints, a scalar cvxpy expression or (constraints, "
+        "objective)",
+        key="extra",
+    )
 
 
 # -- helper atoms ------------------------------------------------------------------------------
@@ -205,8 +227,9 @@ def weighted_l1(c: Coefficients, weight, *, which: str = "num") -> Terms:
         var = cp.hstack([c.num, c.den])
     w = np.broadcast_to(np.asarray(weight, float), var.shape)
     if np.any(w < 0):
-        raise InputError("weighted_l1 weights must be >= 0 (a negative weight is not convex)",
-                         key="extra")
+        raise InputError(
+            "weighted_l1 weights must be >= 0 (a negative weight is not convex)", key="extra"
+        )
     return Terms((), cp.sum(cp.multiply(w, cp.abs(var))))
 
 
@@ -292,43 +315,72 @@ class CvxpyStep(ConeStep):
 
         num = np.asarray(num, float)
         den = np.asarray(den, float)
-        coeffs = Coefficients(cp.Variable(num.size, name="num"),
-                              cp.Variable(den.size, name="den"), num.copy(), den.copy())
+        coeffs = Coefficients(
+            cp.Variable(num.size, name="num"),
+            cp.Variable(den.size, name="den"),
+            num.copy(),
+            den.copy(),
+        )
         try:
             out = self.extra(coeffs)
         except InputError:
             raise
         except Exception as err:  # noqa: BLE001 - the user's code: report, do not crash
-            raise InputError(f"the extra function raised {type(err).__name__}: {err}",
-                             key="extra") from err
+            raise InputError(
+                f"the extra function raised {type(err).__name__}: {err}", key="extra"
+            ) from err
         terms = as_terms(out)
         for k, con in enumerate(terms.constraints):
             if not isinstance(con, cp.constraints.constraint.Constraint):
-                raise InputError(f"constraint {k} is a {type(con).__name__}, not a cvxpy "
-                                 "constraint", key="extra")
+                raise InputError(
+                    f"constraint {k} is a {type(con).__name__}, not a cvxpy constraint", key="extra"
+                )
             if not con.is_dcp():
-                raise InputError(f"constraint {k} is not DCP (disciplined convex): {con}",
-                                 key="extra")
+                raise InputError(
+                    f"constraint {k} is not DCP (disciplined convex): {con}", key="extra"
+                )
         if terms.objective is not None and (
-                terms.objective.size != 1 or not cp.Minimize(terms.objective).is_dcp()):
-            raise InputError(f"the objective term is not a convex scalar (DCP) to "
-                             f"minimise: {terms.objective}", key="extra")
+            terms.objective.size != 1 or not cp.Minimize(terms.objective).is_dcp()
+        ):
+            raise InputError(
+                f"the objective term is not a convex scalar (DCP) to minimise: {terms.objective}",
+                key="extra",
+            )
         own = {id(coeffs.num), id(coeffs.den)}
-        exprs = list(terms.constraints) + ([terms.objective] if terms.objective is not None
-                                           else [])
+        exprs = list(terms.constraints) + ([terms.objective] if terms.objective is not None else [])
         for e in exprs:
             others = [v for v in e.variables() if id(v) not in own]
             if others:
                 # a term's value must follow from the coefficients alone: each stepped point
                 # is re-evaluated from its coefficients before it is accepted
-                raise InputError(f"the terms may use only c.num and c.den, not variables of "
-                                 f"their own ({others[0]})", key="extra")
-        scale = 1.0 + max(float(np.max(np.abs(num), initial=0.0)),
-                          float(np.max(np.abs(den), initial=0.0)))
+                raise InputError(
+                    f"the terms may use only c.num and c.den, not variables of "
+                    f"their own ({others[0]})",
+                    key="extra",
+                )
+        scale = 1.0 + max(
+            float(np.max(np.abs(num), initial=0.0)), float(np.max(np.abs(den), initial=0.0))
+        )
         return _Posed(coeffs, terms, 1e-7 * scale)
 
-    def solve(self, rows: Rows, X, Y, dX, dY, lo, hi, *, phase: int, gradient, num, den,
-              dnum, dden, terms: _Posed | None) -> tuple[np.ndarray, float] | str:
+    def solve(
+        self,
+        rows: Rows,
+        X,
+        Y,
+        dX,
+        dY,
+        lo,
+        hi,
+        *,
+        phase: int,
+        gradient,
+        num,
+        den,
+        dnum,
+        dden,
+        terms: _Posed | None,
+    ) -> tuple[np.ndarray, float] | str:
         """One cone step (S4)–(S5) in cvxpy: ``(δ, t)`` (a candidate for :func:`scp`'s exact
         check), or the solver's status when it returned no solution."""
         import cvxpy as cp
@@ -338,9 +390,17 @@ class CvxpyStep(ConeStep):
         delta = cp.Variable(n, name="delta")
         t = cp.Variable(name="t")
         beta = b0 + b1.T @ delta + t
-        cons = [cp.SOC(beta, cp.vstack([np.real(A0) + np.real(A1).T @ delta,
-                                        np.imag(A0) + np.imag(A1).T @ delta]), axis=0),
-                delta <= hi, delta >= lo]
+        cons = [
+            cp.SOC(
+                beta,
+                cp.vstack(
+                    [np.real(A0) + np.real(A1).T @ delta, np.imag(A0) + np.imag(A1).T @ delta]
+                ),
+                axis=0,
+            ),
+            delta <= hi,
+            delta >= lo,
+        ]
         # the same slack rows and regularisation as the direct path (clarabel's ½xᵀPx + qᵀx)
         margin = SOLVER_MARGIN.get(self.solver, DEFAULT_MARGIN)
         if phase == 1:
@@ -354,8 +414,10 @@ class CvxpyStep(ConeStep):
         if terms is not None:
             # the coefficient variables the user's terms are stated in, tied to the step
             c = terms.coeffs
-            cons += [c.num == num + np.asarray(dnum, float).T @ delta,
-                     c.den == den + np.asarray(dden, float).T @ delta]
+            cons += [
+                c.num == num + np.asarray(dnum, float).T @ delta,
+                c.den == den + np.asarray(dden, float).T @ delta,
+            ]
             cons += list(terms.terms.constraints)
             if phase == 2 and terms.terms.objective is not None:
                 obj = obj + terms.terms.objective
@@ -379,8 +441,11 @@ class CvxpyStep(ConeStep):
                 return f"{self.solver}: {type(err).__name__} ({str(err)[:120]})"
             if prob.status not in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
                 break
-        taken = (cp.OPTIMAL,) if self.solver in INACCURATE_FAILS else (cp.OPTIMAL,
-                                                                       cp.OPTIMAL_INACCURATE)
+        taken = (
+            (cp.OPTIMAL,)
+            if self.solver in INACCURATE_FAILS
+            else (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+        )
         if prob.status not in taken:
             # infeasible, unbounded (and their _inaccurate forms), user limits, an SCS
             # inaccurate end: no step; the status goes into the stage's reason

@@ -36,8 +36,13 @@ class SpecExcess:
     at_plant: str
 
     def to_json(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "excess_db": self.excess_db,
-                "at_omega": self.at_omega, "at_plant": self.at_plant}
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "excess_db": self.excess_db,
+            "at_omega": self.at_omega,
+            "at_plant": self.at_plant,
+        }
 
 
 @dataclass(frozen=True)
@@ -54,13 +59,16 @@ class Diagnosis:
     unstable_plants: int = 0
 
     def to_json(self) -> dict:
-        return {"unstable_design_plants": self.unstable_plants,
-                "binding_spec": self.binding.to_json(),
-                "smallest_excess_db": self.smallest_excess_db,
-                "specs": [s.to_json() for s in self.specs],
-                "relax_db": {n: v for n, v in self.relax},
-                "best_parameters": self.best_parameters,
-                "higher_order": self.higher_order, "backend": self.backend}
+        return {
+            "unstable_design_plants": self.unstable_plants,
+            "binding_spec": self.binding.to_json(),
+            "smallest_excess_db": self.smallest_excess_db,
+            "specs": [s.to_json() for s in self.specs],
+            "relax_db": {n: v for n, v in self.relax},
+            "best_parameters": self.best_parameters,
+            "higher_order": self.higher_order,
+            "backend": self.backend,
+        }
 
 
 def _spec_label(problem, j: int) -> str:
@@ -73,8 +81,16 @@ def _spec_kind(problem, j: int) -> str:
     return problem.specs[j].kind if j < len(problem.specs) else "disk_robust_stability"
 
 
-def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
-             try_order: bool = True, budget: float = 8.0) -> Diagnosis:
+def diagnose(
+    problem,
+    ds,
+    stage,
+    *,
+    margin_db: float,
+    backend: str,
+    try_order: bool = True,
+    budget: float = 8.0,
+) -> Diagnosis:
     """Diagnosis from the best (phase-1) point of the controller stage."""
     from .exchange import make_row_builder
 
@@ -89,16 +105,30 @@ def diagnose(problem, ds, stage, *, margin_db: float, backend: str,
         k = m[int(np.argmax(ex[m]))]
         plant = int(rows.plant[k])
         label = _plant_label(problem, ds, plant)
-        per.append(SpecExcess(_spec_label(problem, int(j)), _spec_kind(problem, int(j)),
-                              float(ex[k]), float(ds.omega[rows.freq[k]]), label))
+        per.append(
+            SpecExcess(
+                _spec_label(problem, int(j)),
+                _spec_kind(problem, int(j)),
+                float(ex[k]),
+                float(ds.omega[rows.freq[k]]),
+                label,
+            )
+        )
     per.sort(key=lambda e: -e.excess_db)
     binding = per[0]
     relax = tuple((e.name, round(e.excess_db + margin_db, 4)) for e in per if e.excess_db > 0)
     higher = _try_higher_order(problem, ds, budget) if try_order else "not tried"
     unstable = int(ds.oracle.unstable(num, den).size)
-    return Diagnosis(binding, tuple(per), binding.excess_db, relax,
-                     {k: float(v) for k, v in sorted(stage.values.items())}, higher, backend,
-                     unstable)
+    return Diagnosis(
+        binding,
+        tuple(per),
+        binding.excess_db,
+        relax,
+        {k: float(v) for k, v in sorted(stage.values.items())},
+        higher,
+        backend,
+        unstable,
+    )
 
 
 def _plant_label(problem, ds, i: int) -> str:
@@ -123,23 +153,44 @@ def _try_higher_order(problem, ds, budget: float) -> str:
         return f"not tried ({err})"
     rows_fn = make_row_builder(problem, ds, margin_db=0.0)
     t0 = time.monotonic()
-    starts = heuristic_starts(gen, gen.free_parameters, gen.representative(), ds.omega,
-                              rows_fn, ds.oracle, seed=0, n_random=30, keep=2)
+    starts = heuristic_starts(
+        gen,
+        gen.free_parameters,
+        gen.representative(),
+        ds.omega,
+        rows_fn,
+        ds.oracle,
+        seed=0,
+        n_random=30,
+        keep=2,
+    )
     best = np.inf
     for x0 in starts:
         left = budget - (time.monotonic() - t0)
         if left <= 0:
             break
-        res = scp(gen, gen.free_parameters, x0, ds.omega, rows_fn,
-                  lambda n, d: 0.0, ds.oracle, ScpSettings(time_limit=left, max_iter=40))
+        res = scp(
+            gen,
+            gen.free_parameters,
+            x0,
+            ds.omega,
+            rows_fn,
+            lambda n, d: 0.0,
+            ds.oracle,
+            ScpSettings(time_limit=left, max_iter=40),
+        )
         best = min(best, res.max_excess_db)
         if res.feasible:
-            return (f"the generic rational with one more zero and pole "
-                    f"({gen.expression.text}) meets every spec on the design set "
-                    "(not certified): more controller order helps")
-    return (f"one more zero and pole ({gen.expression.text}) still leaves "
-            f"{best:.3g} dB of excess on the design set from the starts tried (a local "
-            "search: no proof that more order cannot help)")
+            return (
+                f"the generic rational with one more zero and pole "
+                f"({gen.expression.text}) meets every spec on the design set "
+                "(not certified): more controller order helps"
+            )
+    return (
+        f"one more zero and pole ({gen.expression.text}) still leaves "
+        f"{best:.3g} dB of excess on the design set from the starts tried (a local "
+        "search: no proof that more order cannot help)"
+    )
 
 
 def diagnosis_text(d) -> str:
@@ -147,26 +198,34 @@ def diagnosis_text(d) -> str:
     from .proof import InfeasibilityProof
 
     if isinstance(d, InfeasibilityProof):
-        return "\n".join([
-            f"  proof: {d.statement()}",
-            f"    specs: {', '.join(d.specs)}",
-            f"    plants ({len(d.plants)}): {'; '.join(d.plant_labels[:6])}"
-            + ("; ..." if len(d.plants) > 6 else ""),
-            f"    best controller value found, C(jω) = {d.best_value.real:.4g}"
-            f"{d.best_value.imag:+.4g}j, misses by {d.least_excess_db:.3g} dB: relaxing the "
-            f"specs at ω = {d.omega:.4g} rad/s by that much makes it meet them",
-            "    re-check: qftsynth.synth.proof.verify_proof(problem, json.load(open("
-            "'proof.json'))) evaluates a dense grid of C(jω)"])
+        return "\n".join(
+            [
+                f"  proof: {d.statement()}",
+                f"    specs: {', '.join(d.specs)}",
+                f"    plants ({len(d.plants)}): {'; '.join(d.plant_labels[:6])}"
+                + ("; ..." if len(d.plants) > 6 else ""),
+                f"    best controller value found, C(jω) = {d.best_value.real:.4g}"
+                f"{d.best_value.imag:+.4g}j, misses by {d.least_excess_db:.3g} dB: relaxing the "
+                f"specs at ω = {d.omega:.4g} rad/s by that much makes it meet them",
+                "    re-check: qftsynth.synth.proof.verify_proof(problem, json.load(open("
+                "'proof.json'))) evaluates a dense grid of C(jω)",
+            ]
+        )
     if not isinstance(d, Diagnosis):
         return str(d)
     b = d.binding
-    lines = [f"  binding spec: {b.name} ({b.kind}) at ω = {b.at_omega:.4g} rad/s, plant "
-             f"{b.at_plant}: smallest excess reached {b.excess_db:.3f} dB"]
+    lines = [
+        f"  binding spec: {b.name} ({b.kind}) at ω = {b.at_omega:.4g} rad/s, plant "
+        f"{b.at_plant}: smallest excess reached {b.excess_db:.3f} dB"
+    ]
     for e in d.specs:
         lines.append(f"    {e.name}: {e.excess_db:+.3f} dB at ω = {e.at_omega:.4g} rad/s")
     if d.relax:
-        lines.append("  relaxing " + ", ".join(f"{n} by {v:.3g} dB" for n, v in d.relax)
-                     + " makes the best point found feasible on the design set")
+        lines.append(
+            "  relaxing "
+            + ", ".join(f"{n} by {v:.3g} dB" for n, v in d.relax)
+            + " makes the best point found feasible on the design set"
+        )
     if d.unstable_plants:
         lines.append(f"  the best point found leaves {d.unstable_plants} design plants unstable")
     lines.append(f"  controller order: {d.higher_order}")
@@ -180,11 +239,15 @@ def not_found_heading(err) -> str:
     r = err.report
     lb = r.get("lower_bound") or {}
     if lb.get("excludes_structure"):
-        return ("proved for this structure: no controller of it meets the magnitude specs; the "
-                "specs themselves are not proved infeasible")
+        return (
+            "proved for this structure: no controller of it meets the magnitude specs; the "
+            "specs themselves are not proved infeasible"
+        )
     if "stabilising set" in str(r.get("stopped_by", "")):
-        return ("proved for this structure: no value of its gain stabilises the family; the "
-                "specs themselves are not proved infeasible")
+        return (
+            "proved for this structure: no value of its gain stabilises the family; the "
+            "specs themselves are not proved infeasible"
+        )
     return "infeasibility not proved"
 
 
@@ -196,10 +259,12 @@ def not_found_text(err) -> str:
         n = r.get(key, 0)
         return f"{n} {what}" + ("" if n == 1 else "s")
 
-    lines = [f"  reason: {err.reason}",
-             f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
-             f"({count('attempts', 'attempt')}, {count('rounds', 'exchange round')}, "
-             f"{count('checks', 'check')})"]
+    lines = [
+        f"  reason: {err.reason}",
+        f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
+        f"({count('attempts', 'attempt')}, {count('rounds', 'exchange round')}, "
+        f"{count('checks', 'check')})",
+    ]
     for t in err.tried:
         lines.append(f"  tried: {t}")
     diag = r.get("diagnosis")
@@ -211,16 +276,26 @@ def not_found_text(err) -> str:
         if b["excess_db"] > 0:
             # a margin's rows keep L out of disks around the critical point: their excess is
             # how far inside a disk, in dB of |L − c|/r, not a margin in its own unit
-            rows = " in its rows (L inside the margin cross's disks)" if b.get("kind") in (
-                "gain_margin", "phase_margin") else ""
-            lines.append(f"  closest point on the design set: {b['name']} exceeded by "
-                         f"{b['excess_db']:.3g} dB{rows} at ω = {b['at_omega']:.4g} rad/s "
-                         f"(plant {b['at_plant']})")
+            rows = (
+                " in its rows (L inside the margin cross's disks)"
+                if b.get("kind") in ("gain_margin", "phase_margin")
+                else ""
+            )
+            lines.append(
+                f"  closest point on the design set: {b['name']} exceeded by "
+                f"{b['excess_db']:.3g} dB{rows} at ω = {b['at_omega']:.4g} rad/s "
+                f"(plant {b['at_plant']})"
+            )
         else:
             # magnitudes met: what failed is stability or the dense check, not a spec
-            free_f = (" (tracking as the spread condition, the prefilter left free)"
-                      if r.get("two_dof") else "")
-            lines.append("  the closest point meets every spec on the design set"
-                         f"{free_f} ({closest.get('unstable_design_plants', 0)} design plants "
-                         "unstable); it failed as said above")
+            free_f = (
+                " (tracking as the spread condition, the prefilter left free)"
+                if r.get("two_dof")
+                else ""
+            )
+            lines.append(
+                "  the closest point meets every spec on the design set"
+                f"{free_f} ({closest.get('unstable_design_plants', 0)} design plants "
+                "unstable); it failed as said above"
+            )
     return "\n".join(lines)

@@ -85,8 +85,14 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
     problems without a prefilter structure or tracking bounds."""
     from .prefilter import TrackingBand
 
-    specs = [s for s in problem.specs if s.kind == "tracking" and s.form == "bounds"
-             and s.lower is not None and s.upper is not None]
+    specs = [
+        s
+        for s in problem.specs
+        if s.kind == "tracking"
+        and s.form == "bounds"
+        and s.lower is not None
+        and s.upper is not None
+    ]
     if problem.prefilter is None or not specs:
         return None
     rng = (problem.check.omega_min, problem.check.omega_max)
@@ -99,21 +105,22 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
     keep = (lo > 0) & np.isfinite(hi) & (hi > lo)
     if not keep.any():
         return None
-    return fit_prefilter(problem.prefilter, TrackingBand(w[keep], lo[keep], hi[keep]),
-                         seed=problem.solver.seed).values
+    return fit_prefilter(
+        problem.prefilter, TrackingBand(w[keep], lo[keep], hi[keep]), seed=problem.solver.seed
+    ).values
 
 
 #: how the report words :attr:`StartsSummary.stop`
-STOP_TEXT = {"quota": "stopped with the wanted number of certified attempts",
-             "stalled": "stopped when the attempts kept re-finding or failing to beat the best "
-                        "design",
-             "time_limit": "stopped by the time limit",
-             "bound": "stopped when the branch-and-bound lower bound reached the best design",
-             "attempts": "stopped after the largest number of attempts",
-             "settled": "stopped when no value of the structure's gain could stabilise the "
-                        "design set (exact stabilising set of the gain empty)",
-             "excluded": "stopped when the branch and bound excluded the structure's whole "
-                         "parameter box"}
+STOP_TEXT = {
+    "quota": "stopped with the wanted number of certified attempts",
+    "stalled": "stopped when the attempts kept re-finding or failing to beat the best design",
+    "time_limit": "stopped by the time limit",
+    "bound": "stopped when the branch-and-bound lower bound reached the best design",
+    "attempts": "stopped after the largest number of attempts",
+    "settled": "stopped when no value of the structure's gain could stabilise the "
+    "design set (exact stabilising set of the gain empty)",
+    "excluded": "stopped when the branch and bound excluded the structure's whole parameter box",
+}
 
 
 @dataclass(frozen=True)
@@ -146,9 +153,15 @@ class StartsSummary:
         return None if self.best is None or self.worst is None else self.worst - self.best
 
     def to_json(self) -> dict:
-        out = {"certified_starts": self.certified_starts, "attempts": self.attempts,
-               "escape_attempts": self.escape_attempts, "from_initial": self.from_initial,
-               "best_from": self.best_from, "rejoined": self.rejoined, "stop": self.stop}
+        out = {
+            "certified_starts": self.certified_starts,
+            "attempts": self.attempts,
+            "escape_attempts": self.escape_attempts,
+            "from_initial": self.from_initial,
+            "best_from": self.best_from,
+            "rejoined": self.rejoined,
+            "stop": self.stop,
+        }
         if self.best is not None:
             out.update({"best": self.best, "worst": self.worst, "spread": self.spread})
         return out
@@ -194,21 +207,35 @@ class SynthesisResult:
         return self.objectives.hf_gain_db
 
 
-def synthesize(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-               time_limit: float | None = None, executor: Executor = SERIAL,
-               extra=None) -> Design:
+def synthesize(
+    problem: Problem,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    executor: Executor = SERIAL,
+    extra=None,
+) -> Design:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     See :func:`run_synthesis`; this returns only its ``design`` (``status == "feasible"``,
     ``certificate`` set).
     """
-    return run_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit,
-                         executor=executor, extra=extra).design
+    return run_synthesis(
+        problem, backend=backend, seed=seed, time_limit=time_limit, executor=executor, extra=extra
+    ).design
 
 
-def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-                  time_limit: float | None = None, nlp_convex_start: bool = True,
-                  executor: Executor = SERIAL, extra=None) -> SynthesisResult:
+def run_synthesis(
+    problem: Problem,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    nlp_convex_start: bool = True,
+    executor: Executor = SERIAL,
+    extra=None,
+) -> SynthesisResult:
     """Synthesise a controller (and prefilter) certified by the checker.
 
     The search has three possible outcomes, each meaning what it says:
@@ -269,9 +296,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         Bad input; with key ``extra`` for unusable extra terms (not DCP, not picklable for
         parallel workers, with another backend), ``solver.conic`` for an unusable solver.
     """
-    if time_limit is not None and (isinstance(time_limit, bool)
-                                   or not isinstance(time_limit, (int, float))
-                                   or math.isnan(time_limit)):
+    if time_limit is not None and (
+        isinstance(time_limit, bool)
+        or not isinstance(time_limit, (int, float))
+        or math.isnan(time_limit)
+    ):
         # nan compares false with every deadline: the search would "stop" at once and report
         # a reason of its own that is not the truth.  (A budget at or below 0 is a budget
         # used up — callers that share one pass what is left — and ends the search at once.)
@@ -282,53 +311,80 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # sampled-data: the same engine on the w-plane problem, certified on the sampled loop
         from .sampled import run_sampled
 
-        return run_sampled(problem, run_synthesis, backend=backend, seed=seed,
-                           time_limit=time_limit, nlp_convex_start=nlp_convex_start,
-                           executor=executor)
+        return run_sampled(
+            problem,
+            run_synthesis,
+            backend=backend,
+            seed=seed,
+            time_limit=time_limit,
+            nlp_convex_start=nlp_convex_start,
+            executor=executor,
+        )
     if problem.controller is None and getattr(problem, "order_search", None) is not None:
         from .orders import run_order_search
 
-        return run_order_search(problem, run_synthesis, backend=backend, seed=seed,
-                                time_limit=time_limit, executor=executor,
-                                nlp_convex_start=nlp_convex_start)
+        return run_order_search(
+            problem,
+            run_synthesis,
+            backend=backend,
+            seed=seed,
+            time_limit=time_limit,
+            executor=executor,
+            nlp_convex_start=nlp_convex_start,
+        )
     if problem.controller is None:
         raise InputError("synthesis needs a [controller] structure", key="controller")
     if problem.eso is not None:
-        return _run_eso(problem, backend=backend, seed=seed, time_limit=time_limit,
-                        executor=executor)
+        return _run_eso(
+            problem, backend=backend, seed=seed, time_limit=time_limit, executor=executor
+        )
     for i, spec in enumerate(problem.specs):
-        if spec.kind == "disturbance_step" and not problem.plant.has_rational_members \
-                and problem.plant.kind != "disk":
+        if (
+            spec.kind == "disturbance_step"
+            and not problem.plant.has_rational_members
+            and problem.plant.kind != "disk"
+        ):
             # the checker simulates rational members only: on measured data the spec can
             # never be certified, so a search for it would only run out of time
-            raise InputError("disturbance_step is checked by simulating rational members; "
-                             f"a {problem.plant.kind} plant set has none, so no design could "
-                             "be certified (`qftsynth check` reports it not verified)",
-                             key=f"spec[{i}].kind")
+            raise InputError(
+                "disturbance_step is checked by simulating rational members; "
+                f"a {problem.plant.kind} plant set has none, so no design could "
+                "be certified (`qftsynth check` reports it not verified)",
+                key=f"spec[{i}].kind",
+            )
         if spec.kind == "disturbance_rms":
             # an integral over frequency is no row (S1): refuse rather than ignore it
-            raise InputError("disturbance_rms is synthesised by the ESO pipeline only; on a "
-                             "plain loop `qftsynth check` verifies it", key=f"spec[{i}].kind")
+            raise InputError(
+                "disturbance_rms is synthesised by the ESO pipeline only; on a "
+                "plain loop `qftsynth check` verifies it",
+                key=f"spec[{i}].kind",
+            )
     backend = backend or problem.solver.backend
     if extra is not None and backend == "auto":
-        backend = "cvxpy"           # the extra terms need the cvxpy model (documented)
+        backend = "cvxpy"  # the extra terms need the cvxpy model (documented)
     if isinstance(backend, str) and backend not in ("auto", "convex", "nlp", "cvxpy"):
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
     cone = _cone_step(problem, backend, extra)
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
-    run = Exchange.begin(problem, backend=backend, budget=budget, executor=executor,
-                         nlp_convex_start=nlp_convex_start, cone=cone)
+    run = Exchange.begin(
+        problem,
+        backend=backend,
+        budget=budget,
+        executor=executor,
+        nlp_convex_start=nlp_convex_start,
+        cone=cone,
+    )
     incumbent = _certify_initial(run)
     attempts: list[_Attempt] = []
     proof_tried = False
     wanted = problem.solver.starts
-    bounds_F: list = []            # the bounds-fitted prefilter, computed once when first needed
-    escapes: list[dict] = []       # starts moved off the range limits of certified points
-    stop = "attempts"              # why the multi-start ended (StartsSummary.stop)
-    bound = None                   # the branch-and-bound lower bound, once a design is in hand
-    early_bound = None             # the same without a design, after the first failed attempt
-    stalled = 0                    # attempts in a row that did not improve on the incumbent
+    bounds_F: list = []  # the bounds-fitted prefilter, computed once when first needed
+    escapes: list[dict] = []  # starts moved off the range limits of certified points
+    stop = "attempts"  # why the multi-start ended (StartsSummary.stop)
+    bound = None  # the branch-and-bound lower bound, once a design is in hand
+    early_bound = None  # the same without a design, after the first failed attempt
+    stalled = 0  # attempts in a row that did not improve on the incumbent
     a = 0
     while a < MAX_ATTEMPTS:
         quota_met = sum(x.certified for x in attempts) >= wanted
@@ -346,8 +402,11 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
         # a wave of attempts, each planned from what is known before the wave: they do not
         # depend on one another, so they may run side by side on the workers, and the wave
         # is the same whatever the number of workers
-        size = 1 if quota_met else min(
-            WAVE, wanted - sum(x.certified for x in attempts), MAX_ATTEMPTS - a)
+        size = (
+            1
+            if quota_met
+            else min(WAVE, wanted - sum(x.certified for x in attempts), MAX_ATTEMPTS - a)
+        )
         known = [x for x in [incumbent, *attempts] if x is not None and x.certified]
         plans = []
         for k in range(a, a + size):
@@ -367,9 +426,15 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             alternate = k >= WAVE and k % 2 == 0 and incumbent is None
             if alternate and not bounds_F:
                 bounds_F.append(_prefilter_for_bounds(problem))
-            plans.append(dict(seed=seed + k, warm=warm,
-                              fixed_F=bounds_F[0] if alternate else None,
-                              have_design=incumbent is not None, known=known))
+            plans.append(
+                dict(
+                    seed=seed + k,
+                    warm=warm,
+                    fixed_F=bounds_F[0] if alternate else None,
+                    have_design=incumbent is not None,
+                    known=known,
+                )
+            )
         a += size
         early: dict = {}
 
@@ -377,16 +442,22 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             # the bound is aimed at the first certified attempt that becomes the incumbent
             # (below): for the wave's first attempt it is known now, and it needs nothing
             # from the others, so it is computed while they run
-            if bound is None and first.certified and (
-                    incumbent is None or first.objective < incumbent.objective - 1e-12):
+            if (
+                bound is None
+                and first.certified
+                and (incumbent is None or first.objective < incumbent.objective - 1e-12)
+            ):
                 early[first.seed] = _lower_bound(run, first)
 
         wave = _run_wave(run, plans, on_first=bound_early)
         for i, (plan, att) in enumerate(zip(plans, wave, strict=True)):
             if escapes and plan["warm"] is escapes[-1]:
                 wave[i] = att = replace(att, source="escape")
-            if att.certified and not att.rejoined and _rejoined(
-                    problem.controller, att.values, [x for x in wave[:i] if x.certified]):
+            if (
+                att.certified
+                and not att.rejoined
+                and _rejoined(problem.controller, att.values, [x for x in wave[:i] if x.certified])
+            ):
                 # the optimum an earlier attempt of its wave certified, found again (and,
                 # the two being side by side, checked again)
                 wave[i] = replace(att, rejoined=True)
@@ -397,12 +468,10 @@ def run_synthesis(problem: Problem, *, backend: str | None = None, seed: int | N
             if incumbent is not None:
                 improves = att.certified and att.objective < incumbent.objective - STALL_GAIN
                 stalled = 0 if improves else stalled + 1
-            if att.certified and (incumbent is None
-                                  or att.objective < incumbent.objective - 1e-12):
+            if att.certified and (incumbent is None or att.objective < incumbent.objective - 1e-12):
                 incumbent = att
                 if bound is None:
-                    bound = (early[att.seed] if att.seed in early
-                             else _lower_bound(run, incumbent))
+                    bound = early[att.seed] if att.seed in early else _lower_bound(run, incumbent)
                 if bound is not None and bound.value_db >= _hf_db(incumbent) - BOUND_GAP_DB:
                     # no design of this structure is more than the tolerance better: proved
                     stop, done = "bound", True
@@ -451,8 +520,13 @@ def _lower_bound(run: Exchange, incumbent: _Attempt | None):
     target = None if incumbent is None else _hf_db(incumbent)
     # the budget is a number of boxes, not seconds, so that the same seed gives the same
     # design file; only the run's own time limit can cut it short (and is then recorded)
-    bound = hf_gain_lower_bound(run.problem, target_db=target, tolerance_db=BOUND_GAP_DB,
-                                max_boxes=BOUND_BOXES, deadline=run.deadline)
+    bound = hf_gain_lower_bound(
+        run.problem,
+        target_db=target,
+        tolerance_db=BOUND_GAP_DB,
+        max_boxes=BOUND_BOXES,
+        deadline=run.deadline,
+    )
     if time.monotonic() >= run.deadline:
         run.state.clock_stopped = True
     return bound
@@ -488,9 +562,19 @@ def _escape_start(run: Exchange, incumbent: _Attempt, escapes: list, *, seed: in
     st = run.problem.controller
     base = _escape_base(run, incumbent, escapes)
     rows_fn = make_row_builder(run.problem, run.ds, margin_db=MARGIN_DB)
-    starts = heuristic_starts(st, st.free_parameters, base, run.ds.omega, rows_fn,
-                              run.ds.oracle, seed=seed, n_random=0, keep=1, merit=run.merit,
-                              deadline=run.stage_deadline)
+    starts = heuristic_starts(
+        st,
+        st.free_parameters,
+        base,
+        run.ds.omega,
+        rows_fn,
+        run.ds.oracle,
+        seed=seed,
+        n_random=0,
+        keep=1,
+        merit=run.merit,
+        deadline=run.stage_deadline,
+    )
     escapes.append(starts[0] if starts else base)
     return escapes[-1]
 
@@ -543,8 +627,9 @@ def _run_wave(run: Exchange, plans: list[dict], on_first=None) -> list[_Attempt]
     # (a remote scheduler's clocks are not this machine's: its workers cannot keep the
     # run's deadline, so the wave stays here)
     outs = []
-    for out in parallel_imap(_WaveAttempt(run, on_workers=not local), plans,
-                             SERIAL if local else run.executor):
+    for out in parallel_imap(
+        _WaveAttempt(run, on_workers=not local), plans, SERIAL if local else run.executor
+    ):
         outs.append(out)
         if len(outs) == 1 and on_first is not None:
             on_first(out.attempt)
@@ -592,7 +677,7 @@ def _merge_state(state: ExchangeState, before: ExchangeState, after: ExchangeSta
     """Add what one attempt of a wave did (``after`` less ``before``) to ``state``."""
     for name in ("rounds", "iterations", "solves", "checks"):
         setattr(state, name, getattr(state, name) + getattr(after, name) - getattr(before, name))
-    state.log.extend(after.log[len(before.log):])
+    state.log.extend(after.log[len(before.log) :])
     state.longest_check = max(state.longest_check, after.longest_check)
     state.longest_round = max(state.longest_round, after.longest_round)
     state.clock_stopped = state.clock_stopped or after.clock_stopped
@@ -623,18 +708,40 @@ class Exchange:
     cone: object = None
 
     @classmethod
-    def begin(cls, problem: Problem, *, backend, budget: float, executor: Executor = SERIAL,
-              nlp_convex_start: bool = True, cone=None) -> Exchange:
+    def begin(
+        cls,
+        problem: Problem,
+        *,
+        backend,
+        budget: float,
+        executor: Executor = SERIAL,
+        nlp_convex_start: bool = True,
+        cone=None,
+    ) -> Exchange:
         """The exchange of a new synthesis of ``problem``: the checker's plant sample, the
         initial design set, the merit of the objective, a clock of ``budget`` seconds."""
         state = ExchangeState()
         opts = problem.check
         sample = checker_sample(problem)
         ds = DesignSet(problem, initial_frequencies(problem), sample)
-        merit = merit_function(problem.objective, _nominal_loop_plant(problem),
-                               min(problem.design_frequencies), (opts.omega_min, opts.omega_max))
-        return cls(problem, ds, sample, merit, backend, state.started + budget, state, executor,
-                   nlp_convex_start, cone)
+        merit = merit_function(
+            problem.objective,
+            _nominal_loop_plant(problem),
+            min(problem.design_frequencies),
+            (opts.omega_min, opts.omega_max),
+        )
+        return cls(
+            problem,
+            ds,
+            sample,
+            merit,
+            backend,
+            state.started + budget,
+            state,
+            executor,
+            nlp_convex_start,
+            cone,
+        )
 
     def out_of_time(self, *, have_design: bool = False) -> bool:
         """Whether no more work can start: past the stage deadline, or — with a certified design
@@ -667,8 +774,15 @@ class Exchange:
         self.state.longest_check = max(self.state.longest_check, time.monotonic() - t0)
         return cert
 
-    def attempt(self, *, seed: int, warm: dict | None, fixed_F: dict | None = None,
-                have_design: bool = False, known: Sequence[_Attempt] = ()) -> _Attempt:
+    def attempt(
+        self,
+        *,
+        seed: int,
+        warm: dict | None,
+        fixed_F: dict | None = None,
+        have_design: bool = False,
+        known: Sequence[_Attempt] = (),
+    ) -> _Attempt:
         """The exchange loop from the starts of ``seed`` (or from ``warm``); with ``fixed_F`` the
         controller is designed for that prefilter from the first round.
 
@@ -682,16 +796,29 @@ class Exchange:
         the clock can only run past the limit, not improve the answer."""
         try:
             surrogates = Surrogates(self.problem)
-            att = self._rounds(seed=seed, warm=warm, fixed_F=fixed_F, have_design=have_design,
-                               known=known, surrogates=surrogates)
+            att = self._rounds(
+                seed=seed,
+                warm=warm,
+                fixed_F=fixed_F,
+                have_design=have_design,
+                known=known,
+                surrogates=surrogates,
+            )
             if att.certified and surrogates and not att.rejoined:
                 att = self._loosen(att, surrogates, seed=seed, fixed_F=fixed_F, known=known)
             return att
         finally:
             self.state.end_round()
 
-    def _loosen(self, att: _Attempt, surrogates: Surrogates, *, seed: int,
-                fixed_F: dict | None, known: Sequence[_Attempt]) -> _Attempt:
+    def _loosen(
+        self,
+        att: _Attempt,
+        surrogates: Surrogates,
+        *,
+        seed: int,
+        fixed_F: dict | None,
+        known: Sequence[_Attempt],
+    ) -> _Attempt:
         """The cheapest certified design over a few less conservative surrogates: κ lowered
         from the certified one by :data:`~.timedomain.LOOSEN_DB`, then bisected towards it
         (:meth:`~.timedomain.Surrogates.loosened`); every candidate is checked as usual."""
@@ -703,20 +830,33 @@ class Exchange:
             if step < RESOLUTION_DB or self.out_of_time(have_design=True):
                 break
             trial = ok.loosened(step)
-            nxt = self._rounds(seed=seed, warm=best.values, fixed_F=fixed_F, have_design=True,
-                               known=known, surrogates=trial)
+            nxt = self._rounds(
+                seed=seed,
+                warm=best.values,
+                fixed_F=fixed_F,
+                have_design=True,
+                known=known,
+                surrogates=trial,
+            )
             if nxt.certified and nxt.objective < best.objective - STALL_GAIN:
                 best = replace(nxt, rounds=best.rounds + nxt.rounds)
                 ok, bad_db = trial, (None if bad_db is None else bad_db - step)
             elif nxt.certified:
-                break          # no cheaper: the surrogate no longer binds the objective
+                break  # no cheaper: the surrogate no longer binds the objective
             else:
                 bad_db = step
         return best
 
-    def _rounds(self, *, seed: int, warm: dict | None, fixed_F: dict | None,
-                have_design: bool, known: Sequence[_Attempt],
-                surrogates: Surrogates | None = None) -> _Attempt:
+    def _rounds(
+        self,
+        *,
+        seed: int,
+        warm: dict | None,
+        fixed_F: dict | None,
+        have_design: bool,
+        known: Sequence[_Attempt],
+        surrogates: Surrogates | None = None,
+    ) -> _Attempt:
         run = self
         problem, ds, state = run.problem, run.ds, run.state
         margin = MARGIN_DB
@@ -733,33 +873,55 @@ class Exchange:
         for rnd in progress(range(MAX_ROUNDS), total=MAX_ROUNDS, desc=f"exchange (seed {seed})"):
             state.start_round()
             if run.out_of_time(have_design=have_design):
-                return _failed(seed, stage, design, cert, margin, rounds,
-                               reason="time limit reached", no_fit=no_fit)
+                return _failed(
+                    seed,
+                    stage,
+                    design,
+                    cert,
+                    margin,
+                    rounds,
+                    reason="time limit reached",
+                    no_fit=no_fit,
+                )
             rounds = rnd + 1
             state.rounds += 1
             F_resp = None
             if fixed_F is not None:
                 F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
-            elif problem.prefilter is None and any(s.kind == "tracking" and s.form == "bounds"
-                                                   for s in problem.specs):
+            elif problem.prefilter is None and any(
+                s.kind == "tracking" and s.form == "bounds" for s in problem.specs
+            ):
                 F_resp = np.ones(ds.omega.size, complex)
             # a disk's boundary points first; its exact worst plant once the checker rejected
             # a design of them (the checker's boundary points alone may never close the gap)
-            rows_fn = make_row_builder(surrogates.problem, ds, margin_db=margin,
-                                       prefilter=F_resp, disk_worst=state.disk_worst)
+            rows_fn = make_row_builder(
+                surrogates.problem,
+                ds,
+                margin_db=margin,
+                prefilter=F_resp,
+                disk_worst=state.disk_worst,
+            )
             try:
                 stage = _controller_stage(run, rows_fn, seed=seed, warm=warm)
             except SolverError as err:
                 # a stage cut short by the clock (or a backend's own failure): this attempt
                 # ends, the run keeps what it has
                 reason = "time limit reached" if run.clock_cut() else f"solver failure: {err}"
-                return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
-                               no_fit=no_fit)
+                return _failed(
+                    seed, stage, design, cert, margin, rounds, reason=reason, no_fit=no_fit
+                )
             run.clock_cut()
-            state.log.append({"round": state.rounds, "seed": seed,
-                              "rows_freqs": int(ds.omega.size), "plants": ds.n_plants,
-                              "max_excess_db": stage.max_excess_db, "objective": stage.objective,
-                              "feasible": stage.feasible})
+            state.log.append(
+                {
+                    "round": state.rounds,
+                    "seed": seed,
+                    "rows_freqs": int(ds.omega.size),
+                    "plants": ds.n_plants,
+                    "max_excess_db": stage.max_excess_db,
+                    "objective": stage.objective,
+                    "feasible": stage.feasible,
+                }
+            )
             if not stage.feasible and surrogates and surrogates.after_infeasible(stage):
                 # the binding rows are a time-domain spec's surrogate, too tight for the
                 # structure: loosen it and solve again (the checker still decides)
@@ -767,19 +929,32 @@ class Exchange:
             if not stage.feasible:
                 # no start at all, for a structure whose only parameter is a gain that no
                 # value of stabilises: established, and so the same for every attempt
-                settled = gain_settlement(problem, ds) if stage.values is None and \
-                    stage.iterations == 0 else ""
+                settled = (
+                    gain_settlement(problem, ds)
+                    if stage.values is None and stage.iterations == 0
+                    else ""
+                )
                 reason = settled or (_stage_reason(problem, ds, stage) + surrogates.note())
                 if no_fit is not None:
                     reason = f"{no_fit}; designed for that prefilter, {reason}"
-                return _failed(seed, stage, design, cert, margin, rounds, reason=reason,
-                               no_fit=no_fit, settled=bool(settled))
+                return _failed(
+                    seed,
+                    stage,
+                    design,
+                    cert,
+                    margin,
+                    rounds,
+                    reason=reason,
+                    no_fit=no_fit,
+                    settled=bool(settled),
+                )
             warm = values = stage.values
             same = _rejoined(problem.controller, values, known)
             if same is not None:
                 # the stage ended on a design already certified: the same answer, no new check
-                return replace(same, seed=seed, stage=stage, rounds=rounds, source="search",
-                           rejoined=True)
+                return replace(
+                    same, seed=seed, stage=stage, rounds=rounds, source="search", rejoined=True
+                )
             fit, band = _prefilter_stage(problem, ds, stage.values, seed=seed)
             if fit is not None:
                 f_values = fit.values
@@ -790,23 +965,36 @@ class Exchange:
                     if joint is not None and joint.feasible:
                         values = joint.c_values
                         f_values = joint.f_values
-                        stage = replace(stage, values=values, objective=float(
-                            run.merit(*problem.controller.coefficients(values))))
+                        stage = replace(
+                            stage,
+                            values=values,
+                            objective=float(run.merit(*problem.controller.coefficients(values))),
+                        )
                         warm = values
                         fixed_F = f_values
                         no_fit = None
                         same = _rejoined(problem.controller, values, known)
                         if same is not None:
-                            return replace(same, seed=seed, stage=stage, rounds=rounds,
-                                           source="search", rejoined=True)
+                            return replace(
+                                same,
+                                seed=seed,
+                                stage=stage,
+                                rounds=rounds,
+                                source="search",
+                                rejoined=True,
+                            )
                     else:
                         no_fit = _no_prefilter_fit(problem, stage, fit, band, fixed_F)
                         if fixed_F is None:
                             # design C for the best prefilter of the structure
                             fixed_F = f_values
             design = assemble_design(problem, stage.values, f_values, {})
-            pre = _precheck(surrogates.problem, ds, design,
-                            plants=_active_plants(rows_fn, ds, stage.values, problem))
+            pre = _precheck(
+                surrogates.problem,
+                ds,
+                design,
+                plants=_active_plants(rows_fn, ds, stage.values, problem),
+            )
             if pre.size:
                 # cheap dense pre-check on the design plants first: the checker is the arbiter,
                 # but there is no need to ask it while the design set itself is violated densely
@@ -817,13 +1005,32 @@ class Exchange:
             if have_design and time.monotonic() + state.longest_check > run.deadline:
                 # a check that would end past the limit cannot improve on the design in hand
                 # (without one, the check is the run's last chance of a verdict: it runs)
-                return _failed(seed, stage, design, cert, margin, rounds,
-                               reason="time limit reached", no_fit=no_fit)
+                return _failed(
+                    seed,
+                    stage,
+                    design,
+                    cert,
+                    margin,
+                    rounds,
+                    reason="time limit reached",
+                    no_fit=no_fit,
+                )
             cert = run.certify(design)
             _debug(state, cert)
             if cert.passed:
-                return _Attempt(seed, True, values, f_values, design, cert, stage.objective,
-                                "certified", stage, margin, rounds)
+                return _Attempt(
+                    seed,
+                    True,
+                    values,
+                    f_values,
+                    design,
+                    cert,
+                    stage.objective,
+                    "certified",
+                    stage,
+                    margin,
+                    rounds,
+                )
             freqs, plants = violations(cert)
             state.disk_worst = state.disk_worst or problem.plant.kind == "disk"
             # a simulated peak above its limit has no frequency to add: its surrogate is
@@ -831,19 +1038,36 @@ class Exchange:
             raised, td_plants = surrogates.after_check(cert)
             plants = plants + td_plants
             if surrogates.exhausted:
-                return _failed(seed, stage, design, cert, margin, rounds, no_fit=no_fit,
-                               reason=_fail_summary(cert) + surrogates.note())
+                return _failed(
+                    seed,
+                    stage,
+                    design,
+                    cert,
+                    margin,
+                    rounds,
+                    no_fit=no_fit,
+                    reason=_fail_summary(cert) + surrogates.note(),
+                )
             if not cert.stable:
                 plants = plants + _unstable_members(run.sample, design, problem=problem)
                 if problem.plant.kind == "disk":
-                    freqs = np.union1d(freqs, disk_robustness_peaks(problem, design,
-                                                                    problem.check_grid()))
+                    freqs = np.union1d(
+                        freqs, disk_robustness_peaks(problem, design, problem.check_grid())
+                    )
             if not ds.add(freqs, plants) and not raised:
                 margin *= 2.0
-        return _failed(seed, stage, design, cert, margin, rounds, no_fit=no_fit,
-                       reason=f"not certified after {MAX_ROUNDS} exchange rounds"
-                       + (f": {_fail_summary(cert)}" if cert is not None else "")
-                       + surrogates.note())
+        return _failed(
+            seed,
+            stage,
+            design,
+            cert,
+            margin,
+            rounds,
+            no_fit=no_fit,
+            reason=f"not certified after {MAX_ROUNDS} exchange rounds"
+            + (f": {_fail_summary(cert)}" if cert is not None else "")
+            + surrogates.note(),
+        )
 
 
 def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
@@ -859,14 +1083,20 @@ def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
     if not problem.prefilter.free_parameters or run.clock_cut():
         return None
     try:
-        return joint_polish(problem, run.ds, run.merit, stage.values, fit.values,
-                            margin_db=margin, deadline=run.stage_deadline)
+        return joint_polish(
+            problem,
+            run.ds,
+            run.merit,
+            stage.values,
+            fit.values,
+            margin_db=margin,
+            deadline=run.stage_deadline,
+        )
     except SolverError:
         return None
 
 
-def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band,
-                      fixed_F: dict | None) -> str:
+def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band, fixed_F: dict | None) -> str:
     """The reason of its own when the controller meets the prefilter-free spread condition
     but no prefilter of the stated structure fits the window (S8) it leaves."""
     F = np.abs(problem.prefilter.frequency_response(band.omega, fit.values))
@@ -874,15 +1104,23 @@ def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band,
         miss = np.maximum(20 * np.log10(band.lo / F), 20 * np.log10(F / band.hi))
     k = int(np.argmax(miss))
     structure = str(problem.prefilter.expression)
-    spread = [v for j, v in stage.per_spec_excess.items()
-              if 0 <= j < len(problem.specs) and problem.specs[j].kind == "tracking"]
+    spread = [
+        v
+        for j, v in stage.per_spec_excess.items()
+        if 0 <= j < len(problem.specs) and problem.specs[j].kind == "tracking"
+    ]
     met = f"{-max(spread):.3g} dB to spare" if spread else "its rows met"
-    what = "the controller meets the spread condition" if fixed_F is None else \
-        "the controller meets the tracking rows for its prefilter"
-    return (f"{what} with {met}; no prefilter of structure {structure} fits the window "
-            f"T_L/|T|min <= |F| <= T_U/|T|max: best excess {miss[k]:.3g} dB at "
-            f"ω = {band.omega[k]:.4g} rad/s, and the joint polish of C and F did not "
-            "remove it")
+    what = (
+        "the controller meets the spread condition"
+        if fixed_F is None
+        else "the controller meets the tracking rows for its prefilter"
+    )
+    return (
+        f"{what} with {met}; no prefilter of structure {structure} fits the window "
+        f"T_L/|T|min <= |F| <= T_U/|T|max: best excess {miss[k]:.3g} dB at "
+        f"ω = {band.omega[k]:.4g} rad/s, and the joint polish of C and F did not "
+        "remove it"
+    )
 
 
 #: two controllers are the same design when every scaled parameter agrees within this
@@ -896,8 +1134,11 @@ def _rejoined(structure, values: dict, known: Sequence[_Attempt]) -> _Attempt | 
     z = structure.to_scaled(values)
     tol = SAME_POINT * np.maximum(hi - lo, 1e-300)
     for k in known:
-        if k.certified and k.values is not None and \
-                bool(np.all(np.abs(structure.to_scaled(k.values) - z) <= tol)):
+        if (
+            k.certified
+            and k.values is not None
+            and bool(np.all(np.abs(structure.to_scaled(k.values) - z) <= tol))
+        ):
             return k
     return None
 
@@ -941,8 +1182,20 @@ def _certify_initial(run: Exchange) -> _Attempt | None:
     if not cert.passed:
         return None
     num, den = st.coefficients(values)
-    return _Attempt(-1, True, values, f_values, design, cert, float(run.merit(num, den)),
-                    "certified as given", None, MARGIN_DB, 0, source="initial")
+    return _Attempt(
+        -1,
+        True,
+        values,
+        f_values,
+        design,
+        cert,
+        float(run.merit(num, den)),
+        "certified as given",
+        None,
+        MARGIN_DB,
+        0,
+        source="initial",
+    )
 
 
 def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
@@ -952,24 +1205,59 @@ def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -
 
     problem, ds, state = run.problem, run.ds, run.state
     if not isinstance(run.backend, str):
-        return run.backend(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                           deadline=run.stage_deadline, state=state)
+        return run.backend(
+            problem,
+            ds,
+            rows_fn,
+            run.merit,
+            seed=seed,
+            warm=warm,
+            deadline=run.stage_deadline,
+            state=state,
+        )
     if run.backend == "nlp":
-        return nlp.nlp_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                             deadline=run.stage_deadline, state=state,
-                             convex_start=run.nlp_convex_start)
+        return nlp.nlp_stage(
+            problem,
+            ds,
+            rows_fn,
+            run.merit,
+            seed=seed,
+            warm=warm,
+            deadline=run.stage_deadline,
+            state=state,
+            convex_start=run.nlp_convex_start,
+        )
     polishes = _polishes(run.backend, problem)
-    stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=warm,
-                          deadline=run.stage_deadline, state=state, restart=not polishes,
-                          executor=run.executor, cone=run.cone)
+    stage = convex_stage(
+        problem,
+        ds,
+        rows_fn,
+        run.merit,
+        seed=seed,
+        warm=warm,
+        deadline=run.stage_deadline,
+        state=state,
+        restart=not polishes,
+        executor=run.executor,
+        cone=run.cone,
+    )
     if polishes and warm is not None and not stage.feasible:
         # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
         # in a second or two, where a restart re-screens the whole outer grid
         repaired = _polish(run, rows_fn, stage, seed=seed)
         if repaired.feasible:
             return repaired
-        stage = convex_stage(problem, ds, rows_fn, run.merit, seed=seed, warm=None,
-                              deadline=run.stage_deadline, state=state, executor=run.executor)
+        stage = convex_stage(
+            problem,
+            ds,
+            rows_fn,
+            run.merit,
+            seed=seed,
+            warm=None,
+            deadline=run.stage_deadline,
+            state=state,
+            executor=run.executor,
+        )
     if polishes:
         stage = _polish(run, rows_fn, stage, seed=seed)
     return stage
@@ -982,9 +1270,17 @@ def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageRe
     if stage.values is None or run.clock_cut():
         return stage
     try:
-        polished = nlp.nlp_stage(run.problem, run.ds, rows_fn, run.merit, seed=seed,
-                                 warm=stage.values, deadline=run.stage_deadline, state=run.state,
-                                 restart=run.problem.controller.affine_split() is None)
+        polished = nlp.nlp_stage(
+            run.problem,
+            run.ds,
+            rows_fn,
+            run.merit,
+            seed=seed,
+            warm=stage.values,
+            deadline=run.stage_deadline,
+            state=run.state,
+            restart=run.problem.controller.affine_split() is None,
+        )
     except SolverError:
         return stage
     return polished if better(polished, stage) else stage
@@ -993,20 +1289,31 @@ def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageRe
 def _refuse_extra(problem: Problem, backend, executor: Executor, extra) -> None:
     """Input errors (key ``extra``) for extra terms the run cannot honour."""
     if not callable(extra):
-        raise InputError(f"must be a function of the coefficient variables, got "
-                         f"{type(extra).__name__}", key="extra")
+        raise InputError(
+            f"must be a function of the coefficient variables, got {type(extra).__name__}",
+            key="extra",
+        )
     chosen = backend or problem.solver.backend
     if chosen not in ("auto", "cvxpy"):
         name = chosen if isinstance(chosen, str) else getattr(chosen, "name", "custom")
-        raise InputError(f"extra convex terms need the cvxpy backend, not {name!r} (leave "
-                         "backend unset or pass backend='cvxpy')", key="extra")
-    if problem.controller is None or getattr(problem, "sampling", None) is not None or \
-            problem.eso is not None:
+        raise InputError(
+            f"extra convex terms need the cvxpy backend, not {name!r} (leave "
+            "backend unset or pass backend='cvxpy')",
+            key="extra",
+        )
+    if (
+        problem.controller is None
+        or getattr(problem, "sampling", None) is not None
+        or problem.eso is not None
+    ):
         # the terms are on one stated structure's continuous-time coefficients: an order
         # search, a w-plane design and the ESO pipeline have others
-        raise InputError("extra convex terms apply to a plain continuous-time loop with a "
-                         "stated [controller] structure (not an order search, a sampled-data "
-                         "problem or [eso])", key="extra")
+        raise InputError(
+            "extra convex terms apply to a plain continuous-time loop with a "
+            "stated [controller] structure (not an order search, a sampled-data "
+            "problem or [eso])",
+            key="extra",
+        )
     if not executor.is_serial:
         # the convex stage's grid points run on the workers with the terms: they travel
         # by cloudpickle (what joblib's loky and dask send tasks with), else by pickle
@@ -1017,9 +1324,11 @@ def _refuse_extra(problem: Problem, backend, executor: Executor, extra) -> None:
         try:
             pickler.loads(pickler.dumps(extra))
         except Exception as err:  # noqa: BLE001 - whatever pickling raises, the answer is no
-            raise InputError(f"cannot be sent to parallel workers ({type(err).__name__}: "
-                             f"{err}); use a module-level function or run with one worker",
-                             key="extra") from None
+            raise InputError(
+                f"cannot be sent to parallel workers ({type(err).__name__}: "
+                f"{err}); use a module-level function or run with one worker",
+                key="extra",
+            ) from None
 
 
 def _cone_step(problem: Problem, backend, extra):
@@ -1049,29 +1358,56 @@ def _polishes(backend, problem: Problem) -> bool:
     return backend == "auto" and (split is None or bool(split[1]))
 
 
-def _failed(seed, stage, design, cert, margin, rounds, *, reason: str,
-            no_fit: str | None = None, settled: bool = False) -> _Attempt:
-    return _Attempt(seed, False, None if stage is None else stage.values, None, design, cert,
-                    math.inf, reason, stage, margin, rounds, prefilter_note=no_fit,
-                    settled=settled)
+def _failed(
+    seed,
+    stage,
+    design,
+    cert,
+    margin,
+    rounds,
+    *,
+    reason: str,
+    no_fit: str | None = None,
+    settled: bool = False,
+) -> _Attempt:
+    return _Attempt(
+        seed,
+        False,
+        None if stage is None else stage.values,
+        None,
+        design,
+        cert,
+        math.inf,
+        reason,
+        stage,
+        margin,
+        rounds,
+        prefilter_note=no_fit,
+        settled=settled,
+    )
 
 
 def _stage_reason(problem: Problem, ds: DesignSet, stage: StageResult) -> str:
     """Why a controller stage ended without a feasible point, in a user's words."""
     if stage.values is None or not stage.stable:
         if stage.iterations == 0 and stage.values is None:
-            return (f"no controller found that stabilises all {ds.n_plants} design plants")
-        return (f"the best point found leaves {stage.unstable} of {ds.n_plants} design "
-                "plants unstable")
+            return f"no controller found that stabilises all {ds.n_plants} design plants"
+        return (
+            f"the best point found leaves {stage.unstable} of {ds.n_plants} design plants unstable"
+        )
     notes = getattr(stage, "solver_notes", ())
     failed = f"; failed cone steps: {', '.join(notes)}" if notes else ""
     if stage.max_excess_db <= 0 and getattr(stage, "extra_violation", 0.0) > 0:
-        return ("the best point found meets every row on the design set but not the extra "
-                f"convex terms (violation {stage.extra_violation:.3g}){failed}")
+        return (
+            "the best point found meets every row on the design set but not the extra "
+            f"convex terms (violation {stage.extra_violation:.3g}){failed}"
+        )
     j, _, w = stage.worst
     name = spec_label(problem, j)
-    return (f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
-            f"ω = {w:.4g} rad/s on the design set{failed}")
+    return (
+        f"the best point found exceeds {name} by {stage.max_excess_db:.3g} dB at "
+        f"ω = {w:.4g} rad/s on the design set{failed}"
+    )
 
 
 def gain_settlement(problem: Problem, ds: DesignSet) -> str:
@@ -1095,10 +1431,12 @@ def gain_settlement(problem: Problem, ds: DesignSet) -> str:
     gains = gain_intervals(ds.oracle, num, den, (lo, hi))
     if not gains.empty:
         return ""
-    return (f"{gains.reason} with the controller's gain {g} (exact: the gains where a "
-            f"closed-loop pole crosses the imaginary axis bound every stabilising interval, "
-            f"and none is left in [{lo:g}, {hi:g}]); no controller of this structure "
-            "stabilises the family")
+    return (
+        f"{gains.reason} with the controller's gain {g} (exact: the gains where a "
+        f"closed-loop pole crosses the imaginary axis bound every stabilising interval, "
+        f"and none is left in [{lo:g}, {hi:g}]); no controller of this structure "
+        "stabilises the family"
+    )
 
 
 def _has_delay(problem: Problem) -> bool:
@@ -1108,70 +1446,103 @@ def _has_delay(problem: Problem) -> bool:
     sensor = getattr(problem, "sensor", None)
     if sensor is not None and float(sensor.rational()[2] or 0.0) > 0:
         return True
-    return any(float(getattr(m, "delay", 0.0) or 0.0) > 0
-               for m in stability_models(problem.plant))
+    return any(float(getattr(m, "delay", 0.0) or 0.0) > 0 for m in stability_models(problem.plant))
 
 
-def _finish(run: Exchange, best: _Attempt, attempts: list, seed: int,
-            stop: str = "attempts", bound=None) -> SynthesisResult:
+def _finish(
+    run: Exchange, best: _Attempt, attempts: list, seed: int, stop: str = "attempts", bound=None
+) -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
     orange = (opts.omega_min, opts.omega_max)
-    objs = objective_values(best.design.controller.num, best.design.controller.den,
-                            _nominal_loop_plant(problem), min(problem.design_frequencies),
-                            orange)
+    objs = objective_values(
+        best.design.controller.num,
+        best.design.controller.den,
+        _nominal_loop_plant(problem),
+        min(problem.design_frequencies),
+        orange,
+    )
     certified = [a for a in attempts if a.certified]
-    values = [a.objective for a in certified] + ([best.objective] if best.source == "initial"
-                                                  else [])
-    starts = StartsSummary(len(certified), len(attempts),
-                           sum(a.source == "escape" for a in attempts),
-                           best.source == "initial", best.source,
-                           float(min(values)) if values else None,
-                           float(max(values)) if values else None,
-                           sum(a.rejoined for a in attempts), stop)
-    used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name",
-                                                                     "custom")
+    values = [a.objective for a in certified] + (
+        [best.objective] if best.source == "initial" else []
+    )
+    starts = StartsSummary(
+        len(certified),
+        len(attempts),
+        sum(a.source == "escape" for a in attempts),
+        best.source == "initial",
+        best.source,
+        float(min(values)) if values else None,
+        float(max(values)) if values else None,
+        sum(a.rejoined for a in attempts),
+        stop,
+    )
+    used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "custom")
     if _polishes(run.backend, problem):
         used = "convex+nlp"
     if run.cone is not None:
-        used = run.cone.name            # cvxpy/CLARABEL, cvxpy/SCS, ...
+        used = run.cone.name  # cvxpy/CLARABEL, cvxpy/SCS, ...
     at_bounds = tuple(_at_bounds(problem, best.values, best.f_values))
     warnings = tuple(objective_warnings(problem, ds)) + _prefilter_warnings(
-        problem, best.f_values, at_bounds)
+        problem, best.f_values, at_bounds
+    )
     # a binding time limit can change the design: same seed, same design holds only when
     # this is false
     limited = bool(state.clock_stopped or time.monotonic() >= run.deadline)
-    meta = {"synthesis": {"backend": used, "seed": seed, "rounds": state.rounds,
-                          "iterations": state.iterations, "solves": state.solves,
-                          "objective": problem.objective,
-                          "objectives": objs.to_json(),
-                          "margin_db": best.margin,
-                          "constraint_frequencies": int(ds.omega.size),
-                          "constraint_plants": ds.n_plants,
-                          "at_bounds": list(at_bounds),
-                          "starts": starts.to_json(),
-                          "warnings": list(warnings),
-                          "time_limited": limited}}
+    meta = {
+        "synthesis": {
+            "backend": used,
+            "seed": seed,
+            "rounds": state.rounds,
+            "iterations": state.iterations,
+            "solves": state.solves,
+            "objective": problem.objective,
+            "objectives": objs.to_json(),
+            "margin_db": best.margin,
+            "constraint_frequencies": int(ds.omega.size),
+            "constraint_plants": ds.n_plants,
+            "at_bounds": list(at_bounds),
+            "starts": starts.to_json(),
+            "warnings": list(warnings),
+            "time_limited": limited,
+        }
+    }
     if bound is not None:
         # no finite bound, no gap (JSON has no infinity)
         gap = objs.hf_gain_db - bound.value_db
-        meta["synthesis"]["lower_bound"] = {**bound.to_json(),
-                                            "gap_db": gap if math.isfinite(gap) else None}
+        meta["synthesis"]["lower_bound"] = {
+            **bound.to_json(),
+            "gap_db": gap if math.isfinite(gap) else None,
+        }
     design = assemble_design(problem, best.values, best.f_values, meta)
     design = design.with_certificate(best.cert.to_json(), Status.FEASIBLE)
-    return SynthesisResult(design, best.cert, state.elapsed(), state.rounds, state.iterations,
-                           state.solves, state.checks, used, tuple(state.log), objectives=objs,
-                           starts=starts, warnings=warnings, at_bounds=at_bounds,
-                           time_limited=limited, lower_bound=bound)
+    return SynthesisResult(
+        design,
+        best.cert,
+        state.elapsed(),
+        state.rounds,
+        state.iterations,
+        state.solves,
+        state.checks,
+        used,
+        tuple(state.log),
+        objectives=objs,
+        starts=starts,
+        warnings=warnings,
+        at_bounds=at_bounds,
+        time_limited=limited,
+        lower_bound=bound,
+    )
 
 
 #: a prefilter whose |F| stays this close to 1 (dB) over the checked range does nothing
 UNITY_PREFILTER_DB = 0.1
 
 
-def _prefilter_warnings(problem: Problem, f_values: dict | None,
-                        at_bounds: Sequence[str]) -> tuple[str, ...]:
+def _prefilter_warnings(
+    problem: Problem, f_values: dict | None, at_bounds: Sequence[str]
+) -> tuple[str, ...]:
     """A prefilter driven onto its range limits until it is |F| ≈ 1 is a prefilter the
     loop does not need: say that, rather than only flag the limits."""
     limited = [n for n in at_bounds if n.startswith("prefilter.")]
@@ -1180,18 +1551,20 @@ def _prefilter_warnings(problem: Problem, f_values: dict | None,
     opts = problem.check
     w = np.logspace(math.log10(opts.omega_min), math.log10(opts.omega_max), 200)
     with np.errstate(divide="ignore"):
-        dev = float(np.max(np.abs(20 * np.log10(np.abs(
-            problem.prefilter.frequency_response(w, f_values))))))
+        dev = float(
+            np.max(np.abs(20 * np.log10(np.abs(problem.prefilter.frequency_response(w, f_values)))))
+        )
     if not dev <= UNITY_PREFILTER_DB:
         return ()
-    return (f"the prefilter is not needed: its parameters sit on range limits "
-            f"({', '.join(limited)}) and |F(jω)| stays within {dev:.2g} dB of 1 on "
-            f"{opts.omega_min:g}..{opts.omega_max:g} rad/s; the controller alone meets the "
-            "tracking bounds",)
+    return (
+        f"the prefilter is not needed: its parameters sit on range limits "
+        f"({', '.join(limited)}) and |F(jω)| stays within {dev:.2g} dB of 1 on "
+        f"{opts.omega_min:g}..{opts.omega_max:g} rad/s; the controller alone meets the "
+        "tracking bounds",
+    )
 
 
-def _not_found(run: Exchange, attempts: list, budget: float,
-               bound=None) -> NotFoundError:
+def _not_found(run: Exchange, attempts: list, budget: float, bound=None) -> NotFoundError:
     """The honest "not found": the reason, what was tried, the best candidate.
 
     One attempt — the closest (stable first, then least excess on its design set) — is the
@@ -1201,64 +1574,107 @@ def _not_found(run: Exchange, attempts: list, budget: float,
     from .diagnosis import diagnose
 
     problem, state, ds = run.problem, run.state, run.ds
-    stopped = ("the time limit" if state.clock_stopped or time.monotonic() >= run.deadline
-               else "the exact stabilising set of the gain (empty)"
-               if attempts and attempts[-1].settled
-               else "the branch and bound (no controller of this structure meets the "
-                    "magnitude specs)" if bound is not None and bound.excludes_structure
-               else f"the largest number of attempts ({len(attempts)})")
+    stopped = (
+        "the time limit"
+        if state.clock_stopped or time.monotonic() >= run.deadline
+        else "the exact stabilising set of the gain (empty)"
+        if attempts and attempts[-1].settled
+        else "the branch and bound (no controller of this structure meets the magnitude specs)"
+        if bound is not None and bound.excludes_structure
+        else f"the largest number of attempts ({len(attempts)})"
+    )
     withs = [a for a in attempts if a.stage is not None and a.stage.values is not None]
     # an attempt cut by the clock says least: prefer one that ended for a reason of its own
     ended = [a for a in attempts if a.reason != "time limit reached"] or attempts
-    pick = min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db)) \
-        if withs else (ended[-1] if ended else None)
+    pick = (
+        min(withs, key=lambda a: (not a.stage.stable, a.stage.max_excess_db))
+        if withs
+        else (ended[-1] if ended else None)
+    )
     closest = None
     if pick is not None and pick.stage is not None and pick.stage.values is not None:
-        closest = diagnose(problem, ds, pick.stage, margin_db=0.0,
-                           backend=str(getattr(run.backend, "name", run.backend)),
-                           try_order=False)
+        closest = diagnose(
+            problem,
+            ds,
+            pick.stage,
+            margin_db=0.0,
+            backend=str(getattr(run.backend, "name", run.backend)),
+            try_order=False,
+        )
     reasons: dict[str, int] = {}
     for a in attempts:
         reasons[a.reason] = reasons.get(a.reason, 0) + 1
     main = pick.reason if pick is not None else "no attempt could run"
     # a controller that met its rows while no prefilter of the stated structure fitted is
     # the finding that matters, however the attempt then ended (often the clock)
-    notes = [a.prefilter_note for a in ([pick] if pick is not None else []) + attempts
-             if a.prefilter_note]
+    notes = [
+        a.prefilter_note
+        for a in ([pick] if pick is not None else []) + attempts
+        if a.prefilter_note
+    ]
     if notes and not main.startswith(notes[0]):
         main = f"{notes[0]}; the attempt then ended: {main}"
     name = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "?")
     if run.cone is not None:
         name = run.cone.name
-    seeds = f"seed {attempts[0].seed}" if len(attempts) == 1 else \
-        f"seeds {attempts[0].seed}..{attempts[-1].seed}" if attempts else ""
-    tried = [f"{_count(len(attempts), 'exchange attempt')} ({seeds}), backend {name}, "
-             f"{_count(state.rounds, 'round')}, {_count(state.checks, 'check')}, "
-             f"{state.elapsed():.1f} s of {budget:g} s"] if attempts \
+    seeds = (
+        f"seed {attempts[0].seed}"
+        if len(attempts) == 1
+        else f"seeds {attempts[0].seed}..{attempts[-1].seed}"
+        if attempts
+        else ""
+    )
+    tried = (
+        [
+            f"{_count(len(attempts), 'exchange attempt')} ({seeds}), backend {name}, "
+            f"{_count(state.rounds, 'round')}, {_count(state.checks, 'check')}, "
+            f"{state.elapsed():.1f} s of {budget:g} s"
+        ]
+        if attempts
         else [f"backend {name}, {state.elapsed():.1f} s of {budget:g} s"]
-    tried.append("structure-free infeasibility proof (empty bound set at every checked "
-                 "frequency): none exists, so infeasibility is not proved")
+    )
+    tried.append(
+        "structure-free infeasibility proof (empty bound set at every checked "
+        "frequency): none exists, so infeasibility is not proved"
+    )
     if bound is None:
         bound = _lower_bound(run, None)
     if bound is not None:
-        tried.append(f"branch and bound over the structure's parameter box ({bound.boxes} "
-                     f"boxes): {bound.statement()}")
-    report = {"reason": main, "reasons": reasons, "stopped_by": stopped,
-              # the closest point's rows treat tracking as the prefilter-free spread condition
-              "two_dof": problem.prefilter is not None,
-              "lower_bound": bound.to_json() if bound is not None else None,
-              "attempts": len(attempts), "rounds": state.rounds, "checks": state.checks,
-              "elapsed_s": round(state.elapsed(), 3), "budget_s": budget,
-              "closest": closest.to_json() if closest is not None else None}
+        tried.append(
+            f"branch and bound over the structure's parameter box ({bound.boxes} "
+            f"boxes): {bound.statement()}"
+        )
+    report = {
+        "reason": main,
+        "reasons": reasons,
+        "stopped_by": stopped,
+        # the closest point's rows treat tracking as the prefilter-free spread condition
+        "two_dof": problem.prefilter is not None,
+        "lower_bound": bound.to_json() if bound is not None else None,
+        "attempts": len(attempts),
+        "rounds": state.rounds,
+        "checks": state.checks,
+        "elapsed_s": round(state.elapsed(), 3),
+        "budget_s": budget,
+        "closest": closest.to_json() if closest is not None else None,
+    }
     best = None
     if pick is not None and pick.design is not None:
-        best = pick.design if pick.cert is None else pick.design.with_certificate(
-            pick.cert.to_json(), "failed")
+        best = (
+            pick.design
+            if pick.cert is None
+            else pick.design.with_certificate(pick.cert.to_json(), "failed")
+        )
     elif pick is not None and pick.values is not None:
         best = assemble_design(problem, pick.values, None, {})
-    return NotFoundError(f"no certified design found (closest attempt: {main}); stopped by "
-                         f"{stopped} after {state.elapsed():.1f} s; infeasibility is not proved",
-                         reason=main, tried=tried, best=best, report=report)
+    return NotFoundError(
+        f"no certified design found (closest attempt: {main}); stopped by "
+        f"{stopped} after {state.elapsed():.1f} s; infeasibility is not proved",
+        reason=main,
+        tried=tried,
+        best=best,
+        report=report,
+    )
 
 
 def _count(n: int, what: str) -> str:
@@ -1276,31 +1692,36 @@ def objective_warnings(problem: Problem, ds: DesignSet) -> tuple[str, ...]:
     """
     out = []
     w = ds.omega
-    rows_fn = make_row_builder(problem, ds, margin_db=0.0,
-                               prefilter=np.ones(w.size, complex))
+    rows_fn = make_row_builder(problem, ds, margin_db=0.0, prefilter=np.ones(w.size, complex))
     tiny, big = np.full(w.size, 1e-9 + 0j), np.ones(w.size, complex)
     if problem.objective == "min_hf_gain":
         rows = rows_fn(tiny, big)
         ex = excess_db(rows, tiny, big)
         if (not ex.size or np.max(ex) <= 0) and ds.oracle(np.zeros(1), np.ones(1)):
-            out.append("min_hf_gain is not bounded by the specs: the zero controller meets "
-                       "every spec and leaves every design plant stable, so the gain goes to "
-                       "its range floor (add a disturbance, sensitivity or tracking spec)")
+            out.append(
+                "min_hf_gain is not bounded by the specs: the zero controller meets "
+                "every spec and leaves every design plant stable, so the gain goes to "
+                "its range floor (add a disturbance, sensitivity or tracking spec)"
+            )
     elif problem.objective == "max_lf_gain" and not any(
-            s.kind in ("gain_margin", "phase_margin") for s in problem.specs):
+        s.kind in ("gain_margin", "phase_margin") for s in problem.specs
+    ):
         # (margins bound the loop gain where the loop crosses −180° or 0 dB, which a flat
         # infinite gain never does: the test below would warn wrongly)
         rows = rows_fn(big, tiny)
         ex = excess_db(rows, big, tiny)
         if not ex.size or np.max(ex) <= 0:
-            out.append("max_lf_gain is not bounded by the magnitude specs: infinite loop gain "
-                       "meets every one, so only the parameter ranges and stability limit it "
-                       "(add a control-effort spec)")
+            out.append(
+                "max_lf_gain is not bounded by the magnitude specs: infinite loop gain "
+                "meets every one, so only the parameter ranges and stability limit it "
+                "(add a control-effort spec)"
+            )
     return tuple(out)
 
 
-def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
-                   per_spec: int = 40) -> np.ndarray:
+def _active_plants(
+    rows_fn, ds: DesignSet, values: dict, problem: Problem, per_spec: int = 40
+) -> np.ndarray:
     """Design plants closest to violating each spec on the constraint set (for the pre-check)."""
     ev = evaluate_controller(rows_fn, *problem.controller.coefficients(values), ds.omega)
     rows, ex = ev.rows, ev.excess
@@ -1313,8 +1734,9 @@ def _active_plants(rows_fn, ds: DesignSet, values: dict, problem: Problem,
     return np.array(sorted(keep), dtype=int)
 
 
-def _run_eso(problem: Problem, *, backend, seed, time_limit,
-             executor: Executor = SERIAL) -> SynthesisResult:
+def _run_eso(
+    problem: Problem, *, backend, seed, time_limit, executor: Executor = SERIAL
+) -> SynthesisResult:
     """ESO problems: the three stages of the package :mod:`qftsynth.synth.eso` (chapter 3)."""
     from dataclasses import replace
 
@@ -1323,33 +1745,56 @@ def _run_eso(problem: Problem, *, backend, seed, time_limit,
     from .objectives import crossover_frequency
 
     t0 = time.monotonic()
-    design, cert = eso_design_and_certificate(problem, backend=backend, seed=seed,
-                                              time_limit=time_limit, executor=executor)
+    design, cert = eso_design_and_certificate(
+        problem, backend=backend, seed=seed, time_limit=time_limit, executor=executor
+    )
     # objectives of C_o, and the crossover of the complete nominal loop P0·C_total
     lo, hi = cert.omega_range
     w = np.logspace(np.log10(lo), np.log10(hi), 2000)
     P0 = problem.plant.nominal_response(w)[None, :]
     L0 = (P0 * loop_response(design, P0, w).C_total)[0]
-    objs = objective_values(design.controller.num, design.controller.den,
-                            problem.plant.nominal_response, min(problem.design_frequencies),
-                            (lo, hi))
+    objs = objective_values(
+        design.controller.num,
+        design.controller.den,
+        problem.plant.nominal_response,
+        min(problem.design_frequencies),
+        (lo, hi),
+    )
     objs = replace(objs, crossover=crossover_frequency(L0, w))
     params = dict(design.parameters)
-    params["synthesis"] = {**params.get("synthesis", {}), "objective": problem.objective,
-                           "objectives": objs.to_json()}
+    params["synthesis"] = {
+        **params.get("synthesis", {}),
+        "objective": problem.objective,
+        "objectives": objs.to_json(),
+    }
     design = replace(design, parameters=params)
     stage3 = design.parameters.get("synthesis", {}).get("stage_iii", {})
     rounds = int(stage3.get("exchange_rounds", 1))
-    return SynthesisResult(design=design, certificate=cert, elapsed=time.monotonic() - t0,
-                           rounds=rounds, iterations=0, solves=0, checks=rounds,
-                           backend="eso three-stage (scipy SLSQP + differential evolution)",
-                           objectives=objs, at_bounds=(),
-                           time_limited=bool(params["synthesis"].get("time_limited", False)))
+    return SynthesisResult(
+        design=design,
+        certificate=cert,
+        elapsed=time.monotonic() - t0,
+        rounds=rounds,
+        iterations=0,
+        solves=0,
+        checks=rounds,
+        backend="eso three-stage (scipy SLSQP + differential evolution)",
+        objectives=objs,
+        at_bounds=(),
+        time_limited=bool(params["synthesis"].get("time_limited", False)),
+    )
 
 
-def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int = 4,
-              threshold_db: float = 0.0, chunk: int = 256,
-              plants: np.ndarray | None = None) -> np.ndarray:
+def _precheck(
+    problem: Problem,
+    ds: DesignSet,
+    design: Design,
+    *,
+    per_spec: int = 4,
+    threshold_db: float = 0.0,
+    chunk: int = 256,
+    plants: np.ndarray | None = None,
+) -> np.ndarray:
     """Frequencies of the dense check grid where design plants violate a spec (peaks).
 
     Only ``plants`` (default all) are evaluated, in chunks so memory stays bounded; the
@@ -1369,11 +1814,12 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
         P_all = P_all[plants]
         members_all = members_all[plants]
     for start in range(0, P_all.shape[0], chunk):
-        P = P_all[start:start + chunk]
+        P = P_all[start : start + chunk]
         parts = []
         for j, s in enumerate(problem.specs):
-            rows = spec_rows(s, j, P, w, members=members_all[start:start + chunk], sensor=H,
-                             prefilter=F)
+            rows = spec_rows(
+                s, j, P, w, members=members_all[start : start + chunk], sensor=H, prefilter=F
+            )
             if rows is not None:
                 parts.append(rows)
         rows = concat_rows(parts)
@@ -1383,9 +1829,11 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
         np.maximum.at(curves, (rows.spec, rows.freq), ex)
     out = []
     for curve in curves:
-        pk = np.flatnonzero((curve > threshold_db)
-                            & (curve >= np.r_[-np.inf, curve[:-1]])
-                            & (curve >= np.r_[curve[1:], -np.inf]))
+        pk = np.flatnonzero(
+            (curve > threshold_db)
+            & (curve >= np.r_[-np.inf, curve[:-1]])
+            & (curve >= np.r_[curve[1:], -np.inf])
+        )
         pk = pk[np.argsort(-curve[pk], kind="stable")][:per_spec]
         out.extend(w[pk].tolist())
     return np.array(sorted(set(out)))
@@ -1393,9 +1841,16 @@ def _precheck(problem: Problem, ds: DesignSet, design: Design, *, per_spec: int 
 
 def _debug(state, cert) -> None:
     if log.isEnabledFor(logging.DEBUG):
-        log.debug("round %d %s check %s stable=%s", state.rounds, state.log[-1],
-                  [(r.name[:12], round(r.worst_excess_db, 4), round(r.at_omega, 4), r.at_plant)
-                   for r in cert.specs], cert.stable)
+        log.debug(
+            "round %d %s check %s stable=%s",
+            state.rounds,
+            state.log[-1],
+            [
+                (r.name[:12], round(r.worst_excess_db, 4), round(r.at_omega, 4), r.at_plant)
+                for r in cert.specs
+            ],
+            cert.stable,
+        )
 
 
 _ORACLES: dict = {}
@@ -1405,8 +1860,10 @@ def _at_bounds(problem: Problem, c_values: dict, f_values: dict | None) -> list[
     """Parameters sitting on an edge of their range: a degenerate optimum is reported, never
     hidden (docs/architecture.md, "Known pitfalls")."""
     out = []
-    for prefix, st, vals in (("controller", problem.controller, c_values),
-                             ("prefilter", problem.prefilter, f_values)):
+    for prefix, st, vals in (
+        ("controller", problem.controller, c_values),
+        ("prefilter", problem.prefilter, f_values),
+    ):
         if st is None or vals is None:
             continue
         lo, hi = st.scaled_bounds()
@@ -1426,8 +1883,10 @@ def _unstable_members(sample, design: Design, limit: int = 5, problem=None) -> l
     if key not in _ORACLES:
         _ORACLES.clear()
         models = sample.rational_models()
-        _ORACLES[key] = (sample, StabilityOracle(models if problem is None
-                                                 else loop_models(problem, models)))
+        _ORACLES[key] = (
+            sample,
+            StabilityOracle(models if problem is None else loop_models(problem, models)),
+        )
     oracle = _ORACLES[key][1]
     bad = oracle.unstable(np.array(design.controller.num), np.array(design.controller.den))
     return [int(i) for i in bad[:limit]]
@@ -1435,9 +1894,13 @@ def _unstable_members(sample, design: Design, limit: int = 5, problem=None) -> l
 
 def _fail_summary(cert) -> str:
     # a time-domain spec has no frequency: its note says what peaked, when (and by how much)
-    bad = [f"{r.name}: {r.note}" if r.kind in TIME_DOMAIN_KINDS else
-           f"{r.name} exceeds by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g}"
-           for r in cert.specs if not r.met]
+    bad = [
+        f"{r.name}: {r.note}"
+        if r.kind in TIME_DOMAIN_KINDS
+        else f"{r.name} exceeds by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g}"
+        for r in cert.specs
+        if not r.met
+    ]
     if not cert.stable:
         bad.append(f"{cert.unstable_plants} sampled plants unstable")
     return "; ".join(bad) or "check failed"

@@ -45,8 +45,14 @@ import numpy as np
 
 from .companion import monic_relative_abscissa
 
-__all__ = ["GainSet", "gain_intervals", "line_intervals", "measured_gain_intervals",
-           "plant_gain_sets", "gain_stabilises"]
+__all__ = [
+    "GainSet",
+    "gain_intervals",
+    "line_intervals",
+    "measured_gain_intervals",
+    "plant_gain_sets",
+    "gain_stabilises",
+]
 
 STABLE_BELOW = -1e-12
 """A closed loop counts as strictly stable when its relative spectral abscissa
@@ -128,10 +134,11 @@ class GainSet:
         losing stability in either direction along the line."""
         if n <= 0 or not self.intervals:
             return np.zeros(0)
-        order = sorted(range(len(self.intervals)),
-                       key=lambda i: (-math.log(self.intervals[i][1] / self.intervals[i][0]), i))
-        return np.array([math.sqrt(self.intervals[i][0] * self.intervals[i][1])
-                         for i in order[:n]])
+        order = sorted(
+            range(len(self.intervals)),
+            key=lambda i: (-math.log(self.intervals[i][1] / self.intervals[i][0]), i),
+        )
+        return np.array([math.sqrt(self.intervals[i][0] * self.intervals[i][1]) for i in order[:n]])
 
     @property
     def reason(self) -> str:
@@ -144,12 +151,16 @@ class GainSet:
         if len(c) == 1:
             return f"no gain in {where} stabilises design plant {c[0]}"
         if len(c) == 2:
-            return (f"the gains in {where} stabilising plant {c[0]} and those stabilising "
-                    f"plant {c[1]} do not overlap")
+            return (
+                f"the gains in {where} stabilising plant {c[0]} and those stabilising "
+                f"plant {c[1]} do not overlap"
+            )
         if c:
             names = ", ".join(str(i) for i in c[:-1]) + f" and {c[-1]}"
-            return (f"no gain in {where} stabilises design plants {names} together "
-                    "(any two of them have common stabilising gains)")
+            return (
+                f"no gain in {where} stabilises design plants {names} together "
+                "(any two of them have common stabilising gains)"
+            )
         return f"no gain in {where} stabilises the design plants"
 
 
@@ -165,9 +176,14 @@ def gain_stabilises(oracle, cnum0: np.ndarray, cden0: np.ndarray, k: float) -> b
     return bool(_stabilises(D, N, np.arange(n), np.full(n, float(k))).all())
 
 
-def gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
-                   k_range: tuple[float, float], *,
-                   order: Sequence[int] | None = None) -> GainSet:
+def gain_intervals(
+    oracle,
+    cnum0: np.ndarray,
+    cden0: np.ndarray,
+    k_range: tuple[float, float],
+    *,
+    order: Sequence[int] | None = None,
+) -> GainSet:
     """The gains ``k`` in the open ``k_range`` for which ``k·cnum0/cden0`` stabilises every
     design plant of ``oracle``, exactly, as a union of open intervals.
 
@@ -218,9 +234,14 @@ def gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
     return _line_set(D, N, lo, hi, _plant_order(n, order))
 
 
-def line_intervals(oracle, start: tuple[np.ndarray, np.ndarray],
-                   direction: tuple[np.ndarray, np.ndarray], t_range: tuple[float, float], *,
-                   order: Sequence[int] | None = None) -> GainSet:
+def line_intervals(
+    oracle,
+    start: tuple[np.ndarray, np.ndarray],
+    direction: tuple[np.ndarray, np.ndarray],
+    t_range: tuple[float, float],
+    *,
+    order: Sequence[int] | None = None,
+) -> GainSet:
     """The values ``t`` in the open ``t_range`` for which the controller
     ``(a_num + t·b_num)/(a_den + t·b_den)`` stabilises every design plant of ``oracle``,
     exactly, as a union of open intervals — :func:`gain_intervals` for any parameter that
@@ -266,7 +287,7 @@ def _line_set(D: np.ndarray, N: np.ndarray, lo: float, hi: float, seq: list[int]
     while start < len(seq):
         # small chunks first so that an empty intersection stops the work early, larger ones
         # later so that the eigenvalue problems stay batched
-        chunk = seq[start:start + size]
+        chunk = seq[start : start + size]
         lines = _lines(D, N, chunk, lo, hi)
         _test(lines, D, N, current)
         for line in lines:
@@ -279,8 +300,9 @@ def _line_set(D: np.ndarray, N: np.ndarray, lo: float, hi: float, seq: list[int]
     return GainSet(tuple(current), (lo, hi))
 
 
-def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
-                            k_range: tuple[float, float]) -> GainSet:
+def measured_gain_intervals(
+    oracle, cnum0: np.ndarray, cden0: np.ndarray, k_range: tuple[float, float]
+) -> GainSet:
     """The gains ``k`` in the open ``k_range`` for which ``k·cnum0/cden0`` passes the Nyquist
     test of every measured design plant of ``oracle``
     (:class:`~qftsynth.synth.exchange.MeasuredStability`), as a union of open intervals.
@@ -314,14 +336,19 @@ def measured_gain_intervals(oracle, cnum0: np.ndarray, cden0: np.ndarray,
         own: list[tuple[float, float]] = []
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             if not any(c < b and a < d for c, d in current):
-                continue        # outside the set so far: no need to decide it
+                continue  # outside the set so far: no need to decide it
             k = math.sqrt(a * b)
-            bad, _ = measured_loop_verdicts(k * L1[i:i + 1], oracle.P_plant[i:i + 1], w,
-                                            k * np.asarray(cnum0, float), cden0,
-                                            getattr(oracle, "measured", None))
+            bad, _ = measured_loop_verdicts(
+                k * L1[i : i + 1],
+                oracle.P_plant[i : i + 1],
+                w,
+                k * np.asarray(cnum0, float),
+                cden0,
+                getattr(oracle, "measured", None),
+            )
             if not bad[0]:
                 if own and own[-1][1] == a:
-                    own[-1] = (own[-1][0], b)   # a crossing that does not change the count
+                    own[-1] = (own[-1][0], b)  # a crossing that does not change the count
                 else:
                     own.append((a, b))
         current = _intersect(current, own)
@@ -346,8 +373,9 @@ def _nyquist_gains(L: np.ndarray) -> np.ndarray:
     return g[np.isfinite(g) & (g > 0)]
 
 
-def plant_gain_sets(oracle, cnum0: np.ndarray, cden0: np.ndarray,
-                    k_range: tuple[float, float]) -> list[GainSet]:
+def plant_gain_sets(
+    oracle, cnum0: np.ndarray, cden0: np.ndarray, k_range: tuple[float, float]
+) -> list[GainSet]:
     """Each design plant's own stabilising gain set in ``k_range`` (no intersection, no
     early stop): for diagnosis, e.g. which plants confine the common set."""
     lo, hi = _check_range(k_range)
@@ -365,6 +393,7 @@ def plant_gain_sets(oracle, cnum0: np.ndarray, cden0: np.ndarray,
 
 
 # --------------------------------------------------------------------------- the plants' lines
+
 
 @dataclass
 class _Line:
@@ -392,8 +421,9 @@ class _Line:
         return out
 
 
-def _lines(D: np.ndarray, N: np.ndarray, plants: Sequence[int], lo: float, hi: float
-           ) -> list[_Line]:
+def _lines(
+    D: np.ndarray, N: np.ndarray, plants: Sequence[int], lo: float, hi: float
+) -> list[_Line]:
     plants = np.asarray(plants, dtype=int)
     rows, k = _crossing_gains(D[plants], N[plants])
     # crossings at rounding distance from a range end would only make a sliver
@@ -407,14 +437,21 @@ def _lines(D: np.ndarray, N: np.ndarray, plants: Sequence[int], lo: float, hi: f
     cuts = np.searchsorted(rows, np.arange(plants.size + 1))
     lines = []
     for r, p in enumerate(plants):
-        kr = k[cuts[r]:cuts[r + 1]]
-        lines.append(_Line(int(p), np.concatenate([[lo], kr, [hi]]),
-                           np.full(kr.size + 1, -1, dtype=int), np.zeros(kr.size, dtype=bool)))
+        kr = k[cuts[r] : cuts[r + 1]]
+        lines.append(
+            _Line(
+                int(p),
+                np.concatenate([[lo], kr, [hi]]),
+                np.full(kr.size + 1, -1, dtype=int),
+                np.zeros(kr.size, dtype=bool),
+            )
+        )
     return lines
 
 
-def _test(lines: list[_Line], D: np.ndarray, N: np.ndarray,
-          within: list[tuple[float, float]] | None) -> None:
+def _test(
+    lines: list[_Line], D: np.ndarray, N: np.ndarray, within: list[tuple[float, float]] | None
+) -> None:
     """Decide the untested sub-intervals of ``lines`` that meet ``within`` (all if None) by
     one stability test each, then the inner break points between two stabilising ones."""
     if not lines:
@@ -441,25 +478,29 @@ def _test(lines: list[_Line], D: np.ndarray, N: np.ndarray,
     # spurious near-real crossing, or a degree drop): the gain itself decides
     through = []
     for li, line in enumerate(lines):
-        line.status[:] = status[offsets[li]:offsets[li + 1]]
+        line.status[:] = status[offsets[li] : offsets[li + 1]]
         st = line.status
         for j in np.flatnonzero((st[:-1] == 1) & (st[1:] == 1) & ~line.through):
             through.append((li, j))
     if through:
-        ok = _stabilises(D, N, np.array([lines[li].plant for li, _ in through]),
-                         np.array([lines[li].bp[j + 1] for li, j in through]))
+        ok = _stabilises(
+            D,
+            N,
+            np.array([lines[li].plant for li, _ in through]),
+            np.array([lines[li].bp[j + 1] for li, j in through]),
+        )
         for (li, j), s in zip(through, ok, strict=True):
             lines[li].through[j] = bool(s)
 
 
-def _stabilises(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.ndarray
-                ) -> np.ndarray:
+def _stabilises(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.ndarray) -> np.ndarray:
     """Strict stability of plant ``plants[i]``'s loop at gain ``gains[i]``."""
     return _abscissa_at(D, N, plants, gains) < STABLE_BELOW
 
 
-def _stabilise_between(D: np.ndarray, N: np.ndarray, plants: np.ndarray, a: np.ndarray,
-                       b: np.ndarray) -> np.ndarray:
+def _stabilise_between(
+    D: np.ndarray, N: np.ndarray, plants: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> np.ndarray:
     """Strict stability of plant ``plants[i]``'s loop on the crossing-free ``(a[i], b[i])``.
 
     The abscissa has one sign on such a sub-interval, so any gain of it decides; the
@@ -473,14 +514,16 @@ def _stabilise_between(D: np.ndarray, N: np.ndarray, plants: np.ndarray, a: np.n
     if amb.size:
         f = _RETEST[None, :]
         ks = np.exp(la[amb, None] + f * (lb - la)[amb, None])
-        more = _abscissa_at(D, N, np.repeat(plants[amb], f.size), ks.ravel()
-                            ).reshape(amb.size, f.size)
+        more = _abscissa_at(D, N, np.repeat(plants[amb], f.size), ks.ravel()).reshape(
+            amb.size, f.size
+        )
         every = np.column_stack([alpha[amb], more])
         alpha[amb] = every[np.arange(amb.size), np.argmax(np.abs(every), axis=1)]
     return alpha < STABLE_BELOW
 
 
 # ------------------------------------------------------------------------------ crossing gains
+
 
 def _crossing_gains(D: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(rows, gains)``: every gain (any sign, unsorted, possibly repeated) at which a root of
@@ -542,8 +585,7 @@ def _axis_gains(D: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[ok], k[ok]
 
 
-def _scaled(D: np.ndarray, N: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _scaled(D: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``D(σ t)`` and ``N(σ t)`` scaled to a largest coefficient of 1, with
     ``ρ = scale_D/scale_N`` (so ``k = −ρ·D̃/Ñ``) and ``σ`` per row.
 
@@ -560,8 +602,7 @@ def _scaled(D: np.ndarray, N: np.ndarray
         last = w - 1 - np.argmax(nz[:, ::-1], axis=1)
         rows = np.arange(m)
         with np.errstate(all="ignore"):
-            ls = (np.log(np.abs(P[rows, last])) - np.log(np.abs(P[rows, first]))) \
-                / (last - first)
+            ls = (np.log(np.abs(P[rows, last])) - np.log(np.abs(P[rows, first]))) / (last - first)
         return np.where(nz.any(axis=1) & (last > first), ls, np.nan)
 
     log_sigma = span(D)
@@ -586,7 +627,7 @@ def _positive_real_roots(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     of ``Q`` (ascending coefficients), by stacked companion eigenvalues per degree."""
     m, w = Q.shape
     nz = Q != 0
-    low = np.argmax(nz, axis=1)                     # u^low divides: roots at 0, dropped
+    low = np.argmax(nz, axis=1)  # u^low divides: roots at 0, dropped
     high = w - 1 - np.argmax(nz[:, ::-1], axis=1)
     deg = np.where(nz.any(axis=1), high - low, 0)
     rows_out, u_out = [], []
@@ -599,9 +640,12 @@ def _positive_real_roots(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         log_tau = (np.log(np.abs(c[:, 0])) - np.log(np.abs(c[:, -1]))) / d
         lc = np.log(np.abs(np.where(c != 0, c, 1.0))) + log_tau[:, None] * np.arange(d + 1)
         # (clipped: a coefficient beyond 1e300 after balancing has no root worth finding)
-        cs = np.where(c != 0, np.sign(c) * np.sign(c[:, -1:])
-                      * np.exp(np.minimum(lc - lc[:, -1:], 690.0)), 0.0)
-        h = cs[:, ::-1]                              # monic, highest power first
+        cs = np.where(
+            c != 0,
+            np.sign(c) * np.sign(c[:, -1:]) * np.exp(np.minimum(lc - lc[:, -1:], 690.0)),
+            0.0,
+        )
+        h = cs[:, ::-1]  # monic, highest power first
         comp = np.zeros((rows.size, d, d))
         comp[:, 0, :] = -h[:, 1:]
         if d > 1:
@@ -660,11 +704,12 @@ def _conv_rows(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Row-wise products of polynomials (either coefficient order; both the same)."""
     out = np.zeros((A.shape[0], A.shape[1] + B.shape[1] - 1))
     for j in range(B.shape[1]):
-        out[:, j:j + A.shape[1]] += A * B[:, j:j + 1]
+        out[:, j : j + A.shape[1]] += A * B[:, j : j + 1]
     return out
 
 
 # ------------------------------------------------------------------------------------ helpers
+
 
 def _check_range(k_range) -> tuple[float, float]:
     lo, hi = (float(x) for x in k_range)
@@ -679,10 +724,12 @@ def _loop_polynomials(oracle, cnum0, cden0) -> tuple[np.ndarray, np.ndarray]:
     cden0 = np.atleast_1d(np.asarray(cden0, dtype=float))
     if not (np.all(np.isfinite(cnum0)) and np.all(np.isfinite(cden0))):
         raise ValueError("controller coefficients must be finite")
-    D = _conv_rows(np.asarray(oracle.den, dtype=float), np.broadcast_to(cden0, (oracle.n,
-                                                                               cden0.size)))
-    N = _conv_rows(np.asarray(oracle.num, dtype=float), np.broadcast_to(cnum0, (oracle.n,
-                                                                               cnum0.size)))
+    D = _conv_rows(
+        np.asarray(oracle.den, dtype=float), np.broadcast_to(cden0, (oracle.n, cden0.size))
+    )
+    N = _conv_rows(
+        np.asarray(oracle.num, dtype=float), np.broadcast_to(cnum0, (oracle.n, cnum0.size))
+    )
     w = max(D.shape[1], N.shape[1])
     D = np.pad(D, ((0, 0), (w - D.shape[1], 0)))
     N = np.pad(N, ((0, 0), (w - N.shape[1], 0)))
@@ -702,8 +749,9 @@ def _plant_order(n: int, order: Sequence[int] | None) -> list[int]:
     return list(dict.fromkeys(first + list(range(n))))
 
 
-def _intersect(A: list[tuple[float, float]], B: list[tuple[float, float]]
-               ) -> list[tuple[float, float]]:
+def _intersect(
+    A: list[tuple[float, float]], B: list[tuple[float, float]]
+) -> list[tuple[float, float]]:
     """Intersection of two sorted unions of disjoint open intervals."""
     out = []
     i = j = 0
@@ -723,10 +771,10 @@ def _conflict(done: list[_Line], D: np.ndarray, N: np.ndarray) -> tuple[int, ...
     """Plants among ``done`` (the last one emptied the intersection) that no gain stabilises
     together: the last plant alone, a pair with it, or a minimal group (deletion filter)."""
     last = done[-1]
-    _test([last], D, N, None)                        # its own full set
+    _test([last], D, N, None)  # its own full set
     if not last.intervals():
         return (last.plant,)
-    _test(done[:-1], D, N, None)                     # the earlier plants' full sets
+    _test(done[:-1], D, N, None)  # the earlier plants' full sets
     sets = [line.intervals() for line in done]
     for line, s in zip(done[:-1], sets[:-1], strict=True):
         if not _intersect(s, sets[-1]):
@@ -752,8 +800,8 @@ def _minimal_empty(sets: list[list[tuple[float, float]]]) -> list[int]:
 
 # ------------------------------------------------------------------------ closed-loop poles
 
-def _abscissa_at(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.ndarray
-                 ) -> np.ndarray:
+
+def _abscissa_at(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.ndarray) -> np.ndarray:
     """Relative spectral abscissa ``max Re λ / max |λ|`` of plant ``plants[i]``'s loop at gain
     ``gains[i]``, all in stacked companion eigenvalue problems (one per degree).
 
@@ -777,9 +825,9 @@ def _abscissa_at(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.nda
         if not drop.any():
             break
         lead = lead + drop
-    out = np.full(m, -1.0)                            # no poles at all: nothing unstable
-    out[char[:, -1] == 0] = 0.0                       # a pole at the origin
-    out[(char[:, -1] == 0) & (lead == w - 1)] = 1.0   # χ ≡ 0: an ill-posed loop
+    out = np.full(m, -1.0)  # no poles at all: nothing unstable
+    out[char[:, -1] == 0] = 0.0  # a pole at the origin
+    out[(char[:, -1] == 0) & (lead == w - 1)] = 1.0  # χ ≡ 0: an ill-posed loop
     todo = char[:, -1] != 0
     for k in np.unique(lead[todo]):
         r = np.flatnonzero(todo & (lead == k))
@@ -793,7 +841,8 @@ def _abscissa_at(D: np.ndarray, N: np.ndarray, plants: np.ndarray, gains: np.nda
         lc = np.log(np.abs(np.where(nz, c, 1.0)))
         log_sigma = (lc[:, -1] - lc[:, 0]) / deg
         ls = lc + log_sigma[:, None] * np.arange(deg + 1)[None, :]
-        cs = np.where(nz, np.sign(c) * np.sign(c[:, :1])
-                      * np.exp(np.minimum(ls - ls[:, :1], 690.0)), 0.0)
+        cs = np.where(
+            nz, np.sign(c) * np.sign(c[:, :1]) * np.exp(np.minimum(ls - ls[:, :1], 690.0)), 0.0
+        )
         out[r] = monic_relative_abscissa(cs)
     return out

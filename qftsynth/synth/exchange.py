@@ -35,8 +35,17 @@ from .formulation import (
 )
 from .outline import MIN_MEMBERS, template_outline
 
-__all__ = ["DesignSet", "StabilityOracle", "MeasuredStability", "initial_frequencies",
-           "make_row_builder", "RowBuilder", "violations", "assemble_design", "ExchangeState"]
+__all__ = [
+    "DesignSet",
+    "StabilityOracle",
+    "MeasuredStability",
+    "initial_frequencies",
+    "make_row_builder",
+    "RowBuilder",
+    "violations",
+    "assemble_design",
+    "ExchangeState",
+]
 
 
 class StabilityOracle:
@@ -59,16 +68,24 @@ class StabilityOracle:
         self.num = np.zeros((self.n, size))
         self.den = np.zeros((self.n, size))
         for i, m in enumerate(models):
-            self.num[i, size - len(m.num):] = m.num
-            self.den[i, size - len(m.den):] = m.den
+            self.num[i, size - len(m.num) :] = m.num
+            self.den[i, size - len(m.den) :] = m.den
 
     def add(self, models: Sequence) -> StabilityOracle:
         """A new oracle with ``models`` appended."""
         from ..plants import RationalModel
 
-        old = [RationalModel(np.trim_zeros(self.num[i], "f") if self.num[i].any()
-                             else np.zeros(1), np.trim_zeros(self.den[i], "f"))
-               for i in range(self.n)] if self.n else []
+        old = (
+            [
+                RationalModel(
+                    np.trim_zeros(self.num[i], "f") if self.num[i].any() else np.zeros(1),
+                    np.trim_zeros(self.den[i], "f"),
+                )
+                for i in range(self.n)
+            ]
+            if self.n
+            else []
+        )
         return StabilityOracle(old + list(models))
 
     def unstable(self, cnum: np.ndarray, cden: np.ndarray) -> np.ndarray:
@@ -90,8 +107,7 @@ class StabilityOracle:
             return np.full(0, -1.0)
         return _relative_abscissa(self._characteristic(cnum, cden))
 
-    def abscissa_many(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray]
-                      ) -> np.ndarray:
+    def abscissa_many(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray]) -> np.ndarray:
         """:meth:`abscissa` of several controllers of one structure (equal coefficient
         lengths) at once, shape ``(controllers, plants)``: one stacked eigenvalue problem for
         a whole gain scan, with the values :meth:`abscissa` gives for each."""
@@ -100,8 +116,9 @@ class StabilityOracle:
         char = np.vstack([self._characteristic(n, d) for n, d in zip(cnums, cdens, strict=True)])
         return _relative_abscissa(char).reshape(len(cnums), self.n)
 
-    def least_worst(self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray],
-                    n_probe: int = 16) -> tuple[int, float]:
+    def least_worst(
+        self, cnums: Sequence[np.ndarray], cdens: Sequence[np.ndarray], n_probe: int = 16
+    ) -> tuple[int, float]:
         """``(k, a)``: the first controller of least worst-plant abscissa and that value —
         ``argmin`` and ``min`` of ``abscissa_many(...).max(axis=1)``, exactly.
 
@@ -117,13 +134,15 @@ class StabilityOracle:
         if not self.n:
             return 0, -1.0
         n_probe = max(1, int(n_probe))
-        hot = self._hot or list(np.unique(np.linspace(0, self.n - 1, min(n_probe, self.n))
-                                          .round().astype(int)))
+        hot = self._hot or list(
+            np.unique(np.linspace(0, self.n - 1, min(n_probe, self.n)).round().astype(int))
+        )
         hot = np.array(hot[:n_probe], dtype=int)
         rest = np.setdiff1d(np.arange(self.n), hot)
         chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens, strict=True)]
-        low = _relative_abscissa(np.vstack([c[hot] for c in chars])).reshape(m, hot.size) \
-            .max(axis=1)
+        low = (
+            _relative_abscissa(np.vstack([c[hot] for c in chars])).reshape(m, hot.size).max(axis=1)
+        )
         best_k, best_a = -1, math.inf
         worst_plants = []
         for k in sorted(range(m), key=lambda i: (low[i], i)):
@@ -161,8 +180,14 @@ class MeasuredStability:
     :func:`~qftsynth.synth.dsplit.measured_gain_intervals` finds that set along a gain.
     """
 
-    def __init__(self, rational: StabilityOracle, P: np.ndarray, omega: np.ndarray,
-                 sensor: np.ndarray | None = None, measured: np.ndarray | None = None):
+    def __init__(
+        self,
+        rational: StabilityOracle,
+        P: np.ndarray,
+        omega: np.ndarray,
+        sensor: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
+    ):
         self.rational = rational
         self.P_plant = P
         self.L_plant = P if sensor is None else P * sensor[None, :]
@@ -178,8 +203,9 @@ class MeasuredStability:
             C = np.polyval(cnum, s) / np.polyval(cden, s)
         if not np.all(np.isfinite(C)):
             return np.arange(self.P_plant.shape[0])
-        bad, _ = measured_loop_verdicts(self.L_plant * C[None, :], self.P_plant, self.omega,
-                                        cnum, cden, self.measured)
+        bad, _ = measured_loop_verdicts(
+            self.L_plant * C[None, :], self.P_plant, self.omega, cnum, cden, self.measured
+        )
         return np.flatnonzero(bad)
 
     def __call__(self, cnum: np.ndarray, cden: np.ndarray) -> bool:
@@ -250,8 +276,9 @@ def _balanced_lead(char: np.ndarray) -> np.ndarray:
     rows = np.arange(char.shape[0])
     deg = np.maximum(last - first, 1)
     with np.errstate(all="ignore"):
-        log_sigma = (np.log(np.abs(char[rows, last]) + 1e-300)
-                     - np.log(np.abs(char[rows, first]) + 1e-300)) / deg
+        log_sigma = (
+            np.log(np.abs(char[rows, last]) + 1e-300) - np.log(np.abs(char[rows, first]) + 1e-300)
+        ) / deg
         # coefficient k multiplies s^(n-k): after scaling it is c_k·σ^(n-k)
         logc = np.log(np.abs(char) + 1e-300) + log_sigma[:, None] * (n - np.arange(n + 1))[None, :]
     logc = np.where(nz, logc, -np.inf)
@@ -263,15 +290,15 @@ def _batch_polymul(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     out = np.zeros((A.shape[0], A.shape[1] + b.size - 1))
     for j, bj in enumerate(b):
-        out[:, j:j + A.shape[1]] += A * bj
+        out[:, j : j + A.shape[1]] += A * bj
     return out
 
 
 def _batch_polyadd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     n = max(A.shape[1], B.shape[1])
     out = np.zeros((A.shape[0], n))
-    out[:, n - A.shape[1]:] += A
-    out[:, n - B.shape[1]:] += B
+    out[:, n - A.shape[1] :] += A
+    out[:, n - B.shape[1] :] += B
     return out
 
 
@@ -293,19 +320,26 @@ class DesignSet:
     oracle: StabilityOracle = field(init=False)
 
     def __post_init__(self):
-        self.oracle = StabilityOracle(loop_models(self.problem,
-                                                  stability_models(self.problem.plant)))
+        self.oracle = StabilityOracle(
+            loop_models(self.problem, stability_models(self.problem.plant))
+        )
         if self.problem.plant.kind == "frd":
             c, (lo, hi) = self.problem.check, self.problem.plant.frequency_range
-            w = np.logspace(math.log10(max(c.omega_min, lo)), math.log10(min(c.omega_max, hi)),
-                            c.points)
+            w = np.logspace(
+                math.log10(max(c.omega_min, lo)), math.log10(min(c.omega_max, hi)), c.points
+            )
             # the measured points are on the oracle's grid, as on the checker's: the count is
             # decided there only where the data fix the winding
             # (check._nyquist._measured_phase_step)
             measured = self.problem.plant.measured_frequencies
             w = np.unique(np.concatenate([w, measured[(measured >= w[0]) & (measured <= w[-1])]]))
-            self.oracle = MeasuredStability(self.oracle, self.problem.plant.response(w), w,
-                                            self.problem.sensor_response(w), measured)
+            self.oracle = MeasuredStability(
+                self.oracle,
+                self.problem.plant.response(w),
+                w,
+                self.problem.sensor_response(w),
+                measured,
+            )
         self.P = self.responses(self.omega)
 
     def responses(self, omega: np.ndarray) -> np.ndarray:
@@ -335,8 +369,9 @@ class DesignSet:
         if idx:
             self.extra.extend(idx)
             if self.sample.has_rational_members:
-                self.oracle = self.oracle.add(loop_models(self.problem,
-                                                          self.sample.member_rationals(idx)))
+                self.oracle = self.oracle.add(
+                    loop_models(self.problem, self.sample.member_rationals(idx))
+                )
         self.omega = new_w
         self.P = self.responses(new_w)
         return changed
@@ -375,29 +410,44 @@ def disk_robustness_rows(problem: Problem, omega: np.ndarray, *, margin_db: floa
     nx = P0 if mode == "multiplicative" else ones
     with np.errstate(divide="ignore"):
         bound = np.where(W > 0, 1.0 / W, 1e300) * 10 ** (-margin_db / 20)
-    return Rows(np.arange(n), nx.copy(), zeros, P0.copy(), ones, bound, np.zeros(n, bool),
-                np.full(n, len(problem.specs)), np.zeros(n, int))
+    return Rows(
+        np.arange(n),
+        nx.copy(),
+        zeros,
+        P0.copy(),
+        ones,
+        bound,
+        np.zeros(n, bool),
+        np.full(n, len(problem.specs)),
+        np.zeros(n, int),
+    )
 
 
 def spec_label(problem: Problem, j: int) -> str:
     """Name of spec ``j`` of the synthesis rows (``len(specs)``: a disk's robust stability)."""
     if j == len(problem.specs):
         mode = problem.plant.disk()[2] if problem.plant.disk() else "multiplicative"
-        return ("robust stability of the disk |W·T0| < 1" if mode == "multiplicative"
-                else "robust stability of the disk |W·C·S0| < 1")
+        return (
+            "robust stability of the disk |W·T0| < 1"
+            if mode == "multiplicative"
+            else "robust stability of the disk |W·C·S0| < 1"
+        )
     if 0 <= j < len(problem.specs):
         s = problem.specs[j]
         if s.is_time_domain:
             # its rows are not the spec but a frequency-domain surrogate (.timedomain)
             map_ = "|C·H·G_d·S|" if s.disturbance_step.signal == "input" else "|G_d·S|"
-            return (f"the surrogate {map_} ≤ limit/κ (κ = {s.disturbance_step.safety:.4g}) "
-                    f"of {s.name or f'{s.kind}[{j}]'}")
+            return (
+                f"the surrogate {map_} ≤ limit/κ (κ = {s.disturbance_step.safety:.4g}) "
+                f"of {s.name or f'{s.kind}[{j}]'}"
+            )
         return s.name or f"{s.kind}[{j}]"
     return "?"
 
 
-def disk_robustness_peaks(problem: Problem, design: Design, omega: np.ndarray,
-                          count: int = 4) -> np.ndarray:
+def disk_robustness_peaks(
+    problem: Problem, design: Design, omega: np.ndarray, count: int = 4
+) -> np.ndarray:
     """Frequencies of the largest local maxima of ``|W·T0|`` (or ``|W·C·S0|``) on ``omega``
     where they reach 1 − 0.5 dB: where the exchange must add rows."""
     rows = disk_robustness_rows(problem, omega, margin_db=0.0)
@@ -405,9 +455,12 @@ def disk_robustness_peaks(problem: Problem, design: Design, omega: np.ndarray,
         return np.zeros(0)
     X = design.controller.frequency_response(omega)
     e = excess_db(rows, X, np.ones(omega.size, complex))
-    peaks = np.flatnonzero((e >= np.r_[-np.inf, e[:-1]]) & (e >= np.r_[e[1:], -np.inf])
-                           & (e > -0.5))
+    peaks = np.flatnonzero(
+        (e >= np.r_[-np.inf, e[:-1]]) & (e >= np.r_[e[1:], -np.inf]) & (e > -0.5)
+    )
     return omega[peaks[np.argsort(-e[peaks], kind="stable")][:count]]
+
+
 def loop_models(problem: Problem, models: Sequence) -> list:
     """The plants the controller sees in its loop: ``P·H`` with a ``[sensor]``, else ``P``
     (closed-loop poles of the loop P·C·H are those of P·H under unity feedback)."""
@@ -416,12 +469,13 @@ def loop_models(problem: Problem, models: Sequence) -> list:
     from ..plants import RationalModel
 
     hn, hd, hdelay = problem.sensor.rational()
-    return [RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay)
-            for m in models]
+    return [
+        RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay)
+        for m in models
+    ]
 
 
-def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 100.0
-                        ) -> np.ndarray:
+def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 100.0) -> np.ndarray:
     """Design frequencies plus a log grid over the checked range and ``above`` times beyond.
 
     The |T| bound holds at every frequency: sampling past the checked range keeps a high-gain
@@ -437,10 +491,14 @@ def initial_frequencies(problem: Problem, per_decade: int = 8, above: float = 10
         lo, hi = max(lo, measured[0]), min(hi, measured[1])
     n = max(8, int(math.ceil(per_decade * math.log10(hi / lo))) + 1)
     grid = np.logspace(math.log10(lo), math.log10(hi), n)
-    ends = [float(w) for spec in problem.specs if getattr(spec, "band", None) is not None
-            for w in spec.band if math.isfinite(w) and lo <= w <= hi]
-    return np.unique(np.concatenate([np.array(problem.design_frequencies), grid,
-                                     np.array(ends)]))
+    ends = [
+        float(w)
+        for spec in problem.specs
+        if getattr(spec, "band", None) is not None
+        for w in spec.band
+        if math.isfinite(w) and lo <= w <= hi
+    ]
+    return np.unique(np.concatenate([np.array(problem.design_frequencies), grid, np.array(ends)]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -481,10 +539,22 @@ class RowBuilder:
             assert self.plants is not None and self.plants_h is not None
             with np.errstate(all="ignore"):
                 T = self.plants * X[None, :] / (Y[None, :] + self.plants_h * X[None, :])
-            parts += [_renumbered(spread_rows(s, j, self.plants, self.omega, T,
-                                              margin_db=self.margin_db, sensor=self.sensor,
-                                              ratio=r), self.plant_index)
-                      for j, s, r in self.spreads]
+            parts += [
+                _renumbered(
+                    spread_rows(
+                        s,
+                        j,
+                        self.plants,
+                        self.omega,
+                        T,
+                        margin_db=self.margin_db,
+                        sensor=self.sensor,
+                        ratio=r,
+                    ),
+                    self.plant_index,
+                )
+                for j, s, r in self.spreads
+            ]
         if self.disks is not None:
             parts.append(self.disks(X, Y))
         if self.robust_performance is not None:
@@ -506,9 +576,15 @@ class RowBuilder:
         return worst
 
 
-def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
-                     prefilter: np.ndarray | None = None, specs=None,
-                     disk_worst: bool = False) -> RowBuilder:
+def make_row_builder(
+    problem: Problem,
+    ds: DesignSet,
+    *,
+    margin_db: float,
+    prefilter: np.ndarray | None = None,
+    specs=None,
+    disk_worst: bool = False,
+) -> RowBuilder:
     """Rows (S1) of every spec on the design set; tracking as spread pairs or with F fixed.
 
     With ``disk_worst`` a disk set's rows include, beside its boundary points, the worst plant
@@ -519,8 +595,11 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     P, omega = ds.P, ds.omega
     H = problem.sensor_response(omega) if getattr(problem, "sensor", None) is not None else None
     # F as far as it is known: the fixed prefilter, 1 without one, None while it is free
-    F_known = prefilter if prefilter is not None or problem.prefilter is not None else \
-        np.ones(omega.size, complex)
+    F_known = (
+        prefilter
+        if prefilter is not None or problem.prefilter is not None
+        else np.ones(omega.size, complex)
+    )
     static, spread, rp = [], [], []
     keep = design_outline(problem, ds)
     members = getattr(ds, "members", None)
@@ -532,8 +611,16 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
         keep = keep.copy()
         np.logical_or.at(keep, rep, keep)
     for j, spec in enumerate(specs):
-        rows = spec_rows(spec, j, P, omega, margin_db=margin_db, members=members, sensor=H,
-                         prefilter=prefilter if spec.kind == "tracking" else F_known)
+        rows = spec_rows(
+            spec,
+            j,
+            P,
+            omega,
+            margin_db=margin_db,
+            members=members,
+            sensor=H,
+            prefilter=prefilter if spec.kind == "tracking" else F_known,
+        )
         if rows is not None:
             if keep is not None and not getattr(spec.bound, "per_member", False):
                 rows = rows.select(keep[rows.plant, rows.freq])
@@ -545,11 +632,26 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     if specs is problem.specs and problem.plant.kind == "disk":
         static.append(disk_robustness_rows(problem, omega, margin_db=margin_db))
     base = concat_rows(static)
-    disks = _member_disk_builder(problem, specs, ds, margin_db=margin_db, prefilter=prefilter,
-                                 F_known=F_known, sensor=H, single_disk=disk_worst)
+    disks = _member_disk_builder(
+        problem,
+        specs,
+        ds,
+        margin_db=margin_db,
+        prefilter=prefilter,
+        F_known=F_known,
+        sensor=H,
+        single_disk=disk_worst,
+    )
     rp_rows = _robust_performance_builder(problem, rp, ds, keep, margin_db=margin_db, sensor=H)
-    settings = dict(margin_db=margin_db, prefilter=prefilter, disk_worst=disk_worst,
-                    omega=omega, sensor=H, disks=disks, robust_performance=rp_rows)
+    settings = dict(
+        margin_db=margin_db,
+        prefilter=prefilter,
+        disk_worst=disk_worst,
+        omega=omega,
+        sensor=H,
+        disks=disks,
+        robust_performance=rp_rows,
+    )
     if not spread:
         return RowBuilder(base, **settings)
     # the spread's extreme plants are chosen among distinct members: a repeated extreme
@@ -558,9 +660,14 @@ def make_row_builder(problem: Problem, ds: DesignSet, *, margin_db: float,
     PH = P if H is None else P * H[None, :]
     # the band and allowed spread of each tracking spec do not depend on the controller
     ratios = [(j, s, spread_ratio(s, omega, margin_db=margin_db)) for j, s in spread]
-    return RowBuilder(base, plants=P[d_idx], plants_h=PH[d_idx], plant_index=d_idx,
-                      spreads=tuple((j, s, r) for j, s, r in ratios if r is not None),
-                      **settings)
+    return RowBuilder(
+        base,
+        plants=P[d_idx],
+        plants_h=PH[d_idx],
+        plant_index=d_idx,
+        spreads=tuple((j, s, r) for j, s, r in ratios if r is not None),
+        **settings,
+    )
 
 
 #: entries of the (gain factors × rows) arrays a gain scan forms at once
@@ -593,18 +700,26 @@ def _static_scan(rows: Rows, X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> n
     worst = np.full(lam.size, -np.inf)
     step = max(1, SCAN_CHUNK // max(1, lam.size))
     for a in range(0, rows.size, step):
-        f = rows.freq[a:a + step]
+        f = rows.freq[a : a + step]
         x = X[f][None, :] * lam[:, None]
         y = Y[f][None, :]
-        N = rows.nx[a:a + step] * x + rows.ny[a:a + step] * y
-        D = rows.dx[a:a + step] * x + rows.dy[a:a + step] * y
-        worst = np.maximum(worst, max_row_excess_db(N, D, rows.bound[a:a + step],
-                                                   rows.lower[a:a + step]))
+        N = rows.nx[a : a + step] * x + rows.ny[a : a + step] * y
+        D = rows.dx[a : a + step] * x + rows.dy[a : a + step] * y
+        worst = np.maximum(
+            worst, max_row_excess_db(N, D, rows.bound[a : a + step], rows.lower[a : a + step])
+        )
     return worst
 
 
-def _spread_scan(P: np.ndarray, H: np.ndarray | None, k: np.ndarray, R: np.ndarray,
-                 X: np.ndarray, Y: np.ndarray, lam: np.ndarray) -> np.ndarray:
+def _spread_scan(
+    P: np.ndarray,
+    H: np.ndarray | None,
+    k: np.ndarray,
+    R: np.ndarray,
+    X: np.ndarray,
+    Y: np.ndarray,
+    lam: np.ndarray,
+) -> np.ndarray:
     """Largest excess of a tracking spec's spread pairs (:func:`~.formulation.spread_rows`)
     on the plants ``P`` for ``(λ·X, Y)``, for every λ of ``lam``: the pair row of the plant
     of largest |T| (in D) and that of smallest |T| (in N) at each frequency of ``k``."""
@@ -616,17 +731,17 @@ def _spread_scan(P: np.ndarray, H: np.ndarray | None, k: np.ndarray, R: np.ndarr
     step = max(1, SCAN_CHUNK // max(1, Pk.size))
     cols = np.arange(k.size)[None, :]
     for a in range(0, lam.size, step):
-        x = X[k][None, :] * lam[a:a + step, None]              # (gains, freqs)
+        x = X[k][None, :] * lam[a : a + step, None]  # (gains, freqs)
         with np.errstate(all="ignore"):
             T = Pk[None] * x[:, None, :] / (Yk[None, None, :] + PHk[None] * x[:, None, :])
         mag = np.abs(T)
         order = np.argsort(mag, axis=1, kind="stable")
-        i, j = order[:, -1, :], order[:, 0, :]                 # largest, smallest |T|
+        i, j = order[:, -1, :], order[:, 0, :]  # largest, smallest |T|
         Pi, Pj = Pk[i, cols], Pk[j, cols]
         w = R[None, :] * np.abs(Pj) / np.abs(Pi)
         N = (Pj * h) * x + Yk[None, :]
         D = (Pi * h) * x + Yk[None, :]
-        worst[a:a + step] = max_row_excess_db(N, D, w, False)
+        worst[a : a + step] = max_row_excess_db(N, D, w, False)
     return worst
 
 
@@ -668,8 +783,15 @@ def _renumbered(rows: Rows, index: np.ndarray) -> Rows:
 OUTLINE_ROWS = True
 
 
-def _robust_performance_builder(problem: Problem, specs, ds, keep: np.ndarray | None, *,
-                                margin_db: float, sensor: np.ndarray | None = None):
+def _robust_performance_builder(
+    problem: Problem,
+    specs,
+    ds,
+    keep: np.ndarray | None,
+    *,
+    margin_db: float,
+    sensor: np.ndarray | None = None,
+):
     """Rows of the ``robust_performance`` specs ``[(j, spec)]`` at each iterate, or None.
 
     The share of the two terms depends on the iterate
@@ -698,11 +820,25 @@ def _robust_performance_builder(problem: Problem, specs, ds, keep: np.ndarray | 
         for j, spec in specs:
             # evaluate = "nominal": the disks' centres only
             r = None if spec.evaluate == "nominal" else radius
-            rows = robust_performance_rows(spec, j, P, omega, X, Y, radius=r,
-                                           margin_db=margin_db, members=members, sensor=sensor)
-            if keep is not None and radius is None and not (
-                    getattr(spec.w1, "per_member", False)
-                    or getattr(spec.w2, "per_member", False)):
+            rows = robust_performance_rows(
+                spec,
+                j,
+                P,
+                omega,
+                X,
+                Y,
+                radius=r,
+                margin_db=margin_db,
+                members=members,
+                sensor=sensor,
+            )
+            if (
+                keep is not None
+                and radius is None
+                and not (
+                    getattr(spec.w1, "per_member", False) or getattr(spec.w2, "per_member", False)
+                )
+            ):
                 rows = rows.select(keep[rows.plant, rows.freq])
             parts.append(rows)
         return concat_rows(parts)
@@ -722,8 +858,12 @@ def design_outline(problem: Problem, ds) -> np.ndarray | None:
     sample only, so it is computed once per frequency and shared by copies of the design set.
     """
     cache = getattr(ds, "outline_cache", None)
-    if (not OUTLINE_ROWS or cache is None or problem.plant.kind != "parametric"
-            or getattr(problem.plant, "member_disk", None) is not None):
+    if (
+        not OUTLINE_ROWS
+        or cache is None
+        or problem.plant.kind != "parametric"
+        or getattr(problem.plant, "member_disk", None) is not None
+    ):
         return None
     n_extra = len(ds.extra)
     n_design = ds.P.shape[0] - n_extra
@@ -738,9 +878,17 @@ def design_outline(problem: Problem, ds) -> np.ndarray | None:
     return keep
 
 
-def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
-                         prefilter: np.ndarray | None, F_known: np.ndarray | None = None,
-                         sensor: np.ndarray | None = None, single_disk: bool = False):
+def _member_disk_builder(
+    problem: Problem,
+    specs,
+    ds,
+    *,
+    margin_db: float,
+    prefilter: np.ndarray | None,
+    F_known: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+    single_disk: bool = False,
+):
     """Rows at the worst plant of each member's disk (a disk around every member) or, with
     ``single_disk``, of the disk of a disk set (around its nominal); or None.
 
@@ -770,20 +918,33 @@ def _member_disk_builder(problem: Problem, specs, ds, *, margin_db: float,
     zeros, ones = np.zeros_like(P), np.ones_like(P)
     pairs = []
     for j, spec in enumerate(specs):
-        probe = [spec_rows(spec, j, t, omega, margin_db=margin_db, members=members,
-                           sensor=sensor,
-                           prefilter=prefilter if spec.kind == "tracking" else F_known)
-                 for t in (zeros, ones)]
+        probe = [
+            spec_rows(
+                spec,
+                j,
+                t,
+                omega,
+                margin_db=margin_db,
+                members=members,
+                sensor=sensor,
+                prefilter=prefilter if spec.kind == "tracking" else F_known,
+            )
+            for t in (zeros, ones)
+        ]
         if probe[0] is not None:
             pairs.append(tuple(probe))
     if not pairs:
         return None
-    return member_disk_rows(pairs, P, problem.plant.disk_radius(omega, P)
-                            if radius is None else np.asarray(radius, dtype=float))
+    return member_disk_rows(
+        pairs,
+        P,
+        problem.plant.disk_radius(omega, P) if radius is None else np.asarray(radius, dtype=float),
+    )
 
 
-def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0.02
-               ) -> tuple[np.ndarray, list[int]]:
+def violations(
+    cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0.02
+) -> tuple[np.ndarray, list[int]]:
     """Worst frequencies (local maxima of each spec's excess curve) and plants to add."""
     freqs, plants = [], []
     for r in cert.specs:
@@ -806,8 +967,9 @@ def violations(cert: Certificate, *, per_spec: int = 4, threshold_db: float = -0
     return np.array(sorted(set(freqs))), sorted(set(plants))
 
 
-def assemble_design(problem: Problem, c_values: dict, f_values: dict | None,
-                    metadata: dict) -> Design:
+def assemble_design(
+    problem: Problem, c_values: dict, f_values: dict | None, metadata: dict
+) -> Design:
     """A :class:`Design` from structure parameter values (monic coefficients)."""
     cn, cd = problem.controller.rational(c_values)
     pre = None
@@ -818,8 +980,13 @@ def assemble_design(problem: Problem, c_values: dict, f_values: dict | None,
     if f_values is not None:
         params["prefilter"] = {k: float(v) for k, v in sorted(f_values.items())}
     params.update(metadata)
-    return Design(problem=problem.name, controller=RationalFunction.from_arrays(cn, cd),
-                  prefilter=pre, parameters=params, name=f"{problem.name}_synth")
+    return Design(
+        problem=problem.name,
+        controller=RationalFunction.from_arrays(cn, cd),
+        prefilter=pre,
+        parameters=params,
+        name=f"{problem.name}_synth",
+    )
 
 
 @dataclass
@@ -865,8 +1032,9 @@ class ExchangeState:
 LOG_DECADES = 6.0
 
 
-def _group_factors(structure: Structure, inner: list, group: list, z: np.ndarray, base: dict,
-                   n: int) -> np.ndarray:
+def _group_factors(
+    structure: Structure, inner: list, group: list, z: np.ndarray, base: dict, n: int
+) -> np.ndarray:
     """ln λ of ``n`` log-spaced gain factors λ that keep every parameter of the gain group
     inside its range (a range from 0 gets LOG_DECADES decades below its end); [0] when the
     group is all zero."""
@@ -880,7 +1048,7 @@ def _group_factors(structure: Structure, inner: list, group: list, z: np.ndarray
             continue
         lo_j, hi_j = sorted((a / v, b / v))
         if lo_j <= 0:
-            lo_j = hi_j * 10.0 ** -LOG_DECADES
+            lo_j = hi_j * 10.0**-LOG_DECADES
         lo_f, hi_f = max(lo_f, math.log(lo_j)), min(hi_f, math.log(hi_j))
     if not np.isfinite(lo_f) or not np.isfinite(hi_f) or lo_f > hi_f:
         return np.zeros(1)
@@ -897,10 +1065,21 @@ def _scaled_group(vals: dict, names: list, lam: float, structure: Structure) -> 
     return out
 
 
-def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, omega: np.ndarray,
-                     build_rows, oracle: StabilityOracle, *, seed: int, n_random: int = 40,
-                     keep: int = 3, merit: Callable | None = None,
-                     deadline: float | None = None, thorough: bool = True) -> list[dict]:
+def heuristic_starts(
+    structure: Structure,
+    inner: Sequence[str],
+    base: dict,
+    omega: np.ndarray,
+    build_rows,
+    oracle: StabilityOracle,
+    *,
+    seed: int,
+    n_random: int = 40,
+    keep: int = 3,
+    merit: Callable | None = None,
+    deadline: float | None = None,
+    thorough: bool = True,
+) -> list[dict]:
     """Seeded loop-shaping starts: random shapes, each with its best gain, ranked.
 
     Every candidate's gain parameter (if the structure has one) is scanned over a log grid so
@@ -925,8 +1104,9 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
     # a range [0, hi] is searched on a linear scale, where uniform draws are all of hi's order
     # (a PI gain ki = [0, 100] drawn near 50): every other draw spreads such parameters over
     # LOG_DECADES decades below hi instead, as a positive range's log scale would
-    from_zero = [j for j, n in enumerate(inner)
-                 if structure.ranges[n][0] == 0 < structure.ranges[n][1]]
+    from_zero = [
+        j for j, n in enumerate(inner) if structure.ranges[n][0] == 0 < structure.ranges[n][1]
+    ]
     for k in range(2, len(pts), 2) if from_zero else ():
         for j in from_zero:
             pts[k][j] = hi[j] * 10.0 ** (-LOG_DECADES * rng.random())
@@ -936,8 +1116,9 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
     # (kp, ki, kd) is the gain: scanned by multiplying all of them by one factor, where one of
     # them ranges from 0 (no log scale then tells the search which size to try; structures
     # with positive ranges keep their searches as they were)
-    group = ([inner.index(n) for n in gain_group(structure, inner)]
-             if gi is None and from_zero else [])
+    group = (
+        [inner.index(n) for n in gain_group(structure, inner)] if gi is None and from_zero else []
+    )
     if not any(j in from_zero for j in group):
         group = []
     s = 1j * omega
@@ -954,8 +1135,10 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
             factors = _group_factors(structure, inner, group, z, base, n_gain)
         else:
             factors = [0.0]
-        cands = [(max(float(m), 0.0), merit(num * math.exp(f), den), f)
-                 for f, m in zip(factors, gain_scan(build_rows, X, Y, factors), strict=True)]
+        cands = [
+            (max(float(m), 0.0), merit(num * math.exp(f), den), f)
+            for f, m in zip(factors, gain_scan(build_rows, X, Y, factors), strict=True)
+        ]
         best = min(cands, key=lambda c: (c[0], c[1]))
         if gi is not None:
             z[idx[gi]] += best[2]
@@ -977,8 +1160,16 @@ def heuristic_starts(structure: Structure, inner: Sequence[str], base: dict, ome
         # row and still prove nothing (open-loop unstable, NMP and delayed families)
         from .stabilize import stabilising_points
 
-        stab = stabilising_points(structure, inner, base, oracle, seed=seed,
-                                  want=keep - len(out), deadline=deadline, thorough=thorough)
+        stab = stabilising_points(
+            structure,
+            inner,
+            base,
+            oracle,
+            seed=seed,
+            want=keep - len(out),
+            deadline=deadline,
+            thorough=thorough,
+        )
         out.extend(stab.points if stab.best_abscissa < 0 else ())
     if not out and measured:
         # no start passes the measured plants' Nyquist test: the best shapes all the same

@@ -71,14 +71,35 @@ import numpy as np
 
 from ..specs import Spec
 
-__all__ = ["Rows", "loop_rows", "eso_loop_rows", "spec_rows", "tracking_rows", "spread_rows",
-           "concat_rows", "margin_rows", "margin_disks", "MARGIN_TUBE",
-           "member_disk_rows", "worst_disk_direction", "robust_performance_rows",
-           "disturbance_step_rows",
-           "evaluate_rows", "excess_db", "relative_margin_db", "LOOP_KINDS"]
+__all__ = [
+    "Rows",
+    "loop_rows",
+    "eso_loop_rows",
+    "spec_rows",
+    "tracking_rows",
+    "spread_rows",
+    "concat_rows",
+    "margin_rows",
+    "margin_disks",
+    "MARGIN_TUBE",
+    "member_disk_rows",
+    "worst_disk_direction",
+    "robust_performance_rows",
+    "disturbance_step_rows",
+    "evaluate_rows",
+    "excess_db",
+    "relative_margin_db",
+    "LOOP_KINDS",
+]
 
-LOOP_KINDS = ("stability", "output_disturbance", "input_disturbance", "control_effort",
-              "reference_effort", "general")
+LOOP_KINDS = (
+    "stability",
+    "output_disturbance",
+    "input_disturbance",
+    "control_effort",
+    "reference_effort",
+    "general",
+)
 """Upper-bound kinds built by :func:`loop_rows` (``reference_effort`` needs the prefilter)."""
 
 
@@ -125,8 +146,17 @@ _FIELDS = ("freq", "nx", "ny", "dx", "dy", "bound", "lower", "spec", "plant")
 
 def _empty() -> Rows:
     z = np.zeros(0)
-    return Rows(z.astype(int), z.astype(complex), z.astype(complex), z.astype(complex),
-                z.astype(complex), z, z.astype(bool), z.astype(int), z.astype(int))
+    return Rows(
+        z.astype(int),
+        z.astype(complex),
+        z.astype(complex),
+        z.astype(complex),
+        z.astype(complex),
+        z,
+        z.astype(bool),
+        z.astype(int),
+        z.astype(int),
+    )
 
 
 def concat_rows(parts: Sequence[Rows]) -> Rows:
@@ -137,9 +167,17 @@ def concat_rows(parts: Sequence[Rows]) -> Rows:
     return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
 
 
-def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-              margin_db: float = 0.0, members: np.ndarray | None = None,
-              sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None) -> Rows:
+def loop_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    *,
+    margin_db: float = 0.0,
+    members: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+    prefilter: np.ndarray | None = None,
+) -> Rows:
     """Rows of an upper-bound loop spec (table above) on templates ``P`` (n_plants, n_freq).
 
     ``members`` gives the model of every template row; it is needed (only) for per-member
@@ -157,42 +195,65 @@ def loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
     dx, dy = PH, ones
     if spec.kind == "general":
-        a, b, c, d = spec.general_coefficients(Pk, None if sensor is None
-                                               else np.asarray(sensor)[k], omega[k])
+        a, b, c, d = spec.general_coefficients(
+            Pk, None if sensor is None else np.asarray(sensor)[k], omega[k]
+        )
         nx, ny, dx, dy = b, a, d, c
     elif spec.kind == "reference_effort":
         if prefilter is None:
             raise ValueError("reference_effort rows need the prefilter response")
         nx, ny = np.broadcast_to(np.asarray(prefilter)[None, k], Pk.shape), zeros
     else:
-        nx, ny = {"stability": (PH, zeros), "output_disturbance": (zeros, ones),
-                  "input_disturbance": (zeros, Pk), "control_effort": (ones, zeros)}[spec.kind]
+        nx, ny = {
+            "stability": (PH, zeros),
+            "output_disturbance": (zeros, ones),
+            "input_disturbance": (zeros, Pk),
+            "control_effort": (ones, zeros),
+        }[spec.kind]
     w = np.broadcast_to(spec.bound.magnitude_for(omega[k], members), Pk.shape)
     w = w * 10 ** (-margin_db / 20)
     plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
     freq = np.broadcast_to(k[None, :], Pk.shape)
-    return Rows(freq.ravel().copy(), np.asarray(nx, complex).ravel().copy(),
-                np.asarray(ny, complex).ravel().copy(), np.asarray(dx, complex).ravel().copy(),
-                np.asarray(dy, complex).ravel().copy(), w.ravel().copy(),
-                np.zeros(Pk.size, dtype=bool), np.full(Pk.size, spec_index),
-                plant.ravel().copy())
+    return Rows(
+        freq.ravel().copy(),
+        np.asarray(nx, complex).ravel().copy(),
+        np.asarray(ny, complex).ravel().copy(),
+        np.asarray(dx, complex).ravel().copy(),
+        np.asarray(dy, complex).ravel().copy(),
+        w.ravel().copy(),
+        np.zeros(Pk.size, dtype=bool),
+        np.full(Pk.size, spec_index),
+        plant.ravel().copy(),
+    )
 
 
 def _table(k: np.ndarray, nx, ny, dx, dy, w, lower: bool, spec_index: int) -> Rows:
     """Rows on plants × the frequency indices ``k`` from (n_plants, k.size) coefficients."""
     shape = np.broadcast_shapes(*(np.shape(a) for a in (nx, ny, dx, dy, w)))
-    flat = [np.broadcast_to(np.asarray(a, complex), shape).ravel().copy()
-            for a in (nx, ny, dx, dy)]
-    return Rows(np.broadcast_to(k[None, :], shape).ravel().copy(), *flat,
-                np.broadcast_to(np.asarray(w, float), shape).ravel().copy(),
-                np.full(flat[0].size, lower), np.full(flat[0].size, spec_index),
-                np.broadcast_to(np.arange(shape[0])[:, None], shape).ravel().copy())
+    flat = [np.broadcast_to(np.asarray(a, complex), shape).ravel().copy() for a in (nx, ny, dx, dy)]
+    return Rows(
+        np.broadcast_to(k[None, :], shape).ravel().copy(),
+        *flat,
+        np.broadcast_to(np.asarray(w, float), shape).ravel().copy(),
+        np.full(flat[0].size, lower),
+        np.full(flat[0].size, spec_index),
+        np.broadcast_to(np.arange(shape[0])[:, None], shape).ravel().copy(),
+    )
 
 
-def eso_loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                  h1p: np.ndarray, h1ph2: np.ndarray, fo: np.ndarray,
-                  prefilter: np.ndarray | None = None, *, margin_db: float = 0.0,
-                  members: np.ndarray | None = None) -> Rows | None:
+def eso_loop_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    h1p: np.ndarray,
+    h1ph2: np.ndarray,
+    fo: np.ndarray,
+    prefilter: np.ndarray | None = None,
+    *,
+    margin_db: float = 0.0,
+    members: np.ndarray | None = None,
+) -> Rows | None:
     """Rows of one outer-loop spec of an ESO design (table of the module docstring).
 
     ``h1p``, ``h1ph2`` and ``fo`` are H1'(jω), H1'H2(jω) and F_o(jω) on ``omega`` (eq. 3.9),
@@ -204,26 +265,31 @@ def eso_loop_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
         return _empty()
     k = np.flatnonzero(mask)
     Pk = np.asarray(P)[:, k]
-    g = h1p[k] * fo[k]                             # H1'·F_o: C_o's path to the command
+    g = h1p[k] * fo[k]  # H1'·F_o: C_o's path to the command
     F = np.ones(k.size, complex) if prefilter is None else np.asarray(prefilter)[k]
     dx, dy = Pk * g[None, :], 1.0 + Pk * h1ph2[None, k]
     zero = np.zeros_like(Pk)
     if spec.kind == "tracking" and spec.form == "bounds":
         parts = []
-        rel = (relative_margin_db(spec.upper.magnitude(omega[k])
-                                  / spec.lower.magnitude(omega[k]), margin_db)
-               if spec.lower is not None and spec.upper is not None
-               else np.full(k.size, margin_db))
+        rel = (
+            relative_margin_db(
+                spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k]), margin_db
+            )
+            if spec.lower is not None and spec.upper is not None
+            else np.full(k.size, margin_db)
+        )
         for weight, low in ((spec.upper, False), (spec.lower, True)):
             if weight is not None:
                 w = weight.magnitude(omega[k]) * 10 ** ((rel if low else -rel) / 20)
-                parts.append(_table(k, F[None, :] * dx, zero, dx, dy, w[None, :], low,
-                                    spec_index))
+                parts.append(_table(k, F[None, :] * dx, zero, dx, dy, w[None, :], low, spec_index))
         return concat_rows(parts)
-    table = {"stability": (dx, Pk * h1ph2[None, k]), "output_disturbance": (zero, 1.0 + zero),
-             "input_disturbance": (zero, Pk),
-             "control_effort": (g[None, :] + zero, h1ph2[None, k] + zero),
-             "reference_effort": ((F * g)[None, :] + zero, zero)}
+    table = {
+        "stability": (dx, Pk * h1ph2[None, k]),
+        "output_disturbance": (zero, 1.0 + zero),
+        "input_disturbance": (zero, Pk),
+        "control_effort": (g[None, :] + zero, h1ph2[None, k] + zero),
+        "reference_effort": ((F * g)[None, :] + zero, zero),
+    }
     if spec.kind not in table:
         return None
     nx, ny = table[spec.kind]
@@ -264,7 +330,7 @@ def margin_disks(spec: Spec, tube: float = MARGIN_TUBE) -> tuple[np.ndarray, np.
         return -np.exp(x) + 0j, tube * np.exp(x)
     if spec.kind == "phase_margin":
         phi = math.radians(float(spec.value))
-        delta = 2.0 * math.asin(tube / 2.0)      # the angle whose chord is the radius
+        delta = 2.0 * math.asin(tube / 2.0)  # the angle whose chord is the radius
         if phi <= delta:
             return np.array([-1.0 + 0j]), np.array([2.0 * math.sin(phi / 2.0)])
         n = int(math.ceil(2.0 * (phi - delta) / delta)) + 1
@@ -273,9 +339,16 @@ def margin_disks(spec: Spec, tube: float = MARGIN_TUBE) -> tuple[np.ndarray, np.
     raise ValueError(f"{spec.kind} excludes no region of the Nichols chart")
 
 
-def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-                margin_db: float = 0.0, members: np.ndarray | None = None,
-                sensor: np.ndarray | None = None) -> Rows:
+def margin_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    *,
+    margin_db: float = 0.0,
+    members: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+) -> Rows:
     """Rows of a ``gain_margin``, ``phase_margin`` or ``crossover`` spec on templates ``P``.
 
     Margins: at every frequency and plant, ``|L − c| >= r`` for every disk of
@@ -292,8 +365,10 @@ def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *
     if spec.kind == "crossover":
         lo, hi = spec.crossover.for_members(members, n_p)
         parts = []
-        for low, mask, w in ((True, omega[None, :] <= lo[:, None], 10 ** (margin_db / 20)),
-                             (False, omega[None, :] >= hi[:, None], 10 ** (-margin_db / 20))):
+        for low, mask, w in (
+            (True, omega[None, :] <= lo[:, None], 10 ** (margin_db / 20)),
+            (False, omega[None, :] >= hi[:, None], 10 ** (-margin_db / 20)),
+        ):
             if not mask.any():
                 continue
             t = _table(k, PH, zeros, zeros, zeros + 1.0, np.full(PH.shape, w), low, spec_index)
@@ -301,13 +376,24 @@ def margin_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *
         return concat_rows(parts)
     centers, radii = margin_disks(spec)
     scale = 10 ** (-margin_db / 20)
-    parts = [_table(k, zeros, zeros + 1.0, PH, zeros - c, np.full(PH.shape, scale / r), False,
-                    spec_index) for c, r in zip(centers, radii, strict=True)]
+    parts = [
+        _table(
+            k, zeros, zeros + 1.0, PH, zeros - c, np.full(PH.shape, scale / r), False, spec_index
+        )
+        for c, r in zip(centers, radii, strict=True)
+    ]
     return concat_rows(parts)
 
 
-def disturbance_step_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-                          margin_db: float = 0.0, sensor: np.ndarray | None = None) -> Rows:
+def disturbance_step_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    *,
+    margin_db: float = 0.0,
+    sensor: np.ndarray | None = None,
+) -> Rows:
     """Surrogate rows of a ``disturbance_step`` spec: ``|C·H·G_d·S| <= limit/κ`` (input) or
     ``|G_d·S| <= limit/κ`` (output) at every frequency and plant.
 
@@ -331,10 +417,17 @@ def disturbance_step_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.
     return _table(k, nx, ny, PH, zeros + 1.0, w, False, spec_index)
 
 
-def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
-              margin_db: float = 0.0, members: np.ndarray | None = None,
-              sensor: np.ndarray | None = None, prefilter: np.ndarray | None = None
-              ) -> Rows | None:
+def spec_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    *,
+    margin_db: float = 0.0,
+    members: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+    prefilter: np.ndarray | None = None,
+) -> Rows | None:
     """The rows of one spec that do not depend on the iterate, or None where there are none.
 
     ``prefilter`` is F(jω) when it is known (fixed, or 1 for a problem without one) and None
@@ -342,25 +435,41 @@ def spec_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray, *,
     built per iterate) and ``reference_effort`` bounds |F| in the prefilter stage instead.
     """
     if spec.is_margin:
-        return margin_rows(spec, spec_index, P, omega, margin_db=margin_db, members=members,
-                           sensor=sensor)
+        return margin_rows(
+            spec, spec_index, P, omega, margin_db=margin_db, members=members, sensor=sensor
+        )
     if spec.is_time_domain:
-        return disturbance_step_rows(spec, spec_index, P, omega, margin_db=margin_db,
-                                     sensor=sensor)
+        return disturbance_step_rows(spec, spec_index, P, omega, margin_db=margin_db, sensor=sensor)
     if spec.kind == "reference_effort" and prefilter is None:
         return None
     if spec.kind in LOOP_KINDS:
-        return loop_rows(spec, spec_index, P, omega, margin_db=margin_db, members=members,
-                         sensor=sensor, prefilter=prefilter)
+        return loop_rows(
+            spec,
+            spec_index,
+            P,
+            omega,
+            margin_db=margin_db,
+            members=members,
+            sensor=sensor,
+            prefilter=prefilter,
+        )
     if spec.kind == "tracking" and spec.form == "bounds" and prefilter is not None:
-        return tracking_rows(spec, spec_index, P, omega, prefilter, margin_db=margin_db,
-                             sensor=sensor)
+        return tracking_rows(
+            spec, spec_index, P, omega, prefilter, margin_db=margin_db, sensor=sensor
+        )
     return None
 
 
-def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                  F: np.ndarray, *, margin_db: float = 0.0,
-                  sensor: np.ndarray | None = None) -> Rows:
+def tracking_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    F: np.ndarray,
+    *,
+    margin_db: float = 0.0,
+    sensor: np.ndarray | None = None,
+) -> Rows:
     """Upper and lower tracking rows ``T_L <= |F·P·X/D| <= T_U`` with the prefilter fixed
     (``D = Y + P·H·X``, ``sensor`` = H(jω) or None).  A two-sided band gets the band-relative
     margin (:func:`relative_margin_db`), as the spread rows do."""
@@ -373,27 +482,38 @@ def tracking_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
     # both bounds tend to 1 as ω → 0 in the usual tracking band: a fixed dB margin on each side
     # would leave no |F·T| between them there, whatever the controller
-    rel = (relative_margin_db(spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k]),
-                              margin_db)
-           if spec.lower is not None and spec.upper is not None
-           else np.full(k.size, margin_db))
+    rel = (
+        relative_margin_db(
+            spec.upper.magnitude(omega[k]) / spec.lower.magnitude(omega[k]), margin_db
+        )
+        if spec.lower is not None and spec.upper is not None
+        else np.full(k.size, margin_db)
+    )
     parts = []
     for weight, low in ((spec.upper, False), (spec.lower, True)):
         if weight is None:
             continue
         w = np.broadcast_to(weight.magnitude(omega[k])[None, :], Pk.shape)
         w = w * 10 ** ((rel if low else -rel)[None, :] / 20)
-        parts.append(Rows(np.broadcast_to(k[None, :], Pk.shape).ravel().copy(),
-                          FP.ravel().copy(), np.zeros(Pk.size, complex), PH.ravel().copy(),
-                          np.ones(Pk.size, complex), w.ravel().copy(),
-                          np.full(Pk.size, low), np.full(Pk.size, spec_index),
-                          np.broadcast_to(np.arange(Pk.shape[0])[:, None],
-                                          Pk.shape).ravel().copy()))
+        parts.append(
+            Rows(
+                np.broadcast_to(k[None, :], Pk.shape).ravel().copy(),
+                FP.ravel().copy(),
+                np.zeros(Pk.size, complex),
+                PH.ravel().copy(),
+                np.ones(Pk.size, complex),
+                w.ravel().copy(),
+                np.full(Pk.size, low),
+                np.full(Pk.size, spec_index),
+                np.broadcast_to(np.arange(Pk.shape[0])[:, None], Pk.shape).ravel().copy(),
+            )
+        )
     return concat_rows(parts)
 
 
-def spread_ratio(spec: Spec, omega: np.ndarray, *,
-                 margin_db: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+def spread_ratio(
+    spec: Spec, omega: np.ndarray, *, margin_db: float = 0.0
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The band of a tracking spec's spread condition on ``omega``: the indices ``k`` of the
     frequencies in its band and the allowed spread ``R = |T_U|/|T_L|`` there, tightened by
     the band-relative margin (:func:`relative_margin_db`); None without a band or without
@@ -406,10 +526,18 @@ def spread_ratio(spec: Spec, omega: np.ndarray, *,
     return k, R * 10 ** (-relative_margin_db(R, margin_db) / 20)
 
 
-def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                T_current: np.ndarray, *, extremes: int = 3, margin_db: float = 0.0,
-                sensor: np.ndarray | None = None,
-                ratio: tuple[np.ndarray, np.ndarray] | None = None) -> Rows:
+def spread_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    T_current: np.ndarray,
+    *,
+    extremes: int = 3,
+    margin_db: float = 0.0,
+    sensor: np.ndarray | None = None,
+    ratio: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Rows:
     """Pair rows ``|T_i| <= R·|T_j|`` for the ``extremes`` largest i and smallest j of |T|.
 
     ``R = |T_U|/|T_L|``; since ``T = P·X/D``, the pair reads ``|P_i|·|D_j| <= R·|P_j|·|D_i|``,
@@ -435,14 +563,22 @@ def spread_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
     w = R[None, :] * np.abs(Pj) / np.abs(Pi)
     n = Pi.size
     h = 1.0 if sensor is None else np.asarray(sensor)[None, k]
-    return Rows(np.broadcast_to(k[None, :], Pi.shape).ravel().copy(), (Pj * h).ravel().copy(),
-                np.ones(n, complex), (Pi * h).ravel().copy(), np.ones(n, complex),
-                w.ravel().copy(),
-                np.zeros(n, dtype=bool), np.full(n, spec_index), i.ravel().copy())
+    return Rows(
+        np.broadcast_to(k[None, :], Pi.shape).ravel().copy(),
+        (Pj * h).ravel().copy(),
+        np.ones(n, complex),
+        (Pi * h).ravel().copy(),
+        np.ones(n, complex),
+        w.ravel().copy(),
+        np.zeros(n, dtype=bool),
+        np.full(n, spec_index),
+        i.ravel().copy(),
+    )
 
 
-def member_disk_rows(parts: Sequence[tuple[Rows, Rows]], centers: np.ndarray,
-                     radius: np.ndarray) -> Callable[[np.ndarray, np.ndarray], Rows]:
+def member_disk_rows(
+    parts: Sequence[tuple[Rows, Rows]], centers: np.ndarray, radius: np.ndarray
+) -> Callable[[np.ndarray, np.ndarray], Rows]:
     """Rows at the worst plant of every member's disk, for the current controller.
 
     Every row coefficient is affine in the plant response P, so a row table built on the
@@ -469,14 +605,24 @@ def member_disk_rows(parts: Sequence[tuple[Rows, Rows]], centers: np.ndarray,
         d0, d1 = zero.dx * x + zero.dy * y, d_dx * x + d_dy * y
         u = worst_disk_direction(n0 + n1 * c, n1 * r, d0 + d1 * c, d1 * r, zero.lower)
         P = c + r * u
-        return Rows(zero.freq, zero.nx + d_nx * P, zero.ny + d_ny * P, zero.dx + d_dx * P,
-                    zero.dy + d_dy * P, zero.bound, zero.lower, zero.spec, zero.plant)
+        return Rows(
+            zero.freq,
+            zero.nx + d_nx * P,
+            zero.ny + d_ny * P,
+            zero.dx + d_dx * P,
+            zero.dy + d_dy * P,
+            zero.bound,
+            zero.lower,
+            zero.spec,
+            zero.plant,
+        )
 
     return build
 
 
-def worst_disk_direction(B: np.ndarray, A: np.ndarray, E: np.ndarray, C: np.ndarray,
-                         lower: np.ndarray) -> np.ndarray:
+def worst_disk_direction(
+    B: np.ndarray, A: np.ndarray, E: np.ndarray, C: np.ndarray, lower: np.ndarray
+) -> np.ndarray:
     """The ``u`` (``|u| <= 1``) of largest (or, where ``lower``, smallest)
     ``|(A·u + B)/(C·u + E)|``.
 
@@ -509,10 +655,19 @@ iterate keeps a little room, so the other row is not tightened to nothing (costs
 0.009 dB of conservatism)."""
 
 
-def robust_performance_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: np.ndarray,
-                            X: np.ndarray, Y: np.ndarray, *, radius: np.ndarray | None = None,
-                            margin_db: float = 0.0, members: np.ndarray | None = None,
-                            sensor: np.ndarray | None = None) -> Rows:
+def robust_performance_rows(
+    spec: Spec,
+    spec_index: int,
+    P: np.ndarray,
+    omega: np.ndarray,
+    X: np.ndarray,
+    Y: np.ndarray,
+    *,
+    radius: np.ndarray | None = None,
+    margin_db: float = 0.0,
+    members: np.ndarray | None = None,
+    sensor: np.ndarray | None = None,
+) -> Rows:
     """Rows of ``|W1·S| + |W2·T| <= 1`` at the iterate ``(X, Y)``: the sum split by a share α.
 
     For every plant ``P`` (n_plants, n_freq) and frequency of the band, two rows (S1)::
@@ -572,8 +727,12 @@ def robust_performance_rows(spec: Spec, spec_index: int, P: np.ndarray, omega: n
         b1 = np.minimum(scale * alpha / np.maximum(w1, 1e-300), 1e300)
         b2 = np.minimum(scale * (1.0 - alpha) / np.maximum(w2, 1e-300), 1e300)
     ones = np.ones(shape, complex)
-    return concat_rows([_table(k, zero, ones, hk * P1, ones, b1, False, spec_index),
-                        _table(k, hk * P2, zero, hk * P2, ones, b2, False, spec_index)])
+    return concat_rows(
+        [
+            _table(k, zero, ones, hk * P1, ones, b1, False, spec_index),
+            _table(k, hk * P2, zero, hk * P2, ones, b2, False, spec_index),
+        ]
+    )
 
 
 def relative_margin_db(ratio: np.ndarray, margin_db: float) -> np.ndarray:
@@ -599,8 +758,9 @@ def excess_db(rows: Rows, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return row_excess_db(N, D, rows.bound, rows.lower)
 
 
-def row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
-                  lower: np.ndarray | bool) -> np.ndarray:
+def row_excess_db(
+    N: np.ndarray, D: np.ndarray, bound: np.ndarray, lower: np.ndarray | bool
+) -> np.ndarray:
     """:func:`excess_db` of rows whose N and D are evaluated already (any broadcastable
     shapes: the gain scan evaluates many gains at once)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -609,8 +769,9 @@ def row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
     return np.where(np.isfinite(r), r, np.inf)
 
 
-def max_row_excess_db(N: np.ndarray, D: np.ndarray, bound: np.ndarray,
-                      lower: np.ndarray | bool) -> np.ndarray:
+def max_row_excess_db(
+    N: np.ndarray, D: np.ndarray, bound: np.ndarray, lower: np.ndarray | bool
+) -> np.ndarray:
     """``row_excess_db(N, D, bound, lower).max(axis=1)``, to rounding: the largest ratio of
     each row of the last axis, then one logarithm per row instead of two per entry (the cost
     of the gain scan, which needs only the worst excess of each gain)."""
@@ -639,8 +800,7 @@ class Evaluation:
         return float(np.max(self.excess)) if self.excess.size else -math.inf
 
 
-def evaluate_controller(rows_fn, num: np.ndarray, den: np.ndarray,
-                        omega: np.ndarray) -> Evaluation:
+def evaluate_controller(rows_fn, num: np.ndarray, den: np.ndarray, omega: np.ndarray) -> Evaluation:
     """Coefficients → responses ``X = num(jω)``, ``Y = den(jω)`` → rows (``rows_fn``) →
     excess: the one evaluation every stage, diagnosis and pre-check shares."""
     s = 1j * np.asarray(omega)

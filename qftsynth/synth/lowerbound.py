@@ -85,23 +85,35 @@ class LowerBound:
 
     def statement(self) -> str:
         if self.excludes_structure:
-            return ("no controller of this structure within its parameter ranges meets the "
-                    f"magnitude specs ({self.boxes} boxes examined; the {self.excluded} that "
-                    "cover the parameter box are each excluded at some frequency)")
+            return (
+                "no controller of this structure within its parameter ranges meets the "
+                f"magnitude specs ({self.boxes} boxes examined; the {self.excluded} that "
+                "cover the parameter box are each excluded at some frequency)"
+            )
         if not math.isfinite(self.value_db):
-            return (f"no lower bound on the HF gain: the open boxes reach a zero HF gain within "
-                    f"the parameter ranges ({self.open_boxes} of the {self.boxes} boxes examined "
-                    "are still open, so the structure is not excluded)")
-        return (f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
-                "magnitude specs alone: closed-loop stability, which can rule out more, is not "
-                f"used); {self.open_boxes} of the {self.boxes} boxes examined are still open, "
-                "so the structure is not excluded")
+            return (
+                f"no lower bound on the HF gain: the open boxes reach a zero HF gain within "
+                f"the parameter ranges ({self.open_boxes} of the {self.boxes} boxes examined "
+                "are still open, so the structure is not excluded)"
+            )
+        return (
+            f"no design of this structure below {self.value_db:.4g} dB HF gain (from the "
+            "magnitude specs alone: closed-loop stability, which can rule out more, is not "
+            f"used); {self.open_boxes} of the {self.boxes} boxes examined are still open, "
+            "so the structure is not excluded"
+        )
 
     def to_json(self) -> dict:
-        return {"value_db": None if not math.isfinite(self.value_db) else self.value_db,
-                "excludes_structure": self.excludes_structure, "boxes": self.boxes,
-                "excluded": self.excluded, "open_boxes": self.open_boxes,
-                "closed": self.closed, "frequencies": self.frequencies, "rows": self.rows}
+        return {
+            "value_db": None if not math.isfinite(self.value_db) else self.value_db,
+            "excludes_structure": self.excludes_structure,
+            "boxes": self.boxes,
+            "excluded": self.excluded,
+            "open_boxes": self.open_boxes,
+            "closed": self.closed,
+            "frequencies": self.frequencies,
+            "rows": self.rows,
+        }
 
 
 # -- intervals over a batch of boxes ---------------------------------------------------------
@@ -219,8 +231,9 @@ class _Cx:
         mh = np.hypot(np.maximum(np.abs(rl), np.abs(rh)), np.maximum(np.abs(il), np.abs(ih)))
         # a rectangle away from 0 sees its extreme angles at its corners; across the
         # negative real axis they are read in [0, 2π)
-        corners = np.stack([np.arctan2(il, rl), np.arctan2(il, rh), np.arctan2(ih, rl),
-                            np.arctan2(ih, rh)])
+        corners = np.stack(
+            [np.arctan2(il, rl), np.arctan2(il, rh), np.arctan2(ih, rl), np.arctan2(ih, rh)]
+        )
         across = (rh < 0) & (il <= 0) & (ih >= 0)
         corners = np.where(across[None], np.mod(corners, _TWO_PI), corners)
         origin = ml <= 0
@@ -261,8 +274,16 @@ class _Cx:
     __radd__ = __add__
 
     def __neg__(self):
-        return _Cx(-self.rh, -self.rl, -self.ih, -self.il, self.ml, self.mh,
-                   self.pl + math.pi, self.ph + math.pi)
+        return _Cx(
+            -self.rh,
+            -self.rl,
+            -self.ih,
+            -self.il,
+            self.ml,
+            self.mh,
+            self.pl + math.pi,
+            self.ph + math.pi,
+        )
 
     def __sub__(self, other):
         return self + (-_Cx.const(other))
@@ -273,8 +294,7 @@ class _Cx:
     def __mul__(self, other):
         o = _Cx.const(other)
         rect = _rect_mul((self.rl, self.rh, self.il, self.ih), (o.rl, o.rh, o.il, o.ih))
-        return _Cx._from_polar(self.ml * o.ml, self.mh * o.mh, self.pl + o.pl,
-                               self.ph + o.ph, rect)
+        return _Cx._from_polar(self.ml * o.ml, self.mh * o.mh, self.pl + o.pl, self.ph + o.ph, rect)
 
     __rmul__ = __mul__
 
@@ -293,6 +313,7 @@ class _Cx:
 
 def _rect_mul(a, b):
     """Rectangle enclosing the products of two rectangles (interval arithmetic)."""
+
     def imul(x0, x1, y0, y1):
         p = np.stack(np.broadcast_arrays(x0 * y0, x0 * y1, x1 * y0, x1 * y1))
         p = np.nan_to_num(p, nan=0.0)  # 0·inf: the product of a zero width end
@@ -311,9 +332,8 @@ def _sector_lower_bound(alpha, beta, gamma, ml, mh, pl, ph) -> np.ndarray:
     phi = np.angle(beta)
     t1, t2 = pl + phi, ph + phi
     full = (ph - pl) >= _TWO_PI
-    cmin = np.where(full | _has_angle(t1, t2, math.pi), -1.0,
-                    np.minimum(np.cos(t1), np.cos(t2)))
-    b = 2 * np.abs(beta) * cmin                 # the cosine's least value holds for every r
+    cmin = np.where(full | _has_angle(t1, t2, math.pi), -1.0, np.minimum(np.cos(t1), np.cos(t2)))
+    b = 2 * np.abs(beta) * cmin  # the cosine's least value holds for every r
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         g1 = alpha * ml * ml + b * ml + gamma
         g2 = alpha * mh * mh + b * mh + gamma
@@ -332,10 +352,20 @@ def _test_frequencies(problem: Problem) -> np.ndarray:
     """Design frequencies, band edges and 10 per decade over the checked range."""
     lo, hi = problem.check.omega_min, problem.check.omega_max
     n = max(8, int(10 * math.log10(hi / lo)) + 1)
-    edges = [e for s in problem.specs if s.band is not None for e in s.band
-             if e is not None and lo <= e <= hi and e > 0]
-    w = np.concatenate([[x for x in problem.design_frequencies if lo <= x <= hi], edges,
-                        np.logspace(math.log10(lo), math.log10(hi), n)])
+    edges = [
+        e
+        for s in problem.specs
+        if s.band is not None
+        for e in s.band
+        if e is not None and lo <= e <= hi and e > 0
+    ]
+    w = np.concatenate(
+        [
+            [x for x in problem.design_frequencies if lo <= x <= hi],
+            edges,
+            np.logspace(math.log10(lo), math.log10(hi), n),
+        ]
+    )
     return np.unique(w)
 
 
@@ -357,10 +387,16 @@ def _exclusion_rows(problem: Problem, omegas: np.ndarray, max_plants: int):
     return (np.concatenate(fi), np.concatenate(al), np.concatenate(be), np.concatenate(ga))
 
 
-def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
-                        tolerance_db: float = 0.05, max_boxes: int = 4000,
-                        deadline: float | None = None, max_plants: int = 24,
-                        batch: int = 32) -> LowerBound | None:
+def hf_gain_lower_bound(
+    problem: Problem,
+    *,
+    target_db: float | None = None,
+    tolerance_db: float = 0.05,
+    max_boxes: int = 4000,
+    deadline: float | None = None,
+    max_plants: int = 24,
+    batch: int = 32,
+) -> LowerBound | None:
     """Branch and bound on the structure's parameter box: a lower bound on the HF gain.
 
     Parameters
@@ -387,8 +423,12 @@ def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
     LowerBound or None
     """
     st = problem.controller
-    if (st is None or problem.objective != "min_hf_gain" or problem.eso is not None
-            or getattr(problem, "sampling", None) is not None):
+    if (
+        st is None
+        or problem.objective != "min_hf_gain"
+        or problem.eso is not None
+        or getattr(problem, "sampling", None) is not None
+    ):
         return None
     free = list(st.free_parameters)
     if not 1 <= len(free) <= MAX_PARAMETERS:
@@ -414,19 +454,17 @@ def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
             env[n] = _Iv(plo[:, k], phi[:, k])
         num, den = st.symbolic_coefficients(env)
         n0, d0 = _Iv._of(num[0]), _Iv._of(den[0])
-        mig = np.where((n0.lo <= 0) & (n0.hi >= 0), 0.0,
-                       np.minimum(np.abs(n0.lo), np.abs(n0.hi)))
+        mig = np.where((n0.lo <= 0) & (n0.hi >= 0), 0.0, np.minimum(np.abs(n0.lo), np.abs(n0.hi)))
         mag = np.maximum(np.abs(d0.lo), np.abs(d0.hi))
         with np.errstate(divide="ignore"):
             hf = 20 * np.log10(np.broadcast_to(mig / mag, (lo.shape[0],)))
         cenv: dict = dict(fixed)
         for k, n in enumerate(free):
-            cenv[n] = _Cx.real(plo[:, k:k + 1], phi[:, k:k + 1])
+            cenv[n] = _Cx.real(plo[:, k : k + 1], phi[:, k : k + 1])
         C = st.expression.evaluate_generic(1j * omegas, cenv)
         C = _Cx.const(C) if not isinstance(C, _Cx) else C
         shape = (lo.shape[0], omegas.size)
-        ml, mh, pl, ph = (np.broadcast_to(getattr(C, f), shape)
-                          for f in ("ml", "mh", "pl", "ph"))
+        ml, mh, pl, ph = (np.broadcast_to(getattr(C, f), shape) for f in ("ml", "mh", "pl", "ph"))
         hit = np.zeros(lo.shape[0], dtype=bool)
         # rows that excluded boxes before are tried first; the rest only on the survivors
         order = np.argsort(-hot, kind="stable")
@@ -476,5 +514,12 @@ def hf_gain_lower_bound(problem: Problem, *, target_db: float | None = None,
     if heap and heap[0][0] >= target:
         closed = True
     value = heap[0][0] if heap else math.inf
-    return LowerBound(float(value), boxes, excluded, len(heap), closed or not heap,
-                      int(omegas.size), int(alpha.size))
+    return LowerBound(
+        float(value),
+        boxes,
+        excluded,
+        len(heap),
+        closed or not heap,
+        int(omegas.size),
+        int(alpha.size),
+    )

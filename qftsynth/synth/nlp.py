@@ -65,7 +65,7 @@ def symbolic_polynomial_at_jw(coeffs: list, omega: np.ndarray):
     im = ca.SX.zeros(omega.size)
     for i, c in enumerate(coeffs):
         k = deg - i
-        wk = ca.DM(omega ** k)
+        wk = ca.DM(omega**k)
         sign = (-1) ** (k // 2)
         if k % 2 == 0:
             re = re + sign * c * wk
@@ -116,10 +116,10 @@ def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list
         deg = max(sd + ld, sn + ln) - 2
         A = np.zeros((deg + 1, len(members), ln + ld))
         for m, (pn, pd) in enumerate(members):
-            for a_i, a in enumerate(pd):          # den_P * den_C
+            for a_i, a in enumerate(pd):  # den_P * den_C
                 for b_i in range(ld):
                     A[deg - ((sd - 1 - a_i) + (ld - 1 - b_i)), m, ln + b_i] += a
-            for a_i, a in enumerate(pn):          # num_P * num_C
+            for a_i, a in enumerate(pn):  # num_P * num_C
                 for b_i in range(ln):
                     A[deg - ((sn - 1 - a_i) + (ln - 1 - b_i)), m, b_i] += a
         char = [ca.mtimes(ca.DM(A[k]), c) * omega_ref ** (deg - k) for k in range(deg + 1)]
@@ -127,10 +127,21 @@ def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list
     return out
 
 
-def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objective: str,
-              *, omega_lf: float, crossover: tuple | None = None, time_limit: float = 30.0,
-              oracle=None, omega_ref: float = 1.0, prefilter=None,
-              f_rows: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
+def solve_nlp(
+    structure,
+    rows: Rows,
+    omega: np.ndarray,
+    z0: np.ndarray,
+    objective: str,
+    *,
+    omega_lf: float,
+    crossover: tuple | None = None,
+    time_limit: float = 30.0,
+    oracle=None,
+    omega_ref: float = 1.0,
+    prefilter=None,
+    f_rows: np.ndarray | None = None,
+) -> tuple[np.ndarray, int, str]:
     """One IPOPT solve of (S7) from ``z0``; returns (z, iterations, status).
 
     With a ``prefilter`` structure the prefilter's scaled parameters follow the controller's
@@ -156,10 +167,10 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
     dr2, di2 = cmul(rows.dy, Yr, Yi)
     N2 = (nr1 + nr2) ** 2 + (ni1 + ni2) ** 2
     D2 = (dr1 + dr2) ** 2 + (di1 + di2) ** 2
-    g = ca.log(N2) - ca.log(ca.DM(rows.bound ** 2) * D2)
+    g = ca.log(N2) - ca.log(ca.DM(rows.bound**2) * D2)
     if n_f:
         fr, fi, gr, gi, _, _ = _symbolic_response(prefilter, z[n:], omega)
-        log_f2 = ca.log(fr ** 2 + fi ** 2) - ca.log(gr ** 2 + gi ** 2)
+        log_f2 = ca.log(fr**2 + fi**2) - ca.log(gr**2 + gi**2)
         g = g + ca.DM(np.asarray(f_rows, dtype=float)) * log_f2[f]
     sign = ca.DM(np.where(rows.lower, -1.0, 1.0))
     g = sign * g
@@ -176,36 +187,47 @@ def solve_nlp(structure, rows: Rows, omega: np.ndarray, z0: np.ndarray, objectiv
         obj = 0.5 * (ca.log(num[0] ** 2) - ca.log(den[0] ** 2))
     elif objective == "max_lf_gain":
         axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([omega_lf]))
-        obj = -0.5 * (ca.log(axr ** 2 + axi ** 2) - ca.log(ayr ** 2 + ayi ** 2))
+        obj = -0.5 * (ca.log(axr**2 + axi**2) - ca.log(ayr**2 + ayi**2))
     else:
         wc, p0 = crossover
         axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([wc]))
-        obj = 0.5 * (ca.log(axr ** 2 + axi ** 2) - ca.log(ayr ** 2 + ayi ** 2)) + math.log(
-            abs(p0))
+        obj = 0.5 * (ca.log(axr**2 + axi**2) - ca.log(ayr**2 + ayi**2)) + math.log(abs(p0))
     lo, hi = structure.scaled_bounds()
     if n_f:
         flo, fhi = prefilter.scaled_bounds()
         lo, hi = np.concatenate([lo, flo]), np.concatenate([hi, fhi])
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": 400, "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9,
-            "ipopt.max_cpu_time": max(1.0, float(time_limit)),
-            "ipopt.max_wall_time": max(1.0, float(time_limit)),
-            "ipopt.hessian_approximation": "exact", "ipopt.mu_init": 1e-4,
-            "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8}
+    opts = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": 400,
+        "ipopt.tol": 1e-9,
+        "ipopt.constr_viol_tol": 1e-9,
+        "ipopt.max_cpu_time": max(1.0, float(time_limit)),
+        "ipopt.max_wall_time": max(1.0, float(time_limit)),
+        "ipopt.hessian_approximation": "exact",
+        "ipopt.mu_init": 1e-4,
+        "ipopt.bound_push": 1e-8,
+        "ipopt.bound_frac": 1e-8,
+    }
     solver = ca.nlpsol("qft", "ipopt", {"x": z, "f": obj, "g": g}, opts)
     sol = solver(x0=np.clip(z0, lo, hi), lbx=lo, ubx=hi, lbg=-np.inf, ubg=ubg)
     stats = solver.stats()
-    return (np.array(sol["x"]).ravel(), int(stats.get("iter_count", 0)),
-            str(stats.get("return_status", "")))
+    return (
+        np.array(sol["x"]).ravel(),
+        int(stats.get("iter_count", 0)),
+        str(stats.get("return_status", "")),
+    )
 
 
-def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline: float,
-              passes: int = 4):
+def _run_from(
+    problem, ds, rows_fn, merit, structure, values: dict, *, deadline: float, passes: int = 4
+):
     """IPOPT from one start; rows re-selected until the solution violates none of them."""
     z = structure.to_scaled(values)
     num, den, _, _ = structure.coefficients_scaled(z)
     ev = evaluate_controller(rows_fn, num, den, ds.omega)
-    ev_z = z                      # the point ``ev`` (and ``ex``) belongs to
+    ev_z = z  # the point ``ev`` (and ``ex``) belongs to
     rows, ex = ev.rows, ev.excess
     keep = active_rows(rows, ex, -25.0, 6)
     iters = 0
@@ -224,11 +246,18 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         if left <= 0.5:
             break
         sub = _sub_oracle(ds.oracle, guarded) if guarded.size else None
-        z_new, it, status = solve_nlp(structure, rows.select(keep), ds.omega, z,
-                                      problem.objective,
-                                      omega_lf=min(problem.design_frequencies),
-                                      crossover=crossover, time_limit=left, oracle=sub,
-                                      omega_ref=_omega_ref(problem))
+        z_new, it, status = solve_nlp(
+            structure,
+            rows.select(keep),
+            ds.omega,
+            z,
+            problem.objective,
+            omega_lf=min(problem.design_frequencies),
+            crossover=crossover,
+            time_limit=left,
+            oracle=sub,
+            omega_ref=_omega_ref(problem),
+        )
         iters += it
         num, den, _, _ = structure.coefficients_scaled(z_new)
         bad = ds.oracle.unstable(num, den)
@@ -236,8 +265,7 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
         if new.size and lazy < LAZY_STABILITY_PASSES:
             lazy += 1
             # the most unstable few: one boundary is usually crossed by all loops at once
-            worst = new[np.argsort(-ds.oracle.abscissa(num, den)[new],
-                                   kind="stable")][:LAZY_PLANTS]
+            worst = new[np.argsort(-ds.oracle.abscissa(num, den)[new], kind="stable")][:LAZY_PLANTS]
             guarded = np.union1d(guarded, worst)
             z = z if z_stable is None else z_stable
             continue
@@ -273,9 +301,15 @@ def _run_from(problem, ds, rows_fn, merit, structure, values: dict, *, deadline:
     vals = structure.from_scaled(z)
     stable = ds.oracle(num, den)
     m = float(np.max(ex)) if ex.size else -np.inf
-    return ScpResult(values=vals, feasible=m <= 1e-6 and stable, max_excess_db=m,
-                     objective=merit(num, den), iterations=iters, stable=stable,
-                     worst_row=int(np.argmax(ex)) if ex.size else -1)
+    return ScpResult(
+        values=vals,
+        feasible=m <= 1e-6 and stable,
+        max_excess_db=m,
+        objective=merit(num, den),
+        iterations=iters,
+        stable=stable,
+        worst_row=int(np.argmax(ex)) if ex.size else -1,
+    )
 
 
 def _crossover_point(problem, num: np.ndarray, den: np.ndarray) -> tuple | None:
@@ -284,8 +318,7 @@ def _crossover_point(problem, num: np.ndarray, den: np.ndarray) -> tuple | None:
         return None
     from .objectives import crossover_frequency
 
-    w = np.logspace(math.log10(problem.check.omega_min), math.log10(problem.check.omega_max),
-                    800)
+    w = np.logspace(math.log10(problem.check.omega_min), math.log10(problem.check.omega_max), 800)
     p0 = problem.plant.nominal_response(w)
     wc = crossover_frequency(p0 * np.polyval(num, 1j * w) / np.polyval(den, 1j * w), w)
     wc = wc if math.isfinite(wc) else float(w[0])
@@ -313,8 +346,17 @@ class JointPolish:
 JOINT_BAND_POINTS = 60
 
 
-def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_db: float,
-                 deadline: float, passes: int = 4) -> JointPolish | None:
+def joint_polish(
+    problem,
+    ds,
+    merit,
+    c_values: dict,
+    f_values: dict,
+    *,
+    margin_db: float,
+    deadline: float,
+    passes: int = 4,
+) -> JointPolish | None:
     """IPOPT over the controller's and the prefilter's parameters at once (S7 with F free).
 
     The rows are those of every spec on the design set with F = 1, plus the tracking and
@@ -335,18 +377,23 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
     from .prefilter import band_grid
 
     st, pf = problem.controller, problem.prefilter
-    f_specs = [j for j, sp in enumerate(problem.specs)
-               if (sp.kind == "tracking" and sp.form == "bounds") or sp.kind == "reference_effort"]
+    f_specs = [
+        j
+        for j, sp in enumerate(problem.specs)
+        if (sp.kind == "tracking" and sp.form == "bounds") or sp.kind == "reference_effort"
+    ]
     if pf is None or not f_specs:
         return None
     rng = (problem.check.omega_min, problem.check.omega_max)
-    w = np.unique(np.concatenate([ds.omega] + [band_grid(problem.specs[j], rng,
-                                                         JOINT_BAND_POINTS) for j in f_specs]))
+    w = np.unique(
+        np.concatenate(
+            [ds.omega] + [band_grid(problem.specs[j], rng, JOINT_BAND_POINTS) for j in f_specs]
+        )
+    )
     # the design set on the denser grid: same plants, stability oracle and members
     dj = copy.copy(ds)
     dj.omega, dj.P = w, ds.responses(w)
-    rows_fn = make_row_builder(problem, dj, margin_db=margin_db,
-                               prefilter=np.ones(w.size, complex))
+    rows_fn = make_row_builder(problem, dj, margin_db=margin_db, prefilter=np.ones(w.size, complex))
     nc = len(st.free_parameters)
 
     def evaluate(z: np.ndarray):
@@ -356,8 +403,7 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
         mask = np.isin(rows.spec, f_specs)
         F = np.abs(pf.frequency_response(w, pf.from_scaled(z[nc:])))
         side = np.where(rows.lower, -1.0, 1.0)
-        ex = excess_db(rows, X, Y) + mask * side * 20 * np.log10(np.maximum(F[rows.freq],
-                                                                            1e-300))
+        ex = excess_db(rows, X, Y) + mask * side * 20 * np.log10(np.maximum(F[rows.freq], 1e-300))
         return num, den, rows, mask, ex
 
     z = np.concatenate([st.to_scaled(c_values), pf.to_scaled(f_values)])
@@ -370,14 +416,20 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
         if left <= 0.5:
             return None
         sel = rows.select(keep)
-        z_new, it, status = solve_nlp(st, sel, w, z, problem.objective,
-                                      omega_lf=min(problem.design_frequencies),
-                                      crossover=_crossover_point(problem, num, den),
-                                      time_limit=left,
-                                      oracle=_sub_oracle(ds.oracle, guarded)
-                                      if guarded.size else None,
-                                      omega_ref=_omega_ref(problem), prefilter=pf,
-                                      f_rows=mask[keep])
+        z_new, it, status = solve_nlp(
+            st,
+            sel,
+            w,
+            z,
+            problem.objective,
+            omega_lf=min(problem.design_frequencies),
+            crossover=_crossover_point(problem, num, den),
+            time_limit=left,
+            oracle=_sub_oracle(ds.oracle, guarded) if guarded.size else None,
+            omega_ref=_omega_ref(problem),
+            prefilter=pf,
+            f_rows=mask[keep],
+        )
         iters += it
         if status == "Infeasible_Problem_Detected":
             break  # IPOPT's own verdict on these rows: no (C, F) near this start meets them
@@ -388,8 +440,9 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
                 break
             # as in the controller's own solve: the few most unstable loops get their Routh
             # conditions (all design plants' at once make the program far larger)
-            worst = new[np.argsort(-ds.oracle.abscissa(num_n, den_n)[new],
-                                   kind="stable")][:LAZY_PLANTS]
+            worst = new[np.argsort(-ds.oracle.abscissa(num_n, den_n)[new], kind="stable")][
+                :LAZY_PLANTS
+            ]
             guarded = np.union1d(guarded, worst)
             continue
         z, num, den, rows, mask, ex = z_new, num_n, den_n, rows_n, mask_n, ex_n
@@ -397,11 +450,17 @@ def joint_polish(problem, ds, merit, c_values: dict, f_values: dict, *, margin_d
             break
         # the worst plants of every group, violated ones among them; not every violated row,
         # which on a hopeless start is nearly all of them
-        keep = (keep if keep.size == rows.size else np.zeros(rows.size, bool)) \
-            | active_rows(rows, ex, -25.0, 6)
+        keep = (keep if keep.size == rows.size else np.zeros(rows.size, bool)) | active_rows(
+            rows, ex, -25.0, 6
+        )
     stable = bool(ds.oracle(num, den))
-    return JointPolish(st.from_scaled(z[:nc]), pf.from_scaled(z[nc:]),
-                       float(np.max(ex)) if ex.size else -math.inf, stable, iters)
+    return JointPolish(
+        st.from_scaled(z[:nc]),
+        pf.from_scaled(z[nc:]),
+        float(np.max(ex)) if ex.size else -math.inf,
+        stable,
+        iters,
+    )
 
 
 #: re-solves with more plants' stability conditions before an unstable result is kept, and
@@ -418,8 +477,15 @@ def _sub_oracle(oracle, plants: np.ndarray):
 
 
 def _debug_start(x0, res) -> None:
-    log.debug("start %s -> %s feasible=%s excess=%.3g obj=%.6g it=%d", x0, res.values,
-              res.feasible, res.max_excess_db, res.objective, res.iterations)
+    log.debug(
+        "start %s -> %s feasible=%s excess=%.3g obj=%.6g it=%d",
+        x0,
+        res.values,
+        res.feasible,
+        res.max_excess_db,
+        res.objective,
+        res.iterations,
+    )
 
 
 def _omega_ref(problem) -> float:
@@ -427,8 +493,20 @@ def _omega_ref(problem) -> float:
     return float(np.exp(np.mean(np.log(w))))
 
 
-def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, deadline: float,
-              state, n_starts: int = 3, convex_start: bool = True, restart: bool = True):
+def nlp_stage(
+    problem,
+    ds,
+    rows_fn,
+    merit,
+    *,
+    seed: int,
+    warm: dict | None,
+    deadline: float,
+    state,
+    n_starts: int = 3,
+    convex_start: bool = True,
+    restart: bool = True,
+):
     """Controller stage with IPOPT multi-start.
 
     Starts: ``warm`` (the previous exchange round's solution) if given; otherwise the seeded
@@ -444,14 +522,24 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
     if warm is not None:
         starts.append(dict(warm))
     elif convex_start and st.affine_split() is not None:
-        first = convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                              deadline=deadline, state=state)
+        first = convex_stage(
+            problem, ds, rows_fn, merit, seed=seed, warm=None, deadline=deadline, state=state
+        )
         if first.values is not None:
             starts.append(dict(first.values))
     if warm is None:
-        starts += heuristic_starts(st, st.free_parameters, st.representative(), ds.omega,
-                                   rows_fn, ds.oracle, seed=seed, merit=merit,
-                                   keep=max(1, n_starts - len(starts)), deadline=deadline)
+        starts += heuristic_starts(
+            st,
+            st.free_parameters,
+            st.representative(),
+            ds.omega,
+            rows_fn,
+            ds.oracle,
+            seed=seed,
+            merit=merit,
+            keep=max(1, n_starts - len(starts)),
+            deadline=deadline,
+        )
     best = None
     for x0 in starts:
         if time.monotonic() > deadline:
@@ -466,8 +554,18 @@ def nlp_stage(problem, ds, rows_fn, merit, *, seed: int, warm: dict | None, dead
             break  # a warm start that stays feasible is the exchange's continuation
     if warm is not None and restart and (best is None or not best.feasible):
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
-        return nlp_stage(problem, ds, rows_fn, merit, seed=seed, warm=None, deadline=deadline,
-                         state=state, n_starts=n_starts, convex_start=convex_start)
+        return nlp_stage(
+            problem,
+            ds,
+            rows_fn,
+            merit,
+            seed=seed,
+            warm=None,
+            deadline=deadline,
+            state=state,
+            n_starts=n_starts,
+            convex_start=convex_start,
+        )
     if best is None:
         if time.monotonic() > deadline:
             raise SolverError("no time left for the nlp stage", tried=["nlp"])

@@ -36,13 +36,20 @@ class ObjectiveValues:
     lf_omega: float
 
     def to_json(self) -> dict:
-        return {"hf_gain_db": _j(self.hf_gain_db), "lf_gain_db": _j(self.lf_gain_db),
-                "crossover_rad_s": _j(self.crossover), "lf_omega_rad_s": self.lf_omega}
+        return {
+            "hf_gain_db": _j(self.hf_gain_db),
+            "lf_gain_db": _j(self.lf_gain_db),
+            "crossover_rad_s": _j(self.crossover),
+            "lf_omega_rad_s": self.lf_omega,
+        }
 
     def value(self, kind: str) -> float:
         """The objective named ``kind`` in its display unit (dB or rad/s)."""
-        return {"min_hf_gain": self.hf_gain_db, "max_lf_gain": self.lf_gain_db,
-                "min_crossover": self.crossover}[kind]
+        return {
+            "min_hf_gain": self.hf_gain_db,
+            "max_lf_gain": self.lf_gain_db,
+            "min_crossover": self.crossover,
+        }[kind]
 
 
 def _j(x: float):
@@ -61,8 +68,13 @@ def crossover_frequency(L0: np.ndarray, omega: np.ndarray) -> float:
     return float(np.exp(lw[k] + t * (lw[k + 1] - lw[k])))
 
 
-def objective_values(num, den, nominal_response: Callable[[np.ndarray], np.ndarray],
-                     omega_lf: float, omega_range: tuple[float, float]) -> ObjectiveValues:
+def objective_values(
+    num,
+    den,
+    nominal_response: Callable[[np.ndarray], np.ndarray],
+    omega_lf: float,
+    omega_range: tuple[float, float],
+) -> ObjectiveValues:
     """All three objectives of a controller ``num/den`` (descending coefficients)."""
     num, den = np.atleast_1d(num), np.atleast_1d(den)
     hf = 20 * math.log10(abs(num[0] / den[0]))
@@ -72,9 +84,12 @@ def objective_values(num, den, nominal_response: Callable[[np.ndarray], np.ndarr
     return ObjectiveValues(hf, lf, crossover_frequency(L0, w), omega_lf)
 
 
-def merit_function(kind: str, nominal_response: Callable[[np.ndarray], np.ndarray],
-                   omega_lf: float, omega_range: tuple[float, float]
-                   ) -> Callable[[np.ndarray, np.ndarray], float]:
+def merit_function(
+    kind: str,
+    nominal_response: Callable[[np.ndarray], np.ndarray],
+    omega_lf: float,
+    omega_range: tuple[float, float],
+) -> Callable[[np.ndarray, np.ndarray], float]:
     """``f(num, den)`` minimised by the backends for objective ``kind`` (natural-log units)."""
     if kind == "min_hf_gain":
         return lambda num, den: math.log(abs(num[0] / den[0]) + 1e-300)

@@ -28,10 +28,16 @@ _CANDIDATES: tuple[tuple[int, str, str], ...] = (
     (1, "PI", "k*(s/z + 1)/s"),
     (2, "PID with filter", "k*(s/z1 + 1)*(s/z2 + 1)/(s*(s/p + 1))"),
     (2, "zero over a pole pair", "k*(s/z + 1)/" + _PAIR.format(w="wp", z="zp")),
-    (3, "zero pair over three poles",
-     "k*" + _PAIR.format(w="wz", z="zz") + "/((s/p + 1)*" + _PAIR.format(w="wp", z="zp") + ")"),
-    (3, "zero pair over an integrator and a pole pair",
-     "k*" + _PAIR.format(w="wz", z="zz") + "/(s*" + _PAIR.format(w="wp", z="zp") + ")"),
+    (
+        3,
+        "zero pair over three poles",
+        "k*" + _PAIR.format(w="wz", z="zz") + "/((s/p + 1)*" + _PAIR.format(w="wp", z="zp") + ")",
+    ),
+    (
+        3,
+        "zero pair over an integrator and a pole pair",
+        "k*" + _PAIR.format(w="wz", z="zz") + "/(s*" + _PAIR.format(w="wp", z="zp") + ")",
+    ),
 )
 DAMPING = (0.05, 5.0)
 """Range of the damping of every pole or zero pair (≥ 1: two real roots)."""
@@ -62,8 +68,9 @@ def _names(text: str) -> list[str]:
     return list(parse_expression(text).parameters)
 
 
-def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit=None,
-                     executor=None, **kw):
+def run_order_search(
+    problem, synthesise, *, backend=None, seed=None, time_limit=None, executor=None, **kw
+):
     """Synthesise with the candidates of ``problem.order_search`` in order of increasing
     order; see the module docstring.
 
@@ -92,18 +99,18 @@ def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit
         t1 = time.monotonic()
         row = {"order": order, "structure": label, "expression": st.expression.text}
         try:
-            res = synthesise(sub, backend=backend, seed=seed, time_limit=share, **extra,
-                                **kw)
+            res = synthesise(sub, backend=backend, seed=seed, time_limit=share, **extra, **kw)
         except InfeasibleError:
-            raise                           # structure-free: no order can help
+            raise  # structure-free: no order can help
         except NotFoundError as err:
             row.update(status="not_found", reason=err.reason)
         except SolverError as err:
             row.update(status="failed", reason=str(err))
         else:
             row.update(status="feasible", hf_gain_db=res.hf_gain_db)
-            score = res.starts.best if res.starts is not None and res.starts.best is not None \
-                else 0.0
+            score = (
+                res.starts.best if res.starts is not None and res.starts.best is not None else 0.0
+            )
             if best is None or score < best[0]:
                 best = (score, res)
             best_order = order
@@ -114,14 +121,18 @@ def run_order_search(problem, synthesise, *, backend=None, seed=None, time_limit
             f"no candidate up to order {search.max_order} gave a certified design",
             reason="no certified design of any order tried",
             tried=[f"order {r['order']} {r['structure']}: {r['status']}" for r in table],
-            report={"order_search": table, "stopped_by":
-                    "the time limit" if time.monotonic() - t0 >= budget else "max_order",
-                    "elapsed_s": round(time.monotonic() - t0, 3), "attempts": len(table),
-                    "rounds": 0, "checks": 0})
+            report={
+                "order_search": table,
+                "stopped_by": "the time limit" if time.monotonic() - t0 >= budget else "max_order",
+                "elapsed_s": round(time.monotonic() - t0, 3),
+                "attempts": len(table),
+                "rounds": 0,
+                "checks": 0,
+            },
+        )
     res = best[1]
     d = res.design
     params = dict(d.parameters)
     params["synthesis"] = {**params["synthesis"], "order_search": table}
     design = replace(d, parameters=params)
-    return replace(res, design=design, elapsed=time.monotonic() - t0,
-                   order_search=tuple(table))
+    return replace(res, design=design, elapsed=time.monotonic() - t0, order_search=tuple(table))

@@ -77,8 +77,9 @@ def _nichols_points(P: np.ndarray) -> np.ndarray | None:
     return np.column_stack([mag / span_m, ph / span_p])
 
 
-def template_outline(P: np.ndarray, *, erosion: float | None = None,
-                     layers: int | None = None) -> np.ndarray:
+def template_outline(
+    P: np.ndarray, *, erosion: float | None = None, layers: int | None = None
+) -> np.ndarray:
     """Members on the outline of one template.
 
     Parameters
@@ -123,7 +124,7 @@ def template_outline(P: np.ndarray, *, erosion: float | None = None,
     for _ in range(layers):
         ring = on.copy()
         for v in np.flatnonzero(on):
-            ring[nb[ind[v]:ind[v + 1]]] = True
+            ring[nb[ind[v] : ind[v + 1]]] = True
         on = ring
     for p, _, v in getattr(tri, "coplanar", np.zeros((0, 3), int)):
         on[p] = on[p] or on[v]
@@ -165,11 +166,13 @@ def _chi_shape(pts: np.ndarray, simplices: np.ndarray, erosion: float) -> np.nda
     return boundary
 
 
-def outline_mask(P: np.ndarray, *, erosion: float | None = None, layers: int | None = None
-                 ) -> np.ndarray:
+def outline_mask(
+    P: np.ndarray, *, erosion: float | None = None, layers: int | None = None
+) -> np.ndarray:
     """:func:`template_outline` of every frequency of ``P`` (n_plants, n_freq)."""
     P = np.asarray(P, dtype=complex)
     if P.ndim != 2 or P.shape[0] < MIN_MEMBERS:
         return np.ones(P.shape, dtype=bool)
-    return np.column_stack([template_outline(P[:, k], erosion=erosion, layers=layers)
-                            for k in range(P.shape[1])])
+    return np.column_stack(
+        [template_outline(P[:, k], erosion=erosion, layers=layers) for k in range(P.shape[1])]
+    )

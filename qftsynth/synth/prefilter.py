@@ -64,10 +64,16 @@ class PrefilterFit:
 def tracking_band(spec: Spec, T: np.ndarray, omega: np.ndarray) -> TrackingBand:
     """(S8) from closed loops ``T`` (n_plants, n_freq) on ``omega`` (inside the spec's band)."""
     mag = np.abs(T)
-    lo = spec.lower.magnitude(omega) / mag.min(axis=0) if spec.lower is not None else \
-        np.full(omega.size, 1e-12)
-    hi = spec.upper.magnitude(omega) / mag.max(axis=0) if spec.upper is not None else \
-        np.full(omega.size, 1e12)
+    lo = (
+        spec.lower.magnitude(omega) / mag.min(axis=0)
+        if spec.lower is not None
+        else np.full(omega.size, 1e-12)
+    )
+    hi = (
+        spec.upper.magnitude(omega) / mag.max(axis=0)
+        if spec.upper is not None
+        else np.full(omega.size, 1e12)
+    )
     return TrackingBand(omega, lo, hi)
 
 
@@ -101,14 +107,15 @@ def _allpole_kind(structure: Structure, samples: int = 12, seed: int = 0):
     if n == 0 or n > 3:
         return None
     rng = np.random.default_rng(seed)
-    zs = [structure.to_scaled(structure.representative())] + \
-        [lo + (hi - lo) * rng.random(n) for _ in range(samples)]
+    zs = [structure.to_scaled(structure.representative())] + [
+        lo + (hi - lo) * rng.random(n) for _ in range(samples)
+    ]
     cs = []
     for z in zs:
         try:
             with np.errstate(all="ignore"):
                 c = _q_coefficients(structure, structure.from_scaled(z))
-        except Exception:       # noqa: BLE001 - any evaluation failure: not this kind
+        except Exception:  # noqa: BLE001 - any evaluation failure: not this kind
             return None
         if c is None or not np.all(np.isfinite(c)):
             return None
@@ -122,17 +129,18 @@ def _allpole_kind(structure: Structure, samples: int = 12, seed: int = 0):
     return free_idx, {int(k): float(cs[0, k]) for k in np.flatnonzero(const)}
 
 
-def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: int = 24
-                    ) -> PrefilterFit | None:
+def _fit_allpole_lp(
+    structure: Structure, band: TrackingBand, kind, *, iters: int = 24
+) -> PrefilterFit | None:
     """(S10): the largest τ of (S9) over all ``q = c0 + c1·ω² + c2·ω⁴`` by bisection on τ,
     one LP per step; mapped back to the structure's parameters (None when that fails)."""
     from scipy.optimize import linprog
 
     free_idx, fixed = kind
-    w2 = band.omega ** 2
-    phi = np.stack([np.ones_like(w2), w2, w2 * w2], axis=1)           # q = phi @ c
+    w2 = band.omega**2
+    phi = np.stack([np.ones_like(w2), w2, w2 * w2], axis=1)  # q = phi @ c
     wref = float(np.exp(np.mean(np.log(band.omega))))
-    colscale = wref ** (-2.0 * np.arange(3))                          # c_k = v_k·colscale_k
+    colscale = wref ** (-2.0 * np.arange(3))  # c_k = v_k·colscale_k
     llo, lhi = np.log(band.lo), np.log(band.hi)
     W = np.maximum(lhi - llo, 1e-12)
     const = phi[:, list(fixed)] @ np.array(list(fixed.values())) if fixed else np.zeros(w2.size)
@@ -141,8 +149,8 @@ def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: in
     vb = [(0.0, None) if k in (0, 2) else (None, None) for k in free_idx]
 
     def solve(tau: float):
-        up = np.exp(-2 * llo - 2 * tau * W)           # q <= up
-        dn = np.exp(-2 * lhi + 2 * tau * W)           # q >= dn
+        up = np.exp(-2 * llo - 2 * tau * W)  # q <= up
+        dn = np.exp(-2 * lhi + 2 * tau * W)  # q >= dn
         if np.any(up < dn):
             return None
         # rows normalised by their right-hand sides
@@ -171,7 +179,7 @@ def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: in
     a0, a2 = math.sqrt(c[0]), math.sqrt(c[2])
     disc = c[1] + 2 * a0 * a2
     if disc < -1e-12 * max(abs(c[1]), 1e-300):
-        return None                                   # complex a1: ζ not real
+        return None  # complex a1: ζ not real
     a1 = math.sqrt(max(disc, 0.0))
     den = np.trim_zeros(np.array([a2, a1, a0]), "f")
     rep = structure.representative()
@@ -186,8 +194,9 @@ def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: in
         values, err = structure.fit_coefficients(target_num, target_den, x0, max_iter=60)
         if err > 1e-7:
             continue
-        if not all(structure.ranges[k][0] <= v <= structure.ranges[k][1]
-                   for k, v in values.items()):
+        if not all(
+            structure.ranges[k][0] <= v <= structure.ranges[k][1] for k, v in values.items()
+        ):
             continue
         tt = _tau(structure, structure.to_scaled(values), band)
         if float(np.min(tt)) < t_lo - 1e-6:
@@ -197,8 +206,9 @@ def _fit_allpole_lp(structure: Structure, band: TrackingBand, kind, *, iters: in
     return None
 
 
-def fit_prefilter(structure: Structure, band: TrackingBand, *, seed: int = 0,
-                  grid: int = 7, method: str = "auto") -> PrefilterFit:
+def fit_prefilter(
+    structure: Structure, band: TrackingBand, *, seed: int = 0, grid: int = 7, method: str = "auto"
+) -> PrefilterFit:
     """Fit the prefilter structure into the band by (S9).
 
     ``method="auto"`` (default) solves all-pole structures of order ≤ 2 by the LPs (S10) and
@@ -235,9 +245,14 @@ def fit_prefilter(structure: Structure, band: TrackingBand, *, seed: int = 0,
     for k in np.argsort(-scores, kind="stable")[:3]:
         x0 = np.concatenate([pts[k], [scores[k]]])
         cons = {"type": "ineq", "fun": lambda x: _tau(structure, x[:n], band) - x[n]}
-        res = minimize(lambda x: -x[n], x0, method="SLSQP", constraints=[cons],
-                       bounds=list(zip(lo, hi, strict=True)) + [(-10.0, 1.0)],
-                       options={"maxiter": 200, "ftol": 1e-10})
+        res = minimize(
+            lambda x: -x[n],
+            x0,
+            method="SLSQP",
+            constraints=[cons],
+            bounds=list(zip(lo, hi, strict=True)) + [(-10.0, 1.0)],
+            options={"maxiter": 200, "ftol": 1e-10},
+        )
         t = float(np.min(_tau(structure, np.clip(res.x[:n], lo, hi), band)))
         if t > best_t:
             best_z, best_t = np.clip(res.x[:n], lo, hi), t

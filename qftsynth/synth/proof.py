@@ -36,8 +36,14 @@ import numpy as np
 from ..problem import Problem
 from .formulation import LOOP_KINDS, Rows, concat_rows, loop_rows, tracking_rows
 
-__all__ = ["InfeasibilityProof", "prove_infeasible", "verify_proof", "empty_bound_set",
-           "template_rows", "quadratics"]
+__all__ = [
+    "InfeasibilityProof",
+    "prove_infeasible",
+    "verify_proof",
+    "empty_bound_set",
+    "template_rows",
+    "quadratics",
+]
 
 _TOL = 1e-7
 
@@ -78,23 +84,36 @@ class InfeasibilityProof:
     def from_json(cls, data: dict) -> InfeasibilityProof:
         """The proof from its JSON form (``proof.json``), e.g. to re-check it."""
         re_, im = data["best_value"]
-        return cls(float(data["omega"]), tuple(data["specs"]), tuple(int(i) for i in
-                                                                    data["plants"]),
-                   tuple(data["plant_labels"]), int(data["rows"]),
-                   float(data["least_excess_db"]), complex(re_, im))
+        return cls(
+            float(data["omega"]),
+            tuple(data["specs"]),
+            tuple(int(i) for i in data["plants"]),
+            tuple(data["plant_labels"]),
+            int(data["rows"]),
+            float(data["least_excess_db"]),
+            complex(re_, im),
+        )
 
     def to_json(self) -> dict:
-        return {"kind": "empty_bound_set", "omega": self.omega, "specs": list(self.specs),
-                "plants": list(self.plants), "plant_labels": list(self.plant_labels),
-                "rows": self.rows, "least_excess_db": self.least_excess_db,
-                "best_value": [self.best_value.real, self.best_value.imag],
-                "statement": self.statement()}
+        return {
+            "kind": "empty_bound_set",
+            "omega": self.omega,
+            "specs": list(self.specs),
+            "plants": list(self.plants),
+            "plant_labels": list(self.plant_labels),
+            "rows": self.rows,
+            "least_excess_db": self.least_excess_db,
+            "best_value": [self.best_value.real, self.best_value.imag],
+            "statement": self.statement(),
+        }
 
     def statement(self) -> str:
-        return (f"at ω = {self.omega:.6g} rad/s no controller value C(jω) meets "
-                f"{', '.join(self.specs)} for the {len(self.plants)} plants listed (the bound "
-                f"set is empty), so no controller of any structure meets the specs; the best "
-                f"value found misses by {self.least_excess_db:.3g} dB")
+        return (
+            f"at ω = {self.omega:.6g} rad/s no controller value C(jω) meets "
+            f"{', '.join(self.specs)} for the {len(self.plants)} plants listed (the bound "
+            f"set is empty), so no controller of any structure meets the specs; the best "
+            f"value found misses by {self.least_excess_db:.3g} dB"
+        )
 
 
 # -- rows → quadratics in c ---------------------------------------------------------------
@@ -103,7 +122,7 @@ class InfeasibilityProof:
 def quadratics(rows: Rows, Xs: complex = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(α, β, γ) of every row: ``q(c) = α|c|² + 2 Re(β c) + γ <= 0`` ⇔ the row holds."""
     a, b, d, e = rows.nx, rows.ny, rows.dx, rows.dy
-    w2 = rows.bound ** 2
+    w2 = rows.bound**2
     alpha = np.abs(a) ** 2 - w2 * np.abs(d) ** 2
     beta = a * np.conj(b) - w2 * d * np.conj(e)
     gamma = np.abs(b) ** 2 - w2 * np.abs(e) ** 2
@@ -119,22 +138,22 @@ def empty_bound_set(alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray) -> b
     tiny = 1e-12
     const = (np.abs(alpha) <= tiny) & (np.abs(beta) <= tiny)
     if np.any(const & (gamma > _TOL)):
-        return True                       # a row no controller can change is violated
+        return True  # a row no controller can change is violated
     keep = ~const
     alpha, beta, gamma = alpha[keep], beta[keep], gamma[keep]
     if not alpha.size:
         return False
     if np.all(alpha < -tiny):
-        return False                      # only circle exteriors: large |c| meets them all
+        return False  # only circle exteriors: large |c| meets them all
     if np.any(np.abs(alpha) <= tiny):
-        return False                      # half-planes: not handled, no claim
+        return False  # half-planes: not handled, no claim
     if np.all(alpha <= 0):
-        return False                      # c = ∞ meets every row
+        return False  # c = ∞ meets every row
     center = -np.conj(beta) / alpha
-    r2 = (np.abs(beta) ** 2 - alpha * gamma) / alpha ** 2
+    r2 = (np.abs(beta) ** 2 - alpha * gamma) / alpha**2
     disk = alpha > 0
     if np.any(disk & (r2 < -_TOL * (1 + np.abs(center) ** 2))):
-        return True                       # an empty disk
+        return True  # an empty disk
     circle = r2 > 0
     for k in np.flatnonzero(circle):
         if not _circle_excluded(k, alpha, beta, gamma, center[k], math.sqrt(r2[k])):
@@ -157,11 +176,15 @@ def _circle_excluded(k: int, alpha, beta, gamma, c0: complex, r: float) -> bool:
     # circle is circle k (a repeated member, e.g. the nominal that is also a vertex, or every
     # member of a fixed plant) has A ≈ Z ≈ 0 up to round-off, and a tolerance relative to
     # that round-off let it 'exclude' the whole circle, faking a proof
-    size = (np.abs(al) * (abs(c0) ** 2 + r * r) + 2 * np.abs(be) * abs(c0) + np.abs(ga)
-            + 2 * r * (np.abs(al) * abs(c0) + np.abs(be)))
+    size = (
+        np.abs(al) * (abs(c0) ** 2 + r * r)
+        + 2 * np.abs(be) * abs(c0)
+        + np.abs(ga)
+        + 2 * r * (np.abs(al) * abs(c0) + np.abs(be))
+    )
     tau = _TOL * (size + 1e-300)
     if np.any(A - mag > tau):
-        return True                       # one row excludes the whole circle
+        return True  # one row excludes the whole circle
     # row i excludes the open arc where A + |Z| cos(θ + φ) > τ
     with np.errstate(divide="ignore", invalid="ignore"):
         x = (tau - A) / mag
@@ -213,7 +236,7 @@ def _select_plants(P: np.ndarray, limit: int) -> np.ndarray:
         pick.add(int(np.argmax(proj)))
     rest = np.linspace(0, n - 1, max(0, limit - len(pick))).round().astype(int)
     pick.update(rest.tolist())
-    return np.array(sorted(pick))[:max(limit, len(pick))]
+    return np.array(sorted(pick))[: max(limit, len(pick))]
 
 
 def _members(problem: Problem, idx: np.ndarray) -> np.ndarray | None:
@@ -224,8 +247,13 @@ def _members(problem: Problem, idx: np.ndarray) -> np.ndarray | None:
     return problem.plant.member_keys[np.asarray(idx, dtype=int)]
 
 
-def _rows_at(problem: Problem, P: np.ndarray, omega: float, spread_limit: int,
-             members: np.ndarray | None = None) -> Rows:
+def _rows_at(
+    problem: Problem,
+    P: np.ndarray,
+    omega: float,
+    spread_limit: int,
+    members: np.ndarray | None = None,
+) -> Rows:
     """Every spec's rows at one frequency for plants ``P`` (n,), prefilter free or 1.
 
     The loop is ``L = P·C·H`` with the ``[sensor]`` H, as in the synthesis rows; ``members``
@@ -243,21 +271,22 @@ def _rows_at(problem: Problem, P: np.ndarray, omega: float, spread_limit: int,
             # |F·C·S| is a condition on C only with F known: F = 1 without a prefilter
             # structure; a free F meets it by its own gain (the prefilter stage's ceiling)
             if problem.prefilter is None:
-                parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H,
-                                       prefilter=F1))
+                parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H, prefilter=F1))
         elif spec.kind in LOOP_KINDS:
             parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H))
         elif spec.kind == "tracking":
             if spec.form == "bounds" and problem.prefilter is None:
                 parts.append(tracking_rows(spec, j, Pm, w, F1, sensor=H))
             elif spec.in_band(w)[0] and spec.lower is not None and spec.upper is not None:
-                parts.append(_all_pairs(spec, j, P, omega, spread_limit,
-                                        1.0 if H is None else complex(H[0])))
+                parts.append(
+                    _all_pairs(spec, j, P, omega, spread_limit, 1.0 if H is None else complex(H[0]))
+                )
     return concat_rows(parts)
 
 
-def template_rows(problem: Problem, P: np.ndarray, omega: float, *, max_plants: int = 48,
-                  spread_plants: int = 16) -> tuple[np.ndarray, Rows]:
+def template_rows(
+    problem: Problem, P: np.ndarray, omega: float, *, max_plants: int = 48, spread_plants: int = 16
+) -> tuple[np.ndarray, Rows]:
     """The rows (S12) of one frequency on the outline of the template ``P`` (every design
     plant's response at ``omega``): the plants chosen (at most ``max_plants``: the extremes in
     magnitude and phase and an even spread) and every spec's rows for them.  Rows of a subset
@@ -266,8 +295,7 @@ def template_rows(problem: Problem, P: np.ndarray, omega: float, *, max_plants: 
     return sel, _rows_at(problem, P[sel], float(omega), spread_plants, _members(problem, sel))
 
 
-def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int,
-               h: complex = 1.0) -> Rows:
+def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int, h: complex = 1.0) -> Rows:
     """``|T_i| <= R·|T_j|`` for all ordered pairs of (at most ``limit``) plants: with
     ``T = P c/(1 + P h c)`` (``h`` the sensor's H(jω), 1 without one) this is
     ``|P_i|·|1 + P_j h c| <= R·|P_j|·|1 + P_i h c|``."""
@@ -279,13 +307,26 @@ def _all_pairs(spec, j: int, P: np.ndarray, omega: float, limit: int,
     i, k = i[off], k[off]
     Pi, Pk = P[i], P[k]
     n = i.size
-    return Rows(np.zeros(n, int), Pk * h, np.ones(n, complex), Pi * h, np.ones(n, complex),
-                R * np.abs(Pk) / np.abs(Pi), np.zeros(n, bool), np.full(n, j), i)
+    return Rows(
+        np.zeros(n, int),
+        Pk * h,
+        np.ones(n, complex),
+        Pi * h,
+        np.ones(n, complex),
+        R * np.abs(Pk) / np.abs(Pi),
+        np.zeros(n, bool),
+        np.full(n, j),
+        i,
+    )
 
 
-def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
-                     max_plants: int = 48, spread_plants: int = 16
-                     ) -> InfeasibilityProof | None:
+def prove_infeasible(
+    problem: Problem,
+    omegas: np.ndarray | None = None,
+    *,
+    max_plants: int = 48,
+    spread_plants: int = 16,
+) -> InfeasibilityProof | None:
     """Search the checked frequency range for an empty bound set.
 
     Parameters
@@ -307,13 +348,19 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
     lo, hi = problem.check.omega_min, problem.check.omega_max
     if omegas is None:
         n = max(8, int(10 * math.log10(hi / lo)) + 1)
-        omegas = np.unique(np.concatenate([
-            [w for w in problem.design_frequencies if lo <= w <= hi],
-            np.logspace(math.log10(lo), math.log10(hi), n)]))
+        omegas = np.unique(
+            np.concatenate(
+                [
+                    [w for w in problem.design_frequencies if lo <= w <= hi],
+                    np.logspace(math.log10(lo), math.log10(hi), n),
+                ]
+            )
+        )
     P_all = problem.plant.response(omegas)
     for f, w in enumerate(omegas):
-        sel, rows = template_rows(problem, P_all[:, f], float(w), max_plants=max_plants,
-                                  spread_plants=spread_plants)
+        sel, rows = template_rows(
+            problem, P_all[:, f], float(w), max_plants=max_plants, spread_plants=spread_plants
+        )
         if not rows.size:
             continue
         if not empty_bound_set(*quadratics(rows)):
@@ -322,20 +369,25 @@ def prove_infeasible(problem: Problem, omegas: np.ndarray | None = None, *,
         _, first = np.unique(np.round(P_all[sel, f], 12), return_index=True)
         used = sel[np.sort(first)]
         least, at = _least_excess(problem, P_all[used, f], float(w), _members(problem, used))
-        names = tuple(dict.fromkeys(problem.specs[int(j)].name or
-                                    f"{problem.specs[int(j)].kind}[{int(j)}]"
-                                    for j in rows.spec))
+        names = tuple(
+            dict.fromkeys(
+                problem.specs[int(j)].name or f"{problem.specs[int(j)].kind}[{int(j)}]"
+                for j in rows.spec
+            )
+        )
         labels = tuple(problem.plant.labels[int(i)] for i in used)
-        return InfeasibilityProof(float(w), names, tuple(int(i) for i in used), labels,
-                                  rows.size, least, at)
+        return InfeasibilityProof(
+            float(w), names, tuple(int(i) for i in used), labels, rows.size, least, at
+        )
     return None
 
 
 # -- independent verification -----------------------------------------------------------------
 
 
-def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
-                          c: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+def closed_loop_excess_db(
+    problem: Problem, P: np.ndarray, omega: float, c: np.ndarray, members: np.ndarray | None = None
+) -> np.ndarray:
     """Worst excess (dB) over specs and plants for each controller value ``c`` at ω,
     evaluated directly from ``L = P·c·H``, ``S = 1/(1 + L)`` (not from the rows).
 
@@ -349,7 +401,7 @@ def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
     L = P[:, None] * h * c[None, :]
     with np.errstate(all="ignore"):
         S = 1.0 / (1.0 + L)
-        T = L * S                       # complementary sensitivity, P·C·H·S
+        T = L * S  # complementary sensitivity, P·C·H·S
         R = P[:, None] * c[None, :] * S  # reference to output, P·C·S (F = 1)
     worst = np.full(c.size, -np.inf)
     db = lambda x: 20 * np.log10(np.abs(x) + 1e-300)  # noqa: E731
@@ -357,8 +409,10 @@ def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
         if not spec.in_band(w)[0]:
             continue
         if spec.kind == "tracking":
-            tu, tl = (None if spec.upper is None else spec.upper.magnitude(w)[0],
-                      None if spec.lower is None else spec.lower.magnitude(w)[0])
+            tu, tl = (
+                None if spec.upper is None else spec.upper.magnitude(w)[0],
+                None if spec.lower is None else spec.lower.magnitude(w)[0],
+            )
             if spec.form == "bounds" and problem.prefilter is None:
                 ex = np.full(c.size, -np.inf)
                 if tu is not None:
@@ -377,11 +431,15 @@ def closed_loop_excess_db(problem: Problem, P: np.ndarray, omega: float,
         elif spec.kind == "reference_effort" and problem.prefilter is None:
             q = c[None, :] * S
         else:
-            q = {"stability": T, "output_disturbance": S, "input_disturbance": P[:, None] * S,
-                 "control_effort": c[None, :] * S}.get(spec.kind)
+            q = {
+                "stability": T,
+                "output_disturbance": S,
+                "input_disturbance": P[:, None] * S,
+                "control_effort": c[None, :] * S,
+            }.get(spec.kind)
         if q is None:
             continue
-        bound = spec.bound.magnitude_for(w, members)        # (1, 1) or one row per plant
+        bound = spec.bound.magnitude_for(w, members)  # (1, 1) or one row per plant
         worst = np.maximum(worst, np.max(db(q) - db(bound), axis=0))
     return np.where(np.isnan(worst), np.inf, worst)
 
@@ -392,8 +450,9 @@ def _nichols_grid(n_mag: int = 481, n_phase: int = 720, decades: float = 8.0) ->
     return (mag[:, None] * np.exp(1j * ph)[None, :]).ravel()
 
 
-def _least_excess(problem: Problem, P: np.ndarray, omega: float,
-                  members: np.ndarray | None = None) -> tuple[float, complex]:
+def _least_excess(
+    problem: Problem, P: np.ndarray, omega: float, members: np.ndarray | None = None
+) -> tuple[float, complex]:
     """The controller value of least worst excess: a grid, then Nelder–Mead in
     (ln|c|, arg c) from its best point."""
     from scipy.optimize import minimize
@@ -403,19 +462,24 @@ def _least_excess(problem: Problem, P: np.ndarray, omega: float,
     k = int(np.argmin(ex))
 
     def f(x):
-        return float(closed_loop_excess_db(problem, P, omega,
-                                           np.array([np.exp(x[0] + 1j * x[1])]), members)[0])
+        return float(
+            closed_loop_excess_db(problem, P, omega, np.array([np.exp(x[0] + 1j * x[1])]), members)[
+                0
+            ]
+        )
 
     x0 = np.array([np.log(abs(c[k])), np.angle(c[k])])
-    res = minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10,
-                                                         "maxfev": 2000})
+    res = minimize(
+        f, x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10, "maxfev": 2000}
+    )
     if res.fun < ex[k]:
         return float(res.fun), complex(np.exp(res.x[0] + 1j * res.x[1]))
     return float(ex[k]), complex(c[k])
 
 
-def verify_proof(problem: Problem, proof: InfeasibilityProof | dict, *, n_mag: int = 481,
-                 n_phase: int = 720) -> float:
+def verify_proof(
+    problem: Problem, proof: InfeasibilityProof | dict, *, n_mag: int = 481, n_phase: int = 720
+) -> float:
     """Fraction of a dense grid of controller values ``C(jω)`` (|C| over 16 decades around
     1, every 0.5° of phase) at which some listed plant violates some spec, by direct
     closed-loop evaluation; 1.0 confirms the proof on the grid.  ``proof`` may be the

@@ -64,8 +64,7 @@ class WarpedWeight(Weight):
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
         return self.value.magnitude(unwarp(omega, self.dt))  # type: ignore[union-attr]
 
-    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None
-                      ) -> np.ndarray:
+    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
         return self.value.magnitude_for(unwarp(omega, self.dt), members)  # type: ignore
 
     def describe(self) -> str:
@@ -90,9 +89,15 @@ def _warp_spec(spec: Spec, dt: float) -> Spec:
     band = None
     if spec.band is not None:
         band = (float(warp(spec.band[0], dt)), _warp_end(spec.band[1], dt))
-    return replace(spec, bound=_warp_weight(spec.bound, dt), lower=_warp_weight(spec.lower, dt),
-                   upper=_warp_weight(spec.upper, dt), w1=_warp_weight(spec.w1, dt),
-                   w2=_warp_weight(spec.w2, dt), band=band)
+    return replace(
+        spec,
+        bound=_warp_weight(spec.bound, dt),
+        lower=_warp_weight(spec.lower, dt),
+        upper=_warp_weight(spec.upper, dt),
+        w1=_warp_weight(spec.w1, dt),
+        w2=_warp_weight(spec.w2, dt),
+        band=band,
+    )
 
 
 def w_plane_problem(problem: Problem) -> Problem:
@@ -114,21 +119,32 @@ def w_plane_problem(problem: Problem) -> Problem:
     # narrow violations the final check then finds, e.g. at a band's end)
     points = c.points
     if hi_w > lo_w and c.omega_max > c.omega_min:
-        points = min(200_000, max(c.points, math.ceil(
-            c.points * math.log(hi_w / lo_w) / math.log(c.omega_max / c.omega_min))))
-    check = CheckOptions(omega_min=lo_w, omega_max=hi_w,
-                         points=points, plants=c.plants, seed=c.seed, refine=c.refine)
+        points = min(
+            200_000,
+            max(
+                c.points,
+                math.ceil(c.points * math.log(hi_w / lo_w) / math.log(c.omega_max / c.omega_min)),
+            ),
+        )
+    check = CheckOptions(
+        omega_min=lo_w, omega_max=hi_w, points=points, plants=c.plants, seed=c.seed, refine=c.refine
+    )
     eso = problem.eso
     if eso is not None:
         # the ESO stages run unchanged on the w-plane problem: ω0, F_o and the ESO specs are
         # read in w like the rest
         eso = replace(eso, specs=tuple(_warp_spec(s, dt) for s in eso.specs))
-    return replace(problem, plant=problem.plant.w_plane(), eso=eso,
-                   design_frequencies=tuple(float(x) for x in
-                                            warp(problem.design_frequencies, dt)),
-                   specs=tuple(_warp_spec(s, dt) for s in problem.specs), check=check,
-                   sampling=None, name=problem.name,
-                   description=f"w-plane problem of {problem.name} ({smp.describe()})")
+    return replace(
+        problem,
+        plant=problem.plant.w_plane(),
+        eso=eso,
+        design_frequencies=tuple(float(x) for x in warp(problem.design_frequencies, dt)),
+        specs=tuple(_warp_spec(s, dt) for s in problem.specs),
+        check=check,
+        sampling=None,
+        name=problem.name,
+        description=f"w-plane problem of {problem.name} ({smp.describe()})",
+    )
 
 
 def _discrete(f: RationalFunction | None, dt: float) -> RationalFunction | None:
@@ -158,9 +174,14 @@ def to_discrete(design: Design, dt: float) -> Design:
     if eso is not None:
         # H1' and H2 follow by Tustin from order, b0 and ω0 (Design.c_total, the checker)
         eso = replace(eso, feedforward=_discrete(eso.feedforward, dt))
-    return Design(problem=design.problem, controller=_discrete(design.controller, dt),
-                  prefilter=_discrete(design.prefilter, dt), eso=eso, parameters=params,
-                  name=design.name)
+    return Design(
+        problem=design.problem,
+        controller=_discrete(design.controller, dt),
+        prefilter=_discrete(design.prefilter, dt),
+        eso=eso,
+        parameters=params,
+        name=design.name,
+    )
 
 
 def run_sampled(problem: Problem, run_synthesis, **kwargs):
@@ -190,17 +211,29 @@ def run_sampled(problem: Problem, run_synthesis, **kwargs):
         raise
     design = to_discrete(result.design, smp.dt)
     executor = kwargs.get("executor")
-    cert = (check_design(problem, design) if executor is None
-            else check_design(problem, design, executor=executor))
+    cert = (
+        check_design(problem, design)
+        if executor is None
+        else check_design(problem, design, executor=executor)
+    )
     if not cert.passed:
-        bad = [f"{r.name} by {r.worst_excess_db:.3g} dB at {r.at_omega:.4g} rad/s"
-               for r in cert.specs if not r.met]
-        why = ("; ".join(bad) or f"{cert.unstable_plants} unstable sampled loops")
-        raise NotFoundError(f"the w-plane design passed its check but the discrete design "
-                            f"failed the check on the sampled loop: {why}", best=design,
-                            tried=["w-plane synthesis", "Tustin map", "sampled-loop check"])
+        bad = [
+            f"{r.name} by {r.worst_excess_db:.3g} dB at {r.at_omega:.4g} rad/s"
+            for r in cert.specs
+            if not r.met
+        ]
+        why = "; ".join(bad) or f"{cert.unstable_plants} unstable sampled loops"
+        raise NotFoundError(
+            f"the w-plane design passed its check but the discrete design "
+            f"failed the check on the sampled loop: {why}",
+            best=design,
+            tried=["w-plane synthesis", "Tustin map", "sampled-loop check"],
+        )
     design = design.with_certificate(cert.to_json(), Status.FEASIBLE)
-    return replace(result, design=design, certificate=cert,
-                   elapsed=time.monotonic() - t0,
-                   log=tuple(result.log) + (f"w-plane synthesis mapped to z by Tustin, "
-                                            f"{smp.describe()}",))
+    return replace(
+        result,
+        design=design,
+        certificate=cert,
+        elapsed=time.monotonic() - t0,
+        log=tuple(result.log) + (f"w-plane synthesis mapped to z by Tustin, {smp.describe()}",),
+    )

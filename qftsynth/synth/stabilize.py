@@ -30,8 +30,14 @@ from ..structures import Structure
 from ._deadline import Deadline, OutOfTime
 from .dsplit import GainSet, line_intervals
 
-__all__ = ["Stabilisation", "stabilising_points", "worst_abscissa", "scan_abscissa",
-           "scan_minimum", "line_parameter"]
+__all__ = [
+    "Stabilisation",
+    "stabilising_points",
+    "worst_abscissa",
+    "scan_abscissa",
+    "scan_minimum",
+    "line_parameter",
+]
 
 TARGET = 0.05
 """Relative abscissa at which the search stops improving a point (``α <= −TARGET``)."""
@@ -78,13 +84,15 @@ def worst_abscissa(structure: Structure, oracle, z: np.ndarray) -> float:
     return float(np.max(a)) if a.size else -1.0
 
 
-def _finite_coefficients(structure: Structure, zs: Sequence[np.ndarray]
-                         ) -> tuple[list, list[int]]:
+def _finite_coefficients(structure: Structure, zs: Sequence[np.ndarray]) -> tuple[list, list[int]]:
     """(num, den) of every point, and the indices of those with finite coefficients (the
     others score 1, as in :func:`worst_abscissa`)."""
     coeffs = [structure.coefficients_scaled(z)[:2] for z in zs]
-    ok = [i for i, (num, den) in enumerate(coeffs)
-          if np.all(np.isfinite(num)) and np.all(np.isfinite(den))]
+    ok = [
+        i
+        for i, (num, den) in enumerate(coeffs)
+        if np.all(np.isfinite(num)) and np.all(np.isfinite(den))
+    ]
     return coeffs, ok
 
 
@@ -118,17 +126,27 @@ def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tupl
     return ok[k], a
 
 
-def _full(z_base: np.ndarray, idx: Sequence[int], zi: np.ndarray, lo: np.ndarray,
-          hi: np.ndarray) -> np.ndarray:
+def _full(
+    z_base: np.ndarray, idx: Sequence[int], zi: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
     """All scaled parameters: ``z_base`` with the searched ones (``idx``) at ``zi`` (clipped)."""
     z = z_base.copy()
     z[idx] = np.clip(zi, lo, hi)
     return z
 
 
-def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
-                       seed: int, want: int = 3, n_random: int = 96,
-                       deadline: float | None = None, thorough: bool = True) -> Stabilisation:
+def stabilising_points(
+    structure: Structure,
+    inner: Sequence[str],
+    base: dict,
+    oracle,
+    *,
+    seed: int,
+    want: int = 3,
+    n_random: int = 96,
+    deadline: float | None = None,
+    thorough: bool = True,
+) -> Stabilisation:
     """Up to ``want`` distinct stabilising points of the ``inner`` parameters.
 
     Parameters
@@ -157,8 +175,16 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     if not thorough:
         n_random = min(n_random, QUICK_SHAPES)
     if inner and not getattr(oracle, "n", 0) and hasattr(oracle, "measured_unstable"):
-        return _measured_points(structure, inner, base, oracle, seed=seed, want=want,
-                                n_random=n_random, deadline=deadline)
+        return _measured_points(
+            structure,
+            inner,
+            base,
+            oracle,
+            seed=seed,
+            want=want,
+            n_random=n_random,
+            deadline=deadline,
+        )
     if not getattr(oracle, "n", 0) or not inner:
         return Stabilisation((dict(base),), -1.0, 0)
     idx, lo, hi, z_base, shapes = _search_box(structure, inner, base, seed, n_random)
@@ -190,8 +216,9 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
             except OutOfTime:
                 break
             continue
-        gains = _stabilising_gains(structure, oracle, _full(z_base, idx, zi, lo, hi), idx[gi],
-                                   (lo[gi], hi[gi]))
+        gains = _stabilising_gains(
+            structure, oracle, _full(z_base, idx, zi, lo, hi), idx[gi], (lo[gi], hi[gi])
+        )
         if gains.empty and len(idx) == 1:
             # the line parameter is all there is to search, and no value of its range
             # stabilises the design set: settled, by the boundary crossings, not by a scan
@@ -205,8 +232,7 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
             zz[gi] = zg
             scan.append(zz)
         evals += len(scan)
-        k, value = scan_minimum(structure, oracle, [_full(z_base, idx, zz, lo, hi)
-                                                    for zz in scan])
+        k, value = scan_minimum(structure, oracle, [_full(z_base, idx, zz, lo, hi) for zz in scan])
         scored.append((value, scan[k]))
     scored.sort(key=lambda t: t[0])
     found: list[tuple[float, np.ndarray]] = [(a, zi) for a, zi in scored if a < ACCEPT]
@@ -219,8 +245,9 @@ def stabilising_points(structure: Structure, inner: Sequence[str], base: dict, o
     return Stabilisation(out, float(best_a), evals)
 
 
-def _search_box(structure: Structure, inner: Sequence[str], base: dict, seed: int,
-                n_random: int) -> tuple:
+def _search_box(
+    structure: Structure, inner: Sequence[str], base: dict, seed: int, n_random: int
+) -> tuple:
     """``(idx, lo, hi, z_base, shapes)`` of a stabilisation search over ``inner``: their
     indices and scaled bounds, ``base`` scaled, and the seeded global sample of the box
     (``base``'s own point first)."""
@@ -233,8 +260,16 @@ def _search_box(structure: Structure, inner: Sequence[str], base: dict, seed: in
     return idx, lo, hi, z_base, shapes
 
 
-def _ranked_values(structure: Structure, z_base: np.ndarray, idx: Sequence[int], base: dict,
-                   found: list, lo: np.ndarray, hi: np.ndarray, want: int) -> tuple:
+def _ranked_values(
+    structure: Structure,
+    z_base: np.ndarray,
+    idx: Sequence[int],
+    base: dict,
+    found: list,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    want: int,
+) -> tuple:
     """The parameter values of the best ``want`` distinct ``(score, z_searched)`` of
     ``found`` (lowest score first), the parameters not searched at ``base``."""
     found = sorted(found, key=lambda t: t[0])
@@ -246,9 +281,17 @@ def _ranked_values(structure: Structure, z_base: np.ndarray, idx: Sequence[int],
     return tuple(out)
 
 
-def _measured_points(structure: Structure, inner: Sequence[str], base: dict, oracle, *,
-                     seed: int, want: int, n_random: int,
-                     deadline: float | None) -> Stabilisation:
+def _measured_points(
+    structure: Structure,
+    inner: Sequence[str],
+    base: dict,
+    oracle,
+    *,
+    seed: int,
+    want: int,
+    n_random: int,
+    deadline: float | None,
+) -> Stabilisation:
     """:func:`stabilising_points` for measured plants (no polynomials, no abscissa): sampled
     shapes, each with the exact gains that pass every measured plant's Nyquist test
     (:func:`~qftsynth.synth.dsplit.measured_gain_intervals`), ranked by the width of their
@@ -279,8 +322,7 @@ def _measured_points(structure: Structure, inner: Sequence[str], base: dict, ora
         num, den, _, _ = structure.coefficients_scaled(z1)
         if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
             continue
-        gains = measured_gain_intervals(oracle, num, den,
-                                        (math.exp(lo[gi]), math.exp(hi[gi])))
+        gains = measured_gain_intervals(oracle, num, den, (math.exp(lo[gi]), math.exp(hi[gi])))
         if gains.empty:
             continue
         a, b = max(gains.intervals, key=lambda ab: math.log(ab[1] / ab[0]))
@@ -313,13 +355,15 @@ def line_parameter(structure: Structure, names: Sequence[str]) -> str | None:
         slope = (c[1] - c[0]) / (t[1] - t[0])
         scale = max(float(np.max(np.abs(np.concatenate(c)))), 1e-300)
         if np.any(np.abs(slope) > 1e-12 * scale) and np.allclose(
-                c[0] + (t[2] - t[0]) * slope, c[2], rtol=1e-9, atol=1e-12 * scale):
+            c[0] + (t[2] - t[0]) * slope, c[2], rtol=1e-9, atol=1e-12 * scale
+        ):
             return n
     return None
 
 
-def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
-                       zrange: tuple[float, float]) -> GainSet:
+def _stabilising_gains(
+    structure: Structure, oracle, z: np.ndarray, g: int, zrange: tuple[float, float]
+) -> GainSet:
     """The values (in the parameter's own units) of line parameter ``g``
     (:func:`line_parameter`) over the range ``zrange`` (scaled, i.e. ``ln t``) that stabilise
     every plant of ``oracle`` with the other parameters of ``z``: the coefficients are
@@ -327,7 +371,7 @@ def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
     (:func:`~qftsynth.synth.dsplit.line_intervals`)."""
     t_range = (math.exp(zrange[0]), math.exp(zrange[1]))
     z1, z2 = z.copy(), z.copy()
-    z1[g], z2[g] = 0.0, math.log(2.0)           # t = 1 and t = 2
+    z1[g], z2[g] = 0.0, math.log(2.0)  # t = 1 and t = 2
     n1, d1, _, _ = structure.coefficients_scaled(z1)
     n2, d2, _, _ = structure.coefficients_scaled(z2)
     if not all(np.all(np.isfinite(c)) for c in (n1, d1, n2, d2)):
@@ -341,8 +385,9 @@ def _stabilising_gains(structure: Structure, oracle, z: np.ndarray, g: int,
         start = (n1 - slope[0], d1 - slope[1])
     if not (np.any(slope[0]) or np.any(slope[1])):
         return GainSet((), t_range)
-    return line_intervals(oracle, start, slope, t_range,
-                          order=getattr(oracle, "_hot", None) or None)
+    return line_intervals(
+        oracle, start, slope, t_range, order=getattr(oracle, "_hot", None) or None
+    )
 
 
 #: positions (fractions of log width) inside a stabilising gain interval where the relative
@@ -356,8 +401,9 @@ def _gain_candidates(gains: GainSet, intervals: int = 2) -> np.ndarray:
     return np.array([math.log(a) + f * math.log(b / a) for a, b in widest for f in _INSIDE])
 
 
-def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
-            starts: int = 6) -> list[tuple[float, np.ndarray]]:
+def _polish(
+    alpha, scored, lo, hi, want: int, deadline: float | None, starts: int = 6
+) -> list[tuple[float, np.ndarray]]:
     """Bounded Nelder–Mead on ``max(α, −TARGET)`` from the best sampled points."""
     from scipy.optimize import minimize
 
@@ -368,10 +414,18 @@ def _polish(alpha, scored, lo, hi, want: int, deadline: float | None,
         if a0 < ACCEPT:
             continue
         try:
-            res = minimize(lambda z: max(alpha(z), -TARGET), z0, method="Nelder-Mead",
-                           bounds=list(zip(lo, hi, strict=True)),
-                           options={"maxfev": 400 * len(z0), "xatol": 1e-6, "fatol": 1e-9,
-                                    "initial_simplex": _simplex(z0, lo, hi)})
+            res = minimize(
+                lambda z: max(alpha(z), -TARGET),
+                z0,
+                method="Nelder-Mead",
+                bounds=list(zip(lo, hi, strict=True)),
+                options={
+                    "maxfev": 400 * len(z0),
+                    "xatol": 1e-6,
+                    "fatol": 1e-9,
+                    "initial_simplex": _simplex(z0, lo, hi),
+                },
+            )
             a = alpha(res.x)
         except OutOfTime:
             break
@@ -394,8 +448,9 @@ def _simplex(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array(pts)
 
 
-def _distinct(points: list, lo: np.ndarray, hi: np.ndarray, want: int,
-              min_dist: float = 0.05) -> list:
+def _distinct(
+    points: list, lo: np.ndarray, hi: np.ndarray, want: int, min_dist: float = 0.05
+) -> list:
     """The first ``want`` points at least ``min_dist`` (box-relative) from each other."""
     width = np.where(hi > lo, hi - lo, 1.0)
     out: list = []

@@ -23,8 +23,15 @@ from .convex import ScpResult, ScpSettings, scp
 from .exchange import DesignSet, ExchangeState, RowBuilder, heuristic_starts, make_row_builder
 from .formulation import evaluate_controller
 
-__all__ = ["Backend", "StageResult", "stage_result", "convex_stage", "better",
-           "no_stabilising_start", "MARGIN_DB"]
+__all__ = [
+    "Backend",
+    "StageResult",
+    "stage_result",
+    "convex_stage",
+    "better",
+    "no_stabilising_start",
+    "MARGIN_DB",
+]
 
 MARGIN_DB = 0.03
 #: random loop shapes screened per convex stage (split over the grid of non-affine parameters)
@@ -54,8 +61,9 @@ class StageResult:
 
 def no_stabilising_start(ds: DesignSet) -> StageResult:
     """The stage outcome when the stabilisation search found no start at all."""
-    return StageResult(None, False, math.inf, math.inf, 0, (-1, -1, math.nan), {}, False,
-                       ds.n_plants)
+    return StageResult(
+        None, False, math.inf, math.inf, 0, (-1, -1, math.nan), {}, False, ds.n_plants
+    )
 
 
 def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
@@ -67,14 +75,34 @@ def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> St
     per = {}
     for j in np.unique(rows.spec):
         per[int(j)] = float(np.max(ex[rows.spec == j]))
-    worst = (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]])) if k >= 0 \
+    worst = (
+        (int(rows.spec[k]), int(rows.plant[k]), float(ds.omega[rows.freq[k]]))
+        if k >= 0
         else (-1, -1, float("nan"))
-    unstable = 0 if res.stable else int(ds.oracle.unstable(num, den).size) + (
-        int(ds.oracle.measured_unstable(num, den).size)
-        if hasattr(ds.oracle, "measured_unstable") else 0)
-    return StageResult(res.values, res.feasible, res.max_excess_db, res.objective,
-                       res.iterations, worst, per, res.stable, unstable,
-                       solver_notes(res.history), res.extra_violation)
+    )
+    unstable = (
+        0
+        if res.stable
+        else int(ds.oracle.unstable(num, den).size)
+        + (
+            int(ds.oracle.measured_unstable(num, den).size)
+            if hasattr(ds.oracle, "measured_unstable")
+            else 0
+        )
+    )
+    return StageResult(
+        res.values,
+        res.feasible,
+        res.max_excess_db,
+        res.objective,
+        res.iterations,
+        worst,
+        per,
+        res.stable,
+        unstable,
+        solver_notes(res.history),
+        res.extra_violation,
+    )
 
 
 def solver_notes(history) -> tuple[str, ...]:
@@ -87,10 +115,20 @@ def solver_notes(history) -> tuple[str, ...]:
     return tuple(f"{k} (×{v})" for k, v in counts.items())
 
 
-def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
-                  warm: dict | None, deadline: float, state: ExchangeState,
-                  restart: bool = True, executor: Executor = SERIAL,
-                  cone=None) -> StageResult:
+def convex_stage(
+    problem: Problem,
+    ds: DesignSet,
+    rows_fn,
+    merit,
+    *,
+    seed: int,
+    warm: dict | None,
+    deadline: float,
+    state: ExchangeState,
+    restart: bool = True,
+    executor: Executor = SERIAL,
+    cone=None,
+) -> StageResult:
     """Cone steps (SCP) from ``warm``, or from seeded heuristic starts on the outer grid.
 
     A warm start that lost feasibility on the enlarged design set restarts from the
@@ -109,21 +147,40 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         axes = []
         for n in outer:
             i = st.free_parameters.index(n)
-            axes.append([(n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
-                         for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)])
+            axes.append(
+                [
+                    (n, float(np.exp(z)) if st.is_log_scaled(n) else float(z))
+                    for z in np.linspace(lo[i], hi[i], 7 if len(outer) == 1 else 5)
+                ]
+            )
         outer_grid = [dict(c) for c in itertools.product(*axes)]
     # a large outer grid is raced: every start gets a few cone steps, the best few finish
     race = len(outer_grid) > RACE_GRID
-    point = _GridPoint(problem, ds, rows_fn, merit, tuple(inner), exact, base,
-                       warm is not None, bool(outer), seed, deadline, race,
-                       max(8, -(-SCREEN_SHAPES // len(outer_grid))), not race, cone)
+    point = _GridPoint(
+        problem,
+        ds,
+        rows_fn,
+        merit,
+        tuple(inner),
+        exact,
+        base,
+        warm is not None,
+        bool(outer),
+        seed,
+        deadline,
+        race,
+        max(8, -(-SCREEN_SHAPES // len(outer_grid))),
+        not race,
+        cone,
+    )
     runs = _grid_runs(point, outer_grid, executor, deadline)
     if race and sum(bool(r) for r in runs) < RACE_FINALISTS:
         # a raced point gets a quick stabilisation search; where too few of them found a
         # start, the thorough search (its direct search included) runs at the others
         lacking = [i for i, r in enumerate(runs) if not r]
-        again = _grid_runs(replace(point, thorough=True), [outer_grid[i] for i in lacking],
-                           executor, deadline)
+        again = _grid_runs(
+            replace(point, thorough=True), [outer_grid[i] for i in lacking], executor, deadline
+        )
         for i, r in zip(lacking, again, strict=True):
             runs[i] = r
     heats = [r for rs in runs for r in rs]
@@ -134,12 +191,20 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         if best is None or better(res, best):
             best = res
     if race and heats:
-        order = sorted(range(len(heats)), key=cmp_to_key(
-            lambda i, j: -1 if better(heats[i], heats[j]) else (1 if better(heats[j], heats[i])
-                                                                else i - j)))
+        order = sorted(
+            range(len(heats)),
+            key=cmp_to_key(
+                lambda i, j: (
+                    -1
+                    if better(heats[i], heats[j])
+                    else (1 if better(heats[j], heats[i]) else i - j)
+                )
+            ),
+        )
         # runs that stopped short of RACE_STEPS had converged already
-        finalists = [heats[i].values for i in order[:RACE_FINALISTS]
-                     if heats[i].iterations >= RACE_STEPS]
+        finalists = [
+            heats[i].values for i in order[:RACE_FINALISTS] if heats[i].iterations >= RACE_STEPS
+        ]
         finish = _Finish(st, tuple(inner), ds, rows_fn, merit, exact, deadline, cone)
         if executor.is_serial or executor.scheduler is not None:
             done = []
@@ -162,8 +227,18 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
         return no_stabilising_start(ds)
     if warm is not None and not best.feasible and restart:
         # the previous solution lost feasibility on the enlarged set: restart from heuristics
-        return convex_stage(problem, ds, rows_fn, merit, seed=seed, warm=None,
-                             deadline=deadline, state=state, executor=executor, cone=cone)
+        return convex_stage(
+            problem,
+            ds,
+            rows_fn,
+            merit,
+            seed=seed,
+            warm=None,
+            deadline=deadline,
+            state=state,
+            executor=executor,
+            cone=cone,
+        )
     out = stage_result(best, rows_fn, problem, ds)
     # the failed cone steps of every run of the stage, not only the best one's: a run that
     # ended early for want of solves is the one to explain
@@ -171,8 +246,9 @@ def convex_stage(problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
     return replace(out, solver_notes=notes) if notes else out
 
 
-def _grid_runs(point: _GridPoint, grid: list[dict], executor: Executor,
-               deadline: float) -> list[list[ScpResult]]:
+def _grid_runs(
+    point: _GridPoint, grid: list[dict], executor: Executor, deadline: float
+) -> list[list[ScpResult]]:
     """``point``'s runs at every point of ``grid``, in grid order (an empty list for a point
     the deadline left out)."""
     if executor.is_serial or executor.scheduler is not None or len(grid) < 2:
@@ -218,20 +294,44 @@ class _GridPoint:
             starts = [b]
         else:
             # the screening budget (random shapes) is shared by the outer grid points
-            starts = heuristic_starts(st, self.inner, b, ds.omega,
-                                      _screening_rows(self.problem, ds, self.rows_fn),
-                                      ds.oracle, seed=self.seed, keep=1 if self.has_outer else 3,
-                                      merit=self.merit, deadline=self.deadline,
-                                      n_random=self.n_random, thorough=self.thorough)
+            starts = heuristic_starts(
+                st,
+                self.inner,
+                b,
+                ds.omega,
+                _screening_rows(self.problem, ds, self.rows_fn),
+                ds.oracle,
+                seed=self.seed,
+                keep=1 if self.has_outer else 3,
+                merit=self.merit,
+                deadline=self.deadline,
+                n_random=self.n_random,
+                thorough=self.thorough,
+            )
         out = []
         for x0 in starts:
             left = self.deadline - time.monotonic()
             if left <= 0:
                 break
-            settings = ScpSettings(time_limit=left, max_iter=RACE_STEPS) if self.race else \
-                ScpSettings(time_limit=left)
-            out.append(scp(st, self.inner, x0, ds.omega, self.rows_fn, self.merit, ds.oracle,
-                           settings, exact=self.exact, cone=self.cone))
+            settings = (
+                ScpSettings(time_limit=left, max_iter=RACE_STEPS)
+                if self.race
+                else ScpSettings(time_limit=left)
+            )
+            out.append(
+                scp(
+                    st,
+                    self.inner,
+                    x0,
+                    ds.omega,
+                    self.rows_fn,
+                    self.merit,
+                    ds.oracle,
+                    settings,
+                    exact=self.exact,
+                    cone=self.cone,
+                )
+            )
         return out
 
 
@@ -253,9 +353,18 @@ class _Finish:
         left = self.deadline - time.monotonic()
         if left <= 0:
             return None
-        return scp(self.structure, self.inner, x0, self.ds.omega, self.rows_fn, self.merit,
-                   self.ds.oracle, ScpSettings(time_limit=left), exact=self.exact,
-                   cone=self.cone)
+        return scp(
+            self.structure,
+            self.inner,
+            x0,
+            self.ds.omega,
+            self.rows_fn,
+            self.merit,
+            self.ds.oracle,
+            ScpSettings(time_limit=left),
+            exact=self.exact,
+            cone=self.cone,
+        )
 
 
 #: an outer grid of more points than this is raced: each start gets RACE_STEPS cone steps,
@@ -276,8 +385,9 @@ def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
     sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
     light = SimpleNamespace(P=ds.P[sub], omega=ds.omega, members=ds.members[sub])
     if isinstance(rows_fn, RowBuilder):
-        return make_row_builder(problem, light, margin_db=rows_fn.margin_db,
-                                prefilter=rows_fn.prefilter)
+        return make_row_builder(
+            problem, light, margin_db=rows_fn.margin_db, prefilter=rows_fn.prefilter
+        )
     return make_row_builder(problem, light, margin_db=MARGIN_DB)
 
 
@@ -301,6 +411,15 @@ class Backend(Protocol):
 
     name: str
 
-    def __call__(self, problem: Problem, ds: DesignSet, rows_fn, merit, *, seed: int,
-                 warm: dict | None, deadline: float, state: ExchangeState) -> StageResult:
-        ...
+    def __call__(
+        self,
+        problem: Problem,
+        ds: DesignSet,
+        rows_fn,
+        merit,
+        *,
+        seed: int,
+        warm: dict | None,
+        deadline: float,
+        state: ExchangeState,
+    ) -> StageResult: ...

@@ -27,8 +27,15 @@ from ..errors import InputError, NotFoundError, SolverError
 from ..problem import Problem
 from ..specs import Weight
 
-__all__ = ["SweepPoint", "SweepResult", "parse_sweep", "swept_value", "run_sweep",
-           "sweep_rows", "constant_bound"]
+__all__ = [
+    "SweepPoint",
+    "SweepResult",
+    "parse_sweep",
+    "swept_value",
+    "run_sweep",
+    "sweep_rows",
+    "constant_bound",
+]
 
 
 @dataclass(frozen=True)
@@ -38,16 +45,21 @@ class SweepPoint:
     bound: float
     status: str
     design: Design | None = None
-    value: float = math.nan          # certified value of the swept quantity
-    peak_db: float = math.nan        # max |C_total·S| (dB)
+    value: float = math.nan  # certified value of the swept quantity
+    peak_db: float = math.nan  # max |C_total·S| (dB)
     message: str = ""
 
     def to_json(self) -> dict:
         def num(x):
             return float(x) if math.isfinite(x) else None
-        return {"bound": self.bound, "status": self.status, "value": num(self.value),
-                "max_noise_to_command_db": num(self.peak_db),
-                **({"message": self.message} if self.message else {})}
+
+        return {
+            "bound": self.bound,
+            "status": self.status,
+            "value": num(self.value),
+            "max_noise_to_command_db": num(self.peak_db),
+            **({"message": self.message} if self.message else {}),
+        }
 
 
 @dataclass(frozen=True)
@@ -57,18 +69,22 @@ class SweepResult:
     problem: Problem
     spec_index: int
     points: tuple[SweepPoint, ...]
-    marks: tuple[tuple[str, float, float], ...] = ()   # (name, value, peak dB)
+    marks: tuple[tuple[str, float, float], ...] = ()  # (name, value, peak dB)
 
     @property
     def spec_name(self) -> str:
         return self.problem.specs[self.spec_index].label
 
     def to_json(self) -> dict:
-        return {"problem": self.problem.name, "spec": self.spec_name,
-                "spec_index": self.spec_index,
-                "points": [p.to_json() for p in self.points],
-                "marks": [{"name": n, "value": v, "max_noise_to_command_db": d}
-                          for n, v, d in self.marks]}
+        return {
+            "problem": self.problem.name,
+            "spec": self.spec_name,
+            "spec_index": self.spec_index,
+            "points": [p.to_json() for p in self.points],
+            "marks": [
+                {"name": n, "value": v, "max_noise_to_command_db": d} for n, v, d in self.marks
+            ],
+        }
 
 
 def constant_bound(problem: Problem, j: int) -> float:
@@ -76,8 +92,9 @@ def constant_bound(problem: Problem, j: int) -> float:
     spec = problem.specs[j]
     b = spec.bound
     if b is None or getattr(b, "per_member", False) or not isinstance(b.value, float):
-        raise InputError(f"the swept spec {spec.label!r} needs a constant (number) bound",
-                         key="sweep")
+        raise InputError(
+            f"the swept spec {spec.label!r} needs a constant (number) bound", key="sweep"
+        )
     return float(b.value)
 
 
@@ -99,8 +116,11 @@ def parse_sweep(problem: Problem, text: str) -> tuple[int, list[float]]:
     if not idx and name.isdigit() and int(name) < len(problem.specs):
         idx = [int(name)]
     if len(idx) != 1:
-        raise InputError(f"{name!r} names {'no' if not idx else 'more than one'} spec of "
-                         "[[spec]] (give its name, its kind or its index)", key="sweep")
+        raise InputError(
+            f"{name!r} names {'no' if not idx else 'more than one'} spec of "
+            "[[spec]] (give its name, its kind or its index)",
+            key="sweep",
+        )
     j = idx[0]
     constant_bound(problem, j)
     try:
@@ -116,8 +136,11 @@ def parse_sweep(problem: Problem, text: str) -> tuple[int, list[float]]:
                 raise ValueError
             vals = [float(v) for v in items]
     except ValueError:
-        raise InputError(f"values {values!r}: expected lo:hi:n (0 < lo < hi, 2 <= n <= 50) or "
-                         "a comma-separated list of positive numbers", key="sweep") from None
+        raise InputError(
+            f"values {values!r}: expected lo:hi:n (0 < lo < hi, 2 <= n <= 50) or "
+            "a comma-separated list of positive numbers",
+            key="sweep",
+        ) from None
     if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
         raise InputError("the bound values must be positive numbers", key="sweep")
     return j, [float(v) for v in vals]
@@ -139,9 +162,16 @@ def _with_bound(problem: Problem, j: int, value: float) -> Problem:
     return replace(problem, specs=tuple(specs))
 
 
-def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | None = None,
-              time_limit: float | None = None, marks: Sequence[Design] = (),
-              executor=None) -> SweepResult:
+def run_sweep(
+    problem: Problem,
+    j: int,
+    values: Sequence[float],
+    *,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    marks: Sequence[Design] = (),
+    executor=None,
+) -> SweepResult:
     """One synthesis per bound value (ascending); the problem's own bound is always included.
 
     ``marks`` are designs (e.g. the hand design, a legacy controller) checked against the
@@ -157,20 +187,32 @@ def run_sweep(problem: Problem, j: int, values: Sequence[float], *, seed: int | 
     for v in progress(vals, total=len(vals), desc="sweep"):
         p = _with_bound(problem, j, v)
         try:
-            res = run_synthesis(p, seed=seed, time_limit=time_limit,
-                                **({"executor": executor} if executor is not None else {}))
+            res = run_synthesis(
+                p,
+                seed=seed,
+                time_limit=time_limit,
+                **({"executor": executor} if executor is not None else {}),
+            )
         except (NotFoundError, SolverError) as err:
             points.append(SweepPoint(v, "not_found", message=str(err).splitlines()[0]))
             continue
         cert = res.certificate
-        points.append(SweepPoint(v, res.design.status, res.design, swept_value(p, j, cert),
-                                 noise_to_command_peak(p, res.design)[0]))
+        points.append(
+            SweepPoint(
+                v,
+                res.design.status,
+                res.design,
+                swept_value(p, j, cert),
+                noise_to_command_peak(p, res.design)[0],
+            )
+        )
     out_marks = []
     for d in marks:
         cert = check_design(problem, d)
         label = (d.name or "design") + ("" if cert.passed else " (fails the check)")
-        out_marks.append((label, swept_value(problem, j, cert),
-                          noise_to_command_peak(problem, d)[0]))
+        out_marks.append(
+            (label, swept_value(problem, j, cert), noise_to_command_peak(problem, d)[0])
+        )
     return SweepResult(problem, j, tuple(points), tuple(out_marks))
 
 
@@ -178,12 +220,21 @@ def sweep_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
     header = ["bound", "status", "certified value", "max |C_total·S| (dB)", "ω0", "design"]
     rows = []
     for i, p in enumerate(res.points):
-        w0 = (f"{p.design.eso.omega0:.4g}" if p.design is not None and p.design.eso is not None
-              else "")
-        rows.append([f"{p.bound:.4g}", p.status.upper(),
-                     f"{p.value:.4g}" if math.isfinite(p.value) else "",
-                     f"{p.peak_db:.2f}" if math.isfinite(p.peak_db) else "",
-                     w0, f"design_{i}.json" if p.design is not None else p.message])
+        w0 = (
+            f"{p.design.eso.omega0:.4g}"
+            if p.design is not None and p.design.eso is not None
+            else ""
+        )
+        rows.append(
+            [
+                f"{p.bound:.4g}",
+                p.status.upper(),
+                f"{p.value:.4g}" if math.isfinite(p.value) else "",
+                f"{p.peak_db:.2f}" if math.isfinite(p.peak_db) else "",
+                w0,
+                f"design_{i}.json" if p.design is not None else p.message,
+            ]
+        )
     for name, v, d in res.marks:
         rows.append(["(mark)", name, f"{v:.4g}", f"{d:.2f}", "", ""])
     return header, rows

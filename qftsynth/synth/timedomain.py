@@ -39,8 +39,14 @@ from dataclasses import replace
 
 from ..problem import Problem
 
-__all__ = ["Surrogates", "OVERSHOOT_DB", "RESOLUTION_DB", "KAPPA_RANGE", "LOOSEN_DB",
-           "LOOSEN_TRIES"]
+__all__ = [
+    "Surrogates",
+    "OVERSHOOT_DB",
+    "RESOLUTION_DB",
+    "KAPPA_RANGE",
+    "LOOSEN_DB",
+    "LOOSEN_TRIES",
+]
 
 OVERSHOOT_DB = 0.25
 """Moved beyond the measured excess each time: the next iterate aims inside, not on, the
@@ -71,9 +77,10 @@ class Surrogates:
 
     def __init__(self, problem: Problem):
         self.base = problem
-        self.kappa = {j: s.disturbance_step.safety for j, s in enumerate(problem.specs)
-                      if s.is_time_domain}
-        self.too_loose: dict[int, tuple[float, str]] = {}   # largest κ with a violation
+        self.kappa = {
+            j: s.disturbance_step.safety for j, s in enumerate(problem.specs) if s.is_time_domain
+        }
+        self.too_loose: dict[int, tuple[float, str]] = {}  # largest κ with a violation
         self.too_tight: dict[int, tuple[float, float]] = {}  # smallest infeasible κ, excess
         self.exhausted: dict[int, str] = {}
         # κ that certified a design before (a loosening search): no need to go above it
@@ -109,16 +116,14 @@ class Surrogates:
         self.kappa[j] = min(max(k, lo), hi)
         specs = list(self._problem.specs)
         s = specs[j]
-        specs[j] = replace(s, disturbance_step=replace(s.disturbance_step,
-                                                       safety=self.kappa[j]))
+        specs[j] = replace(s, disturbance_step=replace(s.disturbance_step, safety=self.kappa[j]))
         self._problem = replace(self._problem, specs=tuple(specs))
 
     def _next(self, j: int, proposal: float) -> bool:
         """Move κ of spec j to ``proposal``, or to the bracket's midpoint when the proposal
         leaves the bracket; False (and the reason kept) when the bracket is closed."""
         loose = self.too_loose.get(j, (0.0, ""))[0]
-        tight = min(self.too_tight.get(j, (math.inf, 0.0))[0],
-                    self.sufficient.get(j, math.inf))
+        tight = min(self.too_tight.get(j, (math.inf, 0.0))[0], self.sufficient.get(j, math.inf))
         if loose > 0 and math.isfinite(tight):
             if _db(tight) - _db(loose) <= RESOLUTION_DB:
                 self.exhausted[j] = self._bracket_text(j)
@@ -174,8 +179,10 @@ class Surrogates:
         parts = []
         if j in self.too_tight:
             k, ex = self.too_tight[j]
-            parts.append(f"with the surrogate |map| ≤ limit/κ at κ = {k:.4g} the structure "
-                         f"misses the rows by {ex:.3g} dB")
+            parts.append(
+                f"with the surrogate |map| ≤ limit/κ at κ = {k:.4g} the structure "
+                f"misses the rows by {ex:.3g} dB"
+            )
         if j in self.too_loose:
             k, note = self.too_loose[j]
             parts.append(f"at κ = {k:.4g} the checker measured {note}")
@@ -184,6 +191,9 @@ class Surrogates:
     def note(self) -> str:
         """What the attempt learnt about its surrogates, for a not-found reason ('' when no κ
         moved from the file's)."""
-        parts = [self.exhausted.get(j) or self._bracket_text(j) for j in sorted(self.kappa)
-                 if j in self.exhausted or j in self.too_loose or j in self.too_tight]
+        parts = [
+            self.exhausted.get(j) or self._bracket_text(j)
+            for j in sorted(self.kappa)
+            if j in self.exhausted or j in self.too_loose or j in self.too_tight
+        ]
         return ("; " + "; ".join(parts)) if parts else ""

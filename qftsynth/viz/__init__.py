@@ -70,9 +70,13 @@ def nichols(problem: Problem, design: Design, *, title: str = "") -> Figure:
     w = loop_frequencies(problem)
     L0 = nominal_loop(problem, design, w)
     # margin specs always carry their value (the schema requires it)
-    gms = [20 * math.log10(float(s.value or 0.0)) for s in problem.specs
-           if s.kind == "gain_margin"]
+    gms = [20 * math.log10(float(s.value or 0.0)) for s in problem.specs if s.kind == "gain_margin"]
     pms = [float(s.value or 0.0) for s in problem.specs if s.kind == "phase_margin"]
-    return nichols_chart(L0, w, design_bounds(problem, design), problem.design_frequencies,
-                         title=title or f"{problem.name}: nominal loop L0 and QFT bounds",
-                         margins=(max(gms) if gms else None, max(pms) if pms else None))
+    return nichols_chart(
+        L0,
+        w,
+        design_bounds(problem, design),
+        problem.design_frequencies,
+        title=title or f"{problem.name}: nominal loop L0 and QFT bounds",
+        margins=(max(gms) if gms else None, max(pms) if pms else None),
+    )

@@ -15,8 +15,9 @@ from matplotlib.figure import Figure
 __all__ = ["subplots"]
 
 
-def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
-             **kwargs: Any) -> tuple[Figure, Any]:
+def subplots(
+    nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], **kwargs: Any
+) -> tuple[Figure, Any]:
     """A new figure and its axes, as ``pyplot.subplots(nrows, ncols, figsize=..., **kwargs)``.
 
     Returns

@@ -18,8 +18,14 @@ from matplotlib.figure import Figure
 from ..bounds import NicholsBound
 from .figure import subplots
 
-__all__ = ["nichols_chart", "bode_family", "spec_curves", "step_family", "wrap_phase",
-           "bound_outlines"]
+__all__ = [
+    "nichols_chart",
+    "bode_family",
+    "spec_curves",
+    "step_family",
+    "wrap_phase",
+    "bound_outlines",
+]
 
 _COLORS = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -89,14 +95,24 @@ def bound_outlines(bound: NicholsBound, mag_db: np.ndarray | None = None) -> lis
     field = _forbidden_depth(bound, mags)
     if not (np.any(field > 0) and np.any(field < 0)):
         return []
-    gen = contourpy.contour_generator(x=np.asarray(bound.phase_deg, dtype=float), y=mags,
-                                      z=field.T, line_type=contourpy.LineType.Separate)
+    gen = contourpy.contour_generator(
+        x=np.asarray(bound.phase_deg, dtype=float),
+        y=mags,
+        z=field.T,
+        line_type=contourpy.LineType.Separate,
+    )
     return [np.asarray(line, dtype=float) for line in gen.lines(0.0) if len(line) > 1]
 
 
-def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[NicholsBound]],
-                  design_omega: Sequence[float], *, title: str = "",
-                  margins: tuple[float | None, float | None] = (None, None)) -> Figure:
+def nichols_chart(
+    L0: np.ndarray,
+    omega: np.ndarray,
+    bounds: dict[str, list[NicholsBound]],
+    design_omega: Sequence[float],
+    *,
+    title: str = "",
+    margins: tuple[float | None, float | None] = (None, None),
+) -> Figure:
     """Nominal open loop ``L0(jω)`` on a Nichols chart with the bounds at the design frequencies.
 
     Parameters
@@ -125,20 +141,38 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
                     continue
                 field = _forbidden_depth(b, _BOUND_MAGS)
                 if np.any(field > 0) and np.any(field < 0):
-                    ax.contour(b.phase_deg, _BOUND_MAGS, field.T, levels=[0.0], colors=[color],
-                               linestyles=[styles[j % 4]], linewidths=1.0)
+                    ax.contour(
+                        b.phase_deg,
+                        _BOUND_MAGS,
+                        field.T,
+                        levels=[0.0],
+                        colors=[color],
+                        linestyles=[styles[j % 4]],
+                        linewidths=1.0,
+                    )
         idx = int(np.argmin(np.abs(np.log(omega / w))))
-        ax.plot(ph[idx], mag[idx], "o", color=color, ms=7, mec="k",
-                label=f"ω = {w:g} rad/s")
+        ax.plot(ph[idx], mag[idx], "o", color=color, ms=7, mec="k", label=f"ω = {w:g} rad/s")
     for j, label in enumerate(bounds):
         ax.plot([], [], styles[j % 4], color="0.3", label=f"bound: {label}")
     gm_db, pm_deg = margins
     if gm_db is not None:
-        ax.plot([-180, -180], [-gm_db, gm_db], color="crimson", lw=3, solid_capstyle="butt",
-                label=f"excluded: gain margin {gm_db:.3g} dB")
+        ax.plot(
+            [-180, -180],
+            [-gm_db, gm_db],
+            color="crimson",
+            lw=3,
+            solid_capstyle="butt",
+            label=f"excluded: gain margin {gm_db:.3g} dB",
+        )
     if pm_deg is not None:
-        ax.plot([-180 - pm_deg, -180 + pm_deg], [0, 0], color="darkorange", lw=3,
-                solid_capstyle="butt", label=f"excluded: phase margin {pm_deg:.3g}°")
+        ax.plot(
+            [-180 - pm_deg, -180 + pm_deg],
+            [0, 0],
+            color="darkorange",
+            lw=3,
+            solid_capstyle="butt",
+            label=f"excluded: phase margin {pm_deg:.3g}°",
+        )
     ax.set_xlim(-360, 0)
     finite = mag[np.isfinite(mag)]
     lo = max(-60.0, float(np.percentile(finite, 2)) - 10) if finite.size else -60
@@ -154,9 +188,15 @@ def nichols_chart(L0: np.ndarray, omega: np.ndarray, bounds: dict[str, list[Nich
     return fig
 
 
-def bode_family(omega: np.ndarray, family: np.ndarray, *, nominal: np.ndarray | None = None,
-                extra: dict[str, np.ndarray] | None = None, title: str = "",
-                ylabel: str = "magnitude (dB)") -> Figure:
+def bode_family(
+    omega: np.ndarray,
+    family: np.ndarray,
+    *,
+    nominal: np.ndarray | None = None,
+    extra: dict[str, np.ndarray] | None = None,
+    title: str = "",
+    ylabel: str = "magnitude (dB)",
+) -> Figure:
     """Bode plot of a family of responses (grey), the nominal (black) and extra curves."""
     fig, (a1, a2) = subplots(2, 1, figsize=(8.5, 6.5), sharex=True)
     step = max(1, family.shape[0] // 200)
@@ -183,8 +223,7 @@ def bode_family(omega: np.ndarray, family: np.ndarray, *, nominal: np.ndarray | 
     return fig
 
 
-def spec_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], *,
-                title: str = "") -> Figure:
+def spec_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], *, title: str = "") -> Figure:
     """Worst excess (dB) over the plant set against frequency, one curve per spec."""
     fig, ax = subplots(figsize=(8.5, 4.5))
     for j, (label, (w, ex)) in enumerate(curves.items()):
@@ -200,8 +239,14 @@ def spec_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], *,
     return fig
 
 
-def step_family(t: np.ndarray, responses: np.ndarray, *, envelope: tuple | None = None,
-                title: str = "", ylabel: str = "output") -> Figure:
+def step_family(
+    t: np.ndarray,
+    responses: np.ndarray,
+    *,
+    envelope: tuple | None = None,
+    title: str = "",
+    ylabel: str = "output",
+) -> Figure:
     """Step responses of sampled closed loops with the tracking envelope (bound models)."""
     fig, ax = subplots(figsize=(8.5, 4.5))
     ax.plot(t, responses.T, color="0.55", lw=0.7)

@@ -24,8 +24,17 @@ from ..problem import Problem
 from ..specs import Spec
 from . import plot
 
-__all__ = ["write_check_outputs", "nominal_loop", "design_bounds", "certificate_table",
-           "design_summary", "loop_margins", "Report", "render_report", "step_responses"]
+__all__ = [
+    "write_check_outputs",
+    "nominal_loop",
+    "design_bounds",
+    "certificate_table",
+    "design_summary",
+    "loop_margins",
+    "Report",
+    "render_report",
+    "step_responses",
+]
 
 
 # -- data behind the figures -----------------------------------------------------------------
@@ -54,8 +63,9 @@ def nominal_loop(problem: Problem, design: Design, omega: np.ndarray) -> np.ndar
     return L0 if H is None else L0 * H
 
 
-def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None = None,
-                  *, eso_loop: bool = False) -> dict[str, list[NicholsBound]]:
+def design_bounds(
+    problem: Problem, design: Design, specs: Sequence[Spec] | None = None, *, eso_loop: bool = False
+) -> dict[str, list[NicholsBound]]:
     """Nichols bounds of the loop specs (or the ESO specs on ``P·H1'·H2``) at design ω.
 
     Tracking is drawn in its spread form (the classical tracking bound on L0); for ESO designs
@@ -68,8 +78,9 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
         # the template of a disk around every member: the members and their disks' boundaries
         ring = np.exp(2j * np.pi * np.arange(24) / 24)
         r = problem.plant.disk_radius(w, P)
-        P = np.vstack([P, (P[:, None, :] + r[:, None, :] * ring[None, :, None])
-                       .reshape(-1, w.size)])
+        P = np.vstack(
+            [P, (P[:, None, :] + r[:, None, :] * ring[None, :, None]).reshape(-1, w.size)]
+        )
         members = np.concatenate([members, np.repeat(members, ring.size)])
     P0 = problem.plant.nominal_response(w)
     H = problem.sensor_response(w)
@@ -78,27 +89,39 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
         P, P0 = P * H[None, :], P0 * H
     phases = np.arange(0.0, -360.0 - 1e-9, -problem.phase_step)
     out: dict[str, list[NicholsBound]] = {}
-    chosen = specs if specs is not None else (problem.eso.specs if eso_loop and problem.eso
-                                              else problem.specs)
+    chosen = (
+        specs
+        if specs is not None
+        else (problem.eso.specs if eso_loop and problem.eso else problem.specs)
+    )
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
         if spec.is_time_domain:
-            continue      # a time response has no Nichols bound (its surrogate only guides)
+            continue  # a time response has no Nichols bound (its surrogate only guides)
         if spec.kind in ("general", "disturbance_rms", "robust_performance") or spec.is_margin:
             # a user map, an integral, a property of the loop's crossings or a sum of two
             # weighted maps (robust_performance) has no classic Nichols-bound form
             continue
         if design.eso is not None and spec.kind in ("control_effort", "reference_effort"):
-            continue      # C_total·S of the ESO loop is not a bound on the plotted L0
+            continue  # C_total·S of the ESO loop is not a bound on the plotted L0
         if spec.kind == "reference_effort":
-            gain = (design.prefilter.frequency_response(w) if design.prefilter is not None
-                    else np.ones(w.size, complex))
+            gain = (
+                design.prefilter.frequency_response(w)
+                if design.prefilter is not None
+                else np.ones(w.size, complex)
+            )
         if spec.kind == "tracking":
             if design.eso is not None or spec.lower is None or spec.upper is None:
                 continue
-            spec = Spec(kind="tracking", lower=spec.lower, upper=spec.upper, form="spread",
-                        band=spec.band, name=label)
+            spec = Spec(
+                kind="tracking",
+                lower=spec.lower,
+                upper=spec.upper,
+                form="spread",
+                band=spec.band,
+                name=label,
+            )
         if spec.kind == "model_matching":
             if design.eso is None:
                 continue
@@ -107,15 +130,15 @@ def design_bounds(problem: Problem, design: Design, specs: Sequence[Spec] | None
             e = design.eso
             h2 = ExtendedStateObserver(e.order, e.b0, e.omega0).h2_response(w)
             gain = e.feedforward.frequency_response(w) / h2
-        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain, members=members,
-                         sensor=H)
+        bl = spec_bounds(spec, P, P0, w, phases_deg=phases, gain=gain, members=members, sensor=H)
         if bl:
             out[label] = [NicholsBound(label, b.omega, b.phase_deg, b.forbidden) for b in bl]
     return out
 
 
-def step_responses(problem: Problem, design: Design, t_final: float | None = None,
-                   max_plants: int = 40):
+def step_responses(
+    problem: Problem, design: Design, t_final: float | None = None, max_plants: int = 40
+):
     """Step responses r→y of up to ``max_plants`` rational members, and the tracking envelope.
 
     Returns
@@ -129,17 +152,28 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
     if not problem.plant.has_rational_members:
         return None
     # tabulated bounds have no step response to draw
-    track = next((s for s in problem.specs if s.kind == "tracking"
-                  and s.lower is not None and s.upper is not None
-                  and s.table_range() is None), None)
+    track = next(
+        (
+            s
+            for s in problem.specs
+            if s.kind == "tracking"
+            and s.lower is not None
+            and s.upper is not None
+            and s.table_range() is None
+        ),
+        None,
+    )
     models = problem.plant.rational_models()
     idx = np.unique(np.linspace(0, len(models) - 1, min(max_plants, len(models))).astype(int))
     bound_tf = []
     if track is not None:
         for w_ in (track.lower, track.upper):
             e = w_.value
-            bound_tf.append(e.transfer_function() if hasattr(e, "transfer_function")
-                            else control.tf([float(e)], [1.0]))
+            bound_tf.append(
+                e.transfer_function()
+                if hasattr(e, "transfer_function")
+                else control.tf([float(e)], [1.0])
+            )
     if t_final is None:
         t_final = _horizon(bound_tf, problem, design)
     c = design.controller
@@ -159,8 +193,11 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
         if c.is_discrete:
             # delays of whole samples (a sampled-data problem's computational delay) are z^-k;
             # a plant given in z is already the sampled plant
-            Pd = m.transfer_function() if getattr(m, "dt", None) else \
-                control.sample_system(control.ss(P), c.dt, "zoh")
+            Pd = (
+                m.transfer_function()
+                if getattr(m, "dt", None)
+                else control.sample_system(control.ss(P), c.dt, "zoh")
+            )
             if k:
                 Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, c.dt)
             if design.eso is not None:
@@ -168,9 +205,13 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
                 from ..eso import ExtendedStateObserver, discrete_eso_controller
 
                 e = design.eso
-                blk = discrete_eso_controller(ExtendedStateObserver(e.order, e.b0, e.omega0),
-                                              c.to_control(), e.feedforward.to_control(),
-                                              F if F is not None else 1.0, Ts=c.dt)
+                blk = discrete_eso_controller(
+                    ExtendedStateObserver(e.order, e.b0, e.omega0),
+                    c.to_control(),
+                    e.feedforward.to_control(),
+                    F if F is not None else 1.0,
+                    Ts=c.dt,
+                )
                 cl = control.feedback(control.ss(Pd), -blk[0, 1]) * blk[0, 0]
             else:
                 cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
@@ -186,9 +227,12 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
                 from ..eso import ExtendedStateObserver, prefilter_path
 
                 e = design.eso
-                r_to_u = prefilter_path(ExtendedStateObserver(e.order, e.b0, e.omega0),
-                                        c.to_control(), e.feedforward.to_control(),
-                                        F if F is not None else 1.0)
+                r_to_u = prefilter_path(
+                    ExtendedStateObserver(e.order, e.b0, e.omega0),
+                    c.to_control(),
+                    e.feedforward.to_control(),
+                    F if F is not None else 1.0,
+                )
                 cl = control.feedback(P, control.tf(cnum, cden)) * r_to_u
             y = control.forced_response(control.ss(cl), T=t, U=np.ones_like(t)).outputs
         rows.append(np.asarray(y).reshape(-1))
@@ -196,8 +240,10 @@ def step_responses(problem: Problem, design: Design, t_final: float | None = Non
         return None
     env = None
     if bound_tf:
-        env = tuple(np.asarray(control.forced_response(b, T=t, U=np.ones_like(t)).outputs)
-                    .reshape(-1) for b in bound_tf)
+        env = tuple(
+            np.asarray(control.forced_response(b, T=t, U=np.ones_like(t)).outputs).reshape(-1)
+            for b in bound_tf
+        )
     return t, np.array(rows), env
 
 
@@ -250,30 +296,49 @@ def certificate_table(cert: Certificate) -> list[list[str]]:
             # a phase margin or a crossover: its excess in its own unit beside the dB figure
             excess += f" ({r.excess:+.4g}{'°' if r.unit == 'deg' else ' rad/s'})"
         # a time-domain spec has no frequency: the time of its peak instead
-        where = (f"t = {r.at_time:.4g} s" if not math.isnan(getattr(r, "at_time", math.nan))
-                 else f"{r.at_omega:.4g}")
-        rows.append([r.name, excess, where, r.at_plant,
-                     ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else "")])
+        where = (
+            f"t = {r.at_time:.4g} s"
+            if not math.isnan(getattr(r, "at_time", math.nan))
+            else f"{r.at_omega:.4g}"
+        )
+        rows.append(
+            [
+                r.name,
+                excess,
+                where,
+                r.at_plant,
+                ("met" if r.met else "VIOLATED") + (f" ({r.note})" if r.note else ""),
+            ]
+        )
     n_bad = cert.unstable_plants
     plants = "1 plant" if n_bad == 1 else f"{n_bad} plants"
     verdict = "stable" if cert.stable else f"UNSTABLE for {plants}"
     if cert.stability_caveat:
         # measured plants: a count on finite data, not a proof (the caveat says what is missing)
-        verdict = ("stable by the Nyquist count on the data (not proved)" if cert.stable else
-                   f"NOT CERTIFIED for {plants}")
+        verdict = (
+            "stable by the Nyquist count on the data (not proved)"
+            if cert.stable
+            else f"NOT CERTIFIED for {plants}"
+        )
     # (a sample may hold a member twice: a random point snapped onto a vertex); "; " because a
     # member's own label is "k=1, tau=5"
     examples = list(dict.fromkeys(cert.unstable_examples))[:3]
-    rows.append(["closed-loop stability", "", "", "; ".join(examples),
-                 verdict])
+    rows.append(["closed-loop stability", "", "", "; ".join(examples), verdict])
     return rows
 
 
-REALISABILITY_TITLE = ("Prefilter realisability (the design has no prefilter; tracking above "
-                       "is with F = 1): does a prefilter F exist, max|T|/min|T| <= "
-                       "|T_U|/|T_L| over the family?")
-REALISABILITY_HEADER = ["tracking spec", "spread excess dB", "at omega rad/s",
-                        "best margin dB (ideal |F|)", "verdict"]
+REALISABILITY_TITLE = (
+    "Prefilter realisability (the design has no prefilter; tracking above "
+    "is with F = 1): does a prefilter F exist, max|T|/min|T| <= "
+    "|T_U|/|T_L| over the family?"
+)
+REALISABILITY_HEADER = [
+    "tracking spec",
+    "spread excess dB",
+    "at omega rad/s",
+    "best margin dB (ideal |F|)",
+    "verdict",
+]
 
 
 def realisability_table(cert: Certificate) -> list[list[str]]:
@@ -286,9 +351,15 @@ def realisability_table(cert: Certificate) -> list[list[str]]:
         if math.isinf(r.spread_excess_db):
             rows.append([r.name, "", "", "unbounded", r.note or "a prefilter exists"])
             continue
-        rows.append([r.name, f"{r.spread_excess_db:+.3f}", f"{r.at_omega:.4g}",
-                     f"{r.best_margin_db:+.3f}",
-                     "a prefilter exists" if r.realisable else "NO prefilter can meet it"])
+        rows.append(
+            [
+                r.name,
+                f"{r.spread_excess_db:+.3f}",
+                f"{r.at_omega:.4g}",
+                f"{r.best_margin_db:+.3f}",
+                "a prefilter exists" if r.realisable else "NO prefilter can meet it",
+            ]
+        )
     return rows
 
 
@@ -296,14 +367,13 @@ def loop_margins(L0: np.ndarray, omega: np.ndarray) -> dict[str, float]:
     """Crossover, phase margin and gain margin of a sampled nominal loop ``L0(jω)``."""
     mag = np.abs(L0)
     ph = np.degrees(np.unwrap(np.angle(L0)))
-    out = {"crossover": float("nan"), "phase_margin": float("nan"),
-           "gain_margin_db": float("inf")}
+    out = {"crossover": float("nan"), "phase_margin": float("nan"), "gain_margin_db": float("inf")}
     down = np.flatnonzero((mag[:-1] >= 1) & (mag[1:] < 1))
     if down.size:
         k = down[-1]
         out["crossover"] = float(np.sqrt(omega[k] * omega[k + 1]))
         out["phase_margin"] = float(180.0 + ((ph[k] + 180) % 360 - 180))
-    wrapped = ph % 360.0 - 180.0          # phase relative to −180° (mod 360)
+    wrapped = ph % 360.0 - 180.0  # phase relative to −180° (mod 360)
     cross = np.flatnonzero(np.sign(wrapped[:-1]) != np.sign(wrapped[1:]))
     cross = cross[np.abs(wrapped[cross] - wrapped[cross + 1]) < 180]
     if cross.size:
@@ -314,8 +384,13 @@ def loop_margins(L0: np.ndarray, omega: np.ndarray) -> dict[str, float]:
 def design_summary(design: Design, margins: dict | None = None) -> list[tuple[str, str]]:
     """Key facts of a design: the controller, prefilter, ESO, high-frequency gain."""
     c = design.controller
-    items = [("controller", _poly_text(c.num, c.den, "z" if c.is_discrete else "s")
-              + (f"  (discrete, Ts = {c.dt:g} s)" if c.is_discrete else ""))]
+    items = [
+        (
+            "controller",
+            _poly_text(c.num, c.den, "z" if c.is_discrete else "s")
+            + (f"  (discrete, Ts = {c.dt:g} s)" if c.is_discrete else ""),
+        )
+    ]
     if not c.is_discrete:
         items.append(("high-frequency gain", f"{20 * math.log10(c.hf_gain()):.2f} dB"))
     if design.prefilter is not None:
@@ -389,36 +464,59 @@ def render_report(report: Report, folder: Path) -> None:
                 md += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows]
                 md.append("")
                 cells = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-                trs = "".join("<tr>" + "".join(
-                    f"<td class='{'bad' if str(c).startswith(('VIOLATED', 'UNSTABLE')) else ''}'>"
-                    f"{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+                trs = "".join(
+                    "<tr>"
+                    + "".join(
+                        "<td class='"
+                        + ("bad" if str(c).startswith(("VIOLATED", "UNSTABLE")) else "")
+                        + f"'>{html.escape(str(c))}</td>"
+                        for c in r
+                    )
+                    + "</tr>"
+                    for r in rows
+                )
                 body.append(f"<table><tr>{cells}</tr>{trs}</table>")
             elif item[0] == "fig":
                 fname, caption = item[1], item[2]
                 md += [f"![{caption}]({fname})", ""]
                 data = base64.b64encode((folder / fname).read_bytes()).decode("ascii")
-                body.append(f"<figure><img alt='{html.escape(caption)}' "
-                            f"src='data:image/png;base64,{data}'/>"
-                            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+                body.append(
+                    f"<figure><img alt='{html.escape(caption)}' "
+                    f"src='data:image/png;base64,{data}'/>"
+                    f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+                )
     atomic_write_text(folder / "report.md", "\n".join(md) + "\n")
-    style = ("body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"
-             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-             "padding:4px 8px;font-size:14px}th{background:#eee}td.bad{color:#b00;"
-             "font-weight:bold}img{max-width:100%}figcaption{font-size:13px;color:#555}")
-    atomic_write_text(folder / "report.html",
-                      f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>"
-                      f"{html.escape(report.title)}</title><style>{style}</style></head><body>"
-                      + "\n".join(body) + "</body></html>\n")
+    style = (
+        "body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
+        "padding:4px 8px;font-size:14px}th{background:#eee}td.bad{color:#b00;"
+        "font-weight:bold}img{max-width:100%}figcaption{font-size:13px;color:#555}"
+    )
+    atomic_write_text(
+        folder / "report.html",
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>"
+        f"{html.escape(report.title)}</title><style>{style}</style></head><body>"
+        + "\n".join(body)
+        + "</body></html>\n",
+    )
 
 
 def problem_section(problem: Problem) -> tuple:
     ps = problem.plant
-    items = [("p", problem.description or problem.name),
-             ("p", f"Plant set: {ps.kind}, {ps.size} members as sampled for design."),
-             ("table", ["spec", "inequality"],
-              [[s.name or s.kind, s.formula()] for s in problem.all_specs]),
-             ("p", "Design frequencies (rad/s): "
-              + ", ".join(f"{w:g}" for w in problem.design_frequencies))]
+    items = [
+        ("p", problem.description or problem.name),
+        ("p", f"Plant set: {ps.kind}, {ps.size} members as sampled for design."),
+        (
+            "table",
+            ["spec", "inequality"],
+            [[s.name or s.kind, s.formula()] for s in problem.all_specs],
+        ),
+        (
+            "p",
+            "Design frequencies (rad/s): "
+            + ", ".join(f"{w:g}" for w in problem.design_frequencies),
+        ),
+    ]
     if problem.controller is not None:
         items.append(("p", f"Controller structure: {problem.controller.describe()}"))
     if problem.prefilter is not None:
@@ -426,8 +524,9 @@ def problem_section(problem: Problem) -> tuple:
     return ("Problem", items)
 
 
-def check_figures(folder: Path, problem: Problem, design: Design, cert: Certificate,
-                  prefix: str = "") -> list[tuple]:
+def check_figures(
+    folder: Path, problem: Problem, design: Design, cert: Certificate, prefix: str = ""
+) -> list[tuple]:
     """Write the checker's figures into ``folder``; return report items for them."""
     items = []
     lo, hi = cert.omega_range
@@ -439,16 +538,32 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
     gms = [20 * math.log10(s.value) for s in problem.specs if s.kind == "gain_margin"]
     pms = [float(s.value) for s in problem.specs if s.kind == "phase_margin"]
     margins = (max(gms) if gms else None, max(pms) if pms else None)
-    fig = plot.nichols_chart(L0, w, bounds, problem.design_frequencies,
-                             title=f"{problem.name}: nominal loop L0 = P0·C and bounds",
-                             margins=margins)
+    fig = plot.nichols_chart(
+        L0,
+        w,
+        bounds,
+        problem.design_frequencies,
+        title=f"{problem.name}: nominal loop L0 = P0·C and bounds",
+        margins=margins,
+    )
     save_figure(fig, folder / f"{prefix}nichols.png")
-    items.append(("fig", f"{prefix}nichols.png", "Nichols chart of the nominal loop with the "
-                  "QFT bounds at the design frequencies (solid/dashed per spec, colour per "
-                  "frequency; the loop's point at each design frequency must lie outside the "
-                  "forbidden side)" + ("; the thick cross around the critical point is what the "
-                                       "margin specs exclude, for every member's loop"
-                                       if gms or pms else "") + "."))
+    items.append(
+        (
+            "fig",
+            f"{prefix}nichols.png",
+            "Nichols chart of the nominal loop with the "
+            "QFT bounds at the design frequencies (solid/dashed per spec, colour per "
+            "frequency; the loop's point at each design frequency must lie outside the "
+            "forbidden side)"
+            + (
+                "; the thick cross around the critical point is what the "
+                "margin specs exclude, for every member's loop"
+                if gms or pms
+                else ""
+            )
+            + ".",
+        )
+    )
     if design.eso is not None and problem.eso is not None and problem.eso.specs:
         from ..eso import ExtendedStateObserver
 
@@ -458,47 +573,88 @@ def check_figures(folder: Path, problem: Problem, design: Design, cert: Certific
             # a discrete ESO design: its observer at e^{jωTs} is the continuous one at jν
             from ..sampling import warp
 
-            w_e = warp(np.minimum(w, (1 - 1e-9) * np.pi / design.controller.dt),
-                       design.controller.dt)
-        Le = (problem.plant.nominal_response(w)
-              * ExtendedStateObserver(e.order, e.b0, e.omega0).h1_prime_h2_response(w_e))
+            w_e = warp(
+                np.minimum(w, (1 - 1e-9) * np.pi / design.controller.dt), design.controller.dt
+            )
+        Le = problem.plant.nominal_response(w) * ExtendedStateObserver(
+            e.order, e.b0, e.omega0
+        ).h1_prime_h2_response(w_e)
         eb = design_bounds(problem, design, eso_loop=True)
-        fig = plot.nichols_chart(Le, w, eb, problem.design_frequencies,
-                                 title=f"{problem.name}: ESO loop P0·H1'·H2 and ESO bounds")
+        fig = plot.nichols_chart(
+            Le,
+            w,
+            eb,
+            problem.design_frequencies,
+            title=f"{problem.name}: ESO loop P0·H1'·H2 and ESO bounds",
+        )
         save_figure(fig, folder / f"{prefix}nichols_eso.png")
-        items.append(("fig", f"{prefix}nichols_eso.png", "ESO loop on the Nichols chart with "
-                      "the eso_sensitivity and model_matching bounds (3.13), (3.15)."))
+        items.append(
+            (
+                "fig",
+                f"{prefix}nichols_eso.png",
+                "ESO loop on the Nichols chart with "
+                "the eso_sensitivity and model_matching bounds (3.13), (3.15).",
+            )
+        )
     P = problem.plant.response(w)
     lr = loop_response(design, P, w, sampled=problem.plant.sampling is not None)
-    fig = plot.bode_family(w, P * lr.C_total, nominal=L0,
-                           title=f"{problem.name}: open loops L = P·C of the plant set")
+    fig = plot.bode_family(
+        w, P * lr.C_total, nominal=L0, title=f"{problem.name}: open loops L = P·C of the plant set"
+    )
     save_figure(fig, folder / f"{prefix}bode.png")
-    items.append(("fig", f"{prefix}bode.png", "Bode plot of the open loops of the design's "
-                  "plant sample (grey) and the nominal loop (black)."))
+    items.append(
+        (
+            "fig",
+            f"{prefix}bode.png",
+            "Bode plot of the open loops of the design's "
+            "plant sample (grey) and the nominal loop (black).",
+        )
+    )
     if cert.curves:
         fig = plot.spec_curves(cert.curves, title=f"{problem.name}: worst excess per spec")
         save_figure(fig, folder / f"{prefix}specs.png")
-        items.append(("fig", f"{prefix}specs.png", "Worst excess over the checked plants at "
-                      "every checked frequency (≤ 0 dB: met)."))
+        items.append(
+            (
+                "fig",
+                f"{prefix}specs.png",
+                "Worst excess over the checked plants at every checked frequency (≤ 0 dB: met).",
+            )
+        )
     steps = step_responses(problem, design)
     if steps is not None:
         t, Y, env = steps
         fig = plot.step_family(t, Y, envelope=env, title=f"{problem.name}: step responses")
         save_figure(fig, folder / f"{prefix}step.png")
-        tabulated = any(sp.kind == "tracking" and sp.table_range() is not None
-                        for sp in problem.specs)
-        items.append(("fig", f"{prefix}step.png", "Step responses of sampled closed loops"
-                      + (" with the step responses of the tracking bound models."
-                         if env is not None else
-                         " (the tracking bounds are tabulated magnitudes: a magnitude table "
-                         "has no step response, so no envelope is drawn)." if tabulated
-                         else ".")))
+        tabulated = any(
+            sp.kind == "tracking" and sp.table_range() is not None for sp in problem.specs
+        )
+        items.append(
+            (
+                "fig",
+                f"{prefix}step.png",
+                "Step responses of sampled closed loops"
+                + (
+                    " with the step responses of the tracking bound models."
+                    if env is not None
+                    else " (the tracking bounds are tabulated magnitudes: a magnitude table "
+                    "has no step response, so no envelope is drawn)."
+                    if tabulated
+                    else "."
+                ),
+            )
+        )
     return items
 
 
-def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
-                        cert: Certificate, *, title: str | None = None,
-                        extra_sections: Sequence[tuple] = ()) -> Path:
+def write_check_outputs(
+    folder: str | Path,
+    problem: Problem,
+    design: Design,
+    cert: Certificate,
+    *,
+    title: str | None = None,
+    extra_sections: Sequence[tuple] = (),
+) -> Path:
     """Write certificate.json, figures and report.md/report.html into ``folder`` atomically."""
     with OutputFolder(folder) as tmp:
         atomic_write_json(tmp / "certificate.json", cert.to_json())
@@ -508,22 +664,46 @@ def write_check_outputs(folder: str | Path, problem: Problem, design: Design,
         if problem.plant.frequency_range is not None:
             w = np.clip(w, *problem.plant.frequency_range)
         margins = loop_margins(nominal_loop(problem, design, w), w)
-        sections = [problem_section(problem),
-                    ("Design", [("table", ["item", "value"],
-                                 [list(x) for x in design_summary(design, margins)])]),
-                    ("Certificate", [
-                        ("p", f"Checker verdict: {cert.verdict}. {cert.plants_checked} plants × "
-                              f"{cert.frequencies_checked} frequencies "
-                              f"({cert.omega_range[0]:.3g}–{cert.omega_range[1]:.3g} rad/s), "
-                              f"seed {cert.seed}; stability by {cert.stability_method}."),
-                        ("table", ["spec", "worst excess (dB)", "at ω (rad/s)", "at plant",
-                                   "verdict"], certificate_table(cert)),
-                        *([("p", REALISABILITY_TITLE),
-                           ("table", REALISABILITY_HEADER, realisability_table(cert))]
-                          if cert.prefilter_realisability else []),
-                        *[("p", n) for n in cert.notes]]),
-                    *extra_sections,
-                    ("Figures", figs)]
-        render_report(Report(title or f"qftsynth check: {problem.name} / "
-                             f"{design.name or 'design'}", tuple(sections)), tmp)
+        sections = [
+            problem_section(problem),
+            (
+                "Design",
+                [("table", ["item", "value"], [list(x) for x in design_summary(design, margins)])],
+            ),
+            (
+                "Certificate",
+                [
+                    (
+                        "p",
+                        f"Checker verdict: {cert.verdict}. {cert.plants_checked} plants × "
+                        f"{cert.frequencies_checked} frequencies "
+                        f"({cert.omega_range[0]:.3g}–{cert.omega_range[1]:.3g} rad/s), "
+                        f"seed {cert.seed}; stability by {cert.stability_method}.",
+                    ),
+                    (
+                        "table",
+                        ["spec", "worst excess (dB)", "at ω (rad/s)", "at plant", "verdict"],
+                        certificate_table(cert),
+                    ),
+                    *(
+                        [
+                            ("p", REALISABILITY_TITLE),
+                            ("table", REALISABILITY_HEADER, realisability_table(cert)),
+                        ]
+                        if cert.prefilter_realisability
+                        else []
+                    ),
+                    *[("p", n) for n in cert.notes],
+                ],
+            ),
+            *extra_sections,
+            ("Figures", figs),
+        ]
+        render_report(
+            Report(
+                title or f"qftsynth check: {problem.name} / {design.name or 'design'}",
+                tuple(sections),
+            ),
+            tmp,
+        )
     return Path(folder)

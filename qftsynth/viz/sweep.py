@@ -21,15 +21,25 @@ def front_figure(res: SweepResult):
     ok = [p for p in res.points if p.status == "feasible"]
     own = constant_bound(res.problem, res.spec_index)
     if ok:
-        ax.plot([p.value for p in ok], [p.peak_db for p in ok], "o-", color="C0",
-                label="synthesised, certified (front)")
+        ax.plot(
+            [p.value for p in ok],
+            [p.peak_db for p in ok],
+            "o-",
+            color="C0",
+            label="synthesised, certified (front)",
+        )
         chosen = [p for p in ok if p.bound == own]
         if chosen:
-            ax.plot([chosen[0].value], [chosen[0].peak_db], "*", ms=16, color="C3",
-                    label=f"chosen (bound {own:g})")
+            ax.plot(
+                [chosen[0].value],
+                [chosen[0].peak_db],
+                "*",
+                ms=16,
+                color="C3",
+                label=f"chosen (bound {own:g})",
+            )
     for k, (name, v, d) in enumerate(res.marks):
-        ax.plot([v], [d], "s^Dv"[k % 4], ms=9, color=f"C{k + 1 if k + 1 != 3 else 5}",
-                label=name)
+        ax.plot([v], [d], "s^Dv"[k % 4], ms=9, color=f"C{k + 1 if k + 1 != 3 else 5}", label=name)
     for p in res.points:
         if p.status != "feasible":
             ax.axvline(p.bound, color="0.6", ls=":", lw=1)
@@ -53,17 +63,27 @@ def write_sweep_report(res: SweepResult, out: str | Path) -> Path:
         save_figure(front_figure(res), tmp / "front.png")
         h, r = sweep_rows(res)
         sections = [
-            ("Trade-off front", [
-                ("p", f"One synthesis per bound of '{res.spec_name}', every other spec and "
-                      f"the objective ({res.problem.objective}) as in the problem; each "
-                      "point is certified by the checker. The x value is the certified "
-                      "value of the swept quantity, the y value max |C_total·S| over the "
-                      "plant set. A bound where no design was found is marked by a dotted "
-                      "line: not found is not a proof of infeasibility."),
-                ("fig", "front.png", "Certified front, the chosen design (the problem's "
-                                     "own bound) and the marked designs."),
-                ("table", h, r)]),
+            (
+                "Trade-off front",
+                [
+                    (
+                        "p",
+                        f"One synthesis per bound of '{res.spec_name}', every other spec and "
+                        f"the objective ({res.problem.objective}) as in the problem; each "
+                        "point is certified by the checker. The x value is the certified "
+                        "value of the swept quantity, the y value max |C_total·S| over the "
+                        "plant set. A bound where no design was found is marked by a dotted "
+                        "line: not found is not a proof of infeasibility.",
+                    ),
+                    (
+                        "fig",
+                        "front.png",
+                        "Certified front, the chosen design (the problem's "
+                        "own bound) and the marked designs.",
+                    ),
+                    ("table", h, r),
+                ],
+            ),
         ]
-        render_report(Report(f"qftsynth synth --sweep: {res.problem.name}", tuple(sections)),
-                      tmp)
+        render_report(Report(f"qftsynth synth --sweep: {res.problem.name}", tuple(sections)), tmp)
     return Path(out)

@@ -13,8 +13,13 @@ from qftsynth.gbt.esc.design import ESCDesign, compensating_phase, thesis_design
 from qftsynth.gbt.esc.reproduce import calibrated_amplitude, reproduction_table
 from qftsynth.gbt.esc.scenario import ARCSEC, FORMAT, Case, Scenario, load_scenario, parse_scenario
 from qftsynth.gbt.esc.simulator import MODES, SimResult, simulate, wind_sway
-from qftsynth.gbt.esc.stability import (averaged_poles, convergence_check, family_margins,
-                                    floquet_multipliers, thesis_formula_poles)
+from qftsynth.gbt.esc.stability import (
+    averaged_poles,
+    convergence_check,
+    family_margins,
+    floquet_multipliers,
+    thesis_formula_poles,
+)
 from qftsynth.gbt.esc.tuner import TuneResult, check_constraints, tune
 
 __all__ = [

@@ -80,18 +80,32 @@ def _direction_job(args) -> np.ndarray:
     sc, d, mode, psi, offsets, st = args
     out = np.full(len(offsets), np.nan)
     for i in range(0, len(offsets), BLOCK):
-        block = offsets[i:i + BLOCK]
+        block = offsets[i : i + BLOCK]
         th0 = np.outer(block, [math.cos(psi), math.sin(psi)])
-        r = simulate(sc, d, [0] * len(block), mode, horizon=st.lock_time + st.lock_window,
-                     initial_error=th0, wind=False, record=False)
-        out[i:i + len(block)] = r.mean_signal((st.lock_time, st.lock_time + st.lock_window))
-        if np.any(out[i:i + len(block)] < st.lock_level):
+        r = simulate(
+            sc,
+            d,
+            [0] * len(block),
+            mode,
+            horizon=st.lock_time + st.lock_window,
+            initial_error=th0,
+            wind=False,
+            record=False,
+        )
+        out[i : i + len(block)] = r.mean_signal((st.lock_time, st.lock_time + st.lock_window))
+        if np.any(out[i : i + len(block)] < st.lock_level):
             break
     return out
 
 
-def basin(sc: Scenario, d: ESCDesign, mode: str = "esc+qd", *,
-          settings: BasinSettings | None = None, n_jobs: int = 1) -> BasinResult:
+def basin(
+    sc: Scenario,
+    d: ESCDesign,
+    mode: str = "esc+qd",
+    *,
+    settings: BasinSettings | None = None,
+    n_jobs: int = 1,
+) -> BasinResult:
     """Measure the basin of attraction of ``d`` in ``mode`` (module doc).
 
     Parameters
@@ -110,14 +124,25 @@ def basin(sc: Scenario, d: ESCDesign, mode: str = "esc+qd", *,
     n_r = int(math.floor(st.max_offset / st.step + 1e-9))
     offsets = st.step * np.arange(1, n_r + 1)
     angles = 2.0 * math.pi * np.arange(st.directions) / st.directions
-    sig = np.array(parallel_map(_direction_job,
-                                [(sc, d, mode, float(psi), offsets, st) for psi in angles],
-                                Executor(workers=max(1, min(n_jobs, len(angles))))))
+    sig = np.array(
+        parallel_map(
+            _direction_job,
+            [(sc, d, mode, float(psi), offsets, st) for psi in angles],
+            Executor(workers=max(1, min(n_jobs, len(angles)))),
+        )
+    )
     with np.errstate(invalid="ignore"):
         locked = sig >= st.lock_level
     # first failure along each ray ends the basin there (later locks are luck, not a basin)
     first_fail = np.where(locked.all(axis=1), n_r, np.argmin(locked, axis=1))
     rad = np.where(first_fail > 0, offsets[np.maximum(first_fail - 1, 0)], 0.0)
-    return BasinResult(angles=angles, offsets=offsets, lock_signal=sig, locked=locked,
-                       radius_per_direction=rad, radius=float(rad.min()), mode=mode,
-                       settings=st)
+    return BasinResult(
+        angles=angles,
+        offsets=offsets,
+        lock_signal=sig,
+        locked=locked,
+        radius_per_direction=rad,
+        radius=float(rad.min()),
+        mode=mode,
+        settings=st,
+    )

@@ -26,15 +26,24 @@ import numpy as np
 
 from qftsynth.gbt.esc.scenario import Case, Plant, Scenario
 
-__all__ = ["NOMINAL", "apply_case", "scaled_plant", "run_options", "simulate_case",
-           "cases_for", "actuator_models", "mode_independent"]
+__all__ = [
+    "NOMINAL",
+    "apply_case",
+    "scaled_plant",
+    "run_options",
+    "simulate_case",
+    "cases_for",
+    "actuator_models",
+    "mode_independent",
+]
 
 #: The nominal member: pointed start, the file's models.
 NOMINAL = Case(name="nominal")
 
 
-def scaled_plant(plant: Plant, speed: float = 1.0, gain: float = 1.0,
-                 extra_delay: float = 0.0) -> Plant:
+def scaled_plant(
+    plant: Plant, speed: float = 1.0, gain: float = 1.0, extra_delay: float = 0.0
+) -> Plant:
     """``gain · G(s/speed) · e^{−s(delay + extra_delay)}`` as a :class:`Plant`.
 
     The time scale keeps the DC gain (G(0) is unchanged by s → s/κ); the coefficients are
@@ -47,9 +56,11 @@ def scaled_plant(plant: Plant, speed: float = 1.0, gain: float = 1.0,
     num_s = num * speed ** -np.arange(len(num) - 1, -1, -1, dtype=float)
     den_s = den * speed ** -np.arange(nd, -1, -1, dtype=float)
     lead = den_s[0] / den[0]
-    return Plant(num=tuple(float(v) for v in gain * num_s / lead),
-                 den=tuple(float(v) for v in den_s / lead),
-                 delay=float(plant.delay + extra_delay))
+    return Plant(
+        num=tuple(float(v) for v in gain * num_s / lead),
+        den=tuple(float(v) for v in den_s / lead),
+        delay=float(plant.delay + extra_delay),
+    )
 
 
 def apply_case(sc: Scenario, case: Case) -> Scenario:
@@ -66,8 +77,9 @@ def run_options(case: Case, n_seeds: int) -> dict:
     gust = (case.gust_time, case.gust_step) if case.gust_step != 0.0 else None
     opts = {"cold_start": case.start == "cold", "gust": gust}
     if case.initial_offsets is not None:
-        opts["initial_error"] = np.array([case.initial_offsets[j % len(case.initial_offsets)]
-                                          for j in range(n_seeds)], float).reshape(n_seeds, 2)
+        opts["initial_error"] = np.array(
+            [case.initial_offsets[j % len(case.initial_offsets)] for j in range(n_seeds)], float
+        ).reshape(n_seeds, 2)
     return opts
 
 
@@ -76,8 +88,9 @@ def simulate_case(sc: Scenario, design, case: Case, seeds, mode: str = "esc+qd",
     from qftsynth.gbt.esc.simulator import simulate
 
     seeds = tuple(int(s) for s in seeds)
-    return simulate(apply_case(sc, case), design, seeds, mode, **run_options(case, len(seeds)),
-                    **kw)
+    return simulate(
+        apply_case(sc, case), design, seeds, mode, **run_options(case, len(seeds)), **kw
+    )
 
 
 def cases_for(sc: Scenario, mode: str) -> tuple[Case, ...]:
@@ -97,8 +110,9 @@ def mode_independent(case: Case) -> bool:
     return case.wind_scale == 0.0 and case.gust_step == 0.0 and case.initial_offsets is not None
 
 
-def actuator_models(sc: Scenario, mode: str | None = None, *,
-                    include_beam: bool = False) -> list[tuple[str, Scenario]]:
+def actuator_models(
+    sc: Scenario, mode: str | None = None, *, include_beam: bool = False
+) -> list[tuple[str, Scenario]]:
     """Distinct actuator models of the family with one scenario each, nominal first.
 
     The averaged test (4.2) depends on the actuator (through G_act(jω) and H_i) and on the beam

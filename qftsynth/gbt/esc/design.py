@@ -63,19 +63,31 @@ class ESCDesign:
 
     def to_json(self) -> dict:
         """The ``params`` object of ``esc_design.json`` (issue 5 §6)."""
-        return {"k": list(self.k), "a": list(self.a), "omega": list(self.omega),
-                "dither_phase": list(self.dither_phase),
-                "demod_phase": list(self.demod_phase),
-                "washout": self.washout, "lowpass": self.lowpass, "highpass": self.highpass}
+        return {
+            "k": list(self.k),
+            "a": list(self.a),
+            "omega": list(self.omega),
+            "dither_phase": list(self.dither_phase),
+            "demod_phase": list(self.demod_phase),
+            "washout": self.washout,
+            "lowpass": self.lowpass,
+            "highpass": self.highpass,
+        }
 
     @classmethod
     def from_json(cls, d: dict) -> ESCDesign:
         """Inverse of :meth:`to_json` (a file without ``highpass`` has none: h_w = 0)."""
         pair = lambda key: (float(d[key][0]), float(d[key][1]))  # noqa: E731
-        return cls(k=pair("k"), a=pair("a"), omega=pair("omega"),
-                   dither_phase=pair("dither_phase"), demod_phase=pair("demod_phase"),
-                   washout=float(d["washout"]), lowpass=float(d["lowpass"]),
-                   highpass=float(d.get("highpass", 0.0)))
+        return cls(
+            k=pair("k"),
+            a=pair("a"),
+            omega=pair("omega"),
+            dither_phase=pair("dither_phase"),
+            demod_phase=pair("demod_phase"),
+            washout=float(d["washout"]),
+            lowpass=float(d["lowpass"]),
+            highpass=float(d.get("highpass", 0.0)),
+        )
 
     def with_amplitude(self, a: float | Pair) -> ESCDesign:
         """Copy with a new dither amplitude (a scalar sets both channels)."""
@@ -86,8 +98,7 @@ class ESCDesign:
 def actuator_response(plant: Plant, omega: float) -> complex:
     """:math:`G_{act}(jω)e^{-jωτ}` of (2.19), τ = ``plant.delay`` (exact, no Padé)."""
     s = 1j * omega
-    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s)
-                   * np.exp(-s * plant.delay))
+    return complex(np.polyval(plant.num, s) / np.polyval(plant.den, s) * np.exp(-s * plant.delay))
 
 
 def output_path(omega: float, washout: float, highpass: float = 0.0) -> complex:
@@ -96,8 +107,7 @@ def output_path(omega: float, washout: float, highpass: float = 0.0) -> complex:
     return complex(1.0 / (s + washout) * (s / (s + highpass) if highpass > 0.0 else 1.0))
 
 
-def compensating_phase(plant: Plant, omega: float, washout: float,
-                       highpass: float = 0.0) -> float:
+def compensating_phase(plant: Plant, omega: float, washout: float, highpass: float = 0.0) -> float:
     """φ = −∠(G_act(jω)·Y(jω)), Y the output path (:func:`output_path`): the demodulation
     phase that aligns ξ with the gradient.
 
@@ -129,9 +139,15 @@ def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> E
         phi = tuple(compensating_phase(sc.plant, w, th.washout) for w in th.omega)
     else:
         raise ValueError(f"unknown demodulation reading {demod!r}")
-    return ESCDesign(k=th.k, a=(amplitude, amplitude), omega=th.omega,
-                     dither_phase=th.dither_phase, demod_phase=phi,  # type: ignore[arg-type]
-                     washout=th.washout, lowpass=th.lowpass)
+    return ESCDesign(
+        k=th.k,
+        a=(amplitude, amplitude),
+        omega=th.omega,
+        dither_phase=th.dither_phase,
+        demod_phase=phi,  # type: ignore[arg-type]
+        washout=th.washout,
+        lowpass=th.lowpass,
+    )
 
 
 def wrap_angle(x: float) -> float:

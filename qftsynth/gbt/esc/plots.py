@@ -16,8 +16,14 @@ from qftsynth.gbt.esc.scenario import ARCSEC, Scenario
 from qftsynth.gbt.esc.simulator import SimResult
 from qftsynth.viz.figure import subplots
 
-__all__ = ["plot_run", "plot_command", "plot_comparison", "plot_basin", "plot_trajectories",
-           "plot_scenarios"]
+__all__ = [
+    "plot_run",
+    "plot_command",
+    "plot_comparison",
+    "plot_basin",
+    "plot_trajectories",
+    "plot_scenarios",
+]
 
 
 def _contour(ax, sc: Scenario, lim: float) -> None:
@@ -29,13 +35,19 @@ def _contour(ax, sc: Scenario, lim: float) -> None:
     ax.clabel(cs, fontsize=7)
 
 
-def plot_run(sc: Scenario, r: SimResult, title: str, path: str | Path, seed_index: int = 0,
-             window: tuple[float, float] | None = None) -> Path:
+def plot_run(
+    sc: Scenario,
+    r: SimResult,
+    title: str,
+    path: str | Path,
+    seed_index: int = 0,
+    window: tuple[float, float] | None = None,
+) -> Path:
     """(a) Θ*(t) − Θ(t) on the contour of f, (b) the normalised signal f(t) (Figs 4.9-4.11)."""
     window = window or sc.evaluation.window
     t = r.t
     sel = (t >= window[0]) & (t <= window[1])
-    dev = -r.error[seed_index] / ARCSEC            # Θ* − Θ in arcsec
+    dev = -r.error[seed_index] / ARCSEC  # Θ* − Θ in arcsec
     lim = max(10.0, float(np.percentile(np.abs(dev[:, sel]), 99.5)) * 1.2)
     fig, (a1, a2) = subplots(1, 2, figsize=(11, 4.2))
     _contour(a1, sc, lim)
@@ -57,8 +69,14 @@ def plot_run(sc: Scenario, r: SimResult, title: str, path: str | Path, seed_inde
     return save_figure(fig, path)
 
 
-def plot_command(sc: Scenario, r: SimResult, title: str, path: str | Path,
-                 seed_index: int = 0, zoom: tuple[float, float] | None = None) -> Path:
+def plot_command(
+    sc: Scenario,
+    r: SimResult,
+    title: str,
+    path: str | Path,
+    seed_index: int = 0,
+    zoom: tuple[float, float] | None = None,
+) -> Path:
     """The command to the subreflector servo, full and zoomed (Figs 4.12, 4.13).
 
     ``zoom`` defaults to the 2 s from the middle of the run (100–102 s of a 200 s run, as in
@@ -83,8 +101,7 @@ def plot_command(sc: Scenario, r: SimResult, title: str, path: str | Path,
     return save_figure(fig, path)
 
 
-def plot_comparison(per_seed: dict[str, list[float]], seeds, title: str,
-                    path: str | Path) -> Path:
+def plot_comparison(per_seed: dict[str, list[float]], seeds, title: str, path: str | Path) -> Path:
     """Per-seed mean signal of several designs (held-out comparison)."""
     fig, ax = subplots(figsize=(8, 3.8))
     x = np.arange(len(seeds))
@@ -109,15 +126,20 @@ def plot_basin(results: dict, path: str | Path, title: str = "basin of attractio
         r = b.offsets / ARCSEC
         for i, psi in enumerate(b.angles):
             x, y = r * np.cos(psi), r * np.sin(psi)
-            ok, run = b.locked[i], np.isfinite(b.lock_signal[i])   # beyond a failure: not run
+            ok, run = b.locked[i], np.isfinite(b.lock_signal[i])  # beyond a failure: not run
             ax.plot(x[ok], y[ok], "o", ms=3, color="tab:green")
             ax.plot(x[run & ~ok], y[run & ~ok], "x", ms=4, color="tab:red")
         rp = np.r_[b.radius_per_direction, b.radius_per_direction[:1]] / ARCSEC
         ap = np.r_[b.angles, b.angles[:1]]
         ax.plot(rp * np.cos(ap), rp * np.sin(ap), "-", color="tab:green", lw=1)
         circ = np.linspace(0, 2 * np.pi, 200)
-        ax.plot(b.radius / ARCSEC * np.cos(circ), b.radius / ARCSEC * np.sin(circ), "--",
-                color="k", lw=0.8)
+        ax.plot(
+            b.radius / ARCSEC * np.cos(circ),
+            b.radius / ARCSEC * np.sin(circ),
+            "--",
+            color="k",
+            lw=0.8,
+        )
         ax.set_aspect("equal")
         ax.set_xlabel("initial pointing error, el, arcsec")
         ax.set_ylabel("initial pointing error, x-el, arcsec")
@@ -126,8 +148,9 @@ def plot_basin(results: dict, path: str | Path, title: str = "basin of attractio
     return save_figure(fig, path)
 
 
-def plot_trajectories(sc: Scenario, runs: dict, path: str | Path, title: str,
-                      seed_index: int = 0, t_max: float = 20.0) -> Path:
+def plot_trajectories(
+    sc: Scenario, runs: dict, path: str | Path, title: str, seed_index: int = 0, t_max: float = 20.0
+) -> Path:
     """Θ*(t) − Θ(t) of several runs on the beam contour over the first ``t_max`` s.
 
     ``runs`` maps a label to a recorded :class:`SimResult` (a cold start: it enters from 1′).

@@ -24,8 +24,7 @@ from qftsynth.gbt.esc.scenario import Scenario
 from qftsynth.gbt.esc.simulator import MODES, simulate
 from qftsynth.gbt.esc.stability import averaged_poles, slow_pair, thesis_formula_poles
 
-__all__ = ["ReproRow", "calibrated_amplitude", "readings", "reproduction_table",
-           "format_table"]
+__all__ = ["ReproRow", "calibrated_amplitude", "readings", "reproduction_table", "format_table"]
 
 
 @dataclass(frozen=True)
@@ -35,8 +34,8 @@ class ReproRow:
     reading: str
     amplitude: float
     demod: str
-    means: dict           # mode -> mean signal over the seeds
-    per_seed: dict        # mode -> tuple of per-seed means
+    means: dict  # mode -> mean signal over the seeds
+    per_seed: dict  # mode -> tuple of per-seed means
     averaged_slow_pole: complex
     max_real_pole: float
 
@@ -46,19 +45,23 @@ def calibrated_amplitude(sc: Scenario) -> float:
     target = abs(complex(*sc.thesis.target_slow_pole))
 
     def gap(log_a: float) -> float:
-        return abs(slow_pair(thesis_formula_poles(sc, 10.0 ** log_a))) - target
+        return abs(slow_pair(thesis_formula_poles(sc, 10.0**log_a))) - target
 
     return float(10.0 ** brentq(gap, -16.0, -4.0, xtol=1e-12))
 
 
 def readings(sc: Scenario) -> dict[str, float]:
     """The three amplitude readings, rad."""
-    return {"printed": sc.thesis.amplitude_printed, "text": sc.thesis.amplitude_text,
-            "calibrated": calibrated_amplitude(sc)}
+    return {
+        "printed": sc.thesis.amplitude_printed,
+        "text": sc.thesis.amplitude_text,
+        "calibrated": calibrated_amplitude(sc),
+    }
 
 
-def reproduction_table(sc: Scenario, seeds=None, *, demods=("compensated", "literal"),
-                       horizon: float | None = None) -> list[ReproRow]:
+def reproduction_table(
+    sc: Scenario, seeds=None, *, demods=("compensated", "literal"), horizon: float | None = None
+) -> list[ReproRow]:
     """Mean signal of QD only / ESC only / ESC + QD for every reading and demodulation phase."""
     seeds = tuple(sc.evaluation.train_seeds if seeds is None else seeds)
     window = sc.evaluation.window if horizon is None else (0.1 * horizon, horizon)
@@ -70,30 +73,37 @@ def reproduction_table(sc: Scenario, seeds=None, *, demods=("compensated", "lite
             means, per = {}, {}
             for mode in MODES:
                 if mode == "qd" and qd_cache is not None:
-                    f = qd_cache           # the ESC is off: identical for every reading
+                    f = qd_cache  # the ESC is off: identical for every reading
                 else:
-                    f = simulate(sc, d, seeds, mode, horizon=horizon,
-                                 record=False).mean_signal(window)
+                    f = simulate(sc, d, seeds, mode, horizon=horizon, record=False).mean_signal(
+                        window
+                    )
                     if mode == "qd":
                         qd_cache = f
                 means[mode] = float(np.mean(f))
                 per[mode] = tuple(float(v) for v in f)
             lam = averaged_poles(sc, d)
-            rows.append(ReproRow(name, a, demod, means, per, slow_pair(lam),
-                                 float(np.max(lam.real))))
+            rows.append(
+                ReproRow(name, a, demod, means, per, slow_pair(lam), float(np.max(lam.real)))
+            )
     return rows
 
 
 def format_table(sc: Scenario, rows: list[ReproRow]) -> str:
     """Markdown table of :func:`reproduction_table` against the thesis's 0.56/0.47/0.9675."""
     rep = sc.thesis.reported
-    lines = ["| reading | a (rad) | demod phase | QD only | ESC only | ESC + QD | averaged slow pole | max Re |",
-             "|---|---|---|---|---|---|---|---|",
-             f"| thesis (Figs 4.9-4.11) | | | {rep[0]:.4f} | {rep[1]:.4f} | {rep[2]:.4f} "
-             f"| -0.0145 ± 0.0184j | |"]
+    lines = [
+        "| reading | a (rad) | demod phase | QD only | ESC only | ESC + QD "
+        "| averaged slow pole | max Re |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| thesis (Figs 4.9-4.11) | | | {rep[0]:.4f} | {rep[1]:.4f} | {rep[2]:.4f} "
+        f"| -0.0145 ± 0.0184j | |",
+    ]
     for r in rows:
         lam = r.averaged_slow_pole
-        lines.append(f"| {r.reading} | {r.amplitude:.4g} | {r.demod} | {r.means['qd']:.4f} | "
-                     f"{r.means['esc']:.4f} | {r.means['esc+qd']:.4f} | "
-                     f"{lam.real:.4f} ± {abs(lam.imag):.4f}j | {r.max_real_pole:.4f} |")
+        lines.append(
+            f"| {r.reading} | {r.amplitude:.4g} | {r.demod} | {r.means['qd']:.4f} | "
+            f"{r.means['esc']:.4f} | {r.means['esc+qd']:.4f} | "
+            f"{lam.real:.4f} ± {abs(lam.imag):.4f}j | {r.max_real_pole:.4f} |"
+        )
     return "\n".join(lines)

@@ -100,7 +100,7 @@ class QD:
 
 @dataclass(frozen=True)
 class Limits:
-    """Dither limits of §4.2.4: ``a_p ω_p² ≤ accel_max[p]``, ω_p ≥ omega_min, a_p ≥ amplitude_min."""
+    """Dither limits (§4.2.4): ``a_p ω_p² ≤ accel_max[p]``, ω_p ≥ omega_min, a_p ≥ amplitude_min."""
 
     accel_max: tuple[float, float]
     omega_min: float
@@ -293,8 +293,15 @@ class _Reader:
             raise self.err(name, "missing required key")
         return default
 
-    def number(self, name: str, default: Any = None, *, lo: float | None = None,
-               hi: float | None = None, lo_open: bool = False) -> float:
+    def number(
+        self,
+        name: str,
+        default: Any = None,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> float:
         v = self._pop(name, _REQUIRED if default is None else default)
         return self._check_number(name, v, lo, hi, lo_open)
 
@@ -310,9 +317,16 @@ class _Reader:
             raise self.err(name, f"must be <= {hi}, got {v}")
         return v
 
-    def numbers(self, name: str, default: Any = None, *, n: int | None = None,
-                lo: float | None = None, hi: float | None = None,
-                lo_open: bool = False) -> tuple[float, ...]:
+    def numbers(
+        self,
+        name: str,
+        default: Any = None,
+        *,
+        n: int | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> tuple[float, ...]:
         v = self._pop(name, _REQUIRED if default is None else default)
         if not isinstance(v, list):
             raise self.err(name, f"must be an array of numbers, got {type(v).__name__}", True)
@@ -320,8 +334,9 @@ class _Reader:
             raise self.err(name, f"must have {n} entries, got {len(v)}")
         if not v:
             raise self.err(name, "must not be empty")
-        return tuple(self._check_number(f"{name}[{i}]", x, lo, hi, lo_open)
-                     for i, x in enumerate(v))
+        return tuple(
+            self._check_number(f"{name}[{i}]", x, lo, hi, lo_open) for i, x in enumerate(v)
+        )
 
     def ints(self, name: str, default: Any = None) -> tuple[int, ...]:
         v = self._pop(name, _REQUIRED if default is None else default)
@@ -370,8 +385,9 @@ class _Reader:
 _REQUIRED = object()
 
 
-def _interval(r: _Reader, name: str, default: Any = None, *, lo: float | None = None,
-              lo_open: bool = False) -> tuple[float, float]:
+def _interval(
+    r: _Reader, name: str, default: Any = None, *, lo: float | None = None, lo_open: bool = False
+) -> tuple[float, float]:
     v = r.numbers(name, default, n=2, lo=lo, lo_open=lo_open)
     if not v[0] <= v[1]:
         raise r.err(name, f"lower end {v[0]} exceeds upper end {v[1]}")
@@ -385,8 +401,13 @@ def _polynomial(r: _Reader, name: str) -> tuple[float, ...]:
     return c
 
 
-def _check_stable(r: _Reader, num: tuple[float, ...], den: tuple[float, ...], what: str,
-                  strictly_proper: bool = True) -> None:
+def _check_stable(
+    r: _Reader,
+    num: tuple[float, ...],
+    den: tuple[float, ...],
+    what: str,
+    strictly_proper: bool = True,
+) -> None:
     import numpy as np
 
     if strictly_proper and len(num) >= len(den):
@@ -399,49 +420,61 @@ def _check_stable(r: _Reader, num: tuple[float, ...], den: tuple[float, ...], wh
 
 
 def _beam(r: _Reader) -> Beam:
-    b = Beam(sigma=r.number("sigma", lo=0.0, lo_open=True),
-             cross_coupling=r.number("cross_coupling", 0.0, lo=-0.99, hi=0.99),
-             peak=r.number("peak", 1.0, lo=0.0, lo_open=True),
-             optimum=r.numbers("optimum", n=2))  # type: ignore[arg-type]
+    b = Beam(
+        sigma=r.number("sigma", lo=0.0, lo_open=True),
+        cross_coupling=r.number("cross_coupling", 0.0, lo=-0.99, hi=0.99),
+        peak=r.number("peak", 1.0, lo=0.0, lo_open=True),
+        optimum=r.numbers("optimum", n=2),
+    )  # type: ignore[arg-type]
     r.done()
     return b
 
 
 def _plant(r: _Reader) -> Plant:
-    p = Plant(num=_polynomial(r, "num"), den=_polynomial(r, "den"),
-              delay=r.number("delay", 0.0, lo=0.0, hi=0.1))
+    p = Plant(
+        num=_polynomial(r, "num"),
+        den=_polynomial(r, "den"),
+        delay=r.number("delay", 0.0, lo=0.0, hi=0.1),
+    )
     _check_stable(r, p.num, p.den, "G_act")
     r.done()
     return p
 
 
 def _wind(r: _Reader) -> Wind:
-    w = Wind(num=_polynomial(r, "num"), den=_polynomial(r, "den"),
-             sway_rms=r.number("sway_rms", lo=0.0),
-             noise_sample_time=r.number("noise_sample_time", 0.01, lo=0.0, lo_open=True),
-             distribution=r.string("distribution", "uniform", choices=("uniform", "normal")),
-             direction=r.numbers("direction", [1.0, 1.0], n=2),  # type: ignore[arg-type]
-             stationary_start=r.boolean("stationary_start", True))
+    w = Wind(
+        num=_polynomial(r, "num"),
+        den=_polynomial(r, "den"),
+        sway_rms=r.number("sway_rms", lo=0.0),
+        noise_sample_time=r.number("noise_sample_time", 0.01, lo=0.0, lo_open=True),
+        distribution=r.string("distribution", "uniform", choices=("uniform", "normal")),
+        direction=r.numbers("direction", [1.0, 1.0], n=2),  # type: ignore[arg-type]
+        stationary_start=r.boolean("stationary_start", True),
+    )
     _check_stable(r, w.num, w.den, "H(s)")
     r.done()
     return w
 
 
 def _qd(r: _Reader) -> QD:
-    q = QD(gain_error=r.number("gain_error", 0.0, lo=-1.0, hi=1.0),
-           offset=r.numbers("offset", [0.0, 0.0], n=2))  # type: ignore[arg-type]
+    q = QD(
+        gain_error=r.number("gain_error", 0.0, lo=-1.0, hi=1.0),
+        offset=r.numbers("offset", [0.0, 0.0], n=2),
+    )  # type: ignore[arg-type]
     r.done()
     return q
 
 
 def _limits(r: _Reader) -> Limits:
-    lim = Limits(accel_max=r.numbers("accel_max", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
-                 omega_min=r.number("omega_min", lo=0.0, lo_open=True),
-                 omega_max=r.number("omega_max", lo=0.0, lo_open=True),
-                 amplitude_min=r.number("amplitude_min", lo=0.0, lo_open=True),
-                 resonance_margin=r.number("resonance_margin", 0.5, lo=0.0),
-                 separation_min=r.number("separation_min", 1.0, lo=0.0),
-                 stability_margin=r.number("stability_margin", 0.01, lo=0.0))
+    lim = Limits(
+        accel_max=r.numbers("accel_max", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
+        omega_min=r.number("omega_min", lo=0.0, lo_open=True),
+        omega_max=r.number("omega_max", lo=0.0, lo_open=True),
+        amplitude_min=r.number("amplitude_min", lo=0.0, lo_open=True),
+        resonance_margin=r.number("resonance_margin", 0.5, lo=0.0),
+        separation_min=r.number("separation_min", 1.0, lo=0.0),
+        stability_margin=r.number("stability_margin", 0.01, lo=0.0),
+    )
     if lim.omega_max <= lim.omega_min:
         raise r.err("omega_max", "must exceed omega_min")
     for p, acc in enumerate(lim.accel_max):
@@ -452,11 +485,13 @@ def _limits(r: _Reader) -> Limits:
 
 
 def _evaluation(r: _Reader) -> Evaluation:
-    ev = Evaluation(horizon=r.number("horizon", lo=0.0, lo_open=True),
-                    dt=r.number("dt", 0.002, lo=0.0, lo_open=True),
-                    window=_interval(r, "window", lo=0.0),
-                    train_seeds=r.ints("train_seeds"),
-                    heldout_seeds=r.ints("heldout_seeds"))
+    ev = Evaluation(
+        horizon=r.number("horizon", lo=0.0, lo_open=True),
+        dt=r.number("dt", 0.002, lo=0.0, lo_open=True),
+        window=_interval(r, "window", lo=0.0),
+        train_seeds=r.ints("train_seeds"),
+        heldout_seeds=r.ints("heldout_seeds"),
+    )
     if ev.window[1] > ev.horizon + 1e-12:
         raise r.err("window", "must end within the horizon")
     if ev.window[1] - ev.window[0] < ev.dt:
@@ -470,17 +505,18 @@ def _evaluation(r: _Reader) -> Evaluation:
 
 
 def _thesis(r: _Reader) -> ThesisParams:
-    t = ThesisParams(k=r.numbers("k", n=2),  # type: ignore[arg-type]
-                     omega=r.numbers("omega", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
-                     dither_phase=r.numbers("dither_phase", n=2),  # type: ignore[arg-type]
-                     washout=r.number("washout", lo=0.0, lo_open=True),
-                     lowpass=r.number("lowpass", lo=0.0, lo_open=True),
-                     demod_phase=r.string("demod_phase", "compensated",
-                                          choices=("literal", "compensated")),
-                     amplitude_printed=r.number("amplitude_printed", lo=0.0, lo_open=True),
-                     amplitude_text=r.number("amplitude_text", lo=0.0, lo_open=True),
-                     target_slow_pole=r.numbers("target_slow_pole", n=2),  # type: ignore[arg-type]
-                     reported=r.numbers("reported", n=3, lo=0.0, hi=1.0))  # type: ignore[arg-type]
+    t = ThesisParams(
+        k=r.numbers("k", n=2),  # type: ignore[arg-type]
+        omega=r.numbers("omega", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
+        dither_phase=r.numbers("dither_phase", n=2),  # type: ignore[arg-type]
+        washout=r.number("washout", lo=0.0, lo_open=True),
+        lowpass=r.number("lowpass", lo=0.0, lo_open=True),
+        demod_phase=r.string("demod_phase", "compensated", choices=("literal", "compensated")),
+        amplitude_printed=r.number("amplitude_printed", lo=0.0, lo_open=True),
+        amplitude_text=r.number("amplitude_text", lo=0.0, lo_open=True),
+        target_slow_pole=r.numbers("target_slow_pole", n=2),  # type: ignore[arg-type]
+        reported=r.numbers("reported", n=3, lo=0.0, hi=1.0),
+    )  # type: ignore[arg-type]
     if t.target_slow_pole[0] >= 0.0:
         raise r.err("target_slow_pole", "real part must be negative")
     r.done()
@@ -501,27 +537,32 @@ def _modes(r: _Reader, key: str, default: list) -> tuple[str, ...]:
 
 
 def _tuner(r: _Reader) -> TunerSettings:
-    t = TunerSettings(k_range=_interval(r, "k_range", lo=0.0, lo_open=True),
-                      washout_range=_interval(r, "washout_range", lo=0.0, lo_open=True),
-                      lowpass_range=_interval(r, "lowpass_range", lo=0.0, lo_open=True),
-                      demod_offset_range=_interval(r, "demod_offset_range", [-0.5, 0.5]),
-                      omega_grid=r.number("omega_grid", 0.5, lo=0.0, lo_open=True),
-                      maxiter=r.integer("maxiter", 20, lo=0),
-                      popsize=r.integer("popsize", 8, lo=1),
-                      seed=r.integer("seed", 0),
-                      cvar_alpha=r.number("cvar_alpha", 0.2, lo=0.0, hi=1.0, lo_open=True),
-                      cvar_weight=r.number("cvar_weight", 0.5, lo=0.0, hi=1.0),
-                      screen_horizon=r.number("screen_horizon", 60.0, lo=0.0, lo_open=True),
-                      screen_window=_interval(r, "screen_window", [20.0, 60.0], lo=0.0),
-                      screen_dt=r.number("screen_dt", 0.002, lo=0.0, lo_open=True, hi=0.01),
-                      screen_seeds=r.integer("screen_seeds", 2, lo=1),
-                      finalists=r.integer("finalists", 4, lo=1),
-                      n_jobs=r.integer("n_jobs", 2, lo=1),
-                      highpass_range=(_interval(r, "highpass_range", lo=0.0, lo_open=True)
-                                      if "highpass_range" in r.table else None),
-                      refine_maxiter=r.integer("refine_maxiter", 0, lo=0),
-                      refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True),
-                      refine_modes=_modes(r, "refine_modes", []))
+    t = TunerSettings(
+        k_range=_interval(r, "k_range", lo=0.0, lo_open=True),
+        washout_range=_interval(r, "washout_range", lo=0.0, lo_open=True),
+        lowpass_range=_interval(r, "lowpass_range", lo=0.0, lo_open=True),
+        demod_offset_range=_interval(r, "demod_offset_range", [-0.5, 0.5]),
+        omega_grid=r.number("omega_grid", 0.5, lo=0.0, lo_open=True),
+        maxiter=r.integer("maxiter", 20, lo=0),
+        popsize=r.integer("popsize", 8, lo=1),
+        seed=r.integer("seed", 0),
+        cvar_alpha=r.number("cvar_alpha", 0.2, lo=0.0, hi=1.0, lo_open=True),
+        cvar_weight=r.number("cvar_weight", 0.5, lo=0.0, hi=1.0),
+        screen_horizon=r.number("screen_horizon", 60.0, lo=0.0, lo_open=True),
+        screen_window=_interval(r, "screen_window", [20.0, 60.0], lo=0.0),
+        screen_dt=r.number("screen_dt", 0.002, lo=0.0, lo_open=True, hi=0.01),
+        screen_seeds=r.integer("screen_seeds", 2, lo=1),
+        finalists=r.integer("finalists", 4, lo=1),
+        n_jobs=r.integer("n_jobs", 2, lo=1),
+        highpass_range=(
+            _interval(r, "highpass_range", lo=0.0, lo_open=True)
+            if "highpass_range" in r.table
+            else None
+        ),
+        refine_maxiter=r.integer("refine_maxiter", 0, lo=0),
+        refine_width=r.number("refine_width", 0.15, lo=0.0, hi=0.5, lo_open=True),
+        refine_modes=_modes(r, "refine_modes", []),
+    )
     if t.screen_window[1] > t.screen_horizon + 1e-12:
         raise r.err("screen_window", "must end within screen_horizon")
     if t.screen_window[1] - t.screen_window[0] < t.screen_dt:
@@ -531,12 +572,14 @@ def _tuner(r: _Reader) -> TunerSettings:
 
 
 def _basin(r: _Reader, ev: Evaluation) -> BasinSettings:
-    b = BasinSettings(lock_time=r.number("lock_time", 20.0, lo=0.0, lo_open=True),
-                      lock_window=r.number("lock_window", 5.0, lo=0.0, lo_open=True),
-                      lock_level=r.number("lock_level", 0.9, lo=0.0, hi=1.0, lo_open=True),
-                      max_offset=r.number("max_offset", 20.0 * ARCSEC, lo=0.0, lo_open=True),
-                      step=r.number("step", 1.0 * ARCSEC, lo=0.0, lo_open=True),
-                      directions=r.integer("directions", 8, lo=1))
+    b = BasinSettings(
+        lock_time=r.number("lock_time", 20.0, lo=0.0, lo_open=True),
+        lock_window=r.number("lock_window", 5.0, lo=0.0, lo_open=True),
+        lock_level=r.number("lock_level", 0.9, lo=0.0, hi=1.0, lo_open=True),
+        max_offset=r.number("max_offset", 20.0 * ARCSEC, lo=0.0, lo_open=True),
+        step=r.number("step", 1.0 * ARCSEC, lo=0.0, lo_open=True),
+        directions=r.integer("directions", 8, lo=1),
+    )
     if b.step > b.max_offset:
         raise r.err("step", "must not exceed max_offset")
     if b.max_offset / b.step > 200:
@@ -561,8 +604,10 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     for j, o in enumerate(offs or []):
         if not isinstance(o, list) or len(o) != 2:
             raise r.err(f"initial_offsets[{j}]", "must be a pair [el, x-el] in rad", True)
-        pair = tuple(r._check_number(f"initial_offsets[{j}][{q}]", v, None, None, False)
-                     for q, v in enumerate(o))
+        pair = tuple(
+            r._check_number(f"initial_offsets[{j}][{q}]", v, None, None, False)
+            for q, v in enumerate(o)
+        )
         if max(abs(v) for v in pair) > 1e-3:
             raise r.err(f"initial_offsets[{j}]", "must be within 1e-3 rad (3.4′) per axis")
         pairs.append(pair)
@@ -571,8 +616,10 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     delay = r.number("actuator_delay", 0.0, lo=0.0, hi=0.1)
     for name_dt, dt in (("evaluation.dt", ev.dt), ("tuner.screen_dt", tu.screen_dt)):
         if not _multiple_of(plant.delay + delay, dt):
-            raise r.err("actuator_delay",
-                        f"plant.delay + actuator_delay must be a multiple of {name_dt} = {dt}")
+            raise r.err(
+                "actuator_delay",
+                f"plant.delay + actuator_delay must be a multiple of {name_dt} = {dt}",
+            )
     beam = r.number("beam_width_scale", 1.0, lo=0.2, hi=5.0)
     wind = r.number("wind_scale", 1.0, lo=0.0, hi=10.0)
     gstep = r.number("gust_step", 0.0)
@@ -595,31 +642,45 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
         if window[1] - window[0] < max(ev.dt, tu.screen_dt):
             raise r.err("window", "must span at least one step")
     r.done()
-    return Case(name=name, start=start, window=window,  # type: ignore[arg-type]
-                initial_offsets=tuple(pairs) if offs is not None else None,
-                actuator_speed=speed, actuator_gain=gain, actuator_delay=delay,
-                beam_width_scale=beam, wind_scale=wind, gust_step=gstep, gust_time=gtime,
-                qd_gain_error=qd, modes=tuple(modes))
+    return Case(
+        name=name,
+        start=start,
+        window=window,  # type: ignore[arg-type]
+        initial_offsets=tuple(pairs) if offs is not None else None,
+        actuator_speed=speed,
+        actuator_gain=gain,
+        actuator_delay=delay,
+        beam_width_scale=beam,
+        wind_scale=wind,
+        gust_step=gstep,
+        gust_time=gtime,
+        qd_gain_error=qd,
+        modes=tuple(modes),
+    )
 
 
-def _cases(items: Any, file: str | None, ev: Evaluation, tu: TunerSettings,
-           plant: Plant) -> tuple[Case, ...]:
+def _cases(
+    items: Any, file: str | None, ev: Evaluation, tu: TunerSettings, plant: Plant
+) -> tuple[Case, ...]:
     if not isinstance(items, list):
-        raise InputTypeError("must be an array of tables ([[scenarios]])", file=file,
-                             key="scenarios")
+        raise InputTypeError(
+            "must be an array of tables ([[scenarios]])", file=file, key="scenarios"
+        )
     out, names = [], set()
     for i, item in enumerate(items):
         c = _case(_Reader(item, f"scenarios[{i}]", file), ev, tu, plant)
         if c.name in names:
-            raise InputError(f"duplicate scenario name {c.name!r}", file=file,
-                             key=f"scenarios[{i}].name")
+            raise InputError(
+                f"duplicate scenario name {c.name!r}", file=file, key=f"scenarios[{i}].name"
+            )
         names.add(c.name)
         out.append(c)
     return tuple(out)
 
 
-def parse_case(table: dict[str, Any], sc: Scenario, *, file: str | None = None,
-               key: str = "scenario") -> Case:
+def parse_case(
+    table: dict[str, Any], sc: Scenario, *, file: str | None = None, key: str = "scenario"
+) -> Case:
     """Validate one scenario-family table (the keys of a ``[[scenarios]]`` entry) against
     ``sc`` (its steps and horizon), e.g. built from command-line options.
 
@@ -650,16 +711,29 @@ def parse_scenario(data: dict[str, Any], *, file: str | None = None) -> Scenario
     thesis, tuner = _thesis(r.sub("thesis")), _tuner(r.sub("tuner"))
     for name_dt, dt in (("evaluation.dt", ev.dt), ("tuner.screen_dt", tuner.screen_dt)):
         if not _multiple_of(plant.delay, dt):
-            raise InputError(f"must be a multiple of {name_dt} = {dt}", file=file,
-                             key="plant.delay")
+            raise InputError(
+                f"must be a multiple of {name_dt} = {dt}", file=file, key="plant.delay"
+            )
         if not _multiple_of(wind.noise_sample_time, dt):
-            raise InputError(f"must be a multiple of {name_dt} = {dt}", file=file,
-                             key="wind.noise_sample_time")
+            raise InputError(
+                f"must be a multiple of {name_dt} = {dt}", file=file, key="wind.noise_sample_time"
+            )
     cases = _cases(r._pop("scenarios", []), file, ev, tuner, plant)
     basin = _basin(r.sub("basin", required=False), ev)
-    sc = Scenario(name=name, beam=beam, plant=plant, wind=wind, qd=qd, limits=limits,
-                  evaluation=ev, thesis=thesis, tuner=tuner, cases=cases, basin=basin,
-                  source=file)
+    sc = Scenario(
+        name=name,
+        beam=beam,
+        plant=plant,
+        wind=wind,
+        qd=qd,
+        limits=limits,
+        evaluation=ev,
+        thesis=thesis,
+        tuner=tuner,
+        cases=cases,
+        basin=basin,
+        source=file,
+    )
     r.done()
     if sc.tuner.k_range[0] <= 0.0:
         raise InputError("must be positive", file=file, key="tuner.k_range")

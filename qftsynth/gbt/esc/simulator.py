@@ -49,8 +49,7 @@ from scipy.signal import tf2ss
 from qftsynth.gbt.esc.design import ESCDesign
 from qftsynth.gbt.esc.scenario import Scenario, Wind
 
-__all__ = ["Mode", "MODES", "SimResult", "simulate", "wind_sway", "mean_signal",
-           "realise", "CHUNK"]
+__all__ = ["Mode", "MODES", "SimResult", "simulate", "wind_sway", "mean_signal", "realise", "CHUNK"]
 
 Mode = Literal["qd", "esc", "esc+qd"]
 #: The three scenarios of Figs 4.9-4.11.
@@ -91,8 +90,7 @@ def _zoh(A, B, C, dt):
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
-    if A.shape[0] and np.count_nonzero(A - np.diag(np.diag(A))) == 0 \
-            and np.all(np.diag(A) != 0.0):
+    if A.shape[0] and np.count_nonzero(A - np.diag(np.diag(A))) == 0 and np.all(np.diag(A) != 0.0):
         p = np.diag(A)
         return np.diag(np.exp(p * dt)), (np.expm1(p * dt) / p)[:, None] * B, np.asarray(C, float)
     n, m = B.shape
@@ -130,8 +128,9 @@ def _wind_sub_matrices(wind: Wind, dt: float):
     m = int(round(wind.noise_sample_time / dt))
     if m < 1 or abs(m * dt - wind.noise_sample_time) > 1e-9 * wind.noise_sample_time:
         raise ValueError("wind.noise_sample_time must be a multiple of the simulation step")
-    subs = [_zoh(A, B, C, j * dt)[:2] if j else (np.eye(len(A)), np.zeros_like(B))
-            for j in range(m)]
+    subs = [
+        _zoh(A, B, C, j * dt)[:2] if j else (np.eye(len(A)), np.zeros_like(B)) for j in range(m)
+    ]
     Ad, Bd, _ = _zoh(A, B, C, wind.noise_sample_time)
     return Ad, Bd, C, np.stack([s[0] for s in subs]), np.stack([s[1] for s in subs]), m
 
@@ -174,15 +173,15 @@ def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) ->
             w = rng.standard_normal(n_int)
         x0s.append(x0)
         ws.append(w)
-    W = np.array(ws)                      # (S, K)
+    W = np.array(ws)  # (S, K)
     X = np.empty((n_int, len(seeds), len(Ad)))
     x = np.array(x0s)
-    for i in range(n_int):                # 20k tiny matvecs for 200 s: ~50 ms, vectorised on seeds
+    for i in range(n_int):  # 20k tiny matvecs for 200 s: ~50 ms, vectorised on seeds
         X[i] = x
-        x = x @ Ad.T + W[:, i:i + 1] * Bd[:, 0]
+        x = x @ Ad.T + W[:, i : i + 1] * Bd[:, 0]
     # y[i*m + j] = C (A_j x_i + B_j w_i)
-    CA = np.einsum("ok,jkl->jl", C, Asub)          # (m, n)
-    CB = np.einsum("ok,jkl->j", C, Bsub)           # (m,)
+    CA = np.einsum("ok,jkl->jl", C, Asub)  # (m, n)
+    CB = np.einsum("ok,jkl->j", C, Bsub)  # (m,)
     Y = np.einsum("jl,isl->sij", CA, X) + CB[None, None, :] * W[:, :, None]
     return scale * Y.reshape(len(seeds), n_int * m)[:, :n_steps]
 
@@ -193,8 +192,8 @@ def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) ->
 def _plant_vector(plant, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
     """ZOH plant data passed to the compiled step at run time, with DC-equilibrium state.
 
-    Returns (vector, state per unit DC input, delay steps, modal?).  Passing the matrices as run-time
-    parameters (rather than constants of the compiled code) lets every actuator model of a
+    Returns (vector, state per unit DC input, delay steps, modal?).  Passing the matrices as
+    run-time parameters (rather than constants of the compiled code) lets every actuator model of a
     scenario family (time scale, gain error) share one compiled function.
     """
     A, B, C = realise(plant.num, plant.den)
@@ -229,8 +228,9 @@ _N_HIGHPASS = 4
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
-                    highpass: bool = False) -> ca.Function:
+def _chunk_function(
+    na: int, modal: bool, n_delay: int, lean: bool, highpass: bool = False
+) -> ca.Function:
     """CasADi function advancing ``CHUNK`` steps of the loop (see module doc).
 
     Structure only (plant order, modal or dense, delay length, recorded outputs, whether the
@@ -239,8 +239,8 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
     """
     n_plant = (na if modal else na * na) + 2 * na
     nx = 2 * na + 5 + 2 * n_delay + int(highpass) + 1
-    x = ca.SX.sym("x", nx)       # ..., [high-pass state w,] step counter n (t_n = n·dt)
-    w = ca.SX.sym("w", 1)        # sway(t_n) (gust included)
+    x = ca.SX.sym("x", nx)  # ..., [high-pass state w,] step counter n (t_n = n·dt)
+    w = ca.SX.sym("w", 1)  # sway(t_n) (gust included)
     npar = _N_DESIGN + n_plant + 4 + _N_INPUT + (_N_HIGHPASS if highpass else 0)
     # design (see _params), plant (see _plant_vector), P_e, K, input map (see _input_map)
     p = ca.SX.sym("p", npar)
@@ -249,28 +249,28 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
     a11, a21, b1, b2 = p[12], p[13], p[14], p[15]
     q = _N_DESIGN
     if modal:
-        Ad = ca.diag(p[q:q + na])
+        Ad = ca.diag(p[q : q + na])
         q += na
     else:
-        Ad = ca.reshape(p[q:q + na * na], na, na).T     # row-major ravel on the numpy side
+        Ad = ca.reshape(p[q : q + na * na], na, na).T  # row-major ravel on the numpy side
         q += na * na
-    Bd, Cd = p[q:q + na], p[q + na:q + 2 * na].T
+    Bd, Cd = p[q : q + na], p[q + na : q + 2 * na].T
     q += 2 * na
     P11, P12, P22, peak = p[q], p[q + 1], p[q + 2], p[q + 3]
     q += 4
-    dt, dvec, g_qd, off_qd = p[q], p[q + 1:q + 3], p[q + 3], p[q + 4:q + 6]
+    dt, dvec, g_qd, off_qd = p[q], p[q + 1 : q + 3], p[q + 3], p[q + 4 : q + 6]
     q += _N_INPUT
     # the open-loop inputs from the one sway sample, as simulate() defines them:
     # Θ*(t) − Θ* = sway·d, θ_D − Θ* = (1 − QD gain error)·(Θ*(t) − Θ*) + offset (0 for ESC alone)
     t = x[nx - 1] * dt
     star = ca.vertcat(dvec[0] * w[0], dvec[1] * w[0])
     qd = ca.vertcat(g_qd * star[0] + off_qd[0], g_qd * star[1] + off_qd[1])
-    xa = [x[0:na], x[na:2 * na]]
+    xa = [x[0:na], x[na : 2 * na]]
     yf = x[2 * na]
     z = [x[2 * na + 1], x[2 * na + 3]]
     th = [x[2 * na + 2], x[2 * na + 4]]
     base = 2 * na + 5
-    buf = [x[base:base + n_delay], x[base + n_delay:base + 2 * n_delay]]
+    buf = [x[base : base + n_delay], x[base + n_delay : base + 2 * n_delay]]
     theta = ca.vertcat(ca.mtimes(Cd, xa[0]), ca.mtimes(Cd, xa[1]))
     e = theta - star
     f = peak * ca.exp(-(P11 * e[0] ** 2 + 2 * P12 * e[0] * e[1] + P22 * e[1] ** 2))
@@ -292,13 +292,22 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
         # delay that is a multiple of dt, and it keeps the actuator model rational
         u_act = buf[i][n_delay - 1] if n_delay else u
         if n_delay:
-            nbuf.append(ca.vertcat(u, buf[i][0:n_delay - 1]))
-        nxt.append((ca.mtimes(Ad, xa[i]) + Bd * u_act,
-                    a11 * z[i] + b1 * xi,
-                    th[i] + a21 * z[i] + b2 * xi))
-    xn = ca.vertcat(nxt[0][0], nxt[1][0], ay * yf + by * f,
-                    nxt[0][1], nxt[0][2], nxt[1][1], nxt[1][2], *nbuf,
-                    *([wo_next] if highpass else []), x[nx - 1] + 1.0)
+            nbuf.append(ca.vertcat(u, buf[i][0 : n_delay - 1]))
+        nxt.append(
+            (ca.mtimes(Ad, xa[i]) + Bd * u_act, a11 * z[i] + b1 * xi, th[i] + a21 * z[i] + b2 * xi)
+        )
+    xn = ca.vertcat(
+        nxt[0][0],
+        nxt[1][0],
+        ay * yf + by * f,
+        nxt[0][1],
+        nxt[0][2],
+        nxt[1][1],
+        nxt[1][2],
+        *nbuf,
+        *([wo_next] if highpass else []),
+        x[nx - 1] + 1.0,
+    )
     out = f if lean else ca.vertcat(f, e, u_out[0], u_out[1], th[0], th[1])
     step = ca.Function("esc_step", [x, w, p], [xn, out])
     acc = step.mapaccum("esc_acc", CHUNK)
@@ -310,10 +319,22 @@ def _chunk_function(na: int, modal: bool, n_delay: int, lean: bool,
         # a C compiler turns the 1000s of VM calls into a tight loop (~3x faster); the VM is
         # the fallback so a machine without a compiler still runs, only slower.
         with tempfile.TemporaryDirectory(prefix="qftsynth_esc_") as tmp:
-            fun = ca.Function("esc_chunk", args, res,
-                              {"jit": True, "compiler": "shell", "jit_cleanup": False,
-                               "jit_options": {"flags": ["-O2"], "verbose": False,
-                                               "cleanup": False, "directory": tmp + "/"}})
+            fun = ca.Function(
+                "esc_chunk",
+                args,
+                res,
+                {
+                    "jit": True,
+                    "compiler": "shell",
+                    "jit_cleanup": False,
+                    "jit_options": {
+                        "flags": ["-O2"],
+                        "verbose": False,
+                        "cleanup": False,
+                        "directory": tmp + "/",
+                    },
+                },
+            )
             fun(np.zeros(nx), np.zeros((CHUNK, 1)), np.zeros(npar))  # load before tmp goes
         return fun
     except Exception:  # noqa: BLE001 - any compiler failure means: use the VM
@@ -333,17 +354,17 @@ def _chunk_runner(fun: ca.Function, nx: int, n_out: int, params: np.ndarray):
     x = np.zeros(nx)
     w = np.zeros(CHUNK)
     p = np.ascontiguousarray(params, dtype=float)
-    ys = np.zeros((CHUNK, n_out))          # column-major n_out × CHUNK, as CasADi stores it
+    ys = np.zeros((CHUNK, n_out))  # column-major n_out × CHUNK, as CasADi stores it
     buf.set_arg(0, memoryview(x))
     buf.set_arg(1, memoryview(w))
     buf.set_arg(2, memoryview(p))
-    x_next = np.zeros(nx)                  # not x itself: CasADi may write before it has read
+    x_next = np.zeros(nx)  # not x itself: CasADi may write before it has read
     buf.set_res(0, memoryview(x_next))
     buf.set_res(1, memoryview(ys.reshape(-1)))
 
-    def call(_alive=(buf, p)):             # the buffer and the arrays it reads live with call
+    def call(_alive=(buf, p)):  # the buffer and the arrays it reads live with call
         run()
-        x[:] = x_next                      # the state after the chunk starts the next one
+        x[:] = x_next  # the state after the chunk starts the next one
 
     return call, x, w, ys
 
@@ -352,8 +373,9 @@ def _highpass(d: ESCDesign, dt: float) -> np.ndarray:
     """[h_w, c21, c22, d2]: the w row of the exact ZOH of the cascade 1/(s+h)·1/(s+h_w) with
     states [y_f, w] (y_f' = −h y_f + f, w' = y_f − h_w w) driven by the held f."""
     h, hw = d.washout, d.highpass
-    Ad, Bd, _ = _zoh(np.array([[-h, 0.0], [1.0, -hw]]), np.array([[1.0], [0.0]]),
-                     np.zeros((1, 2)), dt)
+    Ad, Bd, _ = _zoh(
+        np.array([[-h, 0.0], [1.0, -hw]]), np.array([[1.0], [0.0]]), np.zeros((1, 2)), dt
+    )
     return np.array([hw, Ad[1, 0], Ad[1, 1], Bd[1, 0]])
 
 
@@ -363,8 +385,19 @@ def _params(d: ESCDesign, dt: float) -> np.ndarray:
     ay, by, _ = _zoh(np.array([[-h]]), np.array([[1.0]]), np.array([[1.0]]), dt)
     # (1/s)·pc/(s+pc) with states [z, θ̂]: z' = −pc z + pc ξ, θ̂' = z
     Ac, Bc = _integrator_lowpass_zoh(pc, dt)
-    return np.r_[d.k, d.a, d.omega, d.dither_phase, d.demod_phase, ay[0, 0], by[0, 0],
-                 Ac[0, 0], Ac[1, 0], Bc[0, 0], Bc[1, 0]].astype(float)
+    return np.r_[
+        d.k,
+        d.a,
+        d.omega,
+        d.dither_phase,
+        d.demod_phase,
+        ay[0, 0],
+        by[0, 0],
+        Ac[0, 0],
+        Ac[1, 0],
+        Bc[0, 0],
+        Bc[1, 0],
+    ].astype(float)
 
 
 # --------------------------------------------------------------------------- public API
@@ -411,16 +444,32 @@ def mean_signal(t: np.ndarray, f: np.ndarray, window: tuple[float, float]) -> np
 
 
 def _null_design(like: ESCDesign | None) -> ESCDesign:
-    return ESCDesign(k=(0.0, 0.0), a=(0.0, 0.0), omega=(10.0, 10.0), dither_phase=(0.0, 0.0),
-                     demod_phase=(0.0, 0.0), washout=like.washout if like else 100.0,
-                     lowpass=like.lowpass if like else 0.5)
+    return ESCDesign(
+        k=(0.0, 0.0),
+        a=(0.0, 0.0),
+        omega=(10.0, 10.0),
+        dither_phase=(0.0, 0.0),
+        demod_phase=(0.0, 0.0),
+        washout=like.washout if like else 100.0,
+        lowpass=like.lowpass if like else 0.5,
+    )
 
 
-def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd", *,
-             horizon: float | None = None, dt: float | None = None,
-             theta_hat0=(0.0, 0.0), wind: bool = True, record: bool = True,
-             initial_error=None, cold_start: bool = False,
-             gust: tuple[float, float] | None = None) -> SimResult:
+def simulate(
+    sc: Scenario,
+    design: ESCDesign | None,
+    seeds,
+    mode: str = "esc+qd",
+    *,
+    horizon: float | None = None,
+    dt: float | None = None,
+    theta_hat0=(0.0, 0.0),
+    wind: bool = True,
+    record: bool = True,
+    initial_error=None,
+    cold_start: bool = False,
+    gust: tuple[float, float] | None = None,
+) -> SimResult:
     """Simulate the subreflector ESC loop of Fig. 4.7 for each wind seed.
 
     Parameters
@@ -475,7 +524,7 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     if gust is not None:
         sway = sway + np.where(t >= gust[0] - 1e-12, gust[1], 0.0)[None, :]
     d_vec = np.asarray(sc.wind.direction, float)
-    star = sway[:, None, :] * d_vec[None, :, None]                 # Θ*(t) − Θ*, (S, 2, N)
+    star = sway[:, None, :] * d_vec[None, :, None]  # Θ*(t) − Θ*, (S, 2, N)
     if mode == "esc":
         qd = np.zeros_like(star)
     else:
@@ -486,38 +535,48 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
     th0 = np.broadcast_to(np.asarray(theta_hat0, float), (S, 2)).copy()
     if initial_error is not None:
         # command − Θ*(0) = qd(0) + θ̂(0) = star(0) + offset
-        th0 = (np.broadcast_to(np.asarray(initial_error, float), (S, 2))
-               + star[:, :, 0] - qd[:, :, 0])
+        th0 = (
+            np.broadcast_to(np.asarray(initial_error, float), (S, 2)) + star[:, :, 0] - qd[:, :, 0]
+        )
     if mode == "qd":
-        th0[:] = 0.0                                                 # no ESC, no estimate
+        th0[:] = 0.0  # no ESC, no estimate
     plant_vec, xeq, m, modal = _plant_vector(sc.plant, dt)
     # the compiled step rebuilds star and qd from the sway with these (the same products and
     # sums as above, so the same numbers): one input row per step instead of five — moving
     # the inputs into CasADi costs more than the step itself
     g_qd, off_qd = (0.0, (0.0, 0.0)) if mode == "esc" else (1.0 - sc.qd.gain_error, sc.qd.offset)
     hp = des.highpass > 0.0
-    P = np.r_[_params(des, dt), plant_vec,
-              sc.beam.P[0][0], sc.beam.P[0][1], sc.beam.P[1][1], sc.beam.peak,
-              dt, d_vec, g_qd, off_qd, _highpass(des, dt) if hp else []]
+    P = np.r_[
+        _params(des, dt),
+        plant_vec,
+        sc.beam.P[0][0],
+        sc.beam.P[0][1],
+        sc.beam.P[1][1],
+        sc.beam.peak,
+        dt,
+        d_vec,
+        g_qd,
+        off_qd,
+        _highpass(des, dt) if hp else [],
+    ]
     na = len(xeq)
     Pm = np.asarray(sc.beam.P)
-    u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0   # first command
+    u0 = qd[:, :, 0] + np.asarray(des.a) * np.sin(des.dither_phase) + th0  # first command
     # actuator input history: rest at absolute 0 (cold) or the first command (pointed)
-    u_hist = (np.tile(-np.asarray(sc.beam.optimum) / dc_gain(sc.plant), (S, 1)) if cold_start
-              else u0)
+    u_hist = np.tile(-np.asarray(sc.beam.optimum) / dc_gain(sc.plant), (S, 1)) if cold_start else u0
     e0 = u_hist * dc_gain(sc.plant) - star[:, :, 0]
     f0 = sc.beam.peak * np.exp(-np.einsum("si,ij,sj->s", e0, Pm, e0))
-    X = np.zeros((2 * na + 5 + 2 * m + int(hp) + 1, S))   # last row: step counter, from 0
+    X = np.zeros((2 * na + 5 + 2 * m + int(hp) + 1, S))  # last row: step counter, from 0
     X[:na] = xeq[:, None] * u_hist[:, 0]
-    X[na:2 * na] = xeq[:, None] * u_hist[:, 1]
+    X[na : 2 * na] = xeq[:, None] * u_hist[:, 1]
     X[2 * na] = f0 / des.washout
     if hp:
-        X[-2] = f0 / (des.washout * des.highpass)   # equilibrium: the high-pass output is 0
+        X[-2] = f0 / (des.washout * des.highpass)  # equilibrium: the high-pass output is 0
     X[2 * na + 2] = th0[:, 0]
     X[2 * na + 4] = th0[:, 1]
     base = 2 * na + 5
-    X[base:base + m] = u_hist[:, 0]
-    X[base + m:base + 2 * m] = u_hist[:, 1]
+    X[base : base + m] = u_hist[:, 0]
+    X[base + m : base + 2 * m] = u_hist[:, 1]
 
     fun = _chunk_function(na, modal, m, not record, hp)
     n_out = 1 if not record else 7
@@ -528,10 +587,15 @@ def simulate(sc: Scenario, design: ESCDesign | None, seeds, mode: str = "esc+qd"
         for c in range(n_chunks):
             sl = slice(c * CHUNK, (c + 1) * CHUNK)
             w_in[:] = sway[i, sl]
-            run_chunk()                       # x_in ← state after the chunk, ys ← outputs
+            run_chunk()  # x_in ← state after the chunk, ys ← outputs
             out[i, :, sl] = ys.T
     out = out[:, :, :n]
-    return SimResult(t=t[:n], f=out[:, 0], seeds=seeds, sway=sway[:, :n],
-                     error=out[:, 1:3] if record else None,
-                     command=out[:, 3:5] if record else None,
-                     theta_hat=out[:, 5:7] if record else None)
+    return SimResult(
+        t=t[:n],
+        f=out[:, 0],
+        seeds=seeds,
+        sway=sway[:, :n],
+        error=out[:, 1:3] if record else None,
+        command=out[:, 3:5] if record else None,
+        theta_hat=out[:, 5:7] if record else None,
+    )

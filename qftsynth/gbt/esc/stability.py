@@ -97,9 +97,10 @@ def averaged_matrix(sc: Scenario, d: ESCDesign) -> np.ndarray:
 
 def _closed_loop_poles(num_h: np.ndarray, den_h: np.ndarray, M: np.ndarray) -> np.ndarray:
     """Roots of det(den·I + num·M) = den² + den·num·tr M + num²·det M (2×2 case)."""
-    pol = np.polyadd(np.polyadd(np.polymul(den_h, den_h),
-                                np.trace(M) * np.polymul(den_h, num_h)),
-                     np.linalg.det(M) * np.polymul(num_h, num_h))
+    pol = np.polyadd(
+        np.polyadd(np.polymul(den_h, den_h), np.trace(M) * np.polymul(den_h, num_h)),
+        np.linalg.det(M) * np.polymul(num_h, num_h),
+    )
     r = np.roots(pol)
     return r[np.lexsort((r.imag, r.real))]
 
@@ -180,8 +181,10 @@ def common_period(omegas, grid: float = 0.5) -> float:
         raise ValueError("dither frequencies are not commensurate on the grid; no common period")
     g = fr[0]
     for f in fr[1:]:
-        g = Fraction(math.gcd(g.numerator * f.denominator, f.numerator * g.denominator),
-                     g.denominator * f.denominator)
+        g = Fraction(
+            math.gcd(g.numerator * f.denominator, f.numerator * g.denominator),
+            g.denominator * f.denominator,
+        )
     return 2.0 * math.pi / float(g)
 
 
@@ -217,9 +220,9 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
         A = A0.copy()
         ph = np.array([d.omega[p] * t + d.dither_phase[p] for p in range(2)])
         dvec = np.array([np.imag(A_eff[p] * Gw[p] * np.exp(1j * ph[p])) for p in range(2)])
-        g = -2.0 * K * (P @ dvec)                  # ∂f/∂Θ on the orbit, linearised
+        g = -2.0 * K * (P @ dvec)  # ∂f/∂Θ on the orbit, linearised
         for p in range(2):
-            A[iy, p * na:(p + 1) * na] = g[p] * Ca[0]
+            A[iy, p * na : (p + 1) * na] = g[p] * Ca[0]
             iz = 2 * na + 1 + 2 * p
             A[iz, iy] = pc * d.k[p] * math.sin(ph[p] - d.demod_phase[p])
             if hw > 0.0:
@@ -249,8 +252,14 @@ def _periodic_system(sc: Scenario, d: ESCDesign):
     return A_of_t, n, apply
 
 
-def floquet_multipliers(sc: Scenario, d: ESCDesign, *, grid: float | None = None,
-                        rtol: float = 1e-8, atol: float = 1e-10) -> np.ndarray:
+def floquet_multipliers(
+    sc: Scenario,
+    d: ESCDesign,
+    *,
+    grid: float | None = None,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+) -> np.ndarray:
     """Eigenvalues of the monodromy matrix Φ(T, 0) of (4.11), sorted by decreasing modulus.
 
     All inside the unit circle ⇔ the linearised periodic error dynamics are stable.  The
@@ -282,9 +291,14 @@ class ConvergenceCheck:
     offset: tuple[float, float]
 
 
-def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *,
-                      horizon: float | None = None, fit: tuple[float, float] = (0.5, 0.05)
-                      ) -> ConvergenceCheck:
+def convergence_check(
+    sc: Scenario,
+    d: ESCDesign,
+    offset: tuple[float, float],
+    *,
+    horizon: float | None = None,
+    fit: tuple[float, float] = (0.5, 0.05),
+) -> ConvergenceCheck:
     """Decay rate of the period-averaged pointing error from θ̂(0) = ``offset`` (no wind).
 
     The error |Θ − Θ*| is averaged over windows of the common dither period and a straight
@@ -299,7 +313,7 @@ def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *
     r = simulate(sc, d, [0], "esc", horizon=horizon, theta_hat0=offset, wind=False)
     T = common_period(d.omega, sc.tuner.omega_grid)
     m = max(1, int(round(T / sc.evaluation.dt)))
-    err = r.error[0] - r.error[0][:, -1:]              # distance to the converged offset
+    err = r.error[0] - r.error[0][:, -1:]  # distance to the converged offset
     nper = err.shape[1] // m
     e = np.linalg.norm(err[:, : nper * m].reshape(2, nper, m).mean(axis=2), axis=0)
     tm = (np.arange(nper) + 0.5) * T
@@ -312,21 +326,28 @@ def convergence_check(sc: Scenario, d: ESCDesign, offset: tuple[float, float], *
     idx = idx[: np.argmax(np.diff(np.r_[idx, idx[-1] + 2]) > 1) + 1] if len(idx) > 1 else idx
     slope = np.polyfit(tm[idx], np.log(e[idx]), 1)[0]
     measured = -float(slope)
-    return ConvergenceCheck(measured_rate=measured, predicted_rate=predicted,
-                            relative_error=abs(measured - predicted) / predicted,
-                            design=d, offset=offset)
+    return ConvergenceCheck(
+        measured_rate=measured,
+        predicted_rate=predicted,
+        relative_error=abs(measured - predicted) / predicted,
+        design=d,
+        offset=offset,
+    )
 
 
-def family_margins(sc: Scenario, d: ESCDesign, mode: str | None = None, *,
-                   include_beam: bool = False) -> dict[str, float]:
+def family_margins(
+    sc: Scenario, d: ESCDesign, mode: str | None = None, *, include_beam: bool = False
+) -> dict[str, float]:
     """Largest real part of the averaged poles (4.2) for every actuator model of the family
     (:func:`qftsynth.gbt.esc.cases.actuator_models`; ``include_beam`` adds the beam-width
     members), keyed by the name of the first scenario with that model.
 
     The design (its demodulation phases in particular) is fixed; only the loop changes.
     """
-    return {name: float(np.max(averaged_poles(v, d).real))
-            for name, v in _models(sc, mode, include_beam)}
+    return {
+        name: float(np.max(averaged_poles(v, d).real))
+        for name, v in _models(sc, mode, include_beam)
+    }
 
 
 @functools.lru_cache(maxsize=16)

@@ -81,10 +81,26 @@ from qftsynth.gbt.esc.stability import (
 from qftsynth.parallel import Executor, parallel_map
 from qftsynth.progress import progress
 
-__all__ = ["TuneResult", "Constraints", "Fidelity", "check_constraints", "decode", "encode",
-           "tune", "refine", "mode_runs", "objective", "case_scores", "robust_score",
-           "score_designs", "feasibility", "full_fidelity", "final_fidelity", "screen_fidelity",
-           "default_start"]
+__all__ = [
+    "TuneResult",
+    "Constraints",
+    "Fidelity",
+    "check_constraints",
+    "decode",
+    "encode",
+    "tune",
+    "refine",
+    "mode_runs",
+    "objective",
+    "case_scores",
+    "robust_score",
+    "score_designs",
+    "feasibility",
+    "full_fidelity",
+    "final_fidelity",
+    "screen_fidelity",
+    "default_start",
+]
 
 #: Candidates drawn per population member before the feasibility filter (see :func:`tune`).
 PREFILTER = 10
@@ -96,12 +112,12 @@ A_MAX = 20.0 * math.pi / (180.0 * 3600.0)
 class Constraints:
     """Constraint values of one design (each ``ok`` when the named limit is met)."""
 
-    accel: tuple[float, float]          # a_p ω_p² / accel_max[p]  (≤ 1)
-    amplitude: tuple[float, float]      # a_p / amplitude_min      (≥ 1)
-    omega_min: tuple[float, float]      # ω_p / ω_min              (≥ 1)
-    resonance: float                    # min |ω_p + ω_q − ω_r|    (≥ margin)
-    separation: float                   # |ω_1 − ω_2| (0 or ≥ separation_min)
-    max_real_pole: float                # ≤ −stability_margin
+    accel: tuple[float, float]  # a_p ω_p² / accel_max[p]  (≤ 1)
+    amplitude: tuple[float, float]  # a_p / amplitude_min      (≥ 1)
+    omega_min: tuple[float, float]  # ω_p / ω_min              (≥ 1)
+    resonance: float  # min |ω_p + ω_q − ω_r|    (≥ margin)
+    separation: float  # |ω_1 − ω_2| (0 or ≥ separation_min)
+    max_real_pole: float  # ≤ −stability_margin
     violations: tuple[str, ...]
 
     @property
@@ -151,17 +167,26 @@ def decode(sc: Scenario, x) -> ESCDesign:
     lim = sc.limits
     g = sc.tuner.omega_grid
     wmin = math.ceil(lim.omega_min / g - 1e-9) * g
-    om = tuple(min(max(wmin, _snap(w, g)), math.floor(_omega_max(sc, p) / g + 1e-9) * g)
-               for p, w in enumerate((w1, w2)))
-    h, pc, k = 10.0 ** lh, 10.0 ** lpc, 10.0 ** lk
+    om = tuple(
+        min(max(wmin, _snap(w, g)), math.floor(_omega_max(sc, p) / g + 1e-9) * g)
+        for p, w in enumerate((w1, w2))
+    )
+    h, pc, k = 10.0**lh, 10.0**lpc, 10.0**lk
     a = []
     for p in range(2):
         amax = min(lim.accel_max[p] / om[p] ** 2, A_MAX)
         a.append(lim.amplitude_min + min(max(ua, 0.0), 1.0) * max(amax - lim.amplitude_min, 0.0))
     phi = tuple(compensating_phase(sc.plant, w, h, hw) + dphi for w in om)
-    d = ESCDesign(k=(k, k), a=(a[0], a[1]), omega=om,  # type: ignore[arg-type]
-                  dither_phase=(0.0, math.pi / 2), demod_phase=phi,  # type: ignore[arg-type]
-                  washout=h, lowpass=pc, highpass=hw)
+    d = ESCDesign(
+        k=(k, k),
+        a=(a[0], a[1]),
+        omega=om,  # type: ignore[arg-type]
+        dither_phase=(0.0, math.pi / 2),
+        demod_phase=phi,  # type: ignore[arg-type]
+        washout=h,
+        lowpass=pc,
+        highpass=hw,
+    )
     if hw > 0.0:
         M = averaged_matrix(sc, d)
         if M[0, 0] > 0.0 and M[1, 1] > 0.0:
@@ -177,11 +202,15 @@ def _omega_max(sc: Scenario, p: int) -> float:
 
 def _bounds(sc: Scenario) -> list[tuple[float, float]]:
     t, lim = sc.tuner, sc.limits
-    out = [(math.log10(t.k_range[0]), math.log10(t.k_range[1])), (0.0, 1.0),
-           (lim.omega_min, _omega_max(sc, 0)), (lim.omega_min, _omega_max(sc, 1)),
-           t.demod_offset_range,
-           (math.log10(t.washout_range[0]), math.log10(t.washout_range[1])),
-           (math.log10(t.lowpass_range[0]), math.log10(t.lowpass_range[1]))]
+    out = [
+        (math.log10(t.k_range[0]), math.log10(t.k_range[1])),
+        (0.0, 1.0),
+        (lim.omega_min, _omega_max(sc, 0)),
+        (lim.omega_min, _omega_max(sc, 1)),
+        t.demod_offset_range,
+        (math.log10(t.washout_range[0]), math.log10(t.washout_range[1])),
+        (math.log10(t.lowpass_range[0]), math.log10(t.lowpass_range[1])),
+    ]
     if t.highpass_range is not None:
         out.append((math.log10(t.highpass_range[0]), math.log10(t.highpass_range[1])))
     return out
@@ -203,8 +232,7 @@ class Fidelity:
 def full_fidelity(sc: Scenario, seeds=None) -> Fidelity:
     """The scenario's evaluation settings on ``seeds`` (default the training seeds)."""
     ev = sc.evaluation
-    return Fidelity(ev.horizon, ev.window, ev.dt,
-                    tuple(ev.train_seeds if seeds is None else seeds))
+    return Fidelity(ev.horizon, ev.window, ev.dt, tuple(ev.train_seeds if seeds is None else seeds))
 
 
 def final_fidelity(sc: Scenario) -> Fidelity:
@@ -232,9 +260,10 @@ def screen_fidelity(sc: Scenario) -> Fidelity:
     t, ev = sc.tuner, sc.evaluation
     if t.screen_horizon >= ev.horizon:
         # a scenario shorter than the screening horizon is screened over its own window
-        return Fidelity(ev.horizon, ev.window, t.screen_dt, tuple(ev.train_seeds[:t.screen_seeds]))
-    return Fidelity(t.screen_horizon, t.screen_window, t.screen_dt,
-                    tuple(ev.train_seeds[:t.screen_seeds]))
+        return Fidelity(ev.horizon, ev.window, t.screen_dt, tuple(ev.train_seeds[: t.screen_seeds]))
+    return Fidelity(
+        t.screen_horizon, t.screen_window, t.screen_dt, tuple(ev.train_seeds[: t.screen_seeds])
+    )
 
 
 def case_seeds(case, seeds) -> tuple[int, ...]:
@@ -243,8 +272,9 @@ def case_seeds(case, seeds) -> tuple[int, ...]:
     return tuple(seeds[j % len(seeds)] for j in range(n))
 
 
-def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
-                ) -> list[np.ndarray]:
+def case_scores(
+    sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
+) -> list[np.ndarray]:
     """Mean signal over ``fid.window`` (or the scenario's own ``window``) of every run, one
     array per scenario of the family.
 
@@ -257,19 +287,28 @@ def case_scores(sc: Scenario, d: ESCDesign, mode: str, fid: Fidelity, cases=None
     for c in cases:
         # a scenario with its own window ends there: nothing later is scored
         horizon = min(fid.horizon, c.window[1]) if c.window else fid.horizon
-        r = simulate_case(sc, d, c, case_seeds(c, fid.seeds), mode, horizon=horizon,
-                          dt=fid.dt, record=False)
+        r = simulate_case(
+            sc, d, c, case_seeds(c, fid.seeds), mode, horizon=horizon, dt=fid.dt, record=False
+        )
         f = r.mean_signal(c.window or fid.window)
         out.append(np.where(np.isfinite(f), f, 0.0))
     return out
 
 
-def objective(sc: Scenario, d: ESCDesign, seeds, mode: str, *, horizon: float | None = None,
-              window: tuple[float, float] | None = None) -> np.ndarray:
+def objective(
+    sc: Scenario,
+    d: ESCDesign,
+    seeds,
+    mode: str,
+    *,
+    horizon: float | None = None,
+    window: tuple[float, float] | None = None,
+) -> np.ndarray:
     """Mean signal over the window for each seed in the nominal loop (pointed start)."""
     ev = sc.evaluation
-    fid = Fidelity(ev.horizon if horizon is None else horizon, window or ev.window, ev.dt,
-                   tuple(seeds))
+    fid = Fidelity(
+        ev.horizon if horizon is None else horizon, window or ev.window, ev.dt, tuple(seeds)
+    )
     return case_scores(sc, d, mode, fid, (NOMINAL,))[0]
 
 
@@ -315,8 +354,9 @@ def _score_job(args) -> tuple[list[np.ndarray], float]:
     return out, time.process_time() - c0
 
 
-def score_designs(sc: Scenario, designs, mode, fid: Fidelity, n_jobs: int = 1,
-                  cpu: list[float] | None = None) -> list[list[np.ndarray]]:
+def score_designs(
+    sc: Scenario, designs, mode, fid: Fidelity, n_jobs: int = 1, cpu: list[float] | None = None
+) -> list[list[np.ndarray]]:
     """:func:`case_scores` of several designs, in parallel worker processes (order kept); for
     several modes, the scenario lists of each mode one after the other.
 
@@ -399,10 +439,18 @@ def encode(sc: Scenario, d: ESCDesign) -> np.ndarray:
     w = d.omega[0]
     amax = min(lim.accel_max[0] / w**2, A_MAX)
     ua = (d.a[0] - lim.amplitude_min) / max(amax - lim.amplitude_min, 1e-30)
-    dphi = math.remainder(d.demod_phase[0] - compensating_phase(sc.plant, w, d.washout,
-                                                                d.highpass), 2 * math.pi)
-    x = [math.log10(d.k[0]), ua, d.omega[0], d.omega[1], dphi,
-         math.log10(d.washout), math.log10(d.lowpass)]
+    dphi = math.remainder(
+        d.demod_phase[0] - compensating_phase(sc.plant, w, d.washout, d.highpass), 2 * math.pi
+    )
+    x = [
+        math.log10(d.k[0]),
+        ua,
+        d.omega[0],
+        d.omega[1],
+        dphi,
+        math.log10(d.washout),
+        math.log10(d.lowpass),
+    ]
     b = _bounds(sc)
     if len(b) > 7:
         # a design without a high-pass starts at the weakest one of the range
@@ -433,9 +481,9 @@ class _Scorer:
     def __init__(self, sc: Scenario, mode, screen: Fidelity, n_jobs: int):
         self.sc, self.mode, self.screen, self.n_jobs = sc, mode, screen, n_jobs
         self.n_cases = [len(cases_for(sc, m)) for m in modes_of(mode)]
-        self.cache: dict[tuple, float] = {}          # design key -> screening cost
+        self.cache: dict[tuple, float] = {}  # design key -> screening cost
         self.designs: dict[tuple, ESCDesign] = {}
-        self.xs: dict[tuple, np.ndarray] = {}        # design key -> a decision vector giving it
+        self.xs: dict[tuple, np.ndarray] = {}  # design key -> a decision vector giving it
         self.history: list[float] = []
         self.worker_cpu: list[float] = []
 
@@ -443,12 +491,13 @@ class _Scorer:
         t = self.sc.tuner
         parts, i = [], 0
         for n in self.n_cases:
-            parts.append(robust_score(m[i:i + n], t.cvar_alpha, t.cvar_weight))
+            parts.append(robust_score(m[i : i + n], t.cvar_alpha, t.cvar_weight))
             i += n
         return float(np.mean(parts))
 
-    def add_finalists(self, extra: list[ESCDesign], full: Fidelity, pool: list,
-                      full_scores: list, rs: list) -> None:
+    def add_finalists(
+        self, extra: list[ESCDesign], full: Fidelity, pool: list, full_scores: list, rs: list
+    ) -> None:
         """Score ``extra`` at the finalists' fidelity and append them, their runs and their
         robust scores to ``pool``, ``full_scores`` and ``rs``."""
         if extra:
@@ -466,7 +515,7 @@ class _Scorer:
         """Vectorised DE objective: X has one candidate per column."""
         sc = self.sc
         X = np.atleast_2d(X.T if X.ndim == 2 else X[None, :])
-        todo: dict[tuple, ESCDesign] = {}      # new feasible designs of this batch, by key
+        todo: dict[tuple, ESCDesign] = {}  # new feasible designs of this batch, by key
         keys = []
         for x in X:
             d = decode(sc, x)
@@ -481,8 +530,9 @@ class _Scorer:
             todo[kd] = d
             self.xs[kd] = np.array(x, float)
         if todo:
-            scores = score_designs(sc, list(todo.values()), self.mode, self.screen, self.n_jobs,
-                                   self.worker_cpu)
+            scores = score_designs(
+                sc, list(todo.values()), self.mode, self.screen, self.n_jobs, self.worker_cpu
+            )
             for (kd, d), m in zip(todo.items(), scores, strict=True):
                 s = self.score(m)
                 self.cache[kd] = -s
@@ -492,12 +542,26 @@ class _Scorer:
 
 
 #: Options of scipy's differential evolution shared by the global and the local stages.
-_DE = {"polish": False, "tol": 1e-6, "mutation": (0.5, 1.0), "recombination": 0.7,
-       "vectorized": True, "updating": "deferred"}
+_DE = {
+    "polish": False,
+    "tol": 1e-6,
+    "mutation": (0.5, 1.0),
+    "recombination": 0.7,
+    "vectorized": True,
+    "updating": "deferred",
+}
 
 
-def _local_stage(sc: Scenario, sco: _Scorer, xb: np.ndarray, maxiter: int, width: float,
-                 seed: int, de: dict, finalists: int) -> list[ESCDesign]:
+def _local_stage(
+    sc: Scenario,
+    sco: _Scorer,
+    xb: np.ndarray,
+    maxiter: int,
+    width: float,
+    seed: int,
+    de: dict,
+    finalists: int,
+) -> list[ESCDesign]:
     """Local DE on ``sco``'s screening score in a box of ± ``width`` of the ranges around the
     decision vector ``xb``; returns its best new designs (half as many as ``finalists``, at
     least one), best first.
@@ -521,18 +585,34 @@ def _local_stage(sc: Scenario, sco: _Scorer, xb: np.ndarray, maxiter: int, width
 
     rng = np.random.default_rng(seed)
     n_loc = max(5, 2 * len(free))
-    init_loc = np.vstack([np.clip(xb[free], rlo, rhi),
-                          rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)])
-    differential_evolution(local_costs, list(zip(rlo, rhi, strict=True)), maxiter=maxiter,
-                           seed=seed, init=init_loc, **de)
+    init_loc = np.vstack(
+        [np.clip(xb[free], rlo, rhi), rlo + rng.random((n_loc - 1, len(free))) * (rhi - rlo)]
+    )
+    differential_evolution(
+        local_costs,
+        list(zip(rlo, rhi, strict=True)),
+        maxiter=maxiter,
+        seed=seed,
+        init=init_loc,
+        **de,
+    )
     new = sorted((kd for kd in sco.designs if kd not in seen), key=lambda kd: sco.cache[kd])
-    return [sco.designs[kd] for kd in new[:max(1, finalists // 2)]]
+    return [sco.designs[kd] for kd in new[: max(1, finalists // 2)]]
 
 
-def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
-           width: float | None = None, seed: int | None = None, n_jobs: int | None = None,
-           screen: Fidelity | None = None, full: Fidelity | None = None,
-           finalists: int | None = None) -> TuneResult:
+def refine(
+    sc: Scenario,
+    start,
+    mode: str,
+    *,
+    maxiter: int | None = None,
+    width: float | None = None,
+    seed: int | None = None,
+    n_jobs: int | None = None,
+    screen: Fidelity | None = None,
+    full: Fidelity | None = None,
+    finalists: int | None = None,
+) -> TuneResult:
     """Local stage for one mode: a design of ``mode``'s own, on ``mode``'s scenarios alone.
 
     A local differential evolution on ``mode``'s screening score in a box of ± ``width`` of
@@ -578,15 +658,17 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
     if not pool:
         from qftsynth.errors import SolverError
 
-        raise SolverError(f"every design to refine breaks the constraints of mode {mode!r}",
-                          tried=["local differential evolution (not started)"])
+        raise SolverError(
+            f"every design to refine breaks the constraints of mode {mode!r}",
+            tried=["local differential evolution (not started)"],
+        )
     if runs is None:
         full_scores = score_designs(sc, pool, mode, full, n_jobs, sco.worker_cpu)
     else:
         full_scores = [list(r) for r, f in zip(runs, ok, strict=True) if f]
     rs = [sco.score(m) for m in full_scores]
     if not any(_key(d) == _key(centre) for d in pool):
-        centre = pool[int(np.argmax(rs))]       # the shared design breaks this mode's limits
+        centre = pool[int(np.argmax(rs))]  # the shared design breaks this mode's limits
     if maxiter > 0:
         bar = iter(progress(range(maxiter), total=maxiter, desc=f"refine {mode}"))
 
@@ -595,26 +677,45 @@ def refine(sc: Scenario, start, mode: str, *, maxiter: int | None = None,
             return False
 
         known = {_key(d) for d in pool}
-        extra = [d for d in _local_stage(sc, sco, encode(sc, centre), maxiter, width, seed,
-                                         {**_DE, "callback": _cb}, finalists)
-                 if _key(d) not in known]
+        extra = [
+            d
+            for d in _local_stage(
+                sc,
+                sco,
+                encode(sc, centre),
+                maxiter,
+                width,
+                seed,
+                {**_DE, "callback": _cb},
+                finalists,
+            )
+            if _key(d) not in known
+        ]
         sco.add_finalists(extra, full, pool, full_scores, rs)
     best = int(np.argmax(rs))
     d = pool[best]
     c, margins = feasibility(sc, d, mode)
-    return TuneResult(design=d, mode=mode, score=rs[best],
-                      train_mean=float(np.mean(np.concatenate(full_scores[best]))),
-                      train_per_case={cs.name: tuple(float(v) for v in row)
-                                      for cs, row in zip(cases_for(sc, mode), full_scores[best],
-                                                         strict=True)},
-                      constraints=c, margins=margins,
-                      evaluations={"screen": len(sco.designs), "full": len(pool)},
-                      seconds=time.perf_counter() - t0,
-                      cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
-                      worker_cpu_seconds=sum(sco.worker_cpu),
-                      history=tuple(sco.history), warm_start_scores=(),
-                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores),
-                      finalist_scores=tuple(rs))
+    return TuneResult(
+        design=d,
+        mode=mode,
+        score=rs[best],
+        train_mean=float(np.mean(np.concatenate(full_scores[best]))),
+        train_per_case={
+            cs.name: tuple(float(v) for v in row)
+            for cs, row in zip(cases_for(sc, mode), full_scores[best], strict=True)
+        },
+        constraints=c,
+        margins=margins,
+        evaluations={"screen": len(sco.designs), "full": len(pool)},
+        seconds=time.perf_counter() - t0,
+        cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
+        worker_cpu_seconds=sum(sco.worker_cpu),
+        history=tuple(sco.history),
+        warm_start_scores=(),
+        finalists=tuple(pool),
+        finalist_runs=tuple(tuple(m) for m in full_scores),
+        finalist_scores=tuple(rs),
+    )
 
 
 def mode_runs(sc: Scenario, result: TuneResult, mode: str) -> list[list[np.ndarray]]:
@@ -623,15 +724,24 @@ def mode_runs(sc: Scenario, result: TuneResult, mode: str) -> list[list[np.ndarr
     ms = modes_of(result.mode)
     if mode not in ms:
         raise ValueError(f"{result.mode!r} did not score mode {mode!r}")
-    i = sum(len(cases_for(sc, m)) for m in ms[:ms.index(mode)])
+    i = sum(len(cases_for(sc, m)) for m in ms[: ms.index(mode)])
     n = len(cases_for(sc, mode))
-    return [list(r[i:i + n]) for r in result.finalist_runs]
+    return [list(r[i : i + n]) for r in result.finalist_runs]
 
 
-def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int | None = None,
-         popsize: int | None = None, seed: int | None = None, n_jobs: int | None = None,
-         warm_starts=(), screen: Fidelity | None = None, full: Fidelity | None = None,
-         finalists: int | None = None) -> TuneResult:
+def tune(
+    sc: Scenario,
+    mode: str | tuple[str, ...] = "esc+qd",
+    *,
+    maxiter: int | None = None,
+    popsize: int | None = None,
+    seed: int | None = None,
+    n_jobs: int | None = None,
+    warm_starts=(),
+    screen: Fidelity | None = None,
+    full: Fidelity | None = None,
+    finalists: int | None = None,
+) -> TuneResult:
     """Robust tuning over the scenario family (module doc): screen, then score finalists.
 
     With ``tuner.refine_maxiter`` > 0 and no ``tuner.refine_modes`` a local stage on this
@@ -679,21 +789,22 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     # worst-case averaged pole: the zero-cost level of the multi-fidelity scheme), the other
     # half feasible points in hypercube order, to keep the cover.
     n_lhs = PREFILTER * n_pop
-    u = (rng.permuted(np.tile(np.arange(n_lhs), (len(bounds), 1)), axis=1).T
-         + rng.random((n_lhs, len(bounds)))) / n_lhs
+    u = (
+        rng.permuted(np.tile(np.arange(n_lhs), (len(bounds), 1)), axis=1).T
+        + rng.random((n_lhs, len(bounds)))
+    ) / n_lhs
     cand = lo + u * (hi - lo)
     checks = [feasibility(sc, decode(sc, x), mode) for x in cand]
     ok = np.array([_is_feasible(sc, *c) for c in checks])
     worst = np.array([max(m.values()) for _, m in checks])
     feas = np.flatnonzero(ok)
-    fast = feas[np.argsort(worst[feas], kind="stable")][:n_pop // 2]
+    fast = feas[np.argsort(worst[feas], kind="stable")][: n_pop // 2]
     in_fast = set(fast.tolist())
     rest = [i for i in feas if i not in in_fast]
     chosen = np.r_[fast, rest, np.flatnonzero(~ok)][:n_pop].astype(int)
     init = np.vstack([x_starts, cand[np.sort(chosen)]])
     n_gen = max(maxiter, 1) + (t.refine_maxiter if maxiter > 0 and not t.refine_modes else 0)
-    bar = iter(progress(range(n_gen), total=n_gen,
-                        desc=f"tune {' + '.join(modes_of(mode))}"))
+    bar = iter(progress(range(n_gen), total=n_gen, desc=f"tune {' + '.join(modes_of(mode))}"))
 
     def _cb(*_args, **_kw):
         next(bar, None)
@@ -716,16 +827,26 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
     if not pool:
         from qftsynth.errors import SolverError
 
-        raise SolverError(f"no design met the constraints and every averaged-stability margin "
-                          f"({len(designs)} screened)",
-                          tried=["differential evolution (screening)"])
+        raise SolverError(
+            f"no design met the constraints and every averaged-stability margin "
+            f"({len(designs)} screened)",
+            tried=["differential evolution (screening)"],
+        )
     full_scores = score_designs(sc, pool, mode, full, n_jobs, sco.worker_cpu)
     rs = [sco.score(m) for m in full_scores]
     best = int(np.argmax(rs))
     if t.refine_maxiter > 0 and maxiter > 0 and not t.refine_modes:
         # the local stage on the score of every tuned mode (see refine() for one mode)
-        extra = _local_stage(sc, sco, sco.xs.get(_key(pool[best]), encode(sc, pool[best])),
-                             t.refine_maxiter, t.refine_width, seed + 1, de, finalists)
+        extra = _local_stage(
+            sc,
+            sco,
+            sco.xs.get(_key(pool[best]), encode(sc, pool[best])),
+            t.refine_maxiter,
+            t.refine_width,
+            seed + 1,
+            de,
+            finalists,
+        )
         sco.add_finalists(extra, full, pool, full_scores, rs)
         best = int(np.argmax(rs))
     n_screen = len(designs)
@@ -737,18 +858,24 @@ def tune(sc: Scenario, mode: str | tuple[str, ...] = "esc+qd", *, maxiter: int |
         idx = [i for i, p in enumerate(pool) if _key(p) == _key(d0)]
         ws_scores.append(rs[idx[0]] if ok and idx else float("nan"))
     c, margins = feasibility(sc, d, mode)
-    return TuneResult(design=d, mode=mode, score=rs[best],
-                      train_mean=float(np.mean(np.concatenate(full_scores[best]))),
-                      train_per_case={(cs.name if single else f"{m}: {cs.name}"):
-                                      tuple(float(v) for v in row)
-                                      for (m, cs), row in zip(cases, full_scores[best],
-                                                              strict=True)},
-                      constraints=c, margins=margins,
-                      evaluations={"screen": n_screen, "full": len(pool)},
-                      seconds=time.perf_counter() - t0,
-                      cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
-                      worker_cpu_seconds=sum(sco.worker_cpu),
-                      history=tuple(sco.history),
-                      warm_start_scores=tuple(ws_scores),
-                      finalists=tuple(pool), finalist_runs=tuple(tuple(m) for m in full_scores),
-                      finalist_scores=tuple(rs))
+    return TuneResult(
+        design=d,
+        mode=mode,
+        score=rs[best],
+        train_mean=float(np.mean(np.concatenate(full_scores[best]))),
+        train_per_case={
+            (cs.name if single else f"{m}: {cs.name}"): tuple(float(v) for v in row)
+            for (m, cs), row in zip(cases, full_scores[best], strict=True)
+        },
+        constraints=c,
+        margins=margins,
+        evaluations={"screen": n_screen, "full": len(pool)},
+        seconds=time.perf_counter() - t0,
+        cpu_seconds=time.process_time() - c0 + sum(sco.worker_cpu),
+        worker_cpu_seconds=sum(sco.worker_cpu),
+        history=tuple(sco.history),
+        warm_start_scores=tuple(ws_scores),
+        finalists=tuple(pool),
+        finalist_runs=tuple(tuple(m) for m in full_scores),
+        finalist_scores=tuple(rs),
+    )

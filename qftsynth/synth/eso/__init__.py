@@ -28,6 +28,18 @@ from .stage_i import omega0_candidates
 from .stage_ii import fit_feedforward
 from .stage_iii import OuterDesign, design_outer
 
-__all__ = ["ESO_MARGIN_DB", "EsoDiagnosis", "EsoSynthesis", "OuterDesign", "StageOutcome",
-           "design_grid", "design_outer", "eso_design_and_certificate", "eso_loop_refinement",
-           "fit_feedforward", "omega0_candidates", "run_eso_synthesis", "synthesize_eso"]
+__all__ = [
+    "ESO_MARGIN_DB",
+    "EsoDiagnosis",
+    "EsoSynthesis",
+    "OuterDesign",
+    "StageOutcome",
+    "design_grid",
+    "design_outer",
+    "eso_design_and_certificate",
+    "eso_loop_refinement",
+    "fit_feedforward",
+    "omega0_candidates",
+    "run_eso_synthesis",
+    "synthesize_eso",
+]

@@ -18,8 +18,17 @@ from ...specs import Spec
 from ...structures import Structure
 from .._deadline import Deadline, OutOfTime
 
-__all__ = ["ESO_MARGIN_DB", "MAX_STAGE_II_FAILURES", "EsoDiagnosis", "StageOutcome",
-           "magnitude_db", "spec_excess", "worst_excess", "multistart", "scaled_starts"]
+__all__ = [
+    "ESO_MARGIN_DB",
+    "MAX_STAGE_II_FAILURES",
+    "EsoDiagnosis",
+    "StageOutcome",
+    "magnitude_db",
+    "spec_excess",
+    "worst_excess",
+    "multistart",
+    "scaled_starts",
+]
 
 ESO_MARGIN_DB = 0.05
 """Design margin of every ESO stage (dB): the checker's grid is denser than the design grid.
@@ -45,13 +54,20 @@ class EsoDiagnosis:
 
     def to_json(self) -> dict:
         """The diagnosis as a ``NotFoundError`` report's ``diagnosis`` entry."""
-        return {"stage": self.stage, "binding_spec": self.spec, "at_omega": self.omega,
-                "excess_db": self.excess_db, "detail": self.detail,
-                "best_parameters": dict(self.values)}
+        return {
+            "stage": self.stage,
+            "binding_spec": self.spec,
+            "at_omega": self.omega,
+            "excess_db": self.excess_db,
+            "detail": self.detail,
+            "best_parameters": dict(self.values),
+        }
 
     def __str__(self) -> str:
-        return (f"stage {self.stage}: {self.spec} exceeds by {self.excess_db:.3g} dB at "
-                f"ω = {self.omega:.4g} rad/s" + (f" ({self.detail})" if self.detail else ""))
+        return (
+            f"stage {self.stage}: {self.spec} exceeds by {self.excess_db:.3g} dB at "
+            f"ω = {self.omega:.4g} rad/s" + (f" ({self.detail})" if self.detail else "")
+        )
 
 
 #: stage-(ii) failures (small F_o fits) tried before the search gives up: with a b0 range the
@@ -105,10 +121,11 @@ def spec_excess(spec: Spec, q: np.ndarray, w: np.ndarray) -> np.ndarray:
         lo = spec.lower.magnitude(w) if spec.lower is not None else None
         up = spec.upper.magnitude(w) if spec.upper is not None else None
         if spec.form == "spread":
-            assert lo is not None and up is not None    # the loader's check
+            assert lo is not None and up is not None  # the loader's check
             mag = np.abs(q)
-            return (magnitude_db(mag.max(axis=0) / mag.min(axis=0))
-                    - magnitude_db(up / lo))[None, :]
+            return (magnitude_db(mag.max(axis=0) / mag.min(axis=0)) - magnitude_db(up / lo))[
+                None, :
+            ]
         parts = []
         if up is not None:
             parts.append(magnitude_db(q) - magnitude_db(up)[None, :])
@@ -128,9 +145,16 @@ def worst_excess(ex: np.ndarray, w: np.ndarray) -> tuple[float, float]:
 # --------------------------------------------------------------------------- multi-start
 
 
-def multistart(fun: Callable[[np.ndarray], float], cons: Callable[[np.ndarray], np.ndarray],
-               x0s: Sequence[np.ndarray], lo: np.ndarray, hi: np.ndarray, *,
-               deadline: Deadline | float | None, maxiter: int = 200) -> list[np.ndarray]:
+def multistart(
+    fun: Callable[[np.ndarray], float],
+    cons: Callable[[np.ndarray], np.ndarray],
+    x0s: Sequence[np.ndarray],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    deadline: Deadline | float | None,
+    maxiter: int = 200,
+) -> list[np.ndarray]:
     """SLSQP from several starts: minimise ``fun(x)`` s.t. ``cons(x) >= 0`` in the box.
 
     A run that reaches ``deadline`` stops at its last iterate: one SLSQP run with
@@ -166,10 +190,15 @@ def multistart(fun: Callable[[np.ndarray], float], cons: Callable[[np.ndarray], 
         x0 = np.clip(np.asarray(x0, float), lo, hi)
         last = [x0]
         try:
-            r = minimize(timed, x0, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
-                         constraints=[{"type": "ineq", "fun": cons}],
-                         options={"maxiter": maxiter, "ftol": 1e-9},
-                         callback=lambda xk, last=last: last.__setitem__(0, np.array(xk)))
+            r = minimize(
+                timed,
+                x0,
+                method="SLSQP",
+                bounds=list(zip(lo, hi, strict=True)),
+                constraints=[{"type": "ineq", "fun": cons}],
+                options={"maxiter": maxiter, "ftol": 1e-9},
+                callback=lambda xk, last=last: last.__setitem__(0, np.array(xk)),
+            )
             x = np.clip(r.x, lo, hi)
         except OutOfTime:
             x = np.clip(last[0], lo, hi)
@@ -179,8 +208,9 @@ def multistart(fun: Callable[[np.ndarray], float], cons: Callable[[np.ndarray], 
     return results
 
 
-def scaled_starts(st: Structure, seed: int, n_random: int,
-                  extra: Sequence[Mapping] = ()) -> list[np.ndarray]:
+def scaled_starts(
+    st: Structure, seed: int, n_random: int, extra: Sequence[Mapping] = ()
+) -> list[np.ndarray]:
     """Starts of a structure in its scaled box: ``extra`` points, the representative, then
     ``n_random`` seeded uniform points."""
     lo, hi = st.scaled_bounds()

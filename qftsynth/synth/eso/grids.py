@@ -19,8 +19,7 @@ from ...eso import ExtendedStateObserver
 from ...problem import Problem
 from ...specs import Spec
 
-__all__ = ["N_GRID", "design_grid", "eso_loop_refinement", "roots_refinement",
-           "spec_band_grid"]
+__all__ = ["N_GRID", "design_grid", "eso_loop_refinement", "roots_refinement", "spec_band_grid"]
 
 N_GRID = 500
 """Log-spaced points of a stage's band grid (before refinement)."""
@@ -59,8 +58,9 @@ def eso_loop_refinement(problem: Problem, eso: ExtendedStateObserver) -> np.ndar
         return np.zeros(0)
     k = eso.h1_prime_h2()
     num, den = (np.atleast_1d(np.asarray(x[0][0], float)) for x in (k.num, k.den))
-    return refinement_frequencies([closed_loop_poles(m, num, den)
-                                   for m in problem.plant.rational_models()])
+    return refinement_frequencies(
+        [closed_loop_poles(m, num, den) for m in problem.plant.rational_models()]
+    )
 
 
 def roots_refinement(polys: Sequence[ArrayLike]) -> np.ndarray:
@@ -70,7 +70,6 @@ def roots_refinement(polys: Sequence[ArrayLike]) -> np.ndarray:
 
 def spec_band_grid(problem: Problem, spec: Spec, n: int = N_GRID) -> np.ndarray:
     """:func:`design_grid` on the spec's band within the checker's frequency range."""
-    lo = (max(problem.check.omega_min, spec.band[0] if spec.band else 0.0)
-          or problem.check.omega_min)
+    lo = max(problem.check.omega_min, spec.band[0] if spec.band else 0.0) or problem.check.omega_min
     hi = min(problem.check.omega_max, spec.band[1] if spec.band else math.inf)
     return design_grid(problem, max(lo, problem.check.omega_min), hi, n)

@@ -34,8 +34,13 @@ from .stage_i import omega0_candidates
 from .stage_ii import fit_feedforward
 from .stage_iii import OuterDesign, _Joint, design_outer
 
-__all__ = ["MAX_EXCHANGE", "EsoSynthesis", "synthesize_eso", "run_eso_synthesis",
-           "eso_design_and_certificate"]
+__all__ = [
+    "MAX_EXCHANGE",
+    "EsoSynthesis",
+    "synthesize_eso",
+    "run_eso_synthesis",
+    "eso_design_and_certificate",
+]
 
 MAX_EXCHANGE = 6
 """Exchange rounds (stage (iii) + check) per ω0 candidate."""
@@ -87,16 +92,30 @@ class EsoSynthesis:
     elapsed: float
 
 
-def _assemble(problem: Problem, eso: ExtendedStateObserver, fo_vals: Mapping, c_vals: Mapping,
-              f_vals: Mapping | None, params: dict) -> Design:
+def _assemble(
+    problem: Problem,
+    eso: ExtendedStateObserver,
+    fo_vals: Mapping,
+    c_vals: Mapping,
+    f_vals: Mapping | None,
+    params: dict,
+) -> Design:
     assert problem.eso is not None and problem.controller is not None
     fo = RationalFunction.from_arrays(*problem.eso.feedforward.rational(fo_vals))
     c = RationalFunction.from_arrays(*problem.controller.rational(c_vals))
-    f = (RationalFunction.from_arrays(*problem.prefilter.rational(f_vals))
-         if problem.prefilter is not None and f_vals is not None else None)
-    return Design(problem=problem.name, controller=c, prefilter=f,
-                  eso=EsoDesign(eso.order, eso.b0, eso.omega0, fo), parameters=params,
-                  name=f"{problem.name}_synth")
+    f = (
+        RationalFunction.from_arrays(*problem.prefilter.rational(f_vals))
+        if problem.prefilter is not None and f_vals is not None
+        else None
+    )
+    return Design(
+        problem=problem.name,
+        controller=c,
+        prefilter=f,
+        eso=EsoDesign(eso.order, eso.b0, eso.omega0, fo),
+        parameters=params,
+        name=f"{problem.name}_synth",
+    )
 
 
 def _check_frequencies(cert: Certificate, limit: int = 4) -> list[float]:
@@ -120,21 +139,37 @@ def _check_frequencies(cert: Certificate, limit: int = 4) -> list[float]:
 
 
 def _fail_text(cert: Certificate) -> str:
-    bad = [f"{r.name} by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g} rad/s"
-           for r in cert.specs if r.applicable and not r.met]
+    bad = [
+        f"{r.name} by {r.worst_excess_db:.3g} dB at ω = {r.at_omega:.4g} rad/s"
+        for r in cert.specs
+        if r.applicable and not r.met
+    ]
     if not cert.stable:
         bad.append(f"{cert.unstable_plants} closed loops unstable")
     return "; ".join(bad) or "check failed"
 
 
-def synthesize_eso(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-                   time_limit: float | None = None, max_candidates: int = 3,
-                   de_maxiter: int = 150, n_grid: int = 300) -> Design:
+def synthesize_eso(
+    problem: Problem,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    max_candidates: int = 3,
+    de_maxiter: int = 150,
+    n_grid: int = 300,
+) -> Design:
     """Three-stage ESO synthesis, certified by the checker: the ``design`` of
     :func:`run_eso_synthesis` (same parameters)."""
-    return run_eso_synthesis(problem, backend=backend, seed=seed, time_limit=time_limit,
-                             max_candidates=max_candidates, de_maxiter=de_maxiter,
-                             n_grid=n_grid).design
+    return run_eso_synthesis(
+        problem,
+        backend=backend,
+        seed=seed,
+        time_limit=time_limit,
+        max_candidates=max_candidates,
+        de_maxiter=de_maxiter,
+        n_grid=n_grid,
+    ).design
 
 
 def eso_design_and_certificate(problem: Problem, **kwargs) -> tuple[Design, Certificate]:
@@ -146,10 +181,17 @@ def eso_design_and_certificate(problem: Problem, **kwargs) -> tuple[Design, Cert
     return result.design, result.certificate
 
 
-def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int | None = None,
-                      time_limit: float | None = None, max_candidates: int = 3,
-                      de_maxiter: int = 150, n_grid: int = 300,
-                      executor=None) -> EsoSynthesis:
+def run_eso_synthesis(
+    problem: Problem,
+    *,
+    backend: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+    max_candidates: int = 3,
+    de_maxiter: int = 150,
+    n_grid: int = 300,
+    executor=None,
+) -> EsoSynthesis:
     """Three-stage ESO synthesis (module docstring), certified by the checker.
 
     Parameters
@@ -192,9 +234,11 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     if problem.controller is None:
         raise InputError("ESO synthesis needs a [controller] structure (C_o)", key="controller")
     if backend in ("convex", "nlp", "cvxpy"):
-        raise InputError("ESO problems are solved by the three-stage pipeline (scipy SLSQP and "
-                         "differential evolution); --backend applies to plain QFT problems",
-                         key="solver.backend")
+        raise InputError(
+            "ESO problems are solved by the three-stage pipeline (scipy SLSQP and "
+            "differential evolution); --backend applies to plain QFT problems",
+            key="solver.backend",
+        )
     seed = problem.solver.seed if seed is None else int(seed)
     budget = problem.solver.time_limit if time_limit is None else float(time_limit)
     t_start = time.monotonic()
@@ -212,8 +256,7 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
     cands = [(float(a), float(b)) for a, b in cands]
     reached_iii = failed_ii = 0
     for w0, b0 in progress(cands, total=len(cands), desc="omega0"):
-        if (deadline.passed() or reached_iii >= max_candidates
-                or failed_ii >= MAX_STAGE_II_FAILURES):
+        if deadline.passed() or reached_iii >= max_candidates or failed_ii >= MAX_STAGE_II_FAILURES:
             break
         eso = ExtendedStateObserver(e.order, b0, w0)
         mm = [sp for sp in e.specs if sp.kind == "model_matching"]
@@ -225,8 +268,14 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
             w2 = w2[(w2 >= problem.check.omega_min) & (w2 <= problem.check.omega_max)]
         st2 = fit_feedforward(problem, w0, b0, seed=seed, deadline=deadline, w=w2)
         if st2.excess_db > -ESO_MARGIN_DB:
-            last_diag = EsoDiagnosis("ii (F_o)", st2.spec, st2.at_omega, st2.excess_db,
-                                     f"omega0 = {w0:.4g}", dict(st2.values))
+            last_diag = EsoDiagnosis(
+                "ii (F_o)",
+                st2.spec,
+                st2.at_omega,
+                st2.excess_db,
+                f"omega0 = {w0:.4g}",
+                dict(st2.values),
+            )
             rejected.append(str(last_diag))
             failed_ii += 1
             continue
@@ -236,85 +285,140 @@ def run_eso_synthesis(problem: Problem, *, backend: str | None = None, seed: int
         # model matching is tight near the ESO loop's peak: a denser grid in its band keeps the
         # curvature between grid points below the design margin
         dense = [spec_band_grid(problem, sp, 4 * n_grid) for sp in mm]
-        w = np.unique(np.concatenate([outer_w0, *dense,
-                                      ref[(ref > outer_w0[0]) & (ref < outer_w0[-1])]]))
+        w = np.unique(
+            np.concatenate([outer_w0, *dense, ref[(ref > outer_w0[0]) & (ref < outer_w0[-1])]])
+        )
         warm: list[np.ndarray] = []
         eso_r = eso
         for rnd in range(MAX_EXCHANGE):
-            out = design_outer(problem, eso_r, st2.values, w, seed=seed, deadline=deadline,
-                               warm=warm, de_maxiter=de_maxiter)
+            out = design_outer(
+                problem,
+                eso_r,
+                st2.values,
+                w,
+                seed=seed,
+                deadline=deadline,
+                warm=warm,
+                de_maxiter=de_maxiter,
+            )
             cv, fv, ov = out.controller, out.prefilter, out.feedforward
             if not out.met_on_grid:
-                last_diag = EsoDiagnosis("iii (C_o, F)", out.spec, out.at_omega,
-                                         out.worst_excess_db - ESO_MARGIN_DB,
-                                         f"omega0 = {eso_r.omega0:.4g}; excess without the "
-                                         f"{ESO_MARGIN_DB} dB design margin",
-                                         {**cv, **(fv or {}), **ov})
+                last_diag = EsoDiagnosis(
+                    "iii (C_o, F)",
+                    out.spec,
+                    out.at_omega,
+                    out.worst_excess_db - ESO_MARGIN_DB,
+                    f"omega0 = {eso_r.omega0:.4g}; excess without the "
+                    f"{ESO_MARGIN_DB} dB design margin",
+                    {**cv, **(fv or {}), **ov},
+                )
                 rejected.append(str(last_diag))
                 break
             eso_f = ExtendedStateObserver(e.order, out.b0, out.omega0)
-            params = {"omega0": out.omega0, "b0": out.b0,
-                      **{f"Fo.{k}": v for k, v in ov.items()},
-                      **{f"Co.{k}": v for k, v in cv.items()},
-                      **{f"F.{k}": v for k, v in (fv or {}).items()},
-                      "synthesis": {
-                          "method": METHOD,
-                          "seed": seed, "margin_db": ESO_MARGIN_DB,
-                          "objective": problem.objective,
-                          "stage_i": {"omega0": w0, "b0": b0,
-                                      "smallest_feasible_omega0": cands[0][0],
-                                      "candidates_tried": cands.index((w0, b0)) + 1,
-                                      "rejected": list(rejected)},
-                          "stage_ii": {"values": dict(st2.values),
-                                       "model_matching_excess_db": st2.excess_db},
-                          "stage_iii": {"exchange_rounds": rnd + 1,
-                                        "joint_omega0": out.omega0,
-                                        **({"joint_b0": out.b0} if e.b0[0] < e.b0[1]
-                                           else {}),
-                                        "worst_excess_with_margin_db": out.worst_excess_db,
-                                        "constraint_frequencies": int(w.size)},
-                          # wall-clock times stay out of the design file (same seed, same
-                          # bytes); a binding time limit is flagged instead
-                          "time_limited": bool(deadline.remaining() <= 0)}}
+            params = {
+                "omega0": out.omega0,
+                "b0": out.b0,
+                **{f"Fo.{k}": v for k, v in ov.items()},
+                **{f"Co.{k}": v for k, v in cv.items()},
+                **{f"F.{k}": v for k, v in (fv or {}).items()},
+                "synthesis": {
+                    "method": METHOD,
+                    "seed": seed,
+                    "margin_db": ESO_MARGIN_DB,
+                    "objective": problem.objective,
+                    "stage_i": {
+                        "omega0": w0,
+                        "b0": b0,
+                        "smallest_feasible_omega0": cands[0][0],
+                        "candidates_tried": cands.index((w0, b0)) + 1,
+                        "rejected": list(rejected),
+                    },
+                    "stage_ii": {
+                        "values": dict(st2.values),
+                        "model_matching_excess_db": st2.excess_db,
+                    },
+                    "stage_iii": {
+                        "exchange_rounds": rnd + 1,
+                        "joint_omega0": out.omega0,
+                        **({"joint_b0": out.b0} if e.b0[0] < e.b0[1] else {}),
+                        "worst_excess_with_margin_db": out.worst_excess_db,
+                        "constraint_frequencies": int(w.size),
+                    },
+                    # wall-clock times stay out of the design file (same seed, same
+                    # bytes); a binding time limit is flagged instead
+                    "time_limited": bool(deadline.remaining() <= 0),
+                },
+            }
             design = _assemble(problem, eso_f, ov, cv, fv, params)
-            cert = check_design(problem, design,
-                                **({"executor": executor} if executor else {}))
+            cert = check_design(problem, design, **({"executor": executor} if executor else {}))
             checks += 1
             if cert.passed:
                 return EsoSynthesis(
                     design=design.with_certificate(cert.to_json(), Status.FEASIBLE),
-                    certificate=cert, stage_i=st1, stage_ii=st2, stage_iii=out,
-                    rounds=rnd + 1, checks=checks,
+                    certificate=cert,
+                    stage_i=st1,
+                    stage_ii=st2,
+                    stage_iii=out,
+                    rounds=rnd + 1,
+                    checks=checks,
                     time_limited=params["synthesis"]["time_limited"],
-                    elapsed=time.monotonic() - t_start)
+                    elapsed=time.monotonic() - t_start,
+                )
             best_fail = design.with_certificate(cert.to_json(), "failed")
             extra = _check_frequencies(cert)
             # the notch of F_o moves between rounds: refine around its current roots too
             assert design.eso is not None
-            extra = extra + list(roots_refinement(
-                [design.eso.feedforward.num, design.eso.feedforward.den,
-                 design.controller.num, design.controller.den]))
+            extra = extra + list(
+                roots_refinement(
+                    [
+                        design.eso.feedforward.num,
+                        design.eso.feedforward.den,
+                        design.controller.num,
+                        design.controller.den,
+                    ]
+                )
+            )
             extra = [x for x in extra if w[0] <= x <= w[-1]]
             eso_r = eso_f
             warm = [_Joint(problem, w, ESO_MARGIN_DB, out.b0, out.omega0).join(cv, fv, ov)]
             if not cert.stable:
-                last_diag = EsoDiagnosis("check", "closed-loop stability", math.nan, math.inf,
-                                         f"{cert.unstable_plants} unstable plants")
+                last_diag = EsoDiagnosis(
+                    "check",
+                    "closed-loop stability",
+                    math.nan,
+                    math.inf,
+                    f"{cert.unstable_plants} unstable plants",
+                )
             if not extra or rnd == MAX_EXCHANGE - 1:
-                rejected.append(f"omega0 = {w0:.4g}: checker failed after {rnd + 1} "
-                                f"exchange round(s): {_fail_text(cert)}")
+                rejected.append(
+                    f"omega0 = {w0:.4g}: checker failed after {rnd + 1} "
+                    f"exchange round(s): {_fail_text(cert)}"
+                )
                 break
             w = np.unique(np.concatenate([w, extra]))
     if best_fail is not None:
         # a candidate was designed but did not pass the checker: not a proof of infeasibility
-        raise SolverError("no candidate passed the checker"
-                          + (f" (last: {last_diag})" if last_diag else ""),
-                          tried=["scipy SLSQP + DE"] + rejected, best=best_fail)
+        raise SolverError(
+            "no candidate passed the checker" + (f" (last: {last_diag})" if last_diag else ""),
+            tried=["scipy SLSQP + DE"] + rejected,
+            best=best_fail,
+        )
     if last_diag is None or deadline.passed():
-        raise SolverError("time limit reached in the ESO synthesis",
-                          tried=["scipy SLSQP + DE"] + rejected, best=best_fail)
-    raise NotFoundError(f"three-stage ESO synthesis found no design: {last_diag}",
-                        reason=str(last_diag), tried=["scipy SLSQP + DE"] + rejected,
-                        diagnosis=last_diag,
-                        report={"stopped_by": "all omega0 candidates", "attempts": 1,
-                                "rounds": 0, "checks": 0, "elapsed_s": 0.0})
+        raise SolverError(
+            "time limit reached in the ESO synthesis",
+            tried=["scipy SLSQP + DE"] + rejected,
+            best=best_fail,
+        )
+    raise NotFoundError(
+        f"three-stage ESO synthesis found no design: {last_diag}",
+        reason=str(last_diag),
+        tried=["scipy SLSQP + DE"] + rejected,
+        diagnosis=last_diag,
+        report={
+            "stopped_by": "all omega0 candidates",
+            "attempts": 1,
+            "rounds": 0,
+            "checks": 0,
+            "elapsed_s": 0.0,
+        },
+    )

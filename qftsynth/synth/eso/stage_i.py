@@ -25,8 +25,9 @@ from .grids import spec_band_grid
 __all__ = ["omega0_candidates"]
 
 
-def _eso_sensitivity_excess(P: np.ndarray, w: np.ndarray, eso: ExtendedStateObserver,
-                            specs: Sequence[Spec]) -> tuple[float, float]:
+def _eso_sensitivity_excess(
+    P: np.ndarray, w: np.ndarray, eso: ExtendedStateObserver, specs: Sequence[Spec]
+) -> tuple[float, float]:
     """Worst excess of the eso_sensitivity specs (3.13) over plants and the grid."""
     g1 = eso.one_plus_h1_response(w)
     es = g1 / (g1 + P * eso.h2_response(w))
@@ -39,9 +40,9 @@ def _eso_sensitivity_excess(P: np.ndarray, w: np.ndarray, eso: ExtendedStateObse
     return worst, at
 
 
-def omega0_candidates(problem: Problem, *, n_scan: int = 160,
-                      margin_db: float = ESO_MARGIN_DB
-                      ) -> tuple[list[tuple[float, float]], StageOutcome]:
+def omega0_candidates(
+    problem: Problem, *, n_scan: int = 160, margin_db: float = ESO_MARGIN_DB
+) -> tuple[list[tuple[float, float]], StageOutcome]:
     """Stage (i): ω0 (and b0) meeting the ESO sensitivity bound (3.13), in increasing ω0.
 
     Parameters
@@ -77,11 +78,13 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160,
     b0s = [e.b0[0]] if e.b0[0] == e.b0[1] else list(np.geomspace(e.b0[0], e.b0[1], 5))
     w_lo, w_hi = e.omega0
     if w_lo == w_hi:
-        return [(w_lo, b) for b in b0s], StageOutcome({"omega0": w_lo}, math.nan, math.nan,
-                                                       time.monotonic() - t0)
+        return [(w_lo, b) for b in b0s], StageOutcome(
+            {"omega0": w_lo}, math.nan, math.nan, time.monotonic() - t0
+        )
     if not specs:
-        return [(w_lo, b) for b in b0s], StageOutcome({"omega0": w_lo}, math.nan, math.nan,
-                                                       time.monotonic() - t0)
+        return [(w_lo, b) for b in b0s], StageOutcome(
+            {"omega0": w_lo}, math.nan, math.nan, time.monotonic() - t0
+        )
     w = np.unique(np.concatenate([spec_band_grid(problem, s) for s in specs]))
     P = problem.plant.response(w)
     scan = np.geomspace(w_lo, w_hi, n_scan)
@@ -101,7 +104,7 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160,
                 edge = w0
                 if prev_bad is not None:
                     lo, hi = prev_bad, w0
-                    for _ in range(30):   # bisection to the feasibility edge
+                    for _ in range(30):  # bisection to the feasibility edge
                         mid = math.sqrt(lo * hi)
                         if excess(mid, b0)[0] <= -margin_db:
                             hi = mid
@@ -114,15 +117,28 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160,
                 prev_bad = w0
     if not cands:
         # a scan of the range, not a proof: the verdict is "not found"
-        diag = EsoDiagnosis("i (omega0)", specs[0].name or "eso_sensitivity", best[1],
-                            best[0], f"best omega0 = {best[2]:.4g} rad/s", {"omega0": best[2]})
+        diag = EsoDiagnosis(
+            "i (omega0)",
+            specs[0].name or "eso_sensitivity",
+            best[1],
+            best[0],
+            f"best omega0 = {best[2]:.4g} rad/s",
+            {"omega0": best[2]},
+        )
         raise NotFoundError(
             "stage (i): no ESO bandwidth of the scanned omega0 range meets the ESO "
-            f"sensitivity bound ({diag})", reason="no omega0 of the scan meets the ESO "
-            "sensitivity bound", tried=[f"{n_scan}-point log scan of omega0 with bisection "
-                                        "at every feasibility edge"], diagnosis=diag,
-            report={"stopped_by": "the scan", "attempts": 1, "rounds": 0, "checks": 0,
-                    "elapsed_s": 0.0})
+            f"sensitivity bound ({diag})",
+            reason="no omega0 of the scan meets the ESO sensitivity bound",
+            tried=[f"{n_scan}-point log scan of omega0 with bisection at every feasibility edge"],
+            diagnosis=diag,
+            report={
+                "stopped_by": "the scan",
+                "attempts": 1,
+                "rounds": 0,
+                "checks": 0,
+                "elapsed_s": 0.0,
+            },
+        )
     cands.sort()
     # keep the bisected edges and a sparse set of later scan points as fallbacks
     out: list[tuple[float, float]] = []
@@ -130,5 +146,10 @@ def omega0_candidates(problem: Problem, *, n_scan: int = 160,
         if not out or c[0] > out[-1][0] * 1.08 or c[1] != out[-1][1]:
             out.append((c[0], c[1]))
     first = cands[0]
-    return out, StageOutcome({"omega0": first[0], "b0": first[1]}, first[2], first[3],
-                             time.monotonic() - t0, specs[0].name or "eso_sensitivity")
+    return out, StageOutcome(
+        {"omega0": first[0], "b0": first[1]},
+        first[2],
+        first[3],
+        time.monotonic() - t0,
+        specs[0].name or "eso_sensitivity",
+    )

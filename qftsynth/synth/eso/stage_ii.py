@@ -23,10 +23,16 @@ from .grids import spec_band_grid
 __all__ = ["fit_feedforward"]
 
 
-def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0,
-                    margin_db: float = ESO_MARGIN_DB,
-                    deadline: Deadline | float | None = None,
-                    w: np.ndarray | None = None) -> StageOutcome:
+def fit_feedforward(
+    problem: Problem,
+    omega0: float,
+    b0: float,
+    *,
+    seed: int = 0,
+    margin_db: float = ESO_MARGIN_DB,
+    deadline: Deadline | float | None = None,
+    w: np.ndarray | None = None,
+) -> StageOutcome:
     """Stage (ii): F_o parameters minimising the worst model-matching excess (3.15).
 
     Parameters
@@ -59,25 +65,32 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
     specs = [s for s in e.specs if s.kind == "model_matching"]
     eso = ExtendedStateObserver(e.order, b0, omega0)
     if w is None:
-        w = (np.unique(np.concatenate([spec_band_grid(problem, s) for s in specs])) if specs
-             else np.array(problem.design_frequencies))
+        w = (
+            np.unique(np.concatenate([spec_band_grid(problem, s) for s in specs]))
+            if specs
+            else np.array(problem.design_frequencies)
+        )
     P = problem.plant.response(w)
-    Pe = P / (eso.one_plus_h1_response(w) + P * eso.h2_response(w))     # (3.9)
+    Pe = P / (eso.one_plus_h1_response(w) + P * eso.h2_response(w))  # (3.9)
     masks = [s.in_band(w) for s in specs]
 
     def excesses(z: np.ndarray) -> np.ndarray:
         fo = st.frequency_response(w, st.from_scaled(z))
         q = Pe * fo[None, :]
-        return np.concatenate([spec_excess(s, q[:, m], w[m]).ravel()
-                               for s, m in zip(specs, masks, strict=True)])
+        return np.concatenate(
+            [spec_excess(s, q[:, m], w[m]).ravel() for s, m in zip(specs, masks, strict=True)]
+        )
 
     def worst(ex: np.ndarray) -> tuple[float, float]:
         """The worst excess and its frequency (for the diagnosis)."""
         if ex.size == 0:
             return -math.inf, math.nan
-        wk = np.concatenate([
-            np.broadcast_to(w[m], spec_excess(s, Pe[:, m], w[m]).shape).ravel()
-            for s, m in zip(specs, masks, strict=True)])
+        wk = np.concatenate(
+            [
+                np.broadcast_to(w[m], spec_excess(s, Pe[:, m], w[m]).shape).ravel()
+                for s, m in zip(specs, masks, strict=True)
+            ]
+        )
         k = int(np.argmax(ex))
         return float(ex[k]), float(wk[k])
 
@@ -86,8 +99,12 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
         return StageOutcome(vals, -math.inf, math.nan, time.monotonic() - t0)
     if not st.free_parameters:
         vals = st.from_scaled(st.to_scaled(st.representative()))
-        return StageOutcome(vals, *worst(excesses(st.to_scaled(vals))),
-                            time.monotonic() - t0, specs[0].name or "model_matching")
+        return StageOutcome(
+            vals,
+            *worst(excesses(st.to_scaled(vals))),
+            time.monotonic() - t0,
+            specs[0].name or "model_matching",
+        )
     lo, hi = st.scaled_bounds()
     # minimax in (z, t): min t s.t. t − excess ≥ 0
     fun = lambda x: x[-1]  # noqa: E731
@@ -98,5 +115,6 @@ def fit_feedforward(problem: Problem, omega0: float, b0: float, *, seed: int = 0
     xs += [x for x in x0s]
     best = min(xs, key=lambda x: float(np.max(excesses(x[:-1]))))
     vals = st.from_scaled(best[:-1])
-    return StageOutcome(vals, *worst(excesses(best[:-1])), time.monotonic() - t0,
-                        specs[0].name or "model_matching")
+    return StageOutcome(
+        vals, *worst(excesses(best[:-1])), time.monotonic() - t0, specs[0].name or "model_matching"
+    )

@@ -44,8 +44,9 @@ RMS_MARGIN_DB = 0.2
 own, denser grid, and a quadrature differs by more than a peak value between grids."""
 
 
-def _stable(oracle: StabilityOracle, eso: ExtendedStateObserver, fo: RationalFunction,
-            c: RationalFunction) -> bool:
+def _stable(
+    oracle: StabilityOracle, eso: ExtendedStateObserver, fo: RationalFunction, c: RationalFunction
+) -> bool:
     """Whether C_total = H1'·(F_o·C_o + H2) stabilises every design plant's closed loop: a
     cheap pre-screen of the steps of phase 2 and of the joint final stage.
 
@@ -86,7 +87,7 @@ class _Loop:
 
     def s_and_ctot(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """S and C_total on plants × grid."""
-        ct = self.h1p * self.fo * self.X / self.Y + self.h1ph2      # H1'·(F_o·C_o + H2)
+        ct = self.h1p * self.fo * self.X / self.Y + self.h1ph2  # H1'·(F_o·C_o + H2)
         return 1.0 / (1.0 + P * ct[None, :]), ct
 
 
@@ -130,8 +131,9 @@ class _Joint:
     @property
     def structures(self) -> tuple:
         p = self.problem
-        return tuple(s for s in (p.controller, p.prefilter, self.eso_setup.feedforward)
-                     if s is not None)
+        return tuple(
+            s for s in (p.controller, p.prefilter, self.eso_setup.feedforward) if s is not None
+        )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         b = [s.scaled_bounds() for s in self.structures]
@@ -149,7 +151,7 @@ class _Joint:
         out, i = [], 0
         for s in self.structures:
             n = len(s.free_parameters)
-            out.append(s.from_scaled(x[i:i + n]))
+            out.append(s.from_scaled(x[i : i + n]))
             i += n
         if self.problem.prefilter is None:
             return out[0], None, out[1]
@@ -169,11 +171,16 @@ class _Joint:
     def eso_of(self, x: np.ndarray) -> ExtendedStateObserver:
         return ExtendedStateObserver(self.eso_setup.order, self.b0_of(x), self.omega0_of(x))
 
-    def join(self, c: Mapping, f: Mapping | None, fo: Mapping,
-             omega0: float | None = None) -> np.ndarray:
+    def join(
+        self, c: Mapping, f: Mapping | None, fo: Mapping, omega0: float | None = None
+    ) -> np.ndarray:
         vals = [c] + ([cast(Mapping, f)] if self.problem.prefilter is not None else []) + [fo]
-        x = np.concatenate([s.to_scaled({**s.representative(), **v})
-                            for s, v in zip(self.structures, vals, strict=True)])
+        x = np.concatenate(
+            [
+                s.to_scaled({**s.representative(), **v})
+                for s, v in zip(self.structures, vals, strict=True)
+            ]
+        )
         if self.free_omega0:
             x = np.r_[x, math.log(self.omega0 if omega0 is None else omega0)]
         if self.free_b0:
@@ -200,12 +207,19 @@ class _Joint:
         num, den = self.controller.coefficients(cv)
         s = 1j * self.w
         X, Y = np.polyval(num, s), np.polyval(den, s)
-        F = (p.prefilter.frequency_response(self.w, cast(dict, fv)) if p.prefilter is not None
-             else None)
+        F = (
+            p.prefilter.frequency_response(self.w, cast(dict, fv))
+            if p.prefilter is not None
+            else None
+        )
         fo = self.eso_setup.feedforward.frequency_response(self.w, ov)
         h1p, h1ph2 = e.h1_prime_response(self.w), e.h1_prime_h2_response(self.w)
-        parts = [eso_loop_rows(sp, j, P, self.w, h1p, h1ph2, fo, F, margin_db=self.margin_db,
-                               members=members) for j, sp in enumerate(p.specs)]
+        parts = [
+            eso_loop_rows(
+                sp, j, P, self.w, h1p, h1ph2, fo, F, margin_db=self.margin_db, members=members
+            )
+            for j, sp in enumerate(p.specs)
+        ]
         return _Loop(e, X, Y, F, fo, h1p, h1ph2, concat_rows([r for r in parts if r is not None]))
 
     def parts(self, x: np.ndarray) -> list[np.ndarray]:
@@ -225,7 +239,7 @@ class _Joint:
             if sp.kind == "disturbance_rms":
                 S = lp.s_and_ctot(P)[0] if S is None else S
                 ratio = sp.rms_ratio(P, S, self.w, members)[0]
-                assert sp.bound is not None          # the loader's check
+                assert sp.bound is not None  # the loader's check
                 bound = float(sp.bound.magnitude(np.array([1.0]))[0])
                 out.append(magnitude_db(ratio / bound) + RMS_MARGIN_DB)
             elif sp.kind == "tracking" and sp.form == "spread" and m.any():
@@ -237,12 +251,15 @@ class _Joint:
         if self._eso_specs:
             g1 = lp.eso.one_plus_h1_response(self.w)
             es = g1 / (g1 + P * lp.eso.h2_response(self.w))
-            Pe = P / (g1 + P * lp.eso.h2_response(self.w))                        # (3.9)
+            Pe = P / (g1 + P * lp.eso.h2_response(self.w))  # (3.9)
             for sp in self._eso_specs:
                 m = sp.in_band(self.w)
                 q = (Pe * lp.fo[None, :]) if sp.kind == "model_matching" else es
-                out.append((spec_excess(sp, q[:, m], self.w[m]) + self.margin_db).ravel()
-                           if m.any() else np.full(1, -math.inf))
+                out.append(
+                    (spec_excess(sp, q[:, m], self.w[m]) + self.margin_db).ravel()
+                    if m.any()
+                    else np.full(1, -math.inf)
+                )
         return out
 
     def g(self, x: np.ndarray) -> np.ndarray:
@@ -256,7 +273,8 @@ class _Joint:
 
     def names(self) -> list[str]:
         return [s.name or s.kind for s in self.problem.specs] + [
-            s.name or s.kind for s in self._eso_specs]
+            s.name or s.kind for s in self._eso_specs
+        ]
 
     def worst(self, x: np.ndarray) -> tuple[float, float, str]:
         """The worst excess (with margin), its frequency (nan for an integral) and spec name."""
@@ -279,8 +297,9 @@ class _Joint:
         return worst, at, name
 
 
-def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: Deadline,
-            maxiter: int) -> np.ndarray:
+def _phase1(
+    J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: Deadline, maxiter: int
+) -> np.ndarray:
     """Feasibility: minimise max g by SLSQP (minimax) from the starts, then, if still
     infeasible, by seeded differential evolution (the |T| ≤ μ landscape of the complete
     loop near the ESO loop's lightly damped poles is very non-convex)."""
@@ -289,9 +308,14 @@ def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: Dea
     lo, hi = J.bounds()
     best = min((np.clip(x, lo, hi) for x in starts), key=lambda x: float(np.max(J.g(x))))
     for x0 in starts[:2]:
-        xs = multistart(lambda x: x[-1], lambda x: x[-1] - J.g(x[:-1]),
-                        [np.r_[x0, float(np.max(J.g(x0)))]], np.r_[lo, -60.0],
-                        np.r_[hi, 300.0], deadline=deadline)
+        xs = multistart(
+            lambda x: x[-1],
+            lambda x: x[-1] - J.g(x[:-1]),
+            [np.r_[x0, float(np.max(J.g(x0)))]],
+            np.r_[lo, -60.0],
+            np.r_[hi, 300.0],
+            deadline=deadline,
+        )
         for x in xs:
             if np.max(J.g(x[:-1])) < np.max(J.g(best)):
                 best = x[:-1]
@@ -307,9 +331,16 @@ def _phase1(J: _Joint, starts: Sequence[np.ndarray], *, seed: int, deadline: Dea
     def stop(xk, convergence=None) -> bool:
         return bool(np.max(J.g(xk)) <= 0) or deadline.passed()
 
-    r = differential_evolution(lambda x: float(np.max(J.g(x))), list(zip(lo, hi, strict=True)),
-                               init=init, seed=seed, maxiter=maxiter, tol=1e-10,
-                               polish=False, callback=stop)
+    r = differential_evolution(
+        lambda x: float(np.max(J.g(x))),
+        list(zip(lo, hi, strict=True)),
+        init=init,
+        seed=seed,
+        maxiter=maxiter,
+        tol=1e-10,
+        polish=False,
+        callback=stop,
+    )
     return r.x if np.max(J.g(r.x)) < np.max(J.g(best)) else best
 
 
@@ -320,10 +351,15 @@ def _optimise(J: _Joint, x0: np.ndarray, *, deadline: Deadline) -> np.ndarray:
     lo, hi = J.bounds()
     if J.problem.objective == "min_peak_effort":
         t0 = float(np.max(J.effort_db(x0)))
-        xs = multistart(lambda z: z[-1],
-                        lambda z: np.r_[-J.g(z[:-1]), z[-1] - J.effort_db(z[:-1])],
-                        [np.r_[x0, t0]], np.r_[lo, -100.0], np.r_[hi, max(t0, 0) + 200.0],
-                        deadline=deadline, maxiter=300)
+        xs = multistart(
+            lambda z: z[-1],
+            lambda z: np.r_[-J.g(z[:-1]), z[-1] - J.effort_db(z[:-1])],
+            [np.r_[x0, t0]],
+            np.r_[lo, -100.0],
+            np.r_[hi, max(t0, 0) + 200.0],
+            deadline=deadline,
+            maxiter=300,
+        )
         ok = [z[:-1] for z in xs if np.max(J.g(z[:-1])) <= 1e-9]
         key = lambda z: float(np.max(J.effort_db(z)))  # noqa: E731
         best = min(ok, key=key) if ok else x0
@@ -350,22 +386,30 @@ def _prefilter_min_hf(J: _Joint, x: np.ndarray, *, deadline: Deadline) -> np.nda
     lo_b, hi_b = J.bounds()
 
     def full(zf: np.ndarray) -> np.ndarray:
-        return np.r_[x[:nc], zf, x[nc + nf:]]
+        return np.r_[x[:nc], zf, x[nc + nf :]]
 
     def obj(zf: np.ndarray) -> float:
         return math.log(stf.hf_gain(stf.from_scaled(zf)) + 1e-300)
 
-    z0 = x[nc:nc + nf]
-    xs = multistart(obj, lambda zf: -J.g(full(zf)), [z0], lo_b[nc:nc + nf],
-                    hi_b[nc:nc + nf], deadline=deadline)
+    z0 = x[nc : nc + nf]
+    xs = multistart(
+        obj,
+        lambda zf: -J.g(full(zf)),
+        [z0],
+        lo_b[nc : nc + nf],
+        hi_b[nc : nc + nf],
+        deadline=deadline,
+    )
     ok = [z for z in xs if np.max(J.g(full(z))) <= 1e-9 and obj(z) < obj(z0)]
     return full(min(ok, key=obj)) if ok else x
 
 
 def _rfs(J: _Joint, x: np.ndarray) -> tuple[RationalFunction, RationalFunction]:
     cv, _, ov = J.split(x)
-    return (RationalFunction.from_arrays(*J.eso_setup.feedforward.rational(ov)),
-            RationalFunction.from_arrays(*J.controller.rational(cv)))
+    return (
+        RationalFunction.from_arrays(*J.eso_setup.feedforward.rational(ov)),
+        RationalFunction.from_arrays(*J.controller.rational(cv)),
+    )
 
 
 @dataclass(frozen=True)
@@ -404,10 +448,19 @@ class OuterDesign:
         return not self.worst_excess_db > 1e-9
 
 
-def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mapping[str, float],
-                 w: np.ndarray, *, seed: int = 0, margin_db: float = ESO_MARGIN_DB,
-                 deadline: Deadline | float | None = None, warm: Sequence[np.ndarray] = (),
-                 de_maxiter: int = 150, joint: bool = True) -> OuterDesign:
+def design_outer(
+    problem: Problem,
+    eso: ExtendedStateObserver,
+    fo_values: Mapping[str, float],
+    w: np.ndarray,
+    *,
+    seed: int = 0,
+    margin_db: float = ESO_MARGIN_DB,
+    deadline: Deadline | float | None = None,
+    warm: Sequence[np.ndarray] = (),
+    de_maxiter: int = 150,
+    joint: bool = True,
+) -> OuterDesign:
     """Stage (iii): C_o and F (and F_o refined within model matching) on the complete loop,
     then the joint final stage (ω0, F_o, C_o and F together) for the objective.
 
@@ -450,15 +503,14 @@ def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mappin
     e, stc = J1.eso_setup, J1.controller
     oracle = StabilityOracle(stability_models(problem.plant))
     lo, hi = J1.bounds()
-    starts = [np.clip(x[:lo.size], lo, hi) for x in warm]
-    starts.append(J1.join(stc.representative(), stf.representative() if stf else None,
-                          fo_values))
+    starts = [np.clip(x[: lo.size], lo, hi) for x in warm]
+    starts.append(J1.join(stc.representative(), stf.representative() if stf else None, fo_values))
     x1 = _phase1(J1, starts, seed=seed, deadline=deadline, maxiter=de_maxiter)
     J, x = J1, x1
     if np.max(J1.g(x1)) <= 0:
         x = _optimise(J1, x1, deadline=deadline)
         if x is not x1 and not _stable(oracle, eso, *_rfs(J1, x)):
-            x = x1       # phase 2 left the stable region: keep the feasible phase-1 point
+            x = x1  # phase 2 left the stable region: keep the feasible phase-1 point
         if joint and e.omega0[0] < e.omega0[1]:
             J2 = _Joint(problem, J1.w, margin_db, eso.b0, eso.omega0, free_omega0=True)
             xj0 = np.r_[x, math.log(eso.omega0)]
@@ -471,9 +523,10 @@ def design_outer(problem: Problem, eso: ExtendedStateObserver, fo_values: Mappin
         if joint and e.b0[0] < e.b0[1] and np.max(J.g(x)) <= 1e-9:
             # then b0 joins (a range of b0): b0 and ω0 shape H1' and H2 together.  A second
             # run from the ω0-free result, kept only if it is feasible, stable and better
-            J3 = _Joint(problem, J1.w, margin_db, eso.b0, J.omega0_of(x), free_omega0=True,
-                        free_b0=True)
-            xb0 = np.r_[x[:lo.size], math.log(J.omega0_of(x)), math.log(abs(eso.b0))]
+            J3 = _Joint(
+                problem, J1.w, margin_db, eso.b0, J.omega0_of(x), free_omega0=True, free_b0=True
+            )
+            xb0 = np.r_[x[: lo.size], math.log(J.omega0_of(x)), math.log(abs(eso.b0))]
             xb = _optimise(J3, xb0, deadline=deadline)
             if xb is not xb0 and _stable(oracle, J3.eso_of(xb), *_rfs(J3, xb)):
                 J, x = J3, xb
