@@ -25,7 +25,7 @@ against the published designs'), and the rule of issue 25 (the one above, plus: 
 ``infeasible`` without a proof that re-checks, every ``not_found`` with the engine's reason).
 A full run writes ``docs/battery.md`` (the generated page: table, the engine's reasons, worst
 excess per spec, Nichols charts of published designs that fail their own specs),
-``docs/battery.json`` (the machine-readable record ``tests/test_literature.py`` re-checks) and
+``docs/battery.json`` (the machine-readable record ``tests/repo/test_literature.py`` re-checks) and
 ``docs/images/battery_*.png``; ``--docs DIR`` writes them elsewhere, ``--no-docs`` not at all.
 
 ``--table-only`` rebuilds the table (and, with ``--literature``, the page and the figures) from

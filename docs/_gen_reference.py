@@ -6,7 +6,7 @@ checks against; the generated page is not committed.  Run by hand with
 
 Every key of the schema gets one row: dotted key, accepted TOML types, required or not, the
 default, the meaning and an example.  The keys are written as ``` `dotted.key` ``` in the first
-column of each table, a form ``tests/test_docs.py`` parses back to compare with the schema.
+column of each table, a form ``tests/repo/test_docs.py`` parses back to compare with the schema.
 """
 
 from __future__ import annotations

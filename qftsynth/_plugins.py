@@ -5,7 +5,7 @@ The telescope application (:mod:`qftsynth.gbt`) declares its subcommands (``gbt`
 the group :data:`COMMANDS` and its compare add-on (the surrogate's simulations) in
 :data:`COMPARE_ADDONS` (``pyproject.toml``, ``[project.entry-points]``); another package can
 plug its own in the same way.  The core's import graph then never reaches the application
-(``tests/test_import_graph.py`` asserts it).
+(``tests/repo/test_import_graph.py`` asserts it).
 """
 
 from __future__ import annotations

@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # that time themselves (a latency measured while another synthesis shares the cores is not the
 # latency asserted) and the browser tests (Chromium's processes beside the server's)
 TIMED = {
-    "tests/test_shape.py::test_loop_changes_when_a_zero_changes",  # median < 20 ms
-    "tests/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",  # 100 ms
+    "tests/shape/test_shape.py::test_loop_changes_when_a_zero_changes",  # median < 20 ms
+    "tests/shape/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",  # 100 ms
 }
 #: fixtures whose tests run alone: every test that drives the headless browser (by fixture,
 #: not by name, so that a new browser test is serial without being listed)
@@ -26,15 +26,15 @@ SERIAL_FIXTURES = {"browser"}
 # file that use one are put in one xdist group, so that under ``-n 2 --dist loadgroup`` the
 # fixture is computed by one worker only instead of by both
 SHARED = {
-    "tests/test_cvxpy_backend.py": "plain",  # two syntheses of ex1, 42 s
-    "tests/test_mimo.py": "ex15_cert",  # the MIMO check of ex15, 14 s
-    "tests/test_modeling_identification.py": "az_result",  # an identification run, 12 s
+    "tests/synth/test_cvxpy_backend.py": "plain",  # two syntheses of ex1, 42 s
+    "tests/mimo/test_mimo.py": "ex15_cert",  # the MIMO check of ex15, 14 s
+    "tests/modeling/test_modeling_identification.py": "az_result",  # an identification run, 12 s
     "tests/test_compare.py": "result",  # a compare with simulations, 12 s
-    "tests/test_planted_tracking.py": "planted",  # planted problems, 10 s
-    "tests/test_eso_synth.py": "starter_design",  # an ESO synthesis, 6 s
-    "tests/test_synth.py": "ex1_design",  # a synthesis of ex1, 3 s
+    "tests/synth/test_planted_tracking.py": "planted",  # planted problems, 10 s
+    "tests/synth/test_eso_synth.py": "starter_design",  # an ESO synthesis, 6 s
+    "tests/synth/test_synth.py": "ex1_design",  # a synthesis of ex1, 3 s
     "tests/test_interop.py": "ex1_design",  # a synthesis of ex1, 3 s
-    "tests/test_import_graph.py": "graph",  # the parsed package, 10 s
+    "tests/repo/test_import_graph.py": "graph",  # the parsed package, 10 s
 }
 
 

@@ -21,7 +21,7 @@ calibrated to (2.7):
   s = 1 as §2.1.3 does (``λ = P(1)``, ``R = λ ⊗ (λ⁻¹)ᵀ``).
 
 With ``ε = 0`` every function here returns the SISO surrogate's axes exactly
-(``tests/test_gbt_coupled.py``).
+(``tests/gbt/test_gbt_coupled.py``).
 
 The ESO loop of each axis, ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)`` (Fig. 3.4 of the
 dissertation, observer (3.6)/(3.7)), is an LTI two-degree-of-freedom law; its feedback part is

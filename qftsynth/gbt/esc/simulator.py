@@ -30,7 +30,7 @@ the outputs back as a DM had cost another 0.1 µs per step).
 Why a 1 ms step: the fastest signal is the dither (ω ≤ 62.6 rad/s), and a ZOH step adds a lag
 of ω·dt/2 to the sampled beam signal; at 1 ms that is ≤ 0.031 rad at the highest admissible
 dither and 0.005 rad at the thesis's 10 rad/s (cos ≥ 0.9995 on the demodulated gain).  The
-mean signal changes by < 1e-4 from 1 ms to 0.25 ms (``tests/test_esc_sim.py``).
+mean signal changes by < 1e-4 from 1 ms to 0.25 ms (``tests/gbt/esc/test_esc_sim.py``).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / "qftsynth"
+PACKAGE = Path(__file__).resolve().parents[2] / "qftsynth"
 
 # No cycle is tolerated, inside synth/ either.  The list stays (empty) so that a cycle that is
 # ever accepted has to be named here with its reason.

@@ -24,7 +24,7 @@ from qftsynth.check import loop_response
 from qftsynth.design import RationalFunction
 from qftsynth.problem import problem_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PLANTS = 200
 
 

@@ -13,7 +13,7 @@ import pytest
 import qftsynth
 from qftsynth.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize(

@@ -20,7 +20,7 @@ from qftsynth.errors import InputError
 from qftsynth.problem import _validate, problem_from_dict
 from qftsynth.schema import PROBLEM_SCHEMA, Table, iter_fields
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 STARTER = ROOT / "qftsynth" / "data" / "starters" / "qft.toml"
 

@@ -31,7 +31,7 @@ from qftsynth.check import check_design
 from qftsynth.design import load_design
 from qftsynth.problem import load_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LITERATURE = ROOT / "problems" / "literature"
 RECORD = ROOT / "docs" / "battery.json"
 PAGE = ROOT / "docs" / "battery.md"

@@ -21,7 +21,7 @@ from qftsynth.gbt.esc.stability import (
     thesis_formula_poles,
 )
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 
 from qftsynth import check_design, load_design, load_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SYNTHESISED = sorted((ROOT / "problems" / "designs").glob("*_synth.json"))
 
 

@@ -13,7 +13,7 @@ from qftsynth.gbt.esc.design import compensating_phase, thesis_design
 from qftsynth.gbt.esc.scenario import ARCSEC, load_scenario
 from qftsynth.gbt.esc.simulator import realise, simulate, wind_sway
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ from qftsynth.problem import load_problem
 from qftsynth.shape import Workbench, make_server
 from qftsynth.shape.elements import check_elements, elements_from_rational, elements_rational
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EX1 = ROOT / "problems" / "toolbox_ex1.toml"
 EX2 = ROOT / "problems" / "toolbox_ex2.toml"
 MANUAL1 = ROOT / "problems" / "designs" / "toolbox_ex1_manual.json"

@@ -616,7 +616,7 @@ def _planted():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "planted_mimo.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "planted_mimo.py"
     spec = importlib.util.spec_from_file_location("planted_mimo", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -28,7 +28,7 @@ def test_example_script_runs(tmp_path):
     import runpy
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "examples" / "eso_uncertainty.py"
+    script = Path(__file__).resolve().parents[2] / "examples" / "eso_uncertainty.py"
     mod = runpy.run_path(str(script), run_name="eso_uncertainty_example")
     assert mod["main"](["eso_uncertainty.py", str(tmp_path)]) == 0
     assert (tmp_path / "eso_uncertainty.png").stat().st_size > 10_000

@@ -23,7 +23,7 @@ from qftsynth.gbt.esc.scenario import ARCSEC, BasinSettings, Case, load_scenario
 from qftsynth.gbt.esc.simulator import simulate
 from qftsynth.gbt.esc.stability import averaged_poles, family_margins, rational_plant
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import re
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # distribution name -> import name, for distributions whose names differ (none today)
 IMPORT_NAME: dict[str, str] = {}
 

@@ -24,7 +24,7 @@ from qftsynth.gbt import coupled as cp
 from qftsynth.mimo import check_mimo, load_mimo, load_mimo_design
 from qftsynth.mimo.check import plant_response, plant_sample
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MIMO = ROOT / "problems" / "mimo"
 ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 SISO_DESIGNS = (

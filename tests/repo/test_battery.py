@@ -4,7 +4,7 @@ designs of the three cheapest problems are checked with a light checker.
 
 The full battery (dense check + synthesis of every problem) is ``python benchmarks/battery.py``;
 over the published collection ``problems/literature/`` it is ``python benchmarks/battery.py
---literature`` (its helpers are tested here; its record, in tests/test_literature.py).
+--literature`` (its helpers are tested here; its record, in tests/repo/test_literature.py).
 """
 
 import importlib.util
@@ -18,7 +18,7 @@ from qftsynth.check import check_design
 from qftsynth.design import load_design
 from qftsynth.problem import load_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BATTERY = ROOT / "problems" / "battery"
 NAMES = sorted(p.stem for p in BATTERY.glob("*.toml"))
 

@@ -11,7 +11,7 @@ import pytest
 from qftsynth.errors import InputError
 from qftsynth.gbt.esc.scenario import ARCSEC, load_scenario, parse_scenario
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 
 
 def _data():

@@ -14,7 +14,7 @@ from qftsynth.gbt.esc.scenario import load_scenario
 from qftsynth.gbt.esc.stability import averaged_poles
 from qftsynth.gbt.esc.tuner import Fidelity, _bounds, check_constraints, decode, tune
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 SC = load_scenario(PROBLEM)
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from qftsynth.gbt.esc.cli import add_parser, main
 
-PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "subreflector_esc.toml"
+PROBLEM = Path(__file__).resolve().parents[3] / "problems" / "subreflector_esc.toml"
 
 
 def _small_problem(tmp_path: Path) -> Path:

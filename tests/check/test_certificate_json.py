@@ -10,7 +10,7 @@ import pytest
 from qftsynth import check_design, load_design, load_problem
 from qftsynth.check import Certificate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # the design files that carry the certificate of the check that certified them (hand designs
 # carry none)
 DESIGNS = sorted(

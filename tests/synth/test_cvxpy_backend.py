@@ -21,7 +21,7 @@ from qftsynth.problem import SolverOptions
 from qftsynth.synth import cvxpy_backend as cv
 from qftsynth.synth import run_synthesis
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EX1 = ROOT / "problems" / "toolbox_ex1.toml"
 
 

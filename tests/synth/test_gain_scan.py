@@ -14,7 +14,7 @@ from qftsynth.synth.driver import Exchange
 from qftsynth.synth.exchange import gain_scan, make_row_builder
 from qftsynth.synth.formulation import excess_db
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _reference(build, X, Y, factors):
