@@ -24,6 +24,7 @@ Heavy submodules are imported on first use.
 from __future__ import annotations
 
 import logging
+import sys
 from importlib import import_module
 from typing import Any
 
@@ -143,3 +144,22 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__) | set(_SUBPACKAGES))
+
+
+def load_ipython_extension(shell: Any) -> None:
+    """``%load_ext qftsynth``: show designs and certificates as figures in this shell."""
+    from .viz.notebook import register
+
+    register(shell)
+
+
+def _show_figures_in_ipython() -> None:
+    # in a notebook a Design or a Certificate shows as its figure; the formatters are installed
+    # here, at the top of the package, because the objects' own modules never import viz
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    if shell is not None and hasattr(shell, "display_formatter"):
+        load_ipython_extension(shell)
+
+
+_show_figures_in_ipython()

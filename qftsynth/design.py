@@ -236,23 +236,6 @@ class Design:
         )
         return f"<p><b>Design {html.escape(self.name)}</b></p><table>{body}</table>"
 
-    def _repr_png_(self) -> bytes:
-        """Jupyter: the Bode plot of C (and of the prefilter F), without the problem."""
-        import io
-
-        from .viz.plot import bode_family
-
-        w = np.logspace(-3, 4, 400)
-        if self.controller.dt:
-            # a discrete controller is drawn up to its Nyquist frequency
-            w = w[w < np.pi / self.controller.dt]
-        C = self.controller.frequency_response(w)
-        extra = {"F": self.prefilter.frequency_response(w)} if self.prefilter is not None else None
-        fig = bode_family(w, C[None, :], extra=extra, title=f"C(jω) of {self.name or 'design'}")
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=80)
-        return buf.getvalue()
-
     def to_json(self) -> dict:
         out: dict = {
             "format": FORMAT,

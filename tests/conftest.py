@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # latency asserted) and the browser tests (Chromium's processes beside the server's)
 TIMED = {
     "tests/shape/test_shape.py::test_loop_changes_when_a_zero_changes",  # median < 20 ms
-    "tests/shape/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",  # 100 ms
+    # 100 ms
+    "tests/shape/test_shape.py::test_browser_redraw_latency_and_prefilter_view_toolbox_ex2",
 }
 #: fixtures whose tests run alone: every test that drives the headless browser (by fixture,
 #: not by name, so that a new browser test is serial without being listed)

@@ -213,18 +213,6 @@ class Certificate:
             f"<th>at plant</th><th>verdict</th></tr>{rows}</table>"
         )
 
-    def _repr_png_(self) -> bytes | None:
-        """Jupyter: the worst excess per spec against frequency (None without curves)."""
-        if not self.curves:
-            return None
-        import io
-
-        from ..viz.plot import spec_curves
-
-        buf = io.BytesIO()
-        spec_curves(self.curves).savefig(buf, format="png", dpi=80)
-        return buf.getvalue()
-
     def to_json(self) -> dict:
         """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
         # the key appears only when there is something in it: certificates of designs with a

@@ -293,24 +293,9 @@ def layer_crossings(
     return out
 
 
-_CERT_PNG = (
-    "Certificate._repr_png_ (Jupyter) draws with viz.plot.spec_curves, a "
-    "function-level import in check/_result.py"
-)
-_DESIGN_PNG = (
-    "Design._repr_png_ (Jupyter) draws with viz.plot.bode_family, a function-level "
-    "import in design.py, which check imports"
-)
-
 CORE_DEBT: dict[tuple[str, str], str] = {}
-CHECK_DEBT = {
-    ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG,
-    ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG,
-}
-SYNTH_DEBT = {
-    ("qftsynth.check._result", "qftsynth.viz.plot"): _CERT_PNG + " (synth imports check)",
-    ("qftsynth.design", "qftsynth.viz.plot"): _DESIGN_PNG + " (synth imports design)",
-}
+CHECK_DEBT: dict[tuple[str, str], str] = {}
+SYNTH_DEBT: dict[tuple[str, str], str] = {}
 
 LAYER_RULES = (
     LayerRule(
@@ -348,9 +333,12 @@ def test_layer_crossings_on_a_toy_graph():
 
 
 def test_layer_rules_see_function_level_imports(graph):
-    # Certificate._repr_png_ imports viz.plot inside the function only
-    check = LAYER_RULES[1]
-    assert ("qftsynth.check._result", "qftsynth.viz.plot") in layer_crossings(graph, check)
+    # viz.notebook.register imports the checker's Certificate inside the function only: a rule
+    # that forbade viz → check would see it
+    rule = LayerRule(
+        "toy: viz never imports check", lambda m: _in(m, "qftsynth.viz"), ("qftsynth.check",)
+    )
+    assert ("qftsynth.viz.notebook", "qftsynth.check") in layer_crossings(graph, rule)
 
 
 def test_applications_plug_in_by_registry():

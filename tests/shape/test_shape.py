@@ -18,11 +18,13 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from qftsynth.check import check_design
+import qftsynth
+from qftsynth.check import Certificate, check_design
 from qftsynth.design import load_design
 from qftsynth.problem import load_problem
 from qftsynth.shape import Workbench, make_server
@@ -900,11 +902,21 @@ def test_viz_nichols_and_rich_displays(ex1):
     assert isinstance(fig, Figure)
     ax = fig.axes[0]
     assert any(line.get_label().startswith("ω = 100") for line in ax.get_lines())
-    assert d._repr_png_().startswith(b"\x89PNG")
     assert "toolbox_ex1" in d._repr_html_()
     cert = check_design(ex1, d)
     assert "VIOLATED" in cert._repr_html_()
-    assert cert._repr_png_().startswith(b"\x89PNG")
+    # in IPython the figures come from the formatters qftsynth installs (the objects' modules
+    # never import viz): a stand-in shell records what is registered
+    formatters: dict = {}
+    shell = SimpleNamespace(
+        display_formatter=SimpleNamespace(
+            formatters={"image/png": SimpleNamespace(for_type=formatters.__setitem__)}
+        )
+    )
+    qftsynth.load_ipython_extension(shell)
+    assert formatters[type(d)](d).startswith(b"\x89PNG")
+    assert formatters[type(cert)](cert).startswith(b"\x89PNG")
+    assert formatters[type(cert)](Certificate.from_json(cert.to_json())) is None  # no curves
 
 
 # -- a real browser --------------------------------------------------------------------------
