@@ -25,20 +25,28 @@ def _reference(build, X, Y, factors):
     return np.array(out)
 
 
-def _problems():
-    # 2-DOF (spread rows) and 1-DOF planted problems over family, disk and model-list plants,
-    # and a problem with a sensor in the feedback path
-    for seed in (0, 1, 9):
-        yield f"tracking-{seed}", problem_from_dict(planted_tracking_problem(seed)[0])
-    for seed in (1, 3, 5):
-        yield f"plain-{seed}", problem_from_dict(planted_problem(seed)[0])
-    yield "ex2-sensor", load_problem(ROOT / "problems" / "toolbox_ex2_sensor.toml")
-
-
-@pytest.mark.parametrize(
-    "name,problem", list(_problems()), ids=lambda x: x if isinstance(x, str) else ""
+# 2-DOF (spread rows) and 1-DOF planted problems over family, disk and model-list plants, and a
+# problem with a sensor in the feedback path; drawn when a test runs, not at collection (a
+# planted problem certifies its own design: seconds each, in every process that collects)
+PROBLEMS = (
+    *(f"tracking-{seed}" for seed in (0, 1, 9)),
+    *(f"plain-{seed}" for seed in (1, 3, 5)),
+    "ex2-sensor",
 )
-def test_scan_equals_rows_built_per_factor(name, problem):
+
+
+def _problem(name: str):
+    kind, _, seed = name.rpartition("-")
+    if kind == "tracking":
+        return problem_from_dict(planted_tracking_problem(int(seed))[0])
+    if kind == "plain":
+        return problem_from_dict(planted_problem(int(seed))[0])
+    return load_problem(ROOT / "problems" / "toolbox_ex2_sensor.toml")
+
+
+@pytest.mark.parametrize("name", PROBLEMS)
+def test_scan_equals_rows_built_per_factor(name):
+    problem = _problem(name)
     run = Exchange.begin(problem, backend="convex", budget=60)
     ds = run.ds
     st = problem.controller
