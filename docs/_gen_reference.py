@@ -22,7 +22,7 @@ _HEADER = """\
 
 ```{{note}}
 This page is generated at build time from `qftsynth.schema.PROBLEM_SCHEMA`, the object the
-validator in `qftsynth.problem` checks every file against, so it lists exactly the keys a
+validator in `qftsynth.parsing` checks every file against, so it lists exactly the keys a
 problem file may contain.  Do not edit it by hand: edit the schema.
 ```
 

@@ -46,17 +46,17 @@ import numpy as np
 
 from .design import Design, as_design
 from .errors import InputError, InputTypeError
-from .plants import PlantSet
-from .problem import (  # the file path's own validators: a problem built here meets its rules
+from .parsing import (  # the file path's own validators: a problem built here meets its rules
     CheckOptions,
     EsoSetup,
-    Problem,
     SolverOptions,
-    _check_options,
-    _eso,
-    _proper_set,
-    _solver,
+    parse_check,
+    parse_eso,
+    parse_solver,
+    proper_set,
 )
+from .plants import PlantSet
+from .problem import Problem
 from .specs import Spec, Weight
 from .structures import Structure
 
@@ -218,7 +218,7 @@ def _plants_key(err: InputError) -> InputError:
 
 def _proper(ps: PlantSet) -> PlantSet:
     try:
-        return _proper_set(ps)
+        return proper_set(ps)
     except InputError as err:
         raise _plants_key(err) from None
 
@@ -473,21 +473,21 @@ def make_problem(
         grid = {k: raw[k] for k in ("min", "max", "points") if k in raw}
         opts = {k: raw[k] for k in ("plants", "seed", "refine") if k in raw}
         try:
-            check_opts = _check_options(grid, opts, tuple(freqs) or (1.0,), ps)
+            check_opts = parse_check(grid, opts, tuple(freqs) or (1.0,), ps)
         except InputError as err:
             raise _check_key(err) from None
     if isinstance(solver, SolverOptions):
         solver_opts = solver
     else:
         try:
-            solver_opts = _solver(dict(solver or {}))
+            solver_opts = parse_solver(dict(solver or {}))
         except InputError as err:
             raise err.located(key_prefix="solver") from None
     if eso is None or isinstance(eso, EsoSetup):
         eso_setup = eso
     else:
         try:
-            eso_setup = _eso(_eso_mapping(eso))
+            eso_setup = parse_eso(_eso_mapping(eso))
         except KeyError as err:
             raise InputError("missing required key", key=f"eso.{err.args[0]}") from None
         except InputError as err:

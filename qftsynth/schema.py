@@ -1,8 +1,9 @@
 """The problem-file schema, ``qftsynth-problem/1``, as data.
 
-The validator in :mod:`qftsynth.problem` checks every file against :data:`PROBLEM_SCHEMA` (keys,
-types, required-ness) before any semantic check, and the problem-file reference in the docs is
-generated from the same object, so the two cannot drift apart.
+The generic pass of :mod:`qftsynth.parsing` (:func:`~qftsynth.parsing.check_schema`) checks
+every file against :data:`PROBLEM_SCHEMA` (keys, types, required-ness) before any semantic check,
+and the problem-file reference in the docs is generated from the same object, so the two cannot
+drift apart.
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from qftsynth.errors import InputError
-from qftsynth.problem import _validate, problem_from_dict
+from qftsynth.parsing import check_schema
+from qftsynth.problem import problem_from_dict
 from qftsynth.schema import PROBLEM_SCHEMA, Table, iter_fields
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,7 +125,7 @@ def test_validator_rejects_every_key_absent_from_the_schema():
             "spec": [{"kind": "eso_sensitivity", "bound": 2.0}],
         },
     )
-    _validate(base, PROBLEM_SCHEMA, "")  # the starting point passes the generic pass
+    check_schema(base, PROBLEM_SCHEMA, "")  # the starting point passes the generic pass
     seen = 0
     for path, _, _ in list(_tables(base, PROBLEM_SCHEMA)):
         data = copy.deepcopy(base)
@@ -136,7 +137,7 @@ def test_validator_rejects_every_key_absent_from_the_schema():
                 target = target[int(index.rstrip("]"))]
         target["not_in_schema"] = 1
         with pytest.raises(InputError) as err:
-            _validate(data, PROBLEM_SCHEMA, "")
+            check_schema(data, PROBLEM_SCHEMA, "")
         assert err.value.key.endswith("not_in_schema"), (path, err.value.key)
         seen += 1
     assert seen >= 6  # top level, plant, frequencies, spec[i], controller, objective, solver...
@@ -154,4 +155,4 @@ def test_validator_accepts_every_top_level_key_of_the_schema():
         data = copy.deepcopy(base)
         data[key] = value
         assert key in PROBLEM_SCHEMA.fields
-        _validate(data, PROBLEM_SCHEMA, "")
+        check_schema(data, PROBLEM_SCHEMA, "")
