@@ -33,7 +33,7 @@ from ._validate import did_you_mean, finite_number, unused_name_hint
 from .errors import InputError
 
 # the private node classes too: simplification walks the expression tree
-from .expr import BLOCKS, Expression, _const_value, _Exp, _Name, _Num, _Unary, parse_expression
+from .expr import BLOCKS, Expression, parse_expression
 
 __all__ = ["Structure", "OrderSearch", "gain_parameter", "gain_group"]
 
@@ -434,9 +434,9 @@ class Structure:
         symbols give exact derivatives.  Leading coefficients that vanish identically at the
         representative point are dropped.  Not normalised; ``num/den`` is the structure.
         """
-        n, d = _sym_rat(self.expression._tree, env)
+        n, d = self.expression.rational_generic(env)
         rep = self.representative()
-        nr, dr = _sym_rat(self.expression._tree, rep)
+        nr, dr = self.expression.rational_generic(rep)
         return _strip_like(n, nr), _strip_like(d, dr)
 
     @classmethod
@@ -490,57 +490,6 @@ def _strip_like(sym: list, num: list) -> list:
     while k < len(vals) - 1 and abs(vals[k]) <= 1e-14 * big:
         k += 1
     return sym[k:]
-
-
-def _padd(a: list, b: list) -> list:
-    n = max(len(a), len(b))
-    a = [0.0] * (n - len(a)) + list(a)
-    b = [0.0] * (n - len(b)) + list(b)
-    return [x + y for x, y in zip(a, b, strict=True)]
-
-
-def _pmul(a: list, b: list) -> list:
-    out: list = [0.0] * (len(a) + len(b) - 1)
-    for i, x in enumerate(a):
-        for j, y in enumerate(b):
-            out[i + j] = out[i + j] + x * y
-    return out
-
-
-def _sym_rat(node, env: Mapping[str, object]) -> tuple[list, list]:
-    """(num, den) of a tree with generic arithmetic (no trimming, no division of values)."""
-    if isinstance(node, _Num):
-        return [node.value], [1.0]
-    if isinstance(node, _Name):
-        if node.name == "s":
-            return [1.0, 0.0], [1.0]
-        return [env[node.name]], [1.0]
-    if isinstance(node, _Unary):
-        n, d = _sym_rat(node.arg, env)
-        return ([-x for x in n] if node.op == "-" else n), d
-    if isinstance(node, _Exp):
-        raise InputError("a structure cannot contain a delay")
-    if node.op == "^":
-        e = _const_value(node.right)
-        n, d = _sym_rat(node.left, env)
-        if e is None or e != round(e):
-            raise InputError("symbolic view needs integer powers")
-        k = int(e)
-        if k < 0:
-            n, d, k = d, n, -k
-        pn, pd = [1.0], [1.0]
-        for _ in range(k):
-            pn, pd = _pmul(pn, n), _pmul(pd, d)
-        return pn, pd
-    n1, d1 = _sym_rat(node.left, env)
-    n2, d2 = _sym_rat(node.right, env)
-    if node.op == "+":
-        return _padd(_pmul(n1, d2), _pmul(n2, d1)), _pmul(d1, d2)
-    if node.op == "-":
-        return _padd(_pmul(n1, d2), [-x for x in _pmul(n2, d1)]), _pmul(d1, d2)
-    if node.op == "*":
-        return _pmul(n1, n2), _pmul(d1, d2)
-    return _pmul(n1, d2), _pmul(d1, n2)
 
 
 def _range(v: object, key: str) -> tuple[float, float]:
