@@ -48,11 +48,10 @@ from .schema import PROBLEM_SCHEMA, Field, Table
 from .specs import QFT_KINDS, Spec
 from .structures import OrderSearch, Structure
 
+# SolverOptions, CheckOptions and EsoSetup are imported from qftsynth.parsing, where they are
+# defined and documented, and stay importable from here; they are not listed again below
 __all__ = [
     "Problem",
-    "EsoSetup",
-    "CheckOptions",
-    "SolverOptions",
     "load_problem",
     "problem_from_dict",
     "read_toml",

@@ -40,6 +40,9 @@ MAX_DEGREE = 200
 
 
 def evaluate_tree(node: Node, s, env: Mapping[str, object]):
+    """The tree's value at ``s`` with parameter values ``env``, in the written order of the
+    operations (numpy arrays broadcast; any type with ``+ - * /`` works, see
+    :meth:`Expression.evaluate_generic <qftsynth.expr.Expression.evaluate_generic>`)."""
     if isinstance(node, Num):
         # numpy scalars: 0/0 and overflow give nan/inf under errstate instead of raising
         return np.float64(node.value)
