@@ -7,7 +7,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 __all__ = [
     "atomic_write_text",
@@ -91,7 +91,7 @@ class OutputFolder:
         )
         return self.tmp
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         import shutil
 
         assert self.tmp is not None

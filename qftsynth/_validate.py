@@ -8,7 +8,7 @@ from collections.abc import Collection, Iterable, Sequence
 from pathlib import Path
 
 from .errors import InputError
-from .schema import PROBLEM_SCHEMA
+from .schema import PROBLEM_SCHEMA, Table
 
 __all__ = [
     "finite_number",
@@ -103,7 +103,9 @@ def unknown_key(
 def any_spec_key() -> frozenset[str]:
     """Every key that some spec kind takes (the schema's ``[[spec]]`` table).  Such a key in a
     spec of another kind is misplaced, not misspelt: it gets no "did you mean"."""
-    return frozenset(PROBLEM_SCHEMA.fields["spec"].fields)
+    spec = PROBLEM_SCHEMA.fields["spec"]
+    assert isinstance(spec, Table)  # [[spec]] is an array of tables
+    return frozenset(spec.fields)
 
 
 def csv_number(cell: str, column: int, header: Sequence[str]) -> float:

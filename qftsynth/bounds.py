@@ -186,7 +186,12 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
 
 
 def _coeffs_upper(
-    kind: str, g: np.ndarray, cpsi: np.ndarray, W: float, pmag: np.ndarray, p0mag: float
+    kind: str,
+    g: np.ndarray,
+    cpsi: np.ndarray,
+    W: float | np.ndarray,
+    pmag: np.ndarray | None,
+    p0mag: float,
 ):
     """(a, b, c) of a per-plant upper-bound spec; ``g = |P_i/P0|``, ``cpsi = cos(∠p_i + φ)``."""
     if kind == "T_upper":  # |L/(1+L)| ≤ W
@@ -194,7 +199,11 @@ def _coeffs_upper(
         return g * g * (1 - W2), -2 * W2 * g * cpsi, -W2 * np.ones_like(g)
     if kind in ("S_upper", "PS_upper"):  # |N/(1+L)| ≤ W, N = 1 or P_i
         W2 = W * W
-        n2 = 1.0 if kind == "S_upper" else pmag * pmag
+        if kind == "S_upper":
+            n2: float | np.ndarray = 1.0
+        else:
+            assert pmag is not None  # N = P_i needs the plants' magnitudes
+            n2 = pmag * pmag
         return -W2 * g * g, -2 * W2 * g * cpsi, n2 - W2
     if kind == "CS_upper":  # |L0/P0| ≤ W·|1+L|
         W2 = W * W
@@ -296,6 +305,7 @@ def spec_bounds(
         parts = []
         kind = spec.kind
         if kind in ("tracking", "model_matching") and spec.form == "spread":
+            assert spec.upper is not None and spec.lower is not None  # the spread form has both
             parts.append(
                 _pair_forbidden(
                     P, nominal[k], phi, spec.upper.magnitude(wv)[0] / spec.lower.magnitude(wv)[0]
@@ -320,6 +330,7 @@ def spec_bounds(
                 )
         else:
             rows = np.arange(P.size) if members is None else members
+            assert spec.bound is not None  # every other kind here has a bound
             W = spec.bound.magnitude_for(wv, rows)[:, :1]  # one bound per template point
             if W.shape[0] == 1:
                 W = W[0, 0]

@@ -34,6 +34,7 @@ from .design import Design
 from .errors import InputError
 from .problem import Problem
 from .progress import progress as terminal_progress
+from .status import Status
 
 __all__ = [
     "noise_to_command_peak",
@@ -230,7 +231,7 @@ def discretised(problem: Problem, design: Design) -> Design:
         prefilter=z(design.prefilter),
         eso=eso,
         certificate=None,
-        status="unchecked",
+        status=Status.UNCHECKED,
         name=f"{design.name or 'continuous'} (Tustin)",
     )
 
@@ -338,13 +339,15 @@ def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
         # an excess, as every other row: <= 0 dB is met (here: a prefilter exists)
         row = [f"{name}: a prefilter exists? (spread excess, <= 0 dB: yes)"]
         for c in res.certificates:
-            r = next((x for x in c.prefilter_realisability if x.name == name), None)
-            if r is None:
+            real = next((x for x in c.prefilter_realisability if x.name == name), None)
+            if real is None:
                 row.append("has a prefilter")
-            elif not math.isfinite(r.spread_excess_db):
-                row.append(r.note or "n/a")
+            elif not math.isfinite(real.spread_excess_db):
+                row.append(real.note or "n/a")
             else:
-                row.append(("yes" if r.realisable else "NO") + f", {r.spread_excess_db:+.3f} dB")
+                row.append(
+                    ("yes" if real.realisable else "NO") + f", {real.spread_excess_db:+.3f} dB"
+                )
         rows.append(row)
     for row in rows[len(specs) + (1 if res.effort_peaks else 0) :]:
         row.append("")

@@ -13,6 +13,8 @@ failure.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .problem import Problem, problem_from_dict
@@ -180,7 +182,7 @@ def _try_planted(rng, seed: int):
 
     label, form, plant = _draw_family(rng)
     structure, freqs = _PLANTED_STRUCTURES[rng.integers(len(_PLANTED_STRUCTURES))]
-    base = {
+    base: dict[str, Any] = {
         "format": "qftsynth-problem/1",
         "name": f"planted-{seed}",
         "description": f"planted: {label} ({form}), controller {structure}",
@@ -195,6 +197,7 @@ def _try_planted(rng, seed: int):
     }
     problem = problem_from_dict(base)
     st = problem.controller
+    assert st is not None  # base has a [controller]
     values = _stabilising_values(rng, problem, freqs)
     if values is None:
         return None
@@ -221,7 +224,7 @@ def _draw_family(rng) -> tuple[str, str, dict]:
     names = list(ranges)
     n_unc = int(rng.integers(2, min(5, len(names)) + 1))
     uncertain = set(rng.choice(names, n_unc, replace=False).tolist()) | {"k"}
-    params = {}
+    params: dict[str, float | list[float]] = {}
     for n, (nom, spread) in ranges.items():
         c = nom * float(np.exp(rng.uniform(-0.3, 0.3)))
         if n in uncertain:
@@ -274,6 +277,7 @@ def _stabilising_values(rng, problem: Problem, freqs) -> dict[str, float] | None
         else [problem.plant.nominal_model()]
     )
     st = problem.controller
+    assert st is not None  # a planted problem has a [controller]
     for _ in range(300):
         v = {"k": float(np.exp(rng.uniform(np.log(1e-2), np.log(1e3))))}
         for f in freqs:
@@ -290,6 +294,7 @@ def _loop_specs(rng, problem: Problem, values: dict[str, float]) -> list[dict] |
     from .check import asymptotic_tails
 
     st = problem.controller
+    assert st is not None  # a planted problem has a [controller]
     num, den = st.rational(values)
     # screen on the design sample first: a barely stabilising planted controller (|T| > 10)
     # makes a degenerate problem, and the full evaluation below is the expensive part
@@ -445,7 +450,7 @@ def _try_planted_tracking(rng, seed: int):
     )
     order = 1 + int(rng.integers(2))
     f_structure, f_params = _PREFILTERS[order]
-    base = {
+    base: dict[str, Any] = {
         "format": "qftsynth-problem/1",
         "name": f"planted-tracking-{seed}",
         "description": f"planted 2-DOF: {label} ({form}), {cls} controller {clabel}, "
@@ -470,7 +475,8 @@ def _try_planted_tracking(rng, seed: int):
     specs = _loop_specs(rng, problem, values)
     if specs is None:
         return None
-    st = problem.controller
+    st, pf = problem.controller, problem.prefilter
+    assert st is not None and pf is not None  # base has a [controller] and a [prefilter]
     num, den = st.rational(values)
     # the prefilter's corner around the nominal closed-loop bandwidth: well below it F alone
     # shapes the tracking response, well above it F does nothing
@@ -490,7 +496,7 @@ def _try_planted_tracking(rng, seed: int):
             "wf": wb * float(np.exp(rng.uniform(np.log(0.7), np.log(3.0)))),
             "zf": float(rng.uniform(0.5, 1.2)),
         }
-    f_num, f_den = problem.prefilter.rational(f_values)
+    f_num, f_den = pf.rational(f_values)
     design = Design(
         problem=base["name"],
         controller=RationalFunction.from_arrays(num, den),
@@ -498,7 +504,7 @@ def _try_planted_tracking(rng, seed: int):
         name="planted",
     )
     with np.errstate(all="ignore"):
-        w_hi = _bandwidth(w, t0 * np.abs(problem.prefilter.frequency_response(w, f_values)))
+        w_hi = _bandwidth(w, t0 * np.abs(pf.frequency_response(w, f_values)))
     if w_hi is None or not 0.1 <= w_hi <= 100:
         return None  # too narrow a band (or none) to make a tracking spec
     band = (0.01, float(f"{w_hi:.4g}"))
@@ -646,6 +652,7 @@ def fit_tracking_bounds(
                 )
                 if best is None or r.fun < best.fun:
                     best = r
+    assert best is not None  # the loops above ran
     g_db, gap = gain_and_gap(best.x)
     _, (a, wn, zeta) = shape(best.x)
     g = 10 ** (g_db / 20)

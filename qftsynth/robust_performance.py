@@ -141,8 +141,8 @@ def mixed_disk_max(A, B0, B1, E0, E1) -> np.ndarray:
         z = np.where(np.isfinite(z) & (np.abs(z) > 0), z / np.abs(z), 1.0)
         # the stationary points of each modulus alone: the polynomial vanishes identically
         # where a term is constant on the circle (B ≡ 0: f = A/|E|, largest nearest the pole)
-        own = [_unit(-e0 * np.conj(e1)), _unit(b0 * np.conj(b1))]
-    own = np.stack([x for o in own for x in (o, -o)], axis=1)
+        each = [_unit(-e0 * np.conj(e1)), _unit(b0 * np.conj(b1))]
+    own = np.stack([x for o in each for x in (o, -o)], axis=1)
     cand = np.concatenate([z, own, np.broadcast_to(_GRID, (z.shape[0], _GRID.size))], axis=1)
     val = mixed_value(a[:, None], b0[:, None], b1[:, None], e0[:, None], e1[:, None], cand).max(
         axis=1

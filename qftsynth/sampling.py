@@ -257,7 +257,7 @@ def w_from_discrete(
 
 def _binom_poly(a: float, n: int) -> np.ndarray:
     """Coefficients of ``(1 + a·w)^n`` in descending powers of w."""
-    out = np.ones(1)
+    out: np.ndarray = np.ones(1)
     for _ in range(n):
         out = np.polymul(out, [a, 1.0])
     return out

@@ -45,7 +45,7 @@ _RANGE = ("number", "[lo, hi]")
 
 _BLOCK_CALLS = ", ".join(f"{name}({', '.join(args)})" for name, (args, _) in BLOCKS.items())
 
-_STRUCTURE = {
+_STRUCTURE: dict[str, Field | Table] = {
     "structure": Field(
         ("string",),
         "Rational expression in s with free parameters; may use the "
@@ -83,7 +83,7 @@ _TABLE_DOC = (
 )
 _WEIGHT = ("number", "string", "table")
 
-_SPEC_FIELDS = {
+_SPEC_FIELDS: dict[str, Field | Table] = {
     "kind": Field(
         ("string",),
         "stability | output_disturbance | input_disturbance | "
@@ -296,7 +296,7 @@ _SPEC_FIELDS = {
     ),
 }
 
-_ESO_SPEC_FIELDS = {
+_ESO_SPEC_FIELDS: dict[str, Field | Table] = {
     k: v
     for k, v in _SPEC_FIELDS.items()
     if k

@@ -140,7 +140,7 @@ def check_design(
             "([controller] dt): its observer has no first-harmonic form",
             key="controller.dt",
         )
-    elif c.is_discrete:
+    elif c.dt is not None:  # discrete
         limit = (0.0, 0.8 * math.pi / c.dt)
         notes.append(
             f"discrete controller: frequency specs checked up to 0.8·π/Ts = "

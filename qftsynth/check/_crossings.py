@@ -135,9 +135,9 @@ def loop_crossings(
     uref: list[float] = []
 
     def add(r, a, b, fa, fb, ph, lr=1.0 + 0j, ur=0.0):
-        for seq, x in zip(
-            (rows, lo, hi, flo, fhi, isph, ref, uref), (r, a, b, fa, fb, ph, lr, ur), strict=True
-        ):
+        # the columns' element types differ (their join would be object, which has no append)
+        columns: tuple[list, ...] = (rows, lo, hi, flo, fhi, isph, ref, uref)
+        for seq, x in zip(columns, (r, a, b, fa, fb, ph, lr, ur), strict=True):
             seq.append(x)
 
     above = f > 0

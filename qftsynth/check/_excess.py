@@ -34,6 +34,9 @@ def spec_excess(
             parts.append(excess_lower_db(qm, spec.lower.magnitude(w)[None, :]))
         out[:, mask] = np.maximum.reduce(parts) if len(parts) > 1 else parts[0]
         return out
+    assert (
+        spec.bound is not None
+    )  # every other frequency-domain kind has a bound (the loader's check)
     out[:, mask] = excess_upper_db(qm, spec.bound.magnitude_for(w, members))
     return out
 
@@ -47,12 +50,15 @@ def rp_excess(
     out = np.full(S.shape, -np.inf)
     if mask.any():
         v = spec.robust_performance_value(S[:, mask], T[:, mask], omega[mask], members)
-        out[:, mask] = excess_upper_db(v, 1.0)
+        # excess_upper_db broadcasts a scalar bound; its annotation (specs.py, being split) says
+        # ndarray only
+        out[:, mask] = excess_upper_db(v, 1.0)  # type: ignore[arg-type]
     return out
 
 
 def spread_excess(spec: Spec, hi: np.ndarray, lo: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """Spread excess in dB from the largest and smallest magnitude over the set, per ω."""
+    assert spec.upper is not None and spec.lower is not None  # a spread spec has both bounds
     mask = spec.in_band(omega)
     ex = np.full(omega.size, -np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -126,11 +126,12 @@ def checker_sample(
 
 def require_sampled_design(problem: Problem, design: Design) -> None:
     """A sampled-data problem is checked on the sampled loop: C (and F) discrete, same Ts."""
+    assert problem.sampling is not None, "called on a sampled-data problem only"
     dt = problem.sampling.dt
     for key, f in (("controller", design.controller), ("prefilter", design.prefilter)):
         if f is None:
             continue
-        if not f.is_discrete or abs(f.dt - dt) > 1e-9 * dt:
+        if f.dt is None or abs(f.dt - dt) > 1e-9 * dt:
             have = "continuous" if not f.is_discrete else f"discrete with dt = {f.dt:g} s"
             raise InputError(
                 f"the problem is sampled-data (dt = {dt:g} s): the design's "

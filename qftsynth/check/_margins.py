@@ -123,15 +123,18 @@ def _margin_result(
     value = np.full(n, math.nan)
     at = np.full(n, math.nan)
     detail = [""] * n
-    g_db = 20 * math.log10(spec.value) if spec.kind == "gain_margin" else math.nan
+    g_db = math.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         if spec.kind == "gain_margin":
+            assert spec.value is not None  # a margin spec has its value (the loader's check)
+            g_db = 20 * math.log10(spec.value)
             for i, c in enumerate(cross):
                 gm, w = c.gain_margin_db()
                 value[i], at[i] = gm, w
                 ex_db[i] = ex_nat[i] = g_db - gm
             unit = "dB"
         elif spec.kind == "phase_margin":
+            assert spec.value is not None  # a margin spec has its value (the loader's check)
             for i, c in enumerate(cross):
                 pm, w = c.phase_margin_deg()
                 value[i], at[i] = pm, w
@@ -140,6 +143,7 @@ def _margin_result(
             unit = "deg"
         else:
             unit = "rad/s"
+            assert spec.crossover is not None  # a crossover spec has its bounds
             lower, upper = spec.crossover.for_members(members, n)
             for i, c in enumerate(cross):
                 wl, wh = c.lowest_crossover(), c.highest_crossover()

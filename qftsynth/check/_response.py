@@ -50,6 +50,7 @@ class LoopResponse:
         if kind == "reference_effort":
             return self.reference_effort
         if kind == "general":
+            assert self.omega is not None  # loop_response sets it
             a, b, c, d = spec.general_coefficients(self.P, self.H, self.omega)
             with np.errstate(all="ignore"):
                 return (a + b * self.C) / (c + d * self.C)
@@ -132,7 +133,7 @@ def loop_response(
                 H=None if H is None else H[0],
             )
         e = design.eso
-        if design.controller.is_discrete:
+        if design.controller.dt is not None:
             # a discrete ESO design is the linear ESO mapped by Tustin: its observer responds
             # at e^{jωTs} as the continuous one at the warped frequency jν
             from ..sampling import warp
@@ -278,7 +279,7 @@ def noise_to_command_peak(
     for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
     lo, hi = problem.check.omega_min, problem.check.omega_max
     w = np.logspace(math.log10(lo), math.log10(hi), points)
-    if design.controller.is_discrete:
+    if design.controller.dt is not None:  # discrete
         w = w[w <= 0.8 * math.pi / design.controller.dt]
     lr = loop_response(design, problem.plant.response(w), w)
     with np.errstate(all="ignore"):

@@ -72,6 +72,7 @@ def _rp_disk_max(
     g = controller_response(design, omega)
     if H is not None:
         g = g * H
+    assert spec.w1 is not None and spec.w2 is not None  # robust_performance has both
     a = spec.w1.magnitude_for(omega, members)
     b = spec.w2.magnitude_for(omega, members)
     r = np.zeros_like(radius) if spec.evaluate == "nominal" else radius

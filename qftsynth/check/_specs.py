@@ -85,6 +85,7 @@ def rms_result(
     P = sample.response(omega)
     lr = loop_response(design, P, omega, sensor_at(sensor, omega))
     ratio, at = spec.rms_ratio(P, lr.S, omega, sample.member_keys)
+    assert spec.bound is not None  # disturbance_rms has a bound (the loader's check)
     bound = float(spec.bound.magnitude(np.array([1.0]))[0])
     with np.errstate(divide="ignore"):
         ex = 20 * np.log10(ratio / bound)

@@ -115,6 +115,7 @@ def stability_verdict(
             poles,
         )
     if sample.sampling is not None:
+        assert dt is not None, "a sampled-data problem's controller is discrete"
         return _sampled_stability(sample, models, cnum, cden, dt)
     if sample.has_rational_members:
         method = "closed-loop poles" + (" (discrete, ZOH plant)" if dt else "")

@@ -189,8 +189,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             from ..viz.report import write_check_outputs
         except ImportError:  # the report writer is optional for synthesis
-            write_check_outputs = None
-        if write_check_outputs is not None:
+            have_report = False
+        else:
+            have_report = True
+        if have_report:
             write_check_outputs(
                 out,
                 problem,

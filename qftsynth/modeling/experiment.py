@@ -18,6 +18,7 @@ on velocity-loop step responses.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import control
 import numpy as np
@@ -84,7 +85,7 @@ class ExperimentSettings:
     markov: int = 60
     order: int = 40
     n_markov: int = 180
-    frf_detrend: str | bool = False
+    frf_detrend: str | Literal[False] = False
     validation_period: float = 20.0
     seed: int = 0
     outputs: tuple[str, ...] = field(default=("encoder", "tach", "tip_accel"))

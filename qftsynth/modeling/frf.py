@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.signal as ss
@@ -66,7 +67,7 @@ def estimate_frf(
     n_sweeps: int | None = None,
     nperseg: int | None = None,
     window: str = "boxcar",
-    detrend: str = "linear",
+    detrend: str | Literal[False] = "linear",
 ) -> FrfEstimate:
     """Estimate FRF and coherence (2.24), averaging over sweeps (§2.2.2).
 
@@ -122,6 +123,8 @@ def estimate_frf(
         suu = puu if suu is None else suu + puu
         syu = pyu if syu is None else syu + pyu
         syy = pyy if syy is None else syy + pyy
+    # the spectra of at least one record (an empty list of records stops here)
+    assert suu is not None and syu is not None and syy is not None
     # sums instead of means: the ratios below are unchanged
     with np.errstate(divide="ignore", invalid="ignore"):
         frf = syu / suu

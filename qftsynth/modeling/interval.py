@@ -357,10 +357,10 @@ def interval_model(
         raise InputError("need at least one plant", key="plants")
     coeffs = [_tf_coeffs(g) for g in plants]
     nums = _pad([c[0] for c in coeffs])
-    dens = [c[1] for c in coeffs]
-    if len({d.size for d in dens}) != 1:
+    den_rows = [c[1] for c in coeffs]
+    if len({d.size for d in den_rows}) != 1:
         raise InputError("all plants must have the same denominator degree", key="plants")
-    dens = np.array(dens)
+    dens = np.array(den_rows)
     if nominal is None:
         n0, d0 = nums.mean(0), dens.mean(0)
     else:

@@ -32,7 +32,7 @@ import traceback
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
@@ -340,6 +340,10 @@ class Workbench:
             }
         return state
 
+    @overload
+    def _w_plane(self, rf: RationalFunction, key: str) -> RationalFunction: ...
+    @overload
+    def _w_plane(self, rf: RationalFunction | None, key: str) -> RationalFunction | None: ...
     def _w_plane(self, rf: RationalFunction | None, key: str) -> RationalFunction | None:
         """The w-plane function on the page of a design's (discrete) function: a continuous
         one is read as the w-plane function already (Tustin maps it, as `compare` does)."""

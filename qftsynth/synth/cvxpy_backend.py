@@ -42,6 +42,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,6 +50,9 @@ from ..conic_solvers import DEFAULT_CONIC, check_conic
 from ..errors import InputError
 from .convex import ConeStep, cone_data
 from .formulation import Rows
+
+if TYPE_CHECKING:  # cvxpy is imported where a cone step is posed, not with this module
+    import cvxpy as cp
 
 __all__ = [
     "CvxpyStep",
@@ -98,12 +102,12 @@ class Coefficients:
         it, as :func:`magnitude_at_most` does).
     """
 
-    num: object
-    den: object
+    num: cp.Variable
+    den: cp.Variable
     num_value: np.ndarray
     den_value: np.ndarray
 
-    def response(self, omega: Sequence[float] | float):
+    def response(self, omega: np.ndarray | Sequence[float] | float):
         """``(Re X, Im X, Re Y, Im Y)`` at ``s = jω``: affine cvxpy expressions of the
         coefficients (``C(jω) = X/Y``)."""
         w = np.atleast_1d(np.asarray(omega, dtype=float))
@@ -121,7 +125,7 @@ class Terms:
     stage's merit).  ``a + b`` joins two sets of terms."""
 
     constraints: tuple = ()
-    objective: object = None
+    objective: cp.Expression | None = None
 
     def __add__(self, other: Terms) -> Terms:
         other = as_terms(other)
@@ -222,7 +226,7 @@ def weighted_l1(c: Coefficients, weight, *, which: str = "num") -> Terms:
 
     if which not in ("num", "den", "both"):
         raise InputError(f"which must be num, den or both, got {which!r}", key="extra")
-    var = {"num": c.num, "den": c.den}.get(which)
+    var: cp.Expression | None = {"num": c.num, "den": c.den}.get(which)
     if var is None:
         var = cp.hstack([c.num, c.den])
     w = np.broadcast_to(np.asarray(weight, float), var.shape)
@@ -281,7 +285,9 @@ class _Posed:
         if self.terms.objective is None:
             return 0.0
         self._set(num, den)
-        return float(self.terms.objective.value)
+        value = self.terms.objective.value
+        assert value is not None  # its variables were just given values
+        return float(value)
 
 
 @dataclass(frozen=True)

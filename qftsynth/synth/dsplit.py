@@ -424,8 +424,8 @@ class _Line:
 def _lines(
     D: np.ndarray, N: np.ndarray, plants: Sequence[int], lo: float, hi: float
 ) -> list[_Line]:
-    plants = np.asarray(plants, dtype=int)
-    rows, k = _crossing_gains(D[plants], N[plants])
+    idx = np.asarray(plants, dtype=int)
+    rows, k = _crossing_gains(D[idx], N[idx])
     # crossings at rounding distance from a range end would only make a sliver
     inside = (k > lo * (1 + _DEDUP)) & (k < hi * (1 - _DEDUP))
     rows, k = rows[inside], k[inside]
@@ -434,9 +434,9 @@ def _lines(
     if k.size > 1:
         new = np.concatenate([[True], (np.diff(rows) != 0) | (np.diff(k) > _DEDUP * k[1:])])
         rows, k = rows[new], k[new]
-    cuts = np.searchsorted(rows, np.arange(plants.size + 1))
+    cuts = np.searchsorted(rows, np.arange(idx.size + 1))
     lines = []
-    for r, p in enumerate(plants):
+    for r, p in enumerate(idx):
         kr = k[cuts[r] : cuts[r + 1]]
         lines.append(
             _Line(

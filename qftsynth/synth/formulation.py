@@ -210,6 +210,7 @@ def loop_rows(
             "input_disturbance": (zeros, Pk),
             "control_effort": (ones, zeros),
         }[spec.kind]
+    assert spec.bound is not None  # these kinds have a bound (the loader's check)
     w = np.broadcast_to(spec.bound.magnitude_for(omega[k], members), Pk.shape)
     w = w * 10 ** (-margin_db / 20)
     plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
@@ -230,13 +231,18 @@ def loop_rows(
 def _table(k: np.ndarray, nx, ny, dx, dy, w, lower: bool, spec_index: int) -> Rows:
     """Rows on plants × the frequency indices ``k`` from (n_plants, k.size) coefficients."""
     shape = np.broadcast_shapes(*(np.shape(a) for a in (nx, ny, dx, dy, w)))
-    flat = [np.broadcast_to(np.asarray(a, complex), shape).ravel().copy() for a in (nx, ny, dx, dy)]
+    fx, fy, gx, gy = (
+        np.broadcast_to(np.asarray(a, complex), shape).ravel().copy() for a in (nx, ny, dx, dy)
+    )
     return Rows(
         np.broadcast_to(k[None, :], shape).ravel().copy(),
-        *flat,
+        fx,
+        fy,
+        gx,
+        gy,
         np.broadcast_to(np.asarray(w, float), shape).ravel().copy(),
-        np.full(flat[0].size, lower),
-        np.full(flat[0].size, spec_index),
+        np.full(fx.size, lower),
+        np.full(fx.size, spec_index),
         np.broadcast_to(np.arange(shape[0])[:, None], shape).ravel().copy(),
     )
 
@@ -293,6 +299,7 @@ def eso_loop_rows(
     if spec.kind not in table:
         return None
     nx, ny = table[spec.kind]
+    assert spec.bound is not None  # these kinds have a bound (the loader's check)
     w = spec.bound.magnitude_for(omega[k], members) * 10 ** (-margin_db / 20)
     return _table(k, nx, ny, dx, dy, np.broadcast_to(w, Pk.shape), False, spec_index)
 
@@ -321,6 +328,7 @@ def margin_disks(spec: Spec, tube: float = MARGIN_TUBE) -> tuple[np.ndarray, np.
     radii : ndarray of float
     """
     if spec.kind == "gain_margin":
+        assert spec.value is not None  # a margin spec has its value (the loader's check)
         g = float(spec.value)
         a, b = math.log(1.0 / (g * (1.0 - tube))), math.log(g / (1.0 + tube))
         if b <= a:
@@ -329,6 +337,7 @@ def margin_disks(spec: Spec, tube: float = MARGIN_TUBE) -> tuple[np.ndarray, np.
         x = np.linspace(a, b, int(math.ceil((b - a) / tube)) + 1)
         return -np.exp(x) + 0j, tube * np.exp(x)
     if spec.kind == "phase_margin":
+        assert spec.value is not None  # a margin spec has its value (the loader's check)
         phi = math.radians(float(spec.value))
         delta = 2.0 * math.asin(tube / 2.0)  # the angle whose chord is the radius
         if phi <= delta:
@@ -363,6 +372,7 @@ def margin_rows(
     n_p = P.shape[0]
     zeros = np.zeros_like(PH)
     if spec.kind == "crossover":
+        assert spec.crossover is not None  # a crossover spec has its bounds
         lo, hi = spec.crossover.for_members(members, n_p)
         parts = []
         for low, mask, w in (
@@ -404,6 +414,7 @@ def disturbance_step_rows(
     They are therefore not used by the proofs and lower bounds, which need necessary rows.
     """
     step = spec.disturbance_step
+    assert step is not None  # a disturbance_step spec has its step
     k = np.arange(omega.size)
     gd = step.disturbance.frequency_response(omega)
     PH = P if sensor is None else P * np.asarray(sensor)[None, :]
@@ -696,6 +707,7 @@ def robust_performance_rows(
     h = np.ones(k.size, complex) if sensor is None else np.asarray(sensor)[k]
     x, y = (np.asarray(X)[k] * h)[None, :], np.asarray(Y)[k][None, :]
     shape = Pk.shape
+    assert spec.w1 is not None and spec.w2 is not None  # robust_performance has both
     w1 = np.broadcast_to(spec.w1.magnitude_for(omega[k], members), shape)
     w2 = np.broadcast_to(spec.w2.magnitude_for(omega[k], members), shape)
     zero = np.zeros(shape, complex)

@@ -25,6 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def _hurwitz_constraints(oracle, num: list, den: list, omega_ref: float) -> list
     """
     import casadi as ca
 
-    out = []
+    out: list = []
     if not getattr(oracle, "n", 0):
         return out
     c = ca.vertcat(*[ca.SX(x) for x in num], *[ca.SX(x) for x in den])
@@ -189,6 +190,7 @@ def solve_nlp(
         axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([omega_lf]))
         obj = -0.5 * (ca.log(axr**2 + axi**2) - ca.log(ayr**2 + ayi**2))
     else:
+        assert crossover is not None  # min_crossover: the start's crossover point is given
         wc, p0 = crossover
         axr, axi, ayr, ayi, _, _ = _symbolic_response(structure, z, np.array([wc]))
         obj = 0.5 * (ca.log(axr**2 + axi**2) - ca.log(ayr**2 + ayi**2)) + math.log(abs(p0))
@@ -196,7 +198,7 @@ def solve_nlp(
     if n_f:
         flo, fhi = prefilter.scaled_bounds()
         lo, hi = np.concatenate([lo, flo]), np.concatenate([hi, fhi])
-    opts = {
+    opts: dict[str, Any] = {
         "ipopt.print_level": 0,
         "print_time": False,
         "ipopt.sb": "yes",

@@ -141,7 +141,7 @@ def _chi_shape(pts: np.ndarray, simplices: np.ndarray, erosion: float) -> np.nda
     limit = erosion * float(np.median(list(lengths.values())))
     alive = np.ones(len(simplices), dtype=bool)
     boundary = np.zeros(pts.shape[0], dtype=bool)
-    heap = []
+    heap: list[tuple[float, tuple[int, int]]] = []
     for e, ts in edge_tris.items():
         if len(ts) == 1:
             boundary[list(e)] = True

@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 
@@ -110,7 +111,7 @@ def _allpole_kind(structure: Structure, samples: int = 12, seed: int = 0):
     zs = [structure.to_scaled(structure.representative())] + [
         lo + (hi - lo) * rng.random(n) for _ in range(samples)
     ]
-    cs = []
+    found = []
     for z in zs:
         try:
             with np.errstate(all="ignore"):
@@ -119,8 +120,8 @@ def _allpole_kind(structure: Structure, samples: int = 12, seed: int = 0):
             return None
         if c is None or not np.all(np.isfinite(c)):
             return None
-        cs.append(c)
-    cs = np.array(cs)
+        found.append(c)
+    cs = np.array(found)
     scale = np.max(np.abs(cs), axis=0)
     const = np.max(np.abs(cs - cs[0]), axis=0) <= 1e-9 * np.maximum(scale, 1e-300)
     free_idx = np.flatnonzero(~const)
@@ -206,9 +207,22 @@ def _fit_allpole_lp(
     return None
 
 
+@overload
+def fit_prefilter(
+    structure: Structure,
+    band: TrackingBand,
+    *,
+    seed: int = ...,
+    grid: int = ...,
+    method: Literal["auto", "nlp"] = ...,
+) -> PrefilterFit: ...
+@overload
+def fit_prefilter(
+    structure: Structure, band: TrackingBand, *, seed: int = ..., grid: int = ..., method: str
+) -> PrefilterFit | None: ...
 def fit_prefilter(
     structure: Structure, band: TrackingBand, *, seed: int = 0, grid: int = 7, method: str = "auto"
-) -> PrefilterFit:
+) -> PrefilterFit | None:
     """Fit the prefilter structure into the band by (S9).
 
     ``method="auto"`` (default) solves all-pole structures of order ≤ 2 by the LPs (S10) and
@@ -253,9 +267,9 @@ def fit_prefilter(
             bounds=list(zip(lo, hi, strict=True)) + [(-10.0, 1.0)],
             options={"maxiter": 200, "ftol": 1e-10},
         )
-        t = float(np.min(_tau(structure, np.clip(res.x[:n], lo, hi), band)))
-        if t > best_t:
-            best_z, best_t = np.clip(res.x[:n], lo, hi), t
+        t_min = float(np.min(_tau(structure, np.clip(res.x[:n], lo, hi), band)))
+        if t_min > best_t:
+            best_z, best_t = np.clip(res.x[:n], lo, hi), t_min
     tt = _tau(structure, best_z, band)
     k = int(np.argmin(tt))
     return PrefilterFit(structure.from_scaled(best_z), best_t, float(band.omega[k]))

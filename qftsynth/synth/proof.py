@@ -29,6 +29,7 @@ that shares nothing with the rows.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,7 +156,7 @@ def empty_bound_set(alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray) -> b
     if np.any(disk & (r2 < -_TOL * (1 + np.abs(center) ** 2))):
         return True  # an empty disk
     circle = r2 > 0
-    for k in np.flatnonzero(circle):
+    for k in np.flatnonzero(circle).tolist():
         if not _circle_excluded(k, alpha, beta, gamma, center[k], math.sqrt(r2[k])):
             return False
     # no circle carries a feasible point; a feasible set would then be the whole plane,
@@ -239,7 +240,7 @@ def _select_plants(P: np.ndarray, limit: int) -> np.ndarray:
     return np.array(sorted(pick))[: max(limit, len(pick))]
 
 
-def _members(problem: Problem, idx: np.ndarray) -> np.ndarray | None:
+def _members(problem: Problem, idx: np.ndarray | Sequence[int]) -> np.ndarray | None:
     """What the per-member bounds read of plants ``idx`` (:attr:`PlantSet.member_keys`), or
     None when no spec has a per-member bound."""
     if not any(getattr(s.bound, "per_member", False) for s in problem.specs):
@@ -439,6 +440,7 @@ def closed_loop_excess_db(
             }.get(spec.kind)
         if q is None:
             continue
+        assert spec.bound is not None  # these kinds have a bound (the loader's check)
         bound = spec.bound.magnitude_for(w, members)  # (1, 1) or one row per plant
         worst = np.maximum(worst, np.max(db(q) - db(bound), axis=0))
     return np.where(np.isnan(worst), np.inf, worst)

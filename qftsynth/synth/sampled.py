@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -31,7 +32,7 @@ from ..design import Design, RationalFunction
 from ..errors import NotFoundError
 from ..problem import CheckOptions, Problem
 from ..sampling import tustin, unwarp, warp
-from ..specs import MemberWeights, Spec, Weight
+from ..specs import MemberWeights, ParameterWeight, Spec, Weight
 from ..status import Status
 
 __all__ = ["WarpedWeight", "w_plane_problem", "to_discrete", "run_sampled"]
@@ -51,27 +52,33 @@ class WarpedWeight(Weight):
     dt: float = 1.0
 
     @property
+    def source(self) -> Weight | MemberWeights | ParameterWeight:
+        """The problem's own weight, held in the ``value`` field inherited from Weight (whose
+        annotation names the values of a plain weight)."""
+        return cast("Weight | MemberWeights | ParameterWeight", self.value)
+
+    @property
     def per_member(self) -> bool:  # type: ignore[override]
-        return bool(getattr(self.value, "per_member", False))
+        return bool(getattr(self.source, "per_member", False))
 
     @property
     def table_range(self) -> tuple[float, float] | None:
-        rng = self.value.table_range  # type: ignore[union-attr]
+        rng = self.source.table_range
         if rng is None:
             return None
         return float(warp(rng[0], self.dt)), _warp_end(rng[1], self.dt)
 
     def magnitude(self, omega: np.ndarray) -> np.ndarray:
-        return self.value.magnitude(unwarp(omega, self.dt))  # type: ignore[union-attr]
+        return self.source.magnitude(unwarp(omega, self.dt))
 
     def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
-        return self.value.magnitude_for(unwarp(omega, self.dt), members)  # type: ignore
+        return self.source.magnitude_for(unwarp(omega, self.dt), members)
 
     def describe(self) -> str:
-        return f"{self.value.describe()} at ω = (2/Ts)·atan(νTs/2)"  # type: ignore[union-attr]
+        return f"{self.source.describe()} at ω = (2/Ts)·atan(νTs/2)"
 
     def to_json(self):
-        return self.value.to_json()  # type: ignore[union-attr]
+        return self.source.to_json()
 
 
 def _warp_end(hi: float, dt: float) -> float:
@@ -81,7 +88,11 @@ def _warp_end(hi: float, dt: float) -> float:
     return float(warp(hi, dt))
 
 
-def _warp_weight(w: Weight | MemberWeights | None, dt: float) -> WarpedWeight | None:
+def _warp_weight(
+    w: Weight | MemberWeights | ParameterWeight | None, dt: float
+) -> WarpedWeight | None:
+    # a WarpedWeight keeps the weight it warps in Weight's ``value`` field (read back through
+    # WarpedWeight.source), which Weight annotates for its own constants and expressions
     return None if w is None else WarpedWeight(w, dt)  # type: ignore[arg-type]
 
 
@@ -147,9 +158,7 @@ def w_plane_problem(problem: Problem) -> Problem:
     )
 
 
-def _discrete(f: RationalFunction | None, dt: float) -> RationalFunction | None:
-    if f is None:
-        return None
+def _discrete(f: RationalFunction, dt: float) -> RationalFunction:
     num, den = tustin(f.num, f.den, dt)
     return RationalFunction.from_arrays(num, den, dt)
 
@@ -177,7 +186,7 @@ def to_discrete(design: Design, dt: float) -> Design:
     return Design(
         problem=design.problem,
         controller=_discrete(design.controller, dt),
-        prefilter=_discrete(design.prefilter, dt),
+        prefilter=None if design.prefilter is None else _discrete(design.prefilter, dt),
         eso=eso,
         parameters=params,
         name=design.name,

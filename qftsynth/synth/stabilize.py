@@ -204,7 +204,7 @@ def stabilising_points(
     g = line_parameter(structure, inner)
     gi = inner.index(g) if g is not None else None
     settled = ""
-    scored = []
+    scored: list[tuple[float, np.ndarray]] = []
     for i, zi in enumerate(shapes):
         if dl.passed():
             break

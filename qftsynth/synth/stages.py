@@ -10,18 +10,22 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cmp_to_key
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 
 from ..errors import SolverError
 from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
-from .convex import ScpResult, ScpSettings, scp
+from .convex import ConeStep, ScpResult, ScpSettings, scp
 from .exchange import DesignSet, ExchangeState, RowBuilder, heuristic_starts, make_row_builder
-from .formulation import evaluate_controller
+from .formulation import Rows, evaluate_controller
+
+if TYPE_CHECKING:
+    from ..structures import Structure
 
 __all__ = [
     "Backend",
@@ -43,7 +47,7 @@ SCREEN_SHAPES = 40
 class StageResult:
     """Controller stage outcome (either backend)."""
 
-    values: dict
+    values: dict | None  # None when no stabilising start was found
     feasible: bool
     max_excess_db: float
     objective: float
@@ -68,6 +72,7 @@ def no_stabilising_start(ds: DesignSet) -> StageResult:
 
 def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
     st = problem.controller
+    assert st is not None  # a synthesis problem has its controller structure
     num, den = st.coefficients(res.values)
     ev = evaluate_controller(rows_fn, num, den, ds.omega)
     rows, ex = ev.rows, ev.excess
@@ -137,11 +142,12 @@ def convex_stage(
     runs and the same result as the serial loop).  ``cone`` is how the steps are solved
     (:class:`~.convex.ConeStep`; default the direct clarabel path)."""
     st = problem.controller
+    assert st is not None  # a synthesis problem has its controller structure
     split = st.affine_split()
     inner, outer = split if split is not None else (st.free_parameters, ())
     exact = split is not None
     base = dict(warm or st.representative())
-    outer_grid = [dict()]
+    outer_grid: list[dict] = [dict()]
     if outer and warm is None:
         lo, hi = st.scaled_bounds()
         axes = []
@@ -191,21 +197,20 @@ def convex_stage(
         if best is None or better(res, best):
             best = res
     if race and heats:
-        order = sorted(
-            range(len(heats)),
-            key=cmp_to_key(
-                lambda i, j: (
-                    -1
-                    if better(heats[i], heats[j])
-                    else (1 if better(heats[j], heats[i]) else i - j)
-                )
-            ),
-        )
+        assert best is not None  # the loop above saw every heat
+
+        def rank(i: int, j: int) -> int:
+            return (
+                -1 if better(heats[i], heats[j]) else (1 if better(heats[j], heats[i]) else i - j)
+            )
+
+        order = sorted(range(len(heats)), key=cmp_to_key(rank))
         # runs that stopped short of RACE_STEPS had converged already
         finalists = [
             heats[i].values for i in order[:RACE_FINALISTS] if heats[i].iterations >= RACE_STEPS
         ]
         finish = _Finish(st, tuple(inner), ds, rows_fn, merit, exact, deadline, cone)
+        done: list[ScpResult | None]
         if executor.is_serial or executor.scheduler is not None:
             done = []
             for x0 in finalists:
@@ -214,13 +219,13 @@ def convex_stage(
                 done.append(finish(x0))
         else:
             done = parallel_map(finish, finalists, executor)
-        for res in done:
-            if res is None:
+        for fin in done:
+            if fin is None:
                 continue
-            state.iterations += res.iterations
+            state.iterations += fin.iterations
             state.solves += 1
-            if better(res, best):
-                best = res
+            if better(fin, best):
+                best = fin
     if best is None:
         if time.monotonic() > deadline:
             raise SolverError("no time left for the controller stage", tried=["convex"])
@@ -271,8 +276,8 @@ class _GridPoint:
 
     problem: Problem
     ds: DesignSet
-    rows_fn: object
-    merit: object
+    rows_fn: Callable[[np.ndarray, np.ndarray], Rows]
+    merit: Callable[[np.ndarray, np.ndarray], float]
     inner: tuple
     exact: bool
     base: dict
@@ -283,12 +288,13 @@ class _GridPoint:
     race: bool
     n_random: int
     thorough: bool = True
-    cone: object = None
+    cone: ConeStep | None = None
 
     def __call__(self, og: dict) -> list[ScpResult]:
         if time.monotonic() > self.deadline:
             return []
         st, ds = self.problem.controller, self.ds
+        assert st is not None  # a synthesis problem has its controller structure
         b = {**self.base, **og}
         if self.warm:
             starts = [b]
@@ -340,14 +346,14 @@ class _Finish:
     """A race finalist's cone steps run to convergence (a picklable task); None when the
     deadline has passed."""
 
-    structure: object
+    structure: Structure
     inner: tuple
     ds: DesignSet
-    rows_fn: object
-    merit: object
+    rows_fn: Callable[[np.ndarray, np.ndarray], Rows]
+    merit: Callable[[np.ndarray, np.ndarray], float]
     exact: bool
     deadline: float
-    cone: object = None
+    cone: ConeStep | None = None
 
     def __call__(self, x0: dict) -> ScpResult | None:
         left = self.deadline - time.monotonic()
@@ -383,7 +389,9 @@ def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
     if ds.n_plants <= limit:
         return rows_fn
     sub = np.unique(np.linspace(0, ds.n_plants - 1, limit).round().astype(int))
-    light = SimpleNamespace(P=ds.P[sub], omega=ds.omega, members=ds.members[sub])
+    # make_row_builder reads the P, omega and members of its design set only; a DesignSet
+    # proper would build its stability oracle and responses again
+    light = cast(DesignSet, SimpleNamespace(P=ds.P[sub], omega=ds.omega, members=ds.members[sub]))
     if isinstance(rows_fn, RowBuilder):
         return make_row_builder(
             problem, light, margin_db=rows_fn.margin_db, prefilter=rows_fn.prefilter
@@ -391,7 +399,18 @@ def _screening_rows(problem: Problem, ds: DesignSet, rows_fn, limit: int = 300):
     return make_row_builder(problem, light, margin_db=MARGIN_DB)
 
 
-def better(a: ScpResult, b: ScpResult) -> bool:
+class _Outcome(Protocol):
+    """What :func:`better` compares: a :class:`~.convex.ScpResult` or a :class:`StageResult`."""
+
+    @property
+    def feasible(self) -> bool: ...
+    @property
+    def objective(self) -> float: ...
+    @property
+    def max_excess_db(self) -> float: ...
+
+
+def better(a: _Outcome, b: _Outcome) -> bool:
     if a.feasible != b.feasible:
         return a.feasible
     if a.feasible:

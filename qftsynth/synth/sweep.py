@@ -91,7 +91,11 @@ def constant_bound(problem: Problem, j: int) -> float:
     """The number bound of spec ``j`` (the swept one, which must have one)."""
     spec = problem.specs[j]
     b = spec.bound
-    if b is None or getattr(b, "per_member", False) or not isinstance(b.value, float):
+    if (
+        not isinstance(b, Weight)
+        or getattr(b, "per_member", False)
+        or not isinstance(b.value, float)
+    ):
         raise InputError(
             f"the swept spec {spec.label!r} needs a constant (number) bound", key="sweep"
         )

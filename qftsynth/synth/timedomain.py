@@ -36,8 +36,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from ..problem import Problem
+
+if TYPE_CHECKING:
+    from ..specs import Spec
+    from ..timespecs import DisturbanceStep
 
 __all__ = [
     "Surrogates",
@@ -66,6 +71,12 @@ def _db(x: float) -> float:
     return 20 * math.log10(x)
 
 
+def _step(spec: Spec) -> DisturbanceStep:
+    """The step of a time-domain spec (the loader gives every one its step)."""
+    assert spec.disturbance_step is not None, spec.label
+    return spec.disturbance_step
+
+
 class Surrogates:
     """The surrogate safety factors κ of one attempt's time-domain specs and their evidence.
 
@@ -77,9 +88,7 @@ class Surrogates:
 
     def __init__(self, problem: Problem):
         self.base = problem
-        self.kappa = {
-            j: s.disturbance_step.safety for j, s in enumerate(problem.specs) if s.is_time_domain
-        }
+        self.kappa = {j: _step(s).safety for j, s in enumerate(problem.specs) if s.is_time_domain}
         self.too_loose: dict[int, tuple[float, str]] = {}  # largest κ with a violation
         self.too_tight: dict[int, tuple[float, float]] = {}  # smallest infeasible κ, excess
         self.exhausted: dict[int, str] = {}
@@ -116,7 +125,7 @@ class Surrogates:
         self.kappa[j] = min(max(k, lo), hi)
         specs = list(self._problem.specs)
         s = specs[j]
-        specs[j] = replace(s, disturbance_step=replace(s.disturbance_step, safety=self.kappa[j]))
+        specs[j] = replace(s, disturbance_step=replace(_step(s), safety=self.kappa[j]))
         self._problem = replace(self._problem, specs=tuple(specs))
 
     def _next(self, j: int, proposal: float) -> bool:

@@ -20,8 +20,9 @@ from .._io import OutputFolder, atomic_write_json, atomic_write_text, save_figur
 from ..bounds import NicholsBound, spec_bounds
 from ..check import Certificate, controller_polynomials, loop_response
 from ..design import Design
+from ..expr import Expression
 from ..problem import Problem
-from ..specs import Spec
+from ..specs import Spec, Tabulated
 from . import plot
 
 __all__ = [
@@ -168,38 +169,38 @@ def step_responses(
     bound_tf = []
     if track is not None:
         for w_ in (track.lower, track.upper):
-            e = w_.value
+            # both bounds are there and neither is a table (the filter above)
+            assert w_ is not None and not isinstance(w_.value, Tabulated)
+            val = w_.value
             bound_tf.append(
-                e.transfer_function()
-                if hasattr(e, "transfer_function")
-                else control.tf([float(e)], [1.0])
+                val.transfer_function()
+                if isinstance(val, Expression)
+                else control.tf([float(val)], [1.0])
             )
     if t_final is None:
         t_final = _horizon(bound_tf, problem, design)
     c = design.controller
+    dt = c.dt  # None: continuous
     cnum, cden = controller_polynomials(design)
     rows = []
-    if c.is_discrete:
-        t = np.arange(0.0, t_final + c.dt / 2, c.dt)
-    else:
-        t = np.linspace(0.0, t_final, 1500)
+    t = np.arange(0.0, t_final + dt / 2, dt) if dt is not None else np.linspace(0.0, t_final, 1500)
     F = design.prefilter.to_control() if design.prefilter else None
     for i in idx:
         m = models[i]
-        k = round(m.delay / c.dt) if (m.delay and c.is_discrete) else 0
-        if m.delay and not (c.is_discrete and abs(k * c.dt - m.delay) <= 1e-9 * m.delay):
+        k = round(m.delay / dt) if (m.delay and dt is not None) else 0
+        if m.delay and not (dt is not None and abs(k * dt - m.delay) <= 1e-9 * m.delay):
             continue
         P = control.ss(m.ss) if m.ss is not None else control.tf(m.num, m.den)
-        if c.is_discrete:
+        if dt is not None:
             # delays of whole samples (a sampled-data problem's computational delay) are z^-k;
             # a plant given in z is already the sampled plant
             Pd = (
                 m.transfer_function()
                 if getattr(m, "dt", None)
-                else control.sample_system(control.ss(P), c.dt, "zoh")
+                else control.sample_system(control.ss(P), dt, "zoh")
             )
             if k:
-                Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, c.dt)
+                Pd = Pd * control.tf([1.0], [1.0] + [0.0] * k, dt)
             if design.eso is not None:
                 # the discrete ESO law [r, y] -> u as the GBT simulator realises it
                 from ..eso import ExtendedStateObserver, discrete_eso_controller
@@ -210,11 +211,11 @@ def step_responses(
                     c.to_control(),
                     e.feedforward.to_control(),
                     F if F is not None else 1.0,
-                    Ts=c.dt,
+                    Ts=dt,
                 )
                 cl = control.feedback(control.ss(Pd), -blk[0, 1]) * blk[0, 0]
             else:
-                cl = control.feedback(Pd * control.tf(cnum, cden, c.dt), 1)
+                cl = control.feedback(Pd * control.tf(cnum, cden, dt), 1)
                 if F is not None and F.isdtime():
                     cl = cl * F
             y = control.forced_response(cl, T=t, U=np.ones_like(t)).outputs
@@ -524,6 +525,12 @@ def problem_section(problem: Problem) -> tuple:
     return ("Problem", items)
 
 
+def _margin_value(spec: Spec) -> float:
+    """The bound of a gain or phase margin spec (the loader gives every one its value)."""
+    assert spec.value is not None, spec.label
+    return float(spec.value)
+
+
 def check_figures(
     folder: Path, problem: Problem, design: Design, cert: Certificate, prefix: str = ""
 ) -> list[tuple]:
@@ -535,8 +542,8 @@ def check_figures(
         w = np.clip(w, *problem.plant.frequency_range)
     L0 = nominal_loop(problem, design, w)
     bounds = design_bounds(problem, design)
-    gms = [20 * math.log10(s.value) for s in problem.specs if s.kind == "gain_margin"]
-    pms = [float(s.value) for s in problem.specs if s.kind == "phase_margin"]
+    gms = [20 * math.log10(_margin_value(s)) for s in problem.specs if s.kind == "gain_margin"]
+    pms = [_margin_value(s) for s in problem.specs if s.kind == "phase_margin"]
     margins = (max(gms) if gms else None, max(pms) if pms else None)
     fig = plot.nichols_chart(
         L0,
@@ -569,7 +576,7 @@ def check_figures(
 
         e = design.eso
         w_e = w
-        if design.controller.is_discrete:
+        if design.controller.dt is not None:
             # a discrete ESO design: its observer at e^{jωTs} is the continuous one at jν
             from ..sampling import warp
 
