@@ -30,6 +30,7 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,9 @@ __all__ = [
     "w_from_discrete",
     "tustin",
     "delay_samples",
+    "zoh_forms",
+    "zoh_response",
+    "w_plane_equivalents",
 ]
 
 
@@ -257,9 +261,93 @@ def w_from_discrete(
 
 def _binom_poly(a: float, n: int) -> np.ndarray:
     """Coefficients of ``(1 + a·w)^n`` in descending powers of w."""
-    out = np.ones(1)
+    out: np.ndarray = np.ones(1)
     for _ in range(n):
         out = np.polymul(out, [a, 1.0])
+    return out
+
+
+def zoh_forms(models: Sequence, dt: float, *, given_in_z: bool = False) -> list[tuple]:
+    """The sampled form ``(form, data, k)`` of every member of a sampled plant set.
+
+    ``form`` is ``"tf"`` with ``data = (num_d, den_d)`` in powers of z (low-order members,
+    discretised together per denominator degree by :func:`zoh_batch`) or ``"ss"`` with a
+    discrete :class:`control.StateSpace` (members that carry a state space); ``k`` is the
+    delay in samples.  Members ``given_in_z`` are the pulse transfer functions already: no
+    ZOH, their coefficients as they are.
+
+    Parameters
+    ----------
+    models : sequence of RationalModel
+        The members (``num``, ``den``, ``delay``, ``ss``), each delay whole samples.
+    dt : float
+        Sample time Ts.
+    given_in_z : bool
+        Whether the members are discrete models with sample time ``dt``.
+    """
+    if given_in_z:
+        return [
+            ("tf", (m.num, m.den), delay_samples(m.delay, dt) if m.delay else 0) for m in models
+        ]
+    forms: list = [None] * len(models)
+    groups: dict[int, list[int]] = {}
+    for i, m in enumerate(models):
+        k = delay_samples(m.delay, dt) if m.delay else 0
+        if m.ss is not None:
+            import control
+
+            forms[i] = ("ss", control.sample_system(m.ss, dt, method="zoh"), k)
+        else:
+            groups.setdefault(int(np.trim_zeros(m.den, "f").size), []).append(i)
+            forms[i] = ("tf", None, k)
+    for idx in groups.values():
+        dens = [np.trim_zeros(models[i].den, "f") for i in idx]
+        nums = [
+            np.trim_zeros(models[i].num, "f") if np.any(models[i].num) else np.zeros(1) for i in idx
+        ]
+        for i, nd in zip(idx, zoh_batch(nums, dens, dt), strict=True):
+            forms[i] = ("tf", nd, forms[i][2])
+    return forms
+
+
+def zoh_response(forms: Sequence[tuple], idx: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+    """``P_d(e^{jωTs})·e^{-jωkTs}`` of the members ``idx`` of :func:`zoh_forms`, shape
+    ``(idx.size, w.size)``."""
+    z = np.exp(1j * w * dt)
+    out = np.empty((idx.size, w.size), dtype=complex)
+    for row, i in enumerate(idx):
+        form, sysd, k = forms[i]
+        if form == "ss":
+            import warnings
+
+            import control
+
+            with warnings.catch_warnings():
+                # the grid's end is π/Ts up to round-off; above it the response is still
+                # that of z = e^{jωTs}, which is what is wanted
+                warnings.filterwarnings("ignore", "__call__: evaluation above Nyquist")
+                r = np.asarray(control.frequency_response(sysd, w).complex).reshape(-1)
+        else:
+            r = np.polyval(sysd[0], z) / np.polyval(sysd[1], z)
+        out[row] = r * z ** (-k) if k else r
+    return out
+
+
+def w_plane_equivalents(forms: Sequence[tuple], dt: float) -> list:
+    """The w-plane equivalent ``P_w(w) = P_d((1 + wTs/2)/(1 − wTs/2))`` of every member of
+    :func:`zoh_forms`: ``(num, den)`` in powers of w for a ``"tf"`` form
+    (:func:`w_from_discrete`), a continuous :class:`control.StateSpace` for an ``"ss"`` one
+    (:func:`discrete_to_w`, its delay of ``k`` samples included)."""
+    out: list = []
+    for form, sysd, k in forms:
+        if form == "tf":
+            out.append(w_from_discrete(sysd[0], sysd[1], k, dt))
+            continue
+        import control
+
+        if k:
+            sysd = control.ss(sysd * control.tf([1.0], [1.0] + [0.0] * k, dt))
+        out.append(discrete_to_w(sysd))
     return out
 
 
