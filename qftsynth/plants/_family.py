@@ -6,13 +6,21 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from .._validate import finite_number, unused_name_hint
 from ..errors import InputError
 from ..expr import Expression
-from ._model import RationalModel, expression_model, member_model
+from ._model import (
+    RationalModel,
+    born_sampled,
+    discrete_sample_time,
+    expression_model,
+    member_model,
+    plant_expression,
+)
 
 MAX_MEMBERS = 200_000
 """Largest parameter grid accepted (members)."""
@@ -40,6 +48,87 @@ VERTEX_TEST_PARAMETERS = 8
 #: points of the s-plane (off the imaginary axis, no round values) where
 #: :func:`check_box_defined` evaluates the expression
 _DEFINED_TEST_POINTS = np.array([0.3177 + 0.7411j, -0.0519 + 2.913j, 1.709 + 0.0533j])
+
+
+# -- the two kinds of family -----------------------------------------------------------------
+
+
+def expression_source(
+    expr: str | Expression,
+    params: Mapping[str, Any],
+    nominal: Mapping[str, float] | None,
+    *,
+    samples: int | None,
+    random: int,
+    seed: int,
+    dt: float | None,
+) -> tuple[list[str], dict]:
+    """Labels and source of an expression family
+    (:meth:`~qftsynth.plants.PlantSet.from_expression`): its parameters split and validated,
+    the family checked to be defined over its box, and the box sampled."""
+    dt = discrete_sample_time(dt)
+    e = plant_expression(expr, dt, "expr") if dt is not None or isinstance(expr, str) else expr
+    if isinstance(e, Expression) and e.variable == "z" and dt is None:
+        raise InputError(
+            "is an expression in z: a plant given in z needs its sample time dt", key="expr"
+        )
+    fixed, intervals = split_params(e, params)
+    if samples is not None and samples < 2 and intervals:
+        raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
+    nom = nominal_point(fixed, intervals, nominal)
+    check_box_defined(e, fixed, intervals, nom)
+    per, basis = design_samples(intervals, samples, DEFAULT_SAMPLES)
+    names, pts = box_points(intervals, nom, per, random, seed)
+    # ``samples`` of the source is the per-axis count the checker's resample derives from,
+    # which is not the design grid's when the default chose a coarser one
+    source = {
+        "expr": e,
+        "fixed": fixed,
+        "intervals": intervals,
+        "names": names,
+        "points": pts,
+        "nominal": nom,
+        "samples": basis,
+        # kept so that the w-plane family of a sampled-data problem has the same members
+        "random": int(random),
+        "seed": int(seed),
+    }
+    if dt is not None:
+        source.update(born_sampled(dt))
+    return [point_label(names, row) for row in pts], source
+
+
+def function_source(
+    family: Callable[..., object],
+    params: Mapping[str, Any],
+    nominal: Mapping[str, float] | None,
+    *,
+    samples: int | None,
+    random: int,
+    seed: int,
+) -> tuple[list[str], dict]:
+    """Labels and source of a family given as a function
+    (:meth:`~qftsynth.plants.PlantSet.from_family`): the box sampled as an expression's is,
+    the function called at every point.  The source keeps the function and its box, for the
+    checker's sample."""
+    if not callable(family):
+        raise InputError(f"must be callable, got {type(family).__name__}", key="family")
+    if not params:
+        raise InputError("a family needs at least one parameter", key="params")
+    # names sorted as an expression's parameters are: the same family written either way
+    # gets the same members in the same order
+    fixed, intervals = split_named(sorted(params), params)
+    if samples is not None and samples < 2 and intervals:
+        raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
+    nom = nominal_point(fixed, intervals, nominal)
+    per, basis = design_samples(intervals, samples, FAMILY_SAMPLES)
+    names, pts = box_points(intervals, nom, per, random, seed)
+    rationals, labels = call_family(family, fixed, names, pts)
+    return labels, {
+        "rationals": rationals,
+        "exprs": [None] * len(rationals),
+        "family": (family, fixed, intervals, nom, basis),
+    }
 
 
 # -- the sample of a box ------------------------------------------------------------------

@@ -14,8 +14,13 @@ from .._validate import csv_number, did_you_mean
 from ..errors import InputError
 
 
-def frd_source(omega: Sequence[float] | np.ndarray, responses: np.ndarray, nominal: int) -> dict:
-    """The source of a measured set, validated: its frequencies and each member's
+def frd_source(
+    omega: Sequence[float] | np.ndarray,
+    responses: np.ndarray,
+    names: Sequence[str] | None,
+    nominal: int,
+) -> tuple[list[str], dict]:
+    """Labels and source of a measured set, validated: its frequencies and each member's
     log-magnitude and unwrapped phase (what :func:`frd_response` interpolates)."""
     w = np.asarray(omega, dtype=float)
     r = np.atleast_2d(np.asarray(responses, dtype=complex))
@@ -31,9 +36,10 @@ def frd_source(omega: Sequence[float] | np.ndarray, responses: np.ndarray, nomin
         raise InputError("frd responses must be finite and non-zero", key="frd")
     if not 0 <= nominal < r.shape[0]:
         raise InputError(f"nominal index {nominal} outside 0..{r.shape[0] - 1}", key="nominal")
+    labels = list(names) if names is not None else [f"measured {i}" for i in range(len(r))]
     logmag = np.log(np.abs(r))
     phase = np.unwrap(np.angle(r), axis=1)
-    return {"omega": w, "logmag": logmag, "phase": phase}
+    return labels, {"omega": w, "logmag": logmag, "phase": phase}
 
 
 def frd_response(src: Mapping, w: np.ndarray) -> np.ndarray:

@@ -139,18 +139,24 @@ def expression_model(
     return RationalModel(num, den, delay, ss)
 
 
-def model_list_members(
-    models: Sequence[str | Expression | object], dt: float | None
-) -> tuple[list[RationalModel], list[Expression | None]]:
-    """The rational model of every entry of a model list and, for a continuous expression,
-    the expression itself (its responses are evaluated from it).
+def model_list_source(
+    models: Sequence[str | Expression | object],
+    names: Sequence[str] | None,
+    nominal: int,
+    dt: float | None,
+) -> tuple[list[str], dict]:
+    """Labels and source of a model list: the rational model of every entry and, for a
+    continuous expression, the expression itself (its responses are evaluated from it).
 
     Raises
     ------
     InputError
         Keyed ``models[i]`` of the first entry that is not a model without parameters in the
-        plant's variable (s, or z with ``dt``).
+        plant's variable (s, or z with ``dt``), or ``nominal``, ``names``, ``dt``.
     """
+    dt = discrete_sample_time(dt)
+    if len(models) == 0:
+        raise InputError("a model list needs at least one model", key="models")
     rationals: list[RationalModel] = []
     exprs: list[Expression | None] = []
     for i, m in enumerate(models):
@@ -170,7 +176,27 @@ def model_list_members(
                 exprs.append(None)
         except InputError as err:
             raise err.located(key_prefix=f"models[{i}]") from None
-    return rationals, exprs
+    if not 0 <= nominal < len(models):
+        raise InputError(f"nominal index {nominal} outside 0..{len(models) - 1}", key="nominal")
+    labels = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
+    if len(labels) != len(models):
+        raise InputError("names and models differ in length", key="names")
+    source: dict = {"rationals": rationals, "exprs": exprs}
+    if dt is not None:
+        source.update(born_sampled(dt))
+    return labels, source
+
+
+def model_list_response(src: Mapping, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Responses ``(idx.size, n_freq)`` of the members ``idx`` of a model list at
+    ``s = j*w``: from the expression where the member came as one, else from its model."""
+    rows = []
+    for i in idx:
+        e = src["exprs"][i]
+        rows.append(
+            e.frequency_response(w) if e is not None else model_response(src["rationals"][i], w)
+        )
+    return np.array(rows).reshape(len(idx), w.size)
 
 
 def member_model(m) -> RationalModel:

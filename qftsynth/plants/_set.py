@@ -14,16 +14,13 @@ import numpy as np
 from ..errors import InputError
 from ..expr import Expression
 from . import _disk, _family, _measured
-from ._family import DEFAULT_SAMPLES, FAMILY_SAMPLES, MAX_MEMBERS
+from ._family import MAX_MEMBERS
 from ._model import (
     RationalModel,
-    born_sampled,
-    discrete_sample_time,
     fixed_model,
     lti_to_rational,
-    model_list_members,
-    model_response,
-    plant_expression,
+    model_list_response,
+    model_list_source,
 )
 
 
@@ -104,36 +101,9 @@ class PlantSet:
             A plant given directly in discrete time: ``expr`` is a transfer function in ``z``
             with sample time ``dt`` (no ZOH is applied to it; :attr:`sampling` is set).
         """
-        dt = discrete_sample_time(dt)
-        e = plant_expression(expr, dt, "expr") if dt is not None or isinstance(expr, str) else expr
-        if isinstance(e, Expression) and e.variable == "z" and dt is None:
-            raise InputError(
-                "is an expression in z: a plant given in z needs its sample time dt", key="expr"
-            )
-        fixed, intervals = _family.split_params(e, params)
-        if samples is not None and samples < 2 and intervals:
-            raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
-        nom = _family.nominal_point(fixed, intervals, nominal)
-        _family.check_box_defined(e, fixed, intervals, nom)
-        per, basis = _family.design_samples(intervals, samples, DEFAULT_SAMPLES)
-        names, pts = _family.box_points(intervals, nom, per, random, seed)
-        # ``samples`` of the source is the per-axis count the checker's resample derives
-        # from, which is not the design grid's when the default chose a coarser one
-        source = {
-            "expr": e,
-            "fixed": fixed,
-            "intervals": intervals,
-            "names": names,
-            "points": pts,
-            "nominal": nom,
-            "samples": basis,
-            # kept so that the w-plane family of a sampled-data problem has the same members
-            "random": int(random),
-            "seed": int(seed),
-        }
-        if dt is not None:
-            source.update(born_sampled(dt))
-        labels = [_family.point_label(names, row) for row in pts]
+        labels, source = _family.expression_source(
+            expr, params, nominal, samples=samples, random=random, seed=seed, dt=dt
+        )
         return cls(kind="parametric", labels=labels, nominal_index=0, source=source)
 
     @classmethod
@@ -151,18 +121,7 @@ class PlantSet:
         expressions in ``z`` or discrete python-control models (no ZOH is applied to them;
         :attr:`sampling` is set).
         """
-        dt = discrete_sample_time(dt)
-        if len(models) == 0:
-            raise InputError("a model list needs at least one model", key="models")
-        rationals, exprs = model_list_members(models, dt)
-        if not 0 <= nominal < len(models):
-            raise InputError(f"nominal index {nominal} outside 0..{len(models) - 1}", key="nominal")
-        labels = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
-        if len(labels) != len(models):
-            raise InputError("names and models differ in length", key="names")
-        source: dict = {"rationals": rationals, "exprs": exprs}
-        if dt is not None:
-            source.update(born_sampled(dt))
+        labels, source = model_list_source(models, names, nominal, dt)
         return cls(kind="models", labels=labels, nominal_index=nominal, source=source)
 
     @classmethod
@@ -199,29 +158,10 @@ class PlantSet:
             Grid points per interval parameter (>= 2); default: chosen from the number of
             interval parameters.
         """
-        if not callable(family):
-            raise InputError(f"must be callable, got {type(family).__name__}", key="family")
-        if not params:
-            raise InputError("a family needs at least one parameter", key="params")
-        # names sorted as an expression's parameters are: the same family written either way
-        # gets the same members in the same order
-        fixed, intervals = _family.split_named(sorted(params), params)
-        if samples is not None and samples < 2 and intervals:
-            raise InputError("samples must be >= 2 so that every vertex is included", key="samples")
-        nom = _family.nominal_point(fixed, intervals, nominal)
-        per, basis = _family.design_samples(intervals, samples, FAMILY_SAMPLES)
-        names, pts = _family.box_points(intervals, nom, per, random, seed)
-        rationals, labels = _family.call_family(family, fixed, names, pts)
-        return cls(
-            kind="models",
-            labels=labels,
-            nominal_index=0,
-            source={
-                "rationals": rationals,
-                "exprs": [None] * len(rationals),
-                "family": (family, fixed, intervals, nom, basis),
-            },
+        labels, source = _family.function_source(
+            family, params, nominal, samples=samples, random=random, seed=seed
         )
+        return cls(kind="models", labels=labels, nominal_index=0, source=source)
 
     @classmethod
     def from_frd(
@@ -238,9 +178,7 @@ class PlantSet:
         unwrapped phase against log frequency; outside the measured range it is not defined and
         evaluation raises.
         """
-        source = _measured.frd_source(omega, responses, nominal)
-        n = source["logmag"].shape[0]
-        labels = list(names) if names is not None else [f"measured {i}" for i in range(n)]
+        labels, source = _measured.frd_source(omega, responses, names, nominal)
         return cls(kind="frd", labels=labels, nominal_index=nominal, source=source)
 
     @classmethod
@@ -425,16 +363,7 @@ class PlantSet:
         if self.kind == "parametric":
             return _family.family_response(src, w, sel)
         if self.kind == "models":
-            idx = np.arange(self.size)[sel]
-            rows = []
-            for i in idx:
-                e = src["exprs"][i]
-                rows.append(
-                    e.frequency_response(w)
-                    if e is not None
-                    else model_response(src["rationals"][i], w)
-                )
-            return np.array(rows).reshape(len(idx), w.size)
+            return model_list_response(src, w, np.arange(self.size)[sel])
         if self.kind == "frd":
             return _measured.frd_response(src, w)[sel]
         return _disk.disk_response(src, w, sel)
