@@ -39,9 +39,25 @@ uncertainty).  The ZOH and w-plane forms of a sampled set are :mod:`qftsynth.sam
 
 from __future__ import annotations
 
-from ._family import DEFAULT_SAMPLES, DESIGN_BUDGET, MAX_MEMBERS, Interval, default_axis_samples
+from . import _family
+from ._family import Interval, default_axis_samples
 from ._model import RationalModel
 from ._set import PlantSet
+
+# the limits are bound again here, with their docstrings, because the API reference reads a
+# constant's docstring from the module that assigns it (the values are _family's)
+MAX_MEMBERS = _family.MAX_MEMBERS
+"""Largest parameter grid accepted (members)."""
+
+DEFAULT_SAMPLES = _family.DEFAULT_SAMPLES
+"""Per-axis count an expression family without ``samples`` is checked as if it had stated: the
+checker's dense sample (:meth:`PlantSet.resample`) derives from it, so choosing a smaller
+design grid never thins the check."""
+
+DESIGN_BUDGET = _family.DESIGN_BUDGET
+"""Most grid members the default design sample (no ``samples``) has while more than the box's
+vertices fit: a few hundred members keep one exchange round at seconds, and the exchange adds
+the checker's violating members anyway (docs/synthesis.md, §4)."""
 
 __all__ = [
     "PlantSet",

@@ -22,22 +22,14 @@ from ._model import (
     plant_expression,
 )
 
-MAX_MEMBERS = 200_000
-"""Largest parameter grid accepted (members)."""
-
-DEFAULT_SAMPLES = 10
-"""Per-axis count an expression family without ``samples`` is checked as if it had stated: the
-checker's dense sample (:meth:`PlantSet.resample`) derives from it, so choosing a smaller
-design grid never thins the check."""
+# the public limits (documented where qftsynth.plants binds them again)
+MAX_MEMBERS = 200_000  # largest parameter grid accepted (members)
+DEFAULT_SAMPLES = 10  # per-axis count an expression family is checked with
+DESIGN_BUDGET = 300  # most members of the default design grid (beyond the vertices)
 
 FAMILY_SAMPLES = 5
 """Per-axis count of a callable family without ``samples`` (:meth:`PlantSet.from_family`): the
 top of its default design grid and what its checker sample derives from."""
-
-DESIGN_BUDGET = 300
-"""Most grid members the default design sample (no ``samples``) has while more than the box's
-vertices fit: a few hundred members keep one exchange round at seconds, and the exchange adds
-the checker's violating members anyway (docs/synthesis.md, §4)."""
 
 Interval = tuple[float, float]
 
