@@ -6,8 +6,11 @@ seeded random members; every member of a model list) the checker
 - evaluates the plant matrix ``P(jω)`` element by element from the written expressions on a
   dense log-spaced grid (extended past the loop's dynamics for specs that hold at every
   frequency, and refined around each spec's worst point), forms ``S = (I + P·C)⁻¹`` by a
-  batched n×n solve, and from it ``T = P·C·S``, ``SP = S·P``, ``CS = C·S``; each bounded
-  element's worst excess ``20·log10(|m_ij| / |W|)`` over the band is kept with its ω and plant;
+  batched n×n solve, and from it ``T = P·C·S``, ``SP = S·P``, ``CS = C·S`` and, with the
+  design's diagonal prefilter ``F`` (``I`` without one), ``FT = T·F``; each bounded element's
+  worst excess ``20·log10(|m_ij| / |W|)`` over the band (for a tracking spec also
+  ``20·log10(|L| / |m_ii|)`` of its lower bound) is kept with its ω and plant;
+- checks that every prefilter channel is stable (its poles; it acts outside the loop);
 - realises ``P`` as one MIMO state-space system and tests the closed loop
   ``feedback(P·C, I)`` of python-control: every eigenvalue must have a negative real part.
 
@@ -50,6 +53,7 @@ __all__ = [
     "closed_loop_maps",
     "plant_state_space",
     "closed_loop_poles",
+    "prefilter_stability",
     "check_grid",
     "MET_TOL_DB",
 ]
@@ -168,10 +172,21 @@ class MimoCertificate:
     complete: bool = True
     """False when the check stopped at its deadline before every plant was checked: such a
     certificate never passes."""
+    prefilter: tuple[str, ...] = ()
+    """One line per prefilter channel (its largest pole real part, or "1"); empty without a
+    prefilter."""
+    prefilter_stable: bool = True
+    """Every prefilter channel stable (it acts outside the loop: an unstable one makes the
+    reference → output map unstable whatever the loop)."""
 
     @property
     def passed(self) -> bool:
-        return self.complete and self.stability.stable and all(r.met for r in self.specs)
+        return (
+            self.complete
+            and self.stability.stable
+            and self.prefilter_stable
+            and all(r.met for r in self.specs)
+        )
 
     @property
     def status(self) -> str:
@@ -197,6 +212,11 @@ class MimoCertificate:
             "stability": self.stability.to_json(),
             "notes": list(self.notes),
             "complete": self.complete,
+            **(
+                {"prefilter": list(self.prefilter), "prefilter_stable": self.prefilter_stable}
+                if self.prefilter
+                else {}
+            ),
         }
 
 
@@ -273,8 +293,10 @@ def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndar
     return out
 
 
-def closed_loop_maps(P: np.ndarray, c: np.ndarray) -> dict[str, np.ndarray]:
-    """The four maps of the diagonal loop from frequency responses.
+def closed_loop_maps(
+    P: np.ndarray, c: np.ndarray, f: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """The maps of the diagonal loop from frequency responses.
 
     Parameters
     ----------
@@ -282,18 +304,49 @@ def closed_loop_maps(P: np.ndarray, c: np.ndarray) -> dict[str, np.ndarray]:
         Plant responses.
     c : ndarray, shape (n, n_freq)
         Controller channels ``c_i(jω)``.
+    f : ndarray, shape (n, n_freq), optional
+        Prefilter channels ``f_i(jω)``; default ``F = I``.
 
     Returns
     -------
     dict
-        ``S = (I + P·C)⁻¹``, ``T = P·C·S``, ``SP = S·P``, ``CS = C·S``, each shaped like ``P``.
+        ``S = (I + P·C)⁻¹``, ``T = P·C·S``, ``SP = S·P``, ``CS = C·S`` and ``FT = T·F``
+        (reference → output), each shaped like ``P``.
     """
     n = P.shape[-1]
     cw = np.moveaxis(np.asarray(c), 0, -1)  # (n_freq, n): channel j scales column j of P
     L = P * cw[..., None, :]
     eye = np.eye(n)
     S = np.linalg.solve(eye + L, np.broadcast_to(eye, L.shape))
-    return {"S": S, "T": L @ S, "SP": S @ P, "CS": cw[..., :, None] * S}
+    T = L @ S
+    # T·diag(f): prefilter channel j scales column j of T
+    FT = T if f is None else T * np.moveaxis(np.asarray(f), 0, -1)[..., None, :]
+    return {"S": S, "T": T, "SP": S @ P, "CS": cw[..., :, None] * S, "FT": FT}
+
+
+def _excess_db(mag: np.ndarray, log_upper: np.ndarray, log_lower: np.ndarray | None) -> np.ndarray:
+    """``20·log10(|m|/|W|)``, and with a lower bound the larger of it and ``20·log10(|L|/|m|)``;
+    NaN (a singular ``I + P·C`` at a point) is the worst possible value."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lm = np.log10(np.maximum(mag, 1e-300))
+        ex = 20.0 * (lm - log_upper)
+        if log_lower is not None:
+            ex = np.maximum(ex, 20.0 * (log_lower - lm))
+    return np.where(np.isnan(ex), math.inf, ex)
+
+
+def _log_bounds(spec: MimoSpec, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """log10 of the upper and lower bound inside the spec's band (0 outside it, where no
+    excess is read; a tabulated bound is not defined there)."""
+    m = _band_mask(spec, omega)
+    up = np.zeros(omega.shape)
+    lo = None if spec.lower is None else np.zeros(omega.shape)
+    if m.any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up[m] = np.log10(spec.bound.magnitude(omega[m]))
+            if lo is not None and spec.lower is not None:
+                lo[m] = np.log10(spec.lower.magnitude(omega[m]))
+    return up, lo
 
 
 # -- the grid ----------------------------------------------------------------------------
@@ -311,7 +364,7 @@ def _loop_roots(problem: MimoProblem, design: MimoDesign, envs: Sequence[Mapping
                     p = np.trim_zeros(np.asarray(p, dtype=float), "f")
                     if p.size > 1:
                         mags += list(np.abs(np.roots(p)))
-    for ch in design.channels:
+    for ch in (*design.channels, *(design.prefilter or ())):
         for p in (ch.num, ch.den):
             p = np.trim_zeros(np.asarray(p, dtype=float), "f")
             if p.size > 1:
@@ -378,7 +431,8 @@ def _worst_block(
 ) -> _Worst:
     """Per spec and element: (excess dB, plant index, frequency index) of the worst point."""
     c = np.array([ch.frequency_response(omega) for ch in design.channels])
-    bounds = [s.bound.magnitude(omega) for s in problem.specs]
+    fr = design.prefilter_response(omega)
+    bounds = [_log_bounds(s, omega) for s in problem.specs]
     masks = [_band_mask(s, omega) for s in problem.specs]
     best = _Worst([[(-math.inf, -1, -1) for _ in s.elements] for s in problem.specs])
     for start in range(0, len(envs), CHUNK):
@@ -386,19 +440,15 @@ def _worst_block(
             break
         block = envs[start : start + CHUNK]
         best.plants_done = start + len(block)
-        maps = closed_loop_maps(plant_response(problem, block, omega), c)
+        maps = closed_loop_maps(plant_response(problem, block, omega), c, fr)
         for k, s in enumerate(problem.specs):
             if not masks[k].any():
                 continue
             cols = np.flatnonzero(masks[k])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                logb = np.log10(bounds[k][cols])
+            up, lo = bounds[k]
+            up, lo = up[cols], None if lo is None else lo[cols]
             for e, (i, j) in enumerate(s.elements):
-                mag = np.abs(maps[s.map][:, cols, i, j])
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    ex = 20.0 * (np.log10(np.maximum(mag, 1e-300)) - logb)
-                # NaN (a singular I + P·C at a grid point) is the worst possible value
-                ex = np.where(np.isnan(ex), math.inf, ex)
+                ex = _excess_db(np.abs(maps[s.map][:, cols, i, j]), up, lo)
                 p, f = np.unravel_index(int(np.argmax(ex)), ex.shape)
                 if ex[p, f] > best[k][e][0]:
                     best[k][e] = (float(ex[p, f]), start + int(p), int(cols[f]))
@@ -425,14 +475,13 @@ def _zoom(
             break
         w = np.geomspace(lo, hi, ZOOM_POINTS)
         c = np.array([ch.frequency_response(w) for ch in design.channels])
-        bound = spec.bound.magnitude(w)
+        fr = design.prefilter_response(w)
+        up, low = _log_bounds(spec, w)
         i, j = ij
         for start in range(0, len(envs), CHUNK):
             block = envs[start : start + CHUNK]
-            m = closed_loop_maps(plant_response(problem, block, w), c)[spec.map][:, :, i, j]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ex = 20.0 * (np.log10(np.maximum(np.abs(m), 1e-300)) - np.log10(bound))
-            ex = np.where(np.isnan(ex), math.inf, ex)
+            m = closed_loop_maps(plant_response(problem, block, w), c, fr)[spec.map][:, :, i, j]
+            ex = _excess_db(np.abs(m), up, low)
             p, f = np.unravel_index(int(np.argmax(ex)), ex.shape)
             if ex[p, f] > ex0:
                 ex0, p0, w0 = float(ex[p, f]), start + int(p), float(w[f])
@@ -519,6 +568,7 @@ def check_mimo(
                 MimoSpecResult(s.name, s.map, ij, s.element_label(ij), ex, w, labels[p], p, s.band)
             )
     stability = _stability(problem, design, labels, envs, deadline)
+    pf_lines, pf_stable = prefilter_stability(design)
     done = zoomed and best.plants_done == len(envs) and stability.plants_checked == len(envs)
     notes = stability.notes
     if not done:
@@ -539,7 +589,30 @@ def check_mimo(
         seed=problem.check.seed if seed is None else seed,
         notes=notes,
         complete=done,
+        prefilter=pf_lines,
+        prefilter_stable=pf_stable,
     )
+
+
+def prefilter_stability(design: MimoDesign) -> tuple[tuple[str, ...], bool]:
+    """Per prefilter channel its largest pole real part (``np.roots`` of its denominator);
+    stable when every pole has a real part below ``-STABLE_TOL·max(1, |p|)``."""
+    if design.prefilter is None:
+        return (), True
+    lines, ok = [], True
+    for i, f in enumerate(design.prefilter):
+        den = np.trim_zeros(np.asarray(f.den, float), "f")
+        poles = np.roots(den) if den.size > 1 else np.zeros(0)
+        if poles.size == 0:
+            lines.append(f"f{i + 1}: constant")
+            continue
+        bad = poles.real >= -STABLE_TOL * np.maximum(1.0, np.abs(poles))
+        ok = ok and not bool(bad.any())
+        lines.append(
+            f"f{i + 1}: largest pole real part {float(poles.real.max()):.4g}"
+            + (" (UNSTABLE)" if bad.any() else "")
+        )
+    return tuple(lines), ok
 
 
 # -- stability of the MIMO interconnection ----------------------------------------------

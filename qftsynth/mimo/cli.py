@@ -90,7 +90,8 @@ def run_check(args: argparse.Namespace) -> int:
     st = cert.stability
     print(
         f"problem {problem.name}  design {design.name or args.design}  "
-        f"({problem.size}×{problem.size}, diagonal controller)"
+        f"({problem.size}×{problem.size}, diagonal controller"
+        + (", diagonal prefilter)" if design.prefilter is not None else ")")
     )
     n = cert.plants_checked
     print(
@@ -122,6 +123,8 @@ def run_check(args: argparse.Namespace) -> int:
         ["spec", "element", "worst excess dB", "at omega rad/s", "at plant", "verdict"], rows
     )
     print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
+    for line in cert.prefilter:
+        print(f"prefilter {line}")
     for ex in st.unstable_examples:
         print(f"  unstable: {ex}")
     for note in cert.notes:

@@ -1,11 +1,16 @@
-"""MIMO design files (``qftsynth-mimo-design/1``, JSON): a diagonal controller, fixed.
+"""MIMO design files (``qftsynth-mimo-design/1``, JSON): a diagonal controller, fixed, and an
+optional diagonal prefilter.
 
 ::
 
     {"format": "qftsynth-mimo-design/1", "problem": "NAME", "name": "...",
      "description": "...",
      "controller": {"diagonal": [CHANNEL_1, ..., CHANNEL_n]},
+     "prefilter": {"diagonal": [CHANNEL_1, ..., CHANNEL_n]},
      "parameters": {...}}
+
+The prefilter ``F = diag(f_1, …, f_n)`` acts on the reference outside the loop
+(``y = T·F·r``); without it ``F = I``.
 
 Each channel is ``{"expr": "2.0532e6*(s^4 + ...)/(s^5 + ...)"}`` (read by the safe expression
 parser, no free parameters, no delay) or ``{"num": [...], "den": [...]}`` (descending powers of
@@ -14,6 +19,7 @@ s).  Errors are ``FILE: key: reason`` (exit 2).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +46,7 @@ _KEYS = (
     "name",
     "description",
     "controller",
+    "prefilter",
     "parameters",
     "status",
     "certificate",
@@ -96,9 +103,19 @@ class Channel:
 
 @dataclass(frozen=True)
 class MimoDesign:
-    """A fixed diagonal controller ``C = diag(c_1, …, c_n)``."""
+    """A fixed diagonal controller ``C = diag(c_1, …, c_n)`` and optional diagonal prefilter.
+
+    Attributes
+    ----------
+    channels : tuple of Channel
+        ``c_i``, one per plant input.
+    prefilter : tuple of Channel, or None
+        ``f_i`` of ``F = diag(f_1, …, f_n)`` (reference → loop input, ``y = T·F·r``); None is
+        ``F = I``.
+    """
 
     channels: tuple[Channel, ...]
+    prefilter: tuple[Channel, ...] | None = None
     problem: str = ""
     name: str = ""
     description: str = ""
@@ -108,8 +125,15 @@ class MimoDesign:
     def size(self) -> int:
         return len(self.channels)
 
+    def prefilter_response(self, omega: np.ndarray) -> np.ndarray:
+        """``f_i(jω)``, shape ``(n, n_freq)``; ones without a prefilter."""
+        w = np.asarray(omega, dtype=float)
+        if self.prefilter is None:
+            return np.ones((self.size, w.size), dtype=complex)
+        return np.array([f.frequency_response(w) for f in self.prefilter])
+
     def to_json(self) -> dict:
-        return {
+        out = {
             "format": MIMO_DESIGN_FORMAT,
             "problem": self.problem,
             "name": self.name,
@@ -117,6 +141,9 @@ class MimoDesign:
             "controller": {"diagonal": [c.to_json() for c in self.channels]},
             "parameters": dict(self.parameters),
         }
+        if self.prefilter is not None:
+            out["prefilter"] = {"diagonal": [f.to_json() for f in self.prefilter]}
+        return out
 
 
 def load_mimo_design(path: str | Path) -> MimoDesign:
@@ -130,13 +157,7 @@ def load_mimo_design(path: str | Path) -> MimoDesign:
     except InputError as err:
         raise err.located(file=name) from None
     if not design.name:
-        design = MimoDesign(
-            channels=design.channels,
-            problem=design.problem,
-            name=path.stem,
-            description=design.description,
-            parameters=design.parameters,
-        )
+        design = dataclasses.replace(design, name=path.stem)
     return design
 
 
@@ -171,11 +192,30 @@ def mimo_design_from_dict(data: object) -> MimoDesign:
     if not isinstance(diag, list) or not diag:
         raise InputError("must be a non-empty array of channels", key="controller.diagonal")
     channels = tuple(_channel(c, f"controller.diagonal[{i}]") for i, c in enumerate(diag))
+    prefilter = None
+    if "prefilter" in data:
+        pf = data["prefilter"]
+        if not isinstance(pf, Mapping):
+            raise InputError('must be an object {"diagonal": [...]}', key="prefilter")
+        for k in pf:
+            if k != "diagonal":
+                raise InputError(
+                    "unknown key (expected diagonal: the prefilter is diagonal)",
+                    key=f"prefilter.{k}",
+                )
+        pdiag = pf.get("diagonal")
+        if not isinstance(pdiag, list) or len(pdiag) != len(channels):
+            raise InputError(
+                f"must be an array of {len(channels)} channels, one per controller channel",
+                key="prefilter.diagonal",
+            )
+        prefilter = tuple(_channel(c, f"prefilter.diagonal[{i}]") for i, c in enumerate(pdiag))
     params = data.get("parameters", {})
     if not isinstance(params, Mapping):
         raise InputError("must be an object", key="parameters")
     return MimoDesign(
         channels=channels,
+        prefilter=prefilter,
         problem=data.get("problem", ""),
         name=data.get("name", ""),
         description=data.get("description", ""),

@@ -65,6 +65,7 @@ MAP_NAMES = {
     "T": "complementary sensitivity T = P·C·S",
     "SP": "input disturbance to output S·P",
     "CS": "control sensitivity C·S",
+    "FT": "reference to output T·F (tracking)",
 }
 _BOUND_COLORS = (
     "tab:red",
@@ -177,7 +178,9 @@ def map_responses(
     c = np.array([ch.frequency_response(omega) for ch in design.channels])
     chosen = [envs[k] for k in idx]
     with np.errstate(all="ignore"):
-        maps = closed_loop_maps(plant_response(problem, chosen, omega), c)
+        maps = closed_loop_maps(
+            plant_response(problem, chosen, omega), c, design.prefilter_response(omega)
+        )
     return MapResponses(
         omega=omega,
         labels=tuple(labels[k] for k in idx),
@@ -275,6 +278,11 @@ def sensitivity_elements(
                 (line,) = ax.semilogx(w[band], b, "--", color=colour[s.name], lw=1.5, gid="bound")
                 handles.setdefault(f"bound: {s.name}", line)
                 curves.append(b[np.isfinite(b)])
+                if s.lower is not None:
+                    with np.errstate(all="ignore"):
+                        lb = _db(s.lower.magnitude(w[band]))
+                    ax.semilogx(w[band], lb, "--", color=colour[s.name], lw=1.5, gid="bound")
+                    curves.append(lb[np.isfinite(lb)])
             if certificate is not None:
                 for res in certificate.specs:
                     if (
@@ -286,9 +294,19 @@ def sensitivity_elements(
                     spec = next((s for s in specs if s.name == res.name), None)
                     if spec is None or not math.isfinite(res.worst_excess_db):
                         continue
-                    y = res.worst_excess_db + float(
-                        _db(spec.bound.magnitude(np.array([res.at_omega])))[0]
-                    )
+                    if spec.lower is not None and res.at_plant in r.labels:
+                        # two-sided: the marker sits on the worst plant's own curve (which
+                        # of the bounds it is nearest is not in the excess)
+                        y = float(
+                            mag[
+                                r.labels.index(res.at_plant),
+                                int(np.argmin(np.abs(w - res.at_omega))),
+                            ]
+                        )
+                    else:
+                        y = res.worst_excess_db + float(
+                            _db(spec.bound.magnitude(np.array([res.at_omega])))[0]
+                        )
                     style = ("x", "crimson") if not res.met else ("o", "forestgreen")
                     (pt,) = ax.semilogx(
                         [res.at_omega],

@@ -7,8 +7,12 @@ diagonal controller ``C = diag(c_1, …, c_n)``::
         ▲−       ▲ d_i    │              T  = P·C·(I + P·C)⁻¹     complementary sensitivity
         └─────────────────┘              SP = (I + P·C)⁻¹·P       input disturbance → y
                                          CS = C·(I + P·C)⁻¹       reference / noise → u
+                                         FT = T·F                 reference → y (tracking)
 
-A spec bounds the magnitude of chosen elements ``m_ij(jω)`` of one of these maps over a band.
+A spec bounds the magnitude of chosen elements ``m_ij(jω)`` of one of these maps over a band;
+a tracking spec (``map = "FT"``, ``F = diag(f_1, …, f_n)`` the optional prefilter of
+``[prefilter]``, ``F = I`` without one) bounds it from above (``upper``) and, on diagonal
+elements, from below (``lower``).
 Loading validates everything first; any failure is an :class:`~qftsynth.errors.InputError`
 ``FILE: key: reason`` (exit code 2).  See docs/mimo.md for the format.
 """
@@ -36,6 +40,7 @@ __all__ = [
     "MimoSpec",
     "MimoCheckOptions",
     "MimoController",
+    "MimoPrefilter",
     "MimoProblem",
     "load_mimo",
     "mimo_from_dict",
@@ -44,18 +49,32 @@ __all__ = [
 ]
 
 MIMO_FORMAT = "qftsynth-mimo/1"
-MAPS = ("S", "T", "SP", "CS")
+MAPS = ("S", "T", "SP", "CS", "FT")
 """The closed-loop maps a spec can bound (module docstring)."""
+LOOP_MAPS = ("S", "T", "SP", "CS")
+"""The maps of the feedback loop alone (FT also depends on the prefilter)."""
 MAX_SIZE = 8
 """Largest plant dimension accepted: the checker inverts an n×n matrix per plant and
 frequency and realises n² elements in state space."""
 ELEMENT_SETS = ("all", "diagonal", "off-diagonal")
 
 _NAME = re.compile(r"^[a-z0-9_-]+$")
-_TOP_KEYS = ("format", "name", "description", "plant", "frequencies", "check", "spec", "controller")
+_TOP_KEYS = (
+    "format",
+    "name",
+    "description",
+    "plant",
+    "frequencies",
+    "check",
+    "spec",
+    "controller",
+    "prefilter",
+)
 _PLANT_FAMILY_KEYS = ("matrix", "params", "nominal")
 _PLANT_LIST_KEYS = ("models", "names", "nominal")
 _SPEC_KEYS = ("map", "elements", "bound", "band", "name")
+_TRACKING_KEYS = ("map", "elements", "upper", "lower", "band", "name")
+_PREFILTER_KEYS = ("structure", "params")
 _CHECK_KEYS = ("min", "max", "points", "samples", "random", "seed")
 _CONTROLLER_KEYS = ("structure", "params", "order")
 
@@ -104,14 +123,18 @@ class MimoSpec:
 
     Attributes
     ----------
-    map : {"S", "T", "SP", "CS"}
+    map : {"S", "T", "SP", "CS", "FT"}
     elements : tuple of (int, int)
         0-based (row, column) pairs the bound applies to, each reported on its own.
     bound : Weight
-        ``|m_ij(jω)| <= |W(jω)|`` (a constant, an expression in s, or a table).
+        ``|m_ij(jω)| <= |W(jω)|`` (a constant, an expression in s, or a table); the
+        ``upper`` bound of a tracking spec.
     band : (float, float)
         rad/s; ``hi`` may be ``inf`` (the checker extends its grid past the loop's dynamics).
     name : str
+    lower : Weight or None
+        Tracking (``map = "FT"``) only: ``|m_ii(jω)| >= |L(jω)|`` as well, on diagonal
+        elements; the excess is then ``max(20·log10(|m|/|W|), 20·log10(|L|/|m|))``.
     """
 
     map: str
@@ -119,6 +142,7 @@ class MimoSpec:
     bound: Weight
     band: tuple[float, float]
     name: str
+    lower: Weight | None = None
 
     def element_label(self, ij: tuple[int, int]) -> str:
         """``s12``-style label of an element (1-based, as written in the file)."""
@@ -163,6 +187,23 @@ class MimoController:
 
 
 @dataclass(frozen=True)
+class MimoPrefilter:
+    """``[prefilter]``: one structure per channel of the diagonal prefilter (for synthesis,
+    designed per channel after the loops; the checker reads a design's prefilter).
+
+    Attributes
+    ----------
+    structures : tuple of Expression
+        ``f_i(s)`` with free parameters.
+    params : dict
+        Each free parameter's interval ``(lo, hi)``.
+    """
+
+    structures: tuple[Expression, ...]
+    params: Mapping[str, tuple[float, float]]
+
+
+@dataclass(frozen=True)
 class MimoProblem:
     """An immutable, validated MIMO problem (``qftsynth-mimo/1``).
 
@@ -175,6 +216,7 @@ class MimoProblem:
     design_frequencies : tuple of float
         ``[frequencies] design`` (for synthesis; empty if not given).
     controller : MimoController or None
+    prefilter : MimoPrefilter or None
     path : Path or None
     """
 
@@ -185,12 +227,18 @@ class MimoProblem:
     description: str = ""
     design_frequencies: tuple[float, ...] = ()
     controller: MimoController | None = None
+    prefilter: MimoPrefilter | None = None
     path: Path | None = None
     raw: Mapping = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def size(self) -> int:
         return self.plant.size
+
+    @property
+    def tracking_specs(self) -> tuple[MimoSpec, ...]:
+        """The specs on ``F·T`` (tracking)."""
+        return tuple(s for s in self.specs if s.map == "FT")
 
 
 def is_mimo_file(path: str | Path) -> bool:
@@ -262,6 +310,9 @@ def mimo_from_dict(
     controller = None
     if "controller" in data:
         controller = _controller(_table(data["controller"], "controller"), plant.size)
+    prefilter = None
+    if "prefilter" in data:
+        prefilter = _prefilter(_table(data["prefilter"], "prefilter"), plant.size)
     return MimoProblem(
         name=name,
         description=description,
@@ -270,6 +321,7 @@ def mimo_from_dict(
         check=check,
         design_frequencies=design,
         controller=controller,
+        prefilter=prefilter,
         path=path,
         raw=data,
     )
@@ -541,18 +593,41 @@ def _elements(raw: object, n: int, key: str) -> tuple[tuple[int, int], ...]:
 
 def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
     prefix = f"spec[{index}]"
-    _known_keys(raw, _SPEC_KEYS, prefix)
-    for k in ("map", "elements", "bound"):
-        if k not in raw:
-            raise InputError("missing required key", key=f"{prefix}.{k}")
+    if "map" not in raw:
+        raise InputError("missing required key", key=f"{prefix}.map")
     m = raw["map"]
     if m not in MAPS:
         raise InputError(
             f"unknown map {m!r}; expected one of {', '.join(MAPS)}{did_you_mean(str(m), MAPS)}",
             key=f"{prefix}.map",
         )
+    tracking = m == "FT"
+    if tracking and "bound" in raw:
+        raise InputError(
+            "a tracking spec (map FT) has upper and lower bounds, not bound", key=f"{prefix}.bound"
+        )
+    _known_keys(raw, _TRACKING_KEYS if tracking else _SPEC_KEYS, prefix)
+    for k in ("elements", "upper" if tracking else "bound"):
+        if k not in raw:
+            raise InputError("missing required key", key=f"{prefix}.{k}")
     elements = _elements(raw["elements"], n, f"{prefix}.elements")
-    bound = Weight.parse(raw["bound"], key=f"{prefix}.bound", base=base)
+    if tracking:
+        bound = Weight.parse(raw["upper"], key=f"{prefix}.upper", base=base)
+        lower = None
+        if "lower" in raw:
+            off = [(i, j) for i, j in elements if i != j]
+            if off:
+                i, j = off[0]
+                raise InputError(
+                    f"a lower bound applies to diagonal elements (tracking); element "
+                    f"[{i + 1}, {j + 1}] of F·T takes an upper bound only (write it as its "
+                    "own spec)",
+                    key=f"{prefix}.lower",
+                )
+            lower = Weight.parse(raw["lower"], key=f"{prefix}.lower", base=base)
+    else:
+        bound = Weight.parse(raw["bound"], key=f"{prefix}.bound", base=base)
+        lower = None
     band_raw = raw.get("band", [0.0, math.inf])
     if not isinstance(band_raw, list) or len(band_raw) != 2:
         raise InputError("must be [lo, hi] in rad/s (hi may be inf)", key=f"{prefix}.band")
@@ -560,13 +635,23 @@ def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
     hi = _number(band_raw[1], f"{prefix}.band[1]", allow_inf=True)
     if lo < 0 or hi <= lo:
         raise InputError(f"[{lo:g}, {hi:g}] must satisfy 0 <= lo < hi", key=f"{prefix}.band")
+    if lower is not None and lo == 0.0 and not math.isfinite(hi):
+        # a lower bound at every frequency cannot hold for a strictly proper loop
+        raise InputError(
+            "a tracking spec with a lower bound needs a finite band (|t_ii| -> 0 as ω -> ∞)",
+            key=f"{prefix}.band",
+        )
     name = raw.get("name", "")
     if not isinstance(name, str):
         raise InputError("must be a string", key=f"{prefix}.name")
     if not name:
         band = "ω >= 0" if (lo, hi) == (0.0, math.inf) else f"ω in [{lo:g}, {hi:g}]"
-        name = f"|{m}_ij| <= {bound.describe()}, {band}"
-    return MimoSpec(map=m, elements=elements, bound=bound, band=(lo, hi), name=name)
+        if tracking:
+            low = f"{lower.describe()} <= " if lower is not None else ""
+            name = f"{low}|FT_ij| <= {bound.describe()}, {band}"
+        else:
+            name = f"|{m}_ij| <= {bound.describe()}, {band}"
+    return MimoSpec(map=m, elements=elements, bound=bound, band=(lo, hi), name=name, lower=lower)
 
 
 def _controller(raw: Mapping, n: int) -> MimoController:
@@ -613,3 +698,44 @@ def _controller(raw: Mapping, n: int) -> MimoController:
             )
         order = tuple(x - 1 for x in o)
     return MimoController(structures=tuple(out), params=params, order=order)
+
+
+def _prefilter(raw: Mapping, n: int) -> MimoPrefilter:
+    _known_keys(raw, _PREFILTER_KEYS, "prefilter")
+    if "structure" not in raw:
+        raise InputError("missing required key", key="prefilter.structure")
+    params_raw = _table(raw.get("params", {}), "prefilter.params")
+    params: dict[str, tuple[float, float]] = {}
+    for k, v in params_raw.items():
+        key = f"prefilter.params.{k}"
+        if not isinstance(v, list) or len(v) != 2:
+            raise InputError("must be an interval [lo, hi]", key=key)
+        lo, hi = (_number(x, key) for x in v)
+        if lo > hi:
+            raise InputError(f"lower end {lo:g} above upper end {hi:g}", key=key)
+        params[k] = (lo, hi)
+    structs = raw["structure"]
+    if not isinstance(structs, list) or len(structs) != n:
+        raise InputError(
+            f"must be {n} expression strings, one per channel (diagonal prefilter)",
+            key="prefilter.structure",
+        )
+    out = []
+    for i, text in enumerate(structs):
+        key = f"prefilter.structure[{i}]"
+        if not isinstance(text, str):
+            raise InputError(f"must be an expression string, got {_tname(text)}", key=key)
+        try:
+            e = parse_expression(text, allowed=frozenset(params))
+        except InputError as err:
+            raise err.located(key_prefix=key) from None
+        if e.has_delay:
+            raise InputError("a prefilter channel cannot contain a delay", key=key)
+        out.append(e)
+    used = {p for e in out for p in e.parameters}
+    for k in params:
+        if k not in used:
+            raise InputError(
+                "parameter not used by any prefilter channel", key=f"prefilter.params.{k}"
+            )
+    return MimoPrefilter(structures=tuple(out), params=params)

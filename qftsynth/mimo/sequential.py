@@ -703,6 +703,13 @@ def _run_loop(siso, k: int, channel: int, seed: int, budget: float):
 
 
 def _check_supported(problem: MimoProblem) -> None:
+    if problem.tracking_specs:
+        # the loops are designed on the problem without them (qftsynth.mimo.tracking)
+        raise InputError(
+            "tracking specs (map FT) are designed by synthesize_mimo: the loops first, "
+            "then the prefilter",
+            key="spec",
+        )
     if problem.controller is None:
         raise InputError(
             "sequential synthesis needs [controller] structure (one per channel)", key="controller"

@@ -14,6 +14,12 @@
 
 Whatever the method, only a design :func:`qftsynth.mimo.check.check_mimo` passes is
 returned; anything else is *not found* with every method's reason — never *infeasible*.
+
+A problem with tracking specs (``map = "FT"``) is designed in two steps, as a SISO
+two-degree-of-freedom problem: the loops by the method chosen, on the problem with each
+tracking spec replaced by a sufficient sensitivity bound, then the diagonal prefilter channel
+by channel (:mod:`qftsynth.mimo.tracking`); the MIMO checker certifies the whole design on
+the original problem.
 """
 
 from __future__ import annotations
@@ -151,6 +157,10 @@ def synthesize_mimo(
         raise InputError(
             f"unknown method {method!r}; expected one of {', '.join(METHODS)}", key="method"
         )
+    if problem.tracking_specs:
+        return _synthesize_tracking(
+            problem, time_limit=time_limit, seed=seed, order=order, method=method
+        )
     if method == "joint":
         if order is not None:
             raise InputError(
@@ -193,6 +203,67 @@ def synthesize_mimo(
             notes=(f"the joint method first: {joint.reason}", *res.notes),
             elapsed=time.monotonic() - t0,
         )
+
+
+TRACKING_LOOP_SHARE = 0.85
+"""Fraction of the time limit the loops of a tracking problem may use; the prefilter fit and
+the final MIMO check get the rest (at least)."""
+
+
+def _synthesize_tracking(
+    problem: MimoProblem,
+    *,
+    time_limit: float,
+    seed: int,
+    order: tuple[int, ...] | None,
+    method: str,
+) -> SequentialResult:
+    """The loops on :func:`~qftsynth.mimo.tracking.loop_problem`, then the prefilter per
+    channel, then the MIMO checker on the whole problem (module docstring)."""
+    from .check import check_mimo
+    from .tracking import fit_prefilters, loop_problem
+
+    if problem.prefilter is None:
+        raise InputError(
+            "tracking specs (map FT) need [prefilter] structure for synthesis: one per "
+            "channel, designed after the loops",
+            file=str(problem.path) if problem.path else None,
+            key="prefilter",
+        )
+    t0 = time.monotonic()
+    loops = loop_problem(problem)
+    res = synthesize_mimo(
+        loops,
+        time_limit=TRACKING_LOOP_SHARE * float(time_limit),
+        seed=seed,
+        order=order,
+        method=method,
+    )
+    design, fit_notes = fit_prefilters(problem, res.design, seed=seed)
+    cert = check_mimo(problem, design, deadline=t0 + max(float(time_limit), res.elapsed + 30.0))
+    derived = [s.name for s in loops.specs if s.name.startswith("tracking spread of")]
+    notes = (
+        *res.notes,
+        *(f"loops designed with {d}" for d in derived),
+        *fit_notes,
+    )
+    if not cert.passed:
+        worst = cert.worst
+        where = (
+            f"{worst.label} of '{worst.name}' by {worst.worst_excess_db:.3f} dB at "
+            f"{worst.at_omega:.4g} rad/s ({worst.at_plant})"
+            if worst is not None and not worst.met
+            else "stability of the loop or of the prefilter"
+        )
+        raise NotFoundError(
+            f"the loops and the fitted prefilter fail the MIMO check: {where}",
+            reason=f"loops + prefilter fail the MIMO check: {where}",
+            tried=[f"loops by the {res.method} method", *fit_notes],
+            best=design,
+        )
+    return dataclasses.replace(
+        res, design=design, certificate=cert, notes=notes, elapsed=time.monotonic() - t0
+    )
 
 
 # -- a start without the sequential loops --------------------------------------------------
