@@ -12,12 +12,17 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-__all__ = ["COMMANDS", "COMPARE_ADDONS", "registered"]
+__all__ = ["COMMANDS", "COMPARE_ADDONS", "MIMO_COMPARE_ADDONS", "registered"]
 
 #: modules exposing ``add_parser(subparsers)``: one subcommand each
 COMMANDS = "qftsynth.commands"
 #: classes of :class:`qftsynth.compare.CompareAddon`, built with no argument
 COMPARE_ADDONS = "qftsynth.compare_addons"
+#: classes built with no argument with ``applies(mimo_problem)`` and
+#: ``run(mimo_problem, designs, names, *, seed)`` returning a
+#: :class:`qftsynth.compare.CompareExtra`: add-ons of ``qftsynth compare`` on MIMO problems
+#: (:mod:`qftsynth.mimo.compare`); none is registered by the core
+MIMO_COMPARE_ADDONS = "qftsynth.mimo_compare_addons"
 
 
 def registered(group: str) -> list:
