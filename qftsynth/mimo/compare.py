@@ -121,7 +121,10 @@ def diagonal_from_siso(designs: Sequence, name: str = "") -> MimoDesign:
     ``C_total = H1'·(F_o·C_o + H2)``), in coefficient form.  A design with a prefilter or an
     ESO gives the channel prefilter ``f_i = C_r/C_total`` (``C_r`` the reference path, ``F``
     without an ESO), exact for a diagonal loop: ``S·P·diag(C_r) = T·diag(f)``; without either
-    the channel's prefilter is 1.
+    the channel's prefilter is 1.  The poles of ``C_r/C_total`` include the zeros of
+    ``C_total``: where ``C_total`` has a zero in the right half-plane the channel prefilter is
+    unstable and the MIMO checker fails the design, although the 2-DOF law
+    ``u = C_r·r − C_total·y`` itself is stable (the bundled GBT designs have none).
 
     Raises
     ------
@@ -511,6 +514,7 @@ def compare_figure(res: MimoCompareResult, map_name: str = "S"):
     axes = np.atleast_2d(fig.subplots(n, n, squeeze=False, sharex=True))
     specs = [s for s in problem.specs if s.map == map_name]
     handles = []
+    span = (math.inf, 0.0)
     for k, (d, name, cert) in enumerate(zip(res.designs, res.names, res.certificates, strict=True)):
         color = _COLORS[k % len(_COLORS)]
         mr = map_responses(
@@ -526,7 +530,9 @@ def compare_figure(res: MimoCompareResult, map_name: str = "S"):
         handles.append(
             Line2D([], [], color=color, lw=1.2, label=f"{name} ({cert.status}): max over plants")
         )
-        omega = mr.omega
+        span = (min(span[0], float(mr.omega[0])), max(span[1], float(mr.omega[-1])))
+    # the bounds over every design's range (each design's grid reaches past its own dynamics)
+    omega = np.geomspace(span[0], span[1], 1200)
     handles.append(Line2D([], [], color="0.3", lw=0.5, ls=":", label="min over plants"))
     for i in range(n):
         for j in range(n):
@@ -540,6 +546,10 @@ def compare_figure(res: MimoCompareResult, map_name: str = "S"):
                 with np.errstate(divide="ignore"):
                     b = 20 * np.log10(s.bound.magnitude(omega[m]))
                 ax.semilogx(omega[m], b, color="k", ls="--", lw=1.0)
+                if s.lower is not None:
+                    with np.errstate(divide="ignore"):
+                        lb = 20 * np.log10(s.lower.magnitude(omega[m]))
+                    ax.semilogx(omega[m], lb, color="k", ls="--", lw=1.0)
             label = f"{map_name.lower()}{i + 1}{j + 1}"
             ax.set_title(f"|{label}|" + ("" if bounded else "  (not bounded)"), fontsize=9)
             ax.grid(True, which="major", alpha=0.35)
