@@ -136,6 +136,17 @@ def test_compare_via_siso_pair_argument_loads_diagonal(tmp_path, root):
     )
 
 
+def test_compare_discrete_siso_design_exits_2(tmp_path, capsys, root):
+    _siso_files(tmp_path, load_mimo_design(root / TRACK_DESIGN))
+    d = json.loads((tmp_path / "ch2.json").read_text())
+    d["controller"]["dt"] = 0.01
+    (tmp_path / "ch2.json").write_text(json.dumps(d))
+    code = main(["compare", str(root / TRACK), f"{tmp_path / 'ch1.json'},{tmp_path / 'ch2.json'}"])
+    cap = capsys.readouterr()
+    assert code == 2 and cap.out == ""
+    assert f"{tmp_path / 'ch2.json'}: controller.dt" in cap.err, cap.err
+
+
 @pytest.mark.parametrize(
     "args, key",
     [
