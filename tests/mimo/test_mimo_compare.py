@@ -37,7 +37,7 @@ EX15 = Path("problems/literature/mimo/tbx-ex15-mimo-2x2.toml")
 
 @pytest.fixture
 def root() -> Path:
-    return Path(__file__).resolve().parents[1]
+    return Path(__file__).resolve().parents[2]
 
 
 def _siso_files(tmp_path: Path, design) -> list[Path]:
@@ -209,7 +209,7 @@ def test_tracking_independent_of_the_checker(root):
 
 def test_spread_bounds_are_sufficient():
     """|s_ii| <= b holds |t_ii| in [1 − b, 1 + b]: the spread (1 + b)/(1 − b) is √ρ."""
-    problem = load_mimo(Path(__file__).resolve().parents[1] / TRACK)
+    problem = load_mimo(Path(__file__).resolve().parents[2] / TRACK)
     (sb,) = spread_bounds(problem)
     w = np.asarray(sb.bound.value.omega)
     b = sb.bound.magnitude(w)
