@@ -41,7 +41,7 @@ from .errors import (
 from .expr import Expression, parse_expression
 from .plants import PlantSet
 from .problem import Problem, load_problem
-from .specs import Spec, Weight
+from .specs import Spec
 from .status import (
     FAIL,
     FAILED,
@@ -54,6 +54,7 @@ from .status import (
     Status,
 )
 from .structures import Structure
+from .weights import Weight
 
 __version__ = "0.1.0"
 

@@ -57,8 +57,9 @@ from .problem import (  # the file path's own validators: a problem built here m
     _proper_set,
     _solver,
 )
-from .specs import Spec, Weight
+from .specs import Spec
 from .structures import Structure
+from .weights import Weight
 
 __all__ = [
     "plant_set",

@@ -64,29 +64,34 @@ References
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ._validate import any_spec_key, csv_number, did_you_mean, finite_number, unknown_key
+from ._validate import any_spec_key, did_you_mean, finite_number, unknown_key
 from .errors import InputError
 from .expr import Expression, parse_expression
+from .timespecs import DISTURBANCE_STEP_KEYS
+
+# the weights lived here; their importers may still name this module
+from .weights import MemberWeights, ParameterWeight, Weight, parse_weight
+from .weights import Tabulated as Tabulated
 
 if TYPE_CHECKING:  # the time-domain kinds' own module imports this one's parser
     from .timespecs import DisturbanceStep
 
 __all__ = [
-    "Weight",
-    "Tabulated",
-    "MemberWeights",
-    "ParameterWeight",
-    "parse_weight",
     "Spec",
+    "SpecKind",
+    "LoopMap",
+    "KindInfo",
+    "KINDS",
+    "kind_info",
     "SPEC_KINDS",
     "QFT_KINDS",
     "ESO_KINDS",
@@ -98,435 +103,216 @@ __all__ = [
     "excess_lower_db",
 ]
 
-MARGIN_KINDS = ("gain_margin", "phase_margin", "crossover")
-"""Kinds on the crossings of the loop ``L = P·C·H`` rather than on a closed-loop magnitude:
-the checker evaluates them from the crossings of every sampled loop, synthesis by rows that
-exclude disks around the margins' segment and arc of the Nichols chart (gain and phase
-margin) or bound ``|L|`` on either side of the crossover bounds."""
-TIME_DOMAIN_KINDS = ("disturbance_step",)
-"""Kinds on a time response (:class:`qftsynth.timespecs.DisturbanceStep`): the checker
-simulates every member's closed loop; synthesis sees a frequency-domain surrogate only."""
-QFT_KINDS = (
-    (
-        "stability",
-        "output_disturbance",
-        "input_disturbance",
-        "control_effort",
-        "tracking",
-        "reference_effort",
-        "general",
-        "disturbance_rms",
-        "robust_performance",
-    )
-    + MARGIN_KINDS
-    + TIME_DOMAIN_KINDS
-)
+
+class SpecKind(StrEnum):
+    """The kinds of :class:`Spec` (a member equals its name: ``SpecKind.TRACKING ==
+    "tracking"``); the file's ``step`` and ``steady_state_error`` are translated into
+    ``tracking`` and ``output_disturbance`` (:data:`TIME_KINDS`)."""
+
+    STABILITY = "stability"
+    OUTPUT_DISTURBANCE = "output_disturbance"
+    INPUT_DISTURBANCE = "input_disturbance"
+    CONTROL_EFFORT = "control_effort"
+    TRACKING = "tracking"
+    REFERENCE_EFFORT = "reference_effort"
+    GENERAL = "general"
+    DISTURBANCE_RMS = "disturbance_rms"
+    ROBUST_PERFORMANCE = "robust_performance"
+    GAIN_MARGIN = "gain_margin"
+    PHASE_MARGIN = "phase_margin"
+    CROSSOVER = "crossover"
+    DISTURBANCE_STEP = "disturbance_step"
+    ESO_SENSITIVITY = "eso_sensitivity"
+    MODEL_MATCHING = "model_matching"
+
+
+class LoopMap(StrEnum):
+    """The closed-loop map whose magnitude a kind bounds at every plant and frequency.
+
+    With ``L = P·C·H`` and ``S = 1/(1 + L)`` (C the total controller ``H1'·(F_o·C_o + H2)``
+    on the ESO loop).  The checker (:mod:`qftsynth.check`), the synthesis rows
+    (:mod:`qftsynth.synth`) and the Nichols bounds (:mod:`qftsynth.bounds`) each evaluate a map
+    their own way; the table :data:`KINDS` only says which map a kind is about.
+    """
+
+    T = "T"
+    """``L/(1 + L)``, the complementary sensitivity."""
+    S = "S"
+    """``1/(1 + L)``, the sensitivity."""
+    PS = "P·S"
+    """Input disturbance to output."""
+    CS = "C·S"
+    """Sensor noise to the command (``C_total·S`` on the ESO loop)."""
+    FCS = "F·C·S"
+    """Reference to the command, through the prefilter F."""
+    FPCS = "F·P·C·S"
+    """Reference to output, through the prefilter F (``P·C·S`` in the spread form)."""
+    GENERAL = "(a + b·C)/(c + d·C)"
+    """The user's Möbius map of C, coefficients in s, P and H."""
+    ESO_S = "1/(1 + P·H1'·H2)"
+    """Sensitivity of the ESO's inner loop (3.13)."""
+    ESO_MM = "P·H1'·F_o/(1 + P·H1'·H2)"
+    """Model matching of the ESO loop (3.15)."""
+
+
+@dataclass(frozen=True)
+class KindInfo:
+    """What one spec kind is: the row of :data:`KINDS` that the parser, the checker, the
+    synthesis and the reports read instead of testing the kind's name.
+
+    Attributes
+    ----------
+    kind : SpecKind
+    family : {"loop", "margin", "time_domain", "eso"}
+        ``loop``: a closed-loop magnitude (or a quantity of several: an RMS, a weighted sum)
+        per frequency; ``margin``: a property of the loop's crossings (:data:`MARGIN_KINDS`);
+        ``time_domain``: a simulated time response (:data:`TIME_DOMAIN_KINDS`); ``eso``: a
+        magnitude of the ESO loop (:data:`ESO_KINDS`).
+    side : {"upper", "two_sided", "margin"}
+        ``upper``: one upper bound (``bound``; ``robust_performance`` bounds its sum by 1,
+        ``disturbance_step`` its peak by ``limit``); ``two_sided``: ``lower`` and/or
+        ``upper`` and the ``spread`` form; ``margin``: a lower bound on a margin or the
+        crossover's interval.
+    map : LoopMap or None
+        The one closed-loop map bounded per frequency; None where the quantity is not one map
+        (an RMS integral, the robust-performance sum, crossings, a time response).
+    quantity : str
+        The bounded quantity as reports write it.
+    keys : tuple of str
+        The keys a ``[[spec]]`` table of the kind takes (what an unknown-key message lists).
+    prefilter : bool
+        Whether the map passes through the prefilter F (F·C·S, F·P·C·S): its rows need F(jω),
+        and a free F leaves the condition to the prefilter stage.
+    not_with_eso : str
+        Why the kind is not available with ``[eso]``; '' where it is.
+    """
+
+    kind: SpecKind
+    family: Literal["loop", "margin", "time_domain", "eso"]
+    side: Literal["upper", "two_sided", "margin"]
+    map: LoopMap | None
+    quantity: str
+    keys: tuple[str, ...]
+    prefilter: bool = False
+    not_with_eso: str = ""
+
+    @property
+    def two_sided(self) -> bool:
+        """Bounded by ``lower`` and/or ``upper`` (tracking, model matching)."""
+        return self.side == "two_sided"
+
+
 RP_KEYS = ("w1", "w2", "evaluate")
 """Keys of the ``robust_performance`` kind: its two weights and where a disk set is evaluated."""
 RP_EVALUATE = ("worst_case", "nominal")
 """``evaluate`` of ``robust_performance``: the worst case over every disk of a disk set, or the
 maps of the disks' centres only (the two agree on a set without disks)."""
 GENERAL_KEYS = ("a", "b", "c", "d")
+"""Coefficients of the ``general`` kind: the map ``(a + b*C)/(c + d*C)``."""
 RMS_KEYS = ("disturbance", "reference")
 """Keys of the ``disturbance_rms`` kind: the disturbance path and the reference controller."""
-"""Coefficients of the ``general`` kind: the map ``(a + b*C)/(c + d*C)``."""
-ESO_KINDS = ("eso_sensitivity", "model_matching")
+MAGNITUDE_KEYS = ("kind", "bound", "lower", "upper", "form", "band", "name")
+"""Keys every magnitude kind of a ``[[spec]]`` table is read with (its own come after)."""
+
+_K = SpecKind
+_GM_KEYS = ("kind", "value", "unit", "name")
+KINDS: Mapping[SpecKind, KindInfo] = {
+    info.kind: info
+    for info in (
+        KindInfo(_K.STABILITY, "loop", "upper", LoopMap.T, "|T|", MAGNITUDE_KEYS),
+        KindInfo(_K.OUTPUT_DISTURBANCE, "loop", "upper", LoopMap.S, "|S|", MAGNITUDE_KEYS),
+        KindInfo(_K.INPUT_DISTURBANCE, "loop", "upper", LoopMap.PS, "|P·S|", MAGNITUDE_KEYS),
+        KindInfo(_K.CONTROL_EFFORT, "loop", "upper", LoopMap.CS, "|C·S|", MAGNITUDE_KEYS),
+        KindInfo(
+            _K.TRACKING,
+            "loop",
+            "two_sided",
+            LoopMap.FPCS,
+            "|F·P·C·S|",
+            MAGNITUDE_KEYS,
+            prefilter=True,
+        ),
+        KindInfo(
+            _K.REFERENCE_EFFORT,
+            "loop",
+            "upper",
+            LoopMap.FCS,
+            "|F·C·S|",
+            MAGNITUDE_KEYS,
+            prefilter=True,
+        ),
+        KindInfo(
+            _K.GENERAL,
+            "loop",
+            "upper",
+            LoopMap.GENERAL,
+            "|(a + b·C)/(c + d·C)|",
+            MAGNITUDE_KEYS + GENERAL_KEYS,
+            not_with_eso="the ESO loop has its own reference and effort paths",
+        ),
+        KindInfo(_K.DISTURBANCE_RMS, "loop", "upper", None, "rms(D·S)", MAGNITUDE_KEYS + RMS_KEYS),
+        KindInfo(
+            _K.ROBUST_PERFORMANCE,
+            "loop",
+            "upper",
+            None,
+            "|W1·S| + |W2·T|",
+            MAGNITUDE_KEYS + RP_KEYS,
+            not_with_eso="bound |S| and |T| of the ESO loop instead",
+        ),
+        KindInfo(_K.GAIN_MARGIN, "margin", "margin", None, "gain margin", _GM_KEYS),
+        KindInfo(_K.PHASE_MARGIN, "margin", "margin", None, "phase margin", _GM_KEYS),
+        KindInfo(
+            _K.CROSSOVER, "margin", "margin", None, "gain crossover", ("kind", "min", "max", "name")
+        ),
+        KindInfo(
+            _K.DISTURBANCE_STEP,
+            "time_domain",
+            "upper",
+            None,
+            "peak of the step response",
+            DISTURBANCE_STEP_KEYS,
+        ),
+        KindInfo(
+            _K.ESO_SENSITIVITY, "eso", "upper", LoopMap.ESO_S, "|1/(1+P·H1'·H2)|", MAGNITUDE_KEYS
+        ),
+        KindInfo(
+            _K.MODEL_MATCHING,
+            "eso",
+            "two_sided",
+            LoopMap.ESO_MM,
+            "|P·H1'·Fo/(1+P·H1'·H2)|",
+            MAGNITUDE_KEYS,
+        ),
+    )
+}
+"""Every spec kind's definition (:class:`KindInfo`), keyed by :class:`SpecKind` (a plain
+string looks a kind up too), in the order the kinds are listed to the user."""
+
+
+def kind_info(kind: str) -> KindInfo:
+    """The definition of the spec kind named ``kind`` (ValueError for an unknown one)."""
+    return KINDS[SpecKind(kind)]
+
+
+def _kinds(*families: str) -> tuple[str, ...]:
+    return tuple(k.value for k, info in KINDS.items() if info.family in families)
+
+
+MARGIN_KINDS = _kinds("margin")
+"""Kinds on the crossings of the loop ``L = P·C·H`` rather than on a closed-loop magnitude:
+the checker evaluates them from the crossings of every sampled loop, synthesis by rows that
+exclude disks around the margins' segment and arc of the Nichols chart (gain and phase
+margin) or bound ``|L|`` on either side of the crossover bounds."""
+TIME_DOMAIN_KINDS = _kinds("time_domain")
+"""Kinds on a time response (:class:`qftsynth.timespecs.DisturbanceStep`): the checker
+simulates every member's closed loop; synthesis sees a frequency-domain surrogate only."""
+QFT_KINDS = _kinds("loop", "margin", "time_domain")
+"""The kinds of a problem's ``[[spec]]`` tables (the ESO kinds are in ``[[eso.spec]]``)."""
+ESO_KINDS = _kinds("eso")
 SPEC_KINDS = QFT_KINDS + ESO_KINDS
 
 _TINY = 1e-300
-
-
-def _read_table(path: Path, source: str) -> str:
-    """The text of a weight table, or an InputError naming it."""
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"weight table {source!r} not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"cannot read weight table {source!r}: {err}") from None
-
-
-@dataclass(frozen=True)
-class Tabulated:
-    """A bound sampled at frequencies, e.g. from measured data: ``(ω_k, |W_k|)`` points.
-
-    Between points the magnitude is interpolated linearly in log-magnitude against log-frequency
-    (straight lines on a Bode plot); outside ``[ω_0, ω_last]`` it is not defined, and asking for
-    it raises instead of extrapolating.
-
-    Attributes
-    ----------
-    omega, magnitude : tuple of float
-        Increasing positive frequencies (rad/s) and positive absolute magnitudes.
-    source : str
-        The file as written in the problem file (for messages and reports).
-    """
-
-    omega: tuple[float, ...]
-    magnitude: tuple[float, ...]
-    source: str = ""
-    column: str = ""
-    """The column read from a wide CSV (``{ table, column }``), '' for an (ω, magnitude) file."""
-    omega_column: str = ""
-    """The frequency column named in ``{ table, column, omega }``, '' for the first column."""
-
-    @property
-    def range(self) -> tuple[float, float]:
-        return self.omega[0], self.omega[-1]
-
-    @classmethod
-    def read_csv(
-        cls,
-        path: Path,
-        source: str,
-        *,
-        unit: str = "abs",
-        column: str | None = None,
-        omega: str | None = None,
-    ) -> Tabulated:
-        """Read a header row then ``omega, magnitude`` rows (``#`` lines are comments).
-
-        ``unit`` is ``"abs"`` (absolute magnitude) or ``"db"`` (20·log10 of it).  With
-        ``column`` the file may be wider (e.g. a measured-plant file that also carries the
-        bound): the magnitudes are the column with that header, the frequencies the column
-        headed ``omega`` (default: the first column).
-        """
-        if column is not None:
-            return cls._read_column(path, source, unit, column, omega)
-        text = _read_table(path, source)
-        # keep the file's line numbers for the messages (comments and blank lines count)
-        rows = [
-            (n, row)
-            for n, ln in enumerate(text.splitlines(), start=1)
-            if ln.strip() and not ln.lstrip().startswith("#")
-            for row in csv.reader([ln])
-        ]
-        if len(rows) < 3:
-            raise InputError(
-                f"weight table {source!r} needs a header row and at least two "
-                "(omega, magnitude) rows"
-            )
-        header = [h.strip() for h in rows[0][1]]
-        values = []
-        for line, row in rows[1:]:
-            if len(row) != 2:
-                raise InputError(
-                    f"weight table {source!r}, line {line}: expected 2 "
-                    f"columns (omega, magnitude), got {len(row)}"
-                )
-            values.append(_table_row(row, (0, 1), header, source, line))
-        return cls._from_points(np.array(values).T, source, unit)
-
-    @classmethod
-    def _read_column(
-        cls, path: Path, source: str, unit: str, column: str, omega: str | None
-    ) -> Tabulated:
-        """The named ``column`` (and ``omega`` column) of a wide CSV, see :meth:`read_csv`."""
-        text = _read_table(path, source)
-        rows = [
-            (n, row)
-            for n, ln in enumerate(text.splitlines(), start=1)
-            if ln.strip() and not ln.lstrip().startswith("#")
-            for row in csv.reader([ln])
-        ]
-        if len(rows) < 3:
-            raise InputError(
-                f"weight table {source!r} needs a header row and at least two data rows"
-            )
-        header = [h.strip() for h in rows[0][1]]
-        if column not in header:
-            raise InputError(
-                f"weight table {source!r} has no column {column!r}{did_you_mean(column, header)}",
-                key="column",
-            )
-        if omega is not None and omega not in header:
-            raise InputError(
-                f"weight table {source!r} has no column {omega!r}{did_you_mean(omega, header)}",
-                key="omega",
-            )
-        jw = 0 if omega is None else header.index(omega)
-        jm = header.index(column)
-        if jm == jw:
-            raise InputError(f"column {column!r} is the frequency column", key="column")
-        values = []
-        for line, row in rows[1:]:
-            if len(row) != len(header):
-                raise InputError(
-                    f"weight table {source!r}, line {line}: row has {len(row)} "
-                    f"columns, header has {len(header)}"
-                )
-            values.append(_table_row(row, (jw, jm), header, source, line))
-        t = cls._from_points(np.array(values).T, source, unit)
-        return cls(t.omega, t.magnitude, source, column, omega or "")
-
-    @classmethod
-    def _from_points(cls, values: np.ndarray, source: str, unit: str) -> Tabulated:
-        """Validated table from ``(omega, magnitude)`` arrays as read (``unit`` applied)."""
-        w, m = values
-        if unit == "db":
-            m = 10 ** (m / 20)
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(m))):
-            raise InputError(f"weight table {source!r} has a non-finite value")
-        if np.any(w <= 0) or np.any(np.diff(w) <= 0):
-            raise InputError(
-                f"weight table {source!r}: frequencies must be positive and strictly increasing"
-            )
-        if np.any(m <= 0):
-            raise InputError(f"weight table {source!r}: magnitudes must be positive")
-        return cls(tuple(w.tolist()), tuple(m.tolist()), source)
-
-    def __call__(self, omega: np.ndarray) -> np.ndarray:
-        w = np.asarray(omega, dtype=float)
-        lo, hi = self.range
-        if w.size and (np.min(w) < lo * (1 - 1e-9) or np.max(w) > hi * (1 + 1e-9)):
-            raise InputError(
-                f"weight table {self.source!r} covers {lo:g}..{hi:g} rad/s; "
-                f"{_outside(w, lo, hi):g} rad/s was asked for (no extrapolation)"
-            )
-        return np.exp(
-            np.interp(np.log(np.clip(w, lo, hi)), np.log(self.omega), np.log(self.magnitude))
-        )
-
-
-def _table_row(
-    row: list[str], columns: tuple[int, int], header: list[str], source: str, line: int
-) -> tuple[float, float]:
-    """The (omega, magnitude) cells ``columns`` of a weight table's ``row``, or an InputError
-    naming the table, the line and the column of an empty, non-numeric or non-finite cell."""
-    try:
-        return csv_number(row[columns[0]], columns[0], header), csv_number(
-            row[columns[1]], columns[1], header
-        )
-    except InputError as err:
-        raise InputError(f"weight table {source!r}, line {line}: {err.reason}") from None
-
-
-def _outside(w: np.ndarray, lo: float, hi: float) -> float:
-    return float(np.min(w)) if np.min(w) < lo * (1 - 1e-9) else float(np.max(w))
-
-
-@dataclass(frozen=True)
-class Weight:
-    """A bound as a function of frequency: a positive constant, a rational expression in s, or
-    a table of (ω, magnitude) points.
-
-    Parameters
-    ----------
-    value : float, Expression or Tabulated
-        The constant, an expression without free parameters (its magnitude on ``s = j*omega``
-        is the bound), or a table interpolated log-log.
-    """
-
-    value: float | Expression | Tabulated
-
-    @property
-    def table_range(self) -> tuple[float, float] | None:
-        """Frequency range of a tabulated weight, else None."""
-        return self.value.range if isinstance(self.value, Tabulated) else None
-
-    @classmethod
-    def parse(cls, raw: object, key: str = "bound", base: Path | None = None) -> Weight:
-        """Build from a TOML value: a positive number, an expression string, or a table
-        ``{ table = "file.csv", unit = "abs" | "db" }`` (path relative to ``base``)."""
-        if isinstance(raw, dict):
-            return cls(_parse_table(raw, key, base))
-        if isinstance(raw, bool):
-            raise InputError("must be a number or an expression in s", key=key)
-        if isinstance(raw, (int, float)):
-            v = finite_number(raw)
-            if v is None or v <= 0:
-                raise InputError(f"must be a finite positive number, got {raw}", key=key)
-            return cls(v)
-        if isinstance(raw, str):
-            try:
-                e = parse_expression(raw)
-                if e.parameters:
-                    raise InputError(f"weight has free parameters {', '.join(e.parameters)}")
-                if e.has_delay:
-                    raise InputError("a weight cannot contain a delay")
-                num, den, _ = e.rational()
-                if np.all(num == 0):
-                    raise InputError("weight is identically zero")
-            except InputError as err:
-                raise err.located(key_prefix=key) from None
-            return cls(e)
-        raise InputError(
-            f'must be a number, an expression in s or {{ table = "file.csv" }}, '
-            f"got {type(raw).__name__}",
-            key=key,
-        )
-
-    def magnitude(self, omega: np.ndarray) -> np.ndarray:
-        """``|W(j*omega)|``, shape of ``omega``."""
-        w = np.asarray(omega, dtype=float)
-        if isinstance(self.value, Expression):
-            return np.abs(self.value.frequency_response(w))
-        if isinstance(self.value, Tabulated):
-            return self.value(w).reshape(w.shape)
-        return np.full(w.shape, self.value)
-
-    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
-        """``|W(j*omega)|`` as a row, shape ``(1, n_freq)``: the same for every member."""
-        return self.magnitude(np.asarray(omega, dtype=float).ravel())[None, :]
-
-    per_member = False
-
-    def describe(self) -> str:
-        """Text as written in the problem file."""
-        if isinstance(self.value, Expression):
-            return self.value.text
-        if isinstance(self.value, Tabulated):
-            return f"table {self.value.source}" + (
-                f" column {self.value.column}" if self.value.column else ""
-            )
-        return f"{self.value:g}"
-
-    def to_json(self) -> float | str | dict:
-        if isinstance(self.value, Expression):
-            return self.value.text
-        if isinstance(self.value, Tabulated):
-            t = self.value
-            return (
-                {"table": t.source}
-                | ({"column": t.column} if t.column else {})
-                | ({"omega": t.omega_column} if t.omega_column else {})
-            )
-        return self.value
-
-
-@dataclass(frozen=True)
-class MemberWeights:
-    """One bound per member of a model list (``bound = [w_0, w_1, ...]``, aligned with
-    ``[plant] models``): the spec holds for member ``i`` with its own bound ``w_i``.
-
-    Template rows are mapped to members by :attr:`qftsynth.plants.PlantSet.member_index`
-    (a disk around model ``i`` uses ``w_i`` for every point of its disk).
-    """
-
-    weights: tuple[Weight, ...]
-    per_member = True
-
-    @property
-    def table_range(self) -> tuple[float, float] | None:
-        ranges = [w.table_range for w in self.weights if w.table_range is not None]
-        if not ranges:
-            return None
-        return max(r[0] for r in ranges), min(r[1] for r in ranges)
-
-    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None) -> np.ndarray:
-        """Bounds of the given members, shape ``(len(members), n_freq)``."""
-        if members is None:
-            raise ValueError("a per-member bound needs the member index of every template row")
-        w = np.asarray(omega, dtype=float).ravel()
-        table = np.array([x.magnitude(w) for x in self.weights]).reshape(len(self.weights), w.size)
-        return table[np.asarray(members, dtype=int)]
-
-    def magnitude(self, omega: np.ndarray) -> np.ndarray:
-        """Not defined without members: a per-member bound has no single value."""
-        raise ValueError("a per-member bound has one value per member; use magnitude_for")
-
-    def describe(self) -> str:
-        return "per member [" + ", ".join(w.describe() for w in self.weights) + "]"
-
-    def to_json(self) -> list:
-        return [w.to_json() for w in self.weights]
-
-
-@dataclass(frozen=True)
-class ParameterWeight:
-    """A bound that is a function of the plant family's parameters (``bound = "0.05*k"``,
-    ``"2*s/(s + a)"``): the spec holds for every member with the bound evaluated at that
-    member's parameter values.
-
-    Template rows are mapped to parameter values by
-    :attr:`qftsynth.plants.PlantSet.member_keys`; the expression may use ``s`` and any
-    parameter of the family (interval or fixed).
-    """
-
-    value: Expression
-    per_member = True
-    table_range = None
-
-    def magnitude_for(self, omega: np.ndarray, members: np.ndarray | None) -> np.ndarray:
-        """Bounds of the given members, shape ``(len(members), n_freq)``."""
-        names = getattr(getattr(members, "dtype", None), "names", None)
-        if members is None or names is None:
-            raise ValueError(
-                "a bound that is a function of the family parameters needs the "
-                "parameter values of every template row (PlantSet.member_keys)"
-            )
-        w = np.asarray(omega, dtype=float).ravel()
-        env = {n: np.asarray(members[n], dtype=float)[:, None] for n in self.value.parameters}
-        return np.abs(self.value.evaluate(1j * w[None, :], env)).reshape(len(members), w.size)
-
-    def magnitude(self, omega: np.ndarray) -> np.ndarray:
-        """Not defined without members: the bound depends on the member's parameters."""
-        raise ValueError(
-            "a bound of the family parameters has one value per member; use magnitude_for"
-        )
-
-    def describe(self) -> str:
-        return f"{self.value.text} (per member, of {', '.join(self.value.parameters)})"
-
-    def to_json(self) -> str:
-        return self.value.text
-
-
-def parse_weight(
-    raw: object, key: str, base: Path | None = None
-) -> Weight | MemberWeights | ParameterWeight:
-    """A weight (number, expression, table), a list of them (one per model), or an
-    expression of the family parameters (one value per member)."""
-    if isinstance(raw, list):
-        if not raw:
-            raise InputError("a per-member bound list needs one bound per model", key=key)
-        return MemberWeights(
-            tuple(Weight.parse(x, key=f"{key}[{i}]", base=base) for i, x in enumerate(raw))
-        )
-    if isinstance(raw, str):
-        try:
-            e = parse_expression(raw)
-        except InputError as err:
-            raise err.located(key_prefix=key) from None
-        if e.parameters:
-            if e.has_delay:
-                raise InputError("a weight cannot contain a delay", key=key)
-            return ParameterWeight(e)
-    return Weight.parse(raw, key=key, base=base)
-
-
-def _parse_table(raw: Mapping, key: str, base: Path | None) -> Tabulated:
-    for k in raw:
-        if k not in ("table", "unit", "column", "omega"):
-            raise InputError(unknown_key(k, ("table", "unit", "column", "omega")), key=f"{key}.{k}")
-    names = {}
-    for k in ("column", "omega"):
-        if k in raw:
-            if not isinstance(raw[k], str) or not raw[k].strip():
-                raise InputError("must be a column header of the table's CSV", key=f"{key}.{k}")
-            names[k] = raw[k].strip()
-    if "omega" in names and "column" not in names:
-        raise InputError(
-            "omega names the frequency column of a wide CSV: give column too", key=f"{key}.omega"
-        )
-    src = raw.get("table")
-    if not isinstance(src, str) or not src.strip():
-        raise InputError(
-            "must be the path of a CSV file (omega, magnitude), relative to the problem file",
-            key=f"{key}.table",
-        )
-    unit = raw.get("unit", "abs")
-    if unit not in ("abs", "db"):
-        raise InputError(f'must be "abs" or "db", got {unit!r}', key=f"{key}.unit")
-    path = Path(src)
-    if not path.is_absolute():
-        path = (base or Path(".")) / path
-    try:
-        return Tabulated.read_csv(path, src, unit=unit, **names)
-    except InputError as err:
-        if err.key in ("column", "omega"):
-            raise InputError(err.reason, key=f"{key}.{err.key}") from None
-        raise err.located(key_prefix=f"{key}.table") from None
 
 
 @dataclass(frozen=True)
@@ -696,7 +482,8 @@ class Spec:
                 f"{', '.join(SPEC_KINDS)}{did_you_mean(self.kind, SPEC_KINDS)}",
                 key="kind",
             )
-        if self.kind == "robust_performance":
+        info = self.info
+        if self.kind == SpecKind.ROBUST_PERFORMANCE:
             self._check_robust_performance()
             return
         for k in ("w1", "w2"):
@@ -704,24 +491,23 @@ class Spec:
                 raise InputError(f"{k} applies only to kind robust_performance", key=k)
         if self.evaluate != "worst_case":
             raise InputError("evaluate applies only to kind robust_performance", key="evaluate")
-        if (self.kind in TIME_DOMAIN_KINDS) != (self.disturbance_step is not None):
+        if (info.family == "time_domain") != (self.disturbance_step is not None):
             raise InputError(
                 "the time-domain limit (disturbance, signal, limit) belongs to "
                 "(and is needed by) kind disturbance_step",
                 key="kind",
             )
-        if self.kind in TIME_DOMAIN_KINDS:
+        if info.family == "time_domain":
             self._check_time_domain()
             return
-        if self.kind in MARGIN_KINDS:
+        if info.family == "margin":
             self._check_margin()
             return
         if self.value is not None or self.crossover is not None:
             raise InputError(
                 "value and min/max belong to the margin and crossover kinds", key="value"
             )
-        two_sided = self.kind in ("tracking", "model_matching")
-        if two_sided:
+        if info.two_sided:
             if self.bound is not None:
                 raise InputError(f"{self.kind} takes lower/upper, not bound", key="bound")
             if self.lower is None and self.upper is None:
@@ -735,11 +521,11 @@ class Spec:
                 raise InputError(f"{self.kind} takes bound, not lower/upper", key="lower")
             if self.form != "bounds":
                 raise InputError("form applies only to tracking and model_matching", key="form")
-        if (self.kind == "general") != (self.coefficients is not None):
+        if (info.map is LoopMap.GENERAL) != (self.coefficients is not None):
             raise InputError(
                 "the coefficients a, b, c, d belong to (and are needed by) kind general", key="a"
             )
-        rms = self.kind == "disturbance_rms"
+        rms = self.kind == SpecKind.DISTURBANCE_RMS
         if rms != (self.disturbance is not None) or rms != (self.reference is not None):
             raise InputError(
                 "disturbance and reference belong to (and are needed by) kind disturbance_rms",
@@ -761,7 +547,7 @@ class Spec:
                     "parameters) are supported for bound, not for lower/upper",
                     key=k,
                 )
-        if getattr(self.bound, "per_member", False) and self.kind in ESO_KINDS:
+        if getattr(self.bound, "per_member", False) and info.family == "eso":
             raise InputError(
                 "per-member bounds (a list, or a function of the family "
                 "parameters) are not supported for ESO specs",
@@ -900,20 +686,26 @@ class Spec:
             raise InputError("form applies only to tracking and model_matching", key="form")
 
     @property
+    def info(self) -> KindInfo:
+        """The definition of the spec's kind (:data:`KINDS`)."""
+        return KINDS[SpecKind(self.kind)]
+
+    @property
     def is_time_domain(self) -> bool:
         """A spec on a time response (:data:`TIME_DOMAIN_KINDS`): simulated by the checker,
         not a closed-loop magnitude per frequency."""
-        return self.kind in TIME_DOMAIN_KINDS
+        return self.info.family == "time_domain"
 
     @property
     def is_margin(self) -> bool:
         """A margin or crossover spec (:data:`MARGIN_KINDS`): evaluated from the loop's
         crossings, not as a closed-loop magnitude per frequency."""
-        return self.kind in MARGIN_KINDS
+        return self.info.family == "margin"
 
     @property
     def is_eso(self) -> bool:
-        return self.kind in ESO_KINDS
+        """A spec of the ESO loop (:data:`ESO_KINDS`)."""
+        return self.info.family == "eso"
 
     @property
     def open_band(self) -> bool:
@@ -949,43 +741,23 @@ class Spec:
 
     def formula(self) -> str:
         """The inequality in words, for reports."""
-        if self.kind == "gain_margin":
-            return f"gain margin ≥ {self.value:g} ({20 * math.log10(self.value):.4g} dB)"
-        if self.kind == "phase_margin":
-            return f"phase margin ≥ {self.value:g}°"
-        if self.kind == "crossover":
-            return f"gain crossover {self.crossover.describe()}"
-        if self.kind == "disturbance_step":
-            return self.disturbance_step.describe()
-        quantity = {
-            "stability": "|T|",
-            "output_disturbance": "|S|",
-            "input_disturbance": "|P·S|",
-            "control_effort": "|C·S|",
-            "tracking": "|F·P·C·S|",
-            "reference_effort": "|F·C·S|",
-            "general": "|(a + b·C)/(c + d·C)|"
+        info = self.info
+        if info.family in ("margin", "time_domain"):
+            # a property of the whole loop or of a time response: no band, nothing translated
+            return _OWN_TEXT[info.kind](self, info.quantity)
+        quantity = (
+            info.quantity
             if self.coefficients is None
-            else "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients)),
-            "eso_sensitivity": "|1/(1+P·H1'·H2)|",
-            "model_matching": "|P·H1'·Fo/(1+P·H1'·H2)|",
-            "disturbance_rms": "rms(D·S)",
-            "robust_performance": "|W1·S| + |W2·T|",
-        }[self.kind]
-        if self.kind in ("tracking", "model_matching"):
+            else "|({} + ({})·C)/({} + ({})·C)|".format(*(e.text for e in self.coefficients))
+        )
+        if info.two_sided:
             lo = _magnitude_text(self.lower) if self.lower else "0"
             hi = _magnitude_text(self.upper) if self.upper else "∞"
             text = f"{lo} ≤ {quantity} ≤ {hi}"
             if self.form == "spread":
                 text = f"max/min {quantity.strip('|')} ≤ {hi}/{lo}"
-        elif self.kind == "disturbance_rms":
-            text = (
-                f"rms(D·S) ≤ {self.bound.describe()} × rms(D·S_ref), C_ref = {self.reference.text}"
-            )
-        elif self.kind == "robust_performance":
-            text = f"{quantity} ≤ 1, W1 = {self.w1.describe()}, W2 = {self.w2.describe()}" + (
-                " (maps of the disks' centres)" if self.evaluate == "nominal" else ""
-            )
+        elif info.kind in _OWN_TEXT:
+            text = _OWN_TEXT[info.kind](self, quantity)
         else:
             text = f"{quantity} ≤ {_magnitude_text(self.bound)}"
         if self.open_band and self.band is not None:
@@ -1079,24 +851,17 @@ class Spec:
 
         ``base`` is the directory that table paths (tabulated weights) are relative to.
         """
-        if (
-            isinstance(raw.get("kind"), str)
-            and raw["kind"] in TIME_KINDS
-            and TIME_KINDS[raw["kind"]] in allowed_kinds
-        ):
+        kind = raw.get("kind")
+        if isinstance(kind, str) and kind in TIME_KINDS and TIME_KINDS[kind] in allowed_kinds:
             return _time_domain_spec(raw)
-        if (
-            isinstance(raw.get("kind"), str)
-            and raw["kind"] in MARGIN_KINDS
-            and raw["kind"] in allowed_kinds
-        ):
+        family = KINDS[SpecKind(kind)].family if kind in SPEC_KINDS else None
+        if family == "margin" and kind in allowed_kinds:
             return _margin_spec(raw)
-        if raw.get("kind") == "disturbance_step" and "disturbance_step" in allowed_kinds:
+        if family == "time_domain" and kind in allowed_kinds:
             from .timespecs import disturbance_step
 
             step, name = disturbance_step(raw)
-            return cls(kind="disturbance_step", name=name, disturbance_step=step)
-        kind = raw.get("kind")
+            return cls(kind=kind, name=name, disturbance_step=step)
         if not isinstance(kind, str):
             raise InputError("missing or non-string kind", key="kind")
         if kind not in allowed_kinds:
@@ -1111,18 +876,7 @@ class Spec:
                 f"{', '.join(names)}{did_you_mean(kind, names)}",
                 key="kind",
             )
-        known = {
-            "kind",
-            "bound",
-            "lower",
-            "upper",
-            "form",
-            "band",
-            "name",
-            *GENERAL_KEYS,
-            *RMS_KEYS,
-            *RP_KEYS,
-        }
+        known = _MAGNITUDE_KIND_KEYS
         # the list offered is this kind's keys (a key of another kind is caught below, with
         # its own reason); 28 keys of every kind would bury the few that apply
         own = spec_kind_keys(kind) or sorted(known)
@@ -1145,119 +899,164 @@ class Spec:
             for k in ("bound", "lower", "upper")
             if k in raw
         }
-        coefficients = None
-        if kind == "general":
-            for k in ("lower", "upper"):
-                if k in raw:
-                    raise InputError("general takes an upper bound (bound), not lower/upper", key=k)
-            coefficients = tuple(_coefficient(raw, k) for k in GENERAL_KEYS)
-            if _identically_zero(coefficients[2]) and _identically_zero(coefficients[3]):
-                raise InputError("the denominator c + d·C is identically zero", key="c")
-        else:
-            for k in GENERAL_KEYS:
-                if k in raw:
-                    raise InputError("coefficients a, b, c, d apply only to kind general", key=k)
         extra: dict = {}
-        if kind == "disturbance_rms":
-            for k in RMS_KEYS:
-                if k not in raw:
-                    raise InputError(
-                        "missing: kind disturbance_rms needs disturbance (|D|, the "
-                        "noise-to-output path) and reference (C_ref)",
-                        key=k,
-                    )
-            extra["disturbance"] = parse_weight(raw["disturbance"], key="disturbance", base=base)
-            ref = raw["reference"]
-            if isinstance(ref, (int, float)) and not isinstance(ref, bool):
-                ref = repr(float(ref))
-            if not isinstance(ref, str):
-                raise InputError("must be an expression in s (a string)", key="reference")
-            try:
-                extra["reference"] = parse_expression(ref)
-            except InputError as err:
-                raise err.located(key_prefix="reference") from None
-            if extra["reference"].parameters:
-                raise InputError(
-                    "the reference controller has no free parameters: "
-                    f"{', '.join(sorted(extra['reference'].parameters))}",
-                    key="reference",
-                )
-        else:
-            for k in RMS_KEYS:
+        for owner, (fields, misplaced) in _OWN_FIELDS.items():
+            # a kind's own keys are read by its parser; another kind's are misplaced here
+            if kind == owner:
+                extra |= fields(raw, base)
+                continue
+            for k in KINDS[owner].keys[len(MAGNITUDE_KEYS) :]:
                 if k in raw:
-                    raise InputError(
-                        "disturbance and reference apply only to kind disturbance_rms", key=k
-                    )
-        if kind == "robust_performance":
-            for k in ("w1", "w2"):
-                if k not in raw:
-                    raise InputError(
-                        "missing: kind robust_performance needs w1 and w2 (|W1·S| + |W2·T| <= 1)",
-                        key=k,
-                    )
-                extra[k] = parse_weight(raw[k], key=k, base=base)
-            ev = raw.get("evaluate", "worst_case")
-            if ev not in RP_EVALUATE:
-                raise InputError(
-                    f"must be one of {', '.join(RP_EVALUATE)}, got {ev!r}", key="evaluate"
-                )
-            extra["evaluate"] = ev
-        else:
-            for k in RP_KEYS:
-                if k in raw:
-                    raise InputError(
-                        "w1, w2 and evaluate apply only to kind robust_performance", key=k
-                    )
+                    raise InputError(misplaced, key=k)
         return cls(
             kind=kind,
             form=form,
             band=band,
             name=name,
-            coefficients=coefficients,
             **weights,
             **extra,
         )
+
+
+def _general_fields(raw: Mapping, base: Path | None) -> dict:
+    """``coefficients`` of a ``general`` spec from its ``a``, ``b``, ``c``, ``d``."""
+    for k in ("lower", "upper"):
+        if k in raw:
+            raise InputError("general takes an upper bound (bound), not lower/upper", key=k)
+    coefficients = tuple(_coefficient(raw, k) for k in GENERAL_KEYS)
+    if _identically_zero(coefficients[2]) and _identically_zero(coefficients[3]):
+        raise InputError("the denominator c + d·C is identically zero", key="c")
+    return {"coefficients": coefficients}
+
+
+def _rms_fields(raw: Mapping, base: Path | None) -> dict:
+    """``disturbance`` and ``reference`` of a ``disturbance_rms`` spec."""
+    for k in RMS_KEYS:
+        if k not in raw:
+            raise InputError(
+                "missing: kind disturbance_rms needs disturbance (|D|, the "
+                "noise-to-output path) and reference (C_ref)",
+                key=k,
+            )
+    disturbance = parse_weight(raw["disturbance"], key="disturbance", base=base)
+    ref = raw["reference"]
+    if isinstance(ref, (int, float)) and not isinstance(ref, bool):
+        ref = repr(float(ref))
+    if not isinstance(ref, str):
+        raise InputError("must be an expression in s (a string)", key="reference")
+    try:
+        reference = parse_expression(ref)
+    except InputError as err:
+        raise err.located(key_prefix="reference") from None
+    if reference.parameters:
+        raise InputError(
+            "the reference controller has no free parameters: "
+            f"{', '.join(sorted(reference.parameters))}",
+            key="reference",
+        )
+    return {"disturbance": disturbance, "reference": reference}
+
+
+def _robust_performance_fields(raw: Mapping, base: Path | None) -> dict:
+    """``w1``, ``w2`` and ``evaluate`` of a ``robust_performance`` spec."""
+    out: dict = {}
+    for k in ("w1", "w2"):
+        if k not in raw:
+            raise InputError(
+                "missing: kind robust_performance needs w1 and w2 (|W1·S| + |W2·T| <= 1)",
+                key=k,
+            )
+        out[k] = parse_weight(raw[k], key=k, base=base)
+    ev = raw.get("evaluate", "worst_case")
+    if ev not in RP_EVALUATE:
+        raise InputError(f"must be one of {', '.join(RP_EVALUATE)}, got {ev!r}", key="evaluate")
+    out["evaluate"] = ev
+    return out
+
+
+_OWN_FIELDS = {
+    SpecKind.GENERAL: (_general_fields, "coefficients a, b, c, d apply only to kind general"),
+    SpecKind.DISTURBANCE_RMS: (
+        _rms_fields,
+        "disturbance and reference apply only to kind disturbance_rms",
+    ),
+    SpecKind.ROBUST_PERFORMANCE: (
+        _robust_performance_fields,
+        "w1, w2 and evaluate apply only to kind robust_performance",
+    ),
+}
+"""The magnitude kinds with fields of their own (:attr:`KindInfo.keys` past the common ones):
+the parser of those fields, and the message for one of their keys in a spec of another
+kind."""
+_MAGNITUDE_KIND_KEYS = frozenset(
+    k for info in KINDS.values() if info.family in ("loop", "eso") for k in info.keys
+)
+"""Every key of a magnitude kind's ``[[spec]]`` table."""
+
+
+def _gain_margin_text(spec: Spec, quantity: str) -> str:
+    assert spec.value is not None
+    return f"{quantity} ≥ {spec.value:g} ({20 * math.log10(spec.value):.4g} dB)"
+
+
+def _phase_margin_text(spec: Spec, quantity: str) -> str:
+    return f"{quantity} ≥ {spec.value:g}°"
+
+
+def _crossover_text(spec: Spec, quantity: str) -> str:
+    assert spec.crossover is not None
+    return f"{quantity} {spec.crossover.describe()}"
+
+
+def _disturbance_step_text(spec: Spec, quantity: str) -> str:
+    assert spec.disturbance_step is not None
+    return spec.disturbance_step.describe()
+
+
+def _rms_text(spec: Spec, quantity: str) -> str:
+    assert spec.bound is not None and spec.reference is not None
+    return f"{quantity} ≤ {spec.bound.describe()} × rms(D·S_ref), C_ref = {spec.reference.text}"
+
+
+def _robust_performance_text(spec: Spec, quantity: str) -> str:
+    assert spec.w1 is not None and spec.w2 is not None
+    return f"{quantity} ≤ 1, W1 = {spec.w1.describe()}, W2 = {spec.w2.describe()}" + (
+        " (maps of the disks' centres)" if spec.evaluate == "nominal" else ""
+    )
+
+
+_OWN_TEXT = {
+    SpecKind.GAIN_MARGIN: _gain_margin_text,
+    SpecKind.PHASE_MARGIN: _phase_margin_text,
+    SpecKind.CROSSOVER: _crossover_text,
+    SpecKind.DISTURBANCE_STEP: _disturbance_step_text,
+    SpecKind.DISTURBANCE_RMS: _rms_text,
+    SpecKind.ROBUST_PERFORMANCE: _robust_performance_text,
+}
+""":meth:`Spec.formula` of the kinds whose inequality is not ``quantity ≤ bound`` (nor two
+bounds around it), before its band and origin."""
 
 
 GM_MAX = 1000.0
 """Largest gain margin a spec may ask for (60 dB): the checker resolves the phase crossovers
 of a delayed loop down to ``|L| = 1/(10·g)``, and a larger requirement is not a margin but a
 gain limit."""
-MARGIN_KEYS = {
-    "gain_margin": ("kind", "value", "unit", "name"),
-    "phase_margin": ("kind", "value", "unit", "name"),
-    "crossover": ("kind", "min", "max", "name"),
-}
+MARGIN_KEYS = {kind: KINDS[SpecKind(kind)].keys for kind in MARGIN_KINDS}
 """Keys of each margin kind in a ``[[spec]]`` table."""
+TIME_KIND_KEYS = {
+    "step": ("kind", "overshoot", "settling_time", "band", "form", "name"),
+    "steady_state_error": ("kind", "input", "bound", "band", "name"),
+}
+"""Keys of the file's time-domain kinds (:data:`TIME_KINDS`), translated before a Spec is
+made."""
 
 
 def spec_kind_keys(kind: str) -> tuple[str, ...] | None:
     """The keys a ``[[spec]]`` table of ``kind`` takes (None for an unknown kind): what an
     unknown-key message lists, rather than every key of every kind."""
-    from .timespecs import DISTURBANCE_STEP_KEYS
-
-    if kind in MARGIN_KEYS:
-        return MARGIN_KEYS[kind]
-    if kind == "step":
-        return ("kind", "overshoot", "settling_time", "band", "form", "name")
-    if kind == "steady_state_error":
-        return ("kind", "input", "bound", "band", "name")
-    if kind == "disturbance_step":
-        return DISTURBANCE_STEP_KEYS
-    if kind not in SPEC_KINDS:
-        return None
-    return (
-        "kind",
-        "bound",
-        "lower",
-        "upper",
-        "form",
-        "band",
-        "name",
-        *{"general": GENERAL_KEYS, "disturbance_rms": RMS_KEYS, "robust_performance": RP_KEYS}.get(
-            kind, ()
-        ),
-    )
+    if kind in TIME_KIND_KEYS:
+        return TIME_KIND_KEYS[kind]
+    return KINDS[SpecKind(kind)].keys if kind in SPEC_KINDS else None
 
 
 def _margin_spec(raw: Mapping) -> Spec:
@@ -1352,11 +1151,7 @@ def _time_domain_spec(raw: Mapping) -> Spec:
     from .timespecs import INPUT_ORDERS, step_models
 
     kind = raw["kind"]
-    known = (
-        {"kind", "overshoot", "settling_time", "band", "form", "name"}
-        if kind == "step"
-        else {"kind", "input", "bound", "band", "name"}
-    )
+    known = TIME_KIND_KEYS[kind]
     for key in raw:
         if key not in known:
             raise InputError(

@@ -27,7 +27,7 @@ from .._validate import did_you_mean, finite_number, reject_huge_integers, unkno
 from ..errors import InputError
 from ..expr import Expression, parse_expression
 from ..problem import read_toml
-from ..specs import Weight
+from ..weights import Weight
 
 __all__ = [
     "MIMO_FORMAT",

@@ -31,8 +31,9 @@ from ..design import Design, RationalFunction
 from ..errors import NotFoundError
 from ..problem import CheckOptions, Problem
 from ..sampling import tustin, unwarp, warp
-from ..specs import MemberWeights, Spec, Weight
+from ..specs import Spec
 from ..status import Status
+from ..weights import MemberWeights, Weight
 
 __all__ = ["WarpedWeight", "w_plane_problem", "to_discrete", "run_sampled"]
 
@@ -44,8 +45,8 @@ W_GRID_END = 0.999
 class WarpedWeight(Weight):
     """A bound of the physical frequency seen on the w-plane axis: ``ν ↦ |W(ω(ν))|``.
 
-    ``value`` is the problem's own :class:`~qftsynth.specs.Weight` or
-    :class:`~qftsynth.specs.MemberWeights`.
+    ``value`` is the problem's own :class:`~qftsynth.weights.Weight` or
+    :class:`~qftsynth.weights.MemberWeights`.
     """
 
     dt: float = 1.0

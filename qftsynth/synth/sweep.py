@@ -25,7 +25,7 @@ import numpy as np
 from ..design import Design
 from ..errors import InputError, NotFoundError, SolverError
 from ..problem import Problem
-from ..specs import Weight
+from ..weights import Weight
 
 __all__ = [
     "SweepPoint",
