@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .specs import Spec
+from .specs import LoopMap, Spec
 
 __all__ = [
     "NicholsBound",
@@ -35,6 +35,7 @@ __all__ = [
     "quadratic_forbidden",
     "merge_forbidden",
     "DEFAULT_PHASES",
+    "NICHOLS_MAPS",
 ]
 
 DEFAULT_PHASES = np.arange(0.0, -361.0, -1.0)
@@ -237,6 +238,20 @@ def _boundary_indices(points: np.ndarray, limit: int = 100, bins: int = 24) -> n
     return idx
 
 
+_UPPER_QUADRATIC = {
+    LoopMap.T: "T_upper",
+    LoopMap.S: "S_upper",
+    LoopMap.ESO_S: "S_upper",
+    LoopMap.PS: "PS_upper",
+    LoopMap.CS: "CS_upper",
+    LoopMap.FCS: "CS_upper",
+}
+"""The quadratic (:func:`_coeffs_upper`) of an upper bound on each map with a Nichols bound."""
+NICHOLS_MAPS = frozenset(_UPPER_QUADRATIC) | {LoopMap.FPCS, LoopMap.ESO_MM}
+"""The closed-loop maps (:attr:`qftsynth.specs.KindInfo.map`) that :func:`spec_bounds` draws:
+the upper bounds above and the two-sided tracking and model matching."""
+
+
 def spec_bounds(
     spec: Spec,
     templates: np.ndarray,
@@ -294,14 +309,14 @@ def spec_bounds(
         gk = 1.0 if gain is None else abs(gain[k])
         wv = np.array([w])
         parts = []
-        kind = spec.kind
-        if kind in ("tracking", "model_matching") and spec.form == "spread":
+        info = spec.info
+        if info.two_sided and spec.form == "spread":
             parts.append(
                 _pair_forbidden(
                     P, nominal[k], phi, spec.upper.magnitude(wv)[0] / spec.lower.magnitude(wv)[0]
                 )
             )
-        elif kind in ("tracking", "model_matching"):
+        elif info.two_sided:
             if spec.upper is not None:
                 parts.append(
                     quadratic_forbidden(
@@ -323,16 +338,9 @@ def spec_bounds(
             W = spec.bound.magnitude_for(wv, rows)[:, :1]  # one bound per template point
             if W.shape[0] == 1:
                 W = W[0, 0]
-            qkind = {
-                "stability": "T_upper",
-                "output_disturbance": "S_upper",
-                "eso_sensitivity": "S_upper",
-                "input_disturbance": "PS_upper",
-                "control_effort": "CS_upper",
-                "reference_effort": "CS_upper",
-            }[kind]
-            if kind == "reference_effort":
-                W = W / gk
+            qkind = _UPPER_QUADRATIC[info.map]
+            if info.prefilter:
+                W = W / gk  # |F·C·S| <= W drawn as |C·S| <= W/|F|
             pmag = np.abs(P)[:, None] / (1.0 if sensor is None else abs(sensor[k]))
             parts.append(
                 quadratic_forbidden(*_coeffs_upper(qkind, g, cpsi, W, pmag, abs(nominal[k])))

@@ -378,16 +378,9 @@ def problem_from_dict(
             explicit_max="max" in freqs.get("check", {}),
         )
     for i, spec in enumerate(specs):
-        if eso is not None and spec.kind == "general":
+        if eso is not None and spec.info.not_with_eso:
             raise InputError(
-                f"{spec.kind} is not available with [eso] (the ESO loop has its "
-                "own reference and effort paths)",
-                key=f"spec[{i}].kind",
-            )
-        if eso is not None and spec.kind == "robust_performance":
-            raise InputError(
-                "robust_performance is not available with [eso] (bound |S| and "
-                "|T| of the ESO loop instead)",
+                f"{spec.kind} is not available with [eso] ({spec.info.not_with_eso})",
                 key=f"spec[{i}].kind",
             )
         if spec.is_margin:

@@ -26,7 +26,7 @@ def spec_excess(
         return out
     w = omega[mask]
     qm = q[:, mask]
-    if spec.kind in ("tracking", "model_matching"):
+    if spec.info.two_sided:
         parts = []
         if spec.upper is not None:
             parts.append(excess_upper_db(qm, spec.upper.magnitude(w)[None, :]))

@@ -9,13 +9,14 @@ plants is a disk and its extreme magnitudes are exact (:func:`disk_extremes`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..design import Design
-from ..specs import Spec
+from ..specs import LoopMap, Spec
 
 if TYPE_CHECKING:
     from ..problem import Problem
@@ -39,33 +40,32 @@ class LoopResponse:
     H: np.ndarray | None = None  # the sensor, None for H = 1
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
-        kind = spec.kind
-        if spec.is_time_domain:
-            # a time response, simulated (:mod:`.timedomain`): no magnitude per frequency
-            return None
-        if kind in ("disturbance_rms", "robust_performance") or spec.is_margin:
-            # an integral over frequency, a property of the loop's crossings, or a sum of two
-            # weighted magnitudes (:func:`rp_excess`): not one closed-loop map
-            return None
-        if kind == "reference_effort":
-            return self.reference_effort
-        if kind == "general":
-            a, b, c, d = spec.general_coefficients(self.P, self.H, self.omega)
-            with np.errstate(all="ignore"):
-                return (a + b * self.C) / (c + d * self.C)
-        if kind == "stability":
-            return self.T
-        if kind == "output_disturbance":
-            return self.S
-        if kind == "input_disturbance":
-            return self.P * self.S
-        if kind == "control_effort":
-            return self.C_total * self.S
-        if kind == "tracking":
-            return self.tracking_no_f if spec.form == "spread" else self.tracking
-        if kind == "eso_sensitivity":
-            return self.eso_sensitivity
-        return self.model_matching
+        """The closed-loop map the spec bounds (:attr:`KindInfo.map`), per plant and
+        frequency; None where its quantity is not one map: a time response (simulated,
+        :mod:`.timedomain`), an integral over frequency, a property of the loop's crossings or
+        a sum of two weighted magnitudes (:func:`rp_excess`)."""
+        loop_map = spec.info.map
+        return None if loop_map is None else _QUANTITY[loop_map](self, spec)
+
+    def _general(self, spec: Spec) -> np.ndarray:
+        a, b, c, d = spec.general_coefficients(self.P, self.H, self.omega)
+        with np.errstate(all="ignore"):
+            return (a + b * self.C) / (c + d * self.C)
+
+
+_QUANTITY: dict[LoopMap, Callable[[LoopResponse, Spec], np.ndarray | None]] = {
+    LoopMap.T: lambda lr, spec: lr.T,
+    LoopMap.S: lambda lr, spec: lr.S,
+    LoopMap.PS: lambda lr, spec: lr.P * lr.S,
+    LoopMap.CS: lambda lr, spec: lr.C_total * lr.S,
+    LoopMap.FCS: lambda lr, spec: lr.reference_effort,
+    # the spread form compares members without the prefilter, which scales them all alike
+    LoopMap.FPCS: lambda lr, spec: lr.tracking_no_f if spec.form == "spread" else lr.tracking,
+    LoopMap.GENERAL: LoopResponse._general,
+    LoopMap.ESO_S: lambda lr, spec: lr.eso_sensitivity,
+    LoopMap.ESO_MM: lambda lr, spec: lr.model_matching,
+}
+"""Each closed-loop map from the functions of one :class:`LoopResponse`."""
 
 
 def _eso_closed_forms(order: int, b0: float, omega0: float, s: np.ndarray):
@@ -209,13 +209,14 @@ def mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | N
     C = controller_response(design, w)
     F = design.prefilter.frequency_response(w) if design.prefilter else one
     H = one if sensor is None else np.asarray(sensor, dtype=complex)
-    if spec.kind == "general":
+    loop_map = spec.info.map
+    if loop_map is LoopMap.GENERAL:
         # the user's coefficients are affine in P: read them off at P = 0 and P = 1
         k0 = spec.general_coefficients(zero[None, :], H, w)
         k1 = spec.general_coefficients(one[None, :], H, w)
         (a0, b0, c0, d0), (a1, b1, c1, d1) = ([x[0] for x in k0], [x[0] for x in k1])
         return (a1 - a0) + (b1 - b0) * C, a0 + b0 * C, (c1 - c0) + (d1 - d0) * C, c0 + d0 * C
-    if spec.kind == "reference_effort" and design.eso is None:
+    if loop_map is LoopMap.FCS and design.eso is None:
         return zero, F * C, C * H, one
     if design.eso is None:
         c_tot, g, eso_l, eso_g = C, C, None, None
@@ -224,19 +225,19 @@ def mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | N
         h1p, h2 = _eso_closed_forms(e.order, e.b0, e.omega0, 1j * w)
         fo = e.feedforward.frequency_response(w)
         c_tot, g, eso_l, eso_g = h1p * (fo * C + h2), h1p * fo * C, h1p * h2, h1p * fo
-    kind = spec.kind
-    if kind == "eso_sensitivity":
+    if loop_map is LoopMap.ESO_S:
         return zero, one, eso_l, one
-    if kind == "model_matching":
+    if loop_map is LoopMap.ESO_MM:
         return eso_g, zero, eso_l, one
+    # (a, b) of the loop's maps over the common denominator c·P + d = C_total·H·P + 1
     num = {
-        "stability": (c_tot * H, zero),
-        "output_disturbance": (zero, one),
-        "input_disturbance": (one, zero),
-        "control_effort": (zero, c_tot),
-        "reference_effort": (zero, g * F),
-        "tracking": ((g if spec.form == "spread" else g * F), zero),
-    }[kind]
+        LoopMap.T: (c_tot * H, zero),
+        LoopMap.S: (zero, one),
+        LoopMap.PS: (one, zero),
+        LoopMap.CS: (zero, c_tot),
+        LoopMap.FCS: (zero, g * F),
+        LoopMap.FPCS: ((g if spec.form == "spread" else g * F), zero),
+    }[loop_map]
     return num[0], num[1], c_tot * H, one
 
 

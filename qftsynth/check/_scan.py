@@ -177,7 +177,7 @@ def _disks_worst(
                 ex = 20 * (np.log10(hi) - np.log10(lo)) - 20 * (
                     np.log10(spec.upper.magnitude(wm)) - np.log10(spec.lower.magnitude(wm))
                 )
-            elif spec.kind in ("tracking", "model_matching"):
+            elif spec.info.two_sided:
                 parts = []
                 if spec.upper is not None:
                     parts.append(20 * (np.log10(hi) - np.log10(spec.upper.magnitude(wm))))

@@ -69,7 +69,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..specs import Spec
+from ..specs import KINDS, LoopMap, Spec
 
 __all__ = [
     "Rows",
@@ -92,15 +92,14 @@ __all__ = [
     "LOOP_KINDS",
 ]
 
-LOOP_KINDS = (
-    "stability",
-    "output_disturbance",
-    "input_disturbance",
-    "control_effort",
-    "reference_effort",
-    "general",
+_LOOP_MAPS = (LoopMap.T, LoopMap.S, LoopMap.PS, LoopMap.CS, LoopMap.FCS, LoopMap.GENERAL)
+LOOP_KINDS = tuple(
+    k.value
+    for k, info in KINDS.items()
+    if info.family == "loop" and info.side == "upper" and info.map in _LOOP_MAPS
 )
-"""Upper-bound kinds built by :func:`loop_rows` (``reference_effort`` needs the prefilter)."""
+"""Upper-bound kinds built by :func:`loop_rows`: those bounding one map of the loop's table
+above (``reference_effort`` needs the prefilter)."""
 
 
 @dataclass(frozen=True)
@@ -194,22 +193,23 @@ def loop_rows(
     zeros = np.zeros_like(Pk)
     PH = Pk if sensor is None else Pk * np.asarray(sensor)[None, k]
     dx, dy = PH, ones
-    if spec.kind == "general":
+    loop_map = spec.info.map
+    if loop_map is LoopMap.GENERAL:
         a, b, c, d = spec.general_coefficients(
             Pk, None if sensor is None else np.asarray(sensor)[k], omega[k]
         )
         nx, ny, dx, dy = b, a, d, c
-    elif spec.kind == "reference_effort":
+    elif loop_map is LoopMap.FCS:
         if prefilter is None:
             raise ValueError("reference_effort rows need the prefilter response")
         nx, ny = np.broadcast_to(np.asarray(prefilter)[None, k], Pk.shape), zeros
     else:
         nx, ny = {
-            "stability": (PH, zeros),
-            "output_disturbance": (zeros, ones),
-            "input_disturbance": (zeros, Pk),
-            "control_effort": (ones, zeros),
-        }[spec.kind]
+            LoopMap.T: (PH, zeros),
+            LoopMap.S: (zeros, ones),
+            LoopMap.PS: (zeros, Pk),
+            LoopMap.CS: (ones, zeros),
+        }[loop_map]
     w = np.broadcast_to(spec.bound.magnitude_for(omega[k], members), Pk.shape)
     w = w * 10 ** (-margin_db / 20)
     plant = np.broadcast_to(np.arange(n_p)[:, None], Pk.shape)
@@ -269,7 +269,8 @@ def eso_loop_rows(
     F = np.ones(k.size, complex) if prefilter is None else np.asarray(prefilter)[k]
     dx, dy = Pk * g[None, :], 1.0 + Pk * h1ph2[None, k]
     zero = np.zeros_like(Pk)
-    if spec.kind == "tracking" and spec.form == "bounds":
+    loop_map = spec.info.map
+    if loop_map is LoopMap.FPCS and spec.form == "bounds":
         parts = []
         rel = (
             relative_margin_db(
@@ -284,15 +285,15 @@ def eso_loop_rows(
                 parts.append(_table(k, F[None, :] * dx, zero, dx, dy, w[None, :], low, spec_index))
         return concat_rows(parts)
     table = {
-        "stability": (dx, Pk * h1ph2[None, k]),
-        "output_disturbance": (zero, 1.0 + zero),
-        "input_disturbance": (zero, Pk),
-        "control_effort": (g[None, :] + zero, h1ph2[None, k] + zero),
-        "reference_effort": ((F * g)[None, :] + zero, zero),
+        LoopMap.T: (dx, Pk * h1ph2[None, k]),
+        LoopMap.S: (zero, 1.0 + zero),
+        LoopMap.PS: (zero, Pk),
+        LoopMap.CS: (g[None, :] + zero, h1ph2[None, k] + zero),
+        LoopMap.FCS: ((F * g)[None, :] + zero, zero),
     }
-    if spec.kind not in table:
+    if loop_map not in table:
         return None
-    nx, ny = table[spec.kind]
+    nx, ny = table[loop_map]
     w = spec.bound.magnitude_for(omega[k], members) * 10 ** (-margin_db / 20)
     return _table(k, nx, ny, dx, dy, np.broadcast_to(w, Pk.shape), False, spec_index)
 
@@ -440,7 +441,8 @@ def spec_rows(
         )
     if spec.is_time_domain:
         return disturbance_step_rows(spec, spec_index, P, omega, margin_db=margin_db, sensor=sensor)
-    if spec.kind == "reference_effort" and prefilter is None:
+    if spec.info.prefilter and prefilter is None:
+        # F free: tracking takes the spread rows, reference_effort the prefilter stage
         return None
     if spec.kind in LOOP_KINDS:
         return loop_rows(

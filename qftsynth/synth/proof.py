@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..problem import Problem
+from ..specs import LoopMap
 from .formulation import LOOP_KINDS, Rows, concat_rows, loop_rows, tracking_rows
 
 __all__ = [
@@ -267,14 +268,14 @@ def _rows_at(
     parts = []
     F1 = np.ones(1, complex)
     for j, spec in enumerate(problem.specs):
-        if spec.kind == "reference_effort":
+        if spec.info.map is LoopMap.FCS:
             # |F·C·S| is a condition on C only with F known: F = 1 without a prefilter
             # structure; a free F meets it by its own gain (the prefilter stage's ceiling)
             if problem.prefilter is None:
                 parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H, prefilter=F1))
         elif spec.kind in LOOP_KINDS:
             parts.append(loop_rows(spec, j, Pm, w, members=members, sensor=H))
-        elif spec.kind == "tracking":
+        elif spec.info.map is LoopMap.FPCS:
             if spec.form == "bounds" and problem.prefilter is None:
                 parts.append(tracking_rows(spec, j, Pm, w, F1, sensor=H))
             elif spec.in_band(w)[0] and spec.lower is not None and spec.upper is not None:
@@ -408,7 +409,8 @@ def closed_loop_excess_db(
     for spec in problem.specs:
         if not spec.in_band(w)[0]:
             continue
-        if spec.kind == "tracking":
+        loop_map = spec.info.map
+        if loop_map is LoopMap.FPCS:
             tu, tl = (
                 None if spec.upper is None else spec.upper.magnitude(w)[0],
                 None if spec.lower is None else spec.lower.magnitude(w)[0],
@@ -424,19 +426,19 @@ def closed_loop_excess_db(
                 ex = spread - (db(tu) - db(tl))
             worst = np.maximum(worst, ex)
             continue
-        if spec.kind == "general":
+        if loop_map is LoopMap.GENERAL:
             a, b, cc, d = spec.general_coefficients(P[:, None], H, w)
             with np.errstate(all="ignore"):
                 q = (a + b * c[None, :]) / (cc + d * c[None, :])
-        elif spec.kind == "reference_effort" and problem.prefilter is None:
+        elif loop_map is LoopMap.FCS and problem.prefilter is None:
             q = c[None, :] * S
         else:
             q = {
-                "stability": T,
-                "output_disturbance": S,
-                "input_disturbance": P[:, None] * S,
-                "control_effort": c[None, :] * S,
-            }.get(spec.kind)
+                LoopMap.T: T,
+                LoopMap.S: S,
+                LoopMap.PS: P[:, None] * S,
+                LoopMap.CS: c[None, :] * S,
+            }.get(loop_map)
         if q is None:
             continue
         bound = spec.bound.magnitude_for(w, members)  # (1, 1) or one row per plant

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from .._io import OutputFolder, atomic_write_json, atomic_write_text, save_figure
-from ..bounds import NicholsBound, spec_bounds
+from ..bounds import NICHOLS_MAPS, NicholsBound, spec_bounds
 from ..check import Certificate, controller_polynomials, loop_response
 from ..design import Design
 from ..problem import Problem
-from ..specs import Spec
+from ..specs import LoopMap, Spec
 from . import plot
 
 __all__ = [
@@ -97,21 +97,20 @@ def design_bounds(
     for i, spec in enumerate(chosen):
         label = spec.name or f"{spec.kind}[{i}]"
         gain = None
-        if spec.is_time_domain:
-            continue  # a time response has no Nichols bound (its surrogate only guides)
-        if spec.kind in ("general", "disturbance_rms", "robust_performance") or spec.is_margin:
-            # a user map, an integral, a property of the loop's crossings or a sum of two
-            # weighted maps (robust_performance) has no classic Nichols-bound form
+        loop_map = spec.info.map
+        if loop_map not in NICHOLS_MAPS:
+            # a time response, a user map, an integral, a property of the loop's crossings or
+            # a sum of two weighted maps (robust_performance) has no classic Nichols-bound form
             continue
-        if design.eso is not None and spec.kind in ("control_effort", "reference_effort"):
+        if design.eso is not None and loop_map in (LoopMap.CS, LoopMap.FCS):
             continue  # C_total·S of the ESO loop is not a bound on the plotted L0
-        if spec.kind == "reference_effort":
+        if loop_map is LoopMap.FCS:
             gain = (
                 design.prefilter.frequency_response(w)
                 if design.prefilter is not None
                 else np.ones(w.size, complex)
             )
-        if spec.kind == "tracking":
+        if loop_map is LoopMap.FPCS:
             if design.eso is not None or spec.lower is None or spec.upper is None:
                 continue
             spec = Spec(
@@ -122,7 +121,7 @@ def design_bounds(
                 band=spec.band,
                 name=label,
             )
-        if spec.kind == "model_matching":
+        if loop_map is LoopMap.ESO_MM:
             if design.eso is None:
                 continue
             from ..eso import ExtendedStateObserver
