@@ -1,6 +1,9 @@
-"""QFT specifications and their weights (eqs. 3.13, 3.15, 3.16, 3.18, 3.19).
+"""QFT specifications (eqs. 3.13, 3.15, 3.16, 3.18, 3.19): the kinds and :class:`Spec`.
 
-See docs/architecture.md#specifications for the table of kinds in context.
+See docs/architecture.md#specifications for the table of kinds in context.  Each kind is
+defined once, in :data:`KINDS` (its closed-loop map, its side, its keys, its text): the parser,
+the checker, the synthesis and the reports look a spec's kind up there rather than test its
+name.  The bounds, as functions of frequency, are in :mod:`qftsynth.weights`.
 
 With ``L = P*C*H`` (``H`` the ``[sensor]`` in the feedback path, 1 without one),
 ``S = 1/(1+L)`` and ``T = L/(1+L)``, every kind is an inequality on a closed-loop magnitude that
@@ -69,7 +72,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 
@@ -213,6 +216,9 @@ RMS_KEYS = ("disturbance", "reference")
 """Keys of the ``disturbance_rms`` kind: the disturbance path and the reference controller."""
 MAGNITUDE_KEYS = ("kind", "bound", "lower", "upper", "form", "band", "name")
 """Keys every magnitude kind of a ``[[spec]]`` table is read with (its own come after)."""
+
+Form = Literal["bounds", "spread"]
+"""``form`` of a two-sided spec: both bounds on every plant, or the spread over the plants."""
 
 _K = SpecKind
 _GM_KEYS = ("kind", "value", "unit", "name")
@@ -454,7 +460,7 @@ class Spec:
     bound: Weight | MemberWeights | ParameterWeight | None = None
     lower: Weight | None = None
     upper: Weight | None = None
-    form: Literal["bounds", "spread"] = "bounds"
+    form: Form = "bounds"
     band: tuple[float, float] | None = None
     name: str = ""
     coefficients: tuple[Expression, Expression, Expression, Expression] | None = None
@@ -531,9 +537,7 @@ class Spec:
                 "disturbance and reference belong to (and are needed by) kind disturbance_rms",
                 key="disturbance",
             )
-        if rms and (
-            getattr(self.bound, "per_member", False) or not isinstance(self.bound.value, float)
-        ):
+        if rms and not (isinstance(self.bound, Weight) and isinstance(self.bound.value, float)):
             raise InputError(
                 "the bound of disturbance_rms is a constant ratio (e.g. 0.5: half "
                 "the reference controller's RMS)",
@@ -608,6 +612,8 @@ class Spec:
         """``|W1·S| + |W2·T|`` per (plant, frequency) for responses ``S``, ``T``
         (n_plants, n_freq) on ``omega``; ``members`` maps the rows to their members (for
         per-member weights).  Non-finite values (a pole on the axis) are ``inf``."""
+        if self.w1 is None or self.w2 is None:
+            raise ValueError(f"{self.kind} has no weights w1, w2 (robust_performance only)")
         w = np.asarray(omega, dtype=float).ravel()
         w1 = self.w1.magnitude_for(w, members)
         w2 = self.w2.magnitude_for(w, members)
@@ -807,6 +813,8 @@ class Spec:
         """``(a, b, c, d)`` of a ``general`` spec for plant responses ``P`` (n_plants, n_freq),
         sensor response ``H`` (n_freq,) or None (H = 1), on ``omega``; each (n_plants, n_freq).
         """
+        if self.coefficients is None:
+            raise ValueError(f"{self.kind} has no coefficients (general only)")
         P = np.asarray(P, dtype=complex)
         env = {"P": P, "H": np.ones(P.shape[-1]) if H is None else np.asarray(H)}
         return tuple(
@@ -861,7 +869,7 @@ class Spec:
             from .timespecs import disturbance_step
 
             step, name = disturbance_step(raw)
-            return cls(kind=kind, name=name, disturbance_step=step)
+            return cls(kind=SpecKind.DISTURBANCE_STEP.value, name=name, disturbance_step=step)
         if not isinstance(kind, str):
             raise InputError("missing or non-string kind", key="kind")
         if kind not in allowed_kinds:
@@ -894,7 +902,8 @@ class Spec:
         name = raw.get("name", "")
         if not isinstance(name, str):
             raise InputError("name must be a string", key="name")
-        weights = {
+        # lower/upper may come as per-member bounds here: the Spec refuses those with a reason
+        weights: dict[str, Any] = {
             k: parse_weight(raw[k], key=k, base=base)
             for k in ("bound", "lower", "upper")
             if k in raw
@@ -910,7 +919,7 @@ class Spec:
                     raise InputError(misplaced, key=k)
         return cls(
             kind=kind,
-            form=form,
+            form=cast(Form, form),  # checked by the Spec, after the kind's own fields
             band=band,
             name=name,
             **weights,
@@ -1179,7 +1188,7 @@ def _time_domain_spec(raw: Mapping) -> Spec:
             kind="tracking",
             lower=Weight(parse_expression(m.lower)),
             upper=Weight(parse_expression(m.upper)),
-            form=form,
+            form=cast(Form, form),
             band=band,
             name=name
             or f"step: overshoot ≤ {100 * m.overshoot:g} %, settling ≤ {m.settling_time:g} s",

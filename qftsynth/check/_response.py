@@ -210,6 +210,8 @@ def mobius(design: Design, spec: Spec, omega: np.ndarray, sensor: np.ndarray | N
     F = design.prefilter.frequency_response(w) if design.prefilter else one
     H = one if sensor is None else np.asarray(sensor, dtype=complex)
     loop_map = spec.info.map
+    if loop_map is None:
+        raise ValueError(f"{spec.kind} bounds no one closed-loop map: no Möbius form")
     if loop_map is LoopMap.GENERAL:
         # the user's coefficients are affine in P: read them off at P = 0 and P = 1
         k0 = spec.general_coefficients(zero[None, :], H, w)

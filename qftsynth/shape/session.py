@@ -723,7 +723,7 @@ class Workbench:
                     "tracking of an ESO loop: r→y is not a function of L0; see the prefilter view"
                 )
             return "tracking: needs both bounds for a Nichols bound; see the prefilter view"
-        if spec.kind in ("disturbance_rms", "robust_performance"):
+        if spec.info.map is None:
             return f"{spec.kind}: no single closed-loop map to draw; verified by Check"
         return (
             f"{spec.kind}: no Nichols bound in this form; its magnitude over the family is "
@@ -740,9 +740,8 @@ class Workbench:
             label = self._label(i)
             if (
                 label in bounds
-                or s.is_margin
-                or s.is_time_domain
-                or s.kind in ("tracking", "disturbance_rms", "robust_performance")
+                or s.info.map is None  # a margin, a time response, an RMS, the RP sum
+                or s.kind == "tracking"
             ):
                 continue
             out.append((label, s))

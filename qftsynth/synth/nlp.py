@@ -380,7 +380,8 @@ def joint_polish(
     f_specs = [
         j
         for j, sp in enumerate(problem.specs)
-        if (sp.kind == "tracking" and sp.form == "bounds") or sp.kind == "reference_effort"
+        # the maps through F (tracking bounds, reference effort) constrain the prefilter
+        if sp.info.prefilter and sp.form == "bounds"
     ]
     if pf is None or not f_specs:
         return None

@@ -117,7 +117,7 @@ def spec_excess(spec: Spec, q: np.ndarray, w: np.ndarray) -> np.ndarray:
     ndarray
         One row per plant and bound (upper rows first), or one row for the spread form.
     """
-    if spec.kind in ("tracking", "model_matching"):
+    if spec.info.two_sided:
         lo = spec.lower.magnitude(w) if spec.lower is not None else None
         up = spec.upper.magnitude(w) if spec.upper is not None else None
         if spec.form == "spread":
