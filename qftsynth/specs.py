@@ -72,21 +72,18 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 
 from ._validate import any_spec_key, did_you_mean, finite_number, unknown_key
 from .errors import InputError
 from .expr import Expression, parse_expression
-from .timespecs import DISTURBANCE_STEP_KEYS
+from .timespecs import DISTURBANCE_STEP_KEYS, DisturbanceStep
 
 # the weights lived here; their importers may still name this module
 from .weights import MemberWeights, ParameterWeight, Weight, parse_weight
 from .weights import Tabulated as Tabulated
-
-if TYPE_CHECKING:  # the time-domain kinds' own module imports this one's parser
-    from .timespecs import DisturbanceStep
 
 __all__ = [
     "Spec",
