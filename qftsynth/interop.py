@@ -57,8 +57,9 @@ from .parsing import (  # the file path's own validators: a problem built here m
 )
 from .plants import PlantSet
 from .problem import Problem
-from .specs import Spec, Weight
+from .specs import Spec
 from .structures import Structure
+from .weights import Weight
 
 __all__ = [
     "plant_set",
