@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 from qftsynth.check import checker_sample  # noqa: E402
 from qftsynth.errors import QftsynthError  # noqa: E402
 from qftsynth.problem import problem_from_dict  # noqa: E402
-from qftsynth.synth import exchange  # noqa: E402
+from qftsynth.synth import rows as rowmod  # noqa: E402
 from qftsynth.synth.driver import run_synthesis  # noqa: E402
 
 #: The lag family: a gain made of four uncertain factors (e.g. amplifier, motor constant, gear,
@@ -226,11 +226,11 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(run_one(f"lags {n}p", lag_problem(n)))
         print(f"# {rows[-1]}", flush=True)
         if args.all_members:
-            exchange.OUTLINE_ROWS = False
+            rowmod.OUTLINE_ROWS = False
             try:
                 rows.append(run_one(f"lags {n}p all members", lag_problem(n)))
             finally:
-                exchange.OUTLINE_ROWS = True
+                rowmod.OUTLINE_ROWS = True
             print(f"# {rows[-1]}", flush=True)
     if args.high_order:
         for n in args.counts:

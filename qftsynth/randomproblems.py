@@ -266,7 +266,7 @@ def _draw_family(rng) -> tuple[str, str, dict]:
 def _stabilising_values(rng, problem: Problem, freqs) -> dict[str, float] | None:
     """Random controller values (gain ``k`` and corner frequencies ``freqs``, log-uniform)
     that stabilise every rational member of the family (the nominal for a disk), or None."""
-    from .synth.exchange import StabilityOracle
+    from .synth.oracle import StabilityOracle
 
     oracle = StabilityOracle(
         problem.plant.rational_models()

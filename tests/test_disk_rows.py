@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from qftsynth.problem import problem_from_dict
-from qftsynth.synth.exchange import DesignSet, initial_frequencies, make_row_builder
+from qftsynth.synth.designset import DesignSet, initial_frequencies
 from qftsynth.synth.formulation import excess_db
+from qftsynth.synth.rows import make_row_builder
 
 WEIGHT = {
     "multiplicative": (0.4, "0.4*(s/2 + 1)/(s/20 + 1)"),

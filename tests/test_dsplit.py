@@ -21,7 +21,7 @@ from qftsynth.synth.dsplit import (
     gain_stabilises,
     plant_gain_sets,
 )
-from qftsynth.synth.exchange import StabilityOracle
+from qftsynth.synth.oracle import StabilityOracle
 
 ONE = np.array([1.0])
 RANGE = (1e-3, 1e3)
@@ -370,7 +370,7 @@ def test_line_intervals_along_the_integral_gain_of_a_pi_match_a_dense_scan():
     # stabilising k_i are an interval that a dense scan of the oracle reproduces
     from qftsynth.plants import RationalModel
     from qftsynth.synth.dsplit import line_intervals
-    from qftsynth.synth.exchange import StabilityOracle
+    from qftsynth.synth.oracle import StabilityOracle
 
     oracle = StabilityOracle(
         [
@@ -412,7 +412,7 @@ def test_line_parameter_is_the_gain_else_an_affine_parameter():
 
 
 def _measured_oracle(models, omega):
-    from qftsynth.synth.exchange import MeasuredStability, StabilityOracle
+    from qftsynth.synth.oracle import MeasuredStability, StabilityOracle
 
     s = 1j * omega
     P = np.array([np.polyval(n, s) / np.polyval(d, s) * np.exp(-s * T) for n, d, T in models])

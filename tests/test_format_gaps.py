@@ -765,7 +765,7 @@ def test_synthesis_with_sensor_and_reference_effort_is_certified():
 
 def test_oracle_keeps_the_leading_coefficient_of_a_high_gain_loop():
     from qftsynth.plants import RationalModel
-    from qftsynth.synth.exchange import StabilityOracle
+    from qftsynth.synth.oracle import StabilityOracle
 
     # C = 2.3e14(s + 0.012)/(s^2 + 2611 s + 3.7e6) around 2000/(s(s+1)(s+2000)): RHP poles
     # near 1.7e4 ± 1.8e4j, which a threshold against the raw largest coefficient lost

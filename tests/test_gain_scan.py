@@ -10,9 +10,9 @@ import pytest
 
 from qftsynth.problem import load_problem, problem_from_dict
 from qftsynth.randomproblems import planted_problem, planted_tracking_problem
-from qftsynth.synth.driver import Exchange
-from qftsynth.synth.exchange import gain_scan, make_row_builder
+from qftsynth.synth.exchange import Exchange
 from qftsynth.synth.formulation import excess_db
+from qftsynth.synth.rows import gain_scan, make_row_builder
 
 ROOT = Path(__file__).resolve().parents[1]
 

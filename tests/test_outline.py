@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from qftsynth.problem import problem_from_dict
-from qftsynth.synth import exchange
-from qftsynth.synth.exchange import DesignSet, design_outline, initial_frequencies
+from qftsynth.synth import designset
+from qftsynth.synth import rows as rowmod
+from qftsynth.synth.designset import DesignSet, initial_frequencies
 from qftsynth.synth.outline import MIN_MEMBERS, template_outline
+from qftsynth.synth.rows import design_outline
 
 
 def _template(w: float, n: int = 15) -> np.ndarray:
@@ -93,21 +95,21 @@ def test_rows_of_a_family_are_thinned_and_added_members_always_enter():
     keep = design_outline(problem, ds)
     assert keep is not None and keep.shape == ds.P.shape and 0 < keep.mean() < 1
     X, Y = np.ones(ds.omega.size, complex), np.ones(ds.omega.size, complex)
-    rows = exchange.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
+    rows = rowmod.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
     # a plant in the set twice (the nominal is a grid point) has its rows on its first copy,
     # wherever one of its copies is on the outline
-    rep = exchange.plant_representatives(ds.P, getattr(ds, "members", None))
+    rep = designset.plant_representatives(ds.P, getattr(ds, "members", None))
     on = keep.copy()
     np.logical_or.at(on, rep, keep)
     assert np.all(on[rows.plant, rows.freq]) and np.all(rep[rows.plant] == rows.plant)
     n_distinct = np.unique(rep).size
     assert n_distinct < ds.n_plants
     # every member's rows with the outline switched off
-    exchange.OUTLINE_ROWS = False
+    rowmod.OUTLINE_ROWS = False
     try:
-        full = exchange.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
+        full = rowmod.make_row_builder(problem, ds, margin_db=0.0)(X, Y)
     finally:
-        exchange.OUTLINE_ROWS = True
+        rowmod.OUTLINE_ROWS = True
     assert (
         full.size == (ds.omega.size + int(np.sum(problem.specs[1].in_band(ds.omega)))) * n_distinct
         and rows.size < full.size

@@ -8,9 +8,10 @@ most frequencies — entered each cone step twice (about 23 % of the rows of a s
 import numpy as np
 
 from qftsynth.problem import load_problem
-from qftsynth.synth.driver import Exchange
-from qftsynth.synth.exchange import distinct_plants, make_row_builder
+from qftsynth.synth.designset import distinct_plants
+from qftsynth.synth.exchange import Exchange
 from qftsynth.synth.formulation import excess_db
+from qftsynth.synth.rows import make_row_builder
 
 
 def _row_keys(rows):
@@ -42,7 +43,7 @@ def test_distinct_plants_marks_the_first_of_equal_responses():
 
 
 def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypatch):
-    import qftsynth.synth.exchange as exchange
+    import qftsynth.synth.rows as rowmod
 
     problem = load_problem("problems/toolbox_ex2.toml")
     run = Exchange.begin(problem, backend="auto", budget=60.0)
@@ -51,7 +52,7 @@ def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypat
     assert np.array_equal(P[0], P[1])  # the nominal, and the grid's corner
     rows_fn = make_row_builder(problem, ds, margin_db=0.03)
     with monkeypatch.context() as m:
-        m.setattr(exchange, "plant_representatives", lambda P, members=None: np.arange(len(P)))
+        m.setattr(rowmod, "plant_representatives", lambda P, members=None: np.arange(len(P)))
         every_fn = make_row_builder(problem, ds, margin_db=0.03)
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -74,14 +75,14 @@ def test_rows_of_a_repeated_plant_enter_once_and_no_constraint_is_lost(monkeypat
 def test_a_copy_on_the_outline_keeps_the_rows_of_its_first_copy(monkeypatch):
     # the first copy (the one whose rows are formed) off the outline, the other copy on it
     # (as a checker member the exchange added always is): the plant's rows must stay
-    import qftsynth.synth.exchange as exchange
+    import qftsynth.synth.rows as rowmod
 
     problem = load_problem("problems/toolbox_ex2.toml")
     ds = Exchange.begin(problem, backend="auto", budget=60.0).ds
     assert np.array_equal(ds.P[0], ds.P[1])
     keep = np.ones(ds.P.shape, dtype=bool)
     keep[0, :] = False
-    monkeypatch.setattr(exchange, "design_outline", lambda problem, ds: keep)
+    monkeypatch.setattr(rowmod, "design_outline", lambda problem, ds: keep)
     rows = make_row_builder(problem, ds, margin_db=0.03)(
         np.ones(ds.omega.size, complex), np.ones(ds.omega.size, complex)
     )

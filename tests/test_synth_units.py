@@ -8,9 +8,9 @@ from qftsynth.plants import RationalModel
 from qftsynth.specs import Spec, Weight
 from qftsynth.structures import Structure
 from qftsynth.synth.convex import solve_cone_step
-from qftsynth.synth.exchange import StabilityOracle
 from qftsynth.synth.formulation import excess_db, loop_rows, spread_rows, tracking_rows
 from qftsynth.synth.objectives import crossover_frequency
+from qftsynth.synth.oracle import StabilityOracle
 from qftsynth.synth.prefilter import TrackingBand, _allpole_kind, fit_prefilter
 
 

@@ -10,7 +10,7 @@ from qftsynth.check import check_design
 from qftsynth.errors import InfeasibleError, InputError, NotFoundError
 from qftsynth.problem import problem_from_dict
 from qftsynth.synth.driver import run_synthesis
-from qftsynth.synth.exchange import StabilityOracle
+from qftsynth.synth.oracle import StabilityOracle
 from qftsynth.synth.proof import (
     closed_loop_excess_db,
     empty_bound_set,
@@ -475,7 +475,7 @@ def test_escape_start_moves_only_the_range_limited_parameters():
 
 
 def test_no_round_is_started_that_the_time_left_cannot_finish():
-    from qftsynth.synth.driver import Exchange
+    from qftsynth.synth.exchange import Exchange
 
     p = _problem(
         UNSTABLE,
@@ -517,7 +517,7 @@ def test_a_search_that_ends_on_its_own_is_not_time_limited(monkeypatch):
 
 def test_an_attempt_that_ends_on_a_certified_design_is_not_checked_again():
     from qftsynth.structures import Structure
-    from qftsynth.synth.driver import SAME_POINT, _Attempt, _rejoined
+    from qftsynth.synth.exchange import SAME_POINT, _Attempt, _rejoined
 
     p = _problem(
         UNSTABLE,

@@ -1,6 +1,6 @@
 """Closed-loop poles of many polynomials of one degree at once: stacked companion matrices.
 
-Both the design set's stability oracle (:class:`~qftsynth.synth.exchange.StabilityOracle`) and
+Both the design set's stability oracle (:class:`~qftsynth.synth.oracle.StabilityOracle`) and
 the exact stabilising gain set (:mod:`~qftsynth.synth.dsplit`) reduce a batch of
 characteristic polynomials of one degree, each already balanced and made monic, to the one
 number the search needs: the relative spectral abscissa ``max Re λ / max |λ|``.

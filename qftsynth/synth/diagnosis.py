@@ -72,7 +72,7 @@ class Diagnosis:
 
 
 def _spec_label(problem, j: int) -> str:
-    from .exchange import spec_label
+    from .rows import spec_label
 
     return spec_label(problem, j)
 
@@ -92,7 +92,7 @@ def diagnose(
     budget: float = 8.0,
 ) -> Diagnosis:
     """Diagnosis from the best (phase-1) point of the controller stage."""
-    from .exchange import make_row_builder
+    from .rows import make_row_builder
 
     st = problem.controller
     rows_fn = make_row_builder(problem, ds, margin_db=0.0)
@@ -141,7 +141,8 @@ def _plant_label(problem, ds, i: int) -> str:
 def _try_higher_order(problem, ds, budget: float) -> str:
     """Phase 1 with the generic rational one zero and one pole richer than the structure."""
     from .convex import ScpSettings, scp
-    from .exchange import heuristic_starts, make_row_builder
+    from .rows import make_row_builder
+    from .starts import heuristic_starts
 
     st = problem.controller
     nd, dd = st.degrees()

@@ -27,7 +27,7 @@ per sub-interval decides all of it.  The sets of the plants are intersected; sub
 plant that lie outside the intersection built so far are not tested, and the work stops as soon
 as the intersection is empty (plants are processed in a caller-given order, worst first).
 
-The models are the oracle's (:class:`qftsynth.synth.exchange.StabilityOracle`: delays as their
+The models are the oracle's (:class:`qftsynth.synth.oracle.StabilityOracle`: delays as their
 Padé approximant), and the tests compute closed-loop poles as the oracle does, as eigenvalues
 of stacked, scaled companion matrices; the degree and the threshold differ (see
 :data:`STABLE_BELOW` and :func:`_abscissa_at`).
@@ -59,7 +59,7 @@ STABLE_BELOW = -1e-12
 ``max Re λ / max |λ|`` is below this: rounding level, so that only poles that sit on the
 imaginary axis in exact arithmetic (fixed poles, touching root loci) count as marginal.
 
-:meth:`~qftsynth.synth.exchange.StabilityOracle.unstable` uses ``−1e-9``, a margin: a loop
+:meth:`~qftsynth.synth.oracle.StabilityOracle.unstable` uses ``−1e-9``, a margin: a loop
 with a pole within ``1e-9·max|λ|`` of the axis is unstable to it.  That margin cannot be
 decided once per sub-interval: inside one the abscissa can cross ``−1e-9`` (a slow pole
 ``≈ −k·N(0)/D'(0)`` near the origin moves with ``k``), and a single test gain would then speak
@@ -305,7 +305,7 @@ def measured_gain_intervals(
 ) -> GainSet:
     """The gains ``k`` in the open ``k_range`` for which ``k·cnum0/cden0`` passes the Nyquist
     test of every measured design plant of ``oracle``
-    (:class:`~qftsynth.synth.exchange.MeasuredStability`), as a union of open intervals.
+    (:class:`~qftsynth.synth.oracle.MeasuredStability`), as a union of open intervals.
 
     The same D-decomposition on a measured Nyquist plot: the winding of ``1 + k·L1`` around 0
     is that of ``L1 = P·C0·H`` around ``−1/k``, so it changes only at the gains where ``−1/k``

@@ -372,9 +372,9 @@ def joint_polish(
     """
     import copy
 
-    from .exchange import make_row_builder
     from .formulation import excess_db
     from .prefilter import band_grid
+    from .rows import make_row_builder
 
     st, pf = problem.controller, problem.prefilter
     f_specs = [
@@ -514,8 +514,8 @@ def nlp_stage(
     start that ends infeasible restarts from the heuristics unless ``restart`` is false (a
     polish of another backend's point, which is kept instead).
     """
-    from .exchange import heuristic_starts
     from .stages import better, convex_stage, no_stabilising_start, stage_result
+    from .starts import heuristic_starts
 
     st = problem.controller
     starts: list[dict] = []

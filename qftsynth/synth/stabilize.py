@@ -10,7 +10,7 @@ design set, by minimising the largest relative spectral abscissa
     α(θ) = max_i  max_k Re λ_ik(θ) / max_k |λ_ik(θ)|,
 
 over the design plants ``i`` (``λ_ik`` the closed-loop poles; a delay enters through its Padé
-approximant, :func:`qftsynth.synth.exchange._rational_for_poles`).  ``α`` is nonsmooth (a max
+approximant, :func:`qftsynth.synth.oracle._rational_for_poles`).  ``α`` is nonsmooth (a max
 over plants and over poles), so the search is derivative-free: a seeded global sample of the
 scaled box with a scan of the gain parameter, then bounded Nelder–Mead from the best points —
 the same idea as HIFOO's minimisation of the spectral abscissa for fixed-order
@@ -110,7 +110,7 @@ def scan_abscissa(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> np.
 def scan_minimum(structure: Structure, oracle, zs: Sequence[np.ndarray]) -> tuple[int, float]:
     """``(k, α)`` of the first point of least :func:`worst_abscissa` in a gain scan — the
     ``argmin`` and ``min`` of :func:`scan_abscissa`, without solving every closed loop
-    (:meth:`~qftsynth.synth.exchange.StabilityOracle.least_worst`)."""
+    (:meth:`~qftsynth.synth.oracle.StabilityOracle.least_worst`)."""
     if not len(zs):
         raise ValueError("scan_minimum needs at least one point")
     coeffs, ok = _finite_coefficients(structure, zs)

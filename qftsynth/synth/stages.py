@@ -12,7 +12,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 from functools import cmp_to_key
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -20,8 +20,13 @@ from ..errors import SolverError
 from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
 from .convex import ScpResult, ScpSettings, scp
-from .exchange import DesignSet, ExchangeState, RowBuilder, heuristic_starts, make_row_builder
+from .designset import DesignSet
 from .formulation import evaluate_controller
+from .rows import RowBuilder, make_row_builder
+from .starts import heuristic_starts
+
+if TYPE_CHECKING:  # the state's module runs the stages: a type only, no import cycle
+    from .exchange import ExchangeState
 
 __all__ = [
     "Backend",

@@ -33,8 +33,8 @@ from ...problem import EsoSetup, Problem
 from ...specs import Spec
 from ...structures import Structure
 from .._deadline import Deadline
-from ..exchange import StabilityOracle, stability_models
 from ..formulation import Rows, concat_rows, eso_loop_rows, excess_db
+from ..oracle import StabilityOracle, stability_models
 from ._common import ESO_MARGIN_DB, magnitude_db, multistart, spec_excess
 
 __all__ = ["RMS_MARGIN_DB", "OuterDesign", "design_outer"]
@@ -50,8 +50,8 @@ def _stable(
     """Whether C_total = H1'·(F_o·C_o + H2) stabilises every design plant's closed loop: a
     cheap pre-screen of the steps of phase 2 and of the joint final stage.
 
-    The engine's :class:`~qftsynth.synth.exchange.StabilityOracle` on C_total's
-    coefficients, built on :func:`~qftsynth.synth.exchange.stability_models` (the nominal of
+    The engine's :class:`~qftsynth.synth.oracle.StabilityOracle` on C_total's
+    coefficients, built on :func:`~qftsynth.synth.oracle.stability_models` (the nominal of
     a disk set, whose robust stability the checker decides; a delay through its Padé
     approximant).  Strictly stable means a relative spectral abscissa below −1e-9.
     """
