@@ -8,6 +8,9 @@ the built-in types.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
 __all__ = [
     "QftsynthError",
     "InputError",
@@ -16,6 +19,8 @@ __all__ = [
     "InfeasibleError",
     "SolverError",
     "NotFoundError",
+    "NotFoundReport",
+    "ExchangeReport",
 ]
 
 
@@ -133,6 +138,130 @@ class SolverError(QftsynthError):
         super().__init__(message)
 
 
+@dataclass(frozen=True)
+class ExchangeReport:
+    """What the exchange multi-start of a SISO synthesis adds to its :class:`NotFoundReport`
+    (:func:`qftsynth.synth.run_synthesis`).
+
+    Every field is written to the JSON, ``None`` as ``null``: the report says that there was
+    no bound or no closest point, not nothing about them.
+
+    Attributes
+    ----------
+    reasons : dict[str, int]
+        How many attempts ended for each reason.
+    two_dof : bool
+        Whether the problem has a prefilter: the closest point's rows then treat tracking as
+        the prefilter-free spread condition.
+    lower_bound : dict or None
+        The branch-and-bound lower bound (:meth:`~qftsynth.synth.lowerbound.LowerBound.
+        to_json`), None when none was computed.
+    closest : dict or None
+        The closest point's diagnosis on the final design set (best parameters, the binding
+        spec and each spec's excess in dB, :class:`~qftsynth.synth.diagnosis.Diagnosis`).
+    budget_s : float or None
+        The time limit of the search, in seconds.
+    """
+
+    reasons: dict[str, int] = field(default_factory=dict)
+    two_dof: bool = False
+    lower_bound: dict | None = None
+    closest: dict | None = None
+    budget_s: float | None = None
+
+    def to_json(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class NotFoundReport:
+    """What a search that found no certified design tried: the ``report`` of a
+    :class:`NotFoundError`, written by the CLI (``--json``, ``not_found.json``).
+
+    The fields every search kind shares are typed; a field left ``None`` is not in the JSON
+    (a kind that has no exchange rounds, say, does not report a count of them).  What only
+    one kind has is in ``exchange`` (the SISO multi-start) or ``extra`` (keys written as
+    given: a cascade's ``loop`` and ``procedure``, an order search's ``order_search``, the
+    MIMO methods' ``attempts`` list of loop orders, ``order_source``, ``polish``, ``joint``,
+    ``sequential``).
+
+    Attributes
+    ----------
+    reason : str or None
+        The closest attempt's reason, when the report states it (the SISO multi-start).
+    stopped_by : str or None
+        What ended the search, in words ("the time limit", "the scan", ...).
+    attempts : int or None
+        The attempts made (exchange attempts, candidate orders, outer-loop syntheses).
+    rounds, checks : int or None
+        Exchange rounds and checker runs.
+    elapsed_s : float or None
+        Time used, in seconds.
+    diagnosis : dict or None
+        The closest point's diagnosis (e.g. an ESO stage's), as JSON.
+    exchange : ExchangeReport or None
+        The SISO multi-start's own part.
+    extra : dict
+        Kind-specific entries; no key may be one of the typed fields'.
+    """
+
+    reason: str | None = None
+    stopped_by: str | None = None
+    attempts: int | None = None
+    rounds: int | None = None
+    checks: int | None = None
+    elapsed_s: float | None = None
+    diagnosis: dict | None = None
+    exchange: ExchangeReport | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        # one JSON object: a kind-specific key that shadows a typed one would be lost
+        typed = {f.name for f in fields(self) if f.name not in ("exchange", "extra")}
+        if self.exchange is not None:
+            typed |= {f.name for f in fields(self.exchange)}
+        clash = typed & set(self.extra)
+        if clash:
+            raise ValueError(f"extra entries {sorted(clash)} are typed fields of the report")
+
+    @property
+    def time_limited(self) -> bool:
+        """Whether the time limit ended the search."""
+        return self.stopped_by == "the time limit"
+
+    @property
+    def lower_bound(self) -> dict | None:
+        """The exchange's branch-and-bound lower bound (JSON), None without one."""
+        return None if self.exchange is None else self.exchange.lower_bound
+
+    @property
+    def closest(self) -> dict | None:
+        """The exchange's closest point (JSON), None without one."""
+        return None if self.exchange is None else self.exchange.closest
+
+    @property
+    def two_dof(self) -> bool:
+        """Whether the exchange's closest point treats tracking as the spread condition."""
+        return self.exchange is not None and self.exchange.two_dof
+
+    def with_extra(self, **entries: Any) -> NotFoundReport:
+        """This report with ``entries`` added to (or replacing those of) ``extra``."""
+        return replace(self, extra={**self.extra, **entries})
+
+    def to_json(self) -> dict:
+        """The report as the CLI writes it: the typed fields that are set, the exchange's
+        fields, then ``extra``."""
+        out = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in ("exchange", "extra") and getattr(self, f.name) is not None
+        }
+        if self.exchange is not None:
+            out.update(self.exchange.to_json())
+        out.update(self.extra)
+        return out
+
+
 class NotFoundError(SolverError):
     """No certified design was found, and infeasibility is not proved either.
 
@@ -144,10 +273,11 @@ class NotFoundError(SolverError):
     ----------
     reason : str
         The true reason, e.g. "no controller found that stabilises all 244 design plants".
-    report : dict
+    report : NotFoundReport
         What was tried: starts, rounds, time, why the search stopped, the closest point.
     diagnosis : object
-        The closest point's description (e.g. an ESO stage diagnosis), if any.
+        The closest point's description (e.g. an ESO stage diagnosis), if any; its JSON is
+        the report's ``diagnosis`` unless the report has one.
     """
 
     def __init__(
@@ -157,12 +287,16 @@ class NotFoundError(SolverError):
         reason: str = "",
         tried: list[str] | None = None,
         best: object | None = None,
-        report: dict | None = None,
+        report: NotFoundReport | None = None,
         diagnosis: object | None = None,
     ):
         self.reason = reason or message
-        self.report = dict(report or {})
+        self.report = report if report is not None else NotFoundReport()
         self.diagnosis = diagnosis
-        if diagnosis is not None and hasattr(diagnosis, "to_json"):
-            self.report.setdefault("diagnosis", diagnosis.to_json())
+        if (
+            diagnosis is not None
+            and hasattr(diagnosis, "to_json")
+            and self.report.diagnosis is None
+        ):
+            self.report = replace(self.report, diagnosis=diagnosis.to_json())
         super().__init__(message, tried=tried, best=best)

@@ -404,17 +404,17 @@ def test_sensors_in_both_loops_enter_the_system_check(tmp_path):
 def _outer_excluded(real):
     """A stand-in for run_synthesis whose outer syntheses (problem ``*-outer``) all end with
     the branch and bound excluding the structure; inner syntheses are real."""
-    from qftsynth.errors import NotFoundError
+    from qftsynth.errors import ExchangeReport, NotFoundError, NotFoundReport
 
     def fake(problem, **kw):
         if problem.name.endswith("-outer"):
             raise NotFoundError(
                 "no controller of this structure",
                 reason="excluded",
-                report={
-                    "lower_bound": {"excludes_structure": True},
-                    "stopped_by": "the branch and bound",
-                },
+                report=NotFoundReport(
+                    stopped_by="the branch and bound",
+                    exchange=ExchangeReport(lower_bound={"excludes_structure": True}),
+                ),
             )
         return real(problem, **kw)
 
@@ -560,14 +560,16 @@ def test_inner_redesign_same_seed_same_design(tmp_path, monkeypatch):
     tolerance of the ideal inner loop's outer HF gain is kept, certified, and a second run
     with the same seed gives the same pair."""
     from qftsynth.cascade import synth as cascade_synth
-    from qftsynth.errors import NotFoundError
+    from qftsynth.errors import NotFoundError, NotFoundReport
 
     real = cascade_synth.run_synthesis
 
     def first_outer_fails(problem, **kw):
         calls.append(problem.name)
         if problem.name.endswith("-outer") and calls.count(problem.name) == 1:
-            raise NotFoundError("stand-in", reason="stand-in", report={"stopped_by": "test"})
+            raise NotFoundError(
+                "stand-in", reason="stand-in", report=NotFoundReport(stopped_by="test")
+            )
         return real(problem, **kw)
 
     monkeypatch.setattr(cascade_synth, "run_synthesis", first_outer_fails)

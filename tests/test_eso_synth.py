@@ -85,7 +85,7 @@ def test_stage_i_range_without_omega0_is_not_found_with_diagnosis(az):
     p = problem_from_dict(raw)
     with pytest.raises(NotFoundError) as exc:  # a scan is not a proof of infeasibility
         omega0_candidates(p)
-    assert exc.value.report["diagnosis"]["stage"].startswith("i")
+    assert exc.value.report.diagnosis["stage"].startswith("i")
     d = exc.value.diagnosis
     assert isinstance(d, EsoDiagnosis) and d.stage.startswith("i")
     assert d.excess_db > 0 and math.isfinite(d.omega)

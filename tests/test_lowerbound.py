@@ -140,8 +140,8 @@ def test_a_structure_the_bound_excludes_ends_the_search_after_the_first_wave():
     with pytest.raises(NotFoundError) as err:
         run_synthesis(problem_from_dict(data))
     rep = err.value.report
-    assert rep["attempts"] == WAVE and "branch and bound" in rep["stopped_by"]
-    assert rep["lower_bound"]["excludes_structure"]
+    assert rep.attempts == WAVE and "branch and bound" in rep.stopped_by
+    assert rep.lower_bound["excludes_structure"]
     assert not_found_heading(err.value).startswith("proved for this structure")
 
 

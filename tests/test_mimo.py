@@ -465,8 +465,8 @@ def test_sequential_synthesis_returns_only_what_the_mimo_checker_passes(tmp_path
         sequential.synthesize_sequential(
             load_mimo(prob), time_limit=120, order=(0, 1), polish=False
         )
-    assert [a["outcome"] for a in err.value.report["attempts"]] == ["mimo_check_failed"]
-    assert err.value.report["attempts"][0]["order"] == [1, 2]
+    assert [a["outcome"] for a in err.value.report.extra["attempts"]] == ["mimo_check_failed"]
+    assert err.value.report.extra["attempts"][0]["order"] == [1, 2]
 
 
 @pytest.mark.parametrize(

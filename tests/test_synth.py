@@ -118,10 +118,10 @@ def test_unproved_failure_is_not_found_with_what_was_tried(problems):
     with pytest.raises(NotFoundError) as err:
         synthesize(p, seed=0, time_limit=12)
     e = err.value
-    assert e.report["stopped_by"] == "the time limit"
-    assert e.report["attempts"] >= 1
+    assert e.report.stopped_by == "the time limit" and e.report.time_limited
+    assert e.report.attempts >= 1
     names = {s.name for s in p.specs}
-    assert e.report["closest"]["binding_spec"]["name"] in names
+    assert e.report.closest["binding_spec"]["name"] in names
     assert any("proof" in t for t in e.tried)
     assert e.best is not None
 

@@ -68,7 +68,7 @@ def test_prefilter_of_too_weak_a_structure_gets_its_own_reason():
     )
     with pytest.raises(NotFoundError) as info:
         run_synthesis(problem)
-    text = str(info.value) + " " + " ".join(map(str, info.value.report.get("reasons", [])))
+    text = str(info.value) + " " + " ".join(map(str, info.value.report.exchange.reasons))
     assert "no prefilter of structure 1/(s/pf + 1) fits" in text
     assert "spread condition" in text
 

@@ -584,5 +584,5 @@ def test_a_gain_that_no_value_stabilises_is_settled_in_the_first_wave():
     with pytest.raises(NotFoundError) as err:
         run_synthesis(p, seed=0, time_limit=60)
     assert "no gain in" in err.value.reason and "exact" in err.value.reason
-    assert err.value.report["attempts"] == WAVE
-    assert "stabilising set" in err.value.report["stopped_by"]
+    assert err.value.report.attempts == WAVE
+    assert "stabilising set" in err.value.report.stopped_by

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..check import Certificate, check_design, checker_sample
 from ..design import Design
-from ..errors import InfeasibleError, InputError, NotFoundError, SolverError
+from ..errors import InfeasibleError, InputError, NotFoundError, NotFoundReport, SolverError
 from ..parallel import SERIAL, Executor
 from ..problem import Problem
 from ..status import Status
@@ -375,7 +375,7 @@ def _outer_on(
         )
         return None
     except NotFoundError as err:
-        lb = err.report.get("lower_bound") or {}
+        lb = err.report.lower_bound or {}
         outcome = (
             "structure excluded given this inner design"
             if lb.get("excludes_structure")
@@ -393,7 +393,7 @@ def _outer_on(
                 "step": label,
                 "outcome": outcome,
                 "detail": detail,
-                "elapsed_s": err.report.get("elapsed_s"),
+                "elapsed_s": err.report.elapsed_s,
             }
         )
         return None
@@ -469,13 +469,12 @@ def _not_found(
         reason=f"outer loop: {why} ({inner_designs} inner design(s) tried; any outer proof "
         "holds given its inner design only)",
         tried=tried,
-        report={
-            "loop": "outer",
-            "stopped_by": stopped_by,
-            "procedure": steps,
-            "attempts": sum(1 for s in steps if s["step"].startswith("outer loop")),
-            "elapsed_s": time.perf_counter() - t0,
-        },
+        report=NotFoundReport(
+            stopped_by=stopped_by,
+            attempts=sum(1 for s in steps if s["step"].startswith("outer loop")),
+            elapsed_s=time.perf_counter() - t0,
+            extra={"loop": "outer", "procedure": steps},
+        ),
     )
 
 
@@ -511,7 +510,7 @@ def _located(err: SolverError, loop: str) -> SolverError:
             reason=f"{loop}: {err.reason}",
             tried=[f"{loop}: {t}" for t in err.tried],
             best=err.best,
-            report={**err.report, "loop": loop.split()[0]},
+            report=err.report.with_extra(loop=loop.split()[0]),
             diagnosis=err.diagnosis,
         )
     return SolverError(f"{loop}: {err}", tried=err.tried, best=err.best)

@@ -58,7 +58,7 @@ def run_synth(args: argparse.Namespace) -> int:
             heading=f"cascade {problem.name}: INFEASIBLE (proved for the inner loop)",
         )
     except SolverError as err:
-        report = getattr(err, "report", {})
+        report = err.report.to_json() if isinstance(err, NotFoundError) else {}
         if args.out:
             with OutputFolder(args.out) as tmp:
                 atomic_write_json(

@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
                 "problem": problem.name,
                 "message": str(err),
                 "tried": err.tried,
-                **err.report,
+                **err.report.to_json(),
             },
         )
         if args.json:
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
                         "problem": problem.name,
                         "message": str(err),
                         "tried": err.tried,
-                        **err.report,
+                        **err.report.to_json(),
                     },
                     sort_keys=True,
                     default=str,

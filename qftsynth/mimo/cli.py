@@ -167,7 +167,7 @@ def run_synth(args: argparse.Namespace) -> int:
                         "problem": problem.name,
                         "reason": err.reason,
                         "tried": err.tried,
-                        "attempts": err.report.get("attempts", []),
+                        "attempts": err.report.extra.get("attempts", []),
                     },
                     sort_keys=True,
                     default=str,

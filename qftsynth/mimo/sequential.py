@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, NotFoundError
+from ..errors import InputError, NotFoundError, NotFoundReport
 from .check import MimoCertificate, check_mimo, plant_sample
 from .design import MimoDesign, mimo_design_from_dict
 from .members import (
@@ -1182,5 +1182,7 @@ def synthesize_sequential(
         reason=last,
         tried=tried,
         best=best,
-        report={"attempts": attempts, "order_source": source, "polish": list(rounds)},
+        report=NotFoundReport(
+            extra={"attempts": attempts, "order_source": source, "polish": list(rounds)}
+        ),
     )

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, NotFoundError
+from ..errors import InputError, NotFoundError, NotFoundReport
 from .members import _bound_on, _grid, _tf_matrix, design_members
 from .polish import channel_structures, polish_design
 from .problem import MimoProblem
@@ -110,7 +110,7 @@ def synthesize_joint(
         reason=reason,
         tried=[*notes, *pr.tried()],
         best=pr.design,
-        report={"polish": list(pr.rounds)},
+        report=NotFoundReport(extra={"polish": list(pr.rounds)}),
     )
 
 
@@ -182,11 +182,13 @@ def synthesize_mimo(
                 reason=f"{joint.reason}; then sequential: {seq.reason}",
                 tried=[*(joint.tried or []), *(seq.tried or [])],
                 best=seq.best or joint.best,
-                report={
-                    "joint": joint.report,
-                    "sequential": seq.report,
-                    "attempts": seq.report.get("attempts", []),
-                },
+                report=NotFoundReport(
+                    extra={
+                        "joint": joint.report.to_json(),
+                        "sequential": seq.report.to_json(),
+                        "attempts": seq.report.extra.get("attempts", []),
+                    }
+                ),
             ) from None
         return dataclasses.replace(
             res,

@@ -238,13 +238,13 @@ def not_found_heading(err) -> str:
     (the branch and bound excluded its whole box, or no value of its only gain stabilises) is
     said as such — it is not a proof that the specs are infeasible."""
     r = err.report
-    lb = r.get("lower_bound") or {}
+    lb = r.lower_bound or {}
     if lb.get("excludes_structure"):
         return (
             "proved for this structure: no controller of it meets the magnitude specs; the "
             "specs themselves are not proved infeasible"
         )
-    if "stabilising set" in str(r.get("stopped_by", "")):
+    if "stabilising set" in (r.stopped_by or ""):
         return (
             "proved for this structure: no value of its gain stabilises the family; the "
             "specs themselves are not proved infeasible"
@@ -256,22 +256,22 @@ def not_found_text(err) -> str:
     """Human-readable lines of a :class:`~qftsynth.errors.NotFoundError`."""
     r = err.report
 
-    def count(key: str, what: str) -> str:
-        n = r.get(key, 0)
+    def count(n: int | None, what: str) -> str:
+        n = n or 0
         return f"{n} {what}" + ("" if n == 1 else "s")
 
+    stopped = r.stopped_by if r.stopped_by is not None else "?"
     lines = [
         f"  reason: {err.reason}",
-        f"  stopped by {r.get('stopped_by', '?')} after {r.get('elapsed_s', 0):.1f} s "
-        f"({count('attempts', 'attempt')}, {count('rounds', 'exchange round')}, "
-        f"{count('checks', 'check')})",
+        f"  stopped by {stopped} after {r.elapsed_s or 0:.1f} s "
+        f"({count(r.attempts, 'attempt')}, {count(r.rounds, 'exchange round')}, "
+        f"{count(r.checks, 'check')})",
     ]
     for t in err.tried:
         lines.append(f"  tried: {t}")
-    diag = r.get("diagnosis")
-    if diag:
+    if r.diagnosis:
         lines.append(f"  closest point: {err.diagnosis}")
-    closest = r.get("closest")
+    closest = r.closest
     if closest:
         b = closest["binding_spec"]
         if b["excess_db"] > 0:
@@ -290,9 +290,7 @@ def not_found_text(err) -> str:
         else:
             # magnitudes met: what failed is stability or the dense check, not a spec
             free_f = (
-                " (tracking as the spread condition, the prefilter left free)"
-                if r.get("two_dof")
-                else ""
+                " (tracking as the spread condition, the prefilter left free)" if r.two_dof else ""
             )
             lines.append(
                 "  the closest point meets every spec on the design set"

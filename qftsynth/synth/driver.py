@@ -17,7 +17,7 @@ import numpy as np
 
 from ..check import Certificate
 from ..design import Design
-from ..errors import InfeasibleError, InputError, NotFoundError
+from ..errors import ExchangeReport, InfeasibleError, InputError, NotFoundError, NotFoundReport
 from ..parallel import SERIAL, Executor
 from ..problem import Problem
 from ..status import Status
@@ -832,20 +832,22 @@ def _not_found(run: Exchange, attempts: list, budget: float, bound=None) -> NotF
             f"branch and bound over the structure's parameter box ({bound.boxes} "
             f"boxes): {bound.statement()}"
         )
-    report = {
-        "reason": main,
-        "reasons": reasons,
-        "stopped_by": stopped,
-        # the closest point's rows treat tracking as the prefilter-free spread condition
-        "two_dof": problem.prefilter is not None,
-        "lower_bound": bound.to_json() if bound is not None else None,
-        "attempts": len(attempts),
-        "rounds": state.rounds,
-        "checks": state.checks,
-        "elapsed_s": round(state.elapsed(), 3),
-        "budget_s": budget,
-        "closest": closest.to_json() if closest is not None else None,
-    }
+    report = NotFoundReport(
+        reason=main,
+        stopped_by=stopped,
+        attempts=len(attempts),
+        rounds=state.rounds,
+        checks=state.checks,
+        elapsed_s=round(state.elapsed(), 3),
+        exchange=ExchangeReport(
+            reasons=reasons,
+            # the closest point's rows treat tracking as the prefilter-free spread condition
+            two_dof=problem.prefilter is not None,
+            lower_bound=bound.to_json() if bound is not None else None,
+            closest=closest.to_json() if closest is not None else None,
+            budget_s=budget,
+        ),
+    )
     best = None
     if pick is not None and pick.design is not None:
         best = (

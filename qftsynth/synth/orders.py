@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from ..errors import InfeasibleError, NotFoundError, SolverError
+from ..errors import InfeasibleError, NotFoundError, NotFoundReport, SolverError
 from ..structures import OrderSearch, Structure
 
 __all__ = ["OrderSearch", "candidate_structures", "run_order_search"]
@@ -121,14 +121,14 @@ def run_order_search(
             f"no candidate up to order {search.max_order} gave a certified design",
             reason="no certified design of any order tried",
             tried=[f"order {r['order']} {r['structure']}: {r['status']}" for r in table],
-            report={
-                "order_search": table,
-                "stopped_by": "the time limit" if time.monotonic() - t0 >= budget else "max_order",
-                "elapsed_s": round(time.monotonic() - t0, 3),
-                "attempts": len(table),
-                "rounds": 0,
-                "checks": 0,
-            },
+            report=NotFoundReport(
+                stopped_by="the time limit" if time.monotonic() - t0 >= budget else "max_order",
+                elapsed_s=round(time.monotonic() - t0, 3),
+                attempts=len(table),
+                rounds=0,
+                checks=0,
+                extra={"order_search": table},
+            ),
         )
     res = best[1]
     d = res.design

@@ -22,7 +22,7 @@ import numpy as np
 
 from ...check import Certificate, check_design
 from ...design import Design, EsoDesign, RationalFunction
-from ...errors import InputError, NotFoundError, SolverError
+from ...errors import InputError, NotFoundError, NotFoundReport, SolverError
 from ...eso import ExtendedStateObserver
 from ...problem import Problem
 from ...progress import progress
@@ -414,11 +414,7 @@ def run_eso_synthesis(
         reason=str(last_diag),
         tried=["scipy SLSQP + DE"] + rejected,
         diagnosis=last_diag,
-        report={
-            "stopped_by": "all omega0 candidates",
-            "attempts": 1,
-            "rounds": 0,
-            "checks": 0,
-            "elapsed_s": 0.0,
-        },
+        report=NotFoundReport(
+            stopped_by="all omega0 candidates", attempts=1, rounds=0, checks=0, elapsed_s=0.0
+        ),
     )

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ...errors import InputError, NotFoundError
+from ...errors import InputError, NotFoundError, NotFoundReport
 from ...eso import ExtendedStateObserver
 from ...problem import Problem
 from ...specs import Spec
@@ -131,13 +131,9 @@ def omega0_candidates(
             reason="no omega0 of the scan meets the ESO sensitivity bound",
             tried=[f"{n_scan}-point log scan of omega0 with bisection at every feasibility edge"],
             diagnosis=diag,
-            report={
-                "stopped_by": "the scan",
-                "attempts": 1,
-                "rounds": 0,
-                "checks": 0,
-                "elapsed_s": 0.0,
-            },
+            report=NotFoundReport(
+                stopped_by="the scan", attempts=1, rounds=0, checks=0, elapsed_s=0.0
+            ),
         )
     cands.sort()
     # keep the bisected edges and a sparse set of later scan points as fallbacks
