@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..plants import PlantSet
 from ..problem import Problem
 from .oracle import MeasuredStability, StabilityOracle, loop_models, stability_models
 
@@ -29,12 +30,13 @@ class DesignSet:
 
     problem: Problem
     omega: np.ndarray
-    sample: object = None
+    #: the checker's plant sample, which the ``extra`` indices are of (None: no extra)
+    sample: PlantSet | None = None
     extra: list = field(default_factory=list)
     P: np.ndarray = field(init=False)
     #: outline of the design sample's template per frequency (:func:`design_outline`)
     outline_cache: dict = field(default_factory=dict, repr=False)
-    oracle: StabilityOracle = field(init=False)
+    oracle: StabilityOracle | MeasuredStability = field(init=False)
 
     def __post_init__(self):
         self.oracle = StabilityOracle(
@@ -63,7 +65,7 @@ class DesignSet:
         """Frequency responses of every design plant on ``omega`` (rows as in ``P``)."""
         P = self.problem.plant.response(omega)
         if self.extra:
-            P = np.vstack([P, self.sample.response(omega, np.array(self.extra))])
+            P = np.vstack([P, self._checker_sample().response(omega, np.array(self.extra))])
         return P
 
     @property
@@ -71,8 +73,13 @@ class DesignSet:
         """The model of every row of ``P`` (for per-member bounds)."""
         idx = self.problem.plant.member_keys
         if self.extra:
-            idx = np.concatenate([idx, self.sample.member_keys[np.array(self.extra)]])
+            idx = np.concatenate([idx, self._checker_sample().member_keys[np.array(self.extra)]])
         return idx
+
+    def _checker_sample(self) -> PlantSet:
+        # the extra plants are members of the checker's sample: a set with some has one
+        assert self.sample is not None
+        return self.sample
 
     @property
     def n_plants(self) -> int:
@@ -85,9 +92,9 @@ class DesignSet:
         changed = new_w.size > self.omega.size or bool(idx)
         if idx:
             self.extra.extend(idx)
-            if self.sample.has_rational_members:
+            if self._checker_sample().has_rational_members:
                 self.oracle = self.oracle.add(
-                    loop_models(self.problem, self.sample.member_rationals(idx))
+                    loop_models(self.problem, self._checker_sample().member_rationals(idx))
                 )
         self.omega = new_w
         self.P = self.responses(new_w)

@@ -12,6 +12,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from .prefilter import band_grid, fit_prefilter
 from .rows import make_row_builder
 from .stages import MARGIN_DB, StageResult
 from .starts import heuristic_starts
+
+if TYPE_CHECKING:  # imported where the bound is computed, on the first need
+    from .lowerbound import LowerBound
 
 __all__ = ["synthesize", "run_synthesis", "SynthesisResult", "StartsSummary", "StageResult"]
 
@@ -162,7 +166,7 @@ class SynthesisResult:
     order_search: tuple[dict, ...] = ()
     #: branch-and-bound lower bound on the HF gain (:class:`~qftsynth.synth.lowerbound.
     #: LowerBound`): no design of the structure below it; None when not computed
-    lower_bound: object = None
+    lower_bound: LowerBound | None = None
 
     @property
     def hf_gain_db(self) -> float:
@@ -641,6 +645,8 @@ def _finish(
     run: Exchange, best: _Attempt, attempts: list, seed: int, stop: str = "attempts", bound=None
 ) -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
+    # a certified attempt has its design and certificate
+    assert best.design is not None and best.cert is not None
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
     orange = (opts.omega_min, opts.omega_max)

@@ -20,8 +20,9 @@ import copy
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,8 +40,11 @@ from .objectives import merit_function
 from .oracle import StabilityOracle, loop_models, stability_models
 from .prefilter import band_grid, fit_prefilter, tracking_band
 from .rows import disk_robustness_peaks, make_row_builder, spec_label
-from .stages import MARGIN_DB, StageResult, better, convex_stage
+from .stages import MARGIN_DB, Backend, StageResult, better, convex_stage
 from .timedomain import Surrogates
+
+if TYPE_CHECKING:  # made by the driver for the cvxpy backend only
+    from .cvxpy_backend import CvxpyStep
 
 __all__ = ["Exchange", "ExchangeState", "violations", "assemble_design"]
 
@@ -226,14 +230,16 @@ class Exchange:
     problem: Problem
     ds: DesignSet
     sample: PlantSet
-    merit: object
-    backend: str
+    #: the objective's merit ``f(num, den)``, lower is better
+    merit: Callable[[np.ndarray, np.ndarray], float]
+    #: a backend's name ("auto", "convex", "nlp", "cvxpy") or a :class:`~.stages.Backend`
+    backend: str | Backend
     deadline: float
     state: ExchangeState
     executor: Executor
     nlp_convex_start: bool
     #: how the convex stage's cone steps are solved (None: the direct clarabel path)
-    cone: object = None
+    cone: CvxpyStep | None = None
 
     @classmethod
     def begin(
@@ -680,7 +686,8 @@ class _Attempt:
     values: dict | None
     f_values: dict | None
     design: Design | None
-    cert: object
+    #: the checker's certificate of ``design`` (None when the attempt ended before a check)
+    cert: Certificate | None
     objective: float
     reason: str
     stage: StageResult | None

@@ -106,10 +106,10 @@ class StabilityOracle:
         if not self.n:
             return 0, -1.0
         n_probe = max(1, int(n_probe))
-        hot = self._hot or list(
+        probe = self._hot or list(
             np.unique(np.linspace(0, self.n - 1, min(n_probe, self.n)).round().astype(int))
         )
-        hot = np.array(hot[:n_probe], dtype=int)
+        hot = np.array(probe[:n_probe], dtype=int)
         rest = np.setdiff1d(np.arange(self.n), hot)
         chars = [self._characteristic(n, d) for n, d in zip(cnums, cdens, strict=True)]
         low = (

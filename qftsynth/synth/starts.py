@@ -124,7 +124,7 @@ def heuristic_starts(
         elif group:
             factors = _group_factors(structure, inner, group, z, base, n_gain)
         else:
-            factors = [0.0]
+            factors = np.zeros(1)
         cands = [
             (max(float(m), 0.0), merit(num * math.exp(f), den), f)
             for f, m in zip(factors, gain_scan(build_rows, X, Y, factors), strict=True)
