@@ -202,7 +202,8 @@ class NotFoundReport:
     exchange : ExchangeReport or None
         The SISO multi-start's own part.
     extra : dict
-        Kind-specific entries; no key may be one of the typed fields'.
+        Kind-specific entries; none may have the key of a field that is set (the MIMO
+        methods' ``attempts``, a list of loop-order attempts, leaves the count unset).
     """
 
     reason: str | None = None
@@ -216,13 +217,17 @@ class NotFoundReport:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
-        # one JSON object: a kind-specific key that shadows a typed one would be lost
-        typed = {f.name for f in fields(self) if f.name not in ("exchange", "extra")}
+        # one JSON object: an entry of extra and a field that is written may not share a key
+        written = {
+            f.name
+            for f in fields(self)
+            if f.name not in ("exchange", "extra") and getattr(self, f.name) is not None
+        }
         if self.exchange is not None:
-            typed |= {f.name for f in fields(self.exchange)}
-        clash = typed & set(self.extra)
+            written |= {f.name for f in fields(self.exchange)}
+        clash = written & set(self.extra)
         if clash:
-            raise ValueError(f"extra entries {sorted(clash)} are typed fields of the report")
+            raise ValueError(f"extra entries {sorted(clash)} are fields the report writes")
 
     @property
     def time_limited(self) -> bool:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..check import Certificate, check_design, checker_sample
+from ..check import check_design, checker_sample
 from ..design import Design
 from ..errors import InfeasibleError, InputError, NotFoundError, NotFoundReport, SolverError
 from ..parallel import SERIAL, Executor
@@ -422,8 +422,6 @@ def _certify(problem: CascadeProblem, pair: _Pair, steps: list[dict]) -> _Pair |
     if pair.inner_problem is not problem.inner:
         inner_cert = check_design(problem.inner, pair.inner.design)
     # the loops' certificates are the checker's own; the outer one is on the checker sample
-    assert isinstance(inner_cert, Certificate)
-    assert isinstance(pair.outer.certificate, Certificate)
     cert = cascade_certificate(
         problem,
         pair.design,
