@@ -645,8 +645,8 @@ def _finish(
     run: Exchange, best: _Attempt, attempts: list, seed: int, stop: str = "attempts", bound=None
 ) -> SynthesisResult:
     """The best certified design, with its run statistics and optimality evidence."""
-    # a certified attempt has its design and certificate
-    assert best.design is not None and best.cert is not None
+    # a certified attempt has its point, design and certificate
+    assert best.values is not None and best.design is not None and best.cert is not None
     problem, state, ds = run.problem, run.state, run.ds
     opts = problem.check
     orange = (opts.omega_min, opts.omega_max)

@@ -288,11 +288,12 @@ def stability_models(plants) -> list:
 def loop_models(problem: Problem, models: Sequence) -> list:
     """The plants the controller sees in its loop: ``P·H`` with a ``[sensor]``, else ``P``
     (closed-loop poles of the loop P·C·H are those of P·H under unity feedback)."""
-    if getattr(problem, "sensor", None) is None:
+    sensor = getattr(problem, "sensor", None)
+    if sensor is None:
         return list(models)
     from ..plants import RationalModel
 
-    hn, hd, hdelay = problem.sensor.rational()
+    hn, hd, hdelay = sensor.rational()
     return [
         RationalModel(np.polymul(m.num, hn), np.polymul(m.den, hd), m.delay + hdelay)
         for m in models

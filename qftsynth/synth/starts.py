@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..structures import Structure, gain_group, gain_parameter
-from .oracle import StabilityOracle
+from .oracle import MeasuredStability, StabilityOracle
 from .rows import gain_scan
 
 __all__ = ["heuristic_starts"]
@@ -61,7 +61,7 @@ def heuristic_starts(
     base: dict,
     omega: np.ndarray,
     build_rows,
-    oracle: StabilityOracle,
+    oracle: StabilityOracle | MeasuredStability,
     *,
     seed: int,
     n_random: int = 40,
