@@ -21,11 +21,14 @@ from ..errors import SolverError
 from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
 from .convex import ConeStep, ScpResult, ScpSettings, scp
-from .exchange import DesignSet, ExchangeState, RowBuilder, heuristic_starts, make_row_builder
+from .designset import DesignSet
 from .formulation import Rows, evaluate_controller
+from .rows import RowBuilder, make_row_builder
+from .starts import heuristic_starts
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the state's module runs the stages: a type only, no import cycle
     from ..structures import Structure
+    from .exchange import ExchangeState
 
 __all__ = [
     "Backend",
