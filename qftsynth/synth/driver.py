@@ -20,8 +20,10 @@ from ..check import Certificate
 from ..design import Design
 from ..errors import ExchangeReport, InfeasibleError, InputError, NotFoundError, NotFoundReport
 from ..parallel import SERIAL, Executor
+from ..parsing import BACKENDS
 from ..problem import Problem
 from ..status import Status
+from .backends import ConvexBackend
 from .designset import DesignSet
 from .exchange import (
     STALL_GAIN,
@@ -29,7 +31,6 @@ from .exchange import (
     _Attempt,
     _certify_initial,
     _nominal_loop_plant,
-    _polishes,
     _rejoined,
     _run_wave,
     assemble_design,
@@ -330,7 +331,7 @@ def run_synthesis(
     backend = backend or problem.solver.backend
     if extra is not None and backend == "auto":
         backend = "cvxpy"  # the extra terms need the cvxpy model (documented)
-    if isinstance(backend, str) and backend not in ("auto", "convex", "nlp", "cvxpy"):
+    if isinstance(backend, str) and backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}", key="solver.backend")
     cone = _cone_step(problem, backend, extra)
     seed = problem.solver.seed if seed is None else int(seed)
@@ -673,7 +674,7 @@ def _finish(
         stop,
     )
     used = run.backend if isinstance(run.backend, str) else getattr(run.backend, "name", "custom")
-    if _polishes(run.backend, problem):
+    if isinstance(run.stage_backend, ConvexBackend) and run.stage_backend.polish:
         used = "convex+nlp"
     if run.cone is not None:
         used = run.cone.name  # cvxpy/CLARABEL, cvxpy/SCS, ...

@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,13 +35,14 @@ from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
 from ..specs import TIME_DOMAIN_KINDS
+from .backends import stage_backend
 from .designset import DesignSet, initial_frequencies
 from .formulation import evaluate_controller, excess_db
 from .objectives import merit_function
 from .oracle import StabilityOracle, loop_models, stability_models
 from .prefilter import band_grid, fit_prefilter, tracking_band
 from .rows import disk_robustness_peaks, make_row_builder, spec_label
-from .stages import MARGIN_DB, Backend, StageResult, better, convex_stage
+from .stages import MARGIN_DB, Backend, StageResult
 from .timedomain import Surrogates
 
 if TYPE_CHECKING:  # made by the driver for the cvxpy backend only
@@ -293,6 +295,18 @@ class Exchange:
             self.state.clock_stopped = True
             return True
         return False
+
+    @cached_property
+    def stage_backend(self) -> Backend:
+        """The object that runs a controller stage: :attr:`backend` itself, or the built-in
+        backend it names (:func:`~.backends.stage_backend`)."""
+        return stage_backend(
+            self.backend,
+            self.problem,
+            executor=self.executor,
+            cone=self.cone,
+            nlp_convex_start=self.nlp_convex_start,
+        )
 
     @property
     def stage_deadline(self) -> float:
@@ -734,99 +748,17 @@ def _certify_initial(run: Exchange) -> _Attempt | None:
 
 
 def _controller_stage(run: Exchange, rows_fn, *, seed: int, warm: dict | None) -> StageResult:
-    """One controller stage with the run's backend (``auto``: convex, NLP polish when the
-    structure is not affine in its coefficients)."""
-    from . import nlp
-
-    problem, ds, state = run.problem, run.ds, run.state
-    if not isinstance(run.backend, str):
-        return run.backend(
-            problem,
-            ds,
-            rows_fn,
-            run.merit,
-            seed=seed,
-            warm=warm,
-            deadline=run.stage_deadline,
-            state=state,
-        )
-    if run.backend == "nlp":
-        return nlp.nlp_stage(
-            problem,
-            ds,
-            rows_fn,
-            run.merit,
-            seed=seed,
-            warm=warm,
-            deadline=run.stage_deadline,
-            state=state,
-            convex_start=run.nlp_convex_start,
-        )
-    polishes = _polishes(run.backend, problem)
-    stage = convex_stage(
-        problem,
-        ds,
+    """One controller stage with the run's backend (:mod:`.backends`)."""
+    return run.stage_backend(
+        run.problem,
+        run.ds,
         rows_fn,
         run.merit,
         seed=seed,
         warm=warm,
         deadline=run.stage_deadline,
-        state=state,
-        restart=not polishes,
-        executor=run.executor,
-        cone=run.cone,
+        state=run.state,
     )
-    if polishes and warm is not None and not stage.feasible:
-        # the warm point lost feasibility on the enlarged set: the NLP repairs it from there
-        # in a second or two, where a restart re-screens the whole outer grid
-        repaired = _polish(run, rows_fn, stage, seed=seed)
-        if repaired.feasible:
-            return repaired
-        stage = convex_stage(
-            problem,
-            ds,
-            rows_fn,
-            run.merit,
-            seed=seed,
-            warm=None,
-            deadline=run.stage_deadline,
-            state=state,
-            executor=run.executor,
-        )
-    if polishes:
-        stage = _polish(run, rows_fn, stage, seed=seed)
-    return stage
-
-
-def _polish(run: Exchange, rows_fn, stage: StageResult, *, seed: int) -> StageResult:
-    """The NLP backend from ``stage``'s point; the better of the two."""
-    from . import nlp
-
-    if stage.values is None or run.clock_cut():
-        return stage
-    try:
-        polished = nlp.nlp_stage(
-            run.problem,
-            run.ds,
-            rows_fn,
-            run.merit,
-            seed=seed,
-            warm=stage.values,
-            deadline=run.stage_deadline,
-            state=run.state,
-            restart=run.problem.controller.affine_split() is None,
-        )
-    except SolverError:
-        return stage
-    return polished if better(polished, stage) else stage
-
-
-def _polishes(backend, problem: Problem) -> bool:
-    """Whether the ``auto`` backend polishes the convex stage with the NLP: the cone steps
-    move only the parameters the coefficients are affine in; the others (poles and zeros of
-    a product form) sit on a grid, and IPOPT moves all of them."""
-    split = problem.controller.affine_split()
-    return backend == "auto" and (split is None or bool(split[1]))
 
 
 def _failed(

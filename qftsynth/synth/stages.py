@@ -431,7 +431,10 @@ class Backend(Protocol):
     from any backend is certified the same way.  ``name`` is recorded in the design.
     """
 
-    name: str
+    @property
+    def name(self) -> str:
+        """Recorded in the design (``parameters.synthesis.backend``)."""
+        ...
 
     def __call__(
         self,
