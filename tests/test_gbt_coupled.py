@@ -237,3 +237,43 @@ def test_retuned_designs_are_certified(name):
             load_design(MIMO / "designs" / f"{name}_{ax}.json"),
         )
         assert siso.status == "pass", ax
+
+
+# ---- the compare counts (stage 4) -------------------------------------------------------
+
+
+def test_counts_equal_the_compare_simulations():
+    """The FFT counts of qftsynth.gbt.counts on the compare's sampled loop equal the
+    compare's own time-domain simulations (qftsynth.gbt.sim) to 0.2 %, for the hand design
+    and the stage-4 design, and the frequency-domain bound on the step's peak rate command is
+    above the simulated peak."""
+    from qftsynth.gbt import model, sim
+    from qftsynth.gbt.counts import COUNTS, CountEvaluator, step_peak_bound
+
+    ev = CountEvaluator("el", elevations=(60.0,))
+    plant = model.position_loop("el", 60.0)
+    for f in (
+        ROOT / "problems" / "designs" / "gbt_el_thesis.json",
+        MIMO / "designs" / "gbt-azel_retune_effort_el.json",
+    ):
+        d = load_design(f)
+        mine = ev.counts(cp.eso_loop_from_design(d))
+        runs = {r.scenario: r.metrics for r in sim.simulate_all(plant, [sim.from_design(d)])}
+        for scenario, metric in COUNTS:
+            ref = getattr(runs[scenario], metric)
+            assert mine[(scenario, metric)][0] == pytest.approx(ref, rel=2e-3, abs=0.02), (
+                f.name,
+                scenario,
+                metric,
+            )
+        loop = cp.eso_loop_from_design(d)
+        w = np.logspace(-3, 3, 20000)
+        g = (
+            cp.reference_controller(loop)
+            * control.feedback(
+                1,
+                cp.equivalent_controller(loop)
+                * control.ss2tf(model.siso_position_loop("el", 60.0)),
+            )
+        )(1j * w)
+        assert step_peak_bound(g, w) >= runs["step"].peak_u * 0.99

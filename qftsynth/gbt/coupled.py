@@ -58,6 +58,7 @@ __all__ = [
     "THESIS_RGA_S",
     "coupled_structure",
     "coupling_factor",
+    "response_on_grid",
     "coupled_position_loop",
     "position_plant",
     "disturbance_plant",
@@ -162,6 +163,22 @@ def _freq(sys: control.StateSpace, s: complex) -> np.ndarray:
     A, B, C, D = (np.asarray(m, dtype=complex) for m in (sys.A, sys.B, sys.C, sys.D))
     x = np.linalg.solve(s * np.eye(A.shape[0]) - A, B)
     return C @ x + D
+
+
+def response_on_grid(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
+    """``C (jωI − A)⁻¹ B + D`` on a grid, through the eigen-decomposition of A (A of the GBT
+    surrogate is diagonalisable: distinct lightly damped modes), checked against a direct
+    solve at a few points."""
+    A, B, C, D = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
+    lam, V = np.linalg.eig(A)
+    Bt, Ct = np.linalg.solve(V, B), C @ V
+    s = 1j * np.asarray(omega, float)
+    H = np.einsum("ik,fk,kj->fij", Ct, 1.0 / (s[:, None] - lam[None, :]), Bt) + D
+    for k in np.linspace(0, s.size - 1, 7).astype(int):
+        ref = _freq(sys, s[k])
+        if np.max(np.abs(H[k] - ref)) > 1e-8 * max(np.max(np.abs(ref)), 1e-300):
+            return np.array([_freq(sys, x) for x in s])
+    return H
 
 
 @functools.lru_cache(maxsize=4)

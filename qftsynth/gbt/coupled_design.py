@@ -37,6 +37,7 @@ import scipy.optimize
 from qftsynth.expr import parse_expression
 
 from . import coupled as cp
+from .coupled import response_on_grid as _response
 from .model import load_data
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "Evaluator",
     "retune",
     "STAGES",
+    "BOX",
     "write_retuned",
     "siso_design_dict",
     "mimo_design_dict",
@@ -70,22 +72,13 @@ class TuneTargets:
     track_joint: tuple[float | None, float | None] = (None, None)
     """Optional bounds on the track-joint peak encoder error of each axis
     (:meth:`Evaluator.track_joint`)."""
-
-
-def _response(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
-    """``C (jωI − A)⁻¹ B + D`` on a grid, through the eigen-decomposition of A (A of the GBT
-    surrogate is diagonalisable: distinct lightly damped modes), checked against a direct
-    solve at a few points."""
-    A, B, C, D = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
-    lam, V = np.linalg.eig(A)
-    Bt, Ct = np.linalg.solve(V, B), C @ V
-    s = 1j * np.asarray(omega, float)
-    H = np.einsum("ik,fk,kj->fij", Ct, 1.0 / (s[:, None] - lam[None, :]), Bt) + D
-    for k in np.linspace(0, s.size - 1, 7).astype(int):
-        ref = cp._freq(sys, s[k])
-        if np.max(np.abs(H[k] - ref)) > 1e-8 * max(np.max(np.abs(ref)), 1e-300):
-            return np.array([cp._freq(sys, x) for x in s])
-    return H
+    counts: tuple[tuple[str, str, str, tuple[float, ...]], ...] = ()
+    """Optional bounds on ``qftsynth compare``'s simulated counts, each
+    ``(axis, scenario, metric, per-elevation bounds)`` (:mod:`qftsynth.gbt.counts`, on the
+    compare's sampled loop at :data:`ELEVATIONS`)."""
+    noise: tuple[float | None, float | None] = (None, None)
+    """Optional bounds on the noise → rate-command peak ``max |C_eq·S_ii|`` of each axis (the
+    compare's ``max |C_total·S|``, linear)."""
 
 
 def _lead(k: float, z: float, p: float) -> control.TransferFunction:
@@ -188,6 +181,25 @@ class Evaluator:
             out[i] = np.max(np.abs(e))
         return out
 
+    def count_excesses(self, loops: Sequence[cp.EsoLoop]) -> dict[str, float]:
+        """Worst excess (dB) over the elevations of every count bound of the targets, on the
+        compare's sampled SISO loop of each axis (:class:`qftsynth.gbt.counts.CountEvaluator`)."""
+        from .counts import CountEvaluator
+
+        if not hasattr(self, "_counters"):
+            self._counters = {ax: CountEvaluator(ax, ELEVATIONS) for ax in ("az", "el")}
+        out: dict[str, float] = {}
+        got: dict[str, dict] = {}
+        for ax, scenario, metric, bound in self.t.counts:
+            i = ("az", "el").index(ax)
+            if ax not in got:
+                got[ax] = self._counters[ax].counts(loops[i])
+            v = got[ax][(scenario, metric)]
+            with np.errstate(divide="ignore"):
+                r = 20 * np.log10(np.maximum(v, 0.0) / np.asarray(bound, float))
+            out[f"{scenario}.{metric}_{ax}"] = float(np.max(r))
+        return out
+
     def loops_for(self, x: np.ndarray) -> list[cp.EsoLoop]:
         """Candidate loops from ``x = log([k, z, p, zf, pf] per axis)``."""
         v = np.exp(np.asarray(x, float)).reshape(2, 5)
@@ -256,6 +268,11 @@ class Evaluator:
             for i, ax in enumerate(("az", "el")):
                 if self.t.track_joint[i] is not None:
                     out[f"track_joint_{ax}"] = float(20 * np.log10(tj[i] / self.t.track_joint[i]))
+        for i, ax in enumerate(("az", "el")):
+            if self.t.noise[i] is not None:
+                out[f"noise_{ax}"] = db(ceq[None, :, i] * S[..., i, i], self.t.noise[i])
+        if self.t.counts:
+            out.update(self.count_excesses(loops))
         if wind:
             ctr = [cp.equivalent_controller(L) for L in loops]
             stable = all(cp.closed_loop_poles(e, ctr).real.max() < 0 for e in ELEVATIONS)
@@ -274,11 +291,14 @@ def retune(
     margin_db: float = 0.1,
     maxiter: int = 3000,
     x0: np.ndarray | None = None,
+    box: Sequence[tuple[float, float]] | None = None,
 ) -> tuple[list[cp.EsoLoop], dict[str, float], dict[str, Any]]:
     """Minimax re-tune of both axes' C_o and F (module docstring).
 
     ``loops`` give the ESO and F_o (kept) and, unless ``x0`` is given, the starting C_o and F
-    (``x0 = log([k, z, p, zf, pf]`` of az, then el``)).
+    (``x0 = log([k, z, p, zf, pf]`` of az, then el``)).  ``box`` gives (low, high) of each of
+    the ten parameters (the SISO problems' ranges, :data:`BOX`): the candidate is clipped
+    into it and pays its distance outside (log units), so the result lies in the box.
 
     Returns
     -------
@@ -289,13 +309,19 @@ def retune(
     ev = Evaluator(loops, targets)
     x0 = ev.x_of(loops) if x0 is None else np.asarray(x0, float)
 
+    lo, hi = (None, None) if box is None else np.log(np.array(box, float)).T
+
     def f(x: np.ndarray) -> float:
+        out = 0.0
+        if box is not None:
+            xc = np.clip(x, lo, hi)
+            out, x = 100.0 * float(np.sum(np.abs(x - xc))), xc
         ex = ev.excesses(ev.loops_for(x), wind=False)
         # aim: every excess <= -margin, except tracking, which tends to 0 dB at ω → 0 for
         # every design with integral action (T_r(0) = 1 = the lower bound): <= 0 there
         v = np.array([e + (0.0 if k.startswith("track") else margin_db) for k, e in ex.items()])
         pos = np.maximum(v, 0.0)
-        return float(pos.max() + pos.sum())
+        return out + float(pos.max() + pos.sum())
 
     best = scipy.optimize.minimize(
         f,
@@ -303,11 +329,12 @@ def retune(
         method="Nelder-Mead",
         options={"maxiter": maxiter, "xatol": 1e-4, "fatol": 1e-4, "adaptive": True},
     )
-    tuned = ev.loops_for(best.x)
+    xbest = best.x if box is None else np.clip(best.x, lo, hi)
+    tuned = ev.loops_for(xbest)
     ex = ev.excesses(tuned, wind=True)
     info = {
         "start": dict(zip(_names(), np.exp(x0).tolist(), strict=True)),
-        "tuned": dict(zip(_names(), np.exp(best.x).tolist(), strict=True)),
+        "tuned": dict(zip(_names(), np.exp(xbest).tolist(), strict=True)),
         "iterations": int(best.nit),
         "evaluations": int(best.nfev),
         "start_excess_db": ev.excesses(ev.loops_for(x0), wind=True),
@@ -315,6 +342,10 @@ def retune(
         "track_joint_peaks": ev.track_joint(tuned).tolist(),
     }
     return tuned, ex, info
+
+
+BOX = 2 * ((0.1, 1000.0), (0.01, 10.0), (0.3, 100.0), (0.05, 1000.0), (0.05, 20.0))
+"""The ranges of ``k, z, p, zf, pf`` in ``gbt_az_b0.toml`` / ``gbt_el_b0.toml``, az then el."""
 
 
 def _names() -> list[str]:
