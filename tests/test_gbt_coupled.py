@@ -221,7 +221,9 @@ def test_retune_evaluator_agrees_with_the_checker_and_the_simulation():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["gbt-azel_retune", "gbt-azel_retune_tj"])
+@pytest.mark.parametrize(
+    "name", ["gbt-azel_retune", "gbt-azel_retune_tj", "gbt-azel_retune_effort"]
+)
 def test_retuned_designs_are_certified(name):
     """The re-tuned pairs pass the 2×2 checker on gbt-azel-torque.toml and each axis passes
     the SISO checker on its b0 problem (tracking, wind, reference effort, ESO specs)."""

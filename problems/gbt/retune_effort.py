@@ -91,11 +91,13 @@ def tune(margin: float, maxiter: int, x0: str | None) -> dict:
         x = np.log(np.array(list(json.loads(Path(x0).read_text())["tuned"].values())))
     lo, hi = np.log(np.array(cd.BOX)).T
     x = np.clip(x, lo + 1e-6, hi - 1e-6)
-    _, ex, info = cd.retune(start, targets(margin), maxiter=maxiter, x0=x, box=cd.BOX)
+    _, ex, info = cd.retune(
+        start, targets(margin), maxiter=maxiter, x0=x, box=cd.BOX, track_weight=30.0
+    )
     return {"tuned": info["tuned"], "grid_excess_db": ex, "evaluations": info["evaluations"]}
 
 
-def write(params: str) -> None:
+def write(params: str, name: str = NAME) -> None:
     rec = json.loads(Path(params).read_text())
     start = loops_of("gbt-azel_retune_tj")
     ev = cd.Evaluator(start)
@@ -105,19 +107,19 @@ def write(params: str) -> None:
         "retune_effort.py): from gbt-azel_retune_tj, every count of qftsynth compare bounded "
         "by the hand design's; ESO (b0, omega0) and F_o of gbt_az_b0_synth / gbt_el_b0_synth"
     )
-    sisos = [f"{NAME}_{a}" for a in AXES]
+    sisos = [f"{name}_{a}" for a in AXES]
     for L, n, ax in zip(loops, sisos, AXES, strict=True):
         vals = {k.split(".", 1)[1]: v for k, v in rec["tuned"].items() if k.startswith(ax)}
         d = cd.siso_design_dict(L, f"gbt_{ax}_b0", n, desc, {"start": "gbt-azel_retune_tj", **vals})
         (MIMO / f"{n}.json").write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
     m = cd.mimo_design_dict(
         loops,
-        NAME,
+        name,
         sisos,
         desc + "; channel i is C_eq = H1'*(F_o*C_o + H2)",
         {"retune": {"stage": 4, **rec}},
     )
-    (MIMO / f"{NAME}.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
+    (MIMO / f"{name}.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
 
 
 def coupled_step(loops: list[cp.EsoLoop], el: float) -> tuple[np.ndarray, np.ndarray]:
@@ -145,45 +147,62 @@ def coupled_step(loops: list[cp.EsoLoop], el: float) -> tuple[np.ndarray, np.nda
     return peak, bound
 
 
-def report() -> None:
+def report(names: tuple[str, ...] = (NAME, f"{NAME}_a")) -> None:
+    """Counts of the hand design and of ``names`` (worst elevation), the noise peaks, the 2×2
+    step peaks and their bound, and the figure ``docs/images/gbt_effort_counts.png``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    hand, ours = hand_loops(), loops_of(NAME)
+    hand = hand_loops()
     ce = {ax: CountEvaluator(ax) for ax in AXES}
-    hc = {ax: ce[ax].counts(L) for ax, L in zip(AXES, hand, strict=True)}
-    oc = {ax: ce[ax].counts(L) for ax, L in zip(AXES, ours, strict=True)}
-    print("| count | az hand | az ours | el hand | el ours |  (worst over 5/30/60/90 deg)")
-    for key in COUNTS:
-        cells = []
-        for ax in AXES:
-            cells += [f"{np.max(hc[ax][key]):.4g}", f"{np.max(oc[ax][key]):.4g}"]
-        print(f"| {key[0]} {key[1]} | " + " | ".join(cells) + " |")
+    designs = {"hand": hand, **{n: loops_of(n) for n in names}}
+    c = {
+        n: {ax: ce[ax].counts(L) for ax, L in zip(AXES, loops, strict=True)}
+        for n, loops in designs.items()
+    }
     ev = cd.Evaluator(hand)
-    print("noise max|C_eq S| dB hand", 20 * np.log10(noise_peaks(ev, hand)))
-    print("noise max|C_eq S| dB ours", 20 * np.log10(noise_peaks(ev, ours)))
-    print("2x2 step (continuous): elevation, design, peak u [[az<-r_az, az<-r_el],[el..]], bound")
+    noise = {n: noise_peaks(ev, loops) for n, loops in designs.items()}
+    print(
+        "| count (worst of 5/30/60/90 deg) | "
+        + " | ".join(f"{ax} {n}" for ax in AXES for n in designs)
+        + " |"
+    )
+    for key in COUNTS:
+        cells = [f"{np.max(c[n][ax][key]):.4g}" for ax in AXES for n in designs]
+        print(f"| {key[0]} {key[1]} | " + " | ".join(cells) + " |")
+    cells = [f"{20 * np.log10(noise[n][k]):.2f}" for k in range(2) for n in designs]
+    print("| noise max abs(C_eq S) dB | " + " | ".join(cells) + " |")
+    print("2x2 continuous step: peak u [[az<-r_az, az<-r_el], [el<-r_az, el<-r_el]], bound")
     for el in cd.ELEVATIONS:
-        for lab, L in (("hand", hand), ("ours", ours)):
-            p, b = coupled_step(L, el)
-            print(f"  {el:g} {lab} peak {np.round(p, 4).tolist()} bound {np.round(b, 4).tolist()}")
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    labels = [f"{s} {m}" for s, m in COUNTS] + ["noise max|C·S|"]
-    nh, no = noise_peaks(ev, hand), noise_peaks(ev, ours)
+        for n, loops in designs.items():
+            p, b = coupled_step(loops, el)
+            print(f"  {el:g} {n} peak {np.round(p, 4).tolist()} bound {np.round(b, 4).tolist()}")
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.6), sharey=True)
+    labels = [f"{sc} {me}" for sc, me in COUNTS] + ["noise max|C·S|"]
+    marks = ("o", "x")
     for k, ax in enumerate(AXES):
         a = axs[k]
-        for j, e in enumerate(cd.ELEVATIONS):
-            r = [oc[ax][key][j] / hc[ax][key][j] for key in COUNTS] + [no[k] / nh[k]]
-            a.plot(r, range(len(labels)), "o", ms=4, label=f"{e:g}°", alpha=0.8)
+        for n, mk in zip(names, marks, strict=False):
+            for j, e in enumerate(cd.ELEVATIONS):
+                r = [c[n][ax][key][j] / c["hand"][ax][key][j] for key in COUNTS]
+                r.append(noise[n][k] / noise["hand"][k])
+                r = np.maximum(r, 0.62)  # off scale (overshoot, wind error): drawn at the edge
+                a.plot(
+                    r,
+                    np.arange(len(labels)) + 0.12 * (j - 1.5),
+                    mk,
+                    ms=4,
+                    label=f"{n.replace('gbt-azel_retune_', '')} {e:g}°",
+                )
         a.axvline(1.0, color="k", lw=1)
-        a.set_xscale("log")
-        a.set_title(f"{ax}: {NAME} / hand design (< 1: ours smaller)")
+        a.set_xlim(0.6, 1.08)
+        a.set_title(f"{ax}: count of ours / the hand design's (< 1: ours smaller)", fontsize=9)
         a.set_yticks(range(len(labels)), labels)
         a.grid(True, which="both", alpha=0.3)
-        a.set_xlabel("ratio of the count, ours / hand (qftsynth compare's loop)")
-    axs[0].legend(title="elevation", fontsize=8)
+        a.set_xlabel("ratio (qftsynth compare's sampled loop; < 0.62 drawn at 0.62)")
+    axs[1].legend(fontsize=6, ncol=2)
     fig.tight_layout()
     out = ROOT / "docs" / "images" / "gbt_effort_counts.png"
     fig.savefig(out, dpi=110)
@@ -199,12 +218,13 @@ def main() -> int:
     t.add_argument("--x0", default=None, help="a tune output to start from")
     w = sub.add_parser("write")
     w.add_argument("params")
+    w.add_argument("--name", default=NAME)
     sub.add_parser("report")
     a = ap.parse_args()
     if a.cmd == "tune":
         print(json.dumps(tune(a.margin, a.maxiter, a.x0), indent=1, default=float))
     elif a.cmd == "write":
-        write(a.params)
+        write(a.params, a.name)
     else:
         report()
     return 0

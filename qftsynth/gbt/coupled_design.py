@@ -292,6 +292,7 @@ def retune(
     maxiter: int = 3000,
     x0: np.ndarray | None = None,
     box: Sequence[tuple[float, float]] | None = None,
+    track_weight: float = 1.0,
 ) -> tuple[list[cp.EsoLoop], dict[str, float], dict[str, Any]]:
     """Minimax re-tune of both axes' C_o and F (module docstring).
 
@@ -299,6 +300,8 @@ def retune(
     (``x0 = log([k, z, p, zf, pf]`` of az, then el``)).  ``box`` gives (low, high) of each of
     the ten parameters (the SISO problems' ranges, :data:`BOX`): the candidate is clipped
     into it and pays its distance outside (log units), so the result lies in the box.
+    ``track_weight`` multiplies the tracking excesses in the objective (their margin is 0,
+    so a small violation is otherwise cheaper than any other target's).
 
     Returns
     -------
@@ -321,6 +324,10 @@ def retune(
         # every design with integral action (T_r(0) = 1 = the lower bound): <= 0 there
         v = np.array([e + (0.0 if k.startswith("track") else margin_db) for k, e in ex.items()])
         pos = np.maximum(v, 0.0)
+        if track_weight != 1.0:
+            pos = pos * np.array(
+                [track_weight if k.startswith(("track_hi", "track_lo")) else 1.0 for k in ex]
+            )
         return out + float(pos.max() + pos.sum())
 
     best = scipy.optimize.minimize(
