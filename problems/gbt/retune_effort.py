@@ -71,7 +71,7 @@ def noise_peaks(ev: cd.Evaluator, loops: list[cp.EsoLoop]) -> list[float]:
     return [float(np.max(np.abs(ceq[None, :, i] * S[..., i, i]))) for i in range(2)]
 
 
-def targets(margin: float) -> cd.TuneTargets:
+def targets(margin: float, noise_db: float = -0.2) -> cd.TuneTargets:
     """The stage-4 targets: the earlier stages' specs, every count <= hand·(1 − margin)."""
     hc = hand_counts()
     ev = cd.Evaluator(hand_loops())
@@ -81,10 +81,10 @@ def targets(margin: float) -> cd.TuneTargets:
         for ax in AXES
         for sc, me in COUNTS
     )
-    return cd.TuneTargets(counts=counts, noise=tuple(h * 10 ** (-0.2 / 20) for h in hn))
+    return cd.TuneTargets(counts=counts, noise=tuple(h * 10 ** (noise_db / 20) for h in hn))
 
 
-def tune(margin: float, maxiter: int, x0: str | None) -> dict:
+def tune(margin: float, maxiter: int, x0: str | None, noise_db: float = -0.2) -> dict:
     start = loops_of("gbt-azel_retune_tj")
     x = cd.Evaluator.x_of(start)
     if x0:
@@ -92,7 +92,7 @@ def tune(margin: float, maxiter: int, x0: str | None) -> dict:
     lo, hi = np.log(np.array(cd.BOX)).T
     x = np.clip(x, lo + 1e-6, hi - 1e-6)
     _, ex, info = cd.retune(
-        start, targets(margin), maxiter=maxiter, x0=x, box=cd.BOX, track_weight=30.0
+        start, targets(margin, noise_db), maxiter=maxiter, x0=x, box=cd.BOX, track_weight=30.0
     )
     return {"tuned": info["tuned"], "grid_excess_db": ex, "evaluations": info["evaluations"]}
 
@@ -216,13 +216,16 @@ def main() -> int:
     t.add_argument("--margin", type=float, default=0.005)
     t.add_argument("--maxiter", type=int, default=2000)
     t.add_argument("--x0", default=None, help="a tune output to start from")
+    t.add_argument(
+        "--noise-db", type=float, default=-0.2, help="noise bound: the hand design's + this (dB)"
+    )
     w = sub.add_parser("write")
     w.add_argument("params")
     w.add_argument("--name", default=NAME)
     sub.add_parser("report")
     a = ap.parse_args()
     if a.cmd == "tune":
-        print(json.dumps(tune(a.margin, a.maxiter, a.x0), indent=1, default=float))
+        print(json.dumps(tune(a.margin, a.maxiter, a.x0, a.noise_db), indent=1, default=float))
     elif a.cmd == "write":
         write(a.params, a.name)
     else:
