@@ -142,7 +142,10 @@ class MimoStability:
         return {
             "plants_checked": self.plants_checked,
             "unstable_plants": self.unstable_plants,
-            "worst_real_part": float(self.worst_real_part),
+            # None for a Nyquist count, which has no poles to report
+            "worst_real_part": (
+                float(self.worst_real_part) if math.isfinite(self.worst_real_part) else None
+            ),
             "at_plant": self.at_plant,
             "unstable_examples": list(self.unstable_examples),
             "method": self.method,
@@ -219,7 +222,7 @@ def plant_sample(
     plant, opts = problem.plant, problem.check
     if not plant.is_family:
         order = [plant.nominal_index] + [
-            k for k in range(len(plant.models)) if k != plant.nominal_index
+            k for k in range(plant.member_count) if k != plant.nominal_index
         ]
         return [plant.names[k] for k in order], [{"_model": k} for k in order]
     samples = opts.samples if samples is None else samples
@@ -265,6 +268,17 @@ def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndar
                     e.frequency_response(w, {k: params[k] for k in e.parameters}),
                     (len(envs), w.size),
                 )
+        return out
+    if problem.plant.is_measured or problem.plant.is_state_space:
+        # measured: the data at measured frequencies only; state space: from A, B, C, D
+        from ._statespace import ss_response
+
+        for p, env in enumerate(envs):
+            k = env["_model"]
+            if problem.plant.is_measured:
+                out[p] = problem.plant.measured.at(k, w)
+            else:
+                out[p] = ss_response(problem.plant.realisations[k], w)
         return out
     for p, env in enumerate(envs):
         for i, row in enumerate(_matrix_of(problem, env)):
@@ -328,6 +342,10 @@ def check_grid(
     fastest and slowest root of the loop; the point density of ``[check] points`` per the
     configured range is kept over the widened range."""
     opts = problem.check
+    if problem.plant.is_measured:
+        # the data's frequencies in [min, max], nothing between or beyond them
+        w = problem.plant.measured.omega
+        return w[(w >= opts.omega_min * (1 - 1e-12)) & (w <= opts.omega_max * (1 + 1e-12))]
     npts = opts.points if points is None else points
     lo, hi = opts.omega_min, opts.omega_max
     open_hi = any(not math.isfinite(s.band[1]) for s in problem.specs)
@@ -508,7 +526,9 @@ def check_mimo(
                     )
                 )
                 continue
-            if deadline is not None and time.monotonic() > deadline:
+            if problem.plant.is_measured:
+                w = omega[fi]  # nothing is known between measured frequencies
+            elif deadline is not None and time.monotonic() > deadline:
                 # past the deadline the peak between grid points is not looked for: the
                 # grid value is reported, and the check is incomplete
                 zoomed = False
@@ -664,8 +684,12 @@ def closed_loop_poles(
     note ('' normally) when the plant realisation could not be reduced."""
     import control
 
-    matrix = _matrix_of(problem, env)
     note = ""
+    if problem.plant.is_state_space:  # the given realisation is the plant, modes and all
+        plant = control.ss(*problem.plant.realisations[env["_model"]])
+        cl = control.feedback(plant * _controller_ss(design), np.eye(problem.size))
+        return np.asarray(cl.poles(), dtype=complex), note
+    matrix = _matrix_of(problem, env)
     plant = plant_state_space(matrix, env)
     gap = _equivalence_gap(plant, matrix, env)
     if not gap <= EQUIVALENCE_TOL:
@@ -687,6 +711,11 @@ def _stability(
     envs: list[dict],
     deadline: float | None = None,
 ) -> MimoStability:
+    if problem.plant.is_measured or problem.plant.has_delay:
+        # no finite state space: the winding of det(I + P·C) (_nyquist.py)
+        from ._nyquist import nyquist_stability
+
+        return nyquist_stability(problem, design, labels, envs, deadline)
     worst, at = -math.inf, ""
     unstable: list[str] = []
     notes: list[str] = []

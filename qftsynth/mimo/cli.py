@@ -110,7 +110,8 @@ def run_check(args: argparse.Namespace) -> int:
     ]
     rows.append(
         [
-            "closed-loop stability (MIMO, state space)",
+            "closed-loop stability (MIMO, "
+            + ("Nyquist)" if "Nyquist" in st.method else "state space)"),
             "-",
             "-",
             "-",
@@ -121,7 +122,10 @@ def run_check(args: argparse.Namespace) -> int:
     print_table(
         ["spec", "element", "worst excess dB", "at omega rad/s", "at plant", "verdict"], rows
     )
-    print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
+    if "Nyquist" not in st.method:
+        print(f"largest closed-loop pole real part {st.worst_real_part:.4g} ({st.at_plant})")
+    else:  # a generalised Nyquist count has no poles to report
+        print(f"stability: {st.method}")
     for ex in st.unstable_examples:
         print(f"  unstable: {ex}")
     for note in cert.notes:
@@ -248,9 +252,10 @@ def run_synth(args: argparse.Namespace) -> int:
             f"  {r.name} {r.label}: worst excess {r.worst_excess_db:.3f} dB at "
             f"{r.at_omega:.4g} rad/s ({r.at_plant})"
         )
+    worst = cert.stability.worst_real_part
     print(
-        f"  MIMO loop stable on {cert.stability.plants_checked} plants, largest pole real "
-        f"part {cert.stability.worst_real_part:.4g}"
+        f"  MIMO loop stable on {cert.stability.plants_checked} plants"
+        + (f", largest pole real part {worst:.4g}" if math.isfinite(worst) else " (Nyquist)")
     )
     for n in res.notes:
         print(f"  note: {n}")

@@ -351,7 +351,9 @@ def sensitivity_elements(
 def _ylim(ax, curves: list[np.ndarray]) -> None:
     """Keep a panel to the 140 dB below its highest point: a loop with integral action makes
     ``|s_ij|`` fall without limit at low frequency, which would flatten everything else."""
-    data = np.concatenate([c.ravel() for c in curves if c.size]) if curves else np.array([])
+    # an element that is zero (no coupling) has no finite dB value to scale by
+    parts = [c.ravel()[np.isfinite(c.ravel())] for c in curves]
+    data = np.concatenate(parts) if parts else np.array([])
     if not data.size:
         return
     top = float(np.max(data))

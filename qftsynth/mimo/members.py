@@ -11,7 +11,7 @@ import numpy as np
 
 from .problem import MimoProblem
 
-__all__ = ["DESIGN_AXIS_SAMPLES", "design_members"]
+__all__ = ["DESIGN_AXIS_SAMPLES", "design_members", "unsupported_plant"]
 
 DESIGN_AXIS_SAMPLES = 3
 """Design members per interval parameter (the ends and the middle) for up to two interval
@@ -39,6 +39,29 @@ def design_members(problem: MimoProblem) -> list[dict]:
     return out
 
 
+def unsupported_plant(problem: MimoProblem, method: str) -> str:
+    """Why ``method`` ("joint" or "sequential") cannot design for this plant, or ''.
+
+    Measured plants have no elements to evaluate between their measured frequencies, which
+    both methods' grids need; the sequential method forms its equivalent plants by rational
+    algebra of the elements (``minreal``), which has no delay.  The joint method takes
+    delays: its program and exchange evaluate the exact delayed responses on grids, and
+    its decentralised start gives the SISO engine each delayed diagonal element."""
+    plant = problem.plant
+    if plant.is_measured:
+        return (
+            f"unsupported: the {method} synthesis needs a plant model (a measured MIMO plant "
+            "is known at its measured frequencies only); check a design with qftsynth mimo "
+            "check instead"
+        )
+    if method == "sequential" and plant.has_delay:
+        return (
+            "unsupported: the sequential synthesis forms its equivalent plants by rational "
+            "algebra, which has no delay; use --method joint for a plant with delays"
+        )
+    return ""
+
+
 def _elements_of(problem: MimoProblem, env: dict) -> tuple:
     plant = problem.plant
     if "_model" in env:
@@ -47,12 +70,26 @@ def _elements_of(problem: MimoProblem, env: dict) -> tuple:
     return plant.family
 
 
-def _tf_matrix(problem: MimoProblem, env: dict) -> list:
-    """The plant of one design member as python-control SISO transfer functions."""
-    return [
-        [e.transfer_function({k: env[k] for k in e.parameters}) for e in row]
-        for row in _elements_of(problem, env)
-    ]
+def _tf_matrix(problem: MimoProblem, env: dict, *, delays: bool = False) -> list:
+    """The plant of one design member as python-control SISO transfer functions.
+
+    With ``delays``, ``(tf of the rational part, delay)`` pairs instead (an element with a
+    delay otherwise raises: its rational part alone is a different plant)."""
+    import control
+
+    if not delays:
+        return [
+            [e.transfer_function({k: env[k] for k in e.parameters}) for e in row]
+            for row in _elements_of(problem, env)
+        ]
+    out = []
+    for row in _elements_of(problem, env):
+        cells = []
+        for e in row:
+            num, den, tau = e.rational({k: env[k] for k in e.parameters})
+            cells.append((control.tf(list(num), list(den)), float(tau)))
+        out.append(cells)
+    return out
 
 
 def _response(problem: MimoProblem, env: dict, omega: np.ndarray) -> np.ndarray:

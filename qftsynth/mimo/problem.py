@@ -55,6 +55,8 @@ _NAME = re.compile(r"^[a-z0-9_-]+$")
 _TOP_KEYS = ("format", "name", "description", "plant", "frequencies", "check", "spec", "controller")
 _PLANT_FAMILY_KEYS = ("matrix", "params", "nominal")
 _PLANT_LIST_KEYS = ("models", "names", "nominal")
+_PLANT_SS_KEYS = ("A", "B", "C", "D", "state_space", "names", "nominal")
+_PLANT_FRD_KEYS = ("frd", "names", "nominal")
 _SPEC_KEYS = ("map", "elements", "bound", "band", "name")
 _CHECK_KEYS = ("min", "max", "points", "samples", "random", "seed")
 _CONTROLLER_KEYS = ("structure", "params", "order")
@@ -92,10 +94,38 @@ class MimoPlant:
     models: tuple[tuple[tuple[Expression, ...], ...], ...] = ()
     names: tuple[str, ...] = ()
     nominal_index: int = 0
+    realisations: tuple = ()
+    """``(A, B, C, D)`` of each member of a state-space plant (``[plant] A, B, C, D`` or
+    ``state_space``); ``models`` then holds their elements as expressions (for synthesis)."""
+    measured: object = None
+    """The members of a measured plant (:class:`~qftsynth.mimo._measured.MeasuredMimo`,
+    ``[plant] frd``); ``models`` is then empty."""
 
     @property
     def is_family(self) -> bool:
         return self.family is not None
+
+    @property
+    def is_state_space(self) -> bool:
+        return bool(self.realisations)
+
+    @property
+    def is_measured(self) -> bool:
+        return self.measured is not None
+
+    @property
+    def member_count(self) -> int:
+        """Members of a model list (state-space, measured or expressions); 0 for a family."""
+        if self.measured is not None:
+            return int(self.measured.responses.shape[0])
+        return len(self.models)
+
+    @property
+    def has_delay(self) -> bool:
+        """Whether an element has a delay factor ``exp(-T*s)`` (stability by generalised
+        Nyquist instead of state space)."""
+        mats = (self.family,) if self.family is not None else self.models
+        return any(e.has_delay for m in mats for row in m for e in row)
 
 
 @dataclass(frozen=True)
@@ -250,9 +280,12 @@ def mimo_from_dict(
     description = data.get("description", "")
     if not isinstance(description, str):
         raise InputError("must be a string", key="description")
-    plant = _plant(_table(data["plant"], "plant"))
+    plant = _plant(_table(data["plant"], "plant"), base)
     design = _design_frequencies(data.get("frequencies"))
-    check = _check(_table(data.get("check", {}), "check"), design)
+    data_range = None
+    if plant.measured is not None:  # default check range: the measured band
+        data_range = (float(plant.measured.omega[0]), float(plant.measured.omega[-1]))
+    check = _check(_table(data.get("check", {}), "check"), design, data_range)
     specs_raw = data["spec"]
     if not isinstance(specs_raw, list) or not specs_raw:
         raise InputError("must be a non-empty array of tables ([[spec]])", key="spec")
@@ -355,15 +388,7 @@ def _matrix(raw: object, key: str, allowed: frozenset[str] | None) -> tuple:
                 e = parse_expression(text, allowed=allowed)
             except InputError as err:
                 raise err.located(key_prefix=k) from None
-            if e.has_delay:
-                # the state-space stability test needs rational elements; the generalised
-                # Nyquist test for delays is not built yet (docs/mimo.md)
-                raise InputError(
-                    "delays are not supported by the MIMO checker yet (its "
-                    "stability test is on the state-space interconnection)",
-                    key=k,
-                )
-            out.append(e)
+            out.append(e)  # a delay factor is checked by generalised Nyquist (check.py)
         rows.append(tuple(out))
     return tuple(rows)
 
@@ -382,14 +407,16 @@ def _proper(matrix: tuple, env: Mapping[str, float], key: str) -> None:
                 )
 
 
-def _plant(raw: Mapping) -> MimoPlant:
-    sources = [k for k in ("matrix", "models") if k in raw]
+def _plant(raw: Mapping, base: Path = Path(".")) -> MimoPlant:
+    sources = [k for k in ("matrix", "models", "A", "state_space", "frd") if k in raw]
     if len(sources) != 1:
         raise InputError(
-            "needs exactly one of matrix, models"
+            "needs exactly one of matrix, models, A (with B, C, D), state_space, frd"
             + (f" (found {', '.join(sources)})" if sources else ""),
             key="plant",
         )
+    if sources[0] in ("A", "state_space", "frd"):
+        return _plant_list_of(raw, sources[0], base)
     if sources[0] == "matrix":
         _known_keys(raw, _PLANT_FAMILY_KEYS, "plant")
         params = _table(raw.get("params", {}), "plant.params")
@@ -458,6 +485,50 @@ def _plant(raw: Mapping) -> MimoPlant:
     return MimoPlant(size=n, models=models, names=names, nominal_index=nominal_index)
 
 
+def _plant_list_of(raw: Mapping, source: str, base: Path) -> MimoPlant:
+    """A state-space plant or a measured model list (``_statespace``, ``_measured``)."""
+    from ._measured import parse_frd_list
+    from ._statespace import ss_elements, parse_state_space
+
+    if source == "frd":
+        _known_keys(raw, _PLANT_FRD_KEYS, "plant")
+        measured, n = parse_frd_list(raw["frd"], "plant.frd", base, MAX_SIZE)
+        count, models, reals = int(measured.responses.shape[0]), (), ()
+    else:
+        _known_keys(raw, _PLANT_SS_KEYS, "plant")
+        if source == "A" and "state_space" in raw:
+            raise InputError("give either A, B, C, D or state_space, not both", key="plant")
+        if source == "state_space":
+            stray = [k for k in ("A", "B", "C", "D") if k in raw]
+            if stray:
+                raise InputError("belongs inside state_space entries", key=f"plant.{stray[0]}")
+        elif "names" in raw or "nominal" in raw:
+            bad = "names" if "names" in raw else "nominal"
+            raise InputError("only for a model list (state_space = [...])", key=f"plant.{bad}")
+        reals, n = parse_state_space(raw, "plant", MAX_SIZE)
+        models, measured, count = tuple(ss_elements(r) for r in reals), None, len(reals)
+    names_raw = raw.get("names")
+    if names_raw is None:
+        names = tuple(f"model {k}" for k in range(count))
+    elif (
+        not isinstance(names_raw, list)
+        or len(names_raw) != count
+        or not all(isinstance(x, str) for x in names_raw)
+    ):
+        raise InputError(f"must be {count} strings, one per model", key="plant.names")
+    else:
+        names = tuple(names_raw)
+    nominal_index = _integer(raw.get("nominal", 0), "plant.nominal", 0, count - 1)
+    return MimoPlant(
+        size=n,
+        models=models,
+        names=names,
+        nominal_index=nominal_index,
+        realisations=reals,
+        measured=measured,
+    )
+
+
 def _design_frequencies(raw: object) -> tuple[float, ...]:
     if raw is None:
         return ()
@@ -472,9 +543,14 @@ def _design_frequencies(raw: object) -> tuple[float, ...]:
     return tuple(sorted(out))
 
 
-def _check(raw: Mapping, design: tuple[float, ...]) -> MimoCheckOptions:
+def _check(
+    raw: Mapping, design: tuple[float, ...], data_range: tuple[float, float] | None = None
+) -> MimoCheckOptions:
     _known_keys(raw, _CHECK_KEYS, "check")
-    if design:
+    if data_range is not None:  # measured: the data's band unless narrowed
+        design = data_range
+        lo_default, hi_default = data_range
+    elif design:
         lo_default, hi_default = design[0] / 10, design[-1] * 10
     elif "min" not in raw or "max" not in raw:
         raise InputError(

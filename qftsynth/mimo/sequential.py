@@ -62,6 +62,7 @@ from .members import (
     _response,
     _tf_matrix,
     design_members,
+    unsupported_plant,
 )
 from .polish import polish_design
 from .problem import MimoProblem
@@ -1022,6 +1023,9 @@ def synthesize_sequential(
                 )
     except InputError as err:
         raise err.located(file=str(problem.path) if problem.path else None) from None
+    why = unsupported_plant(problem, "sequential")
+    if why:
+        raise NotFoundError(why, reason=why, tried=[why])
     t0 = time.monotonic()
     final = t0 + float(time_limit)
     deadline = t0 + float(time_limit) * min(1.0, max(0.0, float(loops_share)))

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, NotFoundError
-from .members import _bound_on, _grid, _tf_matrix, design_members
+from .members import _bound_on, _grid, _tf_matrix, design_members, unsupported_plant
 from .polish import channel_structures, polish_design
 from .problem import MimoProblem
 from .sequential import (
@@ -84,6 +84,9 @@ def synthesize_joint(
         _check_supported(problem)
     except InputError as err:
         raise err.located(file=str(problem.path) if problem.path else None) from None
+    why = unsupported_plant(problem, "joint")
+    if why:
+        raise NotFoundError(why, reason=why, tried=[why])
     t0 = time.monotonic()
     deadline = t0 + float(time_limit)
     members = design_members(problem)
@@ -213,7 +216,7 @@ def decentralised_start(
     """
     n = problem.size
     omega = _grid(problem, TABLE_POINTS)
-    tfs = [_tf_matrix(problem, env) for env in members]
+    tfs = [_tf_matrix(problem, env, delays=True) for env in members]
     structures = channel_structures(problem)
     out: list[dict] = []
     notes: list[str] = []
@@ -221,7 +224,10 @@ def decentralised_start(
         for i in range(n):
             loop = _Loop()
             for m in range(len(members)):
-                loop.models.append(_text(tfs[m][i][i], 10 * problem.check.omega_max))
+                tf, tau = tfs[m][i][i]
+                text = _text(tf, 10 * problem.check.omega_max)
+                # the SISO engine takes the delay as the same exp(-T*s) factor
+                loop.models.append(f"exp(-{tau!r}*s)*{text}" if tau > 0 else text)
                 loop.names.append(f"member {m + 1}")
             for si, s in enumerate(problem.specs):
                 if s.map not in ("S", "T") or (i, i) not in s.elements:
