@@ -488,7 +488,7 @@ def _plant(raw: Mapping, base: Path = Path(".")) -> MimoPlant:
 def _plant_list_of(raw: Mapping, source: str, base: Path) -> MimoPlant:
     """A state-space plant or a measured model list (``_statespace``, ``_measured``)."""
     from ._measured import parse_frd_list
-    from ._statespace import ss_elements, parse_state_space
+    from ._statespace import parse_state_space, ss_elements
 
     if source == "frd":
         _known_keys(raw, _PLANT_FRD_KEYS, "plant")
