@@ -265,7 +265,7 @@ def _toml_value(v) -> str:
         (lambda t: t.replace('"0.1/(s + 3)", ', ""), "plant.matrix[1]"),
         (lambda t: t.replace('"k/(s + 4)"', '"k/(s + "'), "plant.matrix[1][1]"),
         (lambda t: t.replace('"k/(s + 4)"', '"q/(s + 4)"'), "plant.matrix[1][1]"),
-        (lambda t: t.replace('"k/(s + 4)"', '"exp(-0.1*s)*k/(s + 4)"'), "plant.matrix[1][1]"),
+        (lambda t: t.replace('"k/(s + 4)"', '"exp(0.1*s)*k/(s + 4)"'), "plant.matrix[1][1]"),
         (lambda t: t.replace('"k/(s + 4)"', '"k*s^2/(s + 4)"'), "plant.matrix[1][1]"),
         (
             lambda t: t.replace("params = { k = [1, 2] }", "params = { k = [2, 1] }"),
