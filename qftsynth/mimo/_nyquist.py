@@ -283,6 +283,22 @@ def nyquist_stability(problem, design, labels: list[str], envs: list[dict], dead
             "plant poles and no winding of det(I + P·C) outside the measured band (the data "
             "do not reach ω→0/∞); a model would be needed to prove more"
         )
+        # the controller's own corners outside the data: its phase moves where the count
+        # sees nothing (the SISO caveat names them the same way)
+        roots = np.concatenate([r for r in c_counts[2] if r.size] or [np.empty(0)])
+        mag = np.abs(roots)
+        mag = mag[mag > 1e-12 * max(1.0, float(mag.max(initial=0.0)))]
+        if np.any(mag < w[0]):
+            notes.append(
+                f"the controller has poles or zeros below the data (slowest {mag.min():.4g} "
+                f"rad/s), so det(I + P·C) at {w[0]:.4g} rad/s is not the ω→0 asymptote the "
+                "count takes it for"
+            )
+        if np.any(mag > w[-1]):
+            notes.append(
+                f"the controller has poles or zeros above the data (fastest {mag.max():.4g} "
+                "rad/s), whose effect there the count does not see"
+            )
     else:
         notes.append(
             "stability by generalised Nyquist: winding of det(I + P·C) on the imaginary axis "
