@@ -558,3 +558,28 @@ def test_a_stray_key_in_a_state_space_entry_exits_2(tmp_path, capsys):
     assert main(["mimo", "check", str(prob), str(des)]) == 2
     err = capsys.readouterr().err
     assert f"{prob}: plant.state_space[0].Q: " in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize(
+    "problem,design,method",
+    [
+        ("wood-berry-delay", "wood-berry-delay_blt", "Nyquist"),
+        ("statespace-2x2", "statespace-2x2_pi", "state space"),
+        ("statespace-2x2", "statespace-2x2_synth", "state space"),
+        ("measured-2x2", "measured-2x2_pi", "Nyquist"),
+    ],
+)
+def test_bundled_problems_of_the_new_forms_pass(root, capsys, problem, design, method):
+    folder = root / "problems" / "mimo"
+    code = main(
+        [
+            "mimo",
+            "check",
+            str(folder / f"{problem}.toml"),
+            str(folder / "designs" / f"{design}.json"),
+            "--json",
+        ]
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["status"] == "pass", out
+    assert method.split()[0] in out["stability"]["method"]
