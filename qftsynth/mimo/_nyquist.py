@@ -243,11 +243,14 @@ def measured_plant_count(P: np.ndarray, w: np.ndarray, design, c_counts=None) ->
     return winding_count(g, c_rhp, k), ""
 
 
-def nyquist_stability(problem, design, labels: list[str], envs: list[dict], deadline=None):
-    """:class:`~qftsynth.mimo.check.MimoStability` of every sampled plant by generalised
-    Nyquist (module docstring): plants with delays, or measured plants."""
-    from .check import MimoStability, _matrix_of
+def nyquist_stability(
+    problem, design, labels: list[str], envs: list[dict], matrix_of, deadline=None
+) -> dict:
+    """The fields of a :class:`~qftsynth.mimo.check.MimoStability` of every sampled plant by
+    generalised Nyquist (module docstring): plants with delays, or measured plants.
 
+    ``matrix_of(problem, env)`` gives a sampled plant's matrix of expressions (the checker's
+    own, passed in so that this module does not import the checker back)."""
     plant = problem.plant
     c_counts = _controller_counts(design)
     unstable: list[str] = []
@@ -265,7 +268,7 @@ def nyquist_stability(problem, design, labels: list[str], envs: list[dict], dead
                 plant.measured.responses[k], plant.measured.omega, design, c_counts
             )
         else:
-            z, why, npts = delayed_plant_count(_matrix_of(problem, env), env, design, c_counts)
+            z, why, npts = delayed_plant_count(matrix_of(problem, env), env, design, c_counts)
             points = max(points, npts)
         if why:
             undecided.append(f"{label}: undecided ({why})")
@@ -311,7 +314,7 @@ def nyquist_stability(problem, design, labels: list[str], envs: list[dict], dead
             f"stable), e.g. {undecided[0]}"
         )
     bad = unstable + undecided
-    return MimoStability(
+    return dict(
         plants_checked=checked,
         unstable_plants=len(bad),
         worst_real_part=math.nan,

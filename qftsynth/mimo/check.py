@@ -715,7 +715,9 @@ def _stability(
         # no finite state space: the winding of det(I + P·C) (_nyquist.py)
         from ._nyquist import nyquist_stability
 
-        return nyquist_stability(problem, design, labels, envs, deadline)
+        return MimoStability(
+            **nyquist_stability(problem, design, labels, envs, _matrix_of, deadline)
+        )
     worst, at = -math.inf, ""
     unstable: list[str] = []
     notes: list[str] = []
