@@ -3,7 +3,8 @@
 :func:`load_mimo` reads a ``qftsynth-mimo/1`` problem file, :func:`load_mimo_design` a
 ``qftsynth-mimo-design/1`` design (one transfer function per channel), and :func:`check_mimo`
 certifies the design: every bounded element of S, T, S·P or C·S on a dense grid for every
-sampled plant, and the stability of the full MIMO loop in state space.
+sampled plant, and the stability of the full MIMO loop (state-space poles; generalised Nyquist
+for plants with delays or measured data).
 :func:`synthesize_sequential` designs an n×n diagonal controller loop by loop (Horowitz's
 method 2, the loop order chosen by bandwidth or given) with the SISO engine and returns it
 only when :func:`check_mimo` passes it; :func:`synthesize_joint` designs the channels

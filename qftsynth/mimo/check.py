@@ -9,7 +9,10 @@ seeded random members; every member of a model list) the checker
   batched n×n solve, and from it ``T = P·C·S``, ``SP = S·P``, ``CS = C·S``; each bounded
   element's worst excess ``20·log10(|m_ij| / |W|)`` over the band is kept with its ω and plant;
 - realises ``P`` as one MIMO state-space system and tests the closed loop
-  ``feedback(P·C, I)`` of python-control: every eigenvalue must have a negative real part.
+  ``feedback(P·C, I)`` of python-control: every eigenvalue must have a negative real part
+  (a state-space plant, ``[plant] A, B, C, D``, is its own realisation); a plant with delays
+  or measured data has no finite state space, and its loop is counted by generalised Nyquist
+  instead (:mod:`qftsynth.mimo._nyquist`).
 
 It shares nothing with a synthesis: only the expression parser and python-control.
 
