@@ -583,3 +583,40 @@ def test_bundled_problems_of_the_new_forms_pass(root, capsys, problem, design, m
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["status"] == "pass", out
     assert method.split()[0] in out["stability"]["method"]
+
+
+def test_joint_synthesis_certifies_a_delayed_plant():
+    """The joint method on a delayed coupled 2×2: SISO starts on the delayed diagonal
+    elements, the polish on the exact delayed responses, the Nyquist-checked result."""
+    from qftsynth.mimo import synthesize_joint
+
+    problem = mimo_from_dict(
+        {
+            "format": "qftsynth-mimo/1",
+            "name": "delayed-joint",
+            "plant": {
+                "matrix": [
+                    ["k*exp(-0.1*s)/(s + 1)", "0.2*exp(-0.3*s)/(s + 2)"],
+                    ["0.1/(s + 1)", "2*exp(-0.2*s)/(s + 2)"],
+                ],
+                "params": {"k": [1.0, 2.0]},
+            },
+            "frequencies": {"design": [0.1, 1.0, 5.0, 10.0]},
+            "check": {"min": 0.01, "max": 1000.0, "points": 500, "samples": 3, "random": 5},
+            "spec": [{"map": "S", "elements": "diagonal", "bound": 2.0}],
+            "controller": {
+                "structure": ["k1*(s + z1)/s", "k2*(s + z2)/s"],
+                "params": {
+                    "k1": [0.1, 100.0],
+                    "z1": [0.1, 10.0],
+                    "k2": [0.1, 100.0],
+                    "z2": [0.1, 10.0],
+                },
+            },
+        }
+    )
+    res = synthesize_joint(problem, time_limit=120.0)
+    assert res.certificate.passed and "Nyquist" in res.certificate.stability.method
+    # and an independent re-check with another sample agrees
+    again = check_mimo(problem, res.design, random=20, seed=7)
+    assert again.passed
