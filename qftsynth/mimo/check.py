@@ -12,7 +12,10 @@ seeded random members; every member of a model list) the checker
   ``20·log10(|L| / |m_ii|)`` of its lower bound) is kept with its ω and plant;
 - checks that every prefilter channel is stable (its poles; it acts outside the loop);
 - realises ``P`` as one MIMO state-space system and tests the closed loop
-  ``feedback(P·C, I)`` of python-control: every eigenvalue must have a negative real part.
+  ``feedback(P·C, I)`` of python-control: every eigenvalue must have a negative real part
+  (a state-space plant, ``[plant] A, B, C, D``, is its own realisation); a plant with delays
+  or measured data has no finite state space, and its loop is counted by generalised Nyquist
+  instead (:mod:`qftsynth.mimo._nyquist`).
 
 It shares nothing with a synthesis: only the expression parser and python-control.
 
@@ -146,7 +149,10 @@ class MimoStability:
         return {
             "plants_checked": self.plants_checked,
             "unstable_plants": self.unstable_plants,
-            "worst_real_part": float(self.worst_real_part),
+            # None for a Nyquist count, which has no poles to report
+            "worst_real_part": (
+                float(self.worst_real_part) if math.isfinite(self.worst_real_part) else None
+            ),
             "at_plant": self.at_plant,
             "unstable_examples": list(self.unstable_examples),
             "method": self.method,
@@ -239,7 +245,7 @@ def plant_sample(
     plant, opts = problem.plant, problem.check
     if not plant.is_family:
         order = [plant.nominal_index] + [
-            k for k in range(len(plant.models)) if k != plant.nominal_index
+            k for k in range(plant.member_count) if k != plant.nominal_index
         ]
         return [plant.names[k] for k in order], [{"_model": k} for k in order]
     samples = opts.samples if samples is None else samples
@@ -285,6 +291,18 @@ def plant_response(problem: MimoProblem, envs: Sequence[Mapping], omega: np.ndar
                     e.frequency_response(w, {k: params[k] for k in e.parameters}),
                     (len(envs), w.size),
                 )
+        return out
+    if problem.plant.is_measured or problem.plant.is_state_space:
+        # measured: the data at measured frequencies only; state space: from A, B, C, D
+        from ._statespace import ss_response
+
+        for p, env in enumerate(envs):
+            k = env["_model"]
+            measured = problem.plant.measured
+            if measured is not None:
+                out[p] = measured.at(k, w)
+            else:
+                out[p] = ss_response(problem.plant.realisations[k], w)
         return out
     for p, env in enumerate(envs):
         for i, row in enumerate(_matrix_of(problem, env)):
@@ -381,6 +399,10 @@ def check_grid(
     fastest and slowest root of the loop; the point density of ``[check] points`` per the
     configured range is kept over the widened range."""
     opts = problem.check
+    if problem.plant.measured is not None:
+        # the data's frequencies in [min, max], nothing between or beyond them
+        w = problem.plant.measured.omega
+        return w[(w >= opts.omega_min * (1 - 1e-12)) & (w <= opts.omega_max * (1 + 1e-12))]
     npts = opts.points if points is None else points
     lo, hi = opts.omega_min, opts.omega_max
     open_hi = any(not math.isfinite(s.band[1]) for s in problem.specs)
@@ -557,7 +579,9 @@ def check_mimo(
                     )
                 )
                 continue
-            if deadline is not None and time.monotonic() > deadline:
+            if problem.plant.is_measured:
+                w = omega[fi]  # nothing is known between measured frequencies
+            elif deadline is not None and time.monotonic() > deadline:
                 # past the deadline the peak between grid points is not looked for: the
                 # grid value is reported, and the check is incomplete
                 zoomed = False
@@ -737,8 +761,12 @@ def closed_loop_poles(
     note ('' normally) when the plant realisation could not be reduced."""
     import control
 
-    matrix = _matrix_of(problem, env)
     note = ""
+    if problem.plant.is_state_space:  # the given realisation is the plant, modes and all
+        plant = control.ss(*problem.plant.realisations[env["_model"]])
+        cl = control.feedback(plant * _controller_ss(design), np.eye(problem.size))
+        return np.asarray(cl.poles(), dtype=complex), note
+    matrix = _matrix_of(problem, env)
     plant = plant_state_space(matrix, env)
     gap = _equivalence_gap(plant, matrix, env)
     if not gap <= EQUIVALENCE_TOL:
@@ -760,6 +788,13 @@ def _stability(
     envs: list[dict],
     deadline: float | None = None,
 ) -> MimoStability:
+    if problem.plant.is_measured or problem.plant.has_delay:
+        # no finite state space: the winding of det(I + P·C) (_nyquist.py)
+        from ._nyquist import nyquist_stability
+
+        return MimoStability(
+            **nyquist_stability(problem, design, labels, envs, _matrix_of, deadline)
+        )
     worst, at = -math.inf, ""
     unstable: list[str] = []
     notes: list[str] = []

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 from . import _family
 from ._family import Interval, default_axis_samples
+from ._measured import read_frd_csv as read_frd_csv  # the CSV layouts, for MIMO files too
 from ._model import RationalModel
 from ._set import PlantSet
 
