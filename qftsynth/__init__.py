@@ -19,6 +19,17 @@ observer), :mod:`qftsynth.compare` (designs side by side), :mod:`qftsynth.modeli
 The telescope application: :mod:`qftsynth.gbt` (surrogate model, simulations, thesis
 reproductions) and :mod:`qftsynth.gbt.esc` (extremum seeking control of the subreflector).
 Heavy submodules are imported on first use.
+
+References
+----------
+- Horowitz, I. M. (1993). *Quantitative Feedback Design Theory (QFT)*, vol. 1. QFT
+  Publications, Boulder, Colorado.
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Borghesani, C., Chait, Y. and Yaniv, O. (2003). *The QFT Frequency Domain Control Design
+  Toolbox for use with MATLAB, User's Guide*. Terasoft.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University.
 """
 
 from __future__ import annotations

@@ -19,6 +19,10 @@ References
   Toolbox for use with MATLAB, User's Guide*. Terasoft.
 - Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
   dissertation, Case Western Reserve University, chapter 3 (Nichols-chart design of the ESO loop).
+- Horowitz, I. M. and Sidi, M. (1972). Synthesis of feedback systems with large plant
+  ignorance for prescribed time-domain tolerances. *Int. J. Control* 16(2), 287-309.
+- Horowitz, I. M. (1993). *Quantitative Feedback Design Theory (QFT)*, vol. 1. QFT
+  Publications, Boulder, Colorado.
 """
 
 from __future__ import annotations
@@ -64,7 +68,20 @@ class NicholsBound:
     forbidden: np.ndarray
 
     def allows(self, phase_deg: np.ndarray, mag_db: np.ndarray) -> np.ndarray:
-        """Whether ``L0 = mag_db ∠ phase_deg`` lies in the allowed region (nearest phase)."""
+        """Whether ``L0 = mag_db ∠ phase_deg`` lies in the allowed region (nearest phase).
+
+        Parameters
+        ----------
+        phase_deg : array_like
+            Phases of ``L0`` in degrees (any turn; wrapped onto the bound's grid).
+        mag_db : array_like
+            Magnitudes of ``L0`` in dB, broadcastable with ``phase_deg``.
+
+        Returns
+        -------
+        ndarray of bool
+            True where the point is outside every forbidden interval.
+        """
         ph = np.asarray(phase_deg, dtype=float)
         m = np.asarray(mag_db, dtype=float)
         grid = self.phase_deg
@@ -77,6 +94,11 @@ class NicholsBound:
 
 def quadratic_forbidden(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Forbidden ``m > 0`` of ``a·m² + b·m + c ≤ 0``, as two dB intervals per element.
+
+    Parameters
+    ----------
+    a, b, c : ndarray
+        The coefficients of the quadratic in the linear magnitude ``m`` (same shape).
 
     Returns
     -------
@@ -143,6 +165,18 @@ def merge_forbidden(iv: np.ndarray, max_intervals: int = MAX_INTERVALS) -> np.nd
 
     Where more than ``K`` disjoint intervals result, the narrowest allowed gaps are closed
     (conservative: the bound only grows).
+
+    Parameters
+    ----------
+    iv : ndarray, shape (..., n, 2)
+        Forbidden intervals (lo, hi) in dB; NaN rows are absent intervals.
+    max_intervals : int
+        ``K``, the most disjoint intervals kept.
+
+    Returns
+    -------
+    ndarray, shape (..., K, 2)
+        The disjoint forbidden intervals, increasing, NaN-padded.
     """
     lo = np.where(np.isnan(iv[..., 0]), np.inf, iv[..., 0])
     hi = np.where(np.isnan(iv[..., 1]), -np.inf, iv[..., 1])

@@ -56,23 +56,65 @@ class CompareExtra(Protocol):
     title: str
 
     def summary(self) -> str:
-        """One line for the text output."""
+        """One line for the text output.
+
+        Returns
+        -------
+        str
+            The line.
+        """
 
     def to_json(self) -> dict:
-        """Keys merged into the ``compare --json`` object."""
+        """Keys merged into the ``compare --json`` object.
+
+        Returns
+        -------
+        dict
+            JSON-ready keys (they must not collide with the checker's).
+        """
 
     def table_rows(self) -> tuple[list[str], list[list[str]]]:
-        """Header and rows of the add-on's text table."""
+        """Header and rows of the add-on's text table.
+
+        Returns
+        -------
+        header : list of str
+            Column titles.
+        rows : list of list of str
+            The table's cells.
+        """
 
     def report_sections(self, folder: Path) -> list:
-        """Report sections (:class:`qftsynth.viz.report.Report` blocks); figures go to folder."""
+        """Report sections (:class:`qftsynth.viz.report.Report` blocks); figures go to folder.
+
+        Parameters
+        ----------
+        folder : Path
+            The report's folder, where figures are written.
+
+        Returns
+        -------
+        list
+            Report sections, ``(title, blocks)`` pairs.
+        """
 
 
 class CompareAddon(Protocol):
     """An extra comparison run for the problems it recognises."""
 
     def applies(self, problem: Problem) -> bool:
-        """Whether the add-on has something to say about ``problem``."""
+        """Whether the add-on has something to say about ``problem``.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem compared on.
+
+        Returns
+        -------
+        bool
+            Whether :meth:`run` should be called.
+        """
 
     def run(
         self,
@@ -83,20 +125,61 @@ class CompareAddon(Protocol):
         *,
         seed: int = 0,
     ) -> CompareExtra:
-        """Compare ``designs`` (display ``names``) against the ``reference`` name."""
+        """Compare ``designs`` (display ``names``) against the ``reference`` name.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem compared on.
+        designs : sequence of Design
+            The designs, in the order of ``names``.
+        names : sequence of str
+            Their unique display names.
+        reference : str
+            The name of the reference design of the percentage changes.
+        seed : int
+            Seed of any random input (the same for every design).
+
+        Returns
+        -------
+        CompareExtra
+            What the add-on found.
+        """
 
 
 def default_addons() -> tuple[CompareAddon, ...]:
     """The add-ons :func:`run_compare` uses by default: those applications register
     (:mod:`qftsynth._plugins`, group ``qftsynth.compare_addons``; the telescope's surrogate
-    simulations for GBT problems), each built with no argument."""
+    simulations for GBT problems), each built with no argument.
+
+    Returns
+    -------
+    tuple of CompareAddon
+        One instance of each registered add-on class, in registration order.
+    """
     from ._plugins import COMPARE_ADDONS, registered
 
     return tuple(cls() for cls in registered(COMPARE_ADDONS))
 
 
 def reference_design(names: Sequence[str]) -> str:
-    """The reference of the percentage changes: first name containing "legacy", else the last."""
+    """The reference of the percentage changes: first name containing "legacy", else the last.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The display names of the compared designs.
+
+    Returns
+    -------
+    str
+        The reference's name.
+
+    Raises
+    ------
+    InputError
+        No names.
+    """
     if not names:
         raise InputError("no designs to compare", key="design")
     for n in names:
@@ -169,6 +252,12 @@ def run_compare(
     progress : callable, optional
         Told ``progress(fraction, stage)`` through the checks (the workbench's progress bar);
         it only observes.
+
+    Returns
+    -------
+    CompareResult
+        Each design's certificate on ``problem``, its noise-to-command peak and the add-ons'
+        findings.
     """
     designs = tuple(discretised(problem, d) for d in designs)
     names = _unique_names(designs)
@@ -206,6 +295,18 @@ def discretised(problem: Problem, design: Design) -> Design:
     it on the sampled loop like a design synthesised in discrete time.  The name gets
     ``" (Tustin)"``; designs already discrete, and every design of a continuous problem, are
     returned unchanged.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem the design is compared on (its ``[sampling] dt`` is the sample time).
+    design : Design
+        A continuous or discrete design.
+
+    Returns
+    -------
+    Design
+        The Tustin-discretised design (controller, prefilter and ESO law), or ``design`` itself.
     """
     smp = problem.sampling
     if smp is None or design.controller.is_discrete:
@@ -240,7 +341,19 @@ def _num(x: float):
 
 
 def compare_json(res: CompareResult) -> dict:
-    """The ``--json`` object: checker verdicts per design and the add-ons' keys."""
+    """The ``--json`` object: checker verdicts per design and the add-ons' keys.
+
+    Parameters
+    ----------
+    res : CompareResult
+        What :func:`run_compare` computed.
+
+    Returns
+    -------
+    dict
+        JSON-ready: the problem, the reference, the seed, per design its kind, check status,
+        stability and per-spec worst excess, and the add-ons' keys.
+    """
     designs = []
     for i, (name, d, c) in enumerate(zip(res.names, res.designs, res.certificates, strict=True)):
         designs.append(
@@ -292,7 +405,20 @@ def compare_json(res: CompareResult) -> dict:
 
 
 def excess_rows(res: CompareResult) -> tuple[list[str], list[list[str]]]:
-    """Worst excess (dB) per spec (rows) and design (columns); ``n/a`` where not applicable."""
+    """Worst excess (dB) per spec (rows) and design (columns); ``n/a`` where not applicable.
+
+    Parameters
+    ----------
+    res : CompareResult
+        What :func:`run_compare` computed.
+
+    Returns
+    -------
+    header : list of str
+        ``spec``, the design names and ``winner``.
+    rows : list of list of str
+        One row per spec of the first certificate.
+    """
     specs = [r.name for r in res.certificates[0].specs]
     header = ["spec"] + list(res.names) + ["winner"]
     rows = []
@@ -371,7 +497,20 @@ def _winner(values: dict[str, float], abs_tol: float) -> str:
 
 
 def write_compare_report(res: CompareResult, out: str | Path) -> Path:
-    """Write report.md/report.html, the add-ons' figures and compare.json into ``out``."""
+    """Write report.md/report.html, the add-ons' figures and compare.json into ``out``.
+
+    Parameters
+    ----------
+    res : CompareResult
+        What :func:`run_compare` computed.
+    out : str or Path
+        The output folder, replaced atomically (complete or left as it was).
+
+    Returns
+    -------
+    Path
+        The output folder.
+    """
     from ._io import OutputFolder, atomic_write_json
     from .viz.report import Report, render_report
 

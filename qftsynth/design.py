@@ -45,7 +45,15 @@ MAX_DESIGN_BYTES = 5_000_000
 
 @dataclass(frozen=True)
 class RationalFunction:
-    """A rational transfer function: continuous (``dt`` None) or discrete (``dt`` > 0)."""
+    """A rational transfer function: continuous (``dt`` None) or discrete (``dt`` > 0).
+
+    Parameters
+    ----------
+    num, den : tuple of float
+        Coefficients in descending powers of s (or of z when ``dt``).
+    dt : float, optional
+        Sample time in seconds; None for continuous time.
+    """
 
     num: tuple[float, ...]
     den: tuple[float, ...]
@@ -53,6 +61,25 @@ class RationalFunction:
 
     @classmethod
     def from_arrays(cls, num, den, dt: float | None = None) -> RationalFunction:
+        """A rational function from coefficient arrays, made monic (leading zeros trimmed).
+
+        Parameters
+        ----------
+        num, den : array_like
+            Coefficients in descending powers of s (or of z when ``dt``).
+        dt : float, optional
+            Sample time in seconds; None for continuous time.
+
+        Returns
+        -------
+        RationalFunction
+            The function with ``den[0] == 1``.
+
+        Raises
+        ------
+        InputError
+            A zero denominator, or coefficients that overflow when divided by its leading one.
+        """
         n = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
         d = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
         if d.size == 0:
@@ -72,6 +99,18 @@ class RationalFunction:
 
     @classmethod
     def from_control(cls, sys) -> RationalFunction:
+        """A rational function from a SISO python-control model (discrete keeps its dt).
+
+        Parameters
+        ----------
+        sys : control.TransferFunction or control.StateSpace
+            The model.
+
+        Returns
+        -------
+        RationalFunction
+            The monic transfer function of ``sys``.
+        """
         import control
 
         tf = control.tf(sys)
@@ -83,13 +122,30 @@ class RationalFunction:
         return self.dt is not None
 
     def frequency_response(self, omega) -> np.ndarray:
-        """Response at ``s = j*omega`` or, when discrete, at ``z = exp(j*omega*dt)``."""
+        """Response at ``s = j*omega`` or, when discrete, at ``z = exp(j*omega*dt)``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         w = np.asarray(omega, dtype=float)
         x = np.exp(1j * w * self.dt) if self.dt else 1j * w
         return np.polyval(self.num, x) / np.polyval(self.den, x)
 
     def to_control(self):
-        """A :class:`control.TransferFunction` (discrete when ``dt`` is set)."""
+        """A :class:`control.TransferFunction` (discrete when ``dt`` is set).
+
+        Returns
+        -------
+        control.TransferFunction
+            The same coefficients.
+        """
         import control
 
         return control.tf(list(self.num), list(self.den), *([self.dt] if self.dt else []))
@@ -99,10 +155,23 @@ class RationalFunction:
         return len(self.den) - len(self.num)
 
     def hf_gain(self) -> float:
-        """|leading num / leading den| (continuous), the high-frequency gain."""
+        """|leading num / leading den| (continuous), the high-frequency gain.
+
+        Returns
+        -------
+        float
+            The ratio of the leading coefficients (linear, not dB).
+        """
         return abs(self.num[0] / self.den[0])
 
     def to_json(self) -> dict:
+        """The design file's form: ``{"num", "den"}`` and ``"dt"`` when discrete.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         out: dict = {"num": [float(x) for x in self.num], "den": [float(x) for x in self.den]}
         if self.dt is not None:
             out["dt"] = self.dt
@@ -111,7 +180,19 @@ class RationalFunction:
 
 @dataclass(frozen=True)
 class EsoDesign:
-    """ESO settings of a design: model order n, b0, ω0 and the feed-forward F_o (chapter 3)."""
+    """ESO settings of a design: model order n, b0, ω0 and the feed-forward F_o (chapter 3).
+
+    Parameters
+    ----------
+    order : int
+        The plant model's order n (``y⁽ⁿ⁾ = f + b0·u``); the observer has n + 1 states.
+    b0 : float
+        The input gain of the model (Ranka (2016), eq. (3.1)).
+    omega0 : float
+        The observer bandwidth, rad/s (every observer pole at −ω0).
+    feedforward : RationalFunction
+        The ESO feed-forward filter ``F_o`` (Ranka (2016), Fig. 3.4).
+    """
 
     order: int
     b0: float
@@ -119,6 +200,13 @@ class EsoDesign:
     feedforward: RationalFunction
 
     def to_json(self) -> dict:
+        """The design file's ``eso`` table.
+
+        Returns
+        -------
+        dict
+            ``order``, ``b0``, ``omega0`` and ``feedforward`` (JSON-ready).
+        """
         return {
             "order": self.order,
             "b0": self.b0,
@@ -174,6 +262,13 @@ class Design:
         ``C`` is the design's controller: for an ESO design the outer controller C_o (the
         whole feedback controller is :meth:`c_total`).  A discrete controller keeps its
         sample time.
+
+        Returns
+        -------
+        C : control.TransferFunction
+            The controller.
+        F : control.TransferFunction or None
+            The prefilter.
         """
         f = self.prefilter.to_control() if self.prefilter is not None else None
         return self.controller.to_control(), f
@@ -185,6 +280,11 @@ class Design:
         its bandwidth ω0 and b0 (Ranka 2016, §3.1.3, Figs. 3.3-3.4), built from the closed forms
         of :func:`qftsynth.eso.total_controller`, the same controller whose loop ``P·C_total``
         the checker tests; without an ESO it is the controller C itself.
+
+        Returns
+        -------
+        control.TransferFunction
+            ``C_total`` (discrete with the controller's sample time for a discrete design).
 
         References
         ----------
@@ -215,6 +315,20 @@ class Design:
         )
 
     def with_certificate(self, certificate: Mapping, status: str) -> Design:
+        """A copy of the design with a checker's certificate and status.
+
+        Parameters
+        ----------
+        certificate : mapping
+            The certificate in its JSON form.
+        status : str
+            The design's new status (``feasible``, ``failed``, ...).
+
+        Returns
+        -------
+        Design
+            The copy; this design is unchanged.
+        """
         return replace(self, certificate=certificate, status=Status(status))
 
     def _repr_html_(self) -> str:
@@ -254,6 +368,14 @@ class Design:
         return buf.getvalue()
 
     def to_json(self) -> dict:
+        """The design file's object (``qftsynth-design/1``): what :func:`save_design` writes.
+
+        Returns
+        -------
+        dict
+            JSON-ready; ``name``, ``prefilter``, ``eso``, ``parameters`` and ``certificate``
+            only when set.
+        """
         out: dict = {
             "format": FORMAT,
             "problem": self.problem,
@@ -274,12 +396,35 @@ class Design:
 
 
 def save_design(design: Design, path: str | Path) -> Path:
-    """Write the design atomically as key-sorted JSON (same design, same bytes)."""
+    """Write the design atomically as key-sorted JSON (same design, same bytes).
+
+    Parameters
+    ----------
+    design : Design
+        The design to write.
+    path : str or Path
+        The file written (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return atomic_write_json(path, design.to_json())
 
 
 def load_design(path: str | Path) -> Design:
     """Read and validate a design file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A design file (``qftsynth-design/1``, JSON).
+
+    Returns
+    -------
+    Design
+        The design as stored (named after the file's stem when it has no name).
 
     Raises
     ------
@@ -337,7 +482,24 @@ _KEYS = {
 
 
 def design_from_dict(data: object) -> Design:
-    """Validate a design given as a mapping (parsed JSON)."""
+    """Validate a design given as a mapping (parsed JSON).
+
+    Parameters
+    ----------
+    data : object
+        The parsed JSON of a design file.
+
+    Returns
+    -------
+    Design
+        The validated design.
+
+    Raises
+    ------
+    InputError
+        The key at fault and the reason (unknown key, wrong format, improper controller or
+        prefilter, a cascade design).
+    """
     if not isinstance(data, dict):
         raise InputError("a design must be a JSON object")
     reject_huge_integers(data)
@@ -512,6 +674,15 @@ def as_design(
         replaced when given).
     prefilter : LTI or RationalFunction, optional
         A SISO, proper, continuous prefilter ``F``.
+    problem : str
+        The name of the problem the design is for (stored in the design file).
+    name : str
+        The design's name.
+
+    Returns
+    -------
+    Design
+        Status ``unchecked`` (a Design given as ``controller`` keeps its own fields).
 
     Raises
     ------

@@ -51,7 +51,20 @@ class InputError(QftsynthError, ValueError):
         return ": ".join([*parts, self.reason])
 
     def located(self, *, file: str | None = None, key_prefix: str | None = None) -> InputError:
-        """Return a copy of this error with the file and/or a key prefix filled in."""
+        """Return a copy of this error with the file and/or a key prefix filled in.
+
+        Parameters
+        ----------
+        file : str, optional
+            The file, when this error has none yet.
+        key_prefix : str, optional
+            Prepended to the key (``outer`` + ``spec[0]`` → ``outer.spec[0]``).
+
+        Returns
+        -------
+        InputError
+            A new error of the same class.
+        """
         key = self.key
         if key_prefix:
             key = f"{key_prefix}.{key}" if key else key_prefix
@@ -64,7 +77,17 @@ class InputError(QftsynthError, ValueError):
 
 
 class InputTypeError(InputError, TypeError):
-    """Bad input whose problem is its type (a string where a number belongs, ...)."""
+    """Bad input whose problem is its type (a string where a number belongs, ...).
+
+    Parameters
+    ----------
+    reason : str
+        What is wrong, in words a user can act on.
+    file : str, optional
+        The file the value came from.
+    key : str, optional
+        Dotted key path inside the file.
+    """
 
 
 class ExpressionError(InputError):
@@ -101,6 +124,13 @@ class ExpressionError(InputError):
 class InfeasibleError(QftsynthError):
     """No design of the stated structure meets the specifications.
 
+    Parameters
+    ----------
+    message : str
+        The verdict in words (which spec, which frequency).
+    diagnosis : object, optional
+        The proof or diagnosis (e.g. an :class:`~qftsynth.synth.proof.InfeasibilityProof`).
+
     Attributes
     ----------
     diagnosis : object
@@ -116,6 +146,15 @@ class InfeasibleError(QftsynthError):
 
 class SolverError(QftsynthError):
     """A numerical solver failed or ran out of time.
+
+    Parameters
+    ----------
+    message : str
+        What failed.
+    tried : list of str, optional
+        What was attempted.
+    best : object, optional
+        The best candidate reached.
 
     Attributes
     ----------
@@ -139,6 +178,21 @@ class NotFoundError(SolverError):
     The honest third verdict (``not_found``, exit 3): the search ran, said what it tried and
     why it stopped, and keeps its best candidate (status ``failed``), but nothing it saw proves
     that no design exists.
+
+    Parameters
+    ----------
+    message : str
+        The error's text.
+    reason : str
+        The true reason (default: ``message``).
+    tried : list of str, optional
+        What was attempted.
+    best : object, optional
+        The best candidate reached (status ``failed``).
+    report : dict, optional
+        What was tried, JSON-ready; a ``diagnosis`` with ``to_json`` is added to it.
+    diagnosis : object, optional
+        The closest point's description.
 
     Attributes
     ----------

@@ -167,6 +167,11 @@ def plant_family(
         three parameters, 4 for four, 3 for five, the box's vertices from six on); the
         checker's own sample is the one of ``samples = 5`` either way.
 
+    Returns
+    -------
+    PlantSet
+        An explicit family: its members' models, their parameter values and the nominal.
+
     Examples
     --------
     >>> import control
@@ -231,6 +236,24 @@ def expression_of(sys: Any, key: str = "model") -> str:
 
     Coefficients are printed with ``repr(float)``, so parsing the text gives the same
     polynomials bit for bit.
+
+    Parameters
+    ----------
+    sys : control.TransferFunction or control.StateSpace
+        A SISO continuous-time model.
+    key : str
+        The name used in error messages.
+
+    Returns
+    -------
+    str
+        ``(b_m*s^m + ...)/(a_n*s^n + ...)`` in ``s``.
+
+    Raises
+    ------
+    InputError
+        Not an LTI model, not SISO or not continuous-time, or identically zero (naming
+        ``key``).
     """
     if not isinstance(sys, _LTI):
         raise InputTypeError(
@@ -267,6 +290,18 @@ def weight(value: Any, key: str = "bound") -> Weight:
 
     The magnitude ``|W(jω)|`` is the bound; a model is stored as its expression text
     (:func:`expression_of`), so the problem reads the same as the equivalent TOML file.
+
+    Parameters
+    ----------
+    value : float, str or control LTI
+        A positive number, an expression in ``s`` or a SISO continuous-time model.
+    key : str
+        The name used in error messages.
+
+    Returns
+    -------
+    Weight
+        The bound's magnitude function.
     """
     if isinstance(value, Weight):
         return value
@@ -301,6 +336,11 @@ def spec(
         rad/s.
     name : str
 
+    Returns
+    -------
+    Spec
+        The validated spec.
+
     Examples
     --------
     >>> import control
@@ -331,6 +371,21 @@ def structure(
 
     The same as a ``[controller]`` table: ``params`` maps every parameter of ``expr`` to a
     range ``[lo, hi]`` (or a number to fix it).
+
+    Parameters
+    ----------
+    expr : str
+        The transfer function in ``s`` (or ``z``) of the named parameters, e.g.
+        ``"k*(s/z + 1)/(s/p + 1)"``.
+    params : mapping
+        Each parameter's range ``[lo, hi]``, or a number to fix it.
+    initial : mapping, optional
+        Starting values of some parameters.
+
+    Returns
+    -------
+    Structure
+        The validated structure.
     """
     return Structure.parse(expr, params, initial)
 
@@ -430,6 +485,11 @@ def make_problem(
     description : str
     phase_step : float
         Nichols-bound phase step, degrees.
+
+    Returns
+    -------
+    Problem
+        The validated problem.
 
     Raises
     ------
@@ -541,11 +601,34 @@ def to_control(design: Design) -> tuple[control.TransferFunction, control.Transf
     """``(C, F)`` of a design as python-control transfer functions (``F`` None if absent).
 
     For an ESO design ``C`` is the outer controller C_o; see :func:`c_total`.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    C : control.TransferFunction
+        The controller (``C_o`` for an ESO design).
+    F : control.TransferFunction or None
+        The prefilter.
     """
     return design.to_control()
 
 
 def c_total(design: Design) -> control.TransferFunction:
     """The whole feedback controller ``u = -C_total·y`` (for an ESO design
-    ``C_total = H1'·(F_o·C_o + H2)``, Ranka 2016 §3.1.3; otherwise C itself)."""
+    ``C_total = H1'·(F_o·C_o + H2)``, Ranka 2016 §3.1.3; otherwise C itself).
+
+    Parameters
+    ----------
+    design : Design
+        A plain or an ESO design.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``C_total`` (discrete for a discrete design).
+    """
     return design.c_total()

@@ -53,7 +53,18 @@ BASE_PROBLEM = {
 
 
 def random_problem(seed: int) -> Problem:
-    """A random problem: interval plant, |T| bound, optional sensitivity bound, lead/PI-lead."""
+    """A random problem: interval plant, |T| bound, optional sensitivity bound, lead/PI-lead.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the draw; the problem is named ``random-<seed>``.
+
+    Returns
+    -------
+    Problem
+        A validated problem with a 60 s time limit (feasibility is not known).
+    """
     rng = np.random.default_rng(seed)
     expr, ranges = _PLANTS[rng.integers(len(_PLANTS))]
     params = {}
@@ -86,7 +97,20 @@ def random_problem(seed: int) -> Problem:
 
 
 def key_paths(data, prefix: tuple = ()):
-    """Every key path of nested dicts/lists (for mutation-based hardening of file formats)."""
+    """Every key path of nested dicts/lists (for mutation-based hardening of file formats).
+
+    Parameters
+    ----------
+    data : dict, list or scalar
+        A parsed TOML/JSON document.
+    prefix : tuple
+        The path of ``data`` itself.
+
+    Yields
+    ------
+    tuple
+        Each key path (dict keys and list indices), parents before their children.
+    """
     if isinstance(data, dict):
         for k, v in data.items():
             yield prefix + (k,)
@@ -155,6 +179,11 @@ def planted_problem(seed: int) -> tuple[dict, dict]:
     crossover, optionally |C·S|), each loosened by :data:`PLANTED_LOOSEN_DB`; the planted
     controller is then certified by the checker (the loosening grows by its worst excess
     until it passes), so every planted problem has a certified solution.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of every random choice: the same seed gives the same problem.
 
     Returns
     -------

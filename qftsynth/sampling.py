@@ -88,22 +88,73 @@ class Sampling:
         return math.pi / self.dt
 
     def describe(self) -> str:
+        """The sampling in words, for reports.
+
+        Returns
+        -------
+        str
+            Sample time, Nyquist frequency and computational delay.
+        """
         d = f", computational delay {self.compute_delay} sample(s)" if self.compute_delay else ""
         return f"sampled-data: Ts = {self.dt:g} s (ZOH), Nyquist {self.nyquist:.4g} rad/s{d}"
 
 
 def warp(omega, dt: float) -> np.ndarray:
-    """w-plane frequency ``ν = (2/Ts)·tan(ωTs/2)`` of the physical frequency ω (< π/Ts)."""
+    """w-plane frequency ``ν = (2/Ts)·tan(ωTs/2)`` of the physical frequency ω (< π/Ts).
+
+    Parameters
+    ----------
+    omega : array_like
+        Physical frequencies in rad/s, below π/Ts.
+    dt : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    ndarray
+        w-plane frequencies ν in rad/s.
+    """
     return (2.0 / dt) * np.tan(np.asarray(omega, dtype=float) * dt / 2.0)
 
 
 def unwarp(nu, dt: float) -> np.ndarray:
-    """Physical frequency ``ω = (2/Ts)·atan(νTs/2)`` of the w-plane frequency ν."""
+    """Physical frequency ``ω = (2/Ts)·atan(νTs/2)`` of the w-plane frequency ν.
+
+    Parameters
+    ----------
+    nu : array_like
+        w-plane frequencies, rad/s.
+    dt : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    ndarray
+        Physical frequencies in rad/s, below π/Ts.
+    """
     return (2.0 / dt) * np.arctan(np.asarray(nu, dtype=float) * dt / 2.0)
 
 
 def delay_samples(delay: float, dt: float) -> int:
-    """A plant delay as a whole number of samples (the only delays a ZOH loop keeps rational)."""
+    """A plant delay as a whole number of samples (the only delays a ZOH loop keeps rational).
+
+    Parameters
+    ----------
+    delay : float
+        The delay in seconds.
+    dt : float
+        The sample time in seconds.
+
+    Returns
+    -------
+    int
+        ``delay/dt`` rounded.
+
+    Raises
+    ------
+    InputError
+        The delay is not a whole number of samples (within 1e-9·max(1, delay) s).
+    """
     k = round(delay / dt)
     if abs(k * dt - delay) > 1e-9 * max(1.0, delay):
         raise InputError(
@@ -118,6 +169,20 @@ def zoh_sampled(model, dt: float, extra_samples: int = 0):
 
     ``k`` is the member's delay in samples plus ``extra_samples`` (computational delay).
     Returns a discrete :class:`control.StateSpace` (python-control's ``sample_system``).
+
+    Parameters
+    ----------
+    model : RationalModel
+        A continuous member (coefficients or state space, and its delay).
+    dt : float
+        Sample time in seconds.
+    extra_samples : int
+        Samples of computational delay added to the member's own delay.
+
+    Returns
+    -------
+    control.StateSpace
+        The discrete system with ``dt``.
     """
     import control
 
@@ -136,6 +201,16 @@ def discrete_to_w(sys_d):
     ``A_w = (2/Ts)·M⁻¹(A_d − I)``, ``B_w = M⁻¹B_d``, ``C_w = (4/Ts)·C_d·M⁻¹``,
     ``D_w = D_d − C_d·M⁻¹B_d``.  Needs no pole of ``G_d`` at ``z = −1`` (it would map to
     w = ∞).  Returns a continuous :class:`control.StateSpace`.
+
+    Parameters
+    ----------
+    sys_d : control.StateSpace or control.TransferFunction
+        A discrete system with a numeric sample time.
+
+    Returns
+    -------
+    control.StateSpace
+        The continuous w-plane system.
     """
     import control
 
@@ -164,6 +239,18 @@ def tustin(num, den, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
     python-control's Tustin discretisation (no prewarping) is exactly this substitution.
     Returns (num, den) in descending powers of z.
+
+    Parameters
+    ----------
+    num, den : array_like
+        Coefficients in descending powers of w (or s).
+    dt : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    num, den : ndarray
+        Coefficients of ``C(z)`` in descending powers of z.
     """
     import control
 
@@ -196,6 +283,18 @@ def zoh_batch(
     ``num_d = det(zI − A_d + B_d·C) − det(zI − A_d) + D·det(zI − A_d)``.  Meant for the
     low-order members of a family (one call instead of one per member); high-order, lightly
     damped members go through state space (:func:`zoh_sampled`).
+
+    Parameters
+    ----------
+    nums, dens : list of ndarray
+        Coefficients of the members (descending powers of s), every denominator of degree n.
+    dt : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        ``(num_d, den_d)`` of each member, in descending powers of z.
     """
     from scipy.linalg import expm
 
@@ -234,6 +333,20 @@ def w_from_discrete(
     A polynomial ``p`` of degree ≤ N in z becomes ``(1 − aw)^N·p(z(w)) =
     Σ p_i (1 + aw)^{N−i}(1 − aw)^i`` (a = Ts/2, N the denominator degree); the common factor
     ``(1 − aw)^N`` cancels.  Returns (num, den) in descending powers of w, den monic.
+
+    Parameters
+    ----------
+    numd, dend : ndarray
+        Coefficients of ``G_d`` in descending powers of z.
+    k : int
+        Extra delay in samples (``z^-k``).
+    dt : float
+        Sample time in seconds.
+
+    Returns
+    -------
+    num, den : ndarray
+        Coefficients of ``G_w`` in descending powers of w.
     """
     a = dt / 2.0
     den_full = np.concatenate([np.atleast_1d(dend), np.zeros(int(k))])

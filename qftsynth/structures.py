@@ -63,7 +63,27 @@ class Structure:
         params: Mapping[str, object],
         initial: Mapping[str, float] | None = None,
     ) -> Structure:
-        """Build and validate from the ``structure``/``params``/``initial`` keys of a table."""
+        """Build and validate from the ``structure``/``params``/``initial`` keys of a table.
+
+        Parameters
+        ----------
+        structure : str
+            The transfer function in ``s`` of the named parameters (no delay).
+        params : mapping
+            Each parameter's range ``[lo, hi]``, or a number to fix it.
+        initial : mapping, optional
+            Starting values, inside the ranges.
+
+        Returns
+        -------
+        Structure
+            The validated, proper structure.
+
+        Raises
+        ------
+        InputError
+            Naming the key (``structure``, ``params.<name>``, ``initial.<name>``).
+        """
         if not isinstance(structure, str):
             raise InputError("must be an expression string", key="structure")
         try:
@@ -157,11 +177,28 @@ class Structure:
         return tuple(n for n in self.parameter_names if self.ranges[n][0] < self.ranges[n][1])
 
     def is_log_scaled(self, name: str) -> bool:
-        """Whether the parameter is searched on a log scale (its range is positive)."""
+        """Whether the parameter is searched on a log scale (its range is positive).
+
+        Parameters
+        ----------
+        name : str
+            A parameter of the structure.
+
+        Returns
+        -------
+        bool
+            True for a positive range (scaled coordinate ``log θ``), False otherwise (``θ``).
+        """
         return self.ranges[name][0] > 0
 
     def representative(self) -> dict[str, float]:
-        """A point inside the ranges: ``initial`` if given, else geometric/arithmetic middle."""
+        """A point inside the ranges: ``initial`` if given, else geometric/arithmetic middle.
+
+        Returns
+        -------
+        dict of str to float
+            A value for every parameter.
+        """
         out = {}
         for n, (lo, hi) in self.ranges.items():
             if n in self.initial:
@@ -173,11 +210,35 @@ class Structure:
         return out
 
     def frequency_response(self, omega, values: Mapping[str, float]) -> np.ndarray:
-        """Response at ``s = j*omega`` for the given parameter values."""
+        """Response at ``s = j*omega`` for the given parameter values.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+        values : mapping
+            A value for every parameter.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         return self.expression.frequency_response(omega, values)
 
     def rational(self, values: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) coefficients, descending powers, for the given parameter values."""
+        """(num, den) coefficients, descending powers, for the given parameter values.
+
+        Parameters
+        ----------
+        values : mapping
+            A value for every parameter.
+
+        Returns
+        -------
+        num, den : ndarray
+            Coefficients in descending powers of s (not normalised).
+        """
         num, den, _ = self.expression.rational(values)
         return num, den
 
@@ -185,6 +246,16 @@ class Structure:
         """High-frequency gain: ``lim |C(jω)|·ω^(deg den − deg num)`` as ω → ∞.
 
         The ratio of leading coefficients — the classic QFT cost (sensor-noise amplification).
+
+        Parameters
+        ----------
+        values : mapping
+            A value for every parameter.
+
+        Returns
+        -------
+        float
+            ``|b_m/a_n|`` (linear).
         """
         num, den = self.rational(values)
         return float(abs(num[0] / den[0]))
@@ -192,7 +263,18 @@ class Structure:
     # -- scaled coordinates ------------------------------------------------------------------
 
     def to_scaled(self, values: Mapping[str, float]) -> np.ndarray:
-        """Scaled coordinates ``z`` of the free parameters (``log θ`` when log scaled)."""
+        """Scaled coordinates ``z`` of the free parameters (``log θ`` when log scaled).
+
+        Parameters
+        ----------
+        values : mapping
+            A value for (at least) every free parameter.
+
+        Returns
+        -------
+        ndarray, shape (n_free,)
+            In the order of :attr:`free_parameters`.
+        """
         return np.array(
             [
                 math_log(values[n]) if self.is_log_scaled(n) else float(values[n])
@@ -203,7 +285,20 @@ class Structure:
     def from_scaled(
         self, z: Sequence[float] | np.ndarray, base: Mapping[str, float] | None = None
     ) -> dict[str, float]:
-        """Parameter values from scaled coordinates (fixed parameters from their range)."""
+        """Parameter values from scaled coordinates (fixed parameters from their range).
+
+        Parameters
+        ----------
+        z : sequence of float
+            Scaled coordinates of the free parameters, in the order of :attr:`free_parameters`.
+        base : mapping, optional
+            Values of other parameters to keep (overridden by ``z`` for the free ones).
+
+        Returns
+        -------
+        dict of str to float
+            A value for every parameter.
+        """
         out = {n: lo for n, (lo, hi) in self.ranges.items() if lo == hi}
         if base:
             out.update({n: float(v) for n, v in base.items() if n in self.ranges})
@@ -212,7 +307,13 @@ class Structure:
         return out
 
     def scaled_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Box of the free parameters in scaled coordinates."""
+        """Box of the free parameters in scaled coordinates.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (n_free,)
+            The lower and upper ends.
+        """
         lo = [
             np.log(self.ranges[n][0]) if self.is_log_scaled(n) else self.ranges[n][0]
             for n in self.free_parameters
@@ -226,7 +327,13 @@ class Structure:
     # -- monic coefficients and derivatives ---------------------------------------------------
 
     def degrees(self) -> tuple[int, int]:
-        """(numerator, denominator) degree at the representative point (generic degrees)."""
+        """(numerator, denominator) degree at the representative point (generic degrees).
+
+        Returns
+        -------
+        tuple of int
+            ``(deg num, deg den)``.
+        """
         return self._generic_degrees
 
     @functools.cached_property
@@ -237,7 +344,20 @@ class Structure:
     def coefficients(
         self, values: Mapping[str, float], size: tuple[int, int] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Monic (num, den) padded on the left to the generic degrees ``size`` (or own)."""
+        """Monic (num, den) padded on the left to the generic degrees ``size`` (or own).
+
+        Parameters
+        ----------
+        values : mapping
+            A value for every parameter.
+        size : tuple of int, optional
+            Lengths ``(len num, len den)`` to pad to (default: their own).
+
+        Returns
+        -------
+        num, den : ndarray
+            Coefficients in descending powers of s, padded on the left with zeros to ``size``.
+        """
         num, den = self.rational(values)
         nn, nd = size if size is not None else (num.size, den.size)
         return _pad(num, nn), _pad(den, nd)
@@ -270,6 +390,18 @@ class Structure:
         """Monic (num, den) and their Jacobians w.r.t. all scaled coordinates ``z``.
 
         Returns ``num, den, Jn, Jd`` with ``Jn`` of shape (len(num), n_free).
+
+        Parameters
+        ----------
+        z : sequence of float
+            Scaled coordinates of the free parameters.
+
+        Returns
+        -------
+        num, den : ndarray
+            Monic coefficients, descending powers of s.
+        Jn, Jd : ndarray
+            Their Jacobians, shapes (len(num), n_free) and (len(den), n_free).
         """
         fn, n_num, n_den = self._coefficient_function
         v = fn(np.asarray(z, dtype=float)).full().ravel()
@@ -292,6 +424,15 @@ class Structure:
 
         Exact derivatives (casadi algorithmic differentiation of the coefficient map).
 
+        Parameters
+        ----------
+        values : mapping
+            A value for every parameter.
+        names : sequence of str, optional
+            The free parameters to differentiate by (default: all).
+        step : float, optional
+            Unused: the derivatives are exact.
+
         Returns
         -------
         num, den : ndarray
@@ -311,6 +452,20 @@ class Structure:
 
         From the monic coefficients: ``dC = (dX·Y − X·dY)/Y²`` with ``X = num(jω)``,
         ``Y = den(jω)``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+        values : mapping
+            A value for every parameter.
+        names : sequence of str, optional
+            The free parameters to differentiate by (default: all).
+
+        Returns
+        -------
+        ndarray, shape (len(names), n_freq)
+            Complex derivatives.
         """
         s = 1j * np.asarray(omega, dtype=float)
         num, den, dnum, dden = self.coefficient_jacobian(values, names)
@@ -333,6 +488,24 @@ class Structure:
         Tested by drawing points around ``values`` (scaled steps up to ±1.5) and checking that
         every coefficient difference lies in the span of the Jacobian columns, coordinate by
         coordinate relative to the coefficient's size (eq. (S3) of docs/synthesis.md).
+
+        Parameters
+        ----------
+        inner : sequence of str
+            The free parameters that vary.
+        values : mapping, optional
+            The base point (default: :meth:`representative`).
+        samples : int
+            Random points tested.
+        seed : int
+            Their seed.
+        tol : float
+            Relative tolerance of the least-squares residual.
+
+        Returns
+        -------
+        bool
+            True when every sample lies in the Jacobian's span.
         """
         inner = list(inner)
         if not inner:
@@ -364,6 +537,16 @@ class Structure:
         Returns None if no choice of at most ``max_outer`` outer parameters works (products of
         independent factors such as ``notch·lead`` are bilinear in their coefficients); the
         convex backend then takes linearised, verified steps in all parameters.
+
+        Parameters
+        ----------
+        max_outer : int
+            Most outer parameters tried.
+
+        Returns
+        -------
+        tuple of (tuple of str, tuple of str) or None
+            ``(inner, outer)``.
         """
         if max_outer == 2:
             return self._split
@@ -398,6 +581,24 @@ class Structure:
         Projected Gauss–Newton in scaled coordinates inside the box, residuals relative to each
         coefficient's size.  Returns the values and the largest relative residual (≈ 0 when the
         target lies in the structure's image).
+
+        Parameters
+        ----------
+        num, den : ndarray
+            The target monic coefficients, descending powers of s.
+        start : mapping
+            Starting parameter values.
+        names : sequence of str, optional
+            The free parameters fitted (default: all).
+        max_iter : int
+            Gauss–Newton iterations at most.
+
+        Returns
+        -------
+        values : dict of str to float
+            The best parameter values met.
+        residual : float
+            Their largest relative coefficient residual.
         """
         names = list(self.free_parameters if names is None else names)
         idx = [self.free_parameters.index(n) for n in names]
@@ -433,6 +634,16 @@ class Structure:
         The arithmetic is generic (``+ - * /`` of the values only), so casadi ``SX``/``MX``
         symbols give exact derivatives.  Leading coefficients that vanish identically at the
         representative point are dropped.  Not normalised; ``num/den`` is the structure.
+
+        Parameters
+        ----------
+        env : mapping
+            A (symbolic or numeric) value for every parameter.
+
+        Returns
+        -------
+        num, den : list
+            Coefficient expressions, descending powers of s.
         """
         n, d = _sym_rat(self.expression._tree, env)
         rep = self.representative()
@@ -451,6 +662,25 @@ class Structure:
         """The generic rational with free (positive) coefficients and a monic denominator.
 
         ``(b_m s^m + … + b_0) / (s^n + a_{n-1} s^{n-1} + … + a_r s^r)`` with ``r`` integrators.
+
+        Parameters
+        ----------
+        num_degree, den_degree : int
+            Degrees ``m <= n``.
+        integrators : int
+            ``r``, poles at the origin.
+        coefficient_range : tuple of float
+            The range of every coefficient.
+
+        Returns
+        -------
+        Structure
+            Parameters ``b0 … bm`` and ``a_r … a_{n-1}``.
+
+        Raises
+        ------
+        InputError
+            Degrees out of order.
         """
         if not 0 <= num_degree <= den_degree or not 0 <= integrators <= den_degree:
             raise InputError("need 0 <= num_degree <= den_degree and integrators <= den_degree")
@@ -464,6 +694,13 @@ class Structure:
         return cls.parse(text, params)
 
     def describe(self) -> str:
+        """The structure in words: its expression and each parameter's range or value.
+
+        Returns
+        -------
+        str
+            One line.
+        """
         parts = [
             f"{n} ∈ [{lo:g}, {hi:g}]" if lo < hi else f"{n} = {lo:g}"
             for n, (lo, hi) in self.ranges.items()
@@ -584,6 +821,23 @@ class OrderSearch:
 
     @classmethod
     def from_mapping(cls, raw) -> OrderSearch:
+        """The order search of a ``[controller]`` table with ``structure = "auto"``.
+
+        Parameters
+        ----------
+        raw : mapping
+            The table: ``params.gain`` and ``params.frequency`` ranges, optional ``max_order``.
+
+        Returns
+        -------
+        OrderSearch
+            The validated search.
+
+        Raises
+        ------
+        InputError
+            Naming the key at fault.
+        """
         params = dict(raw.get("params", {}))
         unknown = set(params) - {"gain", "frequency"}
         if unknown:
@@ -616,7 +870,20 @@ class OrderSearch:
 
 
 def gain_parameter(structure: Structure, names: Sequence[str]) -> str | None:
-    """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any."""
+    """A parameter that scales the numerator only (``k`` in ``k·(s/z+1)/(s/p+1)``), if any.
+
+    Parameters
+    ----------
+    structure : Structure
+        The controller or prefilter structure.
+    names : sequence of str
+        The free parameters considered.
+
+    Returns
+    -------
+    str or None
+        The gain parameter's name.
+    """
     base = structure.representative()
     n0, d0 = structure.coefficients(base)
     for n in names:
@@ -634,7 +901,20 @@ def gain_group(structure: Structure, names: Sequence[str]) -> tuple[str, ...]:
     """Parameters among ``names`` that scale the numerator *together*, the denominator not at
     all: ``(kp, ki, kd)`` in ``(kd·s² + kp·s + ki)/(s·(s/N + 1))``, which has no single gain
     parameter (:func:`gain_parameter`); multiplying all of them by λ multiplies C by λ.  Empty
-    when there is no such group of two or more."""
+    when there is no such group of two or more.
+
+    Parameters
+    ----------
+    structure : Structure
+        The controller or prefilter structure.
+    names : sequence of str
+        The free parameters considered.
+
+    Returns
+    -------
+    tuple of str
+        The group, in the order of ``names``; empty when there is none.
+    """
     base = structure.representative()
     n0, d0 = structure.coefficients(base)
     size = (n0.size, d0.size)

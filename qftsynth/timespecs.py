@@ -88,7 +88,23 @@ FAR = 60.0
 
 @dataclass(frozen=True)
 class StepModels:
-    """The tracking models of a step-response spec and their own step metrics."""
+    """The tracking models of a step-response spec and their own step metrics.
+
+    Parameters
+    ----------
+    overshoot : float
+        The spec's largest overshoot, a fraction (0.2 for 20 %).
+    settling_time : float
+        The spec's 2 % settling time, s.
+    zeta, omega_n : float
+        Damping ratio and natural frequency (rad/s) of the upper model's second-order part.
+    upper, lower : str
+        The upper and lower tracking models ``T_U``, ``T_L`` as expressions in s.
+    upper_overshoot : float
+        The upper model's own overshoot, a fraction.
+    upper_settling, lower_settling : float
+        The models' own 2 % settling times, s.
+    """
 
     overshoot: float
     settling_time: float
@@ -101,6 +117,13 @@ class StepModels:
     lower_settling: float
 
     def describe(self) -> str:
+        """The spec and its two models in words, for reports.
+
+        Returns
+        -------
+        str
+            One line.
+        """
         return (
             f"step spec overshoot ≤ {100 * self.overshoot:g} %, 2 % settling ≤ "
             f"{self.settling_time:g} s → T_U = {self.upper} (ζ = {self.zeta:.4g}, "
@@ -169,7 +192,27 @@ def _normalised_lower() -> float:
 
 
 def step_models(overshoot: float, settling_time: float) -> StepModels:
-    """The upper and lower tracking models of a step spec (module docstring)."""
+    """The upper and lower tracking models of a step spec (module docstring).
+
+    Parameters
+    ----------
+    overshoot : float
+        The largest overshoot allowed, a fraction in (0, 1) (0.2 for 20 %).
+    settling_time : float
+        The 2 % settling time allowed, seconds.
+
+    Returns
+    -------
+    StepModels
+        The upper model (second order with a zero, meeting the overshoot and settling time)
+        and the lower model (third order, overdamped) as expression texts, with their own
+        metrics.
+
+    Raises
+    ------
+    InputError
+        A value that is not a number or out of range.
+    """
     for key, v in (("overshoot", overshoot), ("settling_time", settling_time)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError(f"must be a number, got {v!r}", key=key)
@@ -228,6 +271,21 @@ def steady_state_error(
     ``order`` k: 0 step, 1 ramp, 2 parabola.  For a discrete loop (``dt``) the limit is
     ``Ts^k·lim_{z→1} S(z)/(z − 1)^k`` (sampled step, ramp ``kTs``, parabola ``(kTs)²/2``).
     Returns ``inf`` when the loop type is below k.
+
+    Parameters
+    ----------
+    num_l, den_l : ndarray
+        Coefficients of the loop, descending powers of s (or z).
+    order : {0, 1, 2}
+        The reference: step, ramp or parabola.
+    dt : float, optional
+        Sample time in seconds of a discrete loop.
+
+    Returns
+    -------
+    float
+        The final value of the error for the unit step, ramp or parabola; ``inf`` when the
+        loop type is below ``order``.
     """
     a, b = np.asarray(den_l, dtype=float), np.asarray(num_l, dtype=float)
     total = np.polyadd(a, b)
@@ -323,7 +381,13 @@ class DisturbanceStep:
         return self.limit / self.safety
 
     def describe(self) -> str:
-        """The spec in words, for reports."""
+        """The spec in words, for reports.
+
+        Returns
+        -------
+        str
+            One line.
+        """
         window = f"0 ≤ t ≤ {self.horizon:g} s" if self.horizon else "all t ≥ 0"
         return (
             f"{STEP_SIGNALS[self.signal]} ≤ {self.limit:g} for a unit step in d through "
@@ -331,6 +395,13 @@ class DisturbanceStep:
         )
 
     def to_json(self) -> dict:
+        """The spec's keys as in a ``[[spec]]`` table (defaults left out).
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         out = {"disturbance": self.disturbance.text, "signal": self.signal, "limit": self.limit}
         if self.horizon is not None:
             out["horizon"] = self.horizon
@@ -341,6 +412,18 @@ class DisturbanceStep:
 
 def disturbance_step(raw) -> tuple[DisturbanceStep, str]:
     """``(DisturbanceStep, name)`` from a ``[[spec]]`` table of ``kind = "disturbance_step"``.
+
+    Parameters
+    ----------
+    raw : mapping
+        The ``[[spec]]`` table as parsed TOML.
+
+    Returns
+    -------
+    DisturbanceStep
+        The validated spec.
+    name : str
+        The table's ``name`` (empty when it has none).
 
     Raises
     ------

@@ -49,7 +49,19 @@ NYQUIST = "outer certificate (Nyquist)"
 
 @dataclass(frozen=True)
 class CascadeDesign:
-    """The inner design (``C2``) and the outer design (``C1``, prefilter ``F``)."""
+    """The inner design (``C2``) and the outer design (``C1``, prefilter ``F``).
+
+    Parameters
+    ----------
+    problem : str
+        The cascade problem's name.
+    inner : Design
+        The inner loop's design (``C2``).
+    outer : Design
+        The outer loop's design (``C1`` and ``F``).
+    status : str
+        ``unchecked``, ``feasible`` (certified) or ``failed``.
+    """
 
     problem: str
     inner: Design
@@ -57,6 +69,13 @@ class CascadeDesign:
     status: str = "unchecked"
 
     def to_json(self) -> dict:
+        """The cascade design file's object (``qftsynth-cascade-design/1``).
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "format": CASCADE_DESIGN_FORMAT,
             "problem": self.problem,
@@ -102,6 +121,13 @@ class SystemCheck:
 
     def to_json(self) -> dict:
         # JSON has no NaN: no state-space poles (a delayed outer loop) is null
+        """The ``system`` entry of a cascade certificate.
+
+        Returns
+        -------
+        dict
+            JSON-ready (a NaN worst real part becomes None).
+        """
         worst = self.worst_real_part if math.isfinite(self.worst_real_part) else None
         return {
             "plants_checked": self.plants_checked,
@@ -118,7 +144,17 @@ class SystemCheck:
 @dataclass(frozen=True)
 class CascadeCertificate:
     """Passes only when both loop certificates pass and the two-loop system is stable at
-    every sampled plant (and agrees with the outer certificate's stability verdict)."""
+    every sampled plant (and agrees with the outer certificate's stability verdict).
+
+    Parameters
+    ----------
+    inner : Certificate
+        The inner loop on the inner problem.
+    outer : Certificate
+        The outer loop on the equivalent plant of the inner design.
+    system : SystemCheck
+        The complete two-loop system.
+    """
 
     inner: Certificate
     outer: Certificate
@@ -133,6 +169,13 @@ class CascadeCertificate:
         return "pass" if self.passed else "fail"
 
     def to_json(self) -> dict:
+        """The cascade certificate: its status and the inner, outer and system parts.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "status": self.status,
             "inner": self.inner.to_json(),
@@ -147,6 +190,20 @@ def two_loop_poles(p1, p2, c1, c2, h1=None, h2=None) -> np.ndarray:
     Each argument is a python-control SISO model (``h1``, ``h2`` default to 1).  The blocks
     are realised and connected in state space; nothing is cancelled, so the poles are the
     eigenvalues of the whole system's state matrix.
+
+    Parameters
+    ----------
+    p1, p2 : control.TransferFunction or control.StateSpace
+        The outer and the inner plant.
+    c1, c2 : control.TransferFunction or control.StateSpace
+        The outer and the inner controller.
+    h1, h2 : control.TransferFunction or control.StateSpace, optional
+        The outer and the inner sensor (None: 1).
+
+    Returns
+    -------
+    ndarray
+        Complex poles of the closed two-loop system (rad/s; z-plane for discrete blocks).
     """
     return _closed_poles(_forward(p1, p2, c2, h2), c1, h1)
 
@@ -186,6 +243,12 @@ def check_cascade(
         Override both loops' ``[check]`` settings.
     outer_problem : Problem, optional
         The outer problem on the equivalent plant of ``design.inner`` when the caller holds it.
+
+    Returns
+    -------
+    CascadeCertificate
+        Each loop's certificate and the verdict of the two-loop system; ``status`` is ``pass``
+        only when both loops and the system pass.
     """
     c2 = design.inner.controller
     if c2.dt is not None or design.outer.controller.dt is not None:
@@ -338,12 +401,41 @@ def _member_pairs(ip: Mapping, op: Mapping, sample) -> list[tuple[str, str, dict
 
 
 def save_cascade_design(design: CascadeDesign, path: str | Path) -> Path:
-    """Write the cascade design atomically as key-sorted JSON."""
+    """Write the cascade design atomically as key-sorted JSON.
+
+    Parameters
+    ----------
+    design : CascadeDesign
+        The design to write.
+    path : str or Path
+        The file written (its folder must exist).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return atomic_write_json(path, design.to_json())
 
 
 def load_cascade_design(path: str | Path) -> CascadeDesign:
-    """Read a cascade design file (``qftsynth-cascade-design/1``); errors name the key."""
+    """Read a cascade design file (``qftsynth-cascade-design/1``); errors name the key.
+
+    Parameters
+    ----------
+    path : str or Path
+        A cascade design file.
+
+    Returns
+    -------
+    CascadeDesign
+        The inner and outer designs and the system's certificate, as stored.
+
+    Raises
+    ------
+    InputError
+        ``FILE: key: reason`` for a bad file.
+    """
     path = Path(path)
     data = read_design_json(path)
     try:

@@ -89,6 +89,11 @@ class CascadeProblem:
         ----------
         inner_num, inner_den : sequence of float
             The inner controller ``C2``, descending powers of ``s``.
+
+        Returns
+        -------
+        Problem
+            The validated outer problem.
         """
         c2 = controller_expression(inner_num, inner_den)
         data = _outer_dict(self.name, self.raw, c2)
@@ -106,6 +111,11 @@ class CascadeProblem:
         the inner one (its crossover and its HF gain).  The family is the outer loop's joint
         family, so outer bounds that use inner parameters stay meaningful; a parameter of the
         inner plant that ``P1/H2`` does not contain enters as the exact factor ``(1 + 0*k)``.
+
+        Returns
+        -------
+        Problem
+            The validated outer problem on ``P1/H2``.
         """
         data = _outer_dict(self.name, self.raw, None)
         try:
@@ -115,7 +125,18 @@ class CascadeProblem:
 
     def inner_problem_with(self, extra_specs: list[dict]) -> Problem:
         """The inner problem with ``extra_specs`` (spec tables, as in a file) added: how
-        cascade synthesis asks the inner loop for more room for the outer loop."""
+        cascade synthesis asks the inner loop for more room for the outer loop.
+
+        Parameters
+        ----------
+        extra_specs : list of dict
+            ``[[spec]]`` tables.
+
+        Returns
+        -------
+        Problem
+            The validated inner problem.
+        """
         table = dict(self.raw["inner"])
         table["spec"] = [*table.get("spec", []), *extra_specs]
         return _loop_problem(self.name, "inner", table, self.base, self.path)
@@ -134,7 +155,18 @@ def controller_expression(num, den) -> str:
 
 def is_cascade_file(path: str | Path) -> bool:
     """Whether ``path`` is a TOML file declaring a cascade format (``qftsynth-cascade/…``);
-    an unreadable file is not: :func:`qftsynth.problem.load_problem` then says why."""
+    an unreadable file is not: :func:`qftsynth.problem.load_problem` then says why.
+
+    Parameters
+    ----------
+    path : str or Path
+        A problem file.
+
+    Returns
+    -------
+    bool
+        True when its ``format`` key starts with ``qftsynth-cascade/``.
+    """
     try:
         fmt = read_toml(path).get("format")
     except InputError:
@@ -144,7 +176,24 @@ def is_cascade_file(path: str | Path) -> bool:
 
 
 def load_cascade(path: str | Path) -> CascadeProblem:
-    """Read and validate a cascade file; errors are ``FILE: key: reason`` (exit 2)."""
+    """Read and validate a cascade file; errors are ``FILE: key: reason`` (exit 2).
+
+    Parameters
+    ----------
+    path : str or Path
+        A cascade problem file (``qftsynth-cascade/1``); the loops' problem files it names are
+        read relative to its folder.
+
+    Returns
+    -------
+    CascadeProblem
+        The validated inner and outer problems and the connection of the two loops.
+
+    Raises
+    ------
+    InputError
+        ``FILE: key: reason`` for a bad file.
+    """
     path = Path(path)
     data = read_toml(path)
     try:

@@ -74,6 +74,25 @@ class CascadeResult:
     or the file's with the spec that gave the outer loop room (``procedure`` says which); the
     certificate's inner part is on the file's inner specs either way.  ``procedure`` lists
     every step tried, in order, as JSON-ready dicts.
+
+    Parameters
+    ----------
+    design : CascadeDesign
+        The certified cascade design.
+    certificate : CascadeCertificate
+        Its certificate.
+    inner, outer : SynthesisResult
+        The two loops' synthesis results.
+    outer_problem : Problem
+        The outer problem on the inner design's equivalent plant.
+    elapsed : float
+        Wall-clock seconds of the whole procedure.
+    inner_problem : Problem, optional
+        See above.
+    procedure : tuple of dict
+        See above.
+    inner_room : dict, optional
+        The spec added to the inner problem for the chosen inner design (None: the file's).
     """
 
     design: CascadeDesign
@@ -114,6 +133,11 @@ def synthesize_cascade(
     time_limit : float, optional
         Wall-clock budget of *each* loop (default: each loop's ``[solver] time_limit``); the
         whole procedure stops within the sum of the two loops' budgets.
+
+    Returns
+    -------
+    CascadeResult
+        The certified cascade design, its certificate and each loop's synthesis result.
 
     Raises
     ------

@@ -50,7 +50,15 @@ class LoopCrossings:
     def gain_margin_db(self) -> tuple[float, float]:
         """``(GM, ω)``: the smallest ``|20·log10|L||`` over the phase crossovers (dB, the
         distance from ``|L| = 1`` either way, as python-control's ``stability_margins``) and
-        where; ``(inf, nan)`` without a phase crossover."""
+        where; ``(inf, nan)`` without a phase crossover.
+
+        Returns
+        -------
+        gm : float
+            The gain margin, dB (``inf`` without a phase crossover).
+        omega : float
+            Where, rad/s.
+        """
         if not self.phase_gain.size:
             return math.inf, math.nan
         with np.errstate(divide="ignore"):
@@ -60,7 +68,15 @@ class LoopCrossings:
 
     def phase_margin_deg(self) -> tuple[float, float]:
         """``(PM, ω)``: the smallest distance of ``∠L`` from −180° (degrees, either way) over
-        the gain crossovers and where; ``(inf, nan)`` without a gain crossover."""
+        the gain crossovers and where; ``(inf, nan)`` without a gain crossover.
+
+        Returns
+        -------
+        pm : float
+            The phase margin, degrees (``inf`` without a gain crossover).
+        omega : float
+            Where, rad/s.
+        """
         if not self.gain_phase_deg.size:
             return math.inf, math.nan
         pm = np.abs(np.remainder(self.gain_phase_deg, 360.0) - 180.0)
@@ -69,14 +85,26 @@ class LoopCrossings:
 
     def lowest_crossover(self) -> float:
         """The lowest frequency where ``|L|`` comes down to 1: the start of the range when
-        ``|L| <= 1`` there already, ``inf`` when ``|L| > 1`` over the whole range."""
+        ``|L| <= 1`` there already, ``inf`` when ``|L| > 1`` over the whole range.
+
+        Returns
+        -------
+        float
+            rad/s.
+        """
         if not self.above_at_start:
             return self.omega_range[0]
         return float(self.gain_omega[0]) if self.gain_omega.size else math.inf
 
     def highest_crossover(self) -> float:
         """The highest frequency where ``|L|`` comes down to 1 for the last time: the end of
-        the range when ``|L| > 1`` there still, 0 when ``|L| <= 1`` over the whole range."""
+        the range when ``|L| > 1`` there still, 0 when ``|L| <= 1`` over the whole range.
+
+        Returns
+        -------
+        float
+            rad/s.
+        """
         if self.above_at_end:
             return self.omega_range[1]
         return float(self.gain_omega[-1]) if self.gain_omega.size else 0.0

@@ -40,6 +40,24 @@ def asymptotic_tails(
     outside the configured check range (a pole pushed past its top, a mode below its bottom)
     would otherwise be certified on a grid that never sees the violation.  Past every root of
     a rational loop each map is a monotone power law, so the tails end there.
+
+    Parameters
+    ----------
+    roots : sequence of ndarray
+        Poles and zeros (rad/s, complex) of the controller, the plant members and the closed
+        loops; zero and non-finite roots are ignored.
+    lo, hi : float
+        The ends of the configured check range (rad/s).
+    limit : tuple of float
+        The frequencies (rad/s) the tails may not pass, e.g. the data's range or π/Ts.
+    per_decade : int
+        Points per decade of each tail.
+
+    Returns
+    -------
+    ndarray
+        Sorted frequencies (rad/s) below ``lo`` and above ``hi``; empty when no root lies
+        outside the range (at most four decades each way).
     """
     r = (
         np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots])
@@ -68,7 +86,24 @@ def refinement_frequencies(
 ) -> np.ndarray:
     """Extra frequencies around lightly damped roots (ζ < 0.3): open- and closed-loop poles
     and zeros, where magnitudes spike between the points of a log grid
-    (docs/architecture.md#known-pitfalls)."""
+    (docs/architecture.md#known-pitfalls).
+
+    Parameters
+    ----------
+    roots : sequence of ndarray
+        Complex roots in the s-plane (rad/s); only those with positive imaginary part and
+        damping ratio ``|ζ| < 0.3`` add points.
+    lo, hi : float
+        Frequencies (rad/s) outside which no point is returned.
+    limit : int
+        Most points returned (thinned evenly beyond it).
+
+    Returns
+    -------
+    ndarray
+        Frequencies (rad/s), unsorted: each mode's damped peak, its ±ζ points, its natural
+        frequency and ±4ζ around the peak at a relative spacing of ζ/8.
+    """
     r = (
         np.concatenate([np.asarray(x, dtype=complex).ravel() for x in roots])
         if roots
@@ -117,7 +152,22 @@ def checker_sample(
 ) -> PlantSet:
     """The checker's plant sample of ``problem``: every vertex, a grid and ``plants`` seeded
     random members (default: the problem's ``[check]`` settings), see
-    :meth:`~qftsynth.plants.PlantSet.resample`.  A certificate's plant indices refer to it."""
+    :meth:`~qftsynth.plants.PlantSet.resample`.  A certificate's plant indices refer to it.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem whose plant set is sampled.
+    plants : int, optional
+        Random members on top of the vertices and the grid (default: ``[check] plants``).
+    seed : int, optional
+        Seed of the random members (default: ``[check] seed``).
+
+    Returns
+    -------
+    PlantSet
+        The sample, a set of explicit members.
+    """
     opts = problem.check
     return problem.plant.resample(
         random=opts.plants if plants is None else plants, seed=opts.seed if seed is None else seed

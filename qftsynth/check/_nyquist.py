@@ -26,6 +26,17 @@ def nyquist_unstable_count(
     contour is closed by conjugate symmetry and an indentation to the right of ``s = 0``,
     whose contribution to the winding is ``-k/2`` turns.
 
+    Parameters
+    ----------
+    L : ndarray
+        Complex loop response on ``omega``.
+    omega : ndarray
+        Increasing frequencies in rad/s, from ω_min > 0.
+    open_rhp : int
+        Open-loop poles in the open right half-plane (P).
+    integrators : int
+        Open-loop poles at the origin (k).
+
     Returns
     -------
     float

@@ -32,7 +32,18 @@ def _scaled_monic(p: np.ndarray) -> tuple[np.ndarray, float, int]:
 
 
 def scaled_roots(p: np.ndarray) -> np.ndarray:
-    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning."""
+    """Roots of a polynomial, computed in a frequency-scaled variable for conditioning.
+
+    Parameters
+    ----------
+    p : ndarray
+        Real polynomial coefficients, highest power first.
+
+    Returns
+    -------
+    ndarray
+        Complex roots, the roots at zero (trailing zero coefficients) exactly zero.
+    """
     return scaled_roots_many([p])[0]
 
 
@@ -80,7 +91,18 @@ def scaled_roots_many(polys) -> list[np.ndarray]:
     Polynomials of one length are scaled together, and the companion matrices of equal degree
     are solved in one stacked eigenvalue call — the LAPACK routine ``np.roots`` uses, on the
     same matrices, so the roots are the same, without a Python loop of thousands of
-    ``np.roots`` calls over a dense plant sample."""
+    ``np.roots`` calls over a dense plant sample.
+
+    Parameters
+    ----------
+    polys : iterable of array_like
+        Real polynomial coefficients, each highest power first; lengths may differ.
+
+    Returns
+    -------
+    list of ndarray
+        The complex roots of each polynomial, in the order of ``polys``.
+    """
     polys = [np.asarray(p, dtype=float) for p in polys]
     prepared: list = [None] * len(polys)
     by_width: dict[int, list[int]] = {}
@@ -154,6 +176,28 @@ def closed_loop_poles(
     discrete (``model.dt``, a plant given in z).  Models with a state-space realisation use
     the eigenvalues of the state-space loop (expanded coefficients of high-order, lightly damped
     models lose precision); others the roots of ``den_P·den_C + num_P·num_C``.
+
+    Parameters
+    ----------
+    model : RationalModel
+        One plant member (coefficients, state-space realisation, delay, sample time).
+    cnum, cden : ndarray
+        The controller's numerator and denominator coefficients, highest power first (in s,
+        or in z when ``dt``).
+    dt : float, optional
+        The controller's sample time in seconds; None for a continuous controller.
+
+    Returns
+    -------
+    ndarray
+        Complex closed-loop poles (rad/s in s; dimensionless in z); a single infinite pole when
+        the loop is ill posed (``1 + L(∞) = 0``).
+
+    Raises
+    ------
+    InputError
+        A plant in z with another sample time, a plant in z with a continuous controller, or a
+        delay that is not a whole number of samples.
     """
     import control
 
@@ -227,7 +271,22 @@ def _ill_posed_gain(l_inf):
 
 
 def poles_stable(poles: np.ndarray, *, dt: float | None = None, tol: float = 1e-9) -> bool:
-    """All poles in the open left half-plane (or inside the unit circle when ``dt``)."""
+    """All poles in the open left half-plane (or inside the unit circle when ``dt``).
+
+    Parameters
+    ----------
+    poles : ndarray
+        Complex poles (s-plane, or z-plane when ``dt``).
+    dt : float, optional
+        Sample time in seconds: test ``|z| < 1 - tol`` instead of ``Re s < 0``.
+    tol : float
+        Margin, relative to the largest pole's modulus in s (at least 1), absolute in z.
+
+    Returns
+    -------
+    bool
+        True for no poles; False for a non-finite pole.
+    """
     if poles.size == 0:
         return True
     if not np.all(np.isfinite(poles)):
@@ -246,7 +305,24 @@ def closed_loop_stable(
     dt: float | None = None,
     tol: float = 1e-9,
 ) -> bool:
-    """Whether the unity-feedback loop of ``model`` and ``cnum/cden`` is stable."""
+    """Whether the unity-feedback loop of ``model`` and ``cnum/cden`` is stable.
+
+    Parameters
+    ----------
+    model : RationalModel
+        One plant member.
+    cnum, cden : ndarray
+        The controller's coefficients, highest power first.
+    dt : float, optional
+        The controller's sample time in seconds (None: continuous).
+    tol : float
+        Stability margin of :func:`poles_stable`.
+
+    Returns
+    -------
+    bool
+        Whether every pole of :func:`closed_loop_poles` is stable.
+    """
     return poles_stable(closed_loop_poles(model, cnum, cden, dt=dt), dt=dt, tol=tol)
 
 

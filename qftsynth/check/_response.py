@@ -23,7 +23,29 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class LoopResponse:
-    """Closed-loop functions of one design for plants × frequencies (eqs. 3.9, 3.13, 3.15)."""
+    """Closed-loop functions of one design for plants × frequencies (eqs. 3.9, 3.13, 3.15).
+
+    Parameters
+    ----------
+    P : ndarray, shape (n_plants, n_freq)
+        Complex plant responses.
+    C_total : ndarray, shape (n_plants, n_freq)
+        The whole feedback controller's response (``C`` for a plain design).
+    S, T : ndarray, shape (n_plants, n_freq)
+        Sensitivity ``1/(1 + L)`` and complementary sensitivity ``L/(1 + L)``.
+    tracking, tracking_no_f : ndarray, shape (n_plants, n_freq)
+        Reference to output with and without the prefilter.
+    eso_sensitivity, model_matching : ndarray, optional
+        For ESO designs, the complex maps bounded by Ranka (2016), eqs. (3.13) and (3.15).
+    reference_effort : ndarray, optional
+        Reference to the actuator command through the prefilter.
+    omega : ndarray, optional
+        The frequencies, rad/s.
+    C : ndarray, optional
+        The controller alone (for ``general`` specs).
+    H : ndarray, optional
+        The sensor's response (None: H = 1).
+    """
 
     P: np.ndarray
     C_total: np.ndarray
@@ -39,6 +61,19 @@ class LoopResponse:
     H: np.ndarray | None = None  # the sensor, None for H = 1
 
     def quantity(self, spec: Spec) -> np.ndarray | None:
+        """The closed-loop map that ``spec`` bounds, or None when it is not one map.
+
+        Parameters
+        ----------
+        spec : Spec
+            A magnitude spec.
+
+        Returns
+        -------
+        ndarray or None
+            Complex values, shape (n_plants, n_freq); None for time-domain, margin, RMS and
+            robust-performance specs, which are evaluated otherwise.
+        """
         kind = spec.kind
         if spec.is_time_domain:
             # a time response, simulated (:mod:`.timedomain`): no magnitude per frequency
@@ -107,6 +142,27 @@ def loop_response(
     ``F·P·C·S`` and the actuator as ``F·C·S``.  ``sampled``: ``P`` holds the ZOH-sampled
     responses ``P_d(e^{jωTs})`` of a sampled-data problem and the loop is the discrete
     ``P_d·C`` (:mod:`qftsynth.sampling`).
+
+    Parameters
+    ----------
+    design : Design
+        The controller, prefilter and (for ESO designs) observer and feed-forward filter.
+    P : ndarray, shape (n_plants, n_freq)
+        Complex plant responses ``P(jω)`` (or ``P_d(e^{jωTs})`` when ``sampled``).
+    omega : ndarray, shape (n_freq,)
+        Frequencies in rad/s.
+    sensor : ndarray, shape (n_freq,), optional
+        The sensor's response ``H(jω)``; None for H = 1.
+    sampled : bool
+        Whether ``P`` holds ZOH-sampled responses and the controller is evaluated at
+        ``e^{jωTs}``.
+
+    Returns
+    -------
+    LoopResponse
+        The complex closed-loop functions, each of shape (n_plants, n_freq); for an ESO design
+        ``C_total = H1'·(F_o·C_o + H2)``, ``S = 1/(1 + P·C_total)`` and the ESO's sensitivity and
+        model matching (Ranka (2016), eqs. (3.9), (3.13), (3.15)).
     """
     w = np.asarray(omega, dtype=float)
     s = 1j * w
@@ -169,7 +225,19 @@ def loop_response(
 
 
 def controller_polynomials(design: Design) -> tuple[np.ndarray, np.ndarray]:
-    """(num, den) of the whole feedback controller (C_total = H1'·(F_o·C_o + H2) for ESO)."""
+    """(num, den) of the whole feedback controller (C_total = H1'·(F_o·C_o + H2) for ESO).
+
+    Parameters
+    ----------
+    design : Design
+        A plain or an ESO design (continuous or discrete).
+
+    Returns
+    -------
+    num, den : ndarray
+        Coefficients of the whole feedback controller, highest power first (in z for a discrete
+        design).
+    """
     c = design.controller
     cn, cd = np.array(c.num), np.array(c.den)
     if design.eso is None:
@@ -275,7 +343,24 @@ def noise_to_command_peak(
 ) -> tuple[float, float]:
     """``max |C_total·S|`` in dB over the problem's plant set and a log grid of its check
     range, and where (rad/s): the peak gain from sensor noise to the command (C_total is C
-    for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design)."""
+    for a plain loop, ``H1'·(F_o·C_o + H2)`` for an ESO design).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its plant set and its ``[check]`` frequency range are used.
+    design : Design
+        The design whose noise-to-command gain is measured.
+    points : int
+        Points of the log grid (those above 0.8·π/Ts are dropped for a discrete design).
+
+    Returns
+    -------
+    peak_db : float
+        ``max |C_total·S|`` in dB.
+    omega : float
+        Where it is reached, rad/s.
+    """
     lo, hi = problem.check.omega_min, problem.check.omega_max
     w = np.logspace(math.log10(lo), math.log10(hi), points)
     if design.controller.is_discrete:

@@ -14,7 +14,29 @@ MET_TOL_DB = 1e-6  # excess below this counts as met (float round-off)
 
 @dataclass(frozen=True)
 class SpecResult:
-    """Worst case of one specification over the checked plants and frequencies."""
+    """Worst case of one specification over the checked plants and frequencies.
+
+    Parameters
+    ----------
+    kind : str
+        The spec's kind (``stability``, ``tracking``, ...).
+    name : str
+        The spec's label.
+    worst_excess_db : float
+        The largest excess over the bound in dB (``<= 0`` met, up to a round-off tolerance).
+    at_omega : float
+        Where it is reached, rad/s (NaN for time-domain specs).
+    at_plant : str
+        The plant member reaching it (its parameter values or its name).
+    at_plant_index : int
+        Its index into the checked sample (−1 when read from a file).
+    applicable : bool
+        False when the spec does not apply to the design (e.g. an ESO spec of a plain design).
+    note : str
+        Why not applicable, or a remark on the result.
+    value, excess, unit, at_time
+        See the attributes below.
+    """
 
     kind: str
     name: str
@@ -44,6 +66,13 @@ class SpecResult:
 
     def to_json(self) -> dict:
         # the margin keys appear only for margin specs: other certificates keep their bytes
+        """The spec's entry of a certificate's JSON (margin and time keys only where they apply).
+
+        Returns
+        -------
+        dict
+            JSON-ready; non-finite numbers become None.
+        """
         margin = (
             {"value": _finite(self.value), "excess": _finite(self.excess), "unit": self.unit}
             if self.unit
@@ -66,7 +95,23 @@ class SpecResult:
     def from_json(cls, data: dict) -> SpecResult:
         """The inverse of :meth:`to_json`: ``SpecResult.from_json(r.to_json()).to_json() ==
         r.to_json()``.  The plant's index into the checked sample is not in the JSON (its
-        name is): it comes back as −1."""
+        name is): it comes back as −1.
+
+        Parameters
+        ----------
+        data : dict
+            One entry of a certificate's ``specs``.
+
+        Returns
+        -------
+        SpecResult
+            The result, ``at_plant_index`` −1.
+
+        Raises
+        ------
+        ValueError
+            ``met`` disagrees with the worst excess.
+        """
         r = cls(
             kind=str(data["kind"]),
             name=str(data["name"]),
@@ -132,6 +177,13 @@ class RealisabilityResult:
         return self.spread_excess_db <= MET_TOL_DB
 
     def to_json(self) -> dict:
+        """The entry of a certificate's ``prefilter_realisability`` list.
+
+        Returns
+        -------
+        dict
+            JSON-ready, with the derived ``realisable`` flag.
+        """
         return {
             "name": self.name,
             "spread_excess_db": _finite(self.spread_excess_db),
@@ -143,7 +195,18 @@ class RealisabilityResult:
 
     @classmethod
     def from_json(cls, data: dict) -> RealisabilityResult:
-        """The inverse of :meth:`to_json`."""
+        """The inverse of :meth:`to_json`.
+
+        Parameters
+        ----------
+        data : dict
+            One entry of a certificate's ``prefilter_realisability``.
+
+        Returns
+        -------
+        RealisabilityResult
+            The result.
+        """
         return cls(
             name=str(data["name"]),
             spread_excess_db=_number(data["spread_excess_db"]),
@@ -158,7 +221,38 @@ class Certificate:
     """What the checker found: per-spec worst excess and the stability verdict.
 
     ``status`` is :data:`~qftsynth.PASS` or :data:`~qftsynth.FAIL` (strings ``"pass"``,
-    ``"fail"``)."""
+    ``"fail"``).
+
+    Parameters
+    ----------
+    status : CheckStatus
+        ``pass`` when every applicable spec is met and every checked member is stable.
+    stable : bool
+        Whether every checked closed loop is stable.
+    unstable_plants : int
+        How many checked members are not.
+    plants_checked : int
+        Members of the checker's sample.
+    frequencies_checked : int
+        Points of the frequency grid (log grid, band ends, tails and refinements).
+    specs : tuple of SpecResult
+        One result per spec of the problem, in its order.
+    unstable_examples : tuple of str
+        Some unstable members, by name.
+    stability_method : str
+        How stability was decided (``closed-loop poles``, a Nyquist count, ...).
+    omega_range : tuple of float
+        The lowest and highest frequency checked, rad/s.
+    seed : int
+        Seed of the checker's random members.
+    notes : tuple of str
+        What the check adds to the verdict (e.g. the range checked for specs without a band).
+    prefilter_realisability, stability_caveat
+        See the attributes below.
+    curves : dict
+        Per spec label, the worst excess over the grid (for figures); not compared, not in the
+        JSON.
+    """
 
     status: CheckStatus
     stable: bool
@@ -226,7 +320,13 @@ class Certificate:
         return buf.getvalue()
 
     def to_json(self) -> dict:
-        """The JSON object of ``qftsynth check --json`` (and the design file's certificate)."""
+        """The JSON object of ``qftsynth check --json`` (and the design file's certificate).
+
+        Returns
+        -------
+        dict
+            JSON-ready, key-sortable; the optional keys only where they apply.
+        """
         # the key appears only when there is something in it: certificates of designs with a
         # prefilter (every bundled design file) keep their exact bytes
         extra: dict[str, object] = (
@@ -259,6 +359,16 @@ class Certificate:
         """The certificate of a ``qftsynth check --json`` object or a design file's
         ``certificate``: the inverse of :meth:`to_json` (its JSON comes back byte for byte;
         the per-frequency curves, which the JSON does not hold, are empty).
+
+        Parameters
+        ----------
+        data : dict
+            The JSON object.
+
+        Returns
+        -------
+        Certificate
+            The certificate (``curves`` empty).
 
         Raises
         ------

@@ -209,6 +209,31 @@ def worst_excess(
     ``sensor`` is the problem's feedback-path Expression H (None: H = 1); ``progress(f)``,
     if given, is told the fraction of plant blocks done (serial evaluation only: workers
     return all blocks at once).
+
+    Parameters
+    ----------
+    problem_specs : sequence of Spec
+        The specs to scan.
+    design : Design
+        The design checked.
+    plants : PlantSet
+        The plant sample (a disk family is scanned exactly, :func:`disk_worst`).
+    omega : ndarray
+        Frequencies in rad/s.
+    executor : Executor
+        Where the plant blocks run; the result does not depend on it.
+    sensor : Expression, optional
+        The feedback-path sensor H (None: H = 1).
+    progress : callable, optional
+        ``progress(fraction)`` after each plant block (serial runs only).
+
+    Returns
+    -------
+    worst : ndarray, shape (n_specs, n_freq)
+        The largest excess in dB over the plants at each frequency (-inf outside a spec's band;
+        +inf where a response is not finite).
+    arg : ndarray of int, shape (n_specs, n_freq)
+        The index of the plant reaching it.
     """
     if plants.kind == "disk" or plants.member_disk is not None:
         return disk_worst(problem_specs, design, plants, omega, sensor)

@@ -44,7 +44,13 @@ def _command_modules() -> tuple:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The parser of ``qftsynth`` with every subcommand registered."""
+    """The parser of ``qftsynth`` with every subcommand registered.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser; each subcommand sets ``func`` to its entry point.
+    """
     parser = argparse.ArgumentParser(
         prog="qftsynth", description="Automatic synthesis and certification of QFT controllers."
     )
@@ -99,7 +105,19 @@ def configure_logging(debug: bool = False) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; errors become one line on stderr and an exit code."""
+    """Run the command line; errors become one line on stderr and an exit code.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments without the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 success (feasible, pass), 1 infeasible or fail, 2 bad input, 3 not
+        found or solver failure.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or bool(os.environ.get("QFTSYNTH_DEBUG"))
     configure_logging(debug)

@@ -4,6 +4,15 @@ Closed forms of the observer loop of Ranka (2016) §3.1 — H1, H2, H1', the equ
 P_e, the total controller C_total, the ESO specifications and the discrete-time controller
 block — live in :mod:`qftsynth.eso.observer`; the ESO synthesis stages are in
 the package :mod:`qftsynth.synth.eso`.
+
+References
+----------
+- Han, J. (2009). From PID to active disturbance rejection control. *IEEE Transactions on
+  Industrial Electronics* 56(3), 900-906.
+- Gao, Z. (2003). Scaling and bandwidth-parameterization based controller tuning.
+  *Proc. American Control Conference*, 4989-4996.
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, §3.1 (the ESO as a QFT problem).
 """
 
 from __future__ import annotations

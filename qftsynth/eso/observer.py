@@ -61,6 +61,8 @@ References
   dissertation, Case Western Reserve University, §3.1 (eqs. 3.1-3.16, Figs. 3.3-3.4).
 - Gao, Z. (2003). Scaling and bandwidth-parameterization based controller tuning.
   *Proc. American Control Conference*, 4989-4996.
+- Han, J. (2009). From PID to active disturbance rejection control. *IEEE Transactions on
+  Industrial Electronics* 56(3), 900-906.
 """
 
 from __future__ import annotations
@@ -225,7 +227,13 @@ class ExtendedStateObserver:
         return tuple(float(math.comb(m, i)) * self.omega0**i for i in range(1, m + 1))
 
     def characteristic_polynomial(self) -> np.ndarray:
-        """Coefficients of ``D(s) = (s + ω0)^(n+1)`` in descending powers of s."""
+        """Coefficients of ``D(s) = (s + ω0)^(n+1)`` in descending powers of s.
+
+        Returns
+        -------
+        ndarray
+            ``n + 2`` real coefficients.
+        """
         return np.array([1.0, *self.gains])
 
     def _d_minus_l(self) -> np.ndarray:
@@ -243,23 +251,46 @@ class ExtendedStateObserver:
     # ---- closed forms as python-control objects ------------------------------------------
 
     def h1(self) -> control.TransferFunction:
-        """``H1 = −l_{n+1}/D`` (Fig. 3.3), the observer's ``u → f̂/b0`` path."""
+        """``H1 = −l_{n+1}/D`` (Fig. 3.3), the observer's ``u → f̂/b0`` path.
+
+        Returns
+        -------
+        control.TransferFunction
+            ``H1`` (continuous).
+        """
         return control.tf([-self.gains[-1]], self.characteristic_polynomial())
 
     def h2(self) -> control.TransferFunction:
-        """``H2 = l_{n+1}·sⁿ/(b0·D)`` (Fig. 3.3), the observer's ``y → f̂/b0`` path."""
+        """``H2 = l_{n+1}·sⁿ/(b0·D)`` (Fig. 3.3), the observer's ``y → f̂/b0`` path.
+
+        Returns
+        -------
+        control.TransferFunction
+            ``H2`` (continuous).
+        """
         num = np.zeros(self.order + 1)
         num[0] = self.gains[-1] / self.b0
         return control.tf(num, self.characteristic_polynomial())
 
     def h1_prime(self) -> control.TransferFunction:
-        """``H1' = 1/(1 + H1) = D/(D − l_{n+1})`` (3.9); it has a pole at s = 0."""
+        """``H1' = 1/(1 + H1) = D/(D − l_{n+1})`` (3.9); it has a pole at s = 0.
+
+        Returns
+        -------
+        control.TransferFunction
+            ``H1'`` (continuous; Ranka (2016), eq. (3.9)).
+        """
         return control.tf(self.characteristic_polynomial(), self._d_minus_l())
 
     def h1_prime_h2(self) -> control.TransferFunction:
         """``H1'·H2 = l_{n+1}·s^(n−1)/(b0·Q(s))`` with the common factor s cancelled exactly.
 
         For n = 2: ``ω0³·s/(b0·(s² + 3ω0·s + 3ω0²))`` (docs/architecture.md#the-linear-eso).
+
+        Returns
+        -------
+        control.TransferFunction
+            ``H1'·H2`` (continuous).
         """
         num = np.zeros(self.order)
         num[0] = self.gains[-1] / self.b0
@@ -273,6 +304,11 @@ class ExtendedStateObserver:
         ``A_o`` has ``−l`` in its first column and the shift (ones) on the super-diagonal,
         ``B_o1 = b0·e_n`` (the input enters the n-th derivative), ``B_o2 = l``,
         ``C_o = e_{n+1}`` (the extended state).  Then ``f̂ = −b0·H1·u + b0·H2·y``.
+
+        Returns
+        -------
+        control.StateSpace
+            Continuous, ``n + 1`` states (Ranka (2016), eqs. (3.6), (3.7)).
         """
         n, m = self.order, self.order + 1
         lvec = np.array(self.gains)
@@ -300,29 +336,84 @@ class ExtendedStateObserver:
         return 1j * _check_omega(omega)
 
     def one_plus_h1_response(self, omega: Any) -> np.ndarray:
-        """``1 + H1 = (D − l_{n+1})/D`` at ``s = jω``, from the factored form (no cancellation)."""
+        """``1 + H1 = (D − l_{n+1})/D`` at ``s = jω``, from the factored form (no cancellation).
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         s = self._s(omega)
         w0 = self.omega0
         ratios = (s[..., None] - self._roots_q()) / (s[..., None] + w0)
         return s / (s + w0) * np.prod(ratios, axis=-1)
 
     def h1_response(self, omega: Any) -> np.ndarray:
-        """``H1(jω) = −(ω0/(jω + ω0))^(n+1)``."""
+        """``H1(jω) = −(ω0/(jω + ω0))^(n+1)``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         s = self._s(omega)
         return -((self.omega0 / (s + self.omega0)) ** (self.order + 1))
 
     def h2_response(self, omega: Any) -> np.ndarray:
-        """``H2(jω) = (1/b0)·(ω0/(s+ω0))·(ω0·s/(s+ω0))ⁿ`` — bounded factors, no overflow."""
+        """``H2(jω) = (1/b0)·(ω0/(s+ω0))·(ω0·s/(s+ω0))ⁿ`` — bounded factors, no overflow.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         s = self._s(omega)
         w0 = self.omega0
         return (w0 / (s + w0)) * (w0 * s / (s + w0)) ** self.order / self.b0
 
     def h1_prime_response(self, omega: Any) -> np.ndarray:
-        """``H1'(jω) = 1/(1 + H1(jω))``."""
+        """``H1'(jω) = 1/(1 + H1(jω))``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s (ω = 0 is H1's pole: infinite).
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         return 1.0 / self.one_plus_h1_response(omega)
 
     def h1_prime_h2_response(self, omega: Any) -> np.ndarray:
-        """``H1'H2(jω) = (ω0/b0)·(1/s)·∏_{k=1..n} ω0·s/(s + ω0(1 − ζ^k))``."""
+        """``H1'H2(jω) = (ω0/b0)·(1/s)·∏_{k=1..n} ω0·s/(s + ω0(1 − ζ^k))``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies in rad/s, nonzero.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         s = self._s(omega)
         w0 = self.omega0
         factors = w0 * s[..., None] / (s[..., None] - self._roots_q())
@@ -331,7 +422,20 @@ class ExtendedStateObserver:
     # ---- discretisation ---------------------------------------------------------------------
 
     def discretize(self, Ts: float, method: str = "tustin") -> control.StateSpace:
-        """The observer (3.7) sampled at ``Ts`` (``"zoh"`` or ``"tustin"``), inputs ``[u, y]``."""
+        """The observer (3.7) sampled at ``Ts`` (``"zoh"`` or ``"tustin"``), inputs ``[u, y]``.
+
+        Parameters
+        ----------
+        Ts : float
+            Sample time in seconds.
+        method : {"tustin", "zoh"}
+            The discretisation of :func:`control.sample_system`.
+
+        Returns
+        -------
+        control.StateSpace
+            Discrete, with ``dt = Ts``.
+        """
         ts, meth = _check_ts(Ts), _check_method(method)
         return control.sample_system(self.state_space(), ts, method=meth, name="eso_d")
 
@@ -341,6 +445,23 @@ class ExtendedStateObserver:
         The algebraic loop through the observer's direct term (Tustin) is solved in closed form;
         see the module docstring for the exact matrices.  The continuous counterpart is
         ``u = H1'·u0 − H1'·H2·y``.
+
+        Parameters
+        ----------
+        Ts : float
+            Sample time in seconds.
+        method : {"tustin", "zoh"}
+            The discretisation of the observer.
+
+        Returns
+        -------
+        control.StateSpace
+            Discrete, with ``dt = Ts``.
+
+        Raises
+        ------
+        InputError
+            ``1 + D_u/b0 = 0``: the law's algebraic loop has no solution.
         """
         obs = self.discretize(Ts, method)
         Phi, Gam, C, D = (np.asarray(M, float) for M in (obs.A, obs.B, obs.C, obs.D))
@@ -386,7 +507,20 @@ def _tf(num: np.ndarray, den: np.ndarray) -> control.TransferFunction:
 
 
 def eso_loop(plant: Any, eso: ExtendedStateObserver) -> control.TransferFunction:
-    """ESO loop ``L' = P·H1'·H2`` (3.13 uses ``1/(1 + L')``)."""
+    """ESO loop ``L' = P·H1'·H2`` (3.13 uses ``1/(1 + L')``).
+
+    Parameters
+    ----------
+    plant : control.TransferFunction or control.StateSpace
+        The SISO plant P (rate-command to position for the GBT).
+    eso : ExtendedStateObserver
+        The observer (order n, b0, ω0).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``L' = P·H1'·H2`` (Ranka (2016), eq. (3.13)).
+    """
     eso = _check_eso(eso)
     return _siso_tf(plant, "plant") * eso.h1_prime_h2()
 
@@ -397,6 +531,18 @@ def equivalent_plant(plant: Any, eso: ExtendedStateObserver) -> control.Transfer
     With ``P = N/M`` it is formed directly as ``N·D / (M·(D − l_{n+1}) + (l_{n+1}/b0)·N·sⁿ)``
     (no cascade of non-minimal products).  For ``P = b0/sⁿ`` the common factor ``D`` is not
     cancelled; call :func:`control.minreal` if a minimal form is needed.
+
+    Parameters
+    ----------
+    plant : control.TransferFunction or control.StateSpace
+        The SISO plant P.
+    eso : ExtendedStateObserver
+        The observer.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``P_e`` (Ranka (2016), eq. (3.9)), not minimal.
     """
     eso = _check_eso(eso)
     N, M = _numden(_siso_tf(plant, "plant"))
@@ -417,6 +563,20 @@ def total_controller(
     See docs/architecture.md#the-linear-eso.
 
     ``u = H1'·F_o·C_o·F·r − C_total·y``; the checker tests the closed loop ``P·C_total``.
+
+    Parameters
+    ----------
+    eso : ExtendedStateObserver
+        The observer.
+    controller : control.TransferFunction or number
+        The outer controller ``C_o``.
+    feedforward : control.TransferFunction or number
+        The ESO feed-forward filter ``F_o`` (default 1).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``C_total``.
     """
     eso = _check_eso(eso)
     Nc, Mc = _numden(_siso_tf(feedforward, "feedforward") * _siso_tf(controller, "controller"))
@@ -430,7 +590,24 @@ def total_controller(
 def prefilter_path(
     eso: ExtendedStateObserver, controller: Any, feedforward: Any = 1.0, prefilter: Any = 1.0
 ) -> control.TransferFunction:
-    """Reference path ``r → u``: ``H1'·F_o·C_o·F`` of ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)``."""
+    """Reference path ``r → u``: ``H1'·F_o·C_o·F`` of ``u = H1'·(F_o·C_o·(F·r − y) − H2·y)``.
+
+    Parameters
+    ----------
+    eso : ExtendedStateObserver
+        The observer.
+    controller : control.TransferFunction or number
+        The outer controller ``C_o``.
+    feedforward : control.TransferFunction or number
+        The feed-forward filter ``F_o`` (default 1).
+    prefilter : control.TransferFunction or number
+        The prefilter ``F`` (default 1).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``H1'·F_o·C_o·F``.
+    """
     eso = _check_eso(eso)
     K = (
         _siso_tf(prefilter, "prefilter")
@@ -445,7 +622,22 @@ def prefilter_path(
 
 
 def eso_loop_response(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> np.ndarray:
-    """``L'(jω) = P·H1'·H2`` for plant responses of shape ``(..., n_freq)``."""
+    """``L'(jω) = P·H1'·H2`` for plant responses of shape ``(..., n_freq)``.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (..., n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+
+    Returns
+    -------
+    ndarray
+        Complex ``L'(jω)``, the shape of ``plant_resp``.
+    """
     eso = _check_eso(eso)
     return _as_response(plant_resp, "plant_resp", omega) * eso.h1_prime_h2_response(omega)
 
@@ -453,14 +645,44 @@ def eso_loop_response(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -
 def equivalent_plant_response(
     plant_resp: Any, omega: Any, eso: ExtendedStateObserver
 ) -> np.ndarray:
-    """``P_e(jω) = P/(1 + H1 + P·H2)`` (3.9), the pole of H1' at 0 cancelled analytically."""
+    """``P_e(jω) = P/(1 + H1 + P·H2)`` (3.9), the pole of H1' at 0 cancelled analytically.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (..., n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+
+    Returns
+    -------
+    ndarray
+        Complex ``P_e(jω)``, the shape of ``plant_resp``.
+    """
     eso = _check_eso(eso)
     P = _as_response(plant_resp, "plant_resp", omega)
     return P / (eso.one_plus_h1_response(omega) + P * eso.h2_response(omega))
 
 
 def eso_sensitivity(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> np.ndarray:
-    """``|1/(1 + P·H1'·H2)|`` (3.13) = ``|(1 + H1)/(1 + H1 + P·H2)|``; shape of ``plant_resp``."""
+    """``|1/(1 + P·H1'·H2)|`` (3.13) = ``|(1 + H1)/(1 + H1 + P·H2)|``; shape of ``plant_resp``.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (..., n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+
+    Returns
+    -------
+    ndarray
+        The magnitude (linear, not dB) of the ESO loop's sensitivity, Ranka (2016), eq. (3.13).
+    """
     eso = _check_eso(eso)
     P = _as_response(plant_resp, "plant_resp", omega)
     g1 = eso.one_plus_h1_response(omega)
@@ -470,7 +692,24 @@ def eso_sensitivity(plant_resp: Any, omega: Any, eso: ExtendedStateObserver) -> 
 def model_matching(
     plant_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
 ) -> np.ndarray:
-    """``|P·H1'·F_o/(1 + P·H1'·H2)| = |P_e·F_o|`` (3.15), to be bounded below and above."""
+    """``|P·H1'·F_o/(1 + P·H1'·H2)| = |P_e·F_o|`` (3.15), to be bounded below and above.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (..., n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+    feedforward_resp : array_like or complex
+        ``F_o(jω)``, shape (n_freq,) or a scalar (default 1).
+
+    Returns
+    -------
+    ndarray
+        ``|P_e·F_o|`` (linear), the shape of ``plant_resp``; Ranka (2016), eq. (3.15).
+    """
     Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
     return np.abs(equivalent_plant_response(plant_resp, omega, eso) * Fo)
 
@@ -478,7 +717,24 @@ def model_matching(
 def model_matching_error(
     plant_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
 ) -> np.ndarray:
-    """``|P·H1'·F_o/(1 + P·H1'·H2) − b0/sⁿ|`` — the difference form (3.14) of model matching."""
+    """``|P·H1'·F_o/(1 + P·H1'·H2) − b0/sⁿ|`` — the difference form (3.14) of model matching.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (..., n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer (its ``b0`` and order give the model ``b0/sⁿ``).
+    feedforward_resp : array_like or complex
+        ``F_o(jω)`` (default 1).
+
+    Returns
+    -------
+    ndarray
+        ``|P_e·F_o − b0/sⁿ|`` (linear), the shape of ``plant_resp``; Ranka (2016), eq. (3.14).
+    """
     eso = _check_eso(eso)
     Fo = _as_response(feedforward_resp, "feedforward_resp", omega)
     model = eso.b0 / (1j * _check_omega(omega)) ** eso.order
@@ -490,6 +746,20 @@ def model_matching_ratio(plant_resp: Any, omega: Any, eso: ExtendedStateObserver
 
     F_o cancels from the ratio, so it is a property of the ESO loop alone — the QFT tracking
     spread of the equivalent plant.  ``plant_resp`` has shape ``(n_plants, n_freq)``.
+
+    Parameters
+    ----------
+    plant_resp : array_like, shape (n_plants, n_freq)
+        Complex plant responses ``P(jω)``.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+
+    Returns
+    -------
+    ndarray, shape (n_freq,)
+        ``max |P_e| / min |P_e|`` over the plants (linear, >= 1); Ranka (2016), eq. (3.16).
     """
     P = _as_response(plant_resp, "plant_resp", omega)
     if P.ndim != 2:
@@ -501,7 +771,24 @@ def model_matching_ratio(plant_resp: Any, omega: Any, eso: ExtendedStateObserver
 def total_controller_response(
     controller_resp: Any, omega: Any, eso: ExtendedStateObserver, feedforward_resp: Any = 1.0
 ) -> np.ndarray:
-    """``C_total(jω) = F_o·C_o·H1' + H1'·H2``."""
+    """``C_total(jω) = F_o·C_o·H1' + H1'·H2``.
+
+    Parameters
+    ----------
+    controller_resp : array_like
+        ``C_o(jω)``, shape (n_freq,) or broadcastable.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+    feedforward_resp : array_like or complex
+        ``F_o(jω)`` (default 1).
+
+    Returns
+    -------
+    ndarray
+        Complex ``C_total(jω)``.
+    """
     eso = _check_eso(eso)
     K = _as_response(controller_resp, "controller_resp", omega) * _as_response(
         feedforward_resp, "feedforward_resp", omega
@@ -516,7 +803,26 @@ def prefilter_path_response(
     feedforward_resp: Any = 1.0,
     prefilter_resp: Any = 1.0,
 ) -> np.ndarray:
-    """Reference path ``r → u``: ``H1'·F_o·C_o·F`` at ``jω``."""
+    """Reference path ``r → u``: ``H1'·F_o·C_o·F`` at ``jω``.
+
+    Parameters
+    ----------
+    controller_resp : array_like
+        ``C_o(jω)``, shape (n_freq,) or broadcastable.
+    omega : array_like, shape (n_freq,)
+        Frequencies in rad/s.
+    eso : ExtendedStateObserver
+        The observer.
+    feedforward_resp : array_like or complex
+        ``F_o(jω)`` (default 1).
+    prefilter_resp : array_like or complex
+        ``F(jω)`` (default 1).
+
+    Returns
+    -------
+    ndarray
+        Complex ``H1'·F_o·C_o·F`` at ``jω``.
+    """
     eso = _check_eso(eso)
     K = (
         _as_response(controller_resp, "controller_resp", omega)
@@ -563,6 +869,26 @@ def discrete_eso_controller(
     ``method``; already-discrete blocks (dt = Ts) are used as they are.
 
     Its continuous counterpart is ``[prefilter_path, −total_controller]``.
+
+    Parameters
+    ----------
+    eso : ExtendedStateObserver
+        The continuous observer, discretised here.
+    controller : control.TransferFunction or number
+        The outer controller ``C_o`` (continuous, or discrete at ``Ts``).
+    feedforward : control.TransferFunction or number
+        The feed-forward filter ``F_o`` (default 1).
+    prefilter : control.TransferFunction or number
+        The prefilter ``F`` (default 1).
+    Ts : float
+        Sample time in seconds (default 0.02 s, the GBT servo's 50 Hz).
+    method : {"tustin", "zoh"}
+        How continuous blocks are sampled (:func:`control.sample_system`).
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete, inputs ``[r, y]``, output ``u``, sample time ``Ts``.
     """
     eso = _check_eso(eso)
     ts, meth = _check_ts(Ts), _check_method(method)

@@ -73,7 +73,13 @@ def _load_file(name: str) -> dict[str, Any]:
 
 
 def load_data() -> dict[str, dict[str, Any]]:
-    """Return the three data files ``{"modes": ..., "calibration": ..., "controllers": ...}``."""
+    """Return the three data files ``{"modes": ..., "calibration": ..., "controllers": ...}``.
+
+    Returns
+    -------
+    dict
+        The parsed JSON of ``modes``, ``calibration`` and ``controllers`` under those keys.
+    """
     return {k: _load_file(f"{k}.toml") for k in ("modes", "calibration", "controllers")}
 
 
@@ -154,6 +160,15 @@ def structure(
     tip factors depend on elevation, the tach factors do not (collocated with the torque),
     so the poles are elevation-independent.
 
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+    elevation : float
+        Elevation angle in degrees (it moves the encoder and tip residues, not the poles).
+    model : {"reduced", "full"}
+        The modes kept (:func:`mode_table`).
+
     Returns
     -------
     control.StateSpace
@@ -198,7 +213,18 @@ def structure(
 
 
 def velocity_controller(axis: str = "az") -> control.TransferFunction:
-    """PI velocity controller with roll-off, Kc·(s + ωI)/s · ω_f/(s + ω_f) (calibrated)."""
+    """PI velocity controller with roll-off, Kc·(s + ωI)/s · ω_f/(s + ω_f) (calibrated).
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis (its calibrated gains).
+
+    Returns
+    -------
+    control.TransferFunction
+        The continuous velocity controller.
+    """
     cal = load_data()["calibration"][_check_axis(axis)]
     kc, wi, wf = cal["vel_gain"], cal["vel_integral"], cal["vel_rolloff"]
     return control.tf([kc * wf, kc * wf * wi], [1.0, wf, 0.0])
@@ -211,6 +237,15 @@ def identification_model(
 
     The velocity loop compares ``rate_gain·rate_cmd`` with the motor tach; ``torque`` is a
     disturbance torque added to the motor torque (used for wind, (3.22)).
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+    elevation : float
+        Elevation angle in degrees.
+    model : {"reduced", "full"}
+        The modes kept (:func:`mode_table`).
 
     Returns
     -------
@@ -280,7 +315,20 @@ def position_loop(axis: str = "az", elevation: float = 60.0) -> control.StateSpa
 
 
 def siso_position_loop(axis: str = "az", elevation: float = 60.0) -> control.StateSpace:
-    """The rate_cmd → encoder channel of :func:`position_loop`."""
+    """The rate_cmd → encoder channel of :func:`position_loop`.
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+    elevation : float
+        Elevation angle in degrees.
+
+    Returns
+    -------
+    control.StateSpace
+        The SISO rate-command → encoder model (rad/s → rad).
+    """
     sys = position_loop(axis, elevation)
     return control.ss(
         sys.A, sys.B[:, :1], sys.C[:1], sys.D[:1, :1], inputs=["rate_cmd"], outputs=["encoder"]
@@ -355,6 +403,13 @@ def _ss_to_tf(sys: control.StateSpace) -> control.TransferFunction:
 def position_loop_family(axis: str = "az", elevations: Sequence[float] | None = None) -> GbtFamily:
     """Plant family of the open position loop over elevations 5°, 30°, 60°, 90°.
 
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+    elevations : sequence of float, optional
+        Elevations in degrees (default: the calibration data's, 5°, 30°, 60°, 90°).
+
     Returns
     -------
     GbtFamily
@@ -385,6 +440,20 @@ def pid_backward_euler(
 
     ``C(z) = Kp + Ki·Ts·z/(z − 1) + Kd·N/(1 + N·Ts·z/(z − 1))``, i.e. ``1/s → Ts·z/(z − 1)``
     in ``Kp + Ki/s + Kd·N/(1 + N/s)``.
+
+    Parameters
+    ----------
+    Kp, Ki, Kd : float
+        Proportional, integral (1/s) and derivative (s) gains.
+    N : float
+        Derivative filter bandwidth, rad/s.
+    Ts : float
+        Sample time in seconds (default :data:`TS`, 0.02 s).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``C(z)`` with ``dt = Ts`` (Ranka (2016), eq. (3.17)).
     """
     for key, v in dict(Kp=Kp, Ki=Ki, Kd=Kd, N=N, Ts=Ts).items():
         if (
@@ -404,6 +473,16 @@ def legacy_pid(axis: str = "az") -> control.TransferFunction:
     """Legacy GBT position PID (3.17), discrete with Ts = 0.02 s, backward Euler.
 
     C(z) = Kp + Ki·Ts·z/(z−1) + Kd·N/(1 + N·Ts·z/(z−1)).
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis (its gains are in the bundled controller data).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``C(z)`` with ``dt = 0.02`` s (Ranka (2016), eq. (3.17)).
     """
     c = load_data()["controllers"]["legacy_pid"]
     g = c[_check_axis(axis)]
@@ -411,7 +490,14 @@ def legacy_pid(axis: str = "az") -> control.TransferFunction:
 
 
 def wind_filter() -> control.TransferFunction:
-    """Wind torque shaping filter H(s) of (3.22)."""
+    """Wind torque shaping filter H(s) of (3.22).
+
+    Returns
+    -------
+    control.TransferFunction
+        The continuous filter that shapes white noise into the wind torque (Ranka (2016),
+        eq. (3.22)).
+    """
     w = load_data()["controllers"]["wind_filter"]
     return control.tf(w["num"], w["den"])
 
@@ -422,6 +508,16 @@ def hand_eso_controller(axis: str = "az") -> control.TransferFunction:
     Only used to calibrate and check the surrogate (docs/architecture.md#the-linear-eso);
     ``qftsynth.eso`` is
     the library implementation.
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+
+    Returns
+    -------
+    control.TransferFunction
+        The continuous feedback controller ``C_total`` (Ranka (2016), Fig. 3.4).
     """
     e = load_data()["controllers"]["eso"][_check_axis(axis)]
     w0, b0 = float(e["omega0"]), float(e["b0"])
@@ -451,6 +547,13 @@ def calibration_report(
     For the legacy PID: the discrete loop with the plant discretised by ZOH at Ts, its
     stability, step overshoot (%) and 2 % settling time (s).  For the hand ESO design: the
     continuous closed loop P·C_total, its stability and peak |T|.
+
+    Parameters
+    ----------
+    axis : {"az", "el"}
+        The telescope axis.
+    elevations : sequence of float, optional
+        Elevations in degrees (default: the calibration data's, 5°, 30°, 60°, 90°).
 
     Returns
     -------

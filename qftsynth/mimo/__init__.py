@@ -9,6 +9,15 @@ method 2, the loop order chosen by bandwidth or given) with the SISO engine and 
 only when :func:`check_mimo` passes it; :func:`synthesize_joint` designs the channels
 together (decentralised loops polished on the full MIMO maps by a nonlinear program), and
 :func:`synthesize_mimo` runs one or both.  See docs/mimo.md.
+
+References
+----------
+- Horowitz, I. (1979). Quantitative synthesis of uncertain multiple input-output feedback
+  systems. *Int. J. Control* 30(1), 81-106.
+- Yaniv, O. and Horowitz, I. (1986). A quantitative design method for MIMO linear feedback
+  systems having uncertain plants. *Int. J. Control* 43(2), 401-421.
+- Houpis, C. H., Rasmussen, S. J. and Garcia-Sanz, M. (2006). *Quantitative Feedback Theory:
+  Fundamentals and Applications*, 2nd ed. CRC Press.
 """
 
 from .check import MimoCertificate, MimoSpecResult, MimoStability, check_mimo

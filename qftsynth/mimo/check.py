@@ -72,7 +72,29 @@ STABLE_TOL = 1e-9
 
 @dataclass(frozen=True)
 class MimoSpecResult:
-    """Worst case of one element of one spec over the checked plants and frequencies."""
+    """Worst case of one element of one spec over the checked plants and frequencies.
+
+    Parameters
+    ----------
+    name : str
+        The spec's label.
+    map : {"S", "T", "SP", "CS"}
+        The closed-loop matrix bounded.
+    element : tuple of int
+        The element (row, column), 0-based (1-based in the JSON).
+    label : str
+        The element's label, e.g. ``t12`` (1-based).
+    worst_excess_db : float
+        The largest excess over the bound in dB (``<= 0`` met).
+    at_omega : float
+        Where it is reached, rad/s.
+    at_plant : str
+        The plant member reaching it.
+    at_plant_index : int
+        Its index into the checked sample.
+    band : tuple of float
+        The spec's band, rad/s.
+    """
 
     name: str
     map: str
@@ -89,6 +111,13 @@ class MimoSpecResult:
         return self.worst_excess_db <= MET_TOL_DB
 
     def to_json(self) -> dict:
+        """The spec element's entry of the certificate (elements 1-based).
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "name": self.name,
             "map": self.map,
@@ -139,6 +168,13 @@ class MimoStability:
         return complete and self.plants_checked > 0 and self.unstable_plants == 0
 
     def to_json(self) -> dict:
+        """The certificate's ``stability`` entry.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "plants_checked": self.plants_checked,
             "unstable_plants": self.unstable_plants,
@@ -153,7 +189,31 @@ class MimoStability:
 
 @dataclass(frozen=True)
 class MimoCertificate:
-    """What the MIMO checker found: per spec and element the worst excess, and stability."""
+    """What the MIMO checker found: per spec and element the worst excess, and stability.
+
+    Parameters
+    ----------
+    problem, design : str
+        The names of the problem and of the design.
+    specs : tuple of MimoSpecResult
+        One result per spec and element.
+    stability : MimoStability
+        The stability verdict of the n×n loop over the sample.
+    plants_checked : int
+        Members of the checker's sample.
+    frequencies_checked : int
+        Points of the frequency grid.
+    omega_range : tuple of float
+        The lowest and highest frequency checked, rad/s.
+    seed : int
+        Seed of the checker's random members.
+    notes : tuple of str
+        Remarks on the check.
+    curves : dict
+        Worst excess over the grid per spec element (for figures); not compared.
+    complete : bool
+        See below.
+    """
 
     problem: str
     design: str
@@ -183,6 +243,13 @@ class MimoCertificate:
         return max(self.specs, key=lambda r: r.worst_excess_db) if self.specs else None
 
     def to_json(self) -> dict:
+        """The JSON object of ``qftsynth mimo check --json``.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "kind": "mimo",
             "problem": self.problem,

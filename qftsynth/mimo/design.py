@@ -67,7 +67,18 @@ class Channel:
     _expr: Expression | None = field(default=None, repr=False, compare=False)
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
-        """``c_i(jω)``."""
+        """``c_i(jω)``.
+
+        Parameters
+        ----------
+        omega : ndarray
+            Frequencies in rad/s.
+
+        Returns
+        -------
+        ndarray
+            Complex values, the shape of ``omega``.
+        """
         w = np.asarray(omega, dtype=float)
         if self._expr is not None:
             return self._expr.frequency_response(w)
@@ -75,13 +86,25 @@ class Channel:
         return np.polyval(self.num, s) / np.polyval(self.den, s)
 
     def to_control(self):
-        """The channel as a :class:`control.TransferFunction`."""
+        """The channel as a :class:`control.TransferFunction`.
+
+        Returns
+        -------
+        control.TransferFunction
+            Continuous, SISO.
+        """
         import control
 
         return control.tf(list(self.num), list(self.den))
 
     def state_space(self):
-        """A state-space realisation (factor by factor for the ``expr`` form)."""
+        """A state-space realisation (factor by factor for the ``expr`` form).
+
+        Returns
+        -------
+        control.StateSpace
+            Continuous, SISO.
+        """
         import control
 
         if self._expr is not None and self._expr.depends_on_s:
@@ -89,6 +112,13 @@ class Channel:
         return control.ss(self.to_control())
 
     def to_json(self) -> dict:
+        """The channel's entry of the design file: ``{"expr"}`` or ``{"num", "den"}``.
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         if self.text:
             return {"expr": self.text}
         return {"num": list(self.num), "den": list(self.den)}
@@ -96,7 +126,21 @@ class Channel:
 
 @dataclass(frozen=True)
 class MimoDesign:
-    """A fixed diagonal controller ``C = diag(c_1, …, c_n)``."""
+    """A fixed diagonal controller ``C = diag(c_1, …, c_n)``.
+
+    Parameters
+    ----------
+    channels : tuple of Channel
+        The diagonal elements ``c_k`` (and prefilters), in channel order.
+    problem : str
+        The problem's name.
+    name : str
+        The design's name.
+    description : str
+        Free text.
+    parameters : mapping
+        The synthesis's parameter values per channel (informational).
+    """
 
     channels: tuple[Channel, ...]
     problem: str = ""
@@ -109,6 +153,13 @@ class MimoDesign:
         return len(self.channels)
 
     def to_json(self) -> dict:
+        """The MIMO design file's object (``qftsynth-mimo-design/1``).
+
+        Returns
+        -------
+        dict
+            JSON-ready.
+        """
         return {
             "format": MIMO_DESIGN_FORMAT,
             "problem": self.problem,
@@ -120,7 +171,18 @@ class MimoDesign:
 
 
 def load_mimo_design(path: str | Path) -> MimoDesign:
-    """Read and validate a MIMO design file; errors are ``FILE: key: reason`` (exit 2)."""
+    """Read and validate a MIMO design file; errors are ``FILE: key: reason`` (exit 2).
+
+    Parameters
+    ----------
+    path : str or Path
+        A MIMO design file.
+
+    Returns
+    -------
+    MimoDesign
+        The diagonal controller (and prefilter) per channel, as stored.
+    """
     path = Path(path)
     name = str(path)
     # the single-loop designs' reader: the same limits and messages

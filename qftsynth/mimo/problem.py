@@ -121,7 +121,18 @@ class MimoSpec:
     name: str
 
     def element_label(self, ij: tuple[int, int]) -> str:
-        """``s12``-style label of an element (1-based, as written in the file)."""
+        """``s12``-style label of an element (1-based, as written in the file).
+
+        Parameters
+        ----------
+        ij : tuple of int
+            The element (row, column), 0-based.
+
+        Returns
+        -------
+        str
+            E.g. ``t12`` for T's element (0, 1).
+        """
         return f"{self.map.lower()}{ij[0] + 1}{ij[1] + 1}"
 
 
@@ -194,7 +205,18 @@ class MimoProblem:
 
 
 def is_mimo_file(path: str | Path) -> bool:
-    """Whether ``path`` is a TOML file declaring a MIMO format (``qftsynth-mimo/…``)."""
+    """Whether ``path`` is a TOML file declaring a MIMO format (``qftsynth-mimo/…``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A problem file.
+
+    Returns
+    -------
+    bool
+        True when its ``format`` key starts with ``qftsynth-mimo/``.
+    """
     try:
         fmt = read_toml(path).get("format")
     except InputError:
@@ -204,6 +226,16 @@ def is_mimo_file(path: str | Path) -> bool:
 
 def load_mimo(path: str | Path) -> MimoProblem:
     """Read and validate a MIMO problem file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A MIMO problem file (``qftsynth-mimo/1``).
+
+    Returns
+    -------
+    MimoProblem
+        The validated n×n problem: plant matrix family, channel specs and controller structures.
 
     Raises
     ------

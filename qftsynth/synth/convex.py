@@ -18,6 +18,18 @@ same loop with verified linearised steps).  The cone program is assembled direct
 clarabel's standard form (no modelling layer, no compile): an iteration costs one solve.
 That is the default; :mod:`.cvxpy_backend` poses the same step with cvxpy (any conic solver,
 user convex terms) through the ``cone`` argument of :func:`scp`.
+
+References
+----------
+- Boyd, S. and Vandenberghe, L. (2004). *Convex Optimization*. Cambridge University Press
+  (second-order cone programs, §4.4.2).
+- Hast, M., Åström, K. J., Bernhardsson, B. and Boyd, S. (2013). PID design by
+  convex-concave optimization. *Proc. European Control Conference*, 4460-4465 (the
+  linearisation ℓ(D) of the return difference).
+- Lipp, T. and Boyd, S. (2016). Variations and extension of the convex-concave procedure.
+  *Optimization and Engineering* 17(2), 263-287.
+- Goulart, P. J. and Chen, Y. (2024). Clarabel: an interior-point solver for conic programs
+  with quadratic objectives. arXiv:2405.12762.
 """
 
 from __future__ import annotations

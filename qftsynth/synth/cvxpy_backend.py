@@ -35,6 +35,13 @@ stage is feasible only where they hold.  A start that violates them is first mov
 by a restoration step (the terms hard, the whole parameter box).  The terms are applied to
 the controller stage only; the prefilter fit is unchanged and the joint polish of C and F
 (an NLP that does not know the terms) is left out.
+
+References
+----------
+- Diamond, S. and Boyd, S. (2016). CVXPY: a Python-embedded modeling language for convex
+  optimization. *Journal of Machine Learning Research* 17(83), 1-5.
+- Goulart, P. J. and Chen, Y. (2024). Clarabel: an interior-point solver for conic programs
+  with quadratic objectives. arXiv:2405.12762.
 """
 
 from __future__ import annotations

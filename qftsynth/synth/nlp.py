@@ -17,6 +17,15 @@ frequency gain likewise; the crossover uses the smooth surrogate ``ln|L0(jω_c)|
 start's crossover ω_c).  IPOPT runs from several seeded starts (loop-shaping heuristics and the
 convex backend's result); rows left out of a solve (far from active at its start) are added
 back whenever the solution violates them, and the solve repeats.
+
+References
+----------
+- Wächter, A. and Biegler, L. T. (2006). On the implementation of an interior-point filter
+  line-search algorithm for large-scale nonlinear programming. *Mathematical Programming*
+  106(1), 25-57.
+- Andersson, J. A. E., Gillis, J., Horn, G., Rawlings, J. B. and Diehl, M. (2019). CasADi: a
+  software framework for nonlinear optimization and optimal control. *Mathematical
+  Programming Computation* 11(1), 1-36.
 """
 
 from __future__ import annotations

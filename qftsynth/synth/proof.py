@@ -24,6 +24,14 @@ tracking specs with a free prefilter the spread pairs ``|T_i| <= R·|T_j|`` are 
 cancels); without a prefilter structure the prefilter is 1.  :func:`verify_proof` re-checks a
 proof by direct evaluation of the closed-loop maps on a dense Nichols grid — an evaluation
 that shares nothing with the rows.
+
+References
+----------
+- Chait, Y. and Yaniv, O. (1993). Multi-input/single-output computer-aided control design
+  using the quantitative feedback theory. *Int. J. Robust Nonlinear Control* 3(1), 47-54
+  (the bounds as quadratic inequalities).
+- Horowitz, I. M. (1993). *Quantitative Feedback Design Theory (QFT)*, vol. 1. QFT
+  Publications, Boulder, Colorado.
 """
 
 from __future__ import annotations

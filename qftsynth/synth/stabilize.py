@@ -16,6 +16,14 @@ scaled box with a scan of the gain parameter, then bounded Nelder–Mead from th
 the same idea as HIFOO's minimisation of the spectral abscissa for fixed-order
 stabilisation (Burke, Henrion, Lewis & Overton 2006), with direct search in place of
 gradient sampling.
+
+References
+----------
+- Burke, J. V., Henrion, D., Lewis, A. S. and Overton, M. L. (2006). HIFOO - a MATLAB
+  package for fixed-order controller design and H∞ optimization. *Proc. 5th IFAC Symposium
+  on Robust Control Design*, Toulouse.
+- Nelder, J. A. and Mead, R. (1965). A simplex method for function minimization. *The
+  Computer Journal* 7(4), 308-313.
 """
 
 from __future__ import annotations

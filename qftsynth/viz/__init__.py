@@ -22,7 +22,20 @@ __all__ = ["nichols", "loop_frequencies"]
 def loop_frequencies(problem: Problem, points: int = 600) -> np.ndarray:
     """Frequencies (rad/s) on which the nominal loop is drawn: the problem's ``[check]`` range,
     log-spaced, with the design frequencies themselves included, so that a marker sits exactly
-    on the loop's point at its frequency (the bounds are computed there)."""
+    on the loop's point at its frequency (the bounds are computed there).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``[check]`` range and its design frequencies are used.
+    points : int
+        Log-spaced points before the design frequencies are added.
+
+    Returns
+    -------
+    ndarray
+        Sorted frequencies in rad/s.
+    """
     import numpy as np
 
     lo, hi = problem.check.omega_min, problem.check.omega_max

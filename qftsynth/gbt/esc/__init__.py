@@ -5,6 +5,15 @@ docs/architecture.md#extremum-seeking-signal-conventions, the averaged (4.2) and
 stability tests, the reproduction of Figs 4.9-4.11, scenario families (start-up, actuator model
 error, beam, wind, QD), a robust simulation-based tuner over the family and the basin of
 attraction.  See ``docs/esc.md`` and ``docs/esc-format.md``.
+
+References
+----------
+- Ranka, T. (2016). *Disturbance Rejection Control for the Green Bank Telescope*. PhD
+  dissertation, Case Western Reserve University, chapter 4.
+- Krstić, M. and Wang, H.-H. (2000). Stability of extremum seeking feedback for general
+  nonlinear dynamic systems. *Automatica* 36(4), 595-601.
+- Ariyur, K. B. and Krstić, M. (2003). *Real-Time Optimization by Extremum-Seeking Control*.
+  Wiley-Interscience.
 """
 
 from qftsynth.gbt.esc.basin import BasinResult, basin

@@ -119,6 +119,11 @@ def basin(
         With QD the offset adds to the QD's static error (4.14).
     n_jobs : int
         Worker processes (one direction per task).
+
+    Returns
+    -------
+    BasinResult
+        The largest initial offset (per direction and overall) from which the loop locks.
     """
     st = settings or sc.basin or default_settings()
     n_r = int(math.floor(st.max_offset / st.step + 1e-9))

@@ -64,7 +64,20 @@ def scaled_plant(
 
 
 def apply_case(sc: Scenario, case: Case) -> Scenario:
-    """The scenario with ``case``'s actuator, beam, wind and QD changes folded in."""
+    """The scenario with ``case``'s actuator, beam, wind and QD changes folded in.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The nominal scenario.
+    case : Case
+        A member of the scenario family (its changes of actuator, beam, wind and QD).
+
+    Returns
+    -------
+    Scenario
+        A new scenario; ``sc`` is unchanged.
+    """
     plant = scaled_plant(sc.plant, case.actuator_speed, case.actuator_gain, case.actuator_delay)
     beam = replace(sc.beam, sigma=sc.beam.sigma * case.beam_width_scale)
     wind = replace(sc.wind, sway_rms=sc.wind.sway_rms * case.wind_scale)
@@ -84,7 +97,28 @@ def run_options(case: Case, n_seeds: int) -> dict:
 
 
 def simulate_case(sc: Scenario, design, case: Case, seeds, mode: str = "esc+qd", **kw):
-    """:func:`simulate` of ``design`` in scenario ``case`` (``kw``: horizon, dt, record, wind)."""
+    """:func:`simulate` of ``design`` in scenario ``case`` (``kw``: horizon, dt, record, wind).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The nominal scenario.
+    design : ESCDesign
+        The design simulated.
+    case : Case
+        The family member applied to ``sc`` (:func:`apply_case`).
+    seeds : iterable of int
+        Wind seeds, one realisation each.
+    mode : {"esc+qd", "esc", "qd"}
+        Which loops are closed.
+    **kw
+        ``horizon``, ``dt``, ``record`` and ``wind`` of :func:`simulate`.
+
+    Returns
+    -------
+    SimResult
+        The simulated signals of every seed.
+    """
     from qftsynth.gbt.esc.simulator import simulate
 
     seeds = tuple(int(s) for s in seeds)

@@ -62,7 +62,13 @@ class ESCDesign:
     highpass: float = 0.0
 
     def to_json(self) -> dict:
-        """The ``params`` object of ``esc_design.json`` (issue 5 §6)."""
+        """The ``params`` object of ``esc_design.json`` (issue 5 §6).
+
+        Returns
+        -------
+        dict
+            JSON-ready pairs and filter corners.
+        """
         return {
             "k": list(self.k),
             "a": list(self.a),
@@ -76,7 +82,18 @@ class ESCDesign:
 
     @classmethod
     def from_json(cls, d: dict) -> ESCDesign:
-        """Inverse of :meth:`to_json` (a file without ``highpass`` has none: h_w = 0)."""
+        """Inverse of :meth:`to_json` (a file without ``highpass`` has none: h_w = 0).
+
+        Parameters
+        ----------
+        d : dict
+            The ``params`` object.
+
+        Returns
+        -------
+        ESCDesign
+            The design.
+        """
         pair = lambda key: (float(d[key][0]), float(d[key][1]))  # noqa: E731
         return cls(
             k=pair("k"),
@@ -90,7 +107,18 @@ class ESCDesign:
         )
 
     def with_amplitude(self, a: float | Pair) -> ESCDesign:
-        """Copy with a new dither amplitude (a scalar sets both channels)."""
+        """Copy with a new dither amplitude (a scalar sets both channels).
+
+        Parameters
+        ----------
+        a : float or pair of float
+            Dither amplitude(s), rad.
+
+        Returns
+        -------
+        ESCDesign
+            The copy.
+        """
         pair = (float(a), float(a)) if np.isscalar(a) else (float(a[0]), float(a[1]))
         return replace(self, a=pair)
 
@@ -114,6 +142,22 @@ def compensating_phase(plant: Plant, omega: float, washout: float, highpass: flo
     With this φ the averaged demodulated gain Re{e^{jφ} G_act(jω) Y(jω)} equals its modulus
     (docs/architecture.md#extremum-seeking-signal-conventions), i.e. the slow loop (4.2) has no
     rotation.
+
+    Parameters
+    ----------
+    plant : Plant
+        The actuator model ``G_act`` of one channel.
+    omega : float
+        The dither frequency, rad/s.
+    washout : float
+        The output path's pole ``h``, rad/s.
+    highpass : float
+        The output high-pass corner ``h_w``, rad/s (0: none).
+
+    Returns
+    -------
+    float
+        φ in rad.
     """
     return float(-np.angle(actuator_response(plant, omega) * output_path(omega, washout, highpass)))
 
@@ -130,6 +174,11 @@ def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> E
         ``"literal"``: φ_p = ∠F_i(jω_p), exactly as (4.2) prints it — the reading that
         reproduces the complex slow pair of (4.16).  ``"compensated"``: φ_p of
         :func:`compensating_phase`.  Defaults to ``sc.thesis.demod_phase``.
+
+    Returns
+    -------
+    ESCDesign
+        The gains, dither frequencies and phases of (4.15) with the given amplitude.
     """
     th = sc.thesis
     demod = demod or th.demod_phase

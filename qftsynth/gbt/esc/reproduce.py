@@ -41,7 +41,18 @@ class ReproRow:
 
 
 def calibrated_amplitude(sc: Scenario) -> float:
-    """a such that the slow pair of (4.2)-as-printed has the modulus of (4.16)'s slow pair."""
+    """a such that the slow pair of (4.2)-as-printed has the modulus of (4.16)'s slow pair.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario with the thesis's parameters (Ranka (2016), eq. (4.15)).
+
+    Returns
+    -------
+    float
+        The dither amplitude in rad.
+    """
     target = abs(complex(*sc.thesis.target_slow_pole))
 
     def gap(log_a: float) -> float:
@@ -62,7 +73,26 @@ def readings(sc: Scenario) -> dict[str, float]:
 def reproduction_table(
     sc: Scenario, seeds=None, *, demods=("compensated", "literal"), horizon: float | None = None
 ) -> list[ReproRow]:
-    """Mean signal of QD only / ESC only / ESC + QD for every reading and demodulation phase."""
+    """Mean signal of QD only / ESC only / ESC + QD for every reading and demodulation phase.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario with the thesis's parameters.
+    seeds : iterable of int, optional
+        Wind seeds (default: ``evaluation.train_seeds``).
+    demods : sequence of {"compensated", "literal"}
+        The demodulation-phase readings compared.
+    horizon : float, optional
+        Simulated time in seconds (default: the scenario's; the mean is then taken over the
+        last 90 %).
+
+    Returns
+    -------
+    list of ReproRow
+        One row per (amplitude reading, demodulation phase): mean signals per mode and seed,
+        the slow averaged pole and the largest real part of the averaged poles.
+    """
     seeds = tuple(sc.evaluation.train_seeds if seeds is None else seeds)
     window = sc.evaluation.window if horizon is None else (0.1 * horizon, horizon)
     rows = []

@@ -250,7 +250,35 @@ class BasinSettings:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole ``qftsynth-esc/1`` file."""
+    """A whole ``qftsynth-esc/1`` file.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name.
+    beam : Beam
+        The Gaussian beam of the received signal (Ranka (2016), eqs. (4.12), (4.14)).
+    plant : Plant
+        The hexapod actuator model of each channel (Ranka (2016), eq. (2.19)).
+    wind : Wind
+        The feed-arm sway disturbance (Ranka (2016), eq. (4.13)).
+    qd : QD
+        The quadrant-detector feed-forward.
+    limits : Limits
+        Dither limits: acceleration, lowest frequency, smallest amplitude (§4.2.4).
+    evaluation : Evaluation
+        Horizon, step, averaging window and seeds of the simulations.
+    thesis : ThesisParams
+        The dissertation's design (Ranka (2016), eq. (4.15)).
+    tuner : TunerSettings
+        Settings of :func:`~qftsynth.gbt.esc.tune`.
+    cases : tuple of Case
+        The scenario family (start-up, actuator error, beam, wind, QD).
+    basin : BasinSettings, optional
+        The basin-of-attraction grid (None: defaults).
+    source : str, optional
+        The file it was read from.
+    """
 
     name: str
     beam: Beam
@@ -695,6 +723,18 @@ def parse_case(
 def parse_scenario(data: dict[str, Any], *, file: str | None = None) -> Scenario:
     """Validate a parsed TOML document and build a :class:`Scenario`.
 
+    Parameters
+    ----------
+    data : dict
+        The parsed TOML document.
+    file : str, optional
+        The file name for error messages.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
     Raises
     ------
     InputError
@@ -747,6 +787,11 @@ def load_scenario(path: str | Path) -> Scenario:
     ----------
     path : str or Path
         The scenario file, e.g. ``problems/subreflector_esc.toml``.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
 
     Raises
     ------

@@ -140,6 +140,22 @@ def wind_sway(wind: Wind, seeds, dt: float, n_steps: int) -> np.ndarray:
 
     Generated for a unit RMS and scaled, so scenarios that only change ``sway_rms`` (wind × 1.5)
     share the cached realisations; each seed is cached on its own.
+
+    Parameters
+    ----------
+    wind : Wind
+        The wind model (RMS sway, spectrum).
+    seeds : iterable of int
+        One realisation per seed.
+    dt : float
+        Sample time in seconds.
+    n_steps : int
+        Samples per realisation.
+
+    Returns
+    -------
+    ndarray, shape (len(seeds), n_steps)
+        The sway in rad.
     """
     unit = replace(wind, sway_rms=1.0)
     rows = [_wind_cached(unit, (int(s),), float(dt), int(n_steps))[0] for s in seeds]
@@ -433,7 +449,18 @@ class SimResult:
     seeds: tuple[int, ...]
 
     def mean_signal(self, window: tuple[float, float]) -> np.ndarray:
-        """Mean of f over ``window`` (inclusive start, exclusive end) for each seed."""
+        """Mean of f over ``window`` (inclusive start, exclusive end) for each seed.
+
+        Parameters
+        ----------
+        window : tuple of float
+            Start and end time, s.
+
+        Returns
+        -------
+        ndarray, shape (n_seeds,)
+            The mean received signal per seed.
+        """
         return mean_signal(self.t, self.f, window)
 
 

@@ -134,6 +134,19 @@ def averaged_poles(sc: Scenario, d: ESCDesign) -> np.ndarray:
     ``H_i(s) = C_i(s) Γ_θ(s) F_i(s) = p_c/(s+p_c) · 1/s · G_act(s)`` on each channel (an
     actuator delay by its Padé approximant, :func:`rational_plant`).  The C_o condition
     (stable washout) is ``h > 0``, which the scenario enforces.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The plant, the filters and the beam.
+    d : ESCDesign
+        Gains, dither frequencies, amplitudes and demodulation phases.
+
+    Returns
+    -------
+    ndarray
+        Complex poles (rad/s), sorted; all in the open left half-plane ⇔ the averaged test
+        passes (Ranka (2016), eq. (4.2)).
     """
     pnum, pden = _rational_cached(sc.plant)
     num = d.lowpass * pnum
@@ -147,6 +160,20 @@ def thesis_formula_poles(sc: Scenario, a: float, k: float | None = None) -> np.n
     Uses φ_p = ∠F_i(jω) as printed, L_p = ¼ H_ip(s) Re{e^{jφ_p}F_i(jω_p)}, M_p = ¼
     Re{e^{j(φ_p+δ_pπ/2)} F_i(jω_p)}, X_pq = k(P_pq a L_p + P_{p+δ,q} a M_p).  The thesis's
     26 poles are these 14 plus numerically split copies of the actuator/low-pass poles.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario holding the thesis's parameters.
+    a : float
+        Dither amplitude in rad.
+    k : float, optional
+        The integrator gain (default: the thesis's ``k[0]``).
+
+    Returns
+    -------
+    ndarray
+        The 14 complex poles (rad/s), sorted.
     """
     th = sc.thesis
     k = th.k[0] if k is None else k
@@ -264,6 +291,23 @@ def floquet_multipliers(
 
     All inside the unit circle ⇔ the linearised periodic error dynamics are stable.  The
     slow multipliers relate to the averaged poles by μ ≈ exp(λ T).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario (its dither periods must have a common period T).
+    d : ESCDesign
+        The design.
+    grid : float, optional
+        Frequency grid in rad/s on which the dither frequencies are taken commensurate for
+        the common period T (default: ``tuner.omega_grid``).
+    rtol, atol : float
+        Tolerances of the ODE integration of Φ.
+
+    Returns
+    -------
+    ndarray
+        Complex multipliers, by decreasing modulus (Ranka (2016), eq. (4.11)).
     """
     grid = sc.tuner.omega_grid if grid is None else grid
     T = common_period(d.omega, grid)
@@ -304,6 +348,24 @@ def convergence_check(
     The error |Θ − Θ*| is averaged over windows of the common dither period and a straight
     line is fitted to its logarithm between ``fit[0]`` and ``fit[1]`` of its initial value;
     the slope is compared with the real part of the dominant (slowest) averaged pole.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario simulated (its wind is switched off).
+    d : ESCDesign
+        The design.
+    offset : tuple of float
+        The initial estimate's offset from the optimum on each axis, rad.
+    horizon : float, optional
+        Simulated time in seconds (default: from the slowest averaged pole).
+    fit : tuple of float
+        The fraction of the initial error where the fit starts and where it ends.
+
+    Returns
+    -------
+    ConvergenceCheck
+        Measured and predicted decay rates (1/s) and their relative difference.
     """
     lam = averaged_poles(sc, d)
     dom = lam[np.argmax(lam.real)]
@@ -343,6 +405,22 @@ def family_margins(
     members), keyed by the name of the first scenario with that model.
 
     The design (its demodulation phases in particular) is fixed; only the loop changes.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario and its family of cases.
+    d : ESCDesign
+        The fixed design.
+    mode : {"esc+qd", "esc"}, optional
+        Only the cases of that mode (default: every case).
+    include_beam : bool
+        Whether the beam-width members count.
+
+    Returns
+    -------
+    dict of str to float
+        Largest real part (1/s) of the averaged poles per actuator model; negative is stable.
     """
     return {
         name: float(np.max(averaged_poles(v, d).real))

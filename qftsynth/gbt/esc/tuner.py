@@ -126,7 +126,20 @@ class Constraints:
 
 
 def check_constraints(sc: Scenario, d: ESCDesign) -> Constraints:
-    """Evaluate every constraint of the tuning problem for ``d``."""
+    """Evaluate every constraint of the tuning problem for ``d``.
+
+    Parameters
+    ----------
+    sc : Scenario
+        Its ``tuner`` table holds the limits.
+    d : ESCDesign
+        The design evaluated.
+
+    Returns
+    -------
+    Constraints
+        Each constraint's value relative to its limit and the names of those violated.
+    """
     lim = sc.limits
     tol = 1e-9
     acc = tuple(d.a[p] * d.omega[p] ** 2 / lim.accel_max[p] for p in range(2))
@@ -761,6 +774,11 @@ def tune(
     screen, full : Fidelity, optional
         Screening and finalist scoring settings (defaults :func:`screen_fidelity`,
         :func:`final_fidelity`); tests pass short ones.
+
+    Returns
+    -------
+    TuneResult
+        The best design found, its score and its constraints, and the search's record.
     """
     t = sc.tuner
     maxiter = t.maxiter if maxiter is None else maxiter
