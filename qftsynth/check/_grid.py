@@ -166,7 +166,8 @@ def checker_sample(
     Returns
     -------
     PlantSet
-        The sample, a set of explicit members.
+        The sample (vertices, grid and random members; model lists and data whole, disks
+        by their boundary points).
     """
     opts = problem.check
     return problem.plant.resample(

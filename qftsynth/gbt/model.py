@@ -482,7 +482,7 @@ def legacy_pid(axis: str = "az") -> control.TransferFunction:
     Returns
     -------
     control.TransferFunction
-        ``C(z)`` with ``dt = 0.02`` s (Ranka (2016), eq. (3.17)).
+        ``C(z)`` with the data's sample time, 0.02 s (Ranka (2016), eq. (3.17)).
     """
     c = load_data()["controllers"]["legacy_pid"]
     g = c[_check_axis(axis)]
