@@ -1,0 +1,58 @@
+"""Golden designs: the cheapest bundled problems re-synthesised, byte for byte the stored file.
+
+``problems/designs/<stem>_synth.json`` is the golden output of ``qftsynth.synthesize`` on
+``problems/<stem>.toml`` (``python benchmarks/golden.py --write`` writes them).  A change of
+the synthesis, the checker or the design writer that moves any number of a design shows here
+as a failure; when the change is intended, regenerate the files and commit them with it
+(docs/getting-started/installation.md, "Golden designs").
+
+Only the problems whose synthesis takes a few seconds run here (:data:`CHEAP`); the whole set
+is ``python benchmarks/golden.py --check``.  The tests share nothing with
+``tests/test_bundled_designs.py``, which asks that every stored design pass today's checker.
+
+Byte equality holds on one machine with one set of library versions.  Another CPU (its SIMD
+paths in OpenBLAS), a different number of BLAS threads or other numpy, scipy, clarabel or IPOPT
+versions can move the last bits of a solver's answer, and the exchange loop can then take
+another path to another certified design.  A failure on another machine is therefore first a
+question — run ``python benchmarks/golden.py --check`` and ``tests/test_bundled_designs.py``
+there — before it is a regression; the bytes are compared anyway, since that is what a golden
+test is for.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: the problems whose synthesis is short (``benchmarks/golden.py`` measures all of them)
+CHEAP = ("toolbox_ex2", "toolbox_ex1_sampled", "gbt_az_sampled")
+
+
+def _golden():
+    spec = importlib.util.spec_from_file_location("golden_bench", ROOT / "benchmarks" / "golden.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_cheap_problems_have_stored_designs() -> None:
+    golden = _golden()
+    assert set(CHEAP) <= set(golden.stems())
+    # a kept design is not today's synthesis: it cannot be a golden file
+    assert not set(CHEAP) & set(golden.KEPT)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stem", CHEAP)
+def test_resynthesis_is_byte_identical(stem: str) -> None:
+    golden = _golden()
+    data, _, _ = golden.golden_bytes(stem)
+    stored = golden.stored_path(stem).read_bytes()
+    assert data == stored, (
+        f"{stem}: a fresh synthesis differs from {golden.stored_path(stem).name}; if the change "
+        "is intended, run python benchmarks/golden.py --write and commit the designs"
+    )
