@@ -205,8 +205,8 @@ def step_models(overshoot: float, settling_time: float) -> StepModels:
     -------
     StepModels
         The upper model (second order with a zero, meeting the overshoot and settling time)
-        and the lower model (third order, overdamped) as expression texts, with their own
-        metrics.
+        and the lower model (third order, ζ = 0.95 and a far pole) as expression texts, with
+        their own metrics.
 
     Raises
     ------

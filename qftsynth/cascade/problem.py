@@ -181,8 +181,8 @@ def load_cascade(path: str | Path) -> CascadeProblem:
     Parameters
     ----------
     path : str or Path
-        A cascade problem file (``qftsynth-cascade/1``); the loops' problem files it names are
-        read relative to its folder.
+        A cascade problem file (``qftsynth-cascade/1``: an ``[inner]`` and an ``[outer]``
+        table); relative data paths in it are read from its folder.
 
     Returns
     -------
