@@ -49,6 +49,13 @@ def pytest_collection_modifyitems(config, items):
         shared = SHARED.get(path)
         if shared in fixtures:
             item.add_marker(pytest.mark.xdist_group(f"{path}::{shared}"))
+    # the files with slow tests first, each file's tests together and in their order: one run
+    # of both tiers on two workers (the README's command) then starts the long syntheses early
+    # and ends on short tests that fill both workers, instead of one worker finishing a
+    # synthesis alone; a file stays contiguous so that its module fixtures are built once
+    slow_files = {it.nodeid.split("::")[0] for it in items if it.get_closest_marker("slow")}
+    order = {id(it): k for k, it in enumerate(items)}
+    items.sort(key=lambda it: (it.nodeid.split("::")[0] not in slow_files, order[id(it)]))
 
 
 @pytest.fixture(scope="session")

@@ -38,21 +38,6 @@ def test_interrupted_synth_leaves_no_partial_design(problems, tmp_path, sig):
         assert proc.returncode == -signal.SIGKILL
 
 
-@pytest.mark.slow
-def test_same_seed_gives_byte_identical_design(problems, tmp_path):
-    from qftsynth.cli import main
-
-    # toolbox_ex1 with a lighter checker: the bytes, not the check density, are under test
-    light = tmp_path / "ex1.toml"
-    light.write_text((problems / "toolbox_ex1.toml").read_text() + "\n[check]\nplants = 300\n")
-    paths = []
-    for k in range(2):
-        out = tmp_path / f"run{k}"
-        assert main(["synth", str(light), "--out", str(out), "--seed", "3", "--json"]) == 0
-        paths.append(out / "design.json")
-    assert paths[0].read_bytes() == paths[1].read_bytes()
-
-
 def test_written_files_get_the_mode_of_any_new_file(tmp_path):
     """Atomic writes go through a private temporary file: the result is still readable as any
     file the user creates (0666 less the umask), not 0600."""

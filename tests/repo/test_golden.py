@@ -30,6 +30,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: the problems whose synthesis is short (``benchmarks/golden.py`` measures all of them)
 CHEAP = ("toolbox_ex2", "toolbox_ex1_sampled", "gbt_az_sampled")
+#: the one re-synthesised through the command line, as a user runs it
+CLI_STEM = "toolbox_ex2"
 
 
 def _golden():
@@ -47,7 +49,7 @@ def test_cheap_problems_have_stored_designs() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stem", CHEAP)
+@pytest.mark.parametrize("stem", [s for s in CHEAP if s != CLI_STEM])
 def test_resynthesis_is_byte_identical(stem: str) -> None:
     golden = _golden()
     data, _, _ = golden.golden_bytes(stem)
@@ -56,3 +58,16 @@ def test_resynthesis_is_byte_identical(stem: str) -> None:
         f"{stem}: a fresh synthesis differs from {golden.stored_path(stem).name}; if the change "
         "is intended, run python benchmarks/golden.py --write and commit the designs"
     )
+
+
+@pytest.mark.slow
+def test_command_line_rerun_writes_the_stored_bytes(tmp_path) -> None:
+    """``qftsynth synth problems/toolbox_ex2.toml --out DIR`` — the problem's own time limit,
+    which does not bind, and the seed of the file — writes ``design.json`` byte for byte the
+    golden file: a rerun of the command, today or on another day, gives the same file."""
+    from qftsynth.cli import main
+
+    golden = _golden()
+    out = tmp_path / "out"
+    assert main(["synth", str(ROOT / "problems" / f"{CLI_STEM}.toml"), "--out", str(out)]) == 0
+    assert (out / "design.json").read_bytes() == golden.stored_path(CLI_STEM).read_bytes()
