@@ -769,14 +769,15 @@ def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
     return MimoSpec(map=m, elements=elements, bound=bound, band=(lo, hi), name=name, lower=lower)
 
 
-def _controller(raw: Mapping, n: int) -> MimoController:
-    _known_keys(raw, _CONTROLLER_KEYS, "controller")
+def _diagonal(raw: Mapping, n: int, table: str, what: str) -> tuple[tuple, dict]:
+    """The ``structure`` list (one expression per channel) and ``params`` intervals of a
+    diagonal ``[controller]`` or ``[prefilter]`` table."""
     if "structure" not in raw:
-        raise InputError("missing required key", key="controller.structure")
-    params_raw = _table(raw.get("params", {}), "controller.params")
+        raise InputError("missing required key", key=f"{table}.structure")
+    params_raw = _table(raw.get("params", {}), f"{table}.params")
     params: dict[str, tuple[float, float]] = {}
     for k, v in params_raw.items():
-        key = f"controller.params.{k}"
+        key = f"{table}.params.{k}"
         if not isinstance(v, list) or len(v) != 2:
             raise InputError("must be an interval [lo, hi]", key=key)
         lo, hi = (_number(x, key) for x in v)
@@ -786,18 +787,24 @@ def _controller(raw: Mapping, n: int) -> MimoController:
     structs = raw["structure"]
     if not isinstance(structs, list) or len(structs) != n:
         raise InputError(
-            f"must be {n} expression strings, one per channel (diagonal controller)",
-            key="controller.structure",
+            f"must be {n} expression strings, one per channel (diagonal {what})",
+            key=f"{table}.structure",
         )
     out = []
     for i, text in enumerate(structs):
-        key = f"controller.structure[{i}]"
+        key = f"{table}.structure[{i}]"
         if not isinstance(text, str):
             raise InputError(f"must be an expression string, got {_tname(text)}", key=key)
         try:
             out.append(parse_expression(text, allowed=frozenset(params)))
         except InputError as err:
             raise err.located(key_prefix=key) from None
+    return tuple(out), params
+
+
+def _controller(raw: Mapping, n: int) -> MimoController:
+    _known_keys(raw, _CONTROLLER_KEYS, "controller")
+    structures, params = _diagonal(raw, n, "controller", "controller")
     order = None
     if "order" in raw:
         o = raw["order"]
@@ -812,45 +819,21 @@ def _controller(raw: Mapping, n: int) -> MimoController:
                 key="controller.order",
             )
         order = tuple(x - 1 for x in o)
-    return MimoController(structures=tuple(out), params=params, order=order)
+    return MimoController(structures=structures, params=params, order=order)
 
 
 def _prefilter(raw: Mapping, n: int) -> MimoPrefilter:
     _known_keys(raw, _PREFILTER_KEYS, "prefilter")
-    if "structure" not in raw:
-        raise InputError("missing required key", key="prefilter.structure")
-    params_raw = _table(raw.get("params", {}), "prefilter.params")
-    params: dict[str, tuple[float, float]] = {}
-    for k, v in params_raw.items():
-        key = f"prefilter.params.{k}"
-        if not isinstance(v, list) or len(v) != 2:
-            raise InputError("must be an interval [lo, hi]", key=key)
-        lo, hi = (_number(x, key) for x in v)
-        if lo > hi:
-            raise InputError(f"lower end {lo:g} above upper end {hi:g}", key=key)
-        params[k] = (lo, hi)
-    structs = raw["structure"]
-    if not isinstance(structs, list) or len(structs) != n:
-        raise InputError(
-            f"must be {n} expression strings, one per channel (diagonal prefilter)",
-            key="prefilter.structure",
-        )
-    out = []
-    for i, text in enumerate(structs):
-        key = f"prefilter.structure[{i}]"
-        if not isinstance(text, str):
-            raise InputError(f"must be an expression string, got {_tname(text)}", key=key)
-        try:
-            e = parse_expression(text, allowed=frozenset(params))
-        except InputError as err:
-            raise err.located(key_prefix=key) from None
+    structures, params = _diagonal(raw, n, "prefilter", "prefilter")
+    for i, e in enumerate(structures):
         if e.has_delay:
-            raise InputError("a prefilter channel cannot contain a delay", key=key)
-        out.append(e)
-    used = {p for e in out for p in e.parameters}
+            raise InputError(
+                "a prefilter channel cannot contain a delay", key=f"prefilter.structure[{i}]"
+            )
+    used = {p for e in structures for p in e.parameters}
     for k in params:
         if k not in used:
             raise InputError(
                 "parameter not used by any prefilter channel", key=f"prefilter.params.{k}"
             )
-    return MimoPrefilter(structures=tuple(out), params=params)
+    return MimoPrefilter(structures=structures, params=params)

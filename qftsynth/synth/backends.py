@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING
 
 from ..errors import SolverError
@@ -133,19 +134,18 @@ class ConvexBackend:
         deadline: float,
         state: ExchangeState,
     ) -> StageResult:
-        stage = convex_stage(
+        run = partial(
+            convex_stage,
             problem,
             ds,
             rows_fn,
             merit,
             seed=seed,
-            warm=warm,
             deadline=deadline,
             state=state,
-            restart=not self.polish,
             executor=self.executor,
-            cone=self.cone,
         )
+        stage = run(warm=warm, restart=not self.polish, cone=self.cone)
         if not self.polish:
             return stage
         if warm is not None and not stage.feasible:
@@ -154,17 +154,7 @@ class ConvexBackend:
             repaired = self._polished(problem, ds, rows_fn, merit, stage, seed, deadline, state)
             if repaired.feasible:
                 return repaired
-            stage = convex_stage(
-                problem,
-                ds,
-                rows_fn,
-                merit,
-                seed=seed,
-                warm=None,
-                deadline=deadline,
-                state=state,
-                executor=self.executor,
-            )
+            stage = run(warm=None)
         return self._polished(problem, ds, rows_fn, merit, stage, seed, deadline, state)
 
     @staticmethod
