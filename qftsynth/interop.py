@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import control
 import numpy as np
@@ -180,7 +180,8 @@ def plant_family(
 
 
 def _frd_set(plants: Sequence, names: Sequence[str] | None, nominal: int) -> PlantSet:
-    omega = None
+    # every member on the grid of the first (the caller has checked that there is one)
+    omega = np.asarray(plants[0].omega, dtype=float)
     rows = []
     for i, f in enumerate(plants):
         key = f"plants[{i}]"
@@ -188,9 +189,7 @@ def _frd_set(plants: Sequence, names: Sequence[str] | None, nominal: int) -> Pla
             raise InputError(f"must be SISO, got {f.noutputs}x{f.ninputs}", key=key)
         w = np.asarray(f.omega, dtype=float)
         data = np.asarray(f.frdata if hasattr(f, "frdata") else f.fresp)
-        if omega is None:
-            omega = w
-        elif w.shape != omega.shape or not np.allclose(w, omega, rtol=1e-12, atol=0):
+        if i > 0 and (w.shape != omega.shape or not np.allclose(w, omega, rtol=1e-12, atol=0)):
             raise InputError(
                 "every FrequencyResponseData must share one frequency grid "
                 f"(plants[0] has {omega.size} points)",
@@ -284,7 +283,7 @@ def spec(
     bound: Any = None,
     lower: Any = None,
     upper: Any = None,
-    form: str = "bounds",
+    form: Literal["bounds", "spread"] = "bounds",
     band: Sequence[float] | None = None,
     name: str = "",
 ) -> Spec:
@@ -309,11 +308,10 @@ def spec(
     ...      upper=control.tf([0.6584, 19.752], [1, 4, 19.752]), band=(0, 15)).kind
     'tracking'
     """
-    weights = {
-        k: weight(v, k)
-        for k, v in (("bound", bound), ("lower", lower), ("upper", upper))
-        if v is not None
-    }
+    # the weights first: their errors come before the band's
+    bound_w = None if bound is None else weight(bound, "bound")
+    lower_w = None if lower is None else weight(lower, "lower")
+    upper_w = None if upper is None else weight(upper, "upper")
     if band is not None:
         if (
             isinstance(band, (str, bytes))
@@ -322,7 +320,15 @@ def spec(
         ):
             raise InputError("band must be (lo, hi) in rad/s", key="band")
         band = (float(band[0]), float(band[1]))
-    return Spec(kind=kind, form=form, band=band, name=name, **weights)  # type: ignore[arg-type]
+    return Spec(
+        kind=kind,
+        form=form,
+        band=band,
+        name=name,
+        bound=bound_w,
+        lower=lower_w,
+        upper=upper_w,
+    )
 
 
 def structure(

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 from ..errors import SolverError
 from ..parallel import SERIAL, Executor
 from ..parsing import BACKENDS
+from ._structures import controller_structure
 from .stages import Backend, StageResult, better, convex_stage
 
 if TYPE_CHECKING:
@@ -52,8 +53,7 @@ def polishes(backend: str | Backend, problem: Problem) -> bool:
     -------
     bool
     """
-    assert problem.controller is not None  # a synthesis problem has a controller structure
-    split = problem.controller.affine_split()
+    split = controller_structure(problem).affine_split()
     return backend == "auto" and (split is None or bool(split[1]))
 
 
@@ -187,7 +187,6 @@ class ConvexBackend:
             # recorded: the stage it cut may have ended elsewhere without a time limit
             state.clock_stopped = True
             return stage
-        assert problem.controller is not None
         try:
             polished = nlp.nlp_stage(
                 problem,
@@ -198,7 +197,7 @@ class ConvexBackend:
                 warm=stage.values,
                 deadline=deadline,
                 state=state,
-                restart=problem.controller.affine_split() is None,
+                restart=controller_structure(problem).affine_split() is None,
             )
         except SolverError:
             return stage

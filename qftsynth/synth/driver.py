@@ -23,6 +23,7 @@ from ..parallel import SERIAL, Executor
 from ..parsing import BACKENDS
 from ..problem import Problem
 from ..status import Status
+from ._structures import controller_structure
 from .backends import ConvexBackend
 from .designset import DesignSet
 from .exchange import (
@@ -54,23 +55,25 @@ def _prefilter_for_bounds(problem: Problem) -> dict | None:
     problems without a prefilter structure or tracking bounds."""
     from .prefilter import TrackingBand
 
-    specs = [
-        s
-        for s in problem.specs
-        if s.kind == "tracking"
-        and s.form == "bounds"
-        and s.lower is not None
-        and s.upper is not None
-    ]
-    if problem.prefilter is None or not specs:
+    # the tracking specs with both bounds, each with its two bounds
+    bounded = []
+    for s in problem.specs:
+        if (
+            s.kind == "tracking"
+            and s.form == "bounds"
+            and s.lower is not None
+            and s.upper is not None
+        ):
+            bounded.append((s, s.lower, s.upper))
+    if problem.prefilter is None or not bounded:
         return None
     rng = (problem.check.omega_min, problem.check.omega_max)
-    w = np.unique(np.concatenate([band_grid(s, rng) for s in specs]))
+    w = np.unique(np.concatenate([band_grid(s, rng) for s, _, _ in bounded]))
     lo, hi = np.zeros(w.size), np.full(w.size, np.inf)
-    for s in specs:
+    for s, lower, upper in bounded:
         m = s.in_band(w)
-        lo = np.where(m, np.maximum(lo, s.lower.magnitude(w)), lo)
-        hi = np.where(m, np.minimum(hi, s.upper.magnitude(w)), hi)
+        lo = np.where(m, np.maximum(lo, lower.magnitude(w)), lo)
+        hi = np.where(m, np.minimum(hi, upper.magnitude(w)), hi)
     keep = (lo > 0) & np.isfinite(hi) & (hi > lo)
     if not keep.any():
         return None
@@ -301,8 +304,7 @@ def run_synthesis(
             executor=executor,
             nlp_convex_start=nlp_convex_start,
         )
-    if problem.controller is None:
-        raise InputError("synthesis needs a [controller] structure", key="controller")
+    controller_structure(problem)  # the InputError of a problem without one
     if problem.eso is not None:
         return _run_eso(
             problem, backend=backend, seed=seed, time_limit=time_limit, executor=executor
@@ -357,7 +359,9 @@ def run_synthesis(
     a = 0
     while a < MAX_ATTEMPTS:
         quota_met = sum(x.certified for x in attempts) >= wanted
-        if quota_met and _escape_base(run, incumbent, escapes) is None:
+        # once the quota is met, the one start left: the incumbent moved off its range limits
+        escape = _escape_base(run, incumbent, escapes) if quota_met else None
+        if quota_met and escape is None:
             stop = "quota"
             break
         if stalled >= STALL_ATTEMPTS:
@@ -380,11 +384,11 @@ def run_synthesis(
         plans = []
         for k in range(a, a + size):
             warm = incumbent.values if (incumbent is not None and k == 0) else None
-            if quota_met:
+            if escape is not None:
                 # the quota of certified attempts is met; a best point on a range limit is
                 # often a degenerate basin (a pole pushed out of the band): one more attempt
                 # from inside
-                warm = _escape_start(run, incumbent, escapes, seed=seed + k)
+                warm = _escape_start(run, escape, escapes, seed=seed + k)
             # two-degree-of-freedom problems: while nothing is certified, every other attempt
             # after the first wave designs C for a prefilter fitted to the tracking bounds
             # themselves, so that C keeps the room the prefilter structure needs (fitting F
@@ -425,7 +429,10 @@ def run_synthesis(
             if (
                 att.certified
                 and not att.rejoined
-                and _rejoined(problem.controller, att.values, [x for x in wave[:i] if x.certified])
+                and att.values is not None
+                and _rejoined(
+                    controller_structure(problem), att.values, [x for x in wave[:i] if x.certified]
+                )
             ):
                 # the optimum an earlier attempt of its wave certified, found again (and,
                 # the two being side by side, checked again)
@@ -520,13 +527,14 @@ def _escape_base(run: Exchange, incumbent: _Attempt | None, escapes: list) -> di
     inward; None when there is nothing (more) to try."""
     if incumbent is None or incumbent.values is None or len(escapes) >= MAX_ESCAPES:
         return None
-    return moved_off_limits(run.problem.controller, incumbent.values, (len(escapes) + 1) / 3)
+    return moved_off_limits(
+        controller_structure(run.problem), incumbent.values, (len(escapes) + 1) / 3
+    )
 
 
-def _escape_start(run: Exchange, incumbent: _Attempt, escapes: list, *, seed: int) -> dict:
-    """The escape base (:func:`_escape_base`, not None) with its gain re-scanned."""
-    st = run.problem.controller
-    base = _escape_base(run, incumbent, escapes)
+def _escape_start(run: Exchange, base: dict, escapes: list, *, seed: int) -> dict:
+    """The escape base ``base`` (:func:`_escape_base`) with its gain re-scanned."""
+    st = controller_structure(run.problem)
     rows_fn = make_row_builder(run.problem, run.ds, margin_db=MARGIN_DB)
     starts = heuristic_starts(
         st,

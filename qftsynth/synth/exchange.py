@@ -35,12 +35,13 @@ from ..plants import PlantSet
 from ..problem import Problem
 from ..progress import progress
 from ..specs import TIME_DOMAIN_KINDS
+from ._structures import controller_structure, prefilter_structure
 from .backends import stage_backend
 from .designset import DesignSet, initial_frequencies
 from .formulation import evaluate_controller, excess_db
 from .objectives import merit_function
 from .oracle import StabilityOracle, loop_models, stability_models
-from .prefilter import band_grid, fit_prefilter, tracking_band
+from .prefilter import PrefilterFit, band_grid, fit_prefilter, tracking_band
 from .rows import disk_robustness_peaks, make_row_builder, spec_label
 from .stages import MARGIN_DB, Backend, StageResult
 from .timedomain import Surrogates
@@ -118,7 +119,7 @@ def assemble_design(
     problem: Problem, c_values: dict, f_values: dict | None, metadata: dict
 ) -> Design:
     """A :class:`Design` from structure parameter values (monic coefficients)."""
-    cn, cd = problem.controller.rational(c_values)
+    cn, cd = controller_structure(problem).rational(c_values)
     pre = None
     if problem.prefilter is not None and f_values is not None:
         fn, fd = problem.prefilter.rational(f_values)
@@ -407,6 +408,7 @@ class Exchange:
     ) -> _Attempt:
         run = self
         problem, ds, state = run.problem, run.ds, run.state
+        controller = controller_structure(problem)
         margin = MARGIN_DB
         f_values = None
         no_fit = None  # why the last prefilter of the stated structure did not fit, if so
@@ -435,7 +437,7 @@ class Exchange:
             state.rounds += 1
             F_resp = None
             if fixed_F is not None:
-                F_resp = problem.prefilter.frequency_response(ds.omega, fixed_F)
+                F_resp = prefilter_structure(problem).frequency_response(ds.omega, fixed_F)
             elif problem.prefilter is None and any(
                 s.kind == "tracking" and s.form == "bounds" for s in problem.specs
             ):
@@ -496,32 +498,35 @@ class Exchange:
                     no_fit=no_fit,
                     settled=bool(settled),
                 )
+            # a feasible stage has its values (only a stage without a stabilising start
+            # has none, and it is infeasible)
+            assert stage.values is not None
             warm = values = stage.values
-            same = _rejoined(problem.controller, values, known)
+            same = _rejoined(controller, values, known)
             if same is not None:
                 # the stage ended on a design already certified: the same answer, no new check
                 return replace(
                     same, seed=seed, stage=stage, rounds=rounds, source="search", rejoined=True
                 )
-            fit, band = _prefilter_stage(problem, ds, stage.values, seed=seed)
+            fit, band = _prefilter_stage(problem, ds, values, seed=seed)
             if fit is not None:
                 f_values = fit.values
                 if fit.tau <= 0:
                     # the window (S8) of this C is too narrow for the prefilter's structure:
                     # C and F move together until |F·T| fits between the bounds
-                    joint = _joint_polish(run, stage, fit, margin)
+                    joint = _joint_polish(run, values, fit, margin)
                     if joint is not None and joint.feasible:
                         values = joint.c_values
                         f_values = joint.f_values
                         stage = replace(
                             stage,
                             values=values,
-                            objective=float(run.merit(*problem.controller.coefficients(values))),
+                            objective=float(run.merit(*controller.coefficients(values))),
                         )
                         warm = values
                         fixed_F = f_values
                         no_fit = None
-                        same = _rejoined(problem.controller, values, known)
+                        same = _rejoined(controller, values, known)
                         if same is not None:
                             return replace(
                                 same,
@@ -536,12 +541,12 @@ class Exchange:
                         if fixed_F is None:
                             # design C for the best prefilter of the structure
                             fixed_F = f_values
-            design = assemble_design(problem, stage.values, f_values, {})
+            design = assemble_design(problem, values, f_values, {})
             pre = _precheck(
                 surrogates.problem,
                 ds,
                 design,
-                plants=_active_plants(rows_fn, ds, stage.values, problem),
+                plants=_active_plants(rows_fn, ds, values, problem),
             )
             if pre.size:
                 # cheap dense pre-check on the design plants first: the checker is the arbiter,
@@ -618,8 +623,8 @@ class Exchange:
         )
 
 
-def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
-    """The controller and prefilter of ``stage`` and ``fit`` solved for together
+def _joint_polish(run: Exchange, c_values: dict, fit: PrefilterFit, margin: float):
+    """The controller ``c_values`` and the prefilter of ``fit`` solved for together
     (:func:`~qftsynth.synth.nlp.joint_polish`), or None when the prefilter has no free
     parameter or the clock has run out."""
     from .nlp import joint_polish
@@ -628,14 +633,14 @@ def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
     if getattr(run.cone, "extra", None) is not None:
         # the joint NLP does not know the user's extra terms: it could leave them
         return None
-    if not problem.prefilter.free_parameters or run.clock_cut():
+    if not prefilter_structure(problem).free_parameters or run.clock_cut():
         return None
     try:
         return joint_polish(
             problem,
             run.ds,
             run.merit,
-            stage.values,
+            c_values,
             fit.values,
             margin_db=margin,
             deadline=run.stage_deadline,
@@ -647,11 +652,12 @@ def _joint_polish(run: Exchange, stage: StageResult, fit, margin: float):
 def _no_prefilter_fit(problem: Problem, stage: StageResult, fit, band, fixed_F: dict | None) -> str:
     """The reason of its own when the controller meets the prefilter-free spread condition
     but no prefilter of the stated structure fits the window (S8) it leaves."""
-    F = np.abs(problem.prefilter.frequency_response(band.omega, fit.values))
+    prefilter = prefilter_structure(problem)
+    F = np.abs(prefilter.frequency_response(band.omega, fit.values))
     with np.errstate(divide="ignore"):
         miss = np.maximum(20 * np.log10(band.lo / F), 20 * np.log10(F / band.hi))
     k = int(np.argmax(miss))
-    structure = str(problem.prefilter.expression)
+    structure = str(prefilter.expression)
     spread = [
         v
         for j, v in stage.per_spec_excess.items()
@@ -720,7 +726,7 @@ class _Attempt:
 def _certify_initial(run: Exchange) -> _Attempt | None:
     """The structure's ``initial`` point, certified as given (with a fitted prefilter)."""
     problem = run.problem
-    st = problem.controller
+    st = controller_structure(problem)
     if not st.initial or set(st.free_parameters) - set(st.initial):
         return None
     values = st.representative()
@@ -823,7 +829,7 @@ def gain_settlement(problem: Problem, ds: DesignSet) -> str:
     from ..structures import gain_parameter
     from .dsplit import gain_intervals
 
-    st = problem.controller
+    st = controller_structure(problem)
     if len(st.free_parameters) != 1 or not getattr(ds.oracle, "n", 0):
         return ""
     g = gain_parameter(st, st.free_parameters)
@@ -860,7 +866,7 @@ def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: i
     grids = [band_grid(s, rng) for s in specs + efforts]
     w = np.unique(np.concatenate(grids))
     P = ds.responses(w)
-    C = problem.controller.frequency_response(w, c_values)
+    C = controller_structure(problem).frequency_response(w, c_values)
     H = problem.sensor_response(w)
     L = P * C[None, :] * (1 if H is None else H[None, :])
     T = P * C[None, :] / (1 + L)
@@ -875,6 +881,7 @@ def _prefilter_stage(problem: Problem, ds: DesignSet, c_values: dict, *, seed: i
     for s in efforts:
         # |F·C·S_i| <= W_i for every plant: |F| <= min_i W_i/|C·S_i|
         cs = np.abs(C[None, :] / (1 + L))
+        assert s.bound is not None  # reference_effort has a bound (the loader's check)
         W = np.broadcast_to(s.bound.magnitude_for(w, members), cs.shape)
         m = s.in_band(w)
         hi = np.where(m, np.minimum(hi, np.min(W / np.maximum(cs, 1e-300), axis=0)), hi)
@@ -890,7 +897,7 @@ def _active_plants(
     rows_fn, ds: DesignSet, values: dict, problem: Problem, per_spec: int = 40
 ) -> np.ndarray:
     """Design plants closest to violating each spec on the constraint set (for the pre-check)."""
-    num, den = problem.controller.coefficients(values)
+    num, den = controller_structure(problem).coefficients(values)
     ev = evaluate_controller(rows_fn, num, den, ds.omega)
     rows, ex = ev.rows, ev.excess
     keep = set()

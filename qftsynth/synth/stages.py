@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import SolverError
 from ..parallel import SERIAL, Executor, parallel_map
 from ..problem import Problem
+from ._structures import controller_structure
 from .convex import ConeStep, ScpResult, ScpSettings, scp
 from .designset import DesignSet
 from .formulation import Rows, evaluate_controller
@@ -74,8 +75,7 @@ def no_stabilising_start(ds: DesignSet) -> StageResult:
 
 
 def stage_result(res: ScpResult, rows_fn, problem: Problem, ds: DesignSet) -> StageResult:
-    st = problem.controller
-    assert st is not None  # a synthesis problem has its controller structure
+    st = controller_structure(problem)
     num, den = st.coefficients(res.values)
     ev = evaluate_controller(rows_fn, num, den, ds.omega)
     rows, ex = ev.rows, ev.excess
@@ -144,8 +144,7 @@ def convex_stage(
     With a parallel ``executor`` the points of the outer grid run on its workers (the same
     runs and the same result as the serial loop).  ``cone`` is how the steps are solved
     (:class:`~.convex.ConeStep`; default the direct clarabel path)."""
-    st = problem.controller
-    assert st is not None  # a synthesis problem has its controller structure
+    st = controller_structure(problem)
     split = st.affine_split()
     inner, outer = split if split is not None else (st.free_parameters, ())
     exact = split is not None
@@ -296,8 +295,7 @@ class _GridPoint:
     def __call__(self, og: dict) -> list[ScpResult]:
         if time.monotonic() > self.deadline:
             return []
-        st, ds = self.problem.controller, self.ds
-        assert st is not None  # a synthesis problem has its controller structure
+        st, ds = controller_structure(self.problem), self.ds
         b = {**self.base, **og}
         if self.warm:
             starts = [b]

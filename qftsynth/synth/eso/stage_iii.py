@@ -33,6 +33,7 @@ from ...problem import EsoSetup, Problem
 from ...specs import Spec
 from ...structures import Structure
 from .._deadline import Deadline
+from .._structures import controller_structure
 from ..formulation import Rows, concat_rows, eso_loop_rows, excess_db
 from ..oracle import StabilityOracle, stability_models
 from ._common import ESO_MARGIN_DB, magnitude_db, multistart, spec_excess
@@ -63,8 +64,7 @@ def _stable(
 
 def _objective(problem: Problem, c_vals: Mapping) -> float:
     """log of the problem's objective quantity for C_o (min_hf_gain by default)."""
-    st = problem.controller
-    assert st is not None
+    st = controller_structure(problem)
     if problem.objective == "max_lf_gain":
         w = min(problem.design_frequencies)
         return -math.log(abs(st.frequency_response(np.array([w]), c_vals)[0]) + 1e-300)
