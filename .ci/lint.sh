@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Lint and type-check as CI does: ruff's rules (pyproject.toml) and its formatter's check over the
-# whole repository, mypy over the core package (its file list in pyproject.toml).  Neither
+# whole repository, mypy over the whole package (its file list in pyproject.toml).  Neither
 # rewrites a file.  Installs the two tools with pip when they are missing.
 #
 # Usage: .ci/lint.sh [PYTHON]   (default: python3)

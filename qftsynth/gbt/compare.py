@@ -270,7 +270,7 @@ class GbtSimulations:
         """
         axis = problem_axis(problem)
         sims = tuple(sim.from_design(d, n) for d, n in zip(designs, names, strict=True))
-        results = []
+        results: list[sim.SimResult] = []
         stable = []
         elevations = list(self.elevations)
         for el in progress(elevations, total=len(elevations), desc="simulate"):

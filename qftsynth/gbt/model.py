@@ -315,7 +315,7 @@ class GbtFamily(Sequence):
     def __len__(self) -> int:
         return len(self.plants)
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         return self.plants[i]
 
     def __iter__(self) -> Iterator[control.StateSpace]:

@@ -75,7 +75,7 @@ def apply_case(sc: Scenario, case: Case) -> Scenario:
 def run_options(case: Case, n_seeds: int) -> dict:
     """Keyword arguments of :func:`simulate` for ``case``: start, offsets per seed, gust."""
     gust = (case.gust_time, case.gust_step) if case.gust_step != 0.0 else None
-    opts = {"cold_start": case.start == "cold", "gust": gust}
+    opts: dict[str, object] = {"cold_start": case.start == "cold", "gust": gust}
     if case.initial_offsets is not None:
         opts["initial_error"] = np.array(
             [case.initial_offsets[j % len(case.initial_offsets)] for j in range(n_seeds)], float

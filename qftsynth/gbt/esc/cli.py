@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -140,7 +141,7 @@ def _case_from_args(sc, args):
     try:
         return parse_case(table, sc, file=args.problem, key="scenario")
     except InputError as exc:
-        opt = next(
+        flag = next(
             (
                 o
                 for o, (k, _) in _CASE_OPTIONS.items()
@@ -148,9 +149,9 @@ def _case_from_args(sc, args):
             ),
             None,
         )
-        if opt is None:
+        if flag is None:
             raise
-        raise InputError(exc.reason, key="--" + opt.replace("_", "-")) from None
+        raise InputError(exc.reason, key="--" + flag.replace("_", "-")) from None
 
 
 def _simulate(args) -> int:
@@ -382,7 +383,9 @@ def _tune(args) -> int:
         "thesis_esc_only": (thesis, "esc"),
     }
     held_fid = full_fidelity(sc, ev.heldout_seeds)
-    jobs, index, slot = [], [], {}
+    jobs: list[tuple] = []  # the arguments of _heldout_job
+    index: list[tuple[str, str, int]] = []  # (design name, case name, job)
+    slot: dict[tuple, int] = {}  # the job of each (design, mode or None, case name)
     for name, (d, mode) in designs.items():
         for c in cases_for(sc, mode):
             # each (design, mode, scenario) runs once (tuned and tuned_esc_only may be one
@@ -420,7 +423,7 @@ def _tune(args) -> int:
     def stats(v):
         return {"mean": float(np.mean(v)), "worst": float(np.min(v))}
 
-    scen = {}
+    scen: dict[str, dict] = {}
     for mode, (tn, thn) in (
         ("esc+qd", ("tuned", "thesis")),
         ("esc", ("tuned_esc_only", "thesis_esc_only")),
@@ -493,7 +496,7 @@ def _tune(args) -> int:
             },
         },
     )
-    report = {
+    report: dict[str, Any] = {
         "per_seed_heldout": held,
         "heldout_seeds": list(ev.heldout_seeds),
         "warm_starts": warm_paths,

@@ -91,7 +91,10 @@ class ESCDesign:
 
     def with_amplitude(self, a: float | Pair) -> ESCDesign:
         """Copy with a new dither amplitude (a scalar sets both channels)."""
-        pair = (float(a), float(a)) if np.isscalar(a) else (float(a[0]), float(a[1]))
+        if isinstance(a, (int, float, np.integer, np.floating)):
+            pair = (float(a), float(a))
+        else:
+            pair = (float(a[0]), float(a[1]))
         return replace(self, a=pair)
 
 
@@ -134,9 +137,15 @@ def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> E
     th = sc.thesis
     demod = demod or th.demod_phase
     if demod == "literal":
-        phi = tuple(float(np.angle(actuator_response(sc.plant, w))) for w in th.omega)
+        phi = (
+            float(np.angle(actuator_response(sc.plant, th.omega[0]))),
+            float(np.angle(actuator_response(sc.plant, th.omega[1]))),
+        )
     elif demod == "compensated":
-        phi = tuple(compensating_phase(sc.plant, w, th.washout) for w in th.omega)
+        phi = (
+            compensating_phase(sc.plant, th.omega[0], th.washout),
+            compensating_phase(sc.plant, th.omega[1], th.washout),
+        )
     else:
         raise ValueError(f"unknown demodulation reading {demod!r}")
     return ESCDesign(
@@ -144,7 +153,7 @@ def thesis_design(sc: Scenario, amplitude: float, demod: str | None = None) -> E
         a=(amplitude, amplitude),
         omega=th.omega,
         dither_phase=th.dither_phase,
-        demod_phase=phi,  # type: ignore[arg-type]
+        demod_phase=phi,
         washout=th.washout,
         lowpass=th.lowpass,
     )

@@ -47,7 +47,7 @@ def plot_run(
     window = window or sc.evaluation.window
     t = r.t
     sel = (t >= window[0]) & (t <= window[1])
-    dev = -r.error[seed_index] / ARCSEC  # Θ* − Θ in arcsec
+    dev = -r.trace("error")[seed_index] / ARCSEC  # Θ* − Θ in arcsec
     lim = max(10.0, float(np.percentile(np.abs(dev[:, sel]), 99.5)) * 1.2)
     fig, (a1, a2) = subplots(1, 2, figsize=(11, 4.2))
     _contour(a1, sc, lim)
@@ -82,7 +82,7 @@ def plot_command(
     ``zoom`` defaults to the 2 s from the middle of the run (100–102 s of a 200 s run, as in
     Fig. 4.13), shortened to the run's end.
     """
-    c = r.command[seed_index] / ARCSEC
+    c = r.trace("command")[seed_index] / ARCSEC
     t = r.t
     if zoom is None:
         mid = 0.5 * float(t[-1])
@@ -158,7 +158,7 @@ def plot_trajectories(
     fig, axes = subplots(1, len(runs), figsize=(5.2 * len(runs), 4.6), squeeze=False)
     for ax, (label, r) in zip(axes[0], runs.items(), strict=True):
         sel = r.t <= t_max
-        dev = -r.error[seed_index][:, sel] / ARCSEC
+        dev = -r.trace("error")[seed_index][:, sel] / ARCSEC
         _contour(ax, sc, 15.0)
         ax.plot(dev[0][::5], dev[1][::5], lw=0.6, color="k")
         ax.plot(dev[0, -1], dev[1, -1], "o", color="tab:red", ms=4)

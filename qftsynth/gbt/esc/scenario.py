@@ -338,6 +338,32 @@ class _Reader:
             self._check_number(f"{name}[{i}]", x, lo, hi, lo_open) for i, x in enumerate(v)
         )
 
+    def pair(
+        self,
+        name: str,
+        default: Any = None,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> tuple[float, float]:
+        """:meth:`numbers` of exactly two entries, as the pair the fields hold."""
+        a, b = self.numbers(name, default, n=2, lo=lo, hi=hi, lo_open=lo_open)
+        return a, b
+
+    def triple(
+        self,
+        name: str,
+        default: Any = None,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> tuple[float, float, float]:
+        """:meth:`numbers` of exactly three entries."""
+        a, b, c = self.numbers(name, default, n=3, lo=lo, hi=hi, lo_open=lo_open)
+        return a, b, c
+
     def ints(self, name: str, default: Any = None) -> tuple[int, ...]:
         v = self._pop(name, _REQUIRED if default is None else default)
         if not isinstance(v, list) or not v:
@@ -424,8 +450,8 @@ def _beam(r: _Reader) -> Beam:
         sigma=r.number("sigma", lo=0.0, lo_open=True),
         cross_coupling=r.number("cross_coupling", 0.0, lo=-0.99, hi=0.99),
         peak=r.number("peak", 1.0, lo=0.0, lo_open=True),
-        optimum=r.numbers("optimum", n=2),
-    )  # type: ignore[arg-type]
+        optimum=r.pair("optimum"),
+    )
     r.done()
     return b
 
@@ -448,7 +474,7 @@ def _wind(r: _Reader) -> Wind:
         sway_rms=r.number("sway_rms", lo=0.0),
         noise_sample_time=r.number("noise_sample_time", 0.01, lo=0.0, lo_open=True),
         distribution=r.string("distribution", "uniform", choices=("uniform", "normal")),
-        direction=r.numbers("direction", [1.0, 1.0], n=2),  # type: ignore[arg-type]
+        direction=r.pair("direction", [1.0, 1.0]),
         stationary_start=r.boolean("stationary_start", True),
     )
     _check_stable(r, w.num, w.den, "H(s)")
@@ -459,15 +485,15 @@ def _wind(r: _Reader) -> Wind:
 def _qd(r: _Reader) -> QD:
     q = QD(
         gain_error=r.number("gain_error", 0.0, lo=-1.0, hi=1.0),
-        offset=r.numbers("offset", [0.0, 0.0], n=2),
-    )  # type: ignore[arg-type]
+        offset=r.pair("offset", [0.0, 0.0]),
+    )
     r.done()
     return q
 
 
 def _limits(r: _Reader) -> Limits:
     lim = Limits(
-        accel_max=r.numbers("accel_max", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
+        accel_max=r.pair("accel_max", lo=0.0, lo_open=True),
         omega_min=r.number("omega_min", lo=0.0, lo_open=True),
         omega_max=r.number("omega_max", lo=0.0, lo_open=True),
         amplitude_min=r.number("amplitude_min", lo=0.0, lo_open=True),
@@ -506,17 +532,17 @@ def _evaluation(r: _Reader) -> Evaluation:
 
 def _thesis(r: _Reader) -> ThesisParams:
     t = ThesisParams(
-        k=r.numbers("k", n=2),  # type: ignore[arg-type]
-        omega=r.numbers("omega", n=2, lo=0.0, lo_open=True),  # type: ignore[arg-type]
-        dither_phase=r.numbers("dither_phase", n=2),  # type: ignore[arg-type]
+        k=r.pair("k"),
+        omega=r.pair("omega", lo=0.0, lo_open=True),
+        dither_phase=r.pair("dither_phase"),
         washout=r.number("washout", lo=0.0, lo_open=True),
         lowpass=r.number("lowpass", lo=0.0, lo_open=True),
         demod_phase=r.string("demod_phase", "compensated", choices=("literal", "compensated")),
         amplitude_printed=r.number("amplitude_printed", lo=0.0, lo_open=True),
         amplitude_text=r.number("amplitude_text", lo=0.0, lo_open=True),
-        target_slow_pole=r.numbers("target_slow_pole", n=2),  # type: ignore[arg-type]
-        reported=r.numbers("reported", n=3, lo=0.0, hi=1.0),
-    )  # type: ignore[arg-type]
+        target_slow_pole=r.pair("target_slow_pole"),
+        reported=r.triple("reported", lo=0.0, hi=1.0),
+    )
     if t.target_slow_pole[0] >= 0.0:
         raise r.err("target_slow_pole", "real part must be negative")
     r.done()
@@ -600,13 +626,13 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     offs = r._pop("initial_offsets", None)
     if offs is not None and (not isinstance(offs, list) or not offs):
         raise r.err("initial_offsets", "must be a non-empty array of [el, x-el] pairs", True)
-    pairs = []
+    pairs: list[tuple[float, float]] = []
     for j, o in enumerate(offs or []):
         if not isinstance(o, list) or len(o) != 2:
             raise r.err(f"initial_offsets[{j}]", "must be a pair [el, x-el] in rad", True)
-        pair = tuple(
-            r._check_number(f"initial_offsets[{j}][{q}]", v, None, None, False)
-            for q, v in enumerate(o)
+        pair = (
+            r._check_number(f"initial_offsets[{j}][0]", o[0], None, None, False),
+            r._check_number(f"initial_offsets[{j}][1]", o[1], None, None, False),
         )
         if max(abs(v) for v in pair) > 1e-3:
             raise r.err(f"initial_offsets[{j}]", "must be within 1e-3 rad (3.4′) per axis")
@@ -645,7 +671,7 @@ def _case(r: _Reader, ev: Evaluation, tu: TunerSettings, plant: Plant) -> Case:
     return Case(
         name=name,
         start=start,
-        window=window,  # type: ignore[arg-type]
+        window=window,
         initial_offsets=tuple(pairs) if offs is not None else None,
         actuator_speed=speed,
         actuator_gain=gain,

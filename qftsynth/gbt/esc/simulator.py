@@ -38,6 +38,7 @@ from __future__ import annotations
 import functools
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -189,7 +190,7 @@ def _wind_cached(wind: Wind, seeds: tuple[int, ...], dt: float, n_steps: int) ->
 # --------------------------------------------------------------------------- compiled recurrence
 
 
-def _plant_vector(plant, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
+def _plant_vector(plant, dt: float) -> tuple[np.ndarray, np.ndarray, int, bool]:
     """ZOH plant data passed to the compiled step at run time, with DC-equilibrium state.
 
     Returns (vector, state per unit DC input, delay steps, modal?).  Passing the matrices as
@@ -355,12 +356,18 @@ def _chunk_runner(fun: ca.Function, nx: int, n_out: int, params: np.ndarray):
     w = np.zeros(CHUNK)
     p = np.ascontiguousarray(params, dtype=float)
     ys = np.zeros((CHUNK, n_out))  # column-major n_out × CHUNK, as CasADi stores it
-    buf.set_arg(0, memoryview(x))
-    buf.set_arg(1, memoryview(w))
-    buf.set_arg(2, memoryview(p))
+    # casadi.pyi gives set_arg/set_res the byte-size parameter of the C++ method, which the
+    # Python binding takes from the buffer itself (it refuses a third argument at run time)
+    set_arg: Callable[[int, memoryview], None] = buf.set_arg  # type: ignore[assignment]
+    set_res: Callable[[int, memoryview], None] = buf.set_res  # type: ignore[assignment]
+    # ``a.data``: the array's buffer as a memoryview (numpy types ndarray as a Buffer only
+    # for Python >= 3.12)
+    set_arg(0, x.data)
+    set_arg(1, w.data)
+    set_arg(2, p.data)
     x_next = np.zeros(nx)  # not x itself: CasADi may write before it has read
-    buf.set_res(0, memoryview(x_next))
-    buf.set_res(1, memoryview(ys.reshape(-1)))
+    set_res(0, x_next.data)
+    set_res(1, ys.reshape(-1).data)
 
     def call(_alive=(buf, p)):  # the buffer and the arrays it reads live with call
         run()
@@ -431,6 +438,19 @@ class SimResult:
     theta_hat: np.ndarray | None
     sway: np.ndarray
     seeds: tuple[int, ...]
+
+    def trace(self, name: Literal["error", "command", "theta_hat"]) -> np.ndarray:
+        """The recorded trajectory ``name`` (``error``, ``command`` or ``theta_hat``).
+
+        Raises
+        ------
+        ValueError
+            When the batch ran with ``record=False``, which keeps only ``f`` and ``sway``.
+        """
+        v = getattr(self, name)
+        if v is None:
+            raise ValueError(f"{name} is not recorded: simulate with record=True")
+        return v
 
     def mean_signal(self, window: tuple[float, float]) -> np.ndarray:
         """Mean of f over ``window`` (inclusive start, exclusive end) for each seed."""

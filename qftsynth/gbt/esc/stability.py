@@ -313,7 +313,7 @@ def convergence_check(
     r = simulate(sc, d, [0], "esc", horizon=horizon, theta_hat0=offset, wind=False)
     T = common_period(d.omega, sc.tuner.omega_grid)
     m = max(1, int(round(T / sc.evaluation.dt)))
-    err = r.error[0] - r.error[0][:, -1:]  # distance to the converged offset
+    err = r.trace("error")[0] - r.trace("error")[0][:, -1:]  # distance to the converged offset
     nper = err.shape[1] // m
     e = np.linalg.norm(err[:, : nper * m].reshape(2, nper, m).mean(axis=2), axis=0)
     tm = (np.arange(nper) + 0.5) * T

@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -129,9 +130,9 @@ def check_constraints(sc: Scenario, d: ESCDesign) -> Constraints:
     """Evaluate every constraint of the tuning problem for ``d``."""
     lim = sc.limits
     tol = 1e-9
-    acc = tuple(d.a[p] * d.omega[p] ** 2 / lim.accel_max[p] for p in range(2))
-    amp = tuple(d.a[p] / lim.amplitude_min for p in range(2))
-    omn = tuple(d.omega[p] / lim.omega_min for p in range(2))
+    acc = _per_axis(lambda p: d.a[p] * d.omega[p] ** 2 / lim.accel_max[p])
+    amp = _per_axis(lambda p: d.a[p] / lim.amplitude_min)
+    omn = _per_axis(lambda p: d.omega[p] / lim.omega_min)
     w = d.omega
     res = min(abs(w[p] + w[q] - w[r]) for p in range(2) for q in range(2) for r in range(2))
     sep = abs(w[0] - w[1])
@@ -153,7 +154,12 @@ def check_constraints(sc: Scenario, d: ESCDesign) -> Constraints:
         v.append("dither frequencies too close (beat inside the averaging band)")
     if mre > -lim.stability_margin:
         v.append("averaged stability test fails the margin")
-    return Constraints(acc, amp, omn, res, sep, mre, tuple(v))  # type: ignore[arg-type]
+    return Constraints(acc, amp, omn, res, sep, mre, tuple(v))
+
+
+def _per_axis(f: Callable[[int], float]) -> tuple[float, float]:
+    """``(f(0), f(1))``: the value of each of the two axes."""
+    return f(0), f(1)
 
 
 def _snap(w: float, grid: float) -> float:
@@ -167,22 +173,22 @@ def decode(sc: Scenario, x) -> ESCDesign:
     lim = sc.limits
     g = sc.tuner.omega_grid
     wmin = math.ceil(lim.omega_min / g - 1e-9) * g
-    om = tuple(
-        min(max(wmin, _snap(w, g)), math.floor(_omega_max(sc, p) / g + 1e-9) * g)
-        for p, w in enumerate((w1, w2))
+    w = (w1, w2)
+    om = _per_axis(
+        lambda p: min(max(wmin, _snap(w[p], g)), math.floor(_omega_max(sc, p) / g + 1e-9) * g)
     )
     h, pc, k = 10.0**lh, 10.0**lpc, 10.0**lk
     a = []
     for p in range(2):
         amax = min(lim.accel_max[p] / om[p] ** 2, A_MAX)
         a.append(lim.amplitude_min + min(max(ua, 0.0), 1.0) * max(amax - lim.amplitude_min, 0.0))
-    phi = tuple(compensating_phase(sc.plant, w, h, hw) + dphi for w in om)
+    phi = _per_axis(lambda p: compensating_phase(sc.plant, om[p], h, hw) + dphi)
     d = ESCDesign(
         k=(k, k),
         a=(a[0], a[1]),
-        omega=om,  # type: ignore[arg-type]
+        omega=om,
         dither_phase=(0.0, math.pi / 2),
-        demod_phase=phi,  # type: ignore[arg-type]
+        demod_phase=phi,
         washout=h,
         lowpass=pc,
         highpass=hw,
@@ -854,9 +860,9 @@ def tune(
     single = len(modes_of(mode)) == 1
     cases = [(m, cs) for m in modes_of(mode) for cs in cases_for(sc, m)]
     ws_scores = []
-    for d0, ok in zip(starts, ws_feasible, strict=True):
+    for d0, feasible in zip(starts, ws_feasible, strict=True):
         idx = [i for i, p in enumerate(pool) if _key(p) == _key(d0)]
-        ws_scores.append(rs[idx[0]] if ok and idx else float("nan"))
+        ws_scores.append(rs[idx[0]] if feasible and idx else float("nan"))
     c, margins = feasibility(sc, d, mode)
     return TuneResult(
         design=d,
