@@ -209,6 +209,17 @@ class Problem:
 def load_problem(path: str | Path) -> Problem:
     """Read and validate a problem file.
 
+    Parameters
+    ----------
+    path : str or Path
+        A ``qftsynth-problem/1`` TOML file; relative paths inside it (CSV data, tables) are
+        read from its folder.
+
+    Returns
+    -------
+    Problem
+        The immutable problem, every table validated.
+
     Raises
     ------
     InputError
@@ -224,6 +235,16 @@ def load_problem(path: str | Path) -> Problem:
 
 def read_toml(path: str | Path) -> dict:
     """The parsed TOML of a problem-like file (problem, cascade), size-limited.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    dict
+        Its tables, as :mod:`tomllib` parses them.
 
     Raises
     ------
@@ -243,7 +264,26 @@ def read_toml(path: str | Path) -> dict:
 def problem_from_dict(
     data: Mapping, *, base: Path | None = None, path: Path | None = None
 ) -> Problem:
-    """Validate a problem given as a mapping (the parsed TOML) and build it."""
+    """Validate a problem given as a mapping (the parsed TOML) and build it.
+
+    Parameters
+    ----------
+    data : mapping
+        The problem file's tables, as :func:`read_toml` returns them (or built in Python).
+    base : Path, optional
+        The folder relative data paths are read from (default: ``path``'s folder, else the
+        working directory).
+    path : Path, optional
+        The file the mapping came from: error messages start with it.
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    InputError
+        ``FILE: key.path: reason`` for anything that is wrong."""
     reject_huge_integers(data)
     check_schema(data, PROBLEM_SCHEMA, "")
     if data["format"] != FORMAT:

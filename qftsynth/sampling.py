@@ -397,6 +397,11 @@ def zoh_forms(models: Sequence, dt: float, *, given_in_z: bool = False) -> list[
         Sample time Ts.
     given_in_z : bool
         Whether the members are discrete models with sample time ``dt``.
+
+    Returns
+    -------
+    list of tuple
+        ``(form, data, k)`` per member, in the members' order.
     """
     if given_in_z:
         return [
@@ -424,8 +429,24 @@ def zoh_forms(models: Sequence, dt: float, *, given_in_z: bool = False) -> list[
 
 
 def zoh_response(forms: Sequence[tuple], idx: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
-    """``P_d(e^{jωTs})·e^{-jωkTs}`` of the members ``idx`` of :func:`zoh_forms`, shape
-    ``(idx.size, w.size)``."""
+    """``P_d(e^{jωTs})·e^{-jωkTs}`` of the members ``idx`` of :func:`zoh_forms`.
+
+    Parameters
+    ----------
+    forms : sequence of tuple
+        :func:`zoh_forms`' ``(form, data, k)`` of the plant set.
+    idx : ndarray of int
+        The members wanted.
+    w : ndarray
+        Frequencies in rad/s (below the Nyquist frequency π/Ts).
+    dt : float
+        Sample time Ts.
+
+    Returns
+    -------
+    ndarray
+        Complex, shape ``(idx.size, w.size)``.
+    """
     z = np.exp(1j * w * dt)
     out = np.empty((idx.size, w.size), dtype=complex)
     for row, i in enumerate(idx):
@@ -448,9 +469,22 @@ def zoh_response(forms: Sequence[tuple], idx: np.ndarray, w: np.ndarray, dt: flo
 
 def w_plane_equivalents(forms: Sequence[tuple], dt: float) -> list:
     """The w-plane equivalent ``P_w(w) = P_d((1 + wTs/2)/(1 − wTs/2))`` of every member of
-    :func:`zoh_forms`: ``(num, den)`` in powers of w for a ``"tf"`` form
-    (:func:`w_from_discrete`), a continuous :class:`control.StateSpace` for an ``"ss"`` one
-    (:func:`discrete_to_w`, its delay of ``k`` samples included)."""
+    :func:`zoh_forms`.
+
+    Parameters
+    ----------
+    forms : sequence of tuple
+        :func:`zoh_forms`' ``(form, data, k)`` of the plant set.
+    dt : float
+        Sample time Ts.
+
+    Returns
+    -------
+    list
+        Per member, ``(num, den)`` in powers of w for a ``"tf"`` form
+        (:func:`w_from_discrete`), a continuous :class:`control.StateSpace` for an ``"ss"``
+        one (:func:`discrete_to_w`, its delay of ``k`` samples included).
+    """
     out: list = []
     for form, sysd, k in forms:
         if form == "tf":

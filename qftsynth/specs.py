@@ -294,7 +294,23 @@ string looks a kind up too), in the order the kinds are listed to the user."""
 
 
 def kind_info(kind: str) -> KindInfo:
-    """The definition of the spec kind named ``kind`` (ValueError for an unknown one)."""
+    """The definition of the spec kind named ``kind``.
+
+    Parameters
+    ----------
+    kind : str
+        A spec kind (``"stability"``, ``"tracking"``, …; :data:`SPEC_KINDS`).
+
+    Returns
+    -------
+    KindInfo
+        Its entry of :data:`KINDS`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind.
+    """
     return KINDS[SpecKind(kind)]
 
 
@@ -1287,8 +1303,21 @@ def _identically_zero(e: Expression) -> bool:
 
 
 def parse_band(raw: object, key: str = "band") -> tuple[float, float]:
-    """``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band); or a
-    table ``{ min = lo, max = hi }`` with either key optional (no ``max``: an open band).
+    """A spec's frequency band from its TOML value.
+
+    Parameters
+    ----------
+    raw : object
+        ``[lo, hi]`` in rad/s; ``hi`` may be ``inf`` (TOML float) or ``"inf"`` (open band);
+        or a table ``{ min = lo, max = hi }`` with either key optional (no ``max``: an open
+        band).
+    key : str
+        The key errors name.
+
+    Returns
+    -------
+    tuple of float
+        ``(lo, hi)``.
 
     Raises
     ------
@@ -1335,13 +1364,39 @@ def _magnitude_text(weight) -> str:
     return weight.describe()
 
 
-def excess_upper_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    """``20*log10(|value|/bound)``: positive where an upper bound is exceeded."""
+def excess_upper_db(value: np.ndarray, bound: np.ndarray | float) -> np.ndarray:
+    """``20*log10(|value|/bound)``: positive where an upper bound is exceeded.
+
+    Parameters
+    ----------
+    value : ndarray
+        Complex (or real) values of a closed-loop map.
+    bound : ndarray or float
+        The upper bound's magnitude, broadcast against ``value``.
+
+    Returns
+    -------
+    ndarray
+        The excess in dB (≤ 0: met).
+    """
     with np.errstate(divide="ignore"):
         return 20.0 * (np.log10(np.maximum(np.abs(value), _TINY)) - np.log10(bound))
 
 
-def excess_lower_db(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    """``20*log10(bound/|value|)``: positive where a lower bound is not reached."""
+def excess_lower_db(value: np.ndarray, bound: np.ndarray | float) -> np.ndarray:
+    """``20*log10(bound/|value|)``: positive where a lower bound is not reached.
+
+    Parameters
+    ----------
+    value : ndarray
+        Complex (or real) values of a closed-loop map.
+    bound : ndarray or float
+        The lower bound's magnitude, broadcast against ``value``.
+
+    Returns
+    -------
+    ndarray
+        The excess in dB (≤ 0: met).
+    """
     with np.errstate(divide="ignore"):
         return 20.0 * (np.log10(bound) - np.log10(np.maximum(np.abs(value), _TINY)))

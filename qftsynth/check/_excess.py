@@ -52,7 +52,7 @@ def rp_excess(
         v = spec.robust_performance_value(S[:, mask], T[:, mask], omega[mask], members)
         # excess_upper_db broadcasts a scalar bound; its annotation (specs.py, being split) says
         # ndarray only
-        out[:, mask] = excess_upper_db(v, 1.0)  # type: ignore[arg-type]
+        out[:, mask] = excess_upper_db(v, 1.0)
     return out
 
 

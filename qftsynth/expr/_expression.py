@@ -248,6 +248,11 @@ def parse_expression(
         ``"z"``: a discrete-time transfer function in z (``"0.5*(z + 0.9)/(z - 1)^2"``);
         ``s`` and ``exp(...)`` are refused, the named blocks (s-domain shapes) too.
 
+    Returns
+    -------
+    Expression
+        The checked syntax tree, with its parameter names and delay terms.
+
     Raises
     ------
     ExpressionError

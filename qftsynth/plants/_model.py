@@ -24,6 +24,17 @@ class RationalModel:
     models lose precision.  ``dt`` marks a discrete-time model (a plant given in z):
     ``num(z)/den(z)`` in powers of z with sample time ``dt``, and ``delay`` a whole number of
     samples in seconds (the factor ``z^-k``, ``k = delay/dt``).
+
+    Attributes
+    ----------
+    num, den : ndarray
+        Coefficients in descending powers of s (or of z when ``dt`` is set).
+    delay : float
+        The pure delay in seconds (0: none).
+    ss : control.StateSpace or None
+        The realisation the model came from, when it had one.
+    dt : float or None
+        The sample time of a model given in z; None for a continuous model.
     """
 
     num: np.ndarray

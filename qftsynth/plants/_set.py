@@ -39,6 +39,20 @@ class PlantSet:
         Index of the nominal member in every response array.
     labels : tuple of str
         A human-readable name per member (parameter values, model name, disk angle).
+
+    Parameters
+    ----------
+    kind : {"parametric", "models", "frd", "disk"}
+        The form of the set; its module (``_family``, ``_measured``, ``_disk``) reads
+        ``source``.
+    labels : sequence of str
+        One name per member.
+    nominal_index : int
+        The nominal member.
+    source : dict
+        What the form's module needs to answer responses and samples (the expression and
+        its box, the models, the measured data, the disk); built by the ``from_*``
+        constructors.
     """
 
     kind: str

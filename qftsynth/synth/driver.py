@@ -102,7 +102,29 @@ class StartsSummary:
 
     ``best``, ``worst`` and ``spread`` are merit values, lower is better: the natural log of
     the objective's quantity (``min_hf_gain``: ln |C(j∞)|, so a spread of 0.115 is 1 dB), not
-    dB (:func:`~qftsynth.synth.objectives.merit_function`)."""
+    dB (:func:`~qftsynth.synth.objectives.merit_function`).
+
+    Attributes
+    ----------
+    certified_starts : int
+        Attempts that ended with a certified design.
+    attempts : int
+        Attempts run (escape attempts included).
+    escape_attempts : int
+        Attempts started away from the incumbent, to leave its basin.
+    from_initial : bool
+        Whether the problem's ``initial`` point was certified as it is.
+    best_from : str
+        Where the best design came from (``"search"``, ``"initial"``, ``"escape"``).
+    best, worst : float or None
+        The best and worst certified merit values (None without a certified attempt).
+    spread : float or None
+        ``worst - best``.
+    rejoined : int
+        Certified starts that ended on a design already certified (not checked twice).
+    stop : str
+        Why the multi-start ended (see the field's comment).
+    """
 
     certified_starts: int
     attempts: int
@@ -151,6 +173,35 @@ class SynthesisResult:
     the parameters that ended on a range limit; ``time_limited`` whether the time limit
     stopped the search (same seed, same design holds only when it did not); ``order_search``
     the table of an order search, one row per candidate structure tried.
+
+    Attributes
+    ----------
+    design : Design
+        The certified design (``status == "feasible"``).
+    certificate : Certificate
+        The checker's certificate of it (also ``design.certificate``).
+    elapsed : float
+        Wall-clock seconds of the synthesis.
+    rounds, iterations, solves, checks : int
+        Exchange rounds, solver iterations, cone/NLP solves and checker runs.
+    backend : str
+        The backend that produced the design (``"convex+nlp"`` for a polished ``auto``).
+    log : tuple
+        The exchange's round-by-round record.
+    objectives : ObjectiveValues or None
+        High-frequency gain, low-frequency gain and crossover of the design.
+    starts : StartsSummary or None
+        The multi-start evidence (None for the ESO pipeline).
+    warnings : tuple of str
+        About the objective.
+    at_bounds : tuple of str
+        Parameters that ended on a range limit.
+    time_limited : bool
+        Whether the time limit stopped the search.
+    order_search : tuple of dict
+        One row per candidate structure of an order search.
+    lower_bound : LowerBound or None
+        The branch-and-bound lower bound on the HF gain, when computed.
     """
 
     design: Design
@@ -190,8 +241,38 @@ def synthesize(
 ) -> Design:
     """Synthesise a controller (and prefilter) certified by the checker.
 
-    See :func:`run_synthesis`; this returns only its ``design`` (``status == "feasible"``,
-    ``certificate`` set).
+    :func:`run_synthesis` with its run statistics left out; the outcomes and the search are
+    described there.
+
+    Parameters
+    ----------
+    problem : Problem
+        A problem with a ``[controller]`` structure.
+    backend : {"auto", "convex", "nlp", "cvxpy"} or Backend, optional
+        Default: the problem's ``[solver] backend`` (:func:`run_synthesis`).
+    seed : int, optional
+        Seed of the multi-starts (default: the problem's); same seed ⇒ same design.
+    time_limit : float, optional
+        Wall-clock budget in seconds (default: the problem's ``[solver] time_limit``).
+    executor : Executor
+        Where the checker's plant blocks run; the design is the same whichever is used.
+    extra : callable, optional
+        User convex terms for the cvxpy backend (:func:`run_synthesis`).
+
+    Returns
+    -------
+    Design
+        ``status == "feasible"``, ``certificate`` set (the checker passed).
+
+    Raises
+    ------
+    InfeasibleError
+        With a proof that no controller meets the specs.
+    NotFoundError
+        No certified design and no proof: its ``report`` says what was tried and why the
+        search stopped.
+    InputError
+        Bad input (the key names the culprit).
     """
     return run_synthesis(
         problem, backend=backend, seed=seed, time_limit=time_limit, executor=executor, extra=extra
