@@ -60,6 +60,19 @@ __all__ = [
 ]
 
 FORMAT = "qftsynth-problem/1"
+
+#: the project's other problem formats, and what reads them (a file of one of them given where
+#: a SISO problem is read gets this instead of a complaint about its first unknown key)
+OTHER_FORMATS = {
+    "qftsynth-mimo/1": (
+        "a MIMO problem (qftsynth-mimo/1): `qftsynth mimo synth FILE` designs it, "
+        "`qftsynth check` and `qftsynth compare` read it; from Python qftsynth.mimo.load_mimo"
+    ),
+    "qftsynth-cascade/1": (
+        "a cascade problem (qftsynth-cascade/1): `qftsynth synth` and `qftsynth check` read "
+        "it; from Python qftsynth.cascade.load_cascade"
+    ),
+}
 MAX_FILE_BYTES = 2_000_000
 """Problem files larger than this are refused (a problem is a page of text, not a data file)."""
 
@@ -285,6 +298,11 @@ def problem_from_dict(
     InputError
         ``FILE: key.path: reason`` for anything that is wrong."""
     reject_huge_integers(data)
+    fmt = data.get("format")
+    sibling = OTHER_FORMATS.get(fmt) if isinstance(fmt, str) else None
+    if sibling is not None:
+        # before the schema pass: its first complaint would be a key of the other format
+        raise InputError(sibling, key="format")
     check_schema(data, PROBLEM_SCHEMA, "")
     if data["format"] != FORMAT:
         raise InputError(

@@ -260,3 +260,15 @@ def test_bundled_problems_validate(problems):
 def test_input_errors_are_value_errors():
     with pytest.raises(ValueError):
         raise InputError("x", key="y")
+
+
+@pytest.mark.parametrize(
+    "fmt, reader", [("qftsynth-mimo/1", "qftsynth mimo synth"), ("qftsynth-cascade/1", "synth")]
+)
+def test_a_file_of_another_problem_format_is_named_as_such(tmp_path, fmt, reader):
+    # the file's other keys (a MIMO plant matrix) must not be the first complaint
+    path = tmp_path / "p.toml"
+    path.write_text(f'format = "{fmt}"\nname = "x"\n[plant]\nmatrix = [["1/(s+1)"]]\n')
+    with pytest.raises(InputError) as err:
+        load_problem(path)
+    assert err.value.key == "format" and reader in str(err.value), str(err.value)

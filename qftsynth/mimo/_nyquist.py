@@ -320,7 +320,7 @@ def nyquist_stability(
         worst_real_part=math.nan,
         at_plant=at,
         unstable_examples=tuple(bad[:5]),
-        method="generalised Nyquist: winding of det(I + P·C) round 0, Z = P_ol − N",
+        method="generalised Nyquist: winding of det(I + P·C) around 0, Z = P_ol − N",
         notes=tuple(notes),
         plants_sampled=len(envs),
     )

@@ -73,7 +73,14 @@ def _one(raw: Mapping, key: str, max_size: int) -> tuple[np.ndarray, ...]:
     n = B.shape[1]
     if n > max_size:
         raise InputError(f"{n} inputs, more than the {max_size} accepted", key=f"{key}.B")
-    C = _real_matrix(raw["C"], f"{key}.C", (n, nx))
+    C = _real_matrix(raw["C"], f"{key}.C", (None, nx))
+    if C.shape[0] != n:
+        # neither matrix is wrong alone: the pair makes the plant non-square
+        raise InputError(
+            f"{C.shape[0]} outputs (rows of C) but B has {n} inputs (columns): the plant must "
+            "be square",
+            key=f"{key}.C",
+        )
     if "D" not in raw:
         raise InputError("missing required key (A, B, C and D; D may be zeros)", key=f"{key}.D")
     D = _real_matrix(raw["D"], f"{key}.D", (n, n))

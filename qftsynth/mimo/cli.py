@@ -257,7 +257,8 @@ def run_synth(args: argparse.Namespace) -> int:
         )
     worst = cert.stability.worst_real_part
     print(
-        f"  MIMO loop stable on {cert.stability.plants_checked} plants"
+        f"  MIMO loop stable on {cert.stability.plants_checked} "
+        f"plant{'s' if cert.stability.plants_checked != 1 else ''}"
         + (f", largest pole real part {worst:.4g}" if math.isfinite(worst) else " (Nyquist)")
     )
     for n in res.notes:

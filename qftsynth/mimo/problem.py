@@ -457,12 +457,18 @@ def _matrix(raw: object, key: str, allowed: frozenset[str] | None) -> tuple:
     n = len(raw)
     if n > MAX_SIZE:
         raise InputError(f"{n}×{n} is larger than the {MAX_SIZE}×{MAX_SIZE} accepted", key=key)
+    widths = [len(row) if isinstance(row, list) else None for row in raw]
+    if widths[0] is not None and widths[0] != n and all(w == widths[0] for w in widths):
+        # every row alike: the shape is what is wrong, not one row
+        raise InputError(
+            f"is {n}×{widths[0]} ({n} rows of {widths[0]}); the plant must be square", key=key
+        )
     rows = []
     for i, row in enumerate(raw):
         if not isinstance(row, list) or len(row) != n:
             raise InputError(
-                f"row {i + 1} must be an array of {n} expression strings (the "
-                f"plant is square, {n}×{n})",
+                f"must be an array of {n} expression strings, one per column (the plant has "
+                f"{n} rows, so it is {n}×{n})",
                 key=f"{key}[{i}]",
             )
         out = []

@@ -208,8 +208,9 @@ def diagnosis_text(d) -> str:
                 f"    best controller value found, C(jω) = {d.best_value.real:.4g}"
                 f"{d.best_value.imag:+.4g}j, misses by {d.least_excess_db:.3g} dB: relaxing the "
                 f"specs at ω = {d.omega:.4g} rad/s by that much makes it meet them",
-                "    re-check: qftsynth.synth.proof.verify_proof(problem, json.load(open("
-                "'proof.json'))) evaluates a dense grid of C(jω)",
+                "    re-check: qftsynth.synth.proof.verify_proof(problem, proof) evaluates a "
+                "dense grid of C(jω) (proof: this InfeasibilityProof, or the JSON of the "
+                "proof.json that --out writes)",
             ]
         )
     if not isinstance(d, Diagnosis):

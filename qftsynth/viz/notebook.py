@@ -39,9 +39,12 @@ def design_png(design: Design) -> bytes:
     w = np.logspace(-3, 4, 400)
     if design.controller.dt:
         w = w[w < np.pi / design.controller.dt]
-    C = design.controller.frequency_response(w)
-    extra = {"F": design.prefilter.frequency_response(w)} if design.prefilter is not None else None
-    fig = bode_family(w, C[None, :], extra=extra, title=f"C(jω) of {design.name or 'design'}")
+    curves = {"C (controller)": design.controller.frequency_response(w)}
+    if design.prefilter is not None:
+        curves["F (prefilter)"] = design.prefilter.frequency_response(w)
+    # no plant set: the design alone, each curve under its own name
+    empty = np.empty((0, w.size), dtype=complex)
+    fig = bode_family(w, empty, extra=curves, title=design.name or "design")
     return _png(fig)
 
 

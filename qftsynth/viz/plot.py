@@ -204,7 +204,8 @@ def bode_family(
     with np.errstate(divide="ignore"):
         a1.semilogx(omega, 20 * np.log10(np.abs(fam.T)), color="0.7", lw=0.6)
         a2.semilogx(omega, np.degrees(np.unwrap(np.angle(fam), axis=1)).T, color="0.7", lw=0.6)
-        a1.plot([], [], color="0.7", label=f"plant set ({family.shape[0]} members)")
+        if family.shape[0]:
+            a1.plot([], [], color="0.7", label=f"plant set ({family.shape[0]} members)")
         if nominal is not None:
             a1.semilogx(omega, 20 * np.log10(np.abs(nominal)), "k", lw=1.3, label="nominal")
             a2.semilogx(omega, np.degrees(np.unwrap(np.angle(nominal))), "k", lw=1.3)
