@@ -166,6 +166,26 @@ def run_synth(args: argparse.Namespace) -> int:
             problem, time_limit=args.time_limit, seed=args.seed, order=order, method=args.method
         )
     except NotFoundError as err:
+        if args.out:
+            # the verdict in the folder, as a SISO synthesis leaves it: no design of an earlier
+            # run beside it
+            from .._io import OutputFolder, remove_stale_verdicts
+            from .figures import FIGURE_GLOBS
+
+            with OutputFolder(Path(args.out)) as tmp:
+                atomic_write_json(
+                    tmp / "not_found.json",
+                    {
+                        "status": "not_found",
+                        "problem": problem.name,
+                        "message": str(err),
+                        "reason": err.reason,
+                        "tried": err.tried,
+                        **err.report.to_json(),
+                    },
+                )
+            remove_stale_verdicts(args.out, {"not_found.json"})
+            _drop_stale(Path(args.out), [], FIGURE_GLOBS)
         if args.json:
             print(
                 json.dumps(

@@ -620,3 +620,27 @@ def test_joint_synthesis_certifies_a_delayed_plant():
     # and an independent re-check with another sample agrees
     again = check_mimo(problem, res.design, random=20, seed=7)
     assert again.passed
+
+
+def test_not_found_leaves_its_verdict_in_the_output_folder(tmp_path):
+    """``mimo synth --out`` on a problem it cannot certify writes ``not_found.json`` (reason,
+    what was tried) and removes an earlier run's design, as a SISO synthesis does."""
+    from qftsynth.cli import main
+
+    prob = tmp_path / "tight.toml"
+    prob.write_text(
+        'format = "qftsynth-mimo/1"\nname = "tight"\n[plant]\n'
+        'matrix = [["k/(s + 1)", "0.3*k/(s + 2)"], ["0.2/(s + 1)", "2/(s + 3)"]]\n'
+        "params = { k = [1, 3] }\n[frequencies]\ndesign = [0.1, 1, 10]\n"
+        '[[spec]]\nmap = "S"\nelements = "off-diagonal"\nbound = 0.01\n'
+        '[controller]\nstructure = ["k1*(s + z1)/s", "k2*(s + z2)/s"]\n'
+        "params = { k1 = [0.1, 100], z1 = [0.05, 10], k2 = [0.1, 100], z2 = [0.05, 10] }\n"
+    )
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "design.json").write_text("{}")  # an earlier run's
+    code = main(["mimo", "synth", str(prob), "--out", str(out), "--time-limit", "4"])
+    assert code == 3
+    report = json.loads((out / "not_found.json").read_text())
+    assert report["status"] == "not_found" and report["reason"] and report["tried"]
+    assert not (out / "design.json").exists()
