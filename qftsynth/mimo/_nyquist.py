@@ -89,6 +89,19 @@ def _rhp_origin(den: np.ndarray) -> tuple[int, int, np.ndarray]:
     return int(rhp.sum()), int(origin.sum()), r
 
 
+def _degree(p) -> int:
+    return max(0, np.trim_zeros(np.asarray(p, dtype=float), "f").size - 1)
+
+
+def _axis_poles(roots: np.ndarray) -> np.ndarray:
+    """The poles on the imaginary axis away from 0 (the contour is indented at 0 only)."""
+    r = np.asarray(roots, dtype=complex)
+    if not r.size:
+        return r
+    scale = max(1.0, float(np.max(np.abs(r))))
+    return r[(np.abs(r.real) <= 1e-9 * scale) & (np.abs(r) > 1e-9 * scale)]
+
+
 def _roots(p: np.ndarray) -> np.ndarray:
     p = np.trim_zeros(np.asarray(p, dtype=float), "f")
     return np.roots(p) if p.size > 1 else np.empty(0, dtype=complex)
@@ -155,16 +168,24 @@ def delayed_plant_count(
     p_rhp = p_origin = 0
     roots = list(c_roots)
     delays = []
+    plant_poles = []
+    biproper = False
     for row in matrix:
-        for e in row:
+        for j, e in enumerate(row):
             num, den, tau = e.rational({k: env[k] for k in e.parameters})
             if not np.any(num):
                 continue  # a zero element adds no mode
             r, o, p = _rhp_origin(den)
             p_rhp, p_origin = p_rhp + r, p_origin + o
             roots += [p, _roots(num)]
+            plant_poles.append(p)
+            ch = design.channels[j]
+            excess = _degree(den) + _degree(ch.den) - _degree(num) - _degree(ch.num)
+            biproper = biproper or excess <= 0
             if tau > 0:
                 delays.append(tau)
+    p_poles = np.concatenate(plant_poles) if plant_poles else np.empty(0, dtype=complex)
+    c_poles = [_roots(ch.den) for ch in design.channels]
     allr = np.concatenate(roots) if roots else np.empty(0, dtype=complex)
     mag = np.abs(allr)
     nz = mag[mag > 1e-9 * max(1.0, float(mag.max(initial=0.0)))]
@@ -182,6 +203,31 @@ def delayed_plant_count(
         c = np.array([ch.frequency_response(x) for ch in design.channels]).T  # (n_freq, n)
         return np.linalg.det(np.eye(n) + P * c[:, None, :])
 
+    poles = np.concatenate([p_poles, *c_poles]) if (p_poles.size or c_poles) else p_poles
+    on_axis = _axis_poles(poles)
+    if on_axis.size:
+        # a double pole of det there shows no phase step, and the count would miss two
+        # indentations: never counted stable
+        w0 = float(np.min(np.abs(on_axis.imag)))
+        return (
+            math.nan,
+            (
+                f"an open-loop pole on the imaginary axis at ±j{w0:.4g} (the contour is indented "
+                "at the origin only)"
+            ),
+            0,
+        )
+    if delays and biproper:
+        # det(I + P·C) − 1 is then a sum of terms with different delays that need not settle
+        # beyond the grid
+        return (
+            math.nan,
+            (
+                "a biproper element of P·C with delays: det(I + P·C) need not settle at high "
+                "frequency, the winding beyond the grid is not known"
+            ),
+            0,
+        )
     with np.errstate(all="ignore"):
         g = ret_diff(w)
         w, g = _refine(ret_diff, w, g)
@@ -191,17 +237,23 @@ def delayed_plant_count(
     return winding_count(g, p_rhp + c_rhp, p_origin + c_origin), "", int(w.size)
 
 
-def _undecided(g: np.ndarray, w: np.ndarray, integrators: int | None) -> str:
+def _undecided(
+    g: np.ndarray, w: np.ndarray, integrators: int | None, *, top_decade: bool = True
+) -> str:
     if not np.all(np.isfinite(g)):
         return "det(I + P·C) is not finite on the axis (a pole of the loop on it)"
     scale = max(1.0, float(np.median(np.abs(g))))
     k = int(np.argmin(np.abs(g)))
     if abs(g[k]) < ZERO_TOL * scale:
         return f"det(I + P·C) vanishes at {w[k]:.4g} rad/s (a closed-loop pole on the axis)"
-    if abs(g[-1] - 1.0) > TOP_TOL:
+    # a model's grid ends four decades past its fastest root: its whole top decade must have
+    # settled, not its last point alone; measured data end where they end (the caveat says so)
+    top = w >= w[-1] / 10.0 if top_decade else w >= w[-1]
+    gap = float(np.max(np.abs(g[top] - 1.0)))
+    if gap > TOP_TOL:
         return (
-            f"|det(I + P·C) − 1| = {abs(g[-1] - 1.0):.3g} at the top of the grid "
-            f"({w[-1]:.4g} rad/s), not small: the winding beyond it is not known"
+            f"|det(I + P·C) − 1| reaches {gap:.3g} in the top decade of the grid "
+            f"(up to {w[-1]:.4g} rad/s), not small: the winding beyond it is not known"
         )
     steps = np.abs(np.angle(g[1:] * np.conj(g[:-1])))
     if steps.size and float(steps.max()) > np.pi / 2:
@@ -229,7 +281,7 @@ def measured_plant_count(P: np.ndarray, w: np.ndarray, design, c_counts=None) ->
     c = np.array([ch.frequency_response(w) for ch in design.channels]).T
     with np.errstate(all="ignore"):
         g = np.linalg.det(np.eye(n) + P * c[:, None, :])
-    why = _undecided(g, w, None)
+    why = _undecided(g, w, None, top_decade=False)
     if why:
         return math.nan, why.replace("even after refinement", "(the data do not fix the winding)")
     k = _slope_order(g, w)
@@ -314,7 +366,14 @@ def nyquist_stability(
             f"stable), e.g. {undecided[0]}"
         )
     bad = unstable + undecided
+    caveat = (
+        "measured plants: the count assumes no right-half-plane plant poles and no winding "
+        "outside the measured band"
+        if plant.is_measured
+        else ""
+    )
     return dict(
+        stability_caveat=caveat,
         plants_checked=checked,
         unstable_plants=len(bad),
         worst_real_part=math.nan,

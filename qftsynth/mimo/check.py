@@ -168,6 +168,10 @@ class MimoStability:
     plants_sampled: int | None = None
     """Plants of the sample (None: as many as were checked); fewer checked — a check stopped
     at its deadline — is not a proof of stability."""
+    stability_caveat: str = ""
+    """What the verdict does not prove, '' when it is a proof: measured plants always carry
+    one (no model below, between or above the data; no right-half-plane plant poles assumed),
+    as the SISO checker's measured plants do."""
 
     @property
     def stable(self) -> bool:
@@ -194,6 +198,11 @@ class MimoStability:
             "method": self.method,
             "notes": list(self.notes),
             "stable": self.stable,
+            **(
+                {"stability_proved": False, "stability_caveat": self.stability_caveat}
+                if self.stability_caveat
+                else {}
+            ),
         }
 
 
@@ -257,6 +266,14 @@ class MimoCertificate:
     @property
     def status(self) -> str:
         return "pass" if self.passed else "fail"
+
+    @property
+    def verdict(self) -> str:
+        """``PASS`` / ``FAIL``, followed by the stability caveat where there is one: a design on
+        measured plants is never reported passing without it."""
+        v = self.status.upper()
+        caveat = self.stability.stability_caveat
+        return f"{v} (stability not proved: {caveat})" if caveat else v
 
     @property
     def worst(self) -> MimoSpecResult | None:

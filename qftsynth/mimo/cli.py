@@ -135,7 +135,7 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     for f in figures:
         print(f"wrote {f}")
-    print(f"status: {cert.status.upper()}" + (f"  (certificate in {args.out})" if args.out else ""))
+    print(f"status: {cert.verdict}" + (f"  (certificate in {args.out})" if args.out else ""))
     return 0 if cert.passed else 1
 
 

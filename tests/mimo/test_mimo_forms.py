@@ -644,3 +644,40 @@ def test_not_found_leaves_its_verdict_in_the_output_folder(tmp_path):
     report = json.loads((out / "not_found.json").read_text())
     assert report["status"] == "not_found" and report["reason"] and report["tried"]
     assert not (out / "design.json").exists()
+
+
+def test_poles_on_the_imaginary_axis_away_from_0_are_never_counted_stable():
+    """The contour is indented at the origin only: a shared undamped mode of two coupled
+    elements makes a double pole of det(I + P·C) on the axis, which shows no phase step,
+    so the count would miss two indentations.  Any open-loop pole at ±jω0 is undecided."""
+    problem = mimo_from_dict(
+        {
+            "format": "qftsynth-mimo/1",
+            "name": "undamped",
+            "plant": {
+                "matrix": [
+                    ["exp(-0.05*s)/(s^2 + 4)", "0.5/(s^2 + 4)"],
+                    ["0.2/(s^2 + 4)", "exp(-0.05*s)/(s + 1)"],
+                ]
+            },
+            "check": {"min": 0.01, "max": 100.0, "points": 100},
+            "spec": [{"map": "S", "elements": "diagonal", "bound": 100.0}],
+        }
+    )
+    design = _design([control.tf([0.1, 0.1], [1.0, 0.0]), control.tf([0.1, 0.1], [1.0, 0.0])])
+    cert = check_mimo(problem, design)
+    assert not cert.stability.stable and not cert.passed
+    assert "imaginary axis at ±j2" in cert.stability.unstable_examples[0]
+
+
+def test_a_measured_pass_carries_its_stability_caveat(root):
+    problem = load_mimo(root / "problems" / "mimo" / "measured-2x2.toml")
+    designs = sorted((root / "problems" / "mimo" / "designs").glob("measured-2x2*.json"))
+    assert designs
+    from qftsynth.mimo import load_mimo_design
+
+    cert = check_mimo(problem, load_mimo_design(designs[0]))
+    assert cert.passed
+    assert cert.verdict.startswith("PASS (stability not proved: measured plants")
+    js = cert.stability.to_json()
+    assert js["stability_proved"] is False and js["stability_caveat"]
