@@ -328,7 +328,12 @@ def nyquist_stability(
         if z > worst_z:
             worst_z, at = z, label
         if not _verdict(z):
-            unstable.append(f"{label}: {z:.3g} closed-loop poles in the right half-plane")
+            # counted element by element: with an unstable pole shared by elements, some of
+            # these may be modes of the element-wise stack rather than of the plant
+            unstable.append(
+                f"{label}: Nyquist count Z = {z:.3g} closed-loop poles in the right half-plane "
+                "(open-loop RHP poles counted per element)"
+            )
     notes = []
     if plant.is_measured:
         w = plant.measured.omega
