@@ -44,6 +44,7 @@ import control
 import numpy as np
 
 from . import coupled as cp
+from .compare import ELEVATIONS
 from .model import TS, position_loop
 from .sim import _sampled_plant, step_metrics, track_joint_torque, wind_torque
 
@@ -54,7 +55,6 @@ __all__ = [
     "reference_effort_response",
 ]
 
-ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
 
 COUNTS = (
     ("step", "overshoot_pct"),

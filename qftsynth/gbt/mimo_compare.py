@@ -22,12 +22,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .compare import ELEVATIONS
 from .coupled import structure_rga, track_joint_peak, wind_rms
 
 __all__ = ["GbtMimoCompare", "CoupledComparison"]
-
-ELEVATIONS = (5.0, 30.0, 60.0, 90.0)
-"""Degrees: the elevations of the GBT problems' model lists."""
 
 
 @dataclass(frozen=True)

@@ -775,7 +775,7 @@ def _spec(raw: Mapping, index: int, n: int, base: Path) -> MimoSpec:
     return MimoSpec(map=m, elements=elements, bound=bound, band=(lo, hi), name=name, lower=lower)
 
 
-def _diagonal(raw: Mapping, n: int, table: str, what: str) -> tuple[tuple, dict]:
+def _diagonal(raw: Mapping, n: int, table: str) -> tuple[tuple, dict]:
     """The ``structure`` list (one expression per channel) and ``params`` intervals of a
     diagonal ``[controller]`` or ``[prefilter]`` table."""
     if "structure" not in raw:
@@ -793,7 +793,7 @@ def _diagonal(raw: Mapping, n: int, table: str, what: str) -> tuple[tuple, dict]
     structs = raw["structure"]
     if not isinstance(structs, list) or len(structs) != n:
         raise InputError(
-            f"must be {n} expression strings, one per channel (diagonal {what})",
+            f"must be {n} expression strings, one per channel (diagonal {table})",
             key=f"{table}.structure",
         )
     out = []
@@ -810,7 +810,7 @@ def _diagonal(raw: Mapping, n: int, table: str, what: str) -> tuple[tuple, dict]
 
 def _controller(raw: Mapping, n: int) -> MimoController:
     _known_keys(raw, _CONTROLLER_KEYS, "controller")
-    structures, params = _diagonal(raw, n, "controller", "controller")
+    structures, params = _diagonal(raw, n, "controller")
     order = None
     if "order" in raw:
         o = raw["order"]
@@ -830,7 +830,7 @@ def _controller(raw: Mapping, n: int) -> MimoController:
 
 def _prefilter(raw: Mapping, n: int) -> MimoPrefilter:
     _known_keys(raw, _PREFILTER_KEYS, "prefilter")
-    structures, params = _diagonal(raw, n, "prefilter", "prefilter")
+    structures, params = _diagonal(raw, n, "prefilter")
     for i, e in enumerate(structures):
         if e.has_delay:
             raise InputError(

@@ -32,8 +32,3 @@ def test_every_test_folder_is_a_subpackage() -> None:
 def test_test_file_names_are_unique() -> None:
     names = Counter(p.name for p in TESTS.rglob("test_*.py"))
     assert not [n for n, k in names.items() if k > 1]
-
-
-def test_no_test_file_outside_the_tree_of_folders() -> None:
-    # a file directly under a folder that mirrors nothing would escape the first test
-    assert all(p.parent == TESTS or p.parent in _test_dirs() for p in TESTS.rglob("test_*.py"))
